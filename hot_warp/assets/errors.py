@@ -1,0 +1,2 @@
+class AssetError(Exception):
+    """A bad asset input; str() is one line naming the file and the problem."""

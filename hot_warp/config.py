@@ -1,0 +1,136 @@
+"""Typed configuration of the tracking environment (defaults follow the paper's hyperparameter table)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+
+@dataclasses.dataclass
+class SolverConfig:
+    """Newton ``SolverMuJoCo`` settings (Isaac Lab's Allegro preset is the starting point)."""
+
+    solver: str = "newton"
+    """MuJoCo constraint solver."""
+    integrator: str = "implicitfast"
+    """Integrator; implicitfast integrates the position actuators' damping implicitly."""
+    cone: str = "elliptic"
+    """Friction cone."""
+    impratio: float = 10.0
+    """Frictional-to-normal constraint impedance ratio."""
+    iterations: int = 50
+    """Solver iterations."""
+    ls_iterations: int = 20
+    """Line-search iterations."""
+    njmax: int = 200
+    """Constraint rows per world (overflow is detected and reported)."""
+    nconmax: int = 100
+    """Contacts per world (overflow is detected and reported)."""
+    use_mujoco_cpu: bool = False
+    """MuJoCo C instead of MuJoCo-Warp (one world, debugging only)."""
+
+
+@dataclasses.dataclass
+class ActionConfig:
+    wrist_pos_scale: float = 0.02
+    """Wrist translation per step at action 1 [m]."""
+    wrist_rot_scale: float = 0.1
+    """Wrist rotation per step at action 1 [rad]."""
+
+
+@dataclasses.dataclass
+class RewardConfig:
+    """λ of each sub-reward ``exp(-λ e)`` (paper Table: p 20, r 20, wp 20, wr 20, op 50, or 50, interact 20, contact 5)."""
+
+    lam_p: float = 20.0
+    lam_r: float = 20.0
+    lam_p_regrasp: float = 200.0
+    lam_r_regrasp: float = 200.0
+    lam_wp: float = 20.0
+    lam_wr: float = 20.0
+    lam_op: float = 50.0
+    lam_or: float = 50.0
+    lam_interact: float = 20.0
+    lam_contact: float = 5.0
+    interact_boost: float = 4.0
+    """λ_interact is multiplied by up to (1 + boost) as the reference hand-object distance goes to 0."""
+    interact_d0: float = 0.10
+    """Reference hand-object distance below which λ_interact starts to rise [m]."""
+
+
+@dataclasses.dataclass
+class TerminationConfig:
+    success_obj_pos: float = 0.05
+    """A frame succeeds when the object position error is below this [m] ..."""
+    success_hand: float = 0.05
+    """... and the hand MPJPE is below this [m]."""
+    fail_obj_pos: float = 0.10
+    """Episode ends (tracking failure) when the object position error exceeds this [m] ..."""
+    fail_hand: float = 0.10
+    """... or the hand MPJPE exceeds this [m]."""
+    min_steps_before_fail: int = 2
+    """Failure is not checked in the first steps after a reset."""
+    max_body_speed: float = 50.0
+    """A body faster than this [m/s] counts as a blown-up (non-finite) world and is reset."""
+
+
+@dataclasses.dataclass
+class PerturbConfig:
+    """Initial-state perturbations (paper Table): probability 0.3 (0.5 for Regrasp), amplitudes below."""
+
+    prob: float = 0.3
+    prob_regrasp: float = 0.5
+    amp_dof: float = 0.39269908169872414
+    """Finger angle noise, π/8 [rad]."""
+    amp_dof_vel: float = 0.1
+    """Finger velocity noise [rad/s]."""
+    amp_obj_vel: float = 0.02
+    """Object velocity noise [m/s]."""
+    amp_obj_rot: float = 0.02
+    """Object rotation noise [rad]."""
+    amp_obj_pos_free: float = 0.02
+    """Object position noise on non-contact frames [m] (not in the paper's table)."""
+    amp_obj_pos_contact: float = 0.003
+    """Object position noise on contact frames [m]."""
+
+
+@dataclasses.dataclass
+class EnvConfig:
+    hand: str = "mano"
+    obj: str = "bottle"
+    num_envs: int = 16
+    device: str = "cpu"
+    episode_length: int = 60
+    """Policy steps per episode (paper: 60)."""
+    fps: int = 60
+    substeps: int = 2
+    seed: int = 0
+    contact_force_threshold: float = 0.05
+    """A contact row counts when its force exceeds this [N]."""
+    use_cuda_graph: bool = True
+    solver: SolverConfig = dataclasses.field(default_factory=SolverConfig)
+    action: ActionConfig = dataclasses.field(default_factory=ActionConfig)
+    reward: RewardConfig = dataclasses.field(default_factory=RewardConfig)
+    termination: TerminationConfig = dataclasses.field(default_factory=TerminationConfig)
+    perturb: PerturbConfig = dataclasses.field(default_factory=PerturbConfig)
+    perturb_scale: float = 1.0
+    """Curriculum multiplier on perturbation probability and amplitude (0 disables)."""
+    regrasp_skill: str = "regrasp"
+
+
+def to_dict(cfg) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(cls, d: dict):
+    """Rebuild a (nested) config dataclass from :func:`to_dict` output."""
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        if f.name not in d:
+            continue
+        v = d[f.name]
+        if dataclasses.is_dataclass(f.default_factory if f.default_factory is not dataclasses.MISSING else None):
+            v = from_dict(f.default_factory, v)
+        elif f.default_factory is not dataclasses.MISSING and isinstance(v, dict):
+            v = from_dict(f.default_factory, v)
+        kwargs[f.name] = v
+    return cls(**kwargs)

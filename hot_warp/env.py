@@ -1,0 +1,350 @@
+"""HOT's tracking environment: N replicated hand + object worlds in Newton, the MDP as Warp kernels.
+
+One policy step (60 Hz) is a short list of named stages, all on the device and, on CUDA, one CUDA graph::
+
+    apply_actions ► 2 × SolverMuJoCo.step (120 Hz) ► advance_frame ► fingertip_contacts
+    ► compute_reward ► advance_and_terminate ► reset_worlds(done) ► compute_observations
+
+Torch sees the observation, reward, done and action buffers zero-copy (``wp.to_torch``), so PPO reads and
+writes them without a copy or a host sync inside the step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+import warp as wp
+
+from .assets.library import hand_usd_path, load_hand_spec, object_meta, object_usd_path
+from .config import EnvConfig
+from .kernels.action import apply_actions
+from .kernels.contacts import count_overflow, fingertip_contacts
+from .kernels.observations import compute_observations, obs_layout
+from .kernels.reset import advance_and_terminate, advance_frame, reset_worlds
+from .kernels.reward import METRIC_NAMES, NUM_TERMS, TERM_NAMES, compute_reward
+
+
+@dataclasses.dataclass
+class ReferenceBank:
+    """Reference clips on the device (clip schema ``hot_warp.clips/1``, frames of all clips concatenated)."""
+
+    wrist_pos: wp.array
+    wrist_quat: wp.array
+    finger_q: wp.array
+    keypoints: wp.array
+    obj_pos: wp.array
+    obj_quat: wp.array
+    contact: wp.array
+    clip_start: wp.array
+    clip_len: wp.array
+    skill_id: np.ndarray
+    skills: list
+    num_clips: int
+    num_frames: int
+    host: dict
+
+    @classmethod
+    def from_dataset(cls, ds, device) -> ReferenceBank:
+        """Upload a clip dataset (an object or dict with the clip-schema arrays and a ``skills`` list)."""
+
+        def get(key):
+            return np.asarray(ds[key] if isinstance(ds, dict) else getattr(ds, key))
+
+        skills = list(ds["skills"] if isinstance(ds, dict) else ds.manifest["skills"])
+        host = {k: get(k) for k in ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints", "obj_pos", "obj_quat", "contact", "clip_start", "clip_len", "skill_id")}
+        f32 = np.float32
+        return cls(
+            wrist_pos=wp.array(host["wrist_pos"].astype(f32), dtype=wp.vec3, device=device),
+            wrist_quat=wp.array(host["wrist_quat"].astype(f32), dtype=wp.quat, device=device),
+            finger_q=wp.array(host["finger_q"].astype(f32), dtype=float, device=device),
+            keypoints=wp.array(host["hand_keypoints"].astype(f32), dtype=wp.vec3, device=device),
+            obj_pos=wp.array(host["obj_pos"].astype(f32), dtype=wp.vec3, device=device),
+            obj_quat=wp.array(host["obj_quat"].astype(f32), dtype=wp.quat, device=device),
+            contact=wp.array(host["contact"].astype(np.int32), dtype=int, device=device),
+            clip_start=wp.array(host["clip_start"].astype(np.int32), dtype=int, device=device),
+            clip_len=wp.array(host["clip_len"].astype(np.int32), dtype=int, device=device),
+            skill_id=host["skill_id"].astype(np.int32),
+            skills=skills,
+            num_clips=len(host["clip_start"]),
+            num_frames=len(host["wrist_pos"]),
+            host=host,
+        )
+
+
+class TrackingEnv:
+    """Vectorised hand-object tracking environment.
+
+    Args:
+        cfg: environment configuration.
+        clips: a clip dataset (see :class:`ReferenceBank.from_dataset`).
+    """
+
+    def __init__(self, cfg: EnvConfig, clips):
+        import newton  # noqa: PLC0415
+        from newton.solvers import SolverMuJoCo  # noqa: PLC0415
+
+        self.cfg = cfg
+        self.device = wp.get_device(cfg.device)
+        self.num_envs = cfg.num_envs
+        self.fps = cfg.fps
+        self.seed = int(cfg.seed)
+        self.spec = load_hand_spec(cfg.hand)
+        self.obj_meta = object_meta(cfg.obj)
+        n = self.num_envs
+
+        world = newton.ModelBuilder()
+        SolverMuJoCo.register_custom_attributes(world)
+        world.add_usd(hand_usd_path(cfg.hand), enable_self_collisions=False)
+        hand_bodies = world.body_count
+        world.add_usd(object_usd_path(cfg.obj))
+        if world.body_count != hand_bodies + 1:
+            raise ValueError(f"object '{cfg.obj}' must be exactly one rigid body (got {world.body_count - hand_bodies})")
+        builder = newton.ModelBuilder()
+        SolverMuJoCo.register_custom_attributes(builder)
+        builder.replicate(world, n)
+        builder.add_ground_plane()
+        self.model = model = builder.finalize(device=self.device)
+
+        self.bodies_per_world = world.body_count
+        self.coords_per_world = world.joint_coord_count
+        self.dofs_per_world = world.joint_dof_count
+        self.obj_body = hand_bodies
+        self.num_fingers = self.spec.num_finger_dofs
+        if self.dofs_per_world != 6 + self.num_fingers + 6:
+            raise ValueError(f"unexpected DoF layout: {self.dofs_per_world} DoF per world for hand '{cfg.hand}'")
+        names = [b.name for b in self.spec.bodies]
+        labels = [str(lbl).rsplit("/", 1)[-1] for lbl in world.body_label[:hand_bodies]]
+        if labels != names:
+            raise ValueError(f"body order of {cfg.hand} in Newton {labels} differs from its spec {names}")
+
+        sc = cfg.solver
+        self.solver = SolverMuJoCo(
+            model,
+            solver=sc.solver,
+            integrator=sc.integrator,
+            cone=sc.cone,
+            impratio=sc.impratio,
+            iterations=sc.iterations,
+            ls_iterations=sc.ls_iterations,
+            njmax=sc.njmax,
+            nconmax=sc.nconmax,
+            use_mujoco_cpu=sc.use_mujoco_cpu,
+        )
+        self.state_0 = model.state()
+        self.state_1 = model.state()
+        self.control = model.control()
+        self.collision_pipeline = newton.CollisionPipeline(model, rigid_contact_max=self.solver.get_max_contact_count(), soft_contact_max=0)
+        self.contacts = self.collision_pipeline.contacts()
+        kinds = {SolverMuJoCo.ObservableKind.CONTACT_F}
+        if not sc.use_mujoco_cpu:
+            kinds.add(SolverMuJoCo.ObservableKind.OVERFLOW)
+        self.observables = self.solver.observables(contacts=self.contacts, kinds=kinds)
+        self.contact_force = self.observables.contact_f
+        self.overflow = getattr(self.observables, "overflow", None)
+
+        dev = self.device
+        self.finger_lower = wp.array([d.lower for d in self.spec.finger_dofs], dtype=float, device=dev)
+        self.finger_upper = wp.array([d.upper for d in self.spec.finger_dofs], dtype=float, device=dev)
+        body_index = {b: i for i, b in enumerate(names)}
+        self.kp_body = wp.array([body_index[k.body] for k in self.spec.keypoints], dtype=int, device=dev)
+        self.kp_offset = wp.array([k.offset for k in self.spec.keypoints], dtype=wp.vec3, device=dev)
+        self.num_keypoints = len(self.spec.keypoints)
+        self.num_tips = len(self.spec.fingertips)
+        self.obj_kp_host = np.asarray(self.obj_meta["keypoints"], dtype=np.float32)
+        self.obj_kp = wp.array(self.obj_kp_host, dtype=wp.vec3, device=dev)
+
+        shape_body = model.shape_body.numpy()
+        role = np.zeros(len(shape_body), dtype=np.int32)
+        tip = np.full(len(shape_body), -1, dtype=np.int32)
+        tip_of_body = {body_index[t]: i for i, t in enumerate(self.spec.fingertips)}
+        for s, b in enumerate(shape_body):
+            if b < 0:
+                continue
+            local = b % self.bodies_per_world
+            role[s] = 2 if local == self.obj_body else 1
+            tip[s] = tip_of_body.get(local, -1)
+        self.shape_role = wp.array(role, dtype=int, device=dev)
+        self.shape_tip = wp.array(tip, dtype=int, device=dev)
+
+        body_mass = model.body_mass.numpy().reshape(n, -1)
+        self.obj_mass = wp.array(body_mass[:, self.obj_body].astype(np.float32), dtype=float, device=dev)
+        mu = model.shape_material_mu.numpy()
+        obj_shapes = np.where(role == 2)[0]
+        self.obj_friction = wp.array(np.full(n, float(mu[obj_shapes].mean()), dtype=np.float32), dtype=float, device=dev)
+        self.obj_scale = wp.ones(n, dtype=float, device=dev)
+
+        self.ref = ReferenceBank.from_dataset(clips, dev)
+        if self.ref.finger_q.shape[1] != self.num_fingers:
+            raise ValueError(f"clips have {self.ref.finger_q.shape[1]} finger DoF, hand '{cfg.hand}' has {self.num_fingers}")
+        if self.ref.contact.shape[1] != self.num_tips:
+            raise ValueError(f"clips have {self.ref.contact.shape[1]} contact labels, hand '{cfg.hand}' has {self.num_tips} fingertips")
+        if self.ref.keypoints.shape[1] != self.num_keypoints:
+            raise ValueError(f"clips have {self.ref.keypoints.shape[1]} keypoints, hand '{cfg.hand}' has {self.num_keypoints}")
+        rc = cfg.reward
+        is_regrasp = np.array([self.ref.skills[s] == cfg.regrasp_skill for s in self.ref.skill_id])
+        self.clip_lam_p = wp.array(np.where(is_regrasp, rc.lam_p_regrasp, rc.lam_p).astype(np.float32), dtype=float, device=dev)
+        self.clip_lam_r = wp.array(np.where(is_regrasp, rc.lam_r_regrasp, rc.lam_r).astype(np.float32), dtype=float, device=dev)
+        self.clip_perturb_prob = wp.array(np.where(is_regrasp, cfg.perturb.prob_regrasp, cfg.perturb.prob).astype(np.float32), dtype=float, device=dev)
+        self.reward_lambda = wp.array([rc.lam_p, rc.lam_r, rc.lam_wp, rc.lam_wr, rc.lam_op, rc.lam_or, rc.lam_interact, rc.lam_contact], dtype=float, device=dev)
+        self.clip_weights = np.full(self.ref.num_clips, 1.0 / self.ref.num_clips)
+        self.clip_cdf = wp.array(np.cumsum(self.clip_weights).astype(np.float32), dtype=float, device=dev)
+        self.clip_reward_sum = wp.zeros(self.ref.num_clips, dtype=float, device=dev)
+        self.clip_reward_count = wp.zeros(self.ref.num_clips, dtype=float, device=dev)
+        self.perturb_scale = wp.array([cfg.perturb_scale], dtype=float, device=dev)
+
+        policy_layout, critic_extra = obs_layout(self.num_fingers, self.num_keypoints, self.obj_body - 1, self.num_tips, len(self.obj_kp_host))
+        self.obs_layout = policy_layout
+        self.critic_layout = policy_layout + critic_extra
+        self.num_obs = sum(s for _, s in policy_layout)
+        self.num_critic_obs = self.num_obs + sum(s for _, s in critic_extra)
+        self.num_actions = 6 + self.num_fingers
+
+        zi = lambda *shape: wp.zeros(shape, dtype=int, device=dev)  # noqa: E731
+        zf = lambda *shape: wp.zeros(shape, dtype=float, device=dev)  # noqa: E731
+        self.actions = zf(n, self.num_actions)
+        self.obs = zf(n, self.num_obs)
+        self.critic_obs = zf(n, self.num_critic_obs)
+        self.reward = zf(n)
+        self.reward_terms = zf(n, NUM_TERMS)
+        self.metrics = zf(n, len(METRIC_NAMES))
+        self.frame_success = zi(n)
+        self.failed = zi(n)
+        self.done = zi(n)
+        self.time_out = zi(n)
+        self.nonfinite = zi(n)
+        self.nonfinite_count = zi(1)
+        self.overflow_count = zi(1)
+        self.step_counter = zi(1)
+        self.all_mask = wp.ones(n, dtype=int, device=dev)
+        self.articulation_mask = wp.zeros(model.articulation_count, dtype=bool, device=dev)
+        self.tip_force = wp.zeros((n, self.num_tips), dtype=wp.vec3, device=dev)
+        self.tip_contact = zi(n, self.num_tips)
+        self.hand_contact = zi(n)
+        self.wrist_target_pos = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self.wrist_target_quat = wp.array(np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)).astype(np.float32), dtype=wp.quat, device=dev)
+        self.env_clip = zi(n)
+        self.env_frame = zi(n)
+        self.env_first = zi(n)
+        self.env_last = zi(n)
+        self.env_step = zi(n)
+        self.env_phase = zf(n)
+        self.lam_p = zf(n)
+        self.lam_r = zf(n)
+        self.open_loop = False
+        self._graph = None
+        self._graph_open_loop = None
+        self._torch = None
+
+    # ---- stages ---------------------------------------------------------------------------------------
+    def _simulate(self, open_loop: bool) -> None:
+        apply_actions(self, self.actions, open_loop=open_loop)
+        dt = 1.0 / (self.fps * self.cfg.substeps)
+        for sub in range(self.cfg.substeps):
+            self.state_0.clear_forces()
+            last = sub == self.cfg.substeps - 1
+            self.solver.step(self.state_0, self.state_1, self.control, self.contacts, dt, observables=self.observables if last else None)
+            self.state_0, self.state_1 = self.state_1, self.state_0
+            if self.overflow is not None and last:
+                count_overflow(self)
+        advance_frame(self)
+        fingertip_contacts(self)
+        compute_reward(self)
+        advance_and_terminate(self)
+        reset_worlds(self, self.done)
+        compute_observations(self)
+
+    def _run(self, open_loop: bool) -> None:
+        use_graph = self.cfg.use_cuda_graph and self.device.is_cuda and self.cfg.substeps % 2 == 0
+        if not use_graph:
+            self._simulate(open_loop)
+            return
+        attr = "_graph_open_loop" if open_loop else "_graph"
+        graph = getattr(self, attr)
+        if graph is None:
+            self._simulate(open_loop)  # warm up: compile every module before capture
+            with wp.ScopedCapture(device=self.device) as capture:
+                self._simulate(open_loop)
+            graph = capture.graph
+            setattr(self, attr, graph)
+        wp.capture_launch(graph)
+
+    # ---- public API -------------------------------------------------------------------------------------
+    def reset(self, fixed_clip: int = -1, fixed_frame: int = -1):
+        """Reset every world (reference state initialisation) and return the observations (torch views)."""
+        reset_worlds(self, self.all_mask, fixed_clip=fixed_clip, fixed_frame=fixed_frame)
+        self.tip_force.zero_()
+        self.tip_contact.zero_()
+        compute_observations(self)
+        return self.torch["obs"], self.torch["critic_obs"]
+
+    def step(self, actions=None, open_loop: bool | None = None):
+        """Advance one policy step.
+
+        Args:
+            actions: torch tensor or wp array [N, 6 + D] in [-1, 1]; ignored in open-loop mode.
+            open_loop: drive the PD targets with the reference's next frame (the Open-Loop baseline).
+
+        Returns:
+            (obs, reward, done, info) as torch views of the device buffers; ``info`` holds ``critic_obs``,
+            ``time_outs``, ``reward_terms``, ``metrics``, ``frame_success``.
+        """
+        open_loop = self.open_loop if open_loop is None else open_loop
+        if actions is not None and not open_loop:
+            if isinstance(actions, wp.array):
+                wp.copy(self.actions, actions)
+            else:
+                self.torch["actions"].copy_(actions)
+        self._run(open_loop)
+        t = self.torch
+        info = {
+            "critic_obs": t["critic_obs"],
+            "time_outs": t["time_out"],
+            "reward_terms": t["reward_terms"],
+            "metrics": t["metrics"],
+            "frame_success": t["frame_success"],
+            "nonfinite": t["nonfinite"],
+        }
+        return t["obs"], t["reward"], t["done"], info
+
+    @property
+    def torch(self) -> dict:
+        """Zero-copy torch views of the env buffers."""
+        if self._torch is None:
+            names = ("actions", "obs", "critic_obs", "reward", "reward_terms", "metrics", "frame_success", "done", "time_out",
+                     "nonfinite", "env_clip", "env_frame", "env_step", "tip_contact", "hand_contact", "clip_reward_sum",
+                     "clip_reward_count", "failed")
+            self._torch = {k: wp.to_torch(getattr(self, k)) for k in names}
+        return self._torch
+
+    def set_clip_weights(self, weights: np.ndarray) -> None:
+        """Set the clip sampling distribution (normalised here); takes effect at the next resets."""
+        w = np.asarray(weights, dtype=np.float64)
+        if w.shape != (self.ref.num_clips,) or not np.all(np.isfinite(w)) or w.min() < 0 or w.sum() <= 0:
+            raise ValueError("clip weights must be finite, non-negative, one per clip, with a positive sum")
+        self.clip_weights = w / w.sum()
+        cdf = np.cumsum(self.clip_weights).astype(np.float32)
+        cdf[-1] = 1.0
+        self.clip_cdf.assign(cdf)
+
+    def set_perturb_scale(self, scale: float) -> None:
+        self.perturb_scale.assign(np.array([scale], dtype=np.float32))
+
+    def counters(self) -> dict:
+        """Host-side counters (a sync; call between iterations, not inside the step)."""
+        return {"nonfinite_resets": int(self.nonfinite_count.numpy()[0]), "overflow_worlds": int(self.overflow_count.numpy()[0])}
+
+    @property
+    def term_names(self):
+        return TERM_NAMES
+
+    @property
+    def metric_names(self):
+        return METRIC_NAMES
+
+
+def warn_overflow(env: TrackingEnv) -> None:
+    c = env.counters()
+    if c["overflow_worlds"]:
+        warnings.warn(f"{c['overflow_worlds']} world-steps overflowed njmax/nconmax; raise SolverConfig.njmax/nconmax", stacklevel=2)

@@ -1,0 +1,104 @@
+"""Action → PD targets.
+
+The policy action per world is ``[δ_wrist (6), a_finger (D)]`` in [-1, 1]:
+
+* wrist (residual, accumulated): ``p*_t = p*_{t-1} + s_p · δ_pos``, ``R*_t = exp(s_r · δ_rot) · R*_{t-1}`` (world-frame
+  rotation vector) — the paper's ``a^wrist_t = a^wrist_{t-1} + δ^wrist_t``;
+* fingers (absolute): ``q*_i = lower_i + (a_i + 1) / 2 · (upper_i - lower_i)``, clamped to the limits.
+
+The targets go to the solver's joint targets (MuJoCo position actuators, integrated implicitly); the wrist's
+rotation target is converted to the D6 joint's intrinsic X-Y-Z angles, unwrapped next to the current angles.
+In open-loop mode (the baseline) the targets are the reference's next frame instead of the action.
+"""
+
+import warp as wp
+
+from .math import euler_xyz_from_quat, quat_from_rotvec, wrap_near
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.kernel
+def apply_actions_kernel(
+    # Model:
+    finger_lower: wp.array[float],
+    finger_upper: wp.array[float],
+    coords_per_world: int,
+    dofs_per_world: int,
+    pos_scale: float,
+    rot_scale: float,
+    open_loop: int,
+    # Data in:
+    actions: wp.array2d[float],
+    joint_q: wp.array[float],
+    env_frame: wp.array[int],
+    env_last: wp.array[int],
+    ref_wrist_pos: wp.array[wp.vec3],
+    ref_wrist_quat: wp.array[wp.quat],
+    ref_finger_q: wp.array2d[float],
+    # Data in/out:
+    wrist_target_pos: wp.array[wp.vec3],
+    wrist_target_quat: wp.array[wp.quat],
+    # Data out:
+    joint_target_q: wp.array[float],
+):
+    worldid = wp.tid()
+    qo = worldid * coords_per_world
+    do = qo  # joint_target_q has the coordinate layout of joint_q
+    num_fingers = finger_lower.shape[0]
+    if open_loop != 0:
+        nxt = wp.min(env_frame[worldid] + 1, env_last[worldid])
+        p = ref_wrist_pos[nxt]
+        r = ref_wrist_quat[nxt]
+    else:
+        dp = wp.vec3(actions[worldid, 0], actions[worldid, 1], actions[worldid, 2]) * pos_scale
+        dr = wp.vec3(actions[worldid, 3], actions[worldid, 4], actions[worldid, 5]) * rot_scale
+        p = wrist_target_pos[worldid] + dp
+        r = wp.normalize(quat_from_rotvec(dr) * wrist_target_quat[worldid])
+    wrist_target_pos[worldid] = p
+    wrist_target_quat[worldid] = r
+    e = euler_xyz_from_quat(r)
+    joint_target_q[do + 0] = p[0]
+    joint_target_q[do + 1] = p[1]
+    joint_target_q[do + 2] = p[2]
+    joint_target_q[do + 3] = wrap_near(e[0], joint_q[qo + 3])
+    joint_target_q[do + 4] = e[1]
+    joint_target_q[do + 5] = wrap_near(e[2], joint_q[qo + 5])
+    for i in range(num_fingers):
+        lo = finger_lower[i]
+        hi = finger_upper[i]
+        if open_loop != 0:
+            nxt = wp.min(env_frame[worldid] + 1, env_last[worldid])
+            t = ref_finger_q[nxt, i]
+        else:
+            a = wp.clamp(actions[worldid, 6 + i], -1.0, 1.0)
+            t = lo + 0.5 * (a + 1.0) * (hi - lo)
+        joint_target_q[do + 6 + i] = wp.clamp(t, lo, hi)
+
+
+def apply_actions(env, actions: wp.array, open_loop: bool = False) -> None:
+    """Write PD targets for every world from ``actions`` [N, 6 + D] (or the reference, ``open_loop``)."""
+    wp.launch(
+        apply_actions_kernel,
+        dim=env.num_envs,
+        inputs=[
+            env.finger_lower,
+            env.finger_upper,
+            env.coords_per_world,
+            env.dofs_per_world,
+            env.cfg.action.wrist_pos_scale,
+            env.cfg.action.wrist_rot_scale,
+            int(open_loop),
+            actions,
+            env.state_0.joint_q,
+            env.env_frame,
+            env.env_last,
+            env.ref.wrist_pos,
+            env.ref.wrist_quat,
+            env.ref.finger_q,
+            env.wrist_target_pos,
+            env.wrist_target_quat,
+        ],
+        outputs=[env.control.joint_target_q],
+        device=env.device,
+    )

@@ -1,0 +1,55 @@
+"""Small Warp functions shared by the MDP kernels (quaternions are xyzw, Warp's order)."""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.func
+def quat_to_6d(q: wp.quat):
+    """The first two columns of the rotation matrix (a continuous rotation encoding, Zhou et al. 2019)."""
+    c0 = wp.quat_rotate(q, wp.vec3(1.0, 0.0, 0.0))
+    c1 = wp.quat_rotate(q, wp.vec3(0.0, 1.0, 0.0))
+    return c0, c1
+
+
+@wp.func
+def quat_angle(q: wp.quat) -> float:
+    """Rotation angle of a unit quaternion in [0, pi] [rad]."""
+    w = wp.min(wp.abs(q[3]), 1.0)
+    return 2.0 * wp.acos(w)
+
+
+@wp.func
+def quat_from_rotvec(v: wp.vec3) -> wp.quat:
+    """Quaternion of the rotation vector ``v`` (axis * angle [rad])."""
+    angle = wp.length(v)
+    if angle < 1.0e-9:
+        return wp.quat_identity()
+    return wp.quat_from_axis_angle(v / angle, angle)
+
+
+@wp.func
+def wrap_near(angle: float, ref: float) -> float:
+    """``angle`` shifted by a multiple of 2*pi to lie within pi of ``ref``."""
+    two_pi = 6.283185307179586
+    return angle + two_pi * wp.round((ref - angle) / two_pi)
+
+
+@wp.func
+def euler_xyz_from_quat(q: wp.quat) -> wp.vec3:
+    """Intrinsic X-Y-Z angles (a, b, c) with R = Rx(a) Ry(b) Rz(c) — the wrist D6 joint's coordinates."""
+    m = wp.quat_to_matrix(q)
+    sb = wp.clamp(m[0, 2], -1.0, 1.0)
+    b = wp.asin(sb)
+    a = wp.atan2(-m[1, 2], m[2, 2])
+    c = wp.atan2(-m[0, 1], m[0, 0])
+    return wp.vec3(a, b, c)
+
+
+@wp.func
+def quat_from_euler_xyz(e: wp.vec3) -> wp.quat:
+    qx = wp.quat_from_axis_angle(wp.vec3(1.0, 0.0, 0.0), e[0])
+    qy = wp.quat_from_axis_angle(wp.vec3(0.0, 1.0, 0.0), e[1])
+    qz = wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), e[2])
+    return qx * qy * qz

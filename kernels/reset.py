@@ -1,0 +1,347 @@
+"""Termination and reset, with fixed launch sizes and per-world masks.
+
+* :func:`advance_and_terminate` moves every world to the next reference frame's bookkeeping, decides ``done``
+  (tracking failure, end of the window, non-finite state) and accumulates per-clip reward for adaptive sampling.
+* :func:`reset_worlds` re-initialises the masked worlds from a reference frame (reference state
+  initialisation): a clip drawn from the sampling distribution, a random start frame, and the paper's initial
+  state perturbations (finger angles ±π/8, finger velocities ±0.1 rad/s, object velocity ±0.02, object
+  rotation ±0.02 rad, object position offsets larger on non-contact frames), each applied with a probability.
+"""
+
+import warp as wp
+
+from .math import euler_xyz_from_quat, quat_from_rotvec
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.func
+def _finite3(v: wp.vec3) -> bool:
+    return wp.isfinite(v[0]) and wp.isfinite(v[1]) and wp.isfinite(v[2])
+
+
+@wp.kernel
+def advance_frame_kernel(env_frame: wp.array[int], env_step: wp.array[int], env_last: wp.array[int], env_first: wp.array[int], env_phase: wp.array[float]):
+    w = wp.tid()
+    env_frame[w] = wp.min(env_frame[w] + 1, env_last[w])
+    env_step[w] = env_step[w] + 1
+    span = wp.max(env_last[w] - env_first[w], 1)
+    env_phase[w] = float(env_frame[w] - env_first[w]) / float(span)
+
+
+@wp.kernel
+def advance_and_terminate_kernel(
+    # Model:
+    bodies_per_world: int,
+    coords_per_world: int,
+    obj_body: int,
+    min_steps_before_fail: int,
+    max_speed: float,
+    # Data in:
+    body_q: wp.array[wp.transform],
+    body_qd: wp.array[wp.spatial_vector],
+    joint_q: wp.array[float],
+    failed: wp.array[int],
+    reward: wp.array[float],
+    env_frame: wp.array[int],
+    env_last: wp.array[int],
+    env_step: wp.array[int],
+    env_clip: wp.array[int],
+    # Data out:
+    done: wp.array[int],
+    time_out: wp.array[int],
+    nonfinite: wp.array[int],
+    nonfinite_count: wp.array[int],
+    clip_reward_sum: wp.array[float],
+    clip_reward_count: wp.array[float],
+):
+    w = wp.tid()
+    bad = int(0)
+    for b in range(bodies_per_world):
+        x = body_q[w * bodies_per_world + b]
+        v = body_qd[w * bodies_per_world + b]
+        if not (_finite3(wp.transform_get_translation(x)) and _finite3(wp.spatial_top(v)) and _finite3(wp.spatial_bottom(v))):
+            bad = 1
+        elif wp.length(wp.spatial_top(v)) > max_speed:
+            bad = 1
+    for i in range(coords_per_world):
+        if not wp.isfinite(joint_q[w * coords_per_world + i]):
+            bad = 1
+    nonfinite[w] = bad
+    if bad != 0:
+        wp.atomic_add(nonfinite_count, 0, 1)
+    to = int(0)
+    if env_frame[w] >= env_last[w]:
+        to = 1
+    fail = int(0)
+    if failed[w] != 0 and env_step[w] >= min_steps_before_fail:
+        fail = 1
+    d = int(0)
+    if to != 0 or fail != 0 or bad != 0:
+        d = 1
+    done[w] = d
+    time_out[w] = to
+    if bad == 0:
+        c = env_clip[w]
+        wp.atomic_add(clip_reward_sum, c, reward[w])
+        wp.atomic_add(clip_reward_count, c, 1.0)
+
+
+@wp.func
+def _rand_sym(state: wp.uint32) -> float:
+    return 2.0 * wp.randf(state) - 1.0
+
+
+@wp.kernel
+def reset_worlds_kernel(
+    # Model:
+    coords_per_world: int,
+    dofs_per_world: int,
+    num_fingers: int,
+    num_tips: int,
+    finger_lower: wp.array[float],
+    finger_upper: wp.array[float],
+    episode_len: int,
+    fps: float,
+    seed: int,
+    clip_cdf: wp.array[float],
+    clip_start: wp.array[int],
+    clip_len: wp.array[int],
+    clip_lam_p: wp.array[float],
+    clip_lam_r: wp.array[float],
+    clip_perturb_prob: wp.array[float],
+    perturb_scale_arr: wp.array[float],
+    amp_dof: float,
+    amp_dof_vel: float,
+    amp_obj_vel: float,
+    amp_obj_rot: float,
+    amp_obj_pos_free: float,
+    amp_obj_pos_contact: float,
+    fixed_clip: int,
+    fixed_frame: int,
+    # Data in:
+    mask: wp.array[int],
+    step_counter: wp.array[int],
+    ref_wrist_pos: wp.array[wp.vec3],
+    ref_wrist_quat: wp.array[wp.quat],
+    ref_finger_q: wp.array2d[float],
+    ref_obj_pos: wp.array[wp.vec3],
+    ref_obj_quat: wp.array[wp.quat],
+    ref_contact: wp.array2d[int],
+    # Data out:
+    joint_q: wp.array[float],
+    joint_qd: wp.array[float],
+    wrist_target_pos: wp.array[wp.vec3],
+    wrist_target_quat: wp.array[wp.quat],
+    env_clip: wp.array[int],
+    env_frame: wp.array[int],
+    env_first: wp.array[int],
+    env_last: wp.array[int],
+    env_step: wp.array[int],
+    env_phase: wp.array[float],
+    lam_p: wp.array[float],
+    lam_r: wp.array[float],
+):
+    w = wp.tid()
+    if mask[w] == 0:
+        return
+    state = wp.rand_init(seed, w + step_counter[0] * 7919)
+    num_clips = clip_cdf.shape[0]
+    c = fixed_clip
+    if c < 0:
+        u = wp.randf(state)
+        lo = int(0)
+        hi = num_clips - 1
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if clip_cdf[mid] < u:
+                lo = mid + 1
+            else:
+                hi = mid
+        c = lo
+    start = clip_start[c]
+    length = clip_len[c]
+    f0 = fixed_frame
+    if f0 < 0:
+        f0 = int(wp.randf(state) * float(wp.max(length - 1, 1)))
+    f0 = wp.clamp(f0, 0, wp.max(length - 2, 0))
+    frame = start + f0
+    last = wp.min(frame + episode_len, start + length - 1)
+    env_clip[w] = c
+    env_frame[w] = frame
+    env_first[w] = frame
+    env_last[w] = last
+    env_step[w] = 0
+    env_phase[w] = 0.0
+    lam_p[w] = clip_lam_p[c]
+    lam_r[w] = clip_lam_r[c]
+
+    nxt = wp.min(frame + 1, start + length - 1)
+    perturb_scale = perturb_scale_arr[0]
+    perturb = wp.randf(state) < clip_perturb_prob[c] * perturb_scale
+    in_contact = int(0)
+    for f in range(num_tips):
+        in_contact += ref_contact[frame, f]
+
+    qo = w * coords_per_world
+    do = w * dofs_per_world
+    p = ref_wrist_pos[frame]
+    r = ref_wrist_quat[frame]
+    e = euler_xyz_from_quat(r)
+    joint_q[qo + 0] = p[0]
+    joint_q[qo + 1] = p[1]
+    joint_q[qo + 2] = p[2]
+    joint_q[qo + 3] = e[0]
+    joint_q[qo + 4] = e[1]
+    joint_q[qo + 5] = e[2]
+    v = (ref_wrist_pos[nxt] - p) * fps
+    joint_qd[do + 0] = v[0]
+    joint_qd[do + 1] = v[1]
+    joint_qd[do + 2] = v[2]
+    joint_qd[do + 3] = 0.0
+    joint_qd[do + 4] = 0.0
+    joint_qd[do + 5] = 0.0
+    wrist_target_pos[w] = p
+    wrist_target_quat[w] = r
+    for i in range(num_fingers):
+        q = ref_finger_q[frame, i]
+        qd = float(0.0)
+        if perturb:
+            q += _rand_sym(state) * amp_dof * perturb_scale
+            qd = _rand_sym(state) * amp_dof_vel * perturb_scale
+        joint_q[qo + 6 + i] = wp.clamp(q, finger_lower[i], finger_upper[i])
+        joint_qd[do + 6 + i] = qd
+
+    op = ref_obj_pos[frame]
+    oq = ref_obj_quat[frame]
+    ov = (ref_obj_pos[nxt] - op) * fps
+    if perturb:
+        amp = amp_obj_pos_free
+        if in_contact > 0:
+            amp = amp_obj_pos_contact
+        op = op + wp.vec3(_rand_sym(state), _rand_sym(state), 0.0) * amp * perturb_scale
+        axis = wp.vec3(_rand_sym(state), _rand_sym(state), _rand_sym(state))
+        if in_contact > 0:
+            axis = wp.vec3(0.0, 0.0, axis[2])  # in-plane only, so the grasp survives
+        oq = wp.normalize(quat_from_rotvec(axis * amp_obj_rot * perturb_scale) * oq)
+        ov = ov + wp.vec3(_rand_sym(state), _rand_sym(state), _rand_sym(state)) * amp_obj_vel * perturb_scale
+    oc = qo + 6 + num_fingers
+    od = do + 6 + num_fingers
+    joint_q[oc + 0] = op[0]
+    joint_q[oc + 1] = op[1]
+    joint_q[oc + 2] = op[2]
+    joint_q[oc + 3] = oq[0]
+    joint_q[oc + 4] = oq[1]
+    joint_q[oc + 5] = oq[2]
+    joint_q[oc + 6] = oq[3]
+    joint_qd[od + 0] = ov[0]
+    joint_qd[od + 1] = ov[1]
+    joint_qd[od + 2] = ov[2]
+    joint_qd[od + 3] = 0.0
+    joint_qd[od + 4] = 0.0
+    joint_qd[od + 5] = 0.0
+
+
+@wp.kernel
+def articulation_mask_kernel(world_mask: wp.array[int], articulation_world: wp.array[int], out: wp.array[bool]):
+    a = wp.tid()
+    w = articulation_world[a]
+    out[a] = w >= 0 and world_mask[w] != 0
+
+
+@wp.kernel
+def bump_counter_kernel(counter: wp.array[int]):
+    counter[0] = counter[0] + 1
+
+
+def advance_frame(env) -> None:
+    wp.launch(advance_frame_kernel, dim=env.num_envs, inputs=[env.env_frame, env.env_step, env.env_last, env.env_first, env.env_phase], device=env.device)
+
+
+def advance_and_terminate(env) -> None:
+    """Set ``env.done``, ``env.time_out``, ``env.nonfinite`` and accumulate per-clip rewards."""
+    wp.launch(
+        advance_and_terminate_kernel,
+        dim=env.num_envs,
+        inputs=[
+            env.bodies_per_world,
+            env.coords_per_world,
+            env.obj_body,
+            env.cfg.termination.min_steps_before_fail,
+            env.cfg.termination.max_body_speed,
+            env.state_0.body_q,
+            env.state_0.body_qd,
+            env.state_0.joint_q,
+            env.failed,
+            env.reward,
+            env.env_frame,
+            env.env_last,
+            env.env_step,
+            env.env_clip,
+        ],
+        outputs=[env.done, env.time_out, env.nonfinite, env.nonfinite_count, env.clip_reward_sum, env.clip_reward_count],
+        device=env.device,
+    )
+
+
+def reset_worlds(env, mask: wp.array, fixed_clip: int = -1, fixed_frame: int = -1) -> None:
+    """Re-initialise the worlds where ``mask`` is nonzero, then recompute their body poses."""
+    import newton  # noqa: PLC0415
+
+    pc = env.cfg.perturb
+    wp.launch(bump_counter_kernel, dim=1, inputs=[env.step_counter], device=env.device)
+    wp.launch(
+        reset_worlds_kernel,
+        dim=env.num_envs,
+        inputs=[
+            env.coords_per_world,
+            env.dofs_per_world,
+            env.num_fingers,
+            env.num_tips,
+            env.finger_lower,
+            env.finger_upper,
+            env.cfg.episode_length,
+            float(env.fps),
+            env.seed,
+            env.clip_cdf,
+            env.ref.clip_start,
+            env.ref.clip_len,
+            env.clip_lam_p,
+            env.clip_lam_r,
+            env.clip_perturb_prob,
+            env.perturb_scale,
+            pc.amp_dof,
+            pc.amp_dof_vel,
+            pc.amp_obj_vel,
+            pc.amp_obj_rot,
+            pc.amp_obj_pos_free,
+            pc.amp_obj_pos_contact,
+            fixed_clip,
+            fixed_frame,
+            mask,
+            env.step_counter,
+            env.ref.wrist_pos,
+            env.ref.wrist_quat,
+            env.ref.finger_q,
+            env.ref.obj_pos,
+            env.ref.obj_quat,
+            env.ref.contact,
+        ],
+        outputs=[
+            env.state_0.joint_q,
+            env.state_0.joint_qd,
+            env.wrist_target_pos,
+            env.wrist_target_quat,
+            env.env_clip,
+            env.env_frame,
+            env.env_first,
+            env.env_last,
+            env.env_step,
+            env.env_phase,
+            env.lam_p,
+            env.lam_r,
+        ],
+        device=env.device,
+    )
+    wp.launch(articulation_mask_kernel, dim=env.model.articulation_count, inputs=[mask, env.model.articulation_world, env.articulation_mask], device=env.device)
+    newton.eval_fk(env.model, env.state_0.joint_q, env.state_0.joint_qd, env.state_0, mask=env.articulation_mask)
