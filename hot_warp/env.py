@@ -174,6 +174,9 @@ class TrackingEnv:
         obj_shapes = np.where(role == 2)[0]
         self.obj_friction = wp.array(np.full(n, float(mu[obj_shapes].mean()), dtype=np.float32), dtype=float, device=dev)
         self.obj_scale = wp.ones(n, dtype=float, device=dev)
+        self._base_mu = mu.copy()
+        self._base_mass = float(body_mass[0, self.obj_body])
+        self._base_inertia = model.body_inertia.numpy()[self.obj_body].copy()
 
         self.ref = ReferenceBank.from_dataset(clips, dev)
         if self.ref.finger_q.shape[1] != self.num_fingers:
@@ -218,6 +221,8 @@ class TrackingEnv:
         self.overflow_count = zi(1)
         self.step_counter = zi(1)
         self.all_mask = wp.ones(n, dtype=int, device=dev)
+        self.force_clip = wp.full(n, -1, dtype=int, device=dev)
+        self.force_frame = wp.full(n, -1, dtype=int, device=dev)
         self.articulation_mask = wp.zeros(model.articulation_count, dtype=bool, device=dev)
         self.tip_force = wp.zeros((n, self.num_tips), dtype=wp.vec3, device=dev)
         self.tip_contact = zi(n, self.num_tips)
@@ -271,9 +276,20 @@ class TrackingEnv:
         wp.capture_launch(graph)
 
     # ---- public API -------------------------------------------------------------------------------------
-    def reset(self, fixed_clip: int = -1, fixed_frame: int = -1):
-        """Reset every world (reference state initialisation) and return the observations (torch views)."""
-        reset_worlds(self, self.all_mask, fixed_clip=fixed_clip, fixed_frame=fixed_frame)
+    def reset(self, clips=None, frames=None):
+        """Reset every world and return (obs, critic_obs) torch views.
+
+        Args:
+            clips: clip index per world ([N] ints or one int); None samples from the sampling distribution.
+            frames: start frame within the clip per world ([N] or one int); None draws a random frame
+                (reference state initialisation).
+        """
+        n = self.num_envs
+        self.force_clip.assign(np.broadcast_to(np.asarray(-1 if clips is None else clips, dtype=np.int32), (n,)).copy())
+        self.force_frame.assign(np.broadcast_to(np.asarray(-1 if frames is None else frames, dtype=np.int32), (n,)).copy())
+        reset_worlds(self, self.all_mask)
+        self.force_clip.fill_(-1)
+        self.force_frame.fill_(-1)
         self.tip_force.zero_()
         self.tip_contact.zero_()
         compute_observations(self)
@@ -327,6 +343,34 @@ class TrackingEnv:
         cdf = np.cumsum(self.clip_weights).astype(np.float32)
         cdf[-1] = 1.0
         self.clip_cdf.assign(cdf)
+
+    def randomize_object(self, rng: np.random.Generator, friction_range=(1.0, 1.0), mass_range=(1.0, 1.0)) -> None:
+        """Per-world object friction and mass (density) multipliers, drawn uniformly (between iterations)."""
+        import newton  # noqa: PLC0415
+
+        n = self.num_envs
+        fr = rng.uniform(*friction_range, size=n).astype(np.float32)
+        mr = rng.uniform(*mass_range, size=n).astype(np.float32)
+        role = self.shape_role.numpy()
+        shape_world = self.model.shape_world.numpy()
+        mu = self.model.shape_material_mu.numpy()
+        obj_shapes = np.where(role == 2)[0]
+        mu[obj_shapes] = self._base_mu[obj_shapes] * fr[shape_world[obj_shapes]]
+        self.model.shape_material_mu.assign(mu)
+        bodies = np.arange(n) * self.bodies_per_world + self.obj_body
+        mass = self.model.body_mass.numpy()
+        inertia = self.model.body_inertia.numpy()
+        mass[bodies] = self._base_mass * mr
+        inertia[bodies] = self._base_inertia[None] * mr[:, None, None]
+        self.model.body_mass.assign(mass)
+        self.model.body_inv_mass.assign(np.where(mass > 0, 1.0 / np.maximum(mass, 1e-12), 0.0).astype(np.float32))
+        self.model.body_inertia.assign(inertia)
+        inv = self.model.body_inv_inertia.numpy()
+        inv[bodies] = np.linalg.inv(inertia[bodies])
+        self.model.body_inv_inertia.assign(inv)
+        self.obj_mass.assign(mass[bodies].astype(np.float32))
+        self.obj_friction.assign(mu[obj_shapes].reshape(n, -1).mean(axis=1).astype(np.float32))
+        self.solver.notify_model_changed(newton.ModelFlags.SHAPE_PROPERTIES | newton.ModelFlags.BODY_INERTIAL_PROPERTIES)
 
     def set_perturb_scale(self, scale: float) -> None:
         self.perturb_scale.assign(np.array([scale], dtype=np.float32))

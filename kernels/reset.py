@@ -117,8 +117,8 @@ def reset_worlds_kernel(
     amp_obj_rot: float,
     amp_obj_pos_free: float,
     amp_obj_pos_contact: float,
-    fixed_clip: int,
-    fixed_frame: int,
+    force_clip: wp.array[int],
+    force_frame: wp.array[int],
     # Data in:
     mask: wp.array[int],
     step_counter: wp.array[int],
@@ -147,7 +147,7 @@ def reset_worlds_kernel(
         return
     state = wp.rand_init(seed, w + step_counter[0] * 7919)
     num_clips = clip_cdf.shape[0]
-    c = fixed_clip
+    c = force_clip[w]
     if c < 0:
         u = wp.randf(state)
         lo = int(0)
@@ -161,7 +161,7 @@ def reset_worlds_kernel(
         c = lo
     start = clip_start[c]
     length = clip_len[c]
-    f0 = fixed_frame
+    f0 = force_frame[w]
     if f0 < 0:
         f0 = int(wp.randf(state) * float(wp.max(length - 1, 1)))
     f0 = wp.clamp(f0, 0, wp.max(length - 2, 0))
@@ -284,8 +284,9 @@ def advance_and_terminate(env) -> None:
     )
 
 
-def reset_worlds(env, mask: wp.array, fixed_clip: int = -1, fixed_frame: int = -1) -> None:
-    """Re-initialise the worlds where ``mask`` is nonzero, then recompute their body poses."""
+def reset_worlds(env, mask: wp.array) -> None:
+    """Re-initialise the worlds where ``mask`` is nonzero (clip/frame from ``env.force_clip``/``env.force_frame``
+    where those are >= 0, else sampled), then recompute their body poses."""
     import newton  # noqa: PLC0415
 
     pc = env.cfg.perturb
@@ -316,8 +317,8 @@ def reset_worlds(env, mask: wp.array, fixed_clip: int = -1, fixed_frame: int = -
             pc.amp_obj_rot,
             pc.amp_obj_pos_free,
             pc.amp_obj_pos_contact,
-            fixed_clip,
-            fixed_frame,
+            env.force_clip,
+            env.force_frame,
             mask,
             env.step_counter,
             env.ref.wrist_pos,

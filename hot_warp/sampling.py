@@ -1,0 +1,112 @@
+"""Adaptive clip sampling and the two-stage domain-randomisation curriculum.
+
+Adaptive sampling (paper appendix "Adaptive Sampling"): each clip keeps a running mean reward ``r̄_i``; clips
+are drawn with ``p_i ∝ exp(-λ_s · r̄_i)`` (λ_s = 10), refreshed every ``refresh_every`` PPO iterations from the
+per-clip reward sums the env accumulates on the device. A clip never seen keeps the optimistic prior r̄ = 0
+(the hardest), so every clip is tried early.
+
+Curriculum (paper appendix "Domain Randomization Settings"): stage 1 uses a low perturbation scale and no
+physical-property randomisation; stage 2 (entered when the measured frame success rate over a window of
+iterations reaches ``advance_success``) raises the perturbations to full strength and randomises the object's
+friction and mass per world.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+
+@dataclasses.dataclass
+class SamplingConfig:
+    lambda_s: float = 10.0
+    """Reweighting coefficient λ_s (paper: 10; 0 = uniform)."""
+    refresh_every: int = 1
+    """PPO iterations between refreshes of the sampling distribution."""
+    ema: float = 0.3
+    """Weight of the newest per-clip mean reward in the running mean."""
+
+
+class AdaptiveSampler:
+    def __init__(self, num_clips: int, cfg: SamplingConfig):
+        self.cfg = cfg
+        self.mean_reward = np.zeros(num_clips)
+        self.seen = np.zeros(num_clips, dtype=bool)
+        self.weights = np.full(num_clips, 1.0 / num_clips)
+        self.iteration = 0
+
+    def update(self, reward_sum: np.ndarray, reward_count: np.ndarray) -> np.ndarray | None:
+        """Fold one iteration's per-clip sums in; return new weights on refresh iterations, else None."""
+        has = reward_count > 0
+        batch_mean = np.where(has, reward_sum / np.maximum(reward_count, 1.0), 0.0)
+        fresh = has & ~self.seen
+        self.mean_reward[fresh] = batch_mean[fresh]
+        old = has & self.seen
+        self.mean_reward[old] = (1 - self.cfg.ema) * self.mean_reward[old] + self.cfg.ema * batch_mean[old]
+        self.seen |= has
+        self.iteration += 1
+        if self.iteration % self.cfg.refresh_every:
+            return None
+        logits = -self.cfg.lambda_s * self.mean_reward
+        w = np.exp(logits - logits.max())
+        self.weights = w / w.sum()
+        return self.weights
+
+    def entropy(self) -> float:
+        """Entropy of the sampling distribution normalised by log(N) (1 = uniform)."""
+        w = self.weights[self.weights > 0]
+        n = len(self.weights)
+        return float(-(w * np.log(w)).sum() / np.log(n)) if n > 1 else 1.0
+
+    def state_dict(self) -> dict:
+        return {"mean_reward": self.mean_reward.tolist(), "seen": self.seen.tolist(), "weights": self.weights.tolist(), "iteration": self.iteration}
+
+    def load_state_dict(self, d: dict) -> None:
+        if len(d["mean_reward"]) != len(self.mean_reward):
+            return  # a different dataset: start afresh
+        self.mean_reward = np.asarray(d["mean_reward"], dtype=np.float64)
+        self.seen = np.asarray(d["seen"], dtype=bool)
+        self.weights = np.asarray(d["weights"], dtype=np.float64)
+        self.iteration = int(d["iteration"])
+
+
+@dataclasses.dataclass
+class CurriculumConfig:
+    stage1_perturb_scale: float = 0.3
+    """Perturbation probability/amplitude multiplier in stage 1."""
+    stage2_perturb_scale: float = 1.0
+    advance_success: float = 0.8
+    """Stage 2 starts once the mean frame success rate over ``window`` iterations reaches this."""
+    window: int = 5
+    friction_range: tuple[float, float] = (0.7, 1.3)
+    """Stage-2 multiplier range on the object's friction."""
+    mass_range: tuple[float, float] = (0.7, 1.3)
+    """Stage-2 multiplier range on the object's mass (density)."""
+
+
+class Curriculum:
+    def __init__(self, cfg: CurriculumConfig):
+        self.cfg = cfg
+        self.stage = 1
+        self.history: list[float] = []
+
+    @property
+    def perturb_scale(self) -> float:
+        return self.cfg.stage1_perturb_scale if self.stage == 1 else self.cfg.stage2_perturb_scale
+
+    def update(self, frame_success: float) -> bool:
+        """Record one iteration's frame success rate; return True when the stage advanced."""
+        self.history.append(float(frame_success))
+        self.history = self.history[-self.cfg.window :]
+        if self.stage == 1 and len(self.history) == self.cfg.window and np.mean(self.history) >= self.cfg.advance_success:
+            self.stage = 2
+            return True
+        return False
+
+    def state_dict(self) -> dict:
+        return {"stage": self.stage, "history": list(self.history)}
+
+    def load_state_dict(self, d: dict) -> None:
+        self.stage = int(d["stage"])
+        self.history = list(d["history"])

@@ -1,0 +1,279 @@
+"""Train a HOT tracking policy with PPO (rsl-rl) on HOP clips.
+
+Usage:
+    python -m hot_warp.train                                   # embedded default: synthesises a small
+                                                               # mano/bottle dataset, trains on the CPU in
+                                                               # minutes, writes a checkpoint + eval table
+    python -m hot_warp.train --hand mano --object bottle --skills grasp --data DIR --num-envs 2048 \\
+        --device cuda --preset paper --max-iterations 3000
+    python -m hot_warp.train --resume runs/grasp__mano__bottle__0__20261213-101500 --max-iterations 500
+
+Run folders are ``runs/{task}__{hand}__{object}__{seed}__{time}`` with ``config.json``, ``model_<it>.pt``
+checkpoints (written atomically; ``--resume`` continues the same curves from the newest), TensorBoard
+scalars (every reward term, tracking errors, success, curriculum stage, sampling entropy) and, at the end,
+``eval.json`` / ``eval.md`` on the test split.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import glob
+import json
+import os
+import re
+import sys
+import time
+
+from .config import EnvConfig, from_dict, to_dict
+from .sampling import CurriculumConfig, SamplingConfig
+
+PRESETS = {
+    # The paper's settings (NOTES.md reads the table): 2048 envs x 32 steps = 65,536 samples per update,
+    # minibatch 16,384, 6 epochs, lr 2e-5, fixed std exp(-2.9) = 0.055, MLP [1024, 512, 512] ReLU.
+    "paper": {"num_envs": 2048, "num_steps_per_env": 32, "num_mini_batches": 4, "num_learning_epochs": 6,
+              "learning_rate": 2e-5, "hidden_dims": [1024, 512, 512], "value_loss_coef": 5.0},
+    # One GPU in 10-minute runs: more envs, a larger learning rate (everything else as the paper).
+    "gpu": {"num_envs": 8192, "num_steps_per_env": 16, "num_mini_batches": 4, "num_learning_epochs": 5,
+            "learning_rate": 3e-4, "hidden_dims": [1024, 512, 512], "value_loss_coef": 5.0},
+    # A 2-core CPU in minutes.
+    "cpu": {"num_envs": 64, "num_steps_per_env": 16, "num_mini_batches": 2, "num_learning_epochs": 4,
+            "learning_rate": 1e-3, "hidden_dims": [256, 128, 128], "value_loss_coef": 5.0},
+    # Tests: a handful of worlds, two iterations.
+    "tiny": {"num_envs": 8, "num_steps_per_env": 4, "num_mini_batches": 1, "num_learning_epochs": 1,
+             "learning_rate": 1e-3, "hidden_dims": [64, 64, 64], "value_loss_coef": 5.0},
+}
+ACTION_STD = 0.055
+"""Fixed Gaussian action std (paper Table "Action Distribution Variance 0.055" = exp(-2.9), not learned)."""
+
+
+def rsl_rl_config(preset: dict, seed: int, save_interval: int = 50, experiment: str = "hot") -> dict:
+    """The rsl-rl OnPolicyRunner configuration dict (the boundary where typed config becomes a dict)."""
+    mlp = {"class_name": "MLPModel", "hidden_dims": list(preset["hidden_dims"]), "activation": "relu", "obs_normalization": True}
+    actor = dict(mlp, distribution_cfg={"class_name": "GaussianDistribution", "init_std": ACTION_STD, "learn_std": False})
+    return {
+        "seed": seed,
+        "num_steps_per_env": preset["num_steps_per_env"],
+        "save_interval": save_interval,
+        "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
+        "actor": actor,
+        "critic": dict(mlp),
+        "algorithm": {
+            "class_name": "PPO",
+            "num_learning_epochs": preset["num_learning_epochs"],
+            "num_mini_batches": preset["num_mini_batches"],
+            "clip_param": 0.2,
+            "gamma": 0.99,
+            "lam": 0.95,
+            "value_loss_coef": preset["value_loss_coef"],
+            "entropy_coef": 0.0,
+            "learning_rate": preset["learning_rate"],
+            "max_grad_norm": 1.0,
+            "use_clipped_value_loss": True,
+            "schedule": "fixed",
+            "desired_kl": 0.01,
+        },
+        "logger": "tensorboard",
+        "experiment_name": experiment,
+        "check_for_nan": True,
+    }
+
+
+def make_runner(vec_env, train_cfg: dict, log_dir: str | None, device: str):
+    """An rsl-rl OnPolicyRunner whose checkpoints are atomic and carry the sampler/curriculum state."""
+    import torch  # noqa: PLC0415
+    from rsl_rl.runners import OnPolicyRunner  # noqa: PLC0415
+
+    class HotRunner(OnPolicyRunner):
+        def save(self, path: str, infos: dict | None = None) -> None:
+            saved = self.alg.save()
+            saved["iter"] = self.current_learning_iteration
+            saved["infos"] = {"env_state": vec_env.state_dict(), **(infos or {})}
+            tmp = path + ".tmp"
+            torch.save(saved, tmp)
+            os.replace(tmp, path)
+
+        def load(self, path: str, load_cfg=None, strict: bool = True, map_location=None) -> dict:
+            infos = super().load(path, load_cfg, strict, map_location)
+            # the checkpoint's iteration is finished: continue with the next one
+            self.current_learning_iteration += 1
+            if infos and "env_state" in infos:
+                vec_env.load_state_dict(infos["env_state"])
+            return infos
+
+    return HotRunner(vec_env, train_cfg, log_dir=log_dir, device=device)
+
+
+def latest_checkpoint(run_dir: str) -> str | None:
+    files = glob.glob(os.path.join(run_dir, "model_*.pt"))
+    if not files:
+        return None
+    return max(files, key=lambda f: int(re.search(r"model_(\d+)\.pt$", f).group(1)))
+
+
+def select_skills(ds, skills: list[str] | None):
+    """A ClipDataset restricted to ``skills`` (None = all)."""
+    if not skills:
+        return ds
+    names = ds.manifest["skills"]
+    unknown = [s for s in skills if s not in names]
+    if unknown:
+        raise SystemExit(f"error: skills {unknown} not in the dataset (it has {names})")
+    keep = [i for i in range(len(ds.clip_start)) if names[ds.skill_id[i]] in skills]
+    if not keep:
+        raise SystemExit(f"error: the dataset has no clips of skills {skills}")
+    return ds.subset(keep)
+
+
+def default_dataset(hand: str, obj: str, root: str, clips: int, skills: list[str], seed: int) -> str:
+    """Synthesise (once) the small embedded HOP dataset the no-argument run trains on."""
+    out = os.path.join(root, f"default__{hand}__{obj}__{'-'.join(skills)}__{clips}__{seed}")
+    if os.path.exists(os.path.join(out, "train", "manifest.json")):
+        return out
+    from .hop.__main__ import main as hop_main  # noqa: PLC0415
+
+    print(f"[hot_warp.train] synthesising the embedded default dataset -> {out}", flush=True)
+    rc = hop_main(["synth", "--hand", hand, "--object", obj, "--skills", ",".join(skills), "--clips", str(clips),
+                   "--out", out, "--seed", str(seed), "--grasp-count", "16", "--grasp-steps", "400"])
+    if rc:
+        raise SystemExit(f"error: HOP synthesis failed (exit {rc})")
+    return out
+
+
+def load_split(data: str, split: str):
+    from .hop.clips import ClipDataset  # noqa: PLC0415
+
+    path = os.path.join(data, split)
+    if not os.path.exists(os.path.join(path, "manifest.json")):
+        if split == "train" and os.path.exists(os.path.join(data, "manifest.json")):
+            path = data
+        else:
+            return None
+    return ClipDataset.load(path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m hot_warp.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--hand", default="mano", help="hand asset (default: %(default)s)")
+    p.add_argument("--object", default="bottle", help="object asset (default: %(default)s)")
+    p.add_argument("--skills", default="grasp", help="comma-separated skills to train on (default: %(default)s)")
+    p.add_argument("--data", default=None, help="HOP dataset dir with train/ and test/ (default: synthesise the embedded default)")
+    p.add_argument("--preset", default=None, choices=sorted(PRESETS), help="PPO preset (default: cpu on CPU, gpu on CUDA)")
+    p.add_argument("--num-envs", type=int, default=None, help="parallel worlds (default: the preset's)")
+    p.add_argument("--device", default=None, help="cpu or cuda (default: cuda if available)")
+    p.add_argument("--max-iterations", type=int, default=None, help="PPO iterations in this run (default: 60 on CPU, 1000 on CUDA)")
+    p.add_argument("--max-minutes", type=float, default=None, help="stop (and checkpoint) after this wall time")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
+    p.add_argument("--resume", default=None, help="run folder to continue from its newest checkpoint")
+    p.add_argument("--runs", default="runs", help="where run folders go (default: %(default)s)")
+    p.add_argument("--save-interval", type=int, default=20, help="iterations between checkpoints (default: %(default)s)")
+    p.add_argument("--default-clips", type=int, default=120, help="clips in the embedded default dataset (default: %(default)s)")
+    p.add_argument("--no-eval", action="store_true", help="skip the final evaluation")
+    p.add_argument("--eval-seeds", type=int, default=2, help="seeds per test clip in the final evaluation (default: %(default)s)")
+    args = p.parse_args(argv)
+
+    import torch  # noqa: PLC0415
+    import warp as wp  # noqa: PLC0415
+
+    from .env import TrackingEnv  # noqa: PLC0415
+    from .vecenv import HotVecEnv  # noqa: PLC0415
+
+    if args.resume:
+        cfg_path = os.path.join(args.resume, "config.json")
+        if not os.path.exists(cfg_path):
+            raise SystemExit(f"error: {args.resume}: not a run folder (no config.json)")
+        with open(cfg_path) as f:
+            saved = json.load(f)
+        run_dir = args.resume
+        env_cfg = from_dict(EnvConfig, saved["env"])
+        preset = saved["preset"]
+        data = saved["data"]
+        skills = saved["skills"]
+        seed = saved["seed"]
+        if args.device:
+            env_cfg.device = args.device
+    else:
+        device = args.device or ("cuda" if wp.is_cuda_available() else "cpu")
+        preset_name = args.preset or ("gpu" if device.startswith("cuda") else "cpu")
+        preset = dict(PRESETS[preset_name], name=preset_name)
+        if args.num_envs:
+            preset["num_envs"] = args.num_envs
+        skills = [s for s in args.skills.split(",") if s]
+        seed = args.seed
+        data = args.data or default_dataset(args.hand, args.object, os.path.join(args.runs, "data"), args.default_clips, skills, seed)
+        env_cfg = EnvConfig(hand=args.hand, obj=args.object, num_envs=preset["num_envs"], device=device, seed=seed)
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        run_dir = os.path.join(args.runs, f"{'-'.join(skills)}__{args.hand}__{args.object}__{seed}__{stamp}")
+        os.makedirs(run_dir, exist_ok=True)
+        with open(os.path.join(run_dir, "config.json"), "w") as f:
+            json.dump({"env": to_dict(env_cfg), "preset": preset, "data": os.path.abspath(data), "skills": skills, "seed": seed,
+                       "sampling": dataclasses.asdict(SamplingConfig()), "curriculum": dataclasses.asdict(CurriculumConfig())}, f, indent=1)
+
+    torch.manual_seed(seed)
+    train_ds = load_split(data, "train")
+    if train_ds is None:
+        raise SystemExit(f"error: {data}: no train split (expected {data}/train/manifest.json)")
+    train_ds = select_skills(train_ds, skills)
+    if train_ds.manifest["hand"] != env_cfg.hand or train_ds.manifest["object"] != env_cfg.obj:
+        raise SystemExit(f"error: {data} holds {train_ds.manifest['hand']}/{train_ds.manifest['object']} clips, not {env_cfg.hand}/{env_cfg.obj}")
+    t0 = time.time()
+    env = TrackingEnv(env_cfg, train_ds)
+    vec = HotVecEnv(env, preset["num_steps_per_env"], seed=seed)
+    train_cfg = rsl_rl_config(preset, seed, save_interval=args.save_interval)
+    torch_device = "cuda" if env.device.is_cuda else "cpu"
+    runner = make_runner(vec, copy.deepcopy(train_cfg), run_dir, torch_device)
+    ckpt = latest_checkpoint(run_dir)
+    if ckpt:
+        runner.load(ckpt)
+        print(f"[hot_warp.train] resumed {ckpt} at iteration {runner.current_learning_iteration}", flush=True)
+    print(f"[hot_warp.train] {len(train_ds.clip_start)} clips, {env.num_envs} worlds on {env.device}, obs {env.num_obs}, "
+          f"actions {env.num_actions}, built in {time.time() - t0:.1f}s -> {run_dir}", flush=True)
+
+    iters = args.max_iterations or (60 if torch_device == "cpu" else 1000)
+    deadline = time.time() + 60 * args.max_minutes if args.max_minutes else None
+    done = 0
+    t_train = time.time()
+    chunk = max(1, min(args.save_interval, iters))
+    while done < iters:
+        n = min(chunk, iters - done)
+        runner.learn(n)
+        runner.current_learning_iteration += 1
+        done += n
+        if deadline and time.time() > deadline:
+            print(f"[hot_warp.train] time budget reached after {done} iterations", flush=True)
+            break
+    wall = time.time() - t_train
+    steps = done * preset["num_steps_per_env"] * env.num_envs
+    ckpt = latest_checkpoint(run_dir)
+    summary = {"iterations": runner.current_learning_iteration, "iterations_this_run": done, "wall_s": wall,
+               "env_steps_per_s_incl_learning": steps / max(wall, 1e-9), "device": device_name(env), "checkpoint": ckpt}
+    with open(os.path.join(run_dir, "train_summary.json"), "a") as f:
+        f.write(json.dumps(summary) + "\n")
+    print(f"[hot_warp.train] {done} iterations in {wall:.0f}s ({summary['env_steps_per_s_incl_learning']:.0f} env-steps/s incl. learning) -> {ckpt}", flush=True)
+    if args.no_eval:
+        return 0
+    test_ds = load_split(data, "test")
+    if test_ds is None:
+        print("[hot_warp.train] no test split: skipping evaluation", flush=True)
+        return 0
+    from .eval import evaluate_checkpoint, write_report  # noqa: PLC0415
+
+    del runner, vec, env
+    report = evaluate_checkpoint(ckpt, select_skills(test_ds, skills), seeds=args.eval_seeds, device=env_cfg.device, num_envs=min(256, preset["num_envs"] * 4))
+    write_report(report, os.path.join(run_dir, "eval.json"))
+    return 0
+
+
+def device_name(env) -> str:
+    if env.device.is_cuda:
+        import torch  # noqa: PLC0415
+
+        return torch.cuda.get_device_name(env.device.ordinal)
+    import platform  # noqa: PLC0415
+
+    return f"cpu ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)"
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,118 @@
+"""rsl-rl ``VecEnv`` adapter over :class:`~hot_warp.env.TrackingEnv`, with adaptive sampling and the curriculum.
+
+Observations are a ``TensorDict`` with ``policy`` and ``critic`` groups that wrap the env's device buffers;
+``extras["time_outs"]`` marks window ends (bootstrapped), ``extras["log"]`` carries every reward term's mean,
+the tracking errors, the frame success rate, the curriculum stage and the sampling entropy. Sampling weights
+and the curriculum update at PPO-iteration boundaries (every ``steps_per_iteration`` steps), the only place
+where the adapter reads device values back to the host.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+from .env import TrackingEnv
+from .sampling import AdaptiveSampler, Curriculum, CurriculumConfig, SamplingConfig
+
+
+class HotVecEnv(VecEnv):
+    def __init__(self, env: TrackingEnv, steps_per_iteration: int, sampling: SamplingConfig | None = None,
+                 curriculum: CurriculumConfig | None = None, seed: int = 0):
+        self.env = env
+        self.num_envs = env.num_envs
+        self.num_actions = env.num_actions
+        self.max_episode_length = env.cfg.episode_length
+        self.device = str(env.torch["obs"].device)
+        self.cfg = env.cfg
+        self.steps_per_iteration = steps_per_iteration
+        self.sampler = AdaptiveSampler(env.ref.num_clips, sampling or SamplingConfig())
+        self.curriculum = Curriculum(curriculum or CurriculumConfig())
+        self.rng = np.random.default_rng(seed)
+        self._steps = 0
+        self._success_sum = torch.zeros((), device=self.device)
+        self._success_n = 0
+        self.last_iteration_log: dict = {}
+        env.set_perturb_scale(self.curriculum.perturb_scale)
+        env.reset()
+        t = env.torch
+        # rsl-rl keeps a reference to the observation of step k and copies it into its storage only after step
+        # k+1 has run, so the adapter hands out two alternating snapshots of the env's (zero-copy) buffers.
+        self._pingpong = [TensorDict({"policy": t["obs"].clone(), "critic": t["critic_obs"].clone()}, batch_size=[self.num_envs]) for _ in range(2)]
+        self._obs = self._snapshot()
+        self.episode_length_buf = t["env_step"]
+
+    def _snapshot(self) -> TensorDict:
+        td = self._pingpong[self._steps % 2]
+        td["policy"].copy_(self.env.torch["obs"])
+        td["critic"].copy_(self.env.torch["critic_obs"])
+        return td
+
+    def get_observations(self) -> TensorDict:
+        return self._obs
+
+    def step(self, actions: torch.Tensor):
+        obs, reward, done, info = self.env.step(actions)
+        terms = info["reward_terms"]
+        metrics = info["metrics"]
+        self._success_sum += info["frame_success"].float().mean()
+        self._success_n += 1
+        log = {f"/reward/{name}": terms[:, i].mean() for i, name in enumerate(self.env.term_names)}
+        log["/reward/total"] = reward.mean()
+        log["/metrics/e_op_cm"] = metrics[:, 0].mean() * 100.0
+        log["/metrics/e_or_deg"] = torch.rad2deg(metrics[:, 1]).mean()
+        log["/metrics/e_h_cm"] = metrics[:, 2].mean() * 100.0
+        log["/metrics/frame_success"] = info["frame_success"].float().mean()
+        log["/metrics/nonfinite_resets"] = info["nonfinite"].float().sum()
+        self._steps += 1
+        if self._steps % self.steps_per_iteration == 0:
+            self._end_of_iteration()
+        log.update(self.last_iteration_log)
+        self._obs = self._snapshot()
+        extras = {"time_outs": info["time_outs"].bool(), "log": log}
+        return self._obs, reward, done.long(), extras
+
+    def _end_of_iteration(self) -> None:
+        env = self.env
+        t = env.torch
+        weights = self.sampler.update(t["clip_reward_sum"].cpu().numpy().astype(np.float64), t["clip_reward_count"].cpu().numpy().astype(np.float64))
+        t["clip_reward_sum"].zero_()
+        t["clip_reward_count"].zero_()
+        if weights is not None:
+            env.set_clip_weights(weights)
+        success = float(self._success_sum.item() / max(self._success_n, 1))
+        self._success_sum.zero_()
+        self._success_n = 0
+        advanced = self.curriculum.update(success)
+        if advanced:
+            env.set_perturb_scale(self.curriculum.perturb_scale)
+        if self.curriculum.stage == 2:
+            c = self.curriculum.cfg
+            env.randomize_object(self.rng, c.friction_range, c.mass_range)
+        counters = env.counters()
+        self.last_iteration_log = {
+            "/curriculum/stage": float(self.curriculum.stage),
+            "/curriculum/perturb_scale": float(self.curriculum.perturb_scale),
+            "/sampling/entropy": self.sampler.entropy(),
+            "/sampling/max_weight": float(self.sampler.weights.max()),
+            "/sim/overflow_world_steps": float(counters["overflow_worlds"]),
+            "/sim/nonfinite_resets_total": float(counters["nonfinite_resets"]),
+            "/metrics/iteration_frame_success": success,
+        }
+
+    def state_dict(self) -> dict:
+        return {"sampler": self.sampler.state_dict(), "curriculum": self.curriculum.state_dict(), "steps": self._steps,
+                "rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, d: dict) -> None:
+        self.sampler.load_state_dict(d["sampler"])
+        self.curriculum.load_state_dict(d["curriculum"])
+        self._steps = int(d.get("steps", 0))
+        if "rng" in d:
+            self.rng.bit_generator.state = d["rng"]
+        self.env.set_clip_weights(self.sampler.weights)
+        self.env.set_perturb_scale(self.curriculum.perturb_scale)
+        self.env.reset()
+        self._obs = self._snapshot()
