@@ -1,0 +1,99 @@
+"""The tracking env on the CPU device (and CUDA when present): zero-copy views, physics sanity, open-loop replay,
+overflow and non-finite handling."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from hot_warp.config import EnvConfig
+from hot_warp.env import TrackingEnv
+
+from .envutil import hover_clips
+
+DEVICES = ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])
+
+
+@pytest.fixture(scope="module", params=DEVICES)
+def env(request):
+    return TrackingEnv(EnvConfig(num_envs=4, device=request.param, perturb_scale=0.0), hover_clips())
+
+
+def test_zero_copy_views(env):
+    t = env.torch
+    assert t["obs"].data_ptr() == env.obs.ptr
+    assert t["reward"].data_ptr() == env.reward.ptr
+    assert t["actions"].data_ptr() == env.actions.ptr
+    obs_before = t["obs"]
+    env.reset(frames=0)
+    obs, rew, done, info = env.step(open_loop=True)
+    assert obs is obs_before and obs.data_ptr() == env.obs.ptr  # the env writes in place, no copies
+    assert rew.data_ptr() == env.reward.ptr and info["critic_obs"].data_ptr() == env.critic_obs.ptr
+    assert obs.shape == (4, env.num_obs) and info["critic_obs"].shape == (4, env.num_critic_obs)
+    assert env.num_obs == sum(s for _, s in env.obs_layout)
+
+
+def test_zero_action_object_rests(env):
+    import torch
+
+    env.reset(clips=0, frames=0)
+    obj0 = env.state_0.body_q.numpy().reshape(4, -1, 7)[:, env.obj_body, :3].copy()
+    q0 = env.state_0.joint_q.numpy().reshape(4, -1)[:, 6 : 6 + env.num_fingers].copy()
+    zeros = torch.zeros((4, env.num_actions), device=env.torch["actions"].device)
+    for _ in range(30):
+        env.step(zeros)
+    bq = env.state_0.body_q.numpy().reshape(4, -1, 7)
+    qd = env.state_0.body_qd.numpy().reshape(4, -1, 6)
+    q1 = env.state_0.joint_q.numpy().reshape(4, -1)[:, 6 : 6 + env.num_fingers]
+    assert np.abs(bq[:, env.obj_body, :3] - obj0).max() < 2e-3  # the object stays where it rests
+    assert np.linalg.norm(qd[:, env.obj_body, :3], axis=-1).max() < 0.02
+    # zero finger action = mid-range targets: the fingers did move there (the system is alive)
+    assert np.abs(q1 - q0).max() > 0.1
+
+
+def test_open_loop_hover_tracks_reference(env):
+    env.reset(clips=1, frames=0)
+    rewards = []
+    for _ in range(20):
+        _, rew, done, info = env.step(open_loop=True)
+        rewards.append(rew.cpu().numpy().copy())
+        m = info["metrics"].cpu().numpy()
+        assert m[:, 2].max() < 0.01  # hand MPJPE below 1 cm when PD follows the reference
+    assert np.mean(rewards) > 0.9
+    assert not done.cpu().numpy().any()
+
+
+def test_nonfinite_world_is_reset_and_counted():
+    env = TrackingEnv(EnvConfig(num_envs=3, perturb_scale=0.0), hover_clips())
+    env.reset(frames=0)
+    before = env.counters()["nonfinite_resets"]
+    q = env.state_0.joint_q.numpy()
+    q[env.coords_per_world + 1] = np.nan  # world 1's wrist y
+    env.state_0.joint_q.assign(q)
+    _, _, done, info = env.step(open_loop=True)
+    assert env.counters()["nonfinite_resets"] == before + 1
+    assert done.cpu().numpy()[1] == 1 and info["nonfinite"].cpu().numpy()[1] == 1
+    assert np.isfinite(env.state_0.joint_q.numpy()).all()
+    env.step(open_loop=True)
+    assert np.isfinite(env.state_0.body_q.numpy()).all()
+
+
+def test_capacity_overflow_is_reported():
+    cfg = EnvConfig(num_envs=2, perturb_scale=0.0)
+    cfg.solver.nconmax = 1  # MuJoCo-Warp raises this to its minimum; the hand driven into the object exceeds it
+    clips = hover_clips()
+    clips["wrist_pos"][:, 0] += 0.30
+    clips["wrist_pos"][:, 2] = 0.09
+    env = TrackingEnv(cfg, clips)
+    env.reset(frames=0)
+    for _ in range(3):
+        env.step(open_loop=True)
+    assert env.counters()["overflow_worlds"] > 0
+
+
+def test_reference_state_initialisation_picks_frames_inside_clips(env):
+    env.reset()
+    frame = env.torch["env_frame"].cpu().numpy()
+    clip = env.torch["env_clip"].cpu().numpy()
+    start = env.ref.host["clip_start"][clip]
+    length = env.ref.host["clip_len"][clip]
+    assert ((frame >= start) & (frame <= start + length - 2)).all()

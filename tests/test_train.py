@@ -1,0 +1,119 @@
+"""Training, resume, evaluation, export and distillation smoke tests on the CPU (tiny preset)."""
+
+import glob
+import json
+import os
+
+import numpy as np
+import pytest
+
+from hot_warp.assets.library import load_hand_spec
+from hot_warp.hop.clips import ClipDataset
+
+from .envutil import hover_clips
+
+
+def _dataset(tmp, split, skill="freemove", clips=3):
+    d = hover_clips(num_clips=clips, skill=skill)
+    spec = load_hand_spec("mano")
+    per = []
+    for c in range(clips):
+        s, n = d["clip_start"][c], d["clip_len"][c]
+        per.append({k: d[k][s : s + n] for k in ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints", "obj_pos", "obj_quat", "contact")} | {"skill": skill})
+    ds = ClipDataset.from_clips(per, hand="mano", dof_names=[x.name for x in spec.finger_dofs], object_name="bottle", split=split,
+                                fingertips=spec.fingertips)
+    ds.save(os.path.join(tmp, split))
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    tmp = str(tmp_path_factory.mktemp("data"))
+    _dataset(tmp, "train")
+    _dataset(tmp, "test", clips=2)
+    return tmp
+
+
+@pytest.fixture(scope="module")
+def run(data, tmp_path_factory):
+    from hot_warp.train import main
+
+    runs = str(tmp_path_factory.mktemp("runs"))
+    assert main(["--data", data, "--skills", "freemove", "--preset", "tiny", "--device", "cpu", "--max-iterations", "2",
+                 "--runs", runs, "--no-eval", "--save-interval", "1"]) == 0
+    (run_dir,) = glob.glob(os.path.join(runs, "freemove__mano__bottle__0__*"))
+    return run_dir
+
+
+def test_two_iteration_training_writes_checkpoint_and_logs(run):
+    assert os.path.exists(os.path.join(run, "model_1.pt"))
+    assert glob.glob(os.path.join(run, "events.out.tfevents.*"))
+    with open(os.path.join(run, "config.json")) as f:
+        cfg = json.load(f)
+    assert cfg["env"]["hand"] == "mano" and cfg["preset"]["name"] == "tiny"
+
+
+def test_resume_continues_from_saved_iteration(run):
+    import torch
+
+    from hot_warp.train import main
+
+    assert main(["--resume", run, "--max-iterations", "1", "--no-eval"]) == 0
+    assert os.path.exists(os.path.join(run, "model_2.pt"))
+    state = torch.load(os.path.join(run, "model_2.pt"), weights_only=False)
+    assert state["iter"] == 2
+    assert "env_state" in state["infos"] and state["infos"]["env_state"]["sampler"]["iteration"] == 3
+
+
+def test_eval_json_schema(run, data, tmp_path):
+    from hot_warp.eval import main
+
+    out = str(tmp_path / "eval.json")
+    assert main(["--checkpoint", os.path.join(run, "model_1.pt"), "--data", data, "--seeds", "2", "--device", "cpu", "--json", out]) == 0
+    with open(out) as f:
+        rep = json.load(f)
+    assert {"device", "clips", "seeds", "methods"} <= rep.keys() and rep["clips"] == 2 and rep["seeds"] == 2
+    for method in ("hot", "open_loop"):
+        row = rep["methods"][method]["per_skill"]["freemove"]
+        assert {"sr", "e_op_cm", "e_or_deg", "e_h_cm"} <= row.keys()
+        assert 0.0 <= row["sr"] <= 1.0 and row["rollouts"] == 4
+    # the open-loop baseline tracks a contact-free hover clip almost perfectly
+    assert rep["methods"]["open_loop"]["per_skill"]["freemove"]["sr"] > 0.95
+    assert os.path.exists(out.replace(".json", ".md"))
+
+
+def test_open_loop_baseline_reproducible(data, tmp_path):
+    from hot_warp.eval import main
+
+    outs = []
+    for k in range(2):
+        out = str(tmp_path / f"ol{k}.json")
+        assert main(["--open-loop-only", "--data", data, "--seeds", "2", "--device", "cpu", "--perturb-scale", "1.0", "--json", out]) == 0
+        with open(out) as f:
+            outs.append(json.load(f)["methods"]["open_loop"]["per_skill"])
+    assert outs[0] == outs[1]
+
+
+def test_export_rollout_usd(run, data, tmp_path):
+    from pxr import Usd
+
+    from hot_warp.export import main
+
+    out = str(tmp_path / "rollout.usda")
+    assert main(["--checkpoint", os.path.join(run, "model_1.pt"), "--data", data, "--clip", "1", "--out", out]) == 0
+    stage = Usd.Stage.Open(out)
+    n = int(np.load(os.path.join(data, "test", "clips.npz"))["clip_len"][1])
+    assert stage.GetEndTimeCode() - stage.GetStartTimeCode() + 1 == n
+    moving = [p for p in stage.Traverse() if any(a.GetNumTimeSamples() >= n for a in p.GetAttributes())]
+    assert moving, "no prim carries one time sample per frame"
+
+
+def test_distillation_end_to_end(run, data, tmp_path):
+    from hot_warp.distill import main
+
+    runs = str(tmp_path / "druns")
+    assert main(["--teachers", run, "--data", data, "--max-iterations", "3", "--stage1-iters", "1", "--stage2-iters", "2",
+                 "--runs", runs, "--eval-seeds", "1", "--device", "cpu"]) == 0
+    (d,) = glob.glob(os.path.join(runs, "distill-*"))
+    with open(os.path.join(d, "eval.json")) as f:
+        rep = json.load(f)
+    assert {"student", "teachers", "open_loop"} <= rep["methods"].keys()
