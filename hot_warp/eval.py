@@ -120,22 +120,12 @@ def evaluate(env, policy, seeds: int, methods=("hot", "open_loop")) -> dict:
 
 
 def load_policy(checkpoint: str, env):
-    """The deterministic (mean-action) policy of an rsl-rl checkpoint written by ``hot_warp.train``."""
-    from .train import PRESETS, make_runner, rsl_rl_config  # noqa: PLC0415
-    from .vecenv import HotVecEnv  # noqa: PLC0415
+    """The deterministic (mean-action) policy of a checkpoint written by ``hot_warp.train`` (or distill)."""
+    from .train import load_actor  # noqa: PLC0415
 
-    run_dir = os.path.dirname(os.path.abspath(checkpoint))
-    with open(os.path.join(run_dir, "config.json")) as f:
+    with open(os.path.join(os.path.dirname(os.path.abspath(checkpoint)), "config.json")) as f:
         saved = json.load(f)
-    preset = saved.get("preset") or PRESETS["cpu"]
-    vec = HotVecEnv(env, preset["num_steps_per_env"])
-    runner = make_runner(vec, rsl_rl_config(preset, saved.get("seed", 0)), None, "cuda" if env.device.is_cuda else "cpu")
-    import torch  # noqa: PLC0415
-
-    loaded = torch.load(checkpoint, weights_only=False, map_location="cuda" if env.device.is_cuda else "cpu")
-    runner.alg.load(loaded, None, True)
-    policy = runner.get_inference_policy()
-    return policy, saved
+    return load_actor(checkpoint, env, saved["preset"]), saved
 
 
 def make_eval_env(env_cfg: EnvConfig, test_ds, num_envs: int, perturb_scale: float):

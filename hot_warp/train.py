@@ -80,6 +80,24 @@ def rsl_rl_config(preset: dict, seed: int, save_interval: int = 50, experiment: 
     }
 
 
+def load_actor(checkpoint: str, env, preset: dict):
+    """The actor (rsl-rl ``MLPModel``) of a checkpoint, on the env's device, in eval mode (mean actions)."""
+    import torch  # noqa: PLC0415
+    from rsl_rl.models import MLPModel  # noqa: PLC0415
+    from tensordict import TensorDict  # noqa: PLC0415
+
+    device = "cuda" if env.device.is_cuda else "cpu"
+    t = env.torch
+    obs = TensorDict({"policy": t["obs"], "critic": t["critic_obs"]}, batch_size=[env.num_envs])
+    cfg = rsl_rl_config(preset, 0)["actor"]
+    cfg.pop("class_name")
+    actor = MLPModel(obs, {"actor": ["policy"]}, "actor", env.num_actions, **cfg)
+    state = torch.load(checkpoint, weights_only=False, map_location=device)
+    key = "actor_state_dict" if "actor_state_dict" in state else "student_state_dict"
+    actor.load_state_dict(state[key])
+    return actor.to(device).eval()
+
+
 def make_runner(vec_env, train_cfg: dict, log_dir: str | None, device: str):
     """An rsl-rl OnPolicyRunner whose checkpoints are atomic and carry the sampler/curriculum state."""
     import torch  # noqa: PLC0415

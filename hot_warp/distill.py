@@ -1,0 +1,260 @@
+"""Teacher-student distillation: one student policy across skills, from per-skill teachers (paper appendix
+"Policy Distillation").
+
+Usage:
+    python -m hot_warp.distill --teachers runs/GRASP_RUN runs/MOVE_RUN --data DATA [--num-envs N] \\
+        [--stage1-iters 50 --stage2-iters 400] [--max-iterations 600] [--device cuda]
+
+Each world's teacher is the one trained on its clip's skill. The schedule follows the paper:
+
+* **Stage I** (``< stage1-iters``): pure DAgger — the executed actions are the teachers'; the student is
+  trained by behaviour cloning (MSE between its mean action and the teacher's) on the states it visits.
+* **Stage II** (``< stage2-iters``): per-world teacher execution probability decays linearly 1 → 0.
+* **Stage III/IV**: the critic is trained throughout (value regression on the rollouts' returns); once its
+  explained variance exceeds ``--ev-threshold`` (0.6) for three consecutive iterations, the PPO loss is added
+  to the behaviour-cloning loss (whose weight then decays by ``--bc-decay`` per iteration, not below
+  ``--bc-min``).
+
+This extends rsl-rl's PPO (the algorithm, storage, runner and logging are rsl-rl's); rsl-rl's own
+single-teacher ``Distillation`` does not route several teachers or mix in RL, which the paper needs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+import sys
+import time
+
+
+
+def make_teacher_student_ppo():
+    import torch  # noqa: PLC0415
+    from rsl_rl.algorithms import PPO  # noqa: PLC0415
+
+    class TeacherStudentPPO(PPO):
+        """PPO whose actor (the student) is also cloned onto routed teachers, with a DAgger schedule."""
+
+        def configure(self, teachers, teacher_of_env, stage1: int, stage2: int, ev_threshold: float = 0.6,
+                      ev_window: int = 3, bc_decay: float = 0.99, bc_min: float = 0.1) -> None:
+            self.teachers = teachers
+            self.teacher_of_env = teacher_of_env
+            self.stage1, self.stage2 = stage1, stage2
+            self.ev_threshold, self.ev_window = ev_threshold, ev_window
+            self.bc_decay, self.bc_min = bc_decay, bc_min
+            self.iteration = 0
+            self.ev_history: list[float] = []
+            self.rl_enabled = False
+            self.bc_weight = 1.0
+            st = self.storage
+            self.teacher_actions = torch.zeros(st.num_transitions_per_env, st.num_envs, st.actions.shape[-1], device=self.device)
+
+        @property
+        def teacher_prob(self) -> float:
+            if self.iteration < self.stage1:
+                return 1.0
+            if self.iteration < self.stage2:
+                return 1.0 - (self.iteration - self.stage1) / max(self.stage2 - self.stage1, 1)
+            return 0.0
+
+        def teacher_act(self, obs):
+            idx = self.teacher_of_env()
+            out = None
+            for k, teacher in enumerate(self.teachers):
+                a = teacher(obs).detach()
+                out = a if out is None else torch.where((idx == k).unsqueeze(1), a, out)
+            return out
+
+        def act(self, obs):
+            student = super().act(obs)
+            teacher = self.teacher_act(obs)
+            self.teacher_actions[self.storage.step].copy_(teacher)
+            p = self.teacher_prob
+            if p <= 0.0:
+                return student
+            mask = torch.rand(student.shape[0], device=student.device) < p
+            executed = torch.where(mask.unsqueeze(1), teacher, student)
+            self.transition.actions = executed
+            self.transition.actions_log_prob = self.actor.get_output_log_prob(executed).detach()
+            return executed
+
+        def explained_variance(self) -> float:
+            st = self.storage
+            var = torch.var(st.returns)
+            return float(1.0 - torch.var(st.returns - st.values) / (var + 1e-8))
+
+        def update(self):
+            ev = self.explained_variance()
+            self.ev_history = (self.ev_history + [ev])[-self.ev_window :]
+            if (not self.rl_enabled and self.iteration >= self.stage2 and len(self.ev_history) == self.ev_window
+                    and min(self.ev_history) > self.ev_threshold):
+                self.rl_enabled = True
+            if self.rl_enabled:
+                self.bc_weight = max(self.bc_min, self.bc_weight * self.bc_decay)
+            st = self.storage
+            obs = st.observations.flatten(0, 1)
+            target = self.teacher_actions.flatten(0, 1)
+            returns = st.returns.flatten(0, 1)
+            total = target.shape[0]
+            mb = max(1, total // self.num_mini_batches)
+            bc_sum, v_sum, n = 0.0, 0.0, 0
+            for _ in range(self.num_learning_epochs):
+                perm = torch.randperm(total, device=target.device)
+                for s in range(0, total, mb):
+                    ids = perm[s : s + mb]
+                    o = obs[ids]
+                    bc = torch.nn.functional.mse_loss(self.actor(o), target[ids])
+                    loss = self.bc_weight * bc
+                    if not self.rl_enabled:
+                        v = torch.nn.functional.mse_loss(self.critic(o), returns[ids])
+                        loss = loss + self.value_loss_coef * v
+                        v_sum += float(v.detach())
+                    self.optimizer.zero_grad()
+                    loss.backward()
+                    torch.nn.utils.clip_grad_norm_(list(self.actor.parameters()) + list(self.critic.parameters()), self.max_grad_norm)
+                    self.optimizer.step()
+                    bc_sum += float(bc.detach())
+                    n += 1
+            if self.rl_enabled:
+                losses = super().update()
+            else:
+                self.actor.update_normalization(obs)
+                self.critic.update_normalization(obs)
+                st.clear()
+                losses = {"value": v_sum / max(n, 1)}
+            losses.update({"behavior": bc_sum / max(n, 1), "explained_variance": ev, "teacher_prob": self.teacher_prob,
+                           "rl_enabled": float(self.rl_enabled), "bc_weight": self.bc_weight})
+            self.iteration += 1
+            return losses
+
+        def save(self) -> dict:
+            d = super().save()
+            d["distill_state"] = {"iteration": self.iteration, "ev_history": self.ev_history, "rl_enabled": self.rl_enabled,
+                                  "bc_weight": self.bc_weight}
+            return d
+
+        def load(self, loaded_dict, load_cfg, strict):
+            r = super().load(loaded_dict, load_cfg, strict)
+            s = loaded_dict.get("distill_state")
+            if s:
+                self.iteration, self.ev_history = s["iteration"], s["ev_history"]
+                self.rl_enabled, self.bc_weight = s["rl_enabled"], s["bc_weight"]
+            return r
+
+    return TeacherStudentPPO
+
+
+def load_teacher_actor(run_dir: str, env):
+    """(actor, skills) of a teacher run's newest checkpoint."""
+    from .train import latest_checkpoint, load_actor  # noqa: PLC0415
+
+    with open(os.path.join(run_dir, "config.json")) as f:
+        saved = json.load(f)
+    ckpt = latest_checkpoint(run_dir)
+    if ckpt is None:
+        raise SystemExit(f"error: teacher {run_dir} has no checkpoint")
+    return load_actor(ckpt, env, saved["preset"]), saved["skills"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m hot_warp.distill", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--teachers", nargs="+", required=True, help="teacher run folders (from hot_warp.train)")
+    p.add_argument("--data", required=True, help="dataset dir with train/ and test/ covering the teachers' skills")
+    p.add_argument("--num-envs", type=int, default=None, help="worlds (default: the first teacher's)")
+    p.add_argument("--device", default=None, help="cpu or cuda (default: the first teacher's)")
+    p.add_argument("--max-iterations", type=int, default=600, help="iterations (default: %(default)s)")
+    p.add_argument("--stage1-iters", type=int, default=50, help="pure-DAgger iterations (default: %(default)s)")
+    p.add_argument("--stage2-iters", type=int, default=400, help="end of the teacher-probability decay (default: %(default)s)")
+    p.add_argument("--ev-threshold", type=float, default=0.6, help="critic explained variance that enables RL (default: %(default)s)")
+    p.add_argument("--runs", default="runs", help="where the run folder goes (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="seed (default: %(default)s)")
+    p.add_argument("--eval-seeds", type=int, default=2, help="seeds per test clip in the final evaluation (default: %(default)s)")
+    args = p.parse_args(argv)
+
+    import torch  # noqa: PLC0415
+
+    from .config import EnvConfig, from_dict, to_dict  # noqa: PLC0415
+    from .env import TrackingEnv  # noqa: PLC0415
+    from .eval import evaluate, make_eval_env, report_dict, write_report  # noqa: PLC0415
+    from .train import latest_checkpoint, load_actor, load_split, make_runner, rsl_rl_config, select_skills  # noqa: PLC0415
+    from .vecenv import HotVecEnv  # noqa: PLC0415
+
+    with open(os.path.join(args.teachers[0], "config.json")) as f:
+        first = json.load(f)
+    env_cfg = from_dict(EnvConfig, first["env"])
+    if args.device:
+        env_cfg.device = args.device
+    if args.num_envs:
+        env_cfg.num_envs = args.num_envs
+    preset = dict(first["preset"])
+    skills_all = []
+    for t in args.teachers:
+        with open(os.path.join(t, "config.json")) as f:
+            c = json.load(f)
+        if (c["env"]["hand"], c["env"]["obj"]) != (env_cfg.hand, env_cfg.obj):
+            raise SystemExit(f"error: teacher {t} is for {c['env']['hand']}/{c['env']['obj']}, not {env_cfg.hand}/{env_cfg.obj}")
+        skills_all += c["skills"]
+    train_ds = select_skills(load_split(args.data, "train"), skills_all)
+    env = TrackingEnv(env_cfg, train_ds)
+    device = "cuda" if env.device.is_cuda else "cpu"
+    teachers, skill_to_teacher = [], {}
+    for k, t in enumerate(args.teachers):
+        actor, skills = load_teacher_actor(t, env)
+        teachers.append(actor)
+        for s in skills:
+            skill_to_teacher[s] = k
+    names = env.ref.skills
+    clip_teacher = torch.tensor([skill_to_teacher.get(names[s], 0) for s in env.ref.skill_id], device=device, dtype=torch.long)
+    env_clip = env.torch["env_clip"]
+
+    def teacher_of_env():
+        return clip_teacher[env_clip.long()]
+
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    run_dir = os.path.join(args.runs, f"distill-{'-'.join(skills_all)}__{env_cfg.hand}__{env_cfg.obj}__{args.seed}__{stamp}")
+    os.makedirs(run_dir, exist_ok=True)
+    with open(os.path.join(run_dir, "config.json"), "w") as f:
+        json.dump({"env": to_dict(env_cfg), "preset": preset, "data": os.path.abspath(args.data), "skills": skills_all, "seed": args.seed,
+                   "teachers": [os.path.abspath(t) for t in args.teachers], "stage1_iters": args.stage1_iters,
+                   "stage2_iters": args.stage2_iters}, f, indent=1)
+    vec = HotVecEnv(env, preset["num_steps_per_env"], seed=args.seed)
+    cfg = rsl_rl_config(preset, args.seed, save_interval=20)
+    cfg["algorithm"]["class_name"] = make_teacher_student_ppo()
+    runner = make_runner(vec, copy.deepcopy(cfg), run_dir, device)
+    runner.alg.configure(teachers, teacher_of_env, args.stage1_iters, args.stage2_iters, args.ev_threshold)
+    t0 = time.time()
+    runner.learn(args.max_iterations)
+    print(f"[hot_warp.distill] {args.max_iterations} iterations in {time.time() - t0:.0f}s -> {run_dir}", flush=True)
+
+    test_ds = load_split(args.data, "test")
+    if test_ds is None:
+        return 0
+    test_ds = select_skills(test_ds, skills_all)
+    del runner, vec, env
+    seeds = args.eval_seeds
+    ev_env = make_eval_env(copy.deepcopy(env_cfg), test_ds, min(256, len(test_ds.clip_start) * seeds), 0.3)
+    student = load_actor(latest_checkpoint(run_dir), ev_env, preset)
+    t_actors = [load_teacher_actor(t, ev_env)[0] for t in args.teachers]
+    clip_t = torch.tensor([skill_to_teacher.get(ev_env.ref.skills[s], 0) for s in ev_env.ref.skill_id], device=device, dtype=torch.long)
+    ev_clip = ev_env.torch["env_clip"]
+
+    def teachers_policy(obs):
+        idx = clip_t[ev_clip.long()]
+        out = None
+        for k, a in enumerate(t_actors):
+            y = a(obs)
+            out = y if out is None else torch.where((idx == k).unsqueeze(1), y, out)
+        return out
+
+    res = {"student": evaluate(ev_env, student, seeds, methods=("hot",))["hot"],
+           "teachers": evaluate(ev_env, teachers_policy, seeds, methods=("hot",))["hot"],
+           "open_loop": evaluate(ev_env, None, seeds, methods=("open_loop",))["open_loop"]}
+    write_report(report_dict(ev_env, res, test_ds, seeds, latest_checkpoint(run_dir), 0.3), os.path.join(run_dir, "eval.json"))
+    return 0
+
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,110 @@
+"""Export a simulated rollout (hand + object) as time-sampled USD, to scrub in any USD viewer.
+
+Usage:
+    python -m hot_warp.export --checkpoint runs/RUN/model_300.pt --data DATA/test --clip 0 --out rollout.usda
+    python -m hot_warp.export --open-loop --hand mano --object bottle --data DATA/test --clip 0 --out ol.usda
+
+The stage is written by Newton's ``ViewerUSD`` (one time sample per policy step, 60 fps); with ``--ghost`` (on
+by default) the reference's hand keypoints and object keypoints are added as point instancers so the tracked
+and the demonstrated motion can be compared frame by frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import numpy as np
+
+
+def export_rollout(env, clip: int, out: str, policy=None, ghost: bool = True) -> int:
+    """Roll out ``clip`` from frame 0 in world 0 of ``env`` and write ``out``; return the number of frames."""
+    import torch  # noqa: PLC0415
+    import warp as wp  # noqa: PLC0415
+    from newton.viewer import ViewerUSD  # noqa: PLC0415
+
+    from .eval import env_obs  # noqa: PLC0415
+
+    n_frames = int(env.ref.host["clip_len"][clip])
+    start = int(env.ref.host["clip_start"][clip])
+    tmp = out + ".tmp.usda"
+    if os.path.exists(tmp):
+        os.unlink(tmp)
+    viewer = ViewerUSD(tmp, fps=env.fps, up_axis="Z", num_frames=n_frames)
+    viewer.set_model(env.model)
+    env.reset(clips=clip, frames=0)
+    kp_ref = env.ref.host["hand_keypoints"]
+    obj_kp = env.obj_kp_host
+    from .assets.hand_spec import quat_to_matrix  # noqa: PLC0415
+
+    for t in range(n_frames):
+        viewer.begin_frame(t / env.fps)
+        viewer.log_state(env.state_0)
+        if ghost:
+            f = start + t
+            viewer.log_points("/reference/hand_keypoints", wp.array(kp_ref[f].astype(np.float32), dtype=wp.vec3),
+                              0.006, wp.array(np.tile([0.2, 0.8, 0.2], (len(kp_ref[f]), 1)).astype(np.float32), dtype=wp.vec3))
+            r = quat_to_matrix(env.ref.host["obj_quat"][f])
+            okp = env.ref.host["obj_pos"][f] + obj_kp @ r.T
+            viewer.log_points("/reference/object_keypoints", wp.array(okp.astype(np.float32), dtype=wp.vec3),
+                              0.004, wp.array(np.tile([0.9, 0.5, 0.1], (len(okp), 1)).astype(np.float32), dtype=wp.vec3))
+        viewer.end_frame()
+        if t == n_frames - 1:
+            break
+        with torch.inference_mode():
+            actions = policy(env_obs(env)) if policy is not None else None
+        env.step(actions, open_loop=policy is None)
+    viewer.close()
+    os.replace(tmp, out)
+    return n_frames
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m hot_warp.export", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--checkpoint", default=None, help="policy checkpoint (omit with --open-loop)")
+    p.add_argument("--open-loop", action="store_true", help="drive the hand open-loop by the reference instead of a policy")
+    p.add_argument("--data", required=True, help="clip dataset dir")
+    p.add_argument("--clip", type=int, default=0, help="clip index (default: %(default)s)")
+    p.add_argument("--out", required=True, help="output .usda")
+    p.add_argument("--hand", default="mano", help="hand (with --open-loop; default: %(default)s)")
+    p.add_argument("--object", default="bottle", help="object (with --open-loop; default: %(default)s)")
+    p.add_argument("--device", default="cpu", help="device (default: %(default)s)")
+    p.add_argument("--no-ghost", action="store_true", help="do not add the reference as points")
+    args = p.parse_args(argv)
+    from .config import EnvConfig, from_dict  # noqa: PLC0415
+    from .env import TrackingEnv  # noqa: PLC0415
+    from .train import load_split  # noqa: PLC0415
+
+    ds = load_split(args.data, "test") or load_split(args.data, "train")
+    if ds is None:
+        raise SystemExit(f"error: {args.data}: no clip dataset")
+    if not 0 <= args.clip < len(ds.clip_start):
+        raise SystemExit(f"error: --clip {args.clip} out of range (dataset has {len(ds.clip_start)} clips)")
+    policy = None
+    if args.open_loop:
+        cfg = EnvConfig(hand=args.hand, obj=args.object)
+    else:
+        if not args.checkpoint:
+            raise SystemExit("error: give --checkpoint or --open-loop")
+        import json  # noqa: PLC0415
+
+        with open(os.path.join(os.path.dirname(os.path.abspath(args.checkpoint)), "config.json")) as f:
+            cfg = from_dict(EnvConfig, json.load(f)["env"])
+    cfg.num_envs = 1
+    cfg.device = args.device
+    cfg.perturb_scale = 0.0
+    cfg.episode_length = int(np.max(ds.clip_len))
+    cfg.use_cuda_graph = False
+    env = TrackingEnv(cfg, ds)
+    if not args.open_loop:
+        from .eval import load_policy  # noqa: PLC0415
+
+        policy, _ = load_policy(args.checkpoint, env)
+    n = export_rollout(env, args.clip, args.out, policy, ghost=not args.no_ghost)
+    print(f"wrote {args.out} ({n} frames at {env.fps} fps)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
