@@ -74,7 +74,7 @@ def test_spec_validates_and_dof_count(name, loaded):
     assert b.joint_dof_count == 6 + n_finger
     assert model.joint_dof_count == 6 + n_finger
     # Newton's joint (and so DoF) order is the spec's body order
-    labels = [lbl.rsplit("/", 1)[-1] for lbl in model.joint_label]
+    labels = [lbl.rsplit("/", 1)[-1].split("_", 1)[1] for lbl in model.joint_label]  # joints/jNN_<body>
     assert labels == [bd.name for bd in spec.bodies]
     dims = model.joint_dof_dim.numpy()
     assert [int(d[1]) for d in dims[1:]] == [len(bd.dofs) for bd in spec.bodies[1:]]

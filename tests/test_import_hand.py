@@ -173,7 +173,7 @@ def _check_round_trip(usd_path: str, n_finger: int, limits: dict[str, tuple[floa
         if d.name in limits:
             np.testing.assert_allclose((lo[i], hi[i]), limits[d.name], atol=1e-5)
     assert sorted(spec.fingertips) == sorted(spec.leaf_bodies())
-    labels = [lbl.rsplit("/", 1)[-1] for lbl in model.joint_label]
+    labels = [lbl.rsplit("/", 1)[-1].split("_", 1)[1] for lbl in model.joint_label]  # joints/jNN_<body>
     assert labels == [bd.name for bd in spec.bodies]
     return spec, model
 

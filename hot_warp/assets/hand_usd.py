@@ -203,7 +203,8 @@ def write_hand_usd(spec: HandSpec, out_dir: str) -> str:
     lin_eff, rot_eff = spec.wrist_effort
     lin_lim, rot_lim = spec.wrist_limits
     for i, b in enumerate(spec.bodies):
-        jpath = f"/{spec.name}/joints/{b.name}"
+        # the index prefix keeps Newton's DFS joint order (siblings sorted by prim path) equal to the spec order
+        jpath = f"/{spec.name}/joints/j{i:02d}_{b.name}"
         child = Sdf.Path(f"/{spec.name}/{b.name}")
         if b.parent is None:
             joint = UsdPhysics.Joint.Define(stage, jpath)
