@@ -51,8 +51,8 @@ def apply_actions_kernel(
         p = ref_wrist_pos[nxt]
         r = ref_wrist_quat[nxt]
     else:
-        dp = wp.vec3(actions[worldid, 0], actions[worldid, 1], actions[worldid, 2]) * pos_scale
-        dr = wp.vec3(actions[worldid, 3], actions[worldid, 4], actions[worldid, 5]) * rot_scale
+        dp = wp.vec3(wp.clamp(actions[worldid, 0], -1.0, 1.0), wp.clamp(actions[worldid, 1], -1.0, 1.0), wp.clamp(actions[worldid, 2], -1.0, 1.0)) * pos_scale
+        dr = wp.vec3(wp.clamp(actions[worldid, 3], -1.0, 1.0), wp.clamp(actions[worldid, 4], -1.0, 1.0), wp.clamp(actions[worldid, 5], -1.0, 1.0)) * rot_scale
         p = wrist_target_pos[worldid] + dp
         r = wp.normalize(quat_from_rotvec(dr) * wrist_target_quat[worldid])
     wrist_target_pos[worldid] = p

@@ -15,9 +15,8 @@ def quat_to_6d(q: wp.quat):
 
 @wp.func
 def quat_angle(q: wp.quat) -> float:
-    """Rotation angle of a unit quaternion in [0, pi] [rad]."""
-    w = wp.min(wp.abs(q[3]), 1.0)
-    return 2.0 * wp.acos(w)
+    """Rotation angle of a unit quaternion in [0, pi] [rad] (atan2 form: exact near the identity in float32)."""
+    return 2.0 * wp.atan2(wp.length(wp.vec3(q[0], q[1], q[2])), wp.abs(q[3]))
 
 
 @wp.func
@@ -27,6 +26,20 @@ def quat_from_rotvec(v: wp.vec3) -> wp.quat:
     if angle < 1.0e-9:
         return wp.quat_identity()
     return wp.quat_from_axis_angle(v / angle, angle)
+
+
+@wp.func
+def quat_to_rotvec(q: wp.quat) -> wp.vec3:
+    """Rotation vector (axis * angle, angle in [0, pi]) of a unit quaternion."""
+    v = wp.vec3(q[0], q[1], q[2])
+    s = wp.length(v)
+    if s < 1.0e-9:
+        return v * 2.0
+    w = q[3]
+    if w < 0.0:
+        v = -v
+        w = -w
+    return v * (2.0 * wp.atan2(s, w) / s)
 
 
 @wp.func

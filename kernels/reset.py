@@ -10,7 +10,7 @@
 
 import warp as wp
 
-from .math import euler_xyz_from_quat, quat_from_rotvec
+from .math import euler_xyz_from_quat, quat_from_rotvec, quat_to_rotvec, wrap_near
 
 wp.set_module_options({"enable_backward": False})
 
@@ -41,6 +41,8 @@ def advance_and_terminate_kernel(
     body_q: wp.array[wp.transform],
     body_qd: wp.array[wp.spatial_vector],
     joint_q: wp.array[float],
+    joint_qd: wp.array[float],
+    dofs_per_world: int,
     failed: wp.array[int],
     reward: wp.array[float],
     env_frame: wp.array[int],
@@ -67,6 +69,9 @@ def advance_and_terminate_kernel(
     for i in range(coords_per_world):
         if not wp.isfinite(joint_q[w * coords_per_world + i]):
             bad = 1
+    for i in range(dofs_per_world):
+        if not wp.isfinite(joint_qd[w * dofs_per_world + i]):
+            bad = 1
     nonfinite[w] = bad
     if bad != 0:
         wp.atomic_add(nonfinite_count, 0, 1)
@@ -85,11 +90,6 @@ def advance_and_terminate_kernel(
         c = env_clip[w]
         wp.atomic_add(clip_reward_sum, c, reward[w])
         wp.atomic_add(clip_reward_count, c, 1.0)
-
-
-@wp.func
-def _rand_sym(state: wp.uint32) -> float:
-    return 2.0 * wp.randf(state) - 1.0
 
 
 @wp.kernel
@@ -145,7 +145,8 @@ def reset_worlds_kernel(
     w = wp.tid()
     if mask[w] == 0:
         return
-    state = wp.rand_init(seed, w + step_counter[0] * 7919)
+    # draws stay inline: a wp.func would get a copy of the RNG state and repeat the same number
+    state = wp.rand_init(seed, w + step_counter[0] * mask.shape[0])
     num_clips = clip_cdf.shape[0]
     c = force_clip[w]
     if c < 0:
@@ -195,36 +196,39 @@ def reset_worlds_kernel(
     joint_q[qo + 4] = e[1]
     joint_q[qo + 5] = e[2]
     v = (ref_wrist_pos[nxt] - p) * fps
+    e_next = euler_xyz_from_quat(ref_wrist_quat[nxt])
     joint_qd[do + 0] = v[0]
     joint_qd[do + 1] = v[1]
     joint_qd[do + 2] = v[2]
-    joint_qd[do + 3] = 0.0
-    joint_qd[do + 4] = 0.0
-    joint_qd[do + 5] = 0.0
+    joint_qd[do + 3] = (wrap_near(e_next[0], e[0]) - e[0]) * fps
+    joint_qd[do + 4] = (e_next[1] - e[1]) * fps
+    joint_qd[do + 5] = (wrap_near(e_next[2], e[2]) - e[2]) * fps
     wrist_target_pos[w] = p
     wrist_target_quat[w] = r
     for i in range(num_fingers):
         q = ref_finger_q[frame, i]
         qd = float(0.0)
         if perturb:
-            q += _rand_sym(state) * amp_dof * perturb_scale
-            qd = _rand_sym(state) * amp_dof_vel * perturb_scale
+            q += (2.0 * wp.randf(state) - 1.0) * amp_dof * perturb_scale
+            qd = (2.0 * wp.randf(state) - 1.0) * amp_dof_vel * perturb_scale
         joint_q[qo + 6 + i] = wp.clamp(q, finger_lower[i], finger_upper[i])
         joint_qd[do + 6 + i] = qd
 
     op = ref_obj_pos[frame]
     oq = ref_obj_quat[frame]
     ov = (ref_obj_pos[nxt] - op) * fps
+    ow = quat_to_rotvec(ref_obj_quat[nxt] * wp.quat_inverse(oq)) * fps  # world-frame angular velocity
     if perturb:
         amp = amp_obj_pos_free
         if in_contact > 0:
             amp = amp_obj_pos_contact
-        op = op + wp.vec3(_rand_sym(state), _rand_sym(state), 0.0) * amp * perturb_scale
-        axis = wp.vec3(_rand_sym(state), _rand_sym(state), _rand_sym(state))
-        if in_contact > 0:
-            axis = wp.vec3(0.0, 0.0, axis[2])  # in-plane only, so the grasp survives
-        oq = wp.normalize(quat_from_rotvec(axis * amp_obj_rot * perturb_scale) * oq)
-        ov = ov + wp.vec3(_rand_sym(state), _rand_sym(state), _rand_sym(state)) * amp_obj_vel * perturb_scale
+        op = op + wp.vec3((2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0), 0.0) * amp * perturb_scale
+        axis = wp.vec3(0.0, 0.0, 1.0)  # in-plane only on contact frames, so the grasp survives
+        if in_contact == 0:
+            axis = wp.normalize(wp.vec3((2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0)) + wp.vec3(1.0e-6, 0.0, 0.0))
+        angle = (2.0 * wp.randf(state) - 1.0) * amp_obj_rot * perturb_scale
+        oq = wp.normalize(quat_from_rotvec(axis * angle) * oq)
+        ov = ov + wp.vec3((2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0)) * amp_obj_vel * perturb_scale
     oc = qo + 6 + num_fingers
     od = do + 6 + num_fingers
     joint_q[oc + 0] = op[0]
@@ -237,9 +241,9 @@ def reset_worlds_kernel(
     joint_qd[od + 0] = ov[0]
     joint_qd[od + 1] = ov[1]
     joint_qd[od + 2] = ov[2]
-    joint_qd[od + 3] = 0.0
-    joint_qd[od + 4] = 0.0
-    joint_qd[od + 5] = 0.0
+    joint_qd[od + 3] = ow[0]
+    joint_qd[od + 4] = ow[1]
+    joint_qd[od + 5] = ow[2]
 
 
 @wp.kernel
@@ -272,6 +276,8 @@ def advance_and_terminate(env) -> None:
             env.state_0.body_q,
             env.state_0.body_qd,
             env.state_0.joint_q,
+            env.state_0.joint_qd,
+            env.dofs_per_world,
             env.failed,
             env.reward,
             env.env_frame,

@@ -7,8 +7,6 @@ wrist coordinates (tx, ty, tz, a, b, c) with R = Rx(a) Ry(b) Rz(c), fingers next
 not from the kernel code; rotations use SciPy (also xyzw).
 """
 
-from __future__ import annotations
-
 import math
 
 import numpy as np
@@ -751,9 +749,12 @@ def test_reward_perfect_tracking_generic_quaternions(device):
     r, terms, metrics, succ, fail = _run_reward(device, P)
     assert np.all(succ == 1) and np.all(fail == 0)
     assert np.abs(metrics[:, [0, 2, 3]]).max() < 1e-6
-    assert metrics[:, 1].max() < 1e-5, f"E_or of a perfectly tracked object: {metrics[:, 1].max():.3g} rad"
-    assert np.abs(terms - 1.0).max() < 1e-6, f"worst term {terms.min():.8f} ({TERM_NAMES[np.unravel_index(terms.argmin(), terms.shape)[1]]})"
-    np.testing.assert_allclose(r, 1.0, atol=1e-6)
+    worst = TERM_NAMES[np.unravel_index(terms.argmin(), terms.shape)[1]]
+    assert np.abs(r - 1.0).max() < 1e-6 and np.abs(terms - 1.0).max() < 1e-6, (
+        f"perfect tracking: min reward {r.min():.7f}, worst term r_{worst} = {terms.min():.7f}, "
+        f"max E_or {metrics[:, 1].max():.3g} rad"
+    )
+    assert metrics[:, 1].max() < 1e-5
 
 
 def test_reward_each_error_alone(device):
@@ -1069,6 +1070,20 @@ def _reset_views(P, out):
     return q[:, :6], q[:, 6 : 6 + d], q[:, 6 + d :], qd[:, :6], qd[:, 6 : 6 + d], qd[:, 6 + d :]
 
 
+def _fd_angvel(q_next, q, fps):
+    """World-frame angular velocity [rad/s] taking orientation q to q_next in one frame."""
+    return (Rot.from_quat(np.asarray(q_next, np.float64)) * Rot.from_quat(np.asarray(q, np.float64)).inv()).as_rotvec() * fps
+
+
+def _fd_euler_rate(q_next, q, fps):
+    """Rates of the wrist D6's intrinsic X-Y-Z angles, a and c unwrapped next to the current angles."""
+    e0 = Rot.from_quat(np.asarray(q, np.float64)).as_euler("XYZ")
+    e1 = Rot.from_quat(np.asarray(q_next, np.float64)).as_euler("XYZ")
+    d = e1 - e0
+    d[[0, 2]] = (d[[0, 2]] + np.pi) % (2 * np.pi) - np.pi
+    return d * fps
+
+
 def _check_reset_exact(P, out, worlds, clip, frame_in_clip):
     """Masked worlds hold the reference frame exactly (no noise)."""
     wq, fq, oq, wqd, fqd, oqd = _reset_views(P, out)
@@ -1084,13 +1099,13 @@ def _check_reset_exact(P, out, worlds, clip, frame_in_clip):
         np.testing.assert_allclose(rot_xyz(wq[w, 3:6]), Rot.from_quat(P["ref_wrist_quat"][fr]).as_matrix(), atol=3e-5)
         np.testing.assert_allclose(wq[w, 3:6], Rot.from_quat(P["ref_wrist_quat"][fr].astype(np.float64)).as_euler("XYZ"), atol=2e-4)
         np.testing.assert_allclose(wqd[w, :3], (P["ref_wrist_pos"][nx].astype(np.float64) - P["ref_wrist_pos"][fr]) * P["fps"], rtol=1e-5, atol=1e-4)
-        np.testing.assert_array_equal(wqd[w, 3:], 0.0)
+        np.testing.assert_allclose(wqd[w, 3:], _fd_euler_rate(P["ref_wrist_quat"][nx], P["ref_wrist_quat"][fr], P["fps"]), rtol=2e-3, atol=2e-2)
         np.testing.assert_allclose(fq[w], np.clip(P["ref_finger_q"][fr], P["lower"], P["upper"]), atol=0)
         np.testing.assert_array_equal(fqd[w], 0.0)
         np.testing.assert_allclose(oq[w, :3], P["ref_obj_pos"][fr], atol=0)
         assert same_rotation(oq[w, 3:], P["ref_obj_quat"][fr], atol=1e-6)[0]
         np.testing.assert_allclose(oqd[w, :3], (P["ref_obj_pos"][nx].astype(np.float64) - P["ref_obj_pos"][fr]) * P["fps"], rtol=1e-5, atol=1e-4)
-        np.testing.assert_array_equal(oqd[w, 3:], 0.0)
+        np.testing.assert_allclose(oqd[w, 3:], _fd_angvel(P["ref_obj_quat"][nx], P["ref_obj_quat"][fr], P["fps"]), rtol=2e-3, atol=2e-2)
         np.testing.assert_allclose(out["wrist_target_pos"][w], P["ref_wrist_pos"][fr], atol=0)
         assert same_rotation(out["wrist_target_quat"][w], P["ref_wrist_quat"][fr], atol=1e-6)[0]
 
@@ -1153,6 +1168,9 @@ def test_reset_perturbation_bounds(device):
     dq = fq - P["ref_finger_q"][frames]
     assert np.abs(dq).max() <= P["amp_dof"] + 1e-5 and np.abs(dq).max() > 0.95 * P["amp_dof"]
     assert abs(np.std(dq) - P["amp_dof"] / math.sqrt(3)) < 0.05 * P["amp_dof"]
+    # independent draws within a world (a wp.func taking the RNG state by value would repeat one number)
+    free = (fq - P["ref_finger_q"][frames] != 0).all(axis=1)
+    assert np.mean(np.abs(dq[free, 0] - dq[free, 1]) > 1e-6) > 0.99
     assert np.abs(fqd).max() <= P["amp_dof_vel"] + 1e-6 and np.abs(fqd).max() > 0.95 * P["amp_dof_vel"]
     # object position: xy offset, amplitude by contact state of the start frame, z untouched
     contact = P["ref_contact"][frames].sum(1) > 0
@@ -1162,17 +1180,18 @@ def test_reset_perturbation_bounds(device):
     assert np.abs(dp[contact, :2]).max() <= P["amp_obj_pos_contact"] + 1e-6
     assert np.abs(dp[~contact, :2]).max() <= P["amp_obj_pos_free"] + 1e-6
     assert np.abs(dp[~contact, :2]).max() > 0.9 * P["amp_obj_pos_free"]
+    assert np.mean(np.abs(dp[:, 0] - dp[:, 1]) > 1e-7) > 0.99
     # object velocity: finite difference plus ±amp_obj_vel
     fd = (P["ref_obj_pos"][nx].astype(np.float64) - P["ref_obj_pos"][frames]) * P["fps"]
     dv = oqd[:, :3] - fd
     assert np.abs(dv).max() <= P["amp_obj_vel"] + 2e-4 and np.abs(dv).max() > 0.9 * P["amp_obj_vel"]
-    np.testing.assert_array_equal(oqd[:, 3:], 0.0)
-    # object rotation: a world-frame rotation vector with components in ±amp_obj_rot; about z only in contact
+    np.testing.assert_allclose(oqd[:, 3:], _fd_angvel(P["ref_obj_quat"][nx], P["ref_obj_quat"][frames], P["fps"]), rtol=2e-3, atol=2e-2)
+    # object rotation: a world-frame rotation of angle within ±amp_obj_rot about a random unit axis (z only in contact)
     np.testing.assert_allclose(np.linalg.norm(oq[:, 3:], axis=1), 1.0, atol=1e-5)
     rv = (Rot.from_quat(oq[:, 3:]) * Rot.from_quat(P["ref_obj_quat"][frames].astype(np.float64)).inv()).as_rotvec()
     assert np.abs(rv).max() <= P["amp_obj_rot"] + 1e-5
     assert np.abs(rv[contact, :2]).max() < 1e-5
-    assert np.abs(rv[~contact, :2]).max() > 0.9 * P["amp_obj_rot"]
+    assert np.abs(rv[~contact, :2]).max() > 0.8 * P["amp_obj_rot"]  # unit axis x uniform angle: xy reaches near amp
 
 
 def test_reset_object_rotation_noise_angle_within_amp(device):
@@ -1277,6 +1296,9 @@ def test_advance_and_terminate(device):
     body_q[2 * bpw + 1, 1] = np.nan  # world 2: NaN body position
     body_qd[3 * bpw + 2, 4] = np.inf  # world 3: inf angular velocity
     joint_q[4 * cpw + 7] = np.nan  # world 4: NaN joint coordinate
+    dpw = 7
+    joint_qd = rng.normal(size=n * dpw)
+    joint_qd[10 * dpw + 3] = np.nan  # world 10: NaN joint velocity
     body_qd[5 * bpw + 0, :3] = [40.0, 30.0, 10.0]  # world 5: |v| = 51 m/s > 50
     body_qd[6 * bpw + 1, :3] = [30.0, 30.0, 10.0]  # world 6: |v| = 43.6 m/s, fine
     failed = i32([0, 1, 0, 0, 0, 0, 0, 1, 1, 0, 1, 0])
@@ -1285,25 +1307,25 @@ def test_advance_and_terminate(device):
     env_last = i32([9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 12])
     env_clip = i32(rng.integers(0, n_clips, n))
     reward = rng.uniform(0, 1, n)
-    reward[[2, 3, 4, 5]] = np.nan  # non-finite worlds' rewards must not reach the sums
+    reward[[2, 3, 4, 5, 10]] = np.nan  # non-finite worlds' rewards must not reach the sums
     sum0, cnt0 = f32([0.5, 1.0, 2.0]), f32([1.0, 2.0, 3.0])
     outs = [wp.full(n, -1, dtype=int, device=device), wp.full(n, -1, dtype=int, device=device),
             wp.full(n, -1, dtype=int, device=device), warr([4], int, device),
             warr(sum0, float, device), warr(cnt0, float, device)]
     ins = [bpw, cpw, 0, min_steps, max_speed, warr(body_q, wp.transform, device), warr(body_qd, wp.spatial_vector, device),
-           warr(joint_q, float, device), warr(failed, int, device), warr(reward, float, device),
+           warr(joint_q, float, device), warr(joint_qd, float, device), dpw, warr(failed, int, device), warr(reward, float, device),
            warr(env_frame, int, device), warr(env_last, int, device), warr(env_step, int, device), warr(env_clip, int, device)]
     wp.launch(advance_and_terminate_kernel, dim=n, inputs=ins, outputs=outs, device=device)
     done, time_out, nonfinite, nf_count, rsum, rcnt = (a.numpy() for a in outs)
     bad = np.zeros(n, int)
-    bad[[2, 3, 4, 5]] = 1
+    bad[[2, 3, 4, 5, 10]] = 1
     to = (env_frame >= env_last).astype(int)
     fail = ((failed != 0) & (env_step >= min_steps)).astype(int)
     np.testing.assert_array_equal(nonfinite, bad)
     np.testing.assert_array_equal(time_out, to)
     np.testing.assert_array_equal(done, (to | fail | bad))
-    np.testing.assert_array_equal(done, [0, 1, 1, 1, 1, 1, 0, 0, 1, 1, 0, 1])
-    assert nf_count[0] == 4 + 4
+    np.testing.assert_array_equal(done, [0, 1, 1, 1, 1, 1, 0, 0, 1, 1, 1, 1])
+    assert nf_count[0] == 4 + 5
     ok = bad == 0
     np.testing.assert_allclose(rsum, sum0 + np.bincount(env_clip[ok], weights=reward[ok], minlength=n_clips), rtol=1e-6)
     np.testing.assert_allclose(rcnt, cnt0 + np.bincount(env_clip[ok], minlength=n_clips), atol=0)
