@@ -11,7 +11,7 @@ def hover_clips(hand: str = "mano", obj: str = "bottle", frames: int = 40, num_c
     spec = load_hand_spec(hand)
     meta = object_meta(obj)
     d = spec.num_finger_dofs
-    rest_z = -float(np.asarray(meta["bbox_min"] if "bbox_min" in meta else meta["bounding_box"][0])[2])
+    rest_z = float(meta["rest_height"]) if "rest_height" in meta else -float(meta["bounding_box"]["min"][2])
     arrays = {k: [] for k in ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints", "obj_pos", "obj_quat", "contact")}
     for c in range(num_clips):
         wp_ = np.zeros((frames, 3))

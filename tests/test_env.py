@@ -77,10 +77,18 @@ def test_nonfinite_world_is_reset_and_counted():
     assert np.isfinite(env.state_0.body_q.numpy()).all()
 
 
-def test_capacity_overflow_is_reported():
-    cfg = EnvConfig(num_envs=2, perturb_scale=0.0)
-    cfg.solver.nconmax = 1  # MuJoCo-Warp raises this to its minimum; the hand driven into the object exceeds it
-    clips = hover_clips()
+def test_capacity_overflow_is_reported(tmp_path):
+    import trimesh
+
+    from hot_warp.assets.import_object import import_object
+
+    # a many-sided convex cylinder makes many MuJoCo contacts; the hand driven into it overflows the minimum nconmax
+    mesh_path = str(tmp_path / "cyl.obj")
+    trimesh.creation.cylinder(radius=0.035, height=0.2, sections=48).export(mesh_path)
+    obj = import_object(mesh_path, "cyl48", out_dir=str(tmp_path), use_coacd=False)
+    cfg = EnvConfig(num_envs=2, perturb_scale=0.0, obj=obj)
+    cfg.solver.nconmax = 1  # MuJoCo-Warp raises this to its minimum for the model
+    clips = hover_clips(obj=obj)
     clips["wrist_pos"][:, 0] += 0.30
     clips["wrist_pos"][:, 2] = 0.09
     env = TrackingEnv(cfg, clips)
