@@ -35,6 +35,8 @@ class ActionConfig:
     """Wrist translation per step at action 1 [m]."""
     wrist_rot_scale: float = 0.1
     """Wrist rotation per step at action 1 [rad]."""
+    wrist_feedforward: bool = False
+    """Add the reference's frame-to-frame wrist motion to the accumulated target (not in the paper; off = paper)."""
 
 
 @dataclasses.dataclass

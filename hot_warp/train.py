@@ -187,6 +187,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runs", default="runs", help="where run folders go (default: %(default)s)")
     p.add_argument("--save-interval", type=int, default=20, help="iterations between checkpoints (default: %(default)s)")
     p.add_argument("--default-clips", type=int, default=120, help="clips in the embedded default dataset (default: %(default)s)")
+    p.add_argument("--wrist-feedforward", action="store_true",
+                   help="add the reference's wrist step to the accumulated wrist target (not in the paper)")
     p.add_argument("--no-eval", action="store_true", help="skip the final evaluation")
     p.add_argument("--eval-seeds", type=int, default=2, help="seeds per test clip in the final evaluation (default: %(default)s)")
     args = p.parse_args(argv)
@@ -221,6 +223,7 @@ def main(argv: list[str] | None = None) -> int:
         seed = args.seed
         data = args.data or default_dataset(args.hand, args.object, os.path.join(args.runs, "data"), args.default_clips, skills, seed)
         env_cfg = EnvConfig(hand=args.hand, obj=args.object, num_envs=preset["num_envs"], device=device, seed=seed)
+        env_cfg.action.wrist_feedforward = args.wrist_feedforward
         stamp = time.strftime("%Y%m%d-%H%M%S")
         run_dir = os.path.join(args.runs, f"{'-'.join(skills)}__{args.hand}__{args.object}__{seed}__{stamp}")
         os.makedirs(run_dir, exist_ok=True)

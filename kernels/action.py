@@ -3,7 +3,8 @@
 The policy action per world is ``[δ_wrist (6), a_finger (D)]`` in [-1, 1]:
 
 * wrist (residual, accumulated): ``p*_t = p*_{t-1} + s_p · δ_pos``, ``R*_t = exp(s_r · δ_rot) · R*_{t-1}`` (world-frame
-  rotation vector) — the paper's ``a^wrist_t = a^wrist_{t-1} + δ^wrist_t``;
+  rotation vector) — the paper's ``a^wrist_t = a^wrist_{t-1} + δ^wrist_t``; with ``feedforward`` (off by default,
+  not in the paper) the reference's own step ``ref_{t+1} ⊖ ref_t`` is added as well;
 * fingers (absolute): ``q*_i = lower_i + (a_i + 1) / 2 · (upper_i - lower_i)``, clamped to the limits.
 
 The targets go to the solver's joint targets (MuJoCo position actuators, integrated implicitly); the wrist's
@@ -28,6 +29,7 @@ def apply_actions_kernel(
     pos_scale: float,
     rot_scale: float,
     open_loop: int,
+    feedforward: int,
     # Data in:
     actions: wp.array2d[float],
     joint_q: wp.array[float],
@@ -55,6 +57,12 @@ def apply_actions_kernel(
         dr = wp.vec3(wp.clamp(actions[worldid, 3], -1.0, 1.0), wp.clamp(actions[worldid, 4], -1.0, 1.0), wp.clamp(actions[worldid, 5], -1.0, 1.0)) * rot_scale
         p = wrist_target_pos[worldid] + dp
         r = wp.normalize(quat_from_rotvec(dr) * wrist_target_quat[worldid])
+        if feedforward != 0:
+            # optional: the reference's own frame-to-frame motion is added, the policy learns the residual
+            cur = env_frame[worldid]
+            nxt = wp.min(cur + 1, env_last[worldid])
+            p = p + (ref_wrist_pos[nxt] - ref_wrist_pos[cur])
+            r = wp.normalize(ref_wrist_quat[nxt] * wp.quat_inverse(ref_wrist_quat[cur]) * r)
     wrist_target_pos[worldid] = p
     wrist_target_quat[worldid] = r
     e = euler_xyz_from_quat(r)
@@ -89,6 +97,7 @@ def apply_actions(env, actions: wp.array, open_loop: bool = False) -> None:
             env.cfg.action.wrist_pos_scale,
             env.cfg.action.wrist_rot_scale,
             int(open_loop),
+            int(env.cfg.action.wrist_feedforward),
             actions,
             env.state_0.joint_q,
             env.env_frame,

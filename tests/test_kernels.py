@@ -278,14 +278,14 @@ def _action_setup(rng, n=6, d=5, t=12):
     return P
 
 
-def _run_action(device, P, open_loop, repeats=1):
+def _run_action(device, P, open_loop, repeats=1, feedforward=0):
     n = P["n"]
     wtp = warr(P["wrist_target_pos"], wp.vec3, device)
     wtq = warr(P["wrist_target_quat"], wp.quat, device)
     jt = wp.array(np.full(n * P["cpw"], -999.0, np.float32), dtype=float, device=device)
     ins = [
         warr(P["lower"], float, device), warr(P["upper"], float, device), P["cpw"], P["dpw"],
-        float(P["pos_scale"]), float(P["rot_scale"]), int(open_loop),
+        float(P["pos_scale"]), float(P["rot_scale"]), int(open_loop), int(feedforward),
         wp.array(f32(P["actions"]), dtype=float, device=device),
         warr(P["joint_q"], float, device), warr(P["env_frame"], int, device), warr(P["env_last"], int, device),
         warr(P["ref_wrist_pos"], wp.vec3, device), warr(P["ref_wrist_quat"], wp.quat, device),
@@ -326,6 +326,7 @@ def test_action_policy_mode(device):
         P["joint_q"][w * cpw + 5] = e_next[2] + TWO_PI * rng.integers(-3, 4) + rng.uniform(-2.5, 2.5)
     wtp, wtq, jt = _run_action(device, P, open_loop=False)
     a = P["actions"].astype(np.float64)
+    a[:, :6] = np.clip(a[:, :6], -1.0, 1.0)  # the wrist residual is clamped like the fingers
     p_exp = P["wrist_target_pos"] + P["pos_scale"] * a[:, 0:3]
     r_exp = (Rot.from_rotvec(P["rot_scale"] * a[:, 3:6]) * Rot.from_quat(P["wrist_target_quat"].astype(np.float64))).as_quat()
     np.testing.assert_allclose(wtp, p_exp, atol=1e-6)
@@ -340,13 +341,32 @@ def test_action_policy_mode(device):
         np.testing.assert_allclose(jt[w * cpw + 6 : w * cpw + 6 + d], f_exp[w], atol=1e-6)
 
 
+def test_action_feedforward_adds_reference_step(device):
+    """With feedforward the target also moves by the reference's own step ref[t+1] - ref[t] (rotation on the left)."""
+    rng = np.random.default_rng(12)
+    P = _action_setup(rng)
+    wtp, wtq, jt = _run_action(device, P, open_loop=False, feedforward=1)
+    a = np.clip(P["actions"].astype(np.float64), -1.0, 1.0)
+    cur = P["env_frame"]
+    nxt = np.minimum(cur + 1, P["env_last"])
+    rp = P["ref_wrist_pos"].astype(np.float64)
+    rq = P["ref_wrist_quat"].astype(np.float64)
+    p_exp = P["wrist_target_pos"] + P["pos_scale"] * a[:, 0:3] + rp[nxt] - rp[cur]
+    r_exp = (Rot.from_quat(rq[nxt]) * Rot.from_quat(rq[cur]).inv() * Rot.from_rotvec(P["rot_scale"] * a[:, 3:6])
+             * Rot.from_quat(P["wrist_target_quat"].astype(np.float64))).as_quat()
+    np.testing.assert_allclose(wtp, p_exp, atol=1e-5)
+    ok, dd = same_rotation(wtq, r_exp, atol=5e-6)
+    assert ok, dd.max()
+    assert np.abs(rp[nxt] - rp[cur]).max() > 0.1  # the reference step was not trivially zero
+
+
 def test_action_policy_mode_accumulates(device):
     """The wrist target is a running sum: two steps with the same residual move twice as far (world-frame rotation
     vectors compose on the left)."""
     rng = np.random.default_rng(11)
     P = _action_setup(rng)
     wtp, wtq, jt = _run_action(device, P, open_loop=False, repeats=2)
-    a = P["actions"].astype(np.float64)
+    a = np.clip(P["actions"].astype(np.float64), -1.0, 1.0)
     p_exp = P["wrist_target_pos"] + 2 * P["pos_scale"] * a[:, 0:3]
     step = Rot.from_rotvec(P["rot_scale"] * a[:, 3:6])
     r_exp = (step * step * Rot.from_quat(P["wrist_target_quat"].astype(np.float64))).as_quat()
