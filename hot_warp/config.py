@@ -21,10 +21,10 @@ class SolverConfig:
     """Solver iterations."""
     ls_iterations: int = 20
     """Line-search iterations."""
-    njmax: int = 200
+    njmax: int = 400
     """Constraint rows per world (overflow is detected and reported)."""
-    nconmax: int = 100
-    """Contacts per world (overflow is detected and reported)."""
+    nconmax: int = 200
+    """Contacts per world (overflow is detected and reported); grasps of the 4-piece bottle overflowed 120."""
     use_mujoco_cpu: bool = False
     """MuJoCo C instead of MuJoCo-Warp (one world, debugging only)."""
 

@@ -132,6 +132,9 @@ class TrackingEnv:
             nconmax=sc.nconmax,
             use_mujoco_cpu=sc.use_mujoco_cpu,
         )
+        if getattr(self.solver, "mjw_model", None) is not None:
+            # the env counts overflows per world itself (counters(), /sim/overflow_world_steps); no console spam
+            self.solver.mjw_model.opt.warn_overflow = 0
         self.state_0 = model.state()
         self.state_1 = model.state()
         self.control = model.control()
