@@ -1,0 +1,410 @@
+"""In-simulation hold test for grasp candidates (HOP's "Filtering and Refining Grasp Poses", filter part).
+
+Each candidate gets its own Newton world (hand + object, no ground, worlds do not interact), simulated with
+:class:`newton.solvers.SolverMuJoCo` (MuJoCo-Warp; on ``device="cpu"`` it runs on the Warp CPU device).
+
+The hold test, per grasp (dt = 1/120 s):
+
+1. **Placement.** The object sits at the world origin with identity orientation (the grasp set's frame);
+   the hand's joint coordinates are the grasp (wrist D6 = translation, then intrinsic XYZ Euler angles of
+   the wrist rotation; finger DoF in spec order), all velocities zero. Gravity is off for the whole run:
+   the hand is gravity-compensated anyway, and every load on the object is an explicit force
+   (``state.body_f``) so that its direction can change per phase.
+2. **Targets.** The wrist PD targets are the grasp's wrist pose (the wrist is held in place by its drive).
+   The finger PD targets are the grasp's ``finger_q`` plus ``squeeze`` (default 0.15 rad) on every
+   flexion DoF (names ending in ``_flex``), clipped to the limits: the fingers keep pushing into the
+   object, so the PD drive produces a grip force of roughly ``ke · squeeze`` per joint.
+3. **Settle** (``settle_s`` = 0.5 s, no external force). The object's pose relative to the wrist at the end
+   is the *settled* pose. It must lie within ``max_shift`` (2 cm) and ``max_rotation`` (15°) of the grasp's
+   pose (no grasp that only holds after the object jumped to somewhere else).
+4. **Hold** (``phase_s`` = 0.5 s per phase): the object's weight ``m·g`` (g = 9.81 m/s²) is applied along
+   +x, −x, +y, −y, +z, −z in turn, plus a random perturbation force of magnitude ``perturb`` × m·g
+   (default 0.3) in a uniformly random direction, re-drawn every 0.1 s.
+5. **Verdict.** ``held`` is True iff, at every check (every 6 steps) of every hold phase, the object's pose
+   relative to the wrist stays within ``max_shift`` and ``max_rotation`` of the settled pose, the
+   simulation stays finite, and MuJoCo-Warp reported no capacity overflow in that world.
+
+For held grasps the returned set carries the *settled* configuration: the wrist pose re-expressed in the
+object frame (object at identity) and the finger joint angles after the settle phase, with the keypoints
+recomputed; contact points, normals and the quality terms still describe the synthesised pose. Grasps that
+are not held keep their synthesised pose.
+
+Seam for a coach policy (the paper's RL refinement): the paper trains a policy, in this same kind of scene,
+that starts from each candidate and is rewarded for holding the object under random force perturbations
+while staying near the candidate, then keeps the successful rollouts' poses. That policy replaces step 2's
+fixed "target = grasp + squeeze" controller: it would read the per-world observations of the HOT env and
+write finger/wrist PD targets each control step, while steps 1, 3–5 (placement, perturbation schedule,
+verdict, re-expression in the object frame) stay as they are. :func:`build_hold_scene` and
+:func:`run_hold_test`'s ``targets`` argument are the parts a coach would reuse.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+
+import numpy as np
+
+from hot_warp.assets.hand_spec import HandSpec, keypoint_positions, quat_mul, quat_to_matrix
+
+from .grasp_set import GraspSet
+
+DT = 1.0 / 120.0
+"""Physics step [s]."""
+GRAVITY = 9.81
+"""Magnitude of the applied weight [m/s²]."""
+
+
+@dataclasses.dataclass
+class HoldTestConfig:
+    """Parameters of the hold test (see the module docstring)."""
+
+    squeeze: float = 0.15
+    """Extra flexion added to the finger targets [rad]."""
+    touch_tol: float = 0.005
+    """A hand body closer than this to the object [m] counts as touching (its chain is squeezed)."""
+    settle_s: float = 0.5
+    """Settle phase duration [s]."""
+    phase_s: float = 0.5
+    """Duration of each load direction [s]."""
+    perturb: float = 0.3
+    """Random perturbation force as a fraction of the object's weight."""
+    perturb_period_s: float = 0.1
+    """How often the perturbation direction is re-drawn [s]."""
+    max_shift: float = 0.02
+    """Allowed object displacement relative to the wrist [m]."""
+    max_rotation: float = math.radians(15.0)
+    """Allowed object rotation relative to the wrist [rad]."""
+    max_settle_shift: float = 0.05
+    """Allowed object displacement relative to the wrist during the settle phase [m]."""
+    max_settle_rotation: float = math.radians(45.0)
+    """Allowed object rotation relative to the wrist during the settle phase [rad]."""
+    check_every: int = 6
+    """Steps between pose checks."""
+    njmax: int = 300
+    """MuJoCo constraint rows per world."""
+    nconmax: int = 150
+    """MuJoCo contacts per world."""
+    iterations: int = 50
+    """MuJoCo solver iterations."""
+
+
+def quat_to_euler_xyz(q) -> np.ndarray:
+    """Intrinsic XYZ Euler angles [..., 3] [rad] of xyzw quaternions [..., 4] (inverse of ``euler_xyz_to_quat``)."""
+    m = quat_to_matrix(np.asarray(q, dtype=np.float64))
+    # R = Rx(a) Ry(b) Rz(c): m[0,2] = sin b, m[1,2] = -sin a cos b, m[2,2] = cos a cos b,
+    # m[0,1] = -cos b sin c, m[0,0] = cos b cos c
+    b = np.arcsin(np.clip(m[..., 0, 2], -1.0, 1.0))
+    a = np.arctan2(-m[..., 1, 2], m[..., 2, 2])
+    c = np.arctan2(-m[..., 0, 1], m[..., 0, 0])
+    return np.stack([a, b, c], axis=-1)
+
+
+def _quat_conj(q):
+    q = np.asarray(q, dtype=np.float64)
+    return np.concatenate([-q[..., :3], q[..., 3:]], axis=-1)
+
+
+def _relative_pose(wrist_pos, wrist_quat, obj_pos, obj_quat):
+    """Object pose in the wrist frame: (position [..., 3], quaternion [..., 4])."""
+    inv = _quat_conj(wrist_quat)
+    rel_p = np.einsum("...ij,...j->...i", quat_to_matrix(inv), obj_pos - wrist_pos)
+    return rel_p, quat_mul(inv, obj_quat)
+
+
+def _angle_between(q0, q1) -> np.ndarray:
+    d = np.abs(np.sum(np.asarray(q0) * np.asarray(q1), axis=-1))
+    return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
+
+
+def build_hold_scene(hand: str, obj: str, count: int, device: str = "cpu", cfg: HoldTestConfig | None = None):
+    """A Newton model with ``count`` worlds of hand + object, and a SolverMuJoCo for it.
+
+    Args:
+        hand: hand asset name.
+        obj: object asset name.
+        count: number of worlds.
+        device: Warp device (``"cpu"`` or ``"cuda:0"``).
+        cfg: solver capacities and iterations.
+
+    Returns:
+        ``(model, solver, layout)`` where ``layout`` holds the index maps: ``hand_coords`` [51] (joint
+        coordinates of the hand's DoF in ``spec.dof_names`` order, per world offset 0), ``obj_coord``
+        (first of the object's 7 free-joint coordinates: position, xyzw quaternion), ``wrist_body``,
+        ``obj_body`` (body indices in world 0), ``coords_per_world``, ``bodies_per_world``,
+        ``obj_mass`` [kg].
+    """
+    import newton  # noqa: PLC0415
+
+    from hot_warp.assets.library import hand_usd_path, load_hand_spec, object_usd_path  # noqa: PLC0415
+
+    cfg = cfg or HoldTestConfig()
+    spec = load_hand_spec(hand)
+    wb = newton.ModelBuilder()
+    newton.solvers.SolverMuJoCo.register_custom_attributes(wb)
+    wb.add_usd(hand_usd_path(hand), enable_self_collisions=False)
+    n_hand_joints = wb.joint_count
+    wb.add_usd(object_usd_path(obj))
+    layout = _layout(wb, spec, n_hand_joints)
+    top = newton.ModelBuilder()
+    newton.solvers.SolverMuJoCo.register_custom_attributes(top)
+    top.replicate(wb, count)
+    model = top.finalize(device=device)
+    model.set_gravity((0.0, 0.0, 0.0))
+    solver = newton.solvers.SolverMuJoCo(
+        model,
+        solver="newton",
+        integrator="implicitfast",
+        cone="elliptic",
+        impratio=10.0,
+        iterations=cfg.iterations,
+        njmax=cfg.njmax,
+        nconmax=cfg.nconmax,
+    )
+    return model, solver, layout
+
+
+def _layout(wb, spec: HandSpec, n_hand_joints: int) -> dict:
+    """Map the spec's DoF names to the builder's joint coordinates (via each joint's child body prim name)."""
+    coords = {}
+    for j in range(n_hand_joints):
+        body = wb.body_label[wb.joint_child[j]].rsplit("/", 1)[-1]
+        start = wb.joint_q_start[j]
+        b = spec.body(body)
+        names = [f"wrist_{a}" for a in ("tx", "ty", "tz", "rx", "ry", "rz")] if b.parent is None else [d.name for d in b.dofs]
+        for k, n in enumerate(names):
+            coords[n] = start + k
+    hand_coords = np.asarray([coords[n] for n in spec.dof_names])
+    body_index = {lab.rsplit("/", 1)[-1]: i for i, lab in enumerate(wb.body_label)}
+    obj_joint = wb.joint_count - 1
+    import newton  # noqa: PLC0415
+
+    if wb.joint_type[obj_joint] != newton.JointType.FREE:
+        raise ValueError(f"the object is expected to hang from the world by a free joint, got {wb.joint_type[obj_joint]}")
+    return {
+        "hand_coords": hand_coords,
+        "obj_coord": int(wb.joint_q_start[obj_joint]),
+        "wrist_body": body_index[spec.bodies[0].name],
+        "obj_body": wb.body_count - 1,
+        "coords_per_world": wb.joint_coord_count,
+        "bodies_per_world": wb.body_count,
+        "obj_mass": float(wb.body_mass[wb.body_count - 1]),
+    }
+
+
+def touching_bodies(spec: HandSpec, grasps: GraspSet, tol: float = 0.005) -> np.ndarray:
+    """[G, NB] bool: hand bodies whose colliders come within ``tol`` [m] of the object surface.
+
+    Uses the synthesis' sphere model of the hand and the convex-piece signed distance of the object.
+    """
+    import torch  # noqa: PLC0415
+
+    from .grasp_synthesis import ConvexSDF, TorchHand, object_geometry  # noqa: PLC0415
+
+    th = TorchHand(spec, "cpu", torch.float64)
+    sdf = ConvexSDF(object_geometry(grasps.object)[1], "cpu", torch.float64)
+    with torch.no_grad():
+        rot = torch.as_tensor(quat_to_matrix(grasps.wrist_quat.astype(np.float64)))
+        bp, br = th.forward_kinematics(torch.as_tensor(grasps.wrist_pos, dtype=torch.float64), rot, torch.as_tensor(grasps.finger_q, dtype=torch.float64))
+        c = th.points_on_bodies(bp, br, th.sphere_body, th.sphere_local)
+        gap = (sdf(c) - th.sphere_radius).numpy()  # [G, S]
+    body = th.sphere_body.numpy()
+    out = np.zeros((len(grasps), len(spec.bodies)), dtype=bool)
+    for i in range(len(spec.bodies)):
+        m = body == i
+        if m.any():
+            out[:, i] = gap[:, m].min(axis=1) < tol
+    return out
+
+
+def grasp_joint_targets(spec: HandSpec, grasps: GraspSet, squeeze: float, touching: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Initial joint coordinates and PD targets [G, 6 + D] of the hand in ``spec.dof_names`` order.
+
+    Args:
+        spec: the hand.
+        grasps: the grasps (object frame = world frame of each world).
+        squeeze: extra flexion on ``*_flex`` DoF [rad] for the targets.
+        touching: optional [G, NB] bool from :func:`touching_bodies`; when given, only the flexion DoF of
+            bodies that touch the object or have a touching descendant are squeezed (a finger that is
+            not in contact keeps its pose instead of swinging into the object and pushing it away).
+
+    Returns:
+        (q0, target): the grasp's coordinates and the squeezed targets (clipped to the limits).
+    """
+    wrist = np.concatenate([grasps.wrist_pos.astype(np.float64), quat_to_euler_xyz(grasps.wrist_quat)], axis=1)
+    q0 = np.concatenate([wrist, grasps.finger_q.astype(np.float64)], axis=1)
+    dofs = spec.finger_dofs
+    flex = np.array([d.name.endswith("_flex") for d in dofs], dtype=np.float64)
+    mask = np.broadcast_to(flex, grasps.finger_q.shape).copy()
+    if touching is not None:
+        index = {b.name: i for i, b in enumerate(spec.bodies)}
+        chain = touching.copy()
+        for i in reversed(range(len(spec.bodies))):  # children come after parents: propagate upwards
+            p = spec.bodies[i].parent
+            if p is not None:
+                chain[:, index[p]] |= chain[:, i]
+        dof_body = np.array([index[b.name] for b in spec.bodies if b.parent is not None for _ in b.dofs])
+        mask *= chain[:, dof_body]
+    lo = np.array([d.lower for d in dofs])
+    hi = np.array([d.upper for d in dofs])
+    fq = np.clip(grasps.finger_q + squeeze * mask, lo, hi)
+    return q0, np.concatenate([wrist, fq], axis=1)
+
+
+def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed: int = 0) -> dict[str, np.ndarray]:
+    """Simulate the hold test for every world.
+
+    Args:
+        model: the Newton model from :func:`build_hold_scene`.
+        solver: its SolverMuJoCo.
+        layout: its index maps.
+        q0: [G, 6 + D] initial hand coordinates (``spec.dof_names`` order).
+        targets: [G, 6 + D] hand PD targets.
+        cfg: the test parameters.
+        seed: seed of the perturbation directions.
+
+    Returns:
+        Dict with ``held`` [G] bool, ``settled_rel_pos`` [G, 3] / ``settled_rel_quat`` [G, 4] (object in the
+        wrist frame after the settle phase), ``settled_finger_q`` [G, D], ``max_shift`` [G] [m],
+        ``max_rotation`` [G] [rad], ``overflow`` [G] bool.
+    """
+    import newton  # noqa: PLC0415
+
+    g = q0.shape[0]
+    cpw, bpw = layout["coords_per_world"], layout["bodies_per_world"]
+    hc, oc = layout["hand_coords"], layout["obj_coord"]
+    joint_q = model.joint_q.numpy().reshape(g, cpw)
+    joint_q[:, hc] = q0
+    joint_q[:, oc : oc + 7] = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+    state0, state1 = model.state(), model.state()
+    control = model.control()
+    state0.joint_q.assign(joint_q.reshape(-1).astype(np.float32))
+    state0.joint_qd.zero_()
+    newton.eval_fk(model, state0.joint_q, state0.joint_qd, state0)
+    tgt = control.joint_target_q.numpy().reshape(g, cpw)
+    tgt[:, hc] = targets
+    control.joint_target_q.assign(tgt.reshape(-1).astype(np.float32))
+    observables = solver.observables({solver.ObservableKind.OVERFLOW})
+    overflow = np.zeros(g, dtype=bool)
+    finite = np.ones(g, dtype=bool)
+    weight = layout["obj_mass"] * GRAVITY
+    rng = np.random.default_rng(seed)
+    wb, ob = layout["wrist_body"], layout["obj_body"]
+
+    def rel_pose():
+        bq = state0.body_q.numpy().reshape(g, bpw, 7).astype(np.float64)
+        w, o = bq[:, wb], bq[:, ob]
+        ok = np.all(np.isfinite(w), -1) & np.all(np.isfinite(o), -1)
+        return _relative_pose(w[:, :3], w[:, 3:], o[:, :3], o[:, 3:]), ok
+
+    def simulate(seconds: float, direction, check_ref=None):
+        nonlocal state0, state1
+        steps = int(round(seconds / DT))
+        period = max(1, int(round(cfg.perturb_period_s / DT)))
+        shift = np.zeros(g)
+        rot = np.zeros(g)
+        force = np.zeros((g, bpw, 6), dtype=np.float32)
+        for k in range(steps):
+            if direction is not None and k % period == 0:
+                d = rng.normal(size=(g, 3))
+                d /= np.linalg.norm(d, axis=-1, keepdims=True)
+                force[:, ob, :3] = weight * (np.asarray(direction)[None] + cfg.perturb * d)
+            state0.body_f.assign(force.reshape(-1, 6))
+            solver.step(state0, state1, control, None, DT, observables=observables)
+            state0, state1 = state1, state0
+            overflow[:] |= observables.overflow.numpy().astype(bool)
+            if check_ref is not None and (k % cfg.check_every == cfg.check_every - 1 or k == steps - 1):
+                (p, q), ok = rel_pose()
+                finite[:] &= ok
+                shift[:] = np.maximum(shift, np.nan_to_num(np.linalg.norm(p - check_ref[0], axis=-1), nan=np.inf))
+                rot[:] = np.maximum(rot, np.nan_to_num(_angle_between(q, check_ref[1]), nan=np.inf))
+        return shift, rot
+
+    (p_start, q_start), _ = rel_pose()
+    simulate(cfg.settle_s, None)
+    (p_set, q_set), ok = rel_pose()
+    finite &= ok
+    settle_shift = np.nan_to_num(np.linalg.norm(p_set - p_start, axis=-1), nan=np.inf)
+    settle_rot = np.nan_to_num(_angle_between(q_set, q_start), nan=np.inf)
+    settled_q = state0.joint_q.numpy().reshape(g, cpw)[:, hc[6:]].astype(np.float64)
+    max_shift, max_rot = np.zeros(g), np.zeros(g)
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            d = np.zeros(3)
+            d[axis] = sign
+            s, r = simulate(cfg.phase_s, d, (p_set, q_set))
+            max_shift, max_rot = np.maximum(max_shift, s), np.maximum(max_rot, r)
+    if overflow.any():
+        warnings.warn(f"hold test: MuJoCo-Warp capacity overflow in {int(overflow.sum())} of {g} worlds (marked not held); raise njmax/nconmax", stacklevel=2)
+    settled = (settle_shift < cfg.max_settle_shift) & (settle_rot < cfg.max_settle_rotation)
+    held = finite & ~overflow & settled & (max_shift < cfg.max_shift) & (max_rot < cfg.max_rotation)
+    return {
+        "held": held,
+        "settled_rel_pos": p_set,
+        "settled_rel_quat": q_set,
+        "settled_finger_q": settled_q,
+        "max_shift": max_shift,
+        "max_rotation": max_rot,
+        "settle_shift": settle_shift,
+        "settle_rotation": settle_rot,
+        "overflow": overflow,
+    }
+
+
+def filter_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: HoldTestConfig | None = None, batch: int | None = None) -> GraspSet:
+    """Run the hold test on every grasp; return the set with ``held`` set and held grasps settled.
+
+    Args:
+        grasps: the candidates (object frame).
+        device: Warp device for Newton/MuJoCo-Warp (``"cpu"``, ``"cuda"``, ``"cuda:0"``).
+        seed: seed of the random perturbations.
+        config: test parameters (default :class:`HoldTestConfig`).
+        batch: worlds simulated together (default: all grasps in one scene).
+
+    Returns:
+        A new :class:`GraspSet`: ``held`` from the test; for held grasps the settled wrist pose and finger
+        angles (object frame) and recomputed keypoints; extra["hold_test"] records the parameters and
+        per-grasp ``max_shift`` [m] / ``max_rotation`` [rad].
+    """
+    from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
+
+    cfg = config or HoldTestConfig()
+    out = grasps.subset(np.arange(len(grasps)))
+    if len(grasps) == 0:
+        return out
+    spec = load_hand_spec(grasps.hand)
+    if [d.name for d in spec.finger_dofs] != list(grasps.dof_names):
+        raise ValueError(f"grasp set DoF names do not match hand '{grasps.hand}'")
+    batch = batch or len(grasps)
+    q0, targets = grasp_joint_targets(spec, grasps, cfg.squeeze, touching_bodies(spec, grasps, cfg.touch_tol))
+    results = []
+    for b, lo in enumerate(range(0, len(grasps), batch)):
+        n = min(batch, len(grasps) - lo)
+        model, solver, layout = build_hold_scene(grasps.hand, grasps.object, n, device, cfg)
+        results.append(run_hold_test(model, solver, layout, q0[lo : lo + n], targets[lo : lo + n], cfg, seed=seed + b))
+    res = {k: np.concatenate([r[k] for r in results]) for k in results[0]}
+    held = res["held"]
+    # settled grasp in the object frame: wrist = inverse of the object's pose in the wrist frame
+    inv_q = _quat_conj(res["settled_rel_quat"])
+    wrist_pos = -np.einsum("gij,gj->gi", quat_to_matrix(inv_q), res["settled_rel_pos"])
+    wrist_quat = inv_q / np.linalg.norm(inv_q, axis=-1, keepdims=True)
+    wrist_quat = np.where(wrist_quat[:, 3:] < 0, -wrist_quat, wrist_quat)
+    out.held = held.copy()
+    out.wrist_pos[held] = wrist_pos[held]
+    out.wrist_quat[held] = wrist_quat[held]
+    out.finger_q[held] = res["settled_finger_q"][held]
+    if held.any():
+        out.hand_keypoints[held] = keypoint_positions(spec, wrist_pos[held], wrist_quat[held], res["settled_finger_q"][held])
+    out.extra = dict(grasps.extra)
+    out.extra["hold_test"] = {
+        **dataclasses.asdict(cfg),
+        "seed": int(seed),
+        "device": str(device),
+        "max_shift": [float(x) for x in res["max_shift"]],
+        "max_rotation": [float(x) for x in res["max_rotation"]],
+        "settle_shift": [float(x) for x in res["settle_shift"]],
+        "settle_rotation": [float(x) for x in res["settle_rotation"]],
+        "overflow_worlds": int(res["overflow"].sum()),
+    }
+    return out

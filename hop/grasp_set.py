@@ -1,0 +1,207 @@
+"""A set of static grasps of one hand on one object (schema ``hot_warp.grasps/1``).
+
+A grasp set lives in a folder as ``grasps.npz`` (the arrays) plus ``manifest.json`` (schema, hand, object,
+DoF names, counts). Every pose is expressed in the object's frame: the object sits at the origin with
+identity orientation, so a grasp can be placed on an object at any world pose by composing transforms.
+Quaternions are xyzw, lengths metres, angles radians.
+
+Arrays (G grasps, D finger DoF, K hand keypoints, C contacts):
+
+=====================  ===============  ==========================================================
+key                    shape, dtype     meaning
+=====================  ===============  ==========================================================
+``wrist_pos``          [G, 3] float32   wrist (root body) position in the object frame [m]
+``wrist_quat``         [G, 4] float32   wrist orientation in the object frame, xyzw, unit
+``finger_q``           [G, D] float32   finger joint angles in the hand's finger-DoF order [rad]
+``hand_keypoints``     [G, K, 3] f32    hand keypoints in the object frame [m] (K = 21 for MANO)
+``contact_points``     [G, C, 3] f32    chosen contact points on the object surface [m]
+``contact_normals``    [G, C, 3] f32    inward (into the object) unit surface normals at the contacts
+``fc_residual``        [G] float32      force-closure residual ``||G c||²`` of unit normal forces
+                                        (DexGraspNet's E_fc; force in N², torque in (N·m)² per N²)
+``max_penetration``    [G] float32      deepest hand–object interpenetration [m], positive = penetrating
+``contact_distance``   [G] float32      mean |signed distance| of the chosen contacts to the surface [m]
+``held``               [G] bool         passed the in-simulation hold test (:mod:`.grasp_filter`)
+=====================  ===============  ==========================================================
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import os
+
+import numpy as np
+
+from hot_warp.assets.atomic import atomic_write_bytes, atomic_write_text
+
+GRASP_SCHEMA = "hot_warp.grasps/1"
+GRASPS_FILE = "grasps.npz"
+MANIFEST_FILE = "manifest.json"
+QUAT_TOL = 1e-3
+"""Allowed deviation of a stored quaternion's norm from 1."""
+
+# key -> (trailing shape spec, dtype kind); symbols: D finger DoF, K keypoints, C contacts
+_SCHEMA: dict[str, tuple[tuple, str]] = {
+    "wrist_pos": ((3,), "f"),
+    "wrist_quat": ((4,), "f"),
+    "finger_q": (("D",), "f"),
+    "hand_keypoints": (("K", 3), "f"),
+    "contact_points": (("C", 3), "f"),
+    "contact_normals": (("C", 3), "f"),
+    "fc_residual": ((), "f"),
+    "max_penetration": ((), "f"),
+    "contact_distance": ((), "f"),
+    "held": ((), "b"),
+}
+ARRAY_KEYS = tuple(_SCHEMA)
+
+
+@dataclasses.dataclass
+class GraspSet:
+    """Grasps of one hand on one object, all in the object's frame (see the module docstring for keys)."""
+
+    hand: str
+    """Hand asset name (e.g. ``mano``)."""
+    object: str
+    """Object asset name (e.g. ``bottle``)."""
+    dof_names: list[str]
+    """Finger DoF names in ``finger_q`` column order."""
+    wrist_pos: np.ndarray
+    """[G, 3] wrist position [m]."""
+    wrist_quat: np.ndarray
+    """[G, 4] wrist orientation, xyzw."""
+    finger_q: np.ndarray
+    """[G, D] finger joint angles [rad]."""
+    hand_keypoints: np.ndarray
+    """[G, K, 3] hand keypoints [m]."""
+    contact_points: np.ndarray
+    """[G, C, 3] contact points on the object surface [m]."""
+    contact_normals: np.ndarray
+    """[G, C, 3] inward unit normals."""
+    fc_residual: np.ndarray
+    """[G] force-closure residual (unitless for unit normal forces)."""
+    max_penetration: np.ndarray
+    """[G] deepest penetration [m], positive = penetrating."""
+    contact_distance: np.ndarray
+    """[G] mean |distance| of the contacts to the surface [m]."""
+    held: np.ndarray
+    """[G] passed the hold test."""
+    extra: dict = dataclasses.field(default_factory=dict)
+    """Free-form JSON-serialisable metadata stored in the manifest (seed, steps, thresholds, ...)."""
+
+    def __post_init__(self) -> None:
+        for key in ARRAY_KEYS:
+            dtype = bool if _SCHEMA[key][1] == "b" else np.float32
+            setattr(self, key, np.ascontiguousarray(np.asarray(getattr(self, key)), dtype=dtype))
+        self.dof_names = [str(n) for n in self.dof_names]
+
+    def __len__(self) -> int:
+        return int(self.wrist_pos.shape[0])
+
+    def subset(self, mask) -> GraspSet:
+        """A new set with the grasps selected by a boolean mask [G] or an index array."""
+        sel = np.asarray(mask)
+        if sel.dtype == bool and sel.shape != (len(self),):
+            raise ValueError(f"subset: mask has shape {sel.shape}, expected ({len(self)},)")
+        arrays = {k: getattr(self, k)[sel] for k in ARRAY_KEYS}
+        return GraspSet(hand=self.hand, object=self.object, dof_names=list(self.dof_names), extra=dict(self.extra), **arrays)
+
+    def manifest(self) -> dict:
+        """The ``manifest.json`` content."""
+        return {
+            "schema": GRASP_SCHEMA,
+            "hand": self.hand,
+            "object": self.object,
+            "dof_names": list(self.dof_names),
+            "count": len(self),
+            "num_contacts": int(self.contact_points.shape[1]),
+            "num_keypoints": int(self.hand_keypoints.shape[1]),
+            "num_held": int(self.held.sum()),
+            "quat_order": "xyzw",
+            "frame": "object (object at the origin, identity orientation)",
+            "extra": self.extra,
+        }
+
+    def save(self, directory: str) -> str:
+        """Write ``directory/grasps.npz`` and ``directory/manifest.json`` atomically; return ``directory``."""
+        _validate_arrays({k: getattr(self, k) for k in ARRAY_KEYS}, len(self.dof_names), os.path.join(directory, GRASPS_FILE))
+        os.makedirs(directory, exist_ok=True)
+        buf = io.BytesIO()
+        np.savez(buf, **{k: getattr(self, k) for k in ARRAY_KEYS})
+        atomic_write_bytes(os.path.join(directory, GRASPS_FILE), buf.getvalue())
+        atomic_write_text(os.path.join(directory, MANIFEST_FILE), json.dumps(self.manifest(), indent=1, sort_keys=True) + "\n")
+        return directory
+
+    @classmethod
+    def load(cls, directory: str) -> GraspSet:
+        """Read and validate a grasp set folder.
+
+        Raises:
+            ValueError: naming the file and the offending key (missing key, wrong shape or dtype, non-finite
+                values, non-unit quaternion, bad manifest).
+        """
+        mpath = os.path.join(directory, MANIFEST_FILE)
+        gpath = os.path.join(directory, GRASPS_FILE)
+        try:
+            with open(mpath) as f:
+                manifest = json.load(f)
+        except (OSError, json.JSONDecodeError) as e:
+            raise ValueError(f"{mpath}: cannot read manifest: {e}") from e
+        if manifest.get("schema") != GRASP_SCHEMA:
+            raise ValueError(f"{mpath}: key 'schema' is {manifest.get('schema')!r}, expected {GRASP_SCHEMA!r}")
+        for key in ("hand", "object", "dof_names"):
+            if key not in manifest:
+                raise ValueError(f"{mpath}: missing key '{key}'")
+        if not isinstance(manifest["dof_names"], list):
+            raise ValueError(f"{mpath}: key 'dof_names' must be a list")
+        try:
+            with np.load(gpath, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+        except (OSError, ValueError) as e:
+            raise ValueError(f"{gpath}: cannot read arrays: {e}") from e
+        _validate_arrays(arrays, len(manifest["dof_names"]), gpath)
+        if "count" in manifest and manifest["count"] != arrays["wrist_pos"].shape[0]:
+            raise ValueError(f"{mpath}: key 'count' is {manifest['count']} but {gpath} holds {arrays['wrist_pos'].shape[0]} grasps")
+        return cls(
+            hand=manifest["hand"],
+            object=manifest["object"],
+            dof_names=manifest["dof_names"],
+            extra=manifest.get("extra", {}),
+            **{k: arrays[k] for k in ARRAY_KEYS},
+        )
+
+
+def _validate_arrays(arrays: dict, num_dofs: int, path: str) -> None:
+    """Check keys, shapes, dtypes, finiteness and unit quaternions; raise ``ValueError`` naming key and file."""
+    for key in ARRAY_KEYS:
+        if key not in arrays:
+            raise ValueError(f"{path}: missing key '{key}'")
+    g = arrays["wrist_pos"].shape[0] if arrays["wrist_pos"].ndim >= 1 else -1
+    sizes = {"D": num_dofs}
+    for key, (trail, kind) in _SCHEMA.items():
+        a = np.asarray(arrays[key])
+        if kind == "b" and a.dtype != np.bool_:
+            raise ValueError(f"{path}: key '{key}' has dtype {a.dtype}, expected bool")
+        if kind == "f" and a.dtype.kind != "f":
+            raise ValueError(f"{path}: key '{key}' has dtype {a.dtype}, expected a float type")
+        expected = [g]
+        for s in trail:
+            if isinstance(s, str):
+                if s not in sizes and a.ndim == 1 + len(trail):
+                    sizes[s] = a.shape[1 + trail.index(s)]
+                expected.append(sizes.get(s, -1))
+            else:
+                expected.append(s)
+        if a.ndim != len(expected) or any(e != d for e, d in zip(expected, a.shape, strict=True)):
+            raise ValueError(f"{path}: key '{key}' has shape {a.shape}, expected {tuple(expected)}")
+        if kind == "f" and not np.all(np.isfinite(a)):
+            raise ValueError(f"{path}: key '{key}' holds non-finite values")
+    if arrays["contact_normals"].shape[1] != arrays["contact_points"].shape[1]:
+        raise ValueError(f"{path}: key 'contact_normals' has {arrays['contact_normals'].shape[1]} contacts, 'contact_points' {arrays['contact_points'].shape[1]}")
+    qn = np.linalg.norm(np.asarray(arrays["wrist_quat"], dtype=np.float64), axis=-1)
+    if qn.size and np.max(np.abs(qn - 1.0)) > QUAT_TOL:
+        raise ValueError(f"{path}: key 'wrist_quat' holds non-unit quaternions (|q| = {qn[np.argmax(np.abs(qn - 1.0))]:.4f})")
+    nn = np.linalg.norm(np.asarray(arrays["contact_normals"], dtype=np.float64), axis=-1)
+    if nn.size and np.max(np.abs(nn - 1.0)) > QUAT_TOL:
+        raise ValueError(f"{path}: key 'contact_normals' holds non-unit normals")

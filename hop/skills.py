@@ -1,0 +1,1213 @@
+"""The eight HOP meta-skills: Free Move, Grasp, Place, Move, Catch, Throw, Rotate, Regrasp (+ General Rotate).
+
+Each generator has the signature ``(rng, spec, grasps, rest_poses, obj, cfg, **constraints) -> clip`` where
+
+* ``rng`` is a ``numpy.random.Generator`` (the only source of randomness: a seed fixes the clip),
+* ``spec`` the :class:`~hot_warp.assets.hand_spec.HandSpec`,
+* ``grasps`` a :class:`~hot_warp.hop.grasp_set.GraspSet` (poses in the object frame),
+* ``rest_poses`` a :class:`~hot_warp.hop.rest_poses.RestPoses` (stable poses on the ground),
+* ``obj`` an :class:`ObjectModel` (the object's metadata and collider geometry, from ``object_meta``),
+* ``cfg`` a :class:`SkillConfig`,
+* keyword constraints (a fixed grasp, object pose or hand state) used by :mod:`.compose` to chain skills.
+
+A clip is a dict of per-frame arrays (world frame, xyzw quaternions, 60 fps)::
+
+    wrist_pos [T, 3]  wrist_quat [T, 4]  finger_q [T, D]  hand_keypoints [T, K, 3]
+    obj_pos [T, 3]    obj_quat [T, 4]    contact [T, F] bool (per fingertip)
+
+plus ``skill`` (its name), ``meta`` (JSON-serialisable: composition, grasp indices, ...) and
+``start_grasp``/``end_grasp`` (the :class:`GraspPose` held at the first/last frame, or ``None``). Clips that cannot satisfy the skill's
+constraints (ground penetration, collisions) are resampled up to ``cfg.max_tries`` times, then
+:class:`SkillRejected` is raised.
+
+Generators follow the paper (HOP, "Synthesizing Meta-Skill Trajectories" and the appendix); where the paper
+leaves a choice open (ranges, easing, timing) the choice is a :class:`SkillConfig` field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import warnings
+
+import numpy as np
+
+from hot_warp.assets.hand_spec import HandSpec, quat_mul, quat_to_matrix
+
+GRAVITY = 9.81
+"""Gravitational acceleration [m/s²] (acting along -z)."""
+
+
+class SkillRejected(RuntimeError):
+    """No clip satisfying the skill's constraints was found within ``cfg.max_tries`` attempts."""
+
+
+# ==========================================================================================================
+# configuration
+# ==========================================================================================================
+@dataclasses.dataclass
+class SkillConfig:
+    """Ranges and tolerances of the meta-skill generators (lengths [m], angles [rad], times [s])."""
+
+    fps: int = 60
+    """Frames per second of every clip."""
+    frames: tuple[int, int] = (60, 120)
+    """Inclusive range of frame counts of interpolated skills (Free Move, Grasp approach, Move)."""
+    workspace_low: tuple[float, float, float] = (-0.25, -0.25, 0.15)
+    """Lower corner of the operational space box for in-air wrist and object positions [m]."""
+    workspace_high: tuple[float, float, float] = (0.25, 0.25, 0.45)
+    """Upper corner of the operational space box [m]."""
+    table_low: tuple[float, float] = (-0.15, -0.15)
+    """Lower xy corner where objects rest on the ground [m]."""
+    table_high: tuple[float, float] = (0.15, 0.15)
+    """Upper xy corner where objects rest on the ground [m]."""
+    ground_margin: float = 0.005
+    """Every hand keypoint stays at z >= this in every frame [m]."""
+    object_ground_tolerance: float = 0.003
+    """Object collider vertices may dip at most this far below z = 0 [m] (resting contact)."""
+    contact_threshold: float = 0.006
+    """A fingertip is in contact when its collider surface is within this distance of the object [m]."""
+    approach_cone: float = math.radians(30.0)
+    """Half-angle of the cone around v (object centre -> first index joint) for the Grasp start [rad]."""
+    approach_distance: tuple[float, float] = (0.08, 0.2)
+    """Range of the Grasp start's wrist offset along the cone direction [m]."""
+    finger_delay: float = 0.3
+    """Share of the Grasp approach before the fingers start closing (0 = close over the whole approach)."""
+    hold_frames: int = 10
+    """Frames the grasp is held (static) at the end of a Grasp (the start of a Place)."""
+    freemove_clearance: float = 0.02
+    """Free Move keeps every hand collider at least this far from the object [m]."""
+    freemove_finger_scale: float = 1.0
+    """Free Move samples finger angles uniformly in this share of each joint's range around its centre."""
+    move_max_angle: float = math.radians(120.0)
+    """Largest rotation between a Move's start and end object orientation [rad]."""
+    move_lift: float = 0.1
+    """Extra height at mid-motion when a Move starts or ends on the ground [m]."""
+    move_chain_prob: tuple[float, float] = (0.25, 0.25)
+    """Probabilities that a stand-alone Move starts at a Grasp end / ends at a Place start (on the ground)."""
+    catch_flight_time: tuple[float, float] = (0.4, 0.8)
+    """Range of the Catch flight duration [s] (the clip has round(t · fps) + 1 frames)."""
+    catch_height: tuple[float, float] = (0.2, 0.45)
+    """Range of the object's height at the catch [m]."""
+    throw_height: tuple[float, float] = (0.1, 0.5)
+    """Range of the object's height at the (virtual) release, the flight's first frame [m]."""
+    catch_speed: tuple[float, float] = (0.3, 1.5)
+    """Range of the horizontal speed of the flight [m/s]."""
+    catch_direction_jitter: float = math.radians(45.0)
+    """The flight's horizontal direction is towards the palm, turned by up to ± this [rad]."""
+    catch_spin: tuple[float, float] = (0.0, 4.0)
+    """Range of the object's (constant) angular speed in flight [rad/s]."""
+    catch_close_fraction: float = 0.35
+    """Share of the Catch (at its end) during which the fingers close from zero to the grasp."""
+    catch_collision_tolerance: float = 0.01
+    """A Catch is rejected when, before the catch frame, the hand penetrates the object deeper than at the
+    catch frame plus this [m]."""
+    rotate_keyframes: tuple[int, int] = (3, 5)
+    """Inclusive range of keyframe counts k for Rotate."""
+    rotate_angle: tuple[float, float] = (math.radians(20.0), math.radians(90.0))
+    """Range of the rotation magnitude between consecutive Rotate keyframes [rad] (random sign)."""
+    rotate_frames_per_rad: float = 30.0
+    """Rotate keyframe repetition N_i = frames_per_rad · |Δθ_i| (clamped to ``rotate_frames``)."""
+    rotate_frames: tuple[int, int] = (10, 40)
+    """Clamp range of N_i; the first keyframe is held for the lower bound."""
+    rotate_region_fraction: float = 1.0
+    """Share of a grasp's contact points that must lie in the rotation region for Rotate."""
+    region_margin: float = 0.01
+    """Tolerance of the rotation-region test [m]."""
+    chain_keyframes: tuple[int, int] = (3, 5)
+    """Inclusive range of keyframe counts k for General Rotate and Regrasp."""
+    chain_frames: int = 20
+    """Frames N each General Rotate / Regrasp keyframe is replicated for."""
+    chain_max_distance: float = 0.08
+    """General Rotate / Regrasp chains end when the nearest remaining grasp is farther than this (mean
+    keypoint distance [m]): the replicated keyframes jump, and a jump this size is the most a tracker is
+    asked to absorb."""
+    max_tries: int = 100
+    """Rejection-sampling attempts per clip before :class:`SkillRejected`."""
+
+
+# ==========================================================================================================
+# rotation and pose helpers (xyzw, float64, broadcasting over leading dimensions)
+# ==========================================================================================================
+def quat_conj(q) -> np.ndarray:
+    """Conjugate (= inverse for unit quaternions) [..., 4]."""
+    q = np.asarray(q, dtype=np.float64)
+    return np.concatenate([-q[..., :3], q[..., 3:]], axis=-1)
+
+
+def quat_normalize(q) -> np.ndarray:
+    q = np.asarray(q, dtype=np.float64)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def quat_rotate(q, v) -> np.ndarray:
+    """Rotate vectors v [..., 3] by unit quaternions q [..., 4]."""
+    q = np.asarray(q, dtype=np.float64)
+    v = np.asarray(v, dtype=np.float64)
+    u, w = q[..., :3], q[..., 3:]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def quat_from_rotvec(r) -> np.ndarray:
+    """Quaternions [..., 4] from rotation vectors r [..., 3] (axis · angle [rad])."""
+    r = np.asarray(r, dtype=np.float64)
+    angle = np.linalg.norm(r, axis=-1, keepdims=True)
+    half = 0.5 * angle
+    # sin(x/2)/x -> 1/2 as x -> 0
+    k = np.where(angle > 1e-12, np.sin(half) / np.maximum(angle, 1e-12), 0.5)
+    return np.concatenate([r * k, np.cos(half)], axis=-1)
+
+
+def quat_angle(q0, q1) -> np.ndarray:
+    """Geodesic angle between rotations [rad] in [0, π]."""
+    r = quat_mul(quat_conj(quat_normalize(q0)), quat_normalize(q1))
+    # atan2 of the relative rotation stays accurate near zero, where arccos of the dot product is not
+    return 2.0 * np.arctan2(np.linalg.norm(r[..., :3], axis=-1), np.abs(r[..., 3]))
+
+
+def slerp(q0, q1, s) -> np.ndarray:
+    """Spherical linear interpolation along the shorter arc.
+
+    Args:
+        q0: start quaternion [4].
+        q1: end quaternion [4].
+        s: interpolation parameters [N] in [0, 1].
+
+    Returns:
+        [N, 4] unit quaternions; ``s = 0`` gives ``q0`` exactly, ``s = 1`` gives ``±q1`` (the sign of ``q0``'s
+        hemisphere), so consecutive outputs never flip sign.
+    """
+    q0 = quat_normalize(q0)
+    q1 = quat_normalize(q1)
+    s = np.asarray(s, dtype=np.float64)[:, None]
+    d = float(np.dot(q0, q1))
+    if d < 0.0:
+        q1, d = -q1, -d
+    if d > 0.9995:
+        return quat_normalize(q0 + s * (q1 - q0))
+    theta = math.acos(min(d, 1.0))
+    st = math.sin(theta)
+    return (np.sin((1.0 - s) * theta) / st) * q0 + (np.sin(s * theta) / st) * q1
+
+
+def random_quat(rng: np.random.Generator, n: int | None = None) -> np.ndarray:
+    """Uniformly distributed rotations (Shoemake), w >= 0: [4] or [n, 4]."""
+    u = rng.random((1 if n is None else n, 3))
+    a, b = np.sqrt(1.0 - u[:, 0]), np.sqrt(u[:, 0])
+    q = np.stack(
+        [a * np.sin(2 * np.pi * u[:, 1]), a * np.cos(2 * np.pi * u[:, 1]), b * np.sin(2 * np.pi * u[:, 2]), b * np.cos(2 * np.pi * u[:, 2])],
+        axis=-1,
+    )
+    q = np.where(q[:, 3:] < 0, -q, q)
+    return q[0] if n is None else q
+
+
+def random_unit_vector(rng: np.random.Generator) -> np.ndarray:
+    v = rng.normal(size=3)
+    return v / np.linalg.norm(v)
+
+
+def yaw_quat(yaw) -> np.ndarray:
+    """Rotation about the world z axis by ``yaw`` [rad] (scalar or [N])."""
+    yaw = np.asarray(yaw, dtype=np.float64)
+    return np.stack([np.zeros_like(yaw), np.zeros_like(yaw), np.sin(0.5 * yaw), np.cos(0.5 * yaw)], axis=-1)
+
+
+def pose_mul(pa, qa, pb, qb):
+    """Compose poses: (a ∘ b) maps b's frame into a's parent frame. Returns (pos [..., 3], quat [..., 4])."""
+    return np.asarray(pa, dtype=np.float64) + quat_rotate(qa, pb), quat_mul(np.asarray(qa, dtype=np.float64), np.asarray(qb, dtype=np.float64))
+
+
+def pose_inv(p, q):
+    """Inverse pose. Returns (pos, quat)."""
+    qi = quat_conj(q)
+    return -quat_rotate(qi, p), qi
+
+
+def transform_points(p, q, pts) -> np.ndarray:
+    """Points pts [..., N, 3] from a frame with pose (p [..., 3], q [..., 4]) into its parent frame."""
+    r = quat_to_matrix(q)
+    return np.einsum("...ij,...nj->...ni", r, np.asarray(pts, dtype=np.float64)) + np.asarray(p, dtype=np.float64)[..., None, :]
+
+
+def min_jerk(s) -> np.ndarray:
+    """Minimum-jerk easing 10s³ - 15s⁴ + 6s⁵ of s in [0, 1] (zero velocity and acceleration at both ends)."""
+    s = np.clip(np.asarray(s, dtype=np.float64), 0.0, 1.0)
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+def sample_cone(rng: np.random.Generator, axis, half_angle: float) -> np.ndarray:
+    """A unit vector uniformly distributed on the spherical cap of ``half_angle`` [rad] around ``axis``."""
+    a = np.asarray(axis, dtype=np.float64)
+    a = a / np.linalg.norm(a)
+    cos_t = 1.0 - rng.random() * (1.0 - math.cos(half_angle))
+    sin_t = math.sqrt(max(0.0, 1.0 - cos_t * cos_t))
+    phi = rng.random() * 2.0 * math.pi
+    helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(a, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(a, e1)
+    return cos_t * a + sin_t * (math.cos(phi) * e1 + math.sin(phi) * e2)
+
+
+# ==========================================================================================================
+# object model
+# ==========================================================================================================
+STANDIN_OBJECTS = {"cube": ("box", (0.05, 0.05, 0.05)), "bottle": ("cylinder", (0.035, 0.22))}
+"""Primitive stand-ins (matching :mod:`.grasp_synthesis`) used when an object asset is not installed:
+``cube`` a 5 cm box, ``bottle`` a cylinder of radius 3.5 cm and height 22 cm (axis z)."""
+
+
+@dataclasses.dataclass
+class ObjectModel:
+    """An object's geometry and HOP metadata, all in the object frame [m]."""
+
+    name: str
+    visual: object
+    """Visual mesh (``trimesh.Trimesh``)."""
+    colliders: list
+    """Convex collider pieces (``trimesh.Trimesh``)."""
+    keypoints: np.ndarray
+    """[N, 3] surface keypoints (from the metadata, else sampled on the surface)."""
+    rotation_axis: tuple[np.ndarray, np.ndarray] | None = None
+    """(point on the axis [3], unit direction [3]) for Rotate, or ``None`` (the longest principal axis)."""
+    rotation_region: object = None
+    """Rotatable region (dict or list of dicts, see :func:`in_region`), ``None`` = the whole object."""
+    mass: float = 0.1
+    """[kg]."""
+    com: np.ndarray | None = None
+    """[3] centre of mass; defaults to the visual mesh's (or the collider vertices' centroid)."""
+    scale: float = 1.0
+    """Scale relative to the asset."""
+    usd_path: str | None = None
+    """The object's USD file (rest-pose simulation), when it is an installed asset."""
+    meta: dict = dataclasses.field(default_factory=dict)
+    """The raw sidecar metadata."""
+    surface_samples: int = 3000
+    """Surface points sampled on the colliders for distance queries (contact labels, clearance)."""
+
+    def __post_init__(self) -> None:
+        import trimesh  # noqa: PLC0415
+        from scipy.spatial import cKDTree  # noqa: PLC0415
+
+        rng = np.random.default_rng(0)
+        self.planes = []
+        verts = []
+        pts, nrm = [], []
+        areas = np.array([max(c.area, 1e-12) for c in self.colliders])
+        for piece, area in zip(self.colliders, areas, strict=True):
+            hull = piece.convex_hull
+            n = np.asarray(hull.face_normals, dtype=np.float64)
+            d = np.einsum("ij,ij->i", n, np.asarray(hull.vertices)[hull.faces[:, 0]])
+            _, keep = np.unique(np.round(np.concatenate([n, d[:, None]], axis=1), 7), axis=0, return_index=True)
+            keep = np.sort(keep)
+            hv = np.asarray(hull.vertices, dtype=np.float64)
+            centre = 0.5 * (hv.min(axis=0) + hv.max(axis=0))
+            self.planes.append((n[keep], d[keep], centre, float(np.linalg.norm(hv - centre, axis=1).max())))
+            verts.append(np.asarray(hull.vertices, dtype=np.float64))
+            k = max(64, int(self.surface_samples * area / areas.sum()))
+            p, fi = trimesh.sample.sample_surface(hull, k, seed=int(rng.integers(2**31)))
+            pts.append(np.asarray(p))
+            nrm.append(np.asarray(hull.face_normals)[fi])
+        self.vertices = np.concatenate(verts, axis=0)
+        """[V, 3] collider hull vertices (ground checks)."""
+        self.surface_points = np.concatenate(pts, axis=0)
+        """[S, 3] surface samples of the colliders."""
+        self.surface_normals = np.concatenate(nrm, axis=0)
+        self._tree = cKDTree(self.surface_points)
+        self.center = 0.5 * (self.vertices.min(axis=0) + self.vertices.max(axis=0))
+        """[3] bounding-box centre."""
+        self.radius = float(np.linalg.norm(self.vertices - self.center, axis=-1).max())
+        """Bounding-sphere radius about ``center`` [m]."""
+        if self.com is None:
+            vis = self.visual
+            self.com = np.asarray(vis.center_mass if vis.is_watertight else self.vertices.mean(axis=0), dtype=np.float64)
+        self.com = np.asarray(self.com, dtype=np.float64)
+        self.keypoints = np.asarray(self.keypoints, dtype=np.float64).reshape(-1, 3)
+        if self.keypoints.shape[0] == 0:
+            idx = np.random.default_rng(1).choice(len(self.surface_points), size=min(32, len(self.surface_points)), replace=False)
+            self.keypoints = self.surface_points[idx].copy()
+        if self.rotation_axis is None:
+            # longest principal direction of the collider vertices, through the bounding-box centre
+            c = self.vertices - self.vertices.mean(axis=0)
+            w, v = np.linalg.eigh(c.T @ c)
+            self.rotation_axis = (self.center.copy(), v[:, int(np.argmax(w))])
+        o, d = self.rotation_axis
+        d = np.asarray(d, dtype=np.float64)
+        self.rotation_axis = (np.asarray(o, dtype=np.float64), d / np.linalg.norm(d))
+
+    # ---- construction ---------------------------------------------------------------------------------
+    @classmethod
+    def load(cls, name: str) -> ObjectModel:
+        """Load an installed object asset (``assets_usd/objects``) by name or path.
+
+        Falls back to ``hot_warp.assets.objects.build_object`` and then to :data:`STANDIN_OBJECTS` (with a
+        warning) when the asset is not installed.
+
+        Raises:
+            hot_warp.assets.errors.AssetError: unknown object.
+        """
+        from hot_warp.assets.errors import AssetError  # noqa: PLC0415
+        from hot_warp.assets.library import load_object_geometry, object_meta, object_usd_path  # noqa: PLC0415
+
+        try:
+            visual, colliders = load_object_geometry(name)
+            meta = object_meta(name)
+            stem = os.path.splitext(os.path.basename(name))[0]
+            return cls.from_meta(meta.get("name", stem), visual, list(colliders), meta, usd_path=object_usd_path(name))
+        except AssetError as err:
+            import trimesh  # noqa: PLC0415
+
+            try:
+                from hot_warp.assets.objects import build_object  # noqa: PLC0415
+            except ImportError:
+                build_object = None
+            if build_object is not None:
+                try:
+                    asset = build_object(name)
+                except (KeyError, ValueError):
+                    asset = None
+                if asset is not None:
+                    meta = {k: getattr(asset, k) for k in ("mass", "com", "keypoints", "rotation_axis", "rotation_region") if hasattr(asset, k)}
+                    warnings.warn(f"{err}; using hot_warp.assets.objects.build_object('{name}')", stacklevel=2)
+                    return cls.from_meta(name, asset.visual, list(asset.colliders), _plain(meta))
+            if name not in STANDIN_OBJECTS:
+                raise
+            kind, dims = STANDIN_OBJECTS[name]
+            if kind == "box":
+                mesh = trimesh.creation.box(extents=dims)
+                meta = {"rotation_axis": [0.0, 0.0, 1.0]}
+            else:
+                mesh = trimesh.creation.cylinder(radius=dims[0], height=dims[1], sections=32)
+                meta = {"rotation_axis": [0.0, 0.0, 1.0], "rotation_region": {"type": "cylinder", "center": [0, 0, 0], "radius": dims[0], "half_length": 0.5 * dims[1]}}
+            warnings.warn(f"{err}; using a built-in stand-in for '{name}'", stacklevel=2)
+            return cls.from_meta(name, mesh, [mesh], meta)
+
+    @classmethod
+    def from_meta(cls, name: str, visual, colliders, meta: dict, usd_path: str | None = None) -> ObjectModel:
+        """Build from geometry and an ``object_meta`` dict (keys read: keypoints, rotation_axis,
+        rotation_region, mass, com, scale; missing keys get defaults)."""
+        kp = meta.get("keypoints")
+        if isinstance(kp, dict):
+            kp = kp.get("positions", kp.get("points"))
+        if kp and isinstance(kp[0], dict):
+            kp = [k.get("position", k.get("pos")) for k in kp]
+        region = meta.get("rotation_region")
+        axis = meta.get("rotation_axis")
+        if isinstance(axis, dict):
+            axis = (axis.get("origin", axis.get("point")), axis.get("direction", axis.get("axis")))
+        elif axis is not None:
+            flat = np.asarray(axis, dtype=np.float64).reshape(-1)
+            axis = (flat[3:6], flat[:3]) if flat.size == 6 else (None, flat[:3])
+        if axis is not None and axis[0] is None:
+            # the axis passes through the rotation region's centre, else the centre of mass
+            if isinstance(region, dict) and "center" in region:
+                origin = region["center"]
+            elif meta.get("com") is not None:
+                origin = meta["com"]
+            else:
+                v = np.concatenate([np.asarray(c.vertices) for c in colliders])
+                origin = 0.5 * (v.min(axis=0) + v.max(axis=0))
+            axis = (origin, axis[1])
+        if axis is not None:
+            axis = (np.asarray(axis[0], dtype=np.float64), np.asarray(axis[1], dtype=np.float64))
+        return cls(
+            name=name,
+            visual=visual,
+            colliders=list(colliders),
+            keypoints=np.asarray(kp if kp else np.zeros((0, 3)), dtype=np.float64),
+            rotation_axis=axis,
+            rotation_region=region,
+            mass=float(meta.get("mass", 0.1)),
+            com=np.asarray(meta["com"], dtype=np.float64) if meta.get("com") is not None else None,
+            scale=float(meta.get("scale", 1.0)),
+            usd_path=usd_path,
+            meta=dict(meta),
+        )
+
+    # ---- geometry queries -----------------------------------------------------------------------------
+    def signed_distance(self, points) -> np.ndarray:
+        """Approximate signed distance to the collider union [...] [m] (negative inside).
+
+        Inside a convex piece the value is exact (the largest face-plane distance); outside it is the distance
+        to the nearest of ``surface_samples`` surface points (an upper bound within the sample spacing).
+        Face planes are only evaluated for points inside a piece's bounding sphere.
+        """
+        p = np.asarray(points, dtype=np.float64)
+        flat = p.reshape(-1, 3)
+        inside = np.full(flat.shape[0], np.inf)
+        for n, d, centre, radius in self.planes:
+            near = np.flatnonzero(np.sum((flat - centre) ** 2, axis=1) < radius * radius)
+            if near.size:
+                inside[near] = np.minimum(inside[near], (flat[near] @ n.T - d).max(axis=1))
+        out, _ = self._tree.query(flat)
+        sd = np.where(inside < 0.0, inside, np.where(np.isfinite(inside), np.maximum(out, inside), out))
+        return sd.reshape(p.shape[:-1])
+
+    def lowest_z(self, pos, quat) -> np.ndarray:
+        """Lowest collider vertex height [T] [m] for object poses pos [T, 3], quat [T, 4]."""
+        return transform_points(pos, quat, self.vertices)[..., 2].min(axis=-1)
+
+
+def _plain(x):
+    """numpy arrays inside ``x`` -> lists (metadata dicts)."""
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return x
+
+
+def in_region(points, region, margin: float = 0.0, default_axis=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """[N] bool: which object-frame points [N, 3] lie in a rotation region (within ``margin`` [m]).
+
+    A region is ``None`` (everything), a list of regions (union), or a dict with ``type``:
+    ``box``/``aabb`` (``min``/``max`` or ``center``/``half_extents``), ``cylinder`` (``center``, ``axis``
+    (default ``default_axis``, the object's rotation axis), ``radius``, ``half_length`` or ``height``) or
+    ``sphere`` (``center``, ``radius``).
+
+    Raises:
+        ValueError: unknown region type.
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if region is None:
+        return np.ones(len(p), dtype=bool)
+    if isinstance(region, (list, tuple)):
+        out = np.zeros(len(p), dtype=bool)
+        for r in region:
+            out |= in_region(p, r, margin, default_axis)
+        return out
+    kind = str(region.get("type", "box")).lower()
+    if kind in ("box", "aabb"):
+        if "min" in region:
+            lo, hi = np.asarray(region["min"], dtype=np.float64), np.asarray(region["max"], dtype=np.float64)
+        else:
+            c, h = np.asarray(region["center"], dtype=np.float64), np.asarray(region["half_extents"], dtype=np.float64)
+            lo, hi = c - h, c + h
+        return np.all((p >= lo - margin) & (p <= hi + margin), axis=1)
+    if kind == "cylinder":
+        c = np.asarray(region.get("center", region.get("origin", (0.0, 0.0, 0.0))), dtype=np.float64)
+        a = np.asarray(region.get("axis", default_axis), dtype=np.float64)
+        a = a / np.linalg.norm(a)
+        half = float(region["half_length"]) if "half_length" in region else 0.5 * float(region["height"])
+        t = (p - c) @ a
+        radial = np.linalg.norm((p - c) - t[:, None] * a, axis=1)
+        return (np.abs(t) <= half + margin) & (radial <= float(region["radius"]) + margin)
+    if kind == "sphere":
+        c = np.asarray(region["center"], dtype=np.float64)
+        return np.linalg.norm(p - c, axis=1) <= float(region["radius"]) + margin
+    raise ValueError(f"rotation_region: unknown type '{kind}' (expected box, cylinder or sphere)")
+
+
+# ==========================================================================================================
+# hand geometry per frame
+# ==========================================================================================================
+@dataclasses.dataclass
+class GraspPose:
+    """A grasp as a wrist pose in the object frame plus finger angles."""
+
+    pos: np.ndarray
+    """[3] wrist position in the object frame [m]."""
+    quat: np.ndarray
+    """[4] wrist orientation in the object frame, xyzw."""
+    q: np.ndarray
+    """[D] finger joint angles [rad]."""
+    index: int = -1
+    """Source index in the grasp set (-1 when derived, e.g. re-expressed after a Rotate)."""
+
+    @classmethod
+    def from_set(cls, grasps, i: int) -> GraspPose:
+        return cls(np.asarray(grasps.wrist_pos[i], dtype=np.float64), quat_normalize(grasps.wrist_quat[i]), np.asarray(grasps.finger_q[i], dtype=np.float64), int(i))
+
+    def wrist_in_world(self, obj_pos, obj_quat):
+        """(wrist_pos [..., 3], wrist_quat [..., 4]) for object poses (broadcasts)."""
+        return pose_mul(obj_pos, obj_quat, self.pos, self.quat)
+
+
+def _axis_angle_matrices(axes, angles) -> np.ndarray:
+    """Rotation matrices [..., D, 3, 3] about unit axes [D, 3] by angles [..., D] (Rodrigues)."""
+    k = np.zeros(axes.shape[:1] + (3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -axes[:, 2], axes[:, 1], -axes[:, 0]
+    k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = axes[:, 2], -axes[:, 1], axes[:, 0]
+    k2 = k @ k
+    s = np.sin(angles)[..., None, None]
+    c = np.cos(angles)[..., None, None]
+    return np.eye(3) + s * k + (1.0 - c) * k2
+
+
+class HandGeometry:
+    """Per-hand data for fast batched kinematics: the body tree, colliders as spheres, fingertips, keypoints.
+
+    :meth:`bodies` evaluates the same forward kinematics as
+    :func:`hot_warp.assets.hand_spec.forward_kinematics` with rotation matrices (several times faster for
+    the few-hundred-frame batches of a clip).
+    """
+
+    def __init__(self, spec: HandSpec):
+        self.spec = spec
+        self.body_index = {b.name: i for i, b in enumerate(spec.bodies)}
+        self.parent = [self.body_index[b.parent] if b.parent is not None else -1 for b in spec.bodies]
+        self.origin_pos = np.array([b.origin_pos for b in spec.bodies], dtype=np.float64)
+        self.origin_rot = quat_to_matrix(np.array([b.origin_quat for b in spec.bodies], dtype=np.float64))
+        self.dof_axes = np.array([d.axis for d in spec.finger_dofs], dtype=np.float64).reshape(-1, 3)
+        self.dof_axes /= np.maximum(np.linalg.norm(self.dof_axes, axis=1, keepdims=True), 1e-12)
+        slices, k = [], 0
+        for b in spec.bodies:
+            n = len(b.dofs) if b.parent is not None else 0
+            slices.append(range(k, k + n))
+            k += n
+        self.dof_slices = slices
+        self.kp_body = np.array([self.body_index[kp.body] for kp in spec.keypoints])
+        self.kp_offset = np.array([kp.offset for kp in spec.keypoints], dtype=np.float64)
+        # colliders as spheres: along each capsule (spacing <= radius), a grid in each box's mid-plane
+        sb, sp, sr = [], [], []
+        for i, b in enumerate(spec.bodies):
+            for c in b.capsules:
+                p0, p1 = np.asarray(c.p0, dtype=np.float64), np.asarray(c.p1, dtype=np.float64)
+                n = max(2, int(math.ceil(np.linalg.norm(p1 - p0) / max(c.radius, 1e-6))) + 1)
+                for t in np.linspace(0.0, 1.0, n):
+                    sb.append(i)
+                    sp.append(p0 + t * (p1 - p0))
+                    sr.append(c.radius)
+            for x in b.boxes:
+                h = np.asarray(x.half_extents, dtype=np.float64)
+                r = float(h.min())
+                thin = int(np.argmin(h))
+                axes = [j for j in range(3) if j != thin]
+                rot = quat_to_matrix(np.asarray(x.quat, dtype=np.float64))
+                grids = [np.linspace(-max(h[j] - r, 0.0), max(h[j] - r, 0.0), max(2, int(math.ceil(2 * (h[j] - r) / r)) + 1)) for j in axes]
+                for u in grids[0]:
+                    for v in grids[1]:
+                        local = np.zeros(3)
+                        local[axes[0]], local[axes[1]] = u, v
+                        sb.append(i)
+                        sp.append(np.asarray(x.center, dtype=np.float64) + rot @ local)
+                        sr.append(r)
+        self.sph_body = np.array(sb, dtype=np.int64)
+        self.sph_local = np.array(sp, dtype=np.float64).reshape(-1, 3)
+        self.sph_r = np.array(sr, dtype=np.float64)
+        self.fingertips = list(spec.fingertips)
+        self.tip_body = np.array([self.body_index[t] for t in self.fingertips], dtype=np.int64)
+        # each fingertip: points along its body's first capsule (+ radius), else its distal keypoint
+        tip_pts, tip_r = [], []
+        for t in self.fingertips:
+            b = spec.body(t)
+            if b.capsules:
+                c = b.capsules[0]
+                p0, p1 = np.asarray(c.p0, dtype=np.float64), np.asarray(c.p1, dtype=np.float64)
+                tip_pts.append([p0 + s * (p1 - p0) for s in np.linspace(0.0, 1.0, 4)])
+                tip_r.append(c.radius)
+            else:
+                offs = [kp.offset for kp in spec.keypoints if kp.body == t] or [(0.0, 0.0, 0.0)]
+                far = np.asarray(max(offs, key=lambda o: float(np.linalg.norm(o))), dtype=np.float64)
+                tip_pts.append([far] * 4)
+                tip_r.append(0.0)
+        self.tip_local = np.array(tip_pts, dtype=np.float64)
+        """[F, 4, 3] sample points on each fingertip collider's axis (body frame)."""
+        self.tip_r = np.array(tip_r, dtype=np.float64)
+        names = [kp.name for kp in spec.keypoints]
+        mapped = (spec.mano_keypoint_map or {}).get("index1", "index1")
+        self.index1 = names.index(mapped) if mapped in names else min(1, len(names) - 1)
+        """Keypoint index of the first index-finger joint (the Grasp cone axis)."""
+        self.keypoint_names = names
+        self.q_lower = np.array([d.lower for d in spec.finger_dofs])
+        self.q_upper = np.array([d.upper for d in spec.finger_dofs])
+
+    def bodies(self, wrist_pos, wrist_quat, finger_q):
+        """World body poses: (pos [..., B, 3], rot [..., B, 3, 3]), bodies in spec order."""
+        wrist_pos = np.asarray(wrist_pos, dtype=np.float64)
+        finger_q = np.asarray(finger_q, dtype=np.float64)
+        batch = np.broadcast_shapes(wrist_pos.shape[:-1], np.shape(wrist_quat)[:-1], finger_q.shape[:-1])
+        dof_r = _axis_angle_matrices(self.dof_axes, np.broadcast_to(finger_q, batch + finger_q.shape[-1:]))
+        nb = len(self.parent)
+        pos = np.empty(batch + (nb, 3))
+        rot = np.empty(batch + (nb, 3, 3))
+        pos[..., 0, :] = wrist_pos
+        rot[..., 0, :, :] = quat_to_matrix(wrist_quat)
+        for i in range(1, nb):
+            p = self.parent[i]
+            pos[..., i, :] = pos[..., p, :] + rot[..., p, :, :] @ self.origin_pos[i]
+            r = rot[..., p, :, :] @ self.origin_rot[i]
+            for k in self.dof_slices[i]:
+                r = r @ dof_r[..., k, :, :]
+            rot[..., i, :, :] = r
+        return pos, rot
+
+    def keypoints(self, body_pos, body_rot) -> np.ndarray:
+        """Keypoints [..., K, 3] from body poses."""
+        return body_pos[..., self.kp_body, :] + np.einsum("...kij,kj->...ki", body_rot[..., self.kp_body, :, :], self.kp_offset)
+
+    def keypoints_of(self, wrist_pos, wrist_quat, finger_q) -> np.ndarray:
+        """Keypoints [..., K, 3] of hand states."""
+        return self.keypoints(*self.bodies(wrist_pos, wrist_quat, finger_q))
+
+    def _to_object(self, points, obj_pos, obj_quat):
+        """World points [T, ..., 3] -> object frame for object poses [T, 3], [T, 4]."""
+        r = quat_to_matrix(obj_quat)
+        rel = points - np.asarray(obj_pos, dtype=np.float64).reshape((-1,) + (1,) * (points.ndim - 2) + (3,))
+        return np.einsum("tji,t...j->t...i", r.reshape(-1, 3, 3), rel)
+
+    def contacts(self, body_pos, body_rot, obj: ObjectModel, obj_pos, obj_quat, threshold: float) -> np.ndarray:
+        """[T, F] bool: fingertip collider surface within ``threshold`` [m] of the object surface."""
+        pts = body_pos[:, self.tip_body, None, :] + np.einsum("tfij,fsj->tfsi", body_rot[:, self.tip_body], self.tip_local)
+        d = obj.signed_distance(self._to_object(pts, obj_pos, obj_quat)).min(axis=-1) - self.tip_r
+        return d < threshold
+
+    def clearance(self, body_pos, body_rot, obj: ObjectModel, obj_pos, obj_quat) -> np.ndarray:
+        """[T] smallest hand-collider-to-object distance [m]; negative = the deepest penetration."""
+        pts = body_pos[:, self.sph_body, :] + np.einsum("tsij,sj->tsi", body_rot[:, self.sph_body], self.sph_local)
+        return (obj.signed_distance(self._to_object(pts, obj_pos, obj_quat)) - self.sph_r).min(axis=-1)
+
+
+_GEOMETRY_CACHE: dict[int, HandGeometry] = {}
+
+
+def hand_geometry(spec: HandSpec) -> HandGeometry:
+    """The (cached) :class:`HandGeometry` of a spec."""
+    g = _GEOMETRY_CACHE.get(id(spec))
+    if g is None or g.spec is not spec:
+        g = HandGeometry(spec)
+        _GEOMETRY_CACHE[id(spec)] = g
+    return g
+
+
+# ==========================================================================================================
+# shared building blocks
+# ==========================================================================================================
+def finish_clip(spec, obj, cfg, skill, wrist_pos, wrist_quat, finger_q, obj_pos, obj_quat, meta=None, start_grasp=None, end_grasp=None) -> dict:
+    """Assemble a clip dict: adds keypoints and contact labels, casts to float32, normalises quaternions.
+
+    ``start_grasp``/``end_grasp`` are the :class:`GraspPose` held at the first/last frame (``None`` when the
+    hand does not hold the object there); :mod:`.compose` carries them across segments.
+    """
+    hg = hand_geometry(spec)
+    wrist_pos = np.asarray(wrist_pos, dtype=np.float64)
+    wrist_quat = quat_normalize(wrist_quat)
+    obj_quat = quat_normalize(obj_quat)
+    obj_pos = np.asarray(obj_pos, dtype=np.float64)
+    finger_q = np.asarray(finger_q, dtype=np.float64)
+    bp, br = hg.bodies(wrist_pos, wrist_quat, finger_q)
+    kp = hg.keypoints(bp, br)
+    contact = hg.contacts(bp, br, obj, obj_pos, obj_quat, cfg.contact_threshold)
+    meta = dict(meta or {})
+    meta.setdefault("composition", skill)
+    return {
+        "wrist_pos": wrist_pos.astype(np.float32),
+        "wrist_quat": wrist_quat.astype(np.float32),
+        "finger_q": finger_q.astype(np.float32),
+        "hand_keypoints": kp.astype(np.float32),
+        "obj_pos": obj_pos.astype(np.float32),
+        "obj_quat": obj_quat.astype(np.float32),
+        "contact": contact,
+        "skill": skill,
+        "meta": meta,
+        "start_grasp": start_grasp,
+        "end_grasp": end_grasp,
+    }
+
+
+def reverse_clip(clip: dict, skill: str) -> dict:
+    """The clip time-reversed (every per-frame array flipped along T), renamed ``skill``."""
+    out = {k: np.ascontiguousarray(v[::-1]) for k, v in clip.items() if isinstance(v, np.ndarray)}
+    meta = dict(clip["meta"])
+    meta["composition"] = skill
+    meta["reversed_from"] = clip["skill"]
+    out.update(skill=skill, meta=meta, end_grasp=clip.get("start_grasp"), start_grasp=clip.get("end_grasp"))
+    return out
+
+
+def _n_frames(rng, cfg) -> int:
+    lo, hi = cfg.frames
+    return int(rng.integers(lo, hi + 1))
+
+
+def _ground_ok(kp, cfg) -> bool:
+    return bool(np.min(kp[..., 2]) >= cfg.ground_margin)
+
+
+def sample_grasp(rng, grasps, eligible=None) -> GraspPose:
+    """A uniformly chosen grasp (from ``eligible`` indices when given)."""
+    idx = np.arange(len(grasps)) if eligible is None else np.asarray(eligible)
+    if idx.size == 0:
+        raise SkillRejected("no eligible grasps")
+    return GraspPose.from_set(grasps, int(idx[rng.integers(idx.size)]))
+
+
+def sample_ground_pose(rng, rest_poses, cfg):
+    """A rest pose (frequency-weighted) at a random yaw and xy on the table. Returns (pos, quat, k)."""
+    k = int(rng.choice(len(rest_poses.frequency), p=rest_poses.frequency / rest_poses.frequency.sum()))
+    yaw = rng.uniform(-math.pi, math.pi)
+    q = quat_mul(yaw_quat(yaw), np.asarray(rest_poses.quat[k], dtype=np.float64))
+    xy = rng.uniform(cfg.table_low, cfg.table_high)
+    pos = quat_rotate(yaw_quat(yaw), np.asarray(rest_poses.pos[k], dtype=np.float64))
+    pos[:2] += xy
+    return pos, q, k
+
+
+def sample_air_pose(rng, cfg):
+    """A uniform position in the operational space box and a uniform orientation. Returns (pos, quat)."""
+    return rng.uniform(cfg.workspace_low, cfg.workspace_high), random_quat(rng)
+
+
+def sample_valid_ground_pose(rng, spec, g: GraspPose, rest_poses, cfg, tries: int | None = None):
+    """A ground pose for which grasp ``g`` keeps every hand keypoint above ``cfg.ground_margin``.
+
+    Returns:
+        (obj_pos [3], obj_quat [4], rest pose index, wrist_pos [3], wrist_quat [4]).
+
+    Raises:
+        SkillRejected: none found.
+    """
+    hg = hand_geometry(spec)
+    for _ in range(tries or cfg.max_tries):
+        op, oq, k = sample_ground_pose(rng, rest_poses, cfg)
+        wp, wq = g.wrist_in_world(op, oq)
+        if _ground_ok(hg.keypoints_of(wp, wq, g.q), cfg):
+            return op, oq, k, wp, wq
+    raise SkillRejected(f"grasp {g.index}: no rest pose keeps the hand above the ground")
+
+
+def rotation_eligible(grasps, obj: ObjectModel, cfg) -> np.ndarray:
+    """Indices of grasps whose contact points lie in the object's rotation region (Rotate's g¹ candidates)."""
+    cp = np.asarray(grasps.contact_points, dtype=np.float64)
+    if cp.ndim != 3 or cp.shape[1] == 0:
+        return np.arange(len(grasps))
+    inside = in_region(cp.reshape(-1, 3), obj.rotation_region, cfg.region_margin, obj.rotation_axis[1]).reshape(cp.shape[:2])
+    return np.flatnonzero(inside.mean(axis=1) >= cfg.rotate_region_fraction - 1e-9)
+
+
+def _axis_rotation(obj: ObjectModel, angle: float):
+    """Pose (in the object frame) of a rotation by ``angle`` about the object's rotation axis."""
+    o, d = obj.rotation_axis
+    q = quat_from_rotvec(d * angle)
+    return o - quat_rotate(q, o), q
+
+
+# ==========================================================================================================
+# the meta-skills
+# ==========================================================================================================
+def free_move(rng, spec, grasps, rest_poses, obj, cfg, *, start=None, end=None, obj_pose=None) -> dict:
+    """Free Move: the hand travels between two random poses without touching the object.
+
+    Wrist start/end positions are uniform in the operational space box, orientations uniform on SO(3);
+    finger angles are uniform within ``freemove_finger_scale`` of each joint's range. Position and fingers
+    follow a minimum-jerk interpolation, orientation SLERP with the same easing, over ``cfg.frames`` frames.
+    The object rests on the ground at a random rest pose (static). Clips where a hand collider comes
+    within ``freemove_clearance`` of the object (or closer than a fixed end state already is), a fingertip
+    is labelled in contact, or a keypoint goes below ``ground_margin`` are resampled.
+
+    Args:
+        start: optional fixed start hand state (wrist_pos [3], wrist_quat [4], finger_q [D]).
+        end: optional fixed end hand state.
+        obj_pose: optional fixed (obj_pos [3], obj_quat [4]).
+    """
+    hg = hand_geometry(spec)
+    mid, half = 0.5 * (hg.q_lower + hg.q_upper), 0.5 * (hg.q_upper - hg.q_lower) * cfg.freemove_finger_scale
+
+    def random_state():
+        return rng.uniform(cfg.workspace_low, cfg.workspace_high), random_quat(rng), rng.uniform(mid - half, mid + half)
+
+    for _ in range(cfg.max_tries):
+        if obj_pose is None:
+            op, oq, k = sample_ground_pose(rng, rest_poses, cfg)
+        else:
+            (op, oq), k = obj_pose, -1
+        s0 = start if start is not None else random_state()
+        s1 = end if end is not None else random_state()
+        n = _n_frames(rng, cfg)
+        e = min_jerk(np.linspace(0.0, 1.0, n))
+        wp = s0[0] + (np.asarray(s1[0]) - s0[0]) * e[:, None]
+        wq = slerp(s0[1], s1[1], e)
+        fq = s0[2] + (np.asarray(s1[2]) - s0[2]) * e[:, None]
+        bp, br = hg.bodies(wp, wq, fq)
+        clip = None
+        if _ground_ok(hg.keypoints(bp, br), cfg):
+            clear = hg.clearance(bp, br, obj, np.broadcast_to(op, (n, 3)), np.broadcast_to(oq, (n, 4)))
+            # fixed end states (chained from a Place or into a Grasp) may start closer than the clearance
+            need = min([cfg.freemove_clearance] + ([clear[0]] if start is not None else []) + ([clear[-1]] if end is not None else []))
+            if clear.min() >= need - 1e-9:
+                clip = finish_clip(spec, obj, cfg, "freemove", wp, wq, fq, np.broadcast_to(op, (n, 3)), np.broadcast_to(oq, (n, 4)), {"grasps": [], "rest_pose": k})
+        if clip is not None and not clip["contact"].any():
+            return clip
+        if start is not None and end is not None and obj_pose is not None:
+            break
+    raise SkillRejected("freemove: no collision-free motion found")
+
+
+def grasp(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None) -> dict:
+    """Grasp: approach and close on an object resting on the ground (the object is static).
+
+    A grasp g (uniform over the set, or ``grasp``) and a rest pose h (frequency-weighted, random yaw and
+    table position, or ``obj_pose``) give g_end = h ∘ g; g_end is rejected when a hand keypoint is below
+    ``ground_margin``. The start wrist position is g_end's plus d · u, with u uniform in the cone of
+    half-angle ``approach_cone`` around v (object centre -> first index joint) and d uniform in
+    ``approach_distance``; the start fingers are zero and the orientation equals g_end's. The wrist follows a
+    minimum-jerk path; the fingers close (minimum-jerk, 0 -> g) after ``finger_delay`` of the approach; the
+    final pose is held ``hold_frames`` frames.
+    """
+    hg = hand_geometry(spec)
+    for _ in range(cfg.max_tries):
+        g = grasp if grasp is not None else sample_grasp(rng, grasps)
+        if obj_pose is None:
+            op, oq, k = sample_ground_pose(rng, rest_poses, cfg)
+        else:
+            (op, oq), k = obj_pose, -1
+        wp_end, wq_end = g.wrist_in_world(op, oq)
+        kp_end = hg.keypoints_of(wp_end, wq_end, g.q)
+        if not _ground_ok(kp_end, cfg):
+            continue
+        v = kp_end[hg.index1] - (np.asarray(op) + quat_rotate(oq, obj.center))
+        if np.linalg.norm(v) < 1e-6:
+            continue
+        u = sample_cone(rng, v, cfg.approach_cone)
+        wp_init = wp_end + rng.uniform(*cfg.approach_distance) * u
+        n = _n_frames(rng, cfg)
+        n_app = max(2, n - cfg.hold_frames)
+        s = np.linspace(0.0, 1.0, n_app)
+        ew = min_jerk(s)
+        ef = min_jerk((s - cfg.finger_delay) / max(1e-9, 1.0 - cfg.finger_delay))
+        wp = np.concatenate([wp_init + (wp_end - wp_init) * ew[:, None], np.repeat(wp_end[None], n - n_app, 0)])
+        fq = np.concatenate([g.q * ef[:, None], np.repeat(g.q[None], n - n_app, 0)])
+        wq = np.broadcast_to(wq_end, (n, 4))
+        kp = hg.keypoints_of(wp, wq, fq)
+        if not _ground_ok(kp, cfg):
+            continue
+        meta = {"grasps": [g.index], "rest_pose": k}
+        return finish_clip(spec, obj, cfg, "grasp", wp, wq, fq, np.broadcast_to(op, (n, 3)), np.broadcast_to(oq, (n, 4)), meta, end_grasp=g)
+    raise SkillRejected("grasp: every sampled grasp put the hand below the ground")
+
+
+_grasp_skill = grasp
+
+
+def place(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None) -> dict:
+    """Place: a Grasp clip time-reversed (the held object is set down on the ground and released)."""
+    clip = _grasp_skill(rng, spec, grasps, rest_poses, obj, cfg, grasp=grasp, obj_pose=obj_pose)
+    return reverse_clip(clip, "place")
+
+
+def _random_turn(rng, q, max_angle: float) -> np.ndarray:
+    """``q`` rotated about a uniform axis by an angle uniform in [0, max_angle]."""
+    return quat_mul(quat_from_rotvec(random_unit_vector(rng) * rng.uniform(0.0, max_angle)), q)
+
+
+def move(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, start_pose=None, end_pose=None, start_on_ground=None, end_on_ground=None) -> dict:
+    """Move: the object travels between two poses while the hand holds it with a fixed grasp.
+
+    Object start/end positions are uniform in the operational space box; the start orientation is uniform
+    and the end orientation is the start rotated about a uniform axis by up to ``move_max_angle``. With
+    probabilities ``move_chain_prob`` the start (end) is instead a rest pose on the ground valid for the
+    grasp, i.e. a Grasp's last frame (a Place's first frame). Position: minimum-jerk lerp, plus a vertical
+    bump of ``move_lift`` · 4e(1 - e) when an end is on the ground; orientation: SLERP with the same easing
+    e. The wrist is the object pose composed with the grasp's relative pose at every frame, so the
+    hand-object relative pose is constant. Clips where a keypoint or the object goes below the ground are
+    resampled.
+
+    Args:
+        grasp: fixed :class:`GraspPose` (default: uniform over the set).
+        start_pose / end_pose: fixed (obj_pos [3], obj_quat [4]).
+        start_on_ground / end_on_ground: whether the fixed poses rest on the ground (adds the lift).
+    """
+    hg = hand_geometry(spec)
+    for _ in range(cfg.max_tries):
+        g = grasp if grasp is not None else sample_grasp(rng, grasps)
+        on0, on1 = bool(start_on_ground), bool(end_on_ground)
+        mode = "given"
+        if start_pose is None and end_pose is None:
+            r = rng.random()
+            mode = "from_ground" if r < cfg.move_chain_prob[0] else "to_ground" if r < sum(cfg.move_chain_prob) else "air"
+        try:
+            p0 = q0 = p1 = q1 = None
+            if start_pose is not None:
+                p0, q0 = start_pose
+            elif mode == "from_ground":
+                p0, q0, _, _, _ = sample_valid_ground_pose(rng, spec, g, rest_poses, cfg, tries=10)
+                on0 = True
+            if end_pose is not None:
+                p1, q1 = end_pose
+            elif mode == "to_ground":
+                p1, q1, _, _, _ = sample_valid_ground_pose(rng, spec, g, rest_poses, cfg, tries=10)
+                on1 = True
+        except SkillRejected:
+            continue
+        if p0 is None and p1 is None:
+            p0, q0 = sample_air_pose(rng, cfg)
+        if p1 is None:
+            p1, q1 = rng.uniform(cfg.workspace_low, cfg.workspace_high), _random_turn(rng, q0, cfg.move_max_angle)
+        elif p0 is None:
+            p0, q0 = rng.uniform(cfg.workspace_low, cfg.workspace_high), _random_turn(rng, q1, cfg.move_max_angle)
+        n = _n_frames(rng, cfg)
+        e = min_jerk(np.linspace(0.0, 1.0, n))
+        op = np.asarray(p0) + (np.asarray(p1) - np.asarray(p0)) * e[:, None]
+        if on0 or on1:
+            op[:, 2] += cfg.move_lift * 4.0 * e * (1.0 - e)
+        oq = slerp(q0, q1, e)
+        if np.any(obj.lowest_z(op, oq) < -cfg.object_ground_tolerance):
+            if start_pose is not None and end_pose is not None:
+                break
+            continue
+        wp, wq = g.wrist_in_world(op, oq)
+        if not _ground_ok(hg.keypoints_of(wp, wq, np.broadcast_to(g.q, (n, len(g.q)))), cfg):
+            if start_pose is not None and end_pose is not None:
+                break
+            continue
+        return finish_clip(spec, obj, cfg, "move", wp, wq, np.broadcast_to(g.q, (n, len(g.q))), op, oq, {"grasps": [g.index], "move_mode": mode}, start_grasp=g, end_grasp=g)
+    raise SkillRejected("move: no path keeps the hand and the object above the ground")
+
+
+def catch(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None) -> dict:
+    """Catch: the object flies on a parabola under gravity into the open hand, which closes at the end.
+
+    The catch pose [T^o(T), R^o(T)] (position uniform in the workspace xy at a height in ``catch_height``,
+    uniform orientation, or ``obj_pose``) composed with a grasp g gives g_end. The flight lasts τ
+    (``catch_flight_time``); its centre of mass follows c(t) = c_T + v_T (t - τ) + ½ g (t - τ)² with
+    g = (0, 0, -9.81) m/s², where the horizontal velocity points from the object towards the palm (turned
+    by up to ``catch_direction_jitter``) with speed in ``catch_speed`` and the vertical velocity makes the
+    flight start at a height in ``throw_height``. The object spins at a constant angular velocity
+    (magnitude in ``catch_spin``, uniform axis). The hand stays at g_end's wrist pose throughout with zero
+    finger angles, closing (minimum-jerk) over the last ``catch_close_fraction`` of the clip. Clips whose
+    object path dips below the ground, or where the hand penetrates the object before the catch frame
+    deeper than at the catch frame plus ``catch_collision_tolerance``, are rejected.
+    """
+    hg = hand_geometry(spec)
+    gz = np.array([0.0, 0.0, -GRAVITY])
+    for _ in range(cfg.max_tries):
+        g = grasp if grasp is not None else sample_grasp(rng, grasps)
+        if obj_pose is None:
+            p_t = np.array([*rng.uniform(cfg.workspace_low[:2], cfg.workspace_high[:2]), rng.uniform(*cfg.catch_height)])
+            q_t = random_quat(rng)
+        else:
+            p_t, q_t = np.asarray(obj_pose[0], dtype=np.float64), quat_normalize(obj_pose[1])
+        wp_end, wq_end = g.wrist_in_world(p_t, q_t)
+        if not _ground_ok(hg.keypoints_of(wp_end, wq_end, g.q), cfg):
+            continue
+        n = int(round(rng.uniform(*cfg.catch_flight_time) * cfg.fps)) + 1
+        tau = (n - 1) / cfg.fps
+        t = np.arange(n) / cfg.fps - tau  # <= 0, zero at the catch
+        com_t = p_t + quat_rotate(q_t, obj.com)
+        palm = hg.keypoints_of(wp_end, wq_end, np.zeros_like(g.q)).mean(axis=0)
+        d = palm[:2] - com_t[:2]
+        heading = math.atan2(d[1], d[0]) if np.linalg.norm(d) > 1e-6 else rng.uniform(-math.pi, math.pi)
+        heading += rng.uniform(-cfg.catch_direction_jitter, cfg.catch_direction_jitter)
+        speed = rng.uniform(*cfg.catch_speed)
+        z0 = rng.uniform(*cfg.throw_height)
+        vz = (com_t[2] - z0 + 0.5 * gz[2] * tau * tau) / tau
+        v_t = np.array([speed * math.cos(heading), speed * math.sin(heading), vz])
+        com = com_t + v_t * t[:, None] + 0.5 * gz * (t * t)[:, None]
+        omega = random_unit_vector(rng) * rng.uniform(*cfg.catch_spin)
+        oq = quat_mul(quat_from_rotvec(omega * t[:, None]), q_t)
+        op = com - quat_rotate(oq, obj.com)
+        if np.any(obj.lowest_z(op, oq) < 0.0):
+            continue
+        close = max(2, int(round(cfg.catch_close_fraction * n)))
+        ef = min_jerk(np.clip((np.arange(n) - (n - close)) / (close - 1), 0.0, 1.0))
+        fq = g.q * ef[:, None]
+        wp, wq = np.broadcast_to(wp_end, (n, 3)), np.broadcast_to(wq_end, (n, 4))
+        bp, br = hg.bodies(wp, wq, fq)
+        if not _ground_ok(hg.keypoints(bp, br), cfg):
+            continue
+        pen = -hg.clearance(bp, br, obj, op, oq)
+        if np.any(pen[:-1] > max(pen[-1], 0.0) + cfg.catch_collision_tolerance):
+            continue
+        meta = {"grasps": [g.index], "flight_time": tau, "catch_velocity": v_t.tolist(), "spin": omega.tolist()}
+        return finish_clip(spec, obj, cfg, "catch", wp, wq, fq, op, oq, meta, end_grasp=g)
+    raise SkillRejected("catch: every sampled flight collided with the hand or the ground")
+
+
+def throw(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None) -> dict:
+    """Throw: a Catch clip time-reversed (the hand opens and the object leaves on a parabola)."""
+    clip = catch(rng, spec, grasps, rest_poses, obj, cfg, grasp=grasp, obj_pose=obj_pose)
+    return reverse_clip(clip, "throw")
+
+
+def _repeat_keyframes(states: list, counts: list[int]):
+    return [np.concatenate([np.repeat(np.asarray(s[j], dtype=np.float64)[None], c, axis=0) for s, c in zip(states, counts, strict=True)]) for j in range(len(states[0]))]
+
+
+def rotate(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, start_pose=None) -> dict:
+    """Rotate (simplified, the paper's main-text version): in-hand rotation about the object's axis.
+
+    A grasp g¹ whose contacts lie in the object's rotation region (``rotation_eligible``) at a random
+    in-air object pose (or ``start_pose``) is the first keyframe; the wrist stays at that pose. Each next
+    keyframe rotates the object about its declared axis by a random signed angle with magnitude in
+    ``rotate_angle`` (k keyframes, k in ``rotate_keyframes``); the hand (wrist and fingers) keeps g¹'s
+    configuration, so each keyframe's grasp is g¹ re-expressed in the rotated object frame. Keyframe i is
+    replicated N_i = clamp(round(``rotate_frames_per_rad`` · |Δθ_i|), ``rotate_frames``) frames (the first
+    for the lower bound): the clip is piecewise constant, as in the paper's Eq. (3).
+    """
+    hg = hand_geometry(spec)
+    eligible = None if grasp is not None else rotation_eligible(grasps, obj, cfg)
+    if eligible is not None and eligible.size == 0:
+        raise SkillRejected("rotate: no grasp contacts the object's rotation region")
+    for _ in range(cfg.max_tries):
+        g = grasp if grasp is not None else sample_grasp(rng, grasps, eligible)
+        p0, q0 = start_pose if start_pose is not None else sample_air_pose(rng, cfg)
+        wp, wq = g.wrist_in_world(p0, q0)
+        if not _ground_ok(hg.keypoints_of(wp, wq, g.q), cfg):
+            continue
+        k = int(rng.integers(cfg.rotate_keyframes[0], cfg.rotate_keyframes[1] + 1))
+        thetas, counts = [0.0], [cfg.rotate_frames[0]]
+        for _ in range(k - 1):
+            dtheta = rng.uniform(*cfg.rotate_angle) * rng.choice([-1.0, 1.0])
+            thetas.append(thetas[-1] + dtheta)
+            counts.append(int(np.clip(round(cfg.rotate_frames_per_rad * abs(dtheta)), *cfg.rotate_frames)))
+        poses = [pose_mul(p0, q0, *_axis_rotation(obj, th)) for th in thetas]
+        op, oq = _repeat_keyframes(poses, counts)
+        if np.any(obj.lowest_z(op, oq) < -cfg.object_ground_tolerance):
+            if start_pose is not None:
+                break
+            continue
+        n = len(op)
+        rp, rq = pose_inv(*_axis_rotation(obj, thetas[-1]))
+        end = GraspPose(*pose_mul(rp, rq, g.pos, g.quat), g.q.copy(), -1)
+        meta = {"grasps": [g.index], "angles": thetas, "keyframe_frames": counts}
+        return finish_clip(spec, obj, cfg, "rotate", np.broadcast_to(wp, (n, 3)), np.broadcast_to(wq, (n, 4)), np.broadcast_to(g.q, (n, len(g.q))), op, oq, meta, start_grasp=g, end_grasp=end)
+    raise SkillRejected("rotate: no keyframe sequence keeps the object above the ground")
+
+
+def _grasp_chain(grasps, first: GraspPose, first_feature: np.ndarray, k: int, features: np.ndarray, accept, max_distance: float = np.inf) -> list[GraspPose]:
+    """Nearest-neighbour chain of up to k grasps starting at ``first``.
+
+    Repeatedly takes the remaining grasp whose features are closest (mean point distance) to the current
+    one, removing every examined grasp from the pool; grasps that ``accept`` rejects and exact duplicates
+    (distance < 10 µm) are skipped; the chain ends when the nearest candidate is beyond ``max_distance``.
+    """
+    chain = [first]
+    remaining = np.ones(len(grasps), dtype=bool)
+    if first.index >= 0:
+        remaining[first.index] = False
+    cur = first_feature
+    while len(chain) < k and remaining.any():
+        cand = np.flatnonzero(remaining)
+        d = np.linalg.norm(features[cand] - cur, axis=-1).mean(axis=-1)
+        for j, dj in zip(cand[np.argsort(d, kind="stable")], np.sort(d, kind="stable"), strict=True):
+            if dj > max_distance:
+                return chain
+            remaining[j] = False
+            if dj < 1e-5:
+                continue
+            g = GraspPose.from_set(grasps, int(j))
+            if accept(g):
+                chain.append(g)
+                cur = features[j]
+                break
+        else:
+            break
+    return chain
+
+
+def _object_frame_features(spec, grasps) -> np.ndarray:
+    """[G, K, 3] hand keypoints in the object frame (Regrasp's distance)."""
+    return np.asarray(grasps.hand_keypoints, dtype=np.float64)
+
+
+def _object_frame_feature(spec, g: GraspPose) -> np.ndarray:
+    return hand_geometry(spec).keypoints_of(g.pos, g.quat, g.q)
+
+
+def _wrist_frame_features(spec, grasps, obj: ObjectModel) -> np.ndarray:
+    """[G, N + K, 3] object keypoints and hand keypoints in the wrist frame (General Rotate's distance)."""
+    p, q = pose_inv(np.asarray(grasps.wrist_pos, dtype=np.float64), quat_normalize(grasps.wrist_quat))
+    obj_kp = transform_points(p, q, obj.keypoints)
+    hand_kp = transform_points(p, q, np.asarray(grasps.hand_keypoints, dtype=np.float64))
+    return np.concatenate([obj_kp, hand_kp], axis=1)
+
+
+def _wrist_frame_feature(spec, g: GraspPose, obj: ObjectModel) -> np.ndarray:
+    p, q = pose_inv(g.pos, g.quat)
+    hand_kp = hand_geometry(spec).keypoints_of(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), g.q)
+    return np.concatenate([transform_points(p, q, obj.keypoints), hand_kp], axis=0)
+
+
+def general_rotate(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, start_pose=None) -> dict:
+    """General Rotate (appendix): a nearest-grasp chain g¹..gᵏ with every wrist aligned to g¹'s.
+
+    g¹ (uniform, or ``grasp``) at a random in-air object pose (or ``start_pose``) fixes the wrist; each next
+    grasp is the nearest remaining one (mean distance of object and hand keypoints in the wrist frame),
+    removed from the pool. Keyframe i puts the object at wrist ∘ (gⁱ)⁻¹ with gⁱ's fingers; each keyframe is
+    replicated ``chain_frames`` frames, k in ``chain_keyframes`` (fewer, at least 2, when no grasp is within
+    ``chain_max_distance``). Grasps putting the object or the hand below the ground are skipped.
+    """
+    hg = hand_geometry(spec)
+    feats = _wrist_frame_features(spec, grasps, obj)
+    for _ in range(cfg.max_tries):
+        g1 = grasp if grasp is not None else sample_grasp(rng, grasps)
+        p0, q0 = start_pose if start_pose is not None else sample_air_pose(rng, cfg)
+        wp, wq = g1.wrist_in_world(p0, q0)
+        if not _ground_ok(hg.keypoints_of(wp, wq, g1.q), cfg) or obj.lowest_z(np.asarray(p0)[None], np.asarray(q0)[None])[0] < -cfg.object_ground_tolerance:
+            if start_pose is not None and grasp is not None:
+                break
+            continue
+
+        def accept(g, wp=wp, wq=wq):
+            op, oq = pose_mul(wp, wq, *pose_inv(g.pos, g.quat))
+            return obj.lowest_z(op[None], oq[None])[0] >= -cfg.object_ground_tolerance and _ground_ok(hg.keypoints_of(wp, wq, g.q), cfg)
+
+        k = int(rng.integers(cfg.chain_keyframes[0], cfg.chain_keyframes[1] + 1))
+        first = feats[g1.index] if g1.index >= 0 else _wrist_frame_feature(spec, g1, obj)
+        chain = _grasp_chain(grasps, g1, first, k, feats, accept, cfg.chain_max_distance)
+        if len(chain) < 2:
+            continue
+        obj_poses = [(np.asarray(p0, dtype=np.float64), quat_normalize(q0))] + [pose_mul(wp, wq, *pose_inv(g.pos, g.quat)) for g in chain[1:]]
+        counts = [cfg.chain_frames] * len(chain)
+        op, oq = _repeat_keyframes(obj_poses, counts)
+        fq = _repeat_keyframes([(g.q,) for g in chain], counts)[0]
+        n = len(op)
+        meta = {"grasps": [g.index for g in chain], "keyframe_frames": counts}
+        return finish_clip(spec, obj, cfg, "general_rotate", np.broadcast_to(wp, (n, 3)), np.broadcast_to(wq, (n, 4)), fq, op, oq, meta, start_grasp=chain[0], end_grasp=chain[-1])
+    raise SkillRejected("general_rotate: no grasp chain found")
+
+
+def regrasp(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, start_pose=None) -> dict:
+    """Regrasp (appendix): a nearest-grasp chain g¹..gᵏ aligned to one fixed object pose.
+
+    The object stays at a random in-air pose (or ``start_pose``); g¹ is uniform (or ``grasp``) and each
+    next grasp the nearest remaining one (mean hand-keypoint distance in the object frame), removed from the
+    pool. Keyframe i puts the wrist at object ∘ gⁱ with gⁱ's fingers, replicated ``chain_frames`` frames;
+    k in ``chain_keyframes`` (fewer, at least 2, when no grasp is within ``chain_max_distance``). Grasps
+    putting a hand keypoint below the ground are skipped.
+    """
+    hg = hand_geometry(spec)
+    feats = _object_frame_features(spec, grasps)
+    for _ in range(cfg.max_tries):
+        g1 = grasp if grasp is not None else sample_grasp(rng, grasps)
+        p0, q0 = start_pose if start_pose is not None else sample_air_pose(rng, cfg)
+
+        def accept(g, p0=p0, q0=q0):
+            wp, wq = g.wrist_in_world(p0, q0)
+            return _ground_ok(hg.keypoints_of(wp, wq, g.q), cfg)
+
+        if not accept(g1) or obj.lowest_z(np.asarray(p0)[None], np.asarray(q0)[None])[0] < -cfg.object_ground_tolerance:
+            if start_pose is not None and grasp is not None:
+                break
+            continue
+        k = int(rng.integers(cfg.chain_keyframes[0], cfg.chain_keyframes[1] + 1))
+        first = feats[g1.index] if g1.index >= 0 else _object_frame_feature(spec, g1)
+        chain = _grasp_chain(grasps, g1, first, k, feats, accept, cfg.chain_max_distance)
+        if len(chain) < 2:
+            continue
+        counts = [cfg.chain_frames] * len(chain)
+        wp, wq = _repeat_keyframes([g.wrist_in_world(p0, q0) for g in chain], counts)
+        fq = _repeat_keyframes([(g.q,) for g in chain], counts)[0]
+        n = len(wp)
+        meta = {"grasps": [g.index for g in chain], "keyframe_frames": counts}
+        return finish_clip(spec, obj, cfg, "regrasp", wp, wq, fq, np.broadcast_to(p0, (n, 3)), np.broadcast_to(q0, (n, 4)), meta, start_grasp=chain[0], end_grasp=chain[-1])
+    raise SkillRejected("regrasp: no grasp chain found")
+
+
+SKILLS = {
+    "freemove": free_move,
+    "grasp": grasp,
+    "place": place,
+    "move": move,
+    "catch": catch,
+    "throw": throw,
+    "rotate": rotate,
+    "general_rotate": general_rotate,
+    "regrasp": regrasp,
+}
+"""Skill name -> generator. The paper's eight meta-skills plus ``general_rotate`` (the appendix's variant)."""
+
+DEFAULT_SKILLS = ("grasp", "move", "place", "rotate", "catch", "throw", "regrasp", "freemove")

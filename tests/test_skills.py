@@ -1,0 +1,441 @@
+"""HOP meta-skills, compositions, rest poses and the ``synth``/``stats``/``export-usd`` CLI (CPU).
+
+The grasps here are built by construction (a palm against a cylinder's side, each finger flexed until its
+tip touches), so the tests do not depend on grasp synthesis.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+
+import numpy as np
+import pytest
+import trimesh
+
+from hot_warp.assets.hand_spec import forward_kinematics, keypoint_positions, quat_from_matrix, quat_mul, quat_to_matrix
+from hot_warp.assets.library import load_hand_spec
+from hot_warp.hop import skills as S
+from hot_warp.hop.compose import CompositionError, compose, generate_clips, parse_composition
+from hot_warp.hop.grasp_set import GraspSet
+from hot_warp.hop.rest_poses import RestPoses, cluster_orientations, find_rest_poses
+
+RADIUS, HEIGHT = 0.035, 0.22
+SEEDS = range(6)
+
+
+# ---- fixtures ----------------------------------------------------------------------------------------------
+def standin_cylinder(name="standin_bottle") -> S.ObjectModel:
+    mesh = trimesh.creation.cylinder(radius=RADIUS, height=HEIGHT, sections=32)
+    meta = {"rotation_axis": [0, 0, 1], "rotation_region": {"type": "cylinder", "center": [0, 0, 0], "radius": RADIUS, "half_length": 0.08}, "mass": 0.3}
+    return S.ObjectModel.from_meta(name, mesh, [mesh], meta)
+
+
+def wrap_grasps(spec, obj: S.ObjectModel, count: int, seed: int = 0, radius: float = RADIUS) -> GraspSet:
+    """Side grasps of a z-axis cylinder: palm facing the axis, thumb up or down, each finger's three flexion
+    joints bent together until its tip touches the surface."""
+    rng = np.random.default_rng(seed)
+    hg = S.hand_geometry(spec)
+    names = [d.name for d in spec.finger_dofs]
+    poses = []
+    for i in range(count):
+        phi, zc, up = rng.uniform(-np.pi, np.pi), rng.uniform(-0.05, 0.05), 1.0 if i % 2 == 0 else -1.0
+        n = np.array([np.cos(phi), np.sin(phi), 0.0])
+        y = np.array([0.0, 0.0, up])
+        rot = np.stack([np.cross(y, n), y, n], axis=1)
+        q = quat_from_matrix(rot)
+        p = np.array([0.0, 0.0, zc]) + n * (radius + 0.016) - rot @ np.array([0.048, -0.003, 0.0])
+        fq = np.zeros(len(names))
+        for f in ("index", "middle", "ring", "pinky", "thumb"):
+            cols = [names.index(f"{f}{level}_flex") for level in (1, 2, 3)]
+            lo = np.maximum([spec.finger_dofs[c].lower for c in cols], 0.0)
+            hi = np.array([spec.finger_dofs[c].upper for c in cols])
+            ts = np.linspace(0.0, 0.9, 40)
+            batch = np.repeat(fq[None], len(ts), 0)
+            batch[:, cols] = lo + ts[:, None] * (hi - lo)
+            bp, br = hg.bodies(np.broadcast_to(p, (len(ts), 3)), np.broadcast_to(q, (len(ts), 4)), batch)
+            touch = hg.contacts(bp, br, obj, np.zeros((len(ts), 3)), np.tile([0.0, 0.0, 0.0, 1.0], (len(ts), 1)), 0.0)[:, hg.fingertips.index(f"{f}3")]
+            k = int(np.flatnonzero(touch)[0]) if touch.any() else len(ts) - 1
+            fq[cols] = batch[k, cols]
+        poses.append((p, q, fq))
+    wp, wq, fq = (np.array([x[j] for x in poses]) for j in range(3))
+    kp = hg.keypoints_of(wp, wq, fq)
+    tips = kp[:, [hg.keypoint_names.index(t) for t in ("index_tip", "middle_tip", "ring_tip", "thumb_tip")]]
+    _, idx = obj._tree.query(tips.reshape(-1, 3))
+    zeros = np.zeros(count)
+    return GraspSet(
+        hand=spec.name, object=obj.name, dof_names=names, wrist_pos=wp, wrist_quat=wq, finger_q=fq, hand_keypoints=kp,
+        contact_points=obj.surface_points[idx].reshape(count, 4, 3), contact_normals=-obj.surface_normals[idx].reshape(count, 4, 3),
+        fc_residual=zeros, max_penetration=zeros, contact_distance=zeros, held=np.ones(count, dtype=bool),
+    )
+
+
+def cylinder_rest_poses() -> RestPoses:
+    """Upright (z = h/2) and lying on the side (z = r)."""
+    return RestPoses(pos=[[0, 0, HEIGHT / 2], [0, 0, RADIUS]], quat=[[0, 0, 0, 1], [math.sqrt(0.5), 0, 0, math.sqrt(0.5)]], frequency=[0.4, 0.6])
+
+
+@pytest.fixture(scope="module")
+def world():
+    spec = load_hand_spec("mano")
+    obj = standin_cylinder()
+    return spec, wrap_grasps(spec, obj, 24), cylinder_rest_poses(), obj, S.SkillConfig()
+
+
+def run(world, skill, seed, **kw):
+    spec, grasps, rest, obj, cfg = world
+    return S.SKILLS[skill](np.random.default_rng(seed), spec, grasps, rest, obj, cfg, **kw)
+
+
+def relative_wrist(clip):
+    """Wrist pose in the object frame per frame (float64)."""
+    p, q = S.pose_inv(clip["obj_pos"].astype(np.float64), clip["obj_quat"].astype(np.float64))
+    return S.pose_mul(p, q, clip["wrist_pos"].astype(np.float64), clip["wrist_quat"].astype(np.float64))
+
+
+FRAME_KEYS = ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints", "obj_pos", "obj_quat", "contact")
+
+
+# ---- kinematics and geometry ------------------------------------------------------------------------------
+def test_fast_kinematics_match_hand_spec(world):
+    spec = world[0]
+    hg = S.hand_geometry(spec)
+    rng = np.random.default_rng(0)
+    wp, wq = rng.normal(size=(5, 3)), S.random_quat(rng, 5)
+    fq = rng.uniform(hg.q_lower, hg.q_upper, size=(5, len(hg.q_lower)))
+    ref_p, ref_q = forward_kinematics(spec, wp, wq, fq)
+    p, r = hg.bodies(wp, wq, fq)
+    np.testing.assert_allclose(p, ref_p, atol=1e-12)
+    np.testing.assert_allclose(r, quat_to_matrix(ref_q), atol=1e-12)
+    np.testing.assert_allclose(hg.keypoints(p, r), keypoint_positions(spec, wp, wq, fq), atol=1e-12)
+
+
+def test_signed_distance_of_cylinder(world):
+    obj = world[3]
+    pts = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.0, 0.0, 0.2], [0.03, 0.0, 0.0]])
+    sd = obj.signed_distance(pts)
+    assert sd[0] == pytest.approx(-RADIUS * math.cos(math.pi / 32), abs=1e-6)  # inside, exact
+    assert sd[1] == pytest.approx(0.1 - RADIUS, abs=3e-3)
+    assert sd[2] == pytest.approx(0.2 - HEIGHT / 2, abs=3e-3)
+    assert sd[3] < 0.0
+
+
+# ---- the skills' defining properties ------------------------------------------------------------------------
+@pytest.mark.parametrize("skill", sorted(S.SKILLS))
+def test_no_hand_keypoint_below_ground(world, skill):
+    cfg = world[4]
+    for seed in SEEDS:
+        clip = run(world, skill, seed)
+        assert clip["hand_keypoints"][..., 2].min() >= cfg.ground_margin - 1e-6
+        assert clip["wrist_quat"].dtype == np.float32 and clip["contact"].dtype == bool
+        np.testing.assert_allclose(np.linalg.norm(clip["wrist_quat"], axis=-1), 1.0, atol=1e-5)
+        np.testing.assert_allclose(np.linalg.norm(clip["obj_quat"], axis=-1), 1.0, atol=1e-5)
+
+
+@pytest.mark.parametrize("skill", sorted(S.SKILLS))
+def test_same_seed_same_clip(world, skill):
+    a, b = run(world, skill, 3), run(world, skill, 3)
+    for k in FRAME_KEYS:
+        np.testing.assert_array_equal(a[k], b[k])
+    assert a["meta"] == b["meta"]
+
+
+def test_place_is_grasp_reversed(world):
+    for seed in SEEDS:
+        g, p = run(world, "grasp", seed), run(world, "place", seed)
+        for k in FRAME_KEYS:
+            np.testing.assert_array_equal(p[k], g[k][::-1])
+        assert p["skill"] == "place"
+
+
+def test_throw_is_catch_reversed(world):
+    for seed in SEEDS:
+        c, t = run(world, "catch", seed), run(world, "throw", seed)
+        for k in FRAME_KEYS:
+            np.testing.assert_array_equal(t[k], c[k][::-1])
+
+
+def test_grasp_approaches_in_the_cone_and_ends_at_the_grasp(world):
+    spec, grasps, _, obj, cfg = world
+    hg = S.hand_geometry(spec)
+    for seed in SEEDS:
+        clip = run(world, "grasp", seed)
+        g = S.GraspPose.from_set(grasps, clip["meta"]["grasps"][0])
+        np.testing.assert_array_equal(clip["obj_pos"], np.broadcast_to(clip["obj_pos"][0], clip["obj_pos"].shape))  # object static
+        np.testing.assert_array_equal(clip["obj_quat"], np.broadcast_to(clip["obj_quat"][0], clip["obj_quat"].shape))
+        assert np.all(clip["finger_q"][0] == 0.0)  # open at the start
+        np.testing.assert_allclose(clip["finger_q"][-1], g.q, atol=1e-6)
+        rel_p, rel_q = relative_wrist(clip)
+        np.testing.assert_allclose(rel_p[-1], g.pos, atol=1e-5)
+        assert S.quat_angle(rel_q[-1], g.quat) < 1e-4
+        np.testing.assert_array_equal(clip["wrist_quat"], np.broadcast_to(clip["wrist_quat"][-1], clip["wrist_quat"].shape))
+        end_kp = hg.keypoints_of(clip["wrist_pos"][-1], clip["wrist_quat"][-1], clip["finger_q"][-1])
+        v = end_kp[hg.index1] - (clip["obj_pos"][-1] + S.quat_rotate(clip["obj_quat"][-1], obj.center))
+        u = clip["wrist_pos"][0] - clip["wrist_pos"][-1]
+        angle = math.acos(np.dot(u, v) / np.linalg.norm(u) / np.linalg.norm(v))
+        assert angle <= cfg.approach_cone + 1e-4
+        assert cfg.approach_distance[0] - 1e-5 <= np.linalg.norm(u) <= cfg.approach_distance[1] + 1e-5
+        assert clip["contact"][-1].any() and not clip["contact"][0].any()
+
+
+def test_move_keeps_relative_pose(world):
+    for seed in SEEDS:
+        clip = run(world, "move", seed)
+        rel_p, rel_q = relative_wrist(clip)
+        assert np.abs(rel_p - rel_p[0]).max() < 1e-5
+        assert S.quat_angle(rel_q, rel_q[0]).max() < 1e-4
+        assert np.all(clip["finger_q"] == clip["finger_q"][0])
+        assert np.linalg.norm(clip["obj_pos"][-1] - clip["obj_pos"][0]) > 0.0
+
+
+def test_move_chains_from_given_poses(world):
+    spec, grasps, rest, obj, cfg = world
+    g = S.GraspPose.from_set(grasps, 0)
+    rng = np.random.default_rng(0)
+    op, oq, _, _, _ = S.sample_valid_ground_pose(rng, spec, g, rest, cfg)
+    clip = run(world, "move", 1, grasp=g, start_pose=(op, oq), start_on_ground=True)
+    np.testing.assert_allclose(clip["obj_pos"][0], op, atol=1e-6)
+    assert S.quat_angle(clip["obj_quat"][0], oq) < 1e-4
+    assert clip["obj_pos"][:, 2].max() > op[2]  # lifted off the ground
+
+
+def test_catch_object_follows_a_parabola(world):
+    obj = world[3]
+    dt = 1.0 / 60.0
+    for seed in SEEDS:
+        clip = run(world, "catch", seed)
+        com = clip["obj_pos"].astype(np.float64) + S.quat_rotate(clip["obj_quat"].astype(np.float64), obj.com)
+        acc = np.diff(com, 2, axis=0)
+        np.testing.assert_allclose(acc[:, 2], -S.GRAVITY * dt * dt, atol=1e-5)
+        np.testing.assert_allclose(acc[:, :2], 0.0, atol=1e-5)
+        np.testing.assert_array_equal(clip["wrist_pos"], np.broadcast_to(clip["wrist_pos"][0], clip["wrist_pos"].shape))  # hand waits
+        assert np.all(clip["finger_q"][0] == 0.0) and np.abs(clip["finger_q"][-1]).max() > 0.1
+        rel_p, _ = relative_wrist(clip)
+        g = world[1].wrist_pos[clip["meta"]["grasps"][0]]
+        np.testing.assert_allclose(rel_p[-1], g, atol=1e-5)  # caught in the grasp
+
+
+def test_rotate_keeps_the_wrist_fixed_and_turns_about_the_axis(world):
+    spec, grasps, _, obj, cfg = world
+    eligible = set(S.rotation_eligible(grasps, obj, cfg).tolist())
+    assert eligible
+    for seed in SEEDS:
+        clip = run(world, "rotate", seed)
+        for k in ("wrist_pos", "wrist_quat", "finger_q"):
+            np.testing.assert_array_equal(clip[k], np.broadcast_to(clip[k][0], clip[k].shape))
+        assert clip["meta"]["grasps"][0] in eligible
+        axis_world = S.quat_rotate(clip["obj_quat"].astype(np.float64), obj.rotation_axis[1])
+        np.testing.assert_allclose(axis_world, np.broadcast_to(axis_world[0], axis_world.shape), atol=1e-5)
+        counts = clip["meta"]["keyframe_frames"]
+        assert sum(counts) == len(clip["wrist_pos"]) and len(counts) >= cfg.rotate_keyframes[0]
+        starts = np.cumsum([0] + counts[:-1])
+        for s, n, a0, a1 in zip(starts, counts, [0.0] + clip["meta"]["angles"][:-1], clip["meta"]["angles"], strict=True):
+            np.testing.assert_array_equal(clip["obj_quat"][s : s + n], np.broadcast_to(clip["obj_quat"][s], (n, 4)))  # replicated keyframe
+            if s:
+                lo, hi = cfg.rotate_frames
+                assert n == int(np.clip(round(cfg.rotate_frames_per_rad * abs(a1 - a0)), lo, hi))
+
+
+def test_general_rotate_keeps_the_wrist_fixed(world):
+    cfg = world[4]
+    for seed in SEEDS:
+        clip = run(world, "general_rotate", seed)
+        for k in ("wrist_pos", "wrist_quat"):
+            np.testing.assert_array_equal(clip[k], np.broadcast_to(clip[k][0], clip[k].shape))
+        ids = clip["meta"]["grasps"]
+        assert len(ids) == len(set(ids)) >= 2
+        assert len(clip["wrist_pos"]) == cfg.chain_frames * len(ids)
+
+
+def test_regrasp_keeps_the_object_fixed(world):
+    spec, grasps, _, _, cfg = world
+    for seed in SEEDS:
+        clip = run(world, "regrasp", seed)
+        for k in ("obj_pos", "obj_quat"):
+            np.testing.assert_array_equal(clip[k], np.broadcast_to(clip[k][0], clip[k].shape))
+        ids = clip["meta"]["grasps"]
+        assert len(ids) == len(set(ids)) >= 2
+        rel_p, _ = relative_wrist(clip)
+        for j, gi in enumerate(ids):  # keyframe j is grasp ids[j], replicated chain_frames times
+            np.testing.assert_allclose(rel_p[j * cfg.chain_frames : (j + 1) * cfg.chain_frames], np.broadcast_to(grasps.wrist_pos[gi], (cfg.chain_frames, 3)), atol=1e-5)
+        # the chain is nearest-first: the second grasp is the closest one to the first
+        feats = np.asarray(grasps.hand_keypoints, dtype=np.float64)
+        d = np.linalg.norm(feats - feats[ids[0]], axis=-1).mean(axis=-1)
+        d[ids[0]] = np.inf
+        assert ids[1] == int(np.argmin(d))
+        steps = [np.linalg.norm(feats[a] - feats[b], axis=-1).mean() for a, b in zip(ids[:-1], ids[1:], strict=True)]
+        assert max(steps) <= cfg.chain_max_distance
+
+
+def test_free_move_has_no_contacts(world):
+    spec, _, _, obj, cfg = world
+    hg = S.hand_geometry(spec)
+    for seed in SEEDS:
+        clip = run(world, "freemove", seed)
+        assert not clip["contact"].any()
+        bp, br = hg.bodies(clip["wrist_pos"], clip["wrist_quat"], clip["finger_q"])
+        assert hg.clearance(bp, br, obj, clip["obj_pos"], clip["obj_quat"]).min() >= cfg.freemove_clearance - 1e-6
+        assert np.all(clip["finger_q"] >= hg.q_lower - 1e-6) and np.all(clip["finger_q"] <= hg.q_upper + 1e-6)
+
+
+def test_rotate_without_eligible_grasps_is_rejected(world):
+    spec, grasps, rest, obj, cfg = world
+    far = S.ObjectModel.from_meta("far", obj.visual, obj.colliders, {"rotation_axis": [0, 0, 1], "rotation_region": {"type": "sphere", "center": [1, 1, 1], "radius": 0.01}})
+    with pytest.raises(S.SkillRejected, match="rotation region"):
+        S.rotate(np.random.default_rng(0), spec, grasps, rest, far, cfg)
+
+
+# ---- compositions ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("composition", ["grasp-move-place", "grasp-move-rotate-place", "catch-rotate-move", "freemove-grasp-move-place-freemove", "regrasp-throw"])
+def test_composition_is_continuous(world, composition):
+    spec, grasps, rest, obj, cfg = world
+    clip = compose(np.random.default_rng(0), spec, grasps, rest, obj, cfg, composition)
+    segs = clip["meta"]["segments"]
+    assert clip["meta"]["composition"] == composition
+    assert [s["skill"] for s in segs if not s["meta"].get("implicit")] == composition.split("-")
+    assert sum(s["len"] for s in segs) - (len(segs) - 1) == len(clip["wrist_pos"])
+    for s in segs[1:]:  # each segment starts where the previous ended: no jump at the boundary frame
+        b = s["start"]
+        assert np.abs(clip["obj_pos"][b + 1] - clip["obj_pos"][b]).max() < 0.1
+        assert np.abs(clip["wrist_pos"][b + 1] - clip["wrist_pos"][b]).max() < 0.1
+    assert clip["hand_keypoints"][..., 2].min() >= cfg.ground_margin - 1e-6
+
+
+def test_grasp_move_place_carries_one_grasp(world):
+    spec, grasps, rest, obj, cfg = world
+    clip = compose(np.random.default_rng(1), spec, grasps, rest, obj, cfg, "grasp-move-place")
+    assert len(clip["meta"]["grasps"]) == 1
+    seg = clip["meta"]["segments"]
+    held = slice(seg[1]["start"], seg[2]["start"] + 1)
+    rel_p, _ = relative_wrist({k: v[held] for k, v in clip.items() if isinstance(v, np.ndarray)})
+    assert np.abs(rel_p - rel_p[0]).max() < 1e-5
+    assert clip["obj_pos"][0, 2] == pytest.approx(rest.pos[0, 2], abs=1e-6) or clip["obj_pos"][0, 2] == pytest.approx(rest.pos[1, 2], abs=1e-6)
+
+
+@pytest.mark.parametrize("bad", ["grasp-catch", "place-grasp", "move-freemove", "grasp-throw-move", "spin", "grasp--move"])
+def test_bad_compositions_are_rejected(bad):
+    with pytest.raises(CompositionError):
+        parse_composition(bad)
+
+
+def test_generate_clips_is_deterministic_across_workers(world):
+    spec, grasps, rest, obj, cfg = world
+    kw = dict(seed=5, skills=("grasp", "catch", "regrasp"), compositions=("grasp-move-place",), cfg=cfg)
+    a = generate_clips(spec, grasps, rest, obj, 8, workers=1, **kw)
+    b = generate_clips(spec, grasps, rest, obj, 8, workers=2, **kw)
+    assert [c["skill"] for c in a] == ["grasp", "catch", "regrasp", "grasp-move-place"] * 2
+    for x, y in zip(a, b, strict=True):
+        for k in FRAME_KEYS:
+            np.testing.assert_array_equal(x[k], y[k])
+
+
+# ---- rest poses --------------------------------------------------------------------------------------------
+def write_cube_usd(path: str, size: float = 0.05, mass: float = 0.1) -> str:
+    from pxr import Gf, Usd, UsdGeom, UsdPhysics
+
+    stage = Usd.Stage.CreateNew(path)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    root = UsdGeom.Xform.Define(stage, "/cube")
+    stage.SetDefaultPrim(root.GetPrim())
+    UsdPhysics.RigidBodyAPI.Apply(root.GetPrim())
+    UsdPhysics.MassAPI.Apply(root.GetPrim()).CreateMassAttr(mass)
+    box = trimesh.creation.box(extents=[size] * 3)
+    for group in ("visual", "collision"):
+        m = UsdGeom.Mesh.Define(stage, f"/cube/{group}/mesh")
+        m.CreatePointsAttr([Gf.Vec3f(*map(float, p)) for p in box.vertices])
+        m.CreateFaceVertexCountsAttr([3] * len(box.faces))
+        m.CreateFaceVertexIndicesAttr(box.faces.reshape(-1).tolist())
+        if group == "collision":
+            UsdPhysics.CollisionAPI.Apply(m.GetPrim())
+            UsdPhysics.MeshCollisionAPI.Apply(m.GetPrim()).CreateApproximationAttr("convexHull")
+    stage.GetRootLayer().Save()
+    return path
+
+
+def test_cube_rests_on_a_face(tmp_path):
+    size = 0.05
+    path = write_cube_usd(str(tmp_path / "cube.usda"), size)
+    rest = find_rest_poses(path, count=24, seed=0, cache_dir=str(tmp_path))
+    assert len(rest) >= 2 and rest.frequency.sum() == pytest.approx(1.0)
+    np.testing.assert_allclose(rest.pos[:, 2], size / 2, atol=1.5e-3)
+    np.testing.assert_allclose(rest.pos[:, :2], 0.0)
+    down = -quat_to_matrix(rest.quat)[:, 2, :]  # world -z in the object frame
+    assert np.all(np.abs(down).max(axis=1) > 0.995)  # a face normal points down
+    assert rest.info["settled"] >= 20
+    cached = [f for f in os.listdir(tmp_path) if f.startswith("rest_poses_cube_")]
+    assert len(cached) == 1
+    again = find_rest_poses(path, count=24, seed=0, cache_dir=str(tmp_path))
+    np.testing.assert_array_equal(again.quat, rest.quat)
+
+
+def test_clustering_is_modulo_yaw():
+    rng = np.random.default_rng(0)
+    tilt = np.array([math.sin(0.6), 0.0, 0.0, math.cos(0.6)])
+    quats = np.array([quat_mul(S.yaw_quat(rng.uniform(-np.pi, np.pi)), tilt) for _ in range(10)] + [[0, 0, 0, 1.0]] * 5)
+    pos, quat, freq, n = cluster_orientations(quats, np.full(15, 0.02), math.radians(5.0), 0.1)
+    assert n == 2 and len(freq) == 2
+    np.testing.assert_allclose(freq, [10 / 15, 5 / 15])
+    assert S.quat_angle(quat[0], tilt) < 1e-6
+
+
+# ---- CLI end to end ----------------------------------------------------------------------------------------
+def test_cli_synth_stats_export(tmp_path, capsys):
+    from pxr import Usd
+
+    from hot_warp.hop.__main__ import main
+    from hot_warp.hop.clips import ClipDataset
+
+    spec = load_hand_spec("mano")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the stand-in warning while the asset is not installed
+        obj = S.ObjectModel.load("bottle")
+    wrap_grasps(spec, obj, 16, radius=_side_radius(obj)).save(str(tmp_path / "grasps"))
+    out = str(tmp_path / "ds")
+    argv = ["synth", "--object", "bottle", "--clips", "24", "--out", out, "--grasps", str(tmp_path / "grasps"), "--rest-drops", "16", "--workers", "1", "--compositions", "grasp-move-place"]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "grasp-move-place" in text and "wrote" in text
+    train, test = ClipDataset.load(os.path.join(out, "train")), ClipDataset.load(os.path.join(out, "test"))
+    assert len(train) + len(test) == 24 and len(test) >= 1
+    assert train.manifest["split"] == "train" and train.manifest["hand"] == "mano"
+    assert main(["stats", os.path.join(out, "train")]) == 0
+    stats_text = capsys.readouterr().out
+    assert f"{len(train)} clips" in stats_text and "freemove" in stats_text
+    usd = str(tmp_path / "clip.usda")
+    assert main(["export-usd", os.path.join(out, "train"), "--clip", "1", "--out", usd]) == 0
+    stage = Usd.Stage.Open(usd)
+    n = int(train.clip_len[1])
+    assert stage.GetTimeCodesPerSecond() == 60 and stage.GetEndTimeCode() == n - 1
+    for path in ("/World/hand/wrist", "/World/hand/index3", "/World/object"):
+        assert len(stage.GetPrimAtPath(path).GetAttribute("xformOp:translate").GetTimeSamples()) == n
+    assert stage.GetPrimAtPath("/World/object/visual").GetAttribute("points").Get() is not None
+    clip = train.clip(1)
+    for f in (0, n // 2, n - 1):  # the sampled poses are the clip's
+        wrist = stage.GetPrimAtPath("/World/hand/wrist").GetAttribute("xformOp:translate").Get(f)
+        np.testing.assert_allclose(np.array(wrist), clip["wrist_pos"][f], atol=1e-6)
+        o = stage.GetPrimAtPath("/World/object").GetAttribute("xformOp:orient").Get(f)
+        assert S.quat_angle(np.array([*o.GetImaginary(), o.GetReal()]), clip["obj_quat"][f]) < 1e-3
+
+
+def test_cli_errors_are_one_line(tmp_path, capsys):
+    from hot_warp.hop.__main__ import main
+
+    assert main(["synth", "--skills", "grasp,juggle", "--clips", "2", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("error: --skills: unknown skill 'juggle'")
+    assert main(["synth", "--compositions", "place-grasp", "--out", str(tmp_path / "x")]) == 2
+    assert "'grasp' must come first" in capsys.readouterr().err
+    assert main(["stats", str(tmp_path / "missing")]) == 2
+    assert capsys.readouterr().err.strip() == f"error: {tmp_path / 'missing'}: no such dataset folder"
+    with pytest.raises(SystemExit) as e:
+        main(["synth", "--clips", "many", "--out", "x"])
+    assert e.value.code == 2
+
+
+def _side_radius(obj: S.ObjectModel) -> float:
+    """Radius of the object's body at its centre height (the wrap grasps assume a z-axis cylinder)."""
+    v = obj.vertices
+    band = np.abs(v[:, 2] - obj.rotation_axis[0][2]) < 0.03
+    return float(np.linalg.norm(v[band, :2], axis=1).max()) if band.any() else RADIUS
