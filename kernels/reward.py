@@ -79,25 +79,32 @@ def compute_reward_kernel(
     obj = body_q[b0 + obj_body]
     ref_obj = wp.transform(ref_obj_pos[t], ref_obj_quat[t])
 
+    # e_interact = mean_{k,m} |a_m - b_k|^2 with a_m = o_m - ô_m, b_k = h_k - ĥ_k
+    #            = mean|a|^2 + mean|b|^2 - 2 mean(a)·mean(b): O(K + M) instead of O(K·M)
     e_p = float(0.0)
     e_h = float(0.0)
-    e_int = float(0.0)
-    d_min = float(1.0e6)
+    sum_b = wp.vec3(0.0)
     for k in range(nk):
         h = wp.transform_point(body_q[b0 + kp_body[k]], kp_offset[k])
-        hr = ref_keypoints[t, k]
-        d = h - hr
+        d = h - ref_keypoints[t, k]
         e_p += wp.dot(d, d)
         e_h += wp.length(d)
-        for m in range(nm):
-            o = wp.transform_point(obj, obj_kp[m] * s)
-            orf = wp.transform_point(ref_obj, obj_kp[m] * s)
-            dv = (o - h) - (orf - hr)
-            e_int += wp.dot(dv, dv)
-            d_min = wp.min(d_min, wp.length(orf - hr))
+        sum_b += d
+    sum_a = wp.vec3(0.0)
+    sum_aa = float(0.0)
+    d_min = float(1.0e6)
+    for m in range(nm):
+        orf = wp.transform_point(ref_obj, obj_kp[m] * s)
+        a = wp.transform_point(obj, obj_kp[m] * s) - orf
+        sum_a += a
+        sum_aa += wp.dot(a, a)
+        for k in range(nk):
+            d_min = wp.min(d_min, wp.length(orf - ref_keypoints[t, k]))
+    mean_a = sum_a / float(nm)
+    mean_b = sum_b / float(nk)
+    e_int = wp.max(sum_aa / float(nm) + e_p / float(nk) - 2.0 * wp.dot(mean_a, mean_b), 0.0)
     e_p /= float(nk)
     e_h /= float(nk)
-    e_int /= float(nk * nm)
 
     e_r = float(0.0)
     for i in range(num_fingers):
