@@ -11,12 +11,16 @@ The hold test, per grasp (dt = 1/120 s):
    the hand is gravity-compensated anyway, and every load on the object is an explicit force
    (``state.body_f``) so that its direction can change per phase.
 2. **Targets.** The wrist PD targets are the grasp's wrist pose (the wrist is held in place by its drive).
-   The finger PD targets are the grasp's ``finger_q`` plus ``squeeze`` (default 0.15 rad) on every
-   flexion DoF (names ending in ``_flex``), clipped to the limits: the fingers keep pushing into the
-   object, so the PD drive produces a grip force of roughly ``ke · squeeze`` per joint.
+   The finger PD targets are the grasp's ``finger_q`` plus ``squeeze`` (default 0.15 rad) on the flexion
+   DoF (names ending in ``_flex``) of every body that touches the object (collider within ``touch_tol`` =
+   5 mm, :func:`touching_bodies`) and of its ancestors, clipped to the limits: the touching fingers keep
+   pushing into the object (a PD torque of about ``ke · squeeze`` per joint), the others keep their pose.
+   Measured on 16 bottle candidates: 0.2–0.35 rad push the object 2–25 cm out during settling, 0.1–0.15 rad
+   0.5–2 cm for the better grasps.
 3. **Settle** (``settle_s`` = 0.5 s, no external force). The object's pose relative to the wrist at the end
-   is the *settled* pose. It must lie within ``max_shift`` (2 cm) and ``max_rotation`` (15°) of the grasp's
-   pose (no grasp that only holds after the object jumped to somewhere else).
+   is the *settled* pose. It must lie within ``max_settle_shift`` (5 cm) and ``max_settle_rotation`` (45°)
+   of the grasp's pose: squeezing fingers legitimately pull the object 0.5–2 cm towards the palm, but a
+   grasp that only holds after the object jumped somewhere else is not the candidate any more.
 4. **Hold** (``phase_s`` = 0.5 s per phase): the object's weight ``m·g`` (g = 9.81 m/s²) is applied along
    +x, −x, +y, −y, +z, −z in turn, plus a random perturbation force of magnitude ``perturb`` × m·g
    (default 0.3) in a uniformly random direction, re-drawn every 0.1 s.

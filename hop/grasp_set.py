@@ -17,7 +17,8 @@ key                    shape, dtype     meaning
 ``contact_points``     [G, C, 3] f32    chosen contact points on the object surface [m]
 ``contact_normals``    [G, C, 3] f32    inward (into the object) unit surface normals at the contacts
 ``fc_residual``        [G] float32      force-closure residual ``||G c||²`` of unit normal forces
-                                        (DexGraspNet's E_fc; force in N², torque in (N·m)² per N²)
+                                        (DexGraspNet's E_fc: ``|Σ n_i|² + |Σ p_i × n_i|²``, torques
+                                        about the object origin = COM, p in metres)
 ``max_penetration``    [G] float32      deepest hand–object interpenetration [m], positive = penetrating
 ``contact_distance``   [G] float32      mean |signed distance| of the chosen contacts to the surface [m]
 ``held``               [G] bool         passed the in-simulation hold test (:mod:`.grasp_filter`)
@@ -80,7 +81,7 @@ class GraspSet:
     contact_normals: np.ndarray
     """[G, C, 3] inward unit normals."""
     fc_residual: np.ndarray
-    """[G] force-closure residual (unitless for unit normal forces)."""
+    """[G] force-closure residual of unit normal forces (force part unitless, torque part [m²])."""
     max_penetration: np.ndarray
     """[G] deepest penetration [m], positive = penetrating."""
     contact_distance: np.ndarray

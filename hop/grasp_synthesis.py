@@ -44,8 +44,9 @@ Energy per grasp (weights in :class:`SynthesisConfig`)::
               unit normal forces must produce a zero net force and torque)
     E_dis   = Σ_i |sdf(p_i)|                                  contacts on the surface [m]
     E_pen   = Σ_s relu(r_s − sdf(c_s))                         hand spheres inside the object [m]
-    E_spen  = Σ_{s<s'} relu(r_s + r_s' − |c_s − c_s'|)          hand self-penetration [m] (non-adjacent
-              bodies only; pairs that already touch in the zero pose are exempt)
+    E_spen  = Σ_{s<s'} relu(r_s + r_s' − |c_s − c_s'|)          hand self-penetration [m] between capsule
+              spheres, plus relu(r_s − box_sdf(c_s)) against the palm box (non-adjacent bodies only; pairs
+              that already touch in the zero pose are exempt)
     E_joint = Σ_j (relu(q_j − upper_j) + relu(lower_j − q_j))   joint-limit violation [rad]
     E_ground= Σ_s relu(ground_z + r_s − c_s,z)                  optional, off by default
 
@@ -62,8 +63,8 @@ Initialisation (DexGraspNet): a point on the object's convex hull inflated by a 
 along its inward normal, jittered by up to 30° with a uniform roll; fingers start near a relaxed pose
 (flexion DoF at 30 % of their range, others at 0, plus noise).
 
-Quality terms reported per grasp (:func:`evaluate_grasps`, no approximation in the penetration direction
-that matters): ``fc_residual`` = E_fc at the final contacts; ``contact_distance`` = mean |sdf| of the C
+Quality terms reported per grasp (:func:`evaluate_grasps`, on the exact colliders rather than the sphere
+model): ``fc_residual`` = E_fc at the final contacts; ``contact_distance`` = mean |sdf| of the C
 contacts [m]; ``max_penetration`` [m] = the deepest of (a) dense object-surface samples inside the exact
 capsule/box colliders and (b) dense hand-collider surface samples inside the object (exact for convex
 pieces). :func:`quality_thresholds` gives the acceptance thresholds.
@@ -83,8 +84,8 @@ from hot_warp.assets.hand_spec import HandSpec, keypoint_positions, quat_to_matr
 
 from .grasp_set import GraspSet
 
-MIN_FC_RESIDUAL = 0.3
-"""Acceptance threshold on ``fc_residual`` (unit normal forces; 0.3 ≈ a net force of 0.55 N per 4 N of
+MAX_FC_RESIDUAL = 0.3
+"""Acceptance threshold on ``fc_residual`` (unit normal forces; 0.3 ≈ a net force of 0.55 N for 4 N of
 total normal force)."""
 MAX_PENETRATION = 0.005
 """Acceptance threshold on ``max_penetration`` [m]."""
@@ -95,16 +96,20 @@ MAX_CONTACT_DISTANCE = 0.005
 def quality_thresholds() -> dict[str, float]:
     """The acceptance thresholds for synthesised grasps.
 
-    A grasp is a candidate for the hold test when ``fc_residual < fc_residual`` (unitless, for unit normal
-    forces), ``max_penetration < max_penetration`` [m] and ``contact_distance < contact_distance`` [m]. The
-    values were chosen from the distributions measured on the MANO hand with the cube and bottle (see
-    ``bench/grasp_bench.py``): converged grasps sit well below all three, unconverged ones (a finger that
-    never reached the surface, a palm that stayed inside) well above.
+    A grasp is a candidate for the hold test when ``fc_residual < 0.3`` (unit normal forces),
+    ``max_penetration < 5 mm`` and ``contact_distance < 5 mm``. Chosen from the distributions measured on
+    CPU (seed 0, MANO hand, 16 grasps per object, 1000–3000 steps): ``fc_residual`` is bimodal — converged
+    contact sets sit below 0.15 (cube: all below 0.012), unconverged ones (normals that cannot balance,
+    typically a contact left on the wrong side) at 0.45–3.3, so 0.3 splits the modes; ``contact_distance``
+    has a median of 1–1.5 mm and a tail to 6–9 mm from contacts that never reached the surface, and 5 mm
+    (about half a fingertip radius) cuts that tail; ``max_penetration`` has a median below 0.5 mm and a
+    maximum of 3–4 mm, so its 5 mm bound only rejects gross failures (a palm sunk into the object). Pass
+    rates measured: cube 14/16 (1000 steps), bottle 4/16 (1000 steps) and 10/16 (1500 steps).
 
     Returns:
         ``{"fc_residual": τ_fc, "max_penetration": m, "contact_distance": m}``.
     """
-    return {"fc_residual": MIN_FC_RESIDUAL, "max_penetration": MAX_PENETRATION, "contact_distance": MAX_CONTACT_DISTANCE}
+    return {"fc_residual": MAX_FC_RESIDUAL, "max_penetration": MAX_PENETRATION, "contact_distance": MAX_CONTACT_DISTANCE}
 
 
 def passes_thresholds(grasps: GraspSet, thresholds: dict[str, float] | None = None) -> np.ndarray:

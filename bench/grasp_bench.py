@@ -1,0 +1,153 @@
+"""Grasp synthesis throughput: candidates, valid after the quality thresholds, valid after the hold test.
+
+Usage:
+    python bench/grasp_bench.py --hand mano --object bottle --device cuda --count 4096 \\
+        --json bench/results/grasp_synthesis.json
+
+Synthesises ``--count`` candidates (:func:`hot_warp.hop.grasp_synthesis.synthesize_grasps`, ``--steps``
+annealing steps), keeps those that meet :func:`~hot_warp.hop.grasp_synthesis.quality_thresholds`, runs the
+in-simulation hold test (:func:`hot_warp.hop.grasp_filter.filter_grasps`) on them and reports the counts and
+wall times. ``valid_grasps_per_s`` = grasps held in simulation / total wall time (synthesis + filter).
+Records are appended to the JSON list and a markdown twin is written beside it (same stem, ``.md``). Write
+CPU trial runs somewhere else than ``bench/results`` (e.g. ``--json /tmp/grasp_synthesis.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def device_name(device: str) -> str:
+    """Human-readable accelerator (or CPU) name of a torch/Warp device string."""
+    import torch  # noqa: PLC0415
+
+    if device.startswith("cuda") and torch.cuda.is_available():
+        return torch.cuda.get_device_name(torch.device(device))
+    import warp as wp  # noqa: PLC0415
+
+    try:
+        return f"{wp.get_device(device).name} ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)"
+    except (RuntimeError, ValueError):
+        return platform.processor() or platform.machine()
+
+
+def run(args) -> dict:
+    """One benchmark record."""
+    import torch  # noqa: PLC0415
+    import warp as wp  # noqa: PLC0415
+
+    import newton  # noqa: PLC0415
+    from hot_warp.hop.force_closure import ferrari_canny  # noqa: PLC0415
+    from hot_warp.hop.grasp_filter import filter_grasps  # noqa: PLC0415
+    from hot_warp.hop.grasp_synthesis import passes_thresholds, quality_thresholds, synthesize_grasps  # noqa: PLC0415
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    if args.device.startswith("cuda"):
+        torch.cuda.synchronize()
+    t0 = time.perf_counter()
+    grasps = synthesize_grasps(args.hand, args.object, args.count, seed=args.seed, device=args.device, steps=args.steps, batch=args.batch, progress=args.progress)
+    if args.device.startswith("cuda"):
+        torch.cuda.synchronize()
+    t_synth = time.perf_counter() - t0
+    ok = passes_thresholds(grasps)
+    eps = np.array([ferrari_canny(grasps.contact_points[i], grasps.contact_normals[i]) for i in np.nonzero(ok)[0]])
+    t1 = time.perf_counter()
+    held = 0
+    filtered = grasps.subset(ok)
+    if not args.skip_filter and len(filtered):
+        filtered = filter_grasps(filtered, device=args.device, seed=args.seed, batch=args.filter_batch)
+        held = int(filtered.held.sum())
+    t_filter = time.perf_counter() - t1
+    if args.out:
+        filtered.save(args.out)
+    total = t_synth + t_filter
+    return {
+        "hand": args.hand,
+        "object": args.object,
+        "device": device_name(args.device),
+        "device_arg": args.device,
+        "candidates": int(len(grasps)),
+        "valid_thresholds": int(ok.sum()),
+        "valid": held,
+        "threshold_pass_rate": float(ok.mean()),
+        "hold_pass_rate": float(held / max(int(ok.sum()), 1)) if not args.skip_filter else None,
+        "fc_epsilon_positive": float((eps > 0).mean()) if eps.size else None,
+        "median_max_penetration_cm": float(np.median(grasps.max_penetration) * 100),
+        "median_contact_distance_cm": float(np.median(grasps.contact_distance) * 100),
+        "synthesis_s": round(t_synth, 2),
+        "filter_s": round(t_filter, 2),
+        "wall_s": round(total, 2),
+        "candidates_per_s": round(len(grasps) / t_synth, 3),
+        "valid_grasps_per_s": round(held / total, 4) if not args.skip_filter else None,
+        "steps": args.steps,
+        "batch": args.batch or args.count,
+        "seed": args.seed,
+        "thresholds": quality_thresholds(),
+        "filter_skipped": bool(args.skip_filter),
+        "torch_threads": torch.get_num_threads(),
+        "versions": {"torch": torch.__version__, "warp": wp.__version__, "newton": newton.__version__, "python": platform.python_version()},
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    }
+
+
+def write(record: dict, path: str) -> None:
+    """Append ``record`` to the JSON list at ``path`` and rewrite the markdown twin."""
+    from hot_warp.assets.atomic import atomic_write_text  # noqa: PLC0415
+
+    records = []
+    if os.path.exists(path):
+        with open(path) as f:
+            records = json.load(f)
+    records.append(record)
+    atomic_write_text(path, json.dumps(records, indent=1) + "\n")
+    cols = ("date", "hand", "object", "device", "candidates", "valid_thresholds", "valid", "steps", "synthesis_s", "filter_s", "valid_grasps_per_s")
+    lines = [
+        "# Grasp synthesis benchmark",
+        "",
+        "`python bench/grasp_bench.py` — candidates synthesised, valid after the quality thresholds "
+        "(`valid_thresholds`), held in the simulated hold test (`valid`), wall times [s].",
+        "",
+        "| " + " | ".join(cols) + " |",
+        "|" + "---|" * len(cols),
+    ]
+    for r in records:
+        lines.append("| " + " | ".join(str(r.get(c, "")) for c in cols) + " |")
+    atomic_write_text(os.path.splitext(path)[0] + ".md", "\n".join(lines) + "\n")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--hand", default="mano", help="hand asset")
+    p.add_argument("--object", default="bottle", help="object asset")
+    p.add_argument("--device", default="cuda", help="torch/Warp device (cpu, cuda, cuda:0)")
+    p.add_argument("--count", type=int, default=4096, help="grasp candidates")
+    p.add_argument("--steps", type=int, default=3000, help="annealing steps")
+    p.add_argument("--batch", type=int, default=None, help="grasps optimised together (default: all)")
+    p.add_argument("--filter-batch", type=int, default=None, help="worlds per hold-test scene (default: all)")
+    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--skip-filter", action="store_true", help="do not run the hold test")
+    p.add_argument("--out", default=None, help="save the threshold-passing (and filtered) grasp set here")
+    p.add_argument("--json", default=None, help="append the record to this JSON file (+ .md twin)")
+    p.add_argument("--progress", action="store_true", help="print optimisation progress")
+    args = p.parse_args(argv)
+    rec = run(args)
+    print(json.dumps(rec, indent=1), flush=True)
+    if args.json:
+        write(rec, args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

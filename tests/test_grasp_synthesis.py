@@ -1,0 +1,172 @@
+"""Grasp synthesis (torch), the force-closure check, the grasp-set format and the in-simulation hold test."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from hot_warp.assets.hand_spec import euler_xyz_to_quat, forward_kinematics, keypoint_positions, quat_to_matrix
+from hot_warp.assets.library import load_hand_spec, load_object_geometry
+from hot_warp.hop.force_closure import ferrari_canny
+from hot_warp.hop.grasp_set import GRASPS_FILE, GraspSet
+from hot_warp.hop.grasp_synthesis import ConvexSDF, TorchHand, passes_thresholds, quality_thresholds, synthesize_grasps
+
+torch = pytest.importorskip("torch")
+
+COUNT = 16
+STEPS = {"cube": 1000, "bottle": 1500}
+MIN_PASS = {"cube": 0.5, "bottle": 0.25}
+"""Documented minimum fraction of candidates meeting :func:`quality_thresholds` (measured with seed 0 on
+CPU: cube 14/16 at 1000 steps, bottle 4/16 at 1000 and 10/16 at 1500 steps)."""
+MIN_FC_EPSILON = {"cube": 0.75, "bottle": 0.5}
+"""Minimum fraction of threshold-passing grasps with a positive Ferrari–Canny epsilon."""
+
+
+def _devices():
+    return ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+
+
+@pytest.fixture(scope="module")
+def grasps():
+    """16 MANO grasps on the cube and on the bottle (seed 0, CPU)."""
+    return {obj: synthesize_grasps("mano", obj, COUNT, seed=0, steps=STEPS[obj]) for obj in ("cube", "bottle")}
+
+
+@pytest.mark.parametrize("device", _devices())
+def test_torch_fk_matches_numpy(device):
+    spec = load_hand_spec("mano")
+    rng = np.random.default_rng(3)
+    lo = np.array([d.lower for d in spec.finger_dofs])
+    hi = np.array([d.upper for d in spec.finger_dofs])
+    q = rng.uniform(lo, hi, size=(8, len(lo)))
+    wp = rng.normal(size=(8, 3)) * 0.2
+    wq = euler_xyz_to_quat(rng.uniform(-3.0, 3.0, size=(8, 3)))
+    bp, bq = forward_kinematics(spec, wp, wq, q)
+    th = TorchHand(spec, device, torch.float64)
+    tp, tr = th.forward_kinematics(torch.tensor(wp, device=device), torch.tensor(quat_to_matrix(wq), device=device), torch.tensor(q, device=device))
+    assert np.abs(tp.cpu().numpy() - bp).max() < 1e-12
+    assert np.abs(tr.cpu().numpy() - quat_to_matrix(bq)).max() < 1e-12
+    assert np.abs(bp[:, 1:] - bp[:, :1]).max() > 0.05  # the fingers did move away from the wrist
+
+
+def test_convex_sdf_on_cube():
+    _, pieces = load_object_geometry("cube")
+    half = float(np.abs(pieces[0].vertices).max())
+    sdf = ConvexSDF(pieces, "cpu", torch.float64)
+    pts = torch.tensor([[0.0, 0.0, 0.0], [half + 0.01, 0.0, 0.0], [0.0, -half + 0.004, 0.0]], dtype=torch.float64)
+    d, n = sdf(pts, with_normal=True)
+    np.testing.assert_allclose(d.numpy(), [-half, 0.01, -0.004], atol=1e-9)
+    np.testing.assert_allclose(n[1].numpy(), [1.0, 0.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(n[2].numpy(), [0.0, -1.0, 0.0], atol=1e-9)
+
+
+def test_ferrari_canny_cases():
+    a = 0.025
+    # two fingers on +x against two on -x, spread along y and z: force closure
+    pts = np.array([[a, 0.01, 0.01], [a, -0.01, -0.01], [-a, 0.01, -0.01], [-a, -0.01, 0.01]])
+    nrm = np.array([[-1.0, 0, 0], [-1.0, 0, 0], [1.0, 0, 0], [1.0, 0, 0]])
+    eps = ferrari_canny(pts, nrm)
+    assert eps > 0.05
+    # all contacts on one face cannot hold anything
+    assert ferrari_canny(pts[:2], nrm[:2]) == 0.0
+    assert ferrari_canny(np.array([[a, 0.01, 0.0], [a, -0.01, 0.0], [a, 0.0, 0.01], [a, 0.0, -0.01]]), np.tile([-1.0, 0, 0], (4, 1))) == 0.0
+    # a two-point antipodal pinch cannot resist a torque about its axis (point contacts)
+    assert ferrari_canny(np.array([[a, 0, 0], [-a, 0, 0]]), np.array([[-1.0, 0, 0], [1.0, 0, 0]])) == 0.0
+    # less friction, smaller epsilon
+    assert 0.0 < ferrari_canny(pts, nrm, mu=0.3) < eps
+
+
+@pytest.mark.parametrize("obj", ["cube", "bottle"])
+def test_synthesis_meets_thresholds(grasps, obj):
+    g = grasps[obj]
+    spec = load_hand_spec("mano")
+    assert len(g) == COUNT and g.hand == "mano" and g.object == obj
+    assert g.hand_keypoints.shape == (COUNT, 21, 3) and g.contact_points.shape == (COUNT, 4, 3)
+    assert not g.held.any()
+    np.testing.assert_allclose(np.linalg.norm(g.wrist_quat, axis=1), 1.0, atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(g.contact_normals, axis=-1), 1.0, atol=1e-5)
+    kp = keypoint_positions(spec, g.wrist_pos, g.wrist_quat, g.finger_q)
+    np.testing.assert_allclose(g.hand_keypoints, kp, atol=1e-5)
+    lo = np.array([d.lower for d in spec.finger_dofs])
+    hi = np.array([d.upper for d in spec.finger_dofs])
+    assert np.all(g.finger_q >= lo - 1e-6) and np.all(g.finger_q <= hi + 1e-6)
+    ok = passes_thresholds(g)
+    t = quality_thresholds()
+    assert ok.mean() >= MIN_PASS[obj], f"{obj}: {ok.sum()}/{COUNT} meet {t}"
+    # the hand is at the object, not just anywhere: every good grasp's wrist is within a palm length
+    # (10 cm) of the object's bounding sphere
+    visual, _ = load_object_geometry(obj)
+    radius = float(np.linalg.norm(visual.vertices, axis=1).max())
+    assert np.linalg.norm(g.wrist_pos[ok], axis=1).max() < radius + 0.10
+    assert np.all(g.max_penetration[ok] < t["max_penetration"])
+    assert np.all(g.contact_distance[ok] < t["contact_distance"])
+    # independent check: Ferrari–Canny epsilon of the chosen contacts (point contacts, mu = 0.8). E_fc is
+    # also zero for a collinear two-finger pinch, which point contacts cannot close against a torque about
+    # the pinch line, so not every grasp passes (measured: cube 13/14, bottle 6/10)
+    eps = np.array([ferrari_canny(g.contact_points[i], g.contact_normals[i]) for i in np.nonzero(ok)[0]])
+    assert (eps > 0).mean() >= MIN_FC_EPSILON[obj], f"{obj}: epsilon {eps}"
+
+
+def test_synthesis_is_deterministic():
+    a = synthesize_grasps("mano", "cube", 3, seed=5, steps=40)
+    b = synthesize_grasps("mano", "cube", 3, seed=5, steps=40)
+    c = synthesize_grasps("mano", "cube", 3, seed=6, steps=40)
+    np.testing.assert_array_equal(a.wrist_pos, b.wrist_pos)
+    np.testing.assert_array_equal(a.finger_q, b.finger_q)
+    assert np.abs(a.wrist_pos - c.wrist_pos).max() > 1e-3
+
+
+def test_grasp_set_round_trip_and_rejection(grasps, tmp_path):
+    g = grasps["cube"]
+    g.save(str(tmp_path / "ok"))
+    back = GraspSet.load(str(tmp_path / "ok"))
+    assert back.hand == "mano" and back.object == "cube" and back.dof_names == g.dof_names
+    for key in ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints", "contact_points", "fc_residual", "held"):
+        np.testing.assert_array_equal(getattr(back, key), getattr(g, key))
+    sub = back.subset(np.arange(len(back)) < 3)
+    assert len(sub) == 3 and sub.finger_q.shape == (3, g.finger_q.shape[1])
+    with open(tmp_path / "ok" / "manifest.json") as f:
+        assert json.load(f)["schema"] == "hot_warp.grasps/1"
+
+    def corrupt(name, key, fn):
+        d = tmp_path / name
+        g.save(str(d))
+        with np.load(d / GRASPS_FILE) as z:
+            arrays = {k: z[k] for k in z.files}
+        arrays[key] = fn(arrays[key])
+        np.savez(d / GRASPS_FILE, **arrays)
+        with pytest.raises(ValueError) as err:
+            GraspSet.load(str(d))
+        assert key in str(err.value) and GRASPS_FILE in str(err.value)
+
+    corrupt("shape", "finger_q", lambda a: a[:, :-1])
+    corrupt("nan", "wrist_pos", lambda a: np.where(np.arange(a.size).reshape(a.shape) == 4, np.nan, a))
+    corrupt("quat", "wrist_quat", lambda a: a * 1.5)
+    corrupt("dtype", "held", lambda a: a.astype(np.float32))
+    os.remove(tmp_path / "ok" / GRASPS_FILE)
+    with pytest.raises(ValueError, match=GRASPS_FILE):
+        GraspSet.load(str(tmp_path / "ok"))
+
+
+def test_hold_filter_keeps_good_and_rejects_far_grasps(grasps):
+    from hot_warp.hop.grasp_filter import filter_grasps  # noqa: PLC0415
+
+    g = grasps["cube"]
+    ok = np.nonzero(passes_thresholds(g))[0]
+    eps = np.array([ferrari_canny(g.contact_points[i], g.contact_normals[i]) for i in ok])
+    good = ok[np.argsort(-eps)[:6]]
+    cand = g.subset(np.concatenate([good, good[:1]]))
+    far = len(cand) - 1
+    cand.wrist_pos[far] += np.array([0.0, 0.0, 0.5])  # a hand half a metre above the object holds nothing
+    out = filter_grasps(cand, device="cpu", seed=0)
+    assert len(out) == len(cand)
+    assert not out.held[far]
+    assert out.extra["hold_test"]["max_shift"][far] > 0.5  # the free object was pushed far away by the loads
+    assert out.held[:far].any(), f"no good grasp held: shifts {out.extra['hold_test']['max_shift']}"
+    h = np.nonzero(out.held)[0]
+    # held grasps are re-expressed at their settled pose: close to the synthesised one, FK-consistent
+    assert np.linalg.norm(out.wrist_pos[h] - cand.wrist_pos[h], axis=1).max() < 0.05
+    spec = load_hand_spec("mano")
+    np.testing.assert_allclose(out.hand_keypoints[h], keypoint_positions(spec, out.wrist_pos[h], out.wrist_quat[h], out.finger_q[h]), atol=1e-5)
+    assert max(out.extra["hold_test"]["max_shift"][i] for i in h) < 0.02
