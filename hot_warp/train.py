@@ -104,6 +104,21 @@ def make_runner(vec_env, train_cfg: dict, log_dir: str | None, device: str):
     from rsl_rl.runners import OnPolicyRunner  # noqa: PLC0415
 
     class HotRunner(OnPolicyRunner):
+        def _configure_multi_gpu(self) -> None:
+            # rsl-rl's path assumes NCCL on cuda:<local_rank>; a process group that hot_warp.train already set up
+            # (gloo on CPU, NCCL on CUDA) is used as is
+            import torch.distributed as dist  # noqa: PLC0415
+
+            if not (dist.is_available() and dist.is_initialized()):
+                super()._configure_multi_gpu()
+                return
+            self.gpu_world_size = dist.get_world_size()
+            self.gpu_global_rank = dist.get_rank()
+            self.gpu_local_rank = int(os.getenv("LOCAL_RANK", "0"))
+            self.is_distributed = self.gpu_world_size > 1
+            self.cfg["multi_gpu"] = {"global_rank": self.gpu_global_rank, "local_rank": self.gpu_local_rank,
+                                     "world_size": self.gpu_world_size} if self.is_distributed else None
+
         def save(self, path: str, infos: dict | None = None) -> None:
             saved = self.alg.save()
             saved["iter"] = self.current_learning_iteration
@@ -121,6 +136,22 @@ def make_runner(vec_env, train_cfg: dict, log_dir: str | None, device: str):
             return infos
 
     return HotRunner(vec_env, train_cfg, log_dir=log_dir, device=device)
+
+
+def init_distributed(device: str | None) -> tuple[int, int, str]:
+    """Join the torchrun process group: (rank, world_size, device). NCCL on CUDA (cuda:<local_rank>), gloo on CPU."""
+    import torch  # noqa: PLC0415
+    import torch.distributed as dist  # noqa: PLC0415
+
+    if "RANK" not in os.environ or "WORLD_SIZE" not in os.environ:
+        raise SystemExit("error: --distributed needs torchrun (RANK/WORLD_SIZE not set); e.g. torchrun --nproc-per-node 2 -m hot_warp.train --distributed")
+    local = int(os.environ.get("LOCAL_RANK", "0"))
+    cuda = (device or ("cuda" if torch.cuda.is_available() else "cpu")).startswith("cuda")
+    if cuda:
+        torch.cuda.set_device(local)
+        os.environ.setdefault("NCCL_NVLS_ENABLE", "0")
+    dist.init_process_group(backend="nccl" if cuda else "gloo")
+    return dist.get_rank(), dist.get_world_size(), f"cuda:{local}" if cuda else "cpu"
 
 
 def latest_checkpoint(run_dir: str) -> str | None:
@@ -189,6 +220,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--default-clips", type=int, default=120, help="clips in the embedded default dataset (default: %(default)s)")
     p.add_argument("--wrist-feedforward", action="store_true",
                    help="add the reference's wrist step to the accumulated wrist target (not in the paper)")
+    p.add_argument("--distributed", action="store_true",
+                   help="multi-process training under torchrun: one env shard per rank, gradients all-reduced (NCCL/gloo)")
+    p.add_argument("--run-name", default=None, help="run folder name (default: {task}__{hand}__{object}__{seed}__{time})")
     p.add_argument("--no-eval", action="store_true", help="skip the final evaluation")
     p.add_argument("--eval-seeds", type=int, default=2, help="seeds per test clip in the final evaluation (default: %(default)s)")
     args = p.parse_args(argv)
@@ -199,6 +233,10 @@ def main(argv: list[str] | None = None) -> int:
     from .env import TrackingEnv  # noqa: PLC0415
     from .vecenv import HotVecEnv  # noqa: PLC0415
 
+    rank, world, dist_device = 0, 1, None
+    if args.distributed:
+        rank, world, dist_device = init_distributed(args.device)
+        args.device = dist_device
     if args.resume:
         cfg_path = os.path.join(args.resume, "config.json")
         if not os.path.exists(cfg_path):
@@ -225,12 +263,23 @@ def main(argv: list[str] | None = None) -> int:
         env_cfg = EnvConfig(hand=args.hand, obj=args.object, num_envs=preset["num_envs"], device=device, seed=seed)
         env_cfg.action.wrist_feedforward = args.wrist_feedforward
         stamp = time.strftime("%Y%m%d-%H%M%S")
-        run_dir = os.path.join(args.runs, f"{'-'.join(skills)}__{args.hand}__{args.object}__{seed}__{stamp}")
+        name = args.run_name or f"{'-'.join(skills)}__{args.hand}__{args.object}__{seed}__{stamp}"
+        if world > 1:
+            import torch.distributed as dist  # noqa: PLC0415
+
+            box = [name]
+            dist.broadcast_object_list(box, src=0)  # every rank uses rank 0's run folder
+            name = box[0]
+        run_dir = os.path.join(args.runs, name)
         os.makedirs(run_dir, exist_ok=True)
+    if not args.resume and rank == 0:
         with open(os.path.join(run_dir, "config.json"), "w") as f:
             json.dump({"env": to_dict(env_cfg), "preset": preset, "data": os.path.abspath(data), "skills": skills, "seed": seed,
                        "sampling": dataclasses.asdict(SamplingConfig()), "curriculum": dataclasses.asdict(CurriculumConfig())}, f, indent=1)
 
+    if world > 1:
+        env_cfg.device = dist_device
+        env_cfg.seed = seed + 1000 * rank  # per-rank env shard: its own resets and perturbations
     torch.manual_seed(seed)
     train_ds = load_split(data, "train")
     if train_ds is None:
@@ -240,10 +289,10 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"error: {data} holds {train_ds.manifest['hand']}/{train_ds.manifest['object']} clips, not {env_cfg.hand}/{env_cfg.obj}")
     t0 = time.time()
     env = TrackingEnv(env_cfg, train_ds)
-    vec = HotVecEnv(env, preset["num_steps_per_env"], seed=seed)
+    vec = HotVecEnv(env, preset["num_steps_per_env"], seed=seed + rank)
     train_cfg = rsl_rl_config(preset, seed, save_interval=args.save_interval)
-    torch_device = "cuda" if env.device.is_cuda else "cpu"
-    runner = make_runner(vec, copy.deepcopy(train_cfg), run_dir, torch_device)
+    torch_device = (f"cuda:{env.device.ordinal}" if world > 1 else "cuda") if env.device.is_cuda else "cpu"
+    runner = make_runner(vec, copy.deepcopy(train_cfg), run_dir if rank == 0 else None, torch_device)
     ckpt = latest_checkpoint(run_dir)
     if ckpt:
         runner.load(ckpt)
@@ -265,10 +314,21 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[hot_warp.train] time budget reached after {done} iterations", flush=True)
             break
     wall = time.time() - t_train
-    steps = done * preset["num_steps_per_env"] * env.num_envs
+    steps = done * preset["num_steps_per_env"] * env.num_envs * world
     ckpt = latest_checkpoint(run_dir)
     summary = {"iterations": runner.current_learning_iteration, "iterations_this_run": done, "wall_s": wall,
                "env_steps_per_s_incl_learning": steps / max(wall, 1e-9), "device": device_name(env), "checkpoint": ckpt}
+    summary["ranks"] = world
+    if world > 1:
+        import torch.distributed as dist  # noqa: PLC0415
+
+        # every rank must hold the same parameters after the all-reduced updates: record each rank's checksum
+        local = float(sum(p.detach().double().sum().item() for p in runner.alg.actor.parameters()))
+        sums = [None] * world
+        dist.all_gather_object(sums, local)
+        summary["rank_actor_checksums"] = sums
+    if rank != 0:
+        return 0
     with open(os.path.join(run_dir, "train_summary.json"), "a") as f:
         f.write(json.dumps(summary) + "\n")
     print(f"[hot_warp.train] {done} iterations in {wall:.0f}s ({summary['env_steps_per_s_incl_learning']:.0f} env-steps/s incl. learning) -> {ckpt}", flush=True)
