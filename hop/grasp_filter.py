@@ -29,7 +29,8 @@ The hold test, per grasp (dt = 1/120 s):
    simulation stays finite, and MuJoCo-Warp reported no capacity overflow in that world.
 
 For held grasps the returned set carries the *settled* configuration: the wrist pose re-expressed in the
-object frame (object at identity) and the finger joint angles after the settle phase, with the keypoints
+object frame (object at identity) and, as ``finger_q``, the squeezed PD targets that held the object (the angles
+reached after the settle phase are in ``extra["hold_test"]["settled_finger_q"]``), with the keypoints
 recomputed; contact points, normals and the quality terms still describe the synthesised pose. Grasps that
 are not held keep their synthesised pose.
 
@@ -397,9 +398,12 @@ def filter_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: 
     out.held = held.copy()
     out.wrist_pos[held] = wrist_pos[held]
     out.wrist_quat[held] = wrist_quat[held]
-    out.finger_q[held] = res["settled_finger_q"][held]
+    # a held grasp's finger_q is the PD *target* that held it (grasp + squeeze): a PD hand commanded to the
+    # settled angles would exert no grip. The settled angles are kept in extra["hold_test"]["settled_finger_q"].
+    finger_target = targets[:, 6:]
+    out.finger_q[held] = finger_target[held]
     if held.any():
-        out.hand_keypoints[held] = keypoint_positions(spec, wrist_pos[held], wrist_quat[held], res["settled_finger_q"][held])
+        out.hand_keypoints[held] = keypoint_positions(spec, wrist_pos[held], wrist_quat[held], finger_target[held])
     out.extra = dict(grasps.extra)
     out.extra["hold_test"] = {
         **dataclasses.asdict(cfg),
@@ -410,5 +414,6 @@ def filter_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: 
         "settle_shift": [float(x) for x in res["settle_shift"]],
         "settle_rotation": [float(x) for x in res["settle_rotation"]],
         "overflow_worlds": int(res["overflow"].sum()),
+        "settled_finger_q": [[float(x) for x in row] for row in res["settled_finger_q"]],
     }
     return out

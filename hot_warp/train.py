@@ -301,18 +301,25 @@ def main(argv: list[str] | None = None) -> int:
           f"actions {env.num_actions}, built in {time.time() - t0:.1f}s -> {run_dir}", flush=True)
 
     iters = args.max_iterations or (60 if torch_device == "cpu" else 1000)
-    deadline = time.time() + 60 * args.max_minutes if args.max_minutes else None
-    done = 0
+    if args.max_minutes:
+        vec.deadline = time.time() + 60 * args.max_minutes
+    from .vecenv import TimeBudgetReached  # noqa: PLC0415
+
+    start_it = runner.current_learning_iteration
+    rollouts0 = vec.rollouts
     t_train = time.time()
-    chunk = max(1, min(args.save_interval, iters))
-    while done < iters:
-        n = min(chunk, iters - done)
-        runner.learn(n)
-        runner.current_learning_iteration += 1
-        done += n
-        if deadline and time.time() > deadline:
-            print(f"[hot_warp.train] time budget reached after {done} iterations", flush=True)
-            break
+    try:
+        runner.learn(iters)
+        done = iters
+    except TimeBudgetReached:
+        # raised after a rollout, before its update: that iteration is dropped, the last finished one is saved
+        done = vec.rollouts - rollouts0 - 1
+        runner.current_learning_iteration = start_it + done - 1
+        if runner.logger.writer is not None and done > 0:
+            runner.save(os.path.join(run_dir, f"model_{runner.current_learning_iteration}.pt"))
+        if runner.logger.writer is not None:
+            runner.logger.stop_logging_writer()
+        print(f"[hot_warp.train] time budget reached after {done} iterations", flush=True)
     wall = time.time() - t_train
     steps = done * preset["num_steps_per_env"] * env.num_envs * world
     ckpt = latest_checkpoint(run_dir)

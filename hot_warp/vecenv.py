@@ -9,6 +9,8 @@ where the adapter reads device values back to the host.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import torch
 from rsl_rl.env import VecEnv
@@ -16,6 +18,10 @@ from tensordict import TensorDict
 
 from .env import TrackingEnv
 from .sampling import AdaptiveSampler, Curriculum, CurriculumConfig, SamplingConfig
+
+
+class TimeBudgetReached(Exception):
+    """Raised at a PPO-iteration boundary once the wall-clock budget (``HotVecEnv.deadline``) is spent."""
 
 
 class HotVecEnv(VecEnv):
@@ -32,6 +38,10 @@ class HotVecEnv(VecEnv):
         self.curriculum = Curriculum(curriculum or CurriculumConfig())
         self.rng = np.random.default_rng(seed)
         self._steps = 0
+        self.rollouts = 0
+        """PPO rollouts collected (each ends at an iteration boundary)."""
+        self.deadline: float | None = None
+        """Wall-clock time (``time.time()``) after which the next iteration boundary raises TimeBudgetReached."""
         self._success_sum = torch.zeros((), device=self.device)
         self._success_n = 0
         self.last_iteration_log: dict = {}
@@ -69,6 +79,9 @@ class HotVecEnv(VecEnv):
         self._steps += 1
         if self._steps % self.steps_per_iteration == 0:
             self._end_of_iteration()
+            self.rollouts += 1
+            if self.deadline is not None and time.time() > self.deadline:
+                raise TimeBudgetReached
         log.update(self.last_iteration_log)
         self._obs = self._snapshot()
         extras = {"time_outs": info["time_outs"].bool(), "log": log}

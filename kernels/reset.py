@@ -75,6 +75,7 @@ def advance_and_terminate_kernel(
     nonfinite[w] = bad
     if bad != 0:
         wp.atomic_add(nonfinite_count, 0, 1)
+        reward[w] = 0.0  # a blown-up world earns nothing (and never hands NaN to the learner)
     to = int(0)
     if env_frame[w] >= env_last[w]:
         to = 1

@@ -117,3 +117,20 @@ def test_distillation_end_to_end(run, data, tmp_path):
     with open(os.path.join(d, "eval.json")) as f:
         rep = json.load(f)
     assert {"student", "teachers", "open_loop"} <= rep["methods"].keys()
+
+
+def test_time_budget_stops_cleanly_and_checkpoints(data, tmp_path):
+    import torch
+
+    from hot_warp.train import main
+
+    runs = str(tmp_path / "runs")
+    assert main(["--data", data, "--skills", "freemove", "--preset", "tiny", "--device", "cpu", "--max-iterations", "1000",
+                 "--max-minutes", "0.05", "--runs", runs, "--run-name", "budget", "--no-eval", "--save-interval", "1000"]) == 0
+    run = os.path.join(runs, "budget")
+    with open(os.path.join(run, "train_summary.json")) as f:
+        s = json.loads(f.readline())
+    assert 0 < s["iterations_this_run"] < 1000
+    last = s["iterations_this_run"] - 1
+    assert torch.load(os.path.join(run, f"model_{last}.pt"), weights_only=False)["iter"] == last
+    assert len(glob.glob(os.path.join(run, "events.out.tfevents.*"))) == 1  # one TensorBoard file per run

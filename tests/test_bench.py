@@ -1,0 +1,87 @@
+"""bench/run.py (kernel microbenchmarks): a CPU --quick run gives well-formed, twin-checked records for every
+kernel, and a twin that disagrees with its kernel makes the run fail. No timing assertions."""
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if REPO not in sys.path:
+    sys.path.insert(0, REPO)
+
+from bench import run as bench_run  # noqa: E402
+
+
+def test_quick_cpu_run_records(tmp_path):
+    out = tmp_path / "kernels.json"
+    proc = subprocess.run(
+        [sys.executable, os.path.join(REPO, "bench", "run.py"), "--device", "cpu", "--quick", "--json", str(out)],
+        cwd=REPO, capture_output=True, text=True, timeout=900,
+    )
+    assert proc.returncode == 0, proc.stdout[-4000:] + "\n" + proc.stderr[-4000:]
+    records = json.loads(out.read_text())
+    assert {r["kernel"] for r in records} == set(bench_run.KERNELS)
+    assert {r["worlds"] for r in records} == {64, 256}
+    assert len(records) == len(bench_run.KERNELS) * 2
+    for r in records:
+        tag = f"{r['kernel']}/{r['worlds']}"
+        for k in ("kernel", "worlds", "device", "time_us", "compile_s", "bytes", "bandwidth_gbs", "bandwidth_fraction", "peak_copy_gbs",
+                  "torch_eager_us", "torch_compile_us", "speedup", "launch_bound", "date", "versions"):
+            assert k in r, f"{tag}: missing {k}"
+        assert r["checked"] is True, tag
+        assert r["checked_outputs"], tag
+        assert r["device"].startswith("cpu"), tag
+        assert r["time_us"] > 0 and math.isfinite(r["time_us"]), tag
+        assert r["torch_eager_us"] > 0 and math.isfinite(r["torch_eager_us"]), tag
+        assert r["compile_s"] >= 0, tag
+        assert isinstance(r["bytes"], int) and r["bytes"] > 0, tag
+        assert r["peak_copy_gbs"] > 0, tag
+        assert 0 < r["bandwidth_fraction"] < math.inf, tag
+        assert r["bandwidth_gbs"] == pytest.approx(r["bytes"] / (r["time_us"] * 1e-6) / 1e9, rel=1e-9), tag
+        assert r["speedup"] > 0 and r["speedup"] == pytest.approx(r["torch_eager_us"] / r["time_us"], rel=1e-9), tag
+        assert r["launch_bound"] == (r["time_us"] <= bench_run.LAUNCH_BOUND_US), tag
+        assert r["torch_compile_us"] is None  # --quick skips torch.compile
+        assert set(r["versions"]) == {"warp", "torch", "newton"} and r["versions"]["warp"], tag
+        assert r["bytes_formula"], tag
+    # bytes grow with the world count
+    by = {(r["kernel"], r["worlds"]): r["bytes"] for r in records}
+    for k in bench_run.KERNELS:
+        assert by[(k, 256)] > by[(k, 64)], k
+    md = out.with_suffix(".md").read_text()
+    for k in bench_run.KERNELS:
+        assert f"| {k} | 64 |" in md and f"| {k} | 256 |" in md, k
+    png = out.with_suffix(".png")
+    assert png.exists() and png.stat().st_size > 1000
+
+
+def test_merge_replaces_same_key(tmp_path):
+    path = str(tmp_path / "k.json")
+    base = dict(device="dev", time_us=1.0, compile_s=0.1, bytes=10, bandwidth_gbs=1.0, bandwidth_fraction=0.5, peak_copy_gbs=2.0,
+                torch_eager_us=2.0, torch_compile_us=None, speedup=2.0, launch_bound=True, date="d", checked=True,
+                versions={"warp": "x", "torch": "y", "newton": "z"})
+    bench_run.write_outputs([dict(base, kernel="compute_reward", worlds=64), dict(base, kernel="compute_reward", worlds=256)], path, "cmd")
+    bench_run.write_outputs([dict(base, kernel="compute_reward", worlds=64, time_us=3.0)], path, "cmd")
+    merged = json.load(open(path))
+    assert len(merged) == 2
+    assert {(r["worlds"], r["time_us"]) for r in merged} == {(64, 3.0), (256, 1.0)}
+
+
+def test_twin_mismatch_fails_loudly(tmp_path, monkeypatch):
+    """A twin that is off by one frame must stop the run before any timing is recorded."""
+    from bench import kernel_twins as kt
+
+    good = kt.advance_frame
+
+    def wrong(env_frame, env_step, env_last, env_first):
+        frame, step, phase = good(env_frame, env_step, env_last, env_first)
+        return frame + 1, step, phase
+
+    monkeypatch.setattr(kt, "advance_frame", wrong)
+    out = tmp_path / "k.json"
+    with pytest.raises(bench_run.CheckError, match="advance_frame"):
+        bench_run.main(["--device", "cpu", "--quick", "--no-cold-cache", "--kernels", "advance_frame", "--json", str(out)])
+    assert not out.exists()
