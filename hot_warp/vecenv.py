@@ -71,9 +71,10 @@ class HotVecEnv(VecEnv):
         self._success_n += 1
         log = {f"/reward/{name}": terms[:, i].mean() for i, name in enumerate(self.env.term_names)}
         log["/reward/total"] = reward.mean()
-        log["/metrics/e_op_cm"] = metrics[:, 0].mean() * 100.0
-        log["/metrics/e_or_deg"] = torch.rad2deg(metrics[:, 1]).mean()
-        log["/metrics/e_h_cm"] = metrics[:, 2].mean() * 100.0
+        # blown-up worlds (reset this step, counted in /metrics/nonfinite_resets) carry NaN errors: skip them
+        log["/metrics/e_op_cm"] = metrics[:, 0].nanmean() * 100.0
+        log["/metrics/e_or_deg"] = torch.rad2deg(metrics[:, 1]).nanmean()
+        log["/metrics/e_h_cm"] = metrics[:, 2].nanmean() * 100.0
         log["/metrics/frame_success"] = info["frame_success"].float().mean()
         log["/metrics/nonfinite_resets"] = info["nonfinite"].float().sum()
         self._steps += 1
