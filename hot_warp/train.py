@@ -183,8 +183,18 @@ def default_dataset(hand: str, obj: str, root: str, clips: int, skills: list[str
     from .hop.__main__ import main as hop_main  # noqa: PLC0415
 
     print(f"[hot_warp.train] synthesising the embedded default dataset -> {out}", flush=True)
-    rc = hop_main(["synth", "--hand", hand, "--object", obj, "--skills", ",".join(skills), "--clips", str(clips),
-                   "--out", out, "--seed", str(seed), "--grasp-count", "16", "--grasp-steps", "400"])
+    argv = ["synth", "--hand", hand, "--object", obj, "--skills", ",".join(skills), "--clips", str(clips), "--out", out,
+            "--seed", str(seed), "--rest-drops", "32"]
+    embedded = os.path.join(os.path.dirname(os.path.abspath(__file__)), "hop", "data", f"grasps_{hand}_{obj}")
+    if not os.path.isdir(embedded):  # the source tree keeps hop/ beside hot_warp/
+        embedded = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "hop", "data", f"grasps_{hand}_{obj}")
+    if os.path.isdir(embedded):
+        # grasps shipped with the package (made by bench/grasp_bench.py, see hop/data/README.md): the
+        # expensive optimisation is not repeated on a 2-core CPU
+        argv += ["--grasps", embedded]
+    else:
+        argv += ["--grasp-count", "32", "--grasp-steps", "1500"]
+    rc = hop_main(argv)
     if rc:
         raise SystemExit(f"error: HOP synthesis failed (exit {rc})")
     return out
