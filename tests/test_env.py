@@ -105,3 +105,52 @@ def test_reference_state_initialisation_picks_frames_inside_clips(env):
     start = env.ref.host["clip_start"][clip]
     length = env.ref.host["clip_len"][clip]
     assert ((frame >= start) & (frame <= start + length - 2)).all()
+
+
+def test_open_loop_replay_of_a_move_keeps_the_object_in_hand():
+    """Drive the PD with the reference's own targets (open loop) on a Move clip built from a held grasp: the bottle
+    travels 12 cm with the hand and stays in it."""
+    import os
+
+    import hot_warp
+    from hot_warp.assets.hand_spec import keypoint_positions, quat_mul, quat_to_matrix
+    from hot_warp.assets.library import load_hand_spec
+    from hot_warp.hop.grasp_set import GraspSet
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(hot_warp.__file__)))
+    grasps = GraspSet.load(os.path.join(root, "hop", "data", "grasps_mano_bottle"))
+    assert grasps.held.any()
+    spec = load_hand_spec("mano")
+    frames = 90
+    s = 0.5 - 0.5 * np.cos(np.linspace(0.0, np.pi, frames))  # smooth start and stop
+    obj_pos = np.stack([0.12 * s, np.zeros(frames), 0.30 + 0.0 * s], axis=1)
+    obj_quat = np.tile([0.0, 0.0, 0.0, 1.0], (frames, 1))
+    clips = []
+    for g in np.nonzero(grasps.held)[0]:
+        r = quat_to_matrix(obj_quat)
+        wrist_pos = obj_pos + np.einsum("tij,j->ti", r, grasps.wrist_pos[g])
+        wrist_quat = quat_mul(obj_quat, np.broadcast_to(grasps.wrist_quat[g], (frames, 4)))
+        fq = np.broadcast_to(grasps.finger_q[g], (frames, spec.num_finger_dofs))
+        clips.append(dict(wrist_pos=wrist_pos, wrist_quat=wrist_quat, finger_q=fq, obj_pos=obj_pos, obj_quat=obj_quat,
+                          hand_keypoints=keypoint_positions(spec, wrist_pos, wrist_quat, fq),
+                          contact=np.ones((frames, len(spec.fingertips)), dtype=bool)))
+    ds = {k: np.concatenate([c[k] for c in clips]).astype(np.float32 if k != "contact" else bool) for k in clips[0]}
+    ds.update(clip_start=np.arange(len(clips)) * frames, clip_len=np.full(len(clips), frames), skill_id=np.zeros(len(clips), dtype=np.int32),
+              skills=["move"])
+    cfg = EnvConfig(num_envs=len(clips), perturb_scale=0.0, episode_length=frames)
+    env = TrackingEnv(cfg, ds)
+    env.reset(clips=np.arange(len(clips)), frames=0)
+    start = env.state_0.body_q.numpy().reshape(len(clips), -1, 7)[:, env.obj_body, :3].copy()
+    worst = np.zeros(len(clips))
+    alive = np.ones(len(clips), dtype=bool)
+    for t in range(frames - 1):
+        obj_before_step = env.state_0.body_q.numpy().reshape(len(clips), -1, 7)[:, env.obj_body, :3].copy()
+        _, _, done, info = env.step(open_loop=True)
+        worst = np.where(alive, np.maximum(worst, info["metrics"].cpu().numpy()[:, 0]), worst)
+        if t < frames - 2:
+            alive &= done.cpu().numpy() == 0  # a world that terminated early lost the object
+    end = obj_before_step  # the last step ends the window and resets the world: read the pose before it
+    kept = alive & (worst < 0.03)  # the object never left the reference by 3 cm
+    print(f"replay: {kept.sum()}/{len(kept)} held grasps kept the bottle; peak object error {worst} m")
+    assert kept.all(), f"object position error peaked at {worst} m"
+    assert (end[kept, 0] - start[kept, 0] > 0.09).all()  # and it really travelled with the hand
