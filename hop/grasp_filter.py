@@ -11,7 +11,7 @@ The hold test, per grasp (dt = 1/120 s):
    the hand is gravity-compensated anyway, and every load on the object is an explicit force
    (``state.body_f``) so that its direction can change per phase.
 2. **Targets.** The wrist PD targets are the grasp's wrist pose (the wrist is held in place by its drive).
-   The finger PD targets are the grasp's ``finger_q`` plus ``squeeze`` (default 0.15 rad) on the flexion
+   The finger PD targets are the grasp's ``finger_q`` plus ``squeeze`` (default 0.3 rad) on the flexion
    DoF (names ending in ``_flex``) of every body that touches the object (collider within ``touch_tol`` =
    5 mm, :func:`touching_bodies`) and of its ancestors, clipped to the limits: the touching fingers keep
    pushing into the object (a PD torque of about ``ke · squeeze`` per joint), the others keep their pose.
@@ -65,8 +65,9 @@ GRAVITY = 9.81
 class HoldTestConfig:
     """Parameters of the hold test (see the module docstring)."""
 
-    squeeze: float = 0.15
-    """Extra flexion added to the finger targets [rad]."""
+    squeeze: float = 0.3
+    """Extra flexion added to the finger targets [rad]. On the 34 threshold-passing bottle grasps of
+    hop/data/grasps_mano_bottle: 0.15 → 3 held, 0.3 → 6 held, 0.45 → 4 held."""
     touch_tol: float = 0.005
     """A hand body closer than this to the object [m] counts as touching (its chain is squeezed)."""
     settle_s: float = 0.5
