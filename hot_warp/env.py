@@ -12,7 +12,6 @@ writes them without a copy or a host sync inside the step.
 from __future__ import annotations
 
 import dataclasses
-import warnings
 
 import numpy as np
 import warp as wp
@@ -390,8 +389,3 @@ class TrackingEnv:
     def metric_names(self):
         return METRIC_NAMES
 
-
-def warn_overflow(env: TrackingEnv) -> None:
-    c = env.counters()
-    if c["overflow_worlds"]:
-        warnings.warn(f"{c['overflow_worlds']} world-steps overflowed njmax/nconmax; raise SolverConfig.njmax/nconmax", stacklevel=2)
