@@ -49,18 +49,25 @@ def obs_layout(num_fingers: int, num_keypoints: int, num_finger_bodies: int, num
 
 
 @wp.func
-def put3(out: wp.array2d[float], w: int, i: int, v: wp.vec3) -> int:
-    out[w, i + 0] = v[0]
-    out[w, i + 1] = v[1]
-    out[w, i + 2] = v[2]
-    return i + 3
+def put1(out: wp.array2d[float], out2: wp.array2d[float], w: int, i: int, v: float) -> int:
+    """Write ``v`` at column ``i`` of both the policy and the critic rows (the critic starts with the policy obs)."""
+    out[w, i] = v
+    out2[w, i] = v
+    return i + 1
 
 
 @wp.func
-def put6(out: wp.array2d[float], w: int, i: int, q: wp.quat) -> int:
+def put3(out: wp.array2d[float], out2: wp.array2d[float], w: int, i: int, v: wp.vec3) -> int:
+    i = put1(out, out2, w, i, v[0])
+    i = put1(out, out2, w, i, v[1])
+    return put1(out, out2, w, i, v[2])
+
+
+@wp.func
+def put6(out: wp.array2d[float], out2: wp.array2d[float], w: int, i: int, q: wp.quat) -> int:
     c0, c1 = quat_to_6d(q)
-    i = put3(out, w, i, c0)
-    return put3(out, w, i, c1)
+    i = put3(out, out2, w, i, c0)
+    return put3(out, out2, w, i, c1)
 
 
 @wp.kernel
@@ -108,48 +115,43 @@ def compute_observations_kernel(
     wq = wp.transform_get_rotation(wrist)
     wq_inv = wp.quat_inverse(wq)
     i = int(0)
-    i = put3(obs, w, i, wp_)
-    i = put6(obs, w, i, wq)
+    i = put3(obs, critic, w, i, wp_)
+    i = put6(obs, critic, w, i, wq)
     for k in range(num_fingers):
-        obs[w, i] = joint_q[qo + 6 + k]
-        i += 1
+        i = put1(obs, critic, w, i, joint_q[qo + 6 + k])
     for k in range(num_fingers):
-        obs[w, i] = joint_qd[do + 6 + k]
-        i += 1
+        i = put1(obs, critic, w, i, joint_qd[do + 6 + k])
     for k in range(kp_body.shape[0]):
         x = wp.transform_point(body_q[b0 + kp_body[k]], kp_offset[k])
-        i = put3(obs, w, i, wp.quat_rotate(wq_inv, x - wp_))
+        i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, x - wp_))
     for b in range(1, obj_body):
         v = wp.spatial_top(body_qd[b0 + b])
-        i = put3(obs, w, i, wp.quat_rotate(wq_inv, v))
+        i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, v))
     for f in range(tip_count):
-        i = put3(obs, w, i, wp.quat_rotate(wq_inv, tip_force[w, f]) * FORCE_SCALE)
+        i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, tip_force[w, f]) * FORCE_SCALE)
     obj = body_q[b0 + obj_body]
     op = wp.transform_get_translation(obj)
     oq = wp.transform_get_rotation(obj)
-    i = put3(obs, w, i, wp.quat_rotate(wq_inv, op - wp_))
-    i = put6(obs, w, i, wq_inv * oq)
+    i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, op - wp_))
+    i = put6(obs, critic, w, i, wq_inv * oq)
     ov = body_qd[b0 + obj_body]
-    i = put3(obs, w, i, wp.quat_rotate(wq_inv, wp.spatial_top(ov)))
-    i = put3(obs, w, i, wp.quat_rotate(wq_inv, wp.spatial_bottom(ov)))
+    i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, wp.spatial_top(ov)))
+    i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, wp.spatial_bottom(ov)))
     s = obj_scale[w % obj_scale.shape[0]]
     for k in range(obj_kp.shape[0]):
         x = wp.transform_point(obj, obj_kp[k] * s)
-        i = put3(obs, w, i, wp.quat_rotate(wq_inv, x - wp_))
+        i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, x - wp_))
     # goal: the reference's next frame
     t = env_frame[w]
     n = wp.min(t + 1, env_last[w])
-    i = put6(obs, w, i, wq_inv * ref_wrist_quat[n])
-    i = put3(obs, w, i, wp.quat_rotate(wq_inv, ref_wrist_pos[n] - wp_))
-    i = put3(obs, w, i, wp.quat_rotate(wq_inv, (ref_wrist_pos[n] - ref_wrist_pos[t]) * fps))
+    i = put6(obs, critic, w, i, wq_inv * ref_wrist_quat[n])
+    i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, ref_wrist_pos[n] - wp_))
+    i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, (ref_wrist_pos[n] - ref_wrist_pos[t]) * fps))
     for k in range(num_fingers):
-        obs[w, i] = ref_finger_q[n, k]
-        i += 1
-    i = put3(obs, w, i, wp.quat_rotate(wq_inv, ref_obj_pos[n] - wp_))
-    i = put6(obs, w, i, wq_inv * ref_obj_quat[n])
-    # critic: the policy observation plus privileged terms
-    for k in range(i):
-        critic[w, k] = obs[w, k]
+        i = put1(obs, critic, w, i, ref_finger_q[n, k])
+    i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, ref_obj_pos[n] - wp_))
+    i = put6(obs, critic, w, i, wq_inv * ref_obj_quat[n])
+    # critic: the policy observation (written above from registers, not read back) plus privileged terms
     j = i
     for f in range(tip_count):
         critic[w, j] = float(ref_contact[n, f])
