@@ -313,6 +313,7 @@ def main(argv: list[str] | None = None) -> int:
     iters = args.max_iterations or (60 if torch_device == "cpu" else 1000)
     if args.max_minutes:
         vec.deadline = time.time() + 60 * args.max_minutes
+        vec.deadline_min_rollouts = vec.rollouts + 2  # at least one finished iteration, even on a cold compile
     from .vecenv import TimeBudgetReached  # noqa: PLC0415
 
     start_it = runner.current_learning_iteration

@@ -42,6 +42,8 @@ class HotVecEnv(VecEnv):
         """PPO rollouts collected (each ends at an iteration boundary)."""
         self.deadline: float | None = None
         """Wall-clock time (``time.time()``) after which the next iteration boundary raises TimeBudgetReached."""
+        self.deadline_min_rollouts = 0
+        """The deadline is not enforced before this many rollouts (so a run always finishes an update)."""
         self._success_sum = torch.zeros((), device=self.device)
         self._success_n = 0
         self.last_iteration_log: dict = {}
@@ -81,7 +83,7 @@ class HotVecEnv(VecEnv):
         if self._steps % self.steps_per_iteration == 0:
             self._end_of_iteration()
             self.rollouts += 1
-            if self.deadline is not None and time.time() > self.deadline:
+            if self.deadline is not None and self.rollouts >= self.deadline_min_rollouts and time.time() > self.deadline:
                 raise TimeBudgetReached
         log.update(self.last_iteration_log)
         self._obs = self._snapshot()
