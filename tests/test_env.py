@@ -161,3 +161,16 @@ def test_open_loop_replay_of_a_move_keeps_the_object_in_hand():
     # measured 2026-12-13: 4 of the 6 held grasps keep the bottle; two slip 3.2 and 2.0 cm (the hold test is static)
     assert kept.sum() * 2 > len(kept), f"object slipped in the hand by {slip} m"
     assert (end[kept, 0] - start[kept, 0] > 0.09).all()  # and it really travelled with the hand
+
+
+@pytest.mark.parametrize("hand,obj", [("allegro", "cube"), ("shadow", "mug")])
+def test_env_works_for_every_hand(hand, obj):
+    """The env is generic over hand assets: robot hands (other DoF, fingertip and keypoint counts) and other objects."""
+    env = TrackingEnv(EnvConfig(hand=hand, obj=obj, num_envs=2, perturb_scale=0.0), hover_clips(hand=hand, obj=obj))
+    spec = env.spec
+    assert env.num_actions == 6 + spec.num_finger_dofs and env.num_tips == len(spec.fingertips)
+    env.reset(frames=0)
+    for _ in range(10):
+        obs, rew, done, info = env.step(open_loop=True)
+    assert np.isfinite(obs.cpu().numpy()).all()
+    assert info["metrics"].cpu().numpy()[:, 2].max() < 0.01 and rew.cpu().numpy().min() > 0.8
