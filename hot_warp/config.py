@@ -114,6 +114,12 @@ class EnvConfig:
     reward: RewardConfig = dataclasses.field(default_factory=RewardConfig)
     termination: TerminationConfig = dataclasses.field(default_factory=TerminationConfig)
     perturb: PerturbConfig = dataclasses.field(default_factory=PerturbConfig)
+    scale_prob: float = 0.0
+    """Share of worlds whose object is scaled by U(scale_range) (paper: 0.2; ``hot_warp.train`` uses 0.2). The
+    scale is drawn once per world when the env is built: MuJoCo-Warp fixes mesh geometry at solver construction,
+    so it is not redrawn at each reset as in the paper, and does not wait for curriculum stage 2."""
+    scale_range: tuple[float, float] = (0.75, 1.5)
+    """Object scale range [-]."""
     perturb_scale: float = 1.0
     """Curriculum multiplier on perturbation probability and amplitude (0 disables)."""
     regrasp_skill: str = "regrasp"
@@ -134,5 +140,7 @@ def from_dict(cls, d: dict):
             v = from_dict(f.default_factory, v)
         elif f.default_factory is not dataclasses.MISSING and isinstance(v, dict):
             v = from_dict(f.default_factory, v)
+        elif isinstance(f.default, tuple) and isinstance(v, list):
+            v = tuple(v)
         kwargs[f.name] = v
     return cls(**kwargs)

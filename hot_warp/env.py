@@ -104,6 +104,7 @@ class TrackingEnv:
         SolverMuJoCo.register_custom_attributes(builder)
         builder.replicate(world, n)
         builder.add_ground_plane()
+        scales = self._scale_objects(builder, n, world.body_count, hand_bodies)
         self.model = model = builder.finalize(device=self.device)
 
         self.bodies_per_world = world.body_count
@@ -175,7 +176,9 @@ class TrackingEnv:
         mu = model.shape_material_mu.numpy()
         obj_shapes = np.where(role == 2)[0]
         self.obj_friction = wp.array(np.full(n, float(mu[obj_shapes].mean()), dtype=np.float32), dtype=float, device=dev)
-        self.obj_scale = wp.ones(n, dtype=float, device=dev)
+        self.obj_scale = wp.array(scales.astype(np.float32), dtype=float, device=dev)
+        self.obj_rest_height = float(self.obj_meta.get("rest_height", 0.0))
+        """Height of the object's COM above the ground in its rest pose at nominal scale [m]."""
         self._base_mu = mu.copy()
         self._base_mass = float(body_mass[0, self.obj_body])
         self._base_inertia = model.body_inertia.numpy()[self.obj_body].copy()
@@ -243,6 +246,30 @@ class TrackingEnv:
         self._graph = None
         self._graph_open_loop = None
         self._torch = None
+
+    def _scale_objects(self, builder, n: int, bodies_per_world: int, obj_body: int) -> np.ndarray:
+        """Scale the object of a ``cfg.scale_prob`` share of worlds by U(scale_range) (geometry, mass ∝ s³,
+        inertia ∝ s⁵, COM ∝ s) before the model is finalised; return the per-world scales."""
+        cfg = self.cfg
+        rng = np.random.default_rng(cfg.seed + 7)
+        scales = np.where(rng.random(n) < cfg.scale_prob, rng.uniform(*cfg.scale_range, size=n), 1.0)
+        if np.all(scales == 1.0):
+            return scales
+        for s_i, body in enumerate(builder.shape_body):
+            if body >= 0 and body % bodies_per_world == obj_body:
+                k = scales[body // bodies_per_world]
+                builder.shape_scale[s_i] = tuple(float(x) * k for x in builder.shape_scale[s_i])
+                x = builder.shape_transform[s_i]
+                builder.shape_transform[s_i] = wp.transform(wp.vec3(*(float(v) * k for v in x.p)), x.q)
+        for w in range(n):
+            b = w * bodies_per_world + obj_body
+            k = float(scales[w])
+            builder.body_mass[b] *= k**3
+            builder.body_inv_mass[b] /= k**3
+            builder.body_inertia[b] = builder.body_inertia[b] * (k**5)
+            builder.body_inv_inertia[b] = builder.body_inv_inertia[b] * (k**-5)
+            builder.body_com[b] = wp.vec3(*(float(v) * k for v in builder.body_com[b]))
+        return scales
 
     # ---- stages ---------------------------------------------------------------------------------------
     def _simulate(self, open_loop: bool) -> None:

@@ -228,6 +228,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runs", default="runs", help="where run folders go (default: %(default)s)")
     p.add_argument("--save-interval", type=int, default=20, help="iterations between checkpoints (default: %(default)s)")
     p.add_argument("--default-clips", type=int, default=120, help="clips in the embedded default dataset (default: %(default)s)")
+    p.add_argument("--scale-prob", type=float, default=0.2,
+                   help="share of worlds with the object scaled by U(0.75, 1.5), drawn once per world (paper: 0.2; default: %(default)s)")
     p.add_argument("--wrist-feedforward", action="store_true",
                    help="add the reference's wrist step to the accumulated wrist target (not in the paper)")
     p.add_argument("--distributed", action="store_true",
@@ -272,6 +274,7 @@ def main(argv: list[str] | None = None) -> int:
         data = args.data or default_dataset(args.hand, args.object, os.path.join(args.runs, "data"), args.default_clips, skills, seed)
         env_cfg = EnvConfig(hand=args.hand, obj=args.object, num_envs=preset["num_envs"], device=device, seed=seed)
         env_cfg.action.wrist_feedforward = args.wrist_feedforward
+        env_cfg.scale_prob = args.scale_prob
         stamp = time.strftime("%Y%m%d-%H%M%S")
         name = args.run_name or f"{'-'.join(skills)}__{args.hand}__{args.object}__{seed}__{stamp}"
         if world > 1:

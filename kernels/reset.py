@@ -120,6 +120,8 @@ def reset_worlds_kernel(
     amp_obj_pos_contact: float,
     force_clip: wp.array[int],
     force_frame: wp.array[int],
+    obj_rest_height: float,
+    obj_scale: wp.array[float],
     # Data in:
     mask: wp.array[int],
     step_counter: wp.array[int],
@@ -218,6 +220,10 @@ def reset_worlds_kernel(
     op = ref_obj_pos[frame]
     oq = ref_obj_quat[frame]
     ov = (ref_obj_pos[nxt] - op) * fps
+    s = obj_scale[w % obj_scale.shape[0]]
+    if op[2] < obj_rest_height * 1.05 + 0.002:
+        # a scaled object that rests on the ground in the reference is lifted (or lowered) to rest on it too
+        op = op + wp.vec3(0.0, 0.0, (s - 1.0) * obj_rest_height)
     ow = quat_to_rotvec(ref_obj_quat[nxt] * wp.quat_inverse(oq)) * fps  # world-frame angular velocity
     if perturb:
         amp = amp_obj_pos_free
@@ -326,6 +332,8 @@ def reset_worlds(env, mask: wp.array) -> None:
             pc.amp_obj_pos_contact,
             env.force_clip,
             env.force_frame,
+            env.obj_rest_height,
+            env.obj_scale,
             mask,
             env.step_counter,
             env.ref.wrist_pos,

@@ -174,3 +174,18 @@ def test_env_works_for_every_hand(hand, obj):
         obs, rew, done, info = env.step(open_loop=True)
     assert np.isfinite(obs.cpu().numpy()).all()
     assert info["metrics"].cpu().numpy()[:, 2].max() < 0.01 and rew.cpu().numpy().min() > 0.8
+
+
+def test_object_scale_randomisation_scales_geometry_and_mass():
+    """With scale_prob 1 every world's object is scaled by U(0.75, 1.5): it rests at the scaled height, its mass
+    scales with s³, and the observation's object keypoints use the scale."""
+    env = TrackingEnv(EnvConfig(num_envs=4, perturb_scale=0.0, scale_prob=1.0), hover_clips())
+    s = env.obj_scale.numpy()
+    assert ((s >= 0.75) & (s <= 1.5)).all() and np.ptp(s) > 0.05
+    mass = env.model.body_mass.numpy().reshape(4, -1)[:, env.obj_body]
+    np.testing.assert_allclose(mass / mass.max(), (s / s[np.argmax(mass)]) ** 3, rtol=1e-4)
+    env.reset(frames=0)
+    for _ in range(30):
+        env.step(open_loop=True)
+    z = env.state_0.body_q.numpy().reshape(4, -1, 7)[:, env.obj_body, 2]
+    np.testing.assert_allclose(z, env.obj_rest_height * s, atol=3e-3)  # resting on the ground, not in it

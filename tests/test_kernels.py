@@ -1073,6 +1073,7 @@ def _run_reset(device, P):
         float(P["amp_dof"]), float(P["amp_dof_vel"]), float(P["amp_obj_vel"]), float(P["amp_obj_rot"]),
         float(P["amp_obj_pos_free"]), float(P["amp_obj_pos_contact"]),
         warr(P["force_clip"], int, device), warr(P["force_frame"], int, device),
+        float(P.get("obj_rest_height", 0.0)), warr(P.get("obj_scale", f32([1.0])), float, device),
         warr(P["mask"], int, device), warr(P["step_counter"], int, device),
         warr(P["ref_wrist_pos"], wp.vec3, device), warr(P["ref_wrist_quat"], wp.quat, device),
         warr(P["ref_finger_q"], float, device), warr(P["ref_obj_pos"], wp.vec3, device),
@@ -1174,6 +1175,29 @@ def _noise_run(device, n, scale, prob, seed=51):
     out, _ = _run_reset(device, P)
     frames = out["env_frame"].astype(int)
     return P, out, frames
+
+
+def test_reset_lifts_scaled_resting_objects(device):
+    """A world whose object is scaled by s starts a ground-resting reference frame with the object raised by
+    (s - 1) · rest height, so it rests on the ground instead of starting inside (or above) it."""
+    rng = np.random.default_rng(51)
+    n = 4
+    P = _reset_setup(rng, n)
+    P["perturb_scale"] = f32([0.0])
+    P["obj_rest_height"] = 0.09
+    P["obj_scale"] = f32([1.0, 1.5, 0.75, 1.2])
+    P["ref_obj_pos"][:, 2] = 0.09  # every frame rests on the ground at nominal scale
+    P["ref_obj_pos"][5:, 2] = 0.30  # ... except from frame 5 on, in the air
+    P["force_clip"] = i32([0, 0, 0, 0])
+    P["force_frame"] = i32([0, 0, 0, 0])
+    out, _ = _run_reset(device, P)
+    oq = _reset_views(P, out)[2]
+    np.testing.assert_allclose(oq[:, 2], 0.09 * P["obj_scale"], atol=1e-6)
+    start = int(P["clip_start"][0])
+    if P["clip_len"][0] > 7:
+        P["force_frame"] = i32([6, 6, 6, 6])
+        out, _ = _run_reset(device, P)
+        np.testing.assert_allclose(_reset_views(P, out)[2][:, 2], P["ref_obj_pos"][start + 6, 2], atol=1e-6)  # in the air: untouched
 
 
 def test_reset_perturbation_bounds(device):
