@@ -39,6 +39,7 @@ DEFINITIONS = {
     "sr": "successful frames / all frames (pooled per skill)",
     "clip_sr": "rollouts whose every frame succeeded / rollouts",
     "errors": "mean over tracked frames (before failure); E_op, E_h in cm, E_or in deg",
+    "contact_acc": "mean over tracked frames of the share of fingertips whose simulated object contact matches the reference label",
 }
 
 
@@ -58,7 +59,8 @@ def rollout(env, clip_ids: list[int], seeds: int, policy=None) -> dict[int, list
         steps = lens[clips] - 1
         alive = np.ones(n, dtype=bool)
         alive[len(batch) :] = False
-        acc = {k: np.zeros(n) for k in ("e_op", "e_or", "e_h", "success", "tracked")}
+        acc = {k: np.zeros(n) for k in ("e_op", "e_or", "e_h", "success", "tracked", "contact")}
+        lam_c = env.cfg.reward.lam_contact
         for t in range(int(steps[: len(batch)].max())):
             with torch.inference_mode():
                 actions = policy(env_obs(env)) if policy is not None else None
@@ -74,6 +76,9 @@ def rollout(env, clip_ids: list[int], seeds: int, policy=None) -> dict[int, list
             acc["e_or"][active] += m[active, 1]
             acc["e_h"][active] += m[active, 2]
             acc["success"][active] += succ[active]
+            # share of fingertips whose simulated contact agrees with the reference label (from r_contact)
+            r_c = info["reward_terms"].cpu().numpy()[:, 7]
+            acc["contact"][active] += 1.0 + np.log(np.maximum(r_c[active], 1e-30)) / lam_c
             acc["tracked"][active] += 1
             failed_now = active & d & ~to
             alive &= ~failed_now
@@ -81,7 +86,8 @@ def rollout(env, clip_ids: list[int], seeds: int, policy=None) -> dict[int, list
         for i, (c, _) in enumerate(batch):
             tr = max(acc["tracked"][i], 1)
             out[c].append({"frames": int(steps[i]), "tracked": int(acc["tracked"][i]), "success_frames": int(acc["success"][i]),
-                           "e_op": acc["e_op"][i] / tr, "e_or": acc["e_or"][i] / tr, "e_h": acc["e_h"][i] / tr})
+                           "e_op": acc["e_op"][i] / tr, "e_or": acc["e_or"][i] / tr, "e_h": acc["e_h"][i] / tr,
+                           "contact_acc": acc["contact"][i] / tr})
     return out
 
 
@@ -103,6 +109,7 @@ def summarise(per_clip: dict[int, list[dict]], skill_of: dict[int, str]) -> dict
             "e_op_cm": 100.0 * float(np.mean([r["e_op"] for r in rolls])),
             "e_or_deg": math.degrees(float(np.mean([r["e_or"] for r in rolls]))),
             "e_h_cm": 100.0 * float(np.mean([r["e_h"] for r in rolls])),
+            "contact_acc": float(np.mean([r["contact_acc"] for r in rolls])),
             "rollouts": len(rolls),
             "frames": frames,
         }
@@ -167,11 +174,12 @@ def markdown(report: dict) -> str:
     lines = [f"# HOT evaluation — {report['hand']} / {report['object']}", "",
              f"device: {report['device']} · clips: {report['clips']} · seeds: {report['seeds']} · perturbation scale: "
              f"{report['perturb_scale']} · date: {report['date']}", f"checkpoint: `{report.get('checkpoint')}`", "",
-             "| method | skill | SR | clip SR | E_op [cm] | E_or [deg] | E_h [cm] | rollouts |", "|---|---|---|---|---|---|---|---|"]
+             "| method | skill | SR | clip SR | E_op [cm] | E_or [deg] | E_h [cm] | contact acc. | rollouts |", "|---|---|---|---|---|---|---|---|---|"]
     for m, r in report["methods"].items():
         for s, v in r["per_skill"].items():
+            ca = f"{100 * v['contact_acc']:.1f}%" if "contact_acc" in v else "–"
             lines.append(f"| {m} | {s} | {100 * v['sr']:.1f}% | {100 * v['clip_sr']:.1f}% | {v['e_op_cm']:.2f} | {v['e_or_deg']:.2f} | "
-                         f"{v['e_h_cm']:.2f} | {v['rollouts']} |")
+                         f"{v['e_h_cm']:.2f} | {ca} | {v['rollouts']} |")
     lines += ["", "Definitions: " + "; ".join(f"{k}: {v}" for k, v in report["definitions"].items()), ""]
     return "\n".join(lines)
 

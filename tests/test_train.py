@@ -76,8 +76,10 @@ def test_eval_json_schema(run, data, tmp_path):
         row = rep["methods"][method]["per_skill"]["freemove"]
         assert {"sr", "e_op_cm", "e_or_deg", "e_h_cm"} <= row.keys()
         assert 0.0 <= row["sr"] <= 1.0 and row["rollouts"] == 4
-    # the open-loop baseline tracks a contact-free hover clip almost perfectly
+        assert 0.0 <= row["contact_acc"] <= 1.0
+    # the open-loop baseline tracks a contact-free hover clip almost perfectly, touching nothing as labelled
     assert rep["methods"]["open_loop"]["per_skill"]["freemove"]["sr"] > 0.95
+    assert rep["methods"]["open_loop"]["per_skill"]["freemove"]["contact_acc"] > 0.99
     assert os.path.exists(out.replace(".json", ".md"))
 
 
