@@ -373,7 +373,7 @@ def reset_worlds(
     coords_per_world: int, dofs_per_world: int, num_fingers: int, num_tips: int, finger_lower, finger_upper, episode_len: int,
     fps: float, clip_cdf, clip_start, clip_len, clip_lam_p, clip_lam_r, clip_perturb_prob, perturb_scale_arr, amp_dof: float,
     amp_dof_vel: float, amp_obj_vel: float, amp_obj_rot: float, amp_obj_pos_free: float, amp_obj_pos_contact: float,
-    force_clip, force_frame, mask, noise, ref_wrist_pos, ref_wrist_quat, ref_finger_q, ref_obj_pos, ref_obj_quat, ref_contact,
+    force_clip, force_frame, obj_rest_height: float, obj_scale, mask, noise, ref_wrist_pos, ref_wrist_quat, ref_finger_q, ref_obj_pos, ref_obj_quat, ref_contact,
     state: dict,
 ):
     """Masked write of reference states. ``state`` holds the current RESET_OUT arrays (joint_q / joint_qd flat);
@@ -429,6 +429,9 @@ def reset_worlds(
     op = ref_obj_pos[frame]
     oq = ref_obj_quat[frame]
     ov = (ref_obj_pos[nxt] - op) * fps
+    s_obj = obj_scale[torch.arange(n, device=dev) % obj_scale.shape[0]]
+    lift = torch.where(op[:, 2] < obj_rest_height * 1.05 + 0.002, (s_obj - 1.0) * obj_rest_height, torch.zeros_like(s_obj))
+    op = op + torch.stack((torch.zeros_like(lift), torch.zeros_like(lift), lift), 1)
     ow = quat_to_rotvec(quat_mul(ref_obj_quat[nxt], quat_conj(oq))) * fps
     amp = torch.where(in_contact > 0, amp_obj_pos_contact, amp_obj_pos_free)[:, None]
     up = draw(j, 2)

@@ -643,15 +643,21 @@ def case_reset_worlds(c: Ctx) -> Case:
             scale, prob = 1.0, np.full(NUM_CLIPS, 0.5, np.float32)
         return fc.astype(np.int32), ff.astype(np.int32), np.float32(scale), prob.astype(np.float32)
 
+    # per-world object scales and a rest height, so the scaled-object lift on ground-resting frames is exercised
+    REST_HEIGHT = 0.09
+    srng = np.random.default_rng(n + 13)
+    obj_scale = np.where(srng.random(n) < 0.2, srng.uniform(0.75, 1.5, n), 1.0).astype(np.float32)
+
     def build(kind):
         fc, ff, scale, prob = configure(kind)
         wins = [m.coords, m.dofs, D, F, lower, upper, int(m.cfg.episode_length), fps, seed] + clip_arrays + [
-            c.w(prob), c.w(np.array([scale], np.float32))] + amps + [c.w(fc), c.w(ff), mask_w, step_w] + [R[k] for k in ("rwp", "rwq", "rfq", "rop", "roq", "rc")]
+            c.w(prob), c.w(np.array([scale], np.float32))] + amps + [c.w(fc), c.w(ff), REST_HEIGHT, c.w(obj_scale), mask_w, step_w] + [
+            R[k] for k in ("rwp", "rwq", "rfq", "rop", "roq", "rc")]
         cmd = wp.launch(reset_worlds_kernel, dim=n, inputs=wins, outputs=[OUT[k] for k in kt.RESET_OUT], device=c.device, record_cmd=True)
         tstate = {k: c.t(v) for k, v in state0.items()}
         targs = (m.coords, m.dofs, D, F, c.t(m.lower), c.t(m.upper), int(m.cfg.episode_length), fps, c.t(S["clip_cdf"]),
                  c.t(S["clip_start"]), c.t(S["clip_len"]), c.t(S["clip_lam_p"]), c.t(S["clip_lam_r"]), c.t(prob),
-                 c.t(np.array([scale], np.float32)), *amps, c.t(fc), c.t(ff), c.t(mask))
+                 c.t(np.array([scale], np.float32)), *amps, c.t(fc), c.t(ff), REST_HEIGHT, c.t(obj_scale), c.t(mask))
         refs = tuple(c.t(S[k]) for k in ("ref_wrist_pos", "ref_wrist_quat", "ref_finger_q", "ref_obj_pos", "ref_obj_quat", "ref_contact"))
         return cmd, targs, refs, tstate
 
@@ -682,7 +688,10 @@ def case_reset_worlds(c: Ctx) -> Case:
             if kind == "noise_off":  # masked worlds hold the reference frame bit-exactly where no trig is involved
                 fr = OUT["env_frame"].numpy()[mask != 0]
                 jq = OUT["joint_q"].numpy().reshape(n, -1)[mask != 0]
-                if not np.array_equal(jq[:, :3], S["ref_wrist_pos"][fr]) or not np.array_equal(jq[:, 6 + D : 9 + D], S["ref_obj_pos"][fr]):
+                ref_op = S["ref_obj_pos"][fr].copy()
+                on_ground = ref_op[:, 2] < np.float32(REST_HEIGHT * 1.05 + 0.002)
+                ref_op[:, 2] += np.where(on_ground, (obj_scale[mask != 0] - np.float32(1.0)) * np.float32(REST_HEIGHT), np.float32(0.0))
+                if not np.array_equal(jq[:, :3], S["ref_wrist_pos"][fr]) or not np.allclose(jq[:, 6 + D : 9 + D], ref_op, atol=1e-6, rtol=0):
                     raise CheckError("reset_worlds: noise-off positions are not the reference frame")
         for k in kt.RESET_OUT:
             OUT[k].assign(state0[k])
