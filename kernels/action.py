@@ -14,7 +14,7 @@ In open-loop mode (the baseline) the targets are the reference's next frame inst
 
 import warp as wp
 
-from .math import euler_xyz_from_quat, quat_from_rotvec, wrap_near
+from .math import PER_WORLD_BLOCK_DIM, euler_xyz_from_quat, quat_from_rotvec, wrap_near
 
 wp.set_module_options({"enable_backward": False})
 
@@ -89,6 +89,7 @@ def apply_actions(env, actions: wp.array, open_loop: bool = False) -> None:
     wp.launch(
         apply_actions_kernel,
         dim=env.num_envs,
+        block_dim=PER_WORLD_BLOCK_DIM,
         inputs=[
             env.finger_lower,
             env.finger_upper,

@@ -4,6 +4,10 @@ import warp as wp
 
 wp.set_module_options({"enable_backward": False})
 
+PER_WORLD_BLOCK_DIM = 64
+"""Threads per block of the one-thread-per-world MDP kernels: 16,384 worlds in blocks of 256 fill only 64 blocks,
+fewer than an H100's 132 SMs; blocks of 64 give every SM work (not yet measured on a GPU)."""
+
 
 @wp.func
 def quat_to_6d(q: wp.quat):

@@ -7,7 +7,7 @@ Rotations are encoded as the first two columns of their matrix (6D). The layout 
 
 import warp as wp
 
-from .math import quat_to_6d
+from .math import PER_WORLD_BLOCK_DIM, quat_to_6d
 
 wp.set_module_options({"enable_backward": False})
 
@@ -170,6 +170,7 @@ def compute_observations(env) -> None:
     wp.launch(
         compute_observations_kernel,
         dim=env.num_envs,
+        block_dim=PER_WORLD_BLOCK_DIM,
         inputs=[
             env.bodies_per_world,
             env.coords_per_world,

@@ -10,7 +10,7 @@
 
 import warp as wp
 
-from .math import euler_xyz_from_quat, quat_from_rotvec, quat_to_rotvec, wrap_near
+from .math import PER_WORLD_BLOCK_DIM, euler_xyz_from_quat, quat_from_rotvec, quat_to_rotvec, wrap_near
 
 wp.set_module_options({"enable_backward": False})
 
@@ -274,6 +274,7 @@ def advance_and_terminate(env) -> None:
     wp.launch(
         advance_and_terminate_kernel,
         dim=env.num_envs,
+        block_dim=PER_WORLD_BLOCK_DIM,
         inputs=[
             env.bodies_per_world,
             env.coords_per_world,
@@ -307,6 +308,7 @@ def reset_worlds(env, mask: wp.array) -> None:
     wp.launch(
         reset_worlds_kernel,
         dim=env.num_envs,
+        block_dim=PER_WORLD_BLOCK_DIM,
         inputs=[
             env.coords_per_world,
             env.dofs_per_world,

@@ -17,7 +17,7 @@ SkillMimic (the same authors' public code), squared errors in SI units:
 
 import warp as wp
 
-from .math import quat_angle
+from .math import PER_WORLD_BLOCK_DIM, quat_angle
 
 wp.set_module_options({"enable_backward": False})
 
@@ -166,6 +166,7 @@ def compute_reward(env) -> None:
     wp.launch(
         compute_reward_kernel,
         dim=env.num_envs,
+        block_dim=PER_WORLD_BLOCK_DIM,
         inputs=[
             env.bodies_per_world,
             env.coords_per_world,
