@@ -30,6 +30,26 @@ import time
 
 
 
+def routed_actions(actors, idx, obs):
+    """Actions [N, A] where world i takes ``actors[idx[i]](obs)`` (every actor sees the whole batch)."""
+    import torch  # noqa: PLC0415
+
+    out = None
+    for k, actor in enumerate(actors):
+        a = actor(obs).detach()
+        out = a if out is None else torch.where((idx == k).unsqueeze(1), a, out)
+    return out
+
+
+def teacher_index(env, skill_to_teacher: dict, device: str):
+    """A function returning each world's teacher index [N] from the skill of the clip it currently tracks."""
+    import torch  # noqa: PLC0415
+
+    per_clip = torch.tensor([skill_to_teacher.get(env.ref.skills[s], 0) for s in env.ref.skill_id], device=device, dtype=torch.long)
+    env_clip = env.torch["env_clip"]
+    return lambda: per_clip[env_clip.long()]
+
+
 def make_teacher_student_ppo():
     import torch  # noqa: PLC0415
     from rsl_rl.algorithms import PPO  # noqa: PLC0415
@@ -59,17 +79,9 @@ def make_teacher_student_ppo():
                 return 1.0 - (self.iteration - self.stage1) / max(self.stage2 - self.stage1, 1)
             return 0.0
 
-        def teacher_act(self, obs):
-            idx = self.teacher_of_env()
-            out = None
-            for k, teacher in enumerate(self.teachers):
-                a = teacher(obs).detach()
-                out = a if out is None else torch.where((idx == k).unsqueeze(1), a, out)
-            return out
-
         def act(self, obs):
             student = super().act(obs)
-            teacher = self.teacher_act(obs)
+            teacher = routed_actions(self.teachers, self.teacher_of_env(), obs)
             self.teacher_actions[self.storage.step].copy_(teacher)
             p = self.teacher_prob
             if p <= 0.0:
@@ -173,8 +185,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--eval-seeds", type=int, default=2, help="seeds per test clip in the final evaluation (default: %(default)s)")
     args = p.parse_args(argv)
 
-    import torch  # noqa: PLC0415
-
     from .config import EnvConfig, from_dict, to_dict  # noqa: PLC0415
     from .env import TrackingEnv  # noqa: PLC0415
     from .eval import evaluate, make_eval_env, report_dict, write_report  # noqa: PLC0415
@@ -205,12 +215,7 @@ def main(argv: list[str] | None = None) -> int:
         teachers.append(actor)
         for s in skills:
             skill_to_teacher[s] = k
-    names = env.ref.skills
-    clip_teacher = torch.tensor([skill_to_teacher.get(names[s], 0) for s in env.ref.skill_id], device=device, dtype=torch.long)
-    env_clip = env.torch["env_clip"]
-
-    def teacher_of_env():
-        return clip_teacher[env_clip.long()]
+    teacher_of_env = teacher_index(env, skill_to_teacher, device)
 
     stamp = time.strftime("%Y%m%d-%H%M%S")
     run_dir = os.path.join(args.runs, f"distill-{'-'.join(skills_all)}__{env_cfg.hand}__{env_cfg.obj}__{args.seed}__{stamp}")
@@ -237,16 +242,10 @@ def main(argv: list[str] | None = None) -> int:
     ev_env = make_eval_env(copy.deepcopy(env_cfg), test_ds, min(256, len(test_ds.clip_start) * seeds), 0.3)
     student = load_actor(latest_checkpoint(run_dir), ev_env, preset)
     t_actors = [load_teacher_actor(t, ev_env)[0] for t in args.teachers]
-    clip_t = torch.tensor([skill_to_teacher.get(ev_env.ref.skills[s], 0) for s in ev_env.ref.skill_id], device=device, dtype=torch.long)
-    ev_clip = ev_env.torch["env_clip"]
+    ev_teacher = teacher_index(ev_env, skill_to_teacher, device)
 
     def teachers_policy(obs):
-        idx = clip_t[ev_clip.long()]
-        out = None
-        for k, a in enumerate(t_actors):
-            y = a(obs)
-            out = y if out is None else torch.where((idx == k).unsqueeze(1), y, out)
-        return out
+        return routed_actions(t_actors, ev_teacher(), obs)
 
     res = {"student": evaluate(ev_env, student, seeds, methods=("hot",))["hot"],
            "teachers": evaluate(ev_env, teachers_policy, seeds, methods=("hot",))["hot"],
