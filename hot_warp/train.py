@@ -31,18 +31,23 @@ from .sampling import CurriculumConfig, SamplingConfig
 
 PRESETS = {
     # The paper's settings (NOTES.md reads the table): 2048 envs x 32 steps = 65,536 samples per update,
-    # minibatch 16,384, 6 epochs, lr 2e-5, fixed std exp(-2.9) = 0.055, MLP [1024, 512, 512] ReLU.
+    # minibatch 16,384, 6 epochs, lr 2e-5, fixed std exp(-2.9) = 0.055, MLP [1024, 512, 512] ReLU; no warm start.
     "paper": {"num_envs": 2048, "num_steps_per_env": 32, "num_mini_batches": 4, "num_learning_epochs": 6,
-              "learning_rate": 2e-5, "hidden_dims": [1024, 512, 512], "value_loss_coef": 5.0},
-    # One GPU in 10-minute runs: more envs, a larger learning rate (everything else as the paper).
+              "learning_rate": 2e-5, "hidden_dims": [1024, 512, 512], "value_loss_coef": 5.0,
+              "warm_start": 0, "freeze_iterations": 0},
+    # One GPU in 10-minute runs: more envs, a larger learning rate, the actor warm-started from the Open-Loop
+    # controller (hot_warp/warmstart.py) and 20 critic-only iterations; everything else as the paper.
     "gpu": {"num_envs": 8192, "num_steps_per_env": 16, "num_mini_batches": 4, "num_learning_epochs": 5,
-            "learning_rate": 3e-4, "hidden_dims": [1024, 512, 512], "value_loss_coef": 5.0},
+            "learning_rate": 3e-4, "hidden_dims": [1024, 512, 512], "value_loss_coef": 5.0,
+            "warm_start": 8, "freeze_iterations": 20},
     # A 2-core CPU in minutes.
     "cpu": {"num_envs": 64, "num_steps_per_env": 16, "num_mini_batches": 2, "num_learning_epochs": 4,
-            "learning_rate": 1e-3, "hidden_dims": [256, 128, 128], "value_loss_coef": 5.0},
+            "learning_rate": 1e-3, "hidden_dims": [256, 128, 128], "value_loss_coef": 5.0,
+            "warm_start": 8, "freeze_iterations": 5},
     # Tests: a handful of worlds, two iterations.
     "tiny": {"num_envs": 8, "num_steps_per_env": 4, "num_mini_batches": 1, "num_learning_epochs": 1,
-             "learning_rate": 1e-3, "hidden_dims": [64, 64, 64], "value_loss_coef": 5.0},
+             "learning_rate": 1e-3, "hidden_dims": [64, 64, 64], "value_loss_coef": 5.0,
+             "warm_start": 0, "freeze_iterations": 0},
 }
 ACTION_STD = 0.055
 """Fixed Gaussian action std (paper Table "Action Distribution Variance 0.055" = exp(-2.9), not learned)."""
@@ -232,6 +237,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="share of worlds with the object scaled by U(0.75, 1.5), drawn once per world (paper: 0.2; default: %(default)s)")
     p.add_argument("--wrist-feedforward", action="store_true",
                    help="add the reference's wrist step to the accumulated wrist target (not in the paper)")
+    p.add_argument("--warm-start", type=int, default=None,
+                   help="DAgger rollouts fitting the actor to the Open-Loop controller before PPO, 0 = off (not in the paper; "
+                        "default: the preset's: gpu/cpu 8, paper 0)")
+    p.add_argument("--freeze-iterations", type=int, default=None,
+                   help="PPO iterations after the warm start that train only the critic (default: the preset's)")
     p.add_argument("--distributed", action="store_true",
                    help="multi-process training under torchrun: one env shard per rank, gradients all-reduced (NCCL/gloo)")
     p.add_argument("--run-name", default=None, help="run folder name (default: {task}__{hand}__{object}__{seed}__{time})")
@@ -269,6 +279,10 @@ def main(argv: list[str] | None = None) -> int:
         preset = dict(PRESETS[preset_name], name=preset_name)
         if args.num_envs:
             preset["num_envs"] = args.num_envs
+        if args.warm_start is not None:
+            preset["warm_start"] = args.warm_start
+        if args.freeze_iterations is not None:
+            preset["freeze_iterations"] = args.freeze_iterations
         skills = [s for s in args.skills.split(",") if s]
         seed = args.seed
         data = args.data or default_dataset(args.hand, args.object, os.path.join(args.runs, "data"), args.default_clips, skills, seed)
@@ -312,6 +326,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[hot_warp.train] resumed {ckpt} at iteration {runner.current_learning_iteration}", flush=True)
     print(f"[hot_warp.train] {len(train_ds.clip_start)} clips, {env.num_envs} worlds on {env.device}, obs {env.num_obs}, "
           f"actions {env.num_actions}, built in {time.time() - t0:.1f}s -> {run_dir}", flush=True)
+    if not ckpt and preset.get("warm_start", 0) > 0:
+        warm_start(runner, vec, env, preset, seed + rank, run_dir if rank == 0 else None)
 
     iters = args.max_iterations or (60 if torch_device == "cpu" else 1000)
     if args.max_minutes:
@@ -365,6 +381,34 @@ def main(argv: list[str] | None = None) -> int:
     report = evaluate_checkpoint(ckpt, select_skills(test_ds, skills), seeds=args.eval_seeds, device=env_cfg.device, num_envs=min(256, preset["num_envs"] * 4))
     write_report(report, os.path.join(run_dir, "eval.json"))
     return 0
+
+
+def warm_start(runner, vec, env, preset: dict, seed: int, run_dir: str | None) -> None:
+    """Fit the fresh actor to the Open-Loop controller (hot_warp/warmstart.py), then keep it fixed for the first
+    ``freeze_iterations`` PPO updates while the critic learns its values."""
+    from .warmstart import freeze, warm_start_actor  # noqa: PLC0415
+
+    actor = runner.alg.actor
+    summary = warm_start_actor(env, actor, iterations=preset["warm_start"], steps=preset["num_steps_per_env"],
+                               minibatch=max(1, env.num_envs * preset["num_steps_per_env"] // preset["num_mini_batches"]), seed=seed)
+    vec.resync()
+    frozen = int(preset.get("freeze_iterations", 0))
+    summary["freeze_iterations"] = frozen
+    print(f"[hot_warp.train] warm start: {summary['samples']} labelled states in {summary['wall_s']:.1f}s, "
+          f"action mse {summary['final_mse']:.4f} on the actor's own states; critic-only for {frozen} iterations", flush=True)
+    if run_dir:
+        with open(os.path.join(run_dir, "warm_start.json"), "w") as f:
+            json.dump(summary, f, indent=1)
+    if frozen > 0:
+        freeze(actor, True)
+        start = vec.rollouts
+
+        def unfreeze(rollouts: int) -> None:
+            # hooks run at the boundary before the update of rollout `rollouts`: `frozen` updates stay critic-only
+            if rollouts == start + frozen + 1:
+                freeze(actor, False)
+
+        vec.iteration_hooks.append(unfreeze)
 
 
 def device_name(env) -> str:

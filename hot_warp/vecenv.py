@@ -47,6 +47,8 @@ class HotVecEnv(VecEnv):
         self._success_sum = torch.zeros((), device=self.device)
         self._success_n = 0
         self.last_iteration_log: dict = {}
+        self.iteration_hooks: list = []
+        """Callables ``hook(rollouts)`` run at each iteration boundary (before that iteration's update)."""
         env.set_perturb_scale(self.curriculum.perturb_scale)
         env.reset()
         t = env.torch
@@ -83,6 +85,8 @@ class HotVecEnv(VecEnv):
         if self._steps % self.steps_per_iteration == 0:
             self._end_of_iteration()
             self.rollouts += 1
+            for hook in self.iteration_hooks:
+                hook(self.rollouts)
             if self.deadline is not None and self.rollouts >= self.deadline_min_rollouts and time.time() > self.deadline:
                 raise TimeBudgetReached
         log.update(self.last_iteration_log)
@@ -117,6 +121,10 @@ class HotVecEnv(VecEnv):
             "/sim/nonfinite_resets_total": float(counters["nonfinite_resets"]),
             "/metrics/iteration_frame_success": success,
         }
+
+    def resync(self) -> None:
+        """Take a fresh observation snapshot after the env was stepped or reset outside this adapter."""
+        self._obs = self._snapshot()
 
     def state_dict(self) -> dict:
         return {"sampler": self.sampler.state_dict(), "curriculum": self.curriculum.state_dict(), "steps": self._steps,

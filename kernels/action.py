@@ -10,11 +10,15 @@ The policy action per world is ``[δ_wrist (6), a_finger (D)]`` in [-1, 1]:
 The targets go to the solver's joint targets (MuJoCo position actuators, integrated implicitly); the wrist's
 rotation target is converted to the D6 joint's intrinsic X-Y-Z angles, unwrapped next to the current angles.
 In open-loop mode (the baseline) the targets are the reference's next frame instead of the action.
+
+:func:`open_loop_actions` inverts this map: the action that makes the policy-mode targets equal the open-loop
+ones (clamped to [-1, 1] where the reference moves faster than the residual allows). It labels states for the
+behaviour-cloning warm start (:mod:`hot_warp.warmstart`).
 """
 
 import warp as wp
 
-from .math import PER_WORLD_BLOCK_DIM, euler_xyz_from_quat, quat_from_rotvec, wrap_near
+from .math import PER_WORLD_BLOCK_DIM, euler_xyz_from_quat, quat_from_rotvec, quat_to_rotvec, wrap_near
 
 wp.set_module_options({"enable_backward": False})
 
@@ -110,5 +114,68 @@ def apply_actions(env, actions: wp.array, open_loop: bool = False) -> None:
             env.wrist_target_quat,
         ],
         outputs=[env.control.joint_target_q],
+        device=env.device,
+    )
+
+
+@wp.kernel
+def open_loop_actions_kernel(
+    # Model:
+    finger_lower: wp.array[float],
+    finger_upper: wp.array[float],
+    pos_scale: float,
+    rot_scale: float,
+    feedforward: int,
+    # Data in:
+    env_frame: wp.array[int],
+    env_last: wp.array[int],
+    ref_wrist_pos: wp.array[wp.vec3],
+    ref_wrist_quat: wp.array[wp.quat],
+    ref_finger_q: wp.array2d[float],
+    wrist_target_pos: wp.array[wp.vec3],
+    wrist_target_quat: wp.array[wp.quat],
+    # Data out:
+    actions: wp.array2d[float],
+):
+    worldid = wp.tid()
+    cur = env_frame[worldid]
+    nxt = wp.min(cur + 1, env_last[worldid])
+    dp = ref_wrist_pos[nxt] - wrist_target_pos[worldid]
+    dq = ref_wrist_quat[nxt] * wp.quat_inverse(wrist_target_quat[worldid])
+    if feedforward != 0:
+        # the kernel above adds the reference's own step after the residual: take it out again
+        dp = dp - (ref_wrist_pos[nxt] - ref_wrist_pos[cur])
+        dq = ref_wrist_quat[cur] * wp.quat_inverse(ref_wrist_quat[nxt]) * dq
+    dr = quat_to_rotvec(wp.normalize(dq))
+    for k in range(3):
+        actions[worldid, k] = wp.clamp(dp[k] / pos_scale, -1.0, 1.0)
+        actions[worldid, 3 + k] = wp.clamp(dr[k] / rot_scale, -1.0, 1.0)
+    for i in range(finger_lower.shape[0]):
+        lo = finger_lower[i]
+        hi = finger_upper[i]
+        actions[worldid, 6 + i] = wp.clamp(2.0 * (ref_finger_q[nxt, i] - lo) / (hi - lo) - 1.0, -1.0, 1.0)
+
+
+def open_loop_actions(env, out: wp.array) -> None:
+    """Write into ``out`` [N, 6 + D] the policy action that reproduces the Open-Loop targets of the next step."""
+    wp.launch(
+        open_loop_actions_kernel,
+        dim=env.num_envs,
+        block_dim=PER_WORLD_BLOCK_DIM,
+        inputs=[
+            env.finger_lower,
+            env.finger_upper,
+            env.cfg.action.wrist_pos_scale,
+            env.cfg.action.wrist_rot_scale,
+            int(env.cfg.action.wrist_feedforward),
+            env.env_frame,
+            env.env_last,
+            env.ref.wrist_pos,
+            env.ref.wrist_quat,
+            env.ref.finger_q,
+            env.wrist_target_pos,
+            env.wrist_target_quat,
+        ],
+        outputs=[out],
         device=env.device,
     )

@@ -15,7 +15,7 @@ import warp as wp
 from scipy.spatial.transform import Rotation as Rot
 
 from hot_warp.kernels import math as kmath
-from hot_warp.kernels.action import apply_actions_kernel
+from hot_warp.kernels.action import apply_actions_kernel, open_loop_actions_kernel
 from hot_warp.kernels.contacts import count_overflow_kernel, fingertip_contacts_kernel
 from hot_warp.kernels.observations import FORCE_SCALE, compute_observations_kernel, obs_layout
 from hot_warp.kernels.reset import (
@@ -401,6 +401,73 @@ def test_action_open_loop_mode(device):
     for w in range(n):
         np.testing.assert_allclose(jt[w * cpw + 6 : w * cpw + 6 + d], f_exp[w], atol=0)
 
+
+
+def _run_open_loop_actions(device, P, feedforward=0):
+    out = wp.array(np.full((P["n"], 6 + P["d"]), np.nan, np.float32), dtype=float, device=device)
+    wp.launch(
+        open_loop_actions_kernel, dim=P["n"],
+        inputs=[warr(P["lower"], float, device), warr(P["upper"], float, device), float(P["pos_scale"]), float(P["rot_scale"]),
+                int(feedforward), warr(P["env_frame"], int, device), warr(P["env_last"], int, device),
+                warr(P["ref_wrist_pos"], wp.vec3, device), warr(P["ref_wrist_quat"], wp.quat, device),
+                wp.array(f32(P["ref_finger_q"]), dtype=float, device=device),
+                warr(P["wrist_target_pos"], wp.vec3, device), warr(P["wrist_target_quat"], wp.quat, device)],
+        outputs=[out], device=device)
+    return out.numpy().astype(np.float64)
+
+
+def _near_reference_targets(rng, P, feedforward):
+    """Previous wrist targets one small step away from where the action must take them (no clamping needed)."""
+    cur = P["env_frame"]
+    nxt = np.minimum(cur + 1, P["env_last"])
+    rp = P["ref_wrist_pos"].astype(np.float64)
+    rq = Rot.from_quat(P["ref_wrist_quat"].astype(np.float64))
+    goal_p, goal_r = rp[nxt], rq[nxt]
+    if feedforward:  # the kernel adds the reference step after the residual
+        goal_p = goal_p - (rp[nxt] - rp[cur])
+        goal_r = rq[cur] * rq[nxt].inv() * goal_r
+    a = rng.uniform(-0.9, 0.9, (P["n"], 6))
+    P["wrist_target_pos"] = f32(goal_p - P["pos_scale"] * a[:, :3])
+    P["wrist_target_quat"] = f32((Rot.from_rotvec(P["rot_scale"] * a[:, 3:6]).inv() * goal_r).as_quat())
+    P["ref_finger_q"] = f32(P["lower"][None] + rng.uniform(0.0, 1.0, P["ref_finger_q"].shape) * (P["upper"] - P["lower"])[None])
+    return a
+
+
+@pytest.mark.parametrize("feedforward", [0, 1])
+def test_open_loop_actions_reproduce_open_loop_targets(device, feedforward):
+    """Fed back through the policy-mode action kernel, the labelled action gives the Open-Loop targets."""
+    rng = np.random.default_rng(20 + feedforward)
+    P = _action_setup(rng)
+    a_true = _near_reference_targets(rng, P, feedforward)
+    a = _run_open_loop_actions(device, P, feedforward)
+    np.testing.assert_allclose(a[:, :6], a_true, atol=2e-4)
+    assert np.all(np.abs(a) <= 1.0)
+    P_pol = dict(P, actions=f32(a))
+    wtp, wtq, jt = _run_action(device, P_pol, open_loop=False, feedforward=feedforward)
+    P_ol = dict(P, actions=f32(np.full_like(a, np.nan)))
+    wtp_ol, wtq_ol, jt_ol = _run_action(device, P_ol, open_loop=True)
+    np.testing.assert_allclose(wtp, wtp_ol, atol=2e-5)
+    ok, dd = same_rotation(wtq, wtq_ol, atol=2e-5)
+    assert ok, dd.max()
+    d, cpw = P["d"], P["cpw"]
+    for w in range(P["n"]):
+        np.testing.assert_allclose(jt[w * cpw + 6 : w * cpw + 6 + d], jt_ol[w * cpw + 6 : w * cpw + 6 + d], atol=2e-5)
+
+
+def test_open_loop_actions_saturate_towards_far_targets(device):
+    """Far from the reference the label is the clamped step in the right direction."""
+    rng = np.random.default_rng(22)
+    P = _action_setup(rng)
+    nxt = np.minimum(P["env_frame"] + 1, P["env_last"])
+    off = rng.choice([-1.0, 1.0], (P["n"], 3)) * rng.uniform(0.2, 0.5, (P["n"], 3))
+    P["wrist_target_pos"] = f32(P["ref_wrist_pos"][nxt].astype(np.float64) - off)
+    P["ref_finger_q"][:] = P["upper"][None] + 1.0  # beyond the upper limit
+    a = _run_open_loop_actions(device, P)
+    np.testing.assert_array_equal(a[:, :3], np.sign(off))
+    np.testing.assert_array_equal(a[:, 6:], 1.0)
+    # rotation: the label is the clamped rotation vector of ref * target^-1
+    dr = (Rot.from_quat(P["ref_wrist_quat"][nxt].astype(np.float64)) * Rot.from_quat(P["wrist_target_quat"].astype(np.float64)).inv()).as_rotvec()
+    np.testing.assert_allclose(a[:, 3:6], np.clip(dr / P["rot_scale"], -1.0, 1.0), atol=2e-4)
 
 # ---------------------------------------------------------------------------------------------------------------
 # 3. observations kernel

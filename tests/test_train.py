@@ -136,3 +136,66 @@ def test_time_budget_stops_cleanly_and_checkpoints(data, tmp_path):
     last = s["iterations_this_run"] - 1
     assert torch.load(os.path.join(run, f"model_{last}.pt"), weights_only=False)["iter"] == last
     assert len(glob.glob(os.path.join(run, "events.out.tfevents.*"))) == 1  # one TensorBoard file per run
+
+
+def test_warm_start_fits_the_actor_to_the_open_loop_action(data):
+    """DAgger towards the Open-Loop controller: the actor's action error on labelled states drops."""
+    import torch
+    import warp as wp
+    from rsl_rl.models import MLPModel
+    from tensordict import TensorDict
+
+    from hot_warp.config import EnvConfig
+    from hot_warp.env import TrackingEnv
+    from hot_warp.kernels.action import open_loop_actions
+    from hot_warp.train import load_split, rsl_rl_config
+    from hot_warp.warmstart import warm_start_actor
+
+    torch.manual_seed(0)
+    env = TrackingEnv(EnvConfig(num_envs=8, device="cpu", perturb_scale=0.0), load_split(data, "train"))
+    t = env.torch
+    cfg = rsl_rl_config({"num_steps_per_env": 4, "num_mini_batches": 1, "num_learning_epochs": 1, "learning_rate": 1e-3,
+                         "hidden_dims": [64, 64], "value_loss_coef": 1.0}, 0)["actor"]
+    cfg.pop("class_name")
+    actor = MLPModel(TensorDict({"policy": t["obs"]}, batch_size=[8]), {"actor": ["policy"]}, "actor", env.num_actions, **cfg)
+    label = wp.zeros((8, env.num_actions), dtype=float, device="cpu")
+
+    def action_error():
+        env.reset()
+        open_loop_actions(env, label)
+        with torch.no_grad():
+            actor.eval()
+            return float(torch.mean((actor(TensorDict({"policy": t["obs"]}, batch_size=[8])) - wp.to_torch(label)) ** 2))
+
+    before = action_error()
+    summary = warm_start_actor(env, actor, iterations=3, steps=8, epochs=30, minibatch=64, lr=3e-3, log=lambda _: None)
+    after = action_error()
+    assert summary["samples"] == 3 * 8 * 8 and len(summary["history"]) == 3
+    assert [h["beta"] for h in summary["history"]] == [1.0, 0.5, 0.0]
+    assert after < 0.25 * before, (before, after)
+    assert summary["final_mse"] < 0.25 * before
+    # the adapter-facing state is clean: reward sums cleared, every world restarted
+    assert float(t["clip_reward_count"].sum()) == 0.0
+
+
+def test_train_with_warm_start_keeps_the_actor_fixed_while_frozen(data, tmp_path):
+    import torch
+
+    from hot_warp.train import main
+
+    runs = str(tmp_path)
+    assert main(["--data", data, "--skills", "freemove", "--preset", "tiny", "--device", "cpu", "--max-iterations", "3",
+                 "--runs", runs, "--no-eval", "--save-interval", "1", "--warm-start", "2", "--freeze-iterations", "2",
+                 "--run-name", "ws"]) == 0
+    run_dir = os.path.join(runs, "ws")
+    with open(os.path.join(run_dir, "warm_start.json")) as f:
+        ws = json.load(f)
+    assert ws["iterations"] == 2 and ws["freeze_iterations"] == 2 and np.isfinite(ws["final_mse"])
+    ck = [torch.load(os.path.join(run_dir, f"model_{i}.pt"), weights_only=False) for i in range(3)]
+
+    def same(a, b, key):
+        return all(torch.equal(a[key][k], b[key][k]) for k in a[key] if not k.startswith("obs_normalizer"))
+
+    assert same(ck[0], ck[1], "actor_state_dict")  # two critic-only updates
+    assert not same(ck[0], ck[1], "critic_state_dict")
+    assert not same(ck[1], ck[2], "actor_state_dict")  # the third update trains the actor again
