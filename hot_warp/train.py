@@ -35,15 +35,16 @@ PRESETS = {
     "paper": {"num_envs": 2048, "num_steps_per_env": 32, "num_mini_batches": 4, "num_learning_epochs": 6,
               "learning_rate": 2e-5, "hidden_dims": [1024, 512, 512], "value_loss_coef": 5.0,
               "warm_start": 0, "freeze_iterations": 0},
-    # One GPU in 10-minute runs: more envs, a larger learning rate, the actor warm-started from the Open-Loop
-    # controller (hot_warp/warmstart.py) and 20 critic-only iterations; everything else as the paper.
+    # One GPU in 10-minute runs: more envs, the actor warm-started from the Open-Loop controller
+    # (hot_warp/warmstart.py), 20 critic-only iterations, then the paper's learning rate: a warm-started actor is
+    # precise, and Adam at 1e-4 or more undoes it within a few updates (docs/design.md).
     "gpu": {"num_envs": 8192, "num_steps_per_env": 16, "num_mini_batches": 4, "num_learning_epochs": 5,
-            "learning_rate": 3e-4, "hidden_dims": [1024, 512, 512], "value_loss_coef": 5.0,
+            "learning_rate": 2e-5, "hidden_dims": [1024, 512, 512], "value_loss_coef": 5.0,
             "warm_start": 8, "freeze_iterations": 20},
-    # A 2-core CPU in minutes.
+    # A 2-core CPU in minutes: the same recipe, smaller.
     "cpu": {"num_envs": 64, "num_steps_per_env": 16, "num_mini_batches": 2, "num_learning_epochs": 4,
-            "learning_rate": 1e-3, "hidden_dims": [256, 128, 128], "value_loss_coef": 5.0,
-            "warm_start": 8, "freeze_iterations": 5},
+            "learning_rate": 2e-5, "hidden_dims": [256, 128, 128], "value_loss_coef": 5.0,
+            "warm_start": 16, "freeze_iterations": 5},
     # Tests: a handful of worlds, two iterations.
     "tiny": {"num_envs": 8, "num_steps_per_env": 4, "num_mini_batches": 1, "num_learning_epochs": 1,
              "learning_rate": 1e-3, "hidden_dims": [64, 64, 64], "value_loss_coef": 5.0,
@@ -76,8 +77,11 @@ def rsl_rl_config(preset: dict, seed: int, save_interval: int = 50, experiment: 
             "learning_rate": preset["learning_rate"],
             "max_grad_norm": 1.0,
             "use_clipped_value_loss": True,
-            "schedule": "fixed",
-            "desired_kl": 0.01,
+            # adaptive: rsl-rl scales the learning rate by 1/1.5 or 1.5 per minibatch to keep the KL near desired_kl
+            # (with the fixed std 0.055 a mean shift of ~0.002 per action already costs KL 0.01); it protects a
+            # warm-started actor from the first updates of a fresh critic. The paper's preset keeps its fixed 2e-5.
+            "schedule": preset.get("schedule", "fixed"),
+            "desired_kl": preset.get("desired_kl", 0.01),
         },
         "logger": "tensorboard",
         "experiment_name": experiment,
@@ -240,6 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warm-start", type=int, default=None,
                    help="DAgger rollouts fitting the actor to the Open-Loop controller before PPO, 0 = off (not in the paper; "
                         "default: the preset's: gpu/cpu 8, paper 0)")
+    p.add_argument("--learning-rate", type=float, default=None, help="PPO learning rate (default: the preset's)")
     p.add_argument("--freeze-iterations", type=int, default=None,
                    help="PPO iterations after the warm start that train only the critic (default: the preset's)")
     p.add_argument("--distributed", action="store_true",
@@ -283,6 +288,8 @@ def main(argv: list[str] | None = None) -> int:
             preset["warm_start"] = args.warm_start
         if args.freeze_iterations is not None:
             preset["freeze_iterations"] = args.freeze_iterations
+        if args.learning_rate is not None:
+            preset["learning_rate"] = args.learning_rate
         skills = [s for s in args.skills.split(",") if s]
         seed = args.seed
         data = args.data or default_dataset(args.hand, args.object, os.path.join(args.runs, "data"), args.default_clips, skills, seed)

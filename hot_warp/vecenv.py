@@ -20,6 +20,12 @@ from .env import TrackingEnv
 from .sampling import AdaptiveSampler, Curriculum, CurriculumConfig, SamplingConfig
 
 
+def _finite_mean(x: torch.Tensor) -> torch.Tensor:
+    """Mean over the finite entries (0 when there are none), without a host sync."""
+    ok = torch.isfinite(x)
+    return torch.where(ok, x, torch.zeros_like(x)).sum() / ok.sum().clamp(min=1)
+
+
 class TimeBudgetReached(Exception):
     """Raised at a PPO-iteration boundary once the wall-clock budget (``HotVecEnv.deadline``) is spent."""
 
@@ -75,10 +81,10 @@ class HotVecEnv(VecEnv):
         self._success_n += 1
         log = {f"/reward/{name}": terms[:, i].mean() for i, name in enumerate(self.env.term_names)}
         log["/reward/total"] = reward.mean()
-        # blown-up worlds (reset this step, counted in /metrics/nonfinite_resets) carry NaN errors: skip them
-        log["/metrics/e_op_cm"] = metrics[:, 0].nanmean() * 100.0
-        log["/metrics/e_or_deg"] = torch.rad2deg(metrics[:, 1]).nanmean()
-        log["/metrics/e_h_cm"] = metrics[:, 2].nanmean() * 100.0
+        # blown-up worlds (reset this step, counted in /metrics/nonfinite_resets) carry NaN or inf errors: skip them
+        log["/metrics/e_op_cm"] = _finite_mean(metrics[:, 0]) * 100.0
+        log["/metrics/e_or_deg"] = torch.rad2deg(_finite_mean(metrics[:, 1]))
+        log["/metrics/e_h_cm"] = _finite_mean(metrics[:, 2]) * 100.0
         log["/metrics/frame_success"] = info["frame_success"].float().mean()
         log["/metrics/nonfinite_resets"] = info["nonfinite"].float().sum()
         self._steps += 1

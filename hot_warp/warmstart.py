@@ -107,6 +107,14 @@ def warm_start_actor(env, actor, iterations: int = 8, steps: int = 16, epochs: i
 
 
 def freeze(module: torch.nn.Module, frozen: bool) -> None:
-    """Stop (or restart) gradient updates of ``module``'s parameters (Adam skips parameters without a gradient)."""
-    for p in module.parameters():
-        p.requires_grad_(not frozen)
+    """Stop (or restart) gradient updates of ``module``'s trainable parameters (Adam skips parameters without a
+    gradient). Parameters that were not trainable before freezing (e.g. a fixed action std) stay untrainable."""
+    if frozen:
+        trainable = [p for p in module.parameters() if p.requires_grad]
+        module._hot_frozen = trainable  # noqa: SLF001
+        for p in trainable:
+            p.requires_grad_(False)
+    else:
+        for p in getattr(module, "_hot_frozen", []):
+            p.requires_grad_(True)
+        module._hot_frozen = []  # noqa: SLF001

@@ -1,25 +1,29 @@
 #!/usr/bin/env bash
 # GPU session part A: the CUDA variants of the kernel and env tests, then the kernel microbenchmarks and a grasp
 # synthesis throughput record. Run after `source /tmp/hot-gpu/env`; results go to $OUT/results.
-# Usage: bash bench/gpu/session_a.sh tests|bench
+# Usage: bash bench/gpu/session_a.sh tests|grasp|kernels [...]  (modes run in the order given)
 set -u
 export PYTHONUNBUFFERED=1
 mkdir -p "$OUT/results"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 t0=$(date +%s)
-case "${1:-tests}" in
+for mode in "${@:-tests}"; do
+case "$mode" in
 tests)
   echo "== kernel + env tests on CUDA"
   timeout 330 python -m pytest -q tests/test_kernels.py tests/test_env.py -k cuda -p no:cacheprovider -rf 2>&1 \
     | tee "$OUT/results/cuda_tests.txt" | tail -8 ;;
-bench)
-  echo "== kernel microbenchmarks"
-  timeout 330 python bench/run.py --device cuda --worlds 1024,4096,16384,65536 --json "$OUT/results/kernels.json" 2>&1 \
-    | grep -v "^Module" | tail -24
+kernels)
+  echo "== kernel microbenchmarks ($(( $(date +%s) - t0 ))s)"
+  timeout $(( 570 - ($(date +%s) - t0) )) python bench/run.py --device cuda --worlds 1024,4096,16384,65536 \
+    --json "$OUT/results/kernels.json" 2>&1 | grep -v "^Module" | tail -24
+  cp bench/results/kernels.md bench/results/kernels.png "$OUT/results/" 2>/dev/null ;;
+grasp)
   echo "== grasp synthesis throughput ($(( $(date +%s) - t0 ))s)"
-  timeout $(( 560 - ($(date +%s) - t0) )) python bench/grasp_bench.py --hand mano --object bottle --device cuda \
-    --count ${GRASPS:-512} --steps ${GSTEPS:-600} --out /tmp/grasps_gpu --json "$OUT/results/grasp_synthesis.json" 2>&1 \
-    | grep -v "^Module" | tail -8 ;;
+  timeout $(( 570 - ($(date +%s) - t0) )) python bench/grasp_bench.py --hand mano --object bottle --device cuda \
+    --count ${GRASPS:-1024} --steps ${GSTEPS:-1000} --out /tmp/grasps_gpu --json "$OUT/results/grasp_synthesis.json" 2>&1 \
+    | grep -v "^Module" | tail -30
+  cp -r /tmp/grasps_gpu "$OUT/" 2>/dev/null ;;
 esac
-cp bench/results/kernels.md bench/results/kernels.png "$OUT/results/" 2>/dev/null
+done
 echo "== done ($(( $(date +%s) - t0 ))s)"
