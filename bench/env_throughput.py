@@ -1,26 +1,142 @@
-"""Env throughput: env-steps/s vs. worlds, the MDP's share of the step, compile time apart.
+"""Env throughput: env-steps/s vs. worlds, the MDP's share of the step, a per-stage breakdown, compile time apart.
 
 Usage:
     python bench/env_throughput.py --data DATA/train --skill grasp --worlds 1024,4096,8192,16384 \\
         --device cuda --json bench/results/env_throughput.json
+    python bench/env_throughput.py --data /tmp/synth_allegro --hand allegro --worlds 8 --steps 3 --device cpu \\
+        --json /tmp/et.json
 
-For each world count: build the env (Grasp clips of the dataset; the hand follows them open-loop, so the
-fingers close on the object and contacts are real), time the first step (compile + graph capture) apart, then
-time ``--steps`` policy steps of the full CUDA graph (actions ► 2 physics substeps ► contacts ► reward ►
-termination/reset ► observations) and of a physics-only graph of the same scene (2 substeps, nothing else).
-``mdp_fraction = 1 - t_physics / t_full``. Records are merged into the JSON list (same hand/skill/worlds/device
-replaced) and a markdown twin is written beside it.
+For each world count (ascending): build the env (Grasp clips of the dataset, any hand: mano, allegro, shadow;
+the hand follows them open-loop, so the fingers close on the object and contacts are real), time the first step
+(compile + graph capture) apart, then time ``--steps`` policy steps of
+
+* the full CUDA graph (actions ► 2 physics substeps ► contacts ► reward ► termination/reset ► observations):
+  ``step_ms``, ``env_steps_per_s``;
+* the same step as plain launches, no graph: ``step_ms_no_graph``, ``graph_speedup`` (CUDA only; on CPU there
+  is no graph and ``step_ms`` already is plain launches);
+* each stage of :meth:`hot_warp.env.TrackingEnv._simulate` on its own (:data:`STAGES`), in step order, so the
+  state evolves as in the full step: on CUDA one CUDA graph per stage, replayed between CUDA events; on CPU
+  plain launches with a device synchronisation after each stage: ``stage_ms``;
+* a physics-only graph of the same scene (2 substeps, nothing else): ``physics_only_steps_per_s``.
+
+``mdp_fraction = 1 - t_physics / t_full``. Peak GPU memory is Warp's mempool high-water mark (``gpu_mem_peak_mb``,
+monotonic over the process, hence ascending world counts with the previous env freed) and the env's live Warp
+allocations (``gpu_mem_warp_mb``); both null on CPU. Records are merged into the JSON list (same
+hand/skill/worlds/device replaced) and a markdown twin is written beside it.
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import json
+import math
 import os
 import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+STAGES = ("apply_actions", "physics", "advance_frame", "contacts", "reward", "terminate_reset", "observations")
+"""Stages of one policy step, in :meth:`TrackingEnv._simulate`'s order (``contacts`` includes the overflow
+count of the last substep; ``terminate_reset`` is ``advance_and_terminate`` + ``reset_worlds(done)``)."""
+
+
+def stage_fns(env) -> list:
+    """``(name, fn)`` per :data:`STAGES`: the launches of :meth:`TrackingEnv._simulate` (open-loop actions), split."""
+    from hot_warp import env as env_mod  # noqa: PLC0415  (the names TrackingEnv itself calls)
+
+    def physics():
+        dt = 1.0 / (env.fps * env.cfg.substeps)
+        for sub in range(env.cfg.substeps):
+            env.state_0.clear_forces()
+            last = sub == env.cfg.substeps - 1
+            env.solver.step(env.state_0, env.state_1, env.control, env.contacts, dt, observables=env.observables if last else None)
+            env.state_0, env.state_1 = env.state_1, env.state_0
+
+    def contacts():
+        if env.overflow is not None:
+            env_mod.count_overflow(env)
+        env_mod.fingertip_contacts(env)
+
+    def terminate_reset():
+        env_mod.advance_and_terminate(env)
+        env_mod.reset_worlds(env, env.done)
+
+    fns = {
+        "apply_actions": lambda: env_mod.apply_actions(env, env.actions, open_loop=True),
+        "physics": physics,
+        "advance_frame": lambda: env_mod.advance_frame(env),
+        "contacts": contacts,
+        "reward": lambda: env_mod.compute_reward(env),
+        "terminate_reset": terminate_reset,
+        "observations": lambda: env_mod.compute_observations(env),
+    }
+    return [(name, fns[name]) for name in STAGES]
+
+
+def time_stages(stages: list, device, steps: int) -> dict:
+    """Mean time per step of each stage [s], the stages run in order ``steps`` times.
+
+    CUDA: each stage captured in its own graph, CUDA events recorded between the graph launches (one sync at
+    the end). CPU: wall clock around each stage's plain launches, synchronised after each.
+    """
+    import warp as wp  # noqa: PLC0415
+
+    total = [0.0] * len(stages)
+    if device.is_cuda:
+        graphs = []
+        for _, fn in stages:
+            with wp.ScopedCapture(device=device) as cap:
+                fn()
+            graphs.append(cap.graph)
+        for _ in range(3):
+            for g in graphs:
+                wp.capture_launch(g)
+        events = [[wp.Event(device, enable_timing=True) for _ in range(len(graphs) + 1)] for _ in range(steps)]
+        for ev in events:
+            for e, g in zip(ev, graphs):
+                wp.record_event(e)
+                wp.capture_launch(g)
+            wp.record_event(ev[-1])
+        wp.synchronize_device(device)
+        for ev in events:
+            for i in range(len(graphs)):
+                total[i] += 1e-3 * wp.get_event_elapsed_time(ev[i], ev[i + 1], synchronize=False)
+    else:
+        for _, fn in stages:
+            fn()
+        wp.synchronize_device(device)
+        for _ in range(steps):
+            for i, (_, fn) in enumerate(stages):
+                t = time.perf_counter()
+                fn()
+                wp.synchronize_device(device)
+                total[i] += time.perf_counter() - t
+    return {name: t / steps for (name, _), t in zip(stages, total)}
+
+
+def time_plain(fn, device, steps: int) -> float:
+    """Mean time per call of ``fn`` as plain launches (no graph) [s]."""
+    import warp as wp  # noqa: PLC0415
+
+    fn()
+    wp.synchronize_device(device)
+    t = time.perf_counter()
+    for _ in range(steps):
+        fn()
+    wp.synchronize_device(device)
+    return (time.perf_counter() - t) / steps
+
+
+def gpu_memory_mb(device) -> tuple:
+    """(Warp mempool high-water mark, Warp mempool in use) [MiB] on CUDA, (None, None) elsewhere or without a mempool."""
+    import warp as wp  # noqa: PLC0415
+
+    if not device.is_cuda or not wp.is_mempool_enabled(device):
+        return None, None
+    return wp.get_mempool_used_mem_high(device) / 2**20, wp.get_mempool_used_mem_current(device) / 2**20
 
 
 def time_graph(fn, device, steps: int) -> float:
@@ -38,12 +154,7 @@ def time_graph(fn, device, steps: int) -> float:
             wp.capture_launch(graph)
         wp.synchronize_device(device)
         return (time.perf_counter() - t) / steps
-    fn()
-    t = time.perf_counter()
-    for _ in range(steps):
-        fn()
-    wp.synchronize_device(device)
-    return (time.perf_counter() - t) / steps
+    return time_plain(fn, device, steps)
 
 
 def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill: str) -> dict:
@@ -73,8 +184,11 @@ def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill
             env.state_0, env.state_1 = env.state_1, env.state_0
 
     t_full = time_graph(full, env.device, steps)
+    t_plain = time_plain(full, env.device, steps) if env.device.is_cuda else t_full
+    stage_s = time_stages(stage_fns(env), env.device, steps)
     t_phys = time_graph(physics, env.device, steps)
     ncontacts = int(env.contacts.rigid_contact_count.numpy()[0])
+    mem_peak, mem_warp = gpu_memory_mb(env.device)
     rec = {
         "hand": hand,
         "object": obj,
@@ -84,10 +198,19 @@ def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill
         "physics_only_steps_per_s": worlds / t_phys,
         "mdp_fraction": max(0.0, 1.0 - t_phys / t_full),
         "step_ms": 1e3 * t_full,
+        "cuda_graph": bool(env.device.is_cuda),
+        "step_ms_no_graph": 1e3 * t_plain,
+        "graph_speedup": t_plain / t_full if env.device.is_cuda else None,
+        "stage_ms": {k: 1e3 * v for k, v in stage_s.items()},
+        "stage_sum_ms": 1e3 * sum(stage_s.values()),
+        "stage_timing": "cuda graph per stage, CUDA events" if env.device.is_cuda else "plain launches, synchronised per stage",
+        "steps": steps,
         "compile_s": compile_s,
         "build_s": build_s,
         "contacts_per_world": ncontacts / worlds,
         "overflow_world_steps": env.counters()["overflow_worlds"],
+        "gpu_mem_peak_mb": mem_peak,
+        "gpu_mem_warp_mb": mem_warp,
         "device": device_name(env),
         "date": time.strftime("%Y-%m-%d"),
     }
@@ -97,6 +220,14 @@ def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill
         free, total = torch.cuda.mem_get_info(env.device.ordinal)
         rec["gpu_mem_used_mb"] = (total - free) / 2**20
     return rec
+
+
+def free_env() -> None:
+    """Release the last env's buffers (and graphs) so the next world count's memory numbers are its own."""
+    import warp as wp  # noqa: PLC0415
+
+    gc.collect()
+    wp.synchronize()
 
 
 def device_name(env) -> str:
@@ -118,21 +249,37 @@ def write(records: list[dict], path: str) -> None:
     merged.sort(key=lambda r: (r["device"], r["hand"], r["skill"], r["worlds"]))
     atomic_write_text(path, json.dumps(merged, indent=1) + "\n")
     lines = ["# Env throughput", "", "Command: `python bench/env_throughput.py` (see its docstring). Open-loop tracking of Grasp clips "
-             "(contacts real); compile time apart; mdp_fraction = 1 - physics-only time / full step time.", "",
-             "| device | hand | skill | worlds | env-steps/s | physics-only steps/s | MDP share | step [ms] | compile [s] | contacts/world | date |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "(contacts real); compile time apart; mdp_fraction = 1 - physics-only time / full step time; no-graph = the same "
+             "step as plain launches (CUDA); peak mem = Warp mempool high-water mark.", "",
+             "| device | hand | skill | worlds | env-steps/s | physics-only steps/s | MDP share | step [ms] | no-graph [ms] | compile [s] "
+             "| contacts/world | peak mem [MB] | date |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in merged:
         lines.append(f"| {r['device']} | {r['hand']} | {r['skill']} | {r['worlds']} | {r['env_steps_per_s']:,.0f} | "
-                     f"{r['physics_only_steps_per_s']:,.0f} | {100 * r['mdp_fraction']:.1f}% | {r['step_ms']:.2f} | {r['compile_s']:.1f} | "
-                     f"{r['contacts_per_world']:.1f} | {r['date']} |")
+                     f"{r['physics_only_steps_per_s']:,.0f} | {100 * r['mdp_fraction']:.1f}% | {r['step_ms']:.2f} | "
+                     f"{_fmt(r.get('step_ms_no_graph') if r.get('cuda_graph') else None, '.2f')} | {r['compile_s']:.1f} | "
+                     f"{r['contacts_per_world']:.1f} | {_fmt(r.get('gpu_mem_peak_mb'), ',.0f')} | {r['date']} |")
+    lines += ["", "Per-stage time of one step [ms] (`stage_ms`; CUDA: one graph per stage between CUDA events; CPU: plain "
+              "launches, synchronised per stage):", "",
+              "| device | hand | worlds | " + " | ".join(STAGES) + " | sum | step |",
+              "|---|---|---|" + "---|" * (len(STAGES) + 2)]
+    for r in merged:
+        if "stage_ms" in r:
+            lines.append(f"| {r['device']} | {r['hand']} | {r['worlds']} | " + " | ".join(_fmt(r["stage_ms"].get(k), ".3f") for k in STAGES)
+                         + f" | {r['stage_sum_ms']:.3f} | {r['step_ms']:.3f} |")
     atomic_write_text(os.path.splitext(path)[0] + ".md", "\n".join(lines) + "\n")
+
+
+def _fmt(v, spec: str) -> str:
+    """``v`` formatted, or a dash for a missing / non-finite value."""
+    return "–" if v is None or not math.isfinite(v) else format(v, spec)
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", required=True, help="clip dataset dir")
     p.add_argument("--skill", default="grasp", help="skill whose clips drive the hand (default: %(default)s)")
-    p.add_argument("--hand", default=None, help="hand (default: the dataset's)")
+    p.add_argument("--hand", default=None, help="hand: mano, allegro, shadow; must be the dataset's (default: the dataset's)")
     p.add_argument("--worlds", default="1024,4096,8192,16384", help="world counts (default: %(default)s)")
     p.add_argument("--device", default="cuda", help="device (default: %(default)s)")
     p.add_argument("--steps", type=int, default=100, help="timed policy steps (default: %(default)s)")
@@ -141,11 +288,16 @@ def main(argv=None) -> int:
     from hot_warp.train import load_split, select_skills  # noqa: PLC0415
 
     ds = load_split(args.data, "train")
+    if ds is None:
+        p.error(f"no clip dataset (manifest.json) in {args.data} or {args.data}/train")
     ds = select_skills(ds, [args.skill])
     hand = args.hand or ds.manifest["hand"]
+    if hand != ds.manifest["hand"]:
+        p.error(f"--hand {hand}: the dataset's clips are of the {ds.manifest['hand']} hand (synthesise clips of {hand} first)")
     records = []
-    for n in [int(x) for x in args.worlds.split(",") if x]:
+    for n in sorted(int(x) for x in args.worlds.split(",") if x):  # ascending: the mempool high-water mark only grows
         rec = measure(ds, hand, ds.manifest["object"], n, args.device, args.steps, args.skill)
+        free_env()
         records.append(rec)
         print(json.dumps(rec), flush=True)
         if args.json:

@@ -85,3 +85,37 @@ def test_twin_mismatch_fails_loudly(tmp_path, monkeypatch):
     with pytest.raises(bench_run.CheckError, match="advance_frame"):
         bench_run.main(["--device", "cpu", "--quick", "--no-cold-cache", "--kernels", "advance_frame", "--json", str(out)])
     assert not out.exists()
+
+
+def test_env_throughput_cpu_record(tmp_path):
+    """bench/env_throughput.py on a 4-clip Grasp dataset from the embedded MANO grasp set, 4 worlds, 2 steps: the
+    record keeps its old keys, adds the stage breakdown, no-graph time and memory keys, and its times are sane."""
+    from bench import env_throughput
+    from hot_warp.hop.__main__ import main as hop_main
+
+    data = tmp_path / "clips"
+    assert hop_main(["synth", "--hand", "mano", "--object", "bottle", "--skills", "grasp", "--clips", "4", "--workers", "1",
+                     "--grasps", os.path.join(REPO, "hop", "data", "grasps_mano_bottle"), "--out", str(data)]) == 0
+    out = tmp_path / "et.json"
+    assert env_throughput.main(["--data", str(data), "--skill", "grasp", "--worlds", "4", "--steps", "2", "--device", "cpu",
+                                "--json", str(out)]) == 0
+    (r,) = json.loads(out.read_text())
+    for k in ("hand", "object", "skill", "worlds", "env_steps_per_s", "physics_only_steps_per_s", "mdp_fraction", "step_ms", "compile_s",
+              "build_s", "device", "date", "cuda_graph", "step_ms_no_graph", "graph_speedup", "stage_ms", "stage_sum_ms", "stage_timing",
+              "steps", "gpu_mem_peak_mb", "gpu_mem_warp_mb"):
+        assert k in r, k
+    assert (r["hand"], r["skill"], r["worlds"], r["steps"]) == ("mano", "grasp", 4, 2)
+    assert r["device"].startswith("cpu")
+    assert r["cuda_graph"] is False and r["graph_speedup"] is None
+    assert r["gpu_mem_peak_mb"] is None and r["gpu_mem_warp_mb"] is None
+    assert list(r["stage_ms"]) == list(env_throughput.STAGES)
+    for k in ("env_steps_per_s", "physics_only_steps_per_s", "step_ms", "step_ms_no_graph", "compile_s", "stage_sum_ms"):
+        assert r[k] > 0 and math.isfinite(r[k]), k
+    for k, v in r["stage_ms"].items():
+        assert v > 0 and math.isfinite(v), k
+    assert 0.0 <= r["mdp_fraction"] < 1.0
+    assert r["stage_sum_ms"] == pytest.approx(sum(r["stage_ms"].values()))
+    assert r["stage_sum_ms"] <= 1.5 * r["step_ms"]
+    assert r["env_steps_per_s"] == pytest.approx(4 / (r["step_ms"] * 1e-3))
+    md = out.with_suffix(".md").read_text()
+    assert "| mano | grasp | 4 |" in md and "| apply_actions | physics |" in md

@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
-# GPU session part A: the CUDA variants of the kernel and env tests, then the kernel microbenchmarks and a grasp
-# synthesis throughput record. Run after `source /tmp/hot-gpu/env`; results go to $OUT/results.
-# Usage: bash bench/gpu/session_a.sh tests|grasp|kernels [...]  (modes run in the order given)
+# GPU session part A: the CUDA variants of the kernel and env tests, then the kernel microbenchmarks, a grasp
+# synthesis throughput record and env throughput for every hand. Run after `source /tmp/hot-gpu/env`; results go
+# to $OUT/results.
+# Usage: bash bench/gpu/session_a.sh tests|grasp|kernels|env [...]  (modes run in the order given)
+#   env: Grasp clips for mano, allegro, shadow from their embedded grasp sets (data/env_HAND, kept if present),
+#        then bench/env_throughput.py per hand at 1024..16384 worlds -> $OUT/results/env_throughput.json (+ .md)
 set -u
 export PYTHONUNBUFFERED=1
 mkdir -p "$OUT/results"
@@ -24,6 +27,20 @@ grasp)
     --count ${GRASPS:-1024} --steps ${GSTEPS:-1000} --out /tmp/grasps_gpu --json "$OUT/results/grasp_synthesis.json" 2>&1 \
     | grep -v "^Module" | tail -30
   cp -r /tmp/grasps_gpu "$OUT/" 2>/dev/null ;;
+env)
+  for hand in mano allegro shadow; do
+    [ -f "data/env_$hand/train/manifest.json" ] && continue
+    echo "== Grasp clips for $hand ($(( $(date +%s) - t0 ))s)"
+    timeout $(( 560 - ($(date +%s) - t0) )) python -m hot_warp.hop synth --hand $hand --object bottle --skills grasp \
+      --clips 200 --grasps hop/data/grasps_${hand}_bottle --out data/env_$hand --workers 14 2>&1 | tail -2
+  done
+  for hand in mano allegro shadow; do
+    echo "== env throughput, $hand ($(( $(date +%s) - t0 ))s)"
+    timeout $(( 560 - ($(date +%s) - t0) )) python bench/env_throughput.py --data data/env_$hand --skill grasp \
+      --worlds 1024,4096,8192,16384 --steps 50 --device cuda --json "$OUT/results/env_throughput.json" 2>&1 \
+      | grep -v "^Module" | cut -c1-400 | tail -5
+  done
+  cat "$OUT/results/env_throughput.md" 2>/dev/null ;;
 esac
 done
 echo "== done ($(( $(date +%s) - t0 ))s)"

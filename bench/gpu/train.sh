@@ -18,7 +18,7 @@ if [ -f "$RUN/config.json" ]; then
 else
   ARGS=(--data data/bottle --skills "$SKILL" --device cuda --preset gpu --runs runs --run-name "${SKILL}_teacher" "$@")
 fi
-timeout $(( ${MIN%.*} * 60 + 150 )) python -m hot_warp.train "${ARGS[@]}" --max-minutes "$MIN" --max-iterations 100000 \
+timeout $(( ${MIN%.*} * 60 + 330 )) python -m hot_warp.train "${ARGS[@]}" --max-minutes "$MIN" --max-iterations 100000 \
     --save-interval 50 --eval-seeds 2 2>&1 | grep -E "^\[hot_warp|^\| " | grep -v "warmstart\] [2-7]/" | tail -14
 mkdir -p "$OUT/$SKILL"
 cp "$RUN"/eval.json "$RUN"/eval.md "$RUN"/config.json "$RUN"/train_summary.json "$RUN"/warm_start.json "$OUT/$SKILL/" 2>/dev/null
