@@ -345,7 +345,7 @@ def fingertip_contacts(
     ho = flip | ((r0 == 1) & (r1 == 2))
     hand = torch.where(flip, s1, s0).clamp_min(0)
     f = contact_force[:, :3] * torch.where(flip, -1.0, 1.0)[:, None]
-    keep = valid & ho & (torch.linalg.vector_norm(f, dim=-1) >= force_threshold)
+    keep = valid & ho & torch.isfinite(f).all(dim=-1) & (torch.linalg.vector_norm(f, dim=-1) >= force_threshold)
     world = shape_world[hand].long()
     tip = shape_tip[hand].long()
     spare_w = num_worlds

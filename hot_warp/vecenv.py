@@ -68,6 +68,11 @@ class HotVecEnv(VecEnv):
         td = self._pingpong[self._steps % 2]
         td["policy"].copy_(self.env.torch["obs"])
         td["critic"].copy_(self.env.torch["critic_obs"])
+        # last line of defence (the env resets blown-up worlds and skips non-finite contact rows): a non-finite
+        # entry would poison the observation normaliser, so it is zeroed here and counted in /sim/nonfinite_obs
+        self._nonfinite_obs = (~torch.isfinite(td["policy"])).any(dim=1).sum()
+        torch.nan_to_num_(td["policy"], nan=0.0, posinf=0.0, neginf=0.0)
+        torch.nan_to_num_(td["critic"], nan=0.0, posinf=0.0, neginf=0.0)
         return td
 
     def get_observations(self) -> TensorDict:
@@ -87,6 +92,7 @@ class HotVecEnv(VecEnv):
         log["/metrics/e_h_cm"] = _finite_mean(metrics[:, 2]) * 100.0
         log["/metrics/frame_success"] = info["frame_success"].float().mean()
         log["/metrics/nonfinite_resets"] = info["nonfinite"].float().sum()
+        log["/sim/nonfinite_obs"] = self._nonfinite_obs.float()
         self._steps += 1
         if self._steps % self.steps_per_iteration == 0:
             self._end_of_iteration()

@@ -2,7 +2,9 @@
 
 One thread per contact row. A row whose shape pair is (fingertip shape of world w, object shape of world w)
 adds its force to ``tip_force[w, f]`` (world frame, the force the object exerts on the fingertip) and marks
-``tip_contact[w, f]``; any hand-shape/object row marks ``hand_contact[w]``.
+``tip_contact[w, f]``; any hand-shape/object row marks ``hand_contact[w]``. Rows with a non-finite force (a
+world blowing up in this substep; its state is caught and reset by ``advance_and_terminate``) are skipped, so no
+NaN reaches the observations.
 """
 
 import warp as wp
@@ -46,6 +48,8 @@ def fingertip_contacts_kernel(
         return
     worldid = shape_world[hand_shape]
     f = wp.spatial_top(contact_force[cid]) * sign
+    if not (wp.isfinite(f[0]) and wp.isfinite(f[1]) and wp.isfinite(f[2])):
+        return
     if wp.length(f) < force_threshold:
         return
     hand_contact[worldid] = 1

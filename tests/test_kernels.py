@@ -1018,6 +1018,25 @@ def test_contacts_hand_crafted(device):
     np.testing.assert_array_equal(hc, [1, 1, 0])
 
 
+
+def test_contacts_skip_nonfinite_forces(device):
+    """A blowing-up world's NaN/inf contact rows never reach tip_force (and so the observations)."""
+    role, tip, world, idx = _contact_model()
+    rows = [
+        (idx[(0, 1)], idx[(0, "obj0")], [np.nan, 0.0, 1.0]),
+        (idx[(0, 1)], idx[(0, "obj1")], [1.0, 2.0, 3.0]),
+        (idx[(1, 0)], idx[(1, "obj0")], [np.inf, 0.0, 0.0]),
+        (idx[(2, "obj0")], idx[(2, 2)], [0.0, -np.inf, 0.0]),
+    ]
+    force = np.concatenate([np.array([r[2] for r in rows]), np.zeros((len(rows), 3))], 1)
+    tf, tc, hc = _run_contacts(device, role, tip, world, 0.05, len(rows), [r[0] for r in rows], [r[1] for r in rows], force, 3, 3)
+    assert np.all(np.isfinite(tf))
+    expect_f = np.zeros((3, 3, 3))
+    expect_f[0, 1] = [1.0, 2.0, 3.0]
+    np.testing.assert_allclose(tf, expect_f, atol=1e-6)
+    np.testing.assert_array_equal(tc, [[0, 1, 0], [0, 0, 0], [0, 0, 0]])
+    np.testing.assert_array_equal(hc, [1, 0, 0])
+
 def test_contacts_random_rows(device):
     rng = np.random.default_rng(41)
     nw, tips = 4, 3

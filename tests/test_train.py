@@ -199,3 +199,24 @@ def test_train_with_warm_start_keeps_the_actor_fixed_while_frozen(data, tmp_path
     assert same(ck[0], ck[1], "actor_state_dict")  # two critic-only updates
     assert not same(ck[0], ck[1], "critic_state_dict")
     assert not same(ck[1], ck[2], "actor_state_dict")  # the third update trains the actor again
+
+
+def test_vecenv_zeroes_and_counts_nonfinite_observations(data):
+    import torch
+
+    from hot_warp.config import EnvConfig
+    from hot_warp.env import TrackingEnv
+    from hot_warp.train import load_split
+    from hot_warp.vecenv import HotVecEnv
+
+    env = TrackingEnv(EnvConfig(num_envs=4, device="cpu", perturb_scale=0.0), load_split(data, "train"))
+    vec = HotVecEnv(env, 4)
+    env.torch["obs"][1, 3] = float("nan")
+    env.torch["obs"][2, 0] = float("inf")
+    env.torch["critic_obs"][0, 5] = float("-inf")
+    td = vec._snapshot()
+    assert torch.isfinite(td["policy"]).all() and torch.isfinite(td["critic"]).all()
+    assert int(vec._nonfinite_obs) == 2
+    assert float(td["policy"][1, 3]) == 0.0
+    _, _, _, extras = vec.step(torch.zeros(4, env.num_actions))
+    assert "/sim/nonfinite_obs" in extras["log"]
