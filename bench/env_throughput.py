@@ -51,6 +51,7 @@ def stage_fns(env) -> list:
         dt = 1.0 / (env.fps * env.cfg.substeps)
         for sub in range(env.cfg.substeps):
             env.state_0.clear_forces()
+            env_mod.apply_pushes(env, env.state_0)  # the object push (an MDP kernel, µs) rides with the substep
             last = sub == env.cfg.substeps - 1
             env.solver.step(env.state_0, env.state_1, env.control, env.contacts, dt, observables=env.observables if last else None)
             env.state_0, env.state_1 = env.state_1, env.state_0
@@ -64,8 +65,12 @@ def stage_fns(env) -> list:
         env_mod.advance_and_terminate(env)
         env_mod.reset_worlds(env, env.done)
 
+    def actions():
+        env_mod.apply_actions(env, env.actions, open_loop=True)
+        env_mod.draw_pushes(env)
+
     fns = {
-        "apply_actions": lambda: env_mod.apply_actions(env, env.actions, open_loop=True),
+        "apply_actions": actions,
         "physics": physics,
         "advance_frame": lambda: env_mod.advance_frame(env),
         "contacts": contacts,

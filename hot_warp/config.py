@@ -93,6 +93,13 @@ class PerturbConfig:
     """Object position noise on non-contact frames [m] (not in the paper's table)."""
     amp_obj_pos_contact: float = 0.003
     """Object position noise on contact frames [m]."""
+    push_prob: float = 0.1
+    """Per policy step, probability that a push on the object starts while a Move clip is tracked (× curriculum
+    scale; the paper randomises pushes on Move without numbers)."""
+    push_force: float = 2.0
+    """Largest push [N] (× curriculum scale): about 40% of the 0.48 kg bottle's weight."""
+    push_skills: tuple[str, ...] = ("move",)
+    """Skills whose clips get pushes."""
 
 
 @dataclasses.dataclass

@@ -2,7 +2,7 @@
 
 One policy step (60 Hz) is a short list of named stages, all on the device and, on CUDA, one CUDA graph::
 
-    apply_actions ► 2 × SolverMuJoCo.step (120 Hz) ► advance_frame ► fingertip_contacts
+    apply_actions ► draw_pushes ► 2 × (apply_pushes, SolverMuJoCo.step) (120 Hz) ► advance_frame ► fingertip_contacts
     ► compute_reward ► advance_and_terminate ► reset_worlds(done) ► compute_observations
 
 Torch sees the observation, reward, done and action buffers zero-copy (``wp.to_torch``), so PPO reads and
@@ -19,6 +19,7 @@ import warp as wp
 from .assets.library import hand_usd_path, load_hand_spec, object_meta, object_usd_path
 from .config import EnvConfig
 from .kernels.action import apply_actions
+from .kernels.push import apply_pushes, draw_pushes
 from .kernels.contacts import count_overflow, fingertip_contacts
 from .kernels.observations import compute_observations, obs_layout
 from .kernels.reset import advance_and_terminate, advance_frame, reset_worlds
@@ -195,6 +196,9 @@ class TrackingEnv:
         self.clip_lam_p = wp.array(np.where(is_regrasp, rc.lam_p_regrasp, rc.lam_p).astype(np.float32), dtype=float, device=dev)
         self.clip_lam_r = wp.array(np.where(is_regrasp, rc.lam_r_regrasp, rc.lam_r).astype(np.float32), dtype=float, device=dev)
         self.clip_perturb_prob = wp.array(np.where(is_regrasp, cfg.perturb.prob_regrasp, cfg.perturb.prob).astype(np.float32), dtype=float, device=dev)
+        pushed = np.array([self.ref.skills[s] in tuple(cfg.perturb.push_skills) for s in self.ref.skill_id], dtype=bool)
+        self.clip_push_force = wp.array(np.where(pushed, cfg.perturb.push_force, 0.0).astype(np.float32), dtype=float, device=dev)
+        self.push_force = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.reward_lambda = wp.array([rc.lam_p, rc.lam_r, rc.lam_wp, rc.lam_wr, rc.lam_op, rc.lam_or, rc.lam_interact, rc.lam_contact], dtype=float, device=dev)
         self.clip_weights = np.full(self.ref.num_clips, 1.0 / self.ref.num_clips)
         self.clip_cdf = wp.array(np.cumsum(self.clip_weights).astype(np.float32), dtype=float, device=dev)
@@ -274,9 +278,11 @@ class TrackingEnv:
     # ---- stages ---------------------------------------------------------------------------------------
     def _simulate(self, open_loop: bool) -> None:
         apply_actions(self, self.actions, open_loop=open_loop)
+        draw_pushes(self)
         dt = 1.0 / (self.fps * self.cfg.substeps)
         for sub in range(self.cfg.substeps):
             self.state_0.clear_forces()
+            apply_pushes(self, self.state_0)
             last = sub == self.cfg.substeps - 1
             self.solver.step(self.state_0, self.state_1, self.control, self.contacts, dt, observables=self.observables if last else None)
             self.state_0, self.state_1 = self.state_1, self.state_0

@@ -142,6 +142,7 @@ def make_eval_env(env_cfg: EnvConfig, test_ds, num_envs: int, perturb_scale: flo
 
     env_cfg.num_envs = num_envs
     env_cfg.scale_prob = 0.0  # evaluate on the nominal object
+    env_cfg.perturb.push_prob = 0.0  # and without pushes (training-time randomisation)
     env_cfg.episode_length = int(np.max(test_ds.clip_len))
     env_cfg.perturb_scale = perturb_scale
     return TrackingEnv(env_cfg, test_ds)

@@ -94,6 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg.num_envs = 1
     cfg.device = args.device
     cfg.perturb_scale = 0.0
+    cfg.perturb.push_prob = 0.0
     cfg.scale_prob = 0.0
     cfg.episode_length = int(np.max(ds.clip_len))
     cfg.use_cuda_graph = False

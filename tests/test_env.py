@@ -189,3 +189,26 @@ def test_object_scale_randomisation_scales_geometry_and_mass():
         env.step(open_loop=True)
     z = env.state_0.body_q.numpy().reshape(4, -1, 7)[:, env.obj_body, 2]
     np.testing.assert_allclose(z, env.obj_rest_height * s, atol=3e-3)  # resting on the ground, not in it
+
+
+def test_pushes_move_a_pushed_object_and_not_a_grasped_one():
+    """A resting object in a Move clip is displaced by pushes; pushes are off for other skills."""
+    import torch
+
+    from .envutil import hover_clips
+
+    res = {}
+    for skill in ("move", "freemove"):
+        cfg = EnvConfig(num_envs=4, device="cpu", perturb_scale=1.0)
+        cfg.perturb.prob = 0.0  # no initial-state noise: only the pushes differ
+        cfg.perturb.push_prob = 1.0
+        cfg.perturb.push_force = 6.0
+        env = TrackingEnv(cfg, hover_clips(skill=skill))
+        env.reset(clips=0, frames=0)
+        p0 = env.state_0.body_q.numpy().reshape(4, -1, 7)[:, env.obj_body, :3].copy()
+        for _ in range(20):
+            env.step(torch.zeros(4, env.num_actions))
+        p1 = env.state_0.body_q.numpy().reshape(4, -1, 7)[:, env.obj_body, :3]
+        res[skill] = np.linalg.norm(p1 - p0, axis=1).max()
+    assert res["move"] > 0.005, res
+    assert res["freemove"] < 1e-3, res

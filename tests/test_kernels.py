@@ -1468,3 +1468,46 @@ def test_articulation_mask(device):
     out = wp.zeros(len(art_world), dtype=bool, device=device)
     wp.launch(articulation_mask_kernel, dim=len(art_world), inputs=[warr(world_mask, int, device), warr(art_world, int, device), out], device=device)
     np.testing.assert_array_equal(out.numpy(), [True, True, False, True, False, True, False])
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# pushes (domain randomisation on Move)
+# ---------------------------------------------------------------------------------------------------------------
+def _draw_pushes(device, n, clip_force, env_clip, prob, scale, counter=3, seed=5):
+    from hot_warp.kernels.push import draw_pushes_kernel
+
+    out = wp.zeros(n, dtype=wp.vec3, device=device)
+    wp.launch(draw_pushes_kernel, dim=n,
+              inputs=[seed, float(prob), warr(f32(clip_force), float, device), warr(f32([scale]), float, device),
+                      warr([counter], int, device), warr(i32(env_clip), int, device)],
+              outputs=[out], device=device)
+    return out.numpy().astype(np.float64)
+
+
+def test_pushes_only_on_pushed_clips_within_bounds(device):
+    n = 4000
+    env_clip = np.arange(n) % 2  # clip 0 is pushed (2 N), clip 1 is not
+    f = _draw_pushes(device, n, [2.0, 0.0], env_clip, prob=0.3, scale=0.5)
+    mag = np.linalg.norm(f, axis=1)
+    assert np.all(mag[env_clip == 1] == 0.0)
+    pushed = mag[env_clip == 0]
+    assert np.all(pushed <= 2.0 * 0.5 + 1e-6)
+    rate = np.mean(pushed > 0)
+    assert abs(rate - 0.3 * 0.5) < 0.03, rate  # probability x curriculum scale
+    # directions are spread over the sphere: the mean force is small compared with the mean magnitude
+    assert np.linalg.norm(f[env_clip == 0].mean(0)) < 0.1 * pushed[pushed > 0].mean()
+    # scale 0 switches them off; another step counter draws other pushes
+    assert np.all(_draw_pushes(device, n, [2.0, 0.0], env_clip, prob=0.3, scale=0.0) == 0.0)
+    assert not np.array_equal(f, _draw_pushes(device, n, [2.0, 0.0], env_clip, prob=0.3, scale=0.5, counter=4))
+
+
+def test_apply_pushes_writes_the_object_body_force(device):
+    from hot_warp.kernels.push import apply_pushes_kernel
+
+    n, bpw, obj = 3, 5, 4
+    f = f32(np.random.default_rng(0).normal(size=(n, 3)))
+    body_f = wp.zeros(n * bpw, dtype=wp.spatial_vector, device=device)
+    wp.launch(apply_pushes_kernel, dim=n, inputs=[bpw, obj, warr(f, wp.vec3, device)], outputs=[body_f], device=device)
+    bf = body_f.numpy().reshape(n, bpw, 6)
+    np.testing.assert_allclose(bf[:, obj, :3], f, atol=0)
+    assert np.all(bf[:, obj, 3:] == 0.0) and np.all(bf[:, :obj] == 0.0)
