@@ -1,5 +1,5 @@
 """Probe: do observations come back non-finite after a step (open loop and random actions), and where?"""
-import sys, numpy as np, torch
+import torch
 from hot_warp.env import TrackingEnv
 from hot_warp.config import EnvConfig
 from hot_warp.train import load_split, select_skills
