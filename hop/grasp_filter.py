@@ -12,7 +12,7 @@ The hold test, per grasp (dt = 1/120 s):
    (``state.body_f``) so that its direction can change per phase.
 2. **Targets.** The wrist PD targets are the grasp's wrist pose (the wrist is held in place by its drive).
    The finger PD targets are the grasp's ``finger_q`` plus ``squeeze`` (default 0.3 rad) on the flexion
-   DoF (names ending in ``_flex``) of every body that touches the object (collider within ``touch_tol`` =
+   DoF (:func:`flexion_mask`: names ending in ``_flex``, else the most common joint axis) of every body that touches the object (collider within ``touch_tol`` =
    5 mm, :func:`touching_bodies`) and of its ancestors, clipped to the limits: the touching fingers keep
    pushing into the object (a PD torque of about ``ke · squeeze`` per joint), the others keep their pose.
    Measured on 16 bottle candidates: 0.2–0.35 rad push the object 2–25 cm out during settling, 0.1–0.15 rad
@@ -224,13 +224,29 @@ def touching_bodies(spec: HandSpec, grasps: GraspSet, tol: float = 0.005) -> np.
     return out
 
 
+def flexion_mask(spec: HandSpec) -> np.ndarray:
+    """[D] bool: the finger DoF a squeeze closes (positive angle = flexion).
+
+    Hands whose DoF names mark flexion (MANO topology: ``*_flex``) use the names. Otherwise the flexion DoF are
+    those about the hand's most common joint axis (child frame): every finger of a robot hand has two or three
+    flexion joints about one axis and at most one abduction/rotation joint (Allegro and Shadow: +y).
+    """
+    dofs = spec.finger_dofs
+    named = np.array([d.name.endswith("_flex") for d in dofs], dtype=bool)
+    if named.any():
+        return named
+    axes = [tuple(round(float(a), 3) for a in d.axis) for d in dofs]
+    common = max(set(axes), key=axes.count)
+    return np.array([a == common for a in axes], dtype=bool)
+
+
 def grasp_joint_targets(spec: HandSpec, grasps: GraspSet, squeeze: float, touching: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Initial joint coordinates and PD targets [G, 6 + D] of the hand in ``spec.dof_names`` order.
 
     Args:
         spec: the hand.
         grasps: the grasps (object frame = world frame of each world).
-        squeeze: extra flexion on ``*_flex`` DoF [rad] for the targets.
+        squeeze: extra flexion [rad] for the targets on the flexion DoF (:func:`flexion_mask`).
         touching: optional [G, NB] bool from :func:`touching_bodies`; when given, only the flexion DoF of
             bodies that touch the object or have a touching descendant are squeezed (a finger that is
             not in contact keeps its pose instead of swinging into the object and pushing it away).
@@ -241,7 +257,7 @@ def grasp_joint_targets(spec: HandSpec, grasps: GraspSet, squeeze: float, touchi
     wrist = np.concatenate([grasps.wrist_pos.astype(np.float64), quat_to_euler_xyz(grasps.wrist_quat)], axis=1)
     q0 = np.concatenate([wrist, grasps.finger_q.astype(np.float64)], axis=1)
     dofs = spec.finger_dofs
-    flex = np.array([d.name.endswith("_flex") for d in dofs], dtype=np.float64)
+    flex = flexion_mask(spec).astype(np.float64)
     mask = np.broadcast_to(flex, grasps.finger_q.shape).copy()
     if touching is not None:
         index = {b.name: i for i, b in enumerate(spec.bodies)}

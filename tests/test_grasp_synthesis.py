@@ -170,3 +170,22 @@ def test_hold_filter_keeps_good_and_rejects_far_grasps(grasps):
     spec = load_hand_spec("mano")
     np.testing.assert_allclose(out.hand_keypoints[h], keypoint_positions(spec, out.wrist_pos[h], out.wrist_quat[h], out.finger_q[h]), atol=1e-5)
     assert max(out.extra["hold_test"]["max_shift"][i] for i in h) < 0.02
+
+
+def test_flexion_mask_names_or_dominant_axis():
+    """MANO squeezes its ``*_flex`` DoF; robot hands without such names squeeze the DoF about their most common
+    axis (Allegro/Shadow: +y flexion), never the abduction joints."""
+    from hot_warp.assets.library import load_hand_spec
+    from hot_warp.hop.grasp_filter import flexion_mask
+
+    mano = load_hand_spec("mano")
+    m = flexion_mask(mano)
+    assert [d.name for d, f in zip(mano.finger_dofs, m) if f] == [d.name for d in mano.finger_dofs if d.name.endswith("_flex")]
+    allegro = load_hand_spec("allegro")
+    m = flexion_mask(allegro)
+    names = [d.name for d in allegro.finger_dofs]
+    assert m.sum() == 11 and not m[names.index("joint_0")] and m[names.index("joint_1")] and m[names.index("joint_15")]
+    shadow = load_hand_spec("shadow")
+    m = dict(zip([d.name for d in shadow.finger_dofs], flexion_mask(shadow)))
+    assert all(m[f"{f}J{j}"] for f in ("FF", "MF", "RF", "LF") for j in (1, 2, 3))
+    assert not any(m[f"{f}J4"] for f in ("FF", "MF", "RF", "LF")) and not m["LFJ5"]
