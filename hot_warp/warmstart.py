@@ -9,7 +9,8 @@ pose and the reference's finger angles), in the states the actor itself visits:
 * rollout ``k`` of ``iterations`` executes the label in a share ``beta_k`` of the worlds (1 → 0, linearly) and
   the actor's mean action in the others (DAgger); every visited state is labelled;
 * after each rollout the actor's observation normaliser is updated with the new states and the actor is fitted
-  (MSE on the mean action, Adam) on everything collected so far.
+  (MSE on the mean action, Adam, ``updates`` minibatches drawn from everything collected so far; at least
+  ``epochs`` passes' worth of the newest rollout).
 
 PPO then starts from (about) the baseline and learns what the Open-Loop controller cannot: squeezing harder than
 the reference, catching slips, recovering from perturbations. ``freeze_iterations`` PPO iterations first train
@@ -42,7 +43,7 @@ def _rollout(env, actor, label_wp, label_t, beta: float, steps: int, gen: torch.
 
 
 def warm_start_actor(env, actor, iterations: int = 8, steps: int = 16, epochs: int = 4, minibatch: int = 16384,
-                     lr: float = 1e-3, seed: int = 0, log=print) -> dict:
+                     lr: float = 1e-3, seed: int = 0, updates: int = 250, log=print) -> dict:
     """Fit ``actor`` (an rsl-rl ``MLPModel`` with a Gaussian head, observation group ``policy``) to the Open-Loop
     action by DAgger on ``env`` (a :class:`~hot_warp.env.TrackingEnv`); returns a summary for the run folder.
 
@@ -77,20 +78,20 @@ def warm_start_actor(env, actor, iterations: int = 8, steps: int = 16, epochs: i
         x = obs_buf[: k0 + steps].reshape(-1, env.num_obs)
         y = lab_buf[: k0 + steps].reshape(-1, na)
         m = x.shape[0]
-        loss_sum, batches = 0.0, 0
-        for _ in range(epochs):
-            perm = torch.randperm(m, generator=gen, device=dev)
-            for i in range(0, m, minibatch):
-                idx = perm[i : i + minibatch]
-                pred = actor(TensorDict({"policy": x[idx]}, batch_size=[idx.shape[0]]))
-                loss = torch.mean((pred - y[idx]) ** 2)
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(actor.parameters(), 1.0)
-                opt.step()
-                loss_sum += float(loss.detach())
-                batches += 1
-        history.append({"iteration": k, "beta": beta, "samples": m, "mse": loss_sum / max(batches, 1)})
+        loss_sum, batches = torch.zeros((), device=dev), 0
+        # a fixed number of Adam steps per rollout (at least `epochs` passes over the newest rollout's size):
+        # passes over the whole growing set under-fit the first rollouts' states and over-spend on the last
+        for _ in range(max(updates, epochs * -(-steps * n // minibatch))):
+            idx = torch.randint(0, m, (min(minibatch, m),), generator=gen, device=dev)
+            pred = actor(TensorDict({"policy": x[idx]}, batch_size=[idx.shape[0]]))
+            loss = torch.mean((pred - y[idx]) ** 2)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(actor.parameters(), 1.0)
+            opt.step()
+            loss_sum += loss.detach()
+            batches += 1
+        history.append({"iteration": k, "beta": beta, "samples": m, "mse": float(loss_sum) / max(batches, 1)})
         log(f"[hot_warp.warmstart] {k + 1}/{iterations}: beta {beta:.2f}, {m} samples, action mse {history[-1]['mse']:.4f}")
     # how close the fitted actor is to the label on the newest states (its own, beta = 0)
     with torch.no_grad():
@@ -102,7 +103,7 @@ def warm_start_actor(env, actor, iterations: int = 8, steps: int = 16, epochs: i
     env.reset()
     env.torch["clip_reward_sum"].zero_()
     env.torch["clip_reward_count"].zero_()
-    return {"iterations": iterations, "steps": steps, "epochs": epochs, "lr": lr, "samples": total * n,
+    return {"iterations": iterations, "steps": steps, "epochs": epochs, "updates": updates, "minibatch": minibatch, "lr": lr, "samples": total * n,
             "final_mse": final, "wall_s": time.time() - t0, "history": history}
 
 
