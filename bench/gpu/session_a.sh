@@ -32,7 +32,7 @@ env)
     [ -f "data/env_$hand/train/manifest.json" ] && continue
     echo "== Grasp clips for $hand ($(( $(date +%s) - t0 ))s)"
     timeout $(( 560 - ($(date +%s) - t0) )) python -m hot_warp.hop synth --hand $hand --object bottle --skills grasp \
-      --clips 200 --grasps hop/data/grasps_${hand}_bottle --out data/env_$hand --workers 14 2>&1 | tail -2
+      --clips 200 --grasps hop/data/grasps_${hand}_bottle --out data/env_$hand --workers 14 --device cuda 2>&1 | tail -2
   done
   for hand in mano allegro shadow; do
     echo "== env throughput, $hand ($(( $(date +%s) - t0 ))s)"

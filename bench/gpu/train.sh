@@ -10,7 +10,7 @@ t0=$(date +%s)
 if [ ! -f data/bottle/test/manifest.json ]; then
   # 1,001 train + 111 test clips per skill from the embedded held grasps (fast: 14 workers)
   python -m hot_warp.hop synth --hand mano --object bottle --skills grasp,move,place --clips ${CLIPS:-3336} \
-    --grasps hop/data/grasps_mano_bottle --out data/bottle --workers 14 2>&1 | tail -2
+    --grasps hop/data/grasps_mano_bottle --out data/bottle --workers 14 --device cuda 2>&1 | tail -2
   echo "== data ($(( $(date +%s) - t0 ))s)"
 fi
 if [ -f "$RUN/config.json" ]; then
