@@ -43,7 +43,7 @@ def _rollout(env, actor, label_wp, label_t, beta: float, steps: int, gen: torch.
 
 
 def warm_start_actor(env, actor, iterations: int = 8, steps: int = 16, epochs: int = 4, minibatch: int = 16384,
-                     lr: float = 1e-3, seed: int = 0, updates: int = 250, log=print) -> dict:
+                     lr: float = 1e-3, seed: int = 0, updates: int = 250, finger_weight: float = 1.0, log=print) -> dict:
     """Fit ``actor`` (an rsl-rl ``MLPModel`` with a Gaussian head, observation group ``policy``) to the Open-Loop
     action by DAgger on ``env`` (a :class:`~hot_warp.env.TrackingEnv`); returns a summary for the run folder.
 
@@ -62,6 +62,10 @@ def warm_start_actor(env, actor, iterations: int = 8, steps: int = 16, epochs: i
     gen = torch.Generator(device=dev)
     gen.manual_seed(seed)
     opt = torch.optim.Adam(actor.parameters(), lr=lr)
+    # per-action loss weights: the 6 wrist residuals, then the fingers (grip is sensitive to finger-target error)
+    weight = torch.ones(na, device=dev)
+    weight[6:] = finger_weight
+    weight = weight / weight.mean()
     was_training = actor.training
     actor.train()  # the observation normaliser only updates in training mode
     env.reset()
@@ -84,7 +88,7 @@ def warm_start_actor(env, actor, iterations: int = 8, steps: int = 16, epochs: i
         for _ in range(max(updates, epochs * -(-steps * n // minibatch))):
             idx = torch.randint(0, m, (min(minibatch, m),), generator=gen, device=dev)
             pred = actor(TensorDict({"policy": x[idx]}, batch_size=[idx.shape[0]]))
-            loss = torch.mean((pred - y[idx]) ** 2)
+            loss = torch.mean(weight * (pred - y[idx]) ** 2)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(actor.parameters(), 1.0)
