@@ -210,7 +210,7 @@ def compute_observations(
     bodies_per_world: int, coords_per_world: int, dofs_per_world: int, num_fingers: int, kp_body, kp_offset, tip_count: int,
     obj_body: int, obj_kp, fps: float, body_q, body_qd, joint_q, joint_qd, tip_force, tip_contact, env_frame, env_last,
     env_phase, obj_scale, obj_mass, obj_friction, ref_wrist_pos, ref_wrist_quat, ref_finger_q, ref_obj_pos, ref_obj_quat,
-    ref_contact,
+    ref_contact, wrist_target_pos, wrist_target_quat,
 ):
     """Returns (obs [N, O], critic [N, O + 2 tips + 4]) in obs_layout order."""
     n = env_frame.shape[0]
@@ -229,6 +229,7 @@ def compute_observations(
     ro = quat_to_matrix(obj[:, 3:])
     rgw = quat_to_matrix(ref_wrist_quat[nx])
     rgo = quat_to_matrix(ref_obj_quat[nx])
+    rwt = quat_to_matrix(wrist_target_quat)
     hand_kp = transform_point(bq[:, kp_body.long()], kp_offset) - wpos[:, None]
     obj_kp_w = transform_point(obj[:, None], obj_kp[None] * s[:, None, None]) - wpos[:, None]
     # every wrist-local vector of the layout, in order, rotated by one batched matmul
@@ -246,11 +247,13 @@ def compute_observations(
             ((ref_wrist_pos[nx] - ref_wrist_pos[t]) * fps)[:, None],  # goal_wrist_vel
             (ref_obj_pos[nx] - wpos)[:, None],  # goal_obj_pos
             rgo[:, :, 0][:, None], rgo[:, :, 1][:, None],  # goal_obj_rot
+            (wrist_target_pos - wpos)[:, None],  # wrist_target_pos
+            rwt[:, :, 0][:, None], rwt[:, :, 1][:, None],  # wrist_target_rot
         ),
         1,
     )
     loc = bmv_t(rw, vecs)
-    na = vecs.shape[1] - 7  # vectors before goal_wrist_rot
+    na = vecs.shape[1] - 10  # vectors before goal_wrist_rot
     obs = torch.cat(
         (
             wpos, rw[:, :, 0], rw[:, :, 1],

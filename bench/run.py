@@ -461,9 +461,9 @@ def case_compute_observations(c: Ctx) -> Case:
     fps = float(m.cfg.fps)
     keys = ["body_q", "body_qd", "joint_q", "joint_qd", "tip_force", "tip_contact", "env_frame", "env_last", "env_phase",
             "obj_scale", "obj_mass", "obj_friction", "ref_wrist_pos", "ref_wrist_quat", "ref_finger_q", "ref_obj_pos",
-            "ref_obj_quat", "ref_contact"]
+            "ref_obj_quat", "ref_contact", "wrist_target_pos", "wrist_target_quat"]
     types = dict(body_q=wp.transform, body_qd=wp.spatial_vector, tip_force=wp.vec3, ref_wrist_pos=wp.vec3, ref_wrist_quat=wp.quat,
-                 ref_obj_pos=wp.vec3, ref_obj_quat=wp.quat)
+                 ref_obj_pos=wp.vec3, ref_obj_quat=wp.quat, wrist_target_pos=wp.vec3, wrist_target_quat=wp.quat)
     W = {k: c.w(S[k], types.get(k)) for k in keys}
     obs = wp.zeros((n, O), dtype=float, device=c.device)
     critic = wp.zeros((n, C), dtype=float, device=c.device)
@@ -483,9 +483,9 @@ def case_compute_observations(c: Ctx) -> Case:
 
     t = S["env_frame"]
     nx = np.minimum(t + 1, S["env_last"])
-    nbytes = (n * (28 * m.pose_bodies + 24 * (m.bodies - 1) + 8 * D + 16 * F + 12 + 12) + 12 * _uniq(t, nx)
+    nbytes = (n * (28 * m.pose_bodies + 24 * (m.bodies - 1) + 8 * D + 16 * F + 12 + 12 + 28) + 12 * _uniq(t, nx)
               + _uniq(nx) * (16 + 4 * D + 12 + 16 + 4 * F) + 4 * n * (O + C) + 16 * m.num_kp + 12 * m.num_obj_kp)
-    formula = "N(28Bq + 24(B-1) + 8D + 16F + 24) + 12U(t|n) + U(n)(16 + 4D + 28 + 4F) + 4N(O + C) + 16K + 12M"
+    formula = "N(28Bq + 24(B-1) + 8D + 16F + 52) + 12U(t|n) + U(n)(16 + 4D + 28 + 4F) + 4N(O + C) + 16K + 12M"
     return Case("compute_observations", compute_observations_kernel, cmd.launch, check, kt.compute_observations, _call_with(targs),
                 nbytes, formula, n, f"O={O}, C={C}")
 

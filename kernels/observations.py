@@ -2,6 +2,9 @@
 
 Everything positional except the global wrist position is expressed in the current wrist frame, as the paper's
 HOT does: rotating or translating the whole world leaves every entry but ``wrist_pos``/``wrist_rot`` unchanged.
+The last policy terms, ``wrist_target_pos``/``wrist_target_rot`` (the accumulated wrist PD target relative to the
+current wrist), are not in the paper's list: the residual wrist action adds to that target, so without it the
+action that reaches a given pose is not a function of the observation.
 Rotations are encoded as the first two columns of their matrix (6D). The layout is :func:`obs_layout`.
 """
 
@@ -36,6 +39,8 @@ def obs_layout(num_fingers: int, num_keypoints: int, num_finger_bodies: int, num
         ("goal_finger_q", num_fingers),
         ("goal_obj_pos", 3),
         ("goal_obj_rot", 6),
+        ("wrist_target_pos", 3),
+        ("wrist_target_rot", 6),
     ]
     critic_extra = [
         ("ref_contact", num_tips),
@@ -102,6 +107,8 @@ def compute_observations_kernel(
     ref_obj_pos: wp.array[wp.vec3],
     ref_obj_quat: wp.array[wp.quat],
     ref_contact: wp.array2d[int],
+    wrist_target_pos: wp.array[wp.vec3],
+    wrist_target_quat: wp.array[wp.quat],
     # Data out:
     obs: wp.array2d[float],
     critic: wp.array2d[float],
@@ -151,6 +158,9 @@ def compute_observations_kernel(
         i = put1(obs, critic, w, i, ref_finger_q[n, k])
     i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, ref_obj_pos[n] - wp_))
     i = put6(obs, critic, w, i, wq_inv * ref_obj_quat[n])
+    # the wrist's accumulated PD target (the residual action's own state, so the policy sees what it adds to)
+    i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, wrist_target_pos[w] - wp_))
+    i = put6(obs, critic, w, i, wq_inv * wrist_target_quat[w])
     # critic: the policy observation (written above from registers, not read back) plus privileged terms
     j = i
     for f in range(tip_count):
@@ -200,6 +210,8 @@ def compute_observations(env) -> None:
             env.ref.obj_pos,
             env.ref.obj_quat,
             env.ref.contact,
+            env.wrist_target_pos,
+            env.wrist_target_quat,
         ],
         outputs=[env.obs, env.critic_obs],
         device=env.device,

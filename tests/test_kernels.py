@@ -505,6 +505,8 @@ def _obs_setup(rng):
         ref_obj_quat=rand_quats(rng, t),
         ref_contact=i32(rng.integers(0, 2, (t, c["tips"]))),
         ref_keypoints=f32(rng.normal(scale=0.5, size=(t, c["k"], 3))),
+        wrist_target_pos=f32(body_q[::bpw, :3] + rng.normal(scale=0.02, size=(n, 3))),
+        wrist_target_quat=rand_quats(rng, n),
     )
     P["env_last"] = i32(np.minimum(P["env_frame"] + rng.integers(0, 3, n), t - 1))
     P["env_last"][0] = P["env_frame"][0]
@@ -535,6 +537,7 @@ def _run_obs(device, P):
         warr(P["ref_finger_q"], float, device),
         warr(P["ref_obj_pos"], wp.vec3, device), warr(P["ref_obj_quat"], wp.quat, device),
         warr(P["ref_contact"], int, device),
+        warr(P["wrist_target_pos"], wp.vec3, device), warr(P["wrist_target_quat"], wp.quat, device),
     ]
     wp.launch(compute_observations_kernel, dim=n, inputs=ins, outputs=[obs, critic], device=device)
     return obs.numpy().astype(np.float64), critic.numpy().astype(np.float64)
@@ -572,6 +575,8 @@ def _obs_reference(P):
         r["goal_finger_q"] = P["ref_finger_q"][nx]
         r["goal_obj_pos"] = loc(P["ref_obj_pos"][nx])
         r["goal_obj_rot"] = sixd((rinv * Rot.from_quat(P["ref_obj_quat"][nx])).as_quat())
+        r["wrist_target_pos"] = loc(P["wrist_target_pos"][w])
+        r["wrist_target_rot"] = sixd((rinv * Rot.from_quat(P["wrist_target_quat"][w].astype(np.float64))).as_quat())
         r["ref_contact"] = P["ref_contact"][nx].astype(np.float64)
         r["sim_contact"] = P["tip_contact"][w].astype(np.float64)
         r["obj_scale"] = [s]
@@ -600,7 +605,8 @@ def test_obs_layout_names_and_sizes():
     assert sizes["finger_q"] == sizes["finger_qd"] == sizes["goal_finger_q"] == c["d"]
     assert sizes["hand_keypoints"] == 3 * c["k"] and sizes["finger_body_vel"] == 3 * c["nfb"]
     assert sizes["tip_force"] == 3 * c["tips"] and sizes["obj_keypoints"] == 3 * c["m"]
-    for k in ("wrist_rot", "obj_rot", "goal_wrist_rot", "goal_obj_rot"):
+    assert names[-2:] == ["wrist_target_pos", "wrist_target_rot"] and sizes["wrist_target_pos"] == 3
+    for k in ("wrist_rot", "obj_rot", "goal_wrist_rot", "goal_obj_rot", "wrist_target_rot"):
         assert sizes[k] == 6
     assert FORCE_SCALE == pytest.approx(0.1)
 
@@ -647,6 +653,8 @@ def test_obs_localisation(device):
     Q["ref_obj_pos"] = f32(g.apply(P["ref_obj_pos"].astype(np.float64)) + tg)
     Q["ref_obj_quat"] = f32((g * Rot.from_quat(P["ref_obj_quat"].astype(np.float64))).as_quat())
     Q["ref_keypoints"] = f32(g.apply(P["ref_keypoints"].reshape(-1, 3).astype(np.float64)).reshape(P["ref_keypoints"].shape) + tg)
+    Q["wrist_target_pos"] = f32(g.apply(P["wrist_target_pos"].astype(np.float64)) + tg)
+    Q["wrist_target_quat"] = f32((g * Rot.from_quat(P["wrist_target_quat"].astype(np.float64))).as_quat())
     obs1, critic1 = _run_obs(device, Q)
     policy, extra = _layout(P)
     sl, _ = _slices(policy + extra)
