@@ -51,7 +51,7 @@ import warnings
 
 import numpy as np
 
-from hot_warp.assets.hand_spec import HandSpec, keypoint_positions, quat_mul, quat_to_matrix
+from hot_warp.assets.hand_spec import HandSpec, flexion_mask, keypoint_positions, quat_mul, quat_to_matrix
 
 from .grasp_set import GraspSet
 
@@ -222,22 +222,6 @@ def touching_bodies(spec: HandSpec, grasps: GraspSet, tol: float = 0.005) -> np.
         if m.any():
             out[:, i] = gap[:, m].min(axis=1) < tol
     return out
-
-
-def flexion_mask(spec: HandSpec) -> np.ndarray:
-    """[D] bool: the finger DoF a squeeze closes (positive angle = flexion).
-
-    Hands whose DoF names mark flexion (MANO topology: ``*_flex``) use the names. Otherwise the flexion DoF are
-    those about the hand's most common joint axis (child frame): every finger of a robot hand has two or three
-    flexion joints about one axis and at most one abduction/rotation joint (Allegro and Shadow: +y).
-    """
-    dofs = spec.finger_dofs
-    named = np.array([d.name.endswith("_flex") for d in dofs], dtype=bool)
-    if named.any():
-        return named
-    axes = [tuple(round(float(a), 3) for a in d.axis) for d in dofs]
-    common = max(set(axes), key=axes.count)
-    return np.array([a == common for a in axes], dtype=bool)
 
 
 def grasp_joint_targets(spec: HandSpec, grasps: GraspSet, squeeze: float, touching: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -61,7 +61,8 @@ steps, s 0.005 decaying 0.95 every 50, T_0 = 18 cooling 0.95 every 30).
 Initialisation (DexGraspNet): a point on the object's convex hull inflated by a random 1–4 cm is picked
 (area-weighted), the palm centre is put there with the palm normal (−z of the wrist) pointing at the hull
 along its inward normal, jittered by up to 30° with a uniform roll; fingers start near a relaxed pose
-(flexion DoF at 30 % of their range, others at 0, plus noise).
+(flexion DoF at 30 % of their range, others at 0, plus noise; flexion DoF as in
+:func:`hot_warp.assets.hand_spec.flexion_mask`: ``*_flex`` names, else the hand's dominant joint axis).
 
 Quality terms reported per grasp (:func:`evaluate_grasps`, on the exact colliders rather than the sphere
 model): ``fc_residual`` = E_fc at the final contacts; ``contact_distance`` = mean |sdf| of the C
@@ -80,7 +81,7 @@ import warnings
 
 import numpy as np
 
-from hot_warp.assets.hand_spec import HandSpec, keypoint_positions, quat_to_matrix
+from hot_warp.assets.hand_spec import HandSpec, flexion_mask, keypoint_positions, quat_to_matrix
 
 from .grasp_set import GraspSet
 
@@ -722,7 +723,7 @@ def initial_poses(spec: HandSpec, hull, count: int, rng: np.random.Generator, cf
     lo = np.array([d.lower for d in dofs])
     hi = np.array([d.upper for d in dofs])
     q0 = np.clip(np.zeros(len(dofs)), lo, hi)
-    flex = np.array([d.name.endswith("flex") for d in dofs])
+    flex = flexion_mask(spec)
     q0[flex] = lo[flex] + cfg.relaxed_flex * (hi[flex] - lo[flex])
     u = (q0 - lo) / (hi - lo) + cfg.init_joint_noise * rng.normal(size=(count, len(dofs)))
     u = np.clip(u, 0.0, 1.0)

@@ -1,5 +1,6 @@
 """Grasp synthesis (torch), the force-closure check, the grasp-set format and the in-simulation hold test."""
 
+import dataclasses
 import json
 import os
 
@@ -189,3 +190,25 @@ def test_flexion_mask_names_or_dominant_axis():
     m = dict(zip([d.name for d in shadow.finger_dofs], flexion_mask(shadow)))
     assert all(m[f"{f}J{j}"] for f in ("FF", "MF", "RF", "LF") for j in (1, 2, 3))
     assert not any(m[f"{f}J4"] for f in ("FF", "MF", "RF", "LF")) and not m["LFJ5"]
+
+
+def test_initial_poses_relax_flexion_of_robot_hands():
+    """The relaxed initial pose bends every flexion DoF (flexion_mask) to relaxed_flex of its range, for robot
+    hands too (their DoF have no ``*_flex`` names); the other DoF start at 0 (clipped to the limits)."""
+    import trimesh
+
+    from hot_warp.assets.library import load_hand_spec
+    from hot_warp.hop.grasp_filter import flexion_mask
+    from hot_warp.hop.grasp_synthesis import SynthesisConfig, initial_poses
+
+    cfg = dataclasses.replace(SynthesisConfig(), init_joint_noise=0.0)
+    for hand in ("mano", "allegro"):
+        spec = load_hand_spec(hand)
+        u = initial_poses(spec, trimesh.creation.box((0.05, 0.05, 0.05)), 3, np.random.default_rng(0), cfg)[:, 9:]
+        lo = np.array([d.lower for d in spec.finger_dofs])
+        hi = np.array([d.upper for d in spec.finger_dofs])
+        flex = flexion_mask(spec)
+        assert flex.any()
+        np.testing.assert_allclose(u[:, flex], cfg.relaxed_flex, atol=1e-9, err_msg=hand)
+        rest = np.clip(-lo[~flex] / (hi[~flex] - lo[~flex]), 0, 1)
+        np.testing.assert_allclose(u[:, ~flex], np.broadcast_to(rest, u[:, ~flex].shape), atol=1e-9, err_msg=hand)

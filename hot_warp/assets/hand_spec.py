@@ -370,3 +370,19 @@ def body_mass_properties(body: BodySpec, density: float):
         d = c - com
         inertia += i + m * (np.dot(d, d) * np.eye(3) - np.outer(d, d))
     return mass, com, inertia
+
+
+def flexion_mask(spec: HandSpec) -> np.ndarray:
+    """[D] bool: the finger DoF a squeeze closes (positive angle = flexion).
+
+    Hands whose DoF names mark flexion (MANO topology: ``*_flex``) use the names. Otherwise the flexion DoF are
+    those about the hand's most common joint axis (child frame): every finger of a robot hand has two or three
+    flexion joints about one axis and at most one abduction/rotation joint (Allegro and Shadow: +y).
+    """
+    dofs = spec.finger_dofs
+    named = np.array([d.name.endswith("_flex") for d in dofs], dtype=bool)
+    if named.any():
+        return named
+    axes = [tuple(round(float(a), 3) for a in d.axis) for d in dofs]
+    common = max(set(axes), key=axes.count)
+    return np.array([a == common for a in axes], dtype=bool)
