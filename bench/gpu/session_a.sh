@@ -2,7 +2,8 @@
 # GPU session part A: the CUDA variants of the kernel and env tests, then the kernel microbenchmarks, a grasp
 # synthesis throughput record and env throughput for every hand. Run after `source /tmp/hot-gpu/env`; results go
 # to $OUT/results.
-# Usage: bash bench/gpu/session_a.sh tests|grasp|kernels|env [...]  (modes run in the order given)
+# Usage: bash bench/gpu/session_a.sh tests|data|grasp|kernels|env [...]  (modes run in the order given)
+#   data: the training clips of bench/gpu/train.sh (bench/gpu/data.sh)
 #   env: Grasp clips for mano, allegro, shadow from their embedded grasp sets (data/env_HAND, kept if present),
 #        then bench/env_throughput.py per hand at 1024..16384 worlds -> $OUT/results/env_throughput.json (+ .md)
 set -u
@@ -12,6 +13,8 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 t0=$(date +%s)
 for mode in "${@:-tests}"; do
 case "$mode" in
+data)
+  bash bench/gpu/data.sh ;;
 tests)
   echo "== kernel + env tests on CUDA"
   timeout 330 python -m pytest -q tests/test_kernels.py tests/test_env.py -k cuda -p no:cacheprovider -rf 2>&1 \

@@ -7,18 +7,14 @@ export PYTHONUNBUFFERED=1
 SKILL=$1; MIN=$2; shift 2
 RUN=runs/${SKILL}_teacher
 t0=$(date +%s)
-if [ ! -f data/bottle/test/manifest.json ]; then
-  # 1,001 train + 111 test clips per skill from the embedded held grasps (fast: 14 workers)
-  python -m hot_warp.hop synth --hand mano --object bottle --skills grasp,move,place --clips ${CLIPS:-3336} \
-    --grasps hop/data/grasps_mano_bottle --out data/bottle --workers 14 --device cuda 2>&1 | tail -2
-  echo "== data ($(( $(date +%s) - t0 ))s)"
-fi
+bash bench/gpu/data.sh
 if [ -f "$RUN/config.json" ]; then
   ARGS=(--resume "$RUN")
 else
   ARGS=(--data data/bottle --skills "$SKILL" --device cuda --preset gpu --runs runs --run-name "${SKILL}_teacher" "$@")
 fi
-timeout $(( ${MIN%.*} * 60 + 330 )) python -m hot_warp.train "${ARGS[@]}" --max-minutes "$MIN" --max-iterations 100000 \
+# stop in time to copy the results back inside the device tool's 600 s per call
+timeout $(( ${CALL_LIMIT:-575} - ($(date +%s) - t0) )) python -m hot_warp.train "${ARGS[@]}" --max-minutes "$MIN" --max-iterations 100000 \
     --save-interval 50 --eval-seeds 2 2>&1 | grep -E "^\[hot_warp|^\| " | grep -v "warmstart\] [2-7]/" | tail -14
 mkdir -p "$OUT/$SKILL"
 cp "$RUN"/eval.json "$RUN"/eval.md "$RUN"/config.json "$RUN"/train_summary.json "$RUN"/warm_start.json "$OUT/$SKILL/" 2>/dev/null
