@@ -40,11 +40,11 @@ PRESETS = {
     # precise, and Adam at 1e-4 or more undoes it within a few updates (docs/design.md).
     "gpu": {"num_envs": 8192, "num_steps_per_env": 16, "num_mini_batches": 4, "num_learning_epochs": 5,
             "learning_rate": 2e-5, "hidden_dims": [1024, 512, 512], "value_loss_coef": 5.0,
-            "warm_start": 8, "freeze_iterations": 20},
+            "warm_start": 8, "warm_start_updates": 1000, "freeze_iterations": 20},
     # A 2-core CPU in minutes: the same recipe, smaller.
     "cpu": {"num_envs": 64, "num_steps_per_env": 16, "num_mini_batches": 2, "num_learning_epochs": 4,
             "learning_rate": 2e-5, "hidden_dims": [256, 128, 128], "value_loss_coef": 5.0,
-            "warm_start": 16, "freeze_iterations": 5},
+            "warm_start": 16, "warm_start_updates": 250, "freeze_iterations": 5},
     # Tests: a handful of worlds, two iterations.
     "tiny": {"num_envs": 8, "num_steps_per_env": 4, "num_mini_batches": 1, "num_learning_epochs": 1,
              "learning_rate": 1e-3, "hidden_dims": [64, 64, 64], "value_loss_coef": 5.0,
@@ -244,6 +244,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warm-start", type=int, default=None,
                    help="DAgger rollouts fitting the actor to the Open-Loop controller before PPO, 0 = off (not in the paper; "
                         "default: the preset's: gpu/cpu 8, paper 0)")
+    p.add_argument("--warm-start-updates", type=int, default=None,
+                   help="Adam steps fitting the actor after each warm-start rollout (default: the preset's: gpu 1000, cpu 250)")
     p.add_argument("--learning-rate", type=float, default=None, help="PPO learning rate (default: the preset's)")
     p.add_argument("--freeze-iterations", type=int, default=None,
                    help="PPO iterations after the warm start that train only the critic (default: the preset's)")
@@ -288,6 +290,8 @@ def main(argv: list[str] | None = None) -> int:
             preset["warm_start"] = args.warm_start
         if args.freeze_iterations is not None:
             preset["freeze_iterations"] = args.freeze_iterations
+        if args.warm_start_updates is not None:
+            preset["warm_start_updates"] = args.warm_start_updates
         if args.learning_rate is not None:
             preset["learning_rate"] = args.learning_rate
         skills = [s for s in args.skills.split(",") if s]
@@ -397,7 +401,8 @@ def warm_start(runner, vec, env, preset: dict, seed: int, run_dir: str | None) -
 
     actor = runner.alg.actor
     summary = warm_start_actor(env, actor, iterations=preset["warm_start"], steps=preset["num_steps_per_env"],
-                               minibatch=max(1, env.num_envs * preset["num_steps_per_env"] // preset["num_mini_batches"]), seed=seed)
+                               minibatch=max(1, env.num_envs * preset["num_steps_per_env"] // preset["num_mini_batches"]), seed=seed,
+                               updates=int(preset.get("warm_start_updates", 250)))
     vec.resync()
     frozen = int(preset.get("freeze_iterations", 0))
     summary["freeze_iterations"] = frozen
