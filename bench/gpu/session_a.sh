@@ -20,10 +20,16 @@ tests)
   timeout 330 python -m pytest -q tests/test_kernels.py tests/test_env.py -k cuda -p no:cacheprovider -rf 2>&1 \
     | tee "$OUT/results/cuda_tests.txt" | tail -8 ;;
 kernels)
-  echo "== kernel microbenchmarks ($(( $(date +%s) - t0 ))s)"
-  timeout $(( 570 - ($(date +%s) - t0) )) python bench/run.py --device cuda --worlds 1024,4096,16384,65536 \
-    --json "$OUT/results/kernels.json" 2>&1 | grep -v "^Module" | tail -24
-  cp bench/results/kernels.md bench/results/kernels.png "$OUT/results/" 2>/dev/null ;;
+  # one world count per call (records merge into the JSON), so a timeout keeps what finished; only the first
+  # compiles in a cold Warp cache (compile_s is measured there)
+  cold=--cold-cache
+  for w in ${KWORLDS:-16384 65536 4096 1024}; do
+    echo "== kernel microbenchmarks, $w worlds ($(( $(date +%s) - t0 ))s)"
+    timeout $(( 570 - ($(date +%s) - t0) )) python bench/run.py --device cuda --worlds $w $cold \
+      --json "$OUT/results/kernels.json" 2>&1 | grep -v "^Module" | tail -9
+    cold=--no-cold-cache
+  done
+  ;;  # kernels.md and kernels.png are written beside the JSON
 grasp)
   echo "== grasp synthesis throughput ($(( $(date +%s) - t0 ))s)"
   timeout $(( 570 - ($(date +%s) - t0) )) python bench/grasp_bench.py --hand mano --object bottle --device cuda \
