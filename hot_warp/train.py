@@ -40,7 +40,7 @@ PRESETS = {
     # precise, and Adam at 1e-4 or more undoes it within a few updates (docs/design.md).
     "gpu": {"num_envs": 8192, "num_steps_per_env": 16, "num_mini_batches": 4, "num_learning_epochs": 5,
             "learning_rate": 2e-5, "hidden_dims": [1024, 512, 512], "value_loss_coef": 5.0,
-            "warm_start": 8, "warm_start_updates": 1000, "freeze_iterations": 20},
+            "warm_start": 8, "warm_start_updates": 1500, "freeze_iterations": 20},
     # A 2-core CPU in minutes: the same recipe, smaller.
     "cpu": {"num_envs": 64, "num_steps_per_env": 16, "num_mini_batches": 2, "num_learning_epochs": 4,
             "learning_rate": 2e-5, "hidden_dims": [256, 128, 128], "value_loss_coef": 5.0,
@@ -245,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="DAgger rollouts fitting the actor to the Open-Loop controller before PPO, 0 = off (not in the paper; "
                         "default: the preset's: gpu/cpu 8, paper 0)")
     p.add_argument("--warm-start-updates", type=int, default=None,
-                   help="Adam steps fitting the actor after each warm-start rollout (default: the preset's: gpu 1000, cpu 250)")
+                   help="Adam steps fitting the actor after each warm-start rollout (default: the preset's: gpu 1500, cpu 250)")
     p.add_argument("--learning-rate", type=float, default=None, help="PPO learning rate (default: the preset's)")
     p.add_argument("--freeze-iterations", type=int, default=None,
                    help="PPO iterations after the warm start that train only the critic (default: the preset's)")
