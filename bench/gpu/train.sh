@@ -17,6 +17,12 @@ fi
 timeout $(( ${CALL_LIMIT:-575} - ($(date +%s) - t0) )) python -m hot_warp.train "${ARGS[@]}" --max-minutes "$MIN" --max-iterations 100000 \
     --save-interval 50 --eval-seeds 2 2>&1 | grep -E "^\[hot_warp|^\| " | grep -v "warmstart\] [2-7]/" | tail -14
 mkdir -p "$OUT/$SKILL"
+if [ -n "${EVAL_WARM:-}" ] && [ -f "$RUN/model_0.pt" ] && [ ! -f "$RUN/eval_warmstart.json" ]; then
+  # the warm-started actor alone (model_0: the first iterations train only the critic), same test clips and seeds
+  timeout $(( ${CALL_LIMIT:-575} + 15 - ($(date +%s) - t0) )) python -m hot_warp.eval --checkpoint "$RUN/model_0.pt" \
+    --data data/bottle/test --skills "$SKILL" --seeds 2 --json "$RUN/eval_warmstart.json" 2>&1 | grep -E "^\| "
+  cp "$RUN"/eval_warmstart.* "$OUT/$SKILL/" 2>/dev/null
+fi
 cp "$RUN"/eval.json "$RUN"/eval.md "$RUN"/config.json "$RUN"/train_summary.json "$RUN"/warm_start.json "$OUT/$SKILL/" 2>/dev/null
 tar czf "$OUT/$SKILL/events.tgz" "$RUN"/events.* 2>/dev/null
 CK=$(ls -t "$RUN"/model_*.pt 2>/dev/null | head -1)
