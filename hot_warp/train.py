@@ -246,6 +246,10 @@ def main(argv: list[str] | None = None) -> int:
                         "default: the preset's: gpu/cpu 8, paper 0)")
     p.add_argument("--warm-start-updates", type=int, default=None,
                    help="Adam steps fitting the actor after each warm-start rollout (default: the preset's: gpu 1500, cpu 250)")
+    p.add_argument("--anchor-weight", type=float, default=None,
+                   help="weight of the behaviour-cloning pass towards the Open-Loop label after each PPO update, 0 = off "
+                        "(hot_warp/anchor.py, not in the paper; default: the preset's)")
+    p.add_argument("--anchor-decay", type=float, default=None, help="per-update decay of --anchor-weight (default: the preset's)")
     p.add_argument("--learning-rate", type=float, default=None, help="PPO learning rate (default: the preset's)")
     p.add_argument("--freeze-iterations", type=int, default=None,
                    help="PPO iterations after the warm start that train only the critic (default: the preset's)")
@@ -292,6 +296,10 @@ def main(argv: list[str] | None = None) -> int:
             preset["freeze_iterations"] = args.freeze_iterations
         if args.warm_start_updates is not None:
             preset["warm_start_updates"] = args.warm_start_updates
+        if args.anchor_weight is not None:
+            preset["anchor_weight"] = args.anchor_weight
+        if args.anchor_decay is not None:
+            preset["anchor_decay"] = args.anchor_decay
         if args.learning_rate is not None:
             preset["learning_rate"] = args.learning_rate
         skills = [s for s in args.skills.split(",") if s]
@@ -330,7 +338,14 @@ def main(argv: list[str] | None = None) -> int:
     vec = HotVecEnv(env, preset["num_steps_per_env"], seed=seed + rank)
     train_cfg = rsl_rl_config(preset, seed, save_interval=args.save_interval)
     torch_device = (f"cuda:{env.device.ordinal}" if world > 1 else "cuda") if env.device.is_cuda else "cpu"
+    anchored = preset.get("anchor_weight", 0.0) > 0.0
+    if anchored:
+        from .anchor import make_anchored_ppo  # noqa: PLC0415
+
+        train_cfg["algorithm"]["class_name"] = make_anchored_ppo()
     runner = make_runner(vec, copy.deepcopy(train_cfg), run_dir if rank == 0 else None, torch_device)
+    if anchored:
+        runner.alg.configure(env, preset["anchor_weight"], preset.get("anchor_decay", 0.99), preset.get("anchor_min", 0.0))
     ckpt = latest_checkpoint(run_dir)
     if ckpt:
         runner.load(ckpt)

@@ -201,6 +201,31 @@ def test_train_with_warm_start_keeps_the_actor_fixed_while_frozen(data, tmp_path
     assert not same(ck[1], ck[2], "actor_state_dict")  # the third update trains the actor again
 
 
+def test_anchor_schedule_skips_frozen_updates_and_resumes(data, tmp_path):
+    """The Open-Loop anchor (hot_warp/anchor.py): no pass while the actor is frozen, then its weight decays per
+    update, is saved in each checkpoint and continues from there on resume; its label MSE is finite."""
+    import torch
+
+    from hot_warp.train import main
+
+    runs = str(tmp_path)
+    assert main(["--data", data, "--skills", "freemove", "--preset", "tiny", "--device", "cpu", "--max-iterations", "3",
+                 "--runs", runs, "--no-eval", "--save-interval", "1", "--warm-start", "1", "--freeze-iterations", "1",
+                 "--anchor-weight", "1.0", "--anchor-decay", "0.5", "--run-name", "anc"]) == 0
+    run_dir = os.path.join(runs, "anc")
+    weights = [torch.load(os.path.join(run_dir, f"model_{i}.pt"), weights_only=False)["anchor_state"]["weight"] for i in range(3)]
+    assert weights == [1.0, 0.5, 0.25]
+    assert main(["--resume", run_dir, "--max-iterations", "1", "--no-eval"]) == 0
+    assert torch.load(os.path.join(run_dir, "model_3.pt"), weights_only=False)["anchor_state"]["weight"] == 0.125
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    ea = EventAccumulator(glob.glob(os.path.join(run_dir, "events.out.tfevents.*"))[0])
+    ea.Reload()
+    (tag,) = [t for t in ea.Tags()["scalars"] if t.endswith("anchor_mse")]
+    vals = [e.value for e in ea.Scalars(tag)]
+    assert vals[0] == 0.0 and all(np.isfinite(v) and v > 0 for v in vals[1:])
+
+
 def test_vecenv_zeroes_and_counts_nonfinite_observations(data):
     import torch
 
