@@ -1,12 +1,13 @@
 """PPO anchored to the Open-Loop label: a decaying behaviour-cloning term after each PPO update (not in the paper).
 
-A warm-started actor (:mod:`hot_warp.warmstart`) is close to the Open-Loop controller, and small-batch PPO drifts
-away from it before the critic's advantages carry signal (CPU, Move: training frame success 0.80 → 0.67 over 60
-updates; docs/status.md). As in demo-augmented policy gradients (DAPG), each update is followed by one pass of
+A warm-started actor (:mod:`hot_warp.warmstart`) is close to the Open-Loop controller; PPO may drift away from it
+before the critic's advantages carry signal. As in demo-augmented policy gradients (DAPG), each update is followed
+by one pass of
 ``weight · MSE(μ(s), a_OL(s))`` over the rollout's states, where ``a_OL`` is the action that reproduces the
 Open-Loop PD targets in that state (:func:`hot_warp.kernels.action.open_loop_actions`, recorded when the action is
 drawn). ``weight`` decays by ``decay`` per update down to ``min_weight`` (0 = the anchor ends), so PPO has the
 last word. The pass is skipped while the actor is frozen (the critic-only iterations after the warm start).
+On the CPU check of docs/status.md (Move, 60 small updates) it made no measurable difference; off by default.
 """
 
 from __future__ import annotations
