@@ -273,6 +273,38 @@ def write(records: list[dict], path: str) -> None:
             lines.append(f"| {r['device']} | {r['hand']} | {r['worlds']} | " + " | ".join(_fmt(r["stage_ms"].get(k), ".3f") for k in STAGES)
                          + f" | {r['stage_sum_ms']:.3f} | {r['step_ms']:.3f} |")
     atomic_write_text(os.path.splitext(path)[0] + ".md", "\n".join(lines) + "\n")
+    plot(merged, os.path.splitext(path)[0] + ".png")
+
+
+def plot(records: list[dict], path: str) -> None:
+    """env-steps/s vs worlds (log-log), one line per device and hand, physics alone dashed beside it."""
+    try:
+        import matplotlib  # noqa: PLC0415
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt  # noqa: PLC0415
+    except ImportError:  # plotting is optional; the JSON and markdown are the record
+        return
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    groups: dict[tuple, list[dict]] = {}
+    for r in records:
+        groups.setdefault((r["device"], r["hand"], r["skill"]), []).append(r)
+    for i, ((dev, hand, skill), rs) in enumerate(sorted(groups.items())):
+        rs = sorted(rs, key=lambda r: r["worlds"])
+        w = [r["worlds"] for r in rs]
+        color = f"C{i % 10}"
+        ax.plot(w, [r["env_steps_per_s"] for r in rs], "o-", color=color, label=f"{hand} {skill}, {dev}")
+        ax.plot(w, [r["physics_only_steps_per_s"] for r in rs], "x--", color=color, alpha=0.6, label=f"{hand}, physics only")
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xlabel("worlds")
+    ax.set_ylabel("env-steps/s")
+    ax.set_title("Env throughput (bench/env_throughput.py)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def _fmt(v, spec: str) -> str:
