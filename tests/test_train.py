@@ -219,11 +219,15 @@ def test_anchor_schedule_skips_frozen_updates_and_resumes(data, tmp_path):
     assert torch.load(os.path.join(run_dir, "model_3.pt"), weights_only=False)["anchor_state"]["weight"] == 0.125
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    ea = EventAccumulator(glob.glob(os.path.join(run_dir, "events.out.tfevents.*"))[0])
-    ea.Reload()
-    (tag,) = [t for t in ea.Tags()["scalars"] if t.endswith("anchor_mse")]
-    vals = [e.value for e in ea.Scalars(tag)]
-    assert vals[0] == 0.0 and all(np.isfinite(v) and v > 0 for v in vals[1:])
+    by_step = {}
+    for path in glob.glob(os.path.join(run_dir, "events.out.tfevents.*")):  # the resume writes a second file
+        ea = EventAccumulator(path)
+        ea.Reload()
+        for tag in ea.Tags()["scalars"]:
+            if tag.endswith("anchor_mse"):
+                by_step.update({e.step: e.value for e in ea.Scalars(tag)})
+    vals = [by_step[k] for k in sorted(by_step)]
+    assert len(vals) == 4 and vals[0] == 0.0 and all(np.isfinite(v) and v > 0 for v in vals[1:])
 
 
 def test_vecenv_zeroes_and_counts_nonfinite_observations(data):
