@@ -2,7 +2,7 @@
 
 Usage:
     python -m hot_warp.hop grasps --hand mano --object bottle --count 256 --out DIR [--filter] [--device cpu] [--seed 0] [--steps 3000]
-    python -m hot_warp.hop filter GRASPS_DIR --out DIR [--device cpu] [--seed 0]
+    python -m hot_warp.hop filter GRASPS_DIR --out DIR [--device cpu] [--seed 0] [--verify-only]
     python -m hot_warp.hop rest-poses --object bottle [--count 64] [--seed 0] [--device cpu] [--out FILE.npz]
     python -m hot_warp.hop synth --hand mano --object bottle --clips 1000 --out DIR [--skills grasp,move,...]
                                  [--compositions grasp-move-place,...] [--grasps DIR] [--test-fraction 0.1] [--seed 0]
@@ -108,11 +108,12 @@ def cmd_grasps(args) -> None:
 
 def cmd_filter(args) -> None:
     try:
-        from .grasp_filter import filter_grasps  # noqa: PLC0415
+        from .grasp_filter import filter_grasps, verify_grasps  # noqa: PLC0415
     except ImportError as e:
         raise CliError(f"grasp filtering is not available ({e})") from None
     _quiet_warp()
-    grasps = filter_grasps(_load_grasps(args.grasps), device=args.device, seed=args.seed)
+    run = verify_grasps if args.verify_only else filter_grasps
+    grasps = run(_load_grasps(args.grasps), device=args.device, seed=args.seed)
     grasps.save(args.out)
     print(f"wrote {args.out}: {len(grasps)} grasps, {int(grasps.held.sum())} held")
 
@@ -268,6 +269,8 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--out", required=True, help="output grasp set folder")
     f.add_argument("--device", default="cpu", help="device")
     f.add_argument("--seed", type=int, default=0, help="random seed")
+    f.add_argument("--verify-only", action="store_true",
+                   help="only re-test the held grasps as stored (for sets filtered before the verification step)")
     f.set_defaults(func=cmd_filter)
 
     r = sub.add_parser("rest-poses", help="find stable rest poses by dropping the object", formatter_class=fmt)

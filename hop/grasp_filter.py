@@ -24,9 +24,16 @@ The hold test, per grasp (dt = 1/120 s):
 4. **Hold** (``phase_s`` = 0.5 s per phase): the object's weight ``m·g`` (g = 9.81 m/s²) is applied along
    +x, −x, +y, −y, +z, −z in turn, plus a random perturbation force of magnitude ``perturb`` × m·g
    (default 0.3) in a uniformly random direction, re-drawn every 0.1 s.
-5. **Verdict.** ``held`` is True iff, at every check (every 6 steps) of every hold phase, the object's pose
+5. **Verdict.** A grasp passes iff, at every check (every 6 steps) of every hold phase, the object's pose
    relative to the wrist stays within ``max_shift`` and ``max_rotation`` of the settled pose, the
    simulation stays finite, and MuJoCo-Warp reported no capacity overflow in that world.
+
+6. **Verification** (``verify``, off by default; ``hop filter --verify-only`` for a filtered set): each passing grasp is tested again (steps 3–5) from the
+   configuration that will be stored — the settled wrist pose, the fingers starting at the squeezed targets, no
+   further squeeze — which is how the tracking env resets a clip. ``held`` is True only if it passes again. The
+   first verdict alone is fragile: of the 6 held embedded MANO/bottle grasps, 2 hold when re-tested from what they
+   store (`bench/diag/hold_long_check.py`), the other 4 drop the bottle in most Move clips tracked open-loop
+   (`bench/diag/ol_move_profile.py`), and one of the 2 fails under another perturbation draw.
 
 For held grasps the returned set carries the *settled* configuration: the wrist pose re-expressed in the
 object frame (object at identity) and, as ``finger_q``, the squeezed PD targets that held the object (the angles
@@ -94,6 +101,11 @@ class HoldTestConfig:
     """MuJoCo contacts per world."""
     iterations: int = 50
     """MuJoCo solver iterations."""
+    verify: bool = False
+    """Re-test every held grasp from the configuration that is stored (settled wrist, squeezed finger targets as
+    the initial angles too, no further squeeze: how the tracking env starts a clip) and keep only those that hold
+    again. Off by default for now: on the 6 held embedded MANO/bottle grasps it keeps 2, and one of those 2 passes
+    or fails depending on the perturbation draw (max shift 1.1 vs 2.3 cm; docs/status.md)."""
 
 
 def quat_to_euler_xyz(q) -> np.ndarray:
@@ -358,6 +370,38 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
     }
 
 
+def retest_stored(grasps: GraspSet, device: str, cfg: HoldTestConfig, batch: int | None = None, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Hold test of grasps exactly as stored (no squeeze added: the stored finger_q are the PD targets and the
+    initial angles, as when the env resets a clip). Returns (held [G] bool, max_shift [G] [m])."""
+    from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
+
+    spec = load_hand_spec(grasps.hand)
+    q0, targets = grasp_joint_targets(spec, grasps, 0.0)
+    batch = batch or len(grasps)
+    res = []
+    for b, lo in enumerate(range(0, len(grasps), batch)):
+        n = min(batch, len(grasps) - lo)
+        model, solver, layout = build_hold_scene(grasps.hand, grasps.object, n, device, cfg)
+        res.append(run_hold_test(model, solver, layout, q0[lo : lo + n], targets[lo : lo + n], cfg, seed=seed + b))
+    return np.concatenate([r["held"] for r in res]), np.concatenate([r["max_shift"] for r in res])
+
+
+def verify_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: HoldTestConfig | None = None, batch: int | None = None) -> GraspSet:
+    """Step 6 alone, for a set filtered before it existed: re-test its held grasps as stored; those that drop the
+    object lose ``held`` (their stored pose stays). ``extra["hold_test"]["verify_max_shift"]`` records the shifts."""
+    cfg = config or HoldTestConfig()
+    out = grasps.subset(np.arange(len(grasps)))
+    shift = np.full(len(grasps), np.nan)
+    idx = np.flatnonzero(grasps.held)
+    if len(idx):
+        again, shift[idx] = retest_stored(grasps.subset(idx), device, cfg, batch, seed + 1000)
+        out.held[idx[~again]] = False
+    out.extra = dict(grasps.extra)
+    out.extra["hold_test"] = {**dict(grasps.extra.get("hold_test", {})), "verify": True,
+                              "verify_max_shift": [None if not np.isfinite(x) else float(x) for x in shift]}
+    return out
+
+
 def filter_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: HoldTestConfig | None = None, batch: int | None = None) -> GraspSet:
     """Run the hold test on every grasp; return the set with ``held`` set and held grasps settled.
 
@@ -405,6 +449,15 @@ def filter_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: 
     out.finger_q[held] = finger_target[held]
     if held.any():
         out.hand_keypoints[held] = keypoint_positions(spec, wrist_pos[held], wrist_quat[held], finger_target[held])
+    verify_shift = np.full(len(grasps), np.nan)
+    if cfg.verify and held.any():
+        idx = np.flatnonzero(held)
+        again, verify_shift[idx] = retest_stored(out.subset(idx), device, cfg, batch, seed + 1000)
+        lost = idx[~again]
+        # a grasp that fails the re-test is not held: it goes back to its synthesised pose
+        out.held[lost] = False
+        for name in ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints"):
+            getattr(out, name)[lost] = getattr(grasps, name)[lost]
     out.extra = dict(grasps.extra)
     out.extra["hold_test"] = {
         **dataclasses.asdict(cfg),
@@ -416,5 +469,7 @@ def filter_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: 
         "settle_rotation": [float(x) for x in res["settle_rotation"]],
         "overflow_worlds": int(res["overflow"].sum()),
         "settled_finger_q": [[float(x) for x in row] for row in res["settled_finger_q"]],
+        "held_first_test": [bool(x) for x in held],
+        "verify_max_shift": [None if not np.isfinite(x) else float(x) for x in verify_shift],
     }
     return out

@@ -212,3 +212,21 @@ def test_initial_poses_relax_flexion_of_robot_hands():
         np.testing.assert_allclose(u[:, flex], cfg.relaxed_flex, atol=1e-9, err_msg=hand)
         rest = np.clip(-lo[~flex] / (hi[~flex] - lo[~flex]), 0, 1)
         np.testing.assert_allclose(u[:, ~flex], np.broadcast_to(rest, u[:, ~flex].shape), atol=1e-9, err_msg=hand)
+
+
+def test_verify_only_retests_held_grasps_as_stored():
+    """Verification (hold test step 6) on the embedded MANO/bottle set: only held grasps are re-tested, held can
+    only be lost, each re-tested grasp's shift is recorded, stored poses are unchanged; the re-test is deterministic
+    for a seed and at least one embedded grasp survives it."""
+    from hot_warp.hop.grasp_filter import verify_grasps
+    from hot_warp.hop.grasp_set import GraspSet
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    grasps = GraspSet.load(os.path.join(root, "hop", "data", "grasps_mano_bottle"))
+    out = verify_grasps(grasps, device="cpu", seed=0)
+    assert not (out.held & ~grasps.held).any() and 1 <= out.held.sum() <= grasps.held.sum()
+    shift = out.extra["hold_test"]["verify_max_shift"]
+    assert all((s is None) == (not h) for s, h in zip(shift, grasps.held))
+    assert all(s < 0.02 for s, h in zip(shift, out.held) if h)
+    np.testing.assert_array_equal(out.finger_q, grasps.finger_q)
+    assert verify_grasps(grasps, device="cpu", seed=0).held.tolist() == out.held.tolist()
