@@ -230,3 +230,39 @@ def test_verify_only_retests_held_grasps_as_stored():
     assert all(s < 0.02 for s, h in zip(shift, out.held) if h)
     np.testing.assert_array_equal(out.finger_q, grasps.finger_q)
     assert verify_grasps(grasps, device="cpu", seed=0).held.tolist() == out.held.tolist()
+
+
+def test_filter_verification_bookkeeping(monkeypatch):
+    """filter_grasps with verify: a grasp is held only if it passes the first test and the re-test from its stored
+    configuration; one that fails the re-test goes back to its synthesised pose. The simulator is replaced by a
+    scripted verdict (the physics is covered by the tests above), so this checks the bookkeeping alone."""
+    from hot_warp.hop import grasp_filter as gf
+    from hot_warp.hop.grasp_set import GraspSet
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    grasps = GraspSet.load(os.path.join(root, "hop", "data", "grasps_mano_bottle")).subset(np.arange(4))
+    d = grasps.finger_q.shape[1]
+    calls = []
+
+    def fake_run(model, solver, layout, q0, targets, cfg, seed=0):
+        g = q0.shape[0]
+        calls.append(q0.copy())
+        # first test (4 worlds): grasps 0, 1, 2 pass; re-test (3 worlds, no squeeze): the second of them fails
+        held = np.array([True, True, True, False]) if g == 4 else np.array([True, False, True])
+        return {"held": held[:g], "settled_rel_pos": np.tile([0.0, 0.0, 0.1], (g, 1)), "settled_rel_quat": np.tile([0.0, 0.0, 0.0, 1.0], (g, 1)),
+                "settled_finger_q": np.zeros((g, d)), "max_shift": np.full(g, 0.005), "max_rotation": np.zeros(g),
+                "settle_shift": np.zeros(g), "settle_rotation": np.zeros(g), "overflow": np.zeros(g, dtype=bool)}
+
+    monkeypatch.setattr(gf, "build_hold_scene", lambda *a, **k: (None, None, None))
+    monkeypatch.setattr(gf, "run_hold_test", fake_run)
+    out = gf.filter_grasps(grasps, config=gf.HoldTestConfig(verify=True))
+    assert out.held.tolist() == [True, False, True, False]
+    assert len(calls) == 2 and calls[1].shape[0] == 3
+    # the re-test starts from what is stored: the held grasps' squeezed targets are their initial finger angles
+    first = gf.filter_grasps(grasps, config=gf.HoldTestConfig(verify=False))
+    np.testing.assert_allclose(calls[1][:, 6:], first.finger_q[:3], atol=1e-6)
+    # grasp 1 failed the re-test: synthesised pose back, grasps 0 and 2 keep the settled one
+    for name in ("wrist_pos", "wrist_quat", "finger_q"):
+        np.testing.assert_array_equal(getattr(out, name)[1], getattr(grasps, name)[1])
+        np.testing.assert_array_equal(getattr(out, name)[[0, 2]], getattr(first, name)[[0, 2]])
+    assert out.extra["hold_test"]["held_first_test"] == [True, True, True, False]
