@@ -290,18 +290,10 @@ def main(argv: list[str] | None = None) -> int:
         preset = dict(PRESETS[preset_name], name=preset_name)
         if args.num_envs:
             preset["num_envs"] = args.num_envs
-        if args.warm_start is not None:
-            preset["warm_start"] = args.warm_start
-        if args.freeze_iterations is not None:
-            preset["freeze_iterations"] = args.freeze_iterations
-        if args.warm_start_updates is not None:
-            preset["warm_start_updates"] = args.warm_start_updates
-        if args.anchor_weight is not None:
-            preset["anchor_weight"] = args.anchor_weight
-        if args.anchor_decay is not None:
-            preset["anchor_decay"] = args.anchor_decay
-        if args.learning_rate is not None:
-            preset["learning_rate"] = args.learning_rate
+        # flags that override the preset's key of the same name
+        for key in ("warm_start", "freeze_iterations", "warm_start_updates", "anchor_weight", "anchor_decay", "learning_rate"):
+            if getattr(args, key) is not None:
+                preset[key] = getattr(args, key)
         skills = [s for s in args.skills.split(",") if s]
         seed = args.seed
         data = args.data or default_dataset(args.hand, args.object, os.path.join(args.runs, "data"), args.default_clips, skills, seed)
