@@ -10,13 +10,13 @@ The hold test, per grasp (dt = 1/120 s):
    the wrist rotation; finger DoF in spec order), all velocities zero. Gravity is off for the whole run:
    the hand is gravity-compensated anyway, and every load on the object is an explicit force
    (``state.body_f``) so that its direction can change per phase.
-2. **Targets.** The wrist PD targets are the grasp's wrist pose (the wrist is held in place by its drive).
-   The finger PD targets are the grasp's ``finger_q`` plus ``squeeze`` (default 0.3 rad) on the flexion
-   DoF (:func:`flexion_mask`: names ending in ``_flex``, else the most common joint axis) of every body that
-   touches the object (collider within ``touch_tol`` = 5 mm, :func:`touching_bodies`) and of its ancestors, clipped to the limits: the touching fingers keep
-   pushing into the object (a PD torque of about ``ke · squeeze`` per joint), the others keep their pose.
-   Measured on 16 bottle candidates: 0.2–0.35 rad push the object 2–25 cm out during settling, 0.1–0.15 rad
-   0.5–2 cm for the better grasps.
+2. **Targets.** The wrist PD targets are the grasp's wrist pose (the wrist is held in place by its drive). The
+   finger PD targets are the grasp's ``finger_q`` plus ``squeeze`` (default 0.3 rad) on the flexion DoF
+   (:func:`flexion_mask`: names ending in ``_flex``, else the most common joint axis) of every body that touches
+   the object (collider within ``touch_tol`` = 5 mm, :func:`touching_bodies`) and of its ancestors, clipped to the
+   limits: the touching fingers keep pushing into the object (a PD torque of about ``ke · squeeze`` per joint),
+   the others keep their pose. Measured on 16 bottle candidates: 0.2–0.35 rad push the object 2–25 cm out during
+   settling, 0.1–0.15 rad 0.5–2 cm for the better grasps.
 3. **Settle** (``settle_s`` = 0.5 s, no external force). The object's pose relative to the wrist at the end
    is the *settled* pose. It must lie within ``max_settle_shift`` (5 cm) and ``max_settle_rotation`` (45°)
    of the grasp's pose: squeezing fingers legitimately pull the object 0.5–2 cm towards the palm, but a
@@ -27,13 +27,13 @@ The hold test, per grasp (dt = 1/120 s):
 5. **Verdict.** A grasp passes iff, at every check (every 6 steps) of every hold phase, the object's pose
    relative to the wrist stays within ``max_shift`` and ``max_rotation`` of the settled pose, the
    simulation stays finite, and MuJoCo-Warp reported no capacity overflow in that world.
-
 6. **Verification** (``verify``, off by default; ``hop filter --verify-only`` for a filtered set): each passing
-   grasp is tested again (steps 3–5) from the configuration that will be stored — the settled wrist pose, the fingers starting at the squeezed targets, no
-   further squeeze — which is how the tracking env resets a clip. ``held`` is True only if it passes again. The
-   first verdict alone is fragile: of the 6 held embedded MANO/bottle grasps, 2 hold when re-tested from what they
-   store (`bench/diag/hold_long_check.py`), the other 4 drop the bottle in most Move clips tracked open-loop
-   (`bench/diag/ol_move_profile.py`), and one of the 2 fails under another perturbation draw.
+   grasp is tested again (steps 3–5) from the configuration that will be stored — the settled wrist pose, the
+   fingers starting at the squeezed targets, no further squeeze — which is how the tracking env resets a clip.
+   ``held`` is True only if it passes again. The first verdict alone is fragile: of the 6 held embedded
+   MANO/bottle grasps, 2 hold when re-tested from what they store (`bench/diag/hold_long_check.py`), the other 4
+   drop the bottle in most Move clips tracked open-loop (`bench/diag/ol_move_profile.py`), and one of the 2 fails
+   under another perturbation draw.
 
 For held grasps the returned set carries the *settled* configuration: the wrist pose re-expressed in the
 object frame (object at identity) and, as ``finger_q``, the squeezed PD targets that held the object (the angles
