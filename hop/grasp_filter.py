@@ -30,7 +30,8 @@ The hold test, per grasp (dt = 1/120 s):
 6. **Verification** (``verify``, off by default; ``hop filter --verify-only`` for a filtered set): each passing
    grasp is tested again (steps 3–5) from the configuration that will be stored — the settled wrist pose, the
    fingers starting at the squeezed targets, no further squeeze — which is how the tracking env resets a clip.
-   ``held`` is True only if it passes again. The first verdict alone is fragile: of the 6 held embedded
+   ``held`` is True only if it passes again in each of ``verify_draws`` (3) perturbation draws. The first verdict
+   alone is fragile: of the 6 held embedded
    MANO/bottle grasps, 2 hold when re-tested from what they store (`bench/diag/hold_long_check.py`), the other 4
    drop the bottle in most Move clips tracked open-loop (`bench/diag/ol_move_profile.py`), and one of the 2 fails
    under another perturbation draw.
@@ -102,10 +103,13 @@ class HoldTestConfig:
     iterations: int = 50
     """MuJoCo solver iterations."""
     verify: bool = False
+    verify_draws: int = 3
+    """Perturbation draws of the re-test (one world each): a grasp must hold in every one."""
     """Re-test every held grasp from the configuration that is stored (settled wrist, squeezed finger targets as
     the initial angles too, no further squeeze: how the tracking env starts a clip) and keep only those that hold
-    again. Off by default for now: on the 6 held embedded MANO/bottle grasps it keeps 2, and one of those 2 passes
-    or fails depending on the perturbation draw (max shift 1.1 vs 2.3 cm; docs/status.md)."""
+    again, in each of ``verify_draws`` perturbation draws. Off by default for now: on the 6 held embedded MANO/bottle
+    grasps one draw keeps 2, three draws keep 1 (max shift 1.3 cm; docs/status.md), too few grasps to build data
+    from until many more candidates are synthesised."""
 
 
 def quat_to_euler_xyz(q) -> np.ndarray:
@@ -372,18 +376,24 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
 
 def retest_stored(grasps: GraspSet, device: str, cfg: HoldTestConfig, batch: int | None = None, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Hold test of grasps exactly as stored (no squeeze added: the stored finger_q are the PD targets and the
-    initial angles, as when the env resets a clip). Returns (held [G] bool, max_shift [G] [m])."""
+    initial angles, as when the env resets a clip), ``cfg.verify_draws`` worlds per grasp with their own
+    perturbation draws. Returns (held in every draw [G] bool, largest max_shift over the draws [G] [m])."""
     from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
 
     spec = load_hand_spec(grasps.hand)
+    draws = max(1, int(cfg.verify_draws))
     q0, targets = grasp_joint_targets(spec, grasps, 0.0)
-    batch = batch or len(grasps)
+    q0, targets = np.repeat(q0, draws, axis=0), np.repeat(targets, draws, axis=0)
+    total = len(q0)
+    batch = (batch or len(grasps)) * draws
     res = []
-    for b, lo in enumerate(range(0, len(grasps), batch)):
-        n = min(batch, len(grasps) - lo)
+    for b, lo in enumerate(range(0, total, batch)):
+        n = min(batch, total - lo)
         model, solver, layout = build_hold_scene(grasps.hand, grasps.object, n, device, cfg)
         res.append(run_hold_test(model, solver, layout, q0[lo : lo + n], targets[lo : lo + n], cfg, seed=seed + b))
-    return np.concatenate([r["held"] for r in res]), np.concatenate([r["max_shift"] for r in res])
+    held = np.concatenate([r["held"] for r in res]).reshape(len(grasps), draws)
+    shift = np.concatenate([r["max_shift"] for r in res]).reshape(len(grasps), draws)
+    return held.all(axis=1), shift.max(axis=1)
 
 
 def verify_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: HoldTestConfig | None = None, batch: int | None = None) -> GraspSet:

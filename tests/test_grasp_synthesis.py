@@ -247,8 +247,9 @@ def test_filter_verification_bookkeeping(monkeypatch):
     def fake_run(model, solver, layout, q0, targets, cfg, seed=0):
         g = q0.shape[0]
         calls.append(q0.copy())
-        # first test (4 worlds): grasps 0, 1, 2 pass; re-test (3 worlds, no squeeze): the second of them fails
-        held = np.array([True, True, True, False]) if g == 4 else np.array([True, False, True])
+        # first test (4 worlds): grasps 0, 1, 2 pass; re-test (3 grasps x 3 draws, no squeeze): the second of them
+        # fails in one draw
+        held = np.array([True, True, True, False]) if g == 4 else np.array([True] * 4 + [False] + [True] * 4)
         return {"held": held[:g], "settled_rel_pos": np.tile([0.0, 0.0, 0.1], (g, 1)), "settled_rel_quat": np.tile([0.0, 0.0, 0.0, 1.0], (g, 1)),
                 "settled_finger_q": np.zeros((g, d)), "max_shift": np.full(g, 0.005), "max_rotation": np.zeros(g),
                 "settle_shift": np.zeros(g), "settle_rotation": np.zeros(g), "overflow": np.zeros(g, dtype=bool)}
@@ -257,10 +258,10 @@ def test_filter_verification_bookkeeping(monkeypatch):
     monkeypatch.setattr(gf, "run_hold_test", fake_run)
     out = gf.filter_grasps(grasps, config=gf.HoldTestConfig(verify=True))
     assert out.held.tolist() == [True, False, True, False]
-    assert len(calls) == 2 and calls[1].shape[0] == 3
+    assert len(calls) == 2 and calls[1].shape[0] == 9
     # the re-test starts from what is stored: the held grasps' squeezed targets are their initial finger angles
     first = gf.filter_grasps(grasps, config=gf.HoldTestConfig(verify=False))
-    np.testing.assert_allclose(calls[1][:, 6:], first.finger_q[:3], atol=1e-6)
+    np.testing.assert_allclose(calls[1][:, 6:], np.repeat(first.finger_q[:3], 3, axis=0), atol=1e-6)
     # grasp 1 failed the re-test: synthesised pose back, grasps 0 and 2 keep the settled one
     for name in ("wrist_pos", "wrist_quat", "finger_q"):
         np.testing.assert_array_equal(getattr(out, name)[1], getattr(grasps, name)[1])
