@@ -374,6 +374,11 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
     }
 
 
+def _finite_or_none(x: np.ndarray) -> list:
+    """JSON-ready floats, None where not finite (grasps that were not re-tested)."""
+    return [float(v) if np.isfinite(v) else None for v in x]
+
+
 def retest_stored(grasps: GraspSet, device: str, cfg: HoldTestConfig, batch: int | None = None, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Hold test of grasps exactly as stored (no squeeze added: the stored finger_q are the PD targets and the
     initial angles, as when the env resets a clip), ``cfg.verify_draws`` worlds per grasp with their own
@@ -408,7 +413,7 @@ def verify_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: 
         out.held[idx[~again]] = False
     out.extra = dict(grasps.extra)
     out.extra["hold_test"] = {**dict(grasps.extra.get("hold_test", {})), "verify": True,
-                              "verify_max_shift": [None if not np.isfinite(x) else float(x) for x in shift]}
+                              "verify_max_shift": _finite_or_none(shift)}
     return out
 
 
@@ -480,6 +485,6 @@ def filter_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: 
         "overflow_worlds": int(res["overflow"].sum()),
         "settled_finger_q": [[float(x) for x in row] for row in res["settled_finger_q"]],
         "held_first_test": [bool(x) for x in held],
-        "verify_max_shift": [None if not np.isfinite(x) else float(x) for x in verify_shift],
+        "verify_max_shift": _finite_or_none(verify_shift),
     }
     return out

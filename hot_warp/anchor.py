@@ -38,9 +38,10 @@ def make_anchored_ppo():
             self.labels = torch.zeros(st.num_transitions_per_env, st.num_envs, env.num_actions, device=self.device)
 
         def act(self, obs):
-            # the env is in the state `obs` describes: label it before the action is applied
-            open_loop_actions(self.env, self._label_wp)
-            self.labels[self.storage.step].copy_(self._label_t)
+            if self.anchor_weight > 0.0:  # once the anchor has ended, the labels are not needed any more
+                # the env is in the state `obs` describes: label it before the action is applied
+                open_loop_actions(self.env, self._label_wp)
+                self.labels[self.storage.step].copy_(self._label_t)
             return super().act(obs)
 
         def _actor_trainable(self) -> bool:
@@ -50,7 +51,7 @@ def make_anchored_ppo():
             st = self.storage
             obs = st.observations.flatten(0, 1)  # still valid after PPO's update: clear() only rewinds the cursor
             losses = super().update()
-            mse_sum, n = 0.0, 0
+            mse_sum, n = torch.zeros((), device=self.device), 0
             if self.anchor_weight > 0.0 and self._actor_trainable():
                 target = self.labels.flatten(0, 1)
                 total = target.shape[0]
@@ -65,12 +66,12 @@ def make_anchored_ppo():
                         self.reduce_parameters()
                     torch.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
                     self.optimizer.step()
-                    mse_sum += float(mse.detach())
+                    mse_sum += mse.detach()  # summed on the device: one host sync per update, not per minibatch
                     n += 1
                 self.anchor_weight = max(self.anchor_min, self.anchor_weight * self.anchor_decay)
                 if self.anchor_weight < 1e-4:
                     self.anchor_weight = 0.0
-            losses.update({"anchor_mse": mse_sum / max(n, 1), "anchor_weight": self.anchor_weight})
+            losses.update({"anchor_mse": float(mse_sum) / max(n, 1), "anchor_weight": self.anchor_weight})
             return losses
 
         def save(self) -> dict:
