@@ -3,6 +3,7 @@
 Usage:
     python -m hot_warp.hop grasps --hand mano --object bottle --count 256 --out DIR [--filter] [--device cpu] [--seed 0] [--steps 3000]
     python -m hot_warp.hop filter GRASPS_DIR --out DIR [--device cpu] [--seed 0] [--verify-only]
+    python -m hot_warp.hop merge GRASPS_DIR [GRASPS_DIR ...] --out DIR [--held-only]
     python -m hot_warp.hop rest-poses --object bottle [--count 64] [--seed 0] [--device cpu] [--out FILE.npz]
     python -m hot_warp.hop synth --hand mano --object bottle --clips 1000 --out DIR [--skills grasp,move,...]
                                  [--compositions grasp-move-place,...] [--grasps DIR] [--test-fraction 0.1] [--seed 0]
@@ -116,6 +117,20 @@ def cmd_filter(args) -> None:
     grasps = run(_load_grasps(args.grasps), device=args.device, seed=args.seed)
     grasps.save(args.out)
     print(f"wrote {args.out}: {len(grasps)} grasps, {int(grasps.held.sum())} held")
+
+
+def cmd_merge(args) -> None:
+    from .grasp_set import GraspSet  # noqa: PLC0415
+
+    sets = [_load_grasps(path) for path in args.grasps]
+    try:
+        merged = GraspSet.concat(sets, sources=list(args.grasps))
+    except ValueError as e:
+        raise CliError(str(e)) from None
+    if args.held_only:
+        merged = merged.subset(merged.held)
+    merged.save(args.out)
+    print(f"wrote {args.out}: {len(merged)} grasps, {int(merged.held.sum())} held (from {len(sets)} sets)")
 
 
 def cmd_rest_poses(args) -> None:
@@ -272,6 +287,12 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--verify-only", action="store_true",
                    help="only re-test the held grasps as stored (for sets filtered before the verification step)")
     f.set_defaults(func=cmd_filter)
+
+    m = sub.add_parser("merge", help="concatenate grasp sets of one hand and object", formatter_class=fmt)
+    m.add_argument("grasps", nargs="+", help="grasp set folders")
+    m.add_argument("--out", required=True, help="output grasp set folder")
+    m.add_argument("--held-only", action="store_true", help="keep only the grasps that passed the hold test")
+    m.set_defaults(func=cmd_merge)
 
     r = sub.add_parser("rest-poses", help="find stable rest poses by dropping the object", formatter_class=fmt)
     r.add_argument("--object", default="bottle", help="object asset name")

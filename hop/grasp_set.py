@@ -108,6 +108,38 @@ class GraspSet:
         arrays = {k: getattr(self, k)[sel] for k in ARRAY_KEYS}
         return GraspSet(hand=self.hand, object=self.object, dof_names=list(self.dof_names), extra=dict(self.extra), **arrays)
 
+    @classmethod
+    def concat(cls, sets: list[GraspSet], sources: list[str] | None = None) -> GraspSet:
+        """One set holding the grasps of ``sets`` in order (same hand, object and finger DoF names).
+
+        The merged manifest's ``extra`` keeps each part's ``extra`` (and its source name, if given) under
+        ``"parts"``, so the generator settings of every grasp stay on record.
+
+        Raises:
+            ValueError: if ``sets`` is empty or the parts disagree on hand, object, DoF names or contact count.
+        """
+        if not sets:
+            raise ValueError("concat: no grasp sets given")
+        if sources is not None and len(sources) != len(sets):
+            raise ValueError(f"concat: {len(sources)} source names for {len(sets)} grasp sets")
+        first = sets[0]
+        for i, g in enumerate(sets[1:], start=1):
+            name = sources[i] if sources else f"set {i}"
+            for key in ("hand", "object", "dof_names"):
+                if getattr(g, key) != getattr(first, key):
+                    raise ValueError(f"concat: {name} has {key} {getattr(g, key)!r}, the first set has {getattr(first, key)!r}")
+            if g.contact_points.shape[1:] != first.contact_points.shape[1:]:
+                raise ValueError(f"concat: {name} has {g.contact_points.shape[1]} contacts per grasp, "
+                                 f"the first set has {first.contact_points.shape[1]}")
+        arrays = {k: np.concatenate([getattr(g, k) for g in sets], axis=0) for k in ARRAY_KEYS}
+        parts = []
+        for i, g in enumerate(sets):
+            part = {"count": len(g), "num_held": int(g.held.sum()), "extra": g.extra}
+            if sources:
+                part["source"] = sources[i]
+            parts.append(part)
+        return cls(hand=first.hand, object=first.object, dof_names=list(first.dof_names), extra={"parts": parts}, **arrays)
+
     def manifest(self) -> dict:
         """The ``manifest.json`` content."""
         return {

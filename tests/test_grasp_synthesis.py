@@ -150,6 +150,32 @@ def test_grasp_set_round_trip_and_rejection(grasps, tmp_path):
         GraspSet.load(str(tmp_path / "ok"))
 
 
+def test_merge_concatenates_sets_and_rejects_mismatches(grasps, tmp_path, capsys):
+    from hot_warp.hop.__main__ import main
+
+    cube = grasps["cube"]
+    a = cube.subset(np.arange(len(cube)) < 5)
+    b = cube.subset(np.arange(len(cube)) >= 5)
+    b.held[:] = np.arange(len(b)) % 2 == 0
+    a.save(str(tmp_path / "a"))
+    b.save(str(tmp_path / "b"))
+    grasps["bottle"].save(str(tmp_path / "bottle"))
+    assert main(["merge", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "ab")]) == 0
+    ab = GraspSet.load(str(tmp_path / "ab"))
+    np.testing.assert_array_equal(ab.finger_q, np.concatenate([a.finger_q, b.finger_q]))
+    np.testing.assert_array_equal(ab.held, np.concatenate([a.held, b.held]))
+    assert [p["count"] for p in ab.extra["parts"]] == [5, len(cube) - 5]
+    assert ab.extra["parts"][1]["source"] == str(tmp_path / "b")
+    assert main(["merge", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "held"), "--held-only"]) == 0
+    held = GraspSet.load(str(tmp_path / "held"))
+    assert len(held) == int(a.held.sum() + b.held.sum()) and held.held.all()
+    # a different object is refused, naming the offending set and key
+    assert main(["merge", str(tmp_path / "a"), str(tmp_path / "bottle"), "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err
+    assert "bottle" in err and "object" in err
+    assert not os.path.exists(tmp_path / "bad")
+
+
 def test_hold_filter_keeps_good_and_rejects_far_grasps(grasps):
     from hot_warp.hop.grasp_filter import filter_grasps  # noqa: PLC0415
 
