@@ -23,7 +23,9 @@ import glob
 import json
 import os
 import re
+import signal
 import sys
+import threading
 import time
 
 from .config import EnvConfig, from_dict, to_dict
@@ -221,6 +223,28 @@ def load_split(data: str, split: str):
     return ClipDataset.load(path)
 
 
+def _stop_on_sigterm(vec) -> dict:
+    """Turn SIGTERM (``timeout``, a scheduler's pre-emption) into an early stop at the next iteration boundary.
+
+    The handler sets the vec env's deadline to now, so the run ends exactly as when ``--max-minutes`` runs out:
+    the last finished iteration is saved as a checkpoint and ``train_summary.json`` is written. Returns
+    ``{"signalled": bool, "restore": callable}``; ``restore`` puts the previous handler back.
+    """
+    state = {"signalled": False, "restore": lambda: None}
+    if threading.current_thread() is not threading.main_thread():
+        return state  # signal handlers can only be installed from the main thread
+
+    def handler(signum, frame):
+        state["signalled"] = True
+        vec.deadline = 0.0
+        vec.deadline_min_rollouts = 0
+        print("[hot_warp.train] SIGTERM: stopping at the next iteration boundary", flush=True)
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    state["restore"] = lambda: signal.signal(signal.SIGTERM, previous)
+    return state
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m hot_warp.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--hand", default="mano", help="hand asset (default: %(default)s)")
@@ -356,6 +380,7 @@ def main(argv: list[str] | None = None) -> int:
     start_it = runner.current_learning_iteration
     rollouts0 = vec.rollouts
     t_train = time.time()
+    stop = _stop_on_sigterm(vec)
     try:
         runner.learn(iters)
         done = iters
@@ -367,7 +392,10 @@ def main(argv: list[str] | None = None) -> int:
             runner.save(os.path.join(run_dir, f"model_{runner.current_learning_iteration}.pt"))
         if runner.logger.writer is not None:
             runner.logger.stop_logging_writer()
-        print(f"[hot_warp.train] time budget reached after {done} iterations", flush=True)
+        why = "SIGTERM" if stop["signalled"] else "time budget reached"
+        print(f"[hot_warp.train] {why} after {done} iterations", flush=True)
+    finally:
+        stop["restore"]()
     wall = time.time() - t_train
     steps = done * preset["num_steps_per_env"] * env.num_envs * world
     ckpt = latest_checkpoint(run_dir)
@@ -388,6 +416,9 @@ def main(argv: list[str] | None = None) -> int:
         f.write(json.dumps(summary) + "\n")
     print(f"[hot_warp.train] {done} iterations in {wall:.0f}s ({summary['env_steps_per_s_incl_learning']:.0f} env-steps/s incl. learning) -> {ckpt}", flush=True)
     if args.no_eval:
+        return 0
+    if stop["signalled"]:
+        print("[hot_warp.train] stopped by SIGTERM: skipping evaluation (resume with --resume RUN)", flush=True)
         return 0
     test_ds = load_split(data, "test")
     if test_ds is None:

@@ -138,6 +138,36 @@ def test_time_budget_stops_cleanly_and_checkpoints(data, tmp_path):
     assert len(glob.glob(os.path.join(run, "events.out.tfevents.*"))) == 1  # one TensorBoard file per run
 
 
+def test_sigterm_stops_at_an_iteration_boundary_and_checkpoints(data, tmp_path, monkeypatch, capsys):
+    import signal
+
+    import torch
+
+    import hot_warp.train as train
+
+    install = train._stop_on_sigterm
+
+    def install_and_signal(vec):
+        # SIGTERM arrives during the third rollout's boundary, as `timeout` would send it mid-run
+        state = install(vec)
+        vec.iteration_hooks.append(lambda n: os.kill(os.getpid(), signal.SIGTERM) if n == 3 else None)
+        return state
+
+    monkeypatch.setattr(train, "_stop_on_sigterm", install_and_signal)
+    before = signal.getsignal(signal.SIGTERM)
+    runs = str(tmp_path / "runs")
+    assert train.main(["--data", data, "--skills", "freemove", "--preset", "tiny", "--device", "cpu", "--max-iterations",
+                       "1000", "--runs", runs, "--run-name", "term", "--save-interval", "1000"]) == 0
+    assert signal.getsignal(signal.SIGTERM) is before  # the previous handler is back
+    run = os.path.join(runs, "term")
+    with open(os.path.join(run, "train_summary.json")) as f:
+        s = json.loads(f.readline())
+    assert s["iterations_this_run"] == 2  # the third rollout's update is dropped
+    assert torch.load(os.path.join(run, "model_1.pt"), weights_only=False)["iter"] == 1
+    assert not os.path.exists(os.path.join(run, "eval.json"))  # a signalled run skips the evaluation
+    assert "SIGTERM after 2 iterations" in capsys.readouterr().out
+
+
 def test_warm_start_fits_the_actor_to_the_open_loop_action(data):
     """DAgger towards the Open-Loop controller: the actor's action error on labelled states drops."""
     import torch
