@@ -8,6 +8,8 @@ Synthesises ``--count`` candidates (:func:`hot_warp.hop.grasp_synthesis.synthesi
 annealing steps), keeps those that meet :func:`~hot_warp.hop.grasp_synthesis.quality_thresholds`, runs the
 in-simulation hold test (:func:`hot_warp.hop.grasp_filter.filter_grasps`) on them and reports the counts and
 wall times. ``valid_grasps_per_s`` = grasps held in simulation / total wall time (synthesis + filter).
+With ``--warmup`` a 2-candidate synthesis and hold test run first and are timed apart (``warmup_s``: Warp's and
+torch's first compiles), so ``synthesis_s``/``filter_s`` are steady-state times; without it they include them.
 Records are appended to the JSON list and a markdown twin is written beside it (same stem, ``.md``). Write
 CPU trial runs somewhere else than ``bench/results`` (e.g. ``--json /tmp/grasp_synthesis.json``).
 """
@@ -53,6 +55,13 @@ def run(args) -> dict:
 
     if args.threads:
         torch.set_num_threads(args.threads)
+    t_warm = None
+    if args.warmup:
+        t = time.perf_counter()
+        few = synthesize_grasps(args.hand, args.object, 2, seed=args.seed + 1, device=args.device, steps=20)
+        if not args.skip_filter:
+            filter_grasps(few, device=args.device, seed=args.seed)
+        t_warm = time.perf_counter() - t
     if args.device.startswith("cuda"):
         torch.cuda.synchronize()
     t0 = time.perf_counter()
@@ -87,6 +96,7 @@ def run(args) -> dict:
         "median_contact_distance_cm": float(np.median(grasps.contact_distance) * 100),
         "synthesis_s": round(t_synth, 2),
         "filter_s": round(t_filter, 2),
+        "warmup_s": round(t_warm, 2) if t_warm is not None else None,
         "wall_s": round(total, 2),
         "candidates_per_s": round(len(grasps) / t_synth, 3),
         "valid_grasps_per_s": round(held / total, 4) if not args.skip_filter else None,
@@ -111,7 +121,7 @@ def write(record: dict, path: str) -> None:
             records = json.load(f)
     records.append(record)
     atomic_write_text(path, json.dumps(records, indent=1) + "\n")
-    cols = ("date", "hand", "object", "device", "candidates", "valid_thresholds", "valid", "steps", "synthesis_s", "filter_s", "valid_grasps_per_s")
+    cols = ("date", "hand", "object", "device", "candidates", "valid_thresholds", "valid", "steps", "synthesis_s", "filter_s", "warmup_s", "valid_grasps_per_s")
     lines = [
         "# Grasp synthesis benchmark",
         "",
@@ -122,7 +132,7 @@ def write(record: dict, path: str) -> None:
         "|" + "---|" * len(cols),
     ]
     for r in records:
-        lines.append("| " + " | ".join(str(r.get(c, "")) for c in cols) + " |")
+        lines.append("| " + " | ".join("" if r.get(c) is None else str(r[c]) for c in cols) + " |")
     atomic_write_text(os.path.splitext(path)[0] + ".md", "\n".join(lines) + "\n")
 
 
@@ -138,6 +148,7 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--skip-filter", action="store_true", help="do not run the hold test")
+    p.add_argument("--warmup", action="store_true", help="compile first (2 candidates), timed apart as warmup_s")
     p.add_argument("--out", default=None, help="save the threshold-passing (and filtered) grasp set here")
     p.add_argument("--json", default=None, help="append the record to this JSON file (+ .md twin)")
     p.add_argument("--progress", action="store_true", help="print optimisation progress")

@@ -32,7 +32,7 @@ kernels)
   ;;  # kernels.md and kernels.png are written beside the JSON
 grasp)
   echo "== grasp synthesis throughput ($(( $(date +%s) - t0 ))s)"
-  timeout $(( 570 - ($(date +%s) - t0) )) python bench/grasp_bench.py --hand mano --object bottle --device cuda \
+  timeout $(( 570 - ($(date +%s) - t0) )) python bench/grasp_bench.py --hand mano --object bottle --device cuda --warmup \
     --count ${GRASPS:-1024} --steps ${GSTEPS:-1000} --out /tmp/grasps_gpu --json "$OUT/results/grasp_synthesis.json" 2>&1 \
     | grep -v "^Module" | tail -30
   cp -r /tmp/grasps_gpu "$OUT/" 2>/dev/null ;;
