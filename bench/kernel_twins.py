@@ -503,8 +503,9 @@ def advance_and_terminate(
     bq = body_q.view(n, bodies_per_world, 7)
     bqd = body_qd.view(n, bodies_per_world, 6)
     fin_b = torch.isfinite(bq[:, :, :3]).all(-1) & torch.isfinite(bqd).all(-1)
-    fast = torch.linalg.vector_norm(bqd[:, :, :3], dim=-1) > max_speed
-    bad = (~fin_b | fast).any(1) | ~torch.isfinite(joint_q.view(n, coords_per_world)).all(1) | ~torch.isfinite(joint_qd.view(n, dofs_per_world)).all(1)
+    fast = (fin_b & (torch.linalg.vector_norm(bqd[:, :, :3], dim=-1) > max_speed)).any(1)
+    nonfin = (~fin_b).any(1) | ~torch.isfinite(joint_q.view(n, coords_per_world)).all(1) | ~torch.isfinite(joint_qd.view(n, dofs_per_world)).all(1)
+    bad = nonfin | fast
     to = env_frame >= env_last
     fail = (failed != 0) & (env_step >= min_steps_before_fail)
     done = to | fail | bad
@@ -514,7 +515,8 @@ def advance_and_terminate(
     rcnt = clip_reward_count.index_add(0, c, good.to(clip_reward_count.dtype))
     cnt = nonfinite_count + bad.sum().to(nonfinite_count.dtype)
     i32 = torch.int32
-    return done.to(i32), to.to(i32), bad.to(i32), cnt, rsum, rcnt
+    code = torch.where(nonfin, 1, torch.where(fast, 2, 0))  # 1 non-finite, 2 finite but too fast
+    return done.to(i32), to.to(i32), code.to(i32), cnt, rsum, rcnt
 
 
 def advance_frame(env_frame, env_step, env_last, env_first):

@@ -58,20 +58,23 @@ def advance_and_terminate_kernel(
     clip_reward_count: wp.array[float],
 ):
     w = wp.tid()
-    bad = int(0)
+    bad = int(0)  # 1: a non-finite state, 2: finite but a body faster than max_speed (1 wins over 2)
+    fast = int(0)
     for b in range(bodies_per_world):
         x = body_q[w * bodies_per_world + b]
         v = body_qd[w * bodies_per_world + b]
         if not (_finite3(wp.transform_get_translation(x)) and _finite3(wp.spatial_top(v)) and _finite3(wp.spatial_bottom(v))):
             bad = 1
         elif wp.length(wp.spatial_top(v)) > max_speed:
-            bad = 1
+            fast = 1
     for i in range(coords_per_world):
         if not wp.isfinite(joint_q[w * coords_per_world + i]):
             bad = 1
     for i in range(dofs_per_world):
         if not wp.isfinite(joint_qd[w * dofs_per_world + i]):
             bad = 1
+    if bad == 0 and fast != 0:
+        bad = 2
     nonfinite[w] = bad
     if bad != 0:
         wp.atomic_add(nonfinite_count, 0, 1)
@@ -270,7 +273,8 @@ def advance_frame(env) -> None:
 
 
 def advance_and_terminate(env) -> None:
-    """Set ``env.done``, ``env.time_out``, ``env.nonfinite`` and accumulate per-clip rewards."""
+    """Set ``env.done``, ``env.time_out``, ``env.nonfinite`` (1 non-finite state, 2 finite but a body over
+    ``max_body_speed``; both reset the world) and accumulate per-clip rewards."""
     wp.launch(
         advance_and_terminate_kernel,
         dim=env.num_envs,

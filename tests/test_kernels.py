@@ -1459,7 +1459,7 @@ def test_advance_and_terminate(device):
     bad[[2, 3, 4, 5, 10]] = 1
     to = (env_frame >= env_last).astype(int)
     fail = ((failed != 0) & (env_step >= min_steps)).astype(int)
-    np.testing.assert_array_equal(nonfinite, bad)
+    np.testing.assert_array_equal(nonfinite, bad * np.where(np.arange(n) == 5, 2, 1))  # world 5: finite, too fast
     np.testing.assert_array_equal(time_out, to)
     np.testing.assert_array_equal(done, (to | fail | bad))
     np.testing.assert_array_equal(done, [0, 1, 1, 1, 1, 1, 0, 0, 1, 1, 1, 1])
