@@ -50,22 +50,26 @@ def run(args) -> dict:
 
     import newton  # noqa: PLC0415
     from hot_warp.hop.force_closure import ferrari_canny  # noqa: PLC0415
-    from hot_warp.hop.grasp_filter import filter_grasps  # noqa: PLC0415
-    from hot_warp.hop.grasp_synthesis import passes_thresholds, quality_thresholds, synthesize_grasps  # noqa: PLC0415
+    from hot_warp.hop.grasp_filter import HoldTestConfig, filter_grasps  # noqa: PLC0415
+    from hot_warp.hop.grasp_synthesis import SynthesisConfig, passes_thresholds, quality_thresholds, synthesize_grasps  # noqa: PLC0415
+
+    syn_cfg = SynthesisConfig(num_contacts=args.contacts)
+    hold_cfg = HoldTestConfig(verify=args.verify)
 
     if args.threads:
         torch.set_num_threads(args.threads)
     t_warm = None
     if args.warmup:
         t = time.perf_counter()
-        few = synthesize_grasps(args.hand, args.object, 2, seed=args.seed + 1, device=args.device, steps=20)
+        few = synthesize_grasps(args.hand, args.object, 2, seed=args.seed + 1, device=args.device, steps=20, config=syn_cfg)
         if not args.skip_filter:
-            filter_grasps(few, device=args.device, seed=args.seed)
+            filter_grasps(few, device=args.device, seed=args.seed, config=hold_cfg)
         t_warm = time.perf_counter() - t
     if args.device.startswith("cuda"):
         torch.cuda.synchronize()
     t0 = time.perf_counter()
-    grasps = synthesize_grasps(args.hand, args.object, args.count, seed=args.seed, device=args.device, steps=args.steps, batch=args.batch, progress=args.progress)
+    grasps = synthesize_grasps(args.hand, args.object, args.count, seed=args.seed, device=args.device, steps=args.steps, batch=args.batch, progress=args.progress,
+                               config=syn_cfg)
     if args.device.startswith("cuda"):
         torch.cuda.synchronize()
     t_synth = time.perf_counter() - t0
@@ -75,7 +79,7 @@ def run(args) -> dict:
     held = 0
     filtered = grasps.subset(ok)
     if not args.skip_filter and len(filtered):
-        filtered = filter_grasps(filtered, device=args.device, seed=args.seed, batch=args.filter_batch)
+        filtered = filter_grasps(filtered, device=args.device, seed=args.seed, batch=args.filter_batch, config=hold_cfg)
         held = int(filtered.held.sum())
     t_filter = time.perf_counter() - t1
     if args.out:
@@ -105,6 +109,8 @@ def run(args) -> dict:
         "seed": args.seed,
         "thresholds": quality_thresholds(),
         "filter_skipped": bool(args.skip_filter),
+        "contacts": args.contacts,
+        "verified": bool(args.verify),
         "torch_threads": torch.get_num_threads(),
         "versions": {"torch": torch.__version__, "warp": wp.__version__, "newton": newton.__version__, "python": platform.python_version()},
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -148,6 +154,8 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--skip-filter", action="store_true", help="do not run the hold test")
+    p.add_argument("--contacts", type=int, default=4, help="contact points per grasp")
+    p.add_argument("--verify", action="store_true", help="hold test with its verification re-test (valid = verified)")
     p.add_argument("--warmup", action="store_true", help="compile first (2 candidates), timed apart as warmup_s")
     p.add_argument("--out", default=None, help="save the threshold-passing (and filtered) grasp set here")
     p.add_argument("--json", default=None, help="append the record to this JSON file (+ .md twin)")

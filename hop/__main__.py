@@ -1,8 +1,9 @@
 """HOP command line: grasps, rest poses, meta-skill clips, keyframe plans, dataset statistics, USD export.
 
 Usage:
-    python -m hot_warp.hop grasps --hand mano --object bottle --count 256 --out DIR [--filter] [--device cpu] [--seed 0] [--steps 3000]
-    python -m hot_warp.hop filter GRASPS_DIR --out DIR [--device cpu] [--seed 0] [--verify-only]
+    python -m hot_warp.hop grasps --hand mano --object bottle --count 256 --out DIR [--filter] [--verify] [--contacts 4]
+                                  [--device cpu] [--seed 0] [--steps 3000]
+    python -m hot_warp.hop filter GRASPS_DIR --out DIR [--device cpu] [--seed 0] [--verify | --verify-only]
     python -m hot_warp.hop merge GRASPS_DIR [GRASPS_DIR ...] --out DIR [--held-only]
     python -m hot_warp.hop rest-poses --object bottle [--count 64] [--seed 0] [--device cpu] [--out FILE.npz]
     python -m hot_warp.hop synth --hand mano --object bottle --clips 1000 --out DIR [--skills grasp,move,...]
@@ -53,13 +54,23 @@ def _load_grasps(path: str):
     return GraspSet.load(path)
 
 
-def _synthesize(hand: str, obj: str, count: int, seed: int, device: str, steps: int, do_filter: bool):
+def _hold_config(verify: bool):
+    from .grasp_filter import HoldTestConfig  # noqa: PLC0415
+
+    return HoldTestConfig(verify=verify)
+
+
+def _synthesize(hand: str, obj: str, count: int, seed: int, device: str, steps: int, do_filter: bool,
+                contacts: int = 4, verify: bool = False):
     try:
-        from .grasp_synthesis import synthesize_grasps  # noqa: PLC0415
+        from .grasp_synthesis import SynthesisConfig, synthesize_grasps  # noqa: PLC0415
     except ImportError as e:
         raise CliError(f"grasp synthesis is not available ({e})") from None
+    if contacts < 2:
+        raise CliError(f"--contacts {contacts}: a grasp needs at least 2 contacts")
     t0 = time.time()
-    grasps = synthesize_grasps(hand, obj, count, seed=seed, device=device, steps=steps, progress=True)
+    cfg = SynthesisConfig(num_contacts=contacts)
+    grasps = synthesize_grasps(hand, obj, count, seed=seed, device=device, steps=steps, progress=True, config=cfg)
     print(f"grasps: synthesised {len(grasps)} in {time.time() - t0:.1f} s", file=sys.stderr)
     if do_filter:
         try:
@@ -68,7 +79,7 @@ def _synthesize(hand: str, obj: str, count: int, seed: int, device: str, steps: 
             warnings.warn(f"grasp filtering is not available ({e}); keeping unfiltered grasps", stacklevel=2)
             return grasps
         t0 = time.time()
-        grasps = filter_grasps(grasps, device=device, seed=seed)
+        grasps = filter_grasps(grasps, device=device, seed=seed, config=_hold_config(verify))
         print(f"grasps: hold test done in {time.time() - t0:.1f} s ({int(grasps.held.sum())}/{len(grasps)} held)", file=sys.stderr)
     return grasps
 
@@ -102,7 +113,8 @@ def _split_list(text: str) -> list[str]:
 # ---- commands --------------------------------------------------------------------------------------------
 def cmd_grasps(args) -> None:
     _quiet_warp()
-    grasps = _synthesize(args.hand, args.object, args.count, args.seed, args.device, args.steps, args.filter)
+    grasps = _synthesize(args.hand, args.object, args.count, args.seed, args.device, args.steps, args.filter or args.verify,
+                         contacts=args.contacts, verify=args.verify)
     grasps.save(args.out)
     print(f"wrote {args.out}: {len(grasps)} grasps, {int(grasps.held.sum())} held")
 
@@ -113,8 +125,10 @@ def cmd_filter(args) -> None:
     except ImportError as e:
         raise CliError(f"grasp filtering is not available ({e})") from None
     _quiet_warp()
+    if args.verify_only and args.verify:
+        raise CliError("--verify-only and --verify: choose one (--verify runs the whole hold test, then verifies)")
     run = verify_grasps if args.verify_only else filter_grasps
-    grasps = run(_load_grasps(args.grasps), device=args.device, seed=args.seed)
+    grasps = run(_load_grasps(args.grasps), device=args.device, seed=args.seed, config=_hold_config(args.verify))
     grasps.save(args.out)
     print(f"wrote {args.out}: {len(grasps)} grasps, {int(grasps.held.sum())} held")
 
@@ -179,7 +193,10 @@ def cmd_synth(args) -> None:
     if args.grasps:
         grasps = _load_grasps(args.grasps)
     else:
-        grasps = _synthesize(args.hand, args.object, args.grasp_count, args.seed, args.device, args.grasp_steps, not args.no_filter)
+        if args.no_filter and args.verify:
+            raise CliError("--no-filter and --verify: verification is part of the hold test")
+        grasps = _synthesize(args.hand, args.object, args.grasp_count, args.seed, args.device, args.grasp_steps, not args.no_filter,
+                             contacts=args.grasp_contacts, verify=args.verify)
         grasps.save(os.path.join(args.out, "grasps"))
     if grasps.hand != spec.name:
         raise CliError(f"grasp set is for hand '{grasps.hand}', not '{spec.name}'")
@@ -277,6 +294,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--seed", type=int, default=0, help="random seed")
     g.add_argument("--steps", type=int, default=3000, help="optimisation steps")
     g.add_argument("--filter", action="store_true", help="run the in-simulation hold test afterwards")
+    g.add_argument("--verify", action="store_true", help="hold test plus its verification re-test (implies --filter)")
+    g.add_argument("--contacts", type=int, default=4, help="contact points per grasp")
     g.set_defaults(func=cmd_grasps)
 
     f = sub.add_parser("filter", help="run the hold test on a grasp set", formatter_class=fmt)
@@ -286,6 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--seed", type=int, default=0, help="random seed")
     f.add_argument("--verify-only", action="store_true",
                    help="only re-test the held grasps as stored (for sets filtered before the verification step)")
+    f.add_argument("--verify", action="store_true", help="the hold test, then its verification re-test of the held grasps")
     f.set_defaults(func=cmd_filter)
 
     m = sub.add_parser("merge", help="concatenate grasp sets of one hand and object", formatter_class=fmt)
@@ -313,6 +333,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--grasp-count", type=int, default=256, help="grasps to synthesise when --grasps is not given")
     s.add_argument("--grasp-steps", type=int, default=3000, help="grasp optimisation steps when synthesising")
     s.add_argument("--no-filter", action="store_true", help="skip the hold test when synthesising grasps")
+    s.add_argument("--verify", action="store_true", help="verify held grasps when synthesising (hold test step 6)")
+    s.add_argument("--grasp-contacts", type=int, default=4, help="contact points per grasp when synthesising")
     s.add_argument("--test-fraction", type=float, default=0.1, help="share of clips (per skill) in the test split")
     s.add_argument("--rest-drops", type=int, default=64, help="drops for the rest-pose search")
     s.add_argument("--seed", type=int, default=0, help="random seed")

@@ -103,13 +103,13 @@ class HoldTestConfig:
     iterations: int = 50
     """MuJoCo solver iterations."""
     verify: bool = False
-    verify_draws: int = 3
-    """Perturbation draws of the re-test (one world each): a grasp must hold in every one."""
     """Re-test every held grasp from the configuration that is stored (settled wrist, squeezed finger targets as
     the initial angles too, no further squeeze: how the tracking env starts a clip) and keep only those that hold
-    again, in each of ``verify_draws`` perturbation draws. Off by default for now: on the 6 held embedded MANO/bottle
-    grasps one draw keeps 2, three draws keep 1 (max shift 1.3 cm; docs/status.md), too few grasps to build data
-    from until many more candidates are synthesised."""
+    again, in each of ``verify_draws`` perturbation draws. Off by default (the CLI's ``--verify`` turns it on): it
+    keeps ~40% of the held grasps (~1% of candidates), so it needs many candidates, but Move data from verified
+    grasps tracks far better open-loop (72.7% vs 56.4% SR; hop/data/README.md)."""
+    verify_draws: int = 3
+    """Perturbation draws of the re-test (one world each): a grasp must hold in every one."""
 
 
 def quat_to_euler_xyz(q) -> np.ndarray:

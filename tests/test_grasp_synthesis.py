@@ -293,3 +293,26 @@ def test_filter_verification_bookkeeping(monkeypatch):
         np.testing.assert_array_equal(getattr(out, name)[1], getattr(grasps, name)[1])
         np.testing.assert_array_equal(getattr(out, name)[[0, 2]], getattr(first, name)[[0, 2]])
     assert out.extra["hold_test"]["held_first_test"] == [True, True, True, False]
+
+
+def test_cli_verify_flags_reach_the_hold_test(monkeypatch, tmp_path, capsys):
+    """`hop filter --verify` runs the hold test with verification on; contradictory flags are refused."""
+    from hot_warp.hop import grasp_filter as gf
+    from hot_warp.hop.__main__ import main
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    src = os.path.join(root, "hop", "data", "grasps_mano_bottle")
+    seen = []
+
+    def fake_filter(grasps, device="cpu", seed=0, config=None, batch=None):
+        seen.append(config.verify)
+        return grasps
+
+    monkeypatch.setattr(gf, "filter_grasps", fake_filter)
+    assert main(["filter", src, "--out", str(tmp_path / "v"), "--verify"]) == 0
+    assert main(["filter", src, "--out", str(tmp_path / "p")]) == 0
+    assert seen == [True, False]
+    assert main(["filter", src, "--out", str(tmp_path / "x"), "--verify", "--verify-only"]) == 2
+    assert "--verify-only" in capsys.readouterr().err
+    assert main(["grasps", "--out", str(tmp_path / "g"), "--contacts", "1"]) == 2
+    assert "--contacts 1" in capsys.readouterr().err
