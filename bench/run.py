@@ -33,7 +33,8 @@ x indexed; transform 28 B, spatial vector 24 B, vec3 12 B, quat 16 B, float/int 
 
 * apply_actions (policy mode): N (4A actions + 2(12 + 16) wrist target r/w + 8 joint_q[3,5] + 4(6 + D)
   joint_target_q writes) + 8D limits;
-* compute_observations: N (28 Bq body_q + 24 (B - 1) body_qd + 8D joint_q/qd + 16F tip force/contact + 12 env
+* compute_observations (and compute_observations_fm, the same kernel writing feature-major [O, N] / [C, N]
+  buffers so that a warp's stores are coalesced; the env keeps the row layout until this is measured): N (28 Bq body_q + 24 (B - 1) body_qd + 8D joint_q/qd + 16F tip force/contact + 12 env
   + 12 object props) + 12 U(t|n) wrist_pos + U(n) (16 + 4D + 12 + 16 + 4F) + 4N (O + C) writes + 16K + 12M;
 * compute_reward: N (28 Bq + 4D + 4F + 4 + 4 + 8) + U(t) (12 + 16 + 4D + 12K + 12 + 16 + 4F)
   + N (4 + 32 + 16 + 4 + 4) writes + 16K + 12M + 32;
@@ -73,8 +74,8 @@ import numpy as np
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
-KERNELS = ("apply_actions", "compute_observations", "compute_reward", "fingertip_contacts", "reset_worlds",
-           "advance_and_terminate", "advance_frame")
+KERNELS = ("apply_actions", "compute_observations", "compute_observations_fm", "compute_reward", "fingertip_contacts",
+           "reset_worlds", "advance_and_terminate", "advance_frame")
 LAUNCH_BOUND_US = 20.0
 GRAPH_LAUNCHES = 10
 CONTACT_ROWS_PER_WORLD = 30
@@ -449,9 +450,13 @@ def case_apply_actions(c: Ctx) -> Case:
     return Case("apply_actions", apply_actions_kernel, cmd.launch, check, kt.apply_actions, _call_with(args()), nbytes, "N(4A + 2(12+16) + 8 + 4(6+D)) + 8D", n, "policy mode (residual wrist, absolute fingers), feedforward off")
 
 
-def case_compute_observations(c: Ctx) -> Case:
+def case_compute_observations(c: Ctx, feature_major: bool = False) -> Case:
+    """The env's row-major kernel, or (``feature_major``) the same kernel writing [O, N] / [C, N] columns."""
     from bench import kernel_twins as kt  # noqa: PLC0415
-    from hot_warp.kernels.observations import compute_observations_kernel, obs_layout  # noqa: PLC0415
+    from hot_warp.kernels.observations import compute_observations_fm_kernel, compute_observations_kernel, obs_layout  # noqa: PLC0415
+
+    name = "compute_observations_fm" if feature_major else "compute_observations"
+    kernel = compute_observations_fm_kernel if feature_major else compute_observations_kernel
 
     wp, m, S, n = c.wp, c.model, c.S, c.S["n"]
     D, F = m.num_fingers, m.tips
@@ -465,10 +470,10 @@ def case_compute_observations(c: Ctx) -> Case:
     types = dict(body_q=wp.transform, body_qd=wp.spatial_vector, tip_force=wp.vec3, ref_wrist_pos=wp.vec3, ref_wrist_quat=wp.quat,
                  ref_obj_pos=wp.vec3, ref_obj_quat=wp.quat, wrist_target_pos=wp.vec3, wrist_target_quat=wp.quat)
     W = {k: c.w(S[k], types.get(k)) for k in keys}
-    obs = wp.zeros((n, O), dtype=float, device=c.device)
-    critic = wp.zeros((n, C), dtype=float, device=c.device)
+    obs = wp.zeros((O, n) if feature_major else (n, O), dtype=float, device=c.device)
+    critic = wp.zeros((C, n) if feature_major else (n, C), dtype=float, device=c.device)
     model_in = [m.bodies, m.coords, m.dofs, D, c.w(m.kp_body), c.w(m.kp_offset, wp.vec3), F, m.obj_body, c.w(m.obj_kp, wp.vec3), fps]
-    cmd = wp.launch(compute_observations_kernel, dim=n, inputs=model_in + [W[k] for k in keys], outputs=[obs, critic], device=c.device,
+    cmd = wp.launch(kernel, dim=n, inputs=model_in + [W[k] for k in keys], outputs=[obs, critic], device=c.device,
                     record_cmd=True)
     T = {k: c.t(S[k]) for k in keys}
     targs = (m.bodies, m.coords, m.dofs, D, c.t(m.kp_body), c.t(m.kp_offset), F, m.obj_body, c.t(m.obj_kp), fps) + tuple(T[k] for k in keys)
@@ -478,16 +483,16 @@ def case_compute_observations(c: Ctx) -> Case:
         critic.fill_(np.nan)
         cmd.launch()
         o, cr = kt.compute_observations(*targs)
-        return {"obs": compare("compute_observations", "obs", obs.numpy(), o, atol=3e-5),
-                "critic": compare("compute_observations", "critic", critic.numpy(), cr, atol=3e-5)}
+        got_o, got_c = (obs.numpy().T, critic.numpy().T) if feature_major else (obs.numpy(), critic.numpy())
+        return {"obs": compare(name, "obs", got_o, o, atol=3e-5), "critic": compare(name, "critic", got_c, cr, atol=3e-5)}
 
     t = S["env_frame"]
     nx = np.minimum(t + 1, S["env_last"])
     nbytes = (n * (28 * m.pose_bodies + 24 * (m.bodies - 1) + 8 * D + 16 * F + 12 + 12 + 28) + 12 * _uniq(t, nx)
               + _uniq(nx) * (16 + 4 * D + 12 + 16 + 4 * F) + 4 * n * (O + C) + 16 * m.num_kp + 12 * m.num_obj_kp)
     formula = "N(28Bq + 24(B-1) + 8D + 16F + 52) + 12U(t|n) + U(n)(16 + 4D + 28 + 4F) + 4N(O + C) + 16K + 12M"
-    return Case("compute_observations", compute_observations_kernel, cmd.launch, check, kt.compute_observations, _call_with(targs),
-                nbytes, formula, n, f"O={O}, C={C}")
+    notes = f"O={O}, C={C}" + (", feature-major [O, N] / [C, N] outputs (coalesced stores; the twin stays row-major)" if feature_major else "")
+    return Case(name, kernel, cmd.launch, check, kt.compute_observations, _call_with(targs), nbytes, formula, n, notes)
 
 
 def case_compute_reward(c: Ctx) -> Case:
@@ -812,10 +817,12 @@ def case_advance_frame(c: Ctx) -> Case:
 
 
 KERNEL_SYMBOLS = dict(apply_actions=("action", "apply_actions_kernel"), compute_observations=("observations", "compute_observations_kernel"),
+                      compute_observations_fm=("observations", "compute_observations_fm_kernel"),
                       compute_reward=("reward", "compute_reward_kernel"), fingertip_contacts=("contacts", "fingertip_contacts_kernel"),
                       reset_worlds=("reset", "reset_worlds_kernel"), advance_and_terminate=("reset", "advance_and_terminate_kernel"),
                       advance_frame=("reset", "advance_frame_kernel"))
-CASES = dict(apply_actions=case_apply_actions, compute_observations=case_compute_observations, compute_reward=case_compute_reward,
+CASES = dict(apply_actions=case_apply_actions, compute_observations=case_compute_observations,
+             compute_observations_fm=lambda c: case_compute_observations(c, feature_major=True), compute_reward=case_compute_reward,
              fingertip_contacts=case_fingertip_contacts, reset_worlds=case_reset_worlds, advance_and_terminate=case_advance_and_terminate,
              advance_frame=case_advance_frame)
 
