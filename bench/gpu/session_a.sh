@@ -9,6 +9,10 @@
 set -u
 export PYTHONUNBUFFERED=1
 mkdir -p "$OUT/results"
+# start from the committed records so that new ones are appended/merged and the copied-back files replace them whole
+for f in grasp_synthesis kernels env_throughput; do
+  [ -f "$OUT/results/$f.json" ] || cp "bench/results/$f.json" "$OUT/results/" 2>/dev/null
+done
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 t0=$(date +%s)
 for mode in "${@:-tests}"; do
@@ -32,7 +36,7 @@ kernels)
   ;;  # kernels.md and kernels.png are written beside the JSON
 grasp)
   echo "== grasp synthesis throughput ($(( $(date +%s) - t0 ))s)"
-  timeout $(( 570 - ($(date +%s) - t0) )) python bench/grasp_bench.py --hand mano --object bottle --device cuda --warmup \
+  timeout $(( 570 - ($(date +%s) - t0) )) python bench/grasp_bench.py --hand mano --object bottle --device cuda --warmup --contacts ${GCONTACTS:-5} --verify \
     --count ${GRASPS:-1024} --steps ${GSTEPS:-1000} --out /tmp/grasps_gpu --json "$OUT/results/grasp_synthesis.json" 2>&1 \
     | grep -v "^Module" | tail -30
   cp -r /tmp/grasps_gpu "$OUT/" 2>/dev/null ;;
