@@ -20,9 +20,9 @@ from .env import TrackingEnv
 from .sampling import AdaptiveSampler, Curriculum, CurriculumConfig, SamplingConfig
 
 
-def _finite_mean(x: torch.Tensor) -> torch.Tensor:
-    """Mean over the finite entries (0 when there are none), without a host sync."""
-    ok = torch.isfinite(x)
+def _finite_mean(x: torch.Tensor, keep: torch.Tensor | None = None) -> torch.Tensor:
+    """Mean over the finite entries (those also in ``keep``, if given; 0 when there are none), without a host sync."""
+    ok = torch.isfinite(x) if keep is None else torch.isfinite(x) & keep
     return torch.where(ok, x, torch.zeros_like(x)).sum() / ok.sum().clamp(min=1)
 
 
@@ -86,10 +86,12 @@ class HotVecEnv(VecEnv):
         self._success_n += 1
         log = {f"/reward/{name}": terms[:, i].mean() for i, name in enumerate(self.env.term_names)}
         log["/reward/total"] = reward.mean()
-        # blown-up worlds (reset this step, counted in /metrics/nonfinite_resets) carry NaN or inf errors: skip them
-        log["/metrics/e_op_cm"] = _finite_mean(metrics[:, 0]) * 100.0
-        log["/metrics/e_or_deg"] = torch.rad2deg(_finite_mean(metrics[:, 1]))
-        log["/metrics/e_h_cm"] = _finite_mean(metrics[:, 2]) * 100.0
+        # blown-up worlds (reset this step, counted in /metrics/nonfinite_resets) carry NaN, inf or, when only too
+        # fast, huge finite errors: skip them all
+        sane = info["nonfinite"] == 0
+        log["/metrics/e_op_cm"] = _finite_mean(metrics[:, 0], sane) * 100.0
+        log["/metrics/e_or_deg"] = torch.rad2deg(_finite_mean(metrics[:, 1], sane))
+        log["/metrics/e_h_cm"] = _finite_mean(metrics[:, 2], sane) * 100.0
         log["/metrics/frame_success"] = info["frame_success"].float().mean()
         log["/metrics/nonfinite_resets"] = (info["nonfinite"] != 0).float().sum()
         log["/metrics/overspeed_resets"] = (info["nonfinite"] == 2).float().sum()  # finite, a body over max_body_speed

@@ -279,3 +279,16 @@ def test_vecenv_zeroes_and_counts_nonfinite_observations(data):
     assert float(td["policy"][1, 3]) == 0.0
     _, _, _, extras = vec.step(torch.zeros(4, env.num_actions))
     assert "/sim/nonfinite_obs" in extras["log"]
+
+
+def test_logged_errors_skip_blown_up_worlds():
+    """The per-step error means leave out non-finite entries and worlds flagged as blown up (a world that is only
+    too fast has huge but finite errors)."""
+    import torch
+
+    from hot_warp.vecenv import _finite_mean
+
+    x = torch.tensor([1.0, 3.0, float("nan"), 500.0])
+    assert _finite_mean(x).item() == pytest.approx(504.0 / 3.0)
+    assert _finite_mean(x, torch.tensor([True, True, True, False])).item() == pytest.approx(2.0)
+    assert _finite_mean(x, torch.zeros(4, dtype=torch.bool)).item() == 0.0
