@@ -292,3 +292,23 @@ def test_logged_errors_skip_blown_up_worlds():
     assert _finite_mean(x).item() == pytest.approx(504.0 / 3.0)
     assert _finite_mean(x, torch.tensor([True, True, True, False])).item() == pytest.approx(2.0)
     assert _finite_mean(x, torch.zeros(4, dtype=torch.bool)).item() == 0.0
+
+
+def test_train_record_from_tensorboard_scalars(run, tmp_path):
+    import importlib.util
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    spec = importlib.util.spec_from_file_location("train_record", os.path.join(root, "bench", "train_record.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "rec.json"
+    assert mod.main([run, "--device", "cpu", "--label", "mano_bottle_freemove", "--config", os.path.join(run, "config.json"),
+                     "--json", str(out)]) == 0
+    rec = json.loads(out.read_text())
+    with open(os.path.join(run, "config.json")) as f:
+        cfg = json.load(f)
+    assert rec["iterations_logged"] == 2 and rec["last_iteration"] == 1
+    assert rec["env_steps"] == 2 * cfg["env"]["num_envs"] * cfg["preset"]["num_steps_per_env"]
+    assert rec["env_steps_per_s_incl_learning_median"] > 0 and rec["ppo_wall_s"] >= 0
+    assert 0.0 <= rec["frame_success_last"] <= 1.0
+    assert out.with_suffix(".md").read_text().startswith("# Training record")
