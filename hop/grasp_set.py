@@ -30,6 +30,7 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
+import math
 import os
 
 import numpy as np
@@ -153,7 +154,7 @@ class GraspSet:
             "num_held": int(self.held.sum()),
             "quat_order": "xyzw",
             "frame": "object (object at the origin, identity orientation)",
-            "extra": self.extra,
+            "extra": _round_floats(self.extra),
         }
 
     def save(self, directory: str) -> str:
@@ -203,6 +204,18 @@ class GraspSet:
             extra=manifest.get("extra", {}),
             **{k: arrays[k] for k in ARRAY_KEYS},
         )
+
+
+def _round_floats(obj, digits: int = 7):
+    """``obj`` with every float rounded to ``digits`` significant digits (float32 precision: the per-grasp metadata
+    comes from float32 arrays, and 17-digit reprs made the manifests several times larger than the grasps)."""
+    if isinstance(obj, float):
+        return float(f"{obj:.{digits}g}") if math.isfinite(obj) else obj
+    if isinstance(obj, dict):
+        return {k: _round_floats(v, digits) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_round_floats(v, digits) for v in obj]
+    return obj
 
 
 def _validate_arrays(arrays: dict, num_dofs: int, path: str) -> None:

@@ -316,3 +316,10 @@ def test_cli_verify_flags_reach_the_hold_test(monkeypatch, tmp_path, capsys):
     assert "--verify-only" in capsys.readouterr().err
     assert main(["grasps", "--out", str(tmp_path / "g"), "--contacts", "1"]) == 2
     assert "--contacts 1" in capsys.readouterr().err
+
+
+def test_manifest_rounds_metadata_floats():
+    from hot_warp.hop.grasp_set import _round_floats
+
+    out = _round_floats({"a": 0.18443463742733002, "b": [1.0 / 3.0, (2.0 / 3.0, 7)], "c": float("inf"), "d": "x"})
+    assert out == {"a": 0.1844346, "b": [0.3333333, [0.6666667, 7]], "c": float("inf"), "d": "x"}
