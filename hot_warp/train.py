@@ -410,6 +410,9 @@ def main(argv: list[str] | None = None) -> int:
         sums = [None] * world
         dist.all_gather_object(sums, local)
         summary["rank_actor_checksums"] = sums
+        # the last collective: leave the group now, so no rank exits with gloo/NCCL threads still running (a rank
+        # that exits first can otherwise abort with "terminate called without an active exception")
+        dist.destroy_process_group()
     if rank != 0:
         return 0
     with open(os.path.join(run_dir, "train_summary.json"), "a") as f:
