@@ -93,7 +93,7 @@ class HotVecEnv(VecEnv):
         log["/metrics/e_or_deg"] = torch.rad2deg(_finite_mean(metrics[:, 1], sane))
         log["/metrics/e_h_cm"] = _finite_mean(metrics[:, 2], sane) * 100.0
         log["/metrics/frame_success"] = info["frame_success"].float().mean()
-        log["/metrics/nonfinite_resets"] = (info["nonfinite"] != 0).float().sum()
+        log["/metrics/nonfinite_resets"] = (~sane).float().sum()
         log["/metrics/overspeed_resets"] = (info["nonfinite"] == 2).float().sum()  # finite, a body over max_body_speed
         log["/sim/nonfinite_obs"] = self._nonfinite_obs.float()
         self._steps += 1
