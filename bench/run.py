@@ -33,8 +33,8 @@ x indexed; transform 28 B, spatial vector 24 B, vec3 12 B, quat 16 B, float/int 
 
 * apply_actions (policy mode): N (4A actions + 2(12 + 16) wrist target r/w + 8 joint_q[3,5] + 4(6 + D)
   joint_target_q writes) + 8D limits;
-* compute_observations (and compute_observations_fm, the same kernel writing feature-major [O, N] / [C, N]
-  buffers so that a warp's stores are coalesced; the env keeps the row layout until this is measured): N (28 Bq body_q + 24 (B - 1) body_qd + 8D joint_q/qd + 16F tip force/contact + 12 env
+* compute_observations (and compute_observations_fm, the same values from one thread per world into feature-major
+  [O, N] / [C, N] buffers so that a warp's stores are coalesced; the env keeps the row layout until this is measured): N (28 Bq body_q + 24 (B - 1) body_qd + 8D joint_q/qd + 16F tip force/contact + 12 env
   + 12 object props) + 12 U(t|n) wrist_pos + U(n) (16 + 4D + 12 + 16 + 4F) + 4N (O + C) writes + 16K + 12M;
 * compute_reward: N (28 Bq + 4D + 4F + 4 + 4 + 8) + U(t) (12 + 16 + 4D + 12K + 12 + 16 + 4F)
   + N (4 + 32 + 16 + 4 + 4) writes + 16K + 12M + 32;
@@ -360,7 +360,7 @@ class Case:
     make_call: Callable[[Callable], Callable[[], Any]]  # fn -> one timed twin call of fn on this case's inputs
     nbytes: int
     formula: str
-    dim: int
+    dim: Any  # launch shape: N (one thread per world), [N, k] (2D), or a list of shapes for a stage of several launches
     notes: str = ""
 
 
@@ -416,7 +416,8 @@ def case_apply_actions(c: Ctx) -> Case:
         return [W["lower"], W["upper"], m.coords, m.dofs, ac.wrist_pos_scale, ac.wrist_rot_scale, open_loop, feedforward,
                 W["actions"], W["joint_q"], W["env_frame"], W["env_last"], W["rwp"], W["rwq"], W["rfq"], W["wtp"], W["wtq"]]
 
-    cmd = wp.launch(apply_actions_kernel, dim=n, inputs=inputs(), outputs=[W["jt"]], device=c.device, record_cmd=True)
+    dim = (n, 6 + D)  # (world, dof), as kernels.action.apply_actions launches it
+    cmd = wp.launch(apply_actions_kernel, dim=dim, inputs=inputs(), outputs=[W["jt"]], device=c.device, record_cmd=True)
     T = dict(lower=c.t(m.lower), upper=c.t(m.upper), actions=c.t(S["actions"].reshape(n, -1)), joint_q=c.t(S["joint_q"]),
              env_frame=c.t(S["env_frame"]), env_last=c.t(S["env_last"]), rwp=c.t(S["ref_wrist_pos"]), rwq=c.t(S["ref_wrist_quat"]),
              rfq=c.t(S["ref_finger_q"]), wtp=c.t(S["wrist_target_pos"]), wtq=c.t(S["wrist_target_quat"]))
@@ -431,7 +432,7 @@ def case_apply_actions(c: Ctx) -> Case:
             W["wtp"].assign(S["wrist_target_pos"])
             W["wtq"].assign(S["wrist_target_quat"])
             W["jt"].fill_(-999.0)
-            wp.launch(apply_actions_kernel, dim=n, inputs=inputs(ol, ff), outputs=[W["jt"]], device=c.device)
+            wp.launch(apply_actions_kernel, dim=dim, inputs=inputs(ol, ff), outputs=[W["jt"]], device=c.device)
             p, r, tgt = kt.apply_actions(*args(ol, ff))
             jt = W["jt"].numpy().reshape(n, m.coords)
             tag = ["policy", "feedforward", "open_loop"][ol * 2 + ff]
@@ -447,13 +448,15 @@ def case_apply_actions(c: Ctx) -> Case:
 
     A = m.num_actions
     nbytes = n * (4 * A + 2 * (12 + 16) + 8 + 4 * (6 + D)) + 8 * D
-    return Case("apply_actions", apply_actions_kernel, cmd.launch, check, kt.apply_actions, _call_with(args()), nbytes, "N(4A + 2(12+16) + 8 + 4(6+D)) + 8D", n, "policy mode (residual wrist, absolute fingers), feedforward off")
+    return Case("apply_actions", apply_actions_kernel, cmd.launch, check, kt.apply_actions, _call_with(args()), nbytes, "N(4A + 2(12+16) + 8 + 4(6+D)) + 8D", list(dim),
+                "policy mode (residual wrist, absolute fingers), feedforward off; (world, dof) launch, dof 0 the whole wrist")
 
 
 def case_compute_observations(c: Ctx, feature_major: bool = False) -> Case:
-    """The env's row-major kernel, or (``feature_major``) the same kernel writing [O, N] / [C, N] columns."""
+    """The env's row-major (world, item) kernel, or (``feature_major``) the one-thread-per-world twin writing [O, N] /
+    [C, N] columns."""
     from bench import kernel_twins as kt  # noqa: PLC0415
-    from hot_warp.kernels.observations import compute_observations_fm_kernel, compute_observations_kernel, obs_layout  # noqa: PLC0415
+    from hot_warp.kernels.observations import compute_observations_fm_kernel, compute_observations_kernel, obs_items, obs_layout  # noqa: PLC0415
 
     name = "compute_observations_fm" if feature_major else "compute_observations"
     kernel = compute_observations_fm_kernel if feature_major else compute_observations_kernel
@@ -473,7 +476,9 @@ def case_compute_observations(c: Ctx, feature_major: bool = False) -> Case:
     obs = wp.zeros((O, n) if feature_major else (n, O), dtype=float, device=c.device)
     critic = wp.zeros((C, n) if feature_major else (n, C), dtype=float, device=c.device)
     model_in = [m.bodies, m.coords, m.dofs, D, c.w(m.kp_body), c.w(m.kp_offset, wp.vec3), F, m.obj_body, c.w(m.obj_kp, wp.vec3), fps]
-    cmd = wp.launch(kernel, dim=n, inputs=model_in + [W[k] for k in keys], outputs=[obs, critic], device=c.device,
+    # the env's kernel: (world, item), as kernels.observations.compute_observations launches it; the twin: one per world
+    dim = n if feature_major else (n, obs_items(D, m.num_kp, m.obj_body - 1, F, m.num_obj_kp))
+    cmd = wp.launch(kernel, dim=dim, inputs=model_in + [W[k] for k in keys], outputs=[obs, critic], device=c.device,
                     record_cmd=True)
     T = {k: c.t(S[k]) for k in keys}
     targs = (m.bodies, m.coords, m.dofs, D, c.t(m.kp_body), c.t(m.kp_offset), F, m.obj_body, c.t(m.obj_kp), fps) + tuple(T[k] for k in keys)
@@ -491,8 +496,10 @@ def case_compute_observations(c: Ctx, feature_major: bool = False) -> Case:
     nbytes = (n * (28 * m.pose_bodies + 24 * (m.bodies - 1) + 8 * D + 16 * F + 12 + 12 + 28) + 12 * _uniq(t, nx)
               + _uniq(nx) * (16 + 4 * D + 12 + 16 + 4 * F) + 4 * n * (O + C) + 16 * m.num_kp + 12 * m.num_obj_kp)
     formula = "N(28Bq + 24(B-1) + 8D + 16F + 52) + 12U(t|n) + U(n)(16 + 4D + 28 + 4F) + 4N(O + C) + 16K + 12M"
-    notes = f"O={O}, C={C}" + (", feature-major [O, N] / [C, N] outputs (coalesced stores; the twin stays row-major)" if feature_major else "")
-    return Case(name, kernel, cmd.launch, check, kt.compute_observations, _call_with(targs), nbytes, formula, n, notes)
+    notes = f"O={O}, C={C}" + (", one thread per world, feature-major [O, N] / [C, N] outputs (coalesced stores; the twin stays row-major)"
+                               if feature_major else ", (world, item) launch: fingers, keypoints, bodies, tips, object keypoints, 4 per-world groups")
+    return Case(name, kernel, cmd.launch, check, kt.compute_observations, _call_with(targs), nbytes, formula,
+                dim if feature_major else list(dim), notes)
 
 
 def case_compute_reward(c: Ctx) -> Case:
@@ -606,7 +613,7 @@ def case_fingertip_contacts(c: Ctx) -> Case:
 
 def case_reset_worlds(c: Ctx) -> Case:
     from bench import kernel_twins as kt  # noqa: PLC0415
-    from hot_warp.kernels.reset import reset_worlds_kernel  # noqa: PLC0415
+    from hot_warp.kernels.reset import reset_fingers_kernel, reset_worlds_kernel  # noqa: PLC0415
 
     wp, torch, m, S, n = c.wp, c.torch, c.model, c.S, c.S["n"]
     D, F = m.num_fingers, m.tips
@@ -654,11 +661,21 @@ def case_reset_worlds(c: Ctx) -> Case:
     obj_scale = np.where(srng.random(n) < 0.2, srng.uniform(0.75, 1.5, n), 1.0).astype(np.float32)
 
     def build(kind):
+        """The stage as kernels.reset.reset_worlds launches it: per world (perturbed worlds' fingers included), then
+        (world, finger) for the other worlds' fingers."""
         fc, ff, scale, prob = configure(kind)
-        wins = [m.coords, m.dofs, D, F, lower, upper, int(m.cfg.episode_length), fps, seed] + clip_arrays + [
-            c.w(prob), c.w(np.array([scale], np.float32))] + amps + [c.w(fc), c.w(ff), REST_HEIGHT, c.w(obj_scale), mask_w, step_w] + [
-            R[k] for k in ("rwp", "rwq", "rfq", "rop", "roq", "rc")]
-        cmd = wp.launch(reset_worlds_kernel, dim=n, inputs=wins, outputs=[OUT[k] for k in kt.RESET_OUT], device=c.device, record_cmd=True)
+        prob_w, scale_w, fc_w, ff_w = c.w(prob), c.w(np.array([scale], np.float32)), c.w(fc), c.w(ff)
+        wins = [m.coords, m.dofs, D, F, lower, upper, int(m.cfg.episode_length), fps, seed] + clip_arrays + [prob_w, scale_w] + amps + [
+            fc_w, ff_w, REST_HEIGHT, c.w(obj_scale), mask_w, step_w] + [R[k] for k in ("rwp", "rwq", "rfq", "rop", "roq", "rc")]
+        fins = [m.coords, m.dofs, lower, upper, seed, prob_w, scale_w, fc_w, ff_w, mask_w, step_w, R["rfq"], OUT["env_clip"], OUT["env_frame"]]
+        cmds = [wp.launch(reset_worlds_kernel, dim=n, inputs=wins, outputs=[OUT[k] for k in kt.RESET_OUT], device=c.device, record_cmd=True),
+                wp.launch(reset_fingers_kernel, dim=(n, D), inputs=fins, outputs=[OUT["joint_q"], OUT["joint_qd"]], device=c.device,
+                          record_cmd=True)]
+
+        def cmd():
+            for k in cmds:
+                k.launch()
+
         tstate = {k: c.t(v) for k, v in state0.items()}
         targs = (m.coords, m.dofs, D, F, c.t(m.lower), c.t(m.upper), int(m.cfg.episode_length), fps, c.t(S["clip_cdf"]),
                  c.t(S["clip_start"]), c.t(S["clip_len"]), c.t(S["clip_lam_p"]), c.t(S["clip_lam_r"]), c.t(prob),
@@ -674,7 +691,7 @@ def case_reset_worlds(c: Ctx) -> Case:
             for k in kt.RESET_OUT:
                 OUT[k].assign(state0[k])
             cmd, targs, refs, tstate = build(kind)
-            cmd.launch()
+            cmd()
             noise = kt.warp_rand_stream(seed, torch.arange(n) + step * n, K).to(c.tdev)
             out = kt.reset_worlds(*targs, noise, *refs, tstate)
             tol = dict(atol=0.0, rtol=0.0) if kind == "noise_off" else dict(atol=4e-6, rtol=4e-6)
@@ -721,8 +738,10 @@ def case_reset_worlds(c: Ctx) -> Case:
 
         return call
 
-    return Case("reset_worlds", reset_worlds_kernel, cmd.launch, check, kt.reset_worlds, make_call, nbytes, formula, n,
-                f"mask {RESET_MASK_FRACTION:.0%} of worlds, sampled clip/frame, perturbation prob 0.3/0.5 scale 1; twin draws torch.rand")
+    return Case("reset_worlds", reset_worlds_kernel, cmd, check, kt.reset_worlds, make_call, nbytes, formula, [[n], [n, D]],
+                f"mask {RESET_MASK_FRACTION:.0%} of worlds, sampled clip/frame, perturbation prob 0.3/0.5 scale 1; twin draws torch.rand; "
+                "two launches: per world (noisy fingers too), then (world, finger) for the unperturbed worlds' fingers; its re-reads (mask, "
+                "forced and new clip/frame, 4N + 16Mr B) are not counted")
 
 
 def _terminate_inputs(c: Ctx):

@@ -18,7 +18,7 @@ behaviour-cloning warm start (:mod:`hot_warp.warmstart`).
 
 import warp as wp
 
-from .math import PER_WORLD_BLOCK_DIM, euler_xyz_from_quat, quat_from_rotvec, quat_to_rotvec, wrap_near
+from .math import euler_xyz_from_quat, quat_from_rotvec, quat_to_rotvec, wrap_near
 
 wp.set_module_options({"enable_backward": False})
 
@@ -48,10 +48,25 @@ def apply_actions_kernel(
     # Data out:
     joint_target_q: wp.array[float],
 ):
-    worldid = wp.tid()
-    qo = worldid * coords_per_world
-    do = qo  # joint_target_q has the coordinate layout of joint_q
-    num_fingers = finger_lower.shape[0]
+    # launched over (world, 6 + D): consecutive threads write consecutive targets of one world's row (coalesced).
+    # The 6 wrist coordinates come from one rotation and a read-modify-write of the wrist target, so dof 0 does
+    # all of them and dofs 1..5 idle; each finger dof is independent.
+    worldid, dofid = wp.tid()
+    qo = worldid * coords_per_world  # joint_target_q has the coordinate layout of joint_q
+    if dofid >= 6:
+        i = dofid - 6
+        lo = finger_lower[i]
+        hi = finger_upper[i]
+        if open_loop != 0:
+            nxt = wp.min(env_frame[worldid] + 1, env_last[worldid])
+            t = ref_finger_q[nxt, i]
+        else:
+            a = wp.clamp(actions[worldid, dofid], -1.0, 1.0)
+            t = lo + 0.5 * (a + 1.0) * (hi - lo)
+        joint_target_q[qo + dofid] = wp.clamp(t, lo, hi)
+        return
+    if dofid != 0:
+        return
     if open_loop != 0:
         nxt = wp.min(env_frame[worldid] + 1, env_last[worldid])
         p = ref_wrist_pos[nxt]
@@ -70,30 +85,19 @@ def apply_actions_kernel(
     wrist_target_pos[worldid] = p
     wrist_target_quat[worldid] = r
     e = euler_xyz_from_quat(r)
-    joint_target_q[do + 0] = p[0]
-    joint_target_q[do + 1] = p[1]
-    joint_target_q[do + 2] = p[2]
-    joint_target_q[do + 3] = wrap_near(e[0], joint_q[qo + 3])
-    joint_target_q[do + 4] = e[1]
-    joint_target_q[do + 5] = wrap_near(e[2], joint_q[qo + 5])
-    for i in range(num_fingers):
-        lo = finger_lower[i]
-        hi = finger_upper[i]
-        if open_loop != 0:
-            nxt = wp.min(env_frame[worldid] + 1, env_last[worldid])
-            t = ref_finger_q[nxt, i]
-        else:
-            a = wp.clamp(actions[worldid, 6 + i], -1.0, 1.0)
-            t = lo + 0.5 * (a + 1.0) * (hi - lo)
-        joint_target_q[do + 6 + i] = wp.clamp(t, lo, hi)
+    joint_target_q[qo + 0] = p[0]
+    joint_target_q[qo + 1] = p[1]
+    joint_target_q[qo + 2] = p[2]
+    joint_target_q[qo + 3] = wrap_near(e[0], joint_q[qo + 3])
+    joint_target_q[qo + 4] = e[1]
+    joint_target_q[qo + 5] = wrap_near(e[2], joint_q[qo + 5])
 
 
 def apply_actions(env, actions: wp.array, open_loop: bool = False) -> None:
     """Write PD targets for every world from ``actions`` [N, 6 + D] (or the reference, ``open_loop``)."""
     wp.launch(
         apply_actions_kernel,
-        dim=env.num_envs,
-        block_dim=PER_WORLD_BLOCK_DIM,
+        dim=(env.num_envs, 6 + env.num_fingers),
         inputs=[
             env.finger_lower,
             env.finger_upper,
@@ -137,9 +141,18 @@ def open_loop_actions_kernel(
     # Data out:
     actions: wp.array2d[float],
 ):
-    worldid = wp.tid()
+    # launched over (world, 6 + D) like apply_actions_kernel: dof 0 writes the 6 wrist entries, dofs 1..5 idle
+    worldid, dofid = wp.tid()
     cur = env_frame[worldid]
     nxt = wp.min(cur + 1, env_last[worldid])
+    if dofid >= 6:
+        i = dofid - 6
+        lo = finger_lower[i]
+        hi = finger_upper[i]
+        actions[worldid, dofid] = wp.clamp(2.0 * (ref_finger_q[nxt, i] - lo) / (hi - lo) - 1.0, -1.0, 1.0)
+        return
+    if dofid != 0:
+        return
     dp = ref_wrist_pos[nxt] - wrist_target_pos[worldid]
     dq = ref_wrist_quat[nxt] * wp.quat_inverse(wrist_target_quat[worldid])
     if feedforward != 0:
@@ -150,18 +163,13 @@ def open_loop_actions_kernel(
     for k in range(3):
         actions[worldid, k] = wp.clamp(dp[k] / pos_scale, -1.0, 1.0)
         actions[worldid, 3 + k] = wp.clamp(dr[k] / rot_scale, -1.0, 1.0)
-    for i in range(finger_lower.shape[0]):
-        lo = finger_lower[i]
-        hi = finger_upper[i]
-        actions[worldid, 6 + i] = wp.clamp(2.0 * (ref_finger_q[nxt, i] - lo) / (hi - lo) - 1.0, -1.0, 1.0)
 
 
 def open_loop_actions(env, out: wp.array) -> None:
     """Write into ``out`` [N, 6 + D] the policy action that reproduces the Open-Loop targets of the next step."""
     wp.launch(
         open_loop_actions_kernel,
-        dim=env.num_envs,
-        block_dim=PER_WORLD_BLOCK_DIM,
+        dim=(env.num_envs, 6 + env.num_fingers),
         inputs=[
             env.finger_lower,
             env.finger_upper,

@@ -1,4 +1,4 @@
-"""Wrist-local observations (policy and privileged critic groups), one thread per world.
+"""Wrist-local observations (policy and privileged critic groups), one thread per (world, item).
 
 Everything positional except the global wrist position is expressed in the current wrist frame, as the paper's
 HOT does: rotating or translating the whole world leaves every entry but ``wrist_pos``/``wrist_rot`` unchanged.
@@ -10,7 +10,7 @@ Rotations are encoded as the first two columns of their matrix (6D). The layout 
 
 import warp as wp
 
-from .math import PER_WORLD_BLOCK_DIM, quat_to_6d
+from .math import quat_to_6d
 
 wp.set_module_options({"enable_backward": False})
 
@@ -53,9 +53,9 @@ def obs_layout(num_fingers: int, num_keypoints: int, num_finger_bodies: int, num
     return policy, critic_extra
 
 
-def _make_observations_kernel(feature_major: bool):
-    """The observation kernel writing rows ``obs[w, i]`` (``feature_major=False``, the env's layout) or columns
-    ``obs[i, w]`` (``True``: consecutive threads write consecutive addresses, for the coalescing benchmark)."""
+def _make_writers(feature_major: bool):
+    """Writers of entry ``i`` of world ``w``: rows ``obs[w, i]`` (``feature_major=False``, the env's layout) or
+    columns ``obs[i, w]``."""
 
     @wp.func
     def put1(out: wp.array2d[float], out2: wp.array2d[float], w: int, i: int, v: float) -> int:
@@ -87,6 +87,14 @@ def _make_observations_kernel(feature_major: bool):
         c0, c1 = quat_to_6d(q)
         i = put3(out, out2, w, i, c0)
         return put3(out, out2, w, i, c1)
+
+    return put1, put_critic, put3, put6
+
+
+def _make_observations_kernel(feature_major: bool):
+    """The observation kernel, one thread per world, writing rows ``obs[w, i]`` (``feature_major=False``) or columns
+    ``obs[i, w]`` (``True``: consecutive threads write consecutive addresses, for the coalescing benchmark)."""
+    put1, put_critic, put3, put6 = _make_writers(feature_major)
 
     @wp.kernel(module="unique")
     def kernel(
@@ -190,19 +198,156 @@ def _make_observations_kernel(feature_major: bool):
     return kernel
 
 
-compute_observations_kernel = _make_observations_kernel(False)
-"""One thread per world; ``obs`` [N, O] and ``critic`` [N, C] row-major (the env's buffers)."""
+HEAD_ITEMS = 4
+"""Per-world thread groups of :data:`compute_observations_kernel` beside the per-element ones: wrist pose, object
+pose and velocity, goal, wrist target with the critic's per-world scalars."""
+
+
+def obs_items(num_fingers: int, num_keypoints: int, num_finger_bodies: int, num_tips: int, num_obj_kp: int) -> int:
+    """Threads per world of :data:`compute_observations_kernel` (its launch is ``(N, obs_items(...))``; the arguments
+    are :func:`obs_layout`'s)."""
+    return num_fingers + num_keypoints + num_finger_bodies + num_tips + num_obj_kp + HEAD_ITEMS
+
+
+_put1, _put_critic, _put3, _put6 = _make_writers(False)
+
+
+@wp.kernel
+def compute_observations_kernel(
+    # Model:
+    bodies_per_world: int,
+    coords_per_world: int,
+    dofs_per_world: int,
+    num_fingers: int,
+    kp_body: wp.array[int],
+    kp_offset: wp.array[wp.vec3],
+    tip_count: int,
+    obj_body: int,
+    obj_kp: wp.array[wp.vec3],
+    fps: float,
+    # Data in:
+    body_q: wp.array[wp.transform],
+    body_qd: wp.array[wp.spatial_vector],
+    joint_q: wp.array[float],
+    joint_qd: wp.array[float],
+    tip_force: wp.array2d[wp.vec3],
+    tip_contact: wp.array2d[int],
+    env_frame: wp.array[int],
+    env_last: wp.array[int],
+    env_phase: wp.array[float],
+    obj_scale: wp.array[float],
+    obj_mass: wp.array[float],
+    obj_friction: wp.array[float],
+    ref_wrist_pos: wp.array[wp.vec3],
+    ref_wrist_quat: wp.array[wp.quat],
+    ref_finger_q: wp.array2d[float],
+    ref_obj_pos: wp.array[wp.vec3],
+    ref_obj_quat: wp.array[wp.quat],
+    ref_contact: wp.array2d[int],
+    wrist_target_pos: wp.array[wp.vec3],
+    wrist_target_quat: wp.array[wp.quat],
+    # Data out:
+    obs: wp.array2d[float],
+    critic: wp.array2d[float],
+):
+    # (world, item), row-major [N, O] / [N, C] buffers: item = a finger, a hand keypoint, a finger body, a fingertip,
+    # an object keypoint, then HEAD_ITEMS per-world groups; consecutive threads write neighbouring entries of one row
+    # instead of entries a row apart. Each thread writes its entries at their obs_layout offsets, computed as the
+    # one-thread-per-world kernel computes them (same values, bit for bit)
+    w, item = wp.tid()
+    nk = kp_body.shape[0]
+    nb = obj_body - 1
+    nm = obj_kp.shape[0]
+    b0 = w * bodies_per_world
+    wrist = body_q[b0]
+    wp_ = wp.transform_get_translation(wrist)
+    wq = wp.transform_get_rotation(wrist)
+    wq_inv = wp.quat_inverse(wq)
+    t = env_frame[w]
+    n = wp.min(t + 1, env_last[w])
+    # obs_layout's offsets
+    o_kp = 9 + 2 * num_fingers
+    o_body = o_kp + 3 * nk
+    o_tip = o_body + 3 * nb
+    o_obj = o_tip + 3 * tip_count
+    o_okp = o_obj + 15
+    o_goal = o_okp + 3 * nm
+    o_goal_fq = o_goal + 12
+    o_goal_obj = o_goal_fq + num_fingers
+    o_target = o_goal_obj + 9
+    o_critic = o_target + 9
+    j = item
+    if j < num_fingers:
+        _put1(obs, critic, w, 9 + j, joint_q[w * coords_per_world + 6 + j])
+        _put1(obs, critic, w, 9 + num_fingers + j, joint_qd[w * dofs_per_world + 6 + j])
+        _put1(obs, critic, w, o_goal_fq + j, ref_finger_q[n, j])
+        return
+    j -= num_fingers
+    if j < nk:
+        x = wp.transform_point(body_q[b0 + kp_body[j]], kp_offset[j])
+        _put3(obs, critic, w, o_kp + 3 * j, wp.quat_rotate(wq_inv, x - wp_))
+        return
+    j -= nk
+    if j < nb:
+        v = wp.spatial_top(body_qd[b0 + 1 + j])
+        _put3(obs, critic, w, o_body + 3 * j, wp.quat_rotate(wq_inv, v))
+        return
+    j -= nb
+    if j < tip_count:
+        _put3(obs, critic, w, o_tip + 3 * j, wp.quat_rotate(wq_inv, tip_force[w, j]) * FORCE_SCALE)
+        _put_critic(critic, w, o_critic + j, float(ref_contact[n, j]))
+        _put_critic(critic, w, o_critic + tip_count + j, float(tip_contact[w, j]))
+        return
+    j -= tip_count
+    obj = body_q[b0 + obj_body]
+    s = obj_scale[w % obj_scale.shape[0]]
+    if j < nm:
+        x = wp.transform_point(obj, obj_kp[j] * s)
+        _put3(obs, critic, w, o_okp + 3 * j, wp.quat_rotate(wq_inv, x - wp_))
+        return
+    j -= nm
+    if j == 0:
+        i = _put3(obs, critic, w, 0, wp_)
+        _put6(obs, critic, w, i, wq)
+    elif j == 1:
+        op = wp.transform_get_translation(obj)
+        oq = wp.transform_get_rotation(obj)
+        ov = body_qd[b0 + obj_body]
+        i = _put3(obs, critic, w, o_obj, wp.quat_rotate(wq_inv, op - wp_))
+        i = _put6(obs, critic, w, i, wq_inv * oq)
+        i = _put3(obs, critic, w, i, wp.quat_rotate(wq_inv, wp.spatial_top(ov)))
+        _put3(obs, critic, w, i, wp.quat_rotate(wq_inv, wp.spatial_bottom(ov)))
+    elif j == 2:
+        # goal: the reference's next frame
+        i = _put6(obs, critic, w, o_goal, wq_inv * ref_wrist_quat[n])
+        i = _put3(obs, critic, w, i, wp.quat_rotate(wq_inv, ref_wrist_pos[n] - wp_))
+        _put3(obs, critic, w, i, wp.quat_rotate(wq_inv, (ref_wrist_pos[n] - ref_wrist_pos[t]) * fps))
+        i = _put3(obs, critic, w, o_goal_obj, wp.quat_rotate(wq_inv, ref_obj_pos[n] - wp_))
+        _put6(obs, critic, w, i, wq_inv * ref_obj_quat[n])
+    elif j == 3:
+        # the wrist's accumulated PD target (the residual action's own state, so the policy sees what it adds to)
+        i = _put3(obs, critic, w, o_target, wp.quat_rotate(wq_inv, wrist_target_pos[w] - wp_))
+        _put6(obs, critic, w, i, wq_inv * wrist_target_quat[w])
+        # critic: the privileged per-world scalars after the contact flags
+        c = o_critic + 2 * tip_count
+        _put_critic(critic, w, c, s)
+        _put_critic(critic, w, c + 1, obj_mass[w % obj_mass.shape[0]])
+        _put_critic(critic, w, c + 2, obj_friction[w % obj_friction.shape[0]])
+        _put_critic(critic, w, c + 3, env_phase[w])
+
+
 compute_observations_fm_kernel = _make_observations_kernel(True)
-"""The same with ``obs`` [O, N] and ``critic`` [C, N] (feature-major); ``bench/run.py`` times it beside the row
-layout to measure what coalesced stores would buy before the env's layout changes."""
+"""One thread per world with ``obs`` [O, N] and ``critic`` [C, N] (feature-major); ``bench/run.py`` times it beside
+the env's row-major :data:`compute_observations_kernel` to measure what coalesced stores would buy before the env's
+layout changes."""
 
 
 def compute_observations(env) -> None:
     """Fill ``env.obs`` [N, O] and ``env.critic_obs`` [N, O + extra] from the current state."""
+    items = obs_items(env.num_fingers, env.kp_body.shape[0], env.obj_body - 1, env.num_tips, env.obj_kp.shape[0])
     wp.launch(
         compute_observations_kernel,
-        dim=env.num_envs,
-        block_dim=PER_WORLD_BLOCK_DIM,
+        dim=(env.num_envs, items),
         inputs=[
             env.bodies_per_world,
             env.coords_per_world,

@@ -148,6 +148,7 @@ def reset_worlds_kernel(
     lam_p: wp.array[float],
     lam_r: wp.array[float],
 ):
+    # one thread per world: the clip search and the draws are one sequential stream per world
     w = wp.tid()
     if mask[w] == 0:
         return
@@ -185,7 +186,7 @@ def reset_worlds_kernel(
 
     nxt = wp.min(frame + 1, start + length - 1)
     perturb_scale = perturb_scale_arr[0]
-    perturb = wp.randf(state) < clip_perturb_prob[c] * perturb_scale
+    perturb = wp.randf(state) < clip_perturb_prob[c] * perturb_scale  # reset_fingers_kernel replays the draws to here
     in_contact = int(0)
     for f in range(num_tips):
         in_contact += ref_contact[frame, f]
@@ -211,14 +212,15 @@ def reset_worlds_kernel(
     joint_qd[do + 5] = (wrap_near(e_next[2], e[2]) - e[2]) * fps
     wrist_target_pos[w] = p
     wrist_target_quat[w] = r
-    for i in range(num_fingers):
-        q = ref_finger_q[frame, i]
-        qd = float(0.0)
-        if perturb:
+    if perturb:
+        # noisy fingers need the stream's next 2 draws per finger, in order: here; the others are a plain copy,
+        # reset_fingers_kernel's (world x finger)
+        for i in range(num_fingers):
+            q = ref_finger_q[frame, i]
             q += (2.0 * wp.randf(state) - 1.0) * amp_dof * perturb_scale
             qd = (2.0 * wp.randf(state) - 1.0) * amp_dof_vel * perturb_scale
-        joint_q[qo + 6 + i] = wp.clamp(q, finger_lower[i], finger_upper[i])
-        joint_qd[do + 6 + i] = qd
+            joint_q[qo + 6 + i] = wp.clamp(q, finger_lower[i], finger_upper[i])
+            joint_qd[do + 6 + i] = qd
 
     op = ref_obj_pos[frame]
     oq = ref_obj_quat[frame]
@@ -254,6 +256,46 @@ def reset_worlds_kernel(
     joint_qd[od + 3] = ow[0]
     joint_qd[od + 4] = ow[1]
     joint_qd[od + 5] = ow[2]
+
+
+@wp.kernel
+def reset_fingers_kernel(
+    # Model:
+    coords_per_world: int,
+    dofs_per_world: int,
+    finger_lower: wp.array[float],
+    finger_upper: wp.array[float],
+    seed: int,
+    clip_perturb_prob: wp.array[float],
+    perturb_scale_arr: wp.array[float],
+    force_clip: wp.array[int],
+    force_frame: wp.array[int],
+    # Data in:
+    mask: wp.array[int],
+    step_counter: wp.array[int],
+    ref_finger_q: wp.array2d[float],
+    env_clip: wp.array[int],
+    env_frame: wp.array[int],
+    # Data out:
+    joint_q: wp.array[float],
+    joint_qd: wp.array[float],
+):
+    # (world, finger), after reset_worlds_kernel has written the masked worlds' clip and frame: the finger coordinates
+    # of the worlds it does not perturb, consecutive threads on consecutive coordinates of a row (coalesced)
+    worldid, fingerid = wp.tid()
+    if mask[worldid] == 0:
+        return
+    # the perturbation decision, replayed from the world's stream: the clip and frame draws where they were sampled
+    state = wp.rand_init(seed, worldid + step_counter[0] * mask.shape[0])
+    if force_clip[worldid] < 0:
+        wp.randf(state)
+    if force_frame[worldid] < 0:
+        wp.randf(state)
+    if wp.randf(state) < clip_perturb_prob[env_clip[worldid]] * perturb_scale_arr[0]:
+        return  # perturbed: reset_worlds_kernel wrote this world's fingers
+    q = ref_finger_q[env_frame[worldid], fingerid]
+    joint_q[worldid * coords_per_world + 6 + fingerid] = wp.clamp(q, finger_lower[fingerid], finger_upper[fingerid])
+    joint_qd[worldid * dofs_per_world + 6 + fingerid] = 0.0
 
 
 @wp.kernel
@@ -363,6 +405,28 @@ def reset_worlds(env, mask: wp.array) -> None:
             env.lam_p,
             env.lam_r,
         ],
+        device=env.device,
+    )
+    wp.launch(
+        reset_fingers_kernel,
+        dim=(env.num_envs, env.num_fingers),
+        inputs=[
+            env.coords_per_world,
+            env.dofs_per_world,
+            env.finger_lower,
+            env.finger_upper,
+            env.seed,
+            env.clip_perturb_prob,
+            env.perturb_scale,
+            env.force_clip,
+            env.force_frame,
+            mask,
+            env.step_counter,
+            env.ref.finger_q,
+            env.env_clip,
+            env.env_frame,
+        ],
+        outputs=[env.state_0.joint_q, env.state_0.joint_qd],
         device=env.device,
     )
     wp.launch(articulation_mask_kernel, dim=env.model.articulation_count, inputs=[mask, env.model.articulation_world, env.articulation_mask], device=env.device)

@@ -17,11 +17,12 @@ from scipy.spatial.transform import Rotation as Rot
 from hot_warp.kernels import math as kmath
 from hot_warp.kernels.action import apply_actions_kernel, open_loop_actions_kernel
 from hot_warp.kernels.contacts import count_overflow_kernel, fingertip_contacts_kernel
-from hot_warp.kernels.observations import FORCE_SCALE, compute_observations_kernel, obs_layout
+from hot_warp.kernels.observations import FORCE_SCALE, compute_observations_kernel, obs_items, obs_layout
 from hot_warp.kernels.reset import (
     advance_and_terminate_kernel,
     advance_frame_kernel,
     articulation_mask_kernel,
+    reset_fingers_kernel,
     reset_worlds_kernel,
 )
 from hot_warp.kernels.reward import METRIC_NAMES, NUM_TERMS, TERM_NAMES, compute_reward_kernel
@@ -293,7 +294,7 @@ def _run_action(device, P, open_loop, repeats=1, feedforward=0):
         wtp, wtq,
     ]
     for _ in range(repeats):
-        wp.launch(apply_actions_kernel, dim=n, inputs=ins, outputs=[jt], device=device)
+        wp.launch(apply_actions_kernel, dim=(n, 6 + P["d"]), inputs=ins, outputs=[jt], device=device)
     return wtp.numpy().astype(np.float64), wtq.numpy().astype(np.float64), jt.numpy().astype(np.float64)
 
 
@@ -406,7 +407,7 @@ def test_action_open_loop_mode(device):
 def _run_open_loop_actions(device, P, feedforward=0):
     out = wp.array(np.full((P["n"], 6 + P["d"]), np.nan, np.float32), dtype=float, device=device)
     wp.launch(
-        open_loop_actions_kernel, dim=P["n"],
+        open_loop_actions_kernel, dim=(P["n"], 6 + P["d"]),
         inputs=[warr(P["lower"], float, device), warr(P["upper"], float, device), float(P["pos_scale"]), float(P["rot_scale"]),
                 int(feedforward), warr(P["env_frame"], int, device), warr(P["env_last"], int, device),
                 warr(P["ref_wrist_pos"], wp.vec3, device), warr(P["ref_wrist_quat"], wp.quat, device),
@@ -539,7 +540,8 @@ def _run_obs(device, P):
         warr(P["ref_contact"], int, device),
         warr(P["wrist_target_pos"], wp.vec3, device), warr(P["wrist_target_quat"], wp.quat, device),
     ]
-    wp.launch(compute_observations_kernel, dim=n, inputs=ins, outputs=[obs, critic], device=device)
+    items = obs_items(P["d"], len(P["kp_body"]), P["obj_body"] - 1, P["tips"], len(P["obj_kp"]))
+    wp.launch(compute_observations_kernel, dim=(n, items), inputs=ins, outputs=[obs, critic], device=device)
     return obs.numpy().astype(np.float64), critic.numpy().astype(np.float64)
 
 
@@ -1158,22 +1160,26 @@ def _run_reset(device, P):
     types = dict(joint_q=float, joint_qd=float, wrist_target_pos=wp.vec3, wrist_target_quat=wp.quat, env_clip=int,
                  env_frame=int, env_first=int, env_last=int, env_step=int, env_phase=float, lam_p=float, lam_r=float)
     outs = [warr(S[k], types[k], device) for k in RESET_OUT]
+    prob, scale = warr(P["clip_perturb_prob"], float, device), warr(P["perturb_scale"], float, device)
+    force_clip, force_frame = warr(P["force_clip"], int, device), warr(P["force_frame"], int, device)
+    mask, step = warr(P["mask"], int, device), warr(P["step_counter"], int, device)
+    lower, upper, ref_finger_q = warr(P["lower"], float, device), warr(P["upper"], float, device), warr(P["ref_finger_q"], float, device)
     ins = [
-        P["cpw"], P["dpw"], P["d"], P["tips"], warr(P["lower"], float, device), warr(P["upper"], float, device),
-        int(P["episode_len"]), float(P["fps"]), int(P["seed"]),
+        P["cpw"], P["dpw"], P["d"], P["tips"], lower, upper, int(P["episode_len"]), float(P["fps"]), int(P["seed"]),
         warr(P["clip_cdf"], float, device), warr(P["clip_start"], int, device), warr(P["clip_len"], int, device),
-        warr(P["clip_lam_p"], float, device), warr(P["clip_lam_r"], float, device),
-        warr(P["clip_perturb_prob"], float, device), warr(P["perturb_scale"], float, device),
+        warr(P["clip_lam_p"], float, device), warr(P["clip_lam_r"], float, device), prob, scale,
         float(P["amp_dof"]), float(P["amp_dof_vel"]), float(P["amp_obj_vel"]), float(P["amp_obj_rot"]),
-        float(P["amp_obj_pos_free"]), float(P["amp_obj_pos_contact"]),
-        warr(P["force_clip"], int, device), warr(P["force_frame"], int, device),
-        float(P.get("obj_rest_height", 0.0)), warr(P.get("obj_scale", f32([1.0])), float, device),
-        warr(P["mask"], int, device), warr(P["step_counter"], int, device),
-        warr(P["ref_wrist_pos"], wp.vec3, device), warr(P["ref_wrist_quat"], wp.quat, device),
-        warr(P["ref_finger_q"], float, device), warr(P["ref_obj_pos"], wp.vec3, device),
-        warr(P["ref_obj_quat"], wp.quat, device), warr(P["ref_contact"], int, device),
+        float(P["amp_obj_pos_free"]), float(P["amp_obj_pos_contact"]), force_clip, force_frame,
+        float(P.get("obj_rest_height", 0.0)), warr(P.get("obj_scale", f32([1.0])), float, device), mask, step,
+        warr(P["ref_wrist_pos"], wp.vec3, device), warr(P["ref_wrist_quat"], wp.quat, device), ref_finger_q,
+        warr(P["ref_obj_pos"], wp.vec3, device), warr(P["ref_obj_quat"], wp.quat, device), warr(P["ref_contact"], int, device),
     ]
     wp.launch(reset_worlds_kernel, dim=P["n"], inputs=ins, outputs=outs, device=device)
+    out = dict(zip(RESET_OUT, outs))
+    # the unperturbed worlds' fingers: (world, finger), after the per-world kernel has written the clip and frame
+    fins = [P["cpw"], P["dpw"], lower, upper, int(P["seed"]), prob, scale, force_clip, force_frame, mask, step, ref_finger_q,
+            out["env_clip"], out["env_frame"]]
+    wp.launch(reset_fingers_kernel, dim=(P["n"], P["d"]), inputs=fins, outputs=[out["joint_q"], out["joint_qd"]], device=device)
     return {k: a.numpy() for k, a in zip(RESET_OUT, outs)}, S
 
 
