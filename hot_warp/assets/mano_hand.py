@@ -64,7 +64,7 @@ LIMITS_DEG = {
 }
 # PD gains per joint level: (ke [N·m/rad], kd [N·m·s/rad], effort [N·m]).
 GAINS = {1: (5.0, 0.30, 5.0), 2: (3.0, 0.18, 3.0), 3: (2.0, 0.12, 2.0)}
-FINGER_ARMATURE = 5e-3
+FINGER_ARMATURE = 1e-2
 """[kg·m²] a little armature keeps light finger bodies stiff in contact (armature 0 makes contacts soft)."""
 
 FINGER_ORDER = ("index", "middle", "pinky", "ring", "thumb")
