@@ -15,17 +15,19 @@ else
 fi
 # stop in time to evaluate and copy the results back inside the device tool's 600 s per call: SIGTERM (timeout)
 # makes hot_warp.train save the last finished iteration and skip its own evaluation, which then runs here
-EVAL_S=${EVAL_S:-90}
+# NO_EVAL=1: no evaluation here (the stripped checkpoints come back, model_0 included, for a CPU eval), all the
+# call's time but the copy-back goes to PPO
+if [ -n "${NO_EVAL:-}" ]; then EVAL_S=${EVAL_S:-25}; else EVAL_S=${EVAL_S:-90}; fi
 timeout $(( ${CALL_LIMIT:-575} - EVAL_S - ($(date +%s) - t0) )) python -m hot_warp.train "${ARGS[@]}" --max-minutes "$MIN" --max-iterations 100000 \
     --save-interval 50 --eval-seeds 2 2>&1 | grep -E "^\[hot_warp|^\| " | grep -v "warmstart\] [2-7]/" | tail -14
 mkdir -p "$OUT/$SKILL"
 CK=$(ls -t "$RUN"/model_*.pt 2>/dev/null | head -1)
-if [ -n "$CK" ] && { [ ! -f "$RUN/eval.json" ] || [ "$RUN/eval.json" -ot "$CK" ]; }; then
+if [ -z "${NO_EVAL:-}" ] && [ -n "$CK" ] && { [ ! -f "$RUN/eval.json" ] || [ "$RUN/eval.json" -ot "$CK" ]; }; then
   echo "== eval of $CK ($(( $(date +%s) - t0 ))s)"
   timeout $(( ${CALL_LIMIT:-575} + 10 - ($(date +%s) - t0) )) python -m hot_warp.eval --checkpoint "$CK" \
     --data data/bottle/test --skills "$SKILL" --seeds 2 --json "$RUN/eval.json" 2>&1 | grep -E "^\| "
 fi
-if [ -n "${EVAL_WARM:-}" ] && [ -f "$RUN/model_0.pt" ] && [ ! -f "$RUN/eval_warmstart.json" ]; then
+if [ -z "${NO_EVAL:-}" ] && [ -n "${EVAL_WARM:-}" ] && [ -f "$RUN/model_0.pt" ] && [ ! -f "$RUN/eval_warmstart.json" ]; then
   # the warm-started actor alone (model_0: the first iterations train only the critic), same test clips and seeds
   timeout $(( ${CALL_LIMIT:-575} + 15 - ($(date +%s) - t0) )) python -m hot_warp.eval --checkpoint "$RUN/model_0.pt" \
     --data data/bottle/test --skills "$SKILL" --seeds 2 --json "$RUN/eval_warmstart.json" 2>&1 | grep -E "^\| "
@@ -33,9 +35,11 @@ if [ -n "${EVAL_WARM:-}" ] && [ -f "$RUN/model_0.pt" ] && [ ! -f "$RUN/eval_warm
 fi
 cp "$RUN"/eval.json "$RUN"/eval.md "$RUN"/config.json "$RUN"/train_summary.json "$RUN"/warm_start.json "$OUT/$SKILL/" 2>/dev/null
 tar czf "$OUT/$SKILL/events.tgz" "$RUN"/events.* 2>/dev/null
-# the newest checkpoint (and, with EVAL_WARM, the warm-started model_0) without optimizer state, for CPU evals here
+# NO_EVAL: the test clips too (~3 MB), so that the CPU eval runs on exactly these
+[ -n "${NO_EVAL:-}" ] && [ ! -f "$OUT/test.tgz" ] && tar czf "$OUT/test.tgz" data/bottle/test data/bottle/*.npz 2>/dev/null
+# the newest checkpoint (and, with EVAL_WARM or NO_EVAL, the warm-started model_0) without optimizer state, for CPU evals here
 CK=$(ls -t "$RUN"/model_*.pt 2>/dev/null | head -1)
-for c in $CK ${EVAL_WARM:+$RUN/model_0.pt}; do
+for c in $CK ${EVAL_WARM:+$RUN/model_0.pt} ${NO_EVAL:+$RUN/model_0.pt}; do
   [ -f "$c" ] && python -c "
 import sys, torch; s = torch.load('$c', weights_only=False)
 torch.save({k: v for k, v in s.items() if k != 'optimizer_state_dict'}, '$OUT/$SKILL/' + '$c'.rsplit('/', 1)[-1])"
