@@ -3,7 +3,7 @@
 Usage:
     OMP_NUM_THREADS=1 python bench/diag/blowup_probe.py DATA_DIR [WORLDS] [STEPS] [SCALE_PROB] [NOISE]
 
-Environment: ``PERTURB`` (reset perturbation scale, default 1.0 = curriculum stage 2); ``ARM`` overrides the
+Environment: ``HAND`` and ``SKILL`` (default mano, move: the dataset's hand and the skill to replay); ``PERTURB`` (reset perturbation scale, default 1.0 = curriculum stage 2); ``ARM`` overrides the
 finger joints' armature [kg m^2]; ``SPEED_PROBE=1`` switches the env's over-speed reset off and lists instead
 every world step in which a body moves faster than 50 m/s (which body, its angular speed, steps since reset).
 ``NOISE`` adds N(0, NOISE) to the open-loop action (the policy's std is 0.055). Prints blow-ups by code
@@ -33,8 +33,8 @@ scale_prob = float(sys.argv[4]) if len(sys.argv) > 4 else 0.2
 noise = float(sys.argv[5]) if len(sys.argv) > 5 else 0.0
 probe = os.environ.get("SPEED_PROBE") == "1"
 
-ds = select_skills(load_split(data, "train"), ["move"])
-cfg = EnvConfig(num_envs=n, device="cpu", scale_prob=scale_prob, perturb_scale=float(os.environ.get("PERTURB", "1.0")))
+ds = select_skills(load_split(data, "train"), [os.environ.get("SKILL", "move")])
+cfg = EnvConfig(hand=os.environ.get("HAND", "mano"), num_envs=n, device="cpu", scale_prob=scale_prob, perturb_scale=float(os.environ.get("PERTURB", "1.0")))
 if probe:
     cfg.termination.max_body_speed = 1e9
 env = TrackingEnv(cfg, ds)
