@@ -128,7 +128,12 @@ def cmd_filter(args) -> None:
     if args.verify_only and args.verify:
         raise CliError("--verify-only and --verify: choose one (--verify runs the whole hold test, then verifies)")
     run = verify_grasps if args.verify_only else filter_grasps
-    grasps = run(_load_grasps(args.grasps), device=args.device, seed=args.seed, config=_hold_config(args.verify))
+    source = _load_grasps(args.grasps)
+    if not args.verify_only and source.held.any():
+        # a held grasp's finger_q already is its squeezed PD target: the whole hold test squeezes it once more
+        print(f"note: {int(source.held.sum())} held grasps of {args.grasps} store the squeezed targets of an earlier hold "
+              "test, which this hold test squeezes again; --verify-only re-tests them as stored", file=sys.stderr)
+    grasps = run(source, device=args.device, seed=args.seed, config=_hold_config(args.verify))
     grasps.save(args.out)
     print(f"wrote {args.out}: {len(grasps)} grasps, {int(grasps.held.sum())} held")
 
