@@ -58,10 +58,18 @@ import math
 import warnings
 
 import numpy as np
+import warp as wp
 
 from hot_warp.assets.hand_spec import HandSpec, flexion_mask, keypoint_positions, quat_mul, quat_to_matrix
 
 from .grasp_set import GraspSet
+
+@wp.kernel(enable_backward=False)
+def _or_flags_kernel(flags: wp.array[wp.int32], acc: wp.array[wp.int32]):
+    w = wp.tid()
+    if flags[w] != 0:
+        acc[w] = 1
+
 
 DT = 1.0 / 120.0
 """Physics step [s]."""
@@ -320,23 +328,61 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
         ok = np.all(np.isfinite(w), -1) & np.all(np.isfinite(o), -1)
         return _relative_pose(w[:, :3], w[:, 3:], o[:, :3], o[:, 3:]), ok
 
-    def simulate(seconds: float, direction, check_ref=None):
+    # Steps run in chunks of `chunk` (the gcd of the force-redraw and check periods): a chunk reads no host data,
+    # so on CUDA it is captured once as a graph (MuJoCo-Warp launches hundreds of kernels per step; uncaptured,
+    # their launch overhead dominates the hold test). Overflow flags accumulate on the device.
+    period = max(1, int(round(cfg.perturb_period_s / DT)))
+    chunk = math.gcd(period, cfg.check_every)
+    overflow_acc = wp.zeros(g, dtype=wp.int32, device=model.device)
+    graph = None
+    use_graph = model.device.is_cuda and chunk % 2 == 0  # an even chunk leaves state0/state1 where they were
+
+    def run_chunk():
         nonlocal state0, state1
+        for _ in range(chunk):
+            solver.step(state0, state1, control, None, DT, observables=observables)
+            state0, state1 = state1, state0
+            wp.launch(_or_flags_kernel, dim=g, inputs=[observables.overflow], outputs=[overflow_acc], device=model.device)
+
+    def advance():
+        nonlocal graph, use_graph, state0, state1
+        if not use_graph:
+            run_chunk()
+        elif graph is None:
+            run_chunk()  # the first chunk runs plainly: it compiles every module before the capture
+            states = (state0, state1)
+            try:
+                with wp.ScopedCapture(device=model.device) as capture:
+                    run_chunk()  # recorded, not run: the graph's launch below runs it
+            except Exception as e:  # noqa: BLE001 - any capture failure: go on without a graph
+                warnings.warn(f"hold test: CUDA graph capture failed ({e}); stepping without a graph", stacklevel=2)
+                use_graph = False
+                state0, state1 = states
+                run_chunk()
+                return
+            graph = capture.graph
+            wp.capture_launch(graph)
+        else:
+            wp.capture_launch(graph)
+
+    def simulate(seconds: float, direction, check_ref=None):
         steps = int(round(seconds / DT))
-        period = max(1, int(round(cfg.perturb_period_s / DT)))
+        if steps % chunk:
+            raise ValueError(f"hold test: {seconds} s is {steps} steps, not a multiple of {chunk} (perturb period and check_every)")
         shift = np.zeros(g)
         rot = np.zeros(g)
         force = np.zeros((g, bpw, 6), dtype=np.float32)
-        for k in range(steps):
-            if direction is not None and k % period == 0:
-                d = rng.normal(size=(g, 3))
-                d /= np.linalg.norm(d, axis=-1, keepdims=True)
-                force[:, ob, :3] = weight * (np.asarray(direction)[None] + cfg.perturb * d)
-            state0.body_f.assign(force.reshape(-1, 6))
-            solver.step(state0, state1, control, None, DT, observables=observables)
-            state0, state1 = state1, state0
-            overflow[:] |= observables.overflow.numpy().astype(bool)
-            if check_ref is not None and (k % cfg.check_every == cfg.check_every - 1 or k == steps - 1):
+        for k in range(0, steps, chunk):
+            if k == 0 or (direction is not None and k % period == 0):
+                if direction is not None:
+                    d = rng.normal(size=(g, 3))
+                    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+                    force[:, ob, :3] = weight * (np.asarray(direction)[None] + cfg.perturb * d)
+                # both states: the solver reads the input state's body_f and the states swap every step
+                state0.body_f.assign(force.reshape(-1, 6))
+                state1.body_f.assign(force.reshape(-1, 6))
+            advance()
+            if check_ref is not None and ((k + chunk) % cfg.check_every == 0 or k + chunk == steps):
                 (p, q), ok = rel_pose()
                 finite[:] &= ok
                 shift[:] = np.maximum(shift, np.nan_to_num(np.linalg.norm(p - check_ref[0], axis=-1), nan=np.inf))
@@ -357,6 +403,7 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
             d[axis] = sign
             s, r = simulate(cfg.phase_s, d, (p_set, q_set))
             max_shift, max_rot = np.maximum(max_shift, s), np.maximum(max_rot, r)
+    overflow[:] = overflow_acc.numpy() != 0
     if overflow.any():
         warnings.warn(f"hold test: MuJoCo-Warp capacity overflow in {int(overflow.sum())} of {g} worlds (marked not held); raise njmax/nconmax", stacklevel=2)
     settled = (settle_shift < cfg.max_settle_shift) & (settle_rot < cfg.max_settle_rotation)
