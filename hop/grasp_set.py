@@ -59,6 +59,23 @@ _SCHEMA: dict[str, tuple[tuple, str]] = {
 ARRAY_KEYS = tuple(_SCHEMA)
 
 
+def _without_per_grasp_records(extra: dict) -> dict:
+    """``extra`` with the hold test's per-grasp lists removed (at any depth of merged parts): they are indexed by
+    the grasps of the set they were written for, so a subset would carry them misaligned (and a merged subset's
+    manifest would grow with every source's full lists). Scalar settings stay."""
+    out = {}
+    for key, value in extra.items():
+        if key == "hold_test" and isinstance(value, dict):
+            out[key] = {k: v for k, v in value.items() if not isinstance(v, list)}
+        elif isinstance(value, dict):
+            out[key] = _without_per_grasp_records(value)
+        elif isinstance(value, list):
+            out[key] = [_without_per_grasp_records(v) if isinstance(v, dict) else v for v in value]
+        else:
+            out[key] = value
+    return out
+
+
 @dataclasses.dataclass
 class GraspSet:
     """Grasps of one hand on one object, all in the object's frame (see the module docstring for keys)."""
@@ -107,7 +124,12 @@ class GraspSet:
         if sel.dtype == bool and sel.shape != (len(self),):
             raise ValueError(f"subset: mask has shape {sel.shape}, expected ({len(self)},)")
         arrays = {k: getattr(self, k)[sel] for k in ARRAY_KEYS}
-        return GraspSet(hand=self.hand, object=self.object, dof_names=list(self.dof_names), extra=dict(self.extra), **arrays)
+        idx = np.arange(len(self))[sel]
+        if len(idx) == len(self) and np.array_equal(idx, np.arange(len(self))):
+            extra = dict(self.extra)  # a copy: per-grasp records still line up
+        else:
+            extra = dict(_without_per_grasp_records(self.extra), subset_of=len(self))
+        return GraspSet(hand=self.hand, object=self.object, dof_names=list(self.dof_names), extra=extra, **arrays)
 
     @classmethod
     def concat(cls, sets: list[GraspSet], sources: list[str] | None = None) -> GraspSet:

@@ -127,6 +127,11 @@ def test_grasp_set_round_trip_and_rejection(grasps, tmp_path):
         np.testing.assert_array_equal(getattr(back, key), getattr(g, key))
     sub = back.subset(np.arange(len(back)) < 3)
     assert len(sub) == 3 and sub.finger_q.shape == (3, g.finger_q.shape[1])
+    # a subset drops the hold test's per-grasp lists (they would be misaligned), keeps its settings; a copy keeps all
+    back.extra["parts"] = [{"extra": {"hold_test": {"squeeze": 0.3, "max_shift": [0.01] * len(back)}}}]
+    part = back.subset(np.arange(len(back)) < 3).extra["parts"][0]["extra"]["hold_test"]
+    assert part == {"squeeze": 0.3}
+    assert back.subset(np.arange(len(back))).extra["parts"][0]["extra"]["hold_test"]["max_shift"] == [0.01] * len(back)
     with open(tmp_path / "ok" / "manifest.json") as f:
         assert json.load(f)["schema"] == "hot_warp.grasps/1"
 
