@@ -297,7 +297,8 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
     Returns:
         Dict with ``held`` [G] bool, ``settled_rel_pos`` [G, 3] / ``settled_rel_quat`` [G, 4] (object in the
         wrist frame after the settle phase), ``settled_finger_q`` [G, D], ``max_shift`` [G] [m],
-        ``max_rotation`` [G] [rad], ``overflow`` [G] bool.
+        ``max_rotation`` [G] [rad], ``overflow`` [G] bool, ``first_failed_phase`` [G] int (0 the settle phase,
+        1..6 the load along +x, -x, +y, -y, +z, -z of the object frame, -1 none).
     """
     import newton  # noqa: PLC0415
 
@@ -397,16 +398,21 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
     settle_rot = np.nan_to_num(_angle_between(q_set, q_start), nan=np.inf)
     settled_q = state0.joint_q.numpy().reshape(g, cpw)[:, hc[6:]].astype(np.float64)
     max_shift, max_rot = np.zeros(g), np.zeros(g)
+    settled = (settle_shift < cfg.max_settle_shift) & (settle_rot < cfg.max_settle_rotation)
+    # 0: the settle phase; 1..6: the load along +x, -x, +y, -y, +z, -z (object frame); -1: none
+    first_failed = np.where(settled, -1, 0)
+    phase = 0
     for axis in range(3):
         for sign in (1.0, -1.0):
             d = np.zeros(3)
             d[axis] = sign
             s, r = simulate(cfg.phase_s, d, (p_set, q_set))
             max_shift, max_rot = np.maximum(max_shift, s), np.maximum(max_rot, r)
+            phase += 1
+            first_failed = np.where((first_failed < 0) & ((s >= cfg.max_shift) | (r >= cfg.max_rotation)), phase, first_failed)
     overflow[:] = overflow_acc.numpy() != 0
     if overflow.any():
         warnings.warn(f"hold test: MuJoCo-Warp capacity overflow in {int(overflow.sum())} of {g} worlds (marked not held); raise njmax/nconmax", stacklevel=2)
-    settled = (settle_shift < cfg.max_settle_shift) & (settle_rot < cfg.max_settle_rotation)
     held = finite & ~overflow & settled & (max_shift < cfg.max_shift) & (max_rot < cfg.max_rotation)
     return {
         "held": held,
@@ -418,6 +424,7 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
         "settle_shift": settle_shift,
         "settle_rotation": settle_rot,
         "overflow": overflow,
+        "first_failed_phase": first_failed,
     }
 
 
@@ -532,6 +539,7 @@ def filter_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: 
         "overflow_worlds": int(res["overflow"].sum()),
         "settled_finger_q": [[float(x) for x in row] for row in res["settled_finger_q"]],
         "held_first_test": [bool(x) for x in held],
+        "first_failed_phase": [int(x) for x in res["first_failed_phase"]],
         "verify_max_shift": _finite_or_none(verify_shift),
     }
     return out

@@ -202,6 +202,9 @@ def test_hold_filter_keeps_good_and_rejects_far_grasps(grasps):
     spec = load_hand_spec("mano")
     np.testing.assert_allclose(out.hand_keypoints[h], keypoint_positions(spec, out.wrist_pos[h], out.wrist_quat[h], out.finger_q[h]), atol=1e-5)
     assert max(out.extra["hold_test"]["max_shift"][i] for i in h) < 0.02
+    # the free object stays put while nothing pushes (settle), then the first load (+x) carries it away
+    phases = out.extra["hold_test"]["first_failed_phase"]
+    assert phases[far] == 1 and all(phases[i] == -1 for i in h)
 
 
 def test_flexion_mask_names_or_dominant_axis():
@@ -283,7 +286,8 @@ def test_filter_verification_bookkeeping(monkeypatch):
         held = np.array([True, True, True, False]) if g == 4 else np.array([True] * 4 + [False] + [True] * 4)
         return {"held": held[:g], "settled_rel_pos": np.tile([0.0, 0.0, 0.1], (g, 1)), "settled_rel_quat": np.tile([0.0, 0.0, 0.0, 1.0], (g, 1)),
                 "settled_finger_q": np.zeros((g, d)), "max_shift": np.full(g, 0.005), "max_rotation": np.zeros(g),
-                "settle_shift": np.zeros(g), "settle_rotation": np.zeros(g), "overflow": np.zeros(g, dtype=bool)}
+                "settle_shift": np.zeros(g), "settle_rotation": np.zeros(g), "overflow": np.zeros(g, dtype=bool),
+                "first_failed_phase": np.where(held[:g], -1, 3)}
 
     monkeypatch.setattr(gf, "build_hold_scene", lambda *a, **k: (None, None, None))
     monkeypatch.setattr(gf, "run_hold_test", fake_run)
@@ -298,6 +302,7 @@ def test_filter_verification_bookkeeping(monkeypatch):
         np.testing.assert_array_equal(getattr(out, name)[1], getattr(grasps, name)[1])
         np.testing.assert_array_equal(getattr(out, name)[[0, 2]], getattr(first, name)[[0, 2]])
     assert out.extra["hold_test"]["held_first_test"] == [True, True, True, False]
+    assert out.extra["hold_test"]["first_failed_phase"] == [-1, -1, -1, 3]
 
 
 def test_cli_verify_flags_reach_the_hold_test(monkeypatch, tmp_path, capsys):
