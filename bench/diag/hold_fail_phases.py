@@ -8,7 +8,7 @@ direction in the wrist frame: MANO's palm faces the wrist frame's -z, so a load 
 object away from the palm, one with z > 0 presses it into the palm. The phases run in the order +x, -x, +y, -y,
 +z, -z, so a grasp weak in several directions counts under the first of them.
 
-Session 5 (`hop/data/grasps_mano_bottle_verified5 96`, CPU, armature 1e-2, 13 min on 2 cores): 3 of the 96
+Session 5 (`hop/data/grasps_mano_bottle_verified5 96`, CPU, armature 1e-2, about 3 minutes on 2 cores): 3 of the 96
 not-held grasps hold now; 9 fail in the settle phase, 84 under a load (+x 34, -x 24, +y 14, -y 9, +z 2, -z 1);
 the failing load pulls the object away from the palm in 41, sideways in 34, into the palm in 9.
 """
