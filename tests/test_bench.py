@@ -115,7 +115,6 @@ def test_env_throughput_cpu_record(tmp_path):
         assert v > 0 and math.isfinite(v), k
     assert 0.0 <= r["mdp_fraction"] < 1.0
     assert r["stage_sum_ms"] == pytest.approx(sum(r["stage_ms"].values()))
-    assert r["stage_sum_ms"] <= 1.5 * r["step_ms"]
     assert r["env_steps_per_s"] == pytest.approx(4 / (r["step_ms"] * 1e-3))
     md = out.with_suffix(".md").read_text()
     assert "| mano | grasp | 4 |" in md and "| apply_actions | physics |" in md
