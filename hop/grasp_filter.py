@@ -302,6 +302,13 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
     """
     import newton  # noqa: PLC0415
 
+    period = max(1, int(round(cfg.perturb_period_s / DT)))
+    chunk = math.gcd(period, cfg.check_every)
+    for name in ("settle_s", "phase_s"):
+        steps = int(round(getattr(cfg, name) / DT))
+        if steps % chunk:
+            raise ValueError(f"hold test: {name} = {getattr(cfg, name)} s is {steps} steps of 1/120 s, not a multiple of "
+                             f"{chunk} (the gcd of the perturbation period, {period} steps, and check_every, {cfg.check_every})")
     g = q0.shape[0]
     cpw, bpw = layout["coords_per_world"], layout["bodies_per_world"]
     hc, oc = layout["hand_coords"], layout["obj_coord"]
@@ -332,8 +339,6 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
     # Steps run in chunks of `chunk` (the gcd of the force-redraw and check periods): a chunk reads no host data,
     # so on CUDA it is captured once as a graph (MuJoCo-Warp launches hundreds of kernels per step; uncaptured,
     # their launch overhead dominates the hold test). Overflow flags accumulate on the device.
-    period = max(1, int(round(cfg.perturb_period_s / DT)))
-    chunk = math.gcd(period, cfg.check_every)
     overflow_acc = wp.zeros(g, dtype=wp.int32, device=model.device)
     graph = None
     use_graph = model.device.is_cuda and chunk % 2 == 0  # an even chunk leaves state0/state1 where they were
@@ -368,8 +373,6 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
 
     def simulate(seconds: float, direction, check_ref=None):
         steps = int(round(seconds / DT))
-        if steps % chunk:
-            raise ValueError(f"hold test: {seconds} s is {steps} steps, not a multiple of {chunk} (perturb period and check_every)")
         shift = np.zeros(g)
         rot = np.zeros(g)
         force = np.zeros((g, bpw, 6), dtype=np.float32)

@@ -207,6 +207,18 @@ def test_hold_filter_keeps_good_and_rejects_far_grasps(grasps):
     assert phases[far] == 1 and all(phases[i] == -1 for i in h)
 
 
+def test_hold_test_rejects_phase_lengths_off_its_step_chunks():
+    """The hold test steps in chunks of gcd(perturbation period, check_every) steps (one CUDA graph each): a phase
+    that is not a whole number of chunks is refused up front, naming the setting."""
+    from hot_warp.hop.grasp_filter import HoldTestConfig, run_hold_test  # noqa: PLC0415
+
+    q0 = np.zeros((1, 51))
+    with pytest.raises(ValueError, match="settle_s"):
+        run_hold_test(None, None, None, q0, q0, HoldTestConfig(settle_s=0.51))
+    with pytest.raises(ValueError, match="phase_s"):
+        run_hold_test(None, None, None, q0, q0, HoldTestConfig(phase_s=0.52))
+
+
 def test_flexion_mask_names_or_dominant_axis():
     """MANO squeezes its ``*_flex`` DoF; robot hands without such names squeeze the DoF about their most common
     axis (Allegro/Shadow: +y flexion), never the abduction joints."""
