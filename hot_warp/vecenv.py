@@ -84,11 +84,11 @@ class HotVecEnv(VecEnv):
         metrics = info["metrics"]
         self._success_sum += info["frame_success"].float().mean()
         self._success_n += 1
-        log = {f"/reward/{name}": terms[:, i].mean() for i, name in enumerate(self.env.term_names)}
-        log["/reward/total"] = reward.mean()
         # blown-up worlds (reset this step, counted in /metrics/nonfinite_resets) carry NaN, inf or, when only too
-        # fast, huge finite errors: skip them all
+        # fast, huge finite errors: skip them all (their reward terms too: one NaN world made the term's mean NaN)
         sane = info["nonfinite"] == 0
+        log = {f"/reward/{name}": _finite_mean(terms[:, i], sane) for i, name in enumerate(self.env.term_names)}
+        log["/reward/total"] = reward.mean()
         log["/metrics/e_op_cm"] = _finite_mean(metrics[:, 0], sane) * 100.0
         log["/metrics/e_or_deg"] = torch.rad2deg(_finite_mean(metrics[:, 1], sane))
         log["/metrics/e_h_cm"] = _finite_mean(metrics[:, 2], sane) * 100.0

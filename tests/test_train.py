@@ -281,6 +281,28 @@ def test_vecenv_zeroes_and_counts_nonfinite_observations(data):
     assert "/sim/nonfinite_obs" in extras["log"]
 
 
+def test_logged_reward_terms_skip_blown_up_worlds(data):
+    """A world whose state goes non-finite must not turn the logged per-term reward means into NaN (in the
+    session-6 GPU run every /reward/<term> but two read NaN for the whole run)."""
+    import torch
+
+    from hot_warp.config import EnvConfig
+    from hot_warp.env import TrackingEnv
+    from hot_warp.train import load_split
+    from hot_warp.vecenv import HotVecEnv
+
+    env = TrackingEnv(EnvConfig(num_envs=3, device="cpu", perturb_scale=0.0), load_split(data, "train"))
+    vec = HotVecEnv(env, 4)
+    q = env.state_0.joint_q.numpy()
+    q[env.coords_per_world + 1] = np.nan  # world 1's wrist y
+    env.state_0.joint_q.assign(q)
+    _, _, _, extras = vec.step(torch.zeros(3, env.num_actions))
+    assert float(extras["log"]["/metrics/nonfinite_resets"]) == 1.0
+    terms = {k: float(v) for k, v in extras["log"].items() if k.startswith("/reward/")}
+    assert len(terms) == len(env.term_names) + 1
+    assert all(np.isfinite(v) and 0.0 <= v <= 1.0 for v in terms.values()), terms
+
+
 def test_logged_errors_skip_blown_up_worlds():
     """The per-step error means leave out non-finite entries and worlds flagged as blown up (a world that is only
     too fast has huge but finite errors)."""
