@@ -22,20 +22,25 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from plot_curves import load_scalars  # noqa: E402
 
 
-def _wall(path: str) -> tuple[float, float]:
-    """(first, last) wall time of the run's ``Perf/total_fps`` events."""
+def _wall(path: str) -> tuple[float, int]:
+    """(PPO wall time [s], number of event files): the spans of the ``Perf/total_fps`` events summed per event file.
+
+    A resumed run writes one event file per process; summing per file leaves out the gaps between calls (machine
+    staging, env build, warm start) that the span from the first to the last event would count.
+    """
     import glob  # noqa: PLC0415
 
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator  # noqa: PLC0415
 
-    first, last = float("inf"), float("-inf")
+    total, files = 0.0, 0
     for f in glob.glob(os.path.join(path, "**", "events.out.tfevents.*"), recursive=True):
         acc = EventAccumulator(f, size_guidance={"scalars": 0})
         acc.Reload()
         if "Perf/total_fps" in acc.Tags()["scalars"]:
             ev = acc.Scalars("Perf/total_fps")
-            first, last = min(first, ev[0].wall_time), max(last, ev[-1].wall_time)
-    return first, last
+            total += ev[-1].wall_time - ev[0].wall_time
+            files += 1
+    return total, files
 
 
 def main(argv=None) -> int:
@@ -55,8 +60,8 @@ def main(argv=None) -> int:
     rec = {"label": args.label, "device": args.device, "iterations_logged": len(its), "first_iteration": its[0],
            "last_iteration": its[-1], "env_steps_per_s_incl_learning_median": statistics.median(fps.values()),
            "env_steps_per_s_incl_learning_last": fps[its[-1]]}
-    t0, t1 = _wall(args.path)
-    rec["ppo_wall_s"] = round(t1 - t0, 1)
+    wall, files = _wall(args.path)
+    rec["ppo_wall_s"], rec["processes"] = round(wall, 1), files
     if args.config:
         with open(args.config) as f:
             cfg = json.load(f)

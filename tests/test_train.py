@@ -333,6 +333,6 @@ def test_train_record_from_tensorboard_scalars(run, tmp_path):
     its = rec["iterations_logged"]
     assert its in (2, 3) and rec["first_iteration"] == 0 and rec["last_iteration"] == its - 1
     assert rec["env_steps"] == its * cfg["env"]["num_envs"] * cfg["preset"]["num_steps_per_env"]
-    assert rec["env_steps_per_s_incl_learning_median"] > 0 and rec["ppo_wall_s"] >= 0
+    assert rec["env_steps_per_s_incl_learning_median"] > 0 and rec["ppo_wall_s"] >= 0 and rec["processes"] >= 1
     assert 0.0 <= rec["frame_success_last"] <= 1.0
     assert out.with_suffix(".md").read_text().startswith("# Training record")
