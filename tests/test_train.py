@@ -336,3 +336,36 @@ def test_train_record_from_tensorboard_scalars(run, tmp_path):
     assert rec["env_steps_per_s_incl_learning_median"] > 0 and rec["ppo_wall_s"] >= 0 and rec["processes"] >= 1
     assert 0.0 <= rec["frame_success_last"] <= 1.0
     assert out.with_suffix(".md").read_text().startswith("# Training record")
+
+
+def test_full_reset_forgets_the_previous_rollout(data):
+    """With the same seed and step counter, an Open-Loop rollout after ``env.reset`` does not depend on what the env
+    ran before (eval runs HOT, then Open-Loop, in one env: before the solver's warm start was cleared on reset,
+    Open-Loop's numbers moved with the checkpoint, 72.4% vs 72.6% SR in two session-6 evals)."""
+    import torch
+
+    from hot_warp.config import EnvConfig
+    from hot_warp.env import TrackingEnv
+    from hot_warp.train import load_split
+
+    ds = load_split(data, "train")
+    env = TrackingEnv(EnvConfig(num_envs=4, device="cpu", perturb_scale=0.3), ds)
+    clips = np.arange(4) % len(ds.clip_start)
+
+    def open_loop(before: int, actions_seed: int = 0):
+        env.reset(clips=clips, frames=0)
+        g = torch.Generator().manual_seed(actions_seed)
+        for _ in range(before):
+            env.step(torch.rand((4, env.num_actions), generator=g) * 2.0 - 1.0)
+        env.seed = 5
+        env.step_counter.fill_(1000)  # the perturbation draws key on (seed, step counter): hold both fixed
+        env.reset(clips=clips, frames=0)
+        out = []
+        for _ in range(6):
+            env.step(open_loop=True)
+            out.append(env.state_0.body_q.numpy().copy())
+        return np.array(out)
+
+    ref = open_loop(0)
+    np.testing.assert_array_equal(ref, open_loop(20, 20))  # random actions before (these touch the object)
+    np.testing.assert_array_equal(ref, open_loop(20, 1))
