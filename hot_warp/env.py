@@ -20,7 +20,7 @@ from .assets.library import hand_usd_path, load_hand_spec, object_meta, object_u
 from .config import EnvConfig
 from .kernels.action import apply_actions
 from .kernels.push import apply_pushes, draw_pushes
-from .kernels.contacts import count_overflow, fingertip_contacts
+from .kernels.contacts import OVERFLOW_BITS, count_overflow, fingertip_contacts, overflow_bit_names
 from .kernels.observations import compute_observations, obs_layout
 from .kernels.reset import advance_and_terminate, advance_frame, reset_worlds
 from .kernels.reward import METRIC_NAMES, NUM_TERMS, TERM_NAMES, compute_reward
@@ -228,6 +228,7 @@ class TrackingEnv:
         self.nonfinite = zi(n)
         self.nonfinite_count = zi(1)
         self.overflow_count = zi(1)
+        self.overflow_bits = zi(OVERFLOW_BITS)
         self.step_counter = zi(1)
         self.all_mask = wp.ones(n, dtype=int, device=dev)
         self.force_clip = wp.full(n, -1, dtype=int, device=dev)
@@ -412,7 +413,10 @@ class TrackingEnv:
 
     def counters(self) -> dict:
         """Host-side counters (a sync; call between iterations, not inside the step)."""
-        return {"nonfinite_resets": int(self.nonfinite_count.numpy()[0]), "overflow_worlds": int(self.overflow_count.numpy()[0])}
+        names = overflow_bit_names()
+        by_kind = {names.get(b, f"bit{b}"): int(c) for b, c in enumerate(self.overflow_bits.numpy()) if c}
+        return {"nonfinite_resets": int(self.nonfinite_count.numpy()[0]), "overflow_worlds": int(self.overflow_count.numpy()[0]),
+                "overflow_by_kind": by_kind}
 
     @property
     def term_names(self):

@@ -136,6 +136,8 @@ class HotVecEnv(VecEnv):
             "/sim/nonfinite_resets_total": float(counters["nonfinite_resets"]),
             "/metrics/iteration_frame_success": success,
         }
+        # which limit overflowed (world-steps so far, per kind: nefc = njmax, solver_nconmax, iterations, ...)
+        self.last_iteration_log.update({f"/sim/overflow_{k}": float(v) for k, v in counters["overflow_by_kind"].items()})
 
     def resync(self) -> None:
         """Take a fresh observation snapshot after the env was stepped or reset outside this adapter."""

@@ -82,13 +82,42 @@ def fingertip_contacts(env) -> None:
     )
 
 
+OVERFLOW_BITS = 32
+"""Bits of SolverMuJoCo's per-world overflow mask counted apart (:func:`overflow_bit_names`)."""
+
+
 @wp.kernel
-def count_overflow_kernel(overflow: wp.array[wp.int32], count: wp.array[int]):
+def count_overflow_kernel(overflow: wp.array[wp.int32], count: wp.array[int], bits: wp.array[int]):
     w = wp.tid()
-    if overflow[w] != 0:
+    ov = overflow[w]
+    if ov != 0:
         wp.atomic_add(count, 0, 1)
+        for b in range(OVERFLOW_BITS):
+            if (ov >> b) & 1 != 0:
+                wp.atomic_add(bits, b, 1)
 
 
 def count_overflow(env) -> None:
-    """Count worlds whose last substep overflowed a solver capacity (njmax/nconmax/broadphase)."""
-    wp.launch(count_overflow_kernel, dim=env.overflow.shape[0], inputs=[env.overflow], outputs=[env.overflow_count], device=env.device)
+    """Count worlds whose last substep overflowed a solver capacity or limit: ``env.overflow_count[0]`` in all,
+    ``env.overflow_bits[b]`` per bit of the mask (names: :func:`overflow_bit_names`)."""
+    wp.launch(count_overflow_kernel, dim=env.overflow.shape[0], inputs=[env.overflow], outputs=[env.overflow_count, env.overflow_bits], device=env.device)
+
+
+def overflow_bit_names() -> dict[int, str]:
+    """Bit index -> lower-case name of SolverMuJoCo's overflow mask: MuJoCo-Warp's ``OverflowType`` in bits 0-15
+    (``nefc`` = njmax, ``iterations``/``ls_iterations`` = the solver stopped at its iteration limit, ...) and
+    Newton's ``SolverMuJoCo.OverflowBits`` above (``solver_nconmax``, ``contact_pipeline``)."""
+    names = {}
+    try:
+        import mujoco_warp  # noqa: PLC0415
+
+        names.update({int(f.value).bit_length() - 1: f.name.lower() for f in mujoco_warp.OverflowType})
+    except (ImportError, AttributeError):
+        pass
+    try:
+        from newton.solvers import SolverMuJoCo  # noqa: PLC0415
+
+        names.update({int(f.value).bit_length() - 1: f.name.lower() for f in SolverMuJoCo.OverflowBits})
+    except (ImportError, AttributeError):
+        pass
+    return names

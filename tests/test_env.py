@@ -95,7 +95,10 @@ def test_capacity_overflow_is_reported(tmp_path):
     env.reset(frames=0)
     for _ in range(3):
         env.step(open_loop=True)
-    assert env.counters()["overflow_worlds"] > 0
+    c = env.counters()
+    assert c["overflow_worlds"] > 0
+    assert c["overflow_by_kind"] and max(c["overflow_by_kind"].values()) <= c["overflow_worlds"]
+    assert sum(c["overflow_by_kind"].values()) >= c["overflow_worlds"]  # every overflowing world-step sets a bit
 
 
 def test_reference_state_initialisation_picks_frames_inside_clips(env):

@@ -1098,12 +1098,25 @@ def test_contacts_random_rows(device):
 def test_count_overflow(device):
     ov = i32([0, 1, 0, 3, -2, 0, 0, 7, 0, 1])
     count = wp.array(i32([0]), dtype=int, device=device)
-    wp.launch(count_overflow_kernel, dim=len(ov), inputs=[warr(ov, wp.int32, device)], outputs=[count], device=device)
+    bits = wp.zeros(32, dtype=int, device=device)
+    wp.launch(count_overflow_kernel, dim=len(ov), inputs=[warr(ov, wp.int32, device)], outputs=[count, bits], device=device)
     assert count.numpy()[0] == 5
-    wp.launch(count_overflow_kernel, dim=len(ov), inputs=[warr(ov, wp.int32, device)], outputs=[count], device=device)
+    expect = np.array([sum((int(v) >> b) & 1 for v in ov) for b in range(32)])  # -2: every bit but bit 0
+    np.testing.assert_array_equal(bits.numpy(), expect)
+    assert expect[0] == 4 and expect[1] == 3 and expect[31] == 1
+    wp.launch(count_overflow_kernel, dim=len(ov), inputs=[warr(ov, wp.int32, device)], outputs=[count, bits], device=device)
     assert count.numpy()[0] == 10  # accumulates across calls (world-steps)
-    wp.launch(count_overflow_kernel, dim=4, inputs=[warr(np.zeros(4), wp.int32, device)], outputs=[count], device=device)
+    np.testing.assert_array_equal(bits.numpy(), 2 * expect)
+    wp.launch(count_overflow_kernel, dim=4, inputs=[warr(np.zeros(4), wp.int32, device)], outputs=[count, bits], device=device)
     assert count.numpy()[0] == 10
+
+
+def test_overflow_bit_names():
+    from hot_warp.kernels.contacts import overflow_bit_names
+
+    names = overflow_bit_names()
+    assert names[0] == "nefc" and names[16] == "contact_pipeline" and names[17] == "solver_nconmax"
+    assert "iterations" in names.values()
 
 
 # ---------------------------------------------------------------------------------------------------------------
