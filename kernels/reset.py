@@ -431,3 +431,27 @@ def reset_worlds(env, mask: wp.array) -> None:
     )
     wp.launch(articulation_mask_kernel, dim=env.model.articulation_count, inputs=[mask, env.model.articulation_world, env.articulation_mask], device=env.device)
     newton.eval_fk(env.model, env.state_0.joint_q, env.state_0.joint_qd, env.state_0, mask=env.articulation_mask)
+    clear_solver_rows(env, mask)
+
+
+@wp.kernel
+def clear_rows_kernel(mask: wp.array[int], rows: wp.array2d[float]):
+    w, j = wp.tid()
+    if mask[w] != 0:
+        rows[w, j] = 0.0
+
+
+SOLVER_ROWS = ("qacc_warmstart", "cqacc_warmstart")
+"""Per-world MuJoCo-Warp arrays carried from one step to the next (each solve starts from the previous step's
+accelerations) that a reset must clear: after a blow-up they hold NaN, and a reset that rewrote only the Newton
+state left the world non-finite on every step after it (measured: one world reset 15 times in a row, each
+first step NaN)."""
+
+
+def clear_solver_rows(env, mask: wp.array) -> None:
+    """Zero the rows of ``mask``'s worlds in the solver's step-to-step arrays (:data:`SOLVER_ROWS`), if it has them."""
+    data = getattr(env.solver, "mjw_data", None)
+    for name in SOLVER_ROWS:
+        rows = getattr(data, name, None)
+        if rows is not None and rows.ndim == 2 and rows.shape[0] == env.num_envs and rows.shape[1] > 0:
+            wp.launch(clear_rows_kernel, dim=rows.shape, inputs=[mask, rows], device=env.device)

@@ -110,9 +110,9 @@ def test_reference_state_initialisation_picks_frames_inside_clips(env):
     assert ((frame >= start) & (frame <= start + length - 2)).all()
 
 
-def test_open_loop_replay_of_a_move_keeps_the_object_in_hand():
-    """Drive the PD with the reference's own targets (open loop) on a Move clip built from a held grasp: the bottle
-    travels 12 cm with the hand and stays in it."""
+def held_move_clips(frames: int = 90):
+    """(clip arrays, number of clips): a 12 cm Move of the bottle per held grasp of the embedded MANO set, every
+    fingertip labelled in contact."""
     import os
 
     import hot_warp
@@ -124,7 +124,6 @@ def test_open_loop_replay_of_a_move_keeps_the_object_in_hand():
     grasps = GraspSet.load(os.path.join(root, "hop", "data", "grasps_mano_bottle"))
     assert grasps.held.any()
     spec = load_hand_spec("mano")
-    frames = 90
     s = 0.5 - 0.5 * np.cos(np.linspace(0.0, np.pi, frames))  # smooth start and stop
     obj_pos = np.stack([0.12 * s, np.zeros(frames), 0.30 + 0.0 * s], axis=1)
     obj_quat = np.tile([0.0, 0.0, 0.0, 1.0], (frames, 1))
@@ -140,6 +139,17 @@ def test_open_loop_replay_of_a_move_keeps_the_object_in_hand():
     ds = {k: np.concatenate([c[k] for c in clips]).astype(np.float32 if k != "contact" else bool) for k in clips[0]}
     ds.update(clip_start=np.arange(len(clips)) * frames, clip_len=np.full(len(clips), frames), skill_id=np.zeros(len(clips), dtype=np.int32),
               skills=["move"])
+    return ds, len(clips)
+
+
+def test_open_loop_replay_of_a_move_keeps_the_object_in_hand():
+    """Drive the PD with the reference's own targets (open loop) on a Move clip built from a held grasp: the bottle
+    travels 12 cm with the hand and stays in it."""
+    from hot_warp.assets.hand_spec import quat_to_matrix
+
+    frames = 90
+    ds, num = held_move_clips(frames)
+    clips = range(num)
     cfg = EnvConfig(num_envs=len(clips), perturb_scale=0.0, episode_length=frames)
     env = TrackingEnv(cfg, ds)
     env.reset(clips=np.arange(len(clips)), frames=0)
@@ -164,6 +174,29 @@ def test_open_loop_replay_of_a_move_keeps_the_object_in_hand():
     # measured 2026-12-13: 4 of the 6 held grasps keep the bottle; two slip 3.2 and 2.0 cm (the hold test is static)
     assert kept.sum() * 2 > len(kept), f"object slipped in the hand by {slip} m"
     assert (end[kept, 0] - start[kept, 0] > 0.09).all()  # and it really travelled with the hand
+
+
+def test_blown_up_worlds_recover_after_their_reset():
+    """A reset must clear the solver's step-to-step state too: MuJoCo-Warp starts each constraint solve from the
+    previous step's accelerations (``qacc_warmstart``), and a world whose warm start went NaN stayed NaN on every
+    step after its reset (session 6: one world reset 15 times in a row, each first step non-finite). The worlds hold
+    the bottle: without contacts the warm start is not used."""
+    ds, n = held_move_clips(30)
+    env = TrackingEnv(EnvConfig(num_envs=n, perturb_scale=0.0, episode_length=30), ds)
+    env.reset(clips=np.arange(n), frames=0)
+    for _ in range(2):
+        env.step(open_loop=True)
+    q = env.state_0.joint_q.numpy()
+    q[np.arange(n) * env.coords_per_world + 1] = np.nan  # every world's wrist y
+    env.state_0.joint_q.assign(q)
+    ws = env.solver.mjw_data.qacc_warmstart
+    ws.assign(np.full(ws.shape, np.nan, dtype=np.float32))  # what a blow-up leaves behind
+    _, _, done, info = env.step(open_loop=True)
+    assert info["nonfinite"].cpu().numpy().tolist() == [1] * n and done.cpu().numpy().all()
+    for _ in range(3):
+        _, _, _, info = env.step(open_loop=True)
+        assert info["nonfinite"].cpu().numpy().tolist() == [0] * n
+    assert np.isfinite(env.solver.mjw_data.qacc_warmstart.numpy()).all()
 
 
 @pytest.mark.parametrize("hand,obj", [("allegro", "cube"), ("shadow", "mug")])
