@@ -39,7 +39,7 @@ Model (everything in the object frame, object at the origin with identity orient
 
 Energy per grasp (weights in :class:`SynthesisConfig`)::
 
-    E = E_fc + w_dis E_dis + w_pen E_pen + w_spen E_spen + w_joint E_joint (+ w_ground E_ground)
+    E = E_fc + w_dis E_dis + w_pen E_pen + w_spen E_spen + w_joint E_joint (+ w_ground E_ground) (+ w_eps E_eps)
     E_fc    = || G c ||²  with c = stacked inward normals, G = [I; [p_i]×] (DexGraspNet's relaxed residual:
               unit normal forces must produce a zero net force and torque)
     E_dis   = Σ_i |sdf(p_i)|                                  contacts on the surface [m]
@@ -49,6 +49,10 @@ Energy per grasp (weights in :class:`SynthesisConfig`)::
               that already touch in the zero pose are exempt)
     E_joint = Σ_j (relu(q_j − upper_j) + relu(lower_j − q_j))   joint-limit violation [rad]
     E_ground= Σ_s relu(ground_z + r_s − c_s,z)                  optional, off by default
+    E_eps   = relu(eps_target − ε̂)                              optional, off by default: ε̂ the contacts'
+              Ferrari–Canny ε (friction cones, :func:`ferrari_canny_estimate`). E_fc is blind to how much
+              wrench the contacts can resist: on the threshold-passing bottle grasps fc_residual does not tell
+              held from dropped ones, ε does (bench/diag/yield_ab.py)
 
 Schedule (DexGraspNet's annealing, compressed to ``steps``): each step proposes
 ``x' = x − s_k · g / (sqrt(v) + 1e-6) + σ_k ξ`` (``v`` a per-grasp RMS of the gradient, ξ ~ N(0, 1),
@@ -137,6 +141,16 @@ class SynthesisConfig:
     """Weight of E_ground [1/m]; 0 disables it."""
     ground_z: float = -1.0
     """Height of the ground plane in the object frame [m] for E_ground."""
+    w_eps: float = 0.0
+    """Weight of E_eps = relu(eps_target − ε̂), ε̂ the contacts' Ferrari–Canny ε (:func:`ferrari_canny_estimate`);
+    0 disables it."""
+    eps_target: float = 0.2
+    """Margin E_eps asks for, in Ferrari–Canny units (N per unit total normal force, torques over the largest contact
+    distance from the COM)."""
+    eps_mu: float = 0.8
+    """Friction coefficient of E_eps's cones (the bottle's)."""
+    eps_iterations: int = 30
+    """Subgradient steps of E_eps's search for the weakest wrench direction (:func:`ferrari_canny_estimate`)."""
     step_size: float = 0.005
     """Initial step s_0 (metres for the translation, 6D units for rotation, radians for joints)."""
     stepsize_decay: float = 0.95
@@ -651,6 +665,10 @@ class GraspEnergy:
             e_ground = torch.relu(cfg.ground_z + h.sphere_radius - sc[..., 2]).sum(-1)
             energy = energy + cfg.w_ground * e_ground
             terms["ground"] = e_ground
+        if cfg.w_eps > 0:
+            e_eps = torch.relu(cfg.eps_target - ferrari_canny_estimate(cp, -n_out.detach(), cfg.eps_mu, iterations=cfg.eps_iterations))
+            energy = energy + cfg.w_eps * e_eps
+            terms["eps"] = e_eps
         return energy, terms
 
 
@@ -669,6 +687,74 @@ def force_closure_residual(points, normals):
     force = normals.sum(1)
     torque = torch.cross(points, normals, dim=-1).sum(1)
     return (force * force).sum(-1) + (torque * torque).sum(-1)
+
+
+def cone_wrenches(points, normals, mu: float = 0.8, edges: int = 8):
+    """Primitive wrenches [B, C * edges, 6] of linearised friction cones for unit normal force (torch).
+
+    The same wrenches as :func:`hot_warp.hop.force_closure.friction_cone_wrenches` (torques about the origin divided by
+    the grasp's largest contact distance from it, which is detached), batched.
+
+    Args:
+        points: contact points [B, C, 3] [m], object frame.
+        normals: inward unit normals [B, C, 3].
+        mu: friction coefficient.
+        edges: pyramid edges per cone.
+    """
+    import torch  # noqa: PLC0415
+
+    use_x = (normals[..., :1].abs() < 0.9).to(normals.dtype)
+    helper = torch.cat([use_x, 1.0 - use_x, torch.zeros_like(use_x)], dim=-1)
+    t1 = torch.cross(normals, helper, dim=-1)
+    t1 = t1 / t1.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    t2 = torch.cross(normals, t1, dim=-1)
+    ang = torch.arange(edges, device=points.device, dtype=points.dtype) * (2.0 * math.pi / edges)
+    f = normals[:, :, None] + mu * (torch.cos(ang)[:, None] * t1[:, :, None] + torch.sin(ang)[:, None] * t2[:, :, None])
+    length = points.norm(dim=-1).amax(-1).clamp_min(1e-6).detach()  # [B]
+    tau = torch.cross(points[:, :, None].expand_as(f), f, dim=-1) / length[:, None, None, None]
+    return torch.cat([f, tau], dim=-1).flatten(1, 2)
+
+
+def ferrari_canny_estimate(points, normals, mu: float = 0.8, edges: int = 8, iterations: int = 30, step: float = 0.2):
+    """Differentiable estimate [B] of the Ferrari–Canny ε of :func:`hot_warp.hop.force_closure.ferrari_canny` (torch).
+
+    ε = min over unit wrench directions u of the support h(u) = max_j u · w_j of the primitive wrenches
+    (:func:`cone_wrenches`) when the origin is inside their hull; where it is outside the minimum is negative. The
+    minimising direction is searched without gradients by a subgradient descent on the unit sphere from the 12 ±axes
+    (u ← normalise(u − s_t w*(u)), w* the supporting wrench, s_t decaying linearly from ``step`` to 0, keeping each
+    start's best direction), then h is evaluated with gradients at the directions found (envelope theorem: the
+    gradient of ε with respect to the wrenches is that of h at the minimiser). On the 200 first grasps of
+    hop/data/grasps_mano_bottle_verified5 the estimate (float32) correlates 0.97 with the exact ε (mean error 0.016
+    where ε > 0); the 12 starts × 30 steps take ~56 ms for 200 grasps on one (shared) CPU core.
+
+    Args:
+        points: contact points [B, C, 3] [m], object frame (torque reference = the origin = the COM).
+        normals: inward unit normals [B, C, 3].
+        mu: friction coefficient.
+        edges: pyramid edges per cone.
+        iterations: subgradient steps of the direction search.
+        step: initial step of the direction search.
+
+    Returns:
+        [B] the estimate (an upper bound of ε where ε > 0, ≤ 0 where the origin is outside the hull).
+    """
+    import torch  # noqa: PLC0415
+
+    w = cone_wrenches(points, normals, mu, edges)  # [B, J, 6]
+    with torch.no_grad():
+        wd = w.detach()
+        eye = torch.eye(6, dtype=w.dtype, device=w.device)
+        u = torch.cat([eye, -eye])[None].repeat(w.shape[0], 1, 1)  # [B, 12, 6]
+        best_u, best_h = u, torch.full(u.shape[:2], math.inf, dtype=w.dtype, device=w.device)
+        for it in range(iterations + 1):
+            h, j = torch.einsum("bjd,bkd->bkj", wd, u).max(-1)
+            better = h < best_h
+            best_h, best_u = torch.where(better, h, best_h), torch.where(better[..., None], u, best_u)
+            if it == iterations:
+                break
+            u = u - step * (1.0 - it / iterations) * torch.gather(wd, 1, j[..., None].expand(-1, -1, 6))
+            u = u / u.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    return torch.einsum("bjd,bkd->bkj", w, best_u).amax(-1).amin(-1)
 
 
 # ---------------------------------------------------------------------------------------------------------

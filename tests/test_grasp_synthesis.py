@@ -78,6 +78,45 @@ def test_ferrari_canny_cases():
     assert 0.0 < ferrari_canny(pts, nrm, mu=0.3) < eps
 
 
+def test_ferrari_canny_estimate_tracks_epsilon_and_has_finite_gradients():
+    """E_eps's ε estimate (torch, differentiable) is close to the exact Ferrari–Canny ε where the grasp is in force
+    closure, not positive where it is not (all contacts on one face, a collinear pinch), and its gradient with respect
+    to the contact points is finite; E_eps = relu(target − ε̂) is then 0 for a grasp above the target and positive
+    for the one-face grasp."""
+    from hot_warp.hop.grasp_synthesis import ferrari_canny_estimate  # noqa: PLC0415
+
+    a = 0.025
+    good = np.array([[a, 0.01, 0.01], [a, -0.01, -0.01], [-a, 0.01, -0.01], [-a, -0.01, 0.01]])
+    good_n = np.array([[-1.0, 0, 0], [-1.0, 0, 0], [1.0, 0, 0], [1.0, 0, 0]])
+    one_face = np.array([[a, 0.01, 0.0], [a, -0.01, 0.0], [a, 0.0, 0.01], [a, 0.0, -0.01]])
+    one_face_n = np.tile([-1.0, 0, 0], (4, 1))
+    pinch = np.array([[a, 0, 0], [-a, 0, 0], [a, 0, 0], [-a, 0, 0]])
+    pinch_n = np.array([[-1.0, 0, 0], [1.0, 0, 0], [-1.0, 0, 0], [1.0, 0, 0]])
+    p4 = torch.tensor(np.stack([good, one_face, pinch]), requires_grad=True)
+    n4 = torch.tensor(np.stack([good_n, one_face_n, pinch_n]))
+    est = ferrari_canny_estimate(p4, n4)
+    e_eps = torch.relu(0.05 - est)
+    est = est.detach().numpy()
+    exact = [ferrari_canny(good, good_n), ferrari_canny(one_face, one_face_n), ferrari_canny(pinch, pinch_n)]
+    assert exact[0] > 0.05 and exact[1] == 0.0 and exact[2] == 0.0
+    assert exact[0] - 1e-9 <= est[0] < 1.1 * exact[0]  # min over the directions found: an upper bound of ε
+    assert est[1] <= 1e-6 and est[2] <= 1e-6
+    assert float(e_eps[0].detach()) == 0.0 and float(e_eps[1].detach()) > 0.04
+    e_eps.sum().backward()
+    assert torch.isfinite(p4.grad).all()
+    # 24 grasps of 5 random contacts on a sphere of radius 3 cm, inward normals: a spread of epsilons
+    d = np.random.default_rng(0).normal(size=(24, 5, 3))
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    p5 = torch.tensor(0.03 * d, requires_grad=True)
+    est5 = ferrari_canny_estimate(p5, torch.tensor(-d))
+    exact5 = np.array([ferrari_canny(0.03 * d[i], -d[i]) for i in range(len(d))])
+    pos = exact5 > 0
+    assert pos.sum() >= 5 and np.all(est5.detach().numpy()[~pos] < 0.02)
+    assert np.corrcoef(exact5, est5.detach().numpy())[0, 1] > 0.9
+    est5.sum().backward()
+    assert torch.isfinite(p5.grad).all() and p5.grad.abs().max() > 0
+
+
 @pytest.mark.parametrize("obj", ["cube", "bottle"])
 def test_synthesis_meets_thresholds(grasps, obj):
     g = grasps[obj]
