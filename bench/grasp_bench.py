@@ -53,7 +53,7 @@ def run(args) -> dict:
     from hot_warp.hop.grasp_filter import HoldTestConfig, filter_grasps  # noqa: PLC0415
     from hot_warp.hop.grasp_synthesis import SynthesisConfig, passes_thresholds, quality_thresholds, synthesize_grasps  # noqa: PLC0415
 
-    syn_cfg = SynthesisConfig(num_contacts=args.contacts)
+    syn_cfg = SynthesisConfig(num_contacts=args.contacts, w_eps=args.w_eps)
     hold_cfg = HoldTestConfig(verify=args.verify)
 
     if args.threads:
@@ -110,6 +110,7 @@ def run(args) -> dict:
         "thresholds": quality_thresholds(),
         "filter_skipped": bool(args.skip_filter),
         "contacts": args.contacts,
+        "w_eps": args.w_eps,
         "verified": bool(args.verify),
         "torch_threads": torch.get_num_threads(),
         "versions": {"torch": torch.__version__, "warp": wp.__version__, "newton": newton.__version__, "python": platform.python_version()},
@@ -155,6 +156,7 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--skip-filter", action="store_true", help="do not run the hold test")
     p.add_argument("--contacts", type=int, default=4, help="contact points per grasp")
+    p.add_argument("--w-eps", type=float, default=0.0, help="weight of the Ferrari-Canny energy term (SynthesisConfig.w_eps; 0 = off)")
     p.add_argument("--verify", action="store_true", help="hold test with its verification re-test (valid = verified)")
     p.add_argument("--warmup", action="store_true", help="compile first (2 candidates), timed apart as warmup_s")
     p.add_argument("--out", default=None, help="save the threshold-passing (and filtered) grasp set here")
