@@ -52,7 +52,8 @@ Energy per grasp (weights in :class:`SynthesisConfig`)::
     E_eps   = relu(eps_target − ε̂)                              optional, off by default: ε̂ the contacts'
               Ferrari–Canny ε (friction cones, :func:`ferrari_canny_estimate`). E_fc is blind to how much
               wrench the contacts can resist: on the threshold-passing bottle grasps fc_residual does not tell
-              held from dropped ones, ε does (bench/diag/yield_ab.py)
+              held from dropped ones, ε does; but w_eps = 5 did not raise the verified yield measurably
+              (39 vs 33 of 3584 candidates, bench/diag/yield_ab.py)
 
 Schedule (DexGraspNet's annealing, compressed to ``steps``): each step proposes
 ``x' = x − s_k · g / (sqrt(v) + 1e-6) + σ_k ξ`` (``v`` a per-grasp RMS of the gradient, ξ ~ N(0, 1),

@@ -15,6 +15,19 @@ give the same initial poses and contacts in every arm.
 
 ``summary`` adds the lines up per arm and prints candidates, threshold pass rate, held and verified per candidate
 (with Wilson 95% intervals), and for every arm against ``base`` a two-sided Fisher exact p on verified per candidate.
+
+Session 6 (CPU, 1 thread each, 2 shared cores; 512 candidates x 1000 steps per run, 5-8.5 min synthesis + 1-2.5 min
+hold test; seeds 0-6 of both arms):
+
+    for s in 0 1 2 3 4 5 6; do for a in base w_eps=5; do
+      OMP_NUM_THREADS=1 python bench/diag/yield_ab.py run $a --count 512 --seed $s --jsonl /tmp/yield_ab.jsonl
+    done; done; python bench/diag/yield_ab.py summary /tmp/yield_ab.jsonl
+
+base: 3584 candidates, 335 pass (9.3%), 41 held, 33 verified (0.92%, CI 0.66-1.29%); ``w_eps=5``: 382 pass (10.7%),
+53 held, 39 verified (1.09%, CI 0.80-1.48%), Fisher p = 0.55 (verified per passing grasp 9.9% vs 10.2%). E_eps doubles
+the passing grasps with ε ≥ 0.1 (48/292 -> 97/338, seeds 1-6) but those verify less often than the naturally high-ε
+ones (32/97 vs 20/48) and the rest worse (3/241 vs 11/244): no measurable yield gain, so it stays off. One seed of
+``w_eps=1`` (2/512 verified) and of a proximal-phalanx clearance term (0/512, 24 pass; since removed) did no better.
 """
 
 from __future__ import annotations
