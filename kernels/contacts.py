@@ -7,6 +7,8 @@ world blowing up in this substep; its state is caught and reset by ``advance_and
 NaN reaches the observations.
 """
 
+import functools
+
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})
@@ -103,6 +105,7 @@ def count_overflow(env) -> None:
     wp.launch(count_overflow_kernel, dim=env.overflow.shape[0], inputs=[env.overflow], outputs=[env.overflow_count, env.overflow_bits], device=env.device)
 
 
+@functools.cache
 def overflow_bit_names() -> dict[int, str]:
     """Bit index -> lower-case name of SolverMuJoCo's overflow mask: MuJoCo-Warp's ``OverflowType`` in bits 0-15
     (``nefc`` = njmax, ``iterations``/``ls_iterations`` = the solver stopped at its iteration limit, ...) and
