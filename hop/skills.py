@@ -746,6 +746,60 @@ def sample_ground_pose(rng, rest_poses, cfg):
     return pos, q, k
 
 
+_FEASIBLE_CACHE: dict = {}
+
+
+def ground_feasible(spec, grasps, rest_poses, cfg) -> np.ndarray:
+    """[G, R] bool: grasp g on rest pose r keeps every hand keypoint at least ``cfg.ground_margin`` above z = 0.
+
+    Exact for every yaw and table position of the rest pose (neither changes a height), so Grasp samples only
+    pairs that can pass its ground test instead of rejecting blind: for big hands most pairs fail (Allegro on
+    the bottle: 2 of 27 grasps fit any rest pose, ~1% of blind draws pass). Cached per (grasps, rest poses).
+    """
+    key = (id(grasps), id(rest_poses), len(grasps), len(rest_poses.frequency), float(cfg.ground_margin))
+    hit = _FEASIBLE_CACHE.get(key)
+    if hit is not None and hit[0] is grasps and hit[1] is rest_poses:
+        return hit[2]
+    hg = hand_geometry(spec)
+    kp = hg.keypoints_of(np.asarray(grasps.wrist_pos, dtype=np.float64), quat_normalize(grasps.wrist_quat), np.asarray(grasps.finger_q, dtype=np.float64))
+    feasible = np.zeros((len(grasps), len(rest_poses.frequency)), dtype=bool)
+    for r in range(len(rest_poses.frequency)):
+        z = transform_points(np.asarray(rest_poses.pos[r], dtype=np.float64), np.asarray(rest_poses.quat[r], dtype=np.float64), kp)[..., 2]
+        feasible[:, r] = z.min(axis=-1) >= cfg.ground_margin
+    _FEASIBLE_CACHE.clear()  # one (grasps, rest poses) pair per process in practice
+    _FEASIBLE_CACHE[key] = (grasps, rest_poses, feasible)
+    return feasible
+
+
+def sample_feasible_grasp_and_pose(rng, spec, grasps, rest_poses, cfg, grasp: GraspPose | None = None):
+    """A grasp and a ground pose (rest pose frequency-weighted among those that fit, random yaw and table xy) for
+    which the grasp keeps the hand above the ground. Returns (GraspPose, pos, quat, k).
+
+    Raises:
+        SkillRejected: no rest pose fits any grasp (or ``grasp``).
+    """
+    feasible = ground_feasible(spec, grasps, rest_poses, cfg)
+    if grasp is not None:
+        if grasp.index < 0:  # a derived pose: no row in the table, fall back to blind sampling
+            op, oq, k, _, _ = sample_valid_ground_pose(rng, spec, grasp, rest_poses, cfg)
+            return grasp, op, oq, k
+        fits = feasible[grasp.index][None]
+    else:
+        fits = feasible
+    freq = np.asarray(rest_poses.frequency, dtype=np.float64) * fits.any(axis=0)
+    if freq.sum() <= 0.0:
+        which = f"grasp {grasp.index}" if grasp is not None else f"any of the {len(grasps)} grasps"
+        raise SkillRejected(f"no rest pose keeps the hand above the ground for {which}")
+    k = int(rng.choice(freq.size, p=freq / freq.sum()))
+    if grasp is None:
+        grasp = GraspPose.from_set(grasps, int(rng.choice(np.flatnonzero(feasible[:, k]))))
+    yaw = rng.uniform(-math.pi, math.pi)
+    q = quat_mul(yaw_quat(yaw), np.asarray(rest_poses.quat[k], dtype=np.float64))
+    pos = quat_rotate(yaw_quat(yaw), np.asarray(rest_poses.pos[k], dtype=np.float64))
+    pos[:2] += rng.uniform(cfg.table_low, cfg.table_high)
+    return grasp, pos, q, k
+
+
 def sample_air_pose(rng, cfg):
     """A uniform position in the operational space box and a uniform orientation. Returns (pos, quat)."""
     return rng.uniform(cfg.workspace_low, cfg.workspace_high), random_quat(rng)
@@ -839,9 +893,9 @@ def free_move(rng, spec, grasps, rest_poses, obj, cfg, *, start=None, end=None, 
 def grasp(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None) -> dict:
     """Grasp: approach and close on an object resting on the ground (the object is static).
 
-    A grasp g (uniform over the set, or ``grasp``) and a rest pose h (frequency-weighted, random yaw and
-    table position, or ``obj_pose``) give g_end = h ∘ g; g_end is rejected when a hand keypoint is below
-    ``ground_margin``. The start wrist position is g_end's plus d · u, with u uniform in the cone of
+    A rest pose h (frequency-weighted among the rest poses that fit some grasp, random yaw and table
+    position, or ``obj_pose``) and a grasp g (uniform among those that fit h, or ``grasp``) give g_end = h ∘ g,
+    where "fit" means no hand keypoint of g_end below ``ground_margin`` (:func:`ground_feasible`). The start wrist position is g_end's plus d · u, with u uniform in the cone of
     half-angle ``approach_cone`` around v (object centre -> first index joint) and d uniform in
     ``approach_distance``; the start fingers are zero and the orientation equals g_end's. The wrist follows a
     minimum-jerk path; the fingers close (minimum-jerk, 0 -> g) after ``finger_delay`` of the approach; the
@@ -849,10 +903,10 @@ def grasp(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None)
     """
     hg = hand_geometry(spec)
     for _ in range(cfg.max_tries):
-        g = grasp if grasp is not None else sample_grasp(rng, grasps)
         if obj_pose is None:
-            op, oq, k = sample_ground_pose(rng, rest_poses, cfg)
+            g, op, oq, k = sample_feasible_grasp_and_pose(rng, spec, grasps, rest_poses, cfg, grasp)
         else:
+            g = grasp if grasp is not None else sample_grasp(rng, grasps)
             (op, oq), k = obj_pose, -1
         wp_end, wq_end = g.wrist_in_world(op, oq)
         kp_end = hg.keypoints_of(wp_end, wq_end, g.q)
