@@ -9,7 +9,13 @@ key                    shape, dtype      meaning
 =====================  ================  ==============================================================
 ``wrist_pos``          [T, 3] float32    wrist (root body) position [m]
 ``wrist_quat``         [T, 4] float32    wrist orientation, xyzw, unit
-``finger_q``           [T, D] float32    finger joint angles in the manifest's ``dof_names`` order [rad]
+``finger_q``           [T, D] float32    finger joint angles in the manifest's ``dof_names`` order [rad]: where
+                                         the fingers are (keypoints and contact labels are computed from it)
+``finger_target``      [T, D] float32    finger PD targets that produce ``finger_q`` [rad]: beyond it where the
+                                         hand squeezes a held object (a held grasp's ``finger_target``), else
+                                         equal. Open-Loop drives it and a reset starts the PD targets there.
+                                         Optional in a file (datasets written before it existed): loaded as
+                                         ``finger_q``
 ``hand_keypoints``     [T, K, 3] f32     hand keypoints [m] (K = 21 for MANO topology)
 ``obj_pos``            [T, 3] float32    object position [m]
 ``obj_quat``           [T, 4] float32    object orientation, xyzw, unit
@@ -46,17 +52,20 @@ QUAT_TOL = 1e-3
 """Allowed deviation of a stored quaternion's norm from 1."""
 SPLITS = ("train", "test", "all")
 
-FRAME_KEYS = ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints", "obj_pos", "obj_quat", "contact")
+FRAME_KEYS = ("wrist_pos", "wrist_quat", "finger_q", "finger_target", "hand_keypoints", "obj_pos", "obj_quat", "contact")
 """Per-frame arrays (leading dimension T)."""
 CLIP_KEYS = ("clip_start", "clip_len", "skill_id")
 """Per-clip arrays (leading dimension C)."""
 ARRAY_KEYS = FRAME_KEYS + CLIP_KEYS
+OPTIONAL_KEYS = {"finger_target": "finger_q"}
+"""Keys a file (or a clip dict) may lack, with the key whose values they take."""
 
 # key -> (trailing shape with symbols D/K/F, dtype)
 _SCHEMA: dict[str, tuple[tuple, np.dtype]] = {
     "wrist_pos": ((3,), np.dtype(np.float32)),
     "wrist_quat": ((4,), np.dtype(np.float32)),
     "finger_q": (("D",), np.dtype(np.float32)),
+    "finger_target": (("D",), np.dtype(np.float32)),
     "hand_keypoints": (("K", 3), np.dtype(np.float32)),
     "obj_pos": ((3,), np.dtype(np.float32)),
     "obj_quat": ((4,), np.dtype(np.float32)),
@@ -106,8 +115,12 @@ class ClipDataset:
     """[C] index into ``manifest["skills"]``."""
     manifest: dict
     """The manifest (schema, hand, dof_names, object, object_scale, fps, skills, seed, hop_version, split, ...)."""
+    finger_target: np.ndarray | None = None
+    """[T, D] finger PD targets [rad] (default: ``finger_q``)."""
 
     def __post_init__(self) -> None:
+        if self.finger_target is None:
+            self.finger_target = np.array(self.finger_q, copy=True)
         for key in ARRAY_KEYS:
             setattr(self, key, np.ascontiguousarray(np.asarray(getattr(self, key)), dtype=_SCHEMA[key][1]))
 
@@ -156,7 +169,7 @@ class ClipDataset:
         if not clips:
             raise ValueError("from_clips: no clips")
         lens = np.array([len(c["wrist_pos"]) for c in clips], dtype=np.int64)
-        arrays = {k: np.concatenate([np.asarray(c[k]) for c in clips], axis=0) for k in FRAME_KEYS}
+        arrays = {k: np.concatenate([np.asarray(c[k] if k in c else c[OPTIONAL_KEYS[k]]) for c in clips], axis=0) for k in FRAME_KEYS}
         arrays["clip_len"] = lens
         arrays["clip_start"] = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.int64)
         try:
@@ -350,6 +363,9 @@ class ClipDataset:
                 arrays = {k: z[k] for k in z.files}
         except (OSError, ValueError) as e:
             raise ValueError(f"{cpath}: cannot read arrays: {e}") from None
+        for key, default in OPTIONAL_KEYS.items():
+            if key not in arrays and default in arrays:
+                arrays[key] = arrays[default]
         validate_arrays(arrays, manifest, cpath)
         return cls(manifest=manifest, **{k: arrays[k] for k in ARRAY_KEYS})
 

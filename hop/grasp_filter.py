@@ -260,7 +260,9 @@ def grasp_joint_targets(spec: HandSpec, grasps: GraspSet, squeeze: float, touchi
             not in contact keeps its pose instead of swinging into the object and pushing it away).
 
     Returns:
-        (q0, target): the grasp's coordinates and the squeezed targets (clipped to the limits).
+        (q0, target): the grasp's coordinates (``finger_q``) and its ``finger_target`` plus the squeeze (clipped
+        to the limits). For a candidate both start from the synthesised angles; for a held grasp q0 is the
+        settled pose and the targets are the ones that held it.
     """
     wrist = np.concatenate([grasps.wrist_pos.astype(np.float64), quat_to_euler_xyz(grasps.wrist_quat)], axis=1)
     q0 = np.concatenate([wrist, grasps.finger_q.astype(np.float64)], axis=1)
@@ -278,7 +280,7 @@ def grasp_joint_targets(spec: HandSpec, grasps: GraspSet, squeeze: float, touchi
         mask *= chain[:, dof_body]
     lo = np.array([d.lower for d in dofs])
     hi = np.array([d.upper for d in dofs])
-    fq = np.clip(grasps.finger_q + squeeze * mask, lo, hi)
+    fq = np.clip(grasps.finger_target + squeeze * mask, lo, hi)
     return q0, np.concatenate([wrist, fq], axis=1)
 
 
@@ -436,10 +438,17 @@ def _finite_or_none(x: np.ndarray) -> list:
     return [float(v) if np.isfinite(v) else None for v in x]
 
 
-def retest_stored(grasps: GraspSet, device: str, cfg: HoldTestConfig, batch: int | None = None, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Hold test of grasps exactly as stored (no squeeze added: the stored finger_q are the PD targets and the
-    initial angles, as when the env resets a clip), ``cfg.verify_draws`` worlds per grasp with their own
-    perturbation draws. Returns (held in every draw [G] bool, largest max_shift over the draws [G] [m])."""
+def retest_stored(grasps: GraspSet, device: str, cfg: HoldTestConfig, batch: int | None = None, seed: int = 0) -> dict[str, np.ndarray]:
+    """Hold test of grasps exactly as stored (no squeeze added: the hand starts at ``finger_q`` and is driven to
+    ``finger_target``, as when the env resets a clip), ``cfg.verify_draws`` worlds per grasp with their own
+    perturbation draws.
+
+    Returns:
+        Dict with ``held`` [G] (held in every draw), ``max_shift`` [G] (largest over the draws) [m], and the
+        settle phase's end of the first draw (no perturbation acts before it, so every draw settles alike):
+        ``settled_rel_pos`` [G, 3], ``settled_rel_quat`` [G, 4] (object in the wrist frame), ``settled_finger_q``
+        [G, D].
+    """
     from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
 
     spec = load_hand_spec(grasps.hand)
@@ -453,24 +462,59 @@ def retest_stored(grasps: GraspSet, device: str, cfg: HoldTestConfig, batch: int
         n = min(batch, total - lo)
         model, solver, layout = build_hold_scene(grasps.hand, grasps.object, n, device, cfg)
         res.append(run_hold_test(model, solver, layout, q0[lo : lo + n], targets[lo : lo + n], cfg, seed=seed + b))
-    held = np.concatenate([r["held"] for r in res]).reshape(len(grasps), draws)
-    shift = np.concatenate([r["max_shift"] for r in res]).reshape(len(grasps), draws)
-    return held.all(axis=1), shift.max(axis=1)
+    cat = {k: np.concatenate([r[k] for r in res]) for k in ("held", "max_shift", "settled_rel_pos", "settled_rel_quat", "settled_finger_q")}
+    out = {k: v.reshape(len(grasps), draws, *v.shape[1:])[:, 0] for k, v in cat.items()}
+    out["held"] = cat["held"].reshape(len(grasps), draws).all(axis=1)
+    out["max_shift"] = cat["max_shift"].reshape(len(grasps), draws).max(axis=1)
+    return out
+
+
+def _settled_in_object_frame(rel_pos, rel_quat):
+    """Wrist pose in the object frame (object at identity) from the object's pose in the wrist frame."""
+    inv_q = _quat_conj(rel_quat)
+    wrist_pos = -np.einsum("gij,gj->gi", quat_to_matrix(inv_q), rel_pos)
+    wrist_quat = inv_q / np.linalg.norm(inv_q, axis=-1, keepdims=True)
+    return wrist_pos, np.where(wrist_quat[:, 3:] < 0, -wrist_quat, wrist_quat)
+
+
+def adopt_settled(grasps: GraspSet, idx, res: dict) -> None:
+    """Store, in place, the settled configuration of grasps ``idx`` (wrist pose, ``finger_q``, keypoints) from a
+    hold-test result ``res`` (rows aligned with ``idx``); their ``finger_target`` is left as it is."""
+    from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
+
+    idx = np.asarray(idx)
+    if idx.size == 0:
+        return
+    wrist_pos, wrist_quat = _settled_in_object_frame(res["settled_rel_pos"], res["settled_rel_quat"])
+    grasps.wrist_pos[idx] = wrist_pos
+    grasps.wrist_quat[idx] = wrist_quat
+    grasps.finger_q[idx] = res["settled_finger_q"]
+    grasps.hand_keypoints[idx] = keypoint_positions(load_hand_spec(grasps.hand), wrist_pos, wrist_quat, res["settled_finger_q"])
 
 
 def verify_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: HoldTestConfig | None = None, batch: int | None = None) -> GraspSet:
     """Step 6 alone, for a set filtered before it existed: re-test its held grasps as stored; those that drop the
-    object lose ``held`` (their stored pose stays). ``extra["hold_test"]["verify_max_shift"]`` records the shifts."""
+    object lose ``held`` (their stored pose stays). ``extra["hold_test"]["verify_max_shift"]`` records the shifts.
+
+    A held grasp written before ``finger_target`` existed stores its squeezed targets as ``finger_q`` (the fingers
+    sit inside the object; ``finger_target`` loads equal to it). For those the re-test's settled configuration
+    becomes the stored pose (wrist, ``finger_q``, keypoints) and the targets stay ``finger_target``, which is
+    what a set filtered now stores; ``extra["hold_test"]["adopted_settled"]`` counts them."""
     cfg = config or HoldTestConfig()
     out = grasps.subset(np.arange(len(grasps)))
     shift = np.full(len(grasps), np.nan)
     idx = np.flatnonzero(grasps.held)
+    adopted = 0
     if len(idx):
-        again, shift[idx] = retest_stored(grasps.subset(idx), device, cfg, batch, seed + 1000)
+        res = retest_stored(grasps.subset(idx), device, cfg, batch, seed + 1000)
+        again, shift[idx] = res["held"], res["max_shift"]
         out.held[idx[~again]] = False
+        legacy = np.all(grasps.finger_target[idx] == grasps.finger_q[idx], axis=1) & again
+        adopt_settled(out, idx[legacy], {k: v[legacy] for k, v in res.items()})
+        adopted = int(legacy.sum())
     out.extra = dict(grasps.extra)
     out.extra["hold_test"] = {**dict(grasps.extra.get("hold_test", {})), "verify": True,
-                              "verify_max_shift": _finite_or_none(shift)}
+                              "verify_max_shift": _finite_or_none(shift), "adopted_settled": adopted}
     return out
 
 
@@ -507,28 +551,21 @@ def filter_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: 
         results.append(run_hold_test(model, solver, layout, q0[lo : lo + n], targets[lo : lo + n], cfg, seed=seed + b))
     res = {k: np.concatenate([r[k] for r in results]) for k in results[0]}
     held = res["held"]
-    # settled grasp in the object frame: wrist = inverse of the object's pose in the wrist frame
-    inv_q = _quat_conj(res["settled_rel_quat"])
-    wrist_pos = -np.einsum("gij,gj->gi", quat_to_matrix(inv_q), res["settled_rel_pos"])
-    wrist_quat = inv_q / np.linalg.norm(inv_q, axis=-1, keepdims=True)
-    wrist_quat = np.where(wrist_quat[:, 3:] < 0, -wrist_quat, wrist_quat)
     out.held = held.copy()
-    out.wrist_pos[held] = wrist_pos[held]
-    out.wrist_quat[held] = wrist_quat[held]
-    # a held grasp's finger_q is the PD *target* that held it (grasp + squeeze): a PD hand commanded to the
-    # settled angles would exert no grip. The settled angles are kept in extra["hold_test"]["settled_finger_q"].
-    finger_target = targets[:, 6:]
-    out.finger_q[held] = finger_target[held]
-    if held.any():
-        out.hand_keypoints[held] = keypoint_positions(spec, wrist_pos[held], wrist_quat[held], finger_target[held])
+    # a held grasp stores the configuration it settled at (wrist pose in the object frame, finger angles, their
+    # keypoints: where the hand physically is, fingertips on the surface) and, as finger_target, the squeezed PD
+    # targets that held it (a PD hand commanded to the settled angles would exert no grip)
+    adopt_settled(out, np.flatnonzero(held), {k: v[held] for k, v in res.items()})
+    out.finger_target[held] = targets[held, 6:]
     verify_shift = np.full(len(grasps), np.nan)
     if cfg.verify and held.any():
         idx = np.flatnonzero(held)
-        again, verify_shift[idx] = retest_stored(out.subset(idx), device, cfg, batch, seed + 1000)
+        again = retest_stored(out.subset(idx), device, cfg, batch, seed + 1000)
+        again, verify_shift[idx] = again["held"], again["max_shift"]
         lost = idx[~again]
         # a grasp that fails the re-test is not held: it goes back to its synthesised pose
         out.held[lost] = False
-        for name in ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints"):
+        for name in ("wrist_pos", "wrist_quat", "finger_q", "finger_target", "hand_keypoints"):
             getattr(out, name)[lost] = getattr(grasps, name)[lost]
     out.extra = dict(grasps.extra)
     out.extra["hold_test"] = {

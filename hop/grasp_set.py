@@ -12,7 +12,12 @@ key                    shape, dtype     meaning
 =====================  ===============  ==========================================================
 ``wrist_pos``          [G, 3] float32   wrist (root body) position in the object frame [m]
 ``wrist_quat``         [G, 4] float32   wrist orientation in the object frame, xyzw, unit
-``finger_q``           [G, D] float32   finger joint angles in the hand's finger-DoF order [rad]
+``finger_q``           [G, D] float32   finger joint angles in the hand's finger-DoF order [rad]: the pose
+                                        itself (for a held grasp, the angles it settled at in the hold test)
+``finger_target``      [G, D] float32   finger PD targets that produce the grasp [rad]: for a held grasp the
+                                        squeezed targets that held the object (a PD hand commanded to
+                                        ``finger_q`` would exert no grip), else ``finger_q``. Optional in a
+                                        file (sets written before it existed): loaded as ``finger_q``
 ``hand_keypoints``     [G, K, 3] f32    hand keypoints in the object frame [m] (K = 21 for MANO)
 ``contact_points``     [G, C, 3] f32    chosen contact points on the object surface [m]
 ``contact_normals``    [G, C, 3] f32    inward (into the object) unit surface normals at the contacts
@@ -55,8 +60,11 @@ _SCHEMA: dict[str, tuple[tuple, str]] = {
     "max_penetration": ((), "f"),
     "contact_distance": ((), "f"),
     "held": ((), "b"),
+    "finger_target": (("D",), "f"),
 }
 ARRAY_KEYS = tuple(_SCHEMA)
+OPTIONAL_KEYS = {"finger_target": "finger_q"}
+"""Keys a file may lack, with the key they default to."""
 
 
 def _without_per_grasp_records(extra: dict) -> dict:
@@ -106,10 +114,14 @@ class GraspSet:
     """[G] mean |distance| of the contacts to the surface [m]."""
     held: np.ndarray
     """[G] passed the hold test."""
+    finger_target: np.ndarray | None = None
+    """[G, D] finger PD targets [rad] (default: ``finger_q``); see the module docstring."""
     extra: dict = dataclasses.field(default_factory=dict)
     """Free-form JSON-serialisable metadata stored in the manifest (seed, steps, thresholds, ...)."""
 
     def __post_init__(self) -> None:
+        if self.finger_target is None:
+            self.finger_target = np.array(self.finger_q, copy=True)
         for key in ARRAY_KEYS:
             dtype = bool if _SCHEMA[key][1] == "b" else np.float32
             setattr(self, key, np.ascontiguousarray(np.asarray(getattr(self, key)), dtype=dtype))
@@ -216,6 +228,9 @@ class GraspSet:
                 arrays = {k: z[k] for k in z.files}
         except (OSError, ValueError) as e:
             raise ValueError(f"{gpath}: cannot read arrays: {e}") from e
+        for key, default in OPTIONAL_KEYS.items():
+            if key not in arrays and default in arrays:
+                arrays[key] = arrays[default]
         _validate_arrays(arrays, len(manifest["dof_names"]), gpath)
         if "count" in manifest and manifest["count"] != arrays["wrist_pos"].shape[0]:
             raise ValueError(f"{mpath}: key 'count' is {manifest['count']} but {gpath} holds {arrays['wrist_pos'].shape[0]} grasps")

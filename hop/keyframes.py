@@ -328,7 +328,7 @@ def plan_from_arrays(
     oq[release_frame + 1 :] = oq[release_frame]
     kp_min = float(hand_geometry(spec).keypoints_of(wp, wq, fq)[..., 2].min())
     info = {"grasps": [grasp.index], "grasp_frame": int(grasp_frame), "release_frame": int(release_frame), "min_keypoint_z": kp_min, **(meta or {})}
-    return finish_clip(spec, obj, cfg, skill, wp, wq, fq, op, oq, info, start_grasp=None, end_grasp=None)
+    return finish_clip(spec, obj, cfg, skill, wp, wq, fq, op, oq, info, start_grasp=None, end_grasp=None, finger_target=level[:, None] * grasp.target[None])
 
 
 def build_plan(plan: dict, spec, grasps, obj, cfg: SkillConfig | None = None, samples_per_keypoint: int | None = None) -> dict:

@@ -513,13 +513,21 @@ class GraspPose:
     quat: np.ndarray
     """[4] wrist orientation in the object frame, xyzw."""
     q: np.ndarray
-    """[D] finger joint angles [rad]."""
+    """[D] finger joint angles [rad] (where the fingers are: for a held grasp, its settled angles)."""
     index: int = -1
     """Source index in the grasp set (-1 when derived, e.g. re-expressed after a Rotate)."""
+    target: np.ndarray | None = None
+    """[D] finger PD targets that produce the grasp [rad] (the grasp set's ``finger_target``; default ``q``)."""
+
+    def __post_init__(self) -> None:
+        if self.target is None:
+            self.target = np.array(self.q, dtype=np.float64, copy=True)
 
     @classmethod
     def from_set(cls, grasps, i: int) -> GraspPose:
-        return cls(np.asarray(grasps.wrist_pos[i], dtype=np.float64), quat_normalize(grasps.wrist_quat[i]), np.asarray(grasps.finger_q[i], dtype=np.float64), int(i))
+        target = getattr(grasps, "finger_target", None)
+        return cls(np.asarray(grasps.wrist_pos[i], dtype=np.float64), quat_normalize(grasps.wrist_quat[i]), np.asarray(grasps.finger_q[i], dtype=np.float64), int(i),
+                   None if target is None else np.asarray(target[i], dtype=np.float64))
 
     def wrist_in_world(self, obj_pos, obj_quat):
         """(wrist_pos [..., 3], wrist_quat [..., 4]) for object poses (broadcasts)."""
@@ -649,11 +657,14 @@ class HandGeometry:
         rel = points - np.asarray(obj_pos, dtype=np.float64).reshape((-1,) + (1,) * (points.ndim - 2) + (3,))
         return np.einsum("tji,t...j->t...i", r.reshape(-1, 3, 3), rel)
 
+    def tip_distances(self, body_pos, body_rot, obj: ObjectModel, obj_pos, obj_quat) -> np.ndarray:
+        """[T, F] signed distance [m] from each fingertip collider's surface to the object's (negative = inside)."""
+        pts = body_pos[:, self.tip_body, None, :] + np.einsum("tfij,fsj->tfsi", body_rot[:, self.tip_body], self.tip_local)
+        return obj.signed_distance(self._to_object(pts, obj_pos, obj_quat)).min(axis=-1) - self.tip_r
+
     def contacts(self, body_pos, body_rot, obj: ObjectModel, obj_pos, obj_quat, threshold: float) -> np.ndarray:
         """[T, F] bool: fingertip collider surface within ``threshold`` [m] of the object surface."""
-        pts = body_pos[:, self.tip_body, None, :] + np.einsum("tfij,fsj->tfsi", body_rot[:, self.tip_body], self.tip_local)
-        d = obj.signed_distance(self._to_object(pts, obj_pos, obj_quat)).min(axis=-1) - self.tip_r
-        return d < threshold
+        return self.tip_distances(body_pos, body_rot, obj, obj_pos, obj_quat) < threshold
 
     def clearance(self, body_pos, body_rot, obj: ObjectModel, obj_pos, obj_quat) -> np.ndarray:
         """[T] smallest hand-collider-to-object distance [m]; negative = the deepest penetration."""
@@ -676,11 +687,13 @@ def hand_geometry(spec: HandSpec) -> HandGeometry:
 # ==========================================================================================================
 # shared building blocks
 # ==========================================================================================================
-def finish_clip(spec, obj, cfg, skill, wrist_pos, wrist_quat, finger_q, obj_pos, obj_quat, meta=None, start_grasp=None, end_grasp=None) -> dict:
+def finish_clip(spec, obj, cfg, skill, wrist_pos, wrist_quat, finger_q, obj_pos, obj_quat, meta=None, start_grasp=None, end_grasp=None, finger_target=None) -> dict:
     """Assemble a clip dict: adds keypoints and contact labels, casts to float32, normalises quaternions.
 
     ``start_grasp``/``end_grasp`` are the :class:`GraspPose` held at the first/last frame (``None`` when the
-    hand does not hold the object there); :mod:`.compose` carries them across segments.
+    hand does not hold the object there); :mod:`.compose` carries them across segments. ``finger_q`` is where
+    the fingers are (keypoints and contact labels come from it); ``finger_target`` [T, D] the PD targets that
+    produce it (the grasps' ``target`` where the hand holds the object; default ``finger_q``).
     """
     hg = hand_geometry(spec)
     wrist_pos = np.asarray(wrist_pos, dtype=np.float64)
@@ -688,6 +701,9 @@ def finish_clip(spec, obj, cfg, skill, wrist_pos, wrist_quat, finger_q, obj_pos,
     obj_quat = quat_normalize(obj_quat)
     obj_pos = np.asarray(obj_pos, dtype=np.float64)
     finger_q = np.asarray(finger_q, dtype=np.float64)
+    finger_target = finger_q if finger_target is None else np.asarray(finger_target, dtype=np.float64)
+    if finger_target.shape != finger_q.shape:
+        raise ValueError(f"finish_clip: finger_target has shape {finger_target.shape}, finger_q {finger_q.shape}")
     bp, br = hg.bodies(wrist_pos, wrist_quat, finger_q)
     kp = hg.keypoints(bp, br)
     contact = hg.contacts(bp, br, obj, obj_pos, obj_quat, cfg.contact_threshold)
@@ -697,6 +713,7 @@ def finish_clip(spec, obj, cfg, skill, wrist_pos, wrist_quat, finger_q, obj_pos,
         "wrist_pos": wrist_pos.astype(np.float32),
         "wrist_quat": wrist_quat.astype(np.float32),
         "finger_q": finger_q.astype(np.float32),
+        "finger_target": finger_target.astype(np.float32),
         "hand_keypoints": kp.astype(np.float32),
         "obj_pos": obj_pos.astype(np.float32),
         "obj_quat": obj_quat.astype(np.float32),
@@ -924,12 +941,13 @@ def grasp(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None)
         ef = min_jerk((s - cfg.finger_delay) / max(1e-9, 1.0 - cfg.finger_delay))
         wp = np.concatenate([wp_init + (wp_end - wp_init) * ew[:, None], np.repeat(wp_end[None], n - n_app, 0)])
         fq = np.concatenate([g.q * ef[:, None], np.repeat(g.q[None], n - n_app, 0)])
+        ft = np.concatenate([g.target * ef[:, None], np.repeat(g.target[None], n - n_app, 0)])
         wq = np.broadcast_to(wq_end, (n, 4))
         kp = hg.keypoints_of(wp, wq, fq)
         if not _ground_ok(kp, cfg):
             continue
         meta = {"grasps": [g.index], "rest_pose": k}
-        return finish_clip(spec, obj, cfg, "grasp", wp, wq, fq, np.broadcast_to(op, (n, 3)), np.broadcast_to(oq, (n, 4)), meta, end_grasp=g)
+        return finish_clip(spec, obj, cfg, "grasp", wp, wq, fq, np.broadcast_to(op, (n, 3)), np.broadcast_to(oq, (n, 4)), meta, end_grasp=g, finger_target=ft)
     raise SkillRejected("grasp: every sampled grasp put the hand below the ground")
 
 
@@ -1007,7 +1025,8 @@ def move(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, start_pose=None
             if start_pose is not None and end_pose is not None:
                 break
             continue
-        return finish_clip(spec, obj, cfg, "move", wp, wq, np.broadcast_to(g.q, (n, len(g.q))), op, oq, {"grasps": [g.index], "move_mode": mode}, start_grasp=g, end_grasp=g)
+        return finish_clip(spec, obj, cfg, "move", wp, wq, np.broadcast_to(g.q, (n, len(g.q))), op, oq, {"grasps": [g.index], "move_mode": mode}, start_grasp=g, end_grasp=g,
+                           finger_target=np.broadcast_to(g.target, (n, len(g.q))))
     raise SkillRejected("move: no path keeps the hand and the object above the ground")
 
 
@@ -1066,7 +1085,7 @@ def catch(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None)
         if np.any(pen[:-1] > max(pen[-1], 0.0) + cfg.catch_collision_tolerance):
             continue
         meta = {"grasps": [g.index], "flight_time": tau, "catch_velocity": v_t.tolist(), "spin": omega.tolist()}
-        return finish_clip(spec, obj, cfg, "catch", wp, wq, fq, op, oq, meta, end_grasp=g)
+        return finish_clip(spec, obj, cfg, "catch", wp, wq, fq, op, oq, meta, end_grasp=g, finger_target=g.target * ef[:, None])
     raise SkillRejected("catch: every sampled flight collided with the hand or the ground")
 
 
@@ -1115,9 +1134,10 @@ def rotate(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, start_pose=No
             continue
         n = len(op)
         rp, rq = pose_inv(*_axis_rotation(obj, thetas[-1]))
-        end = GraspPose(*pose_mul(rp, rq, g.pos, g.quat), g.q.copy(), -1)
+        end = GraspPose(*pose_mul(rp, rq, g.pos, g.quat), g.q.copy(), -1, g.target.copy())
         meta = {"grasps": [g.index], "angles": thetas, "keyframe_frames": counts}
-        return finish_clip(spec, obj, cfg, "rotate", np.broadcast_to(wp, (n, 3)), np.broadcast_to(wq, (n, 4)), np.broadcast_to(g.q, (n, len(g.q))), op, oq, meta, start_grasp=g, end_grasp=end)
+        return finish_clip(spec, obj, cfg, "rotate", np.broadcast_to(wp, (n, 3)), np.broadcast_to(wq, (n, 4)), np.broadcast_to(g.q, (n, len(g.q))), op, oq, meta, start_grasp=g, end_grasp=end,
+                           finger_target=np.broadcast_to(g.target, (n, len(g.q))))
     raise SkillRejected("rotate: no keyframe sequence keeps the object above the ground")
 
 
@@ -1207,10 +1227,10 @@ def general_rotate(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, start
         obj_poses = [(np.asarray(p0, dtype=np.float64), quat_normalize(q0))] + [pose_mul(wp, wq, *pose_inv(g.pos, g.quat)) for g in chain[1:]]
         counts = [cfg.chain_frames] * len(chain)
         op, oq = _repeat_keyframes(obj_poses, counts)
-        fq = _repeat_keyframes([(g.q,) for g in chain], counts)[0]
+        fq, ft = _repeat_keyframes([(g.q, g.target) for g in chain], counts)
         n = len(op)
         meta = {"grasps": [g.index for g in chain], "keyframe_frames": counts}
-        return finish_clip(spec, obj, cfg, "general_rotate", np.broadcast_to(wp, (n, 3)), np.broadcast_to(wq, (n, 4)), fq, op, oq, meta, start_grasp=chain[0], end_grasp=chain[-1])
+        return finish_clip(spec, obj, cfg, "general_rotate", np.broadcast_to(wp, (n, 3)), np.broadcast_to(wq, (n, 4)), fq, op, oq, meta, start_grasp=chain[0], end_grasp=chain[-1], finger_target=ft)
     raise SkillRejected("general_rotate: no grasp chain found")
 
 
@@ -1244,10 +1264,10 @@ def regrasp(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, start_pose=N
             continue
         counts = [cfg.chain_frames] * len(chain)
         wp, wq = _repeat_keyframes([g.wrist_in_world(p0, q0) for g in chain], counts)
-        fq = _repeat_keyframes([(g.q,) for g in chain], counts)[0]
+        fq, ft = _repeat_keyframes([(g.q, g.target) for g in chain], counts)
         n = len(wp)
         meta = {"grasps": [g.index for g in chain], "keyframe_frames": counts}
-        return finish_clip(spec, obj, cfg, "regrasp", wp, wq, fq, np.broadcast_to(p0, (n, 3)), np.broadcast_to(q0, (n, 4)), meta, start_grasp=chain[0], end_grasp=chain[-1])
+        return finish_clip(spec, obj, cfg, "regrasp", wp, wq, fq, np.broadcast_to(p0, (n, 3)), np.broadcast_to(q0, (n, 4)), meta, start_grasp=chain[0], end_grasp=chain[-1], finger_target=ft)
     raise SkillRejected("regrasp: no grasp chain found")
 
 

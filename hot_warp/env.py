@@ -33,6 +33,9 @@ class ReferenceBank:
     wrist_pos: wp.array
     wrist_quat: wp.array
     finger_q: wp.array
+    """[T, D] where the reference fingers are (reset state, finger reward term)."""
+    finger_target: wp.array
+    """[T, D] the finger PD targets that produce them (Open-Loop's command, the policy's finger goal)."""
     keypoints: wp.array
     obj_pos: wp.array
     obj_quat: wp.array
@@ -54,11 +57,14 @@ class ReferenceBank:
 
         skills = list(ds["skills"] if isinstance(ds, dict) else ds.manifest["skills"])
         host = {k: get(k) for k in ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints", "obj_pos", "obj_quat", "contact", "clip_start", "clip_len", "skill_id")}
+        has_target = (("finger_target" in ds) if isinstance(ds, dict) else getattr(ds, "finger_target", None) is not None)
+        host["finger_target"] = get("finger_target") if has_target else host["finger_q"]
         f32 = np.float32
         return cls(
             wrist_pos=wp.array(host["wrist_pos"].astype(f32), dtype=wp.vec3, device=device),
             wrist_quat=wp.array(host["wrist_quat"].astype(f32), dtype=wp.quat, device=device),
             finger_q=wp.array(host["finger_q"].astype(f32), dtype=float, device=device),
+            finger_target=wp.array(host["finger_target"].astype(f32), dtype=float, device=device),
             keypoints=wp.array(host["hand_keypoints"].astype(f32), dtype=wp.vec3, device=device),
             obj_pos=wp.array(host["obj_pos"].astype(f32), dtype=wp.vec3, device=device),
             obj_quat=wp.array(host["obj_quat"].astype(f32), dtype=wp.quat, device=device),

@@ -41,7 +41,7 @@ def apply_actions_kernel(
     env_last: wp.array[int],
     ref_wrist_pos: wp.array[wp.vec3],
     ref_wrist_quat: wp.array[wp.quat],
-    ref_finger_q: wp.array2d[float],
+    ref_finger_target: wp.array2d[float],
     # Data in/out:
     wrist_target_pos: wp.array[wp.vec3],
     wrist_target_quat: wp.array[wp.quat],
@@ -59,7 +59,7 @@ def apply_actions_kernel(
         hi = finger_upper[i]
         if open_loop != 0:
             nxt = wp.min(env_frame[worldid] + 1, env_last[worldid])
-            t = ref_finger_q[nxt, i]
+            t = ref_finger_target[nxt, i]
         else:
             a = wp.clamp(actions[worldid, dofid], -1.0, 1.0)
             t = lo + 0.5 * (a + 1.0) * (hi - lo)
@@ -113,7 +113,7 @@ def apply_actions(env, actions: wp.array, open_loop: bool = False) -> None:
             env.env_last,
             env.ref.wrist_pos,
             env.ref.wrist_quat,
-            env.ref.finger_q,
+            env.ref.finger_target,
             env.wrist_target_pos,
             env.wrist_target_quat,
         ],
@@ -135,7 +135,7 @@ def open_loop_actions_kernel(
     env_last: wp.array[int],
     ref_wrist_pos: wp.array[wp.vec3],
     ref_wrist_quat: wp.array[wp.quat],
-    ref_finger_q: wp.array2d[float],
+    ref_finger_target: wp.array2d[float],
     wrist_target_pos: wp.array[wp.vec3],
     wrist_target_quat: wp.array[wp.quat],
     # Data out:
@@ -149,7 +149,7 @@ def open_loop_actions_kernel(
         i = dofid - 6
         lo = finger_lower[i]
         hi = finger_upper[i]
-        actions[worldid, dofid] = wp.clamp(2.0 * (ref_finger_q[nxt, i] - lo) / (hi - lo) - 1.0, -1.0, 1.0)
+        actions[worldid, dofid] = wp.clamp(2.0 * (ref_finger_target[nxt, i] - lo) / (hi - lo) - 1.0, -1.0, 1.0)
         return
     if dofid != 0:
         return
@@ -180,7 +180,7 @@ def open_loop_actions(env, out: wp.array) -> None:
             env.env_last,
             env.ref.wrist_pos,
             env.ref.wrist_quat,
-            env.ref.finger_q,
+            env.ref.finger_target,
             env.wrist_target_pos,
             env.wrist_target_quat,
         ],

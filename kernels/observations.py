@@ -373,7 +373,7 @@ def compute_observations(env) -> None:
             env.obj_friction,
             env.ref.wrist_pos,
             env.ref.wrist_quat,
-            env.ref.finger_q,
+            env.ref.finger_target,  # the finger goal is what Open-Loop commands (the action is an absolute PD target)
             env.ref.obj_pos,
             env.ref.obj_quat,
             env.ref.contact,

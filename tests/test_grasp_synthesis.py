@@ -240,6 +240,12 @@ def test_hold_filter_keeps_good_and_rejects_far_grasps(grasps):
     assert np.linalg.norm(out.wrist_pos[h] - cand.wrist_pos[h], axis=1).max() < 0.05
     spec = load_hand_spec("mano")
     np.testing.assert_allclose(out.hand_keypoints[h], keypoint_positions(spec, out.wrist_pos[h], out.wrist_quat[h], out.finger_q[h]), atol=1e-5)
+    # finger_q is where the fingers settled, finger_target the squeezed targets (synthesised angles + squeeze on the
+    # touching chains) that held the object; a grasp that is not held keeps target = pose
+    np.testing.assert_allclose(out.finger_q[h], np.array(out.extra["hold_test"]["settled_finger_q"])[h], atol=1e-6)
+    squeeze = out.finger_target[h] - cand.finger_q[h]
+    assert squeeze.min() > -1e-6 and squeeze.max() > 0.1
+    np.testing.assert_array_equal(out.finger_target[far], out.finger_q[far])
     assert max(out.extra["hold_test"]["max_shift"][i] for i in h) < 0.02
     # the free object stays put while nothing pushes (settle), then the first load (+x) carries it away
     phases = out.extra["hold_test"]["first_failed_phase"]
@@ -301,19 +307,38 @@ def test_initial_poses_relax_flexion_of_robot_hands():
 
 def test_verify_only_retests_held_grasps_as_stored():
     """Verification (hold test step 6) on the embedded MANO/bottle set: only held grasps are re-tested, held can
-    only be lost, each re-tested grasp's shift is recorded, stored poses are unchanged; the re-test is deterministic
-    for a seed and at least one embedded grasp survives it."""
+    only be lost, each re-tested grasp's shift is recorded; the re-test is deterministic for a seed and at least one
+    embedded grasp survives it. The set predates ``finger_target`` (its held grasps store their squeezed targets as
+    ``finger_q``): the survivors adopt the settled pose, with the old ``finger_q`` as their targets, and their
+    fingertips come out of the bottle; the other grasps keep what they stored."""
     from hot_warp.hop.grasp_filter import verify_grasps
     from hot_warp.hop.grasp_set import GraspSet
+    from hot_warp.hop.skills import ObjectModel, hand_geometry
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     grasps = GraspSet.load(os.path.join(root, "hop", "data", "grasps_mano_bottle"))
+    np.testing.assert_array_equal(grasps.finger_target, grasps.finger_q)  # loaded from a file without the key
     out = verify_grasps(grasps, device="cpu", seed=0)
     assert not (out.held & ~grasps.held).any() and 1 <= out.held.sum() <= grasps.held.sum()
     shift = out.extra["hold_test"]["verify_max_shift"]
     assert all((s is None) == (not h) for s, h in zip(shift, grasps.held))
     assert all(s < 0.02 for s, h in zip(shift, out.held) if h)
-    np.testing.assert_array_equal(out.finger_q, grasps.finger_q)
+    kept, moved = ~out.held, out.held
+    assert out.extra["hold_test"]["adopted_settled"] == int(moved.sum())
+    for name in ("wrist_pos", "wrist_quat", "finger_q", "finger_target", "hand_keypoints"):
+        np.testing.assert_array_equal(getattr(out, name)[kept], getattr(grasps, name)[kept], err_msg=name)
+    np.testing.assert_array_equal(out.finger_target[moved], grasps.finger_q[moved])
+    assert np.abs(out.finger_q[moved] - out.finger_target[moved]).max() > 0.05  # the squeeze the fingers did not reach
+    spec = load_hand_spec("mano")
+    np.testing.assert_allclose(out.hand_keypoints[moved], keypoint_positions(spec, out.wrist_pos[moved], out.wrist_quat[moved], out.finger_q[moved]), atol=1e-5)
+    hg, obj = hand_geometry(spec), ObjectModel.load("bottle")
+
+    def deepest_tip(gs):  # [G] most negative tip-surface distance [m]
+        bp, br = hg.bodies(gs.wrist_pos.astype(np.float64), gs.wrist_quat.astype(np.float64), gs.finger_q.astype(np.float64))
+        return hg.tip_distances(bp, br, obj, np.zeros((len(gs), 3)), np.tile([0.0, 0, 0, 1], (len(gs), 1))).min(axis=1)
+
+    before, after = deepest_tip(grasps.subset(moved)), deepest_tip(out.subset(moved))
+    assert np.all(after > before) and np.median(after) > -0.005, (before, after)
     assert verify_grasps(grasps, device="cpu", seed=0).held.tolist() == out.held.tolist()
 
 
@@ -331,7 +356,7 @@ def test_filter_verification_bookkeeping(monkeypatch):
 
     def fake_run(model, solver, layout, q0, targets, cfg, seed=0):
         g = q0.shape[0]
-        calls.append(q0.copy())
+        calls.append((q0.copy(), targets.copy()))
         # first test (4 worlds): grasps 0, 1, 2 pass; re-test (3 grasps x 3 draws, no squeeze): the second of them
         # fails in one draw
         held = np.array([True, True, True, False]) if g == 4 else np.array([True] * 4 + [False] + [True] * 4)
@@ -344,12 +369,15 @@ def test_filter_verification_bookkeeping(monkeypatch):
     monkeypatch.setattr(gf, "run_hold_test", fake_run)
     out = gf.filter_grasps(grasps, config=gf.HoldTestConfig(verify=True))
     assert out.held.tolist() == [True, False, True, False]
-    assert len(calls) == 2 and calls[1].shape[0] == 9
-    # the re-test starts from what is stored: the held grasps' squeezed targets are their initial finger angles
+    assert len(calls) == 2 and calls[1][0].shape[0] == 9
+    # the re-test starts from what is stored: the settled angles (the scripted zeros), driven to the squeezed targets
     first = gf.filter_grasps(grasps, config=gf.HoldTestConfig(verify=False))
-    np.testing.assert_allclose(calls[1][:, 6:], np.repeat(first.finger_q[:3], 3, axis=0), atol=1e-6)
+    np.testing.assert_array_equal(first.finger_q[:3], 0.0)
+    np.testing.assert_allclose(calls[1][0][:, 6:], np.repeat(first.finger_q[:3], 3, axis=0), atol=1e-6)
+    np.testing.assert_allclose(calls[1][1][:, 6:], np.repeat(first.finger_target[:3], 3, axis=0), atol=1e-6)
+    np.testing.assert_allclose(first.finger_target[:3], calls[0][1][:3, 6:], atol=1e-6)  # the first test's targets
     # grasp 1 failed the re-test: synthesised pose back, grasps 0 and 2 keep the settled one
-    for name in ("wrist_pos", "wrist_quat", "finger_q"):
+    for name in ("wrist_pos", "wrist_quat", "finger_q", "finger_target"):
         np.testing.assert_array_equal(getattr(out, name)[1], getattr(grasps, name)[1])
         np.testing.assert_array_equal(getattr(out, name)[[0, 2]], getattr(first, name)[[0, 2]])
     assert out.extra["hold_test"]["held_first_test"] == [True, True, True, False]
