@@ -29,7 +29,8 @@ The hold test, per grasp (dt = 1/120 s):
    simulation stays finite, and MuJoCo-Warp reported no capacity overflow in that world.
 6. **Verification** (``verify``, off by default; ``hop filter --verify-only`` for a filtered set): each passing
    grasp is tested again (steps 3–5) from the configuration that will be stored — the settled wrist pose, the
-   fingers starting at the squeezed targets, no further squeeze — which is how the tracking env resets a clip.
+   fingers starting at their settled angles and driven to the squeezed targets, no further squeeze — which is
+   how the tracking env resets a clip.
    ``held`` is True only if it passes again in each of ``verify_draws`` (3) perturbation draws. The first verdict
    alone is fragile: of the 6 held embedded
    MANO/bottle grasps, 2 hold when re-tested from what they store (`bench/diag/hold_long_check.py`), the other 4
@@ -37,10 +38,14 @@ The hold test, per grasp (dt = 1/120 s):
    under another perturbation draw.
 
 For held grasps the returned set carries the *settled* configuration: the wrist pose re-expressed in the
-object frame (object at identity) and, as ``finger_q``, the squeezed PD targets that held the object (the angles
-reached after the settle phase are in ``extra["hold_test"]["settled_finger_q"]``), with the keypoints
-recomputed; contact points, normals and the quality terms still describe the synthesised pose. Grasps that
-are not held keep their synthesised pose.
+object frame (object at identity), as ``finger_q`` the angles the fingers reached after the settle phase (where
+they physically are: fingertips on the surface), with the keypoints recomputed from them, and as
+``finger_target`` the squeezed PD targets that held the object (a PD hand commanded to the settled angles would
+exert no grip). Clips take keypoints, contact labels and the reset state from ``finger_q`` and the Open-Loop
+command from ``finger_target``. Contact points, normals and the quality terms still describe the synthesised
+pose. Grasps that are not held keep their synthesised pose (``finger_target`` = ``finger_q``). Sets written before
+``finger_target`` existed stored the squeezed targets as ``finger_q``; ``hop filter --verify-only`` re-tests them
+and stores the settled pose of those that hold (:func:`verify_grasps`).
 
 Seam for a coach policy (the paper's RL refinement): the paper trains a policy, in this same kind of scene,
 that starts from each candidate and is rewarded for holding the object under random force perturbations
@@ -111,8 +116,8 @@ class HoldTestConfig:
     iterations: int = 50
     """MuJoCo solver iterations."""
     verify: bool = False
-    """Re-test every held grasp from the configuration that is stored (settled wrist, squeezed finger targets as
-    the initial angles too, no further squeeze: how the tracking env starts a clip) and keep only those that hold
+    """Re-test every held grasp from the configuration that is stored (settled wrist and finger angles, the squeezed
+    finger targets, no further squeeze: how the tracking env starts a clip) and keep only those that hold
     again, in each of ``verify_draws`` perturbation draws. Off by default (the CLI's ``--verify`` turns it on): it
     keeps ~40% of the held grasps (~1% of candidates), so it needs many candidates, but Move data from verified
     grasps tracks far better open-loop (72.7% vs 56.4% SR; hop/data/README.md)."""

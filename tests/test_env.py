@@ -110,9 +110,10 @@ def test_reference_state_initialisation_picks_frames_inside_clips(env):
     assert ((frame >= start) & (frame <= start + length - 2)).all()
 
 
-def held_move_clips(frames: int = 90):
-    """(clip arrays, number of clips): a 12 cm Move of the bottle per held grasp of the embedded MANO set, every
-    fingertip labelled in contact."""
+def held_move_clips(frames: int = 90, max_grasps: int = 8):
+    """(clip arrays, number of clips): a 12 cm Move of the bottle per held grasp of the embedded MANO set (the first
+    ``max_grasps``), every fingertip labelled in contact; the fingers start where the grasp settled and are driven to
+    its squeezed targets (``finger_target``)."""
     import os
 
     import hot_warp
@@ -128,12 +129,13 @@ def held_move_clips(frames: int = 90):
     obj_pos = np.stack([0.12 * s, np.zeros(frames), 0.30 + 0.0 * s], axis=1)
     obj_quat = np.tile([0.0, 0.0, 0.0, 1.0], (frames, 1))
     clips = []
-    for g in np.nonzero(grasps.held)[0]:
+    for g in np.nonzero(grasps.held)[0][:max_grasps]:
         r = quat_to_matrix(obj_quat)
         wrist_pos = obj_pos + np.einsum("tij,j->ti", r, grasps.wrist_pos[g])
         wrist_quat = quat_mul(obj_quat, np.broadcast_to(grasps.wrist_quat[g], (frames, 4)))
         fq = np.broadcast_to(grasps.finger_q[g], (frames, spec.num_finger_dofs))
-        clips.append(dict(wrist_pos=wrist_pos, wrist_quat=wrist_quat, finger_q=fq, obj_pos=obj_pos, obj_quat=obj_quat,
+        ft = np.broadcast_to(grasps.finger_target[g], (frames, spec.num_finger_dofs))
+        clips.append(dict(wrist_pos=wrist_pos, wrist_quat=wrist_quat, finger_q=fq, finger_target=ft, obj_pos=obj_pos, obj_quat=obj_quat,
                           hand_keypoints=keypoint_positions(spec, wrist_pos, wrist_quat, fq),
                           contact=np.ones((frames, len(spec.fingertips)), dtype=bool)))
     ds = {k: np.concatenate([c[k] for c in clips]).astype(np.float32 if k != "contact" else bool) for k in clips[0]}
@@ -171,8 +173,10 @@ def test_open_loop_replay_of_a_move_keeps_the_object_in_hand():
     # in the hand = the object moved less than 2 cm relative to the simulated wrist (the hold test's criterion)
     kept = alive & (slip < 0.02)
     print(f"replay: {kept.sum()}/{len(kept)} held grasps kept the bottle; max slip in the hand {slip} m")
-    # measured 2026-12-13: 4 of the 6 held grasps keep the bottle; two slip 3.2 and 2.0 cm (the hold test is static)
-    assert kept.sum() * 2 > len(kept), f"object slipped in the hand by {slip} m"
+    # measured 2026-12-14 on the first 8 of the 66 verified grasps (fingers starting where they settled, driven to
+    # the squeezed targets): 8 of 8 keep the bottle, max slip 2.1-4.5 mm. Before finger_target, on the 6 held
+    # grasps of the older set, 4 of 6 did (slips up to 3.2 cm)
+    assert kept.sum() >= len(kept) - 1, f"object slipped in the hand by {slip} m"
     assert (end[kept, 0] - start[kept, 0] > 0.09).all()  # and it really travelled with the hand
 
 

@@ -306,30 +306,39 @@ def test_initial_poses_relax_flexion_of_robot_hands():
 
 
 def test_verify_only_retests_held_grasps_as_stored():
-    """Verification (hold test step 6) on the embedded MANO/bottle set: only held grasps are re-tested, held can
-    only be lost, each re-tested grasp's shift is recorded; the re-test is deterministic for a seed and at least one
-    embedded grasp survives it. The set predates ``finger_target`` (its held grasps store their squeezed targets as
-    ``finger_q``): the survivors adopt the settled pose, with the old ``finger_q`` as their targets, and their
-    fingertips come out of the bottle; the other grasps keep what they stored."""
+    """Verification (hold test step 6) on embedded MANO/bottle grasps: only held grasps are re-tested, held can only
+    be lost, each re-tested grasp's shift is recorded, the re-test is deterministic for a seed, and a set in the
+    current format keeps what it stores. A set written before ``finger_target`` existed (its held grasps store their
+    squeezed targets as ``finger_q``, rebuilt here from the embedded grasps) adopts the settled pose of the grasps
+    that hold again, with the old ``finger_q`` as their targets, and their fingertips come out of the bottle."""
     from hot_warp.hop.grasp_filter import verify_grasps
     from hot_warp.hop.grasp_set import GraspSet
     from hot_warp.hop.skills import ObjectModel, hand_geometry
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    grasps = GraspSet.load(os.path.join(root, "hop", "data", "grasps_mano_bottle"))
-    np.testing.assert_array_equal(grasps.finger_target, grasps.finger_q)  # loaded from a file without the key
-    out = verify_grasps(grasps, device="cpu", seed=0)
-    assert not (out.held & ~grasps.held).any() and 1 <= out.held.sum() <= grasps.held.sum()
+    full = GraspSet.load(os.path.join(root, "hop", "data", "grasps_mano_bottle"))
+    grasps = full.subset(np.concatenate([np.flatnonzero(full.held)[:3], np.flatnonzero(~full.held)[:1]]))
+    spec = load_hand_spec("mano")
+    legacy = grasps.subset(np.arange(len(grasps)))
+    legacy.finger_q[:] = legacy.finger_target
+    legacy.hand_keypoints[:] = keypoint_positions(spec, legacy.wrist_pos, legacy.wrist_quat, legacy.finger_q)
+
+    now = verify_grasps(grasps, device="cpu", seed=0)
+    assert now.extra["hold_test"]["adopted_settled"] == 0
+    for name in ("wrist_pos", "wrist_quat", "finger_q", "finger_target", "hand_keypoints"):
+        np.testing.assert_array_equal(getattr(now, name), getattr(grasps, name), err_msg=name)
+
+    out = verify_grasps(legacy, device="cpu", seed=0)
+    assert not (out.held & ~legacy.held).any() and out.held.sum() >= 1
     shift = out.extra["hold_test"]["verify_max_shift"]
-    assert all((s is None) == (not h) for s, h in zip(shift, grasps.held))
+    assert all((s is None) == (not h) for s, h in zip(shift, legacy.held))
     assert all(s < 0.02 for s, h in zip(shift, out.held) if h)
     kept, moved = ~out.held, out.held
     assert out.extra["hold_test"]["adopted_settled"] == int(moved.sum())
     for name in ("wrist_pos", "wrist_quat", "finger_q", "finger_target", "hand_keypoints"):
-        np.testing.assert_array_equal(getattr(out, name)[kept], getattr(grasps, name)[kept], err_msg=name)
-    np.testing.assert_array_equal(out.finger_target[moved], grasps.finger_q[moved])
+        np.testing.assert_array_equal(getattr(out, name)[kept], getattr(legacy, name)[kept], err_msg=name)
+    np.testing.assert_array_equal(out.finger_target[moved], legacy.finger_q[moved])
     assert np.abs(out.finger_q[moved] - out.finger_target[moved]).max() > 0.05  # the squeeze the fingers did not reach
-    spec = load_hand_spec("mano")
     np.testing.assert_allclose(out.hand_keypoints[moved], keypoint_positions(spec, out.wrist_pos[moved], out.wrist_quat[moved], out.finger_q[moved]), atol=1e-5)
     hg, obj = hand_geometry(spec), ObjectModel.load("bottle")
 
@@ -337,9 +346,9 @@ def test_verify_only_retests_held_grasps_as_stored():
         bp, br = hg.bodies(gs.wrist_pos.astype(np.float64), gs.wrist_quat.astype(np.float64), gs.finger_q.astype(np.float64))
         return hg.tip_distances(bp, br, obj, np.zeros((len(gs), 3)), np.tile([0.0, 0, 0, 1], (len(gs), 1))).min(axis=1)
 
-    before, after = deepest_tip(grasps.subset(moved)), deepest_tip(out.subset(moved))
+    before, after = deepest_tip(legacy.subset(moved)), deepest_tip(out.subset(moved))
     assert np.all(after > before) and np.median(after) > -0.005, (before, after)
-    assert verify_grasps(grasps, device="cpu", seed=0).held.tolist() == out.held.tolist()
+    assert verify_grasps(legacy, device="cpu", seed=0).held.tolist() == out.held.tolist()
 
 
 def test_filter_verification_bookkeeping(monkeypatch):
