@@ -41,16 +41,18 @@ grasp)
     | grep -v "^Module" | tail -30
   cp -r /tmp/grasps_gpu "$OUT/" 2>/dev/null ;;
 env)
-  for hand in mano allegro shadow; do
+  # EHANDS, EWORLDS, ELIMIT (seconds of the call to use) shorten it for a call with little device time left; a
+  # rest_poses_bottle_*.npz placed in data/env_HAND beforehand skips the rest-pose drop (the cache key ignores the hand)
+  for hand in ${EHANDS:-mano allegro shadow}; do
     [ -f "data/env_$hand/train/manifest.json" ] && continue
     echo "== Grasp clips for $hand ($(( $(date +%s) - t0 ))s)"
-    timeout $(( 560 - ($(date +%s) - t0) )) python -m hot_warp.hop synth --hand $hand --object bottle --skills grasp \
+    timeout $(( ${ELIMIT:-560} - ($(date +%s) - t0) )) python -m hot_warp.hop synth --hand $hand --object bottle --skills grasp \
       --clips 200 --grasps hop/data/grasps_${hand}_bottle --out data/env_$hand --workers 14 --device cuda 2>&1 | tail -2
   done
-  for hand in mano allegro shadow; do
+  for hand in ${EHANDS:-mano allegro shadow}; do
     echo "== env throughput, $hand ($(( $(date +%s) - t0 ))s)"
-    timeout $(( 560 - ($(date +%s) - t0) )) python bench/env_throughput.py --data data/env_$hand --skill grasp \
-      --worlds 1024,4096,8192,16384 --steps 50 --device cuda --json "$OUT/results/env_throughput.json" 2>&1 \
+    timeout $(( ${ELIMIT:-560} - ($(date +%s) - t0) )) python bench/env_throughput.py --data data/env_$hand --skill grasp \
+      --worlds ${EWORLDS:-1024,4096,8192,16384} --steps 50 --device cuda --json "$OUT/results/env_throughput.json" 2>&1 \
       | grep -v "^Module" | cut -c1-400 | tail -5
   done
   cat "$OUT/results/env_throughput.md" 2>/dev/null ;;
