@@ -214,6 +214,8 @@ def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill
         "build_s": build_s,
         "contacts_per_world": ncontacts / worlds,
         "overflow_world_steps": env.counters()["overflow_worlds"],
+        "overflow_by_kind": env.counters().get("overflow_by_kind", {}),
+        "nconmax": int(env.nconmax),
         "gpu_mem_peak_mb": mem_peak,
         "gpu_mem_warp_mb": mem_warp,
         "device": device_name(env),
@@ -255,15 +257,20 @@ def write(records: list[dict], path: str) -> None:
     atomic_write_text(path, json.dumps(merged, indent=1) + "\n")
     lines = ["# Env throughput", "", "Command: `python bench/env_throughput.py` (see its docstring). Open-loop tracking of Grasp clips "
              "(contacts real); compile time apart; mdp_fraction = 1 - physics-only time / full step time; no-graph = the same "
-             "step as plain launches (CUDA); peak mem = Warp mempool high-water mark.", "",
+             "step as plain launches (CUDA); peak mem = Warp mempool high-water mark; overflow = world-steps in which MuJoCo-Warp "
+             "ran out of a capacity, counted over the full-step and per-stage timings (about 3 × `steps` + 4 steps per world: a "
+             "count near worlds × (3 × steps + 4) means every world-step overflowed and the contacts beyond the capacity were "
+             "dropped); nconmax = contacts per "
+             "world the run had (– = 200, before it was recorded).", "",
              "| device | hand | skill | worlds | env-steps/s | physics-only steps/s | MDP share | step [ms] | no-graph [ms] | compile [s] "
-             "| contacts/world | peak mem [MB] | date |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| contacts/world | nconmax | overflow | peak mem [MB] | date |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in merged:
         lines.append(f"| {r['device']} | {r['hand']} | {r['skill']} | {r['worlds']} | {r['env_steps_per_s']:,.0f} | "
                      f"{r['physics_only_steps_per_s']:,.0f} | {100 * r['mdp_fraction']:.1f}% | {r['step_ms']:.2f} | "
                      f"{_fmt(r.get('step_ms_no_graph') if r.get('cuda_graph') else None, '.2f')} | {r['compile_s']:.1f} | "
-                     f"{r['contacts_per_world']:.1f} | {_fmt(r.get('gpu_mem_peak_mb'), ',.0f')} | {r['date']} |")
+                     f"{r['contacts_per_world']:.1f} | {r.get('nconmax', '–')} | {r.get('overflow_world_steps', '–'):,} | "
+                     f"{_fmt(r.get('gpu_mem_peak_mb'), ',.0f')} | {r['date']} |")
     lines += ["", "Per-stage time of one step [ms] (`stage_ms`; CUDA: one graph per stage between CUDA events; CPU: plain "
               "launches, synchronised per stage):", "",
               "| device | hand | worlds | " + " | ".join(STAGES) + " | sum | step |",

@@ -23,8 +23,11 @@ class SolverConfig:
     """Line-search iterations."""
     njmax: int = 400
     """Constraint rows per world (overflow is detected and reported)."""
-    nconmax: int = 200
-    """Contacts per world (overflow is detected and reported); grasps of the 4-piece bottle overflowed 120."""
+    nconmax: int | None = None
+    """Contacts per world (overflow is detected and reported). ``None``: max(200, 3 × the world's collision shape
+    pairs) — MANO/bottle 89 pairs → 267 (~124 contacts measured; grasps of the 4-piece bottle overflowed 120);
+    Allegro 109 → 327 and Shadow 159 → 477, whose mesh links make ~231 / ~238 narrowphase contacts per world on
+    Grasp clips and overflowed the former fixed 200 in every world-step (session 7)."""
     use_mujoco_cpu: bool = False
     """MuJoCo C instead of MuJoCo-Warp (one world, debugging only)."""
 

@@ -127,6 +127,8 @@ class TrackingEnv:
             raise ValueError(f"body order of {cfg.hand} in Newton {labels} differs from its spec {names}")
 
         sc = cfg.solver
+        self.shape_pairs_per_world = int(model.shape_contact_pair_count) // max(n, 1)
+        self.nconmax = nconmax = sc.nconmax if sc.nconmax is not None else max(200, 3 * self.shape_pairs_per_world)
         self.solver = SolverMuJoCo(
             model,
             solver=sc.solver,
@@ -136,7 +138,7 @@ class TrackingEnv:
             iterations=sc.iterations,
             ls_iterations=sc.ls_iterations,
             njmax=sc.njmax,
-            nconmax=sc.nconmax,
+            nconmax=nconmax,
             use_mujoco_cpu=sc.use_mujoco_cpu,
         )
         if getattr(self.solver, "mjw_model", None) is not None:

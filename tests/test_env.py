@@ -252,3 +252,40 @@ def test_pushes_move_a_pushed_object_and_not_a_grasped_one():
         res[skill] = np.linalg.norm(p1 - p0, axis=1).max()
     assert res["move"] > 0.005, res
     assert res["freemove"] < 1e-3, res
+
+
+@pytest.mark.parametrize("hand", ["allegro"])
+def test_robot_hand_grasp_does_not_overflow_the_default_contact_capacity(hand):
+    """Robot hands with mesh links make more narrowphase contacts than MANO's capsules: an Allegro hand closing on the
+    bottle (Grasp clips from its embedded held grasps, tracked open-loop) made ~231 contacts per world and
+    overflowed the former fixed nconmax of 200 in every world-step (the env throughput run of session 7). The default
+    capacity (3 × the collision shape pairs) holds them; the former 200 still overflows, so the clips do touch."""
+    import math
+    import os
+
+    from hot_warp.assets.library import load_hand_spec
+    from hot_warp.hop.__main__ import select_grasps
+    from hot_warp.hop.clips import ClipDataset
+    from hot_warp.hop.compose import generate_clips
+    from hot_warp.hop.grasp_set import GraspSet
+    from hot_warp.hop.rest_poses import RestPoses
+    from hot_warp.hop.skills import ObjectModel
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    spec, obj = load_hand_spec(hand), ObjectModel.load("bottle")
+    grasps, _ = select_grasps(GraspSet.load(os.path.join(root, "hop", "data", f"grasps_{hand}_bottle")))
+    lying = [math.sin(math.pi / 4), 0.0, 0.0, math.cos(math.pi / 4)]  # on its side, radius 3.5 cm
+    rest = RestPoses(pos=[[0.0, 0.0, 0.09006474], [0.0, 0.0, 0.035]], quat=[[0.0, 0.0, 0.0, 1.0], lying], frequency=[0.5, 0.5], object="bottle")
+    clips = generate_clips(spec, grasps, rest, obj, 4, seed=0, skills=["grasp"], workers=1)
+    ds = ClipDataset.from_clips(clips, hand=hand, dof_names=[d.name for d in spec.finger_dofs], object_name="bottle",
+                                fingertips=list(spec.fingertips))
+    overflow = {}
+    for nconmax in (None, 200):
+        cfg = EnvConfig(hand=hand, num_envs=4, perturb_scale=0.0, episode_length=200)
+        cfg.solver.nconmax = nconmax
+        env = TrackingEnv(cfg, ds)
+        env.reset(clips=np.arange(4), frames=0)
+        for _ in range(int(ds.clip_len.min()) - 2):
+            env.step(open_loop=True)
+        overflow[nconmax] = env.counters()["overflow_worlds"]
+    assert overflow[None] == 0 and overflow[200] > 0, overflow

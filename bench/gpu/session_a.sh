@@ -50,6 +50,8 @@ env)
       --clips 200 --grasps hop/data/grasps_${hand}_bottle --out data/env_$hand --workers 14 --device cuda 2>&1 | tail -2
   done
   for hand in ${EHANDS:-mano allegro shadow}; do
+    left=$(( ${ELIMIT:-560} - ($(date +%s) - t0) ))
+    [ $left -lt 20 ] && { echo "== env throughput, $hand: skipped (${left}s left)"; continue; }
     echo "== env throughput, $hand ($(( $(date +%s) - t0 ))s)"
     timeout $(( ${ELIMIT:-560} - ($(date +%s) - t0) )) python bench/env_throughput.py --data data/env_$hand --skill grasp \
       --worlds ${EWORLDS:-1024,4096,8192,16384} --steps 50 --device cuda --json "$OUT/results/env_throughput.json" 2>&1 \
