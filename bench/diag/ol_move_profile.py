@@ -1,6 +1,6 @@
 """Open-Loop on the Move clips of /tmp/synth90/train (see oracle_label_check.py) without perturbations or failure
 resets: the object error per frame, and the final error per (grasp, move mode). CPU."""
-import numpy as np, torch, warp as wp
+import numpy as np
 from hot_warp.env import TrackingEnv
 from hot_warp.config import EnvConfig
 from hot_warp.hop.clips import ClipDataset
