@@ -41,10 +41,11 @@ grasp)
     | grep -v "^Module" | tail -30
   cp -r /tmp/grasps_gpu "$OUT/" 2>/dev/null ;;
 env)
-  # EHANDS, EWORLDS, ELIMIT (seconds of the call to use) shorten it for a call with little device time left; a
-  # rest_poses_bottle_*.npz placed in data/env_HAND beforehand skips the rest-pose drop (the cache key ignores the hand)
+  # EHANDS, EWORLDS, ELIMIT (seconds of the call to use) shorten it for a call with little device time left; the
+  # committed bench/gpu/rest_poses_bottle_*.npz skips the rest-pose drop (the cache key ignores the hand)
   for hand in ${EHANDS:-mano allegro shadow}; do
     [ -f "data/env_$hand/train/manifest.json" ] && continue
+    mkdir -p "data/env_$hand" && cp -n bench/gpu/rest_poses_bottle_*.npz "data/env_$hand/" 2>/dev/null
     echo "== Grasp clips for $hand ($(( $(date +%s) - t0 ))s)"
     timeout $(( ${ELIMIT:-560} - ($(date +%s) - t0) )) python -m hot_warp.hop synth --hand $hand --object bottle --skills grasp \
       --clips 200 --grasps hop/data/grasps_${hand}_bottle --out data/env_$hand --workers 14 --device cuda 2>&1 | tail -2
