@@ -84,6 +84,29 @@ def test_round_trip(tmp_path):
     assert m["skills"] == ["grasp", "move", "place"] and len(m["clips"]) == len(ds) == 15
 
 
+def test_finger_target_round_trips_and_defaults_to_finger_q(tmp_path):
+    """``finger_target`` (the PD targets, beyond ``finger_q`` where a held grasp squeezes) is saved, sliced and
+    concatenated with the other frame arrays; a clip dict or a file without it (written before it existed) gets
+    ``finger_q``; a wrong shape is refused naming the key."""
+    rng = np.random.default_rng(1)
+    clips = [toy_clip(rng, "move", 12), toy_clip(rng, "move", 7)]
+    clips[0]["finger_target"] = clips[0]["finger_q"] + 0.3
+    ds = ClipDataset.from_clips(clips, hand="toyhand", dof_names=[f"j{i}" for i in range(D)], object_name="cube")
+    np.testing.assert_array_equal(ds.finger_target[:12], clips[0]["finger_q"] + 0.3)
+    np.testing.assert_array_equal(ds.finger_target[12:], clips[1]["finger_q"])  # the dict without it
+    ds.save(str(tmp_path / "a"))
+    back = ClipDataset.load(str(tmp_path / "a"))
+    np.testing.assert_array_equal(back.finger_target, ds.finger_target)
+    np.testing.assert_array_equal(back.clip(0)["finger_target"], ds.finger_target[:12])
+    np.testing.assert_array_equal(back.subset([1]).finger_target, ds.finger_target[12:])
+    np.testing.assert_array_equal(concat([back, back]).finger_target, np.concatenate([ds.finger_target] * 2))
+    _rewrite(str(tmp_path / "a"), finger_target=None)
+    np.testing.assert_array_equal(ClipDataset.load(str(tmp_path / "a")).finger_target, ds.finger_q)
+    _rewrite(str(tmp_path / "a"), finger_target=ds.finger_q[:, :-1])
+    with pytest.raises(ValueError, match="finger_target"):
+        ClipDataset.load(str(tmp_path / "a"))
+
+
 def test_save_is_deterministic(tmp_path):
     toy_dataset(3).save(str(tmp_path / "a"))
     toy_dataset(3).save(str(tmp_path / "b"))

@@ -186,6 +186,17 @@ def test_grasp_set_round_trip_and_rejection(grasps, tmp_path):
         assert key in str(err.value) and GRASPS_FILE in str(err.value)
 
     corrupt("shape", "finger_q", lambda a: a[:, :-1])
+    corrupt("target_shape", "finger_target", lambda a: a[:, :-1])
+    # finger_target (the squeezed PD targets of a held grasp) round-trips; a file written before it existed loads
+    # it as finger_q
+    g2 = g.subset(np.arange(len(g)))
+    g2.finger_target[:2] += 0.3
+    g2.save(str(tmp_path / "target"))
+    np.testing.assert_array_equal(GraspSet.load(str(tmp_path / "target")).finger_target, g2.finger_target)
+    with np.load(tmp_path / "target" / GRASPS_FILE) as z:
+        arrays = {k: z[k] for k in z.files if k != "finger_target"}
+    np.savez(tmp_path / "target" / GRASPS_FILE, **arrays)
+    np.testing.assert_array_equal(GraspSet.load(str(tmp_path / "target")).finger_target, g2.finger_q)
     corrupt("nan", "wrist_pos", lambda a: np.where(np.arange(a.size).reshape(a.shape) == 4, np.nan, a))
     corrupt("quat", "wrist_quat", lambda a: a * 1.5)
     corrupt("dtype", "held", lambda a: a.astype(np.float32))
