@@ -288,7 +288,8 @@ class ClipDataset:
             (clips, frames, contact fraction per skill), ``keypoint_ground_penetration_mean``/``_max`` [m]
             (per frame, the depth of the lowest hand keypoint below z = 0, zero when above), ``contact_fraction``
             (overall and per fingertip), ``obj_height`` (min/max z [m]), ``wrist_speed_max`` and
-            ``obj_speed_max`` [m/s] (within clips).
+            ``obj_speed_max`` [m/s] (within clips), ``squeeze_frames`` (share of frames whose ``finger_target``
+            differs from ``finger_q``: the hand squeezes a held grasp) and ``squeeze_max`` [rad].
         """
         fps = float(self.manifest.get("fps", FPS))
         pen = np.maximum(0.0, -self.hand_keypoints[..., 2].min(axis=-1))
@@ -325,6 +326,8 @@ class ClipDataset:
             "obj_height": {"min": float(self.obj_pos[:, 2].min()), "max": float(self.obj_pos[:, 2].max())},
             "wrist_speed_max": float(wv.max()) if wv.size else 0.0,
             "obj_speed_max": float(ov.max()) if ov.size else 0.0,
+            "squeeze_frames": float(np.mean(np.abs(self.finger_target - self.finger_q).max(axis=-1) > 1e-6)) if self.num_frames else 0.0,
+            "squeeze_max": float(np.abs(self.finger_target - self.finger_q).max()) if self.num_frames else 0.0,
         }
 
     # ---- validation and I/O -----------------------------------------------------------------------------
@@ -531,4 +534,6 @@ def format_stats(stats: dict) -> str:
         f"object height [m]: {stats['obj_height']['min']:.3f} .. {stats['obj_height']['max']:.3f}; "
         f"max speed [m/s]: wrist {stats['wrist_speed_max']:.2f}, object {stats['obj_speed_max']:.2f}"
     )
+    if "squeeze_frames" in stats:
+        lines.append(f"finger targets beyond the pose (squeeze): {stats['squeeze_frames']:.3f} of the frames, max {stats['squeeze_max']:.2f} rad")
     return "\n".join(lines)
