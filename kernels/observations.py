@@ -6,6 +6,8 @@ The last policy terms, ``wrist_target_pos``/``wrist_target_rot`` (the accumulate
 current wrist), are not in the paper's list: the residual wrist action adds to that target, so without it the
 action that reaches a given pose is not a function of the observation.
 Rotations are encoded as the first two columns of their matrix (6D). The layout is :func:`obs_layout`.
+``goal_finger_q`` is the reference's ``finger_target`` (the PD targets that produce its finger pose; beyond the pose
+where a held grasp squeezes), the same command Open-Loop sends: the finger action is an absolute PD target.
 """
 
 import warp as wp
