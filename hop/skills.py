@@ -525,9 +525,8 @@ class GraspPose:
 
     @classmethod
     def from_set(cls, grasps, i: int) -> GraspPose:
-        target = getattr(grasps, "finger_target", None)
         return cls(np.asarray(grasps.wrist_pos[i], dtype=np.float64), quat_normalize(grasps.wrist_quat[i]), np.asarray(grasps.finger_q[i], dtype=np.float64), int(i),
-                   None if target is None else np.asarray(target[i], dtype=np.float64))
+                   np.asarray(grasps.finger_target[i], dtype=np.float64))
 
     def wrist_in_world(self, obj_pos, obj_quat):
         """(wrist_pos [..., 3], wrist_quat [..., 4]) for object poses (broadcasts)."""
@@ -752,15 +751,20 @@ def sample_grasp(rng, grasps, eligible=None) -> GraspPose:
     return GraspPose.from_set(grasps, int(idx[rng.integers(idx.size)]))
 
 
-def sample_ground_pose(rng, rest_poses, cfg):
-    """A rest pose (frequency-weighted) at a random yaw and xy on the table. Returns (pos, quat, k)."""
-    k = int(rng.choice(len(rest_poses.frequency), p=rest_poses.frequency / rest_poses.frequency.sum()))
+def _place_rest_pose(rng, rest_poses, k: int, cfg):
+    """Rest pose ``k`` at a random yaw and xy on the table. Returns (pos, quat)."""
     yaw = rng.uniform(-math.pi, math.pi)
     q = quat_mul(yaw_quat(yaw), np.asarray(rest_poses.quat[k], dtype=np.float64))
     xy = rng.uniform(cfg.table_low, cfg.table_high)
     pos = quat_rotate(yaw_quat(yaw), np.asarray(rest_poses.pos[k], dtype=np.float64))
     pos[:2] += xy
-    return pos, q, k
+    return pos, q
+
+
+def sample_ground_pose(rng, rest_poses, cfg):
+    """A rest pose (frequency-weighted) at a random yaw and xy on the table. Returns (pos, quat, k)."""
+    k = int(rng.choice(len(rest_poses.frequency), p=rest_poses.frequency / rest_poses.frequency.sum()))
+    return (*_place_rest_pose(rng, rest_poses, k, cfg), k)
 
 
 _FEASIBLE_CACHE: dict = {}
@@ -810,11 +814,7 @@ def sample_feasible_grasp_and_pose(rng, spec, grasps, rest_poses, cfg, grasp: Gr
     k = int(rng.choice(freq.size, p=freq / freq.sum()))
     if grasp is None:
         grasp = GraspPose.from_set(grasps, int(rng.choice(np.flatnonzero(feasible[:, k]))))
-    yaw = rng.uniform(-math.pi, math.pi)
-    q = quat_mul(yaw_quat(yaw), np.asarray(rest_poses.quat[k], dtype=np.float64))
-    pos = quat_rotate(yaw_quat(yaw), np.asarray(rest_poses.pos[k], dtype=np.float64))
-    pos[:2] += rng.uniform(cfg.table_low, cfg.table_high)
-    return grasp, pos, q, k
+    return (grasp, *_place_rest_pose(rng, rest_poses, k, cfg), k)
 
 
 def sample_air_pose(rng, cfg):
