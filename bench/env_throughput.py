@@ -193,6 +193,7 @@ def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill
     stage_s = time_stages(stage_fns(env), env.device, steps)
     t_phys = time_graph(physics, env.device, steps)
     ncontacts = int(env.contacts.rigid_contact_count.numpy()[0])
+    counters = env.counters()
     mem_peak, mem_warp = gpu_memory_mb(env.device)
     rec = {
         "hand": hand,
@@ -213,8 +214,8 @@ def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill
         "compile_s": compile_s,
         "build_s": build_s,
         "contacts_per_world": ncontacts / worlds,
-        "overflow_world_steps": env.counters()["overflow_worlds"],
-        "overflow_by_kind": env.counters().get("overflow_by_kind", {}),
+        "overflow_world_steps": counters["overflow_worlds"],
+        "overflow_by_kind": counters["overflow_by_kind"],
         "nconmax": int(env.nconmax),
         "gpu_mem_peak_mb": mem_peak,
         "gpu_mem_warp_mb": mem_warp,
