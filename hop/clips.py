@@ -13,7 +13,8 @@ key                    shape, dtype      meaning
                                          the fingers are (keypoints and contact labels are computed from it)
 ``finger_target``      [T, D] float32    finger PD targets that produce ``finger_q`` [rad]: beyond it where the
                                          hand squeezes a held object (a held grasp's ``finger_target``), else
-                                         equal. Open-Loop drives it and a reset starts the PD targets there.
+                                         equal. Open-Loop commands it and the policy observes it as its
+                                         finger goal.
                                          Optional in a file (datasets written before it existed): loaded as
                                          ``finger_q``
 ``hand_keypoints``     [T, K, 3] f32     hand keypoints [m] (K = 21 for MANO topology)
@@ -306,6 +307,7 @@ class ClipDataset:
                 "contact_fraction": float(self.contact[frames].mean()) if self.contact.size else 0.0,
                 "keypoint_ground_penetration_max": float(pen[frames].max()),
             }
+        squeeze = np.abs(self.finger_target - self.finger_q).max(axis=-1) if self.num_frames else np.zeros(0)
         same_clip = np.ones(max(self.num_frames - 1, 0), dtype=bool)
         same_clip[self.clip_start[1:] - 1] = False
         wv = np.linalg.norm(np.diff(self.wrist_pos, axis=0), axis=-1)[same_clip] * fps
@@ -326,8 +328,8 @@ class ClipDataset:
             "obj_height": {"min": float(self.obj_pos[:, 2].min()), "max": float(self.obj_pos[:, 2].max())},
             "wrist_speed_max": float(wv.max()) if wv.size else 0.0,
             "obj_speed_max": float(ov.max()) if ov.size else 0.0,
-            "squeeze_frames": float(np.mean(np.abs(self.finger_target - self.finger_q).max(axis=-1) > 1e-6)) if self.num_frames else 0.0,
-            "squeeze_max": float(np.abs(self.finger_target - self.finger_q).max()) if self.num_frames else 0.0,
+            "squeeze_frames": float(np.mean(squeeze > 1e-6)) if squeeze.size else 0.0,
+            "squeeze_max": float(squeeze.max()) if squeeze.size else 0.0,
         }
 
     # ---- validation and I/O -----------------------------------------------------------------------------

@@ -57,8 +57,8 @@ class ReferenceBank:
 
         skills = list(ds["skills"] if isinstance(ds, dict) else ds.manifest["skills"])
         host = {k: get(k) for k in ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints", "obj_pos", "obj_quat", "contact", "clip_start", "clip_len", "skill_id")}
-        has_target = (("finger_target" in ds) if isinstance(ds, dict) else getattr(ds, "finger_target", None) is not None)
-        host["finger_target"] = get("finger_target") if has_target else host["finger_q"]
+        # a clip dict may lack the targets (they default to the pose, as for a file written before they existed)
+        host["finger_target"] = host["finger_q"] if isinstance(ds, dict) and "finger_target" not in ds else get("finger_target")
         f32 = np.float32
         return cls(
             wrist_pos=wp.array(host["wrist_pos"].astype(f32), dtype=wp.vec3, device=device),
