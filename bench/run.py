@@ -504,7 +504,7 @@ def case_compute_observations(c: Ctx, feature_major: bool = False) -> Case:
 
 def case_compute_reward(c: Ctx) -> Case:
     from bench import kernel_twins as kt  # noqa: PLC0415
-    from hot_warp.kernels.reward import METRIC_NAMES, NUM_TERMS, compute_reward_kernel  # noqa: PLC0415
+    from hot_warp.kernels.reward import METRIC_NAMES, NUM_TERMS, compute_reward_kernel, launch_reward  # noqa: PLC0415
 
     wp, m, S, n = c.wp, c.model, c.S, c.S["n"]
     D, F = m.num_fingers, m.tips
@@ -520,16 +520,23 @@ def case_compute_reward(c: Ctx) -> Case:
             wp.zeros(n, dtype=int, device=c.device)]
     scal = [float(rc.interact_boost), float(rc.interact_d0), float(tc.success_obj_pos), float(tc.success_hand), float(tc.fail_obj_pos),
             float(tc.fail_hand)]
-    model_in = [m.bodies, m.coords, D, c.w(m.kp_body), c.w(m.kp_offset, wp.vec3), F, m.obj_body, c.w(m.obj_kp, wp.vec3), c.w(lam),
-                c.w(S["lam_p"]), c.w(S["lam_r"])] + scal
-    cmd = wp.launch(compute_reward_kernel, dim=n, inputs=model_in + [W[k] for k in keys], outputs=outs, device=c.device, record_cmd=True)
+    model = dict(bodies_per_world=m.bodies, coords_per_world=m.coords, num_fingers=D, kp_body=c.w(m.kp_body),
+                 kp_offset=c.w(m.kp_offset, wp.vec3), tip_count=F, obj_body=m.obj_body, obj_kp=c.w(m.obj_kp, wp.vec3), lam=c.w(lam),
+                 lam_p=c.w(S["lam_p"]), lam_r=c.w(S["lam_r"]), interact_boost=scal[0], interact_d0=scal[1], success_op=scal[2],
+                 success_h=scal[3], fail_op=scal[4], fail_h=scal[5])
+    cmds = launch_reward(c.device, n, model, W, outs, record_cmd=True)
+
+    def launch():
+        for k in cmds:
+            k.launch()
+
     targs = ((m.bodies, m.coords, D, c.t(m.kp_body), c.t(m.kp_offset), F, m.obj_body, c.t(m.obj_kp), c.t(lam), c.t(S["lam_p"]),
               c.t(S["lam_r"])) + tuple(scal) + tuple(c.t(S[k]) for k in keys))
 
     def check():
         for a in outs:
             a.fill_(-1)
-        cmd.launch()
+        launch()
         r, terms, metrics, ok, bad = kt.compute_reward(*targs)
         e = {"reward": compare("compute_reward", "reward", outs[0].numpy(), r, atol=1e-6, rtol=2e-4),
              "terms": compare("compute_reward", "terms", outs[1].numpy(), terms, atol=1e-6, rtol=2e-4),
@@ -550,7 +557,10 @@ def case_compute_reward(c: Ctx) -> Case:
     nbytes = (n * (28 * m.pose_bodies + 4 * D + 4 * F + 4 + 4 + 8) + _uniq(t) * (12 + 16 + 4 * D + 12 * K + 12 + 16 + 4 * F)
               + n * (4 + 4 * NUM_TERMS + 4 * len(METRIC_NAMES) + 4 + 4) + 16 * K + 12 * M + 32)
     formula = "N(28Bq + 4D + 4F + 16) + U(t)(56 + 4D + 12K + 4F) + 60N + 16K + 12M + 32"
-    return Case("compute_reward", compute_reward_kernel, cmd.launch, check, kt.compute_reward, _call_with(targs), nbytes, formula, n)
+    notes = (f"2 launches: (world, keypoint) errors and closest object keypoint, then per world; their {32 * K} B a world "
+             "of intermediate rows (written once, read once) are not counted")
+    return Case("compute_reward", compute_reward_kernel, launch, check, kt.compute_reward, _call_with(targs), nbytes, formula,
+                [[n, K], n], notes)
 
 
 def case_fingertip_contacts(c: Ctx) -> Case:

@@ -229,6 +229,8 @@ class TrackingEnv:
         self.reward = zf(n)
         self.reward_terms = zf(n, NUM_TERMS)
         self.metrics = zf(n, len(METRIC_NAMES))
+        nk = self.kp_body.shape[0]  # the reward's per-(world, keypoint) rows (kernels/reward.py)
+        self.reward_scratch = (wp.zeros((n, nk), dtype=wp.vec3, device=dev), zf(n, nk))
         self.frame_success = zi(n)
         self.failed = zi(n)
         self.done = zi(n)

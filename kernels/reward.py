@@ -1,4 +1,4 @@
-"""The unified hand-object imitation reward, tracking errors, frame success and failure, one thread per world.
+"""The unified hand-object imitation reward, tracking errors, frame success and failure.
 
 ``r = r_p · r_r · r_wp · r_wr · r_op · r_or · r_interact · r_contact`` with ``r_α = exp(-λ_α e_α)`` and, as in
 SkillMimic (the same authors' public code), squared errors in SI units:
@@ -28,13 +28,47 @@ METRIC_NAMES = ("e_op", "e_or", "e_h", "e_wp")
 
 
 @wp.kernel
+def reward_keypoints_kernel(
+    # Model:
+    bodies_per_world: int,
+    kp_body: wp.array[int],
+    kp_offset: wp.array[wp.vec3],
+    obj_kp: wp.array[wp.vec3],
+    # Data in:
+    body_q: wp.array[wp.transform],
+    env_frame: wp.array[int],
+    obj_scale: wp.array[float],
+    ref_keypoints: wp.array2d[wp.vec3],
+    ref_obj_pos: wp.array[wp.vec3],
+    ref_obj_quat: wp.array[wp.quat],
+    # Data out:
+    kp_err: wp.array2d[wp.vec3],
+    kp_dmin2: wp.array2d[float],
+):
+    """Per (world, hand keypoint): the keypoint's error ``h_k - ĥ_k`` and its squared distance to the closest
+    reference object keypoint. The O(K·M) part of the reward, spread over K threads a world so that it does not
+    serialise in one (latency-bound) thread; ``compute_reward_kernel`` reduces the rows."""
+    w, k = wp.tid()
+    t = env_frame[w]
+    s = obj_scale[w % obj_scale.shape[0]]
+    hr = ref_keypoints[t, k]
+    h = wp.transform_point(body_q[w * bodies_per_world + kp_body[k]], kp_offset[k])
+    kp_err[w, k] = h - hr
+    # in the reference object's frame: |R (s p_m) + x - ĥ| = |s p_m - R^T (ĥ - x)|
+    q = wp.quat_rotate_inv(ref_obj_quat[t], hr - ref_obj_pos[t])
+    d2 = float(1.0e12)
+    for m in range(obj_kp.shape[0]):
+        d = obj_kp[m] * s - q
+        d2 = wp.min(d2, wp.dot(d, d))
+    kp_dmin2[w, k] = d2
+
+
+@wp.kernel
 def compute_reward_kernel(
     # Model:
     bodies_per_world: int,
     coords_per_world: int,
     num_fingers: int,
-    kp_body: wp.array[int],
-    kp_offset: wp.array[wp.vec3],
     tip_count: int,
     obj_body: int,
     obj_kp: wp.array[wp.vec3],
@@ -50,6 +84,8 @@ def compute_reward_kernel(
     # Data in:
     body_q: wp.array[wp.transform],
     joint_q: wp.array[float],
+    kp_err: wp.array2d[wp.vec3],
+    kp_dmin2: wp.array2d[float],
     tip_contact: wp.array2d[int],
     env_frame: wp.array[int],
     obj_scale: wp.array[float],
@@ -72,7 +108,7 @@ def compute_reward_kernel(
     qo = w * coords_per_world
     t = env_frame[w]
     s = obj_scale[w % obj_scale.shape[0]]
-    nk = kp_body.shape[0]
+    nk = kp_err.shape[1]
     nm = obj_kp.shape[0]
 
     wrist = body_q[b0]
@@ -84,22 +120,21 @@ def compute_reward_kernel(
     e_p = float(0.0)
     e_h = float(0.0)
     sum_b = wp.vec3(0.0)
+    d2_min = float(1.0e12)
     for k in range(nk):
-        h = wp.transform_point(body_q[b0 + kp_body[k]], kp_offset[k])
-        d = h - ref_keypoints[t, k]
+        d = kp_err[w, k]
         e_p += wp.dot(d, d)
         e_h += wp.length(d)
         sum_b += d
+        d2_min = wp.min(d2_min, kp_dmin2[w, k])
+    d_min = wp.sqrt(d2_min)
     sum_a = wp.vec3(0.0)
     sum_aa = float(0.0)
-    d_min = float(1.0e6)
     for m in range(nm):
-        orf = wp.transform_point(ref_obj, obj_kp[m] * s)
-        a = wp.transform_point(obj, obj_kp[m] * s) - orf
+        p = obj_kp[m] * s
+        a = wp.transform_point(obj, p) - wp.transform_point(ref_obj, p)
         sum_a += a
         sum_aa += wp.dot(a, a)
-        for k in range(nk):
-            d_min = wp.min(d_min, wp.length(orf - ref_keypoints[t, k]))
     mean_a = sum_a / float(nm)
     mean_b = sum_b / float(nk)
     e_int = wp.max(sum_aa / float(nm) + e_p / float(nk) - 2.0 * wp.dot(mean_a, mean_b), 0.0)
@@ -159,45 +194,69 @@ def compute_reward_kernel(
     failed[w] = bad
 
 
+def launch_reward(
+    device,
+    num_envs: int,
+    model: dict,
+    data: dict,
+    outputs: list,
+    scratch: tuple | None = None,
+    record_cmd: bool = False,
+) -> list:
+    """Launch the reward's two kernels (per (world, keypoint), then per world).
+
+    ``model``: bodies_per_world, coords_per_world, num_fingers, kp_body, kp_offset, tip_count, obj_body, obj_kp,
+    lam, lam_p, lam_r, interact_boost, interact_d0, success_op, success_h, fail_op, fail_h. ``data``: body_q,
+    joint_q, tip_contact, env_frame, obj_scale and the ``ref_*`` arrays. ``outputs``: reward, terms, metrics,
+    frame_success, failed. ``scratch``: the (kp_err [N, K] vec3, kp_dmin2 [N, K] float) rows, allocated here if
+    not given. Returns the launches (``wp.Launch`` objects with ``record_cmd``).
+    """
+    m, d = model, data
+    nk = m["kp_body"].shape[0]
+    if scratch is None:
+        scratch = (wp.empty((num_envs, nk), dtype=wp.vec3, device=device), wp.empty((num_envs, nk), dtype=float, device=device))
+    kp_err, kp_dmin2 = scratch
+    first = wp.launch(
+        reward_keypoints_kernel,
+        dim=(num_envs, nk),
+        inputs=[m["bodies_per_world"], m["kp_body"], m["kp_offset"], m["obj_kp"], d["body_q"], d["env_frame"], d["obj_scale"],
+                d["ref_keypoints"], d["ref_obj_pos"], d["ref_obj_quat"]],
+        outputs=[kp_err, kp_dmin2],
+        device=device,
+        record_cmd=record_cmd,
+    )
+    second = wp.launch(
+        compute_reward_kernel,
+        dim=num_envs,
+        block_dim=PER_WORLD_BLOCK_DIM,
+        inputs=[m[k] for k in ("bodies_per_world", "coords_per_world", "num_fingers", "tip_count", "obj_body", "obj_kp", "lam",
+                               "lam_p", "lam_r", "interact_boost", "interact_d0", "success_op", "success_h", "fail_op", "fail_h")]
+        + [d["body_q"], d["joint_q"], kp_err, kp_dmin2]
+        + [d[k] for k in ("tip_contact", "env_frame", "obj_scale", "ref_wrist_pos", "ref_wrist_quat", "ref_finger_q",
+                          "ref_keypoints", "ref_obj_pos", "ref_obj_quat", "ref_contact")],
+        outputs=outputs,
+        device=device,
+        record_cmd=record_cmd,
+    )
+    return [first, second]
+
+
 def compute_reward(env) -> None:
     """Fill ``env.reward``, ``env.reward_terms``, ``env.metrics``, ``env.frame_success``, ``env.failed``."""
     rc = env.cfg.reward
     tc = env.cfg.termination
-    wp.launch(
-        compute_reward_kernel,
-        dim=env.num_envs,
-        block_dim=PER_WORLD_BLOCK_DIM,
-        inputs=[
-            env.bodies_per_world,
-            env.coords_per_world,
-            env.num_fingers,
-            env.kp_body,
-            env.kp_offset,
-            env.num_tips,
-            env.obj_body,
-            env.obj_kp,
-            env.reward_lambda,
-            env.lam_p,
-            env.lam_r,
-            rc.interact_boost,
-            rc.interact_d0,
-            tc.success_obj_pos,
-            tc.success_hand,
-            tc.fail_obj_pos,
-            tc.fail_hand,
-            env.state_0.body_q,
-            env.state_0.joint_q,
-            env.tip_contact,
-            env.env_frame,
-            env.obj_scale,
-            env.ref.wrist_pos,
-            env.ref.wrist_quat,
-            env.ref.finger_q,
-            env.ref.keypoints,
-            env.ref.obj_pos,
-            env.ref.obj_quat,
-            env.ref.contact,
-        ],
-        outputs=[env.reward, env.reward_terms, env.metrics, env.frame_success, env.failed],
-        device=env.device,
+    model = dict(
+        bodies_per_world=env.bodies_per_world, coords_per_world=env.coords_per_world, num_fingers=env.num_fingers,
+        kp_body=env.kp_body, kp_offset=env.kp_offset, tip_count=env.num_tips, obj_body=env.obj_body, obj_kp=env.obj_kp,
+        lam=env.reward_lambda, lam_p=env.lam_p, lam_r=env.lam_r, interact_boost=rc.interact_boost,
+        interact_d0=rc.interact_d0, success_op=tc.success_obj_pos, success_h=tc.success_hand, fail_op=tc.fail_obj_pos,
+        fail_h=tc.fail_hand,
     )
+    r = env.ref
+    data = dict(
+        body_q=env.state_0.body_q, joint_q=env.state_0.joint_q, tip_contact=env.tip_contact, env_frame=env.env_frame,
+        obj_scale=env.obj_scale, ref_wrist_pos=r.wrist_pos, ref_wrist_quat=r.wrist_quat, ref_finger_q=r.finger_q,
+        ref_keypoints=r.keypoints, ref_obj_pos=r.obj_pos, ref_obj_quat=r.obj_quat, ref_contact=r.contact,
+    )
+    launch_reward(env.device, env.num_envs, model, data,
+                  [env.reward, env.reward_terms, env.metrics, env.frame_success, env.failed], env.reward_scratch)

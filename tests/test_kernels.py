@@ -25,7 +25,7 @@ from hot_warp.kernels.reset import (
     reset_fingers_kernel,
     reset_worlds_kernel,
 )
-from hot_warp.kernels.reward import METRIC_NAMES, NUM_TERMS, TERM_NAMES, compute_reward_kernel
+from hot_warp.kernels.reward import METRIC_NAMES, NUM_TERMS, TERM_NAMES, launch_reward
 
 wp.config.quiet = True
 wp.init()
@@ -752,20 +752,20 @@ def _run_reward(device, P):
         wp.full(n, -1, dtype=int, device=device),
         wp.full(n, -1, dtype=int, device=device),
     ]
-    ins = [
-        P["bpw"], P["cpw"], P["d"], warr(P["kp_body"], int, device), warr(P["kp_offset"], wp.vec3, device),
-        P["tips"], P["obj_body"], warr(P["obj_kp"], wp.vec3, device),
-        warr(P["lam"], float, device), warr(P["lam_p"], float, device), warr(P["lam_r"], float, device),
-        float(P["boost"]), float(P["d0"]),
-        float(P["success_op"]), float(P["success_h"]), float(P["fail_op"]), float(P["fail_h"]),
-        warr(P["body_q"], wp.transform, device), warr(P["joint_q"], float, device),
-        warr(P["tip_contact"], int, device), warr(P["env_frame"], int, device), warr(P["obj_scale"], float, device),
-        warr(P["ref_wrist_pos"], wp.vec3, device), warr(P["ref_wrist_quat"], wp.quat, device),
-        warr(P["ref_finger_q"], float, device), warr(P["ref_keypoints"], wp.vec3, device),
-        warr(P["ref_obj_pos"], wp.vec3, device), warr(P["ref_obj_quat"], wp.quat, device),
-        warr(P["ref_contact"], int, device),
-    ]
-    wp.launch(compute_reward_kernel, dim=n, inputs=ins, outputs=outs, device=device)
+    model = dict(
+        bodies_per_world=P["bpw"], coords_per_world=P["cpw"], num_fingers=P["d"], kp_body=warr(P["kp_body"], int, device),
+        kp_offset=warr(P["kp_offset"], wp.vec3, device), tip_count=P["tips"], obj_body=P["obj_body"],
+        obj_kp=warr(P["obj_kp"], wp.vec3, device), lam=warr(P["lam"], float, device), lam_p=warr(P["lam_p"], float, device),
+        lam_r=warr(P["lam_r"], float, device), interact_boost=float(P["boost"]), interact_d0=float(P["d0"]),
+        success_op=float(P["success_op"]), success_h=float(P["success_h"]), fail_op=float(P["fail_op"]),
+        fail_h=float(P["fail_h"]),
+    )
+    types = dict(body_q=wp.transform, ref_wrist_pos=wp.vec3, ref_wrist_quat=wp.quat, ref_keypoints=wp.vec3,
+                 ref_obj_pos=wp.vec3, ref_obj_quat=wp.quat)
+    data = {k: warr(P[k], types.get(k, int if k in ("tip_contact", "env_frame", "ref_contact") else float), device)
+            for k in ("body_q", "joint_q", "tip_contact", "env_frame", "obj_scale", "ref_wrist_pos", "ref_wrist_quat",
+                      "ref_finger_q", "ref_keypoints", "ref_obj_pos", "ref_obj_quat", "ref_contact")}
+    launch_reward(device, n, model, data, outs)
     r, terms, metrics, succ, fail = (a.numpy() for a in outs)
     return r.astype(np.float64), terms.astype(np.float64), metrics.astype(np.float64), succ, fail
 
