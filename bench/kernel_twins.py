@@ -212,7 +212,7 @@ def compute_observations(
     env_phase, obj_scale, obj_mass, obj_friction, ref_wrist_pos, ref_wrist_quat, ref_finger_q, ref_obj_pos, ref_obj_quat,
     ref_contact, wrist_target_pos, wrist_target_quat,
 ):
-    """Returns (obs [N, O], critic [N, O + 2 tips + 4]) in obs_layout order."""
+    """Returns (obs [N, O], privileged [N, 2 tips + 4]) in obs_layout order."""
     n = env_frame.shape[0]
     d = num_fingers
     bq = body_q.view(n, bodies_per_world, 7)
@@ -272,7 +272,7 @@ def compute_observations(
         ),
         1,
     )
-    return obs, torch.cat((obs, extra), 1)
+    return obs, extra
 
 
 # ---------------------------------------------------------------------------------------------------------------

@@ -28,14 +28,15 @@ beyond float32 tolerance, then times:
 
 Byte counts (N worlds, B = 17 bodies, D = 45 finger DoF, K = 21 hand keypoints, M = 32 object keypoints,
 F = 5 fingertips, Bq = bodies read for poses (wrist, object, keypoint bodies: 17), A = 6 + D actions,
-cpw / dpw = 58 / 57, O / C = 399 / 413 observation / critic floats, U(x) = number of distinct reference frames
+cpw / dpw = 58 / 57, O / P = 399 / 14 policy observation / privileged (critic-only) floats, U(x) = number of distinct reference frames
 x indexed; transform 28 B, spatial vector 24 B, vec3 12 B, quat 16 B, float/int 4 B):
 
 * apply_actions (policy mode): N (4A actions + 2(12 + 16) wrist target r/w + 8 joint_q[3,5] + 4(6 + D)
   joint_target_q writes) + 8D limits;
 * compute_observations (and compute_observations_fm, the same values from one thread per world into feature-major
-  [O, N] / [C, N] buffers so that a warp's stores are coalesced; the env keeps the row layout until this is measured): N (28 Bq body_q + 24 (B - 1) body_qd + 8D joint_q/qd + 16F tip force/contact + 12 env
-  + 12 object props) + 12 U(t|n) wrist_pos + U(n) (16 + 4D + 12 + 16 + 4F) + 4N (O + C) writes + 16K + 12M;
+  [O, N] / [P, N] buffers so that a warp's stores are coalesced; the env keeps the row layout until this is measured): N (28 Bq body_q + 24 (B - 1) body_qd + 8D joint_q/qd + 16F tip force/contact + 12 env
+  + 12 object props) + 12 U(t|n) wrist_pos + U(n) (16 + 4D + 12 + 16 + 4F) + 4N (O + P) writes + 16K + 12M (the critic's input is the two groups
+  concatenated by rsl-rl, so the policy part is written once);
 * compute_reward: N (28 Bq + 4D + 4F + 4 + 4 + 8) + U(t) (12 + 16 + 4D + 12K + 12 + 16 + 4F)
   + N (4 + 32 + 16 + 4 + 4) writes + 16K + 12M + 32;
 * fingertip_contacts (the env stage: zero-fill then the kernel): 4N (3F + F + 1) zero-fill + 4 count + 8R shape
@@ -465,7 +466,7 @@ def case_compute_observations(c: Ctx, feature_major: bool = False) -> Case:
     D, F = m.num_fingers, m.tips
     policy, extra = obs_layout(D, m.num_kp, m.obj_body - 1, F, m.num_obj_kp)
     O = sum(s for _, s in policy)
-    C = O + sum(s for _, s in extra)
+    P = sum(s for _, s in extra)
     fps = float(m.cfg.fps)
     keys = ["body_q", "body_qd", "joint_q", "joint_qd", "tip_force", "tip_contact", "env_frame", "env_last", "env_phase",
             "obj_scale", "obj_mass", "obj_friction", "ref_wrist_pos", "ref_wrist_quat", "ref_finger_q", "ref_obj_pos",
@@ -474,29 +475,29 @@ def case_compute_observations(c: Ctx, feature_major: bool = False) -> Case:
                  ref_obj_pos=wp.vec3, ref_obj_quat=wp.quat, wrist_target_pos=wp.vec3, wrist_target_quat=wp.quat)
     W = {k: c.w(S[k], types.get(k)) for k in keys}
     obs = wp.zeros((O, n) if feature_major else (n, O), dtype=float, device=c.device)
-    critic = wp.zeros((C, n) if feature_major else (n, C), dtype=float, device=c.device)
+    priv = wp.zeros((P, n) if feature_major else (n, P), dtype=float, device=c.device)
     model_in = [m.bodies, m.coords, m.dofs, D, c.w(m.kp_body), c.w(m.kp_offset, wp.vec3), F, m.obj_body, c.w(m.obj_kp, wp.vec3), fps]
     # the env's kernel: (world, item), as kernels.observations.compute_observations launches it; the twin: one per world
     dim = n if feature_major else (n, obs_items(D, m.num_kp, m.obj_body - 1, F, m.num_obj_kp))
-    cmd = wp.launch(kernel, dim=dim, inputs=model_in + [W[k] for k in keys], outputs=[obs, critic], device=c.device,
+    cmd = wp.launch(kernel, dim=dim, inputs=model_in + [W[k] for k in keys], outputs=[obs, priv], device=c.device,
                     record_cmd=True)
     T = {k: c.t(S[k]) for k in keys}
     targs = (m.bodies, m.coords, m.dofs, D, c.t(m.kp_body), c.t(m.kp_offset), F, m.obj_body, c.t(m.obj_kp), fps) + tuple(T[k] for k in keys)
 
     def check():
         obs.fill_(np.nan)
-        critic.fill_(np.nan)
+        priv.fill_(np.nan)
         cmd.launch()
         o, cr = kt.compute_observations(*targs)
-        got_o, got_c = (obs.numpy().T, critic.numpy().T) if feature_major else (obs.numpy(), critic.numpy())
-        return {"obs": compare(name, "obs", got_o, o, atol=3e-5), "critic": compare(name, "critic", got_c, cr, atol=3e-5)}
+        got_o, got_p = (obs.numpy().T, priv.numpy().T) if feature_major else (obs.numpy(), priv.numpy())
+        return {"obs": compare(name, "obs", got_o, o, atol=3e-5), "privileged": compare(name, "privileged", got_p, cr, atol=3e-5)}
 
     t = S["env_frame"]
     nx = np.minimum(t + 1, S["env_last"])
     nbytes = (n * (28 * m.pose_bodies + 24 * (m.bodies - 1) + 8 * D + 16 * F + 12 + 12 + 28) + 12 * _uniq(t, nx)
-              + _uniq(nx) * (16 + 4 * D + 12 + 16 + 4 * F) + 4 * n * (O + C) + 16 * m.num_kp + 12 * m.num_obj_kp)
-    formula = "N(28Bq + 24(B-1) + 8D + 16F + 52) + 12U(t|n) + U(n)(16 + 4D + 28 + 4F) + 4N(O + C) + 16K + 12M"
-    notes = f"O={O}, C={C}" + (", one thread per world, feature-major [O, N] / [C, N] outputs (coalesced stores; the twin stays row-major)"
+              + _uniq(nx) * (16 + 4 * D + 12 + 16 + 4 * F) + 4 * n * (O + P) + 16 * m.num_kp + 12 * m.num_obj_kp)
+    formula = "N(28Bq + 24(B-1) + 8D + 16F + 52) + 12U(t|n) + U(n)(16 + 4D + 28 + 4F) + 4N(O + P) + 16K + 12M"
+    notes = f"O={O}, P={P}" + (", one thread per world, feature-major [O, N] / [P, N] outputs (coalesced stores; the twin stays row-major)"
                                if feature_major else ", (world, item) launch: fingers, keypoints, bodies, tips, object keypoints, 4 per-world groups")
     return Case(name, kernel, cmd.launch, check, kt.compute_observations, _call_with(targs), nbytes, formula,
                 dim if feature_major else list(dim), notes)

@@ -218,14 +218,16 @@ class TrackingEnv:
         self.obs_layout = policy_layout
         self.critic_layout = policy_layout + critic_extra
         self.num_obs = sum(s for _, s in policy_layout)
-        self.num_critic_obs = self.num_obs + sum(s for _, s in critic_extra)
+        self.num_privileged = sum(s for _, s in critic_extra)
+        self.num_critic_obs = self.num_obs + self.num_privileged
+        """The critic's input: the policy observation followed by the privileged terms."""
         self.num_actions = 6 + self.num_fingers
 
         zi = lambda *shape: wp.zeros(shape, dtype=int, device=dev)  # noqa: E731
         zf = lambda *shape: wp.zeros(shape, dtype=float, device=dev)  # noqa: E731
         self.actions = zf(n, self.num_actions)
         self.obs = zf(n, self.num_obs)
-        self.critic_obs = zf(n, self.num_critic_obs)
+        self.privileged = zf(n, self.num_privileged)
         self.reward = zf(n)
         self.reward_terms = zf(n, NUM_TERMS)
         self.metrics = zf(n, len(METRIC_NAMES))
@@ -323,7 +325,7 @@ class TrackingEnv:
 
     # ---- public API -------------------------------------------------------------------------------------
     def reset(self, clips=None, frames=None):
-        """Reset every world and return (obs, critic_obs) torch views.
+        """Reset every world and return (obs, privileged) torch views.
 
         Args:
             clips: clip index per world ([N] ints or one int); None samples from the sampling distribution.
@@ -339,7 +341,7 @@ class TrackingEnv:
         self.tip_force.zero_()
         self.tip_contact.zero_()
         compute_observations(self)
-        return self.torch["obs"], self.torch["critic_obs"]
+        return self.torch["obs"], self.torch["privileged"]
 
     def step(self, actions=None, open_loop: bool | None = None):
         """Advance one policy step.
@@ -349,7 +351,7 @@ class TrackingEnv:
             open_loop: drive the PD targets with the reference's next frame (the Open-Loop baseline).
 
         Returns:
-            (obs, reward, done, info) as torch views of the device buffers; ``info`` holds ``critic_obs``,
+            (obs, reward, done, info) as torch views of the device buffers; ``info`` holds ``privileged``,
             ``time_outs``, ``reward_terms``, ``metrics``, ``frame_success``.
         """
         open_loop = self.open_loop if open_loop is None else open_loop
@@ -361,7 +363,7 @@ class TrackingEnv:
         self._run(open_loop)
         t = self.torch
         info = {
-            "critic_obs": t["critic_obs"],
+            "privileged": t["privileged"],
             "time_outs": t["time_out"],
             "reward_terms": t["reward_terms"],
             "metrics": t["metrics"],
@@ -374,7 +376,7 @@ class TrackingEnv:
     def torch(self) -> dict:
         """Zero-copy torch views of the env buffers."""
         if self._torch is None:
-            names = ("actions", "obs", "critic_obs", "reward", "reward_terms", "metrics", "frame_success", "done", "time_out",
+            names = ("actions", "obs", "privileged", "reward", "reward_terms", "metrics", "frame_success", "done", "time_out",
                      "nonfinite", "env_clip", "env_frame", "env_step", "tip_contact", "hand_contact", "clip_reward_sum",
                      "clip_reward_count", "failed")
             self._torch = {k: wp.to_torch(getattr(self, k)) for k in names}

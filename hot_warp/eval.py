@@ -95,7 +95,7 @@ def env_obs(env):
     from tensordict import TensorDict  # noqa: PLC0415
 
     t = env.torch
-    return TensorDict({"policy": t["obs"], "critic": t["critic_obs"]}, batch_size=[env.num_envs])
+    return TensorDict({"policy": t["obs"], "privileged": t["privileged"]}, batch_size=[env.num_envs])
 
 
 def summarise(per_clip: dict[int, list[dict]], skill_of: dict[int, str]) -> dict:

@@ -64,7 +64,7 @@ def rsl_rl_config(preset: dict, seed: int, save_interval: int = 50, experiment: 
         "seed": seed,
         "num_steps_per_env": preset["num_steps_per_env"],
         "save_interval": save_interval,
-        "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
+        "obs_groups": {"actor": ["policy"], "critic": ["policy", "privileged"]},
         "actor": actor,
         "critic": dict(mlp),
         "algorithm": {
@@ -99,7 +99,7 @@ def load_actor(checkpoint: str, env, preset: dict):
 
     device = "cuda" if env.device.is_cuda else "cpu"
     t = env.torch
-    obs = TensorDict({"policy": t["obs"], "critic": t["critic_obs"]}, batch_size=[env.num_envs])
+    obs = TensorDict({"policy": t["obs"], "privileged": t["privileged"]}, batch_size=[env.num_envs])
     cfg = rsl_rl_config(preset, 0)["actor"]
     cfg.pop("class_name")
     actor = MLPModel(obs, {"actor": ["policy"]}, "actor", env.num_actions, **cfg)

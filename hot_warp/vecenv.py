@@ -60,19 +60,19 @@ class HotVecEnv(VecEnv):
         t = env.torch
         # rsl-rl keeps a reference to the observation of step k and copies it into its storage only after step
         # k+1 has run, so the adapter hands out two alternating snapshots of the env's (zero-copy) buffers.
-        self._pingpong = [TensorDict({"policy": t["obs"].clone(), "critic": t["critic_obs"].clone()}, batch_size=[self.num_envs]) for _ in range(2)]
+        self._pingpong = [TensorDict({"policy": t["obs"].clone(), "privileged": t["privileged"].clone()}, batch_size=[self.num_envs]) for _ in range(2)]
         self._obs = self._snapshot()
         self.episode_length_buf = t["env_step"]
 
     def _snapshot(self) -> TensorDict:
         td = self._pingpong[self._steps % 2]
         td["policy"].copy_(self.env.torch["obs"])
-        td["critic"].copy_(self.env.torch["critic_obs"])
+        td["privileged"].copy_(self.env.torch["privileged"])
         # last line of defence (the env resets blown-up worlds and skips non-finite contact rows): a non-finite
         # entry would poison the observation normaliser, so it is zeroed here and counted in /sim/nonfinite_obs
         self._nonfinite_obs = (~torch.isfinite(td["policy"])).any(dim=1).sum()
         torch.nan_to_num_(td["policy"], nan=0.0, posinf=0.0, neginf=0.0)
-        torch.nan_to_num_(td["critic"], nan=0.0, posinf=0.0, neginf=0.0)
+        torch.nan_to_num_(td["privileged"], nan=0.0, posinf=0.0, neginf=0.0)
         return td
 
     def get_observations(self) -> TensorDict:

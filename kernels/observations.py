@@ -6,6 +6,9 @@ The last policy terms, ``wrist_target_pos``/``wrist_target_rot`` (the accumulate
 current wrist), are not in the paper's list: the residual wrist action adds to that target, so without it the
 action that reaches a given pose is not a function of the observation.
 Rotations are encoded as the first two columns of their matrix (6D). The layout is :func:`obs_layout`.
+The critic's input is the policy observation followed by the privileged terms; the kernel writes the two groups
+into separate buffers (``obs`` [N, O], ``privileged`` [N, P]) and rsl-rl concatenates them (``obs_groups``), so the
+policy part is written once.
 ``goal_finger_q`` is the reference's ``finger_target`` (the PD targets that produce its finger pose; beyond the pose
 where a held grasp squeezes), the same command Open-Loop sends: the finger action is an absolute PD target.
 """
@@ -60,43 +63,33 @@ def _make_writers(feature_major: bool):
     columns ``obs[i, w]``."""
 
     @wp.func
-    def put1(out: wp.array2d[float], out2: wp.array2d[float], w: int, i: int, v: float) -> int:
-        """Write ``v`` at entry ``i`` of world ``w`` in both the policy and the critic buffers (the critic starts
-        with the policy obs)."""
+    def put1(out: wp.array2d[float], w: int, i: int, v: float) -> int:
+        """Write ``v`` at entry ``i`` of world ``w``; returns the next entry."""
         if wp.static(feature_major):
             out[i, w] = v
-            out2[i, w] = v
         else:
             out[w, i] = v
-            out2[w, i] = v
         return i + 1
 
     @wp.func
-    def put_critic(out2: wp.array2d[float], w: int, i: int, v: float):
-        if wp.static(feature_major):
-            out2[i, w] = v
-        else:
-            out2[w, i] = v
+    def put3(out: wp.array2d[float], w: int, i: int, v: wp.vec3) -> int:
+        i = put1(out, w, i, v[0])
+        i = put1(out, w, i, v[1])
+        return put1(out, w, i, v[2])
 
     @wp.func
-    def put3(out: wp.array2d[float], out2: wp.array2d[float], w: int, i: int, v: wp.vec3) -> int:
-        i = put1(out, out2, w, i, v[0])
-        i = put1(out, out2, w, i, v[1])
-        return put1(out, out2, w, i, v[2])
-
-    @wp.func
-    def put6(out: wp.array2d[float], out2: wp.array2d[float], w: int, i: int, q: wp.quat) -> int:
+    def put6(out: wp.array2d[float], w: int, i: int, q: wp.quat) -> int:
         c0, c1 = quat_to_6d(q)
-        i = put3(out, out2, w, i, c0)
-        return put3(out, out2, w, i, c1)
+        i = put3(out, w, i, c0)
+        return put3(out, w, i, c1)
 
-    return put1, put_critic, put3, put6
+    return put1, put3, put6
 
 
 def _make_observations_kernel(feature_major: bool):
     """The observation kernel, one thread per world, writing rows ``obs[w, i]`` (``feature_major=False``) or columns
     ``obs[i, w]`` (``True``: consecutive threads write consecutive addresses, for the coalescing benchmark)."""
-    put1, put_critic, put3, put6 = _make_writers(feature_major)
+    put1, put3, put6 = _make_writers(feature_major)
 
     @wp.kernel(module="unique")
     def kernel(
@@ -134,7 +127,7 @@ def _make_observations_kernel(feature_major: bool):
         wrist_target_quat: wp.array[wp.quat],
         # Data out:
         obs: wp.array2d[float],
-        critic: wp.array2d[float],
+        privileged: wp.array2d[float],
     ):
         w = wp.tid()
         b0 = w * bodies_per_world
@@ -145,57 +138,55 @@ def _make_observations_kernel(feature_major: bool):
         wq = wp.transform_get_rotation(wrist)
         wq_inv = wp.quat_inverse(wq)
         i = int(0)
-        i = put3(obs, critic, w, i, wp_)
-        i = put6(obs, critic, w, i, wq)
+        i = put3(obs, w, i, wp_)
+        i = put6(obs, w, i, wq)
         for k in range(num_fingers):
-            i = put1(obs, critic, w, i, joint_q[qo + 6 + k])
+            i = put1(obs, w, i, joint_q[qo + 6 + k])
         for k in range(num_fingers):
-            i = put1(obs, critic, w, i, joint_qd[do + 6 + k])
+            i = put1(obs, w, i, joint_qd[do + 6 + k])
         for k in range(kp_body.shape[0]):
             x = wp.transform_point(body_q[b0 + kp_body[k]], kp_offset[k])
-            i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, x - wp_))
+            i = put3(obs, w, i, wp.quat_rotate(wq_inv, x - wp_))
         for b in range(1, obj_body):
             v = wp.spatial_top(body_qd[b0 + b])
-            i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, v))
+            i = put3(obs, w, i, wp.quat_rotate(wq_inv, v))
         for f in range(tip_count):
-            i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, tip_force[w, f]) * FORCE_SCALE)
+            i = put3(obs, w, i, wp.quat_rotate(wq_inv, tip_force[w, f]) * FORCE_SCALE)
         obj = body_q[b0 + obj_body]
         op = wp.transform_get_translation(obj)
         oq = wp.transform_get_rotation(obj)
-        i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, op - wp_))
-        i = put6(obs, critic, w, i, wq_inv * oq)
+        i = put3(obs, w, i, wp.quat_rotate(wq_inv, op - wp_))
+        i = put6(obs, w, i, wq_inv * oq)
         ov = body_qd[b0 + obj_body]
-        i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, wp.spatial_top(ov)))
-        i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, wp.spatial_bottom(ov)))
+        i = put3(obs, w, i, wp.quat_rotate(wq_inv, wp.spatial_top(ov)))
+        i = put3(obs, w, i, wp.quat_rotate(wq_inv, wp.spatial_bottom(ov)))
         s = obj_scale[w % obj_scale.shape[0]]
         for k in range(obj_kp.shape[0]):
             x = wp.transform_point(obj, obj_kp[k] * s)
-            i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, x - wp_))
+            i = put3(obs, w, i, wp.quat_rotate(wq_inv, x - wp_))
         # goal: the reference's next frame
         t = env_frame[w]
         n = wp.min(t + 1, env_last[w])
-        i = put6(obs, critic, w, i, wq_inv * ref_wrist_quat[n])
-        i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, ref_wrist_pos[n] - wp_))
-        i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, (ref_wrist_pos[n] - ref_wrist_pos[t]) * fps))
+        i = put6(obs, w, i, wq_inv * ref_wrist_quat[n])
+        i = put3(obs, w, i, wp.quat_rotate(wq_inv, ref_wrist_pos[n] - wp_))
+        i = put3(obs, w, i, wp.quat_rotate(wq_inv, (ref_wrist_pos[n] - ref_wrist_pos[t]) * fps))
         for k in range(num_fingers):
-            i = put1(obs, critic, w, i, ref_finger_q[n, k])
-        i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, ref_obj_pos[n] - wp_))
-        i = put6(obs, critic, w, i, wq_inv * ref_obj_quat[n])
+            i = put1(obs, w, i, ref_finger_q[n, k])
+        i = put3(obs, w, i, wp.quat_rotate(wq_inv, ref_obj_pos[n] - wp_))
+        i = put6(obs, w, i, wq_inv * ref_obj_quat[n])
         # the wrist's accumulated PD target (the residual action's own state, so the policy sees what it adds to)
-        i = put3(obs, critic, w, i, wp.quat_rotate(wq_inv, wrist_target_pos[w] - wp_))
-        i = put6(obs, critic, w, i, wq_inv * wrist_target_quat[w])
-        # critic: the policy observation (written above from registers, not read back) plus privileged terms
-        j = i
+        i = put3(obs, w, i, wp.quat_rotate(wq_inv, wrist_target_pos[w] - wp_))
+        i = put6(obs, w, i, wq_inv * wrist_target_quat[w])
+        # the critic's privileged terms (its input is the policy observation followed by these)
+        j = int(0)
         for f in range(tip_count):
-            put_critic(critic, w, j, float(ref_contact[n, f]))
-            j += 1
+            j = put1(privileged, w, j, float(ref_contact[n, f]))
         for f in range(tip_count):
-            put_critic(critic, w, j, float(tip_contact[w, f]))
-            j += 1
-        put_critic(critic, w, j, s)
-        put_critic(critic, w, j + 1, obj_mass[w % obj_mass.shape[0]])
-        put_critic(critic, w, j + 2, obj_friction[w % obj_friction.shape[0]])
-        put_critic(critic, w, j + 3, env_phase[w])
+            j = put1(privileged, w, j, float(tip_contact[w, f]))
+        j = put1(privileged, w, j, s)
+        j = put1(privileged, w, j, obj_mass[w % obj_mass.shape[0]])
+        j = put1(privileged, w, j, obj_friction[w % obj_friction.shape[0]])
+        put1(privileged, w, j, env_phase[w])
 
     return kernel
 
@@ -211,7 +202,7 @@ def obs_items(num_fingers: int, num_keypoints: int, num_finger_bodies: int, num_
     return num_fingers + num_keypoints + num_finger_bodies + num_tips + num_obj_kp + HEAD_ITEMS
 
 
-_put1, _put_critic, _put3, _put6 = _make_writers(False)
+_put1, _put3, _put6 = _make_writers(False)
 
 
 @wp.kernel
@@ -250,9 +241,9 @@ def compute_observations_kernel(
     wrist_target_quat: wp.array[wp.quat],
     # Data out:
     obs: wp.array2d[float],
-    critic: wp.array2d[float],
+    privileged: wp.array2d[float],
 ):
-    # (world, item), row-major [N, O] / [N, C] buffers: item = a finger, a hand keypoint, a finger body, a fingertip,
+    # (world, item), row-major [N, O] / [N, P] buffers: item = a finger, a hand keypoint, a finger body, a fingertip,
     # an object keypoint, then HEAD_ITEMS per-world groups; consecutive threads write neighbouring entries of one row
     # instead of entries a row apart. Each thread writes its entries at their obs_layout offsets, computed as the
     # one-thread-per-world kernel computes them (same values, bit for bit)
@@ -277,75 +268,74 @@ def compute_observations_kernel(
     o_goal_fq = o_goal + 12
     o_goal_obj = o_goal_fq + num_fingers
     o_target = o_goal_obj + 9
-    o_critic = o_target + 9
     j = item
     if j < num_fingers:
-        _put1(obs, critic, w, 9 + j, joint_q[w * coords_per_world + 6 + j])
-        _put1(obs, critic, w, 9 + num_fingers + j, joint_qd[w * dofs_per_world + 6 + j])
-        _put1(obs, critic, w, o_goal_fq + j, ref_finger_q[n, j])
+        _put1(obs, w, 9 + j, joint_q[w * coords_per_world + 6 + j])
+        _put1(obs, w, 9 + num_fingers + j, joint_qd[w * dofs_per_world + 6 + j])
+        _put1(obs, w, o_goal_fq + j, ref_finger_q[n, j])
         return
     j -= num_fingers
     if j < nk:
         x = wp.transform_point(body_q[b0 + kp_body[j]], kp_offset[j])
-        _put3(obs, critic, w, o_kp + 3 * j, wp.quat_rotate(wq_inv, x - wp_))
+        _put3(obs, w, o_kp + 3 * j, wp.quat_rotate(wq_inv, x - wp_))
         return
     j -= nk
     if j < nb:
         v = wp.spatial_top(body_qd[b0 + 1 + j])
-        _put3(obs, critic, w, o_body + 3 * j, wp.quat_rotate(wq_inv, v))
+        _put3(obs, w, o_body + 3 * j, wp.quat_rotate(wq_inv, v))
         return
     j -= nb
     if j < tip_count:
-        _put3(obs, critic, w, o_tip + 3 * j, wp.quat_rotate(wq_inv, tip_force[w, j]) * FORCE_SCALE)
-        _put_critic(critic, w, o_critic + j, float(ref_contact[n, j]))
-        _put_critic(critic, w, o_critic + tip_count + j, float(tip_contact[w, j]))
+        _put3(obs, w, o_tip + 3 * j, wp.quat_rotate(wq_inv, tip_force[w, j]) * FORCE_SCALE)
+        _put1(privileged, w, j, float(ref_contact[n, j]))
+        _put1(privileged, w, tip_count + j, float(tip_contact[w, j]))
         return
     j -= tip_count
     obj = body_q[b0 + obj_body]
     s = obj_scale[w % obj_scale.shape[0]]
     if j < nm:
         x = wp.transform_point(obj, obj_kp[j] * s)
-        _put3(obs, critic, w, o_okp + 3 * j, wp.quat_rotate(wq_inv, x - wp_))
+        _put3(obs, w, o_okp + 3 * j, wp.quat_rotate(wq_inv, x - wp_))
         return
     j -= nm
     if j == 0:
-        i = _put3(obs, critic, w, 0, wp_)
-        _put6(obs, critic, w, i, wq)
+        i = _put3(obs, w, 0, wp_)
+        _put6(obs, w, i, wq)
     elif j == 1:
         op = wp.transform_get_translation(obj)
         oq = wp.transform_get_rotation(obj)
         ov = body_qd[b0 + obj_body]
-        i = _put3(obs, critic, w, o_obj, wp.quat_rotate(wq_inv, op - wp_))
-        i = _put6(obs, critic, w, i, wq_inv * oq)
-        i = _put3(obs, critic, w, i, wp.quat_rotate(wq_inv, wp.spatial_top(ov)))
-        _put3(obs, critic, w, i, wp.quat_rotate(wq_inv, wp.spatial_bottom(ov)))
+        i = _put3(obs, w, o_obj, wp.quat_rotate(wq_inv, op - wp_))
+        i = _put6(obs, w, i, wq_inv * oq)
+        i = _put3(obs, w, i, wp.quat_rotate(wq_inv, wp.spatial_top(ov)))
+        _put3(obs, w, i, wp.quat_rotate(wq_inv, wp.spatial_bottom(ov)))
     elif j == 2:
         # goal: the reference's next frame
-        i = _put6(obs, critic, w, o_goal, wq_inv * ref_wrist_quat[n])
-        i = _put3(obs, critic, w, i, wp.quat_rotate(wq_inv, ref_wrist_pos[n] - wp_))
-        _put3(obs, critic, w, i, wp.quat_rotate(wq_inv, (ref_wrist_pos[n] - ref_wrist_pos[t]) * fps))
-        i = _put3(obs, critic, w, o_goal_obj, wp.quat_rotate(wq_inv, ref_obj_pos[n] - wp_))
-        _put6(obs, critic, w, i, wq_inv * ref_obj_quat[n])
+        i = _put6(obs, w, o_goal, wq_inv * ref_wrist_quat[n])
+        i = _put3(obs, w, i, wp.quat_rotate(wq_inv, ref_wrist_pos[n] - wp_))
+        _put3(obs, w, i, wp.quat_rotate(wq_inv, (ref_wrist_pos[n] - ref_wrist_pos[t]) * fps))
+        i = _put3(obs, w, o_goal_obj, wp.quat_rotate(wq_inv, ref_obj_pos[n] - wp_))
+        _put6(obs, w, i, wq_inv * ref_obj_quat[n])
     elif j == 3:
         # the wrist's accumulated PD target (the residual action's own state, so the policy sees what it adds to)
-        i = _put3(obs, critic, w, o_target, wp.quat_rotate(wq_inv, wrist_target_pos[w] - wp_))
-        _put6(obs, critic, w, i, wq_inv * wrist_target_quat[w])
-        # critic: the privileged per-world scalars after the contact flags
-        c = o_critic + 2 * tip_count
-        _put_critic(critic, w, c, s)
-        _put_critic(critic, w, c + 1, obj_mass[w % obj_mass.shape[0]])
-        _put_critic(critic, w, c + 2, obj_friction[w % obj_friction.shape[0]])
-        _put_critic(critic, w, c + 3, env_phase[w])
+        i = _put3(obs, w, o_target, wp.quat_rotate(wq_inv, wrist_target_pos[w] - wp_))
+        _put6(obs, w, i, wq_inv * wrist_target_quat[w])
+        # the critic's privileged per-world scalars after the contact flags
+        c = 2 * tip_count
+        _put1(privileged, w, c, s)
+        _put1(privileged, w, c + 1, obj_mass[w % obj_mass.shape[0]])
+        _put1(privileged, w, c + 2, obj_friction[w % obj_friction.shape[0]])
+        _put1(privileged, w, c + 3, env_phase[w])
 
 
 compute_observations_fm_kernel = _make_observations_kernel(True)
-"""One thread per world with ``obs`` [O, N] and ``critic`` [C, N] (feature-major); ``bench/run.py`` times it beside
+"""One thread per world with ``obs`` [O, N] and ``privileged`` [P, N] (feature-major); ``bench/run.py`` times it beside
 the env's row-major :data:`compute_observations_kernel` to measure what coalesced stores would buy before the env's
 layout changes."""
 
 
 def compute_observations(env) -> None:
-    """Fill ``env.obs`` [N, O] and ``env.critic_obs`` [N, O + extra] from the current state."""
+    """Fill ``env.obs`` [N, O] and ``env.privileged`` [N, P] (the critic's extra terms) from the current state."""
     items = obs_items(env.num_fingers, env.kp_body.shape[0], env.obj_body - 1, env.num_tips, env.obj_kp.shape[0])
     wp.launch(
         compute_observations_kernel,
@@ -382,6 +372,6 @@ def compute_observations(env) -> None:
             env.wrist_target_pos,
             env.wrist_target_quat,
         ],
-        outputs=[env.obs, env.critic_obs],
+        outputs=[env.obs, env.privileged],
         device=env.device,
     )

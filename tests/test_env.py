@@ -27,8 +27,8 @@ def test_zero_copy_views(env):
     env.reset(frames=0)
     obs, rew, done, info = env.step(open_loop=True)
     assert obs is obs_before and obs.data_ptr() == env.obs.ptr  # the env writes in place, no copies
-    assert rew.data_ptr() == env.reward.ptr and info["critic_obs"].data_ptr() == env.critic_obs.ptr
-    assert obs.shape == (4, env.num_obs) and info["critic_obs"].shape == (4, env.num_critic_obs)
+    assert rew.data_ptr() == env.reward.ptr and info["privileged"].data_ptr() == env.privileged.ptr
+    assert obs.shape == (4, env.num_obs) and info["privileged"].shape == (4, env.num_privileged)
     assert env.num_obs == sum(s for _, s in env.obs_layout)
 
 

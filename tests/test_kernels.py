@@ -521,10 +521,10 @@ def _layout(P):
 def _run_obs(device, P):
     policy, extra = _layout(P)
     no = sum(s for _, s in policy)
-    nc = no + sum(s for _, s in extra)
+    npv = sum(s for _, s in extra)
     n = P["n"]
     obs = wp.array(np.full((n, no), np.nan, np.float32), dtype=float, device=device)
-    critic = wp.array(np.full((n, nc), np.nan, np.float32), dtype=float, device=device)
+    privileged = wp.array(np.full((n, npv), np.nan, np.float32), dtype=float, device=device)
     ins = [
         P["bpw"], P["cpw"], P["dpw"], P["d"],
         warr(P["kp_body"], int, device), warr(P["kp_offset"], wp.vec3, device), P["tips"], P["obj_body"],
@@ -541,8 +541,10 @@ def _run_obs(device, P):
         warr(P["wrist_target_pos"], wp.vec3, device), warr(P["wrist_target_quat"], wp.quat, device),
     ]
     items = obs_items(P["d"], len(P["kp_body"]), P["obj_body"] - 1, P["tips"], len(P["obj_kp"]))
-    wp.launch(compute_observations_kernel, dim=(n, items), inputs=ins, outputs=[obs, critic], device=device)
-    return obs.numpy().astype(np.float64), critic.numpy().astype(np.float64)
+    wp.launch(compute_observations_kernel, dim=(n, items), inputs=ins, outputs=[obs, privileged], device=device)
+    # what the critic sees: the policy observation followed by the privileged terms (rsl-rl concatenates the groups)
+    obs = obs.numpy().astype(np.float64)
+    return obs, np.concatenate([obs, privileged.numpy().astype(np.float64)], 1)
 
 
 def _obs_reference(P):
@@ -626,8 +628,6 @@ def test_obs_matches_reference(device):
         for name, s in sl_p.items():
             assert ref[w][name].size == s.stop - s.start, name
             np.testing.assert_allclose(obs[w, s], ref[w][name], rtol=1e-5, atol=1e-4, err_msg=f"world {w} {name}")
-        # critic: the policy observation first, then the privileged terms
-        np.testing.assert_array_equal(critic[w, :no], obs[w])
         for name, _ in extra:
             np.testing.assert_allclose(critic[w, sl_c[name]], ref[w][name], atol=1e-6, err_msg=f"world {w} {name}")
     assert np.all(np.isfinite(obs)) and np.all(np.isfinite(critic))
@@ -664,7 +664,6 @@ def test_obs_localisation(device):
         if name in ("wrist_pos", "wrist_rot"):
             continue
         np.testing.assert_allclose(critic1[:, s], critic0[:, s], rtol=1e-4, atol=3e-4, err_msg=name)
-    np.testing.assert_allclose(obs1, critic1[:, : obs1.shape[1]], atol=0)
     # the global wrist entries did move, as the transform says
     wq = P["body_q"][:: P["bpw"]].astype(np.float64)
     np.testing.assert_allclose(obs1[:, sl["wrist_pos"]], g.apply(wq[:, :3]) + tg, atol=1e-5)

@@ -272,9 +272,9 @@ def test_vecenv_zeroes_and_counts_nonfinite_observations(data):
     vec = HotVecEnv(env, 4)
     env.torch["obs"][1, 3] = float("nan")
     env.torch["obs"][2, 0] = float("inf")
-    env.torch["critic_obs"][0, 5] = float("-inf")
+    env.torch["privileged"][0, 5] = float("-inf")
     td = vec._snapshot()
-    assert torch.isfinite(td["policy"]).all() and torch.isfinite(td["critic"]).all()
+    assert torch.isfinite(td["policy"]).all() and torch.isfinite(td["privileged"]).all()
     assert int(vec._nonfinite_obs) == 2
     assert float(td["policy"][1, 3]) == 0.0
     _, _, _, extras = vec.step(torch.zeros(4, env.num_actions))
