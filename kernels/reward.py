@@ -27,6 +27,96 @@ METRIC_NAMES = ("e_op", "e_or", "e_h", "e_wp")
 """Per-frame metrics: object position error [m], object rotation error [rad], hand MPJPE [m], wrist error [m]."""
 
 
+@wp.func
+def _finish(
+    w: int,
+    t: int,
+    nk: int,
+    nm: int,
+    num_fingers: int,
+    tip_count: int,
+    e_p_sum: float,
+    e_h_sum: float,
+    sum_b: wp.vec3,
+    sum_a: wp.vec3,
+    sum_aa: float,
+    d2_min: float,
+    e_r_sum: float,
+    mismatch: float,
+    wrist: wp.transform,
+    obj: wp.transform,
+    lam: wp.array[float],
+    lam_p: wp.array[float],
+    lam_r: wp.array[float],
+    interact_boost: float,
+    interact_d0: float,
+    success_op: float,
+    success_h: float,
+    fail_op: float,
+    fail_h: float,
+    ref_wrist_pos: wp.array[wp.vec3],
+    ref_wrist_quat: wp.array[wp.quat],
+    ref_obj_pos: wp.array[wp.vec3],
+    ref_obj_quat: wp.array[wp.quat],
+    reward: wp.array[float],
+    terms: wp.array2d[float],
+    metrics: wp.array2d[float],
+    frame_success: wp.array[int],
+    failed: wp.array[int],
+):
+    """World ``w``'s terms, reward, metrics and flags from the sums over its keypoints, finger DoF and fingertips."""
+    # e_interact = mean_{k,m} |a_m - b_k|^2 with a_m = o_m - ô_m, b_k = h_k - ĥ_k
+    #            = mean|a|^2 + mean|b|^2 - 2 mean(a)·mean(b): O(K + M) instead of O(K·M)
+    mean_a = sum_a / float(nm)
+    mean_b = sum_b / float(nk)
+    e_int = wp.max(sum_aa / float(nm) + e_p_sum / float(nk) - 2.0 * wp.dot(mean_a, mean_b), 0.0)
+    e_p = e_p_sum / float(nk)
+    e_h = e_h_sum / float(nk)
+    e_r = e_r_sum / float(num_fingers)
+    d_min = wp.sqrt(d2_min)
+
+    dwp = wp.transform_get_translation(wrist) - ref_wrist_pos[t]
+    e_wp = wp.dot(dwp, dwp)
+    a_w = quat_angle(wp.quat_inverse(ref_wrist_quat[t]) * wp.transform_get_rotation(wrist))
+    dop = wp.transform_get_translation(obj) - ref_obj_pos[t]
+    e_op = wp.dot(dop, dop)
+    a_o = quat_angle(wp.quat_inverse(ref_obj_quat[t]) * wp.transform_get_rotation(obj))
+    e_c = mismatch / float(wp.max(tip_count, 1))
+
+    li = lam[6] * (1.0 + interact_boost * wp.clamp(1.0 - d_min / interact_d0, 0.0, 1.0))
+    r_p = wp.exp(-lam_p[w] * e_p)
+    r_r = wp.exp(-lam_r[w] * e_r)
+    r_wp = wp.exp(-lam[2] * e_wp)
+    r_wr = wp.exp(-lam[3] * a_w * a_w)
+    r_op = wp.exp(-lam[4] * e_op)
+    r_or = wp.exp(-lam[5] * a_o * a_o)
+    r_int = wp.exp(-li * e_int)
+    r_c = wp.exp(-lam[7] * e_c)
+    terms[w, 0] = r_p
+    terms[w, 1] = r_r
+    terms[w, 2] = r_wp
+    terms[w, 3] = r_wr
+    terms[w, 4] = r_op
+    terms[w, 5] = r_or
+    terms[w, 6] = r_int
+    terms[w, 7] = r_c
+    reward[w] = r_p * r_r * r_wp * r_wr * r_op * r_or * r_int * r_c
+
+    e_op_m = wp.sqrt(e_op)
+    metrics[w, 0] = e_op_m
+    metrics[w, 1] = a_o
+    metrics[w, 2] = e_h
+    metrics[w, 3] = wp.sqrt(e_wp)
+    ok = int(0)
+    if e_op_m < success_op and e_h < success_h:
+        ok = 1
+    frame_success[w] = ok
+    bad = int(0)
+    if e_op_m > fail_op or e_h > fail_h:
+        bad = 1
+    failed[w] = bad
+
+
 @wp.kernel
 def reward_keypoints_kernel(
     # Model:
@@ -115,8 +205,7 @@ def compute_reward_kernel(
     obj = body_q[b0 + obj_body]
     ref_obj = wp.transform(ref_obj_pos[t], ref_obj_quat[t])
 
-    # e_interact = mean_{k,m} |a_m - b_k|^2 with a_m = o_m - ô_m, b_k = h_k - ĥ_k
-    #            = mean|a|^2 + mean|b|^2 - 2 mean(a)·mean(b): O(K + M) instead of O(K·M)
+    # sums over the hand keypoints (from the (world, keypoint) rows), object keypoints, finger DoF, fingertips
     e_p = float(0.0)
     e_h = float(0.0)
     sum_b = wp.vec3(0.0)
@@ -127,7 +216,6 @@ def compute_reward_kernel(
         e_h += wp.length(d)
         sum_b += d
         d2_min = wp.min(d2_min, kp_dmin2[w, k])
-    d_min = wp.sqrt(d2_min)
     sum_a = wp.vec3(0.0)
     sum_aa = float(0.0)
     for m in range(nm):
@@ -135,63 +223,114 @@ def compute_reward_kernel(
         a = wp.transform_point(obj, p) - wp.transform_point(ref_obj, p)
         sum_a += a
         sum_aa += wp.dot(a, a)
-    mean_a = sum_a / float(nm)
-    mean_b = sum_b / float(nk)
-    e_int = wp.max(sum_aa / float(nm) + e_p / float(nk) - 2.0 * wp.dot(mean_a, mean_b), 0.0)
-    e_p /= float(nk)
-    e_h /= float(nk)
-
     e_r = float(0.0)
     for i in range(num_fingers):
         dq = joint_q[qo + 6 + i] - ref_finger_q[t, i]
         e_r += dq * dq
-    e_r /= float(num_fingers)
-
-    dwp = wp.transform_get_translation(wrist) - ref_wrist_pos[t]
-    e_wp = wp.dot(dwp, dwp)
-    a_w = quat_angle(wp.quat_inverse(ref_wrist_quat[t]) * wp.transform_get_rotation(wrist))
-    dop = wp.transform_get_translation(obj) - ref_obj_pos[t]
-    e_op = wp.dot(dop, dop)
-    a_o = quat_angle(wp.quat_inverse(ref_obj_quat[t]) * wp.transform_get_rotation(obj))
-
     mismatch = float(0.0)
     for f in range(tip_count):
         if tip_contact[w, f] != ref_contact[t, f]:
             mismatch += 1.0
-    e_c = mismatch / float(wp.max(tip_count, 1))
+    _finish(w, t, nk, nm, num_fingers, tip_count, e_p, e_h, sum_b, sum_a, sum_aa, d2_min, e_r, mismatch, wrist, obj,
+            lam, lam_p, lam_r, interact_boost, interact_d0, success_op, success_h, fail_op, fail_h,
+            ref_wrist_pos, ref_wrist_quat, ref_obj_pos, ref_obj_quat, reward, terms, metrics, frame_success, failed)
 
-    li = lam[6] * (1.0 + interact_boost * wp.clamp(1.0 - d_min / interact_d0, 0.0, 1.0))
-    r_p = wp.exp(-lam_p[w] * e_p)
-    r_r = wp.exp(-lam_r[w] * e_r)
-    r_wp = wp.exp(-lam[2] * e_wp)
-    r_wr = wp.exp(-lam[3] * a_w * a_w)
-    r_op = wp.exp(-lam[4] * e_op)
-    r_or = wp.exp(-lam[5] * a_o * a_o)
-    r_int = wp.exp(-li * e_int)
-    r_c = wp.exp(-lam[7] * e_c)
-    terms[w, 0] = r_p
-    terms[w, 1] = r_r
-    terms[w, 2] = r_wp
-    terms[w, 3] = r_wr
-    terms[w, 4] = r_op
-    terms[w, 5] = r_or
-    terms[w, 6] = r_int
-    terms[w, 7] = r_c
-    reward[w] = r_p * r_r * r_wp * r_wr * r_op * r_or * r_int * r_c
 
-    e_op_m = wp.sqrt(e_op)
-    metrics[w, 0] = e_op_m
-    metrics[w, 1] = a_o
-    metrics[w, 2] = e_h
-    metrics[w, 3] = wp.sqrt(e_wp)
-    ok = int(0)
-    if e_op_m < success_op and e_h < success_h:
-        ok = 1
-    frame_success[w] = ok
-    bad = int(0)
-    if e_op_m > fail_op or e_h > fail_h:
-        bad = 1
-    failed[w] = bad
+_vec11 = wp.types.vector(length=11, dtype=float)
+
+TILED_BLOCK_DIM = 32
+"""Threads per world of :data:`compute_reward_tiled_kernel` (one warp)."""
+
+
+@wp.kernel
+def compute_reward_tiled_kernel(
+    # Model:
+    bodies_per_world: int,
+    coords_per_world: int,
+    num_fingers: int,
+    kp_body: wp.array[int],
+    kp_offset: wp.array[wp.vec3],
+    tip_count: int,
+    obj_body: int,
+    obj_kp: wp.array[wp.vec3],
+    lam: wp.array[float],
+    lam_p: wp.array[float],
+    lam_r: wp.array[float],
+    interact_boost: float,
+    interact_d0: float,
+    success_op: float,
+    success_h: float,
+    fail_op: float,
+    fail_h: float,
+    # Data in:
+    body_q: wp.array[wp.transform],
+    joint_q: wp.array[float],
+    tip_contact: wp.array2d[int],
+    env_frame: wp.array[int],
+    obj_scale: wp.array[float],
+    ref_wrist_pos: wp.array[wp.vec3],
+    ref_wrist_quat: wp.array[wp.quat],
+    ref_finger_q: wp.array2d[float],
+    ref_keypoints: wp.array2d[wp.vec3],
+    ref_obj_pos: wp.array[wp.vec3],
+    ref_obj_quat: wp.array[wp.quat],
+    ref_contact: wp.array2d[int],
+    # Data out:
+    reward: wp.array[float],
+    terms: wp.array2d[float],
+    metrics: wp.array2d[float],
+    frame_success: wp.array[int],
+    failed: wp.array[int],
+):
+    """The whole reward in one launch, one block per world (``wp.launch_tiled``, ``block_dim`` threads): the lanes
+    share the keypoints, object keypoints, finger DoF and fingertips, and two tile reductions (sums, closest pair)
+    combine them. On the CPU a block is one thread, which then loops over everything."""
+    w, lane = wp.tid()
+    step = wp.block_dim()
+    b0 = w * bodies_per_world
+    qo = w * coords_per_world
+    t = env_frame[w]
+    s = obj_scale[w % obj_scale.shape[0]]
+    nk = kp_body.shape[0]
+    nm = obj_kp.shape[0]
+    obj = body_q[b0 + obj_body]
+    ref_obj = wp.transform(ref_obj_pos[t], ref_obj_quat[t])
+    # acc: e_p, e_h, sum_b (3), sum_a (3), sum_aa, e_r, mismatch (sums)
+    acc = _vec11()
+    d2 = float(1.0e12)
+    for k in range(lane, nk, step):
+        hr = ref_keypoints[t, k]
+        d = wp.transform_point(body_q[b0 + kp_body[k]], kp_offset[k]) - hr
+        acc[0] += wp.dot(d, d)
+        acc[1] += wp.length(d)
+        acc[2] += d[0]
+        acc[3] += d[1]
+        acc[4] += d[2]
+        q = wp.quat_rotate_inv(ref_obj_quat[t], hr - ref_obj_pos[t])
+        for m in range(nm):
+            e = obj_kp[m] * s - q
+            d2 = wp.min(d2, wp.dot(e, e))
+    for m in range(lane, nm, step):
+        p = obj_kp[m] * s
+        a = wp.transform_point(obj, p) - wp.transform_point(ref_obj, p)
+        acc[5] += a[0]
+        acc[6] += a[1]
+        acc[7] += a[2]
+        acc[8] += wp.dot(a, a)
+    for i in range(lane, num_fingers, step):
+        dq = joint_q[qo + 6 + i] - ref_finger_q[t, i]
+        acc[9] += dq * dq
+    for f in range(lane, tip_count, step):
+        if tip_contact[w, f] != ref_contact[t, f]:
+            acc[10] += 1.0
+    tot = wp.tile_sum(wp.tile(acc, preserve_type=True))
+    dmin = wp.tile_min(wp.tile(d2))
+    if lane == 0:
+        v = tot[0]
+        _finish(w, t, nk, nm, num_fingers, tip_count, v[0], v[1], wp.vec3(v[2], v[3], v[4]), wp.vec3(v[5], v[6], v[7]), v[8],
+                dmin[0], v[9], v[10], body_q[b0], obj, lam, lam_p, lam_r, interact_boost, interact_d0, success_op,
+                success_h, fail_op, fail_h, ref_wrist_pos, ref_wrist_quat, ref_obj_pos, ref_obj_quat, reward, terms,
+                metrics, frame_success, failed)
 
 
 def launch_reward(
@@ -202,6 +341,7 @@ def launch_reward(
     outputs: list,
     scratch: tuple | None = None,
     record_cmd: bool = False,
+    tiled: bool = False,
 ) -> list:
     """Launch the reward's two kernels (per (world, keypoint), then per world).
 
@@ -209,9 +349,25 @@ def launch_reward(
     lam, lam_p, lam_r, interact_boost, interact_d0, success_op, success_h, fail_op, fail_h. ``data``: body_q,
     joint_q, tip_contact, env_frame, obj_scale and the ``ref_*`` arrays. ``outputs``: reward, terms, metrics,
     frame_success, failed. ``scratch``: the (kp_err [N, K] vec3, kp_dmin2 [N, K] float) rows, allocated here if
-    not given. Returns the launches (``wp.Launch`` objects with ``record_cmd``).
+    not given. ``tiled``: one launch of :data:`compute_reward_tiled_kernel` instead (no scratch). Returns the
+    launches (``wp.Launch`` objects with ``record_cmd``).
     """
     m, d = model, data
+    refs = [d[k] for k in ("tip_contact", "env_frame", "obj_scale", "ref_wrist_pos", "ref_wrist_quat", "ref_finger_q",
+                           "ref_keypoints", "ref_obj_pos", "ref_obj_quat", "ref_contact")]
+    scalars = [m[k] for k in ("lam", "lam_p", "lam_r", "interact_boost", "interact_d0", "success_op", "success_h", "fail_op",
+                              "fail_h")]
+    if tiled:
+        return [wp.launch_tiled(
+            compute_reward_tiled_kernel,
+            dim=num_envs,
+            inputs=[m["bodies_per_world"], m["coords_per_world"], m["num_fingers"], m["kp_body"], m["kp_offset"], m["tip_count"],
+                    m["obj_body"], m["obj_kp"]] + scalars + [d["body_q"], d["joint_q"]] + refs,
+            outputs=outputs,
+            block_dim=TILED_BLOCK_DIM,
+            device=device,
+            record_cmd=record_cmd,
+        )]
     nk = m["kp_body"].shape[0]
     if scratch is None:
         scratch = (wp.empty((num_envs, nk), dtype=wp.vec3, device=device), wp.empty((num_envs, nk), dtype=float, device=device))
@@ -229,11 +385,8 @@ def launch_reward(
         compute_reward_kernel,
         dim=num_envs,
         block_dim=PER_WORLD_BLOCK_DIM,
-        inputs=[m[k] for k in ("bodies_per_world", "coords_per_world", "num_fingers", "tip_count", "obj_body", "obj_kp", "lam",
-                               "lam_p", "lam_r", "interact_boost", "interact_d0", "success_op", "success_h", "fail_op", "fail_h")]
-        + [d["body_q"], d["joint_q"], kp_err, kp_dmin2]
-        + [d[k] for k in ("tip_contact", "env_frame", "obj_scale", "ref_wrist_pos", "ref_wrist_quat", "ref_finger_q",
-                          "ref_keypoints", "ref_obj_pos", "ref_obj_quat", "ref_contact")],
+        inputs=[m[k] for k in ("bodies_per_world", "coords_per_world", "num_fingers", "tip_count", "obj_body", "obj_kp")]
+        + scalars + [d["body_q"], d["joint_q"], kp_err, kp_dmin2] + refs,
         outputs=outputs,
         device=device,
         record_cmd=record_cmd,
