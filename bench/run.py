@@ -33,8 +33,9 @@ x indexed; transform 28 B, spatial vector 24 B, vec3 12 B, quat 16 B, float/int 
 
 * apply_actions (policy mode): N (4A actions + 2(12 + 16) wrist target r/w + 8 joint_q[3,5] + 4(6 + D)
   joint_target_q writes) + 8D limits;
-* compute_observations (and compute_observations_fm, the same values from one thread per world into feature-major
-  [O, N] / [P, N] buffers so that a warp's stores are coalesced; the env keeps the row layout until this is measured): N (28 Bq body_q + 24 (B - 1) body_qd + 8D joint_q/qd + 16F tip force/contact + 12 env
+* compute_observations (the env's: one thread per world into feature-major [O, N] / [P, N] buffers, so that a
+  warp's stores are coalesced; compute_observations_rows, bench only, the same values from a (world, item) launch
+  into row-major [N, O] / [N, P], the env's until session 8): N (28 Bq body_q + 24 (B - 1) body_qd + 8D joint_q/qd + 16F tip force/contact + 12 env
   + 12 object props) + 12 U(t|n) wrist_pos + U(n) (16 + 4D + 12 + 16 + 4F) + 4N (O + P) writes + 16K + 12M (the critic's input is the two groups
   concatenated by rsl-rl, so the policy part is written once);
 * compute_reward: N (28 Bq + 4D + 4F + 4 + 4 + 8) + U(t) (12 + 16 + 4D + 12K + 12 + 16 + 4F)
@@ -75,7 +76,7 @@ import numpy as np
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
-KERNELS = ("apply_actions", "compute_observations", "compute_observations_fm", "compute_reward", "compute_reward_tiled", "fingertip_contacts",
+KERNELS = ("apply_actions", "compute_observations", "compute_observations_rows", "compute_reward", "compute_reward_tiled", "fingertip_contacts",
            "reset_worlds", "advance_and_terminate", "advance_frame")
 LAUNCH_BOUND_US = 20.0
 GRAPH_LAUNCHES = 10
@@ -453,14 +454,14 @@ def case_apply_actions(c: Ctx) -> Case:
                 "policy mode (residual wrist, absolute fingers), feedforward off; (world, dof) launch, dof 0 the whole wrist")
 
 
-def case_compute_observations(c: Ctx, feature_major: bool = False) -> Case:
-    """The env's row-major (world, item) kernel, or (``feature_major``) the one-thread-per-world twin writing [O, N] /
-    [C, N] columns."""
+def case_compute_observations(c: Ctx, feature_major: bool = True) -> Case:
+    """The env's kernel (one thread per world writing feature-major [O, N] / [P, N] columns), or (``feature_major``
+    False) the bench-only row-major (world, item) kernel that the env ran until session 8."""
     from bench import kernel_twins as kt  # noqa: PLC0415
-    from hot_warp.kernels.observations import compute_observations_fm_kernel, compute_observations_kernel, obs_items, obs_layout  # noqa: PLC0415
+    from hot_warp.kernels.observations import compute_observations_kernel, compute_observations_rows_kernel, obs_items, obs_layout  # noqa: PLC0415
 
-    name = "compute_observations_fm" if feature_major else "compute_observations"
-    kernel = compute_observations_fm_kernel if feature_major else compute_observations_kernel
+    name = "compute_observations" if feature_major else "compute_observations_rows"
+    kernel = compute_observations_kernel if feature_major else compute_observations_rows_kernel
 
     wp, m, S, n = c.wp, c.model, c.S, c.S["n"]
     D, F = m.num_fingers, m.tips
@@ -497,8 +498,8 @@ def case_compute_observations(c: Ctx, feature_major: bool = False) -> Case:
     nbytes = (n * (28 * m.pose_bodies + 24 * (m.bodies - 1) + 8 * D + 16 * F + 12 + 12 + 28) + 12 * _uniq(t, nx)
               + _uniq(nx) * (16 + 4 * D + 12 + 16 + 4 * F) + 4 * n * (O + P) + 16 * m.num_kp + 12 * m.num_obj_kp)
     formula = "N(28Bq + 24(B-1) + 8D + 16F + 52) + 12U(t|n) + U(n)(16 + 4D + 28 + 4F) + 4N(O + P) + 16K + 12M"
-    notes = f"O={O}, P={P}" + (", one thread per world, feature-major [O, N] / [P, N] outputs (coalesced stores; the twin stays row-major)"
-                               if feature_major else ", (world, item) launch: fingers, keypoints, bodies, tips, object keypoints, 4 per-world groups")
+    notes = f"O={O}, P={P}" + (", one thread per world, feature-major [O, N] / [P, N] outputs (coalesced stores; the twin returns row-major [N, O])"
+                               if feature_major else ", bench only: row-major (world, item) launch: fingers, keypoints, bodies, tips, object keypoints, 4 per-world groups")
     return Case(name, kernel, cmd.launch, check, kt.compute_observations, _call_with(targs), nbytes, formula,
                 dim if feature_major else list(dim), notes)
 
@@ -852,13 +853,13 @@ def case_advance_frame(c: Ctx) -> Case:
 
 
 KERNEL_SYMBOLS = dict(apply_actions=("action", "apply_actions_kernel"), compute_observations=("observations", "compute_observations_kernel"),
-                      compute_observations_fm=("observations", "compute_observations_fm_kernel"),
+                      compute_observations_rows=("observations", "compute_observations_rows_kernel"),
                       compute_reward=("reward", "compute_reward_kernel"),
                       compute_reward_tiled=("reward", "compute_reward_tiled_kernel"), fingertip_contacts=("contacts", "fingertip_contacts_kernel"),
                       reset_worlds=("reset", "reset_worlds_kernel"), advance_and_terminate=("reset", "advance_and_terminate_kernel"),
                       advance_frame=("reset", "advance_frame_kernel"))
 CASES = dict(apply_actions=case_apply_actions, compute_observations=case_compute_observations,
-             compute_observations_fm=lambda c: case_compute_observations(c, feature_major=True), compute_reward=case_compute_reward,
+             compute_observations_rows=lambda c: case_compute_observations(c, feature_major=False), compute_reward=case_compute_reward,
              compute_reward_tiled=lambda c: case_compute_reward(c, tiled=True),
              fingertip_contacts=case_fingertip_contacts, reset_worlds=case_reset_worlds, advance_and_terminate=case_advance_and_terminate,
              advance_frame=case_advance_frame)

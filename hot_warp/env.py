@@ -226,8 +226,10 @@ class TrackingEnv:
         zi = lambda *shape: wp.zeros(shape, dtype=int, device=dev)  # noqa: E731
         zf = lambda *shape: wp.zeros(shape, dtype=float, device=dev)  # noqa: E731
         self.actions = zf(n, self.num_actions)
-        self.obs = zf(n, self.num_obs)
-        self.privileged = zf(n, self.num_privileged)
+        # feature-major [O, N] / [P, N]: the observation kernel's stores coalesce (kernels/observations.py); torch
+        # sees [N, O] / [N, P] (``self.torch``, transposed views)
+        self.obs = zf(self.num_obs, n)
+        self.privileged = zf(self.num_privileged, n)
         self.reward = zf(n)
         self.reward_terms = zf(n, NUM_TERMS)
         self.metrics = zf(n, len(METRIC_NAMES))
@@ -380,6 +382,8 @@ class TrackingEnv:
                      "nonfinite", "env_clip", "env_frame", "env_step", "tip_contact", "hand_contact", "clip_reward_sum",
                      "clip_reward_count", "failed")
             self._torch = {k: wp.to_torch(getattr(self, k)) for k in names}
+            for k in ("obs", "privileged"):  # feature-major buffers, world-major views
+                self._torch[k] = self._torch[k].T
         return self._torch
 
     def set_clip_weights(self, weights: np.ndarray) -> None:

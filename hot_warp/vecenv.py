@@ -60,7 +60,9 @@ class HotVecEnv(VecEnv):
         t = env.torch
         # rsl-rl keeps a reference to the observation of step k and copies it into its storage only after step
         # k+1 has run, so the adapter hands out two alternating snapshots of the env's (zero-copy) buffers.
-        self._pingpong = [TensorDict({"policy": t["obs"].clone(), "privileged": t["privileged"].clone()}, batch_size=[self.num_envs]) for _ in range(2)]
+        self._pingpong = [TensorDict({"policy": t["obs"].clone(memory_format=torch.contiguous_format),
+                                      "privileged": t["privileged"].clone(memory_format=torch.contiguous_format)},
+                                     batch_size=[self.num_envs]) for _ in range(2)]
         self._obs = self._snapshot()
         self.episode_length_buf = t["env_step"]
 

@@ -1,4 +1,4 @@
-"""Wrist-local observations (policy and privileged critic groups), one thread per (world, item).
+"""Wrist-local observations (policy and privileged critic groups), one thread per world, feature-major buffers.
 
 Everything positional except the global wrist position is expressed in the current wrist frame, as the paper's
 HOT does: rotating or translating the whole world leaves every entry but ``wrist_pos``/``wrist_rot`` unchanged.
@@ -9,6 +9,13 @@ Rotations are encoded as the first two columns of their matrix (6D). The layout 
 The critic's input is the policy observation followed by the privileged terms; the kernel writes the two groups
 into separate buffers (``obs`` [N, O], ``privileged`` [N, P]) and rsl-rl concatenates them (``obs_groups``), so the
 policy part is written once.
+
+The env's buffers are feature-major, ``obs`` [O, N] and ``privileged`` [P, N], so that the 32 threads of a warp
+(32 worlds) store each entry to 32 consecutive addresses; torch sees them as [N, O] / [N, P] (transposed views,
+``TrackingEnv.torch``). Measured on an H100 at 65,536 worlds, this kernel takes 133 µs (53% of copy bandwidth)
+where the row-major one-thread-per-(world, item) variant :data:`compute_observations_rows_kernel` (the env's until
+session 8, kept for ``bench/run.py``) takes 684 µs; the transpose moves into the first torch copy (the rsl-rl
+adapter's snapshot).
 ``goal_finger_q`` is the reference's ``finger_target`` (the PD targets that produce its finger pose; beyond the pose
 where a held grasp squeezes), the same command Open-Loop sends: the finger action is an absolute PD target.
 """
@@ -59,8 +66,8 @@ def obs_layout(num_fingers: int, num_keypoints: int, num_finger_bodies: int, num
 
 
 def _make_writers(feature_major: bool):
-    """Writers of entry ``i`` of world ``w``: rows ``obs[w, i]`` (``feature_major=False``, the env's layout) or
-    columns ``obs[i, w]``."""
+    """Writers of entry ``i`` of world ``w``: rows ``obs[w, i]`` (``feature_major=False``) or columns ``obs[i, w]``
+    (the env's layout)."""
 
     @wp.func
     def put1(out: wp.array2d[float], w: int, i: int, v: float) -> int:
@@ -192,12 +199,12 @@ def _make_observations_kernel(feature_major: bool):
 
 
 HEAD_ITEMS = 4
-"""Per-world thread groups of :data:`compute_observations_kernel` beside the per-element ones: wrist pose, object
+"""Per-world thread groups of :data:`compute_observations_rows_kernel` beside the per-element ones: wrist pose, object
 pose and velocity, goal, wrist target with the critic's per-world scalars."""
 
 
 def obs_items(num_fingers: int, num_keypoints: int, num_finger_bodies: int, num_tips: int, num_obj_kp: int) -> int:
-    """Threads per world of :data:`compute_observations_kernel` (its launch is ``(N, obs_items(...))``; the arguments
+    """Threads per world of :data:`compute_observations_rows_kernel` (its launch is ``(N, obs_items(...))``; the arguments
     are :func:`obs_layout`'s)."""
     return num_fingers + num_keypoints + num_finger_bodies + num_tips + num_obj_kp + HEAD_ITEMS
 
@@ -206,7 +213,7 @@ _put1, _put3, _put6 = _make_writers(False)
 
 
 @wp.kernel
-def compute_observations_kernel(
+def compute_observations_rows_kernel(
     # Model:
     bodies_per_world: int,
     coords_per_world: int,
@@ -243,6 +250,7 @@ def compute_observations_kernel(
     obs: wp.array2d[float],
     privileged: wp.array2d[float],
 ):
+    # bench only since session 8 (bench/run.py: compute_observations_rows), the env runs compute_observations_kernel.
     # (world, item), row-major [N, O] / [N, P] buffers: item = a finger, a hand keypoint, a finger body, a fingertip,
     # an object keypoint, then HEAD_ITEMS per-world groups; consecutive threads write neighbouring entries of one row
     # instead of entries a row apart. Each thread writes its entries at their obs_layout offsets, computed as the
@@ -328,18 +336,16 @@ def compute_observations_kernel(
         _put1(privileged, w, c + 3, env_phase[w])
 
 
-compute_observations_fm_kernel = _make_observations_kernel(True)
-"""One thread per world with ``obs`` [O, N] and ``privileged`` [P, N] (feature-major); ``bench/run.py`` times it beside
-the env's row-major :data:`compute_observations_kernel` to measure what coalesced stores would buy before the env's
-layout changes."""
+compute_observations_kernel = _make_observations_kernel(True)
+"""The env's kernel: one thread per world, ``obs`` [O, N] and ``privileged`` [P, N] (feature-major)."""
 
 
 def compute_observations(env) -> None:
-    """Fill ``env.obs`` [N, O] and ``env.privileged`` [N, P] (the critic's extra terms) from the current state."""
-    items = obs_items(env.num_fingers, env.kp_body.shape[0], env.obj_body - 1, env.num_tips, env.obj_kp.shape[0])
+    """Fill ``env.obs`` [O, N] and ``env.privileged`` [P, N] (the critic's extra terms; torch sees both transposed,
+    [N, O] and [N, P]) from the current state."""
     wp.launch(
         compute_observations_kernel,
-        dim=(env.num_envs, items),
+        dim=env.num_envs,
         inputs=[
             env.bodies_per_world,
             env.coords_per_world,

@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation as Rot
 from hot_warp.kernels import math as kmath
 from hot_warp.kernels.action import apply_actions_kernel, open_loop_actions_kernel
 from hot_warp.kernels.contacts import count_overflow_kernel, fingertip_contacts_kernel
-from hot_warp.kernels.observations import FORCE_SCALE, compute_observations_kernel, obs_items, obs_layout
+from hot_warp.kernels.observations import FORCE_SCALE, compute_observations_kernel, compute_observations_rows_kernel, obs_items, obs_layout
 from hot_warp.kernels.reset import (
     advance_and_terminate_kernel,
     advance_frame_kernel,
@@ -518,13 +518,15 @@ def _layout(P):
     return obs_layout(P["d"], len(P["kp_body"]), P["obj_body"] - 1, P["tips"], len(P["obj_kp"]))
 
 
-def _run_obs(device, P):
+def _run_obs(device, P, rows=False):
+    """(obs [N, O], critic input [N, O + P]) from the env's feature-major kernel or (``rows``) the row-major one."""
     policy, extra = _layout(P)
     no = sum(s for _, s in policy)
     npv = sum(s for _, s in extra)
     n = P["n"]
-    obs = wp.array(np.full((n, no), np.nan, np.float32), dtype=float, device=device)
-    privileged = wp.array(np.full((n, npv), np.nan, np.float32), dtype=float, device=device)
+    shape = (lambda k: (n, k)) if rows else (lambda k: (k, n))
+    obs = wp.array(np.full(shape(no), np.nan, np.float32), dtype=float, device=device)
+    privileged = wp.array(np.full(shape(npv), np.nan, np.float32), dtype=float, device=device)
     ins = [
         P["bpw"], P["cpw"], P["dpw"], P["d"],
         warr(P["kp_body"], int, device), warr(P["kp_offset"], wp.vec3, device), P["tips"], P["obj_body"],
@@ -540,11 +542,16 @@ def _run_obs(device, P):
         warr(P["ref_contact"], int, device),
         warr(P["wrist_target_pos"], wp.vec3, device), warr(P["wrist_target_quat"], wp.quat, device),
     ]
-    items = obs_items(P["d"], len(P["kp_body"]), P["obj_body"] - 1, P["tips"], len(P["obj_kp"]))
-    wp.launch(compute_observations_kernel, dim=(n, items), inputs=ins, outputs=[obs, privileged], device=device)
+    if rows:
+        items = obs_items(P["d"], len(P["kp_body"]), P["obj_body"] - 1, P["tips"], len(P["obj_kp"]))
+        wp.launch(compute_observations_rows_kernel, dim=(n, items), inputs=ins, outputs=[obs, privileged], device=device)
+        o, pv = obs.numpy(), privileged.numpy()
+    else:
+        wp.launch(compute_observations_kernel, dim=n, inputs=ins, outputs=[obs, privileged], device=device)
+        o, pv = obs.numpy().T, privileged.numpy().T
     # what the critic sees: the policy observation followed by the privileged terms (rsl-rl concatenates the groups)
-    obs = obs.numpy().astype(np.float64)
-    return obs, np.concatenate([obs, privileged.numpy().astype(np.float64)], 1)
+    o = o.astype(np.float64)
+    return o, np.concatenate([o, pv.astype(np.float64)], 1)
 
 
 def _obs_reference(P):
@@ -615,10 +622,11 @@ def test_obs_layout_names_and_sizes():
     assert FORCE_SCALE == pytest.approx(0.1)
 
 
-def test_obs_matches_reference(device):
+@pytest.mark.parametrize("rows", [False, True], ids=["feature_major", "rows"])
+def test_obs_matches_reference(device, rows):
     rng = np.random.default_rng(20)
     P = _obs_setup(rng)
-    obs, critic = _run_obs(device, P)
+    obs, critic = _run_obs(device, P, rows)
     policy, extra = _layout(P)
     sl_p, no = _slices(policy)
     sl_c, nc = _slices(policy + extra)
