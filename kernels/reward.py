@@ -13,6 +13,9 @@ SkillMimic (the same authors' public code), squared errors in SI units:
 
 ``λ_interact`` is raised as the reference hand-object distance ``d`` shrinks:
 ``λ = λ_interact · (1 + boost · clamp(1 - d / d0, 0, 1))`` (d = the closest reference keypoint pair).
+
+The env launches two kernels (:func:`launch_reward`): :data:`reward_keypoints_kernel` per (world, hand keypoint),
+which holds the O(K·M) closest-pair search, then :data:`compute_reward_kernel` per world, which reduces its rows.
 """
 
 import warp as wp
@@ -284,7 +287,9 @@ def compute_reward_tiled_kernel(
 ):
     """The whole reward in one launch, one block per world (``wp.launch_tiled``, ``block_dim`` threads): the lanes
     share the keypoints, object keypoints, finger DoF and fingertips, and two tile reductions (sums, closest pair)
-    combine them. On the CPU a block is one thread, which then loops over everything."""
+    combine them. On the CPU a block is one thread, which then loops over everything. Bench only: on an H100 it
+    takes 41 / 149 µs at 16,384 / 65,536 worlds where :func:`launch_reward`'s two launches take 39 / 91 µs
+    (``bench/results/kernels.md``), so the env uses the two launches."""
     w, lane = wp.tid()
     step = wp.block_dim()
     b0 = w * bodies_per_world
