@@ -281,6 +281,32 @@ def test_vecenv_zeroes_and_counts_nonfinite_observations(data):
     assert "/sim/nonfinite_obs" in extras["log"]
 
 
+@pytest.mark.parametrize("n", [1, 3])
+def test_vecenv_snapshots_are_world_major_copies(data, n):
+    """The env's observation buffers are feature-major ([O, N]); the adapter hands rsl-rl contiguous [N, O] copies,
+    never the env's memory (with N = 1 a transposed view counts as contiguous, so a plain .contiguous() would alias)."""
+    import torch
+
+    from hot_warp.config import EnvConfig
+    from hot_warp.env import TrackingEnv
+    from hot_warp.train import load_split
+    from hot_warp.vecenv import HotVecEnv
+
+    env = TrackingEnv(EnvConfig(num_envs=n, device="cpu", perturb_scale=0.0), load_split(data, "train"))
+    vec = HotVecEnv(env, n)
+    env_ptrs = {env.obs.ptr, env.privileged.ptr}
+    assert env.obs.shape == (env.num_obs, n) and env.torch["obs"].shape == (n, env.num_obs)
+    seen = set()
+    for td in vec._pingpong:
+        for key, width in (("policy", env.num_obs), ("privileged", env.num_privileged)):
+            x = td[key]
+            assert x.shape == (n, width) and x.is_contiguous() and x.data_ptr() not in env_ptrs | seen
+            seen.add(x.data_ptr())
+    obs, _, _, _ = vec.step(torch.zeros(n, env.num_actions))
+    assert torch.equal(obs["policy"], env.torch["obs"]) and torch.equal(obs["privileged"], env.torch["privileged"])
+    assert torch.isfinite(obs["policy"]).all() and obs["policy"].abs().sum() > 0
+
+
 def test_logged_reward_terms_skip_blown_up_worlds(data):
     """A world whose state goes non-finite must not turn the logged per-term reward means into NaN (in the
     session-6 GPU run every /reward/<term> but two read NaN for the whole run)."""
