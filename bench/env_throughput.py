@@ -18,6 +18,8 @@ the hand follows them open-loop, so the fingers close on the object and contacts
   state evolves as in the full step: on CUDA one CUDA graph per stage, replayed between CUDA events; on CPU
   plain launches with a device synchronisation after each stage: ``stage_ms``;
 * a physics-only graph of the same scene (2 substeps, nothing else): ``physics_only_steps_per_s``.
+* the rsl-rl adapter's observation snapshot (outside the env step; where the feature-major observation is
+  transposed into contiguous [N, O]): ``obs_snapshot_ms``.
 
 ``mdp_fraction = 1 - t_physics / t_full``. Peak GPU memory is Warp's mempool high-water mark (``gpu_mem_peak_mb``,
 monotonic over the process, hence ascending world counts with the previous env freed) and the env's live Warp
@@ -135,6 +137,20 @@ def time_plain(fn, device, steps: int) -> float:
     return (time.perf_counter() - t) / steps
 
 
+def time_snapshot(env, steps: int) -> float:
+    """Mean time [s] of the rsl-rl adapter's observation snapshot (``hot_warp.vecenv.snapshot_observations``: the
+    transposing copy of the feature-major observation into contiguous [N, O] buffers, plus the non-finite check),
+    outside the env step. Plain torch calls, timed with device synchronisation around the loop."""
+    import torch  # noqa: PLC0415
+
+    from hot_warp.vecenv import snapshot_observations  # noqa: PLC0415
+
+    t = env.torch
+    td = {"policy": t["obs"].clone(memory_format=torch.contiguous_format),
+          "privileged": t["privileged"].clone(memory_format=torch.contiguous_format)}
+    return time_plain(lambda: snapshot_observations(td, t), env.device, steps)
+
+
 def gpu_memory_mb(device) -> tuple:
     """(Warp mempool high-water mark, Warp mempool in use) [MiB] on CUDA, (None, None) elsewhere or without a mempool."""
     import warp as wp  # noqa: PLC0415
@@ -192,6 +208,7 @@ def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill
     t_plain = time_plain(full, env.device, steps) if env.device.is_cuda else t_full
     stage_s = time_stages(stage_fns(env), env.device, steps)
     t_phys = time_graph(physics, env.device, steps)
+    t_snap = time_snapshot(env, steps)
     ncontacts = int(env.contacts.rigid_contact_count.numpy()[0])
     counters = env.counters()
     mem_peak, mem_warp = gpu_memory_mb(env.device)
@@ -208,6 +225,7 @@ def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill
         "step_ms_no_graph": 1e3 * t_plain,
         "graph_speedup": t_plain / t_full if env.device.is_cuda else None,
         "stage_ms": {k: 1e3 * v for k, v in stage_s.items()},
+        "obs_snapshot_ms": 1e3 * t_snap,
         "stage_sum_ms": 1e3 * sum(stage_s.values()),
         "stage_timing": "cuda graph per stage, CUDA events" if env.device.is_cuda else "plain launches, synchronised per stage",
         "steps": steps,
@@ -274,12 +292,12 @@ def write(records: list[dict], path: str) -> None:
                      f"{_fmt(r.get('gpu_mem_peak_mb'), ',.0f')} | {r['date']} |")
     lines += ["", "Per-stage time of one step [ms] (`stage_ms`; CUDA: one graph per stage between CUDA events; CPU: plain "
               "launches, synchronised per stage):", "",
-              "| device | hand | worlds | " + " | ".join(STAGES) + " | sum | step |",
-              "|---|---|---|" + "---|" * (len(STAGES) + 2)]
+              "| device | hand | worlds | " + " | ".join(STAGES) + " | sum | step | adapter snapshot (outside the step) |",
+              "|---|---|---|" + "---|" * (len(STAGES) + 3)]
     for r in merged:
         if "stage_ms" in r:
             lines.append(f"| {r['device']} | {r['hand']} | {r['worlds']} | " + " | ".join(_fmt(r["stage_ms"].get(k), ".3f") for k in STAGES)
-                         + f" | {r['stage_sum_ms']:.3f} | {r['step_ms']:.3f} |")
+                         + f" | {r['stage_sum_ms']:.3f} | {r['step_ms']:.3f} | {_fmt(r.get('obs_snapshot_ms'), '.3f')} |")
     atomic_write_text(os.path.splitext(path)[0] + ".md", "\n".join(lines) + "\n")
     plot(merged, os.path.splitext(path)[0] + ".png")
 

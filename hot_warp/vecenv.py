@@ -30,6 +30,23 @@ class TimeBudgetReached(Exception):
     """Raised at a PPO-iteration boundary once the wall-clock budget (``HotVecEnv.deadline``) is spent."""
 
 
+def snapshot_observations(td, views: dict):
+    """Copy the env's observation views (``views["obs"]`` [N, O], ``views["privileged"]`` [N, P]: transposed views of
+    its feature-major buffers) into the contiguous ``td["policy"]`` / ``td["privileged"]``, zero their non-finite
+    entries and return the number of worlds whose policy observation had one (a 0-d tensor, not synchronised).
+
+    The last line of defence (the env resets blown-up worlds and skips non-finite contact rows): a non-finite entry
+    would poison the observation normaliser, so it is zeroed here and counted in ``/sim/nonfinite_obs``.
+    ``bench/env_throughput.py`` times this copy (``obs_snapshot_ms``), where the observation's transpose lands.
+    """
+    td["policy"].copy_(views["obs"])
+    td["privileged"].copy_(views["privileged"])
+    count = (~torch.isfinite(td["policy"])).any(dim=1).sum()
+    torch.nan_to_num_(td["policy"], nan=0.0, posinf=0.0, neginf=0.0)
+    torch.nan_to_num_(td["privileged"], nan=0.0, posinf=0.0, neginf=0.0)
+    return count
+
+
 class HotVecEnv(VecEnv):
     def __init__(self, env: TrackingEnv, steps_per_iteration: int, sampling: SamplingConfig | None = None,
                  curriculum: CurriculumConfig | None = None, seed: int = 0):
@@ -68,13 +85,7 @@ class HotVecEnv(VecEnv):
 
     def _snapshot(self) -> TensorDict:
         td = self._pingpong[self._steps % 2]
-        td["policy"].copy_(self.env.torch["obs"])
-        td["privileged"].copy_(self.env.torch["privileged"])
-        # last line of defence (the env resets blown-up worlds and skips non-finite contact rows): a non-finite
-        # entry would poison the observation normaliser, so it is zeroed here and counted in /sim/nonfinite_obs
-        self._nonfinite_obs = (~torch.isfinite(td["policy"])).any(dim=1).sum()
-        torch.nan_to_num_(td["policy"], nan=0.0, posinf=0.0, neginf=0.0)
-        torch.nan_to_num_(td["privileged"], nan=0.0, posinf=0.0, neginf=0.0)
+        self._nonfinite_obs = snapshot_observations(td, self.env.torch)
         return td
 
     def get_observations(self) -> TensorDict:

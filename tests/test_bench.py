@@ -109,7 +109,8 @@ def test_env_throughput_cpu_record(tmp_path):
     assert r["cuda_graph"] is False and r["graph_speedup"] is None
     assert r["gpu_mem_peak_mb"] is None and r["gpu_mem_warp_mb"] is None
     assert list(r["stage_ms"]) == list(env_throughput.STAGES)
-    for k in ("env_steps_per_s", "physics_only_steps_per_s", "step_ms", "step_ms_no_graph", "compile_s", "stage_sum_ms"):
+    for k in ("env_steps_per_s", "physics_only_steps_per_s", "step_ms", "step_ms_no_graph", "compile_s", "stage_sum_ms",
+              "obs_snapshot_ms"):
         assert r[k] > 0 and math.isfinite(r[k]), k
     for k, v in r["stage_ms"].items():
         assert v > 0 and math.isfinite(v), k
