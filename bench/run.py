@@ -76,7 +76,7 @@ import numpy as np
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
-KERNELS = ("apply_actions", "compute_observations", "compute_observations_rows", "compute_reward", "compute_reward_tiled", "fingertip_contacts",
+KERNELS = ("apply_actions", "compute_observations", "compute_observations_rows", "compute_reward", "fingertip_contacts",
            "reset_worlds", "advance_and_terminate", "advance_frame")
 LAUNCH_BOUND_US = 20.0
 GRAPH_LAUNCHES = 10
@@ -504,7 +504,7 @@ def case_compute_observations(c: Ctx, feature_major: bool = True) -> Case:
                 dim if feature_major else list(dim), notes)
 
 
-def case_compute_reward(c: Ctx, tiled: bool = False) -> Case:
+def case_compute_reward(c: Ctx) -> Case:
     from bench import kernel_twins as kt  # noqa: PLC0415
     from hot_warp.kernels.reward import METRIC_NAMES, NUM_TERMS, compute_reward_kernel, launch_reward  # noqa: PLC0415
 
@@ -526,7 +526,7 @@ def case_compute_reward(c: Ctx, tiled: bool = False) -> Case:
                  kp_offset=c.w(m.kp_offset, wp.vec3), tip_count=F, obj_body=m.obj_body, obj_kp=c.w(m.obj_kp, wp.vec3), lam=c.w(lam),
                  lam_p=c.w(S["lam_p"]), lam_r=c.w(S["lam_r"]), interact_boost=scal[0], interact_d0=scal[1], success_op=scal[2],
                  success_h=scal[3], fail_op=scal[4], fail_h=scal[5])
-    cmds = launch_reward(c.device, n, model, W, outs, record_cmd=True, tiled=tiled)
+    cmds = launch_reward(c.device, n, model, W, outs, record_cmd=True)
 
     def launch():
         for k in cmds:
@@ -559,11 +559,6 @@ def case_compute_reward(c: Ctx, tiled: bool = False) -> Case:
     nbytes = (n * (28 * m.pose_bodies + 4 * D + 4 * F + 4 + 4 + 8) + _uniq(t) * (12 + 16 + 4 * D + 12 * K + 12 + 16 + 4 * F)
               + n * (4 + 4 * NUM_TERMS + 4 * len(METRIC_NAMES) + 4 + 4) + 16 * K + 12 * M + 32)
     formula = "N(28Bq + 4D + 4F + 16) + U(t)(56 + 4D + 12K + 4F) + 60N + 16K + 12M + 32"
-    if tiled:
-        from hot_warp.kernels.reward import TILED_BLOCK_DIM, compute_reward_tiled_kernel  # noqa: PLC0415
-
-        return Case("compute_reward_tiled", compute_reward_tiled_kernel, launch, check, kt.compute_reward, _call_with(targs), nbytes,
-                    formula, [n, TILED_BLOCK_DIM], f"bench only: one launch, one {TILED_BLOCK_DIM}-thread block per world, tile reductions")
     notes = (f"2 launches: (world, keypoint) errors and closest object keypoint, then per world; their {32 * K} B a world "
              "of intermediate rows (written once, read once) are not counted")
     return Case("compute_reward", compute_reward_kernel, launch, check, kt.compute_reward, _call_with(targs), nbytes, formula,
@@ -854,13 +849,11 @@ def case_advance_frame(c: Ctx) -> Case:
 
 KERNEL_SYMBOLS = dict(apply_actions=("action", "apply_actions_kernel"), compute_observations=("observations", "compute_observations_kernel"),
                       compute_observations_rows=("observations", "compute_observations_rows_kernel"),
-                      compute_reward=("reward", "compute_reward_kernel"),
-                      compute_reward_tiled=("reward", "compute_reward_tiled_kernel"), fingertip_contacts=("contacts", "fingertip_contacts_kernel"),
+                      compute_reward=("reward", "compute_reward_kernel"), fingertip_contacts=("contacts", "fingertip_contacts_kernel"),
                       reset_worlds=("reset", "reset_worlds_kernel"), advance_and_terminate=("reset", "advance_and_terminate_kernel"),
                       advance_frame=("reset", "advance_frame_kernel"))
 CASES = dict(apply_actions=case_apply_actions, compute_observations=case_compute_observations,
              compute_observations_rows=lambda c: case_compute_observations(c, feature_major=False), compute_reward=case_compute_reward,
-             compute_reward_tiled=lambda c: case_compute_reward(c, tiled=True),
              fingertip_contacts=case_fingertip_contacts, reset_worlds=case_reset_worlds, advance_and_terminate=case_advance_and_terminate,
              advance_frame=case_advance_frame)
 

@@ -239,105 +239,6 @@ def compute_reward_kernel(
             ref_wrist_pos, ref_wrist_quat, ref_obj_pos, ref_obj_quat, reward, terms, metrics, frame_success, failed)
 
 
-_vec11 = wp.types.vector(length=11, dtype=float)
-
-TILED_BLOCK_DIM = 32
-"""Threads per world of :data:`compute_reward_tiled_kernel` (one warp)."""
-
-
-@wp.kernel
-def compute_reward_tiled_kernel(
-    # Model:
-    bodies_per_world: int,
-    coords_per_world: int,
-    num_fingers: int,
-    kp_body: wp.array[int],
-    kp_offset: wp.array[wp.vec3],
-    tip_count: int,
-    obj_body: int,
-    obj_kp: wp.array[wp.vec3],
-    lam: wp.array[float],
-    lam_p: wp.array[float],
-    lam_r: wp.array[float],
-    interact_boost: float,
-    interact_d0: float,
-    success_op: float,
-    success_h: float,
-    fail_op: float,
-    fail_h: float,
-    # Data in:
-    body_q: wp.array[wp.transform],
-    joint_q: wp.array[float],
-    tip_contact: wp.array2d[int],
-    env_frame: wp.array[int],
-    obj_scale: wp.array[float],
-    ref_wrist_pos: wp.array[wp.vec3],
-    ref_wrist_quat: wp.array[wp.quat],
-    ref_finger_q: wp.array2d[float],
-    ref_keypoints: wp.array2d[wp.vec3],
-    ref_obj_pos: wp.array[wp.vec3],
-    ref_obj_quat: wp.array[wp.quat],
-    ref_contact: wp.array2d[int],
-    # Data out:
-    reward: wp.array[float],
-    terms: wp.array2d[float],
-    metrics: wp.array2d[float],
-    frame_success: wp.array[int],
-    failed: wp.array[int],
-):
-    """The whole reward in one launch, one block per world (``wp.launch_tiled``, ``block_dim`` threads): the lanes
-    share the keypoints, object keypoints, finger DoF and fingertips, and two tile reductions (sums, closest pair)
-    combine them. On the CPU a block is one thread, which then loops over everything. Bench only: on an H100 it
-    takes 41 / 149 µs at 16,384 / 65,536 worlds where :func:`launch_reward`'s two launches take 39 / 91 µs
-    (``bench/results/kernels.md``), so the env uses the two launches."""
-    w, lane = wp.tid()
-    step = wp.block_dim()
-    b0 = w * bodies_per_world
-    qo = w * coords_per_world
-    t = env_frame[w]
-    s = obj_scale[w % obj_scale.shape[0]]
-    nk = kp_body.shape[0]
-    nm = obj_kp.shape[0]
-    obj = body_q[b0 + obj_body]
-    ref_obj = wp.transform(ref_obj_pos[t], ref_obj_quat[t])
-    # acc: e_p, e_h, sum_b (3), sum_a (3), sum_aa, e_r, mismatch (sums)
-    acc = _vec11()
-    d2 = float(1.0e12)
-    for k in range(lane, nk, step):
-        hr = ref_keypoints[t, k]
-        d = wp.transform_point(body_q[b0 + kp_body[k]], kp_offset[k]) - hr
-        acc[0] += wp.dot(d, d)
-        acc[1] += wp.length(d)
-        acc[2] += d[0]
-        acc[3] += d[1]
-        acc[4] += d[2]
-        q = wp.quat_rotate_inv(ref_obj_quat[t], hr - ref_obj_pos[t])
-        for m in range(nm):
-            e = obj_kp[m] * s - q
-            d2 = wp.min(d2, wp.dot(e, e))
-    for m in range(lane, nm, step):
-        p = obj_kp[m] * s
-        a = wp.transform_point(obj, p) - wp.transform_point(ref_obj, p)
-        acc[5] += a[0]
-        acc[6] += a[1]
-        acc[7] += a[2]
-        acc[8] += wp.dot(a, a)
-    for i in range(lane, num_fingers, step):
-        dq = joint_q[qo + 6 + i] - ref_finger_q[t, i]
-        acc[9] += dq * dq
-    for f in range(lane, tip_count, step):
-        if tip_contact[w, f] != ref_contact[t, f]:
-            acc[10] += 1.0
-    tot = wp.tile_sum(wp.tile(acc, preserve_type=True))
-    dmin = wp.tile_min(wp.tile(d2))
-    if lane == 0:
-        v = tot[0]
-        _finish(w, t, nk, nm, num_fingers, tip_count, v[0], v[1], wp.vec3(v[2], v[3], v[4]), wp.vec3(v[5], v[6], v[7]), v[8],
-                dmin[0], v[9], v[10], body_q[b0], obj, lam, lam_p, lam_r, interact_boost, interact_d0, success_op,
-                success_h, fail_op, fail_h, ref_wrist_pos, ref_wrist_quat, ref_obj_pos, ref_obj_quat, reward, terms,
-                metrics, frame_success, failed)
-
-
 def launch_reward(
     device,
     num_envs: int,
@@ -346,7 +247,6 @@ def launch_reward(
     outputs: list,
     scratch: tuple | None = None,
     record_cmd: bool = False,
-    tiled: bool = False,
 ) -> list:
     """Launch the reward's two kernels (per (world, keypoint), then per world).
 
@@ -354,25 +254,17 @@ def launch_reward(
     lam, lam_p, lam_r, interact_boost, interact_d0, success_op, success_h, fail_op, fail_h. ``data``: body_q,
     joint_q, tip_contact, env_frame, obj_scale and the ``ref_*`` arrays. ``outputs``: reward, terms, metrics,
     frame_success, failed. ``scratch``: the (kp_err [N, K] vec3, kp_dmin2 [N, K] float) rows, allocated here if
-    not given. ``tiled``: one launch of :data:`compute_reward_tiled_kernel` instead (no scratch). Returns the
-    launches (``wp.Launch`` objects with ``record_cmd``).
+    not given. Returns the launches (``wp.Launch`` objects with ``record_cmd``).
+
+    A one-launch variant, one 32-thread block per world with tile reductions (``wp.tile_sum`` / ``wp.tile_min``),
+    computed the same values and was no faster on an H100 (41 / 149 µs at 16,384 / 65,536 worlds against these
+    two launches' 39 / 91 µs; session 8, ``compute_reward_tiled`` in ``bench/results/kernels.json``); it was removed.
     """
     m, d = model, data
     refs = [d[k] for k in ("tip_contact", "env_frame", "obj_scale", "ref_wrist_pos", "ref_wrist_quat", "ref_finger_q",
                            "ref_keypoints", "ref_obj_pos", "ref_obj_quat", "ref_contact")]
     scalars = [m[k] for k in ("lam", "lam_p", "lam_r", "interact_boost", "interact_d0", "success_op", "success_h", "fail_op",
                               "fail_h")]
-    if tiled:
-        return [wp.launch_tiled(
-            compute_reward_tiled_kernel,
-            dim=num_envs,
-            inputs=[m["bodies_per_world"], m["coords_per_world"], m["num_fingers"], m["kp_body"], m["kp_offset"], m["tip_count"],
-                    m["obj_body"], m["obj_kp"]] + scalars + [d["body_q"], d["joint_q"]] + refs,
-            outputs=outputs,
-            block_dim=TILED_BLOCK_DIM,
-            device=device,
-            record_cmd=record_cmd,
-        )]
     nk = m["kp_body"].shape[0]
     if scratch is None:
         scratch = (wp.empty((num_envs, nk), dtype=wp.vec3, device=device), wp.empty((num_envs, nk), dtype=float, device=device))

@@ -750,7 +750,7 @@ def _make_exact(P):
     return P
 
 
-def _run_reward(device, P, tiled=False):
+def _run_reward(device, P):
     n = P["n"]
     outs = [
         wp.full(n, np.nan, dtype=float, device=device),
@@ -772,7 +772,7 @@ def _run_reward(device, P, tiled=False):
     data = {k: warr(P[k], types.get(k, int if k in ("tip_contact", "env_frame", "ref_contact") else float), device)
             for k in ("body_q", "joint_q", "tip_contact", "env_frame", "obj_scale", "ref_wrist_pos", "ref_wrist_quat",
                       "ref_finger_q", "ref_keypoints", "ref_obj_pos", "ref_obj_quat", "ref_contact")}
-    launch_reward(device, n, model, data, outs, tiled=tiled)
+    launch_reward(device, n, model, data, outs)
     r, terms, metrics, succ, fail = (a.numpy() for a in outs)
     return r.astype(np.float64), terms.astype(np.float64), metrics.astype(np.float64), succ, fail
 
@@ -820,11 +820,10 @@ def test_reward_names():
     assert METRIC_NAMES == ("e_op", "e_or", "e_h", "e_wp")
 
 
-@pytest.mark.parametrize("tiled", [False, True], ids=["two_launches", "tiled"])
-def test_reward_matches_reference(device, tiled):
+def test_reward_matches_reference(device):
     rng = np.random.default_rng(30)
     P = _reward_setup(rng, n=16, noise=np.geomspace(0.003, 0.12, 16))
-    r, terms, metrics, succ, fail = _run_reward(device, P, tiled)
+    r, terms, metrics, succ, fail = _run_reward(device, P)
     r_ref, t_ref, m_ref, s_ref, f_ref, _ = _reward_reference(P)
     np.testing.assert_allclose(terms, t_ref, rtol=2e-4, atol=1e-6)
     np.testing.assert_allclose(r, r_ref, rtol=5e-4, atol=1e-7)
