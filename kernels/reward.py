@@ -30,96 +30,6 @@ METRIC_NAMES = ("e_op", "e_or", "e_h", "e_wp")
 """Per-frame metrics: object position error [m], object rotation error [rad], hand MPJPE [m], wrist error [m]."""
 
 
-@wp.func
-def _finish(
-    w: int,
-    t: int,
-    nk: int,
-    nm: int,
-    num_fingers: int,
-    tip_count: int,
-    e_p_sum: float,
-    e_h_sum: float,
-    sum_b: wp.vec3,
-    sum_a: wp.vec3,
-    sum_aa: float,
-    d2_min: float,
-    e_r_sum: float,
-    mismatch: float,
-    wrist: wp.transform,
-    obj: wp.transform,
-    lam: wp.array[float],
-    lam_p: wp.array[float],
-    lam_r: wp.array[float],
-    interact_boost: float,
-    interact_d0: float,
-    success_op: float,
-    success_h: float,
-    fail_op: float,
-    fail_h: float,
-    ref_wrist_pos: wp.array[wp.vec3],
-    ref_wrist_quat: wp.array[wp.quat],
-    ref_obj_pos: wp.array[wp.vec3],
-    ref_obj_quat: wp.array[wp.quat],
-    reward: wp.array[float],
-    terms: wp.array2d[float],
-    metrics: wp.array2d[float],
-    frame_success: wp.array[int],
-    failed: wp.array[int],
-):
-    """World ``w``'s terms, reward, metrics and flags from the sums over its keypoints, finger DoF and fingertips."""
-    # e_interact = mean_{k,m} |a_m - b_k|^2 with a_m = o_m - ô_m, b_k = h_k - ĥ_k
-    #            = mean|a|^2 + mean|b|^2 - 2 mean(a)·mean(b): O(K + M) instead of O(K·M)
-    mean_a = sum_a / float(nm)
-    mean_b = sum_b / float(nk)
-    e_int = wp.max(sum_aa / float(nm) + e_p_sum / float(nk) - 2.0 * wp.dot(mean_a, mean_b), 0.0)
-    e_p = e_p_sum / float(nk)
-    e_h = e_h_sum / float(nk)
-    e_r = e_r_sum / float(num_fingers)
-    d_min = wp.sqrt(d2_min)
-
-    dwp = wp.transform_get_translation(wrist) - ref_wrist_pos[t]
-    e_wp = wp.dot(dwp, dwp)
-    a_w = quat_angle(wp.quat_inverse(ref_wrist_quat[t]) * wp.transform_get_rotation(wrist))
-    dop = wp.transform_get_translation(obj) - ref_obj_pos[t]
-    e_op = wp.dot(dop, dop)
-    a_o = quat_angle(wp.quat_inverse(ref_obj_quat[t]) * wp.transform_get_rotation(obj))
-    e_c = mismatch / float(wp.max(tip_count, 1))
-
-    li = lam[6] * (1.0 + interact_boost * wp.clamp(1.0 - d_min / interact_d0, 0.0, 1.0))
-    r_p = wp.exp(-lam_p[w] * e_p)
-    r_r = wp.exp(-lam_r[w] * e_r)
-    r_wp = wp.exp(-lam[2] * e_wp)
-    r_wr = wp.exp(-lam[3] * a_w * a_w)
-    r_op = wp.exp(-lam[4] * e_op)
-    r_or = wp.exp(-lam[5] * a_o * a_o)
-    r_int = wp.exp(-li * e_int)
-    r_c = wp.exp(-lam[7] * e_c)
-    terms[w, 0] = r_p
-    terms[w, 1] = r_r
-    terms[w, 2] = r_wp
-    terms[w, 3] = r_wr
-    terms[w, 4] = r_op
-    terms[w, 5] = r_or
-    terms[w, 6] = r_int
-    terms[w, 7] = r_c
-    reward[w] = r_p * r_r * r_wp * r_wr * r_op * r_or * r_int * r_c
-
-    e_op_m = wp.sqrt(e_op)
-    metrics[w, 0] = e_op_m
-    metrics[w, 1] = a_o
-    metrics[w, 2] = e_h
-    metrics[w, 3] = wp.sqrt(e_wp)
-    ok = int(0)
-    if e_op_m < success_op and e_h < success_h:
-        ok = 1
-    frame_success[w] = ok
-    bad = int(0)
-    if e_op_m > fail_op or e_h > fail_h:
-        bad = 1
-    failed[w] = bad
-
-
 @wp.kernel
 def reward_keypoints_kernel(
     # Model:
@@ -234,9 +144,56 @@ def compute_reward_kernel(
     for f in range(tip_count):
         if tip_contact[w, f] != ref_contact[t, f]:
             mismatch += 1.0
-    _finish(w, t, nk, nm, num_fingers, tip_count, e_p, e_h, sum_b, sum_a, sum_aa, d2_min, e_r, mismatch, wrist, obj,
-            lam, lam_p, lam_r, interact_boost, interact_d0, success_op, success_h, fail_op, fail_h,
-            ref_wrist_pos, ref_wrist_quat, ref_obj_pos, ref_obj_quat, reward, terms, metrics, frame_success, failed)
+    # e_interact = mean_{k,m} |a_m - b_k|^2 with a_m = o_m - ô_m, b_k = h_k - ĥ_k
+    #            = mean|a|^2 + mean|b|^2 - 2 mean(a)·mean(b): O(K + M) instead of O(K·M)
+    mean_a = sum_a / float(nm)
+    mean_b = sum_b / float(nk)
+    e_int = wp.max(sum_aa / float(nm) + e_p / float(nk) - 2.0 * wp.dot(mean_a, mean_b), 0.0)
+    e_p /= float(nk)
+    e_h /= float(nk)
+    e_r /= float(num_fingers)
+    d_min = wp.sqrt(d2_min)
+
+    dwp = wp.transform_get_translation(wrist) - ref_wrist_pos[t]
+    e_wp = wp.dot(dwp, dwp)
+    a_w = quat_angle(wp.quat_inverse(ref_wrist_quat[t]) * wp.transform_get_rotation(wrist))
+    dop = wp.transform_get_translation(obj) - ref_obj_pos[t]
+    e_op = wp.dot(dop, dop)
+    a_o = quat_angle(wp.quat_inverse(ref_obj_quat[t]) * wp.transform_get_rotation(obj))
+    e_c = mismatch / float(wp.max(tip_count, 1))
+
+    li = lam[6] * (1.0 + interact_boost * wp.clamp(1.0 - d_min / interact_d0, 0.0, 1.0))
+    r_p = wp.exp(-lam_p[w] * e_p)
+    r_r = wp.exp(-lam_r[w] * e_r)
+    r_wp = wp.exp(-lam[2] * e_wp)
+    r_wr = wp.exp(-lam[3] * a_w * a_w)
+    r_op = wp.exp(-lam[4] * e_op)
+    r_or = wp.exp(-lam[5] * a_o * a_o)
+    r_int = wp.exp(-li * e_int)
+    r_c = wp.exp(-lam[7] * e_c)
+    terms[w, 0] = r_p
+    terms[w, 1] = r_r
+    terms[w, 2] = r_wp
+    terms[w, 3] = r_wr
+    terms[w, 4] = r_op
+    terms[w, 5] = r_or
+    terms[w, 6] = r_int
+    terms[w, 7] = r_c
+    reward[w] = r_p * r_r * r_wp * r_wr * r_op * r_or * r_int * r_c
+
+    e_op_m = wp.sqrt(e_op)
+    metrics[w, 0] = e_op_m
+    metrics[w, 1] = a_o
+    metrics[w, 2] = e_h
+    metrics[w, 3] = wp.sqrt(e_wp)
+    ok = int(0)
+    if e_op_m < success_op and e_h < success_h:
+        ok = 1
+    frame_success[w] = ok
+    bad = int(0)
+    if e_op_m > fail_op or e_h > fail_h:
+        bad = 1
+    failed[w] = bad
 
 
 def launch_reward(
