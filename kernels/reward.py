@@ -95,7 +95,6 @@ def compute_reward_kernel(
     ref_wrist_pos: wp.array[wp.vec3],
     ref_wrist_quat: wp.array[wp.quat],
     ref_finger_q: wp.array2d[float],
-    ref_keypoints: wp.array2d[wp.vec3],
     ref_obj_pos: wp.array[wp.vec3],
     ref_obj_quat: wp.array[wp.quat],
     ref_contact: wp.array2d[int],
@@ -219,7 +218,7 @@ def launch_reward(
     """
     m, d = model, data
     refs = [d[k] for k in ("tip_contact", "env_frame", "obj_scale", "ref_wrist_pos", "ref_wrist_quat", "ref_finger_q",
-                           "ref_keypoints", "ref_obj_pos", "ref_obj_quat", "ref_contact")]
+                           "ref_obj_pos", "ref_obj_quat", "ref_contact")]  # the hand keypoints reach it through kp_err
     scalars = [m[k] for k in ("lam", "lam_p", "lam_r", "interact_boost", "interact_d0", "success_op", "success_h", "fail_op",
                               "fail_h")]
     nk = m["kp_body"].shape[0]
