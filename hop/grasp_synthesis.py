@@ -526,21 +526,56 @@ class ConvexSDF:
         self.normals = torch.as_tensor(normals, dtype=self.dtype, device=self.device)  # [P, F, 3]
         self.offsets = torch.as_tensor(offsets, dtype=self.dtype, device=self.device)  # [P, F]
         self.num_pieces, self.num_faces = normals.shape[:2]
+        # the planes as one GEMM's operands: s = flat @ normals_t + neg_offsets, [N, P·F]
+        self.normals_t = self.normals.reshape(-1, 3).T.contiguous()  # [3, P·F]
+        self.neg_offsets = -self.offsets.reshape(-1)  # [P·F]
 
     def __call__(self, x, with_normal: bool = False):
-        """Signed distance [...] [m] (negative inside) of points x [..., 3]; optionally the outward normal [..., 3]."""
-        import torch  # noqa: PLC0415
+        """Signed distance [...] [m] (negative inside) of points x [..., 3]; optionally the outward normal [..., 3].
 
+        Differentiable in x: the gradient of the distance is the selected face's normal, applied directly
+        (:func:`_convex_sdf_function`) instead of autograd's route back through the [N, P, F] plane distances
+        (which allocates and zero-fills two tensors of that size and multiplies one of them by the normals).
+        The result is the same bit for bit: that route adds exact zeros to the one selected normal.
+        """
         flat = x.reshape(-1, 3)
-        s = torch.einsum("nk,pfk->npf", flat, self.normals) - self.offsets  # [N, P, F]
-        per_piece, face = s.max(dim=-1)  # [N, P]
-        dist, piece = per_piece.min(dim=-1)  # [N]
+        dist, n = _convex_sdf_function().apply(flat, self.normals, self.normals_t, self.neg_offsets)
         dist = dist.reshape(x.shape[:-1])
         if not with_normal:
             return dist
-        f = face.gather(1, piece[:, None])[:, 0]
-        n = self.normals[piece, f].reshape(x.shape)
-        return dist, n
+        return dist, n.reshape(x.shape)
+
+
+_CONVEX_SDF_FUNCTION = None
+
+
+def _convex_sdf_function():
+    """The torch.autograd.Function of :meth:`ConvexSDF.__call__` (built on first use: torch is imported lazily)."""
+    global _CONVEX_SDF_FUNCTION  # noqa: PLW0603
+    if _CONVEX_SDF_FUNCTION is None:
+        import torch  # noqa: PLC0415
+
+        class ConvexSDFFunction(torch.autograd.Function):
+            """(distance [N], outward normal [N, 3]) of points [N, 3]; backward: d dist / d x = the normal."""
+
+            @staticmethod
+            def forward(ctx, flat, normals, normals_t, neg_offsets):
+                # n·x − d in one GEMM (the same values as einsum then subtract, a third faster)
+                s = torch.addmm(neg_offsets, flat, normals_t).view(-1, normals.shape[0], normals.shape[1])  # [N, P, F]
+                dist, piece = s.amax(dim=-1).min(dim=-1)  # [N]
+                face = s[torch.arange(s.shape[0], device=s.device), piece].argmax(dim=-1)  # [N]
+                n = normals[piece, face]  # [N, 3]
+                ctx.save_for_backward(n)
+                ctx.mark_non_differentiable(n)
+                return dist, n
+
+            @staticmethod
+            def backward(ctx, grad_dist, grad_normal):
+                (n,) = ctx.saved_tensors
+                return grad_dist[:, None] * n, None, None, None
+
+        _CONVEX_SDF_FUNCTION = ConvexSDFFunction
+    return _CONVEX_SDF_FUNCTION
 
 
 def _face_planes(mesh) -> tuple[np.ndarray, np.ndarray]:
