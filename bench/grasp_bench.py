@@ -58,10 +58,11 @@ def run(args) -> dict:
 
     if args.threads:
         torch.set_num_threads(args.threads)
+    graph = False if args.no_cuda_graph else None
     t_warm = None
     if args.warmup:
         t = time.perf_counter()
-        few = synthesize_grasps(args.hand, args.object, 2, seed=args.seed + 1, device=args.device, steps=20, config=syn_cfg)
+        few = synthesize_grasps(args.hand, args.object, 2, seed=args.seed + 1, device=args.device, steps=20, config=syn_cfg, cuda_graph=graph)
         if not args.skip_filter:
             filter_grasps(few, device=args.device, seed=args.seed, config=hold_cfg)
         t_warm = time.perf_counter() - t
@@ -69,7 +70,7 @@ def run(args) -> dict:
         torch.cuda.synchronize()
     t0 = time.perf_counter()
     grasps = synthesize_grasps(args.hand, args.object, args.count, seed=args.seed, device=args.device, steps=args.steps, batch=args.batch, progress=args.progress,
-                               config=syn_cfg)
+                               config=syn_cfg, cuda_graph=graph)
     if args.device.startswith("cuda"):
         torch.cuda.synchronize()
     t_synth = time.perf_counter() - t0
@@ -112,6 +113,7 @@ def run(args) -> dict:
         "contacts": args.contacts,
         "w_eps": args.w_eps,
         "verified": bool(args.verify),
+        "cuda_graph": bool(grasps.extra.get("cuda_graph", False)),
         "torch_threads": torch.get_num_threads(),
         "versions": {"torch": torch.__version__, "warp": wp.__version__, "newton": newton.__version__, "python": platform.python_version()},
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -162,6 +164,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="save the threshold-passing (and filtered) grasp set here")
     p.add_argument("--json", default=None, help="append the record to this JSON file (+ .md twin)")
     p.add_argument("--progress", action="store_true", help="print optimisation progress")
+    p.add_argument("--no-cuda-graph", action="store_true", help="step the optimisation eagerly on CUDA (default: replay a captured CUDA graph)")
     args = p.parse_args(argv)
     rec = run(args)
     print(json.dumps(rec, indent=1), flush=True)

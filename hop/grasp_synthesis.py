@@ -864,8 +864,15 @@ def initial_contacts(pool: np.ndarray, pool_size: np.ndarray, count: int, rng: n
     return out
 
 
-def optimize(energy: GraspEnergy, x0, contacts0, steps: int, generator, cfg: SynthesisConfig, progress: bool = False):
+def optimize(energy: GraspEnergy, x0, contacts0, steps: int, generator, cfg: SynthesisConfig, progress: bool = False, cuda_graph: bool | None = None, info: dict | None = None):
     """Annealed Metropolis-adjusted gradient descent over poses and contacts.
+
+    On CUDA the step (proposal, energy and gradient, Metropolis test) is captured once as a CUDA graph and
+    replayed (``cuda_graph``, default on for CUDA tensors): a step is a few hundred small kernels, so eager
+    stepping is launch-bound. The first steps run eagerly (they warm up the allocator and autograd, as capture
+    requires) and count as steps. If the capture fails the run warns and goes on eagerly from where it is. The
+    graph draws from the same generator; its draws need not match eager ones, so on CUDA a seed reproduces
+    runs of one mode.
 
     Args:
         energy: the energy.
@@ -875,6 +882,8 @@ def optimize(energy: GraspEnergy, x0, contacts0, steps: int, generator, cfg: Syn
         generator: torch random generator on the energy's device.
         cfg: the schedule.
         progress: print progress lines to stderr.
+        cuda_graph: capture the step as a CUDA graph (None: when the tensors are on CUDA).
+        info: if given, ``info["cuda_graph"]`` is set to whether the steps after the warm-up replayed a graph.
 
     Returns:
         (x [B, 9 + D], contacts [B, C], energy [B], acceptance rate).
@@ -887,23 +896,19 @@ def optimize(energy: GraspEnergy, x0, contacts0, steps: int, generator, cfg: Syn
     scale[9:] = 1.0 / (hand.upper - hand.lower)  # joint steps in radians
     pool, pool_size = hand.contact_pools(contacts0.shape[1], cfg.spread_contacts)
     x = x0.clone().requires_grad_(True)
-    contacts = contacts0.clone()
-    e, _ = energy(x, contacts)
+    e, _ = energy(x, contacts0)
     (grad,) = torch.autograd.grad(e.sum(), x)
-    e = e.detach()
-    x = x.detach()
-    v = grad * grad
-    p_step = max(1, steps // max(cfg.stepsize_events, 1))
-    p_temp = max(1, steps // max(cfg.cooling_events, 1))
-    accepted = 0
-    t_start = time.time()
-    for k in range(steps):
-        s = cfg.step_size * cfg.stepsize_decay ** (k // p_step)
-        temp = cfg.init_temperature * cfg.cooling ** (k // p_temp)
-        v = cfg.rms_decay * v + (1.0 - cfg.rms_decay) * grad * grad
+    # the chain's state, updated in place so that a captured graph always reads and writes the same memory
+    st = {"x": x.detach().clone(), "grad": grad.clone(), "v": grad * grad, "contacts": contacts0.clone(), "e": e.detach().clone(),
+          "accepted": torch.zeros((), dtype=torch.long, device=dev)}
+    # the schedule's values of the current step, as device scalars the graph reads
+    sched = {name: torch.zeros((), dtype=dt, device=dev) for name in ("s", "temp", "sigma")}
+
+    def step():
+        x, grad, contacts, e = st["x"], st["grad"], st["contacts"], st["e"]
+        v = st["v"].mul_(cfg.rms_decay).add_((1.0 - cfg.rms_decay) * grad * grad)
         noise = torch.randn(x.shape, generator=generator, device=dev, dtype=dt)
-        sigma = cfg.langevin_noise * s * math.sqrt(temp / cfg.init_temperature)
-        x_new = x - scale * (s * grad / (v.sqrt() + 1e-6) + sigma * noise)
+        x_new = x - scale * (sched["s"] * grad / (v.sqrt() + 1e-6) + sched["sigma"] * noise)
         switch = torch.rand(contacts.shape, generator=generator, device=dev) < cfg.switch_prob
         pick = (torch.rand(contacts.shape, generator=generator, device=dev) * pool_size).long()
         rand_idx = pool.gather(1, pick.T).T
@@ -916,16 +921,67 @@ def optimize(energy: GraspEnergy, x0, contacts0, steps: int, generator, cfg: Syn
         (g_new,) = torch.autograd.grad(e_new.sum(), x_new)
         e_new = e_new.detach()
         u = torch.rand(e.shape, generator=generator, device=dev, dtype=dt)
-        accept = u < torch.exp(((e - e_new) / temp).clamp(max=0.0))
+        accept = u < torch.exp(((e - e_new) / sched["temp"]).clamp(max=0.0))
         a = accept[:, None]
-        x = torch.where(a, x_new.detach(), x)
-        grad = torch.where(a, g_new, grad)
-        contacts = torch.where(a, c_new, contacts)
-        e = torch.where(accept, e_new, e)
-        accepted += int(accept.sum()) if progress else 0
+        x.copy_(torch.where(a, x_new.detach(), x))
+        grad.copy_(torch.where(a, g_new, grad))
+        contacts.copy_(torch.where(a, c_new, contacts))
+        e.copy_(torch.where(accept, e_new, e))
+        st["accepted"].add_(accept.sum())
+
+    graph = None
+    use_graph = (dev.type == "cuda") if cuda_graph is None else bool(cuda_graph and dev.type == "cuda")
+    warmup = 3  # eager steps before the capture
+    p_step = max(1, steps // max(cfg.stepsize_events, 1))
+    p_temp = max(1, steps // max(cfg.cooling_events, 1))
+    t_start = time.time()
+    for k in range(steps):
+        s = cfg.step_size * cfg.stepsize_decay ** (k // p_step)
+        temp = cfg.init_temperature * cfg.cooling ** (k // p_temp)
+        sched["s"].fill_(s)
+        sched["temp"].fill_(temp)
+        sched["sigma"].fill_(cfg.langevin_noise * s * math.sqrt(temp / cfg.init_temperature))
+        if graph is not None:
+            graph.replay()
+        elif use_graph and k >= warmup:
+            graph = _capture(step, generator)
+            if graph is None:
+                use_graph = False
+                step()
+            else:
+                graph.replay()
+        elif use_graph:
+            side = torch.cuda.Stream(device=dev)  # capture's warm-up runs on a side stream
+            side.wait_stream(torch.cuda.current_stream(dev))
+            with torch.cuda.stream(side):
+                step()
+            torch.cuda.current_stream(dev).wait_stream(side)
+        else:
+            step()
         if progress and (k % max(1, steps // 10) == 0 or k == steps - 1):
-            print(f"[grasp synthesis] step {k}/{steps} T={temp:.3g} s={s:.3g} E mean={float(e.mean()):.4f} min={float(e.min()):.4f} ({time.time() - t_start:.1f}s)", file=sys.stderr)
-    return x, contacts, e, (accepted / (steps * x.shape[0]) if progress else float("nan"))
+            e = st["e"]
+            print(f"[grasp synthesis] step {k}/{steps} T={temp:.3g} s={s:.3g} E mean={float(e.mean()):.4f} min={float(e.min()):.4f}"
+                  f"{' (CUDA graph)' if graph is not None else ''} ({time.time() - t_start:.1f}s)", file=sys.stderr)
+    rate = float(st["accepted"]) / (steps * x0.shape[0]) if steps else float("nan")
+    if info is not None:
+        info["cuda_graph"] = graph is not None
+    return st["x"], st["contacts"], st["e"], rate
+
+
+def _capture(step, generator):
+    """``step`` captured as a torch.cuda.CUDAGraph (drawing from ``generator``), or None with a warning if it fails."""
+    import torch  # noqa: PLC0415
+
+    try:
+        graph = torch.cuda.CUDAGraph()
+        if generator is not None and generator is not torch.cuda.default_generators[generator.device.index or 0]:
+            graph.register_generator_state(generator)
+        with torch.cuda.graph(graph):
+            step()
+        return graph
+    except (RuntimeError, AttributeError) as err:
+        warnings.warn(f"grasp synthesis: CUDA graph capture failed ({err}); stepping eagerly", stacklevel=3)
+        return None
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -1048,6 +1104,7 @@ def synthesize_grasps(
     batch: int | None = None,
     progress: bool = False,
     config: SynthesisConfig | None = None,
+    cuda_graph: bool | None = None,
 ) -> GraspSet:
     """Synthesise grasp candidates of a hand on an object by annealed force-closure optimisation.
 
@@ -1061,6 +1118,7 @@ def synthesize_grasps(
         batch: grasps optimised together (default: all of them).
         progress: print progress to stderr.
         config: energy weights and schedule (default :class:`SynthesisConfig`).
+        cuda_graph: replay the optimisation step as a CUDA graph (None: on CUDA devices; see :func:`optimize`).
 
     Returns:
         A :class:`GraspSet` in the object frame with quality terms filled and ``held`` all False.
@@ -1082,12 +1140,13 @@ def synthesize_grasps(
     c0_all = initial_contacts(pool, pool_size, count, rng)
     batch = batch or count
     xs, cs = [], []
+    info: dict = {}
     for b, lo in enumerate(range(0, count, batch)):
         gen = torch.Generator(device=th.device)
         gen.manual_seed(int(seed) * 1_000_003 + b)
         x0 = torch.as_tensor(x0_all[lo : lo + batch], dtype=th.dtype, device=th.device)
         c0 = torch.as_tensor(c0_all[lo : lo + batch], device=th.device)
-        x, c, _, _ = optimize(energy, x0, c0, steps, gen, cfg, progress)
+        x, c, _, _ = optimize(energy, x0, c0, steps, gen, cfg, progress, cuda_graph=cuda_graph, info=info)
         xs.append(x)
         cs.append(c)
     x, c = torch.cat(xs), torch.cat(cs)
@@ -1109,5 +1168,5 @@ def synthesize_grasps(
         max_penetration=res["max_penetration"],
         contact_distance=res["contact_distance"],
         held=np.zeros(count, dtype=bool),
-        extra={"seed": int(seed), "steps": int(steps), "device": str(device), "generator": "hot_warp.hop.grasp_synthesis", "thresholds": quality_thresholds(), "config": dataclasses.asdict(cfg)},
+        extra={"seed": int(seed), "steps": int(steps), "device": str(device), "cuda_graph": bool(info.get("cuda_graph", False)), "generator": "hot_warp.hop.grasp_synthesis", "thresholds": quality_thresholds(), "config": dataclasses.asdict(cfg)},
     )

@@ -62,6 +62,52 @@ def test_convex_sdf_on_cube():
     np.testing.assert_allclose(n[2].numpy(), [0.0, -1.0, 0.0], atol=1e-9)
 
 
+def test_convex_sdf_gradient_is_the_selected_face_normal():
+    # the custom backward must equal autograd through the plane distances (max over faces, min over pieces)
+    _, pieces = load_object_geometry("bottle")
+    sdf = ConvexSDF(pieces, "cpu", torch.float64)
+    gen = torch.Generator().manual_seed(0)
+    x = (0.2 * torch.rand(400, 3, 3, generator=gen, dtype=torch.float64) - 0.1).requires_grad_(True)
+    w = torch.rand(400, 3, generator=gen, dtype=torch.float64)
+    d, n = sdf(x, with_normal=True)
+    (g,) = torch.autograd.grad((w * d).sum(), x)
+    ref_x = x.detach().reshape(-1, 3).requires_grad_(True)
+    s = torch.einsum("nk,pfk->npf", ref_x, sdf.normals) - sdf.offsets
+    ref_d = s.max(dim=-1).values.min(dim=-1).values
+    (ref_g,) = torch.autograd.grad((w.reshape(-1) * ref_d).sum(), ref_x)
+    np.testing.assert_allclose(d.detach().numpy().reshape(-1), ref_d.detach().numpy(), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(g.numpy().reshape(-1, 3), ref_g.numpy(), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(g.numpy(), w.numpy()[..., None] * n.numpy(), rtol=0, atol=1e-15)
+    assert (d < 0).any() and (d > 0).any()  # points inside and outside
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cuda_graph_optimisation_replays_the_eager_chain():
+    # with no Langevin noise, no contact switches and a near-zero temperature the chain does not depend on the
+    # random draws (a proposal is accepted iff it lowers the energy), so graph replay and eager stepping must agree
+    from hot_warp.hop.grasp_synthesis import GraspEnergy, SynthesisConfig, initial_contacts, initial_poses, object_geometry, optimize
+
+    cfg = SynthesisConfig(num_contacts=4, langevin_noise=0.0, switch_prob=0.0, init_temperature=1e-30)
+    spec = load_hand_spec("mano")
+    visual, pieces = object_geometry("bottle")
+    hand = TorchHand(spec, "cuda")
+    energy = GraspEnergy(hand, ConvexSDF(pieces, "cuda"), cfg)
+    rng = np.random.default_rng(0)
+    x0 = torch.as_tensor(initial_poses(spec, visual.convex_hull, 32, rng, cfg), dtype=torch.float32, device="cuda")
+    pool, size = (a.cpu().numpy() for a in hand.contact_pools(4))
+    c0 = torch.as_tensor(initial_contacts(pool, size, 32, rng), device="cuda")
+    runs = {}
+    for graph in (False, True):
+        info = {}
+        x, c, e, _ = optimize(energy, x0, c0, 60, torch.Generator(device="cuda").manual_seed(1), cfg, cuda_graph=graph, info=info)
+        assert info["cuda_graph"] is graph
+        runs[graph] = (x.cpu().numpy(), c.cpu().numpy(), e.cpu().numpy())
+    np.testing.assert_array_equal(runs[False][1], runs[True][1])
+    np.testing.assert_allclose(runs[False][0], runs[True][0], atol=1e-5)
+    np.testing.assert_allclose(runs[False][2], runs[True][2], rtol=1e-4, atol=1e-6)
+    assert (runs[True][2] < energy(x0, c0)[0].detach().cpu().numpy()).mean() > 0.9  # the chain did descend
+
+
 def test_ferrari_canny_cases():
     a = 0.025
     # two fingers on +x against two on -x, spread along y and z: force closure
