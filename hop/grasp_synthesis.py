@@ -9,9 +9,11 @@ Why torch and not Warp: the optimisation is a few hundred small dense tensor ops
 kinematics over a 16-body tree, point/plane distances, a 6×3C grasp matrix) that need reverse-mode gradients
 through data-dependent gathers (the MCMC-chosen contacts, the nearest face of the nearest convex piece) and
 ``max``/``min`` selections. torch's autograd gives those gradients for free on CPU and CUDA with one code
-path and no hand-written adjoints, the batch dimension (thousands of grasps on a GPU) makes the per-op
-launch overhead negligible, and nothing here runs inside the RL step's CUDA graph, so Warp's strengths
-(graph-captured, allocation-free kernels) buy nothing. The Warp layer stays light: torch, numpy and trimesh
+path and no hand-written adjoints (one exception, the object distance: :class:`ConvexSDF` applies its
+gradient, the selected face normal, directly). The per-op launch overhead is not negligible on a GPU (session
+5: 49 ms per step for 4,096 grasps on an H200, 23 ms for 1,024 on an H100, so most of a step is fixed cost),
+so on CUDA :func:`optimize` captures the whole step, backward pass included, as one CUDA graph and replays it.
+The Warp layer stays light: torch, numpy and trimesh
 are imported lazily inside the functions that need them.
 
 Model (everything in the object frame, object at the origin with identity orientation):
