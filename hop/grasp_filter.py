@@ -16,7 +16,12 @@ The hold test, per grasp (dt = 1/120 s):
    the object (collider within ``touch_tol`` = 5 mm, :func:`touching_bodies`) and of its ancestors, clipped to the
    limits: the touching fingers keep pushing into the object (a PD torque of about ``ke · squeeze`` per joint),
    the others keep their pose. Measured on 16 bottle candidates: 0.2–0.35 rad push the object 2–25 cm out during
-   settling, 0.1–0.15 rad 0.5–2 cm for the better grasps.
+   settling, 0.1–0.15 rad 0.5–2 cm for the better grasps. ``squeeze_mode="balanced"`` instead offsets every joint
+   of a finger's chain by the torque that would press its contacts with normal forces that cancel
+   (:func:`balanced_squeeze`, ``grip_force`` N in total), since dropped grasps grip unevenly (net normal-force
+   imbalance at rest 0.36 vs 0.11 for held ones, docs/status.md); measured no better, it is off
+   (`bench/diag/balanced_squeeze_ab.py`: 1–2 of 64 rejected grasps verified at 30–150 N vs 1 for the uniform
+   0.3 rad, and 24 of the 31 held grasps kept vs 29).
 3. **Settle** (``settle_s`` = 0.5 s, no external force). The object's pose relative to the wrist at the end
    is the *settled* pose. It must lie within ``max_settle_shift`` (5 cm) and ``max_settle_rotation`` (45°)
    of the grasp's pose: squeezing fingers legitimately pull the object 0.5–2 cm towards the palm, but a
@@ -123,6 +128,14 @@ class HoldTestConfig:
     grasps tracks far better open-loop (72.7% vs 56.4% SR; hop/data/README.md)."""
     verify_draws: int = 3
     """Perturbation draws of the re-test (one world each): a grasp must hold in every one."""
+    squeeze_mode: str = "uniform"
+    """How the finger targets close on the object: ``"uniform"`` adds ``squeeze`` to the flexion DoF of the touching
+    chains; ``"balanced"`` adds the joint offsets whose PD torques would press the grasp's contacts with normal forces
+    that cancel (net force and torque on the object ≈ 0, :func:`balanced_squeeze`), ``grip_force`` in total."""
+    grip_force: float = 30.0
+    """Total contact normal force [N] of the ``"balanced"`` squeeze (the uniform 0.3 rad gives ~33–47 N on the bottle)."""
+    max_squeeze: float = 0.6
+    """Largest joint offset [rad] of the ``"balanced"`` squeeze (per DoF, either sign)."""
 
 
 def quat_to_euler_xyz(q) -> np.ndarray:
@@ -287,6 +300,91 @@ def grasp_joint_targets(spec: HandSpec, grasps: GraspSet, squeeze: float, touchi
     hi = np.array([d.upper for d in dofs])
     fq = np.clip(grasps.finger_target + squeeze * mask, lo, hi)
     return q0, np.concatenate([wrist, fq], axis=1)
+
+
+def contact_jacobians(spec: HandSpec, grasps: GraspSet, eps: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """The body each contact point lies on and the point's Jacobian with respect to the finger DoF.
+
+    The body is that of the hand's collider sphere (the synthesis' sphere model) whose surface is nearest to the
+    point; the point moves rigidly with it. The Jacobian is a central difference of the forward kinematics.
+
+    Returns:
+        (body [G, C] int, jacobian [G, C, 3, D]) with D the finger DoF in spec order.
+    """
+    import torch  # noqa: PLC0415
+
+    from .grasp_synthesis import TorchHand  # noqa: PLC0415
+
+    th = TorchHand(spec, "cpu", torch.float64)
+    rot = torch.as_tensor(quat_to_matrix(grasps.wrist_quat.astype(np.float64)))
+    pos = torch.as_tensor(grasps.wrist_pos, dtype=torch.float64)
+    q = torch.as_tensor(grasps.finger_q, dtype=torch.float64)
+    p = torch.as_tensor(grasps.contact_points, dtype=torch.float64)  # [G, C, 3]
+    with torch.no_grad():
+        bp, br = th.forward_kinematics(pos, rot, q)
+        centres = th.points_on_bodies(bp, br, th.sphere_body, th.sphere_local)  # [G, S, 3]
+        gap = (p[:, :, None] - centres[:, None]).norm(dim=-1) - th.sphere_radius  # [G, C, S]
+        body = th.sphere_body[gap.argmin(dim=-1)]  # [G, C]
+        rb = torch.gather(br, 1, body[..., None, None].expand(-1, -1, 3, 3))
+        xb = torch.gather(bp, 1, body[..., None].expand(-1, -1, 3))
+        local = torch.einsum("gcji,gcj->gci", rb, p - xb)  # the point in its body's frame
+        jac = torch.zeros(*p.shape, q.shape[1], dtype=torch.float64)
+        for d in range(q.shape[1]):
+            pts = []
+            for sign in (1.0, -1.0):
+                qd = q.clone()
+                qd[:, d] += sign * eps
+                bpd, brd = th.forward_kinematics(pos, rot, qd)
+                pts.append(th.points_on_bodies(bpd, brd, body, local))
+            jac[..., d] = (pts[0] - pts[1]) / (2.0 * eps)
+    return body.numpy(), jac.numpy()
+
+
+def balanced_normal_forces(points: np.ndarray, normals: np.ndarray, total: float, min_share: float = 0.2) -> np.ndarray:
+    """Contact normal force magnitudes [C] ≥ ``min_share`` · total / C that sum to ``total`` and best cancel.
+
+    Least squares with a sign constraint (scipy's NNLS) on the net wrench of the forces ``λ_c n_c`` at ``p_c``
+    (torques about the origin, the object's COM, divided by the largest contact distance so both rows are in N),
+    with the sum as one more, heavily weighted, row.
+
+    Args:
+        points: contact points [C, 3] [m], object frame.
+        normals: inward unit normals [C, 3].
+        total: the sum of the forces [N].
+        min_share: each force is at least this share of the uniform ``total / C``.
+    """
+    from scipy.optimize import nnls  # noqa: PLC0415
+
+    c = len(points)
+    length = max(float(np.linalg.norm(points, axis=1).max()), 1e-6)
+    g = np.concatenate([normals.T, np.cross(points, normals).T / length])  # [6, C]
+    floor = min_share * total / c
+    w = 10.0
+    a = np.concatenate([g, w * np.ones((1, c))])
+    b = np.concatenate([-g @ np.full(c, floor), [w * (total - c * floor)]])
+    mu, _ = nnls(a, b)
+    return floor + mu
+
+
+def balanced_squeeze(spec: HandSpec, grasps: GraspSet, total: float = 30.0, max_offset: float = 0.6) -> np.ndarray:
+    """Finger target offsets [G, D] [rad] whose PD torques press the contacts with balanced normal forces.
+
+    Per grasp: normal forces from :func:`balanced_normal_forces` on the stored contact points and normals; the joint
+    torques that press a finger's contacts with them, ``τ = Σ_c J_cᵀ λ_c n_c`` (:func:`contact_jacobians`; palm
+    contacts take their force from the wrist's drive and add no joint torque); the offset ``τ / ke`` that a
+    PD drive with stiffness ke turns into that torque once the finger is stopped by the object, clipped to
+    ± ``max_offset``. DoF off the contact chains get 0.
+    """
+    body, jac = contact_jacobians(spec, grasps)
+    ke = np.array([d.ke for d in spec.finger_dofs])
+    out = np.zeros(grasps.finger_q.shape)
+    for i in range(len(grasps)):
+        lam = balanced_normal_forces(grasps.contact_points[i].astype(np.float64), grasps.contact_normals[i].astype(np.float64), total)
+        finger = body[i] != 0  # body 0 is the root (wrist / palm)
+        force = lam[finger, None] * grasps.contact_normals[i][finger].astype(np.float64)  # [Cf, 3]
+        tau = np.einsum("cjd,cj->d", jac[i][finger], force)
+        out[i] = np.clip(tau / ke, -max_offset, max_offset)
+    return out
 
 
 def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed: int = 0) -> dict[str, np.ndarray]:
@@ -548,7 +646,14 @@ def filter_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: 
     if [d.name for d in spec.finger_dofs] != list(grasps.dof_names):
         raise ValueError(f"grasp set DoF names do not match hand '{grasps.hand}'")
     batch = batch or len(grasps)
-    q0, targets = grasp_joint_targets(spec, grasps, cfg.squeeze, touching_bodies(spec, grasps, cfg.touch_tol))
+    if cfg.squeeze_mode == "uniform":
+        q0, targets = grasp_joint_targets(spec, grasps, cfg.squeeze, touching_bodies(spec, grasps, cfg.touch_tol))
+    elif cfg.squeeze_mode == "balanced":
+        q0, targets = grasp_joint_targets(spec, grasps, 0.0)
+        lo, hi = (np.array([getattr(d, k) for d in spec.finger_dofs]) for k in ("lower", "upper"))
+        targets[:, 6:] = np.clip(targets[:, 6:] + balanced_squeeze(spec, grasps, cfg.grip_force, cfg.max_squeeze), lo, hi)
+    else:
+        raise ValueError(f"HoldTestConfig.squeeze_mode must be 'uniform' or 'balanced', got {cfg.squeeze_mode!r}")
     results = []
     for b, lo in enumerate(range(0, len(grasps), batch)):
         n = min(batch, len(grasps) - lo)

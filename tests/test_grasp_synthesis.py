@@ -478,3 +478,36 @@ def test_manifest_rounds_metadata_floats():
 
     out = _round_floats({"a": 0.18443463742733002, "b": [1.0 / 3.0, (2.0 / 3.0, 7)], "c": float("inf"), "d": "x"})
     assert out == {"a": 0.1844346, "b": [0.3333333, [0.6666667, 7]], "c": float("inf"), "d": "x"}
+
+
+def test_balanced_normal_forces_sum_to_the_total_and_cancel_better_than_uniform():
+    from hot_warp.hop.grasp_filter import balanced_normal_forces
+
+    # an antipodal pinch plus a third contact: the best normal forces put (almost) nothing extra on the third
+    pts = np.array([[0.03, 0.0, 0.0], [-0.03, 0.0, 0.0], [0.0, 0.03, 0.0]])
+    nrm = -pts / np.linalg.norm(pts, axis=1, keepdims=True)
+    lam = balanced_normal_forces(pts, nrm, total=30.0, min_share=0.2)
+    assert abs(lam.sum() - 30.0) < 1e-3 and (lam >= 0.2 * 10.0 - 1e-9).all()
+    wrench = lambda f: np.linalg.norm(np.concatenate([nrm.T @ f, np.cross(pts, nrm).T @ f / 0.03]))  # noqa: E731
+    assert wrench(lam) < 0.5 * wrench(np.full(3, 10.0))
+    assert lam[2] < lam[0] and lam[2] < lam[1]
+
+
+def test_contact_jacobians_match_forward_kinematics(grasps):
+    from hot_warp.hop.grasp_filter import contact_jacobians
+
+    spec = load_hand_spec("mano")
+    g = grasps["bottle"].subset(np.arange(3))
+    body, jac = contact_jacobians(spec, g)
+    assert body.shape == g.contact_points.shape[:2] and jac.shape == (*g.contact_points.shape, len(spec.finger_dofs))
+    # a small joint step moves each contact point (rigid with its body, numpy FK) by J · step
+    step = np.random.default_rng(0).normal(size=g.finger_q.shape) * 1e-4
+    bp0, bq0 = forward_kinematics(spec, g.wrist_pos, g.wrist_quat, g.finger_q)
+    bp1, bq1 = forward_kinematics(spec, g.wrist_pos, g.wrist_quat, g.finger_q + step)
+    for i in range(len(g)):
+        for c in range(g.contact_points.shape[1]):
+            b = body[i, c]
+            r0, r1 = quat_to_matrix(bq0[i, b]), quat_to_matrix(bq1[i, b])
+            moved = bp1[i, b] + r1 @ (r0.T @ (g.contact_points[i, c] - bp0[i, b]))
+            np.testing.assert_allclose(moved - g.contact_points[i, c], jac[i, c] @ step[i], atol=2e-7)
+    assert np.abs(jac).max() > 0.01  # the fingers' contacts do move with their joints
