@@ -130,12 +130,13 @@ def write(record: dict, path: str) -> None:
             records = json.load(f)
     records.append(record)
     atomic_write_text(path, json.dumps(records, indent=1) + "\n")
-    cols = ("date", "hand", "object", "device", "candidates", "valid_thresholds", "valid", "steps", "synthesis_s", "filter_s", "warmup_s", "valid_grasps_per_s")
+    cols = ("date", "hand", "object", "device", "candidates", "valid_thresholds", "valid", "steps", "synthesis_s", "candidates_per_s", "cuda_graph", "filter_s", "warmup_s", "valid_grasps_per_s")
     lines = [
         "# Grasp synthesis benchmark",
         "",
         "`python bench/grasp_bench.py` — candidates synthesised, valid after the quality thresholds "
-        "(`valid_thresholds`), held in the simulated hold test (`valid`), wall times [s].",
+        "(`valid_thresholds`), held in the simulated hold test (`valid`), wall times [s]; `cuda_graph`: the optimisation "
+        "step replayed as a CUDA graph (empty: records from before it existed, eager).",
         "",
         "| " + " | ".join(cols) + " |",
         "|" + "---|" * len(cols),
