@@ -989,22 +989,15 @@ def _capture(step, generator):
 # ---------------------------------------------------------------------------------------------------------
 # final evaluation
 # ---------------------------------------------------------------------------------------------------------
-def _capsule_sdf(points, p0, p1, radius):
-    """Signed distance [B, N, M] of points [N, 3] to capsules with world end points [B, M, 3] (numpy)."""
+def _capsule_sdf_t(points, p0, p1, radius):
+    """Signed distance [B, N, M] of points [N, 3] to capsules with world end points [B, M, 3] (torch)."""
+    import torch  # noqa: PLC0415
+
     ab = p1 - p0  # [B, M, 3]
     ap = points[None, :, None, :] - p0[:, None]  # [B, N, M, 3]
-    t = np.clip(np.einsum("bnmk,bmk->bnm", ap, ab) / np.maximum(np.einsum("bmk,bmk->bm", ab, ab), 1e-12)[:, None], 0.0, 1.0)
+    t = (torch.einsum("bnmk,bmk->bnm", ap, ab) / torch.einsum("bmk,bmk->bm", ab, ab).clamp_min(1e-12)[:, None]).clamp(0.0, 1.0)
     closest = p0[:, None] + t[..., None] * ab[:, None]
-    return np.linalg.norm(points[None, :, None, :] - closest, axis=-1) - radius[None, None]
-
-
-def _box_sdf(points, center, rot, half):
-    """Signed distance [B, N, M] of points [N, 3] to boxes (centres [B, M, 3], rotations [B, M, 3, 3], half extents [M, 3])."""
-    local = np.einsum("bmji,bnmj->bnmi", rot, points[None, :, None, :] - center[:, None])
-    q = np.abs(local) - half[None, None]
-    outside = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
-    inside = np.minimum(q.max(-1), 0.0)
-    return outside + inside
+    return (points[None, :, None, :] - closest).norm(dim=-1) - radius[None, None]
 
 
 def _hand_surface_samples(hand: TorchHand, per_capsule: int = 96, per_box: int = 384, seed: int = 0):
@@ -1054,6 +1047,7 @@ def evaluate_grasps(hand: TorchHand, sdf: ConvexSDF, visual, x, contacts, chunk:
     obj_pts = np.asarray(trimesh.sample.sample_surface(visual, object_samples, seed=seed)[0], dtype=np.float64)
     sb, sl = _hand_surface_samples(hand, seed=seed)
     sb_t = torch.as_tensor(sb, device=hand.device)
+    obj_pts_t = torch.as_tensor(obj_pts, dtype=torch.float64, device=hand.device)
     sl_t = torch.as_tensor(sl, dtype=hand.dtype, device=hand.device)
     out: dict[str, list] = {k: [] for k in ("wrist_pos", "wrist_rot", "finger_q", "contact_points", "contact_normals", "fc_residual", "contact_distance", "max_penetration")}
     with torch.no_grad():
@@ -1070,17 +1064,18 @@ def evaluate_grasps(hand: TorchHand, sdf: ConvexSDF, visual, x, contacts, chunk:
             # (b) hand surface samples inside the object
             hs = hand.points_on_bodies(bp, br, sb_t, sl_t)
             pen_b = torch.relu(-sdf(hs)).amax(-1)
-            # (a) object surface samples inside the hand colliders
-            bpn, brn = bp.cpu().double().numpy(), br.cpu().double().numpy()
-            cb_i = hand.capsule_body.cpu().numpy()
-            p0 = bpn[:, cb_i] + np.einsum("bmij,mj->bmi", brn[:, cb_i], hand.capsule_p0.cpu().double().numpy())
-            p1 = bpn[:, cb_i] + np.einsum("bmij,mj->bmi", brn[:, cb_i], hand.capsule_p1.cpu().double().numpy())
-            depth = -_capsule_sdf(obj_pts, p0, p1, hand.capsule_radius.cpu().double().numpy()).min(axis=(1, 2))
+            # (a) object surface samples inside the hand colliders (float64 on the hand's device)
+            bpd, brd = bp.double(), br.double()
+            cb_i = hand.capsule_body
+            p0 = bpd[:, cb_i] + torch.einsum("bmij,mj->bmi", brd[:, cb_i], hand.capsule_p0.double())
+            p1 = bpd[:, cb_i] + torch.einsum("bmij,mj->bmi", brd[:, cb_i], hand.capsule_p1.double())
+            depth = -_capsule_sdf_t(obj_pts_t, p0, p1, hand.capsule_radius.double()).amin(dim=(1, 2))
             if hand.box_body.numel():
-                bb = hand.box_body.cpu().numpy()
-                bc = bpn[:, bb] + np.einsum("bmij,mj->bmi", brn[:, bb], hand.box_center.cpu().double().numpy())
-                brot = brn[:, bb] @ hand.box_rot.cpu().double().numpy()
-                depth = np.maximum(depth, -_box_sdf(obj_pts, bc, brot, hand.box_half.cpu().double().numpy()).min(axis=(1, 2)))
+                bb = hand.box_body
+                bc = bpd[:, bb] + torch.einsum("bmij,mj->bmi", brd[:, bb], hand.box_center.double())
+                brot = brd[:, bb] @ hand.box_rot.double()
+                depth = torch.maximum(depth, -_box_sdf_t(obj_pts_t[None].expand(bc.shape[0], -1, -1), bc, brot, hand.box_half.double()).amin(dim=(1, 2)))
+            depth = depth.cpu().numpy()
             pen = np.maximum(np.maximum(depth, 0.0), pen_b.cpu().double().numpy())
             out["wrist_pos"].append(wpos.cpu().double().numpy())
             out["wrist_rot"].append(wrot.cpu().double().numpy())
