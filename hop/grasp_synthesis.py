@@ -10,9 +10,10 @@ kinematics over a 16-body tree, point/plane distances, a 6×3C grasp matrix) tha
 through data-dependent gathers (the MCMC-chosen contacts, the nearest face of the nearest convex piece) and
 ``max``/``min`` selections. torch's autograd gives those gradients for free on CPU and CUDA with one code
 path and no hand-written adjoints (one exception, the object distance: :class:`ConvexSDF` applies its
-gradient, the selected face normal, directly). The per-op launch overhead is not negligible on a GPU (session
-5: 49 ms per step for 4,096 grasps on an H200, 23 ms for 1,024 on an H100, so most of a step is fixed cost),
-so on CUDA :func:`optimize` captures the whole step, backward pass included, as one CUDA graph and replays it.
+gradient, the selected face normal, directly). The per-op launch overhead is not negligible on a GPU (1,000 steps
+took 48.9 s for 4,096 grasps on an H200 and 22.7 s for 1,024 on an H100, final evaluation included: 4× the
+grasps for 2.2× the time), so on CUDA :func:`optimize` captures the whole step, backward pass included, as one
+CUDA graph and replays it.
 The Warp layer stays light: torch, numpy and trimesh
 are imported lazily inside the functions that need them.
 
