@@ -650,8 +650,8 @@ def filter_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: 
         q0, targets = grasp_joint_targets(spec, grasps, cfg.squeeze, touching_bodies(spec, grasps, cfg.touch_tol))
     elif cfg.squeeze_mode == "balanced":
         q0, targets = grasp_joint_targets(spec, grasps, 0.0)
-        lo, hi = (np.array([getattr(d, k) for d in spec.finger_dofs]) for k in ("lower", "upper"))
-        targets[:, 6:] = np.clip(targets[:, 6:] + balanced_squeeze(spec, grasps, cfg.grip_force, cfg.max_squeeze), lo, hi)
+        lower, upper = (np.array([getattr(d, k) for d in spec.finger_dofs]) for k in ("lower", "upper"))
+        targets[:, 6:] = np.clip(targets[:, 6:] + balanced_squeeze(spec, grasps, cfg.grip_force, cfg.max_squeeze), lower, upper)
     else:
         raise ValueError(f"HoldTestConfig.squeeze_mode must be 'uniform' or 'balanced', got {cfg.squeeze_mode!r}")
     results = []
