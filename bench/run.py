@@ -415,7 +415,7 @@ def case_apply_actions(c: Ctx) -> Case:
              wtq=c.w(S["wrist_target_quat"], wp.quat), jt=wp.zeros(n * m.coords, dtype=float, device=c.device))
 
     def inputs(open_loop=0, feedforward=0):
-        return [W["lower"], W["upper"], m.coords, m.dofs, ac.wrist_pos_scale, ac.wrist_rot_scale, open_loop, feedforward,
+        return [W["lower"], W["upper"], m.coords, m.dofs, ac.wrist_pos_scale, ac.wrist_rot_scale, open_loop, feedforward, 0.0,
                 W["actions"], W["joint_q"], W["env_frame"], W["env_last"], W["rwp"], W["rwq"], W["rfq"], W["wtp"], W["wtq"]]
 
     dim = (n, 6 + D)  # (world, dof), as kernels.action.apply_actions launches it

@@ -40,6 +40,11 @@ class ActionConfig:
     """Wrist rotation per step at action 1 [rad]."""
     wrist_feedforward: bool = False
     """Add the reference's frame-to-frame wrist motion to the accumulated target (not in the paper; off = paper)."""
+    finger_residual: float = 0.0
+    """> 0: finger actions are residuals of this scale [rad at action 1] around the reference's next PD target
+    instead of absolute targets over the joint range (not in the paper; 0 = paper). With ``wrist_feedforward`` the
+    zero action is the Open-Loop controller, so a zero-initialised actor starts from it (``hot_warp.train
+    --residual-to-reference``)."""
 
 
 @dataclasses.dataclass

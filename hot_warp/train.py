@@ -265,6 +265,12 @@ def main(argv: list[str] | None = None) -> int:
                    help="share of worlds with the object scaled by U(0.75, 1.5), drawn once per world (paper: 0.2; default: %(default)s)")
     p.add_argument("--wrist-feedforward", action="store_true",
                    help="add the reference's wrist step to the accumulated wrist target (not in the paper)")
+    p.add_argument("--residual-to-reference", action="store_true",
+                   help="actions are residuals around the Open-Loop controller: the wrist feedforward above, finger "
+                        "targets = the reference's + --finger-residual-scale x action, and the actor's output layer "
+                        "starts at zero, so PPO starts from Open-Loop without a warm start (not in the paper)")
+    p.add_argument("--finger-residual-scale", type=float, default=0.5,
+                   help="finger residual at action 1 [rad] with --residual-to-reference (default: %(default)s)")
     p.add_argument("--warm-start", type=int, default=None,
                    help="DAgger rollouts fitting the actor to the Open-Loop controller before PPO, 0 = off (not in the paper; "
                         "default: the preset's: gpu/cpu 8, paper 0)")
@@ -314,6 +320,12 @@ def main(argv: list[str] | None = None) -> int:
         preset = dict(PRESETS[preset_name], name=preset_name)
         if args.num_envs:
             preset["num_envs"] = args.num_envs
+        if args.residual_to_reference:
+            if args.finger_residual_scale <= 0.0:
+                raise SystemExit(f"error: --finger-residual-scale must be > 0 (got {args.finger_residual_scale})")
+            # the zero action is Open-Loop already: no warm start unless asked for, and a zero output layer
+            preset["warm_start"] = 0
+            preset["actor_init"] = "zero_output"
         # flags that override the preset's key of the same name
         for key in ("warm_start", "freeze_iterations", "warm_start_updates", "anchor_weight", "anchor_decay", "learning_rate"):
             if getattr(args, key) is not None:
@@ -322,7 +334,9 @@ def main(argv: list[str] | None = None) -> int:
         seed = args.seed
         data = args.data or default_dataset(args.hand, args.object, os.path.join(args.runs, "data"), args.default_clips, skills, seed)
         env_cfg = EnvConfig(hand=args.hand, obj=args.object, num_envs=preset["num_envs"], device=device, seed=seed)
-        env_cfg.action.wrist_feedforward = args.wrist_feedforward
+        env_cfg.action.wrist_feedforward = args.wrist_feedforward or args.residual_to_reference
+        if args.residual_to_reference:
+            env_cfg.action.finger_residual = args.finger_residual_scale
         env_cfg.scale_prob = args.scale_prob
         stamp = time.strftime("%Y%m%d-%H%M%S")
         name = args.run_name or f"{'-'.join(skills)}__{args.hand}__{args.object}__{seed}__{stamp}"
@@ -368,6 +382,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[hot_warp.train] resumed {ckpt} at iteration {runner.current_learning_iteration}", flush=True)
     print(f"[hot_warp.train] {len(train_ds.clip_start)} clips, {env.num_envs} worlds on {env.device}, obs {env.num_obs}, "
           f"actions {env.num_actions}, built in {time.time() - t0:.1f}s -> {run_dir}", flush=True)
+    if not ckpt and preset.get("actor_init") == "zero_output":
+        zero_output_layer(runner.alg.actor)
+        frozen = int(preset.get("freeze_iterations", 0))
+        if frozen > 0 and preset.get("warm_start", 0) == 0:
+            freeze_for(runner.alg.actor, vec, frozen)
+        print(f"[hot_warp.train] actor output layer zeroed: the policy starts as the Open-Loop controller; "
+              f"critic-only for {frozen} iterations", flush=True)
     if not ckpt and preset.get("warm_start", 0) > 0:
         warm_start(runner, vec, env, preset, seed + rank, run_dir if rank == 0 else None)
 
@@ -438,7 +459,7 @@ def main(argv: list[str] | None = None) -> int:
 def warm_start(runner, vec, env, preset: dict, seed: int, run_dir: str | None) -> None:
     """Fit the fresh actor to the Open-Loop controller (hot_warp/warmstart.py), then keep it fixed for the first
     ``freeze_iterations`` PPO updates while the critic learns its values."""
-    from .warmstart import freeze, warm_start_actor  # noqa: PLC0415
+    from .warmstart import warm_start_actor  # noqa: PLC0415
 
     actor = runner.alg.actor
     summary = warm_start_actor(env, actor, iterations=preset["warm_start"], steps=preset["num_steps_per_env"],
@@ -453,15 +474,33 @@ def warm_start(runner, vec, env, preset: dict, seed: int, run_dir: str | None) -
         with open(os.path.join(run_dir, "warm_start.json"), "w") as f:
             json.dump(summary, f, indent=1)
     if frozen > 0:
-        freeze(actor, True)
-        start = vec.rollouts
+        freeze_for(actor, vec, frozen)
 
-        def unfreeze(rollouts: int) -> None:
-            # hooks run at the boundary before the update of rollout `rollouts`: `frozen` updates stay critic-only
-            if rollouts == start + frozen + 1:
-                freeze(actor, False)
 
-        vec.iteration_hooks.append(unfreeze)
+def freeze_for(actor, vec, frozen: int) -> None:
+    """Keep the actor fixed for the next ``frozen`` PPO updates (the critic learns the values of its policy)."""
+    from .warmstart import freeze  # noqa: PLC0415
+
+    freeze(actor, True)
+    start = vec.rollouts
+
+    def unfreeze(rollouts: int) -> None:
+        # hooks run at the boundary before the update of rollout `rollouts`: `frozen` updates stay critic-only
+        if rollouts == start + frozen + 1:
+            freeze(actor, False)
+
+    vec.iteration_hooks.append(unfreeze)
+
+
+def zero_output_layer(actor) -> None:
+    """Zero the weights and bias of the actor MLP's last linear layer: its mean action is 0 in every state (with
+    ``--residual-to-reference``, the Open-Loop controller) and PPO's first gradients reach that layer alone."""
+    import torch  # noqa: PLC0415
+
+    last = [m for m in actor.modules() if isinstance(m, torch.nn.Linear)][-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.zero_()
 
 
 def device_name(env) -> str:

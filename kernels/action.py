@@ -5,7 +5,9 @@ The policy action per world is ``[δ_wrist (6), a_finger (D)]`` in [-1, 1]:
 * wrist (residual, accumulated): ``p*_t = p*_{t-1} + s_p · δ_pos``, ``R*_t = exp(s_r · δ_rot) · R*_{t-1}`` (world-frame
   rotation vector) — the paper's ``a^wrist_t = a^wrist_{t-1} + δ^wrist_t``; with ``feedforward`` (off by default,
   not in the paper) the reference's own step ``ref_{t+1} ⊖ ref_t`` is added as well;
-* fingers (absolute): ``q*_i = lower_i + (a_i + 1) / 2 · (upper_i - lower_i)``, clamped to the limits.
+* fingers (absolute): ``q*_i = lower_i + (a_i + 1) / 2 · (upper_i - lower_i)``, clamped to the limits; with
+  ``finger_residual`` s > 0 (off by default, not in the paper) a residual around the reference's next PD target
+  instead, ``q*_i = q̂*_i(t+1) + s · a_i``. With that and ``feedforward``, the zero action is the Open-Loop controller.
 
 The targets go to the solver's joint targets (MuJoCo position actuators, integrated implicitly); the wrist's
 rotation target is converted to the D6 joint's intrinsic X-Y-Z angles, unwrapped next to the current angles.
@@ -34,6 +36,7 @@ def apply_actions_kernel(
     rot_scale: float,
     open_loop: int,
     feedforward: int,
+    finger_residual: float,
     # Data in:
     actions: wp.array2d[float],
     joint_q: wp.array[float],
@@ -62,7 +65,11 @@ def apply_actions_kernel(
             t = ref_finger_target[nxt, i]
         else:
             a = wp.clamp(actions[worldid, dofid], -1.0, 1.0)
-            t = lo + 0.5 * (a + 1.0) * (hi - lo)
+            if finger_residual > 0.0:
+                nxt = wp.min(env_frame[worldid] + 1, env_last[worldid])
+                t = ref_finger_target[nxt, i] + finger_residual * a
+            else:
+                t = lo + 0.5 * (a + 1.0) * (hi - lo)
         joint_target_q[qo + dofid] = wp.clamp(t, lo, hi)
         return
     if dofid != 0:
@@ -107,6 +114,7 @@ def apply_actions(env, actions: wp.array, open_loop: bool = False) -> None:
             env.cfg.action.wrist_rot_scale,
             int(open_loop),
             int(env.cfg.action.wrist_feedforward),
+            float(env.cfg.action.finger_residual),
             actions,
             env.state_0.joint_q,
             env.env_frame,
@@ -130,6 +138,7 @@ def open_loop_actions_kernel(
     pos_scale: float,
     rot_scale: float,
     feedforward: int,
+    finger_residual: float,
     # Data in:
     env_frame: wp.array[int],
     env_last: wp.array[int],
@@ -149,7 +158,10 @@ def open_loop_actions_kernel(
         i = dofid - 6
         lo = finger_lower[i]
         hi = finger_upper[i]
-        actions[worldid, dofid] = wp.clamp(2.0 * (ref_finger_target[nxt, i] - lo) / (hi - lo) - 1.0, -1.0, 1.0)
+        if finger_residual > 0.0:
+            actions[worldid, dofid] = 0.0  # the residual around the reference's target (both modes clamp to the limits)
+        else:
+            actions[worldid, dofid] = wp.clamp(2.0 * (ref_finger_target[nxt, i] - lo) / (hi - lo) - 1.0, -1.0, 1.0)
         return
     if dofid != 0:
         return
@@ -176,6 +188,7 @@ def open_loop_actions(env, out: wp.array) -> None:
             env.cfg.action.wrist_pos_scale,
             env.cfg.action.wrist_rot_scale,
             int(env.cfg.action.wrist_feedforward),
+            float(env.cfg.action.finger_residual),
             env.env_frame,
             env.env_last,
             env.ref.wrist_pos,

@@ -279,14 +279,14 @@ def _action_setup(rng, n=6, d=5, t=12):
     return P
 
 
-def _run_action(device, P, open_loop, repeats=1, feedforward=0):
+def _run_action(device, P, open_loop, repeats=1, feedforward=0, finger_residual=0.0):
     n = P["n"]
     wtp = warr(P["wrist_target_pos"], wp.vec3, device)
     wtq = warr(P["wrist_target_quat"], wp.quat, device)
     jt = wp.array(np.full(n * P["cpw"], -999.0, np.float32), dtype=float, device=device)
     ins = [
         warr(P["lower"], float, device), warr(P["upper"], float, device), P["cpw"], P["dpw"],
-        float(P["pos_scale"]), float(P["rot_scale"]), int(open_loop), int(feedforward),
+        float(P["pos_scale"]), float(P["rot_scale"]), int(open_loop), int(feedforward), float(finger_residual),
         wp.array(f32(P["actions"]), dtype=float, device=device),
         warr(P["joint_q"], float, device), warr(P["env_frame"], int, device), warr(P["env_last"], int, device),
         warr(P["ref_wrist_pos"], wp.vec3, device), warr(P["ref_wrist_quat"], wp.quat, device),
@@ -404,12 +404,12 @@ def test_action_open_loop_mode(device):
 
 
 
-def _run_open_loop_actions(device, P, feedforward=0):
+def _run_open_loop_actions(device, P, feedforward=0, finger_residual=0.0):
     out = wp.array(np.full((P["n"], 6 + P["d"]), np.nan, np.float32), dtype=float, device=device)
     wp.launch(
         open_loop_actions_kernel, dim=(P["n"], 6 + P["d"]),
         inputs=[warr(P["lower"], float, device), warr(P["upper"], float, device), float(P["pos_scale"]), float(P["rot_scale"]),
-                int(feedforward), warr(P["env_frame"], int, device), warr(P["env_last"], int, device),
+                int(feedforward), float(finger_residual), warr(P["env_frame"], int, device), warr(P["env_last"], int, device),
                 warr(P["ref_wrist_pos"], wp.vec3, device), warr(P["ref_wrist_quat"], wp.quat, device),
                 wp.array(f32(P["ref_finger_q"]), dtype=float, device=device),
                 warr(P["wrist_target_pos"], wp.vec3, device), warr(P["wrist_target_quat"], wp.quat, device)],
@@ -469,6 +469,51 @@ def test_open_loop_actions_saturate_towards_far_targets(device):
     # rotation: the label is the clamped rotation vector of ref * target^-1
     dr = (Rot.from_quat(P["ref_wrist_quat"][nxt].astype(np.float64)) * Rot.from_quat(P["wrist_target_quat"].astype(np.float64)).inv()).as_rotvec()
     np.testing.assert_allclose(a[:, 3:6], np.clip(dr / P["rot_scale"], -1.0, 1.0), atol=2e-4)
+
+
+def test_action_finger_residual_is_around_the_reference_target(device):
+    """finger_residual s > 0: q* = clamp(q̂*(t+1) + s · clamp(a), lower, upper); the label of that mode is 0."""
+    rng = np.random.default_rng(23)
+    P = _action_setup(rng)
+    s = 0.4
+    wtp, wtq, jt = _run_action(device, P, open_loop=False, finger_residual=s)
+    nxt = np.minimum(P["env_frame"] + 1, P["env_last"])
+    a = np.clip(P["actions"][:, 6:].astype(np.float64), -1.0, 1.0)
+    f_exp = np.clip(P["ref_finger_q"][nxt].astype(np.float64) + s * a, P["lower"][None], P["upper"][None])
+    d, cpw = P["d"], P["cpw"]
+    for w in range(P["n"]):
+        np.testing.assert_allclose(jt[w * cpw + 6 : w * cpw + 6 + d], f_exp[w], atol=1e-6)
+    assert np.any(np.abs(P["actions"][:, 6:]) > 1.0)  # the action clamp was exercised
+    labels = _run_open_loop_actions(device, P, finger_residual=s)
+    np.testing.assert_array_equal(labels[:, 6:], 0.0)
+
+
+def test_zero_action_with_feedforward_and_finger_residual_is_open_loop(device):
+    """From a reset (wrist target = reference frame), zero actions under feedforward + finger residual give the
+    Open-Loop targets step after step: the zero-initialised residual actor starts as the Open-Loop controller."""
+    rng = np.random.default_rng(24)
+    P = _action_setup(rng)
+    t = P["ref_wrist_pos"].shape[0]
+    P["env_frame"] = i32(np.minimum(P["env_frame"], t - 7))
+    P["env_last"] = i32(P["env_frame"] + 5)
+    cur = P["env_frame"]
+    P["wrist_target_pos"] = f32(P["ref_wrist_pos"][cur])
+    P["wrist_target_quat"] = f32(P["ref_wrist_quat"][cur])
+    P["actions"][:] = 0.0
+    P_ol = dict(P, actions=f32(np.full_like(P["actions"], np.nan)))
+    d, cpw = P["d"], P["cpw"]
+    for step in range(4):
+        wtp, wtq, jt = _run_action(device, P, open_loop=False, feedforward=1, finger_residual=0.3)
+        wtp_ol, wtq_ol, jt_ol = _run_action(device, P_ol, open_loop=True)
+        np.testing.assert_allclose(wtp, wtp_ol, atol=1e-5)
+        ok, dd = same_rotation(wtq, wtq_ol, atol=1e-5)
+        assert ok, (step, dd.max())
+        for w in range(P["n"]):
+            np.testing.assert_allclose(jt[w * cpw : w * cpw + 6 + d], jt_ol[w * cpw : w * cpw + 6 + d], atol=2e-5)
+        # advance one frame, carrying the policy's wrist target (the Open-Loop one is the reference itself)
+        P["wrist_target_pos"], P["wrist_target_quat"] = f32(wtp), f32(wtq)
+        P["env_frame"] = i32(P["env_frame"] + 1)
+        P_ol = dict(P, actions=P_ol["actions"])
 
 # ---------------------------------------------------------------------------------------------------------------
 # 3. observations kernel

@@ -395,3 +395,33 @@ def test_full_reset_forgets_the_previous_rollout(data):
     ref = open_loop(0)
     np.testing.assert_array_equal(ref, open_loop(20, 20))  # random actions before (these touch the object)
     np.testing.assert_array_equal(ref, open_loop(20, 1))
+
+
+def test_residual_to_reference_starts_as_the_open_loop_controller(data, tmp_path):
+    """--residual-to-reference: the zeroed actor (model_0, critic-only update) tracks exactly like Open-Loop (same
+    eval run, no perturbation); the next update moves the actor off zero."""
+    import torch
+
+    from hot_warp.eval import evaluate_checkpoint
+    from hot_warp.train import main
+
+    runs = str(tmp_path)
+    assert main(["--data", data, "--skills", "freemove", "--preset", "tiny", "--device", "cpu", "--max-iterations", "2",
+                 "--runs", runs, "--no-eval", "--save-interval", "1", "--residual-to-reference", "--freeze-iterations", "1",
+                 "--run-name", "res"]) == 0
+    run_dir = os.path.join(runs, "res")
+    with open(os.path.join(run_dir, "config.json")) as f:
+        cfg = json.load(f)
+    assert cfg["env"]["action"]["wrist_feedforward"] and cfg["env"]["action"]["finger_residual"] == 0.5
+    assert cfg["preset"]["warm_start"] == 0 and cfg["preset"]["actor_init"] == "zero_output"
+    assert not os.path.exists(os.path.join(run_dir, "warm_start.json"))
+    ck = [torch.load(os.path.join(run_dir, f"model_{i}.pt"), weights_only=False)["actor_state_dict"] for i in range(2)]
+    last = [k for k in ck[0] if k.startswith("mlp.") and k.endswith(".weight")][-1]
+    assert torch.count_nonzero(ck[0][last]) == 0 and torch.count_nonzero(ck[0][last.replace("weight", "bias")]) == 0
+    assert torch.count_nonzero(ck[1][last]) > 0
+    rep = evaluate_checkpoint(os.path.join(run_dir, "model_0.pt"), ClipDataset.load(os.path.join(data, "test")), seeds=1,
+                              device="cpu", num_envs=2, perturb_scale=0.0)["methods"]
+    hot, ol = rep["hot"]["per_skill"]["freemove"], rep["open_loop"]["per_skill"]["freemove"]
+    assert hot["sr"] == ol["sr"] and hot["frames"] == ol["frames"]
+    for k in ("e_op_cm", "e_or_deg", "e_h_cm"):
+        assert abs(hot[k] - ol[k]) <= 1e-3 * max(1.0, abs(ol[k])), (k, hot[k], ol[k])

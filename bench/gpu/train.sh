@@ -1,17 +1,20 @@
 #!/usr/bin/env bash
 # GPU session: train (or resume) one teacher for MINUTES, evaluate, and copy back what fits through the device
 # tool (eval tables, train summary, TensorBoard events as one tarball, the newest checkpoint compressed).
-# Usage: bash bench/gpu/train.sh SKILL MINUTES [extra hot_warp.train flags]
+# Usage: [TAG=name] bash bench/gpu/train.sh SKILL MINUTES [extra hot_warp.train flags]
+# TAG names a variant: its run folder is runs/SKILL_teacher_TAG and its files come back under $OUT/SKILL_TAG
+# (e.g. TAG=res bash bench/gpu/train.sh move 6 --residual-to-reference)
 set -u
 export PYTHONUNBUFFERED=1
 SKILL=$1; MIN=$2; shift 2
-RUN=runs/${SKILL}_teacher
+NAME=${SKILL}_teacher${TAG:+_$TAG}
+RUN=runs/$NAME
 t0=$(date +%s)
 bash bench/gpu/data.sh
 if [ -f "$RUN/config.json" ]; then
   ARGS=(--resume "$RUN")
 else
-  ARGS=(--data data/bottle --skills "$SKILL" --device cuda --preset gpu --runs runs --run-name "${SKILL}_teacher" "$@")
+  ARGS=(--data data/bottle --skills "$SKILL" --device cuda --preset gpu --runs runs --run-name "$NAME" "$@")
 fi
 # stop in time to evaluate and copy the results back inside the device tool's 600 s per call: SIGTERM (timeout)
 # makes hot_warp.train save the last finished iteration and skip its own evaluation, which then runs here
@@ -20,7 +23,8 @@ fi
 if [ -n "${NO_EVAL:-}" ]; then EVAL_S=${EVAL_S:-25}; else EVAL_S=${EVAL_S:-90}; fi
 timeout $(( ${CALL_LIMIT:-575} - EVAL_S - ($(date +%s) - t0) )) python -m hot_warp.train "${ARGS[@]}" --max-minutes "$MIN" --max-iterations 100000 \
     --save-interval 50 --eval-seeds 2 2>&1 | grep -E "^\[hot_warp|^\| " | grep -v "warmstart\] [2-7]/" | tail -14
-mkdir -p "$OUT/$SKILL"
+DEST=$OUT/$SKILL${TAG:+_$TAG}
+mkdir -p "$DEST"
 CK=$(ls -t "$RUN"/model_*.pt 2>/dev/null | head -1)
 if [ -z "${NO_EVAL:-}" ] && [ -n "$CK" ] && { [ ! -f "$RUN/eval.json" ] || [ "$RUN/eval.json" -ot "$CK" ]; }; then
   echo "== eval of $CK ($(( $(date +%s) - t0 ))s)"
@@ -31,10 +35,10 @@ if [ -z "${NO_EVAL:-}" ] && [ -n "${EVAL_WARM:-}" ] && [ -f "$RUN/model_0.pt" ] 
   # the warm-started actor alone (model_0: the first iterations train only the critic), same test clips and seeds
   timeout $(( ${CALL_LIMIT:-575} + 15 - ($(date +%s) - t0) )) python -m hot_warp.eval --checkpoint "$RUN/model_0.pt" \
     --data data/bottle/test --skills "$SKILL" --seeds 2 --json "$RUN/eval_warmstart.json" 2>&1 | grep -E "^\| "
-  cp "$RUN"/eval_warmstart.* "$OUT/$SKILL/" 2>/dev/null
+  cp "$RUN"/eval_warmstart.* "$DEST/" 2>/dev/null
 fi
-cp "$RUN"/eval.json "$RUN"/eval.md "$RUN"/config.json "$RUN"/train_summary.json "$RUN"/warm_start.json "$OUT/$SKILL/" 2>/dev/null
-tar czf "$OUT/$SKILL/events.tgz" "$RUN"/events.* 2>/dev/null
+cp "$RUN"/eval.json "$RUN"/eval.md "$RUN"/config.json "$RUN"/train_summary.json "$RUN"/warm_start.json "$DEST/" 2>/dev/null
+tar czf "$DEST/events.tgz" "$RUN"/events.* 2>/dev/null
 # NO_EVAL: the test clips too (~3 MB), so that the CPU eval runs on exactly these
 [ -n "${NO_EVAL:-}" ] && [ ! -f "$OUT/test.tgz" ] && tar czf "$OUT/test.tgz" data/bottle/test data/bottle/*.npz 2>/dev/null
 # the newest checkpoint (and, with EVAL_WARM or NO_EVAL, the warm-started model_0) without optimizer state, for CPU evals here
@@ -42,6 +46,6 @@ CK=$(ls -t "$RUN"/model_*.pt 2>/dev/null | head -1)
 for c in $CK ${EVAL_WARM:+$RUN/model_0.pt} ${NO_EVAL:+$RUN/model_0.pt}; do
   [ -f "$c" ] && python -c "
 import sys, torch; s = torch.load('$c', weights_only=False)
-torch.save({k: v for k, v in s.items() if k != 'optimizer_state_dict'}, '$OUT/$SKILL/' + '$c'.rsplit('/', 1)[-1])"
+torch.save({k: v for k, v in s.items() if k != 'optimizer_state_dict'}, '$DEST/' + '$c'.rsplit('/', 1)[-1])"
 done
-ls -la "$OUT/$SKILL"; echo "== done ($(( $(date +%s) - t0 ))s)"
+ls -la "$DEST"; echo "== done ($(( $(date +%s) - t0 ))s)"
