@@ -8,6 +8,7 @@ the robot hands hold a non-trivial pose under PD for 1 s in the air and move to 
 
 from __future__ import annotations
 
+import json
 import os
 
 import numpy as np
@@ -171,6 +172,24 @@ def test_committed_assets_are_current(name, tmp_path):
         pytest.skip(f"{committed} not generated")
     spec = HANDS[name][0]()
     fresh = write_hand_usd(spec, str(tmp_path))
-    for ext in (".usda", ".json"):
-        with open(os.path.splitext(committed)[0] + ext) as a, open(os.path.splitext(fresh)[0] + ext) as b:
-            assert a.read() == b.read(), f"assets_usd/hands/{name}{ext} is stale: regenerate with write_hand_usd"
+    with open(committed) as a, open(fresh) as b:
+        assert a.read() == b.read(), f"assets_usd/hands/{name}.usda is stale: regenerate with write_hand_usd"
+    # the JSON twin holds full-precision floats (axes from sin/cos), whose last digit differs between numpy builds:
+    # the same structure and strings, the numbers equal to 1e-12
+    with open(os.path.splitext(committed)[0] + ".json") as a, open(os.path.splitext(fresh)[0] + ".json") as b:
+        _assert_same_json(json.load(a), json.load(b), f"assets_usd/hands/{name}.json")
+
+
+def _assert_same_json(a, b, where):
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and a.keys() == b.keys(), f"{where} is stale: regenerate with write_hand_usd"
+        for k in a:
+            _assert_same_json(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, list):
+        assert isinstance(b, list) and len(a) == len(b), f"{where} is stale: regenerate with write_hand_usd"
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_same_json(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) or isinstance(b, float):
+        assert abs(a - b) <= 1e-12 * max(1.0, abs(a)), f"{where} is stale ({a} vs {b}): regenerate with write_hand_usd"
+    else:
+        assert a == b, f"{where} is stale ({a!r} vs {b!r}): regenerate with write_hand_usd"
