@@ -222,7 +222,55 @@ def test_installed_assets_up_to_date(usd_dir):
         for ext in (".usda", ".json"):
             f = os.path.join(installed, name + ext)
             assert os.path.isfile(f), f"{f} missing: run python -m hot_warp.assets.object_usd"
-            assert filecmp.cmp(f, os.path.join(usd_dir, name + ext), shallow=False), f"{f} is stale: rebuild the objects"
+            if filecmp.cmp(f, os.path.join(usd_dir, name + ext), shallow=False):
+                continue
+            # not byte-equal: numpy / qhull builds may order the same vertices and triangulate the same hulls
+            # differently; the asset is current when it holds the same prims, values, vertex sets and surfaces
+            if ext == ".usda":
+                _assert_same_geometry(f, os.path.join(usd_dir, name + ext))
+            else:
+                with open(f) as a, open(os.path.join(usd_dir, name + ext)) as b:
+                    old, new = json.load(a), json.load(b)
+                with open(os.path.join(installed, name + ".usda"), "rb") as u:
+                    assert old.pop("usd_sha256") == hashlib.sha256(u.read()).hexdigest(), f"{f}: usd_sha256 is not its .usda's"
+                new.pop("usd_sha256")
+                assert old == new, f"{f} is stale: rebuild the objects"
+
+
+def _assert_same_geometry(path_a: str, path_b: str) -> None:
+    """Same prims and attribute values; meshes: the same vertex set (to 1e-7 m), face count, volume and area."""
+    from pxr import Usd, UsdGeom
+
+    sa, sb = Usd.Stage.Open(path_a), Usd.Stage.Open(path_b)
+    prims_a = {str(p.GetPath()): p for p in sa.Traverse()}
+    prims_b = {str(p.GetPath()): p for p in sb.Traverse()}
+    assert prims_a.keys() == prims_b.keys(), f"{path_a} is stale: other prims"
+    topo = ("points", "faceVertexIndices", "faceVertexCounts")
+    for path, pa in prims_a.items():
+        pb = prims_b[path]
+        assert pa.GetTypeName() == pb.GetTypeName(), f"{path_a}:{path} is stale"
+        names = {a.GetName() for a in pa.GetAttributes()}
+        assert names == {a.GetName() for a in pb.GetAttributes()}, f"{path_a}:{path} is stale: other attributes"
+        for n in names - set(topo):
+            va, vb = pa.GetAttribute(n).Get(), pb.GetAttribute(n).Get()
+            assert va == vb, f"{path_a}:{path}.{n} is stale ({va} vs {vb})"
+        rel_a = {r.GetName(): r.GetTargets() for r in pa.GetRelationships()}
+        assert rel_a == {r.GetName(): r.GetTargets() for r in pb.GetRelationships()}, f"{path_a}:{path} is stale: relationships"
+        if pa.IsA(UsdGeom.Mesh):
+            meshes = []
+            for p in (pa, pb):
+                m = UsdGeom.Mesh(p)
+                pts = np.array(m.GetPointsAttr().Get(), dtype=np.float64)
+                counts = np.array(m.GetFaceVertexCountsAttr().Get())
+                assert np.all(counts == 3), f"{path_a}:{path}: not a triangle mesh"
+                faces = np.array(m.GetFaceVertexIndicesAttr().Get()).reshape(-1, 3)
+                meshes.append((pts, faces))
+            (pts_a, f_a), (pts_b, f_b) = meshes
+            assert len(pts_a) == len(pts_b) and len(f_a) == len(f_b), f"{path_a}:{path} is stale: other mesh sizes"
+            np.testing.assert_allclose(np.unique(pts_a, axis=0), np.unique(pts_b, axis=0), atol=1e-7, err_msg=f"{path_a}:{path}")
+            ta, tb = trimesh.Trimesh(pts_a, f_a, process=False), trimesh.Trimesh(pts_b, f_b, process=False)
+            assert abs(ta.area - tb.area) <= 1e-6 * tb.area, f"{path_a}:{path} is stale: other surface area"
+            assert abs(ta.volume - tb.volume) <= 1e-6 * abs(tb.volume), f"{path_a}:{path} is stale: other volume"
 
 
 def test_atomic_write_keeps_old_files(tmp_path, assets, monkeypatch):
