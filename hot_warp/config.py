@@ -65,6 +65,10 @@ class RewardConfig:
     """λ_interact is multiplied by up to (1 + boost) as the reference hand-object distance goes to 0."""
     interact_d0: float = 0.10
     """Reference hand-object distance below which λ_interact starts to rise [m]."""
+    error_form: str = "squared"
+    """How the errors are measured (kernels/reward.py): "squared" (squared SI units, as in SkillMimic's public code)
+    or "hand" (RMS distances in metres, quaternion-component MSE for rotations: every term sensitive at hand scale).
+    Not fixed by the paper, which gives the λ but not the units."""
 
 
 @dataclasses.dataclass

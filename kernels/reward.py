@@ -11,6 +11,13 @@ SkillMimic (the same authors' public code), squared errors in SI units:
   simulated and the reference hand→object vectors [m²];
 * ``e_contact``: fraction of fingertips whose simulated contact flag differs from the reference label.
 
+``error_form`` 1 (``RewardConfig.error_form = "hand"``, not the default) measures the same errors at hand scale
+instead: ``e_p``, ``e_wp``, ``e_op`` and ``e_interact`` as root-mean-square distances [m] (not squared), ``e_wr`` and
+``e_or`` as the mean squared difference of the sign-aligned quaternion components, ``(1 - |q̂·q|) / 2`` (≈ θ²/16, the
+form in the same authors' SkillMimic-V2 code); ``e_r`` and ``e_contact`` as above. Why: with squared metres a 2 cm
+hand error costs ``exp(-20 · 4e-4)`` = 0.992, so PPO is free to let the hand drift, while a 20° object rotation costs
+``exp(-50 · 0.12)`` = 0.002 and decides the reward alone (docs/status.md, session 10).
+
 ``λ_interact`` is raised as the reference hand-object distance ``d`` shrinks:
 ``λ = λ_interact · (1 + boost · clamp(1 - d / d0, 0, 1))`` (d = the closest reference keypoint pair).
 
@@ -26,6 +33,8 @@ wp.set_module_options({"enable_backward": False})
 
 NUM_TERMS = 8
 TERM_NAMES = ("p", "r", "wp", "wr", "op", "or", "interact", "contact")
+ERROR_FORMS = ("squared", "hand")
+"""``RewardConfig.error_form`` values, in the kernel's integer order."""
 METRIC_NAMES = ("e_op", "e_or", "e_h", "e_wp")
 """Per-frame metrics: object position error [m], object rotation error [rad], hand MPJPE [m], wrist error [m]."""
 
@@ -80,6 +89,7 @@ def compute_reward_kernel(
     lam_r: wp.array[float],
     interact_boost: float,
     interact_d0: float,
+    error_form: int,
     success_op: float,
     success_h: float,
     fail_op: float,
@@ -162,13 +172,27 @@ def compute_reward_kernel(
     e_c = mismatch / float(wp.max(tip_count, 1))
 
     li = lam[6] * (1.0 + interact_boost * wp.clamp(1.0 - d_min / interact_d0, 0.0, 1.0))
-    r_p = wp.exp(-lam_p[w] * e_p)
+    # the errors the terms see: squared SI units (form 0), or hand scale (form 1, see the module docstring)
+    x_p = e_p
+    x_wp = e_wp
+    x_op = e_op
+    x_int = e_int
+    x_wr = a_w * a_w
+    x_or = a_o * a_o
+    if error_form == 1:
+        x_p = wp.sqrt(e_p)
+        x_wp = wp.sqrt(e_wp)
+        x_op = wp.sqrt(e_op)
+        x_int = wp.sqrt(e_int)
+        x_wr = 0.5 * (1.0 - wp.cos(0.5 * a_w))
+        x_or = 0.5 * (1.0 - wp.cos(0.5 * a_o))
+    r_p = wp.exp(-lam_p[w] * x_p)
     r_r = wp.exp(-lam_r[w] * e_r)
-    r_wp = wp.exp(-lam[2] * e_wp)
-    r_wr = wp.exp(-lam[3] * a_w * a_w)
-    r_op = wp.exp(-lam[4] * e_op)
-    r_or = wp.exp(-lam[5] * a_o * a_o)
-    r_int = wp.exp(-li * e_int)
+    r_wp = wp.exp(-lam[2] * x_wp)
+    r_wr = wp.exp(-lam[3] * x_wr)
+    r_op = wp.exp(-lam[4] * x_op)
+    r_or = wp.exp(-lam[5] * x_or)
+    r_int = wp.exp(-li * x_int)
     r_c = wp.exp(-lam[7] * e_c)
     terms[w, 0] = r_p
     terms[w, 1] = r_r
@@ -207,7 +231,8 @@ def launch_reward(
     """Launch the reward's two kernels (per (world, keypoint), then per world).
 
     ``model``: bodies_per_world, coords_per_world, num_fingers, kp_body, kp_offset, tip_count, obj_body, obj_kp,
-    lam, lam_p, lam_r, interact_boost, interact_d0, success_op, success_h, fail_op, fail_h. ``data``: body_q,
+    lam, lam_p, lam_r, interact_boost, interact_d0, error_form (optional, default 0), success_op, success_h, fail_op,
+    fail_h. ``data``: body_q,
     joint_q, tip_contact, env_frame, obj_scale and the ``ref_*`` arrays. ``outputs``: reward, terms, metrics,
     frame_success, failed. ``scratch``: the (kp_err [N, K] vec3, kp_dmin2 [N, K] float) rows, allocated here if
     not given. Returns the launches (``wp.Launch`` objects with ``record_cmd``).
@@ -219,8 +244,8 @@ def launch_reward(
     m, d = model, data
     refs = [d[k] for k in ("tip_contact", "env_frame", "obj_scale", "ref_wrist_pos", "ref_wrist_quat", "ref_finger_q",
                            "ref_obj_pos", "ref_obj_quat", "ref_contact")]  # the hand keypoints reach it through kp_err
-    scalars = [m[k] for k in ("lam", "lam_p", "lam_r", "interact_boost", "interact_d0", "success_op", "success_h", "fail_op",
-                              "fail_h")]
+    scalars = [m[k] for k in ("lam", "lam_p", "lam_r", "interact_boost", "interact_d0")] + [int(m.get("error_form", 0))]
+    scalars += [m[k] for k in ("success_op", "success_h", "fail_op", "fail_h")]
     nk = m["kp_body"].shape[0]
     if scratch is None:
         scratch = (wp.empty((num_envs, nk), dtype=wp.vec3, device=device), wp.empty((num_envs, nk), dtype=float, device=device))
@@ -251,11 +276,13 @@ def compute_reward(env) -> None:
     """Fill ``env.reward``, ``env.reward_terms``, ``env.metrics``, ``env.frame_success``, ``env.failed``."""
     rc = env.cfg.reward
     tc = env.cfg.termination
+    if rc.error_form not in ERROR_FORMS:
+        raise ValueError(f"RewardConfig.error_form must be one of {ERROR_FORMS}, got {rc.error_form!r}")
     model = dict(
         bodies_per_world=env.bodies_per_world, coords_per_world=env.coords_per_world, num_fingers=env.num_fingers,
         kp_body=env.kp_body, kp_offset=env.kp_offset, tip_count=env.num_tips, obj_body=env.obj_body, obj_kp=env.obj_kp,
         lam=env.reward_lambda, lam_p=env.lam_p, lam_r=env.lam_r, interact_boost=rc.interact_boost,
-        interact_d0=rc.interact_d0, success_op=tc.success_obj_pos, success_h=tc.success_hand, fail_op=tc.fail_obj_pos,
+        interact_d0=rc.interact_d0, error_form=ERROR_FORMS.index(rc.error_form), success_op=tc.success_obj_pos, success_h=tc.success_hand, fail_op=tc.fail_obj_pos,
         fail_h=tc.fail_hand,
     )
     r = env.ref
