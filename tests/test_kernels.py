@@ -795,7 +795,7 @@ def _make_exact(P):
     return P
 
 
-def _run_reward(device, P):
+def _run_reward(device, P, error_form=0):
     n = P["n"]
     outs = [
         wp.full(n, np.nan, dtype=float, device=device),
@@ -810,7 +810,7 @@ def _run_reward(device, P):
         obj_kp=warr(P["obj_kp"], wp.vec3, device), lam=warr(P["lam"], float, device), lam_p=warr(P["lam_p"], float, device),
         lam_r=warr(P["lam_r"], float, device), interact_boost=float(P["boost"]), interact_d0=float(P["d0"]),
         success_op=float(P["success_op"]), success_h=float(P["success_h"]), fail_op=float(P["fail_op"]),
-        fail_h=float(P["fail_h"]),
+        fail_h=float(P["fail_h"]), error_form=error_form,
     )
     types = dict(body_q=wp.transform, ref_wrist_pos=wp.vec3, ref_wrist_quat=wp.quat, ref_keypoints=wp.vec3,
                  ref_obj_pos=wp.vec3, ref_obj_quat=wp.quat)
@@ -858,6 +858,32 @@ def _reward_reference(P):
         F.append(int(math.sqrt(e_op) > P["fail_op"] or e_h > P["fail_h"]))
         E.append(dict(e_p=e_p, e_r=e_r, e_wp=e_wp, a_w=a_w, e_op=e_op, a_o=a_o, e_int=e_int, e_c=e_c, li=li, d_min=d_min))
     return np.array(R), np.array(T), np.array(M), np.array(S), np.array(F), E
+
+
+def test_reward_hand_error_form_matches_reference(device):
+    """error_form 1: RMS distances [m] for p / wp / op / interact, (1 - |q̂·q|) / 2 for wr / or; r and contact,
+    the metrics, success and failure as in form 0."""
+    rng = np.random.default_rng(36)
+    P = _reward_setup(rng, n=16, noise=np.geomspace(0.003, 0.12, 16))
+    r, terms, metrics, succ, fail = _run_reward(device, P, error_form=1)
+    r0, t0, m0, s0, f0, E = _reward_reference(P)
+    lam = P["lam"].astype(np.float64)
+    want = []
+    for w, e in enumerate(E):
+        def qerr(a):
+            return 0.5 * (1.0 - math.cos(0.5 * a))
+        want.append(np.exp(-np.array([P["lam_p"][w] * math.sqrt(e["e_p"]), P["lam_r"][w] * e["e_r"], lam[2] * math.sqrt(e["e_wp"]),
+                                      lam[3] * qerr(e["a_w"]), lam[4] * math.sqrt(e["e_op"]), lam[5] * qerr(e["a_o"]),
+                                      e["li"] * math.sqrt(e["e_int"]), lam[7] * e["e_c"]])))
+    want = np.array(want)
+    np.testing.assert_allclose(terms, want, rtol=5e-4, atol=1e-6)
+    np.testing.assert_allclose(r, np.prod(want, axis=1), rtol=1e-3, atol=1e-7)
+    np.testing.assert_allclose(metrics, m0, rtol=1e-4, atol=2e-5)
+    np.testing.assert_array_equal(succ, s0)
+    np.testing.assert_array_equal(fail, f0)
+    # the forms differ where the errors are small: a cm-scale position error is visible only in form 1
+    small = np.array([math.sqrt(e["e_p"]) for e in E]) < 0.02
+    assert small.any() and np.all(want[small, 0] < t0[small, 0])
 
 
 def test_reward_names():
