@@ -316,12 +316,13 @@ def compute_reward(
     e_op = (dop * dop).sum(-1)
     a_o = quat_angle(quat_mul(quat_conj(ref_obj_quat[t]), obj[:, 3:]))
     e_c = (tip_contact != ref_contact[t]).float().sum(-1) / float(max(tip_count, 1))
+    contact_acc = 1.0 - e_c
     li = lam[6] * (1.0 + interact_boost * (1.0 - d_min / interact_d0).clamp(0.0, 1.0))
     err = torch.stack((lam_p * e_p, lam_r * e_r, lam[2] * e_wp, lam[3] * a_w * a_w, lam[4] * e_op, lam[5] * a_o * a_o, li * e_int, lam[7] * e_c), 1)
     terms = torch.exp(-err)
     reward = terms.prod(1)
     e_op_m = e_op.sqrt()
-    metrics = torch.stack((e_op_m, a_o, e_h, e_wp.sqrt()), 1)
+    metrics = torch.stack((e_op_m, a_o, e_h, e_wp.sqrt(), contact_acc), 1)
     ok = ((e_op_m < success_op) & (e_h < success_h)).int()
     bad = ((e_op_m > fail_op) | (e_h > fail_h)).int()
     return reward, terms, metrics, ok, bad

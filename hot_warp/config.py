@@ -69,6 +69,9 @@ class RewardConfig:
     """How the errors are measured (kernels/reward.py): "squared" (squared SI units, as in SkillMimic's public code)
     or "hand" (RMS distances in metres, quaternion-component MSE for rotations: every term sensitive at hand scale).
     Not fixed by the paper, which gives the λ but not the units."""
+    contact_form: str = "tips"
+    """What r_contact compares (kernels/reward.py): "tips" (the share of fingertips whose contact differs from its
+    label) or "hand" (frame-wise: does the hand touch the object where any tip is labelled in contact)."""
 
 
 @dataclasses.dataclass

@@ -60,7 +60,6 @@ def rollout(env, clip_ids: list[int], seeds: int, policy=None) -> dict[int, list
         alive = np.ones(n, dtype=bool)
         alive[len(batch) :] = False
         acc = {k: np.zeros(n) for k in ("e_op", "e_or", "e_h", "success", "tracked", "contact")}
-        lam_c = env.cfg.reward.lam_contact
         for t in range(int(steps[: len(batch)].max())):
             with torch.inference_mode():
                 actions = policy(env_obs(env)) if policy is not None else None
@@ -76,9 +75,8 @@ def rollout(env, clip_ids: list[int], seeds: int, policy=None) -> dict[int, list
             acc["e_or"][active] += m[active, 1]
             acc["e_h"][active] += m[active, 2]
             acc["success"][active] += succ[active]
-            # share of fingertips whose simulated contact agrees with the reference label (from r_contact)
-            r_c = info["reward_terms"].cpu().numpy()[:, 7]
-            acc["contact"][active] += 1.0 + np.log(np.maximum(r_c[active], 1e-30)) / lam_c
+            # share of fingertips whose simulated contact agrees with the reference label (the reward's metric)
+            acc["contact"][active] += m[active, 4]
             acc["tracked"][active] += 1
             failed_now = active & d & ~to
             alive &= ~failed_now

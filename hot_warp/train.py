@@ -274,6 +274,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reward-errors", default="squared", choices=("squared", "hand"),
                    help="how the reward measures errors (kernels/reward.py): squared SI units, or hand scale (RMS metres, "
                         "quaternion-component MSE); the paper gives the λ, not the units (default: %(default)s)")
+    p.add_argument("--reward-contact", default="tips", choices=("tips", "hand"),
+                   help="what r_contact compares: per-fingertip labels, or frame-wise hand-object contact "
+                        "(kernels/reward.py; default: %(default)s)")
     p.add_argument("--warm-start", type=int, default=None,
                    help="DAgger rollouts fitting the actor to the Open-Loop controller before PPO, 0 = off (not in the paper; "
                         "default: the preset's: gpu/cpu 8, paper 0)")
@@ -342,6 +345,7 @@ def main(argv: list[str] | None = None) -> int:
             env_cfg.action.finger_residual = args.finger_residual_scale
         env_cfg.scale_prob = args.scale_prob
         env_cfg.reward.error_form = args.reward_errors
+        env_cfg.reward.contact_form = args.reward_contact
         stamp = time.strftime("%Y%m%d-%H%M%S")
         name = args.run_name or f"{'-'.join(skills)}__{args.hand}__{args.object}__{seed}__{stamp}"
         if world > 1:

@@ -105,6 +105,7 @@ class HotVecEnv(VecEnv):
         log["/metrics/e_op_cm"] = _finite_mean(metrics[:, 0], sane) * 100.0
         log["/metrics/e_or_deg"] = torch.rad2deg(_finite_mean(metrics[:, 1], sane))
         log["/metrics/e_h_cm"] = _finite_mean(metrics[:, 2], sane) * 100.0
+        log["/metrics/contact_acc"] = _finite_mean(metrics[:, 4], sane)
         log["/metrics/frame_success"] = info["frame_success"].float().mean()
         log["/metrics/nonfinite_resets"] = (~sane).float().sum()
         log["/metrics/overspeed_resets"] = (info["nonfinite"] == 2).float().sum()  # finite, a body over max_body_speed

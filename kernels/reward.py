@@ -18,6 +18,12 @@ form in the same authors' SkillMimic-V2 code); ``e_r`` and ``e_contact`` as abov
 hand error costs ``exp(-20 · 4e-4)`` = 0.992, so PPO is free to let the hand drift, while a 20° object rotation costs
 ``exp(-50 · 0.12)`` = 0.002 and decides the reward alone (docs/status.md, session 10).
 
+``contact_form`` 1 (``RewardConfig.contact_form = "hand"``, not the default) reads the labels frame-wise, as
+SkillMimic's contact-graph node for the object does: ``e_contact = |c - ĉ|`` with ``c`` = any hand shape touches the
+object and ``ĉ`` = any fingertip is labelled in contact, instead of the per-fingertip mismatch share. Why: with the
+per-tip form one more tip on the object is worth a factor e (λ 5 × 1/5 per tip) however the hand gets there; on Move
+the GPU teacher pressed tips on at the cost of hand and object tracking (docs/status.md, session 10).
+
 ``λ_interact`` is raised as the reference hand-object distance ``d`` shrinks:
 ``λ = λ_interact · (1 + boost · clamp(1 - d / d0, 0, 1))`` (d = the closest reference keypoint pair).
 
@@ -35,8 +41,11 @@ NUM_TERMS = 8
 TERM_NAMES = ("p", "r", "wp", "wr", "op", "or", "interact", "contact")
 ERROR_FORMS = ("squared", "hand")
 """``RewardConfig.error_form`` values, in the kernel's integer order."""
-METRIC_NAMES = ("e_op", "e_or", "e_h", "e_wp")
-"""Per-frame metrics: object position error [m], object rotation error [rad], hand MPJPE [m], wrist error [m]."""
+CONTACT_FORMS = ("tips", "hand")
+"""``RewardConfig.contact_form`` values, in the kernel's integer order."""
+METRIC_NAMES = ("e_op", "e_or", "e_h", "e_wp", "contact_acc")
+"""Per-frame metrics: object position error [m], object rotation error [rad], hand MPJPE [m], wrist error [m], share
+of fingertips whose simulated contact matches the reference label."""
 
 
 @wp.kernel
@@ -90,6 +99,7 @@ def compute_reward_kernel(
     interact_boost: float,
     interact_d0: float,
     error_form: int,
+    contact_form: int,
     success_op: float,
     success_h: float,
     fail_op: float,
@@ -100,6 +110,7 @@ def compute_reward_kernel(
     kp_err: wp.array2d[wp.vec3],
     kp_dmin2: wp.array2d[float],
     tip_contact: wp.array2d[int],
+    hand_contact: wp.array[int],
     env_frame: wp.array[int],
     obj_scale: wp.array[float],
     ref_wrist_pos: wp.array[wp.vec3],
@@ -150,9 +161,12 @@ def compute_reward_kernel(
         dq = joint_q[qo + 6 + i] - ref_finger_q[t, i]
         e_r += dq * dq
     mismatch = float(0.0)
+    labelled = int(0)
     for f in range(tip_count):
         if tip_contact[w, f] != ref_contact[t, f]:
             mismatch += 1.0
+        if ref_contact[t, f] != 0:
+            labelled = 1
     # e_interact = mean_{k,m} |a_m - b_k|^2 with a_m = o_m - ô_m, b_k = h_k - ĥ_k
     #            = mean|a|^2 + mean|b|^2 - 2 mean(a)·mean(b): O(K + M) instead of O(K·M)
     mean_a = sum_a / float(nm)
@@ -170,6 +184,10 @@ def compute_reward_kernel(
     e_op = wp.dot(dop, dop)
     a_o = quat_angle(wp.quat_inverse(ref_obj_quat[t]) * wp.transform_get_rotation(obj))
     e_c = mismatch / float(wp.max(tip_count, 1))
+    if contact_form == 1:
+        e_c = float(0.0)
+        if (hand_contact[w] != 0) != (labelled != 0):
+            e_c = 1.0
 
     li = lam[6] * (1.0 + interact_boost * wp.clamp(1.0 - d_min / interact_d0, 0.0, 1.0))
     # the errors the terms see: squared SI units (form 0), or hand scale (form 1, see the module docstring)
@@ -209,6 +227,7 @@ def compute_reward_kernel(
     metrics[w, 1] = a_o
     metrics[w, 2] = e_h
     metrics[w, 3] = wp.sqrt(e_wp)
+    metrics[w, 4] = 1.0 - mismatch / float(wp.max(tip_count, 1))
     ok = int(0)
     if e_op_m < success_op and e_h < success_h:
         ok = 1
@@ -231,9 +250,8 @@ def launch_reward(
     """Launch the reward's two kernels (per (world, keypoint), then per world).
 
     ``model``: bodies_per_world, coords_per_world, num_fingers, kp_body, kp_offset, tip_count, obj_body, obj_kp,
-    lam, lam_p, lam_r, interact_boost, interact_d0, error_form (optional, default 0), success_op, success_h, fail_op,
-    fail_h. ``data``: body_q,
-    joint_q, tip_contact, env_frame, obj_scale and the ``ref_*`` arrays. ``outputs``: reward, terms, metrics,
+    lam, lam_p, lam_r, interact_boost, interact_d0, error_form and contact_form (optional, default 0), success_op,
+    success_h, fail_op, fail_h. ``data``: body_q, joint_q, tip_contact, hand_contact (needed with contact_form 1), env_frame, obj_scale and the ``ref_*`` arrays. ``outputs``: reward, terms, metrics,
     frame_success, failed. ``scratch``: the (kp_err [N, K] vec3, kp_dmin2 [N, K] float) rows, allocated here if
     not given. Returns the launches (``wp.Launch`` objects with ``record_cmd``).
 
@@ -242,9 +260,15 @@ def launch_reward(
     two launches' 39 / 91 µs; session 8, ``compute_reward_tiled`` in ``bench/results/kernels.json``); it was removed.
     """
     m, d = model, data
-    refs = [d[k] for k in ("tip_contact", "env_frame", "obj_scale", "ref_wrist_pos", "ref_wrist_quat", "ref_finger_q",
-                           "ref_obj_pos", "ref_obj_quat", "ref_contact")]  # the hand keypoints reach it through kp_err
-    scalars = [m[k] for k in ("lam", "lam_p", "lam_r", "interact_boost", "interact_d0")] + [int(m.get("error_form", 0))]
+    hand_contact = d.get("hand_contact")
+    if hand_contact is None:  # read only with contact_form 1
+        if int(m.get("contact_form", 0)) == 1:
+            raise ValueError("launch_reward: contact_form 1 needs data['hand_contact']")
+        hand_contact = wp.zeros(num_envs, dtype=int, device=device)
+    refs = [d["tip_contact"], hand_contact] + [d[k] for k in ("env_frame", "obj_scale", "ref_wrist_pos", "ref_wrist_quat", "ref_finger_q",
+                                                               "ref_obj_pos", "ref_obj_quat", "ref_contact")]  # the hand keypoints reach it through kp_err
+    scalars = [m[k] for k in ("lam", "lam_p", "lam_r", "interact_boost", "interact_d0")]
+    scalars += [int(m.get("error_form", 0)), int(m.get("contact_form", 0))]
     scalars += [m[k] for k in ("success_op", "success_h", "fail_op", "fail_h")]
     nk = m["kp_body"].shape[0]
     if scratch is None:
@@ -278,16 +302,19 @@ def compute_reward(env) -> None:
     tc = env.cfg.termination
     if rc.error_form not in ERROR_FORMS:
         raise ValueError(f"RewardConfig.error_form must be one of {ERROR_FORMS}, got {rc.error_form!r}")
+    if rc.contact_form not in CONTACT_FORMS:
+        raise ValueError(f"RewardConfig.contact_form must be one of {CONTACT_FORMS}, got {rc.contact_form!r}")
     model = dict(
         bodies_per_world=env.bodies_per_world, coords_per_world=env.coords_per_world, num_fingers=env.num_fingers,
         kp_body=env.kp_body, kp_offset=env.kp_offset, tip_count=env.num_tips, obj_body=env.obj_body, obj_kp=env.obj_kp,
         lam=env.reward_lambda, lam_p=env.lam_p, lam_r=env.lam_r, interact_boost=rc.interact_boost,
-        interact_d0=rc.interact_d0, error_form=ERROR_FORMS.index(rc.error_form), success_op=tc.success_obj_pos, success_h=tc.success_hand, fail_op=tc.fail_obj_pos,
+        interact_d0=rc.interact_d0, error_form=ERROR_FORMS.index(rc.error_form),
+        contact_form=CONTACT_FORMS.index(rc.contact_form), success_op=tc.success_obj_pos, success_h=tc.success_hand, fail_op=tc.fail_obj_pos,
         fail_h=tc.fail_hand,
     )
     r = env.ref
     data = dict(
-        body_q=env.state_0.body_q, joint_q=env.state_0.joint_q, tip_contact=env.tip_contact, env_frame=env.env_frame,
+        body_q=env.state_0.body_q, joint_q=env.state_0.joint_q, tip_contact=env.tip_contact, hand_contact=env.hand_contact, env_frame=env.env_frame,
         obj_scale=env.obj_scale, ref_wrist_pos=r.wrist_pos, ref_wrist_quat=r.wrist_quat, ref_finger_q=r.finger_q,
         ref_keypoints=r.keypoints, ref_obj_pos=r.obj_pos, ref_obj_quat=r.obj_quat, ref_contact=r.contact,
     )

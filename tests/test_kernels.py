@@ -795,7 +795,7 @@ def _make_exact(P):
     return P
 
 
-def _run_reward(device, P, error_form=0):
+def _run_reward(device, P, error_form=0, contact_form=0):
     n = P["n"]
     outs = [
         wp.full(n, np.nan, dtype=float, device=device),
@@ -810,13 +810,15 @@ def _run_reward(device, P, error_form=0):
         obj_kp=warr(P["obj_kp"], wp.vec3, device), lam=warr(P["lam"], float, device), lam_p=warr(P["lam_p"], float, device),
         lam_r=warr(P["lam_r"], float, device), interact_boost=float(P["boost"]), interact_d0=float(P["d0"]),
         success_op=float(P["success_op"]), success_h=float(P["success_h"]), fail_op=float(P["fail_op"]),
-        fail_h=float(P["fail_h"]), error_form=error_form,
+        fail_h=float(P["fail_h"]), error_form=error_form, contact_form=contact_form,
     )
     types = dict(body_q=wp.transform, ref_wrist_pos=wp.vec3, ref_wrist_quat=wp.quat, ref_keypoints=wp.vec3,
                  ref_obj_pos=wp.vec3, ref_obj_quat=wp.quat)
     data = {k: warr(P[k], types.get(k, int if k in ("tip_contact", "env_frame", "ref_contact") else float), device)
             for k in ("body_q", "joint_q", "tip_contact", "env_frame", "obj_scale", "ref_wrist_pos", "ref_wrist_quat",
                       "ref_finger_q", "ref_keypoints", "ref_obj_pos", "ref_obj_quat", "ref_contact")}
+    if "hand_contact" in P:
+        data["hand_contact"] = warr(P["hand_contact"], int, device)
     launch_reward(device, n, model, data, outs)
     r, terms, metrics, succ, fail = (a.numpy() for a in outs)
     return r.astype(np.float64), terms.astype(np.float64), metrics.astype(np.float64), succ, fail
@@ -853,7 +855,7 @@ def _reward_reference(P):
                                   lam[4] * e_op, lam[5] * a_o**2, li * e_int, lam[7] * e_c]))
         R.append(np.prod(terms))
         T.append(terms)
-        M.append([math.sqrt(e_op), a_o, e_h, math.sqrt(e_wp)])
+        M.append([math.sqrt(e_op), a_o, e_h, math.sqrt(e_wp), 1.0 - e_c])
         S.append(int(math.sqrt(e_op) < P["success_op"] and e_h < P["success_h"]))
         F.append(int(math.sqrt(e_op) > P["fail_op"] or e_h > P["fail_h"]))
         E.append(dict(e_p=e_p, e_r=e_r, e_wp=e_wp, a_w=a_w, e_op=e_op, a_o=a_o, e_int=e_int, e_c=e_c, li=li, d_min=d_min))
@@ -886,9 +888,34 @@ def test_reward_hand_error_form_matches_reference(device):
     assert small.any() and np.all(want[small, 0] < t0[small, 0])
 
 
+def test_reward_hand_contact_form(device):
+    """contact_form 1: e_contact = 1 where "the hand touches the object" differs from "some tip is labelled in
+    contact", else 0 (whatever the single tips do); the contact_acc metric stays per tip."""
+    rng = np.random.default_rng(37)
+    n = 8
+    P = _make_exact(_reward_setup(rng, n=n, quats=NICE_QUATS))
+    tips = P["tips"]
+    labels = np.zeros((n, tips), np.int32)
+    labels[[1, 3, 5, 7], 0] = 1  # worlds 1, 3, 5, 7: a tip labelled in contact
+    labels[7, :] = 1
+    P["ref_contact"][:n] = labels
+    P["hand_contact"] = i32([0, 0, 1, 1, 0, 1, 1, 0])
+    P["tip_contact"][:] = 0
+    P["tip_contact"][3, 1] = 1  # hand touches with another tip than labelled: frame-wise agreement
+    r, terms, metrics, _, _ = _run_reward(device, P, contact_form=1)
+    labelled = labels.any(1)
+    want = np.where(P["hand_contact"].astype(bool) != labelled, math.exp(-P["lam"][7]), 1.0)
+    np.testing.assert_allclose(terms[:, 7], want, rtol=1e-5)
+    np.testing.assert_allclose(metrics[:, 4], 1.0 - np.mean(P["tip_contact"] != labels, axis=1), atol=1e-6)
+    assert want[3] == 1.0 and metrics[3, 4] < 1.0  # the per-tip view disagrees where the frame-wise one agrees
+    with pytest.raises(ValueError, match="hand_contact"):
+        del P["hand_contact"]
+        _run_reward(device, P, contact_form=1)
+
+
 def test_reward_names():
     assert TERM_NAMES == ("p", "r", "wp", "wr", "op", "or", "interact", "contact") and NUM_TERMS == 8
-    assert METRIC_NAMES == ("e_op", "e_or", "e_h", "e_wp")
+    assert METRIC_NAMES == ("e_op", "e_or", "e_h", "e_wp", "contact_acc")
 
 
 def test_reward_matches_reference(device):
@@ -913,7 +940,8 @@ def test_reward_perfect_tracking_exact_quaternions(device):
     r, terms, metrics, succ, fail = _run_reward(device, P)
     np.testing.assert_allclose(terms, 1.0, atol=1e-6)
     np.testing.assert_allclose(r, 1.0, atol=1e-6)
-    np.testing.assert_allclose(metrics, 0.0, atol=1e-6)
+    np.testing.assert_allclose(metrics[:, :4], 0.0, atol=1e-6)
+    np.testing.assert_array_equal(metrics[:, 4], 1.0)  # every tip's contact matches its label
     assert np.all(succ == 1) and np.all(fail == 0)
 
 

@@ -1,6 +1,6 @@
 """Which reward term decides the reward, and does the reward rank frames the way SR does? (CPU, Open-Loop)
 
-    python bench/diag/reward_terms_ol.py DATA_SPLIT [--skills move] [--seeds 2] [--num-envs 120] [--reward-errors hand] [CHECKPOINT]
+    python bench/diag/reward_terms_ol.py DATA_SPLIT [--skills move] [--seeds 2] [--num-envs 120] [--reward-errors hand] [--reward-contact hand] [CHECKPOINT]
 
 Rolls out every clip of ``DATA_SPLIT`` (e.g. ``data/bottle/test``) ``--seeds`` times from frame 0 with the eval's
 settings (initial-state perturbation 0.3, no pushes), Open-Loop (or the CHECKPOINT's policy), and over the tracked
@@ -57,12 +57,14 @@ def main() -> int:
     p.add_argument("--num-envs", type=int, default=120)
     p.add_argument("--perturb-scale", type=float, default=0.3)
     p.add_argument("--reward-errors", default="squared", choices=("squared", "hand"), help="RewardConfig.error_form")
+    p.add_argument("--reward-contact", default="tips", choices=("tips", "hand"), help="RewardConfig.contact_form")
     a = p.parse_args()
     import torch  # noqa: PLC0415
 
     ds = select_skills(ClipDataset.load(a.data), a.skills.split(","))
     cfg = EnvConfig(hand=a.hand, obj=a.object, device="cpu")
     cfg.reward.error_form = a.reward_errors
+    cfg.reward.contact_form = a.reward_contact
     n_clips = len(ds.clip_start)
     jobs = [(c, s) for s in range(a.seeds) for c in range(n_clips)]
     env = make_eval_env(cfg, ds, min(a.num_envs, len(jobs)), a.perturb_scale)
