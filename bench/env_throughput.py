@@ -21,7 +21,9 @@ the hand follows them open-loop, so the fingers close on the object and contacts
 * the rsl-rl adapter's observation snapshot (outside the env step; where the feature-major observation is
   transposed into contiguous [N, O]): ``obs_snapshot_ms``.
 
-``mdp_fraction = 1 - t_physics / t_full``. Peak GPU memory is Warp's mempool high-water mark (``gpu_mem_peak_mb``,
+``mdp_fraction = 1 - t_physics / t_full`` (the issue's definition); ``mdp_fraction_stages = 1 - physics stage /
+sum of stages`` (the MDP kernels against the solver in the same run of the step: the physics-only graph replays the
+scene under fixed targets, without resets, and its solver work differs). Peak GPU memory is Warp's mempool high-water mark (``gpu_mem_peak_mb``,
 monotonic over the process, hence ascending world counts with the previous env freed) and the env's live Warp
 allocations (``gpu_mem_warp_mb``); both null on CPU. Records are merged into the JSON list (same
 hand/skill/worlds/device replaced) and a markdown twin is written beside it.
@@ -227,6 +229,7 @@ def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill
         "stage_ms": {k: 1e3 * v for k, v in stage_s.items()},
         "obs_snapshot_ms": 1e3 * t_snap,
         "stage_sum_ms": 1e3 * sum(stage_s.values()),
+        "mdp_fraction_stages": mdp_fraction_stages(stage_s),
         "stage_timing": "cuda graph per stage, CUDA events" if env.device.is_cuda else "plain launches, synchronised per stage",
         "steps": steps,
         "compile_s": compile_s,
@@ -246,6 +249,14 @@ def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill
         free, total = torch.cuda.mem_get_info(env.device.ordinal)
         rec["gpu_mem_used_mb"] = (total - free) / 2**20
     return rec
+
+
+def mdp_fraction_stages(stage_ms: dict) -> float:
+    """The MDP kernels' share of the per-stage timing: 1 - physics stage / sum of the stages. Unlike
+    ``mdp_fraction`` it compares the solver with itself in the same evolving state (moving targets, resets), not
+    with a physics-only graph that replays the scene under fixed targets."""
+    total = sum(stage_ms.values())
+    return max(0.0, 1.0 - stage_ms["physics"] / total) if total > 0 else float("nan")
 
 
 def free_env() -> None:
@@ -275,18 +286,20 @@ def write(records: list[dict], path: str) -> None:
     merged.sort(key=lambda r: (r["device"], r["hand"], r["skill"], r["worlds"]))
     atomic_write_text(path, json.dumps(merged, indent=1) + "\n")
     lines = ["# Env throughput", "", "Command: `python bench/env_throughput.py` (see its docstring). Open-loop tracking of Grasp clips "
-             "(contacts real); compile time apart; mdp_fraction = 1 - physics-only time / full step time; no-graph = the same "
+             "(contacts real); compile time apart; mdp_fraction = 1 - physics-only time / full step time; MDP share (stages) = 1 - "
+             "physics stage / sum of the per-stage times (the kernels against the solver in the same evolving state); no-graph = the same "
              "step as plain launches (CUDA); peak mem = Warp mempool high-water mark; overflow = world-steps in which MuJoCo-Warp "
              "ran out of a capacity, counted over the full-step and per-stage timings (about 3 × `steps` + 4 steps per world: a "
              "count near worlds × (3 × steps + 4) means every world-step overflowed and the contacts beyond the capacity were "
              "dropped); nconmax = contacts per "
              "world the run had (– = 200, before it was recorded).", "",
-             "| device | hand | skill | worlds | env-steps/s | physics-only steps/s | MDP share | step [ms] | no-graph [ms] | compile [s] "
-             "| contacts/world | nconmax | overflow | peak mem [MB] | date |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| device | hand | skill | worlds | env-steps/s | physics-only steps/s | MDP share | MDP share (stages) | step [ms] | no-graph [ms] "
+             "| compile [s] | contacts/world | nconmax | overflow | peak mem [MB] | date |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in merged:
         lines.append(f"| {r['device']} | {r['hand']} | {r['skill']} | {r['worlds']} | {r['env_steps_per_s']:,.0f} | "
-                     f"{r['physics_only_steps_per_s']:,.0f} | {100 * r['mdp_fraction']:.1f}% | {r['step_ms']:.2f} | "
+                     f"{r['physics_only_steps_per_s']:,.0f} | {100 * r['mdp_fraction']:.1f}% | "
+                     f"{_fmt(100 * mdp_fraction_stages(r['stage_ms']) if 'stage_ms' in r else None, '.1f')}{'%' if 'stage_ms' in r else ''} | {r['step_ms']:.2f} | "
                      f"{_fmt(r.get('step_ms_no_graph') if r.get('cuda_graph') else None, '.2f')} | {r['compile_s']:.1f} | "
                      f"{r['contacts_per_world']:.1f} | {r.get('nconmax', '–')} | {r.get('overflow_world_steps', '–'):,} | "
                      f"{_fmt(r.get('gpu_mem_peak_mb'), ',.0f')} | {r['date']} |")

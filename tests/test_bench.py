@@ -116,6 +116,7 @@ def test_env_throughput_cpu_record(tmp_path):
         assert v > 0 and math.isfinite(v), k
     assert 0.0 <= r["mdp_fraction"] < 1.0
     assert r["stage_sum_ms"] == pytest.approx(sum(r["stage_ms"].values()))
+    assert r["mdp_fraction_stages"] == pytest.approx(1.0 - r["stage_ms"]["physics"] / r["stage_sum_ms"])
     assert r["env_steps_per_s"] == pytest.approx(4 / (r["step_ms"] * 1e-3))
     md = out.with_suffix(".md").read_text()
     assert "| mano | grasp | 4 |" in md and "| apply_actions | physics |" in md
