@@ -65,10 +65,12 @@ class RewardConfig:
     """λ_interact is multiplied by up to (1 + boost) as the reference hand-object distance goes to 0."""
     interact_d0: float = 0.10
     """Reference hand-object distance below which λ_interact starts to rise [m]."""
-    error_form: str = "squared"
-    """How the errors are measured (kernels/reward.py): "squared" (squared SI units, as in SkillMimic's public code)
-    or "hand" (RMS distances in metres, quaternion-component MSE for rotations: every term sensitive at hand scale).
-    Not fixed by the paper, which gives the λ but not the units."""
+    error_form: str = "hand"
+    """How the errors are measured (kernels/reward.py): "hand" (RMS distances in metres, quaternion-component MSE for
+    rotations: every term sensitive at hand scale) or "squared" (squared SI units, as in SkillMimic's public code, the
+    default before session 10). The paper gives the λ but not the units. On Move, from the Open-Loop start, 284 CPU
+    PPO iterations took SR to 61.6% with "squared" and 81.2% with "hand" (Open-Loop 80.2%;
+    ``bash bench/diag/reward_form_ab.sh``, docs/status.md session 10)."""
     contact_form: str = "tips"
     """What r_contact compares (kernels/reward.py): "tips" (the share of fingertips whose contact differs from its
     label) or "hand" (frame-wise: does the hand touch the object where any tip is labelled in contact)."""
@@ -151,9 +153,15 @@ def to_dict(cfg) -> dict:
     return dataclasses.asdict(cfg)
 
 
+LEGACY_DEFAULTS = {"RewardConfig": {"error_form": "squared"}}
+"""Fields whose default changed: a saved config without the field was written under the old default (session 10
+moved the reward to hand-scale errors), so a resumed or re-evaluated run keeps the reward it trained with."""
+
+
 def from_dict(cls, d: dict):
-    """Rebuild a (nested) config dataclass from :func:`to_dict` output."""
-    kwargs = {}
+    """Rebuild a (nested) config dataclass from :func:`to_dict` output (fields missing from ``d`` get their default,
+    or, where the default changed since, the old one: :data:`LEGACY_DEFAULTS`)."""
+    kwargs = dict(LEGACY_DEFAULTS.get(cls.__name__, {}))
     for f in dataclasses.fields(cls):
         if f.name not in d:
             continue

@@ -271,9 +271,9 @@ def main(argv: list[str] | None = None) -> int:
                         "starts at zero, so PPO starts from Open-Loop without a warm start (not in the paper)")
     p.add_argument("--finger-residual-scale", type=float, default=0.5,
                    help="finger residual at action 1 [rad] with --residual-to-reference (default: %(default)s)")
-    p.add_argument("--reward-errors", default="squared", choices=("squared", "hand"),
-                   help="how the reward measures errors (kernels/reward.py): squared SI units, or hand scale (RMS metres, "
-                        "quaternion-component MSE); the paper gives the λ, not the units (default: %(default)s)")
+    p.add_argument("--reward-errors", default="hand", choices=("squared", "hand"),
+                   help="how the reward measures errors (kernels/reward.py): hand scale (RMS metres, quaternion-component "
+                        "MSE) or squared SI units (before session 10); the paper gives the λ, not the units (default: %(default)s)")
     p.add_argument("--reward-contact", default="tips", choices=("tips", "hand"),
                    help="what r_contact compares: per-fingertip labels, or frame-wise hand-object contact "
                         "(kernels/reward.py; default: %(default)s)")

@@ -11,12 +11,13 @@ SkillMimic (the same authors' public code), squared errors in SI units:
   simulated and the reference hand→object vectors [m²];
 * ``e_contact``: fraction of fingertips whose simulated contact flag differs from the reference label.
 
-``error_form`` 1 (``RewardConfig.error_form = "hand"``, not the default) measures the same errors at hand scale
-instead: ``e_p``, ``e_wp``, ``e_op`` and ``e_interact`` as root-mean-square distances [m] (not squared), ``e_wr`` and
+``error_form`` 1 (``RewardConfig.error_form = "hand"``, the env's default since session 10; the kernel's own default,
+0, is the form above) measures the same errors at hand scale instead: ``e_p``, ``e_wp``, ``e_op`` and ``e_interact`` as root-mean-square distances [m] (not squared), ``e_wr`` and
 ``e_or`` as the mean squared difference of the sign-aligned quaternion components, ``(1 - |q̂·q|) / 2`` (≈ θ²/16, the
 form in the same authors' SkillMimic-V2 code); ``e_r`` and ``e_contact`` as above. Why: with squared metres a 2 cm
 hand error costs ``exp(-20 · 4e-4)`` = 0.992, so PPO is free to let the hand drift, while a 20° object rotation costs
-``exp(-50 · 0.12)`` = 0.002 and decides the reward alone (docs/status.md, session 10).
+``exp(-50 · 0.12)`` = 0.002 and decides the reward alone; on a CPU A/B of Move from the Open-Loop start, PPO took SR from 80.2% (Open-Loop) to
+61.6% with form 0 and to 81.2% with form 1 (docs/status.md, session 10).
 
 ``contact_form`` 1 (``RewardConfig.contact_form = "hand"``, not the default) reads the labels frame-wise, as
 SkillMimic's contact-graph node for the object does: ``e_contact = |c - ĉ|`` with ``c`` = any hand shape touches the

@@ -425,3 +425,14 @@ def test_residual_to_reference_starts_as_the_open_loop_controller(data, tmp_path
     assert hot["sr"] == ol["sr"] and hot["frames"] == ol["frames"]
     for k in ("e_op_cm", "e_or_deg", "e_h_cm"):
         assert abs(hot[k] - ol[k]) <= 1e-3 * max(1.0, abs(ol[k])), (k, hot[k], ol[k])
+
+
+def test_saved_config_without_error_form_keeps_the_squared_reward():
+    """A run saved before session 10 (no error_form in its config.json) resumes with the reward it trained with."""
+    from hot_warp.config import EnvConfig, from_dict, to_dict
+
+    d = to_dict(EnvConfig())
+    assert d["reward"]["error_form"] == "hand"
+    assert from_dict(EnvConfig, d).reward.error_form == "hand"
+    del d["reward"]["error_form"]
+    assert from_dict(EnvConfig, d).reward.error_form == "squared"

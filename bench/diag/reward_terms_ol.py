@@ -56,7 +56,7 @@ def main() -> int:
     p.add_argument("--seeds", type=int, default=2)
     p.add_argument("--num-envs", type=int, default=120)
     p.add_argument("--perturb-scale", type=float, default=0.3)
-    p.add_argument("--reward-errors", default="squared", choices=("squared", "hand"), help="RewardConfig.error_form")
+    p.add_argument("--reward-errors", default="hand", choices=("squared", "hand"), help="RewardConfig.error_form")
     p.add_argument("--reward-contact", default="tips", choices=("tips", "hand"), help="RewardConfig.contact_form")
     a = p.parse_args()
     import torch  # noqa: PLC0415
