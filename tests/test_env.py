@@ -57,8 +57,12 @@ def test_open_loop_hover_tracks_reference(env):
         _, rew, done, info = env.step(open_loop=True)
         rewards.append(rew.cpu().numpy().copy())
         m = info["metrics"].cpu().numpy()
-        assert m[:, 2].max() < 0.01  # hand MPJPE below 1 cm when PD follows the reference
-    assert np.mean(rewards) > 0.9
+        # hand MPJPE and wrist error below 3 mm when PD follows the reference (the PD lag of a hover: ~2 mm)
+        assert m[:, 2].max() < 0.003 and m[:, 3].max() < 0.003
+    # the hand-scale reward (RMS metres × λ) of errors under 3 mm: the three position terms (p, wp, interact, λ 20
+    # each) stay above exp(-20 · 0.003); rotations and contacts are exact on a hover
+    assert env.cfg.reward.error_form == "hand"
+    assert np.mean(rewards) > np.exp(-3 * 20.0 * 0.003)
     assert not done.cpu().numpy().any()
 
 
