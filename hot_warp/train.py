@@ -37,15 +37,17 @@ PRESETS = {
     "paper": {"num_envs": 2048, "num_steps_per_env": 32, "num_mini_batches": 4, "num_learning_epochs": 6,
               "learning_rate": 2e-5, "hidden_dims": [1024, 512, 512], "value_loss_coef": 5.0,
               "warm_start": 0, "freeze_iterations": 0},
-    # One GPU in 10-minute runs: more envs, the actor warm-started from the Open-Loop controller
-    # (hot_warp/warmstart.py), 20 critic-only iterations, then the paper's learning rate: a warm-started actor is
-    # precise, and Adam at 1e-4 or more undoes it within a few updates (docs/design.md).
+    # One GPU in 10-minute runs: more envs, the policy starting as the Open-Loop controller (residual to the
+    # reference with a zeroed output layer, docs/design.md), 20 critic-only iterations, then the paper's learning
+    # rate. With --no-residual-to-reference the actor is warm-started from Open-Loop instead (hot_warp/warmstart.py,
+    # `warm_start` DAgger rollouts); Adam at 1e-4 or more undoes a warm start within a few updates (docs/design.md).
     "gpu": {"num_envs": 8192, "num_steps_per_env": 16, "num_mini_batches": 4, "num_learning_epochs": 5,
-            "learning_rate": 2e-5, "hidden_dims": [1024, 512, 512], "value_loss_coef": 5.0,
+            "learning_rate": 2e-5, "hidden_dims": [1024, 512, 512], "value_loss_coef": 5.0, "residual_to_reference": True,
             "warm_start": 8, "warm_start_updates": 1500, "freeze_iterations": 20},
-    # A 2-core CPU in minutes: the same recipe, smaller.
+    # A 2-core CPU in minutes: the same recipe, smaller (its warm start, 16k labelled states, is far too small:
+    # 13.9% SR on Move where Open-Loop has 80.2%, docs/status.md session 10; the residual start is Open-Loop itself).
     "cpu": {"num_envs": 64, "num_steps_per_env": 16, "num_mini_batches": 2, "num_learning_epochs": 4,
-            "learning_rate": 2e-5, "hidden_dims": [256, 128, 128], "value_loss_coef": 5.0,
+            "learning_rate": 2e-5, "hidden_dims": [256, 128, 128], "value_loss_coef": 5.0, "residual_to_reference": True,
             "warm_start": 16, "warm_start_updates": 250, "freeze_iterations": 5},
     # Tests: a handful of worlds, two iterations.
     "tiny": {"num_envs": 8, "num_steps_per_env": 4, "num_mini_batches": 1, "num_learning_epochs": 1,
@@ -265,10 +267,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="share of worlds with the object scaled by U(0.75, 1.5), drawn once per world (paper: 0.2; default: %(default)s)")
     p.add_argument("--wrist-feedforward", action="store_true",
                    help="add the reference's wrist step to the accumulated wrist target (not in the paper)")
-    p.add_argument("--residual-to-reference", action="store_true",
+    p.add_argument("--residual-to-reference", action=argparse.BooleanOptionalAction, default=None,
                    help="actions are residuals around the Open-Loop controller: the wrist feedforward above, finger "
                         "targets = the reference's + --finger-residual-scale x action, and the actor's output layer "
-                        "starts at zero, so PPO starts from Open-Loop without a warm start (not in the paper)")
+                        "starts at zero, so PPO starts from Open-Loop without a warm start (not in the paper; default: "
+                        "the preset's: on for gpu and cpu, off for paper and tiny)")
     p.add_argument("--finger-residual-scale", type=float, default=0.5,
                    help="finger residual at action 1 [rad] with --residual-to-reference (default: %(default)s)")
     p.add_argument("--reward-errors", default="hand", choices=("squared", "hand"),
@@ -279,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
                         "(kernels/reward.py; default: %(default)s)")
     p.add_argument("--warm-start", type=int, default=None,
                    help="DAgger rollouts fitting the actor to the Open-Loop controller before PPO, 0 = off (not in the paper; "
-                        "default: the preset's: gpu/cpu 8, paper 0)")
+                        "default: 0 with the residual start, else the preset's: gpu 8, cpu 16, paper 0)")
     p.add_argument("--warm-start-updates", type=int, default=None,
                    help="Adam steps fitting the actor after each warm-start rollout (default: the preset's: gpu 1500, cpu 250)")
     p.add_argument("--anchor-weight", type=float, default=None,
@@ -326,7 +329,9 @@ def main(argv: list[str] | None = None) -> int:
         preset = dict(PRESETS[preset_name], name=preset_name)
         if args.num_envs:
             preset["num_envs"] = args.num_envs
-        if args.residual_to_reference:
+        residual = preset.get("residual_to_reference", False) if args.residual_to_reference is None else args.residual_to_reference
+        preset["residual_to_reference"] = residual
+        if residual:
             if args.finger_residual_scale <= 0.0:
                 raise SystemExit(f"error: --finger-residual-scale must be > 0 (got {args.finger_residual_scale})")
             # the zero action is Open-Loop already: no warm start unless asked for, and a zero output layer
@@ -340,8 +345,8 @@ def main(argv: list[str] | None = None) -> int:
         seed = args.seed
         data = args.data or default_dataset(args.hand, args.object, os.path.join(args.runs, "data"), args.default_clips, skills, seed)
         env_cfg = EnvConfig(hand=args.hand, obj=args.object, num_envs=preset["num_envs"], device=device, seed=seed)
-        env_cfg.action.wrist_feedforward = args.wrist_feedforward or args.residual_to_reference
-        if args.residual_to_reference:
+        env_cfg.action.wrist_feedforward = args.wrist_feedforward or preset["residual_to_reference"]
+        if preset["residual_to_reference"]:
             env_cfg.action.finger_residual = args.finger_residual_scale
         env_cfg.scale_prob = args.scale_prob
         env_cfg.reward.error_form = args.reward_errors

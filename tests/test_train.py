@@ -436,3 +436,26 @@ def test_saved_config_without_error_form_keeps_the_squared_reward():
     assert from_dict(EnvConfig, d).reward.error_form == "hand"
     del d["reward"]["error_form"]
     assert from_dict(EnvConfig, d).reward.error_form == "squared"
+
+
+def test_cpu_preset_starts_as_open_loop_unless_told_otherwise(data, tmp_path):
+    """The gpu/cpu presets default to the residual start (no warm start); --no-residual-to-reference restores the
+    absolute finger targets and the preset's warm start."""
+    from hot_warp.train import PRESETS, main
+
+    assert PRESETS["gpu"]["residual_to_reference"] and PRESETS["cpu"]["residual_to_reference"]
+    assert not PRESETS["paper"].get("residual_to_reference", False)
+    runs = str(tmp_path)
+    common = ["--data", data, "--skills", "freemove", "--preset", "cpu", "--num-envs", "4", "--device", "cpu",
+              "--max-iterations", "1", "--runs", runs, "--no-eval"]
+    assert main(common + ["--run-name", "default"]) == 0
+    assert main(common + ["--run-name", "absolute", "--no-residual-to-reference", "--warm-start", "1", "--warm-start-updates", "2"]) == 0
+    cfgs = {}
+    for name in ("default", "absolute"):
+        with open(os.path.join(runs, name, "config.json")) as f:
+            cfgs[name] = json.load(f)
+    d, a = cfgs["default"], cfgs["absolute"]
+    assert d["preset"]["residual_to_reference"] and d["preset"]["warm_start"] == 0 and d["env"]["action"]["finger_residual"] > 0
+    assert not os.path.exists(os.path.join(runs, "default", "warm_start.json"))
+    assert not a["preset"]["residual_to_reference"] and a["env"]["action"]["finger_residual"] == 0.0
+    assert not a["env"]["action"]["wrist_feedforward"] and os.path.exists(os.path.join(runs, "absolute", "warm_start.json"))
