@@ -11,19 +11,20 @@ SkillMimic (the same authors' public code), squared errors in SI units:
   simulated and the reference hand→object vectors [m²];
 * ``e_contact``: fraction of fingertips whose simulated contact flag differs from the reference label.
 
-``error_form`` 1 (``RewardConfig.error_form = "hand"``, the env's default since session 10; the kernel's own default,
-0, is the form above) measures the same errors at hand scale instead: ``e_p``, ``e_wp``, ``e_op`` and ``e_interact`` as root-mean-square distances [m] (not squared), ``e_wr`` and
-``e_or`` as the mean squared difference of the sign-aligned quaternion components, ``(1 - |q̂·q|) / 2`` (≈ θ²/16, the
-form in the same authors' SkillMimic-V2 code); ``e_r`` and ``e_contact`` as above. Why: with squared metres a 2 cm
-hand error costs ``exp(-20 · 4e-4)`` = 0.992, so PPO is free to let the hand drift, while a 20° object rotation costs
-``exp(-50 · 0.12)`` = 0.002 and decides the reward alone; on a CPU A/B of Move from the Open-Loop start, PPO took SR from 80.2% (Open-Loop) to
-61.6% with form 0 and to 81.2% with form 1 (docs/status.md, session 10).
+``error_form`` 1 (``RewardConfig.error_form = "hand"``, the env's default since session 10; the kernel's own
+default, 0, is the form above) measures the same errors at hand scale instead: ``e_p``, ``e_wp``, ``e_op`` and
+``e_interact`` as root-mean-square distances [m] (not squared), ``e_wr`` and ``e_or`` as the mean squared difference
+of the sign-aligned quaternion components, ``(1 - |q̂·q|) / 2`` (≈ θ²/16, the form in the same authors'
+SkillMimic-V2 code); ``e_r`` and ``e_contact`` as above. Why: with squared metres a 2 cm hand error costs
+``exp(-20 · 4e-4)`` = 0.992, so PPO is free to let the hand drift, while a 20° object rotation costs
+``exp(-50 · 0.12)`` = 0.002 and decides the reward alone; on a CPU A/B of Move from the Open-Loop start, PPO took SR
+from 80.2% (Open-Loop) to 61.6% with form 0 and to 81.2% with form 1 (docs/status.md, session 10).
 
 ``contact_form`` 1 (``RewardConfig.contact_form = "hand"``, not the default) reads the labels frame-wise, as
 SkillMimic's contact-graph node for the object does: ``e_contact = |c - ĉ|`` with ``c`` = any hand shape touches the
-object and ``ĉ`` = any fingertip is labelled in contact, instead of the per-fingertip mismatch share. Why: with the
-per-tip form one more tip on the object is worth a factor e (λ 5 × 1/5 per tip) however the hand gets there; on Move
-the GPU teacher pressed tips on at the cost of hand and object tracking (docs/status.md, session 10).
+object and ``ĉ`` = any fingertip is labelled in contact, instead of the per-fingertip mismatch share. It was tried
+because with the per-tip form one more tip on the object is worth a factor e (λ 5 × 1/5 per tip) however the hand
+gets there; on the same CPU A/B (with form-1 errors) it gave 77.1% against the per-tip form's 81.2%, so it is off.
 
 ``λ_interact`` is raised as the reference hand-object distance ``d`` shrinks:
 ``λ = λ_interact · (1 + boost · clamp(1 - d / d0, 0, 1))`` (d = the closest reference keypoint pair).
@@ -252,7 +253,8 @@ def launch_reward(
 
     ``model``: bodies_per_world, coords_per_world, num_fingers, kp_body, kp_offset, tip_count, obj_body, obj_kp,
     lam, lam_p, lam_r, interact_boost, interact_d0, error_form and contact_form (optional, default 0), success_op,
-    success_h, fail_op, fail_h. ``data``: body_q, joint_q, tip_contact, hand_contact (needed with contact_form 1), env_frame, obj_scale and the ``ref_*`` arrays. ``outputs``: reward, terms, metrics,
+    success_h, fail_op, fail_h. ``data``: body_q, joint_q, tip_contact, hand_contact (needed with contact_form 1),
+    env_frame, obj_scale and the ``ref_*`` arrays. ``outputs``: reward, terms, metrics,
     frame_success, failed. ``scratch``: the (kp_err [N, K] vec3, kp_dmin2 [N, K] float) rows, allocated here if
     not given. Returns the launches (``wp.Launch`` objects with ``record_cmd``).
 
@@ -266,8 +268,9 @@ def launch_reward(
         if int(m.get("contact_form", 0)) == 1:
             raise ValueError("launch_reward: contact_form 1 needs data['hand_contact']")
         hand_contact = wp.zeros(num_envs, dtype=int, device=device)
-    refs = [d["tip_contact"], hand_contact] + [d[k] for k in ("env_frame", "obj_scale", "ref_wrist_pos", "ref_wrist_quat", "ref_finger_q",
-                                                               "ref_obj_pos", "ref_obj_quat", "ref_contact")]  # the hand keypoints reach it through kp_err
+    # the hand keypoints reach the second kernel through kp_err
+    ref_keys = ("env_frame", "obj_scale", "ref_wrist_pos", "ref_wrist_quat", "ref_finger_q", "ref_obj_pos", "ref_obj_quat", "ref_contact")
+    refs = [d["tip_contact"], hand_contact] + [d[k] for k in ref_keys]
     scalars = [m[k] for k in ("lam", "lam_p", "lam_r", "interact_boost", "interact_d0")]
     scalars += [int(m.get("error_form", 0)), int(m.get("contact_form", 0))]
     scalars += [m[k] for k in ("success_op", "success_h", "fail_op", "fail_h")]
@@ -310,13 +313,13 @@ def compute_reward(env) -> None:
         kp_body=env.kp_body, kp_offset=env.kp_offset, tip_count=env.num_tips, obj_body=env.obj_body, obj_kp=env.obj_kp,
         lam=env.reward_lambda, lam_p=env.lam_p, lam_r=env.lam_r, interact_boost=rc.interact_boost,
         interact_d0=rc.interact_d0, error_form=ERROR_FORMS.index(rc.error_form),
-        contact_form=CONTACT_FORMS.index(rc.contact_form), success_op=tc.success_obj_pos, success_h=tc.success_hand, fail_op=tc.fail_obj_pos,
-        fail_h=tc.fail_hand,
+        contact_form=CONTACT_FORMS.index(rc.contact_form), success_op=tc.success_obj_pos, success_h=tc.success_hand,
+        fail_op=tc.fail_obj_pos, fail_h=tc.fail_hand,
     )
     r = env.ref
     data = dict(
-        body_q=env.state_0.body_q, joint_q=env.state_0.joint_q, tip_contact=env.tip_contact, hand_contact=env.hand_contact, env_frame=env.env_frame,
-        obj_scale=env.obj_scale, ref_wrist_pos=r.wrist_pos, ref_wrist_quat=r.wrist_quat, ref_finger_q=r.finger_q,
+        body_q=env.state_0.body_q, joint_q=env.state_0.joint_q, tip_contact=env.tip_contact, hand_contact=env.hand_contact,
+        env_frame=env.env_frame, obj_scale=env.obj_scale, ref_wrist_pos=r.wrist_pos, ref_wrist_quat=r.wrist_quat, ref_finger_q=r.finger_q,
         ref_keypoints=r.keypoints, ref_obj_pos=r.obj_pos, ref_obj_quat=r.obj_quat, ref_contact=r.contact,
     )
     launch_reward(env.device, env.num_envs, model, data,
