@@ -205,6 +205,10 @@ def main(argv: list[str] | None = None) -> int:
             c = json.load(f)
         if (c["env"]["hand"], c["env"]["obj"]) != (env_cfg.hand, env_cfg.obj):
             raise SystemExit(f"error: teacher {t} is for {c['env']['hand']}/{c['env']['obj']}, not {env_cfg.hand}/{env_cfg.obj}")
+        if c["env"].get("action") != first["env"].get("action"):
+            # the student acts in one env: every teacher's actions must mean the same PD targets
+            raise SystemExit(f"error: teacher {t} has another action map ({c['env'].get('action')}) than {args.teachers[0]} "
+                             f"({first['env'].get('action')}): train the teachers with the same --residual-to-reference setting")
         skills_all += c["skills"]
     train_ds = select_skills(load_split(args.data, "train"), skills_all)
     env = TrackingEnv(env_cfg, train_ds)

@@ -459,3 +459,20 @@ def test_cpu_preset_starts_as_open_loop_unless_told_otherwise(data, tmp_path):
     assert not os.path.exists(os.path.join(runs, "default", "warm_start.json"))
     assert not a["preset"]["residual_to_reference"] and a["env"]["action"]["finger_residual"] == 0.0
     assert not a["env"]["action"]["wrist_feedforward"] and os.path.exists(os.path.join(runs, "absolute", "warm_start.json"))
+
+
+def test_distillation_refuses_teachers_with_different_action_maps(run, data, tmp_path):
+    """A residual teacher's actions are not an absolute teacher's: one student cannot imitate both."""
+    import shutil
+
+    from hot_warp.distill import main
+
+    other = str(tmp_path / "residual_teacher")
+    shutil.copytree(run, other)
+    with open(os.path.join(other, "config.json")) as f:
+        cfg = json.load(f)
+    cfg["env"]["action"]["finger_residual"] = 0.5
+    with open(os.path.join(other, "config.json"), "w") as f:
+        json.dump(cfg, f)
+    with pytest.raises(SystemExit, match="another action map"):
+        main(["--teachers", run, other, "--data", data, "--max-iterations", "1", "--runs", str(tmp_path / "d"), "--device", "cpu"])
