@@ -27,23 +27,14 @@ from hot_warp.kernels.reward import TERM_NAMES
 
 def auc(score: np.ndarray, label: np.ndarray) -> float:
     """P(score of a positive > score of a negative), ties counted half (Mann-Whitney U)."""
-    pos, neg = score[label], score[~label]
-    if len(pos) == 0 or len(neg) == 0:
+    from scipy.stats import rankdata  # noqa: PLC0415
+
+    pos = int(label.sum())
+    neg = len(label) - pos
+    if pos == 0 or neg == 0:
         return float("nan")
-    order = np.argsort(np.concatenate([pos, neg]), kind="mergesort")
-    ranks = np.empty(len(order))
-    allv = np.concatenate([pos, neg])[order]
-    # average ranks over ties
-    i = 0
-    r = np.arange(1, len(allv) + 1, dtype=float)
-    while i < len(allv):
-        j = i
-        while j + 1 < len(allv) and allv[j + 1] == allv[i]:
-            j += 1
-        r[i : j + 1] = 0.5 * (i + j) + 1.0
-        i = j + 1
-    ranks[order] = r
-    return float((ranks[: len(pos)].sum() - len(pos) * (len(pos) + 1) / 2) / (len(pos) * len(neg)))
+    ranks = rankdata(score)  # average ranks over ties
+    return float((ranks[label].sum() - pos * (pos + 1) / 2) / (pos * neg))
 
 
 def main() -> int:
