@@ -23,7 +23,7 @@ from .kernels.push import apply_pushes, draw_pushes
 from .kernels.contacts import OVERFLOW_BITS, count_overflow, fingertip_contacts, overflow_bit_names
 from .kernels.observations import compute_observations, obs_layout
 from .kernels.reset import advance_and_terminate, advance_frame, reset_worlds
-from .kernels.reward import METRIC_NAMES, NUM_TERMS, TERM_NAMES, compute_reward
+from .kernels.reward import METRIC_NAMES, NUM_TERMS, TERM_NAMES, compute_reward, object_keypoint_moments
 
 
 @dataclasses.dataclass
@@ -166,6 +166,7 @@ class TrackingEnv:
         self.num_tips = len(self.spec.fingertips)
         self.obj_kp_host = np.asarray(self.obj_meta["keypoints"], dtype=np.float32)
         self.obj_kp = wp.array(self.obj_kp_host, dtype=wp.vec3, device=dev)
+        self.obj_kp_moments = object_keypoint_moments(self.obj_kp_host)
 
         shape_body = model.shape_body.numpy()
         role = np.zeros(len(shape_body), dtype=np.int32)

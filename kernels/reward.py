@@ -33,6 +33,7 @@ The env launches two kernels (:func:`launch_reward`): :data:`reward_keypoints_ke
 which holds the O(K·M) closest-pair search, then :data:`compute_reward_kernel` per world, which reduces its rows.
 """
 
+import numpy as np
 import warp as wp
 
 from .math import PER_WORLD_BLOCK_DIM, quat_angle
@@ -95,6 +96,8 @@ def compute_reward_kernel(
     tip_count: int,
     obj_body: int,
     obj_kp: wp.array[wp.vec3],
+    kp_sum: wp.vec3,
+    kp_m2: wp.mat33,
     lam: wp.array[float],
     lam_p: wp.array[float],
     lam_r: wp.array[float],
@@ -138,7 +141,6 @@ def compute_reward_kernel(
 
     wrist = body_q[b0]
     obj = body_q[b0 + obj_body]
-    ref_obj = wp.transform(ref_obj_pos[t], ref_obj_quat[t])
 
     # sums over the hand keypoints (from the (world, keypoint) rows), object keypoints, finger DoF, fingertips
     e_p = float(0.0)
@@ -151,13 +153,13 @@ def compute_reward_kernel(
         e_h += wp.length(d)
         sum_b += d
         d2_min = wp.min(d2_min, kp_dmin2[w, k])
-    sum_a = wp.vec3(0.0)
-    sum_aa = float(0.0)
-    for m in range(nm):
-        p = obj_kp[m] * s
-        a = wp.transform_point(obj, p) - wp.transform_point(ref_obj, p)
-        sum_a += a
-        sum_aa += wp.dot(a, a)
+    # object keypoint errors a_m = o_m - ô_m = A p_m + c with A = s (R - R̂), c = x - x̂, summed in closed form from the
+    # keypoints' first and second moments (kp_sum = Σ p_m, kp_m2 = Σ p_m p_mᵀ): O(1) instead of O(M) transforms
+    amat = s * (wp.quat_to_matrix(wp.transform_get_rotation(obj)) - wp.quat_to_matrix(ref_obj_quat[t]))
+    c = wp.transform_get_translation(obj) - ref_obj_pos[t]
+    ap = amat * kp_sum
+    sum_a = ap + float(nm) * c
+    sum_aa = wp.trace(amat * kp_m2 * wp.transpose(amat)) + 2.0 * wp.dot(c, ap) + float(nm) * wp.dot(c, c)
     e_r = float(0.0)
     for i in range(num_fingers):
         dq = joint_q[qo + 6 + i] - ref_finger_q[t, i]
@@ -240,6 +242,13 @@ def compute_reward_kernel(
     failed[w] = bad
 
 
+def object_keypoint_moments(obj_kp) -> tuple:
+    """The first and second moments of the object keypoints, ``(Σ p_m, Σ p_m p_mᵀ)`` as ``(wp.vec3, wp.mat33)``, summed
+    in float64: :data:`compute_reward_kernel` sums the object-keypoint errors from them in closed form."""
+    p = np.asarray(obj_kp, dtype=np.float64).reshape(-1, 3)
+    return wp.vec3(*p.sum(axis=0).tolist()), wp.mat33(*(p.T @ p).ravel().tolist())
+
+
 def launch_reward(
     device,
     num_envs: int,
@@ -252,7 +261,7 @@ def launch_reward(
     """Launch the reward's two kernels (per (world, keypoint), then per world).
 
     ``model``: bodies_per_world, coords_per_world, num_fingers, kp_body, kp_offset, tip_count, obj_body, obj_kp,
-    lam, lam_p, lam_r, interact_boost, interact_d0, error_form and contact_form (optional, default 0), success_op,
+    obj_kp_sum and obj_kp_m2 (optional: :func:`object_keypoint_moments` of obj_kp, computed here if absent), lam, lam_p, lam_r, interact_boost, interact_d0, error_form and contact_form (optional, default 0), success_op,
     success_h, fail_op, fail_h. ``data``: body_q, joint_q, tip_contact, hand_contact (needed with contact_form 1),
     env_frame, obj_scale and the ``ref_*`` arrays. ``outputs``: reward, terms, metrics,
     frame_success, failed. ``scratch``: the (kp_err [N, K] vec3, kp_dmin2 [N, K] float) rows, allocated here if
@@ -274,6 +283,10 @@ def launch_reward(
     scalars = [m[k] for k in ("lam", "lam_p", "lam_r", "interact_boost", "interact_d0")]
     scalars += [int(m.get("error_form", 0)), int(m.get("contact_form", 0))]
     scalars += [m[k] for k in ("success_op", "success_h", "fail_op", "fail_h")]
+    if "obj_kp_sum" in m and "obj_kp_m2" in m:
+        kp_sum, kp_m2 = m["obj_kp_sum"], m["obj_kp_m2"]
+    else:  # a device-to-host copy: callers that launch often (the env) pass the moments, see object_keypoint_moments
+        kp_sum, kp_m2 = object_keypoint_moments(m["obj_kp"].numpy())
     nk = m["kp_body"].shape[0]
     if scratch is None:
         scratch = (wp.empty((num_envs, nk), dtype=wp.vec3, device=device), wp.empty((num_envs, nk), dtype=float, device=device))
@@ -292,7 +305,7 @@ def launch_reward(
         dim=num_envs,
         block_dim=PER_WORLD_BLOCK_DIM,
         inputs=[m[k] for k in ("bodies_per_world", "coords_per_world", "num_fingers", "tip_count", "obj_body", "obj_kp")]
-        + scalars + [d["body_q"], d["joint_q"], kp_err, kp_dmin2] + refs,
+        + [kp_sum, kp_m2] + scalars + [d["body_q"], d["joint_q"], kp_err, kp_dmin2] + refs,
         outputs=outputs,
         device=device,
         record_cmd=record_cmd,
@@ -311,6 +324,7 @@ def compute_reward(env) -> None:
     model = dict(
         bodies_per_world=env.bodies_per_world, coords_per_world=env.coords_per_world, num_fingers=env.num_fingers,
         kp_body=env.kp_body, kp_offset=env.kp_offset, tip_count=env.num_tips, obj_body=env.obj_body, obj_kp=env.obj_kp,
+        obj_kp_sum=env.obj_kp_moments[0], obj_kp_m2=env.obj_kp_moments[1],
         lam=env.reward_lambda, lam_p=env.lam_p, lam_r=env.lam_r, interact_boost=rc.interact_boost,
         interact_d0=rc.interact_d0, error_form=ERROR_FORMS.index(rc.error_form),
         contact_form=CONTACT_FORMS.index(rc.contact_form), success_op=tc.success_obj_pos, success_h=tc.success_hand,
