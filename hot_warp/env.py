@@ -144,6 +144,10 @@ class TrackingEnv:
         if getattr(self.solver, "mjw_model", None) is not None:
             # the env counts overflows per world itself (counters(), /sim/overflow_world_steps); no console spam
             self.solver.mjw_model.opt.warn_overflow = 0
+            # not a SolverMuJoCo argument: MuJoCo-Warp reads it at each step (and allocates the noslip buffers then)
+            self.solver.mjw_model.opt.noslip_iterations = int(sc.noslip_iterations)
+        elif sc.noslip_iterations:
+            self.solver.mj_model.opt.noslip_iterations = int(sc.noslip_iterations)
         self.state_0 = model.state()
         self.state_1 = model.state()
         self.control = model.control()

@@ -280,6 +280,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reward-contact", default="tips", choices=("tips", "hand"),
                    help="what r_contact compares: per-fingertip labels, or frame-wise hand-object contact "
                         "(kernels/reward.py; default: %(default)s)")
+    p.add_argument("--noslip-iterations", type=int, default=0,
+                   help="MuJoCo noslip post-solver iterations (SolverConfig.noslip_iterations; default: %(default)s = off)")
     p.add_argument("--warm-start", type=int, default=None,
                    help="DAgger rollouts fitting the actor to the Open-Loop controller before PPO, 0 = off (not in the paper; "
                         "default: 0 with the residual start, else the preset's: gpu 8, cpu 16, paper 0)")
@@ -351,6 +353,9 @@ def main(argv: list[str] | None = None) -> int:
         env_cfg.scale_prob = args.scale_prob
         env_cfg.reward.error_form = args.reward_errors
         env_cfg.reward.contact_form = args.reward_contact
+        if args.noslip_iterations < 0:
+            raise SystemExit(f"error: --noslip-iterations must be >= 0 (got {args.noslip_iterations})")
+        env_cfg.solver.noslip_iterations = args.noslip_iterations
         stamp = time.strftime("%Y%m%d-%H%M%S")
         name = args.run_name or f"{'-'.join(skills)}__{args.hand}__{args.object}__{seed}__{stamp}"
         if world > 1:
