@@ -120,6 +120,11 @@ class HoldTestConfig:
     """MuJoCo contacts per world."""
     iterations: int = 50
     """MuJoCo solver iterations."""
+    diagonals: bool = False
+    """Also load along the 8 cube diagonals (±1, ±1, ±1)/√3 after the 6 axes (14 phases): the set of loads a grasp
+    resists is convex, so holding ±m·g along the axes only guarantees m·g/√3 along a diagonal, and a Move clip turns
+    gravity through every direction of the object frame (session 11: Open-Loop drops the bottle in 22 of 60 Move
+    test clips whose grasps passed the 6-axis test, `bench/diag/move_failures.py`)."""
     verify: bool = False
     """Re-test every held grasp from the configuration that is stored (settled wrist and finger angles, the squeezed
     finger targets, no further squeeze: how the tracking env starts a clip) and keep only those that hold
@@ -387,6 +392,15 @@ def balanced_squeeze(spec: HandSpec, grasps: GraspSet, total: float = 30.0, max_
     return out
 
 
+def load_directions(diagonals: bool = False) -> np.ndarray:
+    """The hold test's load directions [P, 3] (unit vectors, object frame): +x, -x, +y, -y, +z, -z, then with
+    ``diagonals`` the 8 (±1, ±1, ±1)/√3."""
+    dirs = [np.eye(3)[a] * s for a in range(3) for s in (1.0, -1.0)]
+    if diagonals:
+        dirs += [np.array([sx, sy, sz]) / math.sqrt(3.0) for sx in (1.0, -1.0) for sy in (1.0, -1.0) for sz in (1.0, -1.0)]
+    return np.asarray(dirs)
+
+
 def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed: int = 0) -> dict[str, np.ndarray]:
     """Simulate the hold test for every world.
 
@@ -403,7 +417,7 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
         Dict with ``held`` [G] bool, ``settled_rel_pos`` [G, 3] / ``settled_rel_quat`` [G, 4] (object in the
         wrist frame after the settle phase), ``settled_finger_q`` [G, D], ``max_shift`` [G] [m],
         ``max_rotation`` [G] [rad], ``overflow`` [G] bool, ``first_failed_phase`` [G] int (0 the settle phase,
-        1..6 the load along +x, -x, +y, -y, +z, -z of the object frame, -1 none).
+        1..P the loads of :func:`load_directions`, -1 none).
     """
     import newton  # noqa: PLC0415
 
@@ -507,17 +521,15 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
     settled_q = state0.joint_q.numpy().reshape(g, cpw)[:, hc[6:]].astype(np.float64)
     max_shift, max_rot = np.zeros(g), np.zeros(g)
     settled = (settle_shift < cfg.max_settle_shift) & (settle_rot < cfg.max_settle_rotation)
-    # 0: the settle phase; 1..6: the load along +x, -x, +y, -y, +z, -z (object frame); -1: none
+    # 0: the settle phase; 1..6: the load along +x, -x, +y, -y, +z, -z (object frame); 7..14 (with ``diagonals``): along
+    # (±1, ±1, ±1)/√3, x sign slowest; -1: none
     first_failed = np.where(settled, -1, 0)
     phase = 0
-    for axis in range(3):
-        for sign in (1.0, -1.0):
-            d = np.zeros(3)
-            d[axis] = sign
-            s, r = simulate(cfg.phase_s, d, (p_set, q_set))
-            max_shift, max_rot = np.maximum(max_shift, s), np.maximum(max_rot, r)
-            phase += 1
-            first_failed = np.where((first_failed < 0) & ((s >= cfg.max_shift) | (r >= cfg.max_rotation)), phase, first_failed)
+    for d in load_directions(cfg.diagonals):
+        s, r = simulate(cfg.phase_s, d, (p_set, q_set))
+        max_shift, max_rot = np.maximum(max_shift, s), np.maximum(max_rot, r)
+        phase += 1
+        first_failed = np.where((first_failed < 0) & ((s >= cfg.max_shift) | (r >= cfg.max_rotation)), phase, first_failed)
     overflow[:] = overflow_acc.numpy() != 0
     if overflow.any():
         warnings.warn(f"hold test: MuJoCo-Warp capacity overflow in {int(overflow.sum())} of {g} worlds (marked not held); raise njmax/nconmax", stacklevel=2)

@@ -30,6 +30,9 @@ class SolverConfig:
     Grasp clips and overflowed the former fixed 200 in every world-step (session 7)."""
     use_mujoco_cpu: bool = False
     """MuJoCo C instead of MuJoCo-Warp (one world, debugging only)."""
+    condim: int = 3
+    """MuJoCo contact dimensionality of every shape: 3 = sliding friction only (MuJoCo's default), 4 adds torsional
+    friction (Newton's ``mu_torsional``, 5 mm by default), 6 adds rolling friction too."""
     noslip_iterations: int = 0
     """MuJoCo's noslip post-solver iterations (0 = off): re-solves the friction forces without the soft-constraint
     regularisation that lets a squeezed object creep under a sustained tangential load."""

@@ -127,6 +127,10 @@ class TrackingEnv:
             raise ValueError(f"body order of {cfg.hand} in Newton {labels} differs from its spec {names}")
 
         sc = cfg.solver
+        if sc.condim not in (1, 3, 4, 6):
+            raise ValueError(f"SolverConfig.condim must be 1, 3, 4 or 6 (got {sc.condim})")
+        if sc.condim != 3:
+            model.mujoco.condim.fill_(int(sc.condim))
         self.shape_pairs_per_world = int(model.shape_contact_pair_count) // max(n, 1)
         self.nconmax = nconmax = sc.nconmax if sc.nconmax is not None else max(200, 3 * self.shape_pairs_per_world)
         self.solver = SolverMuJoCo(
