@@ -293,3 +293,22 @@ def test_robot_hand_grasp_does_not_overflow_the_default_contact_capacity(hand):
             env.step(open_loop=True)
         overflow[nconmax] = env.counters()["overflow_worlds"]
     assert overflow[None] == 0 and overflow[200] > 0, overflow
+
+
+def test_solver_contact_options_reach_mujoco_warp():
+    cfg = EnvConfig(num_envs=2, perturb_scale=0.0)
+    cfg.solver.condim = 4
+    cfg.solver.noslip_iterations = 5
+    env = TrackingEnv(cfg, hover_clips())
+    assert set(np.unique(env.solver.mjw_model.geom_condim.numpy())) == {4}
+    assert env.solver.mjw_model.opt.noslip_iterations == 5
+    env.reset(frames=0)
+    q0 = env.state_0.joint_q.numpy().copy()
+    for _ in range(2):
+        env.step(open_loop=True)
+    q1 = env.state_0.joint_q.numpy()
+    assert np.isfinite(q1).all() and np.abs(q1 - q0).max() > 1e-4  # the hover moved with both options on
+    bad = EnvConfig(num_envs=1)
+    bad.solver.condim = 5
+    with pytest.raises(ValueError, match="condim"):
+        TrackingEnv(bad, hover_clips())

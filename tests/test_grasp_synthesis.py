@@ -309,6 +309,30 @@ def test_hold_filter_keeps_good_and_rejects_far_grasps(grasps):
     assert phases[far] == 1 and all(phases[i] == -1 for i in h)
 
 
+def test_diagonal_loads_append_phases_without_changing_the_axis_verdicts(grasps):
+    """``HoldTestConfig.diagonals`` loads along the 8 cube diagonals after the 6 axes: the axis phases (and their
+    perturbation draws) are unchanged, so a grasp held with diagonals was held without, and fails no earlier."""
+    from hot_warp.hop.grasp_filter import HoldTestConfig, filter_grasps, load_directions  # noqa: PLC0415
+
+    axes, both = load_directions(False), load_directions(True)
+    np.testing.assert_array_equal(both[:6], axes)
+    np.testing.assert_allclose(np.linalg.norm(both, axis=1), 1.0)
+    np.testing.assert_allclose(np.abs(both[6:]), 1.0 / np.sqrt(3.0))
+    assert len({tuple(np.sign(d)) for d in both[6:]}) == 8
+    g = grasps["cube"]
+    ok = np.nonzero(passes_thresholds(g))[0][:4]
+    cand = g.subset(ok)
+    plain = filter_grasps(cand, device="cpu", seed=0)
+    diag = filter_grasps(cand, device="cpu", seed=0, config=HoldTestConfig(diagonals=True))
+    p0, p1 = (np.asarray(o.extra["hold_test"]["first_failed_phase"]) for o in (plain, diag))
+    fail0 = p0 >= 0
+    np.testing.assert_array_equal(p1[fail0], p0[fail0])
+    assert np.all((p1[~fail0] == -1) | (p1[~fail0] >= 7))
+    assert not np.any(diag.held & ~plain.held)
+    s0, s1 = (np.asarray(o.extra["hold_test"]["max_shift"], dtype=float) for o in (plain, diag))
+    assert np.all(s1[~fail0] >= s0[~fail0] - 1e-9)
+
+
 def test_hold_test_rejects_phase_lengths_off_its_step_chunks():
     """The hold test steps in chunks of gcd(perturbation period, check_every) steps (one CUDA graph each): a phase
     that is not a whole number of chunks is refused up front, naming the setting."""
