@@ -3,7 +3,7 @@
 Usage:
     python -m hot_warp.hop grasps --hand mano --object bottle --count 256 --out DIR [--filter] [--verify] [--contacts 4]
                                   [--device cpu] [--seed 0] [--steps 3000]
-    python -m hot_warp.hop filter GRASPS_DIR --out DIR [--device cpu] [--seed 0] [--verify | --verify-only]
+    python -m hot_warp.hop filter GRASPS_DIR --out DIR [--device cpu] [--seed 0] [--verify | --verify-only] [--diagonal-loads]
     python -m hot_warp.hop merge GRASPS_DIR [GRASPS_DIR ...] --out DIR [--held-only]
     python -m hot_warp.hop rest-poses --object bottle [--count 64] [--seed 0] [--device cpu] [--out FILE.npz]
     python -m hot_warp.hop synth --hand mano --object bottle --clips 1000 --out DIR [--skills grasp,move,...]
@@ -54,10 +54,10 @@ def _load_grasps(path: str):
     return GraspSet.load(path)
 
 
-def _hold_config(verify: bool):
+def _hold_config(verify: bool, diagonals: bool = False):
     from .grasp_filter import HoldTestConfig  # noqa: PLC0415
 
-    return HoldTestConfig(verify=verify)
+    return HoldTestConfig(verify=verify, diagonals=diagonals)
 
 
 def _synthesize(hand: str, obj: str, count: int, seed: int, device: str, steps: int, do_filter: bool,
@@ -133,7 +133,7 @@ def cmd_filter(args) -> None:
         # a held grasp's finger_q already is its squeezed PD target: the whole hold test squeezes it once more
         print(f"note: {int(source.held.sum())} held grasps of {args.grasps} store the squeezed targets of an earlier hold "
               "test, which this hold test squeezes again; --verify-only re-tests them as stored", file=sys.stderr)
-    grasps = run(source, device=args.device, seed=args.seed, config=_hold_config(args.verify))
+    grasps = run(source, device=args.device, seed=args.seed, config=_hold_config(args.verify, args.diagonal_loads))
     grasps.save(args.out)
     print(f"wrote {args.out}: {len(grasps)} grasps, {int(grasps.held.sum())} held")
 
@@ -311,6 +311,8 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--verify-only", action="store_true",
                    help="only re-test the held grasps as stored (for sets filtered before the verification step)")
     f.add_argument("--verify", action="store_true", help="the hold test, then its verification re-test of the held grasps")
+    f.add_argument("--diagonal-loads", action="store_true",
+                   help="also load along the 8 cube diagonals after the 6 axes (HoldTestConfig.diagonals)")
     f.set_defaults(func=cmd_filter)
 
     m = sub.add_parser("merge", help="concatenate grasp sets of one hand and object", formatter_class=fmt)

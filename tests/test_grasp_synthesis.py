@@ -484,13 +484,14 @@ def test_cli_verify_flags_reach_the_hold_test(monkeypatch, tmp_path, capsys):
     seen = []
 
     def fake_filter(grasps, device="cpu", seed=0, config=None, batch=None):
-        seen.append(config.verify)
+        seen.append((config.verify, config.diagonals))
         return grasps
 
     monkeypatch.setattr(gf, "filter_grasps", fake_filter)
     assert main(["filter", src, "--out", str(tmp_path / "v"), "--verify"]) == 0
     assert main(["filter", src, "--out", str(tmp_path / "p")]) == 0
-    assert seen == [True, False]
+    assert main(["filter", src, "--out", str(tmp_path / "d"), "--diagonal-loads"]) == 0
+    assert seen == [(True, False), (False, False), (False, True)]
     assert main(["filter", src, "--out", str(tmp_path / "x"), "--verify", "--verify-only"]) == 2
     assert "--verify-only" in capsys.readouterr().err
     assert main(["grasps", "--out", str(tmp_path / "g"), "--contacts", "1"]) == 2
