@@ -280,6 +280,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reward-contact", default="tips", choices=("tips", "hand"),
                    help="what r_contact compares: per-fingertip labels, or frame-wise hand-object contact "
                         "(kernels/reward.py; default: %(default)s)")
+    p.add_argument("--wrist-pos-scale", type=float, default=None,
+                   help="wrist translation per step at action 1 [m] (ActionConfig.wrist_pos_scale; default: the config's)")
+    p.add_argument("--wrist-rot-scale", type=float, default=None,
+                   help="wrist rotation per step at action 1 [rad] (ActionConfig.wrist_rot_scale; default: the config's)")
     p.add_argument("--noslip-iterations", type=int, default=0,
                    help="MuJoCo noslip post-solver iterations (SolverConfig.noslip_iterations; default: %(default)s = off)")
     p.add_argument("--warm-start", type=int, default=None,
@@ -356,6 +360,12 @@ def main(argv: list[str] | None = None) -> int:
         if args.noslip_iterations < 0:
             raise SystemExit(f"error: --noslip-iterations must be >= 0 (got {args.noslip_iterations})")
         env_cfg.solver.noslip_iterations = args.noslip_iterations
+        for key in ("wrist_pos_scale", "wrist_rot_scale"):
+            v = getattr(args, key)
+            if v is not None:
+                if not v > 0.0:
+                    raise SystemExit(f"error: --{key.replace('_', '-')} must be > 0 (got {v})")
+                setattr(env_cfg.action, key, v)
         stamp = time.strftime("%Y%m%d-%H%M%S")
         name = args.run_name or f"{'-'.join(skills)}__{args.hand}__{args.object}__{seed}__{stamp}"
         if world > 1:
