@@ -31,6 +31,13 @@ import time
 from .config import EnvConfig, from_dict, to_dict
 from .sampling import CurriculumConfig, SamplingConfig
 
+_WRIST_SCALES = {"wrist_pos_scale": 0.005, "wrist_rot_scale": 0.025}
+"""The wrist action scales [m, rad per step at action 1] of the ``gpu`` and ``cpu`` presets, 4× below ActionConfig's
+0.02 m / 0.1 rad: the incremental wrist target integrates the fixed exploration noise (std 0.055), and at the larger
+scales that noise alone makes Open-Loop drop the bottle in 110 of 120 Move rollouts (42 without noise; 58 at these
+scales); on the CPU A/B of Move (284 iterations from the Open-Loop start) SR stayed 81.5% against 81.2% and E_h fell
+from 1.29 to 0.91 cm (docs/status.md, session 11)."""
+
 PRESETS = {
     # The paper's settings (NOTES.md reads the table): 2048 envs x 32 steps = 65,536 samples per update,
     # minibatch 16,384, 6 epochs, lr 2e-5, fixed std exp(-2.9) = 0.055, MLP [1024, 512, 512] ReLU; no warm start.
@@ -43,12 +50,12 @@ PRESETS = {
     # `warm_start` DAgger rollouts); Adam at 1e-4 or more undoes a warm start within a few updates (docs/design.md).
     "gpu": {"num_envs": 8192, "num_steps_per_env": 16, "num_mini_batches": 4, "num_learning_epochs": 5,
             "learning_rate": 2e-5, "hidden_dims": [1024, 512, 512], "value_loss_coef": 5.0, "residual_to_reference": True,
-            "warm_start": 8, "warm_start_updates": 1500, "freeze_iterations": 20},
+            "warm_start": 8, "warm_start_updates": 1500, "freeze_iterations": 20, **_WRIST_SCALES},
     # A 2-core CPU in minutes: the same recipe, smaller (its warm start, 16k labelled states, is far too small:
     # 13.9% SR on Move where Open-Loop has 80.2%, docs/status.md session 10; the residual start is Open-Loop itself).
     "cpu": {"num_envs": 64, "num_steps_per_env": 16, "num_mini_batches": 2, "num_learning_epochs": 4,
             "learning_rate": 2e-5, "hidden_dims": [256, 128, 128], "value_loss_coef": 5.0, "residual_to_reference": True,
-            "warm_start": 16, "warm_start_updates": 250, "freeze_iterations": 5},
+            "warm_start": 16, "warm_start_updates": 250, "freeze_iterations": 5, **_WRIST_SCALES},
     # Tests: a handful of worlds, two iterations.
     "tiny": {"num_envs": 8, "num_steps_per_env": 4, "num_mini_batches": 1, "num_learning_epochs": 1,
              "learning_rate": 1e-3, "hidden_dims": [64, 64, 64], "value_loss_coef": 5.0,
@@ -281,9 +288,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="what r_contact compares: per-fingertip labels, or frame-wise hand-object contact "
                         "(kernels/reward.py; default: %(default)s)")
     p.add_argument("--wrist-pos-scale", type=float, default=None,
-                   help="wrist translation per step at action 1 [m] (ActionConfig.wrist_pos_scale; default: the config's)")
+                   help="wrist translation per step at action 1 [m] (ActionConfig.wrist_pos_scale; default: the preset's, else 0.02)")
     p.add_argument("--wrist-rot-scale", type=float, default=None,
-                   help="wrist rotation per step at action 1 [rad] (ActionConfig.wrist_rot_scale; default: the config's)")
+                   help="wrist rotation per step at action 1 [rad] (ActionConfig.wrist_rot_scale; default: the preset's, else 0.1)")
     p.add_argument("--noslip-iterations", type=int, default=0,
                    help="MuJoCo noslip post-solver iterations (SolverConfig.noslip_iterations; default: %(default)s = off)")
     p.add_argument("--warm-start", type=int, default=None,
@@ -362,6 +369,8 @@ def main(argv: list[str] | None = None) -> int:
         env_cfg.solver.noslip_iterations = args.noslip_iterations
         for key in ("wrist_pos_scale", "wrist_rot_scale"):
             v = getattr(args, key)
+            if v is None:
+                v = preset.get(key)
             if v is not None:
                 if not v > 0.0:
                     raise SystemExit(f"error: --{key.replace('_', '-')} must be > 0 (got {v})")

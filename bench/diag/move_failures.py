@@ -73,7 +73,8 @@ def report(name, rolls, grasp_of, tc):
     print(f"== {name}: SR {100 * (1 - bad_frames / frames):.1f}% over {len(rolls)} rollouts, {frames} frames")
     print(f"   unsuccessful frames {bad_frames}: {after_fail} after a failure ({len(failed)} rollouts failed: "
           f"{dict(cause)}; failure frame median {np.median([r[6] for r in failed]) if failed else float('nan'):.0f}), "
-          f"{bad_frames - after_fail} in rollouts that did not fail (E_op >= thr {miss_op}, E_h >= thr {miss_h} frames)")
+          f"{bad_frames - after_fail} before a failure or in rollouts that did not fail (of those, in rollouts that did not fail: "
+          f"E_op >= thr {miss_op}, E_h >= thr {miss_h} frames)")
     by = collections.defaultdict(lambda: [0, 0])
     for r in rolls:
         g = grasp_of[r[0]]
