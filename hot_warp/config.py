@@ -41,9 +41,10 @@ class SolverConfig:
 @dataclasses.dataclass
 class ActionConfig:
     wrist_pos_scale: float = 0.02
-    """Wrist translation per step at action 1 [m]."""
+    """Wrist translation per step at action 1 [m] (``hot_warp.train``'s gpu and cpu presets use 0.005: see
+    ``hot_warp.train._WRIST_SCALES``)."""
     wrist_rot_scale: float = 0.1
-    """Wrist rotation per step at action 1 [rad]."""
+    """Wrist rotation per step at action 1 [rad] (the gpu and cpu presets use 0.025)."""
     wrist_feedforward: bool = False
     """Add the reference's frame-to-frame wrist motion to the accumulated target (not in the paper; off = paper)."""
     finger_residual: float = 0.0
