@@ -29,7 +29,9 @@ key                    shape, dtype      meaning
 ``manifest.json`` holds ``schema``, ``hand``, ``dof_names`` (the D finger DoF names), ``object``,
 ``object_scale``, ``fps`` (60), ``skills``, ``seed``, ``hop_version``, ``split`` (``train``, ``test`` or
 ``all``) and optionally ``fingertips`` (F names, the ``contact`` columns), ``keypoint_names`` (K names) and
-``clips`` (one JSON object per clip, e.g. ``{"composition": "grasp-move-place", "grasps": [3]}``).
+``clips`` (one JSON object per clip, e.g. ``{"composition": "grasp-move-place", "grasps": [3]}``). ``grasps``
+indexes the grasps ``hop synth`` used, which is the set's held subset when any grasp is held (``grasp_source``
+``"held"``: index i is ``GraspSet.subset(set.held)``'s i-th grasp, not the set's), else its threshold-passing subset.
 """
 
 from __future__ import annotations

@@ -123,8 +123,9 @@ class HoldTestConfig:
     diagonals: bool = False
     """Also load along the 8 cube diagonals (±1, ±1, ±1)/√3 after the 6 axes (14 phases): the set of loads a grasp
     resists is convex, so holding ±m·g along the axes only guarantees m·g/√3 along a diagonal, and a Move clip turns
-    gravity through every direction of the object frame (session 11: Open-Loop drops the bottle in 22 of 60 Move
-    test clips whose grasps passed the 6-axis test, `bench/diag/move_failures.py`)."""
+    gravity through every direction of the object frame. Off: on the 66 held embedded bottle grasps, 54 hold all 14
+    directions, and the 12 that do not are only 3 of the 20 grasps whose Move clips Open-Loop drops (session 11,
+    `bench/diag/diagonal_hold_check.py`, `bench/diag/move_failures.py`): those drops come from the motion."""
     verify: bool = False
     """Re-test every held grasp from the configuration that is stored (settled wrist and finger angles, the squeezed
     finger targets, no further squeeze: how the tracking env starts a clip) and keep only those that hold

@@ -58,6 +58,43 @@ def trace(env, clip_ids, seeds, policy):
     return out
 
 
+def probe_args(doc: str, **defaults) -> argparse.ArgumentParser:
+    """The probes' common command line: CHECKPOINT (its run's saved env config), TEST_DIR, skills, seeds, device,
+    worlds."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("checkpoint", help="a run's checkpoint (its config.json gives the env)")
+    ap.add_argument("data")
+    ap.add_argument("--skills", default="move")
+    ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--num-envs", type=int, default=120)
+    ap.set_defaults(**defaults)
+    return ap
+
+
+def saved_env_config(checkpoint: str, device: str) -> EnvConfig:
+    """The env config a checkpoint's run trained with, on ``device``."""
+    with open(os.path.join(os.path.dirname(os.path.abspath(checkpoint)), "config.json")) as f:
+        cfg = from_dict(EnvConfig, json.load(f)["env"])
+    cfg.device = device
+    return cfg
+
+
+def eval_env(cfg: EnvConfig, ds, a, perturb_scale: float = 0.3):
+    """``hot_warp.eval``'s env for the clips of ``ds``, as many worlds as rollouts (at most ``--num-envs``)."""
+    return make_eval_env(cfg, ds, min(a.num_envs, len(ds.clip_start) * a.seeds), perturb_scale)
+
+
+def summary(rolls) -> str:
+    """SR, failed rollouts and the mean E_op / E_h over the tracked frames of a trace."""
+    frames = sum(r[2] for r in rolls)
+    ok = sum(int(r[5].sum()) for r in rolls)
+    failed = sum(r[6] >= 0 for r in rolls)
+    e_op = 100 * np.nanmean(np.concatenate([r[3] for r in rolls]))
+    e_h = 100 * np.nanmean(np.concatenate([r[4] for r in rolls]))
+    return f"SR {100 * ok / frames:.1f}%, failed rollouts {failed}/{len(rolls)}, E_op {e_op:.2f} cm, E_h {e_h:.2f} cm"
+
+
 def report(name, rolls, grasp_of, tc):
     frames = sum(r[2] for r in rolls)
     bad_frames = sum(r[2] - r[5].sum() for r in rolls)
@@ -84,21 +121,12 @@ def report(name, rolls, grasp_of, tc):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("checkpoint")
-    ap.add_argument("data")
-    ap.add_argument("--skills", default="move")
-    ap.add_argument("--seeds", type=int, default=2)
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--num-envs", type=int, default=120)
+    ap = probe_args(__doc__)
     ap.add_argument("--perturb-scale", type=float, default=0.3)
     a = ap.parse_args()
     ds = select_skills(ClipDataset.load(a.data), a.skills.split(","))
-    with open(os.path.join(os.path.dirname(os.path.abspath(a.checkpoint)), "config.json")) as f:
-        cfg = from_dict(EnvConfig, json.load(f)["env"])
-    cfg.device = a.device
     n = len(ds.clip_start)
-    env = make_eval_env(cfg, ds, min(a.num_envs, n * a.seeds), a.perturb_scale)
+    env = eval_env(saved_env_config(a.checkpoint, a.device), ds, a, a.perturb_scale)
     policy, _ = load_policy(a.checkpoint, env)
     with open(os.path.join(a.data, "manifest.json")) as f:
         clips = [c for c in json.load(f)["clips"] if c["composition"] in a.skills.split(",")]

@@ -5,9 +5,7 @@ cannot carry the object at the clip's speed) rather than from a grasp that canno
 
 Usage: python bench/diag/time_stretch_ol.py CHECKPOINT TEST_DIR [--factors 1,2] [--skills move] [--seeds 2]
 """
-import argparse
 import dataclasses
-import json
 import os
 import sys
 
@@ -15,10 +13,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from move_failures import trace  # noqa: E402
+from move_failures import eval_env, probe_args, saved_env_config, summary, trace  # noqa: E402
 
-from hot_warp.config import EnvConfig, from_dict  # noqa: E402
-from hot_warp.eval import make_eval_env  # noqa: E402
 from hot_warp.hop.clips import ClipDataset  # noqa: E402
 from hot_warp.train import select_skills  # noqa: E402
 
@@ -50,30 +46,16 @@ def stretch(ds: ClipDataset, factor: float) -> ClipDataset:
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("checkpoint", help="a run's checkpoint: only its saved env config is used")
-    ap.add_argument("data")
-    ap.add_argument("--skills", default="move")
+    ap = probe_args(__doc__)
     ap.add_argument("--factors", default="1,2")
-    ap.add_argument("--seeds", type=int, default=2)
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--num-envs", type=int, default=120)
     a = ap.parse_args()
     base = select_skills(ClipDataset.load(a.data), a.skills.split(","))
     n = len(base.clip_start)
     for f in [float(x) for x in a.factors.split(",")]:
-        ds = stretch(base, f)
-        with open(os.path.join(os.path.dirname(os.path.abspath(a.checkpoint)), "config.json")) as fh:
-            cfg = from_dict(EnvConfig, json.load(fh)["env"])
-        cfg.device = a.device
-        env = make_eval_env(cfg, ds, min(a.num_envs, n * a.seeds), 0.3)
+        env = eval_env(saved_env_config(a.checkpoint, a.device), stretch(base, f), a)
         rolls = trace(env, list(range(n)), a.seeds, None)
-        frames = sum(r[2] for r in rolls)
-        ok = sum(int(r[5].sum()) for r in rolls)
-        failed = [r for r in rolls if r[6] >= 0]
-        lost = sorted({r[0] for r in failed})
-        print(f"slowed x{f:g}: Open-Loop SR {100 * ok / frames:.1f}%, failed rollouts {len(failed)}/{len(rolls)} "
-              f"(clips {lost})", flush=True)
+        lost = sorted({r[0] for r in rolls if r[6] >= 0})
+        print(f"slowed x{f:g}: Open-Loop {summary(rolls)} (clips {lost})", flush=True)
 
 
 if __name__ == "__main__":
