@@ -45,6 +45,12 @@ class ActionConfig:
     ``hot_warp.train._WRIST_SCALES``)."""
     wrist_rot_scale: float = 0.1
     """Wrist rotation per step at action 1 [rad] (the gpu and cpu presets use 0.025)."""
+    wrist_around_reference: bool = False
+    """The wrist target is the reference's next pose plus this step's action offset, not accumulated (overrides
+    ``wrist_feedforward``; not in the paper): the fixed exploration noise then jitters the target without drifting it.
+    Off: it does not help, the jitter is what drops the object (Open-Loop plus the noise on the wrist, Move, session 11:
+    117 of 120 rollouts fail around the reference against 112 with the incremental target and 42 without noise,
+    `bench/diag/squeeze_probe.py --noise 0.055 --noise-on wrist [--wrist-around-reference]`)."""
     wrist_feedforward: bool = False
     """Add the reference's frame-to-frame wrist motion to the accumulated target (not in the paper; off = paper)."""
     finger_residual: float = 0.0

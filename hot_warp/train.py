@@ -291,6 +291,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="wrist translation per step at action 1 [m] (ActionConfig.wrist_pos_scale; default: the preset's, else 0.02)")
     p.add_argument("--wrist-rot-scale", type=float, default=None,
                    help="wrist rotation per step at action 1 [rad] (ActionConfig.wrist_rot_scale; default: the preset's, else 0.1)")
+    p.add_argument("--wrist-around-reference", action="store_true",
+                   help="wrist target = the reference's next pose + this step's offset, not accumulated (ActionConfig.wrist_around_reference)")
     p.add_argument("--noslip-iterations", type=int, default=0,
                    help="MuJoCo noslip post-solver iterations (SolverConfig.noslip_iterations; default: %(default)s = off)")
     p.add_argument("--warm-start", type=int, default=None,
@@ -367,6 +369,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.noslip_iterations < 0:
             raise SystemExit(f"error: --noslip-iterations must be >= 0 (got {args.noslip_iterations})")
         env_cfg.solver.noslip_iterations = args.noslip_iterations
+        env_cfg.action.wrist_around_reference = args.wrist_around_reference
         for key in ("wrist_pos_scale", "wrist_rot_scale"):
             v = getattr(args, key)
             if v is None:

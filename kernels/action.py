@@ -4,7 +4,9 @@ The policy action per world is ``[δ_wrist (6), a_finger (D)]`` in [-1, 1]:
 
 * wrist (residual, accumulated): ``p*_t = p*_{t-1} + s_p · δ_pos``, ``R*_t = exp(s_r · δ_rot) · R*_{t-1}`` (world-frame
   rotation vector) — the paper's ``a^wrist_t = a^wrist_{t-1} + δ^wrist_t``; with ``feedforward`` (off by default,
-  not in the paper) the reference's own step ``ref_{t+1} ⊖ ref_t`` is added as well;
+  not in the paper) the reference's own step ``ref_{t+1} ⊖ ref_t`` is added as well; with ``wrist_around_reference``
+  (off by default, not in the paper) the target is the reference's next pose plus this step's offset,
+  ``p*_t = p̂_{t+1} + s_p · δ_pos``, ``R*_t = exp(s_r · δ_rot) · R̂_{t+1}``, nothing accumulated;
 * fingers (absolute): ``q*_i = lower_i + (a_i + 1) / 2 · (upper_i - lower_i)``, clamped to the limits; with
   ``finger_residual`` s > 0 (off by default, not in the paper) a residual around the reference's next PD target
   instead, ``q*_i = q̂*_i(t+1) + s · a_i``. With that and ``feedforward``, the zero action is the Open-Loop controller.
@@ -83,7 +85,12 @@ def apply_actions_kernel(
         dr = wp.vec3(wp.clamp(actions[worldid, 3], -1.0, 1.0), wp.clamp(actions[worldid, 4], -1.0, 1.0), wp.clamp(actions[worldid, 5], -1.0, 1.0)) * rot_scale
         p = wrist_target_pos[worldid] + dp
         r = wp.normalize(quat_from_rotvec(dr) * wrist_target_quat[worldid])
-        if feedforward != 0:
+        if feedforward == 2:
+            # around the reference: the offset is not accumulated (neither is the exploration noise)
+            nxt = wp.min(env_frame[worldid] + 1, env_last[worldid])
+            p = ref_wrist_pos[nxt] + dp
+            r = wp.normalize(quat_from_rotvec(dr) * ref_wrist_quat[nxt])
+        elif feedforward != 0:
             # optional: the reference's own frame-to-frame motion is added, the policy learns the residual
             cur = env_frame[worldid]
             nxt = wp.min(cur + 1, env_last[worldid])
@@ -100,6 +107,14 @@ def apply_actions_kernel(
     joint_target_q[qo + 5] = wrap_near(e[2], joint_q[qo + 5])
 
 
+def wrist_mode(action_cfg) -> int:
+    """The kernels' ``feedforward`` argument: 0 incremental (the paper), 1 incremental plus the reference's step
+    (``wrist_feedforward``), 2 around the reference's next pose (``wrist_around_reference``)."""
+    if action_cfg.wrist_around_reference:
+        return 2
+    return int(action_cfg.wrist_feedforward)
+
+
 def apply_actions(env, actions: wp.array, open_loop: bool = False) -> None:
     """Write PD targets for every world from ``actions`` [N, 6 + D] (or the reference, ``open_loop``)."""
     wp.launch(
@@ -113,7 +128,7 @@ def apply_actions(env, actions: wp.array, open_loop: bool = False) -> None:
             env.cfg.action.wrist_pos_scale,
             env.cfg.action.wrist_rot_scale,
             int(open_loop),
-            int(env.cfg.action.wrist_feedforward),
+            wrist_mode(env.cfg.action),
             float(env.cfg.action.finger_residual),
             actions,
             env.state_0.joint_q,
@@ -165,6 +180,10 @@ def open_loop_actions_kernel(
         return
     if dofid != 0:
         return
+    if feedforward == 2:  # around the reference: the zero action is the reference's next pose
+        for k in range(6):
+            actions[worldid, k] = 0.0
+        return
     dp = ref_wrist_pos[nxt] - wrist_target_pos[worldid]
     dq = ref_wrist_quat[nxt] * wp.quat_inverse(wrist_target_quat[worldid])
     if feedforward != 0:
@@ -187,7 +206,7 @@ def open_loop_actions(env, out: wp.array) -> None:
             env.finger_upper,
             env.cfg.action.wrist_pos_scale,
             env.cfg.action.wrist_rot_scale,
-            int(env.cfg.action.wrist_feedforward),
+            wrist_mode(env.cfg.action),
             float(env.cfg.action.finger_residual),
             env.env_frame,
             env.env_last,

@@ -361,6 +361,25 @@ def test_action_feedforward_adds_reference_step(device):
     assert np.abs(rp[nxt] - rp[cur]).max() > 0.1  # the reference step was not trivially zero
 
 
+def test_action_around_reference_does_not_accumulate(device):
+    """feedforward 2 (ActionConfig.wrist_around_reference): the target is the reference's next pose plus this step's
+    clamped offset, whatever the previous target was, and the same action twice gives the same target; its label is 0."""
+    rng = np.random.default_rng(13)
+    P = _action_setup(rng)
+    wtp, wtq, jt = _run_action(device, P, open_loop=False, feedforward=2, repeats=2)
+    a = np.clip(P["actions"].astype(np.float64), -1.0, 1.0)
+    nxt = np.minimum(P["env_frame"] + 1, P["env_last"])
+    p_exp = P["ref_wrist_pos"][nxt].astype(np.float64) + P["pos_scale"] * a[:, 0:3]
+    r_exp = (Rot.from_rotvec(P["rot_scale"] * a[:, 3:6]) * Rot.from_quat(P["ref_wrist_quat"][nxt].astype(np.float64))).as_quat()
+    np.testing.assert_allclose(wtp, p_exp, atol=1e-5)
+    ok, dd = same_rotation(wtq, r_exp, atol=5e-6)
+    assert ok, dd.max()
+    _check_wrist_targets(P, jt, p_exp, r_exp)
+    assert np.abs(P["wrist_target_pos"] - P["ref_wrist_pos"][nxt]).max() > 0.1  # the previous target was elsewhere
+    labels = _run_open_loop_actions(device, P, feedforward=2)
+    np.testing.assert_array_equal(labels[:, :6], 0.0)
+
+
 def test_action_policy_mode_accumulates(device):
     """The wrist target is a running sum: two steps with the same residual move twice as far (world-frame rotation
     vectors compose on the left)."""

@@ -34,6 +34,7 @@ def main():
     ap.add_argument("--noise-on", default="all", choices=sorted(NOISE_ON), help="which actions get the noise")
     ap.add_argument("--wrist-pos-scale", type=float, default=None, help="override ActionConfig.wrist_pos_scale [m]")
     ap.add_argument("--wrist-rot-scale", type=float, default=None, help="override ActionConfig.wrist_rot_scale [rad]")
+    ap.add_argument("--wrist-around-reference", action="store_true", help="ActionConfig.wrist_around_reference on")
     a = ap.parse_args()
     ds = select_skills(ClipDataset.load(a.data), a.skills.split(","))
     cfg = saved_env_config(a.checkpoint, a.device)
@@ -41,13 +42,14 @@ def main():
         cfg.action.wrist_pos_scale = a.wrist_pos_scale
     if a.wrist_rot_scale is not None:
         cfg.action.wrist_rot_scale = a.wrist_rot_scale
+    cfg.action.wrist_around_reference = a.wrist_around_reference or cfg.action.wrist_around_reference
     if not (cfg.action.wrist_feedforward and cfg.action.finger_residual > 0):
         raise SystemExit("the checkpoint's env must use the residual action map (--residual-to-reference)")
     n = len(ds.clip_start)
     env = eval_env(cfg, ds, a)
     flex = np.array([i for i, d in enumerate(env.spec.finger_dofs) if d.name.endswith("_flex")])
     print(f"{len(flex)} flexion DoFs of {env.num_fingers}; finger_residual {cfg.action.finger_residual} rad; wrist scales "
-          f"{cfg.action.wrist_pos_scale} m, {cfg.action.wrist_rot_scale} rad")
+          f"{cfg.action.wrist_pos_scale} m, {cfg.action.wrist_rot_scale} rad; around the reference: {cfg.action.wrist_around_reference}")
     for off in [float(x) for x in a.offsets.split(",")]:
         act = torch.zeros(env.num_envs, env.num_actions, device=env.torch["obs"].device)
         act[:, 6 + flex] = off / cfg.action.finger_residual
