@@ -33,9 +33,9 @@ from .sampling import CurriculumConfig, SamplingConfig
 
 _WRIST_SCALES = {"wrist_pos_scale": 0.005, "wrist_rot_scale": 0.025}
 """The wrist action scales [m, rad per step at action 1] of the ``gpu`` and ``cpu`` presets, 4× below ActionConfig's
-0.02 m / 0.1 rad: the incremental wrist target integrates the fixed exploration noise (std 0.055), and at the larger
-scales that noise alone makes Open-Loop drop the bottle in 110 of 120 Move rollouts (42 without noise; 58 at these
-scales); on the CPU A/B of Move (284 iterations from the Open-Loop start) SR stayed 81.5% against 81.2% and E_h fell
+0.02 m / 0.1 rad: each step the fixed exploration noise (std 0.055) jolts the wrist target by noise × scale, and at
+the larger scales that alone makes Open-Loop drop the bottle in 110 of 120 Move rollouts (42 without noise; 58 at
+these scales; the jolt, not the accumulated drift, does it: docs/design.md); on the CPU A/B of Move (284 iterations from the Open-Loop start) SR stayed 81.5% against 81.2% and E_h fell
 from 1.29 to 0.91 cm (docs/status.md, session 11)."""
 
 PRESETS = {

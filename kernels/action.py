@@ -83,14 +83,15 @@ def apply_actions_kernel(
     else:
         dp = wp.vec3(wp.clamp(actions[worldid, 0], -1.0, 1.0), wp.clamp(actions[worldid, 1], -1.0, 1.0), wp.clamp(actions[worldid, 2], -1.0, 1.0)) * pos_scale
         dr = wp.vec3(wp.clamp(actions[worldid, 3], -1.0, 1.0), wp.clamp(actions[worldid, 4], -1.0, 1.0), wp.clamp(actions[worldid, 5], -1.0, 1.0)) * rot_scale
-        p = wrist_target_pos[worldid] + dp
-        r = wp.normalize(quat_from_rotvec(dr) * wrist_target_quat[worldid])
         if feedforward == 2:
-            # around the reference: the offset is not accumulated (neither is the exploration noise)
+            # around the reference: the offset is not accumulated
             nxt = wp.min(env_frame[worldid] + 1, env_last[worldid])
             p = ref_wrist_pos[nxt] + dp
             r = wp.normalize(quat_from_rotvec(dr) * ref_wrist_quat[nxt])
-        elif feedforward != 0:
+        else:
+            p = wrist_target_pos[worldid] + dp
+            r = wp.normalize(quat_from_rotvec(dr) * wrist_target_quat[worldid])
+        if feedforward == 1:
             # optional: the reference's own frame-to-frame motion is added, the policy learns the residual
             cur = env_frame[worldid]
             nxt = wp.min(cur + 1, env_last[worldid])
