@@ -33,6 +33,11 @@ class SolverConfig:
     condim: int = 3
     """MuJoCo contact dimensionality of every shape: 3 = sliding friction only (MuJoCo's default), 4 adds torsional
     friction (Newton's ``mu_torsional``, 5 mm by default), 6 adds rolling friction too."""
+    contact_gap: float = 0.01
+    """Band beyond touching in which MuJoCo still reports (inactive, force-free) contacts [m] (every shape's Newton
+    ``gap``, which becomes MuJoCo's geom gap). Newton's default 0.1 m made ~80 contacts per world on Move clips
+    against ~20 that carry force; 0.01 m gives the same physics (same constraint rows and trajectories) with a
+    quarter of the contacts (session 12, CPU)."""
     noslip_iterations: int = 0
     """MuJoCo's noslip post-solver iterations (0 = off): re-solves the friction forces without the soft-constraint
     regularisation that lets a squeezed object creep under a sustained tangential load."""

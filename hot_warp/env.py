@@ -131,6 +131,9 @@ class TrackingEnv:
             raise ValueError(f"SolverConfig.condim must be 1, 3, 4 or 6 (got {sc.condim})")
         if sc.condim != 3:
             model.mujoco.condim.fill_(int(sc.condim))
+        if not sc.contact_gap >= 0.0:
+            raise ValueError(f"SolverConfig.contact_gap must be >= 0 (got {sc.contact_gap})")
+        model.shape_gap.fill_(float(sc.contact_gap))
         self.shape_pairs_per_world = int(model.shape_contact_pair_count) // max(n, 1)
         self.nconmax = nconmax = sc.nconmax if sc.nconmax is not None else max(200, 3 * self.shape_pairs_per_world)
         self.solver = SolverMuJoCo(

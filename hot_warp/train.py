@@ -295,6 +295,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="wrist target = the reference's next pose + this step's offset, not accumulated (ActionConfig.wrist_around_reference)")
     p.add_argument("--noslip-iterations", type=int, default=0,
                    help="MuJoCo noslip post-solver iterations (SolverConfig.noslip_iterations; default: %(default)s = off)")
+    p.add_argument("--substeps", type=int, default=None,
+                   help="physics substeps per 60 fps policy step (EnvConfig.substeps; default: the env's, 2 = the paper's 120 Hz)")
     p.add_argument("--warm-start", type=int, default=None,
                    help="DAgger rollouts fitting the actor to the Open-Loop controller before PPO, 0 = off (not in the paper; "
                         "default: 0 with the residual start, else the preset's: gpu 8, cpu 16, paper 0)")
@@ -369,6 +371,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.noslip_iterations < 0:
             raise SystemExit(f"error: --noslip-iterations must be >= 0 (got {args.noslip_iterations})")
         env_cfg.solver.noslip_iterations = args.noslip_iterations
+        if args.substeps is not None:
+            if args.substeps < 1:
+                raise SystemExit(f"error: --substeps must be >= 1 (got {args.substeps})")
+            env_cfg.substeps = args.substeps
         env_cfg.action.wrist_around_reference = args.wrist_around_reference
         for key in ("wrist_pos_scale", "wrist_rot_scale"):
             v = getattr(args, key)

@@ -92,6 +92,7 @@ def test_capacity_overflow_is_reported(tmp_path):
     obj = import_object(mesh_path, "cyl48", out_dir=str(tmp_path), use_coacd=False)
     cfg = EnvConfig(num_envs=2, perturb_scale=0.0, obj=obj)
     cfg.solver.nconmax = 1  # MuJoCo-Warp raises this to its minimum for the model
+    cfg.solver.contact_gap = 0.1  # Newton's default band: its inactive contacts fill the buffer too
     clips = hover_clips(obj=obj)
     clips["wrist_pos"][:, 0] += 0.30
     clips["wrist_pos"][:, 2] = 0.09
@@ -263,7 +264,9 @@ def test_robot_hand_grasp_does_not_overflow_the_default_contact_capacity(hand):
     """Robot hands with mesh links make more narrowphase contacts than MANO's capsules: an Allegro hand closing on the
     bottle (Grasp clips from its embedded held grasps, tracked open-loop) made ~231 contacts per world and
     overflowed the former fixed nconmax of 200 in every world-step (the env throughput run of session 7). The default
-    capacity (3 × the collision shape pairs) holds them; the former 200 still overflows, so the clips do touch."""
+    capacity (3 × the collision shape pairs) holds them. Most of those were inactive contacts in Newton's 0.1 m gap
+    band; with the env's 0.01 m band (SolverConfig.contact_gap) there are far fewer, and the 0.1 m band with the
+    former 200 still overflows (the session-7 case), so the clips do touch."""
     import math
     import os
 
@@ -283,16 +286,21 @@ def test_robot_hand_grasp_does_not_overflow_the_default_contact_capacity(hand):
     clips = generate_clips(spec, grasps, rest, obj, 4, seed=0, skills=["grasp"], workers=1)
     ds = ClipDataset.from_clips(clips, hand=hand, dof_names=[d.name for d in spec.finger_dofs], object_name="bottle",
                                 fingertips=list(spec.fingertips))
-    overflow = {}
-    for nconmax in (None, 200):
+    overflow, touched = {}, {}
+    for gap, nconmax in ((None, None), (0.1, 200)):
         cfg = EnvConfig(hand=hand, num_envs=4, perturb_scale=0.0, episode_length=200)
         cfg.solver.nconmax = nconmax
+        if gap is not None:
+            cfg.solver.contact_gap = gap
         env = TrackingEnv(cfg, ds)
         env.reset(clips=np.arange(4), frames=0)
+        touched[gap] = 0
         for _ in range(int(ds.clip_len.min()) - 2):
             env.step(open_loop=True)
-        overflow[nconmax] = env.counters()["overflow_worlds"]
-    assert overflow[None] == 0 and overflow[200] > 0, overflow
+            touched[gap] = max(touched[gap], int(env.tip_contact.numpy().sum()))
+        overflow[gap, nconmax] = env.counters()["overflow_worlds"]
+    assert overflow[None, None] == 0 and overflow[0.1, 200] > 0, overflow
+    assert touched[None] > 0, touched  # fingertips carry force on the object with the default band
 
 
 def test_solver_contact_options_reach_mujoco_warp():
