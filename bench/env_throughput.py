@@ -180,14 +180,20 @@ def time_graph(fn, device, steps: int) -> float:
     return time_plain(fn, device, steps)
 
 
-def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill: str) -> dict:
+def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill: str, substeps: int | None = None,
+            contact_gap: float | None = None) -> dict:
     import warp as wp  # noqa: PLC0415
 
     from hot_warp.config import EnvConfig  # noqa: PLC0415
     from hot_warp.env import TrackingEnv  # noqa: PLC0415
 
     t0 = time.perf_counter()
-    env = TrackingEnv(EnvConfig(hand=hand, obj=obj, num_envs=worlds, device=device), ds)
+    cfg = EnvConfig(hand=hand, obj=obj, num_envs=worlds, device=device)
+    if substeps is not None:
+        cfg.substeps = substeps
+    if contact_gap is not None:
+        cfg.solver.contact_gap = contact_gap
+    env = TrackingEnv(cfg, ds)
     build_s = time.perf_counter() - t0
     env.reset()
     wp.synchronize_device(env.device)
@@ -219,6 +225,8 @@ def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill
         "object": obj,
         "skill": skill,
         "worlds": worlds,
+        "substeps": env.cfg.substeps,
+        "contact_gap": env.cfg.solver.contact_gap,
         "env_steps_per_s": worlds / t_full,
         "physics_only_steps_per_s": worlds / t_phys,
         "mdp_fraction": max(0.0, 1.0 - t_phys / t_full),
@@ -280,10 +288,11 @@ def write(records: list[dict], path: str) -> None:
     if os.path.exists(path):
         with open(path) as f:
             old = json.load(f)
-    key = lambda r: (r["hand"], r["skill"], r["worlds"], r["device"])  # noqa: E731
+    # records before session 12 have neither key: 2 substeps and Newton's 0.1 m contact gap
+    key = lambda r: (r["hand"], r["skill"], r["worlds"], r["device"], r.get("substeps", 2), r.get("contact_gap", 0.1))  # noqa: E731
     new_keys = {key(r) for r in records}
     merged = [r for r in old if key(r) not in new_keys] + records
-    merged.sort(key=lambda r: (r["device"], r["hand"], r["skill"], r["worlds"]))
+    merged.sort(key=lambda r: (r["device"], r["hand"], r["skill"], r["worlds"], r.get("substeps", 2), -r.get("contact_gap", 0.1)))
     atomic_write_text(path, json.dumps(merged, indent=1) + "\n")
     lines = ["# Env throughput", "", "Command: `python bench/env_throughput.py` (see its docstring). Open-loop tracking of Grasp clips "
              "(contacts real); compile time apart; mdp_fraction = 1 - physics-only time / full step time; MDP share (stages) = 1 - "
@@ -292,12 +301,14 @@ def write(records: list[dict], path: str) -> None:
              "ran out of a capacity, counted over the full-step and per-stage timings (about 3 × `steps` + 4 steps per world: a "
              "count near worlds × (3 × steps + 4) means every world-step overflowed and the contacts beyond the capacity were "
              "dropped); nconmax = contacts per "
-             "world the run had (– = 200, before it was recorded).", "",
-             "| device | hand | skill | worlds | env-steps/s | physics-only steps/s | MDP share | MDP share (stages) | step [ms] | no-graph [ms] "
+             "world the run had (– = 200, before it was recorded); substeps / gap = physics substeps per step and contact "
+             "gap [m] (records before session 12: 2 and Newton's 0.1).", "",
+             "| device | hand | skill | worlds | substeps | gap [m] | env-steps/s | physics-only steps/s | MDP share | MDP share (stages) | step [ms] | no-graph [ms] "
              "| compile [s] | contacts/world | nconmax | overflow | peak mem [MB] | date |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in merged:
-        lines.append(f"| {r['device']} | {r['hand']} | {r['skill']} | {r['worlds']} | {r['env_steps_per_s']:,.0f} | "
+        lines.append(f"| {r['device']} | {r['hand']} | {r['skill']} | {r['worlds']} | {r.get('substeps', 2)} | {r.get('contact_gap', 0.1):g} | "
+                     f"{r['env_steps_per_s']:,.0f} | "
                      f"{r['physics_only_steps_per_s']:,.0f} | {100 * r['mdp_fraction']:.1f}% | "
                      f"{_fmt(100 * mdp_fraction_stages(r['stage_ms']) if 'stage_ms' in r else None, '.1f')}{'%' if 'stage_ms' in r else ''} | {r['step_ms']:.2f} | "
                      f"{_fmt(r.get('step_ms_no_graph') if r.get('cuda_graph') else None, '.2f')} | {r['compile_s']:.1f} | "
@@ -359,6 +370,8 @@ def main(argv=None) -> int:
     p.add_argument("--worlds", default="1024,4096,8192,16384", help="world counts (default: %(default)s)")
     p.add_argument("--device", default="cuda", help="device (default: %(default)s)")
     p.add_argument("--steps", type=int, default=100, help="timed policy steps (default: %(default)s)")
+    p.add_argument("--substeps", type=int, default=None, help="physics substeps per policy step (default: the env's)")
+    p.add_argument("--contact-gap", type=float, default=None, help="SolverConfig.contact_gap [m] (default: the env's)")
     p.add_argument("--json", default=None, help="merge records into this JSON file (+ .md twin)")
     args = p.parse_args(argv)
     from hot_warp.train import load_split, select_skills  # noqa: PLC0415
@@ -372,7 +385,7 @@ def main(argv=None) -> int:
         p.error(f"--hand {hand}: the dataset's clips are of the {ds.manifest['hand']} hand (synthesise clips of {hand} first)")
     records = []
     for n in sorted(int(x) for x in args.worlds.split(",") if x):  # ascending: the mempool high-water mark only grows
-        rec = measure(ds, hand, ds.manifest["object"], n, args.device, args.steps, args.skill)
+        rec = measure(ds, hand, ds.manifest["object"], n, args.device, args.steps, args.skill, args.substeps, args.contact_gap)
         free_env()
         records.append(rec)
         print(json.dumps(rec), flush=True)

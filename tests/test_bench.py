@@ -98,13 +98,14 @@ def test_env_throughput_cpu_record(tmp_path):
                      "--grasps", os.path.join(REPO, "hop", "data", "grasps_mano_bottle"), "--out", str(data)]) == 0
     out = tmp_path / "et.json"
     assert env_throughput.main(["--data", str(data), "--skill", "grasp", "--worlds", "4", "--steps", "2", "--device", "cpu",
-                                "--json", str(out)]) == 0
+                                "--substeps", "4", "--contact-gap", "0.02", "--json", str(out)]) == 0
     (r,) = json.loads(out.read_text())
     for k in ("hand", "object", "skill", "worlds", "env_steps_per_s", "physics_only_steps_per_s", "mdp_fraction", "step_ms", "compile_s",
               "build_s", "device", "date", "cuda_graph", "step_ms_no_graph", "graph_speedup", "stage_ms", "stage_sum_ms", "stage_timing",
               "steps", "gpu_mem_peak_mb", "gpu_mem_warp_mb"):
         assert k in r, k
     assert (r["hand"], r["skill"], r["worlds"], r["steps"]) == ("mano", "grasp", 4, 2)
+    assert (r["substeps"], r["contact_gap"]) == (4, 0.02)  # the flags reach the env
     assert r["device"].startswith("cpu")
     assert r["cuda_graph"] is False and r["graph_speedup"] is None
     assert r["gpu_mem_peak_mb"] is None and r["gpu_mem_warp_mb"] is None
