@@ -54,10 +54,16 @@ def _load_grasps(path: str):
     return GraspSet.load(path)
 
 
-def _hold_config(verify: bool, diagonals: bool = False):
+def _hold_config(verify: bool, diagonals: bool = False, carry_moves: int = 0, physics_hz: float = 120.0):
     from .grasp_filter import HoldTestConfig  # noqa: PLC0415
 
-    return HoldTestConfig(verify=verify, diagonals=diagonals)
+    if carry_moves < 0:
+        raise CliError(f"--carry-moves {carry_moves}: must be >= 0")
+    steps = physics_hz / 120.0
+    if physics_hz <= 0 or abs(steps - round(steps)) > 1e-9:
+        raise CliError(f"--physics-hz {physics_hz:g}: must be a positive multiple of 120 (the env's 60 Hz control x its substeps)")
+    # check_every and the perturbation period keep their durations (0.05 s, 0.1 s) at the finer step
+    return HoldTestConfig(verify=verify, diagonals=diagonals, carry_moves=carry_moves, dt=1.0 / physics_hz, check_every=6 * int(round(steps)))
 
 
 def _synthesize(hand: str, obj: str, count: int, seed: int, device: str, steps: int, do_filter: bool,
@@ -133,7 +139,7 @@ def cmd_filter(args) -> None:
         # a held grasp's finger_q already is its squeezed PD target: the whole hold test squeezes it once more
         print(f"note: {int(source.held.sum())} held grasps of {args.grasps} store the squeezed targets of an earlier hold "
               "test, which this hold test squeezes again; --verify-only re-tests them as stored", file=sys.stderr)
-    grasps = run(source, device=args.device, seed=args.seed, config=_hold_config(args.verify, args.diagonal_loads))
+    grasps = run(source, device=args.device, seed=args.seed, config=_hold_config(args.verify, args.diagonal_loads, args.carry_moves, args.physics_hz))
     grasps.save(args.out)
     print(f"wrote {args.out}: {len(grasps)} grasps, {int(grasps.held.sum())} held")
 
@@ -313,6 +319,10 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--verify", action="store_true", help="the hold test, then its verification re-test of the held grasps")
     f.add_argument("--diagonal-loads", action="store_true",
                    help="also load along the 8 cube diagonals after the 6 axes (HoldTestConfig.diagonals)")
+    f.add_argument("--carry-moves", type=int, default=0,
+                   help="carry phase: turn and move the grasp this many times with the wrist (HoldTestConfig.carry_moves; 0 = off)")
+    f.add_argument("--physics-hz", type=float, default=120.0,
+                   help="physics rate of the test (HoldTestConfig.dt = 1/rate): 120 matches the cpu preset, 240 the gpu preset")
     f.set_defaults(func=cmd_filter)
 
     m = sub.add_parser("merge", help="concatenate grasp sets of one hand and object", formatter_class=fmt)

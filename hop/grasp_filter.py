@@ -3,7 +3,7 @@
 Each candidate gets its own Newton world (hand + object, no ground, worlds do not interact), simulated with
 :class:`newton.solvers.SolverMuJoCo` (MuJoCo-Warp; on ``device="cpu"`` it runs on the Warp CPU device).
 
-The hold test, per grasp (dt = 1/120 s):
+The hold test, per grasp (physics step ``HoldTestConfig.dt``, 1/120 s by default):
 
 1. **Placement.** The object sits at the world origin with identity orientation (the grasp set's frame);
    the hand's joint coordinates are the grasp (wrist D6 = translation, then intrinsic XYZ Euler angles of
@@ -29,11 +29,19 @@ The hold test, per grasp (dt = 1/120 s):
 4. **Hold** (``phase_s`` = 0.5 s per phase): the object's weight ``m·g`` (g = 9.81 m/s²) is applied along
    +x, −x, +y, −y, +z, −z in turn, plus a random perturbation force of magnitude ``perturb`` × m·g
    (default 0.3) in a uniformly random direction, re-drawn every 0.1 s.
-5. **Verdict.** A grasp passes iff, at every check (every 6 steps) of every hold phase, the object's pose
-   relative to the wrist stays within ``max_shift`` and ``max_rotation`` of the settled pose, the
-   simulation stays finite, and MuJoCo-Warp reported no capacity overflow in that world.
-6. **Verification** (``verify``, off by default; ``hop filter --verify-only`` for a filtered set): each passing
-   grasp is tested again (steps 3–5) from the configuration that will be stored — the settled wrist pose, the
+5. **Carry** (``carry_moves``, off by default; ``hop filter --carry-moves N``): the wrist's PD targets, updated at the
+   env's 60 Hz, turn the grasp by ``carry_angle`` (120°) about a random axis through the object's centre and move it
+   ``carry_distance`` (0.3 m), minimum-jerk over ``carry_s`` (1 s), N times in a row, while the object's weight pulls
+   along a fixed random direction: a Move clip's motion (:func:`carry_targets`). The static loads of step 4 do not
+   see what this does: of the first 8 held embedded bottle grasps, all hold a 2 s carry without turning, 3 drop the
+   bottle in one 30° turn (it spins up within 0.05 s of the start while the wrist has turned under 1°), and none
+   keeps it through a 120° turn (`bench/diag/carry_check.py`).
+6. **Verdict.** A grasp passes iff, at every check (every ``check_every`` steps) of every hold phase, the object's
+   pose relative to the wrist stays within ``max_shift`` and ``max_rotation`` of the settled pose (in the carry
+   phase, checked every control step: ``carry_max_shift`` and ``carry_max_rotation``), the simulation stays finite,
+   and MuJoCo-Warp reported no capacity overflow in that world.
+7. **Verification** (``verify``, off by default; ``hop filter --verify-only`` for a filtered set): each passing
+   grasp is tested again (steps 3–6) from the configuration that will be stored — the settled wrist pose, the
    fingers starting at their settled angles and driven to the squeezed targets, no further squeeze — which is
    how the tracking env resets a clip.
    ``held`` is True only if it passes again in each of ``verify_draws`` (3) perturbation draws. The first verdict
@@ -56,7 +64,7 @@ Seam for a coach policy (the paper's RL refinement): the paper trains a policy, 
 that starts from each candidate and is rewarded for holding the object under random force perturbations
 while staying near the candidate, then keeps the successful rollouts' poses. That policy replaces step 2's
 fixed "target = grasp + squeeze" controller: it would read the per-world observations of the HOT env and
-write finger/wrist PD targets each control step, while steps 1, 3–5 (placement, perturbation schedule,
+write finger/wrist PD targets each control step, while steps 1, 3–6 (placement, perturbation schedule,
 verdict, re-expression in the object frame) stay as they are. :func:`build_hold_scene` and
 :func:`run_hold_test`'s ``targets`` argument are the parts a coach would reuse.
 """
@@ -70,7 +78,7 @@ import warnings
 import numpy as np
 import warp as wp
 
-from hot_warp.assets.hand_spec import HandSpec, flexion_mask, keypoint_positions, quat_mul, quat_to_matrix
+from hot_warp.assets.hand_spec import HandSpec, euler_xyz_to_quat, flexion_mask, keypoint_positions, quat_mul, quat_to_matrix
 
 from .grasp_set import GraspSet
 
@@ -142,6 +150,28 @@ class HoldTestConfig:
     """Total contact normal force [N] of the ``"balanced"`` squeeze (the uniform 0.3 rad gives ~33–47 N on the bottle)."""
     max_squeeze: float = 0.6
     """Largest joint offset [rad] of the ``"balanced"`` squeeze (per DoF, either sign)."""
+    dt: float = DT
+    """Physics step [s]: the tracking env's control period over its substeps (1/120 s = 60 Hz × 2 substeps, the
+    paper's and the ``cpu`` preset's; the ``gpu`` preset's 4 substeps are 1/240 s). Every duration above is in
+    seconds and ``check_every`` in steps of this."""
+    carry_moves: int = 0
+    """Carry phase (step 5 of the module docstring; 0 = off): after the loads, the wrist's PD targets carry the hand
+    and the object through this many motions while the object's weight pulls along a fixed world direction (drawn
+    per grasp). Each motion turns the grasp about a uniform axis through the object's centre by ``carry_angle``
+    and moves it ``carry_distance`` along a uniform direction, both with minimum-jerk timing over ``carry_s``: a
+    Move clip's motion at its fastest (120° in 1 s)."""
+    carry_s: float = 1.0
+    """Duration of one carry motion [s]."""
+    carry_angle: float = math.radians(120.0)
+    """Turn of one carry motion [rad] (``SkillConfig.move_max_angle``)."""
+    carry_distance: float = 0.3
+    """Translation of one carry motion [m] (about the operational-space box's half diagonal)."""
+    carry_max_shift: float = 0.03
+    """Allowed object displacement relative to the wrist during the carry phase [m]."""
+    carry_max_rotation: float = math.radians(30.0)
+    """Allowed object rotation relative to the wrist during the carry phase [rad]."""
+    control_hz: float = 60.0
+    """Rate at which the carry phase updates the wrist targets [Hz] (the tracking env's control rate)."""
 
 
 def quat_to_euler_xyz(q) -> np.ndarray:
@@ -402,6 +432,57 @@ def load_directions(diagonals: bool = False) -> np.ndarray:
     return np.asarray(dirs)
 
 
+def carry_targets(wrist0: np.ndarray, cfg: HoldTestConfig, period: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The carry phase's wrist PD targets and weight directions.
+
+    The object's reference frame starts at the world origin (where the hold test places the object); motion ``m``
+    turns it by ``cfg.carry_angle`` about a uniform axis and moves it ``cfg.carry_distance`` along a uniform
+    direction, each eased by the minimum-jerk profile over ``cfg.carry_s``; the wrist target is the reference
+    frame composed with the wrist's starting pose, as a Move clip composes the object path with the grasp. The
+    Euler angles are unwrapped like the env's action kernel does (x and z within π of the previous target).
+
+    Args:
+        wrist0: [G, 6] starting wrist targets (translation [m], intrinsic XYZ Euler angles [rad]).
+        cfg: ``carry_moves``, ``carry_s``, ``carry_angle``, ``carry_distance``.
+        period: control period [s] (targets are returned at its multiples).
+        rng: draws the axes, directions and weight directions.
+
+    Returns:
+        ``(targets [K, G, 6], weight_dir [G, 3])``: K = carry_moves · carry_s / period targets, one per control
+        period (the first one period after the start), and per grasp the unit direction (world frame) of the
+        object's weight during the whole phase.
+    """
+    from .skills import min_jerk, quat_from_rotvec  # noqa: PLC0415
+
+    g = wrist0.shape[0]
+    unit = lambda x: x / np.linalg.norm(x, axis=-1, keepdims=True)  # noqa: E731
+    weight_dir = unit(rng.normal(size=(g, 3)))
+    axes = unit(rng.normal(size=(cfg.carry_moves, g, 3)))
+    dirs = unit(rng.normal(size=(cfg.carry_moves, g, 3)))
+    per_move = int(round(cfg.carry_s / period))
+    e = min_jerk(np.arange(1, per_move + 1) / per_move)
+    w_pos = wrist0[:, :3].astype(np.float64)
+    w_quat = euler_xyz_to_quat(wrist0[:, 3:])
+    ref_p, ref_q = np.zeros((g, 3)), np.tile([0.0, 0.0, 0.0, 1.0], (g, 1))
+    prev = wrist0.astype(np.float64).copy()
+    out = np.empty((cfg.carry_moves * per_move, g, 6))
+    k = 0
+    for m in range(cfg.carry_moves):
+        for s in e:
+            r = quat_mul(quat_from_rotvec(axes[m] * (cfg.carry_angle * s)), ref_q)
+            p = ref_p + dirs[m] * (cfg.carry_distance * s)
+            pos = p + np.einsum("gij,gj->gi", quat_to_matrix(r), w_pos)
+            ang = quat_to_euler_xyz(quat_mul(r, w_quat))
+            for a in (0, 2):
+                ang[:, a] += 2 * np.pi * np.round((prev[:, 3 + a] - ang[:, a]) / (2 * np.pi))
+            prev = np.concatenate([pos, ang], axis=1)
+            out[k] = prev
+            k += 1
+        ref_q = quat_mul(quat_from_rotvec(axes[m] * cfg.carry_angle), ref_q)
+        ref_p = ref_p + dirs[m] * cfg.carry_distance
+    return out, weight_dir
+
+
 def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed: int = 0) -> dict[str, np.ndarray]:
     """Simulate the hold test for every world.
 
@@ -418,17 +499,23 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
         Dict with ``held`` [G] bool, ``settled_rel_pos`` [G, 3] / ``settled_rel_quat`` [G, 4] (object in the
         wrist frame after the settle phase), ``settled_finger_q`` [G, D], ``max_shift`` [G] [m],
         ``max_rotation`` [G] [rad], ``overflow`` [G] bool, ``first_failed_phase`` [G] int (0 the settle phase,
-        1..P the loads of :func:`load_directions`, -1 none).
+        1..P the loads of :func:`load_directions`, P+1.. the carry motions, -1 none), ``carry_shift`` [G] [m] /
+        ``carry_rotation`` [G] [rad] (largest object motion relative to the wrist in the carry phase, 0 without one),
+        ``carry_travel`` [G] [m] (how far the wrist body moved from the carry phase's start to its end).
     """
     import newton  # noqa: PLC0415
 
-    period = max(1, int(round(cfg.perturb_period_s / DT)))
+    dt = float(cfg.dt)
+    period = max(1, int(round(cfg.perturb_period_s / dt)))
     chunk = math.gcd(period, cfg.check_every)
     for name in ("settle_s", "phase_s"):
-        steps = int(round(getattr(cfg, name) / DT))
+        steps = int(round(getattr(cfg, name) / dt))
         if steps % chunk:
-            raise ValueError(f"hold test: {name} = {getattr(cfg, name)} s is {steps} steps of 1/120 s, not a multiple of "
+            raise ValueError(f"hold test: {name} = {getattr(cfg, name)} s is {steps} steps of {dt:.6g} s, not a multiple of "
                              f"{chunk} (the gcd of the perturbation period, {period} steps, and check_every, {cfg.check_every})")
+    ctrl = max(1, int(round(1.0 / (cfg.control_hz * dt))))
+    if cfg.carry_moves > 0 and int(round(cfg.carry_s / dt)) % ctrl:
+        raise ValueError(f"hold test: carry_s = {cfg.carry_s} s is not a whole number of control periods (1/{cfg.control_hz:g} s)")
     g = q0.shape[0]
     cpw, bpw = layout["coords_per_world"], layout["bodies_per_world"]
     hc, oc = layout["hand_coords"], layout["obj_coord"]
@@ -460,39 +547,39 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
     # so on CUDA it is captured once as a graph (MuJoCo-Warp launches hundreds of kernels per step; uncaptured,
     # their launch overhead dominates the hold test). Overflow flags accumulate on the device.
     overflow_acc = wp.zeros(g, dtype=wp.int32, device=model.device)
-    graph = None
-    use_graph = model.device.is_cuda and chunk % 2 == 0  # an even chunk leaves state0/state1 where they were
+    graphs = {}  # steps -> captured graph (one for the hold phases' chunk, one for the carry phase's control period)
+    use_graph = model.device.is_cuda
 
-    def run_chunk():
+    def run_chunk(n):
         nonlocal state0, state1
-        for _ in range(chunk):
-            solver.step(state0, state1, control, None, DT, observables=observables)
+        for _ in range(n):
+            solver.step(state0, state1, control, None, dt, observables=observables)
             state0, state1 = state1, state0
             wp.launch(_or_flags_kernel, dim=g, inputs=[observables.overflow], outputs=[overflow_acc], device=model.device)
 
-    def advance():
-        nonlocal graph, use_graph, state0, state1
-        if not use_graph:
-            run_chunk()
-        elif graph is None:
-            run_chunk()  # the first chunk runs plainly: it compiles every module before the capture
+    def advance(n=chunk):
+        nonlocal use_graph, state0, state1
+        if not use_graph or n % 2:  # a graph needs an even chunk, which leaves state0/state1 where they were
+            run_chunk(n)
+        elif n not in graphs:
+            run_chunk(n)  # the first chunk runs plainly: it compiles every module before the capture
             states = (state0, state1)
             try:
                 with wp.ScopedCapture(device=model.device) as capture:
-                    run_chunk()  # recorded, not run: the graph's launch below runs it
+                    run_chunk(n)  # recorded, not run: the graph's launch below runs it
             except Exception as e:  # noqa: BLE001 - any capture failure: go on without a graph
                 warnings.warn(f"hold test: CUDA graph capture failed ({e}); stepping without a graph", stacklevel=2)
                 use_graph = False
                 state0, state1 = states
-                run_chunk()
+                run_chunk(n)
                 return
-            graph = capture.graph
-            wp.capture_launch(graph)
+            graphs[n] = capture.graph
+            wp.capture_launch(graphs[n])
         else:
-            wp.capture_launch(graph)
+            wp.capture_launch(graphs[n])
 
     def simulate(seconds: float, direction, check_ref=None):
-        steps = int(round(seconds / DT))
+        steps = int(round(seconds / dt))
         shift = np.zeros(g)
         rot = np.zeros(g)
         force = np.zeros((g, bpw, 6), dtype=np.float32)
@@ -531,10 +618,33 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
         max_shift, max_rot = np.maximum(max_shift, s), np.maximum(max_rot, r)
         phase += 1
         first_failed = np.where((first_failed < 0) & ((s >= cfg.max_shift) | (r >= cfg.max_rotation)), phase, first_failed)
+    carry_shift, carry_rot, carry_travel = np.zeros(g), np.zeros(g), np.zeros(g)
+    if cfg.carry_moves > 0:
+        wrist_start = state0.body_q.numpy().reshape(g, bpw, 7)[:, wb, :3].astype(np.float64)
+        tgt_traj, weight_dir = carry_targets(targets[:, :6], cfg, ctrl * dt, rng)
+        force = np.zeros((g, bpw, 6), dtype=np.float32)
+        force[:, ob, :3] = weight * weight_dir
+        state0.body_f.assign(force.reshape(-1, 6))
+        state1.body_f.assign(force.reshape(-1, 6))
+        per_move = int(round(cfg.carry_s / dt)) // ctrl
+        for k, wrist in enumerate(tgt_traj):
+            tgt[:, hc[:6]] = wrist
+            control.joint_target_q.assign(tgt.reshape(-1).astype(np.float32))
+            advance(ctrl)
+            (p, q), ok = rel_pose()
+            finite &= ok
+            carry_shift = np.maximum(carry_shift, np.nan_to_num(np.linalg.norm(p - p_set, axis=-1), nan=np.inf))
+            carry_rot = np.maximum(carry_rot, np.nan_to_num(_angle_between(q, q_set), nan=np.inf))
+            if (k + 1) % per_move == 0:
+                phase += 1
+                lost = (carry_shift >= cfg.carry_max_shift) | (carry_rot >= cfg.carry_max_rotation)
+                first_failed = np.where((first_failed < 0) & lost, phase, first_failed)
+        carry_travel = np.linalg.norm(state0.body_q.numpy().reshape(g, bpw, 7)[:, wb, :3] - wrist_start, axis=-1)
+    carried = (carry_shift < cfg.carry_max_shift) & (carry_rot < cfg.carry_max_rotation)
     overflow[:] = overflow_acc.numpy() != 0
     if overflow.any():
         warnings.warn(f"hold test: MuJoCo-Warp capacity overflow in {int(overflow.sum())} of {g} worlds (marked not held); raise njmax/nconmax", stacklevel=2)
-    held = finite & ~overflow & settled & (max_shift < cfg.max_shift) & (max_rot < cfg.max_rotation)
+    held = finite & ~overflow & settled & (max_shift < cfg.max_shift) & (max_rot < cfg.max_rotation) & carried
     return {
         "held": held,
         "settled_rel_pos": p_set,
@@ -546,6 +656,9 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
         "settle_rotation": settle_rot,
         "overflow": overflow,
         "first_failed_phase": first_failed,
+        "carry_shift": carry_shift,
+        "carry_rotation": carry_rot,
+        "carry_travel": carry_travel,
     }
 
 
@@ -560,7 +673,8 @@ def retest_stored(grasps: GraspSet, device: str, cfg: HoldTestConfig, batch: int
     perturbation draws.
 
     Returns:
-        Dict with ``held`` [G] (held in every draw), ``max_shift`` [G] (largest over the draws) [m], and the
+        Dict with ``held`` [G] (held in every draw), ``max_shift`` [G], ``carry_shift`` [G] [m] and ``carry_rotation``
+        [G] [rad] (largest over the draws), and the
         settle phase's end of the first draw (no perturbation acts before it, so every draw settles alike):
         ``settled_rel_pos`` [G, 3], ``settled_rel_quat`` [G, 4] (object in the wrist frame), ``settled_finger_q``
         [G, D].
@@ -578,10 +692,12 @@ def retest_stored(grasps: GraspSet, device: str, cfg: HoldTestConfig, batch: int
         n = min(batch, total - lo)
         model, solver, layout = build_hold_scene(grasps.hand, grasps.object, n, device, cfg)
         res.append(run_hold_test(model, solver, layout, q0[lo : lo + n], targets[lo : lo + n], cfg, seed=seed + b))
-    cat = {k: np.concatenate([r[k] for r in res]) for k in ("held", "max_shift", "settled_rel_pos", "settled_rel_quat", "settled_finger_q")}
+    cat = {k: np.concatenate([r[k] for r in res]) for k in ("held", "max_shift", "settled_rel_pos", "settled_rel_quat", "settled_finger_q",
+                                                              "carry_shift", "carry_rotation")}
     out = {k: v.reshape(len(grasps), draws, *v.shape[1:])[:, 0] for k, v in cat.items()}
     out["held"] = cat["held"].reshape(len(grasps), draws).all(axis=1)
-    out["max_shift"] = cat["max_shift"].reshape(len(grasps), draws).max(axis=1)
+    for k in ("max_shift", "carry_shift", "carry_rotation"):
+        out[k] = cat[k].reshape(len(grasps), draws).max(axis=1)
     return out
 
 

@@ -345,6 +345,69 @@ def test_hold_test_rejects_phase_lengths_off_its_step_chunks():
         run_hold_test(None, None, None, q0, q0, HoldTestConfig(phase_s=0.52))
 
 
+def test_carry_targets_turn_the_grasp_rigidly_about_the_object():
+    """The carry phase's wrist targets are the reference object frame composed with the starting wrist pose: the wrist
+    pose in that frame stays the start pose at every target, each motion ends turned by ``carry_angle`` about its
+    axis and moved by ``carry_distance``, and the Euler angles the D6 joint reads stay continuous (no 2π jumps)."""
+    from hot_warp.hop.grasp_filter import HoldTestConfig, carry_targets
+    from hot_warp.hop.skills import quat_angle
+
+    rng = np.random.default_rng(3)
+    wrist0 = np.concatenate([rng.uniform(-0.1, 0.1, (5, 3)), rng.uniform(-3.0, 3.0, (5, 3)) * [1, 0.4, 1]], axis=1)
+    cfg = HoldTestConfig(carry_moves=3, carry_angle=np.radians(120.0), carry_distance=0.3)
+    tgt, weight = carry_targets(wrist0, cfg, 1.0 / 60.0, np.random.default_rng(0))
+    assert tgt.shape == (180, 5, 6) and weight.shape == (5, 3)
+    np.testing.assert_allclose(np.linalg.norm(weight, axis=1), 1.0, atol=1e-12)
+    q0 = euler_xyz_to_quat(wrist0[:, 3:])
+    r0 = quat_to_matrix(q0)
+    # the reference frame implied by each target: R = R_wrist(t) R_wrist(0)^T, p = x_wrist(t) - R x_wrist(0)
+    rt = quat_to_matrix(euler_xyz_to_quat(tgt[..., 3:]))
+    ref_r = rt @ np.swapaxes(r0, -1, -2)[None]
+    ref_p = tgt[..., :3] - np.einsum("tgij,gj->tgi", ref_r, wrist0[:, :3])
+    for m in range(3):
+        end = ref_r[60 * m + 59]
+        start = ref_r[60 * m - 1] if m else np.broadcast_to(np.eye(3), end.shape)
+        turn = np.degrees(np.arccos(np.clip((np.trace(end @ np.swapaxes(start, -1, -2), axis1=-2, axis2=-1) - 1) / 2, -1, 1)))
+        np.testing.assert_allclose(turn, 120.0, atol=1e-6)
+        p_start = ref_p[60 * m - 1] if m else np.zeros((5, 3))
+        np.testing.assert_allclose(np.linalg.norm(ref_p[60 * m + 59] - p_start, axis=-1), 0.3, atol=1e-9)
+    # mid-motion the reference moved only part of the way (minimum-jerk timing, not a jump)
+    assert 0.05 < np.linalg.norm(ref_p[29], axis=-1).min() and np.linalg.norm(ref_p[29], axis=-1).max() < 0.25
+    steps = np.abs(np.diff(np.concatenate([wrist0[None], tgt]), axis=0))
+    assert steps[..., 3].max() < 0.5 and steps[..., 5].max() < 0.5 and steps[..., :3].max() < 0.02
+    assert quat_angle(euler_xyz_to_quat(tgt[0, :, 3:]), q0).max() < np.radians(1.0)
+
+
+def test_carry_phase_translation_holds_and_moves_the_wrist():
+    """With a carry phase that only translates (0.1 m per motion, 2 motions), an embedded held bottle grasp keeps the
+    bottle (the verdict includes the carry) while the wrist really travels; the load phases before it see the same
+    draws as without a carry, so their verdict is unchanged. With turns of 120° per motion instead, a grasp is held iff
+    it held without a carry and the bottle stayed within the carry bounds, and a grasp that lost it there fails in a
+    phase after the loads."""
+    from hot_warp.hop.grasp_filter import HoldTestConfig, build_hold_scene, grasp_joint_targets, load_directions, run_hold_test
+    from hot_warp.hop.grasp_set import GraspSet
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    full = GraspSet.load(os.path.join(root, "hop", "data", "grasps_mano_bottle"))
+    sub = full.subset(np.flatnonzero(full.held)[[2, 4]])
+    q0, tg = grasp_joint_targets(load_hand_spec("mano"), sub, 0.0)
+    res = {}
+    for name, kw in (("none", {}), ("move", dict(carry_moves=2, carry_angle=0.0, carry_distance=0.1)),
+                     ("turn", dict(carry_moves=2, carry_angle=np.radians(120.0), carry_distance=0.0))):
+        cfg = HoldTestConfig(**kw)
+        model, solver, layout = build_hold_scene("mano", "bottle", len(sub), "cpu", cfg)
+        res[name] = run_hold_test(model, solver, layout, q0, tg, cfg, seed=0)
+    none, move, turn = res["none"], res["move"], res["turn"]
+    assert none["held"].all() and np.all(none["carry_shift"] == 0)
+    np.testing.assert_allclose(move["max_shift"], none["max_shift"], atol=1e-6)
+    assert move["held"].all() and np.all(move["carry_shift"] < 0.03), move["carry_shift"]
+    # two 0.1 m moves along independent random directions: the wrist ends 0-0.2 m away, and the bottle went with it
+    assert np.all(move["carry_travel"] > 0.02) and np.all(move["carry_travel"] < 0.21), move["carry_travel"]
+    carried = (turn["carry_shift"] < 0.03) & (turn["carry_rotation"] < np.radians(30.0))
+    np.testing.assert_array_equal(turn["held"], none["held"] & carried)
+    assert np.all(turn["first_failed_phase"][~carried] > len(load_directions()))
+
+
 def test_flexion_mask_names_or_dominant_axis():
     """MANO squeezes its ``*_flex`` DoF; robot hands without such names squeeze the DoF about their most common
     axis (Allegro/Shadow: +y flexion), never the abduction joints."""
