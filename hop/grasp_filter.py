@@ -33,9 +33,12 @@ The hold test, per grasp (physics step ``HoldTestConfig.dt``, 1/120 s by default
    env's 60 Hz, turn the grasp by ``carry_angle`` (120°) about a random axis through the object's centre and move it
    ``carry_distance`` (0.3 m), minimum-jerk over ``carry_s`` (1 s), N times in a row, while the object's weight pulls
    along a fixed random direction: a Move clip's motion (:func:`carry_targets`). The static loads of step 4 do not
-   see what this does: of the first 8 held embedded bottle grasps, all hold a 2 s carry without turning, 3 drop the
-   bottle in one 30° turn (it spins up within 0.05 s of the start while the wrist has turned under 1°), and none
-   keeps it through a 120° turn (`bench/diag/carry_check.py`).
+   see what this does. It is how session 13 found that the wrist needs armature (``wrist_armature``): without it,
+   of the first 8 held embedded bottle grasps, all hold a 2 s carry without turning, but 3 drop the bottle in one 30°
+   turn (it spins up within 0.05 s of the start while the wrist has turned under 1°), and none keeps it through
+   120° turns; MuJoCo C does the same, and friction ×2, condim 6, noslip, stiffer or locked fingers do not help.
+   With 0.01 kg·m² on the wrist's rotational DoFs, 37 of the 66 held grasps keep it through two 120° turns with
+   0.3 m moves, the others shift it 3–5 cm (`bench/diag/carry_check.py`).
 6. **Verdict.** A grasp passes iff, at every check (every ``check_every`` steps) of every hold phase, the object's
    pose relative to the wrist stays within ``max_shift`` and ``max_rotation`` of the settled pose (in the carry
    phase, checked every control step: ``carry_max_shift`` and ``carry_max_rotation``), the simulation stays finite,
@@ -79,6 +82,7 @@ import numpy as np
 import warp as wp
 
 from hot_warp.assets.hand_spec import HandSpec, euler_xyz_to_quat, flexion_mask, keypoint_positions, quat_mul, quat_to_matrix
+from hot_warp.constants import WRIST_ARMATURE
 
 from .grasp_set import GraspSet
 
@@ -162,6 +166,9 @@ class HoldTestConfig:
     Move clip's motion at its fastest (120° in 1 s)."""
     carry_s: float = 1.0
     """Duration of one carry motion [s]."""
+    carry_ramp_s: float = 0.25
+    """Before the carry motions, the load turns linearly from the last hold phase's to the carry's weight over this
+    time [s], the wrist held still."""
     carry_angle: float = math.radians(120.0)
     """Turn of one carry motion [rad] (``SkillConfig.move_max_angle``)."""
     carry_distance: float = 0.3
@@ -170,6 +177,9 @@ class HoldTestConfig:
     """Allowed object displacement relative to the wrist during the carry phase [m]."""
     carry_max_rotation: float = math.radians(30.0)
     """Allowed object rotation relative to the wrist during the carry phase [rad]."""
+    wrist_armature: float | None = WRIST_ARMATURE
+    """Armature of the wrist's rotational DoFs [kg·m²], as in the tracking env (:data:`hot_warp.constants.WRIST_ARMATURE`;
+    ``None``: the asset's, 0). Without it a turning wrist spins squeezed objects out (step 5)."""
     control_hz: float = 60.0
     """Rate at which the carry phase updates the wrist targets [Hz] (the tracking env's control rate)."""
 
@@ -236,6 +246,12 @@ def build_hold_scene(hand: str, obj: str, count: int, device: str = "cpu", cfg: 
     top.replicate(wb, count)
     model = top.finalize(device=device)
     model.set_gravity((0.0, 0.0, 0.0))
+    if cfg.wrist_armature is not None:
+        # the same wrist armature as the tracking env (SolverConfig.wrist_armature): the hand's root D6 comes first in
+        # each world, 3 linear then 3 angular DoFs
+        arm = model.joint_armature.numpy().reshape(count, wb.joint_dof_count)
+        arm[:, 3:6] = float(cfg.wrist_armature)
+        model.joint_armature.assign(arm.reshape(-1))
     solver = newton.solvers.SolverMuJoCo(
         model,
         solver="newton",
@@ -622,10 +638,18 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
     if cfg.carry_moves > 0:
         wrist_start = state0.body_q.numpy().reshape(g, bpw, 7)[:, wb, :3].astype(np.float64)
         tgt_traj, weight_dir = carry_targets(targets[:, :6], cfg, ctrl * dt, rng)
-        force = np.zeros((g, bpw, 6), dtype=np.float32)
-        force[:, ob, :3] = weight * weight_dir
-        state0.body_f.assign(force.reshape(-1, 6))
-        state1.body_f.assign(force.reshape(-1, 6))
+        # the load turns from the last phase's to the carry's weight over carry_ramp_s with the wrist still (a step change
+        # of up to 2·m·g jolts the grasp, which the env's constant gravity never does), then the motions start
+        last = state0.body_f.numpy().reshape(g, bpw, 6).copy()
+        carry_force = np.zeros((g, bpw, 6), dtype=np.float32)
+        carry_force[:, ob, :3] = weight * weight_dir
+        ramp = max(1, int(round(cfg.carry_ramp_s / (ctrl * dt))))
+        for k in range(ramp):
+            a = (k + 1) / ramp
+            f = ((1.0 - a) * last + a * carry_force).astype(np.float32).reshape(-1, 6)
+            state0.body_f.assign(f)
+            state1.body_f.assign(f)
+            advance(ctrl)
         per_move = int(round(cfg.carry_s / dt)) // ctrl
         for k, wrist in enumerate(tgt_traj):
             tgt[:, hc[:6]] = wrist

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 
+from .constants import WRIST_ARMATURE
+
 
 @dataclasses.dataclass
 class SolverConfig:
@@ -41,6 +43,11 @@ class SolverConfig:
     noslip_iterations: int = 0
     """MuJoCo's noslip post-solver iterations (0 = off): re-solves the friction forces without the soft-constraint
     regularisation that lets a squeezed object creep under a sustained tangential load."""
+    wrist_armature: float | None = WRIST_ARMATURE
+    """Armature of the wrist's three rotational DoFs [kg·m²] (:data:`hot_warp.constants.WRIST_ARMATURE`; ``None``: the
+    hand asset's, 0 for every built-in hand). The wrist is a virtual 6-DoF drive with a light hand on it; without
+    armature its rotational PD servo and a held object form a mode that a 120 Hz step integrates unstably, which spins
+    a squeezed object out of the grip as soon as the wrist turns (docs/design.md, "Wrist armature")."""
 
 
 @dataclasses.dataclass

@@ -50,10 +50,7 @@ PRESETS = {
     # `warm_start` DAgger rollouts); Adam at 1e-4 or more undoes a warm start within a few updates (docs/design.md).
     "gpu": {"num_envs": 8192, "num_steps_per_env": 16, "num_mini_batches": 4, "num_learning_epochs": 5,
             "learning_rate": 2e-5, "hidden_dims": [1024, 512, 512], "value_loss_coef": 5.0, "residual_to_reference": True,
-            "warm_start": 8, "warm_start_updates": 1500, "freeze_iterations": 20, **_WRIST_SCALES,
-            # 240 Hz physics: at the paper's 120 Hz any hand motion makes marginal grasps spin out (Open-Loop Move SR
-            # 80.8% at 2 substeps, 88.0% at 4, 93.1% at 8; docs/status.md, session 12); ~2x the physics time
-            "substeps": 4},
+            "warm_start": 8, "warm_start_updates": 1500, "freeze_iterations": 20, **_WRIST_SCALES},
     # A 2-core CPU in minutes: the same recipe, smaller (its warm start, 16k labelled states, is far too small:
     # 13.9% SR on Move where Open-Loop has 80.2%, docs/status.md session 10; the residual start is Open-Loop itself).
     "cpu": {"num_envs": 64, "num_steps_per_env": 16, "num_mini_batches": 2, "num_learning_epochs": 4,
@@ -299,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--noslip-iterations", type=int, default=0,
                    help="MuJoCo noslip post-solver iterations (SolverConfig.noslip_iterations; default: %(default)s = off)")
     p.add_argument("--substeps", type=int, default=None,
-                   help="physics substeps per 60 fps policy step (EnvConfig.substeps; default: the preset's, gpu 4, others 2 = the paper's 120 Hz)")
+                   help="physics substeps per 60 fps policy step (EnvConfig.substeps; default 2 = the paper's 120 Hz)")
     p.add_argument("--warm-start", type=int, default=None,
                    help="DAgger rollouts fitting the actor to the Open-Loop controller before PPO, 0 = off (not in the paper; "
                         "default: 0 with the residual start, else the preset's: gpu 8, cpu 16, paper 0)")

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import warp as wp
 
-from hot_warp.config import EnvConfig
+from hot_warp.assets.library import load_hand_spec
+from hot_warp.config import EnvConfig, SolverConfig
 from hot_warp.env import TrackingEnv
 
 from .envutil import hover_clips
@@ -319,4 +320,30 @@ def test_solver_contact_options_reach_mujoco_warp():
     bad = EnvConfig(num_envs=1)
     bad.solver.condim = 5
     with pytest.raises(ValueError, match="condim"):
+        TrackingEnv(bad, hover_clips())
+
+
+def test_wrist_armature_reaches_the_wrist_rotation_dofs_only():
+    """SolverConfig.wrist_armature (default hot_warp.constants.WRIST_ARMATURE) is the armature MuJoCo-Warp uses on
+    the three rotational wrist DoFs of every world; the linear wrist DoFs and the fingers keep the asset's values
+    (fingers 0.01, wrist 0), ``None`` keeps the asset's everywhere, and a negative value is refused by name."""
+    from hot_warp.constants import WRIST_ARMATURE
+
+    spec = load_hand_spec("mano")
+    dofs = {}
+    for value in (WRIST_ARMATURE, None, 0.05):
+        cfg = EnvConfig(num_envs=2, perturb_scale=0.0)
+        cfg.solver.wrist_armature = value
+        env = TrackingEnv(cfg, hover_clips())
+        dofs[value] = env.solver.mjw_model.dof_armature.numpy().reshape(-1, env.dofs_per_world)[:, :6 + spec.num_finger_dofs]
+    assert SolverConfig().wrist_armature == WRIST_ARMATURE > 0
+    for value, arm in dofs.items():
+        assert arm.shape[0] in (1, 2)
+        np.testing.assert_allclose(arm[:, 3:6], 0.0 if value is None else value, atol=1e-7)
+        np.testing.assert_allclose(arm[:, :3], 0.0, atol=1e-7)
+        np.testing.assert_allclose(arm[:, 6:], dofs[None][:, 6:], atol=1e-7)
+    assert dofs[None][:, 6:].min() > 0
+    bad = EnvConfig(num_envs=1)
+    bad.solver.wrist_armature = -1.0
+    with pytest.raises(ValueError, match="wrist_armature"):
         TrackingEnv(bad, hover_clips())

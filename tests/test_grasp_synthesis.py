@@ -516,7 +516,8 @@ def test_filter_verification_bookkeeping(monkeypatch):
         return {"held": held[:g], "settled_rel_pos": np.tile([0.0, 0.0, 0.1], (g, 1)), "settled_rel_quat": np.tile([0.0, 0.0, 0.0, 1.0], (g, 1)),
                 "settled_finger_q": np.zeros((g, d)), "max_shift": np.full(g, 0.005), "max_rotation": np.zeros(g),
                 "settle_shift": np.zeros(g), "settle_rotation": np.zeros(g), "overflow": np.zeros(g, dtype=bool),
-                "first_failed_phase": np.where(held[:g], -1, 3)}
+                "first_failed_phase": np.where(held[:g], -1, 3), "carry_shift": np.zeros(g), "carry_rotation": np.zeros(g),
+                "carry_travel": np.zeros(g)}
 
     monkeypatch.setattr(gf, "build_hold_scene", lambda *a, **k: (None, None, None))
     monkeypatch.setattr(gf, "run_hold_test", fake_run)

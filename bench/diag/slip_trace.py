@@ -57,6 +57,7 @@ def main():
     ap.add_argument("--yaw", type=float, default=0.0, help="turn every clip about the vertical [deg]")
     ap.add_argument("--substeps", type=int, default=None)
     ap.add_argument("--gap", type=float, default=None, help="SolverConfig.contact_gap [m]")
+    ap.add_argument("--wrist-armature", default=None, help="SolverConfig.wrist_armature [kg·m²] ('none': the asset's, 0; default: the run's)")
     a = ap.parse_args()
     if a.freeze_keys == "all":
         a.freeze_keys = ",".join(ARRAYS)
@@ -69,6 +70,8 @@ def main():
         cfg.substeps = a.substeps
     if a.gap is not None:
         cfg.solver.contact_gap = a.gap
+    if a.wrist_armature is not None:
+        cfg.solver.wrist_armature = None if a.wrist_armature == "none" else float(a.wrist_armature)
     a.seeds = 1
     env = eval_env(cfg, ds, a, a.perturb)
     nw, nb = env.num_envs, env.bodies_per_world
