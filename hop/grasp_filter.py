@@ -37,7 +37,7 @@ The hold test, per grasp (physics step ``HoldTestConfig.dt``, 1/120 s by default
    of the first 8 held embedded bottle grasps, all hold a 2 s carry without turning, but 3 drop the bottle in one 30°
    turn (it spins up within 0.05 s of the start while the wrist has turned under 1°), and none keeps it through
    120° turns; MuJoCo C does the same, and friction ×2, condim 6, noslip, stiffer or locked fingers do not help.
-   With 0.01 kg·m² on the wrist's rotational DoFs, 37 of the 66 held grasps keep it through two 120° turns with
+   With 0.01 kg·m² on the wrist's rotational DoFs, 37 of the 66 held grasps keep it (120 Hz) through two 120° turns with
    0.3 m moves, the others shift it 3–5 cm (`bench/diag/carry_check.py`).
 6. **Verdict.** A grasp passes iff, at every check (every ``check_every`` steps) of every hold phase, the object's
    pose relative to the wrist stays within ``max_shift`` and ``max_rotation`` of the settled pose (in the carry
