@@ -539,7 +539,8 @@ def test_filter_verification_bookkeeping(monkeypatch):
 
 
 def test_cli_verify_flags_reach_the_hold_test(monkeypatch, tmp_path, capsys):
-    """`hop filter --verify` runs the hold test with verification on; contradictory flags are refused."""
+    """`hop filter --verify` runs the hold test with verification on, `--carry-moves`/`--physics-hz` reach its config;
+    contradictory or invalid flags are refused by name."""
     from hot_warp.hop import grasp_filter as gf
     from hot_warp.hop.__main__ import main
 
@@ -560,6 +561,16 @@ def test_cli_verify_flags_reach_the_hold_test(monkeypatch, tmp_path, capsys):
     assert "--verify-only" in capsys.readouterr().err
     assert main(["grasps", "--out", str(tmp_path / "g"), "--contacts", "1"]) == 2
     assert "--contacts 1" in capsys.readouterr().err
+    # the carry phase and the physics rate: check_every keeps its 0.05 s at the finer step
+    configs = []
+    monkeypatch.setattr(gf, "filter_grasps", lambda grasps, device="cpu", seed=0, config=None, batch=None: configs.append(config) or grasps)
+    assert main(["filter", src, "--out", str(tmp_path / "c"), "--carry-moves", "2", "--physics-hz", "240"]) == 0
+    (cfg,) = configs
+    assert cfg.carry_moves == 2 and cfg.dt == pytest.approx(1.0 / 240.0) and cfg.check_every == 12
+    assert main(["filter", src, "--out", str(tmp_path / "h"), "--physics-hz", "200"]) == 2
+    assert "--physics-hz 200" in capsys.readouterr().err
+    assert main(["filter", src, "--out", str(tmp_path / "n"), "--carry-moves", "-1"]) == 2
+    assert "--carry-moves -1" in capsys.readouterr().err
 
 
 def test_manifest_rounds_metadata_floats():
