@@ -578,19 +578,17 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
         if not use_graph or n % 2:  # a graph needs an even chunk, which leaves state0/state1 where they were
             run_chunk(n)
         elif n not in graphs:
-            run_chunk(n)  # the first chunk runs plainly: it compiles every module before the capture
+            run_chunk(n)  # the first chunk of each size runs plainly: it compiles every module before the capture
             states = (state0, state1)
             try:
                 with wp.ScopedCapture(device=model.device) as capture:
-                    run_chunk(n)  # recorded, not run: the graph's launch below runs it
+                    run_chunk(n)  # recorded, not run: the chunk above already advanced this call's n steps
             except Exception as e:  # noqa: BLE001 - any capture failure: go on without a graph
                 warnings.warn(f"hold test: CUDA graph capture failed ({e}); stepping without a graph", stacklevel=2)
                 use_graph = False
                 state0, state1 = states
-                run_chunk(n)
                 return
             graphs[n] = capture.graph
-            wp.capture_launch(graphs[n])
         else:
             wp.capture_launch(graphs[n])
 
