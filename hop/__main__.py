@@ -322,7 +322,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--carry-moves", type=int, default=0,
                    help="carry phase: turn and move the grasp this many times with the wrist (HoldTestConfig.carry_moves; 0 = off)")
     f.add_argument("--physics-hz", type=float, default=120.0,
-                   help="physics rate of the test (HoldTestConfig.dt = 1/rate): 120 matches the cpu preset, 240 the gpu preset")
+                   help="physics rate of the test (HoldTestConfig.dt = 1/rate): 120 matches the env's 2 substeps, 240 hot_warp.train --substeps 4")
     f.set_defaults(func=cmd_filter)
 
     m = sub.add_parser("merge", help="concatenate grasp sets of one hand and object", formatter_class=fmt)

@@ -156,8 +156,8 @@ class HoldTestConfig:
     """Largest joint offset [rad] of the ``"balanced"`` squeeze (per DoF, either sign)."""
     dt: float = DT
     """Physics step [s]: the tracking env's control period over its substeps (1/120 s = 60 Hz × 2 substeps, the
-    paper's and the ``cpu`` preset's; the ``gpu`` preset's 4 substeps are 1/240 s). Every duration above is in
-    seconds and ``check_every`` in steps of this."""
+    paper's and every preset's; ``hot_warp.train --substeps 4`` is 1/240 s). Every duration above is in seconds and
+    ``check_every`` in steps of this."""
     carry_moves: int = 0
     """Carry phase (step 5 of the module docstring; 0 = off): after the loads, the wrist's PD targets carry the hand
     and the object through this many motions while the object's weight pulls along a fixed world direction (drawn
