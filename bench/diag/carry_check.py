@@ -3,11 +3,10 @@ env starts a clip), against how often Open-Loop drops each grasp's Move clips.
 
 The carry phase turns the grasp about a random axis through the object's centre (and moves it) with the wrist's PD
 targets while the object's weight pulls along a fixed direction: the motion of a Move clip without the rest of the env.
-``--angles`` sweeps the turn per motion; ``--dt`` the physics step (1/120 s is the ``cpu`` preset's 2 substeps, 1/240 s
-the ``gpu`` preset's 4). With ``--failures LOG`` (the output of ``bench/diag/move_failures.py`` on Move clips made from
+``--angles`` sweeps the turn per motion; ``--dt`` the physics rate (120 Hz = the env's 2 substeps, 240 Hz = 4). With ``--failures LOG`` (the output of ``bench/diag/move_failures.py`` on Move clips made from
 this set), each grasp's Open-Loop failure rate is split by its carry verdict.
 
-Usage: python bench/diag/carry_check.py [GRASP_SET] [--angles 30,120] [--moves 2] [--dt 240] [--failures LOG --data DIR --seeds 1]
+Usage: python bench/diag/carry_check.py [GRASP_SET] [--angles 30,120] [--moves 2] [--dt 120] [--failures LOG --data DIR --seeds 1]
 """
 import argparse
 import collections
@@ -47,7 +46,7 @@ def main():
     ap.add_argument("--angles", default="30,120", help="turn per carry motion [deg], comma-separated")
     ap.add_argument("--moves", type=int, default=2, help="carry motions")
     ap.add_argument("--distance", type=float, default=0.3, help="translation per carry motion [m]")
-    ap.add_argument("--dt", type=float, default=240.0, help="physics rate [Hz]")
+    ap.add_argument("--dt", type=float, default=120.0, help="physics rate [Hz]")
     ap.add_argument("--draws", type=int, default=1)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--failures", default=None, help="move_failures.py log of Move clips from this set")
