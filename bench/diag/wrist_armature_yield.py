@@ -1,7 +1,8 @@
 """Hold test with verification (``HoldTestConfig(verify=True)``) on every candidate of a grasp set, without and with
 the wrist armature (``HoldTestConfig.wrist_armature`` = None, i.e. the asset's 0, and 0.01 kg·m²): how much of the
 hold test's low yield was the wrist drive? Prints one JSON line per arm: candidates, those passing the quality
-thresholds, held in the first test and verified, over all candidates and over the threshold-passing ones.
+thresholds, held in the first test and verified, over all candidates and over the threshold-passing ones, and for
+the verified grasps that fail the thresholds, how many miss each of them.
 
 Session 13 (CPU, 2 cores; candidates from ``OMP_NUM_THREADS=1 python -m hot_warp.hop grasps --hand mano --object bottle
 --count 256 --contacts 5 --seed S --out DIR``, ~150 s each): see docs/status.md, session 13.
@@ -16,7 +17,7 @@ import numpy as np
 
 from hot_warp.hop.grasp_filter import HoldTestConfig, filter_grasps
 from hot_warp.hop.grasp_set import GraspSet
-from hot_warp.hop.grasp_synthesis import passes_thresholds
+from hot_warp.hop.grasp_synthesis import passes_thresholds, quality_thresholds
 
 
 def main():
@@ -32,10 +33,14 @@ def main():
         t0 = time.time()
         out = filter_grasps(gs, device=a.device, seed=0, config=HoldTestConfig(verify=True, wrist_armature=arm))
         first = np.asarray(out.extra["hold_test"]["held_first_test"], dtype=bool)
+        # the verified grasps that fail the quality thresholds: which threshold each one misses (a grasp can miss several)
+        t = quality_thresholds()
+        lost = out.held & ~ok
+        misses = {k: int((lost & ~(np.asarray(getattr(gs, k)) < t[k])).sum()) for k in ("fc_residual", "max_penetration", "contact_distance")}
         print(json.dumps({"grasps": a.grasps, "wrist_armature": arm, "candidates": len(gs), "pass_thresholds": int(ok.sum()),
                           "held_first_test": int(first.sum()), "verified": int(out.held.sum()),
                           "held_first_test_of_passing": int((first & ok).sum()), "verified_of_passing": int((out.held & ok).sum()),
-                          "hold_test_s": round(time.time() - t0)}), flush=True)
+                          "verified_failing_threshold": misses, "thresholds": t, "hold_test_s": round(time.time() - t0)}), flush=True)
 
 
 if __name__ == "__main__":
