@@ -231,7 +231,7 @@ def build_hold_scene(hand: str, obj: str, count: int, device: str = "cpu", cfg: 
     """
     import newton  # noqa: PLC0415
 
-    from hot_warp.assets.library import hand_usd_path, load_hand_spec, object_usd_path  # noqa: PLC0415
+    from hot_warp.assets.library import hand_usd_path, load_hand_spec, object_usd_path, set_wrist_armature  # noqa: PLC0415
 
     cfg = cfg or HoldTestConfig()
     spec = load_hand_spec(hand)
@@ -246,12 +246,7 @@ def build_hold_scene(hand: str, obj: str, count: int, device: str = "cpu", cfg: 
     top.replicate(wb, count)
     model = top.finalize(device=device)
     model.set_gravity((0.0, 0.0, 0.0))
-    if cfg.wrist_armature is not None:
-        # the same wrist armature as the tracking env (SolverConfig.wrist_armature): the hand's root D6 comes first in
-        # each world, 3 linear then 3 angular DoFs
-        arm = model.joint_armature.numpy().reshape(count, wb.joint_dof_count)
-        arm[:, 3:6] = float(cfg.wrist_armature)
-        model.joint_armature.assign(arm.reshape(-1))
+    set_wrist_armature(model, wb.joint_dof_count, cfg.wrist_armature)  # as the tracking env does
     solver = newton.solvers.SolverMuJoCo(
         model,
         solver="newton",

@@ -16,7 +16,7 @@ import dataclasses
 import numpy as np
 import warp as wp
 
-from .assets.library import hand_usd_path, load_hand_spec, object_meta, object_usd_path
+from .assets.library import hand_usd_path, load_hand_spec, object_meta, object_usd_path, set_wrist_armature
 from .config import EnvConfig
 from .kernels.action import apply_actions
 from .kernels.push import apply_pushes, draw_pushes
@@ -134,13 +134,10 @@ class TrackingEnv:
         if not sc.contact_gap >= 0.0:
             raise ValueError(f"SolverConfig.contact_gap must be >= 0 (got {sc.contact_gap})")
         model.shape_gap.fill_(float(sc.contact_gap))
-        if sc.wrist_armature is not None:
-            if not sc.wrist_armature >= 0.0:
-                raise ValueError(f"SolverConfig.wrist_armature must be >= 0 (got {sc.wrist_armature})")
-            # the hand's root D6 comes first in each world: 3 linear, then 3 angular DoFs
-            arm = model.joint_armature.numpy().reshape(n, self.dofs_per_world)
-            arm[:, 3:6] = float(sc.wrist_armature)
-            model.joint_armature.assign(arm.reshape(-1))
+        try:
+            set_wrist_armature(model, self.dofs_per_world, sc.wrist_armature)
+        except ValueError as e:
+            raise ValueError(f"SolverConfig.{e}") from None
         self.shape_pairs_per_world = int(model.shape_contact_pair_count) // max(n, 1)
         self.nconmax = nconmax = sc.nconmax if sc.nconmax is not None else max(200, 3 * self.shape_pairs_per_world)
         self.solver = SolverMuJoCo(

@@ -51,6 +51,23 @@ def _resolve(kind: str, name_or_path: str, directory: str, ext: str) -> str:
     return path
 
 
+def set_wrist_armature(model, dofs_per_world: int, armature: float | None) -> None:
+    """Set, in place, the armature [kg·m²] of the wrist's three rotational DoFs in every world of a Newton model whose
+    worlds each start with the hand's root D6 joint (3 linear, then 3 angular DoFs) and hold ``dofs_per_world`` DoFs.
+    ``None`` keeps the asset's. Call it before the solver is built (SolverMuJoCo copies the armature then).
+
+    Raises:
+        ValueError: for a negative armature.
+    """
+    if armature is None:
+        return
+    if not armature >= 0.0:
+        raise ValueError(f"wrist_armature must be >= 0 (got {armature})")
+    arm = model.joint_armature.numpy().reshape(-1, dofs_per_world)
+    arm[:, 3:6] = float(armature)
+    model.joint_armature.assign(arm.reshape(-1))
+
+
 def hand_usd_path(name: str, root: str | None = None) -> str:
     """Path of a hand's USD file, from its name (or a path)."""
     return _resolve("hand", name, hands_dir(root), ".usda")
