@@ -18,6 +18,7 @@ Bad input ends with a one-line ``error: ...`` on stderr and exit code 2.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -116,6 +117,38 @@ def _split_list(text: str) -> list[str]:
     return [t.strip() for t in text.split(",") if t.strip()]
 
 
+def _skill_config(pairs: list[str]):
+    """A :class:`SkillConfig` with ``KEY=VALUE`` overrides (numbers, or comma-separated for tuple fields)."""
+    from .skills import SkillConfig, check_grasp_timing  # noqa: PLC0415
+
+    fields = {f.name: f for f in dataclasses.fields(SkillConfig)}
+    base = SkillConfig()
+    over = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or key not in fields:
+            raise CliError(f"--skill-config: '{pair}' is not KEY=VALUE with KEY a SkillConfig field ({', '.join(sorted(fields))})")
+        default = getattr(base, key)
+        try:
+            if isinstance(default, tuple):
+                over[key] = tuple(type(d)(float(v)) if isinstance(d, int) else float(v) for d, v in zip(default, text.split(","), strict=True))
+            elif isinstance(default, bool):
+                over[key] = {"true": True, "1": True, "false": False, "0": False}[text.strip().lower()]
+            elif isinstance(default, int):
+                over[key] = int(text)
+            else:
+                over[key] = float(text)
+        except (ValueError, KeyError) as e:
+            raise CliError(f"--skill-config {key}: cannot read '{text}' like the default {default!r}") from e
+    cfg = dataclasses.replace(base, **over)
+    try:
+        check_grasp_timing(cfg)
+    except ValueError as e:
+        raise CliError(f"--skill-config: {e}") from e
+    return cfg, over
+
+
 # ---- commands --------------------------------------------------------------------------------------------
 def cmd_grasps(args) -> None:
     _quiet_warp()
@@ -181,7 +214,7 @@ def cmd_synth(args) -> None:
     from .clips import ClipDataset, format_stats  # noqa: PLC0415
     from .compose import generate_clips, parse_composition  # noqa: PLC0415
     from .rest_poses import find_rest_poses  # noqa: PLC0415
-    from .skills import ObjectModel, SkillConfig  # noqa: PLC0415
+    from .skills import ObjectModel  # noqa: PLC0415
 
     skills = _split_list(args.skills)
     for s in skills:
@@ -194,6 +227,7 @@ def cmd_synth(args) -> None:
         raise CliError("--skills and --compositions are both empty")
     if args.clips < 1:
         raise CliError("--clips must be >= 1")
+    cfg, cfg_over = _skill_config(args.skill_config)
     if not 0.0 <= args.test_fraction < 1.0:
         raise CliError("--test-fraction must be in [0, 1)")
     _quiet_warp()
@@ -221,7 +255,6 @@ def cmd_synth(args) -> None:
     t0 = time.time()
     rest = find_rest_poses(obj, count=args.rest_drops, seed=args.seed, device=args.device, cache_dir=args.out)
     print(f"rest poses: {len(rest)} from {rest.info['settled']}/{rest.info['drops']} settled drops ({time.time() - t0:.1f} s)", file=sys.stderr)
-    cfg = SkillConfig()
     t0 = time.time()
     clips = generate_clips(spec, grasps, rest, obj, args.clips, seed=args.seed, skills=skills, compositions=compositions, cfg=cfg, workers=args.workers, progress=True)
     t_clips = time.time() - t0
@@ -236,7 +269,8 @@ def cmd_synth(args) -> None:
         seed=args.seed,
         fingertips=list(spec.fingertips),
         keypoint_names=[k.name for k in spec.keypoints],
-        extra={"grasp_source": source, "num_grasps": len(grasps), "rest_poses": {"pos": rest.pos.tolist(), "quat": rest.quat.tolist(), "frequency": rest.frequency.tolist()}},
+        extra={"grasp_source": source, "num_grasps": len(grasps), "rest_poses": {"pos": rest.pos.tolist(), "quat": rest.quat.tolist(), "frequency": rest.frequency.tolist()},
+               "skill_config": {k: list(v) if isinstance(v, tuple) else v for k, v in cfg_over.items()}},
     )
     train, test = ds.split(args.test_fraction, seed=args.seed)
     train.save(os.path.join(args.out, "train"))
@@ -357,6 +391,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0, help="random seed")
     s.add_argument("--device", default="cpu", help="device for grasp synthesis and rest poses")
     s.add_argument("--workers", type=int, default=default_workers(), help="processes generating clips")
+    s.add_argument("--skill-config", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a hot_warp.hop.skills.SkillConfig field (repeatable), e.g. finger_settle_frames=4")
     s.set_defaults(func=cmd_synth)
 
     k = sub.add_parser("keyframes", help="turn a keyframe plan (JSON) into a one-clip dataset", formatter_class=fmt)

@@ -76,6 +76,15 @@ class SkillConfig:
     """Share of the Grasp approach before the fingers start closing (0 = close over the whole approach)."""
     hold_frames: int = 10
     """Frames the grasp is held (static) at the end of a Grasp (the start of a Place)."""
+    finger_settle_frames: int = 0
+    """Frames after the wrist stops over which a Grasp's fingers finish closing (taken from the hold; in a Place
+    the fingers open this long before the wrist leaves). 0: fingers and wrist arrive together."""
+    squeeze_ramp_frames: int = 6
+    """k > 0: a Grasp's finger PD targets follow the fingers while they close and the squeeze (``target`` - ``q``)
+    ramps in over the next k frames, so a Place releases the squeeze before its fingers open. 0: the targets scale
+    with the closing (0 -> the grasp's squeezed ``target``), and a Place's fingers leave the object one by one while
+    the others still squeeze: Open-Loop then rolls a bottle lying on its side away in most Place clips (66% SR
+    against 98.7% with k = 6; docs/status.md, session 14). Taken from the hold with ``finger_settle_frames``."""
     freemove_clearance: float = 0.02
     """Free Move keeps every hand collider at least this far from the object [m]."""
     freemove_finger_scale: float = 1.0
@@ -907,6 +916,40 @@ def free_move(rng, spec, grasps, rest_poses, obj, cfg, *, start=None, end=None, 
     raise SkillRejected("freemove: no collision-free motion found")
 
 
+def check_grasp_timing(cfg) -> None:
+    """Raise ValueError unless ``finger_settle_frames`` and ``squeeze_ramp_frames`` are >= 0 and fit in ``hold_frames``."""
+    settle, ramp = int(cfg.finger_settle_frames), int(cfg.squeeze_ramp_frames)
+    if settle < 0 or ramp < 0 or settle + ramp > cfg.hold_frames:
+        raise ValueError(f"SkillConfig: finger_settle_frames ({settle}) and squeeze_ramp_frames ({ramp}) must be >= 0 "
+                         f"and together fit in hold_frames ({cfg.hold_frames})")
+
+
+def _grasp_schedule(cfg, n: int, wp_init, wp_end, g: GraspPose):
+    """Wrist positions [n, 3], finger angles and finger PD targets [n, D] of a Grasp of n frames.
+
+    The wrist moves (minimum jerk) over the first n - ``hold_frames`` frames and then stays. The fingers close
+    (minimum jerk, 0 -> g.q) from ``finger_delay`` of the approach until ``finger_settle_frames`` after the wrist
+    stops. The targets scale with the closing (``squeeze_ramp_frames`` = 0) or follow the fingers and take on
+    the squeeze over the next ``squeeze_ramp_frames`` frames.
+    """
+    check_grasp_timing(cfg)
+    settle, ramp = int(cfg.finger_settle_frames), int(cfg.squeeze_ramp_frames)
+    n_app = max(2, n - cfg.hold_frames)
+    t = np.arange(n, dtype=np.float64)
+    ew = min_jerk(t / (n_app - 1))
+    t0 = cfg.finger_delay * (n_app - 1)
+    t1 = n_app - 1 + settle
+    ef = min_jerk((t - t0) / max(1e-9, t1 - t0))
+    wp = np.asarray(wp_init) + (np.asarray(wp_end) - np.asarray(wp_init)) * ew[:, None]
+    fq = g.q * ef[:, None]
+    if ramp == 0:
+        ft = g.target * ef[:, None]
+    else:
+        es = min_jerk((t - t1) / ramp)
+        ft = fq + (g.target - g.q) * es[:, None]
+    return wp, fq, ft
+
+
 def grasp(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None) -> dict:
     """Grasp: approach and close on an object resting on the ground (the object is static).
 
@@ -916,7 +959,7 @@ def grasp(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None)
     half-angle ``approach_cone`` around v (object centre -> first index joint) and d uniform in
     ``approach_distance``; the start fingers are zero and the orientation equals g_end's. The wrist follows a
     minimum-jerk path; the fingers close (minimum-jerk, 0 -> g) after ``finger_delay`` of the approach; the
-    final pose is held ``hold_frames`` frames.
+    final pose is held ``hold_frames`` frames (the finger timing: :func:`_grasp_schedule`).
     """
     hg = hand_geometry(spec)
     for _ in range(cfg.max_tries):
@@ -935,13 +978,7 @@ def grasp(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None)
         u = sample_cone(rng, v, cfg.approach_cone)
         wp_init = wp_end + rng.uniform(*cfg.approach_distance) * u
         n = _n_frames(rng, cfg)
-        n_app = max(2, n - cfg.hold_frames)
-        s = np.linspace(0.0, 1.0, n_app)
-        ew = min_jerk(s)
-        ef = min_jerk((s - cfg.finger_delay) / max(1e-9, 1.0 - cfg.finger_delay))
-        wp = np.concatenate([wp_init + (wp_end - wp_init) * ew[:, None], np.repeat(wp_end[None], n - n_app, 0)])
-        fq = np.concatenate([g.q * ef[:, None], np.repeat(g.q[None], n - n_app, 0)])
-        ft = np.concatenate([g.target * ef[:, None], np.repeat(g.target[None], n - n_app, 0)])
+        wp, fq, ft = _grasp_schedule(cfg, n, wp_init, wp_end, g)
         wq = np.broadcast_to(wq_end, (n, 4))
         kp = hg.keypoints_of(wp, wq, fq)
         if not _ground_ok(kp, cfg):

@@ -6,6 +6,7 @@ tip touches), so the tests do not depend on grasp synthesis.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import warnings
@@ -177,6 +178,38 @@ def test_grasp_approaches_in_the_cone_and_ends_at_the_grasp(world):
         assert angle <= cfg.approach_cone + 1e-4
         assert cfg.approach_distance[0] - 1e-5 <= np.linalg.norm(u) <= cfg.approach_distance[1] + 1e-5
         assert clip["contact"][-1].any() and not clip["contact"][0].any()
+
+
+def test_grasp_squeezes_after_closing_and_place_releases_first(world):
+    """The squeeze (PD target beyond the grasp's angles) comes in only once the fingers have closed, so that a Place
+    releases it before any finger opens; with ``squeeze_ramp_frames`` = 0 the targets scale with the closing."""
+    spec, grasps, rest, obj, cfg = world
+    squeezed = dataclasses.replace(grasps, finger_target=grasps.finger_q + 0.05)
+    k = cfg.squeeze_ramp_frames
+    assert k > 0
+    for seed in SEEDS:
+        clip = S.grasp(np.random.default_rng(seed), spec, squeezed, rest, obj, cfg)
+        g = S.GraspPose.from_set(squeezed, clip["meta"]["grasps"][0])
+        q, tgt = clip["finger_q"].astype(np.float64), clip["finger_target"].astype(np.float64)
+        closed = np.all(np.abs(q - g.q) < 1e-6, axis=1)
+        first_closed = int(np.argmax(closed))
+        assert closed[first_closed:].all() and first_closed > 0
+        np.testing.assert_allclose(tgt[:first_closed + 1], q[:first_closed + 1], atol=1e-6)  # no squeeze while closing
+        np.testing.assert_allclose(tgt[first_closed + k:], np.broadcast_to(g.target, tgt[first_closed + k:].shape), atol=1e-6)
+        squeeze = (tgt - q)[:, int(np.argmax(np.abs(g.q)))]
+        assert np.all(np.diff(squeeze) >= -1e-7) and squeeze[first_closed + k // 2] > 0.0
+        place = S.place(np.random.default_rng(seed), spec, squeezed, rest, obj, cfg)
+        pq, pt = place["finger_q"].astype(np.float64), place["finger_target"].astype(np.float64)
+        opening = np.flatnonzero(np.any(np.abs(pq - g.q) > 1e-6, axis=1))[0]
+        np.testing.assert_allclose(pt[opening - 1], pq[opening - 1], atol=1e-6)  # released before the first finger moves
+    scaled = dataclasses.replace(cfg, squeeze_ramp_frames=0)
+    clip = S.grasp(np.random.default_rng(0), spec, squeezed, rest, obj, scaled)
+    g = S.GraspPose.from_set(squeezed, clip["meta"]["grasps"][0])
+    j = int(np.argmax(np.abs(g.q)))
+    ef = clip["finger_q"][:, j] / g.q[j]
+    np.testing.assert_allclose(clip["finger_target"], ef[:, None] * g.target[None], atol=1e-5)
+    with pytest.raises(ValueError, match="hold_frames"):
+        S.grasp(np.random.default_rng(0), spec, squeezed, rest, obj, dataclasses.replace(cfg, finger_settle_frames=6, squeeze_ramp_frames=6))
 
 
 def test_move_keeps_relative_pose(world):
@@ -393,13 +426,14 @@ def test_cli_synth_stats_export(tmp_path, capsys):
         obj = S.ObjectModel.load("bottle")
     wrap_grasps(spec, obj, 16, radius=_side_radius(obj)).save(str(tmp_path / "grasps"))
     out = str(tmp_path / "ds")
-    argv = ["synth", "--object", "bottle", "--clips", "24", "--out", out, "--grasps", str(tmp_path / "grasps"), "--rest-drops", "16", "--workers", "1", "--compositions", "grasp-move-place"]
+    argv = ["synth", "--object", "bottle", "--clips", "24", "--out", out, "--grasps", str(tmp_path / "grasps"), "--rest-drops", "16", "--workers", "1", "--compositions", "grasp-move-place", "--skill-config", "approach_distance=0.1,0.15"]
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "grasp-move-place" in text and "wrote" in text
     train, test = ClipDataset.load(os.path.join(out, "train")), ClipDataset.load(os.path.join(out, "test"))
     assert len(train) + len(test) == 24 and len(test) >= 1
     assert train.manifest["split"] == "train" and train.manifest["hand"] == "mano"
+    assert train.manifest["skill_config"] == {"approach_distance": [0.1, 0.15]}
     assert main(["stats", os.path.join(out, "train")]) == 0
     stats_text = capsys.readouterr().out
     assert f"{len(train)} clips" in stats_text and "freemove" in stats_text
@@ -429,6 +463,12 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert "'grasp' must come first" in capsys.readouterr().err
     assert main(["stats", str(tmp_path / "missing")]) == 2
     assert capsys.readouterr().err.strip() == f"error: {tmp_path / 'missing'}: no such dataset folder"
+    assert main(["synth", "--skill-config", "squeeze_frames=3", "--out", str(tmp_path / "x")]) == 2
+    assert "'squeeze_frames=3' is not KEY=VALUE with KEY a SkillConfig field" in capsys.readouterr().err
+    assert main(["synth", "--skill-config", "squeeze_ramp_frames=six", "--out", str(tmp_path / "x")]) == 2
+    assert "--skill-config squeeze_ramp_frames: cannot read 'six'" in capsys.readouterr().err
+    assert main(["synth", "--skill-config", "finger_settle_frames=8", "--skill-config", "squeeze_ramp_frames=8", "--out", str(tmp_path / "x")]) == 2
+    assert "fit in hold_frames" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
         main(["synth", "--clips", "many", "--out", "x"])
     assert e.value.code == 2

@@ -7,7 +7,7 @@ the verified grasps that fail the thresholds, how many miss each of them.
 Session 13 (CPU, 2 cores; candidates from ``OMP_NUM_THREADS=1 python -m hot_warp.hop grasps --hand mano --object bottle
 --count 256 --contacts 5 --seed S --out DIR``, ~150 s each): see docs/status.md, session 13.
 
-Usage: python bench/diag/wrist_armature_yield.py GRASP_SET [--device cpu] [--values none,0.01]
+Usage: python bench/diag/wrist_armature_yield.py GRASP_SET [--device cpu] [--values none,0.01] [--save VERDICTS.npz]
 """
 import argparse
 import json
@@ -25,9 +25,11 @@ def main():
     ap.add_argument("grasps")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--values", default="none,0.01", help="wrist armature values [kg·m²] ('none': the asset's)")
+    ap.add_argument("--save", default=None, help="write the per-grasp verdicts (held, held_first_test per value) to this .npz")
     a = ap.parse_args()
     gs = GraspSet.load(a.grasps)
     ok = passes_thresholds(gs)
+    saved = {}
     for v in a.values.split(","):
         arm = None if v == "none" else float(v)
         t0 = time.time()
@@ -41,6 +43,9 @@ def main():
                           "held_first_test": int(first.sum()), "verified": int(out.held.sum()),
                           "held_first_test_of_passing": int((first & ok).sum()), "verified_of_passing": int((out.held & ok).sum()),
                           "verified_failing_threshold": misses, "thresholds": t, "hold_test_s": round(time.time() - t0)}), flush=True)
+        saved[f"held_{v}"], saved[f"held_first_test_{v}"] = out.held, first
+    if a.save:
+        np.savez(a.save, **saved)
 
 
 if __name__ == "__main__":
