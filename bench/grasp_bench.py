@@ -1,13 +1,17 @@
-"""Grasp synthesis throughput: candidates, valid after the quality thresholds, valid after the hold test.
+"""Grasp synthesis throughput: candidates, those passing the quality gate, valid after the hold test.
 
 Usage:
     python bench/grasp_bench.py --hand mano --object bottle --device cuda --count 4096 \\
         --json bench/results/grasp_synthesis.json
 
 Synthesises ``--count`` candidates (:func:`hot_warp.hop.grasp_synthesis.synthesize_grasps`, ``--steps``
-annealing steps), keeps those that meet :func:`~hot_warp.hop.grasp_synthesis.quality_thresholds`, runs the
-in-simulation hold test (:func:`hot_warp.hop.grasp_filter.filter_grasps`) on them and reports the counts and
-wall times. ``valid_grasps_per_s`` = grasps held in simulation / total wall time (synthesis + filter).
+annealing steps), keeps those that pass the gate (``--gate geometry``, the default: the penetration and contact-
+distance thresholds of :func:`~hot_warp.hop.grasp_synthesis.quality_thresholds`; ``--gate all``: the force-closure
+residual too, the definition of records before session 14), runs the in-simulation hold test
+(:func:`hot_warp.hop.grasp_filter.filter_grasps`) on them and reports the counts and wall times.
+``valid_grasps_per_s`` = grasps held in simulation / total wall time (synthesis + filter); ``valid_fc`` counts the
+valid grasps that also meet the residual threshold, and ``fc_epsilon_positive`` is the share of valid grasps (of the
+gate-passing ones with ``--skip-filter``) with a positive Ferrari–Canny ε, the independent force-closure check.
 With ``--warmup`` a 2-candidate synthesis and hold test run first and are timed apart (``warmup_s``: Warp's and
 torch's first compiles), so ``synthesis_s``/``filter_s`` are steady-state times; without it they include them.
 Records are appended to the JSON list and a markdown twin is written beside it (same stem, ``.md``). Write
@@ -51,7 +55,7 @@ def run(args) -> dict:
     import newton  # noqa: PLC0415
     from hot_warp.hop.force_closure import ferrari_canny  # noqa: PLC0415
     from hot_warp.hop.grasp_filter import HoldTestConfig, filter_grasps  # noqa: PLC0415
-    from hot_warp.hop.grasp_synthesis import SynthesisConfig, passes_thresholds, quality_thresholds, synthesize_grasps  # noqa: PLC0415
+    from hot_warp.hop.grasp_synthesis import GEOMETRY_TERMS, SynthesisConfig, passes_thresholds, quality_thresholds, synthesize_grasps  # noqa: PLC0415
 
     syn_cfg = SynthesisConfig(num_contacts=args.contacts, w_eps=args.w_eps)
     hold_cfg = HoldTestConfig(verify=args.verify)
@@ -74,8 +78,8 @@ def run(args) -> dict:
     if args.device.startswith("cuda"):
         torch.cuda.synchronize()
     t_synth = time.perf_counter() - t0
-    ok = passes_thresholds(grasps)
-    eps = np.array([ferrari_canny(grasps.contact_points[i], grasps.contact_normals[i]) for i in np.nonzero(ok)[0]])
+    ok_all = passes_thresholds(grasps)
+    ok = passes_thresholds(grasps, terms=GEOMETRY_TERMS if args.gate == "geometry" else None)
     t1 = time.perf_counter()
     held = 0
     filtered = grasps.subset(ok)
@@ -83,6 +87,9 @@ def run(args) -> dict:
         filtered = filter_grasps(filtered, device=args.device, seed=args.seed, batch=args.filter_batch, config=hold_cfg)
         held = int(filtered.held.sum())
     t_filter = time.perf_counter() - t1
+    valid = np.asarray(filtered.held, dtype=bool) if not args.skip_filter else np.ones(len(filtered), dtype=bool)
+    eps = np.array([ferrari_canny(filtered.contact_points[i], filtered.contact_normals[i]) for i in np.nonzero(valid)[0]])
+    valid_fc = int((valid & (np.asarray(filtered.fc_residual) < quality_thresholds()["fc_residual"])).sum()) if not args.skip_filter else None
     if args.out:
         filtered.save(args.out)
     total = t_synth + t_filter
@@ -92,9 +99,13 @@ def run(args) -> dict:
         "device": device_name(args.device),
         "device_arg": args.device,
         "candidates": int(len(grasps)),
-        "valid_thresholds": int(ok.sum()),
+        "gate": args.gate,
+        "valid_thresholds": int(ok_all.sum()),
+        "gate_passed": int(ok.sum()),
         "valid": held,
-        "threshold_pass_rate": float(ok.mean()),
+        "valid_fc": valid_fc,
+        "threshold_pass_rate": float(ok_all.mean()),
+        "gate_pass_rate": float(ok.mean()),
         "hold_pass_rate": float(held / max(int(ok.sum()), 1)) if not args.skip_filter else None,
         "fc_epsilon_positive": float((eps > 0).mean()) if eps.size else None,
         "median_max_penetration_cm": float(np.median(grasps.max_penetration) * 100),
@@ -130,13 +141,15 @@ def write(record: dict, path: str) -> None:
             records = json.load(f)
     records.append(record)
     atomic_write_text(path, json.dumps(records, indent=1) + "\n")
-    cols = ("date", "hand", "object", "device", "candidates", "valid_thresholds", "valid", "steps", "synthesis_s", "candidates_per_s", "cuda_graph", "filter_s", "warmup_s", "valid_grasps_per_s")
+    cols = ("date", "hand", "object", "device", "candidates", "valid_thresholds", "gate", "gate_passed", "valid", "valid_fc", "steps", "synthesis_s", "candidates_per_s", "cuda_graph", "filter_s", "warmup_s", "valid_grasps_per_s")
     lines = [
         "# Grasp synthesis benchmark",
         "",
-        "`python bench/grasp_bench.py` — candidates synthesised, valid after the quality thresholds "
-        "(`valid_thresholds`), held in the simulated hold test (`valid`), wall times [s]; `cuda_graph`: the optimisation "
-        "step replayed as a CUDA graph (empty: records from before it existed, eager).",
+        "`python bench/grasp_bench.py` — candidates synthesised, meeting all three quality thresholds "
+        "(`valid_thresholds`), passing the gate that selects the hold test's candidates (`gate`: `geometry` = penetration "
+        "and contact distance, `all` = the residual too; empty: records from before session 14, which gated on all three), "
+        "held in the simulated hold test (`valid`; `valid_fc`: of those, meeting the residual threshold), wall times [s]; "
+        "`cuda_graph`: the optimisation step replayed as a CUDA graph (empty: records from before it existed, eager).",
         "",
         "| " + " | ".join(cols) + " |",
         "|" + "---|" * len(cols),
@@ -158,11 +171,13 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--skip-filter", action="store_true", help="do not run the hold test")
+    p.add_argument("--gate", choices=("geometry", "all"), default="geometry",
+                   help="quality thresholds a candidate must meet to enter the hold test (geometry: penetration and contact distance)")
     p.add_argument("--contacts", type=int, default=4, help="contact points per grasp")
     p.add_argument("--w-eps", type=float, default=0.0, help="weight of the Ferrari-Canny energy term (SynthesisConfig.w_eps; 0 = off)")
     p.add_argument("--verify", action="store_true", help="hold test with its verification re-test (valid = verified)")
     p.add_argument("--warmup", action="store_true", help="compile first (2 candidates), timed apart as warmup_s")
-    p.add_argument("--out", default=None, help="save the threshold-passing (and filtered) grasp set here")
+    p.add_argument("--out", default=None, help="save the gate-passing (and filtered) grasp set here")
     p.add_argument("--json", default=None, help="append the record to this JSON file (+ .md twin)")
     p.add_argument("--progress", action="store_true", help="print optimisation progress")
     p.add_argument("--no-cuda-graph", action="store_true", help="step the optimisation eagerly on CUDA (default: replay a captured CUDA graph)")

@@ -121,10 +121,26 @@ def quality_thresholds() -> dict[str, float]:
     return {"fc_residual": MAX_FC_RESIDUAL, "max_penetration": MAX_PENETRATION, "contact_distance": MAX_CONTACT_DISTANCE}
 
 
-def passes_thresholds(grasps: GraspSet, thresholds: dict[str, float] | None = None) -> np.ndarray:
-    """[G] bool: the grasps that meet :func:`quality_thresholds` (or the given thresholds)."""
+GEOMETRY_TERMS = ("max_penetration", "contact_distance")
+"""The quality terms that say the pose is plausible (no deep penetration, contacts on the surface), as against
+``fc_residual``, which scores the contact normals. For five-contact bottle grasps the hold test, not
+``fc_residual``, decides well: of the candidates that pass these two terms, those below the residual threshold
+hold in 36–42% of cases and those above it in 14–20%, and the residual threshold drops 68 of the 97 grasps that hold
+(two sets of 256, docs/status.md session 14)."""
+
+
+def passes_thresholds(grasps: GraspSet, thresholds: dict[str, float] | None = None, terms=None) -> np.ndarray:
+    """[G] bool: the grasps that meet :func:`quality_thresholds` (or the given thresholds) in every term of
+    ``terms`` (default: all three; :data:`GEOMETRY_TERMS` for the pose-plausibility terms alone)."""
     t = thresholds or quality_thresholds()
-    return (grasps.fc_residual < t["fc_residual"]) & (grasps.max_penetration < t["max_penetration"]) & (grasps.contact_distance < t["contact_distance"])
+    terms = tuple(t) if terms is None else tuple(terms)
+    unknown = [k for k in terms if k not in t]
+    if unknown:
+        raise ValueError(f"passes_thresholds: unknown terms {unknown} (known: {', '.join(t)})")
+    ok = np.ones(len(grasps), dtype=bool)
+    for k in terms:
+        ok &= np.asarray(getattr(grasps, k)) < t[k]
+    return ok
 
 
 @dataclasses.dataclass

@@ -11,7 +11,7 @@ from hot_warp.assets.hand_spec import euler_xyz_to_quat, forward_kinematics, key
 from hot_warp.assets.library import load_hand_spec, load_object_geometry
 from hot_warp.hop.force_closure import ferrari_canny
 from hot_warp.hop.grasp_set import GRASPS_FILE, GraspSet
-from hot_warp.hop.grasp_synthesis import ConvexSDF, TorchHand, passes_thresholds, quality_thresholds, synthesize_grasps
+from hot_warp.hop.grasp_synthesis import GEOMETRY_TERMS, ConvexSDF, TorchHand, passes_thresholds, quality_thresholds, synthesize_grasps
 
 torch = pytest.importorskip("torch")
 
@@ -180,6 +180,11 @@ def test_synthesis_meets_thresholds(grasps, obj):
     ok = passes_thresholds(g)
     t = quality_thresholds()
     assert ok.mean() >= MIN_PASS[obj], f"{obj}: {ok.sum()}/{COUNT} meet {t}"
+    geometry = passes_thresholds(g, terms=GEOMETRY_TERMS)  # the hold-test gate of bench/grasp_bench.py
+    np.testing.assert_array_equal(ok, geometry & (g.fc_residual < t["fc_residual"]))
+    np.testing.assert_array_equal(geometry, (g.max_penetration < t["max_penetration"]) & (g.contact_distance < t["contact_distance"]))
+    with pytest.raises(ValueError, match="unknown terms"):
+        passes_thresholds(g, terms=("penetration",))
     # the hand is at the object, not just anywhere: every good grasp's wrist is within a palm length
     # (10 cm) of the object's bounding sphere
     visual, _ = load_object_geometry(obj)
