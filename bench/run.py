@@ -520,12 +520,12 @@ def case_compute_reward(c: Ctx) -> Case:
     outs = [wp.zeros(n, dtype=float, device=c.device), wp.zeros((n, NUM_TERMS), dtype=float, device=c.device),
             wp.zeros((n, len(METRIC_NAMES)), dtype=float, device=c.device), wp.zeros(n, dtype=int, device=c.device),
             wp.zeros(n, dtype=int, device=c.device)]
-    scal = [float(rc.interact_boost), float(rc.interact_d0), float(tc.success_obj_pos), float(tc.success_hand), float(tc.fail_obj_pos),
-            float(tc.fail_hand)]
+    scal = [float(rc.interact_boost), float(rc.interact_d0), float(tc.success_obj_pos), float(tc.success_hand),
+            float(tc.success_obj_rot), float(tc.fail_obj_pos), float(tc.fail_hand)]
     model = dict(bodies_per_world=m.bodies, coords_per_world=m.coords, num_fingers=D, kp_body=c.w(m.kp_body),
                  kp_offset=c.w(m.kp_offset, wp.vec3), tip_count=F, obj_body=m.obj_body, obj_kp=c.w(m.obj_kp, wp.vec3), lam=c.w(lam),
                  lam_p=c.w(S["lam_p"]), lam_r=c.w(S["lam_r"]), interact_boost=scal[0], interact_d0=scal[1], success_op=scal[2],
-                 success_h=scal[3], fail_op=scal[4], fail_h=scal[5])
+                 success_h=scal[3], success_or=scal[4], fail_op=scal[5], fail_h=scal[6])
     cmds = launch_reward(c.device, n, model, W, outs, record_cmd=True)
 
     def launch():
@@ -546,7 +546,8 @@ def case_compute_reward(c: Ctx) -> Case:
         mt = _np(metrics)
         near = lambda x, thr: np.abs(x - thr) < 1e-5  # noqa: E731  a flag may flip where its metric sits on the threshold
         e["frame_success"] = compare("compute_reward", "frame_success", outs[3].numpy(), ok, atol=0, rtol=0,
-                                     allow=near(mt[:, 0], tc.success_obj_pos) | near(mt[:, 2], tc.success_hand))
+                                     allow=near(mt[:, 0], tc.success_obj_pos) | near(mt[:, 2], tc.success_hand)
+                                     | near(mt[:, 1], tc.success_obj_rot))
         e["failed"] = compare("compute_reward", "failed", outs[4].numpy(), bad, atol=0, rtol=0,
                               allow=near(mt[:, 0], tc.fail_obj_pos) | near(mt[:, 2], tc.fail_hand))
         ok_np, bad_np = _np(ok), _np(bad)

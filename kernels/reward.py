@@ -107,6 +107,7 @@ def compute_reward_kernel(
     contact_form: int,
     success_op: float,
     success_h: float,
+    success_or: float,
     fail_op: float,
     fail_h: float,
     # Data in:
@@ -233,7 +234,7 @@ def compute_reward_kernel(
     metrics[w, 3] = wp.sqrt(e_wp)
     metrics[w, 4] = 1.0 - mismatch / float(wp.max(tip_count, 1))
     ok = int(0)
-    if e_op_m < success_op and e_h < success_h:
+    if e_op_m < success_op and e_h < success_h and a_o < success_or:
         ok = 1
     frame_success[w] = ok
     bad = int(0)
@@ -262,7 +263,7 @@ def launch_reward(
 
     ``model``: bodies_per_world, coords_per_world, num_fingers, kp_body, kp_offset, tip_count, obj_body, obj_kp,
     obj_kp_sum and obj_kp_m2 (optional: :func:`object_keypoint_moments` of obj_kp, computed here if absent), lam, lam_p, lam_r, interact_boost, interact_d0, error_form and contact_form (optional, default 0), success_op,
-    success_h, fail_op, fail_h. ``data``: body_q, joint_q, tip_contact, hand_contact (needed with contact_form 1),
+    success_h, success_or [rad], fail_op, fail_h. ``data``: body_q, joint_q, tip_contact, hand_contact (needed with contact_form 1),
     env_frame, obj_scale and the ``ref_*`` arrays. ``outputs``: reward, terms, metrics,
     frame_success, failed. ``scratch``: the (kp_err [N, K] vec3, kp_dmin2 [N, K] float) rows, allocated here if
     not given. Returns the launches (``wp.Launch`` objects with ``record_cmd``).
@@ -282,7 +283,7 @@ def launch_reward(
     refs = [d["tip_contact"], hand_contact] + [d[k] for k in ref_keys]
     scalars = [m[k] for k in ("lam", "lam_p", "lam_r", "interact_boost", "interact_d0")]
     scalars += [int(m.get("error_form", 0)), int(m.get("contact_form", 0))]
-    scalars += [m[k] for k in ("success_op", "success_h", "fail_op", "fail_h")]
+    scalars += [m[k] for k in ("success_op", "success_h", "success_or", "fail_op", "fail_h")]
     if "obj_kp_sum" in m and "obj_kp_m2" in m:
         kp_sum, kp_m2 = m["obj_kp_sum"], m["obj_kp_m2"]
     else:  # a device-to-host copy: callers that launch often (the env) pass the moments, see object_keypoint_moments
@@ -328,7 +329,7 @@ def compute_reward(env) -> None:
         lam=env.reward_lambda, lam_p=env.lam_p, lam_r=env.lam_r, interact_boost=rc.interact_boost,
         interact_d0=rc.interact_d0, error_form=ERROR_FORMS.index(rc.error_form),
         contact_form=CONTACT_FORMS.index(rc.contact_form), success_op=tc.success_obj_pos, success_h=tc.success_hand,
-        fail_op=tc.fail_obj_pos, fail_h=tc.fail_hand,
+        success_or=tc.success_obj_rot, fail_op=tc.fail_obj_pos, fail_h=tc.fail_hand,
     )
     r = env.ref
     data = dict(

@@ -748,7 +748,7 @@ def test_obs_localisation(device):
 # 4. reward kernel
 # ---------------------------------------------------------------------------------------------------------------
 LAM = f32([7.0, 7.0, 20.0, 20.0, 50.0, 50.0, 20.0, 5.0])  # lam[0], lam[1] must be ignored: λ_p/λ_r are per world
-THR = dict(success_op=0.03, success_h=0.04, fail_op=0.07, fail_h=0.08)
+THR = dict(success_op=0.03, success_h=0.04, success_or=0.05, fail_op=0.07, fail_h=0.08)
 
 
 def _reward_setup(rng, n=10, noise=None, quats=None):
@@ -828,7 +828,7 @@ def _run_reward(device, P, error_form=0, contact_form=0):
         kp_offset=warr(P["kp_offset"], wp.vec3, device), tip_count=P["tips"], obj_body=P["obj_body"],
         obj_kp=warr(P["obj_kp"], wp.vec3, device), lam=warr(P["lam"], float, device), lam_p=warr(P["lam_p"], float, device),
         lam_r=warr(P["lam_r"], float, device), interact_boost=float(P["boost"]), interact_d0=float(P["d0"]),
-        success_op=float(P["success_op"]), success_h=float(P["success_h"]), fail_op=float(P["fail_op"]),
+        success_op=float(P["success_op"]), success_h=float(P["success_h"]), success_or=float(P["success_or"]), fail_op=float(P["fail_op"]),
         fail_h=float(P["fail_h"]), error_form=error_form, contact_form=contact_form,
     )
     types = dict(body_q=wp.transform, ref_wrist_pos=wp.vec3, ref_wrist_quat=wp.quat, ref_keypoints=wp.vec3,
@@ -875,7 +875,7 @@ def _reward_reference(P):
         R.append(np.prod(terms))
         T.append(terms)
         M.append([math.sqrt(e_op), a_o, e_h, math.sqrt(e_wp), 1.0 - e_c])
-        S.append(int(math.sqrt(e_op) < P["success_op"] and e_h < P["success_h"]))
+        S.append(int(math.sqrt(e_op) < P["success_op"] and e_h < P["success_h"] and a_o < P["success_or"]))
         F.append(int(math.sqrt(e_op) > P["fail_op"] or e_h > P["fail_h"]))
         E.append(dict(e_p=e_p, e_r=e_r, e_wp=e_wp, a_w=a_w, e_op=e_op, a_o=a_o, e_int=e_int, e_c=e_c, li=li, d_min=d_min))
     return np.array(R), np.array(T), np.array(M), np.array(S), np.array(F), E
@@ -949,6 +949,8 @@ def test_reward_matches_reference(device):
     np.testing.assert_array_equal(succ, s_ref)
     np.testing.assert_array_equal(fail, f_ref)
     assert 0 < s_ref.sum() < P["n"] and 0 < f_ref.sum() < P["n"]  # both outcomes exercised
+    only_rot = (m_ref[:, 0] < P["success_op"]) & (m_ref[:, 2] < P["success_h"]) & (m_ref[:, 1] >= P["success_or"])
+    assert only_rot.any() and np.all(succ[only_rot] == 0)  # the orientation threshold alone fails a frame
     assert np.all((terms > 0) & (terms <= 1))
 
 
