@@ -125,7 +125,7 @@ GEOMETRY_TERMS = ("max_penetration", "contact_distance")
 """The quality terms that say the pose is plausible (no deep penetration, contacts on the surface), as against
 ``fc_residual``, which scores the contact normals. For five-contact bottle grasps the hold test, not
 ``fc_residual``, decides well: of the candidates that pass these two terms, those below the residual threshold
-hold in 36–42% of cases and those above it in 14–20%, and the residual threshold drops 68 of the 97 grasps that hold
+hold in 36–42% of cases and those above it in 14–21%, and the residual threshold keeps only 28 of the 96 that hold
 (two sets of 256, docs/status.md session 14)."""
 
 
