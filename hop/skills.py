@@ -79,12 +79,15 @@ class SkillConfig:
     finger_settle_frames: int = 0
     """Frames after the wrist stops over which a Grasp's fingers finish closing (taken from the hold; in a Place
     the fingers open this long before the wrist leaves). 0: fingers and wrist arrive together."""
-    squeeze_ramp_frames: int = 6
-    """k > 0: a Grasp's finger PD targets follow the fingers while they close and the squeeze (``target`` - ``q``)
-    ramps in over the next k frames, so a Place releases the squeeze before its fingers open. 0: the targets scale
-    with the closing (0 -> the grasp's squeezed ``target``), and a Place's fingers leave the object one by one while
-    the others still squeeze: Open-Loop then rolls a bottle lying on its side away in most Place clips (66% SR
-    against 98.7% with k = 6; docs/status.md, session 14). Taken from the hold with ``finger_settle_frames``."""
+    squeeze_ramp_frames: int = 0
+    """0: a Grasp's finger PD targets scale with the closing (0 -> the grasp's squeezed ``target``), so the squeeze
+    grows as the fingers close. k > 0: the targets follow the fingers while they close and the squeeze (``target`` -
+    ``q``) ramps in over the next k frames of the hold. Taken from the hold with ``finger_settle_frames``."""
+    place_squeeze_ramp_frames: int = 6
+    """``squeeze_ramp_frames`` of the Grasp that a Place reverses: the Place releases the squeeze over k frames before
+    any finger opens (its kinematics are the Grasp's reversed either way). With 0 each finger leaves the object at
+    its own moment while the others still squeeze, and Open-Loop rolls a bottle lying on its side away: Place SR
+    59.2% against 85.7% with 6, while Grasp does better with 0 (99.4% against 95.5%; docs/status.md, session 14)."""
     freemove_clearance: float = 0.02
     """Free Move keeps every hand collider at least this far from the object [m]."""
     freemove_finger_scale: float = 1.0
@@ -917,11 +920,14 @@ def free_move(rng, spec, grasps, rest_poses, obj, cfg, *, start=None, end=None, 
 
 
 def check_grasp_timing(cfg) -> None:
-    """Raise ValueError unless ``finger_settle_frames`` and ``squeeze_ramp_frames`` are >= 0 and fit in ``hold_frames``."""
-    settle, ramp = int(cfg.finger_settle_frames), int(cfg.squeeze_ramp_frames)
-    if settle < 0 or ramp < 0 or settle + ramp > cfg.hold_frames:
-        raise ValueError(f"SkillConfig: finger_settle_frames ({settle}) and squeeze_ramp_frames ({ramp}) must be >= 0 "
-                         f"and together fit in hold_frames ({cfg.hold_frames})")
+    """Raise ValueError unless ``finger_settle_frames`` and each of ``squeeze_ramp_frames`` and
+    ``place_squeeze_ramp_frames`` are >= 0 and together fit in ``hold_frames``."""
+    settle = int(cfg.finger_settle_frames)
+    for name in ("squeeze_ramp_frames", "place_squeeze_ramp_frames"):
+        ramp = int(getattr(cfg, name))
+        if settle < 0 or ramp < 0 or settle + ramp > cfg.hold_frames:
+            raise ValueError(f"SkillConfig: finger_settle_frames ({settle}) and {name} ({ramp}) must be >= 0 "
+                             f"and together fit in hold_frames ({cfg.hold_frames})")
 
 
 def _grasp_schedule(cfg, n: int, wp_init, wp_end, g: GraspPose):
@@ -992,7 +998,9 @@ _grasp_skill = grasp
 
 
 def place(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None) -> dict:
-    """Place: a Grasp clip time-reversed (the held object is set down on the ground and released)."""
+    """Place: a Grasp clip time-reversed (the held object is set down on the ground and released); the Grasp is built
+    with ``place_squeeze_ramp_frames``, so the squeeze comes off before the fingers open."""
+    cfg = dataclasses.replace(cfg, squeeze_ramp_frames=cfg.place_squeeze_ramp_frames)
     clip = _grasp_skill(rng, spec, grasps, rest_poses, obj, cfg, grasp=grasp, obj_pose=obj_pose)
     return reverse_clip(clip, "place")
 

@@ -180,36 +180,40 @@ def test_grasp_approaches_in_the_cone_and_ends_at_the_grasp(world):
         assert clip["contact"][-1].any() and not clip["contact"][0].any()
 
 
-def test_grasp_squeezes_after_closing_and_place_releases_first(world):
-    """The squeeze (PD target beyond the grasp's angles) comes in only once the fingers have closed, so that a Place
-    releases it before any finger opens; with ``squeeze_ramp_frames`` = 0 the targets scale with the closing."""
+def test_place_releases_the_squeeze_before_the_fingers_open(world):
+    """A Grasp's squeeze (PD target beyond the grasp's angles) grows with the closing (``squeeze_ramp_frames`` = 0);
+    the Grasp that a Place reverses (``place_squeeze_ramp_frames`` = k) takes it on only once the fingers have closed,
+    so that the Place releases it before any finger opens, and its kinematics are still the Grasp's reversed."""
     spec, grasps, rest, obj, cfg = world
     squeezed = dataclasses.replace(grasps, finger_target=grasps.finger_q + 0.05)
-    k = cfg.squeeze_ramp_frames
-    assert k > 0
+    k = cfg.place_squeeze_ramp_frames
+    assert cfg.squeeze_ramp_frames == 0 and k > 0
+    ramped = dataclasses.replace(cfg, squeeze_ramp_frames=k)
     for seed in SEEDS:
-        clip = S.grasp(np.random.default_rng(seed), spec, squeezed, rest, obj, cfg)
+        clip = S.grasp(np.random.default_rng(seed), spec, squeezed, rest, obj, ramped)
         g = S.GraspPose.from_set(squeezed, clip["meta"]["grasps"][0])
+        j = int(np.argmax(np.abs(g.q)))
         q, tgt = clip["finger_q"].astype(np.float64), clip["finger_target"].astype(np.float64)
         closed = np.all(np.abs(q - g.q) < 1e-6, axis=1)
         first_closed = int(np.argmax(closed))
         assert closed[first_closed:].all() and first_closed > 0
         np.testing.assert_allclose(tgt[:first_closed + 1], q[:first_closed + 1], atol=1e-6)  # no squeeze while closing
         np.testing.assert_allclose(tgt[first_closed + k:], np.broadcast_to(g.target, tgt[first_closed + k:].shape), atol=1e-6)
-        squeeze = (tgt - q)[:, int(np.argmax(np.abs(g.q)))]
+        squeeze = (tgt - q)[:, j]
         assert np.all(np.diff(squeeze) >= -1e-7) and squeeze[first_closed + k // 2] > 0.0
         place = S.place(np.random.default_rng(seed), spec, squeezed, rest, obj, cfg)
+        for key in FRAME_KEYS + ("finger_target",):
+            np.testing.assert_array_equal(place[key], clip[key][::-1])
         pq, pt = place["finger_q"].astype(np.float64), place["finger_target"].astype(np.float64)
         opening = np.flatnonzero(np.any(np.abs(pq - g.q) > 1e-6, axis=1))[0]
         np.testing.assert_allclose(pt[opening - 1], pq[opening - 1], atol=1e-6)  # released before the first finger moves
-    scaled = dataclasses.replace(cfg, squeeze_ramp_frames=0)
-    clip = S.grasp(np.random.default_rng(0), spec, squeezed, rest, obj, scaled)
-    g = S.GraspPose.from_set(squeezed, clip["meta"]["grasps"][0])
-    j = int(np.argmax(np.abs(g.q)))
-    ef = clip["finger_q"][:, j] / g.q[j]
-    np.testing.assert_allclose(clip["finger_target"], ef[:, None] * g.target[None], atol=1e-5)
+        plain = S.grasp(np.random.default_rng(seed), spec, squeezed, rest, obj, cfg)  # the default Grasp: squeeze scales
+        for key in FRAME_KEYS:
+            np.testing.assert_array_equal(plain[key], clip[key])
+        ef = plain["finger_q"][:, j] / g.q[j]
+        np.testing.assert_allclose(plain["finger_target"], ef[:, None] * g.target[None], atol=1e-5)
     with pytest.raises(ValueError, match="hold_frames"):
-        S.grasp(np.random.default_rng(0), spec, squeezed, rest, obj, dataclasses.replace(cfg, finger_settle_frames=6, squeeze_ramp_frames=6))
+        S.place(np.random.default_rng(0), spec, squeezed, rest, obj, dataclasses.replace(cfg, finger_settle_frames=6))
 
 
 def test_move_keeps_relative_pose(world):
@@ -467,7 +471,7 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert "'squeeze_frames=3' is not KEY=VALUE with KEY a SkillConfig field" in capsys.readouterr().err
     assert main(["synth", "--skill-config", "squeeze_ramp_frames=six", "--out", str(tmp_path / "x")]) == 2
     assert "--skill-config squeeze_ramp_frames: cannot read 'six'" in capsys.readouterr().err
-    assert main(["synth", "--skill-config", "finger_settle_frames=8", "--skill-config", "squeeze_ramp_frames=8", "--out", str(tmp_path / "x")]) == 2
+    assert main(["synth", "--skill-config", "finger_settle_frames=8", "--out", str(tmp_path / "x")]) == 2  # + place ramp 6 > 10
     assert "fit in hold_frames" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
         main(["synth", "--clips", "many", "--out", "x"])
