@@ -121,3 +121,21 @@ def test_env_throughput_cpu_record(tmp_path):
     assert r["env_steps_per_s"] == pytest.approx(4 / (r["step_ms"] * 1e-3))
     md = out.with_suffix(".md").read_text()
     assert "| mano | grasp | 4 |" in md and "| apply_actions | physics |" in md
+
+
+def test_grasp_bench_gate_selects_the_hold_test_candidates(tmp_path):
+    """bench/grasp_bench.py: the default gate (penetration + contact distance) lets through every grasp that meets all
+    three thresholds and the residual-only misses too; the record and its markdown twin say which gate was used."""
+    from bench import grasp_bench
+
+    out = tmp_path / "grasp.json"
+    base = ["--device", "cpu", "--count", "8", "--steps", "400", "--contacts", "5", "--skip-filter", "--json", str(out)]
+    assert grasp_bench.main(base) == 0
+    assert grasp_bench.main(base + ["--gate", "all"]) == 0
+    geo, full = json.loads(out.read_text())
+    assert geo["gate"] == "geometry" and full["gate"] == "all"
+    assert geo["candidates"] == full["candidates"] == 8 and geo["valid_thresholds"] == full["valid_thresholds"]  # same seed
+    assert full["gate_passed"] == full["valid_thresholds"] <= geo["gate_passed"] and geo["gate_passed"] > 0
+    assert geo["valid_fc"] is None and geo["valid"] == 0  # no hold test run
+    md = (tmp_path / "grasp.md").read_text()
+    assert "| geometry |" in md and "| all |" in md
