@@ -121,7 +121,7 @@ def _skill_config(pairs: list[str]):
     """A :class:`SkillConfig` with ``KEY=VALUE`` overrides (numbers, or comma-separated for tuple fields)."""
     from .skills import SkillConfig, check_grasp_timing  # noqa: PLC0415
 
-    fields = {f.name: f for f in dataclasses.fields(SkillConfig)}
+    fields = {f.name for f in dataclasses.fields(SkillConfig)}
     base = SkillConfig()
     over = {}
     for pair in pairs:

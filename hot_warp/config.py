@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 from .constants import WRIST_ARMATURE
 
@@ -107,7 +108,7 @@ class TerminationConfig:
     """A frame succeeds when the object position error is below this [m] ..."""
     success_hand: float = 0.05
     """... and the hand MPJPE is below this [m] ..."""
-    success_obj_rot: float = 0.5235987755982988
+    success_obj_rot: float = math.radians(30.0)
     """... and the object rotation error is below this (30°) [rad]. Added in session 14: without it Open-Loop Rotate
     scored 100% SR while the bottle, never turned, was 64° off. The paper does not give its thresholds, but its
     Open-Loop Rotate row (SR 0.0% with E_op 1.31 cm and E_h 0.99 cm, E_or 72.6°) is only possible with one on the

@@ -29,6 +29,7 @@ def main():
     a = ap.parse_args()
     gs = GraspSet.load(a.grasps)
     ok = passes_thresholds(gs)
+    t = quality_thresholds()
     saved = {}
     for v in a.values.split(","):
         arm = None if v == "none" else float(v)
@@ -36,7 +37,6 @@ def main():
         out = filter_grasps(gs, device=a.device, seed=0, config=HoldTestConfig(verify=True, wrist_armature=arm))
         first = np.asarray(out.extra["hold_test"]["held_first_test"], dtype=bool)
         # the verified grasps that fail the quality thresholds: which threshold each one misses (a grasp can miss several)
-        t = quality_thresholds()
         lost = out.held & ~ok
         misses = {k: int((lost & ~(np.asarray(getattr(gs, k)) < t[k])).sum()) for k in ("fc_residual", "max_penetration", "contact_distance")}
         print(json.dumps({"grasps": a.grasps, "wrist_armature": arm, "candidates": len(gs), "pass_thresholds": int(ok.sum()),
