@@ -115,6 +115,16 @@ class SkillConfig:
     catch_collision_tolerance: float = 0.01
     """A Catch is rejected when, before the catch frame, the hand penetrates the object deeper than at the
     catch frame plus this [m]."""
+    throw_windup_frames: int = 24
+    """Frames over which a Throw's hand and object accelerate from rest to the release velocity; 0 with
+    ``throw_follow`` off = the paper's Throw (the Catch time-reversed, physically impossible: see :func:`throw`).
+    Open-Loop SR on the same 90 clips (session 15, `bash bench/diag/throw_ab.sh`): paper 3.3%, 10 frames 17.9%,
+    15 frames 21.6%, 24 frames 27.7% (the wrist PD lags the faster wind-ups)."""
+    throw_follow: bool = True
+    """A Throw's hand keeps the grasp relative to the flying object until the fingers are open, then stops (off:
+    it stops at the release; Open-Loop SR with a 15-frame wind-up 18.5% against 21.6%, `bench/diag/throw_ab.sh`)."""
+    throw_stop_frames: int = 12
+    """Frames over which a Throw's hand decelerates to rest after following the object."""
     rotate_keyframes: tuple[int, int] = (3, 5)
     """Inclusive range of keyframe counts k for Rotate."""
     rotate_angle: tuple[float, float] = (math.radians(20.0), math.radians(90.0))
@@ -170,6 +180,15 @@ def quat_from_rotvec(r) -> np.ndarray:
     # sin(x/2)/x -> 1/2 as x -> 0
     k = np.where(angle > 1e-12, np.sin(half) / np.maximum(angle, 1e-12), 0.5)
     return np.concatenate([r * k, np.cos(half)], axis=-1)
+
+
+def quat_to_rotvec(q) -> np.ndarray:
+    """Rotation vectors [..., 3] (axis · angle, angle in [0, π]) of quaternions [..., 4]."""
+    q = quat_normalize(q)
+    q = np.where(q[..., 3:] < 0.0, -q, q)
+    s = np.linalg.norm(q[..., :3], axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(s, q[..., 3:])
+    return q[..., :3] * np.where(s > 1e-12, angle / np.maximum(s, 1e-12), 2.0)
 
 
 def quat_angle(q0, q1) -> np.ndarray:
@@ -1075,6 +1094,42 @@ def move(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, start_pose=None
     raise SkillRejected("move: no path keeps the hand and the object above the ground")
 
 
+def _sample_flight(rng, hg, grasps, obj, cfg, grasp=None, obj_pose=None):
+    """One Catch flight (float64), or None when this draw is rejected: see :func:`catch` for the sampling."""
+    gz = np.array([0.0, 0.0, -GRAVITY])
+    g = grasp if grasp is not None else sample_grasp(rng, grasps)
+    if obj_pose is None:
+        p_t = np.array([*rng.uniform(cfg.workspace_low[:2], cfg.workspace_high[:2]), rng.uniform(*cfg.catch_height)])
+        q_t = random_quat(rng)
+    else:
+        p_t, q_t = np.asarray(obj_pose[0], dtype=np.float64), quat_normalize(obj_pose[1])
+    wp_end, wq_end = g.wrist_in_world(p_t, q_t)
+    if not _ground_ok(hg.keypoints_of(wp_end, wq_end, g.q), cfg):
+        return None
+    n = int(round(rng.uniform(*cfg.catch_flight_time) * cfg.fps)) + 1
+    tau = (n - 1) / cfg.fps
+    com_t = p_t + quat_rotate(q_t, obj.com)
+    palm = hg.keypoints_of(wp_end, wq_end, np.zeros_like(g.q)).mean(axis=0)
+    d = palm[:2] - com_t[:2]
+    heading = math.atan2(d[1], d[0]) if np.linalg.norm(d) > 1e-6 else rng.uniform(-math.pi, math.pi)
+    heading += rng.uniform(-cfg.catch_direction_jitter, cfg.catch_direction_jitter)
+    speed = rng.uniform(*cfg.catch_speed)
+    z0 = rng.uniform(*cfg.throw_height)
+    vz = (com_t[2] - z0 + 0.5 * gz[2] * tau * tau) / tau
+    v_t = np.array([speed * math.cos(heading), speed * math.sin(heading), vz])
+    omega = random_unit_vector(rng) * rng.uniform(*cfg.catch_spin)
+    close = max(2, int(round(cfg.catch_close_fraction * n)))
+    return {"g": g, "p_t": p_t, "q_t": q_t, "n": n, "tau": tau, "v_t": v_t, "omega": omega, "close": close}
+
+
+def _ballistic(obj, p, q, v, omega, s):
+    """Object poses [len(s)] at times s [s] after leaving pose (p, q) with COM velocity v and spin omega."""
+    s = np.asarray(s, dtype=np.float64)
+    com = p + quat_rotate(q, obj.com) + v * s[:, None] + 0.5 * np.array([0.0, 0.0, -GRAVITY]) * (s * s)[:, None]
+    oq = quat_mul(quat_from_rotvec(omega * s[:, None]), q)
+    return com - quat_rotate(oq, obj.com), oq
+
+
 def catch(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None) -> dict:
     """Catch: the object flies on a parabola under gravity into the open hand, which closes at the end.
 
@@ -1090,38 +1145,18 @@ def catch(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None)
     deeper than at the catch frame plus ``catch_collision_tolerance``, are rejected.
     """
     hg = hand_geometry(spec)
-    gz = np.array([0.0, 0.0, -GRAVITY])
     for _ in range(cfg.max_tries):
-        g = grasp if grasp is not None else sample_grasp(rng, grasps)
-        if obj_pose is None:
-            p_t = np.array([*rng.uniform(cfg.workspace_low[:2], cfg.workspace_high[:2]), rng.uniform(*cfg.catch_height)])
-            q_t = random_quat(rng)
-        else:
-            p_t, q_t = np.asarray(obj_pose[0], dtype=np.float64), quat_normalize(obj_pose[1])
-        wp_end, wq_end = g.wrist_in_world(p_t, q_t)
-        if not _ground_ok(hg.keypoints_of(wp_end, wq_end, g.q), cfg):
+        f = _sample_flight(rng, hg, grasps, obj, cfg, grasp, obj_pose)
+        if f is None:
             continue
-        n = int(round(rng.uniform(*cfg.catch_flight_time) * cfg.fps)) + 1
-        tau = (n - 1) / cfg.fps
-        t = np.arange(n) / cfg.fps - tau  # <= 0, zero at the catch
-        com_t = p_t + quat_rotate(q_t, obj.com)
-        palm = hg.keypoints_of(wp_end, wq_end, np.zeros_like(g.q)).mean(axis=0)
-        d = palm[:2] - com_t[:2]
-        heading = math.atan2(d[1], d[0]) if np.linalg.norm(d) > 1e-6 else rng.uniform(-math.pi, math.pi)
-        heading += rng.uniform(-cfg.catch_direction_jitter, cfg.catch_direction_jitter)
-        speed = rng.uniform(*cfg.catch_speed)
-        z0 = rng.uniform(*cfg.throw_height)
-        vz = (com_t[2] - z0 + 0.5 * gz[2] * tau * tau) / tau
-        v_t = np.array([speed * math.cos(heading), speed * math.sin(heading), vz])
-        com = com_t + v_t * t[:, None] + 0.5 * gz * (t * t)[:, None]
-        omega = random_unit_vector(rng) * rng.uniform(*cfg.catch_spin)
-        oq = quat_mul(quat_from_rotvec(omega * t[:, None]), q_t)
-        op = com - quat_rotate(oq, obj.com)
+        g, n, close = f["g"], f["n"], f["close"]
+        t = np.arange(n) / cfg.fps - f["tau"]  # <= 0, zero at the catch
+        op, oq = _ballistic(obj, f["p_t"], f["q_t"], f["v_t"], f["omega"], t)
         if np.any(obj.lowest_z(op, oq) < 0.0):
             continue
-        close = max(2, int(round(cfg.catch_close_fraction * n)))
         ef = min_jerk(np.clip((np.arange(n) - (n - close)) / (close - 1), 0.0, 1.0))
         fq = g.q * ef[:, None]
+        wp_end, wq_end = g.wrist_in_world(f["p_t"], f["q_t"])
         wp, wq = np.broadcast_to(wp_end, (n, 3)), np.broadcast_to(wq_end, (n, 4))
         bp, br = hg.bodies(wp, wq, fq)
         if not _ground_ok(hg.keypoints(bp, br), cfg):
@@ -1129,15 +1164,78 @@ def catch(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None)
         pen = -hg.clearance(bp, br, obj, op, oq)
         if np.any(pen[:-1] > max(pen[-1], 0.0) + cfg.catch_collision_tolerance):
             continue
-        meta = {"grasps": [g.index], "flight_time": tau, "catch_velocity": v_t.tolist(), "spin": omega.tolist()}
+        meta = {"grasps": [g.index], "flight_time": f["tau"], "catch_velocity": f["v_t"].tolist(), "spin": f["omega"].tolist()}
         return finish_clip(spec, obj, cfg, "catch", wp, wq, fq, op, oq, meta, end_grasp=g, finger_target=g.target * ef[:, None])
     raise SkillRejected("catch: every sampled flight collided with the hand or the ground")
 
 
 def throw(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None) -> dict:
-    """Throw: a Catch clip time-reversed (the hand opens and the object leaves on a parabola)."""
-    clip = catch(rng, spec, grasps, rest_poses, obj, cfg, grasp=grasp, obj_pose=obj_pose)
-    return reverse_clip(clip, "throw")
+    """Throw: a Catch's flight time-reversed, launched by a wind-up and released by a hand that follows it.
+
+    With ``throw_windup_frames`` = 0 and ``throw_follow`` off this is the paper's Throw, the Catch clip
+    time-reversed: the hand stays still while the object leaves it at the flight's speed, which no
+    controller can reproduce (nothing accelerates the object). By default the clip is made physical:
+
+    * wind-up (``throw_windup_frames`` W): hand and object, in the grasp, accelerate uniformly from rest at
+      the start pose (the sampled catch pose, or ``obj_pose``) to the release, where the object has the
+      reversed flight's velocity -v_T and spin -ω;
+    * release: the object flies on the parabola of the reversed Catch; the fingers open (minimum-jerk) over
+      the first ``catch_close_fraction`` of the flight as in the reversed Catch;
+    * follow (``throw_follow``): until the fingers are open the hand keeps the grasp's pose relative to the
+      flying object, then it decelerates uniformly to rest over ``throw_stop_frames`` frames.
+
+    Rejected: object or hand keypoints below the ground, or, after the release, the hand penetrating the
+    object deeper than at the release plus ``catch_collision_tolerance``.
+    """
+    if cfg.throw_windup_frames == 0 and not cfg.throw_follow:
+        return reverse_clip(catch(rng, spec, grasps, rest_poses, obj, cfg, grasp=grasp, obj_pose=obj_pose), "throw")
+    hg = hand_geometry(spec)
+    w = int(cfg.throw_windup_frames)
+    t_w = w / cfg.fps
+    for _ in range(cfg.max_tries):
+        f = _sample_flight(rng, hg, grasps, obj, cfg, grasp, obj_pose)
+        if f is None:
+            continue
+        g, n, close = f["g"], f["n"], f["close"]
+        v0, w0 = -f["v_t"], -f["omega"]
+        p_s, q_s = f["p_t"], f["q_t"]
+        # wind-up: COM c(s) = c_rel + v0 (s + s²/2T_w) and spin angle ω0 (s + s²/2T_w) for s in [-T_w, 0]
+        s = (np.arange(w + n) - w) / cfg.fps
+        phi = np.where(s < 0.0, s + s * s / (2.0 * max(t_w, 1e-9)), s)
+        q_rel = quat_mul(quat_from_rotvec(w0 * 0.5 * t_w), q_s)
+        p_rel = p_s + quat_rotate(q_s, obj.com) + v0 * 0.5 * t_w - quat_rotate(q_rel, obj.com)
+        op, oq = _ballistic(obj, p_rel, q_rel, v0, w0, np.maximum(s, 0.0))
+        com_up = p_rel + quat_rotate(q_rel, obj.com) + v0 * phi[:, None]
+        oq[:w] = quat_mul(quat_from_rotvec(w0 * phi[:w, None]), q_rel)
+        op[:w] = com_up[:w] - quat_rotate(oq[:w], obj.com)
+        if np.any(obj.lowest_z(op, oq) < 0.0):
+            continue
+        ef = np.ones(w + n)
+        ef[w:] = min_jerk(np.clip((close - 1 - np.arange(n)) / (close - 1), 0.0, 1.0))
+        fq = g.q * ef[:, None]
+        wp, wq = g.wrist_in_world(op, oq)
+        k_open = w + close - 1  # first frame with the fingers open
+        if not cfg.throw_follow:
+            wp[w:], wq[w:] = wp[w], wq[w]
+        elif k_open + 1 < w + n:
+            # uniform deceleration from the follow's last velocity to rest over throw_stop_frames
+            t_d = max(1, int(cfg.throw_stop_frames)) / cfg.fps
+            u = (wp[k_open] - wp[k_open - 1]) * cfg.fps
+            om = quat_to_rotvec(quat_mul(wq[k_open], quat_conj(wq[k_open - 1]))) * cfg.fps
+            tau = np.minimum(np.arange(1, w + n - k_open) / cfg.fps, t_d)
+            e = tau - tau * tau / (2.0 * t_d)
+            wp[k_open + 1:] = wp[k_open] + u * e[:, None]
+            wq[k_open + 1:] = quat_mul(quat_from_rotvec(om * e[:, None]), wq[k_open])
+        bp, br = hg.bodies(wp, wq, fq)
+        if not _ground_ok(hg.keypoints(bp, br), cfg):
+            continue
+        pen = -hg.clearance(bp, br, obj, op, oq)
+        if np.any(pen[w + 1:] > max(pen[w], 0.0) + cfg.catch_collision_tolerance):
+            continue
+        meta = {"grasps": [g.index], "flight_time": f["tau"], "release_velocity": v0.tolist(), "spin": w0.tolist(),
+                "windup_frames": w, "release_frame": w, "follow": bool(cfg.throw_follow)}
+        return finish_clip(spec, obj, cfg, "throw", wp, wq, fq, op, oq, meta, start_grasp=g, finger_target=g.target * ef[:, None])
+    raise SkillRejected("throw: every sampled throw put the hand or the object below the ground or into the object")
 
 
 def _repeat_keyframes(states: list, counts: list[int]):

@@ -150,11 +150,60 @@ def test_place_is_grasp_reversed(world):
         assert p["skill"] == "place"
 
 
-def test_throw_is_catch_reversed(world):
+def test_paper_throw_is_catch_reversed(world):
+    spec, grasps, rest, obj, cfg = world
+    paper = (spec, grasps, rest, obj, dataclasses.replace(cfg, throw_windup_frames=0, throw_follow=False))
     for seed in SEEDS:
-        c, t = run(world, "catch", seed), run(world, "throw", seed)
+        c, t = run(paper, "catch", seed), run(paper, "throw", seed)
         for k in FRAME_KEYS:
             np.testing.assert_array_equal(t[k], c[k][::-1])
+
+
+def test_throw_winds_up_from_rest_releases_on_a_parabola_and_stops(world):
+    spec, grasps, rest, obj, cfg = world
+    dt = 1.0 / 60.0
+    w = cfg.throw_windup_frames
+    gz = np.array([0.0, 0.0, -S.GRAVITY])
+    for seed in SEEDS:
+        t = run(world, "throw", seed)
+        assert t["meta"]["release_frame"] == w
+        com = t["obj_pos"].astype(np.float64) + S.quat_rotate(t["obj_quat"].astype(np.float64), obj.com)
+        v0 = np.asarray(t["meta"]["release_velocity"])
+        # after the release: a parabola under g leaving at the release velocity
+        np.testing.assert_allclose(np.diff(com[w:], 2, axis=0), np.broadcast_to(gz * dt * dt, (len(com) - w - 2, 3)), atol=1e-5)
+        np.testing.assert_allclose(com[w + 1] - com[w], v0 * dt + 0.5 * gz * dt * dt, atol=1e-5)
+        # the wind-up: uniform acceleration from rest to v0 (displacements 1 : 3 : 5 ...)
+        a = v0 / (w * dt)
+        np.testing.assert_allclose(np.diff(com[: w + 1], 2, axis=0), np.broadcast_to(a * dt * dt, (w - 1, 3)), atol=1e-5)
+        np.testing.assert_allclose(com[1] - com[0], 0.5 * a * dt * dt, atol=1e-5)
+        g = S.GraspPose.from_set(grasps, t["meta"]["grasps"][0])
+        n = len(com) - w
+        close = max(2, int(round(cfg.catch_close_fraction * n)))
+        k_open = w + close - 1
+        rel_p, _ = relative_wrist(t)
+        np.testing.assert_allclose(rel_p[: k_open + 1], np.broadcast_to(g.pos, (k_open + 1, 3)), atol=1e-5)  # the hand follows
+        np.testing.assert_allclose(t["finger_q"][: w + 1], np.broadcast_to(g.q, (w + 1, len(g.q))), atol=1e-6)  # closed at the release
+        assert np.abs(t["finger_q"][k_open:]).max() < 1e-6  # open once the hand stops following
+        # the wrist slows down over throw_stop_frames instead of stopping at once, and ends at rest
+        wv = np.diff(t["wrist_pos"].astype(np.float64), axis=0) / dt
+        stop = np.linalg.norm(np.diff(wv[k_open - 1:], axis=0), axis=1) / dt
+        assert stop.max() < np.linalg.norm(wv[k_open - 1]) / (cfg.throw_stop_frames * dt) * 1.5 + S.GRAVITY
+        if len(wv) > k_open + cfg.throw_stop_frames:
+            assert np.linalg.norm(wv[-1]) < 1e-3
+        assert np.all(t["hand_keypoints"][..., 2] >= cfg.ground_margin - 1e-6)
+        assert t["start_grasp"].index == g.index and t["end_grasp"] is None
+
+
+def test_throw_starts_at_the_given_pose_at_rest(world):
+    spec, grasps, rest, obj, cfg = world
+    g = S.GraspPose.from_set(grasps, 3)
+    p, q = np.array([0.3, -0.1, 0.35]), S.quat_normalize(np.array([0.2, -0.1, 0.3, 0.9]))
+    t = run(world, "throw", 1, grasp=g, obj_pose=(p, q))
+    np.testing.assert_allclose(t["obj_pos"][0], p, atol=1e-6)
+    assert S.quat_angle(t["obj_quat"][0], q) < 1e-3
+    wp, wq = g.wrist_in_world(p, q)
+    np.testing.assert_allclose(t["wrist_pos"][0], wp, atol=1e-5)
+    np.testing.assert_allclose(t["finger_q"][0], g.q, atol=1e-6)
 
 
 def test_grasp_approaches_in_the_cone_and_ends_at_the_grasp(world):
