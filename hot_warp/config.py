@@ -64,6 +64,12 @@ class ActionConfig:
     Off: it does not help, the jitter is what drops the object (Open-Loop plus the noise on the wrist, Move, session 11:
     117 of 120 rollouts fail around the reference against 112 with the incremental target and 42 without noise,
     `bench/diag/squeeze_probe.py --noise 0.055 --noise-on wrist [--wrist-around-reference]`)."""
+    wrist_velocity_target: bool = False
+    """The wrist drive's velocity target is the reference wrist's velocity over the step (not in the paper; off = the
+    paper's position-only PD, whose damping pulls towards rest: a steady lag of kd/ke = 40 ms for the MANO wrist, 12 cm
+    at 3 m/s). Applies to the policy and the Open-Loop baseline alike (kernels/action.py). At a steady 1.5 m/s the
+    Open-Loop wrist then leads by 1.8 cm (about the half frame that the step's target, the next frame's pose, leads
+    by) instead of lagging by 4.2 cm (tests/test_env.py)."""
     wrist_feedforward: bool = False
     """Add the reference's frame-to-frame wrist motion to the accumulated target (not in the paper; off = paper)."""
     finger_residual: float = 0.0

@@ -138,6 +138,11 @@ class TrackingEnv:
             set_wrist_armature(model, self.dofs_per_world, sc.wrist_armature)
         except ValueError as e:
             raise ValueError(f"SolverConfig.{e}") from None
+        if cfg.action.wrist_velocity_target:
+            # the wrist's damping gets its own (velocity) actuator reading joint_target_qd (kernels/action.py)
+            mode = model.joint_target_mode.numpy().reshape(n, self.dofs_per_world)
+            mode[:, :6] = int(newton.JointTargetMode.POSITION_VELOCITY)
+            model.joint_target_mode.assign(mode.reshape(-1))
         self.shape_pairs_per_world = int(model.shape_contact_pair_count) // max(n, 1)
         self.nconmax = nconmax = sc.nconmax if sc.nconmax is not None else max(200, 3 * self.shape_pairs_per_world)
         self.solver = SolverMuJoCo(

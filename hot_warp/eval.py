@@ -205,6 +205,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--open-loop-only", action="store_true", help="evaluate only the Open-Loop baseline")
     p.add_argument("--hand", default="mano", help="hand (with --open-loop-only; default: %(default)s)")
     p.add_argument("--object", default="bottle", help="object (with --open-loop-only; default: %(default)s)")
+    p.add_argument("--wrist-velocity-target", action="store_true",
+                   help="with --open-loop-only: the wrist drive damps towards the reference's velocity (ActionConfig.wrist_velocity_target)")
     p.add_argument("--json", default=None, help="write the report here (+ a markdown twin)")
     args = p.parse_args(argv)
     from .train import load_split, select_skills  # noqa: PLC0415
@@ -217,11 +219,14 @@ def main(argv: list[str] | None = None) -> int:
         import warp as wp  # noqa: PLC0415
 
         cfg = EnvConfig(hand=args.hand, obj=args.object, device=args.device or ("cuda" if wp.is_cuda_available() else "cpu"))
+        cfg.action.wrist_velocity_target = args.wrist_velocity_target
         env = make_eval_env(cfg, ds, min(args.num_envs, len(ds.clip_start) * args.seeds), args.perturb_scale)
         report = report_dict(env, evaluate(env, None, args.seeds, methods=("open_loop",)), ds, args.seeds, None, args.perturb_scale)
     else:
         if not args.checkpoint:
             raise SystemExit("error: give --checkpoint (or --open-loop-only)")
+        if args.wrist_velocity_target:
+            raise SystemExit("error: --wrist-velocity-target is for --open-loop-only; a checkpoint's evaluation uses its run's setting")
         report = evaluate_checkpoint(args.checkpoint, ds, args.seeds, args.device, args.num_envs, args.perturb_scale)
     if args.json:
         write_report(report, args.json)

@@ -291,6 +291,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="wrist translation per step at action 1 [m] (ActionConfig.wrist_pos_scale; default: the preset's, else 0.02)")
     p.add_argument("--wrist-rot-scale", type=float, default=None,
                    help="wrist rotation per step at action 1 [rad] (ActionConfig.wrist_rot_scale; default: the preset's, else 0.1)")
+    p.add_argument("--wrist-velocity-target", action="store_true",
+                   help="the wrist drive damps towards the reference's velocity, not towards rest (ActionConfig.wrist_velocity_target; "
+                        "the Open-Loop baseline of the run's evaluation too; not in the paper)")
     p.add_argument("--wrist-around-reference", action="store_true",
                    help="wrist target = the reference's next pose + this step's offset, not accumulated (ActionConfig.wrist_around_reference)")
     p.add_argument("--noslip-iterations", type=int, default=0,
@@ -377,6 +380,7 @@ def main(argv: list[str] | None = None) -> int:
                 raise SystemExit(f"error: --substeps must be >= 1 (got {substeps})")
             env_cfg.substeps = substeps
         env_cfg.action.wrist_around_reference = args.wrist_around_reference
+        env_cfg.action.wrist_velocity_target = args.wrist_velocity_target
         for key in ("wrist_pos_scale", "wrist_rot_scale"):
             v = getattr(args, key)
             if v is None:

@@ -108,6 +108,36 @@ def apply_actions_kernel(
     joint_target_q[qo + 5] = wrap_near(e[2], joint_q[qo + 5])
 
 
+@wp.kernel
+def wrist_velocity_targets_kernel(
+    # Model:
+    dofs_per_world: int,
+    fps: float,
+    # Data in:
+    env_frame: wp.array[int],
+    env_last: wp.array[int],
+    ref_wrist_pos: wp.array[wp.vec3],
+    ref_wrist_quat: wp.array[wp.quat],
+    # Data out:
+    joint_target_qd: wp.array[float],
+):
+    # the reference wrist's velocity over this step, as the D6 joint's rates (linear, then intrinsic X-Y-Z angle
+    # rates, the reset kernel's convention): the wrist's damping then acts on the velocity error, not on the velocity
+    worldid = wp.tid()
+    cur = env_frame[worldid]
+    nxt = wp.min(cur + 1, env_last[worldid])
+    do = worldid * dofs_per_world
+    v = (ref_wrist_pos[nxt] - ref_wrist_pos[cur]) * fps
+    e0 = euler_xyz_from_quat(ref_wrist_quat[cur])
+    e1 = euler_xyz_from_quat(ref_wrist_quat[nxt])
+    joint_target_qd[do + 0] = v[0]
+    joint_target_qd[do + 1] = v[1]
+    joint_target_qd[do + 2] = v[2]
+    joint_target_qd[do + 3] = (wrap_near(e1[0], e0[0]) - e0[0]) * fps
+    joint_target_qd[do + 4] = (e1[1] - e0[1]) * fps
+    joint_target_qd[do + 5] = (wrap_near(e1[2], e0[2]) - e0[2]) * fps
+
+
 def wrist_mode(action_cfg) -> int:
     """The kernels' ``feedforward`` argument: 0 incremental (the paper), 1 incremental plus the reference's step
     (``wrist_feedforward``), 2 around the reference's next pose (``wrist_around_reference``)."""
@@ -144,6 +174,14 @@ def apply_actions(env, actions: wp.array, open_loop: bool = False) -> None:
         outputs=[env.control.joint_target_q],
         device=env.device,
     )
+    if env.cfg.action.wrist_velocity_target:
+        wp.launch(
+            wrist_velocity_targets_kernel,
+            dim=env.num_envs,
+            inputs=[env.dofs_per_world, float(env.fps), env.env_frame, env.env_last, env.ref.wrist_pos, env.ref.wrist_quat],
+            outputs=[env.control.joint_target_qd],
+            device=env.device,
+        )
 
 
 @wp.kernel

@@ -347,3 +347,35 @@ def test_wrist_armature_reaches_the_wrist_rotation_dofs_only():
     bad.solver.wrist_armature = -1.0
     with pytest.raises(ValueError, match="wrist_armature"):
         TrackingEnv(bad, hover_clips())
+
+
+def test_wrist_velocity_target_removes_the_wrist_pd_lag():
+    """ActionConfig.wrist_velocity_target: the six wrist DoFs get velocity actuators fed with the reference's
+    velocity, so a wrist moving at 1.5 m/s is tracked open-loop without the position-only PD's steady lag (kd/ke · v)."""
+    from hot_warp.assets.hand_spec import keypoint_positions
+
+    spec = load_hand_spec("mano")
+    clips = hover_clips(frames=40, num_clips=1)
+    wp_ = clips["wrist_pos"].astype(np.float64)
+    wp_[:, 0] = -0.35 + 0.025 * np.arange(40)  # 1.5 m/s along x, beside the object
+    wp_[:, 1] = 0.3
+    clips["wrist_pos"] = wp_.astype(np.float32)
+    clips["hand_keypoints"] = keypoint_positions(spec, wp_, clips["wrist_quat"].astype(np.float64), clips["finger_q"].astype(np.float64)).astype(np.float32)
+    err = {}
+    for on in (False, True):
+        cfg = EnvConfig(num_envs=1, perturb_scale=0.0)
+        cfg.action.wrist_velocity_target = on
+        env = TrackingEnv(cfg, clips)
+        mode = env.model.joint_target_mode.numpy().reshape(1, -1)
+        assert (mode[0, :6] == (3 if on else 1)).all() and (mode[0, 6:6 + spec.num_finger_dofs] == 1).all()
+        env.reset(clips=0, frames=0)
+        x0 = env.state_0.joint_q.numpy()[0]
+        for _ in range(20):
+            _, _, _, info = env.step(open_loop=True)
+        err[on] = float(info["metrics"].cpu().numpy()[0, 3])  # wrist position error [m]
+        assert env.state_0.joint_q.numpy()[0] - x0 > 0.3  # the wrist really moved (0.5 m in the reference)
+    # without: lags by about kd/ke · v less the half frame the step's target leads by (6 - 1.25 cm); with: leads by
+    # about that half frame (the target is the next frame's pose, held over the step)
+    lag = 1.5 * spec.wrist_kd[0] / spec.wrist_ke[0] - 1.5 / 60.0 / 2.0
+    assert err[False] > 0.7 * lag, err
+    assert err[True] < 0.5 * err[False] and err[True] < 1.5 / 60.0, err

@@ -15,7 +15,7 @@ import warp as wp
 from scipy.spatial.transform import Rotation as Rot
 
 from hot_warp.kernels import math as kmath
-from hot_warp.kernels.action import apply_actions_kernel, open_loop_actions_kernel
+from hot_warp.kernels.action import apply_actions_kernel, open_loop_actions_kernel, wrist_velocity_targets_kernel
 from hot_warp.kernels.contacts import count_overflow_kernel, fingertip_contacts_kernel
 from hot_warp.kernels.observations import FORCE_SCALE, compute_observations_kernel, compute_observations_rows_kernel, obs_items, obs_layout
 from hot_warp.kernels.reset import (
@@ -340,6 +340,26 @@ def test_action_policy_mode(device):
     f_exp = P["lower"][None] + 0.5 * (ac + 1.0) * (P["upper"] - P["lower"])[None]
     for w in range(n):
         np.testing.assert_allclose(jt[w * cpw + 6 : w * cpw + 6 + d], f_exp[w], atol=1e-6)
+
+
+def test_wrist_velocity_targets_are_the_reference_rates(device):
+    rng = np.random.default_rng(17)
+    P = _action_setup(rng)
+    n, dpw, fps = P["n"], P["dpw"], 60.0
+    qd = wp.array(np.full(n * dpw, -999.0, np.float32), dtype=float, device=device)
+    wp.launch(wrist_velocity_targets_kernel, dim=n, inputs=[dpw, fps, warr(P["env_frame"], int, device), warr(P["env_last"], int, device),
+              warr(P["ref_wrist_pos"], wp.vec3, device), warr(P["ref_wrist_quat"], wp.quat, device)], outputs=[qd], device=device)
+    qd = qd.numpy().astype(np.float64).reshape(n, dpw)
+    for w in range(n):
+        cur, nxt = P["env_frame"][w], min(P["env_frame"][w] + 1, P["env_last"][w])
+        np.testing.assert_allclose(qd[w, :3], (P["ref_wrist_pos"][nxt] - P["ref_wrist_pos"][cur]).astype(np.float64) * fps, rtol=1e-5, atol=1e-4)
+        e0 = Rot.from_quat(P["ref_wrist_quat"][cur].astype(np.float64)).as_euler("XYZ")
+        e1 = Rot.from_quat(P["ref_wrist_quat"][nxt].astype(np.float64)).as_euler("XYZ")
+        rates = np.array([wrap_near_np(e1[0], e0[0]) - e0[0], e1[1] - e0[1], wrap_near_np(e1[2], e0[2]) - e0[2]]) * fps
+        np.testing.assert_allclose(qd[w, 3:6], rates, atol=2e-2)  # float32 angles x 60
+        np.testing.assert_array_equal(qd[w, 6:], -999.0)  # fingers and object: untouched
+    assert np.any(P["env_frame"] != np.minimum(P["env_frame"] + 1, P["env_last"]))  # some worlds move
+    assert P["env_frame"][0] == P["env_last"][0] and np.all(qd[0, :6] == 0.0)  # at the window's end: at rest
 
 
 def test_action_feedforward_adds_reference_step(device):
