@@ -118,8 +118,15 @@ class SkillConfig:
     throw_windup_frames: int = 24
     """Frames over which a Throw's hand and object accelerate from rest to the release velocity; 0 with
     ``throw_follow`` off = the paper's Throw (the Catch time-reversed, physically impossible: see :func:`throw`).
-    Open-Loop SR on the same 90 clips (session 15, `bash bench/diag/throw_ab.sh`): paper 3.3%, 10 frames 17.9%,
-    15 frames 21.6%, 24 frames 27.7% (the wrist PD lags the faster wind-ups)."""
+    Open-Loop SR on the same 90 clips with the Catch's flight ranges (session 15, `bash bench/diag/throw_ab.sh`):
+    paper 3.3%, 10 frames 17.9%, 15 frames 21.6%, 24 frames 27.7% (the wrist PD lags the faster wind-ups)."""
+    throw_flight_time: tuple[float, float] = (0.25, 0.4)
+    """Range of a Throw's flight duration [s] (the Catch's ``catch_flight_time`` for the paper's Throw). Shorter and
+    slower than a Catch's: the release velocity is what the wind-up must reach with the object in the grasp.
+    Open-Loop SR (`bench/diag/throw_ab.sh`, session 15, wind-up 24): flights of 0.4–0.8 s 27.7%, 0.25–0.4 s 66.2%,
+    0.25–0.4 s at 0.2–0.6 m/s 73.9%."""
+    throw_speed: tuple[float, float] = (0.2, 0.6)
+    """Range of a Throw's horizontal flight speed [m/s] (the Catch's ``catch_speed`` for the paper's Throw)."""
     throw_follow: bool = True
     """A Throw's hand keeps the grasp relative to the flying object until the fingers are open, then stops (off:
     it stops at the release; Open-Loop SR with a 15-frame wind-up 18.5% against 21.6%, `bench/diag/throw_ab.sh`)."""
@@ -1094,8 +1101,9 @@ def move(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, start_pose=None
     raise SkillRejected("move: no path keeps the hand and the object above the ground")
 
 
-def _sample_flight(rng, hg, grasps, obj, cfg, grasp=None, obj_pose=None):
-    """One Catch flight (float64), or None when this draw is rejected: see :func:`catch` for the sampling."""
+def _sample_flight(rng, hg, grasps, obj, cfg, grasp=None, obj_pose=None, flight_time=None, speed_range=None):
+    """One Catch flight (float64), or None when this draw is rejected: see :func:`catch` for the sampling
+    (``flight_time`` and ``speed_range`` replace ``catch_flight_time`` and ``catch_speed``)."""
     gz = np.array([0.0, 0.0, -GRAVITY])
     g = grasp if grasp is not None else sample_grasp(rng, grasps)
     if obj_pose is None:
@@ -1106,14 +1114,14 @@ def _sample_flight(rng, hg, grasps, obj, cfg, grasp=None, obj_pose=None):
     wp_end, wq_end = g.wrist_in_world(p_t, q_t)
     if not _ground_ok(hg.keypoints_of(wp_end, wq_end, g.q), cfg):
         return None
-    n = int(round(rng.uniform(*cfg.catch_flight_time) * cfg.fps)) + 1
+    n = int(round(rng.uniform(*(flight_time or cfg.catch_flight_time)) * cfg.fps)) + 1
     tau = (n - 1) / cfg.fps
     com_t = p_t + quat_rotate(q_t, obj.com)
     palm = hg.keypoints_of(wp_end, wq_end, np.zeros_like(g.q)).mean(axis=0)
     d = palm[:2] - com_t[:2]
     heading = math.atan2(d[1], d[0]) if np.linalg.norm(d) > 1e-6 else rng.uniform(-math.pi, math.pi)
     heading += rng.uniform(-cfg.catch_direction_jitter, cfg.catch_direction_jitter)
-    speed = rng.uniform(*cfg.catch_speed)
+    speed = rng.uniform(*(speed_range or cfg.catch_speed))
     z0 = rng.uniform(*cfg.throw_height)
     vz = (com_t[2] - z0 + 0.5 * gz[2] * tau * tau) / tau
     v_t = np.array([speed * math.cos(heading), speed * math.sin(heading), vz])
@@ -1193,7 +1201,7 @@ def throw(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None)
     w = int(cfg.throw_windup_frames)
     t_w = w / cfg.fps
     for _ in range(cfg.max_tries):
-        f = _sample_flight(rng, hg, grasps, obj, cfg, grasp, obj_pose)
+        f = _sample_flight(rng, hg, grasps, obj, cfg, grasp, obj_pose, cfg.throw_flight_time, cfg.throw_speed)
         if f is None:
             continue
         g, n, close = f["g"], f["n"], f["close"]

@@ -169,6 +169,8 @@ def test_throw_winds_up_from_rest_releases_on_a_parabola_and_stops(world):
         assert t["meta"]["release_frame"] == w
         com = t["obj_pos"].astype(np.float64) + S.quat_rotate(t["obj_quat"].astype(np.float64), obj.com)
         v0 = np.asarray(t["meta"]["release_velocity"])
+        assert cfg.throw_flight_time[0] - 1e-9 <= t["meta"]["flight_time"] <= cfg.throw_flight_time[1] + 1.0 / 60.0
+        assert cfg.throw_speed[0] - 1e-9 <= np.linalg.norm(v0[:2]) <= cfg.throw_speed[1] + 1e-9
         # after the release: a parabola under g leaving at the release velocity
         np.testing.assert_allclose(np.diff(com[w:], 2, axis=0), np.broadcast_to(gz * dt * dt, (len(com) - w - 2, 3)), atol=1e-5)
         np.testing.assert_allclose(com[w + 1] - com[w], v0 * dt + 0.5 * gz * dt * dt, atol=1e-5)
