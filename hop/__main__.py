@@ -119,7 +119,7 @@ def _split_list(text: str) -> list[str]:
 
 def _skill_config(pairs: list[str]):
     """A :class:`SkillConfig` with ``KEY=VALUE`` overrides (numbers, or comma-separated for tuple fields)."""
-    from .skills import SkillConfig, check_grasp_timing  # noqa: PLC0415
+    from .skills import SkillConfig, check_grasp_timing, check_throw_config  # noqa: PLC0415
 
     fields = {f.name for f in dataclasses.fields(SkillConfig)}
     base = SkillConfig()
@@ -144,6 +144,7 @@ def _skill_config(pairs: list[str]):
     cfg = dataclasses.replace(base, **over)
     try:
         check_grasp_timing(cfg)
+        check_throw_config(cfg)
     except ValueError as e:
         raise CliError(f"--skill-config: {e}") from e
     return cfg, over

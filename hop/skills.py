@@ -1177,6 +1177,18 @@ def catch(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None)
     raise SkillRejected("catch: every sampled flight collided with the hand or the ground")
 
 
+def check_throw_config(cfg) -> None:
+    """Raise ValueError unless ``throw_windup_frames`` >= 0, ``throw_stop_frames`` >= 1 and the Throw's flight
+    ranges are ordered and positive."""
+    if cfg.throw_windup_frames < 0 or cfg.throw_stop_frames < 1:
+        raise ValueError(f"SkillConfig: throw_windup_frames ({cfg.throw_windup_frames}) must be >= 0 and throw_stop_frames "
+                         f"({cfg.throw_stop_frames}) >= 1")
+    for name in ("throw_flight_time", "throw_speed"):
+        lo, hi = getattr(cfg, name)
+        if not 0.0 <= lo <= hi or (name == "throw_flight_time" and lo <= 0.0):
+            raise ValueError(f"SkillConfig: {name} ({lo}, {hi}) must be an ordered range of positive values")
+
+
 def throw(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None) -> dict:
     """Throw: a Catch's flight time-reversed, launched by a wind-up and released by a hand that follows it.
 
@@ -1187,8 +1199,9 @@ def throw(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None)
     * wind-up (``throw_windup_frames`` W): hand and object, in the grasp, accelerate uniformly from rest at
       the start pose (the sampled catch pose, or ``obj_pose``) to the release, where the object has the
       reversed flight's velocity -v_T and spin -ω;
-    * release: the object flies on the parabola of the reversed Catch; the fingers open (minimum-jerk) over
-      the first ``catch_close_fraction`` of the flight as in the reversed Catch;
+    * release: the object flies a Catch flight reversed, drawn with the Throw's own, shorter and slower ranges
+      (``throw_flight_time``, ``throw_speed``); the fingers open (minimum-jerk) over the first
+      ``catch_close_fraction`` of the flight as in the reversed Catch;
     * follow (``throw_follow``): until the fingers are open the hand keeps the grasp's pose relative to the
       flying object, then it decelerates uniformly to rest over ``throw_stop_frames`` frames.
 
@@ -1197,6 +1210,7 @@ def throw(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None)
     """
     if cfg.throw_windup_frames == 0 and not cfg.throw_follow:
         return reverse_clip(catch(rng, spec, grasps, rest_poses, obj, cfg, grasp=grasp, obj_pose=obj_pose), "throw")
+    check_throw_config(cfg)
     hg = hand_geometry(spec)
     w = int(cfg.throw_windup_frames)
     t_w = w / cfg.fps

@@ -196,6 +196,13 @@ def test_throw_winds_up_from_rest_releases_on_a_parabola_and_stops(world):
         assert t["start_grasp"].index == g.index and t["end_grasp"] is None
 
 
+def test_throw_rejects_a_negative_windup(world):
+    spec, grasps, rest, obj, cfg = world
+    bad = (spec, grasps, rest, obj, dataclasses.replace(cfg, throw_windup_frames=-1))
+    with pytest.raises(ValueError, match="throw_windup_frames"):
+        run(bad, "throw", 0)
+
+
 def test_throw_starts_at_the_given_pose_at_rest(world):
     spec, grasps, rest, obj, cfg = world
     g = S.GraspPose.from_set(grasps, 3)
@@ -524,6 +531,10 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert "--skill-config squeeze_ramp_frames: cannot read 'six'" in capsys.readouterr().err
     assert main(["synth", "--skill-config", "finger_settle_frames=8", "--out", str(tmp_path / "x")]) == 2  # + place ramp 6 > 10
     assert "fit in hold_frames" in capsys.readouterr().err
+    assert main(["synth", "--skill-config", "throw_flight_time=0.4,0.2", "--out", str(tmp_path / "x")]) == 2
+    assert "throw_flight_time (0.4, 0.2) must be an ordered range" in capsys.readouterr().err
+    assert main(["synth", "--skill-config", "throw_windup_frames=-2", "--out", str(tmp_path / "x")]) == 2
+    assert "throw_windup_frames (-2) must be >= 0" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
         main(["synth", "--clips", "many", "--out", "x"])
     assert e.value.code == 2
