@@ -22,7 +22,7 @@ behaviour-cloning warm start (:mod:`hot_warp.warmstart`).
 
 import warp as wp
 
-from .math import euler_xyz_from_quat, quat_from_rotvec, quat_to_rotvec, wrap_near
+from .math import euler_xyz_from_quat, euler_xyz_rates, quat_from_rotvec, quat_to_rotvec, wrap_near
 
 wp.set_module_options({"enable_backward": False})
 
@@ -128,14 +128,10 @@ def wrist_velocity_targets_kernel(
     nxt = wp.min(cur + 1, env_last[worldid])
     do = worldid * dofs_per_world
     v = (ref_wrist_pos[nxt] - ref_wrist_pos[cur]) * fps
-    e0 = euler_xyz_from_quat(ref_wrist_quat[cur])
-    e1 = euler_xyz_from_quat(ref_wrist_quat[nxt])
-    joint_target_qd[do + 0] = v[0]
-    joint_target_qd[do + 1] = v[1]
-    joint_target_qd[do + 2] = v[2]
-    joint_target_qd[do + 3] = (wrap_near(e1[0], e0[0]) - e0[0]) * fps
-    joint_target_qd[do + 4] = (e1[1] - e0[1]) * fps
-    joint_target_qd[do + 5] = (wrap_near(e1[2], e0[2]) - e0[2]) * fps
+    w = euler_xyz_rates(ref_wrist_quat[cur], ref_wrist_quat[nxt], fps)
+    for k in range(3):
+        joint_target_qd[do + k] = v[k]
+        joint_target_qd[do + 3 + k] = w[k]
 
 
 def wrist_mode(action_cfg) -> int:

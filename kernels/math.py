@@ -65,6 +65,15 @@ def euler_xyz_from_quat(q: wp.quat) -> wp.vec3:
 
 
 @wp.func
+def euler_xyz_rates(q0: wp.quat, q1: wp.quat, fps: float) -> wp.vec3:
+    """Finite-difference rates of the intrinsic X-Y-Z angles from q0 to q1 over 1/fps [rad/s]; a and c unwrapped
+    (b lies in [-pi/2, pi/2])."""
+    e0 = euler_xyz_from_quat(q0)
+    e1 = euler_xyz_from_quat(q1)
+    return wp.vec3(wrap_near(e1[0], e0[0]) - e0[0], e1[1] - e0[1], wrap_near(e1[2], e0[2]) - e0[2]) * fps
+
+
+@wp.func
 def quat_from_euler_xyz(e: wp.vec3) -> wp.quat:
     qx = wp.quat_from_axis_angle(wp.vec3(1.0, 0.0, 0.0), e[0])
     qy = wp.quat_from_axis_angle(wp.vec3(0.0, 1.0, 0.0), e[1])

@@ -10,7 +10,7 @@
 
 import warp as wp
 
-from .math import PER_WORLD_BLOCK_DIM, euler_xyz_from_quat, quat_from_rotvec, quat_to_rotvec, wrap_near
+from .math import PER_WORLD_BLOCK_DIM, euler_xyz_from_quat, euler_xyz_rates, quat_from_rotvec, quat_to_rotvec
 
 wp.set_module_options({"enable_backward": False})
 
@@ -203,13 +203,10 @@ def reset_worlds_kernel(
     joint_q[qo + 4] = e[1]
     joint_q[qo + 5] = e[2]
     v = (ref_wrist_pos[nxt] - p) * fps
-    e_next = euler_xyz_from_quat(ref_wrist_quat[nxt])
-    joint_qd[do + 0] = v[0]
-    joint_qd[do + 1] = v[1]
-    joint_qd[do + 2] = v[2]
-    joint_qd[do + 3] = (wrap_near(e_next[0], e[0]) - e[0]) * fps
-    joint_qd[do + 4] = (e_next[1] - e[1]) * fps
-    joint_qd[do + 5] = (wrap_near(e_next[2], e[2]) - e[2]) * fps
+    er = euler_xyz_rates(r, ref_wrist_quat[nxt], fps)
+    for k in range(3):
+        joint_qd[do + k] = v[k]
+        joint_qd[do + 3 + k] = er[k]
     wrist_target_pos[w] = p
     wrist_target_quat[w] = r
     if perturb:
