@@ -69,7 +69,7 @@ class ActionConfig:
     paper's position-only PD, whose damping pulls towards rest: a steady lag of kd/ke = 40 ms for the MANO wrist, 12 cm
     at 3 m/s). Applies to the policy and the Open-Loop baseline alike (kernels/action.py). At a steady 1.5 m/s the
     Open-Loop wrist then leads by 1.8 cm (about the half frame that the step's target, the next frame's pose, leads
-    by) instead of lagging by 4.2 cm (tests/test_env.py)."""
+    by) instead of lagging by 4.2 cm (`python bench/diag/wrist_lag_probe.py`, CPU)."""
     wrist_feedforward: bool = False
     """Add the reference's frame-to-frame wrist motion to the accumulated target (not in the paper; off = paper)."""
     finger_residual: float = 0.0
