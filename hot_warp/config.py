@@ -70,6 +70,13 @@ class ActionConfig:
     at 3 m/s). Applies to the policy and the Open-Loop baseline alike (kernels/action.py). At a steady 1.5 m/s the
     Open-Loop wrist then leads by 1.8 cm (about the half frame that the step's target, the next frame's pose, leads
     by) instead of lagging by 4.2 cm (`python bench/diag/wrist_lag_probe.py`, CPU)."""
+    wrist_velocity_max_accel: float = 20.0
+    """With ``wrist_velocity_target``: a reference step whose velocity differs from a neighbouring step's by more than
+    this [m/s^2] is a jump between keyframes and gets no velocity target (the drive damps towards rest there). The
+    smooth skills stay under 12 m/s^2, Regrasp's keyframe jumps reach 17-330 (`python bench/diag/ref_wrist_accel.py
+    DATA_SPLIT`)."""
+    wrist_velocity_max_ang_accel: float = 50.0
+    """The same limit for the angular velocity [rad/s^2]: smooth skills stay under 21, Regrasp's jumps start at 235."""
     wrist_feedforward: bool = False
     """Add the reference's frame-to-frame wrist motion to the accumulated target (not in the paper; off = paper)."""
     finger_residual: float = 0.0

@@ -113,7 +113,10 @@ def wrist_velocity_targets_kernel(
     # Model:
     dofs_per_world: int,
     fps: float,
+    max_lin_accel: float,
+    max_ang_accel: float,
     # Data in:
+    env_first: wp.array[int],
     env_frame: wp.array[int],
     env_last: wp.array[int],
     ref_wrist_pos: wp.array[wp.vec3],
@@ -125,10 +128,35 @@ def wrist_velocity_targets_kernel(
     # rates, the reset kernel's convention): the wrist's damping then acts on the velocity error, not on the velocity
     worldid = wp.tid()
     cur = env_frame[worldid]
-    nxt = wp.min(cur + 1, env_last[worldid])
+    last = env_last[worldid]
+    prv = wp.max(cur - 1, env_first[worldid])
+    nxt = wp.min(cur + 1, last)
+    nx2 = wp.min(cur + 2, last)
     do = worldid * dofs_per_world
     v = (ref_wrist_pos[nxt] - ref_wrist_pos[cur]) * fps
     w = euler_xyz_rates(ref_wrist_quat[cur], ref_wrist_quat[nxt], fps)
+    # a step whose velocity differs from a neighbour's by more than the limits is a jump between keyframes (Regrasp
+    # and Rotate chains replicate keyframes), not motion: its one-step velocity would kick the wrist, so the drive
+    # damps towards rest there, as without velocity targets. Angular velocities compare in the world frame; a
+    # neighbour outside the episode (before its first frame, past the clip's last) is not compared.
+    qc = ref_wrist_quat[cur]
+    qn = ref_wrist_quat[nxt]
+    w1 = quat_to_rotvec(qn * wp.quat_inverse(qc)) * fps
+    dv = float(0.0)
+    dw = float(0.0)
+    if cur > prv:
+        v0 = (ref_wrist_pos[cur] - ref_wrist_pos[prv]) * fps
+        w0 = quat_to_rotvec(qc * wp.quat_inverse(ref_wrist_quat[prv])) * fps
+        dv = wp.length(v - v0) * fps
+        dw = wp.length(w1 - w0) * fps
+    if nx2 > nxt:
+        v2 = (ref_wrist_pos[nx2] - ref_wrist_pos[nxt]) * fps
+        w2 = quat_to_rotvec(ref_wrist_quat[nx2] * wp.quat_inverse(qn)) * fps
+        dv = wp.max(dv, wp.length(v - v2) * fps)
+        dw = wp.max(dw, wp.length(w1 - w2) * fps)
+    if dv > max_lin_accel or dw > max_ang_accel:
+        v = wp.vec3(0.0)
+        w = wp.vec3(0.0)
     for k in range(3):
         joint_target_qd[do + k] = v[k]
         joint_target_qd[do + 3 + k] = w[k]
@@ -174,7 +202,17 @@ def apply_actions(env, actions: wp.array, open_loop: bool = False) -> None:
         wp.launch(
             wrist_velocity_targets_kernel,
             dim=env.num_envs,
-            inputs=[env.dofs_per_world, float(env.fps), env.env_frame, env.env_last, env.ref.wrist_pos, env.ref.wrist_quat],
+            inputs=[
+                env.dofs_per_world,
+                float(env.fps),
+                float(env.cfg.action.wrist_velocity_max_accel),
+                float(env.cfg.action.wrist_velocity_max_ang_accel),
+                env.env_first,
+                env.env_frame,
+                env.env_last,
+                env.ref.wrist_pos,
+                env.ref.wrist_quat,
+            ],
             outputs=[env.control.joint_target_qd],
             device=env.device,
         )

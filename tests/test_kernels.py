@@ -347,8 +347,10 @@ def test_wrist_velocity_targets_are_the_reference_rates(device):
     P = _action_setup(rng)
     n, dpw, fps = P["n"], P["dpw"], 60.0
     qd = wp.array(np.full(n * dpw, -999.0, np.float32), dtype=float, device=device)
-    wp.launch(wrist_velocity_targets_kernel, dim=n, inputs=[dpw, fps, warr(P["env_frame"], int, device), warr(P["env_last"], int, device),
-              warr(P["ref_wrist_pos"], wp.vec3, device), warr(P["ref_wrist_quat"], wp.quat, device)], outputs=[qd], device=device)
+    # random reference frames are all jumps: no jump limit here (tested below)
+    wp.launch(wrist_velocity_targets_kernel, dim=n, inputs=[dpw, fps, 1.0e30, 1.0e30, warr(P["env_frame"], int, device),
+              warr(P["env_frame"], int, device), warr(P["env_last"], int, device), warr(P["ref_wrist_pos"], wp.vec3, device),
+              warr(P["ref_wrist_quat"], wp.quat, device)], outputs=[qd], device=device)
     qd = qd.numpy().astype(np.float64).reshape(n, dpw)
     for w in range(n):
         cur, nxt = P["env_frame"][w], min(P["env_frame"][w] + 1, P["env_last"][w])
@@ -360,6 +362,73 @@ def test_wrist_velocity_targets_are_the_reference_rates(device):
         np.testing.assert_array_equal(qd[w, 6:], -999.0)  # fingers and object: untouched
     assert np.any(P["env_frame"] != np.minimum(P["env_frame"] + 1, P["env_last"]))  # some worlds move
     assert P["env_frame"][0] == P["env_last"][0] and np.all(qd[0, :6] == 0.0)  # at the window's end: at rest
+
+
+def _velocity_jump_reference():
+    """One 40-frame clip: 20 frames of smooth motion (0.3 m/s on a circle, turning at 2 rad/s), then two replicated
+    keyframes 10 frames each, 3 cm and 0.5 rad apart (a Regrasp chain's jump between frames 29 and 30)."""
+    fps = 60.0
+    t = np.arange(20) / fps
+    pos = np.stack([0.1 * np.cos(3.0 * t), 0.1 * np.sin(3.0 * t), 0.2 + 0.1 * t], 1)
+    rot = Rot.from_rotvec(np.outer(2.0 * t, [0.3, 0.4, np.sqrt(0.75)]))
+    a_pos, b_pos = pos[-1] + [0.0, 0.0, 0.01], pos[-1] + [0.03, 0.0, 0.01]
+    a_rot = rot[-1]
+    b_rot = Rot.from_rotvec([0.5, 0.0, 0.0]) * a_rot
+    pos = np.concatenate([pos, np.repeat(a_pos[None], 10, 0), np.repeat(b_pos[None], 10, 0)])
+    quat = np.concatenate([rot.as_quat(), np.repeat(a_rot.as_quat()[None], 10, 0), np.repeat(b_rot.as_quat()[None], 10, 0)])
+    return fps, pos, quat
+
+
+def _velocity_targets_np(fps, pos, quat, first, cur, last, max_lin, max_ang):
+    """NumPy twin of wrist_velocity_targets_kernel: (linear velocity, euler rates) of the step cur -> cur + 1, zero where
+    the step's velocity differs from an in-episode neighbour's by more than the limits."""
+    nxt, nx2, prv = min(cur + 1, last), min(cur + 2, last), max(cur - 1, first)
+    r = Rot.from_quat(quat)
+
+    def vel(i, j):
+        return (pos[j] - pos[i]) * fps, (r[j] * r[i].inv()).as_rotvec() * fps
+
+    v, w = vel(cur, nxt)
+    dv = dw = 0.0
+    for i, j, cond in ((prv, cur, cur > prv), (nxt, nx2, nx2 > nxt)):
+        if cond:
+            vn, wn = vel(i, j)
+            dv, dw = max(dv, np.linalg.norm(v - vn) * fps), max(dw, np.linalg.norm(w - wn) * fps)
+    if dv > max_lin or dw > max_ang:
+        return np.zeros(3), np.zeros(3)
+    e0, e1 = r[cur].as_euler("XYZ"), r[nxt].as_euler("XYZ")
+    return v, np.array([wrap_near_np(e1[0], e0[0]) - e0[0], e1[1] - e0[1], wrap_near_np(e1[2], e0[2]) - e0[2]]) * fps
+
+
+def test_wrist_velocity_targets_skip_keyframe_jumps(device):
+    """ActionConfig.wrist_velocity_max_accel / _max_ang_accel: smooth reference motion gets its velocity as the target,
+    the step that jumps between replicated keyframes gets none (no kick), and an episode's first step compares only
+    forward; without limits the jump step's target is its full one-step velocity."""
+    fps, pos, quat = _velocity_jump_reference()
+    n, dpw = 39, 8
+    cur = np.arange(n)
+    first = np.zeros(n, int)
+    first[5] = 5  # an episode that starts mid-motion
+    last = np.full(n, 39)
+    args = [warr(first, int, device), warr(cur, int, device), warr(last, int, device), warr(f32(pos), wp.vec3, device), warr(f32(quat), wp.quat, device)]
+    out = {}
+    for lim in ((20.0, 50.0), (1.0e30, 1.0e30)):
+        qd = wp.array(np.full(n * dpw, -999.0, np.float32), dtype=float, device=device)
+        wp.launch(wrist_velocity_targets_kernel, dim=n, inputs=[dpw, fps, lim[0], lim[1], *args], outputs=[qd], device=device)
+        out[lim] = qd = qd.numpy().astype(np.float64).reshape(n, dpw)
+        for wid in range(n):
+            v, e = _velocity_targets_np(fps, pos, quat, first[wid], cur[wid], last[wid], *lim)
+            np.testing.assert_allclose(qd[wid, :3], v, atol=2e-3)
+            np.testing.assert_allclose(qd[wid, 3:6], e, atol=2e-2)
+            np.testing.assert_array_equal(qd[wid, 6:], -999.0)
+    on, off = out[(20.0, 50.0)], out[(1.0e30, 1.0e30)]
+    speed = np.linalg.norm(on[:, :3], axis=1)
+    assert np.all(speed[1:18] > 0.25) and np.all(np.linalg.norm(on[1:18, 3:6], axis=1) > 1.0)  # smooth motion: tracked
+    assert speed[5] > 0.25  # the mid-motion episode start is not taken for a jump
+    np.testing.assert_array_equal(on[29, :6], 0.0)  # the keyframe jump: no velocity target
+    assert np.linalg.norm(off[29, :3]) > 1.5 and np.linalg.norm(off[29, 3:6]) > 20.0  # which would have been a kick
+    np.testing.assert_array_equal(on[20:29, :6], 0.0)  # replicated keyframes: at rest either way
+    np.testing.assert_array_equal(on[30:, :6], 0.0)
 
 
 def test_action_feedforward_adds_reference_step(device):
