@@ -70,8 +70,8 @@ class ActionConfig:
     at 3 m/s). Applies to the policy and the Open-Loop baseline alike (kernels/action.py). At a steady 1.5 m/s the
     Open-Loop wrist then leads by 1.8 cm (about the half frame that the step's target, the next frame's pose, leads
     by) instead of lagging by 4.2 cm (`python bench/diag/wrist_lag_probe.py`, CPU). Off because it costs the learned
-    policy: a CPU Place teacher drops from 93.1% to 82.9% SR with it (Open-Loop 81.0% / 79.3%, same clips;
-    `bash bench/diag/velocity_target_ab.sh place`, docs/status.md session 16)."""
+    policy: a CPU Place teacher drops from 93.1% to 82.9% SR with it (training seed 1: 95.9% to 90.5%; Open-Loop
+    81.0% / 79.3%, same clips; `[SEED=1] bash bench/diag/velocity_target_ab.sh place`, docs/status.md session 16)."""
     wrist_velocity_max_accel: float = 20.0
     """With ``wrist_velocity_target``: a reference step whose velocity differs from a neighbouring step's by more than
     this [m/s^2] is a jump between keyframes and gets no velocity target (the drive damps towards rest there). The
