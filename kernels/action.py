@@ -133,14 +133,14 @@ def wrist_velocity_targets_kernel(
     nxt = wp.min(cur + 1, last)
     nx2 = wp.min(cur + 2, last)
     do = worldid * dofs_per_world
+    qc = ref_wrist_quat[cur]
+    qn = ref_wrist_quat[nxt]
     v = (ref_wrist_pos[nxt] - ref_wrist_pos[cur]) * fps
-    w = euler_xyz_rates(ref_wrist_quat[cur], ref_wrist_quat[nxt], fps)
+    w = euler_xyz_rates(qc, qn, fps)
     # a step whose velocity differs from a neighbour's by more than the limits is a jump between keyframes (Regrasp
     # and Rotate chains replicate keyframes), not motion: its one-step velocity would kick the wrist, so the drive
     # damps towards rest there, as without velocity targets. Angular velocities compare in the world frame; a
     # neighbour outside the episode (before its first frame, past the clip's last) is not compared.
-    qc = ref_wrist_quat[cur]
-    qn = ref_wrist_quat[nxt]
     w1 = quat_to_rotvec(qn * wp.quat_inverse(qc)) * fps
     dv = float(0.0)
     dw = float(0.0)
