@@ -23,8 +23,10 @@ import numpy as np
 
 from hot_warp.assets.atomic import atomic_write_bytes
 
-from .version import HOP_VERSION
 
+# Version of the drop-and-cluster procedure, part of the cache key: bump it when a change to this module alters the
+# poses it finds, not with HOP_VERSION (clip generation changes must not invalidate cached rest poses).
+REST_POSES_VERSION = "0.1.0"
 SOLVER_KWARGS = {"solver": "newton", "integrator": "implicitfast", "cone": "elliptic", "impratio": 10, "iterations": 50}
 """SolverMuJoCo options used for the drops."""
 SOLVER_CAPACITY = {"nconmax": 64, "njmax": 400}
@@ -249,7 +251,7 @@ def find_rest_poses(
         ValueError: no drop settled into a pose with enough members.
     """
     name, geom = _geometry_key(obj)
-    params = dict(count=count, seed=seed, sim_time=sim_time, dt=dt, drop_height=drop_height, cluster_angle=cluster_angle, min_fraction=min_fraction, settle_speed=settle_speed, solver=SOLVER_KWARGS, hop=HOP_VERSION)
+    params = dict(count=count, seed=seed, sim_time=sim_time, dt=dt, drop_height=drop_height, cluster_angle=cluster_angle, min_fraction=min_fraction, settle_speed=settle_speed, solver=SOLVER_KWARGS, hop=REST_POSES_VERSION)
     key = hashlib.sha1(geom + _json_dumps(params).encode()).hexdigest()[:12]
     cache_path = os.path.join(cache_dir, f"rest_poses_{name}_{key}.npz") if cache_dir else None
     if cache_path and os.path.exists(cache_path):
