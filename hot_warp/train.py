@@ -232,6 +232,27 @@ def load_split(data: str, split: str):
     return ClipDataset.load(path)
 
 
+def _reward_weights(pairs: list[str]) -> dict[str, float]:
+    """``KEY=VALUE`` pairs (``--reward-weight``) as numeric :class:`RewardConfig` overrides; SystemExit on a bad one."""
+    from .config import RewardConfig  # noqa: PLC0415
+
+    numeric = {f.name for f in dataclasses.fields(RewardConfig) if isinstance(getattr(RewardConfig(), f.name), float)}
+    out = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or key not in numeric:
+            raise SystemExit(f"error: --reward-weight '{pair}' is not KEY=VALUE with KEY one of {', '.join(sorted(numeric))}")
+        try:
+            value = float(text)
+        except ValueError:
+            raise SystemExit(f"error: --reward-weight {key}: '{text}' is not a number") from None
+        if not value >= 0.0:
+            raise SystemExit(f"error: --reward-weight {key} must be >= 0 (got {text})")
+        out[key] = value
+    return out
+
+
 def _stop_on_sigterm(vec) -> dict:
     """Turn SIGTERM (``timeout``, a scheduler's pre-emption) into an early stop at the next iteration boundary.
 
@@ -287,6 +308,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reward-contact", default="tips", choices=("tips", "hand"),
                    help="what r_contact compares: per-fingertip labels, or frame-wise hand-object contact "
                         "(kernels/reward.py; default: %(default)s)")
+    p.add_argument("--reward-weight", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a numeric RewardConfig field, e.g. lam_p=40 (repeatable; hot_warp/config.py lists them)")
     p.add_argument("--wrist-pos-scale", type=float, default=None,
                    help="wrist translation per step at action 1 [m] (ActionConfig.wrist_pos_scale; default: the preset's, else 0.02)")
     p.add_argument("--wrist-rot-scale", type=float, default=None,
@@ -371,6 +394,8 @@ def main(argv: list[str] | None = None) -> int:
         env_cfg.scale_prob = args.scale_prob
         env_cfg.reward.error_form = args.reward_errors
         env_cfg.reward.contact_form = args.reward_contact
+        for key, value in _reward_weights(args.reward_weight).items():
+            setattr(env_cfg.reward, key, value)
         if args.noslip_iterations < 0:
             raise SystemExit(f"error: --noslip-iterations must be >= 0 (got {args.noslip_iterations})")
         env_cfg.solver.noslip_iterations = args.noslip_iterations

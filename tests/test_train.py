@@ -476,3 +476,21 @@ def test_distillation_refuses_teachers_with_different_action_maps(run, data, tmp
         json.dump(cfg, f)
     with pytest.raises(SystemExit, match="another action map"):
         main(["--teachers", run, other, "--data", data, "--max-iterations", "1", "--runs", str(tmp_path / "d"), "--device", "cpu"])
+
+
+def test_reward_weight_overrides_are_checked():
+    """--reward-weight KEY=VALUE sets numeric RewardConfig fields and names the field or value it cannot use."""
+    from hot_warp.train import _reward_weights
+
+    assert _reward_weights(["lam_p=40", "lam-wp=35.5"]) == {"lam_p": 40.0, "lam_wp": 35.5}
+    assert _reward_weights([]) == {}
+    with pytest.raises(SystemExit, match="lam_q=1.*lam_contact"):
+        _reward_weights(["lam_q=1"])
+    with pytest.raises(SystemExit, match="error_form"):  # a string field is not a weight
+        _reward_weights(["error_form=1"])
+    with pytest.raises(SystemExit, match="lam_p: 'x'"):
+        _reward_weights(["lam_p=x"])
+    with pytest.raises(SystemExit, match="lam_p must be >= 0"):
+        _reward_weights(["lam_p=-1"])
+    with pytest.raises(SystemExit, match="not KEY=VALUE"):
+        _reward_weights(["lam_p"])
