@@ -17,11 +17,17 @@ the hand follows them open-loop, so the fingers close on the object and contacts
 * each stage of :meth:`hot_warp.env.TrackingEnv._simulate` on its own (:data:`STAGES`), in step order, so the
   state evolves as in the full step: on CUDA one CUDA graph per stage, replayed between CUDA events; on CPU
   plain launches with a device synchronisation after each stage: ``stage_ms``;
-* a physics-only graph of the same scene (2 substeps, nothing else): ``physics_only_steps_per_s``.
+* a physics-only graph of the same scene (2 substeps, nothing else): ``physics_only_steps_per_s``;
+* the same physics-only graph fed, step by step, the PD targets the tracking step set (recorded beforehand, copied
+  into the control by one small kernel per step, from the state the recording started in; no resets):
+  ``physics_replay_steps_per_s``, ``mdp_fraction_replay``. MuJoCo-Warp's solver iterates until every world has
+  converged, and moving targets need more iterations than fixed ones (``bench/diag/solver_iterations.py``), so this
+  baseline gives the solver the work the tracking step gives it.
 * the rsl-rl adapter's observation snapshot (outside the env step; where the feature-major observation is
   transposed into contiguous [N, O]): ``obs_snapshot_ms``.
 
-``mdp_fraction = 1 - t_physics / t_full`` (the issue's definition); ``mdp_fraction_stages = 1 - physics stage /
+``mdp_fraction = 1 - t_physics / t_full`` (the issue's definition, fixed targets); ``mdp_fraction_replay = 1 -
+t_replay / t_full`` (the same with the recorded targets); ``mdp_fraction_stages = 1 - physics stage /
 sum of stages`` (the MDP kernels against the solver in the same run of the step: the physics-only graph replays the
 scene under fixed targets, without resets, and its solver work differs). Peak GPU memory is Warp's mempool high-water mark (``gpu_mem_peak_mb``,
 monotonic over the process, hence ascending world counts with the previous env freed) and the env's live Warp
@@ -180,6 +186,42 @@ def time_graph(fn, device, steps: int) -> float:
     return time_plain(fn, device, steps)
 
 
+def time_replay(env, steps: int) -> float:
+    """Mean time [s] of a physics-only step fed the PD targets of the tracking step.
+
+    Records the targets of ``steps + 4`` open-loop tracking steps (after the action stage, before physics), restores
+    the state the recording started in, then times :func:`time_graph` of (copy the next recorded row into
+    ``control.joint_target_q`` ► the substeps), so each timed step replays one recorded step in order.
+    """
+    import warp as wp  # noqa: PLC0415
+
+    from bench.physics_replay import advance_counter_kernel, replay_targets_kernel  # noqa: PLC0415
+    count = steps + 4  # time_graph's 3 warm-up launches (CUDA) or 1 warm-up call (CPU), then `steps`
+    n = env.control.joint_target_q.shape[0]
+    recorded = wp.empty((count, n), dtype=float, device=env.device)
+    counter = wp.zeros(1, dtype=int, device=env.device)
+    q0, qd0 = wp.clone(env.state_0.joint_q), wp.clone(env.state_0.joint_qd)
+    fns = dict(stage_fns(env))
+    for k in range(count):
+        fns["apply_actions"]()
+        wp.copy(recorded, env.control.joint_target_q, dest_offset=k * n, count=n)
+        for name in STAGES[1:]:
+            fns[name]()
+    wp.copy(env.state_0.joint_q, q0)
+    wp.copy(env.state_0.joint_qd, qd0)
+    dt = 1.0 / (env.fps * env.cfg.substeps)
+
+    def replay():
+        wp.launch(replay_targets_kernel, dim=n, inputs=[recorded, counter], outputs=[env.control.joint_target_q], device=env.device)
+        wp.launch(advance_counter_kernel, dim=1, inputs=[count, counter], device=env.device)
+        for _ in range(env.cfg.substeps):
+            env.state_0.clear_forces()
+            env.solver.step(env.state_0, env.state_1, env.control, env.contacts, dt)
+            env.state_0, env.state_1 = env.state_1, env.state_0
+
+    return time_graph(replay, env.device, steps)
+
+
 def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill: str, substeps: int | None = None,
             contact_gap: float | None = None) -> dict:
     import warp as wp  # noqa: PLC0415
@@ -216,6 +258,7 @@ def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill
     t_plain = time_plain(full, env.device, steps) if env.device.is_cuda else t_full
     stage_s = time_stages(stage_fns(env), env.device, steps)
     t_phys = time_graph(physics, env.device, steps)
+    t_replay = time_replay(env, steps)
     t_snap = time_snapshot(env, steps)
     ncontacts = int(env.contacts.rigid_contact_count.numpy()[0])
     counters = env.counters()
@@ -230,6 +273,8 @@ def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill
         "env_steps_per_s": worlds / t_full,
         "physics_only_steps_per_s": worlds / t_phys,
         "mdp_fraction": max(0.0, 1.0 - t_phys / t_full),
+        "physics_replay_steps_per_s": worlds / t_replay,
+        "mdp_fraction_replay": max(0.0, 1.0 - t_replay / t_full),
         "step_ms": 1e3 * t_full,
         "cuda_graph": bool(env.device.is_cuda),
         "step_ms_no_graph": 1e3 * t_plain,
@@ -295,21 +340,23 @@ def write(records: list[dict], path: str) -> None:
     merged.sort(key=lambda r: (r["device"], r["hand"], r["skill"], r["worlds"], r.get("substeps", 2), -r.get("contact_gap", 0.1)))
     atomic_write_text(path, json.dumps(merged, indent=1) + "\n")
     lines = ["# Env throughput", "", "Command: `python bench/env_throughput.py` (see its docstring). Open-loop tracking of Grasp clips "
-             "(contacts real); compile time apart; mdp_fraction = 1 - physics-only time / full step time; MDP share (stages) = 1 - "
+             "(contacts real); compile time apart; mdp_fraction = 1 - physics-only time / full step time; MDP share (replay) = the same with the physics-only graph fed the tracking step's recorded PD targets (– before session 17); MDP share (stages) = 1 - "
              "physics stage / sum of the per-stage times (the kernels against the solver in the same evolving state); no-graph = the same "
              "step as plain launches (CUDA); peak mem = Warp mempool high-water mark; overflow = world-steps in which MuJoCo-Warp "
-             "ran out of a capacity, counted over the full-step and per-stage timings (about 3 × `steps` + 4 steps per world: a "
-             "count near worlds × (3 × steps + 4) means every world-step overflowed and the contacts beyond the capacity were "
+             "ran out of a capacity, counted over the full-step and per-stage timings and the replay's recording (about 4 × `steps` + 8 steps per world since "
+             "session 17, 3 × `steps` + 4 before: a count near that many world-steps × worlds means every world-step overflowed and the contacts beyond the capacity were "
              "dropped); nconmax = contacts per "
              "world the run had (– = 200, before it was recorded); substeps / gap = physics substeps per step and contact "
              "gap [m] (records before session 12: 2 and Newton's 0.1).", "",
-             "| device | hand | skill | worlds | substeps | gap [m] | env-steps/s | physics-only steps/s | MDP share | MDP share (stages) | step [ms] | no-graph [ms] "
+             "| device | hand | skill | worlds | substeps | gap [m] | env-steps/s | physics-only steps/s | MDP share | replay steps/s | MDP share (replay) | MDP share (stages) | step [ms] | no-graph [ms] "
              "| compile [s] | contacts/world | nconmax | overflow | peak mem [MB] | date |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in merged:
         lines.append(f"| {r['device']} | {r['hand']} | {r['skill']} | {r['worlds']} | {r.get('substeps', 2)} | {r.get('contact_gap', 0.1):g} | "
                      f"{r['env_steps_per_s']:,.0f} | "
                      f"{r['physics_only_steps_per_s']:,.0f} | {100 * r['mdp_fraction']:.1f}% | "
+                     f"{_fmt(r.get('physics_replay_steps_per_s'), ',.0f')} | "
+                     f"{_fmt(100 * r['mdp_fraction_replay'] if 'mdp_fraction_replay' in r else None, '.1f')}{'%' if 'mdp_fraction_replay' in r else ''} | "
                      f"{_fmt(100 * mdp_fraction_stages(r['stage_ms']) if 'stage_ms' in r else None, '.1f')}{'%' if 'stage_ms' in r else ''} | {r['step_ms']:.2f} | "
                      f"{_fmt(r.get('step_ms_no_graph') if r.get('cuda_graph') else None, '.2f')} | {r['compile_s']:.1f} | "
                      f"{r['contacts_per_world']:.1f} | {r.get('nconmax', '–')} | {r.get('overflow_world_steps', '–'):,} | "

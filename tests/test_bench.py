@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -102,7 +103,7 @@ def test_env_throughput_cpu_record(tmp_path):
     (r,) = json.loads(out.read_text())
     for k in ("hand", "object", "skill", "worlds", "env_steps_per_s", "physics_only_steps_per_s", "mdp_fraction", "step_ms", "compile_s",
               "build_s", "device", "date", "cuda_graph", "step_ms_no_graph", "graph_speedup", "stage_ms", "stage_sum_ms", "stage_timing",
-              "steps", "gpu_mem_peak_mb", "gpu_mem_warp_mb"):
+              "steps", "gpu_mem_peak_mb", "gpu_mem_warp_mb", "physics_replay_steps_per_s", "mdp_fraction_replay"):
         assert k in r, k
     assert (r["hand"], r["skill"], r["worlds"], r["steps"]) == ("mano", "grasp", 4, 2)
     assert (r["substeps"], r["contact_gap"]) == (4, 0.02)  # the flags reach the env
@@ -110,17 +111,35 @@ def test_env_throughput_cpu_record(tmp_path):
     assert r["cuda_graph"] is False and r["graph_speedup"] is None
     assert r["gpu_mem_peak_mb"] is None and r["gpu_mem_warp_mb"] is None
     assert list(r["stage_ms"]) == list(env_throughput.STAGES)
-    for k in ("env_steps_per_s", "physics_only_steps_per_s", "step_ms", "step_ms_no_graph", "compile_s", "stage_sum_ms",
+    for k in ("env_steps_per_s", "physics_only_steps_per_s", "physics_replay_steps_per_s", "step_ms", "step_ms_no_graph", "compile_s", "stage_sum_ms",
               "obs_snapshot_ms"):
         assert r[k] > 0 and math.isfinite(r[k]), k
     for k, v in r["stage_ms"].items():
         assert v > 0 and math.isfinite(v), k
-    assert 0.0 <= r["mdp_fraction"] < 1.0
+    assert 0.0 <= r["mdp_fraction"] < 1.0 and 0.0 <= r["mdp_fraction_replay"] < 1.0
     assert r["stage_sum_ms"] == pytest.approx(sum(r["stage_ms"].values()))
     assert r["mdp_fraction_stages"] == pytest.approx(1.0 - r["stage_ms"]["physics"] / r["stage_sum_ms"])
     assert r["env_steps_per_s"] == pytest.approx(4 / (r["step_ms"] * 1e-3))
     md = out.with_suffix(".md").read_text()
-    assert "| mano | grasp | 4 |" in md and "| apply_actions | physics |" in md
+    assert "| mano | grasp | 4 |" in md and "| apply_actions | physics |" in md and "MDP share (replay)" in md
+
+
+def test_physics_replay_kernels_play_the_rows_in_order():
+    """The replayed baseline's kernels copy recorded row k into the control on step k and wrap after the last row."""
+    import warp as wp
+
+    from bench.physics_replay import advance_counter_kernel, replay_targets_kernel
+
+    rows = np.arange(12, dtype=np.float32).reshape(3, 4)
+    recorded = wp.array(rows, dtype=float, device="cpu")
+    counter = wp.zeros(1, dtype=int, device="cpu")
+    target = wp.zeros(4, dtype=float, device="cpu")
+    seen = []
+    for _ in range(4):
+        wp.launch(replay_targets_kernel, dim=4, inputs=[recorded, counter], outputs=[target], device="cpu")
+        wp.launch(advance_counter_kernel, dim=1, inputs=[3, counter], device="cpu")
+        seen.append(target.numpy().copy())
+    np.testing.assert_array_equal(np.stack(seen), rows[[0, 1, 2, 0]])
 
 
 def test_grasp_bench_gate_selects_the_hold_test_candidates(tmp_path):
