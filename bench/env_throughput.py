@@ -191,11 +191,15 @@ def time_replay(env, steps: int) -> float:
 
     Records the targets of ``steps + 4`` open-loop tracking steps (after the action stage, before physics), restores
     the state the recording started in, then times :func:`time_graph` of (copy the next recorded row into
-    ``control.joint_target_q`` ► the substeps), so each timed step replays one recorded step in order.
+    ``control.joint_target_q`` ► the substeps), so each timed step replays one recorded step in order. A world that
+    reset during the recording gets its new clip's targets without the state reset, a jump the tracking step does not
+    have (2.7 of 128 worlds a step on MANO Grasp clips, ``bench/diag/solver_iterations.py``), so this baseline errs
+    towards more solver work, i.e. a smaller MDP share.
     """
     import warp as wp  # noqa: PLC0415
 
     from bench.physics_replay import advance_counter_kernel, replay_targets_kernel  # noqa: PLC0415
+
     count = steps + 4  # time_graph's 3 warm-up launches (CUDA) or 1 warm-up call (CPU), then `steps`
     n = env.control.joint_target_q.shape[0]
     recorded = wp.empty((count, n), dtype=float, device=env.device)

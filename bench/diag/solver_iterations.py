@@ -14,7 +14,8 @@ rows, for
 * ``fixed``: the physics-only loop of env_throughput (the targets the tracking run left, no resets), from the
   state the tracking run ended in;
 * ``replay``: the same physics-only loop fed the PD targets recorded during the tracking run, step by step
-  (moving targets, no resets), from the state the tracking run started in.
+  (moving targets, no resets), from the state the tracking run started in; a world that reset during the recording
+  gets its new clip's targets without the state reset.
 
 One JSON line per arm, then a short table.
 """
