@@ -9,74 +9,36 @@ with at least one such frame, and where those frames sit in the clip (tenths of 
 Usage: python bench/diag/frame_misses.py CHECKPOINT TEST_DIR [--skills place] [--seeds 2] [--device cpu]
 """
 import numpy as np
-import torch
 
-from hot_warp.eval import env_obs, load_policy
+from hot_warp.eval import load_policy
 from hot_warp.hop.clips import ClipDataset
 from hot_warp.train import select_skills
 
-from move_failures import eval_env, probe_args, saved_env_config  # noqa: I001  (the diag folder is on sys.path)
-
-
-def trace(env, clip_ids, seeds, policy):
-    """Per rollout: (steps, e_op [m], e_or [rad], e_h [m], frame success, failure step or -1, e_wp [m])."""
-    lens = env.ref.host["clip_len"]
-    jobs = [(c, s) for s in range(seeds) for c in clip_ids]
-    n = env.num_envs
-    out = []
-    for b in range(0, len(jobs), n):
-        batch = jobs[b:b + n]
-        clips = np.array([c for c, _ in batch] + [batch[-1][0]] * (n - len(batch)), dtype=np.int32)
-        env.seed = 1000 + b  # as hot_warp.eval.rollout
-        env.reset(clips=clips, frames=0)
-        steps = lens[clips] - 1
-        T = int(steps[:len(batch)].max())
-        err = np.full((4, T, n), np.nan)
-        ok = np.zeros((T, n), dtype=bool)
-        fail = np.full(n, -1)
-        alive = np.ones(n, dtype=bool)
-        for t in range(T):
-            with torch.inference_mode():
-                a = policy(env_obs(env)) if policy is not None else None
-            _, _, done, info = env.step(a, open_loop=policy is None)
-            m = info["metrics"].cpu().numpy()
-            d = done.cpu().numpy().astype(bool)
-            to = info["time_outs"].cpu().numpy().astype(bool)
-            bad = info["nonfinite"].cpu().numpy().astype(bool)
-            act = alive & (t < steps)
-            err[:, t, act] = m[act, :4].T
-            ok[t, act] = info["frame_success"].cpu().numpy().astype(bool)[act] & ~bad[act]
-            f = act & ((d & ~to) | bad)
-            fail[f] = t
-            alive &= ~f
-        for i in range(len(batch)):
-            k = int(steps[i])
-            out.append((k, err[0, :k, i], err[1, :k, i], err[2, :k, i], ok[:k, i], int(fail[i]), err[3, :k, i]))
-    return out
+from move_failures import eval_env, probe_args, saved_env_config, trace  # noqa: I001  (the diag folder is on sys.path)
 
 
 def report(name, rolls, tc) -> None:
-    live = [r for r in rolls if r[5] < 0]
-    miss = [~r[4] for r in live]
+    live = [r for r in rolls if r[6] < 0]  # move_failures.trace's tuples
+    miss = [~r[5] for r in live]
     n_miss = sum(int(m.sum()) for m in miss)
-    frames = sum(r[0] for r in rolls)
+    frames = sum(r[2] for r in rolls)
     print(f"== {name}: {len(rolls)} rollouts, {frames} frames, {len(rolls) - len(live)} failed; "
           f"{n_miss} unsuccessful frames in the {len(live)} that did not fail, in {sum(bool(m.any()) for m in miss)} of them")
     if not n_miss:
         return
-    op = sum(int((m & (r[1] >= tc.success_obj_pos)).sum()) for m, r in zip(miss, live))
-    orr = sum(int((m & (r[2] >= tc.success_obj_rot)).sum()) for m, r in zip(miss, live))
-    h = sum(int((m & (r[3] >= tc.success_hand)).sum()) for m, r in zip(miss, live))
+    op = sum(int((m & (r[3] >= tc.success_obj_pos)).sum()) for m, r in zip(miss, live))
+    orr = sum(int((m & (r[7] >= tc.success_obj_rot)).sum()) for m, r in zip(miss, live))
+    h = sum(int((m & (r[4] >= tc.success_hand)).sum()) for m, r in zip(miss, live))
     print(f"   missing E_op {op} ({100 * op / n_miss:.0f}%), E_or {orr} ({100 * orr / n_miss:.0f}%), E_h {h} ({100 * h / n_miss:.0f}%)"
-          f"; rollouts with an E_h miss {sum(bool((m & (r[3] >= tc.success_hand)).any()) for m, r in zip(miss, live))}, "
-          f"an E_or miss {sum(bool((m & (r[2] >= tc.success_obj_rot)).any()) for m, r in zip(miss, live))}")
+          f"; rollouts with an E_h miss {sum(bool((m & (r[4] >= tc.success_hand)).any()) for m, r in zip(miss, live))}, "
+          f"an E_or miss {sum(bool((m & (r[7] >= tc.success_obj_rot)).any()) for m, r in zip(miss, live))}")
     tenth = np.zeros(10, dtype=int)
     for m, r in zip(miss, live):
         idx = np.nonzero(m)[0]
-        np.add.at(tenth, np.minimum(9, (10 * idx) // max(r[0], 1)), 1)
+        np.add.at(tenth, np.minimum(9, (10 * idx) // max(r[2], 1)), 1)
     print("   by tenth of the clip: " + " ".join(f"{100 * v / n_miss:.0f}%" for v in tenth))
-    eh_end = [100 * np.nanmax(r[3][int(0.8 * r[0]):]) for r in live]
-    ewp_end = [100 * np.nanmax(r[6][int(0.8 * r[0]):]) for r in live]
+    eh_end = [100 * np.nanmax(r[4][int(0.8 * r[2]):]) for r in live]
+    ewp_end = [100 * np.nanmax(r[8][int(0.8 * r[2]):]) for r in live]
     print(f"   max over the last fifth of the clip: E_h median {np.median(eh_end):.2f} cm, p90 {np.percentile(eh_end, 90):.2f} cm; "
           f"wrist position error median {np.median(ewp_end):.2f} cm, p90 {np.percentile(ewp_end, 90):.2f} cm")
 

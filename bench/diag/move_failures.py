@@ -21,7 +21,8 @@ from hot_warp.train import select_skills
 
 
 def trace(env, clip_ids, seeds, policy):
-    """Per rollout: (clip, seed, frames, per-frame e_op [m], e_h [m], success flags, failure frame or -1)."""
+    """Per rollout: (clip, seed, frames, per-frame e_op [m], e_h [m], success flags, failure frame or -1, e_or [rad],
+    e_wp [m])."""
     lens = env.ref.host["clip_len"]
     jobs = [(c, s) for s in range(seeds) for c in clip_ids]
     n = env.num_envs
@@ -33,8 +34,7 @@ def trace(env, clip_ids, seeds, policy):
         env.reset(clips=clips, frames=0)
         steps = lens[clips] - 1
         T = int(steps[:len(batch)].max())
-        eop = np.full((T, n), np.nan)
-        eh = np.full((T, n), np.nan)
+        err = np.full((4, T, n), np.nan)  # METRIC_NAMES order: e_op, e_or, e_h, e_wp
         ok = np.zeros((T, n), dtype=bool)
         fail = np.full(n, -1)
         alive = np.ones(n, dtype=bool)
@@ -47,14 +47,14 @@ def trace(env, clip_ids, seeds, policy):
             to = info["time_outs"].cpu().numpy().astype(bool)
             bad = info["nonfinite"].cpu().numpy().astype(bool)
             act = alive & (t < steps)
-            eop[t, act] = m[act, 0]
-            eh[t, act] = m[act, 2]
+            err[:, t, act] = m[act, :4].T
             ok[t, act] = info["frame_success"].cpu().numpy().astype(bool)[act] & ~bad[act]
             f = act & ((d & ~to) | bad)
             fail[f] = t
             alive &= ~f
         for i, (c, s) in enumerate(batch):
-            out.append((c, s, int(steps[i]), eop[:steps[i], i], eh[:steps[i], i], ok[:steps[i], i], int(fail[i])))
+            k = int(steps[i])
+            out.append((c, s, k, err[0, :k, i], err[2, :k, i], ok[:k, i], int(fail[i]), err[1, :k, i], err[3, :k, i]))
     return out
 
 
