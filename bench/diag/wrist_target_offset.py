@@ -19,7 +19,7 @@ from move_failures import eval_env, probe_args, saved_env_config  # noqa: I001  
 
 
 def profile(env, clip_ids, seeds, policy):
-    """Per tenth of the clip: mean offset, along-motion offset and e_wp [m], pooled over rollouts that did not fail."""
+    """Per tenth of the clip: mean offset, along-motion offset and e_wp [m], pooled over the steps of live rollouts."""
     host = env.ref.host
     ref_pos = host["wrist_pos"]
     starts, lens = host["clip_start"], host["clip_len"]
@@ -46,7 +46,7 @@ def profile(env, clip_ids, seeds, policy):
             nxt = np.minimum(frame + 1, starts[clips] + lens[clips] - 1)
             off = target - ref_pos[nxt]
             ewp = info["metrics"].cpu().numpy()[:, 3]
-            d = done.cpu().numpy().astype(bool) & ~info["time_outs"].cpu().numpy().astype(bool)
+            d = done.cpu().numpy().astype(bool)  # a finished world (failure or end of clip) was reset: skip its step
             act = alive & (t < steps) & ~d
             k = np.minimum(9, (10 * t) // np.maximum(steps, 1))
             for i in np.nonzero(act)[0]:
