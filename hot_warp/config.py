@@ -63,7 +63,9 @@ class ActionConfig:
     ``wrist_feedforward``; not in the paper): the fixed exploration noise then jitters the target without drifting it.
     Off: it does not help, the jitter is what drops the object (Open-Loop plus the noise on the wrist, Move, session 11:
     117 of 120 rollouts fail around the reference against 112 with the incremental target and 42 without noise,
-    `bench/diag/squeeze_probe.py --noise 0.055 --noise-on wrist [--wrist-around-reference]`)."""
+    `bench/diag/squeeze_probe.py --noise 0.055 --noise-on wrist [--wrist-around-reference]`). A trained Place teacher
+    with it (session 17, one seed, CPU) keeps its wrist on the reference: E_h 1.05 → 0.41 cm, SR 93.1% → 88.4%; the
+    accumulated target drifts ahead of the motion instead (`bench/diag/wrist_target_offset.py`, docs/status.md)."""
     wrist_velocity_target: bool = False
     """The wrist drive's velocity target is the reference wrist's velocity over the step (not in the paper; off = the
     paper's position-only PD, whose damping pulls towards rest: a steady lag of kd/ke = 40 ms for the MANO wrist, 12 cm
