@@ -64,8 +64,9 @@ class ActionConfig:
     Off: it does not help, the jitter is what drops the object (Open-Loop plus the noise on the wrist, Move, session 11:
     117 of 120 rollouts fail around the reference against 112 with the incremental target and 42 without noise,
     `bench/diag/squeeze_probe.py --noise 0.055 --noise-on wrist [--wrist-around-reference]`). A trained Place teacher
-    with it (session 17, one seed, CPU) keeps its wrist on the reference: E_h 1.05 → 0.41 cm, SR 93.1% → 88.4%; the
-    accumulated target drifts ahead of the motion instead (`bench/diag/wrist_target_offset.py`, docs/status.md)."""
+    with it (session 17, two seeds, CPU) keeps its wrist on the reference: E_h 0.91–1.05 → 0.41–0.44 cm, SR 93.1–95.9% →
+    88.4–92.4%; the accumulated target drifts ahead of the motion instead (`bench/diag/wrist_target_offset.py`,
+    docs/status.md)."""
     wrist_velocity_target: bool = False
     """The wrist drive's velocity target is the reference wrist's velocity over the step (not in the paper; off = the
     paper's position-only PD, whose damping pulls towards rest: a steady lag of kd/ke = 40 ms for the MANO wrist, 12 cm
