@@ -10,11 +10,8 @@ Usage: python bench/diag/frame_misses.py CHECKPOINT TEST_DIR [--skills place] [-
 """
 import numpy as np
 
-from hot_warp.eval import load_policy
-from hot_warp.hop.clips import ClipDataset
-from hot_warp.train import select_skills
 
-from move_failures import eval_env, probe_args, saved_env_config, trace  # noqa: I001  (the diag folder is on sys.path)
+from move_failures import checkpoint_probe, trace  # noqa: I001  (the diag folder is on sys.path)
 
 
 def report(name, rolls, tc) -> None:
@@ -44,12 +41,7 @@ def report(name, rolls, tc) -> None:
 
 
 def main():
-    ap = probe_args(__doc__, skills="place")
-    ap.add_argument("--perturb-scale", type=float, default=0.3)
-    a = ap.parse_args()
-    ds = select_skills(ClipDataset.load(a.data), a.skills.split(","))
-    env = eval_env(saved_env_config(a.checkpoint, a.device), ds, a, a.perturb_scale)
-    policy, _ = load_policy(a.checkpoint, env)
+    a, ds, env, policy = checkpoint_probe(__doc__, skills="place")
     n = len(ds.clip_start)
     for name, pol in (("hot", policy), ("open_loop", None)):
         report(name, trace(env, list(range(n)), a.seeds, pol), env.cfg.termination)

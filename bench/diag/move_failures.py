@@ -85,6 +85,19 @@ def eval_env(cfg: EnvConfig, ds, a, perturb_scale: float = 0.3):
     return make_eval_env(cfg, ds, min(a.num_envs, len(ds.clip_start) * a.seeds), perturb_scale)
 
 
+def checkpoint_probe(doc: str, **defaults):
+    """Parse a probe's command line (:func:`probe_args` + ``--perturb-scale``) and build what it rolls out: the test
+    clips of the chosen skills, ``hot_warp.eval``'s env for them and the checkpoint's policy. Returns (args, ds, env,
+    policy)."""
+    ap = probe_args(doc, **defaults)
+    ap.add_argument("--perturb-scale", type=float, default=0.3)
+    a = ap.parse_args()
+    ds = select_skills(ClipDataset.load(a.data), a.skills.split(","))
+    env = eval_env(saved_env_config(a.checkpoint, a.device), ds, a, a.perturb_scale)
+    policy, _ = load_policy(a.checkpoint, env)
+    return a, ds, env, policy
+
+
 def summary(rolls) -> str:
     """SR, failed rollouts and the mean E_op / E_h over the tracked frames of a trace."""
     frames = sum(r[2] for r in rolls)

@@ -11,11 +11,9 @@ Usage: python bench/diag/wrist_target_offset.py CHECKPOINT TEST_DIR [--skills pl
 import numpy as np
 import torch
 
-from hot_warp.eval import env_obs, load_policy
-from hot_warp.hop.clips import ClipDataset
-from hot_warp.train import select_skills
+from hot_warp.eval import env_obs
 
-from move_failures import eval_env, probe_args, saved_env_config  # noqa: I001  (the diag folder is on sys.path)
+from move_failures import checkpoint_probe  # noqa: I001  (the diag folder is on sys.path)
 
 
 def profile(env, clip_ids, seeds, policy):
@@ -57,12 +55,7 @@ def profile(env, clip_ids, seeds, policy):
 
 
 def main():
-    ap = probe_args(__doc__, skills="place")
-    ap.add_argument("--perturb-scale", type=float, default=0.3)
-    a = ap.parse_args()
-    ds = select_skills(ClipDataset.load(a.data), a.skills.split(","))
-    env = eval_env(saved_env_config(a.checkpoint, a.device), ds, a, a.perturb_scale)
-    policy, _ = load_policy(a.checkpoint, env)
+    a, ds, env, policy = checkpoint_probe(__doc__, skills="place")
     prof = profile(env, list(range(len(ds.clip_start))), a.seeds, policy)
     print("| cm, per tenth of the clip | " + " | ".join(str(k + 1) for k in range(10)) + " |")
     print("|---|" + "---|" * 10)
