@@ -4,7 +4,9 @@
 # the teachers' recipe, all on one HOP dataset (grasp + place) and evaluated on its held-out clips with Open-Loop
 # beside them. Teachers and the multi-task policy: 284 iterations from the Open-Loop start (the session-14 recipe);
 # the student: ITERS iterations (stage I to STAGE1, teacher probability decaying to 0 by STAGE2).
-# Usage: bash bench/diag/distill_cpu.sh [OUT_DIR] [ITERS] [STAGE1] [STAGE2] [GRASPS]
+# TRAIN_FLAGS adds flags to every teacher's and the multi-task policy's training (the student takes the teachers' action
+# map from their config), e.g. TRAIN_FLAGS=--wrist-around-reference (session 18).
+# Usage: [TRAIN_FLAGS=...] bash bench/diag/distill_cpu.sh [OUT_DIR] [ITERS] [STAGE1] [STAGE2] [GRASPS]
 set -eu
 OUT=${1:-/tmp/distill_cpu}
 ITERS=${2:-300}; STAGE1=${3:-30}; STAGE2=${4:-150}
@@ -15,7 +17,7 @@ mkdir -p "$OUT"
 train() {  # NAME SKILLS
   local t0=$(date +%s)
   [ -f "$OUT/runs/$1/model_283.pt" ] || python -m hot_warp.train --data "$OUT/data" --skills "$2" --device cpu --preset cpu \
-      --residual-to-reference --max-iterations 284 --no-eval --runs "$OUT/runs" --run-name "$1" > "$OUT/train_$1.log" 2>&1
+      --residual-to-reference ${TRAIN_FLAGS:-} --max-iterations 284 --no-eval --runs "$OUT/runs" --run-name "$1" > "$OUT/train_$1.log" 2>&1
   echo "$1 ($2): train $(( $(date +%s) - t0 )) s"
 }
 train grasp grasp
