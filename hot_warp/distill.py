@@ -15,6 +15,11 @@ Each world's teacher is the one trained on its clip's skill. The schedule follow
   to the behaviour-cloning loss (whose weight then decays by ``--bc-decay`` per iteration, not below
   ``--bc-min``).
 
+All teachers must share one action map (``--residual-to-reference``, ``--wrist-around-reference``): the student acts
+in one env. Teachers trained with ``--wrist-around-reference`` give a student whose wrist stays on the reference; with
+the paper's accumulated wrist target the student's target drifts ahead of it and it completes about half as many
+Place clips (docs/status.md, session 18).
+
 This extends rsl-rl's PPO (the algorithm, storage, runner and logging are rsl-rl's); rsl-rl's own
 single-teacher ``Distillation`` does not route several teachers or mix in RL, which the paper needs.
 """
@@ -208,7 +213,8 @@ def main(argv: list[str] | None = None) -> int:
         if c["env"].get("action") != first["env"].get("action"):
             # the student acts in one env: every teacher's actions must mean the same PD targets
             raise SystemExit(f"error: teacher {t} has another action map ({c['env'].get('action')}) than {args.teachers[0]} "
-                             f"({first['env'].get('action')}): train the teachers with the same --residual-to-reference setting")
+                             f"({first['env'].get('action')}): train the teachers with the same action flags "
+                             f"(--residual-to-reference, --wrist-around-reference, ...)")
         skills_all += c["skills"]
     train_ds = select_skills(load_split(args.data, "train"), skills_all)
     env = TrackingEnv(env_cfg, train_ds)

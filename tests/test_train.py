@@ -461,8 +461,10 @@ def test_cpu_preset_starts_as_open_loop_unless_told_otherwise(data, tmp_path):
     assert not a["env"]["action"]["wrist_feedforward"] and os.path.exists(os.path.join(runs, "absolute", "warm_start.json"))
 
 
-def test_distillation_refuses_teachers_with_different_action_maps(run, data, tmp_path):
-    """A residual teacher's actions are not an absolute teacher's: one student cannot imitate both."""
+@pytest.mark.parametrize(("field", "value"), [("finger_residual", 0.5), ("wrist_around_reference", True)])
+def test_distillation_refuses_teachers_with_different_action_maps(run, data, tmp_path, field, value):
+    """A residual teacher's actions are not an absolute teacher's, nor an around-reference wrist's an accumulated one's:
+    one student cannot imitate both."""
     import shutil
 
     from hot_warp.distill import main
@@ -471,7 +473,8 @@ def test_distillation_refuses_teachers_with_different_action_maps(run, data, tmp
     shutil.copytree(run, other)
     with open(os.path.join(other, "config.json")) as f:
         cfg = json.load(f)
-    cfg["env"]["action"]["finger_residual"] = 0.5
+    assert cfg["env"]["action"][field] != value
+    cfg["env"]["action"][field] = value
     with open(os.path.join(other, "config.json"), "w") as f:
         json.dump(cfg, f)
     with pytest.raises(SystemExit, match="another action map"):
