@@ -44,20 +44,29 @@ DEFINITIONS = {
 }
 
 
-def rollout(env, clip_ids: list[int], seeds: int, policy=None) -> dict[int, list[dict]]:
-    """Roll out each clip ``seeds`` times from frame 0; return per-clip lists of per-rollout stats."""
-    import torch  # noqa: PLC0415
-
+def rollout_batches(env, clip_ids: list[int], seeds: int):
+    """Reset ``env`` to each batch of the ``seeds`` × ``clip_ids`` rollouts in turn, all from frame 0, and yield
+    ``(batch, clips, steps)``: the batch's (clip, seed) jobs, every world's clip [N] (idle worlds repeat the last job's)
+    and its step count [N]. The reset seed depends only on the batch's position, so every probe of a checkpoint sees
+    the rollouts that :func:`rollout` scores."""
     jobs = [(c, s) for s in range(seeds) for c in clip_ids]
     lens = env.ref.host["clip_len"]
     n = env.num_envs
-    out: dict[int, list[dict]] = {c: [] for c in clip_ids}
     for b in range(0, len(jobs), n):
         batch = jobs[b : b + n]
         clips = np.array([c for c, _ in batch] + [batch[-1][0]] * (n - len(batch)), dtype=np.int32)
         env.seed = 1000 + b
-        obs, _ = env.reset(clips=clips, frames=0)
-        steps = lens[clips] - 1
+        env.reset(clips=clips, frames=0)
+        yield batch, clips, lens[clips] - 1
+
+
+def rollout(env, clip_ids: list[int], seeds: int, policy=None) -> dict[int, list[dict]]:
+    """Roll out each clip ``seeds`` times from frame 0; return per-clip lists of per-rollout stats."""
+    import torch  # noqa: PLC0415
+
+    n = env.num_envs
+    out: dict[int, list[dict]] = {c: [] for c in clip_ids}
+    for batch, _, steps in rollout_batches(env, clip_ids, seeds):
         alive = np.ones(n, dtype=bool)
         alive[len(batch) :] = False
         acc = {k: np.zeros(n) for k in ("e_op", "e_or", "e_h", "success", "tracked", "contact")}

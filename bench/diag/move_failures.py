@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from hot_warp.config import EnvConfig, from_dict
-from hot_warp.eval import env_obs, load_policy, make_eval_env
+from hot_warp.eval import env_obs, load_policy, make_eval_env, rollout_batches
 from hot_warp.hop.clips import ClipDataset
 from hot_warp.train import select_skills
 
@@ -23,16 +23,9 @@ from hot_warp.train import select_skills
 def trace(env, clip_ids, seeds, policy):
     """Per rollout: (clip, seed, frames, per-frame e_op [m], e_h [m], success flags, failure frame or -1, e_or [rad],
     e_wp [m])."""
-    lens = env.ref.host["clip_len"]
-    jobs = [(c, s) for s in range(seeds) for c in clip_ids]
     n = env.num_envs
     out = []
-    for b in range(0, len(jobs), n):
-        batch = jobs[b:b + n]
-        clips = np.array([c for c, _ in batch] + [batch[-1][0]] * (n - len(batch)), dtype=np.int32)
-        env.seed = 1000 + b  # as hot_warp.eval.rollout
-        env.reset(clips=clips, frames=0)
-        steps = lens[clips] - 1
+    for batch, _, steps in rollout_batches(env, clip_ids, seeds):
         T = int(steps[:len(batch)].max())
         err = np.full((4, T, n), np.nan)  # METRIC_NAMES order: e_op, e_or, e_h, e_wp
         ok = np.zeros((T, n), dtype=bool)

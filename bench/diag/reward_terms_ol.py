@@ -19,7 +19,7 @@ import argparse
 import numpy as np
 
 from hot_warp.config import EnvConfig
-from hot_warp.eval import env_obs, make_eval_env
+from hot_warp.eval import env_obs, make_eval_env, rollout_batches
 from hot_warp.hop.clips import ClipDataset
 from hot_warp.train import select_skills
 from hot_warp.kernels.reward import TERM_NAMES
@@ -64,15 +64,9 @@ def main() -> int:
         from hot_warp.eval import load_policy  # noqa: PLC0415
 
         policy, _ = load_policy(a.checkpoint, env)
-    lens = env.ref.host["clip_len"]
     logs, succ, rew = [], [], []
     n = env.num_envs
-    for b in range(0, len(jobs), n):
-        batch = jobs[b : b + n]
-        clips = np.array([c for c, _ in batch] + [batch[-1][0]] * (n - len(batch)), dtype=np.int32)
-        env.seed = 1000 + b
-        env.reset(clips=clips, frames=0)
-        steps = lens[clips] - 1
+    for batch, _, steps in rollout_batches(env, list(range(n_clips)), a.seeds):
         alive = np.zeros(n, dtype=bool)
         alive[: len(batch)] = True
         for t in range(int(steps[: len(batch)].max())):

@@ -11,7 +11,7 @@ Usage: python bench/diag/wrist_target_offset.py CHECKPOINT TEST_DIR [--skills pl
 import numpy as np
 import torch
 
-from hot_warp.eval import env_obs
+from hot_warp.eval import env_obs, rollout_batches
 
 from move_failures import checkpoint_probe  # noqa: I001  (the diag folder is on sys.path)
 
@@ -21,16 +21,10 @@ def profile(env, clip_ids, seeds, policy):
     host = env.ref.host
     ref_pos = host["wrist_pos"]
     starts, lens = host["clip_start"], host["clip_len"]
-    jobs = [(c, s) for s in range(seeds) for c in clip_ids]
     n = env.num_envs
     acc = np.zeros((3, 10))
     cnt = np.zeros(10)
-    for b in range(0, len(jobs), n):
-        batch = jobs[b:b + n]
-        clips = np.array([c for c, _ in batch] + [batch[-1][0]] * (n - len(batch)), dtype=np.int32)
-        env.seed = 1000 + b  # as hot_warp.eval.rollout
-        env.reset(clips=clips, frames=0)
-        steps = lens[clips] - 1
+    for batch, clips, steps in rollout_batches(env, clip_ids, seeds):
         motion = ref_pos[starts[clips] + lens[clips] - 1] - ref_pos[starts[clips]]
         direction = motion / np.maximum(np.linalg.norm(motion, axis=1, keepdims=True), 1e-6)
         alive = np.ones(n, dtype=bool)
