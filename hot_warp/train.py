@@ -280,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--hand", default="mano", help="hand asset (default: %(default)s)")
     p.add_argument("--object", default="bottle", help="object asset (default: %(default)s)")
     p.add_argument("--skills", default="grasp", help="comma-separated skills to train on (default: %(default)s)")
-    p.add_argument("--data", default=None, help="HOP dataset dir with train/ and test/ (default: synthesise the embedded default)")
+    p.add_argument("--data", default=None, help="HOP dataset dir with train/ and test/ (default: synthesise the embedded default; with --resume: the run's)")
     p.add_argument("--preset", default=None, choices=sorted(PRESETS), help="PPO preset (default: cpu on CPU, gpu on CUDA)")
     p.add_argument("--num-envs", type=int, default=None, help="parallel worlds (default: the preset's)")
     p.add_argument("--device", default=None, help="cpu or cuda (default: cuda if available)")
@@ -361,7 +361,8 @@ def main(argv: list[str] | None = None) -> int:
         run_dir = args.resume
         env_cfg = from_dict(EnvConfig, saved["env"])
         preset = saved["preset"]
-        data = saved["data"]
+        # --data on a resume: the same dataset at another path (a run moved to another machine)
+        data = args.data or saved["data"]
         skills = saved["skills"]
         seed = saved["seed"]
         if args.device:

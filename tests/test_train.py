@@ -231,6 +231,43 @@ def test_train_with_warm_start_keeps_the_actor_fixed_while_frozen(data, tmp_path
     assert not same(ck[1], ck[2], "actor_state_dict")  # the third update trains the actor again
 
 
+def test_run_moved_by_its_parts_resumes_on_another_dataset_path(run, data, tmp_path):
+    """bench/gpu/run_parts.sh carries a run between machines: pack → unpack rebuilds config, newest checkpoint (with its
+    optimizer state) and events byte for byte, and ``--resume RUN --data NEW`` continues it where the saved data path
+    is gone."""
+    import shutil
+    import subprocess
+
+    import torch
+
+    from hot_warp.train import latest_checkpoint, main
+
+    script = os.path.join(os.path.dirname(__file__), "..", "bench", "gpu", "run_parts.sh")
+    ckpt = latest_checkpoint(run)
+    subprocess.run(["bash", script, "pack", run, str(tmp_path / "out")], check=True, capture_output=True)
+    assert glob.glob(str(tmp_path / "out" / "run.tar.part*"))
+    moved = str(tmp_path / "moved")
+    subprocess.run(["bash", script, "unpack", str(tmp_path / "out" / "run.tar"), moved], check=True, capture_output=True)
+    name = os.path.basename(ckpt)
+    assert sorted(os.listdir(moved)) == sorted(["config.json", name] + [os.path.basename(e) for e in glob.glob(os.path.join(run, "events.*"))])
+    with open(ckpt, "rb") as a, open(os.path.join(moved, name), "rb") as b:
+        assert a.read() == b.read()
+    assert "optimizer_state_dict" in torch.load(os.path.join(moved, name), weights_only=False)
+    bad = subprocess.run(["bash", script, "unpack", str(tmp_path / "none" / "run.tar"), str(tmp_path / "x")], capture_output=True, text=True)
+    assert bad.returncode != 0 and "no parts" in bad.stderr
+
+    new_data = str(tmp_path / "data_elsewhere")
+    shutil.copytree(data, new_data)
+    with open(os.path.join(moved, "config.json")) as f:
+        cfg = json.load(f)
+    cfg["data"] = str(tmp_path / "gone")  # the machine the run came from
+    with open(os.path.join(moved, "config.json"), "w") as f:
+        json.dump(cfg, f)
+    it = int(name[len("model_") : -len(".pt")])
+    assert main(["--resume", moved, "--data", new_data, "--max-iterations", "1", "--no-eval"]) == 0
+    assert torch.load(os.path.join(moved, f"model_{it + 1}.pt"), weights_only=False)["iter"] == it + 1
+
+
 def test_anchor_schedule_skips_frozen_updates_and_resumes(data, tmp_path):
     """The Open-Loop anchor (hot_warp/anchor.py): no pass while the actor is frozen, then its weight decays per
     update, is saved in each checkpoint and continues from there on resume; its label MSE is finite."""

@@ -1,18 +1,28 @@
 #!/usr/bin/env bash
 # GPU session: train (or resume) one teacher for MINUTES, evaluate, and copy back what fits through the device
 # tool (eval tables, train summary, TensorBoard events as one tarball, the newest checkpoint compressed).
-# Usage: [TAG=name] bash bench/gpu/train.sh SKILL MINUTES [extra hot_warp.train flags]
+# The run itself comes back as run.tar.part* (bench/gpu/run_parts.sh: config, newest checkpoint with the optimizer
+# state, events) so that a fresh machine can resume it: unpack it into .gpu/resume/NAME here and carry
+# [".gpu/resume"] with the next train call; runs/NAME is restored from there when missing. PARTS=0: the old set
+# (config, events.tgz, the checkpoint without optimizer state) instead.
+# Usage: [TAG=name] [PARTS=0] bash bench/gpu/train.sh SKILL MINUTES [extra hot_warp.train flags]
 # TAG names a variant: its run folder is runs/SKILL_teacher_TAG and its files come back under $OUT/SKILL_TAG
 # (e.g. TAG=res bash bench/gpu/train.sh move 6 --residual-to-reference)
 set -u
 export PYTHONUNBUFFERED=1
 SKILL=$1; MIN=$2; shift 2
 NAME=${SKILL}_teacher${TAG:+_$TAG}
+# EVAL_WARM returns four more files: with the parts (2-3 of them for the gpu preset's ~30 MB checkpoint) that is more
+# than the device tool's 8, so it keeps the old set unless PARTS is given
+[ -n "${EVAL_WARM:-}" ] && PARTS=${PARTS:-0}
 RUN=runs/$NAME
 t0=$(date +%s)
 bash bench/gpu/data.sh
+if [ ! -f "$RUN/config.json" ] && [ -f ".gpu/resume/$NAME/config.json" ]; then
+  mkdir -p "$RUN" && cp .gpu/resume/"$NAME"/* "$RUN/" && echo "== restored $RUN from .gpu/resume/$NAME: $(ls "$RUN" | tr '\n' ' ')"
+fi
 if [ -f "$RUN/config.json" ]; then
-  ARGS=(--resume "$RUN")
+  ARGS=(--resume "$RUN" --data data/bottle)  # the same clips (data.sh is deterministic), wherever the run was made
 else
   ARGS=(--data data/bottle --skills "$SKILL" --device cuda --preset gpu --runs runs --run-name "$NAME" "$@")
 fi
@@ -37,12 +47,19 @@ if [ -z "${NO_EVAL:-}" ] && [ -n "${EVAL_WARM:-}" ] && [ -f "$RUN/model_0.pt" ] 
     --data data/bottle/test --skills "$SKILL" --seeds 2 --json "$RUN/eval_warmstart.json" 2>&1 | grep -E "^\| "
   cp "$RUN"/eval_warmstart.* "$DEST/" 2>/dev/null
 fi
-cp "$RUN"/eval.json "$RUN"/eval.md "$RUN"/config.json "$RUN"/train_summary.json "$RUN"/warm_start.json "$DEST/" 2>/dev/null
-tar czf "$DEST/events.tgz" "$RUN"/events.* 2>/dev/null
+cp "$RUN"/eval.json "$RUN"/eval.md "$RUN"/train_summary.json "$RUN"/warm_start.json "$DEST/" 2>/dev/null
+if [ "${PARTS:-1}" != 0 ]; then
+  bash bench/gpu/run_parts.sh pack "$RUN" "$DEST"
+else
+  cp "$RUN"/config.json "$DEST/" 2>/dev/null
+  tar czf "$DEST/events.tgz" "$RUN"/events.* 2>/dev/null
+fi
 # NO_EVAL: the test clips too (~3 MB), so that the CPU eval runs on exactly these
 [ -n "${NO_EVAL:-}" ] && [ ! -f "$OUT/test.tgz" ] && tar czf "$OUT/test.tgz" data/bottle/test data/bottle/*.npz 2>/dev/null
-# the newest checkpoint (and, with EVAL_WARM or NO_EVAL, the warm-started model_0) without optimizer state, for CPU evals here
+# the newest checkpoint (with PARTS=0; the parts hold it otherwise) and, with EVAL_WARM or NO_EVAL, the warm-started
+# model_0, without optimizer state, for CPU evals here
 CK=$(ls -t "$RUN"/model_*.pt 2>/dev/null | head -1)
+[ "${PARTS:-1}" != 0 ] && CK=
 for c in $CK ${EVAL_WARM:+$RUN/model_0.pt} ${NO_EVAL:+$RUN/model_0.pt}; do
   [ -f "$c" ] && python -c "
 import sys, torch; s = torch.load('$c', weights_only=False)
