@@ -181,6 +181,20 @@ def latest_checkpoint(run_dir: str) -> str | None:
     return max(files, key=lambda f: int(re.search(r"model_(\d+)\.pt$", f).group(1)))
 
 
+def _check_resume_data(run_dir: str, data: str, num_clips: int) -> None:
+    """``--resume RUN --data DIR``: DIR must hold as many training clips as the run's clip sampler has seen (its per-clip
+    state would otherwise start afresh without a word): a moved copy of the same dataset, not another one."""
+    import torch  # noqa: PLC0415
+
+    ckpt = latest_checkpoint(run_dir)
+    if ckpt is None:
+        return
+    sampler = torch.load(ckpt, map_location="cpu", weights_only=False).get("infos", {}).get("env_state", {}).get("sampler")
+    if sampler is not None and len(sampler["mean_reward"]) != num_clips:
+        raise SystemExit(f"error: --data {data} holds {num_clips} training clips of the run's skills, {ckpt} was trained on "
+                         f"{len(sampler['mean_reward'])}: resume on the same dataset")
+
+
 def select_skills(ds, skills: list[str] | None):
     """A ClipDataset restricted to ``skills`` (None = all)."""
     if not skills:
@@ -440,6 +454,8 @@ def main(argv: list[str] | None = None) -> int:
     train_ds = select_skills(train_ds, skills)
     if train_ds.manifest["hand"] != env_cfg.hand or train_ds.manifest["object"] != env_cfg.obj:
         raise SystemExit(f"error: {data} holds {train_ds.manifest['hand']}/{train_ds.manifest['object']} clips, not {env_cfg.hand}/{env_cfg.obj}")
+    if args.resume and args.data:
+        _check_resume_data(run_dir, data, len(train_ds.clip_start))
     t0 = time.time()
     env = TrackingEnv(env_cfg, train_ds)
     vec = HotVecEnv(env, preset["num_steps_per_env"], seed=seed + rank)

@@ -264,6 +264,11 @@ def test_run_moved_by_its_parts_resumes_on_another_dataset_path(run, data, tmp_p
     with open(os.path.join(moved, "config.json"), "w") as f:
         json.dump(cfg, f)
     it = int(name[len("model_") : -len(".pt")])
+    other = str(tmp_path / "other_data")  # another dataset (4 clips, not 3) is refused, not silently resumed on
+    _dataset(other, "train", clips=4)
+    _dataset(other, "test", clips=2)
+    with pytest.raises(SystemExit, match="training clips"):
+        main(["--resume", moved, "--data", other, "--max-iterations", "1", "--no-eval"])
     assert main(["--resume", moved, "--data", new_data, "--max-iterations", "1", "--no-eval"]) == 0
     assert torch.load(os.path.join(moved, f"model_{it + 1}.pt"), weights_only=False)["iter"] == it + 1
 
