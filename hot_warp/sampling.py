@@ -64,7 +64,9 @@ class AdaptiveSampler:
 
     def load_state_dict(self, d: dict) -> None:
         if len(d["mean_reward"]) != len(self.mean_reward):
-            return  # a different dataset: start afresh
+            # a resume continues the same curves: on another dataset the per-clip state would mean other clips
+            raise ValueError(f"the saved clip sampler covers {len(d['mean_reward'])} training clips, this dataset has "
+                             f"{len(self.mean_reward)}")
         self.mean_reward = np.asarray(d["mean_reward"], dtype=np.float64)
         self.seen = np.asarray(d["seen"], dtype=bool)
         self.weights = np.asarray(d["weights"], dtype=np.float64)

@@ -181,20 +181,6 @@ def latest_checkpoint(run_dir: str) -> str | None:
     return max(files, key=lambda f: int(re.search(r"model_(\d+)\.pt$", f).group(1)))
 
 
-def _check_resume_data(run_dir: str, data: str, num_clips: int) -> None:
-    """``--resume RUN --data DIR``: DIR must hold as many training clips as the run's clip sampler has seen (its per-clip
-    state would otherwise start afresh without a word): a moved copy of the same dataset, not another one."""
-    import torch  # noqa: PLC0415
-
-    ckpt = latest_checkpoint(run_dir)
-    if ckpt is None:
-        return
-    sampler = torch.load(ckpt, map_location="cpu", weights_only=False).get("infos", {}).get("env_state", {}).get("sampler")
-    if sampler is not None and len(sampler["mean_reward"]) != num_clips:
-        raise SystemExit(f"error: --data {data} holds {num_clips} training clips of the run's skills, {ckpt} was trained on "
-                         f"{len(sampler['mean_reward'])}: resume on the same dataset")
-
-
 def select_skills(ds, skills: list[str] | None):
     """A ClipDataset restricted to ``skills`` (None = all)."""
     if not skills:
@@ -454,8 +440,6 @@ def main(argv: list[str] | None = None) -> int:
     train_ds = select_skills(train_ds, skills)
     if train_ds.manifest["hand"] != env_cfg.hand or train_ds.manifest["object"] != env_cfg.obj:
         raise SystemExit(f"error: {data} holds {train_ds.manifest['hand']}/{train_ds.manifest['object']} clips, not {env_cfg.hand}/{env_cfg.obj}")
-    if args.resume and args.data:
-        _check_resume_data(run_dir, data, len(train_ds.clip_start))
     t0 = time.time()
     env = TrackingEnv(env_cfg, train_ds)
     vec = HotVecEnv(env, preset["num_steps_per_env"], seed=seed + rank)
@@ -471,7 +455,10 @@ def main(argv: list[str] | None = None) -> int:
         runner.alg.configure(env, preset["anchor_weight"], preset.get("anchor_decay", 0.99), preset.get("anchor_min", 0.0))
     ckpt = latest_checkpoint(run_dir)
     if ckpt:
-        runner.load(ckpt)
+        try:
+            runner.load(ckpt)
+        except ValueError as e:  # the clip sampler's state does not fit this dataset (hot_warp.sampling)
+            raise SystemExit(f"error: {data} does not match {ckpt}: {e}; resume on the dataset the run trained on") from e
         print(f"[hot_warp.train] resumed {ckpt} at iteration {runner.current_learning_iteration}", flush=True)
     print(f"[hot_warp.train] {len(train_ds.clip_start)} clips, {env.num_envs} worlds on {env.device}, obs {env.num_obs}, "
           f"actions {env.num_actions}, built in {time.time() - t0:.1f}s -> {run_dir}", flush=True)
