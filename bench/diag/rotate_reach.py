@@ -23,21 +23,14 @@ import torch
 from hot_warp.config import EnvConfig
 from hot_warp.eval import make_eval_env, rollout_batches
 from hot_warp.hop.clips import ClipDataset
-from hot_warp.hop.skills import ObjectModel
+from hot_warp.hop.skills import ObjectModel, quat_conj, quat_mul
 from hot_warp.train import select_skills
 
 
 def twist_deg(q0: np.ndarray, q: np.ndarray, axis: np.ndarray) -> np.ndarray:
     """Signed rotation [deg] of ``q0⁻¹ q`` about ``axis`` (the twist of a swing-twist split), xyzw, batched."""
-    x0, y0, z0, w0 = (q0[..., i] for i in range(4))
-    x1, y1, z1, w1 = (q[..., i] for i in range(4))
-    # r = conj(q0) * q
-    rw = w0 * w1 + x0 * x1 + y0 * y1 + z0 * z1
-    rx = w0 * x1 - x0 * w1 - y0 * z1 + z0 * y1
-    ry = w0 * y1 + x0 * z1 - y0 * w1 - z0 * x1
-    rz = w0 * z1 - x0 * y1 + y0 * x1 - z0 * w1
-    proj = rx * axis[0] + ry * axis[1] + rz * axis[2]
-    return np.degrees(2.0 * np.arctan2(proj, rw))
+    r = quat_mul(quat_conj(q0), q)
+    return np.degrees(2.0 * np.arctan2(r[..., :3] @ axis, r[..., 3]))
 
 
 def main() -> int:
