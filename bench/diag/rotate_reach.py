@@ -81,11 +81,11 @@ def main() -> int:
                 to = info["time_outs"].cpu().numpy().astype(bool)
                 live = alive & (t < steps)
                 # a world that is done this step has been reset inside it: its body_q is the next episode's
-                held = live & ~d & (m[:, 0] < 0.05)
+                held = live & ~d & (m[:, 0] < cfg.termination.success_obj_pos)
                 tw[held] = np.maximum(tw[held], np.abs(twist_deg(q0[held], q[held], axis)))
                 eor_sum[live] += np.degrees(m[live, 1])
                 eor_n[live] += 1
-                f = live & ((d & ~to) | info["nonfinite"].cpu().numpy().astype(bool))
+                f = live & ((d & ~to) | info["nonfinite"].cpu().numpy().astype(bool))  # failed: dropped it
                 dropped |= f
                 alive &= ~f
             k = len(batch)
