@@ -68,7 +68,12 @@ ACTION_STD = 0.055
 def rsl_rl_config(preset: dict, seed: int, save_interval: int = 50, experiment: str = "hot") -> dict:
     """The rsl-rl OnPolicyRunner configuration dict (the boundary where typed config becomes a dict)."""
     mlp = {"class_name": "MLPModel", "hidden_dims": list(preset["hidden_dims"]), "activation": "relu", "obs_normalization": True}
-    actor = dict(mlp, distribution_cfg={"class_name": "GaussianDistribution", "init_std": ACTION_STD, "learn_std": False})
+    dist = {"class_name": "GaussianDistribution", "init_std": ACTION_STD, "learn_std": False}
+    if preset.get("exploration_frames", 0.0) > 0.0:
+        # finger noise correlated over ~exploration_frames policy steps (hot_warp.exploration); the wrist's 6 stay white
+        dist.update(class_name="hot_warp.exploration:CorrelatedGaussianDistribution",
+                    correlation_frames=float(preset["exploration_frames"]), correlated_from=6)
+    actor = dict(mlp, distribution_cfg=dist)
     return {
         "seed": seed,
         "num_steps_per_env": preset["num_steps_per_env"],
@@ -319,6 +324,9 @@ def main(argv: list[str] | None = None) -> int:
                         "the Open-Loop baseline of the run's evaluation too; not in the paper)")
     p.add_argument("--wrist-around-reference", action="store_true",
                    help="wrist target = the reference's next pose + this step's offset, not accumulated (ActionConfig.wrist_around_reference)")
+    p.add_argument("--exploration-frames", type=float, default=0.0,
+                   help="finger exploration noise correlated over this many policy steps (AR(1), same marginal std; "
+                        "0: white noise, the paper's) (default: %(default)s)")
     p.add_argument("--noslip-iterations", type=int, default=0,
                    help="MuJoCo noslip post-solver iterations (SolverConfig.noslip_iterations; default: %(default)s = off)")
     p.add_argument("--substeps", type=int, default=None,
@@ -385,6 +393,10 @@ def main(argv: list[str] | None = None) -> int:
         for key in ("warm_start", "freeze_iterations", "warm_start_updates", "anchor_weight", "anchor_decay", "learning_rate"):
             if getattr(args, key) is not None:
                 preset[key] = getattr(args, key)
+        if args.exploration_frames < 0.0:
+            raise SystemExit(f"error: --exploration-frames must be >= 0 (got {args.exploration_frames})")
+        if args.exploration_frames > 0.0:
+            preset["exploration_frames"] = args.exploration_frames
         skills = [s for s in args.skills.split(",") if s]
         seed = args.seed
         data = args.data or default_dataset(args.hand, args.object, os.path.join(args.runs, "data"), args.default_clips, skills, seed)

@@ -539,3 +539,63 @@ def test_reward_weight_overrides_are_checked():
         _reward_weights(["lam_p=-1"])
     with pytest.raises(SystemExit, match="not KEY=VALUE"):
         _reward_weights(["lam_p"])
+
+
+def test_correlated_exploration_keeps_the_marginal_and_correlates_only_the_fingers():
+    """AR(1) noise (hot_warp.exploration): each sample's unit noise is N(0, 1), lag-1 correlation exp(-1/K) on the
+    dimensions from ``correlated_from`` on, none before; log_prob is the plain Gaussian's; a new batch size restarts."""
+    import math
+
+    import torch
+    from torch.distributions import Normal
+
+    from hot_warp.exploration import CorrelatedGaussianDistribution
+
+    torch.manual_seed(0)
+    K, n, dim, std = 10.0, 4096, 8, 0.055
+    d = CorrelatedGaussianDistribution(dim, correlation_frames=K, correlated_from=6, init_std=std, learn_std=False)
+    mean = torch.linspace(-0.5, 0.5, dim).expand(n, dim).contiguous()
+    d.update(mean)
+    eps = torch.stack([(d.sample() - mean) / std for _ in range(40)])  # (T, n, dim)
+    assert abs(float(eps.std()) - 1.0) < 0.02
+    assert float(eps.mean().abs()) < 0.02
+    lag1 = (eps[1:] * eps[:-1]).mean(dim=(0, 1))
+    a = math.exp(-1.0 / K)
+    assert torch.all((lag1[6:] - a).abs() < 0.03), lag1
+    assert torch.all(lag1[:6].abs() < 0.03), lag1
+    x = d.sample()
+    assert torch.allclose(d.log_prob(x), Normal(mean, std).log_prob(x).sum(-1))
+    d.update(mean[:3])
+    assert d.sample().shape == (3, dim)
+    with pytest.raises(ValueError, match="correlation_frames"):
+        CorrelatedGaussianDistribution(dim, correlation_frames=0.0)
+    with pytest.raises(ValueError, match="correlated_from"):
+        CorrelatedGaussianDistribution(dim, correlated_from=dim + 1)
+
+
+def test_train_with_correlated_exploration_saves_and_resumes_it(data, tmp_path):
+    """--exploration-frames K: the run's preset records K, the runner's actor samples with the correlated distribution
+    (also on resume), and its checkpoint loads as a plain actor for evaluation."""
+    from hot_warp.config import EnvConfig, from_dict
+    from hot_warp.env import TrackingEnv
+    from hot_warp.exploration import CorrelatedGaussianDistribution
+    from hot_warp.train import load_actor, main, rsl_rl_config
+
+    runs = str(tmp_path)
+    assert main(["--data", data, "--skills", "freemove", "--preset", "tiny", "--device", "cpu", "--max-iterations", "1",
+                 "--runs", runs, "--no-eval", "--save-interval", "1", "--exploration-frames", "8", "--run-name", "ar"]) == 0
+    run_dir = os.path.join(runs, "ar")
+    with open(os.path.join(run_dir, "config.json")) as f:
+        cfg = json.load(f)
+    assert cfg["preset"]["exploration_frames"] == 8.0
+    dist = rsl_rl_config(cfg["preset"], 0)["actor"]["distribution_cfg"]
+    assert dist["class_name"].endswith(":CorrelatedGaussianDistribution") and dist["correlation_frames"] == 8.0
+    assert main(["--resume", run_dir, "--max-iterations", "1", "--no-eval"]) == 0
+    assert os.path.exists(os.path.join(run_dir, "model_1.pt"))
+    env_cfg = from_dict(EnvConfig, cfg["env"])
+    env_cfg.num_envs = 2
+    env = TrackingEnv(env_cfg, ClipDataset.load(os.path.join(data, "train")))
+    actor = load_actor(os.path.join(run_dir, "model_1.pt"), env, cfg["preset"])
+    assert isinstance(actor.distribution, CorrelatedGaussianDistribution)
+    with pytest.raises(SystemExit, match="exploration-frames"):
+        main(["--data", data, "--preset", "tiny", "--device", "cpu", "--runs", runs, "--exploration-frames", "-1"])

@@ -1,12 +1,14 @@
 """Does random finger motion ever turn the held object about its rotation axis? (CPU, Rotate clips)
 
-    python bench/diag/rotate_reach.py DATA_SPLIT [--noise 0,0.1,0.3,0.6] [--hold 10] [--seeds 2] [--num-envs 120]
+    python bench/diag/rotate_reach.py DATA_SPLIT [--noise 0,0.1,0.3,0.6] [--hold 10 | --ar 10] [--seeds 2] [--num-envs 120]
 
 PPO explores with noise on the actions; if no noise turns the object in the hand, there is nothing for it to
 reinforce. Each Rotate clip of ``DATA_SPLIT`` is rolled out from frame 0 (eval settings: perturbation 0.3, no
 pushes) with the wrist on the reference (``wrist_around_reference``) and the finger PD targets at the reference's
 plus a random offset ``s · u``, ``u`` uniform in [-1, 1] per finger DoF, redrawn every ``--hold`` frames
-(``finger_residual`` = s; s = 0 is Open-Loop with the wrist around the reference). Per noise level it prints, over
+(``finger_residual`` = s; s = 0 is Open-Loop with the wrist around the reference). With ``--ar K`` the offsets are
+instead Gaussian of std s, AR(1)-correlated over K frames: the training's noise under ``--exploration-frames K`` is
+s = 0.0275 (std 0.055 × finger residual scale 0.5). Per noise level it prints, over
 the rollouts:
 
 * the twist: the object's rotation about its declared axis (object frame) relative to its first frame, max |twist|
@@ -22,6 +24,7 @@ import torch
 
 from hot_warp.config import EnvConfig
 from hot_warp.eval import make_eval_env, rollout_batches
+from hot_warp.exploration import CorrelatedGaussianDistribution
 from hot_warp.hop.clips import ClipDataset
 from hot_warp.hop.skills import ObjectModel, quat_conj, quat_mul
 from hot_warp.train import select_skills
@@ -38,6 +41,9 @@ def main() -> int:
     p.add_argument("data")
     p.add_argument("--noise", default="0,0.1,0.3,0.6", help="finger offset scales s [rad]")
     p.add_argument("--hold", type=int, default=10, help="frames each random offset is held")
+    p.add_argument("--ar", type=float, default=0.0,
+                   help="instead of uniform offsets held --hold frames: Gaussian offsets of std s, AR(1)-correlated over "
+                        "this many frames (hot_warp.exploration, the noise of train --exploration-frames); 0: off")
     p.add_argument("--hand", default="mano")
     p.add_argument("--object", default="bottle")
     p.add_argument("--seeds", type=int, default=2)
@@ -69,8 +75,13 @@ def main() -> int:
             dropped = np.zeros(n, dtype=bool)
             eor_sum, eor_n = np.zeros(n), np.zeros(n)
             act = torch.zeros(n, 6 + D)
+            if a.ar > 0.0:
+                ar = CorrelatedGaussianDistribution(6 + D, correlation_frames=a.ar, correlated_from=6, init_std=1.0, learn_std=False)
+                ar.update(torch.zeros(n, 6 + D))
             for t in range(T):
-                if t % a.hold == 0:
+                if a.ar > 0.0:
+                    act[:, 6:] = ar.sample()[:, 6:]
+                elif t % a.hold == 0:
                     act[:, 6:] = torch.from_numpy(rng.uniform(-1.0, 1.0, size=(n, D)).astype(np.float32))
                 _, _, done, info = env.step(act, open_loop=False)
                 q = env.state_0.body_q.numpy().reshape(n, bpw, 7)[:, ob, 3:].astype(np.float64)

@@ -1,0 +1,64 @@
+"""Exploration noise correlated in time for PPO's fixed-std Gaussian policy (an option; white noise is the paper's).
+
+rsl-rl's ``GaussianDistribution`` draws a fresh ``N(0, 1)`` per action dimension every step. On Rotate that noise
+(std 0.055 × the finger residual scale) turns the held bottle about 1.5° while the clips ask for 20–90°; finger offsets
+held for ~10 frames turn it 12° (``bench/diag/rotate_reach.py``, docs/status.md session 19). This distribution keeps
+the Gaussian marginal and changes only how consecutive samples relate: per world and action dimension the unit noise
+is an AR(1) (discrete Ornstein–Uhlenbeck) process
+
+    ε_t = a · ε_{t-1} + sqrt(1 - a²) · n_t,   n_t ~ N(0, 1),   a = exp(-1 / correlation_frames),
+
+so each ε_t is still ``N(0, 1)`` and the action ``mean + std · ε_t`` has the marginal density that ``log_prob`` scores
+(PPO's ratio uses that marginal, as colored-noise PPO does; Hollenstein et al., AAAI 2024). Only the dimensions from
+``correlated_from`` on are correlated (the fingers: the wrist's accumulated residual target would random-walk farther
+under correlated noise); the others stay white. Mean actions at test time are unaffected.
+"""
+
+import math
+
+import torch
+from rsl_rl.modules.distribution import GaussianDistribution
+
+
+class CorrelatedGaussianDistribution(GaussianDistribution):
+    """``GaussianDistribution`` whose samples are AR(1)-correlated in time over the dimensions ``[correlated_from:]``."""
+
+    def __init__(self, output_dim: int, correlation_frames: float = 10.0, correlated_from: int = 0, **kwargs) -> None:
+        """Args:
+        output_dim: action dimensions.
+        correlation_frames: e-folding time of the noise's autocorrelation [policy steps], > 0.
+        correlated_from: first correlated dimension (0 ≤ it ≤ output_dim); the ones before it get white noise.
+        **kwargs: ``GaussianDistribution``'s (``init_std``, ``std_range``, ``std_type``, ``learn_std``).
+        """
+        super().__init__(output_dim, **kwargs)
+        if not correlation_frames > 0.0:
+            raise ValueError(f"correlation_frames must be > 0 (got {correlation_frames})")
+        if not 0 <= correlated_from <= output_dim:
+            raise ValueError(f"correlated_from must be in [0, {output_dim}] (got {correlated_from})")
+        self.correlation_frames = float(correlation_frames)
+        self.correlated_from = int(correlated_from)
+        self.coef = math.exp(-1.0 / self.correlation_frames)
+        # plain attribute, not a buffer: checkpoints stay those of GaussianDistribution
+        self._eps: torch.Tensor | None = None
+
+    def sample(self) -> torch.Tensor:
+        """``mean + std · ε`` with ε white on the first dimensions and AR(1) on the rest; ε persists across calls."""
+        mean, std = self._distribution.mean, self._distribution.stddev  # type: ignore[union-attr]
+        n = torch.randn_like(mean)
+        if self._eps is None or self._eps.shape != mean.shape or self._eps.device != mean.device:
+            eps = n  # first draw, or another batch (an eval env): start stationary
+        else:
+            eps = n.clone()
+            c = self.correlated_from
+            eps[..., c:] = self.coef * self._eps[..., c:] + math.sqrt(1.0 - self.coef**2) * n[..., c:]
+        self._eps = eps
+        return mean + std * eps
+
+    def reset_noise(self, mask: torch.Tensor | None = None) -> None:
+        """Redraw ε (all worlds, or those where the boolean ``mask`` is set) from the stationary N(0, 1)."""
+        if self._eps is None:
+            return
+        if mask is None:
+            self._eps = None
+        else:
+            self._eps[mask] = torch.randn_like(self._eps[mask])
