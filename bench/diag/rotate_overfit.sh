@@ -4,7 +4,8 @@
 # clips beside Open-Loop (2 seeds). If HOT does not pull ahead of Open-Loop even on the clips it trained on, more
 # clips will not help at CPU scale: the gap is exploration, reward shape or physics, not data diversity.
 # Extra arguments are SkillConfig overrides for hop synth, e.g. rotate_angle=0.1745,0.4363 (10-25 degree turns).
-# Usage: [SKILL=rotate] [CLIPS=12] [ITERS=400] [SEED=0] bash bench/diag/rotate_overfit.sh OUT [KEY=VALUE ...]
+# TRAIN_FLAGS are extra hot_warp.train flags, e.g. TRAIN_FLAGS="--exploration-frames 10".
+# Usage: [SKILL=rotate] [CLIPS=12] [ITERS=400] [SEED=0] [TRAIN_FLAGS=...] bash bench/diag/rotate_overfit.sh OUT [KEY=VALUE ...]
 set -eu
 OUT=$1; shift
 SKILL=${SKILL:-rotate}; CLIPS=${CLIPS:-12}; ITERS=${ITERS:-400}; SEED=${SEED:-0}; LAST=$(( ITERS - 1 ))
@@ -16,7 +17,7 @@ mkdir -p "$OUT"
 t0=$(date +%s)
 [ -f "$OUT/runs/fit/model_$LAST.pt" ] || python -m hot_warp.train --data "$OUT/data" --skills "$SKILL" --device cpu \
     --preset cpu --residual-to-reference --max-iterations "$ITERS" --no-eval --runs "$OUT/runs" --run-name fit \
-    --seed "$SEED" > "$OUT/train.log" 2>&1
+    --seed "$SEED" ${TRAIN_FLAGS:-} > "$OUT/train.log" 2>&1
 t1=$(date +%s)
 N=$(python -c "import json,sys; print(len(json.load(open(sys.argv[1]))['clips']))" "$OUT/data/train/manifest.json" 2>/dev/null || echo 16)
 python -m hot_warp.eval --checkpoint "$OUT/runs/fit/model_$LAST.pt" --data "$OUT/data/train" --skills "$SKILL" --seeds 2 \
