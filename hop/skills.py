@@ -140,6 +140,10 @@ class SkillConfig:
     """Rotate keyframe repetition N_i = frames_per_rad · |Δθ_i| (clamped to ``rotate_frames``)."""
     rotate_frames: tuple[int, int] = (10, 40)
     """Clamp range of N_i; the first keyframe is held for the lower bound."""
+    rotate_ramp: bool = False
+    """Rotate's object angle moves linearly from keyframe i-1's to keyframe i's over keyframe i's N_i frames, reaching
+    it on the last (off: each keyframe's angle is held from its first frame, the paper's piecewise-constant clip; the
+    reference then jumps by up to ``rotate_angle`` in one frame)."""
     rotate_region_fraction: float = 1.0
     """Share of a grasp's contact points that must lie in the rotation region for Rotate."""
     region_margin: float = 0.01
@@ -1273,7 +1277,8 @@ def rotate(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, start_pose=No
     ``rotate_angle`` (k keyframes, k in ``rotate_keyframes``); the hand (wrist and fingers) keeps g¹'s
     configuration, so each keyframe's grasp is g¹ re-expressed in the rotated object frame. Keyframe i is
     replicated N_i = clamp(round(``rotate_frames_per_rad`` · |Δθ_i|), ``rotate_frames``) frames (the first
-    for the lower bound): the clip is piecewise constant, as in the paper's Eq. (3).
+    for the lower bound): the clip is piecewise constant, as in the paper's Eq. (3). With ``rotate_ramp`` the object's
+    angle instead moves linearly to θ_i over keyframe i's N_i frames (same frame count and keyframe angles).
     """
     hg = hand_geometry(spec)
     eligible = None if grasp is not None else rotation_eligible(grasps, obj, cfg)
@@ -1291,8 +1296,15 @@ def rotate(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, start_pose=No
             dtheta = rng.uniform(*cfg.rotate_angle) * rng.choice([-1.0, 1.0])
             thetas.append(thetas[-1] + dtheta)
             counts.append(int(np.clip(round(cfg.rotate_frames_per_rad * abs(dtheta)), *cfg.rotate_frames)))
-        poses = [pose_mul(p0, q0, *_axis_rotation(obj, th)) for th in thetas]
-        op, oq = _repeat_keyframes(poses, counts)
+        if cfg.rotate_ramp:
+            # per frame: keyframe i's N_i frames step from θ_{i-1} to θ_i (the first keyframe is held)
+            frame_theta = np.concatenate([np.full(counts[0], thetas[0])] + [
+                thetas[i - 1] + (thetas[i] - thetas[i - 1]) * np.arange(1, counts[i] + 1) / counts[i] for i in range(1, len(thetas))])
+            frame_poses = [pose_mul(p0, q0, *_axis_rotation(obj, th)) for th in frame_theta]
+            op, oq = (np.stack([fp[j] for fp in frame_poses]).astype(np.float64) for j in range(2))
+        else:
+            poses = [pose_mul(p0, q0, *_axis_rotation(obj, th)) for th in thetas]
+            op, oq = _repeat_keyframes(poses, counts)
         if np.any(obj.lowest_z(op, oq) < -cfg.object_ground_tolerance):
             if start_pose is not None:
                 break

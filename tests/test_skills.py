@@ -332,6 +332,34 @@ def test_rotate_keeps_the_wrist_fixed_and_turns_about_the_axis(world):
                 assert n == int(np.clip(round(cfg.rotate_frames_per_rad * abs(a1 - a0)), lo, hi))
 
 
+def test_rotate_ramp_moves_the_angle_linearly_to_each_keyframe(world):
+    """rotate_ramp: same seed, same keyframes and frame counts as the held clip; within keyframe i the object's turn
+    about its axis steps by (θ_i - θ_{i-1}) / N_i per frame and ends on θ_i, where the held clip already is."""
+    import dataclasses
+
+    spec, grasps, rest, obj, cfg = world
+    ramp_cfg = dataclasses.replace(cfg, rotate_ramp=True)
+    for seed in SEEDS:
+        held = run(world, "rotate", seed)
+        ramp = S.SKILLS["rotate"](np.random.default_rng(seed), spec, grasps, rest, obj, ramp_cfg)
+        assert ramp["meta"]["angles"] == held["meta"]["angles"] and ramp["meta"]["keyframe_frames"] == held["meta"]["keyframe_frames"]
+        for k in ("wrist_pos", "wrist_quat", "finger_q"):
+            np.testing.assert_array_equal(ramp[k], held[k])
+        q0 = ramp["obj_quat"][0].astype(np.float64)
+        r = S.quat_mul(S.quat_conj(np.broadcast_to(q0, ramp["obj_quat"].shape)), ramp["obj_quat"].astype(np.float64))
+        axis = obj.rotation_axis[1] / np.linalg.norm(obj.rotation_axis[1])
+        theta = np.unwrap(2.0 * np.arctan2(r[:, :3] @ axis, r[:, 3]))  # the turn about the axis (object frame)
+        counts = ramp["meta"]["keyframe_frames"]
+        angles = ramp["meta"]["angles"]
+        ends = np.cumsum(counts) - 1
+        np.testing.assert_allclose(theta[: counts[0]], 0.0, atol=1e-5)
+        for i in range(1, len(counts)):
+            seg = theta[ends[i - 1] : ends[i] + 1]
+            np.testing.assert_allclose(np.diff(seg), (angles[i] - angles[i - 1]) / counts[i], atol=1e-4)
+            assert S.quat_angle(ramp["obj_quat"][ends[i]], held["obj_quat"][ends[i]]) < 1e-3
+        assert np.abs(np.diff(theta)).max() < np.abs(np.diff(angles)).max()  # no jump of a whole keyframe
+
+
 def test_general_rotate_keeps_the_wrist_fixed(world):
     cfg = world[4]
     for seed in SEEDS:
