@@ -53,12 +53,3 @@ class CorrelatedGaussianDistribution(GaussianDistribution):
             eps[..., c:] = self.coef * self._eps[..., c:] + math.sqrt(1.0 - self.coef**2) * n[..., c:]
         self._eps = eps
         return mean + std * eps
-
-    def reset_noise(self, mask: torch.Tensor | None = None) -> None:
-        """Redraw ε (all worlds, or those where the boolean ``mask`` is set) from the stationary N(0, 1)."""
-        if self._eps is None:
-            return
-        if mask is None:
-            self._eps = None
-        else:
-            self._eps[mask] = torch.randn_like(self._eps[mask])
