@@ -1300,11 +1300,9 @@ def rotate(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, start_pose=No
             # per frame: keyframe i's N_i frames step from θ_{i-1} to θ_i (the first keyframe is held)
             frame_theta = np.concatenate([np.full(counts[0], thetas[0])] + [
                 thetas[i - 1] + (thetas[i] - thetas[i - 1]) * np.arange(1, counts[i] + 1) / counts[i] for i in range(1, len(thetas))])
-            frame_poses = [pose_mul(p0, q0, *_axis_rotation(obj, th)) for th in frame_theta]
-            op, oq = (np.stack([fp[j] for fp in frame_poses]).astype(np.float64) for j in range(2))
         else:
-            poses = [pose_mul(p0, q0, *_axis_rotation(obj, th)) for th in thetas]
-            op, oq = _repeat_keyframes(poses, counts)
+            frame_theta = np.repeat(thetas, counts)
+        op, oq = (np.stack(x).astype(np.float64) for x in zip(*(pose_mul(p0, q0, *_axis_rotation(obj, th)) for th in frame_theta), strict=True))
         if np.any(obj.lowest_z(op, oq) < -cfg.object_ground_tolerance):
             if start_pose is not None:
                 break

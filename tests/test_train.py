@@ -574,8 +574,8 @@ def test_correlated_exploration_keeps_the_marginal_and_correlates_only_the_finge
 
 
 def test_train_with_correlated_exploration_saves_and_resumes_it(data, tmp_path):
-    """--exploration-frames K: the run's preset records K, the runner's actor samples with the correlated distribution
-    (also on resume), and its checkpoint loads as a plain actor for evaluation."""
+    """--exploration-frames K: the run's preset records K, its actor config names the correlated distribution, the run
+    resumes with it, and its checkpoint loads through load_actor."""
     from hot_warp.config import EnvConfig, from_dict
     from hot_warp.env import TrackingEnv
     from hot_warp.exploration import CorrelatedGaussianDistribution
