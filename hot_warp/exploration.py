@@ -11,12 +11,15 @@ is an AR(1) (discrete Ornstein–Uhlenbeck) process
 so each ε_t is still ``N(0, 1)`` and the action ``mean + std · ε_t`` has the marginal density that ``log_prob`` scores
 (PPO's ratio uses that marginal, as colored-noise PPO does; Hollenstein et al., AAAI 2024). Only the dimensions from
 ``correlated_from`` on are correlated (the fingers: the wrist's accumulated residual target would random-walk farther
-under correlated noise); the others stay white. Mean actions at test time are unaffected.
+under correlated noise); the others stay white. Mean actions at test time are unaffected. A world that resets starts
+its next episode with fresh stationary noise (``NoiseResettingMLPModel`` passes PPO's per-step ``dones`` on), so no
+episode inherits the previous one's offsets.
 """
 
 import math
 
 import torch
+from rsl_rl.models import MLPModel
 from rsl_rl.modules.distribution import GaussianDistribution
 
 
@@ -53,3 +56,23 @@ class CorrelatedGaussianDistribution(GaussianDistribution):
             eps[..., c:] = self.coef * self._eps[..., c:] + math.sqrt(1.0 - self.coef**2) * n[..., c:]
         self._eps = eps
         return mean + std * eps
+
+    def reset_noise(self, dones: torch.Tensor) -> None:
+        """Redraw ε from the stationary N(0, 1) for the worlds whose ``dones`` entry is set ([N], bool or 0/1)."""
+        if self._eps is None:
+            return
+        mask = dones.reshape(-1).to(device=self._eps.device, dtype=torch.bool)
+        if mask.shape[0] != self._eps.shape[0]:
+            raise ValueError(f"dones has {mask.shape[0]} worlds, the noise {self._eps.shape[0]}")
+        if bool(mask.any()):
+            self._eps[mask] = torch.randn_like(self._eps[mask])
+
+
+class NoiseResettingMLPModel(MLPModel):
+    """rsl-rl's ``MLPModel`` whose ``reset(dones)`` (PPO calls it after every env step) redraws the correlated noise of
+    the worlds that just reset. Same parameters and state dict as ``MLPModel``: checkpoints load into either."""
+
+    def reset(self, dones: torch.Tensor | None = None, hidden_state=None) -> None:
+        """Forward ``dones`` to the distribution's ``reset_noise`` (no-op without dones or for a white distribution)."""
+        if dones is not None and hasattr(self.distribution, "reset_noise"):
+            self.distribution.reset_noise(dones)

@@ -74,6 +74,8 @@ def rsl_rl_config(preset: dict, seed: int, save_interval: int = 50, experiment: 
         dist.update(class_name="hot_warp.exploration:CorrelatedGaussianDistribution",
                     correlation_frames=float(preset["exploration_frames"]), correlated_from=6)
     actor = dict(mlp, distribution_cfg=dist)
+    if preset.get("exploration_frames", 0.0) > 0.0:
+        actor["class_name"] = "hot_warp.exploration:NoiseResettingMLPModel"  # fresh noise for worlds that reset
     return {
         "seed": seed,
         "num_steps_per_env": preset["num_steps_per_env"],

@@ -573,6 +573,40 @@ def test_correlated_exploration_keeps_the_marginal_and_correlates_only_the_finge
         CorrelatedGaussianDistribution(dim, correlated_from=dim + 1)
 
 
+def test_noise_resets_for_the_worlds_that_reset():
+    """NoiseResettingMLPModel.reset(dones) (PPO calls it after each env step) redraws the correlated noise of the done
+    worlds only: their next sample is uncorrelated with the last one, the others' keep lag-1 correlation exp(-1/K)."""
+    import math
+
+    import torch
+    from tensordict import TensorDict
+
+    from hot_warp.exploration import NoiseResettingMLPModel
+
+    torch.manual_seed(1)
+    K, n, dim, std = 10.0, 8192, 8, 0.055
+    obs = TensorDict({"policy": torch.zeros(n, 3)}, batch_size=[n])
+    actor = NoiseResettingMLPModel(obs, {"actor": ["policy"]}, "actor", dim, hidden_dims=[4], distribution_cfg={
+        "class_name": "hot_warp.exploration:CorrelatedGaussianDistribution", "init_std": std, "learn_std": False,
+        "correlation_frames": K, "correlated_from": 6})
+    with torch.no_grad():
+        a0 = actor(obs, stochastic_output=True)
+        mu = actor.distribution.mean
+        done = torch.zeros(n, dtype=torch.long)
+        done[: n // 2] = 1
+        actor.reset(done)
+        a1 = actor(obs, stochastic_output=True)
+    e0, e1 = (a0 - mu) / std, (a1 - mu) / std
+    lag_done = (e0[: n // 2, 6:] * e1[: n // 2, 6:]).mean()
+    lag_kept = (e0[n // 2:, 6:] * e1[n // 2:, 6:]).mean()
+    assert abs(float(lag_done)) < 0.04
+    assert abs(float(lag_kept) - math.exp(-1.0 / K)) < 0.04
+    assert abs(float(e1.std()) - 1.0) < 0.03
+    actor.reset(None)  # rsl-rl's other call form: nothing to do
+    with pytest.raises(ValueError, match="worlds"):
+        actor.distribution.reset_noise(torch.ones(3))
+
+
 def test_train_with_correlated_exploration_saves_and_resumes_it(data, tmp_path):
     """--exploration-frames K: the run's preset records K, its actor config names the correlated distribution, the run
     resumes with it, and its checkpoint loads through load_actor."""
@@ -588,6 +622,7 @@ def test_train_with_correlated_exploration_saves_and_resumes_it(data, tmp_path):
     with open(os.path.join(run_dir, "config.json")) as f:
         cfg = json.load(f)
     assert cfg["preset"]["exploration_frames"] == 8.0
+    assert rsl_rl_config(cfg["preset"], 0)["actor"]["class_name"].endswith(":NoiseResettingMLPModel")
     dist = rsl_rl_config(cfg["preset"], 0)["actor"]["distribution_cfg"]
     assert dist["class_name"].endswith(":CorrelatedGaussianDistribution") and dist["correlation_frames"] == 8.0
     assert main(["--resume", run_dir, "--max-iterations", "1", "--no-eval"]) == 0
