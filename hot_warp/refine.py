@@ -1,0 +1,263 @@
+"""Refine a clip dataset's finger PD commands in simulation (a HOP step; not in the paper).
+
+Usage:
+    python -m hot_warp.refine DATA --out OUT [--skills rotate] [--samples 32] [--block 10] [--device cpu]
+
+HOP's Rotate clips turn the object by re-grasping it at each keyframe's angle: the reference fingers jump between
+grasps and the PD commands that Open-Loop replays (``finger_target``) barely turn it (Open-Loop E_or ≈ 73° on CPU, the
+paper's 72.62°). PPO at CPU scale never found the finger motion either (docs/status.md, sessions 17-20). A sampling
+search does (``bench/diag/rotate_search.py``): finger offsets held over short blocks turn the bottle 40-50° and lift
+Open-Loop's frame SR on single clips from 17-24% to 55-96%. This module runs that search for every clip of the chosen
+skills, all clips of a batch in parallel (worlds = clips × samples), and writes the found offsets into the clips' PD
+commands. What the clip asks for, the reference hand (``finger_q``, keypoints, contact labels) and object, is not
+changed: only the command that produces it, as session 7's ``finger_target`` already differs from ``finger_q``.
+
+The search, per clip (all worlds start at frame 0, no perturbation, wrist on the reference; the simulation is
+deterministic, so a world replays a prefix exactly):
+
+1. The offset of finger DoF i over frame t is ``residual · a[t, i]``, a in [-1, 1], piecewise constant over blocks
+   of ``block`` frames, added to the clip's command of the next frame (``ActionConfig.finger_residual``).
+2. For block k, the clip's ``samples`` worlds replay the current plan up to the block, then each tries a
+   candidate for the block and the ``lookahead`` blocks after it (candidate 0: the plan unchanged; 1: the previous
+   block's offsets held on; the others: those plus a Gaussian step of std ``sigma``) and the plan after that. Cost
+   per frame: E_or [deg] while the object is held (E_op < the eval's 5 cm), ``drop_cost`` once it is not or the
+   rollout failed. The candidate with the least cost from the block to the clip's end becomes the plan, so the
+   plan's total cost never rises: the result is never worse than Open-Loop on the clip.
+3. ``passes`` > 1 sweeps again over the plan. A clip keeps the refined command only if its replayed cost is below
+   Open-Loop's on the original (``accepted``); the manifest records both costs per clip.
+
+On a GPU the batch is thousands of worlds; on 2 CPU cores 32 samples cost ~40-140 s per clip.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import EnvConfig
+from .hop.clips import ClipDataset
+
+
+@dataclass
+class RefineConfig:
+    """Sampling search over finger PD offsets (:func:`refine_dataset`)."""
+
+    samples: int = 32
+    """Candidates per clip and block (worlds per clip)."""
+    block: int = 10
+    """Frames each offset is held [frames at 60 fps]."""
+    sigma: float = 0.5
+    """Std of a candidate's step from the previous block's offsets (in units of ``residual``)."""
+    residual: float = 0.5
+    """Finger offset at |a| = 1 [rad]."""
+    lookahead: int = 1
+    """Further blocks a candidate's offsets also cover (then the plan's)."""
+    passes: int = 1
+    """Sweeps over the blocks."""
+    drop_cost: float = 180.0
+    """Cost per frame once the object is not held or the rollout failed [deg-equivalent]."""
+    seed: int = 0
+    """Seed of the candidates' draws."""
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the field that is out of range."""
+        for name in ("samples", "block", "passes"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"RefineConfig.{name} must be >= 1 (got {getattr(self, name)})")
+        if self.lookahead < 0:
+            raise ValueError(f"RefineConfig.lookahead must be >= 0 (got {self.lookahead})")
+        for name in ("sigma", "residual", "drop_cost"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"RefineConfig.{name} must be > 0 (got {getattr(self, name)})")
+
+
+def _rollout(env, clips: np.ndarray, steps: np.ndarray, offsets: np.ndarray, frames: int, drop_cost: float) -> np.ndarray:
+    """Roll every world out from frame 0 of ``clips`` [N] with finger actions ``offsets`` [N, T, D] for ``frames``
+    frames; return the per-frame cost [N, frames] (0 beyond a world's ``steps``)."""
+    import torch  # noqa: PLC0415
+
+    n, D = env.num_envs, env.num_fingers
+    env.seed = 1000
+    env.reset(clips=clips, frames=0)
+    act = torch.zeros(n, 6 + D)
+    cost = np.zeros((n, frames))
+    alive = np.ones(n, dtype=bool)
+    held_r = env.cfg.termination.success_obj_pos
+    for t in range(frames):
+        act[:, 6:] = torch.from_numpy(offsets[:, t])
+        _, _, done, info = env.step(act, open_loop=False)
+        m = info["metrics"].cpu().numpy()
+        d = done.cpu().numpy().astype(bool)
+        fail = (d & ~info["time_outs"].cpu().numpy().astype(bool)) | info["nonfinite"].cpu().numpy().astype(bool)
+        alive &= ~fail
+        held = alive & (m[:, 0] < held_r)
+        cost[:, t] = np.where(held, np.degrees(m[:, 1]), drop_cost) * (t < steps)
+    return cost
+
+
+def make_search_env(ds: ClipDataset, env_cfg: EnvConfig, num_envs: int, residual: float):
+    """The env the search runs in: eval settings (nominal object, no pushes, no perturbation), wrist on the reference,
+    finger actions as offsets of ``residual`` rad around the clips' commands."""
+    from .eval import make_eval_env  # noqa: PLC0415
+
+    cfg = dataclasses.replace(env_cfg, action=dataclasses.replace(env_cfg.action, wrist_around_reference=True,
+                                                                   finger_residual=residual, wrist_feedforward=False))
+    return make_eval_env(cfg, ds, num_envs, 0.0)
+
+
+def search_offsets(env, clip_ids: np.ndarray, cfg: RefineConfig, rng: np.random.Generator, log=None):
+    """Search offsets for the clips ``clip_ids`` (at most ``env.num_envs // cfg.samples``) of the env's dataset.
+
+    Returns ``(offsets [C, T_max, D] in [-1, 1], cost_open_loop [C], cost_refined [C])``, costs as the mean per frame."""
+    P, H = cfg.samples, cfg.block
+    C = len(clip_ids)
+    n, D = env.num_envs, env.num_fingers
+    if C * P > n:
+        raise ValueError(f"{C} clips x {P} samples need {C * P} worlds, the env has {n}")
+    groups = n // P
+    padded = np.concatenate([clip_ids, np.full(groups - C, clip_ids[-1])]).astype(np.int32)
+    clips = np.repeat(padded, P)
+    clips = np.concatenate([clips, np.full(n - len(clips), padded[-1], dtype=np.int32)])
+    steps = env.ref.host["clip_len"][clips] - 1  # the eval tracks clip_len - 1 frames
+    T = int(steps.max())
+    best = np.zeros((groups, T, D), dtype=np.float32)
+    g_of = np.arange(groups * P) // P
+
+    def per_group(cost):
+        return cost[: groups * P].reshape(groups, P, -1)
+
+    def replay():
+        offs = np.zeros((n, T, D), dtype=np.float32)
+        offs[: groups * P] = best[g_of]
+        c = per_group(_rollout(env, clips, steps, offs, T, cfg.drop_cost))[:, 0]
+        return c.sum(axis=1) / steps[: groups * P : P]
+
+    cost_ol = per_group(_rollout(env, clips, steps, np.zeros((n, T, D), dtype=np.float32), T, cfg.drop_cost))[:, 0]
+    cost_ol = cost_ol.sum(axis=1) / steps[: groups * P : P]
+    blocks = (T + H - 1) // H
+    for p in range(cfg.passes):
+        for k in range(blocks):
+            lo = k * H
+            end = min(lo + (1 + cfg.lookahead) * H, T)
+            prev = best[:, lo - 1] if lo > 0 else np.zeros((groups, D), dtype=np.float32)
+            cand = np.clip(prev[:, None] + cfg.sigma * rng.standard_normal((groups, P, D)), -1.0, 1.0).astype(np.float32)
+            offs = np.zeros((n, T, D), dtype=np.float32)
+            offs[: groups * P] = best[g_of]
+            offs[: groups * P, lo:end] = cand.reshape(groups * P, 1, D)
+            # candidate 0 is the current plan unchanged, candidate 1 (P > 1) holds the previous block's offsets on
+            offs[: groups * P : P] = best
+            if P > 1:
+                offs[1 : groups * P : P, lo:end] = prev[:, None]
+            # scored over the rest of the clip, so the kept plan's total cost never rises (final <= Open-Loop's)
+            cost = per_group(_rollout(env, clips, steps, offs, T, cfg.drop_cost))
+            w = np.argmin(cost[:, :, lo:].sum(axis=2), axis=1)
+            best = offs[: groups * P].reshape(groups, P, T, D)[np.arange(groups), w].copy()
+            if log is not None:
+                log(f"  pass {p + 1}/{cfg.passes} block {k + 1}/{blocks}")
+    cost_ref = replay()
+    return best[:C], cost_ol[:C], cost_ref[:C]
+
+
+def refine_dataset(ds: ClipDataset, env_cfg: EnvConfig, cfg: RefineConfig | None = None, skills=("rotate",),
+                   max_worlds: int = 1024, log=None) -> ClipDataset:
+    """A copy of ``ds`` whose clips of ``skills`` have their ``finger_target`` refined by :func:`search_offsets`.
+
+    Args:
+        ds: the dataset (one split).
+        env_cfg: hand, object and device of the simulation (other fields as for training).
+        cfg: the search.
+        skills: skill names whose clips are refined; the others are copied unchanged.
+        max_worlds: worlds per batch (clips per batch = max_worlds // cfg.samples, at least 1).
+        log: ``print``-like progress callback, or None.
+
+    Returns:
+        The refined dataset; its manifest has ``refine`` (the config) and, per refined clip in ``clips[i]["refine"]``,
+        ``cost_open_loop``, ``cost_refined`` (mean cost per frame [deg-equivalent]) and ``accepted``.
+    """
+    cfg = cfg or RefineConfig()
+    cfg.validate()
+    names = ds.manifest["skills"]
+    unknown = [s for s in skills if s not in names]
+    if unknown:
+        raise ValueError(f"skills {unknown} are not in the dataset (it has {names})")
+    idx = np.array([i for i in range(len(ds.clip_start)) if names[ds.skill_id[i]] in skills], dtype=np.int32)
+    target = ds.finger_target.copy()
+    manifest = dict(ds.manifest)
+    per_clip = [dict(c) for c in manifest.get("clips", [{} for _ in range(len(ds.clip_start))])]
+    manifest["refine"] = dict(dataclasses.asdict(cfg), skills=list(skills))
+    if len(idx):
+        per_batch = max(1, max_worlds // cfg.samples)
+        env = make_search_env(ds, env_cfg, min(per_batch, len(idx)) * cfg.samples, cfg.residual)
+        lower = env.finger_lower.numpy()
+        upper = env.finger_upper.numpy()
+        rng = np.random.default_rng(cfg.seed)
+        t0 = time.time()
+        for b in range(0, len(idx), per_batch):
+            chunk = idx[b : b + per_batch]
+            offs, c_ol, c_ref = search_offsets(env, chunk, cfg, rng)
+            for j, c in enumerate(chunk):
+                s0, T = int(ds.clip_start[c]), int(ds.clip_len[c]) - 1
+                ok = bool(c_ref[j] < c_ol[j])
+                if ok:
+                    # step t drives towards the command of frame t + 1 (kernels/action.py)
+                    rows = slice(s0 + 1, s0 + 1 + T)
+                    target[rows] = np.clip(target[rows] + cfg.residual * offs[j, :T], lower, upper)
+                per_clip[c]["refine"] = {"cost_open_loop": float(c_ol[j]), "cost_refined": float(c_ref[j]), "accepted": ok}
+            if log is not None:
+                done = min(b + per_batch, len(idx))
+                log(f"refined {done}/{len(idx)} clips ({time.time() - t0:.0f} s); this batch's mean cost per frame "
+                    f"{c_ol.mean():.1f} -> {np.minimum(c_ref, c_ol).mean():.1f}")
+    manifest["clips"] = per_clip
+    return dataclasses.replace(ds, finger_target=target.astype(ds.finger_target.dtype), manifest=manifest)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m hot_warp.refine", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("data", help="dataset folder: one split (has manifest.json) or a folder with train/ and test/")
+    p.add_argument("--out", required=True, help="output folder (same layout as DATA)")
+    p.add_argument("--skills", default="rotate", help="comma-separated skills whose clips are refined")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--max-worlds", type=int, default=1024, help="worlds per batch (clips x samples)")
+    d = RefineConfig()
+    for f in dataclasses.fields(RefineConfig):
+        p.add_argument("--" + f.name.replace("_", "-"), type=type(getattr(d, f.name)), default=getattr(d, f.name))
+    a = p.parse_args(argv)
+    cfg = RefineConfig(**{f.name: getattr(a, f.name) for f in dataclasses.fields(RefineConfig)})
+    try:
+        cfg.validate()
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
+    if os.path.isfile(os.path.join(a.data, "manifest.json")):
+        splits = [("", a.data)]
+    else:
+        splits = [(s, os.path.join(a.data, s)) for s in ("train", "test") if os.path.isdir(os.path.join(a.data, s))]
+        if not splits:
+            raise SystemExit(f"error: {a.data}: neither a dataset (manifest.json) nor a folder with train/ or test/")
+    skills = [s for s in a.skills.split(",") if s]
+    for name, path in splits:
+        try:
+            ds = ClipDataset.load(path)
+        except ValueError as e:
+            raise SystemExit(f"error: {e}") from None
+        env_cfg = EnvConfig(hand=ds.manifest["hand"], obj=ds.manifest["object"], device=a.device)
+        print(f"{path}: {len(ds.clip_start)} clips", file=sys.stderr)
+        try:
+            out = refine_dataset(ds, env_cfg, cfg, skills, a.max_worlds, log=lambda s: print(s, file=sys.stderr))
+        except ValueError as e:
+            raise SystemExit(f"error: {path}: {e}") from None
+        dest = os.path.join(a.out, name) if name else a.out
+        out.save(dest)
+        acc = [c["refine"]["accepted"] for c in out.manifest["clips"] if "refine" in c]
+        print(f"{dest}: {sum(acc)} of {len(acc)} clips refined")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,83 @@
+"""hot_warp.refine: the sampling search over finger PD offsets writes a command that Open-Loop replays (CPU)."""
+
+import os
+
+import numpy as np
+import pytest
+
+from hot_warp.config import EnvConfig
+from hot_warp.hop.clips import ClipDataset
+
+
+@pytest.fixture(scope="module")
+def rotate_data(tmp_path_factory):
+    """A short Rotate clip and a Free Move clip of the embedded bottle grasps (one split)."""
+    from hot_warp.hop.__main__ import main as hop_main
+
+    tmp = str(tmp_path_factory.mktemp("refine"))
+    assert hop_main(["synth", "--skills", "rotate,freemove", "--clips", "8", "--grasps", "hop/data/grasps_mano_bottle",
+                     "--out", tmp, "--device", "cpu", "--test-fraction", "0"]) == 0
+    ds = ClipDataset.load(os.path.join(tmp, "train"))
+    names = ds.manifest["skills"]
+    rot = [i for i in range(len(ds.clip_start)) if names[ds.skill_id[i]] == "rotate"]
+    free = [i for i in range(len(ds.clip_start)) if names[ds.skill_id[i]] == "freemove"]
+    shortest = min(rot, key=lambda i: ds.clip_len[i])
+    return ds.subset([shortest, free[0]])
+
+
+def test_refined_command_is_what_open_loop_replays(rotate_data):
+    """Only the Rotate clip's finger_target changes (frames 1..T, within the joint limits); the reference is untouched;
+    the manifest records both costs; Open-Loop on the refined clip reproduces the search's cost exactly (the simulation
+    is deterministic and step t drives towards the command of frame t + 1), and is below Open-Loop on the original."""
+    from hot_warp.refine import RefineConfig, _rollout, make_search_env, refine_dataset
+
+    ds = rotate_data
+    env_cfg = EnvConfig(hand="mano", obj="bottle", device="cpu")
+    cfg = RefineConfig(samples=6, block=20, lookahead=0)
+    out = refine_dataset(ds, env_cfg, cfg, skills=("rotate",))
+    for key in ("finger_q", "hand_keypoints", "obj_pos", "obj_quat", "wrist_pos", "wrist_quat", "contact"):
+        assert np.array_equal(getattr(out, key), getattr(ds, key)), key
+    rec = out.manifest["clips"][0]["refine"]
+    assert "refine" not in out.manifest["clips"][1]
+    assert out.manifest["refine"]["samples"] == 6 and out.manifest["refine"]["skills"] == ["rotate"]
+    s0, n = int(ds.clip_start[0]), int(ds.clip_len[0])
+    changed = np.any(out.finger_target != ds.finger_target, axis=1)
+    assert not changed[s0] and not changed[s0 + n:].any()  # frame 0 and the Free Move clip keep their commands
+    assert rec["accepted"] and rec["cost_refined"] < rec["cost_open_loop"], rec
+    assert changed[s0 + 1 : s0 + n].any()
+    from hot_warp.assets.library import load_hand_spec
+
+    spec = load_hand_spec("mano")
+    lo = np.array([d.lower for d in spec.finger_dofs])
+    hi = np.array([d.upper for d in spec.finger_dofs])
+    assert np.all(out.finger_target >= lo - 1e-6) and np.all(out.finger_target <= hi + 1e-6)
+    assert np.abs(out.finger_target - ds.finger_target).max() <= cfg.residual + 1e-5
+
+    def open_loop_cost(d, n):
+        env = make_search_env(d, env_cfg, n, cfg.residual)
+        steps = np.full(n, env.ref.host["clip_len"][0] - 1)
+        T = int(steps[0])
+        c = _rollout(env, np.zeros(n, np.int32), steps, np.zeros((n, T, env.num_fingers), np.float32), T, cfg.drop_cost)
+        return c.sum(axis=1).mean() / T
+
+    # in the search's layout (samples worlds, all on the clip) the replay is exact
+    assert open_loop_cost(ds, cfg.samples) == pytest.approx(rec["cost_open_loop"], rel=1e-9)
+    assert open_loop_cost(out, cfg.samples) == pytest.approx(rec["cost_refined"], rel=1e-9)
+    # MuJoCo-Warp's result for a world depends slightly on the batch it runs in (one world vs six: 12.47 vs 12.50
+    # mean cost on the original), so another layout replays the refined command closely, not bit for bit
+    assert open_loop_cost(out, 1) == pytest.approx(rec["cost_refined"], rel=0.05)
+
+
+def test_refine_rejects_bad_input(rotate_data, tmp_path):
+    from hot_warp.refine import RefineConfig, main, refine_dataset
+
+    with pytest.raises(ValueError, match="samples"):
+        RefineConfig(samples=0).validate()
+    with pytest.raises(ValueError, match="sigma"):
+        RefineConfig(sigma=0.0).validate()
+    with pytest.raises(ValueError, match="catch"):
+        refine_dataset(rotate_data, EnvConfig(hand="mano", obj="bottle", device="cpu"), skills=("catch",))
+    with pytest.raises(SystemExit, match="block"):
+        main([str(tmp_path), "--out", str(tmp_path / "o"), "--block", "0"])
+    with pytest.raises(SystemExit, match="neither a dataset"):
+        main([str(tmp_path), "--out", str(tmp_path / "o")])
