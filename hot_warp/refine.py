@@ -85,12 +85,13 @@ def _rollout(env, clips: np.ndarray, steps: np.ndarray, offsets: np.ndarray, fra
     n, D = env.num_envs, env.num_fingers
     env.seed = 1000
     env.reset(clips=clips, frames=0)
-    act = torch.zeros(n, 6 + D)
+    dev = env.torch["obs"].device
+    act = torch.zeros(n, 6 + D, device=dev)
     cost = np.zeros((n, frames))
     alive = np.ones(n, dtype=bool)
     held_r = env.cfg.termination.success_obj_pos
     for t in range(frames):
-        act[:, 6:] = torch.from_numpy(offsets[:, t])
+        act[:, 6:] = torch.from_numpy(offsets[:, t]).to(dev)
         _, _, done, info = env.step(act, open_loop=False)
         m = info["metrics"].cpu().numpy()
         d = done.cpu().numpy().astype(bool)

@@ -8,6 +8,8 @@
 # Usage: [TAG=name] [PARTS=0] bash bench/gpu/train.sh SKILL MINUTES [extra hot_warp.train flags]
 # TAG names a variant: its run folder is runs/SKILL_teacher_TAG and its files come back under $OUT/SKILL_TAG
 # (e.g. TAG=res bash bench/gpu/train.sh move 6 --residual-to-reference)
+# Rotate trains on its own set (data.sh with DATA=data/bottle_rotate SKILLS=rotate CLIPS=1112: 1,001 train + 111 test);
+# REFINE=1 trains and evaluates on its refined copy (data/bottle_rotate_refined, python -m hot_warp.refine on the GPU).
 set -u
 export PYTHONUNBUFFERED=1
 SKILL=$1; MIN=$2; shift 2
@@ -17,14 +19,19 @@ NAME=${SKILL}_teacher${TAG:+_$TAG}
 [ -n "${EVAL_WARM:-}" ] && PARTS=${PARTS:-0}
 RUN=runs/$NAME
 t0=$(date +%s)
+if [ "$SKILL" = rotate ]; then
+  export DATA=${DATA:-data/bottle_rotate} SKILLS=${SKILLS:-rotate} CLIPS=${CLIPS:-1112}
+fi
+export DATA=${DATA:-data/bottle}
 bash bench/gpu/data.sh
+[ -n "${REFINE:-}" ] && DATA=${DATA}_refined
 if [ ! -f "$RUN/config.json" ] && [ -f ".gpu/resume/$NAME/config.json" ]; then
   mkdir -p "$RUN" && cp .gpu/resume/"$NAME"/* "$RUN/" && echo "== restored $RUN from .gpu/resume/$NAME: $(ls "$RUN" | tr '\n' ' ')"
 fi
 if [ -f "$RUN/config.json" ]; then
-  ARGS=(--resume "$RUN" --data data/bottle)  # the same clips (data.sh is deterministic), wherever the run was made
+  ARGS=(--resume "$RUN" --data "$DATA")  # the same clips (data.sh is deterministic), wherever the run was made
 else
-  ARGS=(--data data/bottle --skills "$SKILL" --device cuda --preset gpu --runs runs --run-name "$NAME" "$@")
+  ARGS=(--data "$DATA" --skills "$SKILL" --device cuda --preset gpu --runs runs --run-name "$NAME" "$@")
 fi
 # stop in time to evaluate and copy the results back inside the device tool's 600 s per call: SIGTERM (timeout)
 # makes hot_warp.train save the last finished iteration and skip its own evaluation, which then runs here
@@ -39,12 +46,12 @@ CK=$(ls -t "$RUN"/model_*.pt 2>/dev/null | head -1)
 if [ -z "${NO_EVAL:-}" ] && [ -n "$CK" ] && { [ ! -f "$RUN/eval.json" ] || [ "$RUN/eval.json" -ot "$CK" ]; }; then
   echo "== eval of $CK ($(( $(date +%s) - t0 ))s)"
   timeout $(( ${CALL_LIMIT:-575} + 10 - ($(date +%s) - t0) )) python -m hot_warp.eval --checkpoint "$CK" \
-    --data data/bottle/test --skills "$SKILL" --seeds 2 --json "$RUN/eval.json" 2>&1 | grep -E "^\| "
+    --data "$DATA/test" --skills "$SKILL" --seeds 2 --json "$RUN/eval.json" 2>&1 | grep -E "^\| "
 fi
 if [ -z "${NO_EVAL:-}" ] && [ -n "${EVAL_WARM:-}" ] && [ -f "$RUN/model_0.pt" ] && [ ! -f "$RUN/eval_warmstart.json" ]; then
   # the warm-started actor alone (model_0: the first iterations train only the critic), same test clips and seeds
   timeout $(( ${CALL_LIMIT:-575} + 15 - ($(date +%s) - t0) )) python -m hot_warp.eval --checkpoint "$RUN/model_0.pt" \
-    --data data/bottle/test --skills "$SKILL" --seeds 2 --json "$RUN/eval_warmstart.json" 2>&1 | grep -E "^\| "
+    --data "$DATA/test" --skills "$SKILL" --seeds 2 --json "$RUN/eval_warmstart.json" 2>&1 | grep -E "^\| "
   cp "$RUN"/eval_warmstart.* "$DEST/" 2>/dev/null
 fi
 cp "$RUN"/eval.json "$RUN"/eval.md "$RUN"/train_summary.json "$RUN"/warm_start.json "$DEST/" 2>/dev/null
@@ -55,7 +62,7 @@ else
   tar czf "$DEST/events.tgz" "$RUN"/events.* 2>/dev/null
 fi
 # NO_EVAL: the test clips too (~3 MB), so that the CPU eval runs on exactly these
-[ -n "${NO_EVAL:-}" ] && [ ! -f "$OUT/test.tgz" ] && tar czf "$OUT/test.tgz" data/bottle/test data/bottle/*.npz 2>/dev/null
+[ -n "${NO_EVAL:-}" ] && [ ! -f "$OUT/test.tgz" ] && tar czf "$OUT/test.tgz" "$DATA/test" "$DATA"/*.npz 2>/dev/null
 # the newest checkpoint (with PARTS=0; the parts hold it otherwise) and, with EVAL_WARM or NO_EVAL, the warm-started
 # model_0, without optimizer state, for CPU evals here
 CK=$(ls -t "$RUN"/model_*.pt 2>/dev/null | head -1)
