@@ -160,7 +160,9 @@ def search_offsets(env, clip_ids: np.ndarray, cfg: RefineConfig, rng: np.random.
             w = np.argmin(cost[:, :, lo:].sum(axis=2), axis=1)
             best = offs[: groups * P].reshape(groups, P, T, D)[np.arange(groups), w].copy()
             if log is not None:
-                log(f"  pass {p + 1}/{cfg.passes} block {k + 1}/{blocks}")
+                log(f"  clips {clip_ids[0]}..{clip_ids[-1]}: pass {p + 1}/{cfg.passes}, block {k + 1}/{blocks}, plan's mean "
+                    f"cost per frame {cost[:C, 0, :].sum(axis=1).mean() / steps[: C * P : P].mean():.1f} -> "
+                    f"{np.take_along_axis(cost[:C].sum(axis=2), w[:C, None], 1).mean() / steps[: C * P : P].mean():.1f}")
     cost_ref = replay()
     return best[:C], cost_ol[:C], cost_ref[:C]
 
@@ -201,7 +203,7 @@ def refine_dataset(ds: ClipDataset, env_cfg: EnvConfig, cfg: RefineConfig | None
         t0 = time.time()
         for b in range(0, len(idx), per_batch):
             chunk = idx[b : b + per_batch]
-            offs, c_ol, c_ref = search_offsets(env, chunk, cfg, rng)
+            offs, c_ol, c_ref = search_offsets(env, chunk, cfg, rng, log=log)
             for j, c in enumerate(chunk):
                 s0, T = int(ds.clip_start[c]), int(ds.clip_len[c]) - 1
                 ok = bool(c_ref[j] < c_ol[j])
