@@ -22,9 +22,12 @@ deterministic, so a world replays a prefix exactly):
    block's offsets held on; the others: those plus a Gaussian step of std ``sigma``) and the plan after that. Cost
    per frame: E_or [deg] while the object is held (E_op < the eval's 5 cm), ``drop_cost`` once it is not or the
    rollout failed. The candidate with the least cost from the block to the clip's end becomes the plan, so the
-   plan's total cost never rises: the result is never worse than Open-Loop on the clip.
-3. ``passes`` > 1 sweeps again over the plan. A clip keeps the refined command only if its replayed cost is below
-   Open-Loop's on the original (``accepted``); the manifest records both costs per clip.
+   plan's total cost does not rise (up to MuJoCo-Warp's slight dependence of a world's result on the rest of its
+   batch, see below).
+3. ``passes`` > 1 sweeps again over the plan. Open-Loop and the final plan are then each rolled out on their own,
+   every world of a clip's group running the same command; a clip keeps the refined command only if that replayed
+   cost is below Open-Loop's (``accepted``), so a stored command is never worse than Open-Loop in that layout. The
+   manifest records both costs per clip.
 
 On a GPU the batch is thousands of worlds; on 2 CPU cores 32 samples cost ~40-140 s per clip.
 """
@@ -139,6 +142,8 @@ def search_offsets(env, clip_ids: np.ndarray, cfg: RefineConfig, rng: np.random.
         c = per_group(_rollout(env, clips, steps, offs, T, cfg.drop_cost))[:, 0]
         return c.sum(axis=1) / steps[: groups * P : P]
 
+    # Open-Loop and the final plan get rollouts of their own rather than the search's candidate-0 costs: a world's result
+    # depends slightly on what the other worlds of its batch do, and these two are what accepted/the manifest report
     cost_ol = per_group(_rollout(env, clips, steps, np.zeros((n, T, D), dtype=np.float32), T, cfg.drop_cost))[:, 0]
     cost_ol = cost_ol.sum(axis=1) / steps[: groups * P : P]
     blocks = (T + H - 1) // H
