@@ -29,7 +29,7 @@ deterministic, so a world replays a prefix exactly):
    cost is below Open-Loop's (``accepted``), so a stored command is never worse than Open-Loop in that layout. The
    manifest records both costs per clip.
 
-On a GPU the batch is thousands of worlds; on 2 CPU cores 32 samples cost ~40-140 s per clip.
+On a GPU the batch is thousands of worlds; on 2 CPU cores 32 samples cost ~1-4 min per clip (session 21).
 """
 
 from __future__ import annotations
@@ -226,16 +226,23 @@ def refine_dataset(ds: ClipDataset, env_cfg: EnvConfig, cfg: RefineConfig | None
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m hot_warp.refine", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    class Fmt(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+        pass
+
+    p = argparse.ArgumentParser(prog="python -m hot_warp.refine", description=__doc__, formatter_class=Fmt)
     p.add_argument("data", help="dataset folder: one split (has manifest.json) or a folder with train/ and test/")
     p.add_argument("--out", required=True, help="output folder (same layout as DATA)")
     p.add_argument("--skills", default="rotate", help="comma-separated skills whose clips are refined")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", help="cpu or cuda")
     p.add_argument("--max-worlds", type=int, default=1024, help="worlds per batch (clips x samples)")
     d = RefineConfig()
+    helps = {"samples": "candidates per clip and block", "block": "frames each offset is held",
+             "sigma": "std of a candidate's step (units of --residual)", "residual": "finger offset at |a| = 1 [rad]",
+             "lookahead": "further blocks a candidate also covers", "passes": "sweeps over the blocks",
+             "drop_cost": "cost per frame once dropped [deg-equivalent]", "seed": "seed of the candidates"}
     for f in dataclasses.fields(RefineConfig):
-        p.add_argument("--" + f.name.replace("_", "-"), type=type(getattr(d, f.name)), default=getattr(d, f.name))
+        p.add_argument("--" + f.name.replace("_", "-"), type=type(getattr(d, f.name)), default=getattr(d, f.name),
+                       help=helps[f.name])
     a = p.parse_args(argv)
     cfg = RefineConfig(**{f.name: getattr(a, f.name) for f in dataclasses.fields(RefineConfig)})
     try:
