@@ -64,8 +64,8 @@ class CorrelatedGaussianDistribution(GaussianDistribution):
         mask = dones.reshape(-1).to(device=self._eps.device, dtype=torch.bool)
         if mask.shape[0] != self._eps.shape[0]:
             raise ValueError(f"dones has {mask.shape[0]} worlds, the noise {self._eps.shape[0]}")
-        if bool(mask.any()):
-            self._eps[mask] = torch.randn_like(self._eps[mask])
+        # a fixed-size select, not a boolean index: PPO calls this every env step, and this keeps it free of host syncs
+        self._eps = torch.where(mask[:, None], torch.randn_like(self._eps), self._eps)
 
 
 class NoiseResettingMLPModel(MLPModel):

@@ -69,13 +69,13 @@ def rsl_rl_config(preset: dict, seed: int, save_interval: int = 50, experiment: 
     """The rsl-rl OnPolicyRunner configuration dict (the boundary where typed config becomes a dict)."""
     mlp = {"class_name": "MLPModel", "hidden_dims": list(preset["hidden_dims"]), "activation": "relu", "obs_normalization": True}
     dist = {"class_name": "GaussianDistribution", "init_std": ACTION_STD, "learn_std": False}
-    if preset.get("exploration_frames", 0.0) > 0.0:
-        # finger noise correlated over ~exploration_frames policy steps (hot_warp.exploration); the wrist's 6 stay white
-        dist.update(class_name="hot_warp.exploration:CorrelatedGaussianDistribution",
-                    correlation_frames=float(preset["exploration_frames"]), correlated_from=6)
     actor = dict(mlp, distribution_cfg=dist)
     if preset.get("exploration_frames", 0.0) > 0.0:
-        actor["class_name"] = "hot_warp.exploration:NoiseResettingMLPModel"  # fresh noise for worlds that reset
+        # finger noise correlated over ~exploration_frames policy steps (hot_warp.exploration); the wrist's 6 stay
+        # white; the actor model redraws the noise of worlds that reset
+        dist.update(class_name="hot_warp.exploration:CorrelatedGaussianDistribution",
+                    correlation_frames=float(preset["exploration_frames"]), correlated_from=6)
+        actor["class_name"] = "hot_warp.exploration:NoiseResettingMLPModel"
     return {
         "seed": seed,
         "num_steps_per_env": preset["num_steps_per_env"],
