@@ -44,29 +44,34 @@ DEFINITIONS = {
 }
 
 
-def rollout_batches(env, clip_ids: list[int], seeds: int):
-    """Reset ``env`` to each batch of the ``seeds`` × ``clip_ids`` rollouts in turn, all from frame 0, and yield
-    ``(batch, clips, steps)``: the batch's (clip, seed) jobs, every world's clip [N] (idle worlds repeat the last job's)
-    and its step count [N]. The reset seed depends only on the batch's position, so every probe of a checkpoint sees
-    the rollouts that :func:`rollout` scores."""
-    jobs = [(c, s) for s in range(seeds) for c in clip_ids]
+def rollout_batches(env, clip_ids: list[int], seeds: int, starts=(0,), horizon: int | None = None):
+    """Reset ``env`` to each batch of the ``seeds`` × ``clip_ids`` × ``starts`` rollouts in turn and yield
+    ``(batch, clips, steps)``: the batch's (clip, seed, start frame) jobs, every world's clip [N] (idle worlds repeat
+    the last job's) and its step count [N] (to the clip's end, at most ``horizon``). A start frame at or past a clip's
+    last frame is skipped for that clip. The reset seed depends only on the batch's position, so every probe of a
+    checkpoint sees the rollouts that :func:`rollout` scores. The eval rolls out from frame 0 only."""
     lens = env.ref.host["clip_len"]
+    jobs = [(c, s, f) for s in range(seeds) for c in clip_ids for f in starts if f < lens[c] - 1]
     n = env.num_envs
     for b in range(0, len(jobs), n):
         batch = jobs[b : b + n]
-        clips = np.array([c for c, _ in batch] + [batch[-1][0]] * (n - len(batch)), dtype=np.int32)
+        pad = [batch[-1]] * (n - len(batch))
+        clips = np.array([c for c, _, _ in batch + pad], dtype=np.int32)
+        frames = np.array([f for _, _, f in batch + pad], dtype=np.int32)
         env.seed = 1000 + b
-        env.reset(clips=clips, frames=0)
-        yield batch, clips, lens[clips] - 1
+        env.reset(clips=clips, frames=frames)
+        steps = lens[clips] - 1 - frames
+        yield batch, clips, steps if horizon is None else np.minimum(steps, horizon)
 
 
-def rollout(env, clip_ids: list[int], seeds: int, policy=None) -> dict[int, list[dict]]:
-    """Roll out each clip ``seeds`` times from frame 0; return per-clip lists of per-rollout stats."""
+def rollout(env, clip_ids: list[int], seeds: int, policy=None, starts=(0,), horizon: int | None = None) -> dict[int, list[dict]]:
+    """Roll out each clip ``seeds`` times from each of ``starts`` (default: frame 0) for at most ``horizon`` steps;
+    return per-clip lists of per-rollout stats (``start`` names the rollout's first frame)."""
     import torch  # noqa: PLC0415
 
     n = env.num_envs
     out: dict[int, list[dict]] = {c: [] for c in clip_ids}
-    for batch, _, steps in rollout_batches(env, clip_ids, seeds):
+    for batch, _, steps in rollout_batches(env, clip_ids, seeds, starts, horizon):
         alive = np.ones(n, dtype=bool)
         alive[len(batch) :] = False
         acc = {k: np.zeros(n) for k in ("e_op", "e_or", "e_h", "success", "tracked", "contact")}
@@ -91,9 +96,9 @@ def rollout(env, clip_ids: list[int], seeds: int, policy=None) -> dict[int, list
             failed_now = active & d & ~to
             alive &= ~failed_now
             alive &= t + 1 < steps
-        for i, (c, _) in enumerate(batch):
+        for i, (c, _, f) in enumerate(batch):
             tr = max(acc["tracked"][i], 1)
-            out[c].append({"frames": int(steps[i]), "tracked": int(acc["tracked"][i]), "success_frames": int(acc["success"][i]),
+            out[c].append({"start": f, "frames": int(steps[i]), "tracked": int(acc["tracked"][i]), "success_frames": int(acc["success"][i]),
                            "e_op": acc["e_op"][i] / tr, "e_or": acc["e_or"][i] / tr, "e_h": acc["e_h"][i] / tr,
                            "contact_acc": acc["contact"][i] / tr})
     return out

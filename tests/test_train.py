@@ -406,6 +406,25 @@ def test_train_record_from_tensorboard_scalars(run, tmp_path):
     assert out.with_suffix(".md").read_text().startswith("# Training record")
 
 
+def test_rollout_from_mid_clip_starts_runs_each_start_to_its_horizon(data):
+    """``rollout(starts=..., horizon=...)`` (bench/diag/rsi_open_loop.py) starts worlds at the given frames in the
+    reference state, runs each for min(horizon, frames left), skips starts past a clip's last frame, and with the
+    defaults is the eval's frame-0 rollout."""
+    from hot_warp.config import EnvConfig
+    from hot_warp.eval import make_eval_env, rollout
+    from hot_warp.train import load_split
+
+    ds = load_split(data, "test")
+    env = make_eval_env(EnvConfig(device="cpu"), ds, 8, 0.3)
+    T = int(ds.clip_len[0])  # 40-frame hover clips: every frame is tracked
+    out = rollout(env, [0, 1], 1, None, starts=(0, T - 5, T - 1), horizon=10)
+    for c in (0, 1):
+        assert [(r["start"], r["frames"], r["tracked"]) for r in out[c]] == [(0, 10, 10), (T - 5, 4, 4)]
+        assert all(r["success_frames"] == r["frames"] for r in out[c])
+    full = rollout(env, [0, 1], 1)
+    assert [(r["start"], r["frames"]) for c in (0, 1) for r in full[c]] == [(0, T - 1)] * 2
+
+
 def test_full_reset_forgets_the_previous_rollout(data):
     """With the same seed and step counter, an Open-Loop rollout after ``env.reset`` does not depend on what the env
     ran before (eval runs HOT, then Open-Loop, in one env: before the solver's warm start was cleared on reset,
