@@ -75,9 +75,56 @@ def test_refine_rejects_bad_input(rotate_data, tmp_path):
         RefineConfig(samples=0).validate()
     with pytest.raises(ValueError, match="sigma"):
         RefineConfig(sigma=0.0).validate()
+    with pytest.raises(ValueError, match="restart_weight"):
+        RefineConfig(restart_weight=-1.0).validate()
+    with pytest.raises(ValueError, match="restart_horizon"):
+        RefineConfig(restart_horizon=0).validate()
     with pytest.raises(ValueError, match="catch"):
         refine_dataset(rotate_data, EnvConfig(hand="mano", obj="bottle", device="cpu"), skills=("catch",))
     with pytest.raises(SystemExit, match="block"):
         main([str(tmp_path), "--out", str(tmp_path / "o"), "--block", "0"])
     with pytest.raises(SystemExit, match="neither a dataset"):
         main([str(tmp_path), "--out", str(tmp_path / "o")])
+
+
+def test_rollout_from_a_start_frame_reads_the_offsets_of_its_frames(rotate_data):
+    """``_rollout(starts=...)``: a world started at frame f takes ``offsets[f + t]`` at step t, so offsets before f do
+    not touch it, while from frame 0 they do (the restart lane of the search relies on this indexing)."""
+    from hot_warp.refine import _rollout, make_search_env
+
+    env = make_search_env(rotate_data, EnvConfig(hand="mano", obj="bottle", device="cpu"), 2, 0.5)
+    f, steps = 12, 8
+    offs = np.zeros((2, f + steps, env.num_fingers), np.float32)
+    offs[1, :f] = 1.0  # world 1: full offsets, but only on the frames before f
+    clips = np.zeros(2, np.int32)
+    late = _rollout(env, clips, np.full(2, steps), offs, steps, 180.0, starts=np.full(2, f))
+    np.testing.assert_array_equal(late[0], late[1])
+    early = _rollout(env, clips, np.full(2, f), offs, f, 180.0)
+    assert not np.array_equal(early[0], early[1])
+
+
+def test_refine_with_restarts_scores_rsi_starts_and_replays(rotate_data):
+    """With ``restart_weight`` > 0 the search runs twice the worlds (frame-0 and restart lanes); the stored command still
+    replays to the recorded frame-0 cost in the search's layout; it is kept only if frame-0 cost + weight × restart
+    cost is below Open-Loop's."""
+    from hot_warp.refine import RefineConfig, _rollout, make_search_env, refine_dataset
+
+    ds = rotate_data.subset([0])
+    env_cfg = EnvConfig(hand="mano", obj="bottle", device="cpu")
+    cfg = RefineConfig(samples=6, block=20, lookahead=0, restart_weight=1.0, restart_horizon=30)
+    out = refine_dataset(ds, env_cfg, cfg, skills=("rotate",))
+    rec = out.manifest["clips"][0]["refine"]
+    assert out.manifest["refine"]["restart_weight"] == 1.0
+    n = 2 * cfg.samples
+    costs = []
+    for d in (ds, out):
+        env = make_search_env(d, env_cfg, n, cfg.residual)
+        T = int(env.ref.host["clip_len"][0] - 1)
+        c = _rollout(env, np.zeros(n, np.int32), np.full(n, T), np.zeros((n, T, env.num_fingers), np.float32), T, cfg.drop_cost)
+        costs.append(c.sum(axis=1).mean() / T)
+    assert costs[0] == pytest.approx(rec["cost_open_loop"], rel=1e-9)
+    mix = {k: rec[f"cost_{k}"] + cfg.restart_weight * rec[f"restart_cost_{k}"] for k in ("open_loop", "refined")}
+    # here the search trades frame-0 cost (12.50 -> 12.60) for restart cost (19.06 -> 15.39), and the mix decides
+    assert rec["accepted"] and mix["refined"] < mix["open_loop"], rec
+    assert rec["restart_cost_refined"] < rec["restart_cost_open_loop"], rec
+    assert costs[1] == pytest.approx(rec["cost_refined"], rel=1e-9)
