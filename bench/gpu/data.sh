@@ -3,7 +3,8 @@
 # synthesised from the held grasps of GRASPS (default: the embedded grasps hop/data/grasps_mano_bottle, 66 verified 5-contact;
 # about 2 minutes, most of it compiling the rest-pose drop; kept if present).
 # DATA, SKILLS and CLIPS choose another set (bench/gpu/train.sh sets them for Rotate: data/bottle_rotate, 1,112 clips);
-# REFINE=1 then writes ${DATA}_refined: its clips' finger commands refined in simulation (python -m hot_warp.refine).
+# REFINE=1 then writes REFINED (default ${DATA}_refined): its clips' finger commands refined in simulation
+# (python -m hot_warp.refine with REFINE_FLAGS, e.g. "--restart-weight 1" to score RSI starts too).
 set -u
 DATA=${DATA:-data/bottle}
 t0=$(date +%s)
@@ -14,8 +15,9 @@ if [ ! -f "$DATA/test/manifest.json" ]; then
   python -m hot_warp.hop synth --hand mano --object bottle --skills ${SKILLS:-grasp,move,place} --clips ${CLIPS:-3336} \
     --grasps ${GRASPS:-hop/data/grasps_mano_bottle} --out "$DATA" --workers 14 --device cuda 2>&1 | tail -2
 fi
-if [ -n "${REFINE:-}" ] && [ ! -f "${DATA}_refined/test/manifest.json" ]; then
-  python -m hot_warp.refine "$DATA" --out "${DATA}_refined" --skills ${REFINE_SKILLS:-rotate} --device cuda \
-    --max-worlds ${REFINE_WORLDS:-16384} 2>&1 | grep -E "^refined|clips refined|error"
+REFINED=${REFINED:-${DATA}_refined}
+if [ -n "${REFINE:-}" ] && [ ! -f "$REFINED/test/manifest.json" ]; then
+  python -m hot_warp.refine "$DATA" --out "$REFINED" --skills ${REFINE_SKILLS:-rotate} --device cuda \
+    --max-worlds ${REFINE_WORLDS:-16384} ${REFINE_FLAGS:-} 2>&1 | grep -E "^refined|clips refined|error"
 fi
 echo "== data ($(( $(date +%s) - t0 ))s)"

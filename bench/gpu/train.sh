@@ -9,7 +9,9 @@
 # TAG names a variant: its run folder is runs/SKILL_teacher_TAG and its files come back under $OUT/SKILL_TAG
 # (e.g. TAG=res bash bench/gpu/train.sh move 6 --residual-to-reference)
 # Rotate trains on its own set (data.sh with DATA=data/bottle_rotate SKILLS=rotate CLIPS=1112: 1,001 train + 111 test);
-# REFINE=1 trains and evaluates on its refined copy (data/bottle_rotate_refined, python -m hot_warp.refine on the GPU).
+# REFINE=1 trains and evaluates on its refined copy (REFINED, default data/bottle_rotate_refined: python -m
+# hot_warp.refine on the GPU with REFINE_FLAGS; e.g. REFINE=1 REFINED=data/bottle_rotate_rsi
+# REFINE_FLAGS="--restart-weight 1" TAG=rsi bash bench/gpu/train.sh rotate 7).
 set -u
 export PYTHONUNBUFFERED=1
 SKILL=$1; MIN=$2; shift 2
@@ -24,7 +26,7 @@ if [ "$SKILL" = rotate ]; then
 fi
 export DATA=${DATA:-data/bottle}
 bash bench/gpu/data.sh
-[ -n "${REFINE:-}" ] && DATA=${DATA}_refined
+[ -n "${REFINE:-}" ] && DATA=${REFINED:-${DATA}_refined}
 if [ ! -f "$RUN/config.json" ] && [ -f ".gpu/resume/$NAME/config.json" ]; then
   mkdir -p "$RUN" && cp .gpu/resume/"$NAME"/* "$RUN/" && echo "== restored $RUN from .gpu/resume/$NAME: $(ls "$RUN" | tr '\n' ' ')"
 fi
