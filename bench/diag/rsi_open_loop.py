@@ -1,7 +1,7 @@
 """Does a clip's command still track when a rollout starts mid-clip, as training's episodes do? (CPU or CUDA)
 
     python bench/diag/rsi_open_loop.py DATA_SPLIT [DATA_SPLIT ...] [--skills rotate] [--clips 20] [--every 10]
-        [--horizon 60] [--seeds 2] [--perturb-scale 0.3] [--json OUT]
+        [--horizon 60] [--seeds 2] [--perturb-scale 0.3] [--checkpoint CKPT] [--json OUT]
 
 Training starts each episode at a random frame in the reference state (reference state initialisation) and runs it
 for at most ``episode_length`` (60) steps; the eval starts every clip at frame 0 and runs it to the end. A command
@@ -10,7 +10,8 @@ reference state at frame t, so Open-Loop on a refined clip may track from frame 
 residual policy trained from those starts would learn around a command that does not work there. This probe rolls
 Open-Loop out from every ``--every``-th frame of each clip for ``--horizon`` steps (``hot_warp.eval.rollout`` with
 start frames; the eval's frame-success and failure rules, docs/metrics.md) on each dataset given, and prints SR per
-start-frame bucket: give an original dataset and its refined copy to see where the refined command helps.
+start-frame bucket: give an original dataset and its refined copy to see where the refined command helps. With
+``--checkpoint`` the env takes that run's settings and the policy (mean action) is rolled out beside Open-Loop.
 """
 
 import argparse
@@ -21,13 +22,13 @@ import sys
 import numpy as np
 import warp as wp
 
-from hot_warp.config import EnvConfig
-from hot_warp.eval import make_eval_env, rollout
+from hot_warp.config import EnvConfig, from_dict
+from hot_warp.eval import load_policy, make_eval_env, rollout
 from hot_warp.train import load_split, select_skills
 
 
 def probe(data: str, skills: list[str], n_clips: int, every: int, horizon: int, seeds: int, perturb_scale: float,
-          device: str) -> dict:
+          device: str, checkpoint: str | None = None) -> list[dict]:
     ds = load_split(data, "test") or load_split(data, "train")
     if ds is None:
         raise SystemExit(f"error: {data}: no clip dataset (clips.npz + manifest.json)")
@@ -35,8 +36,20 @@ def probe(data: str, skills: list[str], n_clips: int, every: int, horizon: int, 
     clip_ids = list(range(min(n_clips, len(ds.clip_start))))
     starts = list(range(0, int(np.max(ds.clip_len)) - 1, every))
     man = ds.manifest
-    env = make_eval_env(EnvConfig(hand=man["hand"], obj=man["object"], device=device), ds, 256, perturb_scale)
-    per_clip = rollout(env, clip_ids, seeds, None, starts, horizon)
+    if checkpoint:
+        with open(os.path.join(os.path.dirname(os.path.abspath(checkpoint)), "config.json")) as f:
+            env_cfg = from_dict(EnvConfig, json.load(f)["env"])
+        env_cfg.device = device
+    else:
+        env_cfg = EnvConfig(hand=man["hand"], obj=man["object"], device=device)
+    env = make_eval_env(env_cfg, ds, 256, perturb_scale)
+    methods = [("open_loop", None)] + ([("hot", load_policy(checkpoint, env)[0])] if checkpoint else [])
+    label = os.path.basename(os.path.normpath(data))
+    return [dict(summarise(rollout(env, clip_ids, seeds, pol, starts, horizon), clip_ids, starts),
+                 data=data, method=m, label=f"{label} {m}" if checkpoint else label) for m, pol in methods]
+
+
+def summarise(per_clip: dict, clip_ids: list[int], starts: list[int]) -> dict:
     rows = {}
     for f in starts:
         rolls = [r for c in clip_ids for r in per_clip[c] if r["start"] == f]
@@ -48,7 +61,7 @@ def probe(data: str, skills: list[str], n_clips: int, every: int, horizon: int, 
     pooled = sum(r["success_frames"] for r in rolls) / max(sum(r["frames"] for r in rolls), 1)
     mid = [r for r in rolls if r["start"] > 0]
     pooled_mid = sum(r["success_frames"] for r in mid) / max(sum(r["frames"] for r in mid), 1)
-    return {"data": data, "clips": len(clip_ids), "per_start": rows, "sr_all_starts": pooled, "sr_mid_starts": pooled_mid}
+    return {"clips": len(clip_ids), "per_start": rows, "sr_all_starts": pooled, "sr_mid_starts": pooled_mid}
 
 
 def main(argv=None) -> int:
@@ -61,14 +74,15 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", type=int, default=2, help="rollouts per clip and start (default: %(default)s)")
     p.add_argument("--perturb-scale", type=float, default=0.3, help="initial-state perturbation, as the eval's (default: %(default)s)")
     p.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
+    p.add_argument("--checkpoint", default=None, help="also roll out this hot_warp.train checkpoint (its run's env settings)")
     p.add_argument("--json", default=None, help="also write the results here")
     a = p.parse_args(argv)
     device = a.device or ("cuda" if wp.is_cuda_available() else "cpu")
     skills = [s for s in a.skills.split(",") if s]
-    res = [probe(d, skills, a.clips, a.every, a.horizon, a.seeds, a.perturb_scale, device) for d in a.data]
+    res = [r for d in a.data for r in probe(d, skills, a.clips, a.every, a.horizon, a.seeds, a.perturb_scale, device, a.checkpoint)]
     starts = sorted({f for r in res for f in r["per_start"]})
-    print(f"Open-Loop SR by start frame ({a.horizon}-step rollouts, {a.seeds} seeds, device {device})")
-    print("| start | " + " | ".join(os.path.basename(os.path.normpath(r["data"])) for r in res) + " |")
+    print(f"SR (E_or) by start frame ({a.horizon}-step rollouts, {a.seeds} seeds, device {device})")
+    print("| start | " + " | ".join(r["label"] for r in res) + " |")
     print("|---" * (len(res) + 1) + "|")
     for f in starts:
         cells = [f"{r['per_start'][f]['sr']:.1%} ({r['per_start'][f]['e_or_deg']:.1f}°)" if f in r["per_start"] else "–" for r in res]
