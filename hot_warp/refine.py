@@ -207,7 +207,7 @@ def search_offsets(env, clip_ids: np.ndarray, cfg: RefineConfig, rng: np.random.
                 starts[G : 2 * G] = lo
                 run_steps[G : 2 * G] = np.clip(steps[G : 2 * G] - lo, 0, cfg.restart_horizon)
             cost = _rollout(env, clips, run_steps, every_lane(offs), T, cfg.drop_cost, starts)
-            # scored over the rest of the clip, so the kept plan's frame-0 cost never rises (final <= Open-Loop's)
+            # scored over the rest of the clip, so without restarts the kept plan's cost never rises (final <= Open-Loop's)
             score = per_group(cost)[:, :, lo:].sum(axis=2)
             if lanes == 2:
                 score = score + cfg.restart_weight * cost[G : 2 * G].sum(axis=1).reshape(groups, P)
