@@ -80,6 +80,9 @@ def main(argv=None) -> int:
     device = a.device or ("cuda" if wp.is_cuda_available() else "cpu")
     skills = [s for s in a.skills.split(",") if s]
     res = [r for d in a.data for r in probe(d, skills, a.clips, a.every, a.horizon, a.seeds, a.perturb_scale, device, a.checkpoint)]
+    if len({r["label"] for r in res}) < len(res):  # same folder names (e.g. three train/ splits): show the paths
+        for r in res:
+            r["label"] = r["data"] + (f" {r['method']}" if a.checkpoint else "")
     starts = sorted({f for r in res for f in r["per_start"]})
     print(f"SR (E_or) by start frame ({a.horizon}-step rollouts, {a.seeds} seeds, device {device})")
     print("| start | " + " | ".join(r["label"] for r in res) + " |")
