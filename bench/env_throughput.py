@@ -378,7 +378,8 @@ def write(records: list[dict], path: str) -> None:
 
 
 def plot(records: list[dict], path: str) -> None:
-    """env-steps/s vs worlds (log-log), one line per device and hand, physics alone dashed beside it."""
+    """env-steps/s vs worlds (log-log), one line per device, hand, substeps and contact gap, physics alone dashed beside
+    it (records of one hand at another gap are another scene: joined into one line they would zig-zag)."""
     try:
         import matplotlib  # noqa: PLC0415
 
@@ -386,23 +387,24 @@ def plot(records: list[dict], path: str) -> None:
         import matplotlib.pyplot as plt  # noqa: PLC0415
     except ImportError:  # plotting is optional; the JSON and markdown are the record
         return
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    fig, ax = plt.subplots(figsize=(7.6, 5.2))
     groups: dict[tuple, list[dict]] = {}
     for r in records:
-        groups.setdefault((r["device"], r["hand"], r["skill"]), []).append(r)
-    for i, ((dev, hand, skill), rs) in enumerate(sorted(groups.items())):
+        groups.setdefault((r["device"], r["hand"], r["skill"], r.get("substeps", 2), r.get("contact_gap", 0.1)), []).append(r)
+    for i, ((dev, hand, skill, substeps, gap), rs) in enumerate(sorted(groups.items())):
         rs = sorted(rs, key=lambda r: r["worlds"])
         w = [r["worlds"] for r in rs]
         color = f"C{i % 10}"
-        ax.plot(w, [r["env_steps_per_s"] for r in rs], "o-", color=color, label=f"{hand} {skill}, {dev}")
-        ax.plot(w, [r["physics_only_steps_per_s"] for r in rs], "x--", color=color, alpha=0.6, label=f"{hand}, physics only")
+        scene = f"{hand} {skill}, gap {gap:g} m" + (f", {substeps} substeps" if substeps != 2 else "")
+        ax.plot(w, [r["env_steps_per_s"] for r in rs], "o-", color=color, label=f"{scene}, {dev}")
+        ax.plot(w, [r["physics_only_steps_per_s"] for r in rs], "x--", color=color, alpha=0.6, label=f"{scene}, physics only")
     ax.set_xscale("log", base=2)
     ax.set_yscale("log")
     ax.set_xlabel("worlds")
     ax.set_ylabel("env-steps/s")
     ax.set_title("Env throughput (bench/env_throughput.py)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="lower right", bbox_to_anchor=(1.0, 0.1))
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
