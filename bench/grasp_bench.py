@@ -80,7 +80,7 @@ def run(args) -> dict:
     from hot_warp.hop.grasp_filter import HoldTestConfig, filter_grasps  # noqa: PLC0415
     from hot_warp.hop.grasp_synthesis import SynthesisConfig, passes_thresholds, quality_thresholds, synthesize_grasps  # noqa: PLC0415
 
-    syn_cfg = SynthesisConfig(num_contacts=args.contacts, w_eps=args.w_eps)
+    syn_cfg = SynthesisConfig(num_contacts=args.contacts, w_eps=args.w_eps, sdf_backend=args.sdf_backend)
     hold_cfg = HoldTestConfig(verify=args.verify)
 
     if args.threads:
@@ -150,6 +150,7 @@ def run(args) -> dict:
         "w_eps": args.w_eps,
         "verified": bool(args.verify),
         "cuda_graph": bool(grasps.extra.get("cuda_graph", False)),
+        "sdf_backend": grasps.extra.get("sdf_backend"),
         "torch_threads": torch.get_num_threads(),
         "versions": {"torch": torch.__version__, "warp": wp.__version__, "newton": newton.__version__, "python": platform.python_version()},
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -166,7 +167,7 @@ def write(record: dict, path: str) -> None:
             records = json.load(f)
     records.append(record)
     atomic_write_text(path, json.dumps(records, indent=1) + "\n")
-    cols = ("date", "hand", "object", "device", "candidates", "valid_thresholds", "gate", "gate_passed", "valid", "valid_fc", "steps", "synthesis_s", "candidates_per_s", "cuda_graph", "filter_s", "warmup_s", "valid_grasps_per_s")
+    cols = ("date", "hand", "object", "device", "candidates", "valid_thresholds", "gate", "gate_passed", "valid", "valid_fc", "steps", "synthesis_s", "candidates_per_s", "cuda_graph", "sdf_backend", "filter_s", "warmup_s", "valid_grasps_per_s")
     lines = [
         "# Grasp synthesis benchmark",
         "",
@@ -174,7 +175,8 @@ def write(record: dict, path: str) -> None:
         "(`valid_thresholds`), passing the gate that selects the hold test's candidates (`gate`: `geometry` = penetration "
         "and contact distance, `all` = the residual too; empty: records from before session 14, which gated on all three), "
         "held in the simulated hold test (`valid`; `valid_fc`: of those, meeting the residual threshold), wall times [s]; "
-        "`cuda_graph`: the optimisation step replayed as a CUDA graph (empty: records from before it existed, eager).",
+        "`cuda_graph`: the optimisation step replayed as a CUDA graph (empty: records from before it existed, eager); "
+        "`sdf_backend`: the object distance in the optimisation (empty: before session 24, the torch GEMM route).",
         "",
         "| " + " | ".join(cols) + " |",
         "|" + "---|" * len(cols),
@@ -208,6 +210,8 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="save the gate-passing (and filtered) grasp set here")
     p.add_argument("--json", default=None, help="append the record to this JSON file (+ .md twin)")
     p.add_argument("--progress", action="store_true", help="print optimisation progress")
+    p.add_argument("--sdf-backend", choices=("auto", "warp", "torch"), default="auto",
+                   help="the object distance in the optimisation (SynthesisConfig.sdf_backend; torch: the GEMM route before session 24)")
     p.add_argument("--no-cuda-graph", action="store_true", help="step the optimisation eagerly on CUDA (default: replay a captured CUDA graph)")
     args = p.parse_args(argv)
     try:

@@ -88,6 +88,7 @@ import time
 import warnings
 
 import numpy as np
+import warp as wp
 
 from hot_warp.assets.hand_spec import HandSpec, flexion_mask, keypoint_positions, quat_to_matrix
 
@@ -201,6 +202,9 @@ class SynthesisConfig:
     """Std of the initial normalised joint noise."""
     object_samples: int = 4096
     """Object surface samples for the final penetration measurement."""
+    sdf_backend: str = "auto"
+    """:class:`ConvexSDF` implementation during the optimisation: ``"auto"`` (the Warp kernel in float32),
+    ``"warp"`` or ``"torch"`` (the GEMM route, before session 24)."""
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -524,13 +528,20 @@ class ConvexSDF:
     inside, and outside wherever the nearest feature is a face; a lower bound near edges and corners); the
     union takes the min over pieces.
 
+    Two implementations with one result: a Warp kernel (float32; one thread per point keeps the running max and
+    min in registers) and torch (any dtype; one GEMM writes all [N, P·F] plane distances, then reductions read
+    them back). The GEMM route moves 4 · P · F bytes per point (800 for the bottle's 4 × 50 planes) through
+    memory several times per step and took about 70% of the synthesis energy's forward and backward time on
+    CPU. ``backend="auto"`` takes Warp for float32 and torch otherwise.
+
     Args:
         pieces: convex meshes (``trimesh.Trimesh``) in the object frame [m].
         device: torch device string.
         dtype: torch float dtype.
+        backend: ``"auto"``, ``"warp"`` (float32 only) or ``"torch"``.
     """
 
-    def __init__(self, pieces, device: str = "cpu", dtype=None):
+    def __init__(self, pieces, device: str = "cpu", dtype=None, backend: str = "auto"):
         import torch  # noqa: PLC0415
 
         planes = [_face_planes(p) for p in pieces]
@@ -548,6 +559,19 @@ class ConvexSDF:
         # the planes as one GEMM's operands: s = flat @ normals_t + neg_offsets, [N, P·F]
         self.normals_t = self.normals.reshape(-1, 3).T.contiguous()  # [3, P·F]
         self.neg_offsets = -self.offsets.reshape(-1)  # [P·F]
+        if backend not in ("auto", "warp", "torch"):
+            raise ValueError(f"ConvexSDF: backend must be 'auto', 'warp' or 'torch', got {backend!r}")
+        if backend == "warp" and self.dtype != torch.float32:
+            raise ValueError(f"ConvexSDF: the Warp backend is float32 only, got {self.dtype}")
+        self.backend = "warp" if backend == "warp" or (backend == "auto" and self.dtype == torch.float32) else "torch"
+        self._planes_wp = None
+        if self.backend == "warp":
+            wp.init()  # no-op once Warp is up
+            # (n, -d) per plane: n·x − d = dot(plane.xyz, x) + plane.w; the torch tensor owns the memory
+            self._planes_t = torch.cat([self.normals, -self.offsets[..., None]], dim=-1).contiguous()  # [P, F, 4]
+            self._planes_wp = wp.from_torch(self._planes_t, dtype=wp.vec4, requires_grad=False)
+            self._wp_device = wp.device_from_torch(self.device)
+            self._streams: dict = {}
 
     def __call__(self, x, with_normal: bool = False):
         """Signed distance [...] [m] (negative inside) of points x [..., 3]; optionally the outward normal [..., 3].
@@ -558,11 +582,73 @@ class ConvexSDF:
         The result is the same bit for bit: that route adds exact zeros to the one selected normal.
         """
         flat = x.reshape(-1, 3)
-        dist, n = _convex_sdf_function().apply(flat, self.normals, self.normals_t, self.neg_offsets)
+        if self.backend == "warp":
+            dist, n = _convex_sdf_function().apply(flat, self.normals, self.normals_t, self.neg_offsets, self)
+        else:
+            dist, n = _convex_sdf_function().apply(flat, self.normals, self.normals_t, self.neg_offsets)
         dist = dist.reshape(x.shape[:-1])
         if not with_normal:
             return dist
         return dist, n.reshape(x.shape)
+
+
+    def _launch(self, flat):
+        """(distance [N], normal [N, 3]) of float32 points [N, 3] by :func:`convex_sdf_kernel`, on torch's current stream
+        (so that the launch joins a torch CUDA graph being captured)."""
+        import torch  # noqa: PLC0415
+
+        flat = flat.detach().to(self.dtype).contiguous()
+        count = flat.shape[0]
+        dist = torch.empty(count, dtype=self.dtype, device=self.device)
+        normal = torch.empty((count, 3), dtype=self.dtype, device=self.device)
+        if count == 0:
+            return dist, normal
+        stream = None
+        if self.device.type == "cuda":
+            ts = torch.cuda.current_stream(self.device)
+            stream = self._streams.get(ts.cuda_stream)
+            if stream is None:
+                stream = self._streams[ts.cuda_stream] = wp.stream_from_torch(ts)
+        wp.launch(convex_sdf_kernel, dim=count, device=self._wp_device, stream=stream,
+                  inputs=[wp.from_torch(flat, dtype=wp.vec3, requires_grad=False), self._planes_wp],
+                  outputs=[wp.from_torch(dist, requires_grad=False), wp.from_torch(normal, dtype=wp.vec3, requires_grad=False)])
+        return dist, normal
+
+
+@wp.kernel
+def convex_sdf_kernel(
+    points: wp.array(dtype=wp.vec3),
+    planes: wp.array2d(dtype=wp.vec4),
+    dist: wp.array(dtype=float),
+    normal: wp.array(dtype=wp.vec3),
+):
+    """Per point: max over a piece's planes (n, −d) of n·x − d, min over the pieces, and the selected plane's n.
+
+    Ties pick the first plane and the first piece, as torch's ``argmax`` / ``min(dim)`` do; a non-finite point gives
+    NaN and a zero normal (torch propagates the NaN the same way).
+    """
+    i = wp.tid()
+    x = points[i]
+    best = float(wp.inf)
+    best_n = wp.vec3(0.0, 0.0, 0.0)
+    for p in range(planes.shape[0]):
+        top = float(-wp.inf)
+        top_n = wp.vec3(0.0, 0.0, 0.0)
+        for f in range(planes.shape[1]):
+            pl = planes[p, f]
+            n = wp.vec3(pl[0], pl[1], pl[2])
+            s = wp.dot(n, x) + pl[3]
+            if s > top:
+                top = s
+                top_n = n
+        if top < best:
+            best = top
+            best_n = top_n
+    if not wp.isfinite(x):
+        best = float(wp.nan)
+        best_n = wp.vec3(0.0, 0.0, 0.0)
+    dist[i] = best
+    normal[i] = best_n
 
 
 _CONVEX_SDF_FUNCTION = None
@@ -578,12 +664,15 @@ def _convex_sdf_function():
             """(distance [N], outward normal [N, 3]) of points [N, 3]; backward: d dist / d x = the normal."""
 
             @staticmethod
-            def forward(ctx, flat, normals, normals_t, neg_offsets):
-                # n·x − d in one GEMM (the same values as einsum then subtract, a third faster)
-                s = torch.addmm(neg_offsets, flat, normals_t).view(-1, normals.shape[0], normals.shape[1])  # [N, P, F]
-                dist, piece = s.amax(dim=-1).min(dim=-1)  # [N]
-                face = s[torch.arange(s.shape[0], device=s.device), piece].argmax(dim=-1)  # [N]
-                n = normals[piece, face]  # [N, 3]
+            def forward(ctx, flat, normals, normals_t, neg_offsets, warp_sdf=None):
+                if warp_sdf is not None:
+                    dist, n = warp_sdf._launch(flat)
+                else:
+                    # n·x − d in one GEMM (the same values as einsum then subtract, a third faster)
+                    s = torch.addmm(neg_offsets, flat, normals_t).view(-1, normals.shape[0], normals.shape[1])  # [N, P, F]
+                    dist, piece = s.amax(dim=-1).min(dim=-1)  # [N]
+                    face = s[torch.arange(s.shape[0], device=s.device), piece].argmax(dim=-1)  # [N]
+                    n = normals[piece, face]  # [N, 3]
                 ctx.save_for_backward(n)
                 ctx.mark_non_differentiable(n)
                 return dist, n
@@ -591,7 +680,7 @@ def _convex_sdf_function():
             @staticmethod
             def backward(ctx, grad_dist, grad_normal):
                 (n,) = ctx.saved_tensors
-                return grad_dist[:, None] * n, None, None, None
+                return grad_dist[:, None] * n, None, None, None, None
 
         _CONVEX_SDF_FUNCTION = ConvexSDFFunction
     return _CONVEX_SDF_FUNCTION
@@ -1145,7 +1234,7 @@ def synthesize_grasps(
     spec = load_hand_spec(hand) if isinstance(hand, str) else hand
     visual, pieces = object_geometry(obj)
     th = TorchHand(spec, device)
-    sdf = ConvexSDF(pieces, device)
+    sdf = ConvexSDF(pieces, device, backend=cfg.sdf_backend)
     energy = GraspEnergy(th, sdf, cfg)
     rng = np.random.default_rng(seed)
     hull = visual.convex_hull
@@ -1182,5 +1271,5 @@ def synthesize_grasps(
         max_penetration=res["max_penetration"],
         contact_distance=res["contact_distance"],
         held=np.zeros(count, dtype=bool),
-        extra={"seed": int(seed), "steps": int(steps), "device": str(device), "cuda_graph": bool(info.get("cuda_graph", False)), "generator": "hot_warp.hop.grasp_synthesis", "thresholds": quality_thresholds(), "config": dataclasses.asdict(cfg)},
+        extra={"seed": int(seed), "steps": int(steps), "device": str(device), "cuda_graph": bool(info.get("cuda_graph", False)), "sdf_backend": sdf.backend, "generator": "hot_warp.hop.grasp_synthesis", "thresholds": quality_thresholds(), "config": dataclasses.asdict(cfg)},
     )

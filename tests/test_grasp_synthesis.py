@@ -62,6 +62,41 @@ def test_convex_sdf_on_cube():
     np.testing.assert_allclose(n[2].numpy(), [0.0, -1.0, 0.0], atol=1e-9)
 
 
+def test_convex_sdf_warp_kernel_matches_the_torch_route():
+    # the float32 default (one Warp thread per point) against the GEMM route: same distance up to float32 rounding,
+    # the same selected face (so the same normal and gradient), NaN for a non-finite point
+    _, pieces = load_object_geometry("bottle")
+    fast, ref = ConvexSDF(pieces, "cpu"), ConvexSDF(pieces, "cpu", backend="torch")
+    assert (fast.backend, ref.backend) == ("warp", "torch")
+    gen = torch.Generator().manual_seed(3)
+    x = 0.3 * torch.rand(2000, 3, generator=gen) - 0.15
+    x[7] = float("nan")
+    x = x.requires_grad_(True)
+    w = torch.rand(2000, generator=gen)
+    out = {}
+    for sdf in (fast, ref):
+        d, n = sdf(x, with_normal=True)
+        ok = torch.isfinite(d)
+        (g,) = torch.autograd.grad((w * d)[ok].sum(), x)
+        out[sdf.backend] = (d.detach().numpy(), n.numpy(), g.numpy())
+    (d, n, g), (rd, rn, rg) = out["warp"], out["torch"]
+    assert np.isnan(d[7]) and np.isnan(rd[7])
+    keep = np.arange(2000) != 7
+    assert (rd[keep] < 0).any() and (rd[keep] > 0).any()  # inside and outside points both tested
+    np.testing.assert_allclose(d[keep], rd[keep], rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(n[keep], rn[keep])
+    np.testing.assert_array_equal(g, rg)
+
+
+def test_convex_sdf_rejects_a_bad_backend():
+    _, pieces = load_object_geometry("cube")
+    with pytest.raises(ValueError, match="backend must be"):
+        ConvexSDF(pieces, "cpu", backend="numpy")
+    with pytest.raises(ValueError, match="float32 only"):
+        ConvexSDF(pieces, "cpu", torch.float64, backend="warp")
+    assert ConvexSDF(pieces, "cpu", torch.float64).backend == "torch"
+
+
 def test_convex_sdf_gradient_is_the_selected_face_normal():
     # the custom backward must equal autograd through the plane distances (max over faces, min over pieces)
     _, pieces = load_object_geometry("bottle")
