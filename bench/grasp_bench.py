@@ -48,26 +48,11 @@ def device_name(device: str) -> str:
 
 
 def gate_thresholds(gate: str, overrides: list[str]) -> tuple[dict[str, float], tuple[str, ...]]:
-    """The hold test's gate: (thresholds, terms) of ``--gate`` with each ``TERM=VALUE`` of ``overrides`` replacing that
-    term's threshold and adding the term to the gate if ``--gate`` did not have it. Raises ``ValueError`` naming a bad
-    item."""
-    from hot_warp.hop.grasp_synthesis import GEOMETRY_TERMS, quality_thresholds  # noqa: PLC0415
+    """The hold test's gate (:func:`hot_warp.hop.grasp_synthesis.gate_thresholds`, shared with ``hop grasps`` and
+    ``hop filter``)."""
+    from hot_warp.hop.grasp_synthesis import gate_thresholds as hop_gate  # noqa: PLC0415
 
-    t = dict(quality_thresholds())
-    terms = list(GEOMETRY_TERMS if gate == "geometry" else t)
-    for item in overrides:
-        key, sep, value = item.partition("=")
-        if not sep or key not in t:
-            raise ValueError(f"--gate-threshold {item!r}: expected TERM=VALUE with TERM one of {', '.join(t)}")
-        try:
-            t[key] = float(value)
-        except ValueError:
-            raise ValueError(f"--gate-threshold {item!r}: {value!r} is not a number") from None
-        if not t[key] > 0:
-            raise ValueError(f"--gate-threshold {item!r}: the threshold must be > 0")
-        if key not in terms:
-            terms.append(key)
-    return t, tuple(terms)
+    return hop_gate(gate, overrides)
 
 
 def run(args) -> dict:

@@ -2,8 +2,9 @@
 
 Usage:
     python -m hot_warp.hop grasps --hand mano --object bottle --count 256 --out DIR [--filter] [--verify] [--contacts 4]
-                                  [--device cpu] [--seed 0] [--steps 3000]
+                                  [--device cpu] [--seed 0] [--steps 3000] [--gate geometry] [--gate-threshold TERM=VALUE]
     python -m hot_warp.hop filter GRASPS_DIR --out DIR [--device cpu] [--seed 0] [--verify | --verify-only] [--diagonal-loads]
+                                  [--gate geometry] [--gate-threshold TERM=VALUE]
     python -m hot_warp.hop merge GRASPS_DIR [GRASPS_DIR ...] --out DIR [--held-only]
     python -m hot_warp.hop rest-poses --object bottle [--count 64] [--seed 0] [--device cpu] [--out FILE.npz]
     python -m hot_warp.hop synth --hand mano --object bottle --clips 1000 --out DIR [--skills grasp,move,...]
@@ -27,6 +28,9 @@ import warnings
 
 from .compose import default_workers
 from .skills import DEFAULT_SKILLS, SKILLS
+
+GATE_CHOICES = ("none", "geometry", "all")
+"""``--gate`` choices: :data:`hot_warp.hop.grasp_synthesis.GATES`, spelled out so that the parser does not import torch."""
 
 
 class CliError(Exception):
@@ -67,14 +71,42 @@ def _hold_config(verify: bool, diagonals: bool = False, carry_moves: int = 0, ph
     return HoldTestConfig(verify=verify, diagonals=diagonals, carry_moves=carry_moves, dt=1.0 / physics_hz, check_every=6 * int(round(steps)))
 
 
+def _gate(grasps, gate: str = "none", overrides=()):
+    """The candidates of ``grasps`` that pass the hold test's gate (:func:`~hot_warp.hop.grasp_synthesis.gate_thresholds`;
+    ``"none"`` and no overrides: all of them), with the gate recorded in ``extra["gate"]``."""
+    from .grasp_synthesis import gate_thresholds, passes_thresholds  # noqa: PLC0415
+
+    try:
+        thresholds, terms = gate_thresholds(gate, overrides)
+    except ValueError as e:
+        raise CliError(str(e)) from None
+    if not terms:
+        return grasps
+    ok = passes_thresholds(grasps, thresholds=thresholds, terms=terms)
+    used = {k: thresholds[k] for k in terms}
+    print(f"gate {gate} {used}: {int(ok.sum())} of {len(grasps)} candidates go to the hold test, the others are left out",
+          file=sys.stderr)
+    out = grasps.subset(ok)
+    out.extra["gate"] = {"gate": gate, "thresholds": used, "candidates": len(grasps)}
+    return out
+
+
 def _synthesize(hand: str, obj: str, count: int, seed: int, device: str, steps: int, do_filter: bool,
-                contacts: int = 4, verify: bool = False):
+                contacts: int = 4, verify: bool = False, gate: str = "none", gate_overrides=()):
     try:
         from .grasp_synthesis import SynthesisConfig, synthesize_grasps  # noqa: PLC0415
     except ImportError as e:
         raise CliError(f"grasp synthesis is not available ({e})") from None
     if contacts < 2:
         raise CliError(f"--contacts {contacts}: a grasp needs at least 2 contacts")
+    if not do_filter and (gate != "none" or gate_overrides):
+        raise CliError("--gate / --gate-threshold choose the hold test's candidates: they need the hold test")
+    try:  # a bad gate is refused before the synthesis, not after it
+        from .grasp_synthesis import gate_thresholds  # noqa: PLC0415
+
+        gate_thresholds(gate, gate_overrides)
+    except ValueError as e:
+        raise CliError(str(e)) from None
     t0 = time.time()
     cfg = SynthesisConfig(num_contacts=contacts)
     grasps = synthesize_grasps(hand, obj, count, seed=seed, device=device, steps=steps, progress=True, config=cfg)
@@ -86,6 +118,7 @@ def _synthesize(hand: str, obj: str, count: int, seed: int, device: str, steps: 
             warnings.warn(f"grasp filtering is not available ({e}); keeping unfiltered grasps", stacklevel=2)
             return grasps
         t0 = time.time()
+        grasps = _gate(grasps, gate, gate_overrides)
         grasps = filter_grasps(grasps, device=device, seed=seed, config=_hold_config(verify))
         print(f"grasps: hold test done in {time.time() - t0:.1f} s ({int(grasps.held.sum())}/{len(grasps)} held)", file=sys.stderr)
     return grasps
@@ -154,7 +187,7 @@ def _skill_config(pairs: list[str]):
 def cmd_grasps(args) -> None:
     _quiet_warp()
     grasps = _synthesize(args.hand, args.object, args.count, args.seed, args.device, args.steps, args.filter or args.verify,
-                         contacts=args.contacts, verify=args.verify)
+                         contacts=args.contacts, verify=args.verify, gate=args.gate, gate_overrides=args.gate_threshold)
     grasps.save(args.out)
     print(f"wrote {args.out}: {len(grasps)} grasps, {int(grasps.held.sum())} held")
 
@@ -167,8 +200,10 @@ def cmd_filter(args) -> None:
     _quiet_warp()
     if args.verify_only and args.verify:
         raise CliError("--verify-only and --verify: choose one (--verify runs the whole hold test, then verifies)")
+    if args.verify_only and (args.gate != "none" or args.gate_threshold):
+        raise CliError("--verify-only re-tests the held grasps as stored: --gate does not apply")
     run = verify_grasps if args.verify_only else filter_grasps
-    source = _load_grasps(args.grasps)
+    source = _gate(_load_grasps(args.grasps), args.gate, args.gate_threshold)
     if not args.verify_only and source.held.any():
         # a held grasp's finger_q already is its squeezed PD target: the whole hold test squeezes it once more
         print(f"note: {int(source.held.sum())} held grasps of {args.grasps} store the squeezed targets of an earlier hold "
@@ -242,7 +277,7 @@ def cmd_synth(args) -> None:
         if args.no_filter and args.verify:
             raise CliError("--no-filter and --verify: verification is part of the hold test")
         grasps = _synthesize(args.hand, args.object, args.grasp_count, args.seed, args.device, args.grasp_steps, not args.no_filter,
-                             contacts=args.grasp_contacts, verify=args.verify)
+                             contacts=args.grasp_contacts, verify=args.verify, gate=args.gate, gate_overrides=args.gate_threshold)
         grasps.save(os.path.join(args.out, "grasps"))
     if grasps.hand != spec.name:
         raise CliError(f"grasp set is for hand '{grasps.hand}', not '{spec.name}'")
@@ -342,6 +377,11 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--filter", action="store_true", help="run the in-simulation hold test afterwards")
     g.add_argument("--verify", action="store_true", help="hold test plus its verification re-test (implies --filter)")
     g.add_argument("--contacts", type=int, default=4, help="contact points per grasp")
+    g.add_argument("--gate", choices=GATE_CHOICES, default="none",
+                   help="candidates for the hold test: all, those meeting the penetration and contact-distance thresholds "
+                        "(geometry: the GPU benchmark's gate), or all three thresholds; the others are left out of the output")
+    g.add_argument("--gate-threshold", action="append", default=[], metavar="TERM=VALUE",
+                   help="replace a gate term's threshold or add a term, e.g. contact_distance=0.003 or fc_residual=3 (repeatable)")
     g.set_defaults(func=cmd_grasps)
 
     f = sub.add_parser("filter", help="run the hold test on a grasp set", formatter_class=fmt)
@@ -358,6 +398,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="carry phase: turn and move the grasp this many times with the wrist (HoldTestConfig.carry_moves; 0 = off)")
     f.add_argument("--physics-hz", type=float, default=120.0,
                    help="physics rate of the test (HoldTestConfig.dt = 1/rate): 120 matches the env's 2 substeps, 240 hot_warp.train --substeps 4")
+    f.add_argument("--gate", choices=GATE_CHOICES, default="none",
+                   help="candidates for the hold test: all, those meeting the penetration and contact-distance thresholds "
+                        "(geometry: the GPU benchmark's gate), or all three thresholds; the others are left out of the output")
+    f.add_argument("--gate-threshold", action="append", default=[], metavar="TERM=VALUE",
+                   help="replace a gate term's threshold or add a term, e.g. contact_distance=0.003 or fc_residual=3 (repeatable)")
     f.set_defaults(func=cmd_filter)
 
     m = sub.add_parser("merge", help="concatenate grasp sets of one hand and object", formatter_class=fmt)
@@ -387,6 +432,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-filter", action="store_true", help="skip the hold test when synthesising grasps")
     s.add_argument("--verify", action="store_true", help="verify held grasps when synthesising (hold test step 6)")
     s.add_argument("--grasp-contacts", type=int, default=4, help="contact points per grasp when synthesising")
+    s.add_argument("--gate", choices=GATE_CHOICES, default="none",
+                   help="candidates for the hold test: all, those meeting the penetration and contact-distance thresholds "
+                        "(geometry: the GPU benchmark's gate), or all three thresholds; the others are left out of the output")
+    s.add_argument("--gate-threshold", action="append", default=[], metavar="TERM=VALUE",
+                   help="replace a gate term's threshold or add a term, e.g. contact_distance=0.003 or fc_residual=3 (repeatable)")
     s.add_argument("--test-fraction", type=float, default=0.1, help="share of clips (per skill) in the test split")
     s.add_argument("--rest-drops", type=int, default=64, help="drops for the rest-pose search")
     s.add_argument("--seed", type=int, default=0, help="random seed")

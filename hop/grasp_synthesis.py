@@ -144,6 +144,37 @@ def passes_thresholds(grasps: GraspSet, thresholds: dict[str, float] | None = No
     return ok
 
 
+GATES = ("none", "geometry", "all")
+"""Gates that choose a grasp set's candidates for the hold test: every grasp, :data:`GEOMETRY_TERMS`, or all three
+quality terms."""
+
+
+def gate_thresholds(gate: str, overrides=()) -> tuple[dict[str, float], tuple[str, ...]]:
+    """The hold test's gate as (thresholds, terms): ``gate`` (one of :data:`GATES`) with each ``"TERM=VALUE"`` of
+    ``overrides`` replacing that term's threshold and adding the term if the gate did not have it.
+
+    Raises:
+        ValueError: an unknown gate or a bad override, named.
+    """
+    if gate not in GATES:
+        raise ValueError(f"gate {gate!r}: expected one of {', '.join(GATES)}")
+    t = dict(quality_thresholds())
+    terms = list({"none": (), "geometry": GEOMETRY_TERMS, "all": tuple(t)}[gate])
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep or key not in t:
+            raise ValueError(f"--gate-threshold {item!r}: expected TERM=VALUE with TERM one of {', '.join(t)}")
+        try:
+            t[key] = float(value)
+        except ValueError:
+            raise ValueError(f"--gate-threshold {item!r}: {value!r} is not a number") from None
+        if not t[key] > 0:
+            raise ValueError(f"--gate-threshold {item!r}: the threshold must be > 0")
+        if key not in terms:
+            terms.append(key)
+    return t, tuple(terms)
+
+
 @dataclasses.dataclass
 class SynthesisConfig:
     """Energy weights, annealing schedule and initialisation of :func:`synthesize_grasps`."""

@@ -613,6 +613,49 @@ def test_cli_verify_flags_reach_the_hold_test(monkeypatch, tmp_path, capsys):
     assert "--carry-moves -1" in capsys.readouterr().err
 
 
+def test_cli_gate_chooses_the_hold_test_candidates(monkeypatch, tmp_path, capsys):
+    """`hop filter --gate/--gate-threshold`: the hold test sees exactly the candidates meeting the gate's thresholds, the
+    output records the gate; the parser's choices match the library's gates; bad items are refused by name."""
+    from hot_warp.hop import grasp_filter as gf
+    from hot_warp.hop.__main__ import GATE_CHOICES, main
+    from hot_warp.hop.grasp_synthesis import GATES, gate_thresholds, passes_thresholds
+
+    assert GATE_CHOICES == GATES
+    # a set with known quality terms: 12 grasps of the embedded set, every third with a far contact
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    base = GraspSet.load(os.path.join(root, "hop", "data", "grasps_mano_bottle"))
+    g = base.subset(np.arange(12))
+    g.contact_distance = np.where(np.arange(12) % 3 == 0, 0.004, 0.001).astype(g.contact_distance.dtype)
+    g.fc_residual = np.where(np.arange(12) % 4 == 0, 5.0, 0.2).astype(g.fc_residual.dtype)
+    g.max_penetration = np.full(12, 0.001, dtype=g.max_penetration.dtype)
+    src = str(tmp_path / "src")
+    g.save(src)
+    seen = []
+
+    def fake_filter(grasps, device="cpu", seed=0, config=None, batch=None):
+        seen.append(np.asarray(grasps.contact_distance).copy())
+        return grasps
+
+    monkeypatch.setattr(gf, "filter_grasps", fake_filter)
+    assert main(["filter", src, "--out", str(tmp_path / "all")]) == 0
+    assert main(["filter", src, "--out", str(tmp_path / "geo"), "--gate", "geometry"]) == 0
+    assert main(["filter", src, "--out", str(tmp_path / "tight"), "--gate", "geometry", "--gate-threshold", "contact_distance=0.003",
+                 "--gate-threshold", "fc_residual=3"]) == 0
+    assert [len(s) for s in seen] == [12, 12, 12 - 4 - 3 + 1]  # 4 far contacts, 3 high residuals, 1 both
+    t, terms = gate_thresholds("geometry", ["contact_distance=0.003", "fc_residual=3"])
+    assert int(passes_thresholds(g, thresholds=t, terms=terms).sum()) == 6
+    tight = GraspSet.load(str(tmp_path / "tight"))
+    assert len(tight) == 6 and tight.extra["gate"]["candidates"] == 12
+    assert tight.extra["gate"]["thresholds"] == {"max_penetration": 0.005, "contact_distance": 0.003, "fc_residual": 3.0}
+    assert "gate" not in GraspSet.load(str(tmp_path / "all")).extra
+    for args, word in ((["--gate-threshold", "contact=1"], "contact"), (["--gate-threshold", "fc_residual=-1"], "> 0"),
+                       (["--gate", "all", "--verify-only"], "--verify-only")):
+        assert main(["filter", src, "--out", str(tmp_path / "bad"), *args]) == 2
+        assert word in capsys.readouterr().err
+    assert main(["grasps", "--out", str(tmp_path / "nf"), "--gate", "geometry"]) == 2  # no hold test to gate
+    assert "need the hold test" in capsys.readouterr().err
+
+
 def test_manifest_rounds_metadata_floats():
     from hot_warp.hop.grasp_set import _round_floats
 
