@@ -65,7 +65,7 @@ def run(args) -> dict:
     from hot_warp.hop.grasp_filter import HoldTestConfig, filter_grasps  # noqa: PLC0415
     from hot_warp.hop.grasp_synthesis import SynthesisConfig, passes_thresholds, quality_thresholds, synthesize_grasps  # noqa: PLC0415
 
-    syn_cfg = SynthesisConfig(num_contacts=args.contacts, w_eps=args.w_eps, sdf_backend=args.sdf_backend)
+    syn_cfg = SynthesisConfig(num_contacts=args.contacts, w_eps=args.w_eps, energy_backend=args.energy_backend)
     hold_cfg = HoldTestConfig(verify=args.verify)
 
     if args.threads:
@@ -135,7 +135,7 @@ def run(args) -> dict:
         "w_eps": args.w_eps,
         "verified": bool(args.verify),
         "cuda_graph": bool(grasps.extra.get("cuda_graph", False)),
-        "sdf_backend": grasps.extra.get("sdf_backend"),
+        "energy_backend": grasps.extra.get("energy_backend"),
         "torch_threads": torch.get_num_threads(),
         "versions": {"torch": torch.__version__, "warp": wp.__version__, "newton": newton.__version__, "python": platform.python_version()},
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -152,7 +152,7 @@ def write(record: dict, path: str) -> None:
             records = json.load(f)
     records.append(record)
     atomic_write_text(path, json.dumps(records, indent=1) + "\n")
-    cols = ("date", "hand", "object", "device", "candidates", "valid_thresholds", "gate", "gate_passed", "valid", "valid_fc", "steps", "synthesis_s", "candidates_per_s", "cuda_graph", "sdf_backend", "filter_s", "warmup_s", "valid_grasps_per_s")
+    cols = ("date", "hand", "object", "device", "candidates", "valid_thresholds", "gate", "gate_passed", "valid", "valid_fc", "steps", "synthesis_s", "candidates_per_s", "cuda_graph", "energy_backend", "filter_s", "warmup_s", "valid_grasps_per_s")
     lines = [
         "# Grasp synthesis benchmark",
         "",
@@ -161,7 +161,7 @@ def write(record: dict, path: str) -> None:
         "and contact distance, `all` = the residual too; empty: records from before session 14, which gated on all three), "
         "held in the simulated hold test (`valid`; `valid_fc`: of those, meeting the residual threshold), wall times [s]; "
         "`cuda_graph`: the optimisation step replayed as a CUDA graph (empty: records from before it existed, eager); "
-        "`sdf_backend`: the object distance in the optimisation (empty: before session 24, the torch GEMM route).",
+        "`energy_backend`: Warp kernels or torch ops for the object distance and self-penetration (empty: before session 24, torch).",
         "",
         "| " + " | ".join(cols) + " |",
         "|" + "---|" * len(cols),
@@ -195,8 +195,8 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="save the gate-passing (and filtered) grasp set here")
     p.add_argument("--json", default=None, help="append the record to this JSON file (+ .md twin)")
     p.add_argument("--progress", action="store_true", help="print optimisation progress")
-    p.add_argument("--sdf-backend", choices=("auto", "warp", "torch"), default="auto",
-                   help="the object distance in the optimisation (SynthesisConfig.sdf_backend; torch: the GEMM route before session 24)")
+    p.add_argument("--energy-backend", choices=("auto", "warp", "torch"), default="auto",
+                   help="Warp kernels or torch ops for the object distance and self-penetration (SynthesisConfig.energy_backend; torch: before session 24)")
     p.add_argument("--no-cuda-graph", action="store_true", help="step the optimisation eagerly on CUDA (default: replay a captured CUDA graph)")
     args = p.parse_args(argv)
     try:

@@ -14,8 +14,15 @@ gradient, the selected face normal, directly). The per-op launch overhead is not
 took 48.9 s for 4,096 grasps on an H200 and 22.7 s for 1,024 on an H100, final evaluation included: 4× the
 grasps for 2.2× the time), so on CUDA :func:`optimize` captures the whole step, backward pass included, as one
 CUDA graph and replays it.
-The Warp layer stays light: torch, numpy and trimesh
-are imported lazily inside the functions that need them.
+Two terms are Warp kernels inside that torch graph, since session 24 (``SynthesisConfig.energy_backend``):
+the object distance (:func:`convex_sdf_kernel`; torch's route wrote all P·F plane distances of every point
+to memory and read them back, about 70% of the energy's CPU time) and the sphere pairs of E_spen
+(:func:`sphere_overlap_kernel` and its adjoint; torch gathered both centres of every pair, forward and
+backward). They launch on torch's current stream, so a captured graph includes them. ``python
+bench/diag/energy_backend_timing.py --grasps 512 --threads 1`` times both backends on the same poses. On a 2-core
+CPU it measured the object distance 1.25× faster, the sphere pairs 3.2× and the whole energy with its gradient 1.7×
+(docs/status.md, session 24). The GPU A/B is ``bench/grasp_bench.py --energy-backend torch``. torch, numpy and trimesh are imported lazily
+inside the functions that need them.
 
 Model (everything in the object frame, object at the origin with identity orientation):
 
@@ -233,9 +240,10 @@ class SynthesisConfig:
     """Std of the initial normalised joint noise."""
     object_samples: int = 4096
     """Object surface samples for the final penetration measurement."""
-    sdf_backend: str = "auto"
-    """:class:`ConvexSDF` implementation during the optimisation: ``"auto"`` (the Warp kernel in float32),
-    ``"warp"`` or ``"torch"`` (the GEMM route, before session 24)."""
+    energy_backend: str = "auto"
+    """How the optimisation computes its two heaviest terms, the object distance (:class:`ConvexSDF`) and the sphere
+    pairs of E_spen (:meth:`TorchHand.self_penetration`): ``"auto"`` / ``"warp"``, Warp kernels (float32), or
+    ``"torch"``, plain torch ops (before session 24)."""
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -496,6 +504,15 @@ class TorchHand:
         self.spen_i = torch.as_tensor(pi, device=self.device)
         self.spen_j = torch.as_tensor(pj, device=self.device)
         self.spen_reach = t(rr[pi] + rr[pj])
+        # the sphere pairs for the Warp kernels (float32: one thread per grasp sums its pairs, forward and backward)
+        self.spen_backend = "warp" if self.dtype == torch.float32 and len(pi) else "torch"
+        if self.spen_backend == "warp":
+            wp.init()  # no-op once Warp is up
+            self._spen_pairs_t = torch.as_tensor(np.stack([pi, pj], axis=1), dtype=torch.int32, device=self.device).contiguous()
+            self._spen_pairs_wp = wp.from_torch(self._spen_pairs_t, dtype=wp.vec2i, requires_grad=False)
+            self._spen_reach_wp = wp.from_torch(self.spen_reach, requires_grad=False)
+            self._wp_device = wp.device_from_torch(self.device)
+            self._streams: dict = {}
         # capsule spheres vs boxes of other, non-adjacent bodies
         bi, bj = [], []
         if box_body:
@@ -520,8 +537,11 @@ class TorchHand:
         """
         import torch  # noqa: PLC0415
 
-        dij = (centres.index_select(1, self.spen_i) - centres.index_select(1, self.spen_j)).norm(dim=-1)
-        e = torch.relu(self.spen_reach - dij).sum(-1)
+        if self.spen_backend == "warp":
+            e = _sphere_overlap_function().apply(centres, self)
+        else:
+            dij = (centres.index_select(1, self.spen_i) - centres.index_select(1, self.spen_j)).norm(dim=-1)
+            e = torch.relu(self.spen_reach - dij).sum(-1)
         if self.sbox_sphere.numel():
             bb = self.box_body.index_select(0, self.sbox_box)
             rot = body_rot.index_select(1, bb)
@@ -531,6 +551,109 @@ class TorchHand:
             d = _box_sdf_pairs_t(c, ctr, brot, self.box_half.index_select(0, self.sbox_box))
             e = e + torch.relu(self.sphere_radius.index_select(0, self.sbox_sphere) - d).sum(-1)
         return e
+
+
+    def _stream(self):
+        """The Warp stream of torch's current CUDA stream (None on CPU): launches on it join a torch graph capture."""
+        import torch  # noqa: PLC0415
+
+        if self.device.type != "cuda":
+            return None
+        ts = torch.cuda.current_stream(self.device)
+        stream = self._streams.get(ts.cuda_stream)
+        if stream is None:
+            stream = self._streams[ts.cuda_stream] = wp.stream_from_torch(ts)
+        return stream
+
+    def _sphere_overlap(self, centres):
+        """Σ over the sphere pairs of relu(reach − |c_i − c_j|) [B] of float32 centres [B, S, 3] (:func:`sphere_overlap_kernel`)."""
+        import torch  # noqa: PLC0415
+
+        c = centres.detach().contiguous()
+        e = torch.empty(c.shape[0], dtype=self.dtype, device=self.device)
+        if c.shape[0]:
+            wp.launch(sphere_overlap_kernel, dim=c.shape[0], device=self._wp_device, stream=self._stream(),
+                      inputs=[wp.from_torch(c, dtype=wp.vec3, requires_grad=False), self._spen_pairs_wp, self._spen_reach_wp],
+                      outputs=[wp.from_torch(e, requires_grad=False)])
+        return e
+
+    def _sphere_overlap_grad(self, centres, grad_e):
+        """d(Σ_b grad_e[b] · E_b) / d centres [B, S, 3] (:func:`sphere_overlap_grad_kernel`)."""
+        import torch  # noqa: PLC0415
+
+        c = centres.detach().contiguous()
+        g = torch.zeros_like(c)
+        if c.shape[0]:
+            wp.launch(sphere_overlap_grad_kernel, dim=c.shape[0], device=self._wp_device, stream=self._stream(),
+                      inputs=[wp.from_torch(c, dtype=wp.vec3, requires_grad=False), self._spen_pairs_wp, self._spen_reach_wp,
+                              wp.from_torch(grad_e.detach().to(self.dtype).contiguous(), requires_grad=False)],
+                      outputs=[wp.from_torch(g, dtype=wp.vec3, requires_grad=False)])
+        return g
+
+
+@wp.kernel
+def sphere_overlap_kernel(
+    centres: wp.array2d(dtype=wp.vec3),
+    pairs: wp.array(dtype=wp.vec2i),
+    reach: wp.array(dtype=float),
+    energy: wp.array(dtype=float),
+):
+    """Per grasp b: Σ_k relu(reach_k − |c_b,i_k − c_b,j_k|), the pairs summed in order by one thread (deterministic)."""
+    b = wp.tid()
+    total = float(0.0)
+    for k in range(pairs.shape[0]):
+        pk = pairs[k]
+        total += wp.max(reach[k] - wp.length(centres[b, pk[0]] - centres[b, pk[1]]), 0.0)
+    energy[b] = total
+
+
+@wp.kernel
+def sphere_overlap_grad_kernel(
+    centres: wp.array2d(dtype=wp.vec3),
+    pairs: wp.array(dtype=wp.vec2i),
+    reach: wp.array(dtype=float),
+    grad_energy: wp.array(dtype=float),
+    grad_centres: wp.array2d(dtype=wp.vec3),
+):
+    """The adjoint of :func:`sphere_overlap_kernel` into a zeroed ``grad_centres``: an overlapping pair pushes its two
+    centres apart along their unit difference (relu's gradient is 0 at 0, as torch's; coincident centres get none)."""
+    b = wp.tid()
+    g = grad_energy[b]
+    for k in range(pairs.shape[0]):
+        pk = pairs[k]
+        diff = centres[b, pk[0]] - centres[b, pk[1]]
+        d = wp.length(diff)
+        if reach[k] - d > 0.0 and d > 0.0:
+            u = diff * (g / d)
+            grad_centres[b, pk[0]] = grad_centres[b, pk[0]] - u
+            grad_centres[b, pk[1]] = grad_centres[b, pk[1]] + u
+
+
+_SPHERE_OVERLAP_FUNCTION = None
+
+
+def _sphere_overlap_function():
+    """The torch.autograd.Function of the Warp sphere-pair overlap (built on first use: torch is imported lazily)."""
+    global _SPHERE_OVERLAP_FUNCTION  # noqa: PLW0603
+    if _SPHERE_OVERLAP_FUNCTION is None:
+        import torch  # noqa: PLC0415
+
+        class SphereOverlapFunction(torch.autograd.Function):
+            """E [B] of centres [B, S, 3]; backward by :func:`sphere_overlap_grad_kernel`."""
+
+            @staticmethod
+            def forward(ctx, centres, hand):
+                ctx.save_for_backward(centres)
+                ctx.hand = hand
+                return hand._sphere_overlap(centres)
+
+            @staticmethod
+            def backward(ctx, grad_e):
+                (centres,) = ctx.saved_tensors
+                return ctx.hand._sphere_overlap_grad(centres, grad_e), None
+
+        _SPHERE_OVERLAP_FUNCTION = SphereOverlapFunction
+    return _SPHERE_OVERLAP_FUNCTION
 
 
 def _box_sdf_t(points, center, rot, half):
@@ -1264,8 +1387,12 @@ def synthesize_grasps(
     cfg = config or SynthesisConfig()
     spec = load_hand_spec(hand) if isinstance(hand, str) else hand
     visual, pieces = object_geometry(obj)
+    if cfg.energy_backend not in ("auto", "warp", "torch"):
+        raise ValueError(f"SynthesisConfig.energy_backend must be 'auto', 'warp' or 'torch', got {cfg.energy_backend!r}")
     th = TorchHand(spec, device)
-    sdf = ConvexSDF(pieces, device, backend=cfg.sdf_backend)
+    if cfg.energy_backend == "torch":
+        th.spen_backend = "torch"
+    sdf = ConvexSDF(pieces, device, backend=cfg.energy_backend)
     energy = GraspEnergy(th, sdf, cfg)
     rng = np.random.default_rng(seed)
     hull = visual.convex_hull
@@ -1302,5 +1429,5 @@ def synthesize_grasps(
         max_penetration=res["max_penetration"],
         contact_distance=res["contact_distance"],
         held=np.zeros(count, dtype=bool),
-        extra={"seed": int(seed), "steps": int(steps), "device": str(device), "cuda_graph": bool(info.get("cuda_graph", False)), "sdf_backend": sdf.backend, "generator": "hot_warp.hop.grasp_synthesis", "thresholds": quality_thresholds(), "config": dataclasses.asdict(cfg)},
+        extra={"seed": int(seed), "steps": int(steps), "device": str(device), "cuda_graph": bool(info.get("cuda_graph", False)), "energy_backend": sdf.backend, "generator": "hot_warp.hop.grasp_synthesis", "thresholds": quality_thresholds(), "config": dataclasses.asdict(cfg)},
     )

@@ -184,16 +184,16 @@ def test_grasp_bench_gate_threshold_tightens_the_gate_and_rejects_bad_terms(tmp_
         assert word in capsys.readouterr().err
 
 
-def test_grasp_bench_records_the_sdf_backend_and_both_backends_run(tmp_path):
-    """bench/grasp_bench.py --sdf-backend: the Warp kernel (default) and the torch GEMM route both synthesise, and
+def test_grasp_bench_records_the_energy_backend_and_both_backends_run(tmp_path):
+    """bench/grasp_bench.py --energy-backend: the Warp kernels (default) and the torch ops both synthesise, and
     the record names the one used (the A/B of the synthesis rate on the GPU)."""
     from bench import grasp_bench
 
     out = tmp_path / "grasp.json"
     base = ["--device", "cpu", "--count", "4", "--steps", "60", "--contacts", "5", "--skip-filter", "--json", str(out)]
     assert grasp_bench.main(base) == 0
-    assert grasp_bench.main(base + ["--sdf-backend", "torch"]) == 0
+    assert grasp_bench.main(base + ["--energy-backend", "torch"]) == 0
     fast, ref = json.loads(out.read_text())
-    assert (fast["sdf_backend"], ref["sdf_backend"]) == ("warp", "torch")
+    assert (fast["energy_backend"], ref["energy_backend"]) == ("warp", "torch")
     assert fast["candidates"] == ref["candidates"] == 4 and fast["synthesis_s"] > 0 and ref["synthesis_s"] > 0
     assert "| warp |" in (tmp_path / "grasp.md").read_text()

@@ -88,6 +88,35 @@ def test_convex_sdf_warp_kernel_matches_the_torch_route():
     np.testing.assert_array_equal(g, rg)
 
 
+def test_self_penetration_warp_kernels_match_the_torch_route():
+    # float32 hands sum the sphere pairs in a Warp kernel with a hand-written adjoint: same energy and gradient as
+    # torch's gather / norm / relu route, on poses with the fingers bent into each other
+    from hot_warp.hop.grasp_synthesis import GraspEnergy, SynthesisConfig, initial_poses, object_geometry
+
+    spec = load_hand_spec("mano")
+    hand = TorchHand(spec, "cpu")
+    assert hand.spen_backend == "warp" and TorchHand(spec, "cpu", torch.float64).spen_backend == "torch"
+    visual, pieces = object_geometry("bottle")
+    cfg = SynthesisConfig()
+    rng = np.random.default_rng(1)
+    x = torch.as_tensor(initial_poses(spec, visual.convex_hull, 64, rng, cfg), dtype=torch.float32)
+    x[:, 9:] += torch.as_tensor(rng.normal(0.0, 0.4, size=x[:, 9:].shape), dtype=torch.float32)
+    wp_, wr, q = GraspEnergy(hand, ConvexSDF(pieces, "cpu"), cfg).unpack(x)
+    bp, br = hand.forward_kinematics(wp_, wr, q)
+    centres = hand.points_on_bodies(bp, br, hand.sphere_body, hand.sphere_local).detach().requires_grad_(True)
+    w = torch.rand(64, generator=torch.Generator().manual_seed(0))
+    out = {}
+    for backend in ("warp", "torch"):
+        hand.spen_backend = backend
+        e = hand.self_penetration(bp, br, centres)
+        (g,) = torch.autograd.grad((w * e).sum(), centres)
+        out[backend] = (e.detach().numpy(), g.numpy())
+    (e, g), (re, rg) = out["warp"], out["torch"]
+    assert (re > 0).sum() > 10  # overlapping pairs exercised
+    np.testing.assert_allclose(e, re, rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(g, rg, rtol=1e-5, atol=1e-6)
+
+
 def test_convex_sdf_rejects_a_bad_backend():
     _, pieces = load_object_geometry("cube")
     with pytest.raises(ValueError, match="backend must be"):
