@@ -146,6 +146,33 @@ def test_convex_sdf_gradient_is_the_selected_face_normal():
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cuda_energy_backends_agree():
+    # the Warp kernels on torch's CUDA stream against the torch ops: same energy and gradient
+    from hot_warp.hop.grasp_synthesis import GraspEnergy, SynthesisConfig, initial_contacts, initial_poses, object_geometry
+
+    cfg = SynthesisConfig()
+    spec = load_hand_spec("mano")
+    visual, pieces = object_geometry("bottle")
+    hand = TorchHand(spec, "cuda")
+    rng = np.random.default_rng(0)
+    x0 = torch.as_tensor(initial_poses(spec, visual.convex_hull, 256, rng, cfg), dtype=torch.float32, device="cuda")
+    pool, size = (a.cpu().numpy() for a in hand.contact_pools(4))
+    c0 = torch.as_tensor(initial_contacts(pool, size, 256, rng), device="cuda")
+    out = {}
+    for backend in ("warp", "torch"):
+        hand.spen_backend = backend
+        x = x0.clone().requires_grad_(True)
+        e, _ = GraspEnergy(hand, ConvexSDF(pieces, "cuda", backend=backend), cfg)(x, c0)
+        (g,) = torch.autograd.grad(e.sum(), x)
+        out[backend] = (e.detach().cpu().numpy(), g.cpu().numpy())
+    np.testing.assert_allclose(out["warp"][0], out["torch"][0], rtol=1e-4, atol=1e-5)
+    # a point within float32 rounding of two faces may select the other face's normal (the distance is the same):
+    # allow that in a few grasps' gradients, not more
+    close = np.isclose(out["warp"][1], out["torch"][1], rtol=1e-3, atol=1e-3).all(axis=1)
+    assert close.mean() >= 0.98, f"{int((~close).sum())} of 256 grasps' gradients differ"
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 def test_cuda_graph_optimisation_replays_the_eager_chain():
     # with no Langevin noise, no contact switches and a near-zero temperature the chain does not depend on the
     # random draws (a proposal is accepted iff it lowers the energy), so graph replay and eager stepping must agree
