@@ -5,7 +5,8 @@
 # Usage: bash bench/gpu/session_a.sh tests|data|grasp|kernels|env [...]  (modes run in the order given)
 #   data: the training clips of bench/gpu/train.sh (bench/gpu/data.sh)
 #   grasp: bench/grasp_bench.py --verify with GRASPS candidates (1024), GSTEPS steps (1000) and GFLAGS (e.g.
-#        "--seed 1 --gate-threshold contact_distance=0.003 --gate-threshold fc_residual=3", bench/diag/gate_sweep.py)
+#        "--seed 1 --gate-threshold contact_distance=0.003 --gate-threshold fc_residual=3", bench/diag/gate_sweep.py);
+#        GVARIANTS: one run per '|'-separated item of extra flags (see the grasp mode below)
 #   env: Grasp clips for mano, allegro, shadow from their embedded grasp sets (data/env_HAND, kept if present),
 #        then bench/env_throughput.py per hand at 1024..16384 worlds -> $OUT/results/env_throughput.json (+ .md)
 set -u
@@ -37,11 +38,17 @@ kernels)
   done
   ;;  # kernels.md and kernels.png are written beside the JSON
 grasp)
-  echo "== grasp synthesis throughput ($(( $(date +%s) - t0 ))s)"
-  timeout $(( 570 - ($(date +%s) - t0) )) python bench/grasp_bench.py --hand mano --object bottle --device cuda --warmup --contacts ${GCONTACTS:-5} --verify \
-    --count ${GRASPS:-1024} --steps ${GSTEPS:-1000} ${GFLAGS:-} --out /tmp/grasps_gpu --json "$OUT/results/grasp_synthesis.json" 2>&1 \
-    | grep -v "^Module" | tail -30
-  cp -r /tmp/grasps_gpu "$OUT/" 2>/dev/null ;;
+  # GVARIANTS: '|'-separated extra flags, one run each after GFLAGS, in one call (the first run's warm-up compiles,
+  # the others find the cache warm), e.g. GVARIANTS="|--energy-backend torch" for the A/B of the energy's Warp kernels
+  IFS='|' read -r -a variants <<< "${GVARIANTS:-}"
+  [ ${#variants[@]} -eq 0 ] && variants=("")
+  for v in "${variants[@]}"; do
+    echo "== grasp synthesis throughput ${GFLAGS:-} $v ($(( $(date +%s) - t0 ))s)"
+    timeout $(( 570 - ($(date +%s) - t0) )) python bench/grasp_bench.py --hand mano --object bottle --device cuda --warmup --contacts ${GCONTACTS:-5} --verify \
+      --count ${GRASPS:-1024} --steps ${GSTEPS:-1000} ${GFLAGS:-} $v --out /tmp/grasps_gpu --json "$OUT/results/grasp_synthesis.json" 2>&1 \
+      | grep -v "^Module" | tail -30
+  done
+  cp -r /tmp/grasps_gpu "$OUT/" 2>/dev/null ;;  # the last run's set
 env)
   # EHANDS, EWORLDS, ELIMIT (seconds of the call to use) shorten it for a call with little device time left; the
   # committed bench/gpu/rest_poses_bottle_*.npz skips the rest-pose drop (the cache key ignores the hand)
