@@ -3,7 +3,7 @@
 
 Usage:
     python -m hot_warp.distill --teachers runs/GRASP_RUN runs/MOVE_RUN --data DATA [--num-envs N] \\
-        [--stage1-iters 50 --stage2-iters 400] [--max-iterations 600] [--device cuda]
+        [--stage1-iters 50 --stage2-iters 400] [--max-iterations 600] [--device cuda] [--max-minutes M]
 
 Each world's teacher is the one trained on its clip's skill. The schedule follows the paper:
 
@@ -188,13 +188,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runs", default="runs", help="where the run folder goes (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed (default: %(default)s)")
     p.add_argument("--eval-seeds", type=int, default=2, help="seeds per test clip in the final evaluation (default: %(default)s)")
+    p.add_argument("--max-minutes", type=float, default=None,
+                   help="stop after this wall time (or at SIGTERM) at an iteration boundary, save that iteration and evaluate it")
     args = p.parse_args(argv)
+    if args.max_minutes is not None and not args.max_minutes > 0:
+        raise SystemExit(f"error: --max-minutes must be > 0 (got {args.max_minutes})")
 
     from .config import EnvConfig, from_dict, to_dict  # noqa: PLC0415
     from .env import TrackingEnv  # noqa: PLC0415
     from .eval import evaluate, make_eval_env, report_dict, write_report  # noqa: PLC0415
-    from .train import latest_checkpoint, load_actor, load_split, make_runner, rsl_rl_config, select_skills  # noqa: PLC0415
-    from .vecenv import HotVecEnv  # noqa: PLC0415
+    from .train import _stop_on_sigterm, device_name, latest_checkpoint, load_actor, load_split, make_runner, rsl_rl_config, select_skills  # noqa: PLC0415
+    from .vecenv import HotVecEnv, TimeBudgetReached  # noqa: PLC0415
 
     with open(os.path.join(args.teachers[0], "config.json")) as f:
         first = json.load(f)
@@ -240,8 +244,34 @@ def main(argv: list[str] | None = None) -> int:
     runner = make_runner(vec, copy.deepcopy(cfg), run_dir, device)
     runner.alg.configure(teachers, teacher_of_env, args.stage1_iters, args.stage2_iters, args.ev_threshold)
     t0 = time.time()
-    runner.learn(args.max_iterations)
-    print(f"[hot_warp.distill] {args.max_iterations} iterations in {time.time() - t0:.0f}s -> {run_dir}", flush=True)
+    if args.max_minutes:
+        vec.deadline = t0 + 60 * args.max_minutes
+        vec.deadline_min_rollouts = vec.rollouts + 2  # at least one finished iteration
+    rollouts0 = vec.rollouts
+    stop = _stop_on_sigterm(vec)
+    try:
+        runner.learn(args.max_iterations)
+        done = args.max_iterations
+    except TimeBudgetReached:
+        # raised after a rollout, before its update: that iteration is dropped, the last finished one is saved
+        done = vec.rollouts - rollouts0 - 1
+        runner.current_learning_iteration = done - 1
+        if done > 0:
+            runner.save(os.path.join(run_dir, f"model_{runner.current_learning_iteration}.pt"))
+        if runner.logger.writer is not None:
+            runner.logger.stop_logging_writer()
+        print(f"[hot_warp.distill] {'SIGTERM' if stop['signalled'] else 'time budget reached'} after {done} iterations", flush=True)
+    finally:
+        stop["restore"]()
+    wall = time.time() - t0
+    steps = done * preset["num_steps_per_env"] * env.num_envs
+    with open(os.path.join(run_dir, "train_summary.json"), "w") as f:
+        json.dump({"iterations": done, "wall_s": wall, "env_steps": steps, "env_steps_per_s_incl_learning": steps / max(wall, 1e-9),
+                   "device": device_name(env), "stage1_iters": args.stage1_iters, "stage2_iters": args.stage2_iters}, f, indent=1)
+    print(f"[hot_warp.distill] {done} iterations in {wall:.0f}s ({steps / max(wall, 1e-9):.0f} env-steps/s incl. learning) -> {run_dir}",
+          flush=True)
+    if latest_checkpoint(run_dir) is None:
+        raise SystemExit(f"error: {run_dir}: stopped before the first iteration finished, nothing to evaluate")
 
     test_ds = load_split(args.data, "test")
     if test_ds is None:

@@ -121,6 +121,27 @@ def test_distillation_end_to_end(run, data, tmp_path):
     assert {"student", "teachers", "open_loop"} <= rep["methods"].keys()
 
 
+def test_distillation_time_budget_stops_saves_and_evaluates(run, data, tmp_path):
+    """distill --max-minutes: the run stops at an iteration boundary, saves that iteration, records it and still
+    evaluates the student (the GPU call's guard, bench/gpu/distill.sh)."""
+    import torch
+
+    from hot_warp.distill import main
+
+    runs = str(tmp_path / "druns")
+    assert main(["--teachers", run, "--data", data, "--max-iterations", "1000", "--stage1-iters", "1", "--stage2-iters", "2",
+                 "--runs", runs, "--eval-seeds", "1", "--device", "cpu", "--max-minutes", "0.05"]) == 0
+    (d,) = glob.glob(os.path.join(runs, "distill-*"))
+    with open(os.path.join(d, "train_summary.json")) as f:
+        s = json.load(f)
+    assert 0 < s["iterations"] < 1000 and s["env_steps"] > 0
+    assert torch.load(os.path.join(d, f"model_{s['iterations'] - 1}.pt"), weights_only=False)["iter"] == s["iterations"] - 1
+    with open(os.path.join(d, "eval.json")) as f:
+        assert {"student", "teachers", "open_loop"} <= json.load(f)["methods"].keys()
+    with pytest.raises(SystemExit, match="max-minutes"):
+        main(["--teachers", run, "--data", data, "--max-minutes", "0"])
+
+
 def test_time_budget_stops_cleanly_and_checkpoints(data, tmp_path):
     import torch
 
