@@ -553,18 +553,6 @@ class TorchHand:
         return e
 
 
-    def _stream(self):
-        """The Warp stream of torch's current CUDA stream (None on CPU): launches on it join a torch graph capture."""
-        import torch  # noqa: PLC0415
-
-        if self.device.type != "cuda":
-            return None
-        ts = torch.cuda.current_stream(self.device)
-        stream = self._streams.get(ts.cuda_stream)
-        if stream is None:
-            stream = self._streams[ts.cuda_stream] = wp.stream_from_torch(ts)
-        return stream
-
     def _sphere_overlap(self, centres):
         """Σ over the sphere pairs of relu(reach − |c_i − c_j|) [B] of float32 centres [B, S, 3] (:func:`sphere_overlap_kernel`)."""
         import torch  # noqa: PLC0415
@@ -572,7 +560,7 @@ class TorchHand:
         c = centres.detach().contiguous()
         e = torch.empty(c.shape[0], dtype=self.dtype, device=self.device)
         if c.shape[0]:
-            wp.launch(sphere_overlap_kernel, dim=c.shape[0], device=self._wp_device, stream=self._stream(),
+            wp.launch(sphere_overlap_kernel, dim=c.shape[0], device=self._wp_device, stream=_warp_stream(self.device, self._streams),
                       inputs=[wp.from_torch(c, dtype=wp.vec3, requires_grad=False), self._spen_pairs_wp, self._spen_reach_wp],
                       outputs=[wp.from_torch(e, requires_grad=False)])
         return e
@@ -584,11 +572,25 @@ class TorchHand:
         c = centres.detach().contiguous()
         g = torch.zeros_like(c)
         if c.shape[0]:
-            wp.launch(sphere_overlap_grad_kernel, dim=c.shape[0], device=self._wp_device, stream=self._stream(),
+            wp.launch(sphere_overlap_grad_kernel, dim=c.shape[0], device=self._wp_device, stream=_warp_stream(self.device, self._streams),
                       inputs=[wp.from_torch(c, dtype=wp.vec3, requires_grad=False), self._spen_pairs_wp, self._spen_reach_wp,
                               wp.from_torch(grad_e.detach().to(self.dtype).contiguous(), requires_grad=False)],
                       outputs=[wp.from_torch(g, dtype=wp.vec3, requires_grad=False)])
         return g
+
+
+def _warp_stream(device, cache: dict):
+    """The Warp stream of torch's current CUDA stream on ``device`` (None on CPU), cached in ``cache`` by its handle:
+    Warp launches on it run in torch's order and join a torch CUDA graph being captured."""
+    import torch  # noqa: PLC0415
+
+    if device.type != "cuda":
+        return None
+    ts = torch.cuda.current_stream(device)
+    stream = cache.get(ts.cuda_stream)
+    if stream is None:
+        stream = cache[ts.cuda_stream] = wp.stream_from_torch(ts)
+    return stream
 
 
 @wp.kernel
@@ -757,13 +759,7 @@ class ConvexSDF:
         normal = torch.empty((count, 3), dtype=self.dtype, device=self.device)
         if count == 0:
             return dist, normal
-        stream = None
-        if self.device.type == "cuda":
-            ts = torch.cuda.current_stream(self.device)
-            stream = self._streams.get(ts.cuda_stream)
-            if stream is None:
-                stream = self._streams[ts.cuda_stream] = wp.stream_from_torch(ts)
-        wp.launch(convex_sdf_kernel, dim=count, device=self._wp_device, stream=stream,
+        wp.launch(convex_sdf_kernel, dim=count, device=self._wp_device, stream=_warp_stream(self.device, self._streams),
                   inputs=[wp.from_torch(flat, dtype=wp.vec3, requires_grad=False), self._planes_wp],
                   outputs=[wp.from_torch(dist, requires_grad=False), wp.from_torch(normal, dtype=wp.vec3, requires_grad=False)])
         return dist, normal
