@@ -20,7 +20,7 @@ to memory and read them back, about 70% of the energy's CPU time) and the sphere
 (:func:`sphere_overlap_kernel` and its adjoint; torch gathered both centres of every pair, forward and
 backward). They launch on torch's current stream, so a captured graph includes them. ``python
 bench/diag/energy_backend_timing.py --grasps 512 --threads 1`` times both backends on the same poses. On a 2-core
-CPU it measured the object distance 1.25× faster, the sphere pairs 3.2× and the whole energy with its gradient 1.7×
+CPU it measured the object distance 2.2× faster, the sphere pairs 5.7× and the whole energy with its gradient 1.9×
 (docs/status.md, session 24). The GPU A/B is ``bench/grasp_bench.py --energy-backend torch``. torch, numpy and trimesh are imported lazily
 inside the functions that need them.
 
