@@ -1190,6 +1190,9 @@ def optimize(energy: GraspEnergy, x0, contacts0, steps: int, generator, cfg: Syn
     graph = None
     use_graph = (dev.type == "cuda") if cuda_graph is None else bool(cuda_graph and dev.type == "cuda")
     warmup = 3  # eager steps before the capture
+    # one side stream for the warm-up and the capture: the Warp kernels' stream wrapper for it (_warp_stream) is then
+    # made during the eager warm-up, not inside the capture
+    side = torch.cuda.Stream(device=dev) if use_graph else None
     p_step = max(1, steps // max(cfg.stepsize_events, 1))
     p_temp = max(1, steps // max(cfg.cooling_events, 1))
     t_start = time.time()
@@ -1202,15 +1205,14 @@ def optimize(energy: GraspEnergy, x0, contacts0, steps: int, generator, cfg: Syn
         if graph is not None:
             graph.replay()
         elif use_graph and k >= warmup:
-            graph = _capture(step, generator)
+            graph = _capture(step, generator, side)
             if graph is None:
                 use_graph = False
                 step()
             else:
                 graph.replay()
         elif use_graph:
-            side = torch.cuda.Stream(device=dev)  # capture's warm-up runs on a side stream
-            side.wait_stream(torch.cuda.current_stream(dev))
+            side.wait_stream(torch.cuda.current_stream(dev))  # capture's warm-up runs on the side stream
             with torch.cuda.stream(side):
                 step()
             torch.cuda.current_stream(dev).wait_stream(side)
@@ -1226,15 +1228,16 @@ def optimize(energy: GraspEnergy, x0, contacts0, steps: int, generator, cfg: Syn
     return st["x"], st["contacts"], st["e"], rate
 
 
-def _capture(step, generator):
-    """``step`` captured as a torch.cuda.CUDAGraph (drawing from ``generator``), or None with a warning if it fails."""
+def _capture(step, generator, stream=None):
+    """``step`` captured on ``stream`` (None: torch's own side stream) as a torch.cuda.CUDAGraph (drawing from
+    ``generator``), or None with a warning if it fails."""
     import torch  # noqa: PLC0415
 
     try:
         graph = torch.cuda.CUDAGraph()
         if generator is not None and generator is not torch.cuda.default_generators[generator.device.index or 0]:
             graph.register_generator_state(generator)
-        with torch.cuda.graph(graph):
+        with torch.cuda.graph(graph, stream=stream):
             step()
         return graph
     except (RuntimeError, AttributeError) as err:
