@@ -511,7 +511,7 @@ class TorchHand:
             self._spen_pairs_t = torch.as_tensor(np.stack([pi, pj], axis=1), dtype=torch.int32, device=self.device).contiguous()
             self._spen_pairs_wp = wp.from_torch(self._spen_pairs_t, dtype=wp.vec2i, requires_grad=False)
             self._spen_reach_wp = wp.from_torch(self.spen_reach, requires_grad=False)
-            self._wp_device = wp.device_from_torch(self.device)
+            self._wp_device = _warp_device(self.device)
             self._streams: dict = {}
         # capsule spheres vs boxes of other, non-adjacent bodies
         bi, bj = [], []
@@ -577,6 +577,16 @@ class TorchHand:
                               wp.from_torch(grad_e.detach().to(self.dtype).contiguous(), requires_grad=False)],
                       outputs=[wp.from_torch(g, dtype=wp.vec3, requires_grad=False)])
         return g
+
+
+def _warp_device(device):
+    """The Warp device of a torch device; a bare ``cuda`` (index None) means torch's current CUDA device."""
+    import torch  # noqa: PLC0415
+
+    device = torch.device(device)
+    if device.type == "cuda" and device.index is None:
+        device = torch.device("cuda", torch.cuda.current_device())
+    return wp.device_from_torch(device)
 
 
 def _warp_stream(device, cache: dict):
@@ -726,7 +736,7 @@ class ConvexSDF:
             # (n, -d) per plane: n·x − d = dot(plane.xyz, x) + plane.w; the torch tensor owns the memory
             self._planes_t = torch.cat([self.normals, -self.offsets[..., None]], dim=-1).contiguous()  # [P, F, 4]
             self._planes_wp = wp.from_torch(self._planes_t, dtype=wp.vec4, requires_grad=False)
-            self._wp_device = wp.device_from_torch(self.device)
+            self._wp_device = _warp_device(self.device)
             self._streams: dict = {}
 
     def __call__(self, x, with_normal: bool = False):
