@@ -4,6 +4,11 @@
 Usage:
     python -m hot_warp.distill --teachers runs/GRASP_RUN runs/MOVE_RUN --data DATA [--num-envs N] \\
         [--stage1-iters 50 --stage2-iters 400] [--max-iterations 600] [--device cuda] [--max-minutes M]
+    python -m hot_warp.distill --resume runs/distill-grasp-move__mano__bottle__0__20261221-221318 --max-iterations 300
+
+``--resume`` continues a run from its newest checkpoint (student, critic, optimizer, schedule stage, clip sampler
+and curriculum) with the run's teachers, data and schedule; ``--teachers`` / ``--data`` there name the same
+teachers and dataset at another path (a run moved to another machine).
 
 Each world's teacher is the one trained on its clip's skill. The schedule follows the paper:
 
@@ -111,9 +116,15 @@ def make_teacher_student_ppo():
             if self.rl_enabled:
                 self.bc_weight = max(self.bc_min, self.bc_weight * self.bc_decay)
             st = self.storage
+            # views into the rollout: PPO's update() only rewinds the storage's write cursor, the data stays
             obs = st.observations.flatten(0, 1)
             target = self.teacher_actions.flatten(0, 1)
             returns = st.returns.flatten(0, 1)
+            losses = {}
+            if self.rl_enabled:
+                # PPO first: its ratios divide by the log-probs of the policy that acted, so no behaviour-cloning step
+                # may move the actor before it (with BC first, the session-25 GPU student's BC loss rose 15x at RL onset)
+                losses = super().update()
             total = target.shape[0]
             mb = max(1, total // self.num_mini_batches)
             bc_sum, v_sum, n = 0.0, 0.0, 0
@@ -134,9 +145,7 @@ def make_teacher_student_ppo():
                     self.optimizer.step()
                     bc_sum += float(bc.detach())
                     n += 1
-            if self.rl_enabled:
-                losses = super().update()
-            else:
+            if not self.rl_enabled:
                 self.actor.update_normalization(obs)
                 self.critic.update_normalization(obs)
                 st.clear()
@@ -177,11 +186,12 @@ def load_teacher_actor(run_dir: str, env):
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m hot_warp.distill", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--teachers", nargs="+", required=True, help="teacher run folders (from hot_warp.train)")
-    p.add_argument("--data", required=True, help="dataset dir with train/ and test/ covering the teachers' skills")
+    p.add_argument("--teachers", nargs="+", default=None, help="teacher run folders (from hot_warp.train)")
+    p.add_argument("--data", default=None, help="dataset dir with train/ and test/ covering the teachers' skills")
+    p.add_argument("--resume", default=None, help="distillation run folder to continue from its newest checkpoint")
     p.add_argument("--num-envs", type=int, default=None, help="worlds (default: the first teacher's)")
     p.add_argument("--device", default=None, help="cpu or cuda (default: the first teacher's)")
-    p.add_argument("--max-iterations", type=int, default=600, help="iterations (default: %(default)s)")
+    p.add_argument("--max-iterations", type=int, default=600, help="iterations (this many more with --resume; default: %(default)s)")
     p.add_argument("--stage1-iters", type=int, default=50, help="pure-DAgger iterations (default: %(default)s)")
     p.add_argument("--stage2-iters", type=int, default=400, help="end of the teacher-probability decay (default: %(default)s)")
     p.add_argument("--ev-threshold", type=float, default=0.6, help="critic explained variance that enables RL (default: %(default)s)")
@@ -193,6 +203,25 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.max_minutes is not None and not args.max_minutes > 0:
         raise SystemExit(f"error: --max-minutes must be > 0 (got {args.max_minutes})")
+    saved = None
+    if args.resume:
+        cfg_path = os.path.join(args.resume, "config.json")
+        if not os.path.exists(cfg_path):
+            raise SystemExit(f"error: {args.resume}: not a distillation run folder (no config.json)")
+        with open(cfg_path) as f:
+            saved = json.load(f)
+        if "teachers" not in saved:
+            raise SystemExit(f"error: {args.resume} is not a distillation run (its config.json names no teachers)")
+        if args.teachers and len(args.teachers) != len(saved["teachers"]):
+            raise SystemExit(f"error: --teachers names {len(args.teachers)} teachers, {args.resume} was distilled from "
+                             f"{len(saved['teachers'])}: {saved['teachers']}")
+        args.teachers = args.teachers or saved["teachers"]
+        args.data = args.data or saved["data"]
+        args.stage1_iters, args.stage2_iters = saved["stage1_iters"], saved["stage2_iters"]
+        args.ev_threshold = saved.get("ev_threshold", args.ev_threshold)
+        args.seed = saved["seed"]
+    elif not args.teachers or not args.data:
+        raise SystemExit("error: --teachers and --data are required (or --resume RUN)")
 
     from .config import EnvConfig, from_dict, to_dict  # noqa: PLC0415
     from .env import TrackingEnv  # noqa: PLC0415
@@ -202,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
 
     with open(os.path.join(args.teachers[0], "config.json")) as f:
         first = json.load(f)
-    env_cfg = from_dict(EnvConfig, first["env"])
+    env_cfg = from_dict(EnvConfig, (saved or first)["env"])
     if args.device:
         env_cfg.device = args.device
     if args.num_envs:
@@ -231,18 +260,34 @@ def main(argv: list[str] | None = None) -> int:
             skill_to_teacher[s] = k
     teacher_of_env = teacher_index(env, skill_to_teacher, device)
 
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    run_dir = os.path.join(args.runs, f"distill-{'-'.join(skills_all)}__{env_cfg.hand}__{env_cfg.obj}__{args.seed}__{stamp}")
-    os.makedirs(run_dir, exist_ok=True)
-    with open(os.path.join(run_dir, "config.json"), "w") as f:
-        json.dump({"env": to_dict(env_cfg), "preset": preset, "data": os.path.abspath(args.data), "skills": skills_all, "seed": args.seed,
-                   "teachers": [os.path.abspath(t) for t in args.teachers], "stage1_iters": args.stage1_iters,
-                   "stage2_iters": args.stage2_iters}, f, indent=1)
+    if saved is not None:
+        if skills_all != saved["skills"]:
+            raise SystemExit(f"error: the teachers cover {skills_all}, {args.resume} was distilled on {saved['skills']}")
+        run_dir = args.resume
+    else:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        run_dir = os.path.join(args.runs, f"distill-{'-'.join(skills_all)}__{env_cfg.hand}__{env_cfg.obj}__{args.seed}__{stamp}")
+        os.makedirs(run_dir, exist_ok=True)
+        with open(os.path.join(run_dir, "config.json"), "w") as f:
+            json.dump({"env": to_dict(env_cfg), "preset": preset, "data": os.path.abspath(args.data), "skills": skills_all, "seed": args.seed,
+                       "teachers": [os.path.abspath(t) for t in args.teachers], "stage1_iters": args.stage1_iters,
+                       "stage2_iters": args.stage2_iters, "ev_threshold": args.ev_threshold}, f, indent=1)
     vec = HotVecEnv(env, preset["num_steps_per_env"], seed=args.seed)
     cfg = rsl_rl_config(preset, args.seed, save_interval=20)
     cfg["algorithm"]["class_name"] = make_teacher_student_ppo()
     runner = make_runner(vec, copy.deepcopy(cfg), run_dir, device)
     runner.alg.configure(teachers, teacher_of_env, args.stage1_iters, args.stage2_iters, args.ev_threshold)
+    ckpt = latest_checkpoint(run_dir) if saved is not None else None
+    if saved is not None:
+        if ckpt is None:
+            raise SystemExit(f"error: {run_dir} has no checkpoint to resume from")
+        try:
+            runner.load(ckpt)  # the student, critic, optimizer, the schedule's state and the env's sampler/curriculum
+        except ValueError as e:  # the clip sampler's state does not fit this dataset (hot_warp.sampling)
+            raise SystemExit(f"error: {args.data} does not match {ckpt}: {e}; resume on the dataset the run trained on") from e
+        print(f"[hot_warp.distill] resumed {ckpt} at iteration {runner.current_learning_iteration} "
+              f"(teacher probability {runner.alg.teacher_prob:.2f}, RL {'on' if runner.alg.rl_enabled else 'off'})", flush=True)
+    start_it = runner.current_learning_iteration
     t0 = time.time()
     if args.max_minutes:
         vec.deadline = t0 + 60 * args.max_minutes
@@ -255,7 +300,7 @@ def main(argv: list[str] | None = None) -> int:
     except TimeBudgetReached:
         # raised after a rollout, before its update: that iteration is dropped, the last finished one is saved
         done = vec.rollouts - rollouts0 - 1
-        runner.current_learning_iteration = done - 1
+        runner.current_learning_iteration = start_it + done - 1
         if done > 0:
             runner.save(os.path.join(run_dir, f"model_{runner.current_learning_iteration}.pt"))
         if runner.logger.writer is not None:
@@ -266,8 +311,9 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.time() - t0
     steps = done * preset["num_steps_per_env"] * env.num_envs
     with open(os.path.join(run_dir, "train_summary.json"), "w") as f:
-        json.dump({"iterations": done, "wall_s": wall, "env_steps": steps, "env_steps_per_s_incl_learning": steps / max(wall, 1e-9),
-                   "device": device_name(env), "stage1_iters": args.stage1_iters, "stage2_iters": args.stage2_iters}, f, indent=1)
+        json.dump({"iterations": start_it + done, "iterations_this_run": done, "wall_s": wall, "env_steps": steps,
+                   "env_steps_per_s_incl_learning": steps / max(wall, 1e-9), "device": device_name(env),
+                   "stage1_iters": args.stage1_iters, "stage2_iters": args.stage2_iters, "resumed_from": ckpt}, f, indent=1)
     print(f"[hot_warp.distill] {done} iterations in {wall:.0f}s ({steps / max(wall, 1e-9):.0f} env-steps/s incl. learning) -> {run_dir}",
           flush=True)
     if latest_checkpoint(run_dir) is None:

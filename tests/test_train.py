@@ -674,3 +674,63 @@ def test_train_with_correlated_exploration_saves_and_resumes_it(data, tmp_path):
     assert isinstance(actor.distribution, CorrelatedGaussianDistribution)
     with pytest.raises(SystemExit, match="exploration-frames"):
         main(["--data", data, "--preset", "tiny", "--device", "cpu", "--runs", runs, "--exploration-frames", "-1"])
+
+
+def test_distillation_ppo_pass_sees_the_policy_that_acted(run, data, tmp_path, monkeypatch):
+    """Once RL is on, PPO's update must run before the behaviour-cloning steps: its ratios divide by the log-probs
+    stored when the student acted, so at its entry the actor must still give those log-probs (ratio 1). With the BC
+    steps first, every ratio was stale (session 25's GPU student lost 1.3 points of frame success at RL onset)."""
+    import torch
+    from rsl_rl.algorithms import PPO
+
+    from hot_warp.distill import main
+
+    original, ratio_err = PPO.update, []
+
+    def spy(self):
+        st = self.storage
+        with torch.no_grad():
+            self.actor(st.observations.flatten(0, 1), stochastic_output=True)
+            lp = self.actor.get_output_log_prob(st.actions.flatten(0, 1)).flatten()
+        ratio_err.append(float((lp - st.actions_log_prob.flatten()).abs().max()))
+        return original(self)
+
+    monkeypatch.setattr(PPO, "update", spy)
+    runs = str(tmp_path / "druns")
+    # the threshold below any explained variance turns RL on as soon as stage II ends (iteration 2, after 3 updates)
+    assert main(["--teachers", run, "--data", data, "--max-iterations", "5", "--stage1-iters", "1", "--stage2-iters", "2",
+                 "--ev-threshold=-1e9", "--runs", runs, "--eval-seeds", "1", "--device", "cpu"]) == 0
+    assert len(ratio_err) == 3, ratio_err  # PPO ran in iterations 2, 3 and 4
+    assert max(ratio_err) < 1e-4, ratio_err
+
+
+def test_distillation_resume_continues_schedule_and_curves(run, data, tmp_path):
+    """distill --resume RUN: the student, optimizer and schedule continue from the newest checkpoint in the same folder
+    (the GPU's 10-minute calls), with the run's own teachers and data."""
+    import torch
+
+    from hot_warp.distill import main
+
+    runs = str(tmp_path / "druns")
+    args = ["--max-iterations", "3", "--stage1-iters", "1", "--stage2-iters", "4", "--runs", runs, "--eval-seeds", "1"]
+    assert main(["--teachers", run, "--data", data, "--device", "cpu", *args]) == 0
+    (d,) = glob.glob(os.path.join(runs, "distill-*"))
+    first = torch.load(os.path.join(d, "model_2.pt"), weights_only=False)
+    assert first["iter"] == 2 and first["distill_state"]["iteration"] == 3
+    assert main(["--resume", d, "--max-iterations", "2", "--eval-seeds", "1"]) == 0
+    assert glob.glob(os.path.join(runs, "distill-*")) == [d]  # no new run folder
+    state = torch.load(os.path.join(d, "model_4.pt"), weights_only=False)
+    assert state["iter"] == 4 and state["distill_state"]["iteration"] == 5
+    assert state["infos"]["env_state"]["sampler"]["iteration"] > first["infos"]["env_state"]["sampler"]["iteration"]
+    with open(os.path.join(d, "train_summary.json")) as f:
+        s = json.load(f)
+    assert s["iterations"] == 5 and s["iterations_this_run"] == 2 and s["resumed_from"].endswith("model_2.pt")
+    with open(os.path.join(d, "eval.json")) as f:
+        assert {"student", "teachers", "open_loop"} <= json.load(f)["methods"].keys()
+
+
+def test_distillation_resume_rejects_a_teacher_run(run):
+    from hot_warp.distill import main
+
+    with pytest.raises(SystemExit, match="not a distillation run"):
+        main(["--resume", run])
