@@ -14,6 +14,11 @@ valid grasps that also meet the residual threshold, and ``fc_epsilon_positive`` 
 gate-passing ones with ``--skip-filter``) with a positive Ferrari–Canny ε, the independent force-closure check.
 With ``--warmup`` a 2-candidate synthesis and hold test run first and are timed apart (``warmup_s``: Warp's and
 torch's first compiles), so ``synthesis_s``/``filter_s`` are steady-state times; without it they include them.
+``--rounds R`` repeats synthesis and hold test with seeds ``seed+1 ..``: the record's counts and times stay the first
+round's (its hold scene built inside ``filter_s``, ``filter_build_s`` of it), and ``steady_valid_grasps_per_s`` is
+the later rounds' valid grasps over their wall time, in which the hold scene is reused
+(:func:`hot_warp.hop.grasp_filter.hold_scene`; a fixed ``--filter-batch`` keeps one scene size across rounds, the
+gate-passing count varies): the sustained rate of a synthesis loop.
 Records are appended to the JSON list and a markdown twin is written beside it (same stem, ``.md``). Write
 CPU trial runs somewhere else than ``bench/results`` (e.g. ``--json /tmp/grasp_synthesis.json``).
 """
@@ -78,30 +83,53 @@ def run(args) -> dict:
         if not args.skip_filter:
             filter_grasps(few, device=args.device, seed=args.seed, config=hold_cfg)
         t_warm = time.perf_counter() - t
-    if args.device.startswith("cuda"):
-        torch.cuda.synchronize()
-    t0 = time.perf_counter()
-    grasps = synthesize_grasps(args.hand, args.object, args.count, seed=args.seed, device=args.device, steps=args.steps, batch=args.batch, progress=args.progress,
-                               config=syn_cfg, cuda_graph=graph)
-    if args.device.startswith("cuda"):
-        torch.cuda.synchronize()
-    t_synth = time.perf_counter() - t0
-    ok_all = passes_thresholds(grasps)
     gate_t, gate_terms = gate_thresholds(args.gate, args.gate_threshold)
-    ok = passes_thresholds(grasps, thresholds=gate_t, terms=gate_terms)
-    t1 = time.perf_counter()
-    held = 0
-    filtered = grasps.subset(ok)
-    if not args.skip_filter and len(filtered):
-        filtered = filter_grasps(filtered, device=args.device, seed=args.seed, batch=args.filter_batch, config=hold_cfg)
-        held = int(filtered.held.sum())
-    t_filter = time.perf_counter() - t1
+
+    def one_round(seed: int) -> dict:
+        if args.device.startswith("cuda"):
+            torch.cuda.synchronize()
+        t0 = time.perf_counter()
+        grasps = synthesize_grasps(args.hand, args.object, args.count, seed=seed, device=args.device, steps=args.steps, batch=args.batch,
+                                   progress=args.progress, config=syn_cfg, cuda_graph=graph)
+        if args.device.startswith("cuda"):
+            torch.cuda.synchronize()
+        t_synth = time.perf_counter() - t0
+        ok = passes_thresholds(grasps, thresholds=gate_t, terms=gate_terms)
+        t1 = time.perf_counter()
+        filtered = grasps.subset(ok)
+        if not args.skip_filter and len(filtered):
+            filtered = filter_grasps(filtered, device=args.device, seed=seed, batch=args.filter_batch, config=hold_cfg)
+        t_filter = time.perf_counter() - t1
+        ht = filtered.extra.get("hold_test", {})
+        return {"grasps": grasps, "ok": ok, "filtered": filtered, "t_synth": t_synth, "t_filter": t_filter,
+                "held": int(np.sum(filtered.held)) if not args.skip_filter and len(filtered) else 0,
+                "build_s": ht.get("build_s"), "simulate_s": ht.get("simulate_s")}
+
+    rounds = [one_round(args.seed + r) for r in range(args.rounds)]
+    first = rounds[0]
+    grasps, ok, filtered, t_synth, t_filter, held = (first[k] for k in ("grasps", "ok", "filtered", "t_synth", "t_filter", "held"))
+    ok_all = passes_thresholds(grasps)
     valid = np.asarray(filtered.held, dtype=bool) if not args.skip_filter else np.ones(len(filtered), dtype=bool)
     eps = np.array([ferrari_canny(filtered.contact_points[i], filtered.contact_normals[i]) for i in np.nonzero(valid)[0]])
     valid_fc = int((valid & (np.asarray(filtered.fc_residual) < quality_thresholds()["fc_residual"])).sum()) if not args.skip_filter else None
     if args.out:
         filtered.save(args.out)
     total = t_synth + t_filter
+    later = rounds[1:]
+    steady = None
+    if later and not args.skip_filter:
+        steady = round(sum(r["held"] for r in later) / sum(r["t_synth"] + r["t_filter"] for r in later), 4)
+    extra_rounds = {
+        "filter_build_s": first["build_s"],
+        "filter_simulate_s": first["simulate_s"],
+        "filter_batch": args.filter_batch,
+        "rounds": args.rounds,
+        # rounds after the first (seeds seed+1, ...): the hold scene is reused (a fixed --filter-batch keeps its size)
+        "round_valid": [r["held"] for r in rounds],
+        "round_wall_s": [round(r["t_synth"] + r["t_filter"], 2) for r in rounds],
+        "round_filter_build_s": [r["build_s"] for r in rounds],
+        "steady_valid_grasps_per_s": steady,
+    }
     return {
         "hand": args.hand,
         "object": args.object,
@@ -138,6 +166,7 @@ def run(args) -> dict:
         "energy_backend": grasps.extra.get("energy_backend"),
         "torch_threads": torch.get_num_threads(),
         "versions": {"torch": torch.__version__, "warp": wp.__version__, "newton": newton.__version__, "python": platform.python_version()},
+        **extra_rounds,
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
     }
 
@@ -152,7 +181,7 @@ def write(record: dict, path: str) -> None:
             records = json.load(f)
     records.append(record)
     atomic_write_text(path, json.dumps(records, indent=1) + "\n")
-    cols = ("date", "hand", "object", "device", "candidates", "valid_thresholds", "gate", "gate_passed", "valid", "valid_fc", "steps", "synthesis_s", "candidates_per_s", "cuda_graph", "energy_backend", "filter_s", "warmup_s", "valid_grasps_per_s")
+    cols = ("date", "hand", "object", "device", "candidates", "valid_thresholds", "gate", "gate_passed", "valid", "valid_fc", "steps", "synthesis_s", "candidates_per_s", "cuda_graph", "energy_backend", "filter_s", "filter_build_s", "warmup_s", "valid_grasps_per_s", "rounds", "steady_valid_grasps_per_s")
     lines = [
         "# Grasp synthesis benchmark",
         "",
@@ -161,7 +190,9 @@ def write(record: dict, path: str) -> None:
         "and contact distance, `all` = the residual too; empty: records from before session 14, which gated on all three), "
         "held in the simulated hold test (`valid`; `valid_fc`: of those, meeting the residual threshold), wall times [s]; "
         "`cuda_graph`: the optimisation step replayed as a CUDA graph (empty: records from before it existed, eager); "
-        "`energy_backend`: Warp kernels or torch ops for the object distance and self-penetration (empty: before session 24, torch).",
+        "`energy_backend`: Warp kernels or torch ops for the object distance and self-penetration (empty: before session 24, torch); "
+        "`filter_build_s`: the part of `filter_s` spent building the hold scene (empty: before session 25); "
+        "`steady_valid_grasps_per_s`: valid grasps / wall time over rounds 2..`rounds`, which reuse the hold scene.",
         "",
         "| " + " | ".join(cols) + " |",
         "|" + "---|" * len(cols),
@@ -179,7 +210,11 @@ def main(argv=None) -> int:
     p.add_argument("--count", type=int, default=4096, help="grasp candidates")
     p.add_argument("--steps", type=int, default=3000, help="annealing steps")
     p.add_argument("--batch", type=int, default=None, help="grasps optimised together (default: all)")
-    p.add_argument("--filter-batch", type=int, default=None, help="worlds per hold-test scene (default: all)")
+    p.add_argument("--filter-batch", type=int, default=None,
+                   help="worlds per hold-test scene, padded to exactly this (default: one scene of all gate-passing candidates)")
+    p.add_argument("--rounds", type=int, default=1,
+                   help="synthesis + hold-test rounds (seeds seed, seed+1, ...); the record is the first round's, plus "
+                        "steady_valid_grasps_per_s over the later ones, which reuse the hold scene")
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--skip-filter", action="store_true", help="do not run the hold test")
@@ -203,6 +238,10 @@ def main(argv=None) -> int:
         gate_thresholds(args.gate, args.gate_threshold)
     except ValueError as e:
         p.error(str(e))
+    if args.rounds < 1:
+        p.error(f"--rounds must be >= 1 (got {args.rounds})")
+    if args.filter_batch is not None and args.filter_batch < 1:
+        p.error(f"--filter-batch must be >= 1 (got {args.filter_batch})")
     rec = run(args)
     print(json.dumps(rec, indent=1), flush=True)
     if args.json:

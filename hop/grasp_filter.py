@@ -76,6 +76,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 import warnings
 
 import numpy as np
@@ -258,6 +259,62 @@ def build_hold_scene(hand: str, obj: str, count: int, device: str = "cpu", cfg: 
         nconmax=cfg.nconmax,
     )
     return model, solver, layout
+
+
+_SCENE_CACHE: dict = {}
+"""The two most recent hold scenes, ``{key: (model, solver, layout)}`` (two: the first test's and the verification
+re-test's sizes alternate in a synthesis loop), oldest first: building one costs seconds (Newton's
+finalize and SolverMuJoCo's setup, ~20 s for 6,177 worlds on this repo's 2-core CPU), so consecutive tests of the
+same size (a synthesis loop's batches, the verification re-test, a bench's rounds) reuse it. Each test resets the
+solver's warm-start and applied-force buffers and starts from fresh states, so a reused scene gives the verdicts of
+a new one (``tests/test_grasp_synthesis.py``). :func:`clear_scene_cache` releases it."""
+
+
+_SCENE_CACHE_SIZE = 2
+
+
+def clear_scene_cache() -> None:
+    """Drop the cached hold scene (and the device memory it holds)."""
+    _SCENE_CACHE.clear()
+
+
+def hold_scene(hand: str, obj: str, count: int, device: str, cfg: HoldTestConfig) -> tuple[tuple, bool]:
+    """``((model, solver, layout), reused)``: the cached scene when its hand, object, world count, device and solver
+    settings match, else a new one from :func:`build_hold_scene` (which then replaces the cached one)."""
+    # the builder is part of the key, so a replaced build_hold_scene (tests) never serves or receives a real scene
+    key = (build_hold_scene, hand, obj, int(count), str(wp.get_device(device)), cfg.njmax, cfg.nconmax, cfg.iterations,
+           cfg.wrist_armature)
+    if key in _SCENE_CACHE:
+        _SCENE_CACHE[key] = _SCENE_CACHE.pop(key)  # now the most recent
+        return _SCENE_CACHE[key], True
+    while len(_SCENE_CACHE) >= _SCENE_CACHE_SIZE:  # free the oldest scene's device memory before the new one is allocated
+        _SCENE_CACHE.pop(next(iter(_SCENE_CACHE)))
+    scene = build_hold_scene(hand, obj, count, device, cfg)
+    _SCENE_CACHE[key] = scene
+    return scene, False
+
+
+def _hold_in_batches(hand: str, obj: str, q0: np.ndarray, targets: np.ndarray, device: str, cfg: HoldTestConfig, batch: int,
+                     seed: int, fixed: bool = False) -> tuple[dict[str, np.ndarray], dict]:
+    """Run :func:`run_hold_test` over ``q0``/``targets`` [G, 6 + D] in scenes of ``min(batch, G)`` worlds (``fixed``:
+    always ``batch``), chunk ``b`` with seed ``seed + b``. A short chunk is padded with copies of its last row, whose
+    results are dropped, so every chunk runs in one scene, and with ``fixed`` every call of one batch size too.
+    Returns the concatenated results and ``{"build_s", "simulate_s", "scenes_built", "scenes_reused"}``."""
+    total = len(q0)
+    size = batch if fixed else min(batch, total)
+    res, timing = [], {"build_s": 0.0, "simulate_s": 0.0, "scenes_built": 0, "scenes_reused": 0}
+    for b, lo in enumerate(range(0, total, size)):
+        n = min(size, total - lo)
+        pad = np.r_[np.arange(lo, lo + n), np.full(size - n, lo + n - 1)]
+        t = time.perf_counter()
+        (model, solver, layout), reused = hold_scene(hand, obj, size, device, cfg)
+        timing["build_s"] += time.perf_counter() - t
+        timing["scenes_reused" if reused else "scenes_built"] += 1
+        t = time.perf_counter()
+        r = run_hold_test(model, solver, layout, q0[pad], targets[pad], cfg, seed=seed + b)
+        timing["simulate_s"] += time.perf_counter() - t
+        res.append({k: v[:n] for k, v in r.items()})
+    return {k: np.concatenate([r[k] for r in res]) for k in res[0]}, timing
 
 
 def _layout(wb, spec: HandSpec, n_hand_joints: int) -> dict:
@@ -535,6 +592,9 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
     joint_q[:, oc : oc + 7] = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
     state0, state1 = model.state(), model.state()
     control = model.control()
+    if hasattr(solver, "reset"):
+        # a reused scene (hold_scene) must not warm-start from the previous test's last step or keep its forces
+        solver.reset(state0)
     state0.joint_q.assign(joint_q.reshape(-1).astype(np.float32))
     state0.joint_qd.zero_()
     newton.eval_fk(model, state0.joint_q, state0.joint_qd, state0)
@@ -702,15 +762,7 @@ def retest_stored(grasps: GraspSet, device: str, cfg: HoldTestConfig, batch: int
     draws = max(1, int(cfg.verify_draws))
     q0, targets = grasp_joint_targets(spec, grasps, 0.0)
     q0, targets = np.repeat(q0, draws, axis=0), np.repeat(targets, draws, axis=0)
-    total = len(q0)
-    batch = (batch or len(grasps)) * draws
-    res = []
-    for b, lo in enumerate(range(0, total, batch)):
-        n = min(batch, total - lo)
-        model, solver, layout = build_hold_scene(grasps.hand, grasps.object, n, device, cfg)
-        res.append(run_hold_test(model, solver, layout, q0[lo : lo + n], targets[lo : lo + n], cfg, seed=seed + b))
-    cat = {k: np.concatenate([r[k] for r in res]) for k in ("held", "max_shift", "settled_rel_pos", "settled_rel_quat", "settled_finger_q",
-                                                              "carry_shift", "carry_rotation")}
+    cat, _ = _hold_in_batches(grasps.hand, grasps.object, q0, targets, device, cfg, (batch or len(grasps)) * draws, seed)
     out = {k: v.reshape(len(grasps), draws, *v.shape[1:])[:, 0] for k, v in cat.items()}
     out["held"] = cat["held"].reshape(len(grasps), draws).all(axis=1)
     for k in ("max_shift", "carry_shift", "carry_rotation"):
@@ -775,7 +827,8 @@ def filter_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: 
         device: Warp device for Newton/MuJoCo-Warp (``"cpu"``, ``"cuda"``, ``"cuda:0"``).
         seed: seed of the random perturbations.
         config: test parameters (default :class:`HoldTestConfig`).
-        batch: worlds simulated together (default: all grasps in one scene).
+        batch: worlds simulated together (default: all grasps in one scene). Given, every scene has exactly this many
+            worlds (the last chunk is padded), so calls with varying candidate counts reuse one scene (:func:`hold_scene`).
 
     Returns:
         A new :class:`GraspSet`: ``held`` from the test; for held grasps the settled wrist pose and finger
@@ -791,7 +844,6 @@ def filter_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: 
     spec = load_hand_spec(grasps.hand)
     if [d.name for d in spec.finger_dofs] != list(grasps.dof_names):
         raise ValueError(f"grasp set DoF names do not match hand '{grasps.hand}'")
-    batch = batch or len(grasps)
     if cfg.squeeze_mode == "uniform":
         q0, targets = grasp_joint_targets(spec, grasps, cfg.squeeze, touching_bodies(spec, grasps, cfg.touch_tol))
     elif cfg.squeeze_mode == "balanced":
@@ -800,12 +852,7 @@ def filter_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: 
         targets[:, 6:] = np.clip(targets[:, 6:] + balanced_squeeze(spec, grasps, cfg.grip_force, cfg.max_squeeze), lower, upper)
     else:
         raise ValueError(f"HoldTestConfig.squeeze_mode must be 'uniform' or 'balanced', got {cfg.squeeze_mode!r}")
-    results = []
-    for b, lo in enumerate(range(0, len(grasps), batch)):
-        n = min(batch, len(grasps) - lo)
-        model, solver, layout = build_hold_scene(grasps.hand, grasps.object, n, device, cfg)
-        results.append(run_hold_test(model, solver, layout, q0[lo : lo + n], targets[lo : lo + n], cfg, seed=seed + b))
-    res = {k: np.concatenate([r[k] for r in results]) for k in results[0]}
+    res, timing = _hold_in_batches(grasps.hand, grasps.object, q0, targets, device, cfg, batch or len(grasps), seed, fixed=batch is not None)
     held = res["held"]
     out.held = held.copy()
     # a held grasp stores the configuration it settled at (wrist pose in the object frame, finger angles, their
@@ -837,5 +884,10 @@ def filter_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: 
         "held_first_test": [bool(x) for x in held],
         "first_failed_phase": [int(x) for x in res["first_failed_phase"]],
         "verify_max_shift": _finite_or_none(verify_shift),
+        # wall times of the first test [s]: scene setup (0 when reused) and simulation
+        "build_s": round(timing["build_s"], 3),
+        "simulate_s": round(timing["simulate_s"], 3),
+        "scenes_built": timing["scenes_built"],
+        "scenes_reused": timing["scenes_reused"],
     }
     return out

@@ -429,6 +429,34 @@ def test_diagonal_loads_append_phases_without_changing_the_axis_verdicts(grasps)
     assert np.all(s1[~fail0] >= s0[~fail0] - 1e-9)
 
 
+def test_reused_hold_scene_gives_the_verdicts_of_a_new_one(grasps):
+    """filter_grasps keeps its last scene (hold_scene): a second test of the same size reuses it, resetting the
+    solver's warm start, and must give exactly what a newly built scene gives; chunks of a batched call share one
+    scene (the short last chunk is padded)."""
+    from hot_warp.hop import grasp_filter as gf  # noqa: PLC0415
+
+    cfg = gf.HoldTestConfig(settle_s=0.1, phase_s=0.1)  # 84 steps: the verdicts matter here, not their strictness
+    g = grasps["cube"]
+    a, b = g.subset(np.arange(0, 3)), g.subset(np.arange(3, 6))
+    gf.clear_scene_cache()
+    fresh = gf.filter_grasps(b, device="cpu", seed=1, config=cfg)
+    gf.filter_grasps(a, device="cpu", seed=0, config=cfg)  # leaves its scene, mid-contact, in the cache
+    again = gf.filter_grasps(b, device="cpu", seed=1, config=cfg)
+    assert (fresh.extra["hold_test"]["scenes_built"], again.extra["hold_test"]["scenes_reused"]) == (1, 1)
+    assert again.extra["hold_test"]["build_s"] < fresh.extra["hold_test"]["build_s"]
+    for key in ("max_shift", "max_rotation", "settle_shift", "first_failed_phase", "settled_finger_q"):
+        np.testing.assert_array_equal(np.asarray(again.extra["hold_test"][key]), np.asarray(fresh.extra["hold_test"][key]), err_msg=key)
+    np.testing.assert_array_equal(again.held, fresh.held)
+    assert np.max(fresh.extra["hold_test"]["settle_shift"]) > 0.0  # the objects did move: the comparison is not of zeros
+    # 5 grasps in chunks of 2: one scene of 2 worlds for all three chunks, results in order, the padding dropped
+    c = g.subset(np.arange(0, 5))
+    gf.clear_scene_cache()
+    chunked = gf.filter_grasps(c, device="cpu", seed=0, config=cfg, batch=2)
+    ht = chunked.extra["hold_test"]
+    assert (ht["scenes_built"], ht["scenes_reused"]) == (1, 2) and len(ht["max_shift"]) == 5
+    gf.clear_scene_cache()
+
+
 def test_hold_test_rejects_phase_lengths_off_its_step_chunks():
     """The hold test steps in chunks of gcd(perturbation period, check_every) steps (one CUDA graph each): a phase
     that is not a whole number of chunks is refused up front, naming the setting."""
