@@ -271,6 +271,7 @@ a new one (``tests/test_grasp_synthesis.py``). :func:`clear_scene_cache` release
 
 
 _SCENE_CACHE_SIZE = 2
+_SCENE_GRANULE = 256  # CUDA scenes above this many worlds are built in multiples of it (_hold_in_batches)
 
 
 def clear_scene_cache() -> None:
@@ -297,11 +298,15 @@ def hold_scene(hand: str, obj: str, count: int, device: str, cfg: HoldTestConfig
 def _hold_in_batches(hand: str, obj: str, q0: np.ndarray, targets: np.ndarray, device: str, cfg: HoldTestConfig, batch: int,
                      seed: int, fixed: bool = False) -> tuple[dict[str, np.ndarray], dict]:
     """Run :func:`run_hold_test` over ``q0``/``targets`` [G, 6 + D] in scenes of ``min(batch, G)`` worlds (``fixed``:
-    always ``batch``), chunk ``b`` with seed ``seed + b``. A short chunk is padded with copies of its last row, whose
+    always ``batch``; on CUDA rounded up to a multiple of 256 above 256), chunk ``b`` with seed ``seed + b``. A short chunk is padded with copies of its last row, whose
     results are dropped, so every chunk runs in one scene, and with ``fixed`` every call of one batch size too.
     Returns the concatenated results and ``{"build_s", "simulate_s", "scenes_built", "scenes_reused"}``."""
     total = len(q0)
     size = batch if fixed else min(batch, total)
+    if not fixed and size > _SCENE_GRANULE and wp.get_device(device).is_cuda:
+        # on CUDA extra worlds are nearly free: round up, so that tests of similar sizes (the verification re-test of
+        # each round's held grasps) share a scene
+        size = -(-size // _SCENE_GRANULE) * _SCENE_GRANULE
     res, timing = [], {"build_s": 0.0, "simulate_s": 0.0, "scenes_built": 0, "scenes_reused": 0}
     for b, lo in enumerate(range(0, total, size)):
         n = min(size, total - lo)

@@ -6,6 +6,9 @@
 # stage calls) a call with carry [".gpu/teachers"]: `source /tmp/hot-gpu/env && bash bench/gpu/distill.sh`.
 # Usage: [TEACHERS="dir ..."] [DEVICE=cuda] [STAGE1=50] [STAGE2=250] [CALL_LIMIT=575] [BUILD_S=100] [EVAL_S=150] [DISTILL_FLAGS=...]
 #        bash bench/gpu/distill.sh
+# A second call resumes (hot_warp.distill --resume): the run left in runs/distill on a warm machine, or on a fresh one
+# the run carried as .gpu/resume/<run name>/ (here: `bash bench/gpu/run_parts.sh unpack FILES_AT/distill/run.tar
+# .gpu/resume/<run name>`, then carry [".gpu/teachers", ".gpu/resume"]). STAGE1/STAGE2 then come from the run.
 # The training budget is what the call has left after data.sh, minus BUILD_S for the env build and EVAL_S for the
 # evaluation; `timeout` backs it up (SIGTERM stops at an iteration boundary and saves it, 30 s later it kills).
 set -u
@@ -15,13 +18,27 @@ export DATA=${DATA:-data/bottle}
 bash bench/gpu/data.sh
 TEACHERS=${TEACHERS:-$(ls -d .gpu/teachers/*/ 2>/dev/null | tr '\n' ' ')}
 [ -n "$TEACHERS" ] || { echo "error: no teacher folders (carry .gpu/teachers or set TEACHERS)"; exit 2; }
+# resume: the run left on this (warm) machine, else one carried in .gpu/resume/distill-*/ (bench/gpu/run_parts.sh
+# unpack of an earlier call's distill/run.tar), else a new run
+mkdir -p runs/distill
+CARRIED=$(ls -d .gpu/resume/distill-*/ 2>/dev/null | tail -1)
+if [ -n "$CARRIED" ] && [ ! -d "runs/distill/$(basename "$CARRIED")" ]; then
+  cp -r "${CARRIED%/}" runs/distill/ && echo "== restored runs/distill/$(basename "$CARRIED") from $CARRIED"
+fi
+PREV=$(ls -d runs/distill/distill-* 2>/dev/null | tail -1)
+if [ -n "$PREV" ]; then
+  RESUME=(--resume "$PREV")
+  echo "== resuming $PREV"
+else
+  RESUME=(--stage1-iters ${STAGE1:-50} --stage2-iters ${STAGE2:-250})
+fi
 LIMIT=${CALL_LIMIT:-575}
 left=$(( LIMIT - ($(date +%s) - t0) - ${BUILD_S:-100} - ${EVAL_S:-150} ))
 [ "$left" -gt 30 ] || { echo "error: $left s left for training"; exit 2; }
 MIN=$(python -c "print(round($left / 60, 2))")
 echo "== distill from $TEACHERS for $MIN min ($(( $(date +%s) - t0 ))s)"
 timeout -k 30 $(( LIMIT - 20 - ($(date +%s) - t0) )) python -m hot_warp.distill --teachers $TEACHERS --data "$DATA" --device ${DEVICE:-cuda} \
-  --max-iterations 100000 --stage1-iters ${STAGE1:-50} --stage2-iters ${STAGE2:-250} --max-minutes "$MIN" --runs runs/distill \
+  --max-iterations 100000 "${RESUME[@]}" --max-minutes "$MIN" --runs runs/distill \
   ${DISTILL_FLAGS:-} 2>&1 | grep -E "^\[hot_warp|^\| |^error" | tail -20
 RUN=$(ls -d runs/distill/distill-* 2>/dev/null | tail -1)
 [ -n "$RUN" ] || { echo "error: no distillation run"; exit 1; }
@@ -30,4 +47,8 @@ mkdir -p "$DEST"
 cp "$RUN"/eval.json "$RUN"/eval.md "$RUN"/train_summary.json "$RUN"/config.json "$DEST/" 2>/dev/null
 tar czf "$DEST/events.tgz" "$RUN"/events.* 2>/dev/null
 python bench/gpu/pack_teachers.py "$RUN" --out "$DEST/student" 2>&1 | tail -1
+# one file: the device tool does not return folders this deep
+(cd "$DEST" && tar cf student.tar student && rm -r student)
+# the run for a resume on a fresh machine (config, newest checkpoint with optimizer state, events)
+bash bench/gpu/run_parts.sh pack "$RUN" "$DEST"
 ls -la "$DEST"; echo "== done ($(( $(date +%s) - t0 ))s)"
