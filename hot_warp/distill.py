@@ -123,7 +123,7 @@ def make_teacher_student_ppo():
             losses = {}
             if self.rl_enabled:
                 # PPO first: its ratios divide by the log-probs of the policy that acted, so no behaviour-cloning step
-                # may move the actor before it (with BC first, the session-25 GPU student's BC loss rose 15x at RL onset)
+                # may move the actor before it (with BC first, the log-prob at PPO's entry was 6.6 nats off in the test)
                 losses = super().update()
             total = target.shape[0]
             mb = max(1, total // self.num_mini_batches)
