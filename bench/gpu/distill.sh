@@ -4,9 +4,9 @@
 # The teachers travel as small folders (config + actor weights, ~5 MB each): here `python bench/gpu/pack_teachers.py
 # runs/grasp_teacher_s23 runs/move_teacher_s23 runs/place_teacher_s24 --out .gpu/teachers`, then (after the p1 and p2
 # stage calls) a call with carry [".gpu/teachers"]: `source /tmp/hot-gpu/env && bash bench/gpu/distill.sh`.
-# Usage: [TEACHERS="dir ..."] [DEVICE=cuda] [STAGE1=50] [STAGE2=250] [CALL_LIMIT=575] [BUILD_S=100] [EVAL_S=150] [DISTILL_FLAGS=...]
+# Usage: [TEACHERS="dir ..."] [RUNS=runs/distill] [DEVICE=cuda] [STAGE1=50] [STAGE2=250] [CALL_LIMIT=575] [BUILD_S=100] [EVAL_S=150] [DISTILL_FLAGS=...]
 #        bash bench/gpu/distill.sh
-# A second call resumes (hot_warp.distill --resume): the run left in runs/distill on a warm machine, or on a fresh one
+# A second call resumes (hot_warp.distill --resume): the run left in RUNS on a warm machine, or on a fresh one
 # the run carried as .gpu/resume/<run name>/ (here: `bash bench/gpu/run_parts.sh unpack FILES_AT/distill/run.tar
 # .gpu/resume/<run name>`, then carry [".gpu/teachers", ".gpu/resume"]). STAGE1/STAGE2 then come from the run.
 # The training budget is what the call has left after data.sh, minus BUILD_S for the env build and EVAL_S for the
@@ -20,12 +20,13 @@ TEACHERS=${TEACHERS:-$(ls -d .gpu/teachers/*/ 2>/dev/null | tr '\n' ' ')}
 [ -n "$TEACHERS" ] || { echo "error: no teacher folders (carry .gpu/teachers or set TEACHERS)"; exit 2; }
 # resume: the run left on this (warm) machine, else one carried in .gpu/resume/distill-*/ (bench/gpu/run_parts.sh
 # unpack of an earlier call's distill/run.tar), else a new run
-mkdir -p runs/distill
+RUNS=${RUNS:-runs/distill}  # another RUNS starts (or resumes) another run, e.g. the other arm of an A/B
+mkdir -p "$RUNS"
 CARRIED=$(ls -d .gpu/resume/distill-*/ 2>/dev/null | tail -1)
-if [ -n "$CARRIED" ] && [ ! -d "runs/distill/$(basename "$CARRIED")" ]; then
-  cp -r "${CARRIED%/}" runs/distill/ && echo "== restored runs/distill/$(basename "$CARRIED") from $CARRIED"
+if [ -n "$CARRIED" ] && [ -z "$(ls -d "$RUNS"/distill-* 2>/dev/null)" ]; then
+  cp -r "${CARRIED%/}" "$RUNS"/ && echo "== restored $RUNS/$(basename "$CARRIED") from $CARRIED"
 fi
-PREV=$(ls -d runs/distill/distill-* 2>/dev/null | tail -1)
+PREV=$(ls -d "$RUNS"/distill-* 2>/dev/null | tail -1)
 if [ -n "$PREV" ]; then
   RESUME=(--resume "$PREV")
   echo "== resuming $PREV"
@@ -38,9 +39,9 @@ left=$(( LIMIT - ($(date +%s) - t0) - ${BUILD_S:-100} - ${EVAL_S:-150} ))
 MIN=$(python -c "print(round($left / 60, 2))")
 echo "== distill from $TEACHERS for $MIN min ($(( $(date +%s) - t0 ))s)"
 timeout -k 30 $(( LIMIT - 20 - ($(date +%s) - t0) )) python -m hot_warp.distill --teachers $TEACHERS --data "$DATA" --device ${DEVICE:-cuda} \
-  --max-iterations 100000 "${RESUME[@]}" --max-minutes "$MIN" --runs runs/distill \
+  --max-iterations 100000 "${RESUME[@]}" --max-minutes "$MIN" --runs "$RUNS" \
   ${DISTILL_FLAGS:-} 2>&1 | grep -E "^\[hot_warp|^\| |^error" | tail -20
-RUN=$(ls -d runs/distill/distill-* 2>/dev/null | tail -1)
+RUN=$(ls -d "$RUNS"/distill-* 2>/dev/null | tail -1)
 [ -n "$RUN" ] || { echo "error: no distillation run"; exit 1; }
 DEST=$OUT/distill
 mkdir -p "$DEST"
