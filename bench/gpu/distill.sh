@@ -4,7 +4,7 @@
 # The teachers travel as small folders (config + actor weights, ~5 MB each): here `python bench/gpu/pack_teachers.py
 # runs/grasp_teacher_s23 runs/move_teacher_s23 runs/place_teacher_s24 --out .gpu/teachers`, then (after the p1 and p2
 # stage calls) a call with carry [".gpu/teachers"]: `source /tmp/hot-gpu/env && bash bench/gpu/distill.sh`.
-# Usage: [TEACHERS="dir ..."] [RUNS=runs/distill] [DEVICE=cuda] [STAGE1=50] [STAGE2=250] [CALL_LIMIT=575] [BUILD_S=100] [EVAL_S=150] [DISTILL_FLAGS=...]
+# Usage: [TEACHERS="dir ..."] [RUNS=runs/distill] [DEVICE=cuda] [STAGE1=50] [STAGE2=250] [CALL_LIMIT=575] [BUILD_S=60] [EVAL_S=120] [DISTILL_FLAGS=...]
 #        bash bench/gpu/distill.sh
 # A second call resumes (hot_warp.distill --resume): the run left in RUNS on a warm machine, or on a fresh one
 # the run carried as .gpu/resume/<run name>/ (here: `bash bench/gpu/run_parts.sh unpack FILES_AT/distill/run.tar
@@ -34,7 +34,7 @@ else
   RESUME=(--stage1-iters ${STAGE1:-50} --stage2-iters ${STAGE2:-250})
 fi
 LIMIT=${CALL_LIMIT:-575}
-left=$(( LIMIT - ($(date +%s) - t0) - ${BUILD_S:-100} - ${EVAL_S:-150} ))
+left=$(( LIMIT - ($(date +%s) - t0) - ${BUILD_S:-60} - ${EVAL_S:-120} ))
 [ "$left" -gt 30 ] || { echo "error: $left s left for training"; exit 2; }
 MIN=$(python -c "print(round($left / 60, 2))")
 echo "== distill from $TEACHERS for $MIN min ($(( $(date +%s) - t0 ))s)"
