@@ -275,13 +275,13 @@ _SCENE_GRANULE = 256  # CUDA scenes above this many worlds are built in multiple
 
 
 def clear_scene_cache() -> None:
-    """Drop the cached hold scene (and the device memory it holds)."""
+    """Drop the cached hold scenes (and the device memory they hold)."""
     _SCENE_CACHE.clear()
 
 
 def hold_scene(hand: str, obj: str, count: int, device: str, cfg: HoldTestConfig) -> tuple[tuple, bool]:
     """``((model, solver, layout), reused)``: the cached scene when its hand, object, world count, device and solver
-    settings match, else a new one from :func:`build_hold_scene` (which then replaces the cached one)."""
+    settings match, else a new one from :func:`build_hold_scene` (cached in place of the least recently used one)."""
     # the builder is part of the key, so a replaced build_hold_scene (tests) never serves or receives a real scene
     key = (build_hold_scene, hand, obj, int(count), str(wp.get_device(device)), cfg.njmax, cfg.nconmax, cfg.iterations,
            cfg.wrist_armature)
@@ -298,8 +298,9 @@ def hold_scene(hand: str, obj: str, count: int, device: str, cfg: HoldTestConfig
 def _hold_in_batches(hand: str, obj: str, q0: np.ndarray, targets: np.ndarray, device: str, cfg: HoldTestConfig, batch: int,
                      seed: int, fixed: bool = False) -> tuple[dict[str, np.ndarray], dict]:
     """Run :func:`run_hold_test` over ``q0``/``targets`` [G, 6 + D] in scenes of ``min(batch, G)`` worlds (``fixed``:
-    always ``batch``; on CUDA rounded up to a multiple of 256 above 256), chunk ``b`` with seed ``seed + b``. A short chunk is padded with copies of its last row, whose
-    results are dropped, so every chunk runs in one scene, and with ``fixed`` every call of one batch size too.
+    always ``batch``; on CUDA rounded up to a multiple of 256 above 256), chunk ``b`` with seed ``seed + b``. A short
+    chunk is padded with copies of its last row, whose results are dropped, so every chunk runs in one scene, and
+    with ``fixed`` every call of one batch size too.
     Returns the concatenated results and ``{"build_s", "simulate_s", "scenes_built", "scenes_reused"}``."""
     total = len(q0)
     size = batch if fixed else min(batch, total)
@@ -597,9 +598,8 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
     joint_q[:, oc : oc + 7] = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
     state0, state1 = model.state(), model.state()
     control = model.control()
-    if hasattr(solver, "reset"):
-        # a reused scene (hold_scene) must not warm-start from the previous test's last step or keep its forces
-        solver.reset(state0)
+    # a reused scene (hold_scene) must not warm-start from the previous test's last step or keep its forces
+    solver.reset(state0)
     state0.joint_q.assign(joint_q.reshape(-1).astype(np.float32))
     state0.joint_qd.zero_()
     newton.eval_fk(model, state0.joint_q, state0.joint_qd, state0)
