@@ -194,7 +194,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-iterations", type=int, default=600, help="iterations (this many more with --resume; default: %(default)s)")
     p.add_argument("--stage1-iters", type=int, default=50, help="pure-DAgger iterations (default: %(default)s)")
     p.add_argument("--stage2-iters", type=int, default=400, help="end of the teacher-probability decay (default: %(default)s)")
-    p.add_argument("--ev-threshold", type=float, default=0.6, help="critic explained variance that enables RL (default: %(default)s)")
+    p.add_argument("--ev-threshold", type=float, default=None,
+                   help="critic explained variance that enables RL (default: 0.6; with --resume the run's, unless given: "
+                        "then it replaces the run's from here on, e.g. RL after a DAgger-only run)")
     p.add_argument("--runs", default="runs", help="where the run folder goes (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed (default: %(default)s)")
     p.add_argument("--eval-seeds", type=int, default=2, help="seeds per test clip in the final evaluation (default: %(default)s)")
@@ -203,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.max_minutes is not None and not args.max_minutes > 0:
         raise SystemExit(f"error: --max-minutes must be > 0 (got {args.max_minutes})")
-    saved = None
+    saved, ev_change = None, None
     if args.resume:
         cfg_path = os.path.join(args.resume, "config.json")
         if not os.path.exists(cfg_path):
@@ -218,10 +220,15 @@ def main(argv: list[str] | None = None) -> int:
         args.teachers = args.teachers or saved["teachers"]
         args.data = args.data or saved["data"]
         args.stage1_iters, args.stage2_iters = saved["stage1_iters"], saved["stage2_iters"]
-        args.ev_threshold = saved.get("ev_threshold", args.ev_threshold)
+        if args.ev_threshold is None:
+            args.ev_threshold = saved.get("ev_threshold", 0.6)
+        elif args.ev_threshold != saved.get("ev_threshold", 0.6):
+            ev_change = {"from": saved.get("ev_threshold", 0.6), "to": args.ev_threshold}  # written once the run is checked
         args.seed = saved["seed"]
     elif not args.teachers or not args.data:
         raise SystemExit("error: --teachers and --data are required (or --resume RUN)")
+    else:
+        args.ev_threshold = 0.6 if args.ev_threshold is None else args.ev_threshold
 
     from .config import EnvConfig, from_dict, to_dict  # noqa: PLC0415
     from .env import TrackingEnv  # noqa: PLC0415
@@ -264,6 +271,16 @@ def main(argv: list[str] | None = None) -> int:
         if skills_all != saved["skills"]:
             raise SystemExit(f"error: the teachers cover {skills_all}, {args.resume} was distilled on {saved['skills']}")
         run_dir = args.resume
+        if ev_change is not None:
+            # in the run's config, so that a later resume keeps it and the run says from which checkpoint it holds
+            ckpt0 = latest_checkpoint(run_dir)
+            ev_change["checkpoint"] = ckpt0 and os.path.basename(ckpt0)
+            saved.setdefault("ev_threshold_changes", []).append(ev_change)
+            saved["ev_threshold"] = args.ev_threshold
+            with open(os.path.join(run_dir, "config.json"), "w") as f:
+                json.dump(saved, f, indent=1)
+            print(f"[hot_warp.distill] --ev-threshold {ev_change['to']} replaces the run's {ev_change['from']} from "
+                  f"{ev_change['checkpoint']} on", flush=True)
     else:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         run_dir = os.path.join(args.runs, f"distill-{'-'.join(skills_all)}__{env_cfg.hand}__{env_cfg.obj}__{args.seed}__{stamp}")

@@ -729,6 +729,28 @@ def test_distillation_resume_continues_schedule_and_curves(run, data, tmp_path):
         assert {"student", "teachers", "open_loop"} <= json.load(f)["methods"].keys()
 
 
+def test_distillation_resume_with_ev_threshold_turns_rl_on_and_records_it(run, data, tmp_path):
+    """A DAgger-only run (--ev-threshold above any explained variance) resumed with --ev-threshold -1e9 turns RL on
+    after stage II; the run's config keeps the new threshold and names the checkpoint it holds from, so a plain
+    --resume goes on with it."""
+    import torch
+
+    from hot_warp.distill import main
+
+    runs = str(tmp_path / "druns")
+    assert main(["--teachers", run, "--data", data, "--device", "cpu", "--max-iterations", "3", "--stage1-iters", "1",
+                 "--stage2-iters", "2", "--ev-threshold=2", "--runs", runs, "--eval-seeds", "1"]) == 0
+    (d,) = glob.glob(os.path.join(runs, "distill-*"))
+    assert torch.load(os.path.join(d, "model_2.pt"), weights_only=False)["distill_state"]["rl_enabled"] is False
+    assert main(["--resume", d, "--max-iterations", "4", "--ev-threshold=-1e9", "--eval-seeds", "1"]) == 0
+    state = torch.load(os.path.join(d, "model_6.pt"), weights_only=False)["distill_state"]
+    assert state["rl_enabled"] is True and state["iteration"] == 7
+    with open(os.path.join(d, "config.json")) as f:
+        cfg = json.load(f)
+    assert cfg["ev_threshold"] == -1e9
+    assert cfg["ev_threshold_changes"] == [{"from": 2.0, "to": -1e9, "checkpoint": "model_2.pt"}]
+
+
 def test_distillation_resume_rejects_a_teacher_run(run):
     from hot_warp.distill import main
 
