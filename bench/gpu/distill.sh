@@ -9,6 +9,7 @@
 # A second call resumes (hot_warp.distill --resume): the run left in RUNS on a warm machine, or on a fresh one
 # the run carried as .gpu/resume/<run name>/ (here: `bash bench/gpu/run_parts.sh unpack FILES_AT/distill/run.tar
 # .gpu/resume/<run name>`, then carry [".gpu/teachers", ".gpu/resume"]). STAGE1/STAGE2 then come from the run.
+# DISTILL_FLAGS=--ev-threshold=0.6 on a resume turns RL on in a run that ran DAgger only (--ev-threshold=2).
 # The training budget is what the call has left after data.sh, minus BUILD_S for the env build and EVAL_S for the
 # evaluation; `timeout` backs it up (SIGTERM stops at an iteration boundary and saves it, 30 s later it kills).
 set -u
