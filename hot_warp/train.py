@@ -155,7 +155,8 @@ def make_runner(vec_env, train_cfg: dict, log_dir: str | None, device: str):
             os.replace(tmp, path)
 
         def load(self, path: str, load_cfg=None, strict: bool = True, map_location=None) -> dict:
-            infos = super().load(path, load_cfg, strict, map_location)
+            # onto this runner's device: a run saved on CUDA resumes on a CPU-only machine (and the other way round)
+            infos = super().load(path, load_cfg, strict, map_location or self.device)
             # the checkpoint's iteration is finished: continue with the next one
             self.current_learning_iteration += 1
             if infos and "env_state" in infos:

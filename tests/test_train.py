@@ -676,6 +676,31 @@ def test_train_with_correlated_exploration_saves_and_resumes_it(data, tmp_path):
         main(["--data", data, "--preset", "tiny", "--device", "cpu", "--runs", runs, "--exploration-frames", "-1"])
 
 
+def test_resume_loads_a_cuda_checkpoint_onto_the_cpu(data, tmp_path, monkeypatch):
+    """A run saved on CUDA resumes on a CPU-only machine: the runner maps the checkpoint onto its own device. The
+    checkpoint is re-saved with CUDA location tags (what torch.save writes on a GPU), which torch.load refuses here
+    without a map_location."""
+    import torch
+    import torch.serialization as ts
+
+    from hot_warp.train import main
+
+    runs = str(tmp_path)
+    assert main(["--data", data, "--skills", "freemove", "--preset", "tiny", "--device", "cpu", "--max-iterations", "1",
+                 "--runs", runs, "--no-eval", "--save-interval", "1", "--run-name", "gpu_run"]) == 0
+    run_dir = os.path.join(runs, "gpu_run")
+    ckpt = os.path.join(run_dir, "model_0.pt")
+    state = torch.load(ckpt, weights_only=False)
+    with monkeypatch.context() as m:
+        m.setattr(ts, "location_tag", lambda storage: "cuda:0")
+        torch.save(state, ckpt)
+    if not torch.cuda.is_available():
+        with pytest.raises(RuntimeError, match="CUDA"):
+            torch.load(ckpt, weights_only=False)
+    assert main(["--resume", run_dir, "--max-iterations", "1", "--no-eval"]) == 0
+    assert torch.load(os.path.join(run_dir, "model_1.pt"), weights_only=False)["iter"] == 1
+
+
 def test_distillation_ppo_pass_sees_the_policy_that_acted(run, data, tmp_path, monkeypatch):
     """Once RL is on, PPO's update must run before the behaviour-cloning steps: its ratios divide by the log-probs
     stored when the student acted, so at its entry the actor must still give those log-probs (ratio 1). With the BC
