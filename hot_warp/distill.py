@@ -8,7 +8,10 @@ Usage:
 
 ``--resume`` continues a run from its newest checkpoint (student, critic, optimizer, schedule stage, clip sampler
 and curriculum) with the run's teachers, data and schedule; ``--teachers`` / ``--data`` there name the same
-teachers and dataset at another path (a run moved to another machine).
+teachers and dataset at another path (a run moved to another machine), and ``--device`` / ``--num-envs`` move it
+to another device or world count. ``--ev-threshold`` given with ``--resume`` replaces the run's threshold from the
+newest checkpoint on (e.g. ``0.6`` turns RL on in a run that ran DAgger only with ``--ev-threshold=2``, above any
+explained variance); the run's ``config.json`` records the change under ``ev_threshold_changes``.
 
 Each world's teacher is the one trained on its clip's skill. The schedule follows the paper:
 
