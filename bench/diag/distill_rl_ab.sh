@@ -12,18 +12,7 @@ DATA=${DATA:-data/bottle}
 TEACHERS=${TEACHERS:-$(ls -d .gpu/teachers/*/ | tr '\n' ' ')}
 mkdir -p "$OUT/data"
 ln -sfn "$(cd "$DATA/train" && pwd)" "$OUT/data/train"
-[ -f "$OUT/data/test/clips.npz" ] || python - "$DATA/test" "$OUT/data/test" "${PER_SKILL:-10}" <<'PY'
-import sys
-
-import numpy as np
-
-from hot_warp.hop.clips import ClipDataset
-
-ds = ClipDataset.load(sys.argv[1])
-idx = np.concatenate([np.flatnonzero(ds.skill_id == k)[: int(sys.argv[3])] for k in range(len(ds.skills))])
-ds.subset(idx).save(sys.argv[2])
-print(f"{len(idx)} test clips ({', '.join(ds.skills)}) -> {sys.argv[2]}")
-PY
+[ -f "$OUT/data/test/clips.npz" ] || python bench/diag/test_subset.py "$DATA/test" "$OUT/data/test" "${PER_SKILL:-10}"
 for arm in rl dagger; do
   flags=(); [ $arm = dagger ] && flags=(--ev-threshold=2)
   python -m hot_warp.distill --teachers $TEACHERS --data "$OUT/data" --device cpu --num-envs "$ENVS" --max-iterations "$ITERS" \

@@ -14,18 +14,7 @@ TEACHERS=${TEACHERS:-$(ls -d .gpu/teachers/*/ | tr '\n' ' ')}
 [ -f "$RUN/config.json" ] || { echo "error: $RUN is not a run folder (no config.json)"; exit 2; }
 mkdir -p "$OUT/data"
 ln -sfn "$(cd "$DATA/train" && pwd)" "$OUT/data/train"
-[ -f "$OUT/data/test/clips.npz" ] || python - "$DATA/test" "$OUT/data/test" "${PER_SKILL:-10}" <<'PY'
-import sys
-
-import numpy as np
-
-from hot_warp.hop.clips import ClipDataset
-
-ds = ClipDataset.load(sys.argv[1])
-idx = np.concatenate([np.flatnonzero(ds.skill_id == k)[: int(sys.argv[3])] for k in range(len(ds.skills))])
-ds.subset(idx).save(sys.argv[2])
-print(f"{len(idx)} test clips ({', '.join(ds.skills)}) -> {sys.argv[2]}")
-PY
+[ -f "$OUT/data/test/clips.npz" ] || python bench/diag/test_subset.py "$DATA/test" "$OUT/data/test" "${PER_SKILL:-10}"
 for arm in rl dagger; do
   thr=0.6; [ $arm = dagger ] && thr=2
   rm -rf "$OUT/$arm" && mkdir -p "$OUT/$arm" && cp -r "$RUN" "$OUT/$arm/"
