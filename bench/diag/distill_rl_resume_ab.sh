@@ -6,7 +6,8 @@
 # test clips a skill x 2 seeds.
 # DATA: the dataset the run trained on (default data/bottle, as data.sh makes it); TEACHERS: the run's teachers
 # (default: .gpu/teachers, bench/gpu/pack_teachers.py).
-# Usage: [DATA=data/bottle] [TEACHERS="..."] [PER_SKILL=10] bash bench/diag/distill_rl_resume_ab.sh RUN OUT [ITERS=60] [ENVS=256]
+# ARMS: the arms to run (default "rl dagger"); an arm's folder is replaced.
+# Usage: [DATA=data/bottle] [TEACHERS="..."] [PER_SKILL=10] [ARMS="rl dagger"] bash bench/diag/distill_rl_resume_ab.sh RUN OUT [ITERS=60] [ENVS=256]
 set -eu
 RUN=${1%/}; OUT=$2; ITERS=${3:-60}; ENVS=${4:-256}
 DATA=${DATA:-data/bottle}
@@ -15,7 +16,7 @@ TEACHERS=${TEACHERS:-$(ls -d .gpu/teachers/*/ | tr '\n' ' ')}
 mkdir -p "$OUT/data"
 ln -sfn "$(cd "$DATA/train" && pwd)" "$OUT/data/train"
 [ -f "$OUT/data/test/clips.npz" ] || python bench/diag/test_subset.py "$DATA/test" "$OUT/data/test" "${PER_SKILL:-10}"
-for arm in rl dagger; do
+for arm in ${ARMS:-rl dagger}; do
   thr=0.6; [ $arm = dagger ] && thr=2
   rm -rf "$OUT/$arm" && mkdir -p "$OUT/$arm" && cp -r "$RUN" "$OUT/$arm/"
   python -m hot_warp.distill --resume "$OUT/$arm/$(basename "$RUN")" --teachers $TEACHERS --data "$OUT/data" --device cpu \
