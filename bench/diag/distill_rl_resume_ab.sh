@@ -7,9 +7,9 @@
 # DATA: the dataset the run trained on (default data/bottle, as data.sh makes it); TEACHERS: the run's teachers
 # (default: .gpu/teachers, bench/gpu/pack_teachers.py).
 # ARMS: the arms to run (default "rl dagger"); an arm's folder is replaced.
-# Usage: [DATA=data/bottle] [TEACHERS="..."] [PER_SKILL=10] [ARMS="rl dagger"] bash bench/diag/distill_rl_resume_ab.sh RUN OUT [ITERS=60] [ENVS=256]
+# Usage: [DATA=data/bottle] [TEACHERS="..."] [PER_SKILL=10] [ARMS="rl dagger"] bash bench/diag/distill_rl_resume_ab.sh RUN OUT [ITERS=40] [ENVS=128]
 set -eu
-RUN=${1%/}; OUT=$2; ITERS=${3:-60}; ENVS=${4:-256}
+RUN=${1%/}; OUT=$2; ITERS=${3:-40}; ENVS=${4:-128}
 DATA=${DATA:-data/bottle}
 TEACHERS=${TEACHERS:-$(ls -d .gpu/teachers/*/ | tr '\n' ' ')}
 [ -f "$RUN/config.json" ] || { echo "error: $RUN is not a run folder (no config.json)"; exit 2; }
