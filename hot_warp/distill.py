@@ -277,7 +277,9 @@ def main(argv: list[str] | None = None) -> int:
         if ev_change is not None:
             # in the run's config, so that a later resume keeps it and the run says from which checkpoint it holds
             ckpt0 = latest_checkpoint(run_dir)
-            ev_change["checkpoint"] = ckpt0 and os.path.basename(ckpt0)
+            if ckpt0 is None:  # before the config is touched
+                raise SystemExit(f"error: {run_dir} has no checkpoint to resume from")
+            ev_change["checkpoint"] = os.path.basename(ckpt0)
             saved.setdefault("ev_threshold_changes", []).append(ev_change)
             saved["ev_threshold"] = args.ev_threshold
             with open(os.path.join(run_dir, "config.json"), "w") as f:
