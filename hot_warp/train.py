@@ -29,6 +29,8 @@ import threading
 import time
 
 from .config import EnvConfig, from_dict, to_dict
+from .learn import configure_cuda_math, fuse_optimizer
+from .learn import learn as learn_loop
 from .sampling import CurriculumConfig, SamplingConfig
 
 _WRIST_SCALES = {"wrist_pos_scale": 0.005, "wrist_rot_scale": 0.025}
@@ -104,6 +106,11 @@ def rsl_rl_config(preset: dict, seed: int, save_interval: int = 50, experiment: 
         "logger": "tensorboard",
         "experiment_name": experiment,
         "check_for_nan": True,
+        # hot_warp.learn: its iteration loop (no host sync per step; "rsl_rl" = OnPolicyRunner.learn), TF32 matrix
+        # products on CUDA ("highest" = strict float32) and the fused CUDA Adam
+        "loop": preset.get("loop", "hot"),
+        "matmul_precision": preset.get("matmul_precision", "high"),
+        "fused_adam": preset.get("fused_adam", True),
     }
 
 
@@ -159,11 +166,25 @@ def make_runner(vec_env, train_cfg: dict, log_dir: str | None, device: str):
             infos = super().load(path, load_cfg, strict, map_location or self.device)
             # the checkpoint's iteration is finished: continue with the next one
             self.current_learning_iteration += 1
+            if self.cfg.get("fused_adam", True):
+                fuse_optimizer(self.alg)  # a checkpoint from an unfused optimizer loads unfused
             if infos and "env_state" in infos:
                 vec_env.load_state_dict(infos["env_state"])
             return infos
 
-    return HotRunner(vec_env, train_cfg, log_dir=log_dir, device=device)
+        def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
+            if self.cfg.get("loop", "hot") == "rsl_rl":
+                super().learn(num_learning_iterations, init_at_random_ep_len)
+            else:
+                learn_loop(self, num_learning_iterations, clock=self.clock)
+
+    configure_cuda_math(device, train_cfg.get("matmul_precision", "high"))
+    runner = HotRunner(vec_env, train_cfg, log_dir=log_dir, device=device)
+    runner.clock = None
+    """A :class:`hot_warp.learn.StageClock` timing the iterations (bench/train_throughput.py), or None."""
+    if train_cfg.get("fused_adam", True):
+        fuse_optimizer(runner.alg)
+    return runner
 
 
 def init_distributed(device: str | None) -> tuple[int, int, str]:
@@ -349,6 +370,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--distributed", action="store_true",
                    help="multi-process training under torchrun: one env shard per rank, gradients all-reduced (NCCL/gloo)")
     p.add_argument("--run-name", default=None, help="run folder name (default: {task}__{hand}__{object}__{seed}__{time})")
+    p.add_argument("--loop", default=None, choices=("hot", "rsl_rl"),
+                   help="iteration loop: hot_warp.learn's (no host sync per step) or rsl-rl's OnPolicyRunner.learn (default: hot)")
     p.add_argument("--no-eval", action="store_true", help="skip the final evaluation")
     p.add_argument("--eval-seeds", type=int, default=2, help="seeds per test clip in the final evaluation (default: %(default)s)")
     args = p.parse_args(argv)
@@ -393,7 +416,7 @@ def main(argv: list[str] | None = None) -> int:
             preset["warm_start"] = 0
             preset["actor_init"] = "zero_output"
         # flags that override the preset's key of the same name
-        for key in ("warm_start", "freeze_iterations", "warm_start_updates", "anchor_weight", "anchor_decay", "learning_rate"):
+        for key in ("warm_start", "freeze_iterations", "warm_start_updates", "anchor_weight", "anchor_decay", "learning_rate", "loop"):
             if getattr(args, key) is not None:
                 preset[key] = getattr(args, key)
         if args.exploration_frames < 0.0:
