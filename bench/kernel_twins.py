@@ -14,8 +14,9 @@ int32 (Warp ``int``). ``bench/run.py`` checks every twin against its kernel befo
 The reset twin replaces Warp's per-world RNG (``wp.rand_init(seed, w + step * N)``, then ``wp.randf``) with a
 precomputed noise tensor ``noise[N, K]``: column j is the j-th draw of world w's stream, consumed in the kernel's
 order (clip draw, frame draw, perturbation draw, 2 per finger, object position 2, axis 3 on non-contact frames,
-angle 1, velocity 3). :func:`warp_rand_stream` reproduces Warp's PCG stream, so the twin can be compared with the
-kernel even with noise on; for timing, ``torch.rand`` fills it.
+angle 1, velocity 3, then on clips with wrist noise wrist position 3, axis 3, angle 1). :func:`warp_rand_stream`
+reproduces Warp's PCG stream, so the twin can be compared with the kernel even with noise on; for timing,
+``torch.rand`` fills it.
 """
 
 from __future__ import annotations
@@ -166,8 +167,9 @@ def warp_rand_stream(seed: int, offsets: torch.Tensor, k: int) -> torch.Tensor:
 
 
 def reset_noise_columns(num_fingers: int) -> int:
-    """Upper bound of draws per world in reset_worlds_kernel: clip, frame, perturb, 2/finger, 2 + 3 + 1 + 3 object."""
-    return 12 + 2 * num_fingers
+    """Upper bound of draws per world in reset_worlds_kernel: clip, frame, perturb, 2/finger, 2 + 3 + 1 + 3 object,
+    3 + 3 + 1 wrist."""
+    return 19 + 2 * num_fingers
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -375,9 +377,9 @@ RESET_OUT = ("joint_q", "joint_qd", "wrist_target_pos", "wrist_target_quat", "en
 
 def reset_worlds(
     coords_per_world: int, dofs_per_world: int, num_fingers: int, num_tips: int, finger_lower, finger_upper, episode_len: int,
-    fps: float, clip_cdf, clip_start, clip_len, clip_lam_p, clip_lam_r, clip_perturb_prob, perturb_scale_arr, amp_dof: float,
-    amp_dof_vel: float, amp_obj_vel: float, amp_obj_rot: float, amp_obj_pos_free: float, amp_obj_pos_contact: float,
-    force_clip, force_frame, obj_rest_height: float, obj_scale, mask, noise, ref_wrist_pos, ref_wrist_quat, ref_finger_q, ref_obj_pos, ref_obj_quat, ref_contact,
+    fps: float, clip_cdf, clip_start, clip_len, clip_lam_p, clip_lam_r, clip_perturb_prob, clip_wrist_amp_pos, clip_wrist_amp_rot,
+    perturb_scale_arr, amp_dof: float, amp_dof_vel: float, amp_obj_vel: float, amp_obj_rot: float, amp_obj_pos_free: float,
+    amp_obj_pos_contact: float, force_clip, force_frame, obj_support, rest_clearance: float, obj_scale, mask, noise, ref_wrist_pos, ref_wrist_quat, ref_finger_q, ref_obj_pos, ref_obj_quat, ref_contact,
     state: dict,
 ):
     """Masked write of reference states. ``state`` holds the current RESET_OUT arrays (joint_q / joint_qd flat);
@@ -418,10 +420,8 @@ def reset_worlds(
 
     p = ref_wrist_pos[frame]
     r = ref_wrist_quat[frame]
-    e = euler_xyz_from_quat(r)
+    r_next = ref_wrist_quat[nxt]
     v = (ref_wrist_pos[nxt] - p) * fps
-    e1 = euler_xyz_from_quat(ref_wrist_quat[nxt])
-    wrist_rate = torch.stack(((wrap_near(e1[:, 0], e[:, 0]) - e[:, 0]) * fps, (e1[:, 1] - e[:, 1]) * fps, (wrap_near(e1[:, 2], e[:, 2]) - e[:, 2]) * fps), 1)
 
     uf = draw(j, 2 * d)
     q = ref_finger_q[frame]
@@ -434,7 +434,14 @@ def reset_worlds(
     oq = ref_obj_quat[frame]
     ov = (ref_obj_pos[nxt] - op) * fps
     s_obj = obj_scale[torch.arange(n, device=dev) % obj_scale.shape[0]]
-    lift = torch.where(op[:, 2] < obj_rest_height * 1.05 + 0.002, (s_obj - 1.0) * obj_rest_height, torch.zeros_like(s_obj))
+    # height of the origin above the lowest support point (points with radii) in the reference orientation
+    h = torch.full_like(s_obj, -1.0e30)
+    if obj_support.shape[0] > 0:
+        k = obj_support.shape[0]
+        z = quat_rotate(oq[:, None].expand(n, k, 4), obj_support[None, :, :3].expand(n, k, 3))[..., 2]
+        h = (obj_support[None, :, 3] - z).amax(1)
+    resting = (s_obj != 1.0) & (op[:, 2] - h < rest_clearance)
+    lift = torch.where(resting, (s_obj - 1.0) * h, torch.zeros_like(s_obj))
     op = op + torch.stack((torch.zeros_like(lift), torch.zeros_like(lift), lift), 1)
     ow = quat_to_rotvec(quat_mul(ref_obj_quat[nxt], quat_conj(oq))) * fps
     amp = torch.where(in_contact > 0, amp_obj_pos_contact, amp_obj_pos_free)[:, None]
@@ -455,10 +462,26 @@ def reset_worlds(
     angle = ((2.0 * ug - 1.0) * amp_obj_rot) * scale
     oq_p = quat_normalize(quat_mul(quat_from_rotvec(axis * angle), oq))
     uv = draw(j, 3)
+    j = j + 3
     ov_p = ov + ((2.0 * uv - 1.0) * amp_obj_vel) * scale
     op = torch.where(pm, op_p, op)
     oq = torch.where(pm, oq_p, oq)
     ov = torch.where(pm, ov_p, ov)
+
+    # wrist noise (its clips only): position, then a rotation in the wrist frame of this frame and the next
+    amp_wp = clip_wrist_amp_pos[c] * scale
+    amp_wr = clip_wrist_amp_rot[c] * scale
+    wm = (perturb & ((amp_wp > 0.0) | (amp_wr > 0.0)))[:, None]
+    uw = draw(j, 7)
+    rw = 2.0 * uw[:, 3:6] - 1.0
+    rw = torch.stack((rw[:, 0] + 1.0e-6, rw[:, 1], rw[:, 2]), 1)
+    dq = quat_from_rotvec(rw / torch.linalg.vector_norm(rw, dim=-1, keepdim=True) * ((2.0 * uw[:, 6:7] - 1.0) * amp_wr[:, None]))
+    p = torch.where(wm, p + (2.0 * uw[:, :3] - 1.0) * amp_wp[:, None], p)
+    r = torch.where(wm, quat_normalize(quat_mul(r, dq)), r)
+    r_next = torch.where(wm, quat_normalize(quat_mul(r_next, dq)), r_next)
+    e = euler_xyz_from_quat(r)
+    e1 = euler_xyz_from_quat(r_next)
+    wrist_rate = torch.stack(((wrap_near(e1[:, 0], e[:, 0]) - e[:, 0]) * fps, (e1[:, 1] - e[:, 1]) * fps, (wrap_near(e1[:, 2], e[:, 2]) - e[:, 2]) * fps), 1)
 
     jq_new = torch.cat((p, e, q, op, oq), 1)
     jqd_new = torch.cat((v, wrist_rate, qd, ov, ow), 1)

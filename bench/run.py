@@ -257,6 +257,8 @@ def build_scene(n: int, model: Model, seed: int) -> dict:
         clip_start=i32(starts), clip_len=i32(lens), clip_cdf=f32(cdf),
         clip_lam_p=f32(torch.where(regrasp, 200.0, 20.0)), clip_lam_r=f32(torch.where(regrasp, 200.0, 20.0)),
         clip_perturb_prob=f32(torch.where(regrasp, cfg.perturb.prob_regrasp, cfg.perturb.prob)),
+        clip_wrist_amp_pos=f32(torch.where(regrasp, cfg.perturb.amp_wrist_pos, 0.0)),
+        clip_wrist_amp_rot=f32(torch.where(regrasp, cfg.perturb.amp_wrist_rot, 0.0)),
         ref_wrist_pos=f32(wpos), ref_wrist_quat=f32(wq), ref_finger_q=f32(ref_fq), ref_keypoints=f32(ref_kp),
         ref_obj_pos=f32(opos), ref_obj_quat=f32(oq), ref_contact=i32(ref_contact),
         body_q=f32(bq.reshape(n * B, 7)), body_qd=f32(randn(n * B, 6) * 0.3),
@@ -626,7 +628,7 @@ def case_fingertip_contacts(c: Ctx) -> Case:
 
 def case_reset_worlds(c: Ctx) -> Case:
     from bench import kernel_twins as kt  # noqa: PLC0415
-    from hot_warp.kernels.reset import reset_fingers_kernel, reset_worlds_kernel  # noqa: PLC0415
+    from hot_warp.kernels.reset import REST_CLEARANCE, reset_fingers_kernel, reset_worlds_kernel  # noqa: PLC0415
 
     wp, torch, m, S, n = c.wp, c.torch, c.model, c.S, c.S["n"]
     D, F = m.num_fingers, m.tips
@@ -646,6 +648,7 @@ def case_reset_worlds(c: Ctx) -> Case:
     R = dict(rwp=c.w(S["ref_wrist_pos"], wp.vec3), rwq=c.w(S["ref_wrist_quat"], wp.quat), rfq=c.w(S["ref_finger_q"]),
              rop=c.w(S["ref_obj_pos"], wp.vec3), roq=c.w(S["ref_obj_quat"], wp.quat), rc=c.w(S["ref_contact"]))
     clip_arrays = [c.w(S["clip_cdf"]), c.w(S["clip_start"]), c.w(S["clip_len"]), c.w(S["clip_lam_p"]), c.w(S["clip_lam_r"])]
+    wrist_amps = [S["clip_wrist_amp_pos"], S["clip_wrist_amp_rot"]]
     lower, upper = c.w(m.lower), c.w(m.upper)
     amps = [float(pc.amp_dof), float(pc.amp_dof_vel), float(pc.amp_obj_vel), float(pc.amp_obj_rot), float(pc.amp_obj_pos_free),
             float(pc.amp_obj_pos_contact)]
@@ -668,8 +671,8 @@ def case_reset_worlds(c: Ctx) -> Case:
             scale, prob = 1.0, np.full(NUM_CLIPS, 0.5, np.float32)
         return fc.astype(np.int32), ff.astype(np.int32), np.float32(scale), prob.astype(np.float32)
 
-    # per-world object scales and a rest height, so the scaled-object lift on ground-resting frames is exercised
-    REST_HEIGHT = 0.09
+    # per-world object scales and a box-with-a-sphere support, so the scaled-object lift on ground-resting frames is exercised
+    SUPPORT = np.array([[i * 0.03, j * 0.02, k * 0.09, 0.0] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)] + [[0.0, 0.0, 0.05, 0.04]], np.float32)
     srng = np.random.default_rng(n + 13)
     obj_scale = np.where(srng.random(n) < 0.2, srng.uniform(0.75, 1.5, n), 1.0).astype(np.float32)
 
@@ -678,8 +681,8 @@ def case_reset_worlds(c: Ctx) -> Case:
         (world, finger) for the other worlds' fingers."""
         fc, ff, scale, prob = configure(kind)
         prob_w, scale_w, fc_w, ff_w = c.w(prob), c.w(np.array([scale], np.float32)), c.w(fc), c.w(ff)
-        wins = [m.coords, m.dofs, D, F, lower, upper, int(m.cfg.episode_length), fps, seed] + clip_arrays + [prob_w, scale_w] + amps + [
-            fc_w, ff_w, REST_HEIGHT, c.w(obj_scale), mask_w, step_w] + [R[k] for k in ("rwp", "rwq", "rfq", "rop", "roq", "rc")]
+        wins = [m.coords, m.dofs, D, F, lower, upper, int(m.cfg.episode_length), fps, seed] + clip_arrays + [prob_w] + [c.w(a) for a in wrist_amps] + [
+            scale_w] + amps + [fc_w, ff_w, c.w(SUPPORT, wp.vec4), REST_CLEARANCE, c.w(obj_scale), mask_w, step_w] + [R[k] for k in ("rwp", "rwq", "rfq", "rop", "roq", "rc")]
         fins = [m.coords, m.dofs, lower, upper, seed, prob_w, scale_w, fc_w, ff_w, mask_w, step_w, R["rfq"], OUT["env_clip"], OUT["env_frame"]]
         cmds = [wp.launch(reset_worlds_kernel, dim=n, inputs=wins, outputs=[OUT[k] for k in kt.RESET_OUT], device=c.device, record_cmd=True),
                 wp.launch(reset_fingers_kernel, dim=(n, D), inputs=fins, outputs=[OUT["joint_q"], OUT["joint_qd"]], device=c.device,
@@ -691,8 +694,8 @@ def case_reset_worlds(c: Ctx) -> Case:
 
         tstate = {k: c.t(v) for k, v in state0.items()}
         targs = (m.coords, m.dofs, D, F, c.t(m.lower), c.t(m.upper), int(m.cfg.episode_length), fps, c.t(S["clip_cdf"]),
-                 c.t(S["clip_start"]), c.t(S["clip_len"]), c.t(S["clip_lam_p"]), c.t(S["clip_lam_r"]), c.t(prob),
-                 c.t(np.array([scale], np.float32)), *amps, c.t(fc), c.t(ff), REST_HEIGHT, c.t(obj_scale), c.t(mask))
+                 c.t(S["clip_start"]), c.t(S["clip_len"]), c.t(S["clip_lam_p"]), c.t(S["clip_lam_r"]), c.t(prob), *(c.t(a) for a in wrist_amps),
+                 c.t(np.array([scale], np.float32)), *amps, c.t(fc), c.t(ff), c.t(SUPPORT), REST_CLEARANCE, c.t(obj_scale), c.t(mask))
         refs = tuple(c.t(S[k]) for k in ("ref_wrist_pos", "ref_wrist_quat", "ref_finger_q", "ref_obj_pos", "ref_obj_quat", "ref_contact"))
         return cmd, targs, refs, tstate
 
@@ -724,8 +727,13 @@ def case_reset_worlds(c: Ctx) -> Case:
                 fr = OUT["env_frame"].numpy()[mask != 0]
                 jq = OUT["joint_q"].numpy().reshape(n, -1)[mask != 0]
                 ref_op = S["ref_obj_pos"][fr].copy()
-                on_ground = ref_op[:, 2] < np.float32(REST_HEIGHT * 1.05 + 0.002)
-                ref_op[:, 2] += np.where(on_ground, (obj_scale[mask != 0] - np.float32(1.0)) * np.float32(REST_HEIGHT), np.float32(0.0))
+                rq = S["ref_obj_quat"][fr].astype(np.float64)
+                t = 2.0 * np.cross(rq[:, None, :3], SUPPORT[None, :, :3])
+                z = (SUPPORT[None, :, :3] + rq[:, None, 3:] * t + np.cross(rq[:, None, :3], t))[..., 2]
+                h = (SUPPORT[None, :, 3] - z).max(1)
+                sm = obj_scale[mask != 0]
+                on_ground = (sm != 1.0) & (ref_op[:, 2] - h < REST_CLEARANCE)
+                ref_op[:, 2] += np.where(on_ground, (sm - 1.0) * h, 0.0).astype(np.float32)
                 if not np.array_equal(jq[:, :3], S["ref_wrist_pos"][fr]) or not np.allclose(jq[:, 6 + D : 9 + D], ref_op, atol=1e-6, rtol=0):
                     raise CheckError("reset_worlds: noise-off positions are not the reference frame")
         for k in kt.RESET_OUT:
@@ -741,9 +749,9 @@ def case_reset_worlds(c: Ctx) -> Case:
     cl = _np(out["env_clip"])[sel].astype(np.int64)
     nx = np.minimum(fr + 1, S["clip_start"][cl] + lens[cl] - 1)
     mr = int(sel.sum())
-    nbytes = (4 * n + 8 * mr + 24 * NUM_CLIPS + 8 * D + 8 + (12 + 16 + 12 + 16) * _uniq(fr, nx) + (4 * D + 4 * F) * _uniq(fr)
-              + mr * (4 * m.coords + 4 * m.dofs + 28 + 32))
-    formula = "4N + 8Mr + 24C + 8D + 8 + 56U(frame|next) + (4D + 4F)U(frame) + Mr(4cpw + 4dpw + 60)"
+    nbytes = (4 * n + 8 * mr + 32 * NUM_CLIPS + 8 * D + 8 + 16 * len(SUPPORT) + (12 + 16 + 12 + 16) * _uniq(fr, nx)
+              + (4 * D + 4 * F) * _uniq(fr) + mr * (4 * m.coords + 4 * m.dofs + 28 + 32))
+    formula = "4N + 8Mr + 32C + 8D + 8 + 16K + 56U(frame|next) + (4D + 4F)U(frame) + Mr(4cpw + 4dpw + 60)"
 
     def make_call(fn):
         def call():  # the twin draws its noise with torch.rand (counted in its time)

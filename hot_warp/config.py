@@ -166,6 +166,12 @@ class PerturbConfig:
     """Largest push [N] (× curriculum scale): about 40% of the 0.48 kg bottle's weight."""
     push_skills: tuple[str, ...] = ("move",)
     """Skills whose clips get pushes."""
+    amp_wrist_pos: float = 0.02
+    """Wrist start position noise on ``wrist_skills``, U(±amp) per axis [m] (the official release's value)."""
+    amp_wrist_rot: float = math.pi / 12
+    """Wrist start rotation noise on ``wrist_skills``: angle U(±amp) about a random wrist-frame axis, π/12 [rad]."""
+    wrist_skills: tuple[str, ...] = ("regrasp",)
+    """Skills whose perturbed resets also offset the wrist and its PD target (paper: large wrist reconfiguration)."""
 
 
 @dataclasses.dataclass
@@ -202,9 +208,10 @@ def to_dict(cfg) -> dict:
     return dataclasses.asdict(cfg)
 
 
-LEGACY_DEFAULTS = {"RewardConfig": {"error_form": "squared"}}
+LEGACY_DEFAULTS = {"RewardConfig": {"error_form": "squared"}, "PerturbConfig": {"wrist_skills": ()}}
 """Fields whose default changed: a saved config without the field was written under the old default (session 10
-moved the reward to hand-scale errors), so a resumed or re-evaluated run keeps the reward it trained with."""
+moved the reward to hand-scale errors; a config without ``wrist_skills`` was trained without wrist noise at reset), so a
+resumed or re-evaluated run keeps the reward and perturbations it trained with."""
 
 
 def from_dict(cls, d: dict):

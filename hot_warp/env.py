@@ -112,6 +112,7 @@ class TrackingEnv:
         builder.replicate(world, n)
         builder.add_ground_plane()
         scales = self._scale_objects(builder, n, world.body_count, hand_bodies)
+        obj_support = self._object_support(world, hand_bodies) if np.any(scales != 1.0) else np.zeros((0, 4), dtype=np.float32)
         self.model = model = builder.finalize(device=self.device)
 
         self.bodies_per_world = world.body_count
@@ -209,9 +210,13 @@ class TrackingEnv:
         self.obj_scale = wp.array(scales.astype(np.float32), dtype=float, device=dev)
         self.obj_rest_height = float(self.obj_meta.get("rest_height", 0.0))
         """Height of the object's COM above the ground in its rest pose at nominal scale [m]."""
+        self.obj_support = wp.array(obj_support, dtype=wp.vec4, device=dev)
+        """[K] the object's collision geometry at nominal scale, body frame: points (x, y, z) [m] with a radius [m]."""
         self._base_mu = mu.copy()
-        self._base_mass = float(body_mass[0, self.obj_body])
-        self._base_inertia = model.body_inertia.numpy()[self.obj_body].copy()
+        self._base_mass = body_mass[:, self.obj_body].copy()
+        """[N] each world's object mass as built (scaled by s³) [kg]: stage-2 multipliers apply to it."""
+        self._base_inertia = model.body_inertia.numpy().reshape(n, -1, 3, 3)[:, self.obj_body].copy()
+        """[N, 3, 3] each world's object inertia as built (scaled by s⁵) [kg·m²]."""
 
         self.ref = ReferenceBank.from_dataset(clips, dev)
         if self.ref.finger_q.shape[1] != self.num_fingers:
@@ -225,6 +230,9 @@ class TrackingEnv:
         self.clip_lam_p = wp.array(np.where(is_regrasp, rc.lam_p_regrasp, rc.lam_p).astype(np.float32), dtype=float, device=dev)
         self.clip_lam_r = wp.array(np.where(is_regrasp, rc.lam_r_regrasp, rc.lam_r).astype(np.float32), dtype=float, device=dev)
         self.clip_perturb_prob = wp.array(np.where(is_regrasp, cfg.perturb.prob_regrasp, cfg.perturb.prob).astype(np.float32), dtype=float, device=dev)
+        wristed = np.array([self.ref.skills[s] in tuple(cfg.perturb.wrist_skills) for s in self.ref.skill_id], dtype=bool)
+        self.clip_wrist_amp_pos = wp.array(np.where(wristed, cfg.perturb.amp_wrist_pos, 0.0).astype(np.float32), dtype=float, device=dev)
+        self.clip_wrist_amp_rot = wp.array(np.where(wristed, cfg.perturb.amp_wrist_rot, 0.0).astype(np.float32), dtype=float, device=dev)
         pushed = np.array([self.ref.skills[s] in tuple(cfg.perturb.push_skills) for s in self.ref.skill_id], dtype=bool)
         self.clip_push_force = wp.array(np.where(pushed, cfg.perturb.push_force, 0.0).astype(np.float32), dtype=float, device=dev)
         self.push_force = wp.zeros(n, dtype=wp.vec3, device=dev)
@@ -287,12 +295,45 @@ class TrackingEnv:
         self._graph_open_loop = None
         self._torch = None
 
+    def _object_scales(self, n: int) -> np.ndarray:
+        """[N] object scale per world: U(scale_range) in a ``cfg.scale_prob`` share of the worlds, else 1."""
+        cfg = self.cfg
+        rng = np.random.default_rng(cfg.seed + 7)
+        return np.where(rng.random(n) < cfg.scale_prob, rng.uniform(*cfg.scale_range, size=n), 1.0)
+
+    @staticmethod
+    def _object_support(world, obj_body: int) -> np.ndarray:
+        """[K, 4] the object's collision geometry in its body frame as points with radii (x, y, z, r) [m]: the
+        vertices of meshes and boxes (r = 0), sphere centres and capsule end centres (r = radius). Its lowest point in
+        an orientation is the minimum of (rotated z - r)."""
+        import newton  # noqa: PLC0415
+
+        out = []
+        for si, body in enumerate(world.shape_body):
+            if body != obj_body or not world.shape_flags[si] & int(newton.ShapeFlags.COLLIDE_SHAPES):
+                continue
+            kind, sc, x = int(world.shape_type[si]), np.asarray(world.shape_scale[si], dtype=np.float64), world.shape_transform[si]
+            radius = 0.0
+            if kind in (int(newton.GeoType.MESH), int(newton.GeoType.CONVEX_MESH)):
+                pts = np.asarray(world.shape_source[si].vertices, dtype=np.float64) * sc
+            elif kind == int(newton.GeoType.BOX):
+                pts = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=np.float64) * sc
+            elif kind == int(newton.GeoType.SPHERE):
+                pts, radius = np.zeros((1, 3)), sc[0]
+            elif kind == int(newton.GeoType.CAPSULE):
+                pts, radius = np.array([[0.0, 0.0, -sc[1]], [0.0, 0.0, sc[1]]]), sc[0]
+            else:
+                raise ValueError(f"object collision shape of type {newton.GeoType(kind).name} is not supported (mesh, box, sphere, capsule)")
+            u, qw = np.asarray(x.q[:3], dtype=np.float64), float(x.q[3])  # xyzw: v' = v + 2w (u x v) + 2 u x (u x v)
+            t = 2.0 * np.cross(u, pts)
+            pts = pts + qw * t + np.cross(u, t) + np.asarray(x.p, dtype=np.float64)
+            out.append(np.concatenate([pts, np.full((len(pts), 1), radius)], axis=1))
+        return np.concatenate(out).astype(np.float32) if out else np.zeros((0, 4), dtype=np.float32)
+
     def _scale_objects(self, builder, n: int, bodies_per_world: int, obj_body: int) -> np.ndarray:
         """Scale the object of a ``cfg.scale_prob`` share of worlds by U(scale_range) (geometry, mass ∝ s³,
         inertia ∝ s⁵, COM ∝ s) before the model is finalised; return the per-world scales."""
-        cfg = self.cfg
-        rng = np.random.default_rng(cfg.seed + 7)
-        scales = np.where(rng.random(n) < cfg.scale_prob, rng.uniform(*cfg.scale_range, size=n), 1.0)
+        scales = self._object_scales(n)
         if np.all(scales == 1.0):
             return scales
         for s_i, body in enumerate(builder.shape_body):
@@ -418,7 +459,8 @@ class TrackingEnv:
         self.clip_cdf.assign(cdf)
 
     def randomize_object(self, rng: np.random.Generator, friction_range=(1.0, 1.0), mass_range=(1.0, 1.0)) -> None:
-        """Per-world object friction and mass (density) multipliers, drawn uniformly (between iterations)."""
+        """Per-world object friction and mass (density) multipliers, drawn uniformly (between iterations) and applied
+        to each world's object as built, so a scaled object keeps its s³ mass and s⁵ inertia."""
         import newton  # noqa: PLC0415
 
         n = self.num_envs
@@ -434,7 +476,7 @@ class TrackingEnv:
         mass = self.model.body_mass.numpy()
         inertia = self.model.body_inertia.numpy()
         mass[bodies] = self._base_mass * mr
-        inertia[bodies] = self._base_inertia[None] * mr[:, None, None]
+        inertia[bodies] = self._base_inertia * mr[:, None, None]
         self.model.body_mass.assign(mass)
         self.model.body_inv_mass.assign(np.where(mass > 0, 1.0 / np.maximum(mass, 1e-12), 0.0).astype(np.float32))
         self.model.body_inertia.assign(inertia)

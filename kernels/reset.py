@@ -5,7 +5,9 @@
 * :func:`reset_worlds` re-initialises the masked worlds from a reference frame (reference state
   initialisation): a clip drawn from the sampling distribution, a random start frame, and the paper's initial
   state perturbations (finger angles ±π/8, finger velocities ±0.1 rad/s, object velocity ±0.02, object
-  rotation ±0.02 rad, object position offsets larger on non-contact frames), each applied with a probability.
+  rotation ±0.02 rad, object position offsets larger on non-contact frames, and on the clips with wrist noise the
+  wrist pose and its PD target ±2 cm per axis and ±π/12 rad), each applied with a probability. A scaled object
+  whose reference rests on the ground starts with its lowest point where the reference's is.
 """
 
 import warp as wp
@@ -13,6 +15,10 @@ import warp as wp
 from .math import PER_WORLD_BLOCK_DIM, euler_xyz_from_quat, euler_xyz_rates, quat_from_rotvec, quat_to_rotvec
 
 wp.set_module_options({"enable_backward": False})
+
+REST_CLEARANCE = 0.005
+"""A reference frame whose object's lowest point is less than this above the ground rests on it [m]: a scaled object
+starts there with its lowest point at the reference's height."""
 
 
 @wp.func
@@ -114,6 +120,8 @@ def reset_worlds_kernel(
     clip_lam_p: wp.array[float],
     clip_lam_r: wp.array[float],
     clip_perturb_prob: wp.array[float],
+    clip_wrist_amp_pos: wp.array[float],
+    clip_wrist_amp_rot: wp.array[float],
     perturb_scale_arr: wp.array[float],
     amp_dof: float,
     amp_dof_vel: float,
@@ -123,7 +131,8 @@ def reset_worlds_kernel(
     amp_obj_pos_contact: float,
     force_clip: wp.array[int],
     force_frame: wp.array[int],
-    obj_rest_height: float,
+    obj_support: wp.array[wp.vec4],
+    rest_clearance: float,
     obj_scale: wp.array[float],
     # Data in:
     mask: wp.array[int],
@@ -195,20 +204,8 @@ def reset_worlds_kernel(
     do = w * dofs_per_world
     p = ref_wrist_pos[frame]
     r = ref_wrist_quat[frame]
-    e = euler_xyz_from_quat(r)
-    joint_q[qo + 0] = p[0]
-    joint_q[qo + 1] = p[1]
-    joint_q[qo + 2] = p[2]
-    joint_q[qo + 3] = e[0]
-    joint_q[qo + 4] = e[1]
-    joint_q[qo + 5] = e[2]
+    r_next = ref_wrist_quat[nxt]
     v = (ref_wrist_pos[nxt] - p) * fps
-    er = euler_xyz_rates(r, ref_wrist_quat[nxt], fps)
-    for k in range(3):
-        joint_qd[do + k] = v[k]
-        joint_qd[do + 3 + k] = er[k]
-    wrist_target_pos[w] = p
-    wrist_target_quat[w] = r
     if perturb:
         # noisy fingers need the stream's next 2 draws per finger, in order: here; the others are a plain copy,
         # reset_fingers_kernel's (world x finger)
@@ -223,9 +220,17 @@ def reset_worlds_kernel(
     oq = ref_obj_quat[frame]
     ov = (ref_obj_pos[nxt] - op) * fps
     s = obj_scale[w % obj_scale.shape[0]]
-    if op[2] < obj_rest_height * 1.05 + 0.002:
-        # a scaled object that rests on the ground in the reference is lifted (or lowered) to rest on it too
-        op = op + wp.vec3(0.0, 0.0, (s - 1.0) * obj_rest_height)
+    if s != 1.0:
+        # h: height of the origin above the object's lowest point in the reference orientation, nominal size; the
+        # geometry scales about the origin, so a reference resting on the ground (z = 0) is scaled about its
+        # contact point instead: the lowest point keeps its height
+        h = float(-1.0e30)
+        for i in range(obj_support.shape[0]):
+            c4 = obj_support[i]
+            x = wp.quat_rotate(oq, wp.vec3(c4[0], c4[1], c4[2]))
+            h = wp.max(h, c4[3] - x[2])
+        if op[2] - h < rest_clearance:
+            op = op + wp.vec3(0.0, 0.0, (s - 1.0) * h)
     ow = quat_to_rotvec(ref_obj_quat[nxt] * wp.quat_inverse(oq)) * fps  # world-frame angular velocity
     if perturb:
         amp = amp_obj_pos_free
@@ -238,6 +243,30 @@ def reset_worlds_kernel(
         angle = (2.0 * wp.randf(state) - 1.0) * amp_obj_rot * perturb_scale
         oq = wp.normalize(quat_from_rotvec(axis * angle) * oq)
         ov = ov + wp.vec3((2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0)) * amp_obj_vel * perturb_scale
+    amp_wp = clip_wrist_amp_pos[c] * perturb_scale
+    amp_wr = clip_wrist_amp_rot[c] * perturb_scale
+    if perturb and (amp_wp > 0.0 or amp_wr > 0.0):
+        # the stream's last draws, so the other skills' noise is the same with or without wrist noise
+        p = p + wp.vec3((2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0)) * amp_wp
+        axis = wp.normalize(wp.vec3((2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0)) + wp.vec3(1.0e-6, 0.0, 0.0))
+        dq = quat_from_rotvec(axis * ((2.0 * wp.randf(state) - 1.0) * amp_wr))
+        # in the wrist frame, on this frame and the next alike: the reference's angular velocity carries over
+        r = wp.normalize(r * dq)
+        r_next = wp.normalize(r_next * dq)
+    e = euler_xyz_from_quat(r)
+    joint_q[qo + 0] = p[0]
+    joint_q[qo + 1] = p[1]
+    joint_q[qo + 2] = p[2]
+    joint_q[qo + 3] = e[0]
+    joint_q[qo + 4] = e[1]
+    joint_q[qo + 5] = e[2]
+    er = euler_xyz_rates(r, r_next, fps)
+    for k in range(3):
+        joint_qd[do + k] = v[k]
+        joint_qd[do + 3 + k] = er[k]
+    # the accumulated wrist target starts where the wrist is (the release adds wrist actions to the current pose)
+    wrist_target_pos[w] = p
+    wrist_target_quat[w] = r
     oc = qo + 6 + num_fingers
     od = do + 6 + num_fingers
     joint_q[oc + 0] = op[0]
@@ -368,6 +397,8 @@ def reset_worlds(env, mask: wp.array) -> None:
             env.clip_lam_p,
             env.clip_lam_r,
             env.clip_perturb_prob,
+            env.clip_wrist_amp_pos,
+            env.clip_wrist_amp_rot,
             env.perturb_scale,
             pc.amp_dof,
             pc.amp_dof_vel,
@@ -377,7 +408,8 @@ def reset_worlds(env, mask: wp.array) -> None:
             pc.amp_obj_pos_contact,
             env.force_clip,
             env.force_frame,
-            env.obj_rest_height,
+            env.obj_support,
+            REST_CLEARANCE,
             env.obj_scale,
             mask,
             env.step_counter,

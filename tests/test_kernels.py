@@ -1396,10 +1396,12 @@ def _run_reset(device, P):
     ins = [
         P["cpw"], P["dpw"], P["d"], P["tips"], lower, upper, int(P["episode_len"]), float(P["fps"]), int(P["seed"]),
         warr(P["clip_cdf"], float, device), warr(P["clip_start"], int, device), warr(P["clip_len"], int, device),
-        warr(P["clip_lam_p"], float, device), warr(P["clip_lam_r"], float, device), prob, scale,
+        warr(P["clip_lam_p"], float, device), warr(P["clip_lam_r"], float, device), prob,
+        warr(P.get("clip_wrist_amp_pos", np.zeros(4)), float, device), warr(P.get("clip_wrist_amp_rot", np.zeros(4)), float, device), scale,
         float(P["amp_dof"]), float(P["amp_dof_vel"]), float(P["amp_obj_vel"]), float(P["amp_obj_rot"]),
         float(P["amp_obj_pos_free"]), float(P["amp_obj_pos_contact"]), force_clip, force_frame,
-        float(P.get("obj_rest_height", 0.0)), warr(P.get("obj_scale", f32([1.0])), float, device), mask, step,
+        warr(P.get("obj_support", np.zeros((0, 4))), wp.vec4, device), float(P.get("rest_clearance", 0.005)),
+        warr(P.get("obj_scale", f32([1.0])), float, device), mask, step,
         warr(P["ref_wrist_pos"], wp.vec3, device), warr(P["ref_wrist_quat"], wp.quat, device), ref_finger_q,
         warr(P["ref_obj_pos"], wp.vec3, device), warr(P["ref_obj_quat"], wp.quat, device), warr(P["ref_contact"], int, device),
     ]
@@ -1508,20 +1510,24 @@ def _noise_run(device, n, scale, prob, seed=51):
 
 def test_reset_lifts_scaled_resting_objects(device):
     """A world whose object is scaled by s starts a ground-resting reference frame with the object raised by
-    (s - 1) · rest height, so it rests on the ground instead of starting inside (or above) it."""
+    (s - 1) · h, h the height of its origin above its lowest point in the frame's orientation (support points with
+    radii), so it rests on the ground instead of starting inside (or above) it."""
     rng = np.random.default_rng(51)
     n = 4
     P = _reset_setup(rng, n)
     P["perturb_scale"] = f32([0.0])
-    P["obj_rest_height"] = 0.09
+    support = np.array([[i * 0.03, j * 0.02, k * 0.09, 0.0] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)] + [[0.0, 0.0, 0.05, 0.04]])
+    P["obj_support"] = f32(support)
     P["obj_scale"] = f32([1.0, 1.5, 0.75, 1.2])
-    P["ref_obj_pos"][:, 2] = 0.09  # every frame rests on the ground at nominal scale
-    P["ref_obj_pos"][5:, 2] = 0.30  # ... except from frame 5 on, in the air
+    rots = Rot.from_quat(P["ref_obj_quat"].astype(np.float64))
+    h = np.array([np.max(support[:, 3] - q.apply(support[:, :3])[:, 2]) for q in rots])
+    P["ref_obj_pos"][:, 2] = f32(h)  # every frame rests on the ground at nominal scale
+    P["ref_obj_pos"][5:, 2] = f32(h[5:] + 0.01)  # ... except from frame 5 on, 1 cm in the air
     P["force_clip"] = i32([0, 0, 0, 0])
     P["force_frame"] = i32([0, 0, 0, 0])
     out, _ = _run_reset(device, P)
     oq = _reset_views(P, out)[2]
-    np.testing.assert_allclose(oq[:, 2], 0.09 * P["obj_scale"], atol=1e-6)
+    np.testing.assert_allclose(oq[:, 2], h[0] * P["obj_scale"], atol=1e-6)
     start = int(P["clip_start"][0])
     if P["clip_len"][0] > 7:
         P["force_frame"] = i32([6, 6, 6, 6])
@@ -1535,7 +1541,7 @@ def test_reset_perturbation_bounds(device):
     wq, fq, oq, wqd, fqd, oqd = _reset_views(P, out)
     clips = out["env_clip"]
     nx = np.minimum(frames + 1, P["clip_start"][clips] + P["clip_len"][clips] - 1)
-    # the wrist is never perturbed
+    # the wrist is not perturbed on clips without wrist noise (test_randomisation.py: on clips with it)
     np.testing.assert_allclose(wq[:, :3], P["ref_wrist_pos"][frames], atol=0)
     # fingers: within ±amp_dof of the reference, velocities within ±amp_dof_vel, spread over the whole range
     dq = fq - P["ref_finger_q"][frames]
