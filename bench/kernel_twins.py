@@ -25,76 +25,15 @@ import math
 
 import torch
 
+from hot_warp.rotations import euler_xyz_from_quat, quat_angle, quat_conj, quat_from_rotvec, quat_mul, quat_normalize, quat_rotate, quat_to_matrix, quat_to_rotvec
+
 TWO_PI = 2.0 * math.pi
 FORCE_SCALE = 0.1  # hot_warp.kernels.observations.FORCE_SCALE
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# rotation helpers (xyzw)
+# angle and frame helpers (the rotations are hot_warp.rotations')
 # ---------------------------------------------------------------------------------------------------------------
-def quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    ax, ay, az, aw = a.unbind(-1)
-    bx, by, bz, bw = b.unbind(-1)
-    return torch.stack(
-        (
-            aw * bx + bw * ax + ay * bz - by * az,
-            aw * by + bw * ay + az * bx - bz * ax,
-            aw * bz + bw * az + ax * by - bx * ay,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ),
-        -1,
-    )
-
-
-def quat_conj(q: torch.Tensor) -> torch.Tensor:
-    return torch.cat((-q[..., :3], q[..., 3:]), -1)
-
-
-def quat_normalize(q: torch.Tensor) -> torch.Tensor:
-    return q / torch.linalg.vector_norm(q, dim=-1, keepdim=True).clamp_min(1e-30)
-
-
-def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Rotate v by unit quaternion q (broadcasting over leading dims)."""
-    shape = torch.broadcast_shapes(q.shape[:-1], v.shape[:-1])
-    u = q[..., :3].expand(shape + (3,))
-    w = q[..., 3:]
-    v = v.expand(shape + (3,))
-    t = 2.0 * torch.linalg.cross(u, v, dim=-1)
-    return v + w * t + torch.linalg.cross(u, t, dim=-1)
-
-
-def quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
-    """[..., 4] -> [..., 3, 3] (columns are the rotated basis vectors)."""
-    x, y, z, w = q.unbind(-1)
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz = x * y, x * z, y * z
-    wx, wy, wz = w * x, w * y, w * z
-    m = torch.stack(
-        (
-            1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
-            2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
-            2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy),
-        ),
-        -1,
-    )
-    return m.reshape(q.shape[:-1] + (3, 3))
-
-
-def euler_xyz_from_quat(q: torch.Tensor) -> torch.Tensor:
-    """Intrinsic X-Y-Z angles (a, b, c) with R = Rx(a) Ry(b) Rz(c) (kernels/math.py)."""
-    x, y, z, w = q.unbind(-1)
-    m02 = 2 * (x * z + w * y)
-    m12 = 2 * (y * z - w * x)
-    m22 = 1 - 2 * (x * x + y * y)
-    m01 = 2 * (x * y - w * z)
-    m00 = 1 - 2 * (y * y + z * z)
-    b = torch.asin(m02.clamp(-1.0, 1.0))
-    a = torch.atan2(-m12, m22)
-    c = torch.atan2(-m01, m00)
-    return torch.stack((a, b, c), -1)
-
-
 def wp_round(x: torch.Tensor) -> torch.Tensor:
     """C roundf (half away from zero), as wp.round; torch.round rounds half to even."""
     return torch.sign(x) * torch.floor(x.abs() + 0.5)
@@ -102,33 +41,6 @@ def wp_round(x: torch.Tensor) -> torch.Tensor:
 
 def wrap_near(angle: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
     return angle + TWO_PI * wp_round((ref - angle) / TWO_PI)
-
-
-def quat_from_rotvec(v: torch.Tensor) -> torch.Tensor:
-    angle = torch.linalg.vector_norm(v, dim=-1, keepdim=True)
-    small = angle < 1.0e-9
-    safe = torch.where(small, torch.ones_like(angle), angle)
-    half = 0.5 * angle
-    q = torch.cat((v / safe * torch.sin(half), torch.cos(half)), -1)
-    ident = torch.zeros_like(q)
-    ident[..., 3] = 1.0
-    return torch.where(small, ident, q)
-
-
-def quat_to_rotvec(q: torch.Tensor) -> torch.Tensor:
-    v = q[..., :3]
-    w = q[..., 3:]
-    s = torch.linalg.vector_norm(v, dim=-1, keepdim=True)
-    neg = w < 0.0
-    v2 = torch.where(neg, -v, v)
-    w2 = torch.where(neg, -w, w)
-    small = s < 1.0e-9
-    safe = torch.where(small, torch.ones_like(s), s)
-    return torch.where(small, v * 2.0, v2 * (2.0 * torch.atan2(s, w2) / safe))
-
-
-def quat_angle(q: torch.Tensor) -> torch.Tensor:
-    return 2.0 * torch.atan2(torch.linalg.vector_norm(q[..., :3], dim=-1), q[..., 3].abs())
 
 
 def transform_point(tf: torch.Tensor, p: torch.Tensor) -> torch.Tensor:

@@ -166,25 +166,12 @@ def load_model() -> Model:
 # ---------------------------------------------------------------------------------------------------------------
 # synthetic scene (host arrays, float32 / int32)
 # ---------------------------------------------------------------------------------------------------------------
-def _quat_from_euler(e):
-    import torch  # noqa: PLC0415
-
-    from bench import kernel_twins as kt  # noqa: PLC0415
-
-    def axis(angle, i):
-        q = torch.zeros(angle.shape + (4,), dtype=angle.dtype)
-        q[..., i] = torch.sin(0.5 * angle)
-        q[..., 3] = torch.cos(0.5 * angle)
-        return q
-
-    return kt.quat_mul(kt.quat_mul(axis(e[..., 0], 0), axis(e[..., 1], 1)), axis(e[..., 2], 2))
-
-
 def build_scene(n: int, model: Model, seed: int) -> dict:
     """Reference bank (smooth random walks cut into clips) and N worlds tracking it with per-world error scales."""
     import torch  # noqa: PLC0415
 
     from bench import kernel_twins as kt  # noqa: PLC0415
+    from hot_warp.rotations import euler_xyz_from_quat, quat_from_euler_xyz, quat_from_rotvec, quat_mul, quat_normalize, quat_rotate  # noqa: PLC0415
 
     g = torch.Generator().manual_seed(seed * 1000003 + n)
     f64 = torch.float64
@@ -210,14 +197,14 @@ def build_scene(n: int, model: Model, seed: int) -> dict:
     wpos = walk(0.004, 3) + torch.tensor([0.0, 0.0, 0.3], dtype=f64)
     we = walk(0.03, 3)
     we[:, 1] = 1.2 * torch.sin(we[:, 1])  # the wrist D6 stays away from gimbal lock (|b| <= 1.2 rad)
-    wq = _quat_from_euler(we)
-    oq = _quat_from_euler(walk(0.03, 3))
-    opos = wpos + kt.quat_rotate(wq, torch.tensor([0.08, 0.0, 0.0], dtype=f64)) + 0.01 * randn(T, 3)
+    wq = quat_from_euler_xyz(we)
+    oq = quat_from_euler_xyz(walk(0.03, 3))
+    opos = wpos + quat_rotate(wq, torch.tensor([0.08, 0.0, 0.0], dtype=f64)) + 0.01 * randn(T, 3)
     base = randn(ob - 1, 3) * 0.05
     body = torch.zeros(T, B, 7, dtype=f64)
     body[:, 0, :3], body[:, 0, 3:] = wpos, wq
-    body[:, 1:ob, :3] = wpos[:, None] + kt.quat_rotate(wq[:, None], base[None] + 0.005 * randn(T, ob - 1, 3))
-    body[:, 1:ob, 3:] = kt.quat_normalize(kt.quat_mul(wq[:, None], kt.quat_from_rotvec(0.3 * randn(T, ob - 1, 3))))
+    body[:, 1:ob, :3] = wpos[:, None] + quat_rotate(wq[:, None], base[None] + 0.005 * randn(T, ob - 1, 3))
+    body[:, 1:ob, 3:] = quat_normalize(quat_mul(wq[:, None], quat_from_rotvec(0.3 * randn(T, ob - 1, 3))))
     body[:, ob, :3], body[:, ob, 3:] = opos, oq
     kp_body = torch.from_numpy(model.kp_body).long()
     kp_off = torch.from_numpy(model.kp_offset).to(f64)
@@ -237,15 +224,15 @@ def build_scene(n: int, model: Model, seed: int) -> dict:
     sig = torch.exp(rand(n) * (math.log(0.1) - math.log(0.002)) + math.log(0.002))  # 2 mm .. 10 cm tracking error
     bq = body[frame].clone()
     bq[..., :3] += randn(n, B, 3) * sig[:, None, None]
-    bq[..., 3:] = kt.quat_normalize(kt.quat_mul(kt.quat_from_rotvec(randn(n, B, 3) * 3 * sig[:, None, None]), bq[..., 3:]))
+    bq[..., 3:] = quat_normalize(quat_mul(quat_from_rotvec(randn(n, B, 3) * 3 * sig[:, None, None]), bq[..., 3:]))
     jq = torch.zeros(n, model.coords, dtype=f64)
     jq[:, :3] = bq[:, 0, :3]
-    jq[:, 3:6] = kt.euler_xyz_from_quat(bq[:, 0, 3:])
+    jq[:, 3:6] = euler_xyz_from_quat(bq[:, 0, 3:])
     jq[:, 3] += 2 * math.pi * randint(-1, 2, (n,))  # unwrapped joint angles, several turns apart
     jq[:, 5] += 2 * math.pi * randint(-1, 2, (n,))
     jq[:, 6 : 6 + D] = torch.minimum(torch.maximum(ref_fq[frame] + randn(n, D) * 3 * sig[:, None], lo), hi)
     jq[:, 6 + D :] = bq[:, ob]
-    wtq = kt.quat_normalize(kt.quat_mul(kt.quat_from_rotvec(randn(n, 3) * 0.02), bq[:, 0, 3:]))
+    wtq = quat_normalize(quat_mul(quat_from_rotvec(randn(n, 3) * 0.02), bq[:, 0, 3:]))
     weights = rand(NUM_CLIPS) + 0.1
     cdf = torch.cumsum(weights / weights.sum(), 0)
     cdf[-1] = 1.0

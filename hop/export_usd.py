@@ -23,22 +23,10 @@ import numpy as np
 
 from hot_warp.assets.atomic import atomic_write_text
 from hot_warp.assets.hand_spec import forward_kinematics
+from hot_warp.rotations import quat_between
 
 SKIN = (0.87, 0.72, 0.62)
 CONTACT = (0.9, 0.1, 0.1)
-
-
-def _quat_z_to(direction) -> np.ndarray:
-    """xyzw rotation taking +z to ``direction``."""
-    d = np.asarray(direction, dtype=np.float64)
-    d = d / np.linalg.norm(d)
-    z = np.array([0.0, 0.0, 1.0])
-    c = float(np.dot(z, d))
-    if c < -1.0 + 1e-9:
-        return np.array([1.0, 0.0, 0.0, 0.0])
-    axis = np.cross(z, d)
-    q = np.array([axis[0], axis[1], axis[2], 1.0 + c])
-    return q / np.linalg.norm(q)
 
 
 def _gf_quat(Gf, q):
@@ -128,7 +116,7 @@ def export_clip_usd(dataset, clip_index: int, out_path: str, hand=None, object_m
                 g.CreateRadiusAttr(float(c.radius))
                 g.CreateHeightAttr(length)
                 g.AddTranslateOp().Set(Gf.Vec3d(*map(float, 0.5 * (p0 + p1))))
-                g.AddOrientOp().Set(_gf_quat(Gf, _quat_z_to(p1 - p0)))
+                g.AddOrientOp().Set(_gf_quat(Gf, quat_between([0.0, 0.0, 1.0], p1 - p0)))
             color = g.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(*SKIN)]))
             if tip >= 0 and ci == 0:
                 state = None

@@ -82,8 +82,9 @@ import warnings
 import numpy as np
 import warp as wp
 
-from hot_warp.assets.hand_spec import HandSpec, euler_xyz_to_quat, flexion_mask, keypoint_positions, quat_mul, quat_to_matrix
+from hot_warp.assets.hand_spec import HandSpec, flexion_mask, keypoint_positions
 from hot_warp.constants import WRIST_ARMATURE
+from hot_warp.rotations import euler_xyz_from_quat, quat_angle, quat_conj, quat_from_euler_xyz, quat_from_rotvec, quat_mul, quat_to_matrix
 
 from .grasp_set import GraspSet
 
@@ -185,32 +186,11 @@ class HoldTestConfig:
     """Rate at which the carry phase updates the wrist targets [Hz] (the tracking env's control rate)."""
 
 
-def quat_to_euler_xyz(q) -> np.ndarray:
-    """Intrinsic XYZ Euler angles [..., 3] [rad] of xyzw quaternions [..., 4] (inverse of ``euler_xyz_to_quat``)."""
-    m = quat_to_matrix(np.asarray(q, dtype=np.float64))
-    # R = Rx(a) Ry(b) Rz(c): m[0,2] = sin b, m[1,2] = -sin a cos b, m[2,2] = cos a cos b,
-    # m[0,1] = -cos b sin c, m[0,0] = cos b cos c
-    b = np.arcsin(np.clip(m[..., 0, 2], -1.0, 1.0))
-    a = np.arctan2(-m[..., 1, 2], m[..., 2, 2])
-    c = np.arctan2(-m[..., 0, 1], m[..., 0, 0])
-    return np.stack([a, b, c], axis=-1)
-
-
-def _quat_conj(q):
-    q = np.asarray(q, dtype=np.float64)
-    return np.concatenate([-q[..., :3], q[..., 3:]], axis=-1)
-
-
 def _relative_pose(wrist_pos, wrist_quat, obj_pos, obj_quat):
     """Object pose in the wrist frame: (position [..., 3], quaternion [..., 4])."""
-    inv = _quat_conj(wrist_quat)
+    inv = quat_conj(wrist_quat)
     rel_p = np.einsum("...ij,...j->...i", quat_to_matrix(inv), obj_pos - wrist_pos)
     return rel_p, quat_mul(inv, obj_quat)
-
-
-def _angle_between(q0, q1) -> np.ndarray:
-    d = np.abs(np.sum(np.asarray(q0) * np.asarray(q1), axis=-1))
-    return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
 
 
 def build_hold_scene(hand: str, obj: str, count: int, device: str = "cpu", cfg: HoldTestConfig | None = None):
@@ -392,7 +372,7 @@ def grasp_joint_targets(spec: HandSpec, grasps: GraspSet, squeeze: float, touchi
         to the limits). For a candidate both start from the synthesised angles; for a held grasp q0 is the
         settled pose and the targets are the ones that held it.
     """
-    wrist = np.concatenate([grasps.wrist_pos.astype(np.float64), quat_to_euler_xyz(grasps.wrist_quat)], axis=1)
+    wrist = np.concatenate([grasps.wrist_pos.astype(np.float64), euler_xyz_from_quat(grasps.wrist_quat)], axis=1)
     q0 = np.concatenate([wrist, grasps.finger_q.astype(np.float64)], axis=1)
     dofs = spec.finger_dofs
     flex = flexion_mask(spec).astype(np.float64)
@@ -526,7 +506,7 @@ def carry_targets(wrist0: np.ndarray, cfg: HoldTestConfig, period: float, rng: n
         period (the first one period after the start), and per grasp the unit direction (world frame) of the
         object's weight during the whole phase.
     """
-    from .skills import min_jerk, quat_from_rotvec  # noqa: PLC0415
+    from .skills import min_jerk  # noqa: PLC0415
 
     g = wrist0.shape[0]
     unit = lambda x: x / np.linalg.norm(x, axis=-1, keepdims=True)  # noqa: E731
@@ -536,7 +516,7 @@ def carry_targets(wrist0: np.ndarray, cfg: HoldTestConfig, period: float, rng: n
     per_move = int(round(cfg.carry_s / period))
     e = min_jerk(np.arange(1, per_move + 1) / per_move)
     w_pos = wrist0[:, :3].astype(np.float64)
-    w_quat = euler_xyz_to_quat(wrist0[:, 3:])
+    w_quat = quat_from_euler_xyz(wrist0[:, 3:])
     ref_p, ref_q = np.zeros((g, 3)), np.tile([0.0, 0.0, 0.0, 1.0], (g, 1))
     prev = wrist0.astype(np.float64).copy()
     out = np.empty((cfg.carry_moves * per_move, g, 6))
@@ -546,7 +526,7 @@ def carry_targets(wrist0: np.ndarray, cfg: HoldTestConfig, period: float, rng: n
             r = quat_mul(quat_from_rotvec(axes[m] * (cfg.carry_angle * s)), ref_q)
             p = ref_p + dirs[m] * (cfg.carry_distance * s)
             pos = p + np.einsum("gij,gj->gi", quat_to_matrix(r), w_pos)
-            ang = quat_to_euler_xyz(quat_mul(r, w_quat))
+            ang = euler_xyz_from_quat(quat_mul(r, w_quat))
             for a in (0, 2):
                 ang[:, a] += 2 * np.pi * np.round((prev[:, 3 + a] - ang[:, a]) / (2 * np.pi))
             prev = np.concatenate([pos, ang], axis=1)
@@ -671,7 +651,7 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
                 (p, q), ok = rel_pose()
                 finite[:] &= ok
                 shift[:] = np.maximum(shift, np.nan_to_num(np.linalg.norm(p - check_ref[0], axis=-1), nan=np.inf))
-                rot[:] = np.maximum(rot, np.nan_to_num(_angle_between(q, check_ref[1]), nan=np.inf))
+                rot[:] = np.maximum(rot, np.nan_to_num(quat_angle(q, check_ref[1]), nan=np.inf))
         return shift, rot
 
     (p_start, q_start), _ = rel_pose()
@@ -679,7 +659,7 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
     (p_set, q_set), ok = rel_pose()
     finite &= ok
     settle_shift = np.nan_to_num(np.linalg.norm(p_set - p_start, axis=-1), nan=np.inf)
-    settle_rot = np.nan_to_num(_angle_between(q_set, q_start), nan=np.inf)
+    settle_rot = np.nan_to_num(quat_angle(q_set, q_start), nan=np.inf)
     settled_q = state0.joint_q.numpy().reshape(g, cpw)[:, hc[6:]].astype(np.float64)
     max_shift, max_rot = np.zeros(g), np.zeros(g)
     settled = (settle_shift < cfg.max_settle_shift) & (settle_rot < cfg.max_settle_rotation)
@@ -716,7 +696,7 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
             (p, q), ok = rel_pose()
             finite &= ok
             carry_shift = np.maximum(carry_shift, np.nan_to_num(np.linalg.norm(p - p_set, axis=-1), nan=np.inf))
-            carry_rot = np.maximum(carry_rot, np.nan_to_num(_angle_between(q, q_set), nan=np.inf))
+            carry_rot = np.maximum(carry_rot, np.nan_to_num(quat_angle(q, q_set), nan=np.inf))
             if (k + 1) % per_move == 0:
                 phase += 1
                 lost = (carry_shift >= cfg.carry_max_shift) | (carry_rot >= cfg.carry_max_rotation)
@@ -777,7 +757,7 @@ def retest_stored(grasps: GraspSet, device: str, cfg: HoldTestConfig, batch: int
 
 def _settled_in_object_frame(rel_pos, rel_quat):
     """Wrist pose in the object frame (object at identity) from the object's pose in the wrist frame."""
-    inv_q = _quat_conj(rel_quat)
+    inv_q = quat_conj(rel_quat)
     wrist_pos = -np.einsum("gij,gj->gi", quat_to_matrix(inv_q), rel_pos)
     wrist_quat = inv_q / np.linalg.norm(inv_q, axis=-1, keepdims=True)
     return wrist_pos, np.where(wrist_quat[:, 3:] < 0, -wrist_quat, wrist_quat)

@@ -97,7 +97,8 @@ import warnings
 import numpy as np
 import warp as wp
 
-from hot_warp.assets.hand_spec import HandSpec, flexion_mask, keypoint_positions, quat_to_matrix
+from hot_warp.assets.hand_spec import HandSpec, flexion_mask, keypoint_positions
+from hot_warp.rotations import quat_from_matrix, quat_to_matrix
 
 from .grasp_set import GraspSet
 
@@ -897,32 +898,6 @@ def rot6d_to_matrix(x):
     return torch.stack([b1, b2, b3], dim=-1)
 
 
-def matrix_to_quat_np(m: np.ndarray) -> np.ndarray:
-    """xyzw quaternions [N, 4] (w ≥ 0) from rotation matrices [N, 3, 3] (batched Shepperd)."""
-    m = np.asarray(m, dtype=np.float64)
-    tr = np.trace(m, axis1=-2, axis2=-1)
-    diag = np.stack([m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=-1)
-    cand = np.stack([tr, diag[:, 0], diag[:, 1], diag[:, 2]], axis=-1)
-    k = np.argmax(cand, axis=-1)
-    q = np.zeros((m.shape[0], 4))
-    for i in range(m.shape[0]):
-        r = m[i]
-        if k[i] == 0:
-            s = math.sqrt(max(tr[i] + 1.0, 1e-12)) * 2
-            q[i] = [(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, 0.25 * s]
-        elif k[i] == 1:
-            s = math.sqrt(max(1.0 + r[0, 0] - r[1, 1] - r[2, 2], 1e-12)) * 2
-            q[i] = [0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s, (r[2, 1] - r[1, 2]) / s]
-        elif k[i] == 2:
-            s = math.sqrt(max(1.0 + r[1, 1] - r[0, 0] - r[2, 2], 1e-12)) * 2
-            q[i] = [(r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s, (r[0, 2] - r[2, 0]) / s]
-        else:
-            s = math.sqrt(max(1.0 + r[2, 2] - r[0, 0] - r[1, 1], 1e-12)) * 2
-            q[i] = [(r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s, (r[1, 0] - r[0, 1]) / s]
-    q /= np.linalg.norm(q, axis=-1, keepdims=True)
-    return np.where(q[:, 3:] < 0, -q, q)
-
-
 # ---------------------------------------------------------------------------------------------------------
 # energy
 # ---------------------------------------------------------------------------------------------------------
@@ -1421,7 +1396,7 @@ def synthesize_grasps(
         cs.append(c)
     x, c = torch.cat(xs), torch.cat(cs)
     res = evaluate_grasps(th, sdf, visual, x, c, seed=seed, object_samples=cfg.object_samples)
-    quat = matrix_to_quat_np(res["wrist_rot"])
+    quat = quat_from_matrix(res["wrist_rot"])
     kp = keypoint_positions(spec, res["wrist_pos"], quat, res["finger_q"])
     name = spec.name if not isinstance(hand, str) else hand
     return GraspSet(

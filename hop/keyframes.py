@@ -41,7 +41,9 @@ import os
 
 import numpy as np
 
-from .skills import GraspPose, SkillConfig, finish_clip, hand_geometry, min_jerk, pose_inv, pose_mul, quat_normalize, slerp
+from hot_warp.rotations import pose_inv, pose_mul, quat_normalize, slerp
+
+from .skills import GraspPose, SkillConfig, finish_clip, hand_geometry, min_jerk
 
 SCHEMA_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "keyframe_schema.json")
 """The published JSON Schema of a keyframe plan."""

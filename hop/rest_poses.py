@@ -22,6 +22,7 @@ import os
 import numpy as np
 
 from hot_warp.assets.atomic import atomic_write_bytes
+from hot_warp.rotations import quat_to_matrix, random_quat
 
 
 # Version of the drop-and-cluster procedure, part of the cache key: bump it when a change to this module alters the
@@ -115,8 +116,6 @@ def cluster_orientations(quats, heights, cluster_angle: float, min_fraction: flo
     Returns:
         (pos [K, 3], quat [K, 4], frequency [K], number of clusters before filtering), ordered by frequency.
     """
-    from hot_warp.assets.hand_spec import quat_to_matrix  # noqa: PLC0415
-
     r = quat_to_matrix(np.asarray(quats, dtype=np.float64))
     down = -r[:, 2, :]  # R^T (-z): world down seen in the object frame
     cos_thr = math.cos(cluster_angle)
@@ -259,8 +258,6 @@ def find_rest_poses(
 
     import newton  # noqa: PLC0415
     import warp as wp  # noqa: PLC0415
-
-    from .skills import random_quat  # noqa: PLC0415
 
     with wp.ScopedDevice(device):
         single = _object_builder(obj)

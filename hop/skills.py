@@ -33,7 +33,21 @@ import warnings
 
 import numpy as np
 
-from hot_warp.assets.hand_spec import HandSpec, quat_mul, quat_to_matrix
+from hot_warp.assets.hand_spec import HandSpec
+from hot_warp.rotations import (
+    pose_inv,
+    pose_mul,
+    quat_conj,
+    quat_from_rotvec,
+    quat_mul,
+    quat_normalize,
+    quat_rotate,
+    quat_to_matrix,
+    quat_to_rotvec,
+    random_quat,
+    slerp,
+    yaw_quat,
+)
 
 GRAVITY = 9.81
 """Gravitational acceleration [m/s²] (acting along -z)."""
@@ -161,111 +175,13 @@ class SkillConfig:
 
 
 # ==========================================================================================================
-# rotation and pose helpers (xyzw, float64, broadcasting over leading dimensions)
+# sampling helpers (rotations: hot_warp.rotations)
 # ==========================================================================================================
-def quat_conj(q) -> np.ndarray:
-    """Conjugate (= inverse for unit quaternions) [..., 4]."""
-    q = np.asarray(q, dtype=np.float64)
-    return np.concatenate([-q[..., :3], q[..., 3:]], axis=-1)
-
-
-def quat_normalize(q) -> np.ndarray:
-    q = np.asarray(q, dtype=np.float64)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
-
-
-def quat_rotate(q, v) -> np.ndarray:
-    """Rotate vectors v [..., 3] by unit quaternions q [..., 4]."""
-    q = np.asarray(q, dtype=np.float64)
-    v = np.asarray(v, dtype=np.float64)
-    u, w = q[..., :3], q[..., 3:]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
-
-
-def quat_from_rotvec(r) -> np.ndarray:
-    """Quaternions [..., 4] from rotation vectors r [..., 3] (axis · angle [rad])."""
-    r = np.asarray(r, dtype=np.float64)
-    angle = np.linalg.norm(r, axis=-1, keepdims=True)
-    half = 0.5 * angle
-    # sin(x/2)/x -> 1/2 as x -> 0
-    k = np.where(angle > 1e-12, np.sin(half) / np.maximum(angle, 1e-12), 0.5)
-    return np.concatenate([r * k, np.cos(half)], axis=-1)
-
-
-def quat_to_rotvec(q) -> np.ndarray:
-    """Rotation vectors [..., 3] (axis · angle, angle in [0, π]) of quaternions [..., 4]."""
-    q = quat_normalize(q)
-    q = np.where(q[..., 3:] < 0.0, -q, q)
-    s = np.linalg.norm(q[..., :3], axis=-1, keepdims=True)
-    angle = 2.0 * np.arctan2(s, q[..., 3:])
-    return q[..., :3] * np.where(s > 1e-12, angle / np.maximum(s, 1e-12), 2.0)
-
-
-def quat_angle(q0, q1) -> np.ndarray:
-    """Geodesic angle between rotations [rad] in [0, π]."""
-    r = quat_mul(quat_conj(quat_normalize(q0)), quat_normalize(q1))
-    # atan2 of the relative rotation stays accurate near zero, where arccos of the dot product is not
-    return 2.0 * np.arctan2(np.linalg.norm(r[..., :3], axis=-1), np.abs(r[..., 3]))
-
-
-def slerp(q0, q1, s) -> np.ndarray:
-    """Spherical linear interpolation along the shorter arc.
-
-    Args:
-        q0: start quaternion [4].
-        q1: end quaternion [4].
-        s: interpolation parameters [N] in [0, 1].
-
-    Returns:
-        [N, 4] unit quaternions; ``s = 0`` gives ``q0`` exactly, ``s = 1`` gives ``±q1`` (the sign of ``q0``'s
-        hemisphere), so consecutive outputs never flip sign.
-    """
-    q0 = quat_normalize(q0)
-    q1 = quat_normalize(q1)
-    s = np.asarray(s, dtype=np.float64)[:, None]
-    d = float(np.dot(q0, q1))
-    if d < 0.0:
-        q1, d = -q1, -d
-    if d > 0.9995:
-        return quat_normalize(q0 + s * (q1 - q0))
-    theta = math.acos(min(d, 1.0))
-    st = math.sin(theta)
-    return (np.sin((1.0 - s) * theta) / st) * q0 + (np.sin(s * theta) / st) * q1
-
-
-def random_quat(rng: np.random.Generator, n: int | None = None) -> np.ndarray:
-    """Uniformly distributed rotations (Shoemake), w >= 0: [4] or [n, 4]."""
-    u = rng.random((1 if n is None else n, 3))
-    a, b = np.sqrt(1.0 - u[:, 0]), np.sqrt(u[:, 0])
-    q = np.stack(
-        [a * np.sin(2 * np.pi * u[:, 1]), a * np.cos(2 * np.pi * u[:, 1]), b * np.sin(2 * np.pi * u[:, 2]), b * np.cos(2 * np.pi * u[:, 2])],
-        axis=-1,
-    )
-    q = np.where(q[:, 3:] < 0, -q, q)
-    return q[0] if n is None else q
-
-
 def random_unit_vector(rng: np.random.Generator) -> np.ndarray:
     v = rng.normal(size=3)
     return v / np.linalg.norm(v)
 
 
-def yaw_quat(yaw) -> np.ndarray:
-    """Rotation about the world z axis by ``yaw`` [rad] (scalar or [N])."""
-    yaw = np.asarray(yaw, dtype=np.float64)
-    return np.stack([np.zeros_like(yaw), np.zeros_like(yaw), np.sin(0.5 * yaw), np.cos(0.5 * yaw)], axis=-1)
-
-
-def pose_mul(pa, qa, pb, qb):
-    """Compose poses: (a ∘ b) maps b's frame into a's parent frame. Returns (pos [..., 3], quat [..., 4])."""
-    return np.asarray(pa, dtype=np.float64) + quat_rotate(qa, pb), quat_mul(np.asarray(qa, dtype=np.float64), np.asarray(qb, dtype=np.float64))
-
-
-def pose_inv(p, q):
-    """Inverse pose. Returns (pos, quat)."""
-    qi = quat_conj(q)
-    return -quat_rotate(qi, p), qi
 
 
 def transform_points(p, q, pts) -> np.ndarray:

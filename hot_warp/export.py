@@ -36,7 +36,7 @@ def export_rollout(env, clip: int, out: str, policy=None, ghost: bool = True) ->
     env.reset(clips=clip, frames=0)
     kp_ref = env.ref.host["hand_keypoints"]
     obj_kp = env.obj_kp_host
-    from .assets.hand_spec import quat_to_matrix  # noqa: PLC0415
+    from .rotations import quat_to_matrix  # noqa: PLC0415
 
     for t in range(n_frames):
         viewer.begin_frame(t / env.fps)

@@ -123,9 +123,10 @@ def held_move_clips(frames: int = 90, max_grasps: int = 8):
     import os
 
     import hot_warp
-    from hot_warp.assets.hand_spec import keypoint_positions, quat_mul, quat_to_matrix
+    from hot_warp.assets.hand_spec import keypoint_positions
     from hot_warp.assets.library import load_hand_spec
     from hot_warp.hop.grasp_set import GraspSet
+    from hot_warp.rotations import quat_mul, quat_to_matrix
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(hot_warp.__file__)))
     grasps = GraspSet.load(os.path.join(root, "hop", "data", "grasps_mano_bottle"))
@@ -153,7 +154,7 @@ def held_move_clips(frames: int = 90, max_grasps: int = 8):
 def test_open_loop_replay_of_a_move_keeps_the_object_in_hand():
     """Drive the PD with the reference's own targets (open loop) on a Move clip built from a held grasp: the bottle
     travels 12 cm with the hand and stays in it."""
-    from hot_warp.assets.hand_spec import quat_to_matrix
+    from hot_warp.rotations import quat_to_matrix
 
     frames = 90
     ds, num = held_move_clips(frames)

@@ -7,11 +7,12 @@ import os
 import numpy as np
 import pytest
 
-from hot_warp.assets.hand_spec import euler_xyz_to_quat, forward_kinematics, keypoint_positions, quat_to_matrix
+from hot_warp.assets.hand_spec import forward_kinematics, keypoint_positions
 from hot_warp.assets.library import load_hand_spec, load_object_geometry
 from hot_warp.hop.force_closure import ferrari_canny
 from hot_warp.hop.grasp_set import GRASPS_FILE, GraspSet
 from hot_warp.hop.grasp_synthesis import GEOMETRY_TERMS, ConvexSDF, TorchHand, passes_thresholds, quality_thresholds, synthesize_grasps
+from hot_warp.rotations import quat_angle, quat_from_euler_xyz, quat_to_matrix
 
 torch = pytest.importorskip("torch")
 
@@ -42,7 +43,7 @@ def test_torch_fk_matches_numpy(device):
     hi = np.array([d.upper for d in spec.finger_dofs])
     q = rng.uniform(lo, hi, size=(8, len(lo)))
     wp = rng.normal(size=(8, 3)) * 0.2
-    wq = euler_xyz_to_quat(rng.uniform(-3.0, 3.0, size=(8, 3)))
+    wq = quat_from_euler_xyz(rng.uniform(-3.0, 3.0, size=(8, 3)))
     bp, bq = forward_kinematics(spec, wp, wq, q)
     th = TorchHand(spec, device, torch.float64)
     tp, tr = th.forward_kinematics(torch.tensor(wp, device=device), torch.tensor(quat_to_matrix(wq), device=device), torch.tensor(q, device=device))
@@ -474,7 +475,6 @@ def test_carry_targets_turn_the_grasp_rigidly_about_the_object():
     pose in that frame stays the start pose at every target, each motion ends turned by ``carry_angle`` about its
     axis and moved by ``carry_distance``, and the Euler angles the D6 joint reads stay continuous (no 2π jumps)."""
     from hot_warp.hop.grasp_filter import HoldTestConfig, carry_targets
-    from hot_warp.hop.skills import quat_angle
 
     rng = np.random.default_rng(3)
     wrist0 = np.concatenate([rng.uniform(-0.1, 0.1, (5, 3)), rng.uniform(-3.0, 3.0, (5, 3)) * [1, 0.4, 1]], axis=1)
@@ -482,10 +482,10 @@ def test_carry_targets_turn_the_grasp_rigidly_about_the_object():
     tgt, weight = carry_targets(wrist0, cfg, 1.0 / 60.0, np.random.default_rng(0))
     assert tgt.shape == (180, 5, 6) and weight.shape == (5, 3)
     np.testing.assert_allclose(np.linalg.norm(weight, axis=1), 1.0, atol=1e-12)
-    q0 = euler_xyz_to_quat(wrist0[:, 3:])
+    q0 = quat_from_euler_xyz(wrist0[:, 3:])
     r0 = quat_to_matrix(q0)
     # the reference frame implied by each target: R = R_wrist(t) R_wrist(0)^T, p = x_wrist(t) - R x_wrist(0)
-    rt = quat_to_matrix(euler_xyz_to_quat(tgt[..., 3:]))
+    rt = quat_to_matrix(quat_from_euler_xyz(tgt[..., 3:]))
     ref_r = rt @ np.swapaxes(r0, -1, -2)[None]
     ref_p = tgt[..., :3] - np.einsum("tgij,gj->tgi", ref_r, wrist0[:, :3])
     for m in range(3):
@@ -499,7 +499,7 @@ def test_carry_targets_turn_the_grasp_rigidly_about_the_object():
     assert 0.05 < np.linalg.norm(ref_p[29], axis=-1).min() and np.linalg.norm(ref_p[29], axis=-1).max() < 0.25
     steps = np.abs(np.diff(np.concatenate([wrist0[None], tgt]), axis=0))
     assert steps[..., 3].max() < 0.5 and steps[..., 5].max() < 0.5 and steps[..., :3].max() < 0.02
-    assert quat_angle(euler_xyz_to_quat(tgt[0, :, 3:]), q0).max() < np.radians(1.0)
+    assert quat_angle(quat_from_euler_xyz(tgt[0, :, 3:]), q0).max() < np.radians(1.0)
 
 
 def test_carry_phase_translation_holds_and_moves_the_wrist():

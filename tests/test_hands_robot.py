@@ -18,7 +18,8 @@ wp = pytest.importorskip("warp")
 newton = pytest.importorskip("newton")
 
 from hot_warp.assets.allegro_hand import build_allegro_spec  # noqa: E402
-from hot_warp.assets.hand_spec import body_mass_properties, euler_xyz_to_quat, forward_kinematics  # noqa: E402
+from hot_warp.assets.hand_spec import body_mass_properties, forward_kinematics  # noqa: E402
+from hot_warp.rotations import quat_from_euler_xyz  # noqa: E402
 from hot_warp.assets.hand_usd import write_hand_usd  # noqa: E402
 from hot_warp.assets.mano_hand import build_mano_spec  # noqa: E402
 from hot_warp.assets.shadow_hand import build_shadow_spec  # noqa: E402
@@ -111,7 +112,7 @@ def test_numpy_fk_matches_newton(name, loaded):
         state.joint_q.assign(np.concatenate([wpos, wang, qf]).astype(np.float32))
         newton.eval_fk(model, state.joint_q, state.joint_qd, state)
         body_q = state.body_q.numpy()
-        pos, quat = forward_kinematics(spec, wpos, euler_xyz_to_quat(wang), qf)
+        pos, quat = forward_kinematics(spec, wpos, quat_from_euler_xyz(wang), qf)
         assert np.abs(body_q[:, :3] - pos).max() < 1e-4
         assert np.all(np.abs(np.sum(body_q[:, 3:] * quat, axis=1)) > 1.0 - 1e-5)
 

@@ -21,11 +21,12 @@ wp = pytest.importorskip("warp")
 mujoco = pytest.importorskip("mujoco")
 
 from hot_warp.assets.errors import AssetError  # noqa: E402
-from hot_warp.assets.hand_spec import euler_xyz_to_quat, forward_kinematics, keypoint_positions  # noqa: E402
+from hot_warp.assets.hand_spec import forward_kinematics, keypoint_positions  # noqa: E402
 from hot_warp.assets.hand_usd import write_hand_usd  # noqa: E402
 from hot_warp.assets.import_hand import import_hand, load_hand_spec  # noqa: E402
 from hot_warp.assets.mano_hand import FINGER_RADII, build_mano_spec  # noqa: E402
 from hot_warp.assets.mano_pkl import TIP_VERTICES, build_mano_from_pkl  # noqa: E402
+from hot_warp.rotations import quat_from_euler_xyz  # noqa: E402
 
 wp.config.quiet = True
 
@@ -320,7 +321,7 @@ def test_usd_reimport_of_urdf_import(tmp_path):
     qf = np.array([rng.uniform(*LIMITS[d.name]) for d in first.finger_dofs])
     wpos, wang = np.array([0.1, 0.0, 0.2]), np.array([0.2, -0.3, 0.1])
     body_q = _newton_fk(model, np.concatenate([wpos, wang, qf]))
-    pos, _ = forward_kinematics(first, wpos, euler_xyz_to_quat(wang), qf)
+    pos, _ = forward_kinematics(first, wpos, quat_from_euler_xyz(wang), qf)
     assert np.abs(body_q[:, :3] - pos).max() < 1e-5
     assert model.body_mass.numpy().sum() == pytest.approx(0.42, rel=1e-3)
 

@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from hot_warp.assets.hand_spec import quat_from_axis_angle
+from hot_warp import rotations as R
 from hot_warp.assets.library import load_hand_spec
 from hot_warp.hop import keyframes as KF
 from hot_warp.hop import skills as S
 from hot_warp.hop.grasp_set import GraspSet
+from hot_warp.rotations import quat_from_axis_angle
 
 
 def _q(axis, deg):
@@ -140,8 +141,8 @@ def test_interpolation_hits_keyframes_and_is_smooth():
     # C0 with bounded steps: no frame moves further than the longest keyframe gap allows
     gap = np.linalg.norm(np.diff(p, axis=0), axis=1).max()
     assert np.linalg.norm(np.diff(pos, axis=0), axis=1).max() < 2.0 * gap / n
-    ang = S.quat_angle(quat[1:], quat[:-1])
-    assert ang.max() < 2.0 * S.quat_angle(qc[1:], qc[:-1]).max() / n + 1e-9
+    ang = R.quat_angle(quat[1:], quat[:-1])
+    assert ang.max() < 2.0 * R.quat_angle(qc[1:], qc[:-1]).max() / n + 1e-9
 
 
 def test_segments_are_independent():
@@ -172,7 +173,7 @@ def test_build_plan_fills_fingers_and_object(world):
     assert (fg, fr) == (2 * 12, 5 * 12) and m["keyframe_frames"][-1] == len(clip["wrist_pos"]) - 1
     for k, f in zip(PLAN["keypoints"], m["keyframe_frames"], strict=True):
         np.testing.assert_allclose(clip["wrist_pos"][f], k["position"], atol=1e-6)
-        assert S.quat_angle(clip["wrist_quat"][f], k["quaternion"]) < 1e-3
+        assert R.quat_angle(clip["wrist_quat"][f], k["quaternion"]) < 1e-3
     g = grasps.finger_q[1]
     assert np.all(clip["finger_q"][0] == 0.0) and np.all(clip["finger_q"][-1] == 0.0)
     np.testing.assert_allclose(clip["finger_q"][fg : fr + 1], np.broadcast_to(g, (fr - fg + 1, len(g))), atol=1e-6)
@@ -181,10 +182,10 @@ def test_build_plan_fills_fingers_and_object(world):
         np.testing.assert_array_equal(clip[k][: fg + 1], np.broadcast_to(clip[k][fg], clip[k][: fg + 1].shape))  # static before
         np.testing.assert_array_equal(clip[k][fr:], np.broadcast_to(clip[k][fr], clip[k][fr:].shape))  # static after
     # rigidly attached between grasp and release: wrist in the object frame == the grasp
-    p, q = S.pose_inv(clip["obj_pos"][fg : fr + 1].astype(np.float64), clip["obj_quat"][fg : fr + 1].astype(np.float64))
-    rel_p, rel_q = S.pose_mul(p, q, clip["wrist_pos"][fg : fr + 1].astype(np.float64), clip["wrist_quat"][fg : fr + 1].astype(np.float64))
+    p, q = R.pose_inv(clip["obj_pos"][fg : fr + 1].astype(np.float64), clip["obj_quat"][fg : fr + 1].astype(np.float64))
+    rel_p, rel_q = R.pose_mul(p, q, clip["wrist_pos"][fg : fr + 1].astype(np.float64), clip["wrist_quat"][fg : fr + 1].astype(np.float64))
     np.testing.assert_allclose(rel_p, np.broadcast_to(grasps.wrist_pos[1], rel_p.shape), atol=1e-5)
-    assert S.quat_angle(rel_q, grasps.wrist_quat[1]).max() < 1e-3
+    assert R.quat_angle(rel_q, grasps.wrist_quat[1]).max() < 1e-3
     assert np.all(np.sum(clip["wrist_quat"][1:] * clip["wrist_quat"][:-1], axis=1) > 0.0)
 
 
@@ -200,7 +201,7 @@ def test_plan_from_arrays(world):
     spec, grasps, obj = world
     t = np.linspace(0.0, 1.0, 90)
     wp = np.stack([0.2 * t, np.zeros_like(t), 0.2 + 0.1 * np.sin(np.pi * t)], axis=1)
-    wq = S.slerp(np.array([0.0, 0.0, 0.0, 1.0]), np.array(_q([0, 1, 0], 60)), t)
+    wq = R.slerp(np.array([0.0, 0.0, 0.0, 1.0]), np.array(_q([0, 1, 0], 60)), t)
     wq[40:] *= -1.0  # a sign flip in the input is repaired
     g = S.GraspPose.from_set(grasps, 0)
     clip = KF.plan_from_arrays(spec, obj, wp, wq, 30, 60, g)

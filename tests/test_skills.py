@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from hot_warp.assets.hand_spec import forward_kinematics, keypoint_positions, quat_from_matrix, quat_mul, quat_to_matrix
+from hot_warp import rotations as R
+from hot_warp.assets.hand_spec import forward_kinematics, keypoint_positions
 from hot_warp.assets.library import load_hand_spec
 from hot_warp.hop import skills as S
 from hot_warp.hop.compose import CompositionError, compose, generate_clips, parse_composition
@@ -45,7 +46,7 @@ def wrap_grasps(spec, obj: S.ObjectModel, count: int, seed: int = 0, radius: flo
         n = np.array([np.cos(phi), np.sin(phi), 0.0])
         y = np.array([0.0, 0.0, up])
         rot = np.stack([np.cross(y, n), y, n], axis=1)
-        q = quat_from_matrix(rot)
+        q = R.quat_from_matrix(rot)
         p = np.array([0.0, 0.0, zc]) + n * (radius + 0.016) - rot @ np.array([0.048, -0.003, 0.0])
         fq = np.zeros(len(names))
         for f in ("index", "middle", "ring", "pinky", "thumb"):
@@ -91,8 +92,8 @@ def run(world, skill, seed, **kw):
 
 def relative_wrist(clip):
     """Wrist pose in the object frame per frame (float64)."""
-    p, q = S.pose_inv(clip["obj_pos"].astype(np.float64), clip["obj_quat"].astype(np.float64))
-    return S.pose_mul(p, q, clip["wrist_pos"].astype(np.float64), clip["wrist_quat"].astype(np.float64))
+    p, q = R.pose_inv(clip["obj_pos"].astype(np.float64), clip["obj_quat"].astype(np.float64))
+    return R.pose_mul(p, q, clip["wrist_pos"].astype(np.float64), clip["wrist_quat"].astype(np.float64))
 
 
 FRAME_KEYS = ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints", "obj_pos", "obj_quat", "contact")
@@ -103,12 +104,12 @@ def test_fast_kinematics_match_hand_spec(world):
     spec = world[0]
     hg = S.hand_geometry(spec)
     rng = np.random.default_rng(0)
-    wp, wq = rng.normal(size=(5, 3)), S.random_quat(rng, 5)
+    wp, wq = rng.normal(size=(5, 3)), R.random_quat(rng, 5)
     fq = rng.uniform(hg.q_lower, hg.q_upper, size=(5, len(hg.q_lower)))
     ref_p, ref_q = forward_kinematics(spec, wp, wq, fq)
     p, r = hg.bodies(wp, wq, fq)
     np.testing.assert_allclose(p, ref_p, atol=1e-12)
-    np.testing.assert_allclose(r, quat_to_matrix(ref_q), atol=1e-12)
+    np.testing.assert_allclose(r, R.quat_to_matrix(ref_q), atol=1e-12)
     np.testing.assert_allclose(hg.keypoints(p, r), keypoint_positions(spec, wp, wq, fq), atol=1e-12)
 
 
@@ -167,7 +168,7 @@ def test_throw_winds_up_from_rest_releases_on_a_parabola_and_stops(world):
     for seed in SEEDS:
         t = run(world, "throw", seed)
         assert t["meta"]["release_frame"] == w
-        com = t["obj_pos"].astype(np.float64) + S.quat_rotate(t["obj_quat"].astype(np.float64), obj.com)
+        com = t["obj_pos"].astype(np.float64) + R.quat_rotate(t["obj_quat"].astype(np.float64), obj.com)
         v0 = np.asarray(t["meta"]["release_velocity"])
         assert cfg.throw_flight_time[0] - 1e-9 <= t["meta"]["flight_time"] <= cfg.throw_flight_time[1] + 1.0 / 60.0
         assert cfg.throw_speed[0] - 1e-9 <= np.linalg.norm(v0[:2]) <= cfg.throw_speed[1] + 1e-9
@@ -206,10 +207,10 @@ def test_throw_rejects_a_negative_windup(world):
 def test_throw_starts_at_the_given_pose_at_rest(world):
     spec, grasps, rest, obj, cfg = world
     g = S.GraspPose.from_set(grasps, 3)
-    p, q = np.array([0.3, -0.1, 0.35]), S.quat_normalize(np.array([0.2, -0.1, 0.3, 0.9]))
+    p, q = np.array([0.3, -0.1, 0.35]), R.quat_normalize(np.array([0.2, -0.1, 0.3, 0.9]))
     t = run(world, "throw", 1, grasp=g, obj_pose=(p, q))
     np.testing.assert_allclose(t["obj_pos"][0], p, atol=1e-6)
-    assert S.quat_angle(t["obj_quat"][0], q) < 1e-3
+    assert R.quat_angle(t["obj_quat"][0], q) < 1e-3
     wp, wq = g.wrist_in_world(p, q)
     np.testing.assert_allclose(t["wrist_pos"][0], wp, atol=1e-5)
     np.testing.assert_allclose(t["finger_q"][0], g.q, atol=1e-6)
@@ -227,10 +228,10 @@ def test_grasp_approaches_in_the_cone_and_ends_at_the_grasp(world):
         np.testing.assert_allclose(clip["finger_q"][-1], g.q, atol=1e-6)
         rel_p, rel_q = relative_wrist(clip)
         np.testing.assert_allclose(rel_p[-1], g.pos, atol=1e-5)
-        assert S.quat_angle(rel_q[-1], g.quat) < 1e-4
+        assert R.quat_angle(rel_q[-1], g.quat) < 1e-4
         np.testing.assert_array_equal(clip["wrist_quat"], np.broadcast_to(clip["wrist_quat"][-1], clip["wrist_quat"].shape))
         end_kp = hg.keypoints_of(clip["wrist_pos"][-1], clip["wrist_quat"][-1], clip["finger_q"][-1])
-        v = end_kp[hg.index1] - (clip["obj_pos"][-1] + S.quat_rotate(clip["obj_quat"][-1], obj.center))
+        v = end_kp[hg.index1] - (clip["obj_pos"][-1] + R.quat_rotate(clip["obj_quat"][-1], obj.center))
         u = clip["wrist_pos"][0] - clip["wrist_pos"][-1]
         angle = math.acos(np.dot(u, v) / np.linalg.norm(u) / np.linalg.norm(v))
         assert angle <= cfg.approach_cone + 1e-4
@@ -279,7 +280,7 @@ def test_move_keeps_relative_pose(world):
         clip = run(world, "move", seed)
         rel_p, rel_q = relative_wrist(clip)
         assert np.abs(rel_p - rel_p[0]).max() < 1e-5
-        assert S.quat_angle(rel_q, rel_q[0]).max() < 1e-4
+        assert R.quat_angle(rel_q, rel_q[0]).max() < 1e-4
         assert np.all(clip["finger_q"] == clip["finger_q"][0])
         assert np.linalg.norm(clip["obj_pos"][-1] - clip["obj_pos"][0]) > 0.0
 
@@ -291,7 +292,7 @@ def test_move_chains_from_given_poses(world):
     op, oq, _, _, _ = S.sample_valid_ground_pose(rng, spec, g, rest, cfg)
     clip = run(world, "move", 1, grasp=g, start_pose=(op, oq), start_on_ground=True)
     np.testing.assert_allclose(clip["obj_pos"][0], op, atol=1e-6)
-    assert S.quat_angle(clip["obj_quat"][0], oq) < 1e-4
+    assert R.quat_angle(clip["obj_quat"][0], oq) < 1e-4
     assert clip["obj_pos"][:, 2].max() > op[2]  # lifted off the ground
 
 
@@ -300,7 +301,7 @@ def test_catch_object_follows_a_parabola(world):
     dt = 1.0 / 60.0
     for seed in SEEDS:
         clip = run(world, "catch", seed)
-        com = clip["obj_pos"].astype(np.float64) + S.quat_rotate(clip["obj_quat"].astype(np.float64), obj.com)
+        com = clip["obj_pos"].astype(np.float64) + R.quat_rotate(clip["obj_quat"].astype(np.float64), obj.com)
         acc = np.diff(com, 2, axis=0)
         np.testing.assert_allclose(acc[:, 2], -S.GRAVITY * dt * dt, atol=1e-5)
         np.testing.assert_allclose(acc[:, :2], 0.0, atol=1e-5)
@@ -320,7 +321,7 @@ def test_rotate_keeps_the_wrist_fixed_and_turns_about_the_axis(world):
         for k in ("wrist_pos", "wrist_quat", "finger_q"):
             np.testing.assert_array_equal(clip[k], np.broadcast_to(clip[k][0], clip[k].shape))
         assert clip["meta"]["grasps"][0] in eligible
-        axis_world = S.quat_rotate(clip["obj_quat"].astype(np.float64), obj.rotation_axis[1])
+        axis_world = R.quat_rotate(clip["obj_quat"].astype(np.float64), obj.rotation_axis[1])
         np.testing.assert_allclose(axis_world, np.broadcast_to(axis_world[0], axis_world.shape), atol=1e-5)
         counts = clip["meta"]["keyframe_frames"]
         assert sum(counts) == len(clip["wrist_pos"]) and len(counts) >= cfg.rotate_keyframes[0]
@@ -346,7 +347,7 @@ def test_rotate_ramp_moves_the_angle_linearly_to_each_keyframe(world):
         for k in ("wrist_pos", "wrist_quat", "finger_q"):
             np.testing.assert_array_equal(ramp[k], held[k])
         q0 = ramp["obj_quat"][0].astype(np.float64)
-        r = S.quat_mul(S.quat_conj(np.broadcast_to(q0, ramp["obj_quat"].shape)), ramp["obj_quat"].astype(np.float64))
+        r = R.quat_mul(R.quat_conj(np.broadcast_to(q0, ramp["obj_quat"].shape)), ramp["obj_quat"].astype(np.float64))
         axis = obj.rotation_axis[1] / np.linalg.norm(obj.rotation_axis[1])
         theta = np.unwrap(2.0 * np.arctan2(r[:, :3] @ axis, r[:, 3]))  # the turn about the axis (object frame)
         counts = ramp["meta"]["keyframe_frames"]
@@ -356,7 +357,7 @@ def test_rotate_ramp_moves_the_angle_linearly_to_each_keyframe(world):
         for i in range(1, len(counts)):
             seg = theta[ends[i - 1] : ends[i] + 1]
             np.testing.assert_allclose(np.diff(seg), (angles[i] - angles[i - 1]) / counts[i], atol=1e-4)
-            assert S.quat_angle(ramp["obj_quat"][ends[i]], held["obj_quat"][ends[i]]) < 1e-3
+            assert R.quat_angle(ramp["obj_quat"][ends[i]], held["obj_quat"][ends[i]]) < 1e-3
         assert np.abs(np.diff(theta)).max() < np.abs(np.diff(angles)).max()  # no jump of a whole keyframe
 
 
@@ -484,7 +485,7 @@ def test_cube_rests_on_a_face(tmp_path):
     assert len(rest) >= 2 and rest.frequency.sum() == pytest.approx(1.0)
     np.testing.assert_allclose(rest.pos[:, 2], size / 2, atol=1.5e-3)
     np.testing.assert_allclose(rest.pos[:, :2], 0.0)
-    down = -quat_to_matrix(rest.quat)[:, 2, :]  # world -z in the object frame
+    down = -R.quat_to_matrix(rest.quat)[:, 2, :]  # world -z in the object frame
     assert np.all(np.abs(down).max(axis=1) > 0.995)  # a face normal points down
     assert rest.info["settled"] >= 20
     cached = [f for f in os.listdir(tmp_path) if f.startswith("rest_poses_cube_")]
@@ -496,11 +497,11 @@ def test_cube_rests_on_a_face(tmp_path):
 def test_clustering_is_modulo_yaw():
     rng = np.random.default_rng(0)
     tilt = np.array([math.sin(0.6), 0.0, 0.0, math.cos(0.6)])
-    quats = np.array([quat_mul(S.yaw_quat(rng.uniform(-np.pi, np.pi)), tilt) for _ in range(10)] + [[0, 0, 0, 1.0]] * 5)
+    quats = np.array([R.quat_mul(R.yaw_quat(rng.uniform(-np.pi, np.pi)), tilt) for _ in range(10)] + [[0, 0, 0, 1.0]] * 5)
     pos, quat, freq, n = cluster_orientations(quats, np.full(15, 0.02), math.radians(5.0), 0.1)
     assert n == 2 and len(freq) == 2
     np.testing.assert_allclose(freq, [10 / 15, 5 / 15])
-    assert S.quat_angle(quat[0], tilt) < 1e-6
+    assert R.quat_angle(quat[0], tilt) < 1e-6
 
 
 # ---- CLI end to end ----------------------------------------------------------------------------------------
@@ -540,7 +541,7 @@ def test_cli_synth_stats_export(tmp_path, capsys):
         wrist = stage.GetPrimAtPath("/World/hand/wrist").GetAttribute("xformOp:translate").Get(f)
         np.testing.assert_allclose(np.array(wrist), clip["wrist_pos"][f], atol=1e-6)
         o = stage.GetPrimAtPath("/World/object").GetAttribute("xformOp:orient").Get(f)
-        assert S.quat_angle(np.array([*o.GetImaginary(), o.GetReal()]), clip["obj_quat"][f]) < 1e-3
+        assert R.quat_angle(np.array([*o.GetImaginary(), o.GetReal()]), clip["obj_quat"][f]) < 1e-3
 
 
 def test_cli_errors_are_one_line(tmp_path, capsys):

@@ -20,9 +20,9 @@ import time
 
 import numpy as np
 
+from ..rotations import quat_from_axis_angle, quat_mul, quat_to_matrix
 from .errors import AssetError
 from .object_usd import object_usd_path, read_object_meta
-from .objects import quat_from_axis_angle, quat_to_matrix
 
 LIN_REST_TOL = 0.02
 """Linear speed [m/s] below which an object counts as at rest (a settled body in MuJoCo's soft contact creeps
@@ -31,18 +31,6 @@ ANG_REST_TOL = 0.3
 """Angular speed [rad/s] below which an object counts as at rest (rocking or rolling objects spin at > 1 rad/s)."""
 REST_WINDOW = 0.25
 """The speeds are the maxima over the last ``REST_WINDOW`` seconds of the run [s]."""
-
-
-def _quat_mul(a, b) -> np.ndarray:
-    """Hamilton product of quaternions xyzw."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return np.array([
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-        aw * bw - ax * bx - ay * by - az * bz,
-    ])
 
 
 def collider_support(path: str) -> tuple[np.ndarray, np.ndarray]:
@@ -141,7 +129,7 @@ def drop_test_many(
     builder.add_ground_plane()
     bodies, starts = [], []
     for i, (path, (pts, rad), meta) in enumerate(zip(paths, supports, metas)):
-        quat = _quat_mul(q_tilt, np.asarray(meta.get("rest_orientation", [0.0, 0.0, 0.0, 1.0]), dtype=np.float64))
+        quat = quat_mul(q_tilt, np.asarray(meta.get("rest_orientation", [0.0, 0.0, 0.0, 1.0]), dtype=np.float64))
         quat /= np.linalg.norm(quat)
         pos = np.array([span * (i % cols), span * (i // cols), 0.0])
         pos[2] = height - _lowest(pts, rad, pos, quat)

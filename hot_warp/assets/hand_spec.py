@@ -20,6 +20,8 @@ import math
 
 import numpy as np
 
+from ..rotations import quat_from_axis_angle, quat_from_matrix, quat_mul, quat_to_matrix
+
 WRIST_DOF_NAMES = ("wrist_tx", "wrist_ty", "wrist_tz", "wrist_rx", "wrist_ry", "wrist_rz")
 """The wrist's six DoF, in order: translation x/y/z [m] then rotation about x/y/z [rad] (intrinsic XYZ)."""
 
@@ -177,66 +179,6 @@ class HandSpec:
         return [b.name for b in self.bodies if b.name not in parents]
 
 
-# ---- rotation helpers (xyzw) -------------------------------------------------------------------------
-def quat_from_axis_angle(axis, angle: float) -> np.ndarray:
-    axis = np.asarray(axis, dtype=np.float64)
-    axis = axis / np.linalg.norm(axis)
-    s = math.sin(0.5 * angle)
-    return np.array([axis[0] * s, axis[1] * s, axis[2] * s, math.cos(0.5 * angle)])
-
-
-def quat_mul(a, b) -> np.ndarray:
-    """Hamilton product of xyzw quaternions (broadcasts over leading dims)."""
-    a = np.asarray(a)
-    b = np.asarray(b)
-    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return np.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        axis=-1,
-    )
-
-
-def quat_to_matrix(q) -> np.ndarray:
-    """Rotation matrices [..., 3, 3] from xyzw quaternions [..., 4]."""
-    q = np.asarray(q, dtype=np.float64)
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
-
-
-def quat_from_matrix(m) -> np.ndarray:
-    """xyzw quaternion (w >= 0) from a rotation matrix [3, 3]."""
-    m = np.asarray(m, dtype=np.float64)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0:
-        s = math.sqrt(tr + 1.0) * 2
-        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
-        q = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
-        q = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
-    else:
-        s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
-        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
-    q = np.array(q)
-    q /= np.linalg.norm(q)
-    return q if q[3] >= 0 else -q
-
-
 def frame_from_x(x_dir, up_hint=(0.0, 0.0, 1.0)) -> np.ndarray:
     """xyzw quaternion of a frame whose x axis points along ``x_dir`` and whose z axis is closest to ``up_hint``."""
     x = np.asarray(x_dir, dtype=np.float64)
@@ -251,31 +193,6 @@ def frame_from_x(x_dir, up_hint=(0.0, 0.0, 1.0)) -> np.ndarray:
 
 
 # ---- forward kinematics --------------------------------------------------------------------------------
-def euler_xyz_to_quat(angles) -> np.ndarray:
-    """Quaternion (xyzw) of the intrinsic rotation X(a)·Y(b)·Z(c) for angles [..., 3] [rad] (the wrist D6's order)."""
-    angles = np.asarray(angles, dtype=np.float64)
-    qx = _axis_quat_batch(0, angles[..., 0])
-    qy = _axis_quat_batch(1, angles[..., 1])
-    qz = _axis_quat_batch(2, angles[..., 2])
-    return quat_mul(quat_mul(qx, qy), qz)
-
-
-def _axis_angle_batch(axis, angle) -> np.ndarray:
-    axis = np.asarray(axis, dtype=np.float64)
-    axis = axis / np.linalg.norm(axis)
-    angle = np.asarray(angle, dtype=np.float64)
-    s = np.sin(0.5 * angle)[..., None]
-    return np.concatenate([axis * s, np.cos(0.5 * angle)[..., None]], axis=-1)
-
-
-def _axis_quat_batch(axis: int, angle) -> np.ndarray:
-    angle = np.asarray(angle, dtype=np.float64)
-    q = np.zeros(angle.shape + (4,))
-    q[..., axis] = np.sin(0.5 * angle)
-    q[..., 3] = np.cos(0.5 * angle)
-    return q
-
-
 def forward_kinematics(spec: HandSpec, wrist_pos, wrist_quat, finger_q):
     """Body poses of a hand.
 
@@ -306,7 +223,7 @@ def forward_kinematics(spec: HandSpec, wrist_pos, wrist_quat, finger_q):
         pos[i] = pos[p] + np.einsum("...ij,j->...i", rp, np.asarray(b.origin_pos))
         q = quat_mul(quat[p], np.broadcast_to(np.asarray(b.origin_quat, dtype=np.float64), batch + (4,)))
         for d in b.dofs:
-            q = quat_mul(q, _axis_angle_batch(d.axis, finger_q[..., k]))
+            q = quat_mul(q, quat_from_axis_angle(d.axis, finger_q[..., k]))
             k += 1
         quat[i] = q
     return np.stack(pos, axis=-2), np.stack(quat, axis=-2)

@@ -25,6 +25,7 @@ import os
 
 import numpy as np
 
+from ..rotations import quat_from_matrix, quat_mul, quat_to_matrix
 from .atomic import atomic_write_text
 from .hand_spec import (
     WRIST_DOF_NAMES,
@@ -37,9 +38,6 @@ from .hand_spec import (
     body_mass_properties,
     forward_kinematics,
     frame_from_x,
-    quat_from_matrix,
-    quat_mul,
-    quat_to_matrix,
 )
 
 HAND_SCHEMA = "hot_warp.hand/1"

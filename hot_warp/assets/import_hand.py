@@ -56,6 +56,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
+from ..rotations import quat_from_matrix, quat_to_matrix
 from .errors import AssetError
 from .hand_spec import (
     WRIST_DOF_NAMES,
@@ -67,8 +68,6 @@ from .hand_spec import (
     Keypoint,
     capsule_mass_properties,
     box_mass_properties,
-    quat_from_matrix,
-    quat_to_matrix,
 )
 
 DEFAULT_EFFORT = 1.0

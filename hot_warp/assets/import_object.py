@@ -26,6 +26,7 @@ import warnings
 import numpy as np
 import trimesh
 
+from ..rotations import quat_between
 from .errors import AssetError
 from .objects import (
     MAX_HULL_VERTICES,
@@ -33,7 +34,6 @@ from .objects import (
     ObjectAsset,
     combine_mass_properties,
     farthest_point_keypoints,
-    quat_from_matrix,
     surface_keypoints,
     validate_asset,
 )
@@ -207,18 +207,6 @@ def _rest_direction(hull: trimesh.Trimesh) -> np.ndarray:
     return np.asarray(best_normal, dtype=np.float64)
 
 
-def _rotation_between(a, b) -> np.ndarray:
-    """Rotation matrix (3, 3) taking unit vector ``a`` to unit vector ``b`` (minimal angle)."""
-    a, b = np.asarray(a, float) / np.linalg.norm(a), np.asarray(b, float) / np.linalg.norm(b)
-    v, c = np.cross(a, b), float(np.dot(a, b))
-    if c < -1.0 + 1e-9:  # opposite: rotate pi about any axis perpendicular to a
-        perp = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-        perp /= np.linalg.norm(perp)
-        return 2.0 * np.outer(perp, perp) - np.eye(3)
-    vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    return np.eye(3) + vx + vx @ vx / (1.0 + c)
-
-
 def import_object(
     path: str,
     name: str,
@@ -327,7 +315,7 @@ def import_object(
                          "half_length": float(0.25 * (along.max() - along.min()))},
         category=category,
         notes=f"imported from {os.path.basename(path)}",
-        rest_orientation=quat_from_matrix(_rotation_between(down, [0.0, 0.0, -1.0])),
+        rest_orientation=quat_between(down, [0.0, 0.0, -1.0]),
         source=f"import:{os.path.basename(path)} sha256:{digest[:16]} scale:{scale:g}",
     )
     try:

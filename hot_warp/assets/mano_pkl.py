@@ -34,7 +34,8 @@ import numpy as np
 
 from ..constants import MANO_KEYPOINT_NAMES
 from .errors import AssetError
-from .hand_spec import BodySpec, Box, Capsule, HandSpec, Keypoint, frame_from_x, quat_mul, quat_to_matrix
+from ..rotations import quat_mul, quat_to_matrix
+from .hand_spec import BodySpec, Box, Capsule, HandSpec, Keypoint, frame_from_x
 from .mano_hand import FINGER_ARMATURE, FINGER_ORDER, THUMB_UP_HINT, _dofs
 
 NUM_VERTICES = 778

@@ -32,9 +32,10 @@ import os
 import numpy as np
 
 from .. import constants
+from ..rotations import quat_to_matrix
 from .atomic import atomic_write_text
 from .errors import AssetError
-from .objects import ObjectAsset, principal_axes, quat_to_matrix
+from .objects import ObjectAsset, principal_axes
 
 OBJECT_SCHEMA = "hot_warp.object/1"
 _SIG = 9  # significant digits of every float written

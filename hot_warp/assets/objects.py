@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
+from ..rotations import quat_from_axis_angle, quat_from_matrix, quat_to_matrix
+
 N_KEYPOINTS = 32
 """Number of surface keypoints per object."""
 KEYPOINT_SEED = 0
@@ -110,47 +112,6 @@ class _Part:
 # ----------------------------------------------------------------------------------------------------------
 # Small math helpers (quaternions are xyzw)
 # ----------------------------------------------------------------------------------------------------------
-
-
-def quat_from_axis_angle(axis, angle: float) -> np.ndarray:
-    """Quaternion xyzw (4,) of a rotation by ``angle`` [rad] about ``axis`` (3,)."""
-    a = np.asarray(axis, dtype=np.float64)
-    a = a / np.linalg.norm(a)
-    s = math.sin(0.5 * angle)
-    return np.array([a[0] * s, a[1] * s, a[2] * s, math.cos(0.5 * angle)])
-
-
-def quat_to_matrix(q) -> np.ndarray:
-    """Rotation matrix (3, 3) of a unit quaternion xyzw (4,)."""
-    x, y, z, w = (float(v) for v in q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def quat_from_matrix(m) -> np.ndarray:
-    """Unit quaternion xyzw (4,) with non-negative w of a rotation matrix (3, 3)."""
-    m = np.asarray(m, dtype=np.float64)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
-    q = np.asarray(q)
-    q /= np.linalg.norm(q)
-    return -q if q[3] < 0.0 else q
 
 
 def principal_axes(inertia) -> tuple[np.ndarray, np.ndarray]:
