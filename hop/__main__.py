@@ -13,7 +13,8 @@ Usage:
     python -m hot_warp.hop stats DATASET [--json]
     python -m hot_warp.hop export-usd DATASET --clip I --out clip.usda
 
-Bad input ends with a one-line ``error: ...`` on stderr and exit code 2.
+Bad input ends with a one-line ``error: ...`` on stderr and exit code 2 (``--debug``: with its traceback;
+hot_warp/cli.py); a command that fails leaves no output behind.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ import sys
 import time
 import warnings
 
+from hot_warp.cli import ArgumentParser, UserError, output_dir, run_cli
+
 from .compose import default_workers
 from .skills import DEFAULT_SKILLS, SKILLS
 
@@ -33,7 +36,7 @@ GATE_CHOICES = ("none", "geometry", "all")
 """``--gate`` choices: :data:`hot_warp.hop.grasp_synthesis.GATES`, spelled out so that the parser does not import torch."""
 
 
-class CliError(Exception):
+class CliError(UserError):
     """A user error reported as one line."""
 
 
@@ -188,7 +191,8 @@ def cmd_grasps(args) -> None:
     _quiet_warp()
     grasps = _synthesize(args.hand, args.object, args.count, args.seed, args.device, args.steps, args.filter or args.verify,
                          contacts=args.contacts, verify=args.verify, gate=args.gate, gate_overrides=args.gate_threshold)
-    grasps.save(args.out)
+    with output_dir(args.out) as tmp:
+        grasps.save(tmp)
     print(f"wrote {args.out}: {len(grasps)} grasps, {int(grasps.held.sum())} held")
 
 
@@ -209,7 +213,8 @@ def cmd_filter(args) -> None:
         print(f"note: {int(source.held.sum())} held grasps of {args.grasps} store the squeezed targets of an earlier hold "
               "test, which this hold test squeezes again; --verify-only re-tests them as stored", file=sys.stderr)
     grasps = run(source, device=args.device, seed=args.seed, config=_hold_config(args.verify, args.diagonal_loads, args.carry_moves, args.physics_hz))
-    grasps.save(args.out)
+    with output_dir(args.out) as tmp:
+        grasps.save(tmp)
     print(f"wrote {args.out}: {len(grasps)} grasps, {int(grasps.held.sum())} held")
 
 
@@ -223,7 +228,8 @@ def cmd_merge(args) -> None:
         raise CliError(str(e)) from None
     if args.held_only:
         merged = merged.subset(merged.held)
-    merged.save(args.out)
+    with output_dir(args.out) as tmp:
+        merged.save(tmp)
     print(f"wrote {args.out}: {len(merged)} grasps, {int(merged.held.sum())} held (from {len(sets)} sets)")
 
 
@@ -270,48 +276,51 @@ def cmd_synth(args) -> None:
     t_start = time.time()
     spec = load_hand_spec(args.hand)
     obj = ObjectModel.load(args.object)
-    os.makedirs(args.out, exist_ok=True)
-    if args.grasps:
-        grasps = _load_grasps(args.grasps)
-    else:
-        if args.no_filter and args.verify:
-            raise CliError("--no-filter and --verify: verification is part of the hold test")
-        grasps = _synthesize(args.hand, args.object, args.grasp_count, args.seed, args.device, args.grasp_steps, not args.no_filter,
-                             contacts=args.grasp_contacts, verify=args.verify, gate=args.gate, gate_overrides=args.gate_threshold)
-        grasps.save(os.path.join(args.out, "grasps"))
-    if grasps.hand != spec.name:
-        raise CliError(f"grasp set is for hand '{grasps.hand}', not '{spec.name}'")
-    if grasps.object != obj.name:
-        raise CliError(f"grasp set is for object '{grasps.object}', not '{obj.name}'")
-    finger_names = [d.name for d in spec.finger_dofs]
-    if list(grasps.dof_names) != finger_names:
-        raise CliError(f"grasp set DoF names do not match hand '{spec.name}' ({len(grasps.dof_names)} vs {len(finger_names)} DoF)")
-    grasps, source = select_grasps(grasps)
-    print(f"grasps: {len(grasps)} ({source})", file=sys.stderr)
-    t0 = time.time()
-    rest = find_rest_poses(obj, count=args.rest_drops, seed=args.seed, device=args.device, cache_dir=args.out)
-    print(f"rest poses: {len(rest)} from {rest.info['settled']}/{rest.info['drops']} settled drops ({time.time() - t0:.1f} s)", file=sys.stderr)
-    t0 = time.time()
-    clips = generate_clips(spec, grasps, rest, obj, args.clips, seed=args.seed, skills=skills, compositions=compositions, cfg=cfg, workers=args.workers, progress=True)
-    t_clips = time.time() - t0
-    kinds = list(dict.fromkeys(skills + compositions + [c["skill"] for c in clips]))
-    ds = ClipDataset.from_clips(
-        clips,
-        hand=spec.name,
-        dof_names=finger_names,
-        object_name=obj.name,
-        skills=kinds,
-        object_scale=obj.scale,
-        seed=args.seed,
-        fingertips=list(spec.fingertips),
-        keypoint_names=[k.name for k in spec.keypoints],
-        extra={"grasp_source": source, "num_grasps": len(grasps), "rest_poses": {"pos": rest.pos.tolist(), "quat": rest.quat.tolist(), "frequency": rest.frequency.tolist()},
-               "skill_config": {k: list(v) if isinstance(v, tuple) else v for k, v in cfg_over.items()}},
-    )
-    train, test = ds.split(args.test_fraction, seed=args.seed)
-    train.save(os.path.join(args.out, "train"))
-    if test is not None:
-        test.save(os.path.join(args.out, "test"))
+    if not args.grasps and args.no_filter and args.verify:
+        raise CliError("--no-filter and --verify: verification is part of the hold test")
+    # everything is written into a temporary folder that replaces OUT's entries once complete (a cached rest-pose
+    # search in OUT is reused)
+    with output_dir(args.out, keep=("rest_poses_*.npz",)) as out:
+        if args.grasps:
+            grasps = _load_grasps(args.grasps)
+        else:
+            grasps = _synthesize(args.hand, args.object, args.grasp_count, args.seed, args.device, args.grasp_steps, not args.no_filter,
+                                 contacts=args.grasp_contacts, verify=args.verify, gate=args.gate, gate_overrides=args.gate_threshold)
+            grasps.save(os.path.join(out, "grasps"))
+        where = f"--grasps {args.grasps}: grasp set" if args.grasps else "the synthesised grasp set"
+        if grasps.hand != spec.name:
+            raise CliError(f"{where} is for hand '{grasps.hand}', not '{spec.name}' (--hand)")
+        if grasps.object != obj.name:
+            raise CliError(f"{where} is for object '{grasps.object}', not '{obj.name}' (--object)")
+        finger_names = [d.name for d in spec.finger_dofs]
+        if list(grasps.dof_names) != finger_names:
+            raise CliError(f"{where}: dof_names do not match hand '{spec.name}' ({len(grasps.dof_names)} vs {len(finger_names)} DoF)")
+        grasps, source = select_grasps(grasps)
+        print(f"grasps: {len(grasps)} ({source})", file=sys.stderr)
+        t0 = time.time()
+        rest = find_rest_poses(obj, count=args.rest_drops, seed=args.seed, device=args.device, cache_dir=out)
+        print(f"rest poses: {len(rest)} from {rest.info['settled']}/{rest.info['drops']} settled drops ({time.time() - t0:.1f} s)", file=sys.stderr)
+        t0 = time.time()
+        clips = generate_clips(spec, grasps, rest, obj, args.clips, seed=args.seed, skills=skills, compositions=compositions, cfg=cfg, workers=args.workers, progress=True)
+        t_clips = time.time() - t0
+        kinds = list(dict.fromkeys(skills + compositions + [c["skill"] for c in clips]))
+        ds = ClipDataset.from_clips(
+            clips,
+            hand=spec.name,
+            dof_names=finger_names,
+            object_name=obj.name,
+            skills=kinds,
+            object_scale=obj.scale,
+            seed=args.seed,
+            fingertips=list(spec.fingertips),
+            keypoint_names=[k.name for k in spec.keypoints],
+            extra={"grasp_source": source, "num_grasps": len(grasps), "rest_poses": {"pos": rest.pos.tolist(), "quat": rest.quat.tolist(), "frequency": rest.frequency.tolist()},
+                   "skill_config": {k: list(v) if isinstance(v, tuple) else v for k, v in cfg_over.items()}},
+        )
+        train, test = ds.split(args.test_fraction, seed=args.seed)
+        train.save(os.path.join(out, "train"))
+        if test is not None:
+            test.save(os.path.join(out, "test"))
     print(format_stats(ds.stats()))
     n_test = len(test) if test is not None else 0
     print(f"wrote {args.out}/train ({len(train)} clips){f' and {args.out}/test ({n_test} clips)' if n_test else ''}; "
@@ -336,7 +345,8 @@ def cmd_keyframes(args) -> None:
         [clip], hand=spec.name, dof_names=[d.name for d in spec.finger_dofs], object_name=obj.name, skills=["plan"], object_scale=obj.scale,
         fingertips=list(spec.fingertips), keypoint_names=[k.name for k in spec.keypoints], extra={"plan": os.path.abspath(args.plan)},
     )
-    ds.save(args.out)
+    with output_dir(args.out) as tmp:
+        ds.save(tmp)
     print(f"wrote {args.out}: 1 clip, {ds.num_frames} frames (grasp at frame {clip['meta']['grasp_frame']}, release at {clip['meta']['release_frame']})")
 
 
@@ -363,7 +373,7 @@ def cmd_export_usd(args) -> None:
 # ---- argument parsing ------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     fmt = argparse.ArgumentDefaultsHelpFormatter
-    p = argparse.ArgumentParser(prog="python -m hot_warp.hop", description="Hand-Object Planner (HOP).", formatter_class=fmt)
+    p = ArgumentParser(prog="python -m hot_warp.hop", description="Hand-Object Planner (HOP).", formatter_class=fmt)
     sub = p.add_subparsers(dest="command", required=True)
 
     g = sub.add_parser("grasps", help="synthesise a grasp set", formatter_class=fmt)
@@ -469,22 +479,20 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv=None) -> int:
-    """Run the CLI; returns the exit code (0, or 2 for bad input)."""
-    from hot_warp.assets.errors import AssetError  # noqa: PLC0415
-
-    from .compose import CompositionError  # noqa: PLC0415
-    from .skills import SkillRejected  # noqa: PLC0415
-
+def _run(argv) -> int:
     _one_line_warnings()
     args = build_parser().parse_args(argv)
-    try:
-        args.func(args)
-    except (CliError, AssetError, CompositionError, SkillRejected, ValueError, OSError) as e:
-        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        print(f"error: {msg}", file=sys.stderr)
-        return 2
+    args.func(args)
     return 0
+
+
+def main(argv=None) -> int:
+    """Run the CLI; returns the exit code (0, or 2 for bad input: hot_warp/cli.py)."""
+    from hot_warp.assets.errors import AssetError  # noqa: PLC0415
+
+    from .skills import SkillRejected  # noqa: PLC0415
+
+    return run_cli(_run, argv, errors=(AssetError, SkillRejected))
 
 
 if __name__ == "__main__":

@@ -43,7 +43,7 @@ import os
 
 import numpy as np
 
-from hot_warp.assets.atomic import atomic_write_bytes, atomic_write_text
+from hot_warp.assets.atomic import atomic_write_bytes, atomic_write_text, read_npz
 
 from .version import HOP_VERSION
 
@@ -365,11 +365,7 @@ class ClipDataset:
         except (OSError, json.JSONDecodeError) as e:
             raise ValueError(f"{mpath}: cannot read manifest: {e}") from None
         validate_manifest(manifest, mpath)
-        try:
-            with np.load(cpath, allow_pickle=False) as z:
-                arrays = {k: z[k] for k in z.files}
-        except (OSError, ValueError) as e:
-            raise ValueError(f"{cpath}: cannot read arrays: {e}") from None
+        arrays = read_npz(cpath)
         for key, default in OPTIONAL_KEYS.items():
             if key not in arrays and default in arrays:
                 arrays[key] = arrays[default]

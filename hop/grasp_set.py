@@ -40,7 +40,7 @@ import os
 
 import numpy as np
 
-from hot_warp.assets.atomic import atomic_write_bytes, atomic_write_text
+from hot_warp.assets.atomic import atomic_write_bytes, atomic_write_text, read_npz
 
 GRASP_SCHEMA = "hot_warp.grasps/1"
 GRASPS_FILE = "grasps.npz"
@@ -223,11 +223,7 @@ class GraspSet:
                 raise ValueError(f"{mpath}: missing key '{key}'")
         if not isinstance(manifest["dof_names"], list):
             raise ValueError(f"{mpath}: key 'dof_names' must be a list")
-        try:
-            with np.load(gpath, allow_pickle=False) as z:
-                arrays = {k: z[k] for k in z.files}
-        except (OSError, ValueError) as e:
-            raise ValueError(f"{gpath}: cannot read arrays: {e}") from e
+        arrays = read_npz(gpath)
         for key, default in OPTIONAL_KEYS.items():
             if key not in arrays and default in arrays:
                 arrays[key] = arrays[default]

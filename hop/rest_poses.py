@@ -21,7 +21,7 @@ import os
 
 import numpy as np
 
-from hot_warp.assets.atomic import atomic_write_bytes
+from hot_warp.assets.atomic import atomic_write_bytes, read_npz
 from hot_warp.rotations import quat_to_matrix, random_quat
 
 
@@ -75,14 +75,11 @@ class RestPoses:
         """
         import json  # noqa: PLC0415
 
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                missing = [k for k in ("pos", "quat", "frequency") if k not in z.files]
-                if missing:
-                    raise ValueError(f"{path}: missing key '{missing[0]}'")
-                return cls(z["pos"], z["quat"], z["frequency"], str(z["object"]) if "object" in z.files else "", json.loads(str(z["info"])) if "info" in z.files else {})
-        except OSError as e:
-            raise ValueError(f"{path}: cannot read rest poses: {e}") from None
+        z = read_npz(path, "rest poses")
+        missing = [k for k in ("pos", "quat", "frequency") if k not in z]
+        if missing:
+            raise ValueError(f"{path}: missing key '{missing[0]}'")
+        return cls(z["pos"], z["quat"], z["frequency"], str(z["object"]) if "object" in z else "", json.loads(str(z["info"])) if "info" in z else {})
 
 
 def _json_dumps(x) -> str:

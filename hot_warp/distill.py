@@ -38,8 +38,11 @@ import argparse
 import copy
 import json
 import os
+import shutil
 import sys
 import time
+
+from .cli import ArgumentParser, UserError, run_cli
 
 
 
@@ -65,7 +68,7 @@ def teacher_index(env, skill_to_teacher: dict, device: str):
 
 def make_teacher_student_ppo():
     import torch  # noqa: PLC0415
-    from rsl_rl.algorithms import PPO  # noqa: PLC0415
+    from .ppo import HotPPO as PPO  # noqa: PLC0415
 
     class TeacherStudentPPO(PPO):
         """PPO whose actor (the student) is also cloned onto routed teachers, with a DAgger schedule."""
@@ -130,7 +133,9 @@ def make_teacher_student_ppo():
                 losses = super().update()
             total = target.shape[0]
             mb = max(1, total // self.num_mini_batches)
-            bc_sum, v_sum, n = 0.0, 0.0, 0
+            bc_sum = torch.zeros((), device=target.device)  # on the device: one host sync per update, not per minibatch
+            v_sum = torch.zeros((), device=target.device)
+            n = 0
             for _ in range(self.num_learning_epochs):
                 perm = torch.randperm(total, device=target.device)
                 for s in range(0, total, mb):
@@ -141,19 +146,19 @@ def make_teacher_student_ppo():
                     if not self.rl_enabled:
                         v = torch.nn.functional.mse_loss(self.critic(o), returns[ids])
                         loss = loss + self.value_loss_coef * v
-                        v_sum += float(v.detach())
+                        v_sum += v.detach()
                     self.optimizer.zero_grad()
                     loss.backward()
                     torch.nn.utils.clip_grad_norm_(list(self.actor.parameters()) + list(self.critic.parameters()), self.max_grad_norm)
                     self.optimizer.step()
-                    bc_sum += float(bc.detach())
+                    bc_sum += bc.detach()
                     n += 1
             if not self.rl_enabled:
                 self.actor.update_normalization(obs)
                 self.critic.update_normalization(obs)
                 st.clear()
-                losses = {"value": v_sum / max(n, 1)}
-            losses.update({"behavior": bc_sum / max(n, 1), "explained_variance": ev, "teacher_prob": self.teacher_prob,
+                losses = {"value": float(v_sum) / max(n, 1)}
+            losses.update({"behavior": float(bc_sum) / max(n, 1), "explained_variance": ev, "teacher_prob": self.teacher_prob,
                            "rl_enabled": float(self.rl_enabled), "bc_weight": self.bc_weight})
             self.iteration += 1
             return losses
@@ -177,18 +182,17 @@ def make_teacher_student_ppo():
 
 def load_teacher_actor(run_dir: str, env):
     """(actor, skills) of a teacher run's newest checkpoint."""
-    from .train import latest_checkpoint, load_actor  # noqa: PLC0415
+    from .train import latest_checkpoint, load_actor, read_run_config  # noqa: PLC0415
 
-    with open(os.path.join(run_dir, "config.json")) as f:
-        saved = json.load(f)
+    saved = read_run_config(run_dir)
     ckpt = latest_checkpoint(run_dir)
     if ckpt is None:
-        raise SystemExit(f"error: teacher {run_dir} has no checkpoint")
+        raise UserError(f"teacher {run_dir} has no checkpoint")
     return load_actor(ckpt, env, saved["preset"]), saved["skills"]
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m hot_warp.distill", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = ArgumentParser(prog="python -m hot_warp.distill", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--teachers", nargs="+", default=None, help="teacher run folders (from hot_warp.train)")
     p.add_argument("--data", default=None, help="dataset dir with train/ and test/ covering the teachers' skills")
     p.add_argument("--resume", default=None, help="distillation run folder to continue from its newest checkpoint")
@@ -208,13 +212,11 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.max_minutes is not None and not args.max_minutes > 0:
         raise SystemExit(f"error: --max-minutes must be > 0 (got {args.max_minutes})")
+    from .train import read_run_config  # noqa: PLC0415
+
     saved, ev_change = None, None
     if args.resume:
-        cfg_path = os.path.join(args.resume, "config.json")
-        if not os.path.exists(cfg_path):
-            raise SystemExit(f"error: {args.resume}: not a distillation run folder (no config.json)")
-        with open(cfg_path) as f:
-            saved = json.load(f)
+        saved = read_run_config(args.resume)
         if "teachers" not in saved:
             raise SystemExit(f"error: {args.resume} is not a distillation run (its config.json names no teachers)")
         if args.teachers and len(args.teachers) != len(saved["teachers"]):
@@ -236,11 +238,22 @@ def main(argv: list[str] | None = None) -> int:
     from .config import EnvConfig, from_dict, to_dict  # noqa: PLC0415
     from .env import TrackingEnv  # noqa: PLC0415
     from .eval import evaluate, make_eval_env, report_dict, write_report  # noqa: PLC0415
-    from .train import _stop_on_sigterm, device_name, latest_checkpoint, load_actor, load_split, make_runner, rsl_rl_config, select_skills  # noqa: PLC0415
+    from .train import (  # noqa: PLC0415
+        _stop_on_sigterm,
+        dataset_assets,
+        device_name,
+        latest_checkpoint,
+        load_actor,
+        load_split,
+        make_runner,
+        resume_checkpoint,
+        rsl_rl_config,
+        select_skills,
+        train_split,
+    )
     from .vecenv import HotVecEnv, TimeBudgetReached  # noqa: PLC0415
 
-    with open(os.path.join(args.teachers[0], "config.json")) as f:
-        first = json.load(f)
+    first = read_run_config(args.teachers[0])
     env_cfg = from_dict(EnvConfig, (saved or first)["env"])
     if args.device:
         env_cfg.device = args.device
@@ -249,8 +262,7 @@ def main(argv: list[str] | None = None) -> int:
     preset = dict(first["preset"])
     skills_all = []
     for t in args.teachers:
-        with open(os.path.join(t, "config.json")) as f:
-            c = json.load(f)
+        c = read_run_config(t)
         if (c["env"]["hand"], c["env"]["obj"]) != (env_cfg.hand, env_cfg.obj):
             raise SystemExit(f"error: teacher {t} is for {c['env']['hand']}/{c['env']['obj']}, not {env_cfg.hand}/{env_cfg.obj}")
         if c["env"].get("action") != first["env"].get("action"):
@@ -259,7 +271,13 @@ def main(argv: list[str] | None = None) -> int:
                              f"({first['env'].get('action')}): train the teachers with the same action flags "
                              f"(--residual-to-reference, --wrist-around-reference, ...)")
         skills_all += c["skills"]
-    train_ds = select_skills(load_split(args.data, "train"), skills_all)
+    train_ds = train_split(args.data)
+    by = (f"{args.teachers[0]}/config.json",) * 2
+    dataset_assets(train_ds, args.data, env_cfg.hand, env_cfg.obj, given=by)
+    train_ds = select_skills(train_ds, skills_all)
+    test_ds = load_split(args.data, "test")  # read (and checked) before the distillation
+    if test_ds is not None:
+        dataset_assets(test_ds, args.data, env_cfg.hand, env_cfg.obj, given=by)
     env = TrackingEnv(env_cfg, train_ds)
     device = "cuda" if env.device.is_cuda else "cpu"
     teachers, skill_to_teacher = [], {}
@@ -299,14 +317,13 @@ def main(argv: list[str] | None = None) -> int:
     cfg["algorithm"]["class_name"] = make_teacher_student_ppo()
     runner = make_runner(vec, copy.deepcopy(cfg), run_dir, device)
     runner.alg.configure(teachers, teacher_of_env, args.stage1_iters, args.stage2_iters, args.ev_threshold)
-    ckpt = latest_checkpoint(run_dir) if saved is not None else None
+    ckpt = None
     if saved is not None:
+        # the student, critic, optimizer, the schedule's state and the env's sampler/curriculum, from the newest
+        # checkpoint that loads (a corrupt one is reported and the one before it used)
+        ckpt = resume_checkpoint(runner, run_dir, args.data)
         if ckpt is None:
-            raise SystemExit(f"error: {run_dir} has no checkpoint to resume from")
-        try:
-            runner.load(ckpt)  # the student, critic, optimizer, the schedule's state and the env's sampler/curriculum
-        except ValueError as e:  # the clip sampler's state does not fit this dataset (hot_warp.sampling)
-            raise SystemExit(f"error: {args.data} does not match {ckpt}: {e}; resume on the dataset the run trained on") from e
+            raise UserError(f"{run_dir} has no checkpoint to resume from")
         print(f"[hot_warp.distill] resumed {ckpt} at iteration {runner.current_learning_iteration} "
               f"(teacher probability {runner.alg.teacher_prob:.2f}, RL {'on' if runner.alg.rl_enabled else 'off'})", flush=True)
     start_it = runner.current_learning_iteration
@@ -328,6 +345,10 @@ def main(argv: list[str] | None = None) -> int:
         if runner.logger.writer is not None:
             runner.logger.stop_logging_writer()
         print(f"[hot_warp.distill] {'SIGTERM' if stop['signalled'] else 'time budget reached'} after {done} iterations", flush=True)
+    except BaseException:
+        if saved is None and latest_checkpoint(run_dir) is None:
+            shutil.rmtree(run_dir, ignore_errors=True)  # failed before its first checkpoint: no half-made run folder
+        raise
     finally:
         stop["restore"]()
     wall = time.time() - t0
@@ -341,7 +362,6 @@ def main(argv: list[str] | None = None) -> int:
     if latest_checkpoint(run_dir) is None:
         raise SystemExit(f"error: {run_dir}: stopped before the first iteration finished, nothing to evaluate")
 
-    test_ds = load_split(args.data, "test")
     if test_ds is None:
         return 0
     test_ds = select_skills(test_ds, skills_all)
@@ -364,4 +384,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_cli(main))

@@ -32,6 +32,8 @@ import time
 
 import numpy as np
 
+from .checkpoint import load_checkpoint
+from .cli import ArgumentParser, UserError, require_file, run_cli
 from .config import EnvConfig, from_dict
 
 DEFINITIONS = {
@@ -143,10 +145,9 @@ def evaluate(env, policy, seeds: int, methods=("hot", "open_loop")) -> dict:
 
 def load_policy(checkpoint: str, env):
     """The deterministic (mean-action) policy of a checkpoint written by ``hot_warp.train`` (or distill)."""
-    from .train import load_actor  # noqa: PLC0415
+    from .train import load_actor, read_run_config  # noqa: PLC0415
 
-    with open(os.path.join(os.path.dirname(os.path.abspath(checkpoint)), "config.json")) as f:
-        saved = json.load(f)
+    saved = read_run_config(os.path.dirname(os.path.abspath(checkpoint)))
     return load_actor(checkpoint, env, saved["preset"]), saved
 
 
@@ -163,9 +164,9 @@ def make_eval_env(env_cfg: EnvConfig, test_ds, num_envs: int, perturb_scale: flo
 
 def evaluate_checkpoint(checkpoint: str, test_ds, seeds: int = 3, device: str | None = None, num_envs: int = 256,
                         perturb_scale: float = 0.3) -> dict:
-    run_dir = os.path.dirname(os.path.abspath(checkpoint))
-    with open(os.path.join(run_dir, "config.json")) as f:
-        saved = json.load(f)
+    from .train import read_run_config  # noqa: PLC0415
+
+    saved = read_run_config(os.path.dirname(os.path.abspath(checkpoint)))
     env_cfg = from_dict(EnvConfig, saved["env"])
     if device:
         env_cfg.device = device
@@ -208,7 +209,7 @@ def write_report(report: dict, json_path: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m hot_warp.eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = ArgumentParser(prog="python -m hot_warp.eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", default=None, help="model_<it>.pt from a hot_warp.train run")
     p.add_argument("--data", required=True, help="test dataset dir (clips.npz + manifest.json)")
     p.add_argument("--skills", default="", help="comma-separated skills to evaluate (default: all)")
@@ -217,30 +218,47 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--device", default=None, help="cpu or cuda (default: the run's)")
     p.add_argument("--perturb-scale", type=float, default=0.3, help="initial-state perturbation scale (default: %(default)s)")
     p.add_argument("--open-loop-only", action="store_true", help="evaluate only the Open-Loop baseline")
-    p.add_argument("--hand", default="mano", help="hand (with --open-loop-only; default: %(default)s)")
-    p.add_argument("--object", default="bottle", help="object (with --open-loop-only; default: %(default)s)")
+    p.add_argument("--hand", default=None, help="hand (default: the dataset manifest's; must match it and the checkpoint's run)")
+    p.add_argument("--object", default=None, help="object (default: the dataset manifest's; must match it and the checkpoint's run)")
     p.add_argument("--wrist-velocity-target", action="store_true",
                    help="with --open-loop-only: the wrist drive damps towards the reference's velocity (ActionConfig.wrist_velocity_target)")
     p.add_argument("--json", default=None, help="write the report here (+ a markdown twin)")
     args = p.parse_args(argv)
-    from .train import load_split, select_skills  # noqa: PLC0415
+    from .train import dataset_assets, load_split, read_run_config, select_skills  # noqa: PLC0415
 
+    if args.seeds < 1 or args.num_envs < 1:
+        raise UserError(f"--seeds and --num-envs must be >= 1 (got {args.seeds}, {args.num_envs})")
+    if not args.open_loop_only:  # the checkpoint and its run first: they fix hand and object
+        if not args.checkpoint:
+            raise UserError("give --checkpoint (or --open-loop-only)")
+        if args.wrist_velocity_target:
+            raise UserError("--wrist-velocity-target is for --open-loop-only; a checkpoint's evaluation uses its run's setting")
+        require_file(args.checkpoint, "checkpoint", "--checkpoint")
+        load_checkpoint(args.checkpoint, map_location="cpu")  # a bad checkpoint is named before any env is built
+        run_dir = os.path.dirname(os.path.abspath(args.checkpoint))
+        run_env = read_run_config(run_dir)["env"]
+        for flag, given, kept in (("--hand", args.hand, run_env.get("hand")), ("--object", args.object, run_env.get("obj"))):
+            if given is not None and given != kept:
+                raise UserError(f"{flag} {given}: the checkpoint's run ({run_dir}/config.json) is for '{kept}'")
+    if not os.path.isdir(args.data):
+        raise UserError(f"--data {args.data}: no such dataset folder")
     ds = load_split(args.data, "test") or load_split(args.data, "train")
     if ds is None:
-        raise SystemExit(f"error: {args.data}: no clip dataset (clips.npz + manifest.json)")
+        raise UserError(f"--data {args.data}: no clip dataset (clips.npz + manifest.json, or test/ or train/ holding them)")
+    if args.open_loop_only:
+        hand, obj = dataset_assets(ds, args.data, args.hand, args.object)
+    else:
+        cfg_path = os.path.join(run_dir, "config.json")
+        dataset_assets(ds, args.data, run_env.get("hand"), run_env.get("obj"), given=(cfg_path, cfg_path))
     ds = select_skills(ds, [s for s in args.skills.split(",") if s])
     if args.open_loop_only:
         import warp as wp  # noqa: PLC0415
 
-        cfg = EnvConfig(hand=args.hand, obj=args.object, device=args.device or ("cuda" if wp.is_cuda_available() else "cpu"))
+        cfg = EnvConfig(hand=hand, obj=obj, device=args.device or ("cuda" if wp.is_cuda_available() else "cpu"))
         cfg.action.wrist_velocity_target = args.wrist_velocity_target
         env = make_eval_env(cfg, ds, min(args.num_envs, len(ds.clip_start) * args.seeds), args.perturb_scale)
         report = report_dict(env, evaluate(env, None, args.seeds, methods=("open_loop",)), ds, args.seeds, None, args.perturb_scale)
     else:
-        if not args.checkpoint:
-            raise SystemExit("error: give --checkpoint (or --open-loop-only)")
-        if args.wrist_velocity_target:
-            raise SystemExit("error: --wrist-velocity-target is for --open-loop-only; a checkpoint's evaluation uses its run's setting")
         report = evaluate_checkpoint(args.checkpoint, ds, args.seeds, args.device, args.num_envs, args.perturb_scale)
     if args.json:
         write_report(report, args.json)
@@ -250,4 +268,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_cli(main))

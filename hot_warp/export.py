@@ -17,6 +17,9 @@ import sys
 
 import numpy as np
 
+from .checkpoint import load_checkpoint
+from .cli import ArgumentParser, UserError, require_file, run_cli
+
 
 def export_rollout(env, clip: int, out: str, policy=None, ghost: bool = True) -> int:
     """Roll out ``clip`` from frame 0 in world 0 of ``env`` and write ``out``; return the number of frames."""
@@ -61,36 +64,47 @@ def export_rollout(env, clip: int, out: str, policy=None, ghost: bool = True) ->
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m hot_warp.export", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = ArgumentParser(prog="python -m hot_warp.export", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", default=None, help="policy checkpoint (omit with --open-loop)")
     p.add_argument("--open-loop", action="store_true", help="drive the hand open-loop by the reference instead of a policy")
     p.add_argument("--data", required=True, help="clip dataset dir")
     p.add_argument("--clip", type=int, default=0, help="clip index (default: %(default)s)")
     p.add_argument("--out", required=True, help="output .usda")
-    p.add_argument("--hand", default="mano", help="hand (with --open-loop; default: %(default)s)")
-    p.add_argument("--object", default="bottle", help="object (with --open-loop; default: %(default)s)")
+    p.add_argument("--hand", default=None, help="hand (default: the dataset manifest's; must match it and the checkpoint's run)")
+    p.add_argument("--object", default=None, help="object (default: the dataset manifest's; must match it and the checkpoint's run)")
     p.add_argument("--device", default="cpu", help="device (default: %(default)s)")
     p.add_argument("--no-ghost", action="store_true", help="do not add the reference as points")
     args = p.parse_args(argv)
     from .config import EnvConfig, from_dict  # noqa: PLC0415
     from .env import TrackingEnv  # noqa: PLC0415
-    from .train import load_split  # noqa: PLC0415
+    from .train import dataset_assets, load_split, read_run_config  # noqa: PLC0415
 
+    if not args.out.endswith((".usda", ".usd")):
+        raise UserError(f"--out {args.out}: expected a .usda or .usd path (the stage is written as text)")
+    if not args.open_loop:
+        if not args.checkpoint:
+            raise UserError("give --checkpoint or --open-loop")
+        require_file(args.checkpoint, "checkpoint", "--checkpoint")
+        load_checkpoint(args.checkpoint, map_location="cpu")  # a bad checkpoint is named before any env is built
+        run_dir = os.path.dirname(os.path.abspath(args.checkpoint))
+        cfg = from_dict(EnvConfig, read_run_config(run_dir)["env"])
+        for flag, given, kept in (("--hand", args.hand, cfg.hand), ("--object", args.object, cfg.obj)):
+            if given is not None and given != kept:
+                raise UserError(f"{flag} {given}: the checkpoint's run ({run_dir}/config.json) is for '{kept}'")
+    if not os.path.isdir(args.data):
+        raise UserError(f"--data {args.data}: no such dataset folder")
     ds = load_split(args.data, "test") or load_split(args.data, "train")
     if ds is None:
-        raise SystemExit(f"error: {args.data}: no clip dataset")
+        raise UserError(f"--data {args.data}: no clip dataset (clips.npz + manifest.json, or test/ or train/ holding them)")
     if not 0 <= args.clip < len(ds.clip_start):
-        raise SystemExit(f"error: --clip {args.clip} out of range (dataset has {len(ds.clip_start)} clips)")
+        raise UserError(f"--clip {args.clip} out of range (dataset has {len(ds.clip_start)} clips)")
     policy = None
     if args.open_loop:
-        cfg = EnvConfig(hand=args.hand, obj=args.object)
+        hand, obj = dataset_assets(ds, args.data, args.hand, args.object)
+        cfg = EnvConfig(hand=hand, obj=obj)
     else:
-        if not args.checkpoint:
-            raise SystemExit("error: give --checkpoint or --open-loop")
-        import json  # noqa: PLC0415
-
-        with open(os.path.join(os.path.dirname(os.path.abspath(args.checkpoint)), "config.json")) as f:
-            cfg = from_dict(EnvConfig, json.load(f)["env"])
+        cfg_path = os.path.join(run_dir, "config.json")
+        dataset_assets(ds, args.data, cfg.hand, cfg.obj, given=(cfg_path, cfg_path))
     cfg.num_envs = 1
     cfg.device = args.device
     cfg.perturb_scale = 0.0
@@ -103,10 +117,15 @@ def main(argv: list[str] | None = None) -> int:
         from .eval import load_policy  # noqa: PLC0415
 
         policy, _ = load_policy(args.checkpoint, env)
-    n = export_rollout(env, args.clip, args.out, policy, ghost=not args.no_ghost)
+    try:
+        n = export_rollout(env, args.clip, args.out, policy, ghost=not args.no_ghost)
+    except BaseException:
+        if os.path.exists(args.out + ".tmp.usda"):  # export_rollout's partial stage: a failure leaves nothing behind
+            os.unlink(args.out + ".tmp.usda")
+        raise
     print(f"wrote {args.out} ({n} frames at {env.fps} fps)")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_cli(main))

@@ -52,6 +52,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .cli import ArgumentParser, output_dir, run_cli
 from .config import EnvConfig
 from .hop.clips import ClipDataset
 
@@ -289,7 +290,7 @@ def main(argv=None) -> int:
     class Fmt(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
         pass
 
-    p = argparse.ArgumentParser(prog="python -m hot_warp.refine", description=__doc__, formatter_class=Fmt)
+    p = ArgumentParser(prog="python -m hot_warp.refine", description=__doc__, formatter_class=Fmt)
     p.add_argument("data", help="dataset folder: one split (has manifest.json) or a folder with train/ and test/")
     p.add_argument("--out", required=True, help="output folder (same layout as DATA)")
     p.add_argument("--skills", default="rotate", help="comma-separated skills whose clips are refined")
@@ -318,23 +319,26 @@ def main(argv=None) -> int:
         if not splits:
             raise SystemExit(f"error: {a.data}: neither a dataset (manifest.json) nor a folder with train/ or test/")
     skills = [s for s in a.skills.split(",") if s]
-    for name, path in splits:
+    datasets = []
+    for _, path in splits:  # every split is read (and checked) before the first is refined
         try:
-            ds = ClipDataset.load(path)
+            datasets.append(ClipDataset.load(path))
         except ValueError as e:
             raise SystemExit(f"error: {e}") from None
-        env_cfg = EnvConfig(hand=ds.manifest["hand"], obj=ds.manifest["object"], device=a.device)
-        print(f"{path}: {len(ds.clip_start)} clips", file=sys.stderr)
-        try:
-            out = refine_dataset(ds, env_cfg, cfg, skills, a.max_worlds, log=lambda s: print(s, file=sys.stderr))
-        except ValueError as e:
-            raise SystemExit(f"error: {path}: {e}") from None
-        dest = os.path.join(a.out, name) if name else a.out
-        out.save(dest)
-        acc = [c["refine"]["accepted"] for c in out.manifest["clips"] if "refine" in c]
-        print(f"{dest}: {sum(acc)} of {len(acc)} clips refined")
+    # OUT is written as a whole once every split is refined: a failure leaves nothing behind
+    with output_dir(a.out) as tmp:
+        for (name, path), ds in zip(splits, datasets, strict=True):
+            env_cfg = EnvConfig(hand=ds.manifest["hand"], obj=ds.manifest["object"], device=a.device)
+            print(f"{path}: {len(ds.clip_start)} clips", file=sys.stderr)
+            try:
+                out = refine_dataset(ds, env_cfg, cfg, skills, a.max_worlds, log=lambda s: print(s, file=sys.stderr))
+            except ValueError as e:
+                raise SystemExit(f"error: {path}: {e}") from None
+            out.save(os.path.join(tmp, name) if name else tmp)
+            acc = [c["refine"]["accepted"] for c in out.manifest["clips"] if "refine" in c]
+            print(f"{os.path.join(a.out, name) if name else a.out}: {sum(acc)} of {len(acc)} clips refined")
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(run_cli(main))

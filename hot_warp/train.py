@@ -19,15 +19,16 @@ from __future__ import annotations
 import argparse
 import copy
 import dataclasses
-import glob
 import json
 import os
-import re
+import shutil
 import signal
 import sys
 import threading
 import time
 
+from .checkpoint import CheckpointError, checkpoints, load_checkpoint
+from .cli import ArgumentParser, UserError, check_keys, one_line, read_json, run_cli
 from .config import EnvConfig, from_dict, to_dict
 from .learn import configure_cuda_math, fuse_optimizer
 from .learn import learn as learn_loop
@@ -63,6 +64,10 @@ PRESETS = {
              "learning_rate": 1e-3, "hidden_dims": [64, 64, 64], "value_loss_coef": 5.0,
              "warm_start": 0, "freeze_iterations": 0},
 }
+SAVE_INTERVAL = 20
+"""Iterations between checkpoints unless ``--save-interval`` says otherwise (kept in the run's config.json)."""
+EVAL_SEEDS = 2
+"""Seeds per test clip in the final evaluation unless ``--eval-seeds`` says otherwise (kept in the run's config.json)."""
 ACTION_STD = 0.055
 """Fixed Gaussian action std (paper Table "Action Distribution Variance 0.055" = exp(-2.9), not learned)."""
 
@@ -116,7 +121,6 @@ def rsl_rl_config(preset: dict, seed: int, save_interval: int = 50, experiment: 
 
 def load_actor(checkpoint: str, env, preset: dict):
     """The actor (rsl-rl ``MLPModel``) of a checkpoint, on the env's device, in eval mode (mean actions)."""
-    import torch  # noqa: PLC0415
     from rsl_rl.models import MLPModel  # noqa: PLC0415
     from tensordict import TensorDict  # noqa: PLC0415
 
@@ -126,9 +130,15 @@ def load_actor(checkpoint: str, env, preset: dict):
     cfg = rsl_rl_config(preset, 0)["actor"]
     cfg.pop("class_name")
     actor = MLPModel(obs, {"actor": ["policy"]}, "actor", env.num_actions, **cfg)
-    state = torch.load(checkpoint, weights_only=False, map_location=device)
+    state = load_checkpoint(checkpoint, map_location=device)
     key = "actor_state_dict" if "actor_state_dict" in state else "student_state_dict"
-    actor.load_state_dict(state[key])
+    if key not in state:
+        raise UserError(f"{checkpoint}: no 'actor_state_dict' (not a checkpoint of hot_warp.train or distill)")
+    try:
+        actor.load_state_dict(state[key])
+    except RuntimeError as e:  # another network: the run's config.json does not describe this checkpoint
+        raise UserError(f"{checkpoint}: its actor does not fit the run's config.json (preset hidden_dims, the hand's "
+                        f"{env.num_actions} actions): {one_line(e)}") from None
     return actor.to(device).eval()
 
 
@@ -162,8 +172,14 @@ def make_runner(vec_env, train_cfg: dict, log_dir: str | None, device: str):
             os.replace(tmp, path)
 
         def load(self, path: str, load_cfg=None, strict: bool = True, map_location=None) -> dict:
-            # onto this runner's device: a run saved on CUDA resumes on a CPU-only machine (and the other way round)
-            infos = super().load(path, load_cfg, strict, map_location or self.device)
+            # OnPolicyRunner.load with weights_only=True (hot_warp.checkpoint), onto this runner's device: a run saved
+            # on CUDA resumes on a CPU-only machine (and the other way round)
+            loaded = load_checkpoint(path, map_location or self.device)
+            if "actor_state_dict" not in loaded or "iter" not in loaded:
+                raise CheckpointError(f"{path}: not a training checkpoint (no actor_state_dict or iter)")
+            if self.alg.load(loaded, load_cfg, strict):
+                self.current_learning_iteration = loaded["iter"]
+            infos = loaded.get("infos")
             # the checkpoint's iteration is finished: continue with the next one
             self.current_learning_iteration += 1
             if self.cfg.get("fused_adam", True):
@@ -204,10 +220,58 @@ def init_distributed(device: str | None) -> tuple[int, int, str]:
 
 
 def latest_checkpoint(run_dir: str) -> str | None:
-    files = glob.glob(os.path.join(run_dir, "model_*.pt"))
-    if not files:
-        return None
-    return max(files, key=lambda f: int(re.search(r"model_(\d+)\.pt$", f).group(1)))
+    """The run's newest ``model_<it>.pt`` (None if it has none)."""
+    found = checkpoints(run_dir)
+    return found[0] if found else None
+
+
+def resume_checkpoint(runner, run_dir: str, data: str, rank: int = 0) -> str | None:
+    """Load the run's newest readable checkpoint into ``runner`` and return its path (None: the run has none).
+
+    A checkpoint that does not load (cut short by a crash, corrupt) is passed over for the one before it; once one
+    loads, each passed over is reported in one warning line and moved aside to ``model_<it>.pt.corrupt`` (by rank 0).
+
+    Raises:
+        UserError: no checkpoint of the run loads, or one does not fit the dataset ``data``.
+    """
+    found = checkpoints(run_dir)
+    if rank == 0:
+        for name in os.listdir(run_dir) if os.path.isdir(run_dir) else ():
+            if name.startswith("model_") and name.endswith(".pt.tmp"):  # a save cut short (kill -9)
+                os.remove(os.path.join(run_dir, name))
+    bad = []
+    for path in found:
+        try:
+            runner.load(path)
+        except CheckpointError as e:
+            bad.append((path, one_line(e)))
+            continue
+        except ValueError as e:  # the clip sampler's state does not fit this dataset (hot_warp.sampling)
+            raise UserError(f"--data {data} does not match {path}: {e}; resume on the dataset the run trained on") from e
+        for b, why in bad:
+            moved = ""
+            if rank == 0:
+                os.replace(b, b + ".corrupt")
+                moved = f", moved to {os.path.basename(b)}.corrupt"
+            print(f"warning: {why}{moved}; resuming from {os.path.basename(path)}", file=sys.stderr, flush=True)
+        return path
+    if bad:
+        raise UserError(f"{run_dir}: none of its {len(bad)} checkpoints loads; the newest: {bad[0][1]}")
+    return None
+
+
+def read_run_config(run_dir: str, keys=("env", "preset", "data", "skills", "seed")) -> dict:
+    """The ``config.json`` of a run folder.
+
+    Raises:
+        UserError: naming the folder or the file: no such folder, no config.json, unreadable, or a key missing.
+    """
+    if not os.path.isdir(run_dir):
+        raise UserError(f"{run_dir}: no such run folder")
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.exists(path):
+        raise UserError(f"{run_dir}: not a run folder (no config.json)")
+    return check_keys(read_json(path, "run config"), keys, path)
 
 
 def select_skills(ds, skills: list[str] | None):
@@ -249,16 +313,60 @@ def default_dataset(hand: str, obj: str, root: str, clips: int, skills: list[str
     return out
 
 
+def train_split(data: str):
+    """The train split of the dataset ``data``; a :class:`UserError` if it has none (ValueError: an invalid file)."""
+    if not os.path.isdir(data):
+        raise UserError(f"--data {data}: no such dataset folder")
+    ds = load_split(data, "train")
+    if ds is None:
+        raise UserError(f"--data {data}: no train split (expected {os.path.join(data, 'train', 'manifest.json')})")
+    return ds
+
+
+def split_dir(data: str, split: str) -> str | None:
+    """The folder of ``split`` in the dataset ``data`` (``data/split``; ``data`` itself for a one-split dataset's
+    train split), or None."""
+    path = os.path.join(data, split)
+    if os.path.exists(os.path.join(path, "manifest.json")):
+        return path
+    if split == "train" and os.path.exists(os.path.join(data, "manifest.json")):
+        return data
+    return None
+
+
 def load_split(data: str, split: str):
+    """The ``split`` of the dataset ``data`` (a :class:`~hot_warp.hop.clips.ClipDataset`), or None if it has none.
+
+    Raises:
+        ValueError: a file of the split is unreadable or invalid (named, with the key).
+    """
     from .hop.clips import ClipDataset  # noqa: PLC0415
 
-    path = os.path.join(data, split)
-    if not os.path.exists(os.path.join(path, "manifest.json")):
-        if split == "train" and os.path.exists(os.path.join(data, "manifest.json")):
-            path = data
-        else:
-            return None
-    return ClipDataset.load(path)
+    path = split_dir(data, split)
+    return None if path is None else ClipDataset.load(path)
+
+
+def dataset_assets(ds, data: str, hand: str | None = None, obj: str | None = None,
+                   given: tuple[str, str] = ("--hand", "--object")) -> tuple[str, str]:
+    """The (hand, object) the dataset ``ds`` (read from ``data``) holds clips of, by its manifest. A ``hand`` / ``obj``
+    given explicitly (by ``given``: the flags, or a run's config.json) must be those, and the hand's finger DoF the clips'.
+
+    Raises:
+        UserError: one line naming ``data``'s manifest, the field and what gave the other value.
+    """
+    from .assets.library import load_hand_spec  # noqa: PLC0415
+
+    where = f"--data {data}: manifest.json"
+    m = ds.manifest
+    for field, want, by in (("hand", hand, given[0]), ("object", obj, given[1])):
+        if want is not None and m[field] != want:
+            raise UserError(f"{where} has {field} '{m[field]}', not '{want}' ({by})")
+    spec = load_hand_spec(m["hand"])
+    names = [d.name for d in spec.finger_dofs]
+    if list(m["dof_names"]) != names:
+        raise UserError(f"{where} has {len(m['dof_names'])} dof_names, hand '{m['hand']}' has {len(names)} finger DoF "
+                        f"({'other names' if len(names) == len(m['dof_names']) else 'another count'}): clips of another hand model")
+    return m["hand"], m["object"]
 
 
 def _reward_weights(pairs: list[str]) -> dict[str, float]:
@@ -305,9 +413,9 @@ def _stop_on_sigterm(vec) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m hot_warp.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--hand", default="mano", help="hand asset (default: %(default)s)")
-    p.add_argument("--object", default="bottle", help="object asset (default: %(default)s)")
+    p = ArgumentParser(prog="python -m hot_warp.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--hand", default=None, help="hand asset (default: the dataset manifest's; mano for the embedded default)")
+    p.add_argument("--object", default=None, help="object asset (default: the dataset manifest's; bottle for the embedded default)")
     p.add_argument("--skills", default="grasp", help="comma-separated skills to train on (default: %(default)s)")
     p.add_argument("--data", default=None, help="HOP dataset dir with train/ and test/ (default: synthesise the embedded default; with --resume: the run's)")
     p.add_argument("--preset", default=None, choices=sorted(PRESETS), help="PPO preset (default: cpu on CPU, gpu on CUDA)")
@@ -318,7 +426,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
     p.add_argument("--resume", default=None, help="run folder to continue from its newest checkpoint")
     p.add_argument("--runs", default="runs", help="where run folders go (default: %(default)s)")
-    p.add_argument("--save-interval", type=int, default=20, help="iterations between checkpoints (default: %(default)s)")
+    p.add_argument("--save-interval", type=int, default=None,
+                   help=f"iterations between checkpoints (default: {SAVE_INTERVAL}; with --resume the run's)")
     p.add_argument("--default-clips", type=int, default=120, help="clips in the embedded default dataset (default: %(default)s)")
     p.add_argument("--scale-prob", type=float, default=0.2,
                    help="share of worlds with the object scaled by U(0.75, 1.5), drawn once per world (paper: 0.2; default: %(default)s)")
@@ -373,7 +482,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--loop", default=None, choices=("hot", "rsl_rl"),
                    help="iteration loop: hot_warp.learn's (no host sync per step) or rsl-rl's OnPolicyRunner.learn (default: hot)")
     p.add_argument("--no-eval", action="store_true", help="skip the final evaluation")
-    p.add_argument("--eval-seeds", type=int, default=2, help="seeds per test clip in the final evaluation (default: %(default)s)")
+    p.add_argument("--eval-seeds", type=int, default=None,
+                   help=f"seeds per test clip in the final evaluation (default: {EVAL_SEEDS}; with --resume the run's)")
     args = p.parse_args(argv)
 
     import torch  # noqa: PLC0415
@@ -387,13 +497,12 @@ def main(argv: list[str] | None = None) -> int:
         rank, world, dist_device = init_distributed(args.device)
         args.device = dist_device
     if args.resume:
-        cfg_path = os.path.join(args.resume, "config.json")
-        if not os.path.exists(cfg_path):
-            raise SystemExit(f"error: {args.resume}: not a run folder (no config.json)")
-        with open(cfg_path) as f:
-            saved = json.load(f)
+        saved, cfg_path = read_run_config(args.resume), os.path.join(args.resume, "config.json")
         run_dir = args.resume
         env_cfg = from_dict(EnvConfig, saved["env"])
+        for flag, given, kept in (("--hand", args.hand, env_cfg.hand), ("--object", args.object, env_cfg.obj)):
+            if given is not None and given != kept:
+                raise UserError(f"{flag} {given}: {cfg_path} trains on '{kept}'; --resume continues the run as it was made")
         preset = saved["preset"]
         # --data on a resume: the same dataset at another path (a run moved to another machine)
         data = args.data or saved["data"]
@@ -401,6 +510,8 @@ def main(argv: list[str] | None = None) -> int:
         seed = saved["seed"]
         if args.device:
             env_cfg.device = args.device
+        train_ds = train_split(data)
+        dataset_assets(train_ds, data, env_cfg.hand, env_cfg.obj, given=(cfg_path, cfg_path))
     else:
         device = args.device or ("cuda" if wp.is_cuda_available() else "cpu")
         preset_name = args.preset or ("gpu" if device.startswith("cuda") else "cpu")
@@ -425,8 +536,11 @@ def main(argv: list[str] | None = None) -> int:
             preset["exploration_frames"] = args.exploration_frames
         skills = [s for s in args.skills.split(",") if s]
         seed = args.seed
-        data = args.data or default_dataset(args.hand, args.object, os.path.join(args.runs, "data"), args.default_clips, skills, seed)
-        env_cfg = EnvConfig(hand=args.hand, obj=args.object, num_envs=preset["num_envs"], device=device, seed=seed)
+        data = args.data or default_dataset(args.hand or "mano", args.object or "bottle", os.path.join(args.runs, "data"),
+                                            args.default_clips, skills, seed)
+        train_ds = train_split(data)
+        hand, obj = dataset_assets(train_ds, data, args.hand, args.object)
+        env_cfg = EnvConfig(hand=hand, obj=obj, num_envs=preset["num_envs"], device=device, seed=seed)
         env_cfg.action.wrist_feedforward = args.wrist_feedforward or preset["residual_to_reference"]
         if preset["residual_to_reference"]:
             env_cfg.action.finger_residual = args.finger_residual_scale
@@ -454,7 +568,7 @@ def main(argv: list[str] | None = None) -> int:
                     raise SystemExit(f"error: --{key.replace('_', '-')} must be > 0 (got {v})")
                 setattr(env_cfg.action, key, v)
         stamp = time.strftime("%Y%m%d-%H%M%S")
-        name = args.run_name or f"{'-'.join(skills)}__{args.hand}__{args.object}__{seed}__{stamp}"
+        name = args.run_name or f"{'-'.join(skills)}__{hand}__{obj}__{seed}__{stamp}"
         if world > 1:
             import torch.distributed as dist  # noqa: PLC0415
 
@@ -462,26 +576,28 @@ def main(argv: list[str] | None = None) -> int:
             dist.broadcast_object_list(box, src=0)  # every rank uses rank 0's run folder
             name = box[0]
         run_dir = os.path.join(args.runs, name)
-        os.makedirs(run_dir, exist_ok=True)
-    if not args.resume and rank == 0:
-        with open(os.path.join(run_dir, "config.json"), "w") as f:
-            json.dump({"env": to_dict(env_cfg), "preset": preset, "data": os.path.abspath(data), "skills": skills, "seed": seed,
-                       "sampling": dataclasses.asdict(SamplingConfig()), "curriculum": dataclasses.asdict(CurriculumConfig())}, f, indent=1)
+    # options a resume keeps (the run's config.json): given again with --resume, they must be the run's
+    run_opts = {"save_interval": args.save_interval, "eval_seeds": args.eval_seeds}
+    for key, default in (("save_interval", SAVE_INTERVAL), ("eval_seeds", EVAL_SEEDS)):
+        if args.resume and key in saved:
+            if run_opts[key] is not None and run_opts[key] != saved[key]:
+                raise UserError(f"--{key.replace('_', '-')} {run_opts[key]}: {cfg_path} has {key} {saved[key]}; "
+                                f"--resume continues the run as it was made")
+            run_opts[key] = saved[key]
+        elif run_opts[key] is None:
+            run_opts[key] = default
+        if run_opts[key] < 1:
+            raise UserError(f"--{key.replace('_', '-')} must be >= 1 (got {run_opts[key]})")
 
     if world > 1:
         env_cfg.device = dist_device
         env_cfg.seed = seed + 1000 * rank  # per-rank env shard: its own resets and perturbations
     torch.manual_seed(seed)
-    train_ds = load_split(data, "train")
-    if train_ds is None:
-        raise SystemExit(f"error: {data}: no train split (expected {data}/train/manifest.json)")
     train_ds = select_skills(train_ds, skills)
-    if train_ds.manifest["hand"] != env_cfg.hand or train_ds.manifest["object"] != env_cfg.obj:
-        raise SystemExit(f"error: {data} holds {train_ds.manifest['hand']}/{train_ds.manifest['object']} clips, not {env_cfg.hand}/{env_cfg.obj}")
     t0 = time.time()
     env = TrackingEnv(env_cfg, train_ds)
     vec = HotVecEnv(env, preset["num_steps_per_env"], seed=seed + rank)
-    train_cfg = rsl_rl_config(preset, seed, save_interval=args.save_interval)
+    train_cfg = rsl_rl_config(preset, seed, save_interval=run_opts["save_interval"])
     torch_device = (f"cuda:{env.device.ordinal}" if world > 1 else "cuda") if env.device.is_cuda else "cpu"
     anchored = preset.get("anchor_weight", 0.0) > 0.0
     if anchored:
@@ -491,13 +607,19 @@ def main(argv: list[str] | None = None) -> int:
     runner = make_runner(vec, copy.deepcopy(train_cfg), run_dir if rank == 0 else None, torch_device)
     if anchored:
         runner.alg.configure(env, preset["anchor_weight"], preset.get("anchor_decay", 0.99), preset.get("anchor_min", 0.0))
-    ckpt = latest_checkpoint(run_dir)
+    fresh = not args.resume and not os.path.isdir(run_dir)
+    if not args.resume and rank == 0:
+        # the run folder appears once the data, the env and the runner are built: a bad input leaves nothing behind
+        from .assets.atomic import atomic_write_text  # noqa: PLC0415
+
+        atomic_write_text(os.path.join(run_dir, "config.json"), json.dumps(
+            {"env": to_dict(env_cfg), "preset": preset, "data": os.path.abspath(data), "skills": skills, "seed": seed,
+             "sampling": dataclasses.asdict(SamplingConfig()), "curriculum": dataclasses.asdict(CurriculumConfig()), **run_opts}, indent=1))
+    ckpt = resume_checkpoint(runner, run_dir, data, rank)
     if ckpt:
-        try:
-            runner.load(ckpt)
-        except ValueError as e:  # the clip sampler's state does not fit this dataset (hot_warp.sampling)
-            raise SystemExit(f"error: {data} does not match {ckpt}: {e}; resume on the dataset the run trained on") from e
         print(f"[hot_warp.train] resumed {ckpt} at iteration {runner.current_learning_iteration}", flush=True)
+    elif args.resume:
+        print(f"[hot_warp.train] {run_dir} has no checkpoint yet: training starts at iteration 0", flush=True)
     print(f"[hot_warp.train] {len(train_ds.clip_start)} clips, {env.num_envs} worlds on {env.device}, obs {env.num_obs}, "
           f"actions {env.num_actions}, built in {time.time() - t0:.1f}s -> {run_dir}", flush=True)
     if not ckpt and preset.get("actor_init") == "zero_output":
@@ -519,6 +641,9 @@ def main(argv: list[str] | None = None) -> int:
     start_it = runner.current_learning_iteration
     rollouts0 = vec.rollouts
     t_train = time.time()
+    test_ds = None if args.no_eval else load_split(data, "test")  # read (and checked) before the training
+    if test_ds is not None:
+        dataset_assets(test_ds, data, env_cfg.hand, env_cfg.obj, given=("the train split's", "the train split's"))
     stop = _stop_on_sigterm(vec)
     try:
         runner.learn(iters)
@@ -533,6 +658,10 @@ def main(argv: list[str] | None = None) -> int:
             runner.logger.stop_logging_writer()
         why = "SIGTERM" if stop["signalled"] else "time budget reached"
         print(f"[hot_warp.train] {why} after {done} iterations", flush=True)
+    except BaseException:
+        if fresh and rank == 0 and not latest_checkpoint(run_dir):
+            shutil.rmtree(run_dir, ignore_errors=True)  # failed before its first checkpoint: no half-made run folder
+        raise
     finally:
         stop["restore"]()
     wall = time.time() - t_train
@@ -562,14 +691,13 @@ def main(argv: list[str] | None = None) -> int:
     if stop["signalled"]:
         print("[hot_warp.train] stopped by SIGTERM: skipping evaluation (resume with --resume RUN)", flush=True)
         return 0
-    test_ds = load_split(data, "test")
     if test_ds is None:
         print("[hot_warp.train] no test split: skipping evaluation", flush=True)
         return 0
     from .eval import evaluate_checkpoint, write_report  # noqa: PLC0415
 
     del runner, vec, env
-    report = evaluate_checkpoint(ckpt, select_skills(test_ds, skills), seeds=args.eval_seeds, device=env_cfg.device, num_envs=min(256, preset["num_envs"] * 4))
+    report = evaluate_checkpoint(ckpt, select_skills(test_ds, skills), seeds=run_opts["eval_seeds"], device=env_cfg.device, num_envs=min(256, preset["num_envs"] * 4))
     write_report(report, os.path.join(run_dir, "eval.json"))
     return 0
 
@@ -632,4 +760,4 @@ def device_name(env) -> str:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_cli(main))

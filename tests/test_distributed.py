@@ -36,6 +36,6 @@ def test_two_rank_gloo_training_keeps_parameters_identical(tmp_path):
     sums = summary["rank_actor_checksums"]
     assert summary["ranks"] == 2 and len(sums) == 2 and sums[0] == sums[1]
     # only rank 0 writes the run folder; an update did happen between the two checkpoints
-    a = torch.load(os.path.join(run, "model_0.pt"), weights_only=False)["actor_state_dict"]
-    b = torch.load(os.path.join(run, "model_1.pt"), weights_only=False)["actor_state_dict"]
+    a = torch.load(os.path.join(run, "model_0.pt"), weights_only=True)["actor_state_dict"]
+    b = torch.load(os.path.join(run, "model_1.pt"), weights_only=True)["actor_state_dict"]
     assert any(not torch.equal(a[k], b[k]) for k in a)

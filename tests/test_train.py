@@ -59,7 +59,7 @@ def test_resume_continues_from_saved_iteration(run):
 
     assert main(["--resume", run, "--max-iterations", "1", "--no-eval"]) == 0
     assert os.path.exists(os.path.join(run, "model_2.pt"))
-    state = torch.load(os.path.join(run, "model_2.pt"), weights_only=False)
+    state = torch.load(os.path.join(run, "model_2.pt"), weights_only=True)
     assert state["iter"] == 2
     assert "env_state" in state["infos"] and state["infos"]["env_state"]["sampler"]["iteration"] == 3
 
@@ -135,7 +135,7 @@ def test_distillation_time_budget_stops_saves_and_evaluates(run, data, tmp_path)
     with open(os.path.join(d, "train_summary.json")) as f:
         s = json.load(f)
     assert 0 < s["iterations"] < 1000 and s["env_steps"] > 0
-    assert torch.load(os.path.join(d, f"model_{s['iterations'] - 1}.pt"), weights_only=False)["iter"] == s["iterations"] - 1
+    assert torch.load(os.path.join(d, f"model_{s['iterations'] - 1}.pt"), weights_only=True)["iter"] == s["iterations"] - 1
     with open(os.path.join(d, "eval.json")) as f:
         assert {"student", "teachers", "open_loop"} <= json.load(f)["methods"].keys()
     with pytest.raises(SystemExit, match="max-minutes"):
@@ -155,7 +155,7 @@ def test_time_budget_stops_cleanly_and_checkpoints(data, tmp_path):
         s = json.loads(f.readline())
     assert 0 < s["iterations_this_run"] < 1000
     last = s["iterations_this_run"] - 1
-    assert torch.load(os.path.join(run, f"model_{last}.pt"), weights_only=False)["iter"] == last
+    assert torch.load(os.path.join(run, f"model_{last}.pt"), weights_only=True)["iter"] == last
     assert len(glob.glob(os.path.join(run, "events.out.tfevents.*"))) == 1  # one TensorBoard file per run
 
 
@@ -184,7 +184,7 @@ def test_sigterm_stops_at_an_iteration_boundary_and_checkpoints(data, tmp_path, 
     with open(os.path.join(run, "train_summary.json")) as f:
         s = json.loads(f.readline())
     assert s["iterations_this_run"] == 2  # the third rollout's update is dropped
-    assert torch.load(os.path.join(run, "model_1.pt"), weights_only=False)["iter"] == 1
+    assert torch.load(os.path.join(run, "model_1.pt"), weights_only=True)["iter"] == 1
     assert not os.path.exists(os.path.join(run, "eval.json"))  # a signalled run skips the evaluation
     assert "SIGTERM after 2 iterations" in capsys.readouterr().out
 
@@ -242,7 +242,7 @@ def test_train_with_warm_start_keeps_the_actor_fixed_while_frozen(data, tmp_path
     with open(os.path.join(run_dir, "warm_start.json")) as f:
         ws = json.load(f)
     assert ws["iterations"] == 2 and ws["freeze_iterations"] == 2 and np.isfinite(ws["final_mse"])
-    ck = [torch.load(os.path.join(run_dir, f"model_{i}.pt"), weights_only=False) for i in range(3)]
+    ck = [torch.load(os.path.join(run_dir, f"model_{i}.pt"), weights_only=True) for i in range(3)]
 
     def same(a, b, key):
         return all(torch.equal(a[key][k], b[key][k]) for k in a[key] if not k.startswith("obs_normalizer"))
@@ -273,7 +273,7 @@ def test_run_moved_by_its_parts_resumes_on_another_dataset_path(run, data, tmp_p
     assert sorted(os.listdir(moved)) == sorted(["config.json", name] + [os.path.basename(e) for e in glob.glob(os.path.join(run, "events.*"))])
     with open(ckpt, "rb") as a, open(os.path.join(moved, name), "rb") as b:
         assert a.read() == b.read()
-    assert "optimizer_state_dict" in torch.load(os.path.join(moved, name), weights_only=False)
+    assert "optimizer_state_dict" in torch.load(os.path.join(moved, name), weights_only=True)
     bad = subprocess.run(["bash", script, "unpack", str(tmp_path / "none" / "run.tar"), str(tmp_path / "x")], capture_output=True, text=True)
     assert bad.returncode != 0 and "no parts" in bad.stderr
 
@@ -291,7 +291,7 @@ def test_run_moved_by_its_parts_resumes_on_another_dataset_path(run, data, tmp_p
     with pytest.raises(SystemExit, match="training clips"):
         main(["--resume", moved, "--data", other, "--max-iterations", "1", "--no-eval"])
     assert main(["--resume", moved, "--data", new_data, "--max-iterations", "1", "--no-eval"]) == 0
-    assert torch.load(os.path.join(moved, f"model_{it + 1}.pt"), weights_only=False)["iter"] == it + 1
+    assert torch.load(os.path.join(moved, f"model_{it + 1}.pt"), weights_only=True)["iter"] == it + 1
 
 
 def test_anchor_schedule_skips_frozen_updates_and_resumes(data, tmp_path):
@@ -306,10 +306,10 @@ def test_anchor_schedule_skips_frozen_updates_and_resumes(data, tmp_path):
                  "--runs", runs, "--no-eval", "--save-interval", "1", "--warm-start", "1", "--freeze-iterations", "1",
                  "--anchor-weight", "1.0", "--anchor-decay", "0.5", "--run-name", "anc"]) == 0
     run_dir = os.path.join(runs, "anc")
-    weights = [torch.load(os.path.join(run_dir, f"model_{i}.pt"), weights_only=False)["anchor_state"]["weight"] for i in range(3)]
+    weights = [torch.load(os.path.join(run_dir, f"model_{i}.pt"), weights_only=True)["anchor_state"]["weight"] for i in range(3)]
     assert weights == [1.0, 0.5, 0.25]
     assert main(["--resume", run_dir, "--max-iterations", "1", "--no-eval"]) == 0
-    assert torch.load(os.path.join(run_dir, "model_3.pt"), weights_only=False)["anchor_state"]["weight"] == 0.125
+    assert torch.load(os.path.join(run_dir, "model_3.pt"), weights_only=True)["anchor_state"]["weight"] == 0.125
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     by_step = {}
@@ -497,7 +497,7 @@ def test_residual_to_reference_starts_as_the_open_loop_controller(data, tmp_path
     assert cfg["env"]["action"]["wrist_feedforward"] and cfg["env"]["action"]["finger_residual"] == 0.5
     assert cfg["preset"]["warm_start"] == 0 and cfg["preset"]["actor_init"] == "zero_output"
     assert not os.path.exists(os.path.join(run_dir, "warm_start.json"))
-    ck = [torch.load(os.path.join(run_dir, f"model_{i}.pt"), weights_only=False)["actor_state_dict"] for i in range(2)]
+    ck = [torch.load(os.path.join(run_dir, f"model_{i}.pt"), weights_only=True)["actor_state_dict"] for i in range(2)]
     last = [k for k in ck[0] if k.startswith("mlp.") and k.endswith(".weight")][-1]
     assert torch.count_nonzero(ck[0][last]) == 0 and torch.count_nonzero(ck[0][last.replace("weight", "bias")]) == 0
     assert torch.count_nonzero(ck[1][last]) > 0
@@ -690,15 +690,15 @@ def test_resume_loads_a_cuda_checkpoint_onto_the_cpu(data, tmp_path, monkeypatch
                  "--runs", runs, "--no-eval", "--save-interval", "1", "--run-name", "gpu_run"]) == 0
     run_dir = os.path.join(runs, "gpu_run")
     ckpt = os.path.join(run_dir, "model_0.pt")
-    state = torch.load(ckpt, weights_only=False)
+    state = torch.load(ckpt, weights_only=True)
     with monkeypatch.context() as m:
         m.setattr(ts, "location_tag", lambda storage: "cuda:0")
         torch.save(state, ckpt)
     if not torch.cuda.is_available():
         with pytest.raises(RuntimeError, match="CUDA"):
-            torch.load(ckpt, weights_only=False)
+            torch.load(ckpt, weights_only=True)
     assert main(["--resume", run_dir, "--max-iterations", "1", "--no-eval"]) == 0
-    assert torch.load(os.path.join(run_dir, "model_1.pt"), weights_only=False)["iter"] == 1
+    assert torch.load(os.path.join(run_dir, "model_1.pt"), weights_only=True)["iter"] == 1
 
 
 def test_distillation_ppo_pass_sees_the_policy_that_acted(run, data, tmp_path, monkeypatch):
@@ -740,11 +740,11 @@ def test_distillation_resume_continues_schedule_and_curves(run, data, tmp_path):
     args = ["--max-iterations", "3", "--stage1-iters", "1", "--stage2-iters", "4", "--runs", runs, "--eval-seeds", "1"]
     assert main(["--teachers", run, "--data", data, "--device", "cpu", *args]) == 0
     (d,) = glob.glob(os.path.join(runs, "distill-*"))
-    first = torch.load(os.path.join(d, "model_2.pt"), weights_only=False)
+    first = torch.load(os.path.join(d, "model_2.pt"), weights_only=True)
     assert first["iter"] == 2 and first["distill_state"]["iteration"] == 3
     assert main(["--resume", d, "--max-iterations", "2", "--eval-seeds", "1"]) == 0
     assert glob.glob(os.path.join(runs, "distill-*")) == [d]  # no new run folder
-    state = torch.load(os.path.join(d, "model_4.pt"), weights_only=False)
+    state = torch.load(os.path.join(d, "model_4.pt"), weights_only=True)
     assert state["iter"] == 4 and state["distill_state"]["iteration"] == 5
     assert state["infos"]["env_state"]["sampler"]["iteration"] > first["infos"]["env_state"]["sampler"]["iteration"]
     with open(os.path.join(d, "train_summary.json")) as f:
@@ -766,9 +766,9 @@ def test_distillation_resume_with_ev_threshold_turns_rl_on_and_records_it(run, d
     assert main(["--teachers", run, "--data", data, "--device", "cpu", "--max-iterations", "3", "--stage1-iters", "1",
                  "--stage2-iters", "2", "--ev-threshold=2", "--runs", runs, "--eval-seeds", "1"]) == 0
     (d,) = glob.glob(os.path.join(runs, "distill-*"))
-    assert torch.load(os.path.join(d, "model_2.pt"), weights_only=False)["distill_state"]["rl_enabled"] is False
+    assert torch.load(os.path.join(d, "model_2.pt"), weights_only=True)["distill_state"]["rl_enabled"] is False
     assert main(["--resume", d, "--max-iterations", "4", "--ev-threshold=-1e9", "--eval-seeds", "1"]) == 0
-    state = torch.load(os.path.join(d, "model_6.pt"), weights_only=False)["distill_state"]
+    state = torch.load(os.path.join(d, "model_6.pt"), weights_only=True)["distill_state"]
     assert state["rl_enabled"] is True and state["iteration"] == 7
     with open(os.path.join(d, "config.json")) as f:
         cfg = json.load(f)

@@ -5,7 +5,7 @@ import sys
 import torch
 
 path, lr = sys.argv[1], float(sys.argv[2])
-s = torch.load(path, weights_only=False)
+s = torch.load(path, weights_only=True)
 for g in s["optimizer_state_dict"]["param_groups"]:
     g["lr"] = lr
 torch.save(s, path)

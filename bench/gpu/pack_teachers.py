@@ -27,7 +27,7 @@ def main(argv=None) -> int:
         ckpt = latest_checkpoint(run)
         if ckpt is None or not os.path.isfile(os.path.join(run, "config.json")):
             raise SystemExit(f"error: {run}: not a training run (needs config.json and a model_*.pt)")
-        state = torch.load(ckpt, weights_only=False, map_location="cpu")
+        state = torch.load(ckpt, weights_only=True, map_location="cpu")
         key = "actor_state_dict" if "actor_state_dict" in state else "student_state_dict"
         if key not in state:
             raise SystemExit(f"error: {ckpt}: no actor weights")

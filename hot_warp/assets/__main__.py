@@ -14,6 +14,7 @@ import os
 import sys
 
 from ..constants import ASSETS_DIR
+from ..cli import ArgumentParser, run_cli
 from .errors import AssetError
 
 
@@ -71,9 +72,9 @@ def _list(root: str) -> None:
         print(f"  {o:14s} {m.get('mass', float('nan')):7.3f} kg  {m.get('collider_count', '?')} colliders  [{m.get('source', '')}]")
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m hot_warp.assets", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+def _run(argv: list[str]) -> int:
+    parser = ArgumentParser(prog="python -m hot_warp.assets", description=__doc__,
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("build", help="regenerate the built-in hands and objects")
     p.add_argument("--out", default=ASSETS_DIR, help="output root (default: %(default)s)")
@@ -92,29 +93,30 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--density", type=float, default=None, help="density [kg/m^3] (default: the importer's)")
     p.add_argument("--out", default=os.path.join(ASSETS_DIR, "objects"), help="output dir (default: %(default)s)")
     args = parser.parse_args(argv)
-    try:
-        if args.cmd == "build":
-            only = {s for s in args.only.split(",") if s} or None
-            build(args.out, only)
-        elif args.cmd == "list":
-            _list(args.root)
-        elif args.cmd == "import-hand":
-            from .import_hand import import_hand  # noqa: PLC0415
+    if args.cmd == "build":
+        only = {s for s in args.only.split(",") if s} or None
+        build(args.out, only)
+    elif args.cmd == "list":
+        _list(args.root)
+    elif args.cmd == "import-hand":
+        from .import_hand import import_hand  # noqa: PLC0415
 
-            if args.path is None and args.mano is None:
-                raise AssetError("import-hand: give a hand file PATH or --mano MANO_RIGHT.pkl")
-            print(import_hand(args.path, args.name, args.out, mano=args.mano))
-        elif args.cmd == "import-object":
-            from .import_object import import_object  # noqa: PLC0415
+        if args.path is None and args.mano is None:
+            raise AssetError("import-hand: give a hand file PATH or --mano MANO_RIGHT.pkl")
+        print(import_hand(args.path, args.name, args.out, mano=args.mano))
+    elif args.cmd == "import-object":
+        from .import_object import import_object  # noqa: PLC0415
 
-            kw = {"scale": args.scale}
-            if args.density is not None:
-                kw["density"] = args.density
-            print(import_object(args.path, args.name, args.out, **kw))
-    except AssetError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        kw = {"scale": args.scale}
+        if args.density is not None:
+            kw["density"] = args.density
+        print(import_object(args.path, args.name, args.out, **kw))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the CLI; returns the exit code (0, or 2 for bad input: hot_warp/cli.py)."""
+    return run_cli(_run, argv)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
-"""Atomic file writes: a temp file in the target's directory, then ``os.replace`` (never a half-written asset)."""
+"""Atomic file writes: a temp file in the target's directory, then ``os.replace`` (never a half-written asset); and
+checked ``.npz`` reads (a truncated or foreign file is a ``ValueError`` naming it)."""
 
 import os
 import tempfile
@@ -24,3 +25,24 @@ def atomic_write_bytes(path: str, data: bytes) -> None:
 
 def atomic_write_text(path: str, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def read_npz(path: str, what: str = "arrays") -> dict:
+    """Every array of the ``.npz`` at ``path`` (no pickles), read in full.
+
+    Raises:
+        ValueError: ``{path}: cannot read {what}: ...`` for a missing, truncated, corrupt or non-zip file.
+    """
+    import zipfile  # noqa: PLC0415
+    import zlib  # noqa: PLC0415
+
+    import numpy as np  # noqa: PLC0415
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as e:
+        why = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        if isinstance(e, zipfile.BadZipFile | EOFError | zlib.error):
+            why = f"truncated or corrupt ({why})"
+        raise ValueError(f"{path}: cannot read {what}: {why}") from None
