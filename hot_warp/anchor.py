@@ -17,7 +17,7 @@ def make_anchored_ppo():
     """The rsl-rl ``PPO`` subclass (built lazily: torch and rsl_rl enter here, not at import)."""
     import torch  # noqa: PLC0415
     import warp as wp  # noqa: PLC0415
-    from rsl_rl.algorithms import PPO  # noqa: PLC0415
+    from .ppo import HotPPO as PPO  # noqa: PLC0415
 
     from .kernels.action import open_loop_actions  # noqa: PLC0415
 

@@ -85,6 +85,9 @@ class CurriculumConfig:
     """Stage-2 multiplier range on the object's friction."""
     mass_range: tuple[float, float] = (0.7, 1.3)
     """Stage-2 multiplier range on the object's mass (density)."""
+    randomize_every: int = 10
+    """Stage-2 friction and mass multipliers are redrawn every this many iterations (each redraw re-derives the
+    solver's mass-dependent constants over all worlds: about 65 ms at 8,192 worlds on an H200)."""
 
 
 class Curriculum:

@@ -91,7 +91,8 @@ def rsl_rl_config(preset: dict, seed: int, save_interval: int = 50, experiment: 
         "actor": actor,
         "critic": dict(mlp),
         "algorithm": {
-            "class_name": "PPO",
+            # hot_warp.ppo.HotPPO: rsl-rl's PPO without a host sync per minibatch ("PPO" with the rsl_rl loop)
+            "class_name": "PPO" if preset.get("loop", "hot") == "rsl_rl" else "hot_warp.ppo:HotPPO",
             "num_learning_epochs": preset["num_learning_epochs"],
             "num_mini_batches": preset["num_mini_batches"],
             "clip_param": 0.2,
@@ -309,7 +310,7 @@ def default_dataset(hand: str, obj: str, root: str, clips: int, skills: list[str
         argv += ["--grasp-count", "32", "--grasp-steps", "1500"]
     rc = hop_main(argv)
     if rc:
-        raise SystemExit(f"error: HOP synthesis failed (exit {rc})")
+        raise SystemExit(rc)  # hot_warp.hop printed the one-line error
     return out
 
 

@@ -70,6 +70,8 @@ class HotVecEnv(VecEnv):
         self._success_sum = torch.zeros((), device=self.device)
         self._success_n = 0
         self.last_iteration_log: dict = {}
+        self._randomized_at: int | None = None
+        """``rollouts`` at the last stage-2 object randomisation (None: not yet in this process)."""
         self.iteration_hooks: list = []
         """Callables ``hook(rollouts)`` run at each iteration boundary (before that iteration's update)."""
         env.set_perturb_scale(self.curriculum.perturb_scale)
@@ -137,9 +139,10 @@ class HotVecEnv(VecEnv):
         advanced = self.curriculum.update(success)
         if advanced:
             env.set_perturb_scale(self.curriculum.perturb_scale)
-        if self.curriculum.stage == 2:
-            c = self.curriculum.cfg
+        c = self.curriculum.cfg
+        if self.curriculum.stage == 2 and (self._randomized_at is None or self.rollouts - self._randomized_at >= max(c.randomize_every, 1)):
             env.randomize_object(self.rng, c.friction_range, c.mass_range)
+            self._randomized_at = self.rollouts
         counters = env.counters()
         self.last_iteration_log = {
             "/curriculum/stage": float(self.curriculum.stage),

@@ -706,9 +706,9 @@ def test_distillation_ppo_pass_sees_the_policy_that_acted(run, data, tmp_path, m
     stored when the student acted, so at its entry the actor must still give those log-probs (ratio 1). With the BC
     steps first, every ratio was stale (session 25's GPU student lost 1.3 points of frame success at RL onset)."""
     import torch
-    from rsl_rl.algorithms import PPO
 
     from hot_warp.distill import main
+    from hot_warp.ppo import HotPPO as PPO  # the PPO pass the student's algorithm inherits
 
     original, ratio_err = PPO.update, []
 

@@ -64,3 +64,50 @@ def test_hot_loop_logs_what_the_rsl_rl_loop_logs(data, tmp_path):
             a = hot_acc.Scalars(key)[0].value
             b = base_acc.Scalars(key)[0].value
             assert a == pytest.approx(b, rel=1e-4, abs=1e-6), key
+
+
+def test_hot_ppo_update_is_rsl_rl_update(data):
+    """HotPPO.update (losses kept on the device) moves the networks exactly as rsl-rl's PPO.update does."""
+    import copy
+
+    import torch
+    from rsl_rl.algorithms import PPO
+
+    from bench.train_throughput import build
+    from hot_warp.train import make_runner, rsl_rl_config
+
+    env, vec, preset = build(data, "freemove", 8, "cpu", "tiny")
+    cfg = rsl_rl_config(dict(preset, num_mini_batches=2, num_learning_epochs=2), 0)
+    for schedule in ("fixed", "adaptive"):
+        cfg["algorithm"]["schedule"] = schedule
+        runner = make_runner(vec, copy.deepcopy(cfg), None, "cpu")
+        alg = runner.alg
+        assert type(alg).__name__ == "HotPPO"
+        obs = vec.get_observations()
+        with torch.inference_mode():
+            for _ in range(cfg["num_steps_per_env"]):
+                obs, rew, done, extras = vec.step(alg.act(obs))
+                alg.process_env_step(obs, rew, done, extras)
+            alg.compute_returns(obs)
+        saved = copy.deepcopy({"actor": alg.actor.state_dict(), "critic": alg.critic.state_dict(),
+                               "opt": alg.optimizer.state_dict(), "lr": alg.learning_rate})
+        storage = copy.deepcopy(alg.storage)
+        torch.manual_seed(7)
+        hot = alg.update()
+        hot_params = [p.detach().clone() for p in list(alg.actor.parameters()) + list(alg.critic.parameters())]
+        moved = [not torch.equal(p, saved["actor"][name]) for name, p in alg.actor.named_parameters()]
+        hot_lr = alg.learning_rate
+        alg.actor.load_state_dict(saved["actor"])
+        alg.critic.load_state_dict(saved["critic"])
+        alg.optimizer.load_state_dict(saved["opt"])
+        alg.learning_rate = saved["lr"]
+        alg.storage = storage
+        torch.manual_seed(7)
+        base = PPO.update(alg)
+        base_params = list(alg.actor.parameters()) + list(alg.critic.parameters())
+        for a, b in zip(hot_params, base_params):
+            assert torch.allclose(a, b, atol=1e-6), schedule
+        assert hot_lr == alg.learning_rate
+        for k in ("value", "surrogate", "entropy"):
+            assert hot[k] == pytest.approx(base[k], rel=1e-5, abs=1e-7), (schedule, k)
+        assert any(moved), "the update moved no actor parameter"
