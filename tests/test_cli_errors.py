@@ -160,6 +160,10 @@ def test_eval_names_bad_data_and_mismatches(data, run_dir, tmp_path, capsys):
     _fails(capsys, main, ["--data", data["good"], "--object", "nosuch", *ol], "--object", "manifest.json", "'bottle'", "'nosuch'")
     _fails(capsys, main, ["--data", data["good"], "--hand", "allegro", *ol], "--hand", "manifest.json", "'mano'")
     _fails(capsys, main, ["--data", data["allegro"], *ol], "manifest.json", "dof_names", "'allegro'")
+    from hot_warp.train import dataset_assets, load_split
+
+    # without --hand/--object the Open-Loop env is the manifest's (before: the default bottle against a cube's clips)
+    assert dataset_assets(load_split(data["cube"], "test"), data["cube"]) == ("mano", "cube")
     ck = ["--device", "cpu", "--seeds", "1", "--json", str(tmp_path / "e.json")]
     plain = os.path.join(run_dir, "plain.pt")
     # a checkpoint's run (config.json) fixes hand and object: clips of another object are refused, not simulated
