@@ -159,8 +159,23 @@ def sync(device: str) -> None:
         torch.cuda.synchronize()
 
 
+def profile_iteration(runner, path: str) -> str:
+    """torch.profiler over one iteration: the 40 costliest ops by device time (CPU time on CPU) written to ``path``."""
+    from torch.profiler import ProfilerActivity, profile  # noqa: PLC0415
+
+    cuda = str(runner.device).startswith("cuda")
+    acts = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if cuda else [])
+    with profile(activities=acts) as prof:
+        runner.learn(1)
+        sync(str(runner.device))
+    table = prof.key_averages().table(sort_by="cuda_time_total" if cuda else "cpu_time_total", row_limit=40)
+    with open(path, "w") as f:
+        f.write(table)
+    return path
+
+
 def train_variant(env, vec, preset: dict, variant: str, iterations: int, warmup: int, log_dir: str | None,
-                  stages: bool) -> dict:
+                  stages: bool, profile: str | None = None) -> dict:
     dev = "cuda" if env.device.is_cuda else "cpu"
     settings = dict(VARIANTS[variant])
     mixed = settings.pop("mixed_precision", False)
@@ -179,7 +194,10 @@ def train_variant(env, vec, preset: dict, variant: str, iterations: int, warmup:
     sync(dev)
     wall = (time.perf_counter() - t0) / iterations
     rec = {"variant": variant, **VARIANTS[variant], "iterations": iterations, "warmup_iterations": warmup,
-           "warmup_s": warmup_s, "iteration_ms": 1e3 * wall, "env_steps_per_s": steps / wall}
+           "warmup_s": warmup_s, "iteration_ms": 1e3 * wall, "env_steps_per_s": steps / wall,
+           "float32_matmul_precision": torch.get_float32_matmul_precision(), "algorithm": type(runner.alg).__name__}
+    if profile:
+        rec["profile"] = profile_iteration(runner, profile)
     if stages and settings["loop"] == "hot":
         clock = StageClock(dev)
         instrument(env, vec, runner, clock)
@@ -222,8 +240,9 @@ def measure(args, worlds: int) -> dict:
            "build_s": build_s, "compile_s": compile_s, "variants": []}
     with tempfile.TemporaryDirectory() as tmp:
         for variant in args.variants:
+            prof = f"{args.profile}_{worlds}_{variant}.txt" if args.profile else None
             v = train_variant(env, vec, preset, variant, args.iterations, args.warmup, os.path.join(tmp, variant),
-                              stages=not args.no_stages)
+                              stages=not args.no_stages, profile=prof)
             v["ratio"] = v["env_steps_per_s"] / rec["physics_only_env_steps_per_s"]
             rec["variants"].append(v)
             print(f"[train_throughput] {worlds} worlds {variant}: {v['env_steps_per_s']:,.0f} env-steps/s "
@@ -327,6 +346,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warmup", type=int, default=2, help="PPO iterations before timing (compile, capture)")
     p.add_argument("--physics-steps", type=int, default=20, help="steps timed for the physics-only and env-only rates")
     p.add_argument("--no-stages", action="store_true", help="skip the stage-marked iterations")
+    p.add_argument("--profile", default=None, help="PREFIX: also write torch.profiler's op table of one iteration to PREFIX_<worlds>_<variant>.txt")
     p.add_argument("--concurrent", default="", help="comma-separated process counts K (uses the first --worlds)")
     p.add_argument("--out", default="bench/results/train_throughput", help="OUT.json / OUT.md")
     p.add_argument("--barrier", help=argparse.SUPPRESS)

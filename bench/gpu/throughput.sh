@@ -9,7 +9,7 @@ OUTF=${OUT:-/tmp}/train_throughput
 [ -f bench/results/train_throughput.json ] && cp bench/results/train_throughput.json "$OUTF.json"
 if [ -n "${WORLDS-8192,4096,16384}" ]; then
   python bench/train_throughput.py --data data/bottle --skill grasp --device cuda --worlds "${WORLDS:-8192,4096,16384}" \
-    --variants "${VARIANTS:-hot,rsl_rl,hot_bf16}" --iterations ${ITERS:-5} --out "$OUTF" 2>&1 | grep -E "^\[train_throughput|rror|Traceback" 
+    --variants "${VARIANTS:-hot,rsl_rl,hot_bf16}" --iterations ${ITERS:-5} --out "$OUTF" ${PROFILE:+--profile $OUT/prof} 2>&1 | grep -E "^\[train_throughput|rror|Traceback" 
 fi
 if [ -n "${CONCURRENT:-}" ]; then
   python bench/train_throughput.py --data data/bottle --skill grasp --device cuda --worlds "${CWORLDS:-8192}" \
