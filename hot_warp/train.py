@@ -282,10 +282,10 @@ def select_skills(ds, skills: list[str] | None):
     names = ds.manifest["skills"]
     unknown = [s for s in skills if s not in names]
     if unknown:
-        raise SystemExit(f"error: skills {unknown} not in the dataset (it has {names})")
+        raise UserError(f"--skills: {', '.join(unknown)} not in the dataset (its manifest has {', '.join(names)})")
     keep = [i for i in range(len(ds.clip_start)) if names[ds.skill_id[i]] in skills]
     if not keep:
-        raise SystemExit(f"error: the dataset has no clips of skills {skills}")
+        raise UserError(f"--skills: the dataset has no clips of {', '.join(skills)}")
     return ds.subset(keep)
 
 

@@ -192,6 +192,7 @@ def test_train_refuses_bad_data_and_leaves_no_run_folder(data, run_dir, tmp_path
     _fails(capsys, main, ["--data", data["allegro"], *base], "dof_names")
     _fails(capsys, main, ["--data", str(tmp_path / "nowhere"), *base], "--data", "nowhere")
     _fails(capsys, main, ["--data", data["good"], *base, "--save-interval", "0"], "--save-interval")
+    _fails(capsys, main, ["--data", data["good"], *base, "--skills", "juggle"], "--skills", "juggle", "freemove")
     assert not runs.exists()
     _fails(capsys, main, ["--resume", str(tmp_path / "norun")], "norun", "no such run folder")
     # a resume keeps the run's options: given again, they must be the run's
