@@ -128,6 +128,10 @@ def test_hop_commands_name_the_broken_file_and_leave_nothing(data, tmp_path, cap
     _fails(capsys, hop, ["keyframes", str(plan), "--grasps", GRASPS, "--out", str(out)], str(plan))
     plan.write_text("{not json")
     _fails(capsys, hop, ["keyframes", str(plan), "--grasps", GRASPS, "--out", str(out)], str(plan))
+    from .test_keyframes import PLAN
+
+    plan.write_text(json.dumps(PLAN))
+    _fails(capsys, hop, ["keyframes", str(plan), "--grasps", data["grasps_truncated"], "--out", str(out)], bad_grasps)
     _fails(capsys, hop, ["export-usd", os.path.join(data["truncated"], "test"), "--out", str(tmp_path / "c.usda")], trunc)
     assert not os.path.exists(tmp_path / "out")
     assert sorted(os.listdir(tmp_path)) == ["plan.json"]
