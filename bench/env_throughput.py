@@ -337,21 +337,21 @@ def write(records: list[dict], path: str) -> None:
     if os.path.exists(path):
         with open(path) as f:
             old = json.load(f)
-    # records before session 12 have neither key: 2 substeps and Newton's 0.1 m contact gap
+    # the oldest records have neither key: 2 substeps and Newton's 0.1 m contact gap
     key = lambda r: (r["hand"], r["skill"], r["worlds"], r["device"], r.get("substeps", 2), r.get("contact_gap", 0.1))  # noqa: E731
     new_keys = {key(r) for r in records}
     merged = [r for r in old if key(r) not in new_keys] + records
     merged.sort(key=lambda r: (r["device"], r["hand"], r["skill"], r["worlds"], r.get("substeps", 2), -r.get("contact_gap", 0.1)))
     atomic_write_text(path, json.dumps(merged, indent=1) + "\n")
     lines = ["# Env throughput", "", "Command: `python bench/env_throughput.py` (see its docstring). Open-loop tracking of Grasp clips "
-             "(contacts real); compile time apart; mdp_fraction = 1 - physics-only time / full step time; MDP share (replay) = the same with the physics-only graph fed the tracking step's recorded PD targets (– before session 17); MDP share (stages) = 1 - "
+             "(contacts real); compile time apart; mdp_fraction = 1 - physics-only time / full step time; MDP share (replay) = the same with the physics-only graph fed the tracking step's recorded PD targets (– in older records); MDP share (stages) = 1 - "
              "physics stage / sum of the per-stage times (the kernels against the solver in the same evolving state); no-graph = the same "
              "step as plain launches (CUDA); peak mem = Warp mempool high-water mark; overflow = world-steps in which MuJoCo-Warp "
-             "ran out of a capacity, counted over the full-step and per-stage timings and the replay's recording (about 4 × `steps` + 8 steps per world since "
-             "session 17, 3 × `steps` + 4 before: a count near that many world-steps × worlds means every world-step overflowed and the contacts beyond the capacity were "
+             "ran out of a capacity, counted over the full-step and per-stage timings and the replay's recording (about 4 × `steps` + 8 steps per world, "
+             "3 × `steps` + 4 in older records: a count near that many world-steps × worlds means every world-step overflowed and the contacts beyond the capacity were "
              "dropped); nconmax = contacts per "
              "world the run had (– = 200, before it was recorded); substeps / gap = physics substeps per step and contact "
-             "gap [m] (records before session 12: 2 and Newton's 0.1).", "",
+             "gap [m] (the oldest records: 2 and Newton's 0.1).", "",
              "| device | hand | skill | worlds | substeps | gap [m] | env-steps/s | physics-only steps/s | MDP share | replay steps/s | MDP share (replay) | MDP share (stages) | step [ms] | no-graph [ms] "
              "| compile [s] | contacts/world | nconmax | overflow | peak mem [MB] | date |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]

@@ -7,7 +7,7 @@ Usage:
 Synthesises ``--count`` candidates (:func:`hot_warp.hop.grasp_synthesis.synthesize_grasps`, ``--steps``
 annealing steps), keeps those that pass the gate (``--gate geometry``, the default: the penetration and contact-
 distance thresholds of :func:`~hot_warp.hop.grasp_synthesis.quality_thresholds`; ``--gate all``: the force-closure
-residual too, the definition of records before session 14), runs the in-simulation hold test
+residual too, the definition of the oldest records), runs the in-simulation hold test
 (:func:`hot_warp.hop.grasp_filter.filter_grasps`) on them and reports the counts and wall times.
 ``valid_grasps_per_s`` = grasps held in simulation / total wall time (synthesis + filter); ``valid_fc`` counts the
 valid grasps that also meet the residual threshold, and ``fc_epsilon_positive`` is the share of valid grasps (of the
@@ -187,11 +187,11 @@ def write(record: dict, path: str) -> None:
         "",
         "`python bench/grasp_bench.py` — candidates synthesised, meeting all three quality thresholds "
         "(`valid_thresholds`), passing the gate that selects the hold test's candidates (`gate`: `geometry` = penetration "
-        "and contact distance, `all` = the residual too; empty: records from before session 14, which gated on all three), "
+        "and contact distance, `all` = the residual too; empty: the oldest records, which gated on all three), "
         "held in the simulated hold test (`valid`; `valid_fc`: of those, meeting the residual threshold), wall times [s]; "
         "`cuda_graph`: the optimisation step replayed as a CUDA graph (empty: records from before it existed, eager); "
-        "`energy_backend`: Warp kernels or torch ops for the object distance and self-penetration (empty: before session 24, torch); "
-        "`filter_build_s`: the part of `filter_s` spent building the hold scene (empty: before session 25); "
+        "`energy_backend`: Warp kernels or torch ops for the object distance and self-penetration (empty: older records, torch); "
+        "`filter_build_s`: the part of `filter_s` spent building the hold scene (empty: older records); "
         "`steady_valid_grasps_per_s`: valid grasps / wall time over rounds 2..`rounds`, which reuse the hold scene.",
         "",
         "| " + " | ".join(cols) + " |",
@@ -231,7 +231,7 @@ def main(argv=None) -> int:
     p.add_argument("--json", default=None, help="append the record to this JSON file (+ .md twin)")
     p.add_argument("--progress", action="store_true", help="print optimisation progress")
     p.add_argument("--energy-backend", choices=("auto", "warp", "torch"), default="auto",
-                   help="Warp kernels or torch ops for the object distance and self-penetration (SynthesisConfig.energy_backend; torch: before session 24)")
+                   help="Warp kernels or torch ops for the object distance and self-penetration (SynthesisConfig.energy_backend)")
     p.add_argument("--no-cuda-graph", action="store_true", help="step the optimisation eagerly on CUDA (default: replay a captured CUDA graph)")
     args = p.parse_args(argv)
     try:

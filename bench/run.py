@@ -35,7 +35,7 @@ x indexed; transform 28 B, spatial vector 24 B, vec3 12 B, quat 16 B, float/int 
   joint_target_q writes) + 8D limits;
 * compute_observations (the env's: one thread per world into feature-major [O, N] / [P, N] buffers, so that a
   warp's stores are coalesced; compute_observations_rows, bench only, the same values from a (world, item) launch
-  into row-major [N, O] / [N, P], the env's until session 8): N (28 Bq body_q + 24 (B - 1) body_qd + 8D joint_q/qd + 16F tip force/contact + 12 env
+  into row-major [N, O] / [N, P], the env's former layout): N (28 Bq body_q + 24 (B - 1) body_qd + 8D joint_q/qd + 16F tip force/contact + 12 env
   + 12 object props) + 12 U(t|n) wrist_pos + U(n) (16 + 4D + 12 + 16 + 4F) + 4N (O + P) writes + 16K + 12M (the critic's input is the two groups
   concatenated by rsl-rl, so the policy part is written once);
 * compute_reward: N (28 Bq + 4D + 4F + 4 + 4 + 8) + U(t) (12 + 16 + 4D + 12K + 12 + 16 + 4F)
@@ -445,7 +445,7 @@ def case_apply_actions(c: Ctx) -> Case:
 
 def case_compute_observations(c: Ctx, feature_major: bool = True) -> Case:
     """The env's kernel (one thread per world writing feature-major [O, N] / [P, N] columns), or (``feature_major``
-    False) the bench-only row-major (world, item) kernel that the env ran until session 8."""
+    False) the bench-only row-major (world, item) kernel, the env's former layout."""
     from bench import kernel_twins as kt  # noqa: PLC0415
     from hot_warp.kernels.observations import compute_observations_kernel, compute_observations_rows_kernel, obs_items, obs_layout  # noqa: PLC0415
 

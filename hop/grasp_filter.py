@@ -15,13 +15,9 @@ The hold test, per grasp (physics step ``HoldTestConfig.dt``, 1/120 s by default
    (:func:`flexion_mask`: names ending in ``_flex``, else the most common joint axis) of every body that touches
    the object (collider within ``touch_tol`` = 5 mm, :func:`touching_bodies`) and of its ancestors, clipped to the
    limits: the touching fingers keep pushing into the object (a PD torque of about ``ke · squeeze`` per joint),
-   the others keep their pose. Measured on 16 bottle candidates: 0.2–0.35 rad push the object 2–25 cm out during
-   settling, 0.1–0.15 rad 0.5–2 cm for the better grasps. ``squeeze_mode="balanced"`` instead offsets every joint
-   of a finger's chain by the torque that would press its contacts with normal forces that cancel
-   (:func:`balanced_squeeze`, ``grip_force`` N in total), since dropped grasps grip unevenly (net normal-force
-   imbalance at rest 0.36 vs 0.11 for held ones, docs/status.md); measured no better, it is off
-   (`bench/diag/balanced_squeeze_ab.py`: 1–2 of 64 rejected grasps verified at 30–150 N vs 1 for the uniform
-   0.3 rad, and 24 of the 31 held grasps kept vs 29).
+   the others keep their pose. ``squeeze_mode="balanced"`` instead offsets every joint of a finger's chain by the
+   torque that would press its contacts with normal forces that cancel (:func:`balanced_squeeze`, ``grip_force`` N
+   in total); it verified no more grasps, so it is off (docs/experiments/grasp-yield.md).
 3. **Settle** (``settle_s`` = 0.5 s, no external force). The object's pose relative to the wrist at the end
    is the *settled* pose. It must lie within ``max_settle_shift`` (5 cm) and ``max_settle_rotation`` (45°)
    of the grasp's pose: squeezing fingers legitimately pull the object 0.5–2 cm towards the palm, but a
@@ -33,12 +29,8 @@ The hold test, per grasp (physics step ``HoldTestConfig.dt``, 1/120 s by default
    env's 60 Hz, turn the grasp by ``carry_angle`` (120°) about a random axis through the object's centre and move it
    ``carry_distance`` (0.3 m), minimum-jerk over ``carry_s`` (1 s), N times in a row, while the object's weight pulls
    along a fixed random direction: a Move clip's motion (:func:`carry_targets`). The static loads of step 4 do not
-   see what this does. It is how session 13 found that the wrist needs armature (``wrist_armature``): without it,
-   of the first 8 held embedded bottle grasps, all hold a 2 s carry without turning, but 3 drop the bottle in one 30°
-   turn (it spins up within 0.05 s of the start while the wrist has turned under 1°), and none keeps it through
-   120° turns; MuJoCo C does the same, and friction ×2, condim 6, noslip, stiffer or locked fingers do not help.
-   With 0.01 kg·m² on the wrist's rotational DoFs, 37 of the 66 held grasps keep it (120 Hz) through two 120° turns with
-   0.3 m moves, the others shift it 3–5 cm (`bench/diag/carry_check.py`).
+   see what this does; it is what showed that the wrist needs armature (``wrist_armature``,
+   docs/experiments/move-drops.md).
 6. **Verdict.** A grasp passes iff, at every check (every ``check_every`` steps) of every hold phase, the object's
    pose relative to the wrist stays within ``max_shift`` and ``max_rotation`` of the settled pose (in the carry
    phase, checked every control step: ``carry_max_shift`` and ``carry_max_rotation``), the simulation stays finite,
@@ -47,11 +39,8 @@ The hold test, per grasp (physics step ``HoldTestConfig.dt``, 1/120 s by default
    grasp is tested again (steps 3–6) from the configuration that will be stored — the settled wrist pose, the
    fingers starting at their settled angles and driven to the squeezed targets, no further squeeze — which is
    how the tracking env resets a clip.
-   ``held`` is True only if it passes again in each of ``verify_draws`` (3) perturbation draws. The first verdict
-   alone is fragile: of the 6 held embedded
-   MANO/bottle grasps, 2 hold when re-tested from what they store (`bench/diag/hold_long_check.py`), the other 4
-   drop the bottle in most Move clips tracked open-loop (`bench/diag/ol_move_profile.py`), and one of the 2 fails
-   under another perturbation draw.
+   ``held`` is True only if it passes again in each of ``verify_draws`` (3) perturbation draws: the first verdict
+   alone is fragile (docs/experiments/grasp-yield.md).
 
 For held grasps the returned set carries the *settled* configuration: the wrist pose re-expressed in the
 object frame (object at identity), as ``finger_q`` the angles the fingers reached after the settle phase (where
@@ -137,15 +126,14 @@ class HoldTestConfig:
     diagonals: bool = False
     """Also load along the 8 cube diagonals (±1, ±1, ±1)/√3 after the 6 axes (14 phases): the set of loads a grasp
     resists is convex, so holding ±m·g along the axes only guarantees m·g/√3 along a diagonal, and a Move clip turns
-    gravity through every direction of the object frame. Off: on the 66 held embedded bottle grasps, 54 hold all 14
-    directions, and the 12 that do not are only 3 of the 20 grasps whose Move clips Open-Loop drops (session 11,
-    `bench/diag/diagonal_hold_check.py`, `bench/diag/move_failures.py`): those drops come from the motion."""
+    gravity through every direction of the object frame. Off: the Move drops it was meant to catch come from the
+    motion (docs/experiments/move-drops.md)."""
     verify: bool = False
     """Re-test every held grasp from the configuration that is stored (settled wrist and finger angles, the squeezed
     finger targets, no further squeeze: how the tracking env starts a clip) and keep only those that hold
     again, in each of ``verify_draws`` perturbation draws. Off by default (the CLI's ``--verify`` turns it on): it
-    keeps ~40% of the held grasps (~1% of candidates), so it needs many candidates, but Move data from verified
-    grasps tracks far better open-loop (72.7% vs 56.4% SR; hop/data/README.md)."""
+    keeps about 40% of the held grasps, so it needs many candidates, but verified grasps make better Move data
+    (docs/experiments/training-data.md)."""
     verify_draws: int = 3
     """Perturbation draws of the re-test (one world each): a grasp must hold in every one."""
     squeeze_mode: str = "uniform"

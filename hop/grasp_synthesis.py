@@ -10,19 +10,14 @@ kinematics over a 16-body tree, point/plane distances, a 6×3C grasp matrix) tha
 through data-dependent gathers (the MCMC-chosen contacts, the nearest face of the nearest convex piece) and
 ``max``/``min`` selections. torch's autograd gives those gradients for free on CPU and CUDA with one code
 path and no hand-written adjoints (one exception, the object distance: :class:`ConvexSDF` applies its
-gradient, the selected face normal, directly). The per-op launch overhead is not negligible on a GPU (1,000 steps
-took 48.9 s for 4,096 grasps on an H200 and 22.7 s for 1,024 on an H100, final evaluation included: 4× the
-grasps for 2.2× the time), so on CUDA :func:`optimize` captures the whole step, backward pass included, as one
-CUDA graph and replays it.
-Two terms are Warp kernels inside that torch graph, since session 24 (``SynthesisConfig.energy_backend``):
-the object distance (:func:`convex_sdf_kernel`; torch's route wrote all P·F plane distances of every point
-to memory and read them back, about 70% of the energy's CPU time) and the sphere pairs of E_spen
-(:func:`sphere_overlap_kernel` and its adjoint; torch gathered both centres of every pair, forward and
-backward). They launch on torch's current stream, so a captured graph includes them. ``python
-bench/diag/energy_backend_timing.py --grasps 512 --threads 1`` times both backends on the same poses. On a 2-core
-CPU it measured the object distance 2.2× faster, the sphere pairs 5.7× and the whole energy with its gradient 1.9×
-(docs/status.md, session 24). The GPU A/B is ``bench/grasp_bench.py --energy-backend torch``. torch, numpy and trimesh are imported lazily
-inside the functions that need them.
+gradient, the selected face normal, directly). The per-op launch overhead is not negligible on a GPU, so on CUDA
+:func:`optimize` captures the whole step, backward pass included, as one CUDA graph and replays it.
+Two terms are Warp kernels inside that torch graph (``SynthesisConfig.energy_backend``): the object distance
+(:func:`convex_sdf_kernel`; torch's route wrote all P·F plane distances of every point to memory and read them back)
+and the sphere pairs of E_spen (:func:`sphere_overlap_kernel` and its adjoint; torch gathered both centres of every
+pair, forward and backward). They launch on torch's current stream, so a captured graph includes them. Timings of
+both backends: docs/experiments/grasp-synthesis-rate.md. torch, numpy and trimesh are imported lazily inside the
+functions that need them.
 
 Model (everything in the object frame, object at the origin with identity orientation):
 
@@ -40,9 +35,8 @@ Model (everything in the object frame, object at the origin with identity orient
   that would pick a candidate twice is dropped). Optionally (``spread_contacts``) slot k switches only
   within its own pool (:meth:`TorchHand.contact_pools`: thumb, index, middle, rest of the hand incl. the
   palm). E_fc = ||Gc||² is also zero for a two-fingertip pinch whose contacts lie on one line, which cannot
-  resist a torque about that line; spreading removes those optima but, measured on the bottle with 1500
-  steps, leaves far more grasps above the E_fc threshold (2/16 vs 6/16 pass) and did not raise the hold
-  rate, so it is off by default.
+  resist a torque about that line; spreading removes those optima but did not raise the hold rate, so it is off
+  by default (docs/experiments/grasp-yield.md).
 * **Object**: a signed distance from the convex collider pieces (:class:`ConvexSDF`): per piece the max
   over its face planes (exact inside a piece, a lower bound outside), union = min over pieces; the surface
   normal is that of the arg-max face.
@@ -61,9 +55,8 @@ Energy per grasp (weights in :class:`SynthesisConfig`)::
     E_ground= Σ_s relu(ground_z + r_s − c_s,z)                  optional, off by default
     E_eps   = relu(eps_target − ε̂)                              optional, off by default: ε̂ the contacts'
               Ferrari–Canny ε (friction cones, :func:`ferrari_canny_estimate`). E_fc is blind to how much
-              wrench the contacts can resist: on the threshold-passing bottle grasps fc_residual does not tell
-              held from dropped ones, ε does; but w_eps = 5 did not raise the verified yield measurably
-              (39 vs 33 of 3584 candidates, bench/diag/yield_ab.py)
+              wrench the contacts can resist; w_eps = 5 did not raise the verified yield measurably
+              (docs/experiments/grasp-yield.md)
 
 Schedule (DexGraspNet's annealing, compressed to ``steps``): each step proposes
 ``x' = x − s_k · g / (sqrt(v) + 1e-6) + σ_k ξ`` (``v`` a per-grasp RMS of the gradient, ξ ~ N(0, 1),
@@ -132,10 +125,8 @@ def quality_thresholds() -> dict[str, float]:
 
 GEOMETRY_TERMS = ("max_penetration", "contact_distance")
 """The quality terms that say the pose is plausible (no deep penetration, contacts on the surface), as against
-``fc_residual``, which scores the contact normals. For five-contact bottle grasps the hold test, not
-``fc_residual``, decides well: of the candidates that pass these two terms, those below the residual threshold
-hold in 36–42% of cases and those above it in 14–21%, and the residual threshold keeps only 28 of the 96 that hold
-(two sets of 256, docs/status.md session 14)."""
+``fc_residual``, which scores the contact normals; for five-contact bottle grasps the hold test decides better than
+``fc_residual`` (docs/experiments/grasp-yield.md)."""
 
 
 def passes_thresholds(grasps: GraspSet, thresholds: dict[str, float] | None = None, terms=None) -> np.ndarray:
@@ -244,7 +235,7 @@ class SynthesisConfig:
     energy_backend: str = "auto"
     """How the optimisation computes its two heaviest terms, the object distance (:class:`ConvexSDF`) and the sphere
     pairs of E_spen (:meth:`TorchHand.self_penetration`): ``"auto"`` / ``"warp"``, Warp kernels (float32), or
-    ``"torch"``, plain torch ops (before session 24)."""
+    ``"torch"``, plain torch ops."""
 
 
 # ---------------------------------------------------------------------------------------------------------

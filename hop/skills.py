@@ -100,8 +100,7 @@ class SkillConfig:
     place_squeeze_ramp_frames: int = 6
     """``squeeze_ramp_frames`` of the Grasp that a Place reverses: the Place releases the squeeze over k frames before
     any finger opens (its kinematics are the Grasp's reversed either way). With 0 each finger leaves the object at
-    its own moment while the others still squeeze, and Open-Loop rolls a bottle lying on its side away: Place SR
-    59.2% against 85.7% with 6, while Grasp does better with 0 (99.4% against 95.5%; docs/status.md, session 14)."""
+    its own moment while the others still squeeze (docs/experiments/place-release.md)."""
     freemove_clearance: float = 0.02
     """Free Move keeps every hand collider at least this far from the object [m]."""
     freemove_finger_scale: float = 1.0
@@ -131,19 +130,16 @@ class SkillConfig:
     catch frame plus this [m]."""
     throw_windup_frames: int = 24
     """Frames over which a Throw's hand and object accelerate from rest to the release velocity; 0 with
-    ``throw_follow`` off = the paper's Throw (the Catch time-reversed, physically impossible: see :func:`throw`).
-    Open-Loop SR on the same 90 clips with the Catch's flight ranges (session 15, `bash bench/diag/throw_ab.sh`):
-    paper 3.3%, 10 frames 17.9%, 15 frames 21.6%, 24 frames 27.7% (the wrist PD lags the faster wind-ups)."""
+    ``throw_follow`` off = the paper's Throw (the Catch time-reversed, physically impossible: see :func:`throw`;
+    docs/experiments/throw.md)."""
     throw_flight_time: tuple[float, float] = (0.25, 0.4)
     """Range of a Throw's flight duration [s] (the Catch's ``catch_flight_time`` for the paper's Throw). Shorter and
-    slower than a Catch's: the release velocity is what the wind-up must reach with the object in the grasp.
-    Open-Loop SR (`bench/diag/throw_ab.sh`, session 15, wind-up 24): flights of 0.4–0.8 s 27.7%, 0.25–0.4 s 66.2%,
-    0.25–0.4 s at 0.2–0.6 m/s 73.9%."""
+    slower than a Catch's: the release velocity is what the wind-up must reach with the object in the grasp."""
     throw_speed: tuple[float, float] = (0.2, 0.6)
     """Range of a Throw's horizontal flight speed [m/s] (the Catch's ``catch_speed`` for the paper's Throw)."""
     throw_follow: bool = True
     """A Throw's hand keeps the grasp relative to the flying object until the fingers are open, then stops (off:
-    it stops at the release; Open-Loop SR with a 15-frame wind-up 18.5% against 21.6%, `bench/diag/throw_ab.sh`)."""
+    it stops at the release)."""
     throw_stop_frames: int = 12
     """Frames over which a Throw's hand decelerates to rest after following the object."""
     rotate_keyframes: tuple[int, int] = (3, 5)

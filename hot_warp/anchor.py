@@ -7,7 +7,7 @@ by one pass of
 Open-Loop PD targets in that state (:func:`hot_warp.kernels.action.open_loop_actions`, recorded when the action is
 drawn). ``weight`` decays by ``decay`` per update down to ``min_weight`` (0 = the anchor ends), so PPO has the
 last word. The pass is skipped while the actor is frozen (the critic-only iterations after the warm start).
-On the CPU check of docs/status.md (Move, 60 small updates) it made no measurable difference; off by default.
+Off by default: on a CPU check it made no measurable difference (docs/experiments/policy-init.md).
 """
 
 from __future__ import annotations

@@ -27,28 +27,22 @@ class SolverConfig:
     njmax: int = 400
     """Constraint rows per world (overflow is detected and reported)."""
     nconmax: int | None = None
-    """Contacts per world (overflow is detected and reported). ``None``: max(200, 3 × the world's collision shape
-    pairs) — MANO/bottle 89 pairs → 267 (~124 contacts measured; grasps of the 4-piece bottle overflowed 120);
-    Allegro 109 → 327 and Shadow 159 → 477, whose mesh links make ~231 / ~238 narrowphase contacts per world on
-    Grasp clips and overflowed the former fixed 200 in every world-step (session 7)."""
+    """Contacts per world (overflow is detected and reported); ``None``: max(200, 3 × the world's collision shape
+    pairs), 267 / 327 / 477 for MANO / Allegro / Shadow with the bottle (docs/experiments/env-throughput.md)."""
     use_mujoco_cpu: bool = False
     """MuJoCo C instead of MuJoCo-Warp (one world, debugging only)."""
     condim: int = 3
     """MuJoCo contact dimensionality of every shape: 3 = sliding friction only (MuJoCo's default), 4 adds torsional
     friction (Newton's ``mu_torsional``, 5 mm by default), 6 adds rolling friction too."""
     contact_gap: float = 0.01
-    """Band beyond touching in which MuJoCo still reports (inactive, force-free) contacts [m] (every shape's Newton
-    ``gap``, which becomes MuJoCo's geom gap). Newton's default 0.1 m made ~80 contacts per world on Move clips
-    against ~20 that carry force; 0.01 m gives the same physics (same constraint rows and trajectories) with a
-    quarter of the contacts (session 12, CPU)."""
+    """Band beyond touching in which MuJoCo still reports inactive, force-free contacts [m] (every shape's Newton
+    ``gap``); 0.01 m has the physics of Newton's 0.1 m default with a quarter of the contacts (docs/experiments/env-throughput.md)."""
     noslip_iterations: int = 0
     """MuJoCo's noslip post-solver iterations (0 = off): re-solves the friction forces without the soft-constraint
     regularisation that lets a squeezed object creep under a sustained tangential load."""
     wrist_armature: float | None = WRIST_ARMATURE
-    """Armature of the wrist's three rotational DoFs [kg·m²] (:data:`hot_warp.constants.WRIST_ARMATURE`; ``None``: the
-    hand asset's, 0 for every built-in hand). The wrist is a virtual 6-DoF drive with a light hand on it; without
-    armature its rotational PD servo and a held object form a mode that a 120 Hz step integrates unstably, which spins
-    a squeezed object out of the grip as soon as the wrist turns (docs/design.md, "Wrist armature")."""
+    """Armature of the wrist's three rotational DoFs [kg·m²] (``None``: the hand asset's, 0 for the built-in hands);
+    without it a turning wrist spins a held object out of the grip at 120 Hz (docs/design.md, "Wrist armature")."""
 
 
 @dataclasses.dataclass
@@ -59,29 +53,16 @@ class ActionConfig:
     wrist_rot_scale: float = 0.1
     """Wrist rotation per step at action 1 [rad] (the gpu and cpu presets use 0.025)."""
     wrist_around_reference: bool = False
-    """The wrist target is the reference's next pose plus this step's action offset, not accumulated (overrides
-    ``wrist_feedforward``; not in the paper): the fixed exploration noise then jitters the target without drifting it.
-    Off: it does not help, the jitter is what drops the object (Open-Loop plus the noise on the wrist, Move, session 11:
-    117 of 120 rollouts fail around the reference against 112 with the incremental target and 42 without noise,
-    `bench/diag/squeeze_probe.py --noise 0.055 --noise-on wrist [--wrist-around-reference]`). A trained Place teacher
-    with it (session 17, two seeds, CPU) keeps its wrist on the reference: E_h 0.91–1.05 → 0.41–0.44 cm, SR 93.1–95.9% →
-    88.4–92.4%; the accumulated target drifts ahead of the motion instead (`bench/diag/wrist_target_offset.py`,
-    docs/status.md)."""
+    """The wrist target is the reference's next pose plus this step's action offset instead of the accumulated
+    actions (overrides ``wrist_feedforward``; not in the paper; docs/experiments/wrist-target.md)."""
     wrist_velocity_target: bool = False
-    """The wrist drive's velocity target is the reference wrist's velocity over the step (not in the paper; off = the
-    paper's position-only PD, whose damping pulls towards rest: a steady lag of kd/ke = 40 ms for the MANO wrist, 12 cm
-    at 3 m/s). Applies to the policy and the Open-Loop baseline alike (kernels/action.py). At a steady 1.5 m/s the
-    Open-Loop wrist then leads by 1.8 cm (about the half frame that the step's target, the next frame's pose, leads
-    by) instead of lagging by 4.2 cm (`python bench/diag/wrist_lag_probe.py`, CPU). Off because it costs the learned
-    policy: a CPU Place teacher drops from 93.1% to 82.9% SR with it (training seed 1: 95.9% to 90.5%; Open-Loop
-    81.0% / 79.3%, same clips; `[SEED=1] bash bench/diag/velocity_target_ab.sh place`, docs/status.md session 16)."""
+    """The wrist drive's velocity target is the reference wrist's velocity over the step, for the policy and Open-Loop
+    alike (not in the paper, whose position-only PD lags by kd/ke, 40 ms for MANO; docs/experiments/wrist-velocity-target.md)."""
     wrist_velocity_max_accel: float = 20.0
     """With ``wrist_velocity_target``: a reference step whose velocity differs from a neighbouring step's by more than
-    this [m/s^2] is a jump between keyframes and gets no velocity target (the drive damps towards rest there). The
-    smooth skills stay under 12 m/s^2, Regrasp's keyframe jumps reach 17-330 (`python bench/diag/ref_wrist_accel.py
-    DATA_SPLIT`)."""
+    this [m/s^2] is a jump between keyframes and gets no velocity target (the drive damps towards rest there)."""
     wrist_velocity_max_ang_accel: float = 50.0
-    """The same limit for the angular velocity [rad/s^2]: smooth skills stay under 21, Regrasp's jumps start at 235."""
+    """The same limit for the angular velocity [rad/s^2]."""
     wrist_feedforward: bool = False
     """Add the reference's frame-to-frame wrist motion to the accumulated target (not in the paper; off = paper)."""
     finger_residual: float = 0.0
@@ -110,11 +91,8 @@ class RewardConfig:
     interact_d0: float = 0.10
     """Reference hand-object distance below which λ_interact starts to rise [m]."""
     error_form: str = "hand"
-    """How the errors are measured (kernels/reward.py): "hand" (RMS distances in metres, quaternion-component MSE for
-    rotations: every term sensitive at hand scale) or "squared" (squared SI units, as in SkillMimic's public code, the
-    default before session 10). The paper gives the λ but not the units. On Move, from the Open-Loop start, 284 CPU
-    PPO iterations took SR to 61.6% with "squared" and 81.2% with "hand" (Open-Loop 80.2%;
-    ``bash bench/diag/reward_form_ab.sh``, docs/status.md session 10)."""
+    """How the errors are measured (kernels/reward.py): "hand" (RMS distances [m], quaternion-component MSE) or
+    "squared" (squared SI units, as in SkillMimic's code); the paper gives no units (docs/experiments/reward.md)."""
     contact_form: str = "tips"
     """What r_contact compares (kernels/reward.py): "tips" (the share of fingertips whose contact differs from its
     label) or "hand" (frame-wise: does the hand touch the object where any tip is labelled in contact)."""
@@ -127,10 +105,8 @@ class TerminationConfig:
     success_hand: float = 0.05
     """... and the hand MPJPE is below this [m] ..."""
     success_obj_rot: float = math.radians(30.0)
-    """... and the object rotation error is below this (30°) [rad]. Added in session 14: without it Open-Loop Rotate
-    scored 100% SR while the bottle, never turned, was 64° off. The paper does not give its thresholds, but its
-    Open-Loop Rotate row (SR 0.0% with E_op 1.31 cm and E_h 0.99 cm, E_or 72.6°) is only possible with one on the
-    orientation; 30° is our choice."""
+    """... and the object rotation error is below this [rad] (30°: our choice, the paper gives no thresholds;
+    docs/experiments/success-rule.md)."""
     fail_obj_pos: float = 0.10
     """Episode ends (tracking failure) when the object position error exceeds this [m] ..."""
     fail_hand: float = 0.10
@@ -209,9 +185,8 @@ def to_dict(cfg) -> dict:
 
 
 LEGACY_DEFAULTS = {"RewardConfig": {"error_form": "squared"}, "PerturbConfig": {"wrist_skills": ()}}
-"""Fields whose default changed: a saved config without the field was written under the old default (session 10
-moved the reward to hand-scale errors; a config without ``wrist_skills`` was trained without wrist noise at reset), so a
-resumed or re-evaluated run keeps the reward and perturbations it trained with."""
+"""Fields whose default changed, with the value a saved config without the field was written under, so a resumed or
+re-evaluated run keeps the reward and perturbations it trained with."""
 
 
 def from_dict(cls, d: dict):

@@ -13,10 +13,8 @@ PHYSICS_HZ = 120
 SUBSTEPS = PHYSICS_HZ // CLIP_FPS
 GRAVITY = (0.0, 0.0, -9.81)
 WRIST_ARMATURE = 0.01
-"""Armature of the wrist's three rotational DoFs [kg·m²] in every simulation of a hand (tracking env, hold test).
-The wrist is a virtual 6-DoF PD drive carrying a light hand (~1e-3 kg·m² about the wrist); without armature the
-rotational servo and a squeezed object form a mode that a 120 Hz step integrates unstably: a 5° turn of the wrist in
-1 s spins a held bottle out of the grip (session 13, `bench/diag/carry_check.py`)."""
+"""Armature of the wrist's three rotational DoFs [kg·m²] in every simulation of a hand (tracking env, hold test):
+without it a turning wrist spins a held object out of the grip at 120 Hz (docs/design.md, "Wrist armature")."""
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ASSETS_DIR = os.environ.get("HOT_WARP_ASSETS", os.path.join(REPO_ROOT, "assets_usd"))

@@ -1,8 +1,7 @@
 """Exploration noise correlated in time for PPO's fixed-std Gaussian policy (an option; white noise is the paper's).
 
-rsl-rl's ``GaussianDistribution`` draws a fresh ``N(0, 1)`` per action dimension every step. On Rotate that noise
-(std 0.055 × the finger residual scale) turns the held bottle about 1.5° while the clips ask for 20–90°; finger offsets
-held for ~10 frames turn it 12° (``bench/diag/rotate_reach.py``, docs/status.md session 19). This distribution keeps
+rsl-rl's ``GaussianDistribution`` draws a fresh ``N(0, 1)`` per action dimension every step, which barely turns a
+held object on Rotate where offsets held for several frames do (docs/experiments/rotate.md). This distribution keeps
 the Gaussian marginal and changes only how consecutive samples relate: per world and action dimension the unit noise
 is an AR(1) (discrete Ornstein–Uhlenbeck) process
 

@@ -4,13 +4,12 @@ Usage:
     python -m hot_warp.refine DATA --out OUT [--skills rotate] [--samples 32] [--block 10] [--device cpu]
 
 HOP's Rotate clips turn the object by re-grasping it at each keyframe's angle: the reference fingers jump between
-grasps and the PD commands that Open-Loop replays (``finger_target``) barely turn it (Open-Loop E_or ≈ 73° on CPU, the
-paper's 72.62°). PPO at CPU scale never found the finger motion either (docs/status.md, sessions 17-20). A sampling
-search does (``bench/diag/rotate_search.py``): finger offsets held over short blocks turn the bottle 40-50° and lift
-Open-Loop's frame SR on single clips from 17-24% to 55-96%. This module runs that search for every clip of the chosen
-skills, all clips of a batch in parallel (worlds = clips × samples), and writes the found offsets into the clips' PD
-commands. What the clip asks for, the reference hand (``finger_q``, keypoints, contact labels) and object, is not
-changed: only the command that produces it, as session 7's ``finger_target`` already differs from ``finger_q``.
+grasps and the PD commands that Open-Loop replays (``finger_target``) barely turn it, while finger offsets held over
+short blocks, found by a sampling search, do (docs/experiments/rotate.md, clip-refinement.md). This module runs that
+search for every clip of the chosen skills, all clips of a batch in parallel (worlds = clips × samples), and writes
+the found offsets into the clips' PD commands. What the clip asks for, the reference hand (``finger_q``, keypoints,
+contact labels) and object, is not changed: only the command that produces it, as ``finger_target`` already differs
+from ``finger_q``.
 
 The search, per clip (all worlds start at frame 0, no perturbation, wrist on the reference; the simulation is
 deterministic, so a world replays a prefix exactly):
@@ -26,10 +25,9 @@ deterministic, so a world replays a prefix exactly):
    batch, see below).
 3. With ``restart_weight`` > 0 every candidate is also rolled out from the reference state at its block's first
    frame for ``restart_horizon`` frames (the candidate, then the plan), as training's episodes start (reference state
-   initialisation, 60-step episodes), and that cost, times the weight, joins the score. A command searched from
-   frame 0 only is searched for the states its own rollout reaches: on 20 held-out Rotate clips it lifts Open-Loop
-   from frame 0 (SR 27.0% -> 39.2%) but not from mid-clip starts (47.0% -> 48.3%; ``bench/diag/rsi_open_loop.py``,
-   session 22), which is where a residual policy trained with RSI mostly starts. This doubles the worlds per clip.
+   initialisation, 60-step episodes), and that cost, times the weight, joins the score: a command searched from
+   frame 0 only is searched for the states its own rollout reaches, not for mid-clip starts, which is where a residual
+   policy trained with RSI mostly starts (docs/experiments/clip-refinement.md). This doubles the worlds per clip.
    A later block's choice is not re-scored from earlier blocks' restarts, so only the frame-0 part of the score is
    monotone over the sweep; the final check (4) then uses the same mix: frame-0 cost + weight × the mean cost of
    restarts at every block's first frame, for Open-Loop and for the plan.
@@ -38,7 +36,7 @@ deterministic, so a world replays a prefix exactly):
    cost is below Open-Loop's (``accepted``), so a stored command is never worse than Open-Loop in that layout. The
    manifest records both costs per clip.
 
-On a GPU the batch is thousands of worlds; on 2 CPU cores 32 samples cost ~1-4 min per clip (session 21).
+On a GPU the batch is thousands of worlds; on 2 CPU cores 32 samples cost about 1–4 min per clip.
 """
 
 from __future__ import annotations

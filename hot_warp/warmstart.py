@@ -1,7 +1,7 @@
 """Behaviour-cloning warm start of the actor from the Open-Loop controller (DAgger), before PPO.
 
 Not in the paper (its teachers start from a random actor). The Open-Loop baseline already tracks clean
-references well (docs/status.md), and a random actor must first rediscover it, which costs most of a short GPU
+references well (docs/experiments/policy-init.md), and a random actor must first rediscover it, which costs most of a short GPU
 budget. The warm start regresses the actor's mean action onto the action that reproduces the Open-Loop PD targets
 (:func:`hot_warp.kernels.action.open_loop_actions`; the residual wrist step towards the reference's next wrist
 pose and the reference's finger angles), in the states the actor itself visits:

@@ -12,10 +12,9 @@ policy part is written once.
 
 The env's buffers are feature-major, ``obs`` [O, N] and ``privileged`` [P, N], so that the 32 threads of a warp
 (32 worlds) store each entry to 32 consecutive addresses; torch sees them as [N, O] / [N, P] (transposed views,
-``TrackingEnv.torch``). Measured on an H100 at 65,536 worlds, this kernel takes 133 µs (53% of copy bandwidth)
-where the row-major one-thread-per-(world, item) variant :data:`compute_observations_rows_kernel` (the env's until
-session 8, kept for ``bench/run.py``) takes 684 µs; the transpose moves into the first torch copy (the rsl-rl
-adapter's snapshot).
+``TrackingEnv.torch``); the transpose moves into the first torch copy (the rsl-rl adapter's snapshot). The row-major
+one-thread-per-(world, item) variant :data:`compute_observations_rows_kernel` is kept for ``bench/run.py``, which
+times both (docs/experiments/kernel-microbenchmarks.md).
 ``goal_finger_q`` is the reference's ``finger_target`` (the PD targets that produce its finger pose; beyond the pose
 where a held grasp squeezes), the same command Open-Loop sends: the finger action is an absolute PD target.
 """
@@ -250,7 +249,7 @@ def compute_observations_rows_kernel(
     obs: wp.array2d[float],
     privileged: wp.array2d[float],
 ):
-    # bench only since session 8 (bench/run.py: compute_observations_rows), the env runs compute_observations_kernel.
+    # bench only (bench/run.py: compute_observations_rows); the env runs compute_observations_kernel.
     # (world, item), row-major [N, O] / [N, P] buffers: item = a finger, a hand keypoint, a finger body, a fingertip,
     # an object keypoint, then HEAD_ITEMS per-world groups; consecutive threads write neighbouring entries of one row
     # instead of entries a row apart. Each thread writes its entries at their obs_layout offsets, computed as the

@@ -11,20 +11,19 @@ SkillMimic (the same authors' public code), squared errors in SI units:
   simulated and the reference hand→object vectors [m²];
 * ``e_contact``: fraction of fingertips whose simulated contact flag differs from the reference label.
 
-``error_form`` 1 (``RewardConfig.error_form = "hand"``, the env's default since session 10; the kernel's own
-default, 0, is the form above) measures the same errors at hand scale instead: ``e_p``, ``e_wp``, ``e_op`` and
+``error_form`` 1 (``RewardConfig.error_form = "hand"``, the env's default; the kernel's own default, 0, is the form
+above) measures the same errors at hand scale instead: ``e_p``, ``e_wp``, ``e_op`` and
 ``e_interact`` as root-mean-square distances [m] (not squared), ``e_wr`` and ``e_or`` as the mean squared difference
 of the sign-aligned quaternion components, ``(1 - |q̂·q|) / 2`` (≈ θ²/16, the form in the same authors'
 SkillMimic-V2 code); ``e_r`` and ``e_contact`` as above. Why: with squared metres a 2 cm hand error costs
 ``exp(-20 · 4e-4)`` = 0.992, so PPO is free to let the hand drift, while a 20° object rotation costs
-``exp(-50 · 0.12)`` = 0.002 and decides the reward alone; on a CPU A/B of Move from the Open-Loop start, PPO took SR
-from 80.2% (Open-Loop) to 61.6% with form 0 and to 81.2% with form 1 (docs/status.md, session 10).
+``exp(-50 · 0.12)`` = 0.002 and decides the reward alone (docs/experiments/reward.md).
 
 ``contact_form`` 1 (``RewardConfig.contact_form = "hand"``, not the default) reads the labels frame-wise, as
 SkillMimic's contact-graph node for the object does: ``e_contact = |c - ĉ|`` with ``c`` = any hand shape touches the
-object and ``ĉ`` = any fingertip is labelled in contact, instead of the per-fingertip mismatch share. It was tried
-because with the per-tip form one more tip on the object is worth a factor e (λ 5 × 1/5 per tip) however the hand
-gets there; on the same CPU A/B (with form-1 errors) it gave 77.1% against the per-tip form's 81.2%, so it is off.
+object and ``ĉ`` = any fingertip is labelled in contact, instead of the per-fingertip mismatch share (with which
+one more tip on the object is worth a factor e however the hand gets there). It tracked worse, so it is off
+(docs/experiments/reward.md).
 
 ``λ_interact`` is raised as the reference hand-object distance ``d`` shrinks:
 ``λ = λ_interact · (1 + boost · clamp(1 - d / d0, 0, 1))`` (d = the closest reference keypoint pair).
@@ -268,9 +267,8 @@ def launch_reward(
     frame_success, failed. ``scratch``: the (kp_err [N, K] vec3, kp_dmin2 [N, K] float) rows, allocated here if
     not given. Returns the launches (``wp.Launch`` objects with ``record_cmd``).
 
-    A one-launch variant, one 32-thread block per world with tile reductions (``wp.tile_sum`` / ``wp.tile_min``),
-    computed the same values and was no faster on an H100 (41 / 149 µs at 16,384 / 65,536 worlds against these
-    two launches' 39 / 91 µs; session 8, ``compute_reward_tiled`` in ``bench/results/kernels.json``); it was removed.
+    A one-launch variant with tile reductions, one 32-thread block per world, was no faster and was removed
+    (docs/experiments/kernel-microbenchmarks.md).
     """
     m, d = model, data
     hand_contact = d.get("hand_contact")

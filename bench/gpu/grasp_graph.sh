@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# GPU: the grasp synthesis CUDA-graph check and its throughput A/B (session 9). Run after `source /tmp/hot-gpu/env`.
+# GPU: the grasp synthesis CUDA-graph check and its throughput A/B. Run after `source /tmp/hot-gpu/env`.
 #   1. the CUDA tests of tests/test_grasp_synthesis.py (torch FK on CUDA; graph replay = eager chain)
 #   2. bench/grasp_bench.py at GRASPS (default 4096) candidates x GSTEPS (1000) steps, 5 contacts, no hold test
 #      (no Warp compile): first with the step replayed as a CUDA graph, then eagerly (--no-cuda-graph) in the same
