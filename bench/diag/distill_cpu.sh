@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
-# CPU distillation study (session 16), the paper's multi-task table at CPU scale: a Grasp and a Place teacher, one
+# CPU distillation study (docs/experiments/distillation.md), the paper's multi-task table at CPU scale: a Grasp and a Place teacher, one
 # student distilled from both (python -m hot_warp.distill), and a naive multi-task policy trained on both skills with
 # the teachers' recipe, all on one HOP dataset (grasp + place) and evaluated on its held-out clips with Open-Loop
-# beside them. Teachers and the multi-task policy: 284 iterations from the Open-Loop start (the session-14 recipe);
+# beside them. Teachers and the multi-task policy: 284 iterations from the Open-Loop start (the CPU teacher recipe);
 # the student: ITERS iterations (stage I to STAGE1, teacher probability decaying to 0 by STAGE2).
 # TRAIN_FLAGS adds flags to every teacher's and the multi-task policy's training (the student takes the teachers' action
-# map from their config), e.g. TRAIN_FLAGS=--wrist-around-reference (session 18).
+# map from their config), e.g. TRAIN_FLAGS=--wrist-around-reference.
 # Usage: [TRAIN_FLAGS=...] bash bench/diag/distill_cpu.sh [OUT_DIR] [ITERS] [STAGE1] [STAGE2] [GRASPS]
 set -eu
 OUT=${1:-/tmp/distill_cpu}

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# CPU A/B of distillation's RL stage on a converged student (session 26): two copies of a DAgger-only distillation run
+# CPU A/B of distillation's RL stage on a converged student (docs/experiments/distillation.md): two copies of a DAgger-only distillation run
 # (distill --ev-threshold=2, e.g. the H200 run of bench/gpu/distill.sh) resumed for ITERS more iterations at ENVS CPU
 # worlds, one with RL turned on (--ev-threshold 0.6: the critic's explained variance is already above it, so PPO joins
 # the update at once) and one going on with DAgger only; each evaluated beside its teachers and Open-Loop on PER_SKILL

@@ -3,9 +3,9 @@ noslip_iterations``) and contact dimensionalities (``SolverConfig.condim``), sam
 perturbations): does the object creep out of the grasp because MuJoCo's soft friction lets it (then noslip keeps
 it), or does the grasp not hold at all? ``--substeps`` crosses both with the physics substeps per 60 fps step
 (``EnvConfig.substeps``, the paper's 2 = 120 Hz): if the drops fall with the step size, they are a property of the
-simulation's time step (session 12). Also times the steps.
+simulation's time step (docs/experiments/move-drops.md). Also times the steps.
 
-``--wrist-armature`` crosses everything with ``SolverConfig.wrist_armature`` (session 13).
+``--wrist-armature`` crosses everything with ``SolverConfig.wrist_armature``.
 
 Usage: python bench/diag/noslip_probe.py CHECKPOINT TEST_DIR [--iterations 0,10] [--condim 3] [--substeps 2]
        [--wrist-armature none,0.01] [--skills move] [--seeds 2]

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Open-Loop on a skill's HOP test clips before and after python -m hot_warp.refine (session 23): synthesises CLIPS
+# Open-Loop on a skill's HOP test clips before and after python -m hot_warp.refine (docs/experiments/clip-refinement.md): synthesises CLIPS
 # clips of SKILL from the embedded grasps (10% test), evaluates Open-Loop on the test split (2 seeds, the eval's
 # perturbation), refines the test clips' finger commands (SAMPLES candidates, REFINE_FLAGS) and evaluates again.
 # The reference (hand, object, contact labels) is unchanged by refinement; only the PD command Open-Loop replays is.

@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # CPU A/B of the reward's error and contact forms on Move, every arm starting as the Open-Loop controller
 # (--residual-to-reference), the same 284 PPO iterations of the cpu preset (64 worlds), then each arm's last
-# checkpoint evaluated against Open-Loop on the same 60 test clips x 2 seeds (session 10; ~15 min of training and
+# checkpoint evaluated against Open-Loop on the same 60 test clips x 2 seeds (docs/experiments/reward.md; ~15 min of training and
 # ~5 min of evaluation per arm on 2 cores).
-# Usage: bash bench/diag/reward_form_ab.sh [OUT]   (arms: squared/tips = the defaults before session 10, hand/tips = the defaults since, hand/hand)
+# Usage: bash bench/diag/reward_form_ab.sh [OUT]   (arms: squared/tips = the old defaults, hand/tips = the current ones, hand/hand)
 set -eu
 OUT=${1:-/tmp/reward_form_ab}
 mkdir -p "$OUT/data"

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# One arm of a CPU teacher A/B: train on OUT/data with extra train flags (session-14 recipe: 284 iterations, or ITERS, from the
+# One arm of a CPU teacher A/B: train on OUT/data with extra train flags (the CPU teacher recipe: 284 iterations, or ITERS, from the
 # Open-Loop start), then evaluate it with its own Open-Loop baseline on OUT/data/test (60 test clips x 2 seeds).
 # OUT/data (600 HOP clips of SKILL from GRASPS) is made if missing; the arm without TRAIN_FLAGS is the baseline.
 # Usage: [SEED=N] [ITERS=284] bash bench/diag/teacher_arm.sh SKILL OUT NAME [TRAIN_FLAGS...]

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Open-Loop SR of Throw clips against the release model of hot_warp.hop.skills.throw (session 15): the paper's Throw
+# Open-Loop SR of Throw clips against the release model of hot_warp.hop.skills.throw (docs/experiments/throw.md): the paper's Throw
 # (the Catch reversed: a still hand, the object starting at flight speed) against a wind-up from rest
 # (throw_windup_frames) and a hand that follows the object until the fingers are open (throw_follow), then stops
 # (throw_stop_frames). The same 100 clips a variant (same seed and grasps; the 90 train clips evaluated, 2 seeds,

@@ -7,7 +7,7 @@ that produce it): the signed distance [mm] from the tip collider's surface to th
 inside), its 10/50/90th percentiles over the held grasps (all grasps when none is held), and the share within
 the 6 mm contact-label threshold (``SkillConfig.contact_threshold``). Clips take keypoints and contact labels from
 ``finger_q``: in sets written before ``finger_target`` existed, a held grasp's ``finger_q`` was its squeezed target,
-so the reference fingertips sat up to 3 cm inside the bottle and every tip was labelled in contact (session 6).
+so the reference fingertips sat up to 3 cm inside the bottle and every tip was labelled in contact (docs/experiments/reference-hand.md).
 """
 
 import sys
