@@ -9,7 +9,8 @@ alone (the solver substeps as one CUDA graph, ``physics_only_env_steps_per_s``) 
 ``env_only_env_steps_per_s``) on that env, then trains ``--iterations`` PPO iterations per variant (``--variants``):
 
 * ``hot``: the project's loop (hot_warp/learn.py: no host sync per step, TF32 matrix products, fused Adam);
-* ``rsl_rl``: rsl-rl's ``OnPolicyRunner.learn`` with strict float32 and unfused Adam (the loop before issue 38);
+* ``rsl_rl``: rsl-rl's ``OnPolicyRunner.learn`` and ``PPO`` with strict float32 and unfused Adam (the loop before
+  issue 38; the env side, e.g. the stage-2 randomisation interval, is today's);
 * ``hot_bf16``: ``hot`` with rsl-rl's bf16 autocast in the PPO update.
 
 ``env_steps_per_s`` is worlds x steps per iteration / wall time per iteration, measured without stage marks
