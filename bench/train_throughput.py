@@ -11,7 +11,9 @@ alone (the solver substeps as one CUDA graph, ``physics_only_env_steps_per_s``) 
 * ``hot``: the project's loop (hot_warp/learn.py: no host sync per step, TF32 matrix products, fused Adam);
 * ``rsl_rl``: rsl-rl's ``OnPolicyRunner.learn`` and ``PPO`` with strict float32 and unfused Adam (the loop before
   issue 38; the env side, e.g. the stage-2 randomisation interval, is today's);
-* ``hot_bf16``: ``hot`` with rsl-rl's bf16 autocast in the PPO update.
+* ``hot_bf16``: ``hot`` with rsl-rl's bf16 autocast in the PPO update;
+* ``hot_graph``: ``hot`` with the update's minibatch step replayed as a CUDA graph (``update_graphed`` says whether
+  the capture held).
 
 ``env_steps_per_s`` is worlds x steps per iteration / wall time per iteration, measured without stage marks
 (``--warmup`` iterations first, compile and graph capture included there, reported as ``warmup_s``). Then the
@@ -59,6 +61,7 @@ VARIANTS = {
     "hot": {"loop": "hot", "matmul_precision": "high", "fused_adam": True},
     "rsl_rl": {"loop": "rsl_rl", "matmul_precision": "highest", "fused_adam": False},
     "hot_bf16": {"loop": "hot", "matmul_precision": "high", "fused_adam": True, "mixed_precision": True},
+    "hot_graph": {"loop": "hot", "matmul_precision": "high", "fused_adam": True, "cuda_graph_update": True},
 }
 """Training-loop settings compared (``rsl_rl``: the project's loop before issue 38)."""
 
@@ -196,7 +199,8 @@ def train_variant(env, vec, preset: dict, variant: str, iterations: int, warmup:
     wall = (time.perf_counter() - t0) / iterations
     rec = {"variant": variant, **VARIANTS[variant], "iterations": iterations, "warmup_iterations": warmup,
            "warmup_s": warmup_s, "iteration_ms": 1e3 * wall, "env_steps_per_s": steps / wall,
-           "float32_matmul_precision": torch.get_float32_matmul_precision(), "algorithm": type(runner.alg).__name__}
+           "float32_matmul_precision": torch.get_float32_matmul_precision(), "algorithm": type(runner.alg).__name__,
+           "update_graphed": getattr(runner.alg, "_graph", None) is not None}
     if profile:
         rec["profile"] = profile_iteration(runner, profile)
     if stages and settings["loop"] == "hot":

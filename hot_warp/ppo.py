@@ -3,61 +3,162 @@
 rsl-rl's ``PPO.update`` reads three losses back to the host after each minibatch (``.item()``), so the CPU stops
 queueing the next minibatch's launches until the device has finished the current one. :class:`HotPPO` keeps the
 losses on the device and reads them once per update; the arithmetic (clipped surrogate, clipped value loss,
-entropy bonus, gradient clipping per network, the KL-adaptive learning rate) is rsl-rl's. Recurrent models, RND
-and symmetry augmentation, which the project does not use, take rsl-rl's own update.
+entropy bonus, gradient clipping per network, the KL-adaptive learning rate) is rsl-rl's. With ``cuda_graph`` on a
+CUDA device and a fixed learning rate, one minibatch step (gather, forward, losses, backward, clipping, fused Adam)
+is captured once as a CUDA graph and replayed for every minibatch, which removes the launch overhead that bounds the
+update (docs/experiments/training-throughput.md). Recurrent models, RND and symmetry augmentation, which the project
+does not use, take rsl-rl's own update.
 """
 
 from __future__ import annotations
 
+import warnings
+
 import torch
 from rsl_rl.algorithms import PPO
+from tensordict import TensorDict
 
 
 class HotPPO(PPO):
     """PPO (rsl-rl 5.x) whose feed-forward update synchronises with the device once, at its end."""
 
+    cuda_graph = False
+    """Replay one captured minibatch step per minibatch (CUDA, fixed learning rate, no autocast; else eager)."""
+
     def update(self) -> dict[str, float]:
         if self.actor.is_recurrent or self.critic.is_recurrent or self.rnd or self.symmetry:
             return super().update()
-        sums = torch.zeros(3, device=self.device)  # value, surrogate, entropy
-        n = 0
-        for batch in self.storage.mini_batch_generator(self.num_mini_batches, self.num_learning_epochs):
-            if self.normalize_advantage_per_mini_batch:
-                with torch.no_grad():
-                    batch.advantages = (batch.advantages - batch.advantages.mean()) / (batch.advantages.std() + 1e-8)
-            with torch.amp.autocast(device_type=torch.device(self.device).type, enabled=self.use_mixed_precision,
-                                    dtype=torch.bfloat16):
-                self.actor(batch.observations, stochastic_output=True)
-                log_prob = self.actor.get_output_log_prob(batch.actions)
-                values = self.critic(batch.observations)
-                entropy = self.actor.output_entropy
-                if self.desired_kl is not None and self.schedule == "adaptive":
-                    self._adapt_learning_rate(batch.old_distribution_params, self.actor.output_distribution_params)
-                advantages = torch.squeeze(batch.advantages)
-                ratio = torch.exp(log_prob - torch.squeeze(batch.old_actions_log_prob))
-                surrogate = torch.max(-advantages * ratio,
-                                      -advantages * torch.clamp(ratio, 1.0 - self.clip_param, 1.0 + self.clip_param)).mean()
-                if self.use_clipped_value_loss:
-                    clipped = batch.values + (values - batch.values).clamp(-self.clip_param, self.clip_param)
-                    value_loss = torch.max((values - batch.returns).pow(2), (clipped - batch.returns).pow(2)).mean()
-                else:
-                    value_loss = (batch.returns - values).pow(2).mean()
-                loss = surrogate + self.value_loss_coef * value_loss - self.entropy_coef * entropy.mean()
-            self.optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            if self.is_multi_gpu:
-                self.reduce_parameters()
-            torch.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
-            torch.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
-            self.optimizer.step()
-            sums += torch.stack([value_loss.detach(), surrogate.detach(), entropy.mean().detach()]).float()
-            n += 1
+        if self._graphable():
+            try:
+                return self._graphed_update()
+            except RuntimeError as e:  # a capture that failed: the eager update from now on
+                warnings.warn(f"HotPPO: CUDA graph capture of the update failed ({e}); updating eagerly", stacklevel=2)
+                self.cuda_graph = False
+                self._graph = None
+        return self._eager_update()
+
+    # ---- the arithmetic of one minibatch --------------------------------------------------------------------------
+    def _losses(self, obs, actions, values_old, advantages, returns, old_log_prob, old_params):
+        """(loss, value loss, surrogate, mean entropy) of one minibatch, rsl-rl's formulas."""
+        if self.normalize_advantage_per_mini_batch:
+            with torch.no_grad():
+                advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+        self.actor(obs, stochastic_output=True)
+        log_prob = self.actor.get_output_log_prob(actions)
+        values = self.critic(obs)
+        entropy = self.actor.output_entropy.mean()
+        if self.desired_kl is not None and self.schedule == "adaptive":
+            self._adapt_learning_rate(old_params, self.actor.output_distribution_params)
+        adv = torch.squeeze(advantages)
+        ratio = torch.exp(log_prob - torch.squeeze(old_log_prob))
+        surrogate = torch.max(-adv * ratio, -adv * torch.clamp(ratio, 1.0 - self.clip_param, 1.0 + self.clip_param)).mean()
+        if self.use_clipped_value_loss:
+            clipped = values_old + (values - values_old).clamp(-self.clip_param, self.clip_param)
+            value_loss = torch.max((values - returns).pow(2), (clipped - returns).pow(2)).mean()
+        else:
+            value_loss = (returns - values).pow(2).mean()
+        loss = surrogate + self.value_loss_coef * value_loss - self.entropy_coef * entropy
+        return loss, value_loss, surrogate, entropy
+
+    def _step(self, loss) -> None:
+        loss.backward()
+        if self.is_multi_gpu:
+            self.reduce_parameters()
+        torch.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
+        torch.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
+        self.optimizer.step()
+
+    def _finish(self, sums: torch.Tensor, n: int) -> dict[str, float]:
         obs = self.storage.observations.flatten(0, 1)
         self.actor.update_normalization(obs)
         self.critic.update_normalization(obs)
         value, surrogate, entropy = (sums / max(n, 1)).tolist()
         self.storage.clear()
         return {"value": value, "surrogate": surrogate, "entropy": entropy}
+
+    # ---- eager --------------------------------------------------------------------------------------------------
+    def _eager_update(self) -> dict[str, float]:
+        sums = torch.zeros(3, device=self.device)  # value, surrogate, entropy
+        n = 0
+        for b in self.storage.mini_batch_generator(self.num_mini_batches, self.num_learning_epochs):
+            with torch.amp.autocast(device_type=torch.device(self.device).type, enabled=self.use_mixed_precision,
+                                    dtype=torch.bfloat16):
+                loss, value_loss, surrogate, entropy = self._losses(b.observations, b.actions, b.values, b.advantages,
+                                                                    b.returns, b.old_actions_log_prob, b.old_distribution_params)
+            self.optimizer.zero_grad(set_to_none=True)
+            self._step(loss)
+            sums += torch.stack([value_loss.detach(), surrogate.detach(), entropy.detach()]).float()
+            n += 1
+        return self._finish(sums, n)
+
+    # ---- CUDA graph ---------------------------------------------------------------------------------------------
+    def _graphable(self) -> bool:
+        return (self.cuda_graph and str(self.device).startswith("cuda") and not self.use_mixed_precision
+                and not self.is_multi_gpu and not (self.desired_kl is not None and self.schedule == "adaptive")
+                and type(self.optimizer) is torch.optim.Adam and all(g.get("fused") for g in self.optimizer.param_groups))
+
+    def _normalizers(self):
+        return [m.obs_normalizer for m in (self.actor, self.critic) if getattr(m, "obs_normalization", False)]
+
+    def _graphed_update(self) -> dict[str, float]:
+        st = self.storage
+        total = st.num_envs * st.num_transitions_per_env
+        mb = total // self.num_mini_batches
+        graph = getattr(self, "_graph", None)
+        if graph is not None and getattr(self, "_graph_optimizer", None) is not self.optimizer:
+            graph = None  # a new optimizer (a resume re-fused it): capture again
+        if graph is None and not getattr(self, "_graph_warm", False):
+            # the first update runs eagerly on a side stream: cuBLAS handles, autograd and Adam's state exist before
+            # the capture (PyTorch's whole-network capture recipe)
+            side = torch.cuda.Stream()
+            side.wait_stream(torch.cuda.current_stream())
+            with torch.cuda.stream(side):
+                out = self._eager_update()
+            torch.cuda.current_stream().wait_stream(side)
+            self._graph_warm = True
+            return out
+        if graph is None:
+            self._capture(mb)
+        g = self._g
+        g["adv"].copy_(st.advantages.flatten(0, 1))
+        g["sums"].zero_()
+        indices = torch.randperm(self.num_mini_batches * mb, device=self.device)
+        for _ in range(self.num_learning_epochs):
+            for i in range(self.num_mini_batches):
+                g["idx"].copy_(indices[i * mb : (i + 1) * mb])
+                self._graph.replay()
+        out = self._finish(g["sums"].clone(), self.num_learning_epochs * self.num_mini_batches)
+        # update_normalization rebinds each normaliser's std to a new tensor; the graph reads the captured one
+        for norm, std in zip(self._normalizers(), g["std"]):
+            std.copy_(norm._std)
+            norm._std = std
+        return out
+
+    def _capture(self, mb: int) -> None:
+        st = self.storage
+        obs = st.observations.flatten(0, 1)
+        g = {"idx": torch.zeros(mb, dtype=torch.long, device=self.device),
+             "adv": torch.zeros_like(st.advantages.flatten(0, 1)),
+             "sums": torch.zeros(3, device=self.device),
+             "std": [norm._std for norm in self._normalizers()]}
+        actions, values = st.actions.flatten(0, 1), st.values.flatten(0, 1)
+        returns, log_prob = st.returns.flatten(0, 1), st.actions_log_prob.flatten(0, 1)
+        params = tuple(p.flatten(0, 1) for p in st.distribution_params)
+        for group in self.optimizer.param_groups:
+            group["capturable"] = True
+        self._g = g
+        torch.cuda.synchronize()
+        self.optimizer.zero_grad(set_to_none=True)
+        graph = torch.cuda.CUDAGraph()
+        with torch.cuda.graph(graph):
+            idx = g["idx"]
+            batch_obs = TensorDict({k: v[idx] for k, v in obs.items()}, batch_size=[mb], device=self.device)
+            loss, value_loss, surrogate, entropy = self._losses(batch_obs, actions[idx], values[idx], g["adv"][idx],
+                                                                returns[idx], log_prob[idx], tuple(p[idx] for p in params))
+            self._step(loss)
+            g["sums"] += torch.stack([value_loss.detach(), surrogate.detach(), entropy.detach()])
+        self._graph = graph
+        self._graph_optimizer = self.optimizer
 
     def _adapt_learning_rate(self, old_params, new_params) -> None:
         """rsl-rl's KL-adaptive schedule (a host sync per minibatch, as there: the rule branches on the KL)."""

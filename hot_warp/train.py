@@ -117,6 +117,8 @@ def rsl_rl_config(preset: dict, seed: int, save_interval: int = 50, experiment: 
         "loop": preset.get("loop", "hot"),
         "matmul_precision": preset.get("matmul_precision", "high"),
         "fused_adam": preset.get("fused_adam", True),
+        # hot_warp.ppo.HotPPO.cuda_graph: the update's minibatch step replayed as one CUDA graph (CUDA, fixed lr)
+        "cuda_graph_update": preset.get("cuda_graph_update", False),
     }
 
 
@@ -201,6 +203,8 @@ def make_runner(vec_env, train_cfg: dict, log_dir: str | None, device: str):
     """A :class:`hot_warp.learn.StageClock` timing the iterations (bench/train_throughput.py), or None."""
     if train_cfg.get("fused_adam", True):
         fuse_optimizer(runner.alg)
+    if hasattr(runner.alg, "cuda_graph"):
+        runner.alg.cuda_graph = bool(train_cfg.get("cuda_graph_update", False))
     return runner
 
 

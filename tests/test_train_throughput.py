@@ -111,3 +111,52 @@ def test_hot_ppo_update_is_rsl_rl_update(data):
         for k in ("value", "surrogate", "entropy"):
             assert hot[k] == pytest.approx(base[k], rel=1e-5, abs=1e-7), (schedule, k)
         assert any(moved), "the update moved no actor parameter"
+
+
+@pytest.mark.skipif(not __import__("torch").cuda.is_available(), reason="the graphed update needs CUDA")
+def test_graphed_update_is_the_eager_update(data):
+    """HotPPO.cuda_graph: three updates (eager warm-up, capture + replay, replay) move the networks as three eager ones."""
+    import copy
+
+    import torch
+
+    from bench.train_throughput import build
+    from hot_warp.train import make_runner, rsl_rl_config
+
+    torch.set_float32_matmul_precision("highest")
+    env, vec, preset = build(data, "freemove", 64, "cuda", "tiny")
+    cfg = rsl_rl_config(dict(preset, num_mini_batches=2, num_learning_epochs=2, matmul_precision="highest", cuda_graph_update=True), 0)
+    runner = make_runner(vec, copy.deepcopy(cfg), None, "cuda")
+    alg = runner.alg
+    obs = vec.get_observations()
+    storages = []
+    with torch.inference_mode():
+        for _ in range(3):
+            for _ in range(cfg["num_steps_per_env"]):
+                obs, rew, done, extras = vec.step(alg.act(obs))
+                alg.process_env_step(obs, rew, done, extras)
+            alg.compute_returns(obs)
+            storages.append(copy.deepcopy(alg.storage))
+            alg.storage.clear()
+    start = copy.deepcopy({"actor": alg.actor.state_dict(), "critic": alg.critic.state_dict(), "opt": alg.optimizer.state_dict()})
+
+    def run(graph: bool):
+        alg.actor.load_state_dict(start["actor"])
+        alg.critic.load_state_dict(start["critic"])
+        alg.optimizer.load_state_dict(start["opt"])
+        alg.cuda_graph, alg._graph, alg._graph_warm = graph, None, False
+        losses = []
+        for k, st in enumerate(storages):
+            alg.storage = copy.deepcopy(st)
+            torch.manual_seed(11 + k)
+            losses.append(alg.update())
+        return [p.detach().clone() for p in list(alg.actor.parameters()) + list(alg.critic.parameters())], losses
+
+    eager, eager_losses = run(False)
+    graphed, graphed_losses = run(True)
+    assert alg._graph is not None, "the capture did not hold"
+    for a, b in zip(graphed, eager):
+        assert torch.allclose(a, b, atol=1e-5, rtol=1e-4)
+    for a, b in zip(graphed_losses, eager_losses):
+        for key in ("value", "surrogate", "entropy"):
+            assert a[key] == pytest.approx(b[key], rel=1e-4, abs=1e-6), key
