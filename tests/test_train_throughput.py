@@ -74,7 +74,7 @@ def test_hot_ppo_update_is_rsl_rl_update(data):
     from rsl_rl.algorithms import PPO
 
     from bench.train_throughput import build
-    from hot_warp.train import make_runner, rsl_rl_config
+    from hot_warp.policy import make_runner, rsl_rl_config
 
     env, vec, preset = build(data, "freemove", 8, "cpu", "tiny")
     cfg = rsl_rl_config(dict(preset, num_mini_batches=2, num_learning_epochs=2), 0)
@@ -114,14 +114,14 @@ def test_hot_ppo_update_is_rsl_rl_update(data):
 
 
 @pytest.mark.skipif(not __import__("torch").cuda.is_available(), reason="the graphed update needs CUDA")
-def test_graphed_update_is_the_eager_update(data):
+def test_cuda_graphed_update_is_the_eager_update(data):
     """HotPPO.cuda_graph: three updates (eager warm-up, capture + replay, replay) move the networks as three eager ones."""
     import copy
 
     import torch
 
     from bench.train_throughput import build
-    from hot_warp.train import make_runner, rsl_rl_config
+    from hot_warp.policy import make_runner, rsl_rl_config
 
     torch.set_float32_matmul_precision("highest")
     env, vec, preset = build(data, "freemove", 64, "cuda", "tiny")
