@@ -42,15 +42,15 @@ def cpu_name() -> str:
 
 def run(args) -> list[dict]:
     from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
-    from hot_warp.hop.__main__ import _load_grasps, _quiet_warp, select_grasps  # noqa: PLC0415
+    from hot_warp.hop.synth import load_grasps, quiet_warp, select_grasps  # noqa: PLC0415
     from hot_warp.hop.compose import generate_clips  # noqa: PLC0415
     from hot_warp.hop.rest_poses import find_rest_poses  # noqa: PLC0415
     from hot_warp.hop.skills import SKILLS, ObjectModel, SkillConfig  # noqa: PLC0415
 
-    _quiet_warp()
+    quiet_warp()
     spec = load_hand_spec(args.hand)
     obj = ObjectModel.load(args.object)
-    grasps, source = select_grasps(_load_grasps(args.grasps))
+    grasps, source = select_grasps(load_grasps(args.grasps))
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         rest = find_rest_poses(obj, count=args.rest_drops, seed=args.seed, device="cpu", cache_dir=tmp)

@@ -232,6 +232,7 @@ def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill
 
     from hot_warp.config import EnvConfig  # noqa: PLC0415
     from hot_warp.env import TrackingEnv  # noqa: PLC0415
+    from hot_warp.runs import device_name  # noqa: PLC0415
 
     t0 = time.perf_counter()
     cfg = EnvConfig(hand=hand, obj=obj, num_envs=worlds, device=device)
@@ -322,12 +323,6 @@ def free_env() -> None:
 
     gc.collect()
     wp.synchronize()
-
-
-def device_name(env) -> str:
-    from hot_warp.train import device_name as dn  # noqa: PLC0415
-
-    return dn(env)
 
 
 def write(records: list[dict], path: str) -> None:
@@ -427,7 +422,7 @@ def main(argv=None) -> int:
     p.add_argument("--contact-gap", type=float, default=None, help="SolverConfig.contact_gap [m] (default: the env's)")
     p.add_argument("--json", default=None, help="merge records into this JSON file (+ .md twin)")
     args = p.parse_args(argv)
-    from hot_warp.train import load_split, select_skills  # noqa: PLC0415
+    from hot_warp.runs import load_split, select_skills  # noqa: PLC0415
 
     ds = load_split(args.data, "train")
     if ds is None:

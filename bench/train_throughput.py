@@ -51,10 +51,10 @@ import warp as wp  # noqa: E402
 
 from bench.env_throughput import time_graph  # noqa: E402
 from hot_warp import env as env_mod  # noqa: E402
-from hot_warp.config import EnvConfig  # noqa: E402
 from hot_warp.env import TrackingEnv  # noqa: E402
 from hot_warp.learn import STAGES, StageClock  # noqa: E402
-from hot_warp.train import PRESETS, device_name, load_split, make_runner, rsl_rl_config, select_skills  # noqa: E402
+from hot_warp.policy import PRESETS, env_config, make_preset, make_runner, rsl_rl_config  # noqa: E402
+from hot_warp.runs import device_name, load_split, select_skills  # noqa: E402
 from hot_warp.vecenv import HotVecEnv  # noqa: E402
 
 VARIANTS = {
@@ -69,15 +69,8 @@ VARIANTS = {
 def build(data: str, skill: str, worlds: int, device: str, preset_name: str, seed: int = 0):
     """(env, vec, preset): the env of ``hot_warp.train --preset P --skills SKILL --num-envs N`` on ``data``."""
     ds = select_skills(load_split(data, "train"), [skill])
-    preset = dict(PRESETS[preset_name], name=preset_name, num_envs=worlds)
-    cfg = EnvConfig(hand=ds.manifest["hand"], obj=ds.manifest["object"], num_envs=worlds, device=device, seed=seed)
-    if preset.get("residual_to_reference"):
-        cfg.action.wrist_feedforward = True
-        cfg.action.finger_residual = 0.5
-    for key in ("wrist_pos_scale", "wrist_rot_scale"):
-        if key in preset:
-            setattr(cfg.action, key, preset[key])
-    env = TrackingEnv(cfg, ds)
+    preset = make_preset(preset_name, num_envs=worlds)
+    env = TrackingEnv(env_config(preset, ds.manifest["hand"], ds.manifest["object"], device, seed), ds)
     vec = HotVecEnv(env, preset["num_steps_per_env"], seed=seed)
     return env, vec, preset
 

@@ -38,18 +38,34 @@ import argparse
 import copy
 import json
 import os
-import shutil
 import sys
 import time
 
-from .cli import ArgumentParser, UserError, run_cli
+import torch
 
+from .cli import ArgumentParser, UserError, run_cli
+from .config import EnvConfig, from_dict, to_dict
+from .env import TrackingEnv
+from .evaluation import evaluate, make_eval_env, report_dict, write_report
+from .policy import load_actor, make_runner, rsl_rl_config, train_iterations
+from .ppo import HotPPO
+from .runs import (
+    dataset_assets,
+    device_name,
+    latest_checkpoint,
+    load_split,
+    read_run_config,
+    resume_checkpoint,
+    run_name,
+    select_skills,
+    train_split,
+    write_run_config,
+)
+from .vecenv import HotVecEnv
 
 
 def routed_actions(actors, idx, obs):
     """Actions [N, A] where world i takes ``actors[idx[i]](obs)`` (every actor sees the whole batch)."""
-    import torch  # noqa: PLC0415
-
     out = None
     for k, actor in enumerate(actors):
         a = actor(obs).detach()
@@ -59,18 +75,15 @@ def routed_actions(actors, idx, obs):
 
 def teacher_index(env, skill_to_teacher: dict, device: str):
     """A function returning each world's teacher index [N] from the skill of the clip it currently tracks."""
-    import torch  # noqa: PLC0415
-
     per_clip = torch.tensor([skill_to_teacher.get(env.ref.skills[s], 0) for s in env.ref.skill_id], device=device, dtype=torch.long)
     env_clip = env.torch["env_clip"]
     return lambda: per_clip[env_clip.long()]
 
 
 def make_teacher_student_ppo():
-    import torch  # noqa: PLC0415
-    from .ppo import HotPPO as PPO  # noqa: PLC0415
+    """The :class:`TeacherStudentPPO` class, an rsl-rl algorithm that ``make_runner`` builds by its config."""
 
-    class TeacherStudentPPO(PPO):
+    class TeacherStudentPPO(HotPPO):
         """PPO whose actor (the student) is also cloned onto routed teachers, with a DAgger schedule."""
 
         def configure(self, teachers, teacher_of_env, stage1: int, stage2: int, ev_threshold: float = 0.6,
@@ -182,8 +195,6 @@ def make_teacher_student_ppo():
 
 def load_teacher_actor(run_dir: str, env):
     """(actor, skills) of a teacher run's newest checkpoint."""
-    from .train import latest_checkpoint, load_actor, read_run_config  # noqa: PLC0415
-
     saved = read_run_config(run_dir)
     ckpt = latest_checkpoint(run_dir)
     if ckpt is None:
@@ -212,8 +223,6 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.max_minutes is not None and not args.max_minutes > 0:
         raise SystemExit(f"error: --max-minutes must be > 0 (got {args.max_minutes})")
-    from .train import read_run_config  # noqa: PLC0415
-
     saved, ev_change = None, None
     if args.resume:
         saved = read_run_config(args.resume)
@@ -234,24 +243,6 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit("error: --teachers and --data are required (or --resume RUN)")
     else:
         args.ev_threshold = 0.6 if args.ev_threshold is None else args.ev_threshold
-
-    from .config import EnvConfig, from_dict, to_dict  # noqa: PLC0415
-    from .env import TrackingEnv  # noqa: PLC0415
-    from .eval import evaluate, make_eval_env, report_dict, write_report  # noqa: PLC0415
-    from .train import (  # noqa: PLC0415
-        _stop_on_sigterm,
-        dataset_assets,
-        device_name,
-        latest_checkpoint,
-        load_actor,
-        load_split,
-        make_runner,
-        resume_checkpoint,
-        rsl_rl_config,
-        select_skills,
-        train_split,
-    )
-    from .vecenv import HotVecEnv, TimeBudgetReached  # noqa: PLC0415
 
     first = read_run_config(args.teachers[0])
     env_cfg = from_dict(EnvConfig, (saved or first)["env"])
@@ -300,18 +291,15 @@ def main(argv: list[str] | None = None) -> int:
             ev_change["checkpoint"] = os.path.basename(ckpt0)
             saved.setdefault("ev_threshold_changes", []).append(ev_change)
             saved["ev_threshold"] = args.ev_threshold
-            with open(os.path.join(run_dir, "config.json"), "w") as f:
-                json.dump(saved, f, indent=1)
+            write_run_config(run_dir, saved)
             print(f"[hot_warp.distill] --ev-threshold {ev_change['to']} replaces the run's {ev_change['from']} from "
                   f"{ev_change['checkpoint']} on", flush=True)
     else:
-        stamp = time.strftime("%Y%m%d-%H%M%S")
-        run_dir = os.path.join(args.runs, f"distill-{'-'.join(skills_all)}__{env_cfg.hand}__{env_cfg.obj}__{args.seed}__{stamp}")
-        os.makedirs(run_dir, exist_ok=True)
-        with open(os.path.join(run_dir, "config.json"), "w") as f:
-            json.dump({"env": to_dict(env_cfg), "preset": preset, "data": os.path.abspath(args.data), "skills": skills_all, "seed": args.seed,
-                       "teachers": [os.path.abspath(t) for t in args.teachers], "stage1_iters": args.stage1_iters,
-                       "stage2_iters": args.stage2_iters, "ev_threshold": args.ev_threshold}, f, indent=1)
+        run_dir = os.path.join(args.runs, run_name(f"distill-{'-'.join(skills_all)}", env_cfg.hand, env_cfg.obj, args.seed))
+        write_run_config(run_dir, {
+            "env": to_dict(env_cfg), "preset": preset, "data": os.path.abspath(args.data), "skills": skills_all, "seed": args.seed,
+            "teachers": [os.path.abspath(t) for t in args.teachers], "stage1_iters": args.stage1_iters,
+            "stage2_iters": args.stage2_iters, "ev_threshold": args.ev_threshold})
     vec = HotVecEnv(env, preset["num_steps_per_env"], seed=args.seed)
     cfg = rsl_rl_config(preset, args.seed, save_interval=20)
     cfg["algorithm"]["class_name"] = make_teacher_student_ppo()
@@ -328,29 +316,7 @@ def main(argv: list[str] | None = None) -> int:
               f"(teacher probability {runner.alg.teacher_prob:.2f}, RL {'on' if runner.alg.rl_enabled else 'off'})", flush=True)
     start_it = runner.current_learning_iteration
     t0 = time.time()
-    if args.max_minutes:
-        vec.deadline = t0 + 60 * args.max_minutes
-        vec.deadline_min_rollouts = vec.rollouts + 2  # at least one finished iteration
-    rollouts0 = vec.rollouts
-    stop = _stop_on_sigterm(vec)
-    try:
-        runner.learn(args.max_iterations)
-        done = args.max_iterations
-    except TimeBudgetReached:
-        # raised after a rollout, before its update: that iteration is dropped, the last finished one is saved
-        done = vec.rollouts - rollouts0 - 1
-        runner.current_learning_iteration = start_it + done - 1
-        if done > 0:
-            runner.save(os.path.join(run_dir, f"model_{runner.current_learning_iteration}.pt"))
-        if runner.logger.writer is not None:
-            runner.logger.stop_logging_writer()
-        print(f"[hot_warp.distill] {'SIGTERM' if stop['signalled'] else 'time budget reached'} after {done} iterations", flush=True)
-    except BaseException:
-        if saved is None and latest_checkpoint(run_dir) is None:
-            shutil.rmtree(run_dir, ignore_errors=True)  # failed before its first checkpoint: no half-made run folder
-        raise
-    finally:
-        stop["restore"]()
+    done, _ = train_iterations(runner, vec, args.max_iterations, run_dir, args.max_minutes, fresh=saved is None, who="hot_warp.distill")
     wall = time.time() - t0
     steps = done * preset["num_steps_per_env"] * env.num_envs
     with open(os.path.join(run_dir, "train_summary.json"), "w") as f:

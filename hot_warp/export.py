@@ -17,18 +17,20 @@ import sys
 
 import numpy as np
 
-from .checkpoint import load_checkpoint
-from .cli import ArgumentParser, UserError, require_file, run_cli
+import torch
+import warp as wp
+from newton.viewer import ViewerUSD
+
+from .cli import ArgumentParser, UserError, run_cli
+from .config import EnvConfig, from_dict
+from .env import TrackingEnv
+from .evaluation import env_obs, load_policy
+from .rotations import quat_to_matrix
+from .runs import checkpoint_run, dataset_assets, eval_split
 
 
 def export_rollout(env, clip: int, out: str, policy=None, ghost: bool = True) -> int:
     """Roll out ``clip`` from frame 0 in world 0 of ``env`` and write ``out``; return the number of frames."""
-    import torch  # noqa: PLC0415
-    import warp as wp  # noqa: PLC0415
-    from newton.viewer import ViewerUSD  # noqa: PLC0415
-
-    from .eval import env_obs  # noqa: PLC0415
-
     n_frames = int(env.ref.host["clip_len"][clip])
     start = int(env.ref.host["clip_start"][clip])
     tmp = out + ".tmp.usda"
@@ -39,8 +41,6 @@ def export_rollout(env, clip: int, out: str, policy=None, ghost: bool = True) ->
     env.reset(clips=clip, frames=0)
     kp_ref = env.ref.host["hand_keypoints"]
     obj_kp = env.obj_kp_host
-    from .rotations import quat_to_matrix  # noqa: PLC0415
-
     for t in range(n_frames):
         viewer.begin_frame(t / env.fps)
         viewer.log_state(env.state_0)
@@ -75,27 +75,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--device", default="cpu", help="device (default: %(default)s)")
     p.add_argument("--no-ghost", action="store_true", help="do not add the reference as points")
     args = p.parse_args(argv)
-    from .config import EnvConfig, from_dict  # noqa: PLC0415
-    from .env import TrackingEnv  # noqa: PLC0415
-    from .train import dataset_assets, load_split, read_run_config  # noqa: PLC0415
-
     if not args.out.endswith((".usda", ".usd")):
         raise UserError(f"--out {args.out}: expected a .usda or .usd path (the stage is written as text)")
     if not args.open_loop:
         if not args.checkpoint:
             raise UserError("give --checkpoint or --open-loop")
-        require_file(args.checkpoint, "checkpoint", "--checkpoint")
-        load_checkpoint(args.checkpoint, map_location="cpu")  # a bad checkpoint is named before any env is built
-        run_dir = os.path.dirname(os.path.abspath(args.checkpoint))
-        cfg = from_dict(EnvConfig, read_run_config(run_dir)["env"])
-        for flag, given, kept in (("--hand", args.hand, cfg.hand), ("--object", args.object, cfg.obj)):
-            if given is not None and given != kept:
-                raise UserError(f"{flag} {given}: the checkpoint's run ({run_dir}/config.json) is for '{kept}'")
-    if not os.path.isdir(args.data):
-        raise UserError(f"--data {args.data}: no such dataset folder")
-    ds = load_split(args.data, "test") or load_split(args.data, "train")
-    if ds is None:
-        raise UserError(f"--data {args.data}: no clip dataset (clips.npz + manifest.json, or test/ or train/ holding them)")
+        run_dir, saved = checkpoint_run(args.checkpoint, args.hand, args.object)
+        cfg = from_dict(EnvConfig, saved["env"])
+    ds = eval_split(args.data)
     if not 0 <= args.clip < len(ds.clip_start):
         raise UserError(f"--clip {args.clip} out of range (dataset has {len(ds.clip_start)} clips)")
     policy = None
@@ -114,8 +101,6 @@ def main(argv: list[str] | None = None) -> int:
     cfg.use_cuda_graph = False
     env = TrackingEnv(cfg, ds)
     if not args.open_loop:
-        from .eval import load_policy  # noqa: PLC0415
-
         policy, _ = load_policy(args.checkpoint, env)
     try:
         n = export_rollout(env, args.clip, args.out, policy, ghost=not args.no_ghost)

@@ -49,9 +49,11 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from .cli import ArgumentParser, output_dir, run_cli
 from .config import EnvConfig
+from .evaluation import make_eval_env
 from .hop.clips import ClipDataset
 
 
@@ -98,8 +100,6 @@ def _rollout(env, clips: np.ndarray, steps: np.ndarray, offsets: np.ndarray, fra
     """Roll every world out from frame ``starts`` [N] (default 0) of ``clips`` [N] for ``frames`` steps, step t taking
     the finger actions ``offsets[:, starts + t]`` ([N, T, D], indexed by the step's frame from the clip's start);
     return the per-step cost [N, frames] (0 from a world's ``steps`` on)."""
-    import torch  # noqa: PLC0415
-
     n, D = env.num_envs, env.num_fingers
     env.seed = 1000
     starts = np.zeros(n, dtype=np.int64) if starts is None else np.asarray(starts, dtype=np.int64)
@@ -125,8 +125,6 @@ def _rollout(env, clips: np.ndarray, steps: np.ndarray, offsets: np.ndarray, fra
 def make_search_env(ds: ClipDataset, env_cfg: EnvConfig, num_envs: int, residual: float):
     """The env the search runs in: eval settings (nominal object, no pushes, no perturbation), wrist on the reference,
     finger actions as offsets of ``residual`` rad around the clips' commands."""
-    from .eval import make_eval_env  # noqa: PLC0415
-
     cfg = dataclasses.replace(env_cfg, action=dataclasses.replace(env_cfg.action, wrist_around_reference=True,
                                                                    finger_residual=residual, wrist_feedforward=False))
     return make_eval_env(cfg, ds, num_envs, 0.0)

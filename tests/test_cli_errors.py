@@ -73,7 +73,7 @@ def run_dir(data, tmp_path_factory):
     import torch
 
     from hot_warp.config import EnvConfig, to_dict
-    from hot_warp.train import PRESETS
+    from hot_warp.policy import PRESETS
 
     d = tmp_path_factory.mktemp("cli_run")
     cfg = {"env": to_dict(EnvConfig(hand="mano", obj="bottle", num_envs=8, device="cpu")), "preset": dict(PRESETS["tiny"], name="tiny"),
@@ -164,7 +164,7 @@ def test_eval_names_bad_data_and_mismatches(data, run_dir, tmp_path, capsys):
     _fails(capsys, main, ["--data", data["good"], "--object", "nosuch", *ol], "--object", "manifest.json", "'bottle'", "'nosuch'")
     _fails(capsys, main, ["--data", data["good"], "--hand", "allegro", *ol], "--hand", "manifest.json", "'mano'")
     _fails(capsys, main, ["--data", data["allegro"], *ol], "manifest.json", "dof_names", "'allegro'")
-    from hot_warp.train import dataset_assets, load_split
+    from hot_warp.runs import dataset_assets, load_split
 
     # without --hand/--object the Open-Loop env is the manifest's (before: the default bottle against a cube's clips)
     assert dataset_assets(load_split(data["cube"], "test"), data["cube"]) == ("mano", "cube")
@@ -237,7 +237,7 @@ def test_resume_passes_over_a_corrupt_newest_checkpoint(run_dir, tmp_path, capsy
     """resume_checkpoint: the newest checkpoint that loads is used; the ones after it are reported in one warning line
     each and moved aside; with none loading, nothing is moved and the error names the newest."""
     from hot_warp.checkpoint import load_checkpoint
-    from hot_warp.train import resume_checkpoint
+    from hot_warp.runs import resume_checkpoint
 
     class Runner:
         def load(self, path):

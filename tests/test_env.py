@@ -273,7 +273,7 @@ def test_robot_hand_grasp_does_not_overflow_the_default_contact_capacity(hand):
     import os
 
     from hot_warp.assets.library import load_hand_spec
-    from hot_warp.hop.__main__ import select_grasps
+    from hot_warp.hop.synth import select_grasps
     from hot_warp.hop.clips import ClipDataset
     from hot_warp.hop.compose import generate_clips
     from hot_warp.hop.grasp_set import GraspSet

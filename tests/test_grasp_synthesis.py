@@ -701,8 +701,9 @@ def test_cli_gate_chooses_the_hold_test_candidates(monkeypatch, tmp_path, capsys
     """`hop filter --gate/--gate-threshold`: the hold test sees exactly the candidates meeting the gate's thresholds, the
     output records the gate; the parser's choices match the library's gates; bad items are refused by name."""
     from hot_warp.hop import grasp_filter as gf
-    from hot_warp.hop.__main__ import GATE_CHOICES, main
+    from hot_warp.hop.__main__ import main
     from hot_warp.hop.grasp_synthesis import GATES, gate_thresholds, passes_thresholds
+    from hot_warp.hop.synth import GATE_CHOICES
 
     assert GATE_CHOICES == GATES
     # a set with known quality terms: 12 grasps of the embedded set, every third with a far contact

@@ -164,17 +164,17 @@ def test_sigterm_stops_at_an_iteration_boundary_and_checkpoints(data, tmp_path, 
 
     import torch
 
+    import hot_warp.policy as policy
     import hot_warp.train as train
+    from hot_warp.runs import stop_on_sigterm
 
-    install = train._stop_on_sigterm
-
-    def install_and_signal(vec):
+    def install_and_signal(vec, who):
         # SIGTERM arrives during the third rollout's boundary, as `timeout` would send it mid-run
-        state = install(vec)
+        state = stop_on_sigterm(vec, who)
         vec.iteration_hooks.append(lambda n: os.kill(os.getpid(), signal.SIGTERM) if n == 3 else None)
         return state
 
-    monkeypatch.setattr(train, "_stop_on_sigterm", install_and_signal)
+    monkeypatch.setattr(policy, "stop_on_sigterm", install_and_signal)
     before = signal.getsignal(signal.SIGTERM)
     runs = str(tmp_path / "runs")
     assert train.main(["--data", data, "--skills", "freemove", "--preset", "tiny", "--device", "cpu", "--max-iterations",
@@ -199,7 +199,8 @@ def test_warm_start_fits_the_actor_to_the_open_loop_action(data):
     from hot_warp.config import EnvConfig
     from hot_warp.env import TrackingEnv
     from hot_warp.kernels.action import open_loop_actions
-    from hot_warp.train import load_split, rsl_rl_config
+    from hot_warp.policy import rsl_rl_config
+    from hot_warp.runs import load_split
     from hot_warp.warmstart import warm_start_actor
 
     torch.manual_seed(0)
@@ -261,7 +262,8 @@ def test_run_moved_by_its_parts_resumes_on_another_dataset_path(run, data, tmp_p
 
     import torch
 
-    from hot_warp.train import latest_checkpoint, main
+    from hot_warp.runs import latest_checkpoint
+    from hot_warp.train import main
 
     script = os.path.join(os.path.dirname(__file__), "..", "bench", "gpu", "run_parts.sh")
     ckpt = latest_checkpoint(run)
@@ -328,7 +330,7 @@ def test_vecenv_zeroes_and_counts_nonfinite_observations(data):
 
     from hot_warp.config import EnvConfig
     from hot_warp.env import TrackingEnv
-    from hot_warp.train import load_split
+    from hot_warp.runs import load_split
     from hot_warp.vecenv import HotVecEnv
 
     env = TrackingEnv(EnvConfig(num_envs=4, device="cpu", perturb_scale=0.0), load_split(data, "train"))
@@ -352,7 +354,7 @@ def test_vecenv_snapshots_are_world_major_copies(data, n):
 
     from hot_warp.config import EnvConfig
     from hot_warp.env import TrackingEnv
-    from hot_warp.train import load_split
+    from hot_warp.runs import load_split
     from hot_warp.vecenv import HotVecEnv
 
     env = TrackingEnv(EnvConfig(num_envs=n, device="cpu", perturb_scale=0.0), load_split(data, "train"))
@@ -377,7 +379,7 @@ def test_logged_reward_terms_skip_blown_up_worlds(data):
 
     from hot_warp.config import EnvConfig
     from hot_warp.env import TrackingEnv
-    from hot_warp.train import load_split
+    from hot_warp.runs import load_split
     from hot_warp.vecenv import HotVecEnv
 
     env = TrackingEnv(EnvConfig(num_envs=3, device="cpu", perturb_scale=0.0), load_split(data, "train"))
@@ -432,8 +434,8 @@ def test_rollout_from_mid_clip_starts_runs_each_start_to_its_horizon(data):
     reference state, runs each for min(horizon, frames left), skips starts past a clip's last frame, and with the
     defaults is the eval's frame-0 rollout."""
     from hot_warp.config import EnvConfig
-    from hot_warp.eval import make_eval_env, rollout
-    from hot_warp.train import load_split
+    from hot_warp.evaluation import make_eval_env, rollout
+    from hot_warp.runs import load_split
 
     ds = load_split(data, "test")
     env = make_eval_env(EnvConfig(device="cpu"), ds, 8, 0.3)
@@ -454,7 +456,7 @@ def test_full_reset_forgets_the_previous_rollout(data):
 
     from hot_warp.config import EnvConfig
     from hot_warp.env import TrackingEnv
-    from hot_warp.train import load_split
+    from hot_warp.runs import load_split
 
     ds = load_split(data, "train")
     env = TrackingEnv(EnvConfig(num_envs=4, device="cpu", perturb_scale=0.3), ds)
@@ -484,7 +486,7 @@ def test_residual_to_reference_starts_as_the_open_loop_controller(data, tmp_path
     eval run, no perturbation); the next update moves the actor off zero."""
     import torch
 
-    from hot_warp.eval import evaluate_checkpoint
+    from hot_warp.evaluation import evaluate_checkpoint
     from hot_warp.train import main
 
     runs = str(tmp_path)
@@ -523,7 +525,8 @@ def test_saved_config_without_error_form_keeps_the_squared_reward():
 def test_cpu_preset_starts_as_open_loop_unless_told_otherwise(data, tmp_path):
     """The gpu/cpu presets default to the residual start (no warm start); --no-residual-to-reference restores the
     absolute finger targets and the preset's warm start."""
-    from hot_warp.train import PRESETS, main
+    from hot_warp.policy import PRESETS
+    from hot_warp.train import main
 
     assert PRESETS["gpu"]["residual_to_reference"] and PRESETS["cpu"]["residual_to_reference"]
     assert not PRESETS["paper"].get("residual_to_reference", False)
@@ -653,7 +656,8 @@ def test_train_with_correlated_exploration_saves_and_resumes_it(data, tmp_path):
     from hot_warp.config import EnvConfig, from_dict
     from hot_warp.env import TrackingEnv
     from hot_warp.exploration import CorrelatedGaussianDistribution
-    from hot_warp.train import load_actor, main, rsl_rl_config
+    from hot_warp.policy import load_actor, rsl_rl_config
+    from hot_warp.train import main
 
     runs = str(tmp_path)
     assert main(["--data", data, "--skills", "freemove", "--preset", "tiny", "--device", "cpu", "--max-iterations", "1",

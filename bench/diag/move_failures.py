@@ -2,7 +2,7 @@
 fail (and whether the object or the hand crossed the failure threshold first, at which frame) against frames that
 miss the success thresholds without a failure; and the failures by the clip's grasp, so that a grasp that drops the
 object under every controller shows as a data problem rather than a policy problem. Same rollouts as
-``hot_warp.eval`` (same env settings, seeds and perturbations).
+``hot_warp.evaluation`` (same env settings, seeds and perturbations).
 
 Usage: python bench/diag/move_failures.py CHECKPOINT TEST_DIR [--skills move] [--seeds 2] [--device cpu]
 """
@@ -15,9 +15,9 @@ import numpy as np
 import torch
 
 from hot_warp.config import EnvConfig, from_dict
-from hot_warp.eval import env_obs, load_policy, make_eval_env, rollout_batches
+from hot_warp.evaluation import env_obs, load_policy, make_eval_env, rollout_batches
 from hot_warp.hop.clips import ClipDataset
-from hot_warp.train import select_skills
+from hot_warp.runs import select_skills
 
 
 def trace(env, clip_ids, seeds, policy):
@@ -74,13 +74,13 @@ def saved_env_config(checkpoint: str, device: str) -> EnvConfig:
 
 
 def eval_env(cfg: EnvConfig, ds, a, perturb_scale: float = 0.3):
-    """``hot_warp.eval``'s env for the clips of ``ds``, as many worlds as rollouts (at most ``--num-envs``)."""
+    """``hot_warp.evaluation``'s env for the clips of ``ds``, as many worlds as rollouts (at most ``--num-envs``)."""
     return make_eval_env(cfg, ds, min(a.num_envs, len(ds.clip_start) * a.seeds), perturb_scale)
 
 
 def checkpoint_probe(doc: str, **defaults):
     """Parse a probe's command line (:func:`probe_args` + ``--perturb-scale``) and build what it rolls out: the test
-    clips of the chosen skills, ``hot_warp.eval``'s env for them and the checkpoint's policy. Returns (args, ds, env,
+    clips of the chosen skills, ``hot_warp.evaluation``'s env for them and the checkpoint's policy. Returns (args, ds, env,
     policy)."""
     ap = probe_args(doc, **defaults)
     ap.add_argument("--perturb-scale", type=float, default=0.3)

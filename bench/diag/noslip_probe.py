@@ -18,7 +18,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from move_failures import eval_env, probe_args, saved_env_config, summary, trace  # noqa: E402
 
 from hot_warp.hop.clips import ClipDataset  # noqa: E402
-from hot_warp.train import select_skills  # noqa: E402
+from hot_warp.runs import select_skills  # noqa: E402
 
 
 def main():

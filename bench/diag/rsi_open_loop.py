@@ -8,7 +8,7 @@ for at most ``episode_length`` (60) steps; the eval starts every clip at frame 0
 that ``hot_warp.refine`` searched from frame 0 was searched for the states its own rollout reaches, not for the
 reference state at frame t, so Open-Loop on a refined clip may track from frame 0 and not from mid-clip starts, and a
 residual policy trained from those starts would learn around a command that does not work there. This probe rolls
-Open-Loop out from every ``--every``-th frame of each clip for ``--horizon`` steps (``hot_warp.eval.rollout`` with
+Open-Loop out from every ``--every``-th frame of each clip for ``--horizon`` steps (``hot_warp.evaluation.rollout`` with
 start frames; the eval's frame-success and failure rules, docs/metrics.md) on each dataset given, and prints SR per
 start-frame bucket: give an original dataset and its refined copy to see where the refined command helps. With
 ``--checkpoint`` the env takes that run's settings and the policy (mean action) is rolled out beside Open-Loop.
@@ -23,8 +23,8 @@ import numpy as np
 import warp as wp
 
 from hot_warp.config import EnvConfig, from_dict
-from hot_warp.eval import load_policy, make_eval_env, rollout
-from hot_warp.train import load_split, select_skills
+from hot_warp.evaluation import load_policy, make_eval_env, rollout
+from hot_warp.runs import load_split, select_skills
 
 
 def probe(data: str, skills: list[str], n_clips: int, every: int, horizon: int, seeds: int, perturb_scale: float,

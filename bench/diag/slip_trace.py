@@ -22,7 +22,7 @@ from move_failures import eval_env, probe_args, saved_env_config  # noqa: E402
 
 from hot_warp.hop.clips import ClipDataset  # noqa: E402
 from hot_warp.rotations import pose_inv, pose_mul, quat_angle  # noqa: E402
-from hot_warp.train import select_skills  # noqa: E402
+from hot_warp.runs import select_skills  # noqa: E402
 
 ARRAYS = ("wrist_pos", "wrist_quat", "finger_q", "finger_target", "hand_keypoints", "obj_pos", "obj_quat", "contact")
 

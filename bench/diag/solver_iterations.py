@@ -81,7 +81,7 @@ def main(argv=None) -> int:
 
     from hot_warp.config import EnvConfig  # noqa: PLC0415
     from hot_warp.env import TrackingEnv  # noqa: PLC0415
-    from hot_warp.train import load_split, select_skills  # noqa: PLC0415
+    from hot_warp.runs import load_split, select_skills  # noqa: PLC0415
 
     ds = load_split(args.data, "train")
     if ds is None:

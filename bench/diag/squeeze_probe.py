@@ -1,7 +1,7 @@
 """Could a controller save the Move clips that Open-Loop drops by squeezing harder? Open-Loop plus a constant closing
 offset on every finger-flexion PD target (through the residual action map of a ``--residual-to-reference``
 checkpoint's env: action = offset / finger_residual on the flexion DoFs, 0 elsewhere), on the same rollouts as
-``hot_warp.eval``. If a fixed squeeze saves most drops, the gap to the target is a learning problem; if no squeeze
+``hot_warp.evaluation``. If a fixed squeeze saves most drops, the gap to the target is a learning problem; if no squeeze
 does, the references are not trackable with their grasps.
 
 With ``--noise`` the actions also get the training policy's Gaussian exploration noise (std in action units): how
@@ -19,7 +19,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from move_failures import eval_env, probe_args, saved_env_config, summary, trace  # noqa: E402
 
 from hot_warp.hop.clips import ClipDataset  # noqa: E402
-from hot_warp.train import select_skills  # noqa: E402
+from hot_warp.runs import select_skills  # noqa: E402
 
 
 NOISE_ON = {"all": (0, None), "wrist": (0, 6), "wrist_pos": (0, 3), "wrist_rot": (3, 6), "fingers": (6, None)}

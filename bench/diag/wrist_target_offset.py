@@ -11,7 +11,7 @@ Usage: python bench/diag/wrist_target_offset.py CHECKPOINT TEST_DIR [--skills pl
 import numpy as np
 import torch
 
-from hot_warp.eval import env_obs, rollout_batches
+from hot_warp.evaluation import env_obs, rollout_batches
 
 from move_failures import checkpoint_probe  # noqa: I001  (the diag folder is on sys.path)
 

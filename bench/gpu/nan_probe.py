@@ -2,7 +2,7 @@
 import torch
 from hot_warp.env import TrackingEnv
 from hot_warp.config import EnvConfig
-from hot_warp.train import load_split, select_skills
+from hot_warp.runs import load_split, select_skills
 ds = select_skills(load_split("data/bottle", "train"), ["move"])
 env = TrackingEnv(EnvConfig(num_envs=8192, device="cuda", scale_prob=0.2), ds)
 names = [n for n, s in env.obs_layout for _ in range(s)]

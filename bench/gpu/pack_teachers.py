@@ -21,7 +21,7 @@ def main(argv=None) -> int:
 
     import torch
 
-    from hot_warp.train import latest_checkpoint
+    from hot_warp.runs import latest_checkpoint
 
     for run in args.runs:
         ckpt = latest_checkpoint(run)
