@@ -9,7 +9,7 @@ Usage:
     python -m hot_warp.hop rest-poses --object bottle [--count 64] [--seed 0] [--device cpu] [--out FILE.npz]
     python -m hot_warp.hop synth --hand mano --object bottle --clips 1000 --out DIR [--skills grasp,move,...]
                                  [--compositions grasp-move-place,...] [--grasps DIR] [--test-fraction 0.1] [--seed 0]
-    python -m hot_warp.hop keyframes PLAN.json --grasps DIR --out DIR [--hand mano] [--object NAME]
+    python -m hot_warp.hop keyframes PLAN.json --grasps DIR --out DIR [--hand mano] [--object NAME] [--table-check error|repair]
     python -m hot_warp.hop stats DATASET [--json]
     python -m hot_warp.hop export-usd DATASET --clip I --out clip.usda
 
@@ -130,24 +130,32 @@ def cmd_synth(args) -> None:
 def cmd_keyframes(args) -> None:
     from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
 
-    from .clips import ClipDataset  # noqa: PLC0415
-    from .keyframes import build_plan, load_plan  # noqa: PLC0415
+    from .keyframes import load_plan, plan_dataset  # noqa: PLC0415
     from .skills import ObjectModel  # noqa: PLC0415
 
     plan = load_plan(args.plan)
     grasps = load_grasps(args.grasps)
     spec = load_hand_spec(args.hand or grasps.hand)
     obj = ObjectModel.load(args.object or plan.get("object") or grasps.object)
-    clip = build_plan(plan, spec, grasps, obj, samples_per_keypoint=args.samples_per_keypoint)
-    if clip["meta"]["min_keypoint_z"] < 0.0:
-        warnings.warn(f"the plan puts a hand keypoint {-100 * clip['meta']['min_keypoint_z']:.1f} cm below the ground", stacklevel=2)
-    ds = ClipDataset.from_clips(
-        [clip], hand=spec.name, dof_names=[d.name for d in spec.finger_dofs], object_name=obj.name, skills=["plan"], object_scale=obj.scale,
-        fingertips=list(spec.fingertips), keypoint_names=[k.name for k in spec.keypoints], extra={"plan": os.path.abspath(args.plan)},
-    )
+    try:
+        ds, clip = plan_dataset(plan, spec, grasps, obj, samples_per_keypoint=args.samples_per_keypoint, table=args.table_check,
+                                extra={"plan": os.path.abspath(args.plan)})
+    except ValueError as e:
+        raise ValueError(f"{args.plan}: {e}") from None
+    _report_plan_clip(clip)
     with output_dir(args.out) as tmp:
         ds.save(tmp)
     print(f"wrote {args.out}: 1 clip, {ds.num_frames} frames (grasp at frame {clip['meta']['grasp_frame']}, release at {clip['meta']['release_frame']})")
+
+
+def _report_plan_clip(clip) -> None:
+    """Warnings for a plan's clip: a table repair (what moved) and hand keypoints below the ground."""
+    rep = clip["meta"]["table"]["repair"]
+    if rep:
+        warnings.warn(f"table check: moved the wrist and object {100 * rep['dz_grasp']:+.1f} cm vertically until the grasp, "
+                      f"{100 * rep['dz_release']:+.1f} cm from the release on (ramped in between) to rest the object on the table", stacklevel=2)
+    if clip["meta"]["min_keypoint_z"] < 0.0:
+        warnings.warn(f"the plan puts a hand keypoint {-100 * clip['meta']['min_keypoint_z']:.1f} cm below the ground", stacklevel=2)
 
 
 def cmd_stats(args) -> None:
@@ -263,6 +271,9 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--hand", default="", help="hand asset name (default: the grasp set's)")
     k.add_argument("--object", default="", help="object asset name (default: the plan's, else the grasp set's)")
     k.add_argument("--samples-per-keypoint", type=int, default=None, help="frames per keyframe interval (default: the plan's, else 20)")
+    k.add_argument("--table-check", choices=("error", "repair"), default="error",
+                   help="the object below the table or floating above it before the grasp or after the release: reject the plan, or "
+                        "move wrist and object vertically to rest it on the table (hot_warp.hop.keyframes.check_table)")
     k.set_defaults(func=cmd_keyframes)
 
     st = sub.add_parser("stats", help="print dataset statistics", formatter_class=fmt)

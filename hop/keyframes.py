@@ -31,6 +31,12 @@ at the start, close (minimum-jerk) onto the grasp's angles over the last ``close
 approach, hold until the release, and open over the first ``open_fraction`` of the retreat. The object
 sits still at wrist(grasp frame) ∘ grasp⁻¹ until the grasp, moves rigidly with the wrist until the release,
 and stays where it was released.
+
+Table support (:func:`check_table`): while it waits to be grasped and after the release the object must rest on
+the table (its lowest collider point within :data:`SUPPORT_TOL` of z = 0), and while held it must not pass
+through it. ``table="error"`` (the default) rejects a plan that breaks this, naming the keypoint to move;
+``table="repair"`` moves the wrist and object vertically instead (by the start's error until the grasp, ramping
+linearly to the release's error at the release, that error after it) and records the change in the clip's meta.
 """
 
 from __future__ import annotations
@@ -43,6 +49,7 @@ import numpy as np
 
 from hot_warp.rotations import pose_inv, pose_mul, quat_normalize, slerp
 
+from .clips import ClipDataset
 from .skills import GraspPose, SkillConfig, finish_clip, hand_geometry, min_jerk
 
 SCHEMA_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "keyframe_schema.json")
@@ -50,10 +57,23 @@ SCHEMA_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "keyframe
 DEFAULT_SAMPLES_PER_KEYPOINT = 20
 QUAT_NORM_TOL = 0.05
 """Allowed deviation of a plan quaternion's norm from 1 (it is normalised)."""
+SUPPORT_TOL = 0.005
+"""The object resting before the grasp and after the release may sit this far below or above the table [m]."""
+TABLE_CHECKS = ("error", "repair")
 
 
 class PlanError(ValueError):
     """A malformed keyframe plan; the message starts with the offending field (e.g. ``keypoints[3].quaternion``)."""
+
+
+class TableError(PlanError):
+    """The object below the table or floating above it; ``phase`` is ``grasp`` (resting before the grasp),
+    ``release`` (after it) or ``held`` (carried through the table at ``frame``), ``dz`` the vertical move that
+    would fix it [m]."""
+
+    def __init__(self, message: str, phase: str, frame: int, dz: float):
+        super().__init__(message)
+        self.phase, self.frame, self.dz = phase, frame, dz
 
 
 # ==========================================================================================================
@@ -279,6 +299,7 @@ def plan_from_arrays(
     open_fraction: float = 0.5,
     skill: str = "plan",
     meta: dict | None = None,
+    table: str = "error",
 ) -> dict:
     """A clip from a dense wrist trajectory (from a keyframe plan, Text2HOI, a retargeted demonstration, ...).
 
@@ -295,13 +316,15 @@ def plan_from_arrays(
         open_fraction: share of the frames after ``release_frame`` over which they open.
         skill: the clip's skill name.
         meta: extra clip metadata.
+        table: ``error`` or ``repair`` (:func:`check_table`).
 
     Returns:
-        A clip dict; ``meta`` records ``grasp_frame``, ``release_frame``, the grasp index and
-        ``min_keypoint_z`` [m] (negative: the plan puts the hand below the ground).
+        A clip dict; ``meta`` records ``grasp_frame``, ``release_frame``, the grasp index,
+        ``min_keypoint_z`` [m] (negative: the plan puts the hand below the ground) and ``table`` (:func:`check_table`).
 
     Raises:
         ValueError: inconsistent shapes or frames.
+        TableError: the object below the table or floating above it (``table="error"``), or carried through it.
     """
     cfg = cfg or SkillConfig()
     wp = np.asarray(wrist_pos, dtype=np.float64)
@@ -328,12 +351,70 @@ def plan_from_arrays(
     oq[:grasp_frame] = oq[grasp_frame]
     op[release_frame + 1 :] = op[release_frame]
     oq[release_frame + 1 :] = oq[release_frame]
+    wp, op, support = check_table(obj, wp, op, oq, grasp_frame, release_frame, table)
     kp_min = float(hand_geometry(spec).keypoints_of(wp, wq, fq)[..., 2].min())
-    info = {"grasps": [grasp.index], "grasp_frame": int(grasp_frame), "release_frame": int(release_frame), "min_keypoint_z": kp_min, **(meta or {})}
+    info = {"grasps": [grasp.index], "grasp_frame": int(grasp_frame), "release_frame": int(release_frame), "min_keypoint_z": kp_min,
+            "table": support, **(meta or {})}
     return finish_clip(spec, obj, cfg, skill, wp, wq, fq, op, oq, info, start_grasp=None, end_grasp=None, finger_target=level[:, None] * grasp.target[None])
 
 
-def build_plan(plan: dict, spec, grasps, obj, cfg: SkillConfig | None = None, samples_per_keypoint: int | None = None) -> dict:
+def check_table(obj, wrist_pos, obj_pos, obj_quat, grasp_frame: int, release_frame: int, table: str = "error", tol: float = SUPPORT_TOL):
+    """Check (and with ``table="repair"`` fix) that the object rests on the table before the grasp and after the
+    release and stays above it while held (see the module docstring).
+
+    Args:
+        obj: :class:`~hot_warp.hop.skills.ObjectModel`.
+        wrist_pos: [T, 3] wrist positions [m].
+        obj_pos: [T, 3] object positions [m] (still before ``grasp_frame`` and after ``release_frame``).
+        obj_quat: [T, 4] object orientations (xyzw).
+        grasp_frame, release_frame: where the hand takes and lets go of the object.
+        table: ``error`` or ``repair``.
+        tol: allowed distance of the resting object from the table [m].
+
+    Returns:
+        (wrist_pos, obj_pos, info): the positions (moved when repaired) and ``{"before", "after", "held_min"}`` (the
+        object's lowest point z [m] while it waits, after the release, lowest while held) plus ``repair``:
+        ``None`` or ``{"dz_grasp", "dz_release"}`` [m].
+
+    Raises:
+        ValueError: an unknown ``table``.
+        TableError: see the module docstring.
+    """
+    if table not in TABLE_CHECKS:
+        raise ValueError(f"table must be one of {TABLE_CHECKS}, got {table!r}")
+    wp = np.array(wrist_pos, dtype=np.float64)
+    op = np.array(obj_pos, dtype=np.float64)
+    low = obj.lowest_z(op, obj_quat)
+    g, r = int(grasp_frame), int(release_frame)
+    before, after = float(low[g]), float(low[r])
+    repair = None
+    if table == "repair" and (abs(before) > tol or abs(after) > tol):
+        d0 = -before if abs(before) > tol else 0.0
+        d1 = -after if abs(after) > tol else 0.0
+        t = np.arange(len(op))
+        dz = np.interp(t, [g, r], [d0, d1])
+        wp[:, 2] += dz
+        op[:, 2] += dz
+        low = low + dz
+        repair = {"dz_grasp": d0, "dz_release": d1}
+        before, after = float(low[g]), float(low[r])
+    for phase, z, frame, what in (("grasp", before, g, "until the grasp"), ("release", after, r, "after the release")):
+        if z < -tol:
+            raise TableError(f"the {phase} (frame {frame}) puts the object {100 * -z:.1f} cm below the table (its lowest point at z = {z:.3f} m "
+                             f"{what}); raise it by {100 * -z:.1f} cm", phase, frame, -z)
+        if z > tol:
+            raise TableError(f"the {phase} (frame {frame}) leaves the object floating {100 * z:.1f} cm above the table (its lowest point at "
+                             f"z = {z:.3f} m {what}); lower it by {100 * z:.1f} cm", phase, frame, -z)
+    held = low[g : r + 1]
+    f = int(np.argmin(held))
+    if held[f] < -tol:
+        raise TableError(f"the hand carries the object {100 * -held[f]:.1f} cm through the table at frame {g + f}; raise it by "
+                         f"{100 * -held[f]:.1f} cm", "held", g + f, -float(held[f]))
+    return wp, op, {"before": before, "after": after, "held_min": float(held.min()), "repair": repair}
+
+
+def build_plan(plan: dict, spec, grasps, obj, cfg: SkillConfig | None = None, samples_per_keypoint: int | None = None,
+               table: str = "error") -> dict:
     """Interpolate a validated plan and fill in the fingers and the object (see the module docstring).
 
     Args:
@@ -343,12 +424,14 @@ def build_plan(plan: dict, spec, grasps, obj, cfg: SkillConfig | None = None, sa
         obj: :class:`~hot_warp.hop.skills.ObjectModel`.
         cfg: skill configuration.
         samples_per_keypoint: overrides the plan's ``samples_per_keypoint`` (default 20).
+        table: ``error`` or ``repair`` (:func:`check_table`).
 
     Returns:
         A clip dict with ``meta["keyframe_frames"]`` (frame of each sorted keypoint).
 
     Raises:
         PlanError: invalid plan, ``grasp_candidate`` out of range or ``object`` not the grasp set's.
+        TableError: the object below or above the table, named by the keypoint to move (``keypoints[i].position``).
     """
     validate_plan(plan)
     if not plan["grasp_candidate"] < len(grasps):
@@ -362,4 +445,23 @@ def build_plan(plan: dict, spec, grasps, obj, cfg: SkillConfig | None = None, sa
     pos, quat, frames = interpolate_keyframes([k["position"] for k in kps], [k["quaternion"] for k in kps], [jg, jr], n)
     g = GraspPose.from_set(grasps, int(plan["grasp_candidate"]))
     meta = {"keyframe_frames": frames.tolist(), "keyframe_actions": [k["action"] for k in kps], "task": plan.get("task", "")}
-    return plan_from_arrays(spec, obj, pos, quat, int(frames[jg]), int(frames[jr]), g, cfg, meta=meta)
+    try:
+        return plan_from_arrays(spec, obj, pos, quat, int(frames[jg]), int(frames[jr]), g, cfg, meta=meta, table=table)
+    except TableError as e:
+        position = {k["index"]: i for i, k in enumerate(plan["keypoints"])}
+        nearest = {"grasp": jg, "release": jr}.get(e.phase, int(np.argmin(np.abs(frames - e.frame))))
+        raise TableError(f"keypoints[{position[order[nearest]]}].position: {e}", e.phase, e.frame, e.dz) from None
+
+
+def plan_dataset(plan: dict, spec, grasps, obj, samples_per_keypoint: int | None = None, table: str = "error", extra: dict | None = None):
+    """A one-clip dataset of a plan (:func:`build_plan`), as ``hop keyframes`` writes it.
+
+    Returns:
+        (:class:`~hot_warp.hop.clips.ClipDataset` with skill ``plan``, the clip dict).
+    """
+    clip = build_plan(plan, spec, grasps, obj, samples_per_keypoint=samples_per_keypoint, table=table)
+    ds = ClipDataset.from_clips(
+        [clip], hand=spec.name, dof_names=[d.name for d in spec.finger_dofs], object_name=obj.name, skills=["plan"], object_scale=obj.scale,
+        fingertips=list(spec.fingertips), keypoint_names=[k.name for k in spec.keypoints], extra=extra,
+    )
+    return ds, clip

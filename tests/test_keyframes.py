@@ -23,6 +23,7 @@ def _q(axis, deg):
     return [float(v) for v in quat_from_axis_angle(axis, math.radians(deg))]
 
 
+# the grasp and release keypoints put the stand-in bottle (22 cm, centred) on the table: build_plan checks it
 PLAN = {
     "task": "move the bottle 20 cm along +x",
     "object": "standin",
@@ -33,10 +34,10 @@ PLAN = {
     "keypoints": [
         {"index": 1, "position": [0.0, -0.25, 0.30], "quaternion": _q([0, 0, 1], 0), "action": "start"},
         {"index": 2, "position": [0.0, -0.15, 0.22], "quaternion": _q([0, 0, 1], 20), "action": "approach"},
-        {"index": 3, "position": [0.0, -0.08, 0.15], "quaternion": _q([0, 0, 1], 30), "action": "grasp"},
+        {"index": 3, "position": [0.0, -0.08, 0.13], "quaternion": _q([0, 0, 1], 30), "action": "grasp"},
         {"index": 4, "position": [0.08, -0.08, 0.25], "quaternion": _q([1, 0, 0], 40), "action": "lift"},
         {"index": 5, "position": [0.16, -0.08, 0.25], "quaternion": _q([1, 1, 0], 150), "action": "transport"},
-        {"index": 6, "position": [0.20, -0.08, 0.15], "quaternion": [-v for v in _q([1, 1, 0], 170)], "action": "release"},
+        {"index": 6, "position": [0.20, -0.08, 0.0911], "quaternion": [-v for v in _q([1, 1, 0], 170)], "action": "release"},
         {"index": 7, "position": [0.20, -0.20, 0.25], "quaternion": _q([0, 1, 0], 90), "action": "retreat"},
         {"index": 8, "position": [0.20, -0.30, 0.30], "quaternion": _q([0, 1, 0], 90), "action": "end"},
     ],
@@ -204,8 +205,13 @@ def test_plan_from_arrays(world):
     wq = R.slerp(np.array([0.0, 0.0, 0.0, 1.0]), np.array(_q([0, 1, 0], 60)), t)
     wq[40:] *= -1.0  # a sign flip in the input is repaired
     g = S.GraspPose.from_set(grasps, 0)
-    clip = KF.plan_from_arrays(spec, obj, wp, wq, 30, 60, g)
+    with pytest.raises(KF.TableError, match=r"^the grasp \(frame 30\) leaves the object floating"):
+        KF.plan_from_arrays(spec, obj, wp, wq, 30, 60, g)
+    clip = KF.plan_from_arrays(spec, obj, wp, wq, 30, 60, g, table="repair")  # the wrist path floats the object: moved down
     assert len(clip["wrist_pos"]) == 90 and clip["skill"] == "plan"
+    rep = clip["meta"]["table"]["repair"]
+    assert rep["dz_grasp"] < -0.05 and rep["dz_release"] < -0.05
+    np.testing.assert_allclose(obj.lowest_z(clip["obj_pos"][[0, -1]].astype(np.float64), clip["obj_quat"][[0, -1]].astype(np.float64)), 0.0, atol=1e-6)
     assert np.all(np.sum(clip["wrist_quat"][1:] * clip["wrist_quat"][:-1], axis=1) > 0.0)
     np.testing.assert_allclose(clip["finger_q"][30:61], np.broadcast_to(g.q, (31, len(g.q))), atol=1e-6)
     with pytest.raises(ValueError, match="grasp_frame"):
