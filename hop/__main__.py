@@ -10,6 +10,8 @@ Usage:
     python -m hot_warp.hop synth --hand mano --object bottle --clips 1000 --out DIR [--skills grasp,move,...]
                                  [--compositions grasp-move-place,...] [--grasps DIR] [--test-fraction 0.1] [--seed 0]
     python -m hot_warp.hop keyframes PLAN.json --grasps DIR --out DIR [--hand mano] [--object NAME] [--table-check error|repair]
+    python -m hot_warp.hop import-motion FILE.npz [FILE ...] --hand allegro --object cube --out DIR [--contact-threshold 0.006]
+                                         [--up-axis z] [--keypoint-map MAP.json] [--no-repair]
     python -m hot_warp.hop stats DATASET [--json]
     python -m hot_warp.hop export-usd DATASET --clip I --out clip.usda
 
@@ -158,6 +160,72 @@ def _report_plan_clip(clip) -> None:
         warnings.warn(f"the plan puts a hand keypoint {-100 * clip['meta']['min_keypoint_z']:.1f} cm below the ground", stacklevel=2)
 
 
+def _hand_and_object(hand: str, obj_name: str):
+    """(HandSpec, ObjectModel) of installed assets; an unknown name is a one-line error naming --hand / --object."""
+    from hot_warp.assets.errors import AssetError  # noqa: PLC0415
+    from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
+    from hot_warp.cli import UserError  # noqa: PLC0415
+
+    from .skills import ObjectModel  # noqa: PLC0415
+
+    try:
+        spec = load_hand_spec(hand)
+    except AssetError as e:
+        raise UserError(f"--hand {hand}: {e}") from None
+    try:
+        obj = ObjectModel.load(obj_name)
+    except AssetError as e:
+        raise UserError(f"--object {obj_name}: {e}") from None
+    return spec, obj
+
+
+def cmd_import_motion(args) -> None:
+    from hot_warp.cli import UserError, read_json  # noqa: PLC0415
+
+    from .clips import ClipDataset  # noqa: PLC0415
+    from .motion_import import format_report, import_motion, is_mano_topology  # noqa: PLC0415
+    from .retarget import keypoint_pairs  # noqa: PLC0415
+
+    spec, obj = _hand_and_object(args.hand, args.object)
+    if not args.contact_threshold > 0.0:
+        raise UserError(f"--contact-threshold {args.contact_threshold:g}: must be > 0 (metres)")
+    mano = None
+    if not is_mano_topology(spec):
+        mano, _ = _hand_and_object(args.mano_hand, args.object)
+        if not is_mano_topology(mano):
+            raise UserError(f"--mano-hand {args.mano_hand}: not a MANO-topology hand (45 finger DoF named index1_abd ... thumb3_twist)")
+    kmap = None
+    if args.keypoint_map:
+        kmap = read_json(args.keypoint_map, "keypoint map")
+        bad = [k for k, v in kmap.items() if not isinstance(v, str)]
+        if bad:
+            raise UserError(f"{args.keypoint_map}: key '{bad[0]}' must map to a keypoint name (a string)")
+    if mano is not None:
+        try:
+            keypoint_pairs(spec, mano, kmap)
+        except ValueError as e:
+            raise UserError(f"{args.keypoint_map or '--hand ' + args.hand}: {e}") from None
+    clips, reports = [], []
+    for path in args.files:
+        try:
+            clip, report = import_motion(path, spec, obj, mano_spec=mano, contact_threshold=args.contact_threshold, keypoint_map=kmap,
+                                         up_axis=args.up_axis, repair=not args.no_repair, skill=args.skill)
+        except ValueError as e:
+            msg = str(e)
+            raise UserError(msg if msg.startswith(path) else f"{path}: {msg}") from None
+        for line in format_report(report):
+            print(line, file=sys.stderr)
+        clips.append(clip)
+        reports.append(report)
+    ds = ClipDataset.from_clips(
+        clips, hand=spec.name, dof_names=[d.name for d in spec.finger_dofs], object_name=obj.name, skills=[args.skill], object_scale=obj.scale,
+        fingertips=list(spec.fingertips), keypoint_names=[k.name for k in spec.keypoints], extra={"import": reports},
+    )
+    with output_dir(args.out) as tmp:
+        ds.save(tmp)
+    print(f"wrote {args.out}: {len(ds)} clip{'s' if len(ds) > 1 else ''}, {ds.num_frames} frames of hand {spec.name} and object {obj.name}")
+
+
 def cmd_stats(args) -> None:
     from .clips import ClipDataset, format_stats  # noqa: PLC0415
 
@@ -275,6 +343,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the object below the table or floating above it before the grasp or after the release: reject the plan, or "
                         "move wrist and object vertically to rest it on the table (hot_warp.hop.keyframes.check_table)")
     k.set_defaults(func=cmd_keyframes)
+
+    im = sub.add_parser("import-motion", help="MANO-based hand-object motion capture (npz/json) -> a clip dataset", formatter_class=fmt)
+    im.add_argument("files", nargs="+", metavar="FILE", help="motion files (.npz or .json; format: docs/hop.md), one clip each")
+    im.add_argument("--hand", required=True, help="hand of the clips: MANO topology (joint angles converted) or any other (retargeted)")
+    im.add_argument("--object", required=True, help="object asset name (must match the files' 'object')")
+    im.add_argument("--out", required=True, help="output dataset folder")
+    im.add_argument("--mano-hand", default="mano", help="MANO-topology hand that carries the MANO rotations when --hand is another hand")
+    im.add_argument("--keypoint-map", default="", help="JSON {MANO keypoint: hand keypoint} for hands without a mano_keypoint_map")
+    im.add_argument("--contact-threshold", type=float, default=0.006, help="fingertip-object distance labelled as contact [m]")
+    im.add_argument("--up-axis", choices=("z", "y"), default="z", help="the files' up axis (y: rotated +90 deg about x)")
+    im.add_argument("--no-repair", action="store_true", help="report the object below or above the table without moving anything")
+    im.add_argument("--skill", default="motion", help="skill name of the clips")
+    im.set_defaults(func=cmd_import_motion)
 
     st = sub.add_parser("stats", help="print dataset statistics", formatter_class=fmt)
     st.add_argument("dataset", help="dataset folder")
