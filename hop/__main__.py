@@ -12,6 +12,8 @@ Usage:
     python -m hot_warp.hop keyframes PLAN.json --grasps DIR --out DIR [--hand mano] [--object NAME] [--table-check error|repair]
     python -m hot_warp.hop import-motion FILE.npz [FILE ...] --hand allegro --object cube --out DIR [--contact-threshold 0.006]
                                          [--up-axis z] [--keypoint-map MAP.json] [--no-repair]
+    python -m hot_warp.hop prompt --object bottle --task "move it 20 cm left" [--hand mano] [--grasps DIR]
+                                  [--client "CMD" --out DIR [--retries 0]]
     python -m hot_warp.hop stats DATASET [--json]
     python -m hot_warp.hop export-usd DATASET --clip I --out clip.usda
 
@@ -226,6 +228,65 @@ def cmd_import_motion(args) -> None:
     print(f"wrote {args.out}: {len(ds)} clip{'s' if len(ds) > 1 else ''}, {ds.num_frames} frames of hand {spec.name} and object {obj.name}")
 
 
+def cmd_prompt(args) -> None:
+    from hot_warp.cli import UserError  # noqa: PLC0415
+    from hot_warp.constants import REPO_ROOT  # noqa: PLC0415
+
+    from .grasp_set import GraspSet  # noqa: PLC0415
+    from .keyframes import plan_dataset  # noqa: PLC0415
+    from .prompt import build_prompt, check_scene, plan_loop, run_client, start_pose  # noqa: PLC0415
+
+    hand = args.hand or "mano"
+    path = args.grasps or os.path.join(REPO_ROOT, "hop", "data", f"grasps_{hand}_{args.object}")
+    if not os.path.isdir(path):
+        raise UserError(f"--grasps {path}: no such grasp set folder" if args.grasps else
+                        f"--grasps: not given, and no grasp set is embedded for hand '{hand}' and object '{args.object}' ({path})")
+    grasps = GraspSet.load(path)
+    spec, obj = _hand_and_object(args.hand or grasps.hand, args.object)
+    if grasps.hand != spec.name or grasps.object != obj.name:
+        raise UserError(f"--grasps {path}: the grasp set is for hand '{grasps.hand}' and object '{grasps.object}', not '{spec.name}' and '{obj.name}'")
+    try:
+        xy = [float(v) for v in args.object_xy.split(",")]
+    except ValueError:
+        xy = []
+    if len(xy) != 2:
+        raise UserError(f"--object-xy {args.object_xy}: expected X,Y in metres")
+    if args.retries < 0:
+        raise UserError(f"--retries {args.retries}: must be >= 0")
+    text = build_prompt(args.task, spec, obj, grasps, object_xy=xy, max_grasps=args.max_grasps)
+    if not args.client:
+        if args.out:
+            raise UserError("--out: a plan is written only with --client (without it the prompt is printed)")
+        sys.stdout.write(text)
+        return
+    if not args.out:
+        raise UserError("--client: needs --out DIR for the clips of the plan")
+    pos, quat = start_pose(obj, xy)
+
+    def ask(prompt_text):
+        try:
+            return run_client(args.client, prompt_text, args.client_timeout)
+        except ValueError as e:
+            raise UserError(f"--client: {e}") from None
+
+    def attempt(plan):
+        ds, clip = plan_dataset(plan, spec, grasps, obj, samples_per_keypoint=args.samples_per_keypoint, table=args.table_check,
+                                extra={"task": args.task, "grasps": os.path.abspath(path)})
+        check_scene(plan, clip, pos, quat)
+        return ds, clip
+
+    plan, (ds, clip), transcript = plan_loop(text, ask, attempt, retries=args.retries)
+    _report_plan_clip(clip)
+    with output_dir(args.out) as tmp:
+        ds.save(tmp)
+        with open(os.path.join(tmp, "plan.json"), "w") as f:
+            json.dump(plan, f, indent=1)
+        with open(os.path.join(tmp, "transcript.json"), "w") as f:
+            json.dump(transcript, f, indent=1)
+    print(f"wrote {args.out}: 1 clip, {ds.num_frames} frames (grasp candidate {plan['grasp_candidate']}, "
+          f"{len(transcript)} model call{'s' if len(transcript) > 1 else ''}); plan.json and transcript.json beside it")
+
+
 def cmd_stats(args) -> None:
     from .clips import ClipDataset, format_stats  # noqa: PLC0415
 
@@ -356,6 +417,22 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--no-repair", action="store_true", help="report the object below or above the table without moving anything")
     im.add_argument("--skill", default="motion", help="skill name of the clips")
     im.set_defaults(func=cmd_import_motion)
+
+    pr = sub.add_parser("prompt", help="write the language-model planner prompt; with --client, ask a model and write its plan's clip",
+                        formatter_class=fmt)
+    pr.add_argument("--object", required=True, help="object asset name")
+    pr.add_argument("--task", required=True, help="the instruction, e.g. 'move the bottle 20 cm to the left'")
+    pr.add_argument("--hand", default="", help="hand asset name (default: the grasp set's, else mano)")
+    pr.add_argument("--grasps", default="", help="grasp set folder of the candidates (default: hop/data/grasps_<hand>_<object>)")
+    pr.add_argument("--client", default="", help="model command: a shell command that reads the prompt on stdin and writes the reply on stdout")
+    pr.add_argument("--out", default="", help="output dataset folder (with --client)")
+    pr.add_argument("--retries", type=int, default=0, help="ask again this many times after a rejected reply (the rejection appended)")
+    pr.add_argument("--client-timeout", type=float, default=600.0, help="seconds the model command may take per reply")
+    pr.add_argument("--max-grasps", type=int, default=8, help="most grasp candidates in the prompt")
+    pr.add_argument("--object-xy", default="0,0", help="where the object rests on the table, X,Y [m]")
+    pr.add_argument("--samples-per-keypoint", type=int, default=None, help="frames per keyframe interval (default: the plan's, else 20)")
+    pr.add_argument("--table-check", choices=("error", "repair"), default="error", help="as for keyframes")
+    pr.set_defaults(func=cmd_prompt)
 
     st = sub.add_parser("stats", help="print dataset statistics", formatter_class=fmt)
     st.add_argument("dataset", help="dataset folder")
