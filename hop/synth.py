@@ -17,7 +17,7 @@ import warnings
 import numpy as np
 
 from hot_warp.assets.library import load_hand_spec
-from hot_warp.cli import UserError, output_dir
+from hot_warp.cli import UserError, key_value, output_dir
 
 from .clips import ClipDataset, format_stats
 from .compose import default_workers, generate_clips, parse_composition
@@ -139,10 +139,7 @@ def skill_config(pairs) -> tuple[SkillConfig, dict]:
     base = SkillConfig()
     over = {}
     for pair in pairs:
-        key, sep, text = pair.partition("=")
-        key = key.strip().replace("-", "_")
-        if not sep or key not in fields:
-            raise CliError(f"--skill-config: '{pair}' is not KEY=VALUE with KEY a SkillConfig field ({', '.join(sorted(fields))})")
+        key, text = key_value(pair, "--skill-config", fields, f"a SkillConfig field ({', '.join(sorted(fields))})")
         default = getattr(base, key)
         try:
             if isinstance(default, tuple):

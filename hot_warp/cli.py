@@ -188,6 +188,16 @@ def read_json(path: str, what: str = "JSON file") -> dict:
     return data
 
 
+def key_value(pair: str, flag: str, keys, what: str = "") -> tuple[str, str]:
+    """``(KEY, VALUE)`` of a ``KEY=VALUE`` argument (``-`` in KEY read as ``_``) whose KEY is one of ``keys``; else a
+    :class:`UserError` naming ``flag`` and the keys (as ``what``, if given)."""
+    key, sep, text = pair.partition("=")
+    key = key.strip().replace("-", "_")
+    if not sep or key not in keys:
+        raise UserError(f"{flag}: '{pair}' is not KEY=VALUE with KEY {what or 'one of ' + ', '.join(sorted(keys))}")
+    return key, text
+
+
 def check_keys(d: dict, keys, path: str) -> dict:
     """``d`` if it holds every key of ``keys``; else a :class:`UserError` naming ``path`` and the first missing key."""
     for key in keys:

@@ -26,7 +26,7 @@ Each world's teacher is the one trained on its clip's skill. The schedule follow
 All teachers must share one action map (``--residual-to-reference``, ``--wrist-around-reference``): the student acts
 in one env. Teachers trained with ``--wrist-around-reference`` give a student whose wrist stays on the reference; with
 the paper's accumulated wrist target the student's target drifts ahead of it and it completes about half as many
-Place clips (docs/status.md, session 18).
+Place clips (docs/experiments/distillation.md).
 
 This extends rsl-rl's PPO (the algorithm, storage, runner and logging are rsl-rl's); rsl-rl's own
 single-teacher ``Distillation`` does not route several teachers or mix in RL, which the paper needs.

@@ -10,8 +10,8 @@ state with the reference frame t:
 
 * ``E_op`` object position error [cm]; ``E_or`` object rotation error [deg]; ``E_h`` hand MPJPE over the hand's
   keypoints (21 for MANO) [cm] — averaged over the frames tracked before a failure;
-* a frame **succeeds** when E_op < 5 cm, E_or < 30° and E_h < 5 cm (``TerminationConfig.success_*``; the
-  orientation bound since session 14, docs/metrics.md);
+* a frame **succeeds** when E_op < 5 cm, E_or < 30° and E_h < 5 cm (``TerminationConfig.success_*``,
+  docs/metrics.md);
 * a rollout **fails** at the first frame where E_op > 10 cm or E_h > 10 cm (``TerminationConfig.fail_*``, the
   training termination); the frames after a failure count as unsuccessful;
 * **SR** (the paper's "average successful execution across all frames") = successful frames / all frames,

@@ -28,7 +28,7 @@ import torch
 import torch.distributed as dist
 
 from .anchor import make_anchored_ppo
-from .cli import ArgumentParser, UserError, run_cli
+from .cli import ArgumentParser, UserError, key_value, run_cli
 from .config import EnvConfig, RewardConfig, SolverConfig, from_dict, to_dict
 from .env import TrackingEnv
 from .evaluation import evaluate_checkpoint, write_report
@@ -179,10 +179,7 @@ def _reward_weights(pairs: list[str]) -> dict[str, float]:
     numeric = {f.name for f in dataclasses.fields(RewardConfig) if isinstance(getattr(RewardConfig(), f.name), float)}
     out = {}
     for pair in pairs:
-        key, sep, text = pair.partition("=")
-        key = key.strip().replace("-", "_")
-        if not sep or key not in numeric:
-            raise SystemExit(f"error: --reward-weight '{pair}' is not KEY=VALUE with KEY one of {', '.join(sorted(numeric))}")
+        key, text = key_value(pair, "--reward-weight", numeric)
         try:
             value = float(text)
         except ValueError:
