@@ -308,6 +308,15 @@ def cmd_export_usd(args) -> None:
 
 
 # ---- argument parsing ------------------------------------------------------------------------------------
+def _add_gate_arguments(p: argparse.ArgumentParser) -> None:
+    """``--gate`` and ``--gate-threshold``: which candidates the hold test sees."""
+    p.add_argument("--gate", choices=GATE_CHOICES, default="none",
+                   help="candidates for the hold test: all, those meeting the penetration and contact-distance thresholds "
+                        "(geometry: the GPU benchmark's gate), or all three thresholds; the others are left out of the output")
+    p.add_argument("--gate-threshold", action="append", default=[], metavar="TERM=VALUE",
+                   help="replace a gate term's threshold or add a term, e.g. contact_distance=0.003 or fc_residual=3 (repeatable)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     fmt = argparse.ArgumentDefaultsHelpFormatter
     p = ArgumentParser(prog="python -m hot_warp.hop", description="Hand-Object Planner (HOP).", formatter_class=fmt)
@@ -324,11 +333,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--filter", action="store_true", help="run the in-simulation hold test afterwards")
     g.add_argument("--verify", action="store_true", help="hold test plus its verification re-test (implies --filter)")
     g.add_argument("--contacts", type=int, default=4, help="contact points per grasp")
-    g.add_argument("--gate", choices=GATE_CHOICES, default="none",
-                   help="candidates for the hold test: all, those meeting the penetration and contact-distance thresholds "
-                        "(geometry: the GPU benchmark's gate), or all three thresholds; the others are left out of the output")
-    g.add_argument("--gate-threshold", action="append", default=[], metavar="TERM=VALUE",
-                   help="replace a gate term's threshold or add a term, e.g. contact_distance=0.003 or fc_residual=3 (repeatable)")
+    _add_gate_arguments(g)
     g.set_defaults(func=cmd_grasps)
 
     f = sub.add_parser("filter", help="run the hold test on a grasp set", formatter_class=fmt)
@@ -345,11 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="carry phase: turn and move the grasp this many times with the wrist (HoldTestConfig.carry_moves; 0 = off)")
     f.add_argument("--physics-hz", type=float, default=120.0,
                    help="physics rate of the test (HoldTestConfig.dt = 1/rate): 120 matches the env's 2 substeps, 240 hot_warp.train --substeps 4")
-    f.add_argument("--gate", choices=GATE_CHOICES, default="none",
-                   help="candidates for the hold test: all, those meeting the penetration and contact-distance thresholds "
-                        "(geometry: the GPU benchmark's gate), or all three thresholds; the others are left out of the output")
-    f.add_argument("--gate-threshold", action="append", default=[], metavar="TERM=VALUE",
-                   help="replace a gate term's threshold or add a term, e.g. contact_distance=0.003 or fc_residual=3 (repeatable)")
+    _add_gate_arguments(f)
     f.set_defaults(func=cmd_filter)
 
     m = sub.add_parser("merge", help="concatenate grasp sets of one hand and object", formatter_class=fmt)
@@ -379,11 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-filter", action="store_true", help="skip the hold test when synthesising grasps")
     s.add_argument("--verify", action="store_true", help="verify held grasps when synthesising (hold test step 6)")
     s.add_argument("--grasp-contacts", type=int, default=SynthConfig.grasp_contacts, help="contact points per grasp when synthesising")
-    s.add_argument("--gate", choices=GATE_CHOICES, default="none",
-                   help="candidates for the hold test: all, those meeting the penetration and contact-distance thresholds "
-                        "(geometry: the GPU benchmark's gate), or all three thresholds; the others are left out of the output")
-    s.add_argument("--gate-threshold", action="append", default=[], metavar="TERM=VALUE",
-                   help="replace a gate term's threshold or add a term, e.g. contact_distance=0.003 or fc_residual=3 (repeatable)")
+    _add_gate_arguments(s)
     s.add_argument("--test-fraction", type=float, default=SynthConfig.test_fraction, help="share of clips (per skill) in the test split")
     s.add_argument("--rest-drops", type=int, default=SynthConfig.rest_drops, help="drops for the rest-pose search")
     s.add_argument("--seed", type=int, default=SynthConfig.seed, help="random seed")
