@@ -24,12 +24,12 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-import sys
-import time
 import warnings
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
+
+from hot_warp.progress import progress as progress_bar
 
 from .clips import FRAME_KEYS
 from .skills import (
@@ -266,7 +266,7 @@ def generate_clips(
         compositions: composition strings (validated up front).
         cfg: skill configuration.
         workers: processes (fork) generating clips in parallel.
-        progress: print a progress line to stderr.
+        progress: show a progress bar on a terminal (:mod:`hot_warp.progress`).
 
     Returns:
         Clip dicts in index order.
@@ -287,13 +287,7 @@ def generate_clips(
     _WORKER_CONTEXT.update(kinds=kinds, seed=int(seed), spec=spec, grasps=grasps, rest_poses=rest_poses, obj=obj, cfg=cfg)
     results: list[dict | None] = [None] * count
     failures: dict[str, int] = {}
-    t0 = time.time()
-
-    def report(done: int) -> None:
-        if progress:
-            rate = done / max(time.time() - t0, 1e-9)
-            sys.stderr.write(f"\rsynth: {done}/{count} clips ({rate:.1f} clips/s)")
-            sys.stderr.flush()
+    bar = progress_bar(total=count, desc="synth", unit="clip", disable=not progress)
 
     def collect(i, clip, errors):
         for e in errors:
@@ -302,24 +296,20 @@ def generate_clips(
         if clip is None:
             raise ValueError(f"clip {i}: no skill could be generated ({'; '.join(errors)})")
         results[i] = clip
+        bar.update(1)
 
     try:
         if workers > 1 and count > 1 and "fork" in multiprocessing.get_all_start_methods():
             ctx = multiprocessing.get_context("fork")
             with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-                for done, (i, clip, errors) in enumerate(pool.map(_generate_index, range(count), chunksize=max(1, min(32, count // (4 * workers)))), 1):
+                for i, clip, errors in pool.map(_generate_index, range(count), chunksize=max(1, min(32, count // (4 * workers)))):
                     collect(i, clip, errors)
-                    if done % 10 == 0 or done == count:
-                        report(done)
         else:
             for i in range(count):
                 collect(*_generate_index(i))
-                if (i + 1) % 10 == 0 or i + 1 == count:
-                    report(i + 1)
     finally:
         _WORKER_CONTEXT.clear()
-        if progress:
-            sys.stderr.write("\n")
+        bar.close()
     for k, n in sorted(failures.items()):
         warnings.warn(f"{k}: {n} clip(s) could not be generated and fell back to another kind", stacklevel=2)
     return results

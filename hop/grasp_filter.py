@@ -73,6 +73,7 @@ import warp as wp
 
 from hot_warp.assets.hand_spec import HandSpec, flexion_mask, keypoint_positions
 from hot_warp.constants import WRIST_ARMATURE
+from hot_warp.progress import progress
 from hot_warp.rotations import euler_xyz_from_quat, quat_angle, quat_conj, quat_from_euler_xyz, quat_from_rotvec, quat_mul, quat_to_matrix
 
 from .grasp_set import GraspSet
@@ -526,7 +527,7 @@ def carry_targets(wrist0: np.ndarray, cfg: HoldTestConfig, period: float, rng: n
 
 
 def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed: int = 0) -> dict[str, np.ndarray]:
-    """Simulate the hold test for every world.
+    """Simulate the hold test for every world (a progress bar counts its steps on a terminal).
 
     Args:
         model: the Newton model from :func:`build_hold_scene`.
@@ -594,6 +595,12 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
     graphs = {}  # steps -> captured graph (one for the hold phases' chunk, one for the carry phase's control period)
     use_graph = model.device.is_cuda
 
+    carry_steps = 0
+    if cfg.carry_moves > 0:
+        carry_steps = (max(1, int(round(cfg.carry_ramp_s / (ctrl * dt)))) + cfg.carry_moves * (int(round(cfg.carry_s / dt)) // ctrl)) * ctrl
+    bar = progress(total=int(round(cfg.settle_s / dt)) + len(load_directions(cfg.diagonals)) * int(round(cfg.phase_s / dt)) + carry_steps,
+                   desc=f"hold test ({g} worlds)", unit="step")
+
     def run_chunk(n):
         nonlocal state0, state1
         for _ in range(n):
@@ -603,6 +610,7 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
 
     def advance(n=chunk):
         nonlocal use_graph, state0, state1
+        bar.update(n)
         if not use_graph or n % 2:  # a graph needs an even chunk, which leaves state0/state1 where they were
             run_chunk(n)
         elif n not in graphs:
@@ -690,6 +698,7 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
                 lost = (carry_shift >= cfg.carry_max_shift) | (carry_rot >= cfg.carry_max_rotation)
                 first_failed = np.where((first_failed < 0) & lost, phase, first_failed)
         carry_travel = np.linalg.norm(state0.body_q.numpy().reshape(g, bpw, 7)[:, wb, :3] - wrist_start, axis=-1)
+    bar.close()
     carried = (carry_shift < cfg.carry_max_shift) & (carry_rot < cfg.carry_max_rotation)
     overflow[:] = overflow_acc.numpy() != 0
     if overflow.any():

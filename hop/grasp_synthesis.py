@@ -83,14 +83,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
-import time
 import warnings
 
 import numpy as np
 import warp as wp
 
 from hot_warp.assets.hand_spec import HandSpec, flexion_mask, keypoint_positions
+from hot_warp.progress import progress as progress_bar
 from hot_warp.rotations import quat_from_matrix, quat_to_matrix
 
 from .grasp_set import GraspSet
@@ -1115,7 +1114,7 @@ def optimize(energy: GraspEnergy, x0, contacts0, steps: int, generator, cfg: Syn
         steps: number of steps.
         generator: torch random generator on the energy's device.
         cfg: the schedule.
-        progress: print progress lines to stderr.
+        progress: show a progress bar with the energy on a terminal (:mod:`hot_warp.progress`).
         cuda_graph: capture the step as a CUDA graph (None: when the tensors are on CUDA).
         info: if given, ``info["cuda_graph"]`` is set to whether the steps after the warm-up replayed a graph.
 
@@ -1171,7 +1170,7 @@ def optimize(energy: GraspEnergy, x0, contacts0, steps: int, generator, cfg: Syn
     side = torch.cuda.Stream(device=dev) if use_graph else None
     p_step = max(1, steps // max(cfg.stepsize_events, 1))
     p_temp = max(1, steps // max(cfg.cooling_events, 1))
-    t_start = time.time()
+    bar = progress_bar(total=steps, desc="grasp synthesis", unit="step", disable=not progress)
     for k in range(steps):
         s = cfg.step_size * cfg.stepsize_decay ** (k // p_step)
         temp = cfg.init_temperature * cfg.cooling ** (k // p_temp)
@@ -1194,10 +1193,11 @@ def optimize(energy: GraspEnergy, x0, contacts0, steps: int, generator, cfg: Syn
             torch.cuda.current_stream(dev).wait_stream(side)
         else:
             step()
-        if progress and (k % max(1, steps // 10) == 0 or k == steps - 1):
-            e = st["e"]
-            print(f"[grasp synthesis] step {k}/{steps} T={temp:.3g} s={s:.3g} E mean={float(e.mean()):.4f} min={float(e.min()):.4f}"
-                  f"{' (CUDA graph)' if graph is not None else ''} ({time.time() - t_start:.1f}s)", file=sys.stderr)
+        if not bar.disable and (k % max(1, steps // 50) == 0 or k == steps - 1):  # the energy is a host sync
+            bar.set_postfix_str(f"T={temp:.3g} E mean={float(st['e'].mean()):.4f} min={float(st['e'].min()):.4f}"
+                                f"{' (CUDA graph)' if graph is not None else ''}", refresh=False)
+        bar.update(1)
+    bar.close()
     rate = float(st["accepted"]) / (steps * x0.shape[0]) if steps else float("nan")
     if info is not None:
         info["cuda_graph"] = graph is not None
@@ -1348,7 +1348,7 @@ def synthesize_grasps(
         device: torch device (``"cpu"``, ``"cuda"``, ``"cuda:0"``).
         steps: optimisation steps (the schedule is compressed to fit).
         batch: grasps optimised together (default: all of them).
-        progress: print progress to stderr.
+        progress: show the optimisation's progress bar on a terminal (:mod:`hot_warp.progress`).
         config: energy weights and schedule (default :class:`SynthesisConfig`).
         cuda_graph: replay the optimisation step as a CUDA graph (None: on CUDA devices; see :func:`optimize`).
 

@@ -22,6 +22,7 @@ import os
 import numpy as np
 
 from hot_warp.assets.atomic import atomic_write_bytes, read_npz
+from hot_warp.progress import progress
 from hot_warp.rotations import quat_to_matrix, random_quat
 
 
@@ -276,7 +277,7 @@ def find_rest_poses(
         q[:, 3:7] = random_quat(rng, count)
         s0.joint_q.assign(q.reshape(-1))
         newton.eval_fk(model, s0.joint_q, s0.joint_qd, s0)
-        for _ in range(int(round(sim_time / dt))):
+        for _ in progress(range(int(round(sim_time / dt))), desc=f"rest poses ({count} drops)", unit="step"):
             solver.step(s0, s1, control, None, dt)
             s0, s1 = s1, s0
         body_q = s0.body_q.numpy().reshape(count, bodies_per_world, 7)[:, 0]

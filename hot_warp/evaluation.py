@@ -20,6 +20,7 @@ from .assets.atomic import atomic_write_text
 from .config import EnvConfig, from_dict
 from .env import TrackingEnv
 from .policy import load_actor
+from .progress import progress
 from .runs import device_name, read_run_config
 
 DEFINITIONS = {
@@ -52,11 +53,16 @@ def rollout_batches(env, clip_ids: list[int], seeds: int, starts=(0,), horizon: 
         yield batch, clips, steps if horizon is None else np.minimum(steps, horizon)
 
 
-def rollout(env, clip_ids: list[int], seeds: int, policy=None, starts=(0,), horizon: int | None = None) -> dict[int, list[dict]]:
+def rollout(env, clip_ids: list[int], seeds: int, policy=None, starts=(0,), horizon: int | None = None,
+            desc: str = "eval") -> dict[int, list[dict]]:
     """Roll out each clip ``seeds`` times from each of ``starts`` (default: frame 0) for at most ``horizon`` steps;
-    return per-clip lists of per-rollout stats (``start`` names the rollout's first frame)."""
+    return per-clip lists of per-rollout stats (``start`` names the rollout's first frame). A progress bar labelled
+    ``desc`` counts the policy steps on a terminal."""
     n = env.num_envs
     out: dict[int, list[dict]] = {c: [] for c in clip_ids}
+    lens = env.ref.host["clip_len"]
+    job_steps = [min(lens[c] - 1 - f, lens[c] if horizon is None else horizon) for _ in range(seeds) for c in clip_ids for f in starts if f < lens[c] - 1]
+    bar = progress(total=int(sum(max(job_steps[b : b + n]) for b in range(0, len(job_steps), n))), desc=desc, unit="step")
     for batch, _, steps in rollout_batches(env, clip_ids, seeds, starts, horizon):
         alive = np.ones(n, dtype=bool)
         alive[len(batch) :] = False
@@ -65,6 +71,7 @@ def rollout(env, clip_ids: list[int], seeds: int, policy=None, starts=(0,), hori
             with torch.inference_mode():
                 actions = policy(env_obs(env)) if policy is not None else None
             obs, _, done, info = env.step(actions, open_loop=policy is None)
+            bar.update(1)
             m = info["metrics"].cpu().numpy()
             succ = info["frame_success"].cpu().numpy().astype(bool)
             d = done.cpu().numpy().astype(bool)
@@ -87,6 +94,7 @@ def rollout(env, clip_ids: list[int], seeds: int, policy=None, starts=(0,), hori
             out[c].append({"start": f, "frames": int(steps[i]), "tracked": int(acc["tracked"][i]), "success_frames": int(acc["success"][i]),
                            "e_op": acc["e_op"][i] / tr, "e_or": acc["e_or"][i] / tr, "e_h": acc["e_h"][i] / tr,
                            "contact_acc": acc["contact"][i] / tr})
+    bar.close()
     return out
 
 
@@ -122,7 +130,7 @@ def evaluate(env, policy, seeds: int, methods=("hot", "open_loop")) -> dict:
     result = {}
     for m in methods:
         t0 = time.time()
-        per_clip = rollout(env, clip_ids, seeds, policy if m == "hot" else None)
+        per_clip = rollout(env, clip_ids, seeds, policy if m == "hot" else None, desc=f"eval {m}")
         result[m] = summarise(per_clip, skill_of)
         result[m]["wall_s"] = time.time() - t0
     return result

@@ -6,7 +6,8 @@ Usage:
 
 The stage is written by Newton's ``ViewerUSD`` (one time sample per policy step, 60 fps); with ``--ghost`` (on
 by default) the reference's hand keypoints and object keypoints are added as point instancers so the tracked
-and the demonstrated motion can be compared frame by frame.
+and the demonstrated motion can be compared frame by frame. The rollout is the one ``hot_warp.render`` draws
+(``hot_warp.playback``): from the clip's first frame, unperturbed, and a failed rollout goes on unreset.
 """
 
 from __future__ import annotations
@@ -17,31 +18,28 @@ import sys
 
 import numpy as np
 
-import torch
 import warp as wp
 from newton.viewer import ViewerUSD
 
 from .cli import ArgumentParser, UserError, run_cli
-from .config import EnvConfig, from_dict
-from .env import TrackingEnv
-from .evaluation import env_obs, load_policy
+from .progress import progress
+from .playback import load_policy, play, playback_env, playback_setup
 from .rotations import quat_to_matrix
-from .runs import checkpoint_run, dataset_assets, eval_split
 
 
 def export_rollout(env, clip: int, out: str, policy=None, ghost: bool = True) -> int:
-    """Roll out ``clip`` from frame 0 in world 0 of ``env`` and write ``out``; return the number of frames."""
-    n_frames = int(env.ref.host["clip_len"][clip])
+    """Roll out ``clip`` from frame 0 in world 0 of ``env`` (a :func:`~hot_warp.playback.playback_env`) and write
+    ``out``; return the number of frames."""
+    n_frames = int(env.ref.host["clip_len"][clip]) - 1  # the playback env's padded last frame is not played
     start = int(env.ref.host["clip_start"][clip])
     tmp = out + ".tmp.usda"
     if os.path.exists(tmp):
         os.unlink(tmp)
     viewer = ViewerUSD(tmp, fps=env.fps, up_axis="Z", num_frames=n_frames)
     viewer.set_model(env.model)
-    env.reset(clips=clip, frames=0)
     kp_ref = env.ref.host["hand_keypoints"]
     obj_kp = env.obj_kp_host
-    for t in range(n_frames):
+    for t, _ in progress(play(env, clip, policy), total=n_frames, desc="export", unit="frame"):
         viewer.begin_frame(t / env.fps)
         viewer.log_state(env.state_0)
         if ghost:
@@ -53,11 +51,6 @@ def export_rollout(env, clip: int, out: str, policy=None, ghost: bool = True) ->
             viewer.log_points("/reference/object_keypoints", wp.array(okp.astype(np.float32), dtype=wp.vec3),
                               0.004, wp.array(np.tile([0.9, 0.5, 0.1], (len(okp), 1)).astype(np.float32), dtype=wp.vec3))
         viewer.end_frame()
-        if t == n_frames - 1:
-            break
-        with torch.inference_mode():
-            actions = policy(env_obs(env)) if policy is not None else None
-        env.step(actions, open_loop=policy is None)
     viewer.close()
     os.replace(tmp, out)
     return n_frames
@@ -77,33 +70,15 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if not args.out.endswith((".usda", ".usd")):
         raise UserError(f"--out {args.out}: expected a .usda or .usd path (the stage is written as text)")
-    if not args.open_loop:
-        if not args.checkpoint:
-            raise UserError("give --checkpoint or --open-loop")
-        run_dir, saved = checkpoint_run(args.checkpoint, args.hand, args.object)
-        cfg = from_dict(EnvConfig, saved["env"])
-    ds = eval_split(args.data)
+    if not args.open_loop and not args.checkpoint:
+        raise UserError("give --checkpoint or --open-loop")
+    cfg, ds = playback_setup(args.data, None if args.open_loop else args.checkpoint, args.hand, args.object)
     if not 0 <= args.clip < len(ds.clip_start):
         raise UserError(f"--clip {args.clip} out of range (dataset has {len(ds.clip_start)} clips)")
-    policy = None
-    if args.open_loop:
-        hand, obj = dataset_assets(ds, args.data, args.hand, args.object)
-        cfg = EnvConfig(hand=hand, obj=obj)
-    else:
-        cfg_path = os.path.join(run_dir, "config.json")
-        dataset_assets(ds, args.data, cfg.hand, cfg.obj, given=(cfg_path, cfg_path))
-    cfg.num_envs = 1
-    cfg.device = args.device
-    cfg.perturb_scale = 0.0
-    cfg.perturb.push_prob = 0.0
-    cfg.scale_prob = 0.0
-    cfg.episode_length = int(np.max(ds.clip_len))
-    cfg.use_cuda_graph = False
-    env = TrackingEnv(cfg, ds)
-    if not args.open_loop:
-        policy, _ = load_policy(args.checkpoint, env)
+    env = playback_env(cfg, ds, [args.clip], device=args.device)
+    policy = None if args.open_loop else load_policy(args.checkpoint, env)
     try:
-        n = export_rollout(env, args.clip, args.out, policy, ghost=not args.no_ghost)
+        n = export_rollout(env, 0, args.out, policy, ghost=not args.no_ghost)
     except BaseException:
         if os.path.exists(args.out + ".tmp.usda"):  # export_rollout's partial stage: a failure leaves nothing behind
             os.unlink(args.out + ".tmp.usda")
