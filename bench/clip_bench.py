@@ -24,6 +24,8 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from hot_warp.progress import QuietAction, progress, write as write_line  # noqa: E402
+
 DEFAULT_KINDS = "freemove,grasp,place,move,catch,throw,rotate,regrasp,grasp-move-place,catch-rotate-move"
 
 
@@ -57,7 +59,7 @@ def run(args) -> list[dict]:
         rest_s = time.perf_counter() - t0
     date = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
     records = []
-    for kind in [k for k in args.kinds.split(",") if k]:
+    for kind in progress([k for k in args.kinds.split(",") if k], desc="clip bench", unit="kind"):
         skills, comps = ([kind], []) if kind in SKILLS else ([], [kind])
         t0 = time.perf_counter()
         clips = generate_clips(spec, grasps, rest, obj, args.clips, seed=args.seed, skills=skills, compositions=comps,
@@ -69,8 +71,8 @@ def run(args) -> list[dict]:
                "frames_per_s": frames / wall, "grasps": len(grasps), "grasp_source": source, "rest_poses": len(rest),
                "rest_poses_s": rest_s, "seed": args.seed, "date": date}
         records.append(rec)
-        print(f"{kind:20s} {len(clips):5d} clips {frames:7d} frames in {wall:6.2f} s: {rec['clips_per_s']:8.1f} clips/s "
-              f"{rec['frames_per_s']:9.0f} frames/s", flush=True)
+        write_line(f"{kind:20s} {len(clips):5d} clips {frames:7d} frames in {wall:6.2f} s: {rec['clips_per_s']:8.1f} clips/s "
+                   f"{rec['frames_per_s']:9.0f} frames/s", file=sys.stdout)
     return records
 
 
@@ -105,6 +107,7 @@ def main(argv=None) -> int:
     p.add_argument("--rest-drops", type=int, default=64, help="drops for the rest-pose search (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
     p.add_argument("--json", default=None, help="append the records to this JSON file (+ .md twin)")
+    p.add_argument("--quiet", action=QuietAction, help="no progress bar (it is drawn only on a terminal)")
     args = p.parse_args(argv)
     if args.clips < 1 or args.workers < 1:
         raise SystemExit("error: --clips and --workers must be >= 1")

@@ -47,6 +47,8 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from hot_warp.progress import QuietAction, progress, write as write_line  # noqa: E402
+
 
 STAGES = ("apply_actions", "physics", "advance_frame", "contacts", "reward", "terminate_reset", "observations")
 """Stages of one policy step, in :meth:`TrackingEnv._simulate`'s order (``contacts`` includes the overflow
@@ -421,6 +423,7 @@ def main(argv=None) -> int:
     p.add_argument("--substeps", type=int, default=None, help="physics substeps per policy step (default: the env's)")
     p.add_argument("--contact-gap", type=float, default=None, help="SolverConfig.contact_gap [m] (default: the env's)")
     p.add_argument("--json", default=None, help="merge records into this JSON file (+ .md twin)")
+    p.add_argument("--quiet", action=QuietAction, help="no progress bar (it is drawn only on a terminal)")
     args = p.parse_args(argv)
     from hot_warp.runs import load_split, select_skills  # noqa: PLC0415
 
@@ -432,11 +435,12 @@ def main(argv=None) -> int:
     if hand != ds.manifest["hand"]:
         p.error(f"--hand {hand}: the dataset's clips are of the {ds.manifest['hand']} hand (synthesise clips of {hand} first)")
     records = []
-    for n in sorted(int(x) for x in args.worlds.split(",") if x):  # ascending: the mempool high-water mark only grows
+    worlds = sorted(int(x) for x in args.worlds.split(",") if x)  # ascending: the mempool high-water mark only grows
+    for n in progress(worlds, desc="env throughput", unit="config"):
         rec = measure(ds, hand, ds.manifest["object"], n, args.device, args.steps, args.skill, args.substeps, args.contact_gap)
         free_env()
         records.append(rec)
-        print(json.dumps(rec), flush=True)
+        write_line(json.dumps(rec), file=sys.stdout)
         if args.json:
             write(records, args.json)
     return 0

@@ -37,6 +37,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from hot_warp.progress import QuietAction, progress  # noqa: E402
+
 
 def device_name(device: str) -> str:
     """Human-readable accelerator (or CPU) name of a torch/Warp device string."""
@@ -105,7 +107,7 @@ def run(args) -> dict:
                 "held": int(np.sum(filtered.held)) if not args.skip_filter and len(filtered) else 0,
                 "build_s": ht.get("build_s"), "simulate_s": ht.get("simulate_s")}
 
-    rounds = [one_round(args.seed + r) for r in range(args.rounds)]
+    rounds = [one_round(args.seed + r) for r in progress(range(args.rounds), desc="grasp bench", unit="round")]
     first = rounds[0]
     grasps, ok, filtered, t_synth, t_filter, held = (first[k] for k in ("grasps", "ok", "filtered", "t_synth", "t_filter", "held"))
     ok_all = passes_thresholds(grasps)
@@ -229,7 +231,8 @@ def main(argv=None) -> int:
     p.add_argument("--warmup", action="store_true", help="compile first (2 candidates), timed apart as warmup_s")
     p.add_argument("--out", default=None, help="save the gate-passing (and filtered) grasp set here")
     p.add_argument("--json", default=None, help="append the record to this JSON file (+ .md twin)")
-    p.add_argument("--progress", action="store_true", help="print optimisation progress")
+    p.add_argument("--quiet", action=QuietAction, help="no progress bar (it is drawn only on a terminal)")
+    p.add_argument("--progress", action="store_true", help="show the grasp optimisation's progress bar")
     p.add_argument("--energy-backend", choices=("auto", "warp", "torch"), default="auto",
                    help="Warp kernels or torch ops for the object distance and self-penetration (SynthesisConfig.energy_backend)")
     p.add_argument("--no-cuda-graph", action="store_true", help="step the optimisation eagerly on CUDA (default: replay a captured CUDA graph)")

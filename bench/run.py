@@ -76,6 +76,8 @@ import numpy as np
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
+from hot_warp.progress import QuietAction, progress, write as write_line  # noqa: E402
+
 KERNELS = ("apply_actions", "compute_observations", "compute_observations_rows", "compute_reward", "fingertip_contacts",
            "reset_worlds", "advance_and_terminate", "advance_frame")
 LAUNCH_BOUND_US = 20.0
@@ -1079,6 +1081,7 @@ def plot(records: list[dict], path: str) -> None:
 def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--device", default="cuda", choices=("cuda", "cpu"), help="device (default: %(default)s)")
+    p.add_argument("--quiet", action=QuietAction, help="no progress bar (it is drawn only on a terminal)")
     p.add_argument("--worlds", default="1024,4096,16384,65536", help="comma-separated world counts (default: %(default)s)")
     p.add_argument("--json", default=None, help="merge records into this JSON file (+ .md and .png beside it); default: "
                    "bench/results/kernels.json for full GPU runs, /tmp/hot_warp_bench/kernels.json otherwise")
@@ -1188,6 +1191,7 @@ def _run(args, argv) -> list[dict]:
     module_compile: dict[str, float] = {}
     compiled: dict[str, Any] = {}
     records = []
+    bar = progress(total=len(worlds) * len(args.kernels), desc="kernel bench", unit="case")
     for n in worlds:
         scene = build_scene(n, model, args.seed)
         ctx = Ctx(wp, torch, device, tdev, model, scene, args.seed)
@@ -1241,10 +1245,12 @@ def _run(args, argv) -> list[dict]:
                 "speedup_vs_compile": None if t_comp is None else t_comp / t_wp, "torch_threads": args.torch_threads,
             }
             records.append(rec)
-            print(f"{name:22s} N={n:6d}  warp {time_us:10.2f} µs  {bw:8.2f} GB/s ({100 * bw / peak:5.1f}% of copy)  "
-                  f"torch {t_eager * 1e6:10.1f} µs  compile {_fmt(rec['torch_compile_us'], '10.1f', '      null')} µs  "
-                  f"×{rec['speedup']:.2f}  check ok (max err {rec['max_abs_err']:.2e})", flush=True)
+            write_line(f"{name:22s} N={n:6d}  warp {time_us:10.2f} µs  {bw:8.2f} GB/s ({100 * bw / peak:5.1f}% of copy)  "
+                       f"torch {t_eager * 1e6:10.1f} µs  compile {_fmt(rec['torch_compile_us'], '10.1f', '      null')} µs  "
+                       f"×{rec['speedup']:.2f}  check ok (max err {rec['max_abs_err']:.2e})", file=sys.stdout)
+            bar.update(1)
         write_outputs(records, args.json, command)
+    bar.close()
     print(f"wrote {args.json} (+ .md, .png)")
     return records
 

@@ -54,6 +54,7 @@ from hot_warp import env as env_mod  # noqa: E402
 from hot_warp.env import TrackingEnv  # noqa: E402
 from hot_warp.learn import STAGES, StageClock  # noqa: E402
 from hot_warp.policy import PRESETS, env_config, make_preset, make_runner, rsl_rl_config  # noqa: E402
+from hot_warp.progress import QuietAction, progress, write as write_line  # noqa: E402
 from hot_warp.runs import device_name, load_split, select_skills  # noqa: E402
 from hot_warp.vecenv import HotVecEnv  # noqa: E402
 
@@ -237,14 +238,14 @@ def measure(args, worlds: int) -> dict:
            "physics_only_env_steps_per_s": worlds / t_phys, "env_only_env_steps_per_s": worlds / t_env,
            "build_s": build_s, "compile_s": compile_s, "variants": []}
     with tempfile.TemporaryDirectory() as tmp:
-        for variant in args.variants:
+        for variant in progress(args.variants, desc=f"train throughput ({worlds} worlds)", unit="variant"):
             prof = f"{args.profile}_{worlds}_{variant}.txt" if args.profile else None
             v = train_variant(env, vec, preset, variant, args.iterations, args.warmup, os.path.join(tmp, variant),
                               stages=not args.no_stages, profile=prof)
             v["ratio"] = v["env_steps_per_s"] / rec["physics_only_env_steps_per_s"]
             rec["variants"].append(v)
-            print(f"[train_throughput] {worlds} worlds {variant}: {v['env_steps_per_s']:,.0f} env-steps/s "
-                  f"(physics only {rec['physics_only_env_steps_per_s']:,.0f}, ratio {v['ratio']:.2f})", flush=True)
+            write_line(f"[train_throughput] {worlds} worlds {variant}: {v['env_steps_per_s']:,.0f} env-steps/s "
+                       f"(physics only {rec['physics_only_env_steps_per_s']:,.0f}, ratio {v['ratio']:.2f})", file=sys.stdout)
     head = rec["variants"][0]
     rec.update({k: head[k] for k in ("env_steps_per_s", "ratio") if k in head})
     if "stages_ms" in head:
@@ -335,6 +336,7 @@ def write_markdown(records: list, path: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", required=True, help="HOP dataset dir (train/ split)")
+    p.add_argument("--quiet", action=QuietAction, help="no progress bar (it is drawn only on a terminal)")
     p.add_argument("--skill", default="grasp")
     p.add_argument("--worlds", default="4096,8192,16384", help="comma-separated world counts")
     p.add_argument("--device", default="cuda")

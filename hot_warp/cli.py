@@ -31,7 +31,7 @@ import traceback
 import zipfile
 
 from .assets.errors import AssetError
-from .progress import set_quiet
+from .progress import QuietAction
 
 EXIT_USER_ERROR = 2
 """Exit code of a user error (argparse's code for a bad argument)."""
@@ -83,17 +83,6 @@ def run_cli(main, argv: list[str] | None = None, errors: tuple[type[BaseExceptio
         return EXIT_USER_ERROR
 
 
-class _QuietAction(argparse.Action):
-    """``--quiet``: silences the progress bars as soon as it is parsed (also when given before a subcommand)."""
-
-    def __init__(self, option_strings, dest, **kwargs):
-        super().__init__(option_strings, dest, nargs=0, default=False, **kwargs)
-
-    def __call__(self, parser, namespace, values, option_string=None):
-        setattr(namespace, self.dest, True)
-        set_quiet(True)
-
-
 class ArgumentParser(argparse.ArgumentParser):
     """``argparse.ArgumentParser`` with a ``--debug`` flag (read by :func:`run_cli`), a ``--quiet`` flag (no
     progress bars, :mod:`hot_warp.progress`) and one-line usage errors: ``error: PROG: MESSAGE`` and exit code 2,
@@ -103,7 +92,7 @@ class ArgumentParser(argparse.ArgumentParser):
         kwargs.setdefault("formatter_class", argparse.RawDescriptionHelpFormatter)
         super().__init__(*args, **kwargs)
         self.add_argument("--debug", action="store_true", help="on an error, show its traceback")
-        self.add_argument("--quiet", action=_QuietAction, help="no progress bars (they are drawn only on a terminal)")
+        self.add_argument("--quiet", action=QuietAction, help="no progress bars (they are drawn only on a terminal)")
 
     def error(self, message: str):
         self.exit(EXIT_USER_ERROR, f"error: {self.prog}: {one_line(message)} (--help for usage)\n")

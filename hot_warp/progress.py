@@ -16,6 +16,7 @@ Usage::
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 
@@ -28,6 +29,19 @@ def set_quiet(quiet: bool = True) -> None:
     """Silence (or re-enable) every progress bar of this process."""
     global _quiet
     _quiet = bool(quiet)
+
+
+class QuietAction(argparse.Action):
+    """An argparse ``--quiet`` flag that silences the bars as soon as it is parsed (also before a subcommand, whose
+    own default would overwrite a plain ``store_true``). Every :class:`hot_warp.cli.ArgumentParser` has one; a bench
+    script's plain parser adds it with ``p.add_argument("--quiet", action=QuietAction, help=...)``."""
+
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, default=False, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, True)
+        set_quiet(True)
 
 
 def enabled(file=None) -> bool:
@@ -56,3 +70,8 @@ def progress(iterable=None, total: int | None = None, desc: str | None = None, u
     kwargs.setdefault("dynamic_ncols", True)
     kwargs["disable"] = bool(kwargs.get("disable", False)) or not enabled(file)
     return tqdm(iterable, total=total, desc=desc, unit=unit, file=file, **kwargs)
+
+
+def write(message: str, file=None) -> None:
+    """Print ``message`` on its own line above any open bar (stderr by default), so bar and log lines do not mix."""
+    tqdm.write(message, file=file or sys.stderr)

@@ -55,6 +55,7 @@ from .cli import ArgumentParser, output_dir, run_cli
 from .config import EnvConfig
 from .evaluation import make_eval_env
 from .hop.clips import ClipDataset
+from .progress import progress, write
 
 
 @dataclass
@@ -186,6 +187,7 @@ def search_offsets(env, clip_ids: np.ndarray, cfg: RefineConfig, rng: np.random.
     zero = np.zeros((G, T, D), dtype=np.float32)
     cost_ol = frame0_cost(zero)
     restart_ol = restart_cost(zero) if lanes == 2 else None
+    bar = progress(total=cfg.passes * blocks, desc=f"refine clips {clip_ids[0]}..{clip_ids[-1]}", unit="block")
     for p in range(cfg.passes):
         for k in range(blocks):
             lo = k * H
@@ -213,6 +215,8 @@ def search_offsets(env, clip_ids: np.ndarray, cfg: RefineConfig, rng: np.random.
             if log is not None:
                 log(f"  clips {clip_ids[0]}..{clip_ids[-1]}: pass {p + 1}/{cfg.passes}, block {k + 1}/{blocks}, plan's "
                     f"score {score[:C, 0].mean():.0f} -> {np.take_along_axis(score[:C], w[:C, None], 1).mean():.0f}")
+            bar.update(1)
+    bar.close()
     cost_ref = frame0_cost(best[g_of])
     if lanes == 1:
         return best[:C], cost_ol[:C], cost_ref[:C], None
@@ -327,7 +331,7 @@ def main(argv=None) -> int:
             env_cfg = EnvConfig(hand=ds.manifest["hand"], obj=ds.manifest["object"], device=a.device)
             print(f"{path}: {len(ds.clip_start)} clips", file=sys.stderr)
             try:
-                out = refine_dataset(ds, env_cfg, cfg, skills, a.max_worlds, log=lambda s: print(s, file=sys.stderr))
+                out = refine_dataset(ds, env_cfg, cfg, skills, a.max_worlds, log=write)
             except ValueError as e:
                 raise SystemExit(f"error: {path}: {e}") from None
             out.save(os.path.join(tmp, name) if name else tmp)
