@@ -11,7 +11,9 @@ residual too, the definition of the oldest records), runs the in-simulation hold
 (:func:`hot_warp.hop.grasp_filter.filter_grasps`) on them and reports the counts and wall times.
 ``valid_grasps_per_s`` = grasps held in simulation / total wall time (synthesis + filter); ``valid_fc`` counts the
 valid grasps that also meet the residual threshold, and ``fc_epsilon_positive`` is the share of valid grasps (of the
-gate-passing ones with ``--skip-filter``) with a positive Ferrari–Canny ε, the independent force-closure check.
+gate-passing ones with ``--skip-filter``) with a positive Ferrari–Canny ε at the object's friction, the independent
+force-closure check, at their stored contacts: the hold test's (which its force-closure gate already requires) for
+held grasps, the synthesised ones otherwise (records before the gate: the synthesised ones, at μ = 0.8).
 With ``--warmup`` a 2-candidate synthesis and hold test run first and are timed apart (``warmup_s``: Warp's and
 torch's first compiles), so ``synthesis_s``/``filter_s`` are steady-state times; without it they include them.
 ``--rounds R`` repeats synthesis and hold test with seeds ``seed+1 ..``: the record's counts and times stay the first
@@ -68,7 +70,7 @@ def run(args) -> dict:
     import warp as wp  # noqa: PLC0415
 
     import newton  # noqa: PLC0415
-    from hot_warp.hop.force_closure import ferrari_canny  # noqa: PLC0415
+    from hot_warp.hop.force_closure import grasp_epsilons  # noqa: PLC0415
     from hot_warp.hop.grasp_filter import HoldTestConfig, filter_grasps  # noqa: PLC0415
     from hot_warp.hop.grasp_synthesis import SynthesisConfig, passes_thresholds, quality_thresholds, synthesize_grasps  # noqa: PLC0415
 
@@ -112,7 +114,7 @@ def run(args) -> dict:
     grasps, ok, filtered, t_synth, t_filter, held = (first[k] for k in ("grasps", "ok", "filtered", "t_synth", "t_filter", "held"))
     ok_all = passes_thresholds(grasps)
     valid = np.asarray(filtered.held, dtype=bool) if not args.skip_filter else np.ones(len(filtered), dtype=bool)
-    eps = np.array([ferrari_canny(filtered.contact_points[i], filtered.contact_normals[i]) for i in np.nonzero(valid)[0]])
+    eps = grasp_epsilons(filtered.subset(valid), contacts="stored")
     valid_fc = int((valid & (np.asarray(filtered.fc_residual) < quality_thresholds()["fc_residual"])).sum()) if not args.skip_filter else None
     if args.out:
         filtered.save(args.out)

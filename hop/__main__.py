@@ -3,8 +3,8 @@
 Usage:
     python -m hot_warp.hop grasps --hand mano --object bottle --count 256 --out DIR [--filter] [--verify] [--contacts 4]
                                   [--device cpu] [--seed 0] [--steps 3000] [--gate geometry] [--gate-threshold TERM=VALUE]
-    python -m hot_warp.hop filter GRASPS_DIR --out DIR [--device cpu] [--seed 0] [--verify | --verify-only] [--diagonal-loads]
-                                  [--gate geometry] [--gate-threshold TERM=VALUE]
+    python -m hot_warp.hop filter GRASPS_DIR --out DIR [--device cpu] [--seed 0] [--verify | --verify-only | --contacts-only]
+                                  [--diagonal-loads] [--gate geometry] [--gate-threshold TERM=VALUE] [--no-force-closure]
     python -m hot_warp.hop merge GRASPS_DIR [GRASPS_DIR ...] --out DIR [--held-only]
     python -m hot_warp.hop rest-poses --object bottle [--count 64] [--seed 0] [--device cpu] [--out FILE.npz]
     python -m hot_warp.hop synth --hand mano --object bottle --clips 1000 --out DIR [--skills grasp,move,...]
@@ -14,7 +14,7 @@ Usage:
                                          [--up-axis z] [--keypoint-map MAP.json] [--no-repair]
     python -m hot_warp.hop prompt --object bottle --task "move it 20 cm left" [--hand mano] [--grasps DIR]
                                   [--client "CMD" --out DIR [--retries 0]]
-    python -m hot_warp.hop stats DATASET [--json]
+    python -m hot_warp.hop stats DATASET|GRASPS_DIR [--json] [--mu MU]
     python -m hot_warp.hop export-usd DATASET --clip I --out clip.usda
 
 Bad input ends with a one-line ``error: ...`` on stderr and exit code 2 (``--debug``: with its traceback;
@@ -70,24 +70,35 @@ def cmd_grasps(args) -> None:
 
 def cmd_filter(args) -> None:
     try:
-        from .grasp_filter import filter_grasps, verify_grasps  # noqa: PLC0415
+        from .grasp_filter import filter_grasps, gate_force_closure, verify_grasps  # noqa: PLC0415
     except ImportError as e:
         raise CliError(f"grasp filtering is not available ({e})") from None
     quiet_warp()
     if args.verify_only and args.verify:
         raise CliError("--verify-only and --verify: choose one (--verify runs the whole hold test, then verifies)")
-    if args.verify_only and (args.gate != "none" or args.gate_threshold):
-        raise CliError("--verify-only re-tests the held grasps as stored: --gate does not apply")
+    if args.contacts_only and (args.verify or args.verify_only):
+        raise CliError("--contacts-only records the contacts of the held grasps as stored: --verify/--verify-only do not apply")
+    if args.contacts_only and args.no_force_closure:
+        raise CliError("--contacts-only applies the force-closure gate: --no-force-closure contradicts it")
+    for flag, name in ((args.verify_only, "--verify-only re-tests"), (args.contacts_only, "--contacts-only records the contacts of")):
+        if flag and (args.gate != "none" or args.gate_threshold):
+            raise CliError(f"{name} the held grasps as stored: --gate does not apply")
     run = verify_grasps if args.verify_only else filter_grasps
+    if args.contacts_only:
+        run = lambda grasps, device, seed, config: gate_force_closure(grasps, device, config)  # noqa: E731  (deterministic: no seed)
     source = gate_grasps(load_grasps(args.grasps), args.gate, args.gate_threshold)
-    if not args.verify_only and source.held.any():
+    if not (args.verify_only or args.contacts_only) and source.held.any():
         # a held grasp's finger_q already is its squeezed PD target: the whole hold test squeezes it once more
         print(f"note: {int(source.held.sum())} held grasps of {args.grasps} store the squeezed targets of an earlier hold "
               "test, which this hold test squeezes again; --verify-only re-tests them as stored", file=sys.stderr)
-    grasps = run(source, device=args.device, seed=args.seed, config=hold_config(args.verify, args.diagonal_loads, args.carry_moves, args.physics_hz))
+    config = hold_config(args.verify, args.diagonal_loads, args.carry_moves, args.physics_hz)
+    config.force_closure = not args.no_force_closure
+    grasps = run(source, device=args.device, seed=args.seed, config=config)
     with output_dir(args.out) as tmp:
         grasps.save(tmp)
-    print(f"wrote {args.out}: {len(grasps)} grasps, {int(grasps.held.sum())} held")
+    fc = grasps.extra.get("hold_test", {}).get("force_closure", {})
+    gate = f"; force closure (ε > {fc['min_epsilon']:g} at μ = {fc['mu']:g}): {fc['passed']} of {fc['tested']} tested" if fc.get("on") else ""
+    print(f"wrote {args.out}: {len(grasps)} grasps, {int(grasps.held.sum())} held{gate}")
 
 
 def cmd_merge(args) -> None:
@@ -289,9 +300,18 @@ def cmd_prompt(args) -> None:
 
 def cmd_stats(args) -> None:
     from .clips import ClipDataset, format_stats  # noqa: PLC0415
+    from .grasp_set import GRASPS_FILE  # noqa: PLC0415
 
     if not os.path.isdir(args.dataset):
         raise CliError(f"{args.dataset}: no such dataset folder")
+    if os.path.exists(os.path.join(args.dataset, GRASPS_FILE)):
+        from .force_closure import force_closure_summary, format_force_closure  # noqa: PLC0415
+
+        grasps = load_grasps(args.dataset)
+        summary = {"hand": grasps.hand, "object": grasps.object, "count": len(grasps), "held": int(grasps.held.sum()),
+                   "force_closure": force_closure_summary(grasps, mu=args.mu)}
+        print(json.dumps(summary, indent=1) if args.json else f"{args.dataset}: {format_force_closure(summary)}")
+        return
     stats = ClipDataset.load(args.dataset).stats()
     print(json.dumps(stats, indent=1) if args.json else format_stats(stats))
 
@@ -344,6 +364,11 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--verify-only", action="store_true",
                    help="only re-test the held grasps as stored (for sets filtered before the verification step)")
     f.add_argument("--verify", action="store_true", help="the hold test, then its verification re-test of the held grasps")
+    f.add_argument("--contacts-only", action="store_true",
+                   help="only record the hold-test contacts of the held grasps as stored (the settle phase) and apply the "
+                        "force-closure gate (for sets filtered before it)")
+    f.add_argument("--no-force-closure", action="store_true",
+                   help="keep held grasps whose hold-test contacts are not in force closure (HoldTestConfig.force_closure)")
     f.add_argument("--diagonal-loads", action="store_true",
                    help="also load along the 8 cube diagonals after the 6 axes (HoldTestConfig.diagonals)")
     f.add_argument("--carry-moves", type=int, default=0,
@@ -431,9 +456,10 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--table-check", choices=("error", "repair"), default="error", help="as for keyframes")
     pr.set_defaults(func=cmd_prompt)
 
-    st = sub.add_parser("stats", help="print dataset statistics", formatter_class=fmt)
-    st.add_argument("dataset", help="dataset folder")
+    st = sub.add_parser("stats", help="print clip dataset statistics, or a grasp set's force closure", formatter_class=fmt)
+    st.add_argument("dataset", help="clip dataset folder, or grasp set folder (grasps.npz)")
     st.add_argument("--json", action="store_true", help="print JSON")
+    st.add_argument("--mu", type=float, default=None, help="friction of the force-closure check (default: the object's)")
     st.set_defaults(func=cmd_stats)
 
     e = sub.add_parser("export-usd", help="write one clip as a time-sampled USD stage", formatter_class=fmt)

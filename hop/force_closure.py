@@ -8,11 +8,20 @@ Each generator gives a primitive wrench ``w_ij = [f_ij, (p_i - com) x f_ij / L]`
 characteristic length ``L`` so both halves are in newtons). The grasp wrench space is the convex hull of all
 ``w_ij`` (Ferrari & Canny 1992, the L∞ / "sum of normal forces ≤ 1" variant); the grasp is in force closure
 iff the origin lies strictly inside, and ε is the radius of the largest origin-centred ball inside the hull.
+
+:func:`grasp_epsilons` and :func:`force_closure_summary` apply it to a grasp set: at the contacts the hold test
+recorded (``hold_contact_*``, the force-carrying hand–object contacts of the simulation, palm and links included) or
+at the synthesis' chosen contacts, with the object's friction (:func:`object_friction`).
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+CONTACT_SOURCES = ("stored", "hold", "synthesis")
+"""Which contacts :func:`grasp_epsilons` checks: ``hold`` the hold test's recorded contacts (NaN where none are
+recorded), ``synthesis`` the synthesised ``contact_points``/``contact_normals``, ``stored`` the hold contacts where a
+grasp has them, else the synthesised ones."""
 
 
 def friction_cone_wrenches(points, normals, mu: float = 0.8, edges: int = 8, com=(0.0, 0.0, 0.0), torque_scale: float | None = None) -> np.ndarray:
@@ -75,3 +84,96 @@ def ferrari_canny(points, normals, mu: float = 0.8, edges: int = 8, com=(0.0, 0.
     if np.any(offsets >= 0.0):
         return 0.0
     return float(-offsets.max())
+
+
+def in_force_closure(points, normals, mu: float = 0.8, edges: int = 8, com=(0.0, 0.0, 0.0), torque_scale: float | None = None) -> bool:
+    """Whether a grasp is in force closure (the sign of :func:`ferrari_canny`'s ε), about 10× faster: the primitive
+    wrenches span the 6D wrench space and some combination of them with every weight ≥ 1 is zero (an LP feasibility
+    problem; the origin is interior to their hull iff a strictly positive combination vanishes). Arguments as for
+    :func:`ferrari_canny`."""
+    from scipy.optimize import linprog  # noqa: PLC0415
+
+    w = friction_cone_wrenches(points, normals, mu, edges, com, torque_scale)
+    if w.shape[0] < 7 or np.linalg.matrix_rank(w, tol=1e-9) < 6:
+        return False
+    res = linprog(np.zeros(len(w)), A_eq=w.T, b_eq=np.zeros(6), bounds=[(1.0, None)] * len(w), method="highs")
+    return bool(res.status == 0)
+
+
+def object_friction(obj: str) -> float:
+    """The Coulomb friction coefficient of an object asset (its metadata's ``friction``; a procedural object that is
+    not installed: the library's value)."""
+    from hot_warp.assets.errors import AssetError  # noqa: PLC0415
+    from hot_warp.assets.library import object_meta  # noqa: PLC0415
+
+    try:
+        return float(object_meta(obj)["friction"])
+    except AssetError:
+        from hot_warp.assets.objects import build_object  # noqa: PLC0415
+
+        return float(build_object(obj).friction)
+
+
+def grasp_epsilons(grasps, mu: float | None = None, contacts: str = "stored", edges: int = 8) -> np.ndarray:
+    """Ferrari–Canny ε [G] of every grasp of a :class:`~hot_warp.hop.grasp_set.GraspSet`.
+
+    Args:
+        grasps: the set (object frame; torques about its origin, the centre of mass).
+        mu: friction coefficient (None: the object's, :func:`object_friction`).
+        contacts: one of :data:`CONTACT_SOURCES`.
+        edges: friction-pyramid edges per contact.
+
+    Returns:
+        ε per grasp (0 = not in force closure; NaN for ``contacts="hold"`` where no contact is recorded).
+    """
+    if contacts not in CONTACT_SOURCES:
+        raise ValueError(f"grasp_epsilons: contacts must be one of {', '.join(CONTACT_SOURCES)}, got {contacts!r}")
+    mu = object_friction(grasps.object) if mu is None else float(mu)
+    on = (grasps.hold_contact_body >= 0) & (grasps.hold_contact_force > 0.0)  # [G, M]
+    out = np.zeros(len(grasps))
+    for i in range(len(grasps)):
+        if contacts != "synthesis" and on[i].any():
+            out[i] = ferrari_canny(grasps.hold_contact_points[i][on[i]], grasps.hold_contact_normals[i][on[i]], mu, edges)
+        elif contacts == "hold":
+            out[i] = np.nan
+        else:
+            out[i] = ferrari_canny(grasps.contact_points[i], grasps.contact_normals[i], mu, edges)
+    return out
+
+
+def force_closure_summary(grasps, mu: float | None = None, held_only: bool = True) -> dict:
+    """Force-closure share and ε quantiles of a grasp set's (held) grasps, at the stored contacts (the hold test's where
+    recorded) and at the synthesised ones.
+
+    Returns:
+        ``{"mu", "grasps", "with_hold_contacts", "stored": {...}, "synthesis": {...}}``, each part ``{"force_closure"
+        (share with ε > 0), "epsilon_p10", "epsilon_median", "epsilon_p90"}`` (None for an empty set); ``grasps`` counts
+        the grasps summarised (the held ones with ``held_only``).
+    """
+    sel = grasps.subset(np.flatnonzero(grasps.held)) if held_only else grasps
+    mu = object_friction(grasps.object) if mu is None else float(mu)
+    has = ((sel.hold_contact_body >= 0) & (sel.hold_contact_force > 0.0)).any(axis=1)
+    out = {"mu": mu, "grasps": len(sel), "with_hold_contacts": int(has.sum())}
+    for source in ("stored", "synthesis"):
+        eps = grasp_epsilons(sel, mu, source)
+        q = np.quantile(eps, [0.1, 0.5, 0.9]) if len(eps) else [None] * 3
+        out[source] = {"force_closure": float(np.mean(eps > 0.0)) if len(eps) else None,
+                       **{k: (float(v) if v is not None else None) for k, v in zip(("epsilon_p10", "epsilon_median", "epsilon_p90"), q, strict=True)}}
+    return out
+
+
+def format_force_closure(summary: dict) -> str:
+    """Lines for ``hop stats GRASPS_DIR``: ``summary`` holds ``hand``, ``object``, ``count``, ``held`` and
+    ``force_closure`` (:func:`force_closure_summary`)."""
+    fc = summary["force_closure"]
+    lines = [f"{summary['hand']} / {summary['object']}: {summary['count']} grasps, {summary['held']} held",
+             f"force closure of the held grasps (Ferrari–Canny ε > 0, μ = {fc['mu']:g}):"]
+    for source, what in (("stored", f"at the stored contacts (the hold test's for {fc['with_hold_contacts']} of {fc['grasps']})"),
+                         ("synthesis", "at the synthesised contacts")):
+        s = fc[source]
+        if s["force_closure"] is None:
+            lines.append(f"  {what}: no held grasps")
+        else:
+            lines.append(f"  {what}: {s['force_closure']:.1%}, ε p10 / median / p90 "
+                         f"{s['epsilon_p10']:.3f} / {s['epsilon_median']:.3f} / {s['epsilon_p90']:.3f}")
+    return "\n".join(lines)

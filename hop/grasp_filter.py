@@ -41,6 +41,13 @@ The hold test, per grasp (physics step ``HoldTestConfig.dt``, 1/120 s by default
    how the tracking env resets a clip.
    ``held`` is True only if it passes again in each of ``verify_draws`` (3) perturbation draws: the first verdict
    alone is fragile (docs/experiments/grasp-yield.md).
+8. **Force closure** (``force_closure``, on by default): the hand–object contacts that carry force at the end of the
+   settle phase (of the verification re-test with ``verify``, which starts from the stored configuration) are stored
+   with the grasp (``hold_contact_*``: point, inward normal, normal force, hand body; palm and link contacts
+   included, :func:`hand_object_contacts`), and the grasp is held only if they are in force closure: Ferrari–Canny
+   ε > ``min_epsilon`` (0) with the object's friction (:mod:`.force_closure`). The loads of step 4 are forces through
+   the object's centre, so a grasp that cannot resist some torque passes them; the synthesis' fingertip contacts
+   (``contact_points``) are not where a held grasp holds (docs/experiments/grasp-force-closure.md).
 
 For held grasps the returned set carries the *settled* configuration: the wrist pose re-expressed in the
 object frame (object at identity), as ``finger_q`` the angles the fingers reached after the settle phase (where
@@ -48,7 +55,7 @@ they physically are: fingertips on the surface), with the keypoints recomputed f
 ``finger_target`` the squeezed PD targets that held the object (a PD hand commanded to the settled angles would
 exert no grip). Clips take keypoints, contact labels and the reset state from ``finger_q`` and the Open-Loop
 command from ``finger_target``. Contact points, normals and the quality terms still describe the synthesised
-pose. Grasps that are not held keep their synthesised pose (``finger_target`` = ``finger_q``). Sets written before
+pose; ``hold_contact_*`` the settled one. Grasps that are not held keep their synthesised pose (``finger_target`` = ``finger_q``). Sets written before
 ``finger_target`` existed stored the squeezed targets as ``finger_q``; ``hop filter --verify-only`` re-tests them
 and stores the settled pose of those that hold (:func:`verify_grasps`).
 
@@ -76,7 +83,8 @@ from hot_warp.constants import WRIST_ARMATURE
 from hot_warp.progress import progress
 from hot_warp.rotations import euler_xyz_from_quat, quat_angle, quat_conj, quat_from_euler_xyz, quat_from_rotvec, quat_mul, quat_to_matrix
 
-from .grasp_set import GraspSet
+from .force_closure import ferrari_canny, in_force_closure, object_friction
+from .grasp_set import HOLD_CONTACT_KEYS, GraspSet, pad_hold_contacts
 
 @wp.kernel(enable_backward=False)
 def _or_flags_kernel(flags: wp.array[wp.int32], acc: wp.array[wp.int32]):
@@ -173,6 +181,19 @@ class HoldTestConfig:
     ``None``: the asset's, 0). Without it a turning wrist spins squeezed objects out (step 5)."""
     control_hz: float = 60.0
     """Rate at which the carry phase updates the wrist targets [Hz] (the tracking env's control rate)."""
+    max_contacts: int = 16
+    """Hand–object contacts recorded per world at the end of the settle phase and of the last load (the largest normal
+    forces first, :func:`hand_object_contacts`)."""
+    force_closure: bool = True
+    """Force-closure gate (step 8): a grasp is held only if the contacts that carry its grip in the simulation are in
+    force closure, Ferrari–Canny ε > ``min_epsilon`` at friction ``fc_mu``. The hold test's loads are forces through
+    the object's centre, so without the gate a grasp that cannot resist some torque (a pinch the object can spin in)
+    passes."""
+    min_epsilon: float = 0.0
+    """Smallest Ferrari–Canny ε the gate accepts (exclusive; :func:`hot_warp.hop.force_closure.ferrari_canny`'s units)."""
+    fc_mu: float | None = None
+    """Friction coefficient of the gate's cones (None: the object's, its asset's ``friction``; the simulation itself
+    uses MuJoCo's larger of the hand's and the object's, 1.0 for the built-in hands)."""
 
 
 def _relative_pose(wrist_pos, wrist_quat, obj_pos, obj_quat):
@@ -265,11 +286,11 @@ def hold_scene(hand: str, obj: str, count: int, device: str, cfg: HoldTestConfig
 
 
 def _hold_in_batches(hand: str, obj: str, q0: np.ndarray, targets: np.ndarray, device: str, cfg: HoldTestConfig, batch: int,
-                     seed: int, fixed: bool = False) -> tuple[dict[str, np.ndarray], dict]:
+                     seed: int, fixed: bool = False, settle_only: bool = False) -> tuple[dict[str, np.ndarray], dict]:
     """Run :func:`run_hold_test` over ``q0``/``targets`` [G, 6 + D] in scenes of ``min(batch, G)`` worlds (``fixed``:
     always ``batch``; on CUDA rounded up to a multiple of 256 above 256), chunk ``b`` with seed ``seed + b``. A short
     chunk is padded with copies of its last row, whose results are dropped, so every chunk runs in one scene, and
-    with ``fixed`` every call of one batch size too.
+    with ``fixed`` every call of one batch size too; ``settle_only`` is :func:`run_hold_test`'s.
     Returns the concatenated results and ``{"build_s", "simulate_s", "scenes_built", "scenes_reused"}``."""
     total = len(q0)
     size = batch if fixed else min(batch, total)
@@ -286,7 +307,7 @@ def _hold_in_batches(hand: str, obj: str, q0: np.ndarray, targets: np.ndarray, d
         timing["build_s"] += time.perf_counter() - t
         timing["scenes_reused" if reused else "scenes_built"] += 1
         t = time.perf_counter()
-        r = run_hold_test(model, solver, layout, q0[pad], targets[pad], cfg, seed=seed + b)
+        r = run_hold_test(model, solver, layout, q0[pad], targets[pad], cfg, seed=seed + b, settle_only=settle_only)
         timing["simulate_s"] += time.perf_counter() - t
         res.append({k: v[:n] for k, v in r.items()})
     return {k: np.concatenate([r[k] for r in res]) for k in res[0]}, timing
@@ -526,7 +547,71 @@ def carry_targets(wrist0: np.ndarray, cfg: HoldTestConfig, period: float, rng: n
     return out, weight_dir
 
 
-def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed: int = 0) -> dict[str, np.ndarray]:
+def hand_object_contacts(model, solver, layout, worlds: int, max_contacts: int = 16) -> dict[str, np.ndarray]:
+    """The hand–object contacts of MuJoCo-Warp's last step, per world, in the object's frame.
+
+    Each contact is MuJoCo's (midpoint, normal) of one colliding geom pair with its normal force from the constraint
+    solver; hand–hand contacts are left out. Per world the ``max_contacts`` contacts with the largest normal force are
+    kept (then the deepest), padded with ``body`` = -1 and zeros.
+
+    Args:
+        model: the hold scene's Newton model (:func:`build_hold_scene`).
+        solver: its SolverMuJoCo, after at least one step.
+        layout: its index maps.
+        worlds: number of worlds.
+        max_contacts: contacts kept per world (M).
+
+    Returns:
+        Dict of ``points`` [G, M, 3] [m] and ``normals`` [G, M, 3] (inward unit normals: the direction the hand pushes
+        the object) in the object frame, ``force`` [G, M] (normal force [N]), ``dist`` [G, M] (signed distance [m],
+        negative = penetrating), ``body`` [G, M] int (the hand body, index into the hand's bodies; -1 = padding) and
+        ``friction`` [G, M] (the contact's sliding friction coefficient, MuJoCo's max of the two geoms').
+    """
+    d = solver.mjw_data
+    bpw, ob = layout["bodies_per_world"], layout["obj_body"]
+    out = {"points": np.zeros((worlds, max_contacts, 3)), "normals": np.zeros((worlds, max_contacts, 3)),
+           "force": np.zeros((worlds, max_contacts)), "dist": np.zeros((worlds, max_contacts)),
+           "body": np.full((worlds, max_contacts), -1, dtype=np.int32), "friction": np.zeros((worlds, max_contacts))}
+    n = int(d.nacon.numpy()[0])
+    if n == 0:
+        return out
+    world = d.contact.worldid.numpy()[:n]
+    geom = d.contact.geom.numpy()[:n]
+    body = model.shape_body.numpy()[solver.mjc_geom_to_newton_shape.numpy()[world[:, None], geom]]  # [n, 2] global, -1 static
+    local = np.where(body >= 0, body - world[:, None] * bpw, -1)
+    obj_side = (local == ob).astype(int)  # [n, 2]
+    keep = (obj_side.sum(axis=1) == 1) & (local >= 0).all(axis=1) & (world < worlds)
+    first_is_obj = obj_side[:, 0] == 1
+    hand_body = np.where(first_is_obj, local[:, 1], local[:, 0])
+    frame = d.contact.frame.numpy()[:n].astype(np.float64)
+    normal = frame[:, 0] * np.where(first_is_obj, -1.0, 1.0)[:, None]  # MuJoCo's points from geom 0 to geom 1
+    addr = d.contact.efc_address.numpy()[:n, 0]
+    efc_force = d.efc.force.numpy()
+    fn = np.where(addr >= 0, efc_force[world, np.clip(addr, 0, efc_force.shape[1] - 1)], 0.0)
+    dist = d.contact.dist.numpy()[:n].astype(np.float64)
+    mu = d.contact.friction.numpy()[:n, 0].astype(np.float64)
+    # the object's pose at the contacts' time (the step's start: MuJoCo's xpos/xquat, quaternions wxyz)
+    obj_mj = solver.mjw_model.geom_bodyid.numpy()[np.where(first_is_obj, geom[:, 0], geom[:, 1])]
+    xpos, xquat = d.xpos.numpy(), d.xquat.numpy()
+    o_pos = xpos[world, obj_mj].astype(np.float64)
+    o_rot = quat_to_matrix(xquat[world, obj_mj][:, [1, 2, 3, 0]].astype(np.float64))  # [n, 3, 3] object -> world
+    pos = d.contact.pos.numpy()[:n].astype(np.float64)
+    p_obj = np.einsum("nji,nj->ni", o_rot, pos - o_pos)
+    n_obj = np.einsum("nji,nj->ni", o_rot, normal)
+    for w in range(worlds):
+        idx = np.flatnonzero(keep & (world == w))
+        if idx.size == 0:
+            continue
+        idx = idx[np.lexsort((dist[idx], -fn[idx]))][:max_contacts]
+        k = idx.size
+        out["points"][w, :k], out["normals"][w, :k] = p_obj[idx], n_obj[idx]
+        out["force"][w, :k], out["dist"][w, :k] = fn[idx], dist[idx]
+        out["body"][w, :k], out["friction"][w, :k] = hand_body[idx], mu[idx]
+    return out
+
+
+def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed: int = 0,
+                  settle_only: bool = False) -> dict[str, np.ndarray]:
     """Simulate the hold test for every world (a progress bar counts its steps on a terminal).
 
     Args:
@@ -537,6 +622,8 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
         targets: [G, 6 + D] hand PD targets.
         cfg: the test parameters.
         seed: seed of the perturbation directions.
+        settle_only: stop after the settle phase (no loads, no carry: ``held`` is then "settled"), for the contacts of
+            grasps as stored (:func:`record_hold_contacts`).
 
     Returns:
         Dict with ``held`` [G] bool, ``settled_rel_pos`` [G, 3] / ``settled_rel_quat`` [G, 4] (object in the
@@ -544,7 +631,10 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
         ``max_rotation`` [G] [rad], ``overflow`` [G] bool, ``first_failed_phase`` [G] int (0 the settle phase,
         1..P the loads of :func:`load_directions`, P+1.. the carry motions, -1 none), ``carry_shift`` [G] [m] /
         ``carry_rotation`` [G] [rad] (largest object motion relative to the wrist in the carry phase, 0 without one),
-        ``carry_travel`` [G] [m] (how far the wrist body moved from the carry phase's start to its end).
+        ``carry_travel`` [G] [m] (how far the wrist body moved from the carry phase's start to its end), and the
+        hand–object contacts (:func:`hand_object_contacts`, keys prefixed) at the end of the settle phase
+        (``settled_contact_points``, ``..._normals``, ``..._force``, ``..._dist``, ``..._body``, ``..._friction``) and of
+        the last load (``loaded_contact_...``).
     """
     import newton  # noqa: PLC0415
 
@@ -652,6 +742,7 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
 
     (p_start, q_start), _ = rel_pose()
     simulate(cfg.settle_s, None)
+    settled_contacts = hand_object_contacts(model, solver, layout, g, cfg.max_contacts)
     (p_set, q_set), ok = rel_pose()
     finite &= ok
     settle_shift = np.nan_to_num(np.linalg.norm(p_set - p_start, axis=-1), nan=np.inf)
@@ -663,13 +754,14 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
     # (±1, ±1, ±1)/√3, x sign slowest; -1: none
     first_failed = np.where(settled, -1, 0)
     phase = 0
-    for d in load_directions(cfg.diagonals):
+    for d in load_directions(cfg.diagonals) if not settle_only else ():
         s, r = simulate(cfg.phase_s, d, (p_set, q_set))
         max_shift, max_rot = np.maximum(max_shift, s), np.maximum(max_rot, r)
         phase += 1
         first_failed = np.where((first_failed < 0) & ((s >= cfg.max_shift) | (r >= cfg.max_rotation)), phase, first_failed)
+    loaded_contacts = hand_object_contacts(model, solver, layout, g, cfg.max_contacts)
     carry_shift, carry_rot, carry_travel = np.zeros(g), np.zeros(g), np.zeros(g)
-    if cfg.carry_moves > 0:
+    if cfg.carry_moves > 0 and not settle_only:
         wrist_start = state0.body_q.numpy().reshape(g, bpw, 7)[:, wb, :3].astype(np.float64)
         tgt_traj, weight_dir = carry_targets(targets[:, :6], cfg, ctrl * dt, rng)
         # the load turns from the last phase's to the carry's weight over carry_ramp_s with the wrist still (a step change
@@ -718,12 +810,116 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
         "carry_shift": carry_shift,
         "carry_rotation": carry_rot,
         "carry_travel": carry_travel,
+        **{f"settled_contact_{k}": v for k, v in settled_contacts.items()},
+        **{f"loaded_contact_{k}": v for k, v in loaded_contacts.items()},
     }
 
 
 def _finite_or_none(x: np.ndarray) -> list:
     """JSON-ready floats, None where not finite (grasps that were not re-tested)."""
     return [float(v) if np.isfinite(v) else None for v in x]
+
+
+def record_hold_contacts(grasps: GraspSet, device: str = "cpu", config: HoldTestConfig | None = None, batch: int | None = None) -> dict[str, np.ndarray]:
+    """The settle phase alone (no loads, no perturbation: deterministic) from the configuration each grasp stores, as
+    the verification re-test starts it, and the hand–object contacts at its end: what the re-test's settle phase would
+    record, at an eighth of its simulated time.
+
+    Returns:
+        :func:`run_hold_test`'s dict for ``settle_only`` (``held``: the grasp settled; ``settled_contact_*``).
+    """
+    from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
+
+    cfg = config or HoldTestConfig()
+    q0, targets = grasp_joint_targets(load_hand_spec(grasps.hand), grasps, 0.0)
+    res, _ = _hold_in_batches(grasps.hand, grasps.object, q0, targets, device, cfg, batch or len(grasps), 0, settle_only=True)
+    return res
+
+
+def store_hold_contacts(grasps: GraspSet, idx, res: dict, max_contacts: int) -> None:
+    """Store, in place, the force-carrying contacts (normal force > 0) at the end of the settle phase of a hold-test
+    result ``res`` (rows aligned with ``idx``) as grasps ``idx``'s ``hold_contact_*``; the set's contact axis grows to
+    ``max_contacts`` if it is shorter."""
+    m = max(max_contacts, grasps.hold_contact_force.shape[1])
+    for key in HOLD_CONTACT_KEYS:
+        setattr(grasps, key, pad_hold_contacts(getattr(grasps, key), m, key))
+    idx = np.asarray(idx)
+    if idx.size == 0:
+        return
+    force = res["settled_contact_force"][:, :m]
+    on = (res["settled_contact_body"][:, :m] >= 0) & (force > 0.0)
+    k = force.shape[1]
+    grasps.hold_contact_points[idx] = 0.0
+    grasps.hold_contact_normals[idx] = 0.0
+    grasps.hold_contact_force[idx] = 0.0
+    grasps.hold_contact_body[idx] = -1
+    grasps.hold_contact_points[idx, :k] = np.where(on[..., None], res["settled_contact_points"][:, :m], 0.0)
+    grasps.hold_contact_normals[idx, :k] = np.where(on[..., None], res["settled_contact_normals"][:, :m], 0.0)
+    grasps.hold_contact_force[idx, :k] = np.where(on, force, 0.0)
+    grasps.hold_contact_body[idx, :k] = np.where(on, res["settled_contact_body"][:, :m], -1)
+
+
+def clear_hold_contacts(grasps: GraspSet, idx) -> None:
+    """Remove, in place, the recorded hold contacts of grasps ``idx`` (a grasp that is not held has none)."""
+    grasps.hold_contact_points[idx] = 0.0
+    grasps.hold_contact_normals[idx] = 0.0
+    grasps.hold_contact_force[idx] = 0.0
+    grasps.hold_contact_body[idx] = -1
+
+
+def force_closure_gate(grasps: GraspSet, idx, cfg: HoldTestConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Step 8 for grasps ``idx`` (their hold contacts stored): ``(closed [len(idx)], passed [len(idx)])`` bool, whether
+    each grasp's hold contacts are in force closure at friction ``cfg.fc_mu`` (None: the object's) and whether it
+    passes the gate (ε > ``cfg.min_epsilon``; with ``cfg.force_closure`` off every grasp passes). A grasp without hold
+    contacts is not in force closure. The sign alone is an LP (:func:`~hot_warp.hop.force_closure.in_force_closure`,
+    ~3 ms a grasp); ε itself (the hull, ~40 ms) is computed only for a positive ``min_epsilon``."""
+    idx = np.asarray(idx, dtype=int)
+    mu = object_friction(grasps.object) if cfg.fc_mu is None else float(cfg.fc_mu)
+    closed, passed = np.zeros(idx.size, dtype=bool), np.zeros(idx.size, dtype=bool)
+    for k, i in enumerate(idx):
+        on = (grasps.hold_contact_body[i] >= 0) & (grasps.hold_contact_force[i] > 0.0)
+        if not on.any():
+            continue
+        p, n = grasps.hold_contact_points[i][on], grasps.hold_contact_normals[i][on]
+        closed[k] = in_force_closure(p, n, mu)
+        passed[k] = closed[k] and (cfg.min_epsilon <= 0.0 or ferrari_canny(p, n, mu) > cfg.min_epsilon)
+    return closed, passed if cfg.force_closure else np.ones(idx.size, dtype=bool)
+
+
+def gate_force_closure(grasps: GraspSet, device: str = "cpu", config: HoldTestConfig | None = None, batch: int | None = None) -> GraspSet:
+    """Step 8 alone for a filtered set (``hop filter --contacts-only``): record the hold contacts of its held grasps as
+    stored (:func:`record_hold_contacts`) and apply the force-closure gate; a held grasp that does not settle or is not
+    in force closure loses ``held`` (its stored pose stays). ``extra["hold_test"]["force_closure"]`` records the gate
+    and the per-grasp ε (None: not held before)."""
+    cfg = config or HoldTestConfig()
+    out = grasps.subset(np.arange(len(grasps)))
+    idx = np.flatnonzero(grasps.held)
+    closed = np.full(len(grasps), np.nan)
+    passed = np.ones(len(grasps), dtype=bool)
+    clear_hold_contacts(out, np.flatnonzero(~grasps.held))
+    settled = np.ones(0, dtype=bool)
+    if len(idx):
+        res = record_hold_contacts(grasps.subset(idx), device, cfg, batch)
+        store_hold_contacts(out, idx, res, cfg.max_contacts)
+        closed[idx], passed[idx] = force_closure_gate(out, idx, cfg)
+        settled = res["held"]
+        lost = idx[~(passed[idx] & settled)]
+        out.held[lost] = False
+        clear_hold_contacts(out, lost)
+    out.extra = dict(grasps.extra)
+    out.extra["hold_test"] = {**dict(grasps.extra.get("hold_test", {})), "force_closure": _gate_record(cfg, grasps, closed, passed, object_friction),
+                              "force_closure_unsettled": int((~settled).sum())}
+    return out
+
+
+def _gate_record(cfg: HoldTestConfig, grasps: GraspSet, closed: np.ndarray, passed: np.ndarray, object_friction) -> dict:
+    """The manifest's record of the force-closure gate: settings, counts (of the grasps tested: ``closed`` is NaN for
+    the others) and per grasp whether its hold contacts are in force closure (None: not tested)."""
+    tested = np.isfinite(closed)
+    return {"on": bool(cfg.force_closure), "min_epsilon": float(cfg.min_epsilon),
+            "mu": float(cfg.fc_mu if cfg.fc_mu is not None else object_friction(grasps.object)),
+            "tested": int(tested.sum()), "closed": int((closed[tested] > 0).sum()), "passed": int(passed[tested].sum()),
+            "in_force_closure": [None if not t else bool(c) for t, c in zip(tested, closed, strict=True)]}
 
 
 def retest_stored(grasps: GraspSet, device: str, cfg: HoldTestConfig, batch: int | None = None, seed: int = 0) -> dict[str, np.ndarray]:
@@ -782,10 +978,14 @@ def verify_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: 
     A held grasp written before ``finger_target`` existed stores its squeezed targets as ``finger_q`` (the fingers
     sit inside the object; ``finger_target`` loads equal to it). For those the re-test's settled configuration
     becomes the stored pose (wrist, ``finger_q``, keypoints) and the targets stay ``finger_target``, which is
-    what a set filtered now stores; ``extra["hold_test"]["adopted_settled"]`` counts them."""
+    what a set filtered now stores; ``extra["hold_test"]["adopted_settled"]`` counts them.
+
+    The re-test's settle phase gives the held grasps' hold contacts, and the force-closure gate (step 8) applies."""
     cfg = config or HoldTestConfig()
     out = grasps.subset(np.arange(len(grasps)))
     shift = np.full(len(grasps), np.nan)
+    closed = np.full(len(grasps), np.nan)
+    passed = np.ones(len(grasps), dtype=bool)
     idx = np.flatnonzero(grasps.held)
     adopted = 0
     if len(idx):
@@ -795,9 +995,14 @@ def verify_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: 
         legacy = np.all(grasps.finger_target[idx] == grasps.finger_q[idx], axis=1) & again
         adopt_settled(out, idx[legacy], {k: v[legacy] for k, v in res.items()})
         adopted = int(legacy.sum())
+        store_hold_contacts(out, idx, res, cfg.max_contacts)
+        closed[idx], passed[idx] = force_closure_gate(out, idx, cfg)
+        out.held[idx[~passed[idx]]] = False
+    clear_hold_contacts(out, np.flatnonzero(~out.held))
     out.extra = dict(grasps.extra)
     out.extra["hold_test"] = {**dict(grasps.extra.get("hold_test", {})), "verify": True,
-                              "verify_max_shift": _finite_or_none(shift), "adopted_settled": adopted}
+                              "verify_max_shift": _finite_or_none(shift), "adopted_settled": adopted,
+                              "force_closure": _gate_record(cfg, grasps, closed, passed, object_friction)}
     return out
 
 
@@ -815,7 +1020,8 @@ def filter_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: 
     Returns:
         A new :class:`GraspSet`: ``held`` from the test; for held grasps the settled wrist pose and finger
         angles (object frame) and recomputed keypoints; extra["hold_test"] records the parameters and
-        per-grasp ``max_shift`` [m] / ``max_rotation`` [rad].
+        per-grasp ``max_shift`` [m] / ``max_rotation`` [rad]; held grasps carry their hold contacts
+        (``hold_contact_*``) and passed the force-closure gate (step 8), whose record is ``extra["hold_test"]["force_closure"]``.
     """
     from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
 
@@ -843,15 +1049,23 @@ def filter_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: 
     adopt_settled(out, np.flatnonzero(held), {k: v[held] for k, v in res.items()})
     out.finger_target[held] = targets[held, 6:]
     verify_shift = np.full(len(grasps), np.nan)
+    idx = np.flatnonzero(held)
+    contacts = {k: v[held] for k, v in res.items()}  # the hold contacts: the settle phase's end, where the grasp is stored
     if cfg.verify and held.any():
-        idx = np.flatnonzero(held)
         again = retest_stored(out.subset(idx), device, cfg, batch, seed + 1000)
+        contacts = again  # the re-test starts from the stored configuration
         again, verify_shift[idx] = again["held"], again["max_shift"]
-        lost = idx[~again]
-        # a grasp that fails the re-test is not held: it goes back to its synthesised pose
-        out.held[lost] = False
-        for name in ("wrist_pos", "wrist_quat", "finger_q", "finger_target", "hand_keypoints"):
-            getattr(out, name)[lost] = getattr(grasps, name)[lost]
+        out.held[idx[~again]] = False
+    # step 8: the force-closure gate on the contacts that carry the grip
+    store_hold_contacts(out, idx, contacts, cfg.max_contacts)
+    closed, passed = np.full(len(grasps), np.nan), np.ones(len(grasps), dtype=bool)
+    closed[idx], passed[idx] = force_closure_gate(out, idx, cfg)
+    out.held[idx[~passed[idx]]] = False
+    # a grasp that fails the re-test or the gate is not held: it goes back to its synthesised pose
+    lost = idx[~out.held[idx]]
+    for name in ("wrist_pos", "wrist_quat", "finger_q", "finger_target", "hand_keypoints"):
+        getattr(out, name)[lost] = getattr(grasps, name)[lost]
+    clear_hold_contacts(out, np.flatnonzero(~out.held))
     out.extra = dict(grasps.extra)
     out.extra["hold_test"] = {
         **dataclasses.asdict(cfg),
@@ -866,6 +1080,7 @@ def filter_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: 
         "held_first_test": [bool(x) for x in held],
         "first_failed_phase": [int(x) for x in res["first_failed_phase"]],
         "verify_max_shift": _finite_or_none(verify_shift),
+        "force_closure": _gate_record(cfg, grasps, closed, passed, object_friction),
         # wall times of the first test [s]: scene setup (0 when reused) and simulation
         "build_s": round(timing["build_s"], 3),
         "simulate_s": round(timing["simulate_s"], 3),

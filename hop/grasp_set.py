@@ -5,7 +5,7 @@ DoF names, counts). Every pose is expressed in the object's frame: the object si
 identity orientation, so a grasp can be placed on an object at any world pose by composing transforms.
 Quaternions are xyzw, lengths metres, angles radians.
 
-Arrays (G grasps, D finger DoF, K hand keypoints, C contacts):
+Arrays (G grasps, D finger DoF, K hand keypoints, C contacts, M recorded hold-test contacts):
 
 =====================  ===============  ==========================================================
 key                    shape, dtype     meaning
@@ -27,7 +27,17 @@ key                    shape, dtype     meaning
 ``max_penetration``    [G] float32      deepest hand–object interpenetration [m], positive = penetrating
 ``contact_distance``   [G] float32      mean |signed distance| of the chosen contacts to the surface [m]
 ``held``               [G] bool         passed the in-simulation hold test (:mod:`.grasp_filter`)
+``hold_contact_points``  [G, M, 3] f32  the hand–object contacts of the hold test's simulation at the end of the
+                                        settle phase, from the stored configuration [m] (the contacts that carry
+                                        the grip; :func:`.grasp_filter.hand_object_contacts`)
+``hold_contact_normals`` [G, M, 3] f32  their inward unit normals (the direction the hand pushes)
+``hold_contact_force``   [G, M] f32     their normal forces [N]; 0 = no contact (padding, grasps not held)
+``hold_contact_body``    [G, M] int32   the hand body of each (index into the hand's bodies), -1 = padding
 =====================  ===============  ==========================================================
+
+``contact_points``/``contact_normals`` are the synthesis' chosen contacts (at the synthesised pose); a held grasp
+holds at its ``hold_contact_*``, which include palm and link contacts. The ``hold_contact_*`` keys are optional in a
+file (sets written before them load with M = 0: no record).
 """
 
 from __future__ import annotations
@@ -61,10 +71,16 @@ _SCHEMA: dict[str, tuple[tuple, str]] = {
     "contact_distance": ((), "f"),
     "held": ((), "b"),
     "finger_target": (("D",), "f"),
+    "hold_contact_points": (("M", 3), "f"),
+    "hold_contact_normals": (("M", 3), "f"),
+    "hold_contact_force": (("M",), "f"),
+    "hold_contact_body": (("M",), "i"),
 }
+HOLD_CONTACT_KEYS = ("hold_contact_points", "hold_contact_normals", "hold_contact_force", "hold_contact_body")
 ARRAY_KEYS = tuple(_SCHEMA)
 OPTIONAL_KEYS = {"finger_target": "finger_q"}
 """Keys a file may lack, with the key they default to."""
+_DTYPES = {"f": np.float32, "b": bool, "i": np.int32}
 
 
 def _without_per_grasp_records(extra: dict) -> dict:
@@ -73,8 +89,9 @@ def _without_per_grasp_records(extra: dict) -> dict:
     manifest would grow with every source's full lists). Scalar settings stay."""
     out = {}
     for key, value in extra.items():
-        if key == "hold_test" and isinstance(value, dict):
-            out[key] = {k: v for k, v in value.items() if not isinstance(v, list)}
+        if key == "hold_test" and isinstance(value, dict):  # its lists (and its parts' lists: force_closure) are per grasp
+            out[key] = {k: {kk: vv for kk, vv in v.items() if not isinstance(vv, list)} if isinstance(v, dict) else v
+                        for k, v in value.items() if not isinstance(v, list)}
         elif isinstance(value, dict):
             out[key] = _without_per_grasp_records(value)
         elif isinstance(value, list):
@@ -116,15 +133,26 @@ class GraspSet:
     """[G] passed the hold test."""
     finger_target: np.ndarray | None = None
     """[G, D] finger PD targets [rad] (default: ``finger_q``); see the module docstring."""
+    hold_contact_points: np.ndarray | None = None
+    """[G, M, 3] the hold test's contacts [m], object frame (default: M = 0, none recorded)."""
+    hold_contact_normals: np.ndarray | None = None
+    """[G, M, 3] their inward unit normals."""
+    hold_contact_force: np.ndarray | None = None
+    """[G, M] their normal forces [N], 0 = padding."""
+    hold_contact_body: np.ndarray | None = None
+    """[G, M] their hand bodies (index into the hand's bodies), -1 = padding."""
     extra: dict = dataclasses.field(default_factory=dict)
     """Free-form JSON-serialisable metadata stored in the manifest (seed, steps, thresholds, ...)."""
 
     def __post_init__(self) -> None:
         if self.finger_target is None:
             self.finger_target = np.array(self.finger_q, copy=True)
+        g = np.asarray(self.wrist_pos).shape[0]
+        for key in HOLD_CONTACT_KEYS:
+            if getattr(self, key) is None:
+                setattr(self, key, np.full((g, 0, *_SCHEMA[key][0][1:]), -1 if key == "hold_contact_body" else 0))
         for key in ARRAY_KEYS:
-            dtype = bool if _SCHEMA[key][1] == "b" else np.float32
-            setattr(self, key, np.ascontiguousarray(np.asarray(getattr(self, key)), dtype=dtype))
+            setattr(self, key, np.ascontiguousarray(np.asarray(getattr(self, key)), dtype=_DTYPES[_SCHEMA[key][1]]))
         self.dof_names = [str(n) for n in self.dof_names]
 
     def __len__(self) -> int:
@@ -166,7 +194,9 @@ class GraspSet:
             if g.contact_points.shape[1:] != first.contact_points.shape[1:]:
                 raise ValueError(f"concat: {name} has {g.contact_points.shape[1]} contacts per grasp, "
                                  f"the first set has {first.contact_points.shape[1]}")
-        arrays = {k: np.concatenate([getattr(g, k) for g in sets], axis=0) for k in ARRAY_KEYS}
+        m = max(g.hold_contact_force.shape[1] for g in sets)
+        arrays = {k: np.concatenate([pad_hold_contacts(getattr(g, k), m, k) if k in HOLD_CONTACT_KEYS else getattr(g, k) for g in sets], axis=0)
+                  for k in ARRAY_KEYS}
         parts = []
         for i, g in enumerate(sets):
             part = {"count": len(g), "num_held": int(g.held.sum()), "extra": g.extra}
@@ -192,11 +222,18 @@ class GraspSet:
         }
 
     def save(self, directory: str) -> str:
-        """Write ``directory/grasps.npz`` and ``directory/manifest.json`` atomically; return ``directory``."""
-        _validate_arrays({k: getattr(self, k) for k in ARRAY_KEYS}, len(self.dof_names), os.path.join(directory, GRASPS_FILE))
+        """Write ``directory/grasps.npz`` and ``directory/manifest.json`` atomically; return ``directory``.
+
+        The hold-test contacts are trimmed to the most any grasp has (padding columns are not written) and the
+        arrays compressed: most grasps of a candidate set have none."""
+        arrays = {k: getattr(self, k) for k in ARRAY_KEYS}
+        _validate_arrays(arrays, len(self.dof_names), os.path.join(directory, GRASPS_FILE))
+        used = int((self.hold_contact_body >= 0).sum(axis=1).max(initial=0))
+        for k in HOLD_CONTACT_KEYS:
+            arrays[k] = arrays[k][:, :used]
         os.makedirs(directory, exist_ok=True)
         buf = io.BytesIO()
-        np.savez(buf, **{k: getattr(self, k) for k in ARRAY_KEYS})
+        np.savez_compressed(buf, **arrays)
         atomic_write_bytes(os.path.join(directory, GRASPS_FILE), buf.getvalue())
         atomic_write_text(os.path.join(directory, MANIFEST_FILE), json.dumps(self.manifest(), indent=1, sort_keys=True) + "\n")
         return directory
@@ -227,6 +264,10 @@ class GraspSet:
         for key, default in OPTIONAL_KEYS.items():
             if key not in arrays and default in arrays:
                 arrays[key] = arrays[default]
+        if "wrist_pos" in arrays and not any(k in arrays for k in HOLD_CONTACT_KEYS):
+            g = np.asarray(arrays["wrist_pos"]).shape[0]
+            arrays.update({k: np.full((g, 0, *_SCHEMA[k][0][1:]), -1 if k == "hold_contact_body" else 0, dtype=_DTYPES[_SCHEMA[k][1]])
+                           for k in HOLD_CONTACT_KEYS})
         _validate_arrays(arrays, len(manifest["dof_names"]), gpath)
         if "count" in manifest and manifest["count"] != arrays["wrist_pos"].shape[0]:
             raise ValueError(f"{mpath}: key 'count' is {manifest['count']} but {gpath} holds {arrays['wrist_pos'].shape[0]} grasps")
@@ -251,6 +292,14 @@ def _round_floats(obj, digits: int = 7):
     return obj
 
 
+def pad_hold_contacts(a: np.ndarray, m: int, key: str) -> np.ndarray:
+    """Hold-contact array ``a`` [G, M', ...] padded along its contact axis to ``m`` (force 0, body -1)."""
+    if a.shape[1] >= m:
+        return a
+    pad = np.full((a.shape[0], m - a.shape[1], *a.shape[2:]), -1 if key == "hold_contact_body" else 0, dtype=a.dtype)
+    return np.concatenate([a, pad], axis=1)
+
+
 def _validate_arrays(arrays: dict, num_dofs: int, path: str) -> None:
     """Check keys, shapes, dtypes, finiteness and unit quaternions; raise ``ValueError`` naming key and file."""
     for key in ARRAY_KEYS:
@@ -264,6 +313,8 @@ def _validate_arrays(arrays: dict, num_dofs: int, path: str) -> None:
             raise ValueError(f"{path}: key '{key}' has dtype {a.dtype}, expected bool")
         if kind == "f" and a.dtype.kind != "f":
             raise ValueError(f"{path}: key '{key}' has dtype {a.dtype}, expected a float type")
+        if kind == "i" and a.dtype.kind not in "iu":
+            raise ValueError(f"{path}: key '{key}' has dtype {a.dtype}, expected an integer type")
         expected = [g]
         for s in trail:
             if isinstance(s, str):
@@ -284,3 +335,7 @@ def _validate_arrays(arrays: dict, num_dofs: int, path: str) -> None:
     nn = np.linalg.norm(np.asarray(arrays["contact_normals"], dtype=np.float64), axis=-1)
     if nn.size and np.max(np.abs(nn - 1.0)) > QUAT_TOL:
         raise ValueError(f"{path}: key 'contact_normals' holds non-unit normals")
+    used = np.asarray(arrays["hold_contact_body"]) >= 0
+    hn = np.linalg.norm(np.asarray(arrays["hold_contact_normals"], dtype=np.float64), axis=-1)[used]
+    if hn.size and np.max(np.abs(hn - 1.0)) > QUAT_TOL:
+        raise ValueError(f"{path}: key 'hold_contact_normals' holds non-unit normals")

@@ -631,17 +631,23 @@ def test_filter_verification_bookkeeping(monkeypatch):
     d = grasps.finger_q.shape[1]
     calls = []
 
-    def fake_run(model, solver, layout, q0, targets, cfg, seed=0):
+    a = np.radians([0.0, 120.0, 240.0])
+    ring = 0.035 * np.stack([np.cos(a), np.sin(a), np.zeros(3)], axis=1)  # three contacts around the bottle: force closure
+
+    def fake_run(model, solver, layout, q0, targets, cfg, seed=0, settle_only=False):
         g = q0.shape[0]
         calls.append((q0.copy(), targets.copy()))
         # first test (4 worlds): grasps 0, 1, 2 pass; re-test (3 grasps x 3 draws, no squeeze): the second of them
         # fails in one draw
         held = np.array([True, True, True, False]) if g == 4 else np.array([True] * 4 + [False] + [True] * 4)
+        contacts = {"settled_contact_points": np.tile(ring, (g, 1, 1)), "settled_contact_normals": np.tile(-ring / 0.035, (g, 1, 1)),
+                    "settled_contact_force": np.full((g, 3), 4.0), "settled_contact_dist": np.full((g, 3), -1e-3),
+                    "settled_contact_body": np.tile([3, 6, 9], (g, 1)), "settled_contact_friction": np.ones((g, 3))}
         return {"held": held[:g], "settled_rel_pos": np.tile([0.0, 0.0, 0.1], (g, 1)), "settled_rel_quat": np.tile([0.0, 0.0, 0.0, 1.0], (g, 1)),
                 "settled_finger_q": np.zeros((g, d)), "max_shift": np.full(g, 0.005), "max_rotation": np.zeros(g),
                 "settle_shift": np.zeros(g), "settle_rotation": np.zeros(g), "overflow": np.zeros(g, dtype=bool),
                 "first_failed_phase": np.where(held[:g], -1, 3), "carry_shift": np.zeros(g), "carry_rotation": np.zeros(g),
-                "carry_travel": np.zeros(g)}
+                "carry_travel": np.zeros(g), **contacts}
 
     monkeypatch.setattr(gf, "build_hold_scene", lambda *a, **k: (None, None, None))
     monkeypatch.setattr(gf, "run_hold_test", fake_run)
@@ -660,6 +666,50 @@ def test_filter_verification_bookkeeping(monkeypatch):
         np.testing.assert_array_equal(getattr(out, name)[[0, 2]], getattr(first, name)[[0, 2]])
     assert out.extra["hold_test"]["held_first_test"] == [True, True, True, False]
     assert out.extra["hold_test"]["first_failed_phase"] == [-1, -1, -1, 3]
+    # step 8: the held grasps carry the re-test's contacts and passed the force-closure gate; the others carry none
+    fc = out.extra["hold_test"]["force_closure"]
+    assert fc["on"] and fc["mu"] == pytest.approx(0.8) and fc["tested"] == 3 and fc["passed"] == 3
+    np.testing.assert_allclose(out.hold_contact_points[[0, 2], :3], np.tile(ring, (2, 1, 1)), atol=1e-6)
+    assert (out.hold_contact_body[[1, 3]] == -1).all() and (out.hold_contact_force[[0, 2], :3] == 4.0).all()
+    # a pinch (two antipodal contacts, the third on the first) is not in force closure: the grasps lose held and go back
+    # to their synthesised pose
+    ring[1], ring[2] = -ring[0], ring[0]
+    pinched = gf.filter_grasps(grasps, config=gf.HoldTestConfig(verify=False))
+    assert not pinched.held.any() and pinched.extra["hold_test"]["force_closure"]["passed"] == 0
+    np.testing.assert_array_equal(pinched.finger_q, grasps.finger_q)
+    assert pinched.extra["hold_test"]["held_first_test"] == [True, True, True, False]
+    assert gf.filter_grasps(grasps, config=gf.HoldTestConfig(verify=False, force_closure=False)).held.tolist() == [True, True, True, False]
+
+
+def test_hold_contacts_are_recorded_where_the_hand_touches():
+    """The settle phase alone from two embedded held MANO grasps as stored (``record_hold_contacts``) reproduces the
+    hold contacts the set stores (the settle is deterministic; another batch size moves MuJoCo-Warp's result a little),
+    on the bottle's surface, pushing inwards, on hand bodies, in force closure; ``gate_force_closure`` keeps them held."""
+    from hot_warp.hop.grasp_filter import gate_force_closure, record_hold_contacts
+    from hot_warp.hop.grasp_synthesis import object_geometry
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    full = GraspSet.load(os.path.join(root, "hop", "data", "grasps_mano_bottle"))
+    sub = full.subset(np.flatnonzero(full.held)[[0, 5]])
+    res = record_hold_contacts(sub)
+    assert res["held"].all()
+    on = (res["settled_contact_body"] >= 0) & (res["settled_contact_force"] > 0)
+    assert (on.sum(axis=1) >= 3).all()
+    p, n = res["settled_contact_points"][on], res["settled_contact_normals"][on]
+    sdf = ConvexSDF(object_geometry("bottle")[1], "cpu", torch.float64)
+    dist, outward = sdf(torch.as_tensor(p), with_normal=True)
+    assert np.abs(dist.numpy()).max() < 0.005
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-5)
+    assert np.median(np.sum(n * -outward.numpy(), axis=1)) > 0.9  # inward, along the surface normal on faces
+    assert set(res["settled_contact_body"][on]) <= set(range(1, len(load_hand_spec("mano").bodies)))
+    assert np.allclose(res["settled_contact_friction"][on], 1.0)  # MuJoCo's max of the hand's 1.0 and the bottle's 0.8
+    for i in range(2):
+        stored = sub.hold_contact_points[i][sub.hold_contact_body[i] >= 0]
+        near = np.linalg.norm(stored[:, None] - res["settled_contact_points"][i][on[i]][None], axis=-1).min(axis=1)
+        assert np.median(near) < 0.001, near
+        assert ferrari_canny(res["settled_contact_points"][i][on[i]], res["settled_contact_normals"][i][on[i]], 0.8) > 0.0
+    gated = gate_force_closure(sub)
+    assert gated.held.all() and gated.extra["hold_test"]["force_closure"]["passed"] == 2
 
 
 def test_cli_verify_flags_reach_the_hold_test(monkeypatch, tmp_path, capsys):
@@ -695,6 +745,17 @@ def test_cli_verify_flags_reach_the_hold_test(monkeypatch, tmp_path, capsys):
     assert "--physics-hz 200" in capsys.readouterr().err
     assert main(["filter", src, "--out", str(tmp_path / "n"), "--carry-moves", "-1"]) == 2
     assert "--carry-moves -1" in capsys.readouterr().err
+    # the force-closure gate: on by default, --no-force-closure turns it off, --contacts-only runs it alone
+    assert cfg.force_closure
+    assert main(["filter", src, "--out", str(tmp_path / "nf"), "--no-force-closure"]) == 0
+    assert not configs[-1].force_closure
+    gated = []
+    monkeypatch.setattr(gf, "gate_force_closure", lambda grasps, device="cpu", config=None, batch=None: gated.append(config) or grasps)
+    assert main(["filter", src, "--out", str(tmp_path / "fc"), "--contacts-only"]) == 0
+    assert len(gated) == 1 and gated[0].force_closure and len(configs) == 2
+    for extra, word in ((["--verify-only"], "--contacts-only"), (["--no-force-closure"], "--no-force-closure"), (["--gate", "geometry"], "--gate")):
+        assert main(["filter", src, "--out", str(tmp_path / "bad"), "--contacts-only", *extra]) == 2
+        assert word in capsys.readouterr().err
 
 
 def test_cli_gate_chooses_the_hold_test_candidates(monkeypatch, tmp_path, capsys):
