@@ -15,6 +15,8 @@ import time
 
 import torch
 
+from .progress import progress
+
 STAGES = ("policy", "adapter", "mdp", "physics", "sampling", "storage", "logging", "returns", "ppo_update",
           "normalisation", "checkpoint")
 """Stages of one training iteration, as :class:`StageClock` names them (``physics`` and ``mdp`` are marked only by
@@ -210,6 +212,8 @@ def learn(runner, num_learning_iterations: int, clock=None) -> None:
     stats = RolloutStats(env.num_envs, steps, runner.device)
     start_it = runner.current_learning_iteration
     total_it = start_it + num_learning_iterations
+    # below rsl-rl's per-iteration log, which is printed with the bar cleared (only the writing process has a bar)
+    bar = progress(total=num_learning_iterations, desc="train", unit="iter", disable=not writer)
     for it in range(start_it, total_it):
         clock.start()
         t0 = time.time()
@@ -236,17 +240,20 @@ def learn(runner, num_learning_iterations: int, clock=None) -> None:
         learn_time = time.time() - t1
         runner.current_learning_iteration = it
         if writer:
+            bar.clear()
             logger.ep_extras = [means] if means else []
             logger.rewbuffer.extend(returns)
             logger.lenbuffer.extend(lengths)
             logger.log(it=it, start_it=start_it, total_it=total_it, collect_time=collect_time, learn_time=learn_time,
                        loss_dict=loss_dict, learning_rate=alg.learning_rate, action_std=alg.get_policy().output_std,
                        rnd_weight=alg.rnd.weight if cfg["algorithm"].get("rnd_cfg") else None)
+        bar.update(1)
         clock.mark("logging")
         if writer and it % cfg["save_interval"] == 0:
             runner.save(os.path.join(logger.log_dir, f"model_{it}.pt"))
             clock.mark("checkpoint")
         clock.stop()
+    bar.close()
     if writer:
         runner.save(os.path.join(logger.log_dir, f"model_{runner.current_learning_iteration}.pt"))
         logger.stop_logging_writer()

@@ -11,7 +11,7 @@ Usage::
 
     scene = SceneRenderer(env.model, env.bodies_per_world, width=640, height=480)
     scene.frame(traj.ref_body_q, traj.body_q)                  # fix the camera on the clip's object
-    rgb = scene.render(traj.body_q[t], traj.ref_body_q[t], text=("Grasp", "frame 3 ok"))
+    rgb = scene.render(traj.body_q[t], traj.ref_body_q[t], text=frame_text(traj, t))
 """
 
 from __future__ import annotations
@@ -107,7 +107,7 @@ class SceneRenderer:
                                rgb1=[0.82, 0.82, 0.80], rgb2=[0.70, 0.70, 0.68], width=256, height=256)
         spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
                          rgb1=[0.95, 0.96, 0.98], rgb2=[0.62, 0.70, 0.80], width=256, height=1536)
-        mat = spec.add_material(name="floor", texrepeat=[20, 20], reflectance=0.05)
+        mat = spec.add_material(name="floor", texrepeat=[20, 20])
         mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
         spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05], material="floor", group=2, contype=0, conaffinity=0)
         spec.worldbody.add_light(pos=[0.3, -0.3, 1.5], dir=[-0.2, 0.2, -1.0], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, castshadow=1,
@@ -163,7 +163,10 @@ class SceneRenderer:
         self._mocap_id = {layer: np.array([self.mj_model.body(f"{layer}_{b}").mocapid[0] for b in range(self.bodies)]) for layer, _ in layers}
         self._gl = _gl_context(self.width, self.height)
         self._gl.make_current()
-        self._con = mujoco.MjrContext(self.mj_model, mujoco.mjtFontScale.mjFONTSCALE_150 if self.height >= 360 else mujoco.mjtFontScale.mjFONTSCALE_100)
+        scale = 150 if self.height >= 360 else 100
+        self._con = mujoco.MjrContext(self.mj_model, mujoco.mjtFontScale(scale))
+        self._line = int(round(0.16 * scale)) + 1
+        """Height of one overlay text line [px] (MuJoCo's normal font: about 16 px at scale 100)."""
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
         self._scene = mujoco.MjvScene(self.mj_model, maxgeom=4 * self.mj_model.ngeom + 100)
         self._opt = mujoco.MjvOption()
@@ -177,19 +180,19 @@ class SceneRenderer:
         self._rect = mujoco.MjrRect(0, 0, self.width, self.height)
         self._mujoco = mujoco
 
-    def frame(self, *trajectories, azimuth: float | None = None, elevation: float = -22.0, margin: float = 0.10) -> None:
-        """Fix the camera on the object over whole clips: ``trajectories`` are [T, B, 7] body poses (the object is the
-        last body); the view is centred on the box around the object's path and the wrist's, and looks from the side,
-        across the line from the object to the wrist, unless ``azimuth`` [deg] is given."""
-        obj = np.concatenate([t[:, -1, :3] for t in trajectories])
-        wrist = np.concatenate([t[:, 0, :3] for t in trajectories])
-        pts = np.concatenate([obj, 0.5 * (obj + wrist)])
+    def frame(self, *trajectories, azimuth: float | None = None, elevation: float = -30.0, margin: float = 0.05) -> None:
+        """Fix the camera for whole clips: ``trajectories`` are [T, B, 7] body poses (the object is the last body, the
+        wrist the first). The view holds every body origin of every frame plus ``margin`` [m] (the shapes' reach past
+        their origins) and looks from the side, across the mean line from the object to the wrist, unless ``azimuth``
+        [deg] is given."""
+        pts = np.concatenate([t[:, :, :3].reshape(-1, 3) for t in trajectories])
+        pts = pts[np.all(np.isfinite(pts), axis=1)]
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         centre = 0.5 * (lo + hi)
-        radius = 0.5 * float(np.linalg.norm(hi - lo)) + margin
+        radius = 0.5 * float(np.max(hi - lo)) + margin
         fovy = math.radians(float(self.mj_model.vis.global_.fovy))
         if azimuth is None:
-            d = (wrist - obj).mean(axis=0)
+            d = np.concatenate([t[:, 0, :3] - t[:, -1, :3] for t in trajectories]).mean(axis=0)
             azimuth = math.degrees(math.atan2(d[1], d[0])) - 90.0  # side-on to the hand's approach
         self.camera.lookat[:] = centre
         self.camera.distance = max(radius / math.tan(0.5 * fovy), 0.25)
@@ -202,10 +205,10 @@ class SceneRenderer:
         self.mj_data.mocap_pos[ids] = q[:, :3]
         self.mj_data.mocap_quat[ids] = q[:, [6, 3, 4, 5]]
 
-    def render(self, body_q, ghost_body_q=None, text: tuple[str, str] | None = None, groups=(SIM_GROUP, GHOST_GROUP, 2)) -> np.ndarray:
+    def render(self, body_q, ghost_body_q=None, text: str | None = None, groups=(SIM_GROUP, GHOST_GROUP, 2)) -> np.ndarray:
         """[H, W, 3] uint8 picture of the simulated bodies ``body_q`` [B, 7] and, if given, the ghost at
-        ``ghost_body_q`` [B, 7]; ``text`` = (left column, right column) printed top left; ``groups`` picks what is
-        drawn (``SIM_GROUP``, ``GHOST_GROUP``, 2 = the floor)."""
+        ``ghost_body_q`` [B, 7]. ``text`` (lines) is printed in a dark band across the top, above the scene, so it
+        hides nothing; ``groups`` picks what is drawn (``SIM_GROUP``, ``GHOST_GROUP``, 2 = the floor)."""
         mujoco = self._mujoco
         self._pose("sim", body_q)
         shown = set(groups)
@@ -218,9 +221,14 @@ class SceneRenderer:
         mujoco.mj_kinematics(self.mj_model, self.mj_data)
         self._gl.make_current()
         mujoco.mjv_updateScene(self.mj_model, self.mj_data, self._opt, self._pert, self.camera, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
-        mujoco.mjr_render(self._rect, self._scene, self._con)
-        if text is not None:
-            mujoco.mjr_overlay(mujoco.mjtFont.mjFONT_NORMAL, mujoco.mjtGridPos.mjGRID_TOPLEFT, self._rect, text[0], text[1], self._con)
+        if text is None:
+            mujoco.mjr_render(self._rect, self._scene, self._con)
+        else:
+            band = min(self.height // 3, (text.count("\n") + 1) * self._line + 8)
+            mujoco.mjr_render(mujoco.MjrRect(0, 0, self.width, self.height - band), self._scene, self._con)
+            top = mujoco.MjrRect(0, self.height - band, self.width, band)
+            mujoco.mjr_rectangle(top, 0.12, 0.12, 0.14, 1.0)
+            mujoco.mjr_overlay(mujoco.mjtFont.mjFONT_NORMAL, mujoco.mjtGridPos.mjGRID_TOPLEFT, top, text, "", self._con)
         rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
         mujoco.mjr_readPixels(rgb, None, self._rect, self._con)
         return np.flipud(rgb).copy()
@@ -241,16 +249,16 @@ class SceneRenderer:
         self.close()
 
 
-def frame_text(traj, t: int, label: str | None = None) -> tuple[str, str]:
-    """The overlay of frame ``t`` of a :class:`~hot_warp.playback.Trajectory`: (names, values) columns."""
-    names = [label or {"hot": "HOT", "open_loop": "Open-Loop", "reference": "Reference"}[traj.method], "frame"]
-    values = [traj.skill.capitalize(), f"{t + 1}/{traj.num_frames}"]
-    if traj.method != "reference":
-        e = traj.errors[t]
-        state = "success" if traj.success[t] else ("failed" if traj.failed_at is not None and t >= traj.failed_at else "off")
-        names += ["tracking", "E_op / E_h"]
-        values += [state, f"{100 * e[0]:.1f} / {100 * e[2]:.1f} cm"]
-    return "\n".join(names), "\n".join(values)
+def frame_text(traj, t: int, label: str | None = None) -> str:
+    """The two-line caption of frame ``t`` of a :class:`~hot_warp.playback.Trajectory`: method, skill and frame; whether
+    the frame succeeds by the eval's rule and its E_op / E_h."""
+    who = label or {"hot": "HOT", "open_loop": "Open-Loop", "reference": "Reference"}[traj.method]
+    head = f"{who}  {traj.skill.capitalize()}  frame {t + 1}/{traj.num_frames}"
+    if traj.method == "reference":
+        return head
+    e = traj.errors[t]
+    state = "success" if traj.success[t] else ("failed" if traj.failed_at is not None and t >= traj.failed_at else "off")
+    return f"{head}\n{state}  E_op {100 * e[0]:.1f} cm  E_h {100 * e[2]:.1f} cm"
 
 
 def write_video(frames, path: str, fps: float) -> None:

@@ -1,0 +1,153 @@
+"""The gallery: a short GIF per hand and skill that has a trained teacher, and docs/gallery.md listing them.
+
+Usage:
+    python bench/gallery.py                      # the teachers of TEACHERS whose checkpoints are on this machine
+    python bench/gallery.py --teacher mano/move=runs/RUN/model_500.pt --teacher mano/place=runs/RUN/model_400.pt
+
+Each GIF is one ``python -m hot_warp.render`` call: the teacher's mean action from the clip's first frame, the
+reference as a green ghost, 320x240 px, every second frame (30 fps, real time), on the first test clip of its skill in
+the gallery dataset ``data/gallery_<hand>_<object>``. That dataset is made here when missing (``hop synth`` with the
+embedded grasps, seed 1: none of its clips is one of the seed-0 clips the teachers trained on). docs/gallery.md gets a
+row per skill of the meta-skill table and hand: the GIF with its checkpoint, clip and command, or why there is none.
+Runs on the CPU (MuJoCo's offscreen renderer through EGL); a few minutes for three teachers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from hot_warp.progress import QuietAction, progress, write  # noqa: E402
+
+META_SKILLS = ("grasp", "move", "place", "rotate", "catch", "throw", "regrasp", "freemove")
+"""The paper's meta-skill table, in its order."""
+HANDS = {"mano": "MANO", "allegro": "Allegro", "shadow": "Shadow"}
+TEACHERS = {
+    ("mano", "grasp"): "runs/grasp_teacher_fast/model_295.pt",
+    ("mano", "move"): None,
+    ("mano", "place"): None,
+}
+"""(hand, skill) -> checkpoint (relative to the repository) of the teachers trained so far; None where the teacher
+was trained on a GPU machine (README, Status) but its checkpoint is not in this tree."""
+NOTES = {
+    ("mano", "grasp"): "trained on an NVIDIA H200 in 138 s (bench/results/train_mano_bottle_grasp_fast.md)",
+    ("mano", "move"): "the GPU teacher of the README's Status table (NVIDIA H200); its checkpoint is not on this machine",
+    ("mano", "place"): "the GPU teacher of the README's Status table (NVIDIA H100); its checkpoint is not on this machine",
+}
+GIF_LIMIT = 1 << 20
+"""Largest GIF kept in the tree [bytes]."""
+
+
+def _run(cmd: list[str]) -> str:
+    env = dict(os.environ, HOT_WARP_QUIET="1")
+    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env)
+    if p.returncode:
+        raise SystemExit(f"bench/gallery.py: {' '.join(cmd)} failed:\n{p.stderr.strip()[-2000:]}")
+    return p.stdout.strip().splitlines()[-1] if p.stdout.strip() else ""
+
+
+def gallery_data(hand: str, obj: str, skills: list[str]) -> tuple[str, list[str]]:
+    """The gallery dataset of ``hand``/``obj`` (made when missing or lacking one of ``skills``) and its synth command."""
+    path = os.path.join("data", f"gallery_{hand}_{obj}")
+    cmd = [sys.executable, "-m", "hot_warp.hop", "synth", "--hand", hand, "--object", obj, "--skills", ",".join(skills),
+           "--clips", str(40 * len(skills)), "--seed", "1", "--out", path]
+    grasps = os.path.join("hop", "data", f"grasps_{hand}_{obj}")
+    if os.path.isdir(os.path.join(ROOT, grasps)):
+        cmd += ["--grasps", grasps]
+    manifest = os.path.join(ROOT, path, "test", "manifest.json")
+    have = json.load(open(manifest))["skills"] if os.path.exists(manifest) else []
+    if not set(skills) <= set(have):
+        write(f"gallery: synthesising {path} ({', '.join(skills)})")
+        _run(cmd)
+    return path, cmd
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--teacher", action="append", default=[], metavar="HAND/SKILL=CHECKPOINT",
+                   help="a teacher's checkpoint (adds to or replaces TEACHERS; repeatable)")
+    p.add_argument("--clip", type=int, default=0, help="test clip of each skill to show (default: %(default)s)")
+    p.add_argument("--out", default="docs", help="folder of gallery.md; the GIFs go to OUT/gallery/ (default: %(default)s)")
+    p.add_argument("--device", default="cpu", help="simulation device (default: %(default)s)")
+    p.add_argument("--quiet", action=QuietAction, help="no progress bar (it is drawn only on a terminal)")
+    args = p.parse_args(argv)
+    teachers = dict(TEACHERS)
+    for t in args.teacher:
+        key, sep, ck = t.partition("=")
+        hand, _, skill = key.partition("/")
+        if not sep or hand not in HANDS or skill not in META_SKILLS:
+            p.error(f"--teacher {t}: expected HAND/SKILL=CHECKPOINT with HAND one of {', '.join(HANDS)} and SKILL one of {', '.join(META_SKILLS)}")
+        teachers[(hand, skill)] = ck
+    present = {k: ck for k, ck in teachers.items() if ck and os.path.isfile(os.path.join(ROOT, ck))}
+    gif_dir = os.path.join(ROOT, args.out, "gallery")
+    os.makedirs(gif_dir, exist_ok=True)
+    rows = {}
+    by_scene: dict[tuple[str, str], list[str]] = {}
+    for (hand, skill), ck in present.items():
+        run_cfg = json.load(open(os.path.join(ROOT, os.path.dirname(ck), "config.json")))
+        by_scene.setdefault((hand, run_cfg["env"]["obj"]), []).append(skill)
+    # one dataset per hand and object, with clips of every skill that has (or had) a teacher: the same command each time
+    datasets = {(hand, obj): gallery_data(hand, obj, [s for s in META_SKILLS if (hand, s) in teachers]) for hand, obj in by_scene}
+    for (hand, obj), skills in by_scene.items():
+        data, synth = datasets[(hand, obj)]
+        for skill in progress(skills, desc=f"gallery {hand}", unit="gif"):
+            ck = present[(hand, skill)]
+            gif = os.path.join(gif_dir, f"{hand}_{skill}.gif")
+            cmd = [sys.executable, "-m", "hot_warp.render", "--checkpoint", ck, "--data", data, "--skills", skill, "--clip",
+                   str(args.clip), "--width", "320", "--height", "240", "--stride", "2", "--device", args.device, "--out",
+                   os.path.relpath(gif, ROOT)]
+            summary = _run(cmd)
+            size = os.path.getsize(gif)
+            if size > GIF_LIMIT:
+                raise SystemExit(f"bench/gallery.py: {gif} is {size / 1e6:.2f} MB (limit {GIF_LIMIT / 1e6:.2f} MB)")
+            write(f"gallery: {summary} ({size / 1e3:.0f} kB)")
+            rows[(hand, skill)] = {"gif": os.path.relpath(gif, os.path.join(ROOT, args.out)), "checkpoint": ck, "data": data, "obj": obj,
+                                   "summary": summary.split("; ", 1)[-1], "render": " ".join(["python"] + cmd[1:]),
+                                   "synth": " ".join(["python"] + synth[1:])}
+    md = markdown(rows, teachers, args.clip)
+    with open(os.path.join(ROOT, args.out, "gallery.md"), "w") as f:
+        f.write(md)
+    write(f"wrote {os.path.join(args.out, 'gallery.md')} ({len(rows)} GIFs)")
+    return 0
+
+
+def markdown(rows: dict, teachers: dict, clip: int) -> str:
+    lines = ["# Gallery", "",
+             "Tracking rollouts of the trained teachers, one per hand and skill of the meta-skill table. Skin-coloured hand and "
+             "blue object: the simulation (`hot_warp.env.TrackingEnv`, the teacher's mean action from the clip's first frame, "
+             "no perturbation); translucent green: the reference clip. Each picture names the skill, the frame, whether the "
+             "frame succeeds by the eval's rule (docs/metrics.md) and E_op / E_h. GIFs at 320x240, every second frame (30 fps, "
+             "real time), on CPU (MuJoCo's offscreen renderer through EGL).", "",
+             "Made by one command, `python bench/gallery.py` (add teachers with `--teacher HAND/SKILL=CHECKPOINT`); each "
+             "GIF is the `python -m hot_warp.render` call under it. The clips are test clips of a dataset synthesised with "
+             "seed 1 (the command under each GIF), so none of them is a clip the teachers trained on.", ""]
+    for hand, name in HANDS.items():
+        skills = [s for s in META_SKILLS if (hand, s) in rows or (hand, s) in teachers]
+        if not skills:
+            lines += [f"## {name}", "", "No teacher trained yet.", ""]
+            continue
+        lines += [f"## {name}", "", "| skill | rollout | checkpoint and clip |", "|---|---|---|"]
+        for skill in META_SKILLS:
+            r = rows.get((hand, skill))
+            note = NOTES.get((hand, skill), "")
+            if r:
+                lines.append(f"| {skill.capitalize()} | ![{hand} {skill}]({r['gif']}) | `{r['checkpoint']}` ({note}); test clip {clip} of "
+                             f"{skill} in `{r['data']}` ({r['obj']}): {r['summary']}.<br>`{r['render']}`<br>data: `{r['synth']}` |")
+            elif (hand, skill) in teachers:
+                ck = teachers[(hand, skill)]
+                why = f"checkpoint `{ck}` not found" if ck else (note or "checkpoint not on this machine")
+                lines.append(f"| {skill.capitalize()} | missing | {why}; with it: `python bench/gallery.py --teacher {hand}/{skill}=CHECKPOINT` |")
+            else:
+                lines.append(f"| {skill.capitalize()} | – | no teacher trained yet |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
