@@ -13,21 +13,27 @@ $(VENV)/.installed: pyproject.toml
 
 venv: $(VENV)/.installed
 
-# Headless Chromium for tests/test_view.py: Debian's package (Playwright drives it; its own browser download is never
-# used). Installed where it is missing and apt-get can run (root, as on CI); elsewhere the browser test skips.
-browser:
-	@command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 || \
-	  { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
-	    apt-get update -qq >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium >/dev/null; } || \
-	  echo "note: no Chromium (apt-get install chromium, or make browser as root): tests/test_view.py will skip"
+# Headless rendering without a display or a GPU: Mesa's EGL for hot_warp.render (MuJoCo's offscreen renderer; on the
+# base image already) and Debian's Chromium for tests/test_view.py (Playwright drives it; its own browser download is
+# never used). Installed where missing and apt-get can run (root, as on CI); elsewhere a note says what to install.
+headless:
+	@pkgs=""; \
+	{ ldconfig -p 2>/dev/null || /sbin/ldconfig -p; } | grep -q 'libEGL_mesa.so' || pkgs="$$pkgs libegl1 libegl-mesa0 libgl1-mesa-dri"; \
+	command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 || pkgs="$$pkgs chromium"; \
+	if [ -n "$$pkgs" ]; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	    { apt-get update -qq >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$pkgs >/dev/null 2>&1; } \
+	      || echo "note: apt-get install$$pkgs failed: tests/test_render.py fails without EGL, tests/test_view.py skips without Chromium"; \
+	  else echo "note: missing$$pkgs (apt-get install them): tests/test_render.py fails without EGL, tests/test_view.py skips without Chromium"; fi; \
+	fi
 
 train: $(VENV)/.installed
 	$(PY) -m hot_warp.train
 
-test: $(VENV)/.installed browser
+test: $(VENV)/.installed headless
 	$(PY) -m pytest -q --durations=15
 
 assets: $(VENV)/.installed
 	$(PY) -m hot_warp.assets build
 
-.PHONY: venv browser train test assets
+.PHONY: venv headless train test assets

@@ -1,5 +1,5 @@
 """The live browser view (python -m hot_warp.view): a real server, loaded in headless Chromium (Debian's package, driven
-by Playwright; `make browser` installs it), whose WebGL picture (software rendering: SwiftShader) shows the hands,
+by Playwright; `make headless` installs it), whose WebGL picture (software rendering: SwiftShader) shows the hands,
 the bottles and the reference's keypoints."""
 
 import io
@@ -84,7 +84,7 @@ def server(tmp_path):
 def test_browser_view_shows_the_worlds(server):
     chromium = _chromium()
     if chromium is None:
-        pytest.skip("no Chromium on this machine (make browser installs Debian's chromium; or set HOT_WARP_CHROMIUM)")
+        pytest.skip("no Chromium on this machine (make headless installs Debian's chromium; or set HOT_WARP_CHROMIUM)")
     playwright = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (the dev extra)")
     with playwright.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_FLAGS)
