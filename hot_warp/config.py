@@ -154,6 +154,13 @@ class PerturbConfig:
 class EnvConfig:
     hand: str = "mano"
     obj: str = "bottle"
+    """The object of a one-object env (with ``objects`` set, the env uses those instead)."""
+    objects: tuple[str, ...] = ()
+    """The objects of a multi-object env, each world tracking one of them (empty: ``(obj,)``; see
+    :meth:`object_set`)."""
+    object_split: tuple[int, ...] = ()
+    """Worlds of each object in one group of the repeating world pattern, in ``objects`` order (empty: one each, i.e.
+    round-robin): (3, 1) gives worlds 0-2 the first object, world 3 the second, world 4 the first again, ..."""
     num_envs: int = 16
     device: str = "cpu"
     episode_length: int = 60
@@ -178,6 +185,19 @@ class EnvConfig:
     perturb_scale: float = 1.0
     """Curriculum multiplier on perturbation probability and amplitude (0 disables)."""
     regrasp_skill: str = "regrasp"
+
+    def object_set(self) -> tuple[str, ...]:
+        """The env's objects: ``objects``, or ``(obj,)`` when that is empty (every one-object config)."""
+        return tuple(self.objects) if self.objects else (self.obj,)
+
+    def world_pattern(self) -> tuple[int, ...]:
+        """Object index (into :meth:`object_set`) of each world in one group of the repeating world pattern: world
+        ``w`` tracks object ``pattern[w % len(pattern)]``."""
+        objects = self.object_set()
+        split = tuple(self.object_split) if self.object_split else (1,) * len(objects)
+        if len(split) != len(objects) or any(int(k) <= 0 for k in split):
+            raise ValueError(f"EnvConfig.object_split must give a positive world count per object {objects}, got {self.object_split}")
+        return tuple(i for i, k in enumerate(split) for _ in range(int(k)))
 
 
 def to_dict(cfg) -> dict:

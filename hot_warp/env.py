@@ -23,7 +23,54 @@ from .kernels.push import apply_pushes, draw_pushes
 from .kernels.contacts import OVERFLOW_BITS, count_overflow, fingertip_contacts, overflow_bit_names
 from .kernels.observations import compute_observations, obs_layout
 from .kernels.reset import advance_and_terminate, advance_frame, reset_worlds
-from .kernels.reward import METRIC_NAMES, NUM_TERMS, TERM_NAMES, compute_reward, object_keypoint_moments
+from .kernels.reward import METRIC_NAMES, NUM_TERMS, TERM_NAMES, compute_reward, object_keypoint_moment_rows, object_keypoint_moments
+
+
+def _world_means(values: np.ndarray, world: np.ndarray, n: int) -> np.ndarray:
+    """[N] float32 mean of ``values`` per world (``world`` the world index of each value)."""
+    return (np.bincount(world, weights=values, minlength=n) / np.maximum(np.bincount(world, minlength=n), 1)).astype(np.float32)
+
+
+def _match_object_colliders(worlds: list, obj_body: int, objects) -> list:
+    """Make the objects' collision shapes line up across worlds, in place: SolverMuJoCo lets worlds differ in their
+    mesh colliders (per-world mesh assets, absent ones padded) but needs every other collider type in equal counts on
+    a body. Where the objects' box counts differ, each box becomes the convex mesh of its 8 corners (the same
+    geometry and mass). Returns ``(object, shape index)`` of the converted boxes.
+
+    Raises:
+        ValueError: another primitive type (sphere, capsule, ...) appears in different counts.
+    """
+    import newton  # noqa: PLC0415
+
+    def colliders(b):
+        return [i for i, body in enumerate(b.shape_body) if body == obj_body and b.shape_flags[i] & int(newton.ShapeFlags.COLLIDE_SHAPES)]
+
+    meshes = (int(newton.GeoType.MESH), int(newton.GeoType.CONVEX_MESH))
+    counts = [{} for _ in worlds]
+    for c, b in zip(counts, worlds):
+        for i in colliders(b):
+            t = int(b.shape_type[i])
+            if t not in meshes:
+                c[t] = c.get(t, 0) + 1
+    kinds = set().union(*counts)
+    converted = []
+    for t in sorted(kinds):
+        if len({c.get(t, 0) for c in counts}) == 1:
+            continue
+        if t != int(newton.GeoType.BOX):
+            raise ValueError(f"objects {tuple(objects)} have different numbers of {newton.GeoType(t).name} colliders "
+                             f"{[c.get(t, 0) for c in counts]}: SolverMuJoCo pads only mesh colliders across worlds")
+        corners = np.array([[x, y, z] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-1.0, 1.0)], dtype=np.float32)
+        faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                          [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]], dtype=np.int32)
+        for o, b in zip(objects, worlds):
+            for i in colliders(b):
+                if int(b.shape_type[i]) == t:
+                    # the box's half-extents stay its scale, so per-world object scaling scales it as before
+                    b.shape_type[i] = newton.GeoType.CONVEX_MESH
+                    b.shape_source[i] = newton.Mesh(corners, faces.ravel(), compute_inertia=False)
+                    converted.append((o, i))
+    return converted
 
 
 @dataclasses.dataclass
@@ -78,13 +125,61 @@ class ReferenceBank:
             host=host,
         )
 
+    @classmethod
+    def from_datasets(cls, datasets, objects, device) -> ReferenceBank:
+        """Merge clip datasets of several objects into one bank (frames and clips concatenated in the given order,
+        skills the union in first-seen order) with the object of each clip in ``host["clip_object"]`` [C] (an index
+        into ``objects``). A dataset names its object in its manifest (``object``; a clip dict: an ``object`` key);
+        one that names none takes the object at its position in ``objects``."""
+        objects = list(objects)
+        skills: list = []
+        parts = []
+        for i, ds in enumerate(datasets):
+            part = cls.from_dataset(ds, "cpu").host
+            name = ds.get("object") if isinstance(ds, dict) else ds.manifest.get("object")
+            if name is None:
+                if i >= len(objects):
+                    raise ValueError(f"clip dataset {i} names no object and there are only {len(objects)} objects {objects}")
+                name = objects[i]
+            if name not in objects:
+                raise ValueError(f"clip dataset {i} is for object '{name}', not one of the env's objects {objects}")
+            own = list(ds["skills"] if isinstance(ds, dict) else ds.manifest["skills"])
+            for sk in own:
+                if sk not in skills:
+                    skills.append(sk)
+            part["skill_id"] = np.array([skills.index(own[k]) for k in part["skill_id"]], dtype=np.int32)
+            part["clip_object"] = np.full(len(part["clip_start"]), objects.index(name), dtype=np.int32)
+            parts.append(part)
+        missing = [o for k, o in enumerate(objects) if not any(np.any(p["clip_object"] == k) for p in parts)]
+        if missing:
+            raise ValueError(f"no clips for object(s) {missing} of the env's objects {objects}")
+        for key in ("finger_q", "hand_keypoints", "contact"):
+            shapes = {p[key].shape[1:] for p in parts}
+            if len(shapes) > 1:
+                raise ValueError(f"clip datasets disagree on the shape of '{key}': {sorted(shapes)}")
+        offsets = np.cumsum([0] + [len(p["wrist_pos"]) for p in parts[:-1]])
+        merged = {k: np.concatenate([p[k] for p in parts]) for k in parts[0] if k not in ("clip_start",)}
+        merged["clip_start"] = np.concatenate([p["clip_start"] + off for p, off in zip(parts, offsets)])
+        merged["skills"] = skills
+        bank = cls.from_dataset(merged, device)
+        bank.host["clip_object"] = merged["clip_object"]
+        return bank
+
 
 class TrackingEnv:
     """Vectorised hand-object tracking environment.
 
+    With several objects (``cfg.objects``) each world tracks one of them: world ``w`` holds object
+    ``world_object[w]`` (``cfg.world_pattern()`` repeated over the worlds), its own geometry in the one Newton model
+    (SolverMuJoCo compiles per-world mesh assets), and resets draw only that object's clips. The object-dependent
+    kernel inputs then have one row per slot of the pattern (``obj_kp`` [P, M], ``obj_support`` [P, K], ``clip_cdf``
+    [P, C]: world ``w`` reads row ``w % P``) and the ``*_multi_object_kernel`` twins run; a one-object env is the env
+    as before, the same kernels and arrays.
+
     Args:
         cfg: environment configuration.
-        clips: a clip dataset (see :class:`ReferenceBank.from_dataset`).
+        clips: a clip dataset (see :class:`ReferenceBank.from_dataset`), or a list of them, one or more per object
+            (see :class:`ReferenceBank.from_datasets`).
     """
 
     def __init__(self, cfg: EnvConfig, clips):
@@ -97,22 +192,41 @@ class TrackingEnv:
         self.fps = cfg.fps
         self.seed = int(cfg.seed)
         self.spec = load_hand_spec(cfg.hand)
-        self.obj_meta = object_meta(cfg.obj)
+        self.objects = objects = cfg.object_set()
+        if len(set(objects)) != len(objects):
+            raise ValueError(f"EnvConfig.objects must not repeat an object: {objects}")
+        self.multi_object = len(objects) > 1
+        """Whether worlds track different objects (the multi-object arrays and kernels)."""
+        self.world_pattern = np.asarray(cfg.world_pattern(), dtype=np.int32)
+        """[P] object index of each slot of the repeating world pattern (world w: slot w % P)."""
         n = self.num_envs
+        self.world_object = self.world_pattern[np.arange(n) % len(self.world_pattern)]
+        """[N] object index (into ``objects``) of each world."""
+        self.obj_metas = [object_meta(o) for o in objects]
+        self.obj_meta = self.obj_metas[0] if not self.multi_object else None
+        """The object's metadata (one-object env; ``obj_metas`` has each object's)."""
 
-        world = newton.ModelBuilder()
-        SolverMuJoCo.register_custom_attributes(world)
-        world.add_usd(hand_usd_path(cfg.hand), enable_self_collisions=False)
-        hand_bodies = world.body_count
-        world.add_usd(object_usd_path(cfg.obj))
-        if world.body_count != hand_bodies + 1:
-            raise ValueError(f"object '{cfg.obj}' must be exactly one rigid body (got {world.body_count - hand_bodies})")
+        worlds = [self._world_builder(cfg.hand, o) for o in objects]
+        world = worlds[0]
+        hand_bodies = world.body_count - 1
         builder = newton.ModelBuilder()
         SolverMuJoCo.register_custom_attributes(builder)
-        builder.replicate(world, n)
+        self.converted_colliders = _match_object_colliders(worlds, hand_bodies, objects) if self.multi_object else []
+        """``(object, shape)`` of the box colliders turned into convex meshes so that every world's shapes line up."""
+        if not self.multi_object:
+            builder.replicate(world, n)
+        else:
+            for w in range(n):
+                builder.add_world(worlds[self.world_object[w]])
         builder.add_ground_plane()
         scales = self._scale_objects(builder, n, world.body_count, hand_bodies)
-        obj_support = self._object_support(world, hand_bodies) if np.any(scales != 1.0) else np.zeros((0, 4), dtype=np.float32)
+        if not self.multi_object:
+            obj_support = self._object_support(world, hand_bodies) if np.any(scales != 1.0) else np.zeros((0, 4), dtype=np.float32)
+        else:
+            supports = [self._object_support(worlds[o], hand_bodies) for o in self.world_pattern]
+            k = max(len(x) for x in supports)
+            # pad each row by repeating its last point: the lowest point over a row is unchanged
+            obj_support = np.stack([np.concatenate([x, np.repeat(x[-1:], k - len(x), axis=0)]) for x in supports])
         self.model = model = builder.finalize(device=self.device)
 
         self.bodies_per_world = world.body_count
@@ -126,6 +240,9 @@ class TrackingEnv:
         labels = [str(lbl).rsplit("/", 1)[-1] for lbl in world.body_label[:hand_bodies]]
         if labels != names:
             raise ValueError(f"body order of {cfg.hand} in Newton {labels} differs from its spec {names}")
+        for o, other in zip(objects[1:], worlds[1:]):
+            if (other.body_count, other.joint_coord_count, other.joint_dof_count) != (world.body_count, self.coords_per_world, self.dofs_per_world):
+                raise ValueError(f"object '{o}' gives a world layout different from '{objects[0]}'s")
 
         sc = cfg.solver
         if sc.condim not in (1, 3, 4, 6):
@@ -144,7 +261,12 @@ class TrackingEnv:
             mode = model.joint_target_mode.numpy().reshape(n, self.dofs_per_world)
             mode[:, :6] = int(newton.JointTargetMode.POSITION_VELOCITY)
             model.joint_target_mode.assign(mode.reshape(-1))
-        self.shape_pairs_per_world = int(model.shape_contact_pair_count) // max(n, 1)
+        if not self.multi_object:
+            self.shape_pairs_per_world = int(model.shape_contact_pair_count) // max(n, 1)
+        else:  # the world with the most pairs (the ground plane is global, world -1)
+            pairs = model.shape_contact_pairs.numpy().reshape(-1, 2)
+            pair_world = model.shape_world.numpy()[pairs].max(axis=1)
+            self.shape_pairs_per_world = int(np.bincount(pair_world[pair_world >= 0], minlength=n).max())
         self.nconmax = nconmax = sc.nconmax if sc.nconmax is not None else max(200, 3 * self.shape_pairs_per_world)
         self.solver = SolverMuJoCo(
             model,
@@ -185,9 +307,18 @@ class TrackingEnv:
         self.kp_offset = wp.array([k.offset for k in self.spec.keypoints], dtype=wp.vec3, device=dev)
         self.num_keypoints = len(self.spec.keypoints)
         self.num_tips = len(self.spec.fingertips)
-        self.obj_kp_host = np.asarray(self.obj_meta["keypoints"], dtype=np.float32)
-        self.obj_kp = wp.array(self.obj_kp_host, dtype=wp.vec3, device=dev)
-        self.obj_kp_moments = object_keypoint_moments(self.obj_kp_host)
+        if not self.multi_object:
+            self.obj_kp_host = np.asarray(self.obj_meta["keypoints"], dtype=np.float32)
+            """[M, 3] the object keypoints at nominal scale, body frame [m] (multi-object env: [P, M, 3], per slot)."""
+            self.obj_kp = wp.array(self.obj_kp_host, dtype=wp.vec3, device=dev)
+            self.obj_kp_moments = object_keypoint_moments(self.obj_kp_host)
+        else:
+            kps = [np.asarray(m["keypoints"], dtype=np.float32).reshape(-1, 3) for m in self.obj_metas]
+            if len({len(k) for k in kps}) > 1:
+                raise ValueError(f"objects {objects} have different keypoint counts {[len(k) for k in kps]}: the observation needs one")
+            self.obj_kp_host = np.stack([kps[o] for o in self.world_pattern])
+            self.obj_kp = wp.array(self.obj_kp_host, dtype=wp.vec3, device=dev)
+            self.obj_kp_moments = object_keypoint_moment_rows(self.obj_kp_host, dev)
 
         shape_body = model.shape_body.numpy()
         role = np.zeros(len(shape_body), dtype=np.int32)
@@ -206,19 +337,30 @@ class TrackingEnv:
         self.obj_mass = wp.array(body_mass[:, self.obj_body].astype(np.float32), dtype=float, device=dev)
         mu = model.shape_material_mu.numpy()
         obj_shapes = np.where(role == 2)[0]
-        self.obj_friction = wp.array(np.full(n, float(mu[obj_shapes].mean()), dtype=np.float32), dtype=float, device=dev)
+        if not self.multi_object:
+            self.obj_friction = wp.array(np.full(n, float(mu[obj_shapes].mean()), dtype=np.float32), dtype=float, device=dev)
+        else:
+            self.obj_friction = wp.array(_world_means(mu[obj_shapes], model.shape_world.numpy()[obj_shapes], n), dtype=float, device=dev)
         self.obj_scale = wp.array(scales.astype(np.float32), dtype=float, device=dev)
-        self.obj_rest_height = float(self.obj_meta.get("rest_height", 0.0))
-        """Height of the object's COM above the ground in its rest pose at nominal scale [m]."""
+        rest = np.array([float(m.get("rest_height", 0.0)) for m in self.obj_metas])
+        self.obj_rest_height = float(rest[0]) if not self.multi_object else rest[self.world_object]
+        """Height of the object's COM above the ground in its rest pose at nominal scale [m] (multi-object env: [N])."""
         self.obj_support = wp.array(obj_support, dtype=wp.vec4, device=dev)
-        """[K] the object's collision geometry at nominal scale, body frame: points (x, y, z) [m] with a radius [m]."""
+        """[K] the object's collision geometry at nominal scale, body frame: points (x, y, z) [m] with a radius [m]
+        (multi-object env: [P, K], per slot of the world pattern)."""
         self._base_mu = mu.copy()
         self._base_mass = body_mass[:, self.obj_body].copy()
         """[N] each world's object mass as built (scaled by s³) [kg]: stage-2 multipliers apply to it."""
         self._base_inertia = model.body_inertia.numpy().reshape(n, -1, 3, 3)[:, self.obj_body].copy()
         """[N, 3, 3] each world's object inertia as built (scaled by s⁵) [kg·m²]."""
 
-        self.ref = ReferenceBank.from_dataset(clips, dev)
+        datasets = list(clips) if isinstance(clips, (list, tuple)) else [clips]
+        if not self.multi_object and len(datasets) == 1:
+            self.ref = ReferenceBank.from_dataset(datasets[0], dev)
+        else:
+            self.ref = ReferenceBank.from_datasets(datasets, objects, dev)
+        self.clip_object = self.ref.host.get("clip_object", np.zeros(self.ref.num_clips, dtype=np.int32))
+        """[C] object index (into ``objects``) of each clip."""
         if self.ref.finger_q.shape[1] != self.num_fingers:
             raise ValueError(f"clips have {self.ref.finger_q.shape[1]} finger DoF, hand '{cfg.hand}' has {self.num_fingers}")
         if self.ref.contact.shape[1] != self.num_tips:
@@ -238,12 +380,15 @@ class TrackingEnv:
         self.push_force = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.reward_lambda = wp.array([rc.lam_p, rc.lam_r, rc.lam_wp, rc.lam_wr, rc.lam_op, rc.lam_or, rc.lam_interact, rc.lam_contact], dtype=float, device=dev)
         self.clip_weights = np.full(self.ref.num_clips, 1.0 / self.ref.num_clips)
-        self.clip_cdf = wp.array(np.cumsum(self.clip_weights).astype(np.float32), dtype=float, device=dev)
+        if not self.multi_object:
+            self.clip_cdf = wp.array(np.cumsum(self.clip_weights).astype(np.float32), dtype=float, device=dev)
+        else:
+            self.clip_cdf = wp.array(self._object_cdf_rows(self.clip_weights), dtype=float, device=dev)
         self.clip_reward_sum = wp.zeros(self.ref.num_clips, dtype=float, device=dev)
         self.clip_reward_count = wp.zeros(self.ref.num_clips, dtype=float, device=dev)
         self.perturb_scale = wp.array([cfg.perturb_scale], dtype=float, device=dev)
 
-        policy_layout, critic_extra = obs_layout(self.num_fingers, self.num_keypoints, self.obj_body - 1, self.num_tips, len(self.obj_kp_host))
+        policy_layout, critic_extra = obs_layout(self.num_fingers, self.num_keypoints, self.obj_body - 1, self.num_tips, self.obj_kp_host.shape[-2])
         self.obs_layout = policy_layout
         self.critic_layout = policy_layout + critic_extra
         self.num_obs = sum(s for _, s in policy_layout)
@@ -294,6 +439,38 @@ class TrackingEnv:
         self._graph = None
         self._graph_open_loop = None
         self._torch = None
+
+    @staticmethod
+    def _world_builder(hand: str, obj: str):
+        """One world: the hand (no self-collisions) and the object, which must be one rigid body."""
+        import newton  # noqa: PLC0415
+        from newton.solvers import SolverMuJoCo  # noqa: PLC0415
+
+        world = newton.ModelBuilder()
+        SolverMuJoCo.register_custom_attributes(world)
+        world.add_usd(hand_usd_path(hand), enable_self_collisions=False)
+        hand_bodies = world.body_count
+        world.add_usd(object_usd_path(obj))
+        if world.body_count != hand_bodies + 1:
+            raise ValueError(f"object '{obj}' must be exactly one rigid body (got {world.body_count - hand_bodies})")
+        return world
+
+    def _object_cdf_rows(self, weights: np.ndarray) -> np.ndarray:
+        """[P, C] the clip CDF of each slot of the world pattern: the weights of its object's clips only, normalised;
+        -1 before its first clip and 1 after its last, so the reset kernel's search (first clip with CDF >= u, u in
+        [0, 1)) draws only its object's clips."""
+        rows = []
+        for o in range(len(self.objects)):
+            mine = self.clip_object == o
+            w = np.where(mine, weights, 0.0)
+            if not w.sum() > 0:
+                raise ValueError(f"clip weights of object '{self.objects[o]}' sum to zero")
+            cdf = np.cumsum(w) / w.sum()
+            idx = np.nonzero(mine)[0]
+            cdf[: idx[0]] = -1.0
+            cdf[idx[-1]:] = 1.0
+            rows.append(cdf)
+        return np.stack([rows[o] for o in self.world_pattern]).astype(np.float32)
 
     def _object_scales(self, n: int) -> np.ndarray:
         """[N] object scale per world: U(scale_range) in a ``cfg.scale_prob`` share of the worlds, else 1."""
@@ -397,6 +574,13 @@ class TrackingEnv:
                 (reference state initialisation).
         """
         n = self.num_envs
+        if self.multi_object and clips is not None:
+            forced = np.broadcast_to(np.asarray(clips, dtype=np.int64), (n,))
+            wrong = np.nonzero((forced >= 0) & (self.clip_object[np.clip(forced, 0, self.ref.num_clips - 1)] != self.world_object))[0]
+            if len(wrong):
+                w = int(wrong[0])
+                raise ValueError(f"reset: clip {int(forced[w])} is of object '{self.objects[self.clip_object[forced[w]]]}', "
+                                 f"world {w} holds '{self.objects[self.world_object[w]]}' (see TrackingEnv.world_object)")
         self.force_clip.assign(np.broadcast_to(np.asarray(-1 if clips is None else clips, dtype=np.int32), (n,)).copy())
         self.force_frame.assign(np.broadcast_to(np.asarray(-1 if frames is None else frames, dtype=np.int32), (n,)).copy())
         reset_worlds(self, self.all_mask)
@@ -454,6 +638,9 @@ class TrackingEnv:
         if w.shape != (self.ref.num_clips,) or not np.all(np.isfinite(w)) or w.min() < 0 or w.sum() <= 0:
             raise ValueError("clip weights must be finite, non-negative, one per clip, with a positive sum")
         self.clip_weights = w / w.sum()
+        if self.multi_object:  # each object's clips keep their object's worlds
+            self.clip_cdf.assign(self._object_cdf_rows(self.clip_weights))
+            return
         cdf = np.cumsum(self.clip_weights).astype(np.float32)
         cdf[-1] = 1.0
         self.clip_cdf.assign(cdf)
@@ -484,7 +671,10 @@ class TrackingEnv:
         inv[bodies] = np.linalg.inv(inertia[bodies])
         self.model.body_inv_inertia.assign(inv)
         self.obj_mass.assign(mass[bodies].astype(np.float32))
-        self.obj_friction.assign(mu[obj_shapes].reshape(n, -1).mean(axis=1).astype(np.float32))
+        if self.multi_object:  # the worlds' objects have different shape counts
+            self.obj_friction.assign(_world_means(mu[obj_shapes], shape_world[obj_shapes], n))
+        else:
+            self.obj_friction.assign(mu[obj_shapes].reshape(n, -1).mean(axis=1).astype(np.float32))
         self.solver.notify_model_changed(newton.ModelFlags.SHAPE_PROPERTIES | newton.ModelFlags.BODY_INERTIAL_PROPERTIES)
 
     def set_perturb_scale(self, scale: float) -> None:

@@ -92,10 +92,13 @@ def _make_writers(feature_major: bool):
     return put1, put3, put6
 
 
-def _make_observations_kernel(feature_major: bool):
+def _make_observations_kernel(feature_major: bool, multi_object: bool = False):
     """The observation kernel, one thread per world, writing rows ``obs[w, i]`` (``feature_major=False``) or columns
-    ``obs[i, w]`` (``True``: consecutive threads write consecutive addresses, for the coalescing benchmark)."""
+    ``obs[i, w]`` (``True``: consecutive threads write consecutive addresses, for the coalescing benchmark). With
+    ``multi_object`` the object keypoints are ``obj_kp`` [P, M], one object per slot of the world pattern (world ``w``
+    reads row ``w % P``), instead of [M] shared by every world."""
     put1, put3, put6 = _make_writers(feature_major)
+    ObjKp = wp.array2d[wp.vec3] if multi_object else wp.array[wp.vec3]
 
     @wp.kernel(module="unique")
     def kernel(
@@ -108,7 +111,7 @@ def _make_observations_kernel(feature_major: bool):
         kp_offset: wp.array[wp.vec3],
         tip_count: int,
         obj_body: int,
-        obj_kp: wp.array[wp.vec3],
+        obj_kp: ObjKp,
         fps: float,
         # Data in:
         body_q: wp.array[wp.transform],
@@ -167,9 +170,15 @@ def _make_observations_kernel(feature_major: bool):
         i = put3(obs, w, i, wp.quat_rotate(wq_inv, wp.spatial_top(ov)))
         i = put3(obs, w, i, wp.quat_rotate(wq_inv, wp.spatial_bottom(ov)))
         s = obj_scale[w % obj_scale.shape[0]]
-        for k in range(obj_kp.shape[0]):
-            x = wp.transform_point(obj, obj_kp[k] * s)
-            i = put3(obs, w, i, wp.quat_rotate(wq_inv, x - wp_))
+        if wp.static(multi_object):
+            row = w % obj_kp.shape[0]
+            for k in range(obj_kp.shape[1]):
+                x = wp.transform_point(obj, obj_kp[row, k] * s)
+                i = put3(obs, w, i, wp.quat_rotate(wq_inv, x - wp_))
+        else:
+            for k in range(obj_kp.shape[0]):
+                x = wp.transform_point(obj, obj_kp[k] * s)
+                i = put3(obs, w, i, wp.quat_rotate(wq_inv, x - wp_))
         # goal: the reference's next frame
         t = env_frame[w]
         n = wp.min(t + 1, env_last[w])
@@ -337,13 +346,15 @@ def compute_observations_rows_kernel(
 
 compute_observations_kernel = _make_observations_kernel(True)
 """The env's kernel: one thread per world, ``obs`` [O, N] and ``privileged`` [P, N] (feature-major)."""
+compute_observations_multi_object_kernel = _make_observations_kernel(True, multi_object=True)
+"""The same with one object per slot of the world pattern (``obj_kp`` [P, M]; world ``w`` reads row ``w % P``)."""
 
 
 def compute_observations(env) -> None:
     """Fill ``env.obs`` [O, N] and ``env.privileged`` [P, N] (the critic's extra terms; torch sees both transposed,
     [N, O] and [N, P]) from the current state."""
     wp.launch(
-        compute_observations_kernel,
+        compute_observations_multi_object_kernel if env.obj_kp.ndim == 2 else compute_observations_kernel,
         dim=env.num_envs,
         inputs=[
             env.bodies_per_world,

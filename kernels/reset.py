@@ -102,186 +102,217 @@ def advance_and_terminate_kernel(
         wp.atomic_add(clip_reward_count, c, 1.0)
 
 
-@wp.kernel
-def reset_worlds_kernel(
-    # Model:
-    coords_per_world: int,
-    dofs_per_world: int,
-    num_fingers: int,
-    num_tips: int,
-    finger_lower: wp.array[float],
-    finger_upper: wp.array[float],
-    episode_len: int,
-    fps: float,
-    seed: int,
-    clip_cdf: wp.array[float],
-    clip_start: wp.array[int],
-    clip_len: wp.array[int],
-    clip_lam_p: wp.array[float],
-    clip_lam_r: wp.array[float],
-    clip_perturb_prob: wp.array[float],
-    clip_wrist_amp_pos: wp.array[float],
-    clip_wrist_amp_rot: wp.array[float],
-    perturb_scale_arr: wp.array[float],
-    amp_dof: float,
-    amp_dof_vel: float,
-    amp_obj_vel: float,
-    amp_obj_rot: float,
-    amp_obj_pos_free: float,
-    amp_obj_pos_contact: float,
-    force_clip: wp.array[int],
-    force_frame: wp.array[int],
-    obj_support: wp.array[wp.vec4],
-    rest_clearance: float,
-    obj_scale: wp.array[float],
-    # Data in:
-    mask: wp.array[int],
-    step_counter: wp.array[int],
-    ref_wrist_pos: wp.array[wp.vec3],
-    ref_wrist_quat: wp.array[wp.quat],
-    ref_finger_q: wp.array2d[float],
-    ref_obj_pos: wp.array[wp.vec3],
-    ref_obj_quat: wp.array[wp.quat],
-    ref_contact: wp.array2d[int],
-    # Data out:
-    joint_q: wp.array[float],
-    joint_qd: wp.array[float],
-    wrist_target_pos: wp.array[wp.vec3],
-    wrist_target_quat: wp.array[wp.quat],
-    env_clip: wp.array[int],
-    env_frame: wp.array[int],
-    env_first: wp.array[int],
-    env_last: wp.array[int],
-    env_step: wp.array[int],
-    env_phase: wp.array[float],
-    lam_p: wp.array[float],
-    lam_r: wp.array[float],
-):
-    # one thread per world: the clip search and the draws are one sequential stream per world
-    w = wp.tid()
-    if mask[w] == 0:
-        return
-    # draws stay inline: a wp.func would get a copy of the RNG state and repeat the same number
-    state = wp.rand_init(seed, w + step_counter[0] * mask.shape[0])
-    num_clips = clip_cdf.shape[0]
-    c = force_clip[w]
-    if c < 0:
-        u = wp.randf(state)
-        lo = int(0)
-        hi = num_clips - 1
-        while lo < hi:
-            mid = (lo + hi) // 2
-            if clip_cdf[mid] < u:
-                lo = mid + 1
+def _make_reset_worlds_kernel(multi_object: bool):
+    """:data:`reset_worlds_kernel` (one object: ``clip_cdf`` [C] over every clip, ``obj_support`` [K]) or its
+    multi-object twin: ``clip_cdf`` [P, C] and ``obj_support`` [P, K], one row per slot of the world pattern (world
+    ``w`` reads row ``w % P``; a row's CDF is -1 before its object's clips and 1 after them, so the search lands in
+    them only)."""
+    ClipCdf = wp.array2d[float] if multi_object else wp.array[float]
+    Support = wp.array2d[wp.vec4] if multi_object else wp.array[wp.vec4]
+
+    @wp.kernel(module="unique")
+    def reset_worlds_kernel(
+        # Model:
+        coords_per_world: int,
+        dofs_per_world: int,
+        num_fingers: int,
+        num_tips: int,
+        finger_lower: wp.array[float],
+        finger_upper: wp.array[float],
+        episode_len: int,
+        fps: float,
+        seed: int,
+        clip_cdf: ClipCdf,
+        clip_start: wp.array[int],
+        clip_len: wp.array[int],
+        clip_lam_p: wp.array[float],
+        clip_lam_r: wp.array[float],
+        clip_perturb_prob: wp.array[float],
+        clip_wrist_amp_pos: wp.array[float],
+        clip_wrist_amp_rot: wp.array[float],
+        perturb_scale_arr: wp.array[float],
+        amp_dof: float,
+        amp_dof_vel: float,
+        amp_obj_vel: float,
+        amp_obj_rot: float,
+        amp_obj_pos_free: float,
+        amp_obj_pos_contact: float,
+        force_clip: wp.array[int],
+        force_frame: wp.array[int],
+        obj_support: Support,
+        rest_clearance: float,
+        obj_scale: wp.array[float],
+        # Data in:
+        mask: wp.array[int],
+        step_counter: wp.array[int],
+        ref_wrist_pos: wp.array[wp.vec3],
+        ref_wrist_quat: wp.array[wp.quat],
+        ref_finger_q: wp.array2d[float],
+        ref_obj_pos: wp.array[wp.vec3],
+        ref_obj_quat: wp.array[wp.quat],
+        ref_contact: wp.array2d[int],
+        # Data out:
+        joint_q: wp.array[float],
+        joint_qd: wp.array[float],
+        wrist_target_pos: wp.array[wp.vec3],
+        wrist_target_quat: wp.array[wp.quat],
+        env_clip: wp.array[int],
+        env_frame: wp.array[int],
+        env_first: wp.array[int],
+        env_last: wp.array[int],
+        env_step: wp.array[int],
+        env_phase: wp.array[float],
+        lam_p: wp.array[float],
+        lam_r: wp.array[float],
+    ):
+        # one thread per world: the clip search and the draws are one sequential stream per world
+        w = wp.tid()
+        if mask[w] == 0:
+            return
+        # draws stay inline: a wp.func would get a copy of the RNG state and repeat the same number
+        state = wp.rand_init(seed, w + step_counter[0] * mask.shape[0])
+        if wp.static(multi_object):
+            row = w % clip_cdf.shape[0]
+            num_clips = clip_cdf.shape[1]
+        else:
+            num_clips = clip_cdf.shape[0]
+        c = force_clip[w]
+        if c < 0:
+            u = wp.randf(state)
+            lo = int(0)
+            hi = num_clips - 1
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if wp.static(multi_object):
+                    below = clip_cdf[row, mid] < u
+                else:
+                    below = clip_cdf[mid] < u
+                if below:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            c = lo
+        start = clip_start[c]
+        length = clip_len[c]
+        f0 = force_frame[w]
+        if f0 < 0:
+            f0 = int(wp.randf(state) * float(wp.max(length - 1, 1)))
+        f0 = wp.clamp(f0, 0, wp.max(length - 2, 0))
+        frame = start + f0
+        last = wp.min(frame + episode_len, start + length - 1)
+        env_clip[w] = c
+        env_frame[w] = frame
+        env_first[w] = frame
+        env_last[w] = last
+        env_step[w] = 0
+        env_phase[w] = 0.0
+        lam_p[w] = clip_lam_p[c]
+        lam_r[w] = clip_lam_r[c]
+
+        nxt = wp.min(frame + 1, start + length - 1)
+        perturb_scale = perturb_scale_arr[0]
+        perturb = wp.randf(state) < clip_perturb_prob[c] * perturb_scale  # reset_fingers_kernel replays the draws to here
+        in_contact = int(0)
+        for f in range(num_tips):
+            in_contact += ref_contact[frame, f]
+
+        qo = w * coords_per_world
+        do = w * dofs_per_world
+        p = ref_wrist_pos[frame]
+        r = ref_wrist_quat[frame]
+        r_next = ref_wrist_quat[nxt]
+        v = (ref_wrist_pos[nxt] - p) * fps
+        if perturb:
+            # noisy fingers need the stream's next 2 draws per finger, in order: here; the others are a plain copy,
+            # reset_fingers_kernel's (world x finger)
+            for i in range(num_fingers):
+                q = ref_finger_q[frame, i]
+                q += (2.0 * wp.randf(state) - 1.0) * amp_dof * perturb_scale
+                qd = (2.0 * wp.randf(state) - 1.0) * amp_dof_vel * perturb_scale
+                joint_q[qo + 6 + i] = wp.clamp(q, finger_lower[i], finger_upper[i])
+                joint_qd[do + 6 + i] = qd
+
+        op = ref_obj_pos[frame]
+        oq = ref_obj_quat[frame]
+        ov = (ref_obj_pos[nxt] - op) * fps
+        s = obj_scale[w % obj_scale.shape[0]]
+        if s != 1.0:
+            # h: height of the origin above the object's lowest point in the reference orientation, nominal size; the
+            # geometry scales about the origin, so a reference resting on the ground (z = 0) is scaled about its
+            # contact point instead: the lowest point keeps its height
+            h = float(-1.0e30)
+            if wp.static(multi_object):
+                srow = w % obj_support.shape[0]
+                for i in range(obj_support.shape[1]):
+                    c4 = obj_support[srow, i]
+                    x = wp.quat_rotate(oq, wp.vec3(c4[0], c4[1], c4[2]))
+                    h = wp.max(h, c4[3] - x[2])
             else:
-                hi = mid
-        c = lo
-    start = clip_start[c]
-    length = clip_len[c]
-    f0 = force_frame[w]
-    if f0 < 0:
-        f0 = int(wp.randf(state) * float(wp.max(length - 1, 1)))
-    f0 = wp.clamp(f0, 0, wp.max(length - 2, 0))
-    frame = start + f0
-    last = wp.min(frame + episode_len, start + length - 1)
-    env_clip[w] = c
-    env_frame[w] = frame
-    env_first[w] = frame
-    env_last[w] = last
-    env_step[w] = 0
-    env_phase[w] = 0.0
-    lam_p[w] = clip_lam_p[c]
-    lam_r[w] = clip_lam_r[c]
-
-    nxt = wp.min(frame + 1, start + length - 1)
-    perturb_scale = perturb_scale_arr[0]
-    perturb = wp.randf(state) < clip_perturb_prob[c] * perturb_scale  # reset_fingers_kernel replays the draws to here
-    in_contact = int(0)
-    for f in range(num_tips):
-        in_contact += ref_contact[frame, f]
-
-    qo = w * coords_per_world
-    do = w * dofs_per_world
-    p = ref_wrist_pos[frame]
-    r = ref_wrist_quat[frame]
-    r_next = ref_wrist_quat[nxt]
-    v = (ref_wrist_pos[nxt] - p) * fps
-    if perturb:
-        # noisy fingers need the stream's next 2 draws per finger, in order: here; the others are a plain copy,
-        # reset_fingers_kernel's (world x finger)
-        for i in range(num_fingers):
-            q = ref_finger_q[frame, i]
-            q += (2.0 * wp.randf(state) - 1.0) * amp_dof * perturb_scale
-            qd = (2.0 * wp.randf(state) - 1.0) * amp_dof_vel * perturb_scale
-            joint_q[qo + 6 + i] = wp.clamp(q, finger_lower[i], finger_upper[i])
-            joint_qd[do + 6 + i] = qd
-
-    op = ref_obj_pos[frame]
-    oq = ref_obj_quat[frame]
-    ov = (ref_obj_pos[nxt] - op) * fps
-    s = obj_scale[w % obj_scale.shape[0]]
-    if s != 1.0:
-        # h: height of the origin above the object's lowest point in the reference orientation, nominal size; the
-        # geometry scales about the origin, so a reference resting on the ground (z = 0) is scaled about its
-        # contact point instead: the lowest point keeps its height
-        h = float(-1.0e30)
-        for i in range(obj_support.shape[0]):
-            c4 = obj_support[i]
-            x = wp.quat_rotate(oq, wp.vec3(c4[0], c4[1], c4[2]))
-            h = wp.max(h, c4[3] - x[2])
-        if op[2] - h < rest_clearance:
-            op = op + wp.vec3(0.0, 0.0, (s - 1.0) * h)
-    ow = quat_to_rotvec(ref_obj_quat[nxt] * wp.quat_inverse(oq)) * fps  # world-frame angular velocity
-    if perturb:
-        amp = amp_obj_pos_free
-        if in_contact > 0:
-            amp = amp_obj_pos_contact
-        op = op + wp.vec3((2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0), 0.0) * amp * perturb_scale
-        axis = wp.vec3(0.0, 0.0, 1.0)  # in-plane only on contact frames, so the grasp survives
-        if in_contact == 0:
+                for i in range(obj_support.shape[0]):
+                    c4 = obj_support[i]
+                    x = wp.quat_rotate(oq, wp.vec3(c4[0], c4[1], c4[2]))
+                    h = wp.max(h, c4[3] - x[2])
+            if op[2] - h < rest_clearance:
+                op = op + wp.vec3(0.0, 0.0, (s - 1.0) * h)
+        ow = quat_to_rotvec(ref_obj_quat[nxt] * wp.quat_inverse(oq)) * fps  # world-frame angular velocity
+        if perturb:
+            amp = amp_obj_pos_free
+            if in_contact > 0:
+                amp = amp_obj_pos_contact
+            op = op + wp.vec3((2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0), 0.0) * amp * perturb_scale
+            axis = wp.vec3(0.0, 0.0, 1.0)  # in-plane only on contact frames, so the grasp survives
+            if in_contact == 0:
+                axis = wp.normalize(wp.vec3((2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0)) + wp.vec3(1.0e-6, 0.0, 0.0))
+            angle = (2.0 * wp.randf(state) - 1.0) * amp_obj_rot * perturb_scale
+            oq = wp.normalize(quat_from_rotvec(axis * angle) * oq)
+            ov = ov + wp.vec3((2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0)) * amp_obj_vel * perturb_scale
+        amp_wp = clip_wrist_amp_pos[c] * perturb_scale
+        amp_wr = clip_wrist_amp_rot[c] * perturb_scale
+        if perturb and (amp_wp > 0.0 or amp_wr > 0.0):
+            # the stream's last draws, so the other skills' noise is the same with or without wrist noise
+            p = p + wp.vec3((2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0)) * amp_wp
             axis = wp.normalize(wp.vec3((2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0)) + wp.vec3(1.0e-6, 0.0, 0.0))
-        angle = (2.0 * wp.randf(state) - 1.0) * amp_obj_rot * perturb_scale
-        oq = wp.normalize(quat_from_rotvec(axis * angle) * oq)
-        ov = ov + wp.vec3((2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0)) * amp_obj_vel * perturb_scale
-    amp_wp = clip_wrist_amp_pos[c] * perturb_scale
-    amp_wr = clip_wrist_amp_rot[c] * perturb_scale
-    if perturb and (amp_wp > 0.0 or amp_wr > 0.0):
-        # the stream's last draws, so the other skills' noise is the same with or without wrist noise
-        p = p + wp.vec3((2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0)) * amp_wp
-        axis = wp.normalize(wp.vec3((2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0)) + wp.vec3(1.0e-6, 0.0, 0.0))
-        dq = quat_from_rotvec(axis * ((2.0 * wp.randf(state) - 1.0) * amp_wr))
-        # in the wrist frame, on this frame and the next alike: the reference's angular velocity carries over
-        r = wp.normalize(r * dq)
-        r_next = wp.normalize(r_next * dq)
-    e = euler_xyz_from_quat(r)
-    joint_q[qo + 0] = p[0]
-    joint_q[qo + 1] = p[1]
-    joint_q[qo + 2] = p[2]
-    joint_q[qo + 3] = e[0]
-    joint_q[qo + 4] = e[1]
-    joint_q[qo + 5] = e[2]
-    er = euler_xyz_rates(r, r_next, fps)
-    for k in range(3):
-        joint_qd[do + k] = v[k]
-        joint_qd[do + 3 + k] = er[k]
-    # the accumulated wrist target starts where the wrist is (the release adds wrist actions to the current pose)
-    wrist_target_pos[w] = p
-    wrist_target_quat[w] = r
-    oc = qo + 6 + num_fingers
-    od = do + 6 + num_fingers
-    joint_q[oc + 0] = op[0]
-    joint_q[oc + 1] = op[1]
-    joint_q[oc + 2] = op[2]
-    joint_q[oc + 3] = oq[0]
-    joint_q[oc + 4] = oq[1]
-    joint_q[oc + 5] = oq[2]
-    joint_q[oc + 6] = oq[3]
-    joint_qd[od + 0] = ov[0]
-    joint_qd[od + 1] = ov[1]
-    joint_qd[od + 2] = ov[2]
-    joint_qd[od + 3] = ow[0]
-    joint_qd[od + 4] = ow[1]
-    joint_qd[od + 5] = ow[2]
+            dq = quat_from_rotvec(axis * ((2.0 * wp.randf(state) - 1.0) * amp_wr))
+            # in the wrist frame, on this frame and the next alike: the reference's angular velocity carries over
+            r = wp.normalize(r * dq)
+            r_next = wp.normalize(r_next * dq)
+        e = euler_xyz_from_quat(r)
+        joint_q[qo + 0] = p[0]
+        joint_q[qo + 1] = p[1]
+        joint_q[qo + 2] = p[2]
+        joint_q[qo + 3] = e[0]
+        joint_q[qo + 4] = e[1]
+        joint_q[qo + 5] = e[2]
+        er = euler_xyz_rates(r, r_next, fps)
+        for k in range(3):
+            joint_qd[do + k] = v[k]
+            joint_qd[do + 3 + k] = er[k]
+        # the accumulated wrist target starts where the wrist is (the release adds wrist actions to the current pose)
+        wrist_target_pos[w] = p
+        wrist_target_quat[w] = r
+        oc = qo + 6 + num_fingers
+        od = do + 6 + num_fingers
+        joint_q[oc + 0] = op[0]
+        joint_q[oc + 1] = op[1]
+        joint_q[oc + 2] = op[2]
+        joint_q[oc + 3] = oq[0]
+        joint_q[oc + 4] = oq[1]
+        joint_q[oc + 5] = oq[2]
+        joint_q[oc + 6] = oq[3]
+        joint_qd[od + 0] = ov[0]
+        joint_qd[od + 1] = ov[1]
+        joint_qd[od + 2] = ov[2]
+        joint_qd[od + 3] = ow[0]
+        joint_qd[od + 4] = ow[1]
+        joint_qd[od + 5] = ow[2]
+
+    return reset_worlds_kernel
+
+
+reset_worlds_kernel = _make_reset_worlds_kernel(False)
+"""Reference state initialisation of the masked worlds, one object shared by every world."""
+reset_worlds_multi_object_kernel = _make_reset_worlds_kernel(True)
+"""The same with one object per slot of the world pattern (``clip_cdf`` [P, C], ``obj_support`` [P, K])."""
 
 
 @wp.kernel
@@ -378,7 +409,7 @@ def reset_worlds(env, mask: wp.array) -> None:
     pc = env.cfg.perturb
     wp.launch(bump_counter_kernel, dim=1, inputs=[env.step_counter], device=env.device)
     wp.launch(
-        reset_worlds_kernel,
+        reset_worlds_multi_object_kernel if env.clip_cdf.ndim == 2 else reset_worlds_kernel,
         dim=env.num_envs,
         block_dim=PER_WORLD_BLOCK_DIM,
         inputs=[

@@ -29,7 +29,9 @@ one more tip on the object is worth a factor e however the hand gets there). It 
 ``λ = λ_interact · (1 + boost · clamp(1 - d / d0, 0, 1))`` (d = the closest reference keypoint pair).
 
 The env launches two kernels (:func:`launch_reward`): :data:`reward_keypoints_kernel` per (world, hand keypoint),
-which holds the O(K·M) closest-pair search, then :data:`compute_reward_kernel` per world, which reduces its rows.
+which holds the O(K·M) closest-pair search, then :data:`compute_reward_kernel` per world, which reduces its rows. With
+several objects (one per slot of the env's world pattern) their ``*_multi_object_kernel`` twins read each world's
+object keypoints and moments from row ``w % P`` instead.
 """
 
 import numpy as np
@@ -50,196 +52,240 @@ METRIC_NAMES = ("e_op", "e_or", "e_h", "e_wp", "contact_acc")
 of fingertips whose simulated contact matches the reference label."""
 
 
-@wp.kernel
-def reward_keypoints_kernel(
-    # Model:
-    bodies_per_world: int,
-    kp_body: wp.array[int],
-    kp_offset: wp.array[wp.vec3],
-    obj_kp: wp.array[wp.vec3],
-    # Data in:
-    body_q: wp.array[wp.transform],
-    env_frame: wp.array[int],
-    obj_scale: wp.array[float],
-    ref_keypoints: wp.array2d[wp.vec3],
-    ref_obj_pos: wp.array[wp.vec3],
-    ref_obj_quat: wp.array[wp.quat],
-    # Data out:
-    kp_err: wp.array2d[wp.vec3],
-    kp_dmin2: wp.array2d[float],
-):
-    """Per (world, hand keypoint): the keypoint's error ``h_k - ĥ_k`` and its squared distance to the closest
-    reference object keypoint. The O(K·M) part of the reward, spread over K threads a world so that it does not
-    serialise in one (latency-bound) thread; ``compute_reward_kernel`` reduces the rows."""
-    w, k = wp.tid()
-    t = env_frame[w]
-    s = obj_scale[w % obj_scale.shape[0]]
-    hr = ref_keypoints[t, k]
-    h = wp.transform_point(body_q[w * bodies_per_world + kp_body[k]], kp_offset[k])
-    kp_err[w, k] = h - hr
-    # in the reference object's frame: |R (s p_m) + x - ĥ| = |s p_m - R^T (ĥ - x)|
-    q = wp.quat_rotate_inv(ref_obj_quat[t], hr - ref_obj_pos[t])
-    d2 = float(1.0e12)
-    for m in range(obj_kp.shape[0]):
-        d = obj_kp[m] * s - q
-        d2 = wp.min(d2, wp.dot(d, d))
-    kp_dmin2[w, k] = d2
+def _object_types(multi_object: bool):
+    """The types of the object-dependent inputs: shared by every world (one object), or one row per slot of the world
+    pattern (``multi_object``: world ``w`` reads row ``w % rows``, the batched-or-shared rule)."""
+    if multi_object:
+        return wp.array2d[wp.vec3], wp.array[wp.vec3], wp.array[wp.mat33]
+    return wp.array[wp.vec3], wp.vec3, wp.mat33
 
 
-@wp.kernel
-def compute_reward_kernel(
-    # Model:
-    bodies_per_world: int,
-    coords_per_world: int,
-    num_fingers: int,
-    tip_count: int,
-    obj_body: int,
-    obj_kp: wp.array[wp.vec3],
-    kp_sum: wp.vec3,
-    kp_m2: wp.mat33,
-    lam: wp.array[float],
-    lam_p: wp.array[float],
-    lam_r: wp.array[float],
-    interact_boost: float,
-    interact_d0: float,
-    error_form: int,
-    contact_form: int,
-    success_op: float,
-    success_h: float,
-    success_or: float,
-    fail_op: float,
-    fail_h: float,
-    # Data in:
-    body_q: wp.array[wp.transform],
-    joint_q: wp.array[float],
-    kp_err: wp.array2d[wp.vec3],
-    kp_dmin2: wp.array2d[float],
-    tip_contact: wp.array2d[int],
-    hand_contact: wp.array[int],
-    env_frame: wp.array[int],
-    obj_scale: wp.array[float],
-    ref_wrist_pos: wp.array[wp.vec3],
-    ref_wrist_quat: wp.array[wp.quat],
-    ref_finger_q: wp.array2d[float],
-    ref_obj_pos: wp.array[wp.vec3],
-    ref_obj_quat: wp.array[wp.quat],
-    ref_contact: wp.array2d[int],
-    # Data out:
-    reward: wp.array[float],
-    terms: wp.array2d[float],
-    metrics: wp.array2d[float],
-    frame_success: wp.array[int],
-    failed: wp.array[int],
-):
-    w = wp.tid()
-    b0 = w * bodies_per_world
-    qo = w * coords_per_world
-    t = env_frame[w]
-    s = obj_scale[w % obj_scale.shape[0]]
-    nk = kp_err.shape[1]
-    nm = obj_kp.shape[0]
+def _make_reward_keypoints_kernel(multi_object: bool):
+    """:data:`reward_keypoints_kernel` (one object: ``obj_kp`` [M]) or its multi-object twin (``obj_kp`` [P, M])."""
+    ObjKp, _, _ = _object_types(multi_object)
 
-    wrist = body_q[b0]
-    obj = body_q[b0 + obj_body]
+    @wp.kernel(module="unique")
+    def reward_keypoints_kernel(
+        # Model:
+        bodies_per_world: int,
+        kp_body: wp.array[int],
+        kp_offset: wp.array[wp.vec3],
+        obj_kp: ObjKp,
+        # Data in:
+        body_q: wp.array[wp.transform],
+        env_frame: wp.array[int],
+        obj_scale: wp.array[float],
+        ref_keypoints: wp.array2d[wp.vec3],
+        ref_obj_pos: wp.array[wp.vec3],
+        ref_obj_quat: wp.array[wp.quat],
+        # Data out:
+        kp_err: wp.array2d[wp.vec3],
+        kp_dmin2: wp.array2d[float],
+    ):
+        """Per (world, hand keypoint): the keypoint's error ``h_k - ĥ_k`` and its squared distance to the closest
+        reference object keypoint. The O(K·M) part of the reward, spread over K threads a world so that it does not
+        serialise in one (latency-bound) thread; ``compute_reward_kernel`` reduces the rows."""
+        w, k = wp.tid()
+        t = env_frame[w]
+        s = obj_scale[w % obj_scale.shape[0]]
+        hr = ref_keypoints[t, k]
+        h = wp.transform_point(body_q[w * bodies_per_world + kp_body[k]], kp_offset[k])
+        kp_err[w, k] = h - hr
+        # in the reference object's frame: |R (s p_m) + x - ĥ| = |s p_m - R^T (ĥ - x)|
+        q = wp.quat_rotate_inv(ref_obj_quat[t], hr - ref_obj_pos[t])
+        d2 = float(1.0e12)
+        if wp.static(multi_object):
+            row = w % obj_kp.shape[0]
+            for m in range(obj_kp.shape[1]):
+                d = obj_kp[row, m] * s - q
+                d2 = wp.min(d2, wp.dot(d, d))
+        else:
+            for m in range(obj_kp.shape[0]):
+                d = obj_kp[m] * s - q
+                d2 = wp.min(d2, wp.dot(d, d))
+        kp_dmin2[w, k] = d2
 
-    # sums over the hand keypoints (from the (world, keypoint) rows), object keypoints, finger DoF, fingertips
-    e_p = float(0.0)
-    e_h = float(0.0)
-    sum_b = wp.vec3(0.0)
-    d2_min = float(1.0e12)
-    for k in range(nk):
-        d = kp_err[w, k]
-        e_p += wp.dot(d, d)
-        e_h += wp.length(d)
-        sum_b += d
-        d2_min = wp.min(d2_min, kp_dmin2[w, k])
-    # object keypoint errors a_m = o_m - ô_m = A p_m + c with A = s (R - R̂), c = x - x̂, summed in closed form from the
-    # keypoints' first and second moments (kp_sum = Σ p_m, kp_m2 = Σ p_m p_mᵀ): O(1) instead of O(M) transforms
-    amat = s * (wp.quat_to_matrix(wp.transform_get_rotation(obj)) - wp.quat_to_matrix(ref_obj_quat[t]))
-    c = wp.transform_get_translation(obj) - ref_obj_pos[t]
-    ap = amat * kp_sum
-    sum_a = ap + float(nm) * c
-    sum_aa = wp.trace(amat * kp_m2 * wp.transpose(amat)) + 2.0 * wp.dot(c, ap) + float(nm) * wp.dot(c, c)
-    e_r = float(0.0)
-    for i in range(num_fingers):
-        dq = joint_q[qo + 6 + i] - ref_finger_q[t, i]
-        e_r += dq * dq
-    mismatch = float(0.0)
-    labelled = int(0)
-    for f in range(tip_count):
-        if tip_contact[w, f] != ref_contact[t, f]:
-            mismatch += 1.0
-        if ref_contact[t, f] != 0:
-            labelled = 1
-    # e_interact = mean_{k,m} |a_m - b_k|^2 with a_m = o_m - ô_m, b_k = h_k - ĥ_k
-    #            = mean|a|^2 + mean|b|^2 - 2 mean(a)·mean(b): O(K + M) instead of O(K·M)
-    mean_a = sum_a / float(nm)
-    mean_b = sum_b / float(nk)
-    e_int = wp.max(sum_aa / float(nm) + e_p / float(nk) - 2.0 * wp.dot(mean_a, mean_b), 0.0)
-    e_p /= float(nk)
-    e_h /= float(nk)
-    e_r /= float(num_fingers)
-    d_min = wp.sqrt(d2_min)
+    return reward_keypoints_kernel
 
-    dwp = wp.transform_get_translation(wrist) - ref_wrist_pos[t]
-    e_wp = wp.dot(dwp, dwp)
-    a_w = quat_angle(wp.quat_inverse(ref_wrist_quat[t]) * wp.transform_get_rotation(wrist))
-    dop = wp.transform_get_translation(obj) - ref_obj_pos[t]
-    e_op = wp.dot(dop, dop)
-    a_o = quat_angle(wp.quat_inverse(ref_obj_quat[t]) * wp.transform_get_rotation(obj))
-    e_c = mismatch / float(wp.max(tip_count, 1))
-    if contact_form == 1:
-        e_c = float(0.0)
-        if (hand_contact[w] != 0) != (labelled != 0):
-            e_c = 1.0
 
-    li = lam[6] * (1.0 + interact_boost * wp.clamp(1.0 - d_min / interact_d0, 0.0, 1.0))
-    # the errors the terms see: squared SI units (form 0), or hand scale (form 1, see the module docstring)
-    x_p = e_p
-    x_wp = e_wp
-    x_op = e_op
-    x_int = e_int
-    x_wr = a_w * a_w
-    x_or = a_o * a_o
-    if error_form == 1:
-        x_p = wp.sqrt(e_p)
-        x_wp = wp.sqrt(e_wp)
-        x_op = wp.sqrt(e_op)
-        x_int = wp.sqrt(e_int)
-        x_wr = 0.5 * (1.0 - wp.cos(0.5 * a_w))
-        x_or = 0.5 * (1.0 - wp.cos(0.5 * a_o))
-    r_p = wp.exp(-lam_p[w] * x_p)
-    r_r = wp.exp(-lam_r[w] * e_r)
-    r_wp = wp.exp(-lam[2] * x_wp)
-    r_wr = wp.exp(-lam[3] * x_wr)
-    r_op = wp.exp(-lam[4] * x_op)
-    r_or = wp.exp(-lam[5] * x_or)
-    r_int = wp.exp(-li * x_int)
-    r_c = wp.exp(-lam[7] * e_c)
-    terms[w, 0] = r_p
-    terms[w, 1] = r_r
-    terms[w, 2] = r_wp
-    terms[w, 3] = r_wr
-    terms[w, 4] = r_op
-    terms[w, 5] = r_or
-    terms[w, 6] = r_int
-    terms[w, 7] = r_c
-    reward[w] = r_p * r_r * r_wp * r_wr * r_op * r_or * r_int * r_c
+def _make_compute_reward_kernel(multi_object: bool):
+    """:data:`compute_reward_kernel` (one object: ``obj_kp`` [M], the moments ``kp_sum``/``kp_m2`` as values) or its
+    multi-object twin (``obj_kp`` [P, M], ``kp_sum`` [P], ``kp_m2`` [P])."""
+    ObjKp, KpSum, KpM2 = _object_types(multi_object)
 
-    e_op_m = wp.sqrt(e_op)
-    metrics[w, 0] = e_op_m
-    metrics[w, 1] = a_o
-    metrics[w, 2] = e_h
-    metrics[w, 3] = wp.sqrt(e_wp)
-    metrics[w, 4] = 1.0 - mismatch / float(wp.max(tip_count, 1))
-    ok = int(0)
-    if e_op_m < success_op and e_h < success_h and a_o < success_or:
-        ok = 1
-    frame_success[w] = ok
-    bad = int(0)
-    if e_op_m > fail_op or e_h > fail_h:
-        bad = 1
-    failed[w] = bad
+    @wp.kernel(module="unique")
+    def compute_reward_kernel(
+        # Model:
+        bodies_per_world: int,
+        coords_per_world: int,
+        num_fingers: int,
+        tip_count: int,
+        obj_body: int,
+        obj_kp: ObjKp,
+        kp_sum: KpSum,
+        kp_m2: KpM2,
+        lam: wp.array[float],
+        lam_p: wp.array[float],
+        lam_r: wp.array[float],
+        interact_boost: float,
+        interact_d0: float,
+        error_form: int,
+        contact_form: int,
+        success_op: float,
+        success_h: float,
+        success_or: float,
+        fail_op: float,
+        fail_h: float,
+        # Data in:
+        body_q: wp.array[wp.transform],
+        joint_q: wp.array[float],
+        kp_err: wp.array2d[wp.vec3],
+        kp_dmin2: wp.array2d[float],
+        tip_contact: wp.array2d[int],
+        hand_contact: wp.array[int],
+        env_frame: wp.array[int],
+        obj_scale: wp.array[float],
+        ref_wrist_pos: wp.array[wp.vec3],
+        ref_wrist_quat: wp.array[wp.quat],
+        ref_finger_q: wp.array2d[float],
+        ref_obj_pos: wp.array[wp.vec3],
+        ref_obj_quat: wp.array[wp.quat],
+        ref_contact: wp.array2d[int],
+        # Data out:
+        reward: wp.array[float],
+        terms: wp.array2d[float],
+        metrics: wp.array2d[float],
+        frame_success: wp.array[int],
+        failed: wp.array[int],
+    ):
+        w = wp.tid()
+        b0 = w * bodies_per_world
+        qo = w * coords_per_world
+        t = env_frame[w]
+        s = obj_scale[w % obj_scale.shape[0]]
+        nk = kp_err.shape[1]
+        if wp.static(multi_object):
+            nm = obj_kp.shape[1]
+            sum_p = kp_sum[w % kp_sum.shape[0]]
+            m2_p = kp_m2[w % kp_m2.shape[0]]
+        else:
+            nm = obj_kp.shape[0]
+            sum_p = kp_sum
+            m2_p = kp_m2
+
+        wrist = body_q[b0]
+        obj = body_q[b0 + obj_body]
+
+        # sums over the hand keypoints (from the (world, keypoint) rows), object keypoints, finger DoF, fingertips
+        e_p = float(0.0)
+        e_h = float(0.0)
+        sum_b = wp.vec3(0.0)
+        d2_min = float(1.0e12)
+        for k in range(nk):
+            d = kp_err[w, k]
+            e_p += wp.dot(d, d)
+            e_h += wp.length(d)
+            sum_b += d
+            d2_min = wp.min(d2_min, kp_dmin2[w, k])
+        # object keypoint errors a_m = o_m - ô_m = A p_m + c with A = s (R - R̂), c = x - x̂, summed in closed form from the
+        # keypoints' first and second moments (kp_sum = Σ p_m, kp_m2 = Σ p_m p_mᵀ): O(1) instead of O(M) transforms
+        amat = s * (wp.quat_to_matrix(wp.transform_get_rotation(obj)) - wp.quat_to_matrix(ref_obj_quat[t]))
+        c = wp.transform_get_translation(obj) - ref_obj_pos[t]
+        ap = amat * sum_p
+        sum_a = ap + float(nm) * c
+        sum_aa = wp.trace(amat * m2_p * wp.transpose(amat)) + 2.0 * wp.dot(c, ap) + float(nm) * wp.dot(c, c)
+        e_r = float(0.0)
+        for i in range(num_fingers):
+            dq = joint_q[qo + 6 + i] - ref_finger_q[t, i]
+            e_r += dq * dq
+        mismatch = float(0.0)
+        labelled = int(0)
+        for f in range(tip_count):
+            if tip_contact[w, f] != ref_contact[t, f]:
+                mismatch += 1.0
+            if ref_contact[t, f] != 0:
+                labelled = 1
+        # e_interact = mean_{k,m} |a_m - b_k|^2 with a_m = o_m - ô_m, b_k = h_k - ĥ_k
+        #            = mean|a|^2 + mean|b|^2 - 2 mean(a)·mean(b): O(K + M) instead of O(K·M)
+        mean_a = sum_a / float(nm)
+        mean_b = sum_b / float(nk)
+        e_int = wp.max(sum_aa / float(nm) + e_p / float(nk) - 2.0 * wp.dot(mean_a, mean_b), 0.0)
+        e_p /= float(nk)
+        e_h /= float(nk)
+        e_r /= float(num_fingers)
+        d_min = wp.sqrt(d2_min)
+
+        dwp = wp.transform_get_translation(wrist) - ref_wrist_pos[t]
+        e_wp = wp.dot(dwp, dwp)
+        a_w = quat_angle(wp.quat_inverse(ref_wrist_quat[t]) * wp.transform_get_rotation(wrist))
+        dop = wp.transform_get_translation(obj) - ref_obj_pos[t]
+        e_op = wp.dot(dop, dop)
+        a_o = quat_angle(wp.quat_inverse(ref_obj_quat[t]) * wp.transform_get_rotation(obj))
+        e_c = mismatch / float(wp.max(tip_count, 1))
+        if contact_form == 1:
+            e_c = float(0.0)
+            if (hand_contact[w] != 0) != (labelled != 0):
+                e_c = 1.0
+
+        li = lam[6] * (1.0 + interact_boost * wp.clamp(1.0 - d_min / interact_d0, 0.0, 1.0))
+        # the errors the terms see: squared SI units (form 0), or hand scale (form 1, see the module docstring)
+        x_p = e_p
+        x_wp = e_wp
+        x_op = e_op
+        x_int = e_int
+        x_wr = a_w * a_w
+        x_or = a_o * a_o
+        if error_form == 1:
+            x_p = wp.sqrt(e_p)
+            x_wp = wp.sqrt(e_wp)
+            x_op = wp.sqrt(e_op)
+            x_int = wp.sqrt(e_int)
+            x_wr = 0.5 * (1.0 - wp.cos(0.5 * a_w))
+            x_or = 0.5 * (1.0 - wp.cos(0.5 * a_o))
+        r_p = wp.exp(-lam_p[w] * x_p)
+        r_r = wp.exp(-lam_r[w] * e_r)
+        r_wp = wp.exp(-lam[2] * x_wp)
+        r_wr = wp.exp(-lam[3] * x_wr)
+        r_op = wp.exp(-lam[4] * x_op)
+        r_or = wp.exp(-lam[5] * x_or)
+        r_int = wp.exp(-li * x_int)
+        r_c = wp.exp(-lam[7] * e_c)
+        terms[w, 0] = r_p
+        terms[w, 1] = r_r
+        terms[w, 2] = r_wp
+        terms[w, 3] = r_wr
+        terms[w, 4] = r_op
+        terms[w, 5] = r_or
+        terms[w, 6] = r_int
+        terms[w, 7] = r_c
+        reward[w] = r_p * r_r * r_wp * r_wr * r_op * r_or * r_int * r_c
+
+        e_op_m = wp.sqrt(e_op)
+        metrics[w, 0] = e_op_m
+        metrics[w, 1] = a_o
+        metrics[w, 2] = e_h
+        metrics[w, 3] = wp.sqrt(e_wp)
+        metrics[w, 4] = 1.0 - mismatch / float(wp.max(tip_count, 1))
+        ok = int(0)
+        if e_op_m < success_op and e_h < success_h and a_o < success_or:
+            ok = 1
+        frame_success[w] = ok
+        bad = int(0)
+        if e_op_m > fail_op or e_h > fail_h:
+            bad = 1
+        failed[w] = bad
+
+    return compute_reward_kernel
+
+
+reward_keypoints_kernel = _make_reward_keypoints_kernel(False)
+"""Per (world, hand keypoint) rows of the reward, one object shared by every world."""
+reward_keypoints_multi_object_kernel = _make_reward_keypoints_kernel(True)
+"""The same with one object per slot of the world pattern (``obj_kp`` [P, M])."""
+compute_reward_kernel = _make_compute_reward_kernel(False)
+"""The per-world reward, errors, success and failure, one object shared by every world."""
+compute_reward_multi_object_kernel = _make_compute_reward_kernel(True)
+"""The same with one object per slot of the world pattern (``obj_kp`` [P, M], moments [P])."""
 
 
 def object_keypoint_moments(obj_kp) -> tuple:
@@ -247,6 +293,15 @@ def object_keypoint_moments(obj_kp) -> tuple:
     in float64: :data:`compute_reward_kernel` sums the object-keypoint errors from them in closed form."""
     p = np.asarray(obj_kp, dtype=np.float64).reshape(-1, 3)
     return wp.vec3(*p.sum(axis=0).tolist()), wp.mat33(*(p.T @ p).ravel().tolist())
+
+
+def object_keypoint_moment_rows(obj_kp, device) -> tuple:
+    """:func:`object_keypoint_moments` of each row of ``obj_kp`` [P, M, 3] (one object per slot of the world pattern),
+    as device arrays ``(wp.array[wp.vec3] [P], wp.array[wp.mat33] [P])``."""
+    p = np.asarray(obj_kp, dtype=np.float64).reshape(len(obj_kp), -1, 3)
+    m2 = np.einsum("pmi,pmj->pij", p, p)
+    return (wp.array(p.sum(axis=1).astype(np.float32), dtype=wp.vec3, device=device),
+            wp.array(m2.astype(np.float32), dtype=wp.mat33, device=device))
 
 
 def launch_reward(
@@ -260,8 +315,10 @@ def launch_reward(
 ) -> list:
     """Launch the reward's two kernels (per (world, keypoint), then per world).
 
-    ``model``: bodies_per_world, coords_per_world, num_fingers, kp_body, kp_offset, tip_count, obj_body, obj_kp,
-    obj_kp_sum and obj_kp_m2 (optional: :func:`object_keypoint_moments` of obj_kp, computed here if absent), lam, lam_p, lam_r, interact_boost, interact_d0, error_form and contact_form (optional, default 0), success_op,
+    ``model``: bodies_per_world, coords_per_world, num_fingers, kp_body, kp_offset, tip_count, obj_body, obj_kp ([M],
+    or [P, M] with one object per slot of the world pattern: world w reads row w % P, and the multi-object kernels run),
+    obj_kp_sum and obj_kp_m2 (optional: :func:`object_keypoint_moments` of obj_kp, or with [P, M] keypoints
+    :func:`object_keypoint_moment_rows`, computed here if absent), lam, lam_p, lam_r, interact_boost, interact_d0, error_form and contact_form (optional, default 0), success_op,
     success_h, success_or [rad], fail_op, fail_h. ``data``: body_q, joint_q, tip_contact, hand_contact (needed with contact_form 1),
     env_frame, obj_scale and the ``ref_*`` arrays. ``outputs``: reward, terms, metrics,
     frame_success, failed. ``scratch``: the (kp_err [N, K] vec3, kp_dmin2 [N, K] float) rows, allocated here if
@@ -282,8 +339,11 @@ def launch_reward(
     scalars = [m[k] for k in ("lam", "lam_p", "lam_r", "interact_boost", "interact_d0")]
     scalars += [int(m.get("error_form", 0)), int(m.get("contact_form", 0))]
     scalars += [m[k] for k in ("success_op", "success_h", "success_or", "fail_op", "fail_h")]
+    multi = m["obj_kp"].ndim == 2
     if "obj_kp_sum" in m and "obj_kp_m2" in m:
         kp_sum, kp_m2 = m["obj_kp_sum"], m["obj_kp_m2"]
+    elif multi:  # a device-to-host copy, as below
+        kp_sum, kp_m2 = object_keypoint_moment_rows(m["obj_kp"].numpy(), device)
     else:  # a device-to-host copy: callers that launch often (the env) pass the moments, see object_keypoint_moments
         kp_sum, kp_m2 = object_keypoint_moments(m["obj_kp"].numpy())
     nk = m["kp_body"].shape[0]
@@ -291,7 +351,7 @@ def launch_reward(
         scratch = (wp.empty((num_envs, nk), dtype=wp.vec3, device=device), wp.empty((num_envs, nk), dtype=float, device=device))
     kp_err, kp_dmin2 = scratch
     first = wp.launch(
-        reward_keypoints_kernel,
+        reward_keypoints_multi_object_kernel if multi else reward_keypoints_kernel,
         dim=(num_envs, nk),
         inputs=[m["bodies_per_world"], m["kp_body"], m["kp_offset"], m["obj_kp"], d["body_q"], d["env_frame"], d["obj_scale"],
                 d["ref_keypoints"], d["ref_obj_pos"], d["ref_obj_quat"]],
@@ -300,7 +360,7 @@ def launch_reward(
         record_cmd=record_cmd,
     )
     second = wp.launch(
-        compute_reward_kernel,
+        compute_reward_multi_object_kernel if multi else compute_reward_kernel,
         dim=num_envs,
         block_dim=PER_WORLD_BLOCK_DIM,
         inputs=[m[k] for k in ("bodies_per_world", "coords_per_world", "num_fingers", "tip_count", "obj_body", "obj_kp")]
