@@ -1,0 +1,177 @@
+"""The paper's evaluation protocol: one episode success rule per skill, computed from a recorded rollout trace.
+
+The rules are those of the official release (``wyhuai/Hand-Object-Tracking``, ``hot/metric/*_metric.py``), which
+decides success per episode, not per frame as :mod:`hot_warp.eval`'s SR does (docs/metrics.md, "The paper's
+protocol"). A :class:`Trace` holds, per policy step ``n = 0 .. length - 1`` (the state after ``n + 1`` steps from the
+episode's first frame, the release's ``progress``), the wrist and object positions, the object's linear velocity and
+the paper's errors: ``e_op`` the mean absolute per-axis error over the object keypoints [cm] (:func:`paper_e_op`, not
+our centre distance), ``e_or`` the object rotation error [deg], ``e_h`` the hand MPJPE [cm]. "Distance" is
+‖object position − wrist position‖ [m]; heights are measured from the table (``table_height``).
+
+Frame numbers: the release fixes them for its own clips (Grasp 180 frames, Place 220, the others as
+:data:`PAPER_LENGTHS`). A paper frame ``f`` maps to our frame ``f · s`` (rounded half up) with ``s = length / PAPER_LENGTHS[skill]``
+(``length`` the episode's step count), and frame-count thresholds scale by ``s``; at ``s = 1`` the rules are the
+release's. Move's rule is already relative to the episode (20 frames after its start, 5 before its end) and is not
+scaled. A rollout that ended early (a trace shorter than ``length``) fails every check of a frame it did not reach.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .rotations import quat_rotate
+
+SKILLS = ("grasp", "place", "move", "rotate", "regrasp", "catch", "throw")
+"""Skills with a rule."""
+
+PAPER_LENGTHS = {"grasp": 180, "place": 220, "rotate": 111, "regrasp": 117, "catch": 89, "throw": 35}
+"""Episode length [steps] the release's frame numbers refer to: Grasp and Place from the release's per-frame arrays
+(180, 220); the others give no length, so the frame after their last checked frame (Rotate 110, Regrasp 116, Catch 88,
+Throw 34): the last check lands on our last frame."""
+
+
+@dataclasses.dataclass
+class Trace:
+    """One rollout's per-step record (``T <= length`` rows; row n is the state after n + 1 policy steps)."""
+
+    wrist_pos: np.ndarray
+    """[T, 3] wrist (hand root) position, world [m]."""
+    obj_pos: np.ndarray
+    """[T, 3] object position, world [m]."""
+    obj_vel: np.ndarray
+    """[T, 3] object linear velocity, world [m/s]."""
+    e_op: np.ndarray
+    """[T] mean absolute per-axis error over the object keypoints [cm] (:func:`paper_e_op`)."""
+    e_or: np.ndarray
+    """[T] object rotation error [deg]."""
+    e_h: np.ndarray
+    """[T] hand MPJPE [cm]."""
+    table_height: float | np.ndarray = 0.0
+    """Height of the table (our ground plane: 0) [m], one value or [T]."""
+    length: int | None = None
+    """Steps of the full episode (None: T, the rollout ran to its end)."""
+
+    def __post_init__(self) -> None:
+        for k in ("wrist_pos", "obj_pos", "obj_vel"):
+            setattr(self, k, np.asarray(getattr(self, k), dtype=np.float64).reshape(-1, 3))
+        for k in ("e_op", "e_or", "e_h"):
+            setattr(self, k, np.asarray(getattr(self, k), dtype=np.float64).reshape(-1))
+        t = len(self.wrist_pos)
+        if any(len(getattr(self, k)) != t for k in ("obj_pos", "obj_vel", "e_op", "e_or", "e_h")):
+            raise ValueError("Trace: every per-step array needs the same number of rows")
+        if self.length is None:
+            self.length = t
+        if self.length < t:
+            raise ValueError(f"Trace: {t} rows for an episode of {self.length} steps")
+
+    @property
+    def steps(self) -> int:
+        """Rows recorded (T)."""
+        return len(self.wrist_pos)
+
+
+def paper_e_op(obj_pos, obj_quat, ref_pos, ref_quat, keypoints, scale: float = 1.0) -> np.ndarray:
+    """The paper's E_op [cm] per frame: the mean over the object keypoints and the three axes of |simulated −
+    reference keypoint coordinate| (the release's ``mean(sqrt((ref - cur)**2)) * 100``).
+
+    Args:
+        obj_pos, ref_pos: [T, 3] simulated and reference object positions [m].
+        obj_quat, ref_quat: [T, 4] orientations, xyzw.
+        keypoints: [M, 3] the object's keypoints in its body frame at nominal size [m].
+        scale: the object's scale (keypoints scale with it).
+    """
+    kp = np.asarray(keypoints, dtype=np.float64)[None] * float(scale)
+    obj_quat, ref_quat = np.asarray(obj_quat, np.float64), np.asarray(ref_quat, np.float64)
+    cur = quat_rotate(obj_quat[:, None], kp) + np.asarray(obj_pos, np.float64)[:, None]
+    ref = quat_rotate(ref_quat[:, None], kp) + np.asarray(ref_pos, np.float64)[:, None]
+    return np.abs(cur - ref).mean(axis=(1, 2)) * 100.0
+
+
+def reference_trace(wrist_pos, obj_pos, fps: float = 60.0, table_height: float = 0.0) -> Trace:
+    """The trace of a perfect tracker of a clip of L + 1 frames (an episode of L steps from frame 0): the reference's
+    own wrist and object positions at frames 1..L, the object's velocity by finite differences, zero errors. Its
+    :func:`episode_success` says whether the rule can pass on the clip at all."""
+    wrist_pos, obj_pos = np.asarray(wrist_pos, np.float64), np.asarray(obj_pos, np.float64)
+    zeros = np.zeros(len(obj_pos) - 1)
+    return Trace(wrist_pos=wrist_pos[1:], obj_pos=obj_pos[1:], obj_vel=np.diff(obj_pos, axis=0) * fps,
+                 e_op=zeros, e_or=zeros, e_h=zeros, table_height=table_height)
+
+
+def time_scale(skill: str, length: int) -> float:
+    """``s``: our steps per paper frame for an episode of ``length`` steps (1 for Move, whose rule is relative)."""
+    return 1.0 if skill == "move" else float(length) / PAPER_LENGTHS[skill]
+
+
+def paper_frame(f: float, s: float, length: int) -> int:
+    """Our step index of paper frame ``f`` at scale ``s``: ``f · s`` rounded half up, within the episode."""
+    return int(min(max(np.floor(f * s + 0.5), 0), length - 1))
+
+
+def _padded(x: np.ndarray, length: int) -> np.ndarray:
+    """``x`` [T, ...] extended to ``length`` rows with NaN (a step the rollout did not reach fails every test)."""
+    out = np.full((length,) + x.shape[1:], np.nan)
+    out[: len(x)] = x
+    return out
+
+
+def frame_checks(skill: str, trace: Trace) -> tuple[np.ndarray, np.ndarray]:
+    """(passed [length] bool, checked [length] bool): each step's test under the skill's rule and whether the rule
+    reads it. :func:`episode_success` combines them (a count for Grasp and Place, all checked steps otherwise)."""
+    if skill not in SKILLS:
+        raise ValueError(f"no paper rule for skill '{skill}' (rules: {', '.join(SKILLS)})")
+    L = int(trace.length)
+    s = time_scale(skill, L)
+    n = np.arange(L)
+    wrist, obj, vel = _padded(trace.wrist_pos, L), _padded(trace.obj_pos, L), _padded(trace.obj_vel, L)
+    e_op, e_or, e_h = _padded(trace.e_op, L), _padded(trace.e_or, L), _padded(trace.e_h, L)
+    table = _padded(np.broadcast_to(np.asarray(trace.table_height, np.float64), (trace.steps,)), L)
+    dist = np.linalg.norm(obj - wrist, axis=1)
+    speed = np.linalg.norm(vel, axis=1)
+    near = dist < 0.3
+    with np.errstate(invalid="ignore"):
+        if skill == "grasp":
+            # from frame 50: near the wrist, not sliding (signed vx, vy: as the release), 0.1 m up; before: slow
+            late = n >= paper_frame(50, s, L)
+            held = near & (vel[:, 0] < 0.1) & (vel[:, 1] < 0.1) & (obj[:, 2] - table >= 0.1)
+            return np.where(late, held, speed <= 0.2), np.ones(L, dtype=bool)
+        if skill == "place":
+            early = n <= paper_frame(160, s, L)
+            carried = near & (vel[:, 0] < 0.1) & (vel[:, 1] < 0.1) & (vel[:, 2] <= 0.1)
+            return np.where(early, carried, speed <= 0.4), np.ones(L, dtype=bool)
+        if skill == "move":
+            return (e_op < 12.0) & (e_or < 90.0) & (e_h < 25.0), (n > 20) & (n < L - 5)
+        if skill == "rotate":
+            checked = np.isin(n, [paper_frame(f, s, L) for f in (20, 50, 110)])
+            return near & (e_op < 20.0) & (e_or < 20.0), checked
+        if skill == "regrasp":
+            checked = np.isin(n, [paper_frame(f, s, L) for f in (30, 116)])
+            return near & (e_h < 5.0) & (e_op < 5.0) & (e_or < 20.0), checked
+        if skill == "catch":
+            # every step after frame 50 up to frame 88 (where the release reads the result): near, both 0.3 m up
+            checked = (n > paper_frame(50, s, L)) & (n <= paper_frame(88, s, L))
+            return near & (obj[:, 2] - table > 0.3) & (wrist[:, 2] - table > 0.3), checked
+        # throw: frames 30 to 34
+        checked = (n >= paper_frame(30, s, L)) & (n <= paper_frame(34, s, L))
+        return (e_h < 40.0) & (e_op < 40.0) & (e_or < 90.0), checked
+
+
+COUNT_RULES = {"grasp": 120, "place": 190}
+"""Skills whose episode succeeds when more than this many (paper) frames pass, scaled by ``s``."""
+
+
+def episode_success(skill: str, trace: Trace) -> bool:
+    """The episode's success under the skill's paper rule (module docstring)."""
+    passed, checked = frame_checks(skill, trace)
+    if skill in COUNT_RULES:
+        return bool(passed.sum() > COUNT_RULES[skill] * time_scale(skill, int(trace.length)))
+    return bool(np.all(passed[checked]))
+
+
+def success_rate(skill: str, traces) -> float:
+    """Share of the traces whose episode succeeds (the paper's SR of a skill)."""
+    traces = list(traces)
+    if not traces:
+        raise ValueError("success_rate: no traces")
+    return float(np.mean([episode_success(skill, t) for t in traces]))
