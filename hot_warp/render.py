@@ -11,7 +11,7 @@ frame (``--seed``/``--perturb-scale`` draw the initial-state perturbation, none 
 mean action, or Open-Loop; every frame shows the skill, the frame, whether it succeeds by the eval's rule
 (``hot_warp.eval``; after a failure the rollout goes on, unreset, and its frames count as failed) and E_op / E_h.
 ``--side-by-side`` puts HOT and Open-Loop of the same clip and seed next to each other. The camera is fixed for
-the clip, framing the object's path. Frames are drawn by MuJoCo's offscreen renderer through EGL: no display is
+the clip, framing the paths of the object and the hand. Frames are drawn by MuJoCo's offscreen renderer through EGL: no display is
 needed (Mesa's software EGL on a CPU machine; ``MUJOCO_GL=osmesa`` is the other headless choice). ``.mp4`` or
 ``.gif`` by the ``--out`` suffix; ``--stride``/``--frames``/``--width`` keep a gif small. Needs the ``render``
 extra (``pip install -e '.[render]'``; ``make venv`` installs it).
@@ -24,8 +24,8 @@ import os
 import sys
 
 from .cli import ArgumentParser, UserError, run_cli
-from .rendering import render_video, scene_model
 from .playback import first_frames, load_policy, playback_env, playback_setup, record, reference_trajectory
+from .rendering import render_video, scene_model
 
 
 def _parser() -> ArgumentParser:
