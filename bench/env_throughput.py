@@ -57,38 +57,37 @@ count of the last substep; ``terminate_reset`` is ``advance_and_terminate`` + ``
 
 def stage_fns(env) -> list:
     """``(name, fn)`` per :data:`STAGES`: the launches of :meth:`TrackingEnv._simulate` (open-loop actions), split."""
-    from hot_warp import env as env_mod  # noqa: PLC0415  (the names TrackingEnv itself calls)
 
     def physics():
         dt = 1.0 / (env.fps * env.cfg.substeps)
         for sub in range(env.cfg.substeps):
             env.state_0.clear_forces()
-            env_mod.apply_pushes(env, env.state_0)  # the object push (an MDP kernel, µs) rides with the substep
+            env.apply_pushes(env.state_0)  # the object push (an MDP kernel, µs) rides with the substep
             last = sub == env.cfg.substeps - 1
             env.solver.step(env.state_0, env.state_1, env.control, env.contacts, dt, observables=env.observables if last else None)
             env.state_0, env.state_1 = env.state_1, env.state_0
 
     def contacts():
         if env.overflow is not None:
-            env_mod.count_overflow(env)
-        env_mod.fingertip_contacts(env)
+            env.count_overflow()
+        env.fingertip_contacts()
 
     def terminate_reset():
-        env_mod.advance_and_terminate(env)
-        env_mod.reset_worlds(env, env.done)
+        env.advance_and_terminate()
+        env.reset_worlds(env.done)
 
     def actions():
-        env_mod.apply_actions(env, env.actions, open_loop=True)
-        env_mod.draw_pushes(env)
+        env.apply_actions(open_loop=True)
+        env.draw_pushes()
 
     fns = {
         "apply_actions": actions,
         "physics": physics,
-        "advance_frame": lambda: env_mod.advance_frame(env),
+        "advance_frame": lambda: env.advance_frame(),
         "contacts": contacts,
-        "reward": lambda: env_mod.compute_reward(env),
+        "reward": lambda: env.compute_reward(),
         "terminate_reset": terminate_reset,
-        "observations": lambda: env_mod.compute_observations(env),
+        "observations": lambda: env.compute_observations(),
     }
     return [(name, fns[name]) for name in STAGES]
 

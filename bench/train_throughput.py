@@ -50,7 +50,6 @@ import torch  # noqa: E402
 import warp as wp  # noqa: E402
 
 from bench.env_throughput import time_graph  # noqa: E402
-from hot_warp import env as env_mod  # noqa: E402
 from hot_warp.env import TrackingEnv  # noqa: E402
 from hot_warp.learn import STAGES, StageClock  # noqa: E402
 from hot_warp.policy import PRESETS, env_config, make_preset, make_runner, rsl_rl_config  # noqa: E402
@@ -82,13 +81,13 @@ def physics_fn(env):
     def physics():
         for sub in range(env.cfg.substeps):
             env.state_0.clear_forces()
-            env_mod.apply_pushes(env, env.state_0)
+            env.apply_pushes(env.state_0)
             last = sub == env.cfg.substeps - 1
             env.solver.step(env.state_0, env.state_1, env.control, env.contacts, dt,
                             observables=env.observables if last else None)
             env.state_0, env.state_1 = env.state_1, env.state_0
             if env.overflow is not None and last:
-                env_mod.count_overflow(env)
+                env.count_overflow()
 
     return physics
 
@@ -98,16 +97,16 @@ def instrument(env, vec, runner, clock) -> None:
     the normalisation, so that ``clock`` sees the stages (the work is the same as in one graph)."""
 
     def actions():
-        env_mod.apply_actions(env, env.actions, open_loop=False)
-        env_mod.draw_pushes(env)
+        env.apply_actions(open_loop=False)
+        env.draw_pushes()
 
     def rest():
-        env_mod.advance_frame(env)
-        env_mod.fingertip_contacts(env)
-        env_mod.compute_reward(env)
-        env_mod.advance_and_terminate(env)
-        env_mod.reset_worlds(env, env.done)
-        env_mod.compute_observations(env)
+        env.advance_frame()
+        env.fingertip_contacts()
+        env.compute_reward()
+        env.advance_and_terminate()
+        env.reset_worlds(env.done)
+        env.compute_observations()
 
     # the substeps swap state_0/state_1: an even substep count leaves them as captured (TrackingEnv._run's rule)
     parts = [("mdp", actions), ("physics", physics_fn(env)), ("mdp", rest)]

@@ -12,18 +12,42 @@ writes them without a copy or a host sync inside the step.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 import warp as wp
 
 from .assets.library import hand_usd_path, load_hand_spec, object_meta, object_usd_path, set_wrist_armature
 from .config import EnvConfig
-from .kernels.action import apply_actions
+from .kernels.action import apply_actions, wrist_mode
 from .kernels.push import apply_pushes, draw_pushes
-from .kernels.contacts import OVERFLOW_BITS, count_overflow, fingertip_contacts, overflow_bit_names
+from .kernels.contacts import OVERFLOW_BITS, count_overflow, fingertip_contacts
 from .kernels.observations import compute_observations, obs_layout
-from .kernels.reset import advance_and_terminate, advance_frame, reset_worlds
-from .kernels.reward import METRIC_NAMES, NUM_TERMS, TERM_NAMES, compute_reward, object_keypoint_moment_rows, object_keypoint_moments
+from .kernels.reset import SOLVER_ROWS, advance_and_terminate, advance_frame, clear_solver_rows, reset_worlds
+from .kernels.reward import (CONTACT_FORMS, ERROR_FORMS, METRIC_NAMES, NUM_TERMS, TERM_NAMES, compute_reward, object_keypoint_moment_rows,
+                             object_keypoint_moments)
+from .kernels.types import MdpData, MdpModel, Reference
+
+
+@functools.cache
+def overflow_bit_names() -> dict[int, str]:
+    """Bit index -> lower-case name of SolverMuJoCo's overflow mask: MuJoCo-Warp's ``OverflowType`` in bits 0-15
+    (``nefc`` = njmax, ``iterations``/``ls_iterations`` = the solver stopped at its iteration limit, ...) and
+    Newton's ``SolverMuJoCo.OverflowBits`` above (``solver_nconmax``, ``contact_pipeline``)."""
+    names = {}
+    try:
+        import mujoco_warp  # noqa: PLC0415
+
+        names.update({int(f.value).bit_length() - 1: f.name.lower() for f in mujoco_warp.OverflowType})
+    except (ImportError, AttributeError):
+        pass
+    try:
+        from newton.solvers import SolverMuJoCo  # noqa: PLC0415
+
+        names.update({int(f.value).bit_length() - 1: f.name.lower() for f in SolverMuJoCo.OverflowBits})
+    except (ImportError, AttributeError):
+        pass
+    return names
 
 
 def _world_means(values: np.ndarray, world: np.ndarray, n: int) -> np.ndarray:
@@ -74,21 +98,10 @@ def _match_object_colliders(worlds: list, obj_body: int, objects) -> list:
 
 
 @dataclasses.dataclass
-class ReferenceBank:
-    """Reference clips on the device (clip schema ``hot_warp.clips/1``, frames of all clips concatenated)."""
+class ReferenceBank(Reference):
+    """Reference clips on the device (clip schema ``hot_warp.clips/1``, frames of all clips concatenated): the
+    kernels' :class:`~hot_warp.kernels.types.Reference` plus the host-side clip table."""
 
-    wrist_pos: wp.array
-    wrist_quat: wp.array
-    finger_q: wp.array
-    """[T, D] where the reference fingers are (reset state, finger reward term)."""
-    finger_target: wp.array
-    """[T, D] the finger PD targets that produce them (Open-Loop's command, the policy's finger goal)."""
-    keypoints: wp.array
-    obj_pos: wp.array
-    obj_quat: wp.array
-    contact: wp.array
-    clip_start: wp.array
-    clip_len: wp.array
     skill_id: np.ndarray
     skills: list
     num_clips: int
@@ -436,9 +449,58 @@ class TrackingEnv:
         self.lam_p = zf(n)
         self.lam_r = zf(n)
         self.open_loop = False
+        self.mdp_model = self._mdp_model()
+        """The kernels' static structures (:class:`~hot_warp.kernels.types.MdpModel`)."""
+        self.mdp_data = self._mdp_data()
+        """The kernels' per-world buffers (:class:`~hot_warp.kernels.types.MdpData`, the same arrays as the env's)."""
         self._graph = None
         self._graph_open_loop = None
         self._torch = None
+
+    def _mdp_model(self) -> MdpModel:
+        """The static arrays and settings the stages read, from the config and the built model."""
+        cfg, rc, tc, pc, ac = self.cfg, self.cfg.reward, self.cfg.termination, self.cfg.perturb, self.cfg.action
+        if rc.error_form not in ERROR_FORMS:
+            raise ValueError(f"RewardConfig.error_form must be one of {ERROR_FORMS}, got {rc.error_form!r}")
+        if rc.contact_form not in CONTACT_FORMS:
+            raise ValueError(f"RewardConfig.contact_form must be one of {CONTACT_FORMS}, got {rc.contact_form!r}")
+        return MdpModel(
+            num_envs=self.num_envs, bodies_per_world=self.bodies_per_world, coords_per_world=self.coords_per_world,
+            dofs_per_world=self.dofs_per_world, num_fingers=self.num_fingers, num_tips=self.num_tips, obj_body=self.obj_body,
+            fps=float(self.fps), seed=self.seed, episode_length=cfg.episode_length,
+            finger_lower=self.finger_lower, finger_upper=self.finger_upper, kp_body=self.kp_body, kp_offset=self.kp_offset,
+            obj_kp=self.obj_kp, obj_kp_sum=self.obj_kp_moments[0], obj_kp_m2=self.obj_kp_moments[1], obj_support=self.obj_support,
+            obj_scale=self.obj_scale, obj_mass=self.obj_mass, obj_friction=self.obj_friction, shape_tip=self.shape_tip,
+            shape_role=self.shape_role, shape_world=self.model.shape_world, articulation_world=self.model.articulation_world,
+            wrist_pos_scale=ac.wrist_pos_scale, wrist_rot_scale=ac.wrist_rot_scale, wrist_mode=wrist_mode(ac),
+            finger_residual=float(ac.finger_residual), wrist_velocity_target=bool(ac.wrist_velocity_target),
+            wrist_velocity_max_accel=float(ac.wrist_velocity_max_accel), wrist_velocity_max_ang_accel=float(ac.wrist_velocity_max_ang_accel),
+            contact_force_threshold=cfg.contact_force_threshold,
+            reward_lambda=self.reward_lambda, interact_boost=rc.interact_boost, interact_d0=rc.interact_d0,
+            error_form=ERROR_FORMS.index(rc.error_form), contact_form=CONTACT_FORMS.index(rc.contact_form),
+            success_op=tc.success_obj_pos, success_h=tc.success_hand, success_or=tc.success_obj_rot, fail_op=tc.fail_obj_pos,
+            fail_h=tc.fail_hand, min_steps_before_fail=tc.min_steps_before_fail, max_body_speed=tc.max_body_speed,
+            push_prob=pc.push_prob, amp_dof=pc.amp_dof, amp_dof_vel=pc.amp_dof_vel, amp_obj_vel=pc.amp_obj_vel,
+            amp_obj_rot=pc.amp_obj_rot, amp_obj_pos_free=pc.amp_obj_pos_free, amp_obj_pos_contact=pc.amp_obj_pos_contact,
+            clip_lam_p=self.clip_lam_p, clip_lam_r=self.clip_lam_r, clip_perturb_prob=self.clip_perturb_prob,
+            clip_wrist_amp_pos=self.clip_wrist_amp_pos, clip_wrist_amp_rot=self.clip_wrist_amp_rot, clip_push_force=self.clip_push_force,
+        )
+
+    def _mdp_data(self) -> MdpData:
+        """The per-world buffers as one structure (the env's own arrays, not copies)."""
+        names = [f.name for f in dataclasses.fields(MdpData) if f.name not in ("kp_err", "kp_dmin2")]
+        return MdpData(kp_err=self.reward_scratch[0], kp_dmin2=self.reward_scratch[1], **{k: getattr(self, k) for k in names})
+
+    @property
+    def seed(self) -> int:
+        """Seed of the reset and push RNG streams (may be set between rollouts)."""
+        return self._seed
+
+    @seed.setter
+    def seed(self, value: int) -> None:
+        self._seed = int(value)
+        if getattr(self, "mdp_model", None) is not None:
+            self.mdp_model.seed = self._seed
 
     @staticmethod
     def _world_builder(hand: str, obj: str):
@@ -529,25 +591,62 @@ class TrackingEnv:
             builder.body_com[b] = wp.vec3(*(float(v) * k for v in builder.body_com[b]))
         return scales
 
-    # ---- stages ---------------------------------------------------------------------------------------
-    def _simulate(self, open_loop: bool) -> None:
+    # ---- stages: each one launch wrapper of kernels/ on the env's model, data and reference -------------
+    def apply_actions(self, open_loop: bool = False) -> None:
         apply_actions(self, self.actions, open_loop=open_loop)
-        draw_pushes(self)
+
+    def draw_pushes(self) -> None:
+        draw_pushes(self.mdp_model, self.mdp_data)
+
+    def apply_pushes(self, state) -> None:
+        apply_pushes(self.mdp_model, self.mdp_data, state)
+
+    def count_overflow(self) -> None:
+        count_overflow(self.mdp_data, self.overflow)
+
+    def advance_frame(self) -> None:
+        advance_frame(self.mdp_model, self.mdp_data)
+
+    def fingertip_contacts(self) -> None:
+        fingertip_contacts(self.mdp_model, self.mdp_data, self.contacts, self.contact_force)
+
+    def compute_reward(self) -> None:
+        compute_reward(self.mdp_model, self.mdp_data, self.ref, self.state_0)
+
+    def advance_and_terminate(self) -> None:
+        advance_and_terminate(self.mdp_model, self.mdp_data, self.state_0)
+
+    def reset_worlds(self, mask: wp.array) -> None:
+        """Re-initialise the worlds where ``mask`` is nonzero, recompute their body poses and clear their rows of the
+        solver's step-to-step arrays."""
+        import newton  # noqa: PLC0415
+
+        reset_worlds(self.mdp_model, self.mdp_data, self.ref, self.state_0, mask)
+        newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self.mdp_data.articulation_mask)
+        data = getattr(self.solver, "mjw_data", None)
+        clear_solver_rows([getattr(data, name, None) for name in SOLVER_ROWS], mask)
+
+    def compute_observations(self) -> None:
+        compute_observations(self.mdp_model, self.mdp_data, self.ref, self.state_0)
+
+    def _simulate(self, open_loop: bool) -> None:
+        self.apply_actions(open_loop)
+        self.draw_pushes()
         dt = 1.0 / (self.fps * self.cfg.substeps)
         for sub in range(self.cfg.substeps):
             self.state_0.clear_forces()
-            apply_pushes(self, self.state_0)
+            self.apply_pushes(self.state_0)
             last = sub == self.cfg.substeps - 1
             self.solver.step(self.state_0, self.state_1, self.control, self.contacts, dt, observables=self.observables if last else None)
             self.state_0, self.state_1 = self.state_1, self.state_0
             if self.overflow is not None and last:
-                count_overflow(self)
-        advance_frame(self)
-        fingertip_contacts(self)
-        compute_reward(self)
-        advance_and_terminate(self)
-        reset_worlds(self, self.done)
-        compute_observations(self)
+                self.count_overflow()
+        self.advance_frame()
+        self.fingertip_contacts()
+        self.compute_reward()
+        self.advance_and_terminate()
+        self.reset_worlds(self.done)
+        self.compute_observations()
 
     def _run(self, open_loop: bool) -> None:
         use_graph = self.cfg.use_cuda_graph and self.device.is_cuda and self.cfg.substeps % 2 == 0
@@ -583,12 +682,12 @@ class TrackingEnv:
                                  f"world {w} holds '{self.objects[self.world_object[w]]}' (see TrackingEnv.world_object)")
         self.force_clip.assign(np.broadcast_to(np.asarray(-1 if clips is None else clips, dtype=np.int32), (n,)).copy())
         self.force_frame.assign(np.broadcast_to(np.asarray(-1 if frames is None else frames, dtype=np.int32), (n,)).copy())
-        reset_worlds(self, self.all_mask)
+        self.reset_worlds(self.all_mask)
         self.force_clip.fill_(-1)
         self.force_frame.fill_(-1)
         self.tip_force.zero_()
         self.tip_contact.zero_()
-        compute_observations(self)
+        self.compute_observations()
         return self.torch["obs"], self.torch["privileged"]
 
     def step(self, actions=None, open_loop: bool | None = None):

@@ -22,6 +22,7 @@ where a held grasp squeezes), the same command Open-Loop sends: the finger actio
 import warp as wp
 
 from .math import quat_to_6d
+from .types import MdpData, MdpModel, Reference
 
 wp.set_module_options({"enable_backward": False})
 
@@ -350,44 +351,44 @@ compute_observations_multi_object_kernel = _make_observations_kernel(True, multi
 """The same with one object per slot of the world pattern (``obj_kp`` [P, M]; world ``w`` reads row ``w % P``)."""
 
 
-def compute_observations(env) -> None:
-    """Fill ``env.obs`` [O, N] and ``env.privileged`` [P, N] (the critic's extra terms; torch sees both transposed,
-    [N, O] and [N, P]) from the current state."""
+def compute_observations(m: MdpModel, d: MdpData, ref: Reference, state) -> None:
+    """Fill ``d.obs`` [O, N] and ``d.privileged`` [P, N] (the critic's extra terms; torch sees both transposed,
+    [N, O] and [N, P]) from ``state`` (a Newton ``State``)."""
     wp.launch(
-        compute_observations_multi_object_kernel if env.obj_kp.ndim == 2 else compute_observations_kernel,
-        dim=env.num_envs,
+        compute_observations_multi_object_kernel if m.obj_kp.ndim == 2 else compute_observations_kernel,
+        dim=m.num_envs,
         inputs=[
-            env.bodies_per_world,
-            env.coords_per_world,
-            env.dofs_per_world,
-            env.num_fingers,
-            env.kp_body,
-            env.kp_offset,
-            env.num_tips,
-            env.obj_body,
-            env.obj_kp,
-            float(env.fps),
-            env.state_0.body_q,
-            env.state_0.body_qd,
-            env.state_0.joint_q,
-            env.state_0.joint_qd,
-            env.tip_force,
-            env.tip_contact,
-            env.env_frame,
-            env.env_last,
-            env.env_phase,
-            env.obj_scale,
-            env.obj_mass,
-            env.obj_friction,
-            env.ref.wrist_pos,
-            env.ref.wrist_quat,
-            env.ref.finger_target,  # the finger goal is what Open-Loop commands (the action is an absolute PD target)
-            env.ref.obj_pos,
-            env.ref.obj_quat,
-            env.ref.contact,
-            env.wrist_target_pos,
-            env.wrist_target_quat,
+            m.bodies_per_world,
+            m.coords_per_world,
+            m.dofs_per_world,
+            m.num_fingers,
+            m.kp_body,
+            m.kp_offset,
+            m.num_tips,
+            m.obj_body,
+            m.obj_kp,
+            m.fps,
+            state.body_q,
+            state.body_qd,
+            state.joint_q,
+            state.joint_qd,
+            d.tip_force,
+            d.tip_contact,
+            d.env_frame,
+            d.env_last,
+            d.env_phase,
+            m.obj_scale,
+            m.obj_mass,
+            m.obj_friction,
+            ref.wrist_pos,
+            ref.wrist_quat,
+            ref.finger_target,  # the finger goal is what Open-Loop commands (the action is an absolute PD target)
+            ref.obj_pos,
+            ref.obj_quat,
+            ref.contact,
+            d.wrist_target_pos,
+            d.wrist_target_quat,
         ],
-        outputs=[env.obs, env.privileged],
-        device=env.device,
+        outputs=[d.obs, d.privileged],
+        device=d.obs.device,
     )

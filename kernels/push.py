@@ -10,6 +10,7 @@ held for that policy step (both substeps). Other worlds get zero. ``apply_pushes
 import warp as wp
 
 from .math import PER_WORLD_BLOCK_DIM
+from .types import MdpData, MdpModel
 
 wp.set_module_options({"enable_backward": False})
 
@@ -22,19 +23,19 @@ def draw_pushes_kernel(
     # Model:
     seed: int,
     prob: float,
-    clip_push_force: wp.array[float],
-    perturb_scale: wp.array[float],
+    clip_push_force_in: wp.array[float],
     # Data in:
-    step_counter: wp.array[int],
-    env_clip: wp.array[int],
+    perturb_scale_in: wp.array[float],
+    step_counter_in: wp.array[int],
+    env_clip_in: wp.array[int],
     # Data out:
-    push_force: wp.array[wp.vec3],
+    push_force_out: wp.array[wp.vec3],
 ):
     w = wp.tid()
-    n = push_force.shape[0]
-    state = wp.rand_init(seed + PUSH_STREAM, w + step_counter[0] * n)
-    s = perturb_scale[0]
-    fmax = clip_push_force[env_clip[w]] * s
+    n = push_force_out.shape[0]
+    state = wp.rand_init(seed + PUSH_STREAM, w + step_counter_in[0] * n)
+    s = perturb_scale_in[0]
+    fmax = clip_push_force_in[env_clip_in[w]] * s
     f = wp.vec3(0.0, 0.0, 0.0)
     u = wp.randf(state)
     if fmax > 0.0 and u < prob * s:
@@ -43,39 +44,43 @@ def draw_pushes_kernel(
         length = wp.length(d)
         if length > 1.0e-6:
             f = d * (m / length)
-    push_force[w] = f
+    push_force_out[w] = f
 
 
 @wp.kernel
 def apply_pushes_kernel(
+    # Model:
     bodies_per_world: int,
     obj_body: int,
-    push_force: wp.array[wp.vec3],
-    body_f: wp.array[wp.spatial_vector],
+    # Data in:
+    push_force_in: wp.array[wp.vec3],
+    # Data out:
+    body_f_out: wp.array[wp.spatial_vector],
 ):
     w = wp.tid()
-    body_f[w * bodies_per_world + obj_body] = wp.spatial_vector(push_force[w], wp.vec3(0.0, 0.0, 0.0))
+    body_f_out[w * bodies_per_world + obj_body] = wp.spatial_vector(push_force_in[w], wp.vec3(0.0, 0.0, 0.0))
 
 
-def draw_pushes(env) -> None:
-    """Draw this policy step's push per world into ``env.push_force``."""
+def draw_pushes(m: MdpModel, d: MdpData) -> None:
+    """Draw this policy step's push per world into ``d.push_force``."""
     wp.launch(
         draw_pushes_kernel,
-        dim=env.num_envs,
+        dim=m.num_envs,
         block_dim=PER_WORLD_BLOCK_DIM,
-        inputs=[env.seed, env.cfg.perturb.push_prob, env.clip_push_force, env.perturb_scale, env.step_counter, env.env_clip],
-        outputs=[env.push_force],
-        device=env.device,
+        inputs=[m.seed, m.push_prob, m.clip_push_force, d.perturb_scale, d.step_counter, d.env_clip],
+        outputs=[d.push_force],
+        device=d.push_force.device,
     )
 
 
-def apply_pushes(env, state) -> None:
-    """Write ``env.push_force`` as the object's external force in ``state.body_f`` (call after clear_forces)."""
+def apply_pushes(m: MdpModel, d: MdpData, state) -> None:
+    """Write ``d.push_force`` as the object's external force in ``state.body_f`` (a Newton ``State``; call after
+    clear_forces)."""
     wp.launch(
         apply_pushes_kernel,
-        dim=env.num_envs,
+        dim=m.num_envs,
         block_dim=PER_WORLD_BLOCK_DIM,
-        inputs=[env.bodies_per_world, env.obj_body, env.push_force],
+        inputs=[m.bodies_per_world, m.obj_body, d.push_force],
         outputs=[state.body_f],
-        device=env.device,
+        device=d.push_force.device,
     )

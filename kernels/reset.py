@@ -13,6 +13,7 @@
 import warp as wp
 
 from .math import PER_WORLD_BLOCK_DIM, euler_xyz_from_quat, euler_xyz_rates, quat_from_rotvec, quat_to_rotvec
+from .types import MdpData, MdpModel, Reference
 
 wp.set_module_options({"enable_backward": False})
 
@@ -367,138 +368,136 @@ def bump_counter_kernel(counter: wp.array[int]):
     counter[0] = counter[0] + 1
 
 
-def advance_frame(env) -> None:
-    wp.launch(advance_frame_kernel, dim=env.num_envs, inputs=[env.env_frame, env.env_step, env.env_last, env.env_first, env.env_phase], device=env.device)
+def advance_frame(m: MdpModel, d: MdpData) -> None:
+    wp.launch(advance_frame_kernel, dim=m.num_envs, inputs=[d.env_frame, d.env_step, d.env_last, d.env_first, d.env_phase], device=d.env_frame.device)
 
 
-def advance_and_terminate(env) -> None:
-    """Set ``env.done``, ``env.time_out``, ``env.nonfinite`` (1 non-finite state, 2 finite but a body over
-    ``max_body_speed``; both reset the world) and accumulate per-clip rewards."""
+def advance_and_terminate(m: MdpModel, d: MdpData, state) -> None:
+    """Set ``d.done``, ``d.time_out``, ``d.nonfinite`` (1 non-finite state, 2 finite but a body over
+    ``max_body_speed``; both reset the world) and accumulate per-clip rewards, from ``state`` (a Newton ``State``)."""
     wp.launch(
         advance_and_terminate_kernel,
-        dim=env.num_envs,
+        dim=m.num_envs,
         block_dim=PER_WORLD_BLOCK_DIM,
         inputs=[
-            env.bodies_per_world,
-            env.coords_per_world,
-            env.obj_body,
-            env.cfg.termination.min_steps_before_fail,
-            env.cfg.termination.max_body_speed,
-            env.state_0.body_q,
-            env.state_0.body_qd,
-            env.state_0.joint_q,
-            env.state_0.joint_qd,
-            env.dofs_per_world,
-            env.failed,
-            env.reward,
-            env.env_frame,
-            env.env_last,
-            env.env_step,
-            env.env_clip,
+            m.bodies_per_world,
+            m.coords_per_world,
+            m.obj_body,
+            m.min_steps_before_fail,
+            m.max_body_speed,
+            state.body_q,
+            state.body_qd,
+            state.joint_q,
+            state.joint_qd,
+            m.dofs_per_world,
+            d.failed,
+            d.reward,
+            d.env_frame,
+            d.env_last,
+            d.env_step,
+            d.env_clip,
         ],
-        outputs=[env.done, env.time_out, env.nonfinite, env.nonfinite_count, env.clip_reward_sum, env.clip_reward_count],
-        device=env.device,
+        outputs=[d.done, d.time_out, d.nonfinite, d.nonfinite_count, d.clip_reward_sum, d.clip_reward_count],
+        device=d.done.device,
     )
 
 
-def reset_worlds(env, mask: wp.array) -> None:
-    """Re-initialise the worlds where ``mask`` is nonzero (clip/frame from ``env.force_clip``/``env.force_frame``
-    where those are >= 0, else sampled), then recompute their body poses."""
-    import newton  # noqa: PLC0415
-
-    pc = env.cfg.perturb
-    wp.launch(bump_counter_kernel, dim=1, inputs=[env.step_counter], device=env.device)
+def reset_worlds(m: MdpModel, d: MdpData, ref: Reference, state, mask: wp.array) -> None:
+    """Re-initialise ``state``'s joint coordinates and velocities (a Newton ``State``) and the episode bookkeeping of
+    the worlds where ``mask`` is nonzero (clip/frame from ``d.force_clip``/``d.force_frame`` where those are >= 0,
+    else sampled), and set ``d.articulation_mask`` to their articulations. The caller then recomputes their body
+    poses (forward kinematics under that mask) and clears their solver rows (:func:`clear_solver_rows`)."""
+    dev = d.env_clip.device
+    wp.launch(bump_counter_kernel, dim=1, inputs=[d.step_counter], device=dev)
     wp.launch(
-        reset_worlds_multi_object_kernel if env.clip_cdf.ndim == 2 else reset_worlds_kernel,
-        dim=env.num_envs,
+        reset_worlds_multi_object_kernel if d.clip_cdf.ndim == 2 else reset_worlds_kernel,
+        dim=m.num_envs,
         block_dim=PER_WORLD_BLOCK_DIM,
         inputs=[
-            env.coords_per_world,
-            env.dofs_per_world,
-            env.num_fingers,
-            env.num_tips,
-            env.finger_lower,
-            env.finger_upper,
-            env.cfg.episode_length,
-            float(env.fps),
-            env.seed,
-            env.clip_cdf,
-            env.ref.clip_start,
-            env.ref.clip_len,
-            env.clip_lam_p,
-            env.clip_lam_r,
-            env.clip_perturb_prob,
-            env.clip_wrist_amp_pos,
-            env.clip_wrist_amp_rot,
-            env.perturb_scale,
-            pc.amp_dof,
-            pc.amp_dof_vel,
-            pc.amp_obj_vel,
-            pc.amp_obj_rot,
-            pc.amp_obj_pos_free,
-            pc.amp_obj_pos_contact,
-            env.force_clip,
-            env.force_frame,
-            env.obj_support,
+            m.coords_per_world,
+            m.dofs_per_world,
+            m.num_fingers,
+            m.num_tips,
+            m.finger_lower,
+            m.finger_upper,
+            m.episode_length,
+            m.fps,
+            m.seed,
+            d.clip_cdf,
+            ref.clip_start,
+            ref.clip_len,
+            m.clip_lam_p,
+            m.clip_lam_r,
+            m.clip_perturb_prob,
+            m.clip_wrist_amp_pos,
+            m.clip_wrist_amp_rot,
+            d.perturb_scale,
+            m.amp_dof,
+            m.amp_dof_vel,
+            m.amp_obj_vel,
+            m.amp_obj_rot,
+            m.amp_obj_pos_free,
+            m.amp_obj_pos_contact,
+            d.force_clip,
+            d.force_frame,
+            m.obj_support,
             REST_CLEARANCE,
-            env.obj_scale,
+            m.obj_scale,
             mask,
-            env.step_counter,
-            env.ref.wrist_pos,
-            env.ref.wrist_quat,
-            env.ref.finger_q,
-            env.ref.obj_pos,
-            env.ref.obj_quat,
-            env.ref.contact,
+            d.step_counter,
+            ref.wrist_pos,
+            ref.wrist_quat,
+            ref.finger_q,
+            ref.obj_pos,
+            ref.obj_quat,
+            ref.contact,
         ],
         outputs=[
-            env.state_0.joint_q,
-            env.state_0.joint_qd,
-            env.wrist_target_pos,
-            env.wrist_target_quat,
-            env.env_clip,
-            env.env_frame,
-            env.env_first,
-            env.env_last,
-            env.env_step,
-            env.env_phase,
-            env.lam_p,
-            env.lam_r,
+            state.joint_q,
+            state.joint_qd,
+            d.wrist_target_pos,
+            d.wrist_target_quat,
+            d.env_clip,
+            d.env_frame,
+            d.env_first,
+            d.env_last,
+            d.env_step,
+            d.env_phase,
+            d.lam_p,
+            d.lam_r,
         ],
-        device=env.device,
+        device=dev,
     )
     wp.launch(
         reset_fingers_kernel,
-        dim=(env.num_envs, env.num_fingers),
+        dim=(m.num_envs, m.num_fingers),
         inputs=[
-            env.coords_per_world,
-            env.dofs_per_world,
-            env.finger_lower,
-            env.finger_upper,
-            env.seed,
-            env.clip_perturb_prob,
-            env.perturb_scale,
-            env.force_clip,
-            env.force_frame,
+            m.coords_per_world,
+            m.dofs_per_world,
+            m.finger_lower,
+            m.finger_upper,
+            m.seed,
+            m.clip_perturb_prob,
+            d.perturb_scale,
+            d.force_clip,
+            d.force_frame,
             mask,
-            env.step_counter,
-            env.ref.finger_q,
-            env.env_clip,
-            env.env_frame,
+            d.step_counter,
+            ref.finger_q,
+            d.env_clip,
+            d.env_frame,
         ],
-        outputs=[env.state_0.joint_q, env.state_0.joint_qd],
-        device=env.device,
+        outputs=[state.joint_q, state.joint_qd],
+        device=dev,
     )
-    wp.launch(articulation_mask_kernel, dim=env.model.articulation_count, inputs=[mask, env.model.articulation_world, env.articulation_mask], device=env.device)
-    newton.eval_fk(env.model, env.state_0.joint_q, env.state_0.joint_qd, env.state_0, mask=env.articulation_mask)
-    clear_solver_rows(env, mask)
+    wp.launch(articulation_mask_kernel, dim=m.articulation_world.shape[0], inputs=[mask, m.articulation_world, d.articulation_mask], device=dev)
 
 
 @wp.kernel
-def clear_rows_kernel(mask: wp.array[int], rows: wp.array2d[float]):
+def clear_rows_kernel(mask_in: wp.array[int], rows_out: wp.array2d[float]):
     w, j = wp.tid()
-    if mask[w] != 0:
-        rows[w, j] = 0.0
+    if mask_in[w] != 0:
+        rows_out[w, j] = 0.0
 
 
 SOLVER_ROWS = ("qacc_warmstart", "cqacc_warmstart")
@@ -508,10 +507,9 @@ state left the world non-finite on every step after it (measured: one world rese
 first step NaN)."""
 
 
-def clear_solver_rows(env, mask: wp.array) -> None:
-    """Zero the rows of ``mask``'s worlds in the solver's step-to-step arrays (:data:`SOLVER_ROWS`), if it has them."""
-    data = getattr(env.solver, "mjw_data", None)
-    for name in SOLVER_ROWS:
-        rows = getattr(data, name, None)
-        if rows is not None and rows.ndim == 2 and rows.shape[0] == env.num_envs and rows.shape[1] > 0:
-            wp.launch(clear_rows_kernel, dim=rows.shape, inputs=[mask, rows], device=env.device)
+def clear_solver_rows(rows: list, mask: wp.array) -> None:
+    """Zero the rows of ``mask``'s worlds in each [N, X] array of ``rows`` (the solver's step-to-step arrays,
+    :data:`SOLVER_ROWS`; entries that are None or not [N, X > 0] are skipped)."""
+    for r in rows:
+        if r is not None and r.ndim == 2 and r.shape[0] == mask.shape[0] and r.shape[1] > 0:
+            wp.launch(clear_rows_kernel, dim=r.shape, inputs=[mask, r], device=mask.device)

@@ -38,6 +38,7 @@ import numpy as np
 import warp as wp
 
 from .math import PER_WORLD_BLOCK_DIM, quat_angle
+from .types import MdpData, MdpModel, Reference
 
 wp.set_module_options({"enable_backward": False})
 
@@ -372,28 +373,21 @@ def launch_reward(
     return [first, second]
 
 
-def compute_reward(env) -> None:
-    """Fill ``env.reward``, ``env.reward_terms``, ``env.metrics``, ``env.frame_success``, ``env.failed``."""
-    rc = env.cfg.reward
-    tc = env.cfg.termination
-    if rc.error_form not in ERROR_FORMS:
-        raise ValueError(f"RewardConfig.error_form must be one of {ERROR_FORMS}, got {rc.error_form!r}")
-    if rc.contact_form not in CONTACT_FORMS:
-        raise ValueError(f"RewardConfig.contact_form must be one of {CONTACT_FORMS}, got {rc.contact_form!r}")
+def compute_reward(m: MdpModel, d: MdpData, ref: Reference, state) -> None:
+    """Fill ``d.reward``, ``d.reward_terms``, ``d.metrics``, ``d.frame_success``, ``d.failed`` from ``state`` (a
+    Newton ``State``)."""
     model = dict(
-        bodies_per_world=env.bodies_per_world, coords_per_world=env.coords_per_world, num_fingers=env.num_fingers,
-        kp_body=env.kp_body, kp_offset=env.kp_offset, tip_count=env.num_tips, obj_body=env.obj_body, obj_kp=env.obj_kp,
-        obj_kp_sum=env.obj_kp_moments[0], obj_kp_m2=env.obj_kp_moments[1],
-        lam=env.reward_lambda, lam_p=env.lam_p, lam_r=env.lam_r, interact_boost=rc.interact_boost,
-        interact_d0=rc.interact_d0, error_form=ERROR_FORMS.index(rc.error_form),
-        contact_form=CONTACT_FORMS.index(rc.contact_form), success_op=tc.success_obj_pos, success_h=tc.success_hand,
-        success_or=tc.success_obj_rot, fail_op=tc.fail_obj_pos, fail_h=tc.fail_hand,
+        bodies_per_world=m.bodies_per_world, coords_per_world=m.coords_per_world, num_fingers=m.num_fingers,
+        kp_body=m.kp_body, kp_offset=m.kp_offset, tip_count=m.num_tips, obj_body=m.obj_body, obj_kp=m.obj_kp,
+        obj_kp_sum=m.obj_kp_sum, obj_kp_m2=m.obj_kp_m2, lam=m.reward_lambda, lam_p=d.lam_p, lam_r=d.lam_r,
+        interact_boost=m.interact_boost, interact_d0=m.interact_d0, error_form=m.error_form, contact_form=m.contact_form,
+        success_op=m.success_op, success_h=m.success_h, success_or=m.success_or, fail_op=m.fail_op, fail_h=m.fail_h,
     )
-    r = env.ref
     data = dict(
-        body_q=env.state_0.body_q, joint_q=env.state_0.joint_q, tip_contact=env.tip_contact, hand_contact=env.hand_contact,
-        env_frame=env.env_frame, obj_scale=env.obj_scale, ref_wrist_pos=r.wrist_pos, ref_wrist_quat=r.wrist_quat, ref_finger_q=r.finger_q,
-        ref_keypoints=r.keypoints, ref_obj_pos=r.obj_pos, ref_obj_quat=r.obj_quat, ref_contact=r.contact,
+        body_q=state.body_q, joint_q=state.joint_q, tip_contact=d.tip_contact, hand_contact=d.hand_contact,
+        env_frame=d.env_frame, obj_scale=m.obj_scale, ref_wrist_pos=ref.wrist_pos, ref_wrist_quat=ref.wrist_quat,
+        ref_finger_q=ref.finger_q, ref_keypoints=ref.keypoints, ref_obj_pos=ref.obj_pos, ref_obj_quat=ref.obj_quat,
+        ref_contact=ref.contact,
     )
-    launch_reward(env.device, env.num_envs, model, data,
-                  [env.reward, env.reward_terms, env.metrics, env.frame_success, env.failed], env.reward_scratch)
+    launch_reward(d.reward.device, m.num_envs, model, data, [d.reward, d.reward_terms, d.metrics, d.frame_success, d.failed],
+                  (d.kp_err, d.kp_dmin2))

@@ -22,10 +22,9 @@ BASE = {"hot_warp.constants", "hot_warp.rotations", "hot_warp.cli", "hot_warp.pr
 LIBRARY_SCRIPTS = {"hot_warp.assets.import_object"}
 """Library modules that also run as ``python -m`` with a ``main`` of their own; they are imported for their library
 functions (``hot_warp.assets`` imports ``import_object``), so they do not count as CLI modules (docs/architecture.md)."""
-KERNEL_EXCEPTIONS = {("hot_warp.kernels.contacts", "mujoco_warp"), ("hot_warp.kernels.contacts", "newton"),
-                     ("hot_warp.kernels.reset", "newton")}
-"""Imports of kernels/ beyond warp, numpy and the standard library: the contact and reset wrappers read the solver's
-internal data; the typed launch wrappers of issue 41's item 2 remove them (docs/architecture.md, "Not yet")."""
+KERNEL_EXCEPTIONS: set = set()
+"""Imports of kernels/ beyond warp, numpy and the standard library (none: the launch wrappers take typed structures,
+kernels/types.py, and the env passes the solver's arrays they need)."""
 LIGHT_LAYER_HEAVY = {"torch", "rsl_rl", "pxr", "tensordict"}
 """What kernels/ and hop/ must not import at module level (the Warp layer stays light)."""
 

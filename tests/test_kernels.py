@@ -1328,7 +1328,7 @@ def test_count_overflow(device):
 
 
 def test_overflow_bit_names():
-    from hot_warp.kernels.contacts import overflow_bit_names
+    from hot_warp.env import overflow_bit_names
 
     names = overflow_bit_names()
     assert names[0] == "nefc" and names[16] == "contact_pipeline" and names[17] == "solver_nconmax"

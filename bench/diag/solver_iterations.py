@@ -96,7 +96,6 @@ def main(argv=None) -> int:
     wp.synchronize_device(env.device)
 
     # tracking: the env's step, with the counters read after each substep (the env's own loop, unrolled)
-    from hot_warp import env as env_mod  # noqa: PLC0415
 
     start_q = wp.clone(env.state_0.joint_q)
     start_qd = wp.clone(env.state_0.joint_qd)
@@ -104,23 +103,23 @@ def main(argv=None) -> int:
     resets = 0
     dt = 1.0 / (env.fps * env.cfg.substeps)
     for _ in range(args.steps):
-        env_mod.apply_actions(env, env.actions, open_loop=True)
-        env_mod.draw_pushes(env)
+        env.apply_actions(open_loop=True)
+        env.draw_pushes()
         targets.append(wp.clone(env.control.joint_target_q))
         for _sub in range(env.cfg.substeps):
             env.state_0.clear_forces()
-            env_mod.apply_pushes(env, env.state_0)
+            env.apply_pushes(env.state_0)
             env.solver.step(env.state_0, env.state_1, env.control, env.contacts, dt)
             env.state_0, env.state_1 = env.state_1, env.state_0
             its_t.append(_niter(env))
             rows_t.append(_nefc(env))
-        env_mod.advance_frame(env)
-        env_mod.fingertip_contacts(env)
-        env_mod.compute_reward(env)
-        env_mod.advance_and_terminate(env)
+        env.advance_frame()
+        env.fingertip_contacts()
+        env.compute_reward()
+        env.advance_and_terminate()
         resets += int(env.done.numpy().sum())
-        env_mod.reset_worlds(env, env.done)
-        env_mod.compute_observations(env)
+        env.reset_worlds(env.done)
+        env.compute_observations()
     out = [_summary("tracking", its_t, rows_t, max_iter) | {"resets_per_step": resets / args.steps}]
 
     # fixed: env_throughput's physics-only loop from where tracking ended
