@@ -200,6 +200,41 @@ class EnvConfig:
         return tuple(i for i, k in enumerate(split) for _ in range(int(k)))
 
 
+@dataclasses.dataclass(frozen=True)
+class SkillTerms:
+    """What the clips of one skill get in the env: their reward weights and reset / push perturbations."""
+
+    lam_p: float
+    """λ of the hand-keypoint term."""
+    lam_r: float
+    """λ of the finger-angle term."""
+    perturb_prob: float
+    """Probability that a reset is perturbed (× curriculum scale)."""
+    amp_wrist_pos: float
+    """Wrist start position noise of a perturbed reset, U(±amp) per axis [m] (0: none)."""
+    amp_wrist_rot: float
+    """Wrist start rotation noise of a perturbed reset [rad] (0: none)."""
+    push_force: float
+    """Largest push on the object while tracking [N] (0: no pushes)."""
+
+
+def skill_terms(cfg: EnvConfig, skill: str) -> SkillTerms:
+    """The per-skill values of ``cfg``, the one place that reads its per-skill fields: ``regrasp_skill`` gets
+    ``RewardConfig.lam_p_regrasp`` / ``lam_r_regrasp`` and ``PerturbConfig.prob_regrasp``; ``PerturbConfig.wrist_skills``
+    get the wrist noise, ``push_skills`` the pushes."""
+    rc, pc = cfg.reward, cfg.perturb
+    regrasp = skill == cfg.regrasp_skill
+    wrist = skill in tuple(pc.wrist_skills)
+    return SkillTerms(
+        lam_p=rc.lam_p_regrasp if regrasp else rc.lam_p,
+        lam_r=rc.lam_r_regrasp if regrasp else rc.lam_r,
+        perturb_prob=pc.prob_regrasp if regrasp else pc.prob,
+        amp_wrist_pos=pc.amp_wrist_pos if wrist else 0.0,
+        amp_wrist_rot=pc.amp_wrist_rot if wrist else 0.0,
+        push_force=pc.push_force if skill in tuple(pc.push_skills) else 0.0,
+    )
+
+
 def to_dict(cfg) -> dict:
     return dataclasses.asdict(cfg)
 

@@ -42,8 +42,12 @@ from .types import MdpData, MdpModel, Reference
 
 wp.set_module_options({"enable_backward": False})
 
-NUM_TERMS = 8
 TERM_NAMES = ("p", "r", "wp", "wr", "op", "or", "interact", "contact")
+"""The reward's terms by name, in the order of ``reward_terms``' columns and of the λ array: term ``t``'s weight is
+``RewardConfig.lam_<t>`` (:func:`term_weights`)."""
+NUM_TERMS = len(TERM_NAMES)
+TERM = {name: i for i, name in enumerate(TERM_NAMES)}
+"""Column (and λ index) of each term."""
 ERROR_FORMS = ("squared", "hand")
 """``RewardConfig.error_form`` values, in the kernel's integer order."""
 CONTACT_FORMS = ("tips", "hand")
@@ -51,6 +55,12 @@ CONTACT_FORMS = ("tips", "hand")
 METRIC_NAMES = ("e_op", "e_or", "e_h", "e_wp", "contact_acc")
 """Per-frame metrics: object position error [m], object rotation error [rad], hand MPJPE [m], wrist error [m], share
 of fingertips whose simulated contact matches the reference label."""
+
+
+def term_weights(reward_cfg) -> list[float]:
+    """The λ array of :data:`compute_reward_kernel`, one weight per :data:`TERM_NAMES` entry (``reward_cfg.lam_<term>``;
+    λ_p and λ_r are also per clip, ``MdpModel.clip_lam_p`` / ``clip_lam_r``)."""
+    return [float(getattr(reward_cfg, f"lam_{t}")) for t in TERM_NAMES]
 
 
 def _object_types(multi_object: bool):
@@ -228,7 +238,7 @@ def _make_compute_reward_kernel(multi_object: bool):
             if (hand_contact[w] != 0) != (labelled != 0):
                 e_c = 1.0
 
-        li = lam[6] * (1.0 + interact_boost * wp.clamp(1.0 - d_min / interact_d0, 0.0, 1.0))
+        li = lam[wp.static(TERM["interact"])] * (1.0 + interact_boost * wp.clamp(1.0 - d_min / interact_d0, 0.0, 1.0))
         # the errors the terms see: squared SI units (form 0), or hand scale (form 1, see the module docstring)
         x_p = e_p
         x_wp = e_wp
@@ -245,20 +255,20 @@ def _make_compute_reward_kernel(multi_object: bool):
             x_or = 0.5 * (1.0 - wp.cos(0.5 * a_o))
         r_p = wp.exp(-lam_p[w] * x_p)
         r_r = wp.exp(-lam_r[w] * e_r)
-        r_wp = wp.exp(-lam[2] * x_wp)
-        r_wr = wp.exp(-lam[3] * x_wr)
-        r_op = wp.exp(-lam[4] * x_op)
-        r_or = wp.exp(-lam[5] * x_or)
+        r_wp = wp.exp(-lam[wp.static(TERM["wp"])] * x_wp)
+        r_wr = wp.exp(-lam[wp.static(TERM["wr"])] * x_wr)
+        r_op = wp.exp(-lam[wp.static(TERM["op"])] * x_op)
+        r_or = wp.exp(-lam[wp.static(TERM["or"])] * x_or)
         r_int = wp.exp(-li * x_int)
-        r_c = wp.exp(-lam[7] * e_c)
-        terms[w, 0] = r_p
-        terms[w, 1] = r_r
-        terms[w, 2] = r_wp
-        terms[w, 3] = r_wr
-        terms[w, 4] = r_op
-        terms[w, 5] = r_or
-        terms[w, 6] = r_int
-        terms[w, 7] = r_c
+        r_c = wp.exp(-lam[wp.static(TERM["contact"])] * e_c)
+        terms[w, wp.static(TERM["p"])] = r_p
+        terms[w, wp.static(TERM["r"])] = r_r
+        terms[w, wp.static(TERM["wp"])] = r_wp
+        terms[w, wp.static(TERM["wr"])] = r_wr
+        terms[w, wp.static(TERM["op"])] = r_op
+        terms[w, wp.static(TERM["or"])] = r_or
+        terms[w, wp.static(TERM["interact"])] = r_int
+        terms[w, wp.static(TERM["contact"])] = r_c
         reward[w] = r_p * r_r * r_wp * r_wr * r_op * r_or * r_int * r_c
 
         e_op_m = wp.sqrt(e_op)
