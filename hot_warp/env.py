@@ -18,14 +18,14 @@ import numpy as np
 import warp as wp
 
 from .assets.library import hand_usd_path, load_hand_spec, object_meta, object_usd_path, set_wrist_armature
-from .config import EnvConfig
+from .config import EnvConfig, skill_terms
 from .kernels.action import apply_actions, wrist_mode
 from .kernels.push import apply_pushes, draw_pushes
 from .kernels.contacts import OVERFLOW_BITS, count_overflow, fingertip_contacts
 from .kernels.observations import compute_observations, obs_layout
 from .kernels.reset import SOLVER_ROWS, advance_and_terminate, advance_frame, clear_solver_rows, reset_worlds
 from .kernels.reward import (CONTACT_FORMS, ERROR_FORMS, METRIC_NAMES, NUM_TERMS, TERM_NAMES, compute_reward, object_keypoint_moment_rows,
-                             object_keypoint_moments)
+                             object_keypoint_moments, term_weights)
 from .kernels.types import MdpData, MdpModel, Reference
 
 
@@ -380,18 +380,21 @@ class TrackingEnv:
             raise ValueError(f"clips have {self.ref.contact.shape[1]} contact labels, hand '{cfg.hand}' has {self.num_tips} fingertips")
         if self.ref.keypoints.shape[1] != self.num_keypoints:
             raise ValueError(f"clips have {self.ref.keypoints.shape[1]} keypoints, hand '{cfg.hand}' has {self.num_keypoints}")
-        rc = cfg.reward
-        is_regrasp = np.array([self.ref.skills[s] == cfg.regrasp_skill for s in self.ref.skill_id])
-        self.clip_lam_p = wp.array(np.where(is_regrasp, rc.lam_p_regrasp, rc.lam_p).astype(np.float32), dtype=float, device=dev)
-        self.clip_lam_r = wp.array(np.where(is_regrasp, rc.lam_r_regrasp, rc.lam_r).astype(np.float32), dtype=float, device=dev)
-        self.clip_perturb_prob = wp.array(np.where(is_regrasp, cfg.perturb.prob_regrasp, cfg.perturb.prob).astype(np.float32), dtype=float, device=dev)
-        wristed = np.array([self.ref.skills[s] in tuple(cfg.perturb.wrist_skills) for s in self.ref.skill_id], dtype=bool)
-        self.clip_wrist_amp_pos = wp.array(np.where(wristed, cfg.perturb.amp_wrist_pos, 0.0).astype(np.float32), dtype=float, device=dev)
-        self.clip_wrist_amp_rot = wp.array(np.where(wristed, cfg.perturb.amp_wrist_rot, 0.0).astype(np.float32), dtype=float, device=dev)
-        pushed = np.array([self.ref.skills[s] in tuple(cfg.perturb.push_skills) for s in self.ref.skill_id], dtype=bool)
-        self.clip_push_force = wp.array(np.where(pushed, cfg.perturb.push_force, 0.0).astype(np.float32), dtype=float, device=dev)
+        self.skill_terms = {sk: skill_terms(cfg, sk) for sk in self.ref.skills}
+        """Skill name -> its reward weights and perturbations (:class:`~hot_warp.config.SkillTerms`)."""
+        clip_terms = [self.skill_terms[self.ref.skills[s]] for s in self.ref.skill_id]
+
+        def per_clip(field: str) -> wp.array:
+            return wp.array(np.array([getattr(t, field) for t in clip_terms], dtype=np.float64).astype(np.float32), dtype=float, device=dev)
+
+        self.clip_lam_p = per_clip("lam_p")
+        self.clip_lam_r = per_clip("lam_r")
+        self.clip_perturb_prob = per_clip("perturb_prob")
+        self.clip_wrist_amp_pos = per_clip("amp_wrist_pos")
+        self.clip_wrist_amp_rot = per_clip("amp_wrist_rot")
+        self.clip_push_force = per_clip("push_force")
         self.push_force = wp.zeros(n, dtype=wp.vec3, device=dev)
-        self.reward_lambda = wp.array([rc.lam_p, rc.lam_r, rc.lam_wp, rc.lam_wr, rc.lam_op, rc.lam_or, rc.lam_interact, rc.lam_contact], dtype=float, device=dev)
+        self.reward_lambda = wp.array(term_weights(cfg.reward), dtype=float, device=dev)
         self.clip_weights = np.full(self.ref.num_clips, 1.0 / self.ref.num_clips)
         if not self.multi_object:
             self.clip_cdf = wp.array(np.cumsum(self.clip_weights).astype(np.float32), dtype=float, device=dev)
