@@ -129,7 +129,9 @@ class HoldTestConfig:
     njmax: int = 300
     """MuJoCo constraint rows per world."""
     nconmax: int = 150
-    """MuJoCo contacts per world."""
+    """MuJoCo contacts per world, at least: a scene takes 3 per hand-object shape pair where that is more, as
+    ``TrackingEnv`` does (with 421, MuJoCo-Warp's broadphase overflowed on the 25-piece bowl's 425 pairs, and every
+    world was marked not held)."""
     iterations: int = 50
     """MuJoCo solver iterations."""
     diagonals: bool = False
@@ -246,9 +248,14 @@ def build_hold_scene(hand: str, obj: str, count: int, device: str = "cpu", cfg: 
         impratio=10.0,
         iterations=cfg.iterations,
         njmax=cfg.njmax,
-        nconmax=cfg.nconmax,
+        nconmax=scene_nconmax(model, count, cfg),
     )
     return model, solver, layout
+
+
+def scene_nconmax(model, count: int, cfg: HoldTestConfig) -> int:
+    """Contacts per world of a hold scene of ``count`` worlds: ``cfg.nconmax``, or 3 per shape pair of a world if more."""
+    return max(int(cfg.nconmax), 3 * (int(model.shape_contact_pair_count) // max(int(count), 1)))
 
 
 _SCENE_CACHE: dict = {}

@@ -32,7 +32,17 @@ REST_POSES_VERSION = "0.1.0"
 SOLVER_KWARGS = {"solver": "newton", "integrator": "implicitfast", "cone": "elliptic", "impratio": 10, "iterations": 50}
 """SolverMuJoCo options used for the drops."""
 SOLVER_CAPACITY = {"nconmax": 64, "njmax": 400}
-"""Contacts and constraint rows per world: room for an object of many convex pieces lying on the ground."""
+"""Contacts and constraint rows per world, at least: room for an object of many convex pieces lying on the ground."""
+CONTACTS_PER_COLLIDER = 8
+"""Contacts per world per collider of the object beyond :data:`SOLVER_CAPACITY` (with 64 a world, the 28-piece wineglass
+and the 25-piece bowl overflowed MuJoCo-Warp's narrowphase, dropping contacts); constraint rows grow in proportion."""
+
+
+def solver_capacity(colliders: int) -> dict:
+    """``nconmax`` / ``njmax`` per world for an object of ``colliders`` collision shapes (unchanged up to 8 shapes, so
+    the drops of smaller objects, and their cached results, stay as they were)."""
+    ncon = max(SOLVER_CAPACITY["nconmax"], CONTACTS_PER_COLLIDER * int(colliders))
+    return {"nconmax": ncon, "njmax": max(SOLVER_CAPACITY["njmax"], -(-SOLVER_CAPACITY["njmax"] * ncon // SOLVER_CAPACITY["nconmax"]))}
 
 
 @dataclasses.dataclass
@@ -265,7 +275,7 @@ def find_rest_poses(
         builder.replicate(single, count, spacing=(0.0, 0.0, 0.0))
         builder.add_ground_plane()
         model = builder.finalize(device=device)
-        solver = newton.solvers.SolverMuJoCo(model, **SOLVER_KWARGS, **SOLVER_CAPACITY)
+        solver = newton.solvers.SolverMuJoCo(model, **SOLVER_KWARGS, **solver_capacity(single.shape_count))
         s0, s1 = model.state(), model.state()
         control = model.control()
         bodies_per_world = model.body_count // count

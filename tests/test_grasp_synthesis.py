@@ -458,6 +458,18 @@ def test_reused_hold_scene_gives_the_verdicts_of_a_new_one(grasps):
     gf.clear_scene_cache()
 
 
+def test_hold_scene_has_room_for_three_contacts_per_shape_pair():
+    """A many-piece object gets 3 contacts per hand-object shape pair (the bowl's 425 pairs overflowed 421); a small one
+    keeps HoldTestConfig.nconmax (the bottle's verdicts and contacts are unchanged)."""
+    from hot_warp.hop.grasp_filter import HoldTestConfig, build_hold_scene, scene_nconmax
+
+    cfg = HoldTestConfig()
+    model, _, _ = build_hold_scene("mano", "bowl", 2, "cpu", cfg)
+    pairs = int(model.shape_contact_pair_count) // 2
+    assert pairs > cfg.nconmax and scene_nconmax(model, 2, cfg) == 3 * pairs
+    cube, _, _ = build_hold_scene("mano", "cube", 2, "cpu", cfg)
+    assert scene_nconmax(cube, 2, cfg) == cfg.nconmax
+
 def test_hold_test_rejects_phase_lengths_off_its_step_chunks():
     """The hold test steps in chunks of gcd(perturbation period, check_every) steps (one CUDA graph each): a phase
     that is not a whole number of chunks is refused up front, naming the setting."""

@@ -21,7 +21,7 @@ from hot_warp.assets.library import load_hand_spec
 from hot_warp.hop import skills as S
 from hot_warp.hop.compose import CompositionError, compose, generate_clips, parse_composition
 from hot_warp.hop.grasp_set import GraspSet
-from hot_warp.hop.rest_poses import RestPoses, cluster_orientations, find_rest_poses
+from hot_warp.hop.rest_poses import SOLVER_CAPACITY, RestPoses, cluster_orientations, find_rest_poses, solver_capacity
 
 RADIUS, HEIGHT = 0.035, 0.22
 SEEDS = range(6)
@@ -503,6 +503,14 @@ def test_clustering_is_modulo_yaw():
     np.testing.assert_allclose(freq, [10 / 15, 5 / 15])
     assert R.quat_angle(quat[0], tilt) < 1e-6
 
+
+def test_drop_contact_capacity_grows_with_the_colliders():
+    """Up to 8 collision shapes the drop keeps its capacity (cached drops stay valid); the 28-piece wineglass gets 8
+    contacts a piece and constraint rows in the same proportion (64 a world overflowed its narrowphase)."""
+    assert solver_capacity(1) == solver_capacity(8) == SOLVER_CAPACITY
+    big = solver_capacity(28)
+    assert big["nconmax"] == 8 * 28
+    assert big["njmax"] * SOLVER_CAPACITY["nconmax"] >= SOLVER_CAPACITY["njmax"] * big["nconmax"]
 
 # ---- CLI end to end ----------------------------------------------------------------------------------------
 def test_cli_synth_stats_export(tmp_path, capsys):
