@@ -197,3 +197,28 @@ def test_grasp_bench_records_the_energy_backend_and_both_backends_run(tmp_path):
     assert (fast["energy_backend"], ref["energy_backend"]) == ("warp", "torch")
     assert fast["candidates"] == ref["candidates"] == 4 and fast["synthesis_s"] > 0 and ref["synthesis_s"] > 0
     assert "| warp |" in (tmp_path / "grasp.md").read_text()
+
+
+def test_objects_script_cpu_end_to_end_and_resume(tmp_path):
+    """bench/gpu/objects.sh on the CPU (the GPU call's path at toy sizes): synthesis, gate, hold test, held grasps, rest
+    poses and Grasp/Move/Place clips for one object, the results in OUT; a second call keeps what exists."""
+    import tarfile
+
+    out, data = tmp_path / "out", tmp_path / "data"
+    env = dict(os.environ, OUT=str(out), DATA=str(data), DEVICE="cpu", OBJECTS="cube", COUNTS="12", STEPS="500", CLIPS="6",
+               WORKERS="1")
+    proc = subprocess.run(["bash", os.path.join(REPO, "bench", "gpu", "objects.sh")], cwd=REPO, env=env, capture_output=True,
+                          text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-4000:] + "\n" + proc.stderr[-4000:]
+    summary = json.loads((out / "objects" / "summary.json").read_text())
+    (rec,) = summary["objects"]
+    assert rec["object"] == "cube" and rec["split"] == "train" and rec["candidates"] == 12
+    assert 0 < rec["held"] <= rec["gated"] <= 12, rec
+    assert rec["clips"] == "made" and rec["clips_per_skill"] == {"grasp": 1, "move": 1, "place": 1} and rec["clips_test"] == 3
+    with tarfile.open(out / "objects" / "grasps.tar") as tar:
+        names = tar.getnames()
+    assert "grasps/grasps_mano_cube/grasps.npz" in names and any(n.startswith("rest_poses/rest_poses_cube_") for n in names)
+    assert (data / "cube" / "test" / "manifest.json").exists()
+    again = subprocess.run(["bash", os.path.join(REPO, "bench", "gpu", "objects.sh")], cwd=REPO, env=env, capture_output=True,
+                           text=True, timeout=300)
+    assert again.returncode == 0 and "cube: grasps kept" in again.stdout and "cube: clips kept" in again.stdout, again.stdout[-2000:]
