@@ -70,6 +70,10 @@ class ActionConfig:
     instead of absolute targets over the joint range (not in the paper; 0 = paper). With ``wrist_feedforward`` the
     zero action is the Open-Loop controller, so a zero-initialised actor starts from it (``hot_warp.train
     --residual-to-reference``)."""
+    open_loop_fingers: str = "target"
+    """The reference finger angles the Open-Loop mode's PD targets follow at t+1: "target" (the clip's
+    ``finger_target``, squeezed into the object and refined where refined: our Open-Loop, ``open_loop_squeezed``) or
+    "kinematic" (the clip's ``finger_q``: the paper's Open-Loop, ``open_loop_paper``). Policy actions are unaffected."""
 
 
 @dataclasses.dataclass

@@ -779,6 +779,12 @@ class TrackingEnv:
             self.obj_friction.assign(mu[obj_shapes].reshape(n, -1).mean(axis=1).astype(np.float32))
         self.solver.notify_model_changed(newton.ModelFlags.SHAPE_PROPERTIES | newton.ModelFlags.BODY_INERTIAL_PROPERTIES)
 
+    def set_open_loop_fingers(self, source: str) -> None:
+        """Open-Loop's finger targets from now on (``ActionConfig.open_loop_fingers``: "target" or "kinematic"); the
+        open-loop step's CUDA graph is captured again."""
+        self.cfg.action.open_loop_fingers = source
+        self._graph_open_loop = None
+
     def set_perturb_scale(self, scale: float) -> None:
         self.perturb_scale.assign(np.array([scale], dtype=np.float32))
 

@@ -17,8 +17,15 @@ state with the reference frame t:
 * **SR** (the paper's "average successful execution across all frames") = successful frames / all frames,
   pooled over the rollouts of a skill; ``clip_sr`` = fraction of rollouts whose every frame succeeded.
 
-The Open-Loop baseline drives the PD controllers directly with the reference's next-frame wrist pose and
-finger angles, in the same env, on the same clips and seeds.
+``--protocol paper`` (or ``both``, the default) scores a second pass over the same clips and seeds by the paper's
+per-skill episode rules (``hot_warp/protocol.py``, docs/metrics.md): no initial-state perturbation, deterministic
+actions, every rollout to its clip's end (no failure thresholds); SR = successful episodes / episodes, E_op the mean
+absolute per-axis error over the object keypoints [cm].
+
+Two Open-Loop baselines drive the PD controllers directly with the reference's next-frame wrist pose, in the same
+env, on the same clips and seeds: ``open_loop_squeezed`` towards the clip's squeezed finger targets (the residual
+start's zero action; ``open_loop`` in reports before 2026-12-20), ``open_loop_paper`` towards its kinematic finger
+angles (the paper's Open-Loop).
 """
 
 from __future__ import annotations
@@ -29,7 +36,7 @@ import sys
 
 from .cli import ArgumentParser, UserError, run_cli
 from .config import EnvConfig
-from .evaluation import evaluate, evaluate_checkpoint, make_eval_env, markdown, report_dict, write_report
+from .evaluation import evaluate_checkpoint, evaluate_config, markdown, write_report
 from .runs import checkpoint_run, dataset_assets, default_device, eval_split, select_skills
 
 
@@ -42,7 +49,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--num-envs", type=int, default=256, help="parallel worlds (default: %(default)s)")
     p.add_argument("--device", default=None, help="cpu or cuda (default: the run's)")
     p.add_argument("--perturb-scale", type=float, default=0.3, help="initial-state perturbation scale (default: %(default)s)")
-    p.add_argument("--open-loop-only", action="store_true", help="evaluate only the Open-Loop baseline")
+    p.add_argument("--protocol", default="both", choices=("paper", "frame", "both"),
+                   help="frame: ours (per-frame success); paper: the paper's per-episode rules; both (default: %(default)s)")
+    p.add_argument("--open-loop-only", action="store_true", help="evaluate only the Open-Loop baselines (squeezed and the paper's)")
     p.add_argument("--hand", default=None, help="hand (default: the dataset manifest's; must match it and the checkpoint's run)")
     p.add_argument("--object", default=None, help="object (default: the dataset manifest's; must match it and the checkpoint's run)")
     p.add_argument("--wrist-velocity-target", action="store_true",
@@ -67,10 +76,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.open_loop_only:
         cfg = EnvConfig(hand=hand, obj=obj, device=args.device or default_device())
         cfg.action.wrist_velocity_target = args.wrist_velocity_target
-        env = make_eval_env(cfg, ds, min(args.num_envs, len(ds.clip_start) * args.seeds), args.perturb_scale)
-        report = report_dict(env, evaluate(env, None, args.seeds, methods=("open_loop",)), ds, args.seeds, None, args.perturb_scale)
+        report = evaluate_config(cfg, ds, args.seeds, args.num_envs, args.perturb_scale, args.protocol)
     else:
-        report = evaluate_checkpoint(args.checkpoint, ds, args.seeds, args.device, args.num_envs, args.perturb_scale)
+        report = evaluate_checkpoint(args.checkpoint, ds, args.seeds, args.device, args.num_envs, args.perturb_scale, args.protocol)
     if args.json:
         write_report(report, args.json)
     else:

@@ -1,12 +1,17 @@
 """Rollouts of a policy or of the Open-Loop baseline on test clips, and the paper's metrics (SR, clip SR, E_op, E_or,
 E_h, contact accuracy; definitions in :data:`DEFINITIONS` and docs/metrics.md), as a report dict, JSON and markdown.
 
-The Open-Loop baseline drives the PD controllers directly with the reference's next-frame wrist pose and finger
-angles, in the same env, on the same clips and seeds.
+Two protocols (docs/metrics.md): ``frame`` (ours: per-frame success, the initial-state perturbation, a rollout ends
+at the failure thresholds) and ``paper`` (the paper's per-skill episode rules, :mod:`hot_warp.protocol`: no
+perturbation, every rollout to its clip's end, a second pass over the same clips and seeds in an env without failure
+thresholds). Two Open-Loop baselines drive the PD controllers directly with the reference's next-frame wrist pose and
+finger angles, in the same env, on the same clips and seeds: ``open_loop_squeezed`` towards the clip's squeezed
+``finger_target`` (the residual start's zero action), ``open_loop_paper`` towards its kinematic ``finger_q``.
 """
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import os
@@ -19,9 +24,20 @@ from tensordict import TensorDict
 from .assets.atomic import atomic_write_text
 from .config import EnvConfig, from_dict
 from .env import TrackingEnv
+from .hop.clips import CLIP_KEYS, FRAME_KEYS, ClipDataset
 from .policy import load_actor
 from .progress import progress
+from .protocol import SKILLS as PAPER_RULES
+from .protocol import Trace, episode_success, paper_e_op, reference_trace
 from .runs import device_name, read_run_config
+
+METHODS = ("hot", "open_loop_squeezed", "open_loop_paper")
+"""The eval's methods: the policy; Open-Loop towards the clip's squeezed finger targets; Open-Loop towards its
+kinematic finger angles (the paper's)."""
+OPEN_LOOP_FINGERS = {"open_loop_squeezed": "target", "open_loop_paper": "kinematic", "open_loop": "target"}
+"""Each Open-Loop method's ``ActionConfig.open_loop_fingers`` (``open_loop``: reports before 2026-12-20, squeezed)."""
+PROTOCOLS = ("frame", "paper")
+"""``frame``: ours (per-frame success, perturbed starts, failure ends a rollout); ``paper``: the paper's episode rules."""
 
 DEFINITIONS = {
     "frame_success": "E_op < 5 cm, E_or < 30 deg and E_h < 5 cm (TerminationConfig.success_*; E_or since session 14)",
@@ -30,6 +46,12 @@ DEFINITIONS = {
     "clip_sr": "rollouts whose every frame succeeded / rollouts",
     "errors": "mean over tracked frames (before failure); E_op, E_h in cm, E_or in deg",
     "contact_acc": "mean over tracked frames of the share of fingertips whose simulated object contact matches the reference label",
+    "paper": "the paper's protocol (hot_warp/protocol.py): SR = episodes passing the skill's rule (skills without one: Move's) / episodes "
+             "(reference SR: the clips' own reference passing it); "
+             "no perturbation, deterministic actions, every episode to the clip's end; E_op the mean absolute per-axis keypoint error, "
+             "errors averaged over all steps",
+    "open_loop_squeezed": "PD towards the reference's next wrist pose and the clip's squeezed finger_target (the residual start's zero action)",
+    "open_loop_paper": "PD towards the reference's next wrist pose and kinematic finger angles finger_q (the paper's Open-Loop)",
 }
 
 
@@ -98,6 +120,62 @@ def rollout(env, clip_ids: list[int], seeds: int, policy=None, starts=(0,), hori
     return out
 
 
+def paper_rollout(env, clip_ids: list[int], seeds: int, policy=None, desc: str = "paper") -> dict[int, list[dict]]:
+    """Roll out each clip ``seeds`` times from frame 0 to its end in ``env`` (:func:`make_paper_env`: padded clips, no
+    failure thresholds, no perturbation) and score each episode by its skill's paper rule (:mod:`hot_warp.protocol`;
+    a skill without one by Move's). Return per-clip lists of ``{"success", "steps", "length", "e_op", "e_or", "e_h"}``
+    (errors the episode's means: the paper's E_op [cm], E_or [deg], E_h [cm]) and ``reference``: whether the clip's
+    own reference passes the rule (:func:`~hot_warp.protocol.reference_trace`). A world that blows up ends its trace
+    there (the steps it did not reach fail)."""
+    n, nb, ob = env.num_envs, env.bodies_per_world, env.obj_body
+    host = env.ref.host
+    kp = np.asarray(env.obj_kp_host, dtype=np.float64)
+    scales = env.obj_scale.numpy()
+    out: dict[int, list[dict]] = {c: [] for c in clip_ids}
+    lens = host["clip_len"]
+    job_steps = [int(lens[c]) - 2 for _ in range(seeds) for c in clip_ids]
+    bar = progress(total=int(sum(max(job_steps[b : b + n]) for b in range(0, len(job_steps), n))), desc=desc, unit="step")
+    for batch, clips, steps in rollout_batches(env, clip_ids, seeds):
+        length = steps - 1  # the clips are padded by one frame: an episode is the original clip's steps
+        horizon = int(length[: len(batch)].max())
+        wrist, obj, vel = (np.zeros((horizon, n, 3)) for _ in range(3))
+        quat = np.zeros((horizon, n, 4))
+        err = np.zeros((horizon, n, 3))
+        reached = np.full(n, horizon)
+        for t in range(horizon):
+            with torch.inference_mode():
+                actions = policy(env_obs(env)) if policy is not None else None
+            _, _, _, info = env.step(actions, open_loop=policy is None)
+            bar.update(1)
+            q = env.state_0.body_q.numpy().reshape(n, nb, 7)
+            qd = env.state_0.body_qd.numpy().reshape(n, nb, 6)
+            wrist[t], obj[t], quat[t] = q[:, 0, :3], q[:, ob, :3], q[:, ob, 3:]
+            vel[t] = qd[:, ob, :3]  # linear velocity of the object's COM, world frame
+            err[t] = info["metrics"][:, :3].cpu().numpy()
+            bad = info["nonfinite"].cpu().numpy().astype(bool)
+            reached = np.where(bad & (reached == horizon), t, reached)
+        for i, (c, _, _) in enumerate(batch):
+            ln = int(length[i])
+            k = int(min(reached[i], ln))
+            frames = int(host["clip_start"][clips[i]]) + 1 + np.arange(k)
+            kp_w = kp[i % kp.shape[0]] if kp.ndim == 3 else kp
+            e_op = paper_e_op(obj[:k, i], quat[:k, i], host["obj_pos"][frames], host["obj_quat"][frames], kp_w, float(scales[i]))
+            trace = Trace(wrist_pos=wrist[:k, i], obj_pos=obj[:k, i], obj_vel=vel[:k, i], e_op=e_op, e_or=np.degrees(err[:k, i, 1]),
+                          e_h=100.0 * err[:k, i, 2], table_height=0.0, length=ln)
+            skill = env.ref.skills[env.ref.skill_id[c]]
+            rule = skill if skill in PAPER_RULES else "move"
+
+            def mean(x):
+                return float(np.mean(x)) if len(x) else math.nan
+
+            first = int(host["clip_start"][clips[i]])
+            ref = reference_trace(host["wrist_pos"][first : first + ln + 1], host["obj_pos"][first : first + ln + 1], fps=float(env.fps))
+            out[c].append({"success": episode_success(rule, trace), "reference": episode_success(rule, ref), "steps": k, "length": ln, "rule": rule,
+                           "e_op": mean(trace.e_op), "e_or": mean(trace.e_or), "e_h": mean(trace.e_h)})
+    bar.close()
+    return out
+
+
 def env_obs(env) -> TensorDict:
     """The env's observation groups as the actor takes them (zero-copy views)."""
     t = env.torch
@@ -123,16 +201,55 @@ def summarise(per_clip: dict[int, list[dict]], skill_of: dict[int, str]) -> dict
     return {"per_skill": per_skill}
 
 
-def evaluate(env, policy, seeds: int, methods=("hot", "open_loop")) -> dict:
-    """Each method's :func:`summarise` over every clip of the env × ``seeds`` (``hot``: ``policy``; ``open_loop``)."""
-    clip_ids = list(range(env.ref.num_clips))
-    skill_of = {c: env.ref.skills[env.ref.skill_id[c]] for c in clip_ids}
+def summarise_paper(per_clip: dict[int, list[dict]], skill_of: dict[int, str]) -> dict:
+    """Per skill: the paper protocol's SR (successful episodes / episodes), mean errors (cm / deg) over episodes and
+    ``reference_sr``, the share of episodes whose clip's reference itself passes the rule (what a perfect tracker gets)."""
+    per_skill: dict[str, dict] = {}
+    for skill in sorted(set(skill_of.values())):
+        rolls = [r for c, rs in per_clip.items() if skill_of[c] == skill for r in rs]
+        per_skill[skill] = {
+            "sr": float(np.mean([r["success"] for r in rolls])),
+            "e_op_cm": float(np.mean([r["e_op"] for r in rolls])),
+            "e_or_deg": float(np.mean([r["e_or"] for r in rolls])),
+            "e_h_cm": float(np.mean([r["e_h"] for r in rolls])),
+            "episodes": len(rolls),
+            "rule": rolls[0]["rule"],
+            "reference_sr": float(np.mean([r["reference"] for r in rolls])),
+        }
+    return {"per_skill": per_skill}
+
+
+def _method_policy(env, method: str, policy):
+    """The rollout policy of ``method`` (None: Open-Loop, with its finger targets set in ``env``)."""
+    if method in OPEN_LOOP_FINGERS:
+        env.set_open_loop_fingers(OPEN_LOOP_FINGERS[method])
+        return None
+    return policy
+
+
+def evaluate(env, policy, seeds: int, methods=METHODS, paper_env=None) -> dict:
+    """Each method's frame-protocol :func:`summarise` over every clip of ``env`` × ``seeds`` and, with ``paper_env``
+    (:func:`make_paper_env` on the same clips), its paper-protocol :func:`summarise_paper` under ``"paper"``.
+    ``hot`` (or any name that is not an Open-Loop's): ``policy``; ``open_loop_squeezed``, ``open_loop_paper``: the
+    Open-Loops (:data:`OPEN_LOOP_FINGERS`). ``env`` None: the paper protocol alone."""
+    first = env if env is not None else paper_env
+    clip_ids = list(range(first.ref.num_clips))
+    skill_of = {c: first.ref.skills[first.ref.skill_id[c]] for c in clip_ids}
     result = {}
     for m in methods:
-        t0 = time.time()
-        per_clip = rollout(env, clip_ids, seeds, policy if m == "hot" else None, desc=f"eval {m}")
-        result[m] = summarise(per_clip, skill_of)
-        result[m]["wall_s"] = time.time() - t0
+        result[m] = {}
+        if env is not None:
+            t0 = time.time()
+            per_clip = rollout(env, clip_ids, seeds, _method_policy(env, m, policy), desc=f"eval {m}")
+            result[m] = summarise(per_clip, skill_of)
+            result[m]["wall_s"] = time.time() - t0
+        if paper_env is not None:
+            t0 = time.time()
+            per_clip = paper_rollout(paper_env, clip_ids, seeds, _method_policy(paper_env, m, policy), desc=f"paper {m}")
+            result[m]["paper"] = dict(summarise_paper(per_clip, skill_of), wall_s=time.time() - t0)
+    for e in (env, paper_env):
+        if e is not None:
+            e.set_open_loop_fingers("target")
     return result
 
 
@@ -140,6 +257,22 @@ def load_policy(checkpoint: str, env):
     """The deterministic (mean-action) policy of a checkpoint written by ``hot_warp.train`` (or distill)."""
     saved = read_run_config(os.path.dirname(os.path.abspath(checkpoint)))
     return load_actor(checkpoint, env, saved["preset"]), saved
+
+
+def padded(ds: ClipDataset, clips, length: int | None = None) -> ClipDataset:
+    """A :class:`~hot_warp.hop.clips.ClipDataset` of ``clips`` (indices into ``ds``, in that order), each with its last
+    frame repeated once, or up to ``length`` frames: stepping into a clip's last frame then does not end the episode
+    (the env's time-out is on the padded frame), so that frame's simulated state is not replaced by a reset."""
+    idx = np.asarray(clips, dtype=np.int64).reshape(-1)
+    lens = np.maximum(ds.clip_len[idx] + 1, length or 0).astype(np.int64)
+    frames = np.concatenate([np.minimum(np.arange(n) + ds.clip_start[i], ds.clip_start[i] + ds.clip_len[i] - 1) for i, n in zip(idx, lens)])
+    arrays = {k: getattr(ds, k)[frames] for k in FRAME_KEYS}
+    arrays.update(clip_len=lens, clip_start=np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.int64), skill_id=ds.skill_id[idx].copy())
+    assert set(arrays) == set(FRAME_KEYS) | set(CLIP_KEYS)
+    manifest = dict(ds.manifest)
+    if "clips" in manifest:
+        manifest["clips"] = [manifest["clips"][int(i)] for i in idx]
+    return ClipDataset(manifest=manifest, **arrays)
 
 
 def make_eval_env(env_cfg: EnvConfig, test_ds, num_envs: int, perturb_scale: float) -> TrackingEnv:
@@ -153,39 +286,91 @@ def make_eval_env(env_cfg: EnvConfig, test_ds, num_envs: int, perturb_scale: flo
     return TrackingEnv(env_cfg, test_ds)
 
 
+def make_paper_env(env_cfg: EnvConfig, test_ds, num_envs: int) -> TrackingEnv:
+    """The paper protocol's env on ``test_ds`` (same clip indices): a copy of ``env_cfg`` with the nominal object, no
+    pushes, no initial-state perturbation, no failure thresholds, and every clip padded by one frame (:func:`padded`)
+    so the state after its last step is simulated, not reset."""
+    cfg = copy.deepcopy(env_cfg)
+    cfg.num_envs = num_envs
+    cfg.scale_prob = 0.0
+    cfg.perturb.push_prob = 0.0
+    cfg.perturb_scale = 0.0
+    cfg.termination.fail_obj_pos = math.inf
+    cfg.termination.fail_hand = math.inf
+    pad = padded(test_ds, np.arange(len(test_ds.clip_start)))
+    cfg.episode_length = int(np.max(pad.clip_len))
+    return TrackingEnv(cfg, pad)
+
+
 def evaluate_checkpoint(checkpoint: str, test_ds, seeds: int = 3, device: str | None = None, num_envs: int = 256,
-                        perturb_scale: float = 0.3) -> dict:
-    """The report (:func:`report_dict`) of a checkpoint and Open-Loop on ``test_ds`` in its run's env."""
+                        perturb_scale: float = 0.3, protocol: str = "both") -> dict:
+    """The report (:func:`report_dict`) of a checkpoint and both Open-Loops on ``test_ds`` in its run's env, under
+    ``protocol`` (``frame``, ``paper`` or ``both``)."""
     saved = read_run_config(os.path.dirname(os.path.abspath(checkpoint)))
     env_cfg = from_dict(EnvConfig, saved["env"])
     if device:
         env_cfg.device = device
-    jobs = len(test_ds.clip_start) * seeds
-    env = make_eval_env(env_cfg, test_ds, min(num_envs, jobs), perturb_scale)
-    policy, _ = load_policy(checkpoint, env)
-    res = evaluate(env, policy, seeds)
-    return report_dict(env, res, test_ds, seeds, checkpoint, perturb_scale)
+    return evaluate_config(env_cfg, test_ds, seeds, num_envs, perturb_scale, protocol, checkpoint)
+
+
+def evaluate_config(env_cfg: EnvConfig, test_ds, seeds: int, num_envs: int, perturb_scale: float, protocol: str = "both",
+                    checkpoint: str | None = None) -> dict:
+    """The report of ``checkpoint``'s policy (None: the Open-Loops alone) and both Open-Loops on ``test_ds`` in envs of
+    ``env_cfg`` under ``protocol``: the frame protocol's env (:func:`make_eval_env`) and the paper's
+    (:func:`make_paper_env`), the same clips and seeds."""
+    if protocol not in ("frame", "paper", "both"):
+        raise ValueError(f"protocol must be frame, paper or both, got {protocol!r}")
+    jobs = min(num_envs, len(test_ds.clip_start) * seeds)
+    paper_env = make_paper_env(env_cfg, test_ds, jobs) if protocol in ("paper", "both") else None
+    env = make_eval_env(env_cfg, test_ds, jobs, perturb_scale) if protocol in ("frame", "both") else None
+    first = env if env is not None else paper_env
+    policy = load_policy(checkpoint, first)[0] if checkpoint else None
+    methods = METHODS if checkpoint else METHODS[1:]
+    res = evaluate(env, policy, seeds, methods, paper_env)
+    return report_dict(first, res, test_ds, seeds, checkpoint, perturb_scale)
 
 
 def report_dict(env, res, test_ds, seeds, checkpoint, perturb_scale) -> dict:
-    """The report of the results ``res`` (per method: :func:`summarise`'s) with what produced them."""
+    """The report of the results ``res`` (per method: :func:`summarise`'s, with :func:`summarise_paper`'s under
+    ``paper``) with what produced them; ``records`` lists every (method, protocol, skill) row flat."""
+    records = []
+    for m, r in res.items():
+        for protocol, rows in (("frame", r.get("per_skill", {})), ("paper", r.get("paper", {}).get("per_skill", {}))):
+            for skill, v in rows.items():
+                records.append({"skill": skill, "method": m, "protocol": protocol, "sr": v["sr"], "clip_sr": v.get("clip_sr"),
+                                "e_op": v["e_op_cm"], "e_or": v["e_or_deg"], "e_h": v["e_h_cm"],
+                                "episodes": v.get("rollouts", v.get("episodes"))})
     return {"device": device_name(env), "hand": env.cfg.hand, "object": env.cfg.obj, "clips": int(len(test_ds.clip_start)),
             "seeds": seeds, "perturb_scale": perturb_scale, "checkpoint": checkpoint, "date": time.strftime("%Y-%m-%d"),
-            "definitions": DEFINITIONS, "methods": res}
+            "protocols": sorted({rec["protocol"] for rec in records}, key=PROTOCOLS.index), "definitions": DEFINITIONS,
+            "methods": res, "records": records}
 
 
 def markdown(report: dict) -> str:
-    """The report as a markdown table, a row per method and skill."""
+    """The report as markdown: a table per protocol (ours per frame, then the paper's per episode), a row per method
+    and skill (reports from before the paper protocol have the first one only)."""
     lines = [f"# HOT evaluation — {report['hand']} / {report['object']}", "",
              f"device: {report['device']} · clips: {report['clips']} · seeds: {report['seeds']} · perturbation scale: "
-             f"{report['perturb_scale']} · date: {report['date']}", f"checkpoint: `{report.get('checkpoint')}`", "",
-             "| method | skill | SR | clip SR | E_op [cm] | E_or [deg] | E_h [cm] | contact acc. | rollouts |", "|---|---|---|---|---|---|---|---|---|"]
-    for m, r in report["methods"].items():
-        for s, v in r["per_skill"].items():
+             f"{report['perturb_scale']} · date: {report['date']}", f"checkpoint: `{report.get('checkpoint')}`", ""]
+    frame = [(m, s, v) for m, r in report["methods"].items() for s, v in r.get("per_skill", {}).items()]
+    paper = [(m, s, v) for m, r in report["methods"].items() for s, v in r.get("paper", {}).get("per_skill", {}).items()]
+    if frame:
+        if paper:
+            lines += [f"## Frame protocol (ours: per-frame success, perturbation scale {report['perturb_scale']}, a rollout ends at failure)", ""]
+        lines += ["| method | skill | SR | clip SR | E_op [cm] | E_or [deg] | E_h [cm] | contact acc. | rollouts |", "|---|---|---|---|---|---|---|---|---|"]
+        for m, s, v in frame:
             ca = f"{100 * v['contact_acc']:.1f}%" if "contact_acc" in v else "–"
             lines.append(f"| {m} | {s} | {100 * v['sr']:.1f}% | {100 * v['clip_sr']:.1f}% | {v['e_op_cm']:.2f} | {v['e_or_deg']:.2f} | "
                          f"{v['e_h_cm']:.2f} | {ca} | {v['rollouts']} |")
-    lines += ["", "Definitions: " + "; ".join(f"{k}: {v}" for k, v in report["definitions"].items()), ""]
+        lines.append("")
+    if paper:
+        lines += ["## Paper protocol (per-episode rules of hot_warp/protocol.py, no perturbation, every episode to its end)", "",
+                  "| method | skill | rule | SR | reference SR | E_op [cm] (keypoints) | E_or [deg] | E_h [cm] | episodes |", "|---|---|---|---|---|---|---|---|---|"]
+        for m, s, v in paper:
+            lines.append(f"| {m} | {s} | {v['rule']} | {100 * v['sr']:.1f}% | {100 * v['reference_sr']:.1f}% | {v['e_op_cm']:.2f} | {v['e_or_deg']:.2f} | {v['e_h_cm']:.2f} | "
+                         f"{v['episodes']} |")
+        lines.append("")
+    lines += ["Definitions: " + "; ".join(f"{k}: {v}" for k, v in report["definitions"].items()), ""]
     return "\n".join(lines)
 
 

@@ -27,9 +27,9 @@ import warp as wp
 
 from .config import EnvConfig, TerminationConfig, from_dict
 from .env import TrackingEnv
-from .evaluation import env_obs
+from .evaluation import env_obs, padded
 from .evaluation import load_policy as load_checkpoint_policy
-from .hop.clips import CLIP_KEYS, FRAME_KEYS, ClipDataset
+from .hop.clips import FRAME_KEYS, ClipDataset
 from .progress import progress
 from .rotations import euler_xyz_from_quat
 from .runs import checkpoint_run, dataset_assets, eval_split, select_skills
@@ -79,22 +79,6 @@ def playback_setup(data: str, checkpoint: str | None = None, hand: str | None = 
     cfg_path = os.path.join(run_dir, "config.json")
     dataset_assets(ds, data, cfg.hand, cfg.obj, given=(cfg_path, cfg_path))
     return cfg, select_skills(ds, skills)
-
-
-def padded(ds: ClipDataset, clips, length: int | None = None) -> ClipDataset:
-    """A :class:`~hot_warp.hop.clips.ClipDataset` of ``clips`` (indices into ``ds``, in that order), each with its last
-    frame repeated once, or up to ``length`` frames: stepping into a clip's last frame then does not end the episode
-    (the env's time-out is on the padded frame), so that frame's simulated state is not replaced by a reset."""
-    idx = np.asarray(clips, dtype=np.int64).reshape(-1)
-    lens = np.maximum(ds.clip_len[idx] + 1, length or 0).astype(np.int64)
-    frames = np.concatenate([np.minimum(np.arange(n) + ds.clip_start[i], ds.clip_start[i] + ds.clip_len[i] - 1) for i, n in zip(idx, lens)])
-    arrays = {k: getattr(ds, k)[frames] for k in FRAME_KEYS}
-    arrays.update(clip_len=lens, clip_start=np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.int64), skill_id=ds.skill_id[idx].copy())
-    assert set(arrays) == set(FRAME_KEYS) | set(CLIP_KEYS)
-    manifest = dict(ds.manifest)
-    if "clips" in manifest:
-        manifest["clips"] = [manifest["clips"][int(i)] for i in idx]
-    return ClipDataset(manifest=manifest, **arrays)
 
 
 def first_frames(ds, n: int):

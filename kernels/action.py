@@ -170,8 +170,20 @@ def wrist_mode(action_cfg) -> int:
     return int(action_cfg.wrist_feedforward)
 
 
+def open_loop_finger_source(action_cfg) -> str:
+    """The reference array Open-Loop finger targets follow (``ActionConfig.open_loop_fingers``): ``finger_target``
+    ("target", the squeezed targets) or ``finger_q`` ("kinematic", the paper's Open-Loop)."""
+    source = {"target": "finger_target", "kinematic": "finger_q"}.get(action_cfg.open_loop_fingers)
+    if source is None:
+        raise ValueError(f"ActionConfig.open_loop_fingers must be 'target' or 'kinematic', got {action_cfg.open_loop_fingers!r}")
+    return source
+
+
 def apply_actions(env, actions: wp.array, open_loop: bool = False) -> None:
     """Write PD targets for every world from ``actions`` [N, 6 + D] (or the reference, ``open_loop``)."""
+    # Open-Loop's finger targets: the squeezed targets or the kinematic angles; the policy's residuals stay around
+    # the squeezed targets
+    fingers = getattr(env.ref, open_loop_finger_source(env.cfg.action)) if open_loop else env.ref.finger_target
     wp.launch(
         apply_actions_kernel,
         dim=(env.num_envs, 6 + env.num_fingers),
@@ -191,7 +203,7 @@ def apply_actions(env, actions: wp.array, open_loop: bool = False) -> None:
             env.env_last,
             env.ref.wrist_pos,
             env.ref.wrist_quat,
-            env.ref.finger_target,
+            fingers,
             env.wrist_target_pos,
             env.wrist_target_quat,
         ],

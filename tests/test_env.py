@@ -380,3 +380,31 @@ def test_wrist_velocity_target_removes_the_wrist_pd_lag():
     lag = 1.5 * spec.wrist_kd[0] / spec.wrist_ke[0] - 1.5 / 60.0 / 2.0
     assert err[False] > 0.7 * lag, err
     assert err[True] < 0.5 * err[False] and err[True] < 1.5 / 60.0, err
+
+
+def test_the_two_open_loops_differ_exactly_in_the_finger_targets():
+    """ActionConfig.open_loop_fingers: Open-Loop's PD targets follow the clip's squeezed ``finger_target`` ("target")
+    or its kinematic ``finger_q`` ("kinematic", the paper's Open-Loop); the wrist targets are the same."""
+    clips = hover_clips(frames=12)
+    spec = load_hand_spec("mano")
+    lo = np.array([d.lower for d in spec.finger_dofs])
+    hi = np.array([d.upper for d in spec.finger_dofs])
+    q = clips["finger_q"][0]
+    clips["finger_target"] = (clips["finger_q"] + np.where(hi - q >= q - lo, 0.05, -0.05)).astype(np.float32)  # towards the roomier side
+    squeeze = np.clip(clips["finger_target"][4], lo, hi) - np.clip(clips["finger_q"][4], lo, hi)
+    env = TrackingEnv(EnvConfig(num_envs=2, perturb_scale=0.0), clips)
+    targets = {}
+    for source in ("target", "kinematic"):
+        env.set_open_loop_fingers(source)
+        env.reset(clips=0, frames=3)
+        env.step(open_loop=True)
+        targets[source] = env.control.joint_target_q.numpy().reshape(2, -1)[:, : 6 + env.num_fingers].copy()
+    d = env.num_fingers
+    np.testing.assert_array_equal(targets["target"][:, :6], targets["kinematic"][:, :6])
+    np.testing.assert_allclose(targets["kinematic"][:, 6:], np.clip(clips["finger_q"][4], lo, hi)[None].repeat(2, 0), atol=1e-6)
+    np.testing.assert_allclose(targets["target"][:, 6:] - targets["kinematic"][:, 6:], squeeze[None].repeat(2, 0), atol=1e-6)
+    assert d == len(squeeze) and np.abs(squeeze).min() > 0.01  # every finger target differs
+    with pytest.raises(ValueError, match="open_loop_fingers"):
+        env.set_open_loop_fingers("squeezed")
+        env.step(open_loop=True)
+    env.set_open_loop_fingers("target")

@@ -72,14 +72,18 @@ def test_eval_json_schema(run, data, tmp_path):
     with open(out) as f:
         rep = json.load(f)
     assert {"device", "clips", "seeds", "methods"} <= rep.keys() and rep["clips"] == 2 and rep["seeds"] == 2
-    for method in ("hot", "open_loop"):
+    for method in ("hot", "open_loop_squeezed", "open_loop_paper"):
         row = rep["methods"][method]["per_skill"]["freemove"]
         assert {"sr", "e_op_cm", "e_or_deg", "e_h_cm"} <= row.keys()
         assert 0.0 <= row["sr"] <= 1.0 and row["rollouts"] == 4
         assert 0.0 <= row["contact_acc"] <= 1.0
+        paper = rep["methods"][method]["paper"]["per_skill"]["freemove"]
+        assert 0.0 <= paper["sr"] <= 1.0 and paper["episodes"] == 4 and paper["rule"] == "move"
+    assert rep["protocols"] == ["frame", "paper"] and len(rep["records"]) == 6
     # the open-loop baseline tracks a contact-free hover clip almost perfectly, touching nothing as labelled
-    assert rep["methods"]["open_loop"]["per_skill"]["freemove"]["sr"] > 0.95
-    assert rep["methods"]["open_loop"]["per_skill"]["freemove"]["contact_acc"] > 0.99
+    assert rep["methods"]["open_loop_squeezed"]["per_skill"]["freemove"]["sr"] > 0.95
+    assert rep["methods"]["open_loop_squeezed"]["per_skill"]["freemove"]["contact_acc"] > 0.99
+    assert rep["methods"]["open_loop_squeezed"]["paper"]["per_skill"]["freemove"]["sr"] == 1.0
     assert os.path.exists(out.replace(".json", ".md"))
 
 
@@ -91,7 +95,7 @@ def test_open_loop_baseline_reproducible(data, tmp_path):
         out = str(tmp_path / f"ol{k}.json")
         assert main(["--open-loop-only", "--data", data, "--seeds", "2", "--device", "cpu", "--perturb-scale", "1.0", "--json", out]) == 0
         with open(out) as f:
-            outs.append(json.load(f)["methods"]["open_loop"]["per_skill"])
+            outs.append(json.load(f)["methods"]["open_loop_squeezed"]["per_skill"])
     assert outs[0] == outs[1]
 
 
@@ -118,7 +122,7 @@ def test_distillation_end_to_end(run, data, tmp_path):
     (d,) = glob.glob(os.path.join(runs, "distill-*"))
     with open(os.path.join(d, "eval.json")) as f:
         rep = json.load(f)
-    assert {"student", "teachers", "open_loop"} <= rep["methods"].keys()
+    assert {"student", "teachers", "open_loop_squeezed"} <= rep["methods"].keys()
 
 
 def test_distillation_time_budget_stops_saves_and_evaluates(run, data, tmp_path):
@@ -137,7 +141,7 @@ def test_distillation_time_budget_stops_saves_and_evaluates(run, data, tmp_path)
     assert 0 < s["iterations"] < 1000 and s["env_steps"] > 0
     assert torch.load(os.path.join(d, f"model_{s['iterations'] - 1}.pt"), weights_only=True)["iter"] == s["iterations"] - 1
     with open(os.path.join(d, "eval.json")) as f:
-        assert {"student", "teachers", "open_loop"} <= json.load(f)["methods"].keys()
+        assert {"student", "teachers", "open_loop_squeezed"} <= json.load(f)["methods"].keys()
     with pytest.raises(SystemExit, match="max-minutes"):
         main(["--teachers", run, "--data", data, "--max-minutes", "0"])
 
@@ -505,10 +509,12 @@ def test_residual_to_reference_starts_as_the_open_loop_controller(data, tmp_path
     assert torch.count_nonzero(ck[1][last]) > 0
     rep = evaluate_checkpoint(os.path.join(run_dir, "model_0.pt"), ClipDataset.load(os.path.join(data, "test")), seeds=1,
                               device="cpu", num_envs=2, perturb_scale=0.0)["methods"]
-    hot, ol = rep["hot"]["per_skill"]["freemove"], rep["open_loop"]["per_skill"]["freemove"]
+    hot, ol = rep["hot"]["per_skill"]["freemove"], rep["open_loop_squeezed"]["per_skill"]["freemove"]
     assert hot["sr"] == ol["sr"] and hot["frames"] == ol["frames"]
     for k in ("e_op_cm", "e_or_deg", "e_h_cm"):
         assert abs(hot[k] - ol[k]) <= 1e-3 * max(1.0, abs(ol[k])), (k, hot[k], ol[k])
+    hot, ol = rep["hot"]["paper"]["per_skill"]["freemove"], rep["open_loop_squeezed"]["paper"]["per_skill"]["freemove"]
+    assert hot["sr"] == ol["sr"] and abs(hot["e_op_cm"] - ol["e_op_cm"]) <= 1e-3 * max(1.0, ol["e_op_cm"])
 
 
 def test_saved_config_without_error_form_keeps_the_squared_reward():
@@ -755,7 +761,7 @@ def test_distillation_resume_continues_schedule_and_curves(run, data, tmp_path):
         s = json.load(f)
     assert s["iterations"] == 5 and s["iterations_this_run"] == 2 and s["resumed_from"].endswith("model_2.pt")
     with open(os.path.join(d, "eval.json")) as f:
-        assert {"student", "teachers", "open_loop"} <= json.load(f)["methods"].keys()
+        assert {"student", "teachers", "open_loop_squeezed"} <= json.load(f)["methods"].keys()
 
 
 def test_distillation_resume_with_ev_threshold_turns_rl_on_and_records_it(run, data, tmp_path):

@@ -1,0 +1,71 @@
+"""The eval's two protocols (hot_warp.evaluation): the frame protocol ends a rollout at the failure thresholds, the
+paper's second pass runs every episode to its clip's end and scores it by the skill's rule (hot_warp.protocol) with
+the paper's keypoint E_op; reports list every (method, protocol, skill) as a record and read old ones."""
+
+import numpy as np
+
+from hot_warp.assets.library import load_hand_spec
+from hot_warp.config import EnvConfig
+from hot_warp.evaluation import evaluate, make_eval_env, make_paper_env, markdown, paper_rollout, report_dict, rollout
+from hot_warp.hop.clips import ClipDataset
+
+from .envutil import hover_clips
+
+FRAMES = 40
+SHIFT, JUMP = 0.45, 5
+"""Clip 0's reference object jumps this far [m] in x at this frame (at rest before: no velocity at the reset) while
+the simulated one rests."""
+
+
+def _dataset(skill: str = "move") -> ClipDataset:
+    d = hover_clips(frames=FRAMES, num_clips=2, skill=skill)
+    spec = load_hand_spec("mano")
+    per = []
+    for c in range(2):
+        s = int(d["clip_start"][c])
+        clip = {k: d[k][s : s + FRAMES].copy() for k in ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints", "obj_pos", "obj_quat", "contact")}
+        if c == 0:
+            clip["obj_pos"][JUMP:, 0] += SHIFT
+        per.append(clip | {"skill": skill})
+    return ClipDataset.from_clips(per, hand="mano", dof_names=[x.name for x in spec.finger_dofs], object_name="bottle", split="test",
+                                  fingertips=spec.fingertips)
+
+
+def test_the_paper_pass_runs_past_the_failure_threshold_and_scores_by_the_rule():
+    ds = _dataset()
+    frame_env = make_eval_env(EnvConfig(), ds, 2, 0.0)
+    frame = rollout(frame_env, [0, 1], 1)
+    assert frame[0][0]["tracked"] < frame[0][0]["frames"]  # the frame protocol's rollout of clip 0 failed and ended
+    assert frame[1][0]["tracked"] == frame[1][0]["frames"] == FRAMES - 1
+    env = make_paper_env(EnvConfig(), ds, 2)
+    assert env.cfg.perturb_scale == 0.0 and np.isinf(env.cfg.termination.fail_obj_pos)
+    paper = paper_rollout(env, [0, 1], 1)
+    slid, still = paper[0][0], paper[1][0]
+    assert slid["steps"] == slid["length"] == still["steps"] == FRAMES - 1  # every episode to its clip's end
+    assert slid["rule"] == "move" and slid["reference"] and still["reference"]
+    assert not slid["success"] and still["success"]
+    # the paper's E_op: every keypoint is off by the jump in x alone, a third of it per axis, on the steps into frames
+    # JUMP.. (step n lands on frame n + 1)
+    dx = SHIFT * (np.arange(1, FRAMES) >= JUMP)
+    np.testing.assert_allclose(slid["e_op"], 100.0 * np.mean(dx) / 3.0, atol=0.3)
+    assert still["e_op"] < 0.3
+
+
+def test_a_report_holds_both_protocols_and_both_open_loops_as_records():
+    ds = _dataset(skill="freemove")  # no paper rule: scored by Move's
+    env = make_eval_env(EnvConfig(), ds, 2, 0.0)
+    paper_env = make_paper_env(EnvConfig(), ds, 2)
+    res = evaluate(env, None, 1, ("open_loop_squeezed", "open_loop_paper"), paper_env)
+    rep = report_dict(env, res, ds, 1, None, 0.0)
+    assert rep["protocols"] == ["frame", "paper"]
+    keys = {(r["method"], r["protocol"]) for r in rep["records"]}
+    assert keys == {(m, p) for m in ("open_loop_squeezed", "open_loop_paper") for p in ("frame", "paper")}
+    paper = {r["method"]: r for r in rep["records"] if r["protocol"] == "paper"}
+    assert paper["open_loop_squeezed"]["sr"] == 0.5 and paper["open_loop_squeezed"]["episodes"] == 2  # clip 0 slides away
+    assert res["open_loop_squeezed"]["paper"]["per_skill"]["freemove"]["rule"] == "move"
+    md = markdown(rep)
+    assert "## Paper protocol" in md and "| open_loop_paper | freemove | move |" in md
+    # a report from before the paper protocol (one frame table, the old method name) still renders
+    old = {k: v for k, v in rep.items() if k not in ("protocols", "records")}
+    old["methods"] = {"open_loop": {"per_skill": res["open_loop_squeezed"]["per_skill"]}}
+    assert "| open_loop | freemove |" in markdown(old) and "Paper protocol" not in markdown(old)
