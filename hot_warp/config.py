@@ -48,8 +48,7 @@ class SolverConfig:
 @dataclasses.dataclass
 class ActionConfig:
     wrist_pos_scale: float = 0.02
-    """Wrist translation per step at action 1 [m] (``hot_warp.train``'s gpu and cpu presets use 0.005: see
-    ``hot_warp.train._WRIST_SCALES``)."""
+    """Wrist translation per step at action 1 [m] (the gpu and cpu presets of ``hot_warp.policy.PRESETS`` use 0.005)."""
     wrist_rot_scale: float = 0.1
     """Wrist rotation per step at action 1 [rad] (the gpu and cpu presets use 0.025)."""
     wrist_around_reference: bool = False
