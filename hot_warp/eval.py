@@ -3,6 +3,11 @@
 Usage:
     python -m hot_warp.eval --checkpoint runs/RUN/model_300.pt --data DATA/test [--seeds 3] [--json OUT.json]
     python -m hot_warp.eval --open-loop-only --hand mano --object bottle --data DATA/test
+    python -m hot_warp.eval --checkpoint runs/RUN/model_300.pt --data data/bottle data/box   # a multi-object run
+
+A multi-object checkpoint (``hot_warp.train --data A B``) is evaluated on one test dataset per object of its run
+(``--data``, any order): each test clip runs in a world of its own object, and the report's ``records`` are per
+object and skill, each with its ``object``.
 
 Every test clip is rolled out from its first frame once per seed (seeds vary the initial-state perturbation,
 applied at ``--perturb-scale`` of the training strength). Per frame t ≥ 1 the metrics compare the simulated
@@ -37,13 +42,13 @@ import sys
 from .cli import ArgumentParser, UserError, run_cli
 from .config import EnvConfig
 from .evaluation import evaluate_checkpoint, evaluate_config, markdown, write_report
-from .runs import checkpoint_run, dataset_assets, default_device, eval_split, select_skills
+from .runs import checkpoint_run, dataset_assets, dataset_set_assets, default_device, eval_split, select_skills
 
 
 def main(argv: list[str] | None = None) -> int:
     p = ArgumentParser(prog="python -m hot_warp.eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", default=None, help="model_<it>.pt from a hot_warp.train run")
-    p.add_argument("--data", required=True, help="test dataset dir (clips.npz + manifest.json)")
+    p.add_argument("--data", required=True, nargs="+", help="test dataset dir (clips.npz + manifest.json), or one per object")
     p.add_argument("--skills", default="", help="comma-separated skills to evaluate (default: all)")
     p.add_argument("--seeds", type=int, default=3, help="rollouts per clip (default: %(default)s)")
     p.add_argument("--num-envs", type=int, default=256, help="parallel worlds (default: %(default)s)")
@@ -66,15 +71,25 @@ def main(argv: list[str] | None = None) -> int:
         if args.wrist_velocity_target:
             raise UserError("--wrist-velocity-target is for --open-loop-only; a checkpoint's evaluation uses its run's setting")
         run_dir, saved = checkpoint_run(args.checkpoint, args.hand, args.object)
-    ds = eval_split(args.data)
+    ds = [eval_split(d) for d in args.data]
+    if len(ds) > 1 and args.object is not None:
+        raise UserError(f"--object {args.object}: with several --data datasets the objects are their manifests'")
     if args.open_loop_only:
-        hand, obj = dataset_assets(ds, args.data, args.hand, args.object)
+        hand, objects = dataset_set_assets(ds, args.data, args.hand)
+        if len(ds) == 1:
+            dataset_assets(ds[0], args.data[0], hand, args.object)
     else:
         cfg_path = os.path.join(run_dir, "config.json")
-        dataset_assets(ds, args.data, saved["env"].get("hand"), saved["env"].get("obj"), given=(cfg_path, cfg_path))
-    ds = select_skills(ds, [s for s in args.skills.split(",") if s])
+        run_objects = tuple(saved["env"].get("objects") or (saved["env"].get("obj"),))
+        _, objects = dataset_set_assets(ds, args.data, saved["env"].get("hand"), run_objects if len(ds) == len(run_objects) == 1 else None,
+                                        given=(cfg_path, cfg_path))
+        if sorted(objects) != sorted(run_objects):
+            raise UserError(f"--data has test clips of {', '.join(objects)}; the checkpoint's run ({cfg_path}) trains on "
+                            f"{', '.join(run_objects)}: give one dataset per object")
+    ds = [select_skills(d, [s for s in args.skills.split(",") if s]) for d in ds]
+    ds = ds[0] if len(ds) == 1 else ds
     if args.open_loop_only:
-        cfg = EnvConfig(hand=hand, obj=obj, device=args.device or default_device())
+        cfg = EnvConfig(hand=hand, obj=objects[0], objects=objects if len(objects) > 1 else (), device=args.device or default_device())
         cfg.action.wrist_velocity_target = args.wrist_velocity_target
         report = evaluate_config(cfg, ds, args.seeds, args.num_envs, args.perturb_scale, args.protocol)
     else:

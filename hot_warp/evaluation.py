@@ -60,19 +60,45 @@ def rollout_batches(env, clip_ids: list[int], seeds: int, starts=(0,), horizon: 
     ``(batch, clips, steps)``: the batch's (clip, seed, start frame) jobs, every world's clip [N] (idle worlds repeat
     the last job's) and its step count [N] (to the clip's end, at most ``horizon``). A start frame at or past a clip's
     last frame is skipped for that clip. The reset seed depends only on the batch's position, so every probe of a
-    checkpoint sees the rollouts that :func:`rollout` scores. The eval rolls out from frame 0 only."""
+    checkpoint sees the rollouts that :func:`rollout` scores. The eval rolls out from frame 0 only.
+
+    In a multi-object env each job runs in a world of its clip's object (``env.clip_object``, ``env.world_object``):
+    ``batch`` then has an entry per world, None where the world idles (it replays its object's first clip)."""
     lens = env.ref.host["clip_len"]
     jobs = [(c, s, f) for s in range(seeds) for c in clip_ids for f in starts if f < lens[c] - 1]
     n = env.num_envs
-    for b in range(0, len(jobs), n):
-        batch = jobs[b : b + n]
-        pad = [batch[-1]] * (n - len(batch))
-        clips = np.array([c for c, _, _ in batch + pad], dtype=np.int32)
-        frames = np.array([f for _, _, f in batch + pad], dtype=np.int32)
-        env.seed = 1000 + b
+    for b, batch in enumerate(_world_batches(env, jobs)):
+        if env.multi_object:
+            idle = [(int(np.nonzero(env.clip_object == o)[0][0]), 0, 0) for o in env.world_object]
+            full = [j if j is not None else idle[w] for w, j in enumerate(batch)]
+        else:
+            full = batch + [batch[-1]] * (n - len(batch))
+        clips = np.array([c for c, _, _ in full], dtype=np.int32)
+        frames = np.array([f for _, _, f in full], dtype=np.int32)
+        env.seed = 1000 + b * n
         env.reset(clips=clips, frames=frames)
         steps = lens[clips] - 1 - frames
         yield batch, clips, steps if horizon is None else np.minimum(steps, horizon)
+
+
+def _world_batches(env, jobs: list) -> list[list]:
+    """``jobs`` in batches of the env's worlds: consecutive runs of ``num_envs`` (a one-object env), or, per batch,
+    each world's next job of its object (a multi-object env; None: no job left for that world's object)."""
+    n = env.num_envs
+    if not env.multi_object:
+        return [jobs[b : b + n] for b in range(0, len(jobs), n)]
+    queues = [[j for j in jobs if env.clip_object[j[0]] == o] for o in range(len(env.objects))]
+    batches = []
+    while any(queues):
+        batches.append([queues[o].pop(0) if queues[o] else None for o in env.world_object])
+    return batches
+
+
+def _busy(batch: list, n: int) -> np.ndarray:
+    """[n] whether each world runs a job of ``batch`` (:func:`rollout_batches`)."""
+    busy = np.zeros(n, dtype=bool)
+    busy[[i for i, j in enumerate(batch) if j is not None]] = True
+    return busy
 
 
 def rollout(env, clip_ids: list[int], seeds: int, policy=None, starts=(0,), horizon: int | None = None,
@@ -86,10 +112,9 @@ def rollout(env, clip_ids: list[int], seeds: int, policy=None, starts=(0,), hori
     job_steps = [min(lens[c] - 1 - f, lens[c] if horizon is None else horizon) for _ in range(seeds) for c in clip_ids for f in starts if f < lens[c] - 1]
     bar = progress(total=int(sum(max(job_steps[b : b + n]) for b in range(0, len(job_steps), n))), desc=desc, unit="step")
     for batch, _, steps in rollout_batches(env, clip_ids, seeds, starts, horizon):
-        alive = np.ones(n, dtype=bool)
-        alive[len(batch) :] = False
+        alive = _busy(batch, n)
         acc = {k: np.zeros(n) for k in ("e_op", "e_or", "e_h", "success", "tracked", "contact")}
-        for t in range(int(steps[: len(batch)].max())):
+        for t in range(int(steps[alive].max())):
             with torch.inference_mode():
                 actions = policy(env_obs(env)) if policy is not None else None
             obs, _, done, info = env.step(actions, open_loop=policy is None)
@@ -111,7 +136,10 @@ def rollout(env, clip_ids: list[int], seeds: int, policy=None, starts=(0,), hori
             failed_now = active & d & ~to
             alive &= ~failed_now
             alive &= t + 1 < steps
-        for i, (c, _, f) in enumerate(batch):
+        for i, job in enumerate(batch):
+            if job is None:
+                continue
+            c, _, f = job
             tr = max(acc["tracked"][i], 1)
             out[c].append({"start": f, "frames": int(steps[i]), "tracked": int(acc["tracked"][i]), "success_frames": int(acc["success"][i]),
                            "e_op": acc["e_op"][i] / tr, "e_or": acc["e_or"][i] / tr, "e_h": acc["e_h"][i] / tr,
@@ -137,7 +165,7 @@ def paper_rollout(env, clip_ids: list[int], seeds: int, policy=None, desc: str =
     bar = progress(total=int(sum(max(job_steps[b : b + n]) for b in range(0, len(job_steps), n))), desc=desc, unit="step")
     for batch, clips, steps in rollout_batches(env, clip_ids, seeds):
         length = steps - 1  # the clips are padded by one frame: an episode is the original clip's steps
-        horizon = int(length[: len(batch)].max())
+        horizon = int(length[_busy(batch, n)].max())
         wrist, obj, vel = (np.zeros((horizon, n, 3)) for _ in range(3))
         quat = np.zeros((horizon, n, 4))
         err = np.zeros((horizon, n, 3))
@@ -154,7 +182,10 @@ def paper_rollout(env, clip_ids: list[int], seeds: int, policy=None, desc: str =
             err[t] = info["metrics"][:, :3].cpu().numpy()
             bad = info["nonfinite"].cpu().numpy().astype(bool)
             reached = np.where(bad & (reached == horizon), t, reached)
-        for i, (c, _, _) in enumerate(batch):
+        for i, job in enumerate(batch):
+            if job is None:
+                continue
+            c = job[0]
             ln = int(length[i])
             k = int(min(reached[i], ln))
             frames = int(host["clip_start"][clips[i]]) + 1 + np.arange(k)
@@ -231,22 +262,31 @@ def evaluate(env, policy, seeds: int, methods=METHODS, paper_env=None) -> dict:
     """Each method's frame-protocol :func:`summarise` over every clip of ``env`` × ``seeds`` and, with ``paper_env``
     (:func:`make_paper_env` on the same clips), its paper-protocol :func:`summarise_paper` under ``"paper"``.
     ``hot`` (or any name that is not an Open-Loop's): ``policy``; ``open_loop_squeezed``, ``open_loop_paper``: the
-    Open-Loops (:data:`OPEN_LOOP_FINGERS`). ``env`` None: the paper protocol alone."""
+    Open-Loops (:data:`OPEN_LOOP_FINGERS`). ``env`` None: the paper protocol alone. A multi-object env's results add
+    ``per_object``: each object's summaries over its own clips (the pooled ones stay beside them)."""
     first = env if env is not None else paper_env
     clip_ids = list(range(first.ref.num_clips))
     skill_of = {c: first.ref.skills[first.ref.skill_id[c]] for c in clip_ids}
+
+    def summary(per_clip, summarise_fn):
+        out = summarise_fn(per_clip, skill_of)
+        if first.multi_object:
+            out["per_object"] = {o: summarise_fn({c: r for c, r in per_clip.items() if first.clip_object[c] == k}, skill_of)["per_skill"]
+                                 for k, o in enumerate(first.objects)}
+        return out
+
     result = {}
     for m in methods:
         result[m] = {}
         if env is not None:
             t0 = time.time()
             per_clip = rollout(env, clip_ids, seeds, _method_policy(env, m, policy), desc=f"eval {m}")
-            result[m] = summarise(per_clip, skill_of)
+            result[m] = summary(per_clip, summarise)
             result[m]["wall_s"] = time.time() - t0
         if paper_env is not None:
             t0 = time.time()
             per_clip = paper_rollout(paper_env, clip_ids, seeds, _method_policy(paper_env, m, policy), desc=f"paper {m}")
-            result[m]["paper"] = dict(summarise_paper(per_clip, skill_of), wall_s=time.time() - t0)
+            result[m]["paper"] = dict(summary(per_clip, summarise_paper), wall_s=time.time() - t0)
     for e in (env, paper_env):
         if e is not None:
             e.set_open_loop_fingers("target")
@@ -275,13 +315,23 @@ def padded(ds: ClipDataset, clips, length: int | None = None) -> ClipDataset:
     return ClipDataset(manifest=manifest, **arrays)
 
 
+def clip_count(test_ds) -> int:
+    """The clips of ``test_ds``: one ClipDataset, or a list of them (one per object of a multi-object env)."""
+    return sum(len(ds.clip_start) for ds in _as_list(test_ds))
+
+
+def _as_list(test_ds) -> list:
+    return list(test_ds) if isinstance(test_ds, (list, tuple)) else [test_ds]
+
+
 def make_eval_env(env_cfg: EnvConfig, test_ds, num_envs: int, perturb_scale: float) -> TrackingEnv:
-    """The evaluation env on ``test_ds``: ``env_cfg`` with the nominal object, no pushes, episodes as long as the
-    longest clip and the initial-state perturbation at ``perturb_scale`` of the training's."""
+    """The evaluation env on ``test_ds`` (a ClipDataset, or a list, one per object of ``env_cfg.objects``):
+    ``env_cfg`` with the nominal object, no pushes, episodes as long as the longest clip and the initial-state
+    perturbation at ``perturb_scale`` of the training's."""
     env_cfg.num_envs = num_envs
     env_cfg.scale_prob = 0.0  # evaluate on the nominal object
     env_cfg.perturb.push_prob = 0.0  # and without pushes (training-time randomisation)
-    env_cfg.episode_length = int(np.max(test_ds.clip_len))
+    env_cfg.episode_length = int(max(np.max(ds.clip_len) for ds in _as_list(test_ds)))
     env_cfg.perturb_scale = perturb_scale
     return TrackingEnv(env_cfg, test_ds)
 
@@ -297,9 +347,9 @@ def make_paper_env(env_cfg: EnvConfig, test_ds, num_envs: int) -> TrackingEnv:
     cfg.perturb_scale = 0.0
     cfg.termination.fail_obj_pos = math.inf
     cfg.termination.fail_hand = math.inf
-    pad = padded(test_ds, np.arange(len(test_ds.clip_start)))
-    cfg.episode_length = int(np.max(pad.clip_len))
-    return TrackingEnv(cfg, pad)
+    pad = [padded(ds, np.arange(len(ds.clip_start))) for ds in _as_list(test_ds)]
+    cfg.episode_length = int(max(np.max(p.clip_len) for p in pad))
+    return TrackingEnv(cfg, pad if isinstance(test_ds, (list, tuple)) else pad[0])
 
 
 def evaluate_checkpoint(checkpoint: str, test_ds, seeds: int = 3, device: str | None = None, num_envs: int = 256,
@@ -320,7 +370,8 @@ def evaluate_config(env_cfg: EnvConfig, test_ds, seeds: int, num_envs: int, pert
     (:func:`make_paper_env`), the same clips and seeds."""
     if protocol not in ("frame", "paper", "both"):
         raise ValueError(f"protocol must be frame, paper or both, got {protocol!r}")
-    jobs = min(num_envs, len(test_ds.clip_start) * seeds)
+    jobs = min(num_envs, clip_count(test_ds) * seeds)
+    jobs = max(jobs, len(env_cfg.world_pattern()))  # a multi-object env: a world of every object
     paper_env = make_paper_env(env_cfg, test_ds, jobs) if protocol in ("paper", "both") else None
     env = make_eval_env(env_cfg, test_ds, jobs, perturb_scale) if protocol in ("frame", "both") else None
     first = env if env is not None else paper_env
@@ -332,15 +383,19 @@ def evaluate_config(env_cfg: EnvConfig, test_ds, seeds: int, num_envs: int, pert
 
 def report_dict(env, res, test_ds, seeds, checkpoint, perturb_scale) -> dict:
     """The report of the results ``res`` (per method: :func:`summarise`'s, with :func:`summarise_paper`'s under
-    ``paper``) with what produced them; ``records`` lists every (method, protocol, skill) row flat."""
+    ``paper``) with what produced them; ``records`` lists every (method, protocol, skill) row flat.
+    A multi-object env's records are per object and skill, each with its ``object``."""
     records = []
     for m, r in res.items():
-        for protocol, rows in (("frame", r.get("per_skill", {})), ("paper", r.get("paper", {}).get("per_skill", {}))):
-            for skill, v in rows.items():
-                records.append({"skill": skill, "method": m, "protocol": protocol, "sr": v["sr"], "clip_sr": v.get("clip_sr"),
-                                "e_op": v["e_op_cm"], "e_or": v["e_or_deg"], "e_h": v["e_h_cm"],
-                                "episodes": v.get("rollouts", v.get("episodes"))})
-    return {"device": device_name(env), "hand": env.cfg.hand, "object": env.cfg.obj, "clips": int(len(test_ds.clip_start)),
+        for protocol, summary in (("frame", r), ("paper", r.get("paper", {}))):
+            groups = summary.get("per_object", {}).items() if env.multi_object else [(None, summary.get("per_skill", {}))]
+            for obj, rows in groups:
+                for skill, v in rows.items():
+                    records.append({"skill": skill, "method": m, "protocol": protocol, "sr": v["sr"], "clip_sr": v.get("clip_sr"),
+                                    "e_op": v["e_op_cm"], "e_or": v["e_or_deg"], "e_h": v["e_h_cm"],
+                                    "episodes": v.get("rollouts", v.get("episodes"))} | ({"object": obj} if obj else {}))
+    objects = {"objects": list(env.objects)} if env.multi_object else {}
+    return {"device": device_name(env), "hand": env.cfg.hand, "object": "+".join(env.objects), **objects, "clips": clip_count(test_ds),
             "seeds": seeds, "perturb_scale": perturb_scale, "checkpoint": checkpoint, "date": time.strftime("%Y-%m-%d"),
             "protocols": sorted({rec["protocol"] for rec in records}, key=PROTOCOLS.index), "definitions": DEFINITIONS,
             "methods": res, "records": records}
@@ -352,8 +407,13 @@ def markdown(report: dict) -> str:
     lines = [f"# HOT evaluation — {report['hand']} / {report['object']}", "",
              f"device: {report['device']} · clips: {report['clips']} · seeds: {report['seeds']} · perturbation scale: "
              f"{report['perturb_scale']} · date: {report['date']}", f"checkpoint: `{report.get('checkpoint')}`", ""]
-    frame = [(m, s, v) for m, r in report["methods"].items() for s, v in r.get("per_skill", {}).items()]
-    paper = [(m, s, v) for m, r in report["methods"].items() for s, v in r.get("paper", {}).get("per_skill", {}).items()]
+    def rows(summary: dict) -> list:  # a multi-object report's rows are per object and skill ("bottle: grasp")
+        if "per_object" in summary:
+            return [(f"{o}: {s}", v) for o, skills in summary["per_object"].items() for s, v in skills.items()]
+        return list(summary.get("per_skill", {}).items())
+
+    frame = [(m, s, v) for m, r in report["methods"].items() for s, v in rows(r)]
+    paper = [(m, s, v) for m, r in report["methods"].items() for s, v in rows(r.get("paper", {}))]
     if frame:
         if paper:
             lines += [f"## Frame protocol (ours: per-frame success, perturbation scale {report['perturb_scale']}, a rollout ends at failure)", ""]

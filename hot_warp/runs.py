@@ -219,6 +219,39 @@ def dataset_assets(ds: ClipDataset, data: str, hand: str | None = None, obj: str
     return m["hand"], m["object"]
 
 
+def data_dirs(data: str | list[str]) -> list[str]:
+    """The dataset folders of ``data`` as ``--data`` or a run's ``config.json`` gives it: one path (a one-object run)
+    or a list, one dataset per object."""
+    return [data] if isinstance(data, str) else list(data)
+
+
+def run_data(dirs: list[str]) -> str | list[str]:
+    """``config.json``'s ``data``: the dataset's absolute path (one dataset, as before multi-object runs), else the list."""
+    paths = [os.path.abspath(d) for d in dirs]
+    return paths[0] if len(paths) == 1 else paths
+
+
+def dataset_set_assets(datasets: list[ClipDataset], dirs: list[str], hand: str | None = None,
+                       objects: tuple[str, ...] | None = None, given: tuple[str, str] = ("--hand", "--object")) -> tuple[str, tuple[str, ...]]:
+    """(hand, objects) of datasets read from ``dirs``, one per object (:func:`dataset_assets` on each): every
+    manifest's hand must be ``hand`` (None: the first dataset's), the objects distinct and, given, ``objects`` in order.
+
+    Raises:
+        UserError: one line naming the dataset and what gave the other value.
+    """
+    if objects is not None and len(objects) != len(dirs):
+        raise UserError(f"--data names {len(dirs)} datasets, {given[1]} has {len(objects)} objects {list(objects)}: one dataset per object")
+    by, found = given[0], []
+    for i, (ds, d) in enumerate(zip(datasets, dirs)):
+        h, o = dataset_assets(ds, d, hand, None if objects is None else objects[i], given=(by, given[1]))
+        if hand is None:
+            hand, by = h, f"--data {dirs[0]}'s"
+        if o in found:
+            raise UserError(f"--data {d}: object '{o}' again (--data {dirs[found.index(o)]} has it): give one dataset per object")
+        found.append(o)
+    return hand, tuple(found)
+
+
 def default_dataset(hand: str, obj: str, root: str, clips: int, skills: list[str], seed: int) -> str:
     """Synthesise (once) the small embedded HOP dataset the no-argument run trains on; return its folder."""
     out = os.path.join(root, f"default__{hand}__{obj}__{'-'.join(skills)}__{clips}__{seed}")

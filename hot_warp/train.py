@@ -7,6 +7,11 @@ Usage:
     python -m hot_warp.train --hand mano --object bottle --skills grasp --data DIR --num-envs 2048 \\
         --device cuda --preset paper --max-iterations 3000
     python -m hot_warp.train --resume runs/grasp__mano__bottle__0__20261213-101500 --max-iterations 500
+    python -m hot_warp.train --data data/bottle data/box --skills grasp     # one policy over several objects
+
+Several ``--data`` folders, one dataset per object (objects from their manifests, one hand for all), train one
+policy in a multi-object env (``EnvConfig.objects``: each world tracks one object, on that object's clips); the
+run folder's object is ``bottle+box`` and config.json's ``data`` the list of the datasets.
 
 Run folders are ``runs/{task}__{hand}__{object}__{seed}__{time}`` with ``config.json``, ``model_<it>.pt``
 checkpoints (written atomically; ``--resume`` continues the same curves from the newest), TensorBoard
@@ -46,7 +51,9 @@ from .policy import (
 from .runs import (
     EVAL_SEEDS,
     SAVE_INTERVAL,
+    data_dirs,
     dataset_assets,
+    dataset_set_assets,
     default_dataset,
     default_device,
     device_name,
@@ -56,6 +63,7 @@ from .runs import (
     read_run_config,
     resume_checkpoint,
     run_name,
+    run_data,
     run_options,
     select_skills,
     train_split,
@@ -102,7 +110,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--hand", default=None, help="hand asset (default: the dataset manifest's; " f"{EnvConfig.hand} for the embedded default)")
     p.add_argument("--object", default=None, help="object asset (default: the dataset manifest's; " f"{EnvConfig.obj} for the embedded default)")
     p.add_argument("--skills", default="grasp", help="comma-separated skills to train on (default: %(default)s)")
-    p.add_argument("--data", default=None, help="HOP dataset dir with train/ and test/ (default: synthesise the embedded default; with --resume: the run's)")
+    p.add_argument("--data", nargs="+", default=None,
+                   help="HOP dataset dir with train/ and test/, or several, one per object (default: synthesise the embedded default; "
+                        "with --resume: the run's)")
     p.add_argument("--preset", default=None, choices=sorted(PRESETS), help="PPO preset (default: cpu on CPU, gpu on CUDA)")
     p.add_argument("--num-envs", type=int, default=None, help="parallel worlds (default: the preset's)")
     p.add_argument("--device", default=None, help="cpu or cuda (default: cuda if available)")
@@ -245,13 +255,13 @@ class Setup:
 
     env_cfg: EnvConfig
     preset: dict
-    data: str
-    """The dataset folder."""
+    data: list[str]
+    """The dataset folders, one per object of ``env_cfg.object_set()`` (in its order)."""
     skills: list[str]
     seed: int
     run_dir: str
-    train_ds: ClipDataset
-    """The dataset's train split (all skills)."""
+    train_ds: list[ClipDataset]
+    """Each dataset's train split (all skills)."""
     saved: dict | None = None
     """The run's config.json on a resume."""
 
@@ -262,12 +272,18 @@ def new_setup(args: argparse.Namespace, world: int = 1) -> Setup:
     preset = training_preset(args, device)
     overrides = env_overrides(args)
     skills = [s for s in args.skills.split(",") if s]
-    data = args.data or default_dataset(args.hand or EnvConfig.hand, args.object or EnvConfig.obj, os.path.join(args.runs, "data"),
-                                        args.default_clips, skills, args.seed)
-    train_ds = train_split(data)
-    hand, obj = dataset_assets(train_ds, data, args.hand, args.object)
-    env_cfg = env_config(preset, hand, obj, device, args.seed, overrides, args.finger_residual_scale)
-    name = args.run_name or run_name("-".join(skills), hand, obj, args.seed)
+    data = args.data or [default_dataset(args.hand or EnvConfig.hand, args.object or EnvConfig.obj, os.path.join(args.runs, "data"),
+                                         args.default_clips, skills, args.seed)]
+    if len(data) > 1 and args.object is not None:
+        raise UserError(f"--object {args.object}: with several --data datasets the objects are their manifests'")
+    train_ds = [train_split(d) for d in data]
+    hand, objects = dataset_set_assets(train_ds, data, args.hand)
+    if len(objects) == 1:
+        dataset_assets(train_ds[0], data[0], hand, args.object)
+    env_cfg = env_config(preset, hand, objects[0], device, args.seed, overrides, args.finger_residual_scale)
+    if len(objects) > 1:
+        env_cfg.objects = objects
+    name = args.run_name or run_name("-".join(skills), hand, "+".join(objects), args.seed)
     if world > 1:
         box = [name]
         dist.broadcast_object_list(box, src=0)  # every rank uses rank 0's run folder
@@ -282,20 +298,20 @@ def resumed_setup(args: argparse.Namespace) -> Setup:
     for flag, given, kept in (("--hand", args.hand, env_cfg.hand), ("--object", args.object, env_cfg.obj)):
         if given is not None and given != kept:
             raise UserError(f"{flag} {given}: {cfg_path} trains on '{kept}'; --resume continues the run as it was made")
-    data = args.data or saved["data"]  # a run moved to another machine
+    data = args.data or data_dirs(saved["data"])  # a run moved to another machine
     if args.device:
         env_cfg.device = args.device
-    train_ds = train_split(data)
-    dataset_assets(train_ds, data, env_cfg.hand, env_cfg.obj, given=(cfg_path, cfg_path))
+    train_ds = [train_split(d) for d in data]
+    dataset_set_assets(train_ds, data, env_cfg.hand, env_cfg.object_set(), given=(cfg_path, cfg_path))
     return Setup(env_cfg, saved["preset"], data, saved["skills"], saved["seed"], args.resume, train_ds, saved)
 
 
 def held_out_split(setup: Setup) -> ClipDataset | None:
-    """The dataset's test split of the run's skills, checked against the train split's hand and object (None: none)."""
-    test_ds = load_split(setup.data, "test")
-    if test_ds is None:
+    """Each dataset's test split, checked against the train split's hand and object (None: a dataset has none)."""
+    test_ds = [load_split(d, "test") for d in setup.data]
+    if any(ds is None for ds in test_ds):
         return None
-    dataset_assets(test_ds, setup.data, setup.env_cfg.hand, setup.env_cfg.obj, given=("the train split's", "the train split's"))
+    dataset_set_assets(test_ds, setup.data, setup.env_cfg.hand, setup.env_cfg.object_set(), given=("the train split's",) * 2)
     return test_ds
 
 
@@ -306,9 +322,9 @@ def train(setup: Setup, opts: dict, args: argparse.Namespace, rank: int = 0, wor
     if world > 1:
         env_cfg.seed = seed + 1000 * rank  # per-rank env shard: its own resets and perturbations
     torch.manual_seed(seed)
-    train_ds = select_skills(setup.train_ds, setup.skills)
+    train_ds = [select_skills(ds, setup.skills) for ds in setup.train_ds]
     t0 = time.time()
-    env = TrackingEnv(env_cfg, train_ds)
+    env = TrackingEnv(env_cfg, train_ds[0] if len(train_ds) == 1 else train_ds)
     vec = HotVecEnv(env, preset["num_steps_per_env"], seed=seed + rank)
     train_cfg = rsl_rl_config(preset, seed, save_interval=opts["save_interval"])
     torch_device = (f"cuda:{env.device.ordinal}" if world > 1 else "cuda") if env.device.is_cuda else "cpu"
@@ -322,14 +338,14 @@ def train(setup: Setup, opts: dict, args: argparse.Namespace, rank: int = 0, wor
     if setup.saved is None and rank == 0:
         # the run folder appears once the data, the env and the runner are built: a bad input leaves nothing behind
         write_run_config(run_dir, {
-            "env": to_dict(env_cfg), "preset": preset, "data": os.path.abspath(setup.data), "skills": setup.skills, "seed": seed,
+            "env": to_dict(env_cfg), "preset": preset, "data": run_data(setup.data), "skills": setup.skills, "seed": seed,
             "sampling": dataclasses.asdict(SamplingConfig()), "curriculum": dataclasses.asdict(CurriculumConfig()), **opts})
-    ckpt = resume_checkpoint(runner, run_dir, setup.data, rank)
+    ckpt = resume_checkpoint(runner, run_dir, " ".join(setup.data), rank)
     if ckpt:
         print(f"[hot_warp.train] resumed {ckpt} at iteration {runner.current_learning_iteration}", flush=True)
     elif setup.saved is not None:
         print(f"[hot_warp.train] {run_dir} has no checkpoint yet: training starts at iteration 0", flush=True)
-    print(f"[hot_warp.train] {len(train_ds.clip_start)} clips, {env.num_envs} worlds on {env.device}, obs {env.num_obs}, "
+    print(f"[hot_warp.train] {sum(len(ds.clip_start) for ds in train_ds)} clips{' of ' + '+'.join(env.objects) if env.multi_object else ''}, {env.num_envs} worlds on {env.device}, obs {env.num_obs}, "
           f"actions {env.num_actions}, built in {time.time() - t0:.1f}s -> {run_dir}", flush=True)
     if not ckpt:
         start_policy(runner, vec, env, preset, seed + rank, run_dir if rank == 0 else None)
@@ -380,7 +396,8 @@ def main(argv: list[str] | None = None) -> int:
     if test_ds is None:
         print("[hot_warp.train] no test split: skipping evaluation", flush=True)
         return 0
-    report = evaluate_checkpoint(summary["checkpoint"], select_skills(test_ds, setup.skills), seeds=opts["eval_seeds"],
+    test_ds = [select_skills(ds, setup.skills) for ds in test_ds]
+    report = evaluate_checkpoint(summary["checkpoint"], test_ds[0] if len(test_ds) == 1 else test_ds, seeds=opts["eval_seeds"],
                                  device=setup.env_cfg.device, num_envs=min(256, setup.preset["num_envs"] * 4))
     write_report(report, os.path.join(setup.run_dir, "eval.json"))
     return 0
