@@ -188,6 +188,10 @@ class EnvConfig:
     perturb_scale: float = 1.0
     """Curriculum multiplier on perturbation probability and amplitude (0 disables)."""
     regrasp_skill: str = "regrasp"
+    obs_mode: str = "hot"
+    """The policy's observation set (``hot_warp.kernels.observations.OBS_MODES``): "hot" (wrist-local, the paper's),
+    "world" (the same terms in the world frame: no localisation), "skillmimic" (no object keypoints), "dexgen" (no
+    object state: finger PD errors instead); docs/design.md, "Observation modes"."""
 
     def object_set(self) -> tuple[str, ...]:
         """The env's objects: ``objects``, or ``(obj,)`` when that is empty (every one-object config)."""

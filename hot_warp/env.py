@@ -404,7 +404,8 @@ class TrackingEnv:
         self.clip_reward_count = wp.zeros(self.ref.num_clips, dtype=float, device=dev)
         self.perturb_scale = wp.array([cfg.perturb_scale], dtype=float, device=dev)
 
-        policy_layout, critic_extra = obs_layout(self.num_fingers, self.num_keypoints, self.obj_body - 1, self.num_tips, self.obj_kp_host.shape[-2])
+        policy_layout, critic_extra = obs_layout(self.num_fingers, self.num_keypoints, self.obj_body - 1, self.num_tips, self.obj_kp_host.shape[-2],
+                                               cfg.obs_mode)
         self.obs_layout = policy_layout
         self.critic_layout = policy_layout + critic_extra
         self.num_obs = sum(s for _, s in policy_layout)
@@ -487,6 +488,7 @@ class TrackingEnv:
             amp_obj_rot=pc.amp_obj_rot, amp_obj_pos_free=pc.amp_obj_pos_free, amp_obj_pos_contact=pc.amp_obj_pos_contact,
             clip_lam_p=self.clip_lam_p, clip_lam_r=self.clip_lam_r, clip_perturb_prob=self.clip_perturb_prob,
             clip_wrist_amp_pos=self.clip_wrist_amp_pos, clip_wrist_amp_rot=self.clip_wrist_amp_rot, clip_push_force=self.clip_push_force,
+            obs_mode=cfg.obs_mode,
         )
 
     def _mdp_data(self) -> MdpData:
@@ -630,7 +632,7 @@ class TrackingEnv:
         clear_solver_rows([getattr(data, name, None) for name in SOLVER_ROWS], mask)
 
     def compute_observations(self) -> None:
-        compute_observations(self.mdp_model, self.mdp_data, self.ref, self.state_0)
+        compute_observations(self.mdp_model, self.mdp_data, self.ref, self.state_0, self.control)
 
     def _simulate(self, open_loop: bool) -> None:
         self.apply_actions(open_loop)

@@ -73,6 +73,17 @@ PRESETS = {
 """The training presets by name; :func:`make_preset` gives a copy to modify."""
 
 
+BASELINES = {
+    "skillmimic": {"obs_mode": "skillmimic", "reward_off": ()},
+    "dexgen": {"obs_mode": "dexgen", "reward_off": ("p", "wp", "wr", "interact", "contact")},
+}
+"""``hot_warp.train --baseline``: the paper's SkillMimic- and DexGen-style variants of HOT (its appendix table "Comparisons
+of Implementation Details"): the observation mode of that name (``EnvConfig.obs_mode``), absolute actions (no
+residual-to-reference start, and no warm start or anchor towards Open-Loop), uniform clip sampling (preset
+``adaptive_sampling`` False), no data augmentation (``--no-augmentation``) and, for DexGen, the reward of the object
+pose and finger DoF terms only (``reward_off``: the terms removed, as ``--reward-off``)."""
+
+
 def make_preset(name: str, **changes) -> dict:
     """A deep copy of ``PRESETS[name]`` with its ``name`` and ``changes`` (e.g. ``num_envs``)."""
     return dict(copy.deepcopy(PRESETS[name]), name=name, **changes)

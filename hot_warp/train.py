@@ -38,7 +38,9 @@ from .config import EnvConfig, RewardConfig, SolverConfig, from_dict, to_dict
 from .env import TrackingEnv
 from .evaluation import evaluate_checkpoint, write_report
 from .hop.clips import ClipDataset
+from .kernels.observations import OBS_MODES
 from .policy import (
+    BASELINES,
     FINGER_RESIDUAL_SCALE,
     PRESETS,
     env_config,
@@ -85,6 +87,7 @@ ENV_FLAGS = {
     "wrist_velocity_target": ("action", "wrist_velocity_target"),
     "wrist_pos_scale": ("action", "wrist_pos_scale"),
     "wrist_rot_scale": ("action", "wrist_rot_scale"),
+    "obs_mode": ("obs_mode",),
 }
 """Flags that, given, set the EnvConfig field at their path (after the preset's ``env``)."""
 
@@ -181,7 +184,32 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--no-eval", action="store_true", help="skip the final evaluation")
     p.add_argument("--eval-seeds", type=int, default=None,
                    help=f"seeds per test clip in the final evaluation (default: {EVAL_SEEDS}; with --resume the run's)")
-    return p.parse_args(argv)
+    p.add_argument("--obs-mode", default=None, choices=OBS_MODES,
+                   help="the policy's observation set (EnvConfig.obs_mode): hot (wrist-local), world (no localisation: the "
+                        "ablation), skillmimic (no object keypoints), dexgen (no object state, finger PD errors) "
+                        f"(default: {EnvConfig.obs_mode})")
+    p.add_argument("--baseline", default=None, choices=sorted(BASELINES),
+                   help="train the paper's SkillMimic- or DexGen-style baseline (hot_warp.policy.BASELINES): its --obs-mode, "
+                        "absolute actions (--no-residual-to-reference, no warm start or anchor), uniform clip sampling, "
+                        "--no-augmentation and, for dexgen, the object-pose and finger-DoF reward terms only")
+    return apply_baseline(p.parse_args(argv))
+
+
+def apply_baseline(args: argparse.Namespace) -> argparse.Namespace:
+    """Set the flags ``--baseline`` implies (:data:`~hot_warp.policy.BASELINES`); SystemExit where one given contradicts it."""
+    if args.baseline is None:
+        return args
+    b = BASELINES[args.baseline]
+    if args.obs_mode not in (None, b["obs_mode"]):
+        raise SystemExit(f"error: --obs-mode {args.obs_mode} with --baseline {args.baseline} (which observes {b['obs_mode']})")
+    if args.residual_to_reference:
+        raise SystemExit(f"error: --residual-to-reference with --baseline {args.baseline} (which uses absolute actions)")
+    args.obs_mode = b["obs_mode"]
+    args.residual_to_reference = False
+    args.no_augmentation = True
+    if b["reward_off"] and not getattr(args, "reward_off", None):
+        args.reward_off = list(b["reward_off"])
+    return args
 
 
 def _reward_weights(pairs: list[str]) -> dict[str, float]:
@@ -239,6 +267,9 @@ def training_preset(args: argparse.Namespace, device: str) -> dict:
         # the zero action is Open-Loop already: no warm start unless asked for, and a zero output layer
         preset["warm_start"] = 0
         preset["actor_init"] = "zero_output"
+    if args.baseline:
+        # the paper's baselines start from scratch with absolute actions and sample clips uniformly
+        preset.update(baseline=args.baseline, warm_start=0, anchor_weight=0.0, adaptive_sampling=False)
     for key in PRESET_FLAGS:
         if getattr(args, key) is not None:
             preset[key] = getattr(args, key)
@@ -325,7 +356,8 @@ def train(setup: Setup, opts: dict, args: argparse.Namespace, rank: int = 0, wor
     train_ds = [select_skills(ds, setup.skills) for ds in setup.train_ds]
     t0 = time.time()
     env = TrackingEnv(env_cfg, train_ds[0] if len(train_ds) == 1 else train_ds)
-    vec = HotVecEnv(env, preset["num_steps_per_env"], seed=seed + rank)
+    sampling = SamplingConfig() if preset.get("adaptive_sampling", True) else SamplingConfig(lambda_s=0.0)  # 0: uniform
+    vec = HotVecEnv(env, preset["num_steps_per_env"], sampling=sampling, seed=seed + rank)
     train_cfg = rsl_rl_config(preset, seed, save_interval=opts["save_interval"])
     torch_device = (f"cuda:{env.device.ordinal}" if world > 1 else "cuda") if env.device.is_cuda else "cpu"
     anchored = preset.get("anchor_weight", 0.0) > 0.0
@@ -339,7 +371,7 @@ def train(setup: Setup, opts: dict, args: argparse.Namespace, rank: int = 0, wor
         # the run folder appears once the data, the env and the runner are built: a bad input leaves nothing behind
         write_run_config(run_dir, {
             "env": to_dict(env_cfg), "preset": preset, "data": run_data(setup.data), "skills": setup.skills, "seed": seed,
-            "sampling": dataclasses.asdict(SamplingConfig()), "curriculum": dataclasses.asdict(CurriculumConfig()), **opts})
+            "sampling": dataclasses.asdict(sampling), "curriculum": dataclasses.asdict(CurriculumConfig()), **opts})
     ckpt = resume_checkpoint(runner, run_dir, " ".join(setup.data), rank)
     if ckpt:
         print(f"[hot_warp.train] resumed {ckpt} at iteration {runner.current_learning_iteration}", flush=True)

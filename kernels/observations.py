@@ -30,8 +30,21 @@ FORCE_SCALE = 0.1
 """Fingertip forces enter the observation in units of 10 N."""
 
 
-def obs_layout(num_fingers: int, num_keypoints: int, num_finger_bodies: int, num_tips: int, num_obj_kp: int):
-    """Ordered (name, size) pairs of the policy observation, then of the critic's extra terms."""
+OBS_MODES = ("hot", "world", "skillmimic", "dexgen")
+"""Observation modes (``EnvConfig.obs_mode``): "hot" (the paper's HOT, wrist-local; the default), "world" (the same
+terms in the world frame: HOT without localisation, the ablation), "skillmimic" (HOT's without the object keypoints:
+the object's 6D pose and velocity, no shape), "dexgen" (no object state and no fingertip forces; the finger PD errors
+``finger_pd_error`` = target - q instead). The critic's privileged terms are the same in every mode."""
+
+DEXGEN_DROPPED = ("tip_force", "obj_pos", "obj_rot", "obj_linvel", "obj_angvel", "obj_keypoints", "goal_obj_pos", "goal_obj_rot")
+"""The "dexgen" mode's policy terms removed from HOT's (everything that reads the object or its contacts)."""
+
+
+def obs_layout(num_fingers: int, num_keypoints: int, num_finger_bodies: int, num_tips: int, num_obj_kp: int, mode: str = "hot"):
+    """Ordered (name, size) pairs of the policy observation of ``mode`` (:data:`OBS_MODES`), then of the critic's
+    extra terms."""
+    if mode not in OBS_MODES:
+        raise ValueError(f"observation mode must be one of {OBS_MODES}, got {mode!r}")
     policy = [
         ("wrist_pos", 3),
         ("wrist_rot", 6),
@@ -62,6 +75,12 @@ def obs_layout(num_fingers: int, num_keypoints: int, num_finger_bodies: int, num
         ("obj_friction", 1),
         ("phase", 1),
     ]
+    if mode == "skillmimic":
+        policy = [e for e in policy if e[0] != "obj_keypoints"]
+    elif mode == "dexgen":
+        policy = [e for e in policy if e[0] not in DEXGEN_DROPPED]
+        k = [name for name, _ in policy].index("finger_qd") + 1
+        policy.insert(k, ("finger_pd_error", num_fingers))
     return policy, critic_extra
 
 
@@ -194,6 +213,136 @@ def _make_observations_kernel(feature_major: bool, multi_object: bool = False):
         i = put3(obs, w, i, wp.quat_rotate(wq_inv, wrist_target_pos[w] - wp_))
         i = put6(obs, w, i, wq_inv * wrist_target_quat[w])
         # the critic's privileged terms (its input is the policy observation followed by these)
+        j = int(0)
+        for f in range(tip_count):
+            j = put1(privileged, w, j, float(ref_contact[n, f]))
+        for f in range(tip_count):
+            j = put1(privileged, w, j, float(tip_contact[w, f]))
+        j = put1(privileged, w, j, s)
+        j = put1(privileged, w, j, obj_mass[w % obj_mass.shape[0]])
+        j = put1(privileged, w, j, obj_friction[w % obj_friction.shape[0]])
+        put1(privileged, w, j, env_phase[w])
+
+    return kernel
+
+
+def _make_mode_observations_kernel(mode: str, multi_object: bool = False):
+    """The env's kernel for an observation mode other than "hot" (:data:`OBS_MODES`; feature-major ``obs`` [O, N]):
+    HOT's kernel with the frame the terms are expressed in (``world``: the world's, i.e. the identity, instead of the
+    wrist's) and the terms of the mode's :func:`obs_layout` only; it also reads ``joint_target_q`` (the finger PD
+    targets of "dexgen"'s ``finger_pd_error``). HOT's own kernel, :data:`compute_observations_kernel`, is kept as it
+    is (bit-identical default)."""
+    put1, put3, put6 = _make_writers(True)
+    ObjKp = wp.array2d[wp.vec3] if multi_object else wp.array[wp.vec3]
+    world = mode == "world"
+    see_object = mode != "dexgen"
+    see_obj_kp = mode in ("hot", "world")
+    pd_error = mode == "dexgen"
+
+    @wp.kernel(module="unique")
+    def kernel(
+        # Model:
+        bodies_per_world: int,
+        coords_per_world: int,
+        dofs_per_world: int,
+        num_fingers: int,
+        kp_body: wp.array[int],
+        kp_offset: wp.array[wp.vec3],
+        tip_count: int,
+        obj_body: int,
+        obj_kp: ObjKp,
+        fps: float,
+        # Data in:
+        body_q: wp.array[wp.transform],
+        body_qd: wp.array[wp.spatial_vector],
+        joint_q: wp.array[float],
+        joint_qd: wp.array[float],
+        joint_target_q: wp.array[float],
+        tip_force: wp.array2d[wp.vec3],
+        tip_contact: wp.array2d[int],
+        env_frame: wp.array[int],
+        env_last: wp.array[int],
+        env_phase: wp.array[float],
+        obj_scale: wp.array[float],
+        obj_mass: wp.array[float],
+        obj_friction: wp.array[float],
+        ref_wrist_pos: wp.array[wp.vec3],
+        ref_wrist_quat: wp.array[wp.quat],
+        ref_finger_q: wp.array2d[float],
+        ref_obj_pos: wp.array[wp.vec3],
+        ref_obj_quat: wp.array[wp.quat],
+        ref_contact: wp.array2d[int],
+        wrist_target_pos: wp.array[wp.vec3],
+        wrist_target_quat: wp.array[wp.quat],
+        # Data out:
+        obs: wp.array2d[float],
+        privileged: wp.array2d[float],
+    ):
+        w = wp.tid()
+        b0 = w * bodies_per_world
+        qo = w * coords_per_world
+        do = w * dofs_per_world
+        wrist = body_q[b0]
+        wp_ = wp.transform_get_translation(wrist)
+        wq = wp.transform_get_rotation(wrist)
+        # the frame the terms are expressed in: the wrist's (localised) or the world's
+        fp = wp_
+        fq_inv = wp.quat_inverse(wq)
+        if wp.static(world):
+            fp = wp.vec3(0.0)
+            fq_inv = wp.quat_identity()
+        i = int(0)
+        i = put3(obs, w, i, wp_)
+        i = put6(obs, w, i, wq)
+        for k in range(num_fingers):
+            i = put1(obs, w, i, joint_q[qo + 6 + k])
+        for k in range(num_fingers):
+            i = put1(obs, w, i, joint_qd[do + 6 + k])
+        if wp.static(pd_error):
+            for k in range(num_fingers):
+                i = put1(obs, w, i, joint_target_q[qo + 6 + k] - joint_q[qo + 6 + k])
+        for k in range(kp_body.shape[0]):
+            x = wp.transform_point(body_q[b0 + kp_body[k]], kp_offset[k])
+            i = put3(obs, w, i, wp.quat_rotate(fq_inv, x - fp))
+        for b in range(1, obj_body):
+            v = wp.spatial_top(body_qd[b0 + b])
+            i = put3(obs, w, i, wp.quat_rotate(fq_inv, v))
+        s = obj_scale[w % obj_scale.shape[0]]
+        if wp.static(see_object):
+            for f in range(tip_count):
+                i = put3(obs, w, i, wp.quat_rotate(fq_inv, tip_force[w, f]) * FORCE_SCALE)
+            obj = body_q[b0 + obj_body]
+            op = wp.transform_get_translation(obj)
+            oq = wp.transform_get_rotation(obj)
+            i = put3(obs, w, i, wp.quat_rotate(fq_inv, op - fp))
+            i = put6(obs, w, i, fq_inv * oq)
+            ov = body_qd[b0 + obj_body]
+            i = put3(obs, w, i, wp.quat_rotate(fq_inv, wp.spatial_top(ov)))
+            i = put3(obs, w, i, wp.quat_rotate(fq_inv, wp.spatial_bottom(ov)))
+            if wp.static(see_obj_kp):
+                if wp.static(multi_object):
+                    row = w % obj_kp.shape[0]
+                    for k in range(obj_kp.shape[1]):
+                        x = wp.transform_point(obj, obj_kp[row, k] * s)
+                        i = put3(obs, w, i, wp.quat_rotate(fq_inv, x - fp))
+                else:
+                    for k in range(obj_kp.shape[0]):
+                        x = wp.transform_point(obj, obj_kp[k] * s)
+                        i = put3(obs, w, i, wp.quat_rotate(fq_inv, x - fp))
+        # goal: the reference's next frame
+        t = env_frame[w]
+        n = wp.min(t + 1, env_last[w])
+        i = put6(obs, w, i, fq_inv * ref_wrist_quat[n])
+        i = put3(obs, w, i, wp.quat_rotate(fq_inv, ref_wrist_pos[n] - fp))
+        i = put3(obs, w, i, wp.quat_rotate(fq_inv, (ref_wrist_pos[n] - ref_wrist_pos[t]) * fps))
+        for k in range(num_fingers):
+            i = put1(obs, w, i, ref_finger_q[n, k])
+        if wp.static(see_object):
+            i = put3(obs, w, i, wp.quat_rotate(fq_inv, ref_obj_pos[n] - fp))
+            i = put6(obs, w, i, fq_inv * ref_obj_quat[n])
+        i = put3(obs, w, i, wp.quat_rotate(fq_inv, wrist_target_pos[w] - fp))
+        i = put6(obs, w, i, fq_inv * wrist_target_quat[w])
+        # the critic's privileged terms, as in every mode
         j = int(0)
         for f in range(tip_count):
             j = put1(privileged, w, j, float(ref_contact[n, f]))
@@ -351,9 +500,17 @@ compute_observations_multi_object_kernel = _make_observations_kernel(True, multi
 """The same with one object per slot of the world pattern (``obj_kp`` [P, M]; world ``w`` reads row ``w % P``)."""
 
 
-def compute_observations(m: MdpModel, d: MdpData, ref: Reference, state) -> None:
+MODE_KERNELS = {(mode, multi): _make_mode_observations_kernel(mode, multi) for mode in OBS_MODES[1:] for multi in (False, True)}
+"""The env's kernels of the other observation modes, by (mode, multi-object)."""
+
+
+def compute_observations(m: MdpModel, d: MdpData, ref: Reference, state, control=None) -> None:
     """Fill ``d.obs`` [O, N] and ``d.privileged`` [P, N] (the critic's extra terms; torch sees both transposed,
-    [N, O] and [N, P]) from ``state`` (a Newton ``State``)."""
+    [N, O] and [N, P]) from ``state`` (a Newton ``State``) in the observation mode ``m.obs_mode``; the modes other than
+    "hot" also read ``control.joint_target_q`` (a Newton ``Control``: the PD targets of the last action)."""
+    if m.obs_mode != "hot":
+        _compute_mode_observations(m, d, ref, state, control)
+        return
     wp.launch(
         compute_observations_multi_object_kernel if m.obj_kp.ndim == 2 else compute_observations_kernel,
         dim=m.num_envs,
@@ -383,6 +540,49 @@ def compute_observations(m: MdpModel, d: MdpData, ref: Reference, state) -> None
             ref.wrist_pos,
             ref.wrist_quat,
             ref.finger_target,  # the finger goal is what Open-Loop commands (the action is an absolute PD target)
+            ref.obj_pos,
+            ref.obj_quat,
+            ref.contact,
+            d.wrist_target_pos,
+            d.wrist_target_quat,
+        ],
+        outputs=[d.obs, d.privileged],
+        device=d.obs.device,
+    )
+
+
+def _compute_mode_observations(m: MdpModel, d: MdpData, ref: Reference, state, control) -> None:
+    """:func:`compute_observations` for the modes other than "hot" (:data:`MODE_KERNELS`)."""
+    wp.launch(
+        MODE_KERNELS[(m.obs_mode, m.obj_kp.ndim == 2)],
+        dim=m.num_envs,
+        inputs=[
+            m.bodies_per_world,
+            m.coords_per_world,
+            m.dofs_per_world,
+            m.num_fingers,
+            m.kp_body,
+            m.kp_offset,
+            m.num_tips,
+            m.obj_body,
+            m.obj_kp,
+            m.fps,
+            state.body_q,
+            state.body_qd,
+            state.joint_q,
+            state.joint_qd,
+            control.joint_target_q,
+            d.tip_force,
+            d.tip_contact,
+            d.env_frame,
+            d.env_last,
+            d.env_phase,
+            m.obj_scale,
+            m.obj_mass,
+            m.obj_friction,
+            ref.wrist_pos,
+            ref.wrist_quat,
+            ref.finger_target,
             ref.obj_pos,
             ref.obj_quat,
             ref.contact,

@@ -132,6 +132,9 @@ class MdpModel:
     """[C] wrist start rotation noise [rad]."""
     clip_push_force: wp.array
     """[C] largest push on the object [N] (0: no pushes)."""
+    # observations
+    obs_mode: str = "hot"
+    """The observation mode (``kernels.observations.OBS_MODES``)."""
 
 
 @dataclasses.dataclass
