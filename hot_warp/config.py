@@ -99,6 +99,9 @@ class RewardConfig:
     contact_form: str = "tips"
     """What r_contact compares (kernels/reward.py): "tips" (the share of fingertips whose contact differs from its
     label) or "hand" (frame-wise: does the hand touch the object where any tip is labelled in contact)."""
+    off: tuple[str, ...] = ()
+    """Terms removed from the product (``kernels.reward.TERM_NAMES``; the reward ablation, ``hot_warp.train --reward-off``):
+    their λ is 0, regrasp's too, so the term is exp(-0·e) = 1 exactly and ``reward`` is the product of the others."""
 
 
 @dataclasses.dataclass
@@ -212,9 +215,9 @@ class SkillTerms:
     """What the clips of one skill get in the env: their reward weights and reset / push perturbations."""
 
     lam_p: float
-    """λ of the hand-keypoint term."""
+    """λ of the hand-keypoint term (0 with the term off)."""
     lam_r: float
-    """λ of the finger-angle term."""
+    """λ of the finger-angle term (0 with the term off)."""
     perturb_prob: float
     """Probability that a reset is perturbed (× curriculum scale)."""
     amp_wrist_pos: float
@@ -233,8 +236,8 @@ def skill_terms(cfg: EnvConfig, skill: str) -> SkillTerms:
     regrasp = skill == cfg.regrasp_skill
     wrist = skill in tuple(pc.wrist_skills)
     return SkillTerms(
-        lam_p=rc.lam_p_regrasp if regrasp else rc.lam_p,
-        lam_r=rc.lam_r_regrasp if regrasp else rc.lam_r,
+        lam_p=0.0 if "p" in tuple(rc.off) else rc.lam_p_regrasp if regrasp else rc.lam_p,
+        lam_r=0.0 if "r" in tuple(rc.off) else rc.lam_r_regrasp if regrasp else rc.lam_r,
         perturb_prob=pc.prob_regrasp if regrasp else pc.prob,
         amp_wrist_pos=pc.amp_wrist_pos if wrist else 0.0,
         amp_wrist_rot=pc.amp_wrist_rot if wrist else 0.0,

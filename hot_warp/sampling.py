@@ -88,6 +88,32 @@ class CurriculumConfig:
     randomize_every: int = 10
     """Stage-2 friction and mass multipliers are redrawn every this many iterations (each redraw re-derives the
     solver's mass-dependent constants over all worlds: about 65 ms at 8,192 worlds on an H200)."""
+    randomize_objects: bool = True
+    """Stage 2 randomises the object's friction and mass (False: never; ``hot_warp.train --no-augmentation``)."""
+
+
+NO_AUGMENTATION = {"stage1_perturb_scale": 0.0, "stage2_perturb_scale": 0.0, "randomize_objects": False}
+"""The :class:`CurriculumConfig` fields of a run without data augmentation (``--no-augmentation``): perturbation scale
+0 in both stages (resets at the reference state exactly, no pushes) and no stage-2 friction / mass randomisation."""
+
+
+def clip_budget(ds, skills, max_clips: int, seed: int) -> list[int]:
+    """Indices (ascending) of ``max_clips`` clips of each skill of ``skills`` in the dataset ``ds``, the data-volume
+    ablation's training set: the first ``max_clips`` of a permutation of each skill's clips drawn from ``(seed, skill
+    index)``, so one seed's 10 clips are among its 100 and those among its 1,000.
+
+    Raises:
+        ValueError: a skill has fewer than ``max_clips`` clips.
+    """
+    names = list(ds.manifest["skills"])
+    keep = []
+    for skill in skills:
+        k = names.index(skill)
+        own = np.flatnonzero(np.asarray(ds.skill_id) == k)
+        if len(own) < max_clips:
+            raise ValueError(f"--max-clips {max_clips}: the dataset has {len(own)} training clips of {skill}")
+        keep += own[np.random.default_rng([seed, k]).permutation(len(own))[:max_clips]].tolist()
+    return sorted(int(i) for i in keep)
 
 
 class Curriculum:

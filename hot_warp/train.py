@@ -33,12 +33,13 @@ import torch
 import torch.distributed as dist
 
 from .anchor import make_anchored_ppo
-from .cli import ArgumentParser, UserError, key_value, run_cli
+from .cli import ArgumentParser, UserError, key_value, one_line, run_cli
 from .config import EnvConfig, RewardConfig, SolverConfig, from_dict, to_dict
 from .env import TrackingEnv
 from .evaluation import evaluate_checkpoint, write_report
 from .hop.clips import ClipDataset
 from .kernels.observations import OBS_MODES
+from .kernels.reward import TERM, TERM_GROUPS, TERM_NAMES
 from .policy import (
     BASELINES,
     FINGER_RESIDUAL_SCALE,
@@ -71,7 +72,7 @@ from .runs import (
     train_split,
     write_run_config,
 )
-from .sampling import CurriculumConfig, SamplingConfig
+from .sampling import NO_AUGMENTATION, CurriculumConfig, SamplingConfig, clip_budget
 from .vecenv import HotVecEnv
 
 PRESET_FLAGS = ("warm_start", "freeze_iterations", "warm_start_updates", "anchor_weight", "anchor_decay", "learning_rate", "loop")
@@ -148,6 +149,18 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         f"(kernels/reward.py; default: {RewardConfig.contact_form})")
     p.add_argument("--reward-weight", action="append", default=[], metavar="KEY=VALUE",
                    help="override a numeric RewardConfig field, e.g. lam_p=40 (repeatable; hot_warp/config.py lists them)")
+    p.add_argument("--reward-off", action="append", default=[], metavar="TERM",
+                   help="remove a reward term from the product (its λ = 0, so its factor is 1; the reward ablation): one of "
+                        f"{', '.join(TERM_NAMES)}, or the paper's "
+                        + ", ".join(f"{k} ({' + '.join(v)})" for k, v in TERM_GROUPS.items()) + " "
+                        "(repeatable; RewardConfig.off)")
+    p.add_argument("--no-augmentation", action="store_true",
+                   help="no data augmentation (the ablation): no initial-state perturbation (finger angle/velocity, object "
+                        "pose/velocity and wrist noise: resets at the reference state), no pushes, no object-scale "
+                        "randomisation (scale_prob 0) and no stage-2 object friction/mass randomisation")
+    p.add_argument("--max-clips", type=int, default=None, metavar="N",
+                   help="train on N clips of each skill (the data-volume ablation: 10, 100, 1000), a subset drawn by "
+                        "--seed and kept in config.json (default: all)")
     p.add_argument("--wrist-pos-scale", type=float, default=None,
                    help=f"wrist translation per step at action 1 [m] (ActionConfig.wrist_pos_scale; default: the preset's: {_by_preset('action', 'wrist_pos_scale')})")
     p.add_argument("--wrist-rot-scale", type=float, default=None,
@@ -250,7 +263,68 @@ def env_overrides(args: argparse.Namespace) -> dict:
             for key in path[:-1]:
                 node = node.setdefault(key, {})
             node[path[-1]] = value
+    if args.reward_off:
+        out["reward"]["off"] = reward_off(args.reward_off)
+    if args.no_augmentation:
+        if args.scale_prob:
+            raise SystemExit(f"error: --scale-prob {args.scale_prob} with --no-augmentation (which sets it to 0)")
+        out["scale_prob"] = 0.0
     return out
+
+
+def reward_off(names: list[str]) -> tuple[str, ...]:
+    """The terms ``--reward-off`` names (a term, or a paper group of :data:`TERM_GROUPS`), in ``TERM_NAMES`` order."""
+    off = set()
+    for name in names:
+        terms = TERM_GROUPS.get(name, (name,))
+        if any(t not in TERM for t in terms):
+            raise SystemExit(f"error: --reward-off {name}: not a reward term (one of {', '.join(TERM_NAMES)}, "
+                             f"or {', '.join(TERM_GROUPS)})")
+        off.update(terms)
+    return tuple(t for t in TERM_NAMES if t in off)
+
+
+def ablation_options(args: argparse.Namespace, setup) -> dict:
+    """The config.json keys of the ablation switches, ``augmentation``, ``max_clips``, ``train_clips`` (per dataset,
+    indices into its train split; None: all) and ``curriculum``: a new run's from the flags, a resumed run's from its
+    config.json (given again, they must be the run's). Restricts ``setup.train_ds`` to ``train_clips``.
+
+    Raises:
+        UserError: a bad ``--max-clips``, or a switch given with ``--resume`` that differs from the run's.
+    """
+    datasets = setup.train_ds if isinstance(setup.train_ds, list) else [setup.train_ds]
+    saved = setup.saved
+    if saved is None:
+        if args.max_clips is not None and args.max_clips < 1:
+            raise UserError(f"--max-clips must be >= 1 (got {args.max_clips})")
+        curriculum = CurriculumConfig(**(NO_AUGMENTATION if args.no_augmentation else {}))
+        try:
+            clips = None if args.max_clips is None else [clip_budget(ds, setup.skills, args.max_clips, setup.seed) for ds in datasets]
+        except ValueError as e:
+            raise UserError(one_line(e)) from None
+        opts = {"augmentation": not args.no_augmentation, "max_clips": args.max_clips, "train_clips": clips,
+                "curriculum": dataclasses.asdict(curriculum)}
+    else:
+        cfg_path = os.path.join(setup.run_dir, "config.json")
+        opts = {"augmentation": saved.get("augmentation", True), "max_clips": saved.get("max_clips"),
+                "train_clips": saved.get("train_clips"), "curriculum": saved.get("curriculum", dataclasses.asdict(CurriculumConfig()))}
+        off = tuple(setup.env_cfg.reward.off)
+        differs = []
+        if args.max_clips is not None and args.max_clips != opts["max_clips"]:
+            differs.append((f"--max-clips {args.max_clips}", f"max_clips {opts['max_clips']}"))
+        if args.no_augmentation and opts["augmentation"]:
+            differs.append(("--no-augmentation", "augmentation true"))
+        if args.reward_off and reward_off(args.reward_off) != off:
+            differs.append((f"--reward-off {' '.join(args.reward_off)}", f"env.reward.off {list(off)}"))
+        for flag, kept in differs[:1]:
+            raise UserError(f"{flag}: {cfg_path} has {kept}; --resume continues the run as it was made")
+    clips = opts["train_clips"]
+    if clips is not None:
+        if len(clips) != len(datasets) or any(max(idx, default=0) >= len(ds.clip_start) for idx, ds in zip(clips, datasets)):
+            raise UserError(f"train_clips of {os.path.join(setup.run_dir, 'config.json')} do not fit the dataset's train split")
+        subsets = [ds.subset(idx) for ds, idx in zip(datasets, clips)]
+        setup.train_ds = subsets if isinstance(setup.train_ds, list) else subsets[0]
+    return opts
 
 
 def training_preset(args: argparse.Namespace, device: str) -> dict:
@@ -357,7 +431,8 @@ def train(setup: Setup, opts: dict, args: argparse.Namespace, rank: int = 0, wor
     t0 = time.time()
     env = TrackingEnv(env_cfg, train_ds[0] if len(train_ds) == 1 else train_ds)
     sampling = SamplingConfig() if preset.get("adaptive_sampling", True) else SamplingConfig(lambda_s=0.0)  # 0: uniform
-    vec = HotVecEnv(env, preset["num_steps_per_env"], sampling=sampling, seed=seed + rank)
+    vec = HotVecEnv(env, preset["num_steps_per_env"], sampling=sampling, curriculum=from_dict(CurriculumConfig, opts.get("curriculum", {})),
+                   seed=seed + rank)
     train_cfg = rsl_rl_config(preset, seed, save_interval=opts["save_interval"])
     torch_device = (f"cuda:{env.device.ordinal}" if world > 1 else "cuda") if env.device.is_cuda else "cpu"
     anchored = preset.get("anchor_weight", 0.0) > 0.0
@@ -411,6 +486,7 @@ def main(argv: list[str] | None = None) -> int:
     # options a resume keeps (the run's config.json): given again with --resume, they must be the run's
     opts = run_options({"save_interval": args.save_interval, "eval_seeds": args.eval_seeds}, setup.saved,
                        os.path.join(setup.run_dir, "config.json"))
+    opts.update(ablation_options(args, setup))  # and the ablation switches, config.json's keys beside them
     test_ds = None if args.no_eval else held_out_split(setup)  # read (and checked) before the training
     summary = train(setup, opts, args, rank, world)
     signalled = summary.pop("signalled")

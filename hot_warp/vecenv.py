@@ -140,7 +140,7 @@ class HotVecEnv(VecEnv):
         if advanced:
             env.set_perturb_scale(self.curriculum.perturb_scale)
         c = self.curriculum.cfg
-        if self.curriculum.stage == 2 and (self._randomized_at is None or self.rollouts - self._randomized_at >= max(c.randomize_every, 1)):
+        if c.randomize_objects and self.curriculum.stage == 2 and (self._randomized_at is None or self.rollouts - self._randomized_at >= max(c.randomize_every, 1)):
             env.randomize_object(self.rng, c.friction_range, c.mass_range)
             self._randomized_at = self.rollouts
         counters = env.counters()

@@ -57,10 +57,23 @@ METRIC_NAMES = ("e_op", "e_or", "e_h", "e_wp", "contact_acc")
 of fingertips whose simulated contact matches the reference label."""
 
 
+TERM_GROUPS = {"hand": ("p", "r"), "wrist": ("wp", "wr"), "object": ("op", "or")}
+"""The paper's r_hand, r_wrist and r_object as products of our terms (its r_interact, r_contact are ours)."""
+
+
 def term_weights(reward_cfg) -> list[float]:
     """The λ array of :data:`compute_reward_kernel`, one weight per :data:`TERM_NAMES` entry (``reward_cfg.lam_<term>``;
-    λ_p and λ_r are also per clip, ``MdpModel.clip_lam_p`` / ``clip_lam_r``)."""
-    return [float(getattr(reward_cfg, f"lam_{t}")) for t in TERM_NAMES]
+    λ_p and λ_r are also per clip, ``MdpModel.clip_lam_p`` / ``clip_lam_r``); 0 for a term in ``reward_cfg.off``, whose
+    factor exp(-0·e) is then 1 exactly for every finite error.
+
+    Raises:
+        ValueError: ``reward_cfg.off`` names something that is not a term.
+    """
+    off = tuple(getattr(reward_cfg, "off", ()))
+    unknown = [t for t in off if t not in TERM]
+    if unknown:
+        raise ValueError(f"RewardConfig.off: {', '.join(map(str, unknown))} not a reward term (one of {', '.join(TERM_NAMES)})")
+    return [0.0 if t in off else float(getattr(reward_cfg, f"lam_{t}")) for t in TERM_NAMES]
 
 
 def _object_types(multi_object: bool):
