@@ -205,8 +205,10 @@ def test_objects_script_cpu_end_to_end_and_resume(tmp_path):
     import tarfile
 
     out, data = tmp_path / "out", tmp_path / "data"
-    env = dict(os.environ, OUT=str(out), DATA=str(data), DEVICE="cpu", OBJECTS="cube", COUNTS="12", STEPS="500", CLIPS="6",
-               WORKERS="1")
+    # the script calls `python` as the GPU machine's environment provides it: here, this interpreter (the venv's)
+    path = os.path.dirname(sys.executable) + os.pathsep + os.environ.get("PATH", "")
+    env = dict(os.environ, PATH=path, OUT=str(out), DATA=str(data), DEVICE="cpu", OBJECTS="cube", COUNTS="12", STEPS="500",
+               CLIPS="6", WORKERS="1")
     proc = subprocess.run(["bash", os.path.join(REPO, "bench", "gpu", "objects.sh")], cwd=REPO, env=env, capture_output=True,
                           text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-4000:] + "\n" + proc.stderr[-4000:]
