@@ -232,3 +232,29 @@ def test_baseline_run_records_and_eval_honours_obs_mode(tmp_path):
     out = str(tmp_path / "eval.json")
     ckpt = sorted(glob.glob(os.path.join(run_dir, "model_*.pt")))[-1]
     assert eval_main(["--checkpoint", ckpt, "--data", data, "--seeds", "1", "--device", "cpu", "--json", out]) == 0
+
+
+def test_multi_object_env_modes_cpu():
+    """The multi-object twins: in "world" each world's object keypoints (its own object's) are HOT's moved back to the
+    world frame; "skillmimic" and "dexgen" are HOT's observation less their dropped terms."""
+    from .test_multi_object import OBJECTS, object_clips
+
+    envs = {}
+    for m in ("hot", "world", "skillmimic", "dexgen"):
+        env = TrackingEnv(EnvConfig(num_envs=4, perturb_scale=0.0, objects=OBJECTS, obs_mode=m),
+                          [object_clips("bottle", 2, 0.0), object_clips("cube", 2, 0.12)])
+        env.reset()
+        envs[m] = {name: env.torch["obs"].numpy()[:, s].astype(np.float64) for name, s in _slices(env.obs_layout)[0].items()}
+        if m == "hot":
+            wrist = env.state_0.body_q.numpy()[:: env.bodies_per_world].astype(np.float64)
+    hot = envs["hot"]
+    for w in range(4):
+        R, p = Rot.from_quat(wrist[w, 3:]), wrist[w, :3]
+        np.testing.assert_allclose(envs["world"]["obj_keypoints"][w], (R.apply(hot["obj_keypoints"][w].reshape(-1, 3)) + p).ravel(), atol=1e-5)
+        np.testing.assert_allclose(envs["world"]["obj_pos"][w], R.apply(hot["obj_pos"][w]) + p, atol=1e-5)
+    assert not np.allclose(hot["obj_keypoints"][0], hot["obj_keypoints"][1])  # the two objects' keypoints differ
+    for m in ("skillmimic", "dexgen"):
+        for name, v in envs[m].items():
+            if name != "finger_pd_error":
+                np.testing.assert_allclose(v, hot[name], atol=1e-6, err_msg=f"{m} {name}")
+    assert "obj_keypoints" not in envs["skillmimic"] and "obj_pos" not in envs["dexgen"]
