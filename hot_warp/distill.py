@@ -5,6 +5,11 @@ Usage:
     python -m hot_warp.distill --teachers runs/GRASP_RUN runs/MOVE_RUN --data DATA [--num-envs N] \\
         [--stage1-iters 50 --stage2-iters 400] [--max-iterations 600] [--device cuda] [--max-minutes M]
     python -m hot_warp.distill --resume runs/distill-grasp-move__mano__bottle__0__20261221-221318 --max-iterations 300
+    python -m hot_warp.distill --teachers runs/GRASP_RUN runs/MOVE_RUN --data data/bottle data/box   # multi-object teachers
+
+Teachers trained over several objects (``hot_warp.train --data A B``) must share one object set; ``--data`` then
+names one dataset per object, in the teachers' order (``env.objects`` of their config.json), and the student is
+distilled in the same multi-object env (its eval's records per object and skill, as ``hot_warp.eval``'s).
 
 ``--resume`` continues a run from its newest checkpoint (student, critic, optimizer, schedule stage, clip sampler
 and curriculum) with the run's teachers, data and schedule; ``--teachers`` / ``--data`` there name the same
@@ -42,15 +47,17 @@ from .cli import ArgumentParser, UserError, run_cli
 from .config import EnvConfig, from_dict, to_dict
 from .distillation import TeacherStudentPPO, load_teacher_actor, routed_actions, teacher_index
 from .env import TrackingEnv
-from .evaluation import evaluate, make_eval_env, report_dict, write_report
+from .evaluation import clip_count, evaluate, make_eval_env, report_dict, write_report
 from .policy import load_actor, make_runner, rsl_rl_config, train_iterations
 from .runs import (
-    dataset_assets,
+    data_dirs,
+    dataset_set_assets,
     device_name,
     latest_checkpoint,
     load_split,
     read_run_config,
     resume_checkpoint,
+    run_data,
     run_name,
     select_skills,
     train_split,
@@ -62,7 +69,8 @@ from .vecenv import HotVecEnv
 def main(argv: list[str] | None = None) -> int:
     p = ArgumentParser(prog="python -m hot_warp.distill", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--teachers", nargs="+", default=None, help="teacher run folders (from hot_warp.train)")
-    p.add_argument("--data", default=None, help="dataset dir with train/ and test/ covering the teachers' skills")
+    p.add_argument("--data", nargs="+", default=None,
+                   help="dataset dir with train/ and test/ covering the teachers' skills (multi-object teachers: one per object)")
     p.add_argument("--resume", default=None, help="distillation run folder to continue from its newest checkpoint")
     p.add_argument("--num-envs", type=int, default=None, help="worlds (default: the first teacher's)")
     p.add_argument("--device", default=None, help="cpu or cuda (default: the first teacher's)")
@@ -89,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"error: --teachers names {len(args.teachers)} teachers, {args.resume} was distilled from "
                              f"{len(saved['teachers'])}: {saved['teachers']}")
         args.teachers = args.teachers or saved["teachers"]
-        args.data = args.data or saved["data"]
+        args.data = args.data or data_dirs(saved["data"])
         args.stage1_iters, args.stage2_iters = saved["stage1_iters"], saved["stage2_iters"]
         if args.ev_threshold is None:
             args.ev_threshold = saved.get("ev_threshold", 0.6)
@@ -111,22 +119,24 @@ def main(argv: list[str] | None = None) -> int:
     skills_all = []
     for t in args.teachers:
         c = read_run_config(t)
-        if (c["env"]["hand"], c["env"]["obj"]) != (env_cfg.hand, env_cfg.obj):
-            raise SystemExit(f"error: teacher {t} is for {c['env']['hand']}/{c['env']['obj']}, not {env_cfg.hand}/{env_cfg.obj}")
+        objects = "+".join(c["env"].get("objects") or (c["env"]["obj"],))
+        if (c["env"]["hand"], objects) != (env_cfg.hand, "+".join(env_cfg.object_set())):
+            raise SystemExit(f"error: teacher {t} is for {c['env']['hand']}/{objects}, not {env_cfg.hand}/{'+'.join(env_cfg.object_set())}")
         if c["env"].get("action") != first["env"].get("action"):
             # the student acts in one env: every teacher's actions must mean the same PD targets
             raise SystemExit(f"error: teacher {t} has another action map ({c['env'].get('action')}) than {args.teachers[0]} "
                              f"({first['env'].get('action')}): train the teachers with the same action flags "
                              f"(--residual-to-reference, --wrist-around-reference, ...)")
         skills_all += c["skills"]
-    train_ds = train_split(args.data)
+    train_ds = [train_split(d) for d in args.data]
     by = (f"{args.teachers[0]}/config.json",) * 2
-    dataset_assets(train_ds, args.data, env_cfg.hand, env_cfg.obj, given=by)
-    train_ds = select_skills(train_ds, skills_all)
-    test_ds = load_split(args.data, "test")  # read (and checked) before the distillation
+    dataset_set_assets(train_ds, args.data, env_cfg.hand, env_cfg.object_set(), given=by)
+    train_ds = [select_skills(ds, skills_all) for ds in train_ds]
+    test_ds = [load_split(d, "test") for d in args.data]  # read (and checked) before the distillation
+    test_ds = None if any(ds is None for ds in test_ds) else test_ds
     if test_ds is not None:
-        dataset_assets(test_ds, args.data, env_cfg.hand, env_cfg.obj, given=by)
-    env = TrackingEnv(env_cfg, train_ds)
+        dataset_set_assets(test_ds, args.data, env_cfg.hand, env_cfg.object_set(), given=by)
+    env = TrackingEnv(env_cfg, train_ds[0] if len(train_ds) == 1 else train_ds)
     device = "cuda" if env.device.is_cuda else "cpu"
     teachers, skill_to_teacher = [], {}
     for k, t in enumerate(args.teachers):
@@ -152,9 +162,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[hot_warp.distill] --ev-threshold {ev_change['to']} replaces the run's {ev_change['from']} from "
                   f"{ev_change['checkpoint']} on", flush=True)
     else:
-        run_dir = os.path.join(args.runs, run_name(f"distill-{'-'.join(skills_all)}", env_cfg.hand, env_cfg.obj, args.seed))
+        run_dir = os.path.join(args.runs, run_name(f"distill-{'-'.join(skills_all)}", env_cfg.hand, "+".join(env_cfg.object_set()), args.seed))
         write_run_config(run_dir, {
-            "env": to_dict(env_cfg), "preset": preset, "data": os.path.abspath(args.data), "skills": skills_all, "seed": args.seed,
+            "env": to_dict(env_cfg), "preset": preset, "data": run_data(args.data), "skills": skills_all, "seed": args.seed,
             "teachers": [os.path.abspath(t) for t in args.teachers], "stage1_iters": args.stage1_iters,
             "stage2_iters": args.stage2_iters, "ev_threshold": args.ev_threshold})
     vec = HotVecEnv(env, preset["num_steps_per_env"], seed=args.seed)
@@ -166,7 +176,7 @@ def main(argv: list[str] | None = None) -> int:
     if saved is not None:
         # the student, critic, optimizer, the schedule's state and the env's sampler/curriculum, from the newest
         # checkpoint that loads (a corrupt one is reported and the one before it used)
-        ckpt = resume_checkpoint(runner, run_dir, args.data)
+        ckpt = resume_checkpoint(runner, run_dir, " ".join(args.data))
         if ckpt is None:
             raise UserError(f"{run_dir} has no checkpoint to resume from")
         print(f"[hot_warp.distill] resumed {ckpt} at iteration {runner.current_learning_iteration} "
@@ -187,10 +197,12 @@ def main(argv: list[str] | None = None) -> int:
 
     if test_ds is None:
         return 0
-    test_ds = select_skills(test_ds, skills_all)
+    test_ds = [select_skills(ds, skills_all) for ds in test_ds]
+    test_ds = test_ds[0] if len(test_ds) == 1 else test_ds
     del runner, vec, env
     seeds = args.eval_seeds
-    ev_env = make_eval_env(copy.deepcopy(env_cfg), test_ds, min(256, len(test_ds.clip_start) * seeds), 0.3)
+    worlds = max(min(256, clip_count(test_ds) * seeds), len(env_cfg.world_pattern()))
+    ev_env = make_eval_env(copy.deepcopy(env_cfg), test_ds, worlds, 0.3)
     student = load_actor(latest_checkpoint(run_dir), ev_env, preset)
     t_actors = [load_teacher_actor(t, ev_env)[0] for t in args.teachers]
     ev_teacher = teacher_index(ev_env, skill_to_teacher, device)

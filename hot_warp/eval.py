@@ -42,7 +42,14 @@ import sys
 from .cli import ArgumentParser, UserError, run_cli
 from .config import EnvConfig
 from .evaluation import evaluate_checkpoint, evaluate_config, markdown, write_report
-from .runs import checkpoint_run, dataset_assets, dataset_set_assets, default_device, eval_split, select_skills
+from .runs import (
+    checkpoint_run,
+    dataset_assets,
+    dataset_set_assets,
+    default_device,
+    eval_split,
+    select_skills,
+)
 
 
 def main(argv: list[str] | None = None) -> int:

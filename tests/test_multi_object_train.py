@@ -103,3 +103,21 @@ def test_datasets_of_different_hands_or_the_same_object_are_one_line_errors(data
     with pytest.raises(UserError, match="object 'bottle' again"):
         main(["--data", data[0], data[0], *args])
     assert not os.path.exists(tmp_path / "runs")  # a bad input leaves no run folder
+
+
+def test_distillation_from_a_multi_object_teacher(run, data, tmp_path):
+    from hot_warp.distill import main
+
+    runs = str(tmp_path / "druns")
+    assert main(["--teachers", run, "--data", *data, "--max-iterations", "2", "--stage1-iters", "1", "--stage2-iters", "2",
+                 "--runs", runs, "--eval-seeds", "1", "--device", "cpu"]) == 0
+    (d,) = glob.glob(os.path.join(runs, "distill-freemove__mano__bottle+cube__0__*"))
+    with open(os.path.join(d, "config.json")) as f:
+        cfg = json.load(f)
+    assert cfg["env"]["objects"] == list(OBJECTS) and cfg["data"] == [os.path.abspath(p) for p in data]
+    with open(os.path.join(d, "eval.json")) as f:
+        rep = json.load(f)
+    assert {(r["method"], r["object"]) for r in rep["records"]} == {(m, o) for m in ("student", "teachers", "open_loop_squeezed") for o in OBJECTS}
+    assert main(["--resume", d, "--max-iterations", "1", "--device", "cpu", "--eval-seeds", "1"]) == 0
+    with pytest.raises(UserError, match="has object 'cube', not 'bottle'"):  # one dataset per object, in the teachers' order
+        main(["--teachers", run, "--data", data[1], data[0], "--runs", runs, "--device", "cpu"])

@@ -12,6 +12,9 @@
 # REFINE=1 trains and evaluates on its refined copy (REFINED, default data/bottle_rotate_refined: python -m
 # hot_warp.refine on the GPU with REFINE_FLAGS; e.g. REFINE=1 REFINED=data/bottle_rotate_rsi
 # REFINE_FLAGS="--restart-weight 1" TAG=rsi bash bench/gpu/train.sh rotate 7).
+# Several objects: DATA names one dataset per object, space-separated, and one policy trains over them all
+# (hot_warp.train --data A B; each eval record per object), e.g. DATA="data/objects/bottle data/objects/box"
+# TAG=bb bash bench/gpu/train.sh grasp 7; each must exist (bench/gpu/objects.sh makes DATA/<obj>; data.sh only data/bottle).
 set -u
 export PYTHONUNBUFFERED=1
 SKILL=$1; MIN=$2; shift 2
@@ -25,15 +28,25 @@ if [ "$SKILL" = rotate ]; then
   export DATA=${DATA:-data/bottle_rotate} SKILLS=${SKILLS:-rotate} CLIPS=${CLIPS:-1112}
 fi
 export DATA=${DATA:-data/bottle}
-bash bench/gpu/data.sh
-[ -n "${REFINE:-}" ] && DATA=${REFINED:-${DATA}_refined}
+read -ra DATAS <<< "$DATA"
+if [ ${#DATAS[@]} -gt 1 ]; then
+  for d in "${DATAS[@]}"; do
+    [ "$d" = data/bottle ] && DATA=$d bash bench/gpu/data.sh
+    [ -f "$d/test/manifest.json" ] || { echo "== $d: no dataset (bench/gpu/objects.sh makes data/objects/<obj>)"; exit 1; }
+  done
+  EVAL_DATA=("${DATAS[@]}")  # hot_warp.eval reads each one's test/
+else
+  bash bench/gpu/data.sh
+  [ -n "${REFINE:-}" ] && DATA=${REFINED:-${DATA}_refined} && DATAS=("$DATA")
+  EVAL_DATA=("$DATA/test")
+fi
 if [ ! -f "$RUN/config.json" ] && [ -f ".gpu/resume/$NAME/config.json" ]; then
   mkdir -p "$RUN" && cp .gpu/resume/"$NAME"/* "$RUN/" && echo "== restored $RUN from .gpu/resume/$NAME: $(ls "$RUN" | tr '\n' ' ')"
 fi
 if [ -f "$RUN/config.json" ]; then
-  ARGS=(--resume "$RUN" --data "$DATA")  # the same clips (data.sh is deterministic), wherever the run was made
+  ARGS=(--resume "$RUN" --data "${DATAS[@]}")  # the same clips (data.sh is deterministic), wherever the run was made
 else
-  ARGS=(--data "$DATA" --skills "$SKILL" --device cuda --preset gpu --runs runs --run-name "$NAME" "$@")
+  ARGS=(--data "${DATAS[@]}" --skills "$SKILL" --device cuda --preset gpu --runs runs --run-name "$NAME" "$@")
 fi
 # stop in time to evaluate and copy the results back inside the device tool's 600 s per call: SIGTERM (timeout)
 # makes hot_warp.train save the last finished iteration and skip its own evaluation, which then runs here
@@ -48,12 +61,12 @@ CK=$(ls -t "$RUN"/model_*.pt 2>/dev/null | head -1)
 if [ -z "${NO_EVAL:-}" ] && [ -n "$CK" ] && { [ ! -f "$RUN/eval.json" ] || [ "$RUN/eval.json" -ot "$CK" ]; }; then
   echo "== eval of $CK ($(( $(date +%s) - t0 ))s)"
   timeout $(( ${CALL_LIMIT:-575} + 10 - ($(date +%s) - t0) )) python -m hot_warp.eval --checkpoint "$CK" \
-    --data "$DATA/test" --skills "$SKILL" --seeds 2 --json "$RUN/eval.json" 2>&1 | grep -E "^\| "
+    --data "${EVAL_DATA[@]}" --skills "$SKILL" --seeds 2 --json "$RUN/eval.json" 2>&1 | grep -E "^\| "
 fi
 if [ -z "${NO_EVAL:-}" ] && [ -n "${EVAL_WARM:-}" ] && [ -f "$RUN/model_0.pt" ] && [ ! -f "$RUN/eval_warmstart.json" ]; then
   # the warm-started actor alone (model_0: the first iterations train only the critic), same test clips and seeds
   timeout $(( ${CALL_LIMIT:-575} + 15 - ($(date +%s) - t0) )) python -m hot_warp.eval --checkpoint "$RUN/model_0.pt" \
-    --data "$DATA/test" --skills "$SKILL" --seeds 2 --json "$RUN/eval_warmstart.json" 2>&1 | grep -E "^\| "
+    --data "${EVAL_DATA[@]}" --skills "$SKILL" --seeds 2 --json "$RUN/eval_warmstart.json" 2>&1 | grep -E "^\| "
   cp "$RUN"/eval_warmstart.* "$DEST/" 2>/dev/null
 fi
 cp "$RUN"/eval.json "$RUN"/eval.md "$RUN"/train_summary.json "$RUN"/warm_start.json "$DEST/" 2>/dev/null
@@ -64,7 +77,7 @@ else
   tar czf "$DEST/events.tgz" "$RUN"/events.* 2>/dev/null
 fi
 # NO_EVAL: the test clips too (~3 MB), so that the CPU eval runs on exactly these
-[ -n "${NO_EVAL:-}" ] && [ ! -f "$OUT/test.tgz" ] && tar czf "$OUT/test.tgz" "$DATA/test" "$DATA"/*.npz 2>/dev/null
+[ -n "${NO_EVAL:-}" ] && [ ! -f "$OUT/test.tgz" ] && tar czf "$OUT/test.tgz" "${DATAS[@]/%//test}" "$DATA"/*.npz 2>/dev/null
 # the newest checkpoint (with PARTS=0; the parts hold it otherwise) and, with EVAL_WARM or NO_EVAL, the warm-started
 # model_0, without optimizer state, for CPU evals here
 CK=$(ls -t "$RUN"/model_*.pt 2>/dev/null | head -1)
