@@ -229,6 +229,10 @@ def test_baseline_run_records_and_eval_honours_obs_mode(tmp_path):
     with open(os.path.join(run_dir, "config.json")) as f:
         cfg = json.load(f)
     assert cfg["env"]["obs_mode"] == "dexgen" and cfg["preset"]["baseline"] == "dexgen" and cfg["sampling"]["lambda_s"] == 0.0
+    # --no-augmentation's switch and the paper's DexGen reward (object pose and finger terms)
+    assert cfg["augmentation"] is False and cfg["env"]["scale_prob"] == 0.0 and cfg["curriculum"]["stage2_perturb_scale"] == 0.0
+    assert cfg["env"]["reward"]["off"] == ["p", "wp", "wr", "interact", "contact"]
+    assert cfg["env"]["action"]["finger_residual"] == 0.0 and not cfg["env"]["action"]["wrist_feedforward"]
     out = str(tmp_path / "eval.json")
     ckpt = sorted(glob.glob(os.path.join(run_dir, "model_*.pt")))[-1]
     assert eval_main(["--checkpoint", ckpt, "--data", data, "--seeds", "1", "--device", "cpu", "--json", out]) == 0
