@@ -61,14 +61,17 @@ def test_two_object_training_writes_checkpoint_and_config_with_both_objects(run,
     assert cfg["data"] == [os.path.abspath(d) for d in data]
 
 
-def test_resume_continues_the_multi_object_run(run):
+def test_resume_continues_the_multi_object_run_and_evaluates_per_object(run):
     import torch
 
     from hot_warp.train import main
 
-    assert main(["--resume", run, "--max-iterations", "1", "--no-eval"]) == 0
+    assert main(["--resume", run, "--max-iterations", "1"]) == 0
     state = torch.load(os.path.join(run, "model_2.pt"), weights_only=True)
     assert state["iter"] == 2
+    with open(os.path.join(run, "eval.json")) as f:  # the run's own evaluation: each object's test split
+        rep = json.load(f)
+    assert rep["checkpoint"].endswith("model_2.pt") and {r["object"] for r in rep["records"]} == set(OBJECTS)
 
 
 def test_eval_reports_per_object_and_skill(run, data, tmp_path):
