@@ -209,7 +209,8 @@ def test_baseline_flags():
 
 
 def test_baseline_run_records_and_eval_honours_obs_mode(tmp_path):
-    """A 1-iteration --baseline dexgen run writes its mode to config.json; eval builds its env from that config."""
+    """A 1-iteration --baseline dexgen run writes its mode to config.json; eval and export build its env from that config
+    (the actor's input size is the mode's num_obs)."""
     import glob
     import json
     import os
@@ -236,6 +237,9 @@ def test_baseline_run_records_and_eval_honours_obs_mode(tmp_path):
     out = str(tmp_path / "eval.json")
     ckpt = sorted(glob.glob(os.path.join(run_dir, "model_*.pt")))[-1]
     assert eval_main(["--checkpoint", ckpt, "--data", data, "--seeds", "1", "--device", "cpu", "--json", out]) == 0
+    from hot_warp.export import main as export_main
+
+    assert export_main(["--checkpoint", ckpt, "--data", data, "--clip", "0", "--out", str(tmp_path / "rollout.usda")]) == 0
 
 
 def test_multi_object_env_modes_cpu():
