@@ -24,7 +24,7 @@ data)
   bash bench/gpu/data.sh ;;
 tests)
   echo "== kernel, env and grasp-synthesis tests on CUDA"
-  timeout 330 python -m pytest -q tests/test_kernels.py tests/test_env.py tests/test_grasp_synthesis.py tests/test_train_throughput.py tests/test_multi_object.py -k cuda -p no:cacheprovider -rf 2>&1 \
+  timeout 330 python -m pytest -q tests/test_kernels.py tests/test_env.py tests/test_grasp_synthesis.py tests/test_train_throughput.py tests/test_multi_object.py tests/test_observation_modes.py -k cuda -p no:cacheprovider -rf 2>&1 \
     | tee "$OUT/results/cuda_tests.txt" | tail -8 ;;
 kernels)
   # one world count per call (records merge into the JSON), so a timeout keeps what finished; only the first
