@@ -24,6 +24,9 @@ class HotPPO(PPO):
 
     cuda_graph = False
     """Replay one captured minibatch step per minibatch (CUDA, fixed learning rate, no autocast; else eager)."""
+    _graph = None  # the captured minibatch step
+    _graph_optimizer = None  # the optimizer it captured (a resume that re-fuses the optimizer captures again)
+    _graph_warm = False  # the eager side-stream update before the capture has run
 
     def update(self) -> dict[str, float]:
         if self.actor.is_recurrent or self.critic.is_recurrent or self.rnd or self.symmetry:
@@ -104,10 +107,8 @@ class HotPPO(PPO):
         st = self.storage
         total = st.num_envs * st.num_transitions_per_env
         mb = total // self.num_mini_batches
-        graph = getattr(self, "_graph", None)
-        if graph is not None and getattr(self, "_graph_optimizer", None) is not self.optimizer:
-            graph = None  # a new optimizer (a resume re-fused it): capture again
-        if graph is None and not getattr(self, "_graph_warm", False):
+        graph = self._graph if self._graph_optimizer is self.optimizer else None
+        if graph is None and not self._graph_warm:
             # the first update runs eagerly on a side stream: cuBLAS handles, autograd and Adam's state exist before
             # the capture (PyTorch's whole-network capture recipe)
             side = torch.cuda.Stream()
