@@ -21,7 +21,7 @@ the hand follows them open-loop, so the fingers close on the object and contacts
 * the same physics-only graph fed, step by step, the PD targets the tracking step set (recorded beforehand, copied
   into the control by one small kernel per step, from the state the recording started in; no resets):
   ``physics_replay_steps_per_s``, ``mdp_fraction_replay``. MuJoCo-Warp's solver iterates until every world has
-  converged, and moving targets need more iterations than fixed ones (``bench/diag/solver_iterations.py``), so this
+  converged, and moving targets need more iterations than fixed ones (docs/experiments/env-throughput.md), so this
   baseline gives the solver the work the tracking step gives it.
 * the rsl-rl adapter's observation snapshot (outside the env step; where the feature-major observation is
   transposed into contiguous [N, O]): ``obs_snapshot_ms``.
@@ -194,7 +194,7 @@ def time_replay(env, steps: int) -> float:
     the state the recording started in, then times :func:`time_graph` of (copy the next recorded row into
     ``control.joint_target_q`` ► the substeps), so each timed step replays one recorded step in order. A world that
     reset during the recording gets its new clip's targets without the state reset, a jump the tracking step does not
-    have (2.7 of 128 worlds a step on MANO Grasp clips, ``bench/diag/solver_iterations.py``), so this baseline errs
+    have (2.7 of 128 worlds a step on MANO Grasp clips, docs/experiments/env-throughput.md), so this baseline errs
     towards more solver work, i.e. a smaller MDP share.
     """
     import warp as wp  # noqa: PLC0415

@@ -226,7 +226,7 @@ def main(argv=None) -> int:
                    help="quality thresholds a candidate must meet to enter the hold test (geometry: penetration and contact distance)")
     p.add_argument("--gate-threshold", action="append", default=[], metavar="TERM=VALUE",
                    help="tighten or add one gate term (fc_residual, max_penetration [m], contact_distance [m]); repeatable, "
-                        "e.g. --gate-threshold contact_distance=0.003 --gate-threshold fc_residual=3 (bench/diag/gate_sweep.py)")
+                        "e.g. --gate-threshold contact_distance=0.003 --gate-threshold fc_residual=3 (docs/experiments/grasp-synthesis-rate.md)")
     p.add_argument("--contacts", type=int, default=4, help="contact points per grasp")
     p.add_argument("--w-eps", type=float, default=0.0, help="weight of the Ferrari-Canny energy term (SynthesisConfig.w_eps; 0 = off)")
     p.add_argument("--verify", action="store_true", help="hold test with its verification re-test (valid = verified)")

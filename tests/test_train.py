@@ -434,7 +434,7 @@ def test_train_record_from_tensorboard_scalars(run, tmp_path):
 
 
 def test_rollout_from_mid_clip_starts_runs_each_start_to_its_horizon(data):
-    """``rollout(starts=..., horizon=...)`` (bench/diag/rsi_open_loop.py) starts worlds at the given frames in the
+    """``rollout(starts=..., horizon=...)`` (as the deleted rsi_open_loop probe used it, docs/experiments/clip-refinement.md) starts worlds at the given frames in the
     reference state, runs each for min(horizon, frames left), skips starts past a clip's last frame, and with the
     defaults is the eval's frame-0 rollout."""
     from hot_warp.config import EnvConfig

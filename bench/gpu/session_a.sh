@@ -5,7 +5,7 @@
 # Usage: bash bench/gpu/session_a.sh tests|data|grasp|kernels|env [...]  (modes run in the order given)
 #   data: the training clips of bench/gpu/train.sh (bench/gpu/data.sh)
 #   grasp: bench/grasp_bench.py --verify with GRASPS candidates (1024), GSTEPS steps (1000) and GFLAGS (e.g.
-#        "--seed 1 --gate-threshold contact_distance=0.003 --gate-threshold fc_residual=3", bench/diag/gate_sweep.py);
+#        "--seed 1 --gate-threshold contact_distance=0.003 --gate-threshold fc_residual=3", docs/experiments/grasp-synthesis-rate.md);
 #        GVARIANTS: one run per '|'-separated item of extra flags (see the grasp mode below)
 #   env: Grasp clips for mano, allegro, shadow from their embedded grasp sets (data/env_HAND, kept if present),
 #        then bench/env_throughput.py per hand at 1024..16384 worlds -> $OUT/results/env_throughput.json (+ .md)
