@@ -75,7 +75,8 @@ from .runs import (
 from .sampling import NO_AUGMENTATION, CurriculumConfig, SamplingConfig, clip_budget
 from .vecenv import HotVecEnv
 
-PRESET_FLAGS = ("warm_start", "freeze_iterations", "warm_start_updates", "anchor_weight", "anchor_decay", "learning_rate", "loop")
+PRESET_FLAGS = ("warm_start", "freeze_iterations", "warm_start_updates", "anchor_weight", "anchor_decay", "learning_rate", "loop",
+                "cuda_graph_update")
 """Flags that, given, replace the preset's key of the same name."""
 ENV_FLAGS = {
     "scale_prob": ("scale_prob",),
@@ -194,6 +195,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--run-name", default=None, help="run folder name (default: {task}__{hand}__{object}__{seed}__{time})")
     p.add_argument("--loop", default=None, choices=("hot", "rsl_rl"),
                    help="iteration loop: hot_warp.learn's (no host sync per step) or rsl-rl's OnPolicyRunner.learn (default: hot)")
+    p.add_argument("--cuda-graph-update", action=argparse.BooleanOptionalAction, default=None,
+                   help="replay PPO's minibatch step as one CUDA graph (hot_warp.ppo.HotPPO.cuda_graph; CUDA only; "
+                        "default: the preset's)")
     p.add_argument("--no-eval", action="store_true", help="skip the final evaluation")
     p.add_argument("--eval-seeds", type=int, default=None,
                    help=f"seeds per test clip in the final evaluation (default: {EVAL_SEEDS}; with --resume the run's)")
