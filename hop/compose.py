@@ -22,6 +22,8 @@ Grammar (the hand is *free* or *holding*; the object rests on the ground, is hel
 
 from __future__ import annotations
 
+import dataclasses
+
 import multiprocessing
 import os
 import warnings
@@ -94,6 +96,9 @@ def _hand_state(clip, frame: int):
 
 
 def _compose_once(rng, spec, grasps, rest_poses, obj, cfg, tokens: list[str]) -> dict:
+    if len(tokens) > 1:
+        # a Grasp or Place inside a composition stays on the ground: the Move next to it does the lifting
+        cfg = dataclasses.replace(cfg, grasp_lift=(0.0, 0.0))
     segs: list[list] = []  # [token, clip or None (freemove, filled in afterwards)]
     held: GraspPose | None = None
     pose = None

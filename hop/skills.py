@@ -89,7 +89,15 @@ class SkillConfig:
     finger_delay: float = 0.3
     """Share of the Grasp approach before the fingers start closing (0 = close over the whole approach)."""
     hold_frames: int = 10
-    """Frames the grasp is held (static) at the end of a Grasp (the start of a Place)."""
+    """Frames the grasp is held (static, on the ground) after a Grasp closes (before a Place opens)."""
+    grasp_lift: tuple[float, float] = (0.15, 0.25)
+    """Range of the height a Grasp lifts the object by after the hold [m] (a Place lowers it from there). (0, 0): no
+    lift, the clip ends on the ground (Grasp and Place inside compositions, where a Move does the lifting). The paper's
+    Grasp success rule needs the object 0.1 m above the table for most of the episode (docs/metrics.md)."""
+    grasp_lift_frames: int = 30
+    """Frames over which a Grasp lifts the object (minimum jerk, straight up)."""
+    grasp_lift_hold_frames: int = 90
+    """Frames the lifted object is held still at the end of a Grasp (the start of a Place)."""
     finger_settle_frames: int = 0
     """Frames after the wrist stops over which a Grasp's fingers finish closing (taken from the hold; in a Place
     the fingers open this long before the wrist leaves). 0: fingers and wrist arrive together."""
@@ -113,16 +121,24 @@ class SkillConfig:
     """Probabilities that a stand-alone Move starts at a Grasp end / ends at a Place start (on the ground)."""
     catch_flight_time: tuple[float, float] = (0.4, 0.8)
     """Range of the Catch flight duration [s] (the clip has round(t · fps) + 1 frames)."""
-    catch_height: tuple[float, float] = (0.2, 0.45)
-    """Range of the object's height at the catch [m]."""
+    catch_height: tuple[float, float] = (0.38, 0.5)
+    """Range of the object's height at the catch [m]. The paper's Catch rule wants object and wrist more than 0.3 m
+    above the table over the flight's last 45% (docs/metrics.md)."""
+    catch_start_height: tuple[float, float] = (0.3, 0.6)
+    """Range of the object's height at the (virtual) release, a Catch's first frame [m]."""
+    throw_release_height: tuple[float, float] = (0.2, 0.45)
+    """Range of the object's height at a Throw's release [m]."""
     throw_height: tuple[float, float] = (0.1, 0.5)
-    """Range of the object's height at the (virtual) release, the flight's first frame [m]."""
+    """Range of the object's height at the end of a Throw's flight (its last frame) [m]."""
     catch_speed: tuple[float, float] = (0.3, 1.5)
     """Range of the horizontal speed of the flight [m/s]."""
     catch_direction_jitter: float = math.radians(45.0)
     """The flight's horizontal direction is towards the palm, turned by up to ± this [rad]."""
     catch_spin: tuple[float, float] = (0.0, 4.0)
     """Range of the object's (constant) angular speed in flight [rad/s]."""
+    catch_hold_frames: int = 40
+    """Frames a Catch holds the caught object still after the catch frame (the paper's Catch rule reads the last 44%
+    of the episode, after the catch: docs/metrics.md)."""
     catch_close_fraction: float = 0.35
     """Share of the Catch (at its end) during which the fingers close from zero to the grasp."""
     catch_collision_tolerance: float = 0.01
@@ -898,6 +914,28 @@ def _grasp_schedule(cfg, n: int, wp_init, wp_end, g: GraspPose):
     return wp, fq, ft
 
 
+def _lift(rng, cfg, wp, fq, ft, op):
+    """A Grasp's frames (wrist positions, finger angles and targets, object positions) with the lift of
+    ``grasp_lift`` appended (hand and object rise together, the last frame's grasp held), and the height [m]."""
+    lo, hi = cfg.grasp_lift
+    if hi <= 0.0:
+        return wp, fq, ft, op, 0.0
+    if lo < 0.0 or hi < lo or cfg.grasp_lift_frames < 1 or cfg.grasp_lift_hold_frames < 0:
+        raise ValueError(f"SkillConfig: grasp_lift {cfg.grasp_lift} must be 0 <= low <= high, grasp_lift_frames "
+                         f"({cfg.grasp_lift_frames}) >= 1 and grasp_lift_hold_frames ({cfg.grasp_lift_hold_frames}) >= 0")
+    h = float(rng.uniform(lo, hi))
+    m = cfg.grasp_lift_frames
+    rise = np.concatenate([h * min_jerk(np.arange(1, m + 1) / m), np.full(cfg.grasp_lift_hold_frames, h)])
+    up = np.zeros((len(rise), 3))
+    up[:, 2] = rise
+
+    def extend(x, last):
+        return np.concatenate([x, np.broadcast_to(last, (len(rise),) + last.shape)])
+
+    return (np.concatenate([wp, wp[-1] + up]), extend(fq, fq[-1]), extend(ft, ft[-1]),
+            np.concatenate([op, op[-1] + up]), h)
+
+
 def grasp(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None) -> dict:
     """Grasp: approach and close on an object resting on the ground (the object is static).
 
@@ -907,7 +945,9 @@ def grasp(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None)
     half-angle ``approach_cone`` around v (object centre -> first index joint) and d uniform in
     ``approach_distance``; the start fingers are zero and the orientation equals g_end's. The wrist follows a
     minimum-jerk path; the fingers close (minimum-jerk, 0 -> g) after ``finger_delay`` of the approach; the
-    final pose is held ``hold_frames`` frames (the finger timing: :func:`_grasp_schedule`).
+    final pose is held ``hold_frames`` frames (the finger timing: :func:`_grasp_schedule`). Then hand and object rise
+    together by a height uniform in ``grasp_lift`` over ``grasp_lift_frames`` (minimum jerk) and stay there
+    ``grasp_lift_hold_frames`` (no lift when ``grasp_lift`` is (0, 0)).
     """
     hg = hand_geometry(spec)
     for _ in range(cfg.max_tries):
@@ -932,7 +972,12 @@ def grasp(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None)
         if not _ground_ok(kp, cfg):
             continue
         meta = {"grasps": [g.index], "rest_pose": k}
-        return finish_clip(spec, obj, cfg, "grasp", wp, wq, fq, np.broadcast_to(op, (n, 3)), np.broadcast_to(oq, (n, 4)), meta, end_grasp=g, finger_target=ft)
+        op = np.broadcast_to(op, (n, 3))
+        wp, fq, ft, op, lift = _lift(rng, cfg, wp, fq, ft, op)
+        if lift > 0.0:
+            meta["lift"] = lift
+        n = len(wp)
+        return finish_clip(spec, obj, cfg, "grasp", wp, np.broadcast_to(wq_end, (n, 4)), fq, op, np.broadcast_to(oq, (n, 4)), meta, end_grasp=g, finger_target=ft)
     raise SkillRejected("grasp: every sampled grasp put the hand below the ground")
 
 
@@ -1017,13 +1062,15 @@ def move(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, start_pose=None
     raise SkillRejected("move: no path keeps the hand and the object above the ground")
 
 
-def _sample_flight(rng, hg, grasps, obj, cfg, grasp=None, obj_pose=None, flight_time=None, speed_range=None):
+def _sample_flight(rng, hg, grasps, obj, cfg, grasp=None, obj_pose=None, flight_time=None, speed_range=None, heights=None):
     """One Catch flight (float64), or None when this draw is rejected: see :func:`catch` for the sampling
-    (``flight_time`` and ``speed_range`` replace ``catch_flight_time`` and ``catch_speed``)."""
+    (``flight_time``, ``speed_range`` and ``heights`` (hand end, far end) replace ``catch_flight_time``,
+    ``catch_speed`` and (``catch_height``, ``catch_start_height``))."""
+    hand_height, far_height = heights or (cfg.catch_height, cfg.catch_start_height)
     gz = np.array([0.0, 0.0, -GRAVITY])
     g = grasp if grasp is not None else sample_grasp(rng, grasps)
     if obj_pose is None:
-        p_t = np.array([*rng.uniform(cfg.workspace_low[:2], cfg.workspace_high[:2]), rng.uniform(*cfg.catch_height)])
+        p_t = np.array([*rng.uniform(cfg.workspace_low[:2], cfg.workspace_high[:2]), rng.uniform(*hand_height)])
         q_t = random_quat(rng)
     else:
         p_t, q_t = np.asarray(obj_pose[0], dtype=np.float64), quat_normalize(obj_pose[1])
@@ -1038,7 +1085,7 @@ def _sample_flight(rng, hg, grasps, obj, cfg, grasp=None, obj_pose=None, flight_
     heading = math.atan2(d[1], d[0]) if np.linalg.norm(d) > 1e-6 else rng.uniform(-math.pi, math.pi)
     heading += rng.uniform(-cfg.catch_direction_jitter, cfg.catch_direction_jitter)
     speed = rng.uniform(*(speed_range or cfg.catch_speed))
-    z0 = rng.uniform(*cfg.throw_height)
+    z0 = rng.uniform(*far_height)
     vz = (com_t[2] - z0 + 0.5 * gz[2] * tau * tau) / tau
     v_t = np.array([speed * math.cos(heading), speed * math.sin(heading), vz])
     omega = random_unit_vector(rng) * rng.uniform(*cfg.catch_spin)
@@ -1062,11 +1109,12 @@ def catch(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None)
     (``catch_flight_time``); its centre of mass follows c(t) = c_T + v_T (t - τ) + ½ g (t - τ)² with
     g = (0, 0, -9.81) m/s², where the horizontal velocity points from the object towards the palm (turned
     by up to ``catch_direction_jitter``) with speed in ``catch_speed`` and the vertical velocity makes the
-    flight start at a height in ``throw_height``. The object spins at a constant angular velocity
+    flight start at a height in ``catch_start_height``. The object spins at a constant angular velocity
     (magnitude in ``catch_spin``, uniform axis). The hand stays at g_end's wrist pose throughout with zero
     finger angles, closing (minimum-jerk) over the last ``catch_close_fraction`` of the clip. Clips whose
     object path dips below the ground, or where the hand penetrates the object before the catch frame
-    deeper than at the catch frame plus ``catch_collision_tolerance``, are rejected.
+    deeper than at the catch frame plus ``catch_collision_tolerance``, are rejected. After the catch frame the grasp
+    holds the object still for ``catch_hold_frames``.
     """
     hg = hand_geometry(spec)
     for _ in range(cfg.max_tries):
@@ -1089,6 +1137,11 @@ def catch(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None)
         if np.any(pen[:-1] > max(pen[-1], 0.0) + cfg.catch_collision_tolerance):
             continue
         meta = {"grasps": [g.index], "flight_time": f["tau"], "catch_velocity": f["v_t"].tolist(), "spin": f["omega"].tolist()}
+        h = max(0, int(cfg.catch_hold_frames))
+        ef = np.concatenate([ef, np.ones(h)])
+        fq = g.q * ef[:, None]
+        op, oq = np.concatenate([op, np.broadcast_to(op[-1], (h, 3))]), np.concatenate([oq, np.broadcast_to(oq[-1], (h, 4))])
+        wp, wq = np.broadcast_to(wp_end, (n + h, 3)), np.broadcast_to(wq_end, (n + h, 4))
         return finish_clip(spec, obj, cfg, "catch", wp, wq, fq, op, oq, meta, end_grasp=g, finger_target=g.target * ef[:, None])
     raise SkillRejected("catch: every sampled flight collided with the hand or the ground")
 
@@ -1131,7 +1184,8 @@ def throw(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None)
     w = int(cfg.throw_windup_frames)
     t_w = w / cfg.fps
     for _ in range(cfg.max_tries):
-        f = _sample_flight(rng, hg, grasps, obj, cfg, grasp, obj_pose, cfg.throw_flight_time, cfg.throw_speed)
+        f = _sample_flight(rng, hg, grasps, obj, cfg, grasp, obj_pose, cfg.throw_flight_time, cfg.throw_speed,
+                           (cfg.throw_release_height, cfg.throw_height))
         if f is None:
             continue
         g, n, close = f["g"], f["n"], f["close"]

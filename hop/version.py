@@ -5,6 +5,9 @@ History (what a dataset's ``hop_version`` says about its clips):
         wind-up and their own flights, all under this one number: docs/experiments/place-release.md, throw.md).
     0.2.0: the same generators as the end of 0.1.0; the number moved once the rest-pose cache got its own version
         (``hop.rest_poses.REST_POSES_VERSION``), so that it can follow clip changes from now on.
+    0.3.0: a stand-alone Grasp lifts the object (0.15-0.25 m over 30 frames, then 90 frames held; a Place lowers it
+        from there), a Catch is caught higher (0.38-0.5 m, its flight starting at 0.3-0.6 m) and holds the object 40
+        frames after the catch: the clips the paper's per-skill success rules were written for (docs/metrics.md).
 """
 
-HOP_VERSION = "0.2.0"
+HOP_VERSION = "0.3.0"

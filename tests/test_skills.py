@@ -222,17 +222,23 @@ def test_grasp_approaches_in_the_cone_and_ends_at_the_grasp(world):
     for seed in SEEDS:
         clip = run(world, "grasp", seed)
         g = S.GraspPose.from_set(grasps, clip["meta"]["grasps"][0])
-        np.testing.assert_array_equal(clip["obj_pos"], np.broadcast_to(clip["obj_pos"][0], clip["obj_pos"].shape))  # object static
+        lift = cfg.grasp_lift_frames + cfg.grasp_lift_hold_frames
+        e = len(clip["obj_pos"]) - lift - 1  # the last frame on the ground
+        np.testing.assert_array_equal(clip["obj_pos"][: e + 1], np.broadcast_to(clip["obj_pos"][0], (e + 1, 3)))  # object static
         np.testing.assert_array_equal(clip["obj_quat"], np.broadcast_to(clip["obj_quat"][0], clip["obj_quat"].shape))
         assert np.all(clip["finger_q"][0] == 0.0)  # open at the start
-        np.testing.assert_allclose(clip["finger_q"][-1], g.q, atol=1e-6)
+        np.testing.assert_allclose(clip["finger_q"][e:], np.broadcast_to(g.q, (lift + 1, len(g.q))), atol=1e-6)
         rel_p, rel_q = relative_wrist(clip)
-        np.testing.assert_allclose(rel_p[-1], g.pos, atol=1e-5)
+        np.testing.assert_allclose(rel_p[e:], np.broadcast_to(g.pos, (lift + 1, 3)), atol=1e-5)  # held through the lift
         assert R.quat_angle(rel_q[-1], g.quat) < 1e-4
         np.testing.assert_array_equal(clip["wrist_quat"], np.broadcast_to(clip["wrist_quat"][-1], clip["wrist_quat"].shape))
-        end_kp = hg.keypoints_of(clip["wrist_pos"][-1], clip["wrist_quat"][-1], clip["finger_q"][-1])
-        v = end_kp[hg.index1] - (clip["obj_pos"][-1] + R.quat_rotate(clip["obj_quat"][-1], obj.center))
-        u = clip["wrist_pos"][0] - clip["wrist_pos"][-1]
+        h = clip["meta"]["lift"]
+        assert cfg.grasp_lift[0] <= h <= cfg.grasp_lift[1]
+        np.testing.assert_allclose(clip["obj_pos"][-1] - clip["obj_pos"][e], [0.0, 0.0, h], atol=1e-5)  # straight up
+        assert np.all(np.diff(clip["obj_pos"][e:, 2]) >= -1e-7)
+        end_kp = hg.keypoints_of(clip["wrist_pos"][e], clip["wrist_quat"][e], clip["finger_q"][e])
+        v = end_kp[hg.index1] - (clip["obj_pos"][e] + R.quat_rotate(clip["obj_quat"][e], obj.center))
+        u = clip["wrist_pos"][0] - clip["wrist_pos"][e]
         angle = math.acos(np.dot(u, v) / np.linalg.norm(u) / np.linalg.norm(v))
         assert angle <= cfg.approach_cone + 1e-4
         assert cfg.approach_distance[0] - 1e-5 <= np.linalg.norm(u) <= cfg.approach_distance[1] + 1e-5
@@ -301,7 +307,10 @@ def test_catch_object_follows_a_parabola(world):
     dt = 1.0 / 60.0
     for seed in SEEDS:
         clip = run(world, "catch", seed)
+        h = world[4].catch_hold_frames
         com = clip["obj_pos"].astype(np.float64) + R.quat_rotate(clip["obj_quat"].astype(np.float64), obj.com)
+        np.testing.assert_array_equal(com[-h - 1 :], np.broadcast_to(com[-1], (h + 1, 3)))  # held still after the catch
+        com = com[: len(com) - h]
         acc = np.diff(com, 2, axis=0)
         np.testing.assert_allclose(acc[:, 2], -S.GRAVITY * dt * dt, atol=1e-5)
         np.testing.assert_allclose(acc[:, :2], 0.0, atol=1e-5)
