@@ -112,12 +112,114 @@ def _make_writers(feature_major: bool):
     return put1, put3, put6
 
 
+def _make_terms(feature_major: bool, multi_object: bool, mode: str):
+    """The writers of the observation of ``mode`` (:data:`OBS_MODES`) in :func:`obs_layout`'s order, shared by HOT's
+    kernel and the other modes': ``put_hand_joints`` (the wrist pose and the finger joints, from entry 0) and
+    ``put_scene`` (every later term, then the critic's privileged terms); "dexgen"'s ``finger_pd_error`` goes between
+    the two. ``put_scene`` expresses positions and directions in the frame ``fp``, ``fq_inv`` (its origin and inverse
+    rotation: the wrist's, or the world's in mode "world"). ``feature_major`` and ``multi_object`` as in
+    :func:`_make_observations_kernel`."""
+    put1, put3, put6 = _make_writers(feature_major)
+    ObjKp = wp.array2d[wp.vec3] if multi_object else wp.array[wp.vec3]
+    see_object = mode != "dexgen"
+    see_obj_kp = mode in ("hot", "world")
+
+    @wp.func
+    def put_hand_joints(
+        obs: wp.array2d[float], w: int, wrist_p: wp.vec3, wrist_q: wp.quat, num_fingers: int, qo: int, do: int,
+        joint_q: wp.array[float], joint_qd: wp.array[float],
+    ) -> int:
+        """Write wrist_pos, wrist_rot (world frame), finger_q, finger_qd of world ``w`` (its coordinates from ``qo``, its
+        dofs from ``do``); returns the next entry."""
+        i = put3(obs, w, 0, wrist_p)
+        i = put6(obs, w, i, wrist_q)
+        for k in range(num_fingers):
+            i = put1(obs, w, i, joint_q[qo + 6 + k])
+        for k in range(num_fingers):
+            i = put1(obs, w, i, joint_qd[do + 6 + k])
+        return i
+
+    @wp.func
+    def put_scene(
+        # Frame, world, first entry:
+        fp: wp.vec3, fq_inv: wp.quat, w: int, i: int,
+        # Model:
+        b0: int, num_fingers: int, kp_body: wp.array[int], kp_offset: wp.array[wp.vec3], tip_count: int, obj_body: int,
+        obj_kp: ObjKp, fps: float,
+        # Data in:
+        body_q: wp.array[wp.transform], body_qd: wp.array[wp.spatial_vector], tip_force: wp.array2d[wp.vec3],
+        tip_contact: wp.array2d[int], env_frame: wp.array[int], env_last: wp.array[int], env_phase: wp.array[float],
+        obj_scale: wp.array[float], obj_mass: wp.array[float], obj_friction: wp.array[float],
+        ref_wrist_pos: wp.array[wp.vec3], ref_wrist_quat: wp.array[wp.quat], ref_finger_q: wp.array2d[float],
+        ref_obj_pos: wp.array[wp.vec3], ref_obj_quat: wp.array[wp.quat], ref_contact: wp.array2d[int],
+        wrist_target_pos: wp.array[wp.vec3], wrist_target_quat: wp.array[wp.quat],
+        # Data out:
+        obs: wp.array2d[float], privileged: wp.array2d[float],
+    ):
+        """Write the terms after the finger joints from entry ``i`` of world ``w`` (its bodies from ``b0``), then the
+        privileged terms."""
+        for k in range(kp_body.shape[0]):
+            x = wp.transform_point(body_q[b0 + kp_body[k]], kp_offset[k])
+            i = put3(obs, w, i, wp.quat_rotate(fq_inv, x - fp))
+        for b in range(1, obj_body):
+            v = wp.spatial_top(body_qd[b0 + b])
+            i = put3(obs, w, i, wp.quat_rotate(fq_inv, v))
+        s = obj_scale[w % obj_scale.shape[0]]
+        if wp.static(see_object):
+            for f in range(tip_count):
+                i = put3(obs, w, i, wp.quat_rotate(fq_inv, tip_force[w, f]) * FORCE_SCALE)
+            obj = body_q[b0 + obj_body]
+            op = wp.transform_get_translation(obj)
+            oq = wp.transform_get_rotation(obj)
+            i = put3(obs, w, i, wp.quat_rotate(fq_inv, op - fp))
+            i = put6(obs, w, i, fq_inv * oq)
+            ov = body_qd[b0 + obj_body]
+            i = put3(obs, w, i, wp.quat_rotate(fq_inv, wp.spatial_top(ov)))
+            i = put3(obs, w, i, wp.quat_rotate(fq_inv, wp.spatial_bottom(ov)))
+            if wp.static(see_obj_kp):
+                if wp.static(multi_object):
+                    row = w % obj_kp.shape[0]
+                    for k in range(obj_kp.shape[1]):
+                        x = wp.transform_point(obj, obj_kp[row, k] * s)
+                        i = put3(obs, w, i, wp.quat_rotate(fq_inv, x - fp))
+                else:
+                    for k in range(obj_kp.shape[0]):
+                        x = wp.transform_point(obj, obj_kp[k] * s)
+                        i = put3(obs, w, i, wp.quat_rotate(fq_inv, x - fp))
+        # goal: the reference's next frame
+        t = env_frame[w]
+        n = wp.min(t + 1, env_last[w])
+        i = put6(obs, w, i, fq_inv * ref_wrist_quat[n])
+        i = put3(obs, w, i, wp.quat_rotate(fq_inv, ref_wrist_pos[n] - fp))
+        i = put3(obs, w, i, wp.quat_rotate(fq_inv, (ref_wrist_pos[n] - ref_wrist_pos[t]) * fps))
+        for k in range(num_fingers):
+            i = put1(obs, w, i, ref_finger_q[n, k])
+        if wp.static(see_object):
+            i = put3(obs, w, i, wp.quat_rotate(fq_inv, ref_obj_pos[n] - fp))
+            i = put6(obs, w, i, fq_inv * ref_obj_quat[n])
+        # the wrist's accumulated PD target (the residual action's own state, so the policy sees what it adds to)
+        i = put3(obs, w, i, wp.quat_rotate(fq_inv, wrist_target_pos[w] - fp))
+        i = put6(obs, w, i, fq_inv * wrist_target_quat[w])
+        # the critic's privileged terms (its input is the policy observation followed by these), as in every mode
+        j = int(0)
+        for f in range(tip_count):
+            j = put1(privileged, w, j, float(ref_contact[n, f]))
+        for f in range(tip_count):
+            j = put1(privileged, w, j, float(tip_contact[w, f]))
+        j = put1(privileged, w, j, s)
+        j = put1(privileged, w, j, obj_mass[w % obj_mass.shape[0]])
+        j = put1(privileged, w, j, obj_friction[w % obj_friction.shape[0]])
+        put1(privileged, w, j, env_phase[w])
+
+    return put_hand_joints, put_scene
+
+
 def _make_observations_kernel(feature_major: bool, multi_object: bool = False):
     """The observation kernel, one thread per world, writing rows ``obs[w, i]`` (``feature_major=False``) or columns
     ``obs[i, w]`` (``True``: consecutive threads write consecutive addresses, for the coalescing benchmark). With
     ``multi_object`` the object keypoints are ``obj_kp`` [P, M], one object per slot of the world pattern (world ``w``
     reads row ``w % P``), instead of [M] shared by every world."""
-    put1, put3, put6 = _make_writers(feature_major)
+    put_hand_joints, put_scene = _make_terms(feature_major, multi_object, "hot")
     ObjKp = wp.array2d[wp.vec3] if multi_object else wp.array[wp.vec3]
 
     @wp.kernel(module="unique")
@@ -160,83 +262,28 @@ def _make_observations_kernel(feature_major: bool, multi_object: bool = False):
     ):
         w = wp.tid()
         b0 = w * bodies_per_world
-        qo = w * coords_per_world
-        do = w * dofs_per_world
         wrist = body_q[b0]
         wp_ = wp.transform_get_translation(wrist)
         wq = wp.transform_get_rotation(wrist)
-        wq_inv = wp.quat_inverse(wq)
-        i = int(0)
-        i = put3(obs, w, i, wp_)
-        i = put6(obs, w, i, wq)
-        for k in range(num_fingers):
-            i = put1(obs, w, i, joint_q[qo + 6 + k])
-        for k in range(num_fingers):
-            i = put1(obs, w, i, joint_qd[do + 6 + k])
-        for k in range(kp_body.shape[0]):
-            x = wp.transform_point(body_q[b0 + kp_body[k]], kp_offset[k])
-            i = put3(obs, w, i, wp.quat_rotate(wq_inv, x - wp_))
-        for b in range(1, obj_body):
-            v = wp.spatial_top(body_qd[b0 + b])
-            i = put3(obs, w, i, wp.quat_rotate(wq_inv, v))
-        for f in range(tip_count):
-            i = put3(obs, w, i, wp.quat_rotate(wq_inv, tip_force[w, f]) * FORCE_SCALE)
-        obj = body_q[b0 + obj_body]
-        op = wp.transform_get_translation(obj)
-        oq = wp.transform_get_rotation(obj)
-        i = put3(obs, w, i, wp.quat_rotate(wq_inv, op - wp_))
-        i = put6(obs, w, i, wq_inv * oq)
-        ov = body_qd[b0 + obj_body]
-        i = put3(obs, w, i, wp.quat_rotate(wq_inv, wp.spatial_top(ov)))
-        i = put3(obs, w, i, wp.quat_rotate(wq_inv, wp.spatial_bottom(ov)))
-        s = obj_scale[w % obj_scale.shape[0]]
-        if wp.static(multi_object):
-            row = w % obj_kp.shape[0]
-            for k in range(obj_kp.shape[1]):
-                x = wp.transform_point(obj, obj_kp[row, k] * s)
-                i = put3(obs, w, i, wp.quat_rotate(wq_inv, x - wp_))
-        else:
-            for k in range(obj_kp.shape[0]):
-                x = wp.transform_point(obj, obj_kp[k] * s)
-                i = put3(obs, w, i, wp.quat_rotate(wq_inv, x - wp_))
-        # goal: the reference's next frame
-        t = env_frame[w]
-        n = wp.min(t + 1, env_last[w])
-        i = put6(obs, w, i, wq_inv * ref_wrist_quat[n])
-        i = put3(obs, w, i, wp.quat_rotate(wq_inv, ref_wrist_pos[n] - wp_))
-        i = put3(obs, w, i, wp.quat_rotate(wq_inv, (ref_wrist_pos[n] - ref_wrist_pos[t]) * fps))
-        for k in range(num_fingers):
-            i = put1(obs, w, i, ref_finger_q[n, k])
-        i = put3(obs, w, i, wp.quat_rotate(wq_inv, ref_obj_pos[n] - wp_))
-        i = put6(obs, w, i, wq_inv * ref_obj_quat[n])
-        # the wrist's accumulated PD target (the residual action's own state, so the policy sees what it adds to)
-        i = put3(obs, w, i, wp.quat_rotate(wq_inv, wrist_target_pos[w] - wp_))
-        i = put6(obs, w, i, wq_inv * wrist_target_quat[w])
-        # the critic's privileged terms (its input is the policy observation followed by these)
-        j = int(0)
-        for f in range(tip_count):
-            j = put1(privileged, w, j, float(ref_contact[n, f]))
-        for f in range(tip_count):
-            j = put1(privileged, w, j, float(tip_contact[w, f]))
-        j = put1(privileged, w, j, s)
-        j = put1(privileged, w, j, obj_mass[w % obj_mass.shape[0]])
-        j = put1(privileged, w, j, obj_friction[w % obj_friction.shape[0]])
-        put1(privileged, w, j, env_phase[w])
+        i = put_hand_joints(obs, w, wp_, wq, num_fingers, w * coords_per_world, w * dofs_per_world, joint_q, joint_qd)
+        put_scene(wp_, wp.quat_inverse(wq), w, i, b0, num_fingers, kp_body, kp_offset, tip_count, obj_body, obj_kp, fps,
+                  body_q, body_qd, tip_force, tip_contact, env_frame, env_last, env_phase, obj_scale, obj_mass, obj_friction,
+                  ref_wrist_pos, ref_wrist_quat, ref_finger_q, ref_obj_pos, ref_obj_quat, ref_contact,
+                  wrist_target_pos, wrist_target_quat, obs, privileged)
 
     return kernel
 
 
 def _make_mode_observations_kernel(mode: str, multi_object: bool = False):
     """The env's kernel for an observation mode other than "hot" (:data:`OBS_MODES`; feature-major ``obs`` [O, N]):
-    HOT's kernel with the frame the terms are expressed in (``world``: the world's, i.e. the identity, instead of the
-    wrist's) and the terms of the mode's :func:`obs_layout` only; it also reads ``joint_target_q`` (the finger PD
-    targets of "dexgen"'s ``finger_pd_error``). HOT's own kernel, :data:`compute_observations_kernel`, is kept as it
-    is (bit-identical default)."""
-    put1, put3, put6 = _make_writers(True)
+    HOT's terms (:func:`_make_terms`) in the frame of the mode (``world``: the world's, i.e. the identity, instead of
+    the wrist's) and of its :func:`obs_layout` only; it also reads ``joint_target_q`` (the finger PD targets of
+    "dexgen"'s ``finger_pd_error``). HOT's own kernel, :data:`compute_observations_kernel`, does not (its launch is
+    as it was)."""
+    put1, _, _ = _make_writers(True)
+    put_hand_joints, put_scene = _make_terms(True, multi_object, mode)
     ObjKp = wp.array2d[wp.vec3] if multi_object else wp.array[wp.vec3]
     world = mode == "world"
-    see_object = mode != "dexgen"
-    see_obj_kp = mode in ("hot", "world")
     pd_error = mode == "dexgen"
 
     @wp.kernel(module="unique")
@@ -281,7 +328,6 @@ def _make_mode_observations_kernel(mode: str, multi_object: bool = False):
         w = wp.tid()
         b0 = w * bodies_per_world
         qo = w * coords_per_world
-        do = w * dofs_per_world
         wrist = body_q[b0]
         wp_ = wp.transform_get_translation(wrist)
         wq = wp.transform_get_rotation(wrist)
@@ -291,67 +337,14 @@ def _make_mode_observations_kernel(mode: str, multi_object: bool = False):
         if wp.static(world):
             fp = wp.vec3(0.0)
             fq_inv = wp.quat_identity()
-        i = int(0)
-        i = put3(obs, w, i, wp_)
-        i = put6(obs, w, i, wq)
-        for k in range(num_fingers):
-            i = put1(obs, w, i, joint_q[qo + 6 + k])
-        for k in range(num_fingers):
-            i = put1(obs, w, i, joint_qd[do + 6 + k])
+        i = put_hand_joints(obs, w, wp_, wq, num_fingers, qo, w * dofs_per_world, joint_q, joint_qd)
         if wp.static(pd_error):
             for k in range(num_fingers):
                 i = put1(obs, w, i, joint_target_q[qo + 6 + k] - joint_q[qo + 6 + k])
-        for k in range(kp_body.shape[0]):
-            x = wp.transform_point(body_q[b0 + kp_body[k]], kp_offset[k])
-            i = put3(obs, w, i, wp.quat_rotate(fq_inv, x - fp))
-        for b in range(1, obj_body):
-            v = wp.spatial_top(body_qd[b0 + b])
-            i = put3(obs, w, i, wp.quat_rotate(fq_inv, v))
-        s = obj_scale[w % obj_scale.shape[0]]
-        if wp.static(see_object):
-            for f in range(tip_count):
-                i = put3(obs, w, i, wp.quat_rotate(fq_inv, tip_force[w, f]) * FORCE_SCALE)
-            obj = body_q[b0 + obj_body]
-            op = wp.transform_get_translation(obj)
-            oq = wp.transform_get_rotation(obj)
-            i = put3(obs, w, i, wp.quat_rotate(fq_inv, op - fp))
-            i = put6(obs, w, i, fq_inv * oq)
-            ov = body_qd[b0 + obj_body]
-            i = put3(obs, w, i, wp.quat_rotate(fq_inv, wp.spatial_top(ov)))
-            i = put3(obs, w, i, wp.quat_rotate(fq_inv, wp.spatial_bottom(ov)))
-            if wp.static(see_obj_kp):
-                if wp.static(multi_object):
-                    row = w % obj_kp.shape[0]
-                    for k in range(obj_kp.shape[1]):
-                        x = wp.transform_point(obj, obj_kp[row, k] * s)
-                        i = put3(obs, w, i, wp.quat_rotate(fq_inv, x - fp))
-                else:
-                    for k in range(obj_kp.shape[0]):
-                        x = wp.transform_point(obj, obj_kp[k] * s)
-                        i = put3(obs, w, i, wp.quat_rotate(fq_inv, x - fp))
-        # goal: the reference's next frame
-        t = env_frame[w]
-        n = wp.min(t + 1, env_last[w])
-        i = put6(obs, w, i, fq_inv * ref_wrist_quat[n])
-        i = put3(obs, w, i, wp.quat_rotate(fq_inv, ref_wrist_pos[n] - fp))
-        i = put3(obs, w, i, wp.quat_rotate(fq_inv, (ref_wrist_pos[n] - ref_wrist_pos[t]) * fps))
-        for k in range(num_fingers):
-            i = put1(obs, w, i, ref_finger_q[n, k])
-        if wp.static(see_object):
-            i = put3(obs, w, i, wp.quat_rotate(fq_inv, ref_obj_pos[n] - fp))
-            i = put6(obs, w, i, fq_inv * ref_obj_quat[n])
-        i = put3(obs, w, i, wp.quat_rotate(fq_inv, wrist_target_pos[w] - fp))
-        i = put6(obs, w, i, fq_inv * wrist_target_quat[w])
-        # the critic's privileged terms, as in every mode
-        j = int(0)
-        for f in range(tip_count):
-            j = put1(privileged, w, j, float(ref_contact[n, f]))
-        for f in range(tip_count):
-            j = put1(privileged, w, j, float(tip_contact[w, f]))
-        j = put1(privileged, w, j, s)
-        j = put1(privileged, w, j, obj_mass[w % obj_mass.shape[0]])
-        j = put1(privileged, w, j, obj_friction[w % obj_friction.shape[0]])
-        put1(privileged, w, j, env_phase[w])
+        put_scene(fp, fq_inv, w, i, b0, num_fingers, kp_body, kp_offset, tip_count, obj_body, obj_kp, fps,
+                  body_q, body_qd, tip_force, tip_contact, env_frame, env_last, env_phase, obj_scale, obj_mass, obj_friction,
+                  ref_wrist_pos, ref_wrist_quat, ref_finger_q, ref_obj_pos, ref_obj_quat, ref_contact,
+                  wrist_target_pos, wrist_target_quat, obs, privileged)
 
     return kernel
 
