@@ -1,5 +1,7 @@
 """Small Warp functions shared by the MDP kernels (quaternions are xyzw, Warp's order)."""
 
+from typing import Any
+
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})
@@ -79,3 +81,34 @@ def quat_from_euler_xyz(e: wp.vec3) -> wp.quat:
     qy = wp.quat_from_axis_angle(wp.vec3(0.0, 1.0, 0.0), e[1])
     qz = wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), e[2])
     return qx * qy * qz
+
+
+def make_slot_readers(multi_object: bool):
+    """Readers of a per-object table, so that a kernel and its multi-object twin share one code path: the table is
+    [P, M] with one row per slot of the world pattern (``multi_object``: world ``w`` reads row ``w % P``) or [M],
+    shared by every world (one object). Returns ``(slot_row, row_len, row_item)``: ``slot_row(a, w)`` is world
+    ``w``'s row (0 when shared), ``row_len(a)`` is M and ``row_item(a, row, m)`` is entry ``m`` of that row."""
+    Rows = wp.array2d[Any] if multi_object else wp.array[Any]
+
+    @wp.func
+    def slot_row(a: Rows, w: int) -> int:
+        if wp.static(multi_object):
+            return w % a.shape[0]
+        else:
+            return 0
+
+    @wp.func
+    def row_len(a: Rows) -> int:
+        if wp.static(multi_object):
+            return a.shape[1]
+        else:
+            return a.shape[0]
+
+    @wp.func
+    def row_item(a: Rows, row: int, m: int):
+        if wp.static(multi_object):
+            return a[row, m]
+        else:
+            return a[m]
+
+    return slot_row, row_len, row_item

@@ -21,7 +21,7 @@ where a held grasp squeezes), the same command Open-Loop sends: the finger actio
 
 import warp as wp
 
-from .math import quat_to_6d
+from .math import make_slot_readers, quat_to_6d
 from .types import MdpData, MdpModel, Reference
 
 wp.set_module_options({"enable_backward": False})
@@ -120,6 +120,7 @@ def _make_terms(feature_major: bool, multi_object: bool, mode: str):
     rotation: the wrist's, or the world's in mode "world"). ``feature_major`` and ``multi_object`` as in
     :func:`_make_observations_kernel`."""
     put1, put3, put6 = _make_writers(feature_major)
+    slot_row, row_len, row_item = make_slot_readers(multi_object)
     ObjKp = wp.array2d[wp.vec3] if multi_object else wp.array[wp.vec3]
     see_object = mode != "dexgen"
     see_obj_kp = mode in ("hot", "world")
@@ -177,15 +178,10 @@ def _make_terms(feature_major: bool, multi_object: bool, mode: str):
             i = put3(obs, w, i, wp.quat_rotate(fq_inv, wp.spatial_top(ov)))
             i = put3(obs, w, i, wp.quat_rotate(fq_inv, wp.spatial_bottom(ov)))
             if wp.static(see_obj_kp):
-                if wp.static(multi_object):
-                    row = w % obj_kp.shape[0]
-                    for k in range(obj_kp.shape[1]):
-                        x = wp.transform_point(obj, obj_kp[row, k] * s)
-                        i = put3(obs, w, i, wp.quat_rotate(fq_inv, x - fp))
-                else:
-                    for k in range(obj_kp.shape[0]):
-                        x = wp.transform_point(obj, obj_kp[k] * s)
-                        i = put3(obs, w, i, wp.quat_rotate(fq_inv, x - fp))
+                row = slot_row(obj_kp, w)
+                for k in range(row_len(obj_kp)):
+                    x = wp.transform_point(obj, row_item(obj_kp, row, k) * s)
+                    i = put3(obs, w, i, wp.quat_rotate(fq_inv, x - fp))
         # goal: the reference's next frame
         t = env_frame[w]
         n = wp.min(t + 1, env_last[w])
