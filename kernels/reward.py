@@ -37,7 +37,7 @@ object keypoints and moments from row ``w % P`` instead.
 import numpy as np
 import warp as wp
 
-from .math import PER_WORLD_BLOCK_DIM, quat_angle
+from .math import PER_WORLD_BLOCK_DIM, make_slot_readers, quat_angle
 from .types import MdpData, MdpModel, Reference
 
 wp.set_module_options({"enable_backward": False})
@@ -87,6 +87,7 @@ def _object_types(multi_object: bool):
 def _make_reward_keypoints_kernel(multi_object: bool):
     """:data:`reward_keypoints_kernel` (one object: ``obj_kp`` [M]) or its multi-object twin (``obj_kp`` [P, M])."""
     ObjKp, _, _ = _object_types(multi_object)
+    slot_row, row_len, row_item = make_slot_readers(multi_object)
 
     @wp.kernel(module="unique")
     def reward_keypoints_kernel(
@@ -118,15 +119,10 @@ def _make_reward_keypoints_kernel(multi_object: bool):
         # in the reference object's frame: |R (s p_m) + x - ĥ| = |s p_m - R^T (ĥ - x)|
         q = wp.quat_rotate_inv(ref_obj_quat[t], hr - ref_obj_pos[t])
         d2 = float(1.0e12)
-        if wp.static(multi_object):
-            row = w % obj_kp.shape[0]
-            for m in range(obj_kp.shape[1]):
-                d = obj_kp[row, m] * s - q
-                d2 = wp.min(d2, wp.dot(d, d))
-        else:
-            for m in range(obj_kp.shape[0]):
-                d = obj_kp[m] * s - q
-                d2 = wp.min(d2, wp.dot(d, d))
+        row = slot_row(obj_kp, w)
+        for m in range(row_len(obj_kp)):
+            d = row_item(obj_kp, row, m) * s - q
+            d2 = wp.min(d2, wp.dot(d, d))
         kp_dmin2[w, k] = d2
 
     return reward_keypoints_kernel
@@ -136,6 +132,7 @@ def _make_compute_reward_kernel(multi_object: bool):
     """:data:`compute_reward_kernel` (one object: ``obj_kp`` [M], the moments ``kp_sum``/``kp_m2`` as values) or its
     multi-object twin (``obj_kp`` [P, M], ``kp_sum`` [P], ``kp_m2`` [P])."""
     ObjKp, KpSum, KpM2 = _object_types(multi_object)
+    _, row_len, _ = make_slot_readers(multi_object)
 
     @wp.kernel(module="unique")
     def compute_reward_kernel(
@@ -188,12 +185,11 @@ def _make_compute_reward_kernel(multi_object: bool):
         t = env_frame[w]
         s = obj_scale[w % obj_scale.shape[0]]
         nk = kp_err.shape[1]
+        nm = row_len(obj_kp)
         if wp.static(multi_object):
-            nm = obj_kp.shape[1]
             sum_p = kp_sum[w % kp_sum.shape[0]]
             m2_p = kp_m2[w % kp_m2.shape[0]]
         else:
-            nm = obj_kp.shape[0]
             sum_p = kp_sum
             m2_p = kp_m2
 
