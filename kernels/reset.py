@@ -12,7 +12,7 @@
 
 import warp as wp
 
-from .math import PER_WORLD_BLOCK_DIM, euler_xyz_from_quat, euler_xyz_rates, quat_from_rotvec, quat_to_rotvec
+from .math import PER_WORLD_BLOCK_DIM, euler_xyz_from_quat, euler_xyz_rates, make_slot_readers, quat_from_rotvec, quat_to_rotvec
 from .types import MdpData, MdpModel, Reference
 
 wp.set_module_options({"enable_backward": False})
@@ -110,6 +110,7 @@ def _make_reset_worlds_kernel(multi_object: bool):
     them only)."""
     ClipCdf = wp.array2d[float] if multi_object else wp.array[float]
     Support = wp.array2d[wp.vec4] if multi_object else wp.array[wp.vec4]
+    slot_row, row_len, row_item = make_slot_readers(multi_object)
 
     @wp.kernel(module="unique")
     def reset_worlds_kernel(
@@ -172,23 +173,15 @@ def _make_reset_worlds_kernel(multi_object: bool):
             return
         # draws stay inline: a wp.func would get a copy of the RNG state and repeat the same number
         state = wp.rand_init(seed, w + step_counter[0] * mask.shape[0])
-        if wp.static(multi_object):
-            row = w % clip_cdf.shape[0]
-            num_clips = clip_cdf.shape[1]
-        else:
-            num_clips = clip_cdf.shape[0]
+        row = slot_row(clip_cdf, w)
         c = force_clip[w]
         if c < 0:
             u = wp.randf(state)
             lo = int(0)
-            hi = num_clips - 1
+            hi = row_len(clip_cdf) - 1
             while lo < hi:
                 mid = (lo + hi) // 2
-                if wp.static(multi_object):
-                    below = clip_cdf[row, mid] < u
-                else:
-                    below = clip_cdf[mid] < u
-                if below:
+                if row_item(clip_cdf, row, mid) < u:
                     lo = mid + 1
                 else:
                     hi = mid
@@ -242,17 +235,11 @@ def _make_reset_worlds_kernel(multi_object: bool):
             # geometry scales about the origin, so a reference resting on the ground (z = 0) is scaled about its
             # contact point instead: the lowest point keeps its height
             h = float(-1.0e30)
-            if wp.static(multi_object):
-                srow = w % obj_support.shape[0]
-                for i in range(obj_support.shape[1]):
-                    c4 = obj_support[srow, i]
-                    x = wp.quat_rotate(oq, wp.vec3(c4[0], c4[1], c4[2]))
-                    h = wp.max(h, c4[3] - x[2])
-            else:
-                for i in range(obj_support.shape[0]):
-                    c4 = obj_support[i]
-                    x = wp.quat_rotate(oq, wp.vec3(c4[0], c4[1], c4[2]))
-                    h = wp.max(h, c4[3] - x[2])
+            srow = slot_row(obj_support, w)
+            for i in range(row_len(obj_support)):
+                c4 = row_item(obj_support, srow, i)
+                x = wp.quat_rotate(oq, wp.vec3(c4[0], c4[1], c4[2]))
+                h = wp.max(h, c4[3] - x[2])
             if op[2] - h < rest_clearance:
                 op = op + wp.vec3(0.0, 0.0, (s - 1.0) * h)
         ow = quat_to_rotvec(ref_obj_quat[nxt] * wp.quat_inverse(oq)) * fps  # world-frame angular velocity
