@@ -27,6 +27,12 @@ from .math import euler_xyz_from_quat, euler_xyz_rates, quat_from_rotvec, quat_t
 wp.set_module_options({"enable_backward": False})
 
 
+@wp.func
+def _clamped3(actions: wp.array2d[float], worldid: int, k: int) -> wp.vec3:
+    """Entries ``k``..``k + 2`` of world ``worldid``'s action, each clamped to [-1, 1]."""
+    return wp.vec3(wp.clamp(actions[worldid, k], -1.0, 1.0), wp.clamp(actions[worldid, k + 1], -1.0, 1.0), wp.clamp(actions[worldid, k + 2], -1.0, 1.0))
+
+
 @wp.kernel
 def apply_actions_kernel(
     # Model:
@@ -58,17 +64,17 @@ def apply_actions_kernel(
     # all of them and dofs 1..5 idle; each finger dof is independent.
     worldid, dofid = wp.tid()
     qo = worldid * coords_per_world  # joint_target_q has the coordinate layout of joint_q
+    cur = env_frame[worldid]
+    nxt = wp.min(cur + 1, env_last[worldid])
     if dofid >= 6:
         i = dofid - 6
         lo = finger_lower[i]
         hi = finger_upper[i]
         if open_loop != 0:
-            nxt = wp.min(env_frame[worldid] + 1, env_last[worldid])
             t = ref_finger_target[nxt, i]
         else:
             a = wp.clamp(actions[worldid, dofid], -1.0, 1.0)
             if finger_residual > 0.0:
-                nxt = wp.min(env_frame[worldid] + 1, env_last[worldid])
                 t = ref_finger_target[nxt, i] + finger_residual * a
             else:
                 t = lo + 0.5 * (a + 1.0) * (hi - lo)
@@ -77,15 +83,13 @@ def apply_actions_kernel(
     if dofid != 0:
         return
     if open_loop != 0:
-        nxt = wp.min(env_frame[worldid] + 1, env_last[worldid])
         p = ref_wrist_pos[nxt]
         r = ref_wrist_quat[nxt]
     else:
-        dp = wp.vec3(wp.clamp(actions[worldid, 0], -1.0, 1.0), wp.clamp(actions[worldid, 1], -1.0, 1.0), wp.clamp(actions[worldid, 2], -1.0, 1.0)) * pos_scale
-        dr = wp.vec3(wp.clamp(actions[worldid, 3], -1.0, 1.0), wp.clamp(actions[worldid, 4], -1.0, 1.0), wp.clamp(actions[worldid, 5], -1.0, 1.0)) * rot_scale
+        dp = _clamped3(actions, worldid, 0) * pos_scale
+        dr = _clamped3(actions, worldid, 3) * rot_scale
         if feedforward == 2:
             # around the reference: the offset is not accumulated
-            nxt = wp.min(env_frame[worldid] + 1, env_last[worldid])
             p = ref_wrist_pos[nxt] + dp
             r = wp.normalize(quat_from_rotvec(dr) * ref_wrist_quat[nxt])
         else:
@@ -93,8 +97,6 @@ def apply_actions_kernel(
             r = wp.normalize(quat_from_rotvec(dr) * wrist_target_quat[worldid])
         if feedforward == 1:
             # optional: the reference's own frame-to-frame motion is added, the policy learns the residual
-            cur = env_frame[worldid]
-            nxt = wp.min(cur + 1, env_last[worldid])
             p = p + (ref_wrist_pos[nxt] - ref_wrist_pos[cur])
             r = wp.normalize(ref_wrist_quat[nxt] * wp.quat_inverse(ref_wrist_quat[cur]) * r)
     wrist_target_pos[worldid] = p
