@@ -274,8 +274,7 @@ def _make_mode_observations_kernel(mode: str, multi_object: bool = False):
     """The env's kernel for an observation mode other than "hot" (:data:`OBS_MODES`; feature-major ``obs`` [O, N]):
     HOT's terms (:func:`_make_terms`) in the frame of the mode (``world``: the world's, i.e. the identity, instead of
     the wrist's) and of its :func:`obs_layout` only; it also reads ``joint_target_q`` (the finger PD targets of
-    "dexgen"'s ``finger_pd_error``). HOT's own kernel, :data:`compute_observations_kernel`, does not (its launch is
-    as it was)."""
+    "dexgen"'s ``finger_pd_error``), which HOT's own kernel, :data:`compute_observations_kernel`, does not take."""
     put1, _, _ = _make_writers(True)
     put_hand_joints, put_scene = _make_terms(True, multi_object, mode)
     ObjKp = wp.array2d[wp.vec3] if multi_object else wp.array[wp.vec3]
