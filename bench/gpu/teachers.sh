@@ -20,7 +20,7 @@ t0=$(date +%s)
 DATA=${DATA:-data/bottle_hard}
 LIST=$(IFS=,; echo "${SKILLS[*]}")
 DATA=$DATA SKILLS=$LIST CLIPS=$(( 1112 * ${#SKILLS[@]} )) bash bench/gpu/data.sh
-EVAL_S=${EVAL_S:-100}
+EVAL_S=${EVAL_S:-130}
 LIMIT=$(( ${CALL_LIMIT:-575} - EVAL_S - 25 - ($(date +%s) - t0) ))
 mkdir -p runs "$OUT"
 for s in "${SKILLS[@]}"; do
