@@ -7,53 +7,18 @@ Usage:
 The stage is written by Newton's ``ViewerUSD`` (one time sample per policy step, 60 fps); with ``--ghost`` (on
 by default) the reference's hand keypoints and object keypoints are added as point instancers so the tracked
 and the demonstrated motion can be compared frame by frame. The rollout is the one ``hot_warp.render`` draws
-(``hot_warp.playback``): from the clip's first frame, unperturbed, and a failed rollout goes on unreset.
+(``hot_warp.playback``): from the clip's first frame, unperturbed, and a failed rollout goes on unreset. The library
+function is ``hot_warp.rollout_export.export_rollout``.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 
-import numpy as np
-
-import warp as wp
-from newton.viewer import ViewerUSD
-
 from .cli import ArgumentParser, UserError, run_cli
-from .progress import progress
-from .playback import load_policy, play, playback_env, playback_setup
-from .rotations import quat_to_matrix
-
-
-def export_rollout(env, clip: int, out: str, policy=None, ghost: bool = True) -> int:
-    """Roll out ``clip`` from frame 0 in world 0 of ``env`` (a :func:`~hot_warp.playback.playback_env`) and write
-    ``out``; return the number of frames."""
-    n_frames = int(env.ref.host["clip_len"][clip]) - 1  # the playback env's padded last frame is not played
-    start = int(env.ref.host["clip_start"][clip])
-    tmp = out + ".tmp.usda"
-    if os.path.exists(tmp):
-        os.unlink(tmp)
-    viewer = ViewerUSD(tmp, fps=env.fps, up_axis="Z", num_frames=n_frames)
-    viewer.set_model(env.model)
-    kp_ref = env.ref.host["hand_keypoints"]
-    obj_kp = env.obj_kp_host
-    for t, _ in progress(play(env, clip, policy), total=n_frames, desc="export", unit="frame"):
-        viewer.begin_frame(t / env.fps)
-        viewer.log_state(env.state_0)
-        if ghost:
-            f = start + t
-            viewer.log_points("/reference/hand_keypoints", wp.array(kp_ref[f].astype(np.float32), dtype=wp.vec3),
-                              0.006, wp.array(np.tile([0.2, 0.8, 0.2], (len(kp_ref[f]), 1)).astype(np.float32), dtype=wp.vec3))
-            r = quat_to_matrix(env.ref.host["obj_quat"][f])
-            okp = env.ref.host["obj_pos"][f] + obj_kp @ r.T
-            viewer.log_points("/reference/object_keypoints", wp.array(okp.astype(np.float32), dtype=wp.vec3),
-                              0.004, wp.array(np.tile([0.9, 0.5, 0.1], (len(okp), 1)).astype(np.float32), dtype=wp.vec3))
-        viewer.end_frame()
-    viewer.close()
-    os.replace(tmp, out)
-    return n_frames
+from .playback import load_policy, playback_env, playback_setup
+from .rollout_export import export_rollout
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -77,12 +42,7 @@ def main(argv: list[str] | None = None) -> int:
         raise UserError(f"--clip {args.clip} out of range (dataset has {len(ds.clip_start)} clips)")
     env = playback_env(cfg, ds, [args.clip], device=args.device)
     policy = None if args.open_loop else load_policy(args.checkpoint, env)
-    try:
-        n = export_rollout(env, 0, args.out, policy, ghost=not args.no_ghost)
-    except BaseException:
-        if os.path.exists(args.out + ".tmp.usda"):  # export_rollout's partial stage: a failure leaves nothing behind
-            os.unlink(args.out + ".tmp.usda")
-        raise
+    n = export_rollout(env, 0, args.out, policy, ghost=not args.no_ghost)
     print(f"wrote {args.out} ({n} frames at {env.fps} fps)")
     return 0
 

@@ -137,8 +137,9 @@ def _where(m: str, target: str) -> str:
 
 
 def test_the_walk_sees_the_project():
-    for name in ("hot_warp.train", "hot_warp.runs", "hot_warp.policy", "hot_warp.evaluation", "hot_warp.kernels.action",
-                 "hot_warp.hop.synth", "hot_warp.assets.library", "bench.train_throughput"):
+    for name in ("hot_warp.train", "hot_warp.runs", "hot_warp.policy", "hot_warp.evaluation", "hot_warp.refinement",
+                 "hot_warp.rollout_export", "hot_warp.kernels.action", "hot_warp.hop.synth", "hot_warp.assets.library",
+                 "bench.train_throughput"):
         assert name in SOURCES, name
     assert "hot_warp.runs" in GRAPH["hot_warp.train"] and "hot_warp.hop.synth" in GRAPH["hot_warp.runs"]
     assert {"hot_warp.train", "hot_warp.eval", "hot_warp.distill", "hot_warp.export", "hot_warp.refine",
@@ -249,8 +250,9 @@ def test_kernels_and_hop_are_never_top_level_packages():
     assert not bad, "\n".join(bad)
 
 
-@pytest.mark.parametrize("module", ["hot_warp.runs", "hot_warp.policy", "hot_warp.evaluation", "hot_warp.hop.synth",
-                                    "hot_warp.train", "hot_warp.eval", "hot_warp.distill", "hot_warp.export"])
+@pytest.mark.parametrize("module", ["hot_warp.runs", "hot_warp.policy", "hot_warp.evaluation", "hot_warp.refinement",
+                                    "hot_warp.rollout_export", "hot_warp.hop.synth", "hot_warp.train", "hot_warp.eval",
+                                    "hot_warp.distill", "hot_warp.export", "hot_warp.refine"])
 def test_module_level_imports_in_the_runs_and_policy_modules(module):
     """Rule 7, for the modules of the runs/policy split: a function-local import only for an optional dependency or
     an import-time cost (marked ``# noqa: PLC0415`` with the reason in parentheses)."""

@@ -1,4 +1,4 @@
-"""hot_warp.refine: the sampling search over finger PD offsets writes a command that Open-Loop replays (CPU)."""
+"""hot_warp.refinement (and its CLI, hot_warp.refine): the sampling search over finger PD offsets writes a command that Open-Loop replays (CPU)."""
 
 import os
 
@@ -29,7 +29,7 @@ def test_refined_command_is_what_open_loop_replays(rotate_data):
     """Only the Rotate clip's finger_target changes (frames 1..T, within the joint limits); the reference is untouched;
     the manifest records both costs; Open-Loop on the refined clip reproduces the search's cost exactly (the simulation
     is deterministic and step t drives towards the command of frame t + 1), and is below Open-Loop on the original."""
-    from hot_warp.refine import RefineConfig, _rollout, make_search_env, refine_dataset
+    from hot_warp.refinement import RefineConfig, _rollout, make_search_env, refine_dataset
 
     ds = rotate_data
     env_cfg = EnvConfig(hand="mano", obj="bottle", device="cpu")
@@ -69,7 +69,8 @@ def test_refined_command_is_what_open_loop_replays(rotate_data):
 
 
 def test_refine_rejects_bad_input(rotate_data, tmp_path):
-    from hot_warp.refine import RefineConfig, main, refine_dataset
+    from hot_warp.refine import main
+    from hot_warp.refinement import RefineConfig, refine_dataset
 
     with pytest.raises(ValueError, match="samples"):
         RefineConfig(samples=0).validate()
@@ -90,7 +91,7 @@ def test_refine_rejects_bad_input(rotate_data, tmp_path):
 def test_rollout_from_a_start_frame_reads_the_offsets_of_its_frames(rotate_data):
     """``_rollout(starts=...)``: a world started at frame f takes ``offsets[f + t]`` at step t, so offsets before f do
     not touch it, while from frame 0 they do (the restart lane of the search relies on this indexing)."""
-    from hot_warp.refine import _rollout, make_search_env
+    from hot_warp.refinement import _rollout, make_search_env
 
     env = make_search_env(rotate_data, EnvConfig(hand="mano", obj="bottle", device="cpu"), 2, 0.5)
     f, steps = 12, 8
@@ -107,7 +108,7 @@ def test_refine_with_restarts_scores_rsi_starts_and_replays(rotate_data):
     """With ``restart_weight`` > 0 the search runs twice the worlds (frame-0 and restart lanes); the stored command still
     replays to the recorded frame-0 cost in the search's layout; it is kept only if frame-0 cost + weight × restart
     cost is below Open-Loop's."""
-    from hot_warp.refine import RefineConfig, _rollout, make_search_env, refine_dataset
+    from hot_warp.refinement import RefineConfig, _rollout, make_search_env, refine_dataset
 
     ds = rotate_data.subset([0])
     env_cfg = EnvConfig(hand="mano", obj="bottle", device="cpu")
