@@ -19,8 +19,6 @@ def make_anchored_ppo():
     import warp as wp  # noqa: PLC0415
     from .ppo import HotPPO as PPO  # noqa: PLC0415
 
-    from .kernels.action import open_loop_actions  # noqa: PLC0415
-
     class AnchoredPPO(PPO):
         """PPO plus a decaying behaviour-cloning pass towards the Open-Loop label of the visited states."""
 
@@ -40,7 +38,7 @@ def make_anchored_ppo():
         def act(self, obs):
             if self.anchor_weight > 0.0:  # once the anchor has ended, the labels are not needed any more
                 # the env is in the state `obs` describes: label it before the action is applied
-                open_loop_actions(self.env, self._label_wp)
+                self.env.open_loop_actions(self._label_wp)
                 self.labels[self.storage.step].copy_(self._label_t)
             return super().act(obs)
 

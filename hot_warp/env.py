@@ -19,7 +19,7 @@ import warp as wp
 
 from .assets.library import hand_usd_path, load_hand_spec, object_meta, object_usd_path, set_wrist_armature
 from .config import EnvConfig, skill_terms
-from .kernels.action import apply_actions, wrist_mode
+from .kernels.action import apply_actions, open_loop_actions, wrist_mode
 from .kernels.push import apply_pushes, draw_pushes
 from .kernels.contacts import OVERFLOW_BITS, count_overflow, fingertip_contacts
 from .kernels.observations import compute_observations, obs_layout
@@ -479,6 +479,7 @@ class TrackingEnv:
             wrist_pos_scale=ac.wrist_pos_scale, wrist_rot_scale=ac.wrist_rot_scale, wrist_mode=wrist_mode(ac),
             finger_residual=float(ac.finger_residual), wrist_velocity_target=bool(ac.wrist_velocity_target),
             wrist_velocity_max_accel=float(ac.wrist_velocity_max_accel), wrist_velocity_max_ang_accel=float(ac.wrist_velocity_max_ang_accel),
+            open_loop_fingers=ac.open_loop_fingers,
             contact_force_threshold=cfg.contact_force_threshold,
             reward_lambda=self.reward_lambda, interact_boost=rc.interact_boost, interact_d0=rc.interact_d0,
             error_form=ERROR_FORMS.index(rc.error_form), contact_form=CONTACT_FORMS.index(rc.contact_form),
@@ -598,7 +599,12 @@ class TrackingEnv:
 
     # ---- stages: each one launch wrapper of kernels/ on the env's model, data and reference -------------
     def apply_actions(self, open_loop: bool = False) -> None:
-        apply_actions(self, self.actions, open_loop=open_loop)
+        apply_actions(self.mdp_model, self.mdp_data, self.ref, self.state_0, self.control, open_loop=open_loop)
+
+    def open_loop_actions(self, out: wp.array) -> None:
+        """Write into ``out`` [N, 6 + D] the action that reproduces the Open-Loop targets of the next step (the
+        behaviour-cloning label of the warm start and the anchor)."""
+        open_loop_actions(self.mdp_model, self.mdp_data, self.ref, out)
 
     def draw_pushes(self) -> None:
         draw_pushes(self.mdp_model, self.mdp_data)
@@ -785,6 +791,7 @@ class TrackingEnv:
         """Open-Loop's finger targets from now on (``ActionConfig.open_loop_fingers``: "target" or "kinematic"); the
         open-loop step's CUDA graph is captured again."""
         self.cfg.action.open_loop_fingers = source
+        self.mdp_model.open_loop_fingers = source
         self._graph_open_loop = None
 
     def set_perturb_scale(self, scale: float) -> None:

@@ -25,8 +25,6 @@ import torch
 import warp as wp
 from tensordict import TensorDict
 
-from .kernels.action import open_loop_actions
-
 
 @torch.no_grad()
 def _rollout(env, actor, label_wp, label_t, beta: float, steps: int, gen: torch.Generator, obs_buf, lab_buf, k0: int) -> None:
@@ -35,7 +33,7 @@ def _rollout(env, actor, label_wp, label_t, beta: float, steps: int, gen: torch.
     use_label = (torch.rand(n, generator=gen, device=gen.device) < beta).unsqueeze(1)
     for s in range(steps):
         obs = t["obs"]
-        open_loop_actions(env, label_wp)
+        env.open_loop_actions(label_wp)
         obs_buf[k0 + s].copy_(obs)
         lab_buf[k0 + s].copy_(label_t)
         act = actor(TensorDict({"policy": obs}, batch_size=[n]))

@@ -23,6 +23,7 @@ behaviour-cloning warm start (:mod:`hot_warp.warmstart`).
 import warp as wp
 
 from .math import euler_xyz_from_quat, euler_xyz_rates, quat_from_rotvec, quat_to_rotvec, wrap_near
+from .types import MdpData, MdpModel, Reference
 
 wp.set_module_options({"enable_backward": False})
 
@@ -172,63 +173,65 @@ def wrist_mode(action_cfg) -> int:
     return int(action_cfg.wrist_feedforward)
 
 
-def open_loop_finger_source(action_cfg) -> str:
-    """The reference array Open-Loop finger targets follow (``ActionConfig.open_loop_fingers``): ``finger_target``
+def open_loop_finger_source(open_loop_fingers: str) -> str:
+    """The reference array Open-Loop finger targets follow (``MdpModel.open_loop_fingers``): ``finger_target``
     ("target", the squeezed targets) or ``finger_q`` ("kinematic", the paper's Open-Loop)."""
-    source = {"target": "finger_target", "kinematic": "finger_q"}.get(action_cfg.open_loop_fingers)
+    source = {"target": "finger_target", "kinematic": "finger_q"}.get(open_loop_fingers)
     if source is None:
-        raise ValueError(f"ActionConfig.open_loop_fingers must be 'target' or 'kinematic', got {action_cfg.open_loop_fingers!r}")
+        raise ValueError(f"ActionConfig.open_loop_fingers must be 'target' or 'kinematic', got {open_loop_fingers!r}")
     return source
 
 
-def apply_actions(env, actions: wp.array, open_loop: bool = False) -> None:
-    """Write PD targets for every world from ``actions`` [N, 6 + D] (or the reference, ``open_loop``)."""
+def apply_actions(m: MdpModel, d: MdpData, ref: Reference, state, control, open_loop: bool = False) -> None:
+    """Write ``control``'s PD targets (a Newton ``Control``) for every world from ``d.actions`` [N, 6 + D] (or the
+    reference, ``open_loop``) and the wrist's current angles in ``state`` (a Newton ``State``)."""
     # Open-Loop's finger targets: the squeezed targets or the kinematic angles; the policy's residuals stay around
     # the squeezed targets
-    fingers = getattr(env.ref, open_loop_finger_source(env.cfg.action)) if open_loop else env.ref.finger_target
+    fingers = getattr(ref, open_loop_finger_source(m.open_loop_fingers)) if open_loop else ref.finger_target
+    dev = d.actions.device
     wp.launch(
         apply_actions_kernel,
-        dim=(env.num_envs, 6 + env.num_fingers),
+        dim=(m.num_envs, 6 + m.num_fingers),
         inputs=[
-            env.finger_lower,
-            env.finger_upper,
-            env.coords_per_world,
-            env.dofs_per_world,
-            env.cfg.action.wrist_pos_scale,
-            env.cfg.action.wrist_rot_scale,
+            m.finger_lower,
+            m.finger_upper,
+            m.coords_per_world,
+            m.dofs_per_world,
+            m.wrist_pos_scale,
+            m.wrist_rot_scale,
             int(open_loop),
-            wrist_mode(env.cfg.action),
-            float(env.cfg.action.finger_residual),
-            actions,
-            env.state_0.joint_q,
-            env.env_frame,
-            env.env_last,
-            env.ref.wrist_pos,
-            env.ref.wrist_quat,
+            m.wrist_mode,
+            m.finger_residual,
+            d.actions,
+            state.joint_q,
+            d.env_frame,
+            d.env_last,
+            ref.wrist_pos,
+            ref.wrist_quat,
             fingers,
-            env.wrist_target_pos,
-            env.wrist_target_quat,
+            d.wrist_target_pos,
+            d.wrist_target_quat,
         ],
-        outputs=[env.control.joint_target_q],
-        device=env.device,
+        outputs=[control.joint_target_q],
+        device=dev,
     )
-    if env.cfg.action.wrist_velocity_target:
+    if m.wrist_velocity_target:
         wp.launch(
             wrist_velocity_targets_kernel,
-            dim=env.num_envs,
+            dim=m.num_envs,
             inputs=[
-                env.dofs_per_world,
-                float(env.fps),
-                float(env.cfg.action.wrist_velocity_max_accel),
-                float(env.cfg.action.wrist_velocity_max_ang_accel),
-                env.env_first,
-                env.env_frame,
-                env.env_last,
-                env.ref.wrist_pos,
-                env.ref.wrist_quat,
+                m.dofs_per_world,
+                m.fps,
+                m.wrist_velocity_max_accel,
+                m.wrist_velocity_max_ang_accel,
+                d.env_first,
+                d.env_frame,
+                d.env_last,
+                ref.wrist_pos,
+                ref.wrist_quat,
             ],
-            outputs=[env.control.joint_target_qd],
-            device=env.device,
+            outputs=[control.joint_target_qd],
+            device=dev,
         )
 
 
@@ -283,26 +286,26 @@ def open_loop_actions_kernel(
         actions[worldid, 3 + k] = wp.clamp(dr[k] / rot_scale, -1.0, 1.0)
 
 
-def open_loop_actions(env, out: wp.array) -> None:
+def open_loop_actions(m: MdpModel, d: MdpData, ref: Reference, out: wp.array) -> None:
     """Write into ``out`` [N, 6 + D] the policy action that reproduces the Open-Loop targets of the next step."""
     wp.launch(
         open_loop_actions_kernel,
-        dim=(env.num_envs, 6 + env.num_fingers),
+        dim=(m.num_envs, 6 + m.num_fingers),
         inputs=[
-            env.finger_lower,
-            env.finger_upper,
-            env.cfg.action.wrist_pos_scale,
-            env.cfg.action.wrist_rot_scale,
-            wrist_mode(env.cfg.action),
-            float(env.cfg.action.finger_residual),
-            env.env_frame,
-            env.env_last,
-            env.ref.wrist_pos,
-            env.ref.wrist_quat,
-            env.ref.finger_target,
-            env.wrist_target_pos,
-            env.wrist_target_quat,
+            m.finger_lower,
+            m.finger_upper,
+            m.wrist_pos_scale,
+            m.wrist_rot_scale,
+            m.wrist_mode,
+            m.finger_residual,
+            d.env_frame,
+            d.env_last,
+            ref.wrist_pos,
+            ref.wrist_quat,
+            ref.finger_target,
+            d.wrist_target_pos,
+            d.wrist_target_quat,
         ],
         outputs=[out],
-        device=env.device,
+        device=d.actions.device,
     )

@@ -81,6 +81,8 @@ class MdpModel:
     """[m/s²]"""
     wrist_velocity_max_ang_accel: float
     """[rad/s²]"""
+    open_loop_fingers: str
+    """Open-Loop's finger targets: "target" (``Reference.finger_target``) or "kinematic" (``Reference.finger_q``)."""
     # contacts
     contact_force_threshold: float
     """A contact row counts above this force [N]."""

@@ -202,7 +202,6 @@ def test_warm_start_fits_the_actor_to_the_open_loop_action(data):
 
     from hot_warp.config import EnvConfig
     from hot_warp.env import TrackingEnv
-    from hot_warp.kernels.action import open_loop_actions
     from hot_warp.policy import rsl_rl_config
     from hot_warp.runs import load_split
     from hot_warp.warmstart import warm_start_actor
@@ -218,7 +217,7 @@ def test_warm_start_fits_the_actor_to_the_open_loop_action(data):
 
     def action_error():
         env.reset()
-        open_loop_actions(env, label)
+        env.open_loop_actions(label)
         with torch.no_grad():
             actor.eval()
             return float(torch.mean((actor(TensorDict({"policy": t["obs"]}, batch_size=[8])) - wp.to_torch(label)) ** 2))
