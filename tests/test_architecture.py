@@ -214,6 +214,22 @@ def test_kernels_import_warp_numpy_and_kernels_only():
     assert not bad, "\n".join(bad)
 
 
+def test_kernel_wrappers_take_no_env():
+    """Rule 3: no function of kernels/ takes an ``env`` argument or reads a ``.cfg`` attribute (the launch wrappers take
+    kernels/types.py's structures and the Newton state they read)."""
+    bad = []
+    for m, tree in TREES_PARSED.items():
+        if not m.startswith("hot_warp.kernels"):
+            continue
+        where = os.path.relpath(SOURCES[m], ROOT)
+        for node in ast.walk(tree):
+            if isinstance(node, ast.FunctionDef) and "env" in [a.arg for a in node.args.args + node.args.kwonlyargs]:
+                bad.append(f"{where}:{node.lineno} {node.name}(env, ...)")
+            elif isinstance(node, ast.Attribute) and node.attr == "cfg":
+                bad.append(f"{where}:{node.lineno} reads .cfg")
+    assert not bad, "\n".join(bad)
+
+
 def test_hop_and_assets_stay_below_the_tracker():
     """Rule 4: hop/ and hot_warp/assets/ import each other and the base layer (:data:`BASE`), never the env, the
     trainers or bench; the base layer imports only itself and the assets' error type."""
