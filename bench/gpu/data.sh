@@ -13,11 +13,11 @@ t0=$(date +%s)
 mkdir -p "$DATA" && cp -n bench/gpu/rest_poses_bottle_*.npz "$DATA"/ 2>/dev/null
 if [ ! -f "$DATA/test/manifest.json" ]; then
   python -m hot_warp.hop synth --hand mano --object bottle --skills ${SKILLS:-grasp,move,place} --clips ${CLIPS:-3336} \
-    --grasps ${GRASPS:-hop/data/grasps_mano_bottle} --out "$DATA" --workers 14 --device cuda 2>&1 | tail -2
+    --grasps ${GRASPS:-hop/data/grasps_mano_bottle} --out "$DATA" --workers ${WORKERS:-14} --device ${DEVICE:-cuda} 2>&1 | tail -2
 fi
 REFINED=${REFINED:-${DATA}_refined}
 if [ -n "${REFINE:-}" ] && [ ! -f "$REFINED/test/manifest.json" ]; then
-  python -m hot_warp.refine "$DATA" --out "$REFINED" --skills ${REFINE_SKILLS:-rotate} --device cuda \
+  python -m hot_warp.refine "$DATA" --out "$REFINED" --skills ${REFINE_SKILLS:-rotate} --device ${DEVICE:-cuda} \
     --max-worlds ${REFINE_WORLDS:-16384} ${REFINE_FLAGS:-} 2>&1 | grep -E "^refined|clips refined|error"
 fi
 echo "== data ($(( $(date +%s) - t0 ))s)"

@@ -3,7 +3,7 @@
 # one dataset), then each evaluated against Open-Loop, and each returned as one tarball $OUT/teacher_SKILL.tar (eval
 # tables, train summary, config, events, the newest checkpoint without optimizer state: ~10 MB, so four fit the device
 # tool's 64 MiB). A second call on the warm machine resumes every run left in runs/ (optimizer state included).
-# Usage: [DATA=data/bottle_hard] [TAG=name] [CALL_LIMIT=575] bash bench/gpu/teachers.sh MINUTES SKILL [SKILL ...] [-- FLAGS]
+# Usage: [DATA=data/bottle_hard] [TAG=name] [CALL_LIMIT=575] [EVAL_S=130] [DEVICE=cuda] [PRESET=gpu] [CLIPS=1112·n] bash bench/gpu/teachers.sh MINUTES SKILL [SKILL ...] [-- FLAGS]
 # e.g. bash bench/gpu/teachers.sh 6 rotate throw catch regrasp -- --cuda-graph-update
 # The dataset (1,001 train + 111 test clips per skill from the embedded held grasps) is made by data.sh if missing.
 # Concurrent runs share the GPU: four at 8,192 worlds gave 319k env-steps/s together against 302k for one alone
@@ -19,7 +19,7 @@ while [ $# -gt 0 ] && [ "$1" != -- ]; do SKILLS+=("$1"); shift; done
 t0=$(date +%s)
 DATA=${DATA:-data/bottle_hard}
 LIST=$(IFS=,; echo "${SKILLS[*]}")
-DATA=$DATA SKILLS=$LIST CLIPS=$(( 1112 * ${#SKILLS[@]} )) bash bench/gpu/data.sh
+DATA=$DATA SKILLS=$LIST CLIPS=${CLIPS:-$(( 1112 * ${#SKILLS[@]} ))} bash bench/gpu/data.sh
 EVAL_S=${EVAL_S:-130}
 LIMIT=$(( ${CALL_LIMIT:-575} - EVAL_S - 25 - ($(date +%s) - t0) ))
 mkdir -p runs "$OUT"
@@ -31,7 +31,7 @@ for s in "${SKILLS[@]}"; do
   if [ -f "$RUN/config.json" ]; then
     ARGS=(--resume "$RUN" --data "$DATA")
   else
-    ARGS=(--data "$DATA" --skills "$s" --device cuda --preset gpu --runs runs --run-name "$NAME" "$@")
+    ARGS=(--data "$DATA" --skills "$s" --device "${DEVICE:-cuda}" --preset "${PRESET:-gpu}" --runs runs --run-name "$NAME" "$@")
   fi
   echo "== $s: ${ARGS[*]} (${LIMIT}s)"
   timeout "$LIMIT" python -m hot_warp.train "${ARGS[@]}" --max-minutes "$MIN" --max-iterations 100000 \
