@@ -28,22 +28,24 @@ SKILLS = ("grasp", "place", "move", "rotate", "throw", "catch", "regrasp")
 METHODS = ("open_loop_paper", "open_loop_squeezed", "skillmimic", "dexgen", "hot")
 """Methods in table order (ours); eval's Open-Loop names."""
 
-PAPER_META_SKILLS = {
-    # (SR [%], E_op [cm], E_or [deg], E_h [cm]) per skill: the paper's "HOI Tracking Performance on Meta Skills"
-    "Open-Loop": {"grasp": (34.22, 6.05, 27.26, 2.50), "place": (91.45, 1.93, 22.78, 1.99), "move": (82.04, 4.33, 24.88, 4.84),
-                  "rotate": (0.0, 1.31, 72.62, 0.99), "throw": (9.22, 20.20, 91.64, 2.56), "catch": (27.88, 13.04, 89.30, 1.51),
-                  "regrasp": (0.0, 21.89, 71.84, 1.31)},
-    "SkillMimic": {"grasp": (56.98, 6.15, 21.99, 5.69), "place": (87.92, 2.42, 14.92, 4.61), "move": (88.04, 4.56, 17.46, 5.70),
-                   "rotate": (17.52, 8.41, 86.51, 36.36), "throw": (0.40, 45.41, 97.86, 46.43), "catch": (64.79, 6.96, 53.65, 4.31),
-                   "regrasp": (0.0, 7.54, 64.28, 4.18)},
-    "DexGen-var": {"grasp": (4.77, 7.81, 13.15, 5.83), "place": (78.98, 3.00, 19.91, 4.44), "move": (78.73, 8.06, 28.63, 5.10),
-                   "rotate": (0.0, 2.23, 72.50, 2.83), "throw": (0.62, 41.19, 90.00, 44.72), "catch": (35.94, 12.13, 85.61, 4.35),
-                   "regrasp": (0.0, 10.47, 58.29, 4.92)},
-    "HOT (Teacher)": {"grasp": (85.97, 3.80, 11.76, 4.32), "place": (94.33, 1.24, 9.88, 3.14), "move": (98.87, 2.01, 9.83, 4.50),
-                      "rotate": (56.23, 2.38, 44.96, 2.57), "throw": (91.94, 15.04, 35.27, 8.34), "catch": (83.59, 3.34, 45.00, 2.67),
-                      "regrasp": (81.92, 1.56, 14.05, 2.90)},
-}
-"""The paper's meta-skill table (hot-hop-paper.tex), its own averages left out (recomputed over the skills shown)."""
+_PAPER_ROWS = """
+method         | grasp                     | place                    | move                     | rotate                    | throw                       | catch                      | regrasp
+Open-Loop      | 34.22  6.05  27.26  2.50  | 91.45  1.93  22.78  1.99 | 82.04  4.33  24.88  4.84 | 0.00   1.31  72.62  0.99  | 9.22   20.20  91.64  2.56   | 27.88  13.04  89.30  1.51  | 0.00   21.89  71.84  1.31
+SkillMimic     | 56.98  6.15  21.99  5.69  | 87.92  2.42  14.92  4.61 | 88.04  4.56  17.46  5.70 | 17.52  8.41  86.51  36.36 | 0.40   45.41  97.86  46.43  | 64.79  6.96   53.65  4.31  | 0.00   7.54   64.28  4.18
+DexGen-var     | 4.77   7.81  13.15  5.83  | 78.98  3.00  19.91  4.44 | 78.73  8.06  28.63  5.10 | 0.00   2.23  72.50  2.83  | 0.62   41.19  90.00  44.72  | 35.94  12.13  85.61  4.35  | 0.00   10.47  58.29  4.92
+HOT (Teacher)  | 85.97  3.80  11.76  4.32  | 94.33  1.24  9.88   3.14 | 98.87  2.01  9.83   4.50 | 56.23  2.38  44.96  2.57  | 91.94  15.04  35.27  8.34   | 83.59  3.34   45.00  2.67  | 81.92  1.56   14.05  2.90
+"""
+
+
+def _parse_rows(text: str) -> dict:
+    lines = [line.split("|") for line in text.strip().splitlines()]
+    skills = [c.strip() for c in lines[0][1:]]
+    return {row[0].strip(): {s: tuple(float(x) for x in c.split()) for s, c in zip(skills, row[1:])} for row in lines[1:]}
+
+
+PAPER_META_SKILLS = _parse_rows(_PAPER_ROWS)
+"""The paper's meta-skill table (hot-hop-paper.tex): per method and skill (SR [%], E_op [cm], E_or [deg], E_h [cm]); its
+own averages are left out (recomputed over the skills shown)."""
 
 PROTOCOL_TITLES = {"paper": "Paper protocol (per-episode rules, hot_warp/protocol.py)",
                    "frame": "Frame protocol (ours: per-frame success, perturbed starts, a rollout ends at failure)"}
