@@ -13,20 +13,25 @@ from types import SimpleNamespace
 
 import numpy as np
 
+# elementwise functions: namespace name -> (NumPy name, torch name)
+_ELEMENTWISE = {
+    "where": ("where", "where"),
+    "sin": ("sin", "sin"),
+    "cos": ("cos", "cos"),
+    "atan2": ("arctan2", "atan2"),
+    "asin": ("arcsin", "asin"),
+    "abs": ("abs", "abs"),
+    "clip": ("clip", "clamp"),
+    "zeros_like": ("zeros_like", "zeros_like"),
+}
+
 _NUMPY = SimpleNamespace(
     stack=lambda xs, axis=-1: np.stack(xs, axis=axis),
     cat=lambda xs: np.concatenate(xs, axis=-1),
     cross=lambda a, b: np.cross(a, b),
     norm=lambda x: np.linalg.norm(x, axis=-1, keepdims=True),
     clamp_min=lambda x, lo: np.maximum(x, lo),
-    where=np.where,
-    sin=np.sin,
-    cos=np.cos,
-    atan2=np.arctan2,
-    asin=np.arcsin,
-    abs=np.abs,
-    clip=np.clip,
-    zeros_like=np.zeros_like,
+    **{k: getattr(np, n) for k, (n, _) in _ELEMENTWISE.items()},
 )
 
 
@@ -37,14 +42,7 @@ def _torch_ns(torch):
         cross=lambda a, b: torch.linalg.cross(*torch.broadcast_tensors(a, b), dim=-1),
         norm=lambda x: torch.linalg.vector_norm(x, dim=-1, keepdim=True),
         clamp_min=lambda x, lo: torch.clamp_min(x, lo),
-        where=torch.where,
-        sin=torch.sin,
-        cos=torch.cos,
-        atan2=torch.atan2,
-        asin=torch.asin,
-        abs=torch.abs,
-        clip=torch.clamp,
-        zeros_like=torch.zeros_like,
+        **{k: getattr(torch, n) for k, (_, n) in _ELEMENTWISE.items()},
     )
 
 
