@@ -32,8 +32,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .hand_spec import Box, Capsule, DofSpec, HandSpec, Keypoint
-from .import_hand import LinkDesc, collider_volume, links_to_bodies, reframe_links, support_point
+from .hand_spec import Box, Capsule, DofSpec, HandSpec
+from .import_hand import LinkDesc, reframe_links, table_spec
 
 URDF_TO_HAND = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
 """Columns: hot_warp's x (fingers), y (thumb side), z (dorsal) axes in the URDF link frame."""
@@ -146,27 +146,18 @@ def build_allegro_spec() -> HandSpec:
         sphere apexes), fingertips = the four distal bodies, total mass :data:`TOTAL_MASS`.
     """
     links = reframe_links(allegro_links(), URDF_TO_HAND, ROOT_OFFSET)
-    volume = sum(collider_volume(lk.capsules, lk.boxes) for lk in links)
-    bodies = links_to_bodies(links)
-    keypoints = [Keypoint("wrist", "palm", (0.0, 0.0, 0.0))]
-    keypoints += [Keypoint(f"joint_{k}", b, (0.0, 0.0, 0.0)) for k, b in enumerate(JOINT_BODIES)]
-    by_name = {lk.name: lk for lk in links}
-    for body in TIP_BODIES:
-        lk = by_name[body]
-        tip = support_point(lk.capsules, lk.boxes, (1.0, 0.0, 0.0))
-        keypoints.append(Keypoint(f"{body.split('_')[0]}_tip", body, tuple(float(v) for v in tip)))
     mano_map = {"wrist": "wrist"}
     for finger, first in (("index", 0), ("middle", 4), ("ring", 8)):
         for level in (1, 2, 3):
             mano_map[f"{finger}{level}"] = f"joint_{first + level}"
         mano_map[f"{finger}_tip"] = f"{finger}_tip"
     mano_map.update({"thumb1": "joint_12", "thumb2": "joint_14", "thumb3": "joint_15", "thumb_tip": "thumb_tip"})
-    spec = HandSpec(
-        name="allegro",
-        bodies=bodies,
-        keypoints=keypoints,
-        fingertips=list(TIP_BODIES),
-        density=TOTAL_MASS / volume,
+    return table_spec(
+        "allegro",
+        links,
+        [(f"joint_{k}", b) for k, b in enumerate(JOINT_BODIES)],
+        [(f"{b.split('_')[0]}_tip", b) for b in TIP_BODIES],
+        total_mass=TOTAL_MASS,
         mano_keypoint_map=mano_map,
         source="Wonik Allegro Hand v4 right (allegro_hand_description_right.urdf kinematics and limits)",
         notes=(
@@ -178,5 +169,3 @@ def build_allegro_spec() -> HandSpec:
             "joint_1), thumb CMC/MCP/IP -> joint_12/14/15; no little finger."
         ),
     )
-    spec.validate()
-    return spec

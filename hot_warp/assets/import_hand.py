@@ -243,6 +243,42 @@ def collider_volume(capsules: list[Capsule], boxes: list[Box]) -> float:
     return sum(capsule_mass_properties(c, 1.0)[0] for c in capsules) + sum(box_mass_properties(b, 1.0)[0] for b in boxes)
 
 
+def table_spec(name: str, links: list[LinkDesc], joints, tips, *, total_mass: float, mano_keypoint_map: dict,
+               source: str, notes: str) -> HandSpec:
+    """A validated :class:`HandSpec` of a hand written as tables in hot_warp's frames (fingers along +x).
+
+    Args:
+        name: hand name.
+        links: the tree in hot_warp's frames without fixed links, the root link ``palm``.
+        joints: (keypoint name, body) of each joint-centre keypoint (at the body's origin).
+        tips: (keypoint name, body) of each fingertip keypoint, at the body's collider point farthest along +x;
+            the bodies are the spec's fingertips, in this order.
+        total_mass: hand mass [kg], reached with one collider density.
+        mano_keypoint_map: MANO keypoint -> this hand's keypoint.
+        source: provenance string for ``spec.source``.
+        notes: ``spec.notes``.
+    """
+    volume = sum(collider_volume(lk.capsules, lk.boxes) for lk in links)
+    keypoints = [Keypoint("wrist", "palm", (0.0, 0.0, 0.0))]
+    keypoints += [Keypoint(k, b, (0.0, 0.0, 0.0)) for k, b in joints]
+    by_name = {lk.name: lk for lk in links}
+    for k, b in tips:
+        tip = support_point(by_name[b].capsules, by_name[b].boxes, (1.0, 0.0, 0.0))
+        keypoints.append(Keypoint(k, b, tuple(float(v) for v in tip)))
+    spec = HandSpec(
+        name=name,
+        bodies=links_to_bodies(links),
+        keypoints=keypoints,
+        fingertips=[b for _, b in tips],
+        density=total_mass / volume,
+        mano_keypoint_map=mano_keypoint_map,
+        source=source,
+        notes=notes,
+    )
+    spec.validate()
+    return spec
+
+
 # ---- tree assembly -------------------------------------------------------------------------------------------
 def _topo(path: str, links: list[LinkDesc]) -> list[LinkDesc]:
     """Links depth-first, siblings by name (the order Newton's ``add_usd`` gives the written joints: its
@@ -344,12 +380,7 @@ def _identifier(name: str, used: set[str]) -> str:
     base = re.sub(r"[^A-Za-z0-9_]", "_", name) or "body"
     if not base[0].isalpha() and base[0] != "_":
         base = "_" + base
-    out, k = base, 1
-    while out in used:
-        out = f"{base}_{k}"
-        k += 1
-    used.add(out)
-    return out
+    return _unique(base, used)
 
 
 def assemble_spec(path: str, name: str, links: list[LinkDesc], *, source: str, notes: list[str] | None = None) -> HandSpec:

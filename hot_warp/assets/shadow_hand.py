@@ -48,8 +48,8 @@ import math
 
 import numpy as np
 
-from .hand_spec import Box, Capsule, DofSpec, HandSpec, Keypoint
-from .import_hand import LinkDesc, collider_volume, links_to_bodies, reframe_links, support_point
+from .hand_spec import Box, Capsule, DofSpec, HandSpec
+from .import_hand import LinkDesc, reframe_links, table_spec
 
 DEG = math.pi / 180.0
 URDF_TO_HAND = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
@@ -217,26 +217,17 @@ def build_shadow_spec() -> HandSpec:
         ``fftip`` … ``thtip``), fingertips = the five distal bodies, total mass :data:`TOTAL_MASS`.
     """
     links = reframe_links(shadow_links(), URDF_TO_HAND)
-    volume = sum(collider_volume(lk.capsules, lk.boxes) for lk in links)
-    bodies = links_to_bodies(links)
-    keypoints = [Keypoint("wrist", "palm", (0.0, 0.0, 0.0))]
-    keypoints += [Keypoint(k, b, (0.0, 0.0, 0.0)) for k, b in JOINT_KEYPOINTS]
-    by_name = {lk.name: lk for lk in links}
-    for body in TIP_BODIES:
-        lk = by_name[body]
-        tip = support_point(lk.capsules, lk.boxes, (1.0, 0.0, 0.0))
-        keypoints.append(Keypoint(f"{body[:2]}tip", body, tuple(float(v) for v in tip)))
     mano_map = {"wrist": "wrist"}
     for mano, f in (("index", "ff"), ("middle", "mf"), ("ring", "rf"), ("pinky", "lf")):
         mano_map.update({f"{mano}1": f"{f}knuckle", f"{mano}2": f"{f}middle", f"{mano}3": f"{f}distal", f"{mano}_tip": f"{f}tip"})
     mano_map.update({"thumb1": "thbase", "thumb2": "thhub", "thumb3": "thdistal", "thumb_tip": "thtip"})
     couplings = ", ".join(f"{k} = {r:g} x {v}" for k, (v, r) in COUPLINGS.items())
-    spec = HandSpec(
-        name="shadow",
-        bodies=bodies,
-        keypoints=keypoints,
-        fingertips=list(TIP_BODIES),
-        density=TOTAL_MASS / volume,
+    return table_spec(
+        "shadow",
+        links,
+        JOINT_KEYPOINTS,
+        [(f"{b[:2]}tip", b) for b in TIP_BODIES],
+        total_mass=TOTAL_MASS,
         mano_keypoint_map=mano_map,
         source="Shadow Dexterous Hand E series right (sr_description kinematics, Shadow technical specification ranges)",
         notes=(
@@ -247,5 +238,3 @@ def build_shadow_spec() -> HandSpec:
             "joint angles unchanged. One density gives 0.69 kg for palm + digits."
         ),
     )
-    spec.validate()
-    return spec
