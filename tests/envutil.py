@@ -1,9 +1,15 @@
 """Small reference clips built by construction, for env tests that must not depend on grasp synthesis."""
 
+import os
+
 import numpy as np
 
 from hot_warp.assets.hand_spec import keypoint_positions
 from hot_warp.assets.library import load_hand_spec, object_meta
+from hot_warp.hop.clips import ClipDataset
+
+CLIP_KEYS = ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints", "obj_pos", "obj_quat", "contact")
+"""The per-frame arrays of a clip."""
 
 
 def hover_clips(hand: str = "mano", obj: str = "bottle", frames: int = 40, num_clips: int = 2, skill: str = "freemove") -> dict:
@@ -12,7 +18,7 @@ def hover_clips(hand: str = "mano", obj: str = "bottle", frames: int = 40, num_c
     meta = object_meta(obj)
     d = spec.num_finger_dofs
     rest_z = float(meta["rest_height"]) if "rest_height" in meta else -float(meta["bounding_box"]["min"][2])
-    arrays = {k: [] for k in ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints", "obj_pos", "obj_quat", "contact")}
+    arrays = {k: [] for k in CLIP_KEYS}
     for c in range(num_clips):
         wp_ = np.zeros((frames, 3))
         wp_[:, 0] = -0.35 + np.linspace(0.0, 0.05, frames)
@@ -35,3 +41,23 @@ def hover_clips(hand: str = "mano", obj: str = "bottle", frames: int = 40, num_c
     out["skill_id"] = np.zeros(num_clips, dtype=np.int32)
     out["skills"] = [skill]
     return out
+
+
+def clip_list(d: dict, skill: str) -> list[dict]:
+    """The clips of :func:`hover_clips`' output, one dict each (copies), as ``ClipDataset.from_clips`` takes them."""
+    return [{k: d[k][s : s + n].copy() for k in CLIP_KEYS} | {"skill": skill} for s, n in zip(d["clip_start"], d["clip_len"])]
+
+
+def mano_dataset(per: list[dict], split: str, hand: str = "mano", obj: str = "bottle") -> ClipDataset:
+    """MANO clips ``per`` as a dataset whose manifest names ``hand`` and ``obj``."""
+    spec = load_hand_spec("mano")
+    return ClipDataset.from_clips(per, hand=hand, dof_names=[x.name for x in spec.finger_dofs], object_name=obj, split=split,
+                                  fingertips=spec.fingertips)
+
+
+def save_hover_dataset(root: str, split: str, obj: str = "bottle", frames: int = 40, clips: int = 2, skill: str = "freemove",
+                       hand: str = "mano") -> ClipDataset:
+    """:func:`hover_clips` of ``obj`` saved as ``root/split`` with a manifest naming ``hand``; returns the dataset."""
+    ds = mano_dataset(clip_list(hover_clips(obj=obj, frames=frames, num_clips=clips, skill=skill), skill), split, hand, obj)
+    ds.save(os.path.join(root, split))
+    return ds

@@ -15,12 +15,11 @@ import torch
 from hot_warp.assets.library import load_hand_spec
 from hot_warp.config import EnvConfig, RewardConfig, from_dict, skill_terms, to_dict
 from hot_warp.env import TrackingEnv
-from hot_warp.hop.clips import ClipDataset
 from hot_warp.kernels.reward import TERM, TERM_NAMES, term_weights
 from hot_warp.sampling import NO_AUGMENTATION, CurriculumConfig, clip_budget
 from hot_warp.vecenv import HotVecEnv
 
-from .envutil import hover_clips
+from .envutil import clip_list, hover_clips, mano_dataset
 
 STEPS = 6
 
@@ -135,17 +134,12 @@ def test_no_augmentation_resets_at_the_reference_state_without_pushes_or_randomi
 
 
 def _dataset(tmp, split, clips_per_skill=(5, 4)):
-    spec = load_hand_spec("mano")
     per = []
     for skill, n in zip(("grasp", "move"), clips_per_skill):
-        d = hover_clips(num_clips=n, skill=skill)
-        for c in range(n):
-            s, m = d["clip_start"][c], d["clip_len"][c]
-            clip = {k: d[k][s:s + m].copy() for k in ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints", "obj_pos", "obj_quat", "contact")}
+        for clip in clip_list(hover_clips(num_clips=n, skill=skill), skill):
             clip["wrist_pos"][:, 2] += 0.01 * len(per)  # every clip told apart by its height
-            per.append(clip | {"skill": skill})
-    ds = ClipDataset.from_clips(per, hand="mano", dof_names=[x.name for x in spec.finger_dofs], object_name="bottle", split=split,
-                                fingertips=spec.fingertips)
+            per.append(clip)
+    ds = mano_dataset(per, split)
     ds.save(os.path.join(tmp, split))
     return ds
 

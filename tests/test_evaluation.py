@@ -4,12 +4,11 @@ the paper's keypoint E_op; reports list every (method, protocol, skill) as a rec
 
 import numpy as np
 
-from hot_warp.assets.library import load_hand_spec
 from hot_warp.config import EnvConfig
 from hot_warp.evaluation import evaluate, make_eval_env, make_paper_env, markdown, paper_rollout, report_dict, rollout
 from hot_warp.hop.clips import ClipDataset
 
-from .envutil import hover_clips
+from .envutil import clip_list, hover_clips, mano_dataset
 
 FRAMES = 40
 SHIFT, JUMP = 0.45, 5
@@ -18,17 +17,9 @@ the simulated one rests."""
 
 
 def _dataset(skill: str = "move") -> ClipDataset:
-    d = hover_clips(frames=FRAMES, num_clips=2, skill=skill)
-    spec = load_hand_spec("mano")
-    per = []
-    for c in range(2):
-        s = int(d["clip_start"][c])
-        clip = {k: d[k][s : s + FRAMES].copy() for k in ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints", "obj_pos", "obj_quat", "contact")}
-        if c == 0:
-            clip["obj_pos"][JUMP:, 0] += SHIFT
-        per.append(clip | {"skill": skill})
-    return ClipDataset.from_clips(per, hand="mano", dof_names=[x.name for x in spec.finger_dofs], object_name="bottle", split="test",
-                                  fingertips=spec.fingertips)
+    per = clip_list(hover_clips(frames=FRAMES, num_clips=2, skill=skill), skill)
+    per[0]["obj_pos"][JUMP:, 0] += SHIFT
+    return mano_dataset(per, "test")
 
 
 def test_the_paper_pass_runs_past_the_failure_threshold_and_scores_by_the_rule():

@@ -7,27 +7,16 @@ import os
 
 import pytest
 
-from hot_warp.assets.library import load_hand_spec
 from hot_warp.cli import UserError
-from hot_warp.hop.clips import ClipDataset
 
-from .envutil import hover_clips
+from .envutil import save_hover_dataset
 
 OBJECTS = ("bottle", "cube")
 
 
 def _dataset(root: str, obj: str, split: str, clips: int, hand: str = "mano") -> str:
     """Hover clips of ``obj`` saved as ``root/split`` with a manifest naming ``hand`` and ``obj``; returns ``root``."""
-    d = hover_clips(obj=obj, num_clips=clips)
-    spec = load_hand_spec("mano")
-    per = []
-    for c in range(clips):
-        s, n = d["clip_start"][c], d["clip_len"][c]
-        per.append({k: d[k][s : s + n] for k in ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints", "obj_pos", "obj_quat", "contact")}
-                   | {"skill": "freemove"})
-    ds = ClipDataset.from_clips(per, hand=hand, dof_names=[x.name for x in spec.finger_dofs], object_name=obj, split=split,
-                                fingertips=spec.fingertips)
-    ds.save(os.path.join(root, split))
+    save_hover_dataset(root, split, obj=obj, clips=clips, hand=hand)
     return root
 
 

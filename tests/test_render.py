@@ -7,32 +7,16 @@ import os
 import numpy as np
 import pytest
 
-from hot_warp.assets.library import load_hand_spec
-from hot_warp.hop.clips import ClipDataset
-
-from .envutil import hover_clips
+from .envutil import save_hover_dataset
 
 W, H = 160, 120
-
-
-def _save(tmp, split, frames=12, clips=1):
-    d = hover_clips(frames=frames, num_clips=clips)
-    spec = load_hand_spec("mano")
-    per = []
-    for c in range(clips):
-        s, n = d["clip_start"][c], d["clip_len"][c]
-        per.append({k: d[k][s : s + n] for k in ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints", "obj_pos", "obj_quat", "contact")}
-                   | {"skill": "freemove"})
-    ds = ClipDataset.from_clips(per, hand="mano", dof_names=[x.name for x in spec.finger_dofs], object_name="bottle", split=split,
-                                fingertips=spec.fingertips)
-    ds.save(os.path.join(tmp, split))
 
 
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
     tmp = str(tmp_path_factory.mktemp("render_data"))
-    _save(tmp, "train")
-    _save(tmp, "test")
+    save_hover_dataset(tmp, "train", frames=12, clips=1)
+    save_hover_dataset(tmp, "test", frames=12, clips=1)
     return tmp
 
 

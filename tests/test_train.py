@@ -7,22 +7,13 @@ import os
 import numpy as np
 import pytest
 
-from hot_warp.assets.library import load_hand_spec
 from hot_warp.hop.clips import ClipDataset
 
-from .envutil import hover_clips
+from .envutil import save_hover_dataset
 
 
 def _dataset(tmp, split, skill="freemove", clips=3):
-    d = hover_clips(num_clips=clips, skill=skill)
-    spec = load_hand_spec("mano")
-    per = []
-    for c in range(clips):
-        s, n = d["clip_start"][c], d["clip_len"][c]
-        per.append({k: d[k][s : s + n] for k in ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints", "obj_pos", "obj_quat", "contact")} | {"skill": skill})
-    ds = ClipDataset.from_clips(per, hand="mano", dof_names=[x.name for x in spec.finger_dofs], object_name="bottle", split=split,
-                                fingertips=spec.fingertips)
-    ds.save(os.path.join(tmp, split))
+    save_hover_dataset(tmp, split, clips=clips, skill=skill)
 
 
 @pytest.fixture(scope="module")
