@@ -468,52 +468,40 @@ def test_import_scale_and_units_warning(tmp_path):
     assert np.allclose(object_usd.read_object_meta(path)["bounding_box"]["extents"], [0.06, 0.04, 0.03], atol=1e-9)
 
 
-def _assert_one_line_naming(err, path):
-    msg = str(err.value)
+def _assert_rejected(path, match, out, name="x"):
+    """``import_object(path, name, out)`` raises an AssetError matching ``match``: one line naming ``path``."""
+    with pytest.raises(AssetError, match=match) as e:
+        import_object(path, name, out)
+    msg = str(e.value)
     assert path in msg and "\n" not in msg, msg
 
 
 def test_import_bad_inputs(tmp_path):
     out = str(tmp_path / "out")
     missing = str(tmp_path / "missing.obj")
-    with pytest.raises(AssetError, match="no such file") as e:
-        import_object(missing, "x", out)
-    _assert_one_line_naming(e, missing)
+    _assert_rejected(missing, "no such file", out)
 
-    xyz = str(tmp_path / "points.xyz")
-    with open(xyz, "w") as f:
-        f.write("0 0 0\n1 0 0\n0 1 0\n")
-    with pytest.raises(AssetError, match="unsupported extension '.xyz'") as e:
-        import_object(xyz, "x", out)
-    _assert_one_line_naming(e, xyz)
+    for name, text, match in (("points.xyz", "0 0 0\n1 0 0\n0 1 0\n", "unsupported extension '.xyz'"),
+                              ("empty.obj", "# no geometry\n", "empty")):
+        path = str(tmp_path / name)
+        with open(path, "w") as f:
+            f.write(text)
+        _assert_rejected(path, match, out)
 
     flat = str(tmp_path / "flat.obj")
     trimesh.Trimesh([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]], [[0, 1, 2]], process=False).export(flat)
-    with pytest.raises(AssetError, match="no volume") as e:
-        import_object(flat, "x", out)
-    _assert_one_line_naming(e, flat)
+    _assert_rejected(flat, "no volume", out)
 
     sheet = str(tmp_path / "sheet.stl")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         trimesh.Trimesh([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0.1, 0.1, 0]], [[0, 1, 2], [1, 3, 2]]).export(sheet)
-    with pytest.raises(AssetError, match="no volume") as e:
-        import_object(sheet, "x", out)
-    _assert_one_line_naming(e, sheet)
-
-    empty = str(tmp_path / "empty.obj")
-    with open(empty, "w") as f:
-        f.write("# no geometry\n")
-    with pytest.raises(AssetError, match="empty") as e:
-        import_object(empty, "x", out)
-    _assert_one_line_naming(e, empty)
+    _assert_rejected(sheet, "no volume", out)
 
     good = str(tmp_path / "good.obj")
     trimesh.creation.box(extents=[0.05, 0.05, 0.05]).export(good)
     for bad_name in ("", "9lives", "has space", "a/b", "x" * 65):
-        with pytest.raises(AssetError, match="invalid object name") as e:
-            import_object(good, bad_name, out)
-        _assert_one_line_naming(e, good)
+        _assert_rejected(good, "invalid object name", out, bad_name)
     with pytest.raises(AssetError, match="density"):
         import_object(good, "ok", out, density=-1.0)
     assert not os.path.exists(out) or not os.listdir(out)

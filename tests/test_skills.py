@@ -96,6 +96,19 @@ def relative_wrist(clip):
     return R.pose_mul(p, q, clip["wrist_pos"].astype(np.float64), clip["wrist_quat"].astype(np.float64))
 
 
+def assert_held(clip, keys):
+    """Each of ``keys`` stays at its first frame's value throughout the clip."""
+    for k in keys:
+        np.testing.assert_array_equal(clip[k], np.broadcast_to(clip[k][0], clip[k].shape))
+
+
+def grasp_chain(clip) -> list:
+    """The clip's grasp ids, checked to be at least two and distinct."""
+    ids = clip["meta"]["grasps"]
+    assert len(ids) == len(set(ids)) >= 2
+    return ids
+
+
 FRAME_KEYS = ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints", "obj_pos", "obj_quat", "contact")
 
 
@@ -327,8 +340,7 @@ def test_rotate_keeps_the_wrist_fixed_and_turns_about_the_axis(world):
     assert eligible
     for seed in SEEDS:
         clip = run(world, "rotate", seed)
-        for k in ("wrist_pos", "wrist_quat", "finger_q"):
-            np.testing.assert_array_equal(clip[k], np.broadcast_to(clip[k][0], clip[k].shape))
+        assert_held(clip, ("wrist_pos", "wrist_quat", "finger_q"))
         assert clip["meta"]["grasps"][0] in eligible
         axis_world = R.quat_rotate(clip["obj_quat"].astype(np.float64), obj.rotation_axis[1])
         np.testing.assert_allclose(axis_world, np.broadcast_to(axis_world[0], axis_world.shape), atol=1e-5)
@@ -374,10 +386,8 @@ def test_general_rotate_keeps_the_wrist_fixed(world):
     cfg = world[4]
     for seed in SEEDS:
         clip = run(world, "general_rotate", seed)
-        for k in ("wrist_pos", "wrist_quat"):
-            np.testing.assert_array_equal(clip[k], np.broadcast_to(clip[k][0], clip[k].shape))
-        ids = clip["meta"]["grasps"]
-        assert len(ids) == len(set(ids)) >= 2
+        assert_held(clip, ("wrist_pos", "wrist_quat"))
+        ids = grasp_chain(clip)
         assert len(clip["wrist_pos"]) == cfg.chain_frames * len(ids)
 
 
@@ -385,10 +395,8 @@ def test_regrasp_keeps_the_object_fixed(world):
     spec, grasps, _, _, cfg = world
     for seed in SEEDS:
         clip = run(world, "regrasp", seed)
-        for k in ("obj_pos", "obj_quat"):
-            np.testing.assert_array_equal(clip[k], np.broadcast_to(clip[k][0], clip[k].shape))
-        ids = clip["meta"]["grasps"]
-        assert len(ids) == len(set(ids)) >= 2
+        assert_held(clip, ("obj_pos", "obj_quat"))
+        ids = grasp_chain(clip)
         rel_p, _ = relative_wrist(clip)
         for j, gi in enumerate(ids):  # keyframe j is grasp ids[j], replicated chain_frames times
             np.testing.assert_allclose(rel_p[j * cfg.chain_frames : (j + 1) * cfg.chain_frames], np.broadcast_to(grasps.wrist_pos[gi], (cfg.chain_frames, 3)), atol=1e-5)
