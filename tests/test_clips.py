@@ -114,60 +114,36 @@ def test_save_is_deterministic(tmp_path):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
 
 
-@pytest.mark.parametrize(
-    "change, key",
-    [
-        ("nan_obj_pos", "obj_pos"),
-        ("finger_q_shape", "finger_q"),
-        ("wrist_quat_norm", "wrist_quat"),
-        ("obj_quat_norm", "obj_quat"),
-        ("contact_dtype", "contact"),
-        ("missing_skill_id", "skill_id"),
-        ("clip_len_sum", "clip_len"),
-        ("clip_start_gap", "clip_start"),
-        ("skill_id_range", "skill_id"),
-        ("keypoints_k", "hand_keypoints"),
-        ("float64_wrist", "wrist_pos"),
-    ],
-)
-def test_corrupt_arrays_are_rejected_naming_the_key(tmp_path, change, key):
+def _set(a, index, value):
+    """A copy of ``a`` with ``a[index] = value``."""
+    v = a.copy()
+    v[index] = value
+    return v
+
+
+CORRUPTIONS = {
+    "nan_obj_pos": ("obj_pos", lambda ds: _set(ds.obj_pos, (7, 1), np.nan)),
+    "finger_q_shape": ("finger_q", lambda ds: ds.finger_q[:, :-1]),
+    "wrist_quat_norm": ("wrist_quat", lambda ds: _set(ds.wrist_quat, 3, ds.wrist_quat[3] * 1.1)),
+    "obj_quat_norm": ("obj_quat", lambda ds: _set(ds.obj_quat, 0, 0.0)),
+    "contact_dtype": ("contact", lambda ds: ds.contact.astype(np.uint8)),
+    "missing_skill_id": ("skill_id", lambda ds: None),
+    "clip_len_sum": ("clip_len", lambda ds: _set(ds.clip_len, -1, ds.clip_len[-1] + 1)),
+    "clip_start_gap": ("clip_start", lambda ds: _set(ds.clip_start, 2, ds.clip_start[2] + 1)),
+    "skill_id_range": ("skill_id", lambda ds: _set(ds.skill_id, 0, 3)),
+    "keypoints_k": ("hand_keypoints", lambda ds: ds.hand_keypoints[:, :2]),
+    "float64_wrist": ("wrist_pos", lambda ds: ds.wrist_pos.astype(np.float64)),
+}
+"""change -> (the key it rewrites, its new array from the saved dataset; None: the key removed)."""
+
+
+@pytest.mark.parametrize("change", list(CORRUPTIONS))
+def test_corrupt_arrays_are_rejected_naming_the_key(tmp_path, change):
+    key, corrupt = CORRUPTIONS[change]
     ds = toy_dataset()
     d = str(tmp_path)
     ds.save(d)
-    if change == "nan_obj_pos":
-        v = ds.obj_pos.copy()
-        v[7, 1] = np.nan
-        _rewrite(d, obj_pos=v)
-    elif change == "finger_q_shape":
-        _rewrite(d, finger_q=ds.finger_q[:, :-1])
-    elif change == "wrist_quat_norm":
-        v = ds.wrist_quat.copy()
-        v[3] *= 1.1
-        _rewrite(d, wrist_quat=v)
-    elif change == "obj_quat_norm":
-        v = ds.obj_quat.copy()
-        v[0] = 0.0
-        _rewrite(d, obj_quat=v)
-    elif change == "contact_dtype":
-        _rewrite(d, contact=ds.contact.astype(np.uint8))
-    elif change == "missing_skill_id":
-        _rewrite(d, skill_id=None)
-    elif change == "clip_len_sum":
-        v = ds.clip_len.copy()
-        v[-1] += 1
-        _rewrite(d, clip_len=v)
-    elif change == "clip_start_gap":
-        v = ds.clip_start.copy()
-        v[2] += 1
-        _rewrite(d, clip_start=v)
-    elif change == "skill_id_range":
-        v = ds.skill_id.copy()
-        v[0] = 3
-        _rewrite(d, skill_id=v)
-    elif change == "keypoints_k":
-        _rewrite(d, hand_keypoints=ds.hand_keypoints[:, :2])
-    elif change == "float64_wrist":
-        _rewrite(d, wrist_pos=ds.wrist_pos.astype(np.float64))
+    _rewrite(d, **{key: corrupt(ds)})
     with pytest.raises(ValueError) as e:
         ClipDataset.load(d)
     msg = str(e.value)
