@@ -43,7 +43,7 @@ import os
 
 import numpy as np
 
-from hot_warp.assets.atomic import atomic_write_bytes, atomic_write_text, read_npz
+from hot_warp.assets.atomic import atomic_write_bytes, atomic_write_text, read_json, read_npz
 
 from .version import HOP_VERSION
 
@@ -359,11 +359,7 @@ class ClipDataset:
         """
         mpath = os.path.join(directory, MANIFEST_FILE)
         cpath = os.path.join(directory, CLIPS_FILE)
-        try:
-            with open(mpath) as f:
-                manifest = json.load(f)
-        except (OSError, json.JSONDecodeError) as e:
-            raise ValueError(f"{mpath}: cannot read manifest: {e}") from None
+        manifest = read_json(mpath, "manifest")
         validate_manifest(manifest, mpath)
         arrays = read_npz(cpath)
         for key, default in OPTIONAL_KEYS.items():

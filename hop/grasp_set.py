@@ -50,7 +50,7 @@ import os
 
 import numpy as np
 
-from hot_warp.assets.atomic import atomic_write_bytes, atomic_write_text, read_npz
+from hot_warp.assets.atomic import atomic_write_bytes, atomic_write_text, read_json, read_npz
 
 GRASP_SCHEMA = "hot_warp.grasps/1"
 GRASPS_FILE = "grasps.npz"
@@ -248,11 +248,7 @@ class GraspSet:
         """
         mpath = os.path.join(directory, MANIFEST_FILE)
         gpath = os.path.join(directory, GRASPS_FILE)
-        try:
-            with open(mpath) as f:
-                manifest = json.load(f)
-        except (OSError, json.JSONDecodeError) as e:
-            raise ValueError(f"{mpath}: cannot read manifest: {e}") from e
+        manifest = read_json(mpath, "manifest")
         if manifest.get("schema") != GRASP_SCHEMA:
             raise ValueError(f"{mpath}: key 'schema' is {manifest.get('schema')!r}, expected {GRASP_SCHEMA!r}")
         for key in ("hand", "object", "dof_names"):

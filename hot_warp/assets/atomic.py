@@ -1,6 +1,7 @@
 """Atomic file writes: a temp file in the target's directory, then ``os.replace`` (never a half-written asset); and
-checked ``.npz`` reads (a truncated or foreign file is a ``ValueError`` naming it)."""
+checked ``.npz`` and JSON reads (a truncated or foreign file is a ``ValueError`` naming it)."""
 
+import json
 import os
 import tempfile
 
@@ -25,6 +26,19 @@ def atomic_write_bytes(path: str, data: bytes) -> None:
 
 def atomic_write_text(path: str, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def read_json(path: str, what: str = "JSON") -> object:
+    """The JSON value in the file at ``path``.
+
+    Raises:
+        ValueError: ``{path}: cannot read {what}: ...`` for a missing, unreadable or malformed file.
+    """
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (OSError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: cannot read {what}: {e}") from None
 
 
 def read_npz(path: str, what: str = "arrays") -> dict:
