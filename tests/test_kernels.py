@@ -671,21 +671,16 @@ def _layout(P):
     return obs_layout(P["d"], len(P["kp_body"]), P["obj_body"] - 1, P["tips"], len(P["obj_kp"]))
 
 
-def _run_obs(device, P, rows=False):
-    """(obs [N, O], critic input [N, O + P]) from the env's feature-major kernel or (``rows``) the row-major one."""
-    policy, extra = _layout(P)
-    no = sum(s for _, s in policy)
-    npv = sum(s for _, s in extra)
-    n = P["n"]
-    shape = (lambda k: (n, k)) if rows else (lambda k: (k, n))
-    obs = wp.array(np.full(shape(no), np.nan, np.float32), dtype=float, device=device)
-    privileged = wp.array(np.full(shape(npv), np.nan, np.float32), dtype=float, device=device)
-    ins = [
+def _obs_inputs(device, P, joint_target_q=None):
+    """The observation kernels' inputs from :func:`_obs_setup`'s ``P``; ``joint_target_q`` (the mode kernels' extra
+    input, after ``joint_qd``) when given."""
+    targets = [] if joint_target_q is None else [warr(joint_target_q, float, device)]
+    return [
         P["bpw"], P["cpw"], P["dpw"], P["d"],
         warr(P["kp_body"], int, device), warr(P["kp_offset"], wp.vec3, device), P["tips"], P["obj_body"],
         warr(P["obj_kp"], wp.vec3, device), float(P["fps"]),
         warr(P["body_q"], wp.transform, device), warr(P["body_qd"], wp.spatial_vector, device),
-        warr(P["joint_q"], float, device), warr(P["joint_qd"], float, device),
+        warr(P["joint_q"], float, device), warr(P["joint_qd"], float, device), *targets,
         warr(P["tip_force"], wp.vec3, device), warr(P["tip_contact"], int, device),
         warr(P["env_frame"], int, device), warr(P["env_last"], int, device), warr(P["env_phase"], float, device),
         warr(P["obj_scale"], float, device), warr(P["obj_mass"], float, device), warr(P["obj_friction"], float, device),
@@ -695,6 +690,18 @@ def _run_obs(device, P, rows=False):
         warr(P["ref_contact"], int, device),
         warr(P["wrist_target_pos"], wp.vec3, device), warr(P["wrist_target_quat"], wp.quat, device),
     ]
+
+
+def _run_obs(device, P, rows=False):
+    """(obs [N, O], critic input [N, O + P]) from the env's feature-major kernel or (``rows``) the row-major one."""
+    policy, extra = _layout(P)
+    no = sum(s for _, s in policy)
+    npv = sum(s for _, s in extra)
+    n = P["n"]
+    shape = (lambda k: (n, k)) if rows else (lambda k: (k, n))
+    obs = wp.array(np.full(shape(no), np.nan, np.float32), dtype=float, device=device)
+    privileged = wp.array(np.full(shape(npv), np.nan, np.float32), dtype=float, device=device)
+    ins = _obs_inputs(device, P)
     if rows:
         items = obs_items(P["d"], len(P["kp_body"]), P["obj_body"] - 1, P["tips"], len(P["obj_kp"]))
         wp.launch(compute_observations_rows_kernel, dim=(n, items), inputs=ins, outputs=[obs, privileged], device=device)

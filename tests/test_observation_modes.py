@@ -11,7 +11,7 @@ from hot_warp.env import TrackingEnv
 from hot_warp.kernels.observations import DEXGEN_DROPPED, MODE_KERNELS, OBS_MODES, compute_observations_kernel, obs_layout
 
 from .envutil import hover_clips
-from .test_kernels import DEVICES, OBS_DIMS, _layout, _obs_reference, _obs_setup, _run_obs, _slices, f32, warr
+from .test_kernels import DEVICES, OBS_DIMS, _layout, _obs_inputs, _obs_reference, _obs_setup, _run_obs, _slices, f32
 
 POINTS = ("hand_keypoints", "obj_pos", "obj_keypoints", "goal_wrist_pos", "goal_obj_pos", "wrist_target_pos")
 VECTORS = ("finger_body_vel", "tip_force", "obj_linvel", "obj_angvel", "goal_wrist_vel")
@@ -29,22 +29,7 @@ def _run_mode(device, P, mode, joint_target_q=None):
     no, npv, n = sum(s for _, s in policy), sum(s for _, s in extra), P["n"]
     obs = wp.array(np.full((no, n), np.nan, np.float32), dtype=float, device=device)
     privileged = wp.array(np.full((npv, n), np.nan, np.float32), dtype=float, device=device)
-    jt = P["joint_q"] if joint_target_q is None else joint_target_q
-    ins = [
-        P["bpw"], P["cpw"], P["dpw"], P["d"],
-        warr(P["kp_body"], int, device), warr(P["kp_offset"], wp.vec3, device), P["tips"], P["obj_body"],
-        warr(P["obj_kp"], wp.vec3, device), float(P["fps"]),
-        warr(P["body_q"], wp.transform, device), warr(P["body_qd"], wp.spatial_vector, device),
-        warr(P["joint_q"], float, device), warr(P["joint_qd"], float, device), warr(jt, float, device),
-        warr(P["tip_force"], wp.vec3, device), warr(P["tip_contact"], int, device),
-        warr(P["env_frame"], int, device), warr(P["env_last"], int, device), warr(P["env_phase"], float, device),
-        warr(P["obj_scale"], float, device), warr(P["obj_mass"], float, device), warr(P["obj_friction"], float, device),
-        warr(P["ref_wrist_pos"], wp.vec3, device), warr(P["ref_wrist_quat"], wp.quat, device),
-        warr(P["ref_finger_q"], float, device),
-        warr(P["ref_obj_pos"], wp.vec3, device), warr(P["ref_obj_quat"], wp.quat, device),
-        warr(P["ref_contact"], int, device),
-        warr(P["wrist_target_pos"], wp.vec3, device), warr(P["wrist_target_quat"], wp.quat, device),
-    ]
+    ins = _obs_inputs(device, P, P["joint_q"] if joint_target_q is None else joint_target_q)
     wp.launch(MODE_KERNELS[(mode, False)], dim=n, inputs=ins, outputs=[obs, privileged], device=device)
     return obs.numpy().T.astype(np.float64), privileged.numpy().T.astype(np.float64), policy
 
