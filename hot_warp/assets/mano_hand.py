@@ -84,17 +84,22 @@ def _dofs(body: str, kind: str, level: int) -> list[DofSpec]:
     ]
 
 
-def build_mano_spec() -> HandSpec:
-    """The MANO-topology hand as a :class:`HandSpec` (51 DoF: 6 wrist + 45 finger)."""
-    palm = BodySpec(
+def wrist_body(palm: Box) -> BodySpec:
+    """The MANO root body ``wrist`` at the origin: the ``palm`` box and a capsule across the wrist crease / carpals."""
+    return BodySpec(
         name="wrist",
         parent=None,
         origin_pos=(0.0, 0.0, 0.0),
         origin_quat=(0.0, 0.0, 0.0, 1.0),
         dofs=[],
-        boxes=[Box(center=(0.0480, -0.0030, -0.0010), half_extents=(0.0400, 0.0390, 0.0120))],
-        capsules=[Capsule((0.0, -0.018, -0.002), (0.0, 0.018, -0.002), 0.016)],  # wrist crease / carpals
+        boxes=[palm],
+        capsules=[Capsule((0.0, -0.018, -0.002), (0.0, 0.018, -0.002), 0.016)],
     )
+
+
+def build_mano_spec() -> HandSpec:
+    """The MANO-topology hand as a :class:`HandSpec` (51 DoF: 6 wrist + 45 finger)."""
+    palm = wrist_body(Box(center=(0.0480, -0.0030, -0.0010), half_extents=(0.0400, 0.0390, 0.0120)))
     bodies = [palm]
     keypoints = [Keypoint("wrist", "wrist", (0.0, 0.0, 0.0))]
     tips = []

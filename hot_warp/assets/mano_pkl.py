@@ -36,6 +36,7 @@ from ..constants import MANO_KEYPOINT_NAMES
 from .errors import AssetError
 from ..rotations import quat_mul, quat_to_matrix
 from .hand_spec import BodySpec, Box, Capsule, HandSpec, Keypoint, frame_from_x
+from .mano_hand import wrist_body
 from .mano_hand import FINGER_ARMATURE, FINGER_ORDER, THUMB_UP_HINT, _dofs
 
 NUM_VERTICES = 778
@@ -174,15 +175,7 @@ def build_mano_from_pkl(path: str, name: str = "mano_user") -> HandSpec:
     if len(palm_v) < 4:
         raise _err(path, "key 'weights' assigns fewer than 4 vertices to the wrist")
     lo, hi = np.percentile(palm_v, 2, axis=0), np.percentile(palm_v, 98, axis=0)
-    palm = BodySpec(
-        name="wrist",
-        parent=None,
-        origin_pos=(0.0, 0.0, 0.0),
-        origin_quat=(0.0, 0.0, 0.0, 1.0),
-        dofs=[],
-        boxes=[Box(tuple(float(v) for v in 0.5 * (lo + hi)), tuple(float(v) for v in np.maximum(0.5 * (hi - lo), 0.005)))],
-        capsules=[Capsule((0.0, -0.018, -0.002), (0.0, 0.018, -0.002), 0.016)],
-    )
+    palm = wrist_body(Box(tuple(float(v) for v in 0.5 * (lo + hi)), tuple(float(v) for v in np.maximum(0.5 * (hi - lo), 0.005))))
     bodies = [palm]
     world_quat = {"wrist": np.array([0.0, 0.0, 0.0, 1.0])}
     world_pos = {"wrist": np.zeros(3)}
