@@ -496,11 +496,16 @@ def compute_observations(m: MdpModel, d: MdpData, ref: Reference, state, control
     """Fill ``d.obs`` [O, N] and ``d.privileged`` [P, N] (the critic's extra terms; torch sees both transposed,
     [N, O] and [N, P]) from ``state`` (a Newton ``State``) in the observation mode ``m.obs_mode``; the modes other than
     "hot" also read ``control.joint_target_q`` (a Newton ``Control``: the PD targets of the last action)."""
-    if m.obs_mode != "hot":
-        _compute_mode_observations(m, d, ref, state, control)
-        return
+    multi_object = m.obj_kp.ndim == 2
+    if m.obs_mode == "hot":
+        kernel = compute_observations_multi_object_kernel if multi_object else compute_observations_kernel
+        targets = []
+    else:
+        # the other modes' kernels (MODE_KERNELS) take joint_target_q after joint_qd
+        kernel = MODE_KERNELS[(m.obs_mode, multi_object)]
+        targets = [control.joint_target_q]
     wp.launch(
-        compute_observations_multi_object_kernel if m.obj_kp.ndim == 2 else compute_observations_kernel,
+        kernel,
         dim=m.num_envs,
         inputs=[
             m.bodies_per_world,
@@ -517,6 +522,7 @@ def compute_observations(m: MdpModel, d: MdpData, ref: Reference, state, control
             state.body_qd,
             state.joint_q,
             state.joint_qd,
+            *targets,
             d.tip_force,
             d.tip_contact,
             d.env_frame,
@@ -528,49 +534,6 @@ def compute_observations(m: MdpModel, d: MdpData, ref: Reference, state, control
             ref.wrist_pos,
             ref.wrist_quat,
             ref.finger_target,  # the finger goal is what Open-Loop commands (the action is an absolute PD target)
-            ref.obj_pos,
-            ref.obj_quat,
-            ref.contact,
-            d.wrist_target_pos,
-            d.wrist_target_quat,
-        ],
-        outputs=[d.obs, d.privileged],
-        device=d.obs.device,
-    )
-
-
-def _compute_mode_observations(m: MdpModel, d: MdpData, ref: Reference, state, control) -> None:
-    """:func:`compute_observations` for the modes other than "hot" (:data:`MODE_KERNELS`)."""
-    wp.launch(
-        MODE_KERNELS[(m.obs_mode, m.obj_kp.ndim == 2)],
-        dim=m.num_envs,
-        inputs=[
-            m.bodies_per_world,
-            m.coords_per_world,
-            m.dofs_per_world,
-            m.num_fingers,
-            m.kp_body,
-            m.kp_offset,
-            m.num_tips,
-            m.obj_body,
-            m.obj_kp,
-            m.fps,
-            state.body_q,
-            state.body_qd,
-            state.joint_q,
-            state.joint_qd,
-            control.joint_target_q,
-            d.tip_force,
-            d.tip_contact,
-            d.env_frame,
-            d.env_last,
-            d.env_phase,
-            m.obj_scale,
-            m.obj_mass,
-            m.obj_friction,
-            ref.wrist_pos,
-            ref.wrist_quat,
-            ref.finger_target,
             ref.obj_pos,
             ref.obj_quat,
             ref.contact,
