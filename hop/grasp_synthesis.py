@@ -86,9 +86,13 @@ import math
 import warnings
 
 import numpy as np
+import trimesh
 import warp as wp
 
+from hot_warp.assets.errors import AssetError
 from hot_warp.assets.hand_spec import HandSpec, flexion_mask, keypoint_positions
+from hot_warp.assets.library import load_hand_spec, load_object_geometry
+from hot_warp.assets.objects import OBJECT_NAMES, build_object
 from hot_warp.progress import progress as progress_bar
 from hot_warp.rotations import quat_from_matrix, quat_to_matrix
 
@@ -250,7 +254,7 @@ class TorchHand:
     """
 
     def __init__(self, spec: HandSpec, device: str = "cpu", dtype=None):
-        import torch  # noqa: PLC0415
+        import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
         self.spec = spec
         self.device = torch.device(device)
@@ -321,7 +325,7 @@ class TorchHand:
         the palm), so a grasp's contacts are spread over distinct fingers and cannot all collapse onto one
         line between two fingertips. With fewer fingers than slots the pools repeat.
         """
-        import torch  # noqa: PLC0415
+        import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
         if not spread:
             pool = torch.arange(self.num_candidates, device=self.device).repeat(num_contacts, 1)
@@ -352,7 +356,7 @@ class TorchHand:
         Returns:
             (body_pos [B, NB, 3], body_rot [B, NB, 3, 3]) in ``spec.bodies`` order.
         """
-        import torch  # noqa: PLC0415
+        import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
         bsz = finger_q.shape[0]
         qf = torch.cat([finger_q, finger_q.new_zeros(bsz, 1)], dim=1).index_select(1, self._slot_idx)  # [B, S]
@@ -373,7 +377,7 @@ class TorchHand:
     @staticmethod
     def points_on_bodies(body_pos, body_rot, body_idx, local):
         """World positions [B, N, 3] of points given by body indices [N] (or [B, N]) and offsets [N, 3] (or [B, N, 3])."""
-        import torch  # noqa: PLC0415
+        import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
         if body_idx.dim() == 1:
             p, r = body_pos.index_select(1, body_idx), body_rot.index_select(1, body_idx)
@@ -384,7 +388,7 @@ class TorchHand:
 
     # ---- colliders as spheres, contact candidates -------------------------------------------------------
     def _build_geometry(self, index, t) -> None:
-        import torch  # noqa: PLC0415
+        import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
         spec = self.spec
         sph_body, sph_c, sph_r, sph_kind = [], [], [], []
@@ -526,7 +530,7 @@ class TorchHand:
             body_rot: [B, NB, 3, 3] body rotations.
             centres: [B, S, 3] world sphere centres [m].
         """
-        import torch  # noqa: PLC0415
+        import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
         if self.spen_backend == "warp":
             e = _sphere_overlap_function().apply(centres, self)
@@ -546,7 +550,7 @@ class TorchHand:
 
     def _sphere_overlap(self, centres):
         """Σ over the sphere pairs of relu(reach − |c_i − c_j|) [B] of float32 centres [B, S, 3] (:func:`sphere_overlap_kernel`)."""
-        import torch  # noqa: PLC0415
+        import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
         c = centres.detach().contiguous()
         e = torch.empty(c.shape[0], dtype=self.dtype, device=self.device)
@@ -558,7 +562,7 @@ class TorchHand:
 
     def _sphere_overlap_grad(self, centres, grad_e):
         """d(Σ_b grad_e[b] · E_b) / d centres [B, S, 3] (:func:`sphere_overlap_grad_kernel`)."""
-        import torch  # noqa: PLC0415
+        import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
         c = centres.detach().contiguous()
         g = torch.zeros_like(c)
@@ -572,7 +576,7 @@ class TorchHand:
 
 def _warp_device(device):
     """The Warp device of a torch device; a bare ``cuda`` (index None) means torch's current CUDA device."""
-    import torch  # noqa: PLC0415
+    import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
     device = torch.device(device)
     if device.type == "cuda" and device.index is None:
@@ -583,7 +587,7 @@ def _warp_device(device):
 def _warp_stream(device, cache: dict):
     """The Warp stream of torch's current CUDA stream on ``device`` (None on CPU), cached in ``cache`` by its handle:
     Warp launches on it run in torch's order and join a torch CUDA graph being captured."""
-    import torch  # noqa: PLC0415
+    import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
     if device.type != "cuda":
         return None
@@ -639,7 +643,7 @@ def _sphere_overlap_function():
     """The torch.autograd.Function of the Warp sphere-pair overlap (built on first use: torch is imported lazily)."""
     global _SPHERE_OVERLAP_FUNCTION  # noqa: PLW0603
     if _SPHERE_OVERLAP_FUNCTION is None:
-        import torch  # noqa: PLC0415
+        import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
         class SphereOverlapFunction(torch.autograd.Function):
             """E [B] of centres [B, S, 3]; backward by :func:`sphere_overlap_grad_kernel`."""
@@ -661,7 +665,7 @@ def _sphere_overlap_function():
 
 def _box_sdf_t(points, center, rot, half):
     """Signed distance [B, N, M] of points [B, N, 3] to boxes (centres [B, M, 3], rotations [B, M, 3, 3], half extents [M, 3]) (torch)."""
-    import torch  # noqa: PLC0415
+    import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
     local = torch.einsum("bmji,bnmj->bnmi", rot, points[:, :, None, :] - center[:, None])
     q = local.abs() - half
@@ -699,7 +703,7 @@ class ConvexSDF:
     """
 
     def __init__(self, pieces, device: str = "cpu", dtype=None, backend: str = "auto"):
-        import torch  # noqa: PLC0415
+        import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
         planes = [_face_planes(p) for p in pieces]
         fmax = max(len(n) for n, _ in planes)
@@ -752,7 +756,7 @@ class ConvexSDF:
     def _launch(self, flat):
         """(distance [N], normal [N, 3]) of float32 points [N, 3] by :func:`convex_sdf_kernel`, on torch's current stream
         (so that the launch joins a torch CUDA graph being captured)."""
-        import torch  # noqa: PLC0415
+        import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
         flat = flat.detach().to(self.dtype).contiguous()
         count = flat.shape[0]
@@ -809,7 +813,7 @@ def _convex_sdf_function():
     """The torch.autograd.Function of :meth:`ConvexSDF.__call__` (built on first use: torch is imported lazily)."""
     global _CONVEX_SDF_FUNCTION  # noqa: PLW0603
     if _CONVEX_SDF_FUNCTION is None:
-        import torch  # noqa: PLC0415
+        import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
         class ConvexSDFFunction(torch.autograd.Function):
             """(distance [N], outward normal [N, 3]) of points [N, 3]; backward: d dist / d x = the normal."""
@@ -858,14 +862,9 @@ def object_geometry(obj: str):
     installed but is one of the procedural library's (:func:`hot_warp.assets.objects.build_object`) is built
     in memory with a warning.
     """
-    from hot_warp.assets.errors import AssetError  # noqa: PLC0415
-    from hot_warp.assets.library import load_object_geometry  # noqa: PLC0415
-
     try:
         return load_object_geometry(obj)
     except AssetError as err:
-        from hot_warp.assets.objects import OBJECT_NAMES, build_object  # noqa: PLC0415
-
         if obj not in OBJECT_NAMES:
             raise
         warnings.warn(f"{err}; building '{obj}' in memory", stacklevel=2)
@@ -878,7 +877,7 @@ def object_geometry(obj: str):
 # ---------------------------------------------------------------------------------------------------------
 def rot6d_to_matrix(x):
     """Rotation matrices [B, 3, 3] from 6D vectors [B, 6] (the first two columns, Gram–Schmidt)."""
-    import torch  # noqa: PLC0415
+    import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
     a1, a2 = x[:, :3], x[:, 3:]
     b1 = a1 / a1.norm(dim=-1, keepdim=True).clamp_min(1e-8)
@@ -915,7 +914,7 @@ class GraspEnergy:
 
     def __call__(self, x, contacts):
         """Total energy [B] and the terms (dict of [B] tensors) of parameters x [B, 9 + D] and contacts [B, C]."""
-        import torch  # noqa: PLC0415
+        import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
         h, cfg = self.hand, self.cfg
         wp_, wr, q = self.unpack(x)
@@ -951,7 +950,7 @@ def force_closure_residual(points, normals):
     Returns:
         [B] squared norm of the net wrench of unit normal forces (force² + torque²).
     """
-    import torch  # noqa: PLC0415
+    import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
     force = normals.sum(1)
     torque = torch.cross(points, normals, dim=-1).sum(1)
@@ -970,7 +969,7 @@ def cone_wrenches(points, normals, mu: float = 0.8, edges: int = 8):
         mu: friction coefficient.
         edges: pyramid edges per cone.
     """
-    import torch  # noqa: PLC0415
+    import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
     use_x = (normals[..., :1].abs() < 0.9).to(normals.dtype)
     helper = torch.cat([use_x, 1.0 - use_x, torch.zeros_like(use_x)], dim=-1)
@@ -1007,7 +1006,7 @@ def ferrari_canny_estimate(points, normals, mu: float = 0.8, edges: int = 8, ite
     Returns:
         [B] the estimate (an upper bound of ε where ε > 0, ≤ 0 where the origin is outside the hull).
     """
-    import torch  # noqa: PLC0415
+    import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
     w = cone_wrenches(points, normals, mu, edges)  # [B, J, 6]
     with torch.no_grad():
@@ -1054,8 +1053,6 @@ def initial_poses(spec: HandSpec, hull, count: int, rng: np.random.Generator, cf
         rng: numpy random generator.
         cfg: initialisation settings.
     """
-    import trimesh  # noqa: PLC0415
-
     pts, faces = trimesh.sample.sample_surface(hull, count, seed=rng)
     n_out = np.asarray(hull.face_normals)[faces]
     dist = rng.uniform(*cfg.init_distance, size=count)
@@ -1121,7 +1118,7 @@ def optimize(energy: GraspEnergy, x0, contacts0, steps: int, generator, cfg: Syn
     Returns:
         (x [B, 9 + D], contacts [B, C], energy [B], acceptance rate).
     """
-    import torch  # noqa: PLC0415
+    import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
     hand = energy.hand
     dev, dt = x0.device, x0.dtype
@@ -1207,7 +1204,7 @@ def optimize(energy: GraspEnergy, x0, contacts0, steps: int, generator, cfg: Syn
 def _capture(step, generator, stream=None):
     """``step`` captured on ``stream`` (None: torch's own side stream) as a torch.cuda.CUDAGraph (drawing from
     ``generator``), or None with a warning if it fails."""
-    import torch  # noqa: PLC0415
+    import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
     try:
         graph = torch.cuda.CUDAGraph()
@@ -1226,7 +1223,7 @@ def _capture(step, generator, stream=None):
 # ---------------------------------------------------------------------------------------------------------
 def _capsule_sdf_t(points, p0, p1, radius):
     """Signed distance [B, N, M] of points [N, 3] to capsules with world end points [B, M, 3] (torch)."""
-    import torch  # noqa: PLC0415
+    import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
     ab = p1 - p0  # [B, M, 3]
     ap = points[None, :, None, :] - p0[:, None]  # [B, N, M, 3]
@@ -1276,8 +1273,7 @@ def evaluate_grasps(hand: TorchHand, sdf: ConvexSDF, visual, x, contacts, chunk:
         (projected onto the surface), ``contact_normals`` (inward) ``[G, C, 3]``, ``fc_residual``,
         ``contact_distance``, ``max_penetration`` ``[G]`` (numpy float64).
     """
-    import torch  # noqa: PLC0415
-    import trimesh  # noqa: PLC0415
+    import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
     obj_pts = np.asarray(trimesh.sample.sample_surface(visual, object_samples, seed=seed)[0], dtype=np.float64)
     sb, sl = _hand_surface_samples(hand, seed=seed)
@@ -1355,9 +1351,7 @@ def synthesize_grasps(
     Returns:
         A :class:`GraspSet` in the object frame with quality terms filled and ``held`` all False.
     """
-    import torch  # noqa: PLC0415
-
-    from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
+    import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
     cfg = config or SynthesisConfig()
     spec = load_hand_spec(hand) if isinstance(hand, str) else hand
