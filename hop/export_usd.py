@@ -23,7 +23,11 @@ import numpy as np
 
 from hot_warp.assets.atomic import atomic_write_text
 from hot_warp.assets.hand_spec import forward_kinematics
+from hot_warp.assets.library import load_hand_spec
 from hot_warp.rotations import quat_between
+
+from .clips import ClipDataset
+from .skills import ObjectModel
 
 SKIN = (0.87, 0.72, 0.62)
 CONTACT = (0.9, 0.1, 0.1)
@@ -35,8 +39,6 @@ def _gf_quat(Gf, q):
 
 def _object_mesh(name: str):
     """The visual mesh of an installed object (or of its stand-in)."""
-    from .skills import ObjectModel  # noqa: PLC0415
-
     return ObjectModel.load(name).visual
 
 
@@ -56,11 +58,7 @@ def export_clip_usd(dataset, clip_index: int, out_path: str, hand=None, object_m
     Raises:
         ValueError: unreadable dataset or bad clip index (named).
     """
-    from pxr import Gf, Usd, UsdGeom, Vt  # noqa: PLC0415
-
-    from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
-
-    from .clips import ClipDataset  # noqa: PLC0415
+    from pxr import Gf, Usd, UsdGeom, Vt  # noqa: PLC0415  (pxr: the Warp layer stays light, rule 5)
 
     ds = ClipDataset.load(dataset) if isinstance(dataset, str) else dataset
     try:

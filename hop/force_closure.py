@@ -18,6 +18,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from hot_warp.assets.errors import AssetError
+from hot_warp.assets.library import object_meta
+from hot_warp.assets.objects import build_object
+
 CONTACT_SOURCES = ("stored", "hold", "synthesis")
 """Which contacts :func:`grasp_epsilons` checks: ``hold`` the hold test's recorded contacts (NaN where none are
 recorded), ``synthesis`` the synthesised ``contact_points``/``contact_normals``, ``stored`` the hold contacts where a
@@ -70,7 +74,7 @@ def ferrari_canny(points, normals, mu: float = 0.8, edges: int = 8, com=(0.0, 0.
         of the primitive wrenches, or 0.0 if the origin is outside (or on) the hull or the hull is degenerate
         (fewer than 6 independent wrench directions).
     """
-    from scipy.spatial import ConvexHull, QhullError  # noqa: PLC0415
+    from scipy.spatial import ConvexHull, QhullError  # noqa: PLC0415  (scipy: optional, the dev extra)
 
     w = friction_cone_wrenches(points, normals, mu, edges, com, torque_scale)
     if w.shape[0] < 7 or np.linalg.matrix_rank(w - w.mean(0), tol=1e-9) < 6:
@@ -91,7 +95,7 @@ def in_force_closure(points, normals, mu: float = 0.8, edges: int = 8, com=(0.0,
     wrenches span the 6D wrench space and some combination of them with every weight ≥ 1 is zero (an LP feasibility
     problem; the origin is interior to their hull iff a strictly positive combination vanishes). Arguments as for
     :func:`ferrari_canny`."""
-    from scipy.optimize import linprog  # noqa: PLC0415
+    from scipy.optimize import linprog  # noqa: PLC0415  (scipy: optional, the dev extra)
 
     w = friction_cone_wrenches(points, normals, mu, edges, com, torque_scale)
     if w.shape[0] < 7 or np.linalg.matrix_rank(w, tol=1e-9) < 6:
@@ -103,14 +107,9 @@ def in_force_closure(points, normals, mu: float = 0.8, edges: int = 8, com=(0.0,
 def object_friction(obj: str) -> float:
     """The Coulomb friction coefficient of an object asset (its metadata's ``friction``; a procedural object that is
     not installed: the library's value)."""
-    from hot_warp.assets.errors import AssetError  # noqa: PLC0415
-    from hot_warp.assets.library import object_meta  # noqa: PLC0415
-
     try:
         return float(object_meta(obj)["friction"])
     except AssetError:
-        from hot_warp.assets.objects import build_object  # noqa: PLC0415
-
         return float(build_object(obj).friction)
 
 

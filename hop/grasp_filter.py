@@ -79,12 +79,15 @@ import numpy as np
 import warp as wp
 
 from hot_warp.assets.hand_spec import HandSpec, flexion_mask, keypoint_positions
+from hot_warp.assets.library import hand_usd_path, load_hand_spec, object_usd_path, set_wrist_armature
 from hot_warp.constants import WRIST_ARMATURE
 from hot_warp.progress import progress
 from hot_warp.rotations import euler_xyz_from_quat, quat_angle, quat_conj, quat_from_euler_xyz, quat_from_rotvec, quat_mul, quat_to_matrix
 
 from .force_closure import ferrari_canny, in_force_closure, object_friction
 from .grasp_set import HOLD_CONTACT_KEYS, GraspSet, pad_hold_contacts
+from .grasp_synthesis import ConvexSDF, TorchHand, object_geometry
+from .skills import min_jerk
 
 @wp.kernel(enable_backward=False)
 def _or_flags_kernel(flags: wp.array[wp.int32], acc: wp.array[wp.int32]):
@@ -222,9 +225,7 @@ def build_hold_scene(hand: str, obj: str, count: int, device: str = "cpu", cfg: 
         ``obj_body`` (body indices in world 0), ``coords_per_world``, ``bodies_per_world``,
         ``obj_mass`` [kg].
     """
-    import newton  # noqa: PLC0415
-
-    from hot_warp.assets.library import hand_usd_path, load_hand_spec, object_usd_path, set_wrist_armature  # noqa: PLC0415
+    import newton  # noqa: PLC0415  (Newton: 2 s to import, only the hold test simulates)
 
     cfg = cfg or HoldTestConfig()
     spec = load_hand_spec(hand)
@@ -333,7 +334,7 @@ def _layout(wb, spec: HandSpec, n_hand_joints: int) -> dict:
     hand_coords = np.asarray([coords[n] for n in spec.dof_names])
     body_index = {lab.rsplit("/", 1)[-1]: i for i, lab in enumerate(wb.body_label)}
     obj_joint = wb.joint_count - 1
-    import newton  # noqa: PLC0415
+    import newton  # noqa: PLC0415  (Newton: 2 s to import, only the hold test simulates)
 
     if wb.joint_type[obj_joint] != newton.JointType.FREE:
         raise ValueError(f"the object is expected to hang from the world by a free joint, got {wb.joint_type[obj_joint]}")
@@ -353,9 +354,7 @@ def touching_bodies(spec: HandSpec, grasps: GraspSet, tol: float = 0.005) -> np.
 
     Uses the synthesis' sphere model of the hand and the convex-piece signed distance of the object.
     """
-    import torch  # noqa: PLC0415
-
-    from .grasp_synthesis import ConvexSDF, TorchHand, object_geometry  # noqa: PLC0415
+    import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
     th = TorchHand(spec, "cpu", torch.float64)
     sdf = ConvexSDF(object_geometry(grasps.object)[1], "cpu", torch.float64)
@@ -418,9 +417,7 @@ def contact_jacobians(spec: HandSpec, grasps: GraspSet, eps: float = 1e-6) -> tu
     Returns:
         (body [G, C] int, jacobian [G, C, 3, D]) with D the finger DoF in spec order.
     """
-    import torch  # noqa: PLC0415
-
-    from .grasp_synthesis import TorchHand  # noqa: PLC0415
+    import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
     th = TorchHand(spec, "cpu", torch.float64)
     rot = torch.as_tensor(quat_to_matrix(grasps.wrist_quat.astype(np.float64)))
@@ -460,7 +457,7 @@ def balanced_normal_forces(points: np.ndarray, normals: np.ndarray, total: float
         total: the sum of the forces [N].
         min_share: each force is at least this share of the uniform ``total / C``.
     """
-    from scipy.optimize import nnls  # noqa: PLC0415
+    from scipy.optimize import nnls  # noqa: PLC0415  (scipy: optional, the dev extra)
 
     c = len(points)
     length = max(float(np.linalg.norm(points, axis=1).max()), 1e-6)
@@ -523,8 +520,6 @@ def carry_targets(wrist0: np.ndarray, cfg: HoldTestConfig, period: float, rng: n
         period (the first one period after the start), and per grasp the unit direction (world frame) of the
         object's weight during the whole phase.
     """
-    from .skills import min_jerk  # noqa: PLC0415
-
     g = wrist0.shape[0]
     unit = lambda x: x / np.linalg.norm(x, axis=-1, keepdims=True)  # noqa: E731
     weight_dir = unit(rng.normal(size=(g, 3)))
@@ -643,7 +638,7 @@ def run_hold_test(model, solver, layout, q0, targets, cfg: HoldTestConfig, seed:
         (``settled_contact_points``, ``..._normals``, ``..._force``, ``..._dist``, ``..._body``, ``..._friction``) and of
         the last load (``loaded_contact_...``).
     """
-    import newton  # noqa: PLC0415
+    import newton  # noqa: PLC0415  (Newton: 2 s to import, only the hold test simulates)
 
     dt = float(cfg.dt)
     period = max(1, int(round(cfg.perturb_period_s / dt)))
@@ -835,8 +830,6 @@ def record_hold_contacts(grasps: GraspSet, device: str = "cpu", config: HoldTest
     Returns:
         :func:`run_hold_test`'s dict for ``settle_only`` (``held``: the grasp settled; ``settled_contact_*``).
     """
-    from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
-
     cfg = config or HoldTestConfig()
     q0, targets = grasp_joint_targets(load_hand_spec(grasps.hand), grasps, 0.0)
     res, _ = _hold_in_batches(grasps.hand, grasps.object, q0, targets, device, cfg, batch or len(grasps), 0, settle_only=True)
@@ -941,8 +934,6 @@ def retest_stored(grasps: GraspSet, device: str, cfg: HoldTestConfig, batch: int
         ``settled_rel_pos`` [G, 3], ``settled_rel_quat`` [G, 4] (object in the wrist frame), ``settled_finger_q``
         [G, D].
     """
-    from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
-
     spec = load_hand_spec(grasps.hand)
     draws = max(1, int(cfg.verify_draws))
     q0, targets = grasp_joint_targets(spec, grasps, 0.0)
@@ -966,8 +957,6 @@ def _settled_in_object_frame(rel_pos, rel_quat):
 def adopt_settled(grasps: GraspSet, idx, res: dict) -> None:
     """Store, in place, the settled configuration of grasps ``idx`` (wrist pose, ``finger_q``, keypoints) from a
     hold-test result ``res`` (rows aligned with ``idx``); their ``finger_target`` is left as it is."""
-    from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
-
     idx = np.asarray(idx)
     if idx.size == 0:
         return
@@ -1030,8 +1019,6 @@ def filter_grasps(grasps: GraspSet, device: str = "cpu", seed: int = 0, config: 
         per-grasp ``max_shift`` [m] / ``max_rotation`` [rad]; held grasps carry their hold contacts
         (``hold_contact_*``) and passed the force-closure gate (step 8), whose record is ``extra["hold_test"]["force_closure"]``.
     """
-    from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
-
     cfg = config or HoldTestConfig()
     out = grasps.subset(np.arange(len(grasps)))
     if len(grasps) == 0:

@@ -48,6 +48,7 @@ import zipfile
 import numpy as np
 
 from hot_warp.assets.atomic import atomic_write_bytes, atomic_write_text
+from hot_warp.assets.library import load_hand_spec
 from hot_warp.rotations import (
     quat_conj,
     quat_from_matrix,
@@ -568,8 +569,6 @@ def import_motion(path: str, spec, obj, *, mano_spec=None, contact_threshold: fl
     seq = resample(to_z_up(raw, up_axis), FPS)
     source = spec if is_mano_topology(spec) else mano_spec
     if source is None:
-        from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
-
         source = load_hand_spec("mano")
     if not is_mano_topology(source):
         raise ValueError(f"hand '{source.name}' is not a MANO-topology hand: it cannot carry MANO rotations")

@@ -16,12 +16,14 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import io
+import json
 import math
 import os
 
 import numpy as np
 
 from hot_warp.assets.atomic import atomic_write_bytes, read_npz
+from hot_warp.assets.library import object_usd_path
 from hot_warp.progress import progress
 from hot_warp.rotations import quat_to_matrix, random_quat
 
@@ -84,8 +86,6 @@ class RestPoses:
         Raises:
             ValueError: unreadable file or missing key (named).
         """
-        import json  # noqa: PLC0415
-
         z = read_npz(path, "rest poses")
         missing = [k for k in ("pos", "quat", "frequency") if k not in z]
         if missing:
@@ -94,8 +94,6 @@ class RestPoses:
 
 
 def _json_dumps(x) -> str:
-    import json  # noqa: PLC0415
-
     return json.dumps(x, sort_keys=True, default=float)
 
 
@@ -158,8 +156,6 @@ def cluster_orientations(quats, heights, cluster_angle: float, min_fraction: flo
 def _geometry_key(obj) -> tuple[str, bytes]:
     """(name, bytes identifying the geometry) of an object given by name, USD path or ObjectModel."""
     if isinstance(obj, str):
-        from hot_warp.assets.library import object_usd_path  # noqa: PLC0415
-
         path = object_usd_path(obj)
         with open(path, "rb") as f:
             return os.path.splitext(os.path.basename(path))[0], f.read()
@@ -171,15 +167,13 @@ def _geometry_key(obj) -> tuple[str, bytes]:
 
 def _object_builder(obj):
     """A ModelBuilder holding one free-floating copy of the object (its body is the first body)."""
-    import newton  # noqa: PLC0415
-    import warp as wp  # noqa: PLC0415
+    import newton  # noqa: PLC0415  (Newton: 2 s to import, only the settling simulates)
+    import warp as wp  # noqa: PLC0415  (Warp: `python -m hot_warp.hop --help` imports this module)
 
     b = newton.ModelBuilder()
     newton.solvers.SolverMuJoCo.register_custom_attributes(b)
     usd = None
     if isinstance(obj, str):
-        from hot_warp.assets.library import object_usd_path  # noqa: PLC0415
-
         usd = object_usd_path(obj)
     elif getattr(obj, "usd_path", None):
         usd = obj.usd_path
@@ -264,8 +258,8 @@ def find_rest_poses(
     if cache_path and os.path.exists(cache_path):
         return RestPoses.load(cache_path)
 
-    import newton  # noqa: PLC0415
-    import warp as wp  # noqa: PLC0415
+    import newton  # noqa: PLC0415  (Newton: 2 s to import, only the settling simulates)
+    import warp as wp  # noqa: PLC0415  (Warp: `python -m hot_warp.hop --help` imports this module)
 
     with wp.ScopedDevice(device):
         single = _object_builder(obj)
