@@ -7,7 +7,8 @@ Regrasp or General Rotate), the object pose and the hand state are continuous, a
 frame appears once. The result is one clip whose ``meta["composition"]`` is the composition string and whose
 ``meta["segments"]`` lists each segment's skill, first frame and length.
 
-Grammar (the hand is *free* or *holding*; the object rests on the ground, is held, or flies):
+Grammar (the hand is *free* or *holding*; the object rests on the ground, is held, or flies), as the skill records
+of :data:`~.skills.SKILL_TABLE` give it (``holds_in``, ``holds_out``, ``follows``, ``last``):
 
 * ``grasp`` (free -> holding) comes first or after ``freemove``;
 * ``place`` (holding -> free) comes first or after a holding segment; a Move right before a Place ends on
@@ -35,6 +36,7 @@ from hot_warp.progress import progress as progress_bar
 
 from .clips import FRAME_KEYS
 from .skills import (
+    SKILL_TABLE,
     SKILLS,
     GraspPose,
     SkillConfig,
@@ -45,10 +47,10 @@ from .skills import (
     sample_valid_ground_pose,
 )
 
-HOLD_IN = {"move", "rotate", "general_rotate", "regrasp", "place", "throw"}
-"""Skills that start with the hand holding the object."""
-HOLD_OUT = {"grasp", "catch", "move", "rotate", "general_rotate", "regrasp"}
-"""Skills that end with the hand holding the object."""
+HOLD_IN = {name for name, s in SKILL_TABLE.items() if s.holds_in}
+"""Skills that start with the hand holding the object (``Skill.holds_in``)."""
+HOLD_OUT = {name for name, s in SKILL_TABLE.items() if s.holds_out}
+"""Skills that end with the hand holding the object (``Skill.holds_out``)."""
 
 
 class CompositionError(ValueError):
@@ -74,15 +76,15 @@ def parse_composition(text: str) -> list[str]:
         if t not in SKILLS:
             raise CompositionError(f"composition '{text}': unknown skill '{t}' (known: {', '.join(SKILLS)})")
         prev = tokens[i - 1] if i else None
-        if t == "catch" and i:
-            raise CompositionError(f"composition '{text}': 'catch' must come first")
-        if t == "throw" and i != len(tokens) - 1:
-            raise CompositionError(f"composition '{text}': 'throw' must come last")
-        if t == "grasp" and prev not in (None, "freemove"):
-            raise CompositionError(f"composition '{text}': 'grasp' must come first or after 'freemove', not after '{prev}'")
-        if t == "freemove" and prev not in (None, "place"):
-            raise CompositionError(f"composition '{text}': 'freemove' must come first or after 'place', not after '{prev}'")
-        if t in HOLD_IN and prev is not None and prev not in HOLD_OUT:
+        rec = SKILL_TABLE[t]
+        if rec.follows == () and i:
+            raise CompositionError(f"composition '{text}': '{t}' must come first")
+        if rec.last and i != len(tokens) - 1:
+            raise CompositionError(f"composition '{text}': '{t}' must come last")
+        if rec.follows and prev not in (None, *rec.follows):
+            after = " or ".join(f"'{f}'" for f in rec.follows)
+            raise CompositionError(f"composition '{text}': '{t}' must come first or after {after}, not after '{prev}'")
+        if rec.holds_in and prev is not None and not SKILL_TABLE[prev].holds_out:
             raise CompositionError(f"composition '{text}': '{t}' needs a held object, but '{prev}' ends with the hand free")
     return tokens
 

@@ -30,6 +30,7 @@ import dataclasses
 import math
 import os
 import warnings
+from collections.abc import Callable
 
 import numpy as np
 
@@ -1412,17 +1413,57 @@ def regrasp(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, start_pose=N
     raise SkillRejected("regrasp: no grasp chain found")
 
 
-SKILLS = {
-    "freemove": free_move,
-    "grasp": grasp,
-    "place": place,
-    "move": move,
-    "catch": catch,
-    "throw": throw,
-    "rotate": rotate,
-    "general_rotate": general_rotate,
-    "regrasp": regrasp,
-}
-"""Skill name -> generator. The paper's eight meta-skills plus ``general_rotate`` (the appendix's variant)."""
+# ==========================================================================================================
+# the skill records
+# ==========================================================================================================
+@dataclasses.dataclass(frozen=True)
+class Skill:
+    """One meta-skill: its generator, its place in a composition's grammar (:mod:`.compose`), the paper rule its
+    episodes are scored by (:mod:`hot_warp.protocol`) and what its clips get in training (``hot_warp.config.skill_terms``)."""
+
+    name: str
+    generator: Callable[..., dict]
+    """``(rng, spec, grasps, rest_poses, obj, cfg, **constraints) -> clip`` (module docstring)."""
+    holds_in: bool
+    """The clip starts with the hand holding the object."""
+    holds_out: bool
+    """The clip ends with the hand holding the object."""
+    follows: tuple[str, ...] | None = None
+    """Inside a composition, the skills it may come right after (``()``: first only; ``None``: any whose end fits
+    ``holds_in``); it may always come first."""
+    last: bool = False
+    """Comes last in a composition (the object is left flying)."""
+    paper_rule: str = "move"
+    """The paper rule its episodes are scored by (``hot_warp.protocol.SKILLS``; Move's where the paper has none)."""
+    lam_p: float | None = None
+    """λ of the hand-keypoint reward term (None: ``RewardConfig.lam_p``)."""
+    lam_r: float | None = None
+    """λ of the finger-angle reward term (None: ``RewardConfig.lam_r``)."""
+    perturb_prob: float | None = None
+    """Probability that a reset is perturbed (None: ``PerturbConfig.prob``)."""
+    wrist_perturb: bool = False
+    """A perturbed reset also offsets the wrist (default of ``PerturbConfig.wrist_skills``)."""
+    pushes: bool = False
+    """The object is pushed while tracking (default of ``PerturbConfig.push_skills``)."""
+
+
+SKILL_TABLE: dict[str, Skill] = {s.name: s for s in (
+    Skill("freemove", free_move, holds_in=False, holds_out=False, follows=("place",)),
+    Skill("grasp", grasp, holds_in=False, holds_out=True, follows=("freemove",), paper_rule="grasp"),
+    Skill("place", place, holds_in=True, holds_out=False, paper_rule="place"),
+    Skill("move", move, holds_in=True, holds_out=True, paper_rule="move", pushes=True),
+    Skill("catch", catch, holds_in=False, holds_out=True, follows=(), paper_rule="catch"),
+    Skill("throw", throw, holds_in=True, holds_out=False, last=True, paper_rule="throw"),
+    Skill("rotate", rotate, holds_in=True, holds_out=True, paper_rule="rotate"),
+    Skill("general_rotate", general_rotate, holds_in=True, holds_out=True),
+    Skill("regrasp", regrasp, holds_in=True, holds_out=True, paper_rule="regrasp", lam_p=200.0, lam_r=200.0, perturb_prob=0.5,
+          wrist_perturb=True),
+)}
+"""Skill name -> its record: the paper's eight meta-skills plus ``general_rotate`` (the appendix's variant). The one
+table that :mod:`.compose`'s grammar, the tracker's per-skill reward weights and perturbations
+(``hot_warp.config.skill_terms``) and the evaluation's paper rules read."""
+
+SKILLS = {name: s.generator for name, s in SKILL_TABLE.items()}
+"""Skill name -> generator (:data:`SKILL_TABLE`'s generators)."""
 
 DEFAULT_SKILLS = ("grasp", "move", "place", "rotate", "catch", "throw", "regrasp", "freemove")

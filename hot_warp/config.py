@@ -6,6 +6,9 @@ import dataclasses
 import math
 
 from .constants import WRIST_ARMATURE
+from .hop.skills import SKILL_TABLE, Skill
+
+_REGRASP = SKILL_TABLE["regrasp"]
 
 
 @dataclasses.dataclass
@@ -81,8 +84,11 @@ class RewardConfig:
 
     lam_p: float = 20.0
     lam_r: float = 20.0
-    lam_p_regrasp: float = 200.0
-    lam_r_regrasp: float = 200.0
+    lam_p_regrasp: float = _REGRASP.lam_p
+    """λ_p of ``EnvConfig.regrasp_skill``'s clips: overrides its skill record's (default: the Regrasp record's 200,
+    ``hot_warp.hop.skills.SKILL_TABLE``)."""
+    lam_r_regrasp: float = _REGRASP.lam_r
+    """λ_r of ``EnvConfig.regrasp_skill``'s clips (default: the Regrasp record's 200)."""
     lam_wp: float = 20.0
     lam_wr: float = 20.0
     lam_op: float = 50.0
@@ -128,7 +134,8 @@ class PerturbConfig:
     """Initial-state perturbations (paper Table): probability 0.3 (0.5 for Regrasp), amplitudes below."""
 
     prob: float = 0.3
-    prob_regrasp: float = 0.5
+    prob_regrasp: float = _REGRASP.perturb_prob
+    """Reset perturbation probability of ``EnvConfig.regrasp_skill``'s clips (default: the Regrasp record's 0.5)."""
     amp_dof: float = 0.39269908169872414
     """Finger angle noise, π/8 [rad]."""
     amp_dof_vel: float = 0.1
@@ -146,14 +153,15 @@ class PerturbConfig:
     scale; the paper randomises pushes on Move without numbers)."""
     push_force: float = 2.0
     """Largest push [N] (× curriculum scale): about 40% of the 0.48 kg bottle's weight."""
-    push_skills: tuple[str, ...] = ("move",)
-    """Skills whose clips get pushes."""
+    push_skills: tuple[str, ...] = tuple(n for n, s in SKILL_TABLE.items() if s.pushes)
+    """Skills whose clips get pushes (default: the records with ``Skill.pushes``, Move)."""
     amp_wrist_pos: float = 0.02
     """Wrist start position noise on ``wrist_skills``, U(±amp) per axis [m] (the official release's value)."""
     amp_wrist_rot: float = math.pi / 12
     """Wrist start rotation noise on ``wrist_skills``: angle U(±amp) about a random wrist-frame axis, π/12 [rad]."""
-    wrist_skills: tuple[str, ...] = ("regrasp",)
-    """Skills whose perturbed resets also offset the wrist and its PD target (paper: large wrist reconfiguration)."""
+    wrist_skills: tuple[str, ...] = tuple(n for n, s in SKILL_TABLE.items() if s.wrist_perturb)
+    """Skills whose perturbed resets also offset the wrist and its PD target (paper: large wrist reconfiguration;
+    default: the records with ``Skill.wrist_perturb``, Regrasp)."""
 
 
 @dataclasses.dataclass
@@ -191,6 +199,8 @@ class EnvConfig:
     perturb_scale: float = 1.0
     """Curriculum multiplier on perturbation probability and amplitude (0 disables)."""
     regrasp_skill: str = "regrasp"
+    """The skill whose clips get ``RewardConfig.lam_p_regrasp`` / ``lam_r_regrasp`` and ``PerturbConfig.prob_regrasp``
+    instead of its record's values."""
     obs_mode: str = "hot"
     """The policy's observation set (``hot_warp.kernels.observations.OBS_MODES``): "hot" (wrist-local, the paper's),
     "world" (the same terms in the world frame: no localisation), "skillmimic" (no object keypoints), "dexgen" (no
@@ -229,16 +239,24 @@ class SkillTerms:
 
 
 def skill_terms(cfg: EnvConfig, skill: str) -> SkillTerms:
-    """The per-skill values of ``cfg``, the one place that reads its per-skill fields: ``regrasp_skill`` gets
-    ``RewardConfig.lam_p_regrasp`` / ``lam_r_regrasp`` and ``PerturbConfig.prob_regrasp``; ``PerturbConfig.wrist_skills``
-    get the wrist noise, ``push_skills`` the pushes."""
+    """The reward weights and perturbations of ``skill``'s clips under ``cfg``: its record's
+    (``hot_warp.hop.skills.SKILL_TABLE``; a name without one, e.g. a composition, gets the config's), with the config's
+    per-skill fields as overrides: ``regrasp_skill`` gets ``lam_p_regrasp`` / ``lam_r_regrasp`` / ``prob_regrasp``,
+    ``PerturbConfig.wrist_skills`` the wrist noise, ``push_skills`` the pushes (their defaults are the records')."""
     rc, pc = cfg.reward, cfg.perturb
-    regrasp = skill == cfg.regrasp_skill
+    rec = SKILL_TABLE.get(skill)
+    if skill == cfg.regrasp_skill:
+        lam_p, lam_r, prob = rc.lam_p_regrasp, rc.lam_r_regrasp, pc.prob_regrasp
+    else:
+        rec = rec or Skill(skill, None, holds_in=False, holds_out=False)  # no record: every value the config's
+        lam_p = rc.lam_p if rec.lam_p is None else rec.lam_p
+        lam_r = rc.lam_r if rec.lam_r is None else rec.lam_r
+        prob = pc.prob if rec.perturb_prob is None else rec.perturb_prob
     wrist = skill in tuple(pc.wrist_skills)
     return SkillTerms(
-        lam_p=0.0 if "p" in tuple(rc.off) else rc.lam_p_regrasp if regrasp else rc.lam_p,
-        lam_r=0.0 if "r" in tuple(rc.off) else rc.lam_r_regrasp if regrasp else rc.lam_r,
-        perturb_prob=pc.prob_regrasp if regrasp else pc.prob,
+        lam_p=0.0 if "p" in tuple(rc.off) else lam_p,
+        lam_r=0.0 if "r" in tuple(rc.off) else lam_r,
+        perturb_prob=prob,
         amp_wrist_pos=pc.amp_wrist_pos if wrist else 0.0,
         amp_wrist_rot=pc.amp_wrist_rot if wrist else 0.0,
         push_force=pc.push_force if skill in tuple(pc.push_skills) else 0.0,

@@ -25,9 +25,9 @@ from .assets.atomic import atomic_write_text
 from .config import EnvConfig, from_dict
 from .env import TrackingEnv
 from .hop.clips import CLIP_KEYS, FRAME_KEYS, ClipDataset
+from .hop.skills import SKILL_TABLE
 from .policy import load_actor
 from .progress import progress
-from .protocol import SKILLS as PAPER_RULES
 from .protocol import Trace, episode_success, paper_e_op, reference_trace
 from .runs import device_name, read_run_config
 
@@ -150,8 +150,8 @@ def rollout(env, clip_ids: list[int], seeds: int, policy=None, starts=(0,), hori
 
 def paper_rollout(env, clip_ids: list[int], seeds: int, policy=None, desc: str = "paper") -> dict[int, list[dict]]:
     """Roll out each clip ``seeds`` times from frame 0 to its end in ``env`` (:func:`make_paper_env`: padded clips, no
-    failure thresholds, no perturbation) and score each episode by its skill's paper rule (:mod:`hot_warp.protocol`;
-    a skill without one by Move's). Return per-clip lists of ``{"success", "steps", "length", "e_op", "e_or", "e_h"}``
+    failure thresholds, no perturbation) and score each episode by its skill's paper rule (:mod:`hot_warp.protocol`; the
+    skill record's ``paper_rule``, Move's for a skill without one and for a composition). Return per-clip lists of ``{"success", "steps", "length", "e_op", "e_or", "e_h"}``
     (errors the episode's means: the paper's E_op [cm], E_or [deg], E_h [cm]) and ``reference``: whether the clip's
     own reference passes the rule (:func:`~hot_warp.protocol.reference_trace`). A world that blows up ends its trace
     there (the steps it did not reach fail)."""
@@ -194,7 +194,7 @@ def paper_rollout(env, clip_ids: list[int], seeds: int, policy=None, desc: str =
             trace = Trace(wrist_pos=wrist[:k, i], obj_pos=obj[:k, i], obj_vel=vel[:k, i], e_op=e_op, e_or=np.degrees(err[:k, i, 1]),
                           e_h=100.0 * err[:k, i, 2], table_height=0.0, length=ln)
             skill = env.ref.skills[env.ref.skill_id[c]]
-            rule = skill if skill in PAPER_RULES else "move"
+            rule = SKILL_TABLE[skill].paper_rule if skill in SKILL_TABLE else "move"  # a composition: Move's
 
             def mean(x):
                 return float(np.mean(x)) if len(x) else math.nan

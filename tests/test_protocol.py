@@ -33,6 +33,14 @@ def test_a_perfect_rollout_succeeds_under_every_rule(skill):
     assert episode_success(skill, trace(3 * length))  # scaled frames
 
 
+def test_every_skill_record_names_a_rule():
+    """The eval scores a skill by its record's ``paper_rule``; each rule is its own skill's (Move's for the others)."""
+    from hot_warp.hop.skills import SKILL_TABLE
+
+    assert {r.paper_rule for r in SKILL_TABLE.values()} <= set(SKILLS)
+    assert all(SKILL_TABLE[s].paper_rule == s for s in SKILLS)
+
+
 def test_grasp_counts_more_than_120_of_180_passing_steps():
     # slow (|v| <= 0.2) before step 50, then near, lifted >= 0.1 m, not sliding (vz is free then)
     assert episode_success("grasp", trace(180, obj_vel__z=[(0, 179, 0.5)], obj_pos__x=[(50, 58, 0.4)]))  # 121 pass

@@ -116,6 +116,29 @@ def _two_skill_clips(frames: int = 20) -> dict:
     return out
 
 
+def test_skill_terms_come_from_the_skill_records(monkeypatch):
+    """``skill_terms`` reads each skill's record (``hot_warp.hop.skills.SKILL_TABLE``): the config's per-skill fields
+    default to the records' values and override them; a name without a record (a composition) gets the config's."""
+    import dataclasses
+
+    import hot_warp.config as C
+    from hot_warp.hop.skills import SKILL_TABLE
+
+    rg = SKILL_TABLE["regrasp"]
+    cfg = EnvConfig()
+    assert (cfg.reward.lam_p_regrasp, cfg.reward.lam_r_regrasp, cfg.perturb.prob_regrasp) == (rg.lam_p, rg.lam_r, rg.perturb_prob)
+    assert cfg.perturb.wrist_skills == ("regrasp",) and cfg.perturb.push_skills == ("move",)
+    t = C.skill_terms(cfg, "regrasp")
+    assert (t.lam_p, t.lam_r, t.perturb_prob, t.amp_wrist_pos, t.push_force) == (200.0, 200.0, 0.5, cfg.perturb.amp_wrist_pos, 0.0)
+    assert C.skill_terms(cfg, "move").push_force == cfg.perturb.push_force
+    assert C.skill_terms(cfg, "grasp-move-place") == C.skill_terms(cfg, "grasp")
+    cfg.reward.lam_p_regrasp = 7.0  # the config field overrides the record
+    assert C.skill_terms(cfg, "regrasp").lam_p == 7.0
+    monkeypatch.setattr(C, "SKILL_TABLE", dict(SKILL_TABLE, catch=dataclasses.replace(SKILL_TABLE["catch"], lam_r=3.0, perturb_prob=0.9)))
+    t = C.skill_terms(cfg, "catch")
+    assert (t.lam_p, t.lam_r, t.perturb_prob) == (cfg.reward.lam_p, 3.0, 0.9)
+
+
 def test_env_wrist_noise_on_regrasp_by_default():
     """With the default config a perturbed reset offsets the wrist (and its PD target) on Regrasp clips only; a saved
     config from before ``wrist_skills`` existed loads without wrist noise."""

@@ -460,6 +460,21 @@ def test_bad_compositions_are_rejected(bad):
         parse_composition(bad)
 
 
+def test_the_grammar_reads_the_skill_records(monkeypatch):
+    """HOLD_IN / HOLD_OUT and every transition rule come from ``SKILL_TABLE``: a changed record changes the grammar."""
+    import hot_warp.hop.compose as C
+
+    assert C.HOLD_IN == {n for n, r in S.SKILL_TABLE.items() if r.holds_in}
+    assert C.HOLD_OUT == {n for n, r in S.SKILL_TABLE.items() if r.holds_out}
+    assert S.SKILLS == {n: r.generator for n, r in S.SKILL_TABLE.items()}
+    with pytest.raises(CompositionError, match="'catch' must come first"):
+        parse_composition("grasp-place-catch")
+    monkeypatch.setattr(C, "SKILL_TABLE", dict(S.SKILL_TABLE, catch=dataclasses.replace(S.SKILL_TABLE["catch"], follows=("place",))))
+    assert parse_composition("grasp-place-catch-throw") == ["grasp", "place", "catch", "throw"]
+    with pytest.raises(CompositionError, match="'catch' must come first or after 'place', not after 'move'"):
+        parse_composition("grasp-move-catch")
+
+
 def test_generate_clips_is_deterministic_across_workers(world):
     spec, grasps, rest, obj, cfg = world
     kw = dict(seed=5, skills=("grasp", "catch", "regrasp"), compositions=("grasp-move-place",), cfg=cfg)
