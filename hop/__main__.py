@@ -30,10 +30,21 @@ import sys
 import time
 import warnings
 
-from hot_warp.cli import ArgumentParser, output_dir, run_cli
+from hot_warp.assets.errors import AssetError
+from hot_warp.assets.library import load_hand_spec
+from hot_warp.cli import ArgumentParser, UserError, output_dir, read_json, run_cli
+from hot_warp.constants import REPO_ROOT
 
+from .clips import ClipDataset, format_stats
 from .compose import default_workers
-from .skills import SKILLS
+from .export_usd import export_clip_usd
+from .grasp_set import GRASPS_FILE, GraspSet
+from .keyframes import load_plan, plan_dataset
+from .motion_import import format_report, import_motion, is_mano_topology
+from .prompt import build_prompt, check_scene, plan_loop, run_client, start_pose
+from .rest_poses import find_rest_poses
+from .retarget import keypoint_pairs
+from .skills import SKILLS, ObjectModel, SkillRejected
 from .synth import (
     GATE_CHOICES,
     CliError,
@@ -70,7 +81,7 @@ def cmd_grasps(args) -> None:
 
 def cmd_filter(args) -> None:
     try:
-        from .grasp_filter import filter_grasps, gate_force_closure, verify_grasps  # noqa: PLC0415
+        from .grasp_filter import filter_grasps, gate_force_closure, verify_grasps  # noqa: PLC0415  (Warp, trimesh: --help stays fast; a missing dependency is a CliError)
     except ImportError as e:
         raise CliError(f"grasp filtering is not available ({e})") from None
     quiet_warp()
@@ -102,8 +113,6 @@ def cmd_filter(args) -> None:
 
 
 def cmd_merge(args) -> None:
-    from .grasp_set import GraspSet  # noqa: PLC0415
-
     sets = [load_grasps(path) for path in args.grasps]
     try:
         merged = GraspSet.concat(sets, sources=list(args.grasps))
@@ -117,9 +126,6 @@ def cmd_merge(args) -> None:
 
 
 def cmd_rest_poses(args) -> None:
-    from .rest_poses import find_rest_poses  # noqa: PLC0415
-    from .skills import ObjectModel  # noqa: PLC0415
-
     quiet_warp()
     obj = ObjectModel.load(args.object)
     t0 = time.time()
@@ -143,11 +149,6 @@ def cmd_synth(args) -> None:
 
 
 def cmd_keyframes(args) -> None:
-    from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
-
-    from .keyframes import load_plan, plan_dataset  # noqa: PLC0415
-    from .skills import ObjectModel  # noqa: PLC0415
-
     plan = load_plan(args.plan)
     grasps = load_grasps(args.grasps)
     spec = load_hand_spec(args.hand or grasps.hand)
@@ -175,12 +176,6 @@ def _report_plan_clip(clip) -> None:
 
 def _hand_and_object(hand: str, obj_name: str):
     """(HandSpec, ObjectModel) of installed assets; an unknown name is a one-line error naming --hand / --object."""
-    from hot_warp.assets.errors import AssetError  # noqa: PLC0415
-    from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
-    from hot_warp.cli import UserError  # noqa: PLC0415
-
-    from .skills import ObjectModel  # noqa: PLC0415
-
     try:
         spec = load_hand_spec(hand)
     except AssetError as e:
@@ -193,12 +188,6 @@ def _hand_and_object(hand: str, obj_name: str):
 
 
 def cmd_import_motion(args) -> None:
-    from hot_warp.cli import UserError, read_json  # noqa: PLC0415
-
-    from .clips import ClipDataset  # noqa: PLC0415
-    from .motion_import import format_report, import_motion, is_mano_topology  # noqa: PLC0415
-    from .retarget import keypoint_pairs  # noqa: PLC0415
-
     spec, obj = _hand_and_object(args.hand, args.object)
     if not args.contact_threshold > 0.0:
         raise UserError(f"--contact-threshold {args.contact_threshold:g}: must be > 0 (metres)")
@@ -240,13 +229,6 @@ def cmd_import_motion(args) -> None:
 
 
 def cmd_prompt(args) -> None:
-    from hot_warp.cli import UserError  # noqa: PLC0415
-    from hot_warp.constants import REPO_ROOT  # noqa: PLC0415
-
-    from .grasp_set import GraspSet  # noqa: PLC0415
-    from .keyframes import plan_dataset  # noqa: PLC0415
-    from .prompt import build_prompt, check_scene, plan_loop, run_client, start_pose  # noqa: PLC0415
-
     hand = args.hand or "mano"
     path = args.grasps or os.path.join(REPO_ROOT, "hop", "data", f"grasps_{hand}_{args.object}")
     if not os.path.isdir(path):
@@ -299,13 +281,10 @@ def cmd_prompt(args) -> None:
 
 
 def cmd_stats(args) -> None:
-    from .clips import ClipDataset, format_stats  # noqa: PLC0415
-    from .grasp_set import GRASPS_FILE  # noqa: PLC0415
-
     if not os.path.isdir(args.dataset):
         raise CliError(f"{args.dataset}: no such dataset folder")
     if os.path.exists(os.path.join(args.dataset, GRASPS_FILE)):
-        from .force_closure import force_closure_summary, format_force_closure  # noqa: PLC0415
+        from .force_closure import force_closure_summary, format_force_closure  # noqa: PLC0415  (trimesh: --help stays fast)
 
         grasps = load_grasps(args.dataset)
         summary = {"hand": grasps.hand, "object": grasps.object, "count": len(grasps), "held": int(grasps.held.sum()),
@@ -317,8 +296,6 @@ def cmd_stats(args) -> None:
 
 
 def cmd_export_usd(args) -> None:
-    from .export_usd import export_clip_usd  # noqa: PLC0415
-
     if not os.path.isdir(args.dataset):
         raise CliError(f"{args.dataset}: no such dataset folder")
     if not args.out.endswith((".usda", ".usdc", ".usd")):
@@ -480,10 +457,6 @@ def _run(argv) -> int:
 
 def main(argv=None) -> int:
     """Run the CLI; returns the exit code (0, or 2 for bad input: hot_warp/cli.py)."""
-    from hot_warp.assets.errors import AssetError  # noqa: PLC0415
-
-    from .skills import SkillRejected  # noqa: PLC0415
-
     return run_cli(_run, argv, errors=(AssetError, SkillRejected))
 
 
