@@ -24,6 +24,12 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from hot_warp.assets.atomic import atomic_write_text  # noqa: E402
+from hot_warp.assets.library import load_hand_spec  # noqa: E402
+from hot_warp.hop.compose import generate_clips  # noqa: E402
+from hot_warp.hop.rest_poses import find_rest_poses  # noqa: E402
+from hot_warp.hop.skills import SKILLS, ObjectModel, SkillConfig  # noqa: E402
+from hot_warp.hop.synth import load_grasps, quiet_warp, select_grasps  # noqa: E402
 from hot_warp.progress import QuietAction, progress, write as write_line  # noqa: E402
 
 DEFAULT_KINDS = "freemove,grasp,place,move,catch,throw,rotate,regrasp,grasp-move-place,catch-rotate-move"
@@ -43,12 +49,6 @@ def cpu_name() -> str:
 
 
 def run(args) -> list[dict]:
-    from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
-    from hot_warp.hop.synth import load_grasps, quiet_warp, select_grasps  # noqa: PLC0415
-    from hot_warp.hop.compose import generate_clips  # noqa: PLC0415
-    from hot_warp.hop.rest_poses import find_rest_poses  # noqa: PLC0415
-    from hot_warp.hop.skills import SKILLS, ObjectModel, SkillConfig  # noqa: PLC0415
-
     quiet_warp()
     spec = load_hand_spec(args.hand)
     obj = ObjectModel.load(args.object)
@@ -78,8 +78,6 @@ def run(args) -> list[dict]:
 
 def write(records: list[dict], path: str) -> None:
     """Append ``records`` to the JSON list at ``path`` and rewrite the markdown twin."""
-    from hot_warp.assets.atomic import atomic_write_text  # noqa: PLC0415
-
     old = []
     if os.path.exists(path):
         with open(path) as f:

@@ -45,9 +45,18 @@ import os
 import sys
 import time
 
+import torch
+import warp as wp
+
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from bench.physics_replay import advance_counter_kernel, replay_targets_kernel  # noqa: E402
+from hot_warp.assets.atomic import atomic_write_text  # noqa: E402
+from hot_warp.config import EnvConfig  # noqa: E402
+from hot_warp.env import TrackingEnv  # noqa: E402
 from hot_warp.progress import QuietAction, progress, write as write_line  # noqa: E402
+from hot_warp.runs import device_name, load_split, select_skills  # noqa: E402
+from hot_warp.vecenv import snapshot_observations  # noqa: E402
 
 
 STAGES = ("apply_actions", "physics", "advance_frame", "contacts", "reward", "terminate_reset", "observations")
@@ -98,8 +107,6 @@ def time_stages(stages: list, device, steps: int) -> dict:
     CUDA: each stage captured in its own graph, CUDA events recorded between the graph launches (one sync at
     the end). CPU: wall clock around each stage's plain launches, synchronised after each.
     """
-    import warp as wp  # noqa: PLC0415
-
     total = [0.0] * len(stages)
     if device.is_cuda:
         graphs = []
@@ -135,8 +142,6 @@ def time_stages(stages: list, device, steps: int) -> dict:
 
 def time_plain(fn, device, steps: int) -> float:
     """Mean time per call of ``fn`` as plain launches (no graph) [s]."""
-    import warp as wp  # noqa: PLC0415
-
     fn()
     wp.synchronize_device(device)
     t = time.perf_counter()
@@ -150,10 +155,6 @@ def time_snapshot(env, steps: int) -> float:
     """Mean time [s] of the rsl-rl adapter's observation snapshot (``hot_warp.vecenv.snapshot_observations``: the
     transposing copy of the feature-major observation into contiguous [N, O] buffers, plus the non-finite check),
     outside the env step. Plain torch calls, timed with device synchronisation around the loop."""
-    import torch  # noqa: PLC0415
-
-    from hot_warp.vecenv import snapshot_observations  # noqa: PLC0415
-
     t = env.torch
     td = {"policy": t["obs"].clone(memory_format=torch.contiguous_format),
           "privileged": t["privileged"].clone(memory_format=torch.contiguous_format)}
@@ -162,16 +163,12 @@ def time_snapshot(env, steps: int) -> float:
 
 def gpu_memory_mb(device) -> tuple:
     """(Warp mempool high-water mark, Warp mempool in use) [MiB] on CUDA, (None, None) elsewhere or without a mempool."""
-    import warp as wp  # noqa: PLC0415
-
     if not device.is_cuda or not wp.is_mempool_enabled(device):
         return None, None
     return wp.get_mempool_used_mem_high(device) / 2**20, wp.get_mempool_used_mem_current(device) / 2**20
 
 
 def time_graph(fn, device, steps: int) -> float:
-    import warp as wp  # noqa: PLC0415
-
     if device.is_cuda:
         with wp.ScopedCapture(device=device) as cap:
             fn()
@@ -197,10 +194,6 @@ def time_replay(env, steps: int) -> float:
     have (2.7 of 128 worlds a step on MANO Grasp clips, docs/experiments/env-throughput.md), so this baseline errs
     towards more solver work, i.e. a smaller MDP share.
     """
-    import warp as wp  # noqa: PLC0415
-
-    from bench.physics_replay import advance_counter_kernel, replay_targets_kernel  # noqa: PLC0415
-
     count = steps + 4  # time_graph's 3 warm-up launches (CUDA) or 1 warm-up call (CPU), then `steps`
     n = env.control.joint_target_q.shape[0]
     recorded = wp.empty((count, n), dtype=float, device=env.device)
@@ -229,12 +222,6 @@ def time_replay(env, steps: int) -> float:
 
 def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill: str, substeps: int | None = None,
             contact_gap: float | None = None) -> dict:
-    import warp as wp  # noqa: PLC0415
-
-    from hot_warp.config import EnvConfig  # noqa: PLC0415
-    from hot_warp.env import TrackingEnv  # noqa: PLC0415
-    from hot_warp.runs import device_name  # noqa: PLC0415
-
     t0 = time.perf_counter()
     cfg = EnvConfig(hand=hand, obj=obj, num_envs=worlds, device=device)
     if substeps is not None:
@@ -303,8 +290,6 @@ def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill
         "date": time.strftime("%Y-%m-%d"),
     }
     if env.device.is_cuda:
-        import torch  # noqa: PLC0415
-
         free, total = torch.cuda.mem_get_info(env.device.ordinal)
         rec["gpu_mem_used_mb"] = (total - free) / 2**20
     return rec
@@ -320,15 +305,11 @@ def mdp_fraction_stages(stage_ms: dict) -> float:
 
 def free_env() -> None:
     """Release the last env's buffers (and graphs) so the next world count's memory numbers are its own."""
-    import warp as wp  # noqa: PLC0415
-
     gc.collect()
     wp.synchronize()
 
 
 def write(records: list[dict], path: str) -> None:
-    from hot_warp.assets.atomic import atomic_write_text  # noqa: PLC0415
-
     old = []
     if os.path.exists(path):
         with open(path) as f:
@@ -377,10 +358,10 @@ def plot(records: list[dict], path: str) -> None:
     """env-steps/s vs worlds (log-log), one line per device, hand, substeps and contact gap, physics alone dashed beside
     it (records of one hand at another gap are another scene: joined into one line they would zig-zag)."""
     try:
-        import matplotlib  # noqa: PLC0415
+        import matplotlib  # noqa: PLC0415  (matplotlib: optional, the dev extra)
 
         matplotlib.use("Agg")
-        import matplotlib.pyplot as plt  # noqa: PLC0415
+        import matplotlib.pyplot as plt  # noqa: PLC0415  (matplotlib: optional, the dev extra)
     except ImportError:  # plotting is optional; the JSON and markdown are the record
         return
     fig, ax = plt.subplots(figsize=(7.6, 5.2))
@@ -424,7 +405,6 @@ def main(argv=None) -> int:
     p.add_argument("--json", default=None, help="merge records into this JSON file (+ .md twin)")
     p.add_argument("--quiet", action=QuietAction, help="no progress bar (it is drawn only on a terminal)")
     args = p.parse_args(argv)
-    from hot_warp.runs import load_split, select_skills  # noqa: PLC0415
 
     ds = load_split(args.data, "train")
     if ds is None:

@@ -36,19 +36,24 @@ import sys
 import time
 
 import numpy as np
+import torch
+import warp as wp
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+import newton  # noqa: E402
+from hot_warp.assets.atomic import atomic_write_text  # noqa: E402
+from hot_warp.hop.force_closure import grasp_epsilons  # noqa: E402
+from hot_warp.hop.grasp_filter import HoldTestConfig, filter_grasps  # noqa: E402
+from hot_warp.hop.grasp_synthesis import SynthesisConfig, passes_thresholds, quality_thresholds, synthesize_grasps  # noqa: E402
+from hot_warp.hop.grasp_synthesis import gate_thresholds as hop_gate  # noqa: E402
 from hot_warp.progress import QuietAction, progress  # noqa: E402
 
 
 def device_name(device: str) -> str:
     """Human-readable accelerator (or CPU) name of a torch/Warp device string."""
-    import torch  # noqa: PLC0415
-
     if device.startswith("cuda") and torch.cuda.is_available():
         return torch.cuda.get_device_name(torch.device(device))
-    import warp as wp  # noqa: PLC0415
 
     try:
         return f"{wp.get_device(device).name} ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)"
@@ -59,21 +64,11 @@ def device_name(device: str) -> str:
 def gate_thresholds(gate: str, overrides: list[str]) -> tuple[dict[str, float], tuple[str, ...]]:
     """The hold test's gate (:func:`hot_warp.hop.grasp_synthesis.gate_thresholds`, shared with ``hop grasps`` and
     ``hop filter``)."""
-    from hot_warp.hop.grasp_synthesis import gate_thresholds as hop_gate  # noqa: PLC0415
-
     return hop_gate(gate, overrides)
 
 
 def run(args) -> dict:
     """One benchmark record."""
-    import torch  # noqa: PLC0415
-    import warp as wp  # noqa: PLC0415
-
-    import newton  # noqa: PLC0415
-    from hot_warp.hop.force_closure import grasp_epsilons  # noqa: PLC0415
-    from hot_warp.hop.grasp_filter import HoldTestConfig, filter_grasps  # noqa: PLC0415
-    from hot_warp.hop.grasp_synthesis import SynthesisConfig, passes_thresholds, quality_thresholds, synthesize_grasps  # noqa: PLC0415
-
     syn_cfg = SynthesisConfig(num_contacts=args.contacts, w_eps=args.w_eps, energy_backend=args.energy_backend)
     hold_cfg = HoldTestConfig(verify=args.verify)
 
@@ -177,8 +172,6 @@ def run(args) -> dict:
 
 def write(record: dict, path: str) -> None:
     """Append ``record`` to the JSON list at ``path`` and rewrite the markdown twin."""
-    from hot_warp.assets.atomic import atomic_write_text  # noqa: PLC0415
-
     records = []
     if os.path.exists(path):
         with open(path) as f:

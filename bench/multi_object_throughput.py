@@ -26,19 +26,26 @@ import argparse
 import datetime
 import json
 import os
+import platform
 import sys
 import time
 
 import numpy as np
+import warp as wp
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from hot_warp.assets.hand_spec import keypoint_positions  # noqa: E402
+from hot_warp.assets.library import load_hand_spec, object_meta  # noqa: E402
+from hot_warp.config import EnvConfig  # noqa: E402
+from hot_warp.constants import REPO_ROOT  # noqa: E402
+from hot_warp.env import TrackingEnv  # noqa: E402
+from hot_warp.hop.grasp_set import GraspSet  # noqa: E402
+from hot_warp.rotations import quat_mul, quat_rotate  # noqa: E402
 
 
 def hover_clips(hand: str, obj: str, frames: int = 60, num_clips: int = 4) -> dict:
     """The open hand moving 5 cm in the air beside the object resting on the table, one clip per y offset."""
-    from hot_warp.assets.hand_spec import keypoint_positions  # noqa: PLC0415
-    from hot_warp.assets.library import load_hand_spec, object_meta  # noqa: PLC0415
-
     spec, meta = load_hand_spec(hand), object_meta(obj)
     clips = []
     for c in range(num_clips):
@@ -55,12 +62,6 @@ def hover_clips(hand: str, obj: str, frames: int = 60, num_clips: int = 4) -> di
 
 def held_clips(hand: str, obj: str, frames: int = 60, num_clips: int = 4) -> dict:
     """The embedded MANO/bottle grasps on ``obj``, which moves 12 cm in the air (every fingertip labelled in contact)."""
-    from hot_warp.assets.hand_spec import keypoint_positions  # noqa: PLC0415
-    from hot_warp.assets.library import load_hand_spec  # noqa: PLC0415
-    from hot_warp.constants import REPO_ROOT  # noqa: PLC0415
-    from hot_warp.hop.grasp_set import GraspSet  # noqa: PLC0415
-    from hot_warp.rotations import quat_mul, quat_rotate  # noqa: PLC0415
-
     if hand != "mano":
         raise SystemExit("error: --scene held uses the embedded MANO grasps (--hand mano)")
     grasps = GraspSet.load(os.path.join(REPO_ROOT, "hop", "data", "grasps_mano_bottle"))
@@ -92,8 +93,6 @@ def _dataset(clips: list, skill: str, obj: str) -> dict:
 def time_env(env, steps: int, warmup: int) -> tuple[float, float, float]:
     """(first steps [s], wall seconds per step, process CPU seconds per step): ``warmup`` Open-Loop steps (compile,
     capture), then ``steps`` timed."""
-    import warp as wp  # noqa: PLC0415
-
     env.reset()
     t0 = time.perf_counter()
     for _ in range(warmup):
@@ -108,10 +107,6 @@ def time_env(env, steps: int, warmup: int) -> tuple[float, float, float]:
 
 
 def device_label(device: str) -> str:
-    import platform  # noqa: PLC0415
-
-    import warp as wp  # noqa: PLC0415
-
     d = wp.get_device(device)
     return d.name if d.is_cuda else f"cpu ({platform.machine()}, {os.cpu_count()} cores)"
 
@@ -128,11 +123,6 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--json", default="/tmp/hot_warp_bench/multi_object_throughput.json")
     args = ap.parse_args(argv)
-
-    import warp as wp  # noqa: PLC0415
-
-    from hot_warp.config import EnvConfig  # noqa: PLC0415
-    from hot_warp.env import TrackingEnv  # noqa: PLC0415
 
     wp.config.quiet = True
     objects = tuple(o.strip() for o in args.objects.split(",") if o.strip())

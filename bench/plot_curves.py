@@ -13,7 +13,7 @@ TAGS = ("Train/mean_reward", "/reward/total", "/metrics/frame_success", "/metric
 
 
 def load_scalars(path: str) -> dict:
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator  # noqa: PLC0415
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator  # noqa: PLC0415  (tensorboard: optional, the dev extra)
 
     files = sorted(glob.glob(os.path.join(path, "**", "events.out.tfevents.*"), recursive=True))
     if not files:
@@ -33,10 +33,10 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True)
     p.add_argument("--title", default="")
     args = p.parse_args(argv)
-    import matplotlib  # noqa: PLC0415
+    import matplotlib  # noqa: PLC0415  (matplotlib: optional, the dev extra)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib.pyplot as plt  # noqa: PLC0415  (matplotlib: optional, the dev extra)
 
     sc = load_scalars(args.path)
     tags = [t for t in TAGS if t in sc] or sorted(sc)[:4]

@@ -72,11 +72,22 @@ import time
 from typing import Any, Callable
 
 import numpy as np
+import torch
+import warp as wp
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
+from bench import kernel_twins as kt  # noqa: E402
+from hot_warp.assets.library import load_hand_spec, object_meta  # noqa: E402
+from hot_warp.config import EnvConfig  # noqa: E402
+from hot_warp.kernels.action import apply_actions_kernel  # noqa: E402
+from hot_warp.kernels.contacts import fingertip_contacts_kernel  # noqa: E402
+from hot_warp.kernels.observations import compute_observations_kernel, compute_observations_rows_kernel, obs_items, obs_layout  # noqa: E402
+from hot_warp.kernels.reset import REST_CLEARANCE, advance_and_terminate_kernel, advance_frame_kernel, reset_fingers_kernel, reset_worlds_kernel  # noqa: E402
+from hot_warp.kernels.reward import METRIC_NAMES, NUM_TERMS, compute_reward_kernel, launch_reward  # noqa: E402
 from hot_warp.progress import QuietAction, progress, write as write_line  # noqa: E402
+from hot_warp.rotations import euler_xyz_from_quat, quat_from_euler_xyz, quat_from_rotvec, quat_mul, quat_normalize, quat_rotate  # noqa: E402
 
 KERNELS = ("apply_actions", "compute_observations", "compute_observations_rows", "compute_reward", "fingertip_contacts",
            "reset_worlds", "advance_and_terminate", "advance_frame")
@@ -132,12 +143,8 @@ class Model:
 def load_model() -> Model:
     """MANO topology from the hand spec and the bottle's keypoints (synthetic stand-ins of the same sizes if the
     assets cannot be read)."""
-    from hot_warp.config import EnvConfig  # noqa: PLC0415
-
     cfg = EnvConfig()
     try:
-        from hot_warp.assets.library import load_hand_spec, object_meta  # noqa: PLC0415
-
         spec = load_hand_spec("mano")
         names = [b.name for b in spec.bodies]
         idx = {b: i for i, b in enumerate(names)}
@@ -170,11 +177,6 @@ def load_model() -> Model:
 # ---------------------------------------------------------------------------------------------------------------
 def build_scene(n: int, model: Model, seed: int) -> dict:
     """Reference bank (smooth random walks cut into clips) and N worlds tracking it with per-world error scales."""
-    import torch  # noqa: PLC0415
-
-    from bench import kernel_twins as kt  # noqa: PLC0415
-    from hot_warp.rotations import euler_xyz_from_quat, quat_from_euler_xyz, quat_from_rotvec, quat_mul, quat_normalize, quat_rotate  # noqa: PLC0415
-
     g = torch.Generator().manual_seed(seed * 1000003 + n)
     f64 = torch.float64
 
@@ -394,9 +396,6 @@ def _uniq(*idx) -> int:
 
 
 def case_apply_actions(c: Ctx) -> Case:
-    from bench import kernel_twins as kt  # noqa: PLC0415
-    from hot_warp.kernels.action import apply_actions_kernel  # noqa: PLC0415
-
     wp, m, S, n = c.wp, c.model, c.S, c.S["n"]
     ac = m.cfg.action
     D = m.num_fingers
@@ -448,9 +447,6 @@ def case_apply_actions(c: Ctx) -> Case:
 def case_compute_observations(c: Ctx, feature_major: bool = True) -> Case:
     """The env's kernel (one thread per world writing feature-major [O, N] / [P, N] columns), or (``feature_major``
     False) the bench-only row-major (world, item) kernel, the env's former layout."""
-    from bench import kernel_twins as kt  # noqa: PLC0415
-    from hot_warp.kernels.observations import compute_observations_kernel, compute_observations_rows_kernel, obs_items, obs_layout  # noqa: PLC0415
-
     name = "compute_observations" if feature_major else "compute_observations_rows"
     kernel = compute_observations_kernel if feature_major else compute_observations_rows_kernel
 
@@ -496,9 +492,6 @@ def case_compute_observations(c: Ctx, feature_major: bool = True) -> Case:
 
 
 def case_compute_reward(c: Ctx) -> Case:
-    from bench import kernel_twins as kt  # noqa: PLC0415
-    from hot_warp.kernels.reward import METRIC_NAMES, NUM_TERMS, compute_reward_kernel, launch_reward  # noqa: PLC0415
-
     wp, m, S, n = c.wp, c.model, c.S, c.S["n"]
     D, F = m.num_fingers, m.tips
     rc, tc = m.cfg.reward, m.cfg.termination
@@ -558,9 +551,6 @@ def case_compute_reward(c: Ctx) -> Case:
 
 
 def case_fingertip_contacts(c: Ctx) -> Case:
-    from bench import kernel_twins as kt  # noqa: PLC0415
-    from hot_warp.kernels.contacts import fingertip_contacts_kernel  # noqa: PLC0415
-
     wp, m, n = c.wp, c.model, c.S["n"]
     F = m.tips
     thr = float(m.cfg.contact_force_threshold)
@@ -616,9 +606,6 @@ def case_fingertip_contacts(c: Ctx) -> Case:
 
 
 def case_reset_worlds(c: Ctx) -> Case:
-    from bench import kernel_twins as kt  # noqa: PLC0415
-    from hot_warp.kernels.reset import REST_CLEARANCE, reset_fingers_kernel, reset_worlds_kernel  # noqa: PLC0415
-
     wp, torch, m, S, n = c.wp, c.torch, c.model, c.S, c.S["n"]
     D, F = m.num_fingers, m.tips
     pc = m.cfg.perturb
@@ -777,9 +764,6 @@ def _terminate_inputs(c: Ctx):
 
 
 def case_advance_and_terminate(c: Ctx) -> Case:
-    from bench import kernel_twins as kt  # noqa: PLC0415
-    from hot_warp.kernels.reset import advance_and_terminate_kernel  # noqa: PLC0415
-
     wp, m, S, n = c.wp, c.model, c.S, c.S["n"]
     tc = m.cfg.termination
     bq, bqd, jq, jqd, reward = _terminate_inputs(c)
@@ -820,9 +804,6 @@ def case_advance_and_terminate(c: Ctx) -> Case:
 
 
 def case_advance_frame(c: Ctx) -> Case:
-    from bench import kernel_twins as kt  # noqa: PLC0415
-    from hot_warp.kernels.reset import advance_frame_kernel  # noqa: PLC0415
-
     wp, S, n = c.wp, c.S, c.S["n"]
     W = dict(frame=c.w(S["env_frame"]), step=c.w(S["env_step"]), last=c.w(S["env_last"]), first=c.w(S["env_first"]),
              phase=wp.zeros(n, dtype=float, device=c.device))
@@ -1028,11 +1009,11 @@ def write_outputs(records: list[dict], path: str, command: str) -> list[dict]:
 
 
 def plot(records: list[dict], path: str) -> None:
-    import matplotlib  # noqa: PLC0415
+    import matplotlib  # noqa: PLC0415  (matplotlib: optional, the dev extra)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-    from matplotlib.ticker import FuncFormatter, NullFormatter  # noqa: PLC0415
+    import matplotlib.pyplot as plt  # noqa: PLC0415  (matplotlib: optional, the dev extra)
+    from matplotlib.ticker import FuncFormatter, NullFormatter  # noqa: PLC0415  (matplotlib: optional, the dev extra)
 
     kernels = [k for k in KERNELS if any(r["kernel"] == k for r in records)]
     devices = sorted({r["device"] for r in records})
@@ -1114,7 +1095,7 @@ def parse_args(argv=None):
 
 def _warp_initialised() -> bool:
     try:
-        from warp._src import context  # noqa: PLC0415
+        from warp._src import context  # noqa: PLC0415  (Warp's private layout: missing means not initialised)
 
         return context.runtime is not None
     except Exception:  # noqa: BLE001
@@ -1142,8 +1123,6 @@ def main(argv=None) -> list[dict]:
 
 
 def _run(args, argv) -> list[dict]:
-    import warp as wp  # noqa: PLC0415
-
     wp.config.quiet = True  # Warp < 1.19
     if hasattr(wp, "LOG_WARNING"):
         wp.config.log_level = wp.LOG_WARNING  # no init banner / per-module load lines (compile is timed here)
@@ -1155,7 +1134,6 @@ def _run(args, argv) -> list[dict]:
             cache_dir = args._cache_dir = tempfile.mkdtemp(prefix="hot_warp_bench_kcache_")
             wp.config.kernel_cache_dir = cache_dir
     wp.init()
-    import torch  # noqa: PLC0415
 
     if args.device == "cuda":
         if not wp.is_cuda_available():
@@ -1173,9 +1151,9 @@ def _run(args, argv) -> list[dict]:
     torch.set_num_threads(args.torch_threads)
     if args.torch_compile:
         try:  # one compiled twin serves every world count (a recompile per new shape, then dynamic shapes)
-            import torch._dynamo  # noqa: PLC0415
+            from torch import _dynamo  # noqa: PLC0415  (torch._dynamo: only --torch-compile, and it may be missing)
 
-            torch._dynamo.config.cache_size_limit = max(torch._dynamo.config.cache_size_limit, 64)
+            _dynamo.config.cache_size_limit = max(_dynamo.config.cache_size_limit, 64)
         except (ImportError, AttributeError):
             pass
     model = load_model()

@@ -12,6 +12,7 @@ first and last training frame success and reward, and the warm start's wall time
 
 import argparse
 import datetime
+import glob
 import json
 import os
 import statistics
@@ -28,9 +29,7 @@ def _wall(path: str) -> tuple[float, int]:
     A resumed run writes one event file per process; summing per file leaves out the gaps between calls (machine
     staging, env build, warm start) that the span from the first to the last event would count.
     """
-    import glob  # noqa: PLC0415
-
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator  # noqa: PLC0415
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator  # noqa: PLC0415  (tensorboard: optional, the dev extra)
 
     total, files = 0.0, 0
     for f in glob.glob(os.path.join(path, "**", "events.out.tfevents.*"), recursive=True):

@@ -158,7 +158,7 @@ def sync(device: str) -> None:
 
 def profile_iteration(runner, path: str) -> str:
     """torch.profiler over one iteration: the 40 costliest ops by device time (CPU time on CPU) written to ``path``."""
-    from torch.profiler import ProfilerActivity, profile  # noqa: PLC0415
+    from torch.profiler import ProfilerActivity, profile  # noqa: PLC0415  (torch.profiler: only --profile)
 
     cuda = str(runner.device).startswith("cuda")
     acts = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if cuda else [])

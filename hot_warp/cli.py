@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import glob
+import json
 import os
 import shutil
 import sys
@@ -113,8 +115,6 @@ def output_dir(path: str, arg: str = "--out", keep: tuple[str, ...] = ()):
     Raises:
         UserError: ``path`` exists and is not a folder.
     """
-    import glob  # noqa: PLC0415
-
     path = os.path.abspath(path)
     if os.path.exists(path) and not os.path.isdir(path):
         raise UserError(f"{arg} {path}: exists and is not a folder")
@@ -163,8 +163,6 @@ def require_file(path: str, what: str, arg: str | None = None) -> str:
 
 def read_json(path: str, what: str = "JSON file") -> dict:
     """The JSON object in ``path``; a :class:`UserError` naming the file when it is missing, unreadable or no object."""
-    import json  # noqa: PLC0415
-
     try:
         with open(path) as f:
             data = json.load(f)

@@ -272,7 +272,10 @@ def test_kernels_and_hop_are_never_top_level_packages():
                                     # the hop / bench / asset modules cleaned since (issue 41 item 4)
                                     "hot_warp.hop.grasp_synthesis", "hot_warp.hop.grasp_filter", "hot_warp.hop.rest_poses",
                                     "hot_warp.hop.force_closure", "hot_warp.hop.motion_import", "hot_warp.hop.export_usd",
-                                    "hot_warp.hop.__main__"])
+                                    "hot_warp.hop.__main__", "hot_warp.cli", "hot_warp.assets.atomic", "hot_warp.assets.mano_hand",
+                                    "bench.run", "bench.env_throughput", "bench.grasp_bench", "bench.clip_bench",
+                                    "bench.multi_object_throughput", "bench.train_record", "bench.train_throughput",
+                                    "bench.plot_curves"])
 def test_module_level_imports_in_the_runs_and_policy_modules(module):
     """Rule 7, for the modules of the runs/policy split: a function-local import only for an optional dependency or
     an import-time cost (marked ``# noqa: PLC0415`` with the reason in parentheses)."""

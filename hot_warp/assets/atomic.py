@@ -4,6 +4,10 @@ checked ``.npz`` and JSON reads (a truncated or foreign file is a ``ValueError``
 import json
 import os
 import tempfile
+import zipfile
+import zlib
+
+import numpy as np
 
 
 def atomic_write_bytes(path: str, data: bytes) -> None:
@@ -47,11 +51,6 @@ def read_npz(path: str, what: str = "arrays") -> dict:
     Raises:
         ValueError: ``{path}: cannot read {what}: ...`` for a missing, truncated, corrupt or non-zip file.
     """
-    import zipfile  # noqa: PLC0415
-    import zlib  # noqa: PLC0415
-
-    import numpy as np  # noqa: PLC0415
-
     try:
         with np.load(path, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}

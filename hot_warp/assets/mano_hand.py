@@ -25,7 +25,7 @@ import math
 import numpy as np
 
 from ..constants import MANO_KEYPOINT_NAMES
-from .hand_spec import BodySpec, Box, Capsule, DofSpec, HandSpec, Keypoint, frame_from_x
+from .hand_spec import BodySpec, Box, Capsule, DofSpec, HandSpec, Keypoint, frame_from_x, keypoint_positions
 
 # Phalanx lengths (proximal, middle, distal) [m] and radii [m] per finger.
 FINGER_LENGTHS = {
@@ -157,8 +157,6 @@ def build_mano_spec() -> HandSpec:
 
 def anthropometrics(spec: HandSpec | None = None) -> dict[str, float]:
     """Zero-pose measurements [m] of a MANO-topology hand, for checking against published ranges."""
-    from .hand_spec import keypoint_positions
-
     spec = spec or build_mano_spec()
     kp = keypoint_positions(spec, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(spec.num_finger_dofs))
     idx = {n: i for i, n in enumerate(MANO_KEYPOINT_NAMES)}
