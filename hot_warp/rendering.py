@@ -19,8 +19,12 @@ from __future__ import annotations
 import math
 import os
 
+import mujoco
+import newton
 import numpy as np
+from newton.solvers import SolverMuJoCo
 
+from .assets.library import hand_usd_path, object_usd_path
 from .progress import progress
 
 SIM_HAND_RGBA = (0.93, 0.72, 0.58, 1.0)
@@ -45,11 +49,11 @@ def _gl_context(width: int, height: int):
     ``mujoco.Renderer``, whose backend is fixed when ``mujoco`` is first imported)."""
     backend = _gl_backend()
     if backend == "egl":
-        from mujoco.egl import GLContext  # noqa: PLC0415
+        from mujoco.egl import GLContext  # noqa: PLC0415  (the MUJOCO_GL backend is chosen at run time)
     elif backend == "osmesa":
-        from mujoco.osmesa import GLContext  # noqa: PLC0415
+        from mujoco.osmesa import GLContext  # noqa: PLC0415  (the MUJOCO_GL backend is chosen at run time)
     elif backend in ("glfw", "glx", "1", "on", "true", "enable", "enabled"):
-        from mujoco.glfw import GLContext  # noqa: PLC0415
+        from mujoco.glfw import GLContext  # noqa: PLC0415  (the MUJOCO_GL backend is chosen at run time)
     else:
         raise ValueError(f"MUJOCO_GL={backend}: expected egl, osmesa or glfw")
     try:
@@ -62,11 +66,6 @@ def _gl_context(width: int, height: int):
 def scene_model(hand: str, obj: str, device: str = "cpu"):
     """A one-world Newton model of ``hand`` and ``obj`` as the env builds them (for kinematic playback without an env);
     returns ``(model, bodies_per_world, coords_per_world)``."""
-    import newton  # noqa: PLC0415
-    from newton.solvers import SolverMuJoCo  # noqa: PLC0415
-
-    from .assets.library import hand_usd_path, object_usd_path  # noqa: PLC0415
-
     world = newton.ModelBuilder()
     SolverMuJoCo.register_custom_attributes(world)
     world.add_usd(hand_usd_path(hand), enable_self_collisions=False)
@@ -91,9 +90,6 @@ class SceneRenderer:
     """
 
     def __init__(self, model, bodies_per_world: int, width: int = 640, height: int = 480, ghost: bool = True):
-        import mujoco  # noqa: PLC0415
-        import newton  # noqa: PLC0415
-
         self.width, self.height = int(width), int(height)
         self.bodies = int(bodies_per_world)
         spec = mujoco.MjSpec()
@@ -271,7 +267,7 @@ def write_video(frames, path: str, fps: float) -> None:
     tmp = f"{path}.tmp{ext}"
     try:
         if ext == ".mp4":
-            import imageio.v2 as imageio  # noqa: PLC0415
+            import imageio.v2 as imageio  # noqa: PLC0415  (imageio: optional, the render extra)
 
             h, w = frames[0].shape[:2]
             if h % 2 or w % 2:  # yuv420p needs even sizes
@@ -281,7 +277,7 @@ def write_video(frames, path: str, fps: float) -> None:
                 for f in frames:
                     writer.append_data(f)
         elif ext == ".gif":
-            from PIL import Image  # noqa: PLC0415
+            from PIL import Image  # noqa: PLC0415  (Pillow: optional, the render extra)
 
             images = [Image.fromarray(f).quantize(colors=128, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE) for f in frames]
             images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=round(1000.0 / fps), loop=0, optimize=True)

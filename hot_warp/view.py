@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         raise UserError("--num-envs must be >= 1, --spacing > 0 and --seconds >= 0")
     cfg, ds = playback_setup(args.data, args.checkpoint, args.hand, args.object, [s for s in args.skills.split(",") if s])
     try:
-        from newton.viewer import ViewerViser  # noqa: PLC0415
+        from newton.viewer import ViewerViser  # noqa: PLC0415  (viser: optional, the view extra)
 
         ViewerViser._get_viser()
     except ImportError as e:

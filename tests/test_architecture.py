@@ -275,7 +275,9 @@ def test_kernels_and_hop_are_never_top_level_packages():
                                     "hot_warp.hop.__main__", "hot_warp.cli", "hot_warp.assets.atomic", "hot_warp.assets.mano_hand",
                                     "bench.run", "bench.env_throughput", "bench.grasp_bench", "bench.clip_bench",
                                     "bench.multi_object_throughput", "bench.train_record", "bench.train_throughput",
-                                    "bench.plot_curves"])
+                                    "bench.plot_curves", "hot_warp.assets.__main__", "hot_warp.assets.library", "hot_warp.assets.hand_usd",
+                                    "hot_warp.assets.import_hand", "hot_warp.assets.import_object", "hot_warp.assets.object_usd",
+                                    "hot_warp.assets.drop", "hot_warp.rendering", "hot_warp.view"])
 def test_module_level_imports_in_the_runs_and_policy_modules(module):
     """Rule 7, for the modules of the runs/policy split: a function-local import only for an optional dependency or
     an import-time cost (marked ``# noqa: PLC0415`` with the reason in parentheses)."""

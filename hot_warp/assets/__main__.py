@@ -16,15 +16,16 @@ import sys
 from ..constants import ASSETS_DIR
 from ..cli import ArgumentParser, run_cli
 from .errors import AssetError
+from .hand_usd import write_hand_usd
+from .library import hand_meta, list_hands, list_objects, object_meta
+from .mano_hand import build_mano_spec
 
 
 def _hand_builders():
-    from .mano_hand import build_mano_spec  # noqa: PLC0415
-
     builders = {"mano": build_mano_spec}
     try:
-        from .allegro_hand import build_allegro_spec  # noqa: PLC0415
-        from .shadow_hand import build_shadow_spec  # noqa: PLC0415
+        from .allegro_hand import build_allegro_spec  # noqa: PLC0415  (optional builders: skipped where their importer's dependencies are missing)
+        from .shadow_hand import build_shadow_spec  # noqa: PLC0415  (optional builders: skipped where their importer's dependencies are missing)
 
         builders.update(allegro=build_allegro_spec, shadow=build_shadow_spec)
     except ImportError:
@@ -34,8 +35,6 @@ def _hand_builders():
 
 def build(out: str, only: set[str] | None = None, verbose: bool = True) -> list[str]:
     """Regenerate the built-in assets under ``out`` (byte-for-byte reproducible); return the written paths."""
-    from .hand_usd import write_hand_usd  # noqa: PLC0415
-
     written = []
     for name, fn in _hand_builders().items():
         if only and name not in only:
@@ -44,8 +43,8 @@ def build(out: str, only: set[str] | None = None, verbose: bool = True) -> list[
         if verbose:
             print(f"hand   {name:12s} -> {written[-1]}")
     try:
-        from .object_usd import write_object_usd  # noqa: PLC0415
-        from .objects import OBJECT_NAMES, build_object  # noqa: PLC0415
+        from .object_usd import write_object_usd  # noqa: PLC0415  (trimesh, pxr: the procedural objects, skipped where they are missing)
+        from .objects import OBJECT_NAMES, build_object  # noqa: PLC0415  (trimesh, pxr: the procedural objects, skipped where they are missing)
     except ImportError:
         return written
     for name in OBJECT_NAMES:
@@ -58,8 +57,6 @@ def build(out: str, only: set[str] | None = None, verbose: bool = True) -> list[
 
 
 def _list(root: str) -> None:
-    from .library import hand_meta, list_hands, list_objects, object_meta  # noqa: PLC0415
-
     print(f"assets in {root}")
     print("hands:")
     for h in list_hands(root):
@@ -99,13 +96,13 @@ def _run(argv: list[str]) -> int:
     elif args.cmd == "list":
         _list(args.root)
     elif args.cmd == "import-hand":
-        from .import_hand import import_hand  # noqa: PLC0415
+        from .import_hand import import_hand  # noqa: PLC0415  (mujoco, pxr, trimesh: --help stays fast)
 
         if args.path is None and args.mano is None:
             raise AssetError("import-hand: give a hand file PATH or --mano MANO_RIGHT.pkl")
         print(import_hand(args.path, args.name, args.out, mano=args.mano))
     elif args.cmd == "import-object":
-        from .import_object import import_object  # noqa: PLC0415
+        from .import_object import import_object  # noqa: PLC0415  (trimesh, pxr: --help stays fast)
 
         kw = {"scale": args.scale}
         if args.density is not None:

@@ -19,6 +19,7 @@ import os
 import time
 
 import numpy as np
+from pxr import Usd, UsdGeom, UsdPhysics
 
 from ..rotations import quat_from_axis_angle, quat_mul, quat_to_matrix
 from .errors import AssetError
@@ -43,8 +44,6 @@ def collider_support(path: str) -> tuple[np.ndarray, np.ndarray]:
         ``(points (P, 3) [m], radii (P,) [m])``: the collider surface is bounded below by
         ``min_i (R p_i + t)_z - r_i`` for a body pose ``(R, t)`` (exact for meshes, boxes and spheres).
     """
-    from pxr import Usd, UsdGeom, UsdPhysics  # noqa: PLC0415
-
     stage = Usd.Stage.Open(path)
     root = stage.GetDefaultPrim() if stage else None
     if not root:
@@ -112,8 +111,8 @@ def drop_test_many(
         ``final_quat`` (4,) xyzw, ``at_rest`` (speeds below :data:`LIN_REST_TOL` and :data:`ANG_REST_TOL`),
         ``seconds``, ``steps``, ``wall_time`` [s] (of the whole batch).
     """
-    import newton  # noqa: PLC0415
-    import warp as wp  # noqa: PLC0415
+    import newton  # noqa: PLC0415  (Newton: 2 s to import, only the drop simulates)
+    import warp as wp  # noqa: PLC0415  (Warp: with Newton, only the drop simulates)
 
     keys = list(names_or_paths)
     if not keys:

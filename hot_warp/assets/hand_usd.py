@@ -133,7 +133,7 @@ def _joint_frame(dofs: list[DofSpec]) -> np.ndarray:
 
 def write_hand_usd(spec: HandSpec, out_dir: str) -> str:
     """Write ``out_dir/<name>.usda`` and ``out_dir/<name>.json`` atomically; return the USD path."""
-    from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics  # noqa: PLC0415
+    from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics  # noqa: PLC0415  (pxr: hop imports this module through library, rule 5)
 
     spec.validate()
     os.makedirs(out_dir, exist_ok=True)
@@ -253,7 +253,7 @@ def write_hand_usd(spec: HandSpec, out_dir: str) -> str:
 
 
 def _limit(joint, axis: str, low: float, high: float) -> None:
-    from pxr import UsdPhysics  # noqa: PLC0415
+    from pxr import UsdPhysics  # noqa: PLC0415  (pxr: hop imports this module through library, rule 5)
 
     lim = UsdPhysics.LimitAPI.Apply(joint.GetPrim(), axis)
     lim.CreateLowAttr(float(low))
@@ -261,7 +261,7 @@ def _limit(joint, axis: str, low: float, high: float) -> None:
 
 
 def _drive(joint, axis: str, kind: str, ke: float, kd: float, max_force: float) -> None:
-    from pxr import UsdPhysics  # noqa: PLC0415
+    from pxr import UsdPhysics  # noqa: PLC0415  (pxr: hop imports this module through library, rule 5)
 
     drive = UsdPhysics.DriveAPI.Apply(joint.GetPrim(), axis)
     drive.CreateTypeAttr(kind)

@@ -54,8 +54,12 @@ import os
 import re
 import xml.etree.ElementTree as ET
 
+import mujoco
 import numpy as np
+import trimesh
+from pxr import Usd, UsdGeom, UsdPhysics
 
+from ..constants import ASSETS_DIR
 from ..rotations import quat_from_matrix, quat_to_matrix
 from .errors import AssetError
 from .hand_spec import (
@@ -69,6 +73,8 @@ from .hand_spec import (
     capsule_mass_properties,
     box_mass_properties,
 )
+from .hand_usd import write_hand_usd
+from .mano_pkl import build_mano_from_pkl
 
 DEFAULT_EFFORT = 1.0
 """Effort limit [N·m] of a joint whose file gives none."""
@@ -495,8 +501,6 @@ def _mesh_bounds(file: str, scale) -> tuple[np.ndarray, np.ndarray] | None:
     if not file or not os.path.isfile(file):
         return None
     try:
-        import trimesh  # noqa: PLC0415
-
         mesh = trimesh.load(file, force="mesh")
         v = np.asarray(mesh.vertices, dtype=np.float64) * np.asarray(scale, dtype=np.float64)
     except Exception:  # noqa: BLE001 - any reader failure means "unreadable"
@@ -783,8 +787,6 @@ def _mjcf_prepare(path: str, root_el) -> str:
 
 def parse_mjcf(path: str, root_el) -> tuple[list[LinkDesc], list[str]]:
     """Links of an MJCF, compiled by MuJoCo (defaults, frames, angle units resolved). Returns (links, notes)."""
-    import mujoco  # noqa: PLC0415
-
     xml = _mjcf_prepare(path, root_el)
     try:
         m = mujoco.MjModel.from_xml_string(xml)
@@ -930,8 +932,6 @@ def parse_mjcf(path: str, root_el) -> tuple[list[LinkDesc], list[str]]:
 
 def _mjcf_geom(m, gi: int, notes: list[str]) -> tuple[list[Capsule], list[Box], bool]:
     """One compiled MuJoCo geom as colliders in its body frame; flag = placeholder for a missing mesh."""
-    import mujoco  # noqa: PLC0415
-
     gt = mujoco.mjtGeom
     t, size = m.geom_type[gi], np.asarray(m.geom_size[gi], dtype=np.float64)
     p = np.asarray(m.geom_pos[gi], dtype=np.float64)
@@ -976,8 +976,6 @@ def _gf_quat(q) -> np.ndarray:
 
 def parse_usd(path: str) -> tuple[list[LinkDesc], list[str]]:
     """Links of a UsdPhysics articulation (rigid bodies + joints). Returns (links, notes)."""
-    from pxr import Usd, UsdGeom, UsdPhysics  # noqa: PLC0415
-
     try:
         stage = Usd.Stage.Open(path)
     except Exception as e:  # noqa: BLE001 - pxr raises Tf errors with multi-line text
@@ -1160,8 +1158,6 @@ def parse_usd(path: str) -> tuple[list[LinkDesc], list[str]]:
 
 def _usd_collider(g, rel: np.ndarray, mpu: float, notes: list[str]) -> tuple[list[Capsule], list[Box]]:
     """A UsdGeom collider prim as colliders in its body frame (``rel``: 4x4 geom-to-body transform, metres)."""
-    from pxr import UsdGeom  # noqa: PLC0415
-
     m3 = rel[:3, :3]
     scale = np.linalg.norm(m3, axis=0)
     rot = m3 / np.where(scale > 0, scale, 1.0)
@@ -1226,8 +1222,6 @@ def load_hand_spec(path: str, name: str, mano: str | None = None) -> HandSpec:
         AssetError: any bad input (one line naming the file and the problem).
     """
     if mano is not None or (path is not None and str(path).lower().endswith(PKL_EXTENSIONS)):
-        from .mano_pkl import build_mano_from_pkl  # noqa: PLC0415
-
         pkl = mano if mano is not None else path
         if not _IDENT.fullmatch(name):
             raise _err(pkl, f"hand name '{name}' is not a valid identifier (letters, digits, '_'; not starting with a digit)")
@@ -1275,9 +1269,6 @@ def import_hand(path: str | None, name: str, out_dir: str | None = None, mano: s
     Raises:
         AssetError: bad input; nothing is written.
     """
-    from ..constants import ASSETS_DIR  # noqa: PLC0415
-    from .hand_usd import write_hand_usd  # noqa: PLC0415
-
     spec = load_hand_spec(path, name, mano=mano)
     out_dir = out_dir if out_dir is not None else os.path.join(ASSETS_DIR, "hands")
     try:

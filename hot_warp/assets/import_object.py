@@ -18,13 +18,16 @@ CLI::
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import os
 import re
+import sys
 import warnings
 
 import numpy as np
 import trimesh
+from pxr import Usd, UsdGeom, UsdPhysics
 
 from ..rotations import quat_between
 from .errors import AssetError
@@ -37,6 +40,7 @@ from .objects import (
     surface_keypoints,
     validate_asset,
 )
+from .object_usd import objects_dir, write_object_usd
 
 MESH_EXTENSIONS = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
 USD_EXTENSIONS = (".usd", ".usda", ".usdc")
@@ -62,8 +66,6 @@ def _load_trimesh(path: str) -> trimesh.Trimesh:
 
 
 def _load_usd(path: str) -> trimesh.Trimesh:
-    from pxr import Usd, UsdGeom, UsdPhysics  # noqa: PLC0415
-
     try:
         stage = Usd.Stage.Open(path)
     except Exception as e:  # noqa: BLE001 -- pxr raises Tf.ErrorException
@@ -152,7 +154,7 @@ def _hull_pieces(mesh: trimesh.Trimesh, use_coacd, max_hulls: int, path: str) ->
     coacd = None
     if use_coacd is not False:
         try:
-            import coacd  # noqa: PLC0415
+            import coacd  # noqa: PLC0415  (coacd: optional, the import extra)
         except ImportError:
             if use_coacd:
                 raise AssetError(f"{path}: use_coacd=True but the optional 'coacd' package is not installed (pip install coacd)") from None
@@ -322,16 +324,12 @@ def import_object(
         validate_asset(asset, mass_range=None, require_watertight=watertight_visual)
     except ValueError as e:
         raise AssetError(f"{path}: {e}") from e
-    from .object_usd import objects_dir, write_object_usd  # noqa: PLC0415
 
     return write_object_usd(asset, out_dir or objects_dir())
 
 
 def main(argv=None) -> int:
     """CLI entry point: ``python -m hot_warp.assets.import_object PATH --name NAME [--scale S] ...``."""
-    import argparse  # noqa: PLC0415
-    import sys  # noqa: PLC0415
-
     p = argparse.ArgumentParser(description="Import a mesh (.obj .stl .ply .off .glb .gltf .usd[a|c]) as an object asset.")
     p.add_argument("path", help="mesh file")
     p.add_argument("--name", required=True, help="asset name")

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..constants import ASSETS_DIR
 from .errors import AssetError
+from .hand_usd import spec_from_dict
 
 
 def hands_dir(root: str | None = None) -> str:
@@ -82,8 +83,6 @@ def hand_meta(name: str, root: str | None = None) -> dict:
 @functools.lru_cache(maxsize=32)
 def load_hand_spec(name: str, root: str | None = None):
     """The :class:`HandSpec` of an installed hand (cached)."""
-    from .hand_usd import spec_from_dict  # noqa: PLC0415
-
     return spec_from_dict(hand_meta(name, root)["spec"])
 
 
@@ -104,8 +103,8 @@ def load_object_geometry(name: str, root: str | None = None):
     Mesh prims under ``/<obj>/visual`` are the visual; those under ``/<obj>/collision`` are colliders
     (primitive collider prims are tessellated to meshes here).
     """
-    import trimesh  # noqa: PLC0415
-    from pxr import Usd, UsdGeom  # noqa: PLC0415
+    import trimesh  # noqa: PLC0415  (trimesh: 0.4 s to import, and hop's --help imports this module)
+    from pxr import Usd, UsdGeom  # noqa: PLC0415  (pxr: hop imports this module, and the Warp layer stays light, rule 5)
 
     path = object_usd_path(name, root)
     stage = Usd.Stage.Open(path)
@@ -133,7 +132,7 @@ def load_object_geometry(name: str, root: str | None = None):
 
 
 def _prim_to_trimesh(prim, cache, root_inv, trimesh):
-    from pxr import UsdGeom  # noqa: PLC0415
+    from pxr import UsdGeom  # noqa: PLC0415  (pxr: hop imports this module, and the Warp layer stays light, rule 5)
 
     world = np.array(cache.GetLocalToWorldTransform(prim)).T
     m = root_inv @ world

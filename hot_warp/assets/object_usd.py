@@ -24,18 +24,20 @@ with. Both files are written atomically and are byte-for-byte reproducible.
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import json
 import math
 import os
 
 import numpy as np
+from pxr import Gf, Usd, UsdGeom, UsdPhysics, UsdShade, Vt
 
 from .. import constants
 from ..rotations import quat_to_matrix
 from .atomic import atomic_write_text
 from .errors import AssetError
-from .objects import ObjectAsset, principal_axes
+from .objects import OBJECT_NAMES, ObjectAsset, build_object, principal_axes
 
 OBJECT_SCHEMA = "hot_warp.object/1"
 _SIG = 9  # significant digits of every float written
@@ -145,8 +147,6 @@ def _compact(meta: dict) -> dict:
 
 def _to_vt(value):
     """Python metadata -> USD customData values (dicts stay dicts, float lists become double arrays)."""
-    from pxr import Vt  # noqa: PLC0415
-
     if isinstance(value, dict):
         return {k: _to_vt(v) for k, v in value.items()}
     if isinstance(value, list):
@@ -157,8 +157,6 @@ def _to_vt(value):
 
 
 def _points(mesh) -> tuple:
-    from pxr import Gf, Vt  # noqa: PLC0415
-
     pts = np.round(np.asarray(mesh.vertices, dtype=np.float64), 7).astype(np.float32)
     faces = np.asarray(mesh.faces, dtype=np.int32)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
@@ -168,8 +166,6 @@ def _points(mesh) -> tuple:
 
 def object_usd_text(asset: ObjectAsset, meta: dict | None = None) -> str:
     """The ``.usda`` text of an object (deterministic: same asset, same bytes)."""
-    from pxr import Gf, Usd, UsdGeom, UsdPhysics, UsdShade, Vt  # noqa: PLC0415
-
     meta = meta or object_metadata(asset)
     name = asset.name
     stage = Usd.Stage.CreateInMemory()
@@ -325,8 +321,6 @@ def _from_vt(value):
 
 
 def _meta_from_usd(path: str) -> dict:
-    from pxr import Usd  # noqa: PLC0415
-
     stage = Usd.Stage.Open(path)
     prim = stage.GetDefaultPrim() if stage else None
     data = prim.GetCustomDataByKey("hot_warp") if prim else None
@@ -350,8 +344,6 @@ def build_all_objects(out_dir: str | None = None, names=None, verbose: bool = Fa
     Returns:
         The written USD paths, in library order.
     """
-    from .objects import OBJECT_NAMES, build_object  # noqa: PLC0415
-
     out_dir = out_dir or objects_dir()
     paths = []
     for name in names or OBJECT_NAMES:
@@ -363,8 +355,6 @@ def build_all_objects(out_dir: str | None = None, names=None, verbose: bool = Fa
 
 
 if __name__ == "__main__":
-    import argparse
-
     parser = argparse.ArgumentParser(description="Build the built-in objects (USD + sidecar JSON).")
     parser.add_argument("--out", default=None, help="output directory (default: ASSETS_DIR/objects)")
     parser.add_argument("--only", default="", help="comma-separated object names (default: all)")
