@@ -266,21 +266,32 @@ def test_kernels_and_hop_are_never_top_level_packages():
     assert not bad, "\n".join(bad)
 
 
-@pytest.mark.parametrize("module", ["hot_warp.runs", "hot_warp.policy", "hot_warp.evaluation", "hot_warp.refinement",
-                                    "hot_warp.rollout_export", "hot_warp.hop.synth", "hot_warp.train", "hot_warp.eval",
-                                    "hot_warp.distill", "hot_warp.export", "hot_warp.refine",
-                                    # the hop / bench / asset modules cleaned since (issue 41 item 4)
-                                    "hot_warp.hop.grasp_synthesis", "hot_warp.hop.grasp_filter", "hot_warp.hop.rest_poses",
-                                    "hot_warp.hop.force_closure", "hot_warp.hop.motion_import", "hot_warp.hop.export_usd",
-                                    "hot_warp.hop.__main__", "hot_warp.cli", "hot_warp.assets.atomic", "hot_warp.assets.mano_hand",
-                                    "bench.run", "bench.env_throughput", "bench.grasp_bench", "bench.clip_bench",
-                                    "bench.multi_object_throughput", "bench.train_record", "bench.train_throughput",
-                                    "bench.plot_curves", "hot_warp.assets.__main__", "hot_warp.assets.library", "hot_warp.assets.hand_usd",
-                                    "hot_warp.assets.import_hand", "hot_warp.assets.import_object", "hot_warp.assets.object_usd",
-                                    "hot_warp.assets.drop", "hot_warp.rendering", "hot_warp.view"])
-def test_module_level_imports_in_the_runs_and_policy_modules(module):
-    """Rule 7, for the modules of the runs/policy split: a function-local import only for an optional dependency or
-    an import-time cost (marked ``# noqa: PLC0415`` with the reason in parentheses)."""
+RULE7_MODULES = (
+    # the runs / policy split
+    "hot_warp.runs", "hot_warp.policy", "hot_warp.evaluation", "hot_warp.refinement", "hot_warp.rollout_export",
+    "hot_warp.hop.synth", "hot_warp.train", "hot_warp.eval", "hot_warp.distill", "hot_warp.export", "hot_warp.refine",
+    # hop (issue 41 item 4)
+    "hot_warp.hop.__main__", "hot_warp.hop.grasp_synthesis", "hot_warp.hop.grasp_filter", "hot_warp.hop.grasp_set",
+    "hot_warp.hop.rest_poses", "hot_warp.hop.force_closure", "hot_warp.hop.motion_import", "hot_warp.hop.prompt",
+    "hot_warp.hop.keyframes", "hot_warp.hop.retarget", "hot_warp.hop.export_usd",
+    # assets, rendering, the other command lines
+    "hot_warp.assets", "hot_warp.assets.__main__", "hot_warp.assets.allegro_hand", "hot_warp.assets.atomic",
+    "hot_warp.assets.drop", "hot_warp.assets.errors", "hot_warp.assets.hand_spec", "hot_warp.assets.hand_usd",
+    "hot_warp.assets.import_hand", "hot_warp.assets.import_object", "hot_warp.assets.library", "hot_warp.assets.mano_hand",
+    "hot_warp.assets.mano_pkl", "hot_warp.assets.object_usd", "hot_warp.assets.objects", "hot_warp.assets.shadow_hand",
+    "hot_warp.cli", "hot_warp.render", "hot_warp.rendering", "hot_warp.view", "hot_warp.playback",
+    # bench
+    "bench.run", "bench.env_throughput", "bench.grasp_bench", "bench.clip_bench", "bench.kernel_twins",
+    "bench.physics_replay", "bench.multi_object_throughput", "bench.train_throughput", "bench.train_record",
+    "bench.grasp_penetration", "bench.plot_curves", "bench.gallery",
+)
+"""The modules rule 7 is checked for (the rest still have unmarked local imports: docs/architecture.md "Not yet")."""
+
+
+@pytest.mark.parametrize("module", RULE7_MODULES)
+def test_module_level_imports(module):
+    """Rule 7: a function-local import only for an optional dependency, an import-time cost or the Warp layer's
+    lightness (rule 5), marked ``# noqa: PLC0415`` with the reason in parentheses."""
     src = open(SOURCES[module], encoding="utf-8").read().splitlines()
     local = [line for n, line, top in IMPORTS[module] if not top]
     bad = [f"{os.path.relpath(SOURCES[module], ROOT)}:{line}: {src[line - 1].strip()}" for line in sorted(set(local))
