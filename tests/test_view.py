@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from .test_render import _save
+from .envutil import save_hover_dataset
 
 CHROMIUM_FLAGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-gpu-sandbox",
                   "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run",
@@ -53,7 +53,7 @@ def _picture_counts(png: bytes) -> tuple[int, int, int]:
 def server(tmp_path):
     pytest.importorskip("viser", reason="the view extra is not installed (pip install -e '.[view]')")
     data = str(tmp_path / "data")
-    _save(data, "test", frames=40, clips=2)
+    save_hover_dataset(data, "test", frames=40, clips=2)
     port = _free_port()
     env = dict(os.environ, HOT_WARP_QUIET="1")
     proc = subprocess.Popen([sys.executable, "-m", "hot_warp.view", "--open-loop", "--data", data, "--num-envs", "2", "--host", "127.0.0.1",
