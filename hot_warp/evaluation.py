@@ -40,7 +40,7 @@ PROTOCOLS = ("frame", "paper")
 """``frame``: ours (per-frame success, perturbed starts, failure ends a rollout); ``paper``: the paper's episode rules."""
 
 DEFINITIONS = {
-    "frame_success": "E_op < 5 cm, E_or < 30 deg and E_h < 5 cm (TerminationConfig.success_*; E_or since session 14)",
+    "frame_success": "E_op < 5 cm, E_or < 30 deg and E_h < 5 cm (TerminationConfig.success_*)",
     "failure": "E_op > 10 cm or E_h > 10 cm (rollout ends; remaining frames unsuccessful)",
     "sr": "successful frames / all frames (pooled per skill)",
     "clip_sr": "rollouts whose every frame succeeded / rollouts",
