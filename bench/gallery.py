@@ -3,12 +3,16 @@
 Usage:
     python bench/gallery.py                      # the teachers of TEACHERS whose checkpoints are on this machine
     python bench/gallery.py --teacher mano/move=runs/RUN/model_500.pt --teacher mano/place=runs/RUN/model_400.pt
+    python bench/gallery.py --open-loop           # also Open-Loop on every meta-skill of the MANO hand (no checkpoint)
 
 Each GIF is one ``python -m hot_warp.render`` call: the teacher's mean action from the clip's first frame, the
-reference as a green ghost, 320x240 px, every second frame (30 fps, real time), on the first test clip of its skill in
+reference as a green ghost, 240x180 px, every second frame (30 fps, real time), on the first test clip of its skill in
 the gallery dataset ``data/gallery_<hand>_<object>``. That dataset is made here when missing (``hop synth`` with the
 embedded grasps, seed 1: none of its clips is one of the seed-0 clips the teachers trained on). docs/gallery.md gets a
 row per skill of the meta-skill table and hand: the GIF with its checkpoint, clip and command, or why there is none.
+With ``--open-loop`` it also shows Open-Loop PD (the residual policy's start) on the first test clip of every meta-skill
+so each skill can be seen, and where open-loop tracking loses the object, before any teacher exists.
+The dataset is made again when its clips come from another ``HOP_VERSION``.
 Runs on the CPU (MuJoCo's offscreen renderer through EGL); a few minutes for three teachers.
 """
 
@@ -17,12 +21,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
+from hot_warp.hop.version import HOP_VERSION  # noqa: E402
 from hot_warp.progress import QuietAction, progress, write  # noqa: E402
 
 META_SKILLS = ("grasp", "move", "place", "rotate", "catch", "throw", "regrasp", "freemove")
@@ -36,7 +42,8 @@ TEACHERS = {
 """(hand, skill) -> checkpoint (relative to the repository) of the teachers trained so far; None where the teacher
 was trained on a GPU machine (README, Status) but its checkpoint is not in this tree."""
 NOTES = {
-    ("mano", "grasp"): "trained on an NVIDIA H200 in 138 s (bench/results/train_mano_bottle_grasp_fast.md)",
+    ("mano", "grasp"): "trained on an NVIDIA H200 in 138 s on HOP 0.2.0 clips, which end on the table: shown on a lifting 0.3.0 clip "
+                       "(bench/results/train_mano_bottle_grasp_fast.md)",
     ("mano", "move"): "the GPU teacher of the README's Status table (NVIDIA H200); its checkpoint is not on this machine",
     ("mano", "place"): "the GPU teacher of the README's Status table (NVIDIA H100); its checkpoint is not on this machine",
 }
@@ -61,11 +68,22 @@ def gallery_data(hand: str, obj: str, skills: list[str]) -> tuple[str, list[str]
     if os.path.isdir(os.path.join(ROOT, grasps)):
         cmd += ["--grasps", grasps]
     manifest = os.path.join(ROOT, path, "test", "manifest.json")
-    have = json.load(open(manifest))["skills"] if os.path.exists(manifest) else []
-    if not set(skills) <= set(have):
-        write(f"gallery: synthesising {path} ({', '.join(skills)})")
+    meta = json.load(open(manifest)) if os.path.exists(manifest) else {}
+    if not set(skills) <= set(meta.get("skills", [])) or meta.get("hop_version") != HOP_VERSION:
+        write(f"gallery: synthesising {path} ({', '.join(skills)}; HOP {HOP_VERSION})")
+        shutil.rmtree(os.path.join(ROOT, path), ignore_errors=True)
         _run(cmd)
     return path, cmd
+
+
+def render_gif(cmd: list[str], gif: str) -> str:
+    """Run the render ``cmd`` that writes ``gif``; its summary line (the size limit checked)."""
+    summary = _run(cmd)
+    size = os.path.getsize(gif)
+    if size > GIF_LIMIT:
+        raise SystemExit(f"bench/gallery.py: {gif} is {size / 1e6:.2f} MB (limit {GIF_LIMIT / 1e6:.2f} MB)")
+    write(f"gallery: {summary} ({size / 1e3:.0f} kB)")
+    return summary
 
 
 def main(argv=None) -> int:
@@ -73,6 +91,7 @@ def main(argv=None) -> int:
     p.add_argument("--teacher", action="append", default=[], metavar="HAND/SKILL=CHECKPOINT",
                    help="a teacher's checkpoint (adds to or replaces TEACHERS; repeatable)")
     p.add_argument("--clip", type=int, default=0, help="test clip of each skill to show (default: %(default)s)")
+    p.add_argument("--open-loop", action="store_true", help="also Open-Loop on every meta-skill of the MANO hand and the bottle")
     p.add_argument("--out", default="docs", help="folder of gallery.md; the GIFs go to OUT/gallery/ (default: %(default)s)")
     p.add_argument("--device", default="cpu", help="simulation device (default: %(default)s)")
     p.add_argument("--quiet", action=QuietAction, help="no progress bar (it is drawn only on a terminal)")
@@ -93,36 +112,45 @@ def main(argv=None) -> int:
         run_cfg = json.load(open(os.path.join(ROOT, os.path.dirname(ck), "config.json")))
         by_scene.setdefault((hand, run_cfg["env"]["obj"]), []).append(skill)
     # one dataset per hand and object, with clips of every skill that has (or had) a teacher: the same command each time
-    datasets = {(hand, obj): gallery_data(hand, obj, [s for s in META_SKILLS if (hand, s) in teachers]) for hand, obj in by_scene}
+    # (with --open-loop the MANO bottle set has every meta-skill, so teachers and Open-Loop share its clips)
+    wanted = {(hand, obj): list(META_SKILLS) if args.open_loop and (hand, obj) == ("mano", "bottle")
+              else [s for s in META_SKILLS if (hand, s) in teachers] for hand, obj in by_scene}
+    datasets = {scene: gallery_data(*scene, skills) for scene, skills in wanted.items()}
     for (hand, obj), skills in by_scene.items():
         data, synth = datasets[(hand, obj)]
         for skill in progress(skills, desc=f"gallery {hand}", unit="gif"):
             ck = present[(hand, skill)]
             gif = os.path.join(gif_dir, f"{hand}_{skill}.gif")
             cmd = [sys.executable, "-m", "hot_warp.render", "--checkpoint", ck, "--data", data, "--skills", skill, "--clip",
-                   str(args.clip), "--width", "320", "--height", "240", "--stride", "2", "--device", args.device, "--out",
+                   str(args.clip), "--width", "240", "--height", "180", "--stride", "2", "--device", args.device, "--out",
                    os.path.relpath(gif, ROOT)]
-            summary = _run(cmd)
-            size = os.path.getsize(gif)
-            if size > GIF_LIMIT:
-                raise SystemExit(f"bench/gallery.py: {gif} is {size / 1e6:.2f} MB (limit {GIF_LIMIT / 1e6:.2f} MB)")
-            write(f"gallery: {summary} ({size / 1e3:.0f} kB)")
+            summary = render_gif(cmd, gif)
             rows[(hand, skill)] = {"gif": os.path.relpath(gif, os.path.join(ROOT, args.out)), "checkpoint": ck, "data": data, "obj": obj,
                                    "summary": summary.split("; ", 1)[-1], "render": " ".join(["python"] + cmd[1:]),
                                    "synth": " ".join(["python"] + synth[1:])}
-    md = markdown(rows, teachers, args.clip)
+    open_loop = {}
+    if args.open_loop:
+        data, synth = datasets.get(("mano", "bottle")) or gallery_data("mano", "bottle", list(META_SKILLS))
+        for skill in progress(META_SKILLS, desc="gallery open-loop", unit="gif"):
+            gif = os.path.join(gif_dir, f"mano_open_loop_{skill}.gif")
+            cmd = [sys.executable, "-m", "hot_warp.render", "--open-loop", "--data", data, "--skills", skill, "--clip", str(args.clip),
+                   "--width", "240", "--height", "180", "--stride", "2", "--device", args.device, "--out", os.path.relpath(gif, ROOT)]
+            summary = render_gif(cmd, gif)
+            open_loop[skill] = {"gif": os.path.relpath(gif, os.path.join(ROOT, args.out)), "summary": summary.split("; ", 1)[-1],
+                                "render": " ".join(["python"] + cmd[1:]), "synth": " ".join(["python"] + synth[1:]), "data": data}
+    md = markdown(rows, teachers, args.clip, open_loop)
     with open(os.path.join(ROOT, args.out, "gallery.md"), "w") as f:
         f.write(md)
     write(f"wrote {os.path.join(args.out, 'gallery.md')} ({len(rows)} GIFs)")
     return 0
 
 
-def markdown(rows: dict, teachers: dict, clip: int) -> str:
+def markdown(rows: dict, teachers: dict, clip: int, open_loop: dict | None = None) -> str:
     lines = ["# Gallery", "",
              "Tracking rollouts of the trained teachers, one per hand and skill of the meta-skill table. Skin-coloured hand and "
              "blue object: the simulation (`hot_warp.env.TrackingEnv`, the teacher's mean action from the clip's first frame, "
              "no perturbation); translucent green: the reference clip. Each picture names the skill, the frame, whether the "
-             "frame succeeds by the eval's rule (docs/metrics.md) and E_op / E_h. GIFs at 320x240, every second frame (30 fps, "
+             "frame succeeds by the eval's rule (docs/metrics.md) and E_op / E_h. GIFs at 240x180, every second frame (30 fps, "
              "real time), on CPU (MuJoCo's offscreen renderer through EGL).", "",
              "Made by one command, `python bench/gallery.py` (add teachers with `--teacher HAND/SKILL=CHECKPOINT`); each "
              "GIF is the `python -m hot_warp.render` call under it. The clips are test clips of a dataset synthesised with "
@@ -145,6 +173,16 @@ def markdown(rows: dict, teachers: dict, clip: int) -> str:
                 lines.append(f"| {skill.capitalize()} | missing | {why}; with it: `python bench/gallery.py --teacher {hand}/{skill}=CHECKPOINT` |")
             else:
                 lines.append(f"| {skill.capitalize()} | – | no teacher trained yet |")
+        lines.append("")
+    if open_loop:
+        first = next(iter(open_loop.values()))
+        lines += ["## MANO, Open-Loop on every meta-skill", "",
+                  "PD towards the reference's next wrist pose and the clip's squeezed finger targets (the residual policy's "
+                  f"start, no checkpoint), test clip {clip} of each skill in `{first['data']}` (HOP {HOP_VERSION}); "
+                  f"`python bench/gallery.py --open-loop`. Data: `{first['synth']}`.", "",
+                  "| skill | Open-Loop rollout | frames that succeed and render command |", "|---|---|---|"]
+        for skill, r in open_loop.items():
+            lines.append(f"| {skill.capitalize()} | ![mano open-loop {skill}]({r['gif']}) | {r['summary']}.<br>`{r['render']}` |")
         lines.append("")
     return "\n".join(lines)
 
