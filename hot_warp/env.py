@@ -674,6 +674,46 @@ class TrackingEnv:
             setattr(self, attr, graph)
         wp.capture_launch(graph)
 
+    # ---- clips made at run time (closed-loop recovery, hot_warp/recovery.py) ----------------------------
+    def reserve_frames(self, count: int) -> int:
+        """Append ``count`` spare frames to the reference bank (copies of its last frame) and return the index of the
+        first: a clip made at run time is written there (:meth:`write_frames`) and a world switched onto it
+        (:meth:`switch_reference`). The bank's clips, its host table and the step's kernels are unchanged; the step's
+        CUDA graphs are captured again at the next step (the reference arrays are new)."""
+        ref = self.ref
+        first = int(ref.wrist_pos.shape[0])
+        for name in ("wrist_pos", "wrist_quat", "finger_q", "finger_target", "keypoints", "obj_pos", "obj_quat", "contact"):
+            old = getattr(ref, name)
+            a = old.numpy()
+            a = np.concatenate([a, np.repeat(a[-1:], int(count), axis=0)])
+            setattr(ref, name, wp.array(a, dtype=old.dtype, device=self.device))
+        self._graph = None
+        self._graph_open_loop = None
+        return first
+
+    def write_frames(self, start: int, clip: dict) -> int:
+        """Write a clip (the per-frame arrays of ``hot_warp.hop.clips.FRAME_KEYS``) into the reference bank's frames
+        from ``start`` on (spare frames of :meth:`reserve_frames`); return its last frame's index."""
+        n = len(clip["wrist_pos"])
+        if start < self.ref.num_frames or start + n > self.ref.wrist_pos.shape[0]:
+            raise ValueError(f"write_frames: frames [{start}, {start + n}) are outside the spare frames "
+                             f"[{self.ref.num_frames}, {self.ref.wrist_pos.shape[0]})")
+        for name, key in (("wrist_pos", "wrist_pos"), ("wrist_quat", "wrist_quat"), ("finger_q", "finger_q"), ("finger_target", "finger_target"),
+                          ("keypoints", "hand_keypoints"), ("obj_pos", "obj_pos"), ("obj_quat", "obj_quat"), ("contact", "contact")):
+            arr = getattr(self.ref, name)
+            arr[start : start + n].assign(np.asarray(clip[key]).astype(np.int32 if name == "contact" else np.float32))
+        return start + n - 1
+
+    def switch_reference(self, worlds, first, last) -> None:
+        """Let ``worlds`` track reference frames ``first`` .. ``last`` (per world, or one value) from their current
+        physical state, without a reset: the frame pointer moves to ``first`` and the episode ends at ``last``; the
+        world's clip index (its skill's reward weights and pushes) and step count stay."""
+        worlds = np.atleast_1d(np.asarray(worlds, dtype=np.int64))
+        for arr, value in ((self.env_frame, first), (self.env_first, first), (self.env_last, last)):
+            a = arr.numpy()
+            a[worlds] = value
+            arr.assign(a)
+
     # ---- public API -------------------------------------------------------------------------------------
     def reset(self, clips=None, frames=None):
         """Reset every world and return (obs, privileged) torch views.

@@ -31,17 +31,26 @@ Two Open-Loop baselines drive the PD controllers directly with the reference's n
 env, on the same clips and seeds: ``open_loop_squeezed`` towards the clip's squeezed finger targets (the residual
 start's zero action; ``open_loop`` in reports before 2026-12-20), ``open_loop_paper`` towards its kinematic finger
 angles (the paper's Open-Loop).
+
+``--recover`` (clips in which the hand holds the object, typically ``hop synth --compositions grasp-move-place``)
+adds task completion with and without closed-loop recovery after a drop, on the same clips and seeds, to the report
+(``recovery``; ``hot_warp/recovery.py``): every clip rolled out to its end without failure thresholds, a drop
+re-planned by HOP from the world's state (re-grasp, a Move back onto the clip, the clip's rest) at most
+``--max-recoveries`` times per episode; ``--push-scale S`` pushes the object (S × ``PerturbConfig.push_force``) to
+cause drops; ``--grasps DIR`` the grasp set (default: the clips' manifest ``grasp_source``).
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import sys
 
 from .cli import ArgumentParser, UserError, run_cli
 from .config import EnvConfig
 from .evaluation import evaluate_checkpoint, evaluate_config, markdown, write_report
+from .recovery import evaluate_recovery, holding_skills, load_grasps, run_config
 from .runs import (
     checkpoint_run,
     dataset_assets,
@@ -68,10 +77,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--object", default=None, help="object (default: the dataset manifest's; must match it and the checkpoint's run)")
     p.add_argument("--wrist-velocity-target", action="store_true",
                    help="with --open-loop-only: the wrist drive damps towards the reference's velocity (ActionConfig.wrist_velocity_target)")
+    p.add_argument("--recover", action="store_true", help="also report task completion with and without recovery after a drop")
+    p.add_argument("--max-recoveries", type=int, default=2, help="with --recover: recoveries per episode (default: %(default)s)")
+    p.add_argument("--push-scale", type=float, default=0.0,
+                   help="with --recover: pushes on the object at this multiple of PerturbConfig.push_force (default: %(default)s, none)")
+    p.add_argument("--grasps", default=None, help="with --recover: the clips' grasp set (default: their manifest's grasp_source)")
     p.add_argument("--json", default=None, help="write the report here (+ a markdown twin)")
     args = p.parse_args(argv)
     if args.seeds < 1 or args.num_envs < 1:
         raise UserError(f"--seeds and --num-envs must be >= 1 (got {args.seeds}, {args.num_envs})")
+    if not args.recover and (args.grasps or args.push_scale or args.max_recoveries != 2):
+        raise UserError("--grasps, --push-scale and --max-recoveries are for --recover")
+    if args.max_recoveries < 0 or not args.push_scale >= 0:
+        raise UserError(f"--max-recoveries and --push-scale must be >= 0 (got {args.max_recoveries}, {args.push_scale})")
     if not args.open_loop_only:  # the checkpoint and its run first: they fix hand and object
         if not args.checkpoint:
             raise UserError("give --checkpoint (or --open-loop-only)")
@@ -95,12 +113,23 @@ def main(argv: list[str] | None = None) -> int:
                             f"{', '.join(run_objects)}: give one dataset per object")
     ds = [select_skills(d, [s for s in args.skills.split(",") if s]) for d in ds]
     ds = ds[0] if len(ds) == 1 else ds
+    if args.recover:
+        if isinstance(ds, list):
+            raise UserError("--recover takes one --data dataset (one object)")
+        present = sorted({ds.manifest["skills"][int(i)] for i in ds.skill_id})
+        if not holding_skills(present):
+            raise UserError(f"--recover needs clips in which the hand holds the object; {args.data[0]} has {', '.join(present)}")
+        grasps = load_grasps(args.grasps, ds)
     if args.open_loop_only:
         cfg = EnvConfig(hand=hand, obj=objects[0], objects=objects if len(objects) > 1 else (), device=args.device or default_device())
         cfg.action.wrist_velocity_target = args.wrist_velocity_target
+        rec_cfg = copy.deepcopy(cfg)  # the eval's envs change their config (no pushes, ...)
         report = evaluate_config(cfg, ds, args.seeds, args.num_envs, args.perturb_scale, args.protocol)
     else:
         report = evaluate_checkpoint(args.checkpoint, ds, args.seeds, args.device, args.num_envs, args.perturb_scale, args.protocol)
+        rec_cfg = run_config(args.checkpoint, args.device)
+    if args.recover:
+        report["recovery"] = evaluate_recovery(rec_cfg, ds, args.seeds, args.num_envs, grasps, args.checkpoint, args.push_scale, args.max_recoveries)
     if args.json:
         write_report(report, args.json)
     else:

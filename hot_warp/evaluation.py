@@ -430,6 +430,15 @@ def markdown(report: dict) -> str:
             lines.append(f"| {m} | {s} | {v['rule']} | {100 * v['sr']:.1f}% | {100 * v['reference_sr']:.1f}% | {v['e_op_cm']:.2f} | {v['e_or_deg']:.2f} | {v['e_h_cm']:.2f} | "
                          f"{v['episodes']} |")
         lines.append("")
+    rec = report.get("recovery")
+    if rec:
+        lines += [f"## Recovery after a drop ({rec['method']}, push scale {rec['push_scale']}, at most {rec['max_recoveries']} per episode)", "",
+                  "| skill | completion | completion with recovery | drops | drops with recovery | recoveries | episodes |",
+                  "|---|---|---|---|---|---|---|"]
+        for s, v in rec["per_skill"].items():
+            lines.append(f"| {s} | {100 * v['completion']:.1f}% | {100 * v['completion_recover']:.1f}% | {v['drops']} | {v['drops_recover']} | "
+                         f"{v['recoveries']} | {v['episodes']} |")
+        lines += ["", f"Recovery: {rec['definition']}", ""]
     lines += ["Definitions: " + "; ".join(f"{k}: {v}" for k, v in report["definitions"].items()), ""]
     return "\n".join(lines)
 

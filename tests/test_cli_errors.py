@@ -153,6 +153,22 @@ def test_argument_errors_are_one_line(data, capsys):
     _fails(capsys, eval_main, ["--data", data["good"], "--open-loop-only", "--seeds", "0"], "--seeds")
 
 
+def test_eval_recover_errors_are_one_line(data, tmp_path, capsys):
+    """--recover: clips in which nothing is held, a missing grasp set, its flags without it."""
+    from hot_warp.eval import main
+
+    ol = ["--open-loop-only", "--device", "cpu", "--seeds", "1", "--json", str(tmp_path / "e.json")]
+    _fails(capsys, main, ["--data", data["good"], "--recover", *ol], "--recover", "freemove")
+    held = str(tmp_path / "held")
+    shutil.copytree(data["good"], held)
+    _edit_manifests(held, skills=["move"])
+    _fails(capsys, main, ["--data", held, "--recover", *ol], "--recover", "--grasps", "grasp_source")
+    _fails(capsys, main, ["--data", held, "--recover", "--grasps", str(tmp_path / "nosuch"), *ol], "--grasps", "nosuch")
+    _fails(capsys, main, ["--data", held, "--push-scale", "2", *ol], "--push-scale", "--recover")
+    _fails(capsys, main, ["--data", held, "--recover", "--max-recoveries", "-1", "--grasps", GRASPS, *ol], "--max-recoveries")
+    assert not os.path.exists(tmp_path / "e.json")
+
+
 def test_eval_names_bad_data_and_mismatches(data, run_dir, tmp_path, capsys):
     from hot_warp.eval import main
 

@@ -1,0 +1,158 @@
+"""Recovery clips: re-plan from a dropped object's current state back onto the rest of a sequence.
+
+A recovery clip has three parts, each starting where the previous ended:
+
+1. **Re-grasp** (object static at its current pose): the fingers open (minimum jerk, current -> 0) over
+   ``open_frames`` while the wrist starts moving; the wrist travels from its current pose to a pre-grasp pose
+   ``pregrasp_distance`` out from the grasp along the object-centre -> index direction and then onto the grasp
+   (minimum-jerk position, SLERP orientation); the fingers close onto the grasp (0 -> its angles, targets to its
+   squeezed targets) over the last approach part; the grasp is held ``SkillConfig.hold_frames``.
+2. **Move** (:func:`~hot_warp.hop.skills.move`): the held object travels from its current pose to the sequence's
+   object pose at the resume frame.
+3. **The rest of the sequence** from the resume frame on.
+
+The grasp is a held one of the grasp set that fits the object's current pose (no hand keypoint below
+``SkillConfig.ground_margin``, as :func:`~hot_warp.hop.skills.grasp` rejects): the sequence's own grasps first, then
+the others by their wrist distance to the hand's current wrist.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from hot_warp.rotations import quat_normalize, quat_rotate, slerp
+
+from .clips import FRAME_KEYS
+from .skills import (
+    GraspPose,
+    SkillConfig,
+    SkillRejected,
+    _ground_ok,
+    finish_clip,
+    hand_geometry,
+    min_jerk,
+    move,
+)
+
+
+@dataclasses.dataclass
+class RecoveryPlan:
+    """Timing of a recovery clip's re-grasp and carry (frames at 60 fps, lengths in metres)."""
+
+    open_frames: int = 12
+    """Frames over which the fingers open from their current angles."""
+    reach_frames: int = 36
+    """Frames from the current wrist pose to the pre-grasp pose."""
+    close_frames: int = 24
+    """Frames from the pre-grasp pose onto the grasp (the fingers close meanwhile)."""
+    move_frames: int = 50
+    """Frames of the Move from the object's current pose to the resume pose."""
+    pregrasp_distance: float = 0.06
+    """Pre-grasp wrist offset from the grasp, along object centre -> index keypoint [m]."""
+
+
+@dataclasses.dataclass
+class HandObjectState:
+    """One world's state: wrist pose, finger angles and object pose (float64, world frame, quaternions xyzw)."""
+
+    wrist_pos: np.ndarray
+    """[3] [m]"""
+    wrist_quat: np.ndarray
+    """[4]"""
+    finger_q: np.ndarray
+    """[D] [rad]"""
+    obj_pos: np.ndarray
+    """[3] [m]"""
+    obj_quat: np.ndarray
+    """[4]"""
+
+
+def grasp_candidates(grasps, state: HandObjectState, spec, cfg: SkillConfig, prefer=()) -> list[GraspPose]:
+    """The held grasps of ``grasps`` that fit the object's current pose (every hand keypoint at least
+    ``cfg.ground_margin`` above z = 0), ``prefer``'s first (in their order), then by wrist distance to the current
+    wrist."""
+    hg = hand_geometry(spec)
+    held = np.nonzero(np.asarray(grasps.held, dtype=bool))[0]
+    out = []
+    for i in held:
+        g = GraspPose.from_set(grasps, int(i))
+        wp, wq = g.wrist_in_world(state.obj_pos, state.obj_quat)
+        if _ground_ok(hg.keypoints_of(wp, wq, g.q), cfg):
+            out.append((g, float(np.linalg.norm(wp - state.wrist_pos))))
+    rank = {int(p): k for k, p in enumerate(prefer)}
+    out.sort(key=lambda x: (rank.get(x[0].index, len(rank)), x[1]))
+    return [g for g, _ in out]
+
+
+def _regrasp(spec, obj, cfg: SkillConfig, plan: RecoveryPlan, state: HandObjectState, g: GraspPose) -> dict | None:
+    """Part 1 (a clip dict, object static), or None where a keypoint dips below the ground."""
+    hg = hand_geometry(spec)
+    wp_end, wq_end = g.wrist_in_world(state.obj_pos, state.obj_quat)
+    kp_end = hg.keypoints_of(wp_end, wq_end, g.q)
+    v = kp_end[hg.index1] - (state.obj_pos + quat_rotate(state.obj_quat, obj.center))
+    v = v / max(float(np.linalg.norm(v)), 1e-9)
+    wp_pre = wp_end + plan.pregrasp_distance * v
+    n_reach, n_close, n_hold = int(plan.reach_frames), int(plan.close_frames), int(cfg.hold_frames)
+    n = 1 + n_reach + n_close + n_hold
+    t = np.arange(n, dtype=np.float64)
+    e1 = min_jerk(np.clip(t / max(n_reach, 1), 0.0, 1.0))
+    e2 = min_jerk(np.clip((t - n_reach) / max(n_close, 1), 0.0, 1.0))
+    wp = state.wrist_pos + (wp_pre - state.wrist_pos) * e1[:, None] + (wp_end - wp_pre) * e2[:, None]
+    wq = slerp(quat_normalize(state.wrist_quat), wq_end, e1)
+    open_ = min_jerk(np.clip(t / max(plan.open_frames, 1), 0.0, 1.0))
+    fq = state.finger_q * (1.0 - open_)[:, None] + g.q * e2[:, None]
+    ft = state.finger_q * (1.0 - open_)[:, None] + g.target * e2[:, None]
+    if not _ground_ok(hg.keypoints_of(wp[1:], wq[1:], fq[1:]), cfg):
+        return None
+    op = np.broadcast_to(state.obj_pos, (n, 3))
+    oq = np.broadcast_to(quat_normalize(state.obj_quat), (n, 4))
+    return finish_clip(spec, obj, cfg, "regrasp_recovery", wp, wq, fq, op, oq, {"grasps": [g.index]}, end_grasp=g, finger_target=ft)
+
+
+def recovery_clip(rng, spec, grasps, rest_poses, obj, cfg: SkillConfig, state: HandObjectState, rest: dict, prefer=(),
+                  plan: RecoveryPlan | None = None, start_on_ground: bool = True, end_on_ground: bool = False) -> dict:
+    """A recovery clip from ``state`` onto ``rest`` (the sequence's frames from the resume frame on: a dict of the
+    per-frame arrays ``FRAME_KEYS``, float32 or float64), as one clip dict of ``FRAME_KEYS`` arrays plus ``meta``
+    (``grasps``: the grasp used; ``segments``: each part's start frame and length; ``resume``: the frame where ``rest``
+    begins).
+
+    Args:
+        rng: random generator (the Move's; its poses are given).
+        spec, grasps, rest_poses, obj, cfg: as for the skills (:mod:`.skills`).
+        state: the world's current hand and object state; the clip's first frame.
+        rest: the sequence from the resume frame on; the Move ends at its first object pose.
+        prefer: grasp-set indices tried first (the sequence's own grasps, ``meta["grasps"]``).
+        plan: the timing (:class:`RecoveryPlan`).
+        start_on_ground / end_on_ground: whether the object rests on the ground now / at the resume frame (the Move's
+            lift).
+
+    Raises:
+        SkillRejected: no held grasp fits the object's pose with the hand and object above the ground.
+    """
+    plan = plan or RecoveryPlan()
+    mcfg = dataclasses.replace(cfg, frames=(int(plan.move_frames), int(plan.move_frames)))
+    end_pose = (np.asarray(rest["obj_pos"][0], dtype=np.float64), quat_normalize(np.asarray(rest["obj_quat"][0], dtype=np.float64)))
+    cands = grasp_candidates(grasps, state, spec, cfg, prefer)
+    if not cands:
+        raise SkillRejected("recovery: no held grasp keeps the hand above the ground at the object's current pose")
+    for g in cands:
+        part1 = _regrasp(spec, obj, cfg, plan, state, g)
+        if part1 is None:
+            continue
+        try:
+            part2 = move(rng, spec, grasps, rest_poses, obj, mcfg, grasp=g, start_pose=(state.obj_pos, quat_normalize(state.obj_quat)),
+                         end_pose=end_pose, start_on_ground=start_on_ground, end_on_ground=end_on_ground)
+        except SkillRejected:
+            continue
+        n1, n2 = len(part1["wrist_pos"]), len(part2["wrist_pos"])
+        out = {}
+        # the Move's last frame and the rest's first share the object pose: keep the rest's (it may change grasp)
+        for k in FRAME_KEYS:
+            out[k] = np.concatenate([part1[k], part2[k][1:-1], np.asarray(rest[k]).astype(part1[k].dtype)])
+        meta = {"composition": "recovery", "grasps": [g.index], "resume": n1 + n2 - 2,
+                "segments": [{"skill": "regrasp_recovery", "start": 0, "len": n1}, {"skill": "move", "start": n1 - 1, "len": n2},
+                             {"skill": "rest", "start": n1 + n2 - 2, "len": len(rest["wrist_pos"])}]}
+        return out | {"meta": meta}
+    raise SkillRejected("recovery: no held grasp fits the object's current pose with a Move to the resume pose above the ground")

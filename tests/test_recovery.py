@@ -1,0 +1,193 @@
+"""Closed-loop recovery after a drop (hot_warp/recovery.py, hot_warp/hop/recovery.py): a forced drop mid-clip is
+detected, a recovery clip is planned from the world's current state and the world tracks it without a reset."""
+
+import glob
+import json
+import os
+
+import numpy as np
+import pytest
+from hot_warp.hop.compose import compose
+from hot_warp.hop.grasp_set import GraspSet
+from hot_warp.hop.rest_poses import RestPoses
+from hot_warp.hop.skills import ObjectModel, SkillConfig
+
+from hot_warp.assets.library import load_hand_spec
+from hot_warp.cli import run_cli
+from hot_warp.config import EnvConfig
+from hot_warp.recovery import (
+    DropConfig,
+    Recovery,
+    holding_skills,
+    make_recovery_env,
+    recovery_rollout,
+    world_state,
+)
+
+from .envutil import mano_dataset
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+GRASPS = os.path.join(ROOT, "hop", "data", "grasps_mano_bottle")
+
+
+@pytest.fixture(scope="module")
+def hop_world():
+    spec = load_hand_spec("mano")
+    rest = RestPoses.load(sorted(glob.glob(os.path.join(ROOT, "bench", "gpu", "rest_poses_bottle_*.npz")))[0])
+    return spec, GraspSet.load(GRASPS), rest, ObjectModel.load("bottle")
+
+
+@pytest.fixture(scope="module")
+def gmp(hop_world, tmp_path_factory):
+    """One short grasp-move-place clip of the bottle (30-frame segments), saved as a test split."""
+    spec, grasps, rest, obj = hop_world
+    clip = compose(np.random.default_rng(0), spec, grasps, rest, obj, SkillConfig(frames=(30, 30)), "grasp-move-place")
+    ds = mano_dataset([clip], "test")
+    root = tmp_path_factory.mktemp("recovery")
+    ds.save(str(root / "test"))
+    return ds, str(root / "test")
+
+
+def _teleport_object(env, w: int, pos, quat) -> None:
+    """The test hook: put world ``w``'s object at (pos, quat) at rest, in the physics state."""
+    import newton
+
+    n, d = env.num_envs, env.num_fingers
+    q = env.state_0.joint_q.numpy().reshape(n, -1)
+    qd = env.state_0.joint_qd.numpy().reshape(n, -1)
+    q[w, 6 + d : 9 + d] = pos
+    q[w, 9 + d : 13 + d] = quat
+    qd[w, 6 + d :] = 0.0
+    env.state_0.joint_q.assign(q.reshape(-1))
+    env.state_0.joint_qd.assign(qd.reshape(-1))
+    newton.eval_fk(env.model, env.state_0.joint_q, env.state_0.joint_qd, env.state_0)
+
+
+def test_holding_skills():
+    assert holding_skills(["grasp-move-place", "freemove", "move"]) == ["grasp-move-place", "move"]
+    assert holding_skills(["freemove"]) == []
+
+
+def test_forced_drop_is_detected_and_recovered_without_reset(hop_world, gmp):
+    _, grasps, rest, obj = hop_world
+    ds, _ = gmp
+    env = make_recovery_env(EnvConfig(device="cpu"), ds, 2, 0.0)
+    env.set_open_loop_fingers("target")
+    rec = Recovery(env, grasps, obj, DropConfig(), {0: ds.manifest["clips"][0]["grasps"]})
+    env.reset(clips=[0, 0], frames=[0, 0])
+    mid = ds.manifest["clips"][0]["segments"][1]["start"] + 10  # 10 frames into the Move
+    for _ in range(mid):
+        env.step(open_loop=True)
+    alive = np.ones(2, dtype=bool)
+    assert not rec.detect(alive).any()  # held: no drop
+    # the drop: the bottle stands on the table 25 cm away from where the hand carries it
+    here = env.state_0.body_q.numpy().reshape(2, -1, 7)[0, env.obj_body]
+    _teleport_object(env, 0, [here[0] + 0.25, here[1], float(rest.pos[0, 2]) + 1e-3], rest.quat[0])
+    env.step(open_loop=True)
+    hit = rec.detect(alive)
+    assert hit.tolist() == [True, False]
+    frame0, step0 = env.env_frame.numpy().copy(), env.env_step.numpy().copy()
+    state = world_state(env, 0)[0]
+    body = env.state_0.body_q.numpy().reshape(2, -1, 7)[0]  # the state read is the simulated bodies' poses
+    np.testing.assert_allclose(state.wrist_pos, body[0, :3], atol=1e-5)
+    np.testing.assert_allclose(state.obj_pos, body[env.obj_body, :3], atol=1e-5)
+    assert abs(abs(float(np.dot(state.wrist_quat, body[0, 3:]))) - 1.0) < 1e-5
+    assert rec.recover(0)
+    clip = rec.last_clip
+    # its first frame is the world's state now
+    np.testing.assert_allclose(clip["wrist_pos"][0], state.wrist_pos, atol=1e-5)
+    np.testing.assert_allclose(clip["finger_q"][0], state.finger_q, atol=1e-5)
+    np.testing.assert_allclose(clip["obj_pos"][0], state.obj_pos, atol=1e-5)
+    assert abs(abs(float(np.dot(clip["wrist_quat"][0], state.wrist_quat))) - 1.0) < 1e-5
+    assert abs(abs(float(np.dot(clip["obj_quat"][0], state.obj_quat))) - 1.0) < 1e-5
+    # its end is the rest of the original clip from the resume frame (a frame where the reference holds the object)
+    resume = clip["meta"]["resume"]
+    tail = len(clip["wrist_pos"]) - resume
+    start, length = int(ds.clip_start[0]), int(ds.clip_len[0]) + 1  # the recovery env pads each clip by one frame
+    orig = {k: env.ref.host[k][start : start + length] for k in ("wrist_pos", "obj_pos", "finger_q")}
+    for k, v in orig.items():
+        np.testing.assert_allclose(clip[k][resume:], v[length - tail :], atol=1e-6)
+    assert env.ref.host["contact"][start + length - tail].sum() >= 2
+    np.testing.assert_allclose(clip["obj_pos"][resume - 1], orig["obj_pos"][length - tail], atol=1e-4)  # the Move ends there
+    # the world tracks it: frame pointer in its slot, episode end at the clip's end, no reset (the step count goes on)
+    slot = rec.slot(0)
+    assert env.env_frame.numpy()[0] == slot and env.env_last.numpy()[0] == slot + len(clip["wrist_pos"]) - 1
+    np.testing.assert_allclose(env.ref.obj_pos.numpy()[slot : slot + len(clip["wrist_pos"])], clip["obj_pos"], atol=1e-6)
+    before = env.state_0.body_q.numpy().reshape(2, -1, 7)[0, env.obj_body, :3].copy()
+    for k in range(1, 6):
+        _, _, done, _ = env.step(open_loop=True)
+        assert not done.numpy().any()
+    assert env.env_frame.numpy()[0] == slot + 5 and env.env_frame.numpy()[1] == frame0[1] + 5
+    assert (env.env_step.numpy() == step0 + 5).all()
+    after = env.state_0.body_q.numpy().reshape(2, -1, 7)[0, env.obj_body, :3]
+    assert np.linalg.norm(after - before) < 0.02  # the object stays where it was dropped (no reset to the reference)
+    assert np.linalg.norm(env.state_0.body_q.numpy().reshape(2, -1, 7)[0, 0, :3] - state.wrist_pos) > 1e-4  # the hand moves
+
+
+@pytest.fixture(scope="module")
+def held_move(hop_world, tmp_path_factory):
+    """A Move clip that Open-Loop tracks without a drop (tests/test_env.py's held Move of the bottle), saved as a test
+    split."""
+    from .test_env import held_move_clips
+
+    arrays, _ = held_move_clips(60, max_grasps=1)
+    g = int(np.nonzero(hop_world[1].held)[0][0])
+    clip = {k: arrays[k] for k in ("wrist_pos", "wrist_quat", "finger_q", "finger_target", "hand_keypoints", "obj_pos", "obj_quat", "contact")}
+    root = tmp_path_factory.mktemp("held_move")
+    mano_dataset([clip | {"skill": "move", "meta": {"grasps": [g]}}], "test").save(str(root / "test"))
+    return str(root / "test")
+
+
+def _numbers(x):
+    """The report without its timings."""
+    if isinstance(x, dict):
+        return {k: _numbers(v) for k, v in x.items() if k != "wall_s"}
+    return x
+
+
+def _eval(data: str, out: str, *extra) -> dict:
+    from hot_warp.eval import main
+
+    assert run_cli(main, ["--open-loop-only", "--data", data, "--device", "cpu", "--seeds", "1", "--protocol", "paper", "--json", out, *extra]) == 0
+    with open(out) as f:
+        return json.load(f)
+
+
+def test_eval_recover_leaves_the_eval_unchanged(held_move, tmp_path):
+    """A clip without drops: the eval's numbers are bitwise those without --recover, and completion is the same
+    with and without recovery (no drop, no recovery)."""
+    plain = _eval(held_move, str(tmp_path / "plain.json"))
+    rec = _eval(held_move, str(tmp_path / "rec.json"), "--recover", "--grasps", GRASPS)
+    assert "recovery" not in plain
+    assert _numbers(rec["methods"]) == _numbers(plain["methods"]) and rec["records"] == plain["records"]
+    row = rec["recovery"]["per_skill"]["move"]
+    assert row["drops"] == row["drops_recover"] == row["recoveries"] == 0
+    assert row["completion"] == row["completion_recover"]
+    with open(tmp_path / "rec.md") as f:
+        assert "Recovery after a drop" in f.read()
+
+
+def test_recovery_rollout_after_a_forced_drop(hop_world, gmp):
+    """The rollout loop: a drop forced at the first step of the Move is counted in both passes and recovered in the
+    second; every episode ends (the recovery clip's time-out)."""
+    _, grasps, rest, obj = hop_world
+    ds, _ = gmp
+    env = make_recovery_env(EnvConfig(device="cpu"), ds, 1, 0.0)
+    env.set_open_loop_fingers("target")
+    rec = Recovery(env, grasps, obj, DropConfig(max_recoveries=1), {0: ds.manifest["clips"][0]["grasps"]})
+    at = ds.manifest["clips"][0]["segments"][1]["start"] + 10
+    step = env.step
+
+    def pushed_step(*a, **k):  # the test hook: the object teleported away once, at frame `at` of the clip
+        out = step(*a, **k)
+        if env.env_frame.numpy()[0] == at:
+            here = env.state_0.body_q.numpy().reshape(1, -1, 7)[0, env.obj_body]
+            _teleport_object(env, 0, [here[0] + 0.25, here[1], float(rest.pos[0, 2]) + 1e-3], rest.quat[0])
+        return out
+
+    env.step = pushed_step
+    without = recovery_rollout(env, [0], 1, None, detector=rec)[0][0]
+    with_ = recovery_rollout(env, [0], 1, None, recovery=rec)[0][0]
+    assert without["drops"] == 1 and without["recoveries"] == 0 and not without["complete"]
+    assert with_["drops"] >= 1 and with_["recoveries"] == 1
+    assert with_["steps"] > without["steps"]  # the recovery clip was tracked to its end
