@@ -9,7 +9,8 @@ A recovery clip has three parts, each starting where the previous ended:
    squeezed targets) over the last approach part; the grasp is held ``SkillConfig.hold_frames``.
 2. **Move** (:func:`~hot_warp.hop.skills.move`): the held object travels from its current pose to the sequence's
    object pose at the resume frame.
-3. **The rest of the sequence** from the resume frame on.
+3. **The rest of the sequence** from the resume frame on; where the grasp is not the sequence's there, its hand is
+   re-expressed in the recovery's grasp while the sequence holds the object (:func:`regrip`).
 
 The grasp is a held one of the grasp set that fits the object's current pose (no hand keypoint below
 ``SkillConfig.ground_margin``, as :func:`~hot_warp.hop.skills.grasp` rejects): the sequence's own grasps first, then
@@ -22,7 +23,7 @@ import dataclasses
 
 import numpy as np
 
-from hot_warp.rotations import quat_normalize, quat_rotate, slerp
+from hot_warp.rotations import pose_inv, pose_mul, quat_angle, quat_normalize, quat_rotate, slerp
 
 from .clips import FRAME_KEYS
 from .skills import (
@@ -111,6 +112,40 @@ def _regrasp(spec, obj, cfg: SkillConfig, plan: RecoveryPlan, state: HandObjectS
     return finish_clip(spec, obj, cfg, "regrasp_recovery", wp, wq, fq, op, oq, {"grasps": [g.index]}, end_grasp=g, finger_target=ft)
 
 
+def regrip(spec, obj, cfg: SkillConfig, rest: dict, g: GraspPose) -> tuple[dict, int]:
+    """``rest`` with its hand held in grasp ``g`` over its first frames in which the hand-object pose stays the first
+    frame's (the sequence's own grasp, 1 mm / 0.01 rad), and how many frames changed (0 where ``rest`` starts in
+    ``g`` already): a recovery with another grasp then carries the object on without a jump at the resume frame."""
+    op, oq = np.asarray(rest["obj_pos"], dtype=np.float64), quat_normalize(np.asarray(rest["obj_quat"], dtype=np.float64))
+    ip, iq = pose_inv(op, oq)
+    rp, rq = pose_mul(ip, iq, np.asarray(rest["wrist_pos"], dtype=np.float64), quat_normalize(np.asarray(rest["wrist_quat"], dtype=np.float64)))
+    if np.linalg.norm(rp[0] - g.pos) < 1e-3 and quat_angle(rq[0], g.quat) < 1e-2:
+        return rest, 0
+    same = (np.linalg.norm(rp - rp[0], axis=1) < 1e-3) & (quat_angle(rq, np.broadcast_to(rq[0], rq.shape)) < 1e-2)
+    k = len(same) if same.all() else int(np.argmin(same))
+    wp, wq = g.wrist_in_world(op[:k], oq[:k])
+    fq = np.broadcast_to(g.q, (k, len(g.q)))
+    hg = hand_geometry(spec)
+    bp, br = hg.bodies(wp, wq, fq)
+    out = {key: np.array(v, copy=True) for key, v in rest.items()}
+    out["wrist_pos"][:k], out["wrist_quat"][:k], out["finger_q"][:k], out["finger_target"][:k] = wp, wq, fq, g.target
+    out["hand_keypoints"][:k] = hg.keypoints(bp, br)
+    out["contact"][:k] = hg.contacts(bp, br, obj, op[:k], oq[:k], cfg.contact_threshold)
+    return out, k
+
+
+def held_frames(clip: dict, tol: float = 1e-4) -> np.ndarray:
+    """[T] bool: the frames of ``clip`` (per-frame arrays) in which the hand holds the object: two or more fingertips
+    in contact and the hand-object pose the same as at the next frame (within ``tol`` m; the last frame: the
+    previous one's)."""
+    op, oq = np.asarray(clip["obj_pos"], dtype=np.float64), quat_normalize(np.asarray(clip["obj_quat"], dtype=np.float64))
+    ip, iq = pose_inv(op, oq)
+    rp, _ = pose_mul(ip, iq, np.asarray(clip["wrist_pos"], dtype=np.float64), quat_normalize(np.asarray(clip["wrist_quat"], dtype=np.float64)))
+    steady = np.linalg.norm(np.diff(rp, axis=0), axis=1) < tol
+    steady = np.concatenate([steady, steady[-1:]]) if len(steady) else np.ones(len(rp), dtype=bool)
+    return (np.asarray(clip["contact"]).sum(axis=1) >= 2) & steady
+
+
 def recovery_clip(rng, spec, grasps, rest_poses, obj, cfg: SkillConfig, state: HandObjectState, rest: dict, prefer=(),
                   plan: RecoveryPlan | None = None, start_on_ground: bool = True, end_on_ground: bool = False) -> dict:
     """A recovery clip from ``state`` onto ``rest`` (the sequence's frames from the resume frame on: a dict of the
@@ -147,12 +182,13 @@ def recovery_clip(rng, spec, grasps, rest_poses, obj, cfg: SkillConfig, state: H
         except SkillRejected:
             continue
         n1, n2 = len(part1["wrist_pos"]), len(part2["wrist_pos"])
+        tail, changed = regrip(spec, obj, cfg, rest, g)
         out = {}
-        # the Move's last frame and the rest's first share the object pose: keep the rest's (it may change grasp)
+        # the Move's last frame and the rest's first are one pose: keep the rest's
         for k in FRAME_KEYS:
-            out[k] = np.concatenate([part1[k], part2[k][1:-1], np.asarray(rest[k]).astype(part1[k].dtype)])
-        meta = {"composition": "recovery", "grasps": [g.index], "resume": n1 + n2 - 2,
+            out[k] = np.concatenate([part1[k], part2[k][1:-1], np.asarray(tail[k]).astype(part1[k].dtype)])
+        meta = {"composition": "recovery", "grasps": [g.index], "resume": n1 + n2 - 2, "regripped_frames": changed,
                 "segments": [{"skill": "regrasp_recovery", "start": 0, "len": n1}, {"skill": "move", "start": n1 - 1, "len": n2},
-                             {"skill": "rest", "start": n1 + n2 - 2, "len": len(rest["wrist_pos"])}]}
+                             {"skill": "rest", "start": n1 + n2 - 2, "len": len(tail["wrist_pos"])}]}
         return out | {"meta": meta}
     raise SkillRejected("recovery: no held grasp fits the object's current pose with a Move to the resume pose above the ground")

@@ -39,7 +39,7 @@ from .evaluation import (
 from .hop.clips import FRAME_KEYS
 from .hop.compose import parse_composition
 from .hop.grasp_set import GraspSet
-from .hop.recovery import HandObjectState, RecoveryPlan, recovery_clip
+from .hop.recovery import HandObjectState, RecoveryPlan, held_frames, recovery_clip
 from .hop.skills import SKILL_TABLE, ObjectModel, SkillConfig, SkillRejected
 from .progress import progress
 from .rotations import quat_angle, quat_from_euler_xyz
@@ -144,12 +144,13 @@ class Recovery:
         return worlds_mask & ((far & ~tips & ~hand) | (low & still & held_up))
 
     def recover(self, w: int) -> bool:
-        """Plan a recovery clip for world ``w`` from its current state onto the rest of what it tracks, write it into
-        its slot and switch the world onto it; False (nothing changed) where the reference holds the object on no
-        frame left or no held grasp fits."""
+        """Plan a recovery clip for world ``w`` from its current state onto the rest of what it tracks (from the next
+        frame in which the reference holds the object, :func:`~hot_warp.hop.recovery.held_frames`), write it into its
+        slot and switch the world onto it; False (nothing changed) where the reference holds the object on no frame
+        left or no held grasp fits."""
         env = self.env
         frame, last, clip = (int(a.numpy()[w]) for a in (env.env_frame, env.env_last, env.env_clip))
-        held = np.nonzero(self.host["contact"][frame : last + 1].sum(axis=1) >= 2)[0]
+        held = np.nonzero(held_frames({k: self.host[k][frame : last + 1] for k in FRAME_KEYS}))[0]
         if not len(held) or frame + int(held[0]) >= last:
             return False
         resume = frame + int(held[0])

@@ -105,8 +105,14 @@ def test_forced_drop_is_detected_and_recovered_without_reset(hop_world, gmp):
     tail = len(clip["wrist_pos"]) - resume
     start, length = int(ds.clip_start[0]), int(ds.clip_len[0]) + 1  # the recovery env pads each clip by one frame
     orig = {k: env.ref.host[k][start : start + length] for k in ("wrist_pos", "obj_pos", "finger_q")}
+    # held in another grasp than the clip's (where its own does not fit the bottle standing there) until the
+    # clip lets go: the object's path is the clip's throughout, the hand's after the regripped frames
+    k0 = resume + clip["meta"]["regripped_frames"]
+    np.testing.assert_allclose(clip["obj_pos"][resume:], orig["obj_pos"][length - tail :], atol=1e-6)
     for k, v in orig.items():
-        np.testing.assert_allclose(clip[k][resume:], v[length - tail :], atol=1e-6)
+        np.testing.assert_allclose(clip[k][k0:], v[length - (len(clip["wrist_pos"]) - k0) :], atol=1e-6)
+    assert np.abs(clip["wrist_pos"][resume] - clip["wrist_pos"][resume - 1]).max() < 0.01  # no jump onto the rest
+    assert np.abs(np.diff(clip["wrist_pos"][: k0 - 1], axis=0)).max() < 0.03
     assert env.ref.host["contact"][start + length - tail].sum() >= 2
     np.testing.assert_allclose(clip["obj_pos"][resume - 1], orig["obj_pos"][length - tail], atol=1e-4)  # the Move ends there
     # the world tracks it: frame pointer in its slot, episode end at the clip's end, no reset (the step count goes on)
