@@ -8,9 +8,10 @@ earlier report gave them. Records repeated across reports (same skill, method, p
     python bench/tables.py meta-skills R1.json R2.json R3.json=skillmimic --out bench/results/table_meta_skills
 
 writes ``OUT.json`` (``{"hand", "objects", "device", "date", "command", "sources", "records": [...]}``, records as the
-eval's: skill, method, protocol, sr, clip_sr, e_op, e_or, e_h, episodes) and ``OUT.md``: per protocol a table in the
-paper's layout (a row per method, four columns per skill: SR, E_op, E_or, E_h, then the average over the skills
-present), the paper's rows first. Our E_op under the frame protocol is the object centre's distance, under the paper
+eval's: skill, method, protocol, sr, clip_sr, e_op, e_or, e_h, episodes, and under the paper protocol reference_sr) and
+``OUT.md``: per protocol a table in the paper's layout (a row per method, four columns per skill: SR, E_op, E_or, E_h,
+then the average over the skills present), the paper's rows first and, under the paper protocol, the clips' own
+reference last (a perfect tracker's SR). Our E_op under the frame protocol is the object centre's distance, under the paper
 protocol the paper's mean absolute per-axis keypoint error (docs/metrics.md).
 """
 
@@ -73,6 +74,11 @@ def load_records(sources: list[str]) -> tuple[list[dict], list[dict]]:
         reports.append(report)
         for rec in report["records"]:
             rec = dict(rec)
+            if rec["protocol"] == "paper" and "reference_sr" not in rec and rec.get("object") is None:
+                # reports from before the records carried it: the method's paper summary has it
+                row = report.get("methods", {}).get(rec["method"], {}).get("paper", {}).get("per_skill", {}).get(rec["skill"], {})
+                if "reference_sr" in row:
+                    rec["reference_sr"] = row["reference_sr"]
             if method is not None and rec["method"] == "hot":
                 rec["method"] = method
             key = (rec["skill"], rec["method"], rec["protocol"], rec.get("object"))
@@ -123,6 +129,11 @@ def markdown(table: dict) -> str:
                 cells.append(_cells(v))
             avg = _cells(_mean(vals)) if len(vals) == len(skills) else "– | – | – | –"
             lines.append(f"| {m} | " + " | ".join(cells) + f" | {avg} |")
+        ref = {r["skill"]: r["reference_sr"] for r in mine if r.get("reference_sr") is not None}
+        if ref:  # the clips' own reference under the rule: a perfect tracker's SR
+            cells = [f"{100.0 * ref[s]:.1f}% | – | – | –" if s in ref else "– | – | – | –" for s in skills]
+            avg = f"{100.0 * sum(ref.values()) / len(ref):.1f}% | – | – | –" if len(ref) == len(skills) else "– | – | – | –"
+            lines.append("| reference | " + " | ".join(cells) + f" | {avg} |")
         lines.append("")
     lines += ["SR in %, E_op and E_h in cm, E_or in degrees. The average is over the skills shown (ours only where every "
               "skill has a record). Paper rows: hot-hop-paper.tex, \"HOI Tracking Performance on Meta Skills\".", ""]

@@ -393,7 +393,8 @@ def report_dict(env, res, test_ds, seeds, checkpoint, perturb_scale) -> dict:
                 for skill, v in rows.items():
                     records.append({"skill": skill, "method": m, "protocol": protocol, "sr": v["sr"], "clip_sr": v.get("clip_sr"),
                                     "e_op": v["e_op_cm"], "e_or": v["e_or_deg"], "e_h": v["e_h_cm"],
-                                    "episodes": v.get("rollouts", v.get("episodes"))} | ({"object": obj} if obj else {}))
+                                    "episodes": v.get("rollouts", v.get("episodes"))} | ({"object": obj} if obj else {})
+                                   | ({"reference_sr": v["reference_sr"]} if "reference_sr" in v else {}))
     objects = {"objects": list(env.objects)} if env.multi_object else {}
     return {"device": device_name(env), "hand": env.cfg.hand, "object": "+".join(env.objects), **objects, "clips": clip_count(test_ds),
             "seeds": seeds, "perturb_scale": perturb_scale, "checkpoint": checkpoint, "date": time.strftime("%Y-%m-%d"),

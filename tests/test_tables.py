@@ -25,8 +25,8 @@ def _report(path, records, device="NVIDIA H200"):
 
 
 def test_reports_merge_with_baselines_renamed_and_repeats_kept_once(tmp_path):
-    teacher = _report(tmp_path / "t.json", [_rec("grasp", "hot", "paper", 0.9), _rec("grasp", "open_loop_paper", "paper", 0.3),
-                                            _rec("rotate", "hot", "paper", 0.5)])
+    teacher = _report(tmp_path / "t.json", [_rec("grasp", "hot", "paper", 0.9) | {"reference_sr": 1.0},
+                                            _rec("grasp", "open_loop_paper", "paper", 0.3), _rec("rotate", "hot", "paper", 0.5) | {"reference_sr": 0.8}])
     base = _report(tmp_path / "b.json", [_rec("grasp", "hot", "paper", 0.6), _rec("grasp", "open_loop_paper", "paper", 0.99)])
     out = str(tmp_path / "table")
     assert tables.main(["meta-skills", teacher, base + "=skillmimic", "--out", out]) == 0
@@ -38,6 +38,7 @@ def test_reports_merge_with_baselines_renamed_and_repeats_kept_once(tmp_path):
     # ours: grasp then rotate (paper order), the average over both; skillmimic lacks rotate, so no average
     assert "| hot | 90.0% | 1.00 | 2.00 | 3.00 | 50.0% | 1.00 | 2.00 | 3.00 | 70.0% | 1.00 | 2.00 | 3.00 |" in md
     assert "| skillmimic | 60.0% | 1.00 | 2.00 | 3.00 | – | – | – | – | – | – | – | – |" in md
+    assert "| reference | 100.0% | – | – | – | 80.0% | – | – | – | 90.0% | – | – | – |" in md  # a perfect tracker's SR
     # the paper's HOT row over the same two skills: (85.97 + 56.23) / 2
     assert "| paper: HOT (Teacher) | 86.0% | 3.80 | 11.76 | 4.32 | 56.2% | 2.38 | 44.96 | 2.57 | 71.1% |" in md
 
