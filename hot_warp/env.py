@@ -97,6 +97,12 @@ def _match_object_colliders(worlds: list, obj_body: int, objects) -> list:
     return converted
 
 
+REF_FRAME_ARRAYS = (("wrist_pos", "wrist_pos"), ("wrist_quat", "wrist_quat"), ("finger_q", "finger_q"),
+                    ("finger_target", "finger_target"), ("keypoints", "hand_keypoints"), ("obj_pos", "obj_pos"),
+                    ("obj_quat", "obj_quat"), ("contact", "contact"))
+"""The reference bank's per-frame device arrays and the clip key each holds."""
+
+
 @dataclasses.dataclass
 class ReferenceBank(Reference):
     """Reference clips on the device (clip schema ``hot_warp.clips/1``, frames of all clips concatenated): the
@@ -682,7 +688,7 @@ class TrackingEnv:
         CUDA graphs are captured again at the next step (the reference arrays are new)."""
         ref = self.ref
         first = int(ref.wrist_pos.shape[0])
-        for name in ("wrist_pos", "wrist_quat", "finger_q", "finger_target", "keypoints", "obj_pos", "obj_quat", "contact"):
+        for name, _ in REF_FRAME_ARRAYS:
             old = getattr(ref, name)
             a = old.numpy()
             a = np.concatenate([a, np.repeat(a[-1:], int(count), axis=0)])
@@ -698,8 +704,7 @@ class TrackingEnv:
         if start < self.ref.num_frames or start + n > self.ref.wrist_pos.shape[0]:
             raise ValueError(f"write_frames: frames [{start}, {start + n}) are outside the spare frames "
                              f"[{self.ref.num_frames}, {self.ref.wrist_pos.shape[0]})")
-        for name, key in (("wrist_pos", "wrist_pos"), ("wrist_quat", "wrist_quat"), ("finger_q", "finger_q"), ("finger_target", "finger_target"),
-                          ("keypoints", "hand_keypoints"), ("obj_pos", "obj_pos"), ("obj_quat", "obj_quat"), ("contact", "contact")):
+        for name, key in REF_FRAME_ARRAYS:
             arr = getattr(self.ref, name)
             arr[start : start + n].assign(np.asarray(clip[key]).astype(np.int32 if name == "contact" else np.float32))
         return start + n - 1

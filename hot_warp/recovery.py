@@ -117,8 +117,9 @@ class Recovery:
         overhead = 1 + self.plan.reach_frames + self.plan.close_frames + self.skill_cfg.hold_frames + self.plan.move_frames
         self.slot_frames = int(np.max(env.ref.host["clip_len"])) + overhead
         self.base = env.reserve_frames(env.num_envs * self.slot_frames)
-        self.host = {k: env.ref.host[k] if k in env.ref.host else env.ref.host["finger_q"] for k in FRAME_KEYS}
-        self.host = {k: np.concatenate([np.asarray(v), np.repeat(np.asarray(v)[-1:], env.num_envs * self.slot_frames, axis=0)]) for k, v in self.host.items()}
+        # the bank's frames on the host, with the spare frames reserve_frames appended (copies of the last frame)
+        self.host = {k: np.concatenate([v, np.repeat(v[-1:], env.num_envs * self.slot_frames, axis=0)])
+                     for k, v in ((k, np.asarray(env.ref.host[k])) for k in FRAME_KEYS)}
         self.spec = env.spec
         self.rng = np.random.default_rng(0)
 
