@@ -3,7 +3,7 @@
 # one dataset), then each evaluated against Open-Loop, and each returned as one tarball $OUT/teacher_SKILL.tar (eval
 # tables, train summary, config, events, the newest checkpoint without optimizer state: ~10 MB, so four fit the device
 # tool's 64 MiB). A second call on the warm machine resumes every run left in runs/ (optimizer state included).
-# Usage: [DATA=data/bottle_hard] [TAG=name] [CALL_LIMIT=575] [EVAL_S=130] [DEVICE=cuda] [PRESET=gpu] [CLIPS=1112·n] bash bench/gpu/teachers.sh MINUTES SKILL [SKILL ...] [-- FLAGS]
+# Usage: [DATA=data/bottle_hard] [TAG=name] [CALL_LIMIT=575] [EVAL_S=130 (0: no eval, the runs go on training)] [DEVICE=cuda] [PRESET=gpu] [CLIPS=1112·n] bash bench/gpu/teachers.sh MINUTES SKILL [SKILL ...] [-- FLAGS]
 # e.g. bash bench/gpu/teachers.sh 6 rotate throw catch regrasp -- --cuda-graph-update
 # The dataset (1,001 train + 111 test clips per skill from the embedded held grasps) is made by data.sh if missing.
 # Concurrent runs share the GPU: four at 8,192 worlds gave 319k env-steps/s together against 302k for one alone
@@ -43,6 +43,7 @@ echo "== trained ($(( $(date +%s) - t0 ))s)"
 for s in "${SKILLS[@]}"; do
   NAME=${s}_teacher${TAG:+_$TAG}; RUN=runs/$NAME
   grep -E "^\[hot_warp" "$RUN.log" | grep -v "warmstart\] [2-7]/" | tail -4
+  [ "$EVAL_S" = 0 ] && continue
   CK=$(ls "$RUN"/model_*.pt 2>/dev/null | sed 's/.*model_\([0-9]*\)\.pt$/\1 &/' | sort -n | tail -1 | cut -d' ' -f2)
   [ -n "$CK" ] || { echo "== $s: no checkpoint"; grep -E "rror|Traceback" "$RUN.log" | tail -3; continue; }
   timeout $(( ${CALL_LIMIT:-575} - 20 - ($(date +%s) - t0) )) python -m hot_warp.eval --checkpoint "$CK" \
