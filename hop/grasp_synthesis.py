@@ -82,6 +82,7 @@ pieces). :func:`quality_thresholds` gives the acceptance thresholds.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import warnings
 
@@ -636,31 +637,26 @@ def sphere_overlap_grad_kernel(
             grad_centres[b, pk[1]] = grad_centres[b, pk[1]] + u
 
 
-_SPHERE_OVERLAP_FUNCTION = None
-
-
+@functools.cache
 def _sphere_overlap_function():
     """The torch.autograd.Function of the Warp sphere-pair overlap (built on first use: torch is imported lazily)."""
-    global _SPHERE_OVERLAP_FUNCTION  # noqa: PLW0603
-    if _SPHERE_OVERLAP_FUNCTION is None:
-        import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
+    import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
-        class SphereOverlapFunction(torch.autograd.Function):
-            """E [B] of centres [B, S, 3]; backward by :func:`sphere_overlap_grad_kernel`."""
+    class SphereOverlapFunction(torch.autograd.Function):
+        """E [B] of centres [B, S, 3]; backward by :func:`sphere_overlap_grad_kernel`."""
 
-            @staticmethod
-            def forward(ctx, centres, hand):
-                ctx.save_for_backward(centres)
-                ctx.hand = hand
-                return hand._sphere_overlap(centres)
+        @staticmethod
+        def forward(ctx, centres, hand):
+            ctx.save_for_backward(centres)
+            ctx.hand = hand
+            return hand._sphere_overlap(centres)
 
-            @staticmethod
-            def backward(ctx, grad_e):
-                (centres,) = ctx.saved_tensors
-                return ctx.hand._sphere_overlap_grad(centres, grad_e), None
+        @staticmethod
+        def backward(ctx, grad_e):
+            (centres,) = ctx.saved_tensors
+            return ctx.hand._sphere_overlap_grad(centres, grad_e), None
 
-        _SPHERE_OVERLAP_FUNCTION = SphereOverlapFunction
-    return _SPHERE_OVERLAP_FUNCTION
+    return SphereOverlapFunction
 
 
 def _box_sdf_t(points, center, rot, half):
@@ -806,39 +802,34 @@ def convex_sdf_kernel(
     normal[i] = best_n
 
 
-_CONVEX_SDF_FUNCTION = None
-
-
+@functools.cache
 def _convex_sdf_function():
     """The torch.autograd.Function of :meth:`ConvexSDF.__call__` (built on first use: torch is imported lazily)."""
-    global _CONVEX_SDF_FUNCTION  # noqa: PLW0603
-    if _CONVEX_SDF_FUNCTION is None:
-        import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
+    import torch  # noqa: PLC0415  (torch: the Warp layer stays light, rule 5)
 
-        class ConvexSDFFunction(torch.autograd.Function):
-            """(distance [N], outward normal [N, 3]) of points [N, 3]; backward: d dist / d x = the normal."""
+    class ConvexSDFFunction(torch.autograd.Function):
+        """(distance [N], outward normal [N, 3]) of points [N, 3]; backward: d dist / d x = the normal."""
 
-            @staticmethod
-            def forward(ctx, flat, normals, normals_t, neg_offsets, warp_sdf=None):
-                if warp_sdf is not None:
-                    dist, n = warp_sdf._launch(flat)
-                else:
-                    # n·x − d in one GEMM (the same values as einsum then subtract, a third faster)
-                    s = torch.addmm(neg_offsets, flat, normals_t).view(-1, normals.shape[0], normals.shape[1])  # [N, P, F]
-                    dist, piece = s.amax(dim=-1).min(dim=-1)  # [N]
-                    face = s[torch.arange(s.shape[0], device=s.device), piece].argmax(dim=-1)  # [N]
-                    n = normals[piece, face]  # [N, 3]
-                ctx.save_for_backward(n)
-                ctx.mark_non_differentiable(n)
-                return dist, n
+        @staticmethod
+        def forward(ctx, flat, normals, normals_t, neg_offsets, warp_sdf=None):
+            if warp_sdf is not None:
+                dist, n = warp_sdf._launch(flat)
+            else:
+                # n·x − d in one GEMM (the same values as einsum then subtract, a third faster)
+                s = torch.addmm(neg_offsets, flat, normals_t).view(-1, normals.shape[0], normals.shape[1])  # [N, P, F]
+                dist, piece = s.amax(dim=-1).min(dim=-1)  # [N]
+                face = s[torch.arange(s.shape[0], device=s.device), piece].argmax(dim=-1)  # [N]
+                n = normals[piece, face]  # [N, 3]
+            ctx.save_for_backward(n)
+            ctx.mark_non_differentiable(n)
+            return dist, n
 
-            @staticmethod
-            def backward(ctx, grad_dist, grad_normal):
-                (n,) = ctx.saved_tensors
-                return grad_dist[:, None] * n, None, None, None, None
+        @staticmethod
+        def backward(ctx, grad_dist, grad_normal):
+            (n,) = ctx.saved_tensors
+            return grad_dist[:, None] * n, None, None, None, None
 
-        _CONVEX_SDF_FUNCTION = ConvexSDFFunction
-    return _CONVEX_SDF_FUNCTION
+    return ConvexSDFFunction
 
 
 def _face_planes(mesh) -> tuple[np.ndarray, np.ndarray]:
