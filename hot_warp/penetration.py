@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import newton
 import numpy as np
 import warp as wp
 
@@ -62,8 +63,6 @@ def hand_shapes(model, hand_bodies: int) -> HandShapes:
     Raises:
         ValueError: a hand collider of a kind this measurement does not sample (mesh, ellipsoid, ...).
     """
-    import newton  # noqa: PLC0415  (import-time cost: only a model reader needs it)
-
     kinds = {int(getattr(newton.GeoType, k)): v for k, v in _NEWTON_KINDS.items()}
     body = model.shape_body.numpy()
     types = model.shape_type.numpy()

@@ -279,7 +279,7 @@ RULE7_MODULES = (
     "hot_warp.assets.drop", "hot_warp.assets.errors", "hot_warp.assets.hand_spec", "hot_warp.assets.hand_usd",
     "hot_warp.assets.import_hand", "hot_warp.assets.import_object", "hot_warp.assets.library", "hot_warp.assets.mano_hand",
     "hot_warp.assets.mano_pkl", "hot_warp.assets.object_usd", "hot_warp.assets.objects", "hot_warp.assets.shadow_hand",
-    "hot_warp.cli", "hot_warp.render", "hot_warp.rendering", "hot_warp.view", "hot_warp.playback",
+    "hot_warp.cli", "hot_warp.render", "hot_warp.rendering", "hot_warp.view", "hot_warp.playback", "hot_warp.penetration",
     # bench
     "bench.run", "bench.env_throughput", "bench.grasp_bench", "bench.clip_bench", "bench.kernel_twins",
     "bench.physics_replay", "bench.multi_object_throughput", "bench.train_throughput", "bench.train_record",
