@@ -41,7 +41,9 @@ def list_objects(root: str | None = None) -> list[str]:
     return _names(objects_dir(root))
 
 
-def _resolve(kind: str, name_or_path: str, directory: str, ext: str) -> str:
+def _resolve(kind: str, name_or_path: str, root: str | None, ext: str) -> str:
+    """Path of a ``kind`` ("hand" or "object") asset's file with suffix ``ext``, from its name (or a path)."""
+    directory = (hands_dir if kind == "hand" else objects_dir)(root)
     if os.path.sep in name_or_path or name_or_path.endswith((".usda", ".usd", ".usdc", ".json")):
         path = os.path.splitext(name_or_path)[0] + ext
     else:
@@ -69,15 +71,20 @@ def set_wrist_armature(model, dofs_per_world: int, armature: float | None) -> No
     model.joint_armature.assign(arm.reshape(-1))
 
 
+def _meta(kind: str, name: str, root: str | None) -> dict:
+    """The sidecar JSON of a ``kind`` asset."""
+    with open(_resolve(kind, name, root, ".json")) as f:
+        return json.load(f)
+
+
 def hand_usd_path(name: str, root: str | None = None) -> str:
     """Path of a hand's USD file, from its name (or a path)."""
-    return _resolve("hand", name, hands_dir(root), ".usda")
+    return _resolve("hand", name, root, ".usda")
 
 
 def hand_meta(name: str, root: str | None = None) -> dict:
     """A hand's sidecar metadata (schema ``hot_warp.hand/1``)."""
-    with open(_resolve("hand", name, hands_dir(root), ".json")) as f:
-        return json.load(f)
+    return _meta("hand", name, root)
 
 
 @functools.lru_cache(maxsize=32)
@@ -87,13 +94,13 @@ def load_hand_spec(name: str, root: str | None = None):
 
 
 def object_usd_path(name: str, root: str | None = None) -> str:
-    return _resolve("object", name, objects_dir(root), ".usda")
+    """Path of an object's USD file, from its name (or a path)."""
+    return _resolve("object", name, root, ".usda")
 
 
 def object_meta(name: str, root: str | None = None) -> dict:
     """An object's sidecar metadata (schema ``hot_warp.object/1``)."""
-    with open(_resolve("object", name, objects_dir(root), ".json")) as f:
-        return json.load(f)
+    return _meta("object", name, root)
 
 
 @functools.lru_cache(maxsize=64)
