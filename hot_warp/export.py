@@ -17,31 +17,26 @@ import argparse
 import sys
 
 from .cli import ArgumentParser, UserError, run_cli
-from .playback import load_policy, playback_env, playback_setup
+from .playback import add_asset_flags, add_source_flags, load_policy, playback_env, playback_setup
 from .rollout_export import export_rollout
 
 
 def main(argv: list[str] | None = None) -> int:
     p = ArgumentParser(prog="python -m hot_warp.export", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--checkpoint", default=None, help="policy checkpoint (omit with --open-loop)")
-    p.add_argument("--open-loop", action="store_true", help="drive the hand open-loop by the reference instead of a policy")
+    add_source_flags(p)
     p.add_argument("--data", required=True, help="clip dataset dir")
     p.add_argument("--clip", type=int, default=0, help="clip index (default: %(default)s)")
     p.add_argument("--out", required=True, help="output .usda")
-    p.add_argument("--hand", default=None, help="hand (default: the dataset manifest's; must match it and the checkpoint's run)")
-    p.add_argument("--object", default=None, help="object (default: the dataset manifest's; must match it and the checkpoint's run)")
-    p.add_argument("--device", default="cpu", help="device (default: %(default)s)")
+    add_asset_flags(p)
     p.add_argument("--no-ghost", action="store_true", help="do not add the reference as points")
     args = p.parse_args(argv)
     if not args.out.endswith((".usda", ".usd")):
         raise UserError(f"--out {args.out}: expected a .usda or .usd path (the stage is written as text)")
-    if not args.open_loop and not args.checkpoint:
-        raise UserError("give --checkpoint or --open-loop")
-    cfg, ds = playback_setup(args.data, None if args.open_loop else args.checkpoint, args.hand, args.object)
+    cfg, ds = playback_setup(args.data, args.checkpoint, args.hand, args.object)
     if not 0 <= args.clip < len(ds.clip_start):
         raise UserError(f"--clip {args.clip} out of range (dataset has {len(ds.clip_start)} clips)")
     env = playback_env(cfg, ds, [args.clip], device=args.device)
-    policy = None if args.open_loop else load_policy(args.checkpoint, env)
+    policy = load_policy(args.checkpoint, env) if args.checkpoint else None
     n = export_rollout(env, 0, args.out, policy, ghost=not args.no_ghost)
     print(f"wrote {args.out} ({n} frames at {env.fps} fps)")
     return 0

@@ -1,6 +1,6 @@
 """Play clips in the tracking env and record what happened: the shared playback of export, render and view.
 
-:func:`playback_setup` checks a checkpoint (or Open-Loop) against a dataset and returns the env configuration and
+:func:`add_source_flags` and :func:`add_asset_flags` add the flags their command lines share; :func:`playback_setup` checks a checkpoint (or Open-Loop) against a dataset and returns the env configuration and
 the clips; :func:`playback_env` builds a one-world (or N-world) :class:`~hot_warp.env.TrackingEnv` for playback;
 :func:`play` steps the worlds through their clips frame by frame; :func:`record` keeps the simulated and the
 reference body poses of every frame as a :class:`Trajectory`.
@@ -14,6 +14,7 @@ thresholds).
 
 from __future__ import annotations
 
+import argparse
 import copy
 import dataclasses
 import math
@@ -58,6 +59,22 @@ class Trajectory:
     @property
     def num_frames(self) -> int:
         return int(self.body_q.shape[0])
+
+
+def add_source_flags(p: argparse.ArgumentParser, required: bool = True):
+    """Add ``--checkpoint`` and ``--open-loop`` (what drives the hand) to ``p`` as a mutually exclusive group, which
+    it returns (render adds its ``--clips`` there)."""
+    src = p.add_mutually_exclusive_group(required=required)
+    src.add_argument("--checkpoint", default=None, help="policy checkpoint (model_<it>.pt of a hot_warp.train or distill run)")
+    src.add_argument("--open-loop", action="store_true", help="drive the hand Open-Loop by the reference instead of a policy")
+    return src
+
+
+def add_asset_flags(p: argparse.ArgumentParser) -> None:
+    """Add ``--hand``, ``--object`` (checked against the dataset and the checkpoint's run) and ``--device`` to ``p``."""
+    p.add_argument("--hand", default=None, help="hand (default: the dataset manifest's; must match it and the checkpoint's run)")
+    p.add_argument("--object", default=None, help="object (default: the dataset manifest's; must match it and the checkpoint's run)")
+    p.add_argument("--device", default="cpu", help="simulation device (default: %(default)s)")
 
 
 def playback_setup(data: str, checkpoint: str | None = None, hand: str | None = None, obj: str | None = None,

@@ -24,15 +24,13 @@ import os
 import sys
 
 from .cli import ArgumentParser, UserError, run_cli
-from .playback import first_frames, load_policy, playback_env, playback_setup, record, reference_trajectory
+from .playback import add_asset_flags, add_source_flags, first_frames, load_policy, playback_env, playback_setup, record, reference_trajectory
 from .rendering import render_video, scene_model
 
 
 def _parser() -> ArgumentParser:
     p = ArgumentParser(prog="python -m hot_warp.render", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--checkpoint", default=None, help="policy checkpoint (model_<it>.pt of a hot_warp.train or distill run)")
-    src.add_argument("--open-loop", action="store_true", help="drive the hand Open-Loop by the reference instead of a policy")
+    src = add_source_flags(p)
     src.add_argument("--clips", default=None, help="a HOP clip dataset folder to play kinematically (no simulation, no ghost)")
     p.add_argument("--data", default=None, help="clip dataset folder for --checkpoint / --open-loop (its test split if it has one)")
     p.add_argument("--clip", type=int, default=0, help="clip index (after --skills) (default: %(default)s)")
@@ -49,9 +47,7 @@ def _parser() -> ArgumentParser:
                    "(default: %(default)s: the clip's first frame exactly)")
     p.add_argument("--azimuth", type=float, default=None, help="camera azimuth [deg] (default: side-on to the hand's approach)")
     p.add_argument("--no-ghost", action="store_true", help="do not draw the reference")
-    p.add_argument("--hand", default=None, help="hand (default: the dataset manifest's; must match it and the checkpoint's run)")
-    p.add_argument("--object", default=None, help="object (default: the dataset manifest's; must match it and the checkpoint's run)")
-    p.add_argument("--device", default="cpu", help="simulation device (default: %(default)s)")
+    add_asset_flags(p)
     return p
 
 

@@ -26,7 +26,7 @@ import warp as wp
 
 from .cli import ArgumentParser, UserError, run_cli
 from .evaluation import env_obs
-from .playback import load_policy, playback_env, playback_setup
+from .playback import add_asset_flags, add_source_flags, load_policy, playback_env, playback_setup
 from .rotations import quat_to_matrix
 
 HAND_POINTS_RGB = (0.1, 0.85, 0.25)
@@ -35,9 +35,7 @@ OBJECT_POINTS_RGB = (0.95, 0.55, 0.1)
 
 def _parser() -> ArgumentParser:
     p = ArgumentParser(prog="python -m hot_warp.view", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--checkpoint", default=None, help="policy checkpoint (model_<it>.pt of a hot_warp.train or distill run)")
-    src.add_argument("--open-loop", action="store_true", help="drive the hands Open-Loop by the reference")
+    add_source_flags(p)
     p.add_argument("--data", required=True, help="clip dataset folder (its test split if it has one)")
     p.add_argument("--skills", default="", help="comma-separated skills to show (default: all)")
     p.add_argument("--num-envs", type=int, default=16, help="worlds shown at once (default: %(default)s)")
@@ -48,9 +46,7 @@ def _parser() -> ArgumentParser:
     p.add_argument("--port", type=int, default=8080, help="port (default: %(default)s)")
     p.add_argument("--seconds", type=float, default=0.0, help="stop after this long [s] (default: 0 = until interrupted)")
     p.add_argument("--no-ghost", action="store_true", help="do not show the reference's keypoints")
-    p.add_argument("--hand", default=None, help="hand (default: the dataset manifest's; must match it and the checkpoint's run)")
-    p.add_argument("--object", default=None, help="object (default: the dataset manifest's; must match it and the checkpoint's run)")
-    p.add_argument("--device", default="cpu", help="simulation device (default: %(default)s)")
+    add_asset_flags(p)
     return p
 
 
