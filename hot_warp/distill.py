@@ -50,17 +50,15 @@ from .env import TrackingEnv
 from .evaluation import clip_count, evaluate, make_eval_env, report_dict, write_report
 from .policy import load_actor, make_runner, rsl_rl_config, train_iterations
 from .runs import (
+    checked_splits,
     data_dirs,
-    dataset_set_assets,
     device_name,
     latest_checkpoint,
-    load_split,
     read_run_config,
     resume_checkpoint,
     run_data,
     run_name,
     select_skills,
-    train_split,
     write_run_config,
 )
 from .vecenv import HotVecEnv
@@ -128,14 +126,9 @@ def main(argv: list[str] | None = None) -> int:
                              f"({first['env'].get('action')}): train the teachers with the same action flags "
                              f"(--residual-to-reference, --wrist-around-reference, ...)")
         skills_all += c["skills"]
-    train_ds = [train_split(d) for d in args.data]
     by = (f"{args.teachers[0]}/config.json",) * 2
-    dataset_set_assets(train_ds, args.data, env_cfg.hand, env_cfg.object_set(), given=by)
-    train_ds = [select_skills(ds, skills_all) for ds in train_ds]
-    test_ds = [load_split(d, "test") for d in args.data]  # read (and checked) before the distillation
-    test_ds = None if any(ds is None for ds in test_ds) else test_ds
-    if test_ds is not None:
-        dataset_set_assets(test_ds, args.data, env_cfg.hand, env_cfg.object_set(), given=by)
+    train_ds = [select_skills(ds, skills_all) for ds in checked_splits(args.data, "train", env_cfg.hand, env_cfg.object_set(), by)]
+    test_ds = checked_splits(args.data, "test", env_cfg.hand, env_cfg.object_set(), by)  # read (and checked) before the distillation
     env = TrackingEnv(env_cfg, train_ds[0] if len(train_ds) == 1 else train_ds)
     device = "cuda" if env.device.is_cuda else "cpu"
     teachers, skill_to_teacher = [], {}

@@ -252,6 +252,16 @@ def dataset_set_assets(datasets: list[ClipDataset], dirs: list[str], hand: str |
     return hand, tuple(found)
 
 
+def checked_splits(dirs: list[str], split: str, hand: str, objects: tuple[str, ...], given: tuple[str, str]) -> list[ClipDataset] | None:
+    """Each dataset's ``split`` (``"train"``: :func:`train_split`, a :class:`UserError` where one has none; else None
+    where one has none), every manifest checked against ``hand`` and ``objects`` (:func:`dataset_set_assets`)."""
+    datasets = [train_split(d) if split == "train" else load_split(d, split) for d in dirs]
+    if any(ds is None for ds in datasets):
+        return None
+    dataset_set_assets(datasets, dirs, hand, objects, given=given)
+    return datasets
+
+
 def default_dataset(hand: str, obj: str, root: str, clips: int, skills: list[str], seed: int) -> str:
     """Synthesise (once) the small embedded HOP dataset the no-argument run trains on; return its folder."""
     out = os.path.join(root, f"default__{hand}__{obj}__{'-'.join(skills)}__{clips}__{seed}")

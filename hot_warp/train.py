@@ -54,6 +54,7 @@ from .policy import (
 from .runs import (
     EVAL_SEEDS,
     SAVE_INTERVAL,
+    checked_splits,
     data_dirs,
     dataset_assets,
     dataset_set_assets,
@@ -62,7 +63,6 @@ from .runs import (
     device_name,
     init_distributed,
     latest_checkpoint,
-    load_split,
     read_run_config,
     resume_checkpoint,
     run_data,
@@ -410,18 +410,8 @@ def resumed_setup(args: argparse.Namespace) -> Setup:
     data = args.data or data_dirs(saved["data"])  # a run moved to another machine
     if args.device:
         env_cfg.device = args.device
-    train_ds = [train_split(d) for d in data]
-    dataset_set_assets(train_ds, data, env_cfg.hand, env_cfg.object_set(), given=(cfg_path, cfg_path))
+    train_ds = checked_splits(data, "train", env_cfg.hand, env_cfg.object_set(), (cfg_path, cfg_path))
     return Setup(env_cfg, saved["preset"], data, saved["skills"], saved["seed"], args.resume, train_ds, saved)
-
-
-def held_out_split(setup: Setup) -> ClipDataset | None:
-    """Each dataset's test split, checked against the train split's hand and object (None: a dataset has none)."""
-    test_ds = [load_split(d, "test") for d in setup.data]
-    if any(ds is None for ds in test_ds):
-        return None
-    dataset_set_assets(test_ds, setup.data, setup.env_cfg.hand, setup.env_cfg.object_set(), given=("the train split's",) * 2)
-    return test_ds
 
 
 def train(setup: Setup, opts: dict, args: argparse.Namespace, rank: int = 0, world: int = 1) -> dict:
@@ -491,7 +481,9 @@ def main(argv: list[str] | None = None) -> int:
     opts = run_options({"save_interval": args.save_interval, "eval_seeds": args.eval_seeds}, setup.saved,
                        os.path.join(setup.run_dir, "config.json"))
     opts.update(ablation_options(args, setup))  # and the ablation switches, config.json's keys beside them
-    test_ds = None if args.no_eval else held_out_split(setup)  # read (and checked) before the training
+    # each dataset's test split, read (and checked against the train split's hand and objects) before the training
+    test_ds = None if args.no_eval else checked_splits(setup.data, "test", setup.env_cfg.hand, setup.env_cfg.object_set(),
+                                                      ("the train split's",) * 2)
     summary = train(setup, opts, args, rank, world)
     signalled = summary.pop("signalled")
     if rank != 0:
