@@ -46,6 +46,14 @@ def _by_name(obs, layout):
     return {name: obs[:, s] for name, s in sl.items()}
 
 
+def _against_hot(device, P, mode, joint_target_q=None):
+    """HOT's and ``mode``'s observation terms by name, ``mode``'s obs [N, O] and layout; its privileged part is HOT's."""
+    hot, hot_priv = _hot(device, P)
+    obs, priv, layout = _run_mode(device, P, mode, joint_target_q)
+    np.testing.assert_allclose(priv, hot_priv, atol=1e-6)
+    return hot, _by_name(obs, layout), obs, layout
+
+
 def test_mode_layouts():
     c = OBS_DIMS
     hot = [k for k, _ in obs_layout(c["d"], c["k"], c["nfb"], c["tips"], c["m"])[0]]
@@ -63,12 +71,8 @@ def test_mode_layouts():
 
 def test_world_mode_is_hot_in_the_world_frame(device):
     """Every wrist-local term of "world" is HOT's rotated/translated back by the wrist pose; the rest is equal."""
-    rng = np.random.default_rng(31)
-    P = _obs_setup(rng)
-    hot, hot_priv = _hot(device, P)
-    obs, priv, layout = _run_mode(device, P, "world")
-    world = _by_name(obs, layout)
-    np.testing.assert_allclose(priv, hot_priv, atol=1e-6)
+    P = _obs_setup(np.random.default_rng(31))
+    hot, world, _, layout = _against_hot(device, P, "world")
     for w in range(P["n"]):
         bq = P["body_q"][w * P["bpw"]].astype(np.float64)
         R, p = Rot.from_quat(bq[3:]), bq[:3]
@@ -93,13 +97,10 @@ def test_world_mode_is_hot_in_the_world_frame(device):
 def test_skillmimic_mode_sees_pose_not_keypoints(device):
     rng = np.random.default_rng(32)
     P = _obs_setup(rng)
-    hot, hot_priv = _hot(device, P)
-    obs, priv, layout = _run_mode(device, P, "skillmimic")
-    sm = _by_name(obs, layout)
+    hot, sm, obs, layout = _against_hot(device, P, "skillmimic")
     assert "obj_keypoints" not in sm
     for name, v in sm.items():
         np.testing.assert_allclose(v, hot[name], rtol=1e-6, atol=1e-6, err_msg=name)
-    np.testing.assert_allclose(priv, hot_priv, atol=1e-6)
     # other object keypoints (another shape): nothing changes
     P2 = dict(P, obj_kp=f32(rng.normal(scale=0.08, size=P["obj_kp"].shape)))
     obs2, _, _ = _run_mode(device, P2, "skillmimic")
@@ -117,9 +118,7 @@ def test_dexgen_mode_sees_no_object(device):
     rng = np.random.default_rng(33)
     P = _obs_setup(rng)
     target = f32(P["joint_q"] + rng.normal(scale=0.3, size=P["joint_q"].shape))
-    hot, _ = _hot(device, P)
-    obs, _, layout = _run_mode(device, P, "dexgen", target)
-    dg = _by_name(obs, layout)
+    hot, dg, obs, _ = _against_hot(device, P, "dexgen", target)
     d, cpw = P["d"], P["cpw"]
     for w in range(P["n"]):
         q = slice(w * cpw + 6, w * cpw + 6 + d)
