@@ -20,6 +20,7 @@ the others by their wrist distance to the hand's current wrist.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -39,9 +40,22 @@ from .skills import (
 
 
 @dataclasses.dataclass
-class RecoveryPlan:
-    """Timing of a recovery clip's re-grasp and carry (frames at 60 fps, lengths in metres)."""
+class RecoveryConfig:
+    """A recovery after a drop: when a world has dropped its object, how often it may recover, the recovery clip's
+    timing (frames at 60 fps) and what completes a task (lengths in metres)."""
 
+    obj_dist: float = 0.1
+    """A drop: the object farther than this from its reference [m] ..."""
+    hand_dist: float = 0.12
+    """... with no fingertip contact and every hand body farther than this from the object's centre [m]."""
+    rest_speed: float = 0.05
+    """Or the object at rest on the table (speed below this [m/s], lowest point below ``rest_height``) ..."""
+    rest_height: float = 0.01
+    """[m]; also whether the recovery's Move starts / ends with the object on the table."""
+    ref_lift: float = 0.03
+    """... while the reference holds it up (its lowest point above this [m])."""
+    max_recoveries: int = 2
+    """Recoveries per episode."""
     open_frames: int = 12
     """Frames over which the fingers open from their current angles."""
     reach_frames: int = 36
@@ -52,6 +66,10 @@ class RecoveryPlan:
     """Frames of the Move from the object's current pose to the resume pose."""
     pregrasp_distance: float = 0.06
     """Pre-grasp wrist offset from the grasp, along object centre -> index keypoint [m]."""
+    done_pos: float = 0.05
+    """Task completion: final object position within this of the clip's final reference position [m] ..."""
+    done_rot: float = math.radians(30.0)
+    """... and orientation within this [rad]."""
 
 
 @dataclasses.dataclass
@@ -87,22 +105,22 @@ def grasp_candidates(grasps, state: HandObjectState, spec, cfg: SkillConfig, pre
     return [g for g, _ in out]
 
 
-def _regrasp(spec, obj, cfg: SkillConfig, plan: RecoveryPlan, state: HandObjectState, g: GraspPose) -> dict | None:
+def _regrasp(spec, obj, cfg: SkillConfig, rcfg: RecoveryConfig, state: HandObjectState, g: GraspPose) -> dict | None:
     """Part 1 (a clip dict, object static), or None where a keypoint dips below the ground."""
     hg = hand_geometry(spec)
     wp_end, wq_end = g.wrist_in_world(state.obj_pos, state.obj_quat)
     kp_end = hg.keypoints_of(wp_end, wq_end, g.q)
     v = kp_end[hg.index1] - (state.obj_pos + quat_rotate(state.obj_quat, obj.center))
     v = v / max(float(np.linalg.norm(v)), 1e-9)
-    wp_pre = wp_end + plan.pregrasp_distance * v
-    n_reach, n_close, n_hold = int(plan.reach_frames), int(plan.close_frames), int(cfg.hold_frames)
+    wp_pre = wp_end + rcfg.pregrasp_distance * v
+    n_reach, n_close, n_hold = int(rcfg.reach_frames), int(rcfg.close_frames), int(cfg.hold_frames)
     n = 1 + n_reach + n_close + n_hold
     t = np.arange(n, dtype=np.float64)
     e1 = min_jerk(np.clip(t / max(n_reach, 1), 0.0, 1.0))
     e2 = min_jerk(np.clip((t - n_reach) / max(n_close, 1), 0.0, 1.0))
     wp = state.wrist_pos + (wp_pre - state.wrist_pos) * e1[:, None] + (wp_end - wp_pre) * e2[:, None]
     wq = slerp(quat_normalize(state.wrist_quat), wq_end, e1)
-    open_ = min_jerk(np.clip(t / max(plan.open_frames, 1), 0.0, 1.0))
+    open_ = min_jerk(np.clip(t / max(rcfg.open_frames, 1), 0.0, 1.0))
     fq = state.finger_q * (1.0 - open_)[:, None] + g.q * e2[:, None]
     ft = state.finger_q * (1.0 - open_)[:, None] + g.target * e2[:, None]
     if not _ground_ok(hg.keypoints_of(wp[1:], wq[1:], fq[1:]), cfg):
@@ -147,7 +165,7 @@ def held_frames(clip: dict, tol: float = 1e-4) -> np.ndarray:
 
 
 def recovery_clip(rng, spec, grasps, rest_poses, obj, cfg: SkillConfig, state: HandObjectState, rest: dict, prefer=(),
-                  plan: RecoveryPlan | None = None, start_on_ground: bool = True, end_on_ground: bool = False) -> dict:
+                  rcfg: RecoveryConfig | None = None, start_on_ground: bool = True, end_on_ground: bool = False) -> dict:
     """A recovery clip from ``state`` onto ``rest`` (the sequence's frames from the resume frame on: a dict of the
     per-frame arrays ``FRAME_KEYS``, float32 or float64), as one clip dict of ``FRAME_KEYS`` arrays plus ``meta``
     (``grasps``: the grasp used; ``segments``: each part's start frame and length; ``resume``: the frame where ``rest``
@@ -159,21 +177,21 @@ def recovery_clip(rng, spec, grasps, rest_poses, obj, cfg: SkillConfig, state: H
         state: the world's current hand and object state; the clip's first frame.
         rest: the sequence from the resume frame on; the Move ends at its first object pose.
         prefer: grasp-set indices tried first (the sequence's own grasps, ``meta["grasps"]``).
-        plan: the timing (:class:`RecoveryPlan`).
+        rcfg: the timing (:class:`RecoveryConfig`).
         start_on_ground / end_on_ground: whether the object rests on the ground now / at the resume frame (the Move's
             lift).
 
     Raises:
         SkillRejected: no held grasp fits the object's pose with the hand and object above the ground.
     """
-    plan = plan or RecoveryPlan()
-    mcfg = dataclasses.replace(cfg, frames=(int(plan.move_frames), int(plan.move_frames)))
+    rcfg = rcfg or RecoveryConfig()
+    mcfg = dataclasses.replace(cfg, frames=(int(rcfg.move_frames), int(rcfg.move_frames)))
     end_pose = (np.asarray(rest["obj_pos"][0], dtype=np.float64), quat_normalize(np.asarray(rest["obj_quat"][0], dtype=np.float64)))
     cands = grasp_candidates(grasps, state, spec, cfg, prefer)
     if not cands:
         raise SkillRejected("recovery: no held grasp keeps the hand above the ground at the object's current pose")
     for g in cands:
-        part1 = _regrasp(spec, obj, cfg, plan, state, g)
+        part1 = _regrasp(spec, obj, cfg, rcfg, state, g)
         if part1 is None:
             continue
         try:

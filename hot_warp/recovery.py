@@ -1,6 +1,6 @@
 """Closed-loop recovery after a drop (``python -m hot_warp.eval --recover``).
 
-While a world tracks a clip, :func:`detect_drops` watches it for a drop: the object more than ``DropConfig.obj_dist``
+While a world tracks a clip, :func:`detect_drops` watches it for a drop: the object more than ``RecoveryConfig.obj_dist``
 from its reference with no fingertip in contact and every hand body farther than ``hand_dist`` from it, or the object
 at rest on the table while the reference holds it up. On a drop :func:`plan_recovery` reads the world's state (object
 pose, wrist pose, finger angles: :func:`world_state`) and makes a recovery clip with HOP
@@ -12,13 +12,12 @@ Normal training and eval envs reserve nothing and run as before.
 
 :func:`recovery_rollout` rolls every clip out to its end (the paper protocol's env: no failure thresholds, clips
 padded by one frame) with or without recovery, on the same clips and seeds, and scores task completion: the object's
-final pose within ``DropConfig.done_pos`` and ``done_rot`` of the clip's final reference pose.
+final pose within ``RecoveryConfig.done_pos`` and ``done_rot`` of the clip's final reference pose.
 """
 
 from __future__ import annotations
 
 import copy
-import dataclasses
 import math
 import os
 import time
@@ -39,33 +38,11 @@ from .evaluation import (
 from .hop.clips import FRAME_KEYS
 from .hop.compose import parse_composition
 from .hop.grasp_set import GraspSet
-from .hop.recovery import HandObjectState, RecoveryPlan, held_frames, recovery_clip
+from .hop.recovery import HandObjectState, RecoveryConfig, held_frames, recovery_clip
 from .hop.skills import SKILL_TABLE, ObjectModel, SkillConfig, SkillRejected
 from .progress import progress
 from .rotations import quat_angle, quat_from_euler_xyz
 from .runs import read_run_config
-
-
-@dataclasses.dataclass
-class DropConfig:
-    """When a world has dropped its object, how often it may recover, and what completes a task."""
-
-    obj_dist: float = 0.1
-    """A drop: the object farther than this from its reference [m] ..."""
-    hand_dist: float = 0.12
-    """... with no fingertip contact and every hand body farther than this from the object's centre [m]."""
-    rest_speed: float = 0.05
-    """Or the object at rest on the table (speed below this [m/s], lowest point below ``rest_height``) ..."""
-    rest_height: float = 0.01
-    """[m]"""
-    ref_lift: float = 0.03
-    """... while the reference holds it up (its lowest point above this [m])."""
-    max_recoveries: int = 2
-    """Recoveries per episode."""
-    done_pos: float = 0.05
-    """Task completion: final object position within this of the clip's final reference position [m] ..."""
-    done_rot: float = math.radians(30.0)
-    """... and orientation within this [rad]."""
 
 
 def holding_skills(skills) -> list[str]:
@@ -102,19 +79,17 @@ class Recovery:
         env: the env (its bank gets ``num_envs`` × ``slot_frames`` spare frames).
         grasps: the object's grasp set (held grasps are the recovery's candidates).
         obj: the object's :class:`~hot_warp.hop.skills.ObjectModel`.
-        cfg: drop thresholds and recovery count.
+        cfg: drop thresholds, recovery count and the recovery clip's timing.
         prefer: per clip of the bank, the grasp-set indices it uses (its manifest ``meta["grasps"]``).
-        plan, skill_cfg: the recovery clip's timing and HOP's constraints.
+        skill_cfg: HOP's constraints.
     """
 
-    def __init__(self, env: TrackingEnv, grasps, obj, cfg: DropConfig | None = None, prefer=None, plan: RecoveryPlan | None = None,
-                 skill_cfg: SkillConfig | None = None):
+    def __init__(self, env: TrackingEnv, grasps, obj, cfg: RecoveryConfig | None = None, prefer=None, skill_cfg: SkillConfig | None = None):
         self.env, self.grasps, self.obj = env, grasps, obj
-        self.cfg = cfg or DropConfig()
-        self.plan = plan or RecoveryPlan()
+        self.cfg = cfg or RecoveryConfig()
         self.skill_cfg = skill_cfg or SkillConfig()
         self.prefer = prefer or {}
-        overhead = 1 + self.plan.reach_frames + self.plan.close_frames + self.skill_cfg.hold_frames + self.plan.move_frames
+        overhead = 1 + self.cfg.reach_frames + self.cfg.close_frames + self.skill_cfg.hold_frames + self.cfg.move_frames
         self.slot_frames = int(np.max(env.ref.host["clip_len"])) + overhead
         self.base = env.reserve_frames(env.num_envs * self.slot_frames)
         # the bank's frames on the host, with the spare frames reserve_frames appended (copies of the last frame)
@@ -128,7 +103,7 @@ class Recovery:
         return self.base + int(w) * self.slot_frames
 
     def detect(self, worlds_mask: np.ndarray) -> np.ndarray:
-        """[N] bool: the worlds of ``worlds_mask`` whose object has dropped (:class:`DropConfig`)."""
+        """[N] bool: the worlds of ``worlds_mask`` whose object has dropped (:class:`RecoveryConfig`)."""
         env, c = self.env, self.cfg
         n, nb = env.num_envs, env.bodies_per_world
         bq = env.state_0.body_q.numpy().reshape(n, nb, 7).astype(np.float64)
@@ -160,7 +135,7 @@ class Recovery:
         on_ground = bool(self.obj.lowest_z(state.obj_pos, state.obj_quat) < self.cfg.rest_height)
         end_ground = bool(self.obj.lowest_z(rest["obj_pos"][0].astype(np.float64), rest["obj_quat"][0].astype(np.float64)) < self.cfg.rest_height)
         try:
-            rec = recovery_clip(self.rng, self.spec, self.grasps, None, self.obj, self.skill_cfg, state, rest, self.prefer.get(clip, ()), self.plan,
+            rec = recovery_clip(self.rng, self.spec, self.grasps, None, self.obj, self.skill_cfg, state, rest, self.prefer.get(clip, ()), self.cfg,
                                 start_on_ground=on_ground, end_on_ground=end_ground)
         except SkillRejected:
             return False
@@ -182,7 +157,7 @@ def recovery_rollout(env: TrackingEnv, clip_ids: list[int], seeds: int, policy=N
     push stream restarts at every batch (the same pushes at the same steps with and without recovery)."""
     n = env.num_envs
     rec = recovery or detector
-    cfg = rec.cfg if rec is not None else DropConfig()
+    cfg = rec.cfg if rec is not None else RecoveryConfig()
     host = env.ref.host
     out: dict[int, list[dict]] = {c: [] for c in clip_ids}
     bar = progress(total=len(clip_ids) * seeds, desc=desc, unit="episode")
@@ -288,16 +263,18 @@ def evaluate_recovery(env_cfg: EnvConfig, test_ds, seeds: int, num_envs: int, gr
     if policy is None:
         env.set_open_loop_fingers("target")
     prefer = {c: list(m.get("grasps", [])) for c, m in enumerate(test_ds.manifest.get("clips", []))}
-    rec = Recovery(env, grasps, ObjectModel.load(env.objects[0]), DropConfig(max_recoveries=max_recoveries), prefer)
+    cfg = RecoveryConfig(max_recoveries=max_recoveries)
+    rec = Recovery(env, grasps, ObjectModel.load(env.objects[0]), cfg, prefer)
     clip_ids = list(range(env.ref.num_clips))
     skill_of = {c: env.ref.skills[env.ref.skill_id[c]] for c in clip_ids}
     without = recovery_rollout(env, clip_ids, seeds, policy, detector=rec, desc="no recovery")
     with_ = recovery_rollout(env, clip_ids, seeds, policy, recovery=rec, desc="recovery")
     return {"method": "hot" if checkpoint else "open_loop_squeezed", "push_scale": push_scale, "max_recoveries": max_recoveries,
             "per_skill": summarise_recovery(without, with_, skill_of), "wall_s": time.time() - t0,
-            "definition": "completion: the object's final pose within 5 cm and 30 deg of the clip's final reference pose; "
-                          "drop: object > 10 cm from its reference with no fingertip contact and the hand > 12 cm away, or at rest on "
-                          "the table while the reference holds it up; paper-protocol env (no failure thresholds) with pushes"}
+            "definition": f"completion: the object's final pose within {cfg.done_pos * 100:g} cm and {math.degrees(cfg.done_rot):g} deg "
+                          f"of the clip's final reference pose; drop: object > {cfg.obj_dist * 100:g} cm from its reference with no "
+                          f"fingertip contact and the hand > {cfg.hand_dist * 100:g} cm away, or at rest on the table while the reference "
+                          "holds it up; paper-protocol env (no failure thresholds) with pushes"}
 
 
 def run_config(checkpoint: str, device: str | None = None) -> EnvConfig:

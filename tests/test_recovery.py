@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hot_warp.hop.compose import compose
 from hot_warp.hop.grasp_set import GraspSet
+from hot_warp.hop.recovery import RecoveryConfig
 from hot_warp.hop.rest_poses import RestPoses
 from hot_warp.hop.skills import ObjectModel, SkillConfig
 
@@ -16,7 +17,6 @@ from hot_warp.assets.library import load_hand_spec
 from hot_warp.cli import run_cli
 from hot_warp.config import EnvConfig
 from hot_warp.recovery import (
-    DropConfig,
     Recovery,
     holding_skills,
     make_recovery_env,
@@ -73,7 +73,7 @@ def test_forced_drop_is_detected_and_recovered_without_reset(hop_world, gmp):
     ds, _ = gmp
     env = make_recovery_env(EnvConfig(device="cpu"), ds, 2, 0.0)
     env.set_open_loop_fingers("target")
-    rec = Recovery(env, grasps, obj, DropConfig(), {0: ds.manifest["clips"][0]["grasps"]})
+    rec = Recovery(env, grasps, obj, RecoveryConfig(), {0: ds.manifest["clips"][0]["grasps"]})
     env.reset(clips=[0, 0], frames=[0, 0])
     mid = ds.manifest["clips"][0]["segments"][1]["start"] + 10  # 10 frames into the Move
     for _ in range(mid):
@@ -180,7 +180,7 @@ def test_recovery_rollout_after_a_forced_drop(hop_world, gmp):
     ds, _ = gmp
     env = make_recovery_env(EnvConfig(device="cpu"), ds, 1, 0.0)
     env.set_open_loop_fingers("target")
-    rec = Recovery(env, grasps, obj, DropConfig(max_recoveries=1), {0: ds.manifest["clips"][0]["grasps"]})
+    rec = Recovery(env, grasps, obj, RecoveryConfig(max_recoveries=1), {0: ds.manifest["clips"][0]["grasps"]})
     at = ds.manifest["clips"][0]["segments"][1]["start"] + 10
     step = env.step
 
