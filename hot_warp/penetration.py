@@ -220,10 +220,20 @@ def _inside_shape(kind: int, size: wp.vec3, p: wp.vec3) -> bool:
     return wp.abs(p[0]) <= size[0] and wp.abs(p[1]) <= size[1] and wp.abs(p[2]) <= size[2]
 
 
+@wp.struct
+class SdfGrid:
+    """A signed distance field [m] on a regular grid of the object frame: node (i, j, k) at ``origin`` + (i, j, k) / ``inv_h``."""
+
+    values: wp.array3d(dtype=float)
+    origin: wp.vec3
+    inv_h: float
+
+
 @wp.func
-def _grid_sdf(sdf: wp.array3d[float], origin: wp.vec3, inv_h: float, p: wp.vec3) -> float:
+def _grid_sdf(grid: SdfGrid, p: wp.vec3) -> float:
     """Trilinear signed distance at ``p`` (object frame); outside the grid a lower bound (distance to the grid box)."""
-    u = (p - origin) * inv_h
+    sdf, inv_h = grid.values, grid.inv_h
+    u = (p - grid.origin) * inv_h
     nx, ny, nz = sdf.shape[0], sdf.shape[1], sdf.shape[2]
     hi = wp.vec3(float(nx - 1), float(ny - 1), float(nz - 1))
     c = wp.vec3(wp.clamp(u[0], 0.0, hi[0]), wp.clamp(u[1], 0.0, hi[1]), wp.clamp(u[2], 0.0, hi[2]))
@@ -284,9 +294,7 @@ def shape_frames_kernel(
     shape_body: wp.array[int],
     shape_xform: wp.array[wp.transform],
     shape_reach: wp.array[float],
-    sdf: wp.array3d[float],
-    sdf_origin: wp.vec3,
-    sdf_inv_h: float,
+    grid: SdfGrid,
     slack: float,
     # Data in:
     hand_body_q_in: wp.array2d[wp.transform],
@@ -299,7 +307,7 @@ def shape_frames_kernel(
     x = wp.transform_inverse(obj_q_in[f]) * hand_body_q_in[f, shape_body[s]] * shape_xform[s]
     shape_in_obj_out[f, s] = x
     # a shape can reach inside only if its centre is nearer the surface than its bounding radius (sdf is 1-Lipschitz)
-    active_out[f, s] = int(_grid_sdf(sdf, sdf_origin, sdf_inv_h, wp.transform_get_translation(x)) < shape_reach[s] + slack)
+    active_out[f, s] = int(_grid_sdf(grid, wp.transform_get_translation(x)) < shape_reach[s] + slack)
 
 
 @wp.kernel(enable_backward=False)
@@ -307,9 +315,7 @@ def surface_depth_kernel(
     # Model:
     sample_shape: wp.array[int],
     sample_local: wp.array[wp.vec3],
-    sdf: wp.array3d[float],
-    sdf_origin: wp.vec3,
-    sdf_inv_h: float,
+    grid: SdfGrid,
     # Data in:
     shape_in_obj_in: wp.array2d[wp.transform],
     active_in: wp.array2d[int],
@@ -321,7 +327,7 @@ def surface_depth_kernel(
     if active_in[f, s] == 0:
         return
     p = wp.transform_point(shape_in_obj_in[f, s], sample_local[i])
-    wp.atomic_min(shape_min_sdf_out, f, s, _grid_sdf(sdf, sdf_origin, sdf_inv_h, p))
+    wp.atomic_min(shape_min_sdf_out, f, s, _grid_sdf(grid, p))
 
 
 @wp.kernel(enable_backward=False)
@@ -332,9 +338,7 @@ def interior_volume_kernel(
     sample_weight: wp.array[float],
     shape_kind: wp.array[int],
     shape_size: wp.array[wp.vec3],
-    sdf: wp.array3d[float],
-    sdf_origin: wp.vec3,
-    sdf_inv_h: float,
+    grid: SdfGrid,
     # Data in:
     shape_in_obj_in: wp.array2d[wp.transform],
     shape_min_sdf_in: wp.array2d[float],
@@ -349,7 +353,7 @@ def interior_volume_kernel(
     if shape_min_sdf_in[f, s] >= 0.0:
         return
     p = wp.transform_point(shape_in_obj_in[f, s], sample_local[i])
-    d = _grid_sdf(sdf, sdf_origin, sdf_inv_h, p)
+    d = _grid_sdf(grid, p)
     if d >= 0.0:
         return
     wp.atomic_min(min_sdf_out, f, d)
@@ -364,16 +368,14 @@ def interior_volume_kernel(
 @wp.kernel(enable_backward=False)
 def probe_sdf_kernel(
     # Model:
-    sdf: wp.array3d[float],
-    sdf_origin: wp.vec3,
-    sdf_inv_h: float,
+    grid: SdfGrid,
     # Data in:
     points_in: wp.array[wp.vec3],
     # Data out:
     sdf_out: wp.array[float],
 ):
     i = wp.tid()
-    sdf_out[i] = _grid_sdf(sdf, sdf_origin, sdf_inv_h, points_in[i])
+    sdf_out[i] = _grid_sdf(grid, points_in[i])
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -427,14 +429,15 @@ class PenetrationMeter:
         dims = tuple(int(math.ceil(e / h)) + 1 for e in hi - lo)
         mesh = wp.Mesh(points=wp.array(vertices.astype(np.float32), dtype=wp.vec3, device=self.device),
                        indices=wp.array(faces.reshape(-1), dtype=int, device=self.device))
-        self.sdf = wp.zeros(dims, dtype=float, device=self.device)
-        self.sdf_origin = wp.vec3(*lo.astype(np.float32))
-        self.sdf_inv_h = 1.0 / h
-        wp.launch(mesh_sdf_grid_kernel, dim=dims, inputs=[mesh.id, self.sdf_origin, float(h), float(np.linalg.norm(hi - lo))],
-                  outputs=[self.sdf], device=self.device)
+        self.grid = SdfGrid()
+        self.grid.values = wp.zeros(dims, dtype=float, device=self.device)
+        self.grid.origin = wp.vec3(*lo.astype(np.float32))
+        self.grid.inv_h = 1.0 / h
+        wp.launch(mesh_sdf_grid_kernel, dim=dims, inputs=[mesh.id, self.grid.origin, float(h), float(np.linalg.norm(hi - lo))],
+                  outputs=[self.grid.values], device=self.device)
         # a distance field changes by at most the node spacing between neighbours: a wrong inside/outside sign
         # (an open or self-intersecting mesh) breaks that
-        g = self.sdf.numpy()
+        g = self.grid.values.numpy()
         jump = max(float(np.abs(np.diff(g, axis=a)).max()) for a in range(3))
         if jump > 1.01 * h + 1e-6:
             raise ValueError(f"PenetrationMeter: the object's signed distance jumps by {jump:.4g} m between grid nodes {h:.4g} m apart: "
@@ -444,7 +447,7 @@ class PenetrationMeter:
         """[n] the grid's signed distance [m] at points [n, 3] of the object frame (negative inside)."""
         pts = wp.array(np.asarray(points, dtype=np.float32).reshape(-1, 3), dtype=wp.vec3, device=self.device)
         out = wp.zeros(pts.shape[0], dtype=float, device=self.device)
-        wp.launch(probe_sdf_kernel, dim=pts.shape[0], inputs=[self.sdf, self.sdf_origin, self.sdf_inv_h, pts], outputs=[out], device=self.device)
+        wp.launch(probe_sdf_kernel, dim=pts.shape[0], inputs=[self.grid, pts], outputs=[out], device=self.device)
         return out.numpy().astype(np.float64)
 
     def measure(self, hand_body_q: np.ndarray, obj_q: np.ndarray, per_shape: bool = False, chunk_frames: int | None = None):
@@ -469,22 +472,21 @@ class PenetrationMeter:
         n, s = hand_body_q.shape[0], len(self.shapes.kind)
         chunk = int(chunk_frames or max(1, (1 << 30) // max(self.num_surface, self.num_interior, 1)))
         depth, volume, shape_depth = np.zeros(n), np.zeros(n), np.zeros((n, s))
-        grid = [self.sdf, self.sdf_origin, self.sdf_inv_h]
         for lo in range(0, n, chunk):
             hb = wp.array(hand_body_q[lo : lo + chunk], dtype=wp.transform, device=self.device)
             oq = wp.array(obj_q[lo : lo + chunk], dtype=wp.transform, device=self.device)
             m = hb.shape[0]
             frames = wp.zeros((m, s), dtype=wp.transform, device=self.device)
             active = wp.zeros((m, s), dtype=int, device=self.device)
-            wp.launch(shape_frames_kernel, dim=(m, s), inputs=[self.shape_body, self.shape_xform, self.shape_reach, *grid,
-                                                               1.0 / self.sdf_inv_h, hb, oq], outputs=[frames, active], device=self.device)
+            wp.launch(shape_frames_kernel, dim=(m, s), inputs=[self.shape_body, self.shape_xform, self.shape_reach, self.grid,
+                                                               1.0 / self.grid.inv_h, hb, oq], outputs=[frames, active], device=self.device)
             shape_min = wp.full((m, s), FAR, dtype=float, device=self.device)
-            wp.launch(surface_depth_kernel, dim=(m, self.num_surface), inputs=[self.surface_shape, self.surface_local, *grid, frames, active],
+            wp.launch(surface_depth_kernel, dim=(m, self.num_surface), inputs=[self.surface_shape, self.surface_local, self.grid, frames, active],
                       outputs=[shape_min], device=self.device)
             min_sdf = wp.full(m, FAR, dtype=float, device=self.device)
             vol = wp.zeros(m, dtype=float, device=self.device)
             wp.launch(interior_volume_kernel, dim=(m, self.num_interior),
-                      inputs=[self.interior_shape, self.interior_local, self.interior_weight, self.shape_kind, self.shape_size, *grid,
+                      inputs=[self.interior_shape, self.interior_local, self.interior_weight, self.shape_kind, self.shape_size, self.grid,
                               frames, shape_min], outputs=[min_sdf, vol], device=self.device)
             per = shape_min.numpy().astype(np.float64)
             deepest = np.minimum(per.min(axis=1), min_sdf.numpy())
