@@ -1,6 +1,6 @@
 """Closed-loop recovery after a drop (``python -m hot_warp.eval --recover``).
 
-While a world tracks a clip, :func:`detect_drops` watches it for a drop: the object more than ``RecoveryConfig.obj_dist``
+While a world tracks a clip, :meth:`Recovery.detect` watches it for a drop: the object more than ``RecoveryConfig.obj_dist``
 from its reference with no fingertip in contact and every hand body farther than ``hand_dist`` from it, or the object
 at rest on the table while the reference holds it up. On a drop :func:`plan_recovery` reads the world's state (object
 pose, wrist pose, finger angles: :func:`world_state`) and makes a recovery clip with HOP
