@@ -34,7 +34,9 @@ from collections.abc import Callable
 
 import numpy as np
 
+from hot_warp.assets.errors import AssetError
 from hot_warp.assets.hand_spec import HandSpec
+from hot_warp.assets.library import load_object_geometry, object_meta, object_usd_path
 from hot_warp.rotations import (
     pose_inv,
     pose_mul,
@@ -260,8 +262,8 @@ class ObjectModel:
     """Surface points sampled on the colliders for distance queries (contact labels, clearance)."""
 
     def __post_init__(self) -> None:
-        import trimesh  # noqa: PLC0415
-        from scipy.spatial import cKDTree  # noqa: PLC0415
+        import trimesh  # noqa: PLC0415  (trimesh: only where an object is loaded; hop --help stays fast)
+        from scipy.spatial import cKDTree  # noqa: PLC0415  (scipy: optional, the dev extra)
 
         rng = np.random.default_rng(0)
         self.planes = []
@@ -320,30 +322,24 @@ class ObjectModel:
         Raises:
             hot_warp.assets.errors.AssetError: unknown object.
         """
-        from hot_warp.assets.errors import AssetError  # noqa: PLC0415
-        from hot_warp.assets.library import load_object_geometry, object_meta, object_usd_path  # noqa: PLC0415
-
         try:
             visual, colliders = load_object_geometry(name)
             meta = object_meta(name)
             stem = os.path.splitext(os.path.basename(name))[0]
             return cls.from_meta(meta.get("name", stem), visual, list(colliders), meta, usd_path=object_usd_path(name))
         except AssetError as err:
-            import trimesh  # noqa: PLC0415
+            import trimesh  # noqa: PLC0415  (trimesh: only where an object is loaded; hop --help stays fast)
+
+            from hot_warp.assets.objects import build_object  # noqa: PLC0415  (trimesh)
 
             try:
-                from hot_warp.assets.objects import build_object  # noqa: PLC0415
-            except ImportError:
-                build_object = None
-            if build_object is not None:
-                try:
-                    asset = build_object(name)
-                except (KeyError, ValueError):
-                    asset = None
-                if asset is not None:
-                    meta = {k: getattr(asset, k) for k in ("mass", "com", "keypoints", "rotation_axis", "rotation_region") if hasattr(asset, k)}
-                    warnings.warn(f"{err}; using hot_warp.assets.objects.build_object('{name}')", stacklevel=2)
-                    return cls.from_meta(name, asset.visual, list(asset.colliders), _plain(meta))
+                asset = build_object(name)
+            except (KeyError, ValueError):
+                asset = None
+            if asset is not None:
+                meta = {k: getattr(asset, k) for k in ("mass", "com", "keypoints", "rotation_axis", "rotation_region") if hasattr(asset, k)}
+                warnings.warn(f"{err}; using hot_warp.assets.objects.build_object('{name}')", stacklevel=2)
+                return cls.from_meta(name, asset.visual, list(asset.colliders), _plain(meta))
             if name not in STANDIN_OBJECTS:
                 raise
             kind, dims = STANDIN_OBJECTS[name]

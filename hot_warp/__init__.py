@@ -10,11 +10,11 @@ __all__ = ["EnvConfig", "TrackingEnv"]
 
 def __getattr__(name):
     if name == "TrackingEnv":
-        from .env import TrackingEnv
+        from .env import TrackingEnv  # noqa: PLC0415  (import hot_warp stays free of Warp and Newton)
 
         return TrackingEnv
     if name == "EnvConfig":
-        from .config import EnvConfig
+        from .config import EnvConfig  # noqa: PLC0415  (import hot_warp stays free of Warp and Newton)
 
         return EnvConfig
     raise AttributeError(f"module 'hot_warp' has no attribute {name!r}")

@@ -9,7 +9,11 @@ from __future__ import annotations
 
 import glob
 import os
+import pickle
 import re
+import zipfile
+
+import torch
 
 from .cli import UserError, one_line
 
@@ -34,11 +38,6 @@ def load_checkpoint(path: str, map_location=None) -> dict:
         CheckpointError: one line naming ``path``: missing, empty, truncated or corrupt, not a dict, or holding
             objects that ``weights_only`` refuses.
     """
-    import pickle  # noqa: PLC0415
-    import zipfile  # noqa: PLC0415
-
-    import torch  # noqa: PLC0415
-
     if not os.path.isfile(path):
         raise CheckpointError(f"{path}: no such checkpoint")
     if os.path.getsize(path) == 0:

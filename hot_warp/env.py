@@ -14,8 +14,11 @@ from __future__ import annotations
 import dataclasses
 import functools
 
+import mujoco_warp
+import newton
 import numpy as np
 import warp as wp
+from newton.solvers import SolverMuJoCo
 
 from .assets.library import hand_usd_path, load_hand_spec, object_meta, object_usd_path, set_wrist_armature
 from .config import EnvConfig, skill_terms
@@ -35,18 +38,8 @@ def overflow_bit_names() -> dict[int, str]:
     (``nefc`` = njmax, ``iterations``/``ls_iterations`` = the solver stopped at its iteration limit, ...) and
     Newton's ``SolverMuJoCo.OverflowBits`` above (``solver_nconmax``, ``contact_pipeline``)."""
     names = {}
-    try:
-        import mujoco_warp  # noqa: PLC0415
-
-        names.update({int(f.value).bit_length() - 1: f.name.lower() for f in mujoco_warp.OverflowType})
-    except (ImportError, AttributeError):
-        pass
-    try:
-        from newton.solvers import SolverMuJoCo  # noqa: PLC0415
-
-        names.update({int(f.value).bit_length() - 1: f.name.lower() for f in SolverMuJoCo.OverflowBits})
-    except (ImportError, AttributeError):
-        pass
+    for flags in (getattr(mujoco_warp, "OverflowType", ()), getattr(SolverMuJoCo, "OverflowBits", ())):
+        names.update({int(f.value).bit_length() - 1: f.name.lower() for f in flags})
     return names
 
 
@@ -64,7 +57,6 @@ def _match_object_colliders(worlds: list, obj_body: int, objects) -> list:
     Raises:
         ValueError: another primitive type (sphere, capsule, ...) appears in different counts.
     """
-    import newton  # noqa: PLC0415
 
     def colliders(b):
         return [i for i, body in enumerate(b.shape_body) if body == obj_body and b.shape_flags[i] & int(newton.ShapeFlags.COLLIDE_SHAPES)]
@@ -202,9 +194,6 @@ class TrackingEnv:
     """
 
     def __init__(self, cfg: EnvConfig, clips):
-        import newton  # noqa: PLC0415
-        from newton.solvers import SolverMuJoCo  # noqa: PLC0415
-
         self.cfg = cfg
         self.device = wp.get_device(cfg.device)
         self.num_envs = cfg.num_envs
@@ -517,9 +506,6 @@ class TrackingEnv:
     @staticmethod
     def _world_builder(hand: str, obj: str):
         """One world: the hand (no self-collisions) and the object, which must be one rigid body."""
-        import newton  # noqa: PLC0415
-        from newton.solvers import SolverMuJoCo  # noqa: PLC0415
-
         world = newton.ModelBuilder()
         SolverMuJoCo.register_custom_attributes(world)
         world.add_usd(hand_usd_path(hand), enable_self_collisions=False)
@@ -557,8 +543,6 @@ class TrackingEnv:
         """[K, 4] the object's collision geometry in its body frame as points with radii (x, y, z, r) [m]: the
         vertices of meshes and boxes (r = 0), sphere centres and capsule end centres (r = radius). Its lowest point in
         an orientation is the minimum of (rotated z - r)."""
-        import newton  # noqa: PLC0415
-
         out = []
         for si, body in enumerate(world.shape_body):
             if body != obj_body or not world.shape_flags[si] & int(newton.ShapeFlags.COLLIDE_SHAPES):
@@ -636,8 +620,6 @@ class TrackingEnv:
     def reset_worlds(self, mask: wp.array) -> None:
         """Re-initialise the worlds where ``mask`` is nonzero, recompute their body poses and clear their rows of the
         solver's step-to-step arrays."""
-        import newton  # noqa: PLC0415
-
         reset_worlds(self.mdp_model, self.mdp_data, self.ref, self.state_0, mask)
         newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self.mdp_data.articulation_mask)
         data = getattr(self.solver, "mjw_data", None)
@@ -803,8 +785,6 @@ class TrackingEnv:
     def randomize_object(self, rng: np.random.Generator, friction_range=(1.0, 1.0), mass_range=(1.0, 1.0)) -> None:
         """Per-world object friction and mass (density) multipliers, drawn uniformly (between iterations) and applied
         to each world's object as built, so a scaled object keeps its s³ mass and s⁵ inertia."""
-        import newton  # noqa: PLC0415
-
         n = self.num_envs
         fr = rng.uniform(*friction_range, size=n).astype(np.float32)
         mr = rng.uniform(*mass_range, size=n).astype(np.float32)

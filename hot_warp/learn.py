@@ -14,6 +14,7 @@ import os
 import time
 
 import torch
+import warp as wp
 
 from .progress import progress
 
@@ -46,9 +47,6 @@ class StageClock:
     """
 
     def __init__(self, device: str, pool: int = 4096):
-        import warp as wp  # noqa: PLC0415  (an optional timing dependency of a torch-only module)
-
-        self._wp = wp
         self.cuda = str(device).startswith("cuda")
         self.device = wp.get_device(str(device)) if self.cuda else None
         self._events = [wp.Event(self.device, enable_timing=True) for _ in range(pool)] if self.cuda else []
@@ -62,12 +60,12 @@ class StageClock:
         if not self.cuda:
             return time.perf_counter()
         e = self._events[len(self._marks)]
-        self._wp.record_event(e)
+        wp.record_event(e)
         return e
 
     def start(self) -> None:
         if self.cuda:
-            self._wp.synchronize_device(self.device)
+            wp.synchronize_device(self.device)
             torch.cuda.synchronize()
         self._marks = [(None, self._stamp())]
         self._t0 = time.perf_counter()
@@ -79,11 +77,11 @@ class StageClock:
 
     def stop(self) -> None:
         if self.cuda:
-            self._wp.synchronize_device(self.device)
+            wp.synchronize_device(self.device)
             torch.cuda.synchronize()
         self.wall_s += time.perf_counter() - self._t0
         for (_, a), (stage, b) in zip(self._marks, self._marks[1:]):
-            dt = self._wp.get_event_elapsed_time(a, b, synchronize=False) * 1e-3 if self.cuda else b - a
+            dt = wp.get_event_elapsed_time(a, b, synchronize=False) * 1e-3 if self.cuda else b - a
             self.totals[stage] = self.totals.get(stage, 0.0) + dt
         self.iterations += 1
         self._marks = []

@@ -32,7 +32,7 @@ import time
 import torch
 import torch.distributed as dist
 
-from .anchor import make_anchored_ppo
+from .anchor import AnchoredPPO
 from .cli import ArgumentParser, UserError, key_value, one_line, run_cli
 from .config import EnvConfig, RewardConfig, SolverConfig, from_dict, to_dict
 from .env import TrackingEnv
@@ -441,7 +441,7 @@ def train(setup: Setup, opts: dict, args: argparse.Namespace, rank: int = 0, wor
     torch_device = (f"cuda:{env.device.ordinal}" if world > 1 else "cuda") if env.device.is_cuda else "cpu"
     anchored = preset.get("anchor_weight", 0.0) > 0.0
     if anchored:
-        train_cfg["algorithm"]["class_name"] = make_anchored_ppo()
+        train_cfg["algorithm"]["class_name"] = AnchoredPPO
     runner = make_runner(vec, copy.deepcopy(train_cfg), run_dir if rank == 0 else None, torch_device)
     if anchored:
         runner.alg.configure(env, preset["anchor_weight"], preset.get("anchor_decay", 0.99), preset.get("anchor_min", 0.0))

@@ -266,26 +266,8 @@ def test_kernels_and_hop_are_never_top_level_packages():
     assert not bad, "\n".join(bad)
 
 
-RULE7_MODULES = (
-    # the runs / policy split
-    "hot_warp.runs", "hot_warp.policy", "hot_warp.evaluation", "hot_warp.refinement", "hot_warp.rollout_export",
-    "hot_warp.hop.synth", "hot_warp.train", "hot_warp.eval", "hot_warp.distill", "hot_warp.export", "hot_warp.refine",
-    # hop (issue 41 item 4)
-    "hot_warp.hop.__main__", "hot_warp.hop.grasp_synthesis", "hot_warp.hop.grasp_filter", "hot_warp.hop.grasp_set",
-    "hot_warp.hop.rest_poses", "hot_warp.hop.force_closure", "hot_warp.hop.motion_import", "hot_warp.hop.prompt",
-    "hot_warp.hop.keyframes", "hot_warp.hop.retarget", "hot_warp.hop.export_usd",
-    # assets, rendering, the other command lines
-    "hot_warp.assets", "hot_warp.assets.__main__", "hot_warp.assets.allegro_hand", "hot_warp.assets.atomic",
-    "hot_warp.assets.drop", "hot_warp.assets.errors", "hot_warp.assets.hand_spec", "hot_warp.assets.hand_usd",
-    "hot_warp.assets.import_hand", "hot_warp.assets.import_object", "hot_warp.assets.library", "hot_warp.assets.mano_hand",
-    "hot_warp.assets.mano_pkl", "hot_warp.assets.object_usd", "hot_warp.assets.objects", "hot_warp.assets.shadow_hand",
-    "hot_warp.cli", "hot_warp.render", "hot_warp.rendering", "hot_warp.view", "hot_warp.playback",
-    # bench
-    "bench.run", "bench.env_throughput", "bench.grasp_bench", "bench.clip_bench", "bench.kernel_twins",
-    "bench.physics_replay", "bench.multi_object_throughput", "bench.train_throughput", "bench.train_record",
-    "bench.grasp_penetration", "bench.plot_curves", "bench.gallery",
-)
-"""The modules rule 7 is checked for (the rest still have unmarked local imports: docs/architecture.md "Not yet")."""
+RULE7_MODULES = tuple(sorted(SOURCES))
+"""The modules rule 7 is checked for: every module of the project."""
 
 
 @pytest.mark.parametrize("module", RULE7_MODULES)

@@ -31,11 +31,16 @@ import sys
 import tarfile
 import time
 
+import warp as wp
+
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 
 from hot_warp.assets.library import object_meta  # noqa: E402
 from hot_warp.assets.split import TRAIN_OBJECTS, split_objects  # noqa: E402
 from hot_warp.cli import output_dir  # noqa: E402
+from hot_warp.hop.clips import ClipDataset  # noqa: E402
+from hot_warp.hop.grasp_filter import filter_grasps  # noqa: E402
+from hot_warp.hop.grasp_synthesis import SynthesisConfig, synthesize_grasps  # noqa: E402
 from hot_warp.hop.synth import (  # noqa: E402
     SynthConfig,
     embedded_grasps,
@@ -58,8 +63,6 @@ def _counts(default: int, overrides: list[str]) -> dict:
 
 
 def _device_name(device: str) -> str:
-    import warp as wp  # noqa: PLC0415  (Warp starts here, after the parser)
-
     d = wp.get_device(device)
     return d.name if d.is_cuda else "cpu"
 
@@ -120,9 +123,6 @@ class Run:
 
 def grasps_pass(run: Run, obj: str) -> None:
     """Synthesise, gate and hold-test the candidates of one object; write its held grasps."""
-    from hot_warp.hop.grasp_filter import filter_grasps  # noqa: PLC0415  (torch, Newton)
-    from hot_warp.hop.grasp_synthesis import SynthesisConfig, synthesize_grasps  # noqa: PLC0415
-
     a = run.args
     dest = os.path.join(a.data, "grasps", f"grasps_{a.hand}_{obj}")
     if os.path.exists(os.path.join(dest, "manifest.json")):
@@ -165,8 +165,6 @@ def grasps_pass(run: Run, obj: str) -> None:
 
 def clips_pass(run: Run, obj: str) -> None:
     """Rest poses and Grasp/Move/Place clips of one object from its held grasps."""
-    from hot_warp.hop.clips import ClipDataset  # noqa: PLC0415
-
     a = run.args
     grasps = os.path.join(a.data, "grasps", f"grasps_{a.hand}_{obj}")
     out = os.path.join(a.data, obj)

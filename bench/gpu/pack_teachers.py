@@ -10,7 +10,11 @@ import os
 import shutil
 import sys
 
+import torch
+
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+
+from hot_warp.runs import latest_checkpoint  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -18,10 +22,6 @@ def main(argv=None) -> int:
     p.add_argument("runs", nargs="+", help="teacher run folders (hot_warp.train)")
     p.add_argument("--out", required=True, help="folder that gets one sub-folder per run")
     args = p.parse_args(argv)
-
-    import torch
-
-    from hot_warp.runs import latest_checkpoint
 
     for run in args.runs:
         ckpt = latest_checkpoint(run)
