@@ -80,7 +80,7 @@ sys.path.insert(0, REPO)
 
 from bench import kernel_twins as kt  # noqa: E402
 from hot_warp.assets.library import load_hand_spec, object_meta  # noqa: E402
-from hot_warp.config import EnvConfig  # noqa: E402
+from hot_warp.config import EnvConfig, skill_terms  # noqa: E402
 from hot_warp.kernels.action import apply_actions_kernel  # noqa: E402
 from hot_warp.kernels.contacts import fingertip_contacts_kernel  # noqa: E402
 from hot_warp.kernels.observations import compute_observations_kernel, compute_observations_rows_kernel, obs_items, obs_layout  # noqa: E402
@@ -247,7 +247,7 @@ def build_scene(n: int, model: Model, seed: int) -> dict:
         n=n, T=T,
         clip_start=i32(starts), clip_len=i32(lens), clip_cdf=f32(cdf),
         clip_lam_p=f32(torch.where(regrasp, 200.0, 20.0)), clip_lam_r=f32(torch.where(regrasp, 200.0, 20.0)),
-        clip_perturb_prob=f32(torch.where(regrasp, cfg.perturb.prob_regrasp, cfg.perturb.prob)),
+        clip_perturb_prob=f32(torch.where(regrasp, skill_terms(cfg, "regrasp").perturb_prob, cfg.perturb.prob)),
         clip_wrist_amp_pos=f32(torch.where(regrasp, cfg.perturb.amp_wrist_pos, 0.0)),
         clip_wrist_amp_rot=f32(torch.where(regrasp, cfg.perturb.amp_wrist_rot, 0.0)),
         ref_wrist_pos=f32(wpos), ref_wrist_quat=f32(wq), ref_finger_q=f32(ref_fq), ref_keypoints=f32(ref_kp),

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import typing
 
 from .constants import WRIST_ARMATURE
 from .hop.skills import SKILL_TABLE, Skill
-
-_REGRASP = SKILL_TABLE["regrasp"]
 
 
 @dataclasses.dataclass
@@ -84,11 +83,6 @@ class RewardConfig:
 
     lam_p: float = 20.0
     lam_r: float = 20.0
-    lam_p_regrasp: float = _REGRASP.lam_p
-    """λ_p of ``EnvConfig.regrasp_skill``'s clips: overrides its skill record's (default: the Regrasp record's 200,
-    ``hot_warp.hop.skills.SKILL_TABLE``)."""
-    lam_r_regrasp: float = _REGRASP.lam_r
-    """λ_r of ``EnvConfig.regrasp_skill``'s clips (default: the Regrasp record's 200)."""
     lam_wp: float = 20.0
     lam_wr: float = 20.0
     lam_op: float = 50.0
@@ -107,7 +101,7 @@ class RewardConfig:
     label) or "hand" (frame-wise: does the hand touch the object where any tip is labelled in contact)."""
     off: tuple[str, ...] = ()
     """Terms removed from the product (``kernels.reward.TERM_NAMES``; the reward ablation, ``hot_warp.train --reward-off``):
-    their λ is 0, regrasp's too, so the term is exp(-0·e) = 1 exactly and ``reward`` is the product of the others."""
+    their λ is 0, every skill's too, so the term is exp(-0·e) = 1 exactly and ``reward`` is the product of the others."""
 
 
 @dataclasses.dataclass
@@ -134,8 +128,6 @@ class PerturbConfig:
     """Initial-state perturbations (paper Table): probability 0.3 (0.5 for Regrasp), amplitudes below."""
 
     prob: float = 0.3
-    prob_regrasp: float = _REGRASP.perturb_prob
-    """Reset perturbation probability of ``EnvConfig.regrasp_skill``'s clips (default: the Regrasp record's 0.5)."""
     amp_dof: float = 0.39269908169872414
     """Finger angle noise, π/8 [rad]."""
     amp_dof_vel: float = 0.1
@@ -162,6 +154,18 @@ class PerturbConfig:
     wrist_skills: tuple[str, ...] = tuple(n for n, s in SKILL_TABLE.items() if s.wrist_perturb)
     """Skills whose perturbed resets also offset the wrist and its PD target (paper: large wrist reconfiguration;
     default: the records with ``Skill.wrist_perturb``, Regrasp)."""
+
+
+@dataclasses.dataclass
+class SkillOverride:
+    """One skill's training terms in place of its record's (``hot_warp.hop.skills.Skill``); None keeps the record's."""
+
+    lam_p: float | None = None
+    """λ of the hand-keypoint reward term."""
+    lam_r: float | None = None
+    """λ of the finger-angle reward term."""
+    perturb_prob: float | None = None
+    """Probability that a reset is perturbed."""
 
 
 @dataclasses.dataclass
@@ -198,9 +202,9 @@ class EnvConfig:
     """Object scale range [-]."""
     perturb_scale: float = 1.0
     """Curriculum multiplier on perturbation probability and amplitude (0 disables)."""
-    regrasp_skill: str = "regrasp"
-    """The skill whose clips get ``RewardConfig.lam_p_regrasp`` / ``lam_r_regrasp`` and ``PerturbConfig.prob_regrasp``
-    instead of its record's values."""
+    skill_overrides: dict[str, SkillOverride] = dataclasses.field(default_factory=dict)
+    """Skill name -> training terms in place of its record's (``hot_warp.hop.skills.SKILL_TABLE``; empty: the
+    records', e.g. Regrasp's λ_p = λ_r = 200 and perturbation probability 0.5)."""
     obs_mode: str = "hot"
     """The policy's observation set (``hot_warp.kernels.observations.OBS_MODES``): "hot" (wrist-local, the paper's),
     "world" (the same terms in the world frame: no localisation), "skillmimic" (no object keypoints), "dexgen" (no
@@ -240,23 +244,21 @@ class SkillTerms:
 
 def skill_terms(cfg: EnvConfig, skill: str) -> SkillTerms:
     """The reward weights and perturbations of ``skill``'s clips under ``cfg``: its record's
-    (``hot_warp.hop.skills.SKILL_TABLE``; a name without one, e.g. a composition, gets the config's), with the config's
-    per-skill fields as overrides: ``regrasp_skill`` gets ``lam_p_regrasp`` / ``lam_r_regrasp`` / ``prob_regrasp``,
-    ``PerturbConfig.wrist_skills`` the wrist noise, ``push_skills`` the pushes (their defaults are the records')."""
+    (``hot_warp.hop.skills.SKILL_TABLE``; a name without one, e.g. a composition, gets the config's), with
+    ``EnvConfig.skill_overrides`` in place of the record's values, ``PerturbConfig.wrist_skills`` the wrist noise and
+    ``push_skills`` the pushes (their defaults are the records')."""
     rc, pc = cfg.reward, cfg.perturb
-    rec = SKILL_TABLE.get(skill)
-    if skill == cfg.regrasp_skill:
-        lam_p, lam_r, prob = rc.lam_p_regrasp, rc.lam_r_regrasp, pc.prob_regrasp
-    else:
-        rec = rec or Skill(skill, None, holds_in=False, holds_out=False)  # no record: every value the config's
-        lam_p = rc.lam_p if rec.lam_p is None else rec.lam_p
-        lam_r = rc.lam_r if rec.lam_r is None else rec.lam_r
-        prob = pc.prob if rec.perturb_prob is None else rec.perturb_prob
+    rec = SKILL_TABLE.get(skill) or Skill(skill, None, holds_in=False, holds_out=False)  # no record: the config's
+    over = cfg.skill_overrides.get(skill, SkillOverride())
+
+    def pick(name: str, default: float) -> float:
+        return next(v for v in (getattr(over, name), getattr(rec, name), default) if v is not None)
+
     wrist = skill in tuple(pc.wrist_skills)
     return SkillTerms(
-        lam_p=0.0 if "p" in tuple(rc.off) else lam_p,
-        lam_r=0.0 if "r" in tuple(rc.off) else lam_r,
-        perturb_prob=prob,
+        lam_p=0.0 if "p" in tuple(rc.off) else pick("lam_p", rc.lam_p),
+        lam_r=0.0 if "r" in tuple(rc.off) else pick("lam_r", rc.lam_r),
+        perturb_prob=pick("perturb_prob", pc.prob),
         amp_wrist_pos=pc.amp_wrist_pos if wrist else 0.0,
         amp_wrist_rot=pc.amp_wrist_rot if wrist else 0.0,
         push_force=pc.push_force if skill in tuple(pc.push_skills) else 0.0,
@@ -272,15 +274,32 @@ LEGACY_DEFAULTS = {"RewardConfig": {"error_form": "squared"}, "PerturbConfig": {
 re-evaluated run keeps the reward and perturbations it trained with."""
 
 
+def _legacy_skill_overrides(d: dict) -> dict:
+    """An ``EnvConfig`` dict written before ``skill_overrides``, with its one skill's fields (``regrasp_skill``,
+    ``reward.lam_p_regrasp`` / ``lam_r_regrasp``, ``perturb.prob_regrasp``) as that skill's entry."""
+    reward, perturb = d.get("reward", {}), d.get("perturb", {})
+    entry = {"lam_p": reward.get("lam_p_regrasp"), "lam_r": reward.get("lam_r_regrasp"), "perturb_prob": perturb.get("prob_regrasp")}
+    if "skill_overrides" in d or all(v is None for v in entry.values()):
+        return d
+    return dict(d, skill_overrides={d.get("regrasp_skill", "regrasp"): entry})
+
+
 def from_dict(cls, d: dict):
     """Rebuild a (nested) config dataclass from :func:`to_dict` output (fields missing from ``d`` get their default,
-    or, where the default changed since, the old one: :data:`LEGACY_DEFAULTS`)."""
+    or, where the default changed since, the old one: :data:`LEGACY_DEFAULTS`; an old config's Regrasp fields become
+    its ``skill_overrides``)."""
+    if cls is EnvConfig:
+        d = _legacy_skill_overrides(d)
     kwargs = dict(LEGACY_DEFAULTS.get(cls.__name__, {}))
+    hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         if f.name not in d:
             continue
         v = d[f.name]
-        if dataclasses.is_dataclass(f.default_factory if f.default_factory is not dataclasses.MISSING else None):
+        value_type = typing.get_args(hints[f.name])[-1] if typing.get_origin(hints[f.name]) is dict else None
+        if dataclasses.is_dataclass(value_type):
+            v = {k: from_dict(value_type, x) for k, x in v.items()}
+        elif dataclasses.is_dataclass(f.default_factory if f.default_factory is not dataclasses.MISSING else None):
             v = from_dict(f.default_factory, v)
         elif f.default_factory is not dataclasses.MISSING and isinstance(v, dict):
             v = from_dict(f.default_factory, v)

@@ -15,6 +15,7 @@ import torch
 from hot_warp.assets.library import load_hand_spec
 from hot_warp.config import EnvConfig, RewardConfig, from_dict, skill_terms, to_dict
 from hot_warp.env import TrackingEnv
+from hot_warp.hop.skills import SKILL_TABLE
 from hot_warp.kernels.reward import TERM, TERM_NAMES, term_weights
 from hot_warp.sampling import NO_AUGMENTATION, CurriculumConfig, clip_budget
 from hot_warp.vecenv import HotVecEnv
@@ -77,7 +78,7 @@ def test_reward_off_weights_and_config():
     assert w[TERM["op"]] == RewardConfig.lam_op and w[TERM["interact"]] == RewardConfig.lam_interact
     cfg = EnvConfig(reward=rc)
     st = skill_terms(cfg, "regrasp")  # regrasp's own λ_p goes too
-    assert st.lam_p == 0.0 and st.lam_r == RewardConfig.lam_r_regrasp
+    assert st.lam_p == 0.0 and st.lam_r == SKILL_TABLE["regrasp"].lam_r
     assert from_dict(EnvConfig, json.loads(json.dumps(to_dict(cfg)))).reward.off == ("p", "contact")
     with pytest.raises(ValueError, match="RewardConfig.off: q not a reward term"):
         term_weights(RewardConfig(off=("q",)))

@@ -4,6 +4,7 @@ the table starts on it) and the wrist's reset noise on the skills that have it (
 Kernel tests run on every device present; env tests build a few CPU worlds each.
 """
 
+import json
 import math
 
 import numpy as np
@@ -12,7 +13,7 @@ import warp as wp
 from scipy.spatial.transform import Rotation as Rot
 
 from hot_warp.assets.library import object_meta
-from hot_warp.config import EnvConfig, from_dict, to_dict
+from hot_warp.config import EnvConfig, SkillOverride, from_dict, to_dict
 from hot_warp.env import TrackingEnv
 
 from .envutil import hover_clips
@@ -117,8 +118,8 @@ def _two_skill_clips(frames: int = 20) -> dict:
 
 
 def test_skill_terms_come_from_the_skill_records(monkeypatch):
-    """``skill_terms`` reads each skill's record (``hot_warp.hop.skills.SKILL_TABLE``): the config's per-skill fields
-    default to the records' values and override them; a name without a record (a composition) gets the config's."""
+    """``skill_terms`` reads each skill's record (``hot_warp.hop.skills.SKILL_TABLE``): the config's
+    ``skill_overrides`` table (empty by default) overrides them; a name without a record (a composition) gets the config's."""
     import dataclasses
 
     import hot_warp.config as C
@@ -126,17 +127,38 @@ def test_skill_terms_come_from_the_skill_records(monkeypatch):
 
     rg = SKILL_TABLE["regrasp"]
     cfg = EnvConfig()
-    assert (cfg.reward.lam_p_regrasp, cfg.reward.lam_r_regrasp, cfg.perturb.prob_regrasp) == (rg.lam_p, rg.lam_r, rg.perturb_prob)
+    assert cfg.skill_overrides == {} and (rg.lam_p, rg.lam_r, rg.perturb_prob) == (200.0, 200.0, 0.5)
     assert cfg.perturb.wrist_skills == ("regrasp",) and cfg.perturb.push_skills == ("move",)
     t = C.skill_terms(cfg, "regrasp")
     assert (t.lam_p, t.lam_r, t.perturb_prob, t.amp_wrist_pos, t.push_force) == (200.0, 200.0, 0.5, cfg.perturb.amp_wrist_pos, 0.0)
     assert C.skill_terms(cfg, "move").push_force == cfg.perturb.push_force
     assert C.skill_terms(cfg, "grasp-move-place") == C.skill_terms(cfg, "grasp")
-    cfg.reward.lam_p_regrasp = 7.0  # the config field overrides the record
+    cfg.skill_overrides["regrasp"] = C.SkillOverride(lam_p=7.0)  # the config's table overrides the record
     assert C.skill_terms(cfg, "regrasp").lam_p == 7.0
+    assert from_dict(EnvConfig, json.loads(json.dumps(to_dict(cfg)))).skill_overrides == cfg.skill_overrides
     monkeypatch.setattr(C, "SKILL_TABLE", dict(SKILL_TABLE, catch=dataclasses.replace(SKILL_TABLE["catch"], lam_r=3.0, perturb_prob=0.9)))
     t = C.skill_terms(cfg, "catch")
     assert (t.lam_p, t.lam_r, t.perturb_prob) == (cfg.reward.lam_p, 3.0, 0.9)
+
+
+def test_old_config_regrasp_fields_load_as_skill_overrides():
+    """A config.json from before ``skill_overrides`` (``regrasp_skill``, ``reward.lam_p_regrasp`` / ``lam_r_regrasp``,
+    ``perturb.prob_regrasp``) loads with those values as its skill's entry, so the run keeps its terms."""
+    import hot_warp.config as C
+
+    old = to_dict(EnvConfig())
+    del old["skill_overrides"]
+    old["regrasp_skill"] = "regrasp"
+    old["reward"].update(lam_p_regrasp=150.0, lam_r_regrasp=200.0)
+    old["perturb"]["prob_regrasp"] = 0.4
+    cfg = from_dict(EnvConfig, json.loads(json.dumps(old)))
+    assert cfg.skill_overrides == {"regrasp": SkillOverride(lam_p=150.0, lam_r=200.0, perturb_prob=0.4)}
+    t = C.skill_terms(cfg, "regrasp")
+    assert (t.lam_p, t.lam_r, t.perturb_prob) == (150.0, 200.0, 0.4)
+    old["regrasp_skill"] = "catch"  # the fields followed regrasp_skill
+    assert C.skill_terms(from_dict(EnvConfig, old), "catch").lam_p == 150.0
+    assert C.skill_terms(from_dict(EnvConfig, old), "regrasp").lam_p == 200.0  # back to its record
+    assert from_dict(EnvConfig, {"num_envs": 4}).skill_overrides == {}
 
 
 def test_env_wrist_noise_on_regrasp_by_default():
@@ -147,7 +169,8 @@ def test_env_wrist_noise_on_regrasp_by_default():
     old = to_dict(cfg)
     del old["perturb"]["wrist_skills"]
     assert from_dict(EnvConfig, old).perturb.wrist_skills == ()
-    cfg.perturb.prob = cfg.perturb.prob_regrasp = 1.0
+    cfg.perturb.prob = 1.0
+    cfg.skill_overrides["regrasp"] = SkillOverride(perturb_prob=1.0)
     env = TrackingEnv(cfg, _two_skill_clips())
     clips = np.array([0, 1] * 4)
     env.reset(clips=clips, frames=5)
