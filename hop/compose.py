@@ -41,7 +41,6 @@ from .skills import (
     GraspPose,
     SkillConfig,
     SkillRejected,
-    free_move,
     rotation_eligible,
     sample_grasp,
     sample_valid_ground_pose,
@@ -51,6 +50,8 @@ HOLD_IN = {name for name, s in SKILL_TABLE.items() if s.holds_in}
 """Skills that start with the hand holding the object (``Skill.holds_in``)."""
 HOLD_OUT = {name for name, s in SKILL_TABLE.items() if s.holds_out}
 """Skills that end with the hand holding the object (``Skill.holds_out``)."""
+CARRIER = next(s for s in SKILL_TABLE.values() if s.carrier)
+"""The skill that carries a held object between poses (``Skill.carrier``, Move): the implicit segment before Place."""
 
 
 class CompositionError(ValueError):
@@ -97,53 +98,53 @@ def _hand_state(clip, frame: int):
     return (clip["wrist_pos"][frame].astype(np.float64), clip["wrist_quat"][frame].astype(np.float64), clip["finger_q"][frame].astype(np.float64))
 
 
+def _carry(rng, spec, rest_poses, cfg, rec, args, held, pose, on_ground: bool, to_ground: bool) -> dict:
+    """A carrier segment (``Skill.carrier``, Move) from ``pose``; with ``to_ground`` it ends at a rest pose."""
+    end = None
+    if to_ground:
+        op, oq, _, _, _ = sample_valid_ground_pose(rng, spec, held, rest_poses, cfg)
+        end = (op, oq)
+    return rec.generator(*args, grasp=held, start_pose=pose, end_pose=end, start_on_ground=on_ground, end_on_ground=to_ground)
+
+
 def _compose_once(rng, spec, grasps, rest_poses, obj, cfg, tokens: list[str]) -> dict:
     if len(tokens) > 1:
         # a Grasp or Place inside a composition stays on the ground: the Move next to it does the lifting
         cfg = dataclasses.replace(cfg, grasp_lift=(0.0, 0.0))
-    segs: list[list] = []  # [token, clip or None (freemove, filled in afterwards)]
+    recs = [SKILL_TABLE[t] for t in tokens]
+    segs: list[list] = []  # [record, clip or None (a gap, filled in afterwards)]
     held: GraspPose | None = None
     pose = None
     on_ground = False
-    rotate_pool = rotation_eligible(grasps, obj, cfg) if "rotate" in tokens else None
+    rotate_pool = rotation_eligible(grasps, obj, cfg) if any(r.rotation_grasps for r in recs) else None
     if rotate_pool is not None and rotate_pool.size == 0:
         raise SkillRejected("rotate: no grasp contacts the object's rotation region")
-    if tokens[0] in HOLD_IN:
+    if recs[0].holds_in:
         held = sample_grasp(rng, grasps, rotate_pool)
-    for i, tok in enumerate(tokens):
-        nxt = tokens[i + 1] if i + 1 < len(tokens) else None
-        fn = SKILLS[tok]
-        args = (rng, spec, grasps, rest_poses, obj, cfg)
-        if tok == "freemove":
-            segs.append([tok, None])
+    args = (rng, spec, grasps, rest_poses, obj, cfg)
+    for i, rec in enumerate(recs):
+        nxt = recs[i + 1] if i + 1 < len(recs) else None
+        if rec.fills_gap:
+            segs.append([rec, None])
             continue
-        if tok == "place" and pose is not None and not on_ground:
-            # the object is held in the air: carry it to a rest pose first (an implicit Move)
-            op, oq, _, _, _ = sample_valid_ground_pose(rng, spec, held, rest_poses, cfg)
-            clip = SKILLS["move"](*args, grasp=held, start_pose=pose, end_pose=(op, oq), end_on_ground=True)
+        if rec.needs_ground and pose is not None and not on_ground:
+            # the object is held in the air: carry it to a rest pose first (an implicit carrier segment)
+            clip = _carry(rng, spec, rest_poses, cfg, CARRIER, args, held, pose, on_ground=False, to_ground=True)
             clip["meta"]["implicit"] = True
-            segs.append(["move", clip])
+            segs.append([CARRIER, clip])
             pose, on_ground = _last_pose(clip), True
-        if tok in ("grasp", "catch"):
-            g = sample_grasp(rng, grasps, rotate_pool)
-            clip = fn(*args, grasp=g, obj_pose=pose if tok == "grasp" else None)
-        elif tok == "place":
-            clip = fn(*args, grasp=held, obj_pose=pose)
-        elif tok == "move":
-            end = None
-            if nxt == "place":
-                op, oq, _, _, _ = sample_valid_ground_pose(rng, spec, held, rest_poses, cfg)
-                end = (op, oq)
-            clip = fn(*args, grasp=held, start_pose=pose, end_pose=end, start_on_ground=on_ground, end_on_ground=end is not None)
-        elif tok == "throw":
-            clip = fn(*args, grasp=held, obj_pose=pose)
-        else:  # rotate, general_rotate, regrasp
-            clip = fn(*args, grasp=held, start_pose=pose)
-        segs.append([tok, clip])
-        on_ground = tok in ("grasp", "place") or (tok == "move" and nxt == "place")
+        if rec.carrier:
+            to_ground = nxt is not None and nxt.needs_ground
+            clip = _carry(rng, spec, rest_poses, cfg, rec, args, held, pose, on_ground, to_ground)
+        else:
+            g = sample_grasp(rng, grasps, rotate_pool) if rec.new_grasp else held
+            clip = rec.generator(*args, grasp=g, **({rec.pose_arg: pose} if rec.pose_arg else {}))
+            to_ground = rec.ends_on_ground
+        segs.append([rec, clip])
+        on_ground = to_ground
         held = clip.get("end_grasp")
         pose = _last_pose(clip)
-    for i, (tok, clip) in enumerate(segs):
+    for i, (rec, clip) in enumerate(segs):
         if clip is not None:
             continue
         prev = segs[i - 1][1] if i > 0 else None
@@ -156,7 +157,7 @@ def _compose_once(rng, spec, grasps, rest_poses, obj, cfg, tokens: list[str]) ->
             obj_pose = (nxt["obj_pos"][0].astype(np.float64), nxt["obj_quat"][0].astype(np.float64))
         else:
             obj_pose = None
-        segs[i][1] = free_move(rng, spec, grasps, rest_poses, obj, cfg, start=start, end=end, obj_pose=obj_pose)
+        segs[i][1] = rec.generator(*args, start=start, end=end, obj_pose=obj_pose)
     return join_segments([c for _, c in segs], "-".join(tokens))
 
 

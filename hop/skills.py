@@ -1414,8 +1414,9 @@ def regrasp(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, start_pose=N
 # ==========================================================================================================
 @dataclasses.dataclass(frozen=True)
 class Skill:
-    """One meta-skill: its generator, its place in a composition's grammar (:mod:`.compose`), the paper rule its
-    episodes are scored by (:mod:`hot_warp.protocol`) and what its clips get in training (``hot_warp.config.skill_terms``)."""
+    """One meta-skill: its generator, its place in a composition's grammar and how :mod:`.compose` chains it, the paper
+    rule its episodes are scored by (:mod:`hot_warp.protocol`) and what its clips get in training
+    (``hot_warp.config.skill_terms``)."""
 
     name: str
     generator: Callable[..., dict]
@@ -1429,6 +1430,23 @@ class Skill:
     ``holds_in``); it may always come first."""
     last: bool = False
     """Comes last in a composition (the object is left flying)."""
+    pose_arg: str | None = None
+    """The generator keyword that gets the object pose the previous segment ended in (``obj_pose``, ``start_pose``;
+    None: the skill picks its own start, Catch)."""
+    new_grasp: bool = False
+    """In a composition it takes a newly sampled grasp, not the held one (Grasp, Catch)."""
+    ends_on_ground: bool = False
+    """In a composition it leaves the object on the ground (Grasp, Place)."""
+    needs_ground: bool = False
+    """In a composition it starts with the object on the ground: a carrier right before it ends on the ground, and
+    after any other in-air segment an implicit carrier segment takes the object down first (Place)."""
+    carrier: bool = False
+    """Carries the held object from the previous pose (Move): the generator takes ``start_pose``, ``end_pose``,
+    ``start_on_ground`` and ``end_on_ground``; the implicit segment before a ``needs_ground`` skill."""
+    fills_gap: bool = False
+    """Generated after the other segments, between its neighbours' hand states (``start``, ``end``, ``obj_pose``; Free Move)."""
+    rotation_grasps: bool = False
+    """Needs a grasp touching the object's rotation region: a composition with it samples its grasps from those (Rotate)."""
     paper_rule: str = "move"
     """The paper rule its episodes are scored by (``hot_warp.protocol.SKILLS``; Move's where the paper has none)."""
     lam_p: float | None = None
@@ -1444,16 +1462,18 @@ class Skill:
 
 
 SKILL_TABLE: dict[str, Skill] = {s.name: s for s in (
-    Skill("freemove", free_move, holds_in=False, holds_out=False, follows=("place",)),
-    Skill("grasp", grasp, holds_in=False, holds_out=True, follows=("freemove",), paper_rule="grasp"),
-    Skill("place", place, holds_in=True, holds_out=False, paper_rule="place"),
-    Skill("move", move, holds_in=True, holds_out=True, paper_rule="move", pushes=True),
-    Skill("catch", catch, holds_in=False, holds_out=True, follows=(), paper_rule="catch"),
-    Skill("throw", throw, holds_in=True, holds_out=False, last=True, paper_rule="throw"),
-    Skill("rotate", rotate, holds_in=True, holds_out=True, paper_rule="rotate"),
-    Skill("general_rotate", general_rotate, holds_in=True, holds_out=True),
-    Skill("regrasp", regrasp, holds_in=True, holds_out=True, paper_rule="regrasp", lam_p=200.0, lam_r=200.0, perturb_prob=0.5,
-          wrist_perturb=True),
+    Skill("freemove", free_move, holds_in=False, holds_out=False, follows=("place",), fills_gap=True),
+    Skill("grasp", grasp, holds_in=False, holds_out=True, follows=("freemove",), pose_arg="obj_pose", new_grasp=True,
+          ends_on_ground=True, paper_rule="grasp"),
+    Skill("place", place, holds_in=True, holds_out=False, pose_arg="obj_pose", ends_on_ground=True, needs_ground=True,
+          paper_rule="place"),
+    Skill("move", move, holds_in=True, holds_out=True, pose_arg="start_pose", carrier=True, paper_rule="move", pushes=True),
+    Skill("catch", catch, holds_in=False, holds_out=True, follows=(), new_grasp=True, paper_rule="catch"),
+    Skill("throw", throw, holds_in=True, holds_out=False, last=True, pose_arg="obj_pose", paper_rule="throw"),
+    Skill("rotate", rotate, holds_in=True, holds_out=True, pose_arg="start_pose", rotation_grasps=True, paper_rule="rotate"),
+    Skill("general_rotate", general_rotate, holds_in=True, holds_out=True, pose_arg="start_pose"),
+    Skill("regrasp", regrasp, holds_in=True, holds_out=True, pose_arg="start_pose", paper_rule="regrasp", lam_p=200.0,
+          lam_r=200.0, perturb_prob=0.5, wrist_perturb=True),
 )}
 """Skill name -> its record: the paper's eight meta-skills plus ``general_rotate`` (the appendix's variant). The one
 table that :mod:`.compose`'s grammar, the tracker's per-skill reward weights and perturbations
