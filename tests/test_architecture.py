@@ -19,9 +19,6 @@ TREES = {"hot_warp": "hot_warp", "hot_warp.kernels": "kernels", "hot_warp.hop": 
 
 BASE = {"hot_warp.constants", "hot_warp.rotations", "hot_warp.cli", "hot_warp.progress"}
 """The layer under everything: conventions, rotations, the command lines' error path and progress bars."""
-LIBRARY_SCRIPTS = {"hot_warp.assets.import_object"}
-"""Library modules that also run as ``python -m`` with a ``main`` of their own; they are imported for their library
-functions (``hot_warp.assets`` imports ``import_object``), so they do not count as CLI modules (docs/architecture.md)."""
 KERNEL_EXCEPTIONS: set = set()
 """Imports of kernels/ beyond warp, numpy and the standard library (none: the launch wrappers take typed structures,
 kernels/types.py, and the env passes the solver's arrays they need)."""
@@ -128,7 +125,7 @@ def cli_modules() -> set[str]:
         has_main = any(isinstance(n, ast.FunctionDef) and n.name == "main" for n in tree.body)
         if name.endswith(".__main__") or (has_main and _has_main_guard(tree)):
             out.add(name)
-    return out - LIBRARY_SCRIPTS
+    return out
 
 
 def _where(m: str, target: str) -> str:

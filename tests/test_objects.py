@@ -456,6 +456,22 @@ def test_import_without_coacd_warns(tmp_path, monkeypatch):
     assert object_usd.read_object_meta(path)["collider_count"] == 1
 
 
+def test_import_object_command_line(tmp_path, capsys):
+    """``python -m hot_warp.assets import-object`` passes the importer's options through and prints the USD path."""
+    from hot_warp.assets.__main__ import main
+
+    src = str(tmp_path / "box.stl")
+    trimesh.creation.box(extents=[60.0, 40.0, 30.0]).export(src)  # millimetres
+    out = str(tmp_path / "out")
+    assert main(["import-object", src, "--name", "cli_box", "--scale", "0.001", "--mass", "0.3", "--friction", "0.5",
+                 "--restitution", "0.1", "--category", "test", "--no-coacd", "--out", out]) == 0
+    path = capsys.readouterr().out.strip()
+    assert path == os.path.join(out, "cli_box.usda")
+    meta = object_usd.read_object_meta(path)
+    assert meta["mass"] == pytest.approx(0.3) and meta["collider_count"] == 1
+    assert (meta["friction"], meta["restitution"], meta["category"]) == (0.5, 0.1, "test")
+
+
 def test_import_scale_and_units_warning(tmp_path):
     src = str(tmp_path / "big.stl")
     trimesh.creation.box(extents=[60.0, 40.0, 30.0]).export(src)  # millimetres

@@ -4,7 +4,7 @@ Usage:
     python -m hot_warp.assets build [--out DIR] [--only mano,bottle,...]
     python -m hot_warp.assets list [--root DIR]
     python -m hot_warp.assets import-hand PATH --name NAME [--mano MANO_RIGHT.pkl] [--out DIR]
-    python -m hot_warp.assets import-object PATH --name NAME [--scale S] [--density RHO] [--out DIR]
+    python -m hot_warp.assets import-object PATH --name NAME [--scale S] [--density RHO | --mass M] [--out DIR]
 """
 
 from __future__ import annotations
@@ -88,6 +88,11 @@ def _run(argv: list[str]) -> int:
     p.add_argument("--name", required=True, help="asset name")
     p.add_argument("--scale", type=float, default=1.0, help="uniform scale to metres (default: %(default)s)")
     p.add_argument("--density", type=float, default=None, help="density [kg/m^3] (default: the importer's)")
+    p.add_argument("--mass", type=float, default=None, help="total mass [kg] (instead of --density)")
+    p.add_argument("--friction", type=float, default=0.9, help="Coulomb friction coefficient (default: %(default)s)")
+    p.add_argument("--restitution", type=float, default=0.05, help="coefficient of restitution (default: %(default)s)")
+    p.add_argument("--category", default="imported", help="category stored in the metadata (default: %(default)s)")
+    p.add_argument("--no-coacd", action="store_true", help="use one convex hull even if coacd is installed")
     p.add_argument("--out", default=os.path.join(ASSETS_DIR, "objects"), help="output dir (default: %(default)s)")
     args = parser.parse_args(argv)
     if args.cmd == "build":
@@ -104,10 +109,9 @@ def _run(argv: list[str]) -> int:
     elif args.cmd == "import-object":
         from .import_object import import_object  # noqa: PLC0415  (trimesh, pxr: --help stays fast)
 
-        kw = {"scale": args.scale}
-        if args.density is not None:
-            kw["density"] = args.density
-        print(import_object(args.path, args.name, args.out, **kw))
+        print(import_object(args.path, args.name, args.out, density=args.density, scale=args.scale, mass=args.mass,
+                            friction=args.friction, restitution=args.restitution, category=args.category,
+                            use_coacd=False if args.no_coacd else None))
     return 0
 
 

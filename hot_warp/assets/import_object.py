@@ -13,16 +13,14 @@ and a resting orientation (the most stable convex-hull facet down), and written 
 
 CLI::
 
-    python -m hot_warp.assets.import_object mesh.obj --name my_mug --scale 0.001 --density 2200
+    python -m hot_warp.assets import-object mesh.obj --name my_mug --scale 0.001 --density 2200
 """
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import os
 import re
-import sys
 import warnings
 
 import numpy as np
@@ -326,32 +324,3 @@ def import_object(
         raise AssetError(f"{path}: {e}") from e
 
     return write_object_usd(asset, out_dir or objects_dir())
-
-
-def main(argv=None) -> int:
-    """CLI entry point: ``python -m hot_warp.assets.import_object PATH --name NAME [--scale S] ...``."""
-    p = argparse.ArgumentParser(description="Import a mesh (.obj .stl .ply .off .glb .gltf .usd[a|c]) as an object asset.")
-    p.add_argument("path", help="mesh file")
-    p.add_argument("--name", required=True, help="asset name")
-    p.add_argument("--out", default=None, help="output directory (default: ASSETS_DIR/objects)")
-    p.add_argument("--scale", type=float, default=1.0, help="uniform scale to metres, e.g. 0.001 for mm (default: %(default)s)")
-    p.add_argument("--density", type=float, default=None, help=f"density [kg/m^3] (default: {DEFAULT_DENSITY:g})")
-    p.add_argument("--mass", type=float, default=None, help="total mass [kg] (instead of --density)")
-    p.add_argument("--friction", type=float, default=0.9)
-    p.add_argument("--restitution", type=float, default=0.05)
-    p.add_argument("--category", default="imported")
-    p.add_argument("--no-coacd", action="store_true", help="use one convex hull even if coacd is installed")
-    args = p.parse_args(argv)
-    try:
-        out = import_object(args.path, args.name, args.out, density=args.density, scale=args.scale, mass=args.mass,
-                            friction=args.friction, restitution=args.restitution, category=args.category,
-                            use_coacd=False if args.no_coacd else None)
-    except AssetError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    print(out)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
