@@ -2,7 +2,7 @@
 
 While a world tracks a clip, :meth:`Recovery.detect` watches it for a drop: the object more than ``RecoveryConfig.obj_dist``
 from its reference with no fingertip in contact and every hand body farther than ``hand_dist`` from it, or the object
-at rest on the table while the reference holds it up. On a drop :func:`plan_recovery` reads the world's state (object
+at rest on the table while the reference holds it up. On a drop :meth:`Recovery.recover` reads the world's state (object
 pose, wrist pose, finger angles: :func:`world_state`) and makes a recovery clip with HOP
 (:func:`hot_warp.hop.recovery.recovery_clip`: re-grasp from the hand's current pose, a Move to the reference's
 object pose at the resume frame, the rest of the clip from there). The world then tracks it without a reset: the env
