@@ -79,13 +79,15 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
 from bench import kernel_twins as kt  # noqa: E402
+from bench.obs_rows import compute_observations_rows_kernel, obs_items  # noqa: E402
 from hot_warp.assets.library import load_hand_spec, object_meta  # noqa: E402
 from hot_warp.config import EnvConfig  # noqa: E402
 from hot_warp.kernels.action import apply_actions_kernel  # noqa: E402
 from hot_warp.kernels.contacts import fingertip_contacts_kernel  # noqa: E402
-from hot_warp.kernels.observations import compute_observations_kernel, compute_observations_rows_kernel, obs_items, obs_layout  # noqa: E402
+from hot_warp.kernels.observations import compute_observations_kernel, obs_layout  # noqa: E402
 from hot_warp.kernels.reset import REST_CLEARANCE, advance_and_terminate_kernel, advance_frame_kernel, reset_fingers_kernel, reset_worlds_kernel  # noqa: E402
 from hot_warp.kernels.reward import METRIC_NAMES, NUM_TERMS, compute_reward_kernel, launch_reward  # noqa: E402
+from hot_warp.kernels.types import DataStruct, ModelStruct, PhysicsStruct, ReferenceStruct, make_struct  # noqa: E402
 from hot_warp.progress import QuietAction, progress, write as write_line  # noqa: E402
 from hot_warp.rotations import euler_xyz_from_quat, quat_from_euler_xyz, quat_from_rotvec, quat_mul, quat_normalize, quat_rotate  # noqa: E402
 
@@ -464,11 +466,19 @@ def case_compute_observations(c: Ctx, feature_major: bool = True) -> Case:
     W = {k: c.w(S[k], types.get(k)) for k in keys}
     obs = wp.zeros((O, n) if feature_major else (n, O), dtype=float, device=c.device)
     priv = wp.zeros((P, n) if feature_major else (n, P), dtype=float, device=c.device)
-    model_in = [m.bodies, m.coords, m.dofs, D, c.w(m.kp_body), c.w(m.kp_offset, wp.vec3), F, m.obj_body, c.w(m.obj_kp, wp.vec3), fps]
-    # the env's kernel: (world, item), as kernels.observations.compute_observations launches it; the twin: one per world
+    ms = make_struct(ModelStruct, bodies_per_world=m.bodies, coords_per_world=m.coords, dofs_per_world=m.dofs, num_fingers=D,
+                     kp_body=c.w(m.kp_body), kp_offset=c.w(m.kp_offset, wp.vec3), num_tips=F, obj_body=m.obj_body, fps=fps,
+                     obj_scale=W["obj_scale"], obj_mass=W["obj_mass"], obj_friction=W["obj_friction"])
+    ref = make_struct(ReferenceStruct, wrist_pos=W["ref_wrist_pos"], wrist_quat=W["ref_wrist_quat"], finger_target=W["ref_finger_q"],
+                      obj_pos=W["ref_obj_pos"], obj_quat=W["ref_obj_quat"], contact=W["ref_contact"])
+    ds = make_struct(DataStruct, tip_force=W["tip_force"], tip_contact=W["tip_contact"], env_frame=W["env_frame"], env_last=W["env_last"],
+                     env_phase=W["env_phase"], wrist_target_pos=W["wrist_target_pos"], wrist_target_quat=W["wrist_target_quat"],
+                     obs=obs, privileged=priv)
+    # the env's kernel: one thread per world, as kernels.observations.compute_observations launches it; the rows
+    # kernel: (world, item)
     dim = n if feature_major else (n, obs_items(D, m.num_kp, m.obj_body - 1, F, m.num_obj_kp))
-    cmd = wp.launch(kernel, dim=dim, inputs=model_in + [W[k] for k in keys], outputs=[obs, priv], device=c.device,
-                    record_cmd=True)
+    sim = make_struct(PhysicsStruct, body_q=W["body_q"], body_qd=W["body_qd"], joint_q=W["joint_q"], joint_qd=W["joint_qd"])
+    cmd = wp.launch(kernel, dim=dim, inputs=[ms, c.w(m.obj_kp, wp.vec3), ref, sim, ds], device=c.device, record_cmd=True)
     T = {k: c.t(S[k]) for k in keys}
     targs = (m.bodies, m.coords, m.dofs, D, c.t(m.kp_body), c.t(m.kp_offset), F, m.obj_body, c.t(m.obj_kp), fps) + tuple(T[k] for k in keys)
 
@@ -506,11 +516,18 @@ def case_compute_reward(c: Ctx) -> Case:
             wp.zeros(n, dtype=int, device=c.device)]
     scal = [float(rc.interact_boost), float(rc.interact_d0), float(tc.success_obj_pos), float(tc.success_hand),
             float(tc.success_obj_rot), float(tc.fail_obj_pos), float(tc.fail_hand)]
-    model = dict(bodies_per_world=m.bodies, coords_per_world=m.coords, num_fingers=D, kp_body=c.w(m.kp_body),
-                 kp_offset=c.w(m.kp_offset, wp.vec3), tip_count=F, obj_body=m.obj_body, obj_kp=c.w(m.obj_kp, wp.vec3), lam=c.w(lam),
-                 lam_p=c.w(S["lam_p"]), lam_r=c.w(S["lam_r"]), interact_boost=scal[0], interact_d0=scal[1], success_op=scal[2],
-                 success_h=scal[3], success_or=scal[4], fail_op=scal[5], fail_h=scal[6])
-    cmds = launch_reward(c.device, n, model, W, outs, record_cmd=True)
+    ms = make_struct(ModelStruct, num_envs=n, bodies_per_world=m.bodies, coords_per_world=m.coords, num_fingers=D, kp_body=c.w(m.kp_body),
+                     kp_offset=c.w(m.kp_offset, wp.vec3), num_tips=F, obj_body=m.obj_body, obj_scale=W["obj_scale"], reward_lambda=c.w(lam),
+                     interact_boost=scal[0], interact_d0=scal[1], success_op=scal[2], success_h=scal[3], success_or=scal[4],
+                     fail_op=scal[5], fail_h=scal[6])
+    ref = make_struct(ReferenceStruct, wrist_pos=W["ref_wrist_pos"], wrist_quat=W["ref_wrist_quat"], finger_q=W["ref_finger_q"],
+                      keypoints=W["ref_keypoints"], obj_pos=W["ref_obj_pos"], obj_quat=W["ref_obj_quat"], contact=W["ref_contact"])
+    ds = make_struct(DataStruct, tip_contact=W["tip_contact"], env_frame=W["env_frame"], lam_p=c.w(S["lam_p"]), lam_r=c.w(S["lam_r"]),
+                     kp_err=wp.empty((n, m.num_kp), dtype=wp.vec3, device=c.device),
+                     kp_dmin2=wp.empty((n, m.num_kp), dtype=float, device=c.device), reward=outs[0], reward_terms=outs[1],
+                     metrics=outs[2], frame_success=outs[3], failed=outs[4])
+    sim = make_struct(PhysicsStruct, body_q=W["body_q"], joint_q=W["joint_q"])
+    cmds = launch_reward(ms, ds, ref, sim, c.w(m.obj_kp, wp.vec3), record_cmd=True)
 
     def launch():
         for k in cmds:
@@ -826,11 +843,14 @@ def case_advance_frame(c: Ctx) -> Case:
     return Case("advance_frame", advance_frame_kernel, cmd.launch, check, kt.advance_frame, _call_with(targs), 28 * n, "16N + 12N", n, "the frame counter saturates at env_last under repeated launches")
 
 
-KERNEL_SYMBOLS = dict(apply_actions=("action", "apply_actions_kernel"), compute_observations=("observations", "compute_observations_kernel"),
-                      compute_observations_rows=("observations", "compute_observations_rows_kernel"),
-                      compute_reward=("reward", "compute_reward_kernel"), fingertip_contacts=("contacts", "fingertip_contacts_kernel"),
-                      reset_worlds=("reset", "reset_worlds_kernel"), advance_and_terminate=("reset", "advance_and_terminate_kernel"),
-                      advance_frame=("reset", "advance_frame_kernel"))
+KERNEL_SYMBOLS = dict(apply_actions=("hot_warp.kernels.action", "apply_actions_kernel"),
+                      compute_observations=("hot_warp.kernels.observations", "compute_observations_kernel"),
+                      compute_observations_rows=("bench.obs_rows", "compute_observations_rows_kernel"),
+                      compute_reward=("hot_warp.kernels.reward", "compute_reward_kernel"),
+                      fingertip_contacts=("hot_warp.kernels.contacts", "fingertip_contacts_kernel"),
+                      reset_worlds=("hot_warp.kernels.reset", "reset_worlds_kernel"),
+                      advance_and_terminate=("hot_warp.kernels.reset", "advance_and_terminate_kernel"),
+                      advance_frame=("hot_warp.kernels.reset", "advance_frame_kernel"))
 CASES = dict(apply_actions=case_apply_actions, compute_observations=case_compute_observations,
              compute_observations_rows=lambda c: case_compute_observations(c, feature_major=False), compute_reward=case_compute_reward,
              fingertip_contacts=case_fingertip_contacts, reset_worlds=case_reset_worlds, advance_and_terminate=case_advance_and_terminate,
@@ -1175,8 +1195,8 @@ def _run(args, argv) -> list[dict]:
         ctx = Ctx(wp, torch, device, tdev, model, scene, args.seed)
         for name in args.kernels:
             # compile apart: load the kernel's module before anything touches it (one compile per module)
-            mod_file, sym = KERNEL_SYMBOLS[name]
-            kobj = getattr(importlib.import_module(f"hot_warp.kernels.{mod_file}"), sym)
+            py_module, sym = KERNEL_SYMBOLS[name]
+            kobj = getattr(importlib.import_module(py_module), sym)
             mod_name = kobj.module.name
             if mod_name not in module_compile:
                 t0 = time.perf_counter()

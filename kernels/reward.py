@@ -38,7 +38,7 @@ import numpy as np
 import warp as wp
 
 from .math import PER_WORLD_BLOCK_DIM, make_slot_readers, quat_angle
-from .types import MdpData, MdpModel, Reference
+from .types import DataStruct, MdpData, MdpModel, ModelStruct, PhysicsStruct, Reference, ReferenceStruct, physics
 
 wp.set_module_options({"enable_backward": False})
 
@@ -90,40 +90,25 @@ def _make_reward_keypoints_kernel(multi_object: bool):
     slot_row, row_len, row_item = make_slot_readers(multi_object)
 
     @wp.kernel(module="unique")
-    def reward_keypoints_kernel(
-        # Model:
-        bodies_per_world: int,
-        kp_body: wp.array[int],
-        kp_offset: wp.array[wp.vec3],
-        obj_kp: ObjKp,
-        # Data in:
-        body_q: wp.array[wp.transform],
-        env_frame: wp.array[int],
-        obj_scale: wp.array[float],
-        ref_keypoints: wp.array2d[wp.vec3],
-        ref_obj_pos: wp.array[wp.vec3],
-        ref_obj_quat: wp.array[wp.quat],
-        # Data out:
-        kp_err: wp.array2d[wp.vec3],
-        kp_dmin2: wp.array2d[float],
-    ):
+    def reward_keypoints_kernel(m: ModelStruct, obj_kp: ObjKp, ref: ReferenceStruct, sim: PhysicsStruct, d: DataStruct):
         """Per (world, hand keypoint): the keypoint's error ``h_k - ĥ_k`` and its squared distance to the closest
         reference object keypoint. The O(K·M) part of the reward, spread over K threads a world so that it does not
-        serialise in one (latency-bound) thread; ``compute_reward_kernel`` reduces the rows."""
+        serialise in one (latency-bound) thread; ``compute_reward_kernel`` reduces the rows. Reads ``d.env_frame``,
+        writes ``d.kp_err``, ``d.kp_dmin2``."""
         w, k = wp.tid()
-        t = env_frame[w]
-        s = obj_scale[w % obj_scale.shape[0]]
-        hr = ref_keypoints[t, k]
-        h = wp.transform_point(body_q[w * bodies_per_world + kp_body[k]], kp_offset[k])
-        kp_err[w, k] = h - hr
+        t = d.env_frame[w]
+        s = m.obj_scale[w % m.obj_scale.shape[0]]
+        hr = ref.keypoints[t, k]
+        h = wp.transform_point(sim.body_q[w * m.bodies_per_world + m.kp_body[k]], m.kp_offset[k])
+        d.kp_err[w, k] = h - hr
         # in the reference object's frame: |R (s p_m) + x - ĥ| = |s p_m - R^T (ĥ - x)|
-        q = wp.quat_rotate_inv(ref_obj_quat[t], hr - ref_obj_pos[t])
+        q = wp.quat_rotate_inv(ref.obj_quat[t], hr - ref.obj_pos[t])
         d2 = float(1.0e12)
         row = slot_row(obj_kp, w)
-        for m in range(row_len(obj_kp)):
-            d = row_item(obj_kp, row, m) * s - q
-            d2 = wp.min(d2, wp.dot(d, d))
-        kp_dmin2[w, k] = d2
+        for j in range(row_len(obj_kp)):
+            e = row_item(obj_kp, row, j) * s - q
+            d2 = wp.min(d2, wp.dot(e, e))
+        d.kp_dmin2[w, k] = d2
 
     return reward_keypoints_kernel
 
@@ -135,56 +120,14 @@ def _make_compute_reward_kernel(multi_object: bool):
     _, row_len, _ = make_slot_readers(multi_object)
 
     @wp.kernel(module="unique")
-    def compute_reward_kernel(
-        # Model:
-        bodies_per_world: int,
-        coords_per_world: int,
-        num_fingers: int,
-        tip_count: int,
-        obj_body: int,
-        obj_kp: ObjKp,
-        kp_sum: KpSum,
-        kp_m2: KpM2,
-        lam: wp.array[float],
-        lam_p: wp.array[float],
-        lam_r: wp.array[float],
-        interact_boost: float,
-        interact_d0: float,
-        error_form: int,
-        contact_form: int,
-        success_op: float,
-        success_h: float,
-        success_or: float,
-        fail_op: float,
-        fail_h: float,
-        # Data in:
-        body_q: wp.array[wp.transform],
-        joint_q: wp.array[float],
-        kp_err: wp.array2d[wp.vec3],
-        kp_dmin2: wp.array2d[float],
-        tip_contact: wp.array2d[int],
-        hand_contact: wp.array[int],
-        env_frame: wp.array[int],
-        obj_scale: wp.array[float],
-        ref_wrist_pos: wp.array[wp.vec3],
-        ref_wrist_quat: wp.array[wp.quat],
-        ref_finger_q: wp.array2d[float],
-        ref_obj_pos: wp.array[wp.vec3],
-        ref_obj_quat: wp.array[wp.quat],
-        ref_contact: wp.array2d[int],
-        # Data out:
-        reward: wp.array[float],
-        terms: wp.array2d[float],
-        metrics: wp.array2d[float],
-        frame_success: wp.array[int],
-        failed: wp.array[int],
-    ):
+    def compute_reward_kernel(m: ModelStruct, obj_kp: ObjKp, kp_sum: KpSum, kp_m2: KpM2, ref: ReferenceStruct, sim: PhysicsStruct, d: DataStruct):
+        # reads d's keypoint rows, contacts, frame, λ_p and λ_r; writes its reward, terms, metrics, success and failure
         w = wp.tid()
-        b0 = w * bodies_per_world
-        qo = w * coords_per_world
-        t = env_frame[w]
-        s = obj_scale[w % obj_scale.shape[0]]
-        nk = kp_err.shape[1]
+        b0 = w * m.bodies_per_world
+        qo = w * m.coords_per_world
+        t = d.env_frame[w]
+        s = m.obj_scale[w % m.obj_scale.shape[0]]
+        nk = d.kp_err.shape[1]
         nm = row_len(obj_kp)
         if wp.static(multi_object):
             sum_p = kp_sum[w % kp_sum.shape[0]]
@@ -193,8 +136,8 @@ def _make_compute_reward_kernel(multi_object: bool):
             sum_p = kp_sum
             m2_p = kp_m2
 
-        wrist = body_q[b0]
-        obj = body_q[b0 + obj_body]
+        wrist = sim.body_q[b0]
+        obj = sim.body_q[b0 + m.obj_body]
 
         # sums over the hand keypoints (from the (world, keypoint) rows), object keypoints, finger DoF, fingertips
         e_p = float(0.0)
@@ -202,28 +145,28 @@ def _make_compute_reward_kernel(multi_object: bool):
         sum_b = wp.vec3(0.0)
         d2_min = float(1.0e12)
         for k in range(nk):
-            d = kp_err[w, k]
-            e_p += wp.dot(d, d)
-            e_h += wp.length(d)
-            sum_b += d
-            d2_min = wp.min(d2_min, kp_dmin2[w, k])
+            dk = d.kp_err[w, k]
+            e_p += wp.dot(dk, dk)
+            e_h += wp.length(dk)
+            sum_b += dk
+            d2_min = wp.min(d2_min, d.kp_dmin2[w, k])
         # object keypoint errors a_m = o_m - ô_m = A p_m + c with A = s (R - R̂), c = x - x̂, summed in closed form from the
         # keypoints' first and second moments (kp_sum = Σ p_m, kp_m2 = Σ p_m p_mᵀ): O(1) instead of O(M) transforms
-        amat = s * (wp.quat_to_matrix(wp.transform_get_rotation(obj)) - wp.quat_to_matrix(ref_obj_quat[t]))
-        c = wp.transform_get_translation(obj) - ref_obj_pos[t]
+        amat = s * (wp.quat_to_matrix(wp.transform_get_rotation(obj)) - wp.quat_to_matrix(ref.obj_quat[t]))
+        c = wp.transform_get_translation(obj) - ref.obj_pos[t]
         ap = amat * sum_p
         sum_a = ap + float(nm) * c
         sum_aa = wp.trace(amat * m2_p * wp.transpose(amat)) + 2.0 * wp.dot(c, ap) + float(nm) * wp.dot(c, c)
         e_r = float(0.0)
-        for i in range(num_fingers):
-            dq = joint_q[qo + 6 + i] - ref_finger_q[t, i]
+        for i in range(m.num_fingers):
+            dq = sim.joint_q[qo + 6 + i] - ref.finger_q[t, i]
             e_r += dq * dq
         mismatch = float(0.0)
         labelled = int(0)
-        for f in range(tip_count):
-            if tip_contact[w, f] != ref_contact[t, f]:
+        for f in range(m.num_tips):
+            if d.tip_contact[w, f] != ref.contact[t, f]:
                 mismatch += 1.0
-            if ref_contact[t, f] != 0:
+            if ref.contact[t, f] != 0:
                 labelled = 1
         # e_interact = mean_{k,m} |a_m - b_k|^2 with a_m = o_m - ô_m, b_k = h_k - ĥ_k
         #            = mean|a|^2 + mean|b|^2 - 2 mean(a)·mean(b): O(K + M) instead of O(K·M)
@@ -232,22 +175,23 @@ def _make_compute_reward_kernel(multi_object: bool):
         e_int = wp.max(sum_aa / float(nm) + e_p / float(nk) - 2.0 * wp.dot(mean_a, mean_b), 0.0)
         e_p /= float(nk)
         e_h /= float(nk)
-        e_r /= float(num_fingers)
+        e_r /= float(m.num_fingers)
         d_min = wp.sqrt(d2_min)
 
-        dwp = wp.transform_get_translation(wrist) - ref_wrist_pos[t]
+        dwp = wp.transform_get_translation(wrist) - ref.wrist_pos[t]
         e_wp = wp.dot(dwp, dwp)
-        a_w = quat_angle(wp.quat_inverse(ref_wrist_quat[t]) * wp.transform_get_rotation(wrist))
-        dop = wp.transform_get_translation(obj) - ref_obj_pos[t]
+        a_w = quat_angle(wp.quat_inverse(ref.wrist_quat[t]) * wp.transform_get_rotation(wrist))
+        dop = wp.transform_get_translation(obj) - ref.obj_pos[t]
         e_op = wp.dot(dop, dop)
-        a_o = quat_angle(wp.quat_inverse(ref_obj_quat[t]) * wp.transform_get_rotation(obj))
-        e_c = mismatch / float(wp.max(tip_count, 1))
-        if contact_form == 1:
+        a_o = quat_angle(wp.quat_inverse(ref.obj_quat[t]) * wp.transform_get_rotation(obj))
+        e_c = mismatch / float(wp.max(m.num_tips, 1))
+        if m.contact_form == 1:
             e_c = float(0.0)
-            if (hand_contact[w] != 0) != (labelled != 0):
+            if (d.hand_contact[w] != 0) != (labelled != 0):
                 e_c = 1.0
 
-        li = lam[wp.static(TERM["interact"])] * (1.0 + interact_boost * wp.clamp(1.0 - d_min / interact_d0, 0.0, 1.0))
+        lam = m.reward_lambda
+        li = lam[wp.static(TERM["interact"])] * (1.0 + m.interact_boost * wp.clamp(1.0 - d_min / m.interact_d0, 0.0, 1.0))
         # the errors the terms see: squared SI units (form 0), or hand scale (form 1, see the module docstring)
         x_p = e_p
         x_wp = e_wp
@@ -255,45 +199,45 @@ def _make_compute_reward_kernel(multi_object: bool):
         x_int = e_int
         x_wr = a_w * a_w
         x_or = a_o * a_o
-        if error_form == 1:
+        if m.error_form == 1:
             x_p = wp.sqrt(e_p)
             x_wp = wp.sqrt(e_wp)
             x_op = wp.sqrt(e_op)
             x_int = wp.sqrt(e_int)
             x_wr = 0.5 * (1.0 - wp.cos(0.5 * a_w))
             x_or = 0.5 * (1.0 - wp.cos(0.5 * a_o))
-        r_p = wp.exp(-lam_p[w] * x_p)
-        r_r = wp.exp(-lam_r[w] * e_r)
+        r_p = wp.exp(-d.lam_p[w] * x_p)
+        r_r = wp.exp(-d.lam_r[w] * e_r)
         r_wp = wp.exp(-lam[wp.static(TERM["wp"])] * x_wp)
         r_wr = wp.exp(-lam[wp.static(TERM["wr"])] * x_wr)
         r_op = wp.exp(-lam[wp.static(TERM["op"])] * x_op)
         r_or = wp.exp(-lam[wp.static(TERM["or"])] * x_or)
         r_int = wp.exp(-li * x_int)
         r_c = wp.exp(-lam[wp.static(TERM["contact"])] * e_c)
-        terms[w, wp.static(TERM["p"])] = r_p
-        terms[w, wp.static(TERM["r"])] = r_r
-        terms[w, wp.static(TERM["wp"])] = r_wp
-        terms[w, wp.static(TERM["wr"])] = r_wr
-        terms[w, wp.static(TERM["op"])] = r_op
-        terms[w, wp.static(TERM["or"])] = r_or
-        terms[w, wp.static(TERM["interact"])] = r_int
-        terms[w, wp.static(TERM["contact"])] = r_c
-        reward[w] = r_p * r_r * r_wp * r_wr * r_op * r_or * r_int * r_c
+        d.reward_terms[w, wp.static(TERM["p"])] = r_p
+        d.reward_terms[w, wp.static(TERM["r"])] = r_r
+        d.reward_terms[w, wp.static(TERM["wp"])] = r_wp
+        d.reward_terms[w, wp.static(TERM["wr"])] = r_wr
+        d.reward_terms[w, wp.static(TERM["op"])] = r_op
+        d.reward_terms[w, wp.static(TERM["or"])] = r_or
+        d.reward_terms[w, wp.static(TERM["interact"])] = r_int
+        d.reward_terms[w, wp.static(TERM["contact"])] = r_c
+        d.reward[w] = r_p * r_r * r_wp * r_wr * r_op * r_or * r_int * r_c
 
         e_op_m = wp.sqrt(e_op)
-        metrics[w, 0] = e_op_m
-        metrics[w, 1] = a_o
-        metrics[w, 2] = e_h
-        metrics[w, 3] = wp.sqrt(e_wp)
-        metrics[w, 4] = 1.0 - mismatch / float(wp.max(tip_count, 1))
+        d.metrics[w, 0] = e_op_m
+        d.metrics[w, 1] = a_o
+        d.metrics[w, 2] = e_h
+        d.metrics[w, 3] = wp.sqrt(e_wp)
+        d.metrics[w, 4] = 1.0 - mismatch / float(wp.max(m.num_tips, 1))
         ok = int(0)
-        if e_op_m < success_op and e_h < success_h and a_o < success_or:
+        if e_op_m < m.success_op and e_h < m.success_h and a_o < m.success_or:
             ok = 1
-        frame_success[w] = ok
+        d.frame_success[w] = ok
         bad = int(0)
-        if e_op_m > fail_op or e_h > fail_h:
+        if e_op_m > m.fail_op or e_h > m.fail_h:
             bad = 1
-        failed[w] = bad
+        d.failed[w] = bad
 
     return compute_reward_kernel
 
@@ -324,68 +268,42 @@ def object_keypoint_moment_rows(obj_kp, device) -> tuple:
             wp.array(m2.astype(np.float32), dtype=wp.mat33, device=device))
 
 
-def launch_reward(
-    device,
-    num_envs: int,
-    model: dict,
-    data: dict,
-    outputs: list,
-    scratch: tuple | None = None,
-    record_cmd: bool = False,
-) -> list:
-    """Launch the reward's two kernels (per (world, keypoint), then per world).
-
-    ``model``: bodies_per_world, coords_per_world, num_fingers, kp_body, kp_offset, tip_count, obj_body, obj_kp ([M],
-    or [P, M] with one object per slot of the world pattern: world w reads row w % P, and the multi-object kernels run),
-    obj_kp_sum and obj_kp_m2 (optional: :func:`object_keypoint_moments` of obj_kp, or with [P, M] keypoints
-    :func:`object_keypoint_moment_rows`, computed here if absent), lam, lam_p, lam_r, interact_boost, interact_d0, error_form and contact_form (optional, default 0), success_op,
-    success_h, success_or [rad], fail_op, fail_h. ``data``: body_q, joint_q, tip_contact, hand_contact (needed with contact_form 1),
-    env_frame, obj_scale and the ``ref_*`` arrays. ``outputs``: reward, terms, metrics,
-    frame_success, failed. ``scratch``: the (kp_err [N, K] vec3, kp_dmin2 [N, K] float) rows, allocated here if
-    not given. Returns the launches (``wp.Launch`` objects with ``record_cmd``).
+def launch_reward(m: ModelStruct, d: DataStruct, ref: ReferenceStruct, sim: PhysicsStruct, obj_kp: wp.array, obj_kp_sum=None,
+                  obj_kp_m2=None, record_cmd: bool = False) -> list:
+    """Launch the reward's two kernels (per (world, keypoint), then per world) over ``m.num_envs`` worlds on the
+    structures' kernel sides: they read the model, the reference, the body poses and joints in ``sim``, ``d``'s contacts, frames, λ_p, λ_r and scratch rows
+    (``kp_err`` [N, K] vec3, ``kp_dmin2`` [N, K]) and write ``d``'s reward, reward_terms, metrics, frame_success and
+    failed. ``obj_kp`` is [M], or [P, M] with one object per slot of the world pattern (world w reads row w % P, and
+    the multi-object kernels run); ``obj_kp_sum``, ``obj_kp_m2``: its :func:`object_keypoint_moments` (with [P, M]
+    keypoints :func:`object_keypoint_moment_rows`), computed here if None (a device-to-host copy: callers that launch
+    often pass them). ``d.hand_contact`` may be null unless ``m.contact_form`` is 1. Returns the launches
+    (``wp.Launch`` objects with ``record_cmd``).
 
     A one-launch variant with tile reductions, one 32-thread block per world, was no faster and was removed
     (docs/experiments/kernel-microbenchmarks.md).
+
+    Raises:
+        ValueError: ``m.contact_form`` is 1 and ``d.hand_contact`` is null.
     """
-    m, d = model, data
-    hand_contact = d.get("hand_contact")
-    if hand_contact is None:  # read only with contact_form 1
-        if int(m.get("contact_form", 0)) == 1:
-            raise ValueError("launch_reward: contact_form 1 needs data['hand_contact']")
-        hand_contact = wp.zeros(num_envs, dtype=int, device=device)
-    # the hand keypoints reach the second kernel through kp_err
-    ref_keys = ("env_frame", "obj_scale", "ref_wrist_pos", "ref_wrist_quat", "ref_finger_q", "ref_obj_pos", "ref_obj_quat", "ref_contact")
-    refs = [d["tip_contact"], hand_contact] + [d[k] for k in ref_keys]
-    scalars = [m[k] for k in ("lam", "lam_p", "lam_r", "interact_boost", "interact_d0")]
-    scalars += [int(m.get("error_form", 0)), int(m.get("contact_form", 0))]
-    scalars += [m[k] for k in ("success_op", "success_h", "success_or", "fail_op", "fail_h")]
-    multi = m["obj_kp"].ndim == 2
-    if "obj_kp_sum" in m and "obj_kp_m2" in m:
-        kp_sum, kp_m2 = m["obj_kp_sum"], m["obj_kp_m2"]
-    elif multi:  # a device-to-host copy, as below
-        kp_sum, kp_m2 = object_keypoint_moment_rows(m["obj_kp"].numpy(), device)
-    else:  # a device-to-host copy: callers that launch often (the env) pass the moments, see object_keypoint_moments
-        kp_sum, kp_m2 = object_keypoint_moments(m["obj_kp"].numpy())
-    nk = m["kp_body"].shape[0]
-    if scratch is None:
-        scratch = (wp.empty((num_envs, nk), dtype=wp.vec3, device=device), wp.empty((num_envs, nk), dtype=float, device=device))
-    kp_err, kp_dmin2 = scratch
+    if m.contact_form == 1 and d.hand_contact is None:
+        raise ValueError("launch_reward: contact_form 1 needs d.hand_contact")
+    multi = obj_kp.ndim == 2
+    device = d.reward.device
+    if obj_kp_sum is None or obj_kp_m2 is None:  # a device-to-host copy
+        kp = obj_kp.numpy()
+        obj_kp_sum, obj_kp_m2 = object_keypoint_moment_rows(kp, device) if multi else object_keypoint_moments(kp)
     first = wp.launch(
         reward_keypoints_multi_object_kernel if multi else reward_keypoints_kernel,
-        dim=(num_envs, nk),
-        inputs=[m["bodies_per_world"], m["kp_body"], m["kp_offset"], m["obj_kp"], d["body_q"], d["env_frame"], d["obj_scale"],
-                d["ref_keypoints"], d["ref_obj_pos"], d["ref_obj_quat"]],
-        outputs=[kp_err, kp_dmin2],
+        dim=(m.num_envs, m.kp_body.shape[0]),
+        inputs=[m, obj_kp, ref, sim, d],
         device=device,
         record_cmd=record_cmd,
     )
     second = wp.launch(
         compute_reward_multi_object_kernel if multi else compute_reward_kernel,
-        dim=num_envs,
+        dim=m.num_envs,
         block_dim=PER_WORLD_BLOCK_DIM,
-        inputs=[m[k] for k in ("bodies_per_world", "coords_per_world", "num_fingers", "tip_count", "obj_body", "obj_kp")]
-        + [kp_sum, kp_m2] + scalars + [d["body_q"], d["joint_q"], kp_err, kp_dmin2] + refs,
-        outputs=outputs,
+        inputs=[m, obj_kp, obj_kp_sum, obj_kp_m2, ref, sim, d],
         device=device,
         record_cmd=record_cmd,
     )
@@ -395,18 +313,4 @@ def launch_reward(
 def compute_reward(m: MdpModel, d: MdpData, ref: Reference, state) -> None:
     """Fill ``d.reward``, ``d.reward_terms``, ``d.metrics``, ``d.frame_success``, ``d.failed`` from ``state`` (a
     Newton ``State``)."""
-    model = dict(
-        bodies_per_world=m.bodies_per_world, coords_per_world=m.coords_per_world, num_fingers=m.num_fingers,
-        kp_body=m.kp_body, kp_offset=m.kp_offset, tip_count=m.num_tips, obj_body=m.obj_body, obj_kp=m.obj_kp,
-        obj_kp_sum=m.obj_kp_sum, obj_kp_m2=m.obj_kp_m2, lam=m.reward_lambda, lam_p=d.lam_p, lam_r=d.lam_r,
-        interact_boost=m.interact_boost, interact_d0=m.interact_d0, error_form=m.error_form, contact_form=m.contact_form,
-        success_op=m.success_op, success_h=m.success_h, success_or=m.success_or, fail_op=m.fail_op, fail_h=m.fail_h,
-    )
-    data = dict(
-        body_q=state.body_q, joint_q=state.joint_q, tip_contact=d.tip_contact, hand_contact=d.hand_contact,
-        env_frame=d.env_frame, obj_scale=m.obj_scale, ref_wrist_pos=ref.wrist_pos, ref_wrist_quat=ref.wrist_quat,
-        ref_finger_q=ref.finger_q, ref_keypoints=ref.keypoints, ref_obj_pos=ref.obj_pos, ref_obj_quat=ref.obj_quat,
-        ref_contact=ref.contact,
-    )
-    launch_reward(d.reward.device, m.num_envs, model, data, [d.reward, d.reward_terms, d.metrics, d.frame_success, d.failed],
-                  (d.kp_err, d.kp_dmin2))
+    launch_reward(m.struct, d.struct, ref.struct, physics(state), m.obj_kp, m.obj_kp_sum, m.obj_kp_m2)

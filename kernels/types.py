@@ -8,18 +8,71 @@
   observations) and the sampling state (clip CDF, per-clip reward sums, curriculum scale).
 * :class:`Reference`: the clip bank on the device (all clips' frames concatenated).
 
+Each structure carries its kernel side, ``.struct``: a ``@wp.struct`` (:data:`ModelStruct`, :data:`DataStruct`,
+:data:`ReferenceStruct`) of the fields whose annotation is a Warp scalar or typed array, passed to a kernel as one
+argument. The fields whose type depends on the object count (``obj_kp``, its moments, ``obj_support``, ``clip_cdf``:
+[M] or [P, M]) and the host-side settings stay out of it and are passed apart. Assigning a field after construction
+(a replaced reference array, a new seed) assigns it in ``.struct`` too; a struct is captured by value at launch, so a
+CUDA graph captured before such an assignment is captured again (``TrackingEnv`` drops its graphs there).
+
 The physics state (Newton's ``State`` / ``Control`` / contacts) is passed to the wrappers as it is, since the env
-swaps its two states every substep. ``TrackingEnv`` builds the three structures once; the wrappers read only their
-arguments, so a test or benchmark can build them without an env.
+swaps its two states every substep; a kernel gets its arrays as one :data:`PhysicsStruct` (:func:`physics`), built at
+each launch. ``TrackingEnv`` builds the three structures once; the wrappers read only their
+arguments, so a test or benchmark can build them (or only their structs, :func:`make_struct`) without an env.
 """
 
 import dataclasses
 
+import numpy as np
 import warp as wp
 
 
+def _kernel_fields(cls) -> dict:
+    """The fields of dataclass ``cls`` a kernel can take: Warp scalars (int, float) and arrays of a given dtype."""
+    return {f.name: f.type for f in dataclasses.fields(cls) if f.type in (int, float) or wp.types.is_array(f.type)}
+
+
+def _with_struct(cls):
+    """Give dataclass ``cls`` its ``@wp.struct`` of :func:`_kernel_fields` as ``cls.Struct``."""
+    ann = _kernel_fields(cls)
+    doc = f"The kernel side of :class:`{cls.__name__}` (one kernel argument)."
+    cls.Struct = wp.struct(type(cls.__name__ + "Struct", (), {"__annotations__": ann, "__module__": cls.__module__, "__doc__": doc}))
+    return cls
+
+
+class _StructMirror:
+    """Keeps ``self.struct`` (an instance of ``type(self).Struct``) equal to the fields it holds."""
+
+    def __post_init__(self):
+        st = self.Struct()
+        for name in self.Struct.vars:
+            setattr(st, name, getattr(self, name))
+        object.__setattr__(self, "struct", st)
+
+    def __setattr__(self, name, value):
+        object.__setattr__(self, name, value)
+        st = self.__dict__.get("struct")
+        if st is not None and name in self.Struct.vars:
+            setattr(st, name, value)
+
+
+def make_struct(struct_type, device=None, **values):
+    """A ``struct_type`` instance (e.g. :data:`ModelStruct`) holding ``values``: Warp arrays and scalars as they are,
+    other arrays (NumPy, lists) uploaded to ``device`` with the field's dtype; fields not given (or None) stay null (0)."""
+    st = struct_type()
+    for name, v in values.items():
+        t = struct_type.vars[name].type
+        if v is None:
+            continue
+        if wp.types.is_array(t) and not isinstance(v, wp.array):
+            v = wp.array(np.asarray(v), dtype=t.dtype, device=device)
+        setattr(st, name, v)
+    return st
+
+
+@_with_struct
 @dataclasses.dataclass
-class MdpModel:
+class MdpModel(_StructMirror):
     """Static per-run arrays and scalars of the MDP."""
 
     num_envs: int
@@ -37,13 +90,13 @@ class MdpModel:
     seed: int
     episode_length: int
     """Policy steps per episode."""
-    finger_lower: wp.array
+    finger_lower: wp.array[float]
     """[D] finger joint lower limits [rad]."""
-    finger_upper: wp.array
+    finger_upper: wp.array[float]
     """[D] finger joint upper limits [rad]."""
-    kp_body: wp.array
+    kp_body: wp.array[int]
     """[K] body of each hand keypoint."""
-    kp_offset: wp.array
+    kp_offset: wp.array[wp.vec3]
     """[K] vec3 keypoint offset in its body frame [m]."""
     obj_kp: wp.array
     """[M] vec3 object keypoints at nominal scale, body frame [m] ([P, M]: one row per slot of the world pattern)."""
@@ -53,19 +106,19 @@ class MdpModel:
     """Σ p_m p_mᵀ of ``obj_kp`` (wp.mat33, or [P] mat33 array)."""
     obj_support: wp.array
     """[K] vec4 collision points with radii at nominal scale, body frame [m] ([P, K] per slot)."""
-    obj_scale: wp.array
+    obj_scale: wp.array[float]
     """[N] object scale per world."""
-    obj_mass: wp.array
+    obj_mass: wp.array[float]
     """[N] object mass per world [kg]."""
-    obj_friction: wp.array
+    obj_friction: wp.array[float]
     """[N] mean friction of each world's object shapes."""
-    shape_tip: wp.array
+    shape_tip: wp.array[int]
     """[S] fingertip index of each shape (-1: none)."""
-    shape_role: wp.array
+    shape_role: wp.array[int]
     """[S] 1 hand, 2 object, 0 other (ground)."""
-    shape_world: wp.array
+    shape_world: wp.array[int]
     """[S] world of each shape (-1 global)."""
-    articulation_world: wp.array
+    articulation_world: wp.array[int]
     """[A] world of each articulation."""
     # action
     wrist_pos_scale: float
@@ -87,7 +140,7 @@ class MdpModel:
     contact_force_threshold: float
     """A contact row counts above this force [N]."""
     # reward and termination
-    reward_lambda: wp.array
+    reward_lambda: wp.array[float]
     """[NUM_TERMS] λ of each reward term, in ``kernels.reward.TERM_NAMES`` order."""
     interact_boost: float
     interact_d0: float
@@ -122,101 +175,133 @@ class MdpModel:
     amp_obj_pos_contact: float
     """[m]"""
     # per-clip tables (from each clip's skill)
-    clip_lam_p: wp.array
+    clip_lam_p: wp.array[float]
     """[C] λ_p of each clip."""
-    clip_lam_r: wp.array
+    clip_lam_r: wp.array[float]
     """[C] λ_r of each clip."""
-    clip_perturb_prob: wp.array
+    clip_perturb_prob: wp.array[float]
     """[C] reset perturbation probability."""
-    clip_wrist_amp_pos: wp.array
+    clip_wrist_amp_pos: wp.array[float]
     """[C] wrist start position noise [m] (0: none)."""
-    clip_wrist_amp_rot: wp.array
+    clip_wrist_amp_rot: wp.array[float]
     """[C] wrist start rotation noise [rad]."""
-    clip_push_force: wp.array
+    clip_push_force: wp.array[float]
     """[C] largest push on the object [N] (0: no pushes)."""
     # observations
     obs_mode: str = "hot"
     """The observation mode (``kernels.observations.OBS_MODES``)."""
 
 
+@_with_struct
 @dataclasses.dataclass
-class MdpData:
+class MdpData(_StructMirror):
     """Per-world buffers of the MDP (N worlds, K hand keypoints, F fingertips, C clips)."""
 
-    actions: wp.array
+    actions: wp.array2d[float]
     """[N, 6 + D] policy actions in [-1, 1]."""
-    obs: wp.array
+    obs: wp.array2d[float]
     """[O, N] policy observation (feature-major)."""
-    privileged: wp.array
+    privileged: wp.array2d[float]
     """[P, N] the critic's extra terms (feature-major)."""
-    reward: wp.array
-    reward_terms: wp.array
+    reward: wp.array[float]
+    reward_terms: wp.array2d[float]
     """[N, NUM_TERMS]"""
-    metrics: wp.array
+    metrics: wp.array2d[float]
     """[N, len(METRIC_NAMES)]"""
-    kp_err: wp.array
+    kp_err: wp.array2d[wp.vec3]
     """[N, K] vec3 reward scratch: hand keypoint errors."""
-    kp_dmin2: wp.array
+    kp_dmin2: wp.array2d[float]
     """[N, K] reward scratch: squared distance to the closest reference object keypoint."""
-    frame_success: wp.array
-    failed: wp.array
-    done: wp.array
-    time_out: wp.array
-    nonfinite: wp.array
-    nonfinite_count: wp.array
-    overflow_count: wp.array
-    overflow_bits: wp.array
-    step_counter: wp.array
+    frame_success: wp.array[int]
+    failed: wp.array[int]
+    done: wp.array[int]
+    time_out: wp.array[int]
+    nonfinite: wp.array[int]
+    nonfinite_count: wp.array[int]
+    overflow_count: wp.array[int]
+    overflow_bits: wp.array[int]
+    step_counter: wp.array[int]
     """[1] resets so far: the RNG counter of the reset and push streams."""
-    force_clip: wp.array
+    force_clip: wp.array[int]
     """[N] clip a reset takes (-1: sampled)."""
-    force_frame: wp.array
+    force_frame: wp.array[int]
     """[N] start frame a reset takes (-1: sampled)."""
-    articulation_mask: wp.array
-    tip_force: wp.array
+    articulation_mask: wp.array[bool]
+    tip_force: wp.array2d[wp.vec3]
     """[N, F] vec3 [N]"""
-    tip_contact: wp.array
-    hand_contact: wp.array
-    push_force: wp.array
+    tip_contact: wp.array2d[int]
+    hand_contact: wp.array[int]
+    push_force: wp.array[wp.vec3]
     """[N] vec3 this step's push on the object [N]."""
-    wrist_target_pos: wp.array
-    wrist_target_quat: wp.array
-    env_clip: wp.array
-    env_frame: wp.array
-    env_first: wp.array
-    env_last: wp.array
-    env_step: wp.array
-    env_phase: wp.array
-    lam_p: wp.array
+    wrist_target_pos: wp.array[wp.vec3]
+    wrist_target_quat: wp.array[wp.quat]
+    env_clip: wp.array[int]
+    env_frame: wp.array[int]
+    env_first: wp.array[int]
+    env_last: wp.array[int]
+    env_step: wp.array[int]
+    env_phase: wp.array[float]
+    lam_p: wp.array[float]
     """[N] λ_p of each world's clip."""
-    lam_r: wp.array
+    lam_r: wp.array[float]
     clip_cdf: wp.array
     """[C] clip sampling CDF ([P, C]: one row per slot of the world pattern)."""
-    clip_reward_sum: wp.array
-    clip_reward_count: wp.array
-    perturb_scale: wp.array
+    clip_reward_sum: wp.array[float]
+    clip_reward_count: wp.array[float]
+    perturb_scale: wp.array[float]
     """[1] curriculum multiplier on perturbations."""
 
 
+@_with_struct
 @dataclasses.dataclass
-class Reference:
+class Reference(_StructMirror):
     """Reference clips on the device (T frames of all clips concatenated, C clips)."""
 
-    wrist_pos: wp.array
+    wrist_pos: wp.array[wp.vec3]
     """[T] vec3 [m]"""
-    wrist_quat: wp.array
+    wrist_quat: wp.array[wp.quat]
     """[T] quat (xyzw)"""
-    finger_q: wp.array
+    finger_q: wp.array2d[float]
     """[T, D] where the reference fingers are (reset state, finger reward term) [rad]."""
-    finger_target: wp.array
+    finger_target: wp.array2d[float]
     """[T, D] the finger PD targets that produce them (Open-Loop's command, the policy's finger goal) [rad]."""
-    keypoints: wp.array
+    keypoints: wp.array2d[wp.vec3]
     """[T, K] vec3 hand keypoints [m]."""
-    obj_pos: wp.array
-    obj_quat: wp.array
-    contact: wp.array
+    obj_pos: wp.array[wp.vec3]
+    obj_quat: wp.array[wp.quat]
+    contact: wp.array2d[int]
     """[T, F] fingertip contact labels."""
-    clip_start: wp.array
+    clip_start: wp.array[int]
     """[C] first frame of each clip."""
-    clip_len: wp.array
+    clip_len: wp.array[int]
     """[C] frames of each clip."""
+
+
+@wp.struct
+class PhysicsStruct:
+    """The arrays of Newton's ``State`` and ``Control`` the kernels read and write, flat over the worlds."""
+
+    body_q: wp.array[wp.transform]
+    body_qd: wp.array[wp.spatial_vector]
+    body_f: wp.array[wp.spatial_vector]
+    joint_q: wp.array[float]
+    joint_qd: wp.array[float]
+    joint_target_q: wp.array[float]
+    joint_target_qd: wp.array[float]
+
+
+def physics(state, control=None) -> PhysicsStruct:
+    """``state``'s (a Newton ``State``) and ``control``'s (a ``Control``) arrays as one kernel argument, built at each
+    launch: the env swaps its two states every substep."""
+    sim = PhysicsStruct()
+    for name in ("body_q", "body_qd", "body_f", "joint_q", "joint_qd"):
+        setattr(sim, name, getattr(state, name))
+    if control is not None:
+        sim.joint_target_q = control.joint_target_q
+        sim.joint_target_qd = control.joint_target_qd
+    return sim
+
+
+ModelStruct = MdpModel.Struct
+DataStruct = MdpData.Struct
+ReferenceStruct = Reference.Struct

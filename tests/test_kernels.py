@@ -17,7 +17,8 @@ from scipy.spatial.transform import Rotation as Rot
 from hot_warp.kernels import math as kmath
 from hot_warp.kernels.action import apply_actions_kernel, open_loop_actions_kernel, wrist_velocity_targets_kernel
 from hot_warp.kernels.contacts import count_overflow_kernel, fingertip_contacts_kernel
-from hot_warp.kernels.observations import FORCE_SCALE, compute_observations_kernel, compute_observations_rows_kernel, obs_items, obs_layout
+from bench.obs_rows import compute_observations_rows_kernel, obs_items
+from hot_warp.kernels.observations import FORCE_SCALE, compute_observations_kernel, obs_layout
 from hot_warp.kernels.reset import (
     advance_and_terminate_kernel,
     advance_frame_kernel,
@@ -26,6 +27,7 @@ from hot_warp.kernels.reset import (
     reset_worlds_kernel,
 )
 from hot_warp.kernels.reward import METRIC_NAMES, NUM_TERMS, TERM_NAMES, launch_reward
+from hot_warp.kernels.types import DataStruct, ModelStruct, PhysicsStruct, ReferenceStruct, make_struct
 
 wp.config.quiet = True
 wp.init()
@@ -671,25 +673,21 @@ def _layout(P):
     return obs_layout(P["d"], len(P["kp_body"]), P["obj_body"] - 1, P["tips"], len(P["obj_kp"]))
 
 
-def _obs_inputs(device, P, joint_target_q=None):
-    """The observation kernels' inputs from :func:`_obs_setup`'s ``P``; ``joint_target_q`` (the mode kernels' extra
-    input, after ``joint_qd``) when given."""
-    targets = [] if joint_target_q is None else [warr(joint_target_q, float, device)]
-    return [
-        P["bpw"], P["cpw"], P["dpw"], P["d"],
-        warr(P["kp_body"], int, device), warr(P["kp_offset"], wp.vec3, device), P["tips"], P["obj_body"],
-        warr(P["obj_kp"], wp.vec3, device), float(P["fps"]),
-        warr(P["body_q"], wp.transform, device), warr(P["body_qd"], wp.spatial_vector, device),
-        warr(P["joint_q"], float, device), warr(P["joint_qd"], float, device), *targets,
-        warr(P["tip_force"], wp.vec3, device), warr(P["tip_contact"], int, device),
-        warr(P["env_frame"], int, device), warr(P["env_last"], int, device), warr(P["env_phase"], float, device),
-        warr(P["obj_scale"], float, device), warr(P["obj_mass"], float, device), warr(P["obj_friction"], float, device),
-        warr(P["ref_wrist_pos"], wp.vec3, device), warr(P["ref_wrist_quat"], wp.quat, device),
-        warr(P["ref_finger_q"], float, device),
-        warr(P["ref_obj_pos"], wp.vec3, device), warr(P["ref_obj_quat"], wp.quat, device),
-        warr(P["ref_contact"], int, device),
-        warr(P["wrist_target_pos"], wp.vec3, device), warr(P["wrist_target_quat"], wp.quat, device),
-    ]
+def _obs_inputs(device, P, obs, privileged, joint_target_q=None):
+    """The observation kernels' inputs from :func:`_obs_setup`'s ``P``, writing ``obs`` and ``privileged``;
+    ``joint_target_q`` (read by mode "dexgen" only) when given."""
+    m = make_struct(ModelStruct, device, bodies_per_world=P["bpw"], coords_per_world=P["cpw"], dofs_per_world=P["dpw"],
+                    num_fingers=P["d"], kp_body=P["kp_body"], kp_offset=P["kp_offset"], num_tips=P["tips"],
+                    obj_body=P["obj_body"], fps=float(P["fps"]), obj_scale=P["obj_scale"], obj_mass=P["obj_mass"],
+                    obj_friction=P["obj_friction"])
+    ref = make_struct(ReferenceStruct, device, wrist_pos=P["ref_wrist_pos"], wrist_quat=P["ref_wrist_quat"],
+                      finger_target=P["ref_finger_q"], obj_pos=P["ref_obj_pos"], obj_quat=P["ref_obj_quat"], contact=P["ref_contact"])
+    d = make_struct(DataStruct, device, tip_force=P["tip_force"], tip_contact=P["tip_contact"], env_frame=P["env_frame"],
+                    env_last=P["env_last"], env_phase=P["env_phase"], wrist_target_pos=P["wrist_target_pos"],
+                    wrist_target_quat=P["wrist_target_quat"], obs=obs, privileged=privileged)
+    sim = make_struct(PhysicsStruct, device, body_q=P["body_q"], body_qd=P["body_qd"], joint_q=P["joint_q"], joint_qd=P["joint_qd"],
+                      joint_target_q=joint_target_q)
+    return [m, warr(P["obj_kp"], wp.vec3, device), ref, sim, d]
 
 
 def _run_obs(device, P, rows=False):
@@ -701,13 +699,13 @@ def _run_obs(device, P, rows=False):
     shape = (lambda k: (n, k)) if rows else (lambda k: (k, n))
     obs = wp.array(np.full(shape(no), np.nan, np.float32), dtype=float, device=device)
     privileged = wp.array(np.full(shape(npv), np.nan, np.float32), dtype=float, device=device)
-    ins = _obs_inputs(device, P)
+    ins = _obs_inputs(device, P, obs, privileged)
     if rows:
         items = obs_items(P["d"], len(P["kp_body"]), P["obj_body"] - 1, P["tips"], len(P["obj_kp"]))
-        wp.launch(compute_observations_rows_kernel, dim=(n, items), inputs=ins, outputs=[obs, privileged], device=device)
+        wp.launch(compute_observations_rows_kernel, dim=(n, items), inputs=ins, device=device)
         o, pv = obs.numpy(), privileged.numpy()
     else:
-        wp.launch(compute_observations_kernel, dim=n, inputs=ins, outputs=[obs, privileged], device=device)
+        wp.launch(compute_observations_kernel, dim=n, inputs=ins, device=device)
         o, pv = obs.numpy().T, privileged.numpy().T
     # what the critic sees: the policy observation followed by the privileged terms (rsl-rl concatenates the groups)
     o = o.astype(np.float64)
@@ -919,22 +917,20 @@ def _run_reward(device, P, error_form=0, contact_form=0):
         wp.full(n, -1, dtype=int, device=device),
         wp.full(n, -1, dtype=int, device=device),
     ]
-    model = dict(
-        bodies_per_world=P["bpw"], coords_per_world=P["cpw"], num_fingers=P["d"], kp_body=warr(P["kp_body"], int, device),
-        kp_offset=warr(P["kp_offset"], wp.vec3, device), tip_count=P["tips"], obj_body=P["obj_body"],
-        obj_kp=warr(P["obj_kp"], wp.vec3, device), lam=warr(P["lam"], float, device), lam_p=warr(P["lam_p"], float, device),
-        lam_r=warr(P["lam_r"], float, device), interact_boost=float(P["boost"]), interact_d0=float(P["d0"]),
-        success_op=float(P["success_op"]), success_h=float(P["success_h"]), success_or=float(P["success_or"]), fail_op=float(P["fail_op"]),
-        fail_h=float(P["fail_h"]), error_form=error_form, contact_form=contact_form,
-    )
-    types = dict(body_q=wp.transform, ref_wrist_pos=wp.vec3, ref_wrist_quat=wp.quat, ref_keypoints=wp.vec3,
-                 ref_obj_pos=wp.vec3, ref_obj_quat=wp.quat)
-    data = {k: warr(P[k], types.get(k, int if k in ("tip_contact", "env_frame", "ref_contact") else float), device)
-            for k in ("body_q", "joint_q", "tip_contact", "env_frame", "obj_scale", "ref_wrist_pos", "ref_wrist_quat",
-                      "ref_finger_q", "ref_keypoints", "ref_obj_pos", "ref_obj_quat", "ref_contact")}
-    if "hand_contact" in P:
-        data["hand_contact"] = warr(P["hand_contact"], int, device)
-    launch_reward(device, n, model, data, outs)
+    k = len(P["kp_body"])
+    m = make_struct(ModelStruct, device, num_envs=n, bodies_per_world=P["bpw"], coords_per_world=P["cpw"], num_fingers=P["d"],
+                    kp_body=P["kp_body"], kp_offset=P["kp_offset"], num_tips=P["tips"], obj_body=P["obj_body"],
+                    obj_scale=P["obj_scale"], reward_lambda=P["lam"], interact_boost=float(P["boost"]), interact_d0=float(P["d0"]),
+                    success_op=float(P["success_op"]), success_h=float(P["success_h"]), success_or=float(P["success_or"]),
+                    fail_op=float(P["fail_op"]), fail_h=float(P["fail_h"]), error_form=error_form, contact_form=contact_form)
+    ref = make_struct(ReferenceStruct, device, wrist_pos=P["ref_wrist_pos"], wrist_quat=P["ref_wrist_quat"], finger_q=P["ref_finger_q"],
+                      keypoints=P["ref_keypoints"], obj_pos=P["ref_obj_pos"], obj_quat=P["ref_obj_quat"], contact=P["ref_contact"])
+    d = make_struct(DataStruct, device, tip_contact=P["tip_contact"], hand_contact=P.get("hand_contact"), env_frame=P["env_frame"],
+                    lam_p=P["lam_p"], lam_r=P["lam_r"], kp_err=wp.empty((n, k), dtype=wp.vec3, device=device),
+                    kp_dmin2=wp.empty((n, k), dtype=float, device=device), reward=outs[0], reward_terms=outs[1], metrics=outs[2],
+                    frame_success=outs[3], failed=outs[4])
+    sim = make_struct(PhysicsStruct, device, body_q=P["body_q"], joint_q=P["joint_q"])
+    launch_reward(m, d, ref, sim, warr(P["obj_kp"], wp.vec3, device))
     r, terms, metrics, succ, fail = (a.numpy() for a in outs)
     return r.astype(np.float64), terms.astype(np.float64), metrics.astype(np.float64), succ, fail
 

@@ -8,7 +8,8 @@ from scipy.spatial.transform import Rotation as Rot
 
 from hot_warp.config import EnvConfig
 from hot_warp.env import TrackingEnv
-from hot_warp.kernels.observations import DEXGEN_DROPPED, MODE_KERNELS, OBS_MODES, compute_observations_kernel, obs_layout
+from hot_warp.kernels.observations import DEXGEN_DROPPED, OBS_KERNELS, OBS_MODES, compute_observations_kernel, obs_layout
+from hot_warp.kernels.types import DataStruct, make_struct, physics
 
 from .envutil import hover_clips
 from .test_kernels import DEVICES, OBS_DIMS, _layout, _obs_inputs, _obs_reference, _obs_setup, _run_obs, _slices, f32
@@ -29,8 +30,8 @@ def _run_mode(device, P, mode, joint_target_q=None):
     no, npv, n = sum(s for _, s in policy), sum(s for _, s in extra), P["n"]
     obs = wp.array(np.full((no, n), np.nan, np.float32), dtype=float, device=device)
     privileged = wp.array(np.full((npv, n), np.nan, np.float32), dtype=float, device=device)
-    ins = _obs_inputs(device, P, P["joint_q"] if joint_target_q is None else joint_target_q)
-    wp.launch(MODE_KERNELS[(mode, False)], dim=n, inputs=ins, outputs=[obs, privileged], device=device)
+    ins = _obs_inputs(device, P, obs, privileged, P["joint_q"] if joint_target_q is None else joint_target_q)
+    wp.launch(OBS_KERNELS[(mode, False)], dim=n, inputs=ins, device=device)
     return obs.numpy().T.astype(np.float64), privileged.numpy().T.astype(np.float64), policy
 
 
@@ -157,12 +158,8 @@ def test_env_modes_cpu():
     m, d, ref, st = hot.mdp_model, hot.mdp_data, hot.ref, hot.state_0
     obs = wp.zeros_like(hot.obs)
     priv = wp.zeros_like(hot.privileged)
-    wp.launch(compute_observations_kernel, dim=m.num_envs, inputs=[
-        m.bodies_per_world, m.coords_per_world, m.dofs_per_world, m.num_fingers, m.kp_body, m.kp_offset, m.num_tips,
-        m.obj_body, m.obj_kp, m.fps, st.body_q, st.body_qd, st.joint_q, st.joint_qd, d.tip_force, d.tip_contact,
-        d.env_frame, d.env_last, d.env_phase, m.obj_scale, m.obj_mass, m.obj_friction, ref.wrist_pos, ref.wrist_quat,
-        ref.finger_target, ref.obj_pos, ref.obj_quat, ref.contact, d.wrist_target_pos, d.wrist_target_quat,
-    ], outputs=[obs, priv], device=obs.device)
+    out = make_struct(DataStruct, **{**{k: getattr(d.struct, k) for k in DataStruct.vars}, "obs": obs, "privileged": priv})
+    wp.launch(compute_observations_kernel, dim=m.num_envs, inputs=[m.struct, m.obj_kp, ref.struct, physics(st), out], device=obs.device)
     np.testing.assert_array_equal(obs.numpy(), hot.obs.numpy())
     np.testing.assert_array_equal(priv.numpy(), hot.privileged.numpy())
     dg = envs["dexgen"]
