@@ -10,6 +10,7 @@ bit). HOT's observation, one object shared by every world; the arguments are the
 
 import warp as wp
 
+from hot_warp.kernels.math import frame_and_next
 from hot_warp.kernels.observations import FORCE_SCALE, make_writers
 from hot_warp.kernels.types import DataStruct, ModelStruct, PhysicsStruct, ReferenceStruct
 
@@ -46,8 +47,7 @@ def compute_observations_rows_kernel(m: ModelStruct, obj_kp: wp.array[wp.vec3], 
     wp_ = wp.transform_get_translation(wrist)
     wq = wp.transform_get_rotation(wrist)
     wq_inv = wp.quat_inverse(wq)
-    t = d.env_frame[w]
-    n = wp.min(t + 1, d.env_last[w])
+    t, n = frame_and_next(d, w)
     # obs_layout's offsets
     o_kp = 9 + 2 * num_fingers
     o_body = o_kp + 3 * nk

@@ -406,12 +406,18 @@ def case_apply_actions(c: Ctx) -> Case:
              rwq=c.w(S["ref_wrist_quat"], wp.quat), rfq=c.w(S["ref_finger_q"]), wtp=c.w(S["wrist_target_pos"], wp.vec3),
              wtq=c.w(S["wrist_target_quat"], wp.quat), jt=wp.zeros(n * m.coords, dtype=float, device=c.device))
 
+    ref = make_struct(ReferenceStruct, wrist_pos=W["rwp"], wrist_quat=W["rwq"], finger_target=W["rfq"])
+    sim = make_struct(PhysicsStruct, joint_q=W["joint_q"], joint_target_q=W["jt"])
+    ds = make_struct(DataStruct, actions=W["actions"], env_frame=W["env_frame"], env_last=W["env_last"], wrist_target_pos=W["wtp"],
+                     wrist_target_quat=W["wtq"])
+
     def inputs(open_loop=0, feedforward=0):
-        return [W["lower"], W["upper"], m.coords, m.dofs, ac.wrist_pos_scale, ac.wrist_rot_scale, open_loop, feedforward, 0.0,
-                W["actions"], W["joint_q"], W["env_frame"], W["env_last"], W["rwp"], W["rwq"], W["rfq"], W["wtp"], W["wtq"]]
+        ms = make_struct(ModelStruct, finger_lower=W["lower"], finger_upper=W["upper"], coords_per_world=m.coords, dofs_per_world=m.dofs,
+                         wrist_pos_scale=ac.wrist_pos_scale, wrist_rot_scale=ac.wrist_rot_scale, wrist_mode=feedforward, finger_residual=0.0)
+        return [ms, ref, sim, ds, open_loop]
 
     dim = (n, 6 + D)  # (world, dof), as kernels.action.apply_actions launches it
-    cmd = wp.launch(apply_actions_kernel, dim=dim, inputs=inputs(), outputs=[W["jt"]], device=c.device, record_cmd=True)
+    cmd = wp.launch(apply_actions_kernel, dim=dim, inputs=inputs(), device=c.device, record_cmd=True)
     T = dict(lower=c.t(m.lower), upper=c.t(m.upper), actions=c.t(S["actions"].reshape(n, -1)), joint_q=c.t(S["joint_q"]),
              env_frame=c.t(S["env_frame"]), env_last=c.t(S["env_last"]), rwp=c.t(S["ref_wrist_pos"]), rwq=c.t(S["ref_wrist_quat"]),
              rfq=c.t(S["ref_finger_q"]), wtp=c.t(S["wrist_target_pos"]), wtq=c.t(S["wrist_target_quat"]))
@@ -426,7 +432,7 @@ def case_apply_actions(c: Ctx) -> Case:
             W["wtp"].assign(S["wrist_target_pos"])
             W["wtq"].assign(S["wrist_target_quat"])
             W["jt"].fill_(-999.0)
-            wp.launch(apply_actions_kernel, dim=dim, inputs=inputs(ol, ff), outputs=[W["jt"]], device=c.device)
+            wp.launch(apply_actions_kernel, dim=dim, inputs=inputs(ol, ff), device=c.device)
             p, r, tgt = kt.apply_actions(*args(ol, ff))
             jt = W["jt"].numpy().reshape(n, m.coords)
             tag = ["policy", "feedforward", "open_loop"][ol * 2 + ff]
@@ -577,8 +583,9 @@ def case_fingertip_contacts(c: Ctx) -> Case:
     tf = wp.zeros((n, F), dtype=wp.vec3, device=c.device)
     tcon = wp.zeros((n, F), dtype=int, device=c.device)
     hc = wp.zeros(n, dtype=int, device=c.device)
-    cmd = wp.launch(fingertip_contacts_kernel, dim=X["capacity"], inputs=[W["tip"], W["role"], W["world"], thr, W["count"], W["s0"],
-                                                                          W["s1"], W["force"]], outputs=[tf, tcon, hc], device=c.device,
+    ms = make_struct(ModelStruct, shape_tip=W["tip"], shape_role=W["role"], shape_world=W["world"], contact_force_threshold=thr)
+    ds = make_struct(DataStruct, tip_force=tf, tip_contact=tcon, hand_contact=hc)
+    cmd = wp.launch(fingertip_contacts_kernel, dim=X["capacity"], inputs=[ms, W["count"], W["s0"], W["s1"], W["force"], ds], device=c.device,
                     record_cmd=True)
 
     def stage():  # fingertip_contacts(env): zero the outputs, then the kernel over the whole contact buffer
@@ -638,9 +645,10 @@ def case_reset_worlds(c: Ctx) -> Case:
                   env_phase=np.full(n, 0.77, np.float32), lam_p=np.full(n, -1.0, np.float32), lam_r=np.full(n, -1.0, np.float32))
     types = dict(wrist_target_pos=wp.vec3, wrist_target_quat=wp.quat)
     OUT = {k: c.w(state0[k], types.get(k)) for k in kt.RESET_OUT}
-    R = dict(rwp=c.w(S["ref_wrist_pos"], wp.vec3), rwq=c.w(S["ref_wrist_quat"], wp.quat), rfq=c.w(S["ref_finger_q"]),
-             rop=c.w(S["ref_obj_pos"], wp.vec3), roq=c.w(S["ref_obj_quat"], wp.quat), rc=c.w(S["ref_contact"]))
     clip_arrays = [c.w(S["clip_cdf"]), c.w(S["clip_start"]), c.w(S["clip_len"]), c.w(S["clip_lam_p"]), c.w(S["clip_lam_r"])]
+    ref = make_struct(ReferenceStruct, wrist_pos=c.w(S["ref_wrist_pos"], wp.vec3), wrist_quat=c.w(S["ref_wrist_quat"], wp.quat),
+                      finger_q=c.w(S["ref_finger_q"]), obj_pos=c.w(S["ref_obj_pos"], wp.vec3), obj_quat=c.w(S["ref_obj_quat"], wp.quat),
+                      contact=c.w(S["ref_contact"]), clip_start=clip_arrays[1], clip_len=clip_arrays[2])
     wrist_amps = [S["clip_wrist_amp_pos"], S["clip_wrist_amp_rot"]]
     lower, upper = c.w(m.lower), c.w(m.upper)
     amps = [float(pc.amp_dof), float(pc.amp_dof_vel), float(pc.amp_obj_vel), float(pc.amp_obj_rot), float(pc.amp_obj_pos_free),
@@ -674,12 +682,17 @@ def case_reset_worlds(c: Ctx) -> Case:
         (world, finger) for the other worlds' fingers."""
         fc, ff, scale, prob = configure(kind)
         prob_w, scale_w, fc_w, ff_w = c.w(prob), c.w(np.array([scale], np.float32)), c.w(fc), c.w(ff)
-        wins = [m.coords, m.dofs, D, F, lower, upper, int(m.cfg.episode_length), fps, seed] + clip_arrays + [prob_w] + [c.w(a) for a in wrist_amps] + [
-            scale_w] + amps + [fc_w, ff_w, c.w(SUPPORT, wp.vec4), REST_CLEARANCE, c.w(obj_scale), mask_w, step_w] + [R[k] for k in ("rwp", "rwq", "rfq", "rop", "roq", "rc")]
-        fins = [m.coords, m.dofs, lower, upper, seed, prob_w, scale_w, fc_w, ff_w, mask_w, step_w, R["rfq"], OUT["env_clip"], OUT["env_frame"]]
-        cmds = [wp.launch(reset_worlds_kernel, dim=n, inputs=wins, outputs=[OUT[k] for k in kt.RESET_OUT], device=c.device, record_cmd=True),
-                wp.launch(reset_fingers_kernel, dim=(n, D), inputs=fins, outputs=[OUT["joint_q"], OUT["joint_qd"]], device=c.device,
-                          record_cmd=True)]
+        ms = make_struct(ModelStruct, coords_per_world=m.coords, dofs_per_world=m.dofs, num_fingers=D, num_tips=F, finger_lower=lower,
+                         finger_upper=upper, episode_length=int(m.cfg.episode_length), fps=fps, seed=seed, clip_lam_p=clip_arrays[3],
+                         clip_lam_r=clip_arrays[4], clip_perturb_prob=prob_w, clip_wrist_amp_pos=c.w(wrist_amps[0]),
+                         clip_wrist_amp_rot=c.w(wrist_amps[1]), obj_scale=c.w(obj_scale),
+                         **dict(zip(("amp_dof", "amp_dof_vel", "amp_obj_vel", "amp_obj_rot", "amp_obj_pos_free", "amp_obj_pos_contact"), amps)))
+        ds = make_struct(DataStruct, perturb_scale=scale_w, force_clip=fc_w, force_frame=ff_w, step_counter=step_w,
+                         **{k: a for k, a in OUT.items() if k not in ("joint_q", "joint_qd")})
+        sim = make_struct(PhysicsStruct, joint_q=OUT["joint_q"], joint_qd=OUT["joint_qd"])
+        cmds = [wp.launch(reset_worlds_kernel, dim=n, inputs=[ms, clip_arrays[0], c.w(SUPPORT, wp.vec4), ref, mask_w, sim, ds], device=c.device,
+                          record_cmd=True),
+                wp.launch(reset_fingers_kernel, dim=(n, D), inputs=[ms, ref, mask_w, sim, ds], device=c.device, record_cmd=True)]
 
         def cmd():
             for k in cmds:
@@ -787,12 +800,15 @@ def case_advance_and_terminate(c: Ctx) -> Case:
     reward[~np.isfinite(bq.reshape(n, -1)).all(1)] = np.nan
     sums0 = np.linspace(0.0, 1.0, NUM_CLIPS).astype(np.float32)
     cnts0 = np.arange(NUM_CLIPS).astype(np.float32)
-    ins = [m.bodies, m.coords, m.obj_body, int(tc.min_steps_before_fail), float(tc.max_body_speed), c.w(bq, wp.transform),
-           c.w(bqd, wp.spatial_vector), c.w(jq), c.w(jqd), m.dofs, c.w(S["failed"]), c.w(reward), c.w(S["env_frame"]), c.w(S["env_last"]),
-           c.w(S["env_step"]), c.w(S["env_clip"])]
     outs = [wp.zeros(n, dtype=int, device=c.device), wp.zeros(n, dtype=int, device=c.device), wp.zeros(n, dtype=int, device=c.device),
             wp.zeros(1, dtype=int, device=c.device), c.w(sums0), c.w(cnts0)]
-    cmd = wp.launch(advance_and_terminate_kernel, dim=n, inputs=ins, outputs=outs, device=c.device, record_cmd=True)
+    ms = make_struct(ModelStruct, bodies_per_world=m.bodies, coords_per_world=m.coords, dofs_per_world=m.dofs,
+                     min_steps_before_fail=int(tc.min_steps_before_fail), max_body_speed=float(tc.max_body_speed))
+    sim = make_struct(PhysicsStruct, body_q=c.w(bq, wp.transform), body_qd=c.w(bqd, wp.spatial_vector), joint_q=c.w(jq), joint_qd=c.w(jqd))
+    ds = make_struct(DataStruct, failed=c.w(S["failed"]), reward=c.w(reward), env_frame=c.w(S["env_frame"]), env_last=c.w(S["env_last"]),
+                     env_step=c.w(S["env_step"]), env_clip=c.w(S["env_clip"]),
+                     **dict(zip(("done", "time_out", "nonfinite", "nonfinite_count", "clip_reward_sum", "clip_reward_count"), outs)))
+    cmd = wp.launch(advance_and_terminate_kernel, dim=n, inputs=[ms, sim, ds], device=c.device, record_cmd=True)
     targs = (m.bodies, m.coords, int(tc.min_steps_before_fail), float(tc.max_body_speed), c.t(bq), c.t(bqd), c.t(jq), c.t(jqd), m.dofs,
              c.t(S["failed"]), c.t(reward), c.t(S["env_frame"]), c.t(S["env_last"]), c.t(S["env_step"]), c.t(S["env_clip"]),
              c.t(np.zeros(1, np.int32)), c.t(sums0), c.t(cnts0))
@@ -824,8 +840,8 @@ def case_advance_frame(c: Ctx) -> Case:
     wp, S, n = c.wp, c.S, c.S["n"]
     W = dict(frame=c.w(S["env_frame"]), step=c.w(S["env_step"]), last=c.w(S["env_last"]), first=c.w(S["env_first"]),
              phase=wp.zeros(n, dtype=float, device=c.device))
-    cmd = wp.launch(advance_frame_kernel, dim=n, inputs=[W["frame"], W["step"], W["last"], W["first"], W["phase"]], device=c.device,
-                    record_cmd=True)
+    ds = make_struct(DataStruct, env_frame=W["frame"], env_step=W["step"], env_last=W["last"], env_first=W["first"], env_phase=W["phase"])
+    cmd = wp.launch(advance_frame_kernel, dim=n, inputs=[ds], device=c.device, record_cmd=True)
     targs = (c.t(S["env_frame"]), c.t(S["env_step"]), c.t(S["env_last"]), c.t(S["env_first"]))
 
     def check():

@@ -22,8 +22,8 @@ behaviour-cloning warm start (:mod:`hot_warp.warmstart`).
 
 import warp as wp
 
-from .math import euler_xyz_from_quat, euler_xyz_rates, quat_from_rotvec, quat_to_rotvec, wrap_near
-from .types import MdpData, MdpModel, Reference
+from .math import euler_xyz_from_quat, euler_xyz_rates, frame_and_next, quat_from_rotvec, quat_to_rotvec, wrap_near
+from .types import DataStruct, MdpData, MdpModel, ModelStruct, PhysicsStruct, Reference, ReferenceStruct, physics
 
 wp.set_module_options({"enable_backward": False})
 
@@ -35,134 +35,99 @@ def _clamped3(actions: wp.array2d[float], worldid: int, k: int) -> wp.vec3:
 
 
 @wp.kernel
-def apply_actions_kernel(
-    # Model:
-    finger_lower: wp.array[float],
-    finger_upper: wp.array[float],
-    coords_per_world: int,
-    dofs_per_world: int,
-    pos_scale: float,
-    rot_scale: float,
-    open_loop: int,
-    feedforward: int,
-    finger_residual: float,
-    # Data in:
-    actions: wp.array2d[float],
-    joint_q: wp.array[float],
-    env_frame: wp.array[int],
-    env_last: wp.array[int],
-    ref_wrist_pos: wp.array[wp.vec3],
-    ref_wrist_quat: wp.array[wp.quat],
-    ref_finger_target: wp.array2d[float],
-    # Data in/out:
-    wrist_target_pos: wp.array[wp.vec3],
-    wrist_target_quat: wp.array[wp.quat],
-    # Data out:
-    joint_target_q: wp.array[float],
-):
+def apply_actions_kernel(m: ModelStruct, ref: ReferenceStruct, sim: PhysicsStruct, d: DataStruct, open_loop: int):
+    # reads d.actions (``open_loop`` 0; 1: the reference's finger_target instead, 2: its finger_q), the episode, the
+    # wrist's current angles in sim.joint_q; writes d's wrist target and sim.joint_target_q
     # launched over (world, 6 + D): consecutive threads write consecutive targets of one world's row (coalesced).
     # The 6 wrist coordinates come from one rotation and a read-modify-write of the wrist target, so dof 0 does
     # all of them and dofs 1..5 idle; each finger dof is independent.
     worldid, dofid = wp.tid()
-    qo = worldid * coords_per_world  # joint_target_q has the coordinate layout of joint_q
-    cur = env_frame[worldid]
-    nxt = wp.min(cur + 1, env_last[worldid])
+    qo = worldid * m.coords_per_world  # joint_target_q has the coordinate layout of joint_q
+    cur, nxt = frame_and_next(d, worldid)
     if dofid >= 6:
         i = dofid - 6
-        lo = finger_lower[i]
-        hi = finger_upper[i]
-        if open_loop != 0:
-            t = ref_finger_target[nxt, i]
+        lo = m.finger_lower[i]
+        hi = m.finger_upper[i]
+        if open_loop == 2:
+            t = ref.finger_q[nxt, i]
+        elif open_loop != 0:
+            t = ref.finger_target[nxt, i]
         else:
-            a = wp.clamp(actions[worldid, dofid], -1.0, 1.0)
-            if finger_residual > 0.0:
-                t = ref_finger_target[nxt, i] + finger_residual * a
+            a = wp.clamp(d.actions[worldid, dofid], -1.0, 1.0)
+            if m.finger_residual > 0.0:
+                t = ref.finger_target[nxt, i] + m.finger_residual * a
             else:
                 t = lo + 0.5 * (a + 1.0) * (hi - lo)
-        joint_target_q[qo + dofid] = wp.clamp(t, lo, hi)
+        sim.joint_target_q[qo + dofid] = wp.clamp(t, lo, hi)
         return
     if dofid != 0:
         return
     if open_loop != 0:
-        p = ref_wrist_pos[nxt]
-        r = ref_wrist_quat[nxt]
+        p = ref.wrist_pos[nxt]
+        r = ref.wrist_quat[nxt]
     else:
-        dp = _clamped3(actions, worldid, 0) * pos_scale
-        dr = _clamped3(actions, worldid, 3) * rot_scale
-        if feedforward == 2:
+        dp = _clamped3(d.actions, worldid, 0) * m.wrist_pos_scale
+        dr = _clamped3(d.actions, worldid, 3) * m.wrist_rot_scale
+        if m.wrist_mode == 2:
             # around the reference: the offset is not accumulated
-            p = ref_wrist_pos[nxt] + dp
-            r = wp.normalize(quat_from_rotvec(dr) * ref_wrist_quat[nxt])
+            p = ref.wrist_pos[nxt] + dp
+            r = wp.normalize(quat_from_rotvec(dr) * ref.wrist_quat[nxt])
         else:
-            p = wrist_target_pos[worldid] + dp
-            r = wp.normalize(quat_from_rotvec(dr) * wrist_target_quat[worldid])
-        if feedforward == 1:
+            p = d.wrist_target_pos[worldid] + dp
+            r = wp.normalize(quat_from_rotvec(dr) * d.wrist_target_quat[worldid])
+        if m.wrist_mode == 1:
             # optional: the reference's own frame-to-frame motion is added, the policy learns the residual
-            p = p + (ref_wrist_pos[nxt] - ref_wrist_pos[cur])
-            r = wp.normalize(ref_wrist_quat[nxt] * wp.quat_inverse(ref_wrist_quat[cur]) * r)
-    wrist_target_pos[worldid] = p
-    wrist_target_quat[worldid] = r
+            p = p + (ref.wrist_pos[nxt] - ref.wrist_pos[cur])
+            r = wp.normalize(ref.wrist_quat[nxt] * wp.quat_inverse(ref.wrist_quat[cur]) * r)
+    d.wrist_target_pos[worldid] = p
+    d.wrist_target_quat[worldid] = r
     e = euler_xyz_from_quat(r)
-    joint_target_q[qo + 0] = p[0]
-    joint_target_q[qo + 1] = p[1]
-    joint_target_q[qo + 2] = p[2]
-    joint_target_q[qo + 3] = wrap_near(e[0], joint_q[qo + 3])
-    joint_target_q[qo + 4] = e[1]
-    joint_target_q[qo + 5] = wrap_near(e[2], joint_q[qo + 5])
+    sim.joint_target_q[qo + 0] = p[0]
+    sim.joint_target_q[qo + 1] = p[1]
+    sim.joint_target_q[qo + 2] = p[2]
+    sim.joint_target_q[qo + 3] = wrap_near(e[0], sim.joint_q[qo + 3])
+    sim.joint_target_q[qo + 4] = e[1]
+    sim.joint_target_q[qo + 5] = wrap_near(e[2], sim.joint_q[qo + 5])
 
 
 @wp.kernel
-def wrist_velocity_targets_kernel(
-    # Model:
-    dofs_per_world: int,
-    fps: float,
-    max_lin_accel: float,
-    max_ang_accel: float,
-    # Data in:
-    env_first: wp.array[int],
-    env_frame: wp.array[int],
-    env_last: wp.array[int],
-    ref_wrist_pos: wp.array[wp.vec3],
-    ref_wrist_quat: wp.array[wp.quat],
-    # Data out:
-    joint_target_qd: wp.array[float],
-):
+def wrist_velocity_targets_kernel(m: ModelStruct, ref: ReferenceStruct, sim: PhysicsStruct, d: DataStruct):
     # the reference wrist's velocity over this step, as the D6 joint's rates (linear, then intrinsic X-Y-Z angle
     # rates, the reset kernel's convention): the wrist's damping then acts on the velocity error, not on the velocity
     worldid = wp.tid()
-    cur = env_frame[worldid]
-    last = env_last[worldid]
-    prv = wp.max(cur - 1, env_first[worldid])
+    cur = d.env_frame[worldid]
+    last = d.env_last[worldid]
+    prv = wp.max(cur - 1, d.env_first[worldid])
     nxt = wp.min(cur + 1, last)
     nx2 = wp.min(cur + 2, last)
-    do = worldid * dofs_per_world
-    qc = ref_wrist_quat[cur]
-    qn = ref_wrist_quat[nxt]
-    v = (ref_wrist_pos[nxt] - ref_wrist_pos[cur]) * fps
-    w = euler_xyz_rates(qc, qn, fps)
+    do = worldid * m.dofs_per_world
+    qc = ref.wrist_quat[cur]
+    qn = ref.wrist_quat[nxt]
+    v = (ref.wrist_pos[nxt] - ref.wrist_pos[cur]) * m.fps
+    w = euler_xyz_rates(qc, qn, m.fps)
     # a step whose velocity differs from a neighbour's by more than the limits is a jump between keyframes (Regrasp
     # and Rotate chains replicate keyframes), not motion: its one-step velocity would kick the wrist, so the drive
     # damps towards rest there, as without velocity targets. Angular velocities compare in the world frame; a
     # neighbour outside the episode (before its first frame, past the clip's last) is not compared.
-    w1 = quat_to_rotvec(qn * wp.quat_inverse(qc)) * fps
+    w1 = quat_to_rotvec(qn * wp.quat_inverse(qc)) * m.fps
     dv = float(0.0)
     dw = float(0.0)
     if cur > prv:
-        v0 = (ref_wrist_pos[cur] - ref_wrist_pos[prv]) * fps
-        w0 = quat_to_rotvec(qc * wp.quat_inverse(ref_wrist_quat[prv])) * fps
-        dv = wp.length(v - v0) * fps
-        dw = wp.length(w1 - w0) * fps
+        v0 = (ref.wrist_pos[cur] - ref.wrist_pos[prv]) * m.fps
+        w0 = quat_to_rotvec(qc * wp.quat_inverse(ref.wrist_quat[prv])) * m.fps
+        dv = wp.length(v - v0) * m.fps
+        dw = wp.length(w1 - w0) * m.fps
     if nx2 > nxt:
-        v2 = (ref_wrist_pos[nx2] - ref_wrist_pos[nxt]) * fps
-        w2 = quat_to_rotvec(ref_wrist_quat[nx2] * wp.quat_inverse(qn)) * fps
-        dv = wp.max(dv, wp.length(v - v2) * fps)
-        dw = wp.max(dw, wp.length(w1 - w2) * fps)
-    if dv > max_lin_accel or dw > max_ang_accel:
+        v2 = (ref.wrist_pos[nx2] - ref.wrist_pos[nxt]) * m.fps
+        w2 = quat_to_rotvec(ref.wrist_quat[nx2] * wp.quat_inverse(qn)) * m.fps
+        dv = wp.max(dv, wp.length(v - v2) * m.fps)
+        dw = wp.max(dw, wp.length(w1 - w2) * m.fps)
+    if dv > m.wrist_velocity_max_accel or dw > m.wrist_velocity_max_ang_accel:
         v = wp.vec3(0.0)
         w = wp.vec3(0.0)
     for k in range(3):
-        joint_target_qd[do + k] = v[k]
-        joint_target_qd[do + 3 + k] = w[k]
+        sim.joint_target_qd[do + k] = v[k]
+        sim.joint_target_qd[do + 3 + k] = w[k]
 
 
 def wrist_mode(action_cfg) -> int:
@@ -173,13 +138,21 @@ def wrist_mode(action_cfg) -> int:
     return int(action_cfg.wrist_feedforward)
 
 
-def open_loop_finger_source(open_loop_fingers: str) -> str:
-    """The reference array Open-Loop finger targets follow (``MdpModel.open_loop_fingers``): ``finger_target``
-    ("target", the squeezed targets) or ``finger_q`` ("kinematic", the paper's Open-Loop)."""
-    source = {"target": "finger_target", "kinematic": "finger_q"}.get(open_loop_fingers)
-    if source is None:
+OPEN_LOOP_FINGERS = ("target", "kinematic")
+"""``MdpModel.open_loop_fingers`` values: Open-Loop's finger targets are the reference's ``finger_target`` (the
+squeezed targets) or its ``finger_q`` (the kinematic angles, the paper's Open-Loop); :data:`apply_actions_kernel`'s
+``open_loop`` is 1 + the index here (0: the policy)."""
+
+
+def open_loop_mode(open_loop_fingers: str) -> int:
+    """:data:`apply_actions_kernel`'s ``open_loop`` for Open-Loop with ``open_loop_fingers``.
+
+    Raises:
+        ValueError: not one of :data:`OPEN_LOOP_FINGERS`.
+    """
+    if open_loop_fingers not in OPEN_LOOP_FINGERS:
         raise ValueError(f"ActionConfig.open_loop_fingers must be 'target' or 'kinematic', got {open_loop_fingers!r}")
-    return source
+    return 1 + OPEN_LOOP_FINGERS.index(open_loop_fingers)
 
 
 def apply_actions(m: MdpModel, d: MdpData, ref: Reference, state, control, open_loop: bool = False) -> None:
@@ -187,125 +160,46 @@ def apply_actions(m: MdpModel, d: MdpData, ref: Reference, state, control, open_
     reference, ``open_loop``) and the wrist's current angles in ``state`` (a Newton ``State``)."""
     # Open-Loop's finger targets: the squeezed targets or the kinematic angles; the policy's residuals stay around
     # the squeezed targets
-    fingers = getattr(ref, open_loop_finger_source(m.open_loop_fingers)) if open_loop else ref.finger_target
+    mode = open_loop_mode(m.open_loop_fingers) if open_loop else 0
+    sim = physics(state, control)
     dev = d.actions.device
-    wp.launch(
-        apply_actions_kernel,
-        dim=(m.num_envs, 6 + m.num_fingers),
-        inputs=[
-            m.finger_lower,
-            m.finger_upper,
-            m.coords_per_world,
-            m.dofs_per_world,
-            m.wrist_pos_scale,
-            m.wrist_rot_scale,
-            int(open_loop),
-            m.wrist_mode,
-            m.finger_residual,
-            d.actions,
-            state.joint_q,
-            d.env_frame,
-            d.env_last,
-            ref.wrist_pos,
-            ref.wrist_quat,
-            fingers,
-            d.wrist_target_pos,
-            d.wrist_target_quat,
-        ],
-        outputs=[control.joint_target_q],
-        device=dev,
-    )
+    wp.launch(apply_actions_kernel, dim=(m.num_envs, 6 + m.num_fingers), inputs=[m.struct, ref.struct, sim, d.struct, mode], device=dev)
     if m.wrist_velocity_target:
-        wp.launch(
-            wrist_velocity_targets_kernel,
-            dim=m.num_envs,
-            inputs=[
-                m.dofs_per_world,
-                m.fps,
-                m.wrist_velocity_max_accel,
-                m.wrist_velocity_max_ang_accel,
-                d.env_first,
-                d.env_frame,
-                d.env_last,
-                ref.wrist_pos,
-                ref.wrist_quat,
-            ],
-            outputs=[control.joint_target_qd],
-            device=dev,
-        )
+        wp.launch(wrist_velocity_targets_kernel, dim=m.num_envs, inputs=[m.struct, ref.struct, sim, d.struct], device=dev)
 
 
 @wp.kernel
-def open_loop_actions_kernel(
-    # Model:
-    finger_lower: wp.array[float],
-    finger_upper: wp.array[float],
-    pos_scale: float,
-    rot_scale: float,
-    feedforward: int,
-    finger_residual: float,
-    # Data in:
-    env_frame: wp.array[int],
-    env_last: wp.array[int],
-    ref_wrist_pos: wp.array[wp.vec3],
-    ref_wrist_quat: wp.array[wp.quat],
-    ref_finger_target: wp.array2d[float],
-    wrist_target_pos: wp.array[wp.vec3],
-    wrist_target_quat: wp.array[wp.quat],
-    # Data out:
-    actions: wp.array2d[float],
-):
+def open_loop_actions_kernel(m: ModelStruct, ref: ReferenceStruct, d: DataStruct, actions: wp.array2d[float]):
     # launched over (world, 6 + D) like apply_actions_kernel: dof 0 writes the 6 wrist entries, dofs 1..5 idle
     worldid, dofid = wp.tid()
-    cur = env_frame[worldid]
-    nxt = wp.min(cur + 1, env_last[worldid])
+    cur, nxt = frame_and_next(d, worldid)
     if dofid >= 6:
         i = dofid - 6
-        lo = finger_lower[i]
-        hi = finger_upper[i]
-        if finger_residual > 0.0:
+        lo = m.finger_lower[i]
+        hi = m.finger_upper[i]
+        if m.finger_residual > 0.0:
             actions[worldid, dofid] = 0.0  # the residual around the reference's target (both modes clamp to the limits)
         else:
-            actions[worldid, dofid] = wp.clamp(2.0 * (ref_finger_target[nxt, i] - lo) / (hi - lo) - 1.0, -1.0, 1.0)
+            actions[worldid, dofid] = wp.clamp(2.0 * (ref.finger_target[nxt, i] - lo) / (hi - lo) - 1.0, -1.0, 1.0)
         return
     if dofid != 0:
         return
-    if feedforward == 2:  # around the reference: the zero action is the reference's next pose
+    if m.wrist_mode == 2:  # around the reference: the zero action is the reference's next pose
         for k in range(6):
             actions[worldid, k] = 0.0
         return
-    dp = ref_wrist_pos[nxt] - wrist_target_pos[worldid]
-    dq = ref_wrist_quat[nxt] * wp.quat_inverse(wrist_target_quat[worldid])
-    if feedforward != 0:
+    dp = ref.wrist_pos[nxt] - d.wrist_target_pos[worldid]
+    dq = ref.wrist_quat[nxt] * wp.quat_inverse(d.wrist_target_quat[worldid])
+    if m.wrist_mode != 0:
         # the kernel above adds the reference's own step after the residual: take it out again
-        dp = dp - (ref_wrist_pos[nxt] - ref_wrist_pos[cur])
-        dq = ref_wrist_quat[cur] * wp.quat_inverse(ref_wrist_quat[nxt]) * dq
+        dp = dp - (ref.wrist_pos[nxt] - ref.wrist_pos[cur])
+        dq = ref.wrist_quat[cur] * wp.quat_inverse(ref.wrist_quat[nxt]) * dq
     dr = quat_to_rotvec(wp.normalize(dq))
     for k in range(3):
-        actions[worldid, k] = wp.clamp(dp[k] / pos_scale, -1.0, 1.0)
-        actions[worldid, 3 + k] = wp.clamp(dr[k] / rot_scale, -1.0, 1.0)
+        actions[worldid, k] = wp.clamp(dp[k] / m.wrist_pos_scale, -1.0, 1.0)
+        actions[worldid, 3 + k] = wp.clamp(dr[k] / m.wrist_rot_scale, -1.0, 1.0)
 
 
 def open_loop_actions(m: MdpModel, d: MdpData, ref: Reference, out: wp.array) -> None:
     """Write into ``out`` [N, 6 + D] the policy action that reproduces the Open-Loop targets of the next step."""
-    wp.launch(
-        open_loop_actions_kernel,
-        dim=(m.num_envs, 6 + m.num_fingers),
-        inputs=[
-            m.finger_lower,
-            m.finger_upper,
-            m.wrist_pos_scale,
-            m.wrist_rot_scale,
-            m.wrist_mode,
-            m.finger_residual,
-            d.env_frame,
-            d.env_last,
-            ref.wrist_pos,
-            ref.wrist_quat,
-            ref.finger_target,
-            d.wrist_target_pos,
-            d.wrist_target_quat,
-        ],
-        outputs=[out],
-        device=d.actions.device,
-    )
+    wp.launch(open_loop_actions_kernel, dim=(m.num_envs, 6 + m.num_fingers), inputs=[m.struct, ref.struct, d.struct, out], device=d.actions.device)

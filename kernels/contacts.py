@@ -9,38 +9,32 @@ NaN reaches the observations.
 
 import warp as wp
 
-from .types import MdpData, MdpModel
+from .types import DataStruct, MdpData, MdpModel, ModelStruct
 
 wp.set_module_options({"enable_backward": False})
 
 
 @wp.kernel
 def fingertip_contacts_kernel(
-    # Model:
-    shape_tip: wp.array[int],
-    shape_role: wp.array[int],
-    shape_world: wp.array[int],
-    force_threshold: float,
-    # Data in:
-    contact_count_in: wp.array[int],
-    contact_shape0_in: wp.array[int],
-    contact_shape1_in: wp.array[int],
-    contact_force_in: wp.array[wp.spatial_vector],
-    # Data out:
-    tip_force_out: wp.array2d[wp.vec3],
-    tip_contact_out: wp.array2d[int],
-    hand_contact_out: wp.array[int],
+    m: ModelStruct,
+    # Newton's contact rows:
+    contact_count: wp.array[int],
+    contact_shape0: wp.array[int],
+    contact_shape1: wp.array[int],
+    contact_force: wp.array[wp.spatial_vector],
+    # Data out (tip_force, tip_contact, hand_contact):
+    d: DataStruct,
 ):
     cid = wp.tid()
-    if cid >= contact_count_in[0]:
+    if cid >= contact_count[0]:
         return
-    s0 = contact_shape0_in[cid]
-    s1 = contact_shape1_in[cid]
+    s0 = contact_shape0[cid]
+    s1 = contact_shape1[cid]
     if s0 < 0 or s1 < 0:
         return
     # role: 1 hand, 2 object, 0 other (ground)
-    r0 = shape_role[s0]
-    r1 = shape_role[s1]
+    r0 = m.shape_role[s0]
+    r1 = m.shape_role[s1]
     sign = 1.0
     hand_shape = s0
     if r0 == 2 and r1 == 1:
@@ -48,17 +42,17 @@ def fingertip_contacts_kernel(
         sign = -1.0
     elif not (r0 == 1 and r1 == 2):
         return
-    worldid = shape_world[hand_shape]
-    f = wp.spatial_top(contact_force_in[cid]) * sign
+    worldid = m.shape_world[hand_shape]
+    f = wp.spatial_top(contact_force[cid]) * sign
     if not (wp.isfinite(f[0]) and wp.isfinite(f[1]) and wp.isfinite(f[2])):
         return
-    if wp.length(f) < force_threshold:
+    if wp.length(f) < m.contact_force_threshold:
         return
-    hand_contact_out[worldid] = 1
-    tip = shape_tip[hand_shape]
+    d.hand_contact[worldid] = 1
+    tip = m.shape_tip[hand_shape]
     if tip >= 0:
-        wp.atomic_add(tip_force_out, worldid, tip, f)
-        tip_contact_out[worldid, tip] = 1
+        wp.atomic_add(d.tip_force, worldid, tip, f)
+        d.tip_contact[worldid, tip] = 1
 
 
 def fingertip_contacts(m: MdpModel, d: MdpData, contacts, contact_force: wp.array) -> None:
@@ -67,22 +61,8 @@ def fingertip_contacts(m: MdpModel, d: MdpData, contacts, contact_force: wp.arra
     d.tip_force.zero_()
     d.tip_contact.zero_()
     d.hand_contact.zero_()
-    wp.launch(
-        fingertip_contacts_kernel,
-        dim=contacts.rigid_contact_max,
-        inputs=[
-            m.shape_tip,
-            m.shape_role,
-            m.shape_world,
-            m.contact_force_threshold,
-            contacts.rigid_contact_count,
-            contacts.rigid_contact_shape0,
-            contacts.rigid_contact_shape1,
-            contact_force,
-        ],
-        outputs=[d.tip_force, d.tip_contact, d.hand_contact],
-        device=d.tip_force.device,
-    )
+    rows = [contacts.rigid_contact_count, contacts.rigid_contact_shape0, contacts.rigid_contact_shape1, contact_force]
+    wp.launch(fingertip_contacts_kernel, dim=contacts.rigid_contact_max, inputs=[m.struct, *rows, d.struct], device=d.tip_force.device)
 
 
 OVERFLOW_BITS = 32
@@ -90,14 +70,14 @@ OVERFLOW_BITS = 32
 
 
 @wp.kernel
-def count_overflow_kernel(overflow_in: wp.array[wp.int32], count_out: wp.array[int], bits_out: wp.array[int]):
+def count_overflow_kernel(overflow: wp.array[wp.int32], overflow_count: wp.array[int], overflow_bits: wp.array[int]):
     w = wp.tid()
-    ov = overflow_in[w]
+    ov = overflow[w]
     if ov != 0:
-        wp.atomic_add(count_out, 0, 1)
+        wp.atomic_add(overflow_count, 0, 1)
         for b in range(OVERFLOW_BITS):
             if (ov >> b) & 1 != 0:
-                wp.atomic_add(bits_out, b, 1)
+                wp.atomic_add(overflow_bits, b, 1)
 
 
 def count_overflow(d: MdpData, overflow: wp.array) -> None:

@@ -4,6 +4,8 @@ from typing import Any
 
 import warp as wp
 
+from .types import DataStruct
+
 wp.set_module_options({"enable_backward": False})
 
 PER_WORLD_BLOCK_DIM = 64
@@ -81,6 +83,13 @@ def quat_from_euler_xyz(e: wp.vec3) -> wp.quat:
     qy = wp.quat_from_axis_angle(wp.vec3(0.0, 1.0, 0.0), e[1])
     qz = wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), e[2])
     return qx * qy * qz
+
+
+@wp.func
+def frame_and_next(d: DataStruct, w: int):
+    """World ``w``'s reference frame and the next one, held at the episode's last frame."""
+    t = d.env_frame[w]
+    return t, wp.min(t + 1, d.env_last[w])
 
 
 def make_slot_readers(multi_object: bool):

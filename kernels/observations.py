@@ -21,7 +21,7 @@ where a held grasp squeezes), the same command Open-Loop sends: the finger actio
 
 import warp as wp
 
-from .math import make_slot_readers, quat_to_6d
+from .math import frame_and_next, make_slot_readers, quat_to_6d
 from .types import DataStruct, MdpData, MdpModel, ModelStruct, PhysicsStruct, Reference, ReferenceStruct, physics
 
 wp.set_module_options({"enable_backward": False})
@@ -171,8 +171,7 @@ def _make_terms(multi_object: bool, mode: str):
                     x = wp.transform_point(obj, row_item(obj_kp, row, k) * s)
                     i = put3(obs, w, i, wp.quat_rotate(fq_inv, x - fp))
         # goal: the reference's next frame
-        t = d.env_frame[w]
-        n = wp.min(t + 1, d.env_last[w])
+        t, n = frame_and_next(d, w)
         i = put6(obs, w, i, fq_inv * ref.wrist_quat[n])
         i = put3(obs, w, i, wp.quat_rotate(fq_inv, ref.wrist_pos[n] - fp))
         i = put3(obs, w, i, wp.quat_rotate(fq_inv, (ref.wrist_pos[n] - ref.wrist_pos[t]) * m.fps))

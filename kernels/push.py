@@ -10,7 +10,7 @@ held for that policy step (both substeps). Other worlds get zero. ``apply_pushes
 import warp as wp
 
 from .math import PER_WORLD_BLOCK_DIM
-from .types import MdpData, MdpModel
+from .types import DataStruct, MdpData, MdpModel, ModelStruct, PhysicsStruct, physics
 
 wp.set_module_options({"enable_backward": False})
 
@@ -19,68 +19,37 @@ PUSH_STREAM = 7919
 
 
 @wp.kernel
-def draw_pushes_kernel(
-    # Model:
-    seed: int,
-    prob: float,
-    clip_push_force_in: wp.array[float],
-    # Data in:
-    perturb_scale_in: wp.array[float],
-    step_counter_in: wp.array[int],
-    env_clip_in: wp.array[int],
-    # Data out:
-    push_force_out: wp.array[wp.vec3],
-):
+def draw_pushes_kernel(m: ModelStruct, d: DataStruct):
+    # reads the perturbation scale, the RNG counter and each world's clip; writes d.push_force
     w = wp.tid()
-    n = push_force_out.shape[0]
-    state = wp.rand_init(seed + PUSH_STREAM, w + step_counter_in[0] * n)
-    s = perturb_scale_in[0]
-    fmax = clip_push_force_in[env_clip_in[w]] * s
+    n = d.push_force.shape[0]
+    state = wp.rand_init(m.seed + PUSH_STREAM, w + d.step_counter[0] * n)
+    s = d.perturb_scale[0]
+    fmax = m.clip_push_force[d.env_clip[w]] * s
     f = wp.vec3(0.0, 0.0, 0.0)
     u = wp.randf(state)
-    if fmax > 0.0 and u < prob * s:
-        d = wp.vec3(wp.randn(state), wp.randn(state), wp.randn(state))
-        m = wp.randf(state) * fmax
-        length = wp.length(d)
+    if fmax > 0.0 and u < m.push_prob * s:
+        dirn = wp.vec3(wp.randn(state), wp.randn(state), wp.randn(state))
+        mag = wp.randf(state) * fmax
+        length = wp.length(dirn)
         if length > 1.0e-6:
-            f = d * (m / length)
-    push_force_out[w] = f
+            f = dirn * (mag / length)
+    d.push_force[w] = f
 
 
 @wp.kernel
-def apply_pushes_kernel(
-    # Model:
-    bodies_per_world: int,
-    obj_body: int,
-    # Data in:
-    push_force_in: wp.array[wp.vec3],
-    # Data out:
-    body_f_out: wp.array[wp.spatial_vector],
-):
+def apply_pushes_kernel(m: ModelStruct, d: DataStruct, sim: PhysicsStruct):
     w = wp.tid()
-    body_f_out[w * bodies_per_world + obj_body] = wp.spatial_vector(push_force_in[w], wp.vec3(0.0, 0.0, 0.0))
+    sim.body_f[w * m.bodies_per_world + m.obj_body] = wp.spatial_vector(d.push_force[w], wp.vec3(0.0, 0.0, 0.0))
 
 
 def draw_pushes(m: MdpModel, d: MdpData) -> None:
     """Draw this policy step's push per world into ``d.push_force``."""
-    wp.launch(
-        draw_pushes_kernel,
-        dim=m.num_envs,
-        block_dim=PER_WORLD_BLOCK_DIM,
-        inputs=[m.seed, m.push_prob, m.clip_push_force, d.perturb_scale, d.step_counter, d.env_clip],
-        outputs=[d.push_force],
-        device=d.push_force.device,
-    )
+    wp.launch(draw_pushes_kernel, dim=m.num_envs, block_dim=PER_WORLD_BLOCK_DIM, inputs=[m.struct, d.struct], device=d.push_force.device)
 
 
 def apply_pushes(m: MdpModel, d: MdpData, state) -> None:
     """Write ``d.push_force`` as the object's external force in ``state.body_f`` (a Newton ``State``; call after
     clear_forces)."""
-    wp.launch(
-        apply_pushes_kernel,
-        dim=m.num_envs,
-        block_dim=PER_WORLD_BLOCK_DIM,
-        inputs=[m.bodies_per_world, m.obj_body, d.push_force],
-        outputs=[state.body_f],
-        device=d.push_force.device,
-    )
+    wp.launch(apply_pushes_kernel, dim=m.num_envs, block_dim=PER_WORLD_BLOCK_DIM, inputs=[m.struct, d.struct, physics(state)],
+              device=d.push_force.device)

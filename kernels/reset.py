@@ -13,7 +13,7 @@
 import warp as wp
 
 from .math import PER_WORLD_BLOCK_DIM, euler_xyz_from_quat, euler_xyz_rates, make_slot_readers, quat_from_rotvec, quat_to_rotvec
-from .types import MdpData, MdpModel, Reference
+from .types import DataStruct, MdpData, MdpModel, ModelStruct, PhysicsStruct, Reference, ReferenceStruct, physics
 
 wp.set_module_options({"enable_backward": False})
 
@@ -28,79 +28,58 @@ def _finite3(v: wp.vec3) -> bool:
 
 
 @wp.kernel
-def advance_frame_kernel(env_frame: wp.array[int], env_step: wp.array[int], env_last: wp.array[int], env_first: wp.array[int], env_phase: wp.array[float]):
+def advance_frame_kernel(d: DataStruct):
     w = wp.tid()
-    env_frame[w] = wp.min(env_frame[w] + 1, env_last[w])
-    env_step[w] = env_step[w] + 1
-    span = wp.max(env_last[w] - env_first[w], 1)
-    env_phase[w] = float(env_frame[w] - env_first[w]) / float(span)
+    d.env_frame[w] = wp.min(d.env_frame[w] + 1, d.env_last[w])
+    d.env_step[w] = d.env_step[w] + 1
+    span = wp.max(d.env_last[w] - d.env_first[w], 1)
+    d.env_phase[w] = float(d.env_frame[w] - d.env_first[w]) / float(span)
 
 
 @wp.kernel
-def advance_and_terminate_kernel(
-    # Model:
-    bodies_per_world: int,
-    coords_per_world: int,
-    obj_body: int,
-    min_steps_before_fail: int,
-    max_speed: float,
-    # Data in:
-    body_q: wp.array[wp.transform],
-    body_qd: wp.array[wp.spatial_vector],
-    joint_q: wp.array[float],
-    joint_qd: wp.array[float],
-    dofs_per_world: int,
-    failed: wp.array[int],
-    reward: wp.array[float],
-    env_frame: wp.array[int],
-    env_last: wp.array[int],
-    env_step: wp.array[int],
-    env_clip: wp.array[int],
-    # Data out:
-    done: wp.array[int],
-    time_out: wp.array[int],
-    nonfinite: wp.array[int],
-    nonfinite_count: wp.array[int],
-    clip_reward_sum: wp.array[float],
-    clip_reward_count: wp.array[float],
-):
+def advance_and_terminate_kernel(m: ModelStruct, sim: PhysicsStruct, d: DataStruct):
+    # reads d's failure flags, episode and reward (zeroed where the state blew up); writes done, time_out, nonfinite
+    # and the per-clip reward sums
     w = wp.tid()
-    bad = int(0)  # 1: a non-finite state, 2: finite but a body faster than max_speed (1 wins over 2)
+    nb = m.bodies_per_world
+    nq = m.coords_per_world
+    nv = m.dofs_per_world
+    bad = int(0)  # 1: a non-finite state, 2: finite but a body faster than max_body_speed (1 wins over 2)
     fast = int(0)
-    for b in range(bodies_per_world):
-        x = body_q[w * bodies_per_world + b]
-        v = body_qd[w * bodies_per_world + b]
+    for b in range(nb):
+        x = sim.body_q[w * nb + b]
+        v = sim.body_qd[w * nb + b]
         if not (_finite3(wp.transform_get_translation(x)) and _finite3(wp.spatial_top(v)) and _finite3(wp.spatial_bottom(v))):
             bad = 1
-        elif wp.length(wp.spatial_top(v)) > max_speed:
+        elif wp.length(wp.spatial_top(v)) > m.max_body_speed:
             fast = 1
-    for i in range(coords_per_world):
-        if not wp.isfinite(joint_q[w * coords_per_world + i]):
+    for i in range(nq):
+        if not wp.isfinite(sim.joint_q[w * nq + i]):
             bad = 1
-    for i in range(dofs_per_world):
-        if not wp.isfinite(joint_qd[w * dofs_per_world + i]):
+    for i in range(nv):
+        if not wp.isfinite(sim.joint_qd[w * nv + i]):
             bad = 1
     if bad == 0 and fast != 0:
         bad = 2
-    nonfinite[w] = bad
+    d.nonfinite[w] = bad
     if bad != 0:
-        wp.atomic_add(nonfinite_count, 0, 1)
-        reward[w] = 0.0  # a blown-up world earns nothing (and never hands NaN to the learner)
+        wp.atomic_add(d.nonfinite_count, 0, 1)
+        d.reward[w] = 0.0  # a blown-up world earns nothing (and never hands NaN to the learner)
     to = int(0)
-    if env_frame[w] >= env_last[w]:
+    if d.env_frame[w] >= d.env_last[w]:
         to = 1
     fail = int(0)
-    if failed[w] != 0 and env_step[w] >= min_steps_before_fail:
+    if d.failed[w] != 0 and d.env_step[w] >= m.min_steps_before_fail:
         fail = 1
-    d = int(0)
+    done = int(0)
     if to != 0 or fail != 0 or bad != 0:
-        d = 1
-    done[w] = d
-    time_out[w] = to
+        done = 1
+    d.done[w] = done
+    d.time_out[w] = to
     if bad == 0:
-        c = env_clip[w]
-        wp.atomic_add(clip_reward_sum, c, reward[w])
-        wp.atomic_add(clip_reward_count, c, 1.0)
+        c = d.env_clip[w]
+        wp.atomic_add(d.clip_reward_sum, c, d.reward[w])
+        wp.atomic_add(d.clip_reward_count, c, 1.0)
 
 
 def _make_reset_worlds_kernel(multi_object: bool):
@@ -113,68 +92,18 @@ def _make_reset_worlds_kernel(multi_object: bool):
     slot_row, row_len, row_item = make_slot_readers(multi_object)
 
     @wp.kernel(module="unique")
-    def reset_worlds_kernel(
-        # Model:
-        coords_per_world: int,
-        dofs_per_world: int,
-        num_fingers: int,
-        num_tips: int,
-        finger_lower: wp.array[float],
-        finger_upper: wp.array[float],
-        episode_len: int,
-        fps: float,
-        seed: int,
-        clip_cdf: ClipCdf,
-        clip_start: wp.array[int],
-        clip_len: wp.array[int],
-        clip_lam_p: wp.array[float],
-        clip_lam_r: wp.array[float],
-        clip_perturb_prob: wp.array[float],
-        clip_wrist_amp_pos: wp.array[float],
-        clip_wrist_amp_rot: wp.array[float],
-        perturb_scale_arr: wp.array[float],
-        amp_dof: float,
-        amp_dof_vel: float,
-        amp_obj_vel: float,
-        amp_obj_rot: float,
-        amp_obj_pos_free: float,
-        amp_obj_pos_contact: float,
-        force_clip: wp.array[int],
-        force_frame: wp.array[int],
-        obj_support: Support,
-        rest_clearance: float,
-        obj_scale: wp.array[float],
-        # Data in:
-        mask: wp.array[int],
-        step_counter: wp.array[int],
-        ref_wrist_pos: wp.array[wp.vec3],
-        ref_wrist_quat: wp.array[wp.quat],
-        ref_finger_q: wp.array2d[float],
-        ref_obj_pos: wp.array[wp.vec3],
-        ref_obj_quat: wp.array[wp.quat],
-        ref_contact: wp.array2d[int],
-        # Data out:
-        joint_q: wp.array[float],
-        joint_qd: wp.array[float],
-        wrist_target_pos: wp.array[wp.vec3],
-        wrist_target_quat: wp.array[wp.quat],
-        env_clip: wp.array[int],
-        env_frame: wp.array[int],
-        env_first: wp.array[int],
-        env_last: wp.array[int],
-        env_step: wp.array[int],
-        env_phase: wp.array[float],
-        lam_p: wp.array[float],
-        lam_r: wp.array[float],
-    ):
-        # one thread per world: the clip search and the draws are one sequential stream per world
+    def reset_worlds_kernel(m: ModelStruct, clip_cdf: ClipCdf, obj_support: Support, ref: ReferenceStruct, mask: wp.array[int], sim: PhysicsStruct,
+                            d: DataStruct):
+        # one thread per world: the clip search and the draws are one sequential stream per world. Reads d's forced
+        # clips and frames, step counter and perturbation scale; writes the masked worlds' joints in sim and their
+        # episode, wrist target and λ in d
         w = wp.tid()
         if mask[w] == 0:
             return
         # draws stay inline: a wp.func would get a copy of the RNG state and repeat the same number
-        state = wp.rand_init(seed, w + step_counter[0] * mask.shape[0])
+        state = wp.rand_init(m.seed, w + d.step_counter[0] * mask.shape[0])
         row = slot_row(clip_cdf, w)
-        c = force_clip[w]
+        c = d.force_clip[w]
         if c < 0:
             u = wp.randf(state)
             lo = int(0)
@@ -186,50 +115,50 @@ def _make_reset_worlds_kernel(multi_object: bool):
                 else:
                     hi = mid
             c = lo
-        start = clip_start[c]
-        length = clip_len[c]
-        f0 = force_frame[w]
+        start = ref.clip_start[c]
+        length = ref.clip_len[c]
+        f0 = d.force_frame[w]
         if f0 < 0:
             f0 = int(wp.randf(state) * float(wp.max(length - 1, 1)))
         f0 = wp.clamp(f0, 0, wp.max(length - 2, 0))
         frame = start + f0
-        last = wp.min(frame + episode_len, start + length - 1)
-        env_clip[w] = c
-        env_frame[w] = frame
-        env_first[w] = frame
-        env_last[w] = last
-        env_step[w] = 0
-        env_phase[w] = 0.0
-        lam_p[w] = clip_lam_p[c]
-        lam_r[w] = clip_lam_r[c]
+        last = wp.min(frame + m.episode_length, start + length - 1)
+        d.env_clip[w] = c
+        d.env_frame[w] = frame
+        d.env_first[w] = frame
+        d.env_last[w] = last
+        d.env_step[w] = 0
+        d.env_phase[w] = 0.0
+        d.lam_p[w] = m.clip_lam_p[c]
+        d.lam_r[w] = m.clip_lam_r[c]
 
         nxt = wp.min(frame + 1, start + length - 1)
-        perturb_scale = perturb_scale_arr[0]
-        perturb = wp.randf(state) < clip_perturb_prob[c] * perturb_scale  # reset_fingers_kernel replays the draws to here
+        perturb_scale = d.perturb_scale[0]
+        perturb = wp.randf(state) < m.clip_perturb_prob[c] * perturb_scale  # reset_fingers_kernel replays the draws to here
         in_contact = int(0)
-        for f in range(num_tips):
-            in_contact += ref_contact[frame, f]
+        for f in range(m.num_tips):
+            in_contact += ref.contact[frame, f]
 
-        qo = w * coords_per_world
-        do = w * dofs_per_world
-        p = ref_wrist_pos[frame]
-        r = ref_wrist_quat[frame]
-        r_next = ref_wrist_quat[nxt]
-        v = (ref_wrist_pos[nxt] - p) * fps
+        qo = w * m.coords_per_world
+        do = w * m.dofs_per_world
+        p = ref.wrist_pos[frame]
+        r = ref.wrist_quat[frame]
+        r_next = ref.wrist_quat[nxt]
+        v = (ref.wrist_pos[nxt] - p) * m.fps
         if perturb:
             # noisy fingers need the stream's next 2 draws per finger, in order: here; the others are a plain copy,
             # reset_fingers_kernel's (world x finger)
-            for i in range(num_fingers):
-                q = ref_finger_q[frame, i]
-                q += (2.0 * wp.randf(state) - 1.0) * amp_dof * perturb_scale
-                qd = (2.0 * wp.randf(state) - 1.0) * amp_dof_vel * perturb_scale
-                joint_q[qo + 6 + i] = wp.clamp(q, finger_lower[i], finger_upper[i])
-                joint_qd[do + 6 + i] = qd
+            for i in range(m.num_fingers):
+                q = ref.finger_q[frame, i]
+                q += (2.0 * wp.randf(state) - 1.0) * m.amp_dof * perturb_scale
+                qd = (2.0 * wp.randf(state) - 1.0) * m.amp_dof_vel * perturb_scale
+                sim.joint_q[qo + 6 + i] = wp.clamp(q, m.finger_lower[i], m.finger_upper[i])
+                sim.joint_qd[do + 6 + i] = qd
 
-        op = ref_obj_pos[frame]
-        oq = ref_obj_quat[frame]
-        ov = (ref_obj_pos[nxt] - op) * fps
-        s = obj_scale[w % obj_scale.shape[0]]
+        op = ref.obj_pos[frame]
+        oq = ref.obj_quat[frame]
+        ov = (ref.obj_pos[nxt] - op) * m.fps
+        s = m.obj_scale[w % m.obj_scale.shape[0]]
         if s != 1.0:
             # h: height of the origin above the object's lowest point in the reference orientation, nominal size; the
             # geometry scales about the origin, so a reference resting on the ground (z = 0) is scaled about its
@@ -240,22 +169,22 @@ def _make_reset_worlds_kernel(multi_object: bool):
                 c4 = row_item(obj_support, srow, i)
                 x = wp.quat_rotate(oq, wp.vec3(c4[0], c4[1], c4[2]))
                 h = wp.max(h, c4[3] - x[2])
-            if op[2] - h < rest_clearance:
+            if op[2] - h < REST_CLEARANCE:
                 op = op + wp.vec3(0.0, 0.0, (s - 1.0) * h)
-        ow = quat_to_rotvec(ref_obj_quat[nxt] * wp.quat_inverse(oq)) * fps  # world-frame angular velocity
+        ow = quat_to_rotvec(ref.obj_quat[nxt] * wp.quat_inverse(oq)) * m.fps  # world-frame angular velocity
         if perturb:
-            amp = amp_obj_pos_free
+            amp = m.amp_obj_pos_free
             if in_contact > 0:
-                amp = amp_obj_pos_contact
+                amp = m.amp_obj_pos_contact
             op = op + wp.vec3((2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0), 0.0) * amp * perturb_scale
             axis = wp.vec3(0.0, 0.0, 1.0)  # in-plane only on contact frames, so the grasp survives
             if in_contact == 0:
                 axis = wp.normalize(wp.vec3((2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0)) + wp.vec3(1.0e-6, 0.0, 0.0))
-            angle = (2.0 * wp.randf(state) - 1.0) * amp_obj_rot * perturb_scale
+            angle = (2.0 * wp.randf(state) - 1.0) * m.amp_obj_rot * perturb_scale
             oq = wp.normalize(quat_from_rotvec(axis * angle) * oq)
-            ov = ov + wp.vec3((2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0)) * amp_obj_vel * perturb_scale
-        amp_wp = clip_wrist_amp_pos[c] * perturb_scale
-        amp_wr = clip_wrist_amp_rot[c] * perturb_scale
+            ov = ov + wp.vec3((2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0)) * m.amp_obj_vel * perturb_scale
+        amp_wp = m.clip_wrist_amp_pos[c] * perturb_scale
+        amp_wr = m.clip_wrist_amp_rot[c] * perturb_scale
         if perturb and (amp_wp > 0.0 or amp_wr > 0.0):
             # the stream's last draws, so the other skills' noise is the same with or without wrist noise
             p = p + wp.vec3((2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0), (2.0 * wp.randf(state) - 1.0)) * amp_wp
@@ -265,34 +194,34 @@ def _make_reset_worlds_kernel(multi_object: bool):
             r = wp.normalize(r * dq)
             r_next = wp.normalize(r_next * dq)
         e = euler_xyz_from_quat(r)
-        joint_q[qo + 0] = p[0]
-        joint_q[qo + 1] = p[1]
-        joint_q[qo + 2] = p[2]
-        joint_q[qo + 3] = e[0]
-        joint_q[qo + 4] = e[1]
-        joint_q[qo + 5] = e[2]
-        er = euler_xyz_rates(r, r_next, fps)
+        sim.joint_q[qo + 0] = p[0]
+        sim.joint_q[qo + 1] = p[1]
+        sim.joint_q[qo + 2] = p[2]
+        sim.joint_q[qo + 3] = e[0]
+        sim.joint_q[qo + 4] = e[1]
+        sim.joint_q[qo + 5] = e[2]
+        er = euler_xyz_rates(r, r_next, m.fps)
         for k in range(3):
-            joint_qd[do + k] = v[k]
-            joint_qd[do + 3 + k] = er[k]
+            sim.joint_qd[do + k] = v[k]
+            sim.joint_qd[do + 3 + k] = er[k]
         # the accumulated wrist target starts where the wrist is (the release adds wrist actions to the current pose)
-        wrist_target_pos[w] = p
-        wrist_target_quat[w] = r
-        oc = qo + 6 + num_fingers
-        od = do + 6 + num_fingers
-        joint_q[oc + 0] = op[0]
-        joint_q[oc + 1] = op[1]
-        joint_q[oc + 2] = op[2]
-        joint_q[oc + 3] = oq[0]
-        joint_q[oc + 4] = oq[1]
-        joint_q[oc + 5] = oq[2]
-        joint_q[oc + 6] = oq[3]
-        joint_qd[od + 0] = ov[0]
-        joint_qd[od + 1] = ov[1]
-        joint_qd[od + 2] = ov[2]
-        joint_qd[od + 3] = ow[0]
-        joint_qd[od + 4] = ow[1]
-        joint_qd[od + 5] = ow[2]
+        d.wrist_target_pos[w] = p
+        d.wrist_target_quat[w] = r
+        oc = qo + 6 + m.num_fingers
+        od = do + 6 + m.num_fingers
+        sim.joint_q[oc + 0] = op[0]
+        sim.joint_q[oc + 1] = op[1]
+        sim.joint_q[oc + 2] = op[2]
+        sim.joint_q[oc + 3] = oq[0]
+        sim.joint_q[oc + 4] = oq[1]
+        sim.joint_q[oc + 5] = oq[2]
+        sim.joint_q[oc + 6] = oq[3]
+        sim.joint_qd[od + 0] = ov[0]
+        sim.joint_qd[od + 1] = ov[1]
+        sim.joint_qd[od + 2] = ov[2]
+        sim.joint_qd[od + 3] = ow[0]
+        sim.joint_qd[od + 4] = ow[1]
+        sim.joint_qd[od + 5] = ow[2]
 
     return reset_worlds_kernel
 
@@ -304,50 +233,30 @@ reset_worlds_multi_object_kernel = _make_reset_worlds_kernel(True)
 
 
 @wp.kernel
-def reset_fingers_kernel(
-    # Model:
-    coords_per_world: int,
-    dofs_per_world: int,
-    finger_lower: wp.array[float],
-    finger_upper: wp.array[float],
-    seed: int,
-    clip_perturb_prob: wp.array[float],
-    perturb_scale_arr: wp.array[float],
-    force_clip: wp.array[int],
-    force_frame: wp.array[int],
-    # Data in:
-    mask: wp.array[int],
-    step_counter: wp.array[int],
-    ref_finger_q: wp.array2d[float],
-    env_clip: wp.array[int],
-    env_frame: wp.array[int],
-    # Data out:
-    joint_q: wp.array[float],
-    joint_qd: wp.array[float],
-):
+def reset_fingers_kernel(m: ModelStruct, ref: ReferenceStruct, mask: wp.array[int], sim: PhysicsStruct, d: DataStruct):
     # (world, finger), after reset_worlds_kernel has written the masked worlds' clip and frame: the finger coordinates
     # of the worlds it does not perturb, consecutive threads on consecutive coordinates of a row (coalesced)
     worldid, fingerid = wp.tid()
     if mask[worldid] == 0:
         return
     # the perturbation decision, replayed from the world's stream: the clip and frame draws where they were sampled
-    state = wp.rand_init(seed, worldid + step_counter[0] * mask.shape[0])
-    if force_clip[worldid] < 0:
+    state = wp.rand_init(m.seed, worldid + d.step_counter[0] * mask.shape[0])
+    if d.force_clip[worldid] < 0:
         wp.randf(state)
-    if force_frame[worldid] < 0:
+    if d.force_frame[worldid] < 0:
         wp.randf(state)
-    if wp.randf(state) < clip_perturb_prob[env_clip[worldid]] * perturb_scale_arr[0]:
+    if wp.randf(state) < m.clip_perturb_prob[d.env_clip[worldid]] * d.perturb_scale[0]:
         return  # perturbed: reset_worlds_kernel wrote this world's fingers
-    q = ref_finger_q[env_frame[worldid], fingerid]
-    joint_q[worldid * coords_per_world + 6 + fingerid] = wp.clamp(q, finger_lower[fingerid], finger_upper[fingerid])
-    joint_qd[worldid * dofs_per_world + 6 + fingerid] = 0.0
+    q = ref.finger_q[d.env_frame[worldid], fingerid]
+    sim.joint_q[worldid * m.coords_per_world + 6 + fingerid] = wp.clamp(q, m.finger_lower[fingerid], m.finger_upper[fingerid])
+    sim.joint_qd[worldid * m.dofs_per_world + 6 + fingerid] = 0.0
 
 
 @wp.kernel
-def articulation_mask_kernel(world_mask: wp.array[int], articulation_world: wp.array[int], out: wp.array[bool]):
+def articulation_mask_kernel(world_mask: wp.array[int], articulation_world: wp.array[int], articulation_mask: wp.array[bool]):
     a = wp.tid()
     w = articulation_world[a]
-    out[a] = w >= 0 and world_mask[w] != 0
+    articulation_mask[a] = w >= 0 and world_mask[w] != 0
 
 
 @wp.kernel
@@ -356,37 +265,14 @@ def bump_counter_kernel(counter: wp.array[int]):
 
 
 def advance_frame(m: MdpModel, d: MdpData) -> None:
-    wp.launch(advance_frame_kernel, dim=m.num_envs, inputs=[d.env_frame, d.env_step, d.env_last, d.env_first, d.env_phase], device=d.env_frame.device)
+    wp.launch(advance_frame_kernel, dim=m.num_envs, inputs=[d.struct], device=d.env_frame.device)
 
 
 def advance_and_terminate(m: MdpModel, d: MdpData, state) -> None:
     """Set ``d.done``, ``d.time_out``, ``d.nonfinite`` (1 non-finite state, 2 finite but a body over
     ``max_body_speed``; both reset the world) and accumulate per-clip rewards, from ``state`` (a Newton ``State``)."""
-    wp.launch(
-        advance_and_terminate_kernel,
-        dim=m.num_envs,
-        block_dim=PER_WORLD_BLOCK_DIM,
-        inputs=[
-            m.bodies_per_world,
-            m.coords_per_world,
-            m.obj_body,
-            m.min_steps_before_fail,
-            m.max_body_speed,
-            state.body_q,
-            state.body_qd,
-            state.joint_q,
-            state.joint_qd,
-            m.dofs_per_world,
-            d.failed,
-            d.reward,
-            d.env_frame,
-            d.env_last,
-            d.env_step,
-            d.env_clip,
-        ],
-        outputs=[d.done, d.time_out, d.nonfinite, d.nonfinite_count, d.clip_reward_sum, d.clip_reward_count],
-        device=d.done.device,
-    )
+    wp.launch(advance_and_terminate_kernel, dim=m.num_envs, block_dim=PER_WORLD_BLOCK_DIM, inputs=[m.struct, physics(state), d.struct],
+              device=d.done.device)
 
 
 def reset_worlds(m: MdpModel, d: MdpData, ref: Reference, state, mask: wp.array) -> None:
@@ -395,96 +281,24 @@ def reset_worlds(m: MdpModel, d: MdpData, ref: Reference, state, mask: wp.array)
     else sampled), and set ``d.articulation_mask`` to their articulations. The caller then recomputes their body
     poses (forward kinematics under that mask) and clears their solver rows (:func:`clear_solver_rows`)."""
     dev = d.env_clip.device
+    sim = physics(state)
     wp.launch(bump_counter_kernel, dim=1, inputs=[d.step_counter], device=dev)
     wp.launch(
         reset_worlds_multi_object_kernel if d.clip_cdf.ndim == 2 else reset_worlds_kernel,
         dim=m.num_envs,
         block_dim=PER_WORLD_BLOCK_DIM,
-        inputs=[
-            m.coords_per_world,
-            m.dofs_per_world,
-            m.num_fingers,
-            m.num_tips,
-            m.finger_lower,
-            m.finger_upper,
-            m.episode_length,
-            m.fps,
-            m.seed,
-            d.clip_cdf,
-            ref.clip_start,
-            ref.clip_len,
-            m.clip_lam_p,
-            m.clip_lam_r,
-            m.clip_perturb_prob,
-            m.clip_wrist_amp_pos,
-            m.clip_wrist_amp_rot,
-            d.perturb_scale,
-            m.amp_dof,
-            m.amp_dof_vel,
-            m.amp_obj_vel,
-            m.amp_obj_rot,
-            m.amp_obj_pos_free,
-            m.amp_obj_pos_contact,
-            d.force_clip,
-            d.force_frame,
-            m.obj_support,
-            REST_CLEARANCE,
-            m.obj_scale,
-            mask,
-            d.step_counter,
-            ref.wrist_pos,
-            ref.wrist_quat,
-            ref.finger_q,
-            ref.obj_pos,
-            ref.obj_quat,
-            ref.contact,
-        ],
-        outputs=[
-            state.joint_q,
-            state.joint_qd,
-            d.wrist_target_pos,
-            d.wrist_target_quat,
-            d.env_clip,
-            d.env_frame,
-            d.env_first,
-            d.env_last,
-            d.env_step,
-            d.env_phase,
-            d.lam_p,
-            d.lam_r,
-        ],
+        inputs=[m.struct, d.clip_cdf, m.obj_support, ref.struct, mask, sim, d.struct],
         device=dev,
     )
-    wp.launch(
-        reset_fingers_kernel,
-        dim=(m.num_envs, m.num_fingers),
-        inputs=[
-            m.coords_per_world,
-            m.dofs_per_world,
-            m.finger_lower,
-            m.finger_upper,
-            m.seed,
-            m.clip_perturb_prob,
-            d.perturb_scale,
-            d.force_clip,
-            d.force_frame,
-            mask,
-            d.step_counter,
-            ref.finger_q,
-            d.env_clip,
-            d.env_frame,
-        ],
-        outputs=[state.joint_q, state.joint_qd],
-        device=dev,
-    )
+    wp.launch(reset_fingers_kernel, dim=(m.num_envs, m.num_fingers), inputs=[m.struct, ref.struct, mask, sim, d.struct], device=dev)
     wp.launch(articulation_mask_kernel, dim=m.articulation_world.shape[0], inputs=[mask, m.articulation_world, d.articulation_mask], device=dev)
 
 
 @wp.kernel
-def clear_rows_kernel(mask_in: wp.array[int], rows_out: wp.array2d[float]):
+def clear_rows_kernel(mask: wp.array[int], rows: wp.array2d[float]):
     w, j = wp.tid()
-    if mask_in[w] != 0:
-        rows_out[w, j] = 0.0
+    if mask[w] != 0:
+        rows[w, j] = 0.0
 
 
 SOLVER_ROWS = ("qacc_warmstart", "cqacc_warmstart")

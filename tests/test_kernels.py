@@ -7,6 +7,7 @@ wrist coordinates (tx, ty, tz, a, b, c) with R = Rx(a) Ry(b) Rz(c), fingers next
 not from the kernel code; rotations use SciPy (also xyzw).
 """
 
+import dataclasses
 import math
 
 import numpy as np
@@ -27,7 +28,7 @@ from hot_warp.kernels.reset import (
     reset_worlds_kernel,
 )
 from hot_warp.kernels.reward import METRIC_NAMES, NUM_TERMS, TERM_NAMES, launch_reward
-from hot_warp.kernels.types import DataStruct, ModelStruct, PhysicsStruct, ReferenceStruct, make_struct
+from hot_warp.kernels.types import DataStruct, MdpModel, ModelStruct, PhysicsStruct, Reference, ReferenceStruct, make_struct
 
 wp.config.quiet = True
 wp.init()
@@ -257,6 +258,30 @@ def test_math_quat_angle_of_identity_product_is_zero(device):
     assert out["self_angle"].max() < 1e-5, f"max angle of q^-1 q = {out['self_angle'].max():.3g} rad"
 
 
+@wp.kernel
+def _ref_probe_kernel(ref: ReferenceStruct, m: ModelStruct, out: wp.array[float]):
+    out[0] = ref.wrist_pos[ref.wrist_pos.shape[0] - 1][0]
+    out[1] = float(m.seed)
+    out[2] = m.push_prob
+
+
+def test_structs_follow_assigned_fields(device):
+    """A structure's ``.struct`` (what the kernels get) follows its fields: a replaced array (``TrackingEnv.reserve_frames``
+    replaces the reference's frame arrays) and a new scalar (``TrackingEnv.seed``, recovery's ``push_prob``) reach the
+    next launch, so a CUDA graph captured after the assignment reads them."""
+    ref = Reference(**{name: wp.zeros((3, 2)[: var.type.ndim], dtype=var.type.dtype, device=device) for name, var in ReferenceStruct.vars.items()})
+    model = MdpModel(**{f.name: 0 if f.type in (int, float) else None for f in dataclasses.fields(MdpModel)})
+    out = wp.zeros(3, dtype=float, device=device)
+    wp.launch(_ref_probe_kernel, dim=1, inputs=[ref.struct, model.struct, out], device=device)
+    np.testing.assert_array_equal(out.numpy(), [0.0, 0.0, 0.0])
+    ref.wrist_pos = warr(np.arange(15.0).reshape(5, 3), wp.vec3, device)  # two spare frames, as reserve_frames appends
+    model.seed = 7
+    model.push_prob = 0.25
+    wp.launch(_ref_probe_kernel, dim=1, inputs=[ref.struct, model.struct, out], device=device)
+    np.testing.assert_array_equal(out.numpy(), [12.0, 7.0, 0.25])
+    assert ref.struct.wrist_pos.ptr == ref.wrist_pos.ptr
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # 2. action kernel
 # ---------------------------------------------------------------------------------------------------------------
@@ -281,22 +306,28 @@ def _action_setup(rng, n=6, d=5, t=12):
     return P
 
 
+def _action_structs(device, P, feedforward=0, finger_residual=0.0):
+    """The action kernels' (model, reference, data) structs from :func:`_action_setup`'s ``P`` (its ``ref_finger_q``
+    as the reference's finger targets)."""
+    m = make_struct(ModelStruct, device, finger_lower=P["lower"], finger_upper=P["upper"], coords_per_world=P["cpw"], dofs_per_world=P["dpw"],
+                    wrist_pos_scale=float(P["pos_scale"]), wrist_rot_scale=float(P["rot_scale"]), wrist_mode=int(feedforward),
+                    finger_residual=float(finger_residual))
+    ref = make_struct(ReferenceStruct, device, wrist_pos=P["ref_wrist_pos"], wrist_quat=P["ref_wrist_quat"], finger_target=P["ref_finger_q"])
+    d = make_struct(DataStruct, device, actions=P["actions"], env_frame=P["env_frame"], env_last=P["env_last"],
+                    wrist_target_pos=P["wrist_target_pos"], wrist_target_quat=P["wrist_target_quat"])
+    return m, ref, d
+
+
 def _run_action(device, P, open_loop, repeats=1, feedforward=0, finger_residual=0.0):
     n = P["n"]
     wtp = warr(P["wrist_target_pos"], wp.vec3, device)
     wtq = warr(P["wrist_target_quat"], wp.quat, device)
     jt = wp.array(np.full(n * P["cpw"], -999.0, np.float32), dtype=float, device=device)
-    ins = [
-        warr(P["lower"], float, device), warr(P["upper"], float, device), P["cpw"], P["dpw"],
-        float(P["pos_scale"]), float(P["rot_scale"]), int(open_loop), int(feedforward), float(finger_residual),
-        wp.array(f32(P["actions"]), dtype=float, device=device),
-        warr(P["joint_q"], float, device), warr(P["env_frame"], int, device), warr(P["env_last"], int, device),
-        warr(P["ref_wrist_pos"], wp.vec3, device), warr(P["ref_wrist_quat"], wp.quat, device),
-        wp.array(f32(P["ref_finger_q"]), dtype=float, device=device),
-        wtp, wtq,
-    ]
+    m, ref, d = _action_structs(device, P, feedforward, finger_residual)
+    d.wrist_target_pos, d.wrist_target_quat = wtp, wtq
+    sim = make_struct(PhysicsStruct, device, joint_q=P["joint_q"], joint_target_q=jt)
     for _ in range(repeats):
-        wp.launch(apply_actions_kernel, dim=(n, 6 + P["d"]), inputs=ins, outputs=[jt], device=device)
+        wp.launch(apply_actions_kernel, dim=(n, 6 + P["d"]), inputs=[m, ref, sim, d, int(open_loop)], device=device)
     return wtp.numpy().astype(np.float64), wtq.numpy().astype(np.float64), jt.numpy().astype(np.float64)
 
 
@@ -350,9 +381,10 @@ def test_wrist_velocity_targets_are_the_reference_rates(device):
     n, dpw, fps = P["n"], P["dpw"], 60.0
     qd = wp.array(np.full(n * dpw, -999.0, np.float32), dtype=float, device=device)
     # random reference frames are all jumps: no jump limit here (tested below)
-    wp.launch(wrist_velocity_targets_kernel, dim=n, inputs=[dpw, fps, 1.0e30, 1.0e30, warr(P["env_frame"], int, device),
-              warr(P["env_frame"], int, device), warr(P["env_last"], int, device), warr(P["ref_wrist_pos"], wp.vec3, device),
-              warr(P["ref_wrist_quat"], wp.quat, device)], outputs=[qd], device=device)
+    m = make_struct(ModelStruct, dofs_per_world=dpw, fps=fps, wrist_velocity_max_accel=1.0e30, wrist_velocity_max_ang_accel=1.0e30)
+    ref = make_struct(ReferenceStruct, device, wrist_pos=P["ref_wrist_pos"], wrist_quat=P["ref_wrist_quat"])
+    d = make_struct(DataStruct, device, env_first=P["env_frame"], env_frame=P["env_frame"], env_last=P["env_last"])
+    wp.launch(wrist_velocity_targets_kernel, dim=n, inputs=[m, ref, make_struct(PhysicsStruct, joint_target_qd=qd), d], device=device)
     qd = qd.numpy().astype(np.float64).reshape(n, dpw)
     for w in range(n):
         cur, nxt = P["env_frame"][w], min(P["env_frame"][w] + 1, P["env_last"][w])
@@ -412,11 +444,13 @@ def test_wrist_velocity_targets_skip_keyframe_jumps(device):
     first = np.zeros(n, int)
     first[5] = 5  # an episode that starts mid-motion
     last = np.full(n, 39)
-    args = [warr(first, int, device), warr(cur, int, device), warr(last, int, device), warr(f32(pos), wp.vec3, device), warr(f32(quat), wp.quat, device)]
+    ref = make_struct(ReferenceStruct, device, wrist_pos=pos, wrist_quat=quat)
+    d = make_struct(DataStruct, device, env_first=first, env_frame=cur, env_last=last)
     out = {}
     for lim in ((20.0, 50.0), (1.0e30, 1.0e30)):
         qd = wp.array(np.full(n * dpw, -999.0, np.float32), dtype=float, device=device)
-        wp.launch(wrist_velocity_targets_kernel, dim=n, inputs=[dpw, fps, lim[0], lim[1], *args], outputs=[qd], device=device)
+        m = make_struct(ModelStruct, dofs_per_world=dpw, fps=fps, wrist_velocity_max_accel=lim[0], wrist_velocity_max_ang_accel=lim[1])
+        wp.launch(wrist_velocity_targets_kernel, dim=n, inputs=[m, ref, make_struct(PhysicsStruct, joint_target_qd=qd), d], device=device)
         out[lim] = qd = qd.numpy().astype(np.float64).reshape(n, dpw)
         for wid in range(n):
             v, e = _velocity_targets_np(fps, pos, quat, first[wid], cur[wid], last[wid], *lim)
@@ -516,14 +550,8 @@ def test_action_open_loop_mode(device):
 
 def _run_open_loop_actions(device, P, feedforward=0, finger_residual=0.0):
     out = wp.array(np.full((P["n"], 6 + P["d"]), np.nan, np.float32), dtype=float, device=device)
-    wp.launch(
-        open_loop_actions_kernel, dim=(P["n"], 6 + P["d"]),
-        inputs=[warr(P["lower"], float, device), warr(P["upper"], float, device), float(P["pos_scale"]), float(P["rot_scale"]),
-                int(feedforward), float(finger_residual), warr(P["env_frame"], int, device), warr(P["env_last"], int, device),
-                warr(P["ref_wrist_pos"], wp.vec3, device), warr(P["ref_wrist_quat"], wp.quat, device),
-                wp.array(f32(P["ref_finger_q"]), dtype=float, device=device),
-                warr(P["wrist_target_pos"], wp.vec3, device), warr(P["wrist_target_quat"], wp.quat, device)],
-        outputs=[out], device=device)
+    wp.launch(open_loop_actions_kernel, dim=(P["n"], 6 + P["d"]), inputs=[*_action_structs(device, P, feedforward, finger_residual), out],
+              device=device)
     return out.numpy().astype(np.float64)
 
 
@@ -1202,12 +1230,10 @@ def _run_contacts(device, role, tip, world, thr, count, s0, s1, force, n_worlds,
     tf = wp.zeros((n_worlds, tips), dtype=wp.vec3, device=device)
     tc = wp.zeros((n_worlds, tips), dtype=int, device=device)
     hc = wp.zeros(n_worlds, dtype=int, device=device)
-    wp.launch(
-        fingertip_contacts_kernel, dim=len(s0),
-        inputs=[warr(tip, int, device), warr(role, int, device), warr(world, int, device), float(thr),
-                warr([count], int, device), warr(s0, int, device), warr(s1, int, device), warr(force, wp.spatial_vector, device)],
-        outputs=[tf, tc, hc], device=device,
-    )
+    m = make_struct(ModelStruct, device, shape_tip=tip, shape_role=role, shape_world=world, contact_force_threshold=float(thr))
+    rows = [warr([count], int, device), warr(s0, int, device), warr(s1, int, device), warr(force, wp.spatial_vector, device)]
+    d = make_struct(DataStruct, tip_force=tf, tip_contact=tc, hand_contact=hc)
+    wp.launch(fingertip_contacts_kernel, dim=len(s0), inputs=[m, *rows, d], device=device)
     return tf.numpy().astype(np.float64), tc.numpy(), hc.numpy()
 
 
@@ -1392,28 +1418,25 @@ def _run_reset(device, P):
     types = dict(joint_q=float, joint_qd=float, wrist_target_pos=wp.vec3, wrist_target_quat=wp.quat, env_clip=int,
                  env_frame=int, env_first=int, env_last=int, env_step=int, env_phase=float, lam_p=float, lam_r=float)
     outs = [warr(S[k], types[k], device) for k in RESET_OUT]
-    prob, scale = warr(P["clip_perturb_prob"], float, device), warr(P["perturb_scale"], float, device)
-    force_clip, force_frame = warr(P["force_clip"], int, device), warr(P["force_frame"], int, device)
-    mask, step = warr(P["mask"], int, device), warr(P["step_counter"], int, device)
-    lower, upper, ref_finger_q = warr(P["lower"], float, device), warr(P["upper"], float, device), warr(P["ref_finger_q"], float, device)
-    ins = [
-        P["cpw"], P["dpw"], P["d"], P["tips"], lower, upper, int(P["episode_len"]), float(P["fps"]), int(P["seed"]),
-        warr(P["clip_cdf"], float, device), warr(P["clip_start"], int, device), warr(P["clip_len"], int, device),
-        warr(P["clip_lam_p"], float, device), warr(P["clip_lam_r"], float, device), prob,
-        warr(P.get("clip_wrist_amp_pos", np.zeros(4)), float, device), warr(P.get("clip_wrist_amp_rot", np.zeros(4)), float, device), scale,
-        float(P["amp_dof"]), float(P["amp_dof_vel"]), float(P["amp_obj_vel"]), float(P["amp_obj_rot"]),
-        float(P["amp_obj_pos_free"]), float(P["amp_obj_pos_contact"]), force_clip, force_frame,
-        warr(P.get("obj_support", np.zeros((0, 4))), wp.vec4, device), float(P.get("rest_clearance", 0.005)),
-        warr(P.get("obj_scale", f32([1.0])), float, device), mask, step,
-        warr(P["ref_wrist_pos"], wp.vec3, device), warr(P["ref_wrist_quat"], wp.quat, device), ref_finger_q,
-        warr(P["ref_obj_pos"], wp.vec3, device), warr(P["ref_obj_quat"], wp.quat, device), warr(P["ref_contact"], int, device),
-    ]
-    wp.launch(reset_worlds_kernel, dim=P["n"], inputs=ins, outputs=outs, device=device)
     out = dict(zip(RESET_OUT, outs))
+    m = make_struct(ModelStruct, device, coords_per_world=P["cpw"], dofs_per_world=P["dpw"], num_fingers=P["d"], num_tips=P["tips"],
+                    finger_lower=P["lower"], finger_upper=P["upper"], episode_length=int(P["episode_len"]), fps=float(P["fps"]),
+                    seed=int(P["seed"]), clip_lam_p=P["clip_lam_p"], clip_lam_r=P["clip_lam_r"], clip_perturb_prob=P["clip_perturb_prob"],
+                    clip_wrist_amp_pos=P.get("clip_wrist_amp_pos", np.zeros(4)), clip_wrist_amp_rot=P.get("clip_wrist_amp_rot", np.zeros(4)),
+                    amp_dof=float(P["amp_dof"]), amp_dof_vel=float(P["amp_dof_vel"]), amp_obj_vel=float(P["amp_obj_vel"]),
+                    amp_obj_rot=float(P["amp_obj_rot"]), amp_obj_pos_free=float(P["amp_obj_pos_free"]),
+                    amp_obj_pos_contact=float(P["amp_obj_pos_contact"]), obj_scale=P.get("obj_scale", f32([1.0])))
+    ref = make_struct(ReferenceStruct, device, wrist_pos=P["ref_wrist_pos"], wrist_quat=P["ref_wrist_quat"], finger_q=P["ref_finger_q"],
+                      obj_pos=P["ref_obj_pos"], obj_quat=P["ref_obj_quat"], contact=P["ref_contact"], clip_start=P["clip_start"],
+                      clip_len=P["clip_len"])
+    d = make_struct(DataStruct, device, perturb_scale=P["perturb_scale"], force_clip=P["force_clip"], force_frame=P["force_frame"],
+                    step_counter=P["step_counter"], **{k: a for k, a in out.items() if k not in ("joint_q", "joint_qd")})
+    sim = make_struct(PhysicsStruct, joint_q=out["joint_q"], joint_qd=out["joint_qd"])
+    mask = warr(P["mask"], int, device)
+    support = warr(P.get("obj_support", np.zeros((0, 4))), wp.vec4, device)
+    wp.launch(reset_worlds_kernel, dim=P["n"], inputs=[m, warr(P["clip_cdf"], float, device), support, ref, mask, sim, d], device=device)
     # the unperturbed worlds' fingers: (world, finger), after the per-world kernel has written the clip and frame
-    fins = [P["cpw"], P["dpw"], lower, upper, int(P["seed"]), prob, scale, force_clip, force_frame, mask, step, ref_finger_q,
-            out["env_clip"], out["env_frame"]]
-    wp.launch(reset_fingers_kernel, dim=(P["n"], P["d"]), inputs=fins, outputs=[out["joint_q"], out["joint_qd"]], device=device)
+    wp.launch(reset_fingers_kernel, dim=(P["n"], P["d"]), inputs=[m, ref, mask, sim, d], device=device)
     return {k: a.numpy() for k, a in zip(RESET_OUT, outs)}, S
 
 
@@ -1661,7 +1684,8 @@ def test_advance_frame(device):
     first = i32([0, 2, 4, 10, 3])
     step = i32([0, 1, 2, 3, 4])
     a = [warr(frame, int, device), warr(step, int, device), warr(last, int, device), warr(first, int, device), wp.zeros(5, dtype=float, device=device)]
-    wp.launch(advance_frame_kernel, dim=5, inputs=a, device=device)
+    d = make_struct(DataStruct, env_frame=a[0], env_step=a[1], env_last=a[2], env_first=a[3], env_phase=a[4])
+    wp.launch(advance_frame_kernel, dim=5, inputs=[d], device=device)
     f_exp = np.minimum(frame + 1, last)
     np.testing.assert_array_equal(a[0].numpy(), f_exp)
     np.testing.assert_array_equal(a[1].numpy(), step + 1)
@@ -1694,10 +1718,12 @@ def test_advance_and_terminate(device):
     outs = [wp.full(n, -1, dtype=int, device=device), wp.full(n, -1, dtype=int, device=device),
             wp.full(n, -1, dtype=int, device=device), warr([4], int, device),
             warr(sum0, float, device), warr(cnt0, float, device)]
-    ins = [bpw, cpw, 0, min_steps, max_speed, warr(body_q, wp.transform, device), warr(body_qd, wp.spatial_vector, device),
-           warr(joint_q, float, device), warr(joint_qd, float, device), dpw, warr(failed, int, device), warr(reward, float, device),
-           warr(env_frame, int, device), warr(env_last, int, device), warr(env_step, int, device), warr(env_clip, int, device)]
-    wp.launch(advance_and_terminate_kernel, dim=n, inputs=ins, outputs=outs, device=device)
+    m = make_struct(ModelStruct, bodies_per_world=bpw, coords_per_world=cpw, dofs_per_world=dpw, min_steps_before_fail=min_steps,
+                    max_body_speed=max_speed)
+    sim = make_struct(PhysicsStruct, device, body_q=body_q, body_qd=body_qd, joint_q=joint_q, joint_qd=joint_qd)
+    d = make_struct(DataStruct, device, failed=failed, reward=reward, env_frame=env_frame, env_last=env_last, env_step=env_step,
+                    env_clip=env_clip, **dict(zip(("done", "time_out", "nonfinite", "nonfinite_count", "clip_reward_sum", "clip_reward_count"), outs)))
+    wp.launch(advance_and_terminate_kernel, dim=n, inputs=[m, sim, d], device=device)
     done, time_out, nonfinite, nf_count, rsum, rcnt = (a.numpy() for a in outs)
     bad = np.zeros(n, int)
     bad[[2, 3, 4, 5, 10]] = 1
@@ -1729,10 +1755,9 @@ def _draw_pushes(device, n, clip_force, env_clip, prob, scale, counter=3, seed=5
     from hot_warp.kernels.push import draw_pushes_kernel
 
     out = wp.zeros(n, dtype=wp.vec3, device=device)
-    wp.launch(draw_pushes_kernel, dim=n,
-              inputs=[seed, float(prob), warr(f32(clip_force), float, device), warr(f32([scale]), float, device),
-                      warr([counter], int, device), warr(i32(env_clip), int, device)],
-              outputs=[out], device=device)
+    m = make_struct(ModelStruct, device, seed=seed, push_prob=float(prob), clip_push_force=f32(clip_force))
+    d = make_struct(DataStruct, device, perturb_scale=f32([scale]), step_counter=[counter], env_clip=i32(env_clip), push_force=out)
+    wp.launch(draw_pushes_kernel, dim=n, inputs=[m, d], device=device)
     return out.numpy().astype(np.float64)
 
 
@@ -1759,7 +1784,9 @@ def test_apply_pushes_writes_the_object_body_force(device):
     n, bpw, obj = 3, 5, 4
     f = f32(np.random.default_rng(0).normal(size=(n, 3)))
     body_f = wp.zeros(n * bpw, dtype=wp.spatial_vector, device=device)
-    wp.launch(apply_pushes_kernel, dim=n, inputs=[bpw, obj, warr(f, wp.vec3, device)], outputs=[body_f], device=device)
+    m = make_struct(ModelStruct, bodies_per_world=bpw, obj_body=obj)
+    d = make_struct(DataStruct, device, push_force=f)
+    wp.launch(apply_pushes_kernel, dim=n, inputs=[m, d, make_struct(PhysicsStruct, body_f=body_f)], device=device)
     bf = body_f.numpy().reshape(n, bpw, 6)
     np.testing.assert_allclose(bf[:, obj, :3], f, atol=0)
     assert np.all(bf[:, obj, 3:] == 0.0) and np.all(bf[:, :obj] == 0.0)
