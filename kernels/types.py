@@ -204,6 +204,7 @@ class MdpData(_StructMirror):
     privileged: wp.array2d[float]
     """[P, N] the critic's extra terms (feature-major)."""
     reward: wp.array[float]
+    """[N] this step's reward, the product of the terms."""
     reward_terms: wp.array2d[float]
     """[N, NUM_TERMS]"""
     metrics: wp.array2d[float]
@@ -213,13 +214,21 @@ class MdpData(_StructMirror):
     kp_dmin2: wp.array2d[float]
     """[N, K] reward scratch: squared distance to the closest reference object keypoint."""
     frame_success: wp.array[int]
+    """[N] 1 where this frame meets the success thresholds."""
     failed: wp.array[int]
+    """[N] 1 where the tracking error passed a failure threshold."""
     done: wp.array[int]
+    """[N] 1 where the episode ends this step (failure, end of the window, non-finite state)."""
     time_out: wp.array[int]
+    """[N] 1 where the episode reached its last frame."""
     nonfinite: wp.array[int]
+    """[N] 1 non-finite state, 2 a body faster than ``MdpModel.max_body_speed``, 0 fine."""
     nonfinite_count: wp.array[int]
+    """[1] worlds reset for a non-finite or too fast state so far."""
     overflow_count: wp.array[int]
+    """[1] world-substeps that overflowed a solver capacity so far."""
     overflow_bits: wp.array[int]
+    """[32] those counts per bit of the solver's overflow mask."""
     step_counter: wp.array[int]
     """[1] resets so far: the RNG counter of the reset and push streams."""
     force_clip: wp.array[int]
@@ -227,27 +236,41 @@ class MdpData(_StructMirror):
     force_frame: wp.array[int]
     """[N] start frame a reset takes (-1: sampled)."""
     articulation_mask: wp.array[bool]
+    """[A] articulations of the worlds reset this step (forward kinematics mask)."""
     tip_force: wp.array2d[wp.vec3]
     """[N, F] vec3 [N]"""
     tip_contact: wp.array2d[int]
+    """[N, F] 1 where a fingertip touches the object."""
     hand_contact: wp.array[int]
+    """[N] 1 where any hand shape touches the object."""
     push_force: wp.array[wp.vec3]
     """[N] vec3 this step's push on the object [N]."""
     wrist_target_pos: wp.array[wp.vec3]
+    """[N] the accumulated wrist PD target position [m]."""
     wrist_target_quat: wp.array[wp.quat]
+    """[N] the accumulated wrist PD target rotation (xyzw)."""
     env_clip: wp.array[int]
+    """[N] the clip each world tracks."""
     env_frame: wp.array[int]
+    """[N] its current reference frame (an index into the bank's frames)."""
     env_first: wp.array[int]
+    """[N] the episode's first frame."""
     env_last: wp.array[int]
+    """[N] the episode's last frame."""
     env_step: wp.array[int]
+    """[N] policy steps since the reset."""
     env_phase: wp.array[float]
+    """[N] progress through the episode window, 0 to 1."""
     lam_p: wp.array[float]
     """[N] λ_p of each world's clip."""
     lam_r: wp.array[float]
+    """[N] λ_r of each world's clip."""
     clip_cdf: wp.array
     """[C] clip sampling CDF ([P, C]: one row per slot of the world pattern)."""
     clip_reward_sum: wp.array[float]
+    """[C] reward summed per clip since the sampler last read it (adaptive sampling)."""
     clip_reward_count: wp.array[float]
+    """[C] steps summed per clip."""
     perturb_scale: wp.array[float]
     """[1] curriculum multiplier on perturbations."""
 
@@ -268,7 +291,9 @@ class Reference(_StructMirror):
     keypoints: wp.array2d[wp.vec3]
     """[T, K] vec3 hand keypoints [m]."""
     obj_pos: wp.array[wp.vec3]
+    """[T] vec3 [m]"""
     obj_quat: wp.array[wp.quat]
+    """[T] quat (xyzw)"""
     contact: wp.array2d[int]
     """[T, F] fingertip contact labels."""
     clip_start: wp.array[int]
