@@ -131,7 +131,7 @@ def wrist_velocity_targets_kernel(m: ModelStruct, ref: ReferenceStruct, sim: Phy
 
 
 def wrist_mode(action_cfg) -> int:
-    """The kernels' ``feedforward`` argument: 0 incremental (the paper), 1 incremental plus the reference's step
+    """``MdpModel.wrist_mode``: 0 incremental (the paper), 1 incremental plus the reference's step
     (``wrist_feedforward``), 2 around the reference's next pose (``wrist_around_reference``)."""
     if action_cfg.wrist_around_reference:
         return 2
