@@ -79,13 +79,15 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
 from bench import kernel_twins as kt  # noqa: E402
+from bench.obs_rows import compute_observations_rows_kernel, obs_items  # noqa: E402
 from hot_warp.assets.library import load_hand_spec, object_meta  # noqa: E402
 from hot_warp.config import EnvConfig, skill_terms  # noqa: E402
 from hot_warp.kernels.action import apply_actions_kernel  # noqa: E402
 from hot_warp.kernels.contacts import fingertip_contacts_kernel  # noqa: E402
-from hot_warp.kernels.observations import compute_observations_kernel, compute_observations_rows_kernel, obs_items, obs_layout  # noqa: E402
+from hot_warp.kernels.observations import compute_observations_kernel, obs_layout  # noqa: E402
 from hot_warp.kernels.reset import REST_CLEARANCE, advance_and_terminate_kernel, advance_frame_kernel, reset_fingers_kernel, reset_worlds_kernel  # noqa: E402
 from hot_warp.kernels.reward import METRIC_NAMES, NUM_TERMS, compute_reward_kernel, launch_reward  # noqa: E402
+from hot_warp.kernels.types import DataStruct, ModelStruct, PhysicsStruct, ReferenceStruct, make_struct  # noqa: E402
 from hot_warp.progress import QuietAction, progress, write as write_line  # noqa: E402
 from hot_warp.rotations import euler_xyz_from_quat, quat_from_euler_xyz, quat_from_rotvec, quat_mul, quat_normalize, quat_rotate  # noqa: E402
 
@@ -404,12 +406,18 @@ def case_apply_actions(c: Ctx) -> Case:
              rwq=c.w(S["ref_wrist_quat"], wp.quat), rfq=c.w(S["ref_finger_q"]), wtp=c.w(S["wrist_target_pos"], wp.vec3),
              wtq=c.w(S["wrist_target_quat"], wp.quat), jt=wp.zeros(n * m.coords, dtype=float, device=c.device))
 
+    ref = make_struct(ReferenceStruct, wrist_pos=W["rwp"], wrist_quat=W["rwq"], finger_target=W["rfq"])
+    sim = make_struct(PhysicsStruct, joint_q=W["joint_q"], joint_target_q=W["jt"])
+    ds = make_struct(DataStruct, actions=W["actions"], env_frame=W["env_frame"], env_last=W["env_last"], wrist_target_pos=W["wtp"],
+                     wrist_target_quat=W["wtq"])
+
     def inputs(open_loop=0, feedforward=0):
-        return [W["lower"], W["upper"], m.coords, m.dofs, ac.wrist_pos_scale, ac.wrist_rot_scale, open_loop, feedforward, 0.0,
-                W["actions"], W["joint_q"], W["env_frame"], W["env_last"], W["rwp"], W["rwq"], W["rfq"], W["wtp"], W["wtq"]]
+        ms = make_struct(ModelStruct, finger_lower=W["lower"], finger_upper=W["upper"], coords_per_world=m.coords, dofs_per_world=m.dofs,
+                         wrist_pos_scale=ac.wrist_pos_scale, wrist_rot_scale=ac.wrist_rot_scale, wrist_mode=feedforward, finger_residual=0.0)
+        return [ms, ref, sim, ds, open_loop]
 
     dim = (n, 6 + D)  # (world, dof), as kernels.action.apply_actions launches it
-    cmd = wp.launch(apply_actions_kernel, dim=dim, inputs=inputs(), outputs=[W["jt"]], device=c.device, record_cmd=True)
+    cmd = wp.launch(apply_actions_kernel, dim=dim, inputs=inputs(), device=c.device, record_cmd=True)
     T = dict(lower=c.t(m.lower), upper=c.t(m.upper), actions=c.t(S["actions"].reshape(n, -1)), joint_q=c.t(S["joint_q"]),
              env_frame=c.t(S["env_frame"]), env_last=c.t(S["env_last"]), rwp=c.t(S["ref_wrist_pos"]), rwq=c.t(S["ref_wrist_quat"]),
              rfq=c.t(S["ref_finger_q"]), wtp=c.t(S["wrist_target_pos"]), wtq=c.t(S["wrist_target_quat"]))
@@ -424,7 +432,7 @@ def case_apply_actions(c: Ctx) -> Case:
             W["wtp"].assign(S["wrist_target_pos"])
             W["wtq"].assign(S["wrist_target_quat"])
             W["jt"].fill_(-999.0)
-            wp.launch(apply_actions_kernel, dim=dim, inputs=inputs(ol, ff), outputs=[W["jt"]], device=c.device)
+            wp.launch(apply_actions_kernel, dim=dim, inputs=inputs(ol, ff), device=c.device)
             p, r, tgt = kt.apply_actions(*args(ol, ff))
             jt = W["jt"].numpy().reshape(n, m.coords)
             tag = ["policy", "feedforward", "open_loop"][ol * 2 + ff]
@@ -464,11 +472,19 @@ def case_compute_observations(c: Ctx, feature_major: bool = True) -> Case:
     W = {k: c.w(S[k], types.get(k)) for k in keys}
     obs = wp.zeros((O, n) if feature_major else (n, O), dtype=float, device=c.device)
     priv = wp.zeros((P, n) if feature_major else (n, P), dtype=float, device=c.device)
-    model_in = [m.bodies, m.coords, m.dofs, D, c.w(m.kp_body), c.w(m.kp_offset, wp.vec3), F, m.obj_body, c.w(m.obj_kp, wp.vec3), fps]
-    # the env's kernel: (world, item), as kernels.observations.compute_observations launches it; the twin: one per world
+    ms = make_struct(ModelStruct, bodies_per_world=m.bodies, coords_per_world=m.coords, dofs_per_world=m.dofs, num_fingers=D,
+                     kp_body=c.w(m.kp_body), kp_offset=c.w(m.kp_offset, wp.vec3), num_tips=F, obj_body=m.obj_body, fps=fps,
+                     obj_scale=W["obj_scale"], obj_mass=W["obj_mass"], obj_friction=W["obj_friction"])
+    ref = make_struct(ReferenceStruct, wrist_pos=W["ref_wrist_pos"], wrist_quat=W["ref_wrist_quat"], finger_target=W["ref_finger_q"],
+                      obj_pos=W["ref_obj_pos"], obj_quat=W["ref_obj_quat"], contact=W["ref_contact"])
+    ds = make_struct(DataStruct, tip_force=W["tip_force"], tip_contact=W["tip_contact"], env_frame=W["env_frame"], env_last=W["env_last"],
+                     env_phase=W["env_phase"], wrist_target_pos=W["wrist_target_pos"], wrist_target_quat=W["wrist_target_quat"],
+                     obs=obs, privileged=priv)
+    # the env's kernel: one thread per world, as kernels.observations.compute_observations launches it; the rows
+    # kernel: (world, item)
     dim = n if feature_major else (n, obs_items(D, m.num_kp, m.obj_body - 1, F, m.num_obj_kp))
-    cmd = wp.launch(kernel, dim=dim, inputs=model_in + [W[k] for k in keys], outputs=[obs, priv], device=c.device,
-                    record_cmd=True)
+    sim = make_struct(PhysicsStruct, body_q=W["body_q"], body_qd=W["body_qd"], joint_q=W["joint_q"], joint_qd=W["joint_qd"])
+    cmd = wp.launch(kernel, dim=dim, inputs=[ms, c.w(m.obj_kp, wp.vec3), ref, sim, ds], device=c.device, record_cmd=True)
     T = {k: c.t(S[k]) for k in keys}
     targs = (m.bodies, m.coords, m.dofs, D, c.t(m.kp_body), c.t(m.kp_offset), F, m.obj_body, c.t(m.obj_kp), fps) + tuple(T[k] for k in keys)
 
@@ -506,11 +522,18 @@ def case_compute_reward(c: Ctx) -> Case:
             wp.zeros(n, dtype=int, device=c.device)]
     scal = [float(rc.interact_boost), float(rc.interact_d0), float(tc.success_obj_pos), float(tc.success_hand),
             float(tc.success_obj_rot), float(tc.fail_obj_pos), float(tc.fail_hand)]
-    model = dict(bodies_per_world=m.bodies, coords_per_world=m.coords, num_fingers=D, kp_body=c.w(m.kp_body),
-                 kp_offset=c.w(m.kp_offset, wp.vec3), tip_count=F, obj_body=m.obj_body, obj_kp=c.w(m.obj_kp, wp.vec3), lam=c.w(lam),
-                 lam_p=c.w(S["lam_p"]), lam_r=c.w(S["lam_r"]), interact_boost=scal[0], interact_d0=scal[1], success_op=scal[2],
-                 success_h=scal[3], success_or=scal[4], fail_op=scal[5], fail_h=scal[6])
-    cmds = launch_reward(c.device, n, model, W, outs, record_cmd=True)
+    ms = make_struct(ModelStruct, num_envs=n, bodies_per_world=m.bodies, coords_per_world=m.coords, num_fingers=D, kp_body=c.w(m.kp_body),
+                     kp_offset=c.w(m.kp_offset, wp.vec3), num_tips=F, obj_body=m.obj_body, obj_scale=W["obj_scale"], reward_lambda=c.w(lam),
+                     interact_boost=scal[0], interact_d0=scal[1], success_op=scal[2], success_h=scal[3], success_or=scal[4],
+                     fail_op=scal[5], fail_h=scal[6])
+    ref = make_struct(ReferenceStruct, wrist_pos=W["ref_wrist_pos"], wrist_quat=W["ref_wrist_quat"], finger_q=W["ref_finger_q"],
+                      keypoints=W["ref_keypoints"], obj_pos=W["ref_obj_pos"], obj_quat=W["ref_obj_quat"], contact=W["ref_contact"])
+    ds = make_struct(DataStruct, tip_contact=W["tip_contact"], env_frame=W["env_frame"], lam_p=c.w(S["lam_p"]), lam_r=c.w(S["lam_r"]),
+                     kp_err=wp.empty((n, m.num_kp), dtype=wp.vec3, device=c.device),
+                     kp_dmin2=wp.empty((n, m.num_kp), dtype=float, device=c.device), reward=outs[0], reward_terms=outs[1],
+                     metrics=outs[2], frame_success=outs[3], failed=outs[4])
+    sim = make_struct(PhysicsStruct, body_q=W["body_q"], joint_q=W["joint_q"])
+    cmds = launch_reward(ms, ds, ref, sim, c.w(m.obj_kp, wp.vec3), record_cmd=True)
 
     def launch():
         for k in cmds:
@@ -560,8 +583,9 @@ def case_fingertip_contacts(c: Ctx) -> Case:
     tf = wp.zeros((n, F), dtype=wp.vec3, device=c.device)
     tcon = wp.zeros((n, F), dtype=int, device=c.device)
     hc = wp.zeros(n, dtype=int, device=c.device)
-    cmd = wp.launch(fingertip_contacts_kernel, dim=X["capacity"], inputs=[W["tip"], W["role"], W["world"], thr, W["count"], W["s0"],
-                                                                          W["s1"], W["force"]], outputs=[tf, tcon, hc], device=c.device,
+    ms = make_struct(ModelStruct, shape_tip=W["tip"], shape_role=W["role"], shape_world=W["world"], contact_force_threshold=thr)
+    ds = make_struct(DataStruct, tip_force=tf, tip_contact=tcon, hand_contact=hc)
+    cmd = wp.launch(fingertip_contacts_kernel, dim=X["capacity"], inputs=[ms, W["count"], W["s0"], W["s1"], W["force"], ds], device=c.device,
                     record_cmd=True)
 
     def stage():  # fingertip_contacts(env): zero the outputs, then the kernel over the whole contact buffer
@@ -621,9 +645,10 @@ def case_reset_worlds(c: Ctx) -> Case:
                   env_phase=np.full(n, 0.77, np.float32), lam_p=np.full(n, -1.0, np.float32), lam_r=np.full(n, -1.0, np.float32))
     types = dict(wrist_target_pos=wp.vec3, wrist_target_quat=wp.quat)
     OUT = {k: c.w(state0[k], types.get(k)) for k in kt.RESET_OUT}
-    R = dict(rwp=c.w(S["ref_wrist_pos"], wp.vec3), rwq=c.w(S["ref_wrist_quat"], wp.quat), rfq=c.w(S["ref_finger_q"]),
-             rop=c.w(S["ref_obj_pos"], wp.vec3), roq=c.w(S["ref_obj_quat"], wp.quat), rc=c.w(S["ref_contact"]))
     clip_arrays = [c.w(S["clip_cdf"]), c.w(S["clip_start"]), c.w(S["clip_len"]), c.w(S["clip_lam_p"]), c.w(S["clip_lam_r"])]
+    ref = make_struct(ReferenceStruct, wrist_pos=c.w(S["ref_wrist_pos"], wp.vec3), wrist_quat=c.w(S["ref_wrist_quat"], wp.quat),
+                      finger_q=c.w(S["ref_finger_q"]), obj_pos=c.w(S["ref_obj_pos"], wp.vec3), obj_quat=c.w(S["ref_obj_quat"], wp.quat),
+                      contact=c.w(S["ref_contact"]), clip_start=clip_arrays[1], clip_len=clip_arrays[2])
     wrist_amps = [S["clip_wrist_amp_pos"], S["clip_wrist_amp_rot"]]
     lower, upper = c.w(m.lower), c.w(m.upper)
     amps = [float(pc.amp_dof), float(pc.amp_dof_vel), float(pc.amp_obj_vel), float(pc.amp_obj_rot), float(pc.amp_obj_pos_free),
@@ -657,12 +682,17 @@ def case_reset_worlds(c: Ctx) -> Case:
         (world, finger) for the other worlds' fingers."""
         fc, ff, scale, prob = configure(kind)
         prob_w, scale_w, fc_w, ff_w = c.w(prob), c.w(np.array([scale], np.float32)), c.w(fc), c.w(ff)
-        wins = [m.coords, m.dofs, D, F, lower, upper, int(m.cfg.episode_length), fps, seed] + clip_arrays + [prob_w] + [c.w(a) for a in wrist_amps] + [
-            scale_w] + amps + [fc_w, ff_w, c.w(SUPPORT, wp.vec4), REST_CLEARANCE, c.w(obj_scale), mask_w, step_w] + [R[k] for k in ("rwp", "rwq", "rfq", "rop", "roq", "rc")]
-        fins = [m.coords, m.dofs, lower, upper, seed, prob_w, scale_w, fc_w, ff_w, mask_w, step_w, R["rfq"], OUT["env_clip"], OUT["env_frame"]]
-        cmds = [wp.launch(reset_worlds_kernel, dim=n, inputs=wins, outputs=[OUT[k] for k in kt.RESET_OUT], device=c.device, record_cmd=True),
-                wp.launch(reset_fingers_kernel, dim=(n, D), inputs=fins, outputs=[OUT["joint_q"], OUT["joint_qd"]], device=c.device,
-                          record_cmd=True)]
+        ms = make_struct(ModelStruct, coords_per_world=m.coords, dofs_per_world=m.dofs, num_fingers=D, num_tips=F, finger_lower=lower,
+                         finger_upper=upper, episode_length=int(m.cfg.episode_length), fps=fps, seed=seed, clip_lam_p=clip_arrays[3],
+                         clip_lam_r=clip_arrays[4], clip_perturb_prob=prob_w, clip_wrist_amp_pos=c.w(wrist_amps[0]),
+                         clip_wrist_amp_rot=c.w(wrist_amps[1]), obj_scale=c.w(obj_scale),
+                         **dict(zip(("amp_dof", "amp_dof_vel", "amp_obj_vel", "amp_obj_rot", "amp_obj_pos_free", "amp_obj_pos_contact"), amps)))
+        ds = make_struct(DataStruct, perturb_scale=scale_w, force_clip=fc_w, force_frame=ff_w, step_counter=step_w,
+                         **{k: a for k, a in OUT.items() if k not in ("joint_q", "joint_qd")})
+        sim = make_struct(PhysicsStruct, joint_q=OUT["joint_q"], joint_qd=OUT["joint_qd"])
+        cmds = [wp.launch(reset_worlds_kernel, dim=n, inputs=[ms, clip_arrays[0], c.w(SUPPORT, wp.vec4), ref, mask_w, sim, ds], device=c.device,
+                          record_cmd=True),
+                wp.launch(reset_fingers_kernel, dim=(n, D), inputs=[ms, ref, mask_w, sim, ds], device=c.device, record_cmd=True)]
 
         def cmd():
             for k in cmds:
@@ -770,12 +800,15 @@ def case_advance_and_terminate(c: Ctx) -> Case:
     reward[~np.isfinite(bq.reshape(n, -1)).all(1)] = np.nan
     sums0 = np.linspace(0.0, 1.0, NUM_CLIPS).astype(np.float32)
     cnts0 = np.arange(NUM_CLIPS).astype(np.float32)
-    ins = [m.bodies, m.coords, m.obj_body, int(tc.min_steps_before_fail), float(tc.max_body_speed), c.w(bq, wp.transform),
-           c.w(bqd, wp.spatial_vector), c.w(jq), c.w(jqd), m.dofs, c.w(S["failed"]), c.w(reward), c.w(S["env_frame"]), c.w(S["env_last"]),
-           c.w(S["env_step"]), c.w(S["env_clip"])]
     outs = [wp.zeros(n, dtype=int, device=c.device), wp.zeros(n, dtype=int, device=c.device), wp.zeros(n, dtype=int, device=c.device),
             wp.zeros(1, dtype=int, device=c.device), c.w(sums0), c.w(cnts0)]
-    cmd = wp.launch(advance_and_terminate_kernel, dim=n, inputs=ins, outputs=outs, device=c.device, record_cmd=True)
+    ms = make_struct(ModelStruct, bodies_per_world=m.bodies, coords_per_world=m.coords, dofs_per_world=m.dofs,
+                     min_steps_before_fail=int(tc.min_steps_before_fail), max_body_speed=float(tc.max_body_speed))
+    sim = make_struct(PhysicsStruct, body_q=c.w(bq, wp.transform), body_qd=c.w(bqd, wp.spatial_vector), joint_q=c.w(jq), joint_qd=c.w(jqd))
+    ds = make_struct(DataStruct, failed=c.w(S["failed"]), reward=c.w(reward), env_frame=c.w(S["env_frame"]), env_last=c.w(S["env_last"]),
+                     env_step=c.w(S["env_step"]), env_clip=c.w(S["env_clip"]),
+                     **dict(zip(("done", "time_out", "nonfinite", "nonfinite_count", "clip_reward_sum", "clip_reward_count"), outs)))
+    cmd = wp.launch(advance_and_terminate_kernel, dim=n, inputs=[ms, sim, ds], device=c.device, record_cmd=True)
     targs = (m.bodies, m.coords, int(tc.min_steps_before_fail), float(tc.max_body_speed), c.t(bq), c.t(bqd), c.t(jq), c.t(jqd), m.dofs,
              c.t(S["failed"]), c.t(reward), c.t(S["env_frame"]), c.t(S["env_last"]), c.t(S["env_step"]), c.t(S["env_clip"]),
              c.t(np.zeros(1, np.int32)), c.t(sums0), c.t(cnts0))
@@ -807,8 +840,8 @@ def case_advance_frame(c: Ctx) -> Case:
     wp, S, n = c.wp, c.S, c.S["n"]
     W = dict(frame=c.w(S["env_frame"]), step=c.w(S["env_step"]), last=c.w(S["env_last"]), first=c.w(S["env_first"]),
              phase=wp.zeros(n, dtype=float, device=c.device))
-    cmd = wp.launch(advance_frame_kernel, dim=n, inputs=[W["frame"], W["step"], W["last"], W["first"], W["phase"]], device=c.device,
-                    record_cmd=True)
+    ds = make_struct(DataStruct, env_frame=W["frame"], env_step=W["step"], env_last=W["last"], env_first=W["first"], env_phase=W["phase"])
+    cmd = wp.launch(advance_frame_kernel, dim=n, inputs=[ds], device=c.device, record_cmd=True)
     targs = (c.t(S["env_frame"]), c.t(S["env_step"]), c.t(S["env_last"]), c.t(S["env_first"]))
 
     def check():
@@ -826,11 +859,14 @@ def case_advance_frame(c: Ctx) -> Case:
     return Case("advance_frame", advance_frame_kernel, cmd.launch, check, kt.advance_frame, _call_with(targs), 28 * n, "16N + 12N", n, "the frame counter saturates at env_last under repeated launches")
 
 
-KERNEL_SYMBOLS = dict(apply_actions=("action", "apply_actions_kernel"), compute_observations=("observations", "compute_observations_kernel"),
-                      compute_observations_rows=("observations", "compute_observations_rows_kernel"),
-                      compute_reward=("reward", "compute_reward_kernel"), fingertip_contacts=("contacts", "fingertip_contacts_kernel"),
-                      reset_worlds=("reset", "reset_worlds_kernel"), advance_and_terminate=("reset", "advance_and_terminate_kernel"),
-                      advance_frame=("reset", "advance_frame_kernel"))
+KERNEL_SYMBOLS = dict(apply_actions=("hot_warp.kernels.action", "apply_actions_kernel"),
+                      compute_observations=("hot_warp.kernels.observations", "compute_observations_kernel"),
+                      compute_observations_rows=("bench.obs_rows", "compute_observations_rows_kernel"),
+                      compute_reward=("hot_warp.kernels.reward", "compute_reward_kernel"),
+                      fingertip_contacts=("hot_warp.kernels.contacts", "fingertip_contacts_kernel"),
+                      reset_worlds=("hot_warp.kernels.reset", "reset_worlds_kernel"),
+                      advance_and_terminate=("hot_warp.kernels.reset", "advance_and_terminate_kernel"),
+                      advance_frame=("hot_warp.kernels.reset", "advance_frame_kernel"))
 CASES = dict(apply_actions=case_apply_actions, compute_observations=case_compute_observations,
              compute_observations_rows=lambda c: case_compute_observations(c, feature_major=False), compute_reward=case_compute_reward,
              fingertip_contacts=case_fingertip_contacts, reset_worlds=case_reset_worlds, advance_and_terminate=case_advance_and_terminate,
@@ -1175,8 +1211,8 @@ def _run(args, argv) -> list[dict]:
         ctx = Ctx(wp, torch, device, tdev, model, scene, args.seed)
         for name in args.kernels:
             # compile apart: load the kernel's module before anything touches it (one compile per module)
-            mod_file, sym = KERNEL_SYMBOLS[name]
-            kobj = getattr(importlib.import_module(f"hot_warp.kernels.{mod_file}"), sym)
+            py_module, sym = KERNEL_SYMBOLS[name]
+            kobj = getattr(importlib.import_module(py_module), sym)
             mod_name = kobj.module.name
             if mod_name not in module_compile:
                 t0 = time.perf_counter()
