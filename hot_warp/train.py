@@ -34,10 +34,11 @@ import torch.distributed as dist
 
 from .anchor import AnchoredPPO
 from .cli import ArgumentParser, UserError, key_value, one_line, run_cli
-from .config import EnvConfig, RewardConfig, SolverConfig, from_dict, to_dict
+from .config import EnvConfig, RewardConfig, SkillOverride, SolverConfig, from_dict, to_dict
 from .env import TrackingEnv
 from .evaluation import evaluate_checkpoint, write_report
 from .hop.clips import ClipDataset
+from .hop.skills import SKILL_TABLE
 from .kernels.observations import OBS_MODES
 from .kernels.reward import TERM, TERM_GROUPS, TERM_NAMES
 from .policy import (
@@ -150,6 +151,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         f"(kernels/reward.py; default: {RewardConfig.contact_form})")
     p.add_argument("--reward-weight", action="append", default=[], metavar="KEY=VALUE",
                    help="override a numeric RewardConfig field, e.g. lam_p=40 (repeatable; hot_warp/config.py lists them)")
+    p.add_argument("--skill-override", action="append", default=[], metavar="SKILL.FIELD=VALUE",
+                   help="one skill's training term in place of its record's, e.g. regrasp.lam_p=100 (FIELD: "
+                        f"{', '.join(f.name for f in dataclasses.fields(SkillOverride))}; repeatable; "
+                        "EnvConfig.skill_overrides)")
     p.add_argument("--reward-off", action="append", default=[], metavar="TERM",
                    help="remove a reward term from the product (its λ = 0, so its factor is 1; the reward ablation): one of "
                         f"{', '.join(TERM_NAMES)}, or the paper's "
@@ -245,6 +250,25 @@ def _reward_weights(pairs: list[str]) -> dict[str, float]:
     return out
 
 
+def _skill_overrides(pairs: list[str]) -> dict[str, SkillOverride]:
+    """``SKILL.FIELD=VALUE`` pairs (``--skill-override``) as :class:`SkillOverride` entries; SystemExit on a bad one."""
+    fields = {f.name for f in dataclasses.fields(SkillOverride)}
+    out: dict[str, SkillOverride] = {}
+    for pair in pairs:
+        name, dot, rest = pair.partition(".")
+        if not dot or name not in SKILL_TABLE:
+            raise SystemExit(f"error: --skill-override {pair}: not SKILL.FIELD=VALUE with SKILL one of {', '.join(SKILL_TABLE)}")
+        key, text = key_value(rest, f"--skill-override {name}", fields)
+        try:
+            value = float(text)
+        except ValueError:
+            raise SystemExit(f"error: --skill-override {pair}: '{text}' is not a number") from None
+        if not value >= 0.0 or (key == "perturb_prob" and value > 1.0):
+            raise SystemExit(f"error: --skill-override {pair}: out of range (>= 0; a probability <= 1)")
+        setattr(out.setdefault(name, SkillOverride()), key, value)
+    return out
+
+
 def env_overrides(args: argparse.Namespace) -> dict:
     """The EnvConfig changes of the flags given (:data:`ENV_FLAGS`, ``--reward-weight``), nested as in config.json.
 
@@ -269,6 +293,8 @@ def env_overrides(args: argparse.Namespace) -> dict:
             node[path[-1]] = value
     if args.reward_off:
         out["reward"]["off"] = reward_off(args.reward_off)
+    if args.skill_override:
+        out["skill_overrides"] = _skill_overrides(args.skill_override)
     if args.no_augmentation:
         if args.scale_prob:
             raise SystemExit(f"error: --scale-prob {args.scale_prob} with --no-augmentation (which sets it to 0)")

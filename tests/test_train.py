@@ -580,6 +580,26 @@ def test_reward_weight_overrides_are_checked():
         _reward_weights(["lam_p"])
 
 
+def test_skill_overrides_are_checked_and_reach_the_skill_terms():
+    """--skill-override SKILL.FIELD=VALUE fills EnvConfig.skill_overrides, which skill_terms reads before the record;
+    a bad skill, field or value is named."""
+    from hot_warp.config import EnvConfig, SkillOverride, skill_terms
+    from hot_warp.policy import apply_overrides
+    from hot_warp.train import _skill_overrides
+
+    over = _skill_overrides(["regrasp.lam_p=100", "regrasp.perturb_prob=0.25", "rotate.lam_r=7"])
+    assert over == {"regrasp": SkillOverride(lam_p=100.0, perturb_prob=0.25), "rotate": SkillOverride(lam_r=7.0)}
+    cfg = apply_overrides(EnvConfig(), {"skill_overrides": over})
+    base = skill_terms(EnvConfig(), "regrasp")
+    terms = skill_terms(cfg, "regrasp")
+    assert (terms.lam_p, terms.lam_r, terms.perturb_prob) == (100.0, base.lam_r, 0.25)
+    assert skill_terms(cfg, "rotate").lam_r == 7.0 and skill_terms(cfg, "move") == skill_terms(EnvConfig(), "move")
+    for bad, message in (("juggle.lam_p=1", "SKILL one of .*regrasp"), ("regrasp.lam_q=1", "lam_p, lam_r, perturb_prob"),
+                         ("regrasp.lam_p=x", "'x' is not a number"), ("regrasp.perturb_prob=2", "out of range")):
+        with pytest.raises(SystemExit, match=message):
+            _skill_overrides([bad])
+
+
 def test_correlated_exploration_keeps_the_marginal_and_correlates_only_the_fingers():
     """AR(1) noise (hot_warp.exploration): each sample's unit noise is N(0, 1), lag-1 correlation exp(-1/K) on the
     dimensions from ``correlated_from`` on, none before; log_prob is the plain Gaussian's; a new batch size restarts."""
