@@ -35,17 +35,22 @@ META_SKILLS = ("grasp", "move", "place", "rotate", "catch", "throw", "regrasp", 
 """The paper's meta-skill table, in its order."""
 HANDS = {"mano": "MANO", "allegro": "Allegro", "shadow": "Shadow"}
 TEACHERS = {
-    ("mano", "grasp"): "runs/grasp_teacher_fast/model_295.pt",
+    ("mano", "grasp"): "runs/grasp_teacher_lift/model_236.pt",
     ("mano", "move"): None,
     ("mano", "place"): None,
+    ("mano", "rotate"): "runs/rotate_teacher_s29/model_239.pt",
 }
 """(hand, skill) -> checkpoint (relative to the repository) of the teachers trained so far; None where the teacher
 was trained on a GPU machine (README, Status) but its checkpoint is not in this tree."""
 NOTES = {
-    ("mano", "grasp"): "trained on an NVIDIA H200 in 138 s on HOP 0.2.0 clips, which end on the table: shown on a lifting 0.3.0 clip "
-                       "(bench/results/train_mano_bottle_grasp_fast.md)",
+    ("mano", "grasp"): "trained on an NVIDIA H200 for 237 PPO iterations in 230 s (8,192 worlds) on HOP 0.3.0 clips, which lift "
+                       "the bottle 0.15-0.25 m; eval bench/results/eval_mano_bottle_grasp_lift_h200.md: paper-protocol SR 53.6% "
+                       "vs Open-Loop 4.5% (squeezed) / 0.5% (paper's), frame SR 64.8% vs 46.4% / 43.0%",
     ("mano", "move"): "the GPU teacher of the README's Status table (NVIDIA H200); its checkpoint is not on this machine",
     ("mano", "place"): "the GPU teacher of the README's Status table (NVIDIA H100); its checkpoint is not on this machine",
+    ("mano", "rotate"): "trained on an NVIDIA H200 for 240 PPO iterations in 230 s (8,192 worlds) on HOP 0.3.0 clips; this short "
+                        "teacher does not beat Open-Loop yet: eval bench/results/eval_mano_bottle_rotate_h200.md gives "
+                        "paper-protocol SR 0% for it and both Open-Loops, frame SR 28.2% vs Open-Loop 28.7% (squeezed)",
 }
 GIF_LIMIT = 1 << 20
 """Largest GIF kept in the tree [bytes]."""
