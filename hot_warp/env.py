@@ -647,20 +647,25 @@ class TrackingEnv:
         self.reset_worlds(self.done)
         self.compute_observations()
 
+    def _uses_graph(self) -> bool:
+        """Whether a step replays a CUDA graph (an even substep count leaves ``state_0`` / ``state_1`` in place)."""
+        return self.cfg.use_cuda_graph and self.device.is_cuda and self.cfg.substeps % 2 == 0
+
     def _run(self, open_loop: bool) -> None:
-        use_graph = self.cfg.use_cuda_graph and self.device.is_cuda and self.cfg.substeps % 2 == 0
-        if not use_graph:
+        """One step: plainly, or by replaying its CUDA graph; a step without a graph yet runs plainly (compiling every
+        module) and then captures the graph without running it, so every call advances the worlds by one step."""
+        if not self._uses_graph():
             self._simulate(open_loop)
             return
         attr = "_graph_open_loop" if open_loop else "_graph"
         graph = getattr(self, attr)
-        if graph is None:
-            self._simulate(open_loop)  # warm up: compile every module before capture
-            with wp.ScopedCapture(device=self.device) as capture:
-                self._simulate(open_loop)
-            graph = capture.graph
-            setattr(self, attr, graph)
-        wp.capture_launch(graph)
+        if graph is not None:
+            wp.capture_launch(graph)
+            return
+        self._simulate(open_loop)
+        with wp.ScopedCapture(device=self.device) as capture:
+            self._simulate(open_loop)  # recorded, not run: the call above was this step
+        setattr(self, attr, capture.graph)
 
     # ---- clips made at run time (closed-loop recovery, hot_warp/recovery.py) ----------------------------
     def reserve_frames(self, count: int) -> int:

@@ -408,3 +408,71 @@ def test_the_two_open_loops_differ_exactly_in_the_finger_targets():
         env.set_open_loop_fingers("squeezed")
         env.step(open_loop=True)
     env.set_open_loop_fingers("target")
+
+
+class _FakeCapture:
+    """``wp.ScopedCapture`` stand-in on the CPU: records the launches made inside it instead of running them."""
+
+    recording = False
+
+    def __init__(self, device=None):
+        self.graph = "graph"
+
+    def __enter__(self):
+        _FakeCapture.recording = True
+        return self
+
+    def __exit__(self, *exc):
+        _FakeCapture.recording = False
+
+
+def test_every_graphed_step_advances_one_step(monkeypatch):
+    """The graphed step (CUDA) advances the worlds by exactly one step per call, on the call that captures its graph
+    too (plain run, then a capture that records without running) and after a recapture (``reserve_frames``)."""
+    env = TrackingEnv(EnvConfig(num_envs=2, device="cpu", perturb_scale=0.0), hover_clips())
+    runs = {"run": 0, "recorded": 0}
+    monkeypatch.setattr(env, "_uses_graph", lambda: True)
+
+    def simulate(open_loop):
+        runs["recorded" if _FakeCapture.recording else "run"] += 1
+
+    def replay(graph):
+        runs["run"] += 1
+
+    monkeypatch.setattr(env, "_simulate", simulate)
+    monkeypatch.setattr(wp, "ScopedCapture", _FakeCapture)
+    monkeypatch.setattr(wp, "capture_launch", replay)
+    for k in range(1, 4):
+        env.step(open_loop=True)
+        assert runs == {"run": k, "recorded": 1}
+    env.reserve_frames(4)  # new reference arrays: the next step captures again
+    env.step(open_loop=True)
+    env.step(open_loop=True)
+    assert runs == {"run": 5, "recorded": 2}
+
+
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="needs CUDA")
+def test_graphed_and_plain_steps_agree_on_cuda():
+    """A CUDA-graphed env and a plain one step alike, also after a world is switched onto frames made at run time."""
+    envs = [TrackingEnv(EnvConfig(num_envs=8, device="cuda:0", use_cuda_graph=g, perturb_scale=0.0), hover_clips())
+            for g in (True, False)]
+    keys = ("wrist_pos", "wrist_quat", "finger_q", "finger_target", "hand_keypoints", "obj_pos", "obj_quat", "contact")
+    for e in envs:
+        e.reset(clips=0, frames=0)
+
+    def steps(k):
+        for _ in range(k):
+            for e in envs:
+                e.torch["actions"].fill_(0.05)
+                e.step()
+        np.testing.assert_array_equal(envs[0].env_frame.numpy(), envs[1].env_frame.numpy())
+        np.testing.assert_allclose(envs[0].obs.numpy(), envs[1].obs.numpy(), atol=1e-4)
+
+    steps(4)
+    for e in envs:
+        first = e.reserve_frames(20)
+        clip = {k: np.asarray(e.ref.host[k][:20]) for k in keys}
+        clip["wrist_pos"] = clip["wrist_pos"] + 0.01
+        e.switch_reference([0, 1], first, e.write_frames(first, clip))
+    steps(4)
+    assert envs[0]._graph is not None
