@@ -225,6 +225,10 @@ class HotRunner(OnPolicyRunner):
         loaded = load_checkpoint(path, map_location or self.device)
         if "actor_state_dict" not in loaded or "iter" not in loaded:
             raise CheckpointError(f"{path}: not a training checkpoint (no actor_state_dict or iter)")
+        if "optimizer_state_dict" not in loaded and (load_cfg is None or load_cfg.get("optimizer")):
+            # a packed teacher (bench/gpu/teachers.sh, pack_teachers.py) keeps only the networks: Adam starts afresh
+            print(f"[hot_warp] {path}: no optimizer state in the checkpoint; the optimizer starts afresh", flush=True)
+            load_cfg = dict(load_cfg or dict.fromkeys(("actor", "critic", "iteration", "rnd"), True), optimizer=False)
         if self.alg.load(loaded, load_cfg, strict):
             self.current_learning_iteration = loaded["iter"]
         infos = loaded.get("infos")

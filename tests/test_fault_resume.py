@@ -66,3 +66,26 @@ def test_kill_9_then_resume_loses_at_most_one_save_interval(tmp_path):
     assert not [n for n in os.listdir(run) if n.endswith(".tmp")]  # a save cut short by the kill is cleaned up
     with open(os.path.join(run, "train_summary.json")) as f:
         assert json.loads(f.readlines()[-1])["iterations"] == end
+
+
+def test_resume_from_a_packed_teacher_without_optimizer_state(tmp_path, capsys):
+    """A checkpoint packed without its optimizer state (bench/gpu/teachers.sh) resumes: the networks and iteration
+    are the checkpoint's, the optimizer starts afresh, and the run says so."""
+    import torch
+
+    from hot_warp.train import main
+
+    data = str(tmp_path / "data")
+    _dataset(data, "train")
+    runs = str(tmp_path / "runs")
+    assert main(["--data", data, "--skills", "freemove", "--preset", "tiny", "--device", "cpu", "--max-iterations", "2",
+                 "--runs", runs, "--run-name", "packed", "--no-eval"]) == 0
+    run = os.path.join(runs, "packed")
+    saved = torch.load(os.path.join(run, "model_1.pt"), weights_only=True)
+    torch.save({k: v for k, v in saved.items() if k != "optimizer_state_dict"}, os.path.join(run, "model_1.pt"))
+    os.remove(os.path.join(run, "model_0.pt"))
+    capsys.readouterr()
+    assert main(["--resume", run, "--max-iterations", "1", "--no-eval"]) == 0
+    assert "no optimizer state in the checkpoint" in capsys.readouterr().out
+    resumed = torch.load(os.path.join(run, "model_2.pt"), weights_only=True)
+    assert resumed["iter"] == 2 and "optimizer_state_dict" in resumed
