@@ -19,7 +19,9 @@ while [ $# -gt 0 ] && [ "$1" != -- ]; do SKILLS+=("$1"); shift; done
 t0=$(date +%s)
 DATA=${DATA:-data/bottle_hard}
 LIST=$(IFS=,; echo "${SKILLS[*]}")
-DATA=$DATA SKILLS=$LIST CLIPS=${CLIPS:-$(( 1112 * ${#SKILLS[@]} ))} bash bench/gpu/data.sh
+N=${#SKILLS[@]}
+# env, not prefix assignments: a prefix SKILLS=... shadows the SKILLS array, which bash's set -u then reports unbound
+env DATA="$DATA" SKILLS="$LIST" CLIPS="${CLIPS:-$(( 1112 * N ))}" bash bench/gpu/data.sh
 EVAL_S=${EVAL_S:-130}
 LIMIT=$(( ${CALL_LIMIT:-575} - EVAL_S - 25 - ($(date +%s) - t0) ))
 mkdir -p runs "$OUT"
