@@ -476,3 +476,20 @@ def test_graphed_and_plain_steps_agree_on_cuda():
         e.switch_reference([0, 1], first, e.write_frames(first, clip))
     steps(4)
     assert envs[0]._graph is not None
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_clip_weights_steer_the_resets(device):
+    """set_clip_weights (adaptive sampling) takes effect at the next resets: a clip of weight 0 is never drawn."""
+    env = TrackingEnv(EnvConfig(num_envs=8, device=device, perturb_scale=0.0), hover_clips(num_clips=3))
+    for weights, only in (([0.0, 0.0, 1.0], 2), ([1.0, 0.0, 0.0], 0), ([0.0, 3.0, 0.0], 1)):
+        env.set_clip_weights(np.array(weights))
+        for _ in range(5):
+            env.reset()
+            assert env.torch["env_clip"].cpu().numpy().tolist() == [only] * 8
+    env.set_clip_weights(np.ones(3))
+    seen = set()
+    for _ in range(10):
+        env.reset()
+        seen.update(env.torch["env_clip"].cpu().numpy().tolist())
+    assert seen == {0, 1, 2}
