@@ -207,28 +207,45 @@ def test_urdf_round_trip(tmp_path):
     assert meta_mass == pytest.approx(0.3 + 6 * 0.02, rel=1e-4)
 
 
+def _rigid_fit(src, dst):
+    """(R [3, 3], t [3]) minimising |R src + t - dst| over matched points [N, 3] (Kabsch)."""
+    cs, cd = src.mean(0), dst.mean(0)
+    u, _, vt = np.linalg.svd((dst - cd).T @ (src - cs))
+    r = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
+    return r, cd - r @ cs
+
+
 def test_urdf_frames_match_newton_urdf_importer(tmp_path):
-    """Our imported spec's body poses equal Newton's own URDF import of the same file."""
+    """Our imported spec's body poses equal Newton's own URDF import of the same file, up to the derived
+    frames: one rigid turn of the whole hand about the root origin (the root's derived axes) and a constant
+    rotation per body (each body's derived axes), the same at every joint configuration."""
+    from hot_warp.rotations import quat_to_matrix
+
     urdf = write_urdf(tmp_path, mesh=None, world_link=False)
     spec = load_hand_spec(urdf, "testhand")
     b = newton.ModelBuilder()
     b.add_urdf(urdf, floating=False, enable_self_collisions=False)
     model = b.finalize(device="cpu")
     rng = np.random.default_rng(3)
-    q_named = {n: rng.uniform(*LIMITS[n]) for n in DOF_NAMES}
-    q = np.zeros(model.joint_coord_count)
-    for j, label in enumerate(model.joint_label):
-        name = label.rsplit("/", 1)[-1]
-        if name in q_named:
-            q[model.joint_q_start.numpy()[j]] = q_named[name]
-    body_q = _newton_fk(model, q)
-    ref = {lbl.rsplit("/", 1)[-1]: body_q[i] for i, lbl in enumerate(model.body_label)}
-    qf = np.array([q_named[d.name] for d in spec.finger_dofs])
-    pos, quat = forward_kinematics(spec, np.zeros(3), np.array([0.0, 0, 0, 1]), qf)
-    for i, bd in enumerate(spec.bodies):
-        urdf_name = bd.name.replace("_link", ".link")
-        assert np.abs(ref[urdf_name][:3] - pos[i]).max() < 1e-5, bd.name
-        assert abs(np.dot(ref[urdf_name][3:], quat[i])) > 1 - 1e-5, bd.name
+    offsets = []
+    for _ in range(2):
+        q_named = {n: rng.uniform(*LIMITS[n]) for n in DOF_NAMES}
+        q = np.zeros(model.joint_coord_count)
+        for j, label in enumerate(model.joint_label):
+            name = label.rsplit("/", 1)[-1]
+            if name in q_named:
+                q[model.joint_q_start.numpy()[j]] = q_named[name]
+        body_q = _newton_fk(model, q)
+        ref = {lbl.rsplit("/", 1)[-1]: body_q[i].astype(np.float64) for i, lbl in enumerate(model.body_label)}
+        qf = np.array([q_named[d.name] for d in spec.finger_dofs])
+        pos, quat = forward_kinematics(spec, np.zeros(3), np.array([0.0, 0, 0, 1]), qf)
+        names = [bd.name.replace("_link", ".link") for bd in spec.bodies]
+        ref_pos = np.array([ref[n][:3] for n in names])
+        r, t = _rigid_fit(pos, ref_pos)
+        assert np.abs(t).max() < 1e-5  # the root origin is the file's
+        assert np.abs(pos @ r.T + t - ref_pos).max() < 1e-5
+        offsets.append([quat_to_matrix(ref[n][3:]).T @ r @ quat_to_matrix(quat[i]) for i, n in enumerate(names)])
+    np.testing.assert_allclose(offsets[0], offsets[1], atol=1e-5)
 
 
 def test_urdf_missing_mesh_uses_link_length(tmp_path):
@@ -268,10 +285,10 @@ def test_mjcf_round_trip_and_frames(tmp_path):
     palm = m.body("palm").id
     p0, r0 = d.xpos[palm].copy(), d.xmat[palm].reshape(3, 3).copy()
     pos, _ = forward_kinematics(spec, np.zeros(3), np.array([0.0, 0, 0, 1]), np.array(qf))
-    for i, bd in enumerate(spec.bodies[1:], start=1):
-        bid = m.body(bd.name).id
-        anchor = d.xanchor[m.body_jntadr[bid]]
-        assert np.abs(r0.T @ (anchor - p0) - pos[i]).max() < 1e-6, bd.name
+    anchors = np.array([r0.T @ (d.xanchor[m.body_jntadr[m.body(bd.name).id]] - p0) for bd in spec.bodies[1:]])
+    r, t = _rigid_fit(pos[1:], anchors)  # the root's derived axes turn the whole hand about its origin
+    assert np.abs(t).max() < 1e-6
+    assert np.abs(pos[1:] @ r.T + t - anchors).max() < 1e-6
 
 
 def test_mjcf_without_worldbody(tmp_path):
@@ -306,7 +323,11 @@ def test_usd_reimport_of_mano_hand(tmp_path):
     q = np.random.default_rng(2).uniform([d.lower for d in mano.finger_dofs], [d.upper for d in mano.finger_dofs])
     a, _ = forward_kinematics(mano, np.zeros(3), np.array([0.0, 0, 0, 1]), q)
     b, _ = forward_kinematics(spec, np.zeros(3), np.array([0.0, 0, 0, 1]), q)
-    assert np.abs(a - b).max() < 1e-6
+    # MANO is in hot_warp's convention already: the derived root axes differ from its own (x along wrist ->
+    # middle1) only by the mean finger direction's few degrees
+    r, t = _rigid_fit(b, a)
+    assert np.abs(t).max() < 1e-6 and np.abs(b @ r.T + t - a).max() < 1e-6
+    assert math.degrees(math.acos(min(1.0, (np.trace(r) - 1.0) / 2.0))) < 5.0
     out = import_hand(usd, "mano_again", out_dir=str(tmp_path / "out"))
     _check_round_trip(out, 45, {})
 
@@ -508,3 +529,129 @@ def test_bad_inputs(tmp_path, case, match):
     msg = str(e.value)
     assert path in msg and "\n" not in msg
     assert not out.exists() or not os.listdir(out), "nothing may be written for a bad input"
+
+
+# ---- frame conventions: a built-in hand written with rotated link frames ------------------------------------------
+def _origin(p, m) -> str:
+    from scipy.spatial.transform import Rotation
+
+    return f'<origin xyz="{_v(p)}" rpy="{_v(Rotation.from_matrix(m).as_euler("xyz"))}"/>'
+
+
+def write_links_urdf(links, density: float, path) -> str:
+    """A tree of one-DoF links (:class:`LinkDesc`, in its own frames) as URDF: boxes, capsules, spheres, masses
+    from ``density`` [kg/m³], revolute joints with the links' limits and efforts."""
+    from hot_warp.assets.import_hand import collider_volume
+    from hot_warp.rotations import quat_to_matrix
+
+    parts = ['<?xml version="1.0"?>', '<robot name="rotated">']
+    for lk in links:
+        geo = []
+        for c in lk.capsules:
+            p0, p1 = np.asarray(c.p0), np.asarray(c.p1)
+            length = float(np.linalg.norm(p1 - p0))
+            if length < 1e-9:
+                geo.append(f'<collision>{_origin(p0, np.eye(3))}<geometry><sphere radius="{c.radius}"/></geometry></collision>')
+                continue
+            z = (p1 - p0) / length
+            x = np.cross((1.0, 0.0, 0.0) if abs(z[0]) < 0.9 else (0.0, 1.0, 0.0), z)
+            x /= np.linalg.norm(x)
+            rot = np.stack([x, np.cross(z, x), z], axis=1)
+            geo.append(f'<collision>{_origin(0.5 * (p0 + p1), rot)}<geometry><capsule radius="{c.radius}" length="{length}"/></geometry></collision>')
+        for b in lk.boxes:
+            size = _v(2.0 * np.asarray(b.half_extents))
+            geo.append(f'<collision>{_origin(b.center, quat_to_matrix(np.asarray(b.quat)))}<geometry><box size="{size}"/></geometry></collision>')
+        mass = density * collider_volume(lk.capsules, lk.boxes)
+        parts.append(f'<link name="{lk.name}"><inertial><mass value="{mass:.12g}"/></inertial>{"".join(geo)}</link>')
+    for lk in links[1:]:
+        (d,) = lk.dofs
+        parts.append(
+            f'<joint name="{d.name}" type="revolute">{_origin(lk.pos, quat_to_matrix(np.asarray(lk.quat)))}'
+            f'<parent link="{lk.parent}"/><child link="{lk.name}"/><axis xyz="{_v(d.axis)}"/>'
+            f'<limit lower="{d.lower!r}" upper="{d.upper!r}" effort="{d.effort}" velocity="5"/></joint>'
+        )
+    parts.append("</robot>")
+    path.write_text("\n".join(parts))
+    return str(path)
+
+
+def rotated_allegro_urdf(tmp_path, seed: int = 0, negate=("joint_2",)) -> str:
+    """The built-in Allegro's URDF-frame tree with every link frame turned by a random rotation (joint origins,
+    axes and colliders compensated: the same kinematics and geometry) and the DoF in ``negate`` written with
+    their axis and limits negated (the same joint, positive extending), as URDF."""
+    import dataclasses
+
+    from scipy.spatial.transform import Rotation
+
+    from hot_warp.assets.allegro_hand import allegro_links, build_allegro_spec
+    from hot_warp.assets.import_hand import reframe_links
+
+    links = allegro_links()
+    rng = np.random.default_rng(seed)
+    turned = reframe_links(links, {lk.name: Rotation.random(random_state=rng).as_matrix() for lk in links})
+    for lk in turned:
+        lk.dofs = [dataclasses.replace(d, axis=tuple(-a for a in d.axis), lower=-d.upper, upper=-d.lower) if d.name in negate else d
+                   for d in lk.dofs]
+    return write_links_urdf(turned, build_allegro_spec().density, tmp_path / "rotated_allegro.urdf")
+
+
+def test_rotated_allegro_import_derives_builtin_conventions(tmp_path):
+    """An Allegro URDF whose link frames follow no convention imports into the built-in Allegro's frames: the
+    same palm normal and finger direction, body axes (x bone, y flexion, z dorsal; the thumb base, whose one
+    joint is neither about its bone nor across it, takes x along its bone), fingertip keypoints, flexion DoF,
+    palm reference and fingertip contact candidates, in the world frame at random joint angles."""
+    torch = pytest.importorskip("torch")
+    from hot_warp.assets.allegro_hand import ROOT_OFFSET, URDF_TO_HAND, build_allegro_spec
+    from hot_warp.assets.hand_spec import flexion_mask
+    from hot_warp.hop.grasp_synthesis import TorchHand, _palm_reference
+    from hot_warp.rotations import quat_to_matrix
+
+    report: list[str] = []
+    imp = load_hand_spec(rotated_allegro_urdf(tmp_path), "rotated_allegro", report=report)
+    ref = build_allegro_spec()
+    assert any(line.startswith("palm normal") for line in report) and any("sign flipped" in line and "joint_2" in line for line in report)
+    assert [b.name for b in imp.bodies] == [b.name for b in ref.bodies]
+    assert [(d.name, round(d.lower, 9), round(d.upper, 9)) for d in imp.finger_dofs] == [(d.name, round(d.lower, 9), round(d.upper, 9)) for d in ref.finger_dofs]
+    np.testing.assert_array_equal(flexion_mask(imp), flexion_mask(ref))
+    q = np.random.default_rng(1).uniform([d.lower for d in ref.finger_dofs], [d.upper for d in ref.finger_dofs])
+    ident = np.array([0.0, 0.0, 0.0, 1.0])
+    pi, qi = forward_kinematics(imp, np.zeros(3), ident, q)
+    pr, qr = forward_kinematics(ref, np.zeros(3), ident, q)
+    r, t = _rigid_fit(pi[1:], pr[1:])  # imported root frame -> built-in root frame, from the joint centres
+    assert math.degrees(math.acos(min(1.0, (np.trace(r) - 1.0) / 2.0))) < 0.01  # palm normal and finger direction
+    np.testing.assert_allclose(t, URDF_TO_HAND.T @ -np.asarray(ROOT_OFFSET), atol=1e-7)  # root origin: the file's
+    np.testing.assert_allclose(pi[1:] @ r.T + t, pr[1:], atol=1e-7)
+    for i, b in enumerate(imp.bodies):
+        if b.name != "thumb_base":
+            np.testing.assert_allclose(r @ quat_to_matrix(qi[i]), quat_to_matrix(qr[i]), atol=1e-6, err_msg=b.name)
+    kpi = keypoint_positions(imp, np.zeros(3), ident, q) @ r.T + t
+    kpr = keypoint_positions(ref, np.zeros(3), ident, q)
+    names_i, names_r = [k.name for k in imp.keypoints], [k.name for k in ref.keypoints]
+    for f in ("index", "middle", "ring", "thumb"):
+        np.testing.assert_allclose(kpi[names_i.index(f"{f}_distal_tip")], kpr[names_r.index(f"{f}_tip")], atol=1e-7)
+    np.testing.assert_allclose(r @ _palm_reference(imp) + t, _palm_reference(ref), atol=1e-7)
+    # the fingertip bodies' contact candidates, in the world at q
+    tq = torch.as_tensor(q[None])
+    cands = []
+    for spec, rot, shift in ((imp, r, t), (ref, np.eye(3), np.zeros(3))):
+        hand = TorchHand(spec, "cpu", torch.float64)
+        bp, br = hand.forward_kinematics(torch.zeros(1, 3, dtype=torch.float64), torch.eye(3, dtype=torch.float64)[None], tq)
+        pts = hand.points_on_bodies(bp, br, hand.cand_body, hand.cand_local)[0].numpy() @ rot.T + shift
+        tips = np.isin(hand.cand_body.numpy(), [i for i, b in enumerate(spec.bodies) if b.name.endswith("_distal")])
+        cands.append(np.array(sorted(map(tuple, np.round(pts[tips], 6)))))
+    assert len(cands[0]) == len(cands[1]) > 0
+    np.testing.assert_allclose(cands[0], cands[1], atol=2e-6)
+
+
+def test_import_palm_normal_option(tmp_path):
+    """``palm_normal`` replaces the derived palm normal and is checked against the finger direction."""
+    urdf = write_urdf(tmp_path, mesh=None)
+    derived = load_hand_spec(urdf, "testhand")
+    report: list[str] = []
+    given = load_hand_spec(urdf, "testhand", palm_normal=(0.222, -0.192, 0.956), report=report)
+    assert any("as given" in line for line in report)
+    pd, _ = forward_kinematics(derived, np.zeros(3), np.array([0.0, 0, 0, 1]), np.zeros(derived.num_finger_dofs))
+    pg, _ = forward_kinematics(given, np.zeros(3), np.array([0.0, 0, 0, 1]), np.zeros(given.num_finger_dofs))
+    assert np.abs(pd - pg).max() < 2e-3  # the derived normal, to three decimals
+    with pytest.raises(AssetError, match="within 45 deg of the finger direction"):
+        load_hand_spec(urdf, "testhand", palm_normal=(1.0, 0.5, 0.0))

@@ -3,7 +3,7 @@
 Usage:
     python -m hot_warp.assets build [--out DIR] [--only mano,bottle,...]
     python -m hot_warp.assets list [--root DIR]
-    python -m hot_warp.assets import-hand PATH --name NAME [--mano MANO_RIGHT.pkl] [--out DIR]
+    python -m hot_warp.assets import-hand PATH --name NAME [--mano MANO_RIGHT.pkl] [--out DIR] [--palm-normal X,Y,Z]
     python -m hot_warp.assets import-object PATH --name NAME [--scale S] [--density RHO | --mass M] [--out DIR]
 """
 
@@ -83,6 +83,8 @@ def _run(argv: list[str]) -> int:
     p.add_argument("--name", required=True, help="asset name")
     p.add_argument("--mano", default=None, help="user-supplied MANO_RIGHT.pkl (builds the 45-DoF MANO hand)")
     p.add_argument("--out", default=os.path.join(ASSETS_DIR, "hands"), help="output dir (default: %(default)s)")
+    p.add_argument("--palm-normal", default=None, metavar="X,Y,Z",
+                   help="direction out of the palm in the file's root link frame (default: derived from the fingers' curl)")
     p = sub.add_parser("import-object", help="import an object mesh (.obj .stl .glb .ply .usd[a])")
     p.add_argument("path", help="mesh file")
     p.add_argument("--name", required=True, help="asset name")
@@ -105,7 +107,19 @@ def _run(argv: list[str]) -> int:
 
         if args.path is None and args.mano is None:
             raise AssetError("import-hand: give a hand file PATH or --mano MANO_RIGHT.pkl")
-        print(import_hand(args.path, args.name, args.out, mano=args.mano))
+        palm = None
+        if args.palm_normal is not None:
+            try:
+                palm = [float(v) for v in args.palm_normal.split(",")]
+            except ValueError:
+                palm = []
+            if len(palm) != 3 or not any(palm):
+                raise AssetError(f"import-hand: --palm-normal '{args.palm_normal}' is not three numbers X,Y,Z (not all zero)")
+        report: list[str] = []
+        usd = import_hand(args.path, args.name, args.out, mano=args.mano, palm_normal=palm, report=report)
+        for line in report:
+            print(f"derived {line}")
+        print(usd)
     elif args.cmd == "import-object":
         from .import_object import import_object  # noqa: PLC0415  (trimesh, pxr: --help stays fast)
 

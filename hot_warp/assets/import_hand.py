@@ -10,9 +10,14 @@ Rules (the same for every format):
 * **Root.** The root link of the tree becomes the hand's root body (wrist/palm). Whatever attaches it to the
   world in the file (nothing, a fixed joint, a floating/free joint) is replaced by hot_warp's 6-DoF wrist. A
   colliderless URDF ``world`` link attached to the hand by a floating or fixed joint is dropped.
-* **Frames.** Each moving link's body frame is the file's link frame (URDF: the joint frame; MJCF: the body
-  frame moved to the joint anchor; USD: the body frame moved to the joint's ``localPos1``). The joint origin
-  is folded into ``origin_pos``/``origin_quat`` and every joint axis is expressed in the child body frame.
+* **Frames.** Each link's origin is the file's link origin (URDF: the joint frame; MJCF: the body frame moved
+  to the joint anchor; USD: the body frame moved to the joint's ``localPos1``); its axes are turned into
+  hot_warp's convention (root: x to the fingers, -z the palm normal; fingers: x along the bone, y the flexion
+  axis, z dorsal), derived from the kinematics and colliders by
+  :func:`~hot_warp.assets.hand_frames.derive_hand_frames` (``palm_normal`` overrides the palm normal; a
+  flexion DoF whose range's long side is negative has its sign flipped). The joint origin is folded into
+  ``origin_pos``/``origin_quat`` and every joint axis is expressed in the child body frame. The derived items
+  are listed in ``spec.notes`` (``derived ...``) and in ``report``.
 * **Fixed joints** merge the child into its parent (colliders and mass carried over, transformed).
 * **Joints.** One :class:`BodySpec` per moving link. URDF revolute/continuous joints are 1 DoF; an MJCF body
   with several hinges at one anchor becomes one body with 2–3 DoF when the axes are orthonormal (and
@@ -36,8 +41,8 @@ Rules (the same for every format):
   :data:`DEFAULT_EFFORT`. Armature from the file (MJCF ``armature``, USD ``newton:armature``) or
   :data:`DEFAULT_ARMATURE`.
 * **Fingertips** are the leaf bodies. **Keypoints**: ``wrist`` at the root origin, one per moving body at its
-  joint origin (named after the body), and ``<tip>_tip`` at each fingertip's farthest collider point along
-  its link. Body names are made valid USD identifiers (``link_0.0`` → ``link_0_0``); DoF names keep the
+  joint origin (named after the body), and ``<tip>_tip`` at each fingertip's collider point farthest along
+  its bone (+x). Body names are made valid USD identifiers (``link_0.0`` → ``link_0_0``); DoF names keep the
   file's joint names. No MANO keypoint map is guessed (``mano_keypoint_map`` is ``None``).
 
 Bad input raises :class:`~hot_warp.assets.errors.AssetError` whose one-line message names the file and the
@@ -73,6 +78,7 @@ from .hand_spec import (
     capsule_mass_properties,
     box_mass_properties,
 )
+from .hand_frames import derive_hand_frames, support_point
 from .hand_usd import write_hand_usd
 from .mano_pkl import build_mano_from_pkl
 
@@ -171,30 +177,37 @@ def reframe_links(links: list[LinkDesc], frame, root_offset=(0.0, 0.0, 0.0)) -> 
     """Re-express a tree in new body frames: every link frame is rotated by ``frame``, the root's is moved too.
 
     The new frame of each link is the old one rotated by ``frame`` (columns: the new x/y/z axes in the old
-    link frame); the root's new origin is ``root_offset`` [m] in the old root frame. Kinematics and joint
-    angles are unchanged (axes are re-expressed), so joint values keep their meaning.
+    link frame), one rotation for every link or a dict link name -> rotation; the root's new origin is
+    ``root_offset`` [m] in the old root frame. Kinematics and joint angles are unchanged (axes are
+    re-expressed), so joint values keep their meaning.
 
     Args:
         links: the tree, parents before children.
-        frame: rotation [3, 3] (right-handed).
+        frame: rotation [3, 3] (right-handed), or a dict of them with an entry for every link.
         root_offset: new root origin in the old root frame [m].
 
     Returns:
         New links (the inputs are not modified).
     """
-    a = np.asarray(frame, dtype=np.float64)
-    if not np.allclose(a.T @ a, np.eye(3), atol=1e-9) or np.linalg.det(a) < 0:
-        raise ValueError("reframe_links: frame is not a rotation")
+    frames = frame if isinstance(frame, dict) else {lk.name: frame for lk in links}
+    mats = {}
+    for lk in links:
+        a = np.asarray(frames[lk.name], dtype=np.float64)
+        if not np.allclose(a.T @ a, np.eye(3), atol=1e-9) or np.linalg.det(a) < 0:
+            raise ValueError(f"reframe_links: frame of '{lk.name}' is not a rotation")
+        mats[lk.name] = a
     o = np.asarray(root_offset, dtype=np.float64)
     root = next(lk.name for lk in links if lk.parent is None)
     out = []
     for lk in links:
+        a = mats[lk.name]
         shift = o if lk.parent is None else np.zeros(3)
         pshift = o if lk.parent == root else np.zeros(3)
         new = copy.deepcopy(lk)
         if lk.parent is not None:
-            new.pos = _tup(a.T @ (np.asarray(lk.pos) - pshift))
-            new.quat = _quat(a.T @ _mat(lk.quat) @ a)
+            ap = mats[lk.parent]
+            new.pos = _tup(ap.T @ (np.asarray(lk.pos) - pshift))
+            new.quat = _quat(ap.T @ _mat(lk.quat) @ a)
         new.dofs = [dataclasses.replace(d, axis=_tup(a.T @ np.asarray(d.axis, dtype=np.float64))) for d in lk.dofs]
         new.capsules = [transform_capsule(c, -a.T @ shift, a.T) for c in lk.capsules]
         new.boxes = [transform_box(b, -a.T @ shift, a.T) for b in lk.boxes]
@@ -224,24 +237,6 @@ def default_gains(effort: float | None) -> tuple[float, float, float]:
     eff = float(effort) if effort is not None and effort > 0 else DEFAULT_EFFORT
     ke = KE_PER_EFFORT * eff
     return ke, ke * KD_PER_KE, eff
-
-
-def support_point(capsules: list[Capsule], boxes: list[Box], direction) -> np.ndarray:
-    """The collider point farthest along ``direction`` (body frame) [m]."""
-    d = np.asarray(direction, dtype=np.float64)
-    d = d / np.linalg.norm(d)
-    best, best_s = None, -np.inf
-    for c in capsules:
-        for e in (np.asarray(c.p0), np.asarray(c.p1)):
-            pt = e + c.radius * d
-            if pt @ d > best_s:
-                best, best_s = pt, pt @ d
-    for b in boxes:
-        r = _mat(b.quat)
-        pt = np.asarray(b.center) + r @ (np.sign(r.T @ d) * np.asarray(b.half_extents))
-        if pt @ d > best_s:
-            best, best_s = pt, pt @ d
-    return best
 
 
 def collider_volume(capsules: list[Capsule], boxes: list[Box]) -> float:
@@ -389,7 +384,8 @@ def _identifier(name: str, used: set[str]) -> str:
     return _unique(base, used)
 
 
-def assemble_spec(path: str, name: str, links: list[LinkDesc], *, source: str, notes: list[str] | None = None) -> HandSpec:
+def assemble_spec(path: str, name: str, links: list[LinkDesc], *, source: str, notes: list[str] | None = None,
+                  palm_normal=None, report: list[str] | None = None) -> HandSpec:
     """Turn a parsed tree into a validated :class:`HandSpec` (see the module doc for the rules).
 
     Args:
@@ -398,6 +394,9 @@ def assemble_spec(path: str, name: str, links: list[LinkDesc], *, source: str, n
         links: the tree in the file's frames, any order; fixed links allowed.
         source: provenance string for ``spec.source``.
         notes: notes gathered while parsing (extended here).
+        palm_normal: optional direction out of the palm [3] in the file's root frame
+            (:func:`~hot_warp.assets.hand_frames.derive_hand_frames`; default: derived).
+        report: if given, extended with one line per derived convention item.
 
     Returns:
         The spec (validated).
@@ -425,6 +424,17 @@ def assemble_spec(path: str, name: str, links: list[LinkDesc], *, source: str, n
     if placeholders:
         notes.append(f"links without colliders got a {PLACEHOLDER_RADIUS * 1000:.0f} mm sphere: {', '.join(placeholders)}")
     density = total_mass / massed_volume if total_mass > 0 and massed_volume > 0 else 1000.0
+    derived = derive_hand_frames(merged, palm_normal, path)
+    flip = set(derived.flipped)
+    for lk in merged:
+        lk.dofs = [dataclasses.replace(d, axis=_tup(-np.asarray(d.axis)), lower=-d.upper, upper=-d.lower) if d.name in flip else d
+                   for d in lk.dofs]
+    merged = reframe_links(merged, derived.frames)
+    for lk in merged[1:]:  # capsules run proximal -> distal (p1 is the fingertip cap)
+        lk.capsules = [Capsule(c.p1, c.p0, c.radius) if c.p1[0] < c.p0[0] else c for c in lk.capsules]
+    notes += [f"derived {line}" for line in derived.report]
+    if report is not None:
+        report.extend(derived.report)
 
     used: set[str] = set()
     ident = {lk.name: _identifier(lk.name, used) for lk in merged}
@@ -445,14 +455,7 @@ def assemble_spec(path: str, name: str, links: list[LinkDesc], *, source: str, n
     for lk in merged:
         if lk.name not in tips:
             continue
-        centres = [0.5 * (np.asarray(c.p0) + np.asarray(c.p1)) for c in lk.capsules] + [np.asarray(b.center) for b in lk.boxes]
-        centroid = np.mean(centres, axis=0)
-        d = centroid
-        if np.linalg.norm(d) < 1e-3:
-            d = _mat(lk.quat).T @ np.asarray(lk.pos, dtype=np.float64)
-        if np.linalg.norm(d) < 1e-9:
-            d = np.array([0.0, 0.0, 1.0])
-        tip = support_point(lk.capsules, lk.boxes, d)
+        tip = support_point(lk.capsules, lk.boxes, (1.0, 0.0, 0.0))  # +x: along the bone
         keypoints.append(Keypoint(_unique(f"{lk.name}_tip", kp_used), lk.name, _tup(tip)))
     spec = HandSpec(
         name=name,
@@ -1204,7 +1207,7 @@ def _read_xml(path: str):
         raise _err(path, f"cannot read: {e.strerror or e}") from None
 
 
-def load_hand_spec(path: str, name: str, mano: str | None = None) -> HandSpec:
+def load_hand_spec(path: str, name: str, mano: str | None = None, *, palm_normal=None, report: list[str] | None = None) -> HandSpec:
     """Parse a hand file into a validated :class:`HandSpec` without writing anything.
 
     Args:
@@ -1214,6 +1217,9 @@ def load_hand_spec(path: str, name: str, mano: str | None = None) -> HandSpec:
         name: the hand's name (a USD identifier: letters, digits and ``_``).
         mano: path of a user-supplied ``MANO_RIGHT.pkl``; routes to
             :func:`hot_warp.assets.mano_pkl.build_mano_from_pkl`.
+        palm_normal: optional direction out of the palm [3] in the file's root frame (default: derived).
+        report: if given, extended with one line per derived convention item (not for MANO pickles, which
+            are built in hot_warp's convention).
 
     Returns:
         The spec.
@@ -1251,10 +1257,11 @@ def load_hand_spec(path: str, name: str, mano: str | None = None) -> HandSpec:
     else:
         known = ", ".join(URDF_EXTENSIONS + MJCF_EXTENSIONS + USD_EXTENSIONS + PKL_EXTENSIONS)
         raise _err(path, f"unknown extension '{ext or '(none)'}' (expected one of {known})")
-    return assemble_spec(path, name, links, source=source, notes=notes)
+    return assemble_spec(path, name, links, source=source, notes=notes, palm_normal=palm_normal, report=report)
 
 
-def import_hand(path: str | None, name: str, out_dir: str | None = None, mano: str | None = None) -> str:
+def import_hand(path: str | None, name: str, out_dir: str | None = None, mano: str | None = None, *,
+                palm_normal=None, report: list[str] | None = None) -> str:
     """Import a hand file and write it as ``<out_dir>/<name>.usda`` + ``<name>.json``.
 
     Args:
@@ -1262,6 +1269,8 @@ def import_hand(path: str | None, name: str, out_dir: str | None = None, mano: s
         name: the hand's name (a USD identifier).
         out_dir: output directory; default ``hot_warp.constants.ASSETS_DIR + "/hands"``.
         mano: a user-supplied ``MANO_RIGHT.pkl`` (then ``path`` is ignored).
+        palm_normal: optional direction out of the palm [3] in the file's root frame (default: derived).
+        report: if given, extended with one line per derived convention item.
 
     Returns:
         The written USD path.
@@ -1269,7 +1278,7 @@ def import_hand(path: str | None, name: str, out_dir: str | None = None, mano: s
     Raises:
         AssetError: bad input; nothing is written.
     """
-    spec = load_hand_spec(path, name, mano=mano)
+    spec = load_hand_spec(path, name, mano=mano, palm_normal=palm_normal, report=report)
     out_dir = out_dir if out_dir is not None else os.path.join(ASSETS_DIR, "hands")
     try:
         return write_hand_usd(spec, out_dir)
