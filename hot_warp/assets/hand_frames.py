@@ -161,16 +161,10 @@ def derive_hand_frames(links, palm_normal=None, path: str = "<hand>") -> HandFra
     def bone_local(name: str) -> np.ndarray:
         """Bone vector of a link in its own frame (origin -> children, or -> its colliders for a leaf) [m]."""
         lk = by_name[name]
-        kids = [np.asarray(by_name[c].pos, dtype=np.float64) for c in children[name]]
-        # child origins are in this link's frame at the DoF's zero, which is not the open pose when clipped
-        dof_r = np.eye(3)
-        for k, d in enumerate(lk.dofs):
-            dof_r = dof_r @ _rot(d.axis, q_open[(name, k)])
+        kids = [np.asarray(by_name[c].pos, dtype=np.float64) for c in children[name]]  # in the moving body frame
         if kids:
-            v = dof_r @ np.mean(kids, axis=0)
-            if np.linalg.norm(v) < 1e-3:
-                v = dof_r @ max(kids, key=np.linalg.norm)
-            return v
+            v = np.mean(kids, axis=0)
+            return v if np.linalg.norm(v) >= 1e-3 else max(kids, key=np.linalg.norm)
         pts = _collider_points(lk)
         v = np.mean(pts, axis=0) if pts else np.zeros(3)
         if np.linalg.norm(v) > 1e-3:
