@@ -234,16 +234,21 @@ def apply_baseline(args: argparse.Namespace) -> argparse.Namespace:
     return args
 
 
+def _number(text: str, where: str) -> float:
+    """``text`` as a float; SystemExit naming ``where`` (the flag and its key) if it is not a number."""
+    try:
+        return float(text)
+    except ValueError:
+        raise SystemExit(f"error: {where}: '{text}' is not a number") from None
+
+
 def _reward_weights(pairs: list[str]) -> dict[str, float]:
     """``KEY=VALUE`` pairs (``--reward-weight``) as numeric :class:`RewardConfig` overrides; SystemExit on a bad one."""
     numeric = {f.name for f in dataclasses.fields(RewardConfig) if isinstance(getattr(RewardConfig(), f.name), float)}
     out = {}
     for pair in pairs:
         key, text = key_value(pair, "--reward-weight", numeric)
-        try:
-            value = float(text)
-        except ValueError:
-            raise SystemExit(f"error: --reward-weight {key}: '{text}' is not a number") from None
+        value = _number(text, f"--reward-weight {key}")
         if not value >= 0.0:
             raise SystemExit(f"error: --reward-weight {key} must be >= 0 (got {text})")
         out[key] = value
@@ -259,10 +264,7 @@ def _skill_overrides(pairs: list[str]) -> dict[str, SkillOverride]:
         if not dot or name not in SKILL_TABLE:
             raise SystemExit(f"error: --skill-override {pair}: not SKILL.FIELD=VALUE with SKILL one of {', '.join(SKILL_TABLE)}")
         key, text = key_value(rest, f"--skill-override {name}", fields)
-        try:
-            value = float(text)
-        except ValueError:
-            raise SystemExit(f"error: --skill-override {pair}: '{text}' is not a number") from None
+        value = _number(text, f"--skill-override {pair}")
         if not value >= 0.0 or (key == "perturb_prob" and value > 1.0):
             raise SystemExit(f"error: --skill-override {pair}: out of range (>= 0; a probability <= 1)")
         setattr(out.setdefault(name, SkillOverride()), key, value)
