@@ -5,7 +5,7 @@ Usage:
                                   [--device cpu] [--seed 0] [--steps 3000] [--gate geometry] [--gate-threshold TERM=VALUE]
     python -m hot_warp.hop filter GRASPS_DIR --out DIR [--device cpu] [--seed 0] [--verify | --verify-only | --contacts-only]
                                   [--diagonal-loads] [--gate geometry] [--gate-threshold TERM=VALUE] [--no-force-closure]
-    python -m hot_warp.hop merge GRASPS_DIR [GRASPS_DIR ...] --out DIR [--held-only]
+    python -m hot_warp.hop merge GRASPS_DIR [GRASPS_DIR ...] --out DIR [--held-only] [--keep N]
     python -m hot_warp.hop rest-poses --object bottle [--count 64] [--seed 0] [--device cpu] [--out FILE.npz]
     python -m hot_warp.hop synth --hand mano --object bottle --clips 1000 --out DIR [--skills grasp,move,...]
                                  [--compositions grasp-move-place,...] [--grasps DIR] [--test-fraction 0.1] [--seed 0]
@@ -120,6 +120,10 @@ def cmd_merge(args) -> None:
         raise CliError(str(e)) from None
     if args.held_only:
         merged = merged.subset(merged.held)
+    if args.keep is not None:
+        if args.keep < 1:
+            raise CliError(f"--keep is {args.keep}, expected at least 1")
+        merged = merged.subset(merged.diverse(args.keep))
     with output_dir(args.out) as tmp:
         merged.save(tmp)
     print(f"wrote {args.out}: {len(merged)} grasps, {int(merged.held.sum())} held (from {len(sets)} sets)")
@@ -359,6 +363,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("grasps", nargs="+", help="grasp set folders")
     m.add_argument("--out", required=True, help="output grasp set folder")
     m.add_argument("--held-only", action="store_true", help="keep only the grasps that passed the hold test")
+    m.add_argument("--keep", type=int, default=None, metavar="N",
+                   help="keep N grasps spread over the set (farthest-point sampling on the hand keypoints; after --held-only)")
     m.set_defaults(func=cmd_merge)
 
     r = sub.add_parser("rest-poses", help="find stable rest poses by dropping the object", formatter_class=fmt)

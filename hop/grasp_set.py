@@ -171,6 +171,29 @@ class GraspSet:
             extra = dict(_without_per_grasp_records(self.extra), subset_of=len(self))
         return GraspSet(hand=self.hand, object=self.object, dof_names=list(self.dof_names), extra=extra, **arrays)
 
+    def diverse(self, n: int) -> np.ndarray:
+        """Indices of ``n`` grasps spread over the set: farthest-point sampling on the hand keypoints in the object
+        frame (the mean keypoint distance between two grasps, m), from the grasp nearest the set's mean hand. All
+        indices, in order, when the set has at most ``n``. Deterministic.
+
+        Raises:
+            ValueError: if ``n`` < 1.
+        """
+        if n < 1:
+            raise ValueError(f"diverse: n is {n}, expected at least 1")
+        g = len(self)
+        if g <= n:
+            return np.arange(g)
+        kp = self.hand_keypoints.astype(np.float64)
+        first = int(np.argmin(np.linalg.norm(kp - kp.mean(axis=0), axis=-1).mean(axis=-1)))
+        chosen = [first]
+        dist = np.linalg.norm(kp - kp[first], axis=-1).mean(axis=-1)
+        for _ in range(n - 1):
+            nxt = int(np.argmax(dist))
+            chosen.append(nxt)
+            dist = np.minimum(dist, np.linalg.norm(kp - kp[nxt], axis=-1).mean(axis=-1))
+        return np.sort(np.asarray(chosen))
+
     @classmethod
     def concat(cls, sets: list[GraspSet], sources: list[str] | None = None) -> GraspSet:
         """One set holding the grasps of ``sets`` in order (same hand, object and finger DoF names).

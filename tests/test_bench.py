@@ -208,14 +208,14 @@ def test_objects_script_cpu_end_to_end_and_resume(tmp_path):
     # the script calls `python` as the GPU machine's environment provides it: here, this interpreter (the venv's)
     path = os.path.dirname(sys.executable) + os.pathsep + os.environ.get("PATH", "")
     env = dict(os.environ, PATH=path, OUT=str(out), DATA=str(data), DEVICE="cpu", OBJECTS="cube", COUNTS="12", STEPS="500",
-               CLIPS="6", WORKERS="1")
+               CLIPS="6", WORKERS="1", EMBEDDED="0")
     proc = subprocess.run(["bash", os.path.join(REPO, "bench", "gpu", "objects.sh")], cwd=REPO, env=env, capture_output=True,
                           text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-4000:] + "\n" + proc.stderr[-4000:]
     summary = json.loads((out / "objects" / "summary.json").read_text())
     (rec,) = summary["objects"]
     assert rec["object"] == "cube" and rec["split"] == "train" and rec["candidates"] == 12
-    assert 0 < rec["held"] <= rec["gated"] <= 12, rec
+    assert 0 < rec["held"] <= rec["gated"] <= 12 and rec["kept"] == rec["held"], rec  # at most --keep-grasps 32 kept
     assert rec["clips"] == "made" and rec["clips_per_skill"] == {"grasp": 1, "move": 1, "place": 1} and rec["clips_test"] == 3
     with tarfile.open(out / "objects" / "grasps.tar") as tar:
         names = tar.getnames()

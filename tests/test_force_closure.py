@@ -22,8 +22,8 @@ from hot_warp.hop.grasp_set import GraspSet
 from hot_warp.hop.grasp_synthesis import ConvexSDF, object_geometry
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-EMBEDDED = ["grasps_mano_bottle", "grasps_mano_bottle_verified", "grasps_mano_bottle_verified5", "grasps_mano_bottle_gpu92",
-            "grasps_allegro_bottle", "grasps_shadow_bottle"]
+EMBEDDED = sorted(n for n in os.listdir(os.path.join(ROOT, "hop", "data")) if n.startswith("grasps_"))
+"""Every grasp set shipped in hop/data."""
 R = 0.03
 """Radius of the test sphere [m]."""
 
@@ -211,25 +211,36 @@ def test_force_closure_gate_rejects_a_pinch():
     assert force_closure_gate(g, [1], cfg)[0].tolist() == [False]
 
 
+def _hold_test_record(extra: dict) -> dict:
+    """The hold test's settings of a set's ``extra``: its own, or (a set made by ``hop merge``) its only part's."""
+    while "hold_test" not in extra and len(extra.get("parts", [])) == 1:
+        extra = extra["parts"][0]["extra"]
+    return extra["hold_test"]
+
+
 @pytest.mark.parametrize("name", EMBEDDED)
 def test_embedded_sets_hold_in_force_closure(name):
     """Every held grasp of every embedded set carries the contacts its hold test recorded, and at least 80% of them are
-    in force closure there (Ferrari–Canny ε > 0 with the object's friction, the bottle's 0.8)."""
+    in force closure there (Ferrari–Canny ε > 0 with the object's friction: the bottle's 0.8, the box's 0.9, ...)."""
     g = GraspSet.load(os.path.join(ROOT, "hop", "data", name))
     held = g.subset(np.flatnonzero(g.held))
     assert len(held) > 0
     has = ((held.hold_contact_body >= 0) & (held.hold_contact_force > 0)).any(axis=1)
     assert has.all(), f"{name}: {int((~has).sum())} held grasps without recorded hold contacts"
-    assert object_friction(g.object) == pytest.approx(0.8)
+    mu = object_friction(g.object)
     summary = force_closure_summary(g)
-    assert summary["mu"] == pytest.approx(0.8) and summary["grasps"] == len(held) and summary["with_hold_contacts"] == len(held)
+    assert summary["mu"] == pytest.approx(mu) and summary["grasps"] == len(held) and summary["with_hold_contacts"] == len(held)
     assert summary["stored"]["force_closure"] >= 0.8, summary
-    # the gate's record lines up with the grasps, and a subset drops its per-grasp list
-    rec = g.extra["hold_test"]["force_closure"]
-    assert rec["on"] and rec["mu"] == pytest.approx(0.8) and len(rec["in_force_closure"]) == len(g)
-    assert all(rec["in_force_closure"][i] for i in np.flatnonzero(g.held))
-    sub = g.subset(np.arange(2)).extra["hold_test"]["force_closure"]
-    assert "in_force_closure" not in sub and sub["mu"] == pytest.approx(0.8)
+    # where the gate's per-grasp record was kept (a set written by the hold test itself), it lines up with the grasps;
+    # a subset (the held grasps bench/gpu/objects.py keeps) drops it
+    rec = _hold_test_record(g.extra)["force_closure"]
+    assert rec["on"] and rec["mu"] == pytest.approx(mu)
+    if "in_force_closure" in rec:
+        assert len(rec["in_force_closure"]) == len(g) and all(rec["in_force_closure"][i] for i in np.flatnonzero(g.held))
+    else:
+        assert "subset_of" in json.dumps(g.extra), f"{name}: no per-grasp force-closure record and not a subset"
+    sub = _hold_test_record(g.subset(np.arange(2)).extra)["force_closure"]
+    assert "in_force_closure" not in sub and sub["mu"] == pytest.approx(mu)
     # the recorded contacts lie on the object's surface (MuJoCo's midpoints: half the penetration inside)
     sdf = ConvexSDF(object_geometry(g.object)[1], "cpu", torch.float64)
     d = sdf(torch.as_tensor(held.hold_contact_points[held.hold_contact_body >= 0].astype(np.float64))).numpy()

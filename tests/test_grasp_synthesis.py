@@ -367,11 +367,40 @@ def test_merge_concatenates_sets_and_rejects_mismatches(grasps, tmp_path, capsys
     assert main(["merge", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "held"), "--held-only"]) == 0
     held = GraspSet.load(str(tmp_path / "held"))
     assert len(held) == int(a.held.sum() + b.held.sum()) and held.held.all()
+    # --keep: N held grasps spread over the set, the subset the farthest-point rule picks
+    assert main(["merge", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "kept"), "--held-only", "--keep", "2"]) == 0
+    kept = GraspSet.load(str(tmp_path / "kept"))
+    np.testing.assert_array_equal(kept.finger_q, held.subset(held.diverse(2)).finger_q)
+    assert len(kept) == min(2, len(held)) and kept.held.all()
+    assert main(["merge", str(tmp_path / "a"), "--out", str(tmp_path / "bad"), "--keep", "0"]) == 2
+    assert "--keep" in capsys.readouterr().err
     # a different object is refused, naming the offending set and key
     assert main(["merge", str(tmp_path / "a"), str(tmp_path / "bottle"), "--out", str(tmp_path / "bad")]) == 2
     err = capsys.readouterr().err
     assert "bottle" in err and "object" in err
     assert not os.path.exists(tmp_path / "bad")
+
+
+def test_diverse_grasps_are_spread_over_the_set():
+    """GraspSet.diverse: farthest-point sampling on the hand keypoints. On a set of two tight clusters of hands (3 and
+    7 grasps, 1 m apart) two picks take one grasp of each cluster, the first the one nearest the set's mean hand;
+    n at or above the set's size keeps every grasp in order; the result does not depend on the call."""
+    base = GraspSet.load(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "hop", "data",
+                                      "grasps_mano_bottle")).subset(np.arange(10))
+    rng = np.random.default_rng(0)
+    kp = base.hand_keypoints[:1].repeat(10, axis=0) + rng.normal(scale=1e-3, size=base.hand_keypoints.shape)
+    kp[7:] += 1.0  # cluster B: grasps 7, 8, 9
+    base.hand_keypoints = kp.astype(np.float32)
+    two = base.diverse(2)
+    assert len(two) == 2 and (two < 7).sum() == 1 and (two >= 7).sum() == 1
+    mean_hand = np.linalg.norm(kp - kp.mean(axis=0), axis=-1).mean(axis=-1)
+    assert int(np.argmin(mean_hand)) in two.tolist()
+    np.testing.assert_array_equal(base.diverse(2), two)
+    np.testing.assert_array_equal(base.diverse(10), np.arange(10))
+    np.testing.assert_array_equal(base.diverse(50), np.arange(10))
+    assert len(set(base.diverse(5).tolist())) == 5
+    with pytest.raises(ValueError, match="at least 1"):
+        base.diverse(0)
 
 
 def test_hold_filter_keeps_good_and_rejects_far_grasps(grasps):

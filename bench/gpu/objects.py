@@ -4,8 +4,8 @@ The steps of ``python -m hot_warp.hop synth`` per object (``hop/synth.py``), in 
 out of time has done the GPU-only part first:
 
 1. grasps, object by object: ``--count`` candidates × ``--steps`` steps (``synthesize_grasps``), the geometry gate,
-   the hold test with its verification re-test and force-closure gate (``filter_grasps``); the held grasps are written
-   as ``DATA/grasps/grasps_<hand>_<object>`` (the layout of hop/data). An object whose set exists there is skipped;
+   the hold test with its verification re-test and force-closure gate (``filter_grasps``); ``--keep-grasps`` of the
+   held grasps, spread over the set, are written as ``DATA/grasps/grasps_<hand>_<object>`` (the layout of hop/data). An object whose set exists there is skipped;
    with ``--embedded`` a set shipped as hop/data/grasps_<hand>_<object> is copied instead of synthesised.
 2. clips, object by object: rest poses and ``--clips`` Grasp/Move/Place clips from the held grasps into
    ``DATA/<object>/{train,test}`` (``synthesize_dataset``; skipped where ``test/manifest.json`` exists).
@@ -104,7 +104,7 @@ class Run:
                        "gate": a.gate, "clips": a.clips, "skills": a.skills, "seed": a.seed, "objects": rows}, f, indent=1)
         os.replace(self.path + ".tmp", self.path)
         shutil.copy(self.path, os.path.join(a.out, "summary.json"))
-        cols = ("object", "split", "source", "candidates", "gated", "held", "grasp_s", "rest_poses", "clips_train", "clips_test",
+        cols = ("object", "split", "source", "candidates", "gated", "held", "kept", "grasp_s", "rest_poses", "clips_train", "clips_test",
                 "clips_per_skill", "clips_s")
         lines = [f"# Held grasps and clips per object ({a.device_name}, {a.hand}, {a.steps} steps, gate {a.gate}, verified)", "",
                  "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
@@ -150,16 +150,19 @@ def grasps_pass(run: Run, obj: str) -> None:
     tested = filter_grasps(gated, device=a.device, seed=a.seed, config=hold_config(verify=True)) if len(gated) else gated
     t_hold = time.time() - t1
     held = tested.subset(tested.held)
-    held.extra.update(candidates=count, gated=len(gated), steps=a.steps, seed=a.seed, device=a.device_name,
+    num_held = len(held)
+    if a.keep_grasps and len(held):
+        held = held.subset(held.diverse(a.keep_grasps))
+    held.extra.update(candidates=count, gated=len(gated), held=num_held, steps=a.steps, seed=a.seed, device=a.device_name,
                       made_by="bench/gpu/objects.py")
     if len(held):
         with output_dir(dest) as tmp:
             held.save(tmp)
     took = time.time() - t0
     run.longest["grasps"] = max(run.longest["grasps"], took)
-    run.record(obj, grasps="synthesised", candidates=count, gated=len(gated), held=len(held), synth_s=round(t_synth, 1),
+    run.record(obj, grasps="synthesised", candidates=count, gated=len(gated), held=num_held, kept=len(held), synth_s=round(t_synth, 1),
                hold_s=round(t_hold, 1), grasp_s=round(took, 1))
-    print(f"== {obj}: {count} candidates, {len(gated)} gated, {len(held)} held (synthesis {t_synth:.1f} s, hold test "
+    print(f"== {obj}: {count} candidates, {len(gated)} gated, {num_held} held, {len(held)} kept (synthesis {t_synth:.1f} s, hold test "
           f"{t_hold:.1f} s; {run.left():.0f} s left)", flush=True)
 
 
@@ -206,6 +209,8 @@ def main(argv=None) -> int:
     p.add_argument("--count-for", action="append", default=[], metavar="OBJECT=N", help="another candidate count for one object")
     p.add_argument("--steps", type=int, default=1000, help="synthesis steps (default: %(default)s)")
     p.add_argument("--contacts", type=int, default=5, help="contact points per grasp (default: %(default)s)")
+    p.add_argument("--keep-grasps", type=int, default=32, metavar="N",
+                   help="held grasps kept per object, spread over the set (GraspSet.diverse; 0 = all) (default: %(default)s)")
     p.add_argument("--gate", default="geometry", choices=("none", "geometry", "all"), help="hold-test candidates (default: %(default)s)")
     p.add_argument("--clips", type=int, default=1112, help="clips per object, all skills (default: %(default)s)")
     p.add_argument("--skills", default="grasp,move,place", help="skills of the clips (default: %(default)s)")
@@ -222,6 +227,8 @@ def main(argv=None) -> int:
     p.add_argument("--time-limit", type=float, default=0.0, help="seconds this run may take; 0: no limit (default: %(default)s)")
     p.add_argument("--quiet", action=QuietAction, help="no progress bars")
     args = p.parse_args(argv)
+    if args.keep_grasps < 0:
+        p.error(f"--keep-grasps is {args.keep_grasps}, expected 0 (all) or more")
     names = split_objects(args.objects) if args.objects in ("train", "unseen", "all") else tuple(s for s in args.objects.split(",") if s)
     for o in names:
         object_meta(o)  # an unknown object fails here, before any work

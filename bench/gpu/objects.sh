@@ -2,9 +2,10 @@
 # Held grasps and Grasp/Move/Place clips for the 20 objects of the split (hot_warp/assets/split.py, docs/objects.md) in
 # one call: bench/gpu/objects.py synthesises COUNTS candidates per object (STEPS steps, 5 contacts), gates them
 # (geometry), hold-tests them with verification and force closure, keeps the held ones as DATA/grasps/grasps_mano_<obj>,
-# then makes CLIPS Grasp/Move/Place clips per object into DATA/<obj> (rest poses found on the way). The bottle uses the
-# embedded hop/data/grasps_mano_bottle (EMBEDDED=0: synthesise it too). What exists in DATA is kept (a second call on
-# the same machine resumes); no step starts once CALL_LIMIT seconds are nearly spent.
+# then makes CLIPS Grasp/Move/Place clips per object into DATA/<obj> (rest poses found on the way). An object with an
+# embedded set hop/data/grasps_mano_<obj> (all 20 since session 30: 32 held grasps each, spread over the set) uses it
+# (EMBEDDED=0: synthesise every object). What exists in DATA is kept (a second call on the same machine resumes); no step
+# starts once CALL_LIMIT seconds are nearly spent.
 # Results, written after every object: $OUT/objects/{summary.json,summary.md,grasps.tar,log.txt}; grasps.tar holds
 # grasps/grasps_mano_<obj>/ and rest_poses/*.npz (unpack into hop/data and bench/gpu: bench/gpu/README.md).
 # Run after `source /tmp/hot-gpu/env`. Env: DEVICE (cuda), COUNTS ("2048", or "2048 flower=4096 ..." for per-object
