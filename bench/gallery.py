@@ -12,8 +12,9 @@ embedded grasps, seed 1: none of its clips is one of the seed-0 clips the teache
 row per skill of the meta-skill table and hand: the GIF with its checkpoint, clip and command, or why there is none.
 With ``--open-loop`` it also shows Open-Loop PD (the residual policy's start) on the first test clip of every meta-skill
 so each skill can be seen, and where open-loop tracking loses the object, before any teacher exists.
-The dataset is made again when its clips come from another ``HOP_VERSION``.
-Runs on the CPU (MuJoCo's offscreen renderer through EGL); a few minutes for three teachers.
+Without ``--open-loop`` the page keeps the Open-Loop section it has. The dataset is made again when its clips come
+from another ``HOP_VERSION``.
+Runs on the CPU (MuJoCo's offscreen renderer through EGL); about a minute for five teachers.
 """
 
 from __future__ import annotations
@@ -38,7 +39,10 @@ TEACHERS = {
     ("mano", "grasp"): "runs/grasp_teacher_lift/model_236.pt",
     ("mano", "move"): None,
     ("mano", "place"): None,
-    ("mano", "rotate"): "runs/rotate_teacher_s29/model_239.pt",
+    ("mano", "rotate"): "runs/rotate_teacher_s30/model_474.pt",
+    ("mano", "catch"): "runs/catch_teacher_s30/model_756.pt",
+    ("mano", "throw"): "runs/throw_teacher_s30/model_760.pt",
+    ("mano", "regrasp"): "runs/regrasp_teacher_s30/model_715.pt",
 }
 """(hand, skill) -> checkpoint (relative to the repository) of the teachers trained so far; None where the teacher
 was trained on a GPU machine (README, Status) but its checkpoint is not in this tree."""
@@ -48,10 +52,22 @@ NOTES = {
                        "vs Open-Loop 4.5% (squeezed) / 0.5% (paper's), frame SR 64.8% vs 46.4% / 43.0%",
     ("mano", "move"): "the GPU teacher of the README's Status table (NVIDIA H200); its checkpoint is not on this machine",
     ("mano", "place"): "the GPU teacher of the README's Status table (NVIDIA H100); its checkpoint is not on this machine",
-    ("mano", "rotate"): "trained on an NVIDIA H200 for 240 PPO iterations in 230 s (8,192 worlds) on HOP 0.3.0 clips; this short "
-                        "teacher does not beat Open-Loop yet: eval bench/results/eval_mano_bottle_rotate_h200.md gives "
-                        "paper-protocol SR 0% for it and both Open-Loops, frame SR 28.2% vs Open-Loop 28.7% (squeezed)",
+    ("mano", "rotate"): "trained on an NVIDIA H200 for 475 PPO iterations in 626 s over two runs (8,192 worlds) on HOP 0.3.0 "
+                        "clips; it does not beat Open-Loop yet: eval bench/results/eval_mano_bottle_rotate_h200.md gives "
+                        "paper-protocol SR 0.0% for it and both Open-Loops, frame SR 29.2% vs Open-Loop 29.1% (squeezed) / "
+                        "22.3% (paper's)",
+    ("mano", "catch"): "trained on an NVIDIA H200 for 757 PPO iterations in 745 s over two runs (4,096 worlds) on HOP 0.3.0 "
+                       "clips; eval bench/results/eval_mano_bottle_catch_h200.md: paper-protocol SR 65.3% vs Open-Loop 20.7% "
+                       "(squeezed) / 38.7% (paper's), frame SR 59.6% vs 35.2% / 38.6%",
+    ("mano", "throw"): "trained on an NVIDIA H200 for 761 PPO iterations in 744 s over two runs (4,096 worlds) on HOP 0.3.0 "
+                       "clips; eval bench/results/eval_mano_bottle_throw_h200.md: paper-protocol SR 93.7% vs Open-Loop 91.4% "
+                       "(squeezed) / 56.8% (paper's), frame SR 78.2% vs 72.5% / 45.7%",
+    ("mano", "regrasp"): "trained on an NVIDIA H200 for 716 PPO iterations in 745 s over two runs (4,096 worlds) on HOP 0.3.0 "
+                         "clips; eval bench/results/eval_mano_bottle_regrasp_h200.md: paper-protocol SR 41.0% vs Open-Loop "
+                         "37.8% (squeezed) / 5.0% (paper's), frame SR 83.7% vs 83.3% / 41.3%",
 }
+OPEN_LOOP_HEADING = "## MANO, Open-Loop on every meta-skill"
+"""The gallery page's last section, written with ``--open-loop`` and kept as it is by a run without it."""
 GIF_LIMIT = 1 << 20
 """Largest GIF kept in the tree [bytes]."""
 
@@ -117,8 +133,8 @@ def main(argv=None) -> int:
         run_cfg = json.load(open(os.path.join(ROOT, os.path.dirname(ck), "config.json")))
         by_scene.setdefault((hand, run_cfg["env"]["obj"]), []).append(skill)
     # one dataset per hand and object, with clips of every skill that has (or had) a teacher: the same command each time
-    # (with --open-loop the MANO bottle set has every meta-skill, so teachers and Open-Loop share its clips)
-    wanted = {(hand, obj): list(META_SKILLS) if args.open_loop and (hand, obj) == ("mano", "bottle")
+    # (the MANO bottle set has every meta-skill, so teachers and the Open-Loop section share its clips)
+    wanted = {(hand, obj): list(META_SKILLS) if (hand, obj) == ("mano", "bottle")
               else [s for s in META_SKILLS if (hand, s) in teachers] for hand, obj in by_scene}
     datasets = {scene: gallery_data(*scene, skills) for scene, skills in wanted.items()}
     for (hand, obj), skills in by_scene.items():
@@ -144,10 +160,20 @@ def main(argv=None) -> int:
             open_loop[skill] = {"gif": os.path.relpath(gif, os.path.join(ROOT, args.out)), "summary": summary.split("; ", 1)[-1],
                                 "render": " ".join(["python"] + cmd[1:]), "synth": " ".join(["python"] + synth[1:]), "data": data}
     md = markdown(rows, teachers, args.clip, open_loop)
-    with open(os.path.join(ROOT, args.out, "gallery.md"), "w") as f:
+    md_path = os.path.join(ROOT, args.out, "gallery.md")
+    if not args.open_loop:  # keep the Open-Loop section (and its GIFs) of the last --open-loop run
+        md += kept_open_loop(md_path)
+    with open(md_path, "w") as f:
         f.write(md)
     write(f"wrote {os.path.join(args.out, 'gallery.md')} ({len(rows)} GIFs)")
     return 0
+
+
+def kept_open_loop(md_path: str) -> str:
+    """The Open-Loop section of the gallery page at ``md_path`` as it stands ("" when it has none)."""
+    text = open(md_path).read() if os.path.exists(md_path) else ""
+    start = text.find(OPEN_LOOP_HEADING)
+    return "\n" + text[start:] if start >= 0 else ""
 
 
 def markdown(rows: dict, teachers: dict, clip: int, open_loop: dict | None = None) -> str:
@@ -181,7 +207,7 @@ def markdown(rows: dict, teachers: dict, clip: int, open_loop: dict | None = Non
         lines.append("")
     if open_loop:
         first = next(iter(open_loop.values()))
-        lines += ["## MANO, Open-Loop on every meta-skill", "",
+        lines += [OPEN_LOOP_HEADING, "",
                   "PD towards the reference's next wrist pose and the clip's squeezed finger targets (the residual policy's "
                   f"start, no checkpoint), test clip {clip} of each skill in `{first['data']}` (HOP {HOP_VERSION}); "
                   f"`python bench/gallery.py --open-loop`. Data: `{first['synth']}`.", "",
