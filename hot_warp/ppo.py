@@ -46,7 +46,7 @@ class HotPPO(PPO):
         if self.normalize_advantage_per_mini_batch:
             with torch.no_grad():
                 advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
-        self.actor(obs, stochastic_output=True)
+        self._update_distribution(obs)
         log_prob = self.actor.get_output_log_prob(actions)
         values = self.critic(obs)
         entropy = self.actor.output_entropy.mean()
@@ -62,6 +62,15 @@ class HotPPO(PPO):
             value_loss = (returns - values).pow(2).mean()
         loss = surrogate + self.value_loss_coef * value_loss - self.entropy_coef * entropy
         return loss, value_loss, surrogate, entropy
+
+    def _update_distribution(self, obs) -> None:
+        """Set the actor's action distribution at ``obs``: rsl-rl's ``actor(obs, stochastic_output=True)`` without the
+        sample it draws and the update discards (no random numbers inside a captured graph)."""
+        actor = self.actor
+        if getattr(actor, "distribution", None) is None or not hasattr(actor, "get_latent"):
+            actor(obs, stochastic_output=True)
+            return
+        actor.distribution.update(actor.mlp(actor.get_latent(obs)))
 
     def _step(self, loss) -> None:
         loss.backward()
@@ -148,16 +157,30 @@ class HotPPO(PPO):
         for group in self.optimizer.param_groups:
             group["capturable"] = True
         self._g = g
+        # The distribution of the last eager minibatch keeps its autograd graph, and with it every parameter's
+        # AccumulateGrad node, alive: the captured backward would reuse those nodes, bound to the warm-up's stream, and
+        # the cross-stream wait invalidates the capture. A no-grad distribution in its place frees them.
+        with torch.no_grad():
+            self._update_distribution(TensorDict({k: v[:1] for k, v in obs.items()}, batch_size=[1], device=self.device))
         torch.cuda.synchronize()
         self.optimizer.zero_grad(set_to_none=True)
+        generator = torch.cuda.default_generators[torch.device(self.device).index or 0]
+        before = generator.clone_state()  # a failed capture leaves the generator in capture mode; this undoes it
         graph = torch.cuda.CUDAGraph()
-        with torch.cuda.graph(graph):
-            idx = g["idx"]
-            batch_obs = TensorDict({k: v[idx] for k, v in obs.items()}, batch_size=[mb], device=self.device)
-            loss, value_loss, surrogate, entropy = self._losses(batch_obs, actions[idx], values[idx], g["adv"][idx],
-                                                                returns[idx], log_prob[idx], tuple(p[idx] for p in params))
-            self._step(loss)
-            g["sums"] += torch.stack([value_loss.detach(), surrogate.detach(), entropy.detach()])
+        try:
+            with torch.cuda.graph(graph):
+                idx = g["idx"]
+                batch_obs = TensorDict({k: v[idx] for k, v in obs.items()}, batch_size=[mb], device=self.device)
+                loss, value_loss, surrogate, entropy = self._losses(batch_obs, actions[idx], values[idx], g["adv"][idx],
+                                                                    returns[idx], log_prob[idx], tuple(p[idx] for p in params))
+                self._step(loss)
+                g["sums"] += torch.stack([value_loss.detach(), surrogate.detach(), entropy.detach()])
+        except RuntimeError:
+            generator.graphsafe_set_state(before)
+            for group in self.optimizer.param_groups:
+                group["capturable"] = False
+            self.optimizer.zero_grad(set_to_none=True)
+            raise
         self._graph = graph
         self._graph_optimizer = self.optimizer
 

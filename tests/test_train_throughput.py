@@ -1,6 +1,7 @@
 """bench/train_throughput.py on the CPU: the stages of a training iteration add up to the iteration."""
 
 import json
+import math
 import os
 
 import pytest
@@ -160,3 +161,44 @@ def test_cuda_graphed_update_is_the_eager_update(data):
     for a, b in zip(graphed_losses, eager_losses):
         for key in ("value", "surrogate", "entropy"):
             assert a[key] == pytest.approx(b[key], rel=1e-4, abs=1e-6), key
+
+
+@pytest.mark.skipif(not __import__("torch").cuda.is_available(), reason="the graphed update needs CUDA")
+def test_cuda_failed_capture_falls_back_to_a_working_eager_update(data, monkeypatch):
+    """A capture that fails (here: a host sync inside the captured step) warns, and the eager update that follows runs
+    and draws its minibatches from the generator as before (a failed capture must not leave it in capture mode)."""
+    import copy
+
+    import torch
+
+    from bench.train_throughput import build
+    from hot_warp.policy import make_runner, rsl_rl_config
+    from hot_warp.ppo import HotPPO
+
+    env, vec, preset = build(data, "freemove", 64, "cuda", "tiny")
+    cfg = rsl_rl_config(dict(preset, num_mini_batches=2, num_learning_epochs=1, cuda_graph_update=True), 0)
+    alg = make_runner(vec, copy.deepcopy(cfg), None, "cuda").alg
+    obs = vec.get_observations()
+
+    def rollout():
+        nonlocal obs
+        with torch.inference_mode():
+            for _ in range(cfg["num_steps_per_env"]):
+                obs, rew, done, extras = vec.step(alg.act(obs))
+                alg.process_env_step(obs, rew, done, extras)
+            alg.compute_returns(obs)
+
+    rollout()
+    alg.update()  # the eager warm-up
+    step = HotPPO._step
+    monkeypatch.setattr(HotPPO, "_step", lambda self, loss: (loss.item(), step(self, loss)))
+    rollout()
+    with pytest.warns(UserWarning, match="capture of the update failed"):
+        out = alg.update()
+    assert not alg.cuda_graph and alg._graph is None and math.isfinite(out["value"])
+    torch.manual_seed(3)
+    a = torch.randperm(16, device="cuda")
+    torch.manual_seed(3)
+    assert torch.equal(a, torch.randperm(16, device="cuda"))
+    rollout()
+    assert math.isfinite(alg.update()["surrogate"])
