@@ -1,68 +1,102 @@
 #!/usr/bin/env bash
 # GPU session: several teachers trained side by side on one GPU in one call (one process each, one skill each, all on
-# one dataset), then each evaluated against Open-Loop, and each returned as one tarball $OUT/teacher_SKILL.tar (eval
-# tables, train summary, config, events, the newest checkpoint without optimizer state: ~10 MB, so four fit the device
-# tool's 64 MiB). A second call on the warm machine resumes every run left in runs/ (optimizer state included).
-# Usage: [DATA=data/bottle_hard] [TAG=name] [CALL_LIMIT=575] [EVAL_S=130 (0: no eval, the runs go on training)] [DEVICE=cuda] [PRESET=gpu] [CLIPS=1112·n] bash bench/gpu/teachers.sh MINUTES SKILL [SKILL ...] [-- FLAGS]
-# e.g. bash bench/gpu/teachers.sh 6 rotate throw catch regrasp -- --cuda-graph-update
-# The dataset (1,001 train + 111 test clips per skill from the embedded held grasps) is made by data.sh if missing.
+# the same datasets), then each evaluated against Open-Loop, and each returned as one tarball $OUT/teacher_NAME.tar
+# (NAME = SKILL[_TAG][_ARM]; eval tables, train summary, config, events, the newest checkpoint without optimizer state:
+# ~10 MB, so four fit the device tool's 64 MiB). A second call on the warm machine resumes every run left in runs/
+# (optimizer state included), or one carried in .gpu/resume/<SKILL>_teacher[...]/.
+# Usage: [DATA="D1 [D2 ...]"] [TAG=name] [CALL_LIMIT=575] [EVAL_S=130 (0: no eval, the runs go on training)] [DEVICE=cuda]
+#        [PRESET=gpu] [CLIPS=1112·n] [ARM_<arm>="flags"] bash bench/gpu/teachers.sh MINUTES RUN [RUN ...] [-- FLAGS]
+# RUN is SKILL or SKILL/ARM: an arm is a second run of a skill with the flags of the environment variable ARM_<arm>
+# added to FLAGS (an ablation beside its full run), e.g.
+#   bash bench/gpu/teachers.sh 6 rotate throw catch regrasp -- --cuda-graph-update
+#   ARM_nocontact="--reward-off contact" ARM_noaug=--no-augmentation bash bench/gpu/teachers.sh 8 grasp grasp/nocontact grasp/noaug
+# DATA: one dataset (default data/bottle_hard: made by data.sh from the embedded bottle grasps if missing, 1,001 train +
+# 111 test clips per skill), or several, space-separated, one per object: one policy per run over all of them (the
+# multi-object env: hot_warp.train --data D1 D2 ...; the eval per object). Several must exist already
+# (bench/gpu/objects.sh makes data/objects/<obj>, e.g. OBJECTS=bottle,box,hammer,sword
+# GFLAGS="--skills grasp,place,move,rotate,throw,catch,regrasp").
 # Concurrent runs share the GPU: four at 8,192 worlds gave 319k env-steps/s together against 302k for one alone
 # (H200, bench/results/train_throughput.md), so four teachers in one call cost what four sequential ones would,
 # minus three env builds, evals and copy-backs.
 set -u
 export PYTHONUNBUFFERED=1
 MIN=$1; shift
-SKILLS=()
-while [ $# -gt 0 ] && [ "$1" != -- ]; do SKILLS+=("$1"); shift; done
+RUNS=()
+while [ $# -gt 0 ] && [ "$1" != -- ]; do RUNS+=("$1"); shift; done
 [ "${1:-}" = -- ] && shift
-[ ${#SKILLS[@]} -gt 0 ] || { echo "usage: teachers.sh MINUTES SKILL [SKILL ...] [-- FLAGS]"; exit 2; }
+[ ${#RUNS[@]} -gt 0 ] || { echo "usage: teachers.sh MINUTES SKILL[/ARM] [SKILL[/ARM] ...] [-- FLAGS]"; exit 2; }
 t0=$(date +%s)
 DATA=${DATA:-data/bottle_hard}
-LIST=$(IFS=,; echo "${SKILLS[*]}")
-N=${#SKILLS[@]}
-# env, not prefix assignments: a prefix SKILLS=... shadows the SKILLS array, which bash's set -u then reports unbound
-env DATA="$DATA" SKILLS="$LIST" CLIPS="${CLIPS:-$(( 1112 * N ))}" bash bench/gpu/data.sh
+read -ra DATAS <<< "$DATA"
+SKILLS=()
+for r in "${RUNS[@]}"; do
+  s=${r%%/*}; arm=${r#*/}
+  if [ "$arm" != "$r" ]; then
+    v=ARM_$arm
+    [ -n "${!v+x}" ] || { echo "teachers.sh: run $r names arm '$arm' but ARM_$arm is not set"; exit 2; }
+  fi
+  [[ " ${SKILLS[*]} " == *" $s "* ]] || SKILLS+=("$s")
+done
+if [ ${#DATAS[@]} -eq 1 ]; then
+  LIST=$(IFS=,; echo "${SKILLS[*]}")
+  # env, not prefix assignments: a prefix SKILLS=... would shadow the SKILLS array, which bash's set -u then reports unbound
+  env DATA="$DATA" SKILLS="$LIST" CLIPS="${CLIPS:-$(( 1112 * ${#SKILLS[@]} ))}" bash bench/gpu/data.sh
+else
+  for d in "${DATAS[@]}"; do
+    [ -f "$d/train/manifest.json" ] && [ -f "$d/test/manifest.json" ] || {
+      echo "teachers.sh: dataset $d is missing (several datasets are not made here: bench/gpu/objects.sh makes them)"; exit 2; }
+  done
+fi
 EVAL_S=${EVAL_S:-130}
 LIMIT=$(( ${CALL_LIMIT:-575} - EVAL_S - 25 - ($(date +%s) - t0) ))
 mkdir -p runs "$OUT"
-for s in "${SKILLS[@]}"; do
-  NAME=${s}_teacher${TAG:+_$TAG}; RUN=runs/$NAME
+run_name() {  # SKILL[/ARM] -> SKILL_teacher[_TAG][_ARM]
+  local s=${1%%/*} arm=${1#*/}
+  [ "$arm" = "$1" ] && arm=
+  echo "${s}_teacher${TAG:+_$TAG}${arm:+_$arm}"
+}
+newest() { ls "$1"/model_*.pt 2>/dev/null | sed 's/.*model_\([0-9]*\)\.pt$/\1 &/' | sort -n | tail -1 | cut -d' ' -f2; }
+for r in "${RUNS[@]}"; do
+  s=${r%%/*}; arm=${r#*/}; NAME=$(run_name "$r"); RUN=runs/$NAME
+  ARMFLAGS=()
+  if [ "$arm" != "$r" ]; then v=ARM_$arm; read -ra ARMFLAGS <<< "${!v}"; fi
   if [ ! -f "$RUN/config.json" ] && [ -f ".gpu/resume/$NAME/config.json" ]; then
     mkdir -p "$RUN" && cp .gpu/resume/"$NAME"/* "$RUN/"
   fi
   if [ -f "$RUN/config.json" ]; then
-    ARGS=(--resume "$RUN" --data "$DATA")
+    ARGS=(--resume "$RUN" --data "${DATAS[@]}")  # the arm's flags are in the run's config.json
   else
-    ARGS=(--data "$DATA" --skills "$s" --device "${DEVICE:-cuda}" --preset "${PRESET:-gpu}" --runs runs --run-name "$NAME" "$@")
+    ARGS=(--data "${DATAS[@]}" --skills "$s" --device "${DEVICE:-cuda}" --preset "${PRESET:-gpu}" --runs runs --run-name "$NAME"
+          "$@" "${ARMFLAGS[@]}")
   fi
-  echo "== $s: ${ARGS[*]} (${LIMIT}s)"
+  echo "== $NAME: ${ARGS[*]} (${LIMIT}s)"
   timeout "$LIMIT" python -m hot_warp.train "${ARGS[@]}" --max-minutes "$MIN" --max-iterations 100000 \
     --save-interval 50 --no-eval > "$RUN.log" 2>&1 &
   sleep 2
 done
 wait
 echo "== trained ($(( $(date +%s) - t0 ))s)"
-for s in "${SKILLS[@]}"; do
-  NAME=${s}_teacher${TAG:+_$TAG}; RUN=runs/$NAME
-  grep -E "^\[hot_warp" "$RUN.log" | grep -v "warmstart\] [2-7]/" | tail -4
+for r in "${RUNS[@]}"; do
+  s=${r%%/*}; NAME=$(run_name "$r"); RUN=runs/$NAME
+  grep -E "^\[hot_warp|^error" "$RUN.log" | grep -v "warmstart\] [2-7]/" | tail -4
   [ "$EVAL_S" = 0 ] && continue
-  CK=$(ls "$RUN"/model_*.pt 2>/dev/null | sed 's/.*model_\([0-9]*\)\.pt$/\1 &/' | sort -n | tail -1 | cut -d' ' -f2)
-  [ -n "$CK" ] || { echo "== $s: no checkpoint"; grep -E "rror|Traceback" "$RUN.log" | tail -3; continue; }
+  CK=$(newest "$RUN")
+  [ -n "$CK" ] || { echo "== $NAME: no checkpoint"; grep -E "rror|Traceback" "$RUN.log" | tail -3; continue; }
   timeout $(( ${CALL_LIMIT:-575} - 20 - ($(date +%s) - t0) )) python -m hot_warp.eval --checkpoint "$CK" \
-    --data "$DATA/test" --skills "$s" --seeds 2 --json "$RUN/eval.json" > "$RUN.eval.log" 2>&1 &
+    --data "${DATAS[@]/%//test}" --skills "$s" --seeds 2 --json "$RUN/eval.json" > "$RUN.eval.log" 2>&1 &
 done
 wait
 echo "== evaluated ($(( $(date +%s) - t0 ))s)"
-for s in "${SKILLS[@]}"; do
-  NAME=${s}_teacher${TAG:+_$TAG}; RUN=runs/$NAME; D=/tmp/teacher_pack/$NAME
+for r in "${RUNS[@]}"; do
+  NAME=$(run_name "$r"); RUN=runs/$NAME; D=/tmp/teacher_pack/$NAME
   grep -E "^\| " "$RUN.eval.log" 2>/dev/null
-  CK=$(ls "$RUN"/model_*.pt 2>/dev/null | sed 's/.*model_\([0-9]*\)\.pt$/\1 &/' | sort -n | tail -1 | cut -d' ' -f2)
+  CK=$(newest "$RUN")
   [ -n "$CK" ] || continue
   rm -rf "$D" && mkdir -p "$D"
   cp "$RUN"/eval.json "$RUN"/eval.md "$RUN"/train_summary.json "$RUN"/config.json "$RUN"/events.* "$RUN.log" "$D/" 2>/dev/null
   python -c "
 import torch; s = torch.load('$CK', weights_only=False, map_location='cpu')
 torch.save({k: v for k, v in s.items() if k != 'optimizer_state_dict'}, '$D/' + '$CK'.rsplit('/', 1)[-1])"
-  tar cf "$OUT/teacher_$s${TAG:+_$TAG}.tar" -C /tmp/teacher_pack "$NAME"
+  tar cf "$OUT/teacher_${NAME%%_teacher*}${NAME#*_teacher}.tar" -C /tmp/teacher_pack "$NAME"
 done
 ls -la "$OUT"; echo "== done ($(( $(date +%s) - t0 ))s)"
