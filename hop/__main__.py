@@ -3,6 +3,7 @@
 Usage:
     python -m hot_warp.hop grasps --hand mano --object bottle --count 256 --out DIR [--filter] [--verify] [--contacts 4]
                                   [--device cpu] [--seed 0] [--steps 3000] [--gate geometry] [--gate-threshold TERM=VALUE]
+                                  [--ground-rest-pose K [--rest-poses DIR]]
     python -m hot_warp.hop filter GRASPS_DIR --out DIR [--device cpu] [--seed 0] [--verify | --verify-only | --contacts-only]
                                   [--diagonal-loads] [--gate geometry] [--gate-threshold TERM=VALUE] [--no-force-closure]
     python -m hot_warp.hop merge GRASPS_DIR [GRASPS_DIR ...] --out DIR [--held-only] [--keep N]
@@ -50,6 +51,7 @@ from .synth import (
     CliError,
     SynthConfig,
     gate_grasps,
+    ground_terms,
     hold_config,
     load_grasps,
     make_grasps,
@@ -72,8 +74,9 @@ def _split_list(text: str) -> list[str]:
 # ---- commands --------------------------------------------------------------------------------------------
 def cmd_grasps(args) -> None:
     quiet_warp()
+    ground = None if args.ground_rest_pose is None else ground_terms(args.object, args.ground_rest_pose, args.device, args.rest_poses)
     grasps = make_grasps(args.hand, args.object, args.count, args.seed, args.device, args.steps, args.filter or args.verify,
-                         contacts=args.contacts, verify=args.verify, gate=args.gate, gate_overrides=args.gate_threshold)
+                         contacts=args.contacts, verify=args.verify, gate=args.gate, gate_overrides=args.gate_threshold, ground=ground)
     with output_dir(args.out) as tmp:
         grasps.save(tmp)
     print(f"wrote {args.out}: {len(grasps)} grasps, {int(grasps.held.sum())} held")
@@ -334,6 +337,11 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--filter", action="store_true", help="run the in-simulation hold test afterwards")
     g.add_argument("--verify", action="store_true", help="hold test plus its verification re-test (implies --filter)")
     g.add_argument("--contacts", type=int, default=4, help="contact points per grasp")
+    g.add_argument("--ground-rest-pose", type=int, default=None, metavar="K",
+                   help="keep the hand above the table under the object's rest pose K (0: the most frequent), so that Grasp "
+                        "and Place can reach the grasps (the synthesis' ground term; an open vessel needs it: docs/objects.md)")
+    g.add_argument("--rest-poses", default=None, metavar="DIR",
+                   help="cache folder of the rest-pose search that --ground-rest-pose reads (e.g. bench/gpu/rest_poses)")
     _add_gate_arguments(g)
     g.set_defaults(func=cmd_grasps)
 

@@ -298,9 +298,10 @@ def generate_clips(
     bar = progress_bar(total=count, desc="synth", unit="clip", disable=not progress)
 
     def collect(i, clip, errors):
-        for e in errors:
-            k = e.split(":", 1)[0]
-            failures[k] = failures.get(k, 0) + 1
+        if errors and clip is not None:  # the clip's own kind failed (a failed fallback kind is not that kind's clip)
+            k, _, why = errors[0].partition(": ")
+            failures.setdefault(k, {}).setdefault(why, 0)
+            failures[k][why] += 1
         if clip is None:
             raise ValueError(f"clip {i}: no skill could be generated ({'; '.join(errors)})")
         results[i] = clip
@@ -318,8 +319,13 @@ def generate_clips(
     finally:
         _WORKER_CONTEXT.clear()
         bar.close()
-    for k, n in sorted(failures.items()):
-        warnings.warn(f"{k}: {n} clip(s) could not be generated and fell back to another kind", stacklevel=2)
+    asked: dict[str, int] = {}
+    for j, k in enumerate(kinds):
+        asked[k] = asked.get(k, 0) + len(range(j, count, len(kinds)))
+    for k, reasons in sorted(failures.items()):
+        n = sum(reasons.values())
+        why = max(reasons, key=reasons.get)
+        warnings.warn(f"{obj.name}: {k}: {n} of {asked.get(k, n)} clip(s) fell back to another kind; {reasons[why]} of them: {why}", stacklevel=2)
     return results
 
 

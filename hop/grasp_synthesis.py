@@ -52,7 +52,9 @@ Energy per grasp (weights in :class:`SynthesisConfig`)::
               spheres, plus relu(r_s − box_sdf(c_s)) against the palm box (non-adjacent bodies only; pairs
               that already touch in the zero pose are exempt)
     E_joint = Σ_j (relu(q_j − upper_j) + relu(lower_j − q_j))   joint-limit violation [rad]
-    E_ground= Σ_s relu(ground_z + r_s − c_s,z)                  optional, off by default
+    E_ground= Σ_s relu(ground_z + r_s − n · c_s)                optional, off by default: hand spheres under the
+              table plane n · p = ground_z (n = ``ground_normal``; a rest pose's: RestPoses.ground_plane), so that
+              a Grasp can reach the grasp with the object resting on the table
     E_eps   = relu(eps_target − ε̂)                              optional, off by default: ε̂ the contacts'
               Ferrari–Canny ε (friction cones, :func:`ferrari_canny_estimate`). E_fc is blind to how much
               wrench the contacts can resist; w_eps = 5 did not raise the verified yield measurably
@@ -195,7 +197,9 @@ class SynthesisConfig:
     w_ground: float = 0.0
     """Weight of E_ground [1/m]; 0 disables it."""
     ground_z: float = -1.0
-    """Height of the ground plane in the object frame [m] for E_ground."""
+    """Height of the ground plane along ``ground_normal`` in the object frame [m] for E_ground."""
+    ground_normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    """Up direction of the ground plane in the object frame (unit) for E_ground."""
     w_eps: float = 0.0
     """Weight of E_eps = relu(eps_target − ε̂), ε̂ the contacts' Ferrari–Canny ε (:func:`ferrari_canny_estimate`);
     0 disables it."""
@@ -921,7 +925,8 @@ class GraspEnergy:
         energy = e_fc + cfg.w_dis * e_dis + cfg.w_pen * e_pen + cfg.w_spen * e_spen + cfg.w_joint * e_joint
         terms = {"fc": e_fc, "dis": e_dis, "pen": e_pen, "spen": e_spen, "joint": e_joint}
         if cfg.w_ground > 0:
-            e_ground = torch.relu(cfg.ground_z + h.sphere_radius - sc[..., 2]).sum(-1)
+            up = torch.as_tensor(cfg.ground_normal, dtype=sc.dtype, device=sc.device)
+            e_ground = torch.relu(cfg.ground_z + h.sphere_radius - sc @ up).sum(-1)
             energy = energy + cfg.w_ground * e_ground
             terms["ground"] = e_ground
         if cfg.w_eps > 0:

@@ -72,6 +72,15 @@ class RestPoses:
     def __len__(self) -> int:
         return len(self.frequency)
 
+    def ground_plane(self, k: int | None = None) -> tuple[np.ndarray, float]:
+        """The table under rest pose ``k`` (None: the most frequent) in the object frame: (up [3], height [m]), so that
+        an object-frame point p is above the table when ``up · p >= height``."""
+        k = int(np.argmax(self.frequency)) if k is None else int(k)
+        if not 0 <= k < len(self):
+            raise ValueError(f"rest pose {k}: there are {len(self)} (0..{len(self) - 1})")
+        up = quat_to_matrix(self.quat[k]).T @ np.array([0.0, 0.0, 1.0])
+        return up, -float(self.pos[k, 2])
+
     def save(self, path: str) -> str:
         """Write an ``.npz`` atomically; return ``path``."""
         buf = io.BytesIO()

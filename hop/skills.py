@@ -737,26 +737,40 @@ def sample_ground_pose(rng, rest_poses, cfg):
 _FEASIBLE_CACHE: dict = {}
 
 
-def ground_feasible(spec, grasps, rest_poses, cfg) -> np.ndarray:
-    """[G, R] bool: grasp g on rest pose r keeps every hand keypoint at least ``cfg.ground_margin`` above z = 0.
-
-    Exact for every yaw and table position of the rest pose (neither changes a height), so Grasp samples only
-    pairs that can pass its ground test instead of rejecting blind: for big hands most pairs fail (Allegro on
-    the bottle: 2 of 27 grasps fit any rest pose, ~1% of blind draws pass). Cached per (grasps, rest poses).
-    """
-    key = (id(grasps), id(rest_poses), len(grasps), len(rest_poses.frequency), float(cfg.ground_margin))
+def ground_heights(spec, grasps, rest_poses) -> np.ndarray:
+    """[G, R] height [m] of the lowest hand keypoint of grasp g with the object in rest pose r (the same at every yaw
+    and table position). Cached per (grasps, rest poses)."""
+    key = (id(grasps), id(rest_poses), len(grasps), len(rest_poses.frequency))
     hit = _FEASIBLE_CACHE.get(key)
     if hit is not None and hit[0] is grasps and hit[1] is rest_poses:
         return hit[2]
     hg = hand_geometry(spec)
     kp = hg.keypoints_of(np.asarray(grasps.wrist_pos, dtype=np.float64), quat_normalize(grasps.wrist_quat), np.asarray(grasps.finger_q, dtype=np.float64))
-    feasible = np.zeros((len(grasps), len(rest_poses.frequency)), dtype=bool)
-    for r in range(len(rest_poses.frequency)):
-        z = transform_points(np.asarray(rest_poses.pos[r], dtype=np.float64), np.asarray(rest_poses.quat[r], dtype=np.float64), kp)[..., 2]
-        feasible[:, r] = z.min(axis=-1) >= cfg.ground_margin
+    heights = np.stack([transform_points(np.asarray(rest_poses.pos[r], dtype=np.float64), np.asarray(rest_poses.quat[r], dtype=np.float64), kp)[..., 2].min(axis=-1)
+                        for r in range(len(rest_poses.frequency))], axis=1)
     _FEASIBLE_CACHE.clear()  # one (grasps, rest poses) pair per process in practice
-    _FEASIBLE_CACHE[key] = (grasps, rest_poses, feasible)
-    return feasible
+    _FEASIBLE_CACHE[key] = (grasps, rest_poses, heights)
+    return heights
+
+
+def ground_feasible(spec, grasps, rest_poses, cfg) -> np.ndarray:
+    """[G, R] bool: grasp g on rest pose r keeps every hand keypoint at least ``cfg.ground_margin`` above z = 0.
+
+    Exact for every yaw and table position of the rest pose (neither changes a height), so Grasp samples only
+    pairs that can pass its ground test instead of rejecting blind: for big hands most pairs fail (Allegro on
+    the bottle: 2 of 27 grasps fit any rest pose, ~1% of blind draws pass).
+    """
+    return ground_heights(spec, grasps, rest_poses) >= cfg.ground_margin
+
+
+def ground_misfit(spec, grasps, rest_poses, cfg) -> str:
+    """Why no grasp fits any rest pose (:func:`ground_feasible`), in one clause: the best pair's lowest hand keypoint
+    per rest pose, and what makes grasps that fit."""
+    h = ground_heights(spec, grasps, rest_poses)
+    best = ", ".join(f"{100 * h[:, r].max():.1f} cm in rest pose {r}" for r in range(h.shape[1]))
+    return (f"none of the {len(grasps)} grasps keeps every hand keypoint {100 * cfg.ground_margin:g} cm above the table in any of "
+            f"the {h.shape[1]} rest poses (at best the lowest keypoint is at {best}): the grasps hold the object where it "
+            f"touches the table; synthesise grasps reachable from above (hop grasps --ground-rest-pose K)")
 
 
 def sample_feasible_grasp_and_pose(rng, spec, grasps, rest_poses, cfg, grasp: GraspPose | None = None):
@@ -776,8 +790,9 @@ def sample_feasible_grasp_and_pose(rng, spec, grasps, rest_poses, cfg, grasp: Gr
         fits = feasible
     freq = np.asarray(rest_poses.frequency, dtype=np.float64) * fits.any(axis=0)
     if freq.sum() <= 0.0:
-        which = f"grasp {grasp.index}" if grasp is not None else f"any of the {len(grasps)} grasps"
-        raise SkillRejected(f"no rest pose keeps the hand above the ground for {which}")
+        if grasp is None:
+            raise SkillRejected(ground_misfit(spec, grasps, rest_poses, cfg))
+        raise SkillRejected(f"no rest pose keeps the hand above the ground for grasp {grasp.index}")
     k = int(rng.choice(freq.size, p=freq / freq.sum()))
     if grasp is None:
         grasp = GraspPose.from_set(grasps, int(rng.choice(np.flatnonzero(feasible[:, k]))))

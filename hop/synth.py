@@ -81,9 +81,27 @@ def gate_grasps(grasps: GraspSet, gate: str = "none", overrides=()) -> GraspSet:
     return out
 
 
+GROUND_WEIGHT = 100.0
+"""Weight of the synthesis' ground term [1/m] that ``--ground-rest-pose`` turns on (E_ground: that of E_pen)."""
+
+
+def ground_terms(obj: str, rest_pose: int, device: str = "cpu", cache_dir: str | None = None, weight: float = GROUND_WEIGHT) -> dict:
+    """:class:`~hot_warp.hop.grasp_synthesis.SynthesisConfig` fields that keep the hand above the table under rest pose
+    ``rest_pose`` of ``obj`` (``w_ground``, ``ground_z``, ``ground_normal``; the rest poses from a search, cached in
+    ``cache_dir``): grasps a Grasp can reach with the object resting there (an open vessel's held grasps otherwise
+    clamp rim and base, the bowl's: docs/objects.md)."""
+    rest = find_rest_poses(ObjectModel.load(obj), device=device, cache_dir=cache_dir)
+    try:
+        up, height = rest.ground_plane(rest_pose)
+    except ValueError as e:
+        raise CliError(f"--ground-rest-pose: {obj}: {e}") from None
+    return {"w_ground": float(weight), "ground_z": height, "ground_normal": tuple(float(x) for x in up)}
+
+
 def make_grasps(hand: str, obj: str, count: int, seed: int, device: str, steps: int, do_filter: bool,
-                contacts: int = 4, verify: bool = False, gate: str = "none", gate_overrides=()) -> GraspSet:
-    """``count`` synthesised grasps of ``hand`` on ``obj`` (``steps`` optimisation steps), hold-tested if ``do_filter``."""
+                contacts: int = 4, verify: bool = False, gate: str = "none", gate_overrides=(), ground: dict | None = None) -> GraspSet:
+    """``count`` synthesised grasps of ``hand`` on ``obj`` (``steps`` optimisation steps), hold-tested if ``do_filter``;
+    ``ground``: :func:`ground_terms` for the synthesis."""
     try:
         from .grasp_synthesis import SynthesisConfig, gate_thresholds, synthesize_grasps  # noqa: PLC0415  (torch)
     except ImportError as e:
@@ -97,7 +115,7 @@ def make_grasps(hand: str, obj: str, count: int, seed: int, device: str, steps: 
     except ValueError as e:
         raise CliError(str(e)) from None
     t0 = time.time()
-    cfg = SynthesisConfig(num_contacts=contacts)
+    cfg = SynthesisConfig(num_contacts=contacts, **(ground or {}))
     grasps = synthesize_grasps(hand, obj, count, seed=seed, device=device, steps=steps, progress=True, config=cfg)
     print(f"grasps: synthesised {len(grasps)} in {time.time() - t0:.1f} s", file=sys.stderr)
     if do_filter:

@@ -881,3 +881,39 @@ def test_contact_jacobians_match_forward_kinematics(grasps):
             moved = bp1[i, b] + r1 @ (r0.T @ (g.contact_points[i, c] - bp0[i, b]))
             np.testing.assert_allclose(moved - g.contact_points[i, c], jac[i, c] @ step[i], atol=2e-7)
     assert np.abs(jac).max() > 0.01  # the fingers' contacts do move with their joints
+
+
+def test_ground_term_makes_bowl_grasps_a_grasp_can_reach_on_the_table():
+    # the bowl's held grasps clamp rim and base, under the table in both rest poses (docs/objects.md): the ground
+    # term of its upright rest pose (hop grasps --ground-rest-pose 0) keeps every candidate's hand keypoints above
+    # the table there (seed 0, CPU, 400 steps: lowest keypoint 0.6-3.0 cm; without the term 4 of the 8 dip below it)
+    from hot_warp.hop import skills as S
+    from hot_warp.hop.grasp_synthesis import SynthesisConfig
+    from hot_warp.hop.rest_poses import RestPoses
+
+    folder = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "bench", "gpu", "rest_poses")
+    rest = RestPoses.load(next(os.path.join(folder, f) for f in sorted(os.listdir(folder)) if f.startswith("rest_poses_bowl_")))
+    up, height = rest.ground_plane(0)
+    np.testing.assert_allclose(up, [0.0, 0.0, 1.0], atol=1e-6)  # upright: the base's plane
+    cfg = SynthesisConfig(w_ground=100.0, ground_z=height, ground_normal=tuple(up))
+    grasps = synthesize_grasps("mano", "bowl", 8, seed=0, steps=400, config=cfg)
+    assert S.ground_feasible(load_hand_spec("mano"), grasps, rest, S.SkillConfig())[:, 0].all()
+
+
+def test_cli_ground_rest_pose_reaches_the_synthesis(monkeypatch, tmp_path, capsys):
+    """`hop grasps --ground-rest-pose K` synthesises with the ground term of rest pose K (from the rest-pose cache);
+    a rest pose the object lacks is refused by name."""
+    from hot_warp.hop import grasp_synthesis as gs
+    from hot_warp.hop.__main__ import main
+
+    seen = []
+    real = gs.synthesize_grasps
+    monkeypatch.setattr(gs, "synthesize_grasps", lambda hand, obj, count, config=None, **kw: seen.append(config) or real(hand, "cube", 1, steps=1))
+    folder = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "bench", "gpu", "rest_poses")
+    out = str(tmp_path / "g")
+    assert main(["grasps", "--object", "bowl", "--count", "1", "--out", out, "--ground-rest-pose", "1", "--rest-poses", folder]) == 0
+    (cfg,) = seen
+    assert cfg.w_ground == 100.0 and cfg.ground_z == pytest.approx(-0.0357, abs=5e-4)  # upside down: -z · p >= -3.57 cm, the rim
+    np.testing.assert_allclose(cfg.ground_normal, [0.0, 0.0, -1.0], atol=1e-6)
+    assert main(["grasps", "--object", "bowl", "--count", "1", "--out", out, "--ground-rest-pose", "2", "--rest-poses", folder]) == 2
+    assert "--ground-rest-pose: bowl: rest pose 2" in capsys.readouterr().err

@@ -614,3 +614,46 @@ def _side_radius(obj: S.ObjectModel) -> float:
     v = obj.vertices
     band = np.abs(v[:, 2] - obj.rotation_axis[0][2]) < 0.03
     return float(np.linalg.norm(v[band, :2], axis=1).max()) if band.any() else RADIUS
+
+
+# ---- an object whose grasps no rest pose admits (the bowl) --------------------------------------------------
+def test_fallback_warning_names_the_object_the_skill_and_why_no_grasp_fits():
+    # the bowl's 11 held grasps (hop/data) clamp rim and base: with the bowl upright the fingers under the base are
+    # 1.4 cm or more below the table, upside down the thumb on the rim is; Grasp and Place say so, one line each,
+    # and count their own clips only (a Place clip's fallback to Grasp is not a Grasp clip)
+    from hot_warp.hop.synth import embedded_grasps
+
+    spec = load_hand_spec("mano")
+    obj = S.ObjectModel.load("bowl")
+    grasps = GraspSet.load(embedded_grasps("mano", "bowl"))
+    folder = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "bench", "gpu", "rest_poses")
+    rest = RestPoses.load(next(os.path.join(folder, f) for f in sorted(os.listdir(folder)) if f.startswith("rest_poses_bowl_")))
+    cfg = S.SkillConfig()
+    heights = S.ground_heights(spec, grasps, rest)
+    assert heights.shape == (11, 2) and heights.max() < -0.01
+    assert not S.ground_feasible(spec, grasps, rest, cfg).any()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        clips = generate_clips(spec, grasps, rest, obj, 6, skills=("grasp", "move", "place"), cfg=cfg)
+    assert [c["skill"] for c in clips] == ["move"] * 6
+    lines = sorted(str(w.message) for w in caught if "fell back" in str(w.message))
+    assert [line.split(";")[0] for line in lines] == ["bowl: grasp: 2 of 2 clip(s) fell back to another kind",
+                                                       "bowl: place: 2 of 2 clip(s) fell back to another kind"]
+    assert all("none of the 11 grasps keeps every hand keypoint 0.5 cm above the table in any of the 2 rest poses" in line
+               and "--ground-rest-pose" in line and "\n" not in line for line in lines)
+
+
+def test_rest_pose_ground_plane_is_the_table_in_the_object_frame():
+    # a tilted rest pose: object-frame points on (up, height)'s plane lie on the table, points above it above
+    q = R.quat_from_rotvec(np.array([0.4, -0.3, 0.0]))
+    rest = RestPoses(pos=[[0.0, 0.0, 0.03]], quat=[q], frequency=[1.0])
+    up, height = rest.ground_plane(0)
+    rng = np.random.default_rng(0)
+    p = rng.normal(size=(20, 3))
+    p -= ((p @ up) - height)[:, None] * up  # onto the plane
+    lift = rng.uniform(0.0, 0.05, size=20)
+    world = S.transform_points(rest.pos[0], rest.quat[0], p + lift[:, None] * up)
+    np.testing.assert_allclose(world[:, 2], lift, atol=1e-12)
+    assert rest.ground_plane(None)[1] == height
+    with pytest.raises(ValueError, match="rest pose 1"):
+        rest.ground_plane(1)

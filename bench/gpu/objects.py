@@ -18,6 +18,7 @@ for an object's grasps, 10 s for its clips).
 Usage:
     python bench/gpu/objects.py --device cuda --count 2048 --out $OUT/objects --time-limit 500
     python bench/gpu/objects.py --device cpu --objects cube,pb_blob --count 32 --clips 12 --data /tmp/od --out /tmp/o
+    python bench/gpu/objects.py --device cuda --objects bowl --no-embedded --ground-for bowl --out $OUT/objects
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ from hot_warp.hop.synth import (  # noqa: E402
     SynthConfig,
     embedded_grasps,
     gate_grasps,
+    ground_terms,
     hold_config,
     quiet_warp,
     synthesize_dataset,
@@ -142,8 +144,11 @@ def grasps_pass(run: Run, obj: str) -> None:
         return
     count = a.counts.get(obj, a.counts["default"])
     t0 = time.time()
+    ground = {}
+    if obj in a.ground_for:  # the hand kept above the table under the most frequent rest pose (the committed cache)
+        ground = ground_terms(obj, 0, a.device, next((f for f in a.rest_poses.split(",") if glob.glob(os.path.join(f, f"rest_poses_{obj}_*.npz"))), None))
     cands = synthesize_grasps(a.hand, obj, count, seed=a.seed, device=a.device, steps=a.steps, progress=not a.quiet,
-                              config=SynthesisConfig(num_contacts=a.contacts))
+                              config=SynthesisConfig(num_contacts=a.contacts, **ground))
     t_synth = time.time() - t0
     gated = gate_grasps(cands, a.gate)
     t1 = time.time()
@@ -207,6 +212,9 @@ def main(argv=None) -> int:
     p.add_argument("--device", default="cuda", help="device of synthesis, hold test and rest poses (default: %(default)s)")
     p.add_argument("--count", type=int, default=2048, help="grasp candidates per object (default: %(default)s)")
     p.add_argument("--count-for", action="append", default=[], metavar="OBJECT=N", help="another candidate count for one object")
+    p.add_argument("--ground-for", default="", metavar="OBJECTS",
+                   help="comma-separated objects whose synthesis keeps the hand above the table under their most frequent rest "
+                        "pose (hop grasps --ground-rest-pose 0; the bowl: docs/objects.md) (default: none)")
     p.add_argument("--steps", type=int, default=1000, help="synthesis steps (default: %(default)s)")
     p.add_argument("--contacts", type=int, default=5, help="contact points per grasp (default: %(default)s)")
     p.add_argument("--keep-grasps", type=int, default=32, metavar="N",
@@ -233,6 +241,7 @@ def main(argv=None) -> int:
     for o in names:
         object_meta(o)  # an unknown object fails here, before any work
     args.objects, args.counts = names, _counts(args.count, args.count_for)
+    args.ground_for = tuple(s for s in args.ground_for.split(",") if s)
     os.makedirs(args.out, exist_ok=True)
     os.makedirs(os.path.join(args.data, "grasps"), exist_ok=True)
     quiet_warp()
