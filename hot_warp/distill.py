@@ -206,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     res = {"student": evaluate(ev_env, student, seeds, methods=("hot",))["hot"],
            "teachers": evaluate(ev_env, teachers_policy, seeds, methods=("hot",))["hot"],
            "open_loop_squeezed": evaluate(ev_env, None, seeds, methods=("open_loop_squeezed",))["open_loop_squeezed"]}
-    write_report(report_dict(ev_env, res, test_ds, seeds, latest_checkpoint(run_dir), 0.3), os.path.join(run_dir, "eval.json"))
+    write_report(report_dict(ev_env, res, test_ds, seeds, latest_checkpoint(run_dir), 0.3, env_cfg.object_set()), os.path.join(run_dir, "eval.json"))
     return 0
 
 

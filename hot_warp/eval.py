@@ -4,10 +4,14 @@ Usage:
     python -m hot_warp.eval --checkpoint runs/RUN/model_300.pt --data DATA/test [--seeds 3] [--json OUT.json]
     python -m hot_warp.eval --open-loop-only --hand mano --object bottle --data DATA/test
     python -m hot_warp.eval --checkpoint runs/RUN/model_300.pt --data data/bottle data/box   # a multi-object run
+    python -m hot_warp.eval --checkpoint runs/RUN/model_300.pt --data data/bowl data/pb_mug --unseen-objects
 
 A multi-object checkpoint (``hot_warp.train --data A B``) is evaluated on one test dataset per object of its run
 (``--data``, any order): each test clip runs in a world of its own object, and the report's ``records`` are per
-object and skill, each with its ``object``.
+object and skill, each with its ``object``. ``--unseen-objects`` evaluates a checkpoint on objects its run did not
+train on (the generalisation study, issue 36; the observation names no object, so only the geometry is new): the
+datasets then fix the env's objects. A checkpoint's report names its run's ``train_objects`` and marks every record
+``seen`` (its object is among them) or not.
 
 Every test clip is rolled out from its first frame once per seed (seeds vary the initial-state perturbation,
 applied at ``--perturb-scale`` of the training strength). Per frame t ≥ 1 the metrics compare the simulated
@@ -82,6 +86,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--push-scale", type=float, default=0.0,
                    help="with --recover: pushes on the object at this multiple of PerturbConfig.push_force (default: %(default)s, none)")
     p.add_argument("--grasps", default=None, help="with --recover: the clips' grasp set (default: their manifest's grasp_source)")
+    p.add_argument("--unseen-objects", action="store_true",
+                   help="allow test datasets whose objects are not the run's: a subset, or objects it did not train on (their records: seen false)")
     p.add_argument("--json", default=None, help="write the report here (+ a markdown twin)")
     args = p.parse_args(argv)
     if args.seeds < 1 or args.num_envs < 1:
@@ -90,6 +96,10 @@ def main(argv: list[str] | None = None) -> int:
         raise UserError("--grasps, --push-scale and --max-recoveries are for --recover")
     if args.max_recoveries < 0 or not args.push_scale >= 0:
         raise UserError(f"--max-recoveries and --push-scale must be >= 0 (got {args.max_recoveries}, {args.push_scale})")
+    if args.unseen_objects and args.open_loop_only:
+        raise UserError("--unseen-objects is for a checkpoint's evaluation (the Open-Loop trains on nothing)")
+    if args.unseen_objects and args.recover:
+        raise UserError("--recover replans in the checkpoint run's own env: not with --unseen-objects")
     if not args.open_loop_only:  # the checkpoint and its run first: they fix hand and object
         if not args.checkpoint:
             raise UserError("give --checkpoint (or --open-loop-only)")
@@ -106,11 +116,11 @@ def main(argv: list[str] | None = None) -> int:
     else:
         cfg_path = os.path.join(run_dir, "config.json")
         run_objects = tuple(saved["env"].get("objects") or (saved["env"].get("obj"),))
-        _, objects = dataset_set_assets(ds, args.data, saved["env"].get("hand"), run_objects if len(ds) == len(run_objects) == 1 else None,
-                                        given=(cfg_path, cfg_path))
-        if sorted(objects) != sorted(run_objects):
+        one = len(ds) == len(run_objects) == 1 and not args.unseen_objects
+        _, objects = dataset_set_assets(ds, args.data, saved["env"].get("hand"), run_objects if one else None, given=(cfg_path, cfg_path))
+        if sorted(objects) != sorted(run_objects) and not args.unseen_objects:
             raise UserError(f"--data has test clips of {', '.join(objects)}; the checkpoint's run ({cfg_path}) trains on "
-                            f"{', '.join(run_objects)}: give one dataset per object")
+                            f"{', '.join(run_objects)}: give one dataset per object (or --unseen-objects)")
     ds = [select_skills(d, [s for s in args.skills.split(",") if s]) for d in ds]
     ds = ds[0] if len(ds) == 1 else ds
     if args.recover:
@@ -126,7 +136,8 @@ def main(argv: list[str] | None = None) -> int:
         rec_cfg = copy.deepcopy(cfg)  # the eval's envs change their config (no pushes, ...)
         report = evaluate_config(cfg, ds, args.seeds, args.num_envs, args.perturb_scale, args.protocol)
     else:
-        report = evaluate_checkpoint(args.checkpoint, ds, args.seeds, args.device, args.num_envs, args.perturb_scale, args.protocol)
+        report = evaluate_checkpoint(args.checkpoint, ds, args.seeds, args.device, args.num_envs, args.perturb_scale, args.protocol,
+                                     objects if args.unseen_objects else None)
         rec_cfg = run_config(args.checkpoint, args.device)
     if args.recover:
         report["recovery"] = evaluate_recovery(rec_cfg, ds, args.seeds, args.num_envs, grasps, args.checkpoint, args.push_scale, args.max_recoveries)

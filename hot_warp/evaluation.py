@@ -353,21 +353,25 @@ def make_paper_env(env_cfg: EnvConfig, test_ds, num_envs: int) -> TrackingEnv:
 
 
 def evaluate_checkpoint(checkpoint: str, test_ds, seeds: int = 3, device: str | None = None, num_envs: int = 256,
-                        perturb_scale: float = 0.3, protocol: str = "both") -> dict:
+                        perturb_scale: float = 0.3, protocol: str = "both", objects: tuple[str, ...] | None = None) -> dict:
     """The report (:func:`report_dict`) of a checkpoint and both Open-Loops on ``test_ds`` in its run's env, under
-    ``protocol`` (``frame``, ``paper`` or ``both``)."""
+    ``protocol`` (``frame``, ``paper`` or ``both``). ``objects`` (``test_ds``' objects, in its order) replaces the run's
+    objects in that env: a policy evaluated on objects it did not train on; the report's ``train_objects`` are the run's."""
     saved = read_run_config(os.path.dirname(os.path.abspath(checkpoint)))
     env_cfg = from_dict(EnvConfig, saved["env"])
+    train_objects = env_cfg.object_set()
+    if objects is not None:
+        env_cfg.obj, env_cfg.objects, env_cfg.object_split = objects[0], tuple(objects) if len(objects) > 1 else (), ()
     if device:
         env_cfg.device = device
-    return evaluate_config(env_cfg, test_ds, seeds, num_envs, perturb_scale, protocol, checkpoint)
+    return evaluate_config(env_cfg, test_ds, seeds, num_envs, perturb_scale, protocol, checkpoint, train_objects)
 
 
 def evaluate_config(env_cfg: EnvConfig, test_ds, seeds: int, num_envs: int, perturb_scale: float, protocol: str = "both",
-                    checkpoint: str | None = None) -> dict:
+                    checkpoint: str | None = None, train_objects: tuple[str, ...] | None = None) -> dict:
     """The report of ``checkpoint``'s policy (None: the Open-Loops alone) and both Open-Loops on ``test_ds`` in envs of
     ``env_cfg`` under ``protocol``: the frame protocol's env (:func:`make_eval_env`) and the paper's
-    (:func:`make_paper_env`), the same clips and seeds."""
+    (:func:`make_paper_env`), the same clips and seeds; ``train_objects``: the policy's (:func:`report_dict`)."""
     if protocol not in ("frame", "paper", "both"):
         raise ValueError(f"protocol must be frame, paper or both, got {protocol!r}")
     jobs = min(num_envs, clip_count(test_ds) * seeds)
@@ -378,13 +382,14 @@ def evaluate_config(env_cfg: EnvConfig, test_ds, seeds: int, num_envs: int, pert
     policy = load_policy(checkpoint, first)[0] if checkpoint else None
     methods = METHODS if checkpoint else METHODS[1:]
     res = evaluate(env, policy, seeds, methods, paper_env)
-    return report_dict(first, res, test_ds, seeds, checkpoint, perturb_scale)
+    return report_dict(first, res, test_ds, seeds, checkpoint, perturb_scale, train_objects)
 
 
-def report_dict(env, res, test_ds, seeds, checkpoint, perturb_scale) -> dict:
+def report_dict(env, res, test_ds, seeds, checkpoint, perturb_scale, train_objects: tuple[str, ...] | None = None) -> dict:
     """The report of the results ``res`` (per method: :func:`summarise`'s, with :func:`summarise_paper`'s under
     ``paper``) with what produced them; ``records`` lists every (method, protocol, skill) row flat.
-    A multi-object env's records are per object and skill, each with its ``object``."""
+    A multi-object env's records are per object and skill, each with its ``object``. ``train_objects`` given (the
+    objects the policy trained on): the report names them and every record says whether its object was ``seen``."""
     records = []
     for m, r in res.items():
         for protocol, summary in (("frame", r), ("paper", r.get("paper", {}))):
@@ -394,8 +399,11 @@ def report_dict(env, res, test_ds, seeds, checkpoint, perturb_scale) -> dict:
                     records.append({"skill": skill, "method": m, "protocol": protocol, "sr": v["sr"], "clip_sr": v.get("clip_sr"),
                                     "e_op": v["e_op_cm"], "e_or": v["e_or_deg"], "e_h": v["e_h_cm"],
                                     "episodes": v.get("rollouts", v.get("episodes"))} | ({"object": obj} if obj else {})
-                                   | ({"reference_sr": v["reference_sr"]} if "reference_sr" in v else {}))
+                                   | ({"reference_sr": v["reference_sr"]} if "reference_sr" in v else {})
+                                   | ({"seen": (obj or env.objects[0]) in train_objects} if train_objects else {}))
     objects = {"objects": list(env.objects)} if env.multi_object else {}
+    if train_objects:
+        objects["train_objects"] = list(train_objects)
     return {"device": device_name(env), "hand": env.cfg.hand, "object": "+".join(env.objects), **objects, "clips": clip_count(test_ds),
             "seeds": seeds, "perturb_scale": perturb_scale, "checkpoint": checkpoint, "date": time.strftime("%Y-%m-%d"),
             "protocols": sorted({rec["protocol"] for rec in records}, key=PROTOCOLS.index), "definitions": DEFINITIONS,
