@@ -50,6 +50,7 @@ import warp as wp
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from bench.figures import save_png  # noqa: E402
 from bench.physics_replay import advance_counter_kernel, replay_targets_kernel  # noqa: E402
 from hot_warp.assets.atomic import atomic_write_text  # noqa: E402
 from hot_warp.config import EnvConfig  # noqa: E402
@@ -383,7 +384,7 @@ def plot(records: list[dict], path: str) -> None:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="lower right", bbox_to_anchor=(1.0, 0.1))
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_png(fig, path, dpi=120)
     plt.close(fig)
 
 

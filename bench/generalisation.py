@@ -38,6 +38,7 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if REPO not in sys.path:
     sys.path.insert(0, REPO)
 
+from bench.figures import save_png  # noqa: E402
 from hot_warp.assets.split import TRAIN_OBJECTS  # noqa: E402
 
 PROTOCOLS = ("paper", "frame")
@@ -291,7 +292,7 @@ def plot_objects(records: list[dict], png: str) -> str:
         import matplotlib  # noqa: PLC0415  (matplotlib: optional, the dev extra)
 
         matplotlib.use("Agg")
-        import matplotlib.pyplot as plt  # noqa: PLC0415
+        import matplotlib.pyplot as plt  # noqa: PLC0415  (matplotlib: optional, the dev extra)
     except ImportError:
         return "matplotlib is not installed: no plot written."
     fig, ax = plt.subplots(figsize=(5, 3.5))
@@ -311,7 +312,7 @@ def plot_objects(records: list[dict], png: str) -> str:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(png, dpi=120)
+    save_png(fig, png, dpi=120)
     plt.close(fig)
     return f"`{os.path.basename(png)}` (SR against the number of training objects; seen solid, unseen dashed)."
 

@@ -9,6 +9,10 @@ import glob
 import os
 import sys
 
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from bench.figures import save_png  # noqa: E402
+
 TAGS = ("Train/mean_reward", "/reward/total", "/metrics/frame_success", "/metrics/e_h_cm", "/metrics/e_op_cm", "/curriculum/stage")
 
 
@@ -49,7 +53,7 @@ def main(argv=None) -> int:
         ax.grid(alpha=0.3)
     fig.suptitle(args.title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(args.out, dpi=110)
+    save_png(fig, args.out, dpi=110)
     print(f"wrote {args.out} ({', '.join(tags)})")
     return 0
 

@@ -79,6 +79,7 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
 from bench import kernel_twins as kt  # noqa: E402
+from bench.figures import save_png  # noqa: E402
 from bench.obs_rows import compute_observations_rows_kernel, obs_items  # noqa: E402
 from hot_warp.assets.library import load_hand_spec, object_meta  # noqa: E402
 from hot_warp.config import EnvConfig, skill_terms  # noqa: E402
@@ -1088,7 +1089,7 @@ def plot(records: list[dict], path: str) -> None:
         fig.legend(handles, labels, loc="lower right", fontsize=8)
     fig.suptitle("MDP kernels: Warp vs torch twin (dotted line: 20 µs launch-bound)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_png(fig, path, dpi=110)
     plt.close(fig)
 
 
