@@ -263,6 +263,8 @@ def measure(ds, hand: str, obj: str, worlds: int, device: str, steps: int, skill
         "worlds": worlds,
         "substeps": env.cfg.substeps,
         "contact_gap": env.cfg.solver.contact_gap,
+        "jacobian": env.cfg.solver.jacobian,
+        "ls_iterations": env.cfg.solver.ls_iterations,
         "env_steps_per_s": worlds / t_full,
         "physics_only_steps_per_s": worlds / t_phys,
         "mdp_fraction": max(0.0, 1.0 - t_phys / t_full),

@@ -80,7 +80,7 @@ import warp as wp
 
 from hot_warp.assets.hand_spec import HandSpec, flexion_mask, keypoint_positions
 from hot_warp.assets.library import hand_usd_path, load_hand_spec, object_usd_path, set_wrist_armature
-from hot_warp.constants import WRIST_ARMATURE
+from hot_warp.constants import MUJOCO_JACOBIAN, WRIST_ARMATURE
 from hot_warp.progress import progress
 from hot_warp.rotations import euler_xyz_from_quat, quat_angle, quat_conj, quat_from_euler_xyz, quat_from_rotvec, quat_mul, quat_to_matrix
 
@@ -137,6 +137,8 @@ class HoldTestConfig:
     world was marked not held)."""
     iterations: int = 50
     """MuJoCo solver iterations."""
+    jacobian: str = MUJOCO_JACOBIAN
+    """MuJoCo constraint-Jacobian layout, as in the tracking env (:data:`hot_warp.constants.MUJOCO_JACOBIAN`)."""
     diagonals: bool = False
     """Also load along the 8 cube diagonals (±1, ±1, ±1)/√3 after the 6 axes (14 phases): the set of loads a grasp
     resists is convex, so holding ±m·g along the axes only guarantees m·g/√3 along a diagonal, and a Move clip turns
@@ -248,6 +250,7 @@ def build_hold_scene(hand: str, obj: str, count: int, device: str = "cpu", cfg: 
         cone="elliptic",
         impratio=10.0,
         iterations=cfg.iterations,
+        jacobian=cfg.jacobian,
         njmax=cfg.njmax,
         nconmax=scene_nconmax(model, count, cfg),
     )
@@ -282,7 +285,7 @@ def hold_scene(hand: str, obj: str, count: int, device: str, cfg: HoldTestConfig
     settings match, else a new one from :func:`build_hold_scene` (cached in place of the least recently used one)."""
     # the builder is part of the key, so a replaced build_hold_scene (tests) never serves or receives a real scene
     key = (build_hold_scene, hand, obj, int(count), str(wp.get_device(device)), cfg.njmax, cfg.nconmax, cfg.iterations,
-           cfg.wrist_armature)
+           cfg.jacobian, cfg.wrist_armature)
     if key in _SCENE_CACHE:
         _SCENE_CACHE[key] = _SCENE_CACHE.pop(key)  # now the most recent
         return _SCENE_CACHE[key], True

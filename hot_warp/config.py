@@ -6,7 +6,7 @@ import dataclasses
 import math
 import typing
 
-from .constants import WRIST_ARMATURE
+from .constants import MUJOCO_JACOBIAN, WRIST_ARMATURE
 from .hop.skills import SKILL_TABLE, Skill
 
 
@@ -24,8 +24,12 @@ class SolverConfig:
     """Frictional-to-normal constraint impedance ratio."""
     iterations: int = 50
     """Solver iterations."""
-    ls_iterations: int = 20
-    """Line-search iterations."""
+    ls_iterations: int = 50
+    """Line-search iterations (MuJoCo's default and the hold test's; at 20 up to 1 world-step in 3,000 stopped at the
+    limit, the env's only overflow kind; docs/experiments/allegro-physics.md)."""
+    jacobian: str = MUJOCO_JACOBIAN
+    """MuJoCo constraint-Jacobian layout: ``"sparse"``, ``"dense"`` or ``"auto"`` (MuJoCo-Warp: dense at <= 32 DoF;
+    :data:`hot_warp.constants.MUJOCO_JACOBIAN` says why sparse)."""
     njmax: int = 400
     """Constraint rows per world (overflow is detected and reported)."""
     nconmax: int | None = None

@@ -15,6 +15,11 @@ GRAVITY = (0.0, 0.0, -9.81)
 WRIST_ARMATURE = 0.01
 """Armature of the wrist's three rotational DoFs [kg·m²] in every simulation of a hand (tracking env, hold test):
 without it a turning wrist spins a held object out of the grip at 120 Hz (docs/design.md, "Wrist armature")."""
+MUJOCO_JACOBIAN = "sparse"
+"""MuJoCo constraint-Jacobian layout in every simulation of a hand (tracking env, hold test). MuJoCo-Warp's ``auto``
+is dense at 32 DoF or fewer, which put Allegro (28 with the object) alone on the dense path, whose elliptic-cone
+Hessian kernel loops over every detected contact of every world for each DoF pair at every solver iteration: on CPU
+Allegro's solve took 2.3× the sparse one's time at the 0.01 m gap, 8.6× at 0.1 m (docs/experiments/allegro-physics.md)."""
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ASSETS_DIR = os.environ.get("HOT_WARP_ASSETS", os.path.join(REPO_ROOT, "assets_usd"))

@@ -284,6 +284,7 @@ class TrackingEnv:
             impratio=sc.impratio,
             iterations=sc.iterations,
             ls_iterations=sc.ls_iterations,
+            jacobian=sc.jacobian,
             njmax=sc.njmax,
             nconmax=nconmax,
             use_mujoco_cpu=sc.use_mujoco_cpu,

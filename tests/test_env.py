@@ -210,6 +210,41 @@ def test_blown_up_worlds_recover_after_their_reset():
     assert np.isfinite(env.solver.mjw_data.qacc_warmstart.numpy()).all()
 
 
+@pytest.mark.parametrize("hand", ["mano", "allegro", "shadow"])
+def test_every_hand_simulates_on_the_sparse_jacobian_path(hand):
+    """MuJoCo-Warp's ``auto`` layout is dense at <= 32 DoF: Allegro (28 with the object) alone took the dense path,
+    whose elliptic-cone Hessian kernel visits every detected contact of every world per DoF pair and Newton iteration
+    (docs/experiments/allegro-physics.md). The env and the hold test now ask for sparse for every hand, and the line
+    search gets MuJoCo's 50 iterations (at 20 it was the env's only overflow kind)."""
+    from hot_warp.hop.grasp_filter import build_hold_scene
+
+    env = TrackingEnv(EnvConfig(hand=hand, obj="bottle", num_envs=1, perturb_scale=0.0), hover_clips(hand=hand))
+    if hand == "allegro":
+        assert env.solver.mj_model.nv <= 32  # where auto would be dense
+    assert env.solver.mjw_model.is_sparse and env.solver.mjw_model.opt.ls_iterations == 50
+    _, solver, _ = build_hold_scene(hand, "bottle", 1)
+    assert solver.mjw_model.is_sparse
+
+
+def test_sparse_and_dense_jacobians_step_allegro_alike():
+    """The layout changes how the constraint Jacobian is stored, not the physics: the Allegro env on the sparse path
+    steps as on the former dense one (hand moving 5 cm, cube resting on the ground: elliptic contact rows)."""
+    q = {}
+    for jac in ("dense", "sparse"):
+        cfg = EnvConfig(hand="allegro", obj="cube", num_envs=2, perturb_scale=0.0)
+        cfg.solver.jacobian = jac
+        env = TrackingEnv(cfg, hover_clips(hand="allegro", obj="cube"))
+        assert env.solver.mjw_model.is_sparse == (jac == "sparse")
+        env.reset(frames=0)
+        q0 = env.state_0.joint_q.numpy().copy()
+        for _ in range(15):
+            env.step(open_loop=True)
+        assert env.solver.mjw_data.nefc.numpy().min() > 0  # the cube's ground contacts are constraint rows
+        q[jac] = env.state_0.joint_q.numpy().copy()
+    assert np.abs(q["sparse"] - q0).max() > 0.01  # the hand moved
+    np.testing.assert_allclose(q["sparse"], q["dense"], atol=1e-5)
+
+
 @pytest.mark.parametrize("hand,obj", [("allegro", "cube"), ("shadow", "mug")])
 def test_env_works_for_every_hand(hand, obj):
     """The env is generic over hand assets: robot hands (other DoF, fingertip and keypoint counts) and other objects."""
