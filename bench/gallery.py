@@ -37,8 +37,8 @@ META_SKILLS = ("grasp", "move", "place", "rotate", "catch", "throw", "regrasp", 
 HANDS = {"mano": "MANO", "allegro": "Allegro", "shadow": "Shadow"}
 TEACHERS = {
     ("mano", "grasp"): "runs/grasp_teacher_lift/model_236.pt",
-    ("mano", "move"): None,
-    ("mano", "place"): None,
+    ("mano", "move"): "runs/move_teacher_cpu/model_59.pt",
+    ("mano", "place"): "runs/place_teacher_cpu/model_59.pt",
     ("mano", "rotate"): "runs/rotate_teacher_s30/model_474.pt",
     ("mano", "catch"): "runs/catch_teacher_s30/model_756.pt",
     ("mano", "throw"): "runs/throw_teacher_s30/model_760.pt",
@@ -50,8 +50,15 @@ NOTES = {
     ("mano", "grasp"): "trained on an NVIDIA H200 for 237 PPO iterations in 230 s (8,192 worlds) on HOP 0.3.0 clips, which lift "
                        "the bottle 0.15-0.25 m; eval bench/results/eval_mano_bottle_grasp_lift_h200.md: paper-protocol SR 53.6% "
                        "vs Open-Loop 4.5% (squeezed) / 0.5% (paper's), frame SR 64.8% vs 46.4% / 43.0%",
-    ("mano", "move"): "the GPU teacher of the README's Status table (NVIDIA H200); its checkpoint is not on this machine",
-    ("mano", "place"): "the GPU teacher of the README's Status table (NVIDIA H100); its checkpoint is not on this machine",
+    ("mano", "move"): "trained on the CPU (2 cores) for 60 PPO iterations (64 worlds, the `cpu` preset: `python -m hot_warp.train "
+                      "--skills move --run-name move_teacher_cpu`, 578 s) on HOP 0.3.0 clips; its eval (12 test clips x 2 seeds, "
+                      "runs/move_teacher_cpu/eval.md): frame SR 100% vs Open-Loop 100% (squeezed) / 66.5% (paper's), paper-protocol "
+                      "SR 100% vs 100% / 58.3%; the GPU Move teacher of the README's Status table (NVIDIA H200) is not on this machine",
+    ("mano", "place"): "trained on the CPU (2 cores) for 60 PPO iterations (64 worlds, the `cpu` preset: `python -m hot_warp.train "
+                       "--skills place --run-name place_teacher_cpu`, 189 s) on HOP 0.3.0 clips; its eval (12 test clips x 2 seeds, "
+                       "runs/place_teacher_cpu/eval.md): frame SR 91.4% vs Open-Loop 82.1% (squeezed) / 18.4% (paper's), "
+                       "paper-protocol SR 100% vs 100% / 83.3%; the GPU Place teacher of the README's Status table (NVIDIA H100) is "
+                       "not on this machine",
     ("mano", "rotate"): "trained on an NVIDIA H200 for 475 PPO iterations in 626 s over two runs (8,192 worlds) on HOP 0.3.0 "
                         "clips; it does not beat Open-Loop yet: eval bench/results/eval_mano_bottle_rotate_h200.md gives "
                         "paper-protocol SR 0.0% for it and both Open-Loops, frame SR 29.2% vs Open-Loop 29.1% (squeezed) / "
