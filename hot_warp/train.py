@@ -428,6 +428,25 @@ def new_setup(args: argparse.Namespace, world: int = 1) -> Setup:
     return Setup(env_cfg, preset, data, skills, args.seed, os.path.join(args.runs, name), train_ds)
 
 
+def _resume_conflict(overrides: dict, saved: dict, prefix: str = "") -> tuple[str, object, object] | None:
+    """The first EnvConfig field that a resume's flags (:func:`env_overrides`) set to another value than the run's
+    config.json has, as (dotted path, given, kept); None if every flag given agrees with the run."""
+    for key, value in overrides.items():
+        path = f"{prefix}{key}"
+        kept = saved.get(key) if isinstance(saved, dict) else None
+        if dataclasses.is_dataclass(value):
+            value = {k: v for k, v in to_dict(value).items() if v is not None}
+        if isinstance(value, dict):
+            found = _resume_conflict(value, kept if isinstance(kept, dict) else {}, path + ".")
+            if found:
+                return found
+        else:
+            given, kept = (list(v) if isinstance(v, tuple) else v for v in (value, kept))
+            if given != kept:
+                return path, given, kept
+    return None
+
+
 def resumed_setup(args: argparse.Namespace) -> Setup:
     """The setup of the run ``--resume`` names, from its config.json (``--data``: the same dataset at another path)."""
     saved, cfg_path = read_run_config(args.resume), os.path.join(args.resume, "config.json")
@@ -435,6 +454,11 @@ def resumed_setup(args: argparse.Namespace) -> Setup:
     for flag, given, kept in (("--hand", args.hand, env_cfg.hand), ("--object", args.object, env_cfg.obj)):
         if given is not None and given != kept:
             raise UserError(f"{flag} {given}: {cfg_path} trains on '{kept}'; --resume continues the run as it was made")
+    conflict = _resume_conflict(env_overrides(args), saved["env"])
+    if conflict:
+        path, given, kept = conflict
+        raise UserError(f"the flags set {path} = {given!r}, {cfg_path} has {kept!r}; --resume continues the run as it "
+                        "was made (a new run for another setting)")
     data = args.data or data_dirs(saved["data"])  # a run moved to another machine
     if args.device:
         env_cfg.device = args.device

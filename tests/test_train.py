@@ -48,7 +48,8 @@ def test_resume_continues_from_saved_iteration(run):
 
     from hot_warp.train import main
 
-    assert main(["--resume", run, "--max-iterations", "1", "--no-eval"]) == 0
+    # a flag given again with the run's own value is accepted (another value is refused: test_cli_errors)
+    assert main(["--resume", run, "--max-iterations", "1", "--no-eval", "--obs-mode", "hot"]) == 0
     assert os.path.exists(os.path.join(run, "model_2.pt"))
     state = torch.load(os.path.join(run, "model_2.pt"), weights_only=True)
     assert state["iter"] == 2
