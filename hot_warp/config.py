@@ -212,7 +212,8 @@ class EnvConfig:
     obs_mode: str = "hot"
     """The policy's observation set (``hot_warp.kernels.observations.OBS_MODES``): "hot" (wrist-local, the paper's),
     "world" (the same terms in the world frame: no localisation), "skillmimic" (no object keypoints), "dexgen" (no
-    object state: finger PD errors instead); docs/design.md, "Observation modes"."""
+    object state: finger PD errors instead), "hot_no_wrist_target" (HOT's without the wrist PD target terms);
+    docs/design.md, "Observation modes"."""
 
     def object_set(self) -> tuple[str, ...]:
         """The env's objects: ``objects``, or ``(obj,)`` when that is empty (every one-object config)."""

@@ -208,7 +208,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help=f"seeds per test clip in the final evaluation (default: {EVAL_SEEDS}; with --resume the run's)")
     p.add_argument("--obs-mode", default=None, choices=OBS_MODES,
                    help="the policy's observation set (EnvConfig.obs_mode): hot (wrist-local), world (no localisation: the "
-                        "ablation), skillmimic (no object keypoints), dexgen (no object state, finger PD errors) "
+                        "ablation), skillmimic (no object keypoints), dexgen (no object state, finger PD errors), "
+                        "hot_no_wrist_target (hot without wrist_target_pos/rot: the paper's list) "
                         f"(default: {EnvConfig.obs_mode})")
     p.add_argument("--baseline", default=None, choices=sorted(BASELINES),
                    help="train the paper's SkillMimic- or DexGen-style baseline (hot_warp.policy.BASELINES): its --obs-mode, "
@@ -348,6 +349,8 @@ def ablation_options(args: argparse.Namespace, setup) -> dict:
             differs.append(("--no-augmentation", "augmentation true"))
         if args.reward_off and reward_off(args.reward_off) != off:
             differs.append((f"--reward-off {' '.join(args.reward_off)}", f"env.reward.off {list(off)}"))
+        if args.obs_mode not in (None, setup.env_cfg.obs_mode):
+            differs.append((f"--obs-mode {args.obs_mode}", f"env.obs_mode {setup.env_cfg.obs_mode}"))
         for flag, kept in differs[:1]:
             raise UserError(f"{flag}: {cfg_path} has {kept}; --resume continues the run as it was made")
     clips = opts["train_clips"]

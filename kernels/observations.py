@@ -4,7 +4,8 @@ Everything positional except the global wrist position is expressed in the curre
 HOT does: rotating or translating the whole world leaves every entry but ``wrist_pos``/``wrist_rot`` unchanged.
 The last policy terms, ``wrist_target_pos``/``wrist_target_rot`` (the accumulated wrist PD target relative to the
 current wrist), are not in the paper's list: the residual wrist action adds to that target, so without it the
-action that reaches a given pose is not a function of the observation.
+action that reaches a given pose is not a function of the observation; mode "hot_no_wrist_target" leaves them out
+(the paper's list, the issue-43 ablation).
 Rotations are encoded as the first two columns of their matrix (6D). The layout is :func:`obs_layout`.
 The critic's input is the policy observation followed by the privileged terms; the kernel writes the two groups
 into separate buffers (``obs`` [N, O], ``privileged`` [N, P]) and rsl-rl concatenates them (``obs_groups``), so the
@@ -30,14 +31,18 @@ FORCE_SCALE = 0.1
 """Fingertip forces enter the observation in units of 10 N."""
 
 
-OBS_MODES = ("hot", "world", "skillmimic", "dexgen")
+OBS_MODES = ("hot", "world", "skillmimic", "dexgen", "hot_no_wrist_target")
 """Observation modes (``EnvConfig.obs_mode``): "hot" (the paper's HOT, wrist-local; the default), "world" (the same
 terms in the world frame: HOT without localisation, the ablation), "skillmimic" (HOT's without the object keypoints:
 the object's 6D pose and velocity, no shape), "dexgen" (no object state and no fingertip forces; the finger PD errors
-``finger_pd_error`` = target - q instead). The critic's privileged terms are the same in every mode."""
+``finger_pd_error`` = target - q instead), "hot_no_wrist_target" (HOT's without :data:`WRIST_TARGET`: the paper's
+list, the ablation of that choice). The critic's privileged terms are the same in every mode."""
 
 DEXGEN_DROPPED = ("tip_force", "obj_pos", "obj_rot", "obj_linvel", "obj_angvel", "obj_keypoints", "goal_obj_pos", "goal_obj_rot")
 """The "dexgen" mode's policy terms removed from HOT's (everything that reads the object or its contacts)."""
+
+WRIST_TARGET = ("wrist_target_pos", "wrist_target_rot")
+"""HOT's last policy terms (the accumulated wrist PD target in the wrist frame), removed by "hot_no_wrist_target"."""
 
 
 def obs_layout(num_fingers: int, num_keypoints: int, num_finger_bodies: int, num_tips: int, num_obj_kp: int, mode: str = "hot"):
@@ -81,6 +86,8 @@ def obs_layout(num_fingers: int, num_keypoints: int, num_finger_bodies: int, num
         policy = [e for e in policy if e[0] not in DEXGEN_DROPPED]
         k = [name for name, _ in policy].index("finger_qd") + 1
         policy.insert(k, ("finger_pd_error", num_fingers))
+    elif mode == "hot_no_wrist_target":
+        policy = [e for e in policy if e[0] not in WRIST_TARGET]
     return policy, critic_extra
 
 
@@ -122,7 +129,8 @@ def _make_terms(multi_object: bool, mode: str):
     slot_row, row_len, row_item = make_slot_readers(multi_object)
     ObjKp = wp.array2d[wp.vec3] if multi_object else wp.array[wp.vec3]
     see_object = mode != "dexgen"
-    see_obj_kp = mode in ("hot", "world")
+    see_obj_kp = mode in ("hot", "world", "hot_no_wrist_target")
+    see_wrist_target = mode != "hot_no_wrist_target"
 
     @wp.func
     def put_hand_joints(obs: wp.array2d[float], w: int, wrist_p: wp.vec3, wrist_q: wp.quat, m: ModelStruct, sim: PhysicsStruct) -> int:
@@ -181,8 +189,9 @@ def _make_terms(multi_object: bool, mode: str):
             i = put3(obs, w, i, wp.quat_rotate(fq_inv, ref.obj_pos[n] - fp))
             i = put6(obs, w, i, fq_inv * ref.obj_quat[n])
         # the wrist's accumulated PD target (the residual action's own state, so the policy sees what it adds to)
-        i = put3(obs, w, i, wp.quat_rotate(fq_inv, d.wrist_target_pos[w] - fp))
-        i = put6(obs, w, i, fq_inv * d.wrist_target_quat[w])
+        if wp.static(see_wrist_target):
+            i = put3(obs, w, i, wp.quat_rotate(fq_inv, d.wrist_target_pos[w] - fp))
+            i = put6(obs, w, i, fq_inv * d.wrist_target_quat[w])
         # the critic's privileged terms (its input is the policy observation followed by these), as in every mode
         j = int(0)
         for f in range(m.num_tips):

@@ -1,5 +1,5 @@
 """Observation modes (kernels/observations.py OBS_MODES): each mode's observation set against HOT's, on every device;
-the env's num_obs, its dispatch and the default mode's kernel."""
+the env's num_obs, its dispatch and the default mode's kernel; the runs that record a mode and read it back."""
 
 import numpy as np
 import pytest
@@ -8,11 +8,12 @@ from scipy.spatial.transform import Rotation as Rot
 
 from hot_warp.config import EnvConfig
 from hot_warp.env import TrackingEnv
-from hot_warp.kernels.observations import DEXGEN_DROPPED, OBS_KERNELS, OBS_MODES, compute_observations_kernel, obs_layout
+from hot_warp.kernels.observations import DEXGEN_DROPPED, OBS_KERNELS, OBS_MODES, WRIST_TARGET, compute_observations_kernel, obs_layout
 from hot_warp.kernels.types import DataStruct, make_struct, physics
 
 from .envutil import hover_clips
 from .test_kernels import DEVICES, OBS_DIMS, _layout, _obs_inputs, _obs_reference, _obs_setup, _run_obs, _slices, f32
+from .test_train import data as hover_data  # noqa: F401 (the fixture: 3 train, 2 test hover clips)
 
 POINTS = ("hand_keypoints", "obj_pos", "obj_keypoints", "goal_wrist_pos", "goal_obj_pos", "wrist_target_pos")
 VECTORS = ("finger_body_vel", "tip_force", "obj_linvel", "obj_angvel", "goal_wrist_vel")
@@ -22,6 +23,21 @@ ROTATIONS = ("obj_rot", "goal_wrist_rot", "goal_obj_rot", "wrist_target_rot")
 @pytest.fixture(params=DEVICES)
 def device(request):
     return request.param
+
+
+def _train_once(data, runs, *flags):
+    """A 1-iteration tiny CPU run with ``flags`` (no evaluation, a checkpoint); its run folder and config.json."""
+    import glob
+    import json
+    import os
+
+    from hot_warp.train import main
+
+    assert main(["--data", data, "--skills", "freemove", "--preset", "tiny", "--device", "cpu", "--max-iterations", "1",
+                 "--runs", runs, "--no-eval", "--save-interval", "1", *flags]) == 0
+    (run_dir,) = glob.glob(os.path.join(runs, "freemove__*"))
+    with open(os.path.join(run_dir, "config.json")) as f:
+        return run_dir, json.load(f)
 
 
 def _run_mode(device, P, mode, joint_target_q=None):
@@ -141,6 +157,62 @@ def test_dexgen_mode_sees_no_object(device):
     assert not np.allclose(obs3, obs)
 
 
+def test_no_wrist_target_mode_is_hot_less_the_wrist_target(device):
+    """"hot_no_wrist_target": HOT's layout less exactly ``wrist_target_pos`` (3) and ``wrist_target_rot`` (6), every
+    other entry HOT's, the privileged part HOT's (``_against_hot``); the wrist target no longer reaches the policy."""
+    c = OBS_DIMS
+    hot_policy, hot_extra = obs_layout(c["d"], c["k"], c["nfb"], c["tips"], c["m"])
+    policy, extra = obs_layout(c["d"], c["k"], c["nfb"], c["tips"], c["m"], "hot_no_wrist_target")
+    assert [e for e in hot_policy if e[0] in WRIST_TARGET] == [("wrist_target_pos", 3), ("wrist_target_rot", 6)]
+    assert policy == [e for e in hot_policy if e[0] not in WRIST_TARGET] and extra == hot_extra
+    rng = np.random.default_rng(34)
+    P = _obs_setup(rng)
+    hot, nw, obs, layout = _against_hot(device, P, "hot_no_wrist_target")
+    assert layout == policy and obs.shape == (P["n"], sum(s for _, s in hot_policy) - 9) and not np.isnan(obs).any()
+    for name, v in nw.items():
+        np.testing.assert_allclose(v, hot[name], rtol=1e-6, atol=1e-6, err_msg=name)
+    # another wrist target: HOT's observation changes, this mode's is identical
+    P2 = dict(P, wrist_target_pos=f32(P["wrist_target_pos"] + rng.normal(scale=0.05, size=P["wrist_target_pos"].shape)),
+              wrist_target_quat=f32(Rot.random(P["n"], random_state=4).as_quat()))
+    obs2, _, _ = _run_mode(device, P2, "hot_no_wrist_target")
+    np.testing.assert_array_equal(obs2, obs)
+    hot2 = _hot(device, P2)[0]
+    for name in WRIST_TARGET:
+        assert not np.allclose(hot2[name], hot[name]), name
+
+
+def test_no_wrist_target_env_is_hot_less_the_wrist_target_step_by_step():
+    """Two envs of one config but the mode, driven by the same actions: after the reset and each of 4 steps every
+    policy entry of "hot_no_wrist_target" is HOT's bit for bit, and so are the privileged part, the reward and the
+    physics state; the dropped wrist target did move (it carried information)."""
+    import torch
+
+    envs = {m: TrackingEnv(EnvConfig(num_envs=3, obs_mode=m), hover_clips()) for m in ("hot", "hot_no_wrist_target")}
+    hot, nw = envs["hot"], envs["hot_no_wrist_target"]
+    assert nw.num_obs == hot.num_obs - 9 and nw.num_privileged == hot.num_privileged
+    assert nw.critic_layout[len(nw.obs_layout) :] == hot.critic_layout[len(hot.obs_layout) :]
+    sl_hot, sl_nw = _slices(hot.obs_layout)[0], _slices(nw.obs_layout)[0]
+    assert set(sl_hot) - set(sl_nw) == set(WRIST_TARGET)
+    gen = torch.Generator().manual_seed(0)
+    targets = []
+    for step in range(5):
+        if step == 0:
+            for env in envs.values():
+                env.reset()
+        else:
+            a = 0.5 * torch.randn(hot.num_envs, hot.num_actions, generator=gen)
+            for env in envs.values():
+                env.step(a.clone())
+        h, n = hot.torch["obs"].numpy(), nw.torch["obs"].numpy()
+        for name, s in sl_nw.items():
+            np.testing.assert_array_equal(n[:, s], h[:, sl_hot[name]], err_msg=f"step {step} {name}")
+        for key in ("privileged", "reward"):
+            np.testing.assert_array_equal(nw.torch[key].numpy(), hot.torch[key].numpy(), err_msg=f"step {step} {key}")
+        np.testing.assert_array_equal(nw.state_0.body_q.numpy(), hot.state_0.body_q.numpy())
+        targets.append(h[:, sl_hot["wrist_target_pos"]].copy())
+    assert np.abs(targets[-1] - targets[0]).max() > 1e-3
+
+
 def test_env_modes_cpu():
     """The env's num_obs follows the mode; the default mode runs HOT's kernel unchanged (bit-identical to a direct
     launch on the env's state); "dexgen"'s PD errors are the env's joint targets minus its joint angles."""
@@ -189,27 +261,15 @@ def test_baseline_flags():
         parse_args(["--baseline", "skillmimic", "--residual-to-reference"])
 
 
-def test_baseline_run_records_and_eval_honours_obs_mode(tmp_path):
+def test_baseline_run_records_and_eval_honours_obs_mode(tmp_path, hover_data):
     """A 1-iteration --baseline dexgen run writes its mode to config.json; eval and export build its env from that config
     (the actor's input size is the mode's num_obs)."""
     import glob
-    import json
     import os
 
     from hot_warp.eval import main as eval_main
-    from hot_warp.train import main
 
-    from .test_train import _dataset
-
-    data = str(tmp_path / "data")
-    _dataset(data, "train")
-    _dataset(data, "test", clips=1)
-    runs = str(tmp_path / "runs")
-    assert main(["--data", data, "--skills", "freemove", "--preset", "tiny", "--device", "cpu", "--max-iterations", "1",
-                 "--runs", runs, "--no-eval", "--save-interval", "1", "--baseline", "dexgen"]) == 0
-    (run_dir,) = glob.glob(os.path.join(runs, "freemove__*"))
-    with open(os.path.join(run_dir, "config.json")) as f:
-        cfg = json.load(f)
+    run_dir, cfg = _train_once(hover_data, str(tmp_path / "runs"), "--baseline", "dexgen")
     assert cfg["env"]["obs_mode"] == "dexgen" and cfg["preset"]["baseline"] == "dexgen" and cfg["sampling"]["lambda_s"] == 0.0
     # --no-augmentation's switch and the paper's DexGen reward (object pose and finger terms)
     assert cfg["augmentation"] is False and cfg["env"]["scale_prob"] == 0.0 and cfg["curriculum"]["stage2_perturb_scale"] == 0.0
@@ -217,19 +277,19 @@ def test_baseline_run_records_and_eval_honours_obs_mode(tmp_path):
     assert cfg["env"]["action"]["finger_residual"] == 0.0 and not cfg["env"]["action"]["wrist_feedforward"]
     out = str(tmp_path / "eval.json")
     ckpt = sorted(glob.glob(os.path.join(run_dir, "model_*.pt")))[-1]
-    assert eval_main(["--checkpoint", ckpt, "--data", data, "--seeds", "1", "--device", "cpu", "--json", out]) == 0
+    assert eval_main(["--checkpoint", ckpt, "--data", hover_data, "--seeds", "1", "--device", "cpu", "--json", out]) == 0
     from hot_warp.export import main as export_main
 
-    assert export_main(["--checkpoint", ckpt, "--data", data, "--clip", "0", "--out", str(tmp_path / "rollout.usda")]) == 0
+    assert export_main(["--checkpoint", ckpt, "--data", hover_data, "--clip", "0", "--out", str(tmp_path / "rollout.usda")]) == 0
 
 
 def test_multi_object_env_modes_cpu():
     """The multi-object twins: in "world" each world's object keypoints (its own object's) are HOT's moved back to the
-    world frame; "skillmimic" and "dexgen" are HOT's observation less their dropped terms."""
+    world frame; "skillmimic", "dexgen" and "hot_no_wrist_target" are HOT's observation less their dropped terms."""
     from .test_multi_object import OBJECTS, object_clips
 
     envs = {}
-    for m in ("hot", "world", "skillmimic", "dexgen"):
+    for m in OBS_MODES:
         env = TrackingEnv(EnvConfig(num_envs=4, perturb_scale=0.0, objects=OBJECTS, obs_mode=m),
                           [object_clips("bottle", 2, 0.0), object_clips("cube", 2, 0.12)])
         env.reset()
@@ -242,8 +302,35 @@ def test_multi_object_env_modes_cpu():
         np.testing.assert_allclose(envs["world"]["obj_keypoints"][w], (R.apply(hot["obj_keypoints"][w].reshape(-1, 3)) + p).ravel(), atol=1e-5)
         np.testing.assert_allclose(envs["world"]["obj_pos"][w], R.apply(hot["obj_pos"][w]) + p, atol=1e-5)
     assert not np.allclose(hot["obj_keypoints"][0], hot["obj_keypoints"][1])  # the two objects' keypoints differ
-    for m in ("skillmimic", "dexgen"):
+    for m in ("skillmimic", "dexgen", "hot_no_wrist_target"):
         for name, v in envs[m].items():
             if name != "finger_pd_error":
                 np.testing.assert_allclose(v, hot[name], atol=1e-6, err_msg=f"{m} {name}")
     assert "obj_keypoints" not in envs["skillmimic"] and "obj_pos" not in envs["dexgen"]
+    assert set(envs["hot"]) - set(envs["hot_no_wrist_target"]) == set(WRIST_TARGET)
+
+
+def test_no_wrist_target_run_records_resumes_and_evaluates_with_its_mode(tmp_path, hover_data):
+    """A 1-iteration ``--obs-mode hot_no_wrist_target`` run writes the mode to config.json (nothing else of it differs
+    from a HOT run's but the env's obs_mode); its actor takes the mode's num_obs; --resume and eval build the env
+    from that config; a resume given another mode is refused."""
+    import os
+
+    import torch
+
+    from hot_warp.eval import main as eval_main
+    from hot_warp.train import main
+
+    run_dir, cfg = _train_once(hover_data, str(tmp_path / "runs"), "--obs-mode", "hot_no_wrist_target")
+    hot_dir, plain = _train_once(hover_data, str(tmp_path / "hot"))
+    assert cfg["env"]["obs_mode"] == "hot_no_wrist_target" and plain["env"]["obs_mode"] == "hot"
+    assert {k for k in cfg if cfg[k] != plain[k]} == {"env"}
+    assert {k for k in cfg["env"] if cfg["env"][k] != plain["env"][k]} == {"obs_mode"}
+    actor, hot_actor = (torch.load(os.path.join(d, "model_0.pt"), weights_only=False)["actor_state_dict"] for d in (run_dir, hot_dir))
+    assert actor["mlp.0.weight"].shape[1] == actor["obs_normalizer._mean"].shape[1] == hot_actor["mlp.0.weight"].shape[1] - 9
+    assert main(["--resume", run_dir, "--max-iterations", "1", "--no-eval"]) == 0
+    with pytest.raises(SystemExit, match="--obs-mode hot: .*has env.obs_mode hot_no_wrist_target"):
+        main(["--resume", run_dir, "--max-iterations", "1", "--no-eval", "--obs-mode", "hot"])
+    out = str(tmp_path / "eval.json")
+    assert eval_main(["--checkpoint", os.path.join(run_dir, "model_1.pt"), "--data", hover_data, "--seeds", "1", "--device", "cpu",
+                      "--json", out]) == 0
