@@ -457,11 +457,6 @@ def resumed_setup(args: argparse.Namespace) -> Setup:
     for flag, given, kept in (("--hand", args.hand, env_cfg.hand), ("--object", args.object, env_cfg.obj)):
         if given is not None and given != kept:
             raise UserError(f"{flag} {given}: {cfg_path} trains on '{kept}'; --resume continues the run as it was made")
-    conflict = _resume_conflict(env_overrides(args), saved["env"])
-    if conflict:
-        path, given, kept = conflict
-        raise UserError(f"the flags set {path} = {given!r}, {cfg_path} has {kept!r}; --resume continues the run as it "
-                        "was made (a new run for another setting)")
     data = args.data or data_dirs(saved["data"])  # a run moved to another machine
     if args.device:
         env_cfg.device = args.device
@@ -536,6 +531,11 @@ def main(argv: list[str] | None = None) -> int:
     opts = run_options({"save_interval": args.save_interval, "eval_seeds": args.eval_seeds}, setup.saved,
                        os.path.join(setup.run_dir, "config.json"))
     opts.update(ablation_options(args, setup))  # and the ablation switches, config.json's keys beside them
+    conflict = _resume_conflict(env_overrides(args), setup.saved["env"]) if args.resume else None
+    if conflict:  # any other flag that sets the env: the run's value or an error, never silently the run's
+        path, given, kept = conflict
+        raise UserError(f"the flags set {path} = {given!r}, {os.path.join(setup.run_dir, 'config.json')} has {kept!r}; "
+                        "--resume continues the run as it was made (a new run for another setting)")
     # each dataset's test split, read (and checked against the train split's hand and objects) before the training
     test_ds = None if args.no_eval else checked_splits(setup.data, "test", setup.env_cfg.hand, setup.env_cfg.object_set(),
                                                       ("the train split's",) * 2)
