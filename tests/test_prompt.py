@@ -173,7 +173,7 @@ def test_prompt_command_line(tmp_path, capsys):
         (["--object", "bottle", "--task", TASK, "--client", "cat > /dev/null", "--out", str(tmp_path / "o")], "error: --client: 'cat > /dev/null' wrote no reply"),
         (["--object", "bottle", "--task", TASK, "--client", "cat"], "error: --client: needs --out DIR"),
         (["--object", "bottle", "--task", TASK, "--out", str(tmp_path / "o")], "error: --out: a plan is written only with --client"),
-        (["--object", "mug", "--task", TASK], "error: --grasps: not given, and no grasp set is embedded for hand 'mano' and object 'mug'"),
+        (["--object", "plate", "--task", TASK], "error: --grasps: not given, and no grasp set is embedded for hand 'mano' and object 'plate'"),
         (["--object", "bottle", "--task", TASK, "--grasps", str(tmp_path)], f"error: {tmp_path}"),
         (["--object", "bottle", "--task", TASK, "--object-xy", "1"], "error: --object-xy 1: expected X,Y in metres"),
     ]
