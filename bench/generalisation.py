@@ -39,7 +39,9 @@ if REPO not in sys.path:
     sys.path.insert(0, REPO)
 
 from bench.figures import save_png  # noqa: E402
+from bench.tables import read_report  # noqa: E402
 from hot_warp.assets.split import TRAIN_OBJECTS  # noqa: E402
+from hot_warp.cli import UserError  # noqa: E402
 
 PROTOCOLS = ("paper", "frame")
 """Protocols in table order."""
@@ -131,11 +133,10 @@ class InputError(Exception):
 
 def _read(path: str) -> dict:
     try:
-        with open(path) as f:
-            report = json.load(f)
-    except (OSError, json.JSONDecodeError) as e:
-        raise InputError(f"{path}: not a readable eval report ({e.__class__.__name__})") from None
-    if not isinstance(report, dict) or not isinstance(report.get("records"), list):
+        report = read_report(path)
+    except UserError as e:
+        raise InputError(str(e)) from None
+    if not isinstance(report.get("records"), list):
         raise InputError(f"{path}: records: missing (an eval report from before they existed: re-run hot_warp.eval)")
     for i, rec in enumerate(report["records"]):
         missing = [k for k in FIELDS if not isinstance(rec, dict) or k not in rec]

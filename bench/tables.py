@@ -149,7 +149,7 @@ PROTOCOL_TITLES = {"paper": "Paper protocol (per-episode rules, hot_warp/protoco
 _NONE = "– | – | – | –"
 
 
-def _read(path: str) -> dict:
+def read_report(path: str) -> dict:
     """The eval report at ``path``, or a one-line error naming it."""
     try:
         with open(path) as f:
@@ -184,7 +184,7 @@ def load_records(sources: list[str]) -> tuple[list[dict], list[dict]]:
     seen, records, reports = set(), [], []
     for arg in sources:
         path, method = _source(arg)
-        report = _read(path)
+        report = read_report(path)
         reports.append(report)
         for rec in _records(report):
             if method is not None and rec["method"] == "hot":
@@ -334,7 +334,7 @@ def load_labelled(sources: list[str], skills: tuple[str, ...], label_of, methods
     records, reports, first = [], [], {}
     for i, arg in enumerate(sources):
         path, given = _labelled(arg)
-        report = _read(path)
+        report = read_report(path)
         label = label_of(path, given, report)
         recs = [r for r in _records(report) if r["method"] in methods and r["skill"] in skills]
         if not recs:
@@ -382,7 +382,7 @@ def build_ours(sources: list[str], command: str, skill: str | None = None) -> di
     """Our own ablations on one skill (``skill``, or the one skill of every report): HOT and the Open-Loop baselines of
     each report ``PATH[=LABEL]``."""
     if skill is None:
-        have = sorted({r["skill"] for a in sources for r in _read(_labelled(a)[0])["records"]})
+        have = sorted({r["skill"] for a in sources for r in read_report(_labelled(a)[0])["records"]})
         if len(have) != 1:
             raise UserError(f"--skill: the reports have {', '.join(have) or 'no records'}: name one")
         skill = have[0]
