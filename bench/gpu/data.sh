@@ -2,6 +2,8 @@
 # The Move/Grasp/Place training data of the GPU sessions: 1,001 train + 111 test clips per skill in data/bottle,
 # synthesised from the held grasps of GRASPS (default: the embedded grasps hop/data/grasps_mano_bottle, 66 verified 5-contact;
 # about 2 minutes, most of it compiling the rest-pose drop; kept if present).
+# HAND (default mano): another hand's bottle set from its embedded grasps hop/data/grasps_<hand>_bottle (allegro 21 held,
+# shadow 8), e.g. HAND=allegro DATA=data/allegro_bottle bash bench/gpu/teachers.sh 9 grasp move place.
 # DATA, SKILLS and CLIPS choose another set (bench/gpu/train.sh sets them for Rotate: data/bottle_rotate, 1,112 clips);
 # REFINE=1 then writes REFINED (default ${DATA}_refined): its clips' finger commands refined in simulation
 # (python -m hot_warp.refine with REFINE_FLAGS, e.g. "--restart-weight 1" to score RSI starts too).
@@ -12,8 +14,8 @@ t0=$(date +%s)
 # so a changed setting just misses it): skips the drop and its ~80 s compile on a fresh machine
 mkdir -p "$DATA" && cp -n bench/gpu/rest_poses_bottle_*.npz "$DATA"/ 2>/dev/null
 if [ ! -f "$DATA/test/manifest.json" ]; then
-  python -m hot_warp.hop synth --hand mano --object bottle --skills ${SKILLS:-grasp,move,place} --clips ${CLIPS:-3336} \
-    --grasps ${GRASPS:-hop/data/grasps_mano_bottle} --out "$DATA" --workers ${WORKERS:-14} --device ${DEVICE:-cuda} 2>&1 | tail -2
+  python -m hot_warp.hop synth --hand ${HAND:-mano} --object bottle --skills ${SKILLS:-grasp,move,place} --clips ${CLIPS:-3336} \
+    --grasps ${GRASPS:-hop/data/grasps_${HAND:-mano}_bottle} --out "$DATA" --workers ${WORKERS:-14} --device ${DEVICE:-cuda} 2>&1 | tail -2
 fi
 REFINED=${REFINED:-${DATA}_refined}
 if [ -n "${REFINE:-}" ] && [ ! -f "$REFINED/test/manifest.json" ]; then
