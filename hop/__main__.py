@@ -50,6 +50,7 @@ from .synth import (
     GATE_CHOICES,
     CliError,
     SynthConfig,
+    embedded_grasps,
     gate_grasps,
     ground_terms,
     hold_config,
@@ -147,6 +148,12 @@ def cmd_rest_poses(args) -> None:
 
 
 def cmd_synth(args) -> None:
+    if not args.grasps and not args.new_grasps:
+        shipped = embedded_grasps(args.hand, args.object)
+        if shipped:
+            args.grasps = shipped
+            print(f"grasps: the embedded {os.path.relpath(shipped, REPO_ROOT)} (--new-grasps synthesises a set instead)",
+                  file=sys.stderr)
     synthesize_dataset(SynthConfig(
         hand=args.hand, obj=args.object, skills=tuple(_split_list(args.skills)), compositions=tuple(_split_list(args.compositions)),
         clips=args.clips, grasps=args.grasps, grasp_count=args.grasp_count, grasp_steps=args.grasp_steps, hold_test=not args.no_filter,
@@ -390,7 +397,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--compositions", default="", help="comma-separated compositions, e.g. grasp-move-place,catch-rotate-move")
     s.add_argument("--clips", type=int, default=SynthConfig.clips, help="number of clips")
     s.add_argument("--out", required=True, help="output folder (gets train/, test/, rest poses, grasps/)")
-    s.add_argument("--grasps", default="", help="grasp set folder (default: synthesise one into OUT/grasps)")
+    s.add_argument("--grasps", default="", help="grasp set folder (default: the embedded hop/data/grasps_<hand>_<object> "
+                   "where one is shipped, else synthesise one into OUT/grasps)")
+    s.add_argument("--new-grasps", action="store_true", help="synthesise a grasp set into OUT/grasps even where one is embedded")
     s.add_argument("--grasp-count", type=int, default=SynthConfig.grasp_count, help="grasps to synthesise when --grasps is not given")
     s.add_argument("--grasp-steps", type=int, default=SynthConfig.grasp_steps, help="grasp optimisation steps when synthesising")
     s.add_argument("--no-filter", action="store_true", help="skip the hold test when synthesising grasps")

@@ -617,6 +617,33 @@ def _side_radius(obj: S.ObjectModel) -> float:
 
 
 # ---- an object whose grasps no rest pose admits (the bowl) --------------------------------------------------
+def test_synth_takes_the_embedded_grasp_set_unless_asked_for_new_grasps(tmp_path, capsys, monkeypatch):
+    """`hop synth` without --grasps reads the shipped hop/data/grasps_<hand>_<object> (saying so) instead of
+    synthesising; --new-grasps synthesises (stopped here at the synthesis call: it would take minutes on the CPU)."""
+    import glob
+    import shutil
+
+    from hot_warp.hop import synth as synth_mod
+    from hot_warp.hop.__main__ import main
+
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = tmp_path / "d"
+    out.mkdir()
+    for npz in glob.glob(os.path.join(repo, "bench", "gpu", "rest_poses_bottle_*.npz")):  # no drop to simulate
+        shutil.copy(npz, out)
+    assert main(["synth", "--object", "bottle", "--skills", "move", "--clips", "2", "--out", str(out), "--workers", "1"]) == 0
+    assert "grasps: the embedded hop/data/grasps_mano_bottle" in capsys.readouterr().err
+    assert (out / "train" / "manifest.json").exists() and not (out / "grasps").exists()
+
+    def no_synthesis(*a, **k):
+        raise RuntimeError("synthesis asked for")
+
+    monkeypatch.setattr(synth_mod, "make_grasps", no_synthesis)
+    with pytest.raises(RuntimeError, match="synthesis asked for"):
+        main(["synth", "--object", "bottle", "--skills", "move", "--clips", "2", "--out", str(tmp_path / "n"), "--workers", "1",
+              "--new-grasps"])
+
+
 def test_fallback_warning_names_the_object_the_skill_and_why_no_grasp_fits():
     # the bowl's 11 held grasps (hop/data) clamp rim and base: with the bowl upright the fingers under the base are
     # 1.4 cm or more below the table, upside down the thumb on the rim is; Grasp and Place say so, one line each,
