@@ -50,12 +50,12 @@ NOTES = {
     ("mano", "grasp"): "trained on an NVIDIA H200 for 237 PPO iterations in 230 s (8,192 worlds) on HOP 0.3.0 clips, which lift "
                        "the bottle 0.15-0.25 m; eval bench/results/eval_mano_bottle_grasp_lift_h200.md: paper-protocol SR 53.6% "
                        "vs Open-Loop 4.5% (squeezed) / 0.5% (paper's), frame SR 64.8% vs 46.4% / 43.0%",
-    ("mano", "move"): "trained on the CPU (2 cores) for 60 PPO iterations (64 worlds, the `cpu` preset: `python -m hot_warp.train "
-                      "--skills move --run-name move_teacher_cpu`, 578 s) on HOP 0.3.0 clips; its eval (12 test clips x 2 seeds, "
+    ("mano", "move"): "trained on the CPU (2 cores) for 60 PPO iterations (64 worlds, the `cpu` preset at commit dcb0441: `python -m hot_warp.train "
+                      "--skills move --run-name move_teacher_cpu --anchor-decay 0.97`, 578 s) on HOP 0.3.0 clips; its eval (12 test clips x 2 seeds, "
                       "runs/move_teacher_cpu/eval.md): frame SR 100% vs Open-Loop 100% (squeezed) / 66.5% (paper's), paper-protocol "
                       "SR 100% vs 100% / 58.3%; the GPU Move teacher of the README's Status table (NVIDIA H200) is not on this machine",
-    ("mano", "place"): "trained on the CPU (2 cores) for 60 PPO iterations (64 worlds, the `cpu` preset: `python -m hot_warp.train "
-                       "--skills place --run-name place_teacher_cpu`, 189 s) on HOP 0.3.0 clips; its eval (12 test clips x 2 seeds, "
+    ("mano", "place"): "trained on the CPU (2 cores) for 60 PPO iterations (64 worlds, the `cpu` preset at commit dcb0441: `python -m hot_warp.train "
+                       "--skills place --run-name place_teacher_cpu --anchor-decay 0.97`, 189 s) on HOP 0.3.0 clips; its eval (12 test clips x 2 seeds, "
                        "runs/place_teacher_cpu/eval.md): frame SR 91.4% vs Open-Loop 82.1% (squeezed) / 18.4% (paper's), "
                        "paper-protocol SR 100% vs 100% / 83.3%; the GPU Place teacher of the README's Status table (NVIDIA H100) is "
                        "not on this machine",
