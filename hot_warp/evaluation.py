@@ -148,18 +148,16 @@ def rollout(env, clip_ids: list[int], seeds: int, policy=None, starts=(0,), hori
     return out
 
 
-def paper_rollout(env, clip_ids: list[int], seeds: int, policy=None, desc: str = "paper") -> dict[int, list[dict]]:
+def paper_traces(env, clip_ids: list[int], seeds: int, policy=None, desc: str = "paper"):
     """Roll out each clip ``seeds`` times from frame 0 to its end in ``env`` (:func:`make_paper_env`: padded clips, no
-    failure thresholds, no perturbation) and score each episode by its skill's paper rule (:mod:`hot_warp.protocol`; the
-    skill record's ``paper_rule``, Move's for a skill without one and for a composition). Return per-clip lists of ``{"success", "steps", "length", "e_op", "e_or", "e_h"}``
-    (errors the episode's means: the paper's E_op [cm], E_or [deg], E_h [cm]) and ``reference``: whether the clip's
-    own reference passes the rule (:func:`~hot_warp.protocol.reference_trace`). A world that blows up ends its trace
-    there (the steps it did not reach fail)."""
+    failure thresholds, no perturbation) and yield, per episode, ``(clip, trace, rule, reference)``: its
+    :class:`~hot_warp.protocol.Trace`, its skill's paper rule (the skill record's ``paper_rule``, Move's for a skill
+    without one and for a composition) and the clip's own reference trace (:func:`~hot_warp.protocol.reference_trace`).
+    A world that blows up ends its trace there (the steps it did not reach fail)."""
     n, nb, ob = env.num_envs, env.bodies_per_world, env.obj_body
     host = env.ref.host
     kp = np.asarray(env.obj_kp_host, dtype=np.float64)
     scales = env.obj_scale.numpy()
-    out: dict[int, list[dict]] = {c: [] for c in clip_ids}
     lens = host["clip_len"]
     job_steps = [int(lens[c]) - 2 for _ in range(seeds) for c in clip_ids]
     bar = progress(total=int(sum(max(job_steps[b : b + n]) for b in range(0, len(job_steps), n))), desc=desc, unit="step")
@@ -195,15 +193,24 @@ def paper_rollout(env, clip_ids: list[int], seeds: int, policy=None, desc: str =
                           e_h=100.0 * err[:k, i, 2], table_height=0.0, length=ln)
             skill = env.ref.skills[env.ref.skill_id[c]]
             rule = SKILL_TABLE[skill].paper_rule if skill in SKILL_TABLE else "move"  # a composition: Move's
-
-            def mean(x):
-                return float(np.mean(x)) if len(x) else math.nan
-
             first = int(host["clip_start"][clips[i]])
             ref = reference_trace(host["wrist_pos"][first : first + ln + 1], host["obj_pos"][first : first + ln + 1], fps=float(env.fps))
-            out[c].append({"success": episode_success(rule, trace), "reference": episode_success(rule, ref), "steps": k, "length": ln, "rule": rule,
-                           "e_op": mean(trace.e_op), "e_or": mean(trace.e_or), "e_h": mean(trace.e_h)})
+            yield c, trace, rule, ref
     bar.close()
+
+
+def paper_rollout(env, clip_ids: list[int], seeds: int, policy=None, desc: str = "paper") -> dict[int, list[dict]]:
+    """Score each episode of :func:`paper_traces` by its skill's paper rule (:mod:`hot_warp.protocol`). Return per-clip
+    lists of ``{"success", "steps", "length", "e_op", "e_or", "e_h"}`` (errors the episode's means: the paper's E_op
+    [cm], E_or [deg], E_h [cm]) and ``reference``: whether the clip's own reference passes the rule."""
+
+    def mean(x):
+        return float(np.mean(x)) if len(x) else math.nan
+
+    out: dict[int, list[dict]] = {c: [] for c in clip_ids}
+    for c, trace, rule, ref in paper_traces(env, clip_ids, seeds, policy, desc):
+        out[c].append({"success": episode_success(rule, trace), "reference": episode_success(rule, ref), "steps": trace.steps,
+                       "length": int(trace.length), "rule": rule, "e_op": mean(trace.e_op), "e_or": mean(trace.e_or), "e_h": mean(trace.e_h)})
     return out
 
 
@@ -350,6 +357,16 @@ def make_paper_env(env_cfg: EnvConfig, test_ds, num_envs: int) -> TrackingEnv:
     pad = [padded(ds, np.arange(len(ds.clip_start))) for ds in _as_list(test_ds)]
     cfg.episode_length = int(max(np.max(p.clip_len) for p in pad))
     return TrackingEnv(cfg, pad if isinstance(test_ds, (list, tuple)) else pad[0])
+
+
+def checkpoint_paper_env(checkpoint: str, test_ds, num_envs: int, device: str | None = None):
+    """(env, policy): the paper protocol's env (:func:`make_paper_env`) on ``test_ds`` in ``checkpoint``'s run env
+    (on ``device``, else the run's) and the checkpoint's deterministic policy (:func:`load_policy`)."""
+    env_cfg = from_dict(EnvConfig, read_run_config(os.path.dirname(os.path.abspath(checkpoint)))["env"])
+    if device:
+        env_cfg.device = device
+    env = make_paper_env(env_cfg, test_ds, num_envs)
+    return env, load_policy(checkpoint, env)[0]
 
 
 def evaluate_checkpoint(checkpoint: str, test_ds, seeds: int = 3, device: str | None = None, num_envs: int = 256,

@@ -116,9 +116,23 @@ def _padded(x: np.ndarray, length: int) -> np.ndarray:
     return out
 
 
-def frame_checks(skill: str, trace: Trace) -> tuple[np.ndarray, np.ndarray]:
-    """(passed [length] bool, checked [length] bool): each step's test under the skill's rule and whether the rule
-    reads it. :func:`episode_success` combines them (a count for Grasp and Place, all checked steps otherwise)."""
+@dataclasses.dataclass
+class Condition:
+    """One condition of a skill's rule over an episode's steps (:func:`frame_conditions`)."""
+
+    name: str
+    """The test, e.g. ``"dist < 0.3"``."""
+    value: np.ndarray
+    """[length] the tested quantity per step (NaN at a step the rollout did not reach)."""
+    passed: np.ndarray
+    """[length] bool: the test passes at the step (False where not reached)."""
+    applies: np.ndarray
+    """[length] bool: the rule tests this condition at the step (Grasp and Place switch tests at a frame)."""
+
+
+def frame_conditions(skill: str, trace: Trace) -> tuple[list[Condition], np.ndarray]:
+    """(conditions, checked [length] bool): the skill's rule split into its conditions, each tested per step, and the
+    steps the rule reads. A step passes the rule when every condition that applies there passes (:func:`frame_checks`)."""
     if skill not in SKILLS:
         raise ValueError(f"no paper rule for skill '{skill}' (rules: {', '.join(SKILLS)})")
     L = int(trace.length)
@@ -129,32 +143,51 @@ def frame_checks(skill: str, trace: Trace) -> tuple[np.ndarray, np.ndarray]:
     table = _padded(np.broadcast_to(np.asarray(trace.table_height, np.float64), (trace.steps,)), L)
     dist = np.linalg.norm(obj - wrist, axis=1)
     speed = np.linalg.norm(vel, axis=1)
-    near = dist < 0.3
-    with np.errstate(invalid="ignore"):
-        if skill == "grasp":
-            # from frame 50: near the wrist, not sliding (signed vx, vy: as the release), 0.1 m up; before: slow
-            late = n >= paper_frame(50, s, L)
-            held = near & (vel[:, 0] < 0.1) & (vel[:, 1] < 0.1) & (obj[:, 2] - table >= 0.1)
-            return np.where(late, held, speed <= 0.2), np.ones(L, dtype=bool)
-        if skill == "place":
-            early = n <= paper_frame(160, s, L)
-            carried = near & (vel[:, 0] < 0.1) & (vel[:, 1] < 0.1) & (vel[:, 2] <= 0.1)
-            return np.where(early, carried, speed <= 0.4), np.ones(L, dtype=bool)
-        if skill == "move":
-            return (e_op < 12.0) & (e_or < 90.0) & (e_h < 25.0), (n > 20) & (n < L - 5)
-        if skill == "rotate":
-            checked = np.isin(n, [paper_frame(f, s, L) for f in (20, 50, 110)])
-            return near & (e_op < 20.0) & (e_or < 20.0), checked
-        if skill == "regrasp":
-            checked = np.isin(n, [paper_frame(f, s, L) for f in (30, 116)])
-            return near & (e_h < 5.0) & (e_op < 5.0) & (e_or < 20.0), checked
-        if skill == "catch":
-            # every step after frame 50 up to frame 88 (where the release reads the result): near, both 0.3 m up
-            checked = (n > paper_frame(50, s, L)) & (n <= paper_frame(88, s, L))
-            return near & (obj[:, 2] - table > 0.3) & (wrist[:, 2] - table > 0.3), checked
-        # throw: frames 30 to 34
-        checked = (n >= paper_frame(30, s, L)) & (n <= paper_frame(34, s, L))
-        return (e_h < 40.0) & (e_op < 40.0) & (e_or < 90.0), checked
+    always = np.ones(L, dtype=bool)
+
+    def cond(name, value, test, applies=always):
+        with np.errstate(invalid="ignore"):
+            return Condition(name, value, np.asarray(test(value), dtype=bool), applies)
+
+    def lt(t):
+        return lambda x: x < t
+
+    near = cond("dist < 0.3", dist, lt(0.3))
+    if skill == "grasp":
+        # from frame 50: near the wrist, not sliding (signed vx, vy: as the release), 0.1 m up; before: slow
+        late = n >= paper_frame(50, s, L)
+        return [cond("speed <= 0.2", speed, lambda x: x <= 0.2, ~late), dataclasses.replace(near, applies=late),
+                cond("vx < 0.1", vel[:, 0], lt(0.1), late), cond("vy < 0.1", vel[:, 1], lt(0.1), late),
+                cond("height >= 0.1", obj[:, 2] - table, lambda x: x >= 0.1, late)], always
+    if skill == "place":
+        early = n <= paper_frame(160, s, L)
+        return [dataclasses.replace(near, applies=early), cond("vx < 0.1", vel[:, 0], lt(0.1), early),
+                cond("vy < 0.1", vel[:, 1], lt(0.1), early), cond("vz <= 0.1", vel[:, 2], lambda x: x <= 0.1, early),
+                cond("speed <= 0.4", speed, lambda x: x <= 0.4, ~early)], always
+    if skill == "move":
+        return [cond("E_op < 12", e_op, lt(12.0)), cond("E_or < 90", e_or, lt(90.0)), cond("E_h < 25", e_h, lt(25.0))], (n > 20) & (n < L - 5)
+    if skill == "rotate":
+        checked = np.isin(n, [paper_frame(f, s, L) for f in (20, 50, 110)])
+        return [near, cond("E_op < 20", e_op, lt(20.0)), cond("E_or < 20", e_or, lt(20.0))], checked
+    if skill == "regrasp":
+        checked = np.isin(n, [paper_frame(f, s, L) for f in (30, 116)])
+        return [near, cond("E_h < 5", e_h, lt(5.0)), cond("E_op < 5", e_op, lt(5.0)), cond("E_or < 20", e_or, lt(20.0))], checked
+    if skill == "catch":
+        # every step after frame 50 up to frame 88 (where the release reads the result): near, both 0.3 m up
+        checked = (n > paper_frame(50, s, L)) & (n <= paper_frame(88, s, L))
+        return [near, cond("object height > 0.3", obj[:, 2] - table, lambda x: x > 0.3),
+                cond("wrist height > 0.3", wrist[:, 2] - table, lambda x: x > 0.3)], checked
+    # throw: frames 30 to 34
+    checked = (n >= paper_frame(30, s, L)) & (n <= paper_frame(34, s, L))
+    return [cond("E_h < 40", e_h, lt(40.0)), cond("E_op < 40", e_op, lt(40.0)), cond("E_or < 90", e_or, lt(90.0))], checked
+
+
+def frame_checks(skill: str, trace: Trace) -> tuple[np.ndarray, np.ndarray]:
+    """(passed [length] bool, checked [length] bool): each step's test under the skill's rule (every condition of
+    :func:`frame_conditions` that applies there passes) and whether the rule reads it. :func:`episode_success`
+    combines them (a count for Grasp and Place, all checked steps otherwise)."""
+    conds, checked = frame_conditions(skill, trace)
+    return np.logical_and.reduce([c.passed | ~c.applies for c in conds]), checked
 
 
 COUNT_RULES = {"grasp": 120, "place": 190}

@@ -44,18 +44,16 @@ import argparse
 import contextlib
 import json
 import math
-import os
 import sys
 
 import numpy as np
 import torch
 import warp as wp
 
-from hot_warp.config import EnvConfig, from_dict
-from hot_warp.evaluation import env_obs, load_policy, make_paper_env, rollout_batches
+from hot_warp.evaluation import checkpoint_paper_env, env_obs, rollout_batches
 from hot_warp.protocol import PAPER_LENGTHS, paper_e_op, paper_frame, time_scale
 from hot_warp.rotations import quat_angle, quat_conj, quat_mul, quat_rotate
-from hot_warp.runs import eval_split, read_run_config, select_skills
+from hot_warp.runs import eval_split, select_skills
 
 RULE_FRAMES = (20, 50, 110)
 """The paper's Rotate checks (release frames, for an episode of ``PAPER_LENGTHS['rotate']`` steps)."""
@@ -189,14 +187,10 @@ def main(argv=None) -> int:
 
 def measure(args):
     """Both methods' per-rollout series on the chosen clips (:func:`analyse`), with the clips and the object's axis."""
-    saved = read_run_config(os.path.dirname(os.path.abspath(args.checkpoint)))
-    env_cfg = from_dict(EnvConfig, saved["env"])
-    env_cfg.device = args.device
     ds = select_skills(eval_split(args.data), ["rotate"])
     ds = ds.subset(list(range(min(args.clips, len(ds.clip_start)))))
     clip_ids = list(range(len(ds.clip_start)))
-    env = make_paper_env(env_cfg, ds, min(args.num_envs, len(clip_ids) * args.seeds))
-    policy = load_policy(args.checkpoint, env)[0]
+    env, policy = checkpoint_paper_env(args.checkpoint, ds, min(args.num_envs, len(clip_ids) * args.seeds), args.device)
     host = env.ref.host
     kp = np.asarray(env.obj_kp_host, dtype=np.float64)
     axis = np.asarray(env.obj_meta.get("rotation_axis", (0.0, 0.0, 1.0)), dtype=np.float64)
