@@ -101,6 +101,17 @@ class ArgumentParser(argparse.ArgumentParser):
 
 
 @contextlib.contextmanager
+def add_rollout_arguments(p: argparse.ArgumentParser, skill: str, clips: int, num_envs: int) -> None:
+    """The options of a script that rolls a checkpoint out on the first test clips of one skill (bench/diag)."""
+    p.add_argument("--checkpoint", required=True, help=f"a {skill} teacher's model_N.pt (its run's config.json beside it)")
+    p.add_argument("--data", required=True, help=f"dataset folder whose test split has {skill} clips")
+    p.add_argument("--clips", type=int, default=clips, help=f"first N {skill} clips of the split")
+    p.add_argument("--seeds", type=int, default=1, help="rollouts per clip (no perturbation: seeds differ only by batch)")
+    p.add_argument("--num-envs", type=int, default=num_envs, help="worlds")
+    p.add_argument("--device", default="cpu", help="Warp/torch device")
+    p.add_argument("--json", default="", help="also write the summaries here")
+
+
 def output_dir(path: str, arg: str = "--out", keep: tuple[str, ...] = ()):
     """A fresh temporary folder beside ``path`` to write a command's output into; once the block completes, each
     of its entries replaces the entry of that name in ``path`` (created if missing; other entries there stay), and

@@ -32,7 +32,7 @@ Prints markdown tables:
    ``--every`` frames, plus the keyframe jumps and the checked frames, marked *).
 
 Usage:
-    python bench/diag/rotate_gap.py [--checkpoint CK] [--data DIR] [--clips 12] [--seeds 1] [--num-envs 12]
+    python bench/diag/rotate_gap.py --checkpoint CK --data DIR [--clips 12] [--seeds 1] [--num-envs 12]
                                     [--show 2] [--every 10] [--device cpu] [--json OUT]
 
 Defaults take about half a minute on 2 CPU cores (12 clips × 1 seed × 2 methods of ~100 steps).
@@ -50,6 +50,7 @@ import numpy as np
 import torch
 import warp as wp
 
+from hot_warp.cli import add_rollout_arguments
 from hot_warp.evaluation import checkpoint_paper_env, env_obs, rollout_batches
 from hot_warp.protocol import PAPER_LENGTHS, paper_e_op, paper_frame, time_scale
 from hot_warp.rotations import quat_angle, quat_conj, quat_mul, quat_rotate
@@ -168,15 +169,9 @@ def fmt(x, d=1):
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--checkpoint", default="/work/main/runs/rotate_teacher_s30/model_474.pt", help="a Rotate teacher (its run's config.json beside it)")
-    p.add_argument("--data", default="/tmp/rot_clips", help="dataset folder (its test split) of Rotate clips")
-    p.add_argument("--clips", type=int, default=12, help="first N Rotate clips of the split")
-    p.add_argument("--seeds", type=int, default=1, help="rollouts per clip (no perturbation: seeds differ only by batch)")
-    p.add_argument("--num-envs", type=int, default=12, help="worlds")
+    add_rollout_arguments(p, "Rotate", clips=12, num_envs=12)
     p.add_argument("--show", type=int, default=2, help="clips shown frame by frame")
     p.add_argument("--every", type=int, default=10, help="row spacing of the per-frame table [frames]")
-    p.add_argument("--device", default="cpu", help="Warp/torch device")
-    p.add_argument("--json", default="", help="also write the summaries here")
     args = p.parse_args(argv)
     wp.config.quiet = True
     with contextlib.redirect_stdout(sys.stderr):  # Warp's banner and module-load lines: stdout carries the markdown

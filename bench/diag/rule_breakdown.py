@@ -29,6 +29,7 @@ import sys
 import numpy as np
 import warp as wp
 
+from hot_warp.cli import add_rollout_arguments
 from hot_warp.evaluation import checkpoint_paper_env, paper_traces
 from hot_warp.protocol import COUNT_RULES, PAPER_LENGTHS, episode_success, frame_conditions, success_rate, time_scale
 from hot_warp.runs import eval_split, select_skills
@@ -54,15 +55,9 @@ def episode_failures(rule: str, trace) -> tuple[str | None, list[str]]:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--checkpoint", default="/work/main/runs/regrasp_teacher_s30/model_715.pt", help="a teacher (its run's config.json beside it)")
-    p.add_argument("--data", default="/tmp/rc_clips", help="dataset folder (its test split)")
+    add_rollout_arguments(p, "the skill's", clips=20, num_envs=20)
     p.add_argument("--skill", default="regrasp", help="the clips' skill (its paper rule: protocol.py)")
-    p.add_argument("--clips", type=int, default=20, help="first N clips of the skill in the split")
-    p.add_argument("--seeds", type=int, default=1, help="rollouts per clip (no perturbation: seeds differ only by batch)")
-    p.add_argument("--num-envs", type=int, default=20, help="worlds")
     p.add_argument("--stride", type=int, default=1, help="table 1 shows every N-th checked step (and the last)")
-    p.add_argument("--device", default="cpu", help="Warp/torch device")
-    p.add_argument("--json", default="", help="also write the summaries here")
     args = p.parse_args(argv)
     wp.config.quiet = True
     with contextlib.redirect_stdout(sys.stderr):  # Warp's banner and module-load lines: stdout carries the markdown
