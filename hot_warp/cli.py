@@ -100,7 +100,6 @@ class ArgumentParser(argparse.ArgumentParser):
         self.exit(EXIT_USER_ERROR, f"error: {self.prog}: {one_line(message)} (--help for usage)\n")
 
 
-@contextlib.contextmanager
 def add_rollout_arguments(p: argparse.ArgumentParser, skill: str, clips: int, num_envs: int) -> None:
     """The options of a script that rolls a checkpoint out on the first test clips of one skill (bench/diag)."""
     p.add_argument("--checkpoint", required=True, help=f"a {skill} teacher's model_N.pt (its run's config.json beside it)")
@@ -112,6 +111,7 @@ def add_rollout_arguments(p: argparse.ArgumentParser, skill: str, clips: int, nu
     p.add_argument("--json", default="", help="also write the summaries here")
 
 
+@contextlib.contextmanager
 def output_dir(path: str, arg: str = "--out", keep: tuple[str, ...] = ()):
     """A fresh temporary folder beside ``path`` to write a command's output into; once the block completes, each
     of its entries replaces the entry of that name in ``path`` (created if missing; other entries there stay), and
