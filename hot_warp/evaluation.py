@@ -359,13 +359,18 @@ def make_paper_env(env_cfg: EnvConfig, test_ds, num_envs: int) -> TrackingEnv:
     return TrackingEnv(cfg, pad if isinstance(test_ds, (list, tuple)) else pad[0])
 
 
+def run_config(checkpoint: str, device: str | None = None) -> EnvConfig:
+    """The env configuration of ``checkpoint``'s run (``device`` overrides its device)."""
+    cfg = from_dict(EnvConfig, read_run_config(os.path.dirname(os.path.abspath(checkpoint)))["env"])
+    if device:
+        cfg.device = device
+    return cfg
+
+
 def checkpoint_paper_env(checkpoint: str, test_ds, num_envs: int, device: str | None = None):
     """(env, policy): the paper protocol's env (:func:`make_paper_env`) on ``test_ds`` in ``checkpoint``'s run env
     (on ``device``, else the run's) and the checkpoint's deterministic policy (:func:`load_policy`)."""
-    env_cfg = from_dict(EnvConfig, read_run_config(os.path.dirname(os.path.abspath(checkpoint)))["env"])
-    if device:
-        env_cfg.device = device
-    env = make_paper_env(env_cfg, test_ds, num_envs)
+    env = make_paper_env(run_config(checkpoint, device), test_ds, num_envs)
     return env, load_policy(checkpoint, env)[0]
 
 
@@ -374,13 +379,10 @@ def evaluate_checkpoint(checkpoint: str, test_ds, seeds: int = 3, device: str | 
     """The report (:func:`report_dict`) of a checkpoint and both Open-Loops on ``test_ds`` in its run's env, under
     ``protocol`` (``frame``, ``paper`` or ``both``). ``objects`` (``test_ds``' objects, in its order) replaces the run's
     objects in that env: a policy evaluated on objects it did not train on; the report's ``train_objects`` are the run's."""
-    saved = read_run_config(os.path.dirname(os.path.abspath(checkpoint)))
-    env_cfg = from_dict(EnvConfig, saved["env"])
+    env_cfg = run_config(checkpoint, device)
     train_objects = env_cfg.object_set()
     if objects is not None:
         env_cfg.obj, env_cfg.objects, env_cfg.object_split = objects[0], tuple(objects) if len(objects) > 1 else (), ()
-    if device:
-        env_cfg.device = device
     return evaluate_config(env_cfg, test_ds, seeds, num_envs, perturb_scale, protocol, checkpoint, train_objects)
 
 

@@ -25,7 +25,7 @@ import time
 import numpy as np
 import torch
 
-from .config import EnvConfig, from_dict
+from .config import EnvConfig
 from .env import TrackingEnv
 from .evaluation import (
     _as_list,
@@ -34,6 +34,7 @@ from .evaluation import (
     load_policy,
     make_paper_env,
     rollout_batches,
+    run_config,
 )
 from .hop.clips import FRAME_KEYS
 from .hop.compose import parse_composition
@@ -42,7 +43,6 @@ from .hop.recovery import HandObjectState, RecoveryConfig, held_frames, recovery
 from .hop.skills import SKILL_TABLE, ObjectModel, SkillConfig, SkillRejected
 from .progress import progress
 from .rotations import quat_angle, quat_from_euler_xyz
-from .runs import read_run_config
 
 
 def holding_skills(skills) -> list[str]:
@@ -277,10 +277,3 @@ def evaluate_recovery(env_cfg: EnvConfig, test_ds, seeds: int, num_envs: int, gr
                           "holds it up; paper-protocol env (no failure thresholds) with pushes"}
 
 
-def run_config(checkpoint: str, device: str | None = None) -> EnvConfig:
-    """The env configuration of ``checkpoint``'s run (``device`` overrides its device)."""
-    saved = read_run_config(os.path.dirname(os.path.abspath(checkpoint)))
-    cfg = from_dict(EnvConfig, saved["env"])
-    if device:
-        cfg.device = device
-    return cfg

@@ -349,8 +349,6 @@ def ablation_options(args: argparse.Namespace, setup) -> dict:
             differs.append(("--no-augmentation", "augmentation true"))
         if args.reward_off and reward_off(args.reward_off) != off:
             differs.append((f"--reward-off {' '.join(args.reward_off)}", f"env.reward.off {list(off)}"))
-        if args.obs_mode not in (None, setup.env_cfg.obs_mode):
-            differs.append((f"--obs-mode {args.obs_mode}", f"env.obs_mode {setup.env_cfg.obs_mode}"))
         for flag, kept in differs[:1]:
             raise UserError(f"{flag}: {cfg_path} has {kept}; --resume continues the run as it was made")
     clips = opts["train_clips"]
@@ -534,8 +532,10 @@ def main(argv: list[str] | None = None) -> int:
     conflict = _resume_conflict(env_overrides(args), setup.saved["env"]) if args.resume else None
     if conflict:  # any other flag that sets the env: the run's value or an error, never silently the run's
         path, given, kept = conflict
-        raise UserError(f"the flags set {path} = {given!r}, {os.path.join(setup.run_dir, 'config.json')} has {kept!r}; "
-                        "--resume continues the run as it was made (a new run for another setting)")
+        flag = next((f"--{f.replace('_', '-')} {given}" for f, p in ENV_FLAGS.items() if ".".join(p) == path),
+                    f"the flags' env.{path} {given!r}")
+        raise UserError(f"{flag}: {os.path.join(setup.run_dir, 'config.json')} has env.{path} {kept}; --resume continues the "
+                        "run as it was made")
     # each dataset's test split, read (and checked against the train split's hand and objects) before the training
     test_ds = None if args.no_eval else checked_splits(setup.data, "test", setup.env_cfg.hand, setup.env_cfg.object_set(),
                                                       ("the train split's",) * 2)

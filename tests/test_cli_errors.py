@@ -221,7 +221,7 @@ def test_train_refuses_bad_data_and_leaves_no_run_folder(data, run_dir, tmp_path
     # and its EnvConfig: a flag that would change it is refused, not silently ignored
     _fails(capsys, main, ["--resume", run_dir, "--reward-off", "contact"], "--reward-off contact", "config.json")
     _fails(capsys, main, ["--resume", run_dir, "--obs-mode", "world"], "--obs-mode world", "env.obs_mode hot")
-    _fails(capsys, main, ["--resume", run_dir, "--reward-errors", "squared"], "reward.error_form", "'squared'", "config.json")
+    _fails(capsys, main, ["--resume", run_dir, "--reward-errors", "squared"], "--reward-errors squared", "env.reward.error_form hand", "config.json")
     _fails(capsys, main, ["--resume", run_dir, "--skill-override", "regrasp.lam_p=100"], "skill_overrides.regrasp.lam_p", "100")
 
 
