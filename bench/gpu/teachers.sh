@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # GPU session: several teachers trained side by side on one GPU in one call (one process each, one skill each, all on
-# the same datasets), then each evaluated against Open-Loop, and each returned as one tarball $OUT/teacher_NAME.tar
-# (NAME = SKILL[_TAG][_ARM]; eval tables, train summary, config, events, the newest checkpoint without optimizer state:
-# ~10 MB, so four fit the device tool's 64 MiB). A second call on the warm machine resumes every run left in runs/
+# the same datasets), then each evaluated against Open-Loop, and each returned as one gzipped tarball
+# $PACK/teacher_NAME.tgz (PACK defaults to $OUT; NAME = SKILL[_TAG][_ARM]; eval tables, train summary, config, events,
+# log, the newest checkpoint without optimizer state: ~9.7 MB, so six fit the device tool's 64 MiB: with more runs,
+# PACK=/tmp/packs and copy six to $OUT, the rest in the next call). A second call on the warm machine resumes every run left in runs/
 # (optimizer state included), or one carried in .gpu/resume/<SKILL>_teacher[...]/.
 # Usage: [DATA="D1 [D2 ...]"] [TAG=name] [CALL_LIMIT=575] [EVAL_S=130 (0: no eval, the runs go on training)] [DEVICE=cuda]
-#        [PRESET=gpu] [CLIPS=1112·n] [ARM_<arm>="flags"] bash bench/gpu/teachers.sh MINUTES RUN [RUN ...] [-- FLAGS]
+#        [PRESET=gpu] [CLIPS=1112·n] [PACK=$OUT] [ARM_<arm>="flags"] bash bench/gpu/teachers.sh MINUTES RUN [RUN ...] [-- FLAGS]
 # RUN is SKILL or SKILL/ARM: an arm is a second run of a skill with the flags of the environment variable ARM_<arm>
 # added to FLAGS (an ablation beside its full run), e.g.
 #   bash bench/gpu/teachers.sh 6 rotate throw catch regrasp -- --cuda-graph-update
@@ -49,7 +50,8 @@ else
 fi
 EVAL_S=${EVAL_S:-130}
 LIMIT=$(( ${CALL_LIMIT:-575} - EVAL_S - 25 - ($(date +%s) - t0) ))
-mkdir -p runs "$OUT"
+PACK=${PACK:-$OUT}
+mkdir -p runs "$OUT" "$PACK"
 run_name() {  # SKILL[/ARM] -> SKILL_teacher[_TAG][_ARM]
   local s=${1%%/*} arm=${1#*/}
   [ "$arm" = "$1" ] && arm=
@@ -97,6 +99,6 @@ for r in "${RUNS[@]}"; do
   python -c "
 import torch; s = torch.load('$CK', weights_only=False, map_location='cpu')
 torch.save({k: v for k, v in s.items() if k != 'optimizer_state_dict'}, '$D/' + '$CK'.rsplit('/', 1)[-1])"
-  tar cf "$OUT/teacher_${NAME%%_teacher*}${NAME#*_teacher}.tar" -C /tmp/teacher_pack "$NAME"
+  tar czf "$PACK/teacher_${NAME%%_teacher*}${NAME#*_teacher}.tgz" -C /tmp/teacher_pack "$NAME"
 done
-ls -la "$OUT"; echo "== done ($(( $(date +%s) - t0 ))s)"
+ls -la "$PACK"; echo "== done ($(( $(date +%s) - t0 ))s)"
