@@ -105,15 +105,20 @@ class ReferenceBank(Reference):
     num_clips: int
     num_frames: int
     host: dict
+    clip_meta: list = dataclasses.field(default_factory=list)
+    """[C] each clip's metadata (the manifest's ``clips`` entries, e.g. Rotate's ``keyframe_frames``; {} where the
+    dataset has none)."""
 
     @classmethod
     def from_dataset(cls, ds, device) -> ReferenceBank:
-        """Upload a clip dataset (an object or dict with the clip-schema arrays and a ``skills`` list)."""
+        """Upload a clip dataset (an object or dict with the clip-schema arrays and a ``skills`` list; a dict's
+        ``clips``, a dataset's ``manifest["clips"]``: the per-clip metadata)."""
 
         def get(key):
             return np.asarray(ds[key] if isinstance(ds, dict) else getattr(ds, key))
 
         skills = list(ds["skills"] if isinstance(ds, dict) else ds.manifest["skills"])
+        metas = (ds.get("clips") if isinstance(ds, dict) else ds.manifest.get("clips")) or [{}] * len(get("clip_start"))
         host = {k: get(k) for k in ("wrist_pos", "wrist_quat", "finger_q", "hand_keypoints", "obj_pos", "obj_quat", "contact", "clip_start", "clip_len", "skill_id")}
         # a clip dict may lack the targets (they default to the pose, as for a file written before they existed)
         host["finger_target"] = host["finger_q"] if isinstance(ds, dict) and "finger_target" not in ds else get("finger_target")
@@ -134,6 +139,7 @@ class ReferenceBank(Reference):
             num_clips=len(host["clip_start"]),
             num_frames=len(host["wrist_pos"]),
             host=host,
+            clip_meta=list(metas),
         )
 
     @classmethod
@@ -145,8 +151,11 @@ class ReferenceBank(Reference):
         objects = list(objects)
         skills: list = []
         parts = []
+        metas = []
         for i, ds in enumerate(datasets):
-            part = cls.from_dataset(ds, "cpu").host
+            bank = cls.from_dataset(ds, "cpu")
+            part = bank.host
+            metas += bank.clip_meta
             name = ds.get("object") if isinstance(ds, dict) else ds.manifest.get("object")
             if name is None:
                 if i >= len(objects):
@@ -172,6 +181,7 @@ class ReferenceBank(Reference):
         merged = {k: np.concatenate([p[k] for p in parts]) for k in parts[0] if k not in ("clip_start",)}
         merged["clip_start"] = np.concatenate([p["clip_start"] + off for p, off in zip(parts, offsets)])
         merged["skills"] = skills
+        merged["clips"] = metas
         bank = cls.from_dataset(merged, device)
         bank.host["clip_object"] = merged["clip_object"]
         return bank

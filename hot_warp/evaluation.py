@@ -28,7 +28,7 @@ from .hop.clips import CLIP_KEYS, FRAME_KEYS, ClipDataset
 from .hop.skills import SKILL_TABLE
 from .policy import load_actor
 from .progress import progress
-from .protocol import Trace, episode_success, paper_e_op, reference_trace
+from .protocol import Trace, episode_success, hold_ends, paper_e_op, reference_trace
 from .runs import device_name, read_run_config
 
 METHODS = ("hot", "open_loop_squeezed", "open_loop_paper")
@@ -153,7 +153,8 @@ def paper_traces(env, clip_ids: list[int], seeds: int, policy=None, desc: str = 
     failure thresholds, no perturbation) and yield, per episode, ``(clip, trace, rule, reference)``: its
     :class:`~hot_warp.protocol.Trace`, its skill's paper rule (the skill record's ``paper_rule``, Move's for a skill
     without one and for a composition) and the clip's own reference trace (:func:`~hot_warp.protocol.reference_trace`).
-    A world that blows up ends its trace there (the steps it did not reach fail)."""
+    Both carry the clip's keyframe holds (:func:`~hot_warp.protocol.hold_ends` of its ``keyframe_frames``, the env's
+    ``ref.clip_meta``), where Rotate checks. A world that blows up ends its trace there (the steps it did not reach fail)."""
     n, nb, ob = env.num_envs, env.bodies_per_world, env.obj_body
     host = env.ref.host
     kp = np.asarray(env.obj_kp_host, dtype=np.float64)
@@ -186,15 +187,17 @@ def paper_traces(env, clip_ids: list[int], seeds: int, policy=None, desc: str = 
             c = job[0]
             ln = int(length[i])
             k = int(min(reached[i], ln))
-            frames = int(host["clip_start"][clips[i]]) + 1 + np.arange(k)
+            first = int(host["clip_start"][clips[i]])
+            frames = first + 1 + np.arange(k)
+            clip = slice(first, first + ln + 1)  # the clip's own frames 0..ln (without the padding)
+            holds = hold_ends(env.ref.clip_meta[c].get("keyframe_frames"), host["obj_pos"][clip], host["obj_quat"][clip])
             kp_w = kp[i % kp.shape[0]] if kp.ndim == 3 else kp
             e_op = paper_e_op(obj[:k, i], quat[:k, i], host["obj_pos"][frames], host["obj_quat"][frames], kp_w, float(scales[i]))
             trace = Trace(wrist_pos=wrist[:k, i], obj_pos=obj[:k, i], obj_vel=vel[:k, i], e_op=e_op, e_or=np.degrees(err[:k, i, 1]),
-                          e_h=100.0 * err[:k, i, 2], table_height=0.0, length=ln)
+                          e_h=100.0 * err[:k, i, 2], table_height=0.0, length=ln, hold_ends=holds)
             skill = env.ref.skills[env.ref.skill_id[c]]
             rule = SKILL_TABLE[skill].paper_rule if skill in SKILL_TABLE else "move"  # a composition: Move's
-            first = int(host["clip_start"][clips[i]])
-            ref = reference_trace(host["wrist_pos"][first : first + ln + 1], host["obj_pos"][first : first + ln + 1], fps=float(env.fps))
+            ref = reference_trace(host["wrist_pos"][clip], host["obj_pos"][clip], fps=float(env.fps), hold_ends=holds)
             yield c, trace, rule, ref
     bar.close()
 

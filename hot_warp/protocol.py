@@ -12,7 +12,12 @@ Frame numbers: the release fixes them for its own clips (Grasp 180 frames, Place
 :data:`PAPER_LENGTHS`). A paper frame ``f`` maps to our frame ``f · s`` (rounded half up) with ``s = length / PAPER_LENGTHS[skill]``
 (``length`` the episode's step count), and frame-count thresholds scale by ``s``; at ``s = 1`` the rules are the
 release's. Move's rule is already relative to the episode (20 frames after its start, 5 before its end) and is not
-scaled. A rollout that ended early (a trace shorter than ``length``) fails every check of a frame it did not reach.
+scaled. Rotate's scaled checks then move each to the last step of the reference's keyframe hold that contains it,
+where the trace carries its clip's holds (:attr:`Trace.hold_ends`, :func:`hold_ends`): a HOP Rotate clip holds each
+keyframe angle N_i frames and jumps 20-90 deg to the next, so a scaled check often lands 0-3 steps after a jump,
+before any tracker can have turned (docs/metrics.md; the release's HOT passes 56% on its own clips). A clip without
+held keyframes (ramped, external) keeps the scaled steps. A rollout that ended early (a trace shorter than
+``length``) fails every check of a frame it did not reach.
 """
 
 from __future__ import annotations
@@ -52,6 +57,10 @@ class Trace:
     """Height of the table (our ground plane: 0) [m], one value or [T]."""
     length: int | None = None
     """Steps of the full episode (None: T, the rollout ran to its end)."""
+    hold_ends: np.ndarray | None = None
+    """[K] ascending steps at which the clip's keyframe holds end (each hold's last step, the step before the
+    reference's next jump; :func:`hold_ends`): Rotate checks there. None: the clip does not hold its keyframes (a
+    ramped or an external clip) and Rotate checks at the scaled steps."""
 
     def __post_init__(self) -> None:
         for k in ("wrist_pos", "obj_pos", "obj_vel"):
@@ -65,6 +74,11 @@ class Trace:
             self.length = t
         if self.length < t:
             raise ValueError(f"Trace: {t} rows for an episode of {self.length} steps")
+        if self.hold_ends is not None:
+            self.hold_ends = np.asarray(self.hold_ends, dtype=np.int64).reshape(-1)
+            e = self.hold_ends
+            if np.any(np.diff(e) <= 0) or (len(e) and (e[0] < 0 or e[-1] >= self.length)):
+                raise ValueError(f"Trace: hold_ends {e.tolist()} must ascend within the episode's {self.length} steps")
 
     @property
     def steps(self) -> int:
@@ -89,14 +103,49 @@ def paper_e_op(obj_pos, obj_quat, ref_pos, ref_quat, keypoints, scale: float = 1
     return np.abs(cur - ref).mean(axis=(1, 2)) * 100.0
 
 
-def reference_trace(wrist_pos, obj_pos, fps: float = 60.0, table_height: float = 0.0) -> Trace:
+def reference_trace(wrist_pos, obj_pos, fps: float = 60.0, table_height: float = 0.0, hold_ends=None) -> Trace:
     """The trace of a perfect tracker of a clip of L + 1 frames (an episode of L steps from frame 0): the reference's
-    own wrist and object positions at frames 1..L, the object's velocity by finite differences, zero errors. Its
-    :func:`episode_success` says whether the rule can pass on the clip at all."""
+    own wrist and object positions at frames 1..L, the object's velocity by finite differences, zero errors, the
+    clip's ``hold_ends`` (:func:`hold_ends`). Its :func:`episode_success` says whether the rule can pass on the clip
+    at all."""
     wrist_pos, obj_pos = np.asarray(wrist_pos, np.float64), np.asarray(obj_pos, np.float64)
     zeros = np.zeros(len(obj_pos) - 1)
     return Trace(wrist_pos=wrist_pos[1:], obj_pos=obj_pos[1:], obj_vel=np.diff(obj_pos, axis=0) * fps,
-                 e_op=zeros, e_or=zeros, e_h=zeros, table_height=table_height)
+                 e_op=zeros, e_or=zeros, e_h=zeros, table_height=table_height, hold_ends=hold_ends)
+
+
+def hold_ends(keyframe_frames, obj_pos, obj_quat, tol: float = 1e-6) -> np.ndarray | None:
+    """The steps at which a clip's keyframe holds end (:attr:`Trace.hold_ends`), from its keyframe timing: keyframe i,
+    held N_i frames (HOP's ``meta["keyframe_frames"]``), covers frames c_i .. c_i + N_i - 1 (c_i = N_0 + ... + N_{i-1}),
+    and step n of an episode from frame 0 reaches frame n + 1, so the hold's last step is c_i + N_i - 2 (a first hold
+    of one frame ends before step 0 and is left out). None where the clip does not hold its keyframes: no timing,
+    counts that do not sum to its frames, or an object that moves within a hold (a ``rotate_ramp`` clip).
+
+    Args:
+        keyframe_frames: [K] frames each keyframe is held, or None.
+        obj_pos: [L + 1, 3] the clip's reference object positions [m] (frames 0..L).
+        obj_quat: [L + 1, 4] its reference object orientations, xyzw.
+        tol: largest change of a coordinate within a hold [m, quaternion units].
+    """
+    if keyframe_frames is None:
+        return None
+    counts = np.asarray(keyframe_frames, dtype=np.int64).reshape(-1)
+    pose = np.concatenate([np.asarray(obj_pos, np.float64), np.asarray(obj_quat, np.float64)], axis=1)
+    if not len(counts) or np.any(counts < 1) or counts.sum() != len(pose):
+        return None
+    ends = np.cumsum(counts) - 1  # the last frame of each hold
+    if any(np.abs(pose[e - n + 1 : e + 1] - pose[e]).max() > tol for e, n in zip(ends, counts)):
+        return None
+    steps = ends - 1
+    return steps[steps >= 0]
+
+
+def hold_end_steps(steps, ends, length: int) -> list[int]:
+    """Each of ``steps`` moved to the end of the keyframe hold that holds it: the first of ``ends`` (ascending) at or
+    after it, else the episode's last step (``length - 1``)."""
+    ends = np.asarray(ends, dtype=np.int64)
+    at = np.searchsorted(ends, np.asarray(steps, dtype=np.int64), side="left")
+    return [int(ends[i]) if i < len(ends) else length - 1 for i in at]
 
 
 def time_scale(skill: str, length: int) -> float:
@@ -167,7 +216,9 @@ def frame_conditions(skill: str, trace: Trace) -> tuple[list[Condition], np.ndar
     if skill == "move":
         return [cond("E_op < 12", e_op, lt(12.0)), cond("E_or < 90", e_or, lt(90.0)), cond("E_h < 25", e_h, lt(25.0))], (n > 20) & (n < L - 5)
     if skill == "rotate":
-        checked = np.isin(n, [paper_frame(f, s, L) for f in (20, 50, 110)])
+        # at the scaled steps, or each at the end of the keyframe hold that holds it (module docstring)
+        steps = [paper_frame(f, s, L) for f in (20, 50, 110)]
+        checked = np.isin(n, steps if trace.hold_ends is None else hold_end_steps(steps, trace.hold_ends, L))
         return [near, cond("E_op < 20", e_op, lt(20.0)), cond("E_or < 20", e_or, lt(20.0))], checked
     if skill == "regrasp":
         checked = np.isin(n, [paper_frame(f, s, L) for f in (30, 116)])

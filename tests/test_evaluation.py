@@ -5,7 +5,7 @@ the paper's keypoint E_op; reports list every (method, protocol, skill) as a rec
 import numpy as np
 
 from hot_warp.config import EnvConfig
-from hot_warp.evaluation import evaluate, make_eval_env, make_paper_env, markdown, paper_rollout, report_dict, rollout
+from hot_warp.evaluation import evaluate, make_eval_env, make_paper_env, markdown, paper_rollout, paper_traces, report_dict, rollout
 from hot_warp.hop.clips import ClipDataset
 
 from .envutil import clip_list, hover_clips, mano_dataset
@@ -40,6 +40,19 @@ def test_the_paper_pass_runs_past_the_failure_threshold_and_scores_by_the_rule()
     dx = SHIFT * (np.arange(1, FRAMES) >= JUMP)
     np.testing.assert_allclose(slid["e_op"], 100.0 * np.mean(dx) / 3.0, atol=0.3)
     assert still["e_op"] < 0.3
+
+
+def test_the_paper_traces_carry_the_clips_keyframe_holds():
+    """A clip's ``keyframe_frames`` (its manifest entry) reach its traces as ``hold_ends``, where Rotate checks; a clip
+    without them keeps the scaled steps (None)."""
+    per = clip_list(hover_clips(frames=FRAMES, num_clips=2, skill="rotate"), "rotate")
+    per[0]["meta"] = {"keyframe_frames": [10, 15, 15]}  # the hover object holds still: every hold holds
+    env = make_paper_env(EnvConfig(), mano_dataset(per, "test"), 2)
+    got = {c: (trace, rule, ref) for c, trace, rule, ref in paper_traces(env, [0, 1], 1)}
+    trace, rule, ref = got[0]
+    assert rule == "rotate" and trace.length == FRAMES - 1
+    assert trace.hold_ends.tolist() == ref.hold_ends.tolist() == [8, 23, 38]  # the steps into frames 9, 24, 39
+    assert got[1][0].hold_ends is None and got[1][2].hold_ends is None
 
 
 def test_a_report_holds_both_protocols_and_both_open_loops_as_records():

@@ -30,12 +30,15 @@ def object_clips(obj: str, num_clips: int, dx: float) -> dict:
 @pytest.fixture(scope="module", params=DEVICES)
 def env(request):
     cfg = EnvConfig(num_envs=4, device=request.param, perturb_scale=0.0, objects=OBJECTS)
-    return TrackingEnv(cfg, [object_clips("bottle", 2, 0.0), object_clips("cube", 3, 0.12)])
+    cube = object_clips("cube", 3, 0.12)
+    cube["clips"] = [{"keyframe_frames": [10, 30]}, {}, {"grasps": [2]}]  # per-clip metadata (the bottle's: none)
+    return TrackingEnv(cfg, [object_clips("bottle", 2, 0.0), cube])
 
 
 def test_worlds_alternate_objects_and_resets_draw_only_their_objects_clips(env):
     assert env.multi_object and env.world_object.tolist() == [0, 1, 0, 1]
     assert env.clip_object.tolist() == [0, 0, 1, 1, 1]
+    assert env.ref.clip_meta == [{}, {}, {"keyframe_frames": [10, 30]}, {}, {"grasps": [2]}]  # merged in the clips' order
     seen = set()
     for _ in range(40):
         env.reset()

@@ -6,13 +6,14 @@ import math
 import numpy as np
 import pytest
 
-from hot_warp.protocol import (PAPER_LENGTHS, SKILLS, Trace, episode_success, frame_checks, paper_e_op, paper_frame, reference_trace,
-                               success_rate)
+from hot_warp.protocol import (PAPER_LENGTHS, SKILLS, Trace, episode_success, frame_checks, frame_conditions, hold_ends, paper_e_op,
+                               paper_frame, reference_trace, success_rate)
 
 
-def trace(length: int, steps: int | None = None, **rows) -> Trace:
+def trace(length: int, steps: int | None = None, holds=None, **rows) -> Trace:
     """A rollout that passes every rule: the object 0.1 m from the wrist, both 0.45 m and more above the table, at
-    rest, no error. ``rows``: ``name=[(first, last, value), ...]`` overrides (inclusive step ranges)."""
+    rest, no error; ``holds`` its clip's ``hold_ends``. ``rows``: ``name=[(first, last, value), ...]`` overrides
+    (inclusive step ranges)."""
     t = length if steps is None else steps
     d = dict(wrist_pos=np.tile([0.0, 0.0, 0.55], (t, 1)), obj_pos=np.tile([0.1, 0.0, 0.55], (t, 1)),
              obj_vel=np.zeros((t, 3)), e_op=np.zeros(t), e_or=np.zeros(t), e_h=np.zeros(t), table_height=np.zeros(t))
@@ -23,7 +24,7 @@ def trace(length: int, steps: int | None = None, **rows) -> Trace:
                 d[key][first : last + 1, "xyz".index(axis)] = value
             else:
                 d[key][first : last + 1] = value
-    return Trace(length=length, **d)
+    return Trace(length=length, hold_ends=holds, **d)
 
 
 @pytest.mark.parametrize("skill", SKILLS)
@@ -104,6 +105,74 @@ def test_rotate_checks_steps_20_50_110():
     # twice as long a clip: the checks move to steps 40, 100, 220
     assert not episode_success("rotate", trace(222, e_or=[(100, 100, 25.0)]))
     assert episode_success("rotate", trace(222, e_or=[(50, 50, 25.0)]))
+
+
+HOLDS = [18, 30, 30, 23]
+"""A Rotate clip's keyframe frames (101 frames, an episode of 100 steps): the reference jumps at steps 17, 47 and 77
+(frames 18, 48, 78), and the scaled checks (s = 100 / 111) land on steps 18, 45 and 99, the first 1 step after a jump."""
+ANGLES = [0.0, 40.0, -10.0, 50.0]
+"""Its keyframe angles about z [deg]."""
+
+
+def rotate_clip(counts=HOLDS, angles=ANGLES, ramp: bool = False):
+    """(obj_pos [L + 1, 3], obj_quat [L + 1, 4], the angle of each frame [deg]) of a Rotate clip about z: keyframe i
+    held ``counts[i]`` frames, or (``ramp``) moving linearly to it over them as ``rotate_ramp`` does."""
+    if ramp:
+        theta = np.concatenate([np.full(counts[0], angles[0])] + [
+            angles[i - 1] + (angles[i] - angles[i - 1]) * np.arange(1, counts[i] + 1) / counts[i] for i in range(1, len(counts))])
+    else:
+        theta = np.repeat(angles, counts)
+    half = np.radians(theta) / 2.0
+    quat = np.stack([np.zeros_like(half), np.zeros_like(half), np.sin(half), np.cos(half)], axis=1)
+    return np.tile([0.3, 0.0, 0.4], (len(theta), 1)), quat, theta
+
+
+def late_tracker(theta, d: int, holds=None) -> Trace:
+    """A Rotate rollout that reaches each reference angle ``d`` steps late (step n is at frame n + 1 - d's angle), its
+    E_or the angle between the two, everything else on the reference."""
+    ref = np.asarray(theta[1:], dtype=np.float64)
+    sim = np.concatenate([np.full(d, theta[0]), ref])[: len(ref)]
+    return trace(len(ref), holds=holds, e_or=[(n, n, abs(a - b)) for n, (a, b) in enumerate(zip(ref, sim))])
+
+
+def test_hold_ends_are_each_keyframe_holds_last_step():
+    pos, quat, _ = rotate_clip()
+    ends = hold_ends(HOLDS, pos, quat)
+    assert ends.tolist() == [16, 46, 76, 99]  # the steps before the jumps (17, 47, 77) and the episode's last
+    assert hold_ends(None, pos, quat) is None  # a clip without keyframe timing
+    assert hold_ends(HOLDS[:-1], pos, quat) is None  # counts that are not the clip's frames
+    assert hold_ends(HOLDS, *rotate_clip(ramp=True)[:2]) is None  # a ramped clip moves within its holds
+    assert hold_ends([1, 100], pos[:101], np.tile([0.0, 0.0, 0.0, 1.0], (101, 1))).tolist() == [99]  # a one-frame hold ends before step 0
+    with pytest.raises(ValueError):
+        trace(100, holds=[16, 100])
+
+
+def test_rotate_checks_at_the_end_of_the_hold_holding_each_scaled_step():
+    pos, quat, theta = rotate_clip()
+    ends = hold_ends(HOLDS, pos, quat)
+    s = 100 / PAPER_LENGTHS["rotate"]
+    assert [paper_frame(f, s, 100) for f in (20, 50, 110)] == [18, 45, 99]
+    assert np.flatnonzero(frame_checks("rotate", trace(100, holds=ends))[1]).tolist() == [46, 99]  # 18 and 45 share a hold
+    # a tracker 3 steps late is still at 0 deg at step 18 (the scaled check, 1 step after the jump to 40 deg at 17) and
+    # on 40 deg at the hold's end (46)
+    assert not episode_success("rotate", late_tracker(theta, 3))
+    assert episode_success("rotate", late_tracker(theta, 3, holds=ends))
+    conds, checked = frame_conditions("rotate", late_tracker(theta, 3, holds=ends))
+    assert all(c.passed[checked].all() for c in conds)
+    # one that never turns fails either way (its E_or at a hold end is the hold's angle, 40 deg at step 46)
+    assert not episode_success("rotate", late_tracker(theta, 200, holds=ends))
+    # one 30 steps late, longer than the second hold (steps 17-46), fails at its end too
+    assert not episode_success("rotate", late_tracker(theta, 30, holds=ends))
+    # a clip without held keyframes (ramped, external: no hold_ends) keeps the scaled steps: the old result
+    ramped = rotate_clip(ramp=True)
+    assert hold_ends(HOLDS, *ramped[:2]) is None
+    for d in (0, 3, 10):
+        for th in (theta, ramped[2]):
+            got = late_tracker(th, d)
+            assert episode_success("rotate", got) == all(got.e_or[n] < 20.0 for n in (18, 45, 99))
+    # the reference trace carries the holds and passes
+    ref = reference_trace(pos - [0.1, 0.0, 0.0], pos, hold_ends=ends)
+    assert ref.hold_ends.tolist() == ends.tolist() and episode_success("rotate", ref)
 
 
 def test_regrasp_checks_steps_30_and_116():

@@ -12,22 +12,22 @@ error E_or (the angle of q̂⁻¹q) by swing-twist about the object's declared r
 
 It also reports the turn: the reference's signed angle about the axis from the clip's first frame (θ_ref) and the
 simulated object's (θ_sim, from the same first reference frame), E_op as the paper's (mean absolute per-axis keypoint
-error [cm], ``protocol.paper_e_op``) and the wrist-object distance [m]; and, at the rule's frames 20, 50, 110 mapped to
-each clip's length (``protocol.paper_frame``), which condition fails.
+error [cm], ``protocol.paper_e_op``) and the wrist-object distance [m]; and, at the rule's checks of frames 20, 50, 110
+on each clip (``protocol.frame_conditions``: scaled to its length, then moved to the end of the keyframe hold that holds
+each where the clip holds its keyframes, ``protocol.hold_ends``), which condition fails.
 
 Prints markdown tables:
 
-1. the clips: length L, keyframe lengths and angles, the rule's frames on this clip, θ_ref at them and how many steps
-   before each the reference last jumped;
-2. per method, per checked frame (1st, 2nd, 3rd): means of E_or, |twist|, tilt, E_op, distance, |θ_ref|, |θ_sim| and
+1. the clips: length L, keyframe lengths and angles, the scaled frames and the rule's checks on this clip, θ_ref at
+   the checks and how many steps before each the reference last jumped;
+2. per method, per check (of frame 20, 50, 110): means of E_or, |twist|, tilt, E_op, distance, |θ_ref|, |θ_sim| and
    the share of rollouts that pass each condition (distance < 0.3, E_op < 20, E_or < 20, tilt < 20);
-3. per method: paper SR with the plain E_or, with the symmetry-aware one (tilt in place of E_or) and with each check
-   moved to the end of the keyframe hold that holds it (the step before the reference's next jump), the share of the
+3. per method: paper SR (``protocol.episode_success``) with the plain E_or, with the symmetry-aware one (tilt in place
+   of E_or) and with the checks at the scaled frames (no hold ends: the rule before session 31), the share of the
    reference's turn achieved, the policy's finger offsets from Open-Loop, and the kernel's E_or against the one
    recomputed here from the recorded poses (a frame-alignment check);
-4. the SR a tracker would get that reaches every keyframe's angle d steps late (no simulation: the rule's E_or
-   condition on the reference angle delayed by d), which says how much time the rule's frames leave after a jump, at
-   the scaled frames and with each check moved to the end of the keyframe hold that holds it;
+4. the SR a tracker would get that reaches every keyframe's angle d steps late (:func:`lagged_sr`, no simulation),
+   which says how much time the rule's checks leave after a jump, at the scaled frames and at the hold ends;
 5. per frame of the first ``--show`` clips: θ_ref, θ_sim, E_or, twist, tilt, E_op, distance per method (every
    ``--every`` frames, plus the keyframe jumps and the checked frames, marked *).
 
@@ -52,7 +52,7 @@ import warp as wp
 
 from hot_warp.cli import add_rollout_arguments
 from hot_warp.evaluation import checkpoint_paper_env, env_obs, rollout_batches
-from hot_warp.protocol import PAPER_LENGTHS, paper_e_op, paper_frame, time_scale
+from hot_warp.protocol import PAPER_LENGTHS, Trace, episode_success, hold_end_steps, hold_ends, paper_e_op, paper_frame, time_scale
 from hot_warp.rotations import quat_angle, quat_conj, quat_mul, quat_rotate
 from hot_warp.runs import eval_split, select_skills
 
@@ -126,6 +126,7 @@ def analyse(r, host, kp, axis):
         "th_sim": np.degrees(np.unwrap(th_sim)),
         "e_op": paper_e_op(r["obj"], r["quat"], p_ref, q_ref, kp),
         "dist": np.linalg.norm(r["obj"] - r["wrist"], axis=1),
+        "wrist": r["wrist"], "obj": r["obj"],
         "finger_offset": np.abs(r["finger_offset"]),
     }
 
@@ -136,31 +137,44 @@ def jump_steps(th_ref) -> list[int]:
     return [int(t) for t in np.flatnonzero(np.abs(th_ref - prev) > 1e-3)]
 
 
-def keyframe_end(f: int, th_ref) -> int:
-    """The last step of the keyframe hold that holds step ``f`` (the step before the reference's next jump)."""
-    return min([j for j in jump_steps(th_ref) if j > f], default=len(th_ref)) - 1
+def rule_trace(a, holds, e_or: str = "e_or") -> Trace:
+    """One rollout's :class:`~hot_warp.protocol.Trace` for the Rotate rule (:func:`analyse`'s series; ``e_or`` names
+    the series scored as E_or, ``holds`` the clip's ``hold_ends``; the rule reads no velocity or E_h)."""
+    k = len(a["e_or"])
+    return Trace(wrist_pos=a["wrist"], obj_pos=a["obj"], obj_vel=np.zeros((k, 3)), e_op=a["e_op"], e_or=np.abs(a[e_or]), e_h=np.zeros(k),
+                 hold_ends=holds)
 
 
-def lagged_sr(th_ref_series, lags, at_keyframe_end: bool = False) -> dict[int, float]:
-    """The paper SR (the E_or condition alone) of a tracker that reaches every reference angle ``d`` steps late, for
-    each ``d`` of ``lags``: its E_or at a checked step f is |θ_ref(f) − θ_ref(f − d)| (θ_ref before step 0: 0). With
-    ``at_keyframe_end`` each check moves to the end of the keyframe hold that holds it (:func:`keyframe_end`)."""
+def lagged_sr(refs, lags, at_hold_ends: bool = True) -> dict[int, float]:
+    """The paper SR (``protocol.episode_success``, Rotate) of a tracker that reaches every reference angle ``d`` steps
+    late, for each ``d`` of ``lags``: its E_or at step n is |θ_ref(n) − θ_ref(n − d)| (θ_ref before step 0: 0), the
+    distance and E_op pass (the rule's E_or condition alone). ``refs``: per clip (θ_ref [L] [deg], its
+    ``hold_ends``); ``at_hold_ends`` False: the checks at the scaled frames (the hold ends dropped)."""
     out = {}
     for d in lags:
         ok = []
-        for th in th_ref_series:
-            padded = np.concatenate([np.zeros(d), th])
-            cf = checked_frames(len(th))
-            if at_keyframe_end:
-                cf = [keyframe_end(f, th) for f in cf]
-            ok.append(all(abs(padded[f + d] - padded[f]) < 20.0 for f in cf))
+        for th, holds in refs:
+            late = np.concatenate([np.zeros(d), th])[: len(th)]
+            e_or = np.abs(th - late)
+            zeros = np.zeros((len(th), 3))
+            tr = Trace(wrist_pos=zeros, obj_pos=zeros, obj_vel=zeros, e_op=zeros[:, 0], e_or=e_or, e_h=zeros[:, 0],
+                       hold_ends=holds if at_hold_ends else None)
+            ok.append(episode_success("rotate", tr))
         out[d] = float(np.mean(ok))
     return out
 
 
 def checked_frames(length: int) -> list[int]:
+    """The release's frames 20, 50, 110 scaled to an episode of ``length`` steps (``protocol.paper_frame``)."""
     s = time_scale("rotate", length)
     return [paper_frame(f, s, length) for f in RULE_FRAMES]
+
+
+def rule_steps(length: int, holds) -> list[int]:
+    """The steps the rule checks for frames 20, 50, 110: :func:`checked_frames`, each moved to the end of the keyframe
+    hold that holds it where the clip holds its keyframes (``holds``, as ``protocol.frame_conditions`` does)."""
+    cf = checked_frames(length)
+    return cf if holds is None else hold_end_steps(cf, holds, length)
 
 
 def fmt(x, d=1):
@@ -175,8 +189,8 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     wp.config.quiet = True
     with contextlib.redirect_stdout(sys.stderr):  # Warp's banner and module-load lines: stdout carries the markdown
-        series, ds, clip_ids, axis = measure(args)
-    report(args, series, ds, clip_ids, axis)
+        series, ds, clip_ids, axis, holds = measure(args)
+    report(args, series, ds, clip_ids, axis, holds)
     return 0
 
 
@@ -196,42 +210,52 @@ def measure(args):
     for m in METHODS:
         rolls = roll(env, clip_ids, args.seeds, policy if m == "hot" else None)
         series[m] = [(r["clip"], analyse(r, host, kp, axis)) for r in rolls]
-    return series, ds, clip_ids, axis
+    return series, ds, clip_ids, axis, clip_holds(ds)
 
 
-def report(args, series, ds, clip_ids, axis) -> None:
+def clip_holds(ds) -> dict[int, np.ndarray | None]:
+    """Each clip's ``hold_ends`` (``protocol.hold_ends`` of its manifest's ``keyframe_frames``), as the eval builds them."""
+    meta = ds.manifest.get("clips") or [{}] * len(ds.clip_start)
+    out = {}
+    for c, (s, n) in enumerate(zip(ds.clip_start, ds.clip_len)):
+        out[c] = hold_ends(meta[c].get("keyframe_frames"), ds.obj_pos[s : s + n], ds.obj_quat[s : s + n])
+    return out
+
+
+def report(args, series, ds, clip_ids, axis, holds) -> None:
     """Print the markdown tables (module docstring) and write ``--json``."""
     # 1. the clips
     print(f"## Rotate clips ({args.data}, first {len(clip_ids)}; rotation axis {axis.tolist()} in the object frame)\n")
-    print("| clip | L [steps] | keyframe frames | keyframe angles [deg] | rule frames 20/50/110 here | θ_ref there [deg] | steps since θ_ref last changed | first jump at |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| clip | L [steps] | keyframe frames | keyframe angles [deg] | frames 20/50/110 scaled | the rule's checks | θ_ref there [deg] | steps since θ_ref last changed | first jump at |")
+    print("|---|---|---|---|---|---|---|---|---|")
     meta = ds.manifest.get("clips", [{}] * len(clip_ids))
     clip_rows = []
     for c in clip_ids:
         length = int(ds.clip_len[c]) - 1
-        cf = checked_frames(length)
+        cf = rule_steps(length, holds[c])
         a = next(s for cc, s in series["hot"] if cc == c)
         info = meta[c].get("meta", meta[c]) if isinstance(meta[c], dict) else {}
         counts, angles = info.get("keyframe_frames", []), info.get("angles", [])
         jumps = jump_steps(a["th_ref"])
         jump = jumps[0] if jumps else -1
         since = [f - max([j for j in jumps if j <= f], default=0) for f in cf]
-        clip_rows.append({"clip": c, "length": length, "checked": cf, "th_ref": [float(a["th_ref"][f]) for f in cf], "first_jump_step": jump,
-                          "steps_since_jump": since})
-        print(f"| {c} | {length} | {counts} | {[round(math.degrees(x)) for x in angles]} | {cf} | {[round(float(a['th_ref'][f])) for f in cf]} | {since} | step {jump} |")
+        clip_rows.append({"clip": c, "length": length, "scaled": checked_frames(length), "checked": cf, "th_ref": [float(a["th_ref"][f]) for f in cf],
+                          "first_jump_step": jump, "steps_since_jump": since})
+        print(f"| {c} | {length} | {counts} | {[round(math.degrees(x)) for x in angles]} | {checked_frames(length)} | {cf} | "
+              f"{[round(float(a['th_ref'][f])) for f in cf]} | {since} | step {jump} |")
     print()
 
     # 2. per checked frame
     summary = {}
-    print("## At the rule's frames (paper protocol env; means over rollouts; pass = share of rollouts)\n")
+    print("## At the rule's checks (paper protocol env; means over rollouts; pass = share of rollouts)\n")
     print("| method | check | E_or [deg] | \\|twist\\| [deg] | tilt [deg] | E_op [cm] | dist [m] | \\|θ_ref\\| [deg] | \\|θ_sim\\| [deg] | pass dist<0.3 | pass E_op<20 | pass E_or<20 | pass tilt<20 |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for m in METHODS:
         rows = []
         for j in range(len(RULE_FRAMES)):
             vals = {k: [] for k in ("e_or", "twist", "tilt", "e_op", "dist", "th_ref", "th_sim")}
-            for _, a in series[m]:
-                f = checked_frames(len(a["e_or"]))[j]
+            for c, a in series[m]:
+                f = rule_steps(len(a["e_or"]), holds[c])[j]
                 for k, got in vals.items():
                     got.append(abs(float(a[k][f])) if k in ("twist", "th_ref", "th_sim") else float(a[k][f]))
             v = {k: np.asarray(x) for k, x in vals.items()}
@@ -246,47 +270,44 @@ def report(args, series, ds, clip_ids, axis) -> None:
 
     # 3. SR, plain and symmetry-aware; kernel vs recomputed E_or
     print("## Paper SR with the plain and the symmetry-aware E_or, whole episodes\n")
-    print("| method | episodes | SR (E_or < 20) | SR (tilt < 20) | SR (E_or < 20, checks at keyframe ends) | mean E_or [deg] | mean \\|twist\\| [deg] | mean tilt [deg] | mean E_op [cm] | turn achieved: median θ_sim/θ_ref at the last step | finger offset from Open-Loop: mean / p99 / max [rad] | max \\|E_or kernel − recomputed\\| [deg] |")
+    print("| method | episodes | SR (E_or < 20) | SR (tilt < 20) | SR (E_or < 20, checks at the scaled frames) | mean E_or [deg] | mean \\|twist\\| [deg] | mean tilt [deg] | mean E_op [cm] | turn achieved: median θ_sim/θ_ref at the last step | finger offset from Open-Loop: mean / p99 / max [rad] | max \\|E_or kernel − recomputed\\| [deg] |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for m in METHODS:
-        ok_plain, ok_sym, ok_end, ratio, dk = [], [], [], [], []
-        for _, a in series[m]:
-            cf = checked_frames(len(a["e_or"]))
-            base = (a["dist"][cf] < 0.3) & (a["e_op"][cf] < 20.0)
-            ok_plain.append(bool(np.all(base & (a["e_or"][cf] < 20.0))))
-            ok_sym.append(bool(np.all(base & (a["tilt"][cf] < 20.0))))
-            ce = [keyframe_end(f, a["th_ref"]) for f in cf]
-            ok_end.append(bool(np.all((a["dist"][ce] < 0.3) & (a["e_op"][ce] < 20.0) & (a["e_or"][ce] < 20.0))))
+        ok_plain, ok_sym, ok_scaled, ratio, dk = [], [], [], [], []
+        for c, a in series[m]:
+            ok_plain.append(episode_success("rotate", rule_trace(a, holds[c])))
+            ok_sym.append(episode_success("rotate", rule_trace(a, holds[c], e_or="tilt")))
+            ok_scaled.append(episode_success("rotate", rule_trace(a, None)))
             if abs(a["th_ref"][-1]) > 5.0:
                 ratio.append(float(a["th_sim"][-1] / a["th_ref"][-1]))
             dk.append(float(np.max(np.abs(a["e_or_kernel"] - a["e_or"]))))
         e = {k: float(np.mean([np.mean(np.abs(a[k])) for _, a in series[m]])) for k in ("e_or", "twist", "tilt", "e_op")}
         off = np.concatenate([a["finger_offset"].reshape(-1) for _, a in series[m]])
         fo = (float(off.mean()), float(np.percentile(off, 99)), float(off.max()))
-        summary[m].update(sr_plain=float(np.mean(ok_plain)), sr_tilt=float(np.mean(ok_sym)), sr_keyframe_end=float(np.mean(ok_end)), episodes=len(ok_plain),
+        summary[m].update(sr_plain=float(np.mean(ok_plain)), sr_tilt=float(np.mean(ok_sym)), sr_scaled=float(np.mean(ok_scaled)), episodes=len(ok_plain),
                           turn_ratio_median=float(np.median(ratio)) if ratio else math.nan, kernel_dev_deg=float(max(dk)),
                           finger_offset_rad={"mean": fo[0], "p99": fo[1], "max": fo[2]}, **e)
-        print(f"| {m} | {len(ok_plain)} | {np.mean(ok_plain):.1%} | {np.mean(ok_sym):.1%} | {np.mean(ok_end):.1%} | {fmt(e['e_or'])} | {fmt(e['twist'])} | {fmt(e['tilt'])} | {fmt(e['e_op'], 2)} | "
+        print(f"| {m} | {len(ok_plain)} | {np.mean(ok_plain):.1%} | {np.mean(ok_sym):.1%} | {np.mean(ok_scaled):.1%} | {fmt(e['e_or'])} | {fmt(e['twist'])} | {fmt(e['tilt'])} | {fmt(e['e_op'], 2)} | "
               f"{summary[m]['turn_ratio_median']:.2f} | {fo[0]:.3f} / {fo[1]:.3f} / {fo[2]:.3f} | {max(dk):.2f} |")
     print()
 
     lags = (0, 1, 3, 5, 10, 20)
-    th_refs = [a["th_ref"] for _, a in series["open_loop_squeezed"]]
-    lag, lag_end = lagged_sr(th_refs, lags), lagged_sr(th_refs, lags, at_keyframe_end=True)
+    refs = [(a["th_ref"], holds[c]) for c, a in series["open_loop_squeezed"]]
+    lag, lag_end = lagged_sr(refs, lags, at_hold_ends=False), lagged_sr(refs, lags)
     summary["lagged_reference_sr"] = {str(d): v for d, v in lag.items()}
     summary["lagged_reference_sr_keyframe_end"] = {str(d): v for d, v in lag_end.items()}
     print("## A tracker that reaches each keyframe's angle d steps late: the rule's SR (E_or condition only)\n")
     print("| checks at | " + " | ".join(f"d = {d}" for d in lags) + " |")
     print("|---|" + "---|" * len(lags))
-    print("| the scaled frames (protocol.py) | " + " | ".join(f"{lag[d]:.0%}" for d in lags) + " |")
-    print("| the end of the keyframe hold that holds each | " + " | ".join(f"{lag_end[d]:.0%}" for d in lags) + " |")
+    print("| the scaled frames (protocol.py before session 31) | " + " | ".join(f"{lag[d]:.0%}" for d in lags) + " |")
+    print("| the end of the keyframe hold that holds each (protocol.py) | " + " | ".join(f"{lag_end[d]:.0%}" for d in lags) + " |")
     print()
 
     # 4. per frame of a few clips
     for c in clip_ids[: args.show]:
         a = {m: next(s for cc, s in series[m] if cc == c) for m in METHODS}
         length = len(a["hot"]["e_or"])
-        cf = checked_frames(length)
+        cf = rule_steps(length, holds[c])
         jumps = [int(t) for t in np.flatnonzero(np.abs(np.diff(a["hot"]["th_ref"])) > 1e-3) + 1]
         shown = sorted(set(range(0, length, args.every)) | set(cf) | set(jumps) | {length - 1})
         print(f"## Clip {c} frame by frame (L = {length}; * = a rule frame; steps after a jump of θ_ref listed)\n")
