@@ -404,6 +404,41 @@ def evaluate_config(env_cfg: EnvConfig, test_ds, seeds: int, num_envs: int, pert
     return report_dict(first, res, test_ds, seeds, checkpoint, perturb_scale, train_objects)
 
 
+def validation_rollouts(checkpoints: dict[str, str], val_ds, seeds: int = 1, device: str | None = None, num_envs: int = 256,
+                        perturb_scale: float = 0.3) -> dict[str, dict]:
+    """Each checkpoint's rollouts on ``val_ds`` (validation clips, never the test split) under both protocols:
+    ``{name: {"success_frames", "frames", "paper_success"}}``, per rollout (frame protocol) and per episode (paper's), in
+    one order for every checkpoint. The checkpoints are of one run (its env, the first's config.json); each sees the
+    same rollouts (clips, seeds, perturbations: :func:`rollout_batches`), so the lists pair up."""
+    env_cfg = run_config(next(iter(checkpoints.values())), device)
+    jobs = max(min(num_envs, clip_count(val_ds) * seeds), len(env_cfg.world_pattern()))
+    paper_env = make_paper_env(env_cfg, val_ds, jobs)
+    env = make_eval_env(env_cfg, val_ds, jobs, perturb_scale)
+    clip_ids = list(range(env.ref.num_clips))
+    out = {}
+    for name, checkpoint in checkpoints.items():
+        policy = load_policy(checkpoint, env)[0]
+        frame = [r for rs in rollout(env, clip_ids, seeds, policy, desc=f"validation {name}").values() for r in rs]
+        paper = [r for rs in paper_rollout(paper_env, clip_ids, seeds, policy, desc=f"validation {name}").values() for r in rs]
+        out[name] = {"success_frames": [r["success_frames"] for r in frame], "frames": [r["frames"] for r in frame],
+                     "paper_success": [bool(r["success"]) for r in paper]}
+    return out
+
+
+def paired_gain(new: dict, old: dict) -> dict:
+    """How ``new`` compares with ``old`` on the same rollouts (two entries of :func:`validation_rollouts`): each one's
+    pooled frame SR and paper SR, and the frame SR gain with its standard error over the paired rollouts
+    (``gain_se``: std of the per-rollout differences in successful frames, ddof 1, × sqrt(n) / all frames)."""
+    frames = float(sum(old["frames"]))
+    d = np.asarray(new["success_frames"], dtype=float) - np.asarray(old["success_frames"], dtype=float)
+    se = float(np.std(d, ddof=1) * math.sqrt(len(d)) / frames) if len(d) > 1 else math.inf
+
+    def sr(r):
+        return {"frame_sr": sum(r["success_frames"]) / frames, "paper_sr": float(np.mean(r["paper_success"]))}
+
+    return {"new": sr(new), "old": sr(old), "gain": float(d.sum() / frames), "gain_se": se, "rollouts": len(d)}
+
+
 def report_dict(env, res, test_ds, seeds, checkpoint, perturb_scale, train_objects: tuple[str, ...] | None = None) -> dict:
     """The report of the results ``res`` (per method: :func:`summarise`'s, with :func:`summarise_paper`'s under
     ``paper``) with what produced them; ``records`` lists every (method, protocol, skill) row flat.

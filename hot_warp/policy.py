@@ -59,12 +59,14 @@ PRESETS = {
             "warm_start": 8, "warm_start_updates": 1500, "freeze_iterations": 20, "env": {**_TRAIN_ENV, **_SMALL_WRIST}},
     # A 2-core CPU in minutes: the same recipe, smaller (its warm start, 16k labelled states, is far too small for
     # Move: docs/experiments/policy-init.md; the residual start is Open-Loop itself), anchored to Open-Loop (weight 1,
-    # decay 0.99 per update): without it 55 PPO updates on a critic still learning end below the start
-    # (docs/experiments/readme-command.md).
+    # decay 0.99 per update): without it 55 PPO updates on a critic still learning end below the start. 60 CPU
+    # iterations do not learn the lifting Grasp, so 12 training clips of each skill are held out and the run keeps its
+    # final policy only if it beats its start on them beyond the noise (hot_warp/train.py validated_checkpoint;
+    # docs/experiments/readme-command.md).
     "cpu": {"num_envs": 64, "num_steps_per_env": 16, "num_mini_batches": 2, "num_learning_epochs": 4,
             "learning_rate": 2e-5, "hidden_dims": [256, 128, 128], "value_loss_coef": 5.0, "residual_to_reference": True,
             "warm_start": 16, "warm_start_updates": 250, "freeze_iterations": 5, "anchor_weight": 1.0, "anchor_decay": 0.99,
-            "env": {**_TRAIN_ENV, **_SMALL_WRIST}},
+            "validation_clips": 12, "env": {**_TRAIN_ENV, **_SMALL_WRIST}},
     # Tests: a handful of worlds, two iterations.
     "tiny": {"num_envs": 8, "num_steps_per_env": 4, "num_mini_batches": 1, "num_learning_epochs": 1,
              "learning_rate": 1e-3, "hidden_dims": [64, 64, 64], "value_loss_coef": 5.0,

@@ -97,22 +97,43 @@ NO_AUGMENTATION = {"stage1_perturb_scale": 0.0, "stage2_perturb_scale": 0.0, "ra
 0 in both stages (resets at the reference state exactly, no pushes) and no stage-2 friction / mass randomisation."""
 
 
-def clip_budget(ds, skills, max_clips: int, seed: int) -> list[int]:
+def _skill_permutation(ds, skill: str, seed: int) -> np.ndarray:
+    """The clips of ``skill`` in ``ds`` (indices) in the order drawn from ``(seed, skill index)``."""
+    k = list(ds.manifest["skills"]).index(skill)
+    own = np.flatnonzero(np.asarray(ds.skill_id) == k)
+    return own[np.random.default_rng([seed, k]).permutation(len(own))]
+
+
+def clip_budget(ds, skills, max_clips: int | None, seed: int, held_out: int = 0) -> list[int]:
     """Indices (ascending) of ``max_clips`` clips of each skill of ``skills`` in the dataset ``ds``, the data-volume
     ablation's training set: the first ``max_clips`` of a permutation of each skill's clips drawn from ``(seed, skill
-    index)``, so one seed's 10 clips are among its 100 and those among its 1,000.
+    index)``, so one seed's 10 clips are among its 100 and those among its 1,000. The last ``held_out`` clips of each
+    permutation are never drawn (:func:`held_out_clips`, the validation clips); ``max_clips`` None: all the others.
 
     Raises:
-        ValueError: a skill has fewer than ``max_clips`` clips.
+        ValueError: a skill has fewer than ``max_clips`` clips besides its ``held_out`` ones.
     """
-    names = list(ds.manifest["skills"])
     keep = []
     for skill in skills:
-        k = names.index(skill)
-        own = np.flatnonzero(np.asarray(ds.skill_id) == k)
-        if len(own) < max_clips:
-            raise ValueError(f"--max-clips {max_clips}: the dataset has {len(own)} training clips of {skill}")
-        keep += own[np.random.default_rng([seed, k]).permutation(len(own))[:max_clips]].tolist()
+        order = _skill_permutation(ds, skill, seed)
+        usable = len(order) - held_out
+        count = usable if max_clips is None else max_clips
+        if usable < max(count, 1):
+            held = f" besides {held_out} validation clips" if held_out else ""
+            raise ValueError(f"--max-clips {count}: the dataset has {usable} training clips of {skill}{held}")
+        keep += order[:count].tolist()
+    return sorted(int(i) for i in keep)
+
+
+def held_out_clips(ds, skills, count: int, seed: int) -> list[int]:
+    """Indices (ascending) of ``count`` clips of each skill of ``skills`` in ``ds`` held out of training to validate
+    the trained policy against its start: the last ``count`` of :func:`clip_budget`'s permutation of each skill."""
+    keep = []
+    for skill in skills:
+        order = _skill_permutation(ds, skill, seed)
+        if count >= len(order):
+            raise ValueError(f"{count} validation clips: the dataset has {len(order)} training clips of {skill}")
+        keep += order[len(order) - count:].tolist()
     return sorted(int(i) for i in keep)
 
 

@@ -17,6 +17,12 @@ Run folders are ``runs/{task}__{hand}__{object}__{seed}__{time}`` with ``config.
 checkpoints (written atomically; ``--resume`` continues the same curves from the newest), TensorBoard
 scalars (every reward term, tracking errors, success, curriculum stage, sampling entropy) and, at the end,
 ``eval.json`` / ``eval.md`` on the test split.
+
+A preset with ``validation_clips`` (the ``cpu`` preset's 12, ``--validation-clips``) holds that many clips of each
+skill out of the train split (never the test split's) and keeps the trained policy only if, on them, it beats its start
+by frame SR beyond the noise (:data:`VALIDATION_MARGIN_SE` standard errors of the paired per-rollout difference) and is
+not below it by the paper's per-episode SR; otherwise the run's result, evaluated on the test split, is its start
+(``start.pt``, the policy before any update), and the output says so (``validation.json``).
 """
 
 from __future__ import annotations
@@ -36,7 +42,7 @@ from .anchor import AnchoredPPO
 from .cli import ArgumentParser, UserError, key_value, one_line, run_cli
 from .config import EnvConfig, RewardConfig, SkillOverride, SolverConfig, from_dict, to_dict
 from .env import TrackingEnv
-from .evaluation import evaluate_checkpoint, write_report
+from .evaluation import evaluate_checkpoint, paired_gain, validation_rollouts, write_report
 from .hop.clips import ClipDataset
 from .hop.skills import SKILL_TABLE
 from .kernels.observations import OBS_MODES
@@ -73,12 +79,20 @@ from .runs import (
     train_split,
     write_run_config,
 )
-from .sampling import NO_AUGMENTATION, CurriculumConfig, SamplingConfig, clip_budget
+from .sampling import NO_AUGMENTATION, CurriculumConfig, SamplingConfig, clip_budget, held_out_clips
 from .vecenv import HotVecEnv
 
 PRESET_FLAGS = ("warm_start", "freeze_iterations", "warm_start_updates", "anchor_weight", "anchor_decay", "learning_rate", "loop",
-                "cuda_graph_update")
+                "cuda_graph_update", "validation_clips")
 """Flags that, given, replace the preset's key of the same name."""
+START_CHECKPOINT = "start.pt"
+"""A run's policy before its first update (written when its preset validates, ``validation_clips``)."""
+CPU_ITERATIONS = 45
+"""PPO iterations of a CPU run without ``--max-iterations``: ``make train`` with its validation and evaluation in under
+3 minutes on 2 cores (60 until the validation came; docs/experiments/readme-command.md)."""
+VALIDATION_MARGIN_SE = 2.0
+"""The validation keeps the final policy only where its frame SR gain over its start is at least this many standard
+errors of the paired per-rollout difference (12 rollouts: a gain within the noise is no evidence of learning)."""
 ENV_FLAGS = {
     "scale_prob": ("scale_prob",),
     "substeps": ("substeps",),
@@ -122,7 +136,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--preset", default=None, choices=sorted(PRESETS), help="PPO preset (default: cpu on CPU, gpu on CUDA)")
     p.add_argument("--num-envs", type=int, default=None, help="parallel worlds (default: the preset's)")
     p.add_argument("--device", default=None, help="cpu or cuda (default: cuda if available)")
-    p.add_argument("--max-iterations", type=int, default=None, help="PPO iterations in this run (default: 60 on CPU, 1000 on CUDA)")
+    p.add_argument("--max-iterations", type=int, default=None, help="PPO iterations in this run (default: 45 on CPU, 1000 on CUDA)")
     p.add_argument("--max-minutes", type=float, default=None, help="stop (and checkpoint) after this wall time")
     p.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
     p.add_argument("--resume", default=None, help="run folder to continue from its newest checkpoint")
@@ -195,6 +209,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--learning-rate", type=float, default=None, help="PPO learning rate (default: the preset's)")
     p.add_argument("--freeze-iterations", type=int, default=None,
                    help="PPO iterations after the warm start that train only the critic (default: the preset's)")
+    p.add_argument("--validation-clips", type=int, default=None,
+                   help="clips of each skill held out of the train split to validate the trained policy against its start: "
+                        "kept only if better on them by frame SR (by 2 standard errors) and not worse by the paper's SR, "
+                        "else the run's result is its start (start.pt); 0 = off (default: the preset's: " + ", ".join(
+                            f"{n} {pr.get('validation_clips', 0)}" for n, pr in PRESETS.items()) + ")")
     p.add_argument("--distributed", action="store_true",
                    help="multi-process training under torchrun: one env shard per rank, gradients all-reduced (NCCL/gloo)")
     p.add_argument("--run-name", default=None, help="run folder name (default: {task}__{hand}__{object}__{seed}__{time})")
@@ -319,8 +338,10 @@ def reward_off(names: list[str]) -> tuple[str, ...]:
 
 def ablation_options(args: argparse.Namespace, setup) -> dict:
     """The config.json keys of the ablation switches, ``augmentation``, ``max_clips``, ``train_clips`` (per dataset,
-    indices into its train split; None: all) and ``curriculum``: a new run's from the flags, a resumed run's from its
-    config.json (given again, they must be the run's). Restricts ``setup.train_ds`` to ``train_clips``.
+    indices into its train split; None: all), ``validation_clips`` (per dataset, the train split's clips held out of
+    training by the preset's ``validation_clips``; None: none) and ``curriculum``: a new run's from the flags, a
+    resumed run's from its config.json (given again, they must be the run's). Restricts ``setup.train_ds`` to
+    ``train_clips`` and sets ``setup.validation_ds``.
 
     Raises:
         UserError: a bad ``--max-clips``, or a switch given with ``--resume`` that differs from the run's.
@@ -331,16 +352,20 @@ def ablation_options(args: argparse.Namespace, setup) -> dict:
         if args.max_clips is not None and args.max_clips < 1:
             raise UserError(f"--max-clips must be >= 1 (got {args.max_clips})")
         curriculum = CurriculumConfig(**(NO_AUGMENTATION if args.no_augmentation else {}))
+        held = int(setup.preset.get("validation_clips", 0))
         try:
-            clips = None if args.max_clips is None else [clip_budget(ds, setup.skills, args.max_clips, setup.seed) for ds in datasets]
+            val = [held_out_clips(ds, setup.skills, held, setup.seed) for ds in datasets] if held else None
+            clips = None if args.max_clips is None and not held else [clip_budget(ds, setup.skills, args.max_clips, setup.seed, held)
+                                                                     for ds in datasets]
         except ValueError as e:
             raise UserError(one_line(e)) from None
         opts = {"augmentation": not args.no_augmentation, "max_clips": args.max_clips, "train_clips": clips,
-                "curriculum": dataclasses.asdict(curriculum)}
+                "validation_clips": val, "curriculum": dataclasses.asdict(curriculum)}
     else:
         cfg_path = os.path.join(setup.run_dir, "config.json")
         opts = {"augmentation": saved.get("augmentation", True), "max_clips": saved.get("max_clips"),
-                "train_clips": saved.get("train_clips"), "curriculum": saved.get("curriculum", dataclasses.asdict(CurriculumConfig()))}
+                "train_clips": saved.get("train_clips"), "validation_clips": saved.get("validation_clips"),
+                "curriculum": saved.get("curriculum", dataclasses.asdict(CurriculumConfig()))}
         off = tuple(setup.env_cfg.reward.off)
         differs = []
         if args.max_clips is not None and args.max_clips != opts["max_clips"]:
@@ -351,12 +376,17 @@ def ablation_options(args: argparse.Namespace, setup) -> dict:
             differs.append((f"--reward-off {' '.join(args.reward_off)}", f"env.reward.off {list(off)}"))
         for flag, kept in differs[:1]:
             raise UserError(f"{flag}: {cfg_path} has {kept}; --resume continues the run as it was made")
-    clips = opts["train_clips"]
-    if clips is not None:
+    for key in ("validation_clips", "train_clips"):  # both are subsets of the full train split
+        clips = opts[key]
+        if clips is None:
+            continue
         if len(clips) != len(datasets) or any(max(idx, default=0) >= len(ds.clip_start) for idx, ds in zip(clips, datasets)):
-            raise UserError(f"train_clips of {os.path.join(setup.run_dir, 'config.json')} do not fit the dataset's train split")
+            raise UserError(f"{key} of {os.path.join(setup.run_dir, 'config.json')} do not fit the dataset's train split")
         subsets = [ds.subset(idx) for ds, idx in zip(datasets, clips)]
-        setup.train_ds = subsets if isinstance(setup.train_ds, list) else subsets[0]
+        if key == "validation_clips":
+            setup.validation_ds = subsets
+        else:
+            setup.train_ds = subsets if isinstance(setup.train_ds, list) else subsets[0]
     return opts
 
 
@@ -375,8 +405,9 @@ def training_preset(args: argparse.Namespace, device: str) -> dict:
         preset["warm_start"] = 0
         preset["actor_init"] = "zero_output"
     if args.baseline:
-        # the paper's baselines start from scratch with absolute actions and sample clips uniformly
-        preset.update(baseline=args.baseline, warm_start=0, anchor_weight=0.0, adaptive_sampling=False)
+        # the paper's baselines start from scratch with absolute actions and sample clips uniformly; their start is no
+        # Open-Loop to fall back to, so no validation against it
+        preset.update(baseline=args.baseline, warm_start=0, anchor_weight=0.0, adaptive_sampling=False, validation_clips=0)
     for key in PRESET_FLAGS:
         if getattr(args, key) is not None:
             preset[key] = getattr(args, key)
@@ -402,6 +433,8 @@ class Setup:
     """Each dataset's train split (all skills)."""
     saved: dict | None = None
     """The run's config.json on a resume."""
+    validation_ds: list[ClipDataset] | None = None
+    """Each dataset's validation clips (the preset's ``validation_clips``, held out of ``train_ds``), or None."""
 
 
 def new_setup(args: argparse.Namespace, world: int = 1) -> Setup:
@@ -498,8 +531,10 @@ def train(setup: Setup, opts: dict, args: argparse.Namespace, rank: int = 0, wor
           f"actions {env.num_actions}, built in {time.time() - t0:.1f}s -> {run_dir}", flush=True)
     if not ckpt:
         start_policy(runner, vec, env, preset, seed + rank, run_dir if rank == 0 else None)
+        if setup.validation_ds and rank == 0:
+            runner.save(os.path.join(run_dir, START_CHECKPOINT))  # the policy before any update: validation's baseline
 
-    iters = args.max_iterations or (60 if torch_device == "cpu" else 1000)
+    iters = args.max_iterations or (CPU_ITERATIONS if torch_device == "cpu" else 1000)
     t_train = time.time()
     done, signalled = train_iterations(runner, vec, iters, run_dir, args.max_minutes, fresh=fresh and rank == 0)
     wall = time.time() - t_train
@@ -517,6 +552,35 @@ def train(setup: Setup, opts: dict, args: argparse.Namespace, rank: int = 0, wor
         # that exits first can otherwise abort with "terminate called without an active exception")
         dist.destroy_process_group()
     return dict(summary, signalled=signalled)
+
+
+def validated_checkpoint(setup: Setup, final: str, device: str | None = None) -> str:
+    """The run's result: ``final`` if, on the validation clips (``setup.validation_ds``, 1 seed), its frame SR beats the
+    run's start (``start.pt``) by at least :data:`VALIDATION_MARGIN_SE` standard errors of the paired per-rollout
+    difference and its paper SR is not below the start's; else the start. Writes ``validation.json`` and prints the
+    comparison and the choice."""
+    start = os.path.join(setup.run_dir, START_CHECKPOINT)
+    if not os.path.exists(start):
+        print(f"[hot_warp.train] {start} missing: the final policy is kept without validation", flush=True)
+        return final
+    val = setup.validation_ds
+    runs = validation_rollouts({"final": final, "start": start}, val if len(val) > 1 else val[0], device=device)
+    cmp = paired_gain(runs["final"], runs["start"])
+    better = cmp["gain"] > 0.0 and cmp["gain"] >= VALIDATION_MARGIN_SE * cmp["gain_se"]
+    paper_ok = cmp["new"]["paper_sr"] >= cmp["old"]["paper_sr"]
+    kept = final if better and paper_ok else start
+    clips = sum(len(ds.clip_start) for ds in val)
+    with open(os.path.join(setup.run_dir, "validation.json"), "w") as f:
+        json.dump({"clips": clips, "seeds": 1, "checkpoints": {"final": final, "start": start}, "margin_se": VALIDATION_MARGIN_SE,
+                   **cmp, "rollouts_detail": runs, "kept": kept}, f, indent=1)
+    new, old = cmp["new"], cmp["old"]
+    print(f"[hot_warp.train] validation on {clips} held-out training clips: the final policy {100 * new['frame_sr']:.1f}% frame SR / "
+          f"{100 * new['paper_sr']:.1f}% paper SR, its start {100 * old['frame_sr']:.1f}% / {100 * old['paper_sr']:.1f}% (frame gain "
+          f"{100 * cmp['gain']:+.1f} ± {100 * cmp['gain_se']:.1f} points): " + (
+              "the final policy is kept" if kept == final else
+              (f"the frame gain is under {VALIDATION_MARGIN_SE:g} standard errors" if not better else
+               "it passes fewer episodes by the paper's rule") + f", so the run's result is its start ({START_CHECKPOINT})"), flush=True)
+    return kept
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -547,16 +611,21 @@ def main(argv: list[str] | None = None) -> int:
         f.write(json.dumps(summary) + "\n")
     print(f"[hot_warp.train] {summary['iterations_this_run']} iterations in {summary['wall_s']:.0f}s "
           f"({summary['env_steps_per_s_incl_learning']:.0f} env-steps/s incl. learning) -> {summary['checkpoint']}", flush=True)
-    if args.no_eval:
-        return 0
     if signalled:
-        print("[hot_warp.train] stopped by SIGTERM: skipping evaluation (resume with --resume RUN)", flush=True)
+        if not args.no_eval or setup.validation_ds:
+            skipped = "validation and evaluation" if setup.validation_ds else "evaluation"
+            print(f"[hot_warp.train] stopped by SIGTERM: skipping {skipped} (resume with --resume RUN)", flush=True)
+        return 0
+    checkpoint = summary["checkpoint"]
+    if setup.validation_ds:  # the run's result: the final policy if it beats its start beyond the noise, else the start
+        checkpoint = validated_checkpoint(setup, checkpoint, setup.env_cfg.device)
+    if args.no_eval:
         return 0
     if test_ds is None:
         print("[hot_warp.train] no test split: skipping evaluation", flush=True)
         return 0
     test_ds = [select_skills(ds, setup.skills) for ds in test_ds]
-    report = evaluate_checkpoint(summary["checkpoint"], test_ds[0] if len(test_ds) == 1 else test_ds, seeds=opts["eval_seeds"],
+    report = evaluate_checkpoint(checkpoint, test_ds[0] if len(test_ds) == 1 else test_ds, seeds=opts["eval_seeds"],
                                  device=setup.env_cfg.device, num_envs=min(256, setup.preset["num_envs"] * 4))
     write_report(report, os.path.join(setup.run_dir, "eval.json"))
     return 0

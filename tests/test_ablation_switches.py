@@ -1,7 +1,7 @@
 """The ablation switches of ``hot_warp.train`` (issue 43): each changes what it should and nothing else (CPU, small envs).
 
 ``--reward-off TERM`` (``RewardConfig.off``), ``--no-augmentation`` (``sampling.NO_AUGMENTATION`` + ``scale_prob`` 0) and
-``--max-clips N`` (``sampling.clip_budget``)."""
+``--max-clips N`` (``sampling.clip_budget``; the validation clips it holds out, ``sampling.held_out_clips``)."""
 
 import dataclasses
 import glob
@@ -17,7 +17,7 @@ from hot_warp.config import EnvConfig, RewardConfig, from_dict, skill_terms, to_
 from hot_warp.env import TrackingEnv
 from hot_warp.hop.skills import SKILL_TABLE
 from hot_warp.kernels.reward import TERM, TERM_NAMES, term_weights
-from hot_warp.sampling import NO_AUGMENTATION, CurriculumConfig, clip_budget
+from hot_warp.sampling import NO_AUGMENTATION, CurriculumConfig, clip_budget, held_out_clips
 from hot_warp.vecenv import HotVecEnv
 
 from .envutil import clip_list, hover_clips, mano_dataset
@@ -156,6 +156,23 @@ def test_clip_budget_keeps_n_clips_per_skill_deterministic_by_seed_and_nested(tm
     assert all(names[ds.skill_id[i]] == "move" for i in clip_budget(ds, ["move"], 4, seed=3))
     with pytest.raises(ValueError, match="--max-clips 5: the dataset has 4 training clips of move"):
         clip_budget(ds, ["grasp", "move"], 5, seed=0)
+
+
+def test_held_out_clips_are_never_in_a_clip_budget(tmp_path):
+    """The validation clips (``held_out_clips``) are the last of each skill's permutation: a budget that holds them out
+    never draws them, and without ``max_clips`` it is every other clip of the skills."""
+    ds = _dataset(str(tmp_path), "train")
+    names = ds.manifest["skills"]
+    val = held_out_clips(ds, ["grasp", "move"], 1, seed=0)
+    assert sorted(names[ds.skill_id[i]] for i in val) == ["grasp", "move"]
+    assert val == held_out_clips(ds, ["grasp", "move"], 1, seed=0)
+    rest = clip_budget(ds, ["grasp", "move"], None, seed=0, held_out=1)
+    assert sorted(rest + val) == list(range(9))
+    assert set(clip_budget(ds, ["grasp", "move"], 3, seed=0, held_out=1)) <= set(rest)
+    with pytest.raises(ValueError, match="--max-clips 4: the dataset has 3 training clips of move besides 1 validation clips"):
+        clip_budget(ds, ["grasp", "move"], 4, seed=0, held_out=1)
+    with pytest.raises(ValueError, match="4 validation clips: the dataset has 4 training clips of move"):
+        held_out_clips(ds, ["move"], 4, seed=0)
 
 
 def test_train_flags_are_recorded_and_a_resume_keeps_them(tmp_path, monkeypatch):

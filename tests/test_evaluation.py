@@ -5,7 +5,7 @@ the paper's keypoint E_op; reports list every (method, protocol, skill) as a rec
 import numpy as np
 
 from hot_warp.config import EnvConfig
-from hot_warp.evaluation import evaluate, make_eval_env, make_paper_env, markdown, paper_rollout, report_dict, rollout
+from hot_warp.evaluation import evaluate, make_eval_env, make_paper_env, markdown, paired_gain, paper_rollout, report_dict, rollout
 from hot_warp.hop.clips import ClipDataset
 
 from .envutil import clip_list, hover_clips, mano_dataset
@@ -60,3 +60,13 @@ def test_a_report_holds_both_protocols_and_both_open_loops_as_records():
     old = {k: v for k, v in rep.items() if k not in ("protocols", "records")}
     old["methods"] = {"open_loop": {"per_skill": res["open_loop_squeezed"]["per_skill"]}}
     assert "| open_loop | freemove |" in markdown(old) and "Paper protocol" not in markdown(old)
+
+
+def test_paired_gain_is_the_pooled_frame_sr_difference_with_its_paired_standard_error():
+    old = {"success_frames": [50, 50, 20], "frames": [100, 100, 50], "paper_success": [False, True, False]}
+    new = {"success_frames": [60, 40, 35], "frames": [100, 100, 50], "paper_success": [True, True, False]}
+    c = paired_gain(new, old)
+    assert np.isclose(c["new"]["frame_sr"], 135 / 250) and np.isclose(c["old"]["frame_sr"], 120 / 250)
+    assert np.isclose(c["gain"], 15 / 250) and c["rollouts"] == 3
+    assert np.isclose(c["gain_se"], np.std([10, -10, 15], ddof=1) * np.sqrt(3) / 250)
+    assert np.isclose(c["new"]["paper_sr"], 2 / 3) and np.isclose(c["old"]["paper_sr"], 1 / 3)

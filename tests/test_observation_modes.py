@@ -252,6 +252,7 @@ def test_baseline_flags():
         assert args.obs_mode == name and args.residual_to_reference is False and args.no_augmentation
         preset = training_preset(args, "cpu")
         assert preset["baseline"] == name and not preset["adaptive_sampling"] and preset["warm_start"] == 0 and preset["anchor_weight"] == 0.0
+        assert preset["validation_clips"] == 0  # no Open-Loop start to fall back to
         cfg = env_config(preset, "mano", "bottle", "cpu", 0, env_overrides(args))
         assert cfg.obs_mode == name and cfg.action.finger_residual == 0.0 and not cfg.action.wrist_feedforward
     assert parse_args(["--obs-mode", "world"]).obs_mode == "world" and parse_args([]).obs_mode is None

@@ -529,7 +529,7 @@ def test_cpu_preset_starts_as_open_loop_unless_told_otherwise(data, tmp_path):
     assert not PRESETS["paper"].get("residual_to_reference", False)
     runs = str(tmp_path)
     common = ["--data", data, "--skills", "freemove", "--preset", "cpu", "--num-envs", "4", "--device", "cpu",
-              "--max-iterations", "1", "--runs", runs, "--no-eval"]
+              "--max-iterations", "1", "--runs", runs, "--no-eval", "--validation-clips", "0"]
     assert main(common + ["--run-name", "default"]) == 0
     assert main(common + ["--run-name", "absolute", "--no-residual-to-reference", "--warm-start", "1", "--warm-start-updates", "2"]) == 0
     cfgs = {}
@@ -541,6 +541,42 @@ def test_cpu_preset_starts_as_open_loop_unless_told_otherwise(data, tmp_path):
     assert not os.path.exists(os.path.join(runs, "default", "warm_start.json"))
     assert not a["preset"]["residual_to_reference"] and a["env"]["action"]["finger_residual"] == 0.0
     assert not a["env"]["action"]["wrist_feedforward"] and os.path.exists(os.path.join(runs, "absolute", "warm_start.json"))
+
+
+def test_validation_keeps_the_final_policy_only_if_better_than_its_start(data, tmp_path, monkeypatch):
+    """--validation-clips N holds N training clips out, writes start.pt (the policy before any update) and evaluates on
+    the test split the final policy where it beats start.pt on the held-out clips beyond the noise, else start.pt."""
+    import hot_warp.train as train_cli
+
+    runs = str(tmp_path)
+    common = ["--data", data, "--skills", "freemove", "--preset", "tiny", "--device", "cpu", "--max-iterations", "1",
+              "--runs", runs, "--eval-seeds", "1", "--validation-clips", "1"]
+    assert train_cli.main(common + ["--run-name", "real"]) == 0
+    run = os.path.join(runs, "real")
+    with open(os.path.join(run, "config.json")) as f:
+        cfg = json.load(f)
+    (val,), (kept_clips,) = cfg["validation_clips"], cfg["train_clips"]
+    assert len(val) == 1 and len(kept_clips) == 2 and not set(val) & set(kept_clips)
+    with open(os.path.join(run, "validation.json")) as f:
+        v = json.load(f)
+    ck = v["checkpoints"]
+    assert v["clips"] == 1 and v["rollouts"] == 1 and ck["start"] == os.path.join(run, "start.pt") and os.path.exists(ck["start"])
+    assert v["gain_se"] == float("inf") and v["kept"] == ck["start"]  # one rollout is no evidence
+    with open(os.path.join(run, "eval.json")) as f:
+        assert json.load(f)["checkpoint"] == ck["start"]
+
+    def rollouts(final_frames):  # 4 paired rollouts of 100 frames, the start succeeding on 50 of each
+        def fake(checkpoints, *args, **kwargs):
+            start = {"success_frames": [50] * 4, "frames": [100] * 4, "paper_success": [False] * 4}
+            return {"final": dict(start, success_frames=final_frames), "start": start}
+        return fake
+
+    for name, final_frames, kept in (("better", [60, 58, 61, 55], "model_0.pt"), ("noise", [60, 40, 60, 45], "start.pt"),
+                                     ("worse", [40, 42, 39, 45], "start.pt")):
+        monkeypatch.setattr(train_cli, "validation_rollouts", rollouts(final_frames))
+        assert train_cli.main(common + ["--run-name", name]) == 0
+        with open(os.path.join(runs, name, "eval.json")) as f:
+            assert json.load(f)["checkpoint"] == os.path.join(runs, name, kept), name
 
 
 @pytest.mark.parametrize(("field", "value"), [("finger_residual", 0.5), ("wrist_around_reference", True)])
