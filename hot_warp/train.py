@@ -87,7 +87,7 @@ PRESET_FLAGS = ("warm_start", "freeze_iterations", "warm_start_updates", "anchor
 """Flags that, given, replace the preset's key of the same name."""
 START_CHECKPOINT = "start.pt"
 """A run's policy before its first update (written when its preset validates, ``validation_clips``)."""
-CPU_ITERATIONS = 45
+CPU_ITERATIONS = 35
 """PPO iterations of a CPU run without ``--max-iterations``: ``make train`` with its validation and evaluation in under
 3 minutes on 2 cores (60 until the validation came; docs/experiments/readme-command.md)."""
 VALIDATION_MARGIN_SE = 2.0
@@ -136,7 +136,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--preset", default=None, choices=sorted(PRESETS), help="PPO preset (default: cpu on CPU, gpu on CUDA)")
     p.add_argument("--num-envs", type=int, default=None, help="parallel worlds (default: the preset's)")
     p.add_argument("--device", default=None, help="cpu or cuda (default: cuda if available)")
-    p.add_argument("--max-iterations", type=int, default=None, help="PPO iterations in this run (default: 45 on CPU, 1000 on CUDA)")
+    p.add_argument("--max-iterations", type=int, default=None, help="PPO iterations in this run (default: 35 on CPU, 1000 on CUDA)")
     p.add_argument("--max-minutes", type=float, default=None, help="stop (and checkpoint) after this wall time")
     p.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
     p.add_argument("--resume", default=None, help="run folder to continue from its newest checkpoint")
