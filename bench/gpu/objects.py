@@ -191,7 +191,8 @@ def clips_pass(run: Run, obj: str) -> None:
                 os.makedirs(out, exist_ok=True)
                 shutil.copy(npz, out)
         t0 = time.time()
-        synthesize_dataset(SynthConfig(hand=a.hand, obj=obj, skills=tuple(a.skills.split(",")), clips=a.clips, grasps=grasps,
+        synthesize_dataset(SynthConfig(hand=a.hand, obj=obj, skills=tuple(x for x in a.skills.split(",") if x),
+                                       compositions=tuple(x for x in a.compositions.split(",") if x), clips=a.clips, grasps=grasps,
                                        seed=a.seed, device=a.device, workers=a.workers, rest_drops=a.rest_drops), out)
         took = time.time() - t0
         run.longest["clips"] = max(run.longest["clips"], took)
@@ -222,6 +223,7 @@ def main(argv=None) -> int:
     p.add_argument("--gate", default="geometry", choices=("none", "geometry", "all"), help="hold-test candidates (default: %(default)s)")
     p.add_argument("--clips", type=int, default=1112, help="clips per object, all skills (default: %(default)s)")
     p.add_argument("--skills", default="grasp,move,place", help="skills of the clips (default: %(default)s)")
+    p.add_argument("--compositions", default="", help="comma-separated compositions too, e.g. grasp-move-place (default: none)")
     p.add_argument("--rest-drops", type=int, default=64, help="drops of the rest-pose search (default: %(default)s)")
     p.add_argument("--rest-poses", default="bench/gpu/rest_poses,bench/gpu",
                    help="comma-separated folders of committed rest_poses_<object>_*.npz caches (default: %(default)s)")
