@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# GPU session part C: the most a single call can do when starts are scarce. Modes run in the order given, all within
+# CALL_LIMIT seconds from this script's start (default 560); run after `source /tmp/hot-gpu/env` and
+# `export PYTHONPATH=$PWD:$PYTHONPATH`.
+# Usage: bash bench/gpu/session_c.sh graph|throughput|objects4|teachers4 [...]
+#   graph:      the graphed PPO update's CUDA tests (tests/test_train_throughput.py -k "cuda_graphed or cuda_failed");
+#               when they pass, later teachers4 runs get --cuda-graph-update. Log: $OUT/cuda_graph_tests.txt
+#   throughput: data/bottle Grasp clips (data.sh), then bench/train_throughput.py at TWORLDS (8192) for TVARIANTS
+#               (hot,hot_graph), merged with the committed records into $OUT/train_throughput.{json,md}
+#   objects4:   data/objects/{bottle,box,hammer,sword} with all seven table skills (objects.sh, 1,946 clips each)
+#   teachers4:  teachers.sh over the four objects for RUNS4 (default: grasp rotate/expl rotate/abs catch regrasp;
+#               ARM_expl, ARM_abs preset below) and, beside them, a Grasp-Move-Place composite teacher on data/gmp (the
+#               recovery measurement's tracker; GMP=0 leaves it out); EVAL_S seconds of evaluation at the end (125)
+# Returned: whatever each mode writes under $OUT (at most 8 files come back: teachers4 writes one .tgz a run).
+set -u
+export PYTHONUNBUFFERED=1
+t0=$(date +%s)
+LIMIT=${CALL_LIMIT:-560}
+left() { echo $(( LIMIT - ($(date +%s) - t0) )); }
+OBJ4="data/objects/bottle data/objects/box data/objects/hammer data/objects/sword"
+for mode in "$@"; do
+case "$mode" in
+graph)
+  timeout $(( $(left) < 200 ? $(left) : 200 )) python -m pytest -q -p no:cacheprovider tests/test_train_throughput.py \
+    -k "cuda_graphed or cuda_failed" > "$OUT/cuda_graph_tests.txt" 2>&1
+  rc=$?
+  [ $rc = 0 ] && touch /tmp/hot-gpu/graph_ok
+  echo "== graph tests: exit $rc ($(( $(date +%s) - t0 ))s)"; tail -3 "$OUT/cuda_graph_tests.txt" ;;
+throughput)
+  [ -f "$OUT/train_throughput.json" ] || cp bench/results/train_throughput.json "$OUT/"
+  DATA=data/bottle SKILLS=grasp CLIPS=1112 bash bench/gpu/data.sh
+  timeout $(( $(left) - ${RESERVE:-0} )) python bench/train_throughput.py --data data/bottle --worlds "${TWORLDS:-8192}" \
+    --variants "${TVARIANTS:-hot,hot_graph}" --iterations 5 --out "$OUT/train_throughput" --quiet 2>&1 | grep -v "^Module" | tail -12 ;;
+objects4)
+  OUT=/tmp/objects4 OBJECTS=bottle,box,hammer,sword CLIPS=1946 CALL_LIMIT=$(( $(left) < 150 ? $(left) : 150 )) \
+    GFLAGS="--skills grasp,place,move,rotate,throw,catch,regrasp" bash bench/gpu/objects.sh | tail -9
+  cp /tmp/objects4/objects/summary.md "$OUT/objects4_summary.md" ;;
+teachers4)
+  G=; [ -f /tmp/hot-gpu/graph_ok ] && G=--cuda-graph-update
+  L=$(left)
+  if [ "${GMP:-1}" != 0 ]; then
+    DATA=data/gmp EVAL_S=${EVAL_S:-125} CALL_LIMIT=$L bash bench/gpu/teachers.sh 30 grasp-move-place -- --num-envs 4096 $G \
+      > /tmp/gmp.log 2>&1 &
+    sleep 5
+  fi
+  read -ra R <<< "${RUNS4:-grasp rotate/expl rotate/abs catch regrasp}"
+  ARM_expl=${ARM_expl:---exploration-frames 10 --finger-residual-scale 1.5} ARM_abs=${ARM_abs:---no-residual-to-reference} \
+    DATA="$OBJ4" EVAL_S=${EVAL_S:-125} CALL_LIMIT=$L bash bench/gpu/teachers.sh 30 "${R[@]}" -- --num-envs 4096 $G
+  wait
+  grep -E "^==|^\| |^\[hot_warp" /tmp/gmp.log 2>/dev/null | tail -12 ;;
+*)
+  echo "session_c.sh: unknown mode $mode (graph, throughput, objects4, teachers4)"; exit 2 ;;
+esac
+done
+nvidia-smi --query-gpu=memory.used --format=csv,noheader
+echo "== session_c done ($(( $(date +%s) - t0 ))s)"
