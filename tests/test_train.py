@@ -564,6 +564,18 @@ def test_validation_keeps_the_final_policy_only_if_better_than_its_start(data, t
     assert v["gain_se"] == float("inf") and v["kept"] == ck["start"]  # one rollout is no evidence
     with open(os.path.join(run, "eval.json")) as f:
         assert json.load(f)["checkpoint"] == ck["start"]
+    with open(ck["start"], "rb") as f:
+        start_bytes = f.read()
+    # a resume keeps the run's held-out clips and validates against the start it saved first (not a new one)
+    assert train_cli.main(["--resume", run, "--data", data, "--device", "cpu", "--max-iterations", "1", "--eval-seeds", "1"]) == 0
+    with open(os.path.join(run, "config.json")) as f:
+        resumed = json.load(f)
+    assert resumed["validation_clips"] == [val] and resumed["train_clips"] == [kept_clips]
+    with open(os.path.join(run, "validation.json")) as f:
+        v = json.load(f)
+    assert v["checkpoints"]["start"] == ck["start"] and v["checkpoints"]["final"].endswith("model_1.pt")
+    with open(ck["start"], "rb") as f:
+        assert f.read() == start_bytes
 
     def rollouts(final_frames):  # 4 paired rollouts of 100 frames, the start succeeding on 50 of each
         def fake(checkpoints, *args, **kwargs):
