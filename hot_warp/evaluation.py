@@ -162,6 +162,16 @@ def paper_traces(env, clip_ids: list[int], seeds: int, policy=None, desc: str = 
     lens = host["clip_len"]
     job_steps = [int(lens[c]) - 2 for _ in range(seeds) for c in clip_ids]
     bar = progress(total=int(sum(max(job_steps[b : b + n]) for b in range(0, len(job_steps), n))), desc=desc, unit="step")
+    per_clip: dict[int, tuple] = {}  # clip -> (its keyframe holds, its reference trace), the same for every seed
+
+    def clip_holds_and_reference(c: int, ln: int) -> tuple:
+        if c not in per_clip:
+            first = int(host["clip_start"][c])
+            clip = slice(first, first + ln + 1)  # the clip's own frames 0..ln (without the padding)
+            holds = hold_ends(env.ref.clip_meta[c].get("keyframe_frames"), host["obj_pos"][clip], host["obj_quat"][clip])
+            per_clip[c] = holds, reference_trace(host["wrist_pos"][clip], host["obj_pos"][clip], fps=float(env.fps), hold_ends=holds)
+        return per_clip[c]
+
     for batch, clips, steps in rollout_batches(env, clip_ids, seeds):
         length = steps - 1  # the clips are padded by one frame: an episode is the original clip's steps
         horizon = int(length[_busy(batch, n)].max())
@@ -187,17 +197,14 @@ def paper_traces(env, clip_ids: list[int], seeds: int, policy=None, desc: str = 
             c = job[0]
             ln = int(length[i])
             k = int(min(reached[i], ln))
-            first = int(host["clip_start"][clips[i]])
-            frames = first + 1 + np.arange(k)
-            clip = slice(first, first + ln + 1)  # the clip's own frames 0..ln (without the padding)
-            holds = hold_ends(env.ref.clip_meta[c].get("keyframe_frames"), host["obj_pos"][clip], host["obj_quat"][clip])
+            frames = int(host["clip_start"][c]) + 1 + np.arange(k)
+            holds, ref = clip_holds_and_reference(c, ln)
             kp_w = kp[i % kp.shape[0]] if kp.ndim == 3 else kp
             e_op = paper_e_op(obj[:k, i], quat[:k, i], host["obj_pos"][frames], host["obj_quat"][frames], kp_w, float(scales[i]))
             trace = Trace(wrist_pos=wrist[:k, i], obj_pos=obj[:k, i], obj_vel=vel[:k, i], e_op=e_op, e_or=np.degrees(err[:k, i, 1]),
                           e_h=100.0 * err[:k, i, 2], table_height=0.0, length=ln, hold_ends=holds)
             skill = env.ref.skills[env.ref.skill_id[c]]
             rule = SKILL_TABLE[skill].paper_rule if skill in SKILL_TABLE else "move"  # a composition: Move's
-            ref = reference_trace(host["wrist_pos"][clip], host["obj_pos"][clip], fps=float(env.fps), hold_ends=holds)
             yield c, trace, rule, ref
     bar.close()
 

@@ -39,6 +39,7 @@ import torch
 import torch.distributed as dist
 
 from .anchor import AnchoredPPO
+from .assets.atomic import atomic_write_text
 from .cli import ArgumentParser, UserError, key_value, one_line, run_cli
 from .config import EnvConfig, RewardConfig, SkillOverride, SolverConfig, from_dict, to_dict
 from .env import TrackingEnv
@@ -570,9 +571,9 @@ def validated_checkpoint(setup: Setup, final: str, device: str | None = None) ->
     paper_ok = cmp["new"]["paper_sr"] >= cmp["old"]["paper_sr"]
     kept = final if better and paper_ok else start
     clips = sum(len(ds.clip_start) for ds in val)
-    with open(os.path.join(setup.run_dir, "validation.json"), "w") as f:
-        json.dump({"clips": clips, "seeds": 1, "checkpoints": {"final": final, "start": start}, "margin_se": VALIDATION_MARGIN_SE,
-                   **cmp, "rollouts_detail": runs, "kept": kept}, f, indent=1)
+    atomic_write_text(os.path.join(setup.run_dir, "validation.json"), json.dumps(
+        {"clips": clips, "seeds": 1, "checkpoints": {"final": final, "start": start}, "margin_se": VALIDATION_MARGIN_SE,
+         **cmp, "rollouts_detail": runs, "kept": kept}, indent=1))
     new, old = cmp["new"], cmp["old"]
     print(f"[hot_warp.train] validation on {clips} held-out training clips: the final policy {100 * new['frame_sr']:.1f}% frame SR / "
           f"{100 * new['paper_sr']:.1f}% paper SR, its start {100 * old['frame_sr']:.1f}% / {100 * old['paper_sr']:.1f}% (frame gain "

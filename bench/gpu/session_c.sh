@@ -29,7 +29,7 @@ graph)
 throughput)
   [ -f "$OUT/train_throughput.json" ] || cp bench/results/train_throughput.json "$OUT/"
   DATA=data/bottle SKILLS=grasp CLIPS=1112 bash bench/gpu/data.sh
-  timeout $(( $(left) - ${RESERVE:-0} )) python bench/train_throughput.py --data data/bottle --worlds "${TWORLDS:-8192}" \
+  timeout "$(left)" python bench/train_throughput.py --data data/bottle --worlds "${TWORLDS:-8192}" \
     --variants "${TVARIANTS:-hot,hot_graph}" --iterations 5 --out "$OUT/train_throughput" --quiet 2>&1 | grep -v "^Module" | tail -12 ;;
 objects4)
   OUT=/tmp/objects4 OBJECTS=bottle,box,hammer,sword CLIPS=1946 CALL_LIMIT=$(( $(left) < 150 ? $(left) : 150 )) \
