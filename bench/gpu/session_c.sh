@@ -4,7 +4,8 @@
 # `export PYTHONPATH=$PWD:$PYTHONPATH`.
 # Usage: bash bench/gpu/session_c.sh graph|throughput|objects4|teachers4 [...]
 #   graph:      the graphed PPO update's CUDA tests (tests/test_train_throughput.py -k "cuda_graphed or cuda_failed");
-#               when they pass, later teachers4 runs get --cuda-graph-update. Log: $OUT/cuda_graph_tests.txt
+#               when they pass, later teachers4 runs get --cuda-graph-update. Log: $OUT/cuda_graph_tests.txt; at most
+#               GRAPH_S seconds (300: on a cold kernel cache 200 s was not enough for the first test)
 #   throughput: data/bottle Grasp clips (data.sh), then bench/train_throughput.py at TWORLDS (8192) for TVARIANTS
 #               (hot,hot_graph), merged with the committed records into $OUT/train_throughput.{json,md}
 #   objects4:   data/objects/{bottle,box,hammer,sword} with all seven table skills (objects.sh, 1,946 clips each)
@@ -21,7 +22,7 @@ OBJ4="data/objects/bottle data/objects/box data/objects/hammer data/objects/swor
 for mode in "$@"; do
 case "$mode" in
 graph)
-  timeout $(( $(left) < 200 ? $(left) : 200 )) python -m pytest -q -p no:cacheprovider tests/test_train_throughput.py \
+  G_S=${GRAPH_S:-300}; timeout $(( $(left) < G_S ? $(left) : G_S )) python -m pytest -q -p no:cacheprovider tests/test_train_throughput.py \
     -k "cuda_graphed or cuda_failed" > "$OUT/cuda_graph_tests.txt" 2>&1
   rc=$?
   [ $rc = 0 ] && touch /tmp/hot-gpu/graph_ok
