@@ -130,7 +130,10 @@ class HotPPO(PPO):
         if graph is None:
             self._capture(mb)
         g = self._g
-        g["adv"].copy_(st.advantages.flatten(0, 1))
+        # the graph reads its own copies of the rollout: rsl-rl rebinds the advantages each update, and a storage
+        # that is replaced (a resumed or re-created runner) would leave the graph reading freed memory
+        for dst, src in zip(g["src"], self._sources()):
+            dst.copy_(src)
         g["sums"].zero_()
         indices = torch.randperm(self.num_mini_batches * mb, device=self.device)
         for _ in range(self.num_learning_epochs):
@@ -144,16 +147,25 @@ class HotPPO(PPO):
             norm._std = std
         return out
 
-    def _capture(self, mb: int) -> None:
+    def _sources(self) -> list[torch.Tensor]:
+        """The flat rollout tensors one minibatch step reads: observations (by key), actions, values, advantages,
+        returns, log-probabilities, distribution parameters."""
         st = self.storage
         obs = st.observations.flatten(0, 1)
+        return ([obs[k] for k in sorted(obs.keys())] + [t.flatten(0, 1) for t in (st.actions, st.values, st.advantages,
+                st.returns, st.actions_log_prob)] + [p.flatten(0, 1) for p in st.distribution_params])
+
+    def _capture(self, mb: int) -> None:
+        st = self.storage
+        keys = sorted(st.observations.flatten(0, 1).keys())
         g = {"idx": torch.zeros(mb, dtype=torch.long, device=self.device),
-             "adv": torch.zeros_like(st.advantages.flatten(0, 1)),
+             "src": [t.clone() for t in self._sources()],
              "sums": torch.zeros(3, device=self.device),
              "std": [norm._std for norm in self._normalizers()]}
-        actions, values = st.actions.flatten(0, 1), st.values.flatten(0, 1)
-        returns, log_prob = st.returns.flatten(0, 1), st.actions_log_prob.flatten(0, 1)
-        params = tuple(p.flatten(0, 1) for p in st.distribution_params)
+        src = g["src"]
+        obs = TensorDict(dict(zip(keys, src[: len(keys)])), batch_size=[src[0].shape[0]], device=self.device)
+        actions, values, adv, returns, log_prob = src[len(keys) : len(keys) + 5]
+        params = tuple(src[len(keys) + 5 :])
         for group in self.optimizer.param_groups:
             group["capturable"] = True
         self._g = g
@@ -171,7 +183,7 @@ class HotPPO(PPO):
             with torch.cuda.graph(graph):
                 idx = g["idx"]
                 batch_obs = TensorDict({k: v[idx] for k, v in obs.items()}, batch_size=[mb], device=self.device)
-                loss, value_loss, surrogate, entropy = self._losses(batch_obs, actions[idx], values[idx], g["adv"][idx],
+                loss, value_loss, surrogate, entropy = self._losses(batch_obs, actions[idx], values[idx], adv[idx],
                                                                     returns[idx], log_prob[idx], tuple(p[idx] for p in params))
                 self._step(loss)
                 g["sums"] += torch.stack([value_loss.detach(), surrogate.detach(), entropy.detach()])
