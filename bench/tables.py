@@ -255,8 +255,12 @@ def markdown(table: dict) -> str:
     recs = table["records"]
     skills = [s for s in SKILLS if any(r["skill"] == s for r in recs)]
     lines = _head("Meta-skill table", table)
+    objects = sorted({r["object"] for r in recs if r.get("object") is not None})
     for protocol in ("paper", "frame"):
+        # a report over several objects carries per-object records only: its rows are their mean over the objects
         mine = [r for r in recs if r["protocol"] == protocol and r.get("object") is None]
+        mine += pool_objects([r for r in recs if r["protocol"] == protocol and r.get("object") is not None],
+                             {(r["skill"], r["method"]) for r in mine})
         if not mine:
             continue
         lines += _table_lines(protocol, ["method"] + _skill_columns(skills, True))
@@ -269,9 +273,40 @@ def markdown(table: dict) -> str:
         if ref:  # the clips' own reference under the rule: a perfect tracker's SR
             lines.append(_row("reference", ref, skills))
         lines.append("")
+        if len(objects) > 1:
+            lines += [f"Per object ({PROTOCOL_TITLES[protocol].split(' (')[0].lower()}):", "",
+                      "| method | object | " + " | ".join(_skill_columns(skills, False)) + " |",
+                      "|" + "---|" * (2 + 4 * len(skills))]
+            for m in METHODS:
+                for obj in objects:
+                    by_skill = {r["skill"]: _values(r) for r in recs
+                                if r["protocol"] == protocol and r["method"] == m and r.get("object") == obj}
+                    if by_skill:
+                        lines.append(_row(m, by_skill, skills, average=False).replace(f"| {m} |", f"| {m} | {obj} |", 1))
+            lines.append("")
     lines += ["SR in %, E_op and E_h in cm, E_or in degrees. The average is over the skills shown (ours only where every "
-              f"skill has a record). Paper rows: hot-hop-paper.tex, \"{CAPTIONS['meta-skills']}\".", ""]
+              "skill has a record); a skill measured on several objects shows the mean over them, weighted by episodes "
+              f"(per object below it). Paper rows: hot-hop-paper.tex, \"{CAPTIONS['meta-skills']}\".", ""]
     return "\n".join(lines)
+
+
+def pool_objects(recs: list[dict], skip: set = frozenset()) -> list[dict]:
+    """One record per (skill, method) of the per-object records ``recs``: SR, clip SR, errors and reference SR
+    averaged over the objects weighted by episodes, episodes summed; pairs in ``skip`` (pooled already) left out."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in recs:
+        if (r["skill"], r["method"]) not in skip:
+            groups.setdefault((r["skill"], r["method"]), []).append(r)
+    out = []
+    for (skill, method), rs in groups.items():
+        n = sum(r["episodes"] for r in rs)
+        rec = {"skill": skill, "method": method, "protocol": rs[0]["protocol"], "episodes": n, "object": None,
+               "objects": sorted(r["object"] for r in rs)}
+        for k in ("sr", "clip_sr", "e_op", "e_or", "e_h", "reference_sr"):
+            vals = [r.get(k) for r in rs]
+            rec[k] = None if any(v is None for v in vals) else sum(v * r["episodes"] for v, r in zip(vals, rs)) / n
+        out.append(rec)
+    return out
 
 
 def build(sources: list[str], command: str) -> dict:

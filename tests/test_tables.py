@@ -45,6 +45,18 @@ def test_reports_merge_with_baselines_renamed_and_repeats_kept_once(tmp_path):
     assert "| paper: HOT (Teacher) | 86.0% | 3.80 | 11.76 | 4.32 | 56.2% | 2.38 | 44.96 | 2.57 | 71.1% |" in md
 
 
+def test_a_report_over_several_objects_is_pooled_by_episodes_with_rows_per_object(tmp_path):
+    recs = [_rec("grasp", "hot", "paper", 0.5) | {"object": "box", "reference_sr": 1.0, "episodes": 30},
+            _rec("grasp", "hot", "paper", 0.1, e=2.0) | {"object": "sword", "reference_sr": 0.9, "episodes": 10}]
+    out = str(tmp_path / "table")
+    assert tables.main(["meta-skills", _report(tmp_path / "m.json", recs), "--out", out]) == 0
+    md = open(out + ".md").read()
+    # (30 * 0.5 + 10 * 0.1) / 40 = 40%; E_op (30 * 1 + 10 * 2) / 40 = 1.25; the reference (30 + 9) / 40
+    assert "| hot | 40.0% | 1.25 | 2.50 | 3.75 | 40.0% | 1.25 | 2.50 | 3.75 |" in md
+    assert "| reference | 97.5% |" in md
+    assert "| hot | box | 50.0% | 1.00 | 2.00 | 3.00 |" in md and "| hot | sword | 10.0% | 2.00 | 4.00 | 6.00 |" in md
+
+
 def test_bad_inputs_are_one_line_errors(tmp_path):
     with pytest.raises(SystemExit, match="not a readable eval report"):
         tables.main(["meta-skills", str(tmp_path / "missing.json"), "--out", str(tmp_path / "t")])
