@@ -5,13 +5,17 @@
 # Usage: bash bench/gpu/session_c.sh graph|throughput|objects4|teachers4 [...]
 #   graph:      the graphed PPO update's CUDA tests (tests/test_train_throughput.py -k "cuda_graphed or cuda_failed");
 #               when they pass, later teachers4 runs get --cuda-graph-update. Log: $OUT/cuda_graph_tests.txt; at most
-#               GRAPH_S seconds (300: on a cold kernel cache 200 s was not enough for the first test)
+#               GRAPH_S seconds (300: on a cold kernel cache 200 s was not enough for the first test). GRAPH_BG=1 runs
+#               them beside the modes that follow (their compiles overlap; teachers4 then starts without the graph)
 #   throughput: data/bottle Grasp clips (data.sh), then bench/train_throughput.py at TWORLDS (8192) for TVARIANTS
 #               (hot,hot_graph), merged with the committed records into $OUT/train_throughput.{json,md}
 #   objects4:   data/objects/{bottle,box,hammer,sword} with all seven table skills (objects.sh, 1,946 clips each)
-#   teachers4:  teachers.sh over the four objects for RUNS4 (default: grasp rotate/expl rotate/abs catch regrasp;
-#               ARM_expl, ARM_abs preset below) and, beside them, a Grasp-Move-Place composite teacher on data/gmp (the
-#               recovery measurement's tracker; GMP=0 leaves it out); EVAL_S seconds of evaluation at the end (125)
+#   teachers4:  teachers.sh over the four objects for RUNS4 (default: grasp rotate/expl catch regrasp; ARM_expl and
+#               ARM_abs preset below) at WORLDS4 worlds each (4096) and, with GMP=1, a Grasp-Move-Place composite teacher
+#               on data/gmp beside them (the recovery measurement's tracker); EVAL_S seconds of evaluation at the end
+#               (125; 0: train to the limit and pack). Runs already in runs/ resume (optimizer state included), so the
+#               same mode in the next call on the warm machine goes on training them; six teachers in one call reach
+#               ~50 iterations each (session 32), a teacher needs ~700 (session 30): train four over three calls
 # Returned: whatever each mode writes under $OUT (at most 8 files come back: teachers4 writes one .tgz a run).
 set -u
 export PYTHONUNBUFFERED=1
@@ -22,11 +26,14 @@ OBJ4="data/objects/bottle data/objects/box data/objects/hammer data/objects/swor
 for mode in "$@"; do
 case "$mode" in
 graph)
-  G_S=${GRAPH_S:-300}; timeout $(( $(left) < G_S ? $(left) : G_S )) python -m pytest -q -p no:cacheprovider tests/test_train_throughput.py \
-    -k "cuda_graphed or cuda_failed" > "$OUT/cuda_graph_tests.txt" 2>&1
-  rc=$?
-  [ $rc = 0 ] && touch /tmp/hot-gpu/graph_ok
-  echo "== graph tests: exit $rc ($(( $(date +%s) - t0 ))s)"; tail -3 "$OUT/cuda_graph_tests.txt" ;;
+  graph_tests() {
+    G_S=${GRAPH_S:-300}; timeout $(( $(left) < G_S ? $(left) : G_S )) python -m pytest -q -p no:cacheprovider \
+      tests/test_train_throughput.py -k "cuda_graphed or cuda_failed" > "$OUT/cuda_graph_tests.txt" 2>&1
+    rc=$?
+    [ $rc = 0 ] && touch /tmp/hot-gpu/graph_ok
+    echo "== graph tests: exit $rc ($(( $(date +%s) - t0 ))s)"; tail -3 "$OUT/cuda_graph_tests.txt"
+  }
+  if [ "${GRAPH_BG:-0}" = 1 ]; then graph_tests & GRAPH_PID=$!; else graph_tests; fi ;;
 throughput)
   [ -f "$OUT/train_throughput.json" ] || cp bench/results/train_throughput.json "$OUT/"
   DATA=data/bottle SKILLS=grasp CLIPS=1112 bash bench/gpu/data.sh
@@ -39,14 +46,14 @@ objects4)
 teachers4)
   G=; [ -f /tmp/hot-gpu/graph_ok ] && G=--cuda-graph-update
   L=$(left)
-  if [ "${GMP:-1}" != 0 ]; then
-    DATA=data/gmp EVAL_S=${EVAL_S:-125} CALL_LIMIT=$L bash bench/gpu/teachers.sh 30 grasp-move-place -- --num-envs 4096 $G \
+  if [ "${GMP:-0}" != 0 ]; then
+    DATA=data/gmp EVAL_S=${EVAL_S:-125} CALL_LIMIT=$L bash bench/gpu/teachers.sh 30 grasp-move-place -- --num-envs ${WORLDS4:-4096} $G \
       > /tmp/gmp.log 2>&1 &
     sleep 5
   fi
-  read -ra R <<< "${RUNS4:-grasp rotate/expl rotate/abs catch regrasp}"
+  read -ra R <<< "${RUNS4:-grasp rotate/expl catch regrasp}"
   ARM_expl=${ARM_expl:---exploration-frames 10 --finger-residual-scale 1.5} ARM_abs=${ARM_abs:---no-residual-to-reference} \
-    DATA="$OBJ4" EVAL_S=${EVAL_S:-125} CALL_LIMIT=$L bash bench/gpu/teachers.sh 30 "${R[@]}" -- --num-envs 4096 $G
+    DATA="$OBJ4" EVAL_S=${EVAL_S:-125} CALL_LIMIT=$L bash bench/gpu/teachers.sh 30 "${R[@]}" -- --num-envs ${WORLDS4:-4096} $G
   wait
   grep -E "^==|^\| |^\[hot_warp" /tmp/gmp.log 2>/dev/null | tail -12 ;;
 *)
