@@ -155,17 +155,20 @@ class HotPPO(PPO):
         return ([obs[k] for k in sorted(obs.keys())] + [t.flatten(0, 1) for t in (st.actions, st.values, st.advantages,
                 st.returns, st.actions_log_prob)] + [p.flatten(0, 1) for p in st.distribution_params])
 
+    def _unpack(self, src: list[torch.Tensor]):
+        """(observations, actions, values, advantages, returns, log-probabilities, distribution parameters) of the
+        flat tensors ``src`` laid out as :meth:`_sources` lays them out."""
+        keys = sorted(self.storage.observations.keys())
+        n = len(keys)
+        obs = TensorDict(dict(zip(keys, src[:n])), batch_size=[src[0].shape[0]], device=self.device)
+        return (obs, *src[n : n + 5], tuple(src[n + 5 :]))
+
     def _capture(self, mb: int) -> None:
-        st = self.storage
-        keys = sorted(st.observations.flatten(0, 1).keys())
         g = {"idx": torch.zeros(mb, dtype=torch.long, device=self.device),
              "src": [t.clone() for t in self._sources()],
              "sums": torch.zeros(3, device=self.device),
              "std": [norm._std for norm in self._normalizers()]}
-        src = g["src"]
-        obs = TensorDict(dict(zip(keys, src[: len(keys)])), batch_size=[src[0].shape[0]], device=self.device)
-        actions, values, adv, returns, log_prob = src[len(keys) : len(keys) + 5]
-        params = tuple(src[len(keys) + 5 :])
+        obs, actions, values, adv, returns, log_prob, params = self._unpack(g["src"])
         for group in self.optimizer.param_groups:
             group["capturable"] = True
         self._g = g

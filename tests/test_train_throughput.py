@@ -114,6 +114,45 @@ def test_hot_ppo_update_is_rsl_rl_update(data):
         assert any(moved), "the update moved no actor parameter"
 
 
+def test_graphed_update_reads_the_minibatches_rsl_rl_draws(data):
+    """The graphed update's own copy of the rollout (HotPPO._sources / _unpack), indexed by one permutation, gives the
+    minibatches of rsl-rl's generator under the same seed, field by field (the CPU half of the graph's inputs)."""
+    import torch
+
+    from bench.train_throughput import build
+    from hot_warp.policy import make_runner, rsl_rl_config
+
+    env, vec, preset = build(data, "freemove", 8, "cpu", "tiny")
+    cfg = rsl_rl_config(dict(preset, num_steps_per_env=4, num_mini_batches=2, num_learning_epochs=1), 0)
+    alg = make_runner(vec, cfg, None, "cpu").alg
+    obs = vec.get_observations()
+    with torch.inference_mode():
+        for _ in range(cfg["num_steps_per_env"]):
+            obs, rew, done, extras = vec.step(alg.act(obs))
+            alg.process_env_step(obs, rew, done, extras)
+        alg.compute_returns(obs)
+    src = [t.clone() for t in alg._sources()]
+    obs_all, actions, values, adv, returns, log_prob, params = alg._unpack(src)
+    total = alg.storage.num_envs * alg.storage.num_transitions_per_env
+    mb = total // 2
+    torch.manual_seed(5)
+    batches = list(alg.storage.mini_batch_generator(2, 1))
+    torch.manual_seed(5)
+    indices = torch.randperm(total)
+    assert len(batches) == 2 and len(params) == len(batches[0].old_distribution_params) > 0
+    for i, b in enumerate(batches):
+        idx = indices[i * mb : (i + 1) * mb]
+        assert sorted(b.observations.keys()) == sorted(obs_all.keys())
+        for k in obs_all.keys():
+            assert torch.equal(b.observations[k], obs_all[k][idx]), k
+        for name, got, want in (("actions", actions, b.actions), ("values", values, b.values), ("advantages", adv, b.advantages),
+                                ("returns", returns, b.returns), ("log_prob", log_prob, b.old_actions_log_prob)):
+            assert torch.equal(got[idx], want), name
+        for got, want in zip(params, b.old_distribution_params):
+            assert torch.equal(got[idx], want)
+    assert not torch.equal(values, returns)  # distinct fields: a swapped layout would fail above
+
+
 @pytest.mark.skipif(not __import__("torch").cuda.is_available(), reason="the graphed update needs CUDA")
 def test_cuda_graphed_update_is_the_eager_update(data):
     """HotPPO.cuda_graph: three updates (eager warm-up, capture + replay, replay) move the networks as three eager ones."""
