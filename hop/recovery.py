@@ -52,6 +52,13 @@ class RecoveryConfig:
     """Or the object at rest on the table (speed below this [m/s], lowest point below ``rest_height``) ..."""
     rest_height: float = 0.01
     """[m]; also whether the recovery's Move starts / ends with the object on the table."""
+    rest_ang_speed: float = 0.3
+    """A dropped object still turning faster than this [rad/s] (or moving faster than ``rest_speed``) is rolling: the
+    hand waits, fingers opening, before HOP plans from where the object comes to rest ..."""
+    rest_frames: int = 6
+    """... for this many frames in a row (a bouncing object is still for a frame at the top of each bounce) ..."""
+    max_wait_frames: int = 90
+    """... waiting at most this many frames (then it plans from where the object is)."""
     ref_lift: float = 0.03
     """... while the reference holds it up (its lowest point above this [m])."""
     max_recoveries: int = 2
@@ -86,6 +93,18 @@ class HandObjectState:
     """[3] [m]"""
     obj_quat: np.ndarray
     """[4]"""
+
+
+def wait_clip(spec, obj, cfg: SkillConfig, rcfg: RecoveryConfig, state: HandObjectState, frames: int) -> dict:
+    """``frames`` frames in which the wrist holds its current pose and the fingers open (minimum jerk over
+    ``open_frames``) while a dropped object comes to rest where it is (the reference object stays at its pose now)."""
+    t = np.arange(int(frames), dtype=np.float64)
+    open_ = min_jerk(np.clip(t / max(rcfg.open_frames, 1), 0.0, 1.0))
+    fq = state.finger_q * (1.0 - open_)[:, None]
+    n = len(t)
+    return finish_clip(spec, obj, cfg, "wait_recovery", np.broadcast_to(state.wrist_pos, (n, 3)),
+                       np.broadcast_to(quat_normalize(state.wrist_quat), (n, 4)), fq, np.broadcast_to(state.obj_pos, (n, 3)),
+                       np.broadcast_to(quat_normalize(state.obj_quat), (n, 4)), {"grasps": []})
 
 
 def grasp_candidates(grasps, state: HandObjectState, spec, cfg: SkillConfig, prefer=()) -> list[GraspPose]:

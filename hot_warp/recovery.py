@@ -39,7 +39,7 @@ from .evaluation import (
 from .hop.clips import FRAME_KEYS
 from .hop.compose import parse_composition
 from .hop.grasp_set import GraspSet
-from .hop.recovery import HandObjectState, RecoveryConfig, held_frames, recovery_clip
+from .hop.recovery import HandObjectState, RecoveryConfig, held_frames, recovery_clip, wait_clip
 from .hop.skills import SKILL_TABLE, ObjectModel, SkillConfig, SkillRejected
 from .progress import progress
 from .rotations import quat_angle, quat_from_euler_xyz
@@ -90,7 +90,8 @@ class Recovery:
         self.skill_cfg = skill_cfg or SkillConfig()
         self.prefer = prefer or {}
         overhead = 1 + self.cfg.reach_frames + self.cfg.close_frames + self.skill_cfg.hold_frames + self.cfg.move_frames
-        self.slot_frames = int(np.max(env.ref.host["clip_len"])) + overhead
+        self.slot_frames = max(int(np.max(env.ref.host["clip_len"])) + overhead, self.cfg.max_wait_frames + 2)
+        self.resume_from: dict[int, tuple[int, int]] = {}  # world -> (frame, last) of the clip it dropped, while it waits
         self.base = env.reserve_frames(env.num_envs * self.slot_frames)
         # the bank's frames on the host, with the spare frames reserve_frames appended (copies of the last frame)
         self.host = {k: np.concatenate([v, np.repeat(v[-1:], env.num_envs * self.slot_frames, axis=0)])
@@ -119,13 +120,33 @@ class Recovery:
         held_up = self.obj.lowest_z(ref_p, ref_q) > c.ref_lift
         return worlds_mask & ((far & ~tips & ~hand) | (low & still & held_up))
 
+    def moving(self) -> np.ndarray:
+        """[N] bool: the worlds whose object moves faster than ``rest_speed`` or turns faster than ``rest_ang_speed``."""
+        env, c = self.env, self.cfg
+        bqd = env.state_0.body_qd.numpy().reshape(env.num_envs, env.bodies_per_world, 6)[:, env.obj_body].astype(np.float64)
+        return (np.linalg.norm(bqd[:, :3], axis=1) >= c.rest_speed) | (np.linalg.norm(bqd[:, 3:], axis=1) >= c.rest_ang_speed)
+
+    def wait(self, w: int) -> None:
+        """Hold world ``w``'s hand where it is, fingers opening, while its dropped object comes to rest
+        (:func:`~hot_warp.hop.recovery.wait_clip`, ``max_wait_frames`` + 2 frames in its slot); :meth:`recover` then
+        plans onto the rest of the clip it dropped."""
+        env = self.env
+        self.resume_from[int(w)] = (int(env.env_frame.numpy()[w]), int(env.env_last.numpy()[w]))
+        clip = wait_clip(self.spec, self.obj, self.skill_cfg, self.cfg, world_state(env, w)[0], self.cfg.max_wait_frames + 2)
+        start = self.slot(w)
+        end = env.write_frames(start, clip)
+        for k in FRAME_KEYS:
+            self.host[k][start : end + 1] = clip[k]
+        env.switch_reference(w, start, end)
+
     def recover(self, w: int) -> bool:
         """Plan a recovery clip for world ``w`` from its current state onto the rest of what it tracks (from the next
-        frame in which the reference holds the object, :func:`~hot_warp.hop.recovery.held_frames`), write it into its
-        slot and switch the world onto it; False (nothing changed) where the reference holds the object on no frame
-        left or no held grasp fits."""
+        frame in which the reference holds the object, :func:`~hot_warp.hop.recovery.held_frames`; after a
+        :meth:`wait`, of the clip it dropped), write it into its slot and switch the world onto it; False (nothing
+        changed) where the reference holds the object on no frame left or no held grasp fits."""
         env = self.env
         frame, last, clip = (int(a.numpy()[w]) for a in (env.env_frame, env.env_last, env.env_clip))
+        frame, last = self.resume_from.pop(int(w), (frame, last))
         held = np.nonzero(held_frames({k: self.host[k][frame : last + 1] for k in FRAME_KEYS}))[0]
         if not len(held) or frame + int(held[0]) >= last:
             return False
@@ -168,6 +189,10 @@ def recovery_rollout(env: TrackingEnv, clip_ids: list[int], seeds: int, policy=N
         busy = _busy(batch, n)
         finished = ~busy
         drops, recoveries, latched = np.zeros(n, dtype=int), np.zeros(n, dtype=int), np.zeros(n, dtype=bool)
+        waited = np.full(n, -1)  # frames a world has waited for its dropped object to come to rest (-1: not waiting)
+        still = np.zeros(n, dtype=int)  # frames in a row its object has been at rest while it waits
+        if recovery is not None:
+            recovery.resume_from.clear()
         final = env.state_0.body_q.numpy().reshape(n, -1, 7)[:, env.obj_body].astype(np.float64)
         ran = np.zeros(n, dtype=int)
         for _ in range(int(steps[busy].max()) + extra + 2):
@@ -184,10 +209,26 @@ def recovery_rollout(env: TrackingEnv, clip_ids: list[int], seeds: int, policy=N
             if rec is None:
                 continue
             hit = rec.detect(live & ~latched)
+            waiting = live & (waited >= 0)
+            moving = recovery.moving() if recovery is not None and (hit.any() or waiting.any()) else None
+            plan = []
+            for w in np.nonzero(waiting)[0]:
+                waited[w] += 1
+                still[w] = 0 if moving[w] else still[w] + 1
+                if still[w] >= cfg.rest_frames or waited[w] >= cfg.max_wait_frames:
+                    waited[w] = -1
+                    plan.append(w)
             for w in np.nonzero(hit)[0]:
                 drops[w] += 1
                 latched[w] = True
-                if recovery is not None and recoveries[w] < cfg.max_recoveries and recovery.recover(int(w)):
+                if recovery is not None and recoveries[w] < cfg.max_recoveries:
+                    if moving[w]:
+                        recovery.wait(int(w))
+                        waited[w], still[w] = 0, 0
+                    else:
+                        plan.append(w)
+            for w in plan:
+                if recovery.recover(int(w)):
                     recoveries[w] += 1
                     latched[w] = False
         for i, job in enumerate(batch):

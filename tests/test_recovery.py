@@ -48,8 +48,9 @@ def gmp(hop_world, tmp_path_factory):
     return ds, str(root / "test")
 
 
-def _teleport_object(env, w: int, pos, quat) -> None:
-    """The test hook: put world ``w``'s object at (pos, quat) at rest, in the physics state."""
+def _teleport_object(env, w: int, pos, quat, qd_obj=None) -> None:
+    """The test hook: put world ``w``'s object at (pos, quat), at rest or with joint velocity ``qd_obj`` [6], in the
+    physics state."""
     import newton
 
     n, d = env.num_envs, env.num_fingers
@@ -57,7 +58,7 @@ def _teleport_object(env, w: int, pos, quat) -> None:
     qd = env.state_0.joint_qd.numpy().reshape(n, -1)
     q[w, 6 + d : 9 + d] = pos
     q[w, 9 + d : 13 + d] = quat
-    qd[w, 6 + d :] = 0.0
+    qd[w, 6 + d :] = 0.0 if qd_obj is None else qd_obj
     env.state_0.joint_q.assign(q.reshape(-1))
     env.state_0.joint_qd.assign(qd.reshape(-1))
     newton.eval_fk(env.model, env.state_0.joint_q, env.state_0.joint_qd, env.state_0)
@@ -197,3 +198,44 @@ def test_recovery_rollout_after_a_forced_drop(hop_world, gmp):
     assert without["drops"] == 1 and without["recoveries"] == 0 and not without["complete"]
     assert with_["drops"] >= 1 and with_["recoveries"] == 1
     assert with_["steps"] > without["steps"]  # the recovery clip was tracked to its end
+
+
+def test_a_falling_drop_waits_for_the_object_to_rest(hop_world, gmp):
+    """A drop while the object still moves: the hand holds its pose (fingers opening) until the object rests, and the
+    recovery is planned from where it came to rest onto the rest of the clip it dropped."""
+    _, grasps, rest, obj = hop_world
+    ds, _ = gmp
+    env = make_recovery_env(EnvConfig(device="cpu"), ds, 1, 0.0)
+    env.set_open_loop_fingers("target")
+    cfg = RecoveryConfig(max_recoveries=1)
+    rec = Recovery(env, grasps, obj, cfg, {0: ds.manifest["clips"][0]["grasps"]})
+    at = ds.manifest["clips"][0]["segments"][1]["start"] + 10
+    step, dropped = env.step, []
+
+    def dropping_step(*a, **k):  # once, at frame `at`: the bottle 25 cm away, 2 cm above the table, falling
+        out = step(*a, **k)
+        if not dropped and env.env_frame.numpy()[0] == at:
+            here = env.state_0.body_q.numpy().reshape(1, -1, 7)[0, env.obj_body]
+            _teleport_object(env, 0, [here[0] + 0.25, here[1], float(rest.pos[0, 2]) + 0.02], rest.quat[0], [0, 0, -0.3, 0, 0, 0])
+            dropped.append(True)
+        return out
+
+    env.step = dropping_step
+    calls = []
+    wait, recover = rec.wait, rec.recover
+
+    def obj_now():
+        bq = env.state_0.body_q.numpy().reshape(1, -1, 7)[0, env.obj_body]
+        return bq[:3].copy(), bool(rec.moving()[0])
+
+    rec.wait = lambda w: (calls.append(("wait", int(env.env_step.numpy()[w]), *obj_now())), wait(w))[1]
+    rec.recover = lambda w: (calls.append(("recover", int(env.env_step.numpy()[w]), *obj_now())), recover(w))[1]
+    out = recovery_rollout(env, [0], 1, None, recovery=rec)[0][0]
+    assert [c[0] for c in calls] == ["wait", "recover"] and out["recoveries"] == 1
+    (_, t_wait, p_drop, moving_drop), (_, t_plan, p_rest, moving_plan) = calls
+    assert moving_drop and not moving_plan and 0 < t_plan - t_wait < cfg.max_wait_frames
+    assert p_rest[2] < p_drop[2] - 0.01  # it fell onto the table before the plan
+    clip = rec.last_clip
+    np.testing.assert_allclose(clip["obj_pos"][0], p_rest, atol=1e-5)  # planned from where it rests
+    start, length = int(ds.clip_start[0]), int(ds.clip_len[0]) + 1
+    np.testing.assert_allclose(clip["obj_pos"][-1], env.ref.host["obj_pos"][start + length - 1], atol=1e-6)  # onto the dropped clip's rest
