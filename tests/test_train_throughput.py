@@ -16,6 +16,18 @@ def data(tmp_path_factory):
     return tmp
 
 
+def _rollout(vec, alg, obs, steps: int):
+    """One rollout of ``steps`` steps into ``alg``'s storage and its returns; the last observations."""
+    import torch
+
+    with torch.inference_mode():
+        for _ in range(steps):
+            obs, rew, done, extras = vec.step(alg.act(obs))
+            alg.process_env_step(obs, rew, done, extras)
+        alg.compute_returns(obs)
+    return obs
+
+
 def test_stage_breakdown_adds_up_to_the_iteration(data, tmp_path):
     from bench.train_throughput import main
 
@@ -84,12 +96,7 @@ def test_hot_ppo_update_is_rsl_rl_update(data):
         runner = make_runner(vec, copy.deepcopy(cfg), None, "cpu")
         alg = runner.alg
         assert type(alg).__name__ == "HotPPO"
-        obs = vec.get_observations()
-        with torch.inference_mode():
-            for _ in range(cfg["num_steps_per_env"]):
-                obs, rew, done, extras = vec.step(alg.act(obs))
-                alg.process_env_step(obs, rew, done, extras)
-            alg.compute_returns(obs)
+        _rollout(vec, alg, vec.get_observations(), cfg["num_steps_per_env"])
         saved = copy.deepcopy({"actor": alg.actor.state_dict(), "critic": alg.critic.state_dict(),
                                "opt": alg.optimizer.state_dict(), "lr": alg.learning_rate})
         storage = copy.deepcopy(alg.storage)
@@ -125,12 +132,7 @@ def test_graphed_update_reads_the_minibatches_rsl_rl_draws(data):
     env, vec, preset = build(data, "freemove", 8, "cpu", "tiny")
     cfg = rsl_rl_config(dict(preset, num_steps_per_env=4, num_mini_batches=2, num_learning_epochs=1), 0)
     alg = make_runner(vec, cfg, None, "cpu").alg
-    obs = vec.get_observations()
-    with torch.inference_mode():
-        for _ in range(cfg["num_steps_per_env"]):
-            obs, rew, done, extras = vec.step(alg.act(obs))
-            alg.process_env_step(obs, rew, done, extras)
-        alg.compute_returns(obs)
+    _rollout(vec, alg, vec.get_observations(), cfg["num_steps_per_env"])
     src = [t.clone() for t in alg._sources()]
     obs_all, actions, values, adv, returns, log_prob, params = alg._unpack(src)
     total = alg.storage.num_envs * alg.storage.num_transitions_per_env
