@@ -49,7 +49,8 @@ class RecoveryConfig:
     hand_dist: float = 0.12
     """... with no fingertip contact and every hand body farther than this from the object's centre [m]."""
     rest_speed: float = 0.05
-    """Or the object at rest on the table (speed below this [m/s], lowest point below ``rest_height``) ..."""
+    """Or the object at rest on the table, no fingertip touching it (speed below this [m/s], lowest point below
+    ``rest_height``) ..."""
     rest_height: float = 0.01
     """[m]; also whether the recovery's Move starts / ends with the object on the table."""
     rest_ang_speed: float = 0.3

@@ -2,7 +2,9 @@
 
 While a world tracks a clip, :meth:`Recovery.detect` watches it for a drop: the object more than ``RecoveryConfig.obj_dist``
 from its reference with no fingertip in contact and every hand body farther than ``hand_dist`` from it, or the object
-at rest on the table while the reference holds it up. On a drop :meth:`Recovery.recover` reads the world's state (object
+at rest on the table, untouched by the fingertips, while the reference holds it up. If the object still moves (a dropped bottle rolls),
+:meth:`Recovery.wait` first holds the hand where it is, fingers opening, until the object rests. Then
+:meth:`Recovery.recover` reads the world's state (object
 pose, wrist pose, finger angles: :func:`world_state`) and makes a recovery clip with HOP
 (:func:`hot_warp.hop.recovery.recovery_clip`: re-grasp from the hand's current pose, a Move to the reference's
 object pose at the resume frame, the rest of the clip from there). The world then tracks it without a reset: the env
@@ -118,7 +120,8 @@ class Recovery:
         low = self.obj.lowest_z(obj_p, obj_q) < c.rest_height
         still = np.linalg.norm(bqd[:, env.obj_body, :3], axis=1) < c.rest_speed
         held_up = self.obj.lowest_z(ref_p, ref_q) > c.ref_lift
-        return worlds_mask & ((far & ~tips & ~hand) | (low & still & held_up))
+        # at rest on the table with a fingertip on it is a hand that lifts late, not a drop
+        return worlds_mask & ~tips & ((far & ~hand) | (low & still & held_up))
 
     def moving(self) -> np.ndarray:
         """[N] bool: the worlds whose object moves faster than ``rest_speed`` or turns faster than ``rest_ang_speed``."""
@@ -314,7 +317,7 @@ def evaluate_recovery(env_cfg: EnvConfig, test_ds, seeds: int, num_envs: int, gr
             "per_skill": summarise_recovery(without, with_, skill_of), "wall_s": time.time() - t0,
             "definition": f"completion: the object's final pose within {cfg.done_pos * 100:g} cm and {math.degrees(cfg.done_rot):g} deg "
                           f"of the clip's final reference pose; drop: object > {cfg.obj_dist * 100:g} cm from its reference with no "
-                          f"fingertip contact and the hand > {cfg.hand_dist * 100:g} cm away, or at rest on the table while the reference "
+                          f"fingertip contact and the hand > {cfg.hand_dist * 100:g} cm away, or at rest on the table with no fingertip contact while the reference "
                           "holds it up; paper-protocol env (no failure thresholds) with pushes"}
 
 
