@@ -608,7 +608,7 @@ class TrackingEnv:
         open_loop_actions(self.mdp_model, self.mdp_data, self.ref, out)
 
     def draw_pushes(self) -> None:
-        draw_pushes(self.mdp_model, self.mdp_data)
+        draw_pushes(self.mdp_model, self.mdp_data, self.ref)
 
     def apply_pushes(self, state) -> None:
         apply_pushes(self.mdp_model, self.mdp_data, state)

@@ -262,12 +262,14 @@ def summarise_recovery(without: dict[int, list[dict]], with_: dict[int, list[dic
 
 def make_recovery_env(env_cfg: EnvConfig, test_ds, num_envs: int, push_scale: float) -> TrackingEnv:
     """The paper protocol's env (:func:`~hot_warp.evaluation.make_paper_env`: no failure thresholds, no initial-state
-    perturbation, clips padded by one frame) with pushes on every clip: probability ``PerturbConfig.push_prob`` per
-    step, up to ``push_scale`` × ``PerturbConfig.push_force`` [N] (``push_scale`` 0: none)."""
+    perturbation, clips padded by one frame) with pushes on every clip while its reference holds the object:
+    probability ``PerturbConfig.push_prob`` per step, up to ``push_scale`` × ``PerturbConfig.push_force`` [N]
+    (``push_scale`` 0: none)."""
     cfg = copy.deepcopy(env_cfg)
     push_prob = cfg.perturb.push_prob if push_scale > 0 else 0.0
     env = make_paper_env(cfg, test_ds, num_envs)
     env.mdp_model.push_prob = push_prob
+    env.mdp_model.push_held_only = 1  # a dropped object lying on the table is not pushed away from the hand
     env.perturb_scale.fill_(1.0)  # pushes at their own strength; the reset perturbation stays off:
     env.clip_perturb_prob.zero_()
     env.clip_push_force.fill_(float(cfg.perturb.push_force * push_scale))

@@ -190,6 +190,9 @@ class MdpModel(_StructMirror):
     # observations
     obs_mode: str = "hot"
     """The observation mode (``kernels.observations.OBS_MODES``)."""
+    push_held_only: int = 0
+    """1: pushes only while the reference holds the object (two or more fingertip contact labels at the world's
+    frame; the recovery measurement's env, so that a dropped object is not pushed on the table); 0: on every frame."""
 
 
 @_with_struct

@@ -1751,13 +1751,17 @@ def test_articulation_mask(device):
 # ---------------------------------------------------------------------------------------------------------------
 # pushes (domain randomisation on Move)
 # ---------------------------------------------------------------------------------------------------------------
-def _draw_pushes(device, n, clip_force, env_clip, prob, scale, counter=3, seed=5):
+def _draw_pushes(device, n, clip_force, env_clip, prob, scale, counter=3, seed=5, held_only=0, contact=None, env_frame=None):
     from hot_warp.kernels.push import draw_pushes_kernel
 
     out = wp.zeros(n, dtype=wp.vec3, device=device)
-    m = make_struct(ModelStruct, device, seed=seed, push_prob=float(prob), clip_push_force=f32(clip_force))
-    d = make_struct(DataStruct, device, perturb_scale=f32([scale]), step_counter=[counter], env_clip=i32(env_clip), push_force=out)
-    wp.launch(draw_pushes_kernel, dim=n, inputs=[m, d], device=device)
+    m = make_struct(ModelStruct, device, seed=seed, push_prob=float(prob), clip_push_force=f32(clip_force), push_held_only=held_only)
+    contact = np.zeros((1, 5), dtype=np.int32) if contact is None else contact
+    ref = make_struct(ReferenceStruct, device, contact=wp.array(contact, dtype=int, device=device))
+    frames = np.zeros(n, dtype=np.int32) if env_frame is None else env_frame
+    d = make_struct(DataStruct, device, perturb_scale=f32([scale]), step_counter=[counter], env_clip=i32(env_clip), push_force=out,
+                    env_frame=i32(frames))
+    wp.launch(draw_pushes_kernel, dim=n, inputs=[m, ref, d], device=device)
     return out.numpy().astype(np.float64)
 
 
@@ -1776,6 +1780,20 @@ def test_pushes_only_on_pushed_clips_within_bounds(device):
     # scale 0 switches them off; another step counter draws other pushes
     assert np.all(_draw_pushes(device, n, [2.0, 0.0], env_clip, prob=0.3, scale=0.0) == 0.0)
     assert not np.array_equal(f, _draw_pushes(device, n, [2.0, 0.0], env_clip, prob=0.3, scale=0.5, counter=4))
+
+
+def test_held_only_pushes_wait_for_the_reference_to_hold_the_object(device):
+    """With push_held_only the pushes of frames with fewer than two fingertip contact labels are zero and the others
+    are the pushes drawn without it (the same stream)."""
+    n = 3000
+    contact = np.array([[0, 0, 0, 0, 0], [1, 0, 0, 0, 0], [1, 0, 1, 0, 0], [1, 1, 1, 1, 1]], dtype=np.int32)
+    frames = np.arange(n) % 4
+    env_clip = np.zeros(n, dtype=np.int64)
+    every = _draw_pushes(device, n, [2.0], env_clip, prob=0.5, scale=1.0, contact=contact, env_frame=frames)
+    held = _draw_pushes(device, n, [2.0], env_clip, prob=0.5, scale=1.0, held_only=1, contact=contact, env_frame=frames)
+    assert np.all(held[frames < 2] == 0.0) and np.any(every[frames < 2] != 0.0)
+    np.testing.assert_array_equal(held[frames >= 2], every[frames >= 2])
+    assert np.mean(np.linalg.norm(held[frames >= 2], axis=1) > 0) > 0.4
 
 
 def test_apply_pushes_writes_the_object_body_force(device):
