@@ -400,6 +400,7 @@ class TrackingEnv:
         self.clip_wrist_amp_rot = per_clip("amp_wrist_rot")
         self.clip_push_force = per_clip("push_force")
         self.push_force = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self.push_off = wp.zeros(n, dtype=int, device=dev)
         self.reward_lambda = wp.array(term_weights(cfg.reward), dtype=float, device=dev)
         self.clip_weights = np.full(self.ref.num_clips, 1.0 / self.ref.num_clips)
         if not self.multi_object:

@@ -192,6 +192,8 @@ def recovery_rollout(env: TrackingEnv, clip_ids: list[int], seeds: int, policy=N
         busy = _busy(batch, n)
         finished = ~busy
         drops, recoveries, latched = np.zeros(n, dtype=int), np.zeros(n, dtype=int), np.zeros(n, dtype=bool)
+        env.push_off.zero_()  # pushes go on until a world's first drop (the disturbance that knocked the object away)
+        push_off = np.zeros(n, dtype=np.int32)
         waited = np.full(n, -1)  # frames a world has waited for its dropped object to come to rest (-1: not waiting)
         still = np.zeros(n, dtype=int)  # frames in a row its object has been at rest while it waits
         if recovery is not None:
@@ -221,6 +223,9 @@ def recovery_rollout(env: TrackingEnv, clip_ids: list[int], seeds: int, policy=N
                 if still[w] >= cfg.rest_frames or waited[w] >= cfg.max_wait_frames:
                     waited[w] = -1
                     plan.append(w)
+            if hit.any() and not push_off[hit].all():
+                push_off[hit] = 1
+                env.push_off.assign(push_off)
             for w in np.nonzero(hit)[0]:
                 drops[w] += 1
                 latched[w] = True

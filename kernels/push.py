@@ -4,7 +4,8 @@ Once per policy step, every world tracking a clip whose skill is pushed (``clip_
 a push with probability ``prob · s`` (``s`` the curriculum's perturbation scale, ``perturb_scale[0]``): a force of
 magnitude ``U(0, 1) · clip_push_force[c] · s`` [N] in a uniformly random direction, at the object's centre of mass,
 held for that policy step (both substeps); with ``push_held_only`` only while the reference holds the object (two
-or more fingertip contact labels at the world's frame; the draws are the same either way). Other worlds get zero. ``apply_pushes`` writes the force into
+or more fingertip contact labels at the world's frame; the draws are the same either way). Other worlds, and those
+whose ``push_off`` is set, get zero. ``apply_pushes`` writes the force into
 ``State.body_f`` after each substep's ``clear_forces`` (SolverMuJoCo passes it on as ``xfrc_applied``).
 """
 
@@ -35,6 +36,8 @@ def draw_pushes_kernel(m: ModelStruct, ref: ReferenceStruct, d: DataStruct):
         length = wp.length(dirn)
         if length > 1.0e-6:
             f = dirn * (mag / length)
+    if d.push_off[w] != 0:
+        f = wp.vec3(0.0, 0.0, 0.0)
     if m.push_held_only != 0:
         frame = d.env_frame[w]
         tips = int(0)

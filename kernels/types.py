@@ -248,6 +248,8 @@ class MdpData(_StructMirror):
     """[N] 1 where any hand shape touches the object."""
     push_force: wp.array[wp.vec3]
     """[N] vec3 this step's push on the object [N]."""
+    push_off: wp.array[int]
+    """[N] 1: no more pushes on this world (the recovery measurement stops them at a world's first drop)."""
     wrist_target_pos: wp.array[wp.vec3]
     """[N] the accumulated wrist PD target position [m]."""
     wrist_target_quat: wp.array[wp.quat]

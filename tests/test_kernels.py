@@ -1751,7 +1751,8 @@ def test_articulation_mask(device):
 # ---------------------------------------------------------------------------------------------------------------
 # pushes (domain randomisation on Move)
 # ---------------------------------------------------------------------------------------------------------------
-def _draw_pushes(device, n, clip_force, env_clip, prob, scale, counter=3, seed=5, held_only=0, contact=None, env_frame=None):
+def _draw_pushes(device, n, clip_force, env_clip, prob, scale, counter=3, seed=5, held_only=0, contact=None, env_frame=None,
+                 push_off=None):
     from hot_warp.kernels.push import draw_pushes_kernel
 
     out = wp.zeros(n, dtype=wp.vec3, device=device)
@@ -1760,7 +1761,7 @@ def _draw_pushes(device, n, clip_force, env_clip, prob, scale, counter=3, seed=5
     ref = make_struct(ReferenceStruct, device, contact=wp.array(contact, dtype=int, device=device))
     frames = np.zeros(n, dtype=np.int32) if env_frame is None else env_frame
     d = make_struct(DataStruct, device, perturb_scale=f32([scale]), step_counter=[counter], env_clip=i32(env_clip), push_force=out,
-                    env_frame=i32(frames))
+                    env_frame=i32(frames), push_off=i32(np.zeros(n) if push_off is None else push_off))
     wp.launch(draw_pushes_kernel, dim=n, inputs=[m, ref, d], device=device)
     return out.numpy().astype(np.float64)
 
@@ -1784,7 +1785,7 @@ def test_pushes_only_on_pushed_clips_within_bounds(device):
 
 def test_held_only_pushes_wait_for_the_reference_to_hold_the_object(device):
     """With push_held_only the pushes of frames with fewer than two fingertip contact labels are zero and the others
-    are the pushes drawn without it (the same stream)."""
+    are the pushes drawn without it (the same stream); worlds with push_off get none."""
     n = 3000
     contact = np.array([[0, 0, 0, 0, 0], [1, 0, 0, 0, 0], [1, 0, 1, 0, 0], [1, 1, 1, 1, 1]], dtype=np.int32)
     frames = np.arange(n) % 4
@@ -1794,6 +1795,9 @@ def test_held_only_pushes_wait_for_the_reference_to_hold_the_object(device):
     assert np.all(held[frames < 2] == 0.0) and np.any(every[frames < 2] != 0.0)
     np.testing.assert_array_equal(held[frames >= 2], every[frames >= 2])
     assert np.mean(np.linalg.norm(held[frames >= 2], axis=1) > 0) > 0.4
+    off = np.arange(n) % 3 == 0  # push_off: those worlds get none, the others theirs
+    some = _draw_pushes(device, n, [2.0], env_clip, prob=0.5, scale=1.0, contact=contact, env_frame=frames, push_off=off)
+    assert np.all(some[off] == 0.0) and np.array_equal(some[~off], every[~off])
 
 
 def test_apply_pushes_writes_the_object_body_force(device):

@@ -194,6 +194,7 @@ def test_recovery_rollout_after_a_forced_drop(hop_world, gmp):
 
     env.step = pushed_step
     without = recovery_rollout(env, [0], 1, None, detector=rec)[0][0]
+    assert env.push_off.numpy().tolist() == [1]  # no pushes after a world's first drop
     with_ = recovery_rollout(env, [0], 1, None, recovery=rec)[0][0]
     assert without["drops"] == 1 and without["recoveries"] == 0 and not without["complete"]
     assert with_["drops"] >= 1 and with_["recoveries"] == 1
