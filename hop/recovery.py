@@ -70,8 +70,15 @@ class RecoveryConfig:
     """Frames from the current wrist pose to the pre-grasp pose."""
     close_frames: int = 24
     """Frames from the pre-grasp pose onto the grasp (the fingers close meanwhile)."""
-    move_frames: int = 50
-    """Frames of the Move from the object's current pose to the resume pose."""
+    move_frames: int = 60
+    """Fewest frames of the Move from the object's current pose to the resume pose ..."""
+    move_frames_max: int = 120
+    """... most (HOP's own Moves take 60-120, ``SkillConfig.frames``); in between, as many as keep the object's speed
+    under ``move_speed`` and its turn under ``move_ang_speed``."""
+    move_speed: float = 0.15
+    """[m/s]"""
+    move_ang_speed: float = 1.0
+    """[rad/s]"""
     pregrasp_distance: float = 0.06
     """Pre-grasp wrist offset from the grasp, along object centre -> index keypoint [m]."""
     done_pos: float = 0.05
@@ -184,6 +191,15 @@ def held_frames(clip: dict, tol: float = 1e-4) -> np.ndarray:
     return (np.asarray(clip["contact"]).sum(axis=1) >= 2) & steady
 
 
+def move_frames(rcfg: RecoveryConfig, state: HandObjectState, end_pose) -> int:
+    """Frames of the recovery's Move from the object's pose in ``state`` to ``end_pose`` (position, quaternion): at
+    ``move_speed`` and ``move_ang_speed``, within ``move_frames`` .. ``move_frames_max``."""
+    dist = float(np.linalg.norm(np.asarray(end_pose[0]) - state.obj_pos))
+    ang = float(quat_angle(quat_normalize(state.obj_quat), end_pose[1]))
+    need = 60.0 * max(dist / rcfg.move_speed, ang / rcfg.move_ang_speed)
+    return int(np.clip(math.ceil(need), rcfg.move_frames, rcfg.move_frames_max))
+
+
 def recovery_clip(rng, spec, grasps, rest_poses, obj, cfg: SkillConfig, state: HandObjectState, rest: dict, prefer=(),
                   rcfg: RecoveryConfig | None = None, start_on_ground: bool = True, end_on_ground: bool = False) -> dict:
     """A recovery clip from ``state`` onto ``rest`` (the sequence's frames from the resume frame on: a dict of the
@@ -205,8 +221,8 @@ def recovery_clip(rng, spec, grasps, rest_poses, obj, cfg: SkillConfig, state: H
         SkillRejected: no held grasp fits the object's pose with the hand and object above the ground.
     """
     rcfg = rcfg or RecoveryConfig()
-    mcfg = dataclasses.replace(cfg, frames=(int(rcfg.move_frames), int(rcfg.move_frames)))
     end_pose = (np.asarray(rest["obj_pos"][0], dtype=np.float64), quat_normalize(np.asarray(rest["obj_quat"][0], dtype=np.float64)))
+    mcfg = dataclasses.replace(cfg, frames=(move_frames(rcfg, state, end_pose),) * 2)
     cands = grasp_candidates(grasps, state, spec, cfg, prefer)
     if not cands:
         raise SkillRejected("recovery: no held grasp keeps the hand above the ground at the object's current pose")

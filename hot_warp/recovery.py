@@ -91,7 +91,7 @@ class Recovery:
         self.cfg = cfg or RecoveryConfig()
         self.skill_cfg = skill_cfg or SkillConfig()
         self.prefer = prefer or {}
-        overhead = 1 + self.cfg.reach_frames + self.cfg.close_frames + self.skill_cfg.hold_frames + self.cfg.move_frames
+        overhead = 1 + self.cfg.reach_frames + self.cfg.close_frames + self.skill_cfg.hold_frames + self.cfg.move_frames_max
         self.slot_frames = max(int(np.max(env.ref.host["clip_len"])) + overhead, self.cfg.max_wait_frames + 2)
         self.resume_from: dict[int, tuple[int, int]] = {}  # world -> (frame, last) of the clip it dropped, while it waits
         self.base = env.reserve_frames(env.num_envs * self.slot_frames)
