@@ -144,7 +144,8 @@ class Recovery:
 
     def recover(self, w: int) -> bool:
         """Plan a recovery clip for world ``w`` from its current state onto the rest of what it tracks (from the next
-        frame in which the reference holds the object, :func:`~hot_warp.hop.recovery.held_frames`; after a
+        frame in which the reference holds the object, :func:`~hot_warp.hop.recovery.held_frames`, off the table where
+        it does; after a
         :meth:`wait`, of the clip it dropped), write it into its slot and switch the world onto it; False (nothing
         changed) where the reference holds the object on no frame left or no held grasp fits."""
         env = self.env
@@ -153,7 +154,13 @@ class Recovery:
         held = np.nonzero(held_frames({k: self.host[k][frame : last + 1] for k in FRAME_KEYS}))[0]
         if not len(held) or frame + int(held[0]) >= last:
             return False
-        resume = frame + int(held[0])
+        # resume where the reference holds the object off the table if it does: a Move from the table onto the table
+        # turns a lying object (and the hand with it) about the table
+        ids = frame + held
+        up = self.obj.lowest_z(self.host["obj_pos"][ids].astype(np.float64), self.host["obj_quat"][ids].astype(np.float64)) >= self.cfg.rest_height
+        resume = int(ids[np.argmax(up)] if up.any() else ids[0])
+        if resume >= last:
+            return False
         rest = {k: self.host[k][resume : last + 1].copy() for k in FRAME_KEYS}
         state = world_state(env, w)[0]
         on_ground = bool(self.obj.lowest_z(state.obj_pos, state.obj_quat) < self.cfg.rest_height)
