@@ -282,7 +282,7 @@ def markdown(table: dict) -> str:
                     by_skill = {r["skill"]: _values(r) for r in recs
                                 if r["protocol"] == protocol and r["method"] == m and r.get("object") == obj}
                     if by_skill:
-                        lines.append(_row(m, by_skill, skills, average=False).replace(f"| {m} |", f"| {m} | {obj} |", 1))
+                        lines.append(_row(f"{m} | {obj}", by_skill, skills, average=False))
             lines.append("")
     lines += ["SR in %, E_op and E_h in cm, E_or in degrees. The average is over the skills shown (ours only where every "
               "skill has a record); a skill measured on several objects shows the mean over them, weighted by episodes "

@@ -103,12 +103,16 @@ class HandObjectState:
     """[4]"""
 
 
+def _opening(state: HandObjectState, t: np.ndarray, rcfg: RecoveryConfig) -> np.ndarray:
+    """[T, D] the fingers opening from their angles in ``state`` to 0 (minimum jerk over ``open_frames``) at frames ``t``."""
+    return state.finger_q * (1.0 - min_jerk(np.clip(t / max(rcfg.open_frames, 1), 0.0, 1.0)))[:, None]
+
+
 def wait_clip(spec, obj, cfg: SkillConfig, rcfg: RecoveryConfig, state: HandObjectState, frames: int) -> dict:
     """``frames`` frames in which the wrist holds its current pose and the fingers open (minimum jerk over
     ``open_frames``) while a dropped object comes to rest where it is (the reference object stays at its pose now)."""
     t = np.arange(int(frames), dtype=np.float64)
-    open_ = min_jerk(np.clip(t / max(rcfg.open_frames, 1), 0.0, 1.0))
-    fq = state.finger_q * (1.0 - open_)[:, None]
+    fq = _opening(state, t, rcfg)
     n = len(t)
     return finish_clip(spec, obj, cfg, "wait_recovery", np.broadcast_to(state.wrist_pos, (n, 3)),
                        np.broadcast_to(quat_normalize(state.wrist_quat), (n, 4)), fq, np.broadcast_to(state.obj_pos, (n, 3)),
@@ -147,9 +151,9 @@ def _regrasp(spec, obj, cfg: SkillConfig, rcfg: RecoveryConfig, state: HandObjec
     e2 = min_jerk(np.clip((t - n_reach) / max(n_close, 1), 0.0, 1.0))
     wp = state.wrist_pos + (wp_pre - state.wrist_pos) * e1[:, None] + (wp_end - wp_pre) * e2[:, None]
     wq = slerp(quat_normalize(state.wrist_quat), wq_end, e1)
-    open_ = min_jerk(np.clip(t / max(rcfg.open_frames, 1), 0.0, 1.0))
-    fq = state.finger_q * (1.0 - open_)[:, None] + g.q * e2[:, None]
-    ft = state.finger_q * (1.0 - open_)[:, None] + g.target * e2[:, None]
+    opening = _opening(state, t, rcfg)
+    fq = opening + g.q * e2[:, None]
+    ft = opening + g.target * e2[:, None]
     if not _ground_ok(hg.keypoints_of(wp[1:], wq[1:], fq[1:]), cfg):
         return None
     op = np.broadcast_to(state.obj_pos, (n, 3))

@@ -152,7 +152,7 @@ class Recovery:
         frame, last, clip = (int(a.numpy()[w]) for a in (env.env_frame, env.env_last, env.env_clip))
         frame, last = self.resume_from.pop(int(w), (frame, last))
         held = np.nonzero(held_frames({k: self.host[k][frame : last + 1] for k in FRAME_KEYS}))[0]
-        if not len(held) or frame + int(held[0]) >= last:
+        if not len(held):
             return False
         # resume where the reference holds the object off the table if it does: a Move from the table onto the table
         # turns a lying object (and the hand with it) about the table

@@ -174,10 +174,7 @@ def test_cuda_graphed_update_is_the_eager_update(data):
     storages = []
     with torch.inference_mode():
         for _ in range(3):
-            for _ in range(cfg["num_steps_per_env"]):
-                obs, rew, done, extras = vec.step(alg.act(obs))
-                alg.process_env_step(obs, rew, done, extras)
-            alg.compute_returns(obs)
+            obs = _rollout(vec, alg, obs, cfg["num_steps_per_env"])
             storages.append(copy.deepcopy(alg.storage))
             alg.storage.clear()
     start = copy.deepcopy({"actor": alg.actor.state_dict(), "critic": alg.critic.state_dict(), "opt": alg.optimizer.state_dict()})
@@ -223,11 +220,7 @@ def test_cuda_failed_capture_falls_back_to_a_working_eager_update(data, monkeypa
 
     def rollout():
         nonlocal obs
-        with torch.inference_mode():
-            for _ in range(cfg["num_steps_per_env"]):
-                obs, rew, done, extras = vec.step(alg.act(obs))
-                alg.process_env_step(obs, rew, done, extras)
-            alg.compute_returns(obs)
+        obs = _rollout(vec, alg, obs, cfg["num_steps_per_env"])
 
     rollout()
     alg.update()  # the eager warm-up
