@@ -377,10 +377,20 @@ def run_config(checkpoint: str, device: str | None = None) -> EnvConfig:
     return cfg
 
 
-def checkpoint_paper_env(checkpoint: str, test_ds, num_envs: int, device: str | None = None):
+def checkpoint_config(checkpoint: str, device: str | None = None, objects: tuple[str, ...] | None = None) -> EnvConfig:
+    """``checkpoint``'s run env (on ``device``, else the run's); ``objects`` (in the test clips' order) replace the
+    run's: a multi-object policy on some of its objects, or on objects it did not train on."""
+    env_cfg = run_config(checkpoint, device)
+    if objects is not None:
+        env_cfg.obj, env_cfg.objects, env_cfg.object_split = objects[0], tuple(objects) if len(objects) > 1 else (), ()
+    return env_cfg
+
+
+def checkpoint_paper_env(checkpoint: str, test_ds, num_envs: int, device: str | None = None,
+                         objects: tuple[str, ...] | None = None):
     """(env, policy): the paper protocol's env (:func:`make_paper_env`) on ``test_ds`` in ``checkpoint``'s run env
-    (on ``device``, else the run's) and the checkpoint's deterministic policy (:func:`load_policy`)."""
-    env = make_paper_env(run_config(checkpoint, device), test_ds, num_envs)
+    (:func:`checkpoint_config`) and the checkpoint's deterministic policy (:func:`load_policy`)."""
+    env = make_paper_env(checkpoint_config(checkpoint, device, objects), test_ds, num_envs)
     return env, load_policy(checkpoint, env)[0]
 
 
@@ -389,10 +399,8 @@ def evaluate_checkpoint(checkpoint: str, test_ds, seeds: int = 3, device: str | 
     """The report (:func:`report_dict`) of a checkpoint and both Open-Loops on ``test_ds`` in its run's env, under
     ``protocol`` (``frame``, ``paper`` or ``both``). ``objects`` (``test_ds``' objects, in its order) replaces the run's
     objects in that env: a policy evaluated on objects it did not train on; the report's ``train_objects`` are the run's."""
-    env_cfg = run_config(checkpoint, device)
-    train_objects = env_cfg.object_set()
-    if objects is not None:
-        env_cfg.obj, env_cfg.objects, env_cfg.object_split = objects[0], tuple(objects) if len(objects) > 1 else (), ()
+    train_objects = run_config(checkpoint, device).object_set()
+    env_cfg = checkpoint_config(checkpoint, device, objects)
     return evaluate_config(env_cfg, test_ds, seeds, num_envs, perturb_scale, protocol, checkpoint, train_objects)
 
 

@@ -86,6 +86,10 @@ from .vecenv import HotVecEnv
 PRESET_FLAGS = ("warm_start", "freeze_iterations", "warm_start_updates", "anchor_weight", "anchor_decay", "learning_rate", "loop",
                 "cuda_graph_update", "validation_clips")
 """Flags that, given, replace the preset's key of the same name."""
+RUNTIME_FLAGS = ("loop", "cuda_graph_update")
+"""Preset flags that change how an iteration runs, not what it learns: given with ``--resume`` they replace the run's
+(the graphed update equals the eager one: tests/test_train_throughput.py); any other preset flag given with
+``--resume`` must be the run's."""
 START_CHECKPOINT = "start.pt"
 """A run's policy before its first update (written when its preset validates, ``validation_clips``)."""
 CPU_ITERATIONS = 35
@@ -493,7 +497,17 @@ def resumed_setup(args: argparse.Namespace) -> Setup:
     if args.device:
         env_cfg.device = args.device
     train_ds = checked_splits(data, "train", env_cfg.hand, env_cfg.object_set(), (cfg_path, cfg_path))
-    return Setup(env_cfg, saved["preset"], data, saved["skills"], saved["seed"], args.resume, train_ds, saved)
+    preset = dict(saved["preset"])
+    for key in PRESET_FLAGS:
+        given = getattr(args, key)
+        if given is None:
+            continue
+        if key in RUNTIME_FLAGS:
+            preset[key] = given
+        elif given != preset.get(key):
+            raise UserError(f"--{key.replace('_', '-')} {given}: {cfg_path} has preset.{key} {preset.get(key)}; --resume "
+                            "continues the run as it was made")
+    return Setup(env_cfg, preset, data, saved["skills"], saved["seed"], args.resume, train_ds, saved)
 
 
 def train(setup: Setup, opts: dict, args: argparse.Namespace, rank: int = 0, world: int = 1) -> dict:

@@ -223,6 +223,7 @@ def test_train_refuses_bad_data_and_leaves_no_run_folder(data, run_dir, tmp_path
     _fails(capsys, main, ["--resume", run_dir, "--obs-mode", "world"], "--obs-mode world", "env.obs_mode hot")
     _fails(capsys, main, ["--resume", run_dir, "--reward-errors", "squared"], "--reward-errors squared", "env.reward.error_form hand", "config.json")
     _fails(capsys, main, ["--resume", run_dir, "--skill-override", "regrasp.lam_p=100"], "skill_overrides.regrasp.lam_p", "100")
+    _fails(capsys, main, ["--resume", run_dir, "--learning-rate", "0.1"], "--learning-rate 0.1", "config.json", "preset.learning_rate")
 
 
 def test_export_distill_refine_assets_name_the_problem(data, run_dir, tmp_path, capsys):

@@ -113,3 +113,17 @@ def test_distillation_from_a_multi_object_teacher(run, data, tmp_path):
     assert main(["--resume", d, "--max-iterations", "1", "--device", "cpu", "--eval-seeds", "1"]) == 0
     with pytest.raises(UserError, match="has object 'cube', not 'bottle'"):  # one dataset per object, in the teachers' order
         main(["--teachers", run, "--data", data[1], data[0], "--runs", runs, "--device", "cpu"])
+
+
+def test_paper_env_of_a_multi_object_checkpoint_on_one_of_its_objects(run, data):
+    """The diagnostics' env (``checkpoint_paper_env`` with the clips' object): a two-object policy on the cube's clips
+    alone, every world the cube's; without ``objects`` the run's two objects need clips of both."""
+    from hot_warp.evaluation import checkpoint_paper_env
+    from hot_warp.runs import eval_split
+
+    ck = os.path.join(run, "model_1.pt")
+    ds = eval_split(data[1])
+    env, policy = checkpoint_paper_env(ck, ds, 2, "cpu", ("cube",))
+    assert env.cfg.object_set() == ("cube",) and policy is not None
+    with pytest.raises(ValueError, match=r"no clips for object\(s\) \['bottle'\]"):
+        checkpoint_paper_env(ck, ds, 2, "cpu")

@@ -56,6 +56,17 @@ def test_resume_continues_from_saved_iteration(run):
     assert "env_state" in state["infos"] and state["infos"]["env_state"]["sampler"]["iteration"] == 3
 
 
+def test_resume_takes_the_runtime_flags_and_keeps_the_rest(run):
+    from hot_warp.train import parse_args, resumed_setup
+
+    kept = resumed_setup(parse_args(["--resume", run])).preset
+    given = resumed_setup(parse_args(["--resume", run, "--cuda-graph-update", "--loop", "rsl_rl",
+                                      "--learning-rate", str(kept["learning_rate"])])).preset
+    assert given["cuda_graph_update"] is True and given["loop"] == "rsl_rl"
+    assert {k: v for k, v in given.items() if k not in ("cuda_graph_update", "loop")} == \
+        {k: v for k, v in kept.items() if k not in ("cuda_graph_update", "loop")}
+
+
 def test_eval_json_schema(run, data, tmp_path):
     from hot_warp.eval import main
 

@@ -54,7 +54,7 @@ from hot_warp.cli import add_rollout_arguments
 from hot_warp.evaluation import checkpoint_paper_env, env_obs, rollout_batches
 from hot_warp.protocol import PAPER_LENGTHS, Trace, episode_success, hold_end_steps, hold_ends, paper_e_op, paper_frame, time_scale
 from hot_warp.rotations import quat_angle, quat_conj, quat_mul, quat_rotate
-from hot_warp.runs import eval_split, select_skills
+from hot_warp.runs import dataset_assets, eval_split, select_skills
 
 RULE_FRAMES = (20, 50, 110)
 """The paper's Rotate checks (release frames, for an episode of ``PAPER_LENGTHS['rotate']`` steps)."""
@@ -199,7 +199,9 @@ def measure(args):
     ds = select_skills(eval_split(args.data), ["rotate"])
     ds = ds.subset(list(range(min(args.clips, len(ds.clip_start)))))
     clip_ids = list(range(len(ds.clip_start)))
-    env, policy = checkpoint_paper_env(args.checkpoint, ds, min(args.num_envs, len(clip_ids) * args.seeds), args.device)
+    # the clips' object: a multi-object checkpoint on one of its objects
+    env, policy = checkpoint_paper_env(args.checkpoint, ds, min(args.num_envs, len(clip_ids) * args.seeds), args.device,
+                                       (dataset_assets(ds, args.data)[1],))
     host = env.ref.host
     kp = np.asarray(env.obj_kp_host, dtype=np.float64)
     axis = np.asarray(env.obj_meta.get("rotation_axis", (0.0, 0.0, 1.0)), dtype=np.float64)

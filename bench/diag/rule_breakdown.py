@@ -32,7 +32,7 @@ import warp as wp
 from hot_warp.cli import add_rollout_arguments
 from hot_warp.evaluation import checkpoint_paper_env, paper_traces
 from hot_warp.protocol import COUNT_RULES, PAPER_LENGTHS, episode_success, frame_conditions, success_rate, time_scale
-from hot_warp.runs import eval_split, select_skills
+from hot_warp.runs import dataset_assets, eval_split, select_skills
 
 METHODS = ("hot", "open_loop_squeezed")
 
@@ -71,7 +71,9 @@ def measure(args) -> dict[str, list[tuple[str, object]]]:
     ds = select_skills(eval_split(args.data), [args.skill])
     ds = ds.subset(list(range(min(args.clips, len(ds.clip_start)))))
     clip_ids = list(range(len(ds.clip_start)))
-    env, policy = checkpoint_paper_env(args.checkpoint, ds, min(args.num_envs, len(clip_ids) * args.seeds), args.device)
+    # the clips' object: a multi-object checkpoint on one of its objects
+    env, policy = checkpoint_paper_env(args.checkpoint, ds, min(args.num_envs, len(clip_ids) * args.seeds), args.device,
+                                       (dataset_assets(ds, args.data)[1],))
     env.set_open_loop_fingers("target")  # the squeezed Open-Loop (and the policy's residual base)
     return {m: [(rule, tr) for _, tr, rule, _ in paper_traces(env, clip_ids, args.seeds, policy if m == "hot" else None, desc=m)]
             for m in METHODS}

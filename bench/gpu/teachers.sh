@@ -58,6 +58,8 @@ run_name() {  # SKILL[/ARM] -> SKILL_teacher[_TAG][_ARM]
   echo "${s}_teacher${TAG:+_$TAG}${arm:+_$arm}"
 }
 newest() { ls "$1"/model_*.pt 2>/dev/null | sed 's/.*model_\([0-9]*\)\.pt$/\1 &/' | sort -n | tail -1 | cut -d' ' -f2; }
+RUNTIME=()  # the flags of "$@" that a resume takes (hot_warp.train.RUNTIME_FLAGS); the rest are in the run's config.json
+for a in "$@"; do case "$a" in --cuda-graph-update|--no-cuda-graph-update|--loop=*) RUNTIME+=("$a") ;; esac; done
 for r in "${RUNS[@]}"; do
   s=${r%%/*}; arm=${r#*/}; NAME=$(run_name "$r"); RUN=runs/$NAME
   ARMFLAGS=()
@@ -66,7 +68,7 @@ for r in "${RUNS[@]}"; do
     mkdir -p "$RUN" && cp .gpu/resume/"$NAME"/* "$RUN/"
   fi
   if [ -f "$RUN/config.json" ]; then
-    ARGS=(--resume "$RUN" --data "${DATAS[@]}")  # the arm's flags are in the run's config.json
+    ARGS=(--resume "$RUN" --data "${DATAS[@]}" "${RUNTIME[@]}")  # the arm's flags are in the run's config.json
   else
     ARGS=(--data "${DATAS[@]}" --skills "$s" --device "${DEVICE:-cuda}" --preset "${PRESET:-gpu}" --runs runs --run-name "$NAME"
           "$@" "${ARMFLAGS[@]}")
