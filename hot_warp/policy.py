@@ -54,9 +54,12 @@ PRESETS = {
     # reference with a zeroed output layer, docs/design.md), 20 critic-only iterations, then the paper's learning
     # rate. With --no-residual-to-reference the actor is warm-started from Open-Loop instead (hot_warp/warmstart.py,
     # `warm_start` DAgger rollouts); Adam at 1e-4 or more undoes a warm start within a few updates (docs/design.md).
+    # The minibatch step replays as a CUDA graph (hot_warp.ppo.HotPPO; equal to the eager update, half its time:
+    # docs/experiments/training-throughput.md); a capture that fails falls back to the eager update.
     "gpu": {"num_envs": 8192, "num_steps_per_env": 16, "num_mini_batches": 4, "num_learning_epochs": 5,
             "learning_rate": 2e-5, "hidden_dims": [1024, 512, 512], "value_loss_coef": 5.0, "residual_to_reference": True,
-            "warm_start": 8, "warm_start_updates": 1500, "freeze_iterations": 20, "env": {**_TRAIN_ENV, **_SMALL_WRIST}},
+            "warm_start": 8, "warm_start_updates": 1500, "freeze_iterations": 20, "cuda_graph_update": True,
+            "env": {**_TRAIN_ENV, **_SMALL_WRIST}},
     # A 2-core CPU in minutes: the same recipe, smaller (its warm start, 16k labelled states, is far too small for
     # Move: docs/experiments/policy-init.md; the residual start is Open-Loop itself), anchored to Open-Loop (weight 1,
     # decay 0.99 per update): without it 55 PPO updates on a critic still learning end below the start. 60 CPU

@@ -226,7 +226,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="iteration loop: hot_warp.learn's (no host sync per step) or rsl-rl's OnPolicyRunner.learn (default: hot)")
     p.add_argument("--cuda-graph-update", action=argparse.BooleanOptionalAction, default=None,
                    help="replay PPO's minibatch step as one CUDA graph (hot_warp.ppo.HotPPO.cuda_graph; CUDA only; "
-                        "default: the preset's)")
+                        "default: the preset's; gpu: on; with --resume it replaces the run's)")
     p.add_argument("--no-eval", action="store_true", help="skip the final evaluation")
     p.add_argument("--eval-seeds", type=int, default=None,
                    help=f"seeds per test clip in the final evaluation (default: {EVAL_SEEDS}; with --resume the run's)")

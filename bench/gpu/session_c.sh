@@ -2,11 +2,11 @@
 # GPU session part C: the most a single call can do when starts are scarce. Modes run in the order given, all within
 # CALL_LIMIT seconds from this script's start (default 560); run after `source /tmp/hot-gpu/env` and
 # `export PYTHONPATH=$PWD:$PYTHONPATH`.
-# Usage: bash bench/gpu/session_c.sh graph|throughput|objects4|teachers4 [...]
+# Usage: bash bench/gpu/session_c.sh graph|throughput|objects4|refine4|teachers4 [...]
 #   graph:      the graphed PPO update's CUDA tests (tests/test_train_throughput.py -k "cuda_graphed or cuda_failed");
-#               when they pass, later teachers4 runs get --cuda-graph-update. Log: $OUT/cuda_graph_tests.txt; at most
-#               GRAPH_S seconds (300: on a cold kernel cache 200 s was not enough for the first test). GRAPH_BG=1 runs
-#               them beside the modes that follow (their compiles overlap; teachers4 then starts without the graph)
+#               the gpu preset replays its update as a graph; if they fail, later teachers4 runs get
+#               --no-cuda-graph-update. Log: $OUT/cuda_graph_tests.txt; at most GRAPH_S seconds (300: on a cold kernel
+#               cache 200 s was not enough for the first test). GRAPH_BG=1 runs them beside the modes that follow
 #   throughput: data/bottle Grasp clips (data.sh), then bench/train_throughput.py at TWORLDS (8192) for TVARIANTS
 #               (hot,hot_graph), merged with the committed records into $OUT/train_throughput.{json,md}
 #   objects4:   data/objects/{bottle,box,hammer,sword} with all seven table skills (objects.sh, 1,946 clips each)
@@ -16,13 +16,17 @@
 #               (125; 0: train to the limit and pack). Runs already in runs/ resume (optimizer state included), so the
 #               same mode in the next call on the warm machine goes on training them; six teachers in one call reach
 #               ~50 iterations each (session 32), a teacher needs ~700 (session 30): train four over three calls
+#   refine4:    the four objects' clips of REFINE4 (rotate,regrasp,catch) with their finger commands refined in
+#               simulation (python -m hot_warp.refine; the other skills' clips copied): data/objects_refined/OBJ, an
+#               object already there kept. REFINED4=1 makes teachers4 train on them (set TAG=ref for runs of their own)
 # Returned: whatever each mode writes under $OUT (at most 8 files come back: teachers4 writes one .tgz a run).
 set -u
 export PYTHONUNBUFFERED=1
 t0=$(date +%s)
 LIMIT=${CALL_LIMIT:-560}
 left() { echo $(( LIMIT - ($(date +%s) - t0) )); }
-OBJ4="data/objects/bottle data/objects/box data/objects/hammer data/objects/sword"
+O4=data/objects; [ "${REFINED4:-0}" != 0 ] && O4=data/objects_refined
+OBJ4="$O4/bottle $O4/box $O4/hammer $O4/sword"
 for mode in "$@"; do
 case "$mode" in
 graph)
@@ -30,7 +34,7 @@ graph)
     G_S=${GRAPH_S:-300}; timeout $(( $(left) < G_S ? $(left) : G_S )) python -m pytest -q -p no:cacheprovider \
       tests/test_train_throughput.py -k "cuda_graphed or cuda_failed" > "$OUT/cuda_graph_tests.txt" 2>&1
     rc=$?
-    [ $rc = 0 ] && touch /tmp/hot-gpu/graph_ok
+    [ $rc = 0 ] && touch /tmp/hot-gpu/graph_ok || touch /tmp/hot-gpu/graph_failed
     echo "== graph tests: exit $rc ($(( $(date +%s) - t0 ))s)"; tail -3 "$OUT/cuda_graph_tests.txt"
   }
   if [ "${GRAPH_BG:-0}" = 1 ]; then graph_tests & GRAPH_PID=$!; else graph_tests; fi ;;
@@ -43,8 +47,15 @@ objects4)
   OUT=/tmp/objects4 OBJECTS=bottle,box,hammer,sword CLIPS=1946 CALL_LIMIT=$(( $(left) < 150 ? $(left) : 150 )) \
     GFLAGS="--skills grasp,place,move,rotate,throw,catch,regrasp" bash bench/gpu/objects.sh | tail -9
   cp /tmp/objects4/objects/summary.md "$OUT/objects4_summary.md" ;;
+refine4)
+  for o in bottle box hammer sword; do
+    [ -f data/objects_refined/$o/test/manifest.json ] && continue
+    timeout "$(left)" python -m hot_warp.refine data/objects/$o --out data/objects_refined/$o --skills "${REFINE4:-rotate,regrasp,catch}" \
+      --device cuda --max-worlds 16384 --quiet 2>&1 | grep -E "^refined|clips refined|rror"
+    echo "== refine4 $o ($(( $(date +%s) - t0 ))s)"
+  done ;;
 teachers4)
-  G=; [ -f /tmp/hot-gpu/graph_ok ] && G=--cuda-graph-update
+  G=--cuda-graph-update; [ -f /tmp/hot-gpu/graph_failed ] && G=--no-cuda-graph-update  # the gpu preset's default, off if the graph tests failed
   L=$(left)
   if [ "${GMP:-0}" != 0 ]; then
     DATA=data/gmp EVAL_S=${EVAL_S:-125} CALL_LIMIT=$L bash bench/gpu/teachers.sh 30 grasp-move-place -- --num-envs ${WORLDS4:-4096} $G \
@@ -57,7 +68,7 @@ teachers4)
   wait
   grep -E "^==|^\| |^\[hot_warp" /tmp/gmp.log 2>/dev/null | tail -12 ;;
 *)
-  echo "session_c.sh: unknown mode $mode (graph, throughput, objects4, teachers4)"; exit 2 ;;
+  echo "session_c.sh: unknown mode $mode (graph, throughput, objects4, refine4, teachers4)"; exit 2 ;;
 esac
 done
 nvidia-smi --query-gpu=memory.used --format=csv,noheader
