@@ -25,7 +25,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from hot_warp.assets.atomic import atomic_write_text  # noqa: E402
 from hot_warp.config import EnvConfig  # noqa: E402
-from hot_warp.recovery import evaluate_recovery, load_grasps, run_config  # noqa: E402
+from hot_warp.evaluation import checkpoint_config  # noqa: E402
+from hot_warp.recovery import evaluate_recovery, load_grasps  # noqa: E402
 from hot_warp.runs import default_device, eval_split, select_skills  # noqa: E402
 
 
@@ -33,7 +34,8 @@ def run(args) -> dict:
     ds = select_skills(eval_split(args.data), [s for s in args.skills.split(",") if s])
     grasps = load_grasps(args.grasps, ds)
     if args.checkpoint:
-        base = lambda: run_config(args.checkpoint, args.device)  # noqa: E731
+        # the checkpoint's run env on the clips' object (a multi-object teacher on one of its objects)
+        base = lambda: checkpoint_config(args.checkpoint, args.device, (ds.manifest["object"],))  # noqa: E731
     else:
         base = lambda: EnvConfig(hand=ds.manifest["hand"], obj=ds.manifest["object"], device=args.device or default_device())  # noqa: E731
     records = []

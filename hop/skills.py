@@ -185,6 +185,11 @@ class SkillConfig:
     """General Rotate / Regrasp chains end when the nearest remaining grasp is farther than this (mean
     keypoint distance [m]): the replicated keyframes jump, and a jump this size is the most a tracker is
     asked to absorb."""
+    regrasp_max_distance: float = 0.02
+    """Regrasp's chains end where the nearest remaining grasp is farther than this (mean hand-keypoint distance in the
+    object frame [m]). Under PD the object falls at larger jumps: the squeezed Open-Loop's paper-rule SR on the same
+    bottle Regrasp clips is 56% at 8 cm, 62% at 3 cm, 75% at 2 cm, and 0% on a grasp set thinned to a 4 cm
+    nearest-neighbour spacing (docs/experiments/regrasp-density.md)."""
     max_tries: int = 100
     """Rejection-sampling attempts per clip before :class:`SkillRejected`."""
 
@@ -1393,7 +1398,7 @@ def regrasp(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, start_pose=N
     The object stays at a random in-air pose (or ``start_pose``); g¹ is uniform (or ``grasp``) and each
     next grasp the nearest remaining one (mean hand-keypoint distance in the object frame), removed from the
     pool. Keyframe i puts the wrist at object ∘ gⁱ with gⁱ's fingers, replicated ``chain_frames`` frames;
-    k in ``chain_keyframes`` (fewer, at least 2, when no grasp is within ``chain_max_distance``). Grasps
+    k in ``chain_keyframes`` (fewer, at least 2, when no grasp is within ``regrasp_max_distance``). Grasps
     putting a hand keypoint below the ground are skipped.
     """
     hg = hand_geometry(spec)
@@ -1412,7 +1417,7 @@ def regrasp(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, start_pose=N
             continue
         k = int(rng.integers(cfg.chain_keyframes[0], cfg.chain_keyframes[1] + 1))
         first = feats[g1.index] if g1.index >= 0 else _object_frame_feature(spec, g1)
-        chain = _grasp_chain(grasps, g1, first, k, feats, accept, cfg.chain_max_distance)
+        chain = _grasp_chain(grasps, g1, first, k, feats, accept, cfg.regrasp_max_distance)
         if len(chain) < 2:
             continue
         counts = [cfg.chain_frames] * len(chain)
@@ -1421,7 +1426,18 @@ def regrasp(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, start_pose=N
         n = len(wp)
         meta = {"grasps": [g.index for g in chain], "keyframe_frames": counts}
         return finish_clip(spec, obj, cfg, "regrasp", wp, wq, fq, np.broadcast_to(p0, (n, 3)), np.broadcast_to(q0, (n, 4)), meta, start_grasp=chain[0], end_grasp=chain[-1], finger_target=ft)
-    raise SkillRejected("regrasp: no grasp chain found")
+    raise SkillRejected(f"regrasp: no grasp chain found in {cfg.max_tries} tries: the grasp set's median nearest-neighbour "
+                        f"distance is {100 * _nearest_spacing(feats):.1f} cm, regrasp_max_distance {100 * cfg.regrasp_max_distance:g} cm "
+                        "(a denser grasp set is needed)")
+
+
+def _nearest_spacing(features: np.ndarray) -> float:
+    """Median over grasps of the mean keypoint distance to the nearest other grasp [m] (inf for fewer than 2)."""
+    if len(features) < 2:
+        return float("inf")
+    d = np.linalg.norm(features[:, None] - features[None], axis=-1).mean(axis=-1)
+    np.fill_diagonal(d, np.inf)
+    return float(np.median(d.min(axis=1)))
 
 
 # ==========================================================================================================

@@ -381,7 +381,7 @@ def checkpoint_config(checkpoint: str, device: str | None = None, objects: tuple
     """``checkpoint``'s run env (on ``device``, else the run's); ``objects`` (in the test clips' order) replace the
     run's: a multi-object policy on some of its objects, or on objects it did not train on."""
     env_cfg = run_config(checkpoint, device)
-    if objects is not None:
+    if objects is not None and tuple(objects) != env_cfg.object_set():
         env_cfg.obj, env_cfg.objects, env_cfg.object_split = objects[0], tuple(objects) if len(objects) > 1 else (), ()
     return env_cfg
 

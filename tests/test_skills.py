@@ -406,7 +406,16 @@ def test_regrasp_keeps_the_object_fixed(world):
         d[ids[0]] = np.inf
         assert ids[1] == int(np.argmin(d))
         steps = [np.linalg.norm(feats[a] - feats[b], axis=-1).mean() for a, b in zip(ids[:-1], ids[1:], strict=True)]
-        assert max(steps) <= cfg.chain_max_distance
+        assert max(steps) <= cfg.regrasp_max_distance
+
+
+def test_regrasp_refuses_a_grasp_set_too_sparse_for_its_jumps(world):
+    """No two grasps within ``regrasp_max_distance``: a one-line rejection naming the set's spacing, not a clip whose
+    jumps drop the object."""
+    spec, grasps, rest, obj, cfg = world
+    sparse = dataclasses.replace(cfg, regrasp_max_distance=1e-4, max_tries=3)
+    with pytest.raises(S.SkillRejected, match=r"median nearest-neighbour distance is \d+\.\d cm, regrasp_max_distance 0\.01 cm"):
+        S.SKILLS["regrasp"](np.random.default_rng(0), spec, grasps, rest, obj, sparse)
 
 
 def test_free_move_has_no_contacts(world):
