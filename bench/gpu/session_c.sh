@@ -19,7 +19,8 @@
 #               ~50 iterations each (session 32), a teacher needs ~700 (session 30): train four over three calls
 #   refine4:    the four objects' clips of REFINE4 (rotate,regrasp,catch) with their finger commands refined in
 #               simulation (python -m hot_warp.refine; the other skills' clips copied): data/objects_refined/OBJ, an
-#               object already there kept. REFINED4=1 makes teachers4 train on them (set TAG=ref for runs of their own)
+#               object already there kept (REFINE4_FLAGS: more hot_warp.refine flags). REFINED4=1 makes teachers4 train
+#               on them (set TAG=ref for runs of their own). DEVICE=cpu PRESET=tiny WORLDS4=8: a CPU dry run
 # Returned: whatever each mode writes under $OUT (at most 8 files come back: teachers4 writes one .tgz a run).
 set -u
 export PYTHONUNBUFFERED=1
@@ -57,7 +58,7 @@ refine4)
   for o in bottle box hammer sword; do
     [ -f data/objects_refined/$o/test/manifest.json ] && continue
     timeout "$(left)" python -m hot_warp.refine data/objects/$o --out data/objects_refined/$o --skills "${REFINE4:-rotate,regrasp,catch}" \
-      --device cuda --max-worlds 16384 --quiet 2>&1 | grep -E "^refined|clips refined|rror"
+      --device "${DEVICE:-cuda}" --max-worlds 16384 --quiet ${REFINE4_FLAGS:-} 2>&1 | grep -E "^refined|clips refined|rror"
     echo "== refine4 $o ($(( $(date +%s) - t0 ))s)"
   done ;;
 teachers4)
@@ -78,5 +79,5 @@ teachers4)
   echo "session_c.sh: unknown mode $mode (graph, throughput, objects4, refine4, teachers4)"; exit 2 ;;
 esac
 done
-nvidia-smi --query-gpu=memory.used --format=csv,noheader
+command -v nvidia-smi > /dev/null && nvidia-smi --query-gpu=memory.used --format=csv,noheader
 echo "== session_c done ($(( $(date +%s) - t0 ))s)"
