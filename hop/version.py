@@ -8,6 +8,8 @@ History (what a dataset's ``hop_version`` says about its clips):
     0.3.0: a stand-alone Grasp lifts the object (0.15-0.25 m over 30 frames, then 90 frames held; a Place lowers it
         from there), a Catch is caught higher (0.38-0.5 m, its flight starting at 0.3-0.6 m) and holds the object 40
         frames after the catch: the clips the paper's per-skill success rules were written for (docs/metrics.md).
+    0.3.1: Regrasp's grasp chains stop at 2 cm between grasps (``SkillConfig.regrasp_max_distance``, was 8 cm), and a
+        grasp set with no two grasps that close is refused (docs/experiments/regrasp-density.md); other skills as 0.3.0.
 """
 
-HOP_VERSION = "0.3.0"
+HOP_VERSION = "0.3.1"
