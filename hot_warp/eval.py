@@ -53,8 +53,8 @@ import sys
 
 from .cli import ArgumentParser, UserError, run_cli
 from .config import EnvConfig
-from .evaluation import evaluate_checkpoint, evaluate_config, markdown, write_report
-from .recovery import evaluate_recovery, holding_skills, load_grasps, run_config
+from .evaluation import checkpoint_config, evaluate_checkpoint, evaluate_config, markdown, write_report
+from .recovery import evaluate_recovery, holding_skills, load_grasps
 from .runs import (
     checkpoint_run,
     dataset_assets,
@@ -98,8 +98,6 @@ def main(argv: list[str] | None = None) -> int:
         raise UserError(f"--max-recoveries and --push-scale must be >= 0 (got {args.max_recoveries}, {args.push_scale})")
     if args.unseen_objects and args.open_loop_only:
         raise UserError("--unseen-objects is for a checkpoint's evaluation (the Open-Loop trains on nothing)")
-    if args.unseen_objects and args.recover:
-        raise UserError("--recover replans in the checkpoint run's own env: not with --unseen-objects")
     if not args.open_loop_only:  # the checkpoint and its run first: they fix hand and object
         if not args.checkpoint:
             raise UserError("give --checkpoint (or --open-loop-only)")
@@ -138,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         report = evaluate_checkpoint(args.checkpoint, ds, args.seeds, args.device, args.num_envs, args.perturb_scale, args.protocol,
                                      objects if args.unseen_objects else None)
-        rec_cfg = run_config(args.checkpoint, args.device)
+        rec_cfg = checkpoint_config(args.checkpoint, args.device, objects if args.unseen_objects else None)
     if args.recover:
         report["recovery"] = evaluate_recovery(rec_cfg, ds, args.seeds, args.num_envs, grasps, args.checkpoint, args.push_scale, args.max_recoveries)
     if args.json:

@@ -240,3 +240,30 @@ def test_a_falling_drop_waits_for_the_object_to_rest(hop_world, gmp):
     np.testing.assert_allclose(clip["obj_pos"][0], p_rest, atol=1e-5)  # planned from where it rests
     start, length = int(ds.clip_start[0]), int(ds.clip_len[0]) + 1
     np.testing.assert_allclose(clip["obj_pos"][-1], env.ref.host["obj_pos"][start + length - 1], atol=1e-6)  # onto the dropped clip's rest
+
+
+def test_eval_recover_with_unseen_objects_runs_in_the_test_objects_env(hop_world, tmp_path):
+    """``--recover`` with ``--unseen-objects``: the recovery pass runs the checkpoint in the env of the test clips'
+    objects (``evaluation.checkpoint_config``), as the eval itself does; here a one-object run on its own object."""
+    from hot_warp.eval import main as eval_main
+    from hot_warp.train import main as train_main
+
+    from .test_env import held_move_clips
+
+    arrays, _ = held_move_clips(40, max_grasps=1)
+    g = int(np.nonzero(hop_world[1].held)[0][0])
+    clip = {k: arrays[k] for k in ("wrist_pos", "wrist_quat", "finger_q", "finger_target", "hand_keypoints", "obj_pos", "obj_quat", "contact")}
+    root = tmp_path / "data"
+    for split in ("train", "test"):
+        mano_dataset([clip | {"skill": "move", "meta": {"grasps": [g]}}], split).save(str(root / split))
+    runs = str(tmp_path / "runs")
+    assert train_main(["--data", str(root), "--skills", "move", "--preset", "tiny", "--device", "cpu", "--max-iterations", "1",
+                       "--runs", runs, "--run-name", "r", "--no-eval"]) == 0
+    out = str(tmp_path / "rec.json")
+    assert run_cli(eval_main, ["--checkpoint", os.path.join(runs, "r", "model_0.pt"), "--data", str(root / "test"), "--device", "cpu",
+                               "--seeds", "1", "--protocol", "paper", "--recover", "--grasps", GRASPS, "--unseen-objects",
+                               "--json", out]) == 0
+    with open(out) as f:
+        rep = json.load(f)
+    row = rep["recovery"]["per_skill"]["move"]
+    assert rep["recovery"]["method"] == "hot" and row["episodes"] == 1 and 0.0 <= row["completion"] <= 1.0
