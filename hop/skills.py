@@ -182,9 +182,9 @@ class SkillConfig:
     chain_frames: int = 20
     """Frames N each General Rotate / Regrasp keyframe is replicated for."""
     chain_max_distance: float = 0.08
-    """General Rotate / Regrasp chains end when the nearest remaining grasp is farther than this (mean
-    keypoint distance [m]): the replicated keyframes jump, and a jump this size is the most a tracker is
-    asked to absorb."""
+    """General Rotate's chains end when the nearest remaining grasp is farther than this (mean keypoint distance
+    [m]): the replicated keyframes jump, and a jump this size is the most a tracker is asked to absorb (Regrasp's:
+    ``regrasp_max_distance``)."""
     regrasp_max_distance: float = 0.02
     """Regrasp's chains end where the nearest remaining grasp is farther than this (mean hand-keypoint distance in the
     object frame [m]). Under PD the object falls at larger jumps: the squeezed Open-Loop's paper-rule SR on the same

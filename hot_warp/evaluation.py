@@ -380,7 +380,11 @@ def run_config(checkpoint: str, device: str | None = None) -> EnvConfig:
 def checkpoint_config(checkpoint: str, device: str | None = None, objects: tuple[str, ...] | None = None) -> EnvConfig:
     """``checkpoint``'s run env (on ``device``, else the run's); ``objects`` (in the test clips' order) replace the
     run's: a multi-object policy on some of its objects, or on objects it did not train on."""
-    env_cfg = run_config(checkpoint, device)
+    return _on_objects(run_config(checkpoint, device), objects)
+
+
+def _on_objects(env_cfg: EnvConfig, objects: tuple[str, ...] | None) -> EnvConfig:
+    """``env_cfg`` with ``objects`` (None: its own) as its object set."""
     if objects is not None and tuple(objects) != env_cfg.object_set():
         env_cfg.obj, env_cfg.objects, env_cfg.object_split = objects[0], tuple(objects) if len(objects) > 1 else (), ()
     return env_cfg
@@ -399,8 +403,9 @@ def evaluate_checkpoint(checkpoint: str, test_ds, seeds: int = 3, device: str | 
     """The report (:func:`report_dict`) of a checkpoint and both Open-Loops on ``test_ds`` in its run's env, under
     ``protocol`` (``frame``, ``paper`` or ``both``). ``objects`` (``test_ds``' objects, in its order) replaces the run's
     objects in that env: a policy evaluated on objects it did not train on; the report's ``train_objects`` are the run's."""
-    train_objects = run_config(checkpoint, device).object_set()
-    env_cfg = checkpoint_config(checkpoint, device, objects)
+    env_cfg = run_config(checkpoint, device)
+    train_objects = env_cfg.object_set()
+    env_cfg = _on_objects(env_cfg, objects)
     return evaluate_config(env_cfg, test_ds, seeds, num_envs, perturb_scale, protocol, checkpoint, train_objects)
 
 

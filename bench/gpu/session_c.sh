@@ -36,7 +36,7 @@ graph)
     G_S=${GRAPH_S:-300}; timeout $(( $(left) < G_S ? $(left) : G_S )) python -m pytest -q -p no:cacheprovider \
       tests/test_train_throughput.py -k "cuda_graphed or cuda_failed" > "$OUT/cuda_graph_tests.txt" 2>&1
     rc=$?
-    [ $rc = 0 ] && touch /tmp/hot-gpu/graph_ok || touch /tmp/hot-gpu/graph_failed
+    [ $rc = 0 ] || touch /tmp/hot-gpu/graph_failed
     echo "== graph tests: exit $rc ($(( $(date +%s) - t0 ))s)"; tail -3 "$OUT/cuda_graph_tests.txt"
   }
   if [ "${GRAPH_BG:-0}" = 1 ]; then graph_tests & GRAPH_PID=$!; else graph_tests; fi ;;
