@@ -10,7 +10,7 @@
 #   throughput: data/bottle Grasp clips (data.sh), then bench/train_throughput.py at TWORLDS (8192) for TVARIANTS
 #               (hot,hot_graph), merged with the committed records into $OUT/train_throughput.{json,md}
 #   objects4:   data/objects/{bottle,box,hammer,sword} with all seven table skills (objects.sh, 1,946 clips each), from
-#               the grasp sets carried in .gpu/grasps4 where given (carry it beside .gpu/p2: bench/gpu/README.md 3f)
+#               the embedded grasp sets (box, hammer, sword: every held grasp, dense enough for Regrasp's 2 cm chains)
 #   teachers4:  teachers.sh over the four objects for RUNS4 (default: grasp rotate/expl catch regrasp; ARM_expl,
 #               ARM_abs and ARM_around preset below) at WORLDS4 worlds each (4096) and, with GMP=1, a Grasp-Move-Place composite teacher
 #               on data/gmp beside them (the recovery measurement's tracker); EVAL_S seconds of evaluation at the end
@@ -46,11 +46,6 @@ throughput)
   timeout "$(left)" python bench/train_throughput.py --data data/bottle --worlds "${TWORLDS:-8192}" \
     --variants "${TVARIANTS:-hot,hot_graph}" --iterations 5 --out "$OUT/train_throughput" --quiet 2>&1 | grep -v "^Module" | tail -12 ;;
 objects4)
-  # the held grasp sets carried in .gpu/grasps4 (session 30's full sets: Regrasp needs grasps within 2 cm of each other,
-  # the embedded 32 are 5 cm apart) replace the embedded ones
-  for g in .gpu/grasps4/grasps_mano_*; do
-    [ -d "$g" ] && [ ! -d "data/objects/grasps/$(basename "$g")" ] && mkdir -p data/objects/grasps && cp -r "$g" data/objects/grasps/
-  done
   OUT=/tmp/objects4 OBJECTS=bottle,box,hammer,sword CLIPS=1946 CALL_LIMIT=$(( $(left) < 150 ? $(left) : 150 )) \
     GFLAGS="--skills grasp,place,move,rotate,throw,catch,regrasp" bash bench/gpu/objects.sh | tail -9
   cp /tmp/objects4/objects/summary.md "$OUT/objects4_summary.md" ;;
