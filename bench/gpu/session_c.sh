@@ -17,10 +17,12 @@
 #               (125; 0: train to the limit and pack). Runs already in runs/ resume (optimizer state included), so the
 #               same mode in the next call on the warm machine goes on training them; six teachers in one call reach
 #               ~50 iterations each (session 32), a teacher needs ~700 (session 30): train four over three calls
-#   refine4:    the four objects' clips of REFINE4 (rotate,regrasp,catch) with their finger commands refined in
-#               simulation (python -m hot_warp.refine; the other skills' clips copied): data/objects_refined/OBJ, an
-#               object already there kept (REFINE4_FLAGS: more hot_warp.refine flags). REFINED4=1 makes teachers4 train
-#               on them (set TAG=ref for runs of their own). DEVICE=cpu PRESET=tiny WORLDS4=8: a CPU dry run
+#   refine4:    the four objects' clips with their finger commands refined in simulation (python -m hot_warp.refine;
+#               the other skills' clips copied): data/objects_refined/OBJ, an object already there kept. REFINE4:
+#               '|'-separated stages "SKILLS [FLAGS]" run one after the other on each object (default "rotate --passes
+#               4|regrasp,catch": four passes brought the Rotate Open-Loop through the paper's rule, docs/experiments/
+#               rotate.md, session 34), a finished stage kept; REFINE4_FLAGS go to every stage. REFINED4=1 makes
+#               teachers4 train on them (set TAG=ref for runs of their own). DEVICE=cpu PRESET=tiny WORLDS4=8: a CPU dry run
 # Returned: whatever each mode writes under $OUT (at most 8 files come back: teachers4 writes one .tgz a run).
 set -u
 export PYTHONUNBUFFERED=1
@@ -50,11 +52,21 @@ objects4)
     GFLAGS="--skills grasp,place,move,rotate,throw,catch,regrasp" bash bench/gpu/objects.sh | tail -9
   cp /tmp/objects4/objects/summary.md "$OUT/objects4_summary.md" ;;
 refine4)
+  IFS='|' read -r -a stages <<< "${REFINE4:-rotate --passes 4|regrasp,catch}"
+  last=$(( ${#stages[@]} - 1 ))
   for o in bottle box hammer sword; do
-    [ -f data/objects_refined/$o/test/manifest.json ] && continue
-    timeout "$(left)" python -m hot_warp.refine data/objects/$o --out data/objects_refined/$o --skills "${REFINE4:-rotate,regrasp,catch}" \
-      --device "${DEVICE:-cuda}" --max-worlds 16384 --quiet ${REFINE4_FLAGS:-} 2>&1 | grep -E "^refined|clips refined|rror"
-    echo "== refine4 $o ($(( $(date +%s) - t0 ))s)"
+    src=data/objects/$o
+    for i in "${!stages[@]}"; do
+      read -r skills flags <<< "${stages[$i]}"
+      dst=data/objects_refined/$o; [ "$i" -lt "$last" ] && dst=data/objects_refine$i/$o  # a stage's output is written whole
+      if [ ! -f "$dst/test/manifest.json" ]; then
+        # shellcheck disable=SC2086  # flags are words
+        timeout "$(left)" python -m hot_warp.refine "$src" --out "$dst" --skills "$skills" --device "${DEVICE:-cuda}" \
+          --max-worlds 16384 --quiet $flags ${REFINE4_FLAGS:-} 2>&1 | grep -E "^refined|clips refined|rror"
+      fi
+      echo "== refine4 $o $skills ($(( $(date +%s) - t0 ))s)"
+      src=$dst
+    done
   done ;;
 teachers4)
   G=--cuda-graph-update; [ -f /tmp/hot-gpu/graph_failed ] && G=--no-cuda-graph-update  # the gpu preset's default, off if the graph tests failed
