@@ -60,11 +60,13 @@ refine4)
       read -r skills flags <<< "${stages[$i]}"
       dst=data/objects_refined/$o; [ "$i" -lt "$last" ] && dst=data/objects_refine$i/$o  # a stage's output is written whole
       if [ ! -f "$dst/test/manifest.json" ]; then
+        [ "$(left)" -gt 10 ] || { echo "== refine4: no time left"; break 2; }
         # shellcheck disable=SC2086  # flags are words
         timeout "$(left)" python -m hot_warp.refine "$src" --out "$dst" --skills "$skills" --device "${DEVICE:-cuda}" \
           --max-worlds 16384 --quiet $flags ${REFINE4_FLAGS:-} 2>&1 | grep -E "^refined|clips refined|rror"
       fi
       echo "== refine4 $o $skills ($(( $(date +%s) - t0 ))s)"
+      [ -f "$dst/test/manifest.json" ] || break  # a stage stopped by the limit: the later ones wait for the next call
       src=$dst
     done
   done ;;
