@@ -193,7 +193,7 @@ def clips_pass(run: Run, obj: str) -> None:
         t0 = time.time()
         synthesize_dataset(SynthConfig(hand=a.hand, obj=obj, skills=tuple(x for x in a.skills.split(",") if x),
                                        compositions=tuple(x for x in a.compositions.split(",") if x), clips=a.clips, grasps=grasps,
-                                       seed=a.seed, device=a.device, workers=a.workers, rest_drops=a.rest_drops), out)
+                                       test_fraction=a.test_fraction, seed=a.seed, device=a.device, workers=a.workers, rest_drops=a.rest_drops), out)
         took = time.time() - t0
         run.longest["clips"] = max(run.longest["clips"], took)
         run.record(obj, clips_s=round(took, 1))
@@ -222,6 +222,8 @@ def main(argv=None) -> int:
                    help="held grasps kept per object, spread over the set (GraspSet.diverse; 0 = all) (default: %(default)s)")
     p.add_argument("--gate", default="geometry", choices=("none", "geometry", "all"), help="hold-test candidates (default: %(default)s)")
     p.add_argument("--clips", type=int, default=1112, help="clips per object, all skills (default: %(default)s)")
+    p.add_argument("--test-fraction", type=float, default=SynthConfig.test_fraction,
+                   help="share of each skill's clips in the test split (default: %(default)s)")
     p.add_argument("--skills", default="grasp,move,place", help="skills of the clips (default: %(default)s)")
     p.add_argument("--compositions", default="", help="comma-separated compositions too, e.g. grasp-move-place (default: none)")
     p.add_argument("--rest-drops", type=int, default=64, help="drops of the rest-pose search (default: %(default)s)")

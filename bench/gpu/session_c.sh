@@ -9,7 +9,8 @@
 #               cache 200 s was not enough for the first test). GRAPH_BG=1 runs them beside the modes that follow
 #   throughput: data/bottle Grasp clips (data.sh), then bench/train_throughput.py at TWORLDS (8192) for TVARIANTS
 #               (hot,hot_graph), merged with the committed records into $OUT/train_throughput.{json,md}
-#   objects4:   data/objects/{bottle,box,hammer,sword} with all seven table skills (objects.sh, 1,946 clips each), from
+#   objects4:   data/objects/{bottle,box,hammer,sword} with all seven table skills (objects.sh, CLIPS4 clips each, 1,946;
+#               TEST4 of each skill's in the test split, 0.1: 28 test clips a skill and object), from
 #               the embedded grasp sets (box, hammer, sword: every held grasp, dense enough for Regrasp's 2 cm chains)
 #   teachers4:  teachers.sh over the four objects for RUNS4 (default: grasp rotate/expl catch regrasp; ARM_expl,
 #               ARM_abs and ARM_around preset below) at WORLDS4 worlds each (4096) and, with GMP=1, a Grasp-Move-Place composite teacher
@@ -48,8 +49,8 @@ throughput)
   timeout "$(left)" python bench/train_throughput.py --data data/bottle --worlds "${TWORLDS:-8192}" \
     --variants "${TVARIANTS:-hot,hot_graph}" --iterations 5 --out "$OUT/train_throughput" --quiet 2>&1 | grep -v "^Module" | tail -12 ;;
 objects4)
-  OUT=/tmp/objects4 OBJECTS=bottle,box,hammer,sword CLIPS=1946 CALL_LIMIT=$(( $(left) < 150 ? $(left) : 150 )) \
-    GFLAGS="--skills grasp,place,move,rotate,throw,catch,regrasp" bash bench/gpu/objects.sh | tail -9
+  OUT=/tmp/objects4 OBJECTS=bottle,box,hammer,sword CLIPS=${CLIPS4:-1946} CALL_LIMIT=$(( $(left) < 150 ? $(left) : 150 )) \
+    GFLAGS="--skills grasp,place,move,rotate,throw,catch,regrasp --test-fraction ${TEST4:-0.1}" bash bench/gpu/objects.sh | tail -9
   cp /tmp/objects4/objects/summary.md "$OUT/objects4_summary.md" ;;
 refine4)
   IFS='|' read -r -a stages <<< "${REFINE4:-rotate --passes 4|regrasp,catch}"
