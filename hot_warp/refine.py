@@ -17,11 +17,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import shutil
 import sys
 
 from .cli import ArgumentParser, output_dir, run_cli
 from .config import EnvConfig
-from .hop.clips import ClipDataset
+from .hop.clips import ClipDataset, concat
 from .progress import write
 from .refinement import RefineConfig, refine_dataset
 
@@ -65,18 +66,33 @@ def main(argv=None) -> int:
             datasets.append(ClipDataset.load(path))
         except ValueError as e:
             raise SystemExit(f"error: {e}") from None
-    # OUT is written as a whole once every split is refined: a failure leaves nothing behind
+    # the splits are refined together (one batch holds clips of every split, so the search's fixed cost, a rollout
+    # per block, is paid once); OUT is written as a whole once all are done, and a batch searched before an
+    # interruption (a call's time limit) is kept in a hidden folder beside OUT, where the same command run again finds it
+    try:
+        joint = datasets[0] if len(datasets) == 1 else concat(datasets)
+    except ValueError as e:
+        raise SystemExit(f"error: {a.data}: its splits cannot be refined together: {e}") from None
+    out_abs = os.path.abspath(a.out)
+    cache = os.path.join(os.path.dirname(out_abs), f".{os.path.basename(out_abs)}.partial")
+    env_cfg = EnvConfig(hand=joint.manifest["hand"], obj=joint.manifest["object"], device=a.device)
+    print(f"{a.data}: {len(joint.clip_start)} clips", file=sys.stderr)
+    try:
+        refined = refine_dataset(joint, env_cfg, cfg, skills, a.max_worlds, log=write, cache=cache)
+    except ValueError as e:
+        raise SystemExit(f"error: {a.data}: {e}") from None
     with output_dir(a.out) as tmp:
-        for (name, path), ds in zip(splits, datasets, strict=True):
-            env_cfg = EnvConfig(hand=ds.manifest["hand"], obj=ds.manifest["object"], device=a.device)
-            print(f"{path}: {len(ds.clip_start)} clips", file=sys.stderr)
-            try:
-                out = refine_dataset(ds, env_cfg, cfg, skills, a.max_worlds, log=write)
-            except ValueError as e:
-                raise SystemExit(f"error: {path}: {e}") from None
+        first_clip = first_frame = 0
+        for (name, _), ds in zip(splits, datasets, strict=True):
+            n, f = len(ds.clip_start), ds.num_frames
+            clips = refined.manifest["clips"][first_clip : first_clip + n]
+            out = dataclasses.replace(ds, finger_target=refined.finger_target[first_frame : first_frame + f].copy(),
+                                      manifest=dict(ds.manifest, refine=refined.manifest["refine"], clips=clips))
+            first_clip, first_frame = first_clip + n, first_frame + f
             out.save(os.path.join(tmp, name) if name else tmp)
-            acc = [c["refine"]["accepted"] for c in out.manifest["clips"] if "refine" in c]
+            acc = [c["refine"]["accepted"] for c in clips if "refine" in c]
             print(f"{os.path.join(a.out, name) if name else a.out}: {sum(acc)} of {len(acc)} clips refined")
+    shutil.rmtree(cache, ignore_errors=True)
     return 0
 
 

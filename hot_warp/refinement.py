@@ -39,12 +39,18 @@ On a GPU the batch is thousands of worlds; on 2 CPU cores 32 samples cost about 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import io
+import json
+import os
+import shutil
 import time
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
+from .assets.atomic import atomic_write_bytes, atomic_write_text
 from .config import EnvConfig
 from .evaluation import make_eval_env
 from .hop.clips import ClipDataset
@@ -218,7 +224,7 @@ def search_offsets(env, clip_ids: np.ndarray, cfg: RefineConfig, rng: np.random.
 
 
 def refine_dataset(ds: ClipDataset, env_cfg: EnvConfig, cfg: RefineConfig | None = None, skills=("rotate",),
-                   max_worlds: int = 1024, log=None) -> ClipDataset:
+                   max_worlds: int = 1024, log=None, cache: str | None = None) -> ClipDataset:
     """A copy of ``ds`` whose clips of ``skills`` have their ``finger_target`` refined by :func:`search_offsets`.
 
     Args:
@@ -228,6 +234,10 @@ def refine_dataset(ds: ClipDataset, env_cfg: EnvConfig, cfg: RefineConfig | None
         skills: skill names whose clips are refined; the others are copied unchanged.
         max_worlds: worlds per batch (clips per batch = max_worlds // (cfg.samples · lanes), at least 1).
         log: ``print``-like progress callback, or None.
+        cache: a folder where each searched batch is kept (its offsets, costs and the random state after it) and from
+            where a later call with the same dataset and settings takes it instead of searching it again, so a run
+            stopped part-way (a time limit) resumes with the result an uninterrupted one gives; None: no cache. The
+            caller removes it once the result is saved.
 
     Returns:
         The refined dataset; its manifest has ``refine`` (the config) and, per refined clip in ``clips[i]["refine"]``,
@@ -254,9 +264,14 @@ def refine_dataset(ds: ClipDataset, env_cfg: EnvConfig, cfg: RefineConfig | None
         upper = env.finger_upper.numpy()
         rng = np.random.default_rng(cfg.seed)
         t0 = time.time()
+        batches = _BatchCache(cache, ds, env_cfg, cfg, skills, per_batch)
         for b in range(0, len(idx), per_batch):
             chunk = idx[b : b + per_batch]
-            offs, c_ol, c_ref, restarts = search_offsets(env, chunk, cfg, rng, log=log)
+            found = batches.load(b, chunk, rng)
+            if found is None:
+                found = search_offsets(env, chunk, cfg, rng, log=log)
+                batches.save(b, chunk, found, rng)
+            offs, c_ol, c_ref, restarts = found
             for j, c in enumerate(chunk):
                 s0, T = int(ds.clip_start[c]), int(ds.clip_len[c]) - 1
                 rec = {"cost_open_loop": float(c_ol[j]), "cost_refined": float(c_ref[j])}
@@ -277,3 +292,54 @@ def refine_dataset(ds: ClipDataset, env_cfg: EnvConfig, cfg: RefineConfig | None
                     f"{c_ol.mean():.1f} -> {np.minimum(c_ref, c_ol).mean():.1f}")
     manifest["clips"] = per_clip
     return dataclasses.replace(ds, finger_target=target.astype(ds.finger_target.dtype), manifest=manifest)
+
+
+class _BatchCache:
+    """Searched batches of :func:`refine_dataset` kept on disk (``cache`` folder; a no-op without one). The folder's
+    ``key.json`` fingerprints the input (its arrays' bytes) and the settings; a folder made for another key is
+    emptied. A batch file holds the search's result and the random generator's state after it."""
+
+    def __init__(self, folder: str | None, ds: ClipDataset, env_cfg: EnvConfig, cfg: RefineConfig, skills, per_batch: int):
+        self.folder = folder
+        if folder is None:
+            return
+        h = hashlib.sha256()
+        for k in ("finger_target", "finger_q", "obj_pos", "obj_quat", "wrist_pos", "wrist_quat", "clip_len", "skill_id"):
+            h.update(np.ascontiguousarray(getattr(ds, k)).tobytes())
+        key = {"data": h.hexdigest(), "hand": env_cfg.hand, "object": env_cfg.obj, "device": str(env_cfg.device),
+               "config": dataclasses.asdict(cfg), "skills": list(skills), "per_batch": per_batch}
+        path = os.path.join(folder, "key.json")
+        try:
+            with open(path) as f:
+                same = json.load(f) == key
+        except (OSError, ValueError):
+            same = False
+        if not same:
+            shutil.rmtree(folder, ignore_errors=True)
+            os.makedirs(folder)
+            atomic_write_text(path, json.dumps(key, sort_keys=True))
+
+    def _file(self, b: int) -> str:
+        return os.path.join(self.folder, f"batch_{b:06d}.npz")
+
+    def load(self, b: int, chunk: np.ndarray, rng: np.random.Generator):
+        """The kept result of the batch starting at clip ``b`` (and ``rng`` set to the state after it), else None."""
+        if self.folder is None or not os.path.isfile(self._file(b)):
+            return None
+        with np.load(self._file(b)) as z:
+            if not np.array_equal(z["chunk"], chunk):
+                return None
+            restarts = (z["restart_ol"], z["restart_ref"]) if "restart_ol" in z else None
+            found = (z["offsets"], z["cost_open_loop"], z["cost_refined"], restarts)
+            rng.bit_generator.state = json.loads(str(z["rng_state"]))
+        return found
+
+    def save(self, b: int, chunk: np.ndarray, found, rng: np.random.Generator) -> None:
+        if self.folder is None:
+            return
+        offs, c_ol, c_ref, restarts = found
+        extra = {} if restarts is None else {"restart_ol": restarts[0], "restart_ref": restarts[1]}
+        buf = io.BytesIO()
+        np.savez(buf, chunk=chunk, offsets=offs, cost_open_loop=c_ol, cost_refined=c_ref,
+                 rng_state=np.array(json.dumps(rng.bit_generator.state)), **extra)
+        atomic_write_bytes(self._file(b), buf.getvalue())

@@ -4,6 +4,7 @@ import os
 
 import numpy as np
 import pytest
+import torch
 
 from hot_warp.config import EnvConfig
 from hot_warp.hop.clips import ClipDataset
@@ -86,6 +87,92 @@ def test_refine_rejects_bad_input(rotate_data, tmp_path):
         main([str(tmp_path), "--out", str(tmp_path / "o"), "--block", "0"])
     with pytest.raises(SystemExit, match="neither a dataset"):
         main([str(tmp_path), "--out", str(tmp_path / "o")])
+
+
+@pytest.fixture
+def fake_search(monkeypatch):
+    """search_offsets and the search env replaced: offsets drawn from the search's generator, Open-Loop cost 10 and
+    refined cost 5 per clip; ``fake_search.fail_at`` = k raises on the k-th search (an interruption)."""
+    import hot_warp.refinement as refinement
+
+    class FakeEnv:
+        def __init__(self, ds):
+            d = ds.finger_target.shape[1]
+            self.finger_lower, self.finger_upper = torch.full((d,), -10.0), torch.full((d,), 10.0)
+            self.clip_len = ds.clip_len
+
+    state = {"calls": 0, "fail_at": None}
+
+    def search(env, chunk, cfg, rng, log=None):
+        state["calls"] += 1
+        if state["calls"] == state["fail_at"]:
+            raise KeyboardInterrupt  # what a stop at a time limit looks like to the caller
+        T = int(env.clip_len[chunk].max()) - 1
+        offs = rng.uniform(-1.0, 1.0, (len(chunk), T, env.finger_lower.numpy().size)).astype(np.float32)
+        return offs, np.full(len(chunk), 10.0), np.full(len(chunk), 5.0), None
+
+    monkeypatch.setattr(refinement, "search_offsets", search)
+    monkeypatch.setattr(refinement, "make_search_env", lambda ds, env_cfg, n, residual: FakeEnv(ds))
+    return state
+
+
+def test_refine_resumes_from_kept_batches(rotate_data, tmp_path, fake_search):
+    """A run stopped in its second batch keeps the first; the same call again searches only the second and gives
+    exactly what an uninterrupted run gives (the generator's state is kept too); other settings search anew."""
+    from hot_warp.refinement import RefineConfig, refine_dataset
+
+    env_cfg = EnvConfig(hand="mano", obj="bottle", device="cpu")
+    cfg = RefineConfig(samples=2)
+    skills = ("rotate", "freemove")
+    whole = refine_dataset(rotate_data, env_cfg, cfg, skills, max_worlds=2)  # one clip a batch: two batches
+    assert fake_search["calls"] == 2
+    cache = str(tmp_path / "cache")
+    fake_search.update(calls=0, fail_at=2)
+    with pytest.raises(KeyboardInterrupt):
+        refine_dataset(rotate_data, env_cfg, cfg, skills, max_worlds=2, cache=cache)
+    assert sorted(os.listdir(cache)) == ["batch_000000.npz", "key.json"]
+    fake_search.update(calls=0, fail_at=None)
+    resumed = refine_dataset(rotate_data, env_cfg, cfg, skills, max_worlds=2, cache=cache)
+    assert fake_search["calls"] == 1
+    assert np.array_equal(resumed.finger_target, whole.finger_target)
+    assert resumed.manifest["clips"] == whole.manifest["clips"]
+    fake_search.update(calls=0)
+    refine_dataset(rotate_data, env_cfg, RefineConfig(samples=2, seed=1), skills, max_worlds=2, cache=cache)
+    assert fake_search["calls"] == 2  # another seed: the kept batches are not taken
+
+
+def test_refine_cli_splits_together_and_back(rotate_data, tmp_path, fake_search):
+    """The CLI refines train and test as one dataset and writes each split back with its own clips; a stopped run
+    writes no OUT and keeps its searched batches beside it, the next run takes them and removes them."""
+    from hot_warp.refine import main
+    from hot_warp.refinement import RefineConfig, refine_dataset
+
+    data = tmp_path / "data"
+    train = rotate_data.subset([0], split="train")
+    test = rotate_data.subset([1, 0], split="test")
+    train.save(str(data / "train"))
+    test.save(str(data / "test"))
+    out = tmp_path / "out"
+    args = [str(data), "--out", str(out), "--skills", "rotate,freemove", "--samples", "2", "--max-worlds", "2"]
+    fake_search.update(fail_at=2)
+    with pytest.raises(KeyboardInterrupt):
+        main(args)
+    assert not out.exists() and os.path.isdir(tmp_path / ".out.partial")
+    fake_search.update(calls=0, fail_at=None)
+    assert main(args) == 0
+    assert fake_search["calls"] == 2  # three clips, one a batch, the first kept
+    assert not (tmp_path / ".out.partial").exists()
+    from hop.clips import concat
+
+    joint = refine_dataset(concat([train, test]), EnvConfig(hand="mano", obj="bottle", device="cpu"),
+                           RefineConfig(samples=2), ("rotate", "freemove"), max_worlds=2)
+    got = [ClipDataset.load(str(out / s)) for s in ("train", "test")]
+    assert np.array_equal(np.concatenate([g.finger_target for g in got]), joint.finger_target)
+    for g, src in zip(got, (train, test), strict=True):
+        assert len(g.clip_start) == len(src.clip_start) and g.manifest["split"] == src.manifest["split"]
+        assert np.array_equal(g.finger_q, src.finger_q)
+        assert all(c["refine"]["accepted"] for c in g.manifest["clips"])
+        assert not np.array_equal(g.finger_target, src.finger_target)
 
 
 def test_rollout_from_a_start_frame_reads_the_offsets_of_its_frames(rotate_data):

@@ -67,7 +67,7 @@ refine4)
           --max-worlds 16384 --quiet $flags ${REFINE4_FLAGS:-} 2>&1 | grep -E "^refined|clips refined|rror"
       fi
       echo "== refine4 $o $skills ($(( $(date +%s) - t0 ))s)"
-      [ -f "$dst/test/manifest.json" ] || break  # a stage stopped by the limit: the later ones wait for the next call
+      [ -f "$dst/test/manifest.json" ] || break  # stopped by the limit: the next call resumes it (its searched batches kept)
       src=$dst
     done
   done ;;
