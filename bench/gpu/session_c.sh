@@ -9,7 +9,7 @@
 #               cache 200 s was not enough for the first test). GRAPH_BG=1 runs them beside the modes that follow
 #   throughput: data/bottle Grasp clips (data.sh), then bench/train_throughput.py at TWORLDS (8192) for TVARIANTS
 #               (hot,hot_graph), merged with the committed records into $OUT/train_throughput.{json,md}
-#   objects4:   data/objects/{bottle,box,hammer,sword} with all seven table skills (objects.sh, CLIPS4 clips each, 1,946;
+#   objects4:   data/objects/<OBJECTS4> with all seven table skills (objects.sh, CLIPS4 clips each, 1,946;
 #               TEST4 of each skill's in the test split, 0.1: 28 test clips a skill and object), from
 #               the embedded grasp sets (box, hammer, sword: every held grasp, dense enough for Regrasp's 2 cm chains)
 #   teachers4:  teachers.sh over the four objects for RUNS4 (default: grasp rotate/expl catch regrasp; ARM_expl,
@@ -23,7 +23,10 @@
 #               '|'-separated stages "SKILLS [FLAGS]" run one after the other on each object (default "rotate --passes
 #               4|regrasp,catch": four passes brought the Rotate Open-Loop through the paper's rule, docs/experiments/
 #               rotate.md, session 34), a finished stage kept; REFINE4_FLAGS go to every stage. REFINED4=1 makes
-#               teachers4 train on them (set TAG=ref for runs of their own). DEVICE=cpu PRESET=tiny WORLDS4=8: a CPU dry run
+#               teachers4 train on them (set TAG=ref for runs of their own). The finished objects come back as
+#               $OUT/refined4.tgz; unpacked into .gpu/refined4 and carried, a later machine takes them instead of
+#               refining again. DEVICE=cpu PRESET=tiny WORLDS4=8: a CPU dry run
+# OBJECTS4: the objects of objects4, refine4 and teachers4 (default "bottle box hammer sword")
 # Returned: whatever each mode writes under $OUT (at most 8 files come back: teachers4 writes one .tgz a run).
 set -u
 export PYTHONUNBUFFERED=1
@@ -31,7 +34,13 @@ t0=$(date +%s)
 LIMIT=${CALL_LIMIT:-560}
 left() { echo $(( LIMIT - ($(date +%s) - t0) )); }
 O4=data/objects; [ "${REFINED4:-0}" != 0 ] && O4=data/objects_refined
-OBJ4="$O4/bottle $O4/box $O4/hammer $O4/sword"
+read -ra OBJS4 <<< "${OBJECTS4:-bottle box hammer sword}"
+OBJ4=$(printf "$O4/%s " "${OBJS4[@]}")
+for o in "${OBJS4[@]}"; do  # refined clips carried from an earlier call's refined4.tgz (bench/gpu/README.md)
+  if [ -f ".gpu/refined4/$o/test/manifest.json" ] && [ ! -f "data/objects_refined/$o/test/manifest.json" ]; then
+    mkdir -p data/objects_refined && cp -r ".gpu/refined4/$o" data/objects_refined/
+  fi
+done
 for mode in "$@"; do
 case "$mode" in
 graph)
@@ -49,13 +58,13 @@ throughput)
   timeout "$(left)" python bench/train_throughput.py --data data/bottle --worlds "${TWORLDS:-8192}" \
     --variants "${TVARIANTS:-hot,hot_graph}" --iterations 5 --out "$OUT/train_throughput" --quiet 2>&1 | grep -v "^Module" | tail -12 ;;
 objects4)
-  OUT=/tmp/objects4 OBJECTS=bottle,box,hammer,sword CLIPS=${CLIPS4:-1946} CALL_LIMIT=$(( $(left) < 150 ? $(left) : 150 )) \
+  OUT=/tmp/objects4 OBJECTS=$(IFS=,; echo "${OBJS4[*]}") CLIPS=${CLIPS4:-1946} CALL_LIMIT=$(( $(left) < 150 ? $(left) : 150 )) \
     GFLAGS="--skills grasp,place,move,rotate,throw,catch,regrasp --test-fraction ${TEST4:-0.1}" bash bench/gpu/objects.sh | tail -9
   cp /tmp/objects4/objects/summary.md "$OUT/objects4_summary.md" ;;
 refine4)
   IFS='|' read -r -a stages <<< "${REFINE4:-rotate --passes 4|regrasp,catch}"
   last=$(( ${#stages[@]} - 1 ))
-  for o in bottle box hammer sword; do
+  for o in "${OBJS4[@]}"; do
     src=data/objects/$o
     for i in "${!stages[@]}"; do
       read -r skills flags <<< "${stages[$i]}"
@@ -70,7 +79,11 @@ refine4)
       [ -f "$dst/test/manifest.json" ] || break  # stopped by the limit: the next call resumes it (its searched batches kept)
       src=$dst
     done
-  done ;;
+  done
+  done4=()
+  for o in "${OBJS4[@]}"; do [ -f "data/objects_refined/$o/test/manifest.json" ] && done4+=("$o"); done
+  # the refined clips come back (a few MB an object) and travel to a later machine as .gpu/refined4
+  [ ${#done4[@]} -gt 0 ] && tar czf "$OUT/refined4.tgz" -C data/objects_refined "${done4[@]}" && ls -la "$OUT/refined4.tgz" ;;
 teachers4)
   G=--cuda-graph-update; [ -f /tmp/hot-gpu/graph_failed ] && G=--no-cuda-graph-update  # the gpu preset's default, off if the graph tests failed
   L=$(left)
