@@ -23,9 +23,9 @@
 #               '|'-separated stages "SKILLS [FLAGS]" run one after the other on each object (default "rotate --passes
 #               4|regrasp,catch": four passes brought the Rotate Open-Loop through the paper's rule, docs/experiments/
 #               rotate.md, session 34), a finished stage kept; REFINE4_FLAGS go to every stage. REFINED4=1 makes
-#               teachers4 train on them (set TAG=ref for runs of their own). The finished objects come back as
-#               $OUT/refined4.tgz; unpacked into .gpu/refined4 and carried, a later machine takes them instead of
-#               refining again. DEVICE=cpu PRESET=tiny WORLDS4=8: a CPU dry run
+#               teachers4 train on them (set TAG=ref for runs of their own). Each finished object's refined skills
+#               come back as $OUT/refined4_OBJ.tgz (bench/gpu/pack_clips.py); unpacked into .gpu/refined4 and carried,
+#               a later machine takes them instead of refining again. DEVICE=cpu PRESET=tiny WORLDS4=8: a CPU dry run
 # OBJECTS4: the objects of objects4, refine4 and teachers4 (default "bottle box hammer sword")
 # Returned: whatever each mode writes under $OUT (at most 8 files come back: teachers4 writes one .tgz a run).
 set -u
@@ -36,7 +36,7 @@ left() { echo $(( LIMIT - ($(date +%s) - t0) )); }
 O4=data/objects; [ "${REFINED4:-0}" != 0 ] && O4=data/objects_refined
 read -ra OBJS4 <<< "${OBJECTS4:-bottle box hammer sword}"
 OBJ4=$(printf "$O4/%s " "${OBJS4[@]}")
-for o in "${OBJS4[@]}"; do  # refined clips carried from an earlier call's refined4.tgz (bench/gpu/README.md)
+for o in "${OBJS4[@]}"; do  # refined clips carried from an earlier call's refined4_OBJ.tgz (bench/gpu/README.md)
   if [ -f ".gpu/refined4/$o/test/manifest.json" ] && [ ! -f "data/objects_refined/$o/test/manifest.json" ]; then
     mkdir -p data/objects_refined && cp -r ".gpu/refined4/$o" data/objects_refined/
   fi
@@ -80,10 +80,11 @@ refine4)
       src=$dst
     done
   done
-  done4=()
-  for o in "${OBJS4[@]}"; do [ -f "data/objects_refined/$o/test/manifest.json" ] && done4+=("$o"); done
-  # the refined clips come back (a few MB an object) and travel to a later machine as .gpu/refined4
-  [ ${#done4[@]} -gt 0 ] && tar czf "$OUT/refined4.tgz" -C data/objects_refined "${done4[@]}" && ls -la "$OUT/refined4.tgz" ;;
+  rskills=$(for st in "${stages[@]}"; do read -r sk _ <<< "$st"; echo "$sk"; done | paste -sd,)
+  for o in "${OBJS4[@]}"; do  # the refined skills' clips come back (MBs an object), to travel later as .gpu/refined4/OBJ
+    [ -f "data/objects_refined/$o/test/manifest.json" ] && [ ! -f "$OUT/refined4_$o.tgz" ] && \
+      python bench/gpu/pack_clips.py "data/objects_refined/$o" "$OUT/refined4_$o.tgz" --skills "$rskills"
+  done ;;
 teachers4)
   G=--cuda-graph-update; [ -f /tmp/hot-gpu/graph_failed ] && G=--no-cuda-graph-update  # the gpu preset's default, off if the graph tests failed
   L=$(left)
