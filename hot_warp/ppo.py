@@ -27,6 +27,7 @@ class HotPPO(PPO):
     _graph = None  # the captured minibatch step
     _graph_optimizer = None  # the optimizer it captured (a resume that re-fuses the optimizer captures again)
     _graph_warm = False  # the eager side-stream update before the capture has run
+    _graph_trainable = None  # which parameters took gradients when the graph was captured
 
     def update(self) -> dict[str, float]:
         if self.actor.is_recurrent or self.critic.is_recurrent or self.rnd or self.symmetry:
@@ -116,6 +117,7 @@ class HotPPO(PPO):
         st = self.storage
         total = st.num_envs * st.num_transitions_per_env
         mb = total // self.num_mini_batches
+        self._drop_stale_graph()
         graph = self._graph if self._graph_optimizer is self.optimizer else None
         if graph is None and not self._graph_warm:
             # the first update runs eagerly on a side stream: cuBLAS handles, autograd and Adam's state exist before
@@ -146,6 +148,18 @@ class HotPPO(PPO):
             std.copy_(norm._std)
             norm._std = std
         return out
+
+    def _drop_stale_graph(self) -> None:
+        """Forget the captured step if a parameter was frozen or unfrozen since its capture (the critic-only
+        iterations ending): its backward and Adam step leave out whatever was frozen then, so the next update warms
+        up eagerly and the one after captures again."""
+        if self._graph is not None and self._graph_trainable != self._trainable():
+            self._graph = None
+            self._graph_warm = False
+
+    def _trainable(self) -> tuple[bool, ...]:
+        """Whether each parameter of the actor and the critic takes gradients (``requires_grad``)."""
+        return tuple(p.requires_grad for m in (self.actor, self.critic) for p in m.parameters())
 
     def _sources(self) -> list[torch.Tensor]:
         """The flat rollout tensors one minibatch step reads: observations (by key), actions, values, advantages,
@@ -198,6 +212,7 @@ class HotPPO(PPO):
             raise
         self._graph = graph
         self._graph_optimizer = self.optimizer
+        self._graph_trainable = self._trainable()
 
     def _adapt_learning_rate(self, old_params, new_params) -> None:
         """rsl-rl's KL-adaptive schedule (a host sync per minibatch, as there: the rule branches on the KL)."""

@@ -201,6 +201,80 @@ def test_cuda_graphed_update_is_the_eager_update(data):
             assert a[key] == pytest.approx(b[key], rel=1e-4, abs=1e-6), key
 
 
+def test_graph_captured_while_frozen_is_dropped_at_the_unfreeze(data):
+    """A captured step leaves out the parameters frozen at its capture (the critic-only iterations): once the actor is
+    unfrozen, HotPPO forgets the graph and warms up again, so the actor trains (the CPU half: the decision; session 35's
+    GPU teachers kept a graph captured while frozen and never moved their actor)."""
+    from bench.train_throughput import build
+    from hot_warp.policy import make_runner, rsl_rl_config
+    from hot_warp.warmstart import freeze
+
+    env, vec, preset = build(data, "freemove", 8, "cpu", "tiny")
+    alg = make_runner(vec, rsl_rl_config(dict(preset, cuda_graph_update=True), 0), None, "cpu").alg
+    freeze(alg.actor, True)
+    alg._graph, alg._graph_warm, alg._graph_optimizer = object(), True, alg.optimizer  # as after a capture
+    alg._graph_trainable = alg._trainable()
+    alg._drop_stale_graph()
+    assert alg._graph is not None and alg._graph_warm  # nothing changed: the graph stays
+    freeze(alg.actor, False)
+    assert alg._trainable() != alg._graph_trainable
+    alg._drop_stale_graph()
+    assert alg._graph is None and not alg._graph_warm
+
+
+@pytest.mark.skipif(not __import__("torch").cuda.is_available(), reason="the graphed update needs CUDA")
+def test_cuda_graphed_update_trains_what_was_unfrozen(data):
+    """Graphed updates with the actor frozen for the first three (warm-up, capture, replay) and unfrozen for three more
+    leave the actor unchanged while frozen and then move the networks as the same eager sequence does."""
+    import copy
+
+    import torch
+
+    from bench.train_throughput import build
+    from hot_warp.policy import make_runner, rsl_rl_config
+    from hot_warp.warmstart import freeze
+
+    torch.set_float32_matmul_precision("highest")
+    env, vec, preset = build(data, "freemove", 64, "cuda", "tiny")
+    cfg = rsl_rl_config(dict(preset, num_mini_batches=2, num_learning_epochs=2, matmul_precision="highest", cuda_graph_update=True), 0)
+    alg = make_runner(vec, copy.deepcopy(cfg), None, "cuda").alg
+    obs = vec.get_observations()
+    storages = []
+    with torch.inference_mode():
+        for _ in range(6):
+            obs = _rollout(vec, alg, obs, cfg["num_steps_per_env"])
+            storages.append(copy.deepcopy(alg.storage))
+            alg.storage.clear()
+    start = copy.deepcopy({"actor": alg.actor.state_dict(), "critic": alg.critic.state_dict(), "opt": alg.optimizer.state_dict()})
+
+    def run(graph: bool):
+        alg.actor.load_state_dict(start["actor"])
+        alg.critic.load_state_dict(start["critic"])
+        alg.optimizer.load_state_dict(start["opt"])
+        alg.cuda_graph, alg._graph, alg._graph_warm = graph, None, False
+        freeze(alg.actor, True)
+        frozen_actor = None
+        for k, st in enumerate(storages):
+            if k == 3:
+                frozen_actor = [p.detach().clone() for p in alg.actor.parameters()]
+                freeze(alg.actor, False)
+            alg.storage = copy.deepcopy(st)
+            torch.manual_seed(11 + k)
+            alg.update()
+        return frozen_actor, [p.detach().clone() for p in list(alg.actor.parameters()) + list(alg.critic.parameters())]
+
+    eager_frozen, eager = run(False)
+    graphed_frozen, graphed = run(True)
+    assert alg._graph is not None, "the capture did not hold"
+    start_actor = [start["actor"][name] for name, _ in alg.actor.named_parameters()]
+    for a, b, c in zip(graphed_frozen, eager_frozen, start_actor):
+        assert torch.equal(a, c) and torch.equal(b, c)  # frozen: neither update moved the actor
+    moved = [not torch.equal(a, b) for a, b in zip(graphed[: len(start_actor)], start_actor)]
+    assert any(moved), "the unfrozen actor did not move"
+    for a, b in zip(graphed, eager):
+        assert torch.allclose(a, b, atol=1e-5, rtol=1e-4)
+
+
 @pytest.mark.skipif(not __import__("torch").cuda.is_available(), reason="the graphed update needs CUDA")
 def test_cuda_failed_capture_falls_back_to_a_working_eager_update(data, monkeypatch):
     """A capture that fails (here: a host sync inside the captured step) warns, and the eager update that follows runs
