@@ -550,13 +550,19 @@ def train(setup: Setup, opts: dict, args: argparse.Namespace, rank: int = 0, wor
             runner.save(os.path.join(run_dir, START_CHECKPOINT))  # the policy before any update: validation's baseline
 
     iters = args.max_iterations or (CPU_ITERATIONS if torch_device == "cpu" else 1000)
+    actor_before = [p.detach().clone() for p in runner.alg.actor.parameters()]
     t_train = time.time()
     done, signalled = train_iterations(runner, vec, iters, run_dir, args.max_minutes, fresh=fresh and rank == 0)
     wall = time.time() - t_train
     steps = done * preset["num_steps_per_env"] * env.num_envs * world
+    # how far the actor moved in this run: 0 after updates beyond the critic-only ones means it was never trained
+    moved = max((float((p.detach() - q).abs().max()) for p, q in zip(runner.alg.actor.parameters(), actor_before)), default=0.0)
     summary = {"iterations": runner.current_learning_iteration, "iterations_this_run": done, "wall_s": wall,
                "env_steps_per_s_incl_learning": steps / max(wall, 1e-9), "device": device_name(env),
-               "checkpoint": latest_checkpoint(run_dir), "ranks": world}
+               "checkpoint": latest_checkpoint(run_dir), "ranks": world, "actor_max_change": moved}
+    if moved == 0.0 and done > (0 if ckpt else int(preset.get("freeze_iterations", 0))) + 1:
+        print(f"[hot_warp.train] warning: {done} iterations left every actor parameter as it was: the policy did not "
+              "train", flush=True)
     if world > 1:
         # every rank must hold the same parameters after the all-reduced updates: record each rank's checksum
         local = float(sum(p.detach().double().sum().item() for p in runner.alg.actor.parameters()))

@@ -149,6 +149,31 @@ def test_distillation_time_budget_stops_saves_and_evaluates(run, data, tmp_path)
         main(["--teachers", run, "--data", data, "--max-minutes", "0"])
 
 
+def test_summary_records_how_far_the_actor_moved(run, data, tmp_path, monkeypatch, capsys):
+    """train_summary.json's actor_max_change is > 0 after a run that trains, and a run whose updates leave the actor
+    as it was (here: the optimizer's step skipped for the actor) says so (session 35's GPU teachers, whose stale graphed
+    update never moved the actor, would have shown 0)."""
+    from hot_warp.ppo import HotPPO
+    from hot_warp.train import main
+
+    with open(os.path.join(run, "train_summary.json")) as f:
+        assert json.loads(f.readline())["actor_max_change"] > 0.0
+
+    def critic_only(self, loss):
+        loss.backward()
+        for p in self.actor.parameters():
+            p.grad = None  # Adam skips parameters without a gradient
+        self.optimizer.step()
+
+    monkeypatch.setattr(HotPPO, "_step", critic_only)
+    runs = str(tmp_path / "runs")
+    assert main(["--data", data, "--skills", "freemove", "--preset", "tiny", "--device", "cpu", "--max-iterations", "3",
+                 "--runs", runs, "--run-name", "still", "--no-eval", "--save-interval", "10"]) == 0
+    with open(os.path.join(runs, "still", "train_summary.json")) as f:
+        assert json.loads(f.readline())["actor_max_change"] == 0.0
+    assert "left every actor parameter as it was" in capsys.readouterr().out
+
+
 def test_time_budget_stops_cleanly_and_checkpoints(data, tmp_path):
     import torch
 
