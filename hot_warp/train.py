@@ -631,7 +631,8 @@ def main(argv: list[str] | None = None) -> int:
     with open(os.path.join(setup.run_dir, "train_summary.json"), "a") as f:
         f.write(json.dumps(summary) + "\n")
     print(f"[hot_warp.train] {summary['iterations_this_run']} iterations in {summary['wall_s']:.0f}s "
-          f"({summary['env_steps_per_s_incl_learning']:.0f} env-steps/s incl. learning) -> {summary['checkpoint']}", flush=True)
+          f"({summary['env_steps_per_s_incl_learning']:.0f} env-steps/s incl. learning, actor moved by up to "
+          f"{summary['actor_max_change']:.3g}) -> {summary['checkpoint']}", flush=True)
     if signalled:
         if not args.no_eval or setup.validation_ds:
             skipped = "validation and evaluation" if setup.validation_ds else "evaluation"
