@@ -155,9 +155,9 @@ def test_graphed_update_reads_the_minibatches_rsl_rl_draws(data):
     assert not torch.equal(values, returns)  # distinct fields: a swapped layout would fail above
 
 
-@pytest.mark.skipif(not __import__("torch").cuda.is_available(), reason="the graphed update needs CUDA")
-def test_cuda_graphed_update_is_the_eager_update(data):
-    """HotPPO.cuda_graph: three updates (eager warm-up, capture + replay, replay) move the networks as three eager ones."""
+def _cuda_rollouts(data, rollouts: int):
+    """A tiny-preset HotPPO on 64 CUDA worlds with the graphed update on, ``rollouts`` stored rollouts of its start
+    policy, and the start's actor, critic and optimizer state (the CUDA graph tests replay updates from there)."""
     import copy
 
     import torch
@@ -168,22 +168,37 @@ def test_cuda_graphed_update_is_the_eager_update(data):
     torch.set_float32_matmul_precision("highest")
     env, vec, preset = build(data, "freemove", 64, "cuda", "tiny")
     cfg = rsl_rl_config(dict(preset, num_mini_batches=2, num_learning_epochs=2, matmul_precision="highest", cuda_graph_update=True), 0)
-    runner = make_runner(vec, copy.deepcopy(cfg), None, "cuda")
-    alg = runner.alg
+    alg = make_runner(vec, copy.deepcopy(cfg), None, "cuda").alg
     obs = vec.get_observations()
     storages = []
     with torch.inference_mode():
-        for _ in range(3):
+        for _ in range(rollouts):
             obs = _rollout(vec, alg, obs, cfg["num_steps_per_env"])
             storages.append(copy.deepcopy(alg.storage))
             alg.storage.clear()
     start = copy.deepcopy({"actor": alg.actor.state_dict(), "critic": alg.critic.state_dict(), "opt": alg.optimizer.state_dict()})
+    return alg, storages, start
+
+
+def _restart(alg, start, graph: bool) -> None:
+    """``alg`` back at ``start``, with the graphed update on or off and no graph captured."""
+    alg.actor.load_state_dict(start["actor"])
+    alg.critic.load_state_dict(start["critic"])
+    alg.optimizer.load_state_dict(start["opt"])
+    alg.cuda_graph, alg._graph, alg._graph_warm = graph, None, False
+
+
+@pytest.mark.skipif(not __import__("torch").cuda.is_available(), reason="the graphed update needs CUDA")
+def test_cuda_graphed_update_is_the_eager_update(data):
+    """HotPPO.cuda_graph: three updates (eager warm-up, capture + replay, replay) move the networks as three eager ones."""
+    import copy
+
+    import torch
+
+    alg, storages, start = _cuda_rollouts(data, 3)
 
     def run(graph: bool):
-        alg.actor.load_state_dict(start["actor"])
-        alg.critic.load_state_dict(start["critic"])
-        alg.optimizer.load_state_dict(start["opt"])
-        alg.cuda_graph, alg._graph, alg._graph_warm = graph, None, False
+        _restart(alg, start, graph)
         losses = []
         for k, st in enumerate(storages):
             alg.storage = copy.deepcopy(st)
@@ -230,28 +245,12 @@ def test_cuda_graphed_update_trains_what_was_unfrozen(data):
 
     import torch
 
-    from bench.train_throughput import build
-    from hot_warp.policy import make_runner, rsl_rl_config
     from hot_warp.warmstart import freeze
 
-    torch.set_float32_matmul_precision("highest")
-    env, vec, preset = build(data, "freemove", 64, "cuda", "tiny")
-    cfg = rsl_rl_config(dict(preset, num_mini_batches=2, num_learning_epochs=2, matmul_precision="highest", cuda_graph_update=True), 0)
-    alg = make_runner(vec, copy.deepcopy(cfg), None, "cuda").alg
-    obs = vec.get_observations()
-    storages = []
-    with torch.inference_mode():
-        for _ in range(6):
-            obs = _rollout(vec, alg, obs, cfg["num_steps_per_env"])
-            storages.append(copy.deepcopy(alg.storage))
-            alg.storage.clear()
-    start = copy.deepcopy({"actor": alg.actor.state_dict(), "critic": alg.critic.state_dict(), "opt": alg.optimizer.state_dict()})
+    alg, storages, start = _cuda_rollouts(data, 6)
 
     def run(graph: bool):
-        alg.actor.load_state_dict(start["actor"])
-        alg.critic.load_state_dict(start["critic"])
-        alg.optimizer.load_state_dict(start["opt"])
-        alg.cuda_graph, alg._graph, alg._graph_warm = graph, None, False
+        _restart(alg, start, graph)
         freeze(alg.actor, True)
         frozen_actor = None
         for k, st in enumerate(storages):
