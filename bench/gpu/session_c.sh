@@ -21,8 +21,9 @@
 #   refine4:    the four objects' clips with their finger commands refined in simulation (python -m hot_warp.refine;
 #               the other skills' clips copied): data/objects_refined/OBJ, an object already there kept. REFINE4:
 #               '|'-separated stages "SKILLS [FLAGS]" run one after the other on each object (default "rotate --passes
-#               4|regrasp,catch": four passes brought the Rotate Open-Loop through the paper's rule, docs/experiments/
-#               rotate.md, session 34), a finished stage kept; REFINE4_FLAGS go to every stage. REFINED4=1 makes
+#               2|rotate --passes 2 --seed 1|regrasp,catch": two runs of two passes, the second searching on top of the
+#               first's commands, brought the Rotate Open-Loop through the paper's rule and beat one run of four passes,
+#               docs/experiments/rotate.md, sessions 34-35), a finished stage kept; REFINE4_FLAGS go to every stage. REFINED4=1 makes
 #               teachers4 train on them (set TAG=ref for runs of their own). Each finished object's refined skills
 #               come back as $OUT/refined4_OBJ.tgz (bench/gpu/pack_clips.py); unpacked into .gpu/refined4 and carried,
 #               a later machine takes them instead of refining again. DEVICE=cpu PRESET=tiny WORLDS4=8: a CPU dry run
@@ -62,7 +63,7 @@ objects4)
     GFLAGS="--skills grasp,place,move,rotate,throw,catch,regrasp --test-fraction ${TEST4:-0.1}" bash bench/gpu/objects.sh | tail -9
   cp /tmp/objects4/objects/summary.md "$OUT/objects4_summary.md" ;;
 refine4)
-  IFS='|' read -r -a stages <<< "${REFINE4:-rotate --passes 4|regrasp,catch}"
+  IFS='|' read -r -a stages <<< "${REFINE4:-rotate --passes 2|rotate --passes 2 --seed 1|regrasp,catch}"
   last=$(( ${#stages[@]} - 1 ))
   for o in "${OBJS4[@]}"; do
     src=data/objects/$o
