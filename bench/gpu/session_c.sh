@@ -81,7 +81,7 @@ refine4)
       src=$dst
     done
   done
-  rskills=$(for st in "${stages[@]}"; do read -r sk _ <<< "$st"; echo "$sk"; done | paste -sd,)
+  rskills=$(for st in "${stages[@]}"; do read -r sk _ <<< "$st"; echo "${sk//,/$'\n'}"; done | awk '!seen[$0]++' | paste -sd,)
   for o in "${OBJS4[@]}"; do  # the refined skills' clips come back (MBs an object), to travel later as .gpu/refined4/OBJ
     [ -f "data/objects_refined/$o/test/manifest.json" ] && [ ! -f "$OUT/refined4_$o.tgz" ] && \
       python bench/gpu/pack_clips.py "data/objects_refined/$o" "$OUT/refined4_$o.tgz" --skills "$rskills"
