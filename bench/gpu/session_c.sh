@@ -104,5 +104,6 @@ teachers4)
   echo "session_c.sh: unknown mode $mode (graph, throughput, objects4, refine4, teachers4)"; exit 2 ;;
 esac
 done
+wait  # a background mode (GRAPH_BG=1) ends within the call's limit
 command -v nvidia-smi > /dev/null && nvidia-smi --query-gpu=memory.used --format=csv,noheader
 echo "== session_c done ($(( $(date +%s) - t0 ))s)"
