@@ -5,7 +5,7 @@
 # Usage: bash bench/gpu/session_c.sh graph|throughput|objects4|refine4|teachers4 [...]
 #   graph:      the graphed PPO update's CUDA tests (tests/test_train_throughput.py -k "cuda_graphed or cuda_failed");
 #               the gpu preset replays its update as a graph; if they fail, later teachers4 runs get
-#               --no-cuda-graph-update. Log: $OUT/cuda_graph_tests.txt; at most GRAPH_S seconds (300: on a cold kernel
+#               --no-cuda-graph-update. Log: $OUT/cuda_graph_tests.txt; at most GRAPH_S seconds (400: on a cold kernel
 #               cache 200 s was not enough for the first test). GRAPH_BG=1 runs them beside the modes that follow
 #   throughput: data/bottle Grasp clips (data.sh), then bench/train_throughput.py at TWORLDS (8192) for TVARIANTS
 #               (hot,hot_graph), merged with the committed records into $OUT/train_throughput.{json,md}
@@ -46,7 +46,7 @@ for mode in "$@"; do
 case "$mode" in
 graph)
   graph_tests() {
-    G_S=${GRAPH_S:-300}; timeout $(( $(left) < G_S ? $(left) : G_S )) python -m pytest -q -p no:cacheprovider \
+    G_S=${GRAPH_S:-400}; timeout $(( $(left) < G_S ? $(left) : G_S )) python -m pytest -q -p no:cacheprovider \
       tests/test_train_throughput.py -k "cuda_graphed or cuda_failed" > "$OUT/cuda_graph_tests.txt" 2>&1
     rc=$?
     [ $rc = 0 ] || touch /tmp/hot-gpu/graph_failed
