@@ -53,7 +53,7 @@ import torch
 from .assets.atomic import atomic_write_bytes, atomic_write_text
 from .config import EnvConfig
 from .evaluation import make_eval_env
-from .hop.clips import ClipDataset
+from .hop.clips import ARRAY_KEYS, ClipDataset
 from .progress import progress
 
 
@@ -304,7 +304,7 @@ class _BatchCache:
         if folder is None:
             return
         h = hashlib.sha256()
-        for k in ("finger_target", "finger_q", "obj_pos", "obj_quat", "wrist_pos", "wrist_quat", "clip_len", "skill_id"):
+        for k in ARRAY_KEYS:
             h.update(np.ascontiguousarray(getattr(ds, k)).tobytes())
         key = {"data": h.hexdigest(), "hand": env_cfg.hand, "object": env_cfg.obj, "device": str(env_cfg.device),
                "config": dataclasses.asdict(cfg), "skills": list(skills), "per_batch": per_batch}

@@ -16,7 +16,9 @@ import sys
 import tarfile
 import tempfile
 
+from hot_warp.cli import UserError
 from hot_warp.hop.clips import ClipDataset
+from hot_warp.runs import select_skills
 
 LIMIT = 16 * 2**20
 
@@ -33,15 +35,9 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for split in ("train", "test"):
             try:
-                ds = ClipDataset.load(os.path.join(a.data, split))
-            except (OSError, ValueError) as e:
+                select_skills(ClipDataset.load(os.path.join(a.data, split)), skills).save(os.path.join(tmp, name, split))
+            except (OSError, ValueError, UserError) as e:
                 raise SystemExit(f"error: {a.data}/{split}: {e}") from None
-            names = ds.manifest["skills"]
-            missing = [s for s in skills if s not in names]
-            if missing:
-                raise SystemExit(f"error: {a.data}/{split} has no {missing} clips (it has {names})")
-            keep = [i for i in range(len(ds.clip_start)) if names[ds.skill_id[i]] in skills]
-            ds.subset(keep).save(os.path.join(tmp, name, split))
         with tarfile.open(a.out + ".tmp", "w:gz") as tar:
             tar.add(os.path.join(tmp, name), arcname=name)
     os.replace(a.out + ".tmp", a.out)
