@@ -41,7 +41,7 @@ done
 if [ ${#DATAS[@]} -eq 1 ]; then
   LIST=$(IFS=,; echo "${SKILLS[*]}")
   # env, not prefix assignments: a prefix SKILLS=... would shadow the SKILLS array, which bash's set -u then reports unbound
-  env DATA="$DATA" SKILLS="$LIST" CLIPS="${CLIPS:-$(( 1112 * ${#SKILLS[@]} ))}" bash bench/gpu/data.sh
+  env DATA="${DATAS[0]}" SKILLS="$LIST" CLIPS="${CLIPS:-$(( 1112 * ${#SKILLS[@]} ))}" bash bench/gpu/data.sh
 else
   for d in "${DATAS[@]}"; do
     [ -f "$d/train/manifest.json" ] && [ -f "$d/test/manifest.json" ] || {
