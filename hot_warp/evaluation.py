@@ -427,25 +427,36 @@ def evaluate_config(env_cfg: EnvConfig, test_ds, seeds: int, num_envs: int, pert
     return report_dict(first, res, test_ds, seeds, checkpoint, perturb_scale, train_objects)
 
 
+class Validator:
+    """Rollouts of one run's checkpoints on validation clips (never the test split) under both protocols, its two envs
+    built once (the frame protocol's at ``perturb_scale``, the paper's): every call sees the same rollouts (clips, seeds,
+    perturbations: :func:`rollout_batches`), so the results of two checkpoints pair up. ``env_cfg``: the run's env."""
+
+    def __init__(self, env_cfg: EnvConfig, val_ds, seeds: int = 1, num_envs: int = 256, perturb_scale: float = 0.3):
+        cfg = copy.deepcopy(env_cfg)
+        jobs = max(min(num_envs, clip_count(val_ds) * seeds), len(cfg.world_pattern()))
+        self.paper_env = make_paper_env(cfg, val_ds, jobs)
+        self.env = make_eval_env(cfg, val_ds, jobs, perturb_scale)
+        self.seeds = seeds
+        self.clip_ids = list(range(self.env.ref.num_clips))
+
+    def rollouts(self, checkpoint: str, name: str = "checkpoint") -> dict:
+        """``checkpoint``'s deterministic policy on the clips: ``{"success_frames", "frames"}`` per rollout (frame
+        protocol) and ``"paper_success"`` per episode (the paper's), in one order for every checkpoint."""
+        policy = load_policy(checkpoint, self.env)[0]
+        frame = [r for rs in rollout(self.env, self.clip_ids, self.seeds, policy, desc=f"validation {name}").values() for r in rs]
+        paper = [r for rs in paper_rollout(self.paper_env, self.clip_ids, self.seeds, policy, desc=f"validation {name}").values()
+                 for r in rs]
+        return {"success_frames": [r["success_frames"] for r in frame], "frames": [r["frames"] for r in frame],
+                "paper_success": [bool(r["success"]) for r in paper]}
+
+
 def validation_rollouts(checkpoints: dict[str, str], val_ds, seeds: int = 1, device: str | None = None, num_envs: int = 256,
                         perturb_scale: float = 0.3) -> dict[str, dict]:
-    """Each checkpoint's rollouts on ``val_ds`` (validation clips, never the test split) under both protocols:
-    ``{name: {"success_frames", "frames", "paper_success"}}``, per rollout (frame protocol) and per episode (paper's), in
-    one order for every checkpoint. The checkpoints are of one run (its env, the first's config.json); each sees the
-    same rollouts (clips, seeds, perturbations: :func:`rollout_batches`), so the lists pair up."""
-    env_cfg = run_config(next(iter(checkpoints.values())), device)
-    jobs = max(min(num_envs, clip_count(val_ds) * seeds), len(env_cfg.world_pattern()))
-    paper_env = make_paper_env(env_cfg, val_ds, jobs)
-    env = make_eval_env(env_cfg, val_ds, jobs, perturb_scale)
-    clip_ids = list(range(env.ref.num_clips))
-    out = {}
-    for name, checkpoint in checkpoints.items():
-        policy = load_policy(checkpoint, env)[0]
-        frame = [r for rs in rollout(env, clip_ids, seeds, policy, desc=f"validation {name}").values() for r in rs]
-        paper = [r for rs in paper_rollout(paper_env, clip_ids, seeds, policy, desc=f"validation {name}").values() for r in rs]
-        out[name] = {"success_frames": [r["success_frames"] for r in frame], "frames": [r["frames"] for r in frame],
-                     "paper_success": [bool(r["success"]) for r in paper]}
-    return out
+    """Each checkpoint's :meth:`Validator.rollouts` on ``val_ds``: ``{name: {"success_frames", "frames",
+    "paper_success"}}``. The checkpoints are of one run (its env, the first's config.json)."""
+    validator = Validator(run_config(next(iter(checkpoints.values())), device), val_ds, seeds, num_envs, perturb_scale)
+    return {name: validator.rollouts(checkpoint, name) for name, checkpoint in checkpoints.items()}
 
 
 def paired_gain(new: dict, old: dict) -> dict:

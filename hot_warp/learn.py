@@ -196,7 +196,8 @@ def learn(runner, num_learning_iterations: int, clock=None) -> None:
 
     The algorithm (``runner.alg``: PPO, hot_warp's anchored PPO or the teacher-student PPO) is driven exactly as
     ``OnPolicyRunner.learn`` drives it; checkpoints go to ``model_<it>.pt`` every ``save_interval`` iterations and
-    at the end. ``clock`` (a :class:`StageClock`) times the stages; None: no timing.
+    at the end; then the runner's ``on_iteration`` (if set: a callable of the iteration, e.g. hot_warp.train's
+    periodic validation) runs. ``clock`` (a :class:`StageClock`) times the stages; None: no timing.
     """
     clock = clock or NullClock()
     env, alg, logger, cfg = runner.env, runner.alg, runner.logger, runner.cfg
@@ -251,6 +252,9 @@ def learn(runner, num_learning_iterations: int, clock=None) -> None:
             runner.save(os.path.join(logger.log_dir, f"model_{it}.pt"))
             clock.mark("checkpoint")
         clock.stop()
+        hook = getattr(runner, "on_iteration", None)
+        if hook is not None:  # outside the iteration's stages
+            hook(it)
     bar.close()
     if writer:
         runner.save(os.path.join(logger.log_dir, f"model_{runner.current_learning_iteration}.pt"))

@@ -55,11 +55,13 @@ PRESETS = {
     # rate. With --no-residual-to-reference the actor is warm-started from Open-Loop instead (hot_warp/warmstart.py,
     # `warm_start` DAgger rollouts); Adam at 1e-4 or more undoes a warm start within a few updates (docs/design.md).
     # The minibatch step replays as a CUDA graph (hot_warp.ppo.HotPPO; equal to the eager update, half its time:
-    # docs/experiments/training-throughput.md); a capture that fails falls back to the eager update.
+    # docs/experiments/training-throughput.md); a capture that fails falls back to the eager update. 12 training clips
+    # of each skill are held out and the policy is checked on them against its start every 50 iterations (best.pt: the
+    # run's result, hot_warp/train.py RunValidation; docs/experiments/gpu-teachers.md).
     "gpu": {"num_envs": 8192, "num_steps_per_env": 16, "num_mini_batches": 4, "num_learning_epochs": 5,
             "learning_rate": 2e-5, "hidden_dims": [1024, 512, 512], "value_loss_coef": 5.0, "residual_to_reference": True,
             "warm_start": 8, "warm_start_updates": 1500, "freeze_iterations": 20, "cuda_graph_update": True,
-            "env": {**_TRAIN_ENV, **_SMALL_WRIST}},
+            "validation_clips": 12, "validate_every": 50, "env": {**_TRAIN_ENV, **_SMALL_WRIST}},
     # A 2-core CPU in minutes: the same recipe, smaller (its warm start, 16k labelled states, is far too small for
     # Move: docs/experiments/policy-init.md; the residual start is Open-Loop itself), anchored to Open-Loop (weight 1,
     # decay 0.99 per update): without it 55 PPO updates on a critic still learning end below the start. 60 CPU
@@ -202,6 +204,9 @@ class HotRunner(OnPolicyRunner):
 
     clock = None
     """A :class:`hot_warp.learn.StageClock` timing the iterations (bench/train_throughput.py), or None."""
+    on_iteration = None
+    """Called with the iteration's number after each finished iteration of the hot loop (hot_warp.train's periodic
+    validation), or None."""
 
     def _configure_multi_gpu(self) -> None:
         # rsl-rl's path assumes NCCL on cuda:<local_rank>; a process group that hot_warp.train already set up

@@ -18,11 +18,14 @@ checkpoints (written atomically; ``--resume`` continues the same curves from the
 scalars (every reward term, tracking errors, success, curriculum stage, sampling entropy) and, at the end,
 ``eval.json`` / ``eval.md`` on the test split.
 
-A preset with ``validation_clips`` (the ``cpu`` preset's 12, ``--validation-clips``) holds that many clips of each
-skill out of the train split (never the test split's) and keeps the trained policy only if, on them, it beats its start
-by frame SR beyond the noise (:data:`VALIDATION_MARGIN_SE` standard errors of the paired per-rollout difference) and is
-not below it by the paper's per-episode SR; otherwise the run's result, evaluated on the test split, is its start
-(``start.pt``, the policy before any update), and the output says so (``validation.json``).
+A preset with ``validation_clips`` (the ``cpu`` and ``gpu`` presets' 12, ``--validation-clips``) holds that many clips
+of each skill out of the train split (never the test split's) and keeps a trained policy only if, on them, it beats its
+start by frame SR beyond the noise (:data:`VALIDATION_MARGIN_SE` standard errors of the paired per-rollout difference)
+and is not below it by the paper's per-episode SR; otherwise the run's result, evaluated on the test split, is its start
+(``start.pt``, the policy before any update), and the output says so (``validation.json``). With ``validate_every``
+(the ``gpu`` preset's 50, ``--validate-every``) the policy is also checked every that many iterations
+(``validation_curve.jsonl``, TensorBoard ``Validation/*``), and the run's result is the passing check with the
+highest paper SR (``best.pt``, named in ``best.json``; :class:`RunValidation`): a run stopped by SIGTERM has one too.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ import copy
 import dataclasses
 import json
 import os
+import shutil
 import sys
 import time
 
@@ -43,7 +47,7 @@ from .assets.atomic import atomic_write_text
 from .cli import ArgumentParser, UserError, key_value, one_line, run_cli
 from .config import EnvConfig, RewardConfig, SkillOverride, SolverConfig, from_dict, to_dict
 from .env import TrackingEnv
-from .evaluation import evaluate_checkpoint, paired_gain, validation_rollouts, write_report
+from .evaluation import Validator, evaluate_checkpoint, paired_gain, write_report
 from .hop.clips import ClipDataset
 from .hop.skills import SKILL_TABLE
 from .kernels.observations import OBS_MODES
@@ -84,17 +88,21 @@ from .sampling import NO_AUGMENTATION, CurriculumConfig, SamplingConfig, clip_bu
 from .vecenv import HotVecEnv
 
 PRESET_FLAGS = ("warm_start", "freeze_iterations", "warm_start_updates", "anchor_weight", "anchor_decay", "learning_rate", "loop",
-                "cuda_graph_update", "validation_clips")
+                "cuda_graph_update", "validation_clips", "validate_every")
 """Flags that, given, replace the preset's key of the same name."""
-RUNTIME_FLAGS = ("loop", "cuda_graph_update")
-"""Preset flags that change how an iteration runs, not what it learns: given with ``--resume`` they replace the run's
-(the graphed update equals the eager one: tests/test_train_throughput.py); any other preset flag given with
-``--resume`` must be the run's."""
+RUNTIME_FLAGS = ("loop", "cuda_graph_update", "validate_every")
+"""Preset flags that change how an iteration runs or is watched, not what it learns: given with ``--resume`` they
+replace the run's (the graphed update equals the eager one: tests/test_train_throughput.py); any other preset flag
+given with ``--resume`` must be the run's."""
 START_CHECKPOINT = "start.pt"
 """A run's policy before its first update (written when its preset validates, ``validation_clips``)."""
 CPU_ITERATIONS = 35
 """PPO iterations of a CPU run without ``--max-iterations``: ``make train`` with its validation and evaluation in under
 3 minutes on 2 cores (60 until the validation came; docs/experiments/readme-command.md)."""
+BEST_CHECKPOINT = "best.pt"
+"""A validating run's result so far (a copy of the checkpoint :class:`RunValidation` chose; ``best.json`` names it)."""
+VALIDATION_CURVE = "validation_curve.jsonl"
+"""A validating run's checks, one JSON line each (:meth:`RunValidation.check`)."""
 VALIDATION_MARGIN_SE = 2.0
 """The validation keeps the final policy only where its frame SR gain over its start is at least this many standard
 errors of the paired per-rollout difference (12 rollouts: a gain within the noise is no evidence of learning)."""
@@ -219,6 +227,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         "kept only if better on them by frame SR (by 2 standard errors) and not worse by the paper's SR, "
                         "else the run's result is its start (start.pt); 0 = off (default: the preset's: " + ", ".join(
                             f"{n} {pr.get('validation_clips', 0)}" for n, pr in PRESETS.items()) + ")")
+    p.add_argument("--validate-every", type=int, default=None,
+                   help="with validation clips, check the policy on them every N iterations (validation_curve.jsonl, "
+                        "TensorBoard Validation/*; best.pt: the run's result so far); 0 = only the final policy (default: "
+                        "the preset's: " + ", ".join(f"{n} {pr.get('validate_every', 0)}" for n, pr in PRESETS.items()) + ")")
     p.add_argument("--distributed", action="store_true",
                    help="multi-process training under torchrun: one env shard per rank, gradients all-reduced (NCCL/gloo)")
     p.add_argument("--run-name", default=None, help="run folder name (default: {task}__{hand}__{object}__{seed}__{time})")
@@ -440,6 +452,8 @@ class Setup:
     """The run's config.json on a resume."""
     validation_ds: list[ClipDataset] | None = None
     """Each dataset's validation clips (the preset's ``validation_clips``, held out of ``train_ds``), or None."""
+    validation: RunValidation | None = None
+    """The run's checks on ``validation_ds`` (set by :func:`train` on the process that writes the run), or None."""
 
 
 def new_setup(args: argparse.Namespace, world: int = 1) -> Setup:
@@ -548,18 +562,22 @@ def train(setup: Setup, opts: dict, args: argparse.Namespace, rank: int = 0, wor
         start_policy(runner, vec, env, preset, seed + rank, run_dir if rank == 0 else None)
         if setup.validation_ds and rank == 0:
             runner.save(os.path.join(run_dir, START_CHECKPOINT))  # the policy before any update: validation's baseline
+    if setup.validation_ds and rank == 0:
+        setup.validation = RunValidation(setup, runner, int(preset.get("validate_every", 0)))
+        runner.on_iteration = setup.validation
 
     iters = args.max_iterations or (CPU_ITERATIONS if torch_device == "cpu" else 1000)
     actor_before = [p.detach().clone() for p in runner.alg.actor.parameters()]
     t_train = time.time()
     done, signalled = train_iterations(runner, vec, iters, run_dir, args.max_minutes, fresh=fresh and rank == 0)
-    wall = time.time() - t_train
+    checks = setup.validation.seconds if setup.validation else 0.0  # the periodic validation's, apart
+    wall = time.time() - t_train - checks
     steps = done * preset["num_steps_per_env"] * env.num_envs * world
     # how far the actor moved in this run: 0 after updates beyond the critic-only ones means it was never trained
     moved = max((float((p.detach() - q).abs().max()) for p, q in zip(runner.alg.actor.parameters(), actor_before)), default=0.0)
     summary = {"iterations": runner.current_learning_iteration, "iterations_this_run": done, "wall_s": wall,
                "env_steps_per_s_incl_learning": steps / max(wall, 1e-9), "device": device_name(env),
-               "checkpoint": latest_checkpoint(run_dir), "ranks": world, "actor_max_change": moved}
+               "checkpoint": latest_checkpoint(run_dir), "ranks": world, "actor_max_change": moved, "validation_s": checks}
     if moved == 0.0 and done > (0 if ckpt else int(preset.get("freeze_iterations", 0))) + 1:
         print(f"[hot_warp.train] warning: {done} iterations left every actor parameter as it was: the policy did not "
               "train", flush=True)
@@ -575,32 +593,120 @@ def train(setup: Setup, opts: dict, args: argparse.Namespace, rank: int = 0, wor
     return dict(summary, signalled=signalled)
 
 
-def validated_checkpoint(setup: Setup, final: str, device: str | None = None) -> str:
-    """The run's result: ``final`` if, on the validation clips (``setup.validation_ds``, 1 seed), its frame SR beats the
-    run's start (``start.pt``) by at least :data:`VALIDATION_MARGIN_SE` standard errors of the paired per-rollout
-    difference and its paper SR is not below the start's; else the start. Writes ``validation.json`` and prints the
-    comparison and the choice."""
-    start = os.path.join(setup.run_dir, START_CHECKPOINT)
-    if not os.path.exists(start):
-        print(f"[hot_warp.train] {start} missing: the final policy is kept without validation", flush=True)
+class RunValidation:
+    """A validating run's checks (``setup.validation_ds``, the clips its preset's ``validation_clips`` held out of
+    training; 1 seed, both protocols, the envs built at the first check): each checkpoint checked is rolled out beside
+    the run's start (``start.pt``) on the same rollouts, and passes where its frame SR beats the start's by at least
+    :data:`VALIDATION_MARGIN_SE` standard errors of the paired per-rollout difference and its paper SR is not below the
+    start's. Each check appends a line to ``validation_curve.jsonl`` and TensorBoard's ``Validation/*``; ``best.pt``
+    (``best.json``) is the run's result so far: the passing checkpoint with the highest paper SR, then frame SR, else
+    the start. Every ``every`` iterations of the hot loop (the preset's ``validate_every``; 0: only the final
+    checkpoint) it checks the newest policy as ``model_<it>.pt``."""
+
+    def __init__(self, setup: Setup, runner=None, every: int = 0):
+        self.setup, self.runner, self.every = setup, runner, int(every)
+        self.start = os.path.join(setup.run_dir, START_CHECKPOINT)
+        self.validator = None
+        self.start_runs = None
+        self.checked: dict[str, dict] = {}
+        """This process's checks by checkpoint path."""
+        self.seconds = 0.0
+        """Wall time of this process's checks [s] (not counted in a run's env-steps/s)."""
+
+    def __call__(self, it: int) -> None:
+        if self.every <= 0 or it <= 0 or it % self.every:
+            return
+        if not os.path.exists(self.start):  # e.g. a packed run resumed elsewhere without it
+            print(f"[hot_warp.train] {self.start} missing: no periodic validation", flush=True)
+            self.every = 0
+            return
+        checkpoint = os.path.join(self.setup.run_dir, f"model_{it}.pt")
+        if not os.path.exists(checkpoint):
+            self.runner.save(checkpoint)
+        self.check(checkpoint, it)
+
+    def _path(self, name: str) -> str:
+        return os.path.join(self.setup.run_dir, name)
+
+    def best(self) -> dict | None:
+        """The chosen checkpoint's check (``best.json``), or None before the first check."""
+        path = self._path("best.json")
+        if not os.path.exists(path):
+            return None
+        with open(path) as f:
+            return json.load(f)
+
+    def check(self, checkpoint: str, it: int) -> dict:
+        """Roll ``checkpoint`` (iteration ``it``) out beside the start; record and return the check (with ``runs``, the
+        paired rollouts, and ``cmp``, :func:`~hot_warp.evaluation.paired_gain`'s comparison)."""
+        t0 = time.time()
+        if self.validator is None:
+            val = self.setup.validation_ds
+            self.validator = Validator(self.setup.env_cfg, val if len(val) > 1 else val[0])
+            self.start_runs = self.validator.rollouts(self.start, "start")
+        runs = self.validator.rollouts(checkpoint, f"iteration {it}")
+        cmp = paired_gain(runs, self.start_runs)
+        better = cmp["gain"] > 0.0 and cmp["gain"] >= VALIDATION_MARGIN_SE * cmp["gain_se"]
+        paper_ok = cmp["new"]["paper_sr"] >= cmp["old"]["paper_sr"]
+        entry = {"iteration": it, "checkpoint": checkpoint, "frame_sr": cmp["new"]["frame_sr"], "paper_sr": cmp["new"]["paper_sr"],
+                 "start_frame_sr": cmp["old"]["frame_sr"], "start_paper_sr": cmp["old"]["paper_sr"], "gain": cmp["gain"],
+                 "gain_se": cmp["gain_se"], "rollouts": cmp["rollouts"], "better": better, "paper_ok": paper_ok,
+                 "passes": better and paper_ok}
+        with open(self._path(VALIDATION_CURVE), "a") as f:
+            f.write(json.dumps(entry) + "\n")
+        writer = getattr(getattr(self.runner, "logger", None), "writer", None)
+        if writer is not None:
+            for key in ("frame_sr", "paper_sr", "gain"):
+                writer.add_scalar(f"Validation/{key}", entry[key], it)
+        best = self.best()
+
+        def rank(e: dict) -> tuple:
+            return (e["paper_sr"], e["frame_sr"])
+
+        if best is None or (entry["passes"] and (best["checkpoint"] == self.start or rank(entry) > rank(best))):
+            chosen = entry if entry["passes"] else {**entry, "iteration": "start", "checkpoint": self.start,
+                                                     "frame_sr": entry["start_frame_sr"], "paper_sr": entry["start_paper_sr"]}
+            tmp = self._path(BEST_CHECKPOINT + ".tmp")
+            shutil.copyfile(chosen["checkpoint"], tmp)
+            os.replace(tmp, self._path(BEST_CHECKPOINT))
+            atomic_write_text(self._path("best.json"), json.dumps(chosen, indent=1))
+            best = chosen
+        print(f"[hot_warp.train] validation at iteration {it} on {cmp['rollouts']} held-out training clips: "
+              f"{100 * entry['frame_sr']:.1f}% frame SR / {100 * entry['paper_sr']:.1f}% paper SR, the start "
+              f"{100 * entry['start_frame_sr']:.1f}% / {100 * entry['start_paper_sr']:.1f}% (frame gain {100 * cmp['gain']:+.1f} ± "
+              f"{100 * cmp['gain_se']:.1f} points); result so far: "
+              f"{'the start' if best['checkpoint'] == self.start else 'iteration ' + str(best['iteration'])}", flush=True)
+        self.checked[checkpoint] = dict(entry, runs=runs, cmp=cmp)
+        self.seconds += time.time() - t0
+        return self.checked[checkpoint]
+
+
+def validated_checkpoint(setup: Setup, final: str, validation: RunValidation | None = None) -> str:
+    """The run's result: the final policy (``final``) checked (:meth:`RunValidation.check`, unless the periodic checks
+    already did), then the checkpoint :class:`RunValidation` chose over every check of the run: the passing one with the
+    highest paper SR, else the start. Writes ``validation.json`` (the final policy against the start, and the choice)
+    and prints the comparison and the choice."""
+    validation = validation or RunValidation(setup)
+    if not os.path.exists(validation.start):
+        print(f"[hot_warp.train] {validation.start} missing: the final policy is kept without validation", flush=True)
         return final
-    val = setup.validation_ds
-    runs = validation_rollouts({"final": final, "start": start}, val if len(val) > 1 else val[0], device=device)
-    cmp = paired_gain(runs["final"], runs["start"])
-    better = cmp["gain"] > 0.0 and cmp["gain"] >= VALIDATION_MARGIN_SE * cmp["gain_se"]
-    paper_ok = cmp["new"]["paper_sr"] >= cmp["old"]["paper_sr"]
-    kept = final if better and paper_ok else start
-    clips = sum(len(ds.clip_start) for ds in val)
+    it = int(os.path.basename(final)[len("model_"):-len(".pt")]) if os.path.basename(final).startswith("model_") else -1
+    check = validation.checked.get(final) or validation.check(final, it)
+    best = validation.best()
+    kept = best["checkpoint"] if os.path.exists(best["checkpoint"]) else os.path.join(setup.run_dir, BEST_CHECKPOINT)
+    cmp, clips = check["cmp"], sum(len(ds.clip_start) for ds in setup.validation_ds)
     atomic_write_text(os.path.join(setup.run_dir, "validation.json"), json.dumps(
-        {"clips": clips, "seeds": 1, "checkpoints": {"final": final, "start": start}, "margin_se": VALIDATION_MARGIN_SE,
-         **cmp, "rollouts_detail": runs, "kept": kept}, indent=1))
+        {"clips": clips, "seeds": 1, "checkpoints": {"final": final, "start": validation.start}, "margin_se": VALIDATION_MARGIN_SE,
+         **cmp, "rollouts_detail": {"final": check["runs"], "start": validation.start_runs}, "kept": kept,
+         "kept_iteration": best["iteration"]}, indent=1))
     new, old = cmp["new"], cmp["old"]
+    why = ("" if check["passes"] else (f"; the final policy's frame gain is under {VALIDATION_MARGIN_SE:g} standard errors" if not check["better"]
+                                      else "; the final policy passes fewer episodes by the paper's rule"))
     print(f"[hot_warp.train] validation on {clips} held-out training clips: the final policy {100 * new['frame_sr']:.1f}% frame SR / "
           f"{100 * new['paper_sr']:.1f}% paper SR, its start {100 * old['frame_sr']:.1f}% / {100 * old['paper_sr']:.1f}% (frame gain "
-          f"{100 * cmp['gain']:+.1f} ± {100 * cmp['gain_se']:.1f} points): " + (
-              "the final policy is kept" if kept == final else
-              (f"the frame gain is under {VALIDATION_MARGIN_SE:g} standard errors" if not better else
-               "it passes fewer episodes by the paper's rule") + f", so the run's result is its start ({START_CHECKPOINT})"), flush=True)
+          f"{100 * cmp['gain']:+.1f} ± {100 * cmp['gain_se']:.1f} points){why}: the run's result is " + (
+              f"its start ({START_CHECKPOINT})" if best["checkpoint"] == validation.start else
+              "the final policy" if best["checkpoint"] == final else f"iteration {best['iteration']} ({os.path.basename(kept)})"), flush=True)
     return kept
 
 
@@ -640,7 +746,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     checkpoint = summary["checkpoint"]
     if setup.validation_ds:  # the run's result: the final policy if it beats its start beyond the noise, else the start
-        checkpoint = validated_checkpoint(setup, checkpoint, setup.env_cfg.device)
+        checkpoint = validated_checkpoint(setup, checkpoint, setup.validation)
     if args.no_eval:
         return 0
     if test_ds is None:

@@ -613,18 +613,76 @@ def test_validation_keeps_the_final_policy_only_if_better_than_its_start(data, t
     with open(ck["start"], "rb") as f:
         assert f.read() == start_bytes
 
-    def rollouts(final_frames):  # 4 paired rollouts of 100 frames, the start succeeding on 50 of each
-        def fake(checkpoints, *args, **kwargs):
-            start = {"success_frames": [50] * 4, "frames": [100] * 4, "paper_success": [False] * 4}
-            return {"final": dict(start, success_frames=final_frames), "start": start}
-        return fake
-
     for name, final_frames, kept in (("better", [60, 58, 61, 55], "model_0.pt"), ("noise", [60, 40, 60, 45], "start.pt"),
                                      ("worse", [40, 42, 39, 45], "start.pt")):
-        monkeypatch.setattr(train_cli, "validation_rollouts", rollouts(final_frames))
+        monkeypatch.setattr(train_cli, "Validator", fake_validator({"model_0.pt": final_frames}))
         assert train_cli.main(common + ["--run-name", name]) == 0
         with open(os.path.join(runs, name, "eval.json")) as f:
             assert json.load(f)["checkpoint"] == os.path.join(runs, name, kept), name
+
+
+def fake_validator(frames_of: dict, paper_of: dict | None = None):
+    """A stand-in for :class:`hot_warp.evaluation.Validator`: 4 paired rollouts of 100 frames, the start succeeding
+    on 50 of each and passing no episode; a checkpoint named in ``frames_of`` (by file name) succeeds on those frames
+    and passes the episodes of ``paper_of`` (default: none); any other is the start."""
+    start = {"success_frames": [50] * 4, "frames": [100] * 4, "paper_success": [False] * 4}
+
+    class Fake:
+        def __init__(self, *args, **kwargs):
+            pass
+
+        def rollouts(self, checkpoint, name="checkpoint"):
+            base = os.path.basename(checkpoint)
+            if base not in frames_of:
+                return dict(start)
+            return dict(start, success_frames=list(frames_of[base]), paper_success=list((paper_of or {}).get(base, [False] * 4)))
+
+    return Fake
+
+
+def test_periodic_validation_records_a_curve_and_keeps_the_best_check(data, tmp_path, monkeypatch):
+    """--validate-every N checks the policy every N iterations on the held-out clips (validation_curve.jsonl, one line
+    a check, the final checkpoint not twice) and the run's result is the passing check with the highest paper SR
+    (best.pt, best.json), evaluated on the test split; a check within the noise never replaces the start."""
+    import hot_warp.train as train_cli
+
+    runs = str(tmp_path)
+    common = ["--data", data, "--skills", "freemove", "--preset", "tiny", "--device", "cpu", "--max-iterations", "4",
+              "--runs", runs, "--eval-seeds", "1", "--validation-clips", "1", "--validate-every", "1"]
+    # the real checks: iterations 1, 2, 3 (the final), each beside the start on the one held-out clip
+    assert train_cli.main(common + ["--run-name", "real"]) == 0
+    run = os.path.join(runs, "real")
+    with open(os.path.join(run, "validation_curve.jsonl")) as f:
+        curve = [json.loads(line) for line in f]
+    assert [e["iteration"] for e in curve] == [1, 2, 3]
+    assert all(e["rollouts"] == 1 and not e["passes"] for e in curve)  # one rollout is no evidence
+    assert all(e["start_frame_sr"] == curve[0]["start_frame_sr"] for e in curve)  # the same start rollouts every time
+    with open(os.path.join(run, "best.json")) as f:
+        assert json.load(f)["checkpoint"] == os.path.join(run, "start.pt")
+    with open(os.path.join(run, "best.pt"), "rb") as f, open(os.path.join(run, "start.pt"), "rb") as g:
+        assert f.read() == g.read()
+    with open(os.path.join(run, "eval.json")) as f:
+        assert json.load(f)["checkpoint"] == os.path.join(run, "start.pt")
+
+    # iteration 1 passes, iteration 2 passes with more episodes, the final one is better by frames but not by episodes
+    frames = {"model_1.pt": [60, 58, 61, 55], "model_2.pt": [56, 57, 55, 58], "model_3.pt": [70, 72, 69, 71]}
+    paper = {"model_1.pt": [True, False, False, False], "model_2.pt": [True, True, False, False]}
+    monkeypatch.setattr(train_cli, "Validator", fake_validator(frames, paper))
+    assert train_cli.main(common + ["--run-name", "fake"]) == 0
+    run = os.path.join(runs, "fake")
+    with open(os.path.join(run, "validation_curve.jsonl")) as f:
+        curve = [json.loads(line) for line in f]
+    assert [(e["iteration"], e["passes"]) for e in curve] == [(1, True), (2, True), (3, True)]
+    with open(os.path.join(run, "best.json")) as f:
+        best = json.load(f)
+    assert best["iteration"] == 2 and best["paper_sr"] == 0.5
+    with open(os.path.join(run, "best.pt"), "rb") as f, open(os.path.join(run, "model_2.pt"), "rb") as g:
+        assert f.read() == g.read()
+    with open(os.path.join(run, "eval.json")) as f:
+        assert json.load(f)["checkpoint"] == os.path.join(run, "model_2.pt")
+    with open(os.path.join(run, "validation.json")) as f:
+        v = json.load(f)
+    assert v["kept_iteration"] == 2 and v["checkpoints"]["final"].endswith("model_3.pt")
 
 
 @pytest.mark.parametrize(("field", "value"), [("finger_residual", 0.5), ("wrist_around_reference", True)])

@@ -28,7 +28,8 @@
 #               come back as $OUT/refined4_OBJ.tgz (bench/gpu/pack_clips.py); unpacked into .gpu/refined4 and carried,
 #               a later machine takes them instead of refining again. DEVICE=cpu PRESET=tiny WORLDS4=8: a CPU dry run
 # OBJECTS4: the objects of objects4, refine4 and teachers4 (default "bottle box hammer sword")
-# Returned: whatever each mode writes under $OUT (at most 8 files come back: teachers4 writes one .tgz a run).
+# Returned: whatever each mode writes under $OUT (at most 8 files come back: teachers4 writes one .tgz a run and a
+# second, _val.tgz, for a validating one: the gpu preset's runs).
 set -u
 export PYTHONUNBUFFERED=1
 t0=$(date +%s)

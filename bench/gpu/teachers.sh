@@ -3,8 +3,12 @@
 # the same datasets), then each evaluated against Open-Loop, and each returned as one gzipped tarball
 # $PACK/teacher_NAME.tgz (PACK defaults to $OUT; NAME = SKILL[_TAG][_ARM]; eval tables, train summary, config, events,
 # log, the newest checkpoint without optimizer state: ~9.7 MB, so six fit the device tool's 64 MiB: with more runs,
-# PACK=/tmp/packs and copy six to $OUT, the rest in the next call). A second call on the warm machine resumes every run left in runs/
-# (optimizer state included), or one carried in .gpu/resume/<SKILL>_teacher[...]/.
+# PACK=/tmp/packs and copy six to $OUT, the rest in the next call). A validating run (the gpu preset holds 12 clips of
+# each skill out and checks the policy on them every 50 iterations: hot_warp.train RunValidation) is evaluated at its
+# best.pt, the run's result so far, and also returns $PACK/teacher_NAME_val.tgz (start.pt and best.pt as actors, ~5 MB
+# each, best.json, validation_curve.jsonl): the device tool brings back 8 files, so at most four runs a call.
+# A second call on the warm machine resumes every run left in runs/ (optimizer state included), or one carried in
+# .gpu/resume/<SKILL>_teacher[...]/ (both tarballs unpacked there).
 # Usage: [DATA="D1 [D2 ...]"] [TAG=name] [CALL_LIMIT=575] [EVAL_S=130 (0: no eval, the runs go on training)] [DEVICE=cuda]
 #        [PRESET=gpu] [CLIPS=1112·n] [PACK=$OUT] [ARM_<arm>="flags"] bash bench/gpu/teachers.sh MINUTES RUN [RUN ...] [-- FLAGS]
 # RUN is SKILL or SKILL/ARM: an arm is a second run of a skill with the flags of the environment variable ARM_<arm>
@@ -86,6 +90,9 @@ for r in "${RUNS[@]}"; do
   [ "$EVAL_S" = 0 ] && continue
   CK=$(newest "$RUN")
   [ -n "$CK" ] || { echo "== $NAME: no checkpoint"; grep -E "rror|Traceback" "$RUN.log" | tail -3; continue; }
+  if [ -f "$RUN/best.pt" ]; then  # a validating run's result so far (hot_warp.train RunValidation)
+    CK=$RUN/best.pt; echo "== $NAME: evaluating best.pt, $(python -c "import json; b = json.load(open('$RUN/best.json')); print('iteration', b['iteration'], 'of', '$(newest "$RUN")')")"
+  fi
   timeout $(( ${CALL_LIMIT:-575} - 20 - ($(date +%s) - t0) )) python -m hot_warp.eval --checkpoint "$CK" \
     --data "${DATAS[@]/%//test}" --skills "$s" --seeds 2 --json "$RUN/eval.json" > "$RUN.eval.log" 2>&1 &
 done
@@ -102,5 +109,16 @@ for r in "${RUNS[@]}"; do
 import torch; s = torch.load('$CK', weights_only=False, map_location='cpu')
 torch.save({k: v for k, v in s.items() if k != 'optimizer_state_dict'}, '$D/' + '$CK'.rsplit('/', 1)[-1])"
   tar czf "$PACK/teacher_${NAME%%_teacher*}${NAME#*_teacher}.tgz" -C /tmp/teacher_pack "$NAME"
+  if [ -f "$RUN/start.pt" ]; then  # a validating run: its start and result (actors only, ~5 MB each) and its checks
+    V=/tmp/teacher_pack_val/$NAME; rm -rf "$V" && mkdir -p "$V"
+    cp "$RUN"/best.json "$RUN"/validation_curve.jsonl "$V/" 2>/dev/null
+    python -c "
+import os, torch
+for name in ('start.pt', 'best.pt'):
+    if os.path.exists('$RUN/' + name):
+        s = torch.load('$RUN/' + name, weights_only=False, map_location='cpu')
+        torch.save({k: s[k] for k in ('actor_state_dict', 'iter')}, '$V/' + name)"
+    tar czf "$PACK/teacher_${NAME%%_teacher*}${NAME#*_teacher}_val.tgz" -C /tmp/teacher_pack_val "$NAME"
+  fi
 done
 ls -la "$PACK"; echo "== done ($(( $(date +%s) - t0 ))s)"
