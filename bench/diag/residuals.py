@@ -1,0 +1,117 @@
+"""Where a residual teacher's actions push, over a clip: the finger residual along the clip's squeeze and the wrist's.
+
+Rolls out a checkpoint of a residual policy (``--residual-to-reference``, the ``gpu`` and ``cpu`` presets: finger PD
+target = the clip's ``finger_target`` + ``finger_residual`` × action, the wrist target moved by the wrist actions) on
+one skill's test clips in the paper protocol's env (no perturbation, every episode to its end), and bins every step by
+its share of the clip (``--bins``). Per bin, over the episodes' steps (markdown to stdout):
+
+* ``added squeeze`` [rad]: the finger residual projected on the clip's squeeze, ``finger_target - finger_q`` of the
+  frame the PD drives towards, averaged over the DoFs the clip squeezes (|squeeze| > 1e-3 rad): > 0 closes the hand
+  further on the object, < 0 opens it towards the settled pose;
+* ``|finger residual|`` [rad]: the mean absolute residual over every finger DoF;
+* ``wrist action`` [mm, deg]: the mean length of the wrist actions' translation and rotation (``wrist_pos_scale``,
+  ``wrist_rot_scale`` × the clamped action): the step of the accumulated wrist target, or, with
+  ``--wrist-around-reference``, the target's offset from the reference;
+* the share of the episodes' objects within 5 cm of the reference at the bin's steps (``E_op < 5 cm``).
+
+The zero action is the squeezed Open-Loop, so every column is 0 for the run's start.
+
+Usage:
+    python bench/diag/residuals.py --checkpoint CK --data DIR --skill catch [--clips 28] [--seeds 1] [--bins 10]
+
+28 Catch clips × 1 seed take about a minute on 2 CPU cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import sys
+
+import numpy as np
+import torch
+import warp as wp
+
+from hot_warp.cli import add_rollout_arguments
+from hot_warp.evaluation import checkpoint_paper_env, env_obs, rollout_batches
+from hot_warp.runs import dataset_assets, eval_split, select_skills
+
+SQUEEZED = 1e-3
+"""A DoF the clip squeezes at a frame: |finger_target - finger_q| above this [rad]."""
+
+
+def measure(args) -> dict:
+    """Per bin: summed added squeeze, |finger residual|, wrist step lengths, objects within 5 cm, and step counts."""
+    ds = select_skills(eval_split(args.data), [args.skill])
+    ds = ds.subset(list(range(min(args.clips, len(ds.clip_start)))))
+    clip_ids = list(range(len(ds.clip_start)))
+    env, policy = checkpoint_paper_env(args.checkpoint, ds, min(args.num_envs, len(clip_ids) * args.seeds), args.device,
+                                       (dataset_assets(ds, args.data)[1],))
+    m = env.cfg.action
+    if m.finger_residual <= 0.0:
+        raise SystemExit(f"error: {args.checkpoint} is not a residual policy (its finger actions are absolute targets)")
+    env.set_open_loop_fingers("target")
+    sums = {k: np.zeros(args.bins) for k in ("squeeze", "squeeze_steps", "finger", "wrist_mm", "wrist_deg", "near", "steps")}
+    lens = ds.clip_len
+    for _, clips, steps in rollout_batches(env, clip_ids, args.seeds):
+        n = len(clips)
+        for t in range(int(steps.max())):
+            with torch.inference_mode():
+                actions = policy(env_obs(env)).clamp(-1.0, 1.0)
+            a = actions.cpu().numpy()
+            _, _, _, info = env.step(actions, open_loop=False)
+            e_op = info["metrics"].cpu().numpy()[:, 0]
+            for w in range(n):
+                if t >= steps[w]:
+                    continue
+                c = int(clips[w])
+                f = int(ds.clip_start[c]) + min(t + 1, int(lens[c]) - 1)  # the frame the step's PD drives towards
+                sq = ds.finger_target[f] - ds.finger_q[f]
+                res = m.finger_residual * a[w, 6:]
+                b = min(int(args.bins * t / max(int(steps[w]), 1)), args.bins - 1)
+                on = np.abs(sq) > SQUEEZED
+                if on.any():
+                    sums["squeeze"][b] += float(np.mean(res[on] * np.sign(sq[on])))
+                    sums["squeeze_steps"][b] += 1
+                sums["finger"][b] += float(np.mean(np.abs(res)))
+                sums["wrist_mm"][b] += 1000.0 * m.wrist_pos_scale * float(np.linalg.norm(a[w, :3]))
+                sums["wrist_deg"][b] += np.degrees(m.wrist_rot_scale * float(np.linalg.norm(a[w, 3:6])))
+                sums["near"][b] += float(e_op[w] < 0.05)
+                sums["steps"][b] += 1
+    return sums
+
+
+def report(args, sums: dict) -> None:
+    """Print the table (module docstring) and write ``--json`` (the per-bin sums)."""
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"checkpoint": args.checkpoint, "data": args.data, "skill": args.skill, "clips": args.clips,
+                       "seeds": args.seeds, "bins": {k: v.tolist() for k, v in sums.items()}}, f, indent=1)
+    steps = np.maximum(sums["steps"], 1)
+    print(f"## {args.skill}: residual actions of `{args.checkpoint}` over the clip ({args.data}, {args.clips} clips × "
+          f"{args.seeds} seed(s), paper protocol)\n")
+    print("| share of the clip | steps | added squeeze [rad] | abs finger residual [rad] | wrist action [mm] | wrist action [deg] | E_op < 5 cm |")
+    print("|---|---|---|---|---|---|---|")
+    for b in range(args.bins):
+        sq = sums["squeeze"][b] / max(sums["squeeze_steps"][b], 1)
+        print(f"| {b / args.bins:.1f}–{(b + 1) / args.bins:.1f} | {int(sums['steps'][b])} | {sq:+.4f} | "
+              f"{sums['finger'][b] / steps[b]:.4f} | {sums['wrist_mm'][b] / steps[b]:.2f} | {sums['wrist_deg'][b] / steps[b]:.3f} | "
+              f"{100 * sums['near'][b] / steps[b]:.0f}% |")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    add_rollout_arguments(p, "the skill's", clips=28, num_envs=28)
+    p.add_argument("--skill", default="catch", help="the clips' skill")
+    p.add_argument("--bins", type=int, default=10, help="bins over the clip's length")
+    args = p.parse_args(argv)
+    wp.config.quiet = True
+    with contextlib.redirect_stdout(sys.stderr):  # Warp's banner and module-load lines: stdout carries the markdown
+        sums = measure(args)
+    report(args, sums)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
