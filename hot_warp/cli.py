@@ -100,8 +100,10 @@ class ArgumentParser(argparse.ArgumentParser):
         self.exit(EXIT_USER_ERROR, f"error: {self.prog}: {one_line(message)} (--help for usage)\n")
 
 
-def add_rollout_arguments(p: argparse.ArgumentParser, skill: str, clips: int, num_envs: int) -> None:
-    """The options of a script that rolls a checkpoint out on the first test clips of one skill (bench/diag)."""
+def rollout_parser(doc: str, skill: str, clips: int, num_envs: int) -> argparse.ArgumentParser:
+    """The parser of a script that rolls a checkpoint out on the first test clips of one skill (bench/diag): its
+    description the first paragraph of ``doc``, the options every such script takes."""
+    p = argparse.ArgumentParser(description=doc.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--checkpoint", required=True, help=f"a {skill} teacher's model_N.pt (its run's config.json beside it)")
     p.add_argument("--data", required=True, help=f"dataset folder whose test split has {skill} clips")
     p.add_argument("--clips", type=int, default=clips, help=f"first N {skill} clips of the split")
@@ -109,6 +111,17 @@ def add_rollout_arguments(p: argparse.ArgumentParser, skill: str, clips: int, nu
     p.add_argument("--num-envs", type=int, default=num_envs, help="worlds")
     p.add_argument("--device", default="cpu", help="Warp/torch device")
     p.add_argument("--json", default="", help="also write the summaries here")
+    return p
+
+
+@contextlib.contextmanager
+def markdown_stdout():
+    """Warp quiet, and whatever else prints (its banner, module loads) on stderr: stdout carries a script's markdown."""
+    import warp as wp
+
+    wp.config.quiet = True
+    with contextlib.redirect_stdout(sys.stderr):
+        yield
 
 
 @contextlib.contextmanager

@@ -24,16 +24,12 @@ Usage:
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import json
-import sys
 
 import numpy as np
 import torch
-import warp as wp
 
-from hot_warp.cli import add_rollout_arguments
+from hot_warp.cli import markdown_stdout, rollout_parser
 from hot_warp.evaluation import checkpoint_paper_env, env_obs, rollout_batches
 from hot_warp.runs import dataset_assets, eval_split, select_skills
 
@@ -101,17 +97,15 @@ def report(args, sums: dict) -> None:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    add_rollout_arguments(p, "the skill's", clips=28, num_envs=28)
+    p = rollout_parser(__doc__, "the skill's", clips=28, num_envs=28)
     p.add_argument("--skill", default="catch", help="the clips' skill")
     p.add_argument("--bins", type=int, default=10, help="bins over the clip's length")
     args = p.parse_args(argv)
-    wp.config.quiet = True
-    with contextlib.redirect_stdout(sys.stderr):  # Warp's banner and module-load lines: stdout carries the markdown
+    with markdown_stdout():
         sums = measure(args)
     report(args, sums)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

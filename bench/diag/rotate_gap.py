@@ -40,17 +40,13 @@ Defaults take about half a minute on 2 CPU cores (12 clips × 1 seed × 2 method
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import json
 import math
-import sys
 
 import numpy as np
 import torch
-import warp as wp
 
-from hot_warp.cli import add_rollout_arguments
+from hot_warp.cli import markdown_stdout, rollout_parser
 from hot_warp.evaluation import checkpoint_paper_env, env_obs, rollout_batches
 from hot_warp.protocol import PAPER_LENGTHS, Trace, episode_success, hold_end_steps, hold_ends, paper_e_op, paper_frame, time_scale
 from hot_warp.rotations import quat_angle, quat_conj, quat_mul, quat_rotate
@@ -182,13 +178,11 @@ def fmt(x, d=1):
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    add_rollout_arguments(p, "Rotate", clips=12, num_envs=12)
+    p = rollout_parser(__doc__, "Rotate", clips=12, num_envs=12)
     p.add_argument("--show", type=int, default=2, help="clips shown frame by frame")
     p.add_argument("--every", type=int, default=10, help="row spacing of the per-frame table [frames]")
     args = p.parse_args(argv)
-    wp.config.quiet = True
-    with contextlib.redirect_stdout(sys.stderr):  # Warp's banner and module-load lines: stdout carries the markdown
+    with markdown_stdout():
         series, ds, clip_ids, axis, holds = measure(args)
     report(args, series, ds, clip_ids, axis, holds)
     return 0

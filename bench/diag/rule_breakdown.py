@@ -21,15 +21,11 @@ Defaults take about a minute on 2 CPU cores (20 clips × 1 seed × 2 methods of 
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import json
-import sys
 
 import numpy as np
-import warp as wp
 
-from hot_warp.cli import add_rollout_arguments
+from hot_warp.cli import markdown_stdout, rollout_parser
 from hot_warp.evaluation import checkpoint_paper_env, paper_traces
 from hot_warp.protocol import COUNT_RULES, PAPER_LENGTHS, episode_success, frame_conditions, success_rate, time_scale
 from hot_warp.runs import dataset_assets, eval_split, select_skills
@@ -54,13 +50,11 @@ def episode_failures(rule: str, trace) -> tuple[str | None, list[str]]:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    add_rollout_arguments(p, "the skill's", clips=20, num_envs=20)
+    p = rollout_parser(__doc__, "the skill's", clips=20, num_envs=20)
     p.add_argument("--skill", default="regrasp", help="the clips' skill (its paper rule: protocol.py)")
     p.add_argument("--stride", type=int, default=1, help="table 1 shows every N-th checked step (and the last)")
     args = p.parse_args(argv)
-    wp.config.quiet = True
-    with contextlib.redirect_stdout(sys.stderr):  # Warp's banner and module-load lines: stdout carries the markdown
+    with markdown_stdout():
         traces = measure(args)
     report(args, traces)
     return 0
