@@ -451,16 +451,8 @@ class Validator:
                 "paper_success": [bool(r["success"]) for r in paper]}
 
 
-def validation_rollouts(checkpoints: dict[str, str], val_ds, seeds: int = 1, device: str | None = None, num_envs: int = 256,
-                        perturb_scale: float = 0.3) -> dict[str, dict]:
-    """Each checkpoint's :meth:`Validator.rollouts` on ``val_ds``: ``{name: {"success_frames", "frames",
-    "paper_success"}}``. The checkpoints are of one run (its env, the first's config.json)."""
-    validator = Validator(run_config(next(iter(checkpoints.values())), device), val_ds, seeds, num_envs, perturb_scale)
-    return {name: validator.rollouts(checkpoint, name) for name, checkpoint in checkpoints.items()}
-
-
 def paired_gain(new: dict, old: dict) -> dict:
-    """How ``new`` compares with ``old`` on the same rollouts (two entries of :func:`validation_rollouts`): each one's
+    """How ``new`` compares with ``old`` on the same rollouts (two results of :meth:`Validator.rollouts`): each one's
     pooled frame SR and paper SR, and the frame SR gain with its standard error over the paired rollouts
     (``gain_se``: std of the per-rollout differences in successful frames, ddof 1, × sqrt(n) / all frames)."""
     frames = float(sum(old["frames"]))
