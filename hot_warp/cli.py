@@ -117,7 +117,7 @@ def rollout_parser(doc: str, skill: str, clips: int, num_envs: int) -> argparse.
 @contextlib.contextmanager
 def markdown_stdout():
     """Warp quiet, and whatever else prints (its banner, module loads) on stderr: stdout carries a script's markdown."""
-    import warp as wp
+    import warp as wp  # noqa: PLC0415  (hot_warp.cli stays free of Warp and Newton)
 
     wp.config.quiet = True
     with contextlib.redirect_stdout(sys.stderr):
