@@ -29,7 +29,7 @@ from .hop.skills import SKILL_TABLE
 from .policy import load_actor
 from .progress import progress
 from .protocol import Trace, episode_success, hold_ends, paper_e_op, reference_trace
-from .runs import device_name, read_run_config
+from .runs import best_record, device_name, read_run_config
 
 METHODS = ("hot", "open_loop_squeezed", "open_loop_paper")
 """The eval's methods: the policy; Open-Loop towards the clip's squeezed finger targets; Open-Loop towards its
@@ -484,6 +484,9 @@ def report_dict(env, res, test_ds, seeds, checkpoint, perturb_scale, train_objec
     objects = {"objects": list(env.objects)} if env.multi_object else {}
     if train_objects:
         objects["train_objects"] = list(train_objects)
+    best = best_record(checkpoint)
+    if best:
+        objects["best"] = best  # a validating run's best.pt: which check it is
     return {"device": device_name(env), "hand": env.cfg.hand, "object": "+".join(env.objects), **objects, "clips": clip_count(test_ds),
             "seeds": seeds, "perturb_scale": perturb_scale, "checkpoint": checkpoint, "date": time.strftime("%Y-%m-%d"),
             "protocols": sorted({rec["protocol"] for rec in records}, key=PROTOCOLS.index), "definitions": DEFINITIONS,
@@ -496,6 +499,12 @@ def markdown(report: dict) -> str:
     lines = [f"# HOT evaluation — {report['hand']} / {report['object']}", "",
              f"device: {report['device']} · clips: {report['clips']} · seeds: {report['seeds']} · perturbation scale: "
              f"{report['perturb_scale']} · date: {report['date']}", f"checkpoint: `{report.get('checkpoint')}`", ""]
+    best = report.get("best")
+    if best:  # a validating run's best.pt
+        what = "the run's start" if best["iteration"] == "start" else f"iteration {best['iteration']}"
+        lines[-1:-1] = [f"best.pt is {what}: on the run's held-out training clips {100 * best['frame_sr']:.1f}% frame SR / "
+                        f"{100 * best['paper_sr']:.1f}% paper SR, the start {100 * best['start_frame_sr']:.1f}% / "
+                        f"{100 * best['start_paper_sr']:.1f}% (best.json)"]
     def rows(summary: dict) -> list:  # a multi-object report's rows are per object and skill ("bottle: grasp")
         if "per_object" in summary:
             return [(f"{o}: {s}", v) for o, skills in summary["per_object"].items() for s, v in skills.items()]

@@ -33,6 +33,10 @@ SAVE_INTERVAL = 20
 """Iterations between checkpoints unless ``--save-interval`` says otherwise (kept in the run's config.json)."""
 EVAL_SEEDS = 2
 """Seeds per test clip in the final evaluation unless ``--eval-seeds`` says otherwise (kept in the run's config.json)."""
+BEST_CHECKPOINT = "best.pt"
+"""A validating run's result so far (hot_warp.train ``RunValidation``: a copy of the checkpoint it chose)."""
+BEST_RECORD = "best.json"
+"""Beside :data:`BEST_CHECKPOINT`: the check that chose it (iteration, or "start"; SR on the held-out clips)."""
 RUN_OPTIONS = {"save_interval": SAVE_INTERVAL, "eval_seeds": EVAL_SEEDS}
 """Options a resume keeps from the run's ``config.json``, with their defaults."""
 RUN_KEYS = ("env", "preset", "data", "skills", "seed")
@@ -327,3 +331,16 @@ def stop_on_sigterm(vec, who: str = "hot_warp.train") -> dict:
     previous = signal.signal(signal.SIGTERM, handler)
     state["restore"] = lambda: signal.signal(signal.SIGTERM, previous)
     return state
+
+
+def best_record(checkpoint: str | None) -> dict | None:
+    """What a run's ``best.pt`` is (its :data:`BEST_RECORD`: the iteration chosen, or "start", and its frame and paper SR
+    on the held-out clips beside the start's), or None for any other checkpoint."""
+    if not checkpoint or os.path.basename(checkpoint) != BEST_CHECKPOINT:
+        return None
+    path = os.path.join(os.path.dirname(os.path.abspath(checkpoint)), BEST_RECORD)
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        best = json.load(f)
+    return {k: best[k] for k in ("iteration", "frame_sr", "paper_sr", "start_frame_sr", "start_paper_sr", "rollouts") if k in best}

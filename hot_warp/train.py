@@ -64,6 +64,8 @@ from .policy import (
     train_iterations,
 )
 from .runs import (
+    BEST_CHECKPOINT,
+    BEST_RECORD,
     EVAL_SEEDS,
     SAVE_INTERVAL,
     checked_splits,
@@ -99,8 +101,6 @@ START_CHECKPOINT = "start.pt"
 CPU_ITERATIONS = 35
 """PPO iterations of a CPU run without ``--max-iterations``: ``make train`` with its validation and evaluation in under
 3 minutes on 2 cores (60 until the validation came; docs/experiments/readme-command.md)."""
-BEST_CHECKPOINT = "best.pt"
-"""A validating run's result so far (a copy of the checkpoint :class:`RunValidation` chose; ``best.json`` names it)."""
 VALIDATION_CURVE = "validation_curve.jsonl"
 """A validating run's checks, one JSON line each (:meth:`RunValidation.check`)."""
 VALIDATION_MARGIN_SE = 2.0
@@ -630,7 +630,7 @@ class RunValidation:
 
     def best(self) -> dict | None:
         """The chosen checkpoint's check (``best.json``), or None before the first check."""
-        path = self._path("best.json")
+        path = self._path(BEST_RECORD)
         if not os.path.exists(path):
             return None
         with open(path) as f:
@@ -669,7 +669,7 @@ class RunValidation:
             tmp = self._path(BEST_CHECKPOINT + ".tmp")
             shutil.copyfile(chosen["checkpoint"], tmp)
             os.replace(tmp, self._path(BEST_CHECKPOINT))
-            atomic_write_text(self._path("best.json"), json.dumps(chosen, indent=1))
+            atomic_write_text(self._path(BEST_RECORD), json.dumps(chosen, indent=1))
             best = chosen
         print(f"[hot_warp.train] validation at iteration {it} on {cmp['rollouts']} held-out training clips: "
               f"{100 * entry['frame_sr']:.1f}% frame SR / {100 * entry['paper_sr']:.1f}% paper SR, the start "

@@ -684,6 +684,18 @@ def test_periodic_validation_records_a_curve_and_keeps_the_best_check(data, tmp_
         v = json.load(f)
     assert v["kept_iteration"] == 2 and v["checkpoints"]["final"].endswith("model_3.pt")
 
+    # an eval of best.pt (bench/gpu/teachers.sh's) says which check it is
+    from hot_warp.eval import main as eval_main
+
+    out = os.path.join(run, "eval_best.json")
+    assert eval_main(["--checkpoint", os.path.join(run, "best.pt"), "--data", os.path.join(data, "test"), "--seeds", "1",
+                      "--json", out]) == 0
+    with open(out) as f:
+        assert json.load(f)["best"] == {"iteration": 2, "frame_sr": 0.565, "paper_sr": 0.5, "start_frame_sr": 0.5,
+                                        "start_paper_sr": 0.0, "rollouts": 4}
+    with open(os.path.splitext(out)[0] + ".md") as f:
+        assert "best.pt is iteration 2: on the run's held-out training clips 56.5% frame SR / 50.0% paper SR" in f.read()
+
 
 @pytest.mark.parametrize(("field", "value"), [("finger_residual", 0.5), ("wrist_around_reference", True)])
 def test_distillation_refuses_teachers_with_different_action_maps(run, data, tmp_path, field, value):
