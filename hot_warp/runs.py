@@ -333,14 +333,21 @@ def stop_on_sigterm(vec, who: str = "hot_warp.train") -> dict:
     return state
 
 
-def best_record(checkpoint: str | None) -> dict | None:
-    """What a run's ``best.pt`` is (its :data:`BEST_RECORD`: the iteration chosen, or "start", and its frame and paper SR
-    on the held-out clips beside the start's), or None for any other checkpoint."""
-    if not checkpoint or os.path.basename(checkpoint) != BEST_CHECKPOINT:
-        return None
-    path = os.path.join(os.path.dirname(os.path.abspath(checkpoint)), BEST_RECORD)
+def read_best(run_dir: str) -> dict | None:
+    """A validating run's :data:`BEST_RECORD` (the check that chose its ``best.pt``), or None before its first check."""
+    path = os.path.join(run_dir, BEST_RECORD)
     if not os.path.exists(path):
         return None
     with open(path) as f:
-        best = json.load(f)
+        return json.load(f)
+
+
+def best_record(checkpoint: str | None) -> dict | None:
+    """What a run's ``best.pt`` is (:func:`read_best`: the iteration chosen, or "start", and its frame and paper SR on
+    the held-out clips beside the start's), or None for any other checkpoint."""
+    if not checkpoint or os.path.basename(checkpoint) != BEST_CHECKPOINT:
+        return None
+    best = read_best(os.path.dirname(os.path.abspath(checkpoint)))
+    if best is None:
+        return None
     return {k: best[k] for k in ("iteration", "frame_sr", "paper_sr", "start_frame_sr", "start_paper_sr", "rollouts") if k in best}

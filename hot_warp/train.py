@@ -77,6 +77,7 @@ from .runs import (
     device_name,
     init_distributed,
     latest_checkpoint,
+    read_best,
     read_run_config,
     resume_checkpoint,
     run_data,
@@ -628,14 +629,6 @@ class RunValidation:
     def _path(self, name: str) -> str:
         return os.path.join(self.setup.run_dir, name)
 
-    def best(self) -> dict | None:
-        """The chosen checkpoint's check (``best.json``), or None before the first check."""
-        path = self._path(BEST_RECORD)
-        if not os.path.exists(path):
-            return None
-        with open(path) as f:
-            return json.load(f)
-
     def check(self, checkpoint: str, it: int) -> dict:
         """Roll ``checkpoint`` (iteration ``it``) out beside the start; record and return the check (with ``runs``, the
         paired rollouts, and ``cmp``, :func:`~hot_warp.evaluation.paired_gain`'s comparison)."""
@@ -658,14 +651,16 @@ class RunValidation:
         if writer is not None:
             for key in ("frame_sr", "paper_sr", "gain"):
                 writer.add_scalar(f"Validation/{key}", entry[key], it)
-        best = self.best()
+        best = read_best(self.setup.run_dir)
 
         def rank(e: dict) -> tuple:
             return (e["paper_sr"], e["frame_sr"])
 
         if best is None or (entry["passes"] and (best["checkpoint"] == self.start or rank(entry) > rank(best))):
-            chosen = entry if entry["passes"] else {**entry, "iteration": "start", "checkpoint": self.start,
-                                                     "frame_sr": entry["start_frame_sr"], "paper_sr": entry["start_paper_sr"]}
+            chosen = entry if entry["passes"] else {
+                "iteration": "start", "checkpoint": self.start, "frame_sr": entry["start_frame_sr"],
+                "paper_sr": entry["start_paper_sr"], "start_frame_sr": entry["start_frame_sr"],
+                "start_paper_sr": entry["start_paper_sr"], "rollouts": entry["rollouts"]}
             tmp = self._path(BEST_CHECKPOINT + ".tmp")
             shutil.copyfile(chosen["checkpoint"], tmp)
             os.replace(tmp, self._path(BEST_CHECKPOINT))
@@ -681,18 +676,17 @@ class RunValidation:
         return self.checked[checkpoint]
 
 
-def validated_checkpoint(setup: Setup, final: str, validation: RunValidation | None = None) -> str:
+def validated_checkpoint(setup: Setup, final: str, iteration: int) -> str:
     """The run's result: the final policy (``final``) checked (:meth:`RunValidation.check`, unless the periodic checks
     already did), then the checkpoint :class:`RunValidation` chose over every check of the run: the passing one with the
     highest paper SR, else the start. Writes ``validation.json`` (the final policy against the start, and the choice)
-    and prints the comparison and the choice."""
-    validation = validation or RunValidation(setup)
+    and prints the comparison and the choice. ``final`` is the checkpoint of ``iteration``."""
+    validation = setup.validation
     if not os.path.exists(validation.start):
         print(f"[hot_warp.train] {validation.start} missing: the final policy is kept without validation", flush=True)
         return final
-    it = int(os.path.basename(final)[len("model_"):-len(".pt")]) if os.path.basename(final).startswith("model_") else -1
-    check = validation.checked.get(final) or validation.check(final, it)
-    best = validation.best()
+    check = validation.checked.get(final) or validation.check(final, iteration)
+    best = read_best(setup.run_dir)
     kept = best["checkpoint"] if os.path.exists(best["checkpoint"]) else os.path.join(setup.run_dir, BEST_CHECKPOINT)
     cmp, clips = check["cmp"], sum(len(ds.clip_start) for ds in setup.validation_ds)
     atomic_write_text(os.path.join(setup.run_dir, "validation.json"), json.dumps(
@@ -746,7 +740,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     checkpoint = summary["checkpoint"]
     if setup.validation_ds:  # the run's result: the final policy if it beats its start beyond the noise, else the start
-        checkpoint = validated_checkpoint(setup, checkpoint, setup.validation)
+        checkpoint = validated_checkpoint(setup, checkpoint, summary["iterations"])
     if args.no_eval:
         return 0
     if test_ds is None:

@@ -49,32 +49,28 @@ def measure(args) -> dict:
         raise SystemExit(f"error: {args.checkpoint} is not a residual policy (its finger actions are absolute targets)")
     env.set_open_loop_fingers("target")
     sums = {k: np.zeros(args.bins) for k in ("squeeze", "squeeze_steps", "finger", "wrist_mm", "wrist_deg", "near", "steps")}
-    lens = ds.clip_len
-    for _, clips, steps in rollout_batches(env, clip_ids, args.seeds):
-        n = len(clips)
+    sign = np.sign(ds.finger_target - ds.finger_q) * (np.abs(ds.finger_target - ds.finger_q) > SQUEEZED)  # [frames, D]
+    for batch, clips, steps in rollout_batches(env, clip_ids, args.seeds):
+        jobs = np.arange(len(clips)) < len(batch)  # the worlds after the batch's jobs idle (they repeat its last)
+        start, last = ds.clip_start[clips], ds.clip_start[clips] + ds.clip_len[clips] - 1
         for t in range(int(steps.max())):
             with torch.inference_mode():
                 actions = policy(env_obs(env)).clamp(-1.0, 1.0)
             a = actions.cpu().numpy()
             _, _, _, info = env.step(actions, open_loop=False)
             e_op = info["metrics"].cpu().numpy()[:, 0]
-            for w in range(n):
-                if t >= steps[w]:
-                    continue
-                c = int(clips[w])
-                f = int(ds.clip_start[c]) + min(t + 1, int(lens[c]) - 1)  # the frame the step's PD drives towards
-                sq = ds.finger_target[f] - ds.finger_q[f]
-                res = m.finger_residual * a[w, 6:]
-                b = min(int(args.bins * t / max(int(steps[w]), 1)), args.bins - 1)
-                on = np.abs(sq) > SQUEEZED
-                if on.any():
-                    sums["squeeze"][b] += float(np.mean(res[on] * np.sign(sq[on])))
-                    sums["squeeze_steps"][b] += 1
-                sums["finger"][b] += float(np.mean(np.abs(res)))
-                sums["wrist_mm"][b] += 1000.0 * m.wrist_pos_scale * float(np.linalg.norm(a[w, :3]))
-                sums["wrist_deg"][b] += np.degrees(m.wrist_rot_scale * float(np.linalg.norm(a[w, 3:6])))
-                sums["near"][b] += float(e_op[w] < 0.05)
-                sums["steps"][b] += 1
+            on = jobs & (t < steps)
+            sq = sign[np.minimum(start + t + 1, last)]  # the squeeze of the frame each world's PD drives towards
+            res = m.finger_residual * a[:, 6:]
+            squeezed = on & (np.abs(sq).sum(axis=1) > 0)
+            b = np.minimum(args.bins * t // np.maximum(steps, 1), args.bins - 1)
+            np.add.at(sums["squeeze"], b[squeezed], (res * sq).sum(axis=1)[squeezed] / np.abs(sq).sum(axis=1)[squeezed])
+            np.add.at(sums["squeeze_steps"], b[squeezed], 1)
+            np.add.at(sums["finger"], b[on], np.abs(res).mean(axis=1)[on])
+            np.add.at(sums["wrist_mm"], b[on], 1000.0 * m.wrist_pos_scale * np.linalg.norm(a[on, :3], axis=1))
+            np.add.at(sums["wrist_deg"], b[on], np.degrees(m.wrist_rot_scale * np.linalg.norm(a[on, 3:6], axis=1)))
+            np.add.at(sums["near"], b[on], (e_op < 0.05)[on])
+            np.add.at(sums["steps"], b[on], 1)
     return sums
 
 

@@ -91,7 +91,7 @@ for r in "${RUNS[@]}"; do
   CK=$(newest "$RUN")
   [ -n "$CK" ] || { echo "== $NAME: no checkpoint"; grep -E "rror|Traceback" "$RUN.log" | tail -3; continue; }
   if [ -f "$RUN/best.pt" ]; then  # a validating run's result so far (hot_warp.train RunValidation)
-    CK=$RUN/best.pt; echo "== $NAME: evaluating best.pt, $(python -c "import json; b = json.load(open('$RUN/best.json')); print('iteration', b['iteration'], 'of', '$(newest "$RUN")')")"
+    CK=$RUN/best.pt; echo "== $NAME: evaluating best.pt (its eval.md names the check it is)"
   fi
   timeout $(( ${CALL_LIMIT:-575} - 20 - ($(date +%s) - t0) )) python -m hot_warp.eval --checkpoint "$CK" \
     --data "${DATAS[@]/%//test}" --skills "$s" --seeds 2 --json "$RUN/eval.json" > "$RUN.eval.log" 2>&1 &
