@@ -186,7 +186,11 @@ class EnvConfig:
     num_envs: int = 16
     device: str = "cpu"
     episode_length: int = 60
-    """Policy steps per episode (paper: 60)."""
+    """Policy steps per episode (paper: 60); a clip that ends first ends it."""
+    first_frame_prob: float = 0.0
+    """Share of the resets at a drawn frame (training's reference state initialisation) that start at the clip's
+    first frame instead; the others draw the start frame uniformly from the clip (0: every start drawn). Evaluation
+    starts every episode at its clip's first frame."""
     fps: int = 60
     substeps: int = 2
     seed: int = 0

@@ -59,8 +59,9 @@ def rollout_batches(env, clip_ids: list[int], seeds: int, starts=(0,), horizon: 
     """Reset ``env`` to each batch of the ``seeds`` × ``clip_ids`` × ``starts`` rollouts in turn and yield
     ``(batch, clips, steps)``: the batch's (clip, seed, start frame) jobs, every world's clip [N] (idle worlds repeat
     the last job's) and its step count [N] (to the clip's end, at most ``horizon``). A start frame at or past a clip's
-    last frame is skipped for that clip. The reset seed depends only on the batch's position, so every probe of a
-    checkpoint sees the rollouts that :func:`rollout` scores. The eval rolls out from frame 0 only.
+    last frame is skipped for that clip. The reset's draws (seed and step counter) depend only on the batch's position,
+    so every probe of a checkpoint sees the rollouts that :func:`rollout` scores, and two passes over one env (two
+    checkpoints, or a checkpoint and its start) draw the same perturbations. The eval rolls out from frame 0 only.
 
     In a multi-object env each job runs in a world of its clip's object (``env.clip_object``, ``env.world_object``):
     ``batch`` then has an entry per world, None where the world idles (it replays its object's first clip)."""
@@ -76,6 +77,7 @@ def rollout_batches(env, clip_ids: list[int], seeds: int, starts=(0,), horizon: 
         clips = np.array([c for c, _, _ in full], dtype=np.int32)
         frames = np.array([f for _, _, f in full], dtype=np.int32)
         env.seed = 1000 + b * n
+        env.step_counter.zero_()  # the reset streams are keyed by it: else the steps of earlier passes move them
         env.reset(clips=clips, frames=frames)
         steps = lens[clips] - 1 - frames
         yield batch, clips, steps if horizon is None else np.minimum(steps, horizon)

@@ -109,6 +109,8 @@ VALIDATION_MARGIN_SE = 2.0
 errors of the paired per-rollout difference (12 rollouts: a gain within the noise is no evidence of learning)."""
 ENV_FLAGS = {
     "scale_prob": ("scale_prob",),
+    "episode_length": ("episode_length",),
+    "first_frame_prob": ("first_frame_prob",),
     "substeps": ("substeps",),
     "reward_errors": ("reward", "error_form"),
     "reward_contact": ("reward", "contact_form"),
@@ -161,6 +163,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--scale-prob", type=float, default=None,
                    help="share of worlds with the object scaled by U(0.75, 1.5), drawn once per world (paper: 0.2; default: "
                         f"the preset's: {_by_preset('scale_prob')})")
+    p.add_argument("--episode-length", type=int, default=None,
+                   help="training episode cap [policy steps] (paper: 60; a clip that ends first ends the episode; default: "
+                        f"the preset's: {_by_preset('episode_length')}); evaluation plays every clip whole")
+    p.add_argument("--first-frame-prob", type=float, default=None,
+                   help="share of training resets that start at the clip's first frame, the others at a uniformly drawn "
+                        f"frame (default: the preset's: {_by_preset('first_frame_prob')})")
     p.add_argument("--wrist-feedforward", action="store_true", default=None,
                    help="add the reference's wrist step to the accumulated wrist target (not in the paper)")
     p.add_argument("--residual-to-reference", action=argparse.BooleanOptionalAction, default=None,
@@ -319,6 +327,10 @@ def env_overrides(args: argparse.Namespace) -> dict:
         raise SystemExit(f"error: --noslip-iterations must be >= 0 (got {args.noslip_iterations})")
     if args.substeps is not None and args.substeps < 1:
         raise SystemExit(f"error: --substeps must be >= 1 (got {args.substeps})")
+    if args.episode_length is not None and args.episode_length < 2:
+        raise SystemExit(f"error: --episode-length must be >= 2 (got {args.episode_length})")
+    if args.first_frame_prob is not None and not 0.0 <= args.first_frame_prob <= 1.0:
+        raise SystemExit(f"error: --first-frame-prob must be in [0, 1] (got {args.first_frame_prob})")
     for key in ("wrist_pos_scale", "wrist_rot_scale"):
         v = getattr(args, key)
         if v is not None and not v > 0.0:

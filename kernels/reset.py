@@ -119,7 +119,13 @@ def _make_reset_worlds_kernel(multi_object: bool):
         length = ref.clip_len[c]
         f0 = d.force_frame[w]
         if f0 < 0:
-            f0 = int(wp.randf(state) * float(wp.max(length - 1, 1)))
+            # one draw either way (reset_fingers_kernel replays the count): below first_frame_prob the clip's first
+            # frame, else the rest of the draw spread over the clip (p = 0: the draw itself)
+            u = wp.randf(state)
+            p0 = m.first_frame_prob
+            f0 = int(0)
+            if u >= p0:
+                f0 = int((u - p0) / (1.0 - p0) * float(wp.max(length - 1, 1)))
         f0 = wp.clamp(f0, 0, wp.max(length - 2, 0))
         frame = start + f0
         last = wp.min(frame + m.episode_length, start + length - 1)

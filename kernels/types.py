@@ -90,6 +90,8 @@ class MdpModel(_StructMirror):
     seed: int
     episode_length: int
     """Policy steps per episode."""
+    first_frame_prob: float
+    """Share of the drawn start frames that are the clip's first (:attr:`hot_warp.config.EnvConfig.first_frame_prob`)."""
     finger_lower: wp.array[float]
     """[D] finger joint lower limits [rad]."""
     finger_upper: wp.array[float]

@@ -116,6 +116,26 @@ def test_reference_state_initialisation_picks_frames_inside_clips(env):
     assert ((frame >= start) & (frame <= start + length - 2)).all()
 
 
+def test_first_frame_prob_starts_that_share_of_drawn_resets_at_the_clip_start():
+    """``first_frame_prob`` 1 starts every drawn reset at its clip's first frame, 0 spreads them over the clip, 0.5 does
+    both; a forced frame is kept whatever the share. The unperturbed fingers are the start frame's (their kernel replays
+    the world's draws: one frame draw either way)."""
+    n = 64
+    starts = {}
+    for p in (0.0, 0.5, 1.0):
+        env = TrackingEnv(EnvConfig(num_envs=n, perturb_scale=0.0, first_frame_prob=p), hover_clips())
+        env.reset()
+        frame, clip = env.torch["env_frame"].cpu().numpy(), env.torch["env_clip"].cpu().numpy()
+        starts[p] = frame - env.ref.host["clip_start"][clip]
+        q = env.state_0.joint_q.numpy().reshape(n, -1)[:, 6:6 + env.num_fingers]
+        np.testing.assert_allclose(q, env.ref.host["finger_q"][frame], atol=1e-6)
+        env.reset(frames=3)
+        assert (env.torch["env_frame"].cpu().numpy() - env.ref.host["clip_start"][env.torch["env_clip"].cpu().numpy()] == 3).all()
+    assert (starts[1.0] == 0).all()
+    assert (starts[0.0] == 0).mean() < 0.1 and len(np.unique(starts[0.0])) > 10
+    assert 0.3 < (starts[0.5] == 0).mean() < 0.7 and (starts[0.5] > 0).any()
+
+
 def held_move_clips(frames: int = 90, max_grasps: int = 8):
     """(clip arrays, number of clips): a 12 cm Move of the bottle per held grasp of the embedded MANO set (the first
     ``max_grasps``), every fingertip labelled in contact; the fingers start where the grasp settled and are driven to

@@ -83,3 +83,15 @@ def test_paired_gain_is_the_pooled_frame_sr_difference_with_its_paired_standard_
     assert np.isclose(c["gain"], 15 / 250) and c["rollouts"] == 3
     assert np.isclose(c["gain_se"], np.std([10, -10, 15], ddof=1) * np.sqrt(3) / 250)
     assert np.isclose(c["new"]["paper_sr"], 2 / 3) and np.isclose(c["old"]["paper_sr"], 1 / 3)
+
+
+def test_two_passes_over_one_env_draw_the_same_perturbed_starts():
+    """The frame protocol perturbs its starts; a second pass over the same env (the Validator's start and checkpoint,
+    the eval's methods) must draw the same perturbations, though the first pass stepped the env (its step counter keys
+    the reset streams)."""
+    cfg = EnvConfig()
+    cfg.perturb.prob = 1.0  # every start perturbed
+    env = make_eval_env(cfg, _dataset(), 2, 1.0)
+    first = rollout(env, [0, 1], 2)
+    assert first[1][0] != first[1][1]  # the two seeds' starts differ: the perturbation is on
+    assert rollout(env, [0, 1], 2) == first
