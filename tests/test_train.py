@@ -735,6 +735,19 @@ def test_reward_weight_overrides_are_checked():
         _reward_weights(["lam_p"])
 
 
+def test_episode_flags_reach_the_env_and_are_checked():
+    """--episode-length and --first-frame-prob set their EnvConfig fields; a value out of range is named."""
+    from hot_warp.train import env_overrides, parse_args
+
+    out = env_overrides(parse_args(["--episode-length", "100", "--first-frame-prob", "0.5"]))
+    assert out["episode_length"] == 100 and out["first_frame_prob"] == 0.5
+    assert "episode_length" not in env_overrides(parse_args([]))
+    with pytest.raises(SystemExit, match="--episode-length must be >= 2"):
+        env_overrides(parse_args(["--episode-length", "1"]))
+    with pytest.raises(SystemExit, match=r"--first-frame-prob must be in \[0, 1\]"):
+        env_overrides(parse_args(["--first-frame-prob", "1.5"]))
+
+
 def test_skill_overrides_are_checked_and_reach_the_skill_terms():
     """--skill-override SKILL.FIELD=VALUE fills EnvConfig.skill_overrides, which skill_terms reads before the record;
     a bad skill, field or value is named."""
