@@ -6,7 +6,8 @@
 # PACK=/tmp/packs and copy six to $OUT, the rest in the next call). A validating run (the gpu preset holds 12 clips of
 # each skill out and checks the policy on them every 50 iterations: hot_warp.train RunValidation) is evaluated at its
 # best.pt, the run's result so far, and also returns $PACK/teacher_NAME_val.tgz (start.pt and best.pt as actors, ~5 MB
-# each, best.json, validation_curve.jsonl): the device tool brings back 8 files, so at most four runs a call.
+# each, best.pt left out while it is the start; best.json, validation_curve.jsonl): the device tool brings back 8
+# files, 64 MiB in all, so at most four runs a call (four whose best.pt is a check may overrun the total).
 # A second call on the warm machine resumes every run left in runs/ (optimizer state included), or one carried in
 # .gpu/resume/<SKILL>_teacher[...]/ (both tarballs unpacked there).
 # Usage: [DATA="D1 [D2 ...]"] [TAG=name] [CALL_LIMIT=575] [EVAL_S=130 (0: no eval, the runs go on training)] [DEVICE=cuda]
@@ -113,8 +114,11 @@ torch.save({k: v for k, v in s.items() if k != 'optimizer_state_dict'}, '$D/' + 
     V=/tmp/teacher_pack_val/$NAME; rm -rf "$V" && mkdir -p "$V"
     cp "$RUN"/best.json "$RUN"/validation_curve.jsonl "$V/" 2>/dev/null
     python -c "
-import os, torch
+import json, os, torch
+best = json.load(open('$RUN/best.json')) if os.path.exists('$RUN/best.json') else {}
 for name in ('start.pt', 'best.pt'):
+    if name == 'best.pt' and best.get('iteration') == 'start':
+        continue  # the start itself (best.json says so): four runs' files then fit the call's return
     if os.path.exists('$RUN/' + name):
         s = torch.load('$RUN/' + name, weights_only=False, map_location='cpu')
         torch.save({k: s[k] for k in ('actor_state_dict', 'iter')}, '$V/' + name)"
