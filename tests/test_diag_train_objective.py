@@ -44,6 +44,7 @@ def test_arms_share_their_resets_and_every_step_lands_in_one_age_bin(tmp_path):
     pooled = sum(sr * n for sr, n in zip(a["sr_by_age"], a["steps_by_age"]) if n) / (30 * 3)
     assert np.isclose(pooled, a["frame_sr"])
     assert a["episodes_ended"] >= 30 * 3 // 12  # every world ends an episode at least every 12 steps
+    assert list(a["terms"]) == list(env.term_names) and all(0.0 < v <= 1.0 for v in a["terms"].values())
     noisy = train_objective.measure(env, start, 30, 0.5, 7, edges)
     assert noisy != a
 

@@ -10,6 +10,7 @@ std ``--noise`` on it (``--noise 0``: the mean action only; the training's explo
 * ``frame SR``: the share of world-steps that pass the frame success rule (the training's ``/metrics/frame_success``);
 * ``failures / 1k steps``: episodes ended by a failure threshold (not a time-out) per 1,000 world-steps;
 * ``episode``: the mean length of the episodes that ended [steps];
+* the mean of each reward term (``r_p`` ... ``r_contact``): which of them the training moved;
 * ``E_op / E_h by age``: the mean object-position and wrist errors [cm] in the same bins (a residual wrist target that
   accumulates the wrist actions drifts with age; one around the reference does not);
 * ``frame SR by age``: the frame SR of the world-steps binned by the steps since their episode's reset (``--age-bins``
@@ -59,6 +60,7 @@ def measure(env: TrackingEnv, policy, steps: int, noise: float, seed: int, edges
     bins = torch.tensor(edges, dtype=torch.float32, device=length.device)
     hits, counts = np.zeros(len(edges) + 1), np.zeros(len(edges) + 1)
     err = np.zeros((len(edges) + 1, 2))  # summed E_op, E_h [m] per age bin
+    terms = np.zeros(len(env.term_names))  # summed mean reward terms
     for _ in range(steps):
         with torch.inference_mode():
             a = policy(env_obs(env))
@@ -68,6 +70,7 @@ def measure(env: TrackingEnv, policy, steps: int, noise: float, seed: int, edges
         length += 1
         d = done.bool()
         reward += float(r.mean())
+        terms += info["reward_terms"].float().mean(dim=0).cpu().numpy()
         ok = info["frame_success"].float()
         success += float(ok.mean())
         k = torch.bucketize(length - 1, bins, right=True)  # this step's age: steps since the reset before it
@@ -82,6 +85,7 @@ def measure(env: TrackingEnv, policy, steps: int, noise: float, seed: int, edges
     n = steps * env.num_envs
     return {"reward": reward / steps, "frame_sr": success / steps, "failures_per_1k": 1000.0 * failures / n,
             "episode": ended_len / max(ended, 1), "episodes_ended": ended,
+            "terms": dict(zip(env.term_names, (terms / steps).tolist())),
             "sr_by_age": [float(h / c) if c else None for h, c in zip(hits, counts)], "steps_by_age": counts.astype(int).tolist(),
             "e_op_cm_by_age": [100.0 * float(e / c) if c else None for e, c in zip(err[:, 0], counts)],
             "e_h_cm_by_age": [100.0 * float(e / c) if c else None for e, c in zip(err[:, 1], counts)]}
@@ -135,6 +139,11 @@ def main(argv=None) -> int:
     for name, r in rows.items():
         cells = ["" if o is None else f"{o:.2f} / {h:.2f}" for o, h in zip(r["e_op_cm_by_age"], r["e_h_cm_by_age"])]
         print(f"| {name} | " + " | ".join(cells) + " |")
+    names = list(next(iter(rows.values()))["terms"])
+    print("\nMean reward terms (each exp(-λ e) in (0, 1]; the reward is their product):\n\n| arm | " + " | ".join(names)
+          + " |\n" + "|---" * (1 + len(names)) + "|")
+    for name, r in rows.items():
+        print(f"| {name} | " + " | ".join(f"{r['terms'][t]:.3f}" for t in names) + " |")
     first = next(iter(rows.values()))
     print("\nworld-steps per age bin (first arm): " + ", ".join(f"{g} {n}" for g, n in zip(ages, first["steps_by_age"])))
     if a.json:
