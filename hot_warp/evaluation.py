@@ -22,6 +22,7 @@ import torch
 from tensordict import TensorDict
 
 from .assets.atomic import atomic_write_text
+from .cli import UserError
 from .config import EnvConfig, from_dict
 from .env import TrackingEnv
 from .hop.clips import CLIP_KEYS, FRAME_KEYS, ClipDataset
@@ -29,7 +30,7 @@ from .hop.skills import SKILL_TABLE
 from .policy import load_actor
 from .progress import progress
 from .protocol import Trace, episode_success, hold_ends, paper_e_op, reference_trace
-from .runs import best_record, device_name, read_run_config
+from .runs import best_record, dataset_assets, device_name, eval_split, read_run_config, select_skills
 
 METHODS = ("hot", "open_loop_squeezed", "open_loop_paper")
 """The eval's methods: the policy; Open-Loop towards the clip's squeezed finger targets; Open-Loop towards its
@@ -398,6 +399,24 @@ def checkpoint_paper_env(checkpoint: str, test_ds, num_envs: int, device: str | 
     (:func:`checkpoint_config`) and the checkpoint's deterministic policy (:func:`load_policy`)."""
     env = make_paper_env(checkpoint_config(checkpoint, device, objects), test_ds, num_envs)
     return env, load_policy(checkpoint, env)[0]
+
+
+def residual_paper_env(checkpoint: str, data: str, skill: str, clips: int, seeds: int, num_envs: int, device: str | None = None):
+    """(ds, env, policy) of the bench/diag scripts that roll out a residual teacher: the first ``clips`` test clips of
+    ``skill`` in ``data`` (its test split, else its train split), the paper protocol's env on them (at most
+    ``num_envs`` worlds, enough for ``seeds`` rollouts a clip) with the squeezed finger targets, and the checkpoint's
+    policy, whose zero action is then the squeezed Open-Loop.
+
+    Raises:
+        UserError: the checkpoint's run is not a residual policy (its finger actions are absolute targets).
+    """
+    ds = select_skills(eval_split(data), [skill])
+    ds = ds.subset(list(range(min(clips, len(ds.clip_start)))))
+    env, policy = checkpoint_paper_env(checkpoint, ds, min(num_envs, len(ds.clip_start) * seeds), device, (dataset_assets(ds, data)[1],))
+    if env.cfg.action.finger_residual <= 0.0:
+        raise UserError(f"{checkpoint} is not a residual policy (its finger actions are absolute targets)")
+    env.set_open_loop_fingers("target")
+    return ds, env, policy
 
 
 def evaluate_checkpoint(checkpoint: str, test_ds, seeds: int = 3, device: str | None = None, num_envs: int = 256,

@@ -61,3 +61,18 @@ def save_hover_dataset(root: str, split: str, obj: str = "bottle", frames: int =
     ds = mano_dataset(clip_list(hover_clips(obj=obj, frames=frames, num_clips=clips, skill=skill), skill), split, hand, obj)
     ds.save(os.path.join(root, split))
     return ds
+
+
+def tiny_residual_run(tmp_path, *flags: str, save=save_hover_dataset) -> tuple[str, str]:
+    """(data, run): a one-iteration ``tiny`` Grasp run of a residual policy on hover clips (3 train, 2 test, saved by
+    ``save(root, split, clips=, skill=)``) with one clip held out, so its folder has ``start.pt`` (the zero action)
+    beside ``model_0.pt`` (one update at learning rate 0.01: non-zero actions); ``flags`` go to ``hot_warp.train``."""
+    from hot_warp.train import main
+
+    data, runs = str(tmp_path / "data"), str(tmp_path / "runs")
+    save(data, "train", clips=3, skill="grasp")
+    save(data, "test", clips=2, skill="grasp")
+    assert main(["--data", data, "--skills", "grasp", "--preset", "tiny", "--device", "cpu", "--max-iterations", "1",
+                 "--runs", runs, "--run-name", "r", "--no-eval", "--residual-to-reference", "--validation-clips", "1",
+                 "--learning-rate", "0.01", *flags]) == 0
+    return data, os.path.join(runs, "r")

@@ -5,7 +5,7 @@ import argparse
 import os
 import sys
 
-from .envutil import save_hover_dataset
+from .envutil import tiny_residual_run
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if REPO not in sys.path:
@@ -15,15 +15,7 @@ from bench.diag import action_parts  # noqa: E402
 
 
 def test_the_zeroed_action_is_the_start_and_the_parts_are_rolled_out_apart(tmp_path):
-    from hot_warp.train import main
-
-    data, runs = str(tmp_path / "data"), str(tmp_path / "runs")
-    save_hover_dataset(data, "train", clips=3, skill="grasp")
-    save_hover_dataset(data, "test", clips=2, skill="grasp")
-    assert main(["--data", data, "--skills", "grasp", "--preset", "tiny", "--device", "cpu", "--max-iterations", "1",
-                 "--runs", runs, "--run-name", "r", "--no-eval", "--residual-to-reference", "--validation-clips", "1",
-                 "--learning-rate", "0.01"]) == 0
-    run = os.path.join(runs, "r")
+    data, run = tiny_residual_run(tmp_path)
 
     def measure(checkpoint):
         return action_parts.measure(argparse.Namespace(checkpoint=os.path.join(run, checkpoint), data=data, skill="grasp",

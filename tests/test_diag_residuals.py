@@ -9,7 +9,7 @@ import numpy as np
 
 from hot_warp.hop.clips import ClipDataset
 
-from .envutil import save_hover_dataset
+from .envutil import save_hover_dataset, tiny_residual_run
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if REPO not in sys.path:
@@ -18,9 +18,9 @@ if REPO not in sys.path:
 from bench.diag import residuals  # noqa: E402
 
 
-def _squeezed(root: str, split: str, clips: int) -> None:
+def _squeezed(root: str, split: str, clips: int, skill: str = "grasp") -> None:
     """Hover clips whose finger PD command closes every DoF 0.1 rad beyond the pose (a squeeze on every frame)."""
-    save_hover_dataset(root, split, clips=clips, skill="grasp")
+    save_hover_dataset(root, split, clips=clips, skill=skill)
     path = os.path.join(root, split)
     ds = ClipDataset.load(path)
     ds.finger_target[:] = ds.finger_q + 0.1
@@ -28,15 +28,7 @@ def _squeezed(root: str, split: str, clips: int) -> None:
 
 
 def test_the_start_adds_nothing_and_a_trained_policy_is_measured_along_the_squeeze(tmp_path):
-    from hot_warp.train import main
-
-    data, runs = str(tmp_path / "data"), str(tmp_path / "runs")
-    _squeezed(data, "train", 3)
-    _squeezed(data, "test", 2)
-    assert main(["--data", data, "--skills", "grasp", "--preset", "tiny", "--device", "cpu", "--max-iterations", "1",
-                 "--runs", runs, "--run-name", "r", "--no-eval", "--residual-to-reference", "--validation-clips", "1",
-                 "--learning-rate", "0.01"]) == 0
-    run = os.path.join(runs, "r")
+    data, run = tiny_residual_run(tmp_path, save=_squeezed)
 
     def measure(checkpoint):
         args = argparse.Namespace(checkpoint=os.path.join(run, checkpoint), data=data, skill="grasp", clips=2, seeds=1,

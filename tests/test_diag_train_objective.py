@@ -9,7 +9,7 @@ import numpy as np
 
 from hot_warp.evaluation import load_policy, run_config
 
-from .envutil import save_hover_dataset
+from .envutil import tiny_residual_run
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if REPO not in sys.path:
@@ -21,15 +21,8 @@ from bench.diag import train_objective  # noqa: E402
 def test_arms_share_their_resets_and_every_step_lands_in_one_age_bin(tmp_path):
     from hot_warp.env import TrackingEnv
     from hot_warp.hop.clips import ClipDataset
-    from hot_warp.train import main
 
-    data, runs = str(tmp_path / "data"), str(tmp_path / "runs")
-    save_hover_dataset(data, "train", clips=3, skill="grasp")
-    save_hover_dataset(data, "test", clips=2, skill="grasp")
-    assert main(["--data", data, "--skills", "grasp", "--preset", "tiny", "--device", "cpu", "--max-iterations", "1",
-                 "--runs", runs, "--run-name", "r", "--no-eval", "--residual-to-reference", "--validation-clips", "1",
-                 "--learning-rate", "0.01", "--episode-length", "12"]) == 0
-    run = os.path.join(runs, "r")
+    data, run = tiny_residual_run(tmp_path, "--episode-length", "12")
     cfg = run_config(os.path.join(run, "model_0.pt"), "cpu")
     assert cfg.episode_length == 12  # the flag reached the run's env
     cfg.num_envs = 3

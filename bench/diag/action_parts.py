@@ -26,9 +26,8 @@ import json
 import numpy as np
 import torch
 
-from hot_warp.cli import markdown_stdout, rollout_parser
-from hot_warp.evaluation import checkpoint_paper_env, paper_rollout
-from hot_warp.runs import dataset_assets, eval_split, select_skills
+from hot_warp.cli import markdown_stdout, rollout_parser, run_cli
+from hot_warp.evaluation import paper_rollout, residual_paper_env
 
 WRIST = 6
 """The wrist's share of an action: 3 translation + 3 rotation components, the finger residuals after them."""
@@ -54,14 +53,8 @@ def masked(policy, wrist: bool, fingers: bool):
 
 def measure(args) -> dict:
     """Per way: ``{"sr", "e_op", "e_or", "e_h", "episodes"}`` over the same episodes."""
-    ds = select_skills(eval_split(args.data), [args.skill])
-    ds = ds.subset(list(range(min(args.clips, len(ds.clip_start)))))
+    ds, env, policy = residual_paper_env(args.checkpoint, args.data, args.skill, args.clips, args.seeds, args.num_envs, args.device)
     clip_ids = list(range(len(ds.clip_start)))
-    env, policy = checkpoint_paper_env(args.checkpoint, ds, min(args.num_envs, len(clip_ids) * args.seeds), args.device,
-                                       (dataset_assets(ds, args.data)[1],))
-    if env.cfg.action.finger_residual <= 0.0:
-        raise SystemExit(f"error: {args.checkpoint} is not a residual policy (its zero action is not Open-Loop's)")
-    env.set_open_loop_fingers("target")
     out = {}
     for name, (wrist, fingers) in WAYS.items():
         rolls = [r for rs in paper_rollout(env, clip_ids, args.seeds, masked(policy, wrist, fingers), desc=name).values() for r in rs]
@@ -87,4 +80,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_cli(main))

@@ -29,9 +29,8 @@ import json
 import numpy as np
 import torch
 
-from hot_warp.cli import markdown_stdout, rollout_parser
-from hot_warp.evaluation import checkpoint_paper_env, env_obs, rollout_batches
-from hot_warp.runs import dataset_assets, eval_split, select_skills
+from hot_warp.cli import markdown_stdout, rollout_parser, run_cli
+from hot_warp.evaluation import env_obs, residual_paper_env, rollout_batches
 
 SQUEEZED = 1e-3
 """A DoF the clip squeezes at a frame: |finger_target - finger_q| above this [rad]."""
@@ -39,15 +38,9 @@ SQUEEZED = 1e-3
 
 def measure(args) -> dict:
     """Per bin: summed added squeeze, |finger residual|, wrist step lengths, objects within 5 cm, and step counts."""
-    ds = select_skills(eval_split(args.data), [args.skill])
-    ds = ds.subset(list(range(min(args.clips, len(ds.clip_start)))))
+    ds, env, policy = residual_paper_env(args.checkpoint, args.data, args.skill, args.clips, args.seeds, args.num_envs, args.device)
     clip_ids = list(range(len(ds.clip_start)))
-    env, policy = checkpoint_paper_env(args.checkpoint, ds, min(args.num_envs, len(clip_ids) * args.seeds), args.device,
-                                       (dataset_assets(ds, args.data)[1],))
     m = env.cfg.action
-    if m.finger_residual <= 0.0:
-        raise SystemExit(f"error: {args.checkpoint} is not a residual policy (its finger actions are absolute targets)")
-    env.set_open_loop_fingers("target")
     sums = {k: np.zeros(args.bins) for k in ("squeeze", "squeeze_steps", "finger", "wrist_mm", "wrist_deg", "near", "steps")}
     sign = np.sign(ds.finger_target - ds.finger_q) * (np.abs(ds.finger_target - ds.finger_q) > SQUEEZED)  # [frames, D]
     for batch, clips, steps in rollout_batches(env, clip_ids, args.seeds):
@@ -104,4 +97,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_cli(main))

@@ -41,7 +41,7 @@ import os
 import numpy as np
 import torch
 
-from hot_warp.cli import markdown_stdout, rollout_parser
+from hot_warp.cli import markdown_stdout, rollout_parser, run_cli
 from hot_warp.env import TrackingEnv
 from hot_warp.evaluation import env_obs, load_policy, run_config
 from hot_warp.runs import load_split, select_skills
@@ -155,4 +155,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_cli(main))
