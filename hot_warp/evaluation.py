@@ -401,19 +401,21 @@ def checkpoint_paper_env(checkpoint: str, test_ds, num_envs: int, device: str | 
     return env, load_policy(checkpoint, env)[0]
 
 
-def residual_paper_env(checkpoint: str, data: str, skill: str, clips: int, seeds: int, num_envs: int, device: str | None = None):
-    """(ds, env, policy) of the bench/diag scripts that roll out a residual teacher: the first ``clips`` test clips of
-    ``skill`` in ``data`` (its test split, else its train split), the paper protocol's env on them (at most
-    ``num_envs`` worlds, enough for ``seeds`` rollouts a clip) with the squeezed finger targets, and the checkpoint's
-    policy, whose zero action is then the squeezed Open-Loop.
+def diag_paper_env(checkpoint: str, data: str, skill: str, clips: int, seeds: int, num_envs: int, device: str | None = None,
+                   residual: bool = False):
+    """(ds, env, policy) of the bench/diag scripts: the first ``clips`` test clips of ``skill`` in ``data`` (its test
+    split, else its train split), the paper protocol's env on them in the checkpoint's run env on the clips' object (at
+    most ``num_envs`` worlds, enough for ``seeds`` rollouts a clip) with the squeezed finger targets (the squeezed
+    Open-Loop, and a residual policy's base), and the checkpoint's policy.
 
     Raises:
-        UserError: the checkpoint's run is not a residual policy (its finger actions are absolute targets).
+        UserError: ``residual`` and the checkpoint's run is not a residual policy (its finger actions are absolute
+            targets, so its zero action is not the squeezed Open-Loop).
     """
     ds = select_skills(eval_split(data), [skill])
     ds = ds.subset(list(range(min(clips, len(ds.clip_start)))))
     env, policy = checkpoint_paper_env(checkpoint, ds, min(num_envs, len(ds.clip_start) * seeds), device, (dataset_assets(ds, data)[1],))
-    if env.cfg.action.finger_residual <= 0.0:
+    if residual and env.cfg.action.finger_residual <= 0.0:
         raise UserError(f"{checkpoint} is not a residual policy (its finger actions are absolute targets)")
     env.set_open_loop_fingers("target")
     return ds, env, policy

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from hot_warp.cli import markdown_stdout, rollout_parser, run_cli
-from hot_warp.evaluation import paper_rollout, residual_paper_env
+from hot_warp.evaluation import paper_rollout, diag_paper_env
 
 WRIST = 6
 """The wrist's share of an action: 3 translation + 3 rotation components, the finger residuals after them."""
@@ -53,7 +53,8 @@ def masked(policy, wrist: bool, fingers: bool):
 
 def measure(args) -> dict:
     """Per way: ``{"sr", "e_op", "e_or", "e_h", "episodes"}`` over the same episodes."""
-    ds, env, policy = residual_paper_env(args.checkpoint, args.data, args.skill, args.clips, args.seeds, args.num_envs, args.device)
+    ds, env, policy = diag_paper_env(args.checkpoint, args.data, args.skill, args.clips, args.seeds, args.num_envs, args.device,
+                                     residual=True)
     clip_ids = list(range(len(ds.clip_start)))
     out = {}
     for name, (wrist, fingers) in WAYS.items():

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from hot_warp.cli import markdown_stdout, rollout_parser, run_cli
-from hot_warp.evaluation import env_obs, residual_paper_env, rollout_batches
+from hot_warp.evaluation import env_obs, diag_paper_env, rollout_batches
 
 SQUEEZED = 1e-3
 """A DoF the clip squeezes at a frame: |finger_target - finger_q| above this [rad]."""
@@ -38,7 +38,8 @@ SQUEEZED = 1e-3
 
 def measure(args) -> dict:
     """Per bin: summed added squeeze, |finger residual|, wrist step lengths, objects within 5 cm, and step counts."""
-    ds, env, policy = residual_paper_env(args.checkpoint, args.data, args.skill, args.clips, args.seeds, args.num_envs, args.device)
+    ds, env, policy = diag_paper_env(args.checkpoint, args.data, args.skill, args.clips, args.seeds, args.num_envs, args.device,
+                                     residual=True)
     clip_ids = list(range(len(ds.clip_start)))
     m = env.cfg.action
     sums = {k: np.zeros(args.bins) for k in ("squeeze", "squeeze_steps", "finger", "wrist_mm", "wrist_deg", "near", "steps")}

@@ -46,11 +46,10 @@ import math
 import numpy as np
 import torch
 
-from hot_warp.cli import markdown_stdout, rollout_parser
-from hot_warp.evaluation import checkpoint_paper_env, env_obs, rollout_batches
+from hot_warp.cli import markdown_stdout, rollout_parser, run_cli
+from hot_warp.evaluation import diag_paper_env, env_obs, rollout_batches
 from hot_warp.protocol import PAPER_LENGTHS, Trace, episode_success, hold_end_steps, hold_ends, paper_e_op, paper_frame, time_scale
 from hot_warp.rotations import quat_angle, quat_conj, quat_mul, quat_rotate
-from hot_warp.runs import dataset_assets, eval_split, select_skills
 
 RULE_FRAMES = (20, 50, 110)
 """The paper's Rotate checks (release frames, for an episode of ``PAPER_LENGTHS['rotate']`` steps)."""
@@ -190,19 +189,14 @@ def main(argv=None) -> int:
 
 def measure(args):
     """Both methods' per-rollout series on the chosen clips (:func:`analyse`), with the clips and the object's axis."""
-    ds = select_skills(eval_split(args.data), ["rotate"])
-    ds = ds.subset(list(range(min(args.clips, len(ds.clip_start)))))
+    ds, env, policy = diag_paper_env(args.checkpoint, args.data, "rotate", args.clips, args.seeds, args.num_envs, args.device)
     clip_ids = list(range(len(ds.clip_start)))
-    # the clips' object: a multi-object checkpoint on one of its objects
-    env, policy = checkpoint_paper_env(args.checkpoint, ds, min(args.num_envs, len(clip_ids) * args.seeds), args.device,
-                                       (dataset_assets(ds, args.data)[1],))
     host = env.ref.host
     kp = np.asarray(env.obj_kp_host, dtype=np.float64)
     axis = np.asarray(env.obj_meta.get("rotation_axis", (0.0, 0.0, 1.0)), dtype=np.float64)
     axis /= np.linalg.norm(axis)
 
     series = {}
-    env.set_open_loop_fingers("target")  # the squeezed Open-Loop (and the policy's residual base)
     for m in METHODS:
         rolls = roll(env, clip_ids, args.seeds, policy if m == "hot" else None)
         series[m] = [(r["clip"], analyse(r, host, kp, axis)) for r in rolls]
@@ -323,4 +317,4 @@ def report(args, series, ds, clip_ids, axis, holds) -> None:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_cli(main))

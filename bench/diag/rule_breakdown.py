@@ -25,10 +25,9 @@ import json
 
 import numpy as np
 
-from hot_warp.cli import markdown_stdout, rollout_parser
-from hot_warp.evaluation import checkpoint_paper_env, paper_traces
+from hot_warp.cli import markdown_stdout, rollout_parser, run_cli
+from hot_warp.evaluation import diag_paper_env, paper_traces
 from hot_warp.protocol import COUNT_RULES, PAPER_LENGTHS, episode_success, frame_conditions, success_rate, time_scale
-from hot_warp.runs import dataset_assets, eval_split, select_skills
 
 METHODS = ("hot", "open_loop_squeezed")
 
@@ -62,13 +61,8 @@ def main(argv=None) -> int:
 
 def measure(args) -> dict[str, list[tuple[str, object]]]:
     """Per method, the (rule, Trace) of every episode."""
-    ds = select_skills(eval_split(args.data), [args.skill])
-    ds = ds.subset(list(range(min(args.clips, len(ds.clip_start)))))
+    ds, env, policy = diag_paper_env(args.checkpoint, args.data, args.skill, args.clips, args.seeds, args.num_envs, args.device)
     clip_ids = list(range(len(ds.clip_start)))
-    # the clips' object: a multi-object checkpoint on one of its objects
-    env, policy = checkpoint_paper_env(args.checkpoint, ds, min(args.num_envs, len(clip_ids) * args.seeds), args.device,
-                                       (dataset_assets(ds, args.data)[1],))
-    env.set_open_loop_fingers("target")  # the squeezed Open-Loop (and the policy's residual base)
     return {m: [(rule, tr) for _, tr, rule, _ in paper_traces(env, clip_ids, args.seeds, policy if m == "hot" else None, desc=m)]
             for m in METHODS}
 
@@ -132,4 +126,4 @@ def report(args, traces) -> None:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_cli(main))
