@@ -195,7 +195,7 @@ def compute_observations(
 def compute_reward(
     bodies_per_world: int, coords_per_world: int, num_fingers: int, kp_body, kp_offset, tip_count: int, obj_body: int, obj_kp,
     lam, lam_p, lam_r, interact_boost: float, interact_d0: float, success_op: float, success_h: float, success_or: float,
-    fail_op: float, fail_h: float, body_q, joint_q, tip_contact, env_frame, obj_scale, ref_wrist_pos, ref_wrist_quat, ref_finger_q,
+    fail_op: float, fail_h: float, fail_or: float, body_q, joint_q, tip_contact, env_frame, obj_scale, ref_wrist_pos, ref_wrist_quat, ref_finger_q,
     ref_keypoints, ref_obj_pos, ref_obj_quat, ref_contact,
 ):
     """Returns (reward [N], terms [N, 8], metrics [N, 4], frame_success [N] int32, failed [N] int32, e_h, e_op_m)."""
@@ -238,7 +238,7 @@ def compute_reward(
     e_op_m = e_op.sqrt()
     metrics = torch.stack((e_op_m, a_o, e_h, e_wp.sqrt(), contact_acc), 1)
     ok = ((e_op_m < success_op) & (e_h < success_h) & (a_o < success_or)).int()
-    bad = ((e_op_m > fail_op) | (e_h > fail_h)).int()
+    bad = ((e_op_m > fail_op) | (e_h > fail_h) | (a_o > fail_or)).int()
     return reward, terms, metrics, ok, bad
 
 

@@ -522,11 +522,11 @@ def case_compute_reward(c: Ctx) -> Case:
             wp.zeros((n, len(METRIC_NAMES)), dtype=float, device=c.device), wp.zeros(n, dtype=int, device=c.device),
             wp.zeros(n, dtype=int, device=c.device)]
     scal = [float(rc.interact_boost), float(rc.interact_d0), float(tc.success_obj_pos), float(tc.success_hand),
-            float(tc.success_obj_rot), float(tc.fail_obj_pos), float(tc.fail_hand)]
+            float(tc.success_obj_rot), float(tc.fail_obj_pos), float(tc.fail_hand), float(tc.fail_obj_rot)]
     ms = make_struct(ModelStruct, num_envs=n, bodies_per_world=m.bodies, coords_per_world=m.coords, num_fingers=D, kp_body=c.w(m.kp_body),
                      kp_offset=c.w(m.kp_offset, wp.vec3), num_tips=F, obj_body=m.obj_body, obj_scale=W["obj_scale"], reward_lambda=c.w(lam),
                      interact_boost=scal[0], interact_d0=scal[1], success_op=scal[2], success_h=scal[3], success_or=scal[4],
-                     fail_op=scal[5], fail_h=scal[6])
+                     fail_op=scal[5], fail_h=scal[6], fail_or=scal[7])
     ref = make_struct(ReferenceStruct, wrist_pos=W["ref_wrist_pos"], wrist_quat=W["ref_wrist_quat"], finger_q=W["ref_finger_q"],
                       keypoints=W["ref_keypoints"], obj_pos=W["ref_obj_pos"], obj_quat=W["ref_obj_quat"], contact=W["ref_contact"])
     ds = make_struct(DataStruct, tip_contact=W["tip_contact"], env_frame=W["env_frame"], lam_p=c.w(S["lam_p"]), lam_r=c.w(S["lam_r"]),
@@ -557,7 +557,7 @@ def case_compute_reward(c: Ctx) -> Case:
                                      allow=near(mt[:, 0], tc.success_obj_pos) | near(mt[:, 2], tc.success_hand)
                                      | near(mt[:, 1], tc.success_obj_rot))
         e["failed"] = compare("compute_reward", "failed", outs[4].numpy(), bad, atol=0, rtol=0,
-                              allow=near(mt[:, 0], tc.fail_obj_pos) | near(mt[:, 2], tc.fail_hand))
+                              allow=near(mt[:, 0], tc.fail_obj_pos) | near(mt[:, 2], tc.fail_hand) | near(mt[:, 1], tc.fail_obj_rot))
         ok_np, bad_np = _np(ok), _np(bad)
         if not (0 < ok_np.sum() < n or n < 16) or not (0 < bad_np.sum() < n or n < 16):
             raise CheckError("compute_reward: synthetic inputs did not exercise both success and failure")

@@ -120,7 +120,10 @@ class TerminationConfig:
     fail_obj_pos: float = 0.10
     """Episode ends (tracking failure) when the object position error exceeds this [m] ..."""
     fail_hand: float = 0.10
-    """... or the hand MPJPE exceeds this [m]."""
+    """... or the hand MPJPE exceeds this [m] ..."""
+    fail_obj_rot: float = math.pi
+    """... or the object rotation error exceeds this [rad] (π, the default: never; ``hot_warp.train --termination
+    fail_obj_rot=0.5236`` ends an episode where the success rule's orientation check fails)."""
     min_steps_before_fail: int = 2
     """Failure is not checked in the first steps after a reset."""
     max_body_speed: float = 50.0

@@ -492,7 +492,7 @@ class TrackingEnv:
             reward_lambda=self.reward_lambda, interact_boost=rc.interact_boost, interact_d0=rc.interact_d0,
             error_form=ERROR_FORMS.index(rc.error_form), contact_form=CONTACT_FORMS.index(rc.contact_form),
             success_op=tc.success_obj_pos, success_h=tc.success_hand, success_or=tc.success_obj_rot, fail_op=tc.fail_obj_pos,
-            fail_h=tc.fail_hand, min_steps_before_fail=tc.min_steps_before_fail, max_body_speed=tc.max_body_speed,
+            fail_h=tc.fail_hand, fail_or=tc.fail_obj_rot, min_steps_before_fail=tc.min_steps_before_fail, max_body_speed=tc.max_body_speed,
             push_prob=pc.push_prob, amp_dof=pc.amp_dof, amp_dof_vel=pc.amp_dof_vel, amp_obj_vel=pc.amp_obj_vel,
             amp_obj_rot=pc.amp_obj_rot, amp_obj_pos_free=pc.amp_obj_pos_free, amp_obj_pos_contact=pc.amp_obj_pos_contact,
             clip_lam_p=self.clip_lam_p, clip_lam_r=self.clip_lam_r, clip_perturb_prob=self.clip_perturb_prob,

@@ -136,6 +136,7 @@ def playback_env(cfg: EnvConfig, ds: ClipDataset, clips, device: str = "cpu", pe
     if not terminate:
         cfg.termination.fail_obj_pos = math.inf
         cfg.termination.fail_hand = math.inf
+        cfg.termination.fail_obj_rot = math.inf
     return TrackingEnv(cfg, pad)
 
 
@@ -214,6 +215,7 @@ def record(env, clip: int, policy=None, seed: int | None = None, termination=Non
     base = TerminationConfig()
     fail_pos = term.fail_obj_pos if math.isfinite(term.fail_obj_pos) else base.fail_obj_pos
     fail_hand = term.fail_hand if math.isfinite(term.fail_hand) else base.fail_hand
+    fail_rot = term.fail_obj_rot if math.isfinite(term.fail_obj_rot) else base.fail_obj_rot
     body_q = np.zeros((n, env.bodies_per_world, 7), dtype=np.float32)
     errors = np.zeros((n, 3), dtype=np.float32)
     with progress(total=n, desc=progress_desc, unit="frame", disable=not progress_desc) as bar:
@@ -223,7 +225,7 @@ def record(env, clip: int, policy=None, seed: int | None = None, termination=Non
                 errors[t] = e[0]
             bar.update(1)
     ok = (errors[:, 0] < term.success_obj_pos) & (errors[:, 1] < term.success_obj_rot) & (errors[:, 2] < term.success_hand)
-    bad = np.flatnonzero((errors[:, 0] > fail_pos) | (errors[:, 2] > fail_hand))
+    bad = np.flatnonzero((errors[:, 0] > fail_pos) | (errors[:, 2] > fail_hand) | (errors[:, 1] > fail_rot))
     bad = bad[bad >= term.min_steps_before_fail]
     failed_at = int(bad[0]) if len(bad) else None
     if failed_at is not None:

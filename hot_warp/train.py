@@ -45,7 +45,7 @@ import torch.distributed as dist
 from .anchor import AnchoredPPO
 from .assets.atomic import atomic_write_text
 from .cli import ArgumentParser, UserError, key_value, one_line, run_cli
-from .config import EnvConfig, RewardConfig, SkillOverride, SolverConfig, from_dict, to_dict
+from .config import EnvConfig, RewardConfig, SkillOverride, SolverConfig, TerminationConfig, from_dict, to_dict
 from .env import TrackingEnv
 from .evaluation import Validator, evaluate_checkpoint, paired_gain, write_report
 from .hop.clips import ClipDataset
@@ -187,6 +187,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         f"(kernels/reward.py; default: {RewardConfig.contact_form})")
     p.add_argument("--reward-weight", action="append", default=[], metavar="KEY=VALUE",
                    help="override a numeric RewardConfig field, e.g. lam_p=40 (repeatable; hot_warp/config.py lists them)")
+    p.add_argument("--termination", action="append", default=[], metavar="KEY=VALUE",
+                   help="a failure threshold that ends a training episode, in SI units (m, rad): fail_obj_pos, fail_hand "
+                        f"(default {TerminationConfig.fail_obj_pos}, {TerminationConfig.fail_hand} m) or fail_obj_rot "
+                        "(default π: never), e.g. fail_obj_pos=0.05 fail_obj_rot=0.5236 fails where the success rule "
+                        "does (repeatable; TerminationConfig; the evaluation never ends an episode early)")
     p.add_argument("--skill-override", action="append", default=[], metavar="SKILL.FIELD=VALUE",
                    help="one skill's training term in place of its record's, e.g. regrasp.lam_p=100 (FIELD: "
                         f"{', '.join(f.name for f in dataclasses.fields(SkillOverride))}; repeatable; "
@@ -301,6 +306,22 @@ def _reward_weights(pairs: list[str]) -> dict[str, float]:
     return out
 
 
+TERMINATION_KEYS = ("fail_obj_pos", "fail_hand", "fail_obj_rot")
+"""The :class:`TerminationConfig` fields ``--termination`` sets."""
+
+
+def _termination(pairs: list[str]) -> dict[str, float]:
+    """``KEY=VALUE`` pairs (``--termination``) as :class:`TerminationConfig` overrides; SystemExit on a bad one."""
+    out = {}
+    for pair in pairs:
+        key, text = key_value(pair, "--termination", set(TERMINATION_KEYS))
+        value = _number(text, f"--termination {key}")
+        if not value > 0.0:
+            raise SystemExit(f"error: --termination {key} must be > 0 (got {text})")
+        out[key] = value
+    return out
+
+
 def _skill_overrides(pairs: list[str]) -> dict[str, SkillOverride]:
     """``SKILL.FIELD=VALUE`` pairs (``--skill-override``) as :class:`SkillOverride` entries; SystemExit on a bad one."""
     fields = {f.name for f in dataclasses.fields(SkillOverride)}
@@ -345,6 +366,8 @@ def env_overrides(args: argparse.Namespace) -> dict:
             node[path[-1]] = value
     if args.reward_off:
         out["reward"]["off"] = reward_off(args.reward_off)
+    if args.termination:
+        out["termination"] = _termination(args.termination)
     if args.skill_override:
         out["skill_overrides"] = _skill_overrides(args.skill_override)
     if args.no_augmentation:

@@ -235,7 +235,7 @@ def _make_compute_reward_kernel(multi_object: bool):
             ok = 1
         d.frame_success[w] = ok
         bad = int(0)
-        if e_op_m > m.fail_op or e_h > m.fail_h:
+        if e_op_m > m.fail_op or e_h > m.fail_h or a_o > m.fail_or:
             bad = 1
         d.failed[w] = bad
 

@@ -159,6 +159,8 @@ class MdpModel(_StructMirror):
     """[m]"""
     fail_h: float
     """[m]"""
+    fail_or: float
+    """[rad]"""
     min_steps_before_fail: int
     max_body_speed: float
     """[m/s]"""

@@ -548,3 +548,30 @@ def test_clip_weights_steer_the_resets(device):
         env.reset()
         seen.update(env.torch["env_clip"].cpu().numpy().tolist())
     assert seen == {0, 1, 2}
+
+
+def test_object_rotation_failure_threshold_ends_the_episode():
+    """``TerminationConfig.fail_obj_rot`` ends an episode at the first step whose object rotation error exceeds it
+    (a failure, not a time-out); the default (π) never does. The reference turns the resting bottle 90° about z."""
+    import math
+
+    from hot_warp.config import TerminationConfig
+
+    clips = hover_clips(frames=40, num_clips=1)
+    yaw = np.linspace(0.0, math.pi / 2, 40)
+    clips["obj_quat"] = np.stack([np.zeros(40), np.zeros(40), np.sin(yaw / 2), np.cos(yaw / 2)], 1).astype(np.float32)
+    ended = {}
+    for fail in (TerminationConfig.fail_obj_rot, math.radians(30.0)):
+        env = TrackingEnv(EnvConfig(num_envs=2, perturb_scale=0.0, termination=TerminationConfig(fail_obj_rot=fail)), clips)
+        env.reset(clips=0, frames=0)
+        for t in range(30):
+            _, _, done, info = env.step(open_loop=True)
+            a_o = info["metrics"].cpu().numpy()[:, 1]
+            if done.cpu().numpy().any():
+                assert done.cpu().numpy().all() and not info["time_outs"].cpu().numpy().any()
+                assert (a_o > fail).all()
+                ended[fail] = t
+                break
+            assert (a_o <= fail).all()
+    assert TerminationConfig.fail_obj_rot not in ended  # 90° of error at most: π is never exceeded
+    assert 10 <= ended[math.radians(30.0)] <= 16  # the reference passes 30° at frame 13.3

@@ -735,6 +735,23 @@ def test_reward_weight_overrides_are_checked():
         _reward_weights(["lam_p"])
 
 
+def test_termination_flags_reach_the_env_and_are_checked():
+    """--termination KEY=VALUE sets a failure threshold of TerminationConfig; a bad key or value is named."""
+    from hot_warp.config import EnvConfig
+    from hot_warp.policy import apply_overrides
+    from hot_warp.train import env_overrides, parse_args
+
+    out = env_overrides(parse_args(["--termination", "fail_obj_pos=0.05", "--termination", "fail-obj-rot=0.5236"]))
+    assert out["termination"] == {"fail_obj_pos": 0.05, "fail_obj_rot": 0.5236}
+    cfg = apply_overrides(EnvConfig(), out)
+    assert (cfg.termination.fail_obj_pos, cfg.termination.fail_hand, cfg.termination.fail_obj_rot) == (0.05, 0.10, 0.5236)
+    assert "termination" not in env_overrides(parse_args([]))
+    with pytest.raises(SystemExit, match="success_obj_pos=1.*fail_hand, fail_obj_pos, fail_obj_rot"):
+        env_overrides(parse_args(["--termination", "success_obj_pos=1"]))
+    with pytest.raises(SystemExit, match="fail_hand must be > 0"):
+        env_overrides(parse_args(["--termination", "fail_hand=0"]))
+
+
 def test_episode_flags_reach_the_env_and_are_checked():
     """--episode-length and --first-frame-prob set their EnvConfig fields; a value out of range is named."""
     from hot_warp.train import env_overrides, parse_args
