@@ -131,7 +131,7 @@ def env_config(preset: dict, hand: str, obj: str, device: str, seed: int = 0, ov
 def rsl_rl_config(preset: dict, seed: int, save_interval: int = 50, experiment: str = "hot") -> dict:
     """The rsl-rl OnPolicyRunner configuration dict (the boundary where typed config becomes a dict)."""
     mlp = {"class_name": "MLPModel", "hidden_dims": list(preset["hidden_dims"]), "activation": "relu", "obs_normalization": True}
-    dist_cfg = {"class_name": "GaussianDistribution", "init_std": ACTION_STD, "learn_std": False}
+    dist_cfg = {"class_name": "GaussianDistribution", "init_std": preset.get("action_std", ACTION_STD), "learn_std": False}
     actor = dict(mlp, distribution_cfg=dist_cfg)
     if preset.get("exploration_frames", 0.0) > 0.0:
         # finger noise correlated over ~exploration_frames policy steps (hot_warp.exploration); the wrist's 6 stay

@@ -53,6 +53,7 @@ from .hop.skills import SKILL_TABLE
 from .kernels.observations import OBS_MODES
 from .kernels.reward import TERM, TERM_GROUPS, TERM_NAMES
 from .policy import (
+    ACTION_STD,
     BASELINES,
     FINGER_RESIDUAL_SCALE,
     PRESETS,
@@ -90,8 +91,8 @@ from .runs import (
 from .sampling import NO_AUGMENTATION, CurriculumConfig, SamplingConfig, clip_budget, held_out_clips
 from .vecenv import HotVecEnv
 
-PRESET_FLAGS = ("warm_start", "freeze_iterations", "warm_start_updates", "anchor_weight", "anchor_decay", "learning_rate", "loop",
-                "cuda_graph_update", "validation_clips", "validate_every")
+PRESET_FLAGS = ("warm_start", "freeze_iterations", "warm_start_updates", "anchor_weight", "anchor_decay", "learning_rate", "action_std",
+                "loop", "cuda_graph_update", "validation_clips", "validate_every")
 """Flags that, given, replace the preset's key of the same name."""
 RUNTIME_FLAGS = ("loop", "cuda_graph_update", "validate_every")
 """Preset flags that change how an iteration runs or is watched, not what it learns: given with ``--resume`` they
@@ -234,6 +235,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         "(hot_warp/anchor.py, not in the paper; default: the preset's)")
     p.add_argument("--anchor-decay", type=float, default=None, help="per-update decay of --anchor-weight (default: the preset's)")
     p.add_argument("--learning-rate", type=float, default=None, help="PPO learning rate (default: the preset's)")
+    p.add_argument("--action-std", type=float, default=None,
+                   help=f"the fixed std of the Gaussian exploration noise on the actions (default: the paper's {ACTION_STD})")
     p.add_argument("--freeze-iterations", type=int, default=None,
                    help="PPO iterations after the warm start that train only the critic (default: the preset's)")
     p.add_argument("--validation-clips", type=int, default=None,
@@ -464,6 +467,8 @@ def training_preset(args: argparse.Namespace, device: str) -> dict:
     for key in PRESET_FLAGS:
         if getattr(args, key) is not None:
             preset[key] = getattr(args, key)
+    if args.action_std is not None and not args.action_std > 0.0:
+        raise SystemExit(f"error: --action-std must be > 0 (got {args.action_std})")
     if args.exploration_frames < 0.0:
         raise SystemExit(f"error: --exploration-frames must be >= 0 (got {args.exploration_frames})")
     if args.exploration_frames > 0.0:

@@ -9,7 +9,7 @@ import pytest
 
 from hot_warp.hop.clips import ClipDataset
 
-from .envutil import save_hover_dataset
+from .envutil import save_hover_dataset, tiny_residual_run
 
 
 def _dataset(tmp, split, skill="freemove", clips=3):
@@ -750,6 +750,23 @@ def test_termination_flags_reach_the_env_and_are_checked():
         env_overrides(parse_args(["--termination", "success_obj_pos=1"]))
     with pytest.raises(SystemExit, match="fail_hand must be > 0"):
         env_overrides(parse_args(["--termination", "fail_hand=0"]))
+
+
+def test_action_std_sets_the_fixed_exploration_noise(tmp_path):
+    """--action-std replaces the paper's fixed std 0.055 in the preset, the actor's distribution and its checkpoint."""
+    import torch
+
+    from hot_warp.policy import ACTION_STD, rsl_rl_config
+    from hot_warp.train import parse_args, training_preset
+
+    preset = training_preset(parse_args(["--action-std", "0.02"]), "cpu")
+    assert preset["action_std"] == 0.02 and rsl_rl_config(preset, 0)["actor"]["distribution_cfg"]["init_std"] == 0.02
+    assert rsl_rl_config(training_preset(parse_args([]), "cpu"), 0)["actor"]["distribution_cfg"]["init_std"] == ACTION_STD
+    with pytest.raises(SystemExit, match="--action-std must be > 0"):
+        training_preset(parse_args(["--action-std", "0"]), "cpu")
+    _, run = tiny_residual_run(tmp_path, "--action-std", "0.02")
+    std = torch.load(os.path.join(run, "model_0.pt"), map_location="cpu", weights_only=False)["actor_state_dict"]["distribution.std_param"]
+    assert torch.allclose(std, torch.full_like(std, 0.02))
 
 
 def test_episode_flags_reach_the_env_and_are_checked():
