@@ -13,6 +13,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
+import math
 import os
 import shutil
 import time
@@ -309,9 +310,23 @@ def warm_start(runner, vec, env, preset: dict, seed: int, run_dir: str | None) -
         freeze_for(actor, vec, frozen)
 
 
+def set_wrist_std(actor, std: float) -> None:
+    """Set the fixed exploration std of the actor's 6 wrist action components (translation, rotation) to ``std``;
+    the finger components keep theirs. The std is part of the actor's state, so checkpoints keep it."""
+    dist = actor.distribution
+    with torch.no_grad():
+        if hasattr(dist, "std_param"):
+            dist.std_param[:6] = std
+        else:
+            dist.log_std_param[:6] = math.log(std)
+
+
 def start_policy(runner, vec, env, preset: dict, seed: int, run_dir: str | None) -> None:
-    """The fresh policy's start by its preset: the zeroed output layer of ``actor_init: zero_output`` (the Open-Loop
-    controller with a residual action map), critic-only updates, the warm start."""
+    """The fresh policy's start by its preset: the wrist's own exploration std (``wrist_action_std``), the zeroed
+    output layer of ``actor_init: zero_output`` (the Open-Loop controller with a residual action map), critic-only
+    updates, the warm start."""
+    if preset.get("wrist_action_std"):
+        set_wrist_std(runner.alg.actor, float(preset["wrist_action_std"]))
     if preset.get("actor_init") == "zero_output":
         zero_output_layer(runner.alg.actor)
         frozen = int(preset.get("freeze_iterations", 0))

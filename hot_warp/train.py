@@ -92,7 +92,7 @@ from .sampling import NO_AUGMENTATION, CurriculumConfig, SamplingConfig, clip_bu
 from .vecenv import HotVecEnv
 
 PRESET_FLAGS = ("warm_start", "freeze_iterations", "warm_start_updates", "anchor_weight", "anchor_decay", "learning_rate", "action_std",
-                "loop", "cuda_graph_update", "validation_clips", "validate_every")
+                "wrist_action_std", "loop", "cuda_graph_update", "validation_clips", "validate_every")
 """Flags that, given, replace the preset's key of the same name."""
 RUNTIME_FLAGS = ("loop", "cuda_graph_update", "validate_every")
 """Preset flags that change how an iteration runs or is watched, not what it learns: given with ``--resume`` they
@@ -237,6 +237,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--learning-rate", type=float, default=None, help="PPO learning rate (default: the preset's)")
     p.add_argument("--action-std", type=float, default=None,
                    help=f"the fixed std of the Gaussian exploration noise on the actions (default: the paper's {ACTION_STD})")
+    p.add_argument("--wrist-action-std", type=float, default=None,
+                   help="the same for the 6 wrist components alone (default: --action-std); an accumulated wrist target "
+                        "integrates their noise into a random walk")
     p.add_argument("--freeze-iterations", type=int, default=None,
                    help="PPO iterations after the warm start that train only the critic (default: the preset's)")
     p.add_argument("--validation-clips", type=int, default=None,
@@ -467,8 +470,10 @@ def training_preset(args: argparse.Namespace, device: str) -> dict:
     for key in PRESET_FLAGS:
         if getattr(args, key) is not None:
             preset[key] = getattr(args, key)
-    if args.action_std is not None and not args.action_std > 0.0:
-        raise SystemExit(f"error: --action-std must be > 0 (got {args.action_std})")
+    for key in ("action_std", "wrist_action_std"):
+        v = getattr(args, key)
+        if v is not None and not v > 0.0:
+            raise SystemExit(f"error: --{key.replace('_', '-')} must be > 0 (got {v})")
     if args.exploration_frames < 0.0:
         raise SystemExit(f"error: --exploration-frames must be >= 0 (got {args.exploration_frames})")
     if args.exploration_frames > 0.0:

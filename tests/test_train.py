@@ -753,7 +753,8 @@ def test_termination_flags_reach_the_env_and_are_checked():
 
 
 def test_action_std_sets_the_fixed_exploration_noise(tmp_path):
-    """--action-std replaces the paper's fixed std 0.055 in the preset, the actor's distribution and its checkpoint."""
+    """--action-std replaces the paper's fixed std 0.055 in the preset, the actor's distribution and its checkpoint;
+    --wrist-action-std the std of the 6 wrist components alone."""
     import torch
 
     from hot_warp.policy import ACTION_STD, rsl_rl_config
@@ -764,9 +765,12 @@ def test_action_std_sets_the_fixed_exploration_noise(tmp_path):
     assert rsl_rl_config(training_preset(parse_args([]), "cpu"), 0)["actor"]["distribution_cfg"]["init_std"] == ACTION_STD
     with pytest.raises(SystemExit, match="--action-std must be > 0"):
         training_preset(parse_args(["--action-std", "0"]), "cpu")
-    _, run = tiny_residual_run(tmp_path, "--action-std", "0.02")
-    std = torch.load(os.path.join(run, "model_0.pt"), map_location="cpu", weights_only=False)["actor_state_dict"]["distribution.std_param"]
-    assert torch.allclose(std, torch.full_like(std, 0.02))
+    with pytest.raises(SystemExit, match="--wrist-action-std must be > 0"):
+        training_preset(parse_args(["--wrist-action-std", "-1"]), "cpu")
+    _, run = tiny_residual_run(tmp_path, "--action-std", "0.02", "--wrist-action-std", "0.005")
+    for name in ("start.pt", "model_0.pt"):
+        std = torch.load(os.path.join(run, name), map_location="cpu", weights_only=False)["actor_state_dict"]["distribution.std_param"]
+        assert torch.allclose(std[:6], torch.full_like(std[:6], 0.005)) and torch.allclose(std[6:], torch.full_like(std[6:], 0.02))
 
 
 def test_episode_flags_reach_the_env_and_are_checked():

@@ -3,7 +3,8 @@
 Rolls out each checkpoint (``--checkpoint``, and ``--baseline``: by default the run's ``start.pt``, the policy before any
 update) on one skill's test clips in the paper protocol's env (no perturbation, every episode to its end) with
 Gaussian noise of std σ added to its mean action at every step, for each σ of ``--sigmas`` and ``--draws`` noise
-draws each (σ = 0: the mean action, one draw). Markdown to stdout: per checkpoint and σ the paper SR (mean over the
+draws each (σ = 0: the mean action, one draw), on every action component or on the wrist's or the fingers' only
+(``--parts``), drawn afresh every step or once per episode (``--kind constant``: a systematic offset). Markdown to stdout: per checkpoint and σ the paper SR (mean over the
 draws, and the lowest and highest draw) and the mean E_op [cm] / E_or [deg] / E_h [cm].
 
 Refined clips (``python -m hot_warp.refine``) are fitted to the squeezed Open-Loop's nominal episode, the residual
@@ -31,18 +32,29 @@ from hot_warp.cli import UserError, markdown_stdout, rollout_parser, run_cli
 from hot_warp.evaluation import diag_paper_env, load_policy, paper_rollout
 
 
-def noisy(policy, sigma: float, seed: int):
-    """``policy``'s mean action plus N(0, σ²) per component, drawn from its own generator seeded ``seed``."""
-    gen = None
+WRIST = 6
+"""The wrist's share of an action: 3 translation + 3 rotation components, the finger actions after them."""
+
+PARTS = {"all": slice(None), "wrist": slice(0, WRIST), "fingers": slice(WRIST, None)}
+"""The action components ``--parts`` puts the noise on."""
+
+
+def noisy(policy, sigma: float, seed: int, kind: str = "white", parts: str = "all"):
+    """``policy``'s mean action plus N(0, σ²) on the components of ``parts``, drawn from its own generator seeded
+    ``seed``: a fresh draw every step (``white``) or one draw per world held for the whole episode (``constant``: a
+    systematic offset, which an accumulated wrist target integrates)."""
+    gen = offset = None
 
     def act(obs):
-        nonlocal gen
+        nonlocal gen, offset
         with torch.inference_mode():
             a = policy(obs).clone()
         if sigma > 0.0:
             if gen is None:
                 gen = torch.Generator(device=a.device).manual_seed(seed)
-            a += sigma * torch.randn(a.shape, generator=gen, device=a.device)
+            if kind == "white" or offset is None:
+                offset = sigma * torch.randn(a.shape, generator=gen, device=a.device)
+            a[:, PARTS[parts]] += offset[:, PARTS[parts]]
         return a
 
     return act
@@ -59,7 +71,7 @@ def measure(args) -> dict:
             draws = 1 if sigma == 0.0 else args.draws
             rolls, srs = [], []
             for d in range(draws):
-                rs = [r for v in paper_rollout(env, clip_ids, args.seeds, noisy(pol, sigma, 1000 * d + 7),
+                rs = [r for v in paper_rollout(env, clip_ids, args.seeds, noisy(pol, sigma, 1000 * d + 7, args.kind, args.parts),
                                                desc=f"{name} σ={sigma} #{d}").values() for r in v]
                 srs.append(float(np.mean([r["success"] for r in rs])))
                 rolls += rs
@@ -74,6 +86,9 @@ def main(argv=None) -> int:
     p.add_argument("--baseline", default="", help="the checkpoint to compare with (default: start.pt beside --checkpoint)")
     p.add_argument("--sigmas", default="0,0.01,0.02,0.055", help="comma-separated std of the action noise")
     p.add_argument("--draws", type=int, default=2, help="noise draws per σ > 0")
+    p.add_argument("--kind", default="white", choices=("white", "constant"),
+                   help="a fresh draw every step, or one offset per episode")
+    p.add_argument("--parts", default="all", choices=sorted(PARTS), help="the action components the noise is on")
     a = p.parse_args(argv)
     try:
         a.sigmas = [float(s) for s in a.sigmas.split(",")]
@@ -86,7 +101,7 @@ def main(argv=None) -> int:
         raise UserError(f"{a.baseline}: no such checkpoint (pass --baseline)")
     with markdown_stdout():
         res = measure(a)
-    print(f"# {a.checkpoint} against {a.baseline}: paper SR under action noise, {a.skill}\n")
+    print(f"# {a.checkpoint} against {a.baseline}: paper SR under {a.kind} action noise on {a.parts}, {a.skill}\n")
     print("| policy | σ | paper SR (mean; min–max of the draws) | E_op [cm] | E_or [deg] | E_h [cm] | episodes × draws |")
     print("|---|---|---|---|---|---|---|")
     for name, by_sigma in res.items():
@@ -97,7 +112,7 @@ def main(argv=None) -> int:
                   f"{r['episodes']} × {len(sr)} |")
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"checkpoint": a.checkpoint, "baseline": a.baseline, "data": a.data, "skill": a.skill,
+            json.dump({"checkpoint": a.checkpoint, "baseline": a.baseline, "data": a.data, "skill": a.skill, "kind": a.kind, "parts": a.parts,
                        "results": {n: {str(s): r for s, r in v.items()} for n, v in res.items()}}, f, indent=1)
     return 0
 
