@@ -49,12 +49,12 @@ def noisy(policy, sigma: float, seed: int, kind: str = "white", parts: str = "al
         nonlocal gen, offset
         with torch.inference_mode():
             a = policy(obs).clone()
-        if sigma > 0.0:
-            if gen is None:
-                gen = torch.Generator(device=a.device).manual_seed(seed)
-            if kind == "white" or offset is None:
-                offset = sigma * torch.randn(a.shape, generator=gen, device=a.device)
-            a[:, PARTS[parts]] += offset[:, PARTS[parts]]
+            if sigma > 0.0:
+                if gen is None:
+                    gen = torch.Generator(device=a.device).manual_seed(seed)
+                if kind == "white" or offset is None:
+                    offset = sigma * torch.randn(a.shape, generator=gen, device=a.device)
+                a[:, PARTS[parts]] += offset[:, PARTS[parts]]
         return a
 
     return act
