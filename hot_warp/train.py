@@ -192,7 +192,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="a failure threshold that ends a training episode, in SI units (m, rad): fail_obj_pos, fail_hand "
                         f"(default {TerminationConfig.fail_obj_pos}, {TerminationConfig.fail_hand} m) or fail_obj_rot "
                         "(default π: never), e.g. fail_obj_pos=0.05 fail_obj_rot=0.5236 fails where the success rule "
-                        "does (repeatable; TerminationConfig; the evaluation never ends an episode early)")
+                        "does (repeatable; TerminationConfig; the evaluation and the periodic checks keep the defaults)")
     p.add_argument("--skill-override", action="append", default=[], metavar="SKILL.FIELD=VALUE",
                    help="one skill's training term in place of its record's, e.g. regrasp.lam_p=100 (FIELD: "
                         f"{', '.join(f.name for f in dataclasses.fields(SkillOverride))}; repeatable; "
