@@ -2,7 +2,9 @@
 # GPU session part C: the most a single call can do when starts are scarce. Modes run in the order given, all within
 # CALL_LIMIT seconds from this script's start (default 560); run after `source /tmp/hot-gpu/env` and
 # `export PYTHONPATH=$PWD:$PYTHONPATH`.
-# Usage: bash bench/gpu/session_c.sh graph|throughput|objects4|refine4|teachers4 [...]
+# Usage: bash bench/gpu/session_c.sh graph|throughput|objects4|refine4|teachers4|kcache [...]
+#   (first, on a machine that has not had it: .gpu/kcache/warp_kcache.tgz, if carried, into Warp's kernel cache)
+#   kcache:     this machine's compiled CUDA kernels as $OUT/warp_kcache.tgz (bench/gpu/kcache.sh), for later machines
 #   graph:      the graphed PPO update's CUDA tests (tests/test_train_throughput.py -k "cuda_graphed or cuda_failed");
 #               the gpu preset replays its update as a graph; if they fail, later teachers4 runs get
 #               --no-cuda-graph-update. Log: $OUT/cuda_graph_tests.txt; at most GRAPH_S seconds (400: on a cold kernel
@@ -43,8 +45,13 @@ for o in "${OBJS4[@]}"; do  # refined clips carried from an earlier call's refin
     mkdir -p data/objects_refined && cp -r ".gpu/refined4/$o" data/objects_refined/
   fi
 done
+if [ -f .gpu/kcache/warp_kcache.tgz ] && [ ! -f /tmp/hot-gpu/kcache_unpacked ]; then  # compiled kernels (kcache.sh)
+  bash bench/gpu/kcache.sh unpack .gpu/kcache/warp_kcache.tgz && mkdir -p /tmp/hot-gpu && touch /tmp/hot-gpu/kcache_unpacked
+fi
 for mode in "$@"; do
 case "$mode" in
+kcache)
+  bash bench/gpu/kcache.sh pack "$OUT/warp_kcache.tgz" ;;
 graph)
   graph_tests() {
     G_S=${GRAPH_S:-400}; timeout $(( $(left) < G_S ? $(left) : G_S )) python -m pytest -q -p no:cacheprovider \
@@ -102,7 +109,7 @@ teachers4)
   wait
   grep -E "^==|^\| |^\[hot_warp" /tmp/gmp.log 2>/dev/null | tail -12 ;;
 *)
-  echo "session_c.sh: unknown mode $mode (graph, throughput, objects4, refine4, teachers4)"; exit 2 ;;
+  echo "session_c.sh: unknown mode $mode (graph, throughput, objects4, refine4, teachers4, kcache)"; exit 2 ;;
 esac
 done
 wait  # a background mode (GRAPH_BG=1) ends within the call's limit

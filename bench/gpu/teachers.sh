@@ -99,11 +99,12 @@ for r in "${RUNS[@]}"; do
 done
 wait
 echo "== evaluated ($(( $(date +%s) - t0 ))s)"
-for r in "${RUNS[@]}"; do
+for r in "${RUNS[@]}"; do grep -E "^\| " "runs/$(run_name "$r").eval.log" 2>/dev/null; done
+pack() {  # one run's tarballs (the runs pack side by side: ~12 s for four, not ~50 s one after the other)
+  local r=$1 NAME RUN D CK V
   NAME=$(run_name "$r"); RUN=runs/$NAME; D=/tmp/teacher_pack/$NAME
-  grep -E "^\| " "$RUN.eval.log" 2>/dev/null
   CK=$(newest "$RUN")
-  [ -n "$CK" ] || continue
+  [ -n "$CK" ] || return 0
   rm -rf "$D" && mkdir -p "$D"
   cp "$RUN"/eval.json "$RUN"/eval.md "$RUN"/train_summary.json "$RUN"/config.json "$RUN"/events.* "$RUN.log" "$D/" 2>/dev/null
   python -c "
@@ -124,5 +125,7 @@ for name in ('start.pt', 'best.pt'):
         torch.save({k: s[k] for k in ('actor_state_dict', 'iter')}, '$V/' + name)"
     tar czf "$PACK/teacher_${NAME%%_teacher*}${NAME#*_teacher}_val.tgz" -C /tmp/teacher_pack_val "$NAME"
   fi
-done
+}
+for r in "${RUNS[@]}"; do pack "$r" & done
+wait
 ls -la "$PACK"; echo "== done ($(( $(date +%s) - t0 ))s)"
