@@ -870,7 +870,7 @@ def test_obs_localisation(device):
 # 4. reward kernel
 # ---------------------------------------------------------------------------------------------------------------
 LAM = f32([7.0, 7.0, 20.0, 20.0, 50.0, 50.0, 20.0, 5.0])  # lam[0], lam[1] must be ignored: λ_p/λ_r are per world
-THR = dict(success_op=0.03, success_h=0.04, success_or=0.05, fail_op=0.07, fail_h=0.08)
+THR = dict(success_op=0.03, success_h=0.04, success_or=0.05, fail_op=0.07, fail_h=0.08, fail_or=0.14)
 
 
 def _reward_setup(rng, n=10, noise=None, quats=None):
@@ -950,7 +950,7 @@ def _run_reward(device, P, error_form=0, contact_form=0):
                     kp_body=P["kp_body"], kp_offset=P["kp_offset"], num_tips=P["tips"], obj_body=P["obj_body"],
                     obj_scale=P["obj_scale"], reward_lambda=P["lam"], interact_boost=float(P["boost"]), interact_d0=float(P["d0"]),
                     success_op=float(P["success_op"]), success_h=float(P["success_h"]), success_or=float(P["success_or"]),
-                    fail_op=float(P["fail_op"]), fail_h=float(P["fail_h"]), error_form=error_form, contact_form=contact_form)
+                    fail_op=float(P["fail_op"]), fail_h=float(P["fail_h"]), fail_or=float(P["fail_or"]), error_form=error_form, contact_form=contact_form)
     ref = make_struct(ReferenceStruct, device, wrist_pos=P["ref_wrist_pos"], wrist_quat=P["ref_wrist_quat"], finger_q=P["ref_finger_q"],
                       keypoints=P["ref_keypoints"], obj_pos=P["ref_obj_pos"], obj_quat=P["ref_obj_quat"], contact=P["ref_contact"])
     d = make_struct(DataStruct, device, tip_contact=P["tip_contact"], hand_contact=P.get("hand_contact"), env_frame=P["env_frame"],
@@ -996,7 +996,7 @@ def _reward_reference(P):
         T.append(terms)
         M.append([math.sqrt(e_op), a_o, e_h, math.sqrt(e_wp), 1.0 - e_c])
         S.append(int(math.sqrt(e_op) < P["success_op"] and e_h < P["success_h"] and a_o < P["success_or"]))
-        F.append(int(math.sqrt(e_op) > P["fail_op"] or e_h > P["fail_h"]))
+        F.append(int(math.sqrt(e_op) > P["fail_op"] or e_h > P["fail_h"] or a_o > P["fail_or"]))
         E.append(dict(e_p=e_p, e_r=e_r, e_wp=e_wp, a_w=a_w, e_op=e_op, a_o=a_o, e_int=e_int, e_c=e_c, li=li, d_min=d_min))
     return np.array(R), np.array(T), np.array(M), np.array(S), np.array(F), E
 
@@ -1071,6 +1071,8 @@ def test_reward_matches_reference(device):
     assert 0 < s_ref.sum() < P["n"] and 0 < f_ref.sum() < P["n"]  # both outcomes exercised
     only_rot = (m_ref[:, 0] < P["success_op"]) & (m_ref[:, 2] < P["success_h"]) & (m_ref[:, 1] >= P["success_or"])
     assert only_rot.any() and np.all(succ[only_rot] == 0)  # the orientation threshold alone fails a frame
+    rot_fail = (m_ref[:, 0] <= P["fail_op"]) & (m_ref[:, 2] <= P["fail_h"]) & (m_ref[:, 1] > P["fail_or"])
+    assert rot_fail.any() and np.all(fail[rot_fail] == 1)  # and the rotation failure threshold alone ends an episode
     assert np.all((terms > 0) & (terms <= 1))
 
 
