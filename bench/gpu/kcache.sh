@@ -36,8 +36,9 @@ pack)
   echo "kcache: packed $n files of $dir into $file ($(( $(stat -c %s "$file") / 1048576 )) MiB)" ;;
 unpack)
   [ -f "$file" ] || { echo "kcache: $file: no such file" >&2; exit 1; }
-  n=$(tar xzf "$file" -C "$dir" --skip-old-files -v | wc -l)
-  echo "kcache: $n entries of $file in $dir" ;;
+  n=$(tar tzf "$file" | wc -l)
+  tar xzf "$file" -C "$dir" --skip-old-files 2> >(grep -v "skipping existing file" >&2 || true)
+  echo "kcache: $n entries of $file in $dir (those already there kept)" ;;
 *)
   echo "usage: kcache.sh pack|unpack FILE" >&2; exit 2 ;;
 esac
