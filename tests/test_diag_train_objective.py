@@ -46,3 +46,18 @@ def test_arms_share_their_resets_and_every_step_lands_in_one_age_bin(tmp_path):
                                  "--steps", "6", "--num-envs", "2", "--noise", "0", "--json", out]) == 0
     arms = json.load(open(out))["arms"]
     assert list(arms) == ["baseline, noise 0", "checkpoint, noise 0"]
+
+
+def test_default_noise_is_the_runs_own_std(tmp_path):
+    """Without --noise the noisy arms use the run's exploration std per component, as its checkpoint holds it."""
+    import torch
+
+    data, run = tiny_residual_run(tmp_path, "--action-std", "0.02", "--wrist-action-std", "0.01")
+    std, label = train_objective.run_std(os.path.join(run, "model_0.pt"), "cpu")
+    assert label == "wrist 0.01, fingers 0.02"
+    assert torch.allclose(std[:6], torch.tensor(0.01)) and torch.allclose(std[6:], torch.tensor(0.02))
+    out = str(tmp_path / "out.json")
+    assert train_objective.main(["--checkpoint", os.path.join(run, "model_0.pt"), "--data", data, "--skill", "grasp",
+                                 "--steps", "4", "--num-envs", "2", "--json", out]) == 0
+    assert list(json.load(open(out))["arms"]) == ["baseline, noise 0", "baseline, noise wrist 0.01, fingers 0.02",
+                                                  "checkpoint, noise 0", "checkpoint, noise wrist 0.01, fingers 0.02"]

@@ -4,7 +4,8 @@ Rolls a checkpoint and a baseline (default: the run's ``start.pt``, the policy b
 run trained in (its config.json: object scaling, pushes, reference state initialisation at random frames, early
 termination on failure, the training's perturbation at ``--perturb-scale``), from the same first resets (same env seed and step counter), each
 for ``--steps`` policy steps over ``--num-envs`` worlds, with the mean action (``--noise 0``) and with Gaussian noise of
-std ``--noise`` on it (``--noise 0``: the mean action only; the training's exploration: ``Policy/mean_std`` in TensorBoard). Per arm (markdown to stdout):
+std ``--noise`` on it (``--noise 0``: the mean action only; by default the run's own exploration std per action component, as
+the checkpoint's actor holds it: ``Policy/mean_std`` in TensorBoard). Per arm (markdown to stdout):
 
 * ``reward``: the mean per-step reward (the multiplicative imitation reward PPO maximises);
 * ``frame SR``: the share of world-steps that pass the frame success rule (the training's ``/metrics/frame_success``);
@@ -28,7 +29,7 @@ training distribution; one that lowers both points at the update.
 
 Usage:
     python bench/diag/train_objective.py --checkpoint RUN/model_N.pt --data DIR --skill catch [--split train]
-        [--baseline RUN/start.pt] [--steps 300] [--num-envs 128] [--noise 0.055] [--perturb-scale 1.0]
+        [--baseline RUN/start.pt] [--steps 300] [--num-envs 128] [--noise STD] [--perturb-scale 1.0]
 
 128 Catch worlds × 300 steps × 4 arms take about 3 minutes on 2 CPU cores.
 """
@@ -47,8 +48,8 @@ from hot_warp.evaluation import env_obs, load_policy, run_config
 from hot_warp.runs import load_split, select_skills
 
 
-def measure(env: TrackingEnv, policy, steps: int, noise: float, seed: int, edges: list[int]) -> dict:
-    """One arm: ``policy``'s mean action (+ N(0, noise²)) for ``steps`` steps from a reset of ``env`` at ``seed``;
+def measure(env: TrackingEnv, policy, steps: int, noise, seed: int, edges: list[int]) -> dict:
+    """One arm: ``policy``'s mean action (+ N(0, noise²); ``noise`` a float or a per-component tensor) for ``steps`` steps from a reset of ``env`` at ``seed``;
     the frame SR binned by steps since reset at ``edges`` (bin k: edges[k-1] <= age < edges[k]; the last open)."""
     env.seed = seed
     env.step_counter.zero_()  # the reset and push streams are keyed by it: every arm draws the same first resets
@@ -64,7 +65,7 @@ def measure(env: TrackingEnv, policy, steps: int, noise: float, seed: int, edges
     for _ in range(steps):
         with torch.inference_mode():
             a = policy(env_obs(env))
-            if noise > 0.0:
+            if torch.is_tensor(noise) or noise > 0.0:
                 a = a + noise * torch.randn(a.shape, generator=gen, device=a.device)
         _, r, done, info = env.step(a, open_loop=False)
         length += 1
@@ -91,13 +92,24 @@ def measure(env: TrackingEnv, policy, steps: int, noise: float, seed: int, edges
             "e_h_cm_by_age": [100.0 * float(e / c) if c else None for e, c in zip(err[:, 1], counts)]}
 
 
+def run_std(checkpoint: str, device) -> tuple[torch.Tensor, str]:
+    """The checkpoint's fixed exploration std per action component (its actor's distribution) and a label for it."""
+    sd = torch.load(checkpoint, map_location="cpu", weights_only=False)["actor_state_dict"]
+    std = sd["distribution.std_param"] if "distribution.std_param" in sd else sd["distribution.log_std_param"].exp()
+    wrist, fingers = float(std[:6].mean()), float(std[6:].mean())
+    label = f"{wrist:g}" if abs(wrist - fingers) < 1e-9 else f"wrist {wrist:g}, fingers {fingers:g}"
+    return std.to(device), label
+
+
 def main(argv=None) -> int:
     p = rollout_parser(__doc__, "skill", 0, 128)
     p.add_argument("--skill", required=True, help="the skill whose clips are rolled out")
     p.add_argument("--split", default="train", choices=("train", "test"), help="the dataset split")
     p.add_argument("--baseline", default="", help="the checkpoint to compare with (default: start.pt beside --checkpoint)")
     p.add_argument("--steps", type=int, default=300, help="policy steps per arm")
-    p.add_argument("--noise", type=float, default=0.055, help="std of the exploration noise of the noisy arms")
+    p.add_argument("--noise", type=float, default=None,
+                   help="std of the exploration noise of the noisy arms (default: the run's own, per action component, "
+                        "from the checkpoint: 0.055 unless it trained with --action-std / --wrist-action-std)")
     p.add_argument("--perturb-scale", type=float, default=1.0, help="the training's perturbation scale (stage 2: 1.0)")
     p.add_argument("--seed", type=int, default=0, help="the env seed of every arm's reset")
     p.add_argument("--episode-length", type=int, default=0, help="episode length cap [steps] (default: the run's)")
@@ -121,11 +133,13 @@ def main(argv=None) -> int:
         edges = [int(x) for x in a.age_bins.split(",") if x]
         env = TrackingEnv(cfg, ds)
         env.set_perturb_scale(a.perturb_scale)
+        noise, label = (a.noise, f"{a.noise:g}") if a.noise is not None else run_std(a.checkpoint, env.torch["obs"].device)
         rows = {}
         for name, path in (("baseline", baseline), ("checkpoint", a.checkpoint)):
             policy = load_policy(path, env)[0]
-            for noise in (0.0, a.noise) if a.noise > 0.0 else (0.0,):
-                rows[f"{name}, noise {noise:g}"] = measure(env, policy, a.steps, noise, a.seed, edges)
+            rows[f"{name}, noise 0"] = measure(env, policy, a.steps, 0.0, a.seed, edges)
+            if a.noise is None or a.noise > 0.0:
+                rows[f"{name}, noise {label}"] = measure(env, policy, a.steps, noise, a.seed, edges)
     print(f"# {os.path.basename(a.checkpoint)} against {os.path.basename(baseline)} in the run's training env\n")
     print(f"{len(ds.clip_start)} {a.skill} clips ({a.split} split of {a.data}), {a.num_envs} worlds × {a.steps} steps, "
           f"perturbation scale {a.perturb_scale:g}, episode length {cfg.episode_length}, device {env.device}\n")
