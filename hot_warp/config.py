@@ -130,6 +130,19 @@ class TerminationConfig:
     """A body faster than this [m/s] counts as a blown-up (non-finite) world and is reset."""
 
 
+FAILURE_FIELDS = ("fail_obj_pos", "fail_hand", "fail_obj_rot")
+"""The :class:`TerminationConfig` thresholds that end an episode as a failure (``hot_warp.train --termination``)."""
+
+
+def set_failure_thresholds(term: TerminationConfig, value: float | None = None) -> TerminationConfig:
+    """Set every failure threshold of ``term`` to ``value`` (``math.inf``: no failure ends an episode), or with None
+    to :class:`TerminationConfig`'s defaults (the metric's rule, whatever a run trained with); returns ``term``."""
+    base = TerminationConfig()
+    for name in FAILURE_FIELDS:
+        setattr(term, name, getattr(base, name) if value is None else value)
+    return term
+
+
 @dataclasses.dataclass
 class PerturbConfig:
     """Initial-state perturbations (paper Table): probability 0.3 (0.5 for Regrasp), amplitudes below."""

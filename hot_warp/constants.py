@@ -12,6 +12,8 @@ CLIP_FPS = 60
 PHYSICS_HZ = 120
 SUBSTEPS = PHYSICS_HZ // CLIP_FPS
 GRAVITY = (0.0, 0.0, -9.81)
+WRIST_ACTIONS = 6
+"""The wrist's share of an action (3 translation + 3 rotation components); the finger actions follow it."""
 WRIST_ARMATURE = 0.01
 """Armature of the wrist's three rotational DoFs [kg·m²] in every simulation of a hand (tracking env, hold test):
 without it a turning wrist spins a held object out of the grip at 120 Hz (docs/design.md, "Wrist armature")."""

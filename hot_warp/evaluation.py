@@ -23,7 +23,7 @@ from tensordict import TensorDict
 
 from .assets.atomic import atomic_write_text
 from .cli import UserError
-from .config import EnvConfig, TerminationConfig, from_dict
+from .config import EnvConfig, from_dict, set_failure_thresholds
 from .env import TrackingEnv
 from .hop.clips import CLIP_KEYS, FRAME_KEYS, ClipDataset
 from .hop.skills import SKILL_TABLE
@@ -349,10 +349,7 @@ def make_eval_env(env_cfg: EnvConfig, test_ds, num_envs: int, perturb_scale: flo
     ``env_cfg`` with the nominal object, no pushes, episodes as long as the longest clip, the initial-state
     perturbation at ``perturb_scale`` of the training's and the metric's failure thresholds (``TerminationConfig``'s
     defaults, whatever ``--termination`` the run trained with: frame SR stays one rule across runs)."""
-    base = TerminationConfig()
-    env_cfg.termination.fail_obj_pos = base.fail_obj_pos
-    env_cfg.termination.fail_hand = base.fail_hand
-    env_cfg.termination.fail_obj_rot = base.fail_obj_rot
+    set_failure_thresholds(env_cfg.termination)
     env_cfg.num_envs = num_envs
     env_cfg.scale_prob = 0.0  # evaluate on the nominal object
     env_cfg.perturb.push_prob = 0.0  # and without pushes (training-time randomisation)
@@ -370,9 +367,7 @@ def make_paper_env(env_cfg: EnvConfig, test_ds, num_envs: int) -> TrackingEnv:
     cfg.scale_prob = 0.0
     cfg.perturb.push_prob = 0.0
     cfg.perturb_scale = 0.0
-    cfg.termination.fail_obj_pos = math.inf
-    cfg.termination.fail_hand = math.inf
-    cfg.termination.fail_obj_rot = math.inf
+    set_failure_thresholds(cfg.termination, math.inf)
     pad = [padded(ds, np.arange(len(ds.clip_start))) for ds in _as_list(test_ds)]
     cfg.episode_length = int(max(np.max(p.clip_len) for p in pad))
     return TrackingEnv(cfg, pad if isinstance(test_ds, (list, tuple)) else pad[0])

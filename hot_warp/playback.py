@@ -26,7 +26,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from .config import EnvConfig, TerminationConfig, from_dict
+from .config import EnvConfig, TerminationConfig, from_dict, set_failure_thresholds
 from .env import TrackingEnv
 from .evaluation import env_obs, padded
 from .evaluation import load_policy as load_checkpoint_policy
@@ -134,9 +134,7 @@ def playback_env(cfg: EnvConfig, ds: ClipDataset, clips, device: str = "cpu", pe
     pad = padded(ds, clips, int(np.max(ds.clip_len[np.asarray(clips)])) + 1 if same_length else None)
     cfg.episode_length = int(np.max(pad.clip_len))
     if not terminate:
-        cfg.termination.fail_obj_pos = math.inf
-        cfg.termination.fail_hand = math.inf
-        cfg.termination.fail_obj_rot = math.inf
+        set_failure_thresholds(cfg.termination, math.inf)
     return TrackingEnv(cfg, pad)
 
 

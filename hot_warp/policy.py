@@ -13,7 +13,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
-import math
 import os
 import shutil
 import time
@@ -27,6 +26,7 @@ from tensordict import TensorDict
 from .checkpoint import CheckpointError, load_checkpoint
 from .cli import UserError, one_line
 from .config import EnvConfig
+from .constants import WRIST_ACTIONS
 from .learn import configure_cuda_math, fuse_optimizer
 from .learn import learn as learn_loop
 from .runs import latest_checkpoint, stop_on_sigterm
@@ -311,14 +311,11 @@ def warm_start(runner, vec, env, preset: dict, seed: int, run_dir: str | None) -
 
 
 def set_wrist_std(actor, std: float) -> None:
-    """Set the fixed exploration std of the actor's 6 wrist action components (translation, rotation) to ``std``;
-    the finger components keep theirs. The std is part of the actor's state, so checkpoints keep it."""
-    dist = actor.distribution
+    """Set the fixed exploration std of the actor's wrist action components (translation, rotation) to ``std``;
+    the finger components keep theirs. The std is part of the actor's state (``distribution.std_param``: rsl-rl's
+    scalar parameterisation, every preset's), so checkpoints keep it."""
     with torch.no_grad():
-        if hasattr(dist, "std_param"):
-            dist.std_param[:6] = std
-        else:
-            dist.log_std_param[:6] = math.log(std)
+        actor.distribution.std_param[:WRIST_ACTIONS] = std
 
 
 def start_policy(runner, vec, env, preset: dict, seed: int, run_dir: str | None) -> None:

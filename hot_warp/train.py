@@ -45,7 +45,7 @@ import torch.distributed as dist
 from .anchor import AnchoredPPO
 from .assets.atomic import atomic_write_text
 from .cli import ArgumentParser, UserError, key_value, one_line, run_cli
-from .config import EnvConfig, RewardConfig, SkillOverride, SolverConfig, TerminationConfig, from_dict, to_dict
+from .config import FAILURE_FIELDS, EnvConfig, RewardConfig, SkillOverride, SolverConfig, TerminationConfig, from_dict, to_dict
 from .env import TrackingEnv
 from .evaluation import Validator, evaluate_checkpoint, paired_gain, write_report
 from .hop.clips import ClipDataset
@@ -312,15 +312,11 @@ def _reward_weights(pairs: list[str]) -> dict[str, float]:
     return out
 
 
-TERMINATION_KEYS = ("fail_obj_pos", "fail_hand", "fail_obj_rot")
-"""The :class:`TerminationConfig` fields ``--termination`` sets."""
-
-
 def _termination(pairs: list[str]) -> dict[str, float]:
     """``KEY=VALUE`` pairs (``--termination``) as :class:`TerminationConfig` overrides; SystemExit on a bad one."""
     out = {}
     for pair in pairs:
-        key, text = key_value(pair, "--termination", set(TERMINATION_KEYS))
+        key, text = key_value(pair, "--termination", set(FAILURE_FIELDS))
         value = _number(text, f"--termination {key}")
         if not value > 0.0:
             raise SystemExit(f"error: --termination {key} must be > 0 (got {text})")

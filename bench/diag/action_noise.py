@@ -29,13 +29,11 @@ import numpy as np
 import torch
 
 from hot_warp.cli import UserError, markdown_stdout, rollout_parser, run_cli
+from hot_warp.constants import WRIST_ACTIONS
 from hot_warp.evaluation import diag_paper_env, load_policy, paper_rollout
 
 
-WRIST = 6
-"""The wrist's share of an action: 3 translation + 3 rotation components, the finger actions after them."""
-
-PARTS = {"all": slice(None), "wrist": slice(0, WRIST), "fingers": slice(WRIST, None)}
+PARTS = {"all": slice(None), "wrist": slice(0, WRIST_ACTIONS), "fingers": slice(WRIST_ACTIONS, None)}
 """The action components ``--parts`` puts the noise on."""
 
 

@@ -27,10 +27,8 @@ import numpy as np
 import torch
 
 from hot_warp.cli import markdown_stdout, rollout_parser, run_cli
+from hot_warp.constants import WRIST_ACTIONS as WRIST
 from hot_warp.evaluation import paper_rollout, diag_paper_env
-
-WRIST = 6
-"""The wrist's share of an action: 3 translation + 3 rotation components, the finger residuals after them."""
 
 WAYS = {"full": (True, True), "wrist only": (True, False), "fingers only": (False, True), "neither": (False, False)}
 """Each way's (keep the wrist actions, keep the finger actions)."""

@@ -43,6 +43,7 @@ import numpy as np
 import torch
 
 from hot_warp.cli import markdown_stdout, rollout_parser, run_cli
+from hot_warp.constants import WRIST_ACTIONS
 from hot_warp.env import TrackingEnv
 from hot_warp.evaluation import env_obs, load_policy, run_config
 from hot_warp.runs import load_split, select_skills
@@ -94,9 +95,8 @@ def measure(env: TrackingEnv, policy, steps: int, noise, seed: int, edges: list[
 
 def run_std(checkpoint: str, device) -> tuple[torch.Tensor, str]:
     """The checkpoint's fixed exploration std per action component (its actor's distribution) and a label for it."""
-    sd = torch.load(checkpoint, map_location="cpu", weights_only=False)["actor_state_dict"]
-    std = sd["distribution.std_param"] if "distribution.std_param" in sd else sd["distribution.log_std_param"].exp()
-    wrist, fingers = float(std[:6].mean()), float(std[6:].mean())
+    std = torch.load(checkpoint, map_location="cpu", weights_only=False)["actor_state_dict"]["distribution.std_param"]
+    wrist, fingers = float(std[:WRIST_ACTIONS].mean()), float(std[WRIST_ACTIONS:].mean())
     label = f"{wrist:g}" if abs(wrist - fingers) < 1e-9 else f"wrist {wrist:g}, fingers {fingers:g}"
     return std.to(device), label
 
