@@ -22,8 +22,9 @@ import sys
 
 from .cli import ArgumentParser, output_dir, run_cli
 from .config import EnvConfig
-from .hop.clips import ClipDataset, concat
+from .hop.clips import concat
 from .progress import write
+from .runs import load_splits
 from .refinement import RefineConfig, refine_dataset
 
 
@@ -53,26 +54,12 @@ def main(argv=None) -> int:
         cfg.validate()
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
-    if os.path.isfile(os.path.join(a.data, "manifest.json")):
-        splits = [("", a.data)]
-    else:
-        splits = [(s, os.path.join(a.data, s)) for s in ("train", "test") if os.path.isdir(os.path.join(a.data, s))]
-        if not splits:
-            raise SystemExit(f"error: {a.data}: neither a dataset (manifest.json) nor a folder with train/ or test/")
+    splits, datasets = load_splits(a.data)  # every split is read (and checked) before the first is refined
     skills = [s for s in a.skills.split(",") if s]
-    datasets = []
-    for _, path in splits:  # every split is read (and checked) before the first is refined
-        try:
-            datasets.append(ClipDataset.load(path))
-        except ValueError as e:
-            raise SystemExit(f"error: {e}") from None
     # the splits are refined together (one batch holds clips of every split, so the search's fixed cost, a rollout
     # per block, is paid once); OUT is written as a whole once all are done, and a batch searched before an
     # interruption (a call's time limit) is kept in a hidden folder beside OUT, where the same command run again finds it
-    try:
-        joint = datasets[0] if len(datasets) == 1 else concat(datasets)
-    except ValueError as e:
-        raise SystemExit(f"error: {a.data}: its splits cannot be refined together: {e}") from None
+    joint = datasets[0] if len(datasets) == 1 else concat(datasets)
     out_abs = os.path.abspath(a.out)
     cache = os.path.join(os.path.dirname(out_abs), f".{os.path.basename(out_abs)}.partial")
     env_cfg = EnvConfig(hand=joint.manifest["hand"], obj=joint.manifest["object"], device=a.device)

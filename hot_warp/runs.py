@@ -25,7 +25,7 @@ from .assets.atomic import atomic_write_text
 from .assets.library import load_hand_spec
 from .checkpoint import CheckpointError, checkpoints, load_checkpoint
 from .cli import UserError, check_keys, one_line, read_json, require_file
-from .hop.clips import ClipDataset
+from .hop.clips import ClipDataset, concat
 from .hop.skills import SkillRejected
 from .hop.synth import SynthConfig, embedded_grasps, synthesize_dataset
 
@@ -351,3 +351,26 @@ def best_record(checkpoint: str | None) -> dict | None:
     if best is None:
         return None
     return {k: best[k] for k in ("iteration", "frame_sr", "paper_sr", "start_frame_sr", "start_paper_sr", "rollouts") if k in best}
+
+
+def load_splits(data: str) -> tuple[list[tuple[str, str]], list[ClipDataset]]:
+    """``data``'s splits as ``[(name, path)]`` ("" for a one-split folder) and their datasets, every one read and
+    checked (``SystemExit`` with a one-line error otherwise)."""
+    if os.path.isfile(os.path.join(data, "manifest.json")):
+        splits = [("", data)]
+    else:
+        splits = [(s, os.path.join(data, s)) for s in ("train", "test") if os.path.isdir(os.path.join(data, s))]
+        if not splits:
+            raise SystemExit(f"error: {data}: neither a dataset (manifest.json) nor a folder with train/ or test/")
+    datasets = []
+    for _, path in splits:
+        try:
+            datasets.append(ClipDataset.load(path))
+        except ValueError as e:
+            raise SystemExit(f"error: {e}") from None
+    if len(datasets) > 1:
+        try:
+            concat(datasets)
+        except ValueError as e:
+            raise SystemExit(f"error: {data}: its splits cannot be processed together: {e}") from None
+    return splits, datasets

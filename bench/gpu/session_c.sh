@@ -2,7 +2,7 @@
 # GPU session part C: the most a single call can do when starts are scarce. Modes run in the order given, all within
 # CALL_LIMIT seconds from this script's start (default 560); run after `source /tmp/hot-gpu/env` and
 # `export PYTHONPATH=$PWD:$PYTHONPATH`.
-# Usage: bash bench/gpu/session_c.sh graph|throughput|objects4|refine4|teachers4|kcache [...]
+# Usage: bash bench/gpu/session_c.sh graph|throughput|objects4|refine4|rebase4|teachers4|kcache [...]
 #   (first, on a machine that has not had it: .gpu/kcache/warp_kcache.tgz, if carried, into Warp's kernel cache)
 #   kcache:     this machine's compiled CUDA kernels as $OUT/warp_kcache.tgz (bench/gpu/kcache.sh), for later machines
 #   graph:      the graphed PPO update's CUDA tests (tests/test_train_throughput.py -k "cuda_graphed or cuda_failed");
@@ -29,6 +29,9 @@
 #               teachers4 train on them (set TAG=ref for runs of their own). Each finished object's refined skills
 #               come back as $OUT/refined4_OBJ.tgz (bench/gpu/pack_clips.py); unpacked into .gpu/refined4 and carried,
 #               a later machine takes them instead of refining again. DEVICE=cpu PRESET=tiny WORLDS4=8: a CPU dry run
+#   rebase4:    the refined clips' reference hand rebased on the simulated Open-Loop hand (python -m hot_warp.rebase, skills
+#               REBASE4, default catch,regrasp; seconds an object): data/objects_rebased/OBJ, an object already there kept.
+#               REBASED4=1 makes teachers4 train on them (TAG=rb for runs of their own)
 # OBJECTS4: the objects of objects4, refine4 and teachers4 (default "bottle box hammer sword")
 # Returned: whatever each mode writes under $OUT (at most 8 files come back: teachers4 writes one .tgz a run and a
 # second, _val.tgz, for a validating one: the gpu preset's runs).
@@ -37,7 +40,7 @@ export PYTHONUNBUFFERED=1
 t0=$(date +%s)
 LIMIT=${CALL_LIMIT:-560}
 left() { echo $(( LIMIT - ($(date +%s) - t0) )); }
-O4=data/objects; [ "${REFINED4:-0}" != 0 ] && O4=data/objects_refined
+O4=data/objects; [ "${REFINED4:-0}" != 0 ] && O4=data/objects_refined; [ "${REBASED4:-0}" != 0 ] && O4=data/objects_rebased
 read -ra OBJS4 <<< "${OBJECTS4:-bottle box hammer sword}"
 OBJ4=$(printf "$O4/%s " "${OBJS4[@]}")
 for o in "${OBJS4[@]}"; do  # refined clips carried from an earlier call's refined4_OBJ.tgz (bench/gpu/README.md)
@@ -94,6 +97,14 @@ refine4)
     [ -f "data/objects_refined/$o/test/manifest.json" ] && [ ! -f "$OUT/refined4_$o.tgz" ] && \
       python bench/gpu/pack_clips.py "data/objects_refined/$o" "$OUT/refined4_$o.tgz" --skills "$rskills"
   done ;;
+rebase4)
+  for o in "${OBJS4[@]}"; do
+    if [ ! -f "data/objects_rebased/$o/test/manifest.json" ]; then
+      timeout "$(left)" python -m hot_warp.rebase "data/objects_refined/$o" --out "data/objects_rebased/$o" \
+        --skills "${REBASE4:-catch,regrasp}" --device "${DEVICE:-cuda}" --quiet 2>&1 | grep -E "^rebased|clips rebased|rror"
+    fi
+    echo "== rebase4 $o ($(( $(date +%s) - t0 ))s)"
+  done ;;
 teachers4)
   G=--cuda-graph-update; [ -f /tmp/hot-gpu/graph_failed ] && G=--no-cuda-graph-update  # the gpu preset's default, off if the graph tests failed
   L=$(left)
@@ -109,7 +120,7 @@ teachers4)
   wait
   grep -E "^==|^\| |^\[hot_warp" /tmp/gmp.log 2>/dev/null | tail -12 ;;
 *)
-  echo "session_c.sh: unknown mode $mode (graph, throughput, objects4, refine4, teachers4, kcache)"; exit 2 ;;
+  echo "session_c.sh: unknown mode $mode (graph, throughput, objects4, refine4, rebase4, teachers4, kcache)"; exit 2 ;;
 esac
 done
 wait  # a background mode (GRAPH_BG=1) ends within the call's limit
