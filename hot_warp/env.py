@@ -478,7 +478,7 @@ class TrackingEnv:
         return MdpModel(
             num_envs=self.num_envs, bodies_per_world=self.bodies_per_world, coords_per_world=self.coords_per_world,
             dofs_per_world=self.dofs_per_world, num_fingers=self.num_fingers, num_tips=self.num_tips, obj_body=self.obj_body,
-            fps=float(self.fps), seed=self.seed, episode_length=cfg.episode_length,
+            fps=float(self.fps), substeps=int(cfg.substeps), seed=self.seed, episode_length=cfg.episode_length,
             first_frame_prob=float(cfg.first_frame_prob),
             finger_lower=self.finger_lower, finger_upper=self.finger_upper, kp_body=self.kp_body, kp_offset=self.kp_offset,
             obj_kp=self.obj_kp, obj_kp_sum=self.obj_kp_moments[0], obj_kp_m2=self.obj_kp_moments[1], obj_support=self.obj_support,

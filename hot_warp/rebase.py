@@ -4,10 +4,9 @@ Usage:
     python -m hot_warp.rebase DATA --out OUT [--skills catch,regrasp] [--blend 10] [--device cpu]
 
 A clip's ``finger_q`` is where the reference fingers are and ``finger_target`` the PD command that holds the object;
-after refinement (``python -m hot_warp.refine``) the two are 0.23 rad RMS apart on the bottle's Catch and Regrasp
-clips, and the squeezed Open-Loop's simulated fingers follow the command, not ``finger_q``. The imitation reward's
-hand terms (``r_p`` on the keypoints, ``r_r`` on the finger angles) then pay a policy for loosening the grip that
-holds the object, towards the kinematic ``finger_q`` (docs/experiments/gpu-teachers.md, sessions 38-39).
+after refinement (``python -m hot_warp.refine``) the squeezed Open-Loop's simulated fingers follow the command, away
+from ``finger_q``, and the imitation reward's hand terms (``r_p`` on the keypoints, ``r_r`` on the finger angles) pay a
+policy for loosening the grip that holds the object towards the kinematic ``finger_q`` (docs/hop.md).
 
 This command plays every clip of ``--skills`` once with the squeezed Open-Loop, noise-free and from the clip's exact
 first frame (the policy that a ``--residual-to-reference`` training starts from), and writes the simulated finger

@@ -7,7 +7,12 @@
   state perturbations (finger angles ±π/8, finger velocities ±0.1 rad/s, object velocity ±0.02, object
   rotation ±0.02 rad, object position offsets larger on non-contact frames, and on the clips with wrist noise the
   wrist pose and its PD target ±2 cm per axis and ±π/12 rad), each applied with a probability. A scaled object
-  whose reference rests on the ground starts with its lowest point where the reference's is.
+  whose reference rests on the ground starts with its lowest point where the reference's is. The object starts with
+  the reference's velocity to second order (central difference; one-sided at a clip's first frame), so a flight
+  starts on the reference's parabola; on a frame without reference contact whose reference acceleration is below
+  :data:`FREE_FLIGHT_MAX_ACCEL` it is shifted by -a·h/2 (h the physics step), which the semi-implicit integrator's
+  position update (x += h·v after v += h·a) adds back: a free flight then stays on the parabola instead of falling
+  behind it by a·h·t/2.
 """
 
 import warp as wp
@@ -16,6 +21,11 @@ from .math import PER_WORLD_BLOCK_DIM, euler_xyz_from_quat, euler_xyz_rates, mak
 from .types import DataStruct, MdpData, MdpModel, ModelStruct, PhysicsStruct, Reference, ReferenceStruct, physics
 
 wp.set_module_options({"enable_backward": False})
+
+FREE_FLIGHT_MAX_ACCEL = wp.constant(20.0)
+"""A reference acceleration of the object below this [m/s²] on a frame without reference contact is a flight (gravity
+and the spin's centripetal part); above it (an impact between frames) the start velocity is not corrected for the
+integrator."""
 
 REST_CLEARANCE = 0.005
 """A reference frame whose object's lowest point is less than this above the ground rests on it [m]: a scaled object
@@ -163,7 +173,20 @@ def _make_reset_worlds_kernel(multi_object: bool):
 
         op = ref.obj_pos[frame]
         oq = ref.obj_quat[frame]
-        ov = (ref.obj_pos[nxt] - op) * m.fps
+        acc = wp.vec3(0.0, 0.0, 0.0)
+        if frame > start:  # central differences: exact on a parabola
+            pm = ref.obj_pos[frame - 1]
+            ov = (ref.obj_pos[nxt] - pm) * (0.5 * m.fps)
+            acc = (ref.obj_pos[nxt] - 2.0 * op + pm) * (m.fps * m.fps)
+        elif frame + 2 <= start + length - 1:  # the clip's first frame: one-sided, second order
+            p1 = ref.obj_pos[frame + 1]
+            p2 = ref.obj_pos[frame + 2]
+            ov = (4.0 * p1 - 3.0 * op - p2) * (0.5 * m.fps)
+            acc = (op - 2.0 * p1 + p2) * (m.fps * m.fps)
+        else:
+            ov = (ref.obj_pos[nxt] - op) * m.fps
+        if in_contact == 0 and wp.length(acc) < FREE_FLIGHT_MAX_ACCEL:
+            ov = ov - acc * (0.5 / (m.fps * float(wp.max(m.substeps, 1))))
         s = m.obj_scale[w % m.obj_scale.shape[0]]
         if s != 1.0:
             # h: height of the origin above the object's lowest point in the reference orientation, nominal size; the

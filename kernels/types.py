@@ -197,6 +197,9 @@ class MdpModel(_StructMirror):
     push_held_only: int = 0
     """1: pushes only while the reference holds the object (two or more fingertip contact labels at the world's
     frame; the recovery measurement's env, so that a dropped object is not pushed on the table); 0: on every frame."""
+    substeps: int = 1
+    """Physics steps per policy step (:attr:`hot_warp.config.EnvConfig.substeps`): the reset's start velocity of a
+    flying object is corrected for the integrator by its step 1 / (fps · substeps)."""
 
 
 @_with_struct

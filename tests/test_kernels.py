@@ -1427,7 +1427,8 @@ def _run_reset(device, P):
                     clip_wrist_amp_pos=P.get("clip_wrist_amp_pos", np.zeros(4)), clip_wrist_amp_rot=P.get("clip_wrist_amp_rot", np.zeros(4)),
                     amp_dof=float(P["amp_dof"]), amp_dof_vel=float(P["amp_dof_vel"]), amp_obj_vel=float(P["amp_obj_vel"]),
                     amp_obj_rot=float(P["amp_obj_rot"]), amp_obj_pos_free=float(P["amp_obj_pos_free"]),
-                    amp_obj_pos_contact=float(P["amp_obj_pos_contact"]), obj_scale=P.get("obj_scale", f32([1.0])))
+                    amp_obj_pos_contact=float(P["amp_obj_pos_contact"]), obj_scale=P.get("obj_scale", f32([1.0])),
+                    substeps=int(P.get("substeps", 1)))
     ref = make_struct(ReferenceStruct, device, wrist_pos=P["ref_wrist_pos"], wrist_quat=P["ref_wrist_quat"], finger_q=P["ref_finger_q"],
                       obj_pos=P["ref_obj_pos"], obj_quat=P["ref_obj_quat"], contact=P["ref_contact"], clip_start=P["clip_start"],
                       clip_len=P["clip_len"])
@@ -1464,6 +1465,22 @@ def _fd_euler_rate(q_next, q, fps):
     return d * fps
 
 
+def _ref_obj_velocity(P, fr, start, length, substeps=1):
+    """The reset's object start velocity (kernels/reset.py): the reference's to second order, less a·h/2 on a flight
+    frame (no reference contact, |a| below FREE_FLIGHT_MAX_ACCEL)."""
+    p, fps = P["ref_obj_pos"].astype(np.float64), float(P["fps"])
+    last = start + length - 1
+    if fr > start:
+        v, a = (p[fr + 1] - p[fr - 1]) * fps / 2, (p[fr + 1] - 2 * p[fr] + p[fr - 1]) * fps**2
+    elif fr + 2 <= last:
+        v, a = (4 * p[fr + 1] - 3 * p[fr] - p[fr + 2]) * fps / 2, (p[fr] - 2 * p[fr + 1] + p[fr + 2]) * fps**2
+    else:
+        v, a = (p[fr + 1] - p[fr]) * fps, np.zeros(3)
+    if not np.any(P["ref_contact"][fr]) and np.linalg.norm(a) < 20.0:
+        v = v - a * 0.5 / (fps * substeps)
+    return v
+
+
 def _check_reset_exact(P, out, worlds, clip, frame_in_clip):
     """Masked worlds hold the reference frame exactly (no noise)."""
     wq, fq, oq, wqd, fqd, oqd = _reset_views(P, out)
@@ -1484,7 +1501,7 @@ def _check_reset_exact(P, out, worlds, clip, frame_in_clip):
         np.testing.assert_array_equal(fqd[w], 0.0)
         np.testing.assert_allclose(oq[w, :3], P["ref_obj_pos"][fr], atol=0)
         assert same_rotation(oq[w, 3:], P["ref_obj_quat"][fr], atol=1e-6)[0]
-        np.testing.assert_allclose(oqd[w, :3], (P["ref_obj_pos"][nx].astype(np.float64) - P["ref_obj_pos"][fr]) * P["fps"], rtol=1e-5, atol=1e-4)
+        np.testing.assert_allclose(oqd[w, :3], _ref_obj_velocity(P, fr, start, length), rtol=1e-5, atol=1e-4)
         np.testing.assert_allclose(oqd[w, 3:], _fd_angvel(P["ref_obj_quat"][nx], P["ref_obj_quat"][fr], P["fps"]), rtol=2e-3, atol=2e-2)
         np.testing.assert_allclose(out["wrist_target_pos"][w], P["ref_wrist_pos"][fr], atol=0)
         assert same_rotation(out["wrist_target_quat"][w], P["ref_wrist_quat"][fr], atol=1e-6)[0]
@@ -1534,6 +1551,38 @@ def _noise_run(device, n, scale, prob, seed=51):
     out, _ = _run_reset(device, P)
     frames = out["env_frame"].astype(int)
     return P, out, frames
+
+
+def test_reset_starts_a_flight_on_the_reference_parabola(device):
+    """On a clip whose object flies on a parabola, a reset at its first frame and at a later one starts the object
+    with the parabola's exact velocity less a·h/2 (h = 1 / (fps · substeps)), which the integrator's x += h·v after
+    v += h·a adds back; a frame with a reference contact, or an impact (a jump in velocity), gets no correction."""
+    rng = np.random.default_rng(52)
+    P = _reset_setup(rng, 4)
+    P["substeps"], fps = 3, float(P["fps"])
+    s0, n0 = int(P["clip_start"][0]), int(P["clip_len"][0])
+    t = np.arange(n0) / fps
+    v0, g = np.array([3.0, -2.0, 2.5]), np.array([0.0, 0.0, -9.81])
+    P["ref_obj_pos"][s0 : s0 + n0] = f32(np.array([0.1, 0.2, 0.5]) + t[:, None] * v0 + 0.5 * t[:, None] ** 2 * g)
+    P["ref_contact"][s0 : s0 + n0] = 0
+    P["ref_contact"][s0 + 5] = 1
+    P["mask"] = i32([1, 1, 1, 1])
+    P["force_clip"] = i32([0, 0, 0, 0])
+    P["force_frame"] = i32([0, 3, 5, n0 - 2])
+    P["ref_obj_pos"][s0 + n0 - 1] = P["ref_obj_pos"][s0 + n0 - 2]  # the clip ends in an impact: the object stops
+    out, _ = _run_reset(device, P)
+    oqd = _reset_views(P, out)[5][:, :3]
+    h = 1.0 / (fps * P["substeps"])
+    for w, f0 in enumerate(P["force_frame"]):
+        exact = v0 + g * (f0 / fps)
+        if f0 == 5:  # a contact frame
+            np.testing.assert_allclose(oqd[w], exact, atol=2e-3)
+        elif f0 == n0 - 2:  # the impact's acceleration is no flight
+            np.testing.assert_allclose(oqd[w], _ref_obj_velocity(P, s0 + f0, s0, n0, P["substeps"]), atol=1e-4)
+            assert np.linalg.norm(oqd[w] - exact) > 1.0
+        else:
+            np.testing.assert_allclose(oqd[w], exact - g * h / 2, atol=2e-3)
+        np.testing.assert_allclose(oqd[w], _ref_obj_velocity(P, s0 + f0, s0, n0, P["substeps"]), rtol=1e-5, atol=1e-4)
 
 
 def test_reset_lifts_scaled_resting_objects(device):
@@ -1588,8 +1637,9 @@ def test_reset_perturbation_bounds(device):
     assert np.abs(dp[~contact, :2]).max() <= P["amp_obj_pos_free"] + 1e-6
     assert np.abs(dp[~contact, :2]).max() > 0.9 * P["amp_obj_pos_free"]
     assert np.mean(np.abs(dp[:, 0] - dp[:, 1]) > 1e-7) > 0.99
-    # object velocity: finite difference plus ±amp_obj_vel
-    fd = (P["ref_obj_pos"][nx].astype(np.float64) - P["ref_obj_pos"][frames]) * P["fps"]
+    # object velocity: the reference's plus ±amp_obj_vel
+    starts = P["clip_start"][clips]
+    fd = np.stack([_ref_obj_velocity(P, f, s, n) for f, s, n in zip(frames, starts, P["clip_len"][clips])])
     dv = oqd[:, :3] - fd
     assert np.abs(dv).max() <= P["amp_obj_vel"] + 2e-4 and np.abs(dv).max() > 0.9 * P["amp_obj_vel"]
     np.testing.assert_allclose(oqd[:, 3:], _fd_angvel(P["ref_obj_quat"][nx], P["ref_obj_quat"][frames], P["fps"]), rtol=2e-3, atol=2e-2)

@@ -1,0 +1,42 @@
+"""A flying object stays on its reference parabola in the env (kernels/reset.py's start velocity; CPU)."""
+
+import os
+
+import numpy as np
+import pytest
+
+from hot_warp.config import EnvConfig
+from hot_warp.hop.clips import ClipDataset
+
+
+@pytest.fixture(scope="module")
+def catch_clips(tmp_path_factory):
+    """Catch clips of the embedded bottle grasps: the object flies into the open hand."""
+    from hot_warp.hop.__main__ import main as hop_main
+
+    tmp = str(tmp_path_factory.mktemp("flight"))
+    assert hop_main(["synth", "--skills", "catch", "--clips", "3", "--grasps", "hop/data/grasps_mano_bottle",
+                     "--out", tmp, "--device", "cpu", "--test-fraction", "0"]) == 0
+    return ClipDataset.load(os.path.join(tmp, "train"))
+
+
+def test_a_catch_flight_stays_on_the_reference_parabola(catch_clips):
+    """Before the hand touches it, the object a Catch episode starts in flight follows the reference: under 1 mm of
+    E_op over the first 20 frames. With the start velocity a forward difference the object fell behind by ~2 mm a
+    frame (g·Δt/2 from the difference, g·h/2 from the integrator)."""
+    from hot_warp.playback import play, playback_env
+
+    ds = catch_clips
+    clips = np.arange(len(ds.clip_start))
+    first_contact = [int(np.argmax(ds.contact[s : s + n].any(axis=1))) for s, n in zip(ds.clip_start, ds.clip_len)]
+    frames = min(20, min(first_contact) - 1)
+    assert frames >= 15, first_contact
+    env = playback_env(EnvConfig(hand="mano", obj="bottle", device="cpu"), ds, clips, same_length=True)
+    e_op = []
+    for t, e in play(env, clips, None):
+        if e is not None:
+            e_op.append(e[:, 0])
+        if t == frames:
+            break
+    e_op = np.array(e_op)
+    assert e_op.max() < 1e-3, e_op.max(axis=1)
