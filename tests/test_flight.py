@@ -1,12 +1,17 @@
 """A flying object stays on its reference parabola in the env (kernels/reset.py's start velocity; CPU)."""
 
 import os
+import sys
 
 import numpy as np
 import pytest
 
 from hot_warp.config import EnvConfig
 from hot_warp.hop.clips import ClipDataset
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if REPO not in sys.path:
+    sys.path.insert(0, REPO)
 
 
 @pytest.fixture(scope="module")
@@ -17,7 +22,7 @@ def catch_clips(tmp_path_factory):
     tmp = str(tmp_path_factory.mktemp("flight"))
     assert hop_main(["synth", "--skills", "catch", "--clips", "3", "--grasps", "hop/data/grasps_mano_bottle",
                      "--out", tmp, "--device", "cpu", "--test-fraction", "0"]) == 0
-    return ClipDataset.load(os.path.join(tmp, "train"))
+    return tmp
 
 
 def test_a_catch_flight_stays_on_the_reference_parabola(catch_clips):
@@ -26,7 +31,7 @@ def test_a_catch_flight_stays_on_the_reference_parabola(catch_clips):
     frame (g·Δt/2 from the difference, g·h/2 from the integrator)."""
     from hot_warp.playback import play, playback_env
 
-    ds = catch_clips
+    ds = ClipDataset.load(os.path.join(catch_clips, "train"))
     clips = np.arange(len(ds.clip_start))
     first_contact = [int(np.argmax(ds.contact[s : s + n].any(axis=1))) for s, n in zip(ds.clip_start, ds.clip_len)]
     frames = min(20, min(first_contact) - 1)
@@ -40,3 +45,18 @@ def test_a_catch_flight_stays_on_the_reference_parabola(catch_clips):
             break
     e_op = np.array(e_op)
     assert e_op.max() < 1e-3, e_op.max(axis=1)
+
+
+def test_flight_drift_prints_the_errors_up_to_the_first_contact(catch_clips, capsys):
+    from bench.diag import flight_drift
+
+    assert flight_drift.main(["--data", catch_clips, "--clips", "2", "--every", "4"]) == 0
+    out = capsys.readouterr().out
+    rows = [r.split("|")[1:4] for r in out.splitlines() if r.startswith("| ") and r[2].isdigit()]
+    assert rows and rows[0][0].strip() == "0" and all(float(e_op) < 0.1 for _, e_op, _ in rows), out
+    frames = int(out.split("first reference contact: ")[1].split(";")[0])
+    assert int(rows[-1][0]) == frames - 1
+    from hot_warp.cli import UserError
+
+    with pytest.raises(UserError, match="--clips"):
+        flight_drift.main(["--data", catch_clips, "--clips", "0"])
