@@ -10,9 +10,9 @@ policy for loosening the grip that holds the object towards the kinematic ``fing
 
 This command plays every clip of ``--skills`` once with the squeezed Open-Loop, noise-free and from the clip's exact
 first frame (the policy that a ``--residual-to-reference`` training starts from), and writes the simulated finger
-angles as the clip's ``finger_q`` for the frames where the object is still tracked (the frame success rule's object
-part: E_op and E_or below their ``success_*`` thresholds); after the first frame that fails it, the reference goes
-back to the original over ``--blend`` frames (linearly). ``hand_keypoints`` and the contact labels are recomputed
+angles as the clip's ``finger_q`` for the frames where the object is still where the reference has it (E_op below the
+frame success rule's ``success_obj_pos``: a turned object is still held, a dropped one is not); after the first frame
+past it, the reference goes back to the original over ``--blend`` frames (linearly). ``hand_keypoints`` and the contact labels are recomputed
 from the new ``finger_q`` on the reference wrist and object (``hop.skills.finish_clip``'s geometry). ``finger_target``,
 the wrist and the object are not changed, so Open-Loop squeezed replays exactly as before, while the paper's
 Open-Loop (which commands ``finger_q``) now commands the simulated hand. Each rebased clip's manifest entry gets
@@ -35,7 +35,6 @@ from .cli import ArgumentParser, output_dir, run_cli
 from .config import EnvConfig
 from .hop.clips import ClipDataset, concat
 from .hop.skills import SkillConfig, hand_geometry
-from .progress import write
 from .runs import load_splits
 
 DEFAULT_SKILLS = "catch,regrasp"
@@ -45,8 +44,8 @@ def simulated_fingers(ds: ClipDataset, env_cfg: EnvConfig, clips: np.ndarray, ma
     """Play ``ds``'s clips ``clips`` with the squeezed Open-Loop (no perturbation, no pushes, no failure resets).
 
     Returns:
-        ``(q, errors)``: per clip a [len, D] array of the simulated finger angles at each frame (frame 0 is the
-        reset, the reference's) and a [len, 2] array of its E_op [m] and E_or [rad] (0 at frame 0).
+        ``(q, e_op)``: per clip a [len, D] array of the simulated finger angles at each frame (frame 0 is the
+        reset, the reference's) and a [len] array of its E_op [m] (0 at frame 0).
     """
     from .playback import play, playback_env  # the env stack: imported when simulating
 
@@ -58,25 +57,25 @@ def simulated_fingers(ds: ClipDataset, env_cfg: EnvConfig, clips: np.ndarray, ma
         frames = int(lens.max())
         n, d, cpw = len(chunk), env.num_fingers, env.coords_per_world
         q = np.zeros((n, frames, d), dtype=np.float32)
-        err = np.zeros((n, frames, 2), dtype=np.float32)
+        err = np.zeros((n, frames), dtype=np.float32)
         cols = np.arange(n)[:, None] * cpw + 6 + np.arange(d)[None, :]  # each world's finger coordinates
         for t, e in play(env, np.arange(n), None):
             if t >= frames:
                 break
             q[:, t] = env.state_0.joint_q.numpy()[cols]
             if e is not None:
-                err[:, t] = e[:, :2]
+                err[:, t] = e[:, 0]
         q_out += [q[j, : lens[j]] for j in range(n)]
         e_out += [err[j, : lens[j]] for j in range(n)]
     return q_out, e_out
 
 
-def rebased_fingers(orig: np.ndarray, sim: np.ndarray, errors: np.ndarray, success_pos: float, success_rot: float,
-                    blend: int, min_steps: int = 2) -> tuple[np.ndarray, int | None]:
-    """One clip's new ``finger_q`` [T, D]: ``sim`` up to the first frame (from ``min_steps`` on) whose object errors
-    ``errors`` [T, 2] fail the success rule, then back to ``orig`` linearly over ``blend`` frames; and that frame
+def rebased_fingers(orig: np.ndarray, sim: np.ndarray, e_op: np.ndarray, success_pos: float, blend: int,
+                    min_steps: int = 2) -> tuple[np.ndarray, int | None]:
+    """One clip's new ``finger_q`` [T, D]: ``sim`` up to the first frame (from ``min_steps`` on) whose object position
+    error ``e_op`` [T] is ``success_pos`` or more, then back to ``orig`` linearly over ``blend`` frames; and that frame
     (None: tracked to the end)."""
-    bad = np.flatnonzero((errors[:, 0] >= success_pos) | (errors[:, 1] >= success_rot))
+    bad = np.flatnonzero(e_op >= success_pos)
     bad = bad[bad >= min_steps]
     lost = int(bad[0]) if len(bad) else None
     out = sim.astype(np.float64).copy()
@@ -121,15 +120,13 @@ def rebase_dataset(ds: ClipDataset, env_cfg: EnvConfig, skills=("catch", "regras
     finger_q, keypoints, contact = ds.finger_q.copy(), ds.hand_keypoints.copy(), ds.contact.copy()
     manifest = dict(ds.manifest)
     per_clip = [dict(c) for c in manifest.get("clips", [{} for _ in range(len(ds.clip_start))])]
-    manifest["rebase"] = {"skills": list(skills), "blend": int(blend), "success_obj_pos": term.success_obj_pos,
-                          "success_obj_rot": term.success_obj_rot}
+    manifest["rebase"] = {"skills": list(skills), "blend": int(blend), "success_obj_pos": term.success_obj_pos}
     t0 = time.time()
     sims, errs = simulated_fingers(ds, env_cfg, idx, max_worlds) if len(idx) else ([], [])
     for c, sim, err in zip(idx, sims, errs, strict=True):
         rows = slice(int(ds.clip_start[c]), int(ds.clip_start[c] + ds.clip_len[c]))
         orig = ds.finger_q[rows].astype(np.float64)
-        new, lost = rebased_fingers(orig, sim, err, term.success_obj_pos, term.success_obj_rot, blend,
-                                    term.min_steps_before_fail)
+        new, lost = rebased_fingers(orig, sim, err, term.success_obj_pos, blend, term.min_steps_before_fail)
         wp, wq = ds.wrist_pos[rows].astype(np.float64), ds.wrist_quat[rows].astype(np.float64)
         bp, br = hg.bodies(wp, wq, new)
         finger_q[rows] = new
@@ -169,7 +166,7 @@ def main(argv=None) -> int:
     env_cfg = EnvConfig(hand=joint.manifest["hand"], obj=joint.manifest["object"], device=a.device)
     print(f"{a.data}: {len(joint.clip_start)} clips", file=sys.stderr)
     try:
-        out_ds = rebase_dataset(joint, env_cfg, skills, a.blend, a.max_worlds, log=write)
+        out_ds = rebase_dataset(joint, env_cfg, skills, a.blend, a.max_worlds, log=lambda m: print(m, file=sys.stderr))
     except ValueError as e:
         raise SystemExit(f"error: {a.data}: {e}") from None
     with output_dir(a.out) as tmp:

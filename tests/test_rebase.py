@@ -31,16 +31,16 @@ def test_rebased_fingers_follow_the_simulation_while_the_object_is_tracked():
     T, D = 20, 3
     orig = np.zeros((T, D))
     sim = np.ones((T, D))
-    err = np.zeros((T, 2))
-    new, lost = rebased_fingers(orig, sim, err, 0.05, 0.5, blend=4)
+    err = np.zeros(T)
+    new, lost = rebased_fingers(orig, sim, err, 0.05, blend=4)
     assert lost is None and np.array_equal(new, sim)
-    err[1, 0] = 1.0  # before min_steps: not a loss
-    err[10, 1] = 0.5  # the rotation at its threshold fails the rule (success is strictly below)
-    new, lost = rebased_fingers(orig, sim, err, 0.05, 0.5, blend=4, min_steps=2)
+    err[1] = 1.0  # before min_steps: not a loss
+    err[10] = 0.05  # at the threshold: lost (success is strictly below)
+    new, lost = rebased_fingers(orig, sim, err, 0.05, blend=4, min_steps=2)
     assert lost == 10
     assert np.array_equal(new[:10], sim[:10])
     assert np.allclose(new[10:15, 0], [0.8, 0.6, 0.4, 0.2, 0.0]) and np.array_equal(new[15:], orig[15:])
-    new, _ = rebased_fingers(orig, sim, err, 0.05, 0.5, blend=0)
+    new, _ = rebased_fingers(orig, sim, err, 0.05, blend=0)
     assert np.array_equal(new[10:], orig[10:])
 
 
