@@ -35,7 +35,7 @@ from .cli import ArgumentParser, output_dir, run_cli
 from .config import EnvConfig
 from .hop.clips import ClipDataset, concat
 from .hop.skills import SkillConfig, hand_geometry
-from .runs import load_splits
+from .runs import load_splits, split_back
 
 DEFAULT_SKILLS = "catch,regrasp"
 
@@ -170,15 +170,7 @@ def main(argv=None) -> int:
     except ValueError as e:
         raise SystemExit(f"error: {a.data}: {e}") from None
     with output_dir(a.out) as tmp:
-        first_clip = first_frame = 0
-        for (name, _), ds in zip(splits, datasets, strict=True):
-            n, f = len(ds.clip_start), ds.num_frames
-            rows = slice(first_frame, first_frame + f)
-            out = dataclasses.replace(ds, finger_q=out_ds.finger_q[rows].copy(), hand_keypoints=out_ds.hand_keypoints[rows].copy(),
-                                      contact=out_ds.contact[rows].copy(),
-                                      manifest=dict(ds.manifest, rebase=out_ds.manifest["rebase"],
-                                                    clips=out_ds.manifest["clips"][first_clip : first_clip + n]))
-            first_clip, first_frame = first_clip + n, first_frame + f
+        for (name, _), out in zip(splits, split_back(out_ds, datasets, ("finger_q", "hand_keypoints", "contact"), "rebase"), strict=True):
             out.save(os.path.join(tmp, name) if name else tmp)
             print(f"{os.path.join(a.out, name) if name else a.out}: "
                   f"{sum('rebase' in c for c in out.manifest['clips'])} clips rebased")

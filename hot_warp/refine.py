@@ -24,7 +24,7 @@ from .cli import ArgumentParser, output_dir, run_cli
 from .config import EnvConfig
 from .hop.clips import concat
 from .progress import write
-from .runs import load_splits
+from .runs import load_splits, split_back
 from .refinement import RefineConfig, refine_dataset
 
 
@@ -69,15 +69,9 @@ def main(argv=None) -> int:
     except ValueError as e:
         raise SystemExit(f"error: {a.data}: {e}") from None
     with output_dir(a.out) as tmp:
-        first_clip = first_frame = 0
-        for (name, _), ds in zip(splits, datasets, strict=True):
-            n, f = len(ds.clip_start), ds.num_frames
-            clips = refined.manifest["clips"][first_clip : first_clip + n]
-            out = dataclasses.replace(ds, finger_target=refined.finger_target[first_frame : first_frame + f].copy(),
-                                      manifest=dict(ds.manifest, refine=refined.manifest["refine"], clips=clips))
-            first_clip, first_frame = first_clip + n, first_frame + f
+        for (name, _), out in zip(splits, split_back(refined, datasets, ("finger_target",), "refine"), strict=True):
             out.save(os.path.join(tmp, name) if name else tmp)
-            acc = [c["refine"]["accepted"] for c in clips if "refine" in c]
+            acc = [c["refine"]["accepted"] for c in out.manifest["clips"] if "refine" in c]
             print(f"{os.path.join(a.out, name) if name else a.out}: {sum(acc)} of {len(acc)} clips refined")
     shutil.rmtree(cache, ignore_errors=True)
     return 0

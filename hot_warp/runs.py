@@ -9,6 +9,7 @@ a folder with ``train/`` and ``test/`` splits (``clips.npz`` + ``manifest.json``
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import platform
@@ -374,3 +375,18 @@ def load_splits(data: str) -> tuple[list[tuple[str, str]], list[ClipDataset]]:
         except ValueError as e:
             raise SystemExit(f"error: {data}: its splits cannot be processed together: {e}") from None
     return splits, datasets
+
+
+def split_back(joint: ClipDataset, datasets: list[ClipDataset], keys: tuple[str, ...], manifest_key: str) -> list[ClipDataset]:
+    """The splits ``datasets`` that :func:`load_splits` read and ``concat`` joined, each with its frames of ``joint``'s
+    per-frame arrays ``keys``, its part of ``joint``'s manifest ``clips`` and ``joint``'s manifest entry
+    ``manifest_key`` (a command's record, e.g. ``refine``)."""
+    out, first_clip, first_frame = [], 0, 0
+    for ds in datasets:
+        n, f = len(ds.clip_start), ds.num_frames
+        arrays = {k: getattr(joint, k)[first_frame : first_frame + f].copy() for k in keys}
+        manifest = dict(ds.manifest, clips=joint.manifest["clips"][first_clip : first_clip + n])
+        manifest[manifest_key] = joint.manifest[manifest_key]
+        out.append(dataclasses.replace(ds, manifest=manifest, **arrays))
+        first_clip, first_frame = first_clip + n, first_frame + f
+    return out
