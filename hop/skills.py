@@ -259,6 +259,9 @@ class ObjectModel:
     """[3] centre of mass; defaults to the visual mesh's (or the collider vertices' centroid)."""
     scale: float = 1.0
     """Scale relative to the asset."""
+    inertia: np.ndarray | None = None
+    """[3, 3] inertia about the centre of mass in the object frame [kg·m²] (the sidecar's ``inertia``, what the
+    simulation uses); ``None``: unknown, a flight then spins at a constant angular velocity."""
     usd_path: str | None = None
     """The object's USD file (rest-pose simulation), when it is an installed asset."""
     meta: dict = dataclasses.field(default_factory=dict)
@@ -360,7 +363,7 @@ class ObjectModel:
     @classmethod
     def from_meta(cls, name: str, visual, colliders, meta: dict, usd_path: str | None = None) -> ObjectModel:
         """Build from geometry and an ``object_meta`` dict (keys read: keypoints, rotation_axis,
-        rotation_region, mass, com, scale; missing keys get defaults)."""
+        rotation_region, mass, com, inertia, scale; missing keys get defaults)."""
         kp = meta.get("keypoints")
         if isinstance(kp, dict):
             kp = kp.get("positions", kp.get("points"))
@@ -395,6 +398,7 @@ class ObjectModel:
             mass=float(meta.get("mass", 0.1)),
             com=np.asarray(meta["com"], dtype=np.float64) if meta.get("com") is not None else None,
             scale=float(meta.get("scale", 1.0)),
+            inertia=np.asarray(meta["inertia"], dtype=np.float64).reshape(3, 3) if meta.get("inertia") is not None else None,
             usd_path=usd_path,
             meta=dict(meta),
         )
@@ -1110,11 +1114,59 @@ def _sample_flight(rng, hg, grasps, obj, cfg, grasp=None, obj_pose=None, flight_
     return {"g": g, "p_t": p_t, "q_t": q_t, "n": n, "tau": tau, "v_t": v_t, "omega": omega, "close": close}
 
 
+FREE_ROTATION_STEP = 1.0 / 600.0
+"""Largest integration step of :func:`free_rotation` [s]."""
+
+
+def free_rotation(q, omega, inertia, s) -> np.ndarray:
+    """Orientations [len(s), 4] at times ``s`` [s] (either sign) of a rigid body free of torque that has orientation
+    ``q`` and world angular velocity ``omega`` at time 0: its angular momentum L = R I Rᵀ ω stays constant in the
+    world, so ω = R I⁻¹ Rᵀ L turns with the body unless it lies on a principal axis (RK4 on the quaternion, steps of
+    at most :data:`FREE_ROTATION_STEP`; with ``inertia`` None, or ω on a principal axis, a constant ω). Times of
+    opposite sign are integrated with the same arithmetic (L and the step both negated), so a flight played backwards
+    is the reverse of the flight played forwards exactly."""
+    s = np.asarray(s, dtype=np.float64)
+    q = quat_normalize(np.asarray(q, dtype=np.float64))
+    omega = np.asarray(omega, dtype=np.float64)
+    if inertia is None:
+        return quat_mul(quat_from_rotvec(omega * s[:, None]), q)
+    inertia = np.asarray(inertia, dtype=np.float64)
+    inv = np.linalg.inv(inertia)
+    r0 = quat_to_matrix(q)
+    momentum = r0 @ inertia @ r0.T @ omega
+
+    def rate(qc, lw):
+        r = quat_to_matrix(qc)
+        w = r @ inv @ r.T @ lw
+        return 0.5 * quat_mul(np.array([w[0], w[1], w[2], 0.0]), qc)
+
+    out = np.empty((len(s), 4))
+    for sign in (1.0, -1.0):
+        idx = np.flatnonzero(sign * s > 0.0) if sign > 0 else np.flatnonzero(s < 0.0)
+        order = idx[np.argsort(np.abs(s[idx]), kind="stable")]
+        lw, qc, tc = sign * momentum, q.copy(), 0.0  # integrate |t| forwards with L negated for t < 0
+        for i in order:
+            span = abs(s[i]) - tc
+            k = max(1, int(math.ceil(span / FREE_ROTATION_STEP - 1e-9)))
+            h = span / k
+            for _ in range(k):
+                k1 = rate(qc, lw)
+                k2 = rate(qc + 0.5 * h * k1, lw)
+                k3 = rate(qc + 0.5 * h * k2, lw)
+                k4 = rate(qc + h * k3, lw)
+                qc = quat_normalize(qc + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4))
+            tc = abs(s[i])
+            out[i] = qc
+    out[s == 0.0] = q
+    return out
+
+
 def _ballistic(obj, p, q, v, omega, s):
-    """Object poses [len(s)] at times s [s] after leaving pose (p, q) with COM velocity v and spin omega."""
+    """Object poses [len(s)] at times s [s] after leaving pose (p, q) with COM velocity v and spin omega (free of
+    torque: :func:`free_rotation` with the object's inertia)."""
     s = np.asarray(s, dtype=np.float64)
     com = p + quat_rotate(q, obj.com) + v * s[:, None] + 0.5 * np.array([0.0, 0.0, -GRAVITY]) * (s * s)[:, None]
-    oq = quat_mul(quat_from_rotvec(omega * s[:, None]), q)
+    oq = free_rotation(q, omega, obj.inertia, s)
     return com - quat_rotate(oq, obj.com), oq
 
 
@@ -1126,8 +1178,8 @@ def catch(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None)
     (``catch_flight_time``); its centre of mass follows c(t) = c_T + v_T (t - τ) + ½ g (t - τ)² with
     g = (0, 0, -9.81) m/s², where the horizontal velocity points from the object towards the palm (turned
     by up to ``catch_direction_jitter``) with speed in ``catch_speed`` and the vertical velocity makes the
-    flight start at a height in ``catch_start_height``. The object spins at a constant angular velocity
-    (magnitude in ``catch_spin``, uniform axis). The hand stays at g_end's wrist pose throughout with zero
+    flight start at a height in ``catch_start_height``. The object spins free of torque (:func:`free_rotation`), with
+    an angular velocity at the catch of magnitude in ``catch_spin`` about a uniform axis. The hand stays at g_end's wrist pose throughout with zero
     finger angles, closing (minimum-jerk) over the last ``catch_close_fraction`` of the clip. Clips whose
     object path dips below the ground, or where the hand penetrates the object before the catch frame
     deeper than at the catch frame plus ``catch_collision_tolerance``, are rejected. After the catch frame the grasp

@@ -10,6 +10,8 @@ History (what a dataset's ``hop_version`` says about its clips):
         frames after the catch: the clips the paper's per-skill success rules were written for (docs/metrics.md).
     0.3.1: Regrasp's grasp chains stop at 2 cm between grasps (``SkillConfig.regrasp_max_distance``, was 8 cm), and a
         grasp set with no two grasps that close is refused (docs/experiments/regrasp-density.md); other skills as 0.3.0.
+    0.3.2: Catch and Throw flights spin free of torque with the object's inertia (``hop.skills.free_rotation``; was a
+        constant angular velocity, which a non-spherical body does not keep: docs/experiments/flight-start.md).
 """
 
-HOP_VERSION = "0.3.1"
+HOP_VERSION = "0.3.2"

@@ -31,10 +31,12 @@ import time
 
 import numpy as np
 
+from .assets.library import load_hand_spec
 from .cli import ArgumentParser, output_dir, run_cli
 from .config import EnvConfig
 from .hop.clips import ClipDataset, concat
-from .hop.skills import SkillConfig, hand_geometry
+from .hop.skills import ObjectModel, SkillConfig, hand_geometry
+from .playback import play, playback_env
 from .runs import load_splits, split_back
 
 DEFAULT_SKILLS = "catch,regrasp"
@@ -47,8 +49,6 @@ def simulated_fingers(ds: ClipDataset, env_cfg: EnvConfig, clips: np.ndarray, ma
         ``(q, e_op)``: per clip a [len, D] array of the simulated finger angles at each frame (frame 0 is the
         reset, the reference's) and a [len] array of its E_op [m] (0 at frame 0).
     """
-    from .playback import play, playback_env  # the env stack: imported when simulating
-
     q_out, e_out = [], []
     for b in range(0, len(clips), max_worlds):
         chunk = np.asarray(clips[b : b + max_worlds], dtype=np.int64)
@@ -99,9 +99,6 @@ def rebase_dataset(ds: ClipDataset, env_cfg: EnvConfig, skills=("catch", "regras
         max_worlds: worlds (clips) per simulated batch.
         log: ``print``-like progress callback, or None.
     """
-    from .assets.library import load_hand_spec
-    from .hop.skills import ObjectModel
-
     names = ds.manifest["skills"]
     unknown = [s for s in skills if s not in names]
     if unknown:

@@ -27,8 +27,8 @@ def catch_clips(tmp_path_factory):
 
 def test_a_catch_flight_stays_on_the_reference_parabola(catch_clips):
     """Before the hand touches it, the object a Catch episode starts in flight follows the reference: under 1 mm of
-    E_op over the first 20 frames. With the start velocity a forward difference the object fell behind by ~2 mm a
-    frame (g·Δt/2 from the difference, g·h/2 from the integrator)."""
+    E_op and 1° of E_or over the first 20 frames. With the start velocity a forward difference the object fell behind
+    by ~2 mm a frame (g·Δt/2 from the difference, g·h/2 from the integrator)."""
     from hot_warp.playback import play, playback_env
 
     ds = ClipDataset.load(os.path.join(catch_clips, "train"))
@@ -37,14 +37,17 @@ def test_a_catch_flight_stays_on_the_reference_parabola(catch_clips):
     frames = min(20, min(first_contact) - 1)
     assert frames >= 15, first_contact
     env = playback_env(EnvConfig(hand="mano", obj="bottle", device="cpu"), ds, clips, same_length=True)
-    e_op = []
+    e_op, e_or = [], []
     for t, e in play(env, clips, None):
         if e is not None:
             e_op.append(e[:, 0])
+            e_or.append(e[:, 1])
         if t == frames:
             break
-    e_op = np.array(e_op)
+    e_op, e_or = np.array(e_op), np.degrees(np.array(e_or))
     assert e_op.max() < 1e-3, e_op.max(axis=1)
+    # and it turns as HOP's torque-free spin with the sidecar's inertia says (a constant ω: ~6° by frame 20)
+    assert e_or.max() < 1.0, e_or.max(axis=1)
 
 
 def test_flight_drift_prints_the_errors_up_to_the_first_contact(catch_clips, capsys):

@@ -173,6 +173,47 @@ def test_paper_throw_is_catch_reversed(world):
             np.testing.assert_array_equal(t[k], c[k][::-1])
 
 
+def test_free_rotation_keeps_angular_momentum_and_energy():
+    """A torque-free body's world angular momentum and kinetic energy stay constant (finite differences of the
+    returned orientations, both time directions); on a principal axis, or without an inertia, ω is constant."""
+    inertia = np.diag([1.0e-3, 2.0e-3, 3.5e-3])
+    q0 = R.quat_from_rotvec(np.array([0.3, -0.2, 0.5]))
+    w0 = np.array([2.0, -3.0, 1.0])
+    dt = 1.0 / 1200.0
+    s = np.arange(-400, 401) * dt
+    q = S.free_rotation(q0, w0, inertia, s)
+    np.testing.assert_allclose(q[400], q0, atol=1e-12)
+    rel = R.quat_mul(q[2:], R.quat_conj(q[:-2]))
+    w = R.quat_to_rotvec(rel) / (2 * dt)
+    rot = R.quat_to_matrix(q[1:-1])
+    world_inertia = rot @ inertia @ np.swapaxes(rot, -1, -2)
+    momentum = np.einsum("nij,nj->ni", world_inertia, w)
+    energy = 0.5 * np.einsum("ni,ni->n", w, momentum)
+    l0 = R.quat_to_matrix(q0) @ inertia @ R.quat_to_matrix(q0).T @ w0
+    np.testing.assert_allclose(momentum, np.broadcast_to(l0, momentum.shape), rtol=0, atol=2e-5 * np.linalg.norm(l0))
+    np.testing.assert_allclose(energy, 0.5 * w0 @ l0, rtol=1e-4)
+    assert np.abs(w - w0).max() > 0.5  # an axis off the principal ones turns: not a constant spin
+    axis = R.quat_to_matrix(q0) @ np.array([0.0, 0.0, 2.5])  # the body's z, a principal axis
+    for inert in (inertia, None):
+        np.testing.assert_allclose(S.free_rotation(q0, axis, inert, s), R.quat_mul(R.quat_from_rotvec(axis * s[:, None]), q0), atol=1e-9)
+
+
+def test_catch_of_a_body_with_inertia_is_the_paper_throw_reversed(world):
+    """With the object's inertia the flight's spin is free of torque, and a Throw is still a Catch played backwards."""
+    spec, grasps, rest, obj, cfg = world
+    heavy = dataclasses.replace(obj, inertia=np.diag([2.0e-3, 2.0e-3, 0.5e-3]))
+    paper = (spec, grasps, rest, heavy, dataclasses.replace(cfg, throw_windup_frames=0, throw_follow=False))
+    turned = 0
+    for seed in SEEDS[:3]:
+        c, t = run(paper, "catch", seed), run(paper, "throw", seed)
+        for k in FRAME_KEYS:
+            np.testing.assert_array_equal(t[k], c[k][::-1])
+        const = run((spec, grasps, rest, obj, cfg), "catch", seed)  # the same draws, no inertia: a constant spin
+        np.testing.assert_array_equal(c["obj_quat"][-1], const["obj_quat"][-1])  # the same catch pose
+        turned += not np.allclose(c["obj_quat"], const["obj_quat"], atol=1e-3)
+    assert turned > 0
+
+
 def test_throw_winds_up_from_rest_releases_on_a_parabola_and_stops(world):
     spec, grasps, rest, obj, cfg = world
     dt = 1.0 / 60.0

@@ -21,14 +21,13 @@ import numpy as np
 
 from hot_warp.cli import UserError, markdown_stdout, run_cli
 from hot_warp.config import EnvConfig
+from hot_warp.playback import play, playback_env
 from hot_warp.runs import eval_split, select_skills
 
 
 def drift(ds, skill_clips: int, device: str) -> tuple[np.ndarray, np.ndarray, int]:
     """``(e_op [T, C] m, e_or [T, C] rad, frames)``: Open-Loop's object errors at frames 0..frames-1 of the first
     ``skill_clips`` clips of ``ds``, up to the earliest first reference contact."""
-    from hot_warp.playback import play, playback_env
-
     clips = np.arange(min(skill_clips, len(ds.clip_start)))
     first_contact = []
     for c in clips:
