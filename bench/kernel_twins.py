@@ -292,7 +292,7 @@ def reset_worlds(
     fps: float, clip_cdf, clip_start, clip_len, clip_lam_p, clip_lam_r, clip_perturb_prob, clip_wrist_amp_pos, clip_wrist_amp_rot,
     perturb_scale_arr, amp_dof: float, amp_dof_vel: float, amp_obj_vel: float, amp_obj_rot: float, amp_obj_pos_free: float,
     amp_obj_pos_contact: float, force_clip, force_frame, obj_support, rest_clearance: float, obj_scale, mask, noise, ref_wrist_pos, ref_wrist_quat, ref_finger_q, ref_obj_pos, ref_obj_quat, ref_contact,
-    state: dict,
+    state: dict, substeps: int = 1,
 ):
     """Masked write of reference states. ``state`` holds the current RESET_OUT arrays (joint_q / joint_qd flat);
     returns a dict of new arrays, equal to ``state`` in unmasked worlds. ``noise`` [N, reset_noise_columns(D)]."""
@@ -344,7 +344,16 @@ def reset_worlds(
 
     op = ref_obj_pos[frame]
     oq = ref_obj_quat[frame]
-    ov = (ref_obj_pos[nxt] - op) * fps
+    # the reference's velocity to second order, less a·h/2 on a flight frame (kernels/reset.py)
+    end = start + length - 1
+    p1, pm1, p2 = ref_obj_pos[nxt], ref_obj_pos[torch.clamp_min(frame - 1, 0)], ref_obj_pos[torch.minimum(frame + 2, end)]
+    has_prev, has_two = (frame > start)[:, None], (frame + 2 <= end)[:, None]
+    ov = torch.where(has_prev, (p1 - pm1) * (0.5 * fps), torch.where(has_two, (4.0 * p1 - 3.0 * op - p2) * (0.5 * fps), (p1 - op) * fps))
+    acc = torch.where(has_prev, (p1 - 2.0 * op + pm1) * (fps * fps),
+                      torch.where(has_two, (op - 2.0 * p1 + p2) * (fps * fps), torch.zeros_like(op)))
+    flight = ((in_contact == 0) & (torch.linalg.vector_norm(acc, dim=-1) < 20.0))[:, None]
+    coef = torch.tensor(0.5, dtype=op.dtype, device=dev) / (torch.tensor(fps, dtype=op.dtype, device=dev) * float(max(substeps, 1)))
+    ov = torch.where(flight, ov - acc * coef, ov)
     s_obj = obj_scale[torch.arange(n, device=dev) % obj_scale.shape[0]]
     # height of the origin above the lowest support point (points with radii) in the reference orientation
     h = torch.full_like(s_obj, -1.0e30)

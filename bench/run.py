@@ -686,7 +686,7 @@ def case_reset_worlds(c: Ctx) -> Case:
         ms = make_struct(ModelStruct, coords_per_world=m.coords, dofs_per_world=m.dofs, num_fingers=D, num_tips=F, finger_lower=lower,
                          finger_upper=upper, episode_length=int(m.cfg.episode_length), fps=fps, seed=seed, clip_lam_p=clip_arrays[3],
                          clip_lam_r=clip_arrays[4], clip_perturb_prob=prob_w, clip_wrist_amp_pos=c.w(wrist_amps[0]),
-                         clip_wrist_amp_rot=c.w(wrist_amps[1]), obj_scale=c.w(obj_scale),
+                         clip_wrist_amp_rot=c.w(wrist_amps[1]), obj_scale=c.w(obj_scale), substeps=int(m.cfg.substeps),
                          **dict(zip(("amp_dof", "amp_dof_vel", "amp_obj_vel", "amp_obj_rot", "amp_obj_pos_free", "amp_obj_pos_contact"), amps)))
         ds = make_struct(DataStruct, perturb_scale=scale_w, force_clip=fc_w, force_frame=ff_w, step_counter=step_w,
                          **{k: a for k, a in OUT.items() if k not in ("joint_q", "joint_qd")})
@@ -716,7 +716,7 @@ def case_reset_worlds(c: Ctx) -> Case:
             cmd, targs, refs, tstate = build(kind)
             cmd()
             noise = kt.warp_rand_stream(seed, torch.arange(n) + step * n, K).to(c.tdev)
-            out = kt.reset_worlds(*targs, noise, *refs, tstate)
+            out = kt.reset_worlds(*targs, noise, *refs, tstate, substeps=int(m.cfg.substeps))
             tol = dict(atol=0.0, rtol=0.0) if kind == "noise_off" else dict(atol=4e-6, rtol=4e-6)
             b = _np(out["joint_q"]).reshape(n, -1)[:, 4]
             for k in kt.RESET_OUT:
@@ -750,13 +750,17 @@ def case_reset_worlds(c: Ctx) -> Case:
     cmd, targs, refs, tstate = build("timed")
     # compulsory bytes of the timed configuration: replay the draws (the noise-on twin reproduces the kernel's frames)
     noise = kt.warp_rand_stream(seed, torch.arange(n) + step * n, K).to(c.tdev)
-    out = kt.reset_worlds(*targs, noise, *refs, tstate)
+    out = kt.reset_worlds(*targs, noise, *refs, tstate, substeps=int(m.cfg.substeps))
     sel = mask != 0
     fr = _np(out["env_frame"])[sel].astype(np.int64)
     cl = _np(out["env_clip"])[sel].astype(np.int64)
     nx = np.minimum(fr + 1, S["clip_start"][cl] + lens[cl] - 1)
+    # the object's start velocity also reads the frame before (or, at a clip's first frame, the one after next)
+    end = S["clip_start"][cl] + lens[cl] - 1
+    third = np.where(fr > S["clip_start"][cl], fr - 1, np.where(fr + 2 <= end, fr + 2, nx))
     mr = int(sel.sum())
     nbytes = (4 * n + 8 * mr + 32 * NUM_CLIPS + 8 * D + 8 + 16 * len(SUPPORT) + (12 + 16 + 12 + 16) * _uniq(fr, nx)
+              + 12 * (_uniq(fr, nx, third) - _uniq(fr, nx))
               + (4 * D + 4 * F) * _uniq(fr) + mr * (4 * m.coords + 4 * m.dofs + 28 + 32))
     formula = "4N + 8Mr + 32C + 8D + 8 + 16K + 56U(frame|next) + (4D + 4F)U(frame) + Mr(4cpw + 4dpw + 60)"
 
