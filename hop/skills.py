@@ -1142,7 +1142,7 @@ def free_rotation(q, omega, inertia, s) -> np.ndarray:
 
     out = np.empty((len(s), 4))
     for sign in (1.0, -1.0):
-        idx = np.flatnonzero(sign * s > 0.0) if sign > 0 else np.flatnonzero(s < 0.0)
+        idx = np.flatnonzero(sign * s > 0.0)
         order = idx[np.argsort(np.abs(s[idx]), kind="stable")]
         lw, qc, tc = sign * momentum, q.copy(), 0.0  # integrate |t| forwards with L negated for t < 0
         for i in order:

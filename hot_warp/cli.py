@@ -85,6 +85,10 @@ def run_cli(main, argv: list[str] | None = None, errors: tuple[type[BaseExceptio
         return EXIT_USER_ERROR
 
 
+class DocFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """Help with the module docstring as written and every option's default."""
+
+
 class ArgumentParser(argparse.ArgumentParser):
     """``argparse.ArgumentParser`` with a ``--debug`` flag (read by :func:`run_cli`), a ``--quiet`` flag (no
     progress bars, :mod:`hot_warp.progress`) and one-line usage errors: ``error: PROG: MESSAGE`` and exit code 2,

@@ -3,7 +3,8 @@
 :func:`add_source_flags` and :func:`add_asset_flags` add the flags their command lines share; :func:`playback_setup` checks a checkpoint (or Open-Loop) against a dataset and returns the env configuration and
 the clips; :func:`playback_env` builds a one-world (or N-world) :class:`~hot_warp.env.TrackingEnv` for playback;
 :func:`play` steps the worlds through their clips frame by frame; :func:`record` keeps the simulated and the
-reference body poses of every frame as a :class:`Trajectory`.
+reference body poses of every frame as a :class:`Trajectory`; :func:`open_loop_fingers` plays clips in batches with
+Open-Loop and keeps the simulated finger angles and errors of every frame (``hot_warp.rebase``, ``flight_drift.py``).
 
 Playback differs from training in two ways, both through the env's public inputs: every clip gets its last frame
 once more (:func:`padded`), so the world is not reset by the time-out on the clip's last frame and that frame is the
@@ -165,6 +166,34 @@ def play(env, clip, policy=None, seed: int | None = None) -> Iterator[tuple[int,
             actions = policy(env_obs(env)) if policy is not None else None
         _, _, _, info = env.step(actions, open_loop=policy is None)
         yield t, info["metrics"][:, :3].cpu().numpy()
+
+
+def open_loop_fingers(ds: ClipDataset, env_cfg: EnvConfig, clips: np.ndarray, max_worlds: int = 1024):
+    """Play ``ds``'s clips ``clips`` with the squeezed Open-Loop (no perturbation, no pushes, no failure resets).
+
+    Returns:
+        ``(q, errors)``: per clip a [len, D] array of the simulated finger angles at each frame (frame 0 is the
+        reset, the reference's) and a [len, 3] array of its E_op [m], E_or [rad] and E_h [m] (0 at frame 0).
+    """
+    q_out, e_out = [], []
+    for b in range(0, len(clips), max_worlds):
+        chunk = np.asarray(clips[b : b + max_worlds], dtype=np.int64)
+        env = playback_env(env_cfg, ds, chunk, device=env_cfg.device, same_length=True)
+        lens = ds.clip_len[chunk]
+        frames = int(lens.max())
+        n, d, cpw = len(chunk), env.num_fingers, env.coords_per_world
+        q = np.zeros((n, frames, d), dtype=np.float32)
+        err = np.zeros((n, frames, 3), dtype=np.float32)
+        cols = np.arange(n)[:, None] * cpw + 6 + np.arange(d)[None, :]  # each world's finger coordinates
+        for t, e in play(env, np.arange(n), None):
+            if t >= frames:
+                break
+            q[:, t] = env.state_0.joint_q.numpy()[cols]
+            if e is not None:
+                err[:, t] = e
+        q_out += [q[j, : lens[j]] for j in range(n)]
+        e_out += [err[j, : lens[j]] for j in range(n)]
+    return q_out, e_out
 
 
 def body_poses(env, world: int = 0) -> np.ndarray:

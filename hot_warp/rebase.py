@@ -22,7 +22,6 @@ simulated hand and ``finger_q`` before and after.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
 import os
@@ -32,42 +31,14 @@ import time
 import numpy as np
 
 from .assets.library import load_hand_spec
-from .cli import ArgumentParser, output_dir, run_cli
+from .cli import ArgumentParser, DocFormatter, output_dir, run_cli
 from .config import EnvConfig
 from .hop.clips import ClipDataset, concat
 from .hop.skills import ObjectModel, SkillConfig, hand_geometry
-from .playback import play, playback_env
+from .playback import open_loop_fingers
 from .runs import load_splits, split_back
 
 DEFAULT_SKILLS = "catch,regrasp"
-
-
-def simulated_fingers(ds: ClipDataset, env_cfg: EnvConfig, clips: np.ndarray, max_worlds: int = 1024):
-    """Play ``ds``'s clips ``clips`` with the squeezed Open-Loop (no perturbation, no pushes, no failure resets).
-
-    Returns:
-        ``(q, e_op)``: per clip a [len, D] array of the simulated finger angles at each frame (frame 0 is the
-        reset, the reference's) and a [len] array of its E_op [m] (0 at frame 0).
-    """
-    q_out, e_out = [], []
-    for b in range(0, len(clips), max_worlds):
-        chunk = np.asarray(clips[b : b + max_worlds], dtype=np.int64)
-        env = playback_env(env_cfg, ds, chunk, device=env_cfg.device, same_length=True)
-        lens = ds.clip_len[chunk]
-        frames = int(lens.max())
-        n, d, cpw = len(chunk), env.num_fingers, env.coords_per_world
-        q = np.zeros((n, frames, d), dtype=np.float32)
-        err = np.zeros((n, frames), dtype=np.float32)
-        cols = np.arange(n)[:, None] * cpw + 6 + np.arange(d)[None, :]  # each world's finger coordinates
-        for t, e in play(env, np.arange(n), None):
-            if t >= frames:
-                break
-            q[:, t] = env.state_0.joint_q.numpy()[cols]
-            if e is not None:
-                err[:, t] = e[:, 0]
-        q_out += [q[j, : lens[j]] for j in range(n)]
-        e_out += [err[j, : lens[j]] for j in range(n)]
-    return q_out, e_out
 
 
 def rebased_fingers(orig: np.ndarray, sim: np.ndarray, e_op: np.ndarray, success_pos: float, blend: int,
@@ -119,11 +90,11 @@ def rebase_dataset(ds: ClipDataset, env_cfg: EnvConfig, skills=("catch", "regras
     per_clip = [dict(c) for c in manifest.get("clips", [{} for _ in range(len(ds.clip_start))])]
     manifest["rebase"] = {"skills": list(skills), "blend": int(blend), "success_obj_pos": term.success_obj_pos}
     t0 = time.time()
-    sims, errs = simulated_fingers(ds, env_cfg, idx, max_worlds) if len(idx) else ([], [])
+    sims, errs = open_loop_fingers(ds, env_cfg, idx, max_worlds) if len(idx) else ([], [])
     for c, sim, err in zip(idx, sims, errs, strict=True):
         rows = slice(int(ds.clip_start[c]), int(ds.clip_start[c] + ds.clip_len[c]))
         orig = ds.finger_q[rows].astype(np.float64)
-        new, lost = rebased_fingers(orig, sim, err, term.success_obj_pos, blend, term.min_steps_before_fail)
+        new, lost = rebased_fingers(orig, sim, err[:, 0], term.success_obj_pos, blend, term.min_steps_before_fail)
         wp, wq = ds.wrist_pos[rows].astype(np.float64), ds.wrist_quat[rows].astype(np.float64)
         bp, br = hg.bodies(wp, wq, new)
         finger_q[rows] = new
@@ -144,10 +115,7 @@ def rebase_dataset(ds: ClipDataset, env_cfg: EnvConfig, skills=("catch", "regras
 
 
 def main(argv=None) -> int:
-    class Fmt(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
-        pass
-
-    p = ArgumentParser(prog="python -m hot_warp.rebase", description=__doc__, formatter_class=Fmt)
+    p = ArgumentParser(prog="python -m hot_warp.rebase", description=__doc__, formatter_class=DocFormatter)
     p.add_argument("data", help="dataset folder: one split (has manifest.json) or a folder with train/ and test/")
     p.add_argument("--out", required=True, help="output folder (same layout as DATA)")
     p.add_argument("--skills", default=DEFAULT_SKILLS, help="comma-separated skills whose clips are rebased")

@@ -14,13 +14,12 @@ On a GPU the batch is thousands of worlds; on 2 CPU cores 32 samples cost about 
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
 import shutil
 import sys
 
-from .cli import ArgumentParser, output_dir, run_cli
+from .cli import ArgumentParser, DocFormatter, output_dir, run_cli
 from .config import EnvConfig
 from .hop.clips import concat
 from .progress import write
@@ -29,10 +28,7 @@ from .refinement import RefineConfig, refine_dataset
 
 
 def main(argv=None) -> int:
-    class Fmt(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
-        pass
-
-    p = ArgumentParser(prog="python -m hot_warp.refine", description=__doc__, formatter_class=Fmt)
+    p = ArgumentParser(prog="python -m hot_warp.refine", description=__doc__, formatter_class=DocFormatter)
     p.add_argument("data", help="dataset folder: one split (has manifest.json) or a folder with train/ and test/")
     p.add_argument("--out", required=True, help="output folder (same layout as DATA)")
     p.add_argument("--skills", default="rotate", help="comma-separated skills whose clips are refined")

@@ -50,7 +50,8 @@ def test_rebase_makes_the_reference_the_open_loop_hand(catch_data):
     Grasp clip stay; Open-Loop replays the rebased clip as before, now with a zero finger gap where rebased."""
     from hot_warp.assets.library import load_hand_spec
     from hot_warp.hop.skills import ObjectModel, SkillConfig, hand_geometry
-    from hot_warp.rebase import rebase_dataset, simulated_fingers
+    from hot_warp.playback import open_loop_fingers
+    from hot_warp.rebase import rebase_dataset
 
     ds = catch_data
     env_cfg = EnvConfig(hand="mano", obj="bottle", device="cpu")
@@ -64,7 +65,7 @@ def test_rebase_makes_the_reference_the_open_loop_hand(catch_data):
     rec = out.manifest["clips"][0]["rebase"]
     assert out.manifest["rebase"]["skills"] == ["catch"] and out.manifest["rebase"]["blend"] == 5
     n = int(ds.clip_len[0])
-    (sim,), _ = simulated_fingers(ds, env_cfg, np.array([0]))
+    (sim,), _ = open_loop_fingers(ds, env_cfg, np.array([0]))
     k = rec["frames"]
     assert k == (n if rec["lost_at"] is None else rec["lost_at"]) and k > 10
     assert np.array_equal(out.finger_q[:k], sim[:k].astype(np.float32))
@@ -78,7 +79,7 @@ def test_rebase_makes_the_reference_the_open_loop_hand(catch_data):
     thr = SkillConfig().contact_threshold
     assert np.array_equal(hg.contacts(bp, br, ObjectModel.load("bottle"), ds.obj_pos[:n], ds.obj_quat[:n], thr), ds.contact[:n])
     assert np.allclose(hg.keypoints_of(wp, wq, out.finger_q[:n].astype(np.float64)), out.hand_keypoints[:n], atol=1e-5)
-    (replay,), _ = simulated_fingers(out, env_cfg, np.array([0]))
+    (replay,), _ = open_loop_fingers(out, env_cfg, np.array([0]))
     assert np.array_equal(replay, sim)  # the commands did not change, so neither does Open-Loop
     assert np.sqrt(np.mean((replay[:k] - out.finger_q[:k]) ** 2)) == pytest.approx(0.0, abs=1e-6)
 

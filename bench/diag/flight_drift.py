@@ -1,7 +1,7 @@
 """Does a flying object follow its reference? Open-Loop's object errors frame by frame before the first contact.
 
 Plays the first ``--clips`` clips of one skill (default Catch: the object flies into the open hand) with the squeezed
-Open-Loop from each clip's exact first frame (no perturbation, no failure resets; ``hot_warp.playback``) and prints, for
+Open-Loop from each clip's exact first frame (no perturbation, no failure resets; ``hot_warp.playback.open_loop_fingers``) and prints, for
 every ``--every``-th frame until the earliest first reference contact among the clips, the mean E_op [cm] and E_or
 [deg] over the clips. Before any contact nothing but the reset's start velocity, gravity and the integrator moves the
 object, so E_op measures how well a flight starts on its reference parabola (kernels/reset.py) and E_or how well the
@@ -21,7 +21,7 @@ import numpy as np
 
 from hot_warp.cli import UserError, markdown_stdout, run_cli
 from hot_warp.config import EnvConfig
-from hot_warp.playback import play, playback_env
+from hot_warp.playback import open_loop_fingers
 from hot_warp.runs import eval_split, select_skills
 
 
@@ -37,14 +37,9 @@ def drift(ds, skill_clips: int, device: str) -> tuple[np.ndarray, np.ndarray, in
     frames = min(first_contact)
     if frames < 2:
         raise UserError(f"a clip is in reference contact from frame {frames}: no flight to measure")
-    env = playback_env(EnvConfig(hand=ds.manifest["hand"], obj=ds.manifest["object"], device=device), ds, clips, device=device,
-                       same_length=True)
-    e_op, e_or = np.zeros((frames, len(clips))), np.zeros((frames, len(clips)))
-    for t, e in play(env, clips, None):
-        if t >= frames:
-            break
-        if e is not None:
-            e_op[t], e_or[t] = e[:, 0], e[:, 1]
+    _, errors = open_loop_fingers(ds, EnvConfig(hand=ds.manifest["hand"], obj=ds.manifest["object"], device=device), clips)
+    e_op = np.stack([e[:frames, 0] for e in errors], axis=1)
+    e_or = np.stack([e[:frames, 1] for e in errors], axis=1)
     return e_op, e_or, frames
 
 
