@@ -13,7 +13,8 @@ alone (the solver substeps as one CUDA graph, ``physics_only_env_steps_per_s``) 
   issue 38; the env side, e.g. the stage-2 randomisation interval, is today's);
 * ``hot_bf16``: ``hot`` with rsl-rl's bf16 autocast in the PPO update;
 * ``hot_graph``: ``hot`` with the update's minibatch step replayed as a CUDA graph (``update_graphed`` says whether
-  the capture held).
+  the capture held);
+* ``hot_graph_act``: ``hot_graph`` with the rollout's policy inference replayed as a CUDA graph too.
 
 ``env_steps_per_s`` is worlds x steps per iteration / wall time per iteration, measured without stage marks
 (``--warmup`` iterations first, compile and graph capture included there, reported as ``warmup_s``). Then the
@@ -62,6 +63,8 @@ VARIANTS = {
     "rsl_rl": {"loop": "rsl_rl", "matmul_precision": "highest", "fused_adam": False},
     "hot_bf16": {"loop": "hot", "matmul_precision": "high", "fused_adam": True, "mixed_precision": True},
     "hot_graph": {"loop": "hot", "matmul_precision": "high", "fused_adam": True, "cuda_graph_update": True},
+    "hot_graph_act": {"loop": "hot", "matmul_precision": "high", "fused_adam": True, "cuda_graph_update": True,
+                      "cuda_graph_act": True},
 }
 """Training-loop settings compared (``rsl_rl``: the project's loop before issue 38)."""
 

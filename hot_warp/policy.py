@@ -176,6 +176,8 @@ def rsl_rl_config(preset: dict, seed: int, save_interval: int = 50, experiment: 
         "fused_adam": preset.get("fused_adam", True),
         # hot_warp.ppo.HotPPO.cuda_graph: the update's minibatch step replayed as one CUDA graph (CUDA, fixed lr)
         "cuda_graph_update": preset.get("cuda_graph_update", False),
+        # hot_warp.ppo.HotPPO.cuda_graph_act: policy inference replayed as one CUDA graph per rollout step (CUDA)
+        "cuda_graph_act": preset.get("cuda_graph_act", False),
     }
 
 
@@ -266,6 +268,7 @@ def make_runner(vec_env, train_cfg: dict, log_dir: str | None, device: str) -> H
         fuse_optimizer(runner.alg)
     if hasattr(runner.alg, "cuda_graph"):
         runner.alg.cuda_graph = bool(train_cfg.get("cuda_graph_update", False))
+        runner.alg.cuda_graph_act = bool(train_cfg.get("cuda_graph_act", False))
     return runner
 
 

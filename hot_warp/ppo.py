@@ -28,6 +28,11 @@ class HotPPO(PPO):
     _graph_optimizer = None  # the optimizer it captured (a resume that re-fuses the optimizer captures again)
     _graph_warm = False  # the eager side-stream update before the capture has run
     _graph_trainable = None  # which parameters took gradients when the graph was captured
+    cuda_graph_act = False
+    """Replay policy inference (both networks' forward passes and the action sample) as one CUDA graph per step."""
+    _act = None  # the captured inference: static inputs, outputs and the graph
+    _act_warm = False  # the eager side-stream inference before the capture has run
+    _pinned_std = None  # the normalisers' std tensors the graphs read (update_normalization rebinds them)
 
     def update(self) -> dict[str, float]:
         if self.actor.is_recurrent or self.critic.is_recurrent or self.rnd or self.symmetry:
@@ -40,6 +45,75 @@ class HotPPO(PPO):
                 self.cuda_graph = False
                 self._graph = None
         return self._eager_update()
+
+    # ---- policy inference ---------------------------------------------------------------------------------------
+    def act(self, obs: TensorDict) -> torch.Tensor:
+        """rsl-rl's ``act``; with ``cuda_graph_act`` on CUDA, a replay of its captured forward passes and sample
+        (the first call runs eagerly on a side stream, the second captures). The transition holds the graph's
+        output tensors: the storage copies them before the next step replays over them."""
+        if not self._act_graphable(obs):
+            return super().act(obs)
+        a = self._act
+        if a is None or a["keys"] != tuple(sorted(obs.keys())) or a["n"] != obs.batch_size[0]:
+            if not self._act_warm:
+                side = torch.cuda.Stream()
+                side.wait_stream(torch.cuda.current_stream())
+                with torch.cuda.stream(side):
+                    out = super().act(obs)
+                torch.cuda.current_stream().wait_stream(side)
+                self._act_warm = True
+                return out
+            a = self._capture_act(obs)
+            if a is None:
+                return super().act(obs)
+        for k, v in a["obs"].items():
+            v.copy_(obs[k])
+        a["graph"].replay()
+        t = self.transition
+        t.hidden_states = (None, None)
+        t.actions, t.values, t.actions_log_prob, t.distribution_params = a["out"]
+        t.observations = obs
+        return t.actions
+
+    def _act_graphable(self, obs) -> bool:
+        return (self.cuda_graph_act and str(self.device).startswith("cuda") and not self.actor.is_recurrent
+                and not self.critic.is_recurrent and all(v.is_cuda for v in obs.values()))
+
+    def _capture_act(self, obs: TensorDict) -> dict:
+        self._pin_normalizers()
+        keys = tuple(sorted(obs.keys()))
+        static = {k: obs[k].clone() for k in keys}
+        sobs = TensorDict(static, batch_size=obs.batch_size, device=self.device)
+        generator = torch.cuda.default_generators[torch.device(self.device).index or 0]
+        before = generator.clone_state()
+        graph = torch.cuda.CUDAGraph()
+        torch.cuda.synchronize()
+        try:
+            with torch.cuda.graph(graph):
+                actions = self.actor(sobs, stochastic_output=True)
+                values = self.critic(sobs)
+                log_prob = self.actor.get_output_log_prob(actions)
+                params = tuple(p.detach() for p in self.actor.output_distribution_params)
+        except RuntimeError as e:  # inference eagerly from now on
+            generator.graphsafe_set_state(before)
+            warnings.warn(f"HotPPO: CUDA graph capture of the policy inference failed ({e}); acting eagerly", stacklevel=2)
+            self.cuda_graph_act = False
+            return None
+        self._act = {"keys": keys, "n": obs.batch_size[0], "obs": static, "graph": graph,
+                     "out": (actions.detach(), values.detach(), log_prob.detach(), params)}
+        return self._act
+
+    def _pin_normalizers(self) -> None:
+        """Keep each normaliser's std in one tensor from now on (a captured graph reads it by address)."""
+        if self._pinned_std is None:
+            self._pinned_std = [norm._std for norm in self._normalizers()]
+
+    def _restore_pinned(self) -> None:
+        """After ``update_normalization`` rebound the normalisers' std: its values into the pinned tensors."""
+        for norm, std in zip(self._normalizers(), self._pinned_std or ()):
+            if norm._std is not std:
+                std.copy_(norm._std)
+                norm._std = std
 
     # ---- the arithmetic of one minibatch --------------------------------------------------------------------------
     def _losses(self, obs, actions, values_old, advantages, returns, old_log_prob, old_params):
@@ -85,6 +159,7 @@ class HotPPO(PPO):
         obs = self.storage.observations.flatten(0, 1)
         self.actor.update_normalization(obs)
         self.critic.update_normalization(obs)
+        self._restore_pinned()
         value, surrogate, entropy = (sums / max(n, 1)).tolist()
         self.storage.clear()
         return {"value": value, "surrogate": surrogate, "entropy": entropy}
@@ -142,12 +217,7 @@ class HotPPO(PPO):
             for i in range(self.num_mini_batches):
                 g["idx"].copy_(indices[i * mb : (i + 1) * mb])
                 self._graph.replay()
-        out = self._finish(g["sums"].clone(), self.num_learning_epochs * self.num_mini_batches)
-        # update_normalization rebinds each normaliser's std to a new tensor; the graph reads the captured one
-        for norm, std in zip(self._normalizers(), g["std"]):
-            std.copy_(norm._std)
-            norm._std = std
-        return out
+        return self._finish(g["sums"].clone(), self.num_learning_epochs * self.num_mini_batches)
 
     def _drop_stale_graph(self) -> None:
         """Forget the captured step if a parameter was frozen or unfrozen since its capture (the critic-only
@@ -180,8 +250,8 @@ class HotPPO(PPO):
     def _capture(self, mb: int) -> None:
         g = {"idx": torch.zeros(mb, dtype=torch.long, device=self.device),
              "src": [t.clone() for t in self._sources()],
-             "sums": torch.zeros(3, device=self.device),
-             "std": [norm._std for norm in self._normalizers()]}
+             "sums": torch.zeros(3, device=self.device)}
+        self._pin_normalizers()
         obs, actions, values, adv, returns, log_prob, params = self._unpack(g["src"])
         for group in self.optimizer.param_groups:
             group["capturable"] = True

@@ -92,9 +92,10 @@ from .sampling import NO_AUGMENTATION, CurriculumConfig, SamplingConfig, clip_bu
 from .vecenv import HotVecEnv
 
 PRESET_FLAGS = ("warm_start", "freeze_iterations", "warm_start_updates", "anchor_weight", "anchor_decay", "learning_rate", "action_std",
-                "wrist_action_std", "loop", "cuda_graph_update", "validation_clips", "validate_every")
+                "wrist_action_std", "loop", "cuda_graph_update", "cuda_graph_act", "validation_clips",
+                "validate_every")
 """Flags that, given, replace the preset's key of the same name."""
-RUNTIME_FLAGS = ("loop", "cuda_graph_update", "validate_every")
+RUNTIME_FLAGS = ("loop", "cuda_graph_update", "cuda_graph_act", "validate_every")
 """Preset flags that change how an iteration runs or is watched, not what it learns: given with ``--resume`` they
 replace the run's (the graphed update equals the eager one: tests/test_train_throughput.py); any other preset flag
 given with ``--resume`` must be the run's."""
@@ -259,6 +260,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--cuda-graph-update", action=argparse.BooleanOptionalAction, default=None,
                    help="replay PPO's minibatch step as one CUDA graph (hot_warp.ppo.HotPPO.cuda_graph; CUDA only; "
                         "default: the preset's; gpu: on; with --resume it replaces the run's)")
+    p.add_argument("--cuda-graph-act", action=argparse.BooleanOptionalAction, default=None,
+                   help="replay the rollout's policy inference as one CUDA graph per step (hot_warp.ppo.HotPPO.cuda_graph_act; "
+                        "CUDA only; default: the preset's, off; with --resume it replaces the run's)")
     p.add_argument("--no-eval", action="store_true", help="skip the final evaluation")
     p.add_argument("--eval-seeds", type=int, default=None,
                    help=f"seeds per test clip in the final evaluation (default: {EVAL_SEEDS}; with --resume the run's)")

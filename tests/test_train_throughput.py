@@ -157,7 +157,8 @@ def test_graphed_update_reads_the_minibatches_rsl_rl_draws(data):
 
 def _cuda_rollouts(data, rollouts: int):
     """A tiny-preset HotPPO on 64 CUDA worlds with the graphed update on, ``rollouts`` stored rollouts of its start
-    policy, and the start's actor, critic and optimizer state (the CUDA graph tests replay updates from there)."""
+    policy, the start's actor, critic and optimizer state (the CUDA graph tests replay updates from there) and the
+    vec env."""
     import copy
 
     import torch
@@ -177,7 +178,7 @@ def _cuda_rollouts(data, rollouts: int):
             storages.append(copy.deepcopy(alg.storage))
             alg.storage.clear()
     start = copy.deepcopy({"actor": alg.actor.state_dict(), "critic": alg.critic.state_dict(), "opt": alg.optimizer.state_dict()})
-    return alg, storages, start
+    return alg, storages, start, vec
 
 
 def _restart(alg, start, graph: bool) -> None:
@@ -195,7 +196,7 @@ def test_cuda_graphed_update_is_the_eager_update(data):
 
     import torch
 
-    alg, storages, start = _cuda_rollouts(data, 3)
+    alg, storages, start, _ = _cuda_rollouts(data, 3)
 
     def run(graph: bool):
         _restart(alg, start, graph)
@@ -247,7 +248,7 @@ def test_cuda_graphed_update_trains_what_was_unfrozen(data):
 
     from hot_warp.warmstart import freeze
 
-    alg, storages, start = _cuda_rollouts(data, 6)
+    alg, storages, start, _ = _cuda_rollouts(data, 6)
 
     def run(graph: bool):
         _restart(alg, start, graph)
@@ -309,3 +310,100 @@ def test_cuda_failed_capture_falls_back_to_a_working_eager_update(data, monkeypa
     assert torch.equal(a, torch.randperm(16, device="cuda"))
     rollout()
     assert math.isfinite(alg.update()["surrogate"])
+
+
+def test_pinned_normaliser_std_takes_each_update(data):
+    """update_normalization rebinds a normaliser's std to a new tensor; a captured graph reads the old one by address, so
+    HotPPO pins it: after an update the pinned tensor holds the new std and is the normaliser's std again."""
+    import torch
+
+    from bench.train_throughput import build
+    from hot_warp.policy import make_runner, rsl_rl_config
+
+    env, vec, preset = build(data, "freemove", 8, "cpu", "tiny")
+    alg = make_runner(vec, rsl_rl_config(preset, 0), None, "cpu").alg
+    alg._pin_normalizers()
+    pinned = list(alg._pinned_std)
+    assert pinned and all(p is n._std for p, n in zip(pinned, alg._normalizers()))
+    obs = vec.get_observations()
+    batch = obs.clone()
+    for k in batch.keys():
+        batch[k] = batch[k] + torch.randn_like(batch[k])
+    alg.actor.update_normalization(batch)
+    alg.critic.update_normalization(batch)
+    assert any(n._std is not p for p, n in zip(pinned, alg._normalizers()))  # rsl-rl rebound them
+    want = [n._std.clone() for n in alg._normalizers()]
+    alg._restore_pinned()
+    for p, n, w in zip(pinned, alg._normalizers(), want):
+        assert n._std is p and torch.equal(p, w) and not torch.equal(w, torch.ones_like(w))
+
+
+def test_graphed_act_off_cuda_is_rsl_rl_act(data):
+    """cuda_graph_act on a CPU device acts as rsl-rl's PPO.act (the same draw from the same seed)."""
+    import torch
+    from rsl_rl.algorithms import PPO
+
+    from bench.train_throughput import build
+    from hot_warp.policy import make_runner, rsl_rl_config
+
+    env, vec, preset = build(data, "freemove", 8, "cpu", "tiny")
+    alg = make_runner(vec, rsl_rl_config(dict(preset, cuda_graph_act=True), 0), None, "cpu").alg
+    assert alg.cuda_graph_act
+    obs = vec.get_observations()
+    with torch.inference_mode():
+        torch.manual_seed(5)
+        a = alg.act(obs).clone()
+        torch.manual_seed(5)
+        b = PPO.act(alg, obs).clone()
+    assert alg._act is None and torch.equal(a, b)
+
+
+@pytest.mark.skipif(not __import__("torch").cuda.is_available(), reason="the graphed inference needs CUDA")
+def test_cuda_graphed_act_is_the_eager_act(data):
+    """HotPPO.cuda_graph_act: the replayed inference gives the eager act's values and distribution, its actions are
+    draws of that distribution with their log-probabilities, new noise at every step, and after an update (new
+    weights, a rebound normaliser std) it follows the networks as they are now."""
+    import torch
+
+    from rsl_rl.algorithms import PPO
+
+    alg, storages, start, vec = _cuda_rollouts(data, 1)
+    alg.cuda_graph_act = True
+    obs = vec.get_observations()
+
+    def eager(o):
+        with torch.inference_mode():
+            PPO.act(alg, o)
+            t = alg.transition
+            return t.values.clone(), tuple(p.clone() for p in t.distribution_params)
+
+    def graphed(o):
+        with torch.inference_mode():
+            actions = alg.act(o)
+            t = alg.transition
+            return (actions.clone(), t.values.clone(), t.actions_log_prob.clone(), tuple(p.clone() for p in t.distribution_params))
+
+    graphed(obs)  # the eager warm-up
+    assert alg._act is None and alg._act_warm
+    a1, v1, lp1, params1 = graphed(obs)  # the capture and its first replay
+    assert alg._act is not None, "the capture did not hold"
+    a2 = graphed(obs)[0]
+    v, params = eager(obs)
+    assert torch.allclose(v1, v, atol=1e-5, rtol=1e-4)
+    for g, e in zip(params1, params):
+        assert torch.allclose(g, e, atol=1e-5, rtol=1e-4)
+    with torch.inference_mode():
+        alg.actor.distribution.update(alg.actor.mlp(alg.actor.get_latent(obs)))
+        assert torch.allclose(lp1, alg.actor.get_output_log_prob(a1), atol=1e-4, rtol=1e-4)
+    assert not torch.equal(a1, a2)  # fresh noise each replay
+    mean, std = params1
+    assert torch.all(((a1 - mean) / std).abs() < 8)
+    # an update moves the weights and rebinds the normalisers' std: the graph sees both
+    alg.storage = storages[0]
+    alg.update()
+    v_after, params_after = eager(obs)
+    _, v3, _, params3 = graphed(obs)
+    assert not torch.allclose(v_after, v1)
+    assert torch.allclose(v3, v_after, atol=1e-5, rtol=1e-4)
+    for g, e in zip(params3, params_after):
+        assert torch.allclose(g, e, atol=1e-5, rtol=1e-4)

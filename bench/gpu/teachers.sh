@@ -64,7 +64,7 @@ run_name() {  # SKILL[/ARM] -> SKILL_teacher[_TAG][_ARM]
 }
 newest() { ls "$1"/model_*.pt 2>/dev/null | sed 's/.*model_\([0-9]*\)\.pt$/\1 &/' | sort -n | tail -1 | cut -d' ' -f2; }
 RUNTIME=()  # the flags of "$@" that a resume takes (hot_warp.train.RUNTIME_FLAGS); the rest are in the run's config.json
-for a in "$@"; do case "$a" in --cuda-graph-update|--no-cuda-graph-update|--loop=*) RUNTIME+=("$a") ;; esac; done
+for a in "$@"; do case "$a" in --cuda-graph-update|--no-cuda-graph-update|--cuda-graph-act|--no-cuda-graph-act|--loop=*) RUNTIME+=("$a") ;; esac; done
 for r in "${RUNS[@]}"; do
   s=${r%%/*}; arm=${r#*/}; NAME=$(run_name "$r"); RUN=runs/$NAME
   ARMFLAGS=()
