@@ -6,7 +6,7 @@ Usage:
         --json bench/results/recovery.json
     python bench/recovery.py --data data/gmp --open-loop-only --push-scales 0,4 --device cpu --num-envs 4 --seeds 1
 
-Each push scale S runs :func:`hot_warp.recovery.evaluate_recovery` (the eval's ``--recover``): the test clips rolled
+Each push scale S (the JSON and markdown are rewritten after each) runs :func:`hot_warp.recovery.evaluate_recovery` (the eval's ``--recover``): the test clips rolled
 out to their ends in the paper protocol's env with pushes up to S × ``PerturbConfig.push_force``, once without and
 once with recovery, the same clips and seeds. The JSON holds one record per (push scale, skill), with the device;
 the markdown twin a table. The issue's target: completion with recovery at least 20 points above without at a push
@@ -30,7 +30,8 @@ from hot_warp.recovery import evaluate_recovery, load_grasps  # noqa: E402
 from hot_warp.runs import default_device, eval_split, select_skills  # noqa: E402
 
 
-def run(args) -> dict:
+def run(args, on_scale=None) -> dict:
+    """The report over ``args.push_scales``; ``on_scale`` (if given) gets the report so far after each scale."""
     ds = select_skills(eval_split(args.data), [s for s in args.skills.split(",") if s])
     grasps = load_grasps(args.grasps, ds)
     if args.checkpoint:
@@ -47,8 +48,19 @@ def run(args) -> dict:
             gain = v["completion_recover"] - v["completion"]
             records.append({"push_scale": s, "skill": skill, "method": rec["method"], **v, "gain": gain,
                             "meets_target": bool(v["completion"] < 0.7 and gain >= 0.2), "wall_s": rec["wall_s"]})
-    return {"date": time.strftime("%Y-%m-%d"), "device": device, "data": args.data, "checkpoint": args.checkpoint, "seeds": args.seeds,
-            "max_recoveries": args.max_recoveries, "definition": rec["definition"] if records else "", "records": records}
+        report = {"date": time.strftime("%Y-%m-%d"), "device": device, "data": args.data, "checkpoint": args.checkpoint,
+                  "seeds": args.seeds, "max_recoveries": args.max_recoveries, "definition": rec["definition"], "records": records}
+        if on_scale is not None:
+            on_scale(report)
+    return report
+
+
+def write(report: dict, path: str) -> str:
+    """``report`` as ``path`` (JSON) and its markdown twin; the markdown."""
+    atomic_write_text(path, json.dumps(report, indent=1) + "\n")
+    md = markdown(report)
+    atomic_write_text(os.path.splitext(path)[0] + ".md", md)
+    return md
 
 
 def markdown(report: dict) -> str:
@@ -80,11 +92,10 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if not args.checkpoint and not args.open_loop_only:
         p.error("give --checkpoint or --open-loop-only")
-    report = run(args)
-    atomic_write_text(args.json, json.dumps(report, indent=1) + "\n")
-    md = markdown(report)
-    atomic_write_text(os.path.splitext(args.json)[0] + ".md", md)
-    print(md)
+    if not args.push_scales.strip():
+        p.error("--push-scales: give at least one scale")
+    # written after every scale: a run stopped by a time limit keeps the scales it finished
+    print(write(run(args, on_scale=lambda r: write(r, args.json)), args.json))
     return 0
 
 

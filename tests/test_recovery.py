@@ -267,3 +267,25 @@ def test_eval_recover_with_unseen_objects_runs_in_the_test_objects_env(hop_world
         rep = json.load(f)
     row = rep["recovery"]["per_skill"]["move"]
     assert rep["recovery"]["method"] == "hot" and row["episodes"] == 1 and 0.0 <= row["completion"] <= 1.0
+
+
+def test_recovery_bench_writes_each_push_scale(held_move, tmp_path, monkeypatch):
+    """bench/recovery.py: one record per push scale, the JSON rewritten after each (a run stopped by a call's limit
+    keeps the scales it finished), and a markdown twin; no scale at all is a one-line error."""
+    import bench.recovery as bench_recovery
+
+    out = str(tmp_path / "rec.json")
+    seen = []
+    write = bench_recovery.write
+    monkeypatch.setattr(bench_recovery, "write", lambda r, p: (seen.append([x["push_scale"] for x in r["records"]]), write(r, p))[1])
+    assert bench_recovery.main(["--data", held_move, "--open-loop-only", "--grasps", GRASPS, "--push-scales", "0,1", "--seeds", "1",
+                                "--num-envs", "1", "--device", "cpu", "--json", out]) == 0
+    assert seen[:2] == [[0.0], [0.0, 1.0]]
+    with open(out) as f:
+        report = json.load(f)
+    assert [r["push_scale"] for r in report["records"]] == [0.0, 1.0] and report["device"] == "cpu"
+    assert all(r["method"] == "open_loop_squeezed" and r["episodes"] == 1 for r in report["records"])
+    with open(str(tmp_path / "rec.md")) as f:
+        assert "| 1 | move |" in f.read()
+    with pytest.raises(SystemExit):
+        bench_recovery.main(["--data", held_move, "--open-loop-only", "--push-scales", " ", "--json", out])

@@ -2,7 +2,7 @@
 # GPU session part C: the most a single call can do when starts are scarce. Modes run in the order given, all within
 # CALL_LIMIT seconds from this script's start (default 560); run after `source /tmp/hot-gpu/env` and
 # `export PYTHONPATH=$PWD:$PYTHONPATH`.
-# Usage: bash bench/gpu/session_c.sh graph|throughput|objects4|refine4|rebase4|teachers4|kcache [...]
+# Usage: bash bench/gpu/session_c.sh graph|throughput|objects4|refine4|rebase4|teachers4|gmp|recovery|kcache [...]
 #   (first, on a machine that has not had it: .gpu/kcache/warp_kcache.tgz, if carried, into Warp's kernel cache)
 #   kcache:     this machine's compiled CUDA kernels as $OUT/warp_kcache.tgz (bench/gpu/kcache.sh), for later machines
 #   graph:      the graphed PPO update's CUDA tests (tests/test_train_throughput.py -k "cuda_graphed or cuda_failed");
@@ -29,6 +29,10 @@
 #               teachers4 train on them (set TAG=ref for runs of their own). Each finished object's refined skills
 #               come back as $OUT/refined4_OBJ.tgz (bench/gpu/pack_clips.py); unpacked into .gpu/refined4 and carried,
 #               a later machine takes them instead of refining again. DEVICE=cpu PRESET=tiny WORLDS4=8: a CPU dry run
+#   gmp:        a Grasp-Move-Place teacher alone (teachers.sh on data/gmp: GMP_CLIPS clips, 600, made if missing; WORLDS4
+#               worlds, 8192) until RECOVERY_S seconds (0) before the limit, EVAL_S (60) of them its eval
+#   recovery:   bench/recovery.py with that teacher (best.pt, else its newest checkpoint) on data/gmp's test clips: push
+#               scales RSCALES (0,20,30), RSEEDS seeds (2); $OUT/recovery.{json,md}, rewritten after each scale (issue 40)
 #   rebase4:    the refined clips' reference hand rebased on the simulated Open-Loop hand (python -m hot_warp.rebase, skills
 #               REBASE4, default catch,regrasp; seconds an object): data/objects_rebased/OBJ, an object already there kept.
 #               REBASED4=1 makes teachers4 train on them (TAG=rb for runs of their own)
@@ -119,8 +123,21 @@ teachers4)
     DATA="$OBJ4" EVAL_S=${EVAL_S:-125} CALL_LIMIT=$L bash bench/gpu/teachers.sh 30 "${R[@]}" -- --num-envs ${WORLDS4:-4096} $G
   wait
   grep -E "^==|^\| |^\[hot_warp" /tmp/gmp.log 2>/dev/null | tail -12 ;;
+gmp)
+  G=--cuda-graph-update; [ -f /tmp/hot-gpu/graph_failed ] && G=--no-cuda-graph-update
+  DATA=data/gmp CLIPS=${GMP_CLIPS:-600} EVAL_S=${EVAL_S:-60} CALL_LIMIT=$(( $(left) - ${RECOVERY_S:-0} )) \
+    bash bench/gpu/teachers.sh 30 grasp-move-place -- --num-envs ${WORLDS4:-8192} $G ;;
+recovery)
+  RUN=runs/grasp-move-place_teacher${TAG:+_$TAG}; CK=$RUN/best.pt
+  [ -f "$CK" ] || CK=$(ls "$RUN"/model_*.pt 2>/dev/null | sed 's/.*model_\([0-9]*\)\.pt$/\1 &/' | sort -n | tail -1 | cut -d' ' -f2)
+  if [ -z "$CK" ]; then echo "== recovery: no checkpoint in $RUN"; else
+    echo "== recovery: $CK ($(( $(date +%s) - t0 ))s)"
+    timeout "$(left)" python bench/recovery.py --data data/gmp --skills grasp-move-place --grasps hop/data/grasps_mano_bottle \
+      --checkpoint "$CK" --push-scales "${RSCALES:-0,20,30}" --seeds "${RSEEDS:-2}" --num-envs 256 --json "$OUT/recovery.json" 2>&1 \
+      | grep -E "^\||rror|^device" | tail -12
+  fi ;;
 *)
-  echo "session_c.sh: unknown mode $mode (graph, throughput, objects4, refine4, rebase4, teachers4, kcache)"; exit 2 ;;
+  echo "session_c.sh: unknown mode $mode (graph, throughput, objects4, refine4, rebase4, teachers4, gmp, recovery, kcache)"; exit 2 ;;
 esac
 done
 wait  # a background mode (GRAPH_BG=1) ends within the call's limit
