@@ -138,12 +138,17 @@ class SkillConfig:
     catch_direction_jitter: float = math.radians(45.0)
     """The flight's horizontal direction is towards the palm, turned by up to ± this [rad]."""
     catch_spin: tuple[float, float] = (0.0, 4.0)
-    """Range of the object's (constant) angular speed in flight [rad/s]."""
+    """Range of the object's angular speed at the catch [rad/s] (it spins free of torque in flight)."""
     catch_hold_frames: int = 40
     """Frames a Catch holds the caught object still after the catch frame (the paper's Catch rule reads the last 44%
     of the episode, after the catch: docs/metrics.md)."""
     catch_close_fraction: float = 0.35
     """Share of the Catch (at its end) during which the fingers close from zero to the grasp."""
+    catch_squeeze_ramp_frames: int = 6
+    """k > 0: a Catch's finger PD targets follow the closing fingers (no squeeze) up to the catch frame, and the
+    squeeze (``target`` - ``q``) ramps in over the next k frames of the hold. 0: the targets scale with the closing
+    (the squeezed grasp from the start of the close, HOP <= 0.3.2), which closes the fingers into the path of the
+    arriving object (docs/experiments/catch-squeeze.md). At most ``catch_hold_frames``."""
     catch_collision_tolerance: float = 0.01
     """A Catch is rejected when, before the catch frame, the hand penetrates the object deeper than at the
     catch frame plus this [m]."""
@@ -1185,6 +1190,7 @@ def catch(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None)
     deeper than at the catch frame plus ``catch_collision_tolerance``, are rejected. After the catch frame the grasp
     holds the object still for ``catch_hold_frames``.
     """
+    check_throw_config(cfg)
     hg = hand_geometry(spec)
     for _ in range(cfg.max_tries):
         f = _sample_flight(rng, hg, grasps, obj, cfg, grasp, obj_pose)
@@ -1211,13 +1217,28 @@ def catch(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None)
         fq = g.q * ef[:, None]
         op, oq = np.concatenate([op, np.broadcast_to(op[-1], (h, 3))]), np.concatenate([oq, np.broadcast_to(oq[-1], (h, 4))])
         wp, wq = np.broadcast_to(wp_end, (n + h, 3)), np.broadcast_to(wq_end, (n + h, 4))
-        return finish_clip(spec, obj, cfg, "catch", wp, wq, fq, op, oq, meta, end_grasp=g, finger_target=g.target * ef[:, None])
+        return finish_clip(spec, obj, cfg, "catch", wp, wq, fq, op, oq, meta, end_grasp=g,
+                           finger_target=catch_finger_targets(cfg, g, ef, n - 1))
     raise SkillRejected("catch: every sampled flight collided with the hand or the ground")
 
 
+def catch_finger_targets(cfg, g: GraspPose, ef: np.ndarray, catch_frame: int) -> np.ndarray:
+    """A Catch's finger PD targets [T, D] for the closing ``ef`` [T] (0 -> 1 at ``catch_frame``, 1 after):
+    ``catch_squeeze_ramp_frames`` k > 0: the fingers' angles g.q·ef, plus the squeeze (g.target - g.q) ramping in
+    (minimum jerk) over the k frames after the catch frame; k = 0: g.target·ef."""
+    k = int(cfg.catch_squeeze_ramp_frames)
+    if k == 0:
+        return g.target * ef[:, None]
+    es = min_jerk((np.arange(len(ef), dtype=np.float64) - catch_frame) / k)
+    return g.q * ef[:, None] + (g.target - g.q) * es[:, None]
+
+
 def check_throw_config(cfg) -> None:
-    """Raise ValueError unless ``throw_windup_frames`` >= 0, ``throw_stop_frames`` >= 1 and the Throw's flight
-    ranges are ordered and positive."""
+    """Raise ValueError unless ``catch_squeeze_ramp_frames`` fits in ``catch_hold_frames``, ``throw_windup_frames``
+    >= 0, ``throw_stop_frames`` >= 1 and the Throw's flight ranges are ordered and positive."""
+    if not 0 <= cfg.catch_squeeze_ramp_frames <= cfg.catch_hold_frames:
+        raise ValueError(f"SkillConfig: catch_squeeze_ramp_frames ({cfg.catch_squeeze_ramp_frames}) must be >= 0 and at most "
+                         f"catch_hold_frames ({cfg.catch_hold_frames})")
     if cfg.throw_windup_frames < 0 or cfg.throw_stop_frames < 1:
         raise ValueError(f"SkillConfig: throw_windup_frames ({cfg.throw_windup_frames}) must be >= 0 and throw_stop_frames "
                          f"({cfg.throw_stop_frames}) >= 1")

@@ -375,6 +375,39 @@ def test_catch_object_follows_a_parabola(world):
         np.testing.assert_allclose(rel_p[-1], g, atol=1e-5)  # caught in the grasp
 
 
+def test_catch_squeezes_only_after_the_catch(world):
+    """catch_squeeze_ramp_frames k: the finger targets are the closing fingers themselves up to the catch frame (no
+    squeeze meets the arriving object), take the squeeze on over the next k frames and hold the grasp's target after;
+    the same flight as k = 0, whose targets are the squeezed grasp scaled by the closing (HOP <= 0.3.2)."""
+    spec, grasps, rest, obj, cfg = world
+    k, h = cfg.catch_squeeze_ramp_frames, cfg.catch_hold_frames
+    assert 0 < k <= h
+    # the stand-in grasps with a squeeze: each finger's flexion targets 0.2 rad past its angles
+    flex = np.array([d.name.endswith("_flex") for d in spec.finger_dofs])
+    grasps = dataclasses.replace(grasps, finger_target=grasps.finger_q + 0.2 * flex)
+    world = (spec, grasps, rest, obj, cfg)
+    old_world = (spec, grasps, rest, obj, dataclasses.replace(cfg, catch_squeeze_ramp_frames=0))
+    squeezed = 0
+    for seed in SEEDS:
+        clip, old = run(world, "catch", seed), run(old_world, "catch", seed)
+        for key in FRAME_KEYS:
+            if key != "finger_target":
+                np.testing.assert_array_equal(clip[key], old[key])  # only the targets change
+        ft, fq = clip["finger_target"].astype(np.float64), clip["finger_q"].astype(np.float64)
+        catch = len(fq) - h - 1
+        np.testing.assert_allclose(ft[: catch + 1], fq[: catch + 1], atol=1e-6)
+        target = old["finger_target"][-1].astype(np.float64)
+        np.testing.assert_allclose(ft[catch + k :], np.broadcast_to(target, ft[catch + k :].shape), atol=1e-6)
+        ramp = S.min_jerk((np.arange(len(fq)) - catch) / k)
+        np.testing.assert_allclose(ft, fq + (target - fq[-1]) * ramp[:, None], atol=1e-6)
+        squeezed += np.abs(target - fq[-1]).max() > 0.05
+        ef = np.abs(old["finger_q"]).sum(axis=1) / np.abs(old["finger_q"][-1]).sum()
+        np.testing.assert_allclose(old["finger_target"], target * ef[:, None], atol=1e-5)  # the old rule
+    assert squeezed  # some grasp squeezes: the ramp is seen
+    with pytest.raises(ValueError, match="catch_squeeze_ramp_frames"):
+        run((spec, grasps, rest, obj, dataclasses.replace(cfg, catch_squeeze_ramp_frames=h + 1)), "catch", 0)
+
+
 def test_rotate_keeps_the_wrist_fixed_and_turns_about_the_axis(world):
     spec, grasps, _, obj, cfg = world
     eligible = set(S.rotation_eligible(grasps, obj, cfg).tolist())
