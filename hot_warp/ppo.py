@@ -16,6 +16,7 @@ import warnings
 
 import torch
 from rsl_rl.algorithms import PPO
+from rsl_rl.modules.distribution import GaussianDistribution
 from tensordict import TensorDict
 
 
@@ -48,9 +49,10 @@ class HotPPO(PPO):
 
     # ---- policy inference ---------------------------------------------------------------------------------------
     def act(self, obs: TensorDict) -> torch.Tensor:
-        """rsl-rl's ``act``; with ``cuda_graph_act`` on CUDA, a replay of its captured forward passes and sample
-        (the first call runs eagerly on a side stream, the second captures). The transition holds the graph's
-        output tensors: the storage copies them before the next step replays over them."""
+        """rsl-rl's ``act``; with ``cuda_graph_act`` on CUDA, a replay of its captured forward passes (the first call
+        runs eagerly on a side stream, the second captures). The Gaussian's noise is drawn outside the graph into the
+        buffer it reads (a random draw inside a capture fails), so the action is mean + std · N(0, 1), rsl-rl's draw.
+        The transition holds the graph's output tensors: the storage copies them before the next step replays."""
         if not self._act_graphable(obs):
             return super().act(obs)
         a = self._act
@@ -68,6 +70,7 @@ class HotPPO(PPO):
                 return super().act(obs)
         for k, v in a["obs"].items():
             v.copy_(obs[k])
+        a["noise"].normal_()
         a["graph"].replay()
         t = self.transition
         t.hidden_states = (None, None)
@@ -77,29 +80,32 @@ class HotPPO(PPO):
 
     def _act_graphable(self, obs) -> bool:
         return (self.cuda_graph_act and str(self.device).startswith("cuda") and not self.actor.is_recurrent
-                and not self.critic.is_recurrent and all(v.is_cuda for v in obs.values()))
+                and not self.critic.is_recurrent and all(v.is_cuda for v in obs.values())
+                and isinstance(getattr(self.actor, "distribution", None), GaussianDistribution) and hasattr(self.actor, "get_latent"))
 
     def _capture_act(self, obs: TensorDict) -> dict:
         self._pin_normalizers()
         keys = tuple(sorted(obs.keys()))
         static = {k: obs[k].clone() for k in keys}
         sobs = TensorDict(static, batch_size=obs.batch_size, device=self.device)
-        generator = torch.cuda.default_generators[torch.device(self.device).index or 0]
-        before = generator.clone_state()
+        actor = self.actor
+        noise = torch.zeros_like(actor.mlp(actor.get_latent(sobs)))  # the action's shape
         graph = torch.cuda.CUDAGraph()
         torch.cuda.synchronize()
         try:
             with torch.cuda.graph(graph):
-                actions = self.actor(sobs, stochastic_output=True)
+                actor.distribution.update(actor.mlp(actor.get_latent(sobs)))
+                mean, std = actor.output_distribution_params[:2]
+                actions = mean + std * noise
                 values = self.critic(sobs)
-                log_prob = self.actor.get_output_log_prob(actions)
-                params = tuple(p.detach() for p in self.actor.output_distribution_params)
+                log_prob = actor.get_output_log_prob(actions)
+                params = tuple(p.detach() for p in actor.output_distribution_params)
         except RuntimeError as e:  # inference eagerly from now on
-            generator.graphsafe_set_state(before)
+            torch.cuda.synchronize()
             warnings.warn(f"HotPPO: CUDA graph capture of the policy inference failed ({e}); acting eagerly", stacklevel=2)
             self.cuda_graph_act = False
             return None
-        self._act = {"keys": keys, "n": obs.batch_size[0], "obs": static, "graph": graph,
+        self._act = {"keys": keys, "n": obs.batch_size[0], "obs": static, "noise": noise, "graph": graph,
                      "out": (actions.detach(), values.detach(), log_prob.detach(), params)}
         return self._act
 
