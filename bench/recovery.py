@@ -43,7 +43,7 @@ def run(args, on_scale=None) -> dict:
     device = None
     for s in (float(x) for x in args.push_scales.split(",")):
         rec = evaluate_recovery(base(), ds, args.seeds, args.num_envs, grasps, args.checkpoint, s, args.max_recoveries)
-        device = device or base().device
+        device = device or rec["device"]
         for skill, v in rec["per_skill"].items():
             gain = v["completion_recover"] - v["completion"]
             records.append({"push_scale": s, "skill": skill, "method": rec["method"], **v, "gain": gain,

@@ -45,6 +45,7 @@ from .hop.recovery import HandObjectState, RecoveryConfig, held_frames, recovery
 from .hop.skills import SKILL_TABLE, ObjectModel, SkillConfig, SkillRejected
 from .progress import progress
 from .rotations import quat_angle, quat_from_euler_xyz
+from .runs import device_name
 
 
 def holding_skills(skills) -> list[str]:
@@ -327,7 +328,8 @@ def evaluate_recovery(env_cfg: EnvConfig, test_ds, seeds: int, num_envs: int, gr
     skill_of = {c: env.ref.skills[env.ref.skill_id[c]] for c in clip_ids}
     without = recovery_rollout(env, clip_ids, seeds, policy, detector=rec, desc="no recovery")
     with_ = recovery_rollout(env, clip_ids, seeds, policy, recovery=rec, desc="recovery")
-    return {"method": "hot" if checkpoint else "open_loop_squeezed", "push_scale": push_scale, "max_recoveries": max_recoveries,
+    return {"method": "hot" if checkpoint else "open_loop_squeezed", "device": device_name(env), "push_scale": push_scale,
+            "max_recoveries": max_recoveries,
             "per_skill": summarise_recovery(without, with_, skill_of), "wall_s": time.time() - t0,
             "definition": f"completion: the object's final pose within {cfg.done_pos * 100:g} cm and {math.degrees(cfg.done_rot):g} deg "
                           f"of the clip's final reference pose; drop: object > {cfg.obj_dist * 100:g} cm from its reference with no "

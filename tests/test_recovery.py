@@ -283,7 +283,7 @@ def test_recovery_bench_writes_each_push_scale(held_move, tmp_path, monkeypatch)
     assert seen[:2] == [[0.0], [0.0, 1.0]]
     with open(out) as f:
         report = json.load(f)
-    assert [r["push_scale"] for r in report["records"]] == [0.0, 1.0] and report["device"] == "cpu"
+    assert [r["push_scale"] for r in report["records"]] == [0.0, 1.0] and report["device"].startswith("cpu (")
     assert all(r["method"] == "open_loop_squeezed" and r["episodes"] == 1 for r in report["records"])
     with open(str(tmp_path / "rec.md")) as f:
         assert "| 1 | move |" in f.read()
