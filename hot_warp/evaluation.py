@@ -560,6 +560,9 @@ def markdown(report: dict) -> str:
         for s, v in rec["per_skill"].items():
             lines.append(f"| {s} | {100 * v['completion']:.1f}% | {100 * v['completion_recover']:.1f}% | {v['drops']} | {v['drops_recover']} | "
                          f"{v['recoveries']} | {v['episodes']} |")
+        from .recovery import outcome_lines  # hot_warp.recovery imports this module
+
+        lines += ["", "How the episodes ended:", ""] + outcome_lines(list(rec["per_skill"].items()))
         lines += ["", f"Recovery: {rec['definition']}", ""]
     lines += ["Definitions: " + "; ".join(f"{k}: {v}" for k, v in report["definitions"].items()), ""]
     return "\n".join(lines)

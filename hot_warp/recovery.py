@@ -36,7 +36,6 @@ from .evaluation import (
     load_policy,
     make_paper_env,
     rollout_batches,
-    run_config,
 )
 from .hop.clips import FRAME_KEYS
 from .hop.compose import parse_composition
@@ -261,15 +260,48 @@ def recovery_rollout(env: TrackingEnv, clip_ids: list[int], seeds: int, policy=N
     return out
 
 
-def summarise_recovery(without: dict[int, list[dict]], with_: dict[int, list[dict]], skill_of: dict[int, str]) -> dict:
-    """Per skill: task completion without and with recovery, drops and recoveries (the same clips and seeds)."""
+OUTCOMES = ("complete", "recovered_complete", "off_position", "off_orientation", "dropped", "recovered_dropped_again",
+            "recovered_off_pose")
+"""How an episode of :func:`recovery_rollout` ended: complete (without a recovery, or after one); never dropped but
+off the final pose (by more than ``done_pos``, else by more than ``done_rot`` only); dropped and never recovered (no
+plan, or still waiting at the end); recovered and dropped again; recovered, not dropped again, off the final pose."""
+
+
+def episode_outcome(r: dict, cfg: RecoveryConfig) -> str:
+    """The :data:`OUTCOMES` entry of one episode record of :func:`recovery_rollout`."""
+    if r["complete"]:
+        return "recovered_complete" if r["recoveries"] else "complete"
+    if r["drops"] == 0:
+        return "off_position" if r["pos_err"] >= cfg.done_pos else "off_orientation"
+    if r["recoveries"] == 0:
+        return "dropped"
+    return "recovered_dropped_again" if r["drops"] > r["recoveries"] else "recovered_off_pose"
+
+
+def outcome_lines(rows: list[tuple[str, dict]]) -> list[str]:
+    """A markdown table of how episodes ended: one row per (label, :func:`summarise_recovery` row) and pass."""
+    lines = ["| " + " | ".join(("episodes of", "pass") + OUTCOMES) + " |", "|" + "---|" * (len(OUTCOMES) + 2)]
+    for label, v in rows:
+        for name, key in (("without", "outcomes"), ("with recovery", "outcomes_recover")):
+            if key in v:
+                lines.append(f"| {label} | {name} | " + " | ".join(str(v[key][k]) for k in OUTCOMES) + " |")
+    return lines
+
+
+def summarise_recovery(without: dict[int, list[dict]], with_: dict[int, list[dict]], skill_of: dict[int, str],
+                       cfg: RecoveryConfig | None = None) -> dict:
+    """Per skill: task completion without and with recovery, drops and recoveries (the same clips and seeds), and how
+    the episodes of each pass ended (``outcomes``, ``outcomes_recover``: counts of :data:`OUTCOMES`)."""
+    cfg = cfg or RecoveryConfig()
     rows = {}
     for skill in sorted(set(skill_of.values())):
         a = [r for c, rs in without.items() if skill_of[c] == skill for r in rs]
         b = [r for c, rs in with_.items() if skill_of[c] == skill for r in rs]
         rows[skill] = {"completion": float(np.mean([r["complete"] for r in a])), "completion_recover": float(np.mean([r["complete"] for r in b])),
                        "drops": int(sum(r["drops"] for r in a)), "drops_recover": int(sum(r["drops"] for r in b)),
-                       "recoveries": int(sum(r["recoveries"] for r in b)), "episodes": len(a)}
+                       "recoveries": int(sum(r["recoveries"] for r in b)), "episodes": len(a),
+                       "outcomes": {k: sum(episode_outcome(r, cfg) == k for r in a) for k in OUTCOMES},
+                       "outcomes_recover": {k: sum(episode_outcome(r, cfg) == k for r in b) for k in OUTCOMES}}
     return rows
 
 
@@ -330,7 +362,7 @@ def evaluate_recovery(env_cfg: EnvConfig, test_ds, seeds: int, num_envs: int, gr
     with_ = recovery_rollout(env, clip_ids, seeds, policy, recovery=rec, desc="recovery")
     return {"method": "hot" if checkpoint else "open_loop_squeezed", "device": device_name(env), "push_scale": push_scale,
             "max_recoveries": max_recoveries,
-            "per_skill": summarise_recovery(without, with_, skill_of), "wall_s": time.time() - t0,
+            "per_skill": summarise_recovery(without, with_, skill_of, cfg), "wall_s": time.time() - t0,
             "definition": f"completion: the object's final pose within {cfg.done_pos * 100:g} cm and {math.degrees(cfg.done_rot):g} deg "
                           f"of the clip's final reference pose; drop: object > {cfg.obj_dist * 100:g} cm from its reference with no "
                           f"fingertip contact and the hand > {cfg.hand_dist * 100:g} cm away, or at rest on the table with no fingertip contact while the reference "

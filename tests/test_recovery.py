@@ -286,6 +286,30 @@ def test_recovery_bench_writes_each_push_scale(held_move, tmp_path, monkeypatch)
     assert [r["push_scale"] for r in report["records"]] == [0.0, 1.0] and report["device"].startswith("cpu (")
     assert all(r["method"] == "open_loop_squeezed" and r["episodes"] == 1 for r in report["records"])
     with open(str(tmp_path / "rec.md")) as f:
-        assert "| 1 | move |" in f.read()
+        md = f.read()
+    assert "| 1 | move |" in md and "How the episodes ended" in md and "| scale 1, move | with recovery |" in md
     with pytest.raises(SystemExit):
         bench_recovery.main(["--data", held_move, "--open-loop-only", "--push-scales", " ", "--json", out])
+
+
+def test_episode_outcomes_split_what_completion_counts():
+    """Each episode of a recovery rollout ends in exactly one outcome, and the complete ones are what completion counts."""
+    from hot_warp.hop.recovery import RecoveryConfig
+    from hot_warp.recovery import OUTCOMES, episode_outcome, summarise_recovery
+
+    cfg = RecoveryConfig()
+    ep = lambda complete, drops, recoveries, pos=0.0: {"complete": complete, "drops": drops, "recoveries": recoveries,  # noqa: E731
+                                                      "steps": 10, "pos_err": pos, "rot_err": 0.0}
+    cases = [(ep(True, 0, 0), "complete"), (ep(True, 1, 1), "recovered_complete"),
+             (ep(False, 0, 0, pos=cfg.done_pos + 0.01), "off_position"), (ep(False, 0, 0), "off_orientation"),
+             (ep(False, 1, 0), "dropped"), (ep(False, 2, 1), "recovered_dropped_again"), (ep(False, 1, 1), "recovered_off_pose")]
+    for r, want in cases:
+        assert episode_outcome(r, cfg) == want
+    assert sorted(w for _, w in cases) == sorted(OUTCOMES)
+    without = {0: [r for r, _ in cases[:4]], 1: [ep(False, 1, 0)] * 3}
+    with_ = {0: [r for r, _ in cases[:4]], 1: [r for r, _ in cases[4:]]}
+    row = summarise_recovery(without, with_, {0: "move", 1: "move"}, cfg)["move"]
+    assert sum(row["outcomes"].values()) == sum(row["outcomes_recover"].values()) == row["episodes"] == 7
+    assert row["outcomes"]["dropped"] == 3 and row["outcomes_recover"]["recovered_dropped_again"] == 1
+    for key, comp in (("outcomes", "completion"), ("outcomes_recover", "completion_recover")):
+        assert (row[key]["complete"] + row[key]["recovered_complete"]) / 7 == pytest.approx(row[comp])
