@@ -25,8 +25,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from hot_warp.assets.atomic import atomic_write_text  # noqa: E402
 from hot_warp.config import EnvConfig  # noqa: E402
-from hot_warp.evaluation import checkpoint_config  # noqa: E402
-from hot_warp.recovery import evaluate_recovery, load_grasps, outcome_lines  # noqa: E402
+from hot_warp.evaluation import checkpoint_config, outcome_lines  # noqa: E402
+from hot_warp.recovery import evaluate_recovery, load_grasps  # noqa: E402
 from hot_warp.runs import default_device, eval_split, select_skills  # noqa: E402
 
 
@@ -72,7 +72,7 @@ def markdown(report: dict) -> str:
     for r in report["records"]:
         lines.append(f"| {r['push_scale']:g} | {r['skill']} | {r['method']} | {100 * r['completion']:.1f}% | {100 * r['completion_recover']:.1f}% | "
                      f"{100 * r['gain']:+.1f} | {r['drops']} | {r['drops_recover']} | {r['recoveries']} | {r['episodes']} |")
-    lines += ["", "How the episodes ended (hot_warp.recovery.OUTCOMES):", ""]
+    lines += ["", "How the episodes ended (hot_warp.evaluation.OUTCOMES):", ""]
     lines += outcome_lines([(f"scale {r['push_scale']:g}, {r['skill']}", r) for r in report["records"]])
     lines += ["", report["definition"], ""]
     return "\n".join(lines)

@@ -270,6 +270,23 @@ def summarise_paper(per_clip: dict[int, list[dict]], skill_of: dict[int, str]) -
     return {"per_skill": per_skill}
 
 
+OUTCOMES = ("complete", "recovered_complete", "off_position", "off_orientation", "dropped", "recovered_dropped_again",
+            "recovered_off_pose")
+"""How an episode of :func:`hot_warp.recovery.recovery_rollout` ended: complete (without a recovery, or after one); never dropped but
+off the final pose (by more than ``done_pos``, else by more than ``done_rot`` only); dropped and never recovered (no
+plan, or still waiting at the end); recovered and dropped again; recovered, not dropped again, off the final pose."""
+
+
+def outcome_lines(rows: list[tuple[str, dict]]) -> list[str]:
+    """A markdown table of how episodes ended: one row per (label, :func:`hot_warp.recovery.summarise_recovery` row) and pass."""
+    lines = ["| " + " | ".join(("episodes of", "pass") + OUTCOMES) + " |", "|" + "---|" * (len(OUTCOMES) + 2)]
+    for label, v in rows:
+        for name, key in (("without", "outcomes"), ("with recovery", "outcomes_recover")):
+            if key in v:
+                lines.append(f"| {label} | {name} | " + " | ".join(str(v[key][k]) for k in OUTCOMES) + " |")
+    return lines
+
+
 def _method_policy(env, method: str, policy):
     """The rollout policy of ``method`` (None: Open-Loop, with its finger targets set in ``env``)."""
     if method in OPEN_LOOP_FINGERS:
@@ -560,8 +577,6 @@ def markdown(report: dict) -> str:
         for s, v in rec["per_skill"].items():
             lines.append(f"| {s} | {100 * v['completion']:.1f}% | {100 * v['completion_recover']:.1f}% | {v['drops']} | {v['drops_recover']} | "
                          f"{v['recoveries']} | {v['episodes']} |")
-        from .recovery import outcome_lines  # hot_warp.recovery imports this module
-
         lines += ["", "How the episodes ended:", ""] + outcome_lines(list(rec["per_skill"].items()))
         lines += ["", f"Recovery: {rec['definition']}", ""]
     lines += ["Definitions: " + "; ".join(f"{k}: {v}" for k, v in report["definitions"].items()), ""]

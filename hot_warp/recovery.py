@@ -30,6 +30,7 @@ import torch
 from .config import EnvConfig
 from .env import TrackingEnv
 from .evaluation import (
+    OUTCOMES,
     _as_list,
     _busy,
     env_obs,
@@ -260,15 +261,8 @@ def recovery_rollout(env: TrackingEnv, clip_ids: list[int], seeds: int, policy=N
     return out
 
 
-OUTCOMES = ("complete", "recovered_complete", "off_position", "off_orientation", "dropped", "recovered_dropped_again",
-            "recovered_off_pose")
-"""How an episode of :func:`recovery_rollout` ended: complete (without a recovery, or after one); never dropped but
-off the final pose (by more than ``done_pos``, else by more than ``done_rot`` only); dropped and never recovered (no
-plan, or still waiting at the end); recovered and dropped again; recovered, not dropped again, off the final pose."""
-
-
 def episode_outcome(r: dict, cfg: RecoveryConfig) -> str:
-    """The :data:`OUTCOMES` entry of one episode record of :func:`recovery_rollout`."""
+    """The :data:`~hot_warp.evaluation.OUTCOMES` entry of one episode record of :func:`recovery_rollout`."""
     if r["complete"]:
         return "recovered_complete" if r["recoveries"] else "complete"
     if r["drops"] == 0:
@@ -276,16 +270,6 @@ def episode_outcome(r: dict, cfg: RecoveryConfig) -> str:
     if r["recoveries"] == 0:
         return "dropped"
     return "recovered_dropped_again" if r["drops"] > r["recoveries"] else "recovered_off_pose"
-
-
-def outcome_lines(rows: list[tuple[str, dict]]) -> list[str]:
-    """A markdown table of how episodes ended: one row per (label, :func:`summarise_recovery` row) and pass."""
-    lines = ["| " + " | ".join(("episodes of", "pass") + OUTCOMES) + " |", "|" + "---|" * (len(OUTCOMES) + 2)]
-    for label, v in rows:
-        for name, key in (("without", "outcomes"), ("with recovery", "outcomes_recover")):
-            if key in v:
-                lines.append(f"| {label} | {name} | " + " | ".join(str(v[key][k]) for k in OUTCOMES) + " |")
-    return lines
 
 
 def summarise_recovery(without: dict[int, list[dict]], with_: dict[int, list[dict]], skill_of: dict[int, str],
