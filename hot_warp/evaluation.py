@@ -278,7 +278,8 @@ plan, or still waiting at the end); recovered and dropped again; recovered, not 
 
 
 def outcome_lines(rows: list[tuple[str, dict]]) -> list[str]:
-    """A markdown table of how episodes ended: one row per (label, :func:`hot_warp.recovery.summarise_recovery` row) and pass."""
+    """A markdown table of how episodes ended: one row per pass of each (label, per-skill row of
+    :func:`hot_warp.recovery.summarise_recovery`)."""
     lines = ["| " + " | ".join(("episodes of", "pass") + OUTCOMES) + " |", "|" + "---|" * (len(OUTCOMES) + 2)]
     for label, v in rows:
         for name, key in (("without", "outcomes"), ("with recovery", "outcomes_recover")):
