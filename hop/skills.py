@@ -104,10 +104,11 @@ class SkillConfig:
     finger_settle_frames: int = 0
     """Frames after the wrist stops over which a Grasp's fingers finish closing (taken from the hold; in a Place
     the fingers open this long before the wrist leaves). 0: fingers and wrist arrive together."""
-    squeeze_ramp_frames: int = 0
-    """0: a Grasp's finger PD targets scale with the closing (0 -> the grasp's squeezed ``target``), so the squeeze
-    grows as the fingers close. k > 0: the targets follow the fingers while they close and the squeeze (``target`` -
-    ``q``) ramps in over the next k frames of the hold. Taken from the hold with ``finger_settle_frames``."""
+    squeeze_ramp_frames: int = 6
+    """k > 0: a Grasp's finger PD targets follow the fingers while they close and the squeeze (``target`` - ``q``)
+    ramps in over the next k frames of the hold (taken from the hold with ``finger_settle_frames``). 0: the targets
+    scale with the closing (0 -> the grasp's squeezed ``target``), so the squeeze grows as the fingers close (HOP
+    <= 0.3.2), which lifts the bottle in fewer Open-Loop episodes (docs/experiments/catch-squeeze.md)."""
     place_squeeze_ramp_frames: int = 6
     """``squeeze_ramp_frames`` of the Grasp that a Place reverses: the Place releases the squeeze over k frames before
     any finger opens (its kinematics are the Grasp's reversed either way). With 0 each finger leaves the object at
@@ -919,8 +920,8 @@ def _grasp_schedule(cfg, n: int, wp_init, wp_end, g: GraspPose):
 
     The wrist moves (minimum jerk) over the first n - ``hold_frames`` frames and then stays. The fingers close
     (minimum jerk, 0 -> g.q) from ``finger_delay`` of the approach until ``finger_settle_frames`` after the wrist
-    stops. The targets scale with the closing (``squeeze_ramp_frames`` = 0) or follow the fingers and take on
-    the squeeze over the next ``squeeze_ramp_frames`` frames.
+    stops. The targets follow the fingers and take on the squeeze over the next ``squeeze_ramp_frames`` frames, or
+    scale with the closing (``squeeze_ramp_frames`` = 0).
     """
     check_grasp_timing(cfg)
     settle, ramp = int(cfg.finger_settle_frames), int(cfg.squeeze_ramp_frames)

@@ -12,9 +12,11 @@ History (what a dataset's ``hop_version`` says about its clips):
         grasp set with no two grasps that close is refused (docs/experiments/regrasp-density.md); other skills as 0.3.0.
     0.3.2: Catch and Throw flights spin free of torque with the object's inertia (``hop.skills.free_rotation``; was a
         constant angular velocity, which a non-spherical body does not keep: docs/experiments/flight-start.md).
-    0.3.3: a Catch's fingers close without the squeeze up to the catch frame and take it on over the 6 frames after
-        (``SkillConfig.catch_squeeze_ramp_frames``; was the squeeze from the start of the close, which met the arriving
-        object: docs/experiments/catch-squeeze.md); other skills as 0.3.2.
+    0.3.3: the squeeze comes after the closing: a Catch's fingers close without it up to the catch frame and take it on
+        over the 6 frames after (``SkillConfig.catch_squeeze_ramp_frames``; was the squeeze from the start of the close,
+        which met the arriving object), and a Grasp's over the 6 frames after its fingers close
+        (``squeeze_ramp_frames``, was 0: the squeeze grew with the closing); a Place as before (docs/experiments/
+        catch-squeeze.md). Grasp segments of compositions change with the Grasp; other skills as 0.3.2.
 """
 
 HOP_VERSION = "0.3.3"

@@ -300,14 +300,15 @@ def test_grasp_approaches_in_the_cone_and_ends_at_the_grasp(world):
 
 
 def test_place_releases_the_squeeze_before_the_fingers_open(world):
-    """A Grasp's squeeze (PD target beyond the grasp's angles) grows with the closing (``squeeze_ramp_frames`` = 0);
-    the Grasp that a Place reverses (``place_squeeze_ramp_frames`` = k) takes it on only once the fingers have closed,
-    so that the Place releases it before any finger opens, and its kinematics are still the Grasp's reversed."""
+    """A Grasp takes its squeeze (PD target beyond the grasp's angles) on only once the fingers have closed, over
+    ``squeeze_ramp_frames`` = k frames, as the Grasp that a Place reverses does (``place_squeeze_ramp_frames`` = k), so
+    that the Place releases it before any finger opens, its kinematics still the Grasp's reversed; with
+    ``squeeze_ramp_frames`` = 0 the squeeze grows with the closing (HOP <= 0.3.2), on the same kinematics."""
     spec, grasps, rest, obj, cfg = world
     squeezed = dataclasses.replace(grasps, finger_target=grasps.finger_q + 0.05)
     k = cfg.place_squeeze_ramp_frames
-    assert cfg.squeeze_ramp_frames == 0 and k > 0
-    ramped = dataclasses.replace(cfg, squeeze_ramp_frames=k)
+    assert cfg.squeeze_ramp_frames == k > 0
+    ramped = cfg
     for seed in SEEDS:
         clip = S.grasp(np.random.default_rng(seed), spec, squeezed, rest, obj, ramped)
         g = S.GraspPose.from_set(squeezed, clip["meta"]["grasps"][0])
@@ -326,7 +327,7 @@ def test_place_releases_the_squeeze_before_the_fingers_open(world):
         pq, pt = place["finger_q"].astype(np.float64), place["finger_target"].astype(np.float64)
         opening = np.flatnonzero(np.any(np.abs(pq - g.q) > 1e-6, axis=1))[0]
         np.testing.assert_allclose(pt[opening - 1], pq[opening - 1], atol=1e-6)  # released before the first finger moves
-        plain = S.grasp(np.random.default_rng(seed), spec, squeezed, rest, obj, cfg)  # the default Grasp: squeeze scales
+        plain = S.grasp(np.random.default_rng(seed), spec, squeezed, rest, obj, dataclasses.replace(cfg, squeeze_ramp_frames=0))
         for key in FRAME_KEYS:
             np.testing.assert_array_equal(plain[key], clip[key])
         ef = plain["finger_q"][:, j] / g.q[j]
