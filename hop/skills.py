@@ -932,13 +932,17 @@ def _grasp_schedule(cfg, n: int, wp_init, wp_end, g: GraspPose):
     t1 = n_app - 1 + settle
     ef = min_jerk((t - t0) / max(1e-9, t1 - t0))
     wp = np.asarray(wp_init) + (np.asarray(wp_end) - np.asarray(wp_init)) * ew[:, None]
-    fq = g.q * ef[:, None]
+    return wp, g.q * ef[:, None], squeeze_targets(g, ef, t1, ramp)
+
+
+def squeeze_targets(g: GraspPose, ef: np.ndarray, closed_frame: int, ramp: int) -> np.ndarray:
+    """Finger PD targets [T, D] of fingers closing as ``ef`` [T] (0 -> 1, reached at ``closed_frame``) onto grasp g:
+    ``ramp`` k > 0: the fingers' angles g.q·ef plus the squeeze (g.target - g.q) ramping in (minimum jerk) over the
+    k frames after ``closed_frame``; k = 0: the squeezed targets scaled by the closing, g.target·ef."""
     if ramp == 0:
-        ft = g.target * ef[:, None]
-    else:
-        es = min_jerk((t - t1) / ramp)
-        ft = fq + (g.target - g.q) * es[:, None]
-    return wp, fq, ft
+        return g.target * ef[:, None]
+    es = min_jerk((np.arange(len(ef), dtype=np.float64) - closed_frame) / ramp)
+    return g.q * ef[:, None] + (g.target - g.q) * es[:, None]
 
 
 def _lift(rng, cfg, wp, fq, ft, op):
@@ -1219,19 +1223,8 @@ def catch(rng, spec, grasps, rest_poses, obj, cfg, *, grasp=None, obj_pose=None)
         op, oq = np.concatenate([op, np.broadcast_to(op[-1], (h, 3))]), np.concatenate([oq, np.broadcast_to(oq[-1], (h, 4))])
         wp, wq = np.broadcast_to(wp_end, (n + h, 3)), np.broadcast_to(wq_end, (n + h, 4))
         return finish_clip(spec, obj, cfg, "catch", wp, wq, fq, op, oq, meta, end_grasp=g,
-                           finger_target=catch_finger_targets(cfg, g, ef, n - 1))
+                           finger_target=squeeze_targets(g, ef, n - 1, int(cfg.catch_squeeze_ramp_frames)))
     raise SkillRejected("catch: every sampled flight collided with the hand or the ground")
-
-
-def catch_finger_targets(cfg, g: GraspPose, ef: np.ndarray, catch_frame: int) -> np.ndarray:
-    """A Catch's finger PD targets [T, D] for the closing ``ef`` [T] (0 -> 1 at ``catch_frame``, 1 after):
-    ``catch_squeeze_ramp_frames`` k > 0: the fingers' angles g.q·ef, plus the squeeze (g.target - g.q) ramping in
-    (minimum jerk) over the k frames after the catch frame; k = 0: g.target·ef."""
-    k = int(cfg.catch_squeeze_ramp_frames)
-    if k == 0:
-        return g.target * ef[:, None]
-    es = min_jerk((np.arange(len(ef), dtype=np.float64) - catch_frame) / k)
-    return g.q * ef[:, None] + (g.target - g.q) * es[:, None]
 
 
 def check_throw_config(cfg) -> None:

@@ -19,6 +19,7 @@ final pose within ``RecoveryConfig.done_pos`` and ``done_rot`` of the clip's fin
 
 from __future__ import annotations
 
+import collections
 import copy
 import math
 import os
@@ -272,6 +273,11 @@ def episode_outcome(r: dict, cfg: RecoveryConfig) -> str:
     return "recovered_dropped_again" if r["drops"] > r["recoveries"] else "recovered_off_pose"
 
 
+def _count_outcomes(rolls: list[dict], cfg: RecoveryConfig) -> dict[str, int]:
+    counts = collections.Counter(episode_outcome(r, cfg) for r in rolls)
+    return {k: counts[k] for k in OUTCOMES}
+
+
 def summarise_recovery(without: dict[int, list[dict]], with_: dict[int, list[dict]], skill_of: dict[int, str],
                        cfg: RecoveryConfig | None = None) -> dict:
     """Per skill: task completion without and with recovery, drops and recoveries (the same clips and seeds), and how
@@ -284,8 +290,7 @@ def summarise_recovery(without: dict[int, list[dict]], with_: dict[int, list[dic
         rows[skill] = {"completion": float(np.mean([r["complete"] for r in a])), "completion_recover": float(np.mean([r["complete"] for r in b])),
                        "drops": int(sum(r["drops"] for r in a)), "drops_recover": int(sum(r["drops"] for r in b)),
                        "recoveries": int(sum(r["recoveries"] for r in b)), "episodes": len(a),
-                       "outcomes": {k: sum(episode_outcome(r, cfg) == k for r in a) for k in OUTCOMES},
-                       "outcomes_recover": {k: sum(episode_outcome(r, cfg) == k for r in b) for k in OUTCOMES}}
+                       "outcomes": _count_outcomes(a, cfg), "outcomes_recover": _count_outcomes(b, cfg)}
     return rows
 
 
